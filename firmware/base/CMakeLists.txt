@@ -1,0 +1,4 @@
+canopy_module(base SOURCES assert_host.cpp)
+if(NOT CANOPY_HOST)
+  target_compile_definitions(canopy_base PUBLIC CANOPY_BOARD_PROVIDES_ASSERT)
+endif()

@@ -1,0 +1,1 @@
+canopy_test(base_test SOURCES base_test.cpp DEPS canopy::base)
