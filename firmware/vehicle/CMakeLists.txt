@@ -1,0 +1,1 @@
+canopy_module(vehicle SOURCES vehicle.cpp DEPS canopy::base)

@@ -1,0 +1,226 @@
+// vehicle: the arming state machine, flight-mode selection and the failsafe table. Pure
+// logic: it owns no sensor, reads no clock, drives no output; the caller passes the time and
+// what it knows (sensor ages, estimates, sticks) and reads back what the vehicle should do.
+// Never allocates, never blocks; one Vehicle per flight core, called from its thread only.
+#pragma once
+
+#include <array>
+#include <cstddef>
+#include <cstdint>
+
+#include "firmware/base/base.hpp"
+
+namespace canopy::vehicle {
+
+// ---- states, modes, reasons ----------------------------------------------------------------
+// disarmed -> armed (landed <-> flying) -> disarmed.
+enum class ArmState : uint8_t { kDisarmed, kLanded, kFlying };
+
+enum class Mode : uint8_t { kRate, kAngle, kAltitudeHold, kPositionHold, kAutonomous };
+inline constexpr std::size_t kModeCount = 5;
+
+// Every check that can stop arming. The report carries all that fail, not just the first.
+enum class PreArm : uint8_t {
+  kSensorsUnhealthy,   // IMU (or a sensor the mode needs) faulted or stale
+  kNotLevel,           // tilt above the arming limit
+  kThrottleNotLow,     // throttle stick above the arming limit
+  kFailsafeActive,     // a failsafe is running
+  kParamsInvalid,      // the parameter store fell back to defaults or holds a bad value
+  kNotCalibrated,      // gyro calibration has not finished
+  kModeUnavailable,    // the selected flight mode cannot run now (see ModeRefusal)
+};
+inline constexpr std::size_t kPreArmCount = 7;
+
+// Why a mode switch was refused.
+enum class ModeRefusal : uint8_t {
+  kNone,
+  kNoAttitudeEstimate,
+  kNoAltitudeEstimate,
+  kNoPositionEstimate,
+};
+
+enum class Failsafe : uint8_t { kSensorTimeout, kPilotLinkLoss };
+inline constexpr std::size_t kFailsafeCount = 2;
+
+// What the flight core does while a failsafe holds (higher value wins when several hold).
+enum class FailsafeAction : uint8_t {
+  kNone,
+  kLand,            // level attitude, controlled descent at the landing rate, then disarm
+  kLevelDescend,    // no attitude feedback: equal motors at the descent throttle, then disarm
+};
+
+// Why the vehicle disarmed last (shown by `status`).
+enum class DisarmReason : uint8_t { kNone, kPilotSwitch, kCommand, kLanded, kFailsafeLanded };
+
+// Who asked to arm/disarm.
+enum class Source : uint8_t { kRcSwitch, kCommand };
+
+const char* to_string(ArmState s);
+const char* to_string(Mode m);
+const char* to_string(PreArm p);
+const char* to_string(ModeRefusal r);
+const char* to_string(Failsafe f);
+const char* to_string(FailsafeAction a);
+const char* to_string(DisarmReason r);
+
+// Parses a CLI mode name ("rate"/"acro", "angle", "althold", "poshold", "auto").
+// Returns false (mode untouched) for anything else.
+bool mode_from_string(const char* name, Mode& mode);
+
+// All failing pre-arm checks of one evaluation.
+struct PreArmReport {
+  uint16_t failed = 0;   // bit i set: PreArm(i) failed
+  ModeRefusal mode_refusal = ModeRefusal::kNone;
+  constexpr bool ok() const { return failed == 0; }
+  constexpr bool has(PreArm p) const { return (failed & (1u << static_cast<unsigned>(p))) != 0; }
+  std::size_t count() const;
+};
+
+// ---- the failsafe table --------------------------------------------------------------------
+// One row per failsafe: what it watches, when it triggers, what it does and when it ends.
+enum class Watched : uint8_t { kImu, kPilotLink };
+
+struct FailsafeRule {
+  Failsafe id;
+  Watched watched;
+  uint32_t trigger_ms;     // input older than this -> failsafe (named default, settable)
+  uint32_t recover_ms;     // input fresh again for this long -> failsafe ends
+  FailsafeAction action;
+  const char* exit_condition;  // human text for `status` / docs
+};
+
+inline constexpr uint32_t kImuTimeoutMs = 50;       // IMU stale -> level and descend
+inline constexpr uint32_t kImuRecoverMs = 200;
+inline constexpr uint32_t kRcTimeoutMs = 500;       // pilot link stale -> land
+inline constexpr uint32_t kRcRecoverMs = 1000;
+
+inline constexpr std::array<FailsafeRule, kFailsafeCount> kFailsafeTable{{
+    {Failsafe::kSensorTimeout, Watched::kImu, kImuTimeoutMs, kImuRecoverMs,
+     FailsafeAction::kLevelDescend, "IMU samples fresh again for recover_ms, or disarm on ground"},
+    {Failsafe::kPilotLinkLoss, Watched::kPilotLink, kRcTimeoutMs, kRcRecoverMs,
+     FailsafeAction::kLand, "pilot link fresh again for recover_ms, or disarm on ground"},
+}};
+
+// ---- configuration -------------------------------------------------------------------------
+inline constexpr float kDefaultMaxArmTiltDeg = 25.0f;
+inline constexpr float kDefaultArmThrottleMax = 0.05f;   // stick fraction
+inline constexpr float kDefaultLandThrottleMax = 0.30f;  // collective below this may be landed
+inline constexpr float kDefaultTakeoffThrottle = 0.35f;  // collective above this -> flying
+inline constexpr float kDefaultLandClimbRateMax = 0.3f;  // m/s, |vertical speed| when landed
+inline constexpr float kDefaultLandAltitudeMax = 0.15f;  // m above ground when landed
+inline constexpr uint32_t kDefaultLandDetectMs = 500;
+inline constexpr uint32_t kDefaultAutoDisarmMs = 2000;   // landed after flight -> disarm
+inline constexpr uint32_t kDefaultPreflightDisarmMs = 10000;  // armed, never took off -> disarm
+inline constexpr uint32_t kDefaultFailsafeDisarmMs = 15000;   // failsafe descent, no altitude
+
+struct Config {
+  float max_arm_tilt_deg = kDefaultMaxArmTiltDeg;
+  float arm_throttle_max = kDefaultArmThrottleMax;
+  float land_throttle_max = kDefaultLandThrottleMax;
+  float takeoff_throttle = kDefaultTakeoffThrottle;
+  float land_climb_rate_max = kDefaultLandClimbRateMax;
+  float land_altitude_max = kDefaultLandAltitudeMax;
+  uint32_t land_detect_ms = kDefaultLandDetectMs;
+  uint32_t auto_disarm_ms = kDefaultAutoDisarmMs;
+  uint32_t preflight_disarm_ms = kDefaultPreflightDisarmMs;
+  uint32_t failsafe_disarm_ms = kDefaultFailsafeDisarmMs;
+  std::array<uint32_t, kFailsafeCount> trigger_ms{kImuTimeoutMs, kRcTimeoutMs};
+  std::array<uint32_t, kFailsafeCount> recover_ms{kImuRecoverMs, kRcRecoverMs};
+};
+
+// ---- what the caller tells the vehicle each tick ------------------------------------------
+inline constexpr uint64_t kNever = UINT64_MAX;   // "no sample yet" for *_last_us
+
+struct Inputs {
+  uint64_t now_us = 0;
+  uint64_t imu_last_us = kNever;      // time of the latest good IMU sample
+  uint64_t rc_last_us = kNever;       // time of the latest good pilot-input sample
+  bool imu_healthy = false;           // driver reports no fault
+  bool calibrated = false;            // gyro calibration done
+  bool params_valid = true;
+  bool attitude_valid = false;        // estimator converged
+  bool altitude_valid = false;        // altitude above ground known (rangefinder)
+  bool position_valid = false;        // horizontal position/velocity known (flow)
+  float tilt_deg = 0.0f;              // angle between body down and world down
+  float throttle_stick = 0.0f;        // 0..1
+  float collective = 0.0f;            // thrust demand sent to the mixer, 0..1
+  float climb_rate_m_s = 0.0f;        // up positive (only used when altitude_valid)
+  float altitude_m = 0.0f;            // above ground (only used when altitude_valid)
+  bool arm_switch = false;            // RC arm switch (only read while the link is fresh)
+  Mode mode_switch = Mode::kAngle;    // RC mode switch (only read while the link is fresh)
+};
+
+// What the flight core must do after an update.
+struct Outputs {
+  ArmState state = ArmState::kDisarmed;
+  Mode mode = Mode::kAngle;               // active mode (may differ from the switch)
+  FailsafeAction action = FailsafeAction::kNone;
+  uint8_t failsafes = 0;                  // bit i: Failsafe(i) active
+  constexpr bool armed() const { return state != ArmState::kDisarmed; }
+  constexpr bool failsafe(Failsafe f) const {
+    return (failsafes & (1u << static_cast<unsigned>(f))) != 0;
+  }
+};
+
+class Vehicle {
+ public:
+  Vehicle() = default;
+
+  // Configuration (validated by the params table; asserted here). Call between updates.
+  void set_config(const Config& c);
+  const Config& config() const { return config_; }
+
+  // One tick: failsafes, RC switch edges, mode selection, land detection, auto-disarm.
+  // Cost: a few dozen comparisons. Call at the control rate; in.now_us must not go backwards.
+  const Outputs& update(const Inputs& in);
+
+  // Evaluates every pre-arm check against the latest inputs without arming.
+  PreArmReport prearm_check() const;
+
+  // Arms if every pre-arm check passes; otherwise returns the full report and stays disarmed.
+  // Arming while armed is a no-op that succeeds.
+  PreArmReport arm(Source source);
+  // Disarms unconditionally (the pilot is always allowed to stop the motors).
+  void disarm(Source source);
+
+  // Requests a flight mode from the CLI (the RC switch requests through Inputs). Refused modes
+  // leave the active mode unchanged and name why. While the RC link is fresh, the switch
+  // position wins again on its next change.
+  ModeRefusal request_mode(Mode m);
+
+  const Outputs& outputs() const { return out_; }
+  ModeRefusal last_mode_refusal() const { return mode_refusal_; }
+  DisarmReason last_disarm_reason() const { return disarm_reason_; }
+  uint32_t arm_count() const { return arm_count_; }
+  uint64_t armed_since_us() const { return armed_since_us_; }
+
+  // Returns to power-on state (disarmed, angle mode, no failsafe).
+  void reset();
+
+ private:
+  static uint64_t age_ms(uint64_t now_us, uint64_t last_us);
+  ModeRefusal mode_available(Mode m) const;
+  void update_failsafes();
+  void update_mode();
+  void update_landing();
+  void do_disarm(DisarmReason why);
+
+  Config config_{};
+  Inputs in_{};
+  Outputs out_{};
+  Mode requested_mode_ = Mode::kAngle;
+  ModeRefusal mode_refusal_ = ModeRefusal::kNone;
+  DisarmReason disarm_reason_ = DisarmReason::kNone;
+  std::array<uint64_t, kFailsafeCount> fresh_since_us_{kNever, kNever};
+  bool have_rc_edge_ref_ = false;
+  bool prev_arm_switch_ = false;
+  Mode prev_mode_switch_ = Mode::kAngle;
+  uint64_t land_candidate_since_us_ = kNever;
+  uint64_t landed_since_us_ = kNever;
+  uint64_t failsafe_since_us_ = kNever;
+  bool has_flown_ = false;
+  uint64_t armed_since_us_ = 0;
+  uint32_t arm_count_ = 0;
+};
+
+}  // namespace canopy::vehicle

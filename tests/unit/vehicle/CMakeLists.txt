@@ -1,0 +1,1 @@
+canopy_test(vehicle_test SOURCES vehicle_test.cpp DEPS canopy::vehicle)
