@@ -1,0 +1,1 @@
+canopy_module(scheduler SOURCES scheduler.cpp DEPS canopy::base canopy::hal)
