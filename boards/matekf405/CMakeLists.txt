@@ -1,0 +1,30 @@
+# MatekF405 (STM32F405RG) firmware image: canopy_matekf405.elf plus .bin/.hex and a size report.
+set(_ld ${CMAKE_CURRENT_SOURCE_DIR}/stm32f405.ld)
+add_executable(canopy_matekf405 startup.cpp main.cpp)
+set_target_properties(canopy_matekf405 PROPERTIES SUFFIX ".elf" LINK_DEPENDS ${_ld})
+target_include_directories(canopy_matekf405 PRIVATE ${CMAKE_SOURCE_DIR})
+target_compile_options(canopy_matekf405 PRIVATE ${CANOPY_WARNINGS})
+target_link_options(canopy_matekf405 PRIVATE -T${_ld} -nostartfiles
+  -Wl,-Map=${CMAKE_CURRENT_BINARY_DIR}/canopy_matekf405.map)
+target_link_libraries(canopy_matekf405 PRIVATE canopy::stm32 canopy::stm32_usart canopy::base)
+
+# Budgets checked by the size test (bytes). Flash: the 992 KB code region after the vector and
+# parameter sectors; SRAM: everything in SRAM including the reserved stack; CCM: 64 KB.
+set(CANOPY_F405_FLASH_BUDGET 1048576 CACHE STRING "flash budget in bytes (whole device)")
+set(CANOPY_F405_SRAM_BUDGET 131072 CACHE STRING "SRAM budget in bytes")
+set(CANOPY_F405_CCM_BUDGET 65536 CACHE STRING "CCM budget in bytes")
+
+set(_elf $<TARGET_FILE:canopy_matekf405>)
+add_custom_command(TARGET canopy_matekf405 POST_BUILD
+  COMMAND ${CMAKE_OBJCOPY} -O binary ${_elf} ${CMAKE_CURRENT_BINARY_DIR}/canopy_matekf405.bin
+  COMMAND ${CMAKE_OBJCOPY} -O ihex ${_elf} ${CMAKE_CURRENT_BINARY_DIR}/canopy_matekf405.hex
+  COMMAND ${CMAKE_COMMAND} -DELF=${_elf} -DSIZE=${CMAKE_SIZE}
+          -DFLASH_BUDGET=${CANOPY_F405_FLASH_BUDGET} -DSRAM_BUDGET=${CANOPY_F405_SRAM_BUDGET}
+          -DCCM_BUDGET=${CANOPY_F405_CCM_BUDGET}
+          -DREPORT=${CMAKE_CURRENT_BINARY_DIR}/size_report.txt
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/size_report.cmake
+  BYPRODUCTS ${CMAKE_CURRENT_BINARY_DIR}/canopy_matekf405.bin
+             ${CMAKE_CURRENT_BINARY_DIR}/canopy_matekf405.hex
+             ${CMAKE_CURRENT_BINARY_DIR}/size_report.txt
+  COMMENT "canopy_matekf405: .bin, .hex and size report"
+  VERBATIM)

@@ -1,0 +1,99 @@
+// MatekF405 board definition: pins, buses, timers, DMA streams and sensor orientation as
+// data (like a Betaflight target / ArduPilot hwdef). Facts from the MATEKF405 (STD) target:
+// 8 MHz HSE, MPU6000 on SPI1 (CS PC2, INT PC3) rotated 180 deg about Z, motors S1..S4 on
+// PC6..PC9. Only this file changes for a board with the same MCU and a different layout.
+#pragma once
+
+#include <array>
+#include <cstdint>
+
+#include "drivers/stm32/stm32.hpp"
+
+namespace canopy::boards::matekf405 {
+
+using stm32::Pin;
+using stm32::Port;
+
+struct UartDef {
+  uintptr_t base;
+  stm32::rcc::Enable clock;
+  Pin tx, rx;
+  uint8_t af;
+  uint32_t irq;
+  uint32_t baud;
+};
+struct SpiDef {
+  uintptr_t base;
+  stm32::rcc::Enable clock;
+  Pin sck, miso, mosi, cs;
+  uint8_t af;
+  uint32_t max_hz;          // device limit for register access (MPU6000: 1 MHz config)
+  uint32_t data_hz;         // sensor-read clock (MPU6000: 20 MHz data registers)
+};
+struct MotorDef {
+  Pin pin;
+  uint8_t af;
+  uint8_t channel;          // timer channel 1..4
+};
+struct MotorTimerDef {
+  uintptr_t timer_base;
+  stm32::rcc::Enable timer_clock;
+  bool on_apb2;             // timer clock domain (TIM1/8/9..11: APB2)
+  uintptr_t dma_base;       // DShot burst: TIMx_UP request drives DMAR
+  stm32::rcc::Enable dma_clock;
+  uint8_t dma_stream;
+  uint8_t dma_channel;
+  std::array<MotorDef, 4> motors;
+};
+struct CanDef {
+  uintptr_t base;
+  stm32::rcc::Enable clock;
+  Pin tx, rx;
+  uint8_t af;
+  uint32_t bitrate;
+};
+// Sensor rotation as a signed axis permutation: body[i] = sign[i] * sensor[axis[i]].
+struct Orientation {
+  std::array<uint8_t, 3> axis;
+  std::array<int8_t, 3> sign;
+};
+struct FlashParamsDef {
+  uintptr_t address;        // must match FLASH_PARAMS in stm32f405.ld
+  uint32_t size;
+  uint8_t sector;
+};
+
+struct BoardDef {
+  const char* name;
+  stm32::ClockConfig clocks;
+  UartDef console;
+  SpiDef imu_spi;
+  Orientation imu_orientation;
+  MotorTimerDef motor_timer;
+  CanDef can;
+  FlashParamsDef params;
+  Pin status_led;
+  bool status_led_active_low;
+  uint32_t watchdog_ms;
+};
+
+inline constexpr BoardDef kBoard{
+    .name = "MatekF405",
+    .clocks = {},   // HSE 8 MHz -> PLL 168 MHz, APB1 42 MHz, APB2 84 MHz (defaults)
+    .console = {stm32::addr::kUsart1, stm32::rcc::kUsart1, {Port::kA, 9}, {Port::kA, 10}, 7, 37,
+                115'200},
+    .imu_spi = {stm32::addr::kSpi1, stm32::rcc::kSpi1, {Port::kA, 5}, {Port::kA, 6},
+                {Port::kA, 7}, {Port::kC, 2}, 5, 1'000'000, 20'000'000},
+    .imu_orientation = {{0, 1, 2}, {-1, -1, 1}},   // CW180: x -> -x, y -> -y
+    .motor_timer = {stm32::addr::kTim8, stm32::rcc::kTim8, true, stm32::addr::kDma2,
+                    stm32::rcc::kDma2, 1, 7,
+                    {{{{Port::kC, 6}, 3, 1}, {{Port::kC, 7}, 3, 2}, {{Port::kC, 8}, 3, 3},
+                      {{Port::kC, 9}, 3, 4}}}},
+    .can = {stm32::addr::kCan1, stm32::rcc::kCan1, {Port::kB, 9}, {Port::kB, 8}, 9, 1'000'000},
+    .params = {0x08004000, 16 * 1024, 1},
+    .status_led = {Port::kA, 14},
+    .status_led_active_low = true,
+    .watchdog_ms = 500,
+};
+
+}  // namespace canopy::boards::matekf405

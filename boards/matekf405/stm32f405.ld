@@ -1,0 +1,118 @@
+/* STM32F405RG (MatekF405 class): 1 MB flash, 128 KB SRAM (SRAM1 112 KB + SRAM2 16 KB,
+ * contiguous), 64 KB CCM (core-coupled: CPU only, no DMA).
+ *
+ * What lives where
+ *   sector 0      0x08000000  16 KB  vector table (the reset vector must be at the start)
+ *   sector 1      0x08004000  16 KB  parameter storage (drivers/stm32_flash erases it alone)
+ *   sectors 2-11  0x08008000 992 KB  code, constants, .data load image
+ *   SRAM          0x20000000 128 KB  .data, .bss (includes DMA buffers: DShot, SPI), stack
+ *                                    (kStackSize at the top, grows down towards .bss)
+ *   CCM           0x10000000  64 KB  .ccm_bss: large CPU-only buffers (never DMA targets);
+ *                                    QEMU 7.2's netduinoplus2 does not model CCM, so the
+ *                                    image keeps it empty unless a feature needs it.
+ * The boot code zeroes .bss and .ccm_bss and copies .data; .noinit (last fault record)
+ * is left alone so it survives a watchdog or software reset.
+ */
+ENTRY(Reset_Handler)
+
+MEMORY
+{
+  FLASH_VECTORS (rx) : ORIGIN = 0x08000000, LENGTH = 16K
+  FLASH_PARAMS  (r)  : ORIGIN = 0x08004000, LENGTH = 16K
+  FLASH         (rx) : ORIGIN = 0x08008000, LENGTH = 992K
+  SRAM          (rwx): ORIGIN = 0x20000000, LENGTH = 128K
+  CCM           (rw) : ORIGIN = 0x10000000, LENGTH = 64K
+}
+
+_stack_size = 8K;
+_estack = ORIGIN(SRAM) + LENGTH(SRAM);
+_params_start = ORIGIN(FLASH_PARAMS);
+_params_size = LENGTH(FLASH_PARAMS);
+
+SECTIONS
+{
+  .isr_vector :
+  {
+    KEEP(*(.isr_vector))
+  } > FLASH_VECTORS
+
+  .text :
+  {
+    . = ALIGN(4);
+    *(.text .text.*)
+    *(.glue_7) *(.glue_7t) *(.eh_frame)
+    KEEP(*(.init))
+    KEEP(*(.fini))
+    . = ALIGN(4);
+  } > FLASH
+
+  .rodata :
+  {
+    . = ALIGN(4);
+    *(.rodata .rodata.*)
+    . = ALIGN(4);
+  } > FLASH
+
+  .ARM.exidx :
+  {
+    __exidx_start = .;
+    *(.ARM.exidx* .gnu.linkonce.armexidx.*)
+    __exidx_end = .;
+  } > FLASH
+
+  .init_array :
+  {
+    . = ALIGN(4);
+    __init_array_start = .;
+    KEEP(*(SORT(.init_array.*)))
+    KEEP(*(.init_array))
+    __init_array_end = .;
+  } > FLASH
+
+  .data :
+  {
+    . = ALIGN(4);
+    _sdata = .;
+    *(.data .data.*)
+    . = ALIGN(4);
+    _edata = .;
+  } > SRAM AT > FLASH
+  _sidata = LOADADDR(.data);
+
+  .bss (NOLOAD) :
+  {
+    . = ALIGN(4);
+    _sbss = .;
+    *(.bss .bss.*)
+    *(COMMON)
+    . = ALIGN(4);
+    _ebss = .;
+  } > SRAM
+
+  .noinit (NOLOAD) :
+  {
+    . = ALIGN(4);
+    *(.noinit .noinit.*)
+    . = ALIGN(4);
+  } > SRAM
+
+  /* Reserve the stack so the link fails when .data + .bss leave no room for it. */
+  .stack (NOLOAD) :
+  {
+    . = ALIGN(8);
+    _sstack = .;
+    . = . + _stack_size;
+  } > SRAM
+  ASSERT(_sstack + _stack_size <= _estack, "stack does not fit in SRAM")
+
+  .ccm_bss (NOLOAD) :
+  {
+    . = ALIGN(4);
+    _sccm_bss = .;
+    *(.ccm_bss .ccm_bss.*)
+    . = ALIGN(4);
+    _eccm_bss = .;
+  } > CCM
+
+  .ARM.attributes 0 : { *(.ARM.attributes) }
+}
