@@ -1,0 +1,272 @@
+#!/usr/bin/python3
+"""Train the MTRL network (paper loss, Adam 1e-4) on a dataset in the docs/dataset.md format.
+
+  /usr/bin/python3 nn/train/train.py --data DIR --run RUNDIR [--val DIR] [--preset f405]
+      [--epochs E] [--max-frames N] [--batch 16] [--threads 2] [--ckpt-every 200] [--resume]
+      [--export float.mtrl]
+
+RUNDIR receives checkpoint.pt (every --ckpt-every steps and at each epoch end, written
+atomically), history.json (per-epoch train/validation loss, time) and, with --export, the
+float model file. --resume continues from RUNDIR/checkpoint.pt exactly where it stopped (same
+epoch, same batch order); a stopped run loses at most --ckpt-every steps.
+"""
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+
+import numpy as np
+import torch
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import dataset as dsmod  # noqa: E402
+import model as mdl      # noqa: E402
+
+CHECKPOINT = "checkpoint.pt"
+HISTORY = "history.json"
+DEFAULT_VAL_FRACTION = 0.1
+PROGRESS_PERIOD_S = 10.0   # a progress line at most this often (plain text, one per line)
+
+
+class Progress:
+    """Plain-text progress bar: one line per update, safe for logs and pipes."""
+
+    def __init__(self, label, total, period=PROGRESS_PERIOD_S, start=0):
+        self.label, self.total, self.period = label, max(total, 1), period
+        self.t0 = time.time()
+        self.start = start
+        self.last = 0.0
+
+    def update(self, done, extra="", force=False):
+        now = time.time()
+        if not force and now - self.last < self.period:
+            return
+        self.last = now
+        frac = min(done / self.total, 1.0)
+        rate = (done - self.start) / max(now - self.t0, 1e-9)
+        eta = (self.total - done) / rate if rate > 0 else float("inf")
+        eta_s = "%dm%02ds" % divmod(int(eta), 60) if math.isfinite(eta) else "?"
+        print("%s [%-25s] %3d%% %d/%d %s %.0f/s eta %s" % (
+            self.label, "#" * int(25 * frac), int(100 * frac), done, self.total, extra, rate, eta_s), flush=True)
+
+
+def batches(order, batch):
+    return [order[i:i + batch] for i in range(0, len(order), batch)]
+
+
+def epoch_order(n, seed, epoch):
+    """Batch order of an epoch depends only on (seed, epoch), so a resumed run replays it."""
+    return np.random.default_rng([seed, epoch]).permutation(n)
+
+
+def to_tensor(images):
+    return torch.from_numpy(np.ascontiguousarray(images))
+
+
+def evaluate(net, data, rows, weights, batch):
+    """Returns (weighted-L1 loss, per-output mean absolute error) over rows."""
+    net.eval()
+    total, n = 0.0, 0
+    abs_err = torch.zeros(len(weights), dtype=torch.float64)
+    with torch.no_grad():
+        for b in batches(rows, batch):
+            x = to_tensor(data.images(b))
+            y = torch.from_numpy(data.labels[b])
+            p = net(x)
+            total += float(mdl.weighted_l1(p, y, weights)) * len(b)
+            abs_err += (p - y).abs().sum(dim=0).double()
+            n += len(b)
+    net.train()
+    return total / max(n, 1), (abs_err / max(n, 1)).tolist()
+
+
+def save_atomic(obj, path):
+    tmp = path + ".tmp"
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def write_history(run, hist):
+    tmp = os.path.join(run, HISTORY + ".tmp")
+    with open(tmp, "w", encoding="utf-8") as f:
+        json.dump(hist, f, indent=2)
+        f.write("\n")
+    os.replace(tmp, os.path.join(run, HISTORY))
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description="Train the MTRL network (docs/nn.md, Training).")
+    ap.add_argument("--data", required=True, help="training dataset folder (docs/dataset.md)")
+    ap.add_argument("--val", help="validation dataset folder; default: the last 10%% of --data")
+    ap.add_argument("--run", required=True, help="run folder: checkpoint.pt, history.json")
+    ap.add_argument("--preset", default="f405")
+    ap.add_argument("--describe", help="mtrl-describe binary or its --json output (default: found in build/, else nn/model/model.hpp)")
+    ap.add_argument("--epochs", type=int, default=1)
+    ap.add_argument("--max-frames", type=int, default=0, help="use at most N training frames (0: all)")
+    ap.add_argument("--batch", type=int, default=16)
+    ap.add_argument("--lr", type=float, default=mdl.LEARNING_RATE)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--ckpt-every", type=int, default=200, help="checkpoint every N optimiser steps")
+    ap.add_argument("--max-steps", type=int, default=0, help="stop (after a checkpoint) once N steps were run in this invocation (0: no limit)")
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--resume", action="store_true", help="continue from RUN/checkpoint.pt")
+    ap.add_argument("--export", help="write the float model file here when training ends")
+    ap.add_argument("--progress-period", type=float, default=PROGRESS_PERIOD_S)
+    a = ap.parse_args(argv)
+    for name in ("epochs", "batch", "threads", "ckpt_every"):
+        if getattr(a, name) < 1:
+            ap.error("--%s must be >= 1" % name.replace("_", "-"))
+    if a.max_frames < 0 or a.max_steps < 0:
+        ap.error("--max-frames and --max-steps must be >= 0")
+
+    torch.set_num_threads(a.threads)
+    torch.manual_seed(a.seed)
+    os.makedirs(a.run, exist_ok=True)
+    ckpt_path = os.path.join(a.run, CHECKPOINT)
+
+    try:
+        train_ds = dsmod.Dataset(a.data)
+        val_ds = dsmod.Dataset(a.val) if a.val else None
+    except dsmod.DatasetError as e:
+        print("error: %s" % e, file=sys.stderr)
+        return 1
+
+    ckpt = None
+    if a.resume:
+        if not os.path.isfile(ckpt_path):
+            print("error: --resume: no checkpoint at %s" % ckpt_path, file=sys.stderr)
+            return 1
+        ckpt = torch.load(ckpt_path)
+        topo = mdl.Topology.from_dict(ckpt["topology"])
+        if topo.preset != a.preset:
+            print("error: --resume: checkpoint is preset %r, --preset says %r" % (topo.preset, a.preset), file=sys.stderr)
+            return 1
+    else:
+        try:
+            topo = mdl.load_topology(a.preset, a.describe)
+        except (mdl.TopologyError, OSError) as e:
+            print("error: %s" % e, file=sys.stderr)
+            return 1
+    h, w, _ = topo.input_shape
+    for d in (train_ds, val_ds):
+        if d is not None and (d.height, d.width) != (h, w):
+            print("error: %s has %dx%d frames; preset %s takes %dx%d" % (d.root, d.width, d.height, topo.preset, w, h), file=sys.stderr)
+            return 1
+
+    n_all = len(train_ds)
+    if val_ds is None:
+        n_val = max(1, int(round(n_all * DEFAULT_VAL_FRACTION)))
+        if n_all - n_val < 1:
+            print("error: %s: %d frame(s) is too few to hold out a validation split; pass --val" % (a.data, n_all), file=sys.stderr)
+            return 1
+        train_rows = np.arange(n_all - n_val)
+        val_data, val_rows = train_ds, np.arange(n_all - n_val, n_all)
+    else:
+        train_rows = np.arange(n_all)
+        val_data, val_rows = val_ds, np.arange(len(val_ds))
+    if a.max_frames:
+        train_rows = train_rows[:a.max_frames]
+    n_train = len(train_rows)
+
+    net = mdl.MTRL(topo)
+    opt = torch.optim.Adam(net.parameters(), lr=a.lr)
+    weights = mdl.loss_weights(topo.output_names)
+    if ckpt:
+        net.load_state_dict(ckpt["model"])
+        opt.load_state_dict(ckpt["optimizer"])
+        torch.set_rng_state(ckpt["torch_rng"])
+        epoch, pos, step, hist = ckpt["epoch"], ckpt["pos"], ckpt["step"], ckpt["history"]
+        if ckpt["n_train"] != n_train or ckpt["batch"] != a.batch:
+            print("error: --resume: checkpoint trained on %d frames in batches of %d; now %d / %d" % (
+                ckpt["n_train"], ckpt["batch"], n_train, a.batch), file=sys.stderr)
+            return 1
+        print("resuming %s: epoch %d, batch %d, step %d" % (ckpt_path, epoch + 1, pos, step), flush=True)
+    else:
+        # heads start at the training labels' median: the L1 optimum of a constant predictor
+        net.set_head_bias(np.median(train_ds.labels[train_rows], axis=0))
+        epoch, pos, step = 0, 0, 0
+        hist = dict(preset=topo.preset, topology_source=topo.source, parameters=topo.parameters(),
+                    data=os.path.abspath(a.data), val=os.path.abspath(a.val) if a.val else None,
+                    train_frames=n_train, val_frames=len(val_rows), batch=a.batch, lr=a.lr,
+                    threads=a.threads, epochs=[], train_seconds=0.0)
+        l0, _ = evaluate(net, val_data, val_rows, weights, 64)
+        hist["initial_val_loss"] = l0
+        med = torch.from_numpy(np.median(train_ds.labels[train_rows], axis=0)).float()
+        yv = torch.from_numpy(val_data.labels[val_rows])
+        hist["median_predictor_val_loss"] = float(mdl.weighted_l1(med.expand_as(yv), yv, weights))
+        print("validation loss before training %.5f; a constant (training median) predictor scores %.5f" % (
+            l0, hist["median_predictor_val_loss"]), flush=True)
+    print("preset %s (%s), %d parameters; %d training frames, %d validation frames, batch %d, %d thread(s)" % (
+        topo.preset, topo.source, topo.parameters(), n_train, len(val_rows), a.batch, a.threads), flush=True)
+
+    def checkpoint():
+        save_atomic(dict(model=net.state_dict(), optimizer=opt.state_dict(), torch_rng=torch.get_rng_state(),
+                         epoch=epoch, pos=pos, step=step, history=hist, topology=topo.as_dict(),
+                         n_train=n_train, batch=a.batch), ckpt_path)
+        write_history(a.run, hist)
+
+    steps_here = 0
+    stopped_early = False
+    while epoch < a.epochs:
+        order = train_rows[epoch_order(n_train, a.seed, epoch)]
+        bl = batches(order, a.batch)
+        bar = Progress("epoch %d/%d" % (epoch + 1, a.epochs), n_train, a.progress_period,
+                       start=min(pos * a.batch, n_train))
+        run_loss, run_n = 0.0, 0
+        t_epoch = time.time()
+        while pos < len(bl):
+            b = bl[pos]
+            x = to_tensor(train_ds.images(b))
+            y = torch.from_numpy(train_ds.labels[b])
+            loss = mdl.weighted_l1(net(x), y, weights)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            lv = float(loss)
+            if not math.isfinite(lv):
+                print("error: training loss became %r at step %d; checkpoint left as it was" % (lv, step), file=sys.stderr)
+                return 1
+            run_loss += lv * len(b)
+            run_n += len(b)
+            pos += 1
+            step += 1
+            steps_here += 1
+            done = min(pos * a.batch, n_train)
+            bar.update(done, "loss %.5f" % (run_loss / max(run_n, 1)))
+            if step % a.ckpt_every == 0:
+                hist["train_seconds"] += time.time() - t_epoch
+                t_epoch = time.time()
+                checkpoint()
+            if a.max_steps and steps_here >= a.max_steps:
+                stopped_early = True
+                break
+        hist["train_seconds"] += time.time() - t_epoch
+        if stopped_early:
+            checkpoint()
+            print("stopped after %d step(s) (--max-steps); checkpoint %s (epoch %d, batch %d)" % (
+                steps_here, ckpt_path, epoch + 1, pos), flush=True)
+            return 0
+        bar.update(n_train, "loss %.5f" % (run_loss / max(run_n, 1)), force=True)
+        vl, mae = evaluate(net, val_data, val_rows, weights, 64)
+        hist["epochs"].append(dict(epoch=epoch + 1, step=step, train_loss_last_pass=run_loss / max(run_n, 1),
+                                   val_loss=vl, val_mae=dict(zip(topo.output_names, mae)),
+                                   seconds_total=hist["train_seconds"]))
+        print("epoch %d: train loss %.5f (frames seen this pass: %d), validation loss %.5f; val MAE %s" % (
+            epoch + 1, run_loss / max(run_n, 1), run_n, vl,
+            " ".join("%s %.4f" % (k, v) for k, v in zip(topo.output_names, mae))), flush=True)
+        epoch += 1
+        pos = 0
+        checkpoint()
+
+    if a.export:
+        import export as exp
+        exp.export_model(net, a.export)
+        print("wrote %s" % a.export, flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
