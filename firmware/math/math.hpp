@@ -181,6 +181,12 @@ constexpr Fixed real(Fixed x) { return x; }
 constexpr Fixed conj(Fixed x) { return x; }
 constexpr Fixed abs2(Fixed x) { return x * x; }
 
+// float/double overloads so templates can call math::sqrt / math::abs for any scalar.
+inline float sqrt(float x) { return std::sqrt(x); }
+inline double sqrt(double x) { return std::sqrt(x); }
+inline float abs(float x) { return std::fabs(x); }
+inline double abs(double x) { return std::fabs(x); }
+
 // ---- scalar helpers (float, double and Fixed) -------------------------------------------------
 template <class T>
 constexpr T constrain(T x, T lo, T hi) {
@@ -232,20 +238,86 @@ inline Fixed wrap_pi(Fixed a) {
 // Scale by a time step given in microseconds: x * dt_us * 1e-6 (mul_dt) and x / (dt_us * 1e-6)
 // (div_dt). For Fixed both are computed exactly in int64 and rounded once; dt_us > 0.
 inline constexpr int64_t kUsPerS = 1000000;
+// x * num / den (den != 0): one rounding for Fixed, plain arithmetic for float.
 template <class T>
-constexpr T mul_dt(T x, uint32_t dt_us) {
+constexpr T mul_ratio(T x, int64_t num, int64_t den) {
   if constexpr (std::is_same_v<T, Fixed>) {
-    return x.mul_div(static_cast<int64_t>(dt_us), kUsPerS);
+    return x.mul_div(num, den);
   } else {
-    return x * (static_cast<T>(dt_us) / static_cast<T>(kUsPerS));
+    return x * (static_cast<T>(num) / static_cast<T>(den));
   }
 }
 template <class T>
+constexpr T mul_dt(T x, uint32_t dt_us) {
+  return mul_ratio(x, static_cast<int64_t>(dt_us), kUsPerS);
+}
+template <class T>
 constexpr T div_dt(T x, uint32_t dt_us) {
+  return mul_ratio(x, kUsPerS, static_cast<int64_t>(dt_us));
+}
+
+// Integrator<T>: the running sum of x * dt for integral terms (PID I, gyro bias).
+// Q16.16 cannot hold the per-tick increment ki * e * dt (often < 1 LSB), so for Fixed the sum is
+// kept in int64 with 32 fraction bits and each add() is rounded once; float keeps a float sum.
+// value() returns the sum as T (rounded to nearest for Fixed). clamp() bounds the sum.
+template <class T>
+class Integrator {
+ public:
+  void add(T x, uint32_t dt_us) { sum_ += mul_dt(x, dt_us); }
+  T value() const { return sum_; }
+  void clamp(T lo, T hi) { sum_ = constrain(sum_, lo, hi); }
+  void reset(T v = T(0)) { sum_ = v; }
+
+ private:
+  T sum_ = T(0);
+};
+
+template <>
+class Integrator<Fixed> {
+ public:
+  static constexpr int kExtraBits = 16;  // 32 fraction bits in the int64 sum
+  void add(Fixed x, uint32_t dt_us) {
+    // raw * dt_us * 2^16 / 1e6 == raw * dt_us * 1024 / 15625 ; |raw*dt_us| < 2^31 * 2^32.
+    // dt_us is bounded by the callers (<= 1 s) so the product stays below 2^61.
+    const int64_t p = static_cast<int64_t>(x.raw()) * static_cast<int64_t>(dt_us) * 1024;
+    const int64_t inc = p >= 0 ? (p + 7812) / 15625 : -((-p + 7812) / 15625);
+    sum_ = sat_wide(sum_ + inc);
+  }
+  Fixed value() const {
+    constexpr int64_t kHalf = int64_t{1} << (kExtraBits - 1);
+    const int64_t r = sum_ >= 0 ? (sum_ + kHalf) >> kExtraBits : -((-sum_ + kHalf) >> kExtraBits);
+    return Fixed::from_raw(static_cast<int32_t>(r));
+  }
+  void clamp(Fixed lo, Fixed hi) {
+    const int64_t l = static_cast<int64_t>(lo.raw()) << kExtraBits;
+    const int64_t h = static_cast<int64_t>(hi.raw()) << kExtraBits;
+    sum_ = sum_ < l ? l : (sum_ > h ? h : sum_);
+  }
+  void reset(Fixed v = Fixed{}) { sum_ = static_cast<int64_t>(v.raw()) << kExtraBits; }
+
+ private:
+  static int64_t sat_wide(int64_t v) {
+    constexpr int64_t kMax = static_cast<int64_t>(Fixed::kRawMax) << kExtraBits;
+    return v > kMax ? kMax : (v < -kMax ? -kMax : v);
+  }
+  int64_t sum_ = 0;
+};
+
+// Sum of a[i] * b[i] with a single rounding for Fixed (int64 accumulation), plain for float.
+template <class T, int N>
+T dot_n(const T (&a)[N], const T (&b)[N]) {
   if constexpr (std::is_same_v<T, Fixed>) {
-    return x.mul_div(kUsPerS, static_cast<int64_t>(dt_us));
+    int64_t acc = 0;
+    for (int i = 0; i < N; ++i) acc += static_cast<int64_t>(a[i].raw()) * b[i].raw();
+    constexpr int64_t kHalf = int64_t{1} << (Fixed::kFracBits - 1);
+    const int64_t r = acc >= 0 ? (acc + kHalf) >> Fixed::kFracBits
+                               : -((-acc + kHalf) >> Fixed::kFracBits);
+    constexpr int64_t kMax = Fixed::kRawMax;
+    return Fixed::from_raw(static_cast<int32_t>(r > kMax ? kMax : (r < -kMax ? -kMax : r)));
   } else {
-    return x * (static_cast<T>(kUsPerS) / static_cast<T>(dt_us));
+    T acc = T(0);
+    for (int i = 0; i < N; ++i) acc += a[i] * b[i];
+    return acc;
   }
 }
 

@@ -1,0 +1,1 @@
+canopy_test(estimation_test SOURCES attitude_estimator_test.cpp DEPS canopy::estimation)
