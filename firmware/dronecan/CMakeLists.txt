@@ -1,0 +1,1 @@
+canopy_module(dronecan SOURCES dronecan.cpp DEPS canopy::base canopy::hal)

@@ -1,0 +1,1 @@
+canopy_test(dronecan_test SOURCES dronecan_test.cpp DEPS canopy::dronecan)
