@@ -1,0 +1,1 @@
+canopy_module(params SOURCES params.cpp DEPS canopy::base canopy::hal)
