@@ -1,1 +1,2 @@
-canopy_test(estimation_test SOURCES attitude_estimator_test.cpp DEPS canopy::estimation)
+canopy_test(estimation_test SOURCES attitude_estimator_test.cpp position_estimator_test.cpp
+            DEPS canopy::estimation)
