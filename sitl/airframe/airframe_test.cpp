@@ -1,0 +1,209 @@
+// Behaviour of the Simbody airframe: rotor constants, resting, climbing, landing, torque signs,
+// config errors by name, determinism, and an allocation-free step.
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <cmath>
+#include <cstdlib>
+#include <new>
+
+#include "sitl/airframe/airframe.hpp"
+
+namespace {
+std::atomic<long> g_allocations{0};
+}  // namespace
+
+// Count every global allocation so a test can prove the step path allocates nothing.
+void* operator new(std::size_t n) {
+  g_allocations.fetch_add(1, std::memory_order_relaxed);
+  if (void* p = std::malloc(n == 0 ? 1 : n)) return p;
+  throw std::bad_alloc();
+}
+void* operator new[](std::size_t n) { return operator new(n); }
+void operator delete(void* p) noexcept { std::free(p); }
+void operator delete[](void* p) noexcept { std::free(p); }
+void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
+
+namespace canopy::sitl {
+namespace {
+
+void run(Airframe& a, double seconds) {
+  const int n = static_cast<int>(std::lround(seconds / Airframe::kStepS));
+  for (int i = 0; i < n; ++i) a.step();
+}
+
+double hover_command(const Airframe& a) {
+  return a.config().mass_kg * a.config().gravity_m_s2 / (kRotorCount * a.rotors().thrust_max);
+}
+
+TEST(Airframe, DefaultRotorGivesAboutFourPointTwoNewtonsAtFullSpeed) {
+  const RotorConstants r = rotor_constants(AirframeConfig{});
+  EXPECT_NEAR(r.thrust_max, 4.18, 0.05);
+  const double twr = 4.0 * r.thrust_max / (1.0 * 9.80665);
+  EXPECT_NEAR(twr, 1.7, 0.05);
+  EXPECT_GT(r.k_torque, 0.0);
+  EXPECT_LT(r.k_torque, r.k_thrust);
+}
+
+TEST(Airframe, RestsOnGroundAndAccelerometerReadsMinusG) {
+  Airframe a(AirframeConfig{}, 1);
+  run(a, 2.0);
+  const RigidState& s = a.state();
+  EXPECT_TRUE(s.on_ground);
+  EXPECT_LT(s.velocity_ned.norm(), 1e-3);
+  EXPECT_NEAR(s.position_ned.z(), -a.config().gear_height_m, 0.005);
+  EXPECT_NEAR(s.specific_force_body.z(), -9.80665, 0.02);
+  EXPECT_NEAR(s.contact_force_n, 9.80665, 0.05);
+  EXPECT_EQ(s.time_us, 2'000'000u);
+}
+
+TEST(Airframe, FullThrottleClimbsAndCutLandsWithoutSinkingThroughGround) {
+  Airframe a(AirframeConfig{}, 1);
+  a.set_motor_commands({1, 1, 1, 1});
+  run(a, 1.5);
+  EXPECT_LT(a.state().position_ned.z(), -1.0);
+  EXPECT_FALSE(a.state().on_ground);
+  EXPECT_LT(a.state().velocity_ned.z(), 0.0);
+  a.set_motor_commands({0, 0, 0, 0});
+  double deepest = 0.0;
+  for (int i = 0; i < 5000; ++i) {
+    a.step();
+    const double feet_z = a.state().position_ned.z() + a.config().gear_height_m;
+    deepest = std::max(deepest, feet_z);
+  }
+  EXPECT_TRUE(a.state().on_ground);
+  EXPECT_LT(deepest, 0.05) << "feet went too far into the ground";
+  EXPECT_LT(a.state().velocity_ned.norm(), 0.05);
+}
+
+TEST(Airframe, HoverCommandHoldsAltitudeApproximately) {
+  Airframe a(AirframeConfig{}, 1);
+  const double h = hover_command(a);
+  EXPECT_NEAR(h, 0.587, 0.02);
+  a.set_motor_commands({h + 0.1, h + 0.1, h + 0.1, h + 0.1});
+  run(a, 1.0);
+  a.set_motor_commands({h, h, h, h});
+  run(a, 1.0);
+  const double v0 = a.state().velocity_ned.z();
+  run(a, 2.0);
+  // Only drag acts: vertical speed decays, never grows.
+  EXPECT_LT(std::abs(a.state().velocity_ned.z()), std::abs(v0) + 1e-6);
+}
+
+Eigen::Vector3d body_rate_after(const std::array<double, 4>& delta) {
+  Airframe a(AirframeConfig{}, 1);
+  const double h = hover_command(a);
+  a.set_motor_commands({h + 0.05, h + 0.05, h + 0.05, h + 0.05});
+  run(a, 0.5);  // airborne
+  a.set_motor_commands({h + delta[0], h + delta[1], h + delta[2], h + delta[3]});
+  run(a, 0.1);
+  return a.state().angular_velocity_body;
+}
+
+TEST(Airframe, MixerSignsProducePositiveRollPitchYaw) {
+  constexpr double d = 0.05;
+  // PWM1 = T - yaw + roll + pitch; PWM2 = T + yaw - roll + pitch;
+  // PWM3 = T - yaw - roll - pitch; PWM4 = T + yaw + roll - pitch.
+  const Eigen::Vector3d roll = body_rate_after({d, -d, -d, d});
+  const Eigen::Vector3d pitch = body_rate_after({d, d, -d, -d});
+  const Eigen::Vector3d yaw = body_rate_after({-d, d, -d, d});
+  EXPECT_GT(roll.x(), 0.1);
+  EXPECT_LT(std::abs(roll.y()), 0.1 * roll.x());
+  EXPECT_GT(pitch.y(), 0.1);
+  EXPECT_LT(std::abs(pitch.x()), 0.1 * pitch.y());
+  EXPECT_GT(yaw.z(), 0.01);
+  EXPECT_LT(std::abs(yaw.x()) + std::abs(yaw.y()), 0.1 * yaw.z());
+}
+
+TEST(Airframe, AngularVelocityFollowsAttitudeChange) {
+  Airframe a(AirframeConfig{}, 1);
+  const double h = hover_command(a);
+  a.set_motor_commands({h + 0.05, h + 0.05, h + 0.05, h + 0.05});
+  run(a, 0.5);
+  a.set_motor_commands({h + 0.02, h - 0.02, h - 0.02, h + 0.02});
+  run(a, 0.2);
+  const Eigen::Quaterniond q0 = a.state().attitude;
+  const Eigen::Vector3d w = a.state().angular_velocity_body;
+  a.step();
+  const Eigen::Quaterniond dq = q0.conjugate() * a.state().attitude;  // body-frame increment
+  const Eigen::Vector3d w_num = 2.0 * dq.vec() / Airframe::kStepS;
+  EXPECT_NEAR(w_num.x(), w.x(), 0.05 * std::abs(w.x()) + 1e-3);
+  EXPECT_NEAR(w_num.y(), w.y(), 0.05 * std::abs(w.x()) + 1e-3);
+}
+
+TEST(Airframe, SteadyWindPushesVehicleDownwind) {
+  AirframeConfig c;
+  c.wind.steady_ned_m_s = {0.0, 3.0, 0.0};
+  Airframe a(c, 1);
+  const double h = hover_command(a);
+  a.set_motor_commands({h + 0.1, h + 0.1, h + 0.1, h + 0.1});
+  run(a, 2.0);
+  EXPECT_GT(a.state().velocity_ned.y(), 0.3);
+}
+
+TEST(Airframe, SameSeedSameTrajectoryDifferentSeedDiffers) {
+  AirframeConfig c;
+  c.wind.gust_std_m_s = 1.0;
+  auto fly = [&](uint64_t seed) {
+    Airframe a(c, seed);
+    a.set_motor_commands({0.7, 0.7, 0.7, 0.7});
+    run(a, 1.0);
+    return a.state().position_ned;
+  };
+  const Eigen::Vector3d p1 = fly(7), p2 = fly(7), p3 = fly(8);
+  EXPECT_EQ(p1, p2);
+  EXPECT_NE(p1, p3);
+}
+
+// Our step path adds no allocation; Simbody 3.7's forward-dynamics operator creates one
+// temporary Vector per realize(Acceleration) (2 heap blocks). Bound it so a regression shows.
+TEST(Airframe, StepAllocatesNothingBeyondSimbodysOneTemporary) {
+  Airframe a(AirframeConfig{}, 1);
+  a.set_motor_commands({0.7, 0.7, 0.7, 0.7});
+  run(a, 0.1);  // warm caches
+  constexpr long kSteps = 500;
+  constexpr long kSimbodyBlocksPerStep = 2;
+  const long before = g_allocations.load();
+  run(a, static_cast<double>(kSteps) * Airframe::kStepS);
+  EXPECT_LE(g_allocations.load() - before, kSteps * kSimbodyBlocksPerStep);
+}
+
+TEST(AirframeConfig, UnknownKeyIsReportedByName) {
+  try {
+    parse_airframe_json(R"({"mass_kg": 1.2, "mas_kg": 1.0})");
+    FAIL() << "expected ConfigError";
+  } catch (const ConfigError& e) {
+    EXPECT_NE(std::string(e.what()).find("'mas_kg'"), std::string::npos) << e.what();
+  }
+}
+
+TEST(AirframeConfig, BadValuesAreReportedByName) {
+  const std::pair<const char*, const char*> cases[] = {
+      {R"({"mass_kg": -1})", "'mass_kg'"},
+      {R"({"arm_m": "long"})", "'arm_m'"},
+      {R"({"body_box_m": [1, 2]})", "'body_box_m'"},
+      {R"({"wind": {"gust_std_m_s": -2}})", "'wind.gust_std_m_s'"},
+      {R"({"wind": {"gusty": 1}})", "'wind.gusty'"},
+      {R"({"motor_time_constant_s": 0.0001})", "'motor_time_constant_s'"},
+  };
+  for (const auto& [text, key] : cases) {
+    try {
+      parse_airframe_json(text);
+      ADD_FAILURE() << "accepted " << text;
+    } catch (const ConfigError& e) {
+      EXPECT_NE(std::string(e.what()).find(key), std::string::npos) << e.what();
+    }
+  }
+  EXPECT_THROW(parse_airframe_json("{not json"), ConfigError);
+}
+
+TEST(AirframeConfig, ValidFileOverridesDefaults) {
+  const AirframeConfig c = parse_airframe_json(R"({"mass_kg": 1.5, "wind": {"steady_ned_m_s": [1, 2, 0]}})");
+  EXPECT_DOUBLE_EQ(c.mass_kg, 1.5);
+  EXPECT_DOUBLE_EQ(c.wind.steady_ned_m_s.y(), 2.0);
+  EXPECT_DOUBLE_EQ(c.arm_m, 0.2275);
+}
+
+}  // namespace
+}  // namespace canopy::sitl

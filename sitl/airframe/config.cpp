@@ -1,0 +1,148 @@
+// Airframe JSON loader: every key optional, unknown keys and bad values rejected by name.
+#include <nlohmann/json.hpp>
+
+#include <cmath>
+#include <fstream>
+#include <functional>
+#include <map>
+#include <sstream>
+
+#include "sitl/airframe/airframe.hpp"
+
+namespace canopy::sitl {
+namespace {
+
+using nlohmann::json;
+
+[[noreturn]] void fail(const std::string& key, const std::string& what) {
+  throw ConfigError("airframe: '" + key + "' " + what);
+}
+
+double number(const json& v, const std::string& key) {
+  if (!v.is_number()) fail(key, "must be a number (got " + v.dump() + ")");
+  const double d = v.get<double>();
+  if (!std::isfinite(d)) fail(key, "must be finite");
+  return d;
+}
+
+Eigen::Vector3d vec3(const json& v, const std::string& key) {
+  if (!v.is_array() || v.size() != 3) fail(key, "must be an array of 3 numbers (got " + v.dump() + ")");
+  return {number(v[0], key + "[0]"), number(v[1], key + "[1]"), number(v[2], key + "[2]")};
+}
+
+void positive(double v, const std::string& key) {
+  if (!(v > 0.0)) {
+    std::ostringstream s;
+    s << "must be > 0 (got " << v << ")";
+    fail(key, s.str());
+  }
+}
+void non_negative(double v, const std::string& key) {
+  if (!(v >= 0.0)) {
+    std::ostringstream s;
+    s << "must be >= 0 (got " << v << ")";
+    fail(key, s.str());
+  }
+}
+
+}  // namespace
+
+void validate(const AirframeConfig& c) {
+  positive(c.mass_kg, "mass_kg");
+  positive(c.arm_m, "arm_m");
+  for (int i = 0; i < 3; ++i) positive(c.body_box_m[i], "body_box_m[" + std::to_string(i) + "]");
+  non_negative(c.motor_mass_kg, "motor_mass_kg");
+  if (kRotorCount * c.motor_mass_kg >= c.mass_kg) fail("motor_mass_kg", "four motors must weigh less than mass_kg");
+  positive(c.prop_diameter_m, "prop_diameter_m");
+  positive(c.thrust_coefficient, "thrust_coefficient");
+  positive(c.power_coefficient, "power_coefficient");
+  positive(c.max_rpm, "max_rpm");
+  positive(c.air_density_kg_m3, "air_density_kg_m3");
+  // The fixed 1 ms step must resolve the motor lag.
+  if (!(c.motor_time_constant_s >= 0.002)) fail("motor_time_constant_s", "must be >= 0.002 s (the step is 1 ms)");
+  non_negative(c.drag_linear_n_per_m_s, "drag_linear_n_per_m_s");
+  non_negative(c.drag_quadratic_n_per_m2_s2, "drag_quadratic_n_per_m2_s2");
+  non_negative(c.angular_drag_nm_per_rad_s, "angular_drag_nm_per_rad_s");
+  positive(c.gear_height_m, "gear_height_m");
+  positive(c.contact_stiffness_n_per_m, "contact_stiffness_n_per_m");
+  // Explicit 1 ms steps stay stable for omega_n*dt well below 1 (per-foot mass ~ mass/4).
+  if (std::sqrt(c.contact_stiffness_n_per_m / (c.mass_kg / 4.0)) * 0.001 > 0.5)
+    fail("contact_stiffness_n_per_m", "too stiff for a 1 ms step with this mass");
+  non_negative(c.contact_damping_n_s_per_m, "contact_damping_n_s_per_m");
+  non_negative(c.friction_coefficient, "friction_coefficient");
+  non_negative(c.friction_damping_n_s_per_m, "friction_damping_n_s_per_m");
+  positive(c.gravity_m_s2, "gravity_m_s2");
+  non_negative(c.wind.gust_std_m_s, "wind.gust_std_m_s");
+  positive(c.wind.gust_tau_s, "wind.gust_tau_s");
+}
+
+AirframeConfig parse_airframe_json(const std::string& text) {
+  json doc;
+  try {
+    doc = json::parse(text);
+  } catch (const json::parse_error& e) {
+    throw ConfigError(std::string("airframe: not valid JSON: ") + e.what());
+  }
+  if (!doc.is_object()) throw ConfigError("airframe: the file must hold a JSON object");
+  AirframeConfig c;
+  using Setter = std::function<void(const json&, const std::string&)>;
+  auto num = [](double& field) { return Setter([&field](const json& v, const std::string& k) { field = number(v, k); }); };
+  auto v3 = [](Eigen::Vector3d& field) { return Setter([&field](const json& v, const std::string& k) { field = vec3(v, k); }); };
+  const std::map<std::string, Setter> top = {
+      {"mass_kg", num(c.mass_kg)},
+      {"arm_m", num(c.arm_m)},
+      {"body_box_m", v3(c.body_box_m)},
+      {"motor_mass_kg", num(c.motor_mass_kg)},
+      {"prop_diameter_m", num(c.prop_diameter_m)},
+      {"thrust_coefficient", num(c.thrust_coefficient)},
+      {"power_coefficient", num(c.power_coefficient)},
+      {"max_rpm", num(c.max_rpm)},
+      {"air_density_kg_m3", num(c.air_density_kg_m3)},
+      {"motor_time_constant_s", num(c.motor_time_constant_s)},
+      {"drag_linear_n_per_m_s", num(c.drag_linear_n_per_m_s)},
+      {"drag_quadratic_n_per_m2_s2", num(c.drag_quadratic_n_per_m2_s2)},
+      {"angular_drag_nm_per_rad_s", num(c.angular_drag_nm_per_rad_s)},
+      {"gear_height_m", num(c.gear_height_m)},
+      {"contact_stiffness_n_per_m", num(c.contact_stiffness_n_per_m)},
+      {"contact_damping_n_s_per_m", num(c.contact_damping_n_s_per_m)},
+      {"friction_coefficient", num(c.friction_coefficient)},
+      {"friction_damping_n_s_per_m", num(c.friction_damping_n_s_per_m)},
+      {"gravity_m_s2", num(c.gravity_m_s2)},
+  };
+  const std::map<std::string, Setter> wind = {
+      {"steady_ned_m_s", v3(c.wind.steady_ned_m_s)},
+      {"gust_std_m_s", num(c.wind.gust_std_m_s)},
+      {"gust_tau_s", num(c.wind.gust_tau_s)},
+  };
+  for (const auto& [key, value] : doc.items()) {
+    if (key == "wind") {
+      if (!value.is_object()) fail("wind", "must be an object");
+      for (const auto& [wk, wv] : value.items()) {
+        const auto it = wind.find(wk);
+        if (it == wind.end()) fail("wind." + wk, "is not a known key");
+        it->second(wv, "wind." + wk);
+      }
+      continue;
+    }
+    if (key == "comment") continue;  // free text for humans
+    const auto it = top.find(key);
+    if (it == top.end()) fail(key, "is not a known key");
+    it->second(value, key);
+  }
+  validate(c);
+  return c;
+}
+
+AirframeConfig load_airframe_file(const std::string& path) {
+  std::ifstream f(path);
+  if (!f) throw ConfigError("airframe: cannot open '" + path + "'");
+  std::stringstream ss;
+  ss << f.rdbuf();
+  try {
+    return parse_airframe_json(ss.str());
+  } catch (const ConfigError& e) {
+    throw ConfigError(path + ": " + e.what());
+  }
+}
+
+}  // namespace canopy::sitl
