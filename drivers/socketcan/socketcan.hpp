@@ -1,0 +1,119 @@
+// socketcan: opens the bus named by `--bus` as a hal::CanBus: a kernel SocketCAN raw socket
+// (vcan0, can0; CAN FD, 29-bit IDs, non-blocking) or `local:NAME`, a userspace shared-memory
+// broadcast ring in /dev/shm for machines without AF_CAN. Also per-type bus-load accounting.
+// Host/Linux only (POSIX); no exceptions. Allocates only in open_bus(); send/receive never do.
+// One handle per thread: a handle is not safe to share between threads without a lock.
+#pragma once
+
+#include <array>
+#include <cstddef>
+#include <cstdint>
+#include <memory>
+#include <span>
+#include <string_view>
+
+#include "firmware/base/base.hpp"
+#include "firmware/hal/hal.hpp"
+
+namespace canopy::socketcan {
+
+enum class BusErrorCode : uint8_t {
+  kUnknownSpec,        // not "local:NAME" and not an interface name
+  kBadName,            // local bus NAME has characters other than [A-Za-z0-9_.-] or is too long
+  kNoKernelCan,        // socket(AF_CAN) failed with EAFNOSUPPORT
+  kInterfaceMissing,   // no such network interface
+  kNoFd,               // interface or kernel cannot do CAN FD (and FD was required)
+  kSystem,             // another system call failed (errno text in the message)
+  kShmIncompatible,    // /dev/shm segment exists but was made by another layout/version
+};
+
+struct BusError {
+  BusErrorCode code = BusErrorCode::kSystem;
+  std::array<char, 256> message{};     // one line naming the problem and what to do
+  const char* what() const { return message.data(); }
+};
+
+// Bit rates for bus-load accounting (what a real bus would be configured to).
+struct Bitrate {
+  uint32_t nominal_bps = 1'000'000;    // arbitration phase (and classic frames)
+  uint32_t data_bps = 5'000'000;       // CAN FD data phase (bit-rate switch)
+};
+
+// Time a frame occupies the wire, in nanoseconds, for the given bit rates. Counts every field
+// of an extended-ID frame (classic: SOF..IFS; FD: arbitration at nominal rate, ESI..CRC at data
+// rate) plus worst-case bit stuffing (one stuff bit per 4 bits of the stuffed region, and CAN
+// FD's fixed stuff bits), so the figure is an upper bound a budget can rely on.
+uint64_t frame_wire_ns(const hal::CanFrame& frame, const Bitrate& rate);
+uint32_t frame_wire_bits(const hal::CanFrame& frame);   // same, as bits at nominal-equivalent
+
+// Bus load per DroneCAN data type ID (the ID's bits 23..8), frames seen in both directions.
+class BusLoad {
+ public:
+  static constexpr std::size_t kMaxTypes = 32;   // further IDs are pooled under "other"
+  struct Entry {
+    uint16_t data_type_id = 0;
+    uint64_t frames = 0;
+    uint64_t bytes = 0;
+    uint64_t wire_ns = 0;
+  };
+  void set_bitrate(const Bitrate& rate) { rate_ = rate; }
+  const Bitrate& bitrate() const { return rate_; }
+  void record(const hal::CanFrame& frame);
+  void reset();
+  std::span<const Entry> entries() const { return {entries_.data(), used_}; }
+  const Entry& other() const { return other_; }
+  uint64_t total_wire_ns() const;
+  // Fraction of the wire busy over a window of `window_us` (0..1+; > 1 means over budget).
+  double load(uint64_t window_us) const;
+  // Human-readable table: one line per type ("1003 uavcan.equipment.ahrs.RawIMU 1000 fr/s
+  // 12.3 %") and a total line; NUL-terminated, truncated to fit. Returns characters written.
+  std::size_t format(uint64_t window_us, std::span<char> out) const;
+
+ private:
+  Bitrate rate_{};
+  std::array<Entry, kMaxTypes> entries_{};
+  std::size_t used_ = 0;
+  Entry other_{};
+};
+
+// A hal::CanBus with blocking wait and accounting. Every frame sent or received is recorded in
+// load(). Received frames get timestamp_us = CLOCK_MONOTONIC microseconds at receive.
+class Bus : public hal::CanBus {
+ public:
+  // Waits until receive() would return a frame, up to timeout_us. True if one is ready.
+  virtual bool wait_readable(uint32_t timeout_us) = 0;
+  // "socketcan vcan0 (kernel, CAN FD)" / "local:sim (userspace shared-memory bus, CAN FD)".
+  virtual const char* describe() const = 0;
+  // Frames this reader missed because it fell behind (local bus) or the kernel dropped
+  // (SocketCAN: SO_RXQ_OVFL is not read; always 0 there).
+  virtual uint64_t lost_frames() const = 0;
+  // Frames received but not delivered: non-extended IDs, RTR and error frames (SocketCAN).
+  virtual uint64_t ignored_frames() const = 0;
+  BusLoad& load() { return load_; }
+  const BusLoad& load() const { return load_; }
+
+ protected:
+  BusLoad load_;
+};
+
+using BusHandle = std::shared_ptr<Bus>;
+
+struct BusOptions {
+  Bitrate bitrate{};
+  bool require_fd = true;            // kernel bus: fail with kNoFd on a classic-only interface
+  uint32_t local_capacity = 4096;    // local bus ring slots (power of two, >= 16) when creating
+  uint32_t spin_us = 20;             // wait_readable: spin this long before sleeping on a futex
+};
+
+// Opens `vcan0` / `can0` (any interface name) or `local:NAME`. The error says what is wrong and
+// how to fix it, e.g. "kernel has no CAN support; use --bus local:NAME or run inside UML
+// (scripts/uml-vcan)".
+Expected<BusHandle, BusError> open_bus(std::string_view spec, const BusOptions& options = {});
+
+// Removes the shared-memory segment of `local:NAME` (for tests and scripts). True if removed.
+bool unlink_local_bus(std::string_view name);
+
+// Path of the segment backing local:NAME (e.g. "/dev/shm/canopy-bus-NAME").
+std::size_t local_bus_path(std::string_view name, std::span<char> out);
+
+}  // namespace canopy::socketcan

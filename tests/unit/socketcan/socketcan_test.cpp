@@ -1,0 +1,304 @@
+// Bus driver tests: spec parsing and error messages, the userspace shared-memory bus (threads and
+// processes), lost-frame detection, blocking wait, and bus-load arithmetic. The kernel SocketCAN
+// path is exercised for real by tests/bus inside User-Mode Linux.
+#include "drivers/socketcan/socketcan.hpp"
+
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdio>
+#include <cstring>
+#include <string>
+#include <thread>
+
+#include "firmware/dronecan/dronecan.hpp"
+
+namespace sc = canopy::socketcan;
+using canopy::hal::CanFrame;
+using canopy::hal::CanStatus;
+
+namespace {
+
+// A bus name unique to this process and test, removed again at the end.
+class LocalName {
+ public:
+  explicit LocalName(const char* tag) {
+    name_ = std::string("t") + std::to_string(::getpid()) + "-" + tag;
+    sc::unlink_local_bus(name_);
+  }
+  ~LocalName() { sc::unlink_local_bus(name_); }
+  std::string spec() const { return "local:" + name_; }
+  const std::string& name() const { return name_; }
+
+ private:
+  std::string name_;
+};
+
+sc::BusHandle open_or_die(const std::string& spec, const sc::BusOptions& o = {}) {
+  auto r = sc::open_bus(spec, o);
+  EXPECT_TRUE(r.has_value()) << (r ? "" : r.error().what());
+  return r ? *r : nullptr;
+}
+
+CanFrame make_frame(uint32_t id, uint8_t len, bool fd, uint8_t fill) {
+  CanFrame f;
+  f.id = id;
+  f.len = len;
+  f.fd = fd;
+  for (std::size_t i = 0; i < len; ++i) f.data[i] = static_cast<uint8_t>(fill + i);
+  return f;
+}
+
+}  // namespace
+
+TEST(SocketcanSpec, UnknownSpecsAreRefusedByName) {
+  for (const char* bad : {"", "tcp:1234", "vcan 0", "an-interface-name-too-long", "a/b"}) {
+    auto r = sc::open_bus(bad);
+    ASSERT_FALSE(r.has_value()) << bad;
+    EXPECT_EQ(r.error().code, sc::BusErrorCode::kUnknownSpec) << bad;
+    EXPECT_NE(std::string(r.error().what()).find("local:NAME"), std::string::npos);
+  }
+}
+
+TEST(SocketcanSpec, BadLocalNamesAreRefused) {
+  for (const char* bad : {"local:", "local:a/b", "local:sp ace", "local:../etc"}) {
+    auto r = sc::open_bus(bad);
+    ASSERT_FALSE(r.has_value()) << bad;
+    EXPECT_EQ(r.error().code, sc::BusErrorCode::kBadName) << bad;
+  }
+}
+
+TEST(SocketcanSpec, KernelBusErrorNamesTheProblem) {
+  auto r = sc::open_bus("vcan0");
+  if (r.has_value()) GTEST_SKIP() << "vcan0 exists here (kernel CAN available); error path not reachable";
+  const std::string msg = r.error().what();
+  switch (r.error().code) {
+    case sc::BusErrorCode::kNoKernelCan:
+      EXPECT_NE(msg.find("kernel has no CAN support"), std::string::npos) << msg;
+      EXPECT_NE(msg.find("scripts/uml-vcan"), std::string::npos) << msg;
+      EXPECT_NE(msg.find("local:NAME"), std::string::npos) << msg;
+      break;
+    case sc::BusErrorCode::kInterfaceMissing:
+      EXPECT_NE(msg.find("ip link add dev vcan0 type vcan"), std::string::npos) << msg;
+      break;
+    default:
+      ADD_FAILURE() << "unexpected error: " << msg;
+  }
+  auto missing = sc::open_bus("nosuchcan7");
+  ASSERT_FALSE(missing.has_value());
+  EXPECT_NE(std::string(missing.error().what()).find("nosuchcan7"), std::string::npos);
+}
+
+TEST(SocketcanLocal, DeliversToOtherHandlesButNotBackToSender) {
+  LocalName n("deliver");
+  auto a = open_or_die(n.spec());
+  auto b = open_or_die(n.spec());
+  ASSERT_TRUE(a && b);
+  EXPECT_TRUE(a->fd_enabled());
+  EXPECT_NE(std::string(a->describe()).find("local:" + n.name()), std::string::npos);
+  const CanFrame f = make_frame(canopy::dronecan::make_message_id(8, 1003, 10), 64, true, 3);
+  ASSERT_EQ(a->send(f), CanStatus::kOk);
+  CanFrame got;
+  ASSERT_EQ(b->receive(got), CanStatus::kOk);
+  EXPECT_EQ(got.id, f.id);
+  EXPECT_EQ(got.len, 64);
+  EXPECT_TRUE(got.fd);
+  EXPECT_EQ(got.data, f.data);
+  EXPECT_GT(got.timestamp_us, 0u);
+  EXPECT_EQ(b->receive(got), CanStatus::kNoData);
+  EXPECT_EQ(a->receive(got), CanStatus::kNoData);  // no echo of own frames
+}
+
+TEST(SocketcanLocal, EveryReaderGetsEveryFrameInOrder) {
+  LocalName n("readers");
+  auto tx = open_or_die(n.spec());
+  sc::BusHandle rx[3] = {open_or_die(n.spec()), open_or_die(n.spec()), open_or_die(n.spec())};
+  for (uint8_t i = 0; i < 100; ++i) ASSERT_EQ(tx->send(make_frame(i, 8, false, i)), CanStatus::kOk);
+  for (auto& r : rx) {
+    for (uint32_t i = 0; i < 100; ++i) {
+      CanFrame f;
+      ASSERT_EQ(r->receive(f), CanStatus::kOk);
+      ASSERT_EQ(f.id, i);
+      ASSERT_FALSE(f.fd);
+    }
+    CanFrame f;
+    EXPECT_EQ(r->receive(f), CanStatus::kNoData);
+    EXPECT_EQ(r->lost_frames(), 0u);
+  }
+}
+
+TEST(SocketcanLocal, ReaderThatFallsBehindCountsLostFrames) {
+  LocalName n("lost");
+  sc::BusOptions o;
+  o.local_capacity = 64;
+  auto tx = open_or_die(n.spec(), o);
+  auto rx = open_or_die(n.spec(), o);
+  for (uint32_t i = 0; i < 200; ++i) ASSERT_EQ(tx->send(make_frame(i, 1, false, 0)), CanStatus::kOk);
+  CanFrame f;
+  uint32_t received = 0;
+  uint32_t first = 0;
+  while (rx->receive(f) == CanStatus::kOk) {
+    if (received == 0) first = f.id;
+    ++received;
+  }
+  EXPECT_GT(rx->lost_frames(), 0u);
+  EXPECT_EQ(rx->lost_frames() + received, 200u);   // nothing silently vanishes
+  EXPECT_EQ(first, rx->lost_frames());             // resumed right after the lost ones
+  EXPECT_LE(received, 64u);
+}
+
+TEST(SocketcanLocal, SendRefusesInvalidLengths) {
+  LocalName n("badlen");
+  auto bus = open_or_die(n.spec());
+  EXPECT_EQ(bus->send(make_frame(1, 9, false, 0)), CanStatus::kBadFrame);
+  EXPECT_EQ(bus->send(make_frame(1, 13, true, 0)), CanStatus::kBadFrame);
+  EXPECT_EQ(bus->send(make_frame(1u << 29, 1, false, 0)), CanStatus::kBadFrame);
+  EXPECT_EQ(bus->send(make_frame(1, 12, true, 0)), CanStatus::kOk);
+}
+
+TEST(SocketcanLocal, WaitReadableTimesOutWhenIdle) {
+  LocalName n("idle");
+  auto bus = open_or_die(n.spec());
+  const auto t0 = std::chrono::steady_clock::now();
+  EXPECT_FALSE(bus->wait_readable(20'000));
+  const auto us = std::chrono::duration_cast<std::chrono::microseconds>(std::chrono::steady_clock::now() - t0).count();
+  EXPECT_GE(us, 19'000);
+  EXPECT_LT(us, 1'000'000);
+}
+
+TEST(SocketcanLocal, WaitReadableWakesWhenAnotherThreadSends) {
+  LocalName n("wake");
+  sc::BusOptions o;
+  o.spin_us = 0;  // go straight to the futex
+  auto rx = open_or_die(n.spec(), o);
+  auto tx = open_or_die(n.spec(), o);
+  std::thread sender([&] {
+    std::this_thread::sleep_for(std::chrono::milliseconds(30));
+    tx->send(make_frame(42, 2, false, 0));
+  });
+  const auto t0 = std::chrono::steady_clock::now();
+  const bool ready = rx->wait_readable(5'000'000);
+  const auto ms = std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::steady_clock::now() - t0).count();
+  sender.join();
+  ASSERT_TRUE(ready);
+  EXPECT_LT(ms, 2000);
+  CanFrame f;
+  ASSERT_EQ(rx->receive(f), CanStatus::kOk);
+  EXPECT_EQ(f.id, 42u);
+}
+
+TEST(SocketcanLocal, WorksAcrossProcesses) {
+  LocalName n("procs");
+  auto rx = open_or_die(n.spec());
+  const pid_t pid = ::fork();
+  ASSERT_GE(pid, 0);
+  if (pid == 0) {
+    auto r = sc::open_bus(n.spec());
+    if (!r) ::_exit(2);
+    for (uint32_t i = 0; i < 500; ++i) {
+      if ((*r)->send(make_frame(i, 64, true, static_cast<uint8_t>(i))) != CanStatus::kOk) ::_exit(3);
+    }
+    ::_exit(0);
+  }
+  uint32_t next = 0;
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(10);
+  while (next < 500 && std::chrono::steady_clock::now() < deadline) {
+    if (!rx->wait_readable(100'000)) continue;
+    CanFrame f;
+    while (rx->receive(f) == CanStatus::kOk) {
+      ASSERT_EQ(f.id, next);
+      ASSERT_EQ(f.data[1], static_cast<uint8_t>(next + 1));
+      ++next;
+    }
+  }
+  int status = 0;
+  ::waitpid(pid, &status, 0);
+  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0);
+  EXPECT_EQ(next, 500u);
+  EXPECT_EQ(rx->lost_frames(), 0u);
+}
+
+TEST(SocketcanLocal, ForeignSegmentIsRefused) {
+  LocalName n("foreign");
+  char path[128];
+  sc::local_bus_path(n.name(), path);
+  FILE* f = std::fopen(path, "wb");
+  ASSERT_NE(f, nullptr) << path;
+  const char junk[4096] = "this is not a canopy bus";
+  std::fwrite(junk, 1, sizeof junk, f);
+  std::fclose(f);
+  auto r = sc::open_bus(n.spec());
+  ASSERT_FALSE(r.has_value());
+  EXPECT_EQ(r.error().code, sc::BusErrorCode::kShmIncompatible);
+  EXPECT_NE(std::string(r.error().what()).find("remove it"), std::string::npos);
+}
+
+TEST(SocketcanLocal, BadCapacityIsRefused) {
+  LocalName n("cap");
+  sc::BusOptions o;
+  o.local_capacity = 100;
+  auto r = sc::open_bus(n.spec(), o);
+  ASSERT_FALSE(r.has_value());
+  EXPECT_NE(std::string(r.error().what()).find("power of two"), std::string::npos);
+}
+
+TEST(SocketcanLoad, ClassicFrameTimeMatchesWorstCaseFormula) {
+  // Extended classic frame, 8 data bytes: 64 + 67 + floor((54 + 64 - 1) / 4) = 160 bits.
+  const CanFrame f = make_frame(0, 8, false, 0);
+  EXPECT_EQ(sc::frame_wire_bits(f), 160u);
+  EXPECT_EQ(sc::frame_wire_ns(f, sc::Bitrate{1'000'000, 5'000'000}), 160'000u);
+  EXPECT_EQ(sc::frame_wire_ns(f, sc::Bitrate{500'000, 2'000'000}), 320'000u);
+  EXPECT_EQ(sc::frame_wire_bits(make_frame(0, 0, false, 0)), 67u + 13u);
+}
+
+TEST(SocketcanLoad, FdDataPhaseRunsAtTheDataRate) {
+  const CanFrame fd = make_frame(0, 64, true, 0);
+  const uint64_t fast = sc::frame_wire_ns(fd, sc::Bitrate{1'000'000, 5'000'000});
+  const uint64_t slow = sc::frame_wire_ns(fd, sc::Bitrate{1'000'000, 1'000'000});
+  EXPECT_LT(fast, slow);
+  EXPECT_EQ(slow, uint64_t{sc::frame_wire_bits(fd)} * 1000u);
+  // One 64-byte FD frame at 5 Mbit/s beats the 7 classic frames RawIMU needs at 1 Mbit/s.
+  EXPECT_LT(fast, 7 * sc::frame_wire_ns(make_frame(0, 8, false, 0), sc::Bitrate{}));
+}
+
+TEST(SocketcanLoad, AccountsPerDataTypeAndFormatsNames) {
+  sc::BusLoad load;
+  load.set_bitrate(sc::Bitrate{1'000'000, 5'000'000});
+  const CanFrame imu = make_frame(canopy::dronecan::make_message_id(8, 1003, 10), 64, true, 0);
+  const CanFrame esc = make_frame(canopy::dronecan::make_message_id(8, 1030, 1), 12, true, 0);
+  for (int i = 0; i < 1000; ++i) {
+    load.record(imu);
+    load.record(esc);
+  }
+  ASSERT_EQ(load.entries().size(), 2u);
+  EXPECT_EQ(load.entries()[0].data_type_id, 1003);
+  EXPECT_EQ(load.entries()[0].frames, 1000u);
+  EXPECT_EQ(load.entries()[1].bytes, 12000u);
+  const double expect = static_cast<double>(1000 * (sc::frame_wire_ns(imu, load.bitrate()) +
+                                                    sc::frame_wire_ns(esc, load.bitrate()))) / 1e9;
+  EXPECT_NEAR(load.load(1'000'000), expect, 1e-9);
+  char buf[1024];
+  const std::size_t n = load.format(1'000'000, buf);
+  const std::string s(buf, n);
+  EXPECT_NE(s.find("uavcan.equipment.ahrs.RawIMU"), std::string::npos) << s;
+  EXPECT_NE(s.find("uavcan.equipment.esc.RawCommand"), std::string::npos) << s;
+  EXPECT_NE(s.find("total"), std::string::npos) << s;
+}
+
+TEST(SocketcanLoad, LocalBusRecordsBothDirections) {
+  LocalName n("load");
+  auto a = open_or_die(n.spec());
+  auto b = open_or_die(n.spec());
+  const CanFrame f = make_frame(canopy::dronecan::make_message_id(8, 341, 10), 8, false, 0);
+  for (int i = 0; i < 10; ++i) a->send(f);
+  CanFrame g;
+  while (b->receive(g) == CanStatus::kOk) {
+  }
+  ASSERT_EQ(a->load().entries().size(), 1u);
+  EXPECT_EQ(a->load().entries()[0].frames, 10u);
+  ASSERT_EQ(b->load().entries().size(), 1u);
+  EXPECT_EQ(b->load().entries()[0].data_type_id, 341);
+  EXPECT_EQ(b->load().entries()[0].frames, 10u);
+}
