@@ -1,0 +1,1 @@
+canopy_module(esc SOURCES esc.cpp DEPS canopy::base)
