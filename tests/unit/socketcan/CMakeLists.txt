@@ -1,3 +1,6 @@
 if(TARGET canopy::socketcan)
   canopy_test(socketcan_test SOURCES socketcan_test.cpp DEPS canopy::socketcan)
 endif()
+if(TARGET canopy::canlog)
+  canopy_test(canlog_test SOURCES canlog_test.cpp DEPS canopy::canlog)
+endif()
