@@ -1,0 +1,2 @@
+# SPI device interface + register helpers (chip-neutral).
+canopy_module(spi SOURCES spi.cpp)
