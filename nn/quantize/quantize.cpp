@@ -1,0 +1,636 @@
+// Calibration, dataset frames and the int8-vs-float comparison behind mtrl-quantize.
+#include "nn/quantize/quantize.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <limits>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+namespace canopy::nn::quantize {
+namespace {
+
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+
+constexpr const char* kDatasetFormat = "canopy-mtrl-dataset";
+constexpr int kDatasetVersion = 1;
+constexpr std::size_t kHistogramBins = 4096;
+constexpr std::size_t kPresetNameOffset = 16;   // docs/nn-format.md, header
+constexpr std::size_t kPresetNameBytes = 16;
+constexpr float kPixelMax = 255.0f;
+constexpr std::array<const char*, kOutputCount> kLabelColumns = {"x", "y", "z", "qw", "qx", "qy", "qz"};
+
+std::string trim(const std::string& s) {
+  const auto b = s.find_first_not_of(" \t\r\n");
+  if (b == std::string::npos) return "";
+  const auto e = s.find_last_not_of(" \t\r\n");
+  return s.substr(b, e - b + 1);
+}
+
+std::vector<std::string> split_csv(const std::string& line) {
+  std::vector<std::string> out;
+  std::string cur;
+  for (char c : line) {
+    if (c == ',') {
+      out.push_back(trim(cur));
+      cur.clear();
+    } else {
+      cur += c;
+    }
+  }
+  out.push_back(trim(cur));
+  return out;
+}
+
+bool parse_int64(const std::string& s, int64_t& v) {
+  if (s.empty()) return false;
+  char* end = nullptr;
+  errno = 0;
+  const long long x = std::strtoll(s.c_str(), &end, 10);
+  if (errno != 0 || end == s.c_str() || *end != '\0') return false;
+  v = x;
+  return true;
+}
+
+bool parse_float(const std::string& s, float& v) {
+  if (s.empty()) return false;
+  char* end = nullptr;
+  const double x = std::strtod(s.c_str(), &end);
+  if (end == s.c_str() || *end != '\0' || !std::isfinite(x)) return false;
+  v = static_cast<float>(x);
+  return true;
+}
+
+bool safe_relative(const std::string& p) {
+  if (p.empty() || p[0] == '/') return false;
+  for (const auto& part : fs::path(p)) {
+    if (part == "..") return false;
+  }
+  return true;
+}
+
+// Observer context: accumulates min/max (pass 0) or histograms (pass 1) per layer output.
+struct Recorder {
+  int pass = 0;
+  std::array<std::array<tools::Range, kLayersPerTower - 1>, kTowerCount> mm{};
+  std::array<std::array<bool, kLayersPerTower - 1>, kTowerCount> seen{};
+  std::array<std::array<std::vector<uint64_t>, kLayersPerTower - 1>, kTowerCount> hist;
+  std::array<std::array<uint64_t, kLayersPerTower - 1>, kTowerCount> count{};
+
+  static void observe(void* ctx, const LayerObservation& o) {
+    auto* r = static_cast<Recorder*>(ctx);
+    if (o.tower < 0 || o.layer < 0 || o.layer >= kLayersPerTower - 1) return;  // input, heads
+    if (o.dtype != 0 || std::strcmp(o.stage, "out") != 0) return;
+    const auto t = static_cast<std::size_t>(o.tower);
+    const auto l = static_cast<std::size_t>(o.layer);
+    const float* v = static_cast<const float*>(o.data);
+    const auto n = static_cast<std::size_t>(o.shape.count());
+    if (r->pass == 0) {
+      tools::Range& m = r->mm[t][l];
+      float lo = r->seen[t][l] ? m.min : std::numeric_limits<float>::infinity();
+      float hi = r->seen[t][l] ? m.max : -std::numeric_limits<float>::infinity();
+      for (std::size_t i = 0; i < n; ++i) {
+        lo = std::min(lo, v[i]);
+        hi = std::max(hi, v[i]);
+      }
+      m.min = lo;
+      m.max = hi;
+      r->seen[t][l] = true;
+    } else {
+      const tools::Range& m = r->mm[t][l];
+      auto& h = r->hist[t][l];
+      const double width = static_cast<double>(m.max) - static_cast<double>(m.min);
+      for (std::size_t i = 0; i < n; ++i) {
+        std::size_t b = 0;
+        if (width > 0) {
+          const double f = (static_cast<double>(v[i]) - m.min) / width * kHistogramBins;
+          b = static_cast<std::size_t>(std::clamp(f, 0.0, static_cast<double>(kHistogramBins - 1)));
+        }
+        ++h[b];
+      }
+      r->count[t][l] += n;
+    }
+  }
+};
+
+tools::Range percentile_range(const std::vector<uint64_t>& h, uint64_t total, tools::Range mm,
+                              double p) {
+  const double width = static_cast<double>(mm.max) - static_cast<double>(mm.min);
+  if (width <= 0 || total == 0) return mm;
+  const double bin = width / kHistogramBins;
+  const auto lo_count = static_cast<uint64_t>(std::floor((1.0 - p / 100.0) * static_cast<double>(total)));
+  const auto hi_count = static_cast<uint64_t>(std::ceil(p / 100.0 * static_cast<double>(total)));
+  tools::Range r = mm;
+  uint64_t cum = 0;
+  bool lo_set = false;
+  for (std::size_t b = 0; b < h.size(); ++b) {
+    cum += h[b];
+    if (!lo_set && cum > lo_count) {
+      r.min = static_cast<float>(mm.min + bin * static_cast<double>(b));
+      lo_set = true;
+    }
+    if (cum >= hi_count) {
+      r.max = static_cast<float>(mm.min + bin * static_cast<double>(b + 1));
+      break;
+    }
+  }
+  r.min = std::max(r.min, mm.min);
+  r.max = std::min(r.max, mm.max);
+  return r;
+}
+
+}  // namespace
+
+// ---- FrameSource ---------------------------------------------------------------------------
+
+bool FrameSource::open(const std::string& dir, int expect_h, int expect_w, std::string& error) {
+  dir_ = dir;
+  h_ = expect_h;
+  w_ = expect_w;
+  entries_.clear();
+  has_labels_ = false;
+  std::error_code ec;
+  if (!fs::is_directory(dir, ec)) {
+    error = "'" + dir + "': not a directory";
+    return false;
+  }
+  const fs::path man_path = fs::path(dir) / "dataset.json";
+  if (!fs::exists(man_path, ec)) {
+    // A plain folder of PPM calibration images.
+    kind_ = "ppm";
+    frames_path_ = dir;
+    std::vector<std::string> names;
+    for (const auto& e : fs::directory_iterator(dir, ec)) {
+      if (e.is_regular_file() && e.path().extension() == ".ppm") names.push_back(e.path().filename().string());
+    }
+    std::sort(names.begin(), names.end());
+    if (names.empty()) {
+      error = "'" + dir + "': no dataset.json and no .ppm files";
+      return false;
+    }
+    int64_t k = 0;
+    for (const auto& n : names) entries_.push_back(Entry{k++, n, {}});
+    return true;
+  }
+  json man;
+  {
+    std::ifstream f(man_path);
+    try {
+      man = json::parse(f);
+    } catch (const json::exception& e) {
+      error = man_path.string() + ": not valid JSON (" + e.what() + ")";
+      return false;
+    }
+  }
+  const std::string mp = man_path.string();
+  if (!man.is_object() || man.value("format", std::string()) != kDatasetFormat) {
+    error = mp + ": \"format\" is not \"" + kDatasetFormat + "\"";
+    return false;
+  }
+  if (!man.contains("version") || !man["version"].is_number_integer() || man["version"].get<int>() != kDatasetVersion) {
+    error = mp + ": \"version\" must be " + std::to_string(kDatasetVersion);
+    return false;
+  }
+  if (!man.contains("width") || !man["width"].is_number_integer() || !man.contains("height") ||
+      !man["height"].is_number_integer()) {
+    error = mp + ": \"width\"/\"height\" missing or not integers";
+    return false;
+  }
+  const int w = man["width"].get<int>();
+  const int h = man["height"].get<int>();
+  if (w != expect_w || h != expect_h) {
+    error = mp + ": frames are " + std::to_string(w) + "x" + std::to_string(h) + ", the model's preset takes " +
+            std::to_string(expect_w) + "x" + std::to_string(expect_h);
+    return false;
+  }
+  if (!man.contains("frames") || !man["frames"].is_object() || !man["frames"].contains("kind") ||
+      !man["frames"]["kind"].is_string() || !man["frames"].contains("path") || !man["frames"]["path"].is_string()) {
+    error = mp + ": \"frames\" must be {\"kind\": ..., \"path\": ...}";
+    return false;
+  }
+  kind_ = man["frames"]["kind"].get<std::string>();
+  if (kind_ != "ppm" && kind_ != "bgr" && kind_ != "packed") {
+    error = mp + ": frames.kind \"" + kind_ + "\" is not ppm, bgr or packed";
+    return false;
+  }
+  const std::string fp = man["frames"]["path"].get<std::string>();
+  if (!safe_relative(fp)) {
+    error = mp + ": frames.path \"" + fp + "\" must be relative, inside the dataset";
+    return false;
+  }
+  frames_path_ = (fs::path(dir) / fp).string();
+  if (!man.contains("labels") || !man["labels"].is_string()) {
+    error = mp + ": \"labels\" missing";
+    return false;
+  }
+  const std::string lname = man["labels"].get<std::string>();
+  if (!safe_relative(lname)) {
+    error = mp + ": labels \"" + lname + "\" must be relative, inside the dataset";
+    return false;
+  }
+  const std::string lpath = (fs::path(dir) / lname).string();
+  const bool need_file = kind_ != "packed";
+  if (lname.size() > 4 && lname.substr(lname.size() - 4) == ".csv") {
+    std::ifstream f(lpath);
+    if (!f) {
+      error = lpath + ": cannot open label file";
+      return false;
+    }
+    std::string line;
+    if (!std::getline(f, line)) {
+      error = lpath + ": empty (no header line)";
+      return false;
+    }
+    const auto header = split_csv(line);
+    auto col = [&](const std::string& name) -> int {
+      for (std::size_t i = 0; i < header.size(); ++i)
+        if (header[i] == name) return static_cast<int>(i);
+      return -1;
+    };
+    const int c_frame = col("frame");
+    const int c_file = col("file");
+    std::array<int, kOutputCount> c_lab{};
+    bool labels_ok = true;
+    for (std::size_t j = 0; j < kOutputCount; ++j) {
+      c_lab[j] = col(kLabelColumns[j]);
+      labels_ok = labels_ok && c_lab[j] >= 0;
+    }
+    if (c_frame < 0 || (need_file && c_file < 0)) {
+      error = lpath + " line 1: header lacks \"frame\"" + std::string(need_file ? " or \"file\"" : "");
+      return false;
+    }
+    has_labels_ = labels_ok;
+    int lineno = 1;
+    while (std::getline(f, line)) {
+      ++lineno;
+      if (trim(line).empty()) continue;
+      const auto v = split_csv(line);
+      const std::string where = lpath + " line " + std::to_string(lineno);
+      if (v.size() != header.size()) {
+        error = where + ": " + std::to_string(v.size()) + " fields, header has " + std::to_string(header.size());
+        return false;
+      }
+      Entry e;
+      if (!parse_int64(v[static_cast<std::size_t>(c_frame)], e.frame) || e.frame < 0) {
+        error = where + ": frame \"" + v[static_cast<std::size_t>(c_frame)] + "\" is not a non-negative integer";
+        return false;
+      }
+      if (need_file) {
+        e.file = v[static_cast<std::size_t>(c_file)];
+        if (!safe_relative(e.file)) {
+          error = where + ": file \"" + e.file + "\" must be a plain path inside the frames folder";
+          return false;
+        }
+      }
+      if (has_labels_) {
+        for (std::size_t j = 0; j < kOutputCount; ++j) {
+          if (!parse_float(v[static_cast<std::size_t>(c_lab[j])], e.label[j])) {
+            error = where + ": " + kLabelColumns[j] + " \"" + v[static_cast<std::size_t>(c_lab[j])] + "\" is not a finite number";
+            return false;
+          }
+        }
+      }
+      entries_.push_back(std::move(e));
+    }
+  } else if (lname.size() > 5 && lname.substr(lname.size() - 5) == ".json") {
+    json rows;
+    {
+      std::ifstream f(lpath);
+      if (!f) {
+        error = lpath + ": cannot open label file";
+        return false;
+      }
+      try {
+        rows = json::parse(f);
+      } catch (const json::exception& e) {
+        error = lpath + ": not valid JSON (" + e.what() + ")";
+        return false;
+      }
+    }
+    if (!rows.is_array()) {
+      error = lpath + ": top level must be an array of row objects";
+      return false;
+    }
+    has_labels_ = true;
+    for (std::size_t i = 0; i < rows.size(); ++i) {
+      const json& r = rows[i];
+      const std::string where = lpath + " row " + std::to_string(i);
+      Entry e;
+      if (!r.is_object() || !r.contains("frame") || !r["frame"].is_number_integer() || r["frame"].get<int64_t>() < 0) {
+        error = where + ": \"frame\" missing or not a non-negative integer";
+        return false;
+      }
+      e.frame = r["frame"].get<int64_t>();
+      if (need_file) {
+        if (!r.contains("file") || !r["file"].is_string() || !safe_relative(r["file"].get<std::string>())) {
+          error = where + ": \"file\" missing or not a plain path inside the frames folder";
+          return false;
+        }
+        e.file = r["file"].get<std::string>();
+      }
+      for (std::size_t j = 0; j < kOutputCount; ++j) {
+        if (!r.contains(kLabelColumns[j]) || !r[kLabelColumns[j]].is_number() ||
+            !std::isfinite(r[kLabelColumns[j]].get<double>())) {
+          error = where + ": \"" + kLabelColumns[j] + "\" missing or not a finite number";
+          return false;
+        }
+        e.label[j] = r[kLabelColumns[j]].get<float>();
+      }
+      entries_.push_back(std::move(e));
+    }
+  } else {
+    error = mp + ": labels \"" + lname + "\" must end in .csv or .json";
+    return false;
+  }
+  if (entries_.empty()) {
+    error = lpath + ": no label rows";
+    return false;
+  }
+  if (kind_ == "packed") {
+    const auto size = fs::file_size(frames_path_, ec);
+    if (ec) {
+      error = frames_path_ + ": packed frame file missing";
+      return false;
+    }
+    const auto fb = static_cast<std::uintmax_t>(h_) * static_cast<std::uintmax_t>(w_) * 3u;
+    if (size % fb != 0) {
+      error = frames_path_ + ": " + std::to_string(size) + " bytes is not a whole number of " +
+              std::to_string(w_) + "x" + std::to_string(h_) + "x3 frames";
+      return false;
+    }
+    for (const auto& e : entries_) {
+      if (static_cast<std::uintmax_t>(e.frame) >= size / fb) {
+        error = lpath + ": frame " + std::to_string(e.frame) + " but " + frames_path_ + " holds " +
+                std::to_string(size / fb) + " frames";
+        return false;
+      }
+    }
+  }
+  return true;
+}
+
+std::string FrameSource::name(std::size_t i) const {
+  const Entry& e = entries_[i];
+  if (kind_ == "packed") return frames_path_ + "[" + std::to_string(e.frame) + "]";
+  return (fs::path(frames_path_) / e.file).string();
+}
+
+bool FrameSource::load(std::size_t i, tools::Image& out, std::string& error) const {
+  const Entry& e = entries_[i];
+  if (kind_ == "ppm") return tools::read_ppm(name(i), out, error, h_, w_);
+  const std::size_t fb = static_cast<std::size_t>(h_) * static_cast<std::size_t>(w_) * 3u;
+  out.h = h_;
+  out.w = w_;
+  out.bgr.assign(fb, 0);
+  const std::string path = kind_ == "packed" ? frames_path_ : (fs::path(frames_path_) / e.file).string();
+  std::ifstream f(path, std::ios::binary);
+  if (!f) {
+    error = "cannot open '" + path + "'";
+    return false;
+  }
+  if (kind_ == "packed") f.seekg(static_cast<std::streamoff>(static_cast<std::size_t>(e.frame) * fb));
+  f.read(reinterpret_cast<char*>(out.bgr.data()), static_cast<std::streamsize>(fb));
+  if (static_cast<std::size_t>(f.gcount()) != fb) {
+    error = name(i) + ": short frame (" + std::to_string(f.gcount()) + " of " + std::to_string(fb) + " bytes)";
+    return false;
+  }
+  if (kind_ == "bgr" && f.peek() != std::char_traits<char>::eof()) {
+    error = name(i) + ": raw BGR file longer than one " + std::to_string(w_) + "x" + std::to_string(h_) + "x3 frame";
+    return false;
+  }
+  return true;
+}
+
+std::vector<std::size_t> spread_rows(std::size_t size, std::size_t count) {
+  std::vector<std::size_t> rows;
+  if (count >= size) {
+    for (std::size_t i = 0; i < size; ++i) rows.push_back(i);
+    return rows;
+  }
+  for (std::size_t i = 0; i < count; ++i) rows.push_back(i * size / count);
+  return rows;
+}
+
+// ---- Models --------------------------------------------------------------------------------
+
+tools::FloatModel float_model_from_view(const format::ModelView& view) {
+  tools::FloatModel m;
+  m.preset = view.preset;
+  for (int t = 0; t < kTowerCount; ++t) {
+    for (int l = 0; l < kLayersPerTower; ++l) {
+      const auto ts = static_cast<std::size_t>(t);
+      const auto ls = static_cast<std::size_t>(l);
+      const LayerSpec s = layer_spec(*view.preset, t, l);
+      const format::LayerTensors& lt = view.layers[ts][ls];
+      m.weight[ts][ls].assign(lt.weight.f32(), lt.weight.f32() + s.weight_count());
+      m.bias[ts][ls].assign(lt.bias.f32(), lt.bias.f32() + s.bias_count());
+    }
+  }
+  return m;
+}
+
+bool load_model(const std::string& path, format::ModelKind kind, LoadedModel& out,
+                std::string& error) {
+  if (!tools::read_file(path, out.bytes, error)) return false;
+  // Pick the preset the header names; an unknown name is left to decode() to report.
+  const Preset* preset = kPresets[0];
+  if (out.bytes.size() >= kPresetNameOffset + kPresetNameBytes) {
+    char name[kPresetNameBytes + 1] = {};
+    std::memcpy(name, out.bytes.data() + kPresetNameOffset, kPresetNameBytes);
+    if (const Preset* p = find_preset(std::string_view(name))) preset = p;
+  }
+  auto r = format::decode(out.bytes.span(), *preset, kind);
+  if (!r) {
+    error = path + ": " + r.error().what();
+    return false;
+  }
+  out.view = r.value();
+  return true;
+}
+
+// ---- Calibration ---------------------------------------------------------------------------
+
+bool calibrate(const LoadedModel& float_model, const FrameSource& frames,
+               const std::vector<std::size_t>& rows, const CalibrationOptions& opt,
+               CalibrationResult& out, std::string& error) {
+  if (rows.empty()) {
+    error = "no calibration frames";
+    return false;
+  }
+  if (opt.percentile != 0.0 && !(opt.percentile >= 50.0 && opt.percentile < 100.0)) {
+    error = "percentile must be in [50, 100) (or 0 for min/max)";
+    return false;
+  }
+  const Preset& p = *float_model.view.preset;
+  tools::AlignedBytes arena(FloatEngine::arena_bytes(p));
+  FloatEngine eng;
+  if (auto s = eng.prepare(float_model.view, arena.span()); !s) {
+    error = std::string("float engine: ") + s.error().what();
+    return false;
+  }
+  Recorder rec;
+  eng.set_observer(&Recorder::observe, &rec);
+  const int passes = opt.percentile != 0.0 ? 2 : 1;
+  tools::Image img;
+  Outputs o{};
+  for (int pass = 0; pass < passes; ++pass) {
+    rec.pass = pass;
+    if (pass == 1) {
+      for (auto& t : rec.hist)
+        for (auto& h : t) h.assign(kHistogramBins, 0);
+    }
+    for (std::size_t i = 0; i < rows.size(); ++i) {
+      if (!frames.load(rows[i], img, error)) return false;
+      if (auto s = eng.run(img.view(), o); !s) {
+        error = frames.name(rows[i]) + ": float engine: " + s.error().what();
+        return false;
+      }
+      for (float v : o) {
+        if (!std::isfinite(v)) {
+          error = frames.name(rows[i]) + ": float model produced a non-finite output";
+          return false;
+        }
+      }
+      if (opt.progress) opt.progress(i + 1, rows.size(), pass);
+    }
+  }
+  out.frames = rows.size();
+  const float mean = float_model.view.input_mean;
+  out.ranges.input = tools::Range{0.0f - mean, kPixelMax - mean};
+  out.observed_min_max = out.ranges;
+  for (std::size_t t = 0; t < kTowerCount; ++t) {
+    for (std::size_t l = 0; l < kLayersPerTower - 1; ++l) {
+      if (!rec.seen[t][l]) {
+        error = "float engine reported no output for " + std::string(kTowerPrefix[t]) + "." +
+                std::string(kLayerNames[l]) + " (observer stage \"out\")";
+        return false;
+      }
+      out.observed_min_max.layer[t][l] = rec.mm[t][l];
+      out.ranges.layer[t][l] = passes == 2 ? percentile_range(rec.hist[t][l], rec.count[t][l], rec.mm[t][l], opt.percentile)
+                                           : rec.mm[t][l];
+    }
+  }
+  return true;
+}
+
+// ---- Compare -------------------------------------------------------------------------------
+
+bool compare(const LoadedModel& float_model, const LoadedModel& int8_model,
+             const FrameSource& frames, const std::vector<std::size_t>& rows,
+             CompareResult& out, std::string& error) {
+  const Preset& p = *float_model.view.preset;
+  if (int8_model.view.preset != &p) {
+    error = std::string("float model is preset ") + std::string(p.name) + ", int8 model is " +
+            std::string(int8_model.view.preset->name);
+    return false;
+  }
+  if (rows.empty()) {
+    error = "no frames to compare on";
+    return false;
+  }
+  tools::AlignedBytes fa(FloatEngine::arena_bytes(p));
+  tools::AlignedBytes qa(Int8Engine::arena_bytes(p));
+  FloatEngine fe;
+  Int8Engine qe;
+  if (auto s = fe.prepare(float_model.view, fa.span()); !s) {
+    error = std::string("float engine: ") + s.error().what();
+    return false;
+  }
+  if (auto s = qe.prepare(int8_model.view, qa.span()); !s) {
+    error = std::string("int8 engine: ") + s.error().what();
+    return false;
+  }
+  out = CompareResult{};
+  out.labels = frames.has_labels();
+  std::array<double, kOutputCount> sum_err{}, sum_lf{}, sum_lq{};
+  tools::Image img;
+  for (std::size_t i = 0; i < rows.size(); ++i) {
+    if (!frames.load(rows[i], img, error)) return false;
+    Outputs f{}, q{};
+    if (auto s = fe.run(img.view(), f); !s) {
+      error = frames.name(rows[i]) + ": float engine: " + s.error().what();
+      return false;
+    }
+    if (auto s = qe.run(img.view(), q); !s) {
+      error = frames.name(rows[i]) + ": int8 engine: " + s.error().what();
+      return false;
+    }
+    for (std::size_t j = 0; j < kOutputCount; ++j) {
+      OutputStats& st = out.out[j];
+      if (i == 0) {
+        st.float_min = st.float_max = f[j];
+      }
+      st.float_min = std::min(st.float_min, f[j]);
+      st.float_max = std::max(st.float_max, f[j]);
+      const double e = std::fabs(static_cast<double>(q[j]) - static_cast<double>(f[j]));
+      st.max_abs_err = std::max(st.max_abs_err, e);
+      sum_err[j] += e;
+      if (out.labels) {
+        const double lab = frames.label(rows[i])[j];
+        sum_lf[j] += std::fabs(static_cast<double>(f[j]) - lab);
+        sum_lq[j] += std::fabs(static_cast<double>(q[j]) - lab);
+      }
+    }
+  }
+  out.frames = rows.size();
+  const double n = static_cast<double>(rows.size());
+  for (std::size_t j = 0; j < kOutputCount; ++j) {
+    out.out[j].mean_abs_err = sum_err[j] / n;
+    out.out[j].label_mae_float = sum_lf[j] / n;
+    out.out[j].label_mae_int8 = sum_lq[j] / n;
+  }
+  return true;
+}
+
+std::string compare_json(const CompareResult& r) {
+  json j;
+  j["frames"] = r.frames;
+  j["labels"] = r.labels;
+  json outs = json::object();
+  for (std::size_t k = 0; k < kOutputCount; ++k) {
+    const OutputStats& s = r.out[k];
+    json o = {{"float_min", s.float_min},
+              {"float_max", s.float_max},
+              {"max_abs_err", s.max_abs_err},
+              {"mean_abs_err", s.mean_abs_err},
+              {"max_err_percent_of_range", s.max_err_percent_of_range()}};
+    if (r.labels) {
+      o["label_mae_float"] = s.label_mae_float;
+      o["label_mae_int8"] = s.label_mae_int8;
+    }
+    outs[std::string(kOutputNames[k])] = o;
+  }
+  j["outputs"] = outs;
+  return j.dump(2) + "\n";
+}
+
+std::string compare_table(const CompareResult& r) {
+  std::ostringstream o;
+  char line[256];
+  std::snprintf(line, sizeof line, "%zu frames\n%-3s %12s %12s %12s %12s %10s", r.frames, "out",
+                "float min", "float max", "max|q-f|", "mean|q-f|", "% range");
+  o << line;
+  if (r.labels) o << "   MAE float    MAE int8";
+  o << "\n";
+  for (std::size_t k = 0; k < kOutputCount; ++k) {
+    const OutputStats& s = r.out[k];
+    std::snprintf(line, sizeof line, "%-3s %12.6f %12.6f %12.3g %12.3g %9.3f%%",
+                  std::string(kOutputNames[k]).c_str(), static_cast<double>(s.float_min),
+                  static_cast<double>(s.float_max), s.max_abs_err, s.mean_abs_err,
+                  s.max_err_percent_of_range());
+    o << line;
+    if (r.labels) {
+      std::snprintf(line, sizeof line, " %11.5f %11.5f", s.label_mae_float, s.label_mae_int8);
+      o << line;
+    }
+    o << "\n";
+  }
+  return o.str();
+}
+
+}  // namespace canopy::nn::quantize

@@ -1,0 +1,110 @@
+// nn/quantize: post-training int8 quantisation of an MTRL float model. Owns calibration (runs
+// the float reference engine over dataset frames and records every activation tensor's range,
+// min/max or a percentile) and the int8-vs-float comparison; the scale/zero-point/bias rules
+// themselves are nn/tools' quantize_model (DESIGN §7). Host only: allocates, reads files.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "nn/engine/engine.hpp"
+#include "nn/format/format.hpp"
+#include "nn/model/model.hpp"
+#include "nn/tools/tools.hpp"
+
+namespace canopy::nn::quantize {
+
+// ---- Frames of a dataset (docs/dataset.md) -----------------------------------------------
+// Opens DIR/dataset.json and its label table; frames are read on demand. A folder with no
+// manifest but *.ppm files is accepted too (calibration images without labels, sorted by name).
+class FrameSource {
+ public:
+  // Returns false with `error` naming the file/row at fault. expect_h/w: the preset's input.
+  bool open(const std::string& dir, int expect_h, int expect_w, std::string& error);
+  std::size_t size() const { return entries_.size(); }
+  bool has_labels() const { return has_labels_; }
+  // Row i's image (BGR HWC). False with `error` on a missing/short/bad file.
+  bool load(std::size_t i, tools::Image& out, std::string& error) const;
+  // Row i's label (x, y, z, qw, qx, qy, qz); only when has_labels().
+  const Outputs& label(std::size_t i) const { return entries_[i].label; }
+  std::string name(std::size_t i) const;
+
+ private:
+  struct Entry {
+    int64_t frame = 0;
+    std::string file;  // ppm/bgr kinds
+    Outputs label{};
+  };
+  std::string dir_;
+  std::string frames_path_;
+  std::string kind_;  // "ppm", "bgr", "packed"
+  int h_ = 0;
+  int w_ = 0;
+  bool has_labels_ = false;
+  std::vector<Entry> entries_;
+};
+
+// `count` row indices spread evenly over [0, size) (all rows when count >= size).
+std::vector<std::size_t> spread_rows(std::size_t size, std::size_t count);
+
+// ---- Models --------------------------------------------------------------------------------
+// Copies a decoded float32 model into an owned FloatModel (the input of quantize_model).
+tools::FloatModel float_model_from_view(const format::ModelView& view);
+
+// Reads and validates a model file of either preset; `kind` is the kind wanted.
+struct LoadedModel {
+  tools::AlignedBytes bytes;
+  format::ModelView view;
+};
+bool load_model(const std::string& path, format::ModelKind kind, LoadedModel& out,
+                std::string& error);
+
+// ---- Calibration ---------------------------------------------------------------------------
+struct CalibrationOptions {
+  // 0: plain min/max. Otherwise P in [50, 100): each tensor's range is the (100-P)th..Pth
+  // percentile of all its values over the calibration frames (two passes over the frames).
+  double percentile = 0.0;
+  std::function<void(std::size_t done, std::size_t total, int pass)> progress;  // optional
+};
+
+struct CalibrationResult {
+  tools::ActivationRanges ranges;  // widened to include 0 later by activation_quant
+  tools::ActivationRanges observed_min_max;  // plain min/max, for the report
+  std::size_t frames = 0;
+};
+
+// Runs the float reference over `rows` of `frames` and records ranges. The input tensor's
+// range is the full pixel range (0 - mean .. 255 - mean), not calibrated: every pixel value
+// then has its own int8 level and no camera frame can saturate the input.
+bool calibrate(const LoadedModel& float_model, const FrameSource& frames,
+               const std::vector<std::size_t>& rows, const CalibrationOptions& opt,
+               CalibrationResult& out, std::string& error);
+
+// ---- int8 vs float -------------------------------------------------------------------------
+struct OutputStats {
+  float float_min = 0.0f;   // float model's output over the frames
+  float float_max = 0.0f;
+  double max_abs_err = 0.0; // |int8 - float|
+  double mean_abs_err = 0.0;
+  double label_mae_float = 0.0;  // vs labels (when the frames have them)
+  double label_mae_int8 = 0.0;
+  double max_err_percent_of_range() const {
+    const double r = static_cast<double>(float_max) - static_cast<double>(float_min);
+    return r > 0.0 ? 100.0 * max_abs_err / r : 0.0;
+  }
+};
+struct CompareResult {
+  std::array<OutputStats, kOutputCount> out{};
+  std::size_t frames = 0;
+  bool labels = false;
+};
+bool compare(const LoadedModel& float_model, const LoadedModel& int8_model,
+             const FrameSource& frames, const std::vector<std::size_t>& rows,
+             CompareResult& out, std::string& error);
+std::string compare_json(const CompareResult& r);
+std::string compare_table(const CompareResult& r);
+
+}  // namespace canopy::nn::quantize

@@ -1,0 +1,27 @@
+# tests/nn_train: the training and quantisation pipeline end to end (nn/train Python scripts,
+# mtrl-quantize, mtrl-compare, mtrl-infer). Each script exits 77 -- reported by ctest as
+# skipped -- with a message naming the Debian package when torch or numpy cannot be imported.
+set(CANOPY_PYTHON /usr/bin/python3 CACHE FILEPATH "Python interpreter that sees python3-torch")
+if(NOT EXISTS ${CANOPY_PYTHON})
+  find_program(CANOPY_PYTHON_FOUND python3 REQUIRED)
+  set(CANOPY_PYTHON ${CANOPY_PYTHON_FOUND})
+endif()
+
+function(nn_train_test name script)
+  add_test(NAME nn_train.${name}
+           COMMAND ${CANOPY_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/${script} ${ARGN})
+  set_tests_properties(nn_train.${name} PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 180
+                       LABELS "nn;python" ENVIRONMENT "OMP_NUM_THREADS=1")
+endfunction()
+
+nn_train_test(training_smoke_and_resume test_training_smoke_and_resume.py)
+if(TARGET mtrl-quantize)
+  nn_train_test(dataset_rejects_bad_input test_dataset_rejects_bad_input.py
+                $<TARGET_FILE:mtrl-quantize>)
+else()
+  nn_train_test(dataset_rejects_bad_input test_dataset_rejects_bad_input.py)
+endif()
+if(TARGET mtrl-describe)
+  nn_train_test(topology_matches_describe test_topology_matches_describe.py
+                $<TARGET_FILE:mtrl-describe>)
+endif()
