@@ -1,0 +1,1 @@
+canopy_module(console SOURCES console.cpp DEPS canopy::base canopy::hal canopy::params canopy::scheduler)
