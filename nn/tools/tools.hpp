@@ -98,6 +98,17 @@ FloatModel random_float_model(const Preset& p, uint32_t seed);
 // outputs use a good part of the int8 range; deterministic per seed.
 Int8Model random_int8_model(const Preset& p, uint32_t seed);
 
+// Calibration: pass as FloatEngine observer (ctx = this); widens each layer's range with the
+// values it sees (conv layers: the ReLU output before pooling; dense: the layer output) and
+// the input range with (pixel - mean). Call add_image() for the input of each frame.
+struct RangeCollector {
+  ActivationRanges ranges{};
+  bool seen_input = false;
+  std::array<std::array<bool, kLayersPerTower - 1>, kTowerCount> seen{};
+  void add_image(const ImageView& img, float mean = kInputMean);
+  static void observe(void* ctx, const LayerObservation& obs);
+};
+
 // DESIGN §7: activation (scale, zp) from a range widened to include 0:
 // scale = (max - min) / 255, zp = round(-128 - min / scale); a zero-width range gets scale 1.
 void activation_quant(Range r, float& scale, int32_t& zp);

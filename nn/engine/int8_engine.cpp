@@ -1,0 +1,146 @@
+// Optimised int8 engine as a resumable job: start() quantises the frame, step() runs units
+// (one pooled conv row, or a block of dense outputs) in order: tower 0 layers 0..6, then
+// tower 1. Fused plan (plan.hpp): layer l writes slot A when l is even, B when odd.
+#include "nn/engine/engine.hpp"
+#include "nn/engine/engine_internal.hpp"
+#include "nn/engine/optimised/optimised_ops.hpp"
+
+namespace canopy::nn {
+namespace {
+constexpr int kDenseBlock = 16;  // dense outputs per unit
+
+int units_of(const LayerSpec& s) {
+  if (s.kind == LayerKind::conv_relu_pool) return s.out.h;
+  if (s.kind == LayerKind::head) return 1;
+  return (s.out_channels + kDenseBlock - 1) / kDenseBlock;
+}
+
+uint64_t unit_macs(const LayerSpec& s) {
+  if (s.kind == LayerKind::conv_relu_pool) {
+    return static_cast<uint64_t>(kPoolSize) * static_cast<uint64_t>(s.out.w * kPoolSize) *
+           static_cast<uint64_t>(s.out_channels) * static_cast<uint64_t>(s.depth);
+  }
+  const int n = s.kind == LayerKind::head ? s.out_channels
+                                          : (s.out_channels < kDenseBlock ? s.out_channels : kDenseBlock);
+  return static_cast<uint64_t>(n) * static_cast<uint64_t>(s.depth);
+}
+}  // namespace
+
+const char* Int8Engine::kernels() { return opt::kernel_name(); }
+
+Status<EngineError> Int8Engine::prepare(const format::ModelView& model, std::span<std::byte> arena) {
+  model_ = nullptr;
+  active_ = false;
+  if (model.kind != format::ModelKind::int8 || model.preset == nullptr) {
+    return engine_fail(EngineErrorCode::wrong_kind, "int8 engine needs an int8 model");
+  }
+  const ArenaPlan plan = plan_fused_int8(*model.preset);
+  if (auto s = check_arena(arena, plan.total); !s) return s;
+  if (auto s = prepare_int8(model, arena.subspan(plan.quant.offset, plan.quant.bytes), prep_); !s) {
+    return s;
+  }
+  model_ = &model;
+  arena_ = arena;
+  return {};
+}
+
+uint64_t Int8Engine::max_unit_macs() const {
+  if (model_ == nullptr) return 0;
+  uint64_t m = 0;
+  for (int t = 0; t < kTowerCount; ++t)
+    for (int l = 0; l < kLayersPerTower; ++l) {
+      const uint64_t u = unit_macs(layer_spec(*model_->preset, t, l));
+      m = u > m ? u : m;
+    }
+  return m;
+}
+
+Status<EngineError> Int8Engine::start(const ImageView& image) {
+  active_ = false;
+  if (model_ == nullptr) return engine_fail(EngineErrorCode::not_prepared, "prepare() first");
+  const Preset& p = *model_->preset;
+  if (auto s = check_image(p, image); !s) return s;
+  const ArenaPlan plan = plan_fused_int8(p);
+  int8_t* input = region_ptr<int8_t>(arena_, plan.input);
+  const int64_t n = input_shape(p).count();
+  for (int64_t i = 0; i < n; ++i) input[i] = prep_.input_lut[image.bgr[i]];
+  tower_ = 0;
+  layer_ = 0;
+  unit_ = 0;
+  active_ = true;
+  return {};
+}
+
+void Int8Engine::do_unit(uint64_t& macs) {
+  const Preset& p = *model_->preset;
+  const ArenaPlan plan = plan_fused_int8(p);
+  const LayerSpec s = layer_spec(p, tower_, layer_);
+  const Int8Layer& L = prep_.layers[static_cast<std::size_t>(tower_)][static_cast<std::size_t>(layer_)];
+  int8_t* slot_a = region_ptr<int8_t>(arena_, plan.slot_a);
+  int8_t* slot_b = region_ptr<int8_t>(arena_, plan.slot_b);
+  const int8_t* in = layer_ == 0 ? region_ptr<int8_t>(arena_, plan.input)
+                                 : ((layer_ - 1) % 2 == 0 ? slot_a : slot_b);
+  int8_t* out = layer_ % 2 == 0 ? slot_a : slot_b;
+  std::byte* scratch = arena_.data() + plan.scratch.offset;
+  const opt::Requant q{L.bias, L.multiplier, L.shift, L.output_zp, L.act_min, L.act_max};
+
+  if (s.kind == LayerKind::conv_relu_pool) {
+    auto* col = reinterpret_cast<int16_t*>(scratch);
+    const std::size_t col_bytes = align_arena(static_cast<std::size_t>(s.conv_out.w) *
+                                              static_cast<std::size_t>(padded_depth(s.depth)) * 2u);
+    auto* rows = reinterpret_cast<int8_t*>(scratch + col_bytes);
+    macs += static_cast<uint64_t>(opt::conv_pool_row_optimised_int8(
+        s.in, in, L.input_zp, s.out_channels, L.weight, q, unit_, col, rows, out));
+  } else {
+    auto* x = reinterpret_cast<int16_t*>(scratch);
+    if (unit_ == 0) opt::widen_sub_int8(in, s.depth, L.input_zp, x);  // kept for later units
+    if (s.kind == LayerKind::head) {
+      int32_t acc[kOutputCount];
+      float o[kOutputCount];
+      macs += static_cast<uint64_t>(opt::head_optimised_int8(x, s.depth, L.weight, L.bias,
+                                                             s.out_channels, acc));
+      dequantize_heads(L, s.out_channels, acc, o);
+      for (int h = 0; h < s.out_channels; ++h) {
+        outputs_[static_cast<std::size_t>(kTowerFirstOutput[static_cast<std::size_t>(tower_)] + h)] = o[h];
+      }
+    } else {
+      const int b = unit_ * kDenseBlock;
+      const int e = b + kDenseBlock < s.out_channels ? b + kDenseBlock : s.out_channels;
+      macs += static_cast<uint64_t>(opt::fully_connected_optimised_int8(x, s.depth, L.weight, q, b, e, out));
+    }
+  }
+  // Advance the cursor.
+  if (++unit_ >= units_of(s)) {
+    unit_ = 0;
+    if (++layer_ >= kLayersPerTower) {
+      layer_ = 0;
+      if (++tower_ >= kTowerCount) active_ = false;
+    }
+  }
+}
+
+Expected<StepResult, EngineError> Int8Engine::step(uint64_t budget_macs) {
+  if (model_ == nullptr) return engine_fail(EngineErrorCode::not_prepared, "prepare() first");
+  if (!active_) return engine_fail(EngineErrorCode::not_started, "step() without start()");
+  uint64_t macs = 0;
+  do {
+    do_unit(macs);
+    if (!active_) break;
+    const uint64_t next = unit_macs(layer_spec(*model_->preset, tower_, layer_));
+    if (macs + next > budget_macs) break;
+  } while (true);
+  return StepResult{!active_, macs};
+}
+
+Status<EngineError> Int8Engine::run(const ImageView& image, Outputs& out) {
+  if (auto s = start(image); !s) return s;
+  while (true) {
+    auto r = step(UINT64_MAX);
+    if (!r) return unexpected(r.error());
+    if (r->done) break;
+  }
+  out = outputs_;
+  return {};
+}
+
+}  // namespace canopy::nn

@@ -1,0 +1,135 @@
+// Dot-product micro-kernels for the optimised int8 path (internal). sum_k w[k] * x[k] with
+// w int8 (weights) and x int16 (activation minus zero point), exact int32 arithmetic.
+#pragma once
+
+#include <cstdint>
+
+#if defined(__AVX2__)
+#include <immintrin.h>
+#endif
+
+namespace canopy::nn::opt {
+
+inline constexpr int kChunk = 16;  // int16 lanes per ymm
+
+inline int32_t dot_tail(const int8_t* w, const int16_t* x, int k0, int depth) {
+  int32_t s = 0;
+  for (int k = k0; k < depth; ++k) s += int32_t{w[k]} * int32_t{x[k]};
+  return s;
+}
+
+#if defined(__AVX2__)
+inline __m256i widen_w(const int8_t* w) {
+  return _mm256_cvtepi8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(w)));
+}
+inline __m256i load_x(const int16_t* x) {
+  return _mm256_loadu_si256(reinterpret_cast<const __m256i*>(x));
+}
+// Eight accumulators -> one vector of their eight horizontal sums, in order.
+inline __m256i reduce8(const __m256i a[8]) {
+  const __m256i h0 = _mm256_hadd_epi32(a[0], a[1]);
+  const __m256i h1 = _mm256_hadd_epi32(a[2], a[3]);
+  const __m256i h2 = _mm256_hadd_epi32(a[4], a[5]);
+  const __m256i h3 = _mm256_hadd_epi32(a[6], a[7]);
+  const __m256i g0 = _mm256_hadd_epi32(h0, h1);
+  const __m256i g1 = _mm256_hadd_epi32(h2, h3);
+  return _mm256_add_epi32(_mm256_permute2x128_si256(g0, g1, 0x20),
+                          _mm256_permute2x128_si256(g0, g1, 0x31));
+}
+// Four accumulators -> their four horizontal sums.
+inline __m128i reduce4(__m256i a0, __m256i a1, __m256i a2, __m256i a3) {
+  const __m256i g = _mm256_hadd_epi32(_mm256_hadd_epi32(a0, a1), _mm256_hadd_epi32(a2, a3));
+  return _mm_add_epi32(_mm256_castsi256_si128(g), _mm256_extracti128_si256(g, 1));
+}
+inline int32_t reduce1(__m256i a) {
+  const __m128i s = _mm_add_epi32(_mm256_castsi256_si128(a), _mm256_extracti128_si256(a, 1));
+  const __m128i t = _mm_hadd_epi32(s, s);
+  return _mm_cvtsi128_si32(_mm_hadd_epi32(t, t));
+}
+
+// 4 pixels x 2 channels: out[p * 2 + c] = sum_k w_c[k] * x_p[k].
+inline void dot_4x2(const int8_t* w0, const int8_t* w1, const int16_t* x0, const int16_t* x1,
+                    const int16_t* x2, const int16_t* x3, int depth, int32_t out[8]) {
+  __m256i acc[8];
+  for (auto& a : acc) a = _mm256_setzero_si256();
+  const int k16 = depth / kChunk * kChunk;
+  for (int k = 0; k < k16; k += kChunk) {
+    const __m256i wa = widen_w(w0 + k);
+    const __m256i wb = widen_w(w1 + k);
+    __m256i x = load_x(x0 + k);
+    acc[0] = _mm256_add_epi32(acc[0], _mm256_madd_epi16(x, wa));
+    acc[1] = _mm256_add_epi32(acc[1], _mm256_madd_epi16(x, wb));
+    x = load_x(x1 + k);
+    acc[2] = _mm256_add_epi32(acc[2], _mm256_madd_epi16(x, wa));
+    acc[3] = _mm256_add_epi32(acc[3], _mm256_madd_epi16(x, wb));
+    x = load_x(x2 + k);
+    acc[4] = _mm256_add_epi32(acc[4], _mm256_madd_epi16(x, wa));
+    acc[5] = _mm256_add_epi32(acc[5], _mm256_madd_epi16(x, wb));
+    x = load_x(x3 + k);
+    acc[6] = _mm256_add_epi32(acc[6], _mm256_madd_epi16(x, wa));
+    acc[7] = _mm256_add_epi32(acc[7], _mm256_madd_epi16(x, wb));
+  }
+  _mm256_storeu_si256(reinterpret_cast<__m256i*>(out), reduce8(acc));
+  if (k16 < depth) {
+    const int16_t* xs[4] = {x0, x1, x2, x3};
+    for (int p = 0; p < 4; ++p) {
+      out[p * 2] += dot_tail(w0, xs[p], k16, depth);
+      out[p * 2 + 1] += dot_tail(w1, xs[p], k16, depth);
+    }
+  }
+}
+
+// 1 input x 4 weight rows: out[c] = sum_k w_c[k] * x[k].
+inline void dot_1x4(const int8_t* w0, const int8_t* w1, const int8_t* w2, const int8_t* w3,
+                    const int16_t* x, int depth, int32_t out[4]) {
+  __m256i a0 = _mm256_setzero_si256();
+  __m256i a1 = a0;
+  __m256i a2 = a0;
+  __m256i a3 = a0;
+  const int k16 = depth / kChunk * kChunk;
+  for (int k = 0; k < k16; k += kChunk) {
+    const __m256i xv = load_x(x + k);
+    a0 = _mm256_add_epi32(a0, _mm256_madd_epi16(xv, widen_w(w0 + k)));
+    a1 = _mm256_add_epi32(a1, _mm256_madd_epi16(xv, widen_w(w1 + k)));
+    a2 = _mm256_add_epi32(a2, _mm256_madd_epi16(xv, widen_w(w2 + k)));
+    a3 = _mm256_add_epi32(a3, _mm256_madd_epi16(xv, widen_w(w3 + k)));
+  }
+  _mm_storeu_si128(reinterpret_cast<__m128i*>(out), reduce4(a0, a1, a2, a3));
+  if (k16 < depth) {
+    out[0] += dot_tail(w0, x, k16, depth);
+    out[1] += dot_tail(w1, x, k16, depth);
+    out[2] += dot_tail(w2, x, k16, depth);
+    out[3] += dot_tail(w3, x, k16, depth);
+  }
+}
+
+inline int32_t dot_1x1(const int8_t* w, const int16_t* x, int depth) {
+  __m256i a = _mm256_setzero_si256();
+  const int k16 = depth / kChunk * kChunk;
+  for (int k = 0; k < k16; k += kChunk) {
+    a = _mm256_add_epi32(a, _mm256_madd_epi16(load_x(x + k), widen_w(w + k)));
+  }
+  return reduce1(a) + dot_tail(w, x, k16, depth);
+}
+#else
+inline void dot_4x2(const int8_t* w0, const int8_t* w1, const int16_t* x0, const int16_t* x1,
+                    const int16_t* x2, const int16_t* x3, int depth, int32_t out[8]) {
+  const int16_t* xs[4] = {x0, x1, x2, x3};
+  for (int p = 0; p < 4; ++p) {
+    out[p * 2] = dot_tail(w0, xs[p], 0, depth);
+    out[p * 2 + 1] = dot_tail(w1, xs[p], 0, depth);
+  }
+}
+inline void dot_1x4(const int8_t* w0, const int8_t* w1, const int8_t* w2, const int8_t* w3,
+                    const int16_t* x, int depth, int32_t out[4]) {
+  out[0] = dot_tail(w0, x, 0, depth);
+  out[1] = dot_tail(w1, x, 0, depth);
+  out[2] = dot_tail(w2, x, 0, depth);
+  out[3] = dot_tail(w3, x, 0, depth);
+}
+inline int32_t dot_1x1(const int8_t* w, const int16_t* x, int depth) {
+  return dot_tail(w, x, 0, depth);
+}
+#endif
+
+}  // namespace canopy::nn::opt

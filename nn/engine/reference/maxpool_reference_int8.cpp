@@ -1,0 +1,27 @@
+// TFLite reference_integer_ops::MaxPool, 2x2 stride 2, no padding (scale and zp unchanged).
+#include "nn/engine/reference/reference_ops.hpp"
+
+namespace canopy::nn::ref {
+
+void maxpool_reference_int8(Shape3 in_shape, const int8_t* in, int8_t* out) {
+  const int oh = in_shape.h / kPoolSize;
+  const int ow = in_shape.w / kPoolSize;
+  const int c = in_shape.c;
+  for (int y = 0; y < oh; ++y) {
+    for (int x = 0; x < ow; ++x) {
+      for (int ch = 0; ch < c; ++ch) {
+        int8_t m = INT8_MIN;
+        for (int dy = 0; dy < kPoolSize; ++dy) {
+          for (int dx = 0; dx < kPoolSize; ++dx) {
+            const int8_t v =
+                in[(static_cast<int64_t>(kPoolSize * y + dy) * in_shape.w + (kPoolSize * x + dx)) * c + ch];
+            m = v > m ? v : m;
+          }
+        }
+        out[(static_cast<int64_t>(y) * ow + x) * c + ch] = m;
+      }
+    }
+  }
+}
+
+}  // namespace canopy::nn::ref

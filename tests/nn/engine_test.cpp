@@ -1,0 +1,274 @@
+// Engines: optimised int8 == int8 reference bit for bit (random models and frames, both
+// presets), sliced == one-shot, float reference behaviour, prepare/run errors. Built twice:
+// against the AVX2 kernels (nn_engine_test) and the portable ones (nn_engine_portable_test).
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstring>
+#include <random>
+
+#include "nn/engine/engine.hpp"
+#include "nn/tools/tools.hpp"
+
+using namespace canopy::nn;
+
+namespace {
+
+tools::Image random_image(const Preset& p, uint32_t seed) {
+  tools::Image img;
+  img.h = p.input_h;
+  img.w = p.input_w;
+  img.bgr.resize(static_cast<std::size_t>(input_shape(p).count()));
+  std::mt19937 rng(seed);
+  std::uniform_int_distribution<int> d(0, 255);
+  // Smooth gradient + noise: closer to camera frames than white noise.
+  for (int y = 0; y < img.h; ++y)
+    for (int x = 0; x < img.w; ++x)
+      for (int c = 0; c < 3; ++c) {
+        const int base = (x * 255 / img.w + y * 128 / img.h + c * 60 + static_cast<int>(seed) * 37) % 256;
+        const int v = (base * 3 + d(rng)) / 4;
+        img.bgr[(static_cast<std::size_t>(y) * img.w + x) * 3 + c] = static_cast<uint8_t>(v);
+      }
+  return img;
+}
+
+struct Loaded {
+  tools::AlignedBytes file;
+  format::ModelView view;
+};
+
+Loaded load(const std::vector<std::byte>& bytes, const Preset& p) {
+  Loaded l{tools::to_aligned(bytes), {}};
+  auto r = format::decode(l.file.span(), p);
+  EXPECT_TRUE(r.has_value()) << (r ? "" : r.error().what());
+  if (r) l.view = *r;
+  return l;
+}
+
+bool same_bits(const Outputs& a, const Outputs& b) { return std::memcmp(a.data(), b.data(), sizeof(Outputs)) == 0; }
+
+std::string show(const Outputs& o) {
+  std::string s;
+  for (float v : o) s += std::to_string(v) + " ";
+  return s;
+}
+
+void expect_optimised_matches_reference(const Preset& p, uint32_t seed, int images) {
+  const Loaded m = load(tools::encode_int8_model(tools::random_int8_model(p, seed)), p);
+  tools::AlignedBytes ref_arena(Int8ReferenceEngine::arena_bytes(p));
+  tools::AlignedBytes opt_arena(Int8Engine::arena_bytes(p));
+  Int8ReferenceEngine ref;
+  Int8Engine opt;
+  ASSERT_TRUE(ref.prepare(m.view, ref_arena.span()).has_value());
+  ASSERT_TRUE(opt.prepare(m.view, opt_arena.span()).has_value());
+  Outputs first{};
+  bool varied = false;
+  for (int i = 0; i < images; ++i) {
+    const tools::Image img = random_image(p, seed * 100 + static_cast<uint32_t>(i));
+    Outputs a{};
+    Outputs b{};
+    ASSERT_TRUE(ref.run(img.view(), a).has_value());
+    ASSERT_TRUE(opt.run(img.view(), b).has_value());
+    EXPECT_TRUE(same_bits(a, b)) << "seed " << seed << " image " << i << "\nref " << show(a)
+                                 << "\nopt " << show(b);
+    if (i == 0) {
+      first = a;
+    } else {
+      varied = varied || !same_bits(first, a);
+    }
+  }
+  // Honest check: the random model must not collapse every frame to the same outputs.
+  if (images > 1) {
+    EXPECT_TRUE(varied) << "degenerate random model (all outputs equal)";
+  }
+}
+
+}  // namespace
+
+TEST(NnEngine, OptimisedInt8MatchesReferenceOnRandomF405Models) {
+  for (uint32_t seed = 1; seed <= 4; ++seed) expect_optimised_matches_reference(kPresetF405, seed, 3);
+}
+
+TEST(NnEngine, OptimisedInt8MatchesReferenceOnPaperPreset) {
+  expect_optimised_matches_reference(kPresetPaper, 11, 1);
+}
+
+TEST(NnEngine, SlicedExecutionEqualsOneShot) {
+  const Preset& p = kPresetF405;
+  const Loaded m = load(tools::encode_int8_model(tools::random_int8_model(p, 5)), p);
+  tools::AlignedBytes arena(Int8Engine::arena_bytes(p));
+  Int8Engine eng;
+  ASSERT_TRUE(eng.prepare(m.view, arena.span()).has_value());
+  const tools::Image img = random_image(p, 9);
+  Outputs one{};
+  ASSERT_TRUE(eng.run(img.view(), one).has_value());
+  for (uint64_t budget : {uint64_t{1}, uint64_t{20'000}, uint64_t{300'000}, eng.max_unit_macs()}) {
+    ASSERT_TRUE(eng.start(img.view()).has_value());
+    int steps = 0;
+    uint64_t total = 0;
+    while (true) {
+      auto r = eng.step(budget);
+      ASSERT_TRUE(r.has_value());
+      ++steps;
+      total += r->macs;
+      // A step stays within its budget unless a single unit is larger.
+      EXPECT_LE(r->macs, std::max(budget, eng.max_unit_macs()));
+      if (r->done) break;
+      ASSERT_LT(steps, 100000);
+    }
+    EXPECT_GT(steps, 1) << "budget " << budget;
+    EXPECT_LE(total, static_cast<uint64_t>(preset_macs(p)));
+    EXPECT_TRUE(same_bits(one, eng.outputs())) << "budget " << budget;
+  }
+}
+
+TEST(NnEngine, InterleavedFramesDoNotLeakState) {
+  // A job restarted mid-way on another frame gives that frame's one-shot result.
+  const Preset& p = kPresetF405;
+  const Loaded m = load(tools::encode_int8_model(tools::random_int8_model(p, 6)), p);
+  tools::AlignedBytes arena(Int8Engine::arena_bytes(p));
+  Int8Engine eng;
+  ASSERT_TRUE(eng.prepare(m.view, arena.span()).has_value());
+  const tools::Image a = random_image(p, 1);
+  const tools::Image b = random_image(p, 2);
+  Outputs ob{};
+  ASSERT_TRUE(eng.run(b.view(), ob).has_value());
+  ASSERT_TRUE(eng.start(a.view()).has_value());
+  for (int i = 0; i < 10; ++i) ASSERT_TRUE(eng.step(50'000).has_value());
+  Outputs again{};
+  ASSERT_TRUE(eng.run(b.view(), again).has_value());
+  EXPECT_TRUE(same_bits(ob, again));
+}
+
+TEST(NnEngine, StepWithoutStartIsAnError) {
+  const Preset& p = kPresetF405;
+  const Loaded m = load(tools::encode_int8_model(tools::random_int8_model(p, 1)), p);
+  tools::AlignedBytes arena(Int8Engine::arena_bytes(p));
+  Int8Engine eng;
+  EXPECT_EQ(eng.step(1).error().code, EngineErrorCode::not_prepared);
+  ASSERT_TRUE(eng.prepare(m.view, arena.span()).has_value());
+  EXPECT_EQ(eng.step(1).error().code, EngineErrorCode::not_started);
+}
+
+TEST(NnEngine, WrongImageSizeArenaAndKindAreRejected) {
+  const Preset& p = kPresetF405;
+  const Loaded m = load(tools::encode_int8_model(tools::random_int8_model(p, 1)), p);
+  tools::AlignedBytes arena(Int8Engine::arena_bytes(p));
+  Int8Engine eng;
+  auto small = eng.prepare(m.view, arena.span().first(Int8Engine::arena_bytes(p) - 64));
+  ASSERT_FALSE(small.has_value());
+  EXPECT_EQ(small.error().code, EngineErrorCode::arena_too_small);
+  ASSERT_TRUE(eng.prepare(m.view, arena.span()).has_value());
+  tools::Image img = random_image(kPresetPaper, 1);
+  auto bad = eng.start(img.view());
+  ASSERT_FALSE(bad.has_value());
+  EXPECT_EQ(bad.error().code, EngineErrorCode::bad_image);
+  EXPECT_NE(std::strstr(bad.error().what(), "64x64"), nullptr) << bad.error().what();
+  FloatEngine fe;
+  tools::AlignedBytes farena(FloatEngine::arena_bytes(p));
+  auto kind = fe.prepare(m.view, farena.span());
+  ASSERT_FALSE(kind.has_value());
+  EXPECT_EQ(kind.error().code, EngineErrorCode::wrong_kind);
+}
+
+TEST(NnEngine, AccumulatorThatCouldOverflowIsRejected) {
+  tools::Int8Model im = tools::random_int8_model(kPresetF405, 3);
+  im.bias[0][3][7] = INT32_MAX - 10;
+  const Loaded m = load(tools::encode_int8_model(im), kPresetF405);
+  tools::AlignedBytes arena(Int8Engine::arena_bytes(kPresetF405));
+  Int8Engine eng;
+  auto r = eng.prepare(m.view, arena.span());
+  ASSERT_FALSE(r.has_value());
+  EXPECT_EQ(r.error().code, EngineErrorCode::accumulator_overflow);
+  EXPECT_NE(std::strstr(r.error().what(), "pos.fc1 channel 7"), nullptr) << r.error().what();
+}
+
+TEST(NnEngine, FloatHeadsReturnTheirBiasWhenWeightsAreZero) {
+  tools::FloatModel fm = tools::random_float_model(kPresetF405, 4);
+  for (int t = 0; t < kTowerCount; ++t)
+    for (float& w : fm.weight[static_cast<std::size_t>(t)][6]) w = 0.0f;
+  const Loaded m = load(tools::encode_float_model(fm), kPresetF405);
+  tools::AlignedBytes arena(FloatEngine::arena_bytes(kPresetF405));
+  FloatEngine fe;
+  ASSERT_TRUE(fe.prepare(m.view, arena.span()).has_value());
+  Outputs o{};
+  ASSERT_TRUE(fe.run(random_image(kPresetF405, 3).view(), o).has_value());
+  for (int i = 0; i < kOutputCount; ++i) {
+    const int t = i < 3 ? 0 : 1;
+    EXPECT_EQ(o[static_cast<std::size_t>(i)],
+              fm.bias[static_cast<std::size_t>(t)][6][static_cast<std::size_t>(i - kTowerFirstOutput[static_cast<std::size_t>(t)])]);
+  }
+}
+
+TEST(NnEngine, FloatFc1ReadsTheFlattenInHwcOrder) {
+  // Single-feature probe: the pooled conv3 output at (h, w, c) feeds fc1 input
+  // (h * W + w) * C + c. With conv3 weights zero and bias 1 at channel c only, the flattened
+  // vector is 1 exactly at indices with channel c (ReLU(1) = 1, pool(1) = 1).
+  tools::FloatModel fm = tools::random_float_model(kPresetF405, 4);
+  const LayerSpec c3 = layer_spec(kPresetF405, 0, 2);
+  const LayerSpec f1 = layer_spec(kPresetF405, 0, 3);
+  constexpr int kChannel = 5;
+  for (float& w : fm.weight[0][2]) w = 0.0f;
+  for (float& b : fm.bias[0][2]) b = 0.0f;
+  fm.bias[0][2][kChannel] = 1.0f;
+  // fc1 row 0 sums the inputs whose index % C == kChannel; every other row is 0.
+  for (float& w : fm.weight[0][3]) w = 0.0f;
+  for (float& b : fm.bias[0][3]) b = 0.0f;
+  for (int i = 0; i < f1.depth; ++i)
+    if (i % c3.out.c == kChannel) fm.weight[0][3][static_cast<std::size_t>(i)] = 1.0f;
+  // fc2, fc3, head: pass row 0 through with weight 1.
+  for (int l = 4; l < kLayersPerTower; ++l) {
+    for (float& w : fm.weight[0][static_cast<std::size_t>(l)]) w = 0.0f;
+    for (float& b : fm.bias[0][static_cast<std::size_t>(l)]) b = 0.0f;
+    const LayerSpec s = layer_spec(kPresetF405, 0, l);
+    for (int o = 0; o < s.out_channels; ++o) fm.weight[0][static_cast<std::size_t>(l)][static_cast<std::size_t>(o) * s.depth] = 1.0f;
+  }
+  const Loaded m = load(tools::encode_float_model(fm), kPresetF405);
+  tools::AlignedBytes arena(FloatEngine::arena_bytes(kPresetF405));
+  FloatEngine fe;
+  ASSERT_TRUE(fe.prepare(m.view, arena.span()).has_value());
+  Outputs o{};
+  ASSERT_TRUE(fe.run(random_image(kPresetF405, 3).view(), o).has_value());
+  EXPECT_EQ(o[0], static_cast<float>(c3.out.h * c3.out.w));  // 36 ones summed
+}
+
+TEST(NnEngine, QuantisedF405ModelTracksTheFloatModel) {
+  // quantize_model from calibration ranges: int8 outputs stay close to float outputs.
+  const Preset& p = kPresetF405;
+  const tools::FloatModel fm = tools::random_float_model(p, 21);
+  const Loaded fmod = load(tools::encode_float_model(fm), p);
+  tools::AlignedBytes farena(FloatEngine::arena_bytes(p));
+  FloatEngine fe;
+  ASSERT_TRUE(fe.prepare(fmod.view, farena.span()).has_value());
+  tools::RangeCollector rc;
+  fe.set_observer(&tools::RangeCollector::observe, &rc);
+  std::vector<Outputs> fouts;
+  constexpr int kFrames = 6;
+  for (int i = 0; i < kFrames; ++i) {
+    const tools::Image img = random_image(p, 40 + static_cast<uint32_t>(i));
+    rc.add_image(img.view());
+    Outputs o{};
+    ASSERT_TRUE(fe.run(img.view(), o).has_value());
+    fouts.push_back(o);
+  }
+  const Loaded qmod = load(tools::encode_int8_model(tools::quantize_model(fm, rc.ranges)), p);
+  tools::AlignedBytes qarena(Int8Engine::arena_bytes(p));
+  Int8Engine qe;
+  ASSERT_TRUE(qe.prepare(qmod.view, qarena.span()).has_value());
+  for (int k = 0; k < kOutputCount; ++k) {
+    float lo = fouts[0][static_cast<std::size_t>(k)];
+    float hi = lo;
+    for (const Outputs& o : fouts) {
+      lo = std::min(lo, o[static_cast<std::size_t>(k)]);
+      hi = std::max(hi, o[static_cast<std::size_t>(k)]);
+    }
+    const float scale = std::max(hi - lo, 1e-3f) + std::fabs(hi) + std::fabs(lo);
+    for (int i = 0; i < kFrames; ++i) {
+      Outputs q{};
+      ASSERT_TRUE(qe.run(random_image(p, 40 + static_cast<uint32_t>(i)).view(), q).has_value());
+      EXPECT_LE(std::fabs(q[static_cast<std::size_t>(k)] - fouts[static_cast<std::size_t>(i)][static_cast<std::size_t>(k)]),
+                0.05f * scale)
+          << kOutputNames[static_cast<std::size_t>(k)] << " frame " << i;
+    }
+  }
+}
