@@ -125,6 +125,7 @@ hal::ReadStatus DroneCanNode::Reader<S, Base, kStaleUs>::read(S& out) {
 PollResult DroneCanNode::poll(uint64_t now_us, bool stop_after_imu) {
   PollResult result;
   if (now_us > now_us_) now_us_ = now_us;
+  latest_msg_timestamp_us_ = 0;
   for (std::size_t i = 0; i < kMaxFramesPerPoll; ++i) {
     hal::CanFrame frame;
     if (bus_.receive(frame) != hal::CanStatus::kOk) break;
@@ -136,6 +137,7 @@ PollResult DroneCanNode::poll(uint64_t now_us, bool stop_after_imu) {
     }
   }
   rx_.expire(now_us_);
+  result.latest_timestamp_us = latest_msg_timestamp_us_;
   return result;
 }
 
@@ -180,6 +182,7 @@ bool DroneCanNode::on_raw_imu(const Transfer& t) {
   imu_slot_.fresh = true;
   // The IMU's timestamp is the board clock under lockstep: time moves with it.
   if (s.timestamp_us > now_us_) now_us_ = s.timestamp_us;
+  if (m.timestamp_us > latest_msg_timestamp_us_) latest_msg_timestamp_us_ = m.timestamp_us;
   imu_slot_.received_us = now_us_;
   accept(Input::kImu);
   return true;
@@ -202,6 +205,7 @@ void DroneCanNode::on_range(const Transfer& t) {
   if (!dronecan::decode_transfer(t, m)) return reject(Input::kRange, Reject::kBadFrame);
   if (!std::isfinite(m.range)) return reject(Input::kRange, Reject::kNotFinite);
   if (m.range < 0.0f || m.range > kMaxRangeM) return reject(Input::kRange, Reject::kOutOfRange);
+  if (m.timestamp_us > latest_msg_timestamp_us_) latest_msg_timestamp_us_ = m.timestamp_us;
   hal::RangeSample& s = range_slot_.sample;
   s.timestamp_us = (m.timestamp_us != 0 && m.timestamp_us <= now_us_) ? m.timestamp_us : now_us_;
   s.range_m = m.range;

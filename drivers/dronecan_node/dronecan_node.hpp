@@ -116,6 +116,9 @@ struct PollResult {
   std::size_t frames = 0;          // frames taken off the bus
   bool imu_received = false;       // a RawIMU was accepted (poll stops right after it)
   uint64_t imu_timestamp_us = 0;   // its timestamp (board clock for lockstep)
+  // Latest message timestamp seen in this poll (RawIMU or range Measurement; 0 if none): lets
+  // a lockstep board keep time when RawIMU stops.
+  uint64_t latest_timestamp_us = 0;
 };
 
 struct NodeConfig {
@@ -226,6 +229,7 @@ class DroneCanNode {
   dronecan::TransferIdCounter tid_node_status_;
   dronecan::EscRawCommand last_cmd_{};
   uint64_t last_status_us_ = kNeverUs;
+  uint64_t latest_msg_timestamp_us_ = 0;
   uint8_t health_ = dronecan::NodeStatus::kHealthOk;
   uint8_t mode_ = dronecan::NodeStatus::kModeOperational;
   NodeStats stats_{};

@@ -1,0 +1,708 @@
+#include "firmware/flight/flight.hpp"
+
+#include <cmath>
+#include <new>
+
+#include "firmware/flight/internals.hpp"
+
+namespace canopy::flight {
+
+static_assert(sizeof(Internals) <= sizeof(std::array<std::byte, 65536>),
+              "FlightCore::storage_ too small for Internals");
+
+// ---- helpers -------------------------------------------------------------------------------
+float shape_rate(float stick, float max_rate, float expo) {
+  if (!std::isfinite(stick)) return 0.0f;
+  const float x = math::constrain(stick, -1.0f, 1.0f);
+  return max_rate * (expo * x * x * x + (1.0f - expo) * x);
+}
+
+float apply_deadband(float stick, float deadband) {
+  if (!std::isfinite(stick)) return 0.0f;
+  const float x = math::constrain(stick, -1.0f, 1.0f);
+  if (std::fabs(x) <= deadband) return 0.0f;
+  const float s = x > 0.0f ? 1.0f : -1.0f;
+  return s * (std::fabs(x) - deadband) / (1.0f - deadband);
+}
+
+void GyroCalibrator::set_config(uint32_t samples, float max_deviation_rad_s) {
+  CANOPY_ASSERT(samples > 0);
+  target_ = samples;
+  max_dev_ = max_deviation_rad_s;
+  reset();
+}
+
+void GyroCalibrator::reset() {
+  n_ = 0;
+  sum_ = {};
+  done_ = false;
+}
+
+bool GyroCalibrator::update(const std::array<float, 3>& g) {
+  if (done_) return true;
+  if (!std::isfinite(g[0]) || !std::isfinite(g[1]) || !std::isfinite(g[2])) return false;
+  constexpr uint32_t kSettleSamples = 16;  // the mean needs a few samples before it judges
+  if (n_ >= kSettleSamples) {
+    for (std::size_t i = 0; i < 3; ++i) {
+      const double mean = sum_[i] / n_;
+      if (std::fabs(static_cast<double>(g[i]) - mean) > static_cast<double>(max_dev_)) {
+        ++restarts_;
+        n_ = 0;
+        sum_ = {};
+        break;
+      }
+    }
+  }
+  for (std::size_t i = 0; i < 3; ++i) sum_[i] += static_cast<double>(g[i]);
+  ++n_;
+  if (n_ >= target_) {
+    for (std::size_t i = 0; i < 3; ++i) bias_[i] = static_cast<float>(sum_[i] / n_);
+    done_ = true;
+  }
+  return done_;
+}
+
+const char* to_string(InitError e) {
+  switch (e) {
+    case InitError::kMissingDevice: return "missing device (clock, imu and esc are required)";
+    case InitError::kParams: return "parameter table refused";
+    case InitError::kScheduler: return "task table refused";
+    case InitError::kConsole: return "CLI command registration failed";
+  }
+  return "?";
+}
+
+// ---- tasks ---------------------------------------------------------------------------------
+namespace {
+
+constexpr uint32_t kBudgetImuUs = 60;
+constexpr uint32_t kBudgetRateUs = 40;
+constexpr uint32_t kBudgetMotorsUs = 20;
+constexpr uint32_t kBudgetRxUs = 20;
+constexpr uint32_t kBudgetAttitudeUs = 60;
+constexpr uint32_t kBudgetPositionUs = 100;
+constexpr uint32_t kBudgetTelemetryUs = 50;
+constexpr uint32_t kBudgetCliUs = 2000;
+constexpr uint32_t kBudgetNetworkSliceUs = 500;
+constexpr uint8_t kPrioRx = 8, kPrioAttitude = 7, kPrioPosition = 6, kPrioTelemetry = 3,
+                  kPrioCli = 2, kPrioNetwork = 1;
+constexpr uint64_t kUsPerSec = 1'000'000;
+constexpr float kEarthG = 9.80665f;
+
+uint32_t clamp_dt(uint64_t dt) {
+  return static_cast<uint32_t>(dt > control::kMaxDtUs ? control::kMaxDtUs : dt);
+}
+
+float yaw_of(const Quat<float>& q) {
+  return std::atan2(2.0f * (q.w() * q.z() + q.x() * q.y()),
+                    1.0f - 2.0f * (q.y() * q.y() + q.z() * q.z()));
+}
+
+float cos_tilt_of(const Quat<float>& q) {
+  return q.w() * q.w() - q.x() * q.x() - q.y() * q.y() + q.z() * q.z();
+}
+
+vehicle::Mode to_vehicle_mode(hal::ModeSwitch m) {
+  switch (m) {
+    case hal::ModeSwitch::kRate: return vehicle::Mode::kRate;
+    case hal::ModeSwitch::kAngle: return vehicle::Mode::kAngle;
+    case hal::ModeSwitch::kAltitudeHold: return vehicle::Mode::kAltitudeHold;
+    case hal::ModeSwitch::kPositionHold: return vehicle::Mode::kPositionHold;
+    case hal::ModeSwitch::kAutonomous: return vehicle::Mode::kAutonomous;
+  }
+  return vehicle::Mode::kAngle;
+}
+
+}  // namespace
+
+// Applies parameter values to every algorithm; called at init and when the store changes.
+void apply_params(Internals& s);
+bool register_cli(FlightCore& core, Internals& s);
+
+struct Tasks {
+  // Chain 1: IMU read, gyro calibration, attitude fusion, position prediction.
+  static void imu(void* ctx, const scheduler::TaskTick& t) {
+    Internals& s = *static_cast<Internals*>(ctx);
+    FlightCore& c = s.core;
+    s.imu_new = false;
+    hal::ImuSample sample;
+    const hal::ReadStatus st = c.devices_.imu->read(sample);
+    if (st == hal::ReadStatus::kFault) {
+      s.imu_healthy = false;
+      c.counters_.imu_faults.bump();
+      return;
+    }
+    if (st != hal::ReadStatus::kNew) return;
+    const bool finite = std::isfinite(sample.gyro_rad_s[0]) && std::isfinite(sample.gyro_rad_s[1]) &&
+                        std::isfinite(sample.gyro_rad_s[2]) && std::isfinite(sample.accel_m_s2[0]) &&
+                        std::isfinite(sample.accel_m_s2[1]) && std::isfinite(sample.accel_m_s2[2]);
+    if (!finite) {
+      c.counters_.imu_rejected.bump();
+      return;
+    }
+    c.counters_.imu_samples.bump();
+    s.imu_healthy = true;
+    s.imu = sample;
+    s.imu_last_us = t.now_us;
+    const uint64_t ts = sample.timestamp_us != 0 ? sample.timestamp_us : t.now_us;
+    uint32_t dt = 0;
+    if (s.have_imu_time && ts > s.prev_imu_ts) dt = clamp_dt(ts - s.prev_imu_ts);
+    s.prev_imu_ts = ts;
+    s.have_imu_time = true;
+    s.imu_dt_us = dt;
+
+    if (!c.vehicle_.outputs().armed() && !s.gyro_cal.done()) s.gyro_cal.update(sample.gyro_rad_s);
+    const auto& b = s.gyro_cal.bias();
+    s.gyro = Vec3<float>(sample.gyro_rad_s[0] - b[0], sample.gyro_rad_s[1] - b[1],
+                         sample.gyro_rad_s[2] - b[2]);
+    s.accel = Vec3<float>(sample.accel_m_s2[0], sample.accel_m_s2[1], sample.accel_m_s2[2]);
+    if (dt == 0) return;  // first sample: nothing to integrate yet
+    s.ahrs.update(s.gyro, s.accel, dt);
+    s.pos_est.predict(ts, s.ahrs.attitude(), s.accel);
+    s.imu_new = true;
+  }
+
+  // Chain 2: rate PID and mixer (or the open-loop IMU-loss descent).
+  static void rate(void* ctx, const scheduler::TaskTick&) {
+    Internals& s = *static_cast<Internals*>(ctx);
+    const vehicle::Outputs& v = s.core.vehicle_.outputs();
+    if (!v.armed()) {
+      s.motor = {};
+      return;
+    }
+    if (v.action == vehicle::FailsafeAction::kLevelDescend) {
+      // Safety-critical: no attitude feedback. Equal motors (no torque) at the descent
+      // collective, the vehicle sinks until the land detector disarms it.
+      s.open_loop_descent = true;
+      const float u = math::constrain(s.hover_thr * s.fs_descend, 0.0f, 1.0f);
+      s.motor.fill(u);
+      return;
+    }
+    if (s.open_loop_descent) {
+      s.open_loop_descent = false;
+      s.rate_ctl.reset();
+    }
+    if (!s.imu_new) return;
+    s.rate_ctl.set_saturated(s.mixer.saturated());
+    s.rate_ctl.set_landed(v.state != vehicle::ArmState::kFlying);
+    const Vec3<float>& torque = s.rate_ctl.update(s.rate_sp, s.gyro, s.imu_dt_us);
+    const float* out = s.mixer.mix(s.collective, torque);
+    for (int i = 0; i < control::kMotorCount; ++i) s.motor[static_cast<std::size_t>(i)] = out[i];
+  }
+
+  // Chain 3: ESC output.
+  static void motors(void* ctx, const scheduler::TaskTick& t) {
+    Internals& s = *static_cast<Internals*>(ctx);
+    FlightCore& c = s.core;
+    hal::MotorCommand cmd;
+    cmd.timestamp_us = t.now_us;
+    cmd.count = control::kMotorCount;
+    cmd.armed = c.vehicle_.outputs().armed();
+    for (std::size_t i = 0; i < control::kMotorCount; ++i) {
+      const float m = s.motor[i];
+      cmd.output[i] = cmd.armed ? (m > s.motor_idle ? m : s.motor_idle) : 0.0f;
+    }
+    c.devices_.esc->write(cmd);
+    c.counters_.motor_writes.bump();
+    for (std::size_t i = 0; i < control::kMotorCount; ++i) c.telemetry_.motors[i] = cmd.output[i];
+  }
+
+  static void rx(void* ctx, const scheduler::TaskTick& t) {
+    Internals& s = *static_cast<Internals*>(ctx);
+    FlightCore& c = s.core;
+    if (c.devices_.pilot == nullptr) return;
+    hal::PilotSticks p;
+    const hal::ReadStatus st = c.devices_.pilot->read(p);
+    if (st == hal::ReadStatus::kFault) {
+      c.counters_.rc_faults.bump();
+      return;
+    }
+    if (st != hal::ReadStatus::kNew) return;
+    const bool finite = std::isfinite(p.roll) && std::isfinite(p.pitch) && std::isfinite(p.yaw) &&
+                        std::isfinite(p.throttle);
+    if (!finite) return;
+    c.counters_.rc_samples.bump();
+    s.sticks = p;
+    s.have_pilot = true;
+    s.rc_last_us = t.now_us;
+  }
+
+  // 500 Hz: vehicle state machine, mode setpoints, attitude controller.
+  static void attitude(void* ctx, const scheduler::TaskTick& t) {
+    Internals& s = *static_cast<Internals*>(ctx);
+    FlightCore& c = s.core;
+    const float dt = s.last_att_us == 0 ? 1.0f / kAttitudeRateHz
+                                        : static_cast<float>(clamp_dt(t.now_us - s.last_att_us)) * 1e-6f;
+    s.last_att_us = t.now_us;
+
+    const Quat<float>& q = s.ahrs.attitude();
+    const estimation::PositionEstimate& pe = s.pos_est.estimate();
+    const float cos_tilt = cos_tilt_of(q);
+    vehicle::Inputs in;
+    in.now_us = t.now_us;
+    in.imu_last_us = s.imu_last_us;
+    in.rc_last_us = s.rc_last_us;
+    in.imu_healthy = s.imu_healthy;
+    in.calibrated = s.gyro_cal.done();
+    in.params_valid = s.params_valid;
+    in.attitude_valid = s.ahrs.initialised() && !s.ahrs.fast_convergence_active();
+    in.altitude_valid = pe.z_valid;
+    in.position_valid = pe.xy_valid;
+    in.tilt_deg = std::acos(math::constrain(cos_tilt, -1.0f, 1.0f)) * kRadToDeg;
+    in.throttle_stick = s.sticks.throttle;
+    in.collective = v_collective(s);
+    in.climb_rate_m_s = -pe.velocity_ned_m_s.z();
+    in.altitude_m = pe.height_agl_m;
+    in.arm_switch = s.sticks.arm;
+    in.mode_switch = to_vehicle_mode(s.sticks.mode);
+    const vehicle::Outputs v = c.vehicle_.update(in);
+
+    const float yaw = yaw_of(q);
+    if (v.armed() && !s.was_armed) {
+      // Just armed: start every loop from the current state.
+      s.rate_ctl.reset();
+      s.alt_ctl.reset();
+      s.pos_ctl.reset();
+      s.yaw_sp = yaw;
+      s.height_sp = pe.height_agl_m;
+      s.pos_sp = pe.position_ned_m;
+      s.outer_valid = false;
+    }
+    s.was_armed = v.armed();
+    if (v.mode != s.last_mode) {
+      // Mode change: capture the current state as the hold targets.
+      s.height_sp = pe.height_agl_m;
+      s.pos_sp = pe.position_ned_m;
+      s.yaw_sp = yaw;
+      s.outer_valid = false;
+      s.last_mode = v.mode;
+    }
+    if (!v.armed()) {
+      s.rate_sp = Vec3<float>::Zero();
+      s.collective = 0.0f;
+      s.yaw_sp = yaw;
+      return;
+    }
+
+    const hal::PilotSticks& p = s.sticks;
+    const bool failsafe_land = v.action == vehicle::FailsafeAction::kLand;
+    const bool pilot = v.action == vehicle::FailsafeAction::kNone;
+    const float yaw_rate = pilot ? shape_rate(p.yaw, s.rate_max_yaw, s.rate_expo) * kDegToRad : 0.0f;
+
+    if (pilot && v.mode == vehicle::Mode::kRate) {
+      s.rate_sp = Vec3<float>(shape_rate(p.roll, s.rate_max_rp, s.rate_expo) * kDegToRad,
+                              shape_rate(p.pitch, s.rate_max_rp, s.rate_expo) * kDegToRad, yaw_rate);
+      s.collective = math::constrain(p.throttle, 0.0f, 1.0f);
+      s.yaw_sp = yaw;
+      s.att_sp = q;
+      return;
+    }
+
+    // Angle-based modes: yaw setpoint integrates the stick, kept close to the actual yaw.
+    s.yaw_sp = math::wrap_pi(s.yaw_sp + yaw_rate * dt);
+    const float lead = math::wrap_pi(s.yaw_sp - yaw);
+    if (std::fabs(lead) > kYawSetpointLeadMaxRad) {
+      s.yaw_sp = math::wrap_pi(yaw + (lead > 0.0f ? kYawSetpointLeadMaxRad : -kYawSetpointLeadMaxRad));
+    }
+    const bool outer_attitude = pilot && (v.mode == vehicle::Mode::kPositionHold ||
+                                          v.mode == vehicle::Mode::kAutonomous);
+    if (outer_attitude && s.outer_valid) {
+      s.att_sp = s.outer_att_sp;
+    } else {
+      const float roll_sp = pilot ? math::constrain(p.roll, -1.0f, 1.0f) * s.angle_max * kDegToRad : 0.0f;
+      const float pitch_sp = pilot ? math::constrain(p.pitch, -1.0f, 1.0f) * s.angle_max * kDegToRad : 0.0f;
+      s.att_sp = math::quat_from_euler(roll_sp, pitch_sp, s.yaw_sp);
+    }
+    s.rate_sp = s.att_ctl.update(q, s.att_sp, yaw_rate);
+
+    if (pilot && v.mode == vehicle::Mode::kAngle) {
+      s.collective = math::constrain(p.throttle, 0.0f, 1.0f);
+    } else if (s.outer_valid) {
+      s.collective = s.outer_collective;
+    } else if (failsafe_land) {
+      s.collective = s.hover_thr * s.fs_descend;
+    } else {
+      s.collective = math::constrain(p.throttle, 0.0f, 1.0f);
+    }
+  }
+
+  static float v_collective(const Internals& s) { return s.collective; }
+
+  // 100 Hz: slow sensors, position estimator updates, altitude / position loops.
+  static void position(void* ctx, const scheduler::TaskTick& t) {
+    Internals& s = *static_cast<Internals*>(ctx);
+    FlightCore& c = s.core;
+    if (c.params_.generation() != s.param_generation) apply_params(s);
+    const uint32_t dt_us = s.last_pos_us == 0 ? kUsPerSec / kPositionRateHz
+                                              : clamp_dt(t.now_us - s.last_pos_us);
+    s.last_pos_us = t.now_us;
+    const float dt = static_cast<float>(dt_us) * 1e-6f;
+
+    if (c.devices_.mag != nullptr) {
+      hal::MagSample m;
+      const hal::ReadStatus st = c.devices_.mag->read(m);
+      if (st == hal::ReadStatus::kNew) {
+        c.counters_.mag_samples.bump();
+        s.ahrs.set_mag(Vec3<float>(m.field_gauss[0], m.field_gauss[1], m.field_gauss[2]));
+      } else if (st == hal::ReadStatus::kFault) {
+        c.counters_.mag_faults.bump();
+      }
+    }
+    if (c.devices_.range != nullptr) {
+      hal::RangeSample r;
+      const hal::ReadStatus st = c.devices_.range->read(r);
+      if (st == hal::ReadStatus::kNew) {
+        c.counters_.range_samples.bump();
+        if (r.timestamp_us == 0) r.timestamp_us = t.now_us;
+        if (!s.pos_est.update_range(r)) c.counters_.range_rejected.bump();
+      } else if (st == hal::ReadStatus::kFault) {
+        c.counters_.range_faults.bump();
+      }
+    }
+    if (c.devices_.flow != nullptr) {
+      hal::FlowSample f;
+      const hal::ReadStatus st = c.devices_.flow->read(f);
+      if (st == hal::ReadStatus::kNew) {
+        c.counters_.flow_samples.bump();
+        if (f.timestamp_us == 0) f.timestamp_us = t.now_us;
+        if (!s.pos_est.update_flow(f)) c.counters_.flow_rejected.bump();
+      } else if (st == hal::ReadStatus::kFault) {
+        c.counters_.flow_faults.bump();
+      }
+    }
+
+    const vehicle::Outputs& v = c.vehicle_.outputs();
+    const estimation::PositionEstimate& pe = s.pos_est.estimate();
+    const bool landed = v.state != vehicle::ArmState::kFlying;
+    s.alt_ctl.set_landed(landed);
+    s.pos_ctl.set_landed(landed);
+    if (!v.armed() || v.action == vehicle::FailsafeAction::kLevelDescend) {
+      s.outer_valid = false;
+      return;
+    }
+    const hal::PilotSticks& p = s.sticks;
+    const bool pilot = v.action == vehicle::FailsafeAction::kNone;
+    const Quat<float>& q = s.ahrs.attitude();
+    const float climb_rate = -pe.velocity_ned_m_s.z();
+
+    if (v.action == vehicle::FailsafeAction::kLand) {
+      if (!pe.z_valid) {
+        s.outer_valid = false;
+        return;
+      }
+      // Controlled descent at the landing speed.
+      s.height_sp = pe.height_agl_m;
+      s.outer_collective =
+          s.alt_ctl.update(s.height_sp, pe.height_agl_m, climb_rate, cos_tilt_of(q), dt_us, -s.land_speed);
+      s.outer_valid = true;
+      return;
+    }
+    if (!pilot) return;
+
+    const float climb_cmd = apply_deadband((p.throttle - 0.5f) * 2.0f, s.thr_deadband) * s.climb_max;
+    if (v.mode == vehicle::Mode::kAltitudeHold && pe.z_valid) {
+      s.height_sp = math::constrain(s.height_sp + climb_cmd * dt, pe.height_agl_m - kHeightSetpointLeadMaxM,
+                                    pe.height_agl_m + kHeightSetpointLeadMaxM);
+      if (s.height_sp < 0.0f) s.height_sp = 0.0f;
+      s.outer_collective =
+          s.alt_ctl.update(s.height_sp, pe.height_agl_m, climb_rate, cos_tilt_of(q), dt_us, climb_cmd);
+      s.outer_valid = true;
+      return;
+    }
+    const bool hold = v.mode == vehicle::Mode::kPositionHold || v.mode == vehicle::Mode::kAutonomous;
+    if (hold && pe.xy_valid) {
+      // Sticks: forward = -pitch (stick forward is nose down), right = roll; in the heading frame.
+      const bool autonomous = v.mode == vehicle::Mode::kAutonomous;  // placeholder: hold position
+      const float fwd = autonomous ? 0.0f : -apply_deadband(p.pitch, s.thr_deadband) * s.vel_max;
+      const float right = autonomous ? 0.0f : apply_deadband(p.roll, s.thr_deadband) * s.vel_max;
+      const float yaw = yaw_of(q);
+      const float cy = std::cos(yaw), sy = std::sin(yaw);
+      const Vec3<float> vel_ff(cy * fwd - sy * right, sy * fwd + cy * right,
+                               autonomous ? 0.0f : -climb_cmd);
+      const Vec3<float>& pos = pe.position_ned_m;
+      for (int i = 0; i < 2; ++i) {
+        // Moving: the target follows the vehicle; released: it stays where the vehicle was.
+        if (vel_ff[i] != 0.0f) s.pos_sp[i] = pos[i];
+      }
+      s.pos_sp.z() = math::constrain(s.pos_sp.z() + vel_ff.z() * dt, pos.z() - kHeightSetpointLeadMaxM,
+                                     pos.z() + kHeightSetpointLeadMaxM);
+      const control::AttitudeSetpoint sp =
+          s.pos_ctl.update(s.pos_sp, pos, pe.velocity_ned_m_s, s.yaw_sp, dt_us, vel_ff);
+      s.outer_att_sp = sp.q;
+      s.outer_collective = sp.thrust;
+      s.outer_valid = true;
+      (void)dt;
+      return;
+    }
+    s.outer_valid = false;
+  }
+
+  static void telemetry(void* ctx, const scheduler::TaskTick& t) {
+    Internals& s = *static_cast<Internals*>(ctx);
+    FlightCore& c = s.core;
+    Telemetry& tm = c.telemetry_;
+    tm.time_us = t.now_us;
+    const math::Euler<float> e = s.ahrs.euler();
+    tm.euler_deg = {e.roll * kRadToDeg, e.pitch * kRadToDeg, e.yaw * kRadToDeg};
+    const Vec3<float>& r = s.ahrs.rates();
+    tm.rates_dps = {r.x() * kRadToDeg, r.y() * kRadToDeg, r.z() * kRadToDeg};
+    tm.rate_sp_dps = {s.rate_sp.x() * kRadToDeg, s.rate_sp.y() * kRadToDeg, s.rate_sp.z() * kRadToDeg};
+    const math::Euler<float> esp = math::euler_from_quat(s.att_sp);
+    tm.euler_sp_deg = {esp.roll * kRadToDeg, esp.pitch * kRadToDeg, esp.yaw * kRadToDeg};
+    const estimation::PositionEstimate& pe = s.pos_est.estimate();
+    tm.position_ned_m = {pe.position_ned_m.x(), pe.position_ned_m.y(), pe.position_ned_m.z()};
+    tm.velocity_ned_m_s = {pe.velocity_ned_m_s.x(), pe.velocity_ned_m_s.y(), pe.velocity_ned_m_s.z()};
+    tm.altitude_m = pe.height_agl_m;
+    tm.collective = s.collective;
+    tm.motor_count = control::kMotorCount;
+    tm.attitude_valid = s.ahrs.initialised() && !s.ahrs.fast_convergence_active();
+    tm.altitude_valid = pe.z_valid;
+    tm.position_valid = pe.xy_valid;
+    tm.gyro_calibrated = s.gyro_cal.done();
+    tm.mixer_saturated = s.mixer.saturated();
+    tm.vehicle = c.vehicle_.outputs();
+    tm.sticks = s.sticks;
+    tm.imu_age_us = s.imu_last_us == vehicle::kNever ? UINT64_MAX : t.now_us - s.imu_last_us;
+    tm.rc_age_us = s.rc_last_us == vehicle::kNever ? UINT64_MAX : t.now_us - s.rc_last_us;
+  }
+
+  static void cli(void* ctx, const scheduler::TaskTick&) {
+    static_cast<Internals*>(ctx)->core.poll_cli();
+  }
+
+  // Network slot: the MTRL network runs here in bounded slices once it exists. Until then a
+  // job is one empty slice (autonomous mode holds position).
+  static bool network(void* ctx, const scheduler::TaskTick&) {
+    ++static_cast<Internals*>(ctx)->network_jobs;
+    return true;
+  }
+};
+
+void apply_params(Internals& s) {
+  params::ParamStore& ps = s.core.params_;
+  const ParamHandles& h = s.h;
+  s.param_generation = ps.generation();
+  s.rate_max_rp = ps.get_float(h.rate_max_rp);
+  s.rate_max_yaw = ps.get_float(h.rate_max_yaw);
+  s.rate_expo = ps.get_float(h.rate_expo);
+  s.angle_max = ps.get_float(h.angle_max);
+  s.climb_max = ps.get_float(h.climb_max);
+  s.vel_max = ps.get_float(h.vel_max);
+  s.thr_deadband = ps.get_float(h.thr_deadband);
+  s.hover_thr = ps.get_float(h.hover_thr);
+  s.motor_idle = ps.get_float(h.motor_idle);
+  s.land_speed = ps.get_float(h.land_speed);
+  s.fs_descend = ps.get_float(h.fs_descend);
+
+  bool ok = true;
+  const uint32_t loop = static_cast<uint32_t>(ps.get_int(h.loop_rate));
+  if (s.core.scheduler_.task_count() > 0 && s.core.scheduler_.loop_rate_hz() != loop) {
+    ok = ok && static_cast<bool>(s.core.scheduler_.set_loop_rate_hz(loop));
+  }
+
+  control::RateControllerConfig rc;
+  for (std::size_t i = 0; i < 3; ++i) {
+    rc.kp[i] = ps.get_float(h.rate_p[i]);
+    rc.ki[i] = ps.get_float(h.rate_i[i]);
+    rc.kd[i] = i < 2 ? ps.get_float(h.rate_d[i]) : 0.0f;
+    rc.integrator_limit[i] = ps.get_float(h.rate_i_limit);
+  }
+  rc.sample_rate_hz = static_cast<float>(loop);
+  rc.gyro_lpf_hz = ps.get_float(h.gyro_lpf_hz);
+  rc.dterm_lpf_hz = ps.get_float(h.dterm_lpf_hz);
+  // A cutoff at or above Nyquist of the loop rate is refused by the controller: the previous
+  // configuration stays and params are reported invalid (pre-arm check "params_invalid").
+  ok = ok && static_cast<bool>(s.rate_ctl.configure(rc));
+
+  control::AttitudeControllerConfig ac;
+  const float rp = ps.get_float(h.att_p_rp);
+  const float lim = ps.get_float(h.att_rate_max) * kDegToRad;
+  ac.kp[0] = rp;
+  ac.kp[1] = rp;
+  ac.kp[2] = ps.get_float(h.att_p_yaw);
+  ac.rate_limit[0] = lim;
+  ac.rate_limit[1] = lim;
+  ac.rate_limit[2] = s.rate_max_yaw * kDegToRad;
+  ok = ok && static_cast<bool>(s.att_ctl.configure(ac));
+
+  control::MixerConfig mc;
+  mc.airmode = ps.get_int(h.airmode) != 0;
+  s.mixer.configure(mc);
+
+  estimation::AttitudeEstimatorConfig ec = s.ahrs.config();
+  ec.kp = ps.get_float(h.ahrs_kp);
+  ec.mag_kp = ec.kp;
+  ec.ki = ps.get_float(h.ahrs_ki);
+  s.ahrs.set_config(ec);
+
+  control::AltitudeControllerConfig alt;
+  alt.kp_pos = ps.get_float(h.alt_p);
+  alt.kp_vel = ps.get_float(h.alt_vel_p);
+  alt.ki_vel = ps.get_float(h.alt_vel_i);
+  alt.climb_rate_max = s.climb_max;
+  alt.descent_rate_max = s.climb_max > s.land_speed ? s.climb_max : s.land_speed;
+  alt.hover_thrust = s.hover_thr;
+  ok = ok && static_cast<bool>(s.alt_ctl.configure(alt));
+
+  control::PositionControllerConfig pc;
+  pc.kp_xy = ps.get_float(h.pos_p);
+  pc.kp_z = alt.kp_pos;
+  pc.speed_max_xy = s.vel_max;
+  pc.speed_max_up = s.climb_max;
+  pc.speed_max_down = alt.descent_rate_max;
+  ok = ok && static_cast<bool>(s.pos_ctl.configure(pc));
+  control::VelocityControllerConfig vc;
+  vc.kp_xy = ps.get_float(h.vel_p);
+  vc.ki_xy = ps.get_float(h.vel_i);
+  vc.kp_z = alt.kp_vel;
+  vc.ki_z = alt.ki_vel;
+  vc.hover_thrust = s.hover_thr;
+  vc.tilt_max_rad = ps.get_float(h.tilt_max_auto) * kDegToRad;
+  ok = ok && static_cast<bool>(s.pos_ctl.configure_velocity(vc));
+
+  vehicle::Config vcfg = s.core.vehicle_.config();
+  vcfg.max_arm_tilt_deg = ps.get_float(h.arm_max_tilt);
+  vcfg.arm_throttle_max = ps.get_float(h.arm_thr_max);
+  vcfg.auto_disarm_ms = static_cast<uint32_t>(ps.get_int(h.auto_disarm_ms));
+  vcfg.trigger_ms[static_cast<std::size_t>(vehicle::Failsafe::kSensorTimeout)] =
+      static_cast<uint32_t>(ps.get_int(h.imu_timeout_ms));
+  vcfg.trigger_ms[static_cast<std::size_t>(vehicle::Failsafe::kPilotLinkLoss)] =
+      static_cast<uint32_t>(ps.get_int(h.rc_timeout_ms));
+  s.core.vehicle_.set_config(vcfg);
+
+  const uint32_t cal_samples =
+      static_cast<uint32_t>(static_cast<uint64_t>(ps.get_int(h.gyro_cal_ms)) * loop / 1000u);
+  if (!s.gyro_cal.done()) s.gyro_cal.set_config(cal_samples > 0 ? cal_samples : 1);
+  s.params_valid = ok;
+}
+
+namespace {
+bool resolve(const params::ParamStore& ps, const char* name, params::Type type, params::Handle& out) {
+  const auto r = ps.handle(name, type);
+  if (!r) return false;
+  out = *r;
+  return true;
+}
+}  // namespace
+
+bool resolve_handles(Internals& s) {
+  using params::Type;
+  const params::ParamStore& ps = s.core.params_;
+  ParamHandles& h = s.h;
+  bool ok = true;
+  ok &= resolve(ps, "rate_max_rp", Type::kFloat, h.rate_max_rp);
+  ok &= resolve(ps, "rate_max_yaw", Type::kFloat, h.rate_max_yaw);
+  ok &= resolve(ps, "rate_expo", Type::kFloat, h.rate_expo);
+  ok &= resolve(ps, "angle_max", Type::kFloat, h.angle_max);
+  ok &= resolve(ps, "climb_max", Type::kFloat, h.climb_max);
+  ok &= resolve(ps, "vel_max", Type::kFloat, h.vel_max);
+  ok &= resolve(ps, "thr_deadband", Type::kFloat, h.thr_deadband);
+  ok &= resolve(ps, "hover_thr", Type::kFloat, h.hover_thr);
+  ok &= resolve(ps, "motor_idle", Type::kFloat, h.motor_idle);
+  ok &= resolve(ps, "land_speed", Type::kFloat, h.land_speed);
+  ok &= resolve(ps, "fs_descend", Type::kFloat, h.fs_descend);
+  ok &= resolve(ps, "imu_timeout_ms", Type::kInt32, h.imu_timeout_ms);
+  ok &= resolve(ps, "rc_timeout_ms", Type::kInt32, h.rc_timeout_ms);
+  ok &= resolve(ps, "arm_max_tilt", Type::kFloat, h.arm_max_tilt);
+  ok &= resolve(ps, "arm_thr_max", Type::kFloat, h.arm_thr_max);
+  ok &= resolve(ps, "auto_disarm_ms", Type::kInt32, h.auto_disarm_ms);
+  ok &= resolve(ps, "gyro_cal_ms", Type::kInt32, h.gyro_cal_ms);
+  ok &= resolve(ps, "loop_rate", Type::kInt32, h.loop_rate);
+  ok &= resolve(ps, "rate_roll_p", Type::kFloat, h.rate_p[0]);
+  ok &= resolve(ps, "rate_roll_i", Type::kFloat, h.rate_i[0]);
+  ok &= resolve(ps, "rate_roll_d", Type::kFloat, h.rate_d[0]);
+  ok &= resolve(ps, "rate_pitch_p", Type::kFloat, h.rate_p[1]);
+  ok &= resolve(ps, "rate_pitch_i", Type::kFloat, h.rate_i[1]);
+  ok &= resolve(ps, "rate_pitch_d", Type::kFloat, h.rate_d[1]);
+  ok &= resolve(ps, "rate_yaw_p", Type::kFloat, h.rate_p[2]);
+  ok &= resolve(ps, "rate_yaw_i", Type::kFloat, h.rate_i[2]);
+  h.rate_d[2] = h.rate_d[1];
+  ok &= resolve(ps, "rate_i_limit", Type::kFloat, h.rate_i_limit);
+  ok &= resolve(ps, "gyro_lpf_hz", Type::kFloat, h.gyro_lpf_hz);
+  ok &= resolve(ps, "dterm_lpf_hz", Type::kFloat, h.dterm_lpf_hz);
+  ok &= resolve(ps, "att_p_rp", Type::kFloat, h.att_p_rp);
+  ok &= resolve(ps, "att_p_yaw", Type::kFloat, h.att_p_yaw);
+  ok &= resolve(ps, "att_rate_max", Type::kFloat, h.att_rate_max);
+  ok &= resolve(ps, "airmode", Type::kBool, h.airmode);
+  ok &= resolve(ps, "ahrs_kp", Type::kFloat, h.ahrs_kp);
+  ok &= resolve(ps, "ahrs_ki", Type::kFloat, h.ahrs_ki);
+  ok &= resolve(ps, "alt_p", Type::kFloat, h.alt_p);
+  ok &= resolve(ps, "alt_vel_p", Type::kFloat, h.alt_vel_p);
+  ok &= resolve(ps, "alt_vel_i", Type::kFloat, h.alt_vel_i);
+  ok &= resolve(ps, "pos_p", Type::kFloat, h.pos_p);
+  ok &= resolve(ps, "vel_p", Type::kFloat, h.vel_p);
+  ok &= resolve(ps, "vel_i", Type::kFloat, h.vel_i);
+  ok &= resolve(ps, "tilt_max_auto", Type::kFloat, h.tilt_max_auto);
+  return ok;
+}
+
+// ---- FlightCore ----------------------------------------------------------------------------
+namespace {
+// Stands in when a board passes no clock; init() then refuses with kMissingDevice.
+class NullClock final : public hal::Clock {
+ public:
+  uint64_t now_us() const override { return 0; }
+};
+const NullClock kNullClock;
+}  // namespace
+
+FlightCore::FlightCore(const Devices& devices, const Options& options)
+    : devices_(devices),
+      options_(options),
+      scheduler_(devices.clock != nullptr ? *devices.clock : kNullClock) {
+  console::Cli::Config cli;
+  cli.version = "canopy 0.1.0";
+  cli.echo = options.cli_echo;
+  in_ = new (storage_.data()) Internals(*this, devices.console, cli);
+}
+
+FlightCore::~FlightCore() { in_->~Internals(); }
+
+Status<InitError> FlightCore::init() {
+  if (devices_.clock == nullptr || devices_.imu == nullptr || devices_.esc == nullptr) {
+    return unexpected(InitError::kMissingDevice);
+  }
+  if (!params_.add_group(kFlightParams)) return unexpected(InitError::kParams);
+  if (!params_.add_group(kControlParams)) return unexpected(InitError::kParams);
+  if (devices_.storage != nullptr) {
+    load_report_ = params_.load(*devices_.storage);
+  } else {
+    load_report_ = params::LoadReport{};
+  }
+  if (!resolve_handles(*in_)) return unexpected(InitError::kParams);
+
+  Internals& s = *in_;
+  const std::array<scheduler::TaskDef, 9> tasks{
+      scheduler::chain_task("imu", kBudgetImuUs, &Tasks::imu, &s),
+      scheduler::chain_task("rate", kBudgetRateUs, &Tasks::rate, &s),
+      scheduler::chain_task("motors", kBudgetMotorsUs, &Tasks::motors, &s),
+      scheduler::periodic_task("rx", kRxRateHz, kPrioRx, kBudgetRxUs, &Tasks::rx, &s),
+      scheduler::periodic_task("attitude", kAttitudeRateHz, kPrioAttitude, kBudgetAttitudeUs,
+                               &Tasks::attitude, &s),
+      scheduler::periodic_task("position", kPositionRateHz, kPrioPosition, kBudgetPositionUs,
+                               &Tasks::position, &s),
+      scheduler::periodic_task("telemetry", kTelemetryRateHz, kPrioTelemetry, kBudgetTelemetryUs,
+                               &Tasks::telemetry, &s),
+      scheduler::periodic_task("cli", kCliRateHz, kPrioCli, kBudgetCliUs, &Tasks::cli, &s),
+      scheduler::sliced_task("network", kNetworkRateHz, kPrioNetwork, kBudgetNetworkSliceUs,
+                             &Tasks::network, &s),
+  };
+  uint32_t loop = static_cast<uint32_t>(params_.get_int(s.h.loop_rate));
+  if (!scheduler_.init(tasks, loop)) return unexpected(InitError::kScheduler);
+  scheduler_.set_measurement_clock(devices_.measure_clock);
+  scheduler_.set_chain_locked_to_samples(options_.chain_locked_to_imu);
+  apply_params(s);
+  if (!register_cli(*this, s)) return unexpected(InitError::kConsole);
+  if (options_.cli_greet && devices_.console != nullptr) s.cli.greet();
+  return {};
+}
+
+const params::LoadReport& FlightCore::load_report() const { return load_report_; }
+
+std::size_t FlightCore::run_until(uint64_t now_us) { return scheduler_.run_until(now_us); }
+
+bool FlightCore::run_once() { return scheduler_.run_once(); }
+
+void FlightCore::on_gyro_sample(uint64_t t_us) { scheduler_.notify_gyro_sample(t_us); }
+
+}  // namespace canopy::flight

@@ -1,0 +1,210 @@
+// flight: the composition root every board runs. FlightCore wires hal devices to the
+// estimator, controllers, mixer, vehicle state machine, parameter store, scheduler task table
+// and CLI. It owns no hardware and reads time only through the hal::Clock it is given; all
+// storage is fixed members (no heap), nothing blocks. One FlightCore per board, one thread.
+//
+// Real-time chain (per IMU sample, at the loop rate): imu (read, gyro calibration, attitude
+// fusion) -> rate (rate PID, mixer) -> motors (ESC output). Slower tasks: rx (pilot input),
+// attitude 500 Hz (vehicle state machine, mode setpoints, attitude controller), position
+// 100 Hz (range/flow/mag, position estimator updates, altitude and position controllers),
+// telemetry, cli, and a sliced network slot (autonomy; placeholder until the network exists).
+#pragma once
+
+#include <array>
+#include <cstddef>
+#include <cstdint>
+#include <span>
+#include <string_view>
+
+#include "firmware/base/base.hpp"
+#include "firmware/console/console.hpp"
+#include "firmware/hal/hal.hpp"
+#include "firmware/params/params.hpp"
+#include "firmware/scheduler/scheduler.hpp"
+#include "firmware/vehicle/vehicle.hpp"
+
+namespace canopy::flight {
+
+// ---- parameters owned by the flight core (controller gains live beside the controllers) ----
+inline constexpr params::ParamDef kFlightParams[] = {
+    params::float_param("rate_max_rp", 360.0f, 30.0f, 1800.0f, "deg/s",
+                        "roll/pitch rate at full stick (rate mode)"),
+    params::float_param("rate_max_yaw", 200.0f, 30.0f, 1800.0f, "deg/s", "yaw rate at full stick"),
+    params::float_param("rate_expo", 0.3f, 0.0f, 1.0f, "", "stick expo (0 linear, 1 cubic)"),
+    params::float_param("angle_max", 30.0f, 5.0f, 70.0f, "deg", "tilt at full stick (angle mode)"),
+    params::float_param("climb_max", 1.0f, 0.1f, 5.0f, "m/s", "climb rate at full stick (alt hold)"),
+    params::float_param("vel_max", 2.0f, 0.1f, 10.0f, "m/s", "speed at full stick (pos hold)"),
+    params::float_param("thr_deadband", 0.1f, 0.0f, 0.4f, "", "alt hold throttle centre deadband"),
+    params::float_param("hover_thr", 0.55f, 0.1f, 0.9f, "", "collective that hovers (start value)"),
+    params::float_param("motor_idle", 0.05f, 0.0f, 0.3f, "", "motor output while armed at zero stick"),
+    params::float_param("land_speed", 0.5f, 0.1f, 3.0f, "m/s", "failsafe landing descent rate"),
+    params::float_param("fs_descend", 0.85f, 0.3f, 1.0f, "", "IMU-loss descent collective / hover"),
+    params::int_param("imu_timeout_ms", 50, 5, 90, "ms", "IMU stale -> level-and-descend failsafe"),
+    params::int_param("rc_timeout_ms", 500, 100, 5000, "ms", "pilot link stale -> land failsafe"),
+    params::float_param("arm_max_tilt", 25.0f, 5.0f, 90.0f, "deg", "pre-arm: maximum tilt"),
+    params::float_param("arm_thr_max", 0.05f, 0.0f, 0.3f, "", "pre-arm: maximum throttle stick"),
+    params::int_param("auto_disarm_ms", 2000, 500, 60000, "ms", "landed this long -> disarm"),
+    params::int_param("gyro_cal_ms", 1000, 100, 10000, "ms", "gyro calibration time at rest"),
+    params::int_param("loop_rate", 1000, 100, 8000, "Hz", "gyro loop (real-time chain) rate"),
+};
+static_assert(params::check_group(kFlightParams) == params::DefError::kNone);
+
+// ---- pure helpers (exposed for tests) ------------------------------------------------------
+// Stick -1..1 -> rate with expo: max * (expo * x^3 + (1 - expo) * x).
+float shape_rate(float stick, float max_rate, float expo);
+// Stick with a centre deadband, rescaled so the output still spans -1..1.
+float apply_deadband(float stick, float deadband);
+
+// Gyro calibration at rest: averages `samples` readings; restarts when the vehicle moves
+// (a reading further than max_deviation from the running mean).
+class GyroCalibrator {
+ public:
+  static constexpr float kDefaultMaxDeviationRadS = 0.05f;
+  void set_config(uint32_t samples, float max_deviation_rad_s = kDefaultMaxDeviationRadS);
+  void reset();
+  // Feeds one reading; returns true once calibration is complete.
+  bool update(const std::array<float, 3>& gyro);
+  bool done() const { return done_; }
+  const std::array<float, 3>& bias() const { return bias_; }
+  uint32_t restarts() const { return restarts_; }
+
+ private:
+  uint32_t target_ = 1000;
+  float max_dev_ = kDefaultMaxDeviationRadS;
+  uint32_t n_ = 0;
+  std::array<double, 3> sum_{};
+  std::array<float, 3> bias_{};
+  uint32_t restarts_ = 0;
+  bool done_ = false;
+};
+
+// ---- wiring --------------------------------------------------------------------------------
+// What a board hands the core. clock, imu and esc are required; the rest may be null (a
+// missing sensor makes the modes that need it unavailable, with a reason).
+struct Devices {
+  const hal::Clock* clock = nullptr;
+  hal::Imu* imu = nullptr;
+  hal::Magnetometer* mag = nullptr;
+  hal::RangeFinder* range = nullptr;
+  hal::OpticalFlow* flow = nullptr;
+  hal::PilotInput* pilot = nullptr;
+  hal::EscOutput* esc = nullptr;
+  hal::Console* console = nullptr;
+  hal::Storage* storage = nullptr;
+  // Clock used to measure task execution time (e.g. the host's steady clock under SITL
+  // lockstep, where the schedule clock stands still during a step). Null: the schedule clock.
+  const hal::Clock* measure_clock = nullptr;
+};
+
+struct Options {
+  // SITL lockstep: the chain runs once per on_gyro_sample() instead of on its own clock.
+  bool chain_locked_to_imu = false;
+  const char* board_name = "unknown";
+  bool cli_echo = false;     // echo typed characters (a raw terminal); off for line-mode input
+  bool cli_greet = true;     // print the banner and prompt at init
+};
+
+enum class InitError : uint8_t {
+  kMissingDevice,     // clock, imu or esc is null
+  kParams,            // a parameter table failed to register
+  kScheduler,         // the task table was refused
+  kConsole,           // a CLI command failed to register
+};
+const char* to_string(InitError e);
+
+// What the core knows, refreshed every attitude tick (read by the CLI, boards and tests).
+struct Telemetry {
+  uint64_t time_us = 0;
+  std::array<float, 3> euler_deg{};        // roll, pitch, yaw
+  std::array<float, 3> rates_dps{};        // filtered body rates
+  std::array<float, 3> rate_sp_dps{};      // rate setpoint
+  std::array<float, 3> euler_sp_deg{};     // attitude setpoint (angle-based modes)
+  std::array<float, 3> position_ned_m{};
+  std::array<float, 3> velocity_ned_m_s{};
+  float altitude_m = 0.0f;                 // above ground (estimate)
+  float collective = 0.0f;
+  std::array<float, hal::kMaxMotors> motors{};
+  uint8_t motor_count = 4;
+  bool attitude_valid = false;
+  bool altitude_valid = false;
+  bool position_valid = false;
+  bool gyro_calibrated = false;
+  bool mixer_saturated = false;
+  vehicle::Outputs vehicle{};
+  hal::PilotSticks sticks{};
+  uint64_t imu_age_us = UINT64_MAX;
+  uint64_t rc_age_us = UINT64_MAX;
+};
+
+// Counters the `sensors` command prints.
+struct SensorCounters {
+  SaturatingCounter imu_samples, imu_faults, imu_rejected;
+  SaturatingCounter mag_samples, mag_faults;
+  SaturatingCounter range_samples, range_faults, range_rejected;
+  SaturatingCounter flow_samples, flow_faults, flow_rejected;
+  SaturatingCounter rc_samples, rc_faults;
+  SaturatingCounter motor_writes;
+};
+
+// Implementation detail: the controllers, estimator and CLI live behind this (defined in
+// flight.cpp) so the public header stays free of their templates.
+struct Internals;
+struct Tasks;
+void apply_params(Internals& s);
+bool resolve_handles(Internals& s);
+
+class FlightCore {
+ public:
+  explicit FlightCore(const Devices& devices, const Options& options = Options{});
+  ~FlightCore();
+  FlightCore(const FlightCore&) = delete;
+  FlightCore& operator=(const FlightCore&) = delete;
+
+  // Registers parameters, loads them from storage (defaults, said why, when it is empty or
+  // corrupt), builds the task table and the CLI. Call once before running.
+  Status<InitError> init();
+  const params::LoadReport& load_report() const;
+
+  // Lockstep: run every task due up to now_us (the board clock must already read now_us).
+  std::size_t run_until(uint64_t now_us);
+  // Main loop of a board with a free-running clock: one scheduler pass.
+  bool run_once();
+  // Lockstep: a new IMU sample at t_us is available (pairs with chain_locked_to_imu).
+  void on_gyro_sample(uint64_t t_us);
+  // Services the CLI outside the scheduler (a SITL board waiting for the simulator).
+  void poll_cli();
+
+  // Board-level CLI command (e.g. `bus` on SITL). Strings must outlive the core.
+  Status<console::Error> add_command(const char* name, const char* help, console::Handler fn,
+                                     void* ctx);
+
+  // Executes one CLI line as if typed (tests, scripts); output goes to the device console.
+  void execute_line(std::string_view line);
+
+  const Telemetry& telemetry() const { return telemetry_; }
+  const SensorCounters& sensor_counters() const { return counters_; }
+  vehicle::Vehicle& vehicle() { return vehicle_; }
+  const vehicle::Vehicle& vehicle() const { return vehicle_; }
+  scheduler::Scheduler& scheduler() { return scheduler_; }
+  params::ParamStore& params() { return params_; }
+  const Options& options() const { return options_; }
+  const Devices& devices() const { return devices_; }
+
+ private:
+  friend struct Internals;
+  friend struct Tasks;
+  friend void apply_params(Internals& s);
+  friend bool resolve_handles(Internals& s);
+  Devices devices_;
+  Options options_;
+  params::ParamStore params_;
+  scheduler::Scheduler scheduler_;
+  vehicle::Vehicle vehicle_;
+  Telemetry telemetry_{};
+  SensorCounters counters_{};
+  params::LoadReport load_report_{};
+  Internals* in_ = nullptr;   // points into storage_ (placement-constructed, never heap)
+  alignas(std::max_align_t) std::array<std::byte, 65536> storage_{};
+};
+
+}  // namespace canopy::flight

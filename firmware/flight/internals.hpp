@@ -1,0 +1,140 @@
+// flight internals (private to firmware/flight): the algorithms FlightCore owns and the
+// per-tick state that flows between its tasks. Not a public header.
+#pragma once
+
+#include <array>
+#include <cstdint>
+
+#include "firmware/control/control.hpp"
+#include "firmware/estimation/estimation.hpp"
+#include "firmware/flight/flight.hpp"
+#include "firmware/math/math.hpp"
+
+namespace canopy::flight {
+
+using math::Quat;
+using math::Vec3;
+
+// Controller gains and filter cutoffs: declared here, beside the wiring that applies them
+// (the control/estimation algorithms never read parameters themselves).
+inline constexpr params::ParamDef kControlParams[] = {
+    params::float_param("rate_roll_p", 0.15f, 0.0f, 2.0f, "", "roll rate P (torque per rad/s)"),
+    params::float_param("rate_roll_i", 0.2f, 0.0f, 5.0f, "", "roll rate I"),
+    params::float_param("rate_roll_d", 0.003f, 0.0f, 0.1f, "", "roll rate D (on measurement)"),
+    params::float_param("rate_pitch_p", 0.15f, 0.0f, 2.0f, "", "pitch rate P"),
+    params::float_param("rate_pitch_i", 0.2f, 0.0f, 5.0f, "", "pitch rate I"),
+    params::float_param("rate_pitch_d", 0.003f, 0.0f, 0.1f, "", "pitch rate D"),
+    params::float_param("rate_yaw_p", 0.2f, 0.0f, 2.0f, "", "yaw rate P"),
+    params::float_param("rate_yaw_i", 0.1f, 0.0f, 5.0f, "", "yaw rate I"),
+    params::float_param("rate_i_limit", 0.3f, 0.0f, 1.0f, "", "rate integrator clamp (torque)"),
+    params::float_param("gyro_lpf_hz", 80.0f, 0.0f, 400.0f, "Hz", "gyro low-pass (0 off)"),
+    params::float_param("dterm_lpf_hz", 40.0f, 0.0f, 400.0f, "Hz", "D-term low-pass (0 off)"),
+    params::float_param("att_p_rp", 6.5f, 0.0f, 20.0f, "1/s", "attitude P roll/pitch"),
+    params::float_param("att_p_yaw", 2.8f, 0.0f, 20.0f, "1/s", "attitude P yaw"),
+    params::float_param("att_rate_max", 220.0f, 30.0f, 1000.0f, "deg/s", "attitude loop rate limit"),
+    params::bool_param("airmode", true, "mixer keeps authority at zero throttle"),
+    params::float_param("ahrs_kp", 0.25f, 0.0f, 10.0f, "1/s", "Mahony accel/mag gain"),
+    params::float_param("ahrs_ki", 0.02f, 0.0f, 1.0f, "1/s^2", "Mahony gyro-bias gain"),
+    params::float_param("alt_p", 1.0f, 0.0f, 10.0f, "1/s", "altitude P (m/s per m)"),
+    params::float_param("alt_vel_p", 4.0f, 0.0f, 20.0f, "1/s", "climb-rate P"),
+    params::float_param("alt_vel_i", 2.0f, 0.0f, 20.0f, "1/s^2", "climb-rate I"),
+    params::float_param("pos_p", 0.95f, 0.0f, 10.0f, "1/s", "position P (m/s per m)"),
+    params::float_param("vel_p", 1.8f, 0.0f, 20.0f, "1/s", "velocity P"),
+    params::float_param("vel_i", 0.4f, 0.0f, 20.0f, "1/s^2", "velocity I"),
+    params::float_param("tilt_max_auto", 35.0f, 5.0f, 60.0f, "deg", "tilt limit of pos hold"),
+};
+static_assert(params::check_group(kControlParams) == params::DefError::kNone);
+
+inline constexpr uint32_t kAttitudeRateHz = 500;
+inline constexpr uint32_t kPositionRateHz = 100;
+inline constexpr uint32_t kRxRateHz = 100;
+inline constexpr uint32_t kTelemetryRateHz = 50;
+inline constexpr uint32_t kCliRateHz = 50;
+inline constexpr uint32_t kNetworkRateHz = 10;
+inline constexpr float kDegToRad = 0.017453292f;
+inline constexpr float kRadToDeg = 57.29578f;
+inline constexpr float kYawSetpointLeadMaxRad = 0.5f;   // yaw setpoint kept this close to yaw
+inline constexpr float kHeightSetpointLeadMaxM = 1.0f;
+
+// Handles into the parameter store, resolved once at init.
+struct ParamHandles {
+  params::Handle rate_max_rp, rate_max_yaw, rate_expo, angle_max, climb_max, vel_max,
+      thr_deadband, hover_thr, motor_idle, land_speed, fs_descend, imu_timeout_ms, rc_timeout_ms,
+      arm_max_tilt, arm_thr_max, auto_disarm_ms, gyro_cal_ms, loop_rate;
+  params::Handle rate_p[3], rate_i[3], rate_d[3], rate_i_limit, gyro_lpf_hz, dterm_lpf_hz,
+      att_p_rp, att_p_yaw, att_rate_max, airmode, ahrs_kp, ahrs_ki, alt_p, alt_vel_p, alt_vel_i,
+      pos_p, vel_p, vel_i, tilt_max_auto;
+};
+
+// Swallows CLI output when a board has no console.
+class NullConsole final : public hal::Console {
+ public:
+  std::size_t read(std::span<char>) override { return 0; }
+  void write(std::span<const char>) override {}
+};
+
+struct Internals {
+  Internals(FlightCore& c, hal::Console* console, const console::Cli::Config& cli_config)
+      : core(c), cli(console != nullptr ? *console : null_console, cli_config) {}
+
+  FlightCore& core;
+  NullConsole null_console;
+  console::Cli cli;
+  ParamHandles h{};
+  uint32_t param_generation = UINT32_MAX;
+  bool params_valid = true;
+  bool resolved = false;
+
+  // Algorithms.
+  estimation::AttitudeEstimator<float> ahrs;
+  estimation::PositionEstimator pos_est;
+  control::RateController<float> rate_ctl;
+  control::AttitudeController<float> att_ctl;
+  control::Mixer<float> mixer;
+  control::AltitudeController alt_ctl;
+  control::PositionController pos_ctl;
+  GyroCalibrator gyro_cal;
+
+  // Cached parameter values (re-read when the store's generation moves).
+  float rate_max_rp = 0, rate_max_yaw = 0, rate_expo = 0, angle_max = 0, climb_max = 0,
+        vel_max = 0, thr_deadband = 0, hover_thr = 0.5f, motor_idle = 0, land_speed = 0,
+        fs_descend = 0;
+
+  // IMU path (chain).
+  hal::ImuSample imu{};
+  bool imu_new = false;
+  bool imu_healthy = false;
+  bool have_imu_time = false;
+  uint64_t prev_imu_ts = 0;
+  uint32_t imu_dt_us = 0;
+  uint64_t imu_last_us = vehicle::kNever;
+  Vec3<float> gyro = Vec3<float>::Zero();        // calibrated
+  Vec3<float> accel = Vec3<float>::Zero();
+
+  // Pilot.
+  hal::PilotSticks sticks{};
+  uint64_t rc_last_us = vehicle::kNever;
+  bool have_pilot = false;
+
+  // Setpoints (attitude/position tasks -> chain).
+  Vec3<float> rate_sp = Vec3<float>::Zero();
+  Quat<float> att_sp = Quat<float>::Identity();
+  float collective = 0.0f;
+  float outer_collective = 0.0f;         // from the altitude/position loop (100 Hz)
+  Quat<float> outer_att_sp = Quat<float>::Identity();
+  bool outer_valid = false;
+  float yaw_sp = 0.0f;
+  float height_sp = 0.0f;
+  Vec3<float> pos_sp = Vec3<float>::Zero();
+  bool was_armed = false;
+  vehicle::Mode last_mode = vehicle::Mode::kAngle;
+  std::array<float, control::kMotorCount> motor{};
+  bool open_loop_descent = false;
+
+  // Timing of the slower tasks.
+  uint64_t last_att_us = 0;
+  uint64_t last_pos_us = 0;
+  uint32_t network_jobs = 0;
+};
+
+}  // namespace canopy::flight
