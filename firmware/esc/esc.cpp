@@ -161,6 +161,15 @@ Status<Error> validate_range(Protocol p, const OutputRange& r) {
   return {};
 }
 
+Expected<OutputRange, Error> range_with_idle(Protocol p, float idle) {
+  if (!(idle >= 0.0f && idle < kMaxIdleFraction)) return unexpected(Error::kBadRange);  // NaN too
+  OutputRange r = default_range(p);
+  const float span = static_cast<float>(r.max - r.min);
+  r.min += static_cast<uint32_t>(idle * span + 0.5f);
+  if (auto v = validate_range(p, r); !v) return unexpected(v.error());
+  return r;
+}
+
 uint32_t output_value(float x, bool armed, const OutputRange& r) {
   if (!armed) return r.disarmed;
   if (!(x > 0.0f)) return r.min;  // also catches NaN: idle, never full power

@@ -191,6 +191,12 @@ OutputRange default_range(Protocol p);
 // disarmed <= min < max, all within the protocol's limits (DShot: disarmed 0, 48 <= min).
 Status<Error> validate_range(Protocol p, const OutputRange& r);
 
+// The default range with the armed minimum raised by an idle share of the throttle span
+// (Betaflight's dshot_idle_value 5.5 % -> idle 0.055: DShot min 48 + 0.055 * 1999 = 158).
+// idle must be finite and in [0, 0.5); otherwise kBadRange.
+Expected<OutputRange, Error> range_with_idle(Protocol p, float idle);
+inline constexpr float kMaxIdleFraction = 0.5f;
+
 // Armed: min + x * (max - min), x clamped to [0, 1] (the mixer already normalises; a non-finite
 // x gives min, i.e. idle, never a full-power pulse). Disarmed: the disarmed value.
 uint32_t output_value(float x, bool armed, const OutputRange& r);

@@ -227,4 +227,21 @@ TEST(OutputMapping, RangeValidationRefusesOutOfProtocolLimits) {
   EXPECT_EQ(validate_range(Protocol::kOneShot125, {125'000, 250'000, 250'000}).error(), Error::kBadRange);
 }
 
+TEST(OutputMapping, IdleShareRaisesArmedMinimum) {
+  auto d = range_with_idle(Protocol::kDshot300, 0.055f);
+  ASSERT_TRUE(d);
+  EXPECT_EQ(d->disarmed, kDshotDisarmed);
+  EXPECT_EQ(d->min, 48u + 110u);  // 0.055 * 1999 = 109.9
+  EXPECT_EQ(d->max, kDshotMaxThrottle);
+  EXPECT_EQ(dshot_value(0.0f, true, *d), 158);
+  EXPECT_EQ(dshot_value(0.0f, false, *d), 0);
+  auto p = range_with_idle(Protocol::kPwm, 0.05f);
+  ASSERT_TRUE(p);
+  EXPECT_EQ(p->disarmed, 1'000'000u);  // disarmed stays at the bottom of the range
+  EXPECT_EQ(p->min, 1'050'000u);
+  EXPECT_EQ(range_with_idle(Protocol::kPwm, 0.6f).error(), Error::kBadRange);
+  EXPECT_EQ(range_with_idle(Protocol::kPwm, -0.1f).error(), Error::kBadRange);
+  EXPECT_EQ(range_with_idle(Protocol::kPwm, std::nanf("")).error(), Error::kBadRange);
+}
+
 }  // namespace
