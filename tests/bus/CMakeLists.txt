@@ -1,0 +1,25 @@
+# Bus tests: the lockstep DroneCAN exchange over the userspace bus (host) and over real kernel
+# SocketCAN vcan0 with CAN FD inside User-Mode Linux (scripts/uml-vcan), each captured in
+# candump -L format and decoded with drivers/canlog + firmware/dronecan.
+if(TARGET canopy::socketcan AND TARGET canopy::canlog)
+  find_package(Threads REQUIRED)
+  string(SHA1 _bus_hash ${CMAKE_CURRENT_BINARY_DIR})
+  string(SUBSTRING ${_bus_hash} 0 10 _bus_hash)
+  add_executable(bus_exchange bus_exchange.cpp)
+  target_include_directories(bus_exchange PRIVATE ${CMAKE_SOURCE_DIR})
+  target_compile_options(bus_exchange PRIVATE ${CANOPY_WARNINGS})
+  target_link_libraries(bus_exchange PRIVATE canopy::socketcan canopy::canlog canopy::dronecan Threads::Threads)
+
+  add_test(NAME bus_exchange_local
+           COMMAND bus_exchange --bus local:ctest-bus-${_bus_hash} --steps 2000
+                   --capture ${CMAKE_CURRENT_BINARY_DIR}/local_capture.log)
+  set_tests_properties(bus_exchange_local PROPERTIES LABELS "bus" TIMEOUT 60)
+
+  # Exit 77 from scripts/uml-vcan means UML cannot run here; it prints exactly what is missing.
+  add_test(NAME bus_uml_vcan
+           COMMAND ${CMAKE_SOURCE_DIR}/scripts/uml-vcan --timeout 240 --
+                   $<TARGET_FILE:bus_exchange> --bus vcan0 --steps 2000
+                   --capture ${CMAKE_CURRENT_BINARY_DIR}/vcan_capture.log
+           WORKING_DIRECTORY ${CMAKE_SOURCE_DIR})
+  set_tests_properties(bus_uml_vcan PROPERTIES LABELS "bus;uml" TIMEOUT 300 SKIP_RETURN_CODE 77)
+endif()
