@@ -126,6 +126,18 @@ Status<Error> Scheduler::set_enabled(std::size_t index, bool on) {
   return {};
 }
 
+void Scheduler::set_chain_locked_to_samples(bool locked) {
+  if (chain_locked_ && !locked) {
+    for (std::size_t i = 0; i < count_; ++i) {
+      if (slots_[i].def.realtime_chain) slots_[i].rebase = true;
+    }
+  }
+  if (!chain_locked_ && locked) {
+    for (std::size_t i = 0; i < count_; ++i) slots_[i].sample_seq_seen = sample_seq_;
+  }
+  chain_locked_ = locked;
+}
+
 void Scheduler::notify_gyro_sample(uint64_t sample_us) {
   ++sample_seq_;
   sample_us_ = sample_us;

@@ -175,7 +175,8 @@ class Scheduler {
   // Gyro-locked chain: when on, the chain is due once per notify_gyro_sample() (its jitter is
   // measured from the sample time) instead of on its own loop-rate clock. Use it when the IMU
   // data-ready interrupt or the SITL RawIMU frame paces the loop and sample times wander.
-  void set_chain_locked_to_samples(bool locked) { chain_locked_ = locked; }
+  // Switching back to clock pacing makes the chain due at the next call (no catch-up).
+  void set_chain_locked_to_samples(bool locked);
   // Record a new gyro sample (safe to call from the thread that calls run_*; not an ISR API).
   // Samples not consumed by the chain before the next one count as `missed`.
   void notify_gyro_sample(uint64_t sample_us);

@@ -316,6 +316,12 @@ TEST(Scheduler, GyroLockedChainRunsOncePerSample) {
   EXPECT_EQ(s.stats(0).missed.value, 1u);
   EXPECT_EQ(chain.calls, 101u);
   EXPECT_EQ(s.run_until(101'010), 0u);  // no new sample, nothing else due
+  // Back to clock pacing: due at the next call, then every 1 ms, no burst of missed slots.
+  s.set_chain_locked_to_samples(false);
+  const uint32_t before = chain.calls;
+  lockstep(clock, s, 200'000, 210'000, 1000);
+  EXPECT_EQ(chain.calls - before, 10u);
+  EXPECT_EQ(s.stats(0).missed.value, 1u);
 }
 
 TEST(Scheduler, DisabledTaskNeverRunsAndResumesWhenEnabled) {
