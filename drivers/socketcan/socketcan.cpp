@@ -8,6 +8,7 @@
 #include <linux/futex.h>
 #include <net/if.h>
 #include <poll.h>
+#include <sched.h>
 #include <sys/ioctl.h>
 #include <sys/mman.h>
 #include <sys/socket.h>
@@ -324,9 +325,10 @@ class LocalBus final : public Bus {
     const uint64_t start = monotonic_us();
     const uint64_t spin_end = start + std::min<uint64_t>(spin_us_, timeout_us);
     const uint64_t deadline = start + timeout_us;
-    while (true) {   // spin phase: no syscall while frames are expected soon
-      if (readable()) return true;
+    while (true) {   // spin phase: poll the ring, yielding the CPU so a peer on a busy
+      if (readable()) return true;   // (or small) machine can run and answer
       if (monotonic_us() >= spin_end) break;
+      ::sched_yield();
     }
     hdr_->waiters.fetch_add(1, std::memory_order_acq_rel);
     bool ready = false;
