@@ -255,6 +255,13 @@ struct Tasks {
     in.altitude_m = pe.height_agl_m;
     in.arm_switch = s.sticks.arm;
     in.mode_switch = to_vehicle_mode(s.sticks.mode);
+    const bool imu_lost = c.vehicle_.outputs().action == vehicle::FailsafeAction::kLevelDescend;
+    if (imu_lost) {
+      // No IMU: the estimator is frozen, the land detector works from the raw rangefinder.
+      in.altitude_valid = s.have_range && t.now_us - s.range_last_us <= kRangeFreshUs;
+      in.altitude_m = s.range_height_m;
+      in.climb_rate_m_s = s.range_climb_m_s;
+    }
     const vehicle::Outputs v = c.vehicle_.update(in);
 
     const float yaw = yaw_of(q);
@@ -355,6 +362,16 @@ struct Tasks {
         c.counters_.range_samples.bump();
         if (r.timestamp_us == 0) r.timestamp_us = t.now_us;
         if (!s.pos_est.update_range(r)) c.counters_.range_rejected.bump();
+        if (r.valid && std::isfinite(r.range_m)) {
+          const float h = r.range_m * math::constrain(cos_tilt_of(s.ahrs.attitude()), 0.0f, 1.0f);
+          if (s.have_range && t.now_us > s.range_last_us) {
+            const float rdt = static_cast<float>(t.now_us - s.range_last_us) * 1e-6f;
+            s.range_climb_m_s += kRangeClimbFilter * ((h - s.range_height_m) / rdt - s.range_climb_m_s);
+          }
+          s.range_height_m = h;
+          s.range_last_us = t.now_us;
+          s.have_range = true;
+        }
       } else if (st == hal::ReadStatus::kFault) {
         c.counters_.range_faults.bump();
       }

@@ -55,6 +55,8 @@ inline constexpr float kDegToRad = 0.017453292f;
 inline constexpr float kRadToDeg = 57.29578f;
 inline constexpr float kYawSetpointLeadMaxRad = 0.5f;   // yaw setpoint kept this close to yaw
 inline constexpr float kHeightSetpointLeadMaxM = 1.0f;
+inline constexpr float kRangeClimbFilter = 0.3f;        // low-pass weight of a new range rate
+inline constexpr uint64_t kRangeFreshUs = 250'000;
 
 // Handles into the parameter store, resolved once at init.
 struct ParamHandles {
@@ -130,6 +132,13 @@ struct Internals {
   vehicle::Mode last_mode = vehicle::Mode::kAngle;
   std::array<float, control::kMotorCount> motor{};
   bool open_loop_descent = false;
+
+  // Raw rangefinder height and its rate: the land detector's input while the IMU is gone
+  // (the position estimator cannot propagate without it).
+  float range_height_m = 0.0f;
+  float range_climb_m_s = 0.0f;
+  uint64_t range_last_us = 0;
+  bool have_range = false;
 
   // Timing of the slower tasks.
   uint64_t last_att_us = 0;
