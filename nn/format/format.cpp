@@ -471,6 +471,31 @@ Expected<ModelView, Error> decode(std::span<const std::byte> file, const Preset&
   return view;
 }
 
+Expected<const Preset*, Error> peek_preset(std::span<const std::byte> file) {
+  const std::byte* b = file.data();
+  if (file.size() < kHeaderBytes + kCrcBytes) {
+    return fail(ErrorCode::truncated, "truncated: file has %zu bytes, a model needs at least %u",
+                file.size(), kHeaderBytes + kCrcBytes);
+  }
+  if (std::memcmp(b + kOffMagic, kMagic.data(), kMagic.size()) != 0) {
+    return fail(ErrorCode::bad_magic, "bad magic: expected \"CNPYMTRL\" at offset 0");
+  }
+  const uint16_t version = rd<uint16_t>(b + kOffVersion);
+  if (version != kVersion) {
+    return fail(ErrorCode::bad_version, "unsupported version %u (this build reads %u)",
+                static_cast<unsigned>(version), static_cast<unsigned>(kVersion));
+  }
+  std::array<char, kNameBytes + 1> pname{};
+  if (!fixed_string(b + kOffPresetName, kPresetNameBytes, pname)) {
+    return fail(ErrorCode::bad_header, "bad header: preset name is not NUL-terminated");
+  }
+  const Preset* p = find_preset(std::string_view(pname.data()));
+  if (p == nullptr) {
+    return fail(ErrorCode::wrong_preset, "unknown preset '%s' (known: paper, f405)", pname.data());
+  }
+  return p;
+}
+
 Expected<ModelView, Error> decode(std::span<const std::byte> file, const Preset& expected,
                                   ModelKind kind) {
   Expected<ModelView, Error> r = decode(file, expected);

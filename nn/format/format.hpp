@@ -105,6 +105,10 @@ Expected<ModelView, Error> decode(std::span<const std::byte> file, const Preset&
 Expected<ModelView, Error> decode(std::span<const std::byte> file, const Preset& expected,
                                   ModelKind kind);
 
+// The preset a file says it was built for (size, magic and version checked, nothing else):
+// lets tools pick the preset before decode(). Board builds know their preset and skip this.
+Expected<const Preset*, Error> peek_preset(std::span<const std::byte> file);
+
 // ---- Encoding ----------------------------------------------------------------------------
 struct TensorSource {
   std::string_view name;

@@ -1,8 +1,11 @@
-# nn/tools: host-only helpers and the mtrl-* command-line tools.
-canopy_host_library(nn_tools SOURCES describe.cpp files.cpp models.cpp
+# nn/tools: host-only helpers (canopy::nn_tools, engine headers only: each executable links
+# canopy::nn_engine or canopy::nn_engine_portable) and the mtrl-* command-line tools.
+canopy_host_library(nn_tools SOURCES describe.cpp files.cpp models.cpp embed.cpp
   DEPS canopy::nn_format canopy::nn_model)
-# (nn_tools uses engine headers only; executables pick canopy::nn_engine or nn_engine_portable.)
 
-add_executable(mtrl-describe mtrl_describe.cpp)
-target_compile_options(mtrl-describe PRIVATE ${CANOPY_WARNINGS})
-target_link_libraries(mtrl-describe PRIVATE canopy::nn_tools canopy::nn_engine)
+foreach(_tool describe infer embed random-model)
+  string(REPLACE "-" "_" _src "${_tool}")
+  add_executable(mtrl-${_tool} mtrl_${_src}.cpp)
+  target_compile_options(mtrl-${_tool} PRIVATE ${CANOPY_WARNINGS})
+  target_link_libraries(mtrl-${_tool} PRIVATE canopy::nn_tools canopy::nn_engine)
+endforeach()

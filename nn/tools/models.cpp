@@ -85,7 +85,7 @@ Int8Model random_int8_model(const Preset& p, uint32_t seed) {
   // Real-valued rms of the tensor entering each layer (He-like propagation, see docs/nn.md).
   constexpr float kInputRms = 124.0f;     // uniform pixels minus the mean
   constexpr float kPoolGain = 1.5f;       // max of 4 lifts the rms
-  constexpr float kRangeSigmas = 4.0f;    // output range = 4 rms
+  constexpr float kRangeSigmas = 0.8f;    // output range (some values clamp at 127)
   constexpr float kHeGain = 2.46f;        // sqrt(2) / std(U[-127,127]) * 127
   m.input_scale = 1.0f;
   m.input_zp = -100;

@@ -120,6 +120,13 @@ std::vector<std::byte> encode_int8_model(const Int8Model& m);
 // Copies an encoded model into an aligned buffer (decode needs 16-byte alignment).
 AlignedBytes to_aligned(std::span<const std::byte> bytes);
 
+// ---- Embedding (mtrl-embed) --------------------------------------------------------------
+// C++ header with the model as `alignas(16) inline constexpr unsigned char k<Name>[]` in
+// namespace canopy::nn::embedded (read in place from flash on boards) plus k<Name>Bytes.
+// `source` is only quoted in the header comment. The caller validates the model first.
+std::string embed_header(std::span<const std::byte> model, const std::string& name,
+                         const std::string& source);
+
 // ---- .npy (version 1.0, little-endian, C order) -------------------------------------------
 // dtype: "|i1", "<i4", "<f4".
 std::vector<std::byte> encode_npy(const void* data, std::size_t elem_bytes, const char* dtype,

@@ -7,3 +7,22 @@ canopy_test(nn_format_test SOURCES format_test.cpp DEPS canopy::nn_tools canopy:
 canopy_test(nn_engine_test SOURCES engine_test.cpp DEPS canopy::nn_tools canopy::nn_engine)
 canopy_test(nn_engine_portable_test SOURCES engine_test.cpp
   DEPS canopy::nn_tools canopy::nn_engine_portable)
+
+# mtrl-embed round trip: a random f405 int8 model embedded as a header at build time.
+set(_nn_embed_dir ${CMAKE_CURRENT_BINARY_DIR}/gen/tests/nn)
+add_custom_command(OUTPUT ${_nn_embed_dir}/embedded_f405.hpp
+  COMMAND ${CMAKE_COMMAND} -E make_directory ${_nn_embed_dir}
+  COMMAND mtrl-random-model --preset f405 --kind int8 --seed 9 --out ${_nn_embed_dir}/f405_test.mtrl
+  COMMAND mtrl-embed --model ${_nn_embed_dir}/f405_test.mtrl --out ${_nn_embed_dir}/embedded_f405.hpp --name F405Test
+  DEPENDS mtrl-random-model mtrl-embed
+  COMMENT "mtrl-embed: generating tests/nn/embedded_f405.hpp")
+canopy_test(nn_embed_test SOURCES embed_test.cpp ${_nn_embed_dir}/embedded_f405.hpp
+  DEPS canopy::nn_tools canopy::nn_engine)
+target_include_directories(nn_embed_test PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/gen)
+
+# CLI behaviour + independent numpy check of a --dump.
+add_test(NAME NnTools.InferDumpMatchesNumpyAndBadInputsAreNamed
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools_check.sh $<TARGET_FILE_DIR:mtrl-infer>
+          ${CMAKE_CURRENT_BINARY_DIR}/tools_check)
+set_tests_properties(NnTools.InferDumpMatchesNumpyAndBadInputsAreNamed PROPERTIES
+  LABELS unit SKIP_RETURN_CODE 77)

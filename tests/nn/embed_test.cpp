@@ -1,0 +1,33 @@
+// mtrl-embed output (generated at build time from mtrl-random-model) compiles, is aligned, and
+// decodes in place to the model it was made from.
+#include <gtest/gtest.h>
+
+#include <cstring>
+
+#include "nn/tools/tools.hpp"
+#include "tests/nn/embedded_f405.hpp"  // generated: kF405Test, kF405TestBytes
+
+using namespace canopy::nn;
+
+TEST(NnEmbed, EmbeddedArrayIsTheModelFileAndDecodesInPlace) {
+  static_assert(alignof(decltype(embedded::kF405Test)) >= 1);
+  EXPECT_EQ(reinterpret_cast<uintptr_t>(embedded::kF405Test) % format::kDataAlignment, 0u);
+  const std::vector<std::byte> want = tools::encode_int8_model(tools::random_int8_model(kPresetF405, 9));
+  ASSERT_EQ(embedded::kF405TestBytes, want.size());
+  EXPECT_EQ(std::memcmp(embedded::kF405Test, want.data(), want.size()), 0);
+  auto view = format::decode(std::as_bytes(std::span(embedded::kF405Test)), kPresetF405,
+                             format::ModelKind::int8);
+  ASSERT_TRUE(view.has_value()) << view.error().what();
+  // Tensors point into the array itself (no copy).
+  const auto* w = reinterpret_cast<const unsigned char*>(view->layers[0][0].weight.data);
+  EXPECT_GE(w, embedded::kF405Test);
+  EXPECT_LT(w, embedded::kF405Test + embedded::kF405TestBytes);
+}
+
+TEST(NnEmbed, HeaderTextDeclaresSizeAndAlignment) {
+  const std::byte bytes[3] = {std::byte{1}, std::byte{0xab}, std::byte{255}};
+  const std::string h = tools::embed_header(bytes, "Tiny", "tiny.mtrl");
+  EXPECT_NE(h.find("inline constexpr std::size_t kTinyBytes = 3;"), std::string::npos) << h;
+  EXPECT_NE(h.find("alignas(16) inline constexpr unsigned char kTiny[kTinyBytes]"), std::string::npos) << h;
+  EXPECT_NE(h.find("0x01,0xab,0xff,"), std::string::npos) << h;
+}
