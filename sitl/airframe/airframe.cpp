@@ -57,65 +57,70 @@ struct ForceInputs {
   mutable double contact_force = 0.0;
 };
 
+// Total external load except gravity (rotors, drag, ground) on the body, about its origin
+// (the centre of mass), in Ground, from the pose and velocities in Ground. Shared by the
+// Simbody force element and the lean step so both integrate the same model.
+void compute_loads(const ForceInputs& in, const Eigen::Matrix3d& r, const Eigen::Vector3d& p,
+                   const Eigen::Vector3d& v, const Eigen::Vector3d& w, Eigen::Vector3d& force,
+                   Eigen::Vector3d& torque) {
+  const AirframeConfig& c = *in.config;
+  Eigen::Vector3d f_body(0, 0, 0);
+  Eigen::Vector3d m_body(0, 0, 0);
+  for (int i = 0; i < kRotorCount; ++i) {
+    const Eigen::Vector3d f(0, 0, -in.thrust[i]);
+    f_body += f;
+    m_body += in.rotor_pos[i].cross(f);
+    m_body.z() += in.reaction[i];
+  }
+  force = r * f_body;
+  torque = r * m_body;
+
+  // Aerodynamic drag on the air-relative velocity, and rotational damping.
+  const Eigen::Vector3d v_air = v - in.wind;
+  force -= (c.drag_linear_n_per_m_s + c.drag_quadratic_n_per_m2_s2 * v_air.norm()) * v_air;
+  torque -= c.angular_drag_nm_per_rad_s * w;
+
+  // Compliant ground (z = 0, NED: below ground is z > 0): spring-damper feet with
+  // regularised Coulomb friction.
+  bool contact = false;
+  double normal_total = 0.0;
+  for (int i = 0; i < kFootCount; ++i) {
+    const Eigen::Vector3d arm = r * in.foot_pos[i];
+    const Eigen::Vector3d pf = p + arm;
+    const double depth = pf.z();
+    if (depth <= 0.0) continue;
+    const Eigen::Vector3d vf = v + w.cross(arm);
+    const double normal = c.contact_stiffness_n_per_m * depth + c.contact_damping_n_s_per_m * vf.z();
+    if (normal <= 0.0) continue;
+    contact = true;
+    normal_total += normal;
+    Eigen::Vector3d ff(0, 0, -normal);
+    const Eigen::Vector3d vt(vf.x(), vf.y(), 0.0);
+    Eigen::Vector3d ft = -c.friction_damping_n_s_per_m * vt;
+    const double limit = c.friction_coefficient * normal;
+    const double ftn = ft.norm();
+    if (ftn > limit) ft *= limit / ftn;
+    ff += ft;
+    force += ff;
+    torque += arm.cross(ff);
+  }
+  in.on_ground = contact;
+  in.contact_force = normal_total;
+}
+
 class AirframeForce : public SimTK::Force::Custom::Implementation {
  public:
   AirframeForce(const SimTK::MobilizedBody& body, const ForceInputs& in) : body_(body), in_(in) {}
 
   void calcForce(const SimTK::State& s, SimTK::Vector_<SimTK::SpatialVec>& body_forces,
                  SimTK::Vector_<SimTK::Vec3>&, SimTK::Vector&) const override {
-    const AirframeConfig& c = *in_.config;
     const SimTK::Rotation& r_gb = body_.getBodyRotation(s);
-    const Eigen::Vector3d p = to_eigen(body_.getBodyOriginLocation(s));
-    const Eigen::Vector3d v = to_eigen(body_.getBodyOriginVelocity(s));
-    const Eigen::Vector3d w = to_eigen(body_.getBodyAngularVelocity(s));
     Eigen::Matrix3d r;
     for (int i = 0; i < 3; ++i)
       for (int j = 0; j < 3; ++j) r(i, j) = r_gb[i][j];
-
-    // Rotors: body-frame force and torque about the origin.
-    Eigen::Vector3d f_body(0, 0, 0);
-    Eigen::Vector3d m_body(0, 0, 0);
-    for (int i = 0; i < kRotorCount; ++i) {
-      const Eigen::Vector3d f(0, 0, -in_.thrust[i]);
-      f_body += f;
-      m_body += in_.rotor_pos[i].cross(f);
-      m_body.z() += in_.reaction[i];
-    }
-    Eigen::Vector3d force = r * f_body;
-    Eigen::Vector3d torque = r * m_body;
-
-    // Aerodynamic drag on the air-relative velocity, and rotational damping.
-    const Eigen::Vector3d v_air = v - in_.wind;
-    force -= (c.drag_linear_n_per_m_s + c.drag_quadratic_n_per_m2_s2 * v_air.norm()) * v_air;
-    torque -= c.angular_drag_nm_per_rad_s * w;
-
-    // Compliant ground (z = 0, NED: below ground is z > 0): spring-damper feet with
-    // regularised Coulomb friction.
-    bool contact = false;
-    double normal_total = 0.0;
-    for (int i = 0; i < kFootCount; ++i) {
-      const Eigen::Vector3d arm = r * in_.foot_pos[i];
-      const Eigen::Vector3d pf = p + arm;
-      const double depth = pf.z();
-      if (depth <= 0.0) continue;
-      const Eigen::Vector3d vf = v + w.cross(arm);
-      double normal = c.contact_stiffness_n_per_m * depth + c.contact_damping_n_s_per_m * vf.z();
-      if (normal <= 0.0) continue;
-      contact = true;
-      normal_total += normal;
-      Eigen::Vector3d ff(0, 0, -normal);
-      Eigen::Vector3d vt(vf.x(), vf.y(), 0.0);
-      Eigen::Vector3d ft = -c.friction_damping_n_s_per_m * vt;
-      const double limit = c.friction_coefficient * normal;
-      const double ftn = ft.norm();
-      if (ftn > limit) ft *= limit / ftn;
-      ff += ft;
-      force += ff;
-      torque += arm.cross(ff);
-    }
-    in_.on_ground = contact;
-    in_.contact_force = normal_total;
-
+    Eigen::Vector3d force, torque;
+    compute_loads(in_, r, to_eigen(body_.getBodyOriginLocation(s)), to_eigen(body_.getBodyOriginVelocity(s)),
+                  to_eigen(body_.getBodyAngularVelocity(s)), force, torque);
     body_forces[body_.getMobilizedBodyIndex()] += SimTK::SpatialVec(to_simtk(torque), to_simtk(force));
   }
 
@@ -139,7 +144,8 @@ struct Airframe::Impl {
   SimTK::Vector qdot_v{kFreeQ, 0.0};
   SimTK::Vector_<SimTK::SpatialVec> a_gb;
   double omega_alpha = 1.0;   // per-step factor of the first-order motor lag
-  std::unique_ptr<SimTK::ExplicitEulerIntegrator> integrator;  // bench comparison only
+  Eigen::Matrix3d inertia_body = Eigen::Matrix3d::Identity();     // about the CoM, body frame
+  Eigen::Matrix3d inertia_body_inv = Eigen::Matrix3d::Identity();
 };
 
 Airframe::Airframe(const AirframeConfig& config, uint64_t seed)
@@ -160,6 +166,9 @@ Airframe::Airframe(const AirframeConfig& config, uint64_t seed)
     m.inputs.foot_pos[i] = foot;
   }
   m.inputs.config = &config_;
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) m.inertia_body(i, j) = inertia.toMat33()[i][j];
+  m.inertia_body_inv = m.inertia_body.inverse();
   SimTK::Body::Rigid rigid(SimTK::MassProperties(c.mass_kg, SimTK::Vec3(0), inertia));
   m.body = SimTK::MobilizedBody::Free(m.matter.Ground(), SimTK::Transform(), rigid, SimTK::Transform());
   SimTK::Force::UniformGravity(m.forces, m.matter, SimTK::Vec3(0, 0, c.gravity_m_s2));
@@ -180,7 +189,6 @@ void Airframe::reset(double north_m, double east_m, double yaw_rad) {
   // Feet just touching: the settled compression is a millimetre, reached within a few steps.
   m.body.setQToFitTransform(m.state, SimTK::Transform(rot, SimTK::Vec3(north_m, east_m, -config_.gear_height_m)));
   m.body.setUToFitVelocity(m.state, SimTK::SpatialVec(SimTK::Vec3(0), SimTK::Vec3(0)));
-  m.integrator.reset();
   command_.fill(0.0);
   state_ = RigidState{};
   state_.rotor_omega.fill(0.0);
@@ -211,9 +219,8 @@ void Airframe::update_wind() {
   impl_->inputs.wind = w.steady_ned_m_s + gust_;
 }
 
-void Airframe::step() {
+void Airframe::update_rotors() {
   Impl& m = *impl_;
-  // Motor lag and the rotor forces for this step.
   for (int i = 0; i < kRotorCount; ++i) {
     const double target = std::sqrt(command_[i]) * rotor_.omega_max;
     double& w = state_.rotor_omega[i];
@@ -223,13 +230,61 @@ void Airframe::step() {
     m.inputs.reaction[i] = -rotor_spin_sign(i) * rotor_.k_torque * w2;
     state_.rotor_thrust[i] = m.inputs.thrust[i];
   }
-  update_wind();
+}
 
-  // Semi-implicit Euler on Simbody's own equations of motion: u += dt*udot(q,u);
-  // q += dt*qdot(q,u_new); renormalise the quaternion. No allocation in this path.
-  // Simbody's own equations of motion at the Acceleration stage. (Its forward-dynamics
-  // operator creates one temporary Vector inside, 2 heap blocks a step; this code adds none.)
-  // qdot = N(q) u_new comes from multiplyByN into a preallocated vector.
+// Newton-Euler of the free body, from the SimTK::State's q and u and the Simbody body's mass
+// properties: udot = [I_G^-1 (tau - w x I_G w); F/m + g]. No realize, no allocation.
+void Airframe::lean_udot(std::array<double, 6>& udot) const {
+  const Impl& m = *impl_;
+  const SimTK::Vector& q = m.state.getQ();
+  const SimTK::Vector& u = m.state.getU();
+  const Eigen::Matrix3d r = Eigen::Quaterniond(q[0], q[1], q[2], q[3]).toRotationMatrix();
+  const Eigen::Vector3d p(q[4], q[5], q[6]);
+  const Eigen::Vector3d w(u[0], u[1], u[2]);
+  const Eigen::Vector3d v(u[3], u[4], u[5]);
+  Eigen::Vector3d force, torque;
+  compute_loads(m.inputs, r, p, v, w, force, torque);
+  const Eigen::Matrix3d inertia_g = r * m.inertia_body * r.transpose();
+  const Eigen::Vector3d wdot = r * m.inertia_body_inv * r.transpose() * (torque - w.cross(inertia_g * w));
+  const Eigen::Vector3d vdot = force / config_.mass_kg + Eigen::Vector3d(0, 0, config_.gravity_m_s2);
+  for (int i = 0; i < 3; ++i) {
+    udot[i] = wdot[i];
+    udot[3 + i] = vdot[i];
+  }
+}
+
+void Airframe::step() {
+  Impl& m = *impl_;
+  update_rotors();
+  update_wind();
+  lean_udot(m.udot);
+  // Semi-implicit Euler in place on the Simbody state: u += dt udot; q += dt qdot(u_new),
+  // with the quaternion rate qdot = 1/2 (0, w_G) * q for an angular velocity in Ground.
+  SimTK::Vector& u = m.state.updU();
+  for (int i = 0; i < kFreeU; ++i) u[i] += kStepS * m.udot[i];
+  const Eigen::Quaterniond wq(0.0, u[0], u[1], u[2]);
+  SimTK::Vector& q = m.state.updQ();
+  const Eigen::Quaterniond qq(q[0], q[1], q[2], q[3]);
+  const Eigen::Quaterniond qd = wq * qq;
+  q[0] += kStepS * 0.5 * qd.w();
+  q[1] += kStepS * 0.5 * qd.x();
+  q[2] += kStepS * 0.5 * qd.y();
+  q[3] += kStepS * 0.5 * qd.z();
+  for (int i = 0; i < 3; ++i) q[4 + i] += kStepS * u[3 + i];
+  const double n = std::sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+  for (int i = 0; i < 4; ++i) q[i] /= n;
+  ++step_count_;
+  m.state.setTime(static_cast<double>(step_count_) * kStepS);
+  publish_state();
+}
+
+void Airframe::step_simbody() {
+  Impl& m = *impl_;
+  update_rotors();
+  update_wind();
+  // Simbody's own equations of motion at the Acceleration stage (its forward-dynamics operator
+  // creates one temporary Vector inside, 2 heap blocks a step); qdot = N(q) u_new through
+  // multiplyByN into a preallocated vector.
   m.state.invalidateAllCacheAtOrAbove(SimTK::Stage::Dynamics);
   m.system.realize(m.state, SimTK::Stage::Acceleration);
   m.udot_v = m.state.getUDot();
@@ -247,29 +302,16 @@ void Airframe::step() {
   publish_state();
 }
 
-void Airframe::step_with_simtk_integrator() {
+double Airframe::cross_check() {
   Impl& m = *impl_;
-  for (int i = 0; i < kRotorCount; ++i) {
-    const double target = std::sqrt(command_[i]) * rotor_.omega_max;
-    double& w = state_.rotor_omega[i];
-    w += m.omega_alpha * (target - w);
-    m.inputs.thrust[i] = rotor_.k_thrust * w * w;
-    m.inputs.reaction[i] = -rotor_spin_sign(i) * rotor_.k_torque * w * w;
-  }
-  update_wind();
-  if (!m.integrator) {
-    m.integrator = std::make_unique<SimTK::ExplicitEulerIntegrator>(m.system);
-    m.integrator->setFixedStepSize(kStepS);
-    m.integrator->initialize(m.state);
-  } else {
-    m.integrator->reinitialize(SimTK::Stage::Dynamics, false);
-  }
-  ++step_count_;
-  m.integrator->stepTo(static_cast<double>(step_count_) * kStepS);
-  m.state.updQ() = m.integrator->getState().getQ();
-  m.state.updU() = m.integrator->getState().getU();
-  m.state.setTime(m.integrator->getState().getTime());
-  publish_state();
+  std::array<double, 6> lean{};
+  lean_udot(lean);
+  m.state.invalidateAllCacheAtOrAbove(SimTK::Stage::Dynamics);
+  m.system.realize(m.state, SimTK::Stage::Acceleration);
+  const SimTK::Vector& ud = m.state.getUDot();
+  double worst = 0.0;
+  for (int i = 0; i < kFreeU; ++i) worst = std::max(worst, std::abs(ud[i] - lean[i]));
+  return worst;
 }
 
 void Airframe::publish_state() {

@@ -115,19 +115,25 @@ class Airframe {
   void reset(double north_m, double east_m, double yaw_rad);
   // Motor demands in [0, 1] (callers validate; values outside are a programmer error).
   void set_motor_commands(const std::array<double, kRotorCount>& u);
-  // Advances exactly kStepS. No heap allocation.
+  // Advances exactly kStepS on the lean path: the same force model and the free body's
+  // Newton-Euler equations (Simbody's mass properties) integrated in place in the SimTK::State
+  // by semi-implicit Euler. No realize, no heap allocation; about a microsecond.
   void step();
+  // The same step through Simbody's realize(Acceleration) (its own equations of motion).
+  void step_simbody();
+  // Largest |udot| difference between the lean equations and Simbody's realize(Acceleration)
+  // at the current state and inputs (rad/s^2, m/s^2). The simulator samples it while flying.
+  double cross_check();
   const RigidState& state() const { return state_; }
   const AirframeConfig& config() const { return config_; }
   const RotorConstants& rotors() const { return rotor_; }
 
-  // The same physics stepped through SimTK::ExplicitEulerIntegrator::stepTo (the "naive"
-  // path), for the benchmark comparison only.
-  void step_with_simtk_integrator();
 
  private:
   struct Impl;
   void update_wind();
+  void update_rotors();
+  void lean_udot(std::array<double, 6>& udot) const;
   void publish_state();
 
   AirframeConfig config_;

@@ -156,17 +156,61 @@ TEST(Airframe, SameSeedSameTrajectoryDifferentSeedDiffers) {
   EXPECT_NE(p1, p3);
 }
 
-// Our step path adds no allocation; Simbody 3.7's forward-dynamics operator creates one
-// temporary Vector per realize(Acceleration) (2 heap blocks). Bound it so a regression shows.
-TEST(Airframe, StepAllocatesNothingBeyondSimbodysOneTemporary) {
+TEST(Airframe, LeanStepDoesNotAllocate) {
   Airframe a(AirframeConfig{}, 1);
   a.set_motor_commands({0.7, 0.7, 0.7, 0.7});
-  run(a, 0.1);  // warm caches
-  constexpr long kSteps = 500;
-  constexpr long kSimbodyBlocksPerStep = 2;
+  run(a, 0.1);
   const long before = g_allocations.load();
-  run(a, static_cast<double>(kSteps) * Airframe::kStepS);
-  EXPECT_LE(g_allocations.load() - before, kSteps * kSimbodyBlocksPerStep);
+  run(a, 0.5);
+  EXPECT_EQ(g_allocations.load() - before, 0);
+}
+
+// Simbody 3.7's forward-dynamics operator creates one temporary Vector per
+// realize(Acceleration) (2 heap blocks); bound it so a regression shows.
+TEST(Airframe, SimbodyStepAllocatesOnlySimbodysOneTemporary) {
+  Airframe a(AirframeConfig{}, 1);
+  a.set_motor_commands({0.7, 0.7, 0.7, 0.7});
+  for (int i = 0; i < 100; ++i) a.step_simbody();
+  constexpr long kSteps = 500;
+  const long before = g_allocations.load();
+  for (int i = 0; i < kSteps; ++i) a.step_simbody();
+  EXPECT_LE(g_allocations.load() - before, kSteps * 2);
+}
+
+TEST(Airframe, LeanEquationsMatchSimbodysRealizeAcceleration) {
+  AirframeConfig c;
+  c.wind.gust_std_m_s = 2.0;
+  Airframe a(c, 3);
+  const double h = hover_command(a);
+  const std::array<std::array<double, 4>, 4> commands = {{{h + 0.2, h + 0.2, h + 0.2, h + 0.2},
+                                                          {h + 0.1, h - 0.1, h - 0.05, h + 0.1},
+                                                          {h - 0.2, h + 0.2, h - 0.2, h + 0.2},
+                                                          {0.0, 0.0, 0.0, 0.0}}};
+  double worst = 0.0;
+  for (const auto& cmd : commands) {
+    a.set_motor_commands(cmd);
+    for (int i = 0; i < 400; ++i) {
+      a.step();
+      if (i % 50 == 0) worst = std::max(worst, a.cross_check());
+    }
+  }
+  EXPECT_LT(worst, 1e-9) << "lean udot differs from Simbody's";
+}
+
+TEST(Airframe, LeanAndSimbodyTrajectoriesAgree) {
+  Airframe lean(AirframeConfig{}, 1), simbody(AirframeConfig{}, 1);
+  const double h = hover_command(lean);
+  for (int i = 0; i < 3000; ++i) {
+    const double d = 0.01 * std::sin(i * 0.02);
+    const std::array<double, 4> u{h + 0.05 + d, h + 0.05 - d, h + 0.05 + 0.5 * d, h + 0.05 - 0.5 * d};
+    lean.set_motor_commands(u);
+    simbody.set_motor_commands(u);
+    lean.step();
+    simbody.step_simbody();
+  }
+  EXPECT_LT((lean.state().position_ned - simbody.state().position_ned).norm(), 1e-6);
+  EXPECT_LT(lean.state().attitude.angularDistance(simbody.state().attitude), 1e-6);
+  EXPECT_LT(lean.state().position_ned.z(), -0.5) << "it flew";
 }
 
 TEST(AirframeConfig, UnknownKeyIsReportedByName) {

@@ -1,0 +1,158 @@
+// canopy-sim flag parsing (see sim.hpp).
+#include <cmath>
+#include <cstdlib>
+#include <string>
+
+#include "sitl/sim/sim.hpp"
+
+namespace canopy::sitl {
+namespace {
+
+bool to_double(const std::string& s, double& out) {
+  char* end = nullptr;
+  out = std::strtod(s.c_str(), &end);
+  return end != s.c_str() && *end == '\0' && std::isfinite(out);
+}
+
+}  // namespace
+
+const char* sim_usage() {
+  return "usage: canopy-sim --bus vcan0|local:NAME [options]\n"
+         "  --speed realtime|N|max     pacing (default realtime; N = N times real time)\n"
+         "  --seed N                   noise / wind / fault seed (default 1)\n"
+         "  --airframe FILE            airframe JSON (default: AirSim-like 1 kg quad)\n"
+         "  --duration S               stop after S simulated seconds (default: mission end)\n"
+         "  --mission FILE             fly a mission script (docs/sitl.md)\n"
+         "  --pilot unix:PATH          take sticks from the TUI on this datagram socket\n"
+         "  --csv FILE [--csv-rate HZ] trajectory (default 100 Hz)\n"
+         "  --json FILE                summary\n"
+         "  --log-candump FILE         log every frame in candump -L format (sim time)\n"
+         "  --replay FILE              replay the sensor frames of a candump -L log instead of\n"
+         "                             simulating (lockstep on its RawIMU frames)\n"
+         "  --lockstep-timeout MS      wait this long for the firmware's RawCommand (2000)\n"
+         "  --start-timeout S          wait this long for the firmware to start (20)\n"
+         "  --no-obstacles             empty world (ground only)\n"
+         "  --wind N,E  --gust SIGMA   steady wind (m/s, NED) and gust strength\n"
+         "  --fault imu-stop@T | drop@P | malformed@R   (repeatable)\n"
+         "  --physics lean|simbody     step path (default lean; simbody = realize(Acceleration))\n"
+         "  --quiet\n";
+}
+
+SimParse parse_sim_options(int argc, const char* const* argv) {
+  SimParse r;
+  SimOptions& o = r.options;
+  auto fail = [&](const std::string& e) {
+    r.ok = false;
+    r.error = e;
+    return r;
+  };
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    auto value = [&](std::string& out) {
+      if (i + 1 >= argc) return false;
+      out = argv[++i];
+      return true;
+    };
+    std::string v;
+    if (a == "--help" || a == "-h") {
+      o.help = true;
+    } else if (a == "--quiet") {
+      o.quiet = true;
+    } else if (a == "--no-obstacles") {
+      o.obstacles = false;
+    } else if (a == "--bus" || a == "--speed" || a == "--seed" || a == "--airframe" || a == "--duration" ||
+               a == "--log-candump" || a == "--replay" || a == "--csv" || a == "--csv-rate" || a == "--json" ||
+               a == "--mission" || a == "--pilot" || a == "--lockstep-timeout" || a == "--start-timeout" ||
+               a == "--wind" || a == "--gust" || a == "--fault" || a == "--physics") {
+      if (!value(v)) return fail(a + " needs a value");
+      double d = 0;
+      if (a == "--bus") {
+        o.bus = v;
+      } else if (a == "--speed") {
+        if (v == "realtime") {
+          o.pacing = Pacing::kRealtime;
+          o.speed = 1.0;
+        } else if (v == "max") {
+          o.pacing = Pacing::kMax;
+        } else if (to_double(v, d) && d > 0 && d <= 100000) {
+          o.pacing = Pacing::kFactor;
+          o.speed = d;
+        } else {
+          return fail("--speed '" + v + "': expected realtime, max or a factor in (0, 100000]");
+        }
+      } else if (a == "--seed") {
+        char* end = nullptr;
+        const unsigned long long s = std::strtoull(v.c_str(), &end, 10);
+        if (v.empty() || *end != '\0' || v[0] == '-') return fail("--seed '" + v + "': expected a non-negative integer");
+        o.seed = s;
+      } else if (a == "--airframe") {
+        o.airframe_file = v;
+      } else if (a == "--duration") {
+        if (!to_double(v, d) || d <= 0 || d > 86400) return fail("--duration '" + v + "': expected seconds in (0, 86400]");
+        o.duration_s = d;
+      } else if (a == "--log-candump") {
+        o.candump_file = v;
+      } else if (a == "--replay") {
+        o.replay_file = v;
+      } else if (a == "--csv") {
+        o.csv_file = v;
+      } else if (a == "--csv-rate") {
+        if (!to_double(v, d) || d <= 0 || d > 1000) return fail("--csv-rate '" + v + "': expected Hz in (0, 1000]");
+        o.csv_rate_hz = d;
+      } else if (a == "--json") {
+        o.json_file = v;
+      } else if (a == "--mission") {
+        o.mission_file = v;
+      } else if (a == "--pilot") {
+        if (v.rfind("unix:", 0) != 0 || v.size() <= 5) return fail("--pilot '" + v + "': expected unix:PATH");
+        o.pilot_socket = v.substr(5);
+      } else if (a == "--lockstep-timeout") {
+        if (!to_double(v, d) || d < 1 || d > 600000) return fail("--lockstep-timeout '" + v + "': expected ms in [1, 600000]");
+        o.lockstep_timeout_ms = static_cast<uint32_t>(d);
+      } else if (a == "--start-timeout") {
+        if (!to_double(v, d) || d <= 0 || d > 600) return fail("--start-timeout '" + v + "': expected seconds in (0, 600]");
+        o.start_timeout_s = d;
+      } else if (a == "--wind") {
+        const auto comma = v.find(',');
+        double n = 0, e = 0;
+        if (comma == std::string::npos || !to_double(v.substr(0, comma), n) || !to_double(v.substr(comma + 1), e) ||
+            std::abs(n) > 30 || std::abs(e) > 30)
+          return fail("--wind '" + v + "': expected N,E in m/s (each within +-30)");
+        o.wind_n = n;
+        o.wind_e = e;
+      } else if (a == "--physics") {
+        if (v != "lean" && v != "simbody") return fail("--physics '" + v + "': expected lean or simbody");
+        o.simbody_step = v == "simbody";
+      } else if (a == "--gust") {
+        if (!to_double(v, d) || d < 0 || d > 20) return fail("--gust '" + v + "': expected m/s in [0, 20]");
+        o.gust = d;
+      } else if (a == "--fault") {
+        const auto at = v.find('@');
+        const std::string kind = v.substr(0, at);
+        if (at == std::string::npos || !to_double(v.substr(at + 1), d))
+          return fail("--fault '" + v + "': expected imu-stop@SECONDS, drop@PROBABILITY or malformed@PER_SECOND");
+        if (kind == "imu-stop" && d >= 0) {
+          o.faults.imu_stop_s = d;
+        } else if (kind == "drop" && d >= 0 && d < 1) {
+          o.faults.drop_probability = d;
+        } else if (kind == "malformed" && d >= 0 && d <= 1000) {
+          o.faults.malformed_per_s = d;
+        } else {
+          return fail("--fault '" + v + "': unknown kind or value out of range (imu-stop@T>=0, drop@0..1, malformed@0..1000)");
+        }
+      }
+    } else {
+      return fail("unknown flag '" + a + "'");
+    }
+  }
+  if (o.help) {
+    r.ok = true;
+    return r;
+  }
+  if (o.bus.empty()) return fail("--bus is required (vcan0 or local:NAME)");
+  if (!o.replay_file.empty() && !o.mission_file.empty()) return fail("--replay and --mission exclude each other");
+  r.ok = true;
+  return r;
+}
+
+}  // namespace canopy::sitl

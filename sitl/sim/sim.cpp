@@ -1,0 +1,819 @@
+// The simulator loop: physics, sensor nodes, lockstep with the firmware (see sim.hpp).
+#include "sitl/sim/sim.hpp"
+
+#include <signal.h>
+#include <sys/socket.h>
+#include <sys/un.h>
+#include <time.h>
+#include <unistd.h>
+
+#include <nlohmann/json.hpp>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+#include <map>
+#include <memory>
+#include <optional>
+#include <random>
+#include <sstream>
+
+#include "drivers/canlog/canlog.hpp"
+#include "drivers/socketcan/socketcan.hpp"
+#include "firmware/dronecan/dronecan.hpp"
+#include "sitl/airframe/airframe.hpp"
+#include "sitl/mission/mission.hpp"
+#include "sitl/sensors/sensors.hpp"
+#include "sitl/world/world.hpp"
+
+namespace canopy::sitl {
+namespace {
+
+using nlohmann::json;
+namespace dc = dronecan;
+
+volatile sig_atomic_t g_stop = 0;
+void on_signal(int) { g_stop = 1; }
+
+constexpr uint64_t kStepUs = Airframe::kStepUs;
+constexpr uint8_t kNodeFaultInjector = 15;       // malformed frames come from this node
+constexpr uint64_t kRcPeriodUs = 20'000;
+constexpr uint64_t kEscStatusPeriodUs = 20'000;
+constexpr uint64_t kNodeStatusPeriodUs = 1'000'000;
+constexpr uint64_t kImuOutageClockUs = 20'000;   // firmware follows range time after this
+constexpr uint32_t kOutageReplyTimeoutUs = 200'000;
+constexpr uint32_t kStartRepublishUs = 100'000;
+constexpr uint32_t kStartDrainUs = 30'000;
+constexpr double kTelemetryPeriodS = 0.033;
+constexpr double kUniformMotorsFraction = 0.01;  // motors within 1 % of full: no attitude control
+constexpr int kSendRetries = 1000;
+constexpr uint64_t kCrossCheckEvery = 1000;        // lean physics vs Simbody's realize, steps
+
+const uint8_t kSimNodes[] = {kNodeImu, kNodeMag, kNodeRange, kNodeFlow, kNodeRc,
+                             kNodeEscBase, kNodeEscBase + 1, kNodeEscBase + 2, kNodeEscBase + 3};
+
+double wall_now() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+void sleep_until_wall(double t) {
+  const double now = wall_now();
+  if (t <= now) return;
+  const double d = t - now;
+  timespec ts{static_cast<time_t>(d), static_cast<long>((d - std::floor(d)) * 1e9)};
+  nanosleep(&ts, nullptr);
+}
+
+std::string read_file(const std::string& path, std::string& err) {
+  std::ifstream f(path);
+  if (!f) {
+    err = "cannot open '" + path + "'";
+    return {};
+  }
+  std::stringstream ss;
+  ss << f.rdbuf();
+  return ss.str();
+}
+
+// ---- the TUI link: a Unix datagram socket; sticks in, telemetry out -------------------------
+class PilotLink {
+ public:
+  bool open(const std::string& path, std::string& err) {
+    fd_ = ::socket(AF_UNIX, SOCK_DGRAM | SOCK_NONBLOCK | SOCK_CLOEXEC, 0);
+    if (fd_ < 0) {
+      err = std::string("pilot socket: ") + std::strerror(errno);
+      return false;
+    }
+    sockaddr_un a{};
+    a.sun_family = AF_UNIX;
+    if (path.size() >= sizeof(a.sun_path)) {
+      err = "--pilot path too long: " + path;
+      return false;
+    }
+    std::strcpy(a.sun_path, path.c_str());
+    ::unlink(path.c_str());
+    if (::bind(fd_, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0) {
+      err = "pilot socket bind " + path + ": " + std::strerror(errno);
+      return false;
+    }
+    path_ = path;
+    return true;
+  }
+  ~PilotLink() {
+    if (fd_ >= 0) ::close(fd_);
+    if (!path_.empty()) ::unlink(path_.c_str());
+  }
+  // Reads every pending stick packet; returns true if the sticks changed. quit: the TUI left.
+  bool poll(Sticks& sticks, bool& quit, std::string& cmd) {
+    bool changed = false;
+    char buf[2048];
+    for (int guard = 0; guard < 64; ++guard) {
+      sockaddr_un from{};
+      socklen_t fl = sizeof from;
+      const ssize_t n = ::recvfrom(fd_, buf, sizeof buf - 1, 0, reinterpret_cast<sockaddr*>(&from), &fl);
+      if (n <= 0) break;
+      buf[n] = '\0';
+      peer_ = from;
+      peer_len_ = fl;
+      have_peer_ = true;
+      const json j = json::parse(buf, nullptr, false);
+      if (j.is_discarded() || !j.is_object()) {
+        ++bad_packets_;
+        continue;
+      }
+      if (j.value("quit", false)) quit = true;
+      if (j.contains("cmd")) cmd = j.value("cmd", "");
+      Sticks s = sticks;
+      s.roll = std::clamp(j.value("roll", s.roll), -1.0, 1.0);
+      s.pitch = std::clamp(j.value("pitch", s.pitch), -1.0, 1.0);
+      s.yaw = std::clamp(j.value("yaw", s.yaw), -1.0, 1.0);
+      s.throttle = std::clamp(j.value("throttle", s.throttle), 0.0, 1.0);
+      s.arm = j.value("arm", s.arm);
+      if (auto m = parse_mode(j.value("mode", std::string(mode_name(s.mode))))) s.mode = *m;
+      if (!(s == sticks)) changed = true;
+      sticks = s;
+    }
+    return changed;
+  }
+  void send(const std::string& text) {
+    if (!have_peer_) return;
+    ::sendto(fd_, text.data(), text.size(), MSG_DONTWAIT, reinterpret_cast<sockaddr*>(&peer_), peer_len_);
+  }
+
+ private:
+  int fd_ = -1;
+  std::string path_;
+  sockaddr_un peer_{};
+  socklen_t peer_len_ = 0;
+  bool have_peer_ = false;
+  uint64_t bad_packets_ = 0;
+};
+
+// ---- the simulator --------------------------------------------------------------------------
+class Sim {
+ public:
+  explicit Sim(const SimOptions& o) : o_(o) {}
+  int run();
+
+ private:
+  bool setup(std::string& err);
+  bool send_frame(const hal::CanFrame& f);
+  template <typename M>
+  bool publish(const M& msg, uint8_t node, uint8_t priority, uint64_t t_us, bool droppable);
+  void publish_step(uint64_t t_us, bool& imu_sent, bool& range_sent);
+  void inject_malformed(uint64_t t_us);
+  // Processes received frames; returns true if a RawCommand from node 1 arrived.
+  bool drain(uint64_t t_us);
+  enum class Wait { kGot, kTimeout, kStopped };
+  Wait wait_command(uint32_t timeout_us, uint64_t t_us);
+  void physics_step();
+  void after_step();
+  void write_csv_row();
+  void send_telemetry(bool force);
+  json summary() const;
+  int finish(int rc);
+  int run_replay();
+
+  SimOptions o_;
+  socketcan::BusHandle bus_;
+  std::unique_ptr<Airframe> air_;
+  std::unique_ptr<SensorSuite> sensors_;
+  std::unique_ptr<EscModel> esc_;
+  World world_;
+  std::unique_ptr<MissionRunner> mission_;
+  std::unique_ptr<PilotLink> pilot_;
+  Sticks sticks_;
+  dc::Reassembler rx_;
+  std::map<uint32_t, dc::TransferIdCounter> tids_;
+  std::mt19937_64 fault_rng_;
+  std::uniform_real_distribution<double> uni_{0.0, 1.0};
+  std::FILE* candump_ = nullptr;
+  std::unique_ptr<canlog::Writer> candump_writer_;
+  std::string iface_;
+  std::FILE* csv_ = nullptr;
+  uint64_t csv_every_ = 10;
+
+  // Lockstep state.
+  uint64_t step_ = 0;
+  bool got_command_ = false;
+  dc::EscRawCommand last_cmd_{};
+  bool have_cmd_ = false;
+  bool motors_running_ = false;
+  std::array<double, kRotorCount> demand_{};
+  uint64_t commands_ = 0, extra_commands_ = 0, timeouts_outage_ = 0, steps_waited_ = 0;
+  uint64_t last_imu_sent_us_ = 0;
+  bool imu_ever_sent_ = false;
+  std::string error_;
+  // Frame accounting.
+  std::map<std::string, uint64_t> sent_by_type_;
+  uint64_t frames_sent_ = 0, frames_received_ = 0, frames_dropped_ = 0, send_failures_ = 0;
+  std::map<std::string, uint64_t> malformed_;
+  double malformed_credit_ = 0.0;
+  uint64_t rx_rejected_ = 0;
+  uint8_t fc_health_ = 255;
+  uint64_t fc_node_status_count_ = 0;
+  std::vector<std::pair<uint64_t, int>> fc_health_changes_;
+  // Metrics.
+  double wall_start_ = 0.0, wall_end_ = 0.0;
+  double last_telemetry_wall_ = 0.0;
+  double max_tilt_deg_ = 0.0, max_tilt_after_fault_deg_ = 0.0;
+  double distance_m_ = 0.0;
+  Eigen::Vector3d last_pos_{0, 0, 0};
+  double max_alt_m_ = 0.0;
+  double failsafe_response_ms_ = -1.0;
+  uint64_t armed_us_ = 0;
+  bool quit_requested_ = false;
+  double max_cross_check_ = 0.0;
+};
+
+bool Sim::send_frame(const hal::CanFrame& f) {
+  for (int i = 0; i < kSendRetries; ++i) {
+    const hal::CanStatus st = bus_->send(f);
+    if (st == hal::CanStatus::kOk) {
+      ++frames_sent_;
+      if (candump_writer_) candump_writer_->write(f, iface_);
+      return true;
+    }
+    if (st != hal::CanStatus::kBusy) break;
+  }
+  ++send_failures_;
+  return false;
+}
+
+template <typename M>
+bool Sim::publish(const M& msg, uint8_t node, uint8_t priority, uint64_t t_us, bool droppable) {
+  std::array<hal::CanFrame, 8> frames{};
+  const uint32_t key = (static_cast<uint32_t>(node) << 16) | M::kDataTypeId;
+  const auto n = dc::encode_message(msg, priority, node, tids_[key].next(), dc::Wire::kFd, t_us, frames);
+  if (!n) {
+    error_ = std::string("encode ") + M::kName + ": " + dc::encode_error_name(n.error());
+    return false;
+  }
+  if (droppable && o_.faults.drop_probability > 0.0 && uni_(fault_rng_) < o_.faults.drop_probability) {
+    ++frames_dropped_;
+    return false;
+  }
+  for (std::size_t i = 0; i < *n; ++i) send_frame(frames[i]);
+  ++sent_by_type_[M::kName];
+  return true;
+}
+
+void Sim::publish_step(uint64_t t, bool& imu_sent, bool& range_sent) {
+  const RigidState& s = air_->state();
+  imu_sent = range_sent = false;
+  if (t % kRcPeriodUs == 0) {
+    dc::RcInput rc;
+    const auto ch = rc_channels(sticks_);
+    rc.count = static_cast<uint8_t>(ch.size());
+    for (std::size_t i = 0; i < ch.size(); ++i) rc.rcin[i] = ch[i];
+    rc.status = dc::RcInput::kStatusQualityValid;
+    rc.quality = 255;
+    publish(rc, kNodeRc, dc::kPriorityMedium, t, true);
+  }
+  if (t % SensorSuite::kMagPeriodUs == 0) publish(sensors_->mag(s), kNodeMag, dc::kPriorityMedium, t, true);
+  if (t % SensorSuite::kFlowPeriodUs == 0) publish(sensors_->flow(s), kNodeFlow, dc::kPriorityMedium, t, true);
+  if (t % SensorSuite::kRangePeriodUs == 0) range_sent = publish(sensors_->range(s), kNodeRange, dc::kPriorityMedium, t, true);
+  for (int i = 0; i < kRotorCount; ++i) {
+    // Staggered by one step per ESC so the four Status frames do not burst together.
+    if (t % kEscStatusPeriodUs == static_cast<uint64_t>(i + 1) * kStepUs)
+      publish(esc_->status(i, s), static_cast<uint8_t>(kNodeEscBase + i), dc::kPriorityLow, t, true);
+  }
+  for (std::size_t i = 0; i < std::size(kSimNodes); ++i) {
+    if (t % kNodeStatusPeriodUs == (i + 2) * kStepUs) {
+      dc::NodeStatus ns;
+      ns.uptime_sec = static_cast<uint32_t>(t / 1'000'000);
+      publish(ns, kSimNodes[i], dc::kPriorityLow, t, false);
+    }
+  }
+  if (o_.faults.malformed_per_s > 0.0) inject_malformed(t);
+  const bool imu_stopped = o_.faults.imu_stop_s >= 0.0 && static_cast<double>(t) * 1e-6 >= o_.faults.imu_stop_s;
+  if (!imu_stopped) {
+    imu_sent = publish(sensors_->imu(s), kNodeImu, dc::kPriorityHigh, t, true);   // RawIMU last
+    if (imu_sent) {
+      last_imu_sent_us_ = t;
+      imu_ever_sent_ = true;
+    }
+  } else {
+    sensors_->imu(s);   // keep integrals bounded
+  }
+}
+
+void Sim::inject_malformed(uint64_t t) {
+  malformed_credit_ += o_.faults.malformed_per_s * 1e-3;
+  while (malformed_credit_ >= 1.0) {
+    malformed_credit_ -= 1.0;
+    const int kind = static_cast<int>(uni_(fault_rng_) * 5.0);
+    hal::CanFrame f;
+    f.timestamp_us = t;
+    f.fd = true;
+    const uint8_t tid = static_cast<uint8_t>(uni_(fault_rng_) * 32.0) & dc::kTransferIdMask;
+    switch (kind) {
+      case 0:  // empty frame: no tail byte
+        f.id = dc::make_message_id(dc::kPriorityMedium, dc::RawImu::kDataTypeId, kNodeFaultInjector);
+        f.len = 0;
+        ++malformed_["empty"];
+        break;
+      case 1:  // a middle frame of a transfer that never started
+        f.id = dc::make_message_id(dc::kPriorityMedium, dc::MagneticFieldStrength2::kDataTypeId, kNodeFaultInjector);
+        f.len = 8;
+        f.data[7] = dc::make_tail(false, false, true, tid);
+        ++malformed_["orphan_continuation"];
+        break;
+      case 2: {  // multi-frame RawIMU-sized transfer with a wrong CRC (start + end)
+        f.id = dc::make_message_id(dc::kPriorityMedium, dc::RawImu::kDataTypeId, kNodeFaultInjector);
+        f.len = 64;
+        for (int i = 0; i < 63; ++i) f.data[i] = static_cast<uint8_t>(uni_(fault_rng_) * 256.0);
+        f.data[63] = dc::make_tail(true, false, false, tid);
+        send_frame(f);
+        f.len = 8;
+        f.data[7] = dc::make_tail(false, true, true, tid);
+        ++malformed_["bad_crc"];
+        break;
+      }
+      case 3:  // unknown data type
+        f.id = dc::make_message_id(dc::kPriorityMedium, 999, kNodeFaultInjector);
+        f.len = 8;
+        f.data[7] = dc::make_tail(true, true, false, tid);
+        ++malformed_["unknown_type"];
+        break;
+      default:  // a RawIMU that is far too short to decode
+        f.id = dc::make_message_id(dc::kPriorityMedium, dc::RawImu::kDataTypeId, kNodeFaultInjector);
+        f.len = 4;
+        f.data[3] = dc::make_tail(true, true, false, tid);
+        ++malformed_["truncated_raw_imu"];
+        break;
+    }
+    send_frame(f);
+  }
+}
+
+bool Sim::drain(uint64_t t) {
+  bool got = false;
+  hal::CanFrame f;
+  for (int guard = 0; guard < 256; ++guard) {
+    if (bus_->receive(f) != hal::CanStatus::kOk) break;
+    ++frames_received_;
+    if (candump_writer_) {
+      hal::CanFrame logged = f;
+      logged.timestamp_us = t;
+      candump_writer_->write(logged, iface_);
+    }
+    const dc::CanId id = dc::parse_id(f.id);
+    if (id.source_node != kNodeFlightController) continue;   // other sim nodes / injector
+    dc::Transfer tr;
+    const dc::RxResult r = rx_.accept(f, t, tr);
+    if (r == dc::RxResult::kRejected) {
+      ++rx_rejected_;
+      continue;
+    }
+    if (r != dc::RxResult::kComplete) continue;
+    if (tr.data_type_id == dc::EscRawCommand::kDataTypeId) {
+      dc::EscRawCommand c;
+      if (!dc::decode_transfer(tr, c)) {
+        ++rx_rejected_;
+        continue;
+      }
+      if (got) ++extra_commands_;
+      last_cmd_ = c;
+      have_cmd_ = true;
+      got = true;
+    } else if (tr.data_type_id == dc::NodeStatus::kDataTypeId) {
+      dc::NodeStatus ns;
+      if (dc::decode_transfer(tr, ns)) {
+        ++fc_node_status_count_;
+        if (ns.health != fc_health_) fc_health_changes_.push_back({t, ns.health});
+        fc_health_ = ns.health;
+      }
+    }
+  }
+  return got;
+}
+
+Sim::Wait Sim::wait_command(uint32_t timeout_us, uint64_t t) {
+  const double deadline = wall_now() + timeout_us * 1e-6;
+  for (;;) {
+    if (drain(t)) return Wait::kGot;
+    if (g_stop) return Wait::kStopped;
+    const double left = deadline - wall_now();
+    if (left <= 0) return Wait::kTimeout;
+    bus_->wait_readable(static_cast<uint32_t>(std::min(left, 0.05) * 1e6) + 1);
+  }
+}
+
+void Sim::physics_step() {
+  if (have_cmd_) {
+    demand_ = esc_->apply(last_cmd_);
+    motors_running_ = std::any_of(demand_.begin(), demand_.end(), [](double u) { return u > 0.0; });
+  }
+  air_->set_motor_commands(demand_);
+  if (o_.simbody_step) {
+    air_->step_simbody();
+  } else {
+    air_->step();
+  }
+  ++step_;
+  if (step_ % kCrossCheckEvery == 0) max_cross_check_ = std::max(max_cross_check_, air_->cross_check());
+  const RigidState& s = air_->state();
+  esc_->update(s, air_->rotors(), Airframe::kStepS);
+  sensors_->accumulate(s, Airframe::kStepS);
+}
+
+void Sim::after_step() {
+  const RigidState& s = air_->state();
+  if (auto ev = world_.check(s); ev && !o_.quiet) std::fprintf(stderr, "canopy-sim: collision %s\n", ev->describe().c_str());
+  const Eigen::Vector3d e = euler_zyx(s.attitude);
+  const double tilt = std::acos(std::clamp((s.attitude * Eigen::Vector3d(0, 0, 1)).z(), -1.0, 1.0)) * 180.0 / 3.14159265358979;
+  max_tilt_deg_ = std::max(max_tilt_deg_, tilt);
+  const double t_s = static_cast<double>(s.time_us) * 1e-6;
+  if (o_.faults.imu_stop_s >= 0.0 && t_s >= o_.faults.imu_stop_s) {
+    max_tilt_after_fault_deg_ = std::max(max_tilt_after_fault_deg_, tilt);
+    if (failsafe_response_ms_ < 0 && have_cmd_ && motors_running_) {
+      const auto [lo, hi] = std::minmax_element(demand_.begin(), demand_.end());
+      if (*hi - *lo < kUniformMotorsFraction) failsafe_response_ms_ = (t_s - o_.faults.imu_stop_s) * 1e3;
+    }
+  }
+  (void)e;
+  distance_m_ += (s.position_ned - last_pos_).norm();
+  last_pos_ = s.position_ned;
+  max_alt_m_ = std::max(max_alt_m_, -s.position_ned.z());
+  if (motors_running_) armed_us_ += kStepUs;
+  if (csv_ && step_ % csv_every_ == 0) write_csv_row();
+}
+
+void Sim::write_csv_row() {
+  const RigidState& s = air_->state();
+  const Eigen::Vector3d e = euler_zyx(s.attitude) * (180.0 / 3.14159265358979);
+  std::fprintf(csv_,
+               "%.3f,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.6g,%.6g,%.6g,%.6g,"
+               "%.4g,%.4g,%.4g,%.4g,%.4g,%d,%s,%d\n",
+               static_cast<double>(s.time_us) * 1e-6, s.position_ned.x(), s.position_ned.y(), s.position_ned.z(),
+               s.velocity_ned.x(), s.velocity_ned.y(), s.velocity_ned.z(), e.x(), e.y(), e.z(),
+               s.angular_velocity_body.x(), s.angular_velocity_body.y(), s.angular_velocity_body.z(), demand_[0],
+               demand_[1], demand_[2], demand_[3], sticks_.roll, sticks_.pitch, sticks_.yaw, sticks_.throttle,
+               esc_->voltage(), sticks_.arm ? 1 : 0, mode_name(sticks_.mode), s.on_ground ? 1 : 0);
+}
+
+void Sim::send_telemetry(bool force) {
+  if (!pilot_) return;
+  const double now = wall_now();
+  if (!force && now - last_telemetry_wall_ < kTelemetryPeriodS) return;
+  const double sim_s = static_cast<double>(step_) * 1e-3;
+  const double wall_s = now - wall_start_;
+  const RigidState& s = air_->state();
+  const Eigen::Vector3d e = euler_zyx(s.attitude) * (180.0 / 3.14159265358979);
+  json j;
+  j["t"] = sim_s;
+  j["pos"] = {s.position_ned.x(), s.position_ned.y(), s.position_ned.z()};
+  j["vel"] = {s.velocity_ned.x(), s.velocity_ned.y(), s.velocity_ned.z()};
+  j["euler"] = {e.x(), e.y(), e.z()};
+  j["motors"] = {demand_[0], demand_[1], demand_[2], demand_[3]};
+  j["armed"] = motors_running_;
+  j["fc_health"] = fc_health_ == 255 ? -1 : fc_health_;
+  j["mode"] = mode_name(sticks_.mode);
+  j["sticks"] = {sticks_.roll, sticks_.pitch, sticks_.yaw, sticks_.throttle};
+  j["arm_switch"] = sticks_.arm;
+  j["rtf"] = (now - last_telemetry_wall_) > 0 && wall_s > 0 ? sim_s / wall_s : 0.0;
+  j["cmd_rate_hz"] = sim_s > 0 ? static_cast<double>(commands_) / sim_s : 0.0;
+  j["bus_load"] = bus_->load().load(std::max<uint64_t>(1, step_ * kStepUs));
+  j["voltage"] = esc_->voltage();
+  j["current"] = esc_->total_current();
+  j["on_ground"] = s.on_ground;
+  j["collisions"] = world_.events().size();
+  if (!world_.events().empty()) j["last_collision"] = world_.events().back().describe();
+  json trunks = json::array();
+  for (const Cylinder& c : world_.trunks()) trunks.push_back({c.north_m, c.east_m, c.radius_m});
+  j["trunks"] = trunks;
+  j["speed"] = o_.pacing == Pacing::kMax ? std::string("max") : o_.pacing == Pacing::kRealtime ? std::string("1x") : std::to_string(o_.speed) + "x";
+  pilot_->send(j.dump());
+  last_telemetry_wall_ = now;
+}
+
+bool Sim::setup(std::string& err) {
+  AirframeConfig ac;
+  if (!o_.airframe_file.empty()) {
+    try {
+      ac = load_airframe_file(o_.airframe_file);
+    } catch (const ConfigError& e) {
+      err = e.what();
+      return false;
+    }
+  }
+  if (o_.wind_n != 0.0 || o_.wind_e != 0.0) ac.wind.steady_ned_m_s = {o_.wind_n, o_.wind_e, 0.0};
+  if (o_.gust >= 0.0) ac.wind.gust_std_m_s = o_.gust;
+  air_ = std::make_unique<Airframe>(ac, o_.seed);
+  sensors_ = std::make_unique<SensorSuite>(SensorNoise{}, o_.seed * 7919u + 1u);
+  esc_ = std::make_unique<EscModel>(EscConfig{});
+  fault_rng_.seed(o_.seed * 104729u + 3u);
+  world_ = o_.obstacles ? World::default_forest() : World();
+  last_pos_ = air_->state().position_ned;
+  if (!o_.mission_file.empty()) {
+    const std::string text = read_file(o_.mission_file, err);
+    if (!err.empty()) return false;
+    MissionParse p = parse_mission(text);
+    if (!p.ok()) {
+      err = o_.mission_file + ": " + p.error;
+      return false;
+    }
+    mission_ = std::make_unique<MissionRunner>(std::move(p.steps));
+  }
+  if (!o_.pilot_socket.empty()) {
+    pilot_ = std::make_unique<PilotLink>();
+    if (!pilot_->open(o_.pilot_socket, err)) return false;
+  }
+  auto bus = socketcan::open_bus(o_.bus);
+  if (!bus) {
+    err = bus.error().what();
+    return false;
+  }
+  bus_ = *bus;
+  iface_ = o_.bus.rfind("local:", 0) == 0 ? "local-" + o_.bus.substr(6) : o_.bus;
+  if (!bus_->fd_enabled()) {
+    err = "bus " + o_.bus + " has no CAN FD (RawIMU needs one FD frame)";
+    return false;
+  }
+  if (!o_.candump_file.empty()) {
+    candump_ = std::fopen(o_.candump_file.c_str(), "w");
+    if (!candump_) {
+      err = "cannot write --log-candump " + o_.candump_file + ": " + std::strerror(errno);
+      return false;
+    }
+    candump_writer_ = std::make_unique<canlog::Writer>(candump_);
+  }
+  if (!o_.csv_file.empty()) {
+    csv_ = std::fopen(o_.csv_file.c_str(), "w");
+    if (!csv_) {
+      err = "cannot write --csv " + o_.csv_file + ": " + std::strerror(errno);
+      return false;
+    }
+    std::fprintf(csv_, "t_s,n_m,e_m,d_m,vn_m_s,ve_m_s,vd_m_s,roll_deg,pitch_deg,yaw_deg,p_rad_s,q_rad_s,r_rad_s,"
+                       "m0,m1,m2,m3,stick_roll,stick_pitch,stick_yaw,stick_throttle,battery_v,arm_switch,mode,on_ground\n");
+    csv_every_ = std::max<uint64_t>(1, static_cast<uint64_t>(std::lround(1000.0 / o_.csv_rate_hz)));
+  }
+  return true;
+}
+
+json Sim::summary() const {
+  json j;
+  const double sim_s = static_cast<double>(step_) * 1e-3;
+  const double wall_s = wall_end_ - wall_start_;
+  j["ok"] = error_.empty();
+  if (!error_.empty()) j["error"] = error_;
+  j["bus"] = bus_ ? bus_->describe() : o_.bus;
+  j["seed"] = o_.seed;
+  j["speed"] = o_.pacing == Pacing::kMax ? std::string("max") : o_.pacing == Pacing::kRealtime ? std::string("realtime") : std::to_string(o_.speed);
+  j["sim_time_s"] = sim_s;
+  j["wall_time_s"] = wall_s;
+  j["real_time_factor"] = wall_s > 0 ? sim_s / wall_s : 0.0;
+  j["steps"] = step_;
+  if (air_) {
+    const RigidState& s = air_->state();
+    j["final_position_ned_m"] = {s.position_ned.x(), s.position_ned.y(), s.position_ned.z()};
+    j["final_on_ground"] = s.on_ground;
+  }
+  j["distance_m"] = distance_m_;
+  j["physics"] = {{"step", o_.simbody_step ? "simbody" : "lean"},
+                  {"max_udot_mismatch_vs_simbody", max_cross_check_},
+                  {"cross_check_every_steps", kCrossCheckEvery}};
+  j["max_altitude_m"] = max_alt_m_;
+  j["max_tilt_deg"] = max_tilt_deg_;
+  j["armed_time_s"] = static_cast<double>(armed_us_) * 1e-6;
+  j["motors_running_at_end"] = motors_running_;
+  j["lockstep"] = {{"commands", commands_}, {"steps_waited", steps_waited_}, {"extra_commands", extra_commands_},
+                   {"missing_during_imu_outage", timeouts_outage_}, {"timeout_ms", o_.lockstep_timeout_ms}};
+  json frames = {{"sent", frames_sent_}, {"received", frames_received_}, {"dropped_by_fault", frames_dropped_},
+                 {"send_failures", send_failures_}, {"rx_rejected_from_fc", rx_rejected_},
+                 {"lost_by_reader", bus_ ? bus_->lost_frames() : 0}};
+  json by_type = json::object();
+  for (const auto& [k, v] : sent_by_type_) by_type[k] = v;
+  frames["transfers_sent_by_type"] = by_type;
+  json mal = json::object();
+  uint64_t mal_total = 0;
+  for (const auto& [k, v] : malformed_) {
+    mal[k] = v;
+    mal_total += v;
+  }
+  frames["malformed_injected"] = mal;
+  frames["malformed_injected_total"] = mal_total;
+  j["frames"] = frames;
+  if (bus_) {
+    const uint64_t window = std::max<uint64_t>(1, step_ * kStepUs);
+    json load = json::object();
+    for (const auto& e : bus_->load().entries()) {
+      const dc::TypeInfo* ti = dc::find_known_type(e.data_type_id);
+      load[ti ? ti->name : std::to_string(e.data_type_id)] = {
+          {"frames", e.frames}, {"load_pct", 100.0 * static_cast<double>(e.wire_ns) / (static_cast<double>(window) * 1e3)}};
+    }
+    j["bus_load"] = {{"total_pct", 100.0 * bus_->load().load(window)},
+                     {"nominal_bps", bus_->load().bitrate().nominal_bps},
+                     {"data_bps", bus_->load().bitrate().data_bps},
+                     {"by_type", load}};
+  }
+  json col = json::array();
+  for (const CollisionEvent& c : world_.events())
+    col.push_back({{"time_s", static_cast<double>(c.time_us) * 1e-6}, {"obstacle", c.obstacle},
+                   {"position_ned_m", {c.position_ned.x(), c.position_ned.y(), c.position_ned.z()}},
+                   {"speed_m_s", c.speed_m_s}, {"text", c.describe()}});
+  j["collisions"] = col;
+  json fc = {{"node_status_count", fc_node_status_count_}, {"health", fc_health_ == 255 ? -1 : fc_health_}};
+  json hc = json::array();
+  for (const auto& [t, h] : fc_health_changes_) hc.push_back({{"time_s", static_cast<double>(t) * 1e-6}, {"health", h}});
+  fc["health_changes"] = hc;
+  j["fc"] = fc;
+  if (o_.faults.imu_stop_s >= 0.0 || o_.faults.drop_probability > 0.0 || o_.faults.malformed_per_s > 0.0) {
+    j["faults"] = {{"imu_stop_s", o_.faults.imu_stop_s}, {"drop_probability", o_.faults.drop_probability},
+                   {"malformed_per_s", o_.faults.malformed_per_s},
+                   {"failsafe_response_ms", failsafe_response_ms_},
+                   {"max_tilt_after_imu_stop_deg", max_tilt_after_fault_deg_}};
+  }
+  if (mission_) {
+    json steps = json::array();
+    for (const StepReport& r : mission_->reports()) {
+      steps.push_back({{"line", r.step.line}, {"command", r.step.text}, {"op", op_name(r.step.op)},
+                       {"start_s", static_cast<double>(r.start_us) * 1e-6}, {"end_s", static_cast<double>(r.end_us) * 1e-6},
+                       {"completed", r.completed}, {"drift_m", r.drift_m}, {"alt_error_m", r.alt_error_m},
+                       {"rise_time_s", r.rise_time_s}, {"overshoot_pct", r.overshoot_pct},
+                       {"settle_time_s", r.settle_time_s}, {"disarm_time_s", r.disarm_time_s}});
+    }
+    j["mission"] = {{"file", o_.mission_file}, {"done", mission_->done()}, {"steps", steps}};
+  }
+  return j;
+}
+
+int Sim::finish(int rc) {
+  wall_end_ = wall_now();
+  if (csv_) std::fclose(csv_);
+  csv_ = nullptr;
+  if (candump_) std::fclose(candump_);
+  candump_ = nullptr;
+  const json j = summary();
+  if (!o_.json_file.empty()) {
+    std::ofstream f(o_.json_file);
+    f << j.dump(2) << "\n";
+    if (!f) {
+      std::fprintf(stderr, "canopy-sim: error: cannot write --json %s\n", o_.json_file.c_str());
+      if (rc == 0) rc = 1;
+    }
+  }
+  if (!o_.quiet || rc != 0) {
+    std::fprintf(stderr, "canopy-sim: %s after %.3f s simulated in %.3f s wall (%.1fx), %llu RawCommands%s%s\n",
+                 rc == 0 ? "done" : "stopped", static_cast<double>(step_) * 1e-3, wall_end_ - wall_start_,
+                 j.value("real_time_factor", 0.0), static_cast<unsigned long long>(commands_),
+                 error_.empty() ? "" : ": ", error_.c_str());
+  }
+  return rc;
+}
+
+int Sim::run() {
+  std::string err;
+  if (!setup(err)) {
+    std::fprintf(stderr, "canopy-sim: error: %s\n", err.c_str());
+    return 2;
+  }
+  if (!o_.quiet) std::fprintf(stderr, "canopy-sim: bus %s, seed %llu, speed %s\n", bus_->describe(),
+                              static_cast<unsigned long long>(o_.seed),
+                              o_.pacing == Pacing::kMax ? "max" : std::to_string(o_.speed).c_str());
+  if (!o_.replay_file.empty()) return run_replay();
+  wall_start_ = wall_now();
+  const uint64_t end_step = o_.duration_s > 0 ? static_cast<uint64_t>(std::llround(o_.duration_s * 1000.0)) : UINT64_MAX;
+  while (step_ < end_step && !g_stop && !quit_requested_) {
+    const uint64_t t = step_ * kStepUs;
+    const RigidState& s = air_->state();
+    if (mission_) {
+      sticks_ = mission_->update(s, motors_running_);
+      if (mission_->done() && o_.duration_s <= 0) break;
+    }
+    if (pilot_) {
+      std::string cmd;
+      pilot_->poll(sticks_, quit_requested_, cmd);
+    }
+    if (drain(t)) ++extra_commands_;   // a command nobody asked for: counted, not applied twice
+    bool imu_sent = false, range_sent = false;
+    publish_step(t, imu_sent, range_sent);
+    if (!error_.empty()) return finish(1);
+    const bool outage = !imu_sent && range_sent && imu_ever_sent_ && t - last_imu_sent_us_ > kImuOutageClockUs &&
+                        o_.faults.imu_stop_s >= 0.0;
+    if (imu_sent || outage) {
+      ++steps_waited_;
+      Wait w = Wait::kTimeout;
+      if (!got_command_) {
+        // Start-up: the firmware may still be booting; republish this step until it answers.
+        const double give_up = wall_now() + o_.start_timeout_s;
+        while ((w = wait_command(kStartRepublishUs, t)) == Wait::kTimeout && wall_now() < give_up) {
+          bool a = false, b = false;
+          publish_step(t, a, b);
+        }
+        if (w == Wait::kGot) {
+          got_command_ = true;
+          const double until = wall_now() + kStartDrainUs * 1e-6;
+          while (wall_now() < until) {   // answers to the republished copies
+            drain(t);
+            bus_->wait_readable(1000);
+          }
+          wall_start_ = wall_now();
+        } else if (w == Wait::kTimeout) {
+          char b[200];
+          std::snprintf(b, sizeof b, "no ESC RawCommand from the firmware (node 1) within %.1f s of start: is canopy-fw running on %s?",
+                        o_.start_timeout_s, o_.bus.c_str());
+          error_ = b;
+          return finish(1);
+        }
+      } else {
+        w = wait_command(outage ? std::min(kOutageReplyTimeoutUs, o_.lockstep_timeout_ms * 1000u) : o_.lockstep_timeout_ms * 1000u, t);
+      }
+      if (w == Wait::kStopped) break;
+      if (w == Wait::kGot) {
+        ++commands_;
+      } else if (outage) {
+        ++timeouts_outage_;
+      } else {
+        char b[200];
+        std::snprintf(b, sizeof b, "lockstep timeout: no ESC RawCommand from node 1 within %u ms after RawIMU t=%.3f s",
+                      o_.lockstep_timeout_ms, static_cast<double>(t) * 1e-6);
+        error_ = b;
+        return finish(1);
+      }
+    }
+    physics_step();
+    after_step();
+    send_telemetry(false);
+    if (o_.pacing != Pacing::kMax) sleep_until_wall(wall_start_ + static_cast<double>(step_) * 1e-3 / o_.speed);
+  }
+  send_telemetry(true);
+  if (mission_ && !mission_->done() && o_.duration_s > 0 && !g_stop && !quit_requested_) {
+    // Duration reached before the mission ended: not an error, but said.
+    if (!o_.quiet) std::fprintf(stderr, "canopy-sim: --duration reached before the mission ended\n");
+  }
+  return finish(0);
+}
+
+int Sim::run_replay() {
+  std::FILE* f = std::fopen(o_.replay_file.c_str(), "r");
+  if (!f) {
+    std::fprintf(stderr, "canopy-sim: error: cannot open --replay %s: %s\n", o_.replay_file.c_str(), std::strerror(errno));
+    return 2;
+  }
+  canlog::Reader reader(f);
+  canlog::Record rec;
+  wall_start_ = wall_now();
+  uint64_t first_us = UINT64_MAX;
+  uint64_t replayed = 0;
+  int rc = 0;
+  for (;;) {
+    const auto next = reader.next(rec);
+    if (!next) {
+      char b[200];
+      std::snprintf(b, sizeof b, "%s: line %zu: %s", o_.replay_file.c_str(), next.error().line,
+                    canlog::parse_reason_name(next.error().reason));
+      error_ = b;
+      rc = 2;
+      break;
+    }
+    if (!*next || g_stop) break;
+    const dc::CanId id = dc::parse_id(rec.frame.id);
+    if (id.source_node == kNodeFlightController) continue;   // the live firmware answers instead
+    if (first_us == UINT64_MAX) first_us = rec.frame.timestamp_us;
+    const uint64_t rel = rec.frame.timestamp_us - first_us;
+    if (o_.pacing != Pacing::kMax) sleep_until_wall(wall_start_ + static_cast<double>(rel) * 1e-6 / o_.speed);
+    step_ = rel / kStepUs;
+    send_frame(rec.frame);
+    ++replayed;
+    const dc::Tail tail = dc::parse_tail(rec.frame.len > 0 ? rec.frame.data[rec.frame.len - 1] : 0);
+    if (id.data_type_id == dc::RawImu::kDataTypeId && id.source_node == kNodeImu && tail.end) {
+      const Wait w = wait_command(got_command_ ? o_.lockstep_timeout_ms * 1000u : static_cast<uint32_t>(o_.start_timeout_s * 1e6), rel);
+      if (w == Wait::kGot) {
+        got_command_ = true;
+        ++commands_;
+      } else if (w == Wait::kTimeout) {
+        char b[200];
+        std::snprintf(b, sizeof b, "replay lockstep timeout: no RawCommand from node 1 after RawIMU at log t=%.3f s",
+                      static_cast<double>(rel) * 1e-6);
+        error_ = b;
+        rc = 1;
+        break;
+      } else {
+        break;
+      }
+    }
+  }
+  std::fclose(f);
+  sent_by_type_["replayed_frames"] = replayed;
+  return finish(rc);
+}
+
+}  // namespace
+
+int run_simulator(const SimOptions& options) {
+  struct sigaction sa{};
+  sa.sa_handler = on_signal;
+  sigemptyset(&sa.sa_mask);
+  sigaction(SIGINT, &sa, nullptr);
+  sigaction(SIGTERM, &sa, nullptr);
+  signal(SIGPIPE, SIG_IGN);
+  Sim sim(options);
+  return sim.run();
+}
+
+}  // namespace canopy::sitl

@@ -1,0 +1,61 @@
+// sitl/sim: the simulator process (`canopy-sim`). Runs the Simbody airframe, the sensor and
+// ESC nodes and the world, and exchanges DroneCAN frames with the firmware in lockstep over
+// the bus given by --bus: for step k it publishes every frame due at t_k (RawIMU last), waits
+// for node 1's ESC RawCommand (timeout reported, never a silent hang), applies it and
+// integrates to t_{k+1}. Pacing (real time, N x, max) is a simulator choice only.
+// Pilot input: a mission script (sitl/mission) or the TUI over a Unix datagram socket.
+// Writes a CSV trajectory, a JSON summary and optionally a candump -L log; replays such logs.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace canopy::sitl {
+
+enum class Pacing : uint8_t { kRealtime, kFactor, kMax };
+
+struct FaultPlan {
+  double imu_stop_s = -1.0;        // --fault imu-stop@T: RawIMU stops at T (s)
+  double drop_probability = 0.0;   // --fault drop@P: every sensor frame dropped with P
+  double malformed_per_s = 0.0;    // --fault malformed@R: R malformed frames per second
+};
+
+struct SimOptions {
+  std::string bus;                  // --bus vcan0 | local:NAME (required)
+  Pacing pacing = Pacing::kRealtime;
+  double speed = 1.0;               // --speed realtime | N | max
+  uint64_t seed = 1;                // --seed
+  std::string airframe_file;        // --airframe FILE (JSON)
+  double duration_s = 0.0;          // --duration S (0: until the mission ends / a signal)
+  std::string candump_file;         // --log-candump FILE
+  std::string replay_file;          // --replay FILE
+  std::string csv_file;             // --csv FILE
+  double csv_rate_hz = 100.0;       // --csv-rate HZ
+  std::string json_file;            // --json FILE
+  std::string mission_file;         // --mission FILE
+  std::string pilot_socket;         // --pilot unix:PATH (the TUI)
+  uint32_t lockstep_timeout_ms = 2000;  // --lockstep-timeout MS
+  double start_timeout_s = 20.0;    // --start-timeout S (firmware boot)
+  bool obstacles = true;            // --no-obstacles
+  double wind_n = 0, wind_e = 0;    // --wind N,E (steady, m/s; overrides the airframe file)
+  double gust = -1.0;               // --gust SIGMA (m/s)
+  FaultPlan faults;                 // --fault KIND@VALUE (repeatable)
+  bool simbody_step = false;        // --physics simbody (default lean; see sitl/airframe)
+  bool quiet = false;               // --quiet
+  bool help = false;
+};
+
+struct SimParse {
+  bool ok = false;
+  SimOptions options;
+  std::string error;                // names the flag and the bad value
+};
+SimParse parse_sim_options(int argc, const char* const* argv);
+const char* sim_usage();
+
+// Runs the simulator; returns the process exit status (0 ok; 1 runtime error such as a
+// lockstep timeout, message on stderr and in the JSON summary; 2 bad flags/files).
+int run_simulator(const SimOptions& options);
+
+}  // namespace canopy::sitl

@@ -1,0 +1,183 @@
+// canopy-sim against an in-process test peer on the userspace bus: lockstep, timeouts,
+// determinism, flags. (The real firmware is exercised by tests/integration.)
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <nlohmann/json.hpp>
+
+#include <atomic>
+#include <fstream>
+#include <sstream>
+#include <thread>
+
+#include "drivers/socketcan/socketcan.hpp"
+#include "firmware/dronecan/dronecan.hpp"
+#include "sitl/sim/sim.hpp"
+
+namespace canopy::sitl {
+namespace {
+
+namespace dc = dronecan;
+
+std::string unique_bus(const char* tag) {
+  return std::string("simtest-") + tag + "-" + std::to_string(::getpid());
+}
+
+std::string slurp(const std::string& path) {
+  std::ifstream f(path);
+  std::stringstream ss;
+  ss << f.rdbuf();
+  return ss.str();
+}
+
+// A stand-in firmware: one RawCommand per RawIMU (fixed command), like the lockstep contract.
+class Peer {
+ public:
+  explicit Peer(const std::string& bus, int16_t command, int skip_every = 0) : command_(command), skip_(skip_every) {
+    auto b = socketcan::open_bus("local:" + bus);
+    EXPECT_TRUE(b) << (b ? "" : b.error().what());
+    if (b) bus_ = *b;
+    thread_ = std::thread([this] { loop(); });
+  }
+  ~Peer() {
+    stop_ = true;
+    thread_.join();
+  }
+  uint64_t imus() const { return imus_; }
+
+ private:
+  void loop() {
+    if (!bus_) return;
+    dc::Reassembler rx;
+    dc::TransferIdCounter tid;
+    hal::CanFrame f;
+    while (!stop_) {
+      if (!bus_->wait_readable(10'000)) continue;
+      while (bus_->receive(f) == hal::CanStatus::kOk) {
+        dc::Transfer t;
+        if (rx.accept(f, f.timestamp_us, t) != dc::RxResult::kComplete) continue;
+        if (t.data_type_id != dc::RawImu::kDataTypeId || t.source_node != 10) continue;
+        ++imus_;
+        if (skip_ > 0 && imus_ % static_cast<uint64_t>(skip_) == 0) continue;
+        dc::EscRawCommand c;
+        c.count = 4;
+        c.cmd = {command_, command_, command_, command_};
+        std::array<hal::CanFrame, 4> out{};
+        const auto n = dc::encode_message(c, dc::kPriorityHigh, 1, tid.next(), dc::Wire::kFd, 0, out);
+        for (std::size_t i = 0; n && i < *n; ++i) bus_->send(out[i]);
+      }
+    }
+  }
+  socketcan::BusHandle bus_;
+  int16_t command_;
+  int skip_;
+  std::atomic<bool> stop_{false};
+  std::atomic<uint64_t> imus_{0};
+  std::thread thread_;
+};
+
+SimOptions base(const std::string& bus, const std::string& tag) {
+  SimOptions o;
+  o.bus = "local:" + bus;
+  o.pacing = Pacing::kMax;
+  o.duration_s = 2.0;
+  o.quiet = true;
+  o.start_timeout_s = 5.0;
+  o.json_file = ::testing::TempDir() + tag + ".json";
+  o.csv_file = ::testing::TempDir() + tag + ".csv";
+  return o;
+}
+
+TEST(Sim, LockstepRunsOneCommandPerImuAndLiftsOffAtFullCommand) {
+  const std::string bus = unique_bus("lift");
+  socketcan::unlink_local_bus(bus);
+  SimOptions o = base(bus, "lift");
+  {
+    auto keep = socketcan::open_bus(o.bus);   // create the ring before the peer joins
+    Peer peer(bus, 8191);
+    EXPECT_EQ(run_simulator(o), 0);
+  }
+  const auto j = nlohmann::json::parse(slurp(o.json_file));
+  EXPECT_TRUE(j["ok"].get<bool>());
+  EXPECT_EQ(j["steps"].get<int>(), 2000);
+  EXPECT_GE(j["lockstep"]["commands"].get<int>(), 1999);
+  EXPECT_GT(j["max_altitude_m"].get<double>(), 1.0);
+  EXPECT_LT(j["bus_load"]["total_pct"].get<double>(), 60.0);
+  socketcan::unlink_local_bus(bus);
+}
+
+TEST(Sim, MissingCommandIsAReportedTimeoutNotAHang) {
+  const std::string bus = unique_bus("timeout");
+  socketcan::unlink_local_bus(bus);
+  SimOptions o = base(bus, "timeout");
+  o.lockstep_timeout_ms = 100;
+  {
+    auto keep = socketcan::open_bus(o.bus);
+    Peer peer(bus, 4000, 500);   // answers 499 of every 500 RawIMU
+    EXPECT_EQ(run_simulator(o), 1);
+  }
+  const auto j = nlohmann::json::parse(slurp(o.json_file));
+  EXPECT_FALSE(j["ok"].get<bool>());
+  EXPECT_NE(j["error"].get<std::string>().find("lockstep timeout"), std::string::npos);
+  EXPECT_NEAR(j["sim_time_s"].get<double>(), 0.499, 0.002);
+  socketcan::unlink_local_bus(bus);
+}
+
+TEST(Sim, NoFirmwareAtAllIsReportedAfterTheStartTimeout) {
+  const std::string bus = unique_bus("nofw");
+  socketcan::unlink_local_bus(bus);
+  SimOptions o = base(bus, "nofw");
+  o.start_timeout_s = 0.3;
+  EXPECT_EQ(run_simulator(o), 1);
+  const auto j = nlohmann::json::parse(slurp(o.json_file));
+  EXPECT_NE(j["error"].get<std::string>().find("is canopy-fw running"), std::string::npos);
+  socketcan::unlink_local_bus(bus);
+}
+
+TEST(Sim, SameSeedGivesBitIdenticalTrajectory) {
+  std::string csv[3];
+  for (int run = 0; run < 3; ++run) {
+    const std::string bus = unique_bus("det");
+    socketcan::unlink_local_bus(bus);
+    SimOptions o = base(bus, "det" + std::to_string(run));
+    o.gust = 1.0;
+    o.seed = run < 2 ? 5 : 6;
+    {
+      auto keep = socketcan::open_bus(o.bus);
+      Peer peer(bus, 5200);
+      ASSERT_EQ(run_simulator(o), 0);
+    }
+    csv[run] = slurp(o.csv_file);
+    socketcan::unlink_local_bus(bus);
+  }
+  EXPECT_GT(csv[0].size(), 1000u);
+  EXPECT_EQ(csv[0], csv[1]);
+  EXPECT_NE(csv[0], csv[2]);
+}
+
+TEST(SimOptions, BadFlagsAreNamed) {
+  const std::pair<std::vector<const char*>, const char*> cases[] = {
+      {{"x", "--bus", "local:a", "--speed", "fast"}, "--speed 'fast'"},
+      {{"x", "--speed", "max"}, "--bus is required"},
+      {{"x", "--bus", "local:a", "--fault", "imu-stop"}, "--fault 'imu-stop'"},
+      {{"x", "--bus", "local:a", "--fault", "drop@1.5"}, "out of range"},
+      {{"x", "--bus", "local:a", "--wind", "3"}, "--wind '3'"},
+      {{"x", "--bus", "local:a", "--bogus"}, "unknown flag '--bogus'"},
+      {{"x", "--bus"}, "--bus needs a value"},
+  };
+  for (const auto& [argv, want] : cases) {
+    const SimParse p = parse_sim_options(static_cast<int>(argv.size()), argv.data());
+    EXPECT_FALSE(p.ok);
+    EXPECT_NE(p.error.find(want), std::string::npos) << p.error;
+  }
+  const char* good[] = {"x", "--bus", "local:a", "--speed", "50", "--seed", "9", "--fault", "drop@0.1"};
+  const SimParse p = parse_sim_options(9, good);
+  ASSERT_TRUE(p.ok) << p.error;
+  EXPECT_EQ(p.options.pacing, Pacing::kFactor);
+  EXPECT_DOUBLE_EQ(p.options.speed, 50.0);
+  EXPECT_EQ(p.options.seed, 9u);
+  EXPECT_DOUBLE_EQ(p.options.faults.drop_probability, 0.1);
+}
+
+}  // namespace
+}  // namespace canopy::sitl
