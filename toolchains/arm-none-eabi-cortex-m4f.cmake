@@ -16,7 +16,12 @@ set(CMAKE_SIZE arm-none-eabi-size CACHE FILEPATH "size")
 # No OS to run a test program on: try_compile builds static libraries only.
 set(CMAKE_TRY_COMPILE_TARGET_TYPE STATIC_LIBRARY)
 
-set(_common "${CANOPY_ARM_CPU_FLAGS} -ffunction-sections -fdata-sections -fno-common")
+# -imacros: 32-bit integer types as `int`, as on the host (see arm-none-eabi-stdint.h).
+# EIGEN_MAX_STATIC_ALIGN_BYTES=0: Cortex-M has no SIMD for Eigen to vectorise, and the stack
+# and max_align_t are 8-byte aligned, so 16-byte aligned fixed-size Eigen members would trip
+# Eigen's unaligned-array assertion (e.g. inside placement-new'd storage).
+set(_common "${CANOPY_ARM_CPU_FLAGS} -ffunction-sections -fdata-sections -fno-common \
+-imacros ${CMAKE_CURRENT_LIST_DIR}/arm-none-eabi-stdint.h -DEIGEN_MAX_STATIC_ALIGN_BYTES=0")
 set(CMAKE_C_FLAGS_INIT "${_common}")
 set(CMAKE_CXX_FLAGS_INIT
     "${_common} -fno-exceptions -fno-rtti -fno-threadsafe-statics -fno-use-cxa-atexit")

@@ -1,56 +1,256 @@
-// MatekF405 composition root: clocks, time base, console, banner. Drivers and the flight core
-// are wired here; the portable core never sees a register.
+// MatekF405 composition root: clocks, time base, drivers from the board definition, the
+// portable FlightCore, and the main loop. The only file of the board that touches hardware
+// through DirectMmio; everything it wires is tested on the host against register fakes.
 #include <cstdint>
+#include <cstdio>
 
 #include "boards/matekf405/board.hpp"
+#include "drivers/bxcan/bxcan.hpp"
+#include "drivers/imu/imu.hpp"
 #include "drivers/stm32/stm32.hpp"
+#include "drivers/stm32_flash/stm32_flash.hpp"
+#include "drivers/stm32_spi/stm32_spi.hpp"
+#include "drivers/stm32_timer/stm32_timer.hpp"
 #include "drivers/stm32_usart/stm32_usart.hpp"
 #include "firmware/base/base.hpp"
+#include "firmware/flight/flight.hpp"
 
 namespace {
 using namespace canopy;
 using boards::matekf405::kBoard;
 
+constexpr uint32_t kFaultMagic = 0xFA017EDu;
+constexpr std::size_t kFaultFileChars = 48;
+constexpr uint64_t kFlushSettleUs = 200'000;   // no parameter write for this long -> flush
+constexpr uint64_t kFlushRetryUs = 10'000'000;  // after a failed flush
+
+// Survives a watchdog/software reset (not zeroed by the startup code).
+struct FaultRecord {
+  uint32_t magic;
+  int32_t line;
+  char file[kFaultFileChars];
+};
+__attribute__((section(".noinit"))) FaultRecord g_fault;
+
 stm32::DirectMmio g_mmio;
-stm32::UsartConsole* g_console = nullptr;
+stm32::UsartConsole g_console(g_mmio, kBoard.console.base);
+bool g_console_ready = false;
 stm32::SysTickClock* g_clock = nullptr;
+
+void print(const char* s) {
+  if (g_console_ready) g_console.write(s);
+}
+template <typename... A>
+void printf_line(const char* fmt, A... args) {
+  char line[160];
+  std::snprintf(line, sizeof line, fmt, args...);
+  print(line);
+  print("\r\n");
+}
+
+// Board state shown by the `board` CLI command.
+struct BoardStatus {
+  stm32::ClockResult clocks{};
+  stm32::ResetCause reset = stm32::ResetCause::kUnknown;
+  imu::Chip imu_chip = imu::Chip::kNone;
+  const char* imu_error = nullptr;
+  const char* can_error = nullptr;
+  const char* motor_error = nullptr;
+  const char* flash_error = nullptr;
+} g_status;
 }  // namespace
 
 extern "C" void SysTick_Handler() {
   if (g_clock != nullptr) g_clock->on_tick();
 }
-extern "C" void USART1_IRQHandler() {
-  if (g_console != nullptr) g_console->on_irq();
+extern "C" void USART1_IRQHandler() { g_console.on_irq(); }
+extern "C" void HardFault_Handler() {
+  g_fault.magic = kFaultMagic;
+  g_fault.line = -1;
+  g_fault.file[0] = '\0';
+  stm32::system_reset(g_mmio);
 }
 
 namespace canopy {
+// Programmer error: record where, say it, reset (the watchdog would reset us anyway).
 [[noreturn]] void assert_failed(const char* file, int line, const char* expr) {
-  (void)file;
-  (void)line;
-  (void)expr;
+  g_fault.magic = kFaultMagic;
+  g_fault.line = line;
+  std::size_t i = 0;
+  for (; i + 1 < kFaultFileChars && file[i] != '\0'; ++i) g_fault.file[i] = file[i];
+  g_fault.file[i] = '\0';
+  print("\r\nassertion failed: ");
+  print(expr);
+  print("\r\n");
   stm32::system_reset(g_mmio);
 }
 }  // namespace canopy
 
+namespace {
+void board_command(void* ctx, console::Args args, console::Output& out) {
+  (void)ctx;
+  if (!args.empty()) {
+    out.error("board takes no arguments");
+    return;
+  }
+  const auto& s = g_status;
+  out.println("board %s: sysclk %lu Hz (%s%s%s)", kBoard.name,
+              static_cast<unsigned long>(s.clocks.sysclk_hz),
+              s.clocks.source == stm32::ClockSource::kHsePll ? "HSE+PLL" : "HSI",
+              s.clocks.fault == stm32::ClockFault::kNone ? "" : ", fallback: ",
+              s.clocks.fault == stm32::ClockFault::kNone ? "" : stm32::to_string(s.clocks.fault));
+  out.println("reset cause: %s", stm32::to_string(s.reset));
+  out.println("imu: %s", s.imu_error ? s.imu_error : imu::to_string(s.imu_chip));
+  out.println("motors: %s", s.motor_error ? s.motor_error : "DShot600 on TIM8 CH1-4 (DMA2 S1)");
+  out.println("can: %s", s.can_error ? s.can_error : "CAN1 1 Mbit/s up");
+  out.println("params flash: %s", s.flash_error ? s.flash_error : "sector 1 ok");
+}
+}  // namespace
+
 extern "C" int canopy_board_main() {
-  const stm32::ClockResult clocks = stm32::configure_clocks(g_mmio, kBoard.clocks);
-  static stm32::SysTickClock clock(g_mmio, clocks.hclk_hz);
+  // ---- clocks and time base ----
+  g_status.reset = stm32::read_and_clear_reset_cause(g_mmio);
+  g_status.clocks = stm32::configure_clocks(g_mmio, kBoard.clocks);
+  const stm32::ClockResult& clk = g_status.clocks;
+  static stm32::SysTickClock clock(g_mmio, clk.hclk_hz);
   g_clock = &clock;
   clock.start();
 
+  // ---- console first, so every later step can report ----
+  stm32::enable_clock(g_mmio, kBoard.console.clock);
   stm32::configure_pin(g_mmio, kBoard.console.tx, stm32::PinMode::kAlternate, kBoard.console.af);
   stm32::configure_pin(g_mmio, kBoard.console.rx, stm32::PinMode::kAlternate, kBoard.console.af);
-  stm32::enable_clock(g_mmio, kBoard.console.clock);
-  static stm32::UsartConsole console(g_mmio, kBoard.console.base);
-  (void)console.init(clocks.pclk2_hz, kBoard.console.baud);
-  g_console = &console;
-  console.write("\r\nCanopy flight stack on MatekF405 (STM32F405)\r\n");
-  if (clocks.source != stm32::ClockSource::kHsePll) {
-    console.write("clock: ");
-    console.write(stm32::to_string(clocks.fault));
-    console.write("; falling back to HSI 16 MHz\r\n");
+  g_console_ready = static_cast<bool>(g_console.init(clk.pclk2_hz, kBoard.console.baud));
+  stm32::enable_irq(g_mmio, kBoard.console.irq, 6);
+  printf_line("\r\nCanopy flight stack on %s (STM32F405), build " __DATE__ " " __TIME__, kBoard.name);
+  printf_line("reset cause: %s", stm32::to_string(g_status.reset));
+  if (g_fault.magic == kFaultMagic) {
+    printf_line("last reset was a fault: %s line %ld", g_fault.line < 0 ? "hard fault" : g_fault.file,
+                static_cast<long>(g_fault.line));
+    g_fault.magic = 0;
   }
+  if (clk.source == stm32::ClockSource::kHsePll) {
+    printf_line("clock: HSE %lu Hz -> PLL, sysclk %lu Hz", static_cast<unsigned long>(kBoard.clocks.hse_hz),
+                static_cast<unsigned long>(clk.sysclk_hz));
+  } else {
+    printf_line("clock: %s; falling back to HSI, sysclk %lu Hz", stm32::to_string(clk.fault),
+                static_cast<unsigned long>(clk.sysclk_hz));
+  }
+
+  // ---- status LED, watchdog ----
+  static stm32::StatusLed led(g_mmio, kBoard.status_led, kBoard.status_led_active_low);
+  led.init();
+  static stm32::Watchdog watchdog(g_mmio);
+  if (!watchdog.start(kBoard.watchdog_ms)) print("watchdog: bad timeout in board definition\r\n");
+
+  // ---- IMU on SPI ----
+  const auto& sd = kBoard.imu_spi;
+  stm32::enable_clock(g_mmio, sd.clock);
+  stm32::configure_pin(g_mmio, sd.sck, stm32::PinMode::kAlternate, sd.af);
+  stm32::configure_pin(g_mmio, sd.miso, stm32::PinMode::kAlternate, sd.af);
+  stm32::configure_pin(g_mmio, sd.mosi, stm32::PinMode::kAlternate, sd.af);
+  static stm32::SpiMaster spi(g_mmio, sd.base, sd.cs);
+  spi.init(clk.pclk2_hz);
+  imu::Orientation orientation;
+  orientation.axis = kBoard.imu_orientation.axis;
+  orientation.sign = kBoard.imu_orientation.sign;
+  static imu::SpiImu sensor(spi, clock, orientation);
+  if (const auto r = sensor.init(sd.max_hz, sd.data_hz); r) {
+    g_status.imu_chip = *r;
+    printf_line("imu: %s on SPI1", imu::to_string(*r));
+  } else {
+    g_status.imu_error = imu::to_string(r.error());
+    printf_line("imu: %s (read 0x%02x); arming is refused until an IMU works", g_status.imu_error,
+                sensor.last_who_am_i());
+  }
+
+  // ---- motors: DShot600 on one timer, DMA burst ----
+  const auto& md = kBoard.motor_timer;
+  stm32::enable_clock(g_mmio, md.timer_clock);
+  stm32::enable_clock(g_mmio, md.dma_clock);
+  for (const auto& m : md.motors) stm32::configure_pin(g_mmio, m.pin, stm32::PinMode::kAlternate, m.af);
+  static stm32::MotorTimer motors(g_mmio);
+  stm32::MotorTimerConfig mc;
+  mc.protocol = esc::Protocol::kDshot600;
+  mc.rate_hz = 1000;
+  mc.timer_base = md.timer_base;
+  mc.timer_clock_hz = md.on_apb2 ? clk.tim_apb2_hz : clk.tim_apb1_hz;
+  mc.advanced_timer = true;
+  mc.motor_count = static_cast<uint8_t>(md.motors.size());
+  for (std::size_t i = 0; i < md.motors.size(); ++i) mc.channels[i] = md.motors[i].channel;
+  mc.dma_base = md.dma_base;
+  mc.dma_stream = md.dma_stream;
+  mc.dma_channel = md.dma_channel;
+  if (const auto r = motors.init(mc); !r) {
+    g_status.motor_error = stm32::to_string(r.error());
+    printf_line("motors: %s (%s)", g_status.motor_error, esc::to_string(motors.timing_error()));
+  } else {
+    printf_line("motors: DShot600, bit %lu ticks at %lu Hz", static_cast<unsigned long>(motors.dshot_timing().bit_ticks),
+                static_cast<unsigned long>(mc.timer_clock_hz));
+  }
+
+  // ---- CAN ----
+  const auto& cd = kBoard.can;
+  stm32::enable_clock(g_mmio, cd.clock);
+  stm32::configure_pin(g_mmio, cd.tx, stm32::PinMode::kAlternate, cd.af);
+  stm32::configure_pin(g_mmio, cd.rx, stm32::PinMode::kAlternate, cd.af);
+  static bxcan::BxCan can(g_mmio, cd.base);
+  if (const auto r = can.init(clk.pclk1_hz, cd.bitrate); !r) {
+    g_status.can_error = bxcan::to_string(r.error());
+    printf_line("can: %s", g_status.can_error);
+  } else {
+    printf_line("can: CAN1 up at %lu bit/s", static_cast<unsigned long>(cd.bitrate));
+  }
+
+  // ---- parameters in flash sector 1 ----
+  static stm32::FlashStorage storage(g_mmio, kBoard.params.address, kBoard.params.size,
+                                     kBoard.params.sector);
+  storage.init();
+
+  // ---- the portable core ----
+  flight::Devices dev;
+  dev.clock = &clock;
+  dev.imu = &sensor;
+  dev.esc = &motors;
+  dev.console = &g_console;
+  dev.storage = &storage;
+  flight::Options opt;
+  opt.board_name = kBoard.name;
+  opt.cli_echo = true;
+  static flight::FlightCore core(dev, opt);
+  if (const auto r = core.init(); !r) {
+    printf_line("flight core init failed: %s", flight::to_string(r.error()));
+  }
+  (void)core.add_command("board", "clock source, reset cause, IMU, motors, CAN, flash", board_command, nullptr);
+
+  // ---- main loop: the scheduler decides; sleep until the next interrupt when idle ----
+  uint64_t last_dirty_seen_us = 0;
+  bool was_dirty = false;
   for (;;) {
-    __asm volatile("wfi");
+    const bool ran = core.run_once();
+    watchdog.kick();
+    const uint64_t now = clock.now_us();
+    const bool armed = core.telemetry().vehicle.armed();
+    led.set_pattern(g_status.imu_error ? stm32::LedPattern::kFault
+                    : armed            ? stm32::LedPattern::kArmed
+                                       : stm32::LedPattern::kDisarmed);
+    led.update(now);
+    // Flash writes stall the CPU: only disarmed, after the writes have settled.
+    if (storage.dirty()) {
+      if (!was_dirty) last_dirty_seen_us = now;
+      was_dirty = true;
+      if (!armed && now - last_dirty_seen_us > kFlushSettleUs) {
+        watchdog.kick();
+        const auto r = storage.flush();
+        g_status.flash_error = r ? nullptr : stm32::to_string(r.error());
+        if (!r) printf_line("params: %s", g_status.flash_error);
+        was_dirty = storage.dirty();
+        // A failed flush is retried later, not in a tight loop (the error was printed).
+        last_dirty_seen_us = r ? now : now + kFlushRetryUs - kFlushSettleUs;
+      }
+    } else {
+      was_dirty = false;
+    }
+    if (!ran) __asm volatile("wfi");
   }
 }

@@ -90,7 +90,20 @@ void Default_Handler() {
 
 // ---- C/C++ runtime hooks for a heap-less image ---------------------------------------------
 void __cxa_pure_virtual() { Default_Handler(); }
-void* _sbrk(ptrdiff_t) { return reinterpret_cast<void*>(-1); }
+// newlib-nano's printf of floating-point values takes a few hundred bytes from malloc on
+// first use (dtoa's big-number buffers, then reused). They come from this fixed pool; nothing
+// else allocates, and the pool never grows: a request past its end fails.
+constexpr std::size_t kNewlibPoolBytes = 4096;
+alignas(8) unsigned char g_newlib_pool[kNewlibPoolBytes];
+std::size_t g_newlib_pool_used = 0;
+void* _sbrk(ptrdiff_t increment) {
+  if (increment < 0 || static_cast<std::size_t>(increment) > kNewlibPoolBytes - g_newlib_pool_used) {
+    return reinterpret_cast<void*>(-1);
+  }
+  void* p = g_newlib_pool + g_newlib_pool_used;
+  g_newlib_pool_used += static_cast<std::size_t>(increment);
+  return p;
+}
 int _write(int, const char*, int) { return -1; }
 int _read(int, char*, int) { return -1; }
 int _close(int) { return -1; }
@@ -99,7 +112,11 @@ int _fstat(int, void*) { return -1; }
 int _isatty(int) { return 0; }
 int _getpid() { return 1; }
 int _kill(int, int) { return -1; }
+// abort() (e.g. a failed library assert) ends here: reset through SCB AIRCR.SYSRESETREQ.
 [[noreturn]] void _exit(int) {
+  constexpr uintptr_t kAircr = 0xE000ED0C;
+  constexpr uint32_t kVectKey = 0x05FAu << 16, kSysResetReq = 1u << 2;
+  *reinterpret_cast<volatile uint32_t*>(kAircr) = kVectKey | kSysResetReq;
   for (;;) {
   }
 }

@@ -1,0 +1,25 @@
+# Board tests run from the host build: the MatekF405 image (built by the matekf405 preset;
+# scripts/test builds board presets first) is size-checked and booted in QEMU's
+# netduinoplus2 (STM32F405), and its CLI is driven over USART1. Each test skips (exit 77)
+# with a message when the image or qemu-system-arm is missing.
+set(CANOPY_F405_ELF ${CMAKE_SOURCE_DIR}/build/matekf405/boards/matekf405/canopy_matekf405.elf
+    CACHE FILEPATH "MatekF405 image the QEMU tests boot")
+find_program(CANOPY_QEMU_ARM qemu-system-arm)
+if(NOT CANOPY_QEMU_ARM)
+  set(CANOPY_QEMU_ARM qemu-system-arm)
+endif()
+set(_py /usr/bin/python3)
+set(_harness ${CMAKE_CURRENT_SOURCE_DIR}/qemu_f405.py)
+
+foreach(_check banner clock_fallback imu_absent version status tasks)
+  add_test(NAME board_matekf405_qemu_${_check}
+           COMMAND ${_py} ${_harness} --qemu ${CANOPY_QEMU_ARM} --elf ${CANOPY_F405_ELF} ${_check})
+  set_tests_properties(board_matekf405_qemu_${_check} PROPERTIES
+    LABELS "board;qemu" SKIP_RETURN_CODE 77 TIMEOUT 60)
+endforeach()
+
+add_test(NAME board_matekf405_size_within_budget
+         COMMAND ${_py} ${CMAKE_CURRENT_SOURCE_DIR}/size_check.py --elf ${CANOPY_F405_ELF}
+                 --script ${CMAKE_SOURCE_DIR}/boards/matekf405/size_report.cmake)
+set_tests_properties(board_matekf405_size_within_budget PROPERTIES
+  LABELS "board" SKIP_RETURN_CODE 77 TIMEOUT 60)

@@ -1,0 +1,213 @@
+#!/usr/bin/python3
+"""Boots the MatekF405 image in QEMU (netduinoplus2: STM32F405) and talks to its CLI on
+USART1, which QEMU connects to this process's pipes. One check per invocation so each is
+its own ctest test. Exit 0 pass, 1 fail, 77 skip (image or QEMU missing).
+
+  qemu_f405.py --qemu qemu-system-arm --elf build/matekf405/.../canopy_matekf405.elf CHECK
+  qemu_f405.py ... --transcript    (print the boot and one run of each command)
+"""
+import argparse
+import os
+import re
+import select
+import shutil
+import subprocess
+import sys
+import time
+
+SKIP = 77
+BOOT_TIMEOUT_S = 20.0
+REPLY_TIMEOUT_S = 10.0
+
+
+class Board:
+    def __init__(self, qemu, elf):
+        self.proc = subprocess.Popen(
+            [qemu, "-M", "netduinoplus2", "-nographic", "-monitor", "none", "-kernel", elf],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+        self.out = b""
+
+    def read_until(self, pattern, timeout_s):
+        """Reads serial output until the regex matches output since the last mark."""
+        rx = re.compile(pattern.encode())
+        deadline = time.monotonic() + timeout_s
+        while True:
+            m = rx.search(self.out)
+            if m:
+                return m
+            left = deadline - time.monotonic()
+            if left <= 0 or self.proc.poll() is not None:
+                return None
+            r, _, _ = select.select([self.proc.stdout], [], [], min(left, 0.2))
+            if r:
+                chunk = os.read(self.proc.stdout.fileno(), 4096)
+                if not chunk:
+                    return None
+                self.out += chunk
+
+    def mark(self):
+        self.out = b""
+
+    def send_line(self, line):
+        self.mark()
+        # One byte at a time: the USART model holds a single received byte.
+        for b in (line + "\r").encode():
+            self.proc.stdin.write(bytes([b]))
+            self.proc.stdin.flush()
+            time.sleep(0.002)
+
+    def command(self, line, expect, timeout_s=REPLY_TIMEOUT_S):
+        self.send_line(line)
+        return self.read_until(expect, timeout_s)
+
+    def text(self):
+        return self.out.decode(errors="replace")
+
+    def close(self):
+        if self.proc.poll() is None:
+            self.proc.kill()
+        self.proc.wait()
+
+
+def boot(board):
+    # The CLI greets with its prompt once the flight core has initialised.
+    return board.read_until(r"Canopy CLI .*type 'help'", BOOT_TIMEOUT_S)
+
+
+def fail(board, why):
+    print("FAIL: " + why)
+    print("---- serial output ----")
+    print(board.text())
+    return 1
+
+
+def check_banner(board):
+    if not board.read_until(r"Canopy flight stack on MatekF405 \(STM32F405\)", BOOT_TIMEOUT_S):
+        return fail(board, "no boot banner on USART1")
+    print("banner seen")
+    return 0
+
+
+def check_clock_fallback(board):
+    m = board.read_until(r"clock: (.*); falling back to HSI, sysclk (\d+) Hz", BOOT_TIMEOUT_S)
+    if not m:
+        return fail(board, "no RCC fallback report (QEMU does not model RCC, HSE must time out)")
+    if m.group(2) != b"16000000":
+        return fail(board, "fallback sysclk is %s, expected 16000000" % m.group(2).decode())
+    print("fallback reported: " + m.group(0).decode())
+    return 0
+
+
+def check_imu_absent(board):
+    # netduinoplus2 has nothing on SPI1: the driver must say so and arming must be refused.
+    if not board.read_until(r"imu: no IMU answered.*arming is refused", BOOT_TIMEOUT_S):
+        return fail(board, "no clear message for the absent IMU")
+    if not boot(board):
+        return fail(board, "CLI did not start")
+    m = board.command("arm", r"(arm refused[^\r\n]*\r?\n|armed)")
+    if not m or not m.group(1).startswith(b"arm refused"):
+        return fail(board, "arm was not refused without an IMU")
+    print("arming refused: " + m.group(1).decode())
+    return 0
+
+
+def check_version(board):
+    if not boot(board):
+        return fail(board, "CLI did not start")
+    m = board.command("version", r"# Canopy ([^\r\n]+)")
+    if not m:
+        return fail(board, "`version` gave no answer")
+    print("version: " + m.group(1).decode())
+    return 0
+
+
+def check_status(board):
+    if not boot(board):
+        return fail(board, "CLI did not start")
+    m = board.command("status", r"board MatekF405[^\r\n]*")
+    if not m:
+        return fail(board, "`status` gave no board line")
+    print("status: " + m.group(0).decode())
+    return 0
+
+
+def task_runs(text):
+    """{task: runs} from the `tasks` table (rows: name then numbers)."""
+    rows = {}
+    for line in text.splitlines():
+        parts = line.split()
+        # "00 imu  1000  952  887  7  0.7  2868  15  3221": id, name, figures; runs is last.
+        if len(parts) >= 4 and parts[0].isdigit() and re.fullmatch(r"[a-z_]+", parts[1]):
+            rows[parts[1]] = int(parts[-1]) if parts[-1].isdigit() else -1
+    return rows
+
+
+def check_tasks(board):
+    """The scheduler runs: the real-time chain's run count grows between two `tasks`."""
+    if not boot(board):
+        return fail(board, "CLI did not start")
+    if not board.command("tasks", r"(?i)total[^\r\n]*\r?\n"):
+        return fail(board, "`tasks` printed no table")
+    first = task_runs(board.text())
+    time.sleep(1.0)
+    if not board.command("tasks", r"(?i)total[^\r\n]*\r?\n"):
+        return fail(board, "second `tasks` printed no table")
+    second = task_runs(board.text())
+    if "imu" not in first or "imu" not in second:
+        return fail(board, "no imu task row in the table")
+    grew = [t for t in second if t in first and second[t] > first[t] >= 0]
+    if "imu" not in grew:
+        return fail(board, "the imu task's run count did not grow in 1 s: the scheduler is not running")
+    print("tasks running: " + ", ".join(sorted(grew)))
+    return 0
+
+
+def transcript(board):
+    ok = boot(board)
+    print(board.text())
+    if not ok:
+        return 1
+    for cmd in ("version", "status", "tasks", "board"):
+        board.command(cmd, r"(?i)(total|params flash|board MatekF405|# Canopy)[^\r\n]*\r?\n")
+        time.sleep(0.3)
+        board.read_until(r"\Z\A", 0.3)   # collect whatever else arrived
+        print(board.text())
+    return 0
+
+
+CHECKS = {
+    "banner": check_banner,
+    "clock_fallback": check_clock_fallback,
+    "imu_absent": check_imu_absent,
+    "version": check_version,
+    "status": check_status,
+    "tasks": check_tasks,
+}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--qemu", default="qemu-system-arm")
+    ap.add_argument("--elf", required=True)
+    ap.add_argument("--transcript", action="store_true")
+    ap.add_argument("check", nargs="?", choices=sorted(CHECKS))
+    a = ap.parse_args()
+    if not os.path.exists(a.elf):
+        print("SKIP: %s not built (cmake --preset matekf405 && cmake --build --preset matekf405)" % a.elf)
+        return SKIP
+    if shutil.which(a.qemu) is None:
+        print("SKIP: %s not found (Debian package qemu-system-arm)" % a.qemu)
+        return SKIP
+    board = Board(a.qemu, a.elf)
+    try:
+        if a.transcript:
+            return transcript(board)
+        if not a.check:
+            ap.error("name a check or --transcript")
+        return CHECKS[a.check](board)
+    finally:
+        board.close()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
