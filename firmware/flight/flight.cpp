@@ -119,6 +119,33 @@ vehicle::Mode to_vehicle_mode(hal::ModeSwitch m) {
 void apply_params(Internals& s);
 bool register_cli(FlightCore& core, Internals& s);
 
+namespace {
+// Disarmed only: if the accelerometer (at rest, |a| ~ g) keeps disagreeing with the estimated
+// tilt, restart the estimator so it re-initialises from the accelerometer.
+void check_rest_attitude(Internals& s) {
+  const float a2 = s.accel.squaredNorm();
+  const float g2 = kEarthG * kEarthG;
+  if (a2 < kRestAccelMinG * kRestAccelMinG * g2 || a2 > kRestAccelMaxG * kRestAccelMaxG * g2) {
+    s.tilt_disagree = 0;
+    return;
+  }
+  const Quat<float>& q = s.ahrs.attitude();
+  const Vec3<float> down_b(2.0f * (q.x() * q.z() - q.w() * q.y()), 2.0f * (q.y() * q.z() + q.w() * q.x()),
+                           q.w() * q.w() - q.x() * q.x() - q.y() * q.y() + q.z() * q.z());
+  const float c = (-s.accel).dot(down_b) / std::sqrt(a2);
+  if (c >= kReinitTiltErrorCos) {
+    s.tilt_disagree = 0;
+    return;
+  }
+  if (++s.tilt_disagree >= kReinitSamples) {
+    s.ahrs.reset();
+    s.pos_est.reset();
+    s.tilt_disagree = 0;
+    s.ahrs_restarts.bump();
+  }
+}
+}  // namespace
+
 struct Tasks {
   // Chain 1: IMU read, gyro calibration, attitude fusion, position prediction.
   static void imu(void* ctx, const scheduler::TaskTick& t) {
@@ -158,6 +185,7 @@ struct Tasks {
     s.accel = Vec3<float>(sample.accel_m_s2[0], sample.accel_m_s2[1], sample.accel_m_s2[2]);
     if (dt == 0) return;  // first sample: nothing to integrate yet
     s.ahrs.update(s.gyro, s.accel, dt);
+    if (!c.vehicle_.outputs().armed() && s.ahrs.initialised()) check_rest_attitude(s);
     s.pos_est.predict(ts, s.ahrs.attitude(), s.accel);
     s.imu_new = true;
   }

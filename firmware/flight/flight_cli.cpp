@@ -184,8 +184,9 @@ void cmd_sensors(void* ctx, Args, Output& out) {
   out.println("rc     %s samples %u faults %u", d.pilot ? "present" : "absent ", k.rc_samples.value,
               k.rc_faults.value);
   const estimation::AttitudeEstimatorStats& a = s.ahrs.stats();
-  out.println("ahrs   updates %u accel_gated %u rejected_dt %u rejected_non_finite %u",
-              a.updates.value, a.accel_gated.value, a.rejected_dt.value, a.rejected_non_finite.value);
+  out.println("ahrs   updates %u accel_gated %u rejected_dt %u rejected_non_finite %u restarts %u",
+              a.updates.value, a.accel_gated.value, a.rejected_dt.value, a.rejected_non_finite.value,
+              s.ahrs_restarts.value);
   const estimation::PositionEstimatorStats& p = s.pos_est.stats();
   out.println("posest rejected_range %u rejected_flow %u non_finite %u time_gaps %u",
               p.rejected_range.value, p.rejected_flow.value, p.rejected_non_finite.value,

@@ -55,6 +55,11 @@ inline constexpr float kDegToRad = 0.017453292f;
 inline constexpr float kRadToDeg = 57.29578f;
 inline constexpr float kYawSetpointLeadMaxRad = 0.5f;   // yaw setpoint kept this close to yaw
 inline constexpr float kHeightSetpointLeadMaxM = 1.0f;
+// Disarmed, the accelerometer disagreeing with the estimate by more than this for this many
+// samples (the vehicle was picked up and put down): the estimator restarts from the accel.
+inline constexpr float kReinitTiltErrorCos = 0.9848f;   // cos(10 deg)
+inline constexpr uint32_t kReinitSamples = 100;
+inline constexpr float kRestAccelMinG = 0.9f, kRestAccelMaxG = 1.1f;
 inline constexpr float kRangeClimbFilter = 0.3f;        // low-pass weight of a new range rate
 inline constexpr uint64_t kRangeFreshUs = 250'000;
 
@@ -112,6 +117,8 @@ struct Internals {
   uint64_t imu_last_us = vehicle::kNever;
   Vec3<float> gyro = Vec3<float>::Zero();        // calibrated
   Vec3<float> accel = Vec3<float>::Zero();
+  uint32_t tilt_disagree = 0;
+  SaturatingCounter ahrs_restarts;
 
   // Pilot.
   hal::PilotSticks sticks{};
