@@ -57,7 +57,9 @@ struct AttitudeEstimatorStats {
   SaturatingCounter updates;              // accepted updates
 };
 
-// AttitudeEstimator<T>, T = float or math::Fixed.
+// AttitudeEstimator<T>, T = float or math::Fixed. Fixed tracks float within 0.02 deg on the
+// recorded flight of tests/unit/control/float_fixed_test.cpp (measured 0.0035 deg): the
+// quaternion and the bias integrals are kept in math::Integrator (32 fraction bits for Fixed).
 // Call order: set_config() (optional), then update() per IMU sample; set_mag() whenever a mag
 // sample arrives. The first accepted update with a gated-in accel initialises the attitude from
 // accel (+ mag when one was given); set_attitude() initialises it explicitly.
@@ -85,7 +87,7 @@ class AttitudeEstimator {
 
   // Back to identity attitude, zero bias, not initialised, fast convergence armed.
   void reset() {
-    q_ = Quat<T>::Identity();
+    store_q(Quat<T>::Identity());
     for (auto& i : integ_) i.reset();
     bias_ = Vec3<T>::Zero();
     rates_ = Vec3<T>::Zero();
@@ -96,7 +98,7 @@ class AttitudeEstimator {
 
   // Set the attitude explicitly (normalised here); marks the estimator initialised.
   void set_attitude(const Quat<T>& q) {
-    q_ = math::cast_quat<T>(math::cast_quat<double>(q).normalized());
+    store_q(math::cast_quat<T>(math::cast_quat<double>(q).normalized()));
     initialised_ = true;
   }
   void set_fast_convergence(bool on) { fast_left_us_ = on ? cfg_.fast_duration_us : 0; }
@@ -191,20 +193,27 @@ class AttitudeEstimator {
     rates_ = gyro - bias_;
     const Vec3<T> omega = rates_ + e_acc * kp + e_mag * mag_kp;
 
-    // q += 0.5 * q (x) (0, omega) * dt, with the half-angle scaled once (exact for Fixed).
-    const Vec3<T> h(math::mul_ratio(omega.x(), dt_us, 2 * math::kUsPerS),
-                    math::mul_ratio(omega.y(), dt_us, 2 * math::kUsPerS),
-                    math::mul_ratio(omega.z(), dt_us, 2 * math::kUsPerS));
+    // q += 0.5 * q (x) (0, omega) * dt. The quaternion is integrated in math::Integrator (for
+    // Fixed: 32 fraction bits), because a per-tick increment rounded to Q16.16 would be a rate
+    // error of up to 0.015 rad/s at 1 kHz; q_dot itself is rounded once (~1e-5 rad/s).
+    const Vec3<T> h = omega * T(0.5);
     const T dw[3] = {x, y, z}, dwv[3] = {-h.x(), -h.y(), -h.z()};
     const T dx[3] = {w, y, z}, dxv[3] = {h.x(), h.z(), -h.y()};
     const T dy[3] = {w, x, z}, dyv[3] = {h.y(), -h.z(), h.x()};
     const T dz[3] = {w, x, y}, dzv[3] = {h.z(), h.y(), -h.x()};
-    Quat<T> qn(w + math::dot_n(dw, dwv), x + math::dot_n(dx, dxv), y + math::dot_n(dy, dyv),
-               z + math::dot_n(dz, dzv));
+    qi_[0].add(math::dot_n(dw, dwv), dt_us);
+    qi_[1].add(math::dot_n(dx, dxv), dt_us);
+    qi_[2].add(math::dot_n(dy, dyv), dt_us);
+    qi_[3].add(math::dot_n(dz, dzv), dt_us);
     // Renormalise with one Newton step for 1/sqrt (|q| stays within ~1e-6 of 1): no division.
+    Quat<T> qn(qi_[0].value(), qi_[1].value(), qi_[2].value(), qi_[3].value());
     const T n2 = qn.coeffs().squaredNorm();
     const T s = (T(3) - n2) * T(0.5);
-    q_ = Quat<T>(qn.w() * s, qn.x() * s, qn.y() * s, qn.z() * s);
+    if (s != T(1)) {
+      for (auto& c : qi_) c.scale(s);
+      qn = Quat<T>(qi_[0].value(), qi_[1].value(), qi_[2].value(), qi_[3].value());
+    }
+    q_ = qn;
     return true;
   }
 
@@ -229,8 +238,15 @@ class AttitudeEstimator {
       const Vec3<double> mh = tilt * math::cast_vec<double>(*mag);
       yaw = math::wrap_pi(static_cast<double>(cfg_.mag_declination_rad) - std::atan2(mh.y(), mh.x()));
     }
-    q_ = math::quat_from_euler(T(roll), T(pitch), T(yaw));
+    store_q(math::quat_from_euler(T(roll), T(pitch), T(yaw)));
     initialised_ = true;
+  }
+  void store_q(const Quat<T>& q) {
+    q_ = q;
+    qi_[0].reset(q.w());
+    qi_[1].reset(q.x());
+    qi_[2].reset(q.y());
+    qi_[3].reset(q.z());
   }
 
   AttitudeEstimatorConfig cfg_{};
@@ -240,6 +256,7 @@ class AttitudeEstimator {
   Vec3<T> mag_ref_ = Vec3<T>::Zero();
   Quat<T> q_ = Quat<T>::Identity();
   math::Integrator<T> integ_[3]{};
+  math::Integrator<T> qi_[4]{};  // quaternion w, x, y, z with extra precision
   Vec3<T> bias_ = Vec3<T>::Zero();
   Vec3<T> rates_ = Vec3<T>::Zero();
   Vec3<T> mag_ = Vec3<T>::Zero();

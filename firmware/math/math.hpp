@@ -267,6 +267,7 @@ class Integrator {
   T value() const { return sum_; }
   void clamp(T lo, T hi) { sum_ = constrain(sum_, lo, hi); }
   void reset(T v = T(0)) { sum_ = v; }
+  void scale(T s) { sum_ = sum_ * s; }
 
  private:
   T sum_ = T(0);
@@ -294,6 +295,16 @@ class Integrator<Fixed> {
     sum_ = sum_ < l ? l : (sum_ > h ? h : sum_);
   }
   void reset(Fixed v = Fixed{}) { sum_ = static_cast<int64_t>(v.raw()) << kExtraBits; }
+  // sum *= s, keeping the extra fraction bits (split so the product cannot overflow int64).
+  void scale(Fixed s) {
+    const bool neg = sum_ < 0;
+    const uint64_t a = static_cast<uint64_t>(neg ? -sum_ : sum_);
+    const int64_t sr = s.raw();
+    const int64_t hi = static_cast<int64_t>(a >> Fixed::kFracBits) * sr;
+    const int64_t lo = (static_cast<int64_t>(a & 0xFFFF) * sr) / Fixed::kOneRaw;
+    const int64_t r = hi + lo;
+    sum_ = sat_wide(neg ? -r : r);
+  }
 
  private:
   static int64_t sat_wide(int64_t v) {

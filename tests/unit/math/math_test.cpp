@@ -212,3 +212,29 @@ TEST(IsFinite, DetectsNanAndInfInVectors) {
   EXPECT_TRUE(cm::is_finite(cm::Vec3<Fixed>(Fixed(1), Fixed(2), Fixed(3))));
   EXPECT_FALSE(cm::is_finite(cm::Quat<float>(NAN, 0, 0, 0)));
 }
+
+TEST(Integrator, FixedKeepsSubLsbIncrements) {
+  // 0.01 * 1 ms = 1e-5 per step is below one Q16.16 LSB (1.5e-5); 10000 steps must give 0.1.
+  cm::Integrator<Fixed> fx;
+  cm::Integrator<float> fl;
+  for (int i = 0; i < 10000; ++i) {
+    fx.add(Fixed(0.01), 1000);
+    fl.add(0.01f, 1000);
+  }
+  EXPECT_NEAR(static_cast<double>(fx.value()), 0.1, 1e-4);
+  EXPECT_NEAR(fl.value(), 0.1f, 1e-4f);
+  fx.clamp(Fixed(-0.05), Fixed(0.05));
+  EXPECT_EQ(fx.value(), Fixed(0.05));
+  fx.reset();
+  EXPECT_EQ(fx.value().raw(), 0);
+  for (int i = 0; i < 100; ++i) fx.add(Fixed(-3.0), 1000);
+  EXPECT_NEAR(static_cast<double>(fx.value()), -0.3, 1e-4);
+}
+
+TEST(DotN, FixedRoundsOnceAndMatchesDouble) {
+  const Fixed a[5] = {Fixed(0.001), Fixed(0.002), Fixed(0.001), Fixed(1.8), Fixed(-0.81)};
+  const Fixed b[5] = {Fixed(0.3), Fixed(0.3), Fixed(0.3), Fixed(0.25), Fixed(0.2)};
+  double exact = 0;
+  for (int i = 0; i < 5; ++i) exact += static_cast<double>(a[i]) * static_cast<double>(b[i]);
+  EXPECT_NEAR(static_cast<double>(cm::dot_n(a, b)), exact, 0.5 * kLsb + 1e-12);
+}
