@@ -1,1 +1,7 @@
 canopy_test(flight_core_test SOURCES flight_core_test.cpp DEPS canopy::flight canopy::board_host)
+
+# canopy-fw as a process on a local bus (lockstep, flags, console, params file).
+canopy_test(sitl_fw_test SOURCES sitl_fw_test.cpp
+  DEPS canopy::board_sitl canopy::socketcan canopy::dronecan)
+target_compile_definitions(sitl_fw_test PRIVATE CANOPY_FW_PATH="$<TARGET_FILE:canopy-fw>")
+add_dependencies(sitl_fw_test canopy-fw)

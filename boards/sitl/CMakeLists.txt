@@ -1,0 +1,7 @@
+# SITL board: canopy-fw, the firmware as a process on the DroneCAN bus (see README.md).
+canopy_host_library(board_sitl SOURCES sitl_board.cpp DEPS canopy::hal)
+
+add_executable(canopy-fw main.cpp)
+target_compile_options(canopy-fw PRIVATE ${CANOPY_WARNINGS})
+target_link_libraries(canopy-fw PRIVATE canopy::board_sitl canopy::flight canopy::dronecan_node
+                      canopy::socketcan)

@@ -1,0 +1,273 @@
+// canopy-fw: the Canopy firmware as a SITL process. Joins the bus as DroneCAN node 1 and runs
+// FlightCore in lockstep with the simulator (see TEAM contract and boards/sitl/README.md).
+#include <poll.h>
+#include <signal.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdio>
+#include <cstring>
+#include <string>
+
+#include "boards/sitl/sitl.hpp"
+#include "drivers/dronecan_node/dronecan_node.hpp"
+#include "drivers/socketcan/socketcan.hpp"
+#include "firmware/flight/flight.hpp"
+
+namespace {
+
+using namespace canopy;
+using boards::sitl::ConsoleKind;
+
+volatile sig_atomic_t g_stop = 0;
+void on_signal(int) { g_stop = 1; }
+
+constexpr uint32_t kIdleWaitUs = 20'000;           // CLI stays responsive while the sim is idle
+constexpr uint64_t kImuMissingUs = 20'000;         // RawIMU absent this long: follow range time
+constexpr int kExitBadFlags = 2;
+constexpr int kExitRuntime = 1;
+
+// Host steady clock: measures task execution time while the lockstep clock stands still.
+class SteadyClock final : public hal::Clock {
+ public:
+  uint64_t now_us() const override {
+    return static_cast<uint64_t>(std::chrono::duration_cast<std::chrono::microseconds>(
+                                     std::chrono::steady_clock::now() - origin_)
+                                     .count());
+  }
+
+ private:
+  std::chrono::steady_clock::time_point origin_ = std::chrono::steady_clock::now();
+};
+
+// Storage in memory when no --params file is given.
+class RamStorage final : public hal::Storage {
+ public:
+  std::size_t size() const override { return bytes_.size(); }
+  bool read(std::size_t offset, std::span<std::byte> out) override {
+    if (offset > bytes_.size() || out.size() > bytes_.size() - offset) return false;
+    std::memcpy(out.data(), bytes_.data() + offset, out.size());
+    return true;
+  }
+  bool write(std::size_t offset, std::span<const std::byte> data) override {
+    if (offset > bytes_.size() || data.size() > bytes_.size() - offset) return false;
+    std::memcpy(bytes_.data() + offset, data.data(), data.size());
+    return true;
+  }
+  RamStorage() { bytes_.fill(std::byte{0xFF}); }
+
+ private:
+  std::array<std::byte, boards::sitl::FileStorage::kSize> bytes_{};
+};
+
+// The core writes motor commands here; the loop publishes exactly one RawCommand per step.
+class LatchEsc final : public hal::EscOutput {
+ public:
+  void write(const hal::MotorCommand& cmd) override { last_ = cmd; }
+  const hal::MotorCommand& last() const { return last_; }
+
+ private:
+  hal::MotorCommand last_{};
+};
+
+struct Board {
+  socketcan::Bus* bus = nullptr;
+  dronecan_node::DroneCanNode* node = nullptr;
+  uint64_t steps = 0;
+  uint64_t range_clock_steps = 0;
+  uint64_t sim_elapsed_us = 0;
+};
+
+void cmd_bus(void* ctx, console::Args, console::Output& out) {
+  auto* b = static_cast<Board*>(ctx);
+  out.println("bus %s  steps %llu (range-clocked %llu)  lost %llu", b->bus->describe(),
+              static_cast<unsigned long long>(b->steps),
+              static_cast<unsigned long long>(b->range_clock_steps),
+              static_cast<unsigned long long>(b->bus->lost_frames()));
+  char stats[256];
+  dronecan::format_stats(b->node->rx_stats(), stats);
+  out.println("rx %s", stats);
+  const auto& s = b->node->stats();
+  for (std::size_t i = 0; i < dronecan_node::kInputCount; ++i) {
+    const auto in = static_cast<dronecan_node::Input>(i);
+    out.println("  %-10s ok %u bad_frame %u out_of_range %u not_finite %u rx_failsafe %u",
+                dronecan_node::to_string(in), s.accepted_count(in),
+                s.rejected_count(in, dronecan_node::Reject::kBadFrame),
+                s.rejected_count(in, dronecan_node::Reject::kOutOfRange),
+                s.rejected_count(in, dronecan_node::Reject::kNotFinite),
+                s.rejected_count(in, dronecan_node::Reject::kRxFailsafe));
+  }
+  out.println("tx raw_command %u node_status %u busy %u fault %u  rx ignored %u",
+              s.raw_commands_sent.value, s.node_status_sent.value,
+              s.tx_errors[static_cast<std::size_t>(dronecan_node::TxError::kBusy)].value,
+              s.tx_errors[static_cast<std::size_t>(dronecan_node::TxError::kFault)].value,
+              s.ignored.value);
+  const uint64_t window = b->sim_elapsed_us > 0 ? b->sim_elapsed_us : 1;
+  char load[2048];
+  const std::size_t n = b->bus->load().format(window, load);
+  out.println("load over %.3f s of simulated time:", static_cast<double>(window) * 1e-6);
+  out.write(std::string_view(load, n));
+  out.write("\r\n");
+}
+
+void cmd_esc(void* ctx, console::Args, console::Output& out) {
+  auto* b = static_cast<Board*>(ctx);
+  const auto& cmd = b->node->last_command();
+  for (std::size_t i = 0; i < b->node->config().esc_count; ++i) {
+    const auto& t = b->node->esc_telemetry(i);
+    out.println("esc%zu cmd %5d  rpm %6d  %5.2f V %5.2f A  %s", i, cmd.cmd[i], static_cast<int>(t.rpm),
+                static_cast<double>(t.voltage), static_cast<double>(t.current),
+                t.received_us == dronecan_node::kNeverUs ? "(no status)" : "");
+  }
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  const auto parsed = boards::sitl::parse_options(argc, argv);
+  if (!parsed.ok) {
+    std::fprintf(stderr, "canopy-fw: error: %s\n%s", parsed.error.c_str(), boards::sitl::usage());
+    return kExitBadFlags;
+  }
+  const auto& opt = parsed.options;
+  if (opt.help) {
+    std::fputs(boards::sitl::usage(), stdout);
+    return 0;
+  }
+
+  auto bus_or = socketcan::open_bus(opt.bus);
+  if (!bus_or) {
+    const auto code = bus_or.error().code;
+    std::fprintf(stderr, "canopy-fw: error: --bus %s: %s\n", opt.bus.c_str(), bus_or.error().what());
+    const bool flag_problem = code == socketcan::BusErrorCode::kUnknownSpec ||
+                              code == socketcan::BusErrorCode::kBadName;
+    if (flag_problem) std::fputs(boards::sitl::usage(), stderr);
+    return flag_problem ? kExitBadFlags : kExitRuntime;
+  }
+  socketcan::BusHandle bus = *bus_or;
+  std::fprintf(stderr, "canopy-fw: bus %s\n", bus->describe());
+
+  boards::sitl::PosixConsole console;
+  std::string msg;
+  bool console_ok = true;
+  if (opt.console == ConsoleKind::kStdio) console_ok = console.open_stdio(msg);
+  if (opt.console == ConsoleKind::kUnix) console_ok = console.open_unix(opt.console_path, msg);
+  if (!console_ok) {
+    std::fprintf(stderr, "canopy-fw: error: %s\n", msg.c_str());
+    return kExitRuntime;
+  }
+  if (opt.console != ConsoleKind::kNone) std::fprintf(stderr, "canopy-fw: %s\n", msg.c_str());
+
+  boards::sitl::FileStorage file_storage;
+  RamStorage ram_storage;
+  hal::Storage* storage = &ram_storage;
+  if (!opt.params_file.empty()) {
+    if (!file_storage.open(opt.params_file, msg)) {
+      std::fprintf(stderr, "canopy-fw: error: %s\n", msg.c_str());
+      return kExitRuntime;
+    }
+    std::fprintf(stderr, "canopy-fw: %s\n", msg.c_str());
+    storage = &file_storage;
+  } else {
+    std::fprintf(stderr, "canopy-fw: parameters in memory only (no --params FILE)\n");
+  }
+
+  boards::sitl::LockstepClock clock;
+  SteadyClock steady;
+  dronecan_node::DroneCanNode node(*bus);
+  LatchEsc esc;
+
+  flight::Devices dev;
+  dev.clock = &clock;
+  dev.imu = &node.imu();
+  dev.mag = &node.magnetometer();
+  dev.range = &node.rangefinder();
+  dev.flow = &node.optical_flow();
+  dev.pilot = &node.pilot_input();
+  dev.esc = &esc;
+  dev.console = opt.console == ConsoleKind::kNone ? nullptr : &console;
+  dev.storage = storage;
+  dev.measure_clock = &steady;
+  flight::Options fopt;
+  fopt.chain_locked_to_imu = true;
+  fopt.board_name = "sitl";
+  static flight::FlightCore core(dev, fopt);   // static: large, lives for the process
+  const auto init = core.init();
+  if (!init) {
+    std::fprintf(stderr, "canopy-fw: error: flight core init failed: %s\n",
+                 flight::to_string(init.error()));
+    return kExitRuntime;
+  }
+  const auto& lr = core.load_report();
+  std::fprintf(stderr, "canopy-fw: params %s%s (applied %u, unknown %u, rejected %u)\n",
+               params::to_string(lr.status), lr.used_defaults ? ", using defaults" : "",
+               lr.applied, lr.unknown, lr.rejected);
+  if (opt.loop_rate_hz != 1000) {
+    const auto st = core.params().set_int("loop_rate", static_cast<int32_t>(opt.loop_rate_hz));
+    if (!st) std::fprintf(stderr, "canopy-fw: --loop-rate refused: %s\n", params::to_string(st.error()));
+  }
+
+  Board board;
+  board.bus = bus.get();
+  board.node = &node;
+  core.add_command("bus", "bus and DroneCAN counters per message and reason", cmd_bus, &board);
+  core.add_command("esc", "last RawCommand and ESC status per motor", cmd_esc, &board);
+
+  struct sigaction sa{};
+  sa.sa_handler = on_signal;
+  sigemptyset(&sa.sa_mask);
+  sigaction(SIGINT, &sa, nullptr);
+  sigaction(SIGTERM, &sa, nullptr);
+  signal(SIGPIPE, SIG_IGN);
+
+  uint64_t last_imu_us = 0;
+  bool have_imu = false;
+  std::fprintf(stderr, "canopy-fw: node %u up, waiting for RawIMU (lockstep)\n",
+               node.config().node_id);
+  while (g_stop == 0) {
+    if (!bus->wait_readable(kIdleWaitUs)) {
+      core.poll_cli();
+      continue;
+    }
+    // Drain: stop after each RawIMU so every step gets its own control tick and RawCommand.
+    for (int guard = 0; guard < 64 && g_stop == 0; ++guard) {
+      const dronecan_node::PollResult r = node.poll(clock.now_us());
+      if (r.frames == 0) break;
+      uint64_t step_time = 0;
+      bool step = false;
+      if (r.imu_received) {
+        step_time = r.imu_timestamp_us;
+        last_imu_us = step_time;
+        have_imu = true;
+        step = true;
+        core.on_gyro_sample(step_time);
+      } else if (r.latest_timestamp_us > clock.now_us() &&
+                 (!have_imu || r.latest_timestamp_us - last_imu_us > kImuMissingUs)) {
+        // No RawIMU: time follows the other timestamped sensors so failsafes still run.
+        step_time = r.latest_timestamp_us;
+        step = true;
+        ++board.range_clock_steps;
+      }
+      if (!step) continue;
+      clock.advance_to(step_time);
+      core.run_until(clock.now_us());
+      node.esc_output().write(esc.last());   // exactly one RawCommand per step
+      node.set_health(core.telemetry().vehicle.failsafes != 0
+                          ? dronecan::NodeStatus::kHealthWarning
+                          : dronecan::NodeStatus::kHealthOk,
+                      dronecan::NodeStatus::kModeOperational);
+      node.publish_node_status_if_due(clock.now_us());
+      ++board.steps;
+      board.sim_elapsed_us = clock.now_us();
+    }
+  }
+
+  const auto& s = node.stats();
+  std::fprintf(stderr,
+               "canopy-fw: shutting down after %llu steps (sim time %.3f s): raw_command %u, "
+               "rx rejected %u, imu ok %u\n",
+               static_cast<unsigned long long>(board.steps),
+               static_cast<double>(clock.now_us()) * 1e-6, s.raw_commands_sent.value,
+               node.rx_stats().total_rejected(), s.accepted_count(dronecan_node::Input::kImu));
+  return 0;
+}

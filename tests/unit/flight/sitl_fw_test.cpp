@@ -1,0 +1,320 @@
+// canopy-fw (the SITL board) as a real process on a userspace bus: flags, lockstep (one
+// RawCommand per RawIMU), arming over RC, malformed frames, the Unix-socket console, params
+// file and clean shutdown. Also the flag parser directly.
+#include <fcntl.h>
+#include <signal.h>
+#include <spawn.h>
+#include <sys/socket.h>
+#include <sys/stat.h>
+#include <sys/un.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <gtest/gtest.h>
+
+#include <chrono>
+#include <cstdio>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "boards/sitl/sitl.hpp"
+#include "drivers/socketcan/socketcan.hpp"
+#include "firmware/dronecan/dronecan.hpp"
+
+extern char** environ;
+
+namespace {
+using namespace canopy;
+namespace dc = canopy::dronecan;
+
+constexpr const char* kFw = CANOPY_FW_PATH;
+
+// ---- flag parser ---------------------------------------------------------------------------
+boards::sitl::ParseResult parse(std::vector<const char*> args) {
+  args.insert(args.begin(), "canopy-fw");
+  return boards::sitl::parse_options(static_cast<int>(args.size()), args.data());
+}
+
+TEST(SitlFlags, AcceptsTheDocumentedFlags) {
+  const auto r = parse({"--bus", "local:x", "--console", "unix:/tmp/c.sock", "--params", "p.bin",
+                        "--loop-rate", "2000"});
+  ASSERT_TRUE(r.ok) << r.error;
+  EXPECT_EQ(r.options.bus, "local:x");
+  EXPECT_EQ(r.options.console, boards::sitl::ConsoleKind::kUnix);
+  EXPECT_EQ(r.options.console_path, "/tmp/c.sock");
+  EXPECT_EQ(r.options.params_file, "p.bin");
+  EXPECT_EQ(r.options.loop_rate_hz, 2000u);
+  const auto eq = parse({"--bus=vcan0", "--console=none"});
+  ASSERT_TRUE(eq.ok) << eq.error;
+  EXPECT_EQ(eq.options.bus, "vcan0");
+  EXPECT_EQ(eq.options.console, boards::sitl::ConsoleKind::kNone);
+}
+
+TEST(SitlFlags, BadFlagsNameTheProblem) {
+  EXPECT_NE(parse({}).error.find("missing --bus"), std::string::npos);
+  EXPECT_NE(parse({"--bus"}).error.find("needs a value"), std::string::npos);
+  EXPECT_NE(parse({"--bus", "vcan0", "--frobnicate"}).error.find("unknown flag"), std::string::npos);
+  EXPECT_NE(parse({"--bus", "vcan0", "--console", "tty"}).error.find("--console"), std::string::npos);
+  EXPECT_NE(parse({"--bus", "vcan0", "--loop-rate", "9k"}).error.find("--loop-rate"), std::string::npos);
+  EXPECT_NE(parse({"--bus", "vcan0", "--loop-rate", "50"}).error.find("[100, 8000]"), std::string::npos);
+  EXPECT_FALSE(parse({"--bus="}).ok);
+}
+
+// ---- the process ---------------------------------------------------------------------------
+struct Process {
+  pid_t pid = -1;
+  int err_fd = -1;
+
+  static Process start(const std::vector<std::string>& args) {
+    Process p;
+    int fds[2];
+    if (::pipe(fds) != 0) return p;
+    posix_spawn_file_actions_t fa;
+    posix_spawn_file_actions_init(&fa);
+    posix_spawn_file_actions_adddup2(&fa, fds[1], STDERR_FILENO);
+    posix_spawn_file_actions_addopen(&fa, STDIN_FILENO, "/dev/null", O_RDONLY, 0);
+    posix_spawn_file_actions_addclose(&fa, fds[0]);
+    std::vector<char*> argv;
+    std::vector<std::string> copy = args;
+    copy.insert(copy.begin(), kFw);
+    for (auto& a : copy) argv.push_back(a.data());
+    argv.push_back(nullptr);
+    if (posix_spawn(&p.pid, kFw, &fa, nullptr, argv.data(), environ) != 0) p.pid = -1;
+    posix_spawn_file_actions_destroy(&fa);
+    ::close(fds[1]);
+    p.err_fd = fds[0];
+    ::fcntl(p.err_fd, F_SETFL, O_NONBLOCK);
+    return p;
+  }
+  // Exit status, or -1 on timeout (the process is then killed).
+  int wait_exit(int timeout_ms) {
+    for (int i = 0; i < timeout_ms; ++i) {
+      int st = 0;
+      if (::waitpid(pid, &st, WNOHANG) == pid) {
+        pid = -1;
+        return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
+    ::kill(pid, SIGKILL);
+    ::waitpid(pid, nullptr, 0);
+    pid = -1;
+    return -1;
+  }
+  std::string stderr_text() {
+    std::string s;
+    char buf[4096];
+    for (;;) {
+      const ssize_t n = ::read(err_fd, buf, sizeof buf);
+      if (n <= 0) break;
+      s.append(buf, static_cast<std::size_t>(n));
+    }
+    return s;
+  }
+  ~Process() {
+    if (pid > 0) {
+      ::kill(pid, SIGKILL);
+      ::waitpid(pid, nullptr, 0);
+    }
+    if (err_fd >= 0) ::close(err_fd);
+  }
+};
+
+TEST(SitlProcess, BadFlagExitsTwoWithUsage) {
+  Process p = Process::start({"--bogus"});
+  ASSERT_GT(p.pid, 0);
+  EXPECT_EQ(p.wait_exit(5000), 2);
+  const std::string err = p.stderr_text();
+  EXPECT_NE(err.find("unknown flag"), std::string::npos) << err;
+  EXPECT_NE(err.find("usage: canopy-fw"), std::string::npos) << err;
+}
+
+TEST(SitlProcess, BadBusNameExitsTwo) {
+  Process p = Process::start({"--bus", "local:bad/name"});
+  ASSERT_GT(p.pid, 0);
+  EXPECT_EQ(p.wait_exit(5000), 2);
+  EXPECT_NE(p.stderr_text().find("--bus"), std::string::npos);
+}
+
+// A minimal simulator side of the lockstep protocol.
+class SimSide {
+ public:
+  explicit SimSide(const std::string& name) : name_(name) {
+    socketcan::unlink_local_bus(name_);
+    auto b = socketcan::open_bus("local:" + name_);
+    if (b) bus_ = *b;
+  }
+  ~SimSide() {
+    bus_.reset();
+    socketcan::unlink_local_bus(name_);
+  }
+  bool ok() const { return bus_ != nullptr; }
+
+  template <typename M>
+  void publish(const M& m, uint8_t node) {
+    std::array<hal::CanFrame, dc::kMaxFramesPerTransfer> frames{};
+    const auto n = dc::encode_message(m, dc::kPriorityMedium, node, tid_[node & 127].next(),
+                                      dc::Wire::kFd, 0, frames);
+    ASSERT_TRUE(n);
+    for (std::size_t i = 0; i < *n; ++i) ASSERT_EQ(bus_->send(frames[i]), hal::CanStatus::kOk);
+  }
+  void send_raw(const hal::CanFrame& f) { bus_->send(f); }
+
+  // One lockstep step: RawIMU at t (level, at rest), then wait for the RawCommand.
+  bool step(uint64_t t_us, dc::EscRawCommand& cmd, uint32_t timeout_us = 2'000'000) {
+    dc::RawImu imu;
+    imu.timestamp_us = t_us;
+    imu.integration_interval_s = 0.001f;
+    imu.accelerometer_latest = {0.0f, 0.0f, -9.80665f};
+    publish(imu, 10);
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::microseconds(timeout_us);
+    while (std::chrono::steady_clock::now() < deadline) {
+      if (!bus_->wait_readable(20'000)) continue;
+      hal::CanFrame f;
+      while (bus_->receive(f) == hal::CanStatus::kOk) {
+        dc::Transfer t;
+        if (rx_.accept(f, t_us, t) != dc::RxResult::kComplete) continue;
+        if (t.data_type_id == dc::NodeStatus::kDataTypeId) ++node_status_;
+        if (t.data_type_id != dc::EscRawCommand::kDataTypeId || t.source_node != 1) continue;
+        if (!dc::decode_transfer(t, cmd)) return false;
+        return true;
+      }
+    }
+    return false;
+  }
+  uint32_t node_status_seen() const { return node_status_; }
+
+ private:
+  std::string name_;
+  socketcan::BusHandle bus_;
+  dc::Reassembler rx_;
+  std::array<dc::TransferIdCounter, 128> tid_{};
+  uint32_t node_status_ = 0;
+};
+
+std::string unique_name(const char* tag) {
+  return std::string("fwtest_") + tag + "_" + std::to_string(::getpid());
+}
+
+dc::RcInput rc(uint16_t throttle, uint16_t arm, uint16_t mode) {
+  dc::RcInput m;
+  m.status = dc::RcInput::kStatusQualityValid;
+  m.quality = 255;
+  m.count = 6;
+  m.rcin[0] = 1500;
+  m.rcin[1] = 1500;
+  m.rcin[2] = throttle;
+  m.rcin[3] = 1500;
+  m.rcin[4] = arm;
+  m.rcin[5] = mode;
+  return m;
+}
+
+TEST(SitlProcess, OneRawCommandPerRawImuAndCleanShutdown) {
+  const std::string name = unique_name("lockstep");
+  SimSide sim(name);
+  ASSERT_TRUE(sim.ok());
+  Process p = Process::start({"--bus", "local:" + name, "--console", "none"});
+  ASSERT_GT(p.pid, 0);
+  std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  uint32_t got = 0;
+  constexpr uint32_t kSteps = 1500;
+  for (uint32_t k = 1; k <= kSteps; ++k) {
+    dc::EscRawCommand cmd;
+    if (!sim.step(uint64_t{k} * 1000, cmd)) break;
+    ++got;
+    ASSERT_EQ(cmd.count, 4);
+    for (std::size_t i = 0; i < 4; ++i) ASSERT_EQ(cmd.cmd[i], 0) << "disarmed must send 0";
+  }
+  EXPECT_EQ(got, kSteps);
+  EXPECT_GE(sim.node_status_seen(), 1u) << "NodeStatus at 1 Hz of simulated time";
+  ::kill(p.pid, SIGTERM);
+  EXPECT_EQ(p.wait_exit(5000), 0);
+  const std::string err = p.stderr_text();
+  EXPECT_NE(err.find("bus local:" + name), std::string::npos) << err;
+  EXPECT_NE(err.find("shutting down"), std::string::npos) << err;
+}
+
+TEST(SitlProcess, ArmsOverRcAndMalformedFramesAreCountedNotFatal) {
+  const std::string name = unique_name("arm");
+  SimSide sim(name);
+  ASSERT_TRUE(sim.ok());
+  Process p = Process::start({"--bus", "local:" + name, "--console", "none"});
+  ASSERT_GT(p.pid, 0);
+  std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  dc::EscRawCommand cmd;
+  bool armed_output = false;
+  for (uint32_t k = 1; k <= 4500; ++k) {
+    if (k % 20 == 0) {
+      // Arm switch off until 3.6 s (AHRS converged, gyro calibrated), then on; angle mode.
+      sim.publish(rc(1000, k < 3600 ? 1000 : 2000, 1250), 14);
+    }
+    if (k % 100 == 0) {
+      hal::CanFrame junk;
+      junk.id = 0x1F000000u | k;
+      junk.fd = true;
+      junk.len = 5;
+      junk.data = {0xDE, 0xAD, 0xBE, 0xEF, 0x00};
+      sim.send_raw(junk);
+    }
+    ASSERT_TRUE(sim.step(uint64_t{k} * 1000, cmd)) << "no RawCommand at step " << k;
+    if (k > 3700 && cmd.cmd[0] > 0) armed_output = true;
+  }
+  EXPECT_TRUE(armed_output) << "arming over RC should spin the motors at idle";
+  EXPECT_GT(cmd.cmd[0], 0);
+  EXPECT_LT(cmd.cmd[0], 2000) << "idle, not thrust, with the throttle down";
+  ::kill(p.pid, SIGINT);
+  EXPECT_EQ(p.wait_exit(5000), 0);
+}
+
+TEST(SitlProcess, UnixConsoleAnswersAndParamsFileIsCreated) {
+  const std::string name = unique_name("cli");
+  const std::string sock = "/tmp/" + name + ".sock";
+  const std::string params = "/tmp/" + name + ".params";
+  ::unlink(params.c_str());
+  SimSide sim(name);
+  ASSERT_TRUE(sim.ok());
+  Process p = Process::start({"--bus", "local:" + name, "--console", "unix:" + sock, "--params", params});
+  ASSERT_GT(p.pid, 0);
+  int fd = -1;
+  for (int i = 0; i < 200 && fd < 0; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    const int s = ::socket(AF_UNIX, SOCK_STREAM, 0);
+    sockaddr_un addr{};
+    addr.sun_family = AF_UNIX;
+    std::snprintf(addr.sun_path, sizeof addr.sun_path, "%s", sock.c_str());
+    if (::connect(s, reinterpret_cast<sockaddr*>(&addr), sizeof addr) == 0) {
+      fd = s;
+    } else {
+      ::close(s);
+    }
+  }
+  ASSERT_GE(fd, 0) << "console socket never accepted";
+  const char cmd[] = "status\nset angle_max = 33\nsave\n";
+  ASSERT_EQ(::write(fd, cmd, sizeof cmd - 1), static_cast<ssize_t>(sizeof cmd - 1));
+  std::string reply;
+  for (int i = 0; i < 300 && reply.find("saved") == std::string::npos; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    char buf[4096];
+    const ssize_t n = ::recv(fd, buf, sizeof buf, MSG_DONTWAIT);
+    if (n > 0) reply.append(buf, static_cast<std::size_t>(n));
+  }
+  ::close(fd);
+  EXPECT_NE(reply.find("state disarmed"), std::string::npos) << reply;
+  ::kill(p.pid, SIGTERM);
+  EXPECT_EQ(p.wait_exit(5000), 0);
+  struct stat st{};
+  ASSERT_EQ(::stat(params.c_str(), &st), 0);
+  EXPECT_EQ(static_cast<std::size_t>(st.st_size), boards::sitl::FileStorage::kSize);
+  // Restart: the saved value is loaded from the file.
+  Process p2 = Process::start({"--bus", "local:" + name, "--console", "none", "--params", params});
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  ::kill(p2.pid, SIGTERM);
+  EXPECT_EQ(p2.wait_exit(5000), 0);
+  const std::string err = p2.stderr_text();
+  EXPECT_NE(err.find("params loaded"), std::string::npos) << err;
+  ::unlink(params.c_str());
+}
+
+}  // namespace
