@@ -1,0 +1,298 @@
+// Process management and `canopy run` (see launcher.hpp).
+#include "sitl/launcher/launcher.hpp"
+
+#include <fcntl.h>
+#include <limits.h>
+#include <signal.h>
+#include <sys/prctl.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
+#include <time.h>
+#include <unistd.h>
+
+#include <nlohmann/json.hpp>
+
+#include <algorithm>
+#include <cerrno>
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+#include <sstream>
+
+#include "drivers/socketcan/socketcan.hpp"
+#include "sitl/mission/mission.hpp"
+
+namespace canopy::sitl::launcher {
+namespace {
+
+volatile sig_atomic_t g_stop = 0;
+void on_signal(int) { g_stop = 1; }
+
+void install_signals() {
+  struct sigaction sa{};
+  sa.sa_handler = on_signal;
+  sigemptyset(&sa.sa_mask);
+  sigaction(SIGINT, &sa, nullptr);
+  sigaction(SIGTERM, &sa, nullptr);
+  sigaction(SIGHUP, &sa, nullptr);
+  signal(SIGPIPE, SIG_IGN);
+}
+
+void sleep_ms(int ms) {
+  timespec ts{ms / 1000, (ms % 1000) * 1'000'000L};
+  nanosleep(&ts, nullptr);
+}
+
+bool is_executable(const std::string& p) { return !p.empty() && ::access(p.c_str(), X_OK) == 0; }
+
+std::string self_dir() {
+  char buf[PATH_MAX];
+  const ssize_t n = ::readlink("/proc/self/exe", buf, sizeof buf - 1);
+  if (n <= 0) return ".";
+  buf[n] = '\0';
+  std::string s(buf);
+  const auto slash = s.rfind('/');
+  return slash == std::string::npos ? "." : s.substr(0, slash);
+}
+
+std::string slurp(const std::string& path) {
+  std::ifstream f(path);
+  std::stringstream ss;
+  ss << f.rdbuf();
+  return ss.str();
+}
+
+std::string tail_lines(const std::string& text, int n) {
+  std::size_t pos = text.size();
+  for (int i = 0; i < n && pos > 0; ++i) {
+    pos = text.rfind('\n', pos - 1);
+    if (pos == std::string::npos) return text;
+  }
+  return text.substr(pos == 0 ? 0 : pos + 1);
+}
+
+}  // namespace
+
+std::string find_binary(const std::string& name, std::string& error) {
+  std::string env = "CANOPY_" + name;
+  std::transform(env.begin(), env.end(), env.begin(), [](char c) { return c == '-' ? '_' : static_cast<char>(std::toupper(static_cast<unsigned char>(c))); });
+  if (const char* e = std::getenv(env.c_str()); e && *e) {
+    if (is_executable(e)) return e;
+    error = "$" + env + "=" + e + " is not an executable";
+    return {};
+  }
+  const std::string dir = self_dir();
+  const std::string candidates[] = {dir + "/" + name, dir + "/../boards/sitl/" + name, dir + "/../sitl/sim/" + name,
+                                    dir + "/../bin/" + name};
+  for (const std::string& c : candidates)
+    if (is_executable(c)) return c;
+  error = "cannot find " + name + " next to the canopy binary (" + dir + ") or in the build tree; build it (cmake --build --preset sitl) or set $" + env;
+  return {};
+}
+
+ProcessGroup::~ProcessGroup() { terminate_all(); }
+
+pid_t ProcessGroup::spawn(const std::vector<std::string>& argv, const std::string& log_path, std::string& error) {
+  std::vector<char*> args;
+  for (const std::string& a : argv) args.push_back(const_cast<char*>(a.c_str()));
+  args.push_back(nullptr);
+  int log_fd = -1;
+  if (!log_path.empty()) {
+    log_fd = ::open(log_path.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
+    if (log_fd < 0) {
+      error = "cannot write log " + log_path + ": " + std::strerror(errno);
+      return -1;
+    }
+  }
+  const pid_t parent = ::getpid();
+  const pid_t pid = ::fork();
+  if (pid < 0) {
+    error = std::string("fork: ") + std::strerror(errno);
+    if (log_fd >= 0) ::close(log_fd);
+    return -1;
+  }
+  if (pid == 0) {
+    // Child: join (or found) the group, die with the launcher, redirect output, exec.
+    ::setpgid(0, pgid_);
+    ::prctl(PR_SET_PDEATHSIG, SIGTERM);
+    if (::getppid() != parent) ::_exit(127);
+    signal(SIGPIPE, SIG_DFL);
+    if (log_fd >= 0) {
+      ::dup2(log_fd, STDOUT_FILENO);
+      ::dup2(log_fd, STDERR_FILENO);
+    }
+    const int devnull = ::open("/dev/null", O_RDONLY);
+    if (devnull >= 0) ::dup2(devnull, STDIN_FILENO);
+    ::execv(args[0], args.data());
+    std::fprintf(stderr, "canopy: cannot start %s: %s\n", args[0], std::strerror(errno));
+    ::_exit(127);
+  }
+  ::setpgid(pid, pgid_);   // both sides, so the group exists before either continues
+  if (pgid_ == 0) pgid_ = pid;
+  if (log_fd >= 0) ::close(log_fd);
+  alive_.push_back(pid);
+  return pid;
+}
+
+int ProcessGroup::wait(pid_t pid) {
+  int st = 0;
+  for (;;) {
+    const pid_t r = ::waitpid(pid, &st, 0);
+    if (r == pid) break;
+    if (r < 0 && errno == EINTR) {
+      if (g_stop) terminate_all();
+      continue;
+    }
+    return -1;
+  }
+  alive_.erase(std::remove(alive_.begin(), alive_.end(), pid), alive_.end());
+  return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
+}
+
+bool ProcessGroup::poll(pid_t pid, int& status) {
+  int st = 0;
+  const pid_t r = ::waitpid(pid, &st, WNOHANG);
+  if (r != pid) return false;
+  alive_.erase(std::remove(alive_.begin(), alive_.end(), pid), alive_.end());
+  status = WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
+  return true;
+}
+
+void ProcessGroup::terminate_all(int grace_ms) {
+  if (alive_.empty()) return;
+  if (pgid_ > 0) ::kill(-pgid_, SIGTERM);
+  constexpr int kPollMs = 20;
+  for (int waited = 0; waited < grace_ms && !alive_.empty(); waited += kPollMs) {
+    for (std::size_t i = 0; i < alive_.size();) {
+      int st = 0;
+      if (::waitpid(alive_[i], &st, WNOHANG) == alive_[i]) {
+        alive_.erase(alive_.begin() + static_cast<long>(i));
+      } else {
+        ++i;
+      }
+    }
+    if (!alive_.empty()) sleep_ms(kPollMs);
+  }
+  if (!alive_.empty()) {
+    if (pgid_ > 0) ::kill(-pgid_, SIGKILL);
+    for (pid_t p : alive_) {
+      ::kill(p, SIGKILL);
+      int st = 0;
+      ::waitpid(p, &st, 0);
+    }
+    alive_.clear();
+  }
+}
+
+int run_command(const RunOptions& o) {
+  install_signals();
+  // 1. The script first: a bad line is an error before anything starts.
+  {
+    std::ifstream f(o.script);
+    if (!f) {
+      std::fprintf(stderr, "canopy: error: cannot open --script %s\n", o.script.c_str());
+      return 2;
+    }
+    const MissionParse p = parse_mission(slurp(o.script));
+    if (!p.ok()) {
+      std::fprintf(stderr, "canopy: error: %s: %s\n", o.script.c_str(), p.error.c_str());
+      return 2;
+    }
+  }
+  std::string err;
+  const std::string sim = find_binary("canopy-sim", err);
+  const std::string fw = sim.empty() ? std::string() : find_binary("canopy-fw", err);
+  if (sim.empty() || fw.empty()) {
+    std::fprintf(stderr, "canopy: error: %s\n", err.c_str());
+    return 2;
+  }
+  // 2. The bus: a local ring is created here and removed at the end.
+  const bool own_bus = o.bus.empty();
+  const std::string local_name = "canopy-" + std::to_string(::getpid());
+  const std::string bus = own_bus ? "local:" + local_name : o.bus;
+  socketcan::BusHandle keep;
+  {
+    auto b = socketcan::open_bus(bus);
+    if (!b) {
+      std::fprintf(stderr, "canopy: error: %s\n", b.error().what());
+      return 2;
+    }
+    keep = *b;
+    if (!o.quiet) std::fprintf(stderr, "canopy: bus %s\n", keep->describe());
+  }
+  const std::string fw_log = o.json + ".fw.log";
+  const std::string sim_log = o.json + ".sim.log";
+  ::unlink(fw_log.c_str());
+  ::unlink(sim_log.c_str());
+  ProcessGroup group;
+  const pid_t fw_pid = group.spawn({fw, "--bus", bus, "--console", "none"}, fw_log, err);
+  if (fw_pid < 0) {
+    std::fprintf(stderr, "canopy: error: %s\n", err.c_str());
+    return 1;
+  }
+  std::vector<std::string> sim_argv = {sim, "--bus", bus, "--mission", o.script, "--json", o.json, "--speed", o.speed, "--seed", o.seed};
+  if (!o.csv.empty()) sim_argv.insert(sim_argv.end(), {"--csv", o.csv});
+  if (!o.airframe.empty()) sim_argv.insert(sim_argv.end(), {"--airframe", o.airframe});
+  if (!o.candump.empty()) sim_argv.insert(sim_argv.end(), {"--log-candump", o.candump});
+  sim_argv.insert(sim_argv.end(), o.sim_args.begin(), o.sim_args.end());
+  const pid_t sim_pid = group.spawn(sim_argv, sim_log, err);
+  if (sim_pid < 0) {
+    std::fprintf(stderr, "canopy: error: %s\n", err.c_str());
+    return 1;
+  }
+  // 3. Until the simulator ends (mission done, error) or we are told to stop.
+  int sim_rc = -1, fw_rc = -1;
+  bool fw_died = false;
+  constexpr int kPollMs = 10;
+  while (true) {
+    if (group.poll(sim_pid, sim_rc)) break;
+    if (!fw_died && group.poll(fw_pid, fw_rc)) {
+      fw_died = true;   // the simulator will report the lockstep timeout; let it finish
+    }
+    if (g_stop) {
+      std::fprintf(stderr, "canopy: interrupted, stopping canopy-sim and canopy-fw\n");
+      group.terminate_all();
+      sim_rc = 130;
+      break;
+    }
+    sleep_ms(kPollMs);
+  }
+  if (!fw_died) {
+    ::kill(fw_pid, SIGTERM);
+    for (int i = 0; i < 200 && !group.poll(fw_pid, fw_rc); ++i) sleep_ms(kPollMs);
+  }
+  group.terminate_all();
+  keep.reset();
+  if (own_bus) socketcan::unlink_local_bus(local_name);
+
+  // 4. One summary: the simulator's, plus what the firmware said.
+  nlohmann::json j = nlohmann::json::parse(slurp(o.json), nullptr, false);
+  if (j.is_discarded() || !j.is_object()) {
+    j = nlohmann::json::object();
+    j["ok"] = false;
+    j["error"] = "canopy-sim wrote no summary (exit " + std::to_string(sim_rc) + "); see " + sim_log;
+  }
+  const std::string fw_text = slurp(fw_log);
+  nlohmann::json fwj = {{"exit_status", fw_rc}, {"died_early", fw_died}, {"log", fw_log}, {"log_tail", tail_lines(fw_text, 8)}};
+  if (const auto pos = fw_text.rfind("rx rejected "); pos != std::string::npos)
+    fwj["rx_rejected"] = std::strtoull(fw_text.c_str() + pos + 12, nullptr, 10);
+  if (const auto pos = fw_text.rfind("shutting down after "); pos != std::string::npos)
+    fwj["steps"] = std::strtoull(fw_text.c_str() + pos + 20, nullptr, 10);
+  j["firmware"] = fwj;
+  j["launcher"] = {{"script", o.script}, {"bus", bus}, {"sim_exit_status", sim_rc}, {"sim_log", sim_log}};
+  if (fw_died && j.value("ok", false)) {
+    j["ok"] = false;
+    j["error"] = "canopy-fw exited early (status " + std::to_string(fw_rc) + "), see " + fw_log;
+  }
+  std::ofstream out(o.json);
+  out << j.dump(2) << "\n";
+  const bool ok = j.value("ok", false);
+  if (!o.quiet || !ok) {
+    std::fprintf(stderr, "canopy: %s: %s (summary %s)\n", o.script.c_str(),
+                 ok ? "mission flown" : j.value("error", std::string("failed")).c_str(), o.json.c_str());
+  }
+  if (sim_rc != 0) return sim_rc == 130 ? 130 : 1;
+  return ok ? 0 : 1;
+}
+
+}  // namespace canopy::sitl::launcher

@@ -1,0 +1,68 @@
+// sitl/launcher: the `canopy` command. `canopy run` flies a mission script headless (bus +
+// canopy-sim + canopy-fw, JSON summary + CSV); `canopy fly` does the same with the ncurses
+// TUI as the pilot. Owns its child processes: they run in one process group that is sent
+// SIGTERM, then SIGKILL, on every exit path, so quitting leaves nothing behind.
+// Host-only (POSIX).
+#pragma once
+
+#include <sys/types.h>
+
+#include <string>
+#include <vector>
+
+namespace canopy::sitl::launcher {
+
+// Finds a sibling binary: $CANOPY_<NAME> (upper case, '-' -> '_'), the launcher's own
+// directory, then the build tree's usual places. Empty string with `error` set if absent.
+std::string find_binary(const std::string& name, std::string& error);
+
+// The children of one launcher run, in one process group.
+class ProcessGroup {
+ public:
+  ProcessGroup() = default;
+  ~ProcessGroup();   // terminate_all()
+  ProcessGroup(const ProcessGroup&) = delete;
+  ProcessGroup& operator=(const ProcessGroup&) = delete;
+  // Starts argv[0] with argv; stdout/stderr go to log_path when given (appended), else are
+  // inherited (or /dev/null when quiet). Returns the pid or -1 with `error`.
+  pid_t spawn(const std::vector<std::string>& argv, const std::string& log_path, std::string& error);
+  // Waits for one child; returns its exit status (128+signal when killed), -1 if it is not ours.
+  int wait(pid_t pid);
+  // Non-blocking: true and sets status if pid has exited.
+  bool poll(pid_t pid, int& status);
+  // SIGTERM to the group, up to grace_ms for everyone to exit, then SIGKILL; reaps all.
+  void terminate_all(int grace_ms = 2000);
+  pid_t group() const { return pgid_; }
+
+ private:
+  pid_t pgid_ = 0;
+  std::vector<pid_t> alive_;
+};
+
+struct RunOptions {
+  std::string script;
+  std::string json;
+  std::string csv;
+  std::string bus;              // empty: local:canopy-<pid>
+  std::string speed = "max";
+  std::string seed = "1";
+  std::string airframe;
+  std::string candump;
+  std::vector<std::string> sim_args;   // after `--`: passed to canopy-sim verbatim
+  bool quiet = false;
+};
+
+struct FlyOptions {
+  std::string bus;
+  std::string speed = "realtime";
+  std::string seed = "1";
+  std::string airframe;
+  std::vector<std::string> sim_args;
+};
+
+int run_command(const RunOptions& options);
+int fly_command(const FlyOptions& options);
+int tui_main(const std::string& pilot_socket, const std::string& console_socket, const std::string& bus,
+             ProcessGroup& group, pid_t sim, pid_t fw);
+
+}  // namespace canopy::sitl::launcher

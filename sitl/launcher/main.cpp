@@ -1,0 +1,73 @@
+// canopy: the SITL launcher (`canopy run`, `canopy fly`); see sitl/launcher/launcher.hpp.
+#include <cstdio>
+#include <cstring>
+#include <string>
+
+#include "sitl/launcher/launcher.hpp"
+
+namespace {
+
+const char* kUsage =
+    "usage:\n"
+    "  canopy run --script FILE --json OUT [--csv OUT] [--bus vcan0|local:NAME] [--speed max|realtime|N]\n"
+    "             [--seed N] [--airframe FILE] [--log-candump FILE] [--quiet] [-- CANOPY-SIM FLAGS...]\n"
+    "      fly a mission script headless (format: docs/sitl.md) and write a JSON summary + CSV\n"
+    "  canopy fly [--bus vcan0|local:NAME] [--speed realtime|N] [--seed N] [--airframe FILE] [-- SIM FLAGS...]\n"
+    "      fly from the keyboard in this terminal (keys: docs/sitl.md)\n";
+
+int usage_error(const std::string& msg) {
+  std::fprintf(stderr, "canopy: error: %s\n%s", msg.c_str(), kUsage);
+  return 2;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  using namespace canopy::sitl::launcher;
+  if (argc < 2 || std::strcmp(argv[1], "--help") == 0 || std::strcmp(argv[1], "-h") == 0) {
+    std::fputs(kUsage, argc < 2 ? stderr : stdout);
+    return argc < 2 ? 2 : 0;
+  }
+  const std::string cmd = argv[1];
+  if (cmd != "run" && cmd != "fly") return usage_error("unknown command '" + cmd + "' (run, fly)");
+  RunOptions r;
+  FlyOptions f;
+  for (int i = 2; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--") {
+      for (++i; i < argc; ++i) (cmd == "run" ? r.sim_args : f.sim_args).push_back(argv[i]);
+      break;
+    }
+    if (a == "--quiet" && cmd == "run") {
+      r.quiet = true;
+      continue;
+    }
+    if (i + 1 >= argc) return usage_error(a + " needs a value");
+    const std::string v = argv[++i];
+    if (a == "--bus") {
+      r.bus = f.bus = v;
+    } else if (a == "--speed") {
+      r.speed = f.speed = v;
+    } else if (a == "--seed") {
+      r.seed = f.seed = v;
+    } else if (a == "--airframe") {
+      r.airframe = f.airframe = v;
+    } else if (cmd == "run" && a == "--script") {
+      r.script = v;
+    } else if (cmd == "run" && a == "--json") {
+      r.json = v;
+    } else if (cmd == "run" && a == "--csv") {
+      r.csv = v;
+    } else if (cmd == "run" && a == "--log-candump") {
+      r.candump = v;
+    } else {
+      return usage_error("unknown flag '" + a + "' for canopy " + cmd);
+    }
+  }
+  if (cmd == "run") {
+    if (r.script.empty()) return usage_error("canopy run needs --script FILE");
+    if (r.json.empty()) return usage_error("canopy run needs --json OUT");
+    return run_command(r);
+  }
+  return fly_command(f);
+}
