@@ -249,6 +249,57 @@ void BM_UnixDatagram_RoundTrip_Processes(benchmark::State& state) {
   state.SetItemsProcessed(static_cast<int64_t>(state.iterations()));
 }
 
+// Cost of the cheapest syscall (the yardstick for everything below; large under UML).
+void BM_Syscall_Getppid(benchmark::State& state) {
+  for (auto _ : state) benchmark::DoNotOptimize(::getppid());
+  state.SetItemsProcessed(static_cast<int64_t>(state.iterations()));
+}
+
+// Round trip of one 64-byte FD frame over kernel SocketCAN (vcan0) with an echo process.
+// Skipped where there is no vcan0 (run inside scripts/uml-vcan).
+void BM_KernelBus_RoundTrip_Processes(benchmark::State& state) {
+  auto a = sc::open_bus("vcan0");
+  if (!a) {
+    state.SkipWithError(a.error().what());
+    return;
+  }
+  int ready[2];
+  if (::pipe(ready) != 0) return;
+  const pid_t pid = ::fork();
+  if (pid == 0) {
+    auto b = sc::open_bus("vcan0");
+    if (!b) ::_exit(1);
+    if (::write(ready[1], "r", 1) != 1) ::_exit(1);
+    CanFrame f;
+    while (true) {
+      if (!(*b)->wait_readable(2'000'000)) ::_exit(0);
+      while ((*b)->receive(f) == CanStatus::kOk) {
+        if (f.id == 0xDEAD) ::_exit(0);
+        if (f.id == 5) (*b)->send(fd_frame(6));
+      }
+    }
+  }
+  char c;
+  if (::read(ready[0], &c, 1) != 1) state.SkipWithError("echo process did not start");
+  const CanFrame f = fd_frame(5);
+  CanFrame g;
+  for (auto _ : state) {
+    (*a)->send(f);
+    bool got = false;
+    for (int guard = 0; guard < 1000 && !got; ++guard) {
+      if (!(*a)->wait_readable(1'000'000)) break;
+      while ((*a)->receive(g) == CanStatus::kOk) got |= g.id == 6;
+    }
+    if (!got) state.SkipWithError("no echo");
+  }
+  (*a)->send(fd_frame(0xDEAD));
+  int st = 0;
+  ::waitpid(pid, &st, 0);
+  ::close(ready[0]);
+  ::close(ready[1]);
+  state.SetItemsProcessed(static_cast<int64_t>(state.iterations()));
+}
+
 }  // namespace
 
 BENCHMARK(BM_RawImu_Classic_EncodeDecode);
@@ -262,5 +313,7 @@ BENCHMARK(BM_LocalBus_SendReceive_SameThread);
 BENCHMARK(BM_LocalBus_RoundTrip_Threads)->Arg(0)->Arg(20)->Arg(200)->UseRealTime();
 BENCHMARK(BM_LocalBus_RoundTrip_Processes)->Arg(0)->Arg(20)->Arg(200)->UseRealTime();
 BENCHMARK(BM_UnixDatagram_RoundTrip_Processes)->UseRealTime();
+BENCHMARK(BM_Syscall_Getppid);
+BENCHMARK(BM_KernelBus_RoundTrip_Processes)->UseRealTime();
 
 BENCHMARK_MAIN();

@@ -108,14 +108,7 @@ class KernelBus final : public Bus {
   hal::CanStatus send(const hal::CanFrame& f) override {
     if (!frame_length_ok(f) || (f.fd && !fd_mode_)) return hal::CanStatus::kBadFrame;
     canfd_frame out{};
-    out.can_id = (f.id & CAN_EFF_MASK) | CAN_EFF_FLAG;
-    out.len = f.len;
-    std::memcpy(out.data, f.data.data(), f.len);
-    std::size_t size = CAN_MTU;
-    if (f.fd) {
-      out.flags = CANFD_BRS;
-      size = CANFD_MTU;
-    }
+    const std::size_t size = to_kernel(f, out);
     const ssize_t n = ::write(fd_, &out, size);
     if (n == static_cast<ssize_t>(size)) {
       load_.record(f);
@@ -125,21 +118,45 @@ class KernelBus final : public Bus {
     return hal::CanStatus::kFault;
   }
 
+  std::size_t send_many(std::span<const hal::CanFrame> frames) override {
+    std::size_t done = 0;
+    for (int guard = 0; guard < kMaxBatches && done < frames.size(); ++guard) {
+      std::array<canfd_frame, kBatch> out{};
+      std::array<iovec, kBatch> iov{};
+      std::array<mmsghdr, kBatch> msgs{};
+      std::size_t n = 0;
+      for (; n < kBatch && done + n < frames.size(); ++n) {
+        const hal::CanFrame& f = frames[done + n];
+        if (!frame_length_ok(f) || (f.fd && !fd_mode_)) break;
+        iov[n].iov_base = &out[n];
+        iov[n].iov_len = to_kernel(f, out[n]);
+        msgs[n].msg_hdr.msg_iov = &iov[n];
+        msgs[n].msg_hdr.msg_iovlen = 1;
+      }
+      if (n == 0) break;
+      const int sent = ::sendmmsg(fd_, msgs.data(), static_cast<unsigned>(n), 0);
+      if (sent <= 0) break;
+      for (int i = 0; i < sent; ++i) load_.record(frames[done + static_cast<std::size_t>(i)]);
+      done += static_cast<std::size_t>(sent);
+      if (static_cast<std::size_t>(sent) < n) break;
+    }
+    return done;
+  }
+
   hal::CanStatus receive(hal::CanFrame& out) override {
     for (int guard = 0; guard < kMaxSkips; ++guard) {
-      canfd_frame in{};
-      const ssize_t n = ::read(fd_, &in, sizeof in);
-      if (n < 0) {
-        return (errno == EAGAIN || errno == EWOULDBLOCK) ? hal::CanStatus::kNoData : hal::CanStatus::kFault;
-      }
-      if (n != static_cast<ssize_t>(CAN_MTU) && n != static_cast<ssize_t>(CANFD_MTU)) return hal::CanStatus::kFault;
+      if (rx_next_ == rx_count_ && !refill()) return rx_fault_ ? hal::CanStatus::kFault : hal::CanStatus::kNoData;
+      const canfd_frame& in = rx_[rx_next_];
+      const std::size_t len = rx_len_[rx_next_];
+      ++rx_next_;
+      if (len != CAN_MTU && len != CANFD_MTU) return hal::CanStatus::kFault;
       if ((in.can_id & (CAN_EFF_FLAG | CAN_RTR_FLAG | CAN_ERR_FLAG)) != CAN_EFF_FLAG) {
         ++ignored_;
         continue;
       }
-      out.timestamp_us = monotonic_us();
+      out.timestamp_us = rx_time_us_;
       out.id = in.can_id & CAN_EFF_MASK;
-      out.fd = n == static_cast<ssize_t>(CANFD_MTU);
+      out.fd = len == CANFD_MTU;
       out.len = std::min<uint8_t>(in.len, out.fd ? hal::kCanFdMaxData : hal::kCanClassicMaxData);
       std::memcpy(out.data.data(), in.data, out.len);
       load_.record(out);
@@ -151,6 +168,7 @@ class KernelBus final : public Bus {
   bool fd_enabled() const override { return fd_mode_; }
 
   bool wait_readable(uint32_t timeout_us) override {
+    if (rx_next_ < rx_count_) return true;
     pollfd p{fd_, POLLIN, 0};
     timespec ts{static_cast<time_t>(timeout_us / kUsPerSecond),
                 static_cast<long>((timeout_us % kUsPerSecond) * kNsPerUs)};
@@ -161,7 +179,47 @@ class KernelBus final : public Bus {
   uint64_t ignored_frames() const override { return ignored_; }
 
  private:
-  static constexpr int kMaxSkips = 64;   // bounded loop over ignorable frames per receive()
+  static std::size_t to_kernel(const hal::CanFrame& f, canfd_frame& out) {
+    out.can_id = (f.id & CAN_EFF_MASK) | CAN_EFF_FLAG;
+    out.len = f.len;
+    std::memcpy(out.data, f.data.data(), f.len);
+    if (!f.fd) return CAN_MTU;
+    out.flags = CANFD_BRS;
+    return CANFD_MTU;
+  }
+
+  // Reads every pending frame (up to kBatch) with one recvmmsg(). False if none / error.
+  bool refill() {
+    rx_next_ = rx_count_ = 0;
+    std::array<iovec, kBatch> iov{};
+    std::array<mmsghdr, kBatch> msgs{};
+    for (std::size_t i = 0; i < kBatch; ++i) {
+      iov[i].iov_base = &rx_[i];
+      iov[i].iov_len = sizeof(canfd_frame);
+      msgs[i].msg_hdr.msg_iov = &iov[i];
+      msgs[i].msg_hdr.msg_iovlen = 1;
+    }
+    const int n = ::recvmmsg(fd_, msgs.data(), static_cast<unsigned>(kBatch), MSG_DONTWAIT, nullptr);
+    if (n <= 0) {
+      rx_fault_ = n < 0 && errno != EAGAIN && errno != EWOULDBLOCK;
+      return false;
+    }
+    rx_fault_ = false;
+    for (int i = 0; i < n; ++i) rx_len_[static_cast<std::size_t>(i)] = msgs[static_cast<std::size_t>(i)].msg_len;
+    rx_count_ = static_cast<std::size_t>(n);
+    rx_time_us_ = monotonic_us();
+    return true;
+  }
+
+  static constexpr int kMaxSkips = 64;    // bounded loop over ignorable frames per receive()
+  static constexpr std::size_t kBatch = 32;
+  static constexpr int kMaxBatches = 64;  // send_many: at most 64 * 32 frames per call
+  std::array<canfd_frame, kBatch> rx_{};
+  std::array<std::size_t, kBatch> rx_len_{};
+  std::size_t rx_next_ = 0;
+  std::size_t rx_count_ = 0;
+  uint64_t rx_time_us_ = 0;
+  bool rx_fault_ = false;
   int fd_;
   bool fd_mode_;
   uint64_t ignored_ = 0;
@@ -281,8 +339,8 @@ class LocalBus final : public Bus {
     slot.sender = client_;
     std::memcpy(static_cast<void*>(&slot.frame), &f, sizeof f);
     slot.seq.store(s + 1, std::memory_order_release);
-    hdr_->futex_word.fetch_add(1, std::memory_order_release);
-    if (hdr_->waiters.load(std::memory_order_acquire) != 0) {
+    hdr_->futex_word.fetch_add(1);          // seq_cst: pairs with the waiter's
+    if (hdr_->waiters.load() != 0) {          // waiters++ then futex_word load (Dekker)
       futex(&hdr_->futex_word, FUTEX_WAKE, INT32_MAX, nullptr);
     }
     load_.record(f);
@@ -330,10 +388,10 @@ class LocalBus final : public Bus {
       if (monotonic_us() >= spin_end) break;
       ::sched_yield();
     }
-    hdr_->waiters.fetch_add(1, std::memory_order_acq_rel);
+    hdr_->waiters.fetch_add(1);
     bool ready = false;
     while (true) {   // bounded by the deadline
-      const uint32_t word = hdr_->futex_word.load(std::memory_order_acquire);
+      const uint32_t word = hdr_->futex_word.load();
       if (readable()) {
         ready = true;
         break;

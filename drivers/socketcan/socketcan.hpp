@@ -78,10 +78,19 @@ class BusLoad {
 
 // A hal::CanBus with blocking wait and accounting. Every frame sent or received is recorded in
 // load(). Received frames get timestamp_us = CLOCK_MONOTONIC microseconds at receive.
+// SocketCAN receive() drains the socket with recvmmsg() into a 32-frame buffer, so a burst
+// costs one syscall, not one per frame (this matters most under UML, where syscalls are slow).
 class Bus : public hal::CanBus {
  public:
   // Waits until receive() would return a frame, up to timeout_us. True if one is ready.
   virtual bool wait_readable(uint32_t timeout_us) = 0;
+  // Sends frames in order; returns how many were sent (stops at the first that is not kOk).
+  // SocketCAN batches them into sendmmsg() calls (one syscall per up to 32 frames).
+  virtual std::size_t send_many(std::span<const hal::CanFrame> frames) {
+    std::size_t n = 0;
+    while (n < frames.size() && send(frames[n]) == hal::CanStatus::kOk) ++n;
+    return n;
+  }
   // "socketcan vcan0 (kernel, CAN FD)" / "local:sim (userspace shared-memory bus, CAN FD)".
   virtual const char* describe() const = 0;
   // Frames this reader missed because it fell behind (local bus) or the kernel dropped

@@ -9,6 +9,10 @@ if(TARGET canopy::socketcan AND TARGET canopy::canlog)
   target_include_directories(bus_exchange PRIVATE ${CMAKE_SOURCE_DIR})
   target_compile_options(bus_exchange PRIVATE ${CANOPY_WARNINGS})
   target_link_libraries(bus_exchange PRIVATE canopy::socketcan canopy::canlog canopy::dronecan Threads::Threads)
+  if(CANOPY_SANITIZE)
+    # vptr checks need RTTI; the bus classes are built -fno-rtti (see tests/unit/socketcan).
+    target_compile_options(bus_exchange PRIVATE -fno-sanitize=vptr)
+  endif()
 
   add_test(NAME bus_exchange_local
            COMMAND bus_exchange --bus local:ctest-bus-${_bus_hash} --steps 2000

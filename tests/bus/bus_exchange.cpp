@@ -60,14 +60,14 @@ constexpr double kLoadBudget = 0.60;
 uint64_t ceil_div(uint64_t a, uint64_t b) { return (a + b - 1) / b; }
 
 bool send_all(sc::Bus& bus, const std::vector<CanFrame>& frames) {
-  for (const CanFrame& f : frames) {
-    int tries = 0;
-    CanStatus st;
-    while ((st = bus.send(f)) == CanStatus::kBusy && tries++ < 1000) ::usleep(50);
-    if (st != CanStatus::kOk) {
-      std::fprintf(stderr, "send failed (status %d)\n", static_cast<int>(st));
-      return false;
-    }
+  std::size_t done = 0;
+  for (int tries = 0; done < frames.size() && tries < 1000; ++tries) {
+    done += bus.send_many(std::span<const CanFrame>(frames).subspan(done));
+    if (done < frames.size()) ::usleep(50);   // TX queue full: let it drain
+  }
+  if (done < frames.size()) {
+    std::fprintf(stderr, "send failed after %zu of %zu frames\n", done, frames.size());
+    return false;
   }
   return true;
 }
