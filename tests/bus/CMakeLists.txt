@@ -20,10 +20,17 @@ if(TARGET canopy::socketcan AND TARGET canopy::canlog)
   set_tests_properties(bus_exchange_local PROPERTIES LABELS "bus" TIMEOUT 60)
 
   # Exit 77 from scripts/uml-vcan means UML cannot run here; it prints exactly what is missing.
-  add_test(NAME bus_uml_vcan
-           COMMAND ${CMAKE_SOURCE_DIR}/scripts/uml-vcan --timeout 240 --
-                   $<TARGET_FILE:bus_exchange> --bus vcan0 --steps 2000
-                   --capture ${CMAKE_CURRENT_BINARY_DIR}/vcan_capture.log
-           WORKING_DIRECTORY ${CMAKE_SOURCE_DIR})
+  if(CANOPY_SANITIZE)
+    # ASan cannot start inside UML: its shadow memory range collides with UML's user address
+    # space layout ("Shadow memory range interleaves with an existing memory mapping").
+    add_test(NAME bus_uml_vcan
+             COMMAND sh -c "echo 'skipped: AddressSanitizer binaries cannot run inside User-Mode Linux (ASan shadow range collides with the UML address space); the non-sanitized build runs this test'; exit 77")
+  else()
+    add_test(NAME bus_uml_vcan
+             COMMAND ${CMAKE_SOURCE_DIR}/scripts/uml-vcan --timeout 240 --
+                     $<TARGET_FILE:bus_exchange> --bus vcan0 --steps 2000
+                     --capture ${CMAKE_CURRENT_BINARY_DIR}/vcan_capture.log
+             WORKING_DIRECTORY ${CMAKE_SOURCE_DIR})
+  endif()
   set_tests_properties(bus_uml_vcan PROPERTIES LABELS "bus;uml" TIMEOUT 300 SKIP_RETURN_CODE 77)
 endif()
