@@ -1,7 +1,7 @@
 // codec_count: runs one codec operation N times inside a named function so callgrind can count
 // its instructions (a CPU-independent figure):
-//   valgrind --tool=callgrind --toggle-collect='*count_raw_imu_fd*' \
-//     build/<dir>/bench/dronecan/codec_count raw_imu_fd 10000
+//   valgrind --tool=callgrind --toggle-collect='*count_raw_imu_fd*'
+//            build/<dir>/bench/dronecan/codec_count raw_imu_fd 10000   (one command line)
 // Instructions per operation = Ir reported / N.
 #include <cstdio>
 #include <cstdlib>
