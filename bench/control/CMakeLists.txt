@@ -1,0 +1,10 @@
+# Control-step benchmark (Google Benchmark) and a tiny N-step runner for callgrind counts.
+find_package(benchmark REQUIRED)
+add_executable(control_bench control_bench.cpp)
+target_link_libraries(control_bench PRIVATE canopy::control canopy::estimation benchmark::benchmark)
+target_include_directories(control_bench PRIVATE ${CMAKE_SOURCE_DIR})
+target_compile_options(control_bench PRIVATE ${CANOPY_WARNINGS})
+add_executable(control_steps control_steps.cpp)
+target_link_libraries(control_steps PRIVATE canopy::control canopy::estimation)
+target_include_directories(control_steps PRIVATE ${CMAKE_SOURCE_DIR})
+target_compile_options(control_steps PRIVATE ${CANOPY_WARNINGS})
