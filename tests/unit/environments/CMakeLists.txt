@@ -1,0 +1,1 @@
+canopy_test(environments_test SOURCES environments_test.cpp DEPS canopy::sitl_environments)
