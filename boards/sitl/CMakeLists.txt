@@ -2,6 +2,7 @@
 canopy_host_library(board_sitl SOURCES sitl_board.cpp DEPS canopy::hal)
 
 add_executable(canopy-fw main.cpp)
-target_compile_options(canopy-fw PRIVATE ${CANOPY_WARNINGS})
+# Same discipline as the firmware modules it links (their classes carry no RTTI).
+target_compile_options(canopy-fw PRIVATE ${CANOPY_WARNINGS} -fno-exceptions -fno-rtti)
 target_link_libraries(canopy-fw PRIVATE canopy::board_sitl canopy::flight canopy::dronecan_node
                       canopy::socketcan)

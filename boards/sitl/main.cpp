@@ -23,7 +23,8 @@ volatile sig_atomic_t g_stop = 0;
 void on_signal(int) { g_stop = 1; }
 
 constexpr uint32_t kIdleWaitUs = 20'000;           // CLI stays responsive while the sim is idle
-constexpr uint64_t kImuMissingUs = 20'000;         // RawIMU absent this long: follow range time
+constexpr uint64_t kImuMissingUs = 20'000;
+constexpr uint32_t kIdleAnnouncePeriod = 50;        // idle waits (~1 s) between NodeStatus         // RawIMU absent this long: follow range time
 constexpr int kExitBadFlags = 2;
 constexpr int kExitRuntime = 1;
 
@@ -224,9 +225,14 @@ int main(int argc, char** argv) {
   bool have_imu = false;
   std::fprintf(stderr, "canopy-fw: node %u up, waiting for RawIMU (lockstep)\n",
                node.config().node_id);
+  // Announce node 1 at once, then once a second of wall time until the first step, so the
+  // simulator can wait for the firmware to join before it starts stepping.
+  node.publish_node_status();
+  uint32_t idle_waits = 0;
   while (g_stop == 0) {
     if (!bus->wait_readable(kIdleWaitUs)) {
       core.poll_cli();
+      if (board.steps == 0 && ++idle_waits % kIdleAnnouncePeriod == 0) node.publish_node_status();
       continue;
     }
     // Drain: stop after each RawIMU so every step gets its own control tick and RawCommand.

@@ -337,6 +337,10 @@ void DroneCanNode::publish_node_status_if_due(uint64_t now_us) {
   if (now_us > now_us_) now_us_ = now_us;
   if (last_status_us_ != kNeverUs && now_us_ - last_status_us_ < kNodeStatusPeriodUs) return;
   last_status_us_ = now_us_;
+  publish_node_status();
+}
+
+void DroneCanNode::publish_node_status() {
   dronecan::NodeStatus m;
   m.uptime_sec = static_cast<uint32_t>(now_us_ / kUsPerSecond);
   m.health = health_;

@@ -144,6 +144,8 @@ class DroneCanNode {
 
   // Publishes NodeStatus when a period has passed since the last one (1 Hz).
   void publish_node_status_if_due(uint64_t now_us);
+  // Publishes NodeStatus now (e.g. at start-up, so peers can wait for this node to appear).
+  void publish_node_status();
   void set_health(uint8_t health, uint8_t mode) { health_ = health; mode_ = mode; }
   // Advances the time used for staleness and RawCommand stamps without polling.
   void set_time(uint64_t now_us) { now_us_ = now_us; }

@@ -361,6 +361,25 @@ TEST_F(NodeTest, NodeStatusPublishedOncePerSecondWithUptime) {
   EXPECT_EQ(msgs[3].health, dc::NodeStatus::kHealthOk);
 }
 
+TEST_F(NodeTest, ImmediateNodeStatusAnnouncesTheNode) {
+  node.publish_node_status();
+  const auto msgs = sent_messages<dc::NodeStatus>(bus);
+  ASSERT_EQ(msgs.size(), 1u);
+  EXPECT_EQ(msgs[0].mode, dc::NodeStatus::kModeOperational);
+}
+
+TEST_F(NodeTest, PollReportsLatestTimestampForLockstepClock) {
+  dc::RangeMeasurement r;
+  r.timestamp_us = 77'000;
+  r.reading_type = dc::RangeMeasurement::kReadingValid;
+  r.range = 1.0f;
+  bus.inject(r, kRangeNodeId);
+  const PollResult res = node.poll(50'000);
+  EXPECT_FALSE(res.imu_received);
+  EXPECT_EQ(res.latest_timestamp_us, 77'000u);
+  EXPECT_EQ(node.poll(50'000).latest_timestamp_us, 0u) << "per poll, not sticky";
+}
+
 TEST_F(NodeTest, EscStatusStoredPerIndexAndBadIndexRejected) {
   dc::EscStatus s;
   s.esc_index = 2;

@@ -185,6 +185,23 @@ class SimSide {
   }
   uint32_t node_status_seen() const { return node_status_; }
 
+  // Waits until node 1 announces itself (NodeStatus), as a simulator should before stepping.
+  bool wait_for_firmware(uint32_t timeout_ms) {
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(timeout_ms);
+    while (std::chrono::steady_clock::now() < deadline) {
+      if (!bus_->wait_readable(20'000)) continue;
+      hal::CanFrame f;
+      while (bus_->receive(f) == hal::CanStatus::kOk) {
+        dc::Transfer t;
+        if (rx_.accept(f, 0, t) == dc::RxResult::kComplete &&
+            t.data_type_id == dc::NodeStatus::kDataTypeId && t.source_node == 1) {
+          return true;
+        }
+      }
+    }
+    return false;
+  }
+
  private:
   std::string name_;
   socketcan::BusHandle bus_;
@@ -217,7 +234,7 @@ TEST(SitlProcess, OneRawCommandPerRawImuAndCleanShutdown) {
   ASSERT_TRUE(sim.ok());
   Process p = Process::start({"--bus", "local:" + name, "--console", "none"});
   ASSERT_GT(p.pid, 0);
-  std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  ASSERT_TRUE(sim.wait_for_firmware(10000)) << "canopy-fw never announced node 1";
   uint32_t got = 0;
   constexpr uint32_t kSteps = 1500;
   for (uint32_t k = 1; k <= kSteps; ++k) {
@@ -242,7 +259,7 @@ TEST(SitlProcess, ArmsOverRcAndMalformedFramesAreCountedNotFatal) {
   ASSERT_TRUE(sim.ok());
   Process p = Process::start({"--bus", "local:" + name, "--console", "none"});
   ASSERT_GT(p.pid, 0);
-  std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  ASSERT_TRUE(sim.wait_for_firmware(10000)) << "canopy-fw never announced node 1";
   dc::EscRawCommand cmd;
   bool armed_output = false;
   for (uint32_t k = 1; k <= 4500; ++k) {
