@@ -157,7 +157,7 @@ class KernelBus final : public Bus {
       out.timestamp_us = rx_time_us_;
       out.id = in.can_id & CAN_EFF_MASK;
       out.fd = len == CANFD_MTU;
-      out.len = std::min<uint8_t>(in.len, out.fd ? hal::kCanFdMaxData : hal::kCanClassicMaxData);
+      out.len = std::min(in.len, static_cast<uint8_t>(out.fd ? hal::kCanFdMaxData : hal::kCanClassicMaxData));
       std::memcpy(out.data.data(), in.data, out.len);
       load_.record(out);
       return hal::CanStatus::kOk;
