@@ -3,6 +3,14 @@
 // broadcast ring in /dev/shm for machines without AF_CAN. Also per-type bus-load accounting.
 // Host/Linux only (POSIX); no exceptions. Allocates only in open_bus(); send/receive never do.
 // One handle per thread: a handle is not safe to share between threads without a lock.
+//
+// Typical use (each process: simulator, firmware SITL board, tools):
+//   auto bus = socketcan::open_bus(flag_value);         // "vcan0" or "local:sim"
+//   if (!bus) { fprintf(stderr, "%s\n", bus.error().what()); return 1; }
+//   printf("bus: %s\n", (*bus)->describe());             // which bus is in use, printed
+//   (*bus)->send_many(frames);                           // or send(frame)
+//   if ((*bus)->wait_readable(timeout_us)) while ((*bus)->receive(f) == CanStatus::kOk) ...
+//   (*bus)->load().format(window_us, text);              // bus load per data type
 #pragma once
 
 #include <array>

@@ -3,6 +3,20 @@
 // counters, and typed encode/decode for the messages the Canopy bus carries.
 // Never allocates, blocks, reads a clock or touches a bus: frames and time come in as arguments.
 // Not interrupt safe (one Reassembler per receiving thread).
+//
+// Typical use (a node publishing and receiving; all storage fixed-size, caller-owned):
+//   dc::TransferIdCounter imu_tid;                      // one per published type
+//   std::array<hal::CanFrame, dc::kMaxFramesPerTransfer> frames;
+//   auto n = dc::encode_message(imu, dc::kPriorityHigh, /*node*/ 10, imu_tid.next(),
+//                               dc::Wire::kFd, now_us, frames);      // -> *n frames to send
+//   dc::Reassembler rx;                                 // default table: kKnownTypes
+//   dc::Transfer t;
+//   if (rx.accept(frame, now_us, t) == dc::RxResult::kComplete &&
+//       t.data_type_id == dc::RawImu::kDataTypeId) {
+//     dc::RawImu m;
+//     if (auto st = dc::decode_transfer(t, m); !st) { /* st.error(): code + type name */ }
+//   }
+//   rx.expire(now_us);  dc::format_stats(rx.stats(), line);   // CLI: per-reason counters
 #pragma once
 
 #include <array>

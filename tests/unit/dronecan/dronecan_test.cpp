@@ -967,3 +967,82 @@ TEST(DronecanSignatures, KnownTypesTableIsConsistent) {
   EXPECT_EQ(dc::find_known_type(4242), nullptr);
   EXPECT_STREQ(dc::find_known_type(1140)->name, "dronecan.sensors.rc.RCInput");
 }
+
+// ---- robustness against garbage ------------------------------------------------------------
+namespace {
+template <typename M>
+void fuzz_decoder(std::mt19937& rng, int& accepted) {
+  for (int trial = 0; trial < 300; ++trial) {
+    std::vector<uint8_t> in(rng() % (M::kMaxBytes + 20));
+    for (auto& b : in) b = static_cast<uint8_t>(rng());
+    for (dc::Wire w : kWires) {
+      M m{};
+      const auto st = dc::decode(in, w, m);
+      if (!st.has_value()) {
+        ASSERT_STREQ(st.error().type_name, M::kName);
+        ASSERT_EQ(st.error().got_bytes, in.size());
+        continue;
+      }
+      ++accepted;
+      // Whatever decodes must be consistent with its own encoding length.
+      const std::size_t n = payload_of(m, w).size();
+      if (w == dc::Wire::kClassic) {
+        ASSERT_EQ(n, in.size()) << M::kName;
+      } else {
+        ASSERT_LE(n, in.size()) << M::kName;
+        ASSERT_GE(n + dc::kMaxFdPadding, in.size()) << M::kName;
+      }
+    }
+  }
+}
+}  // namespace
+
+TEST(DronecanDecode, RandomBytesAreDecodedOrRejectedNeverMisread) {
+  std::mt19937 rng(99);
+  int accepted = 0;
+  fuzz_decoder<dc::RawImu>(rng, accepted);
+  fuzz_decoder<dc::MagneticFieldStrength2>(rng, accepted);
+  fuzz_decoder<dc::EscRawCommand>(rng, accepted);
+  fuzz_decoder<dc::EscStatus>(rng, accepted);
+  fuzz_decoder<dc::NodeStatus>(rng, accepted);
+  fuzz_decoder<dc::RangeMeasurement>(rng, accepted);
+  fuzz_decoder<dc::FlowMeasurement>(rng, accepted);
+  fuzz_decoder<dc::RcInput>(rng, accepted);
+  EXPECT_GT(accepted, 0);  // some random lengths are valid, so both paths ran
+}
+
+TEST(DronecanRx, RandomFramesAreAccountedForAndNeverCrash) {
+  std::mt19937 rng(4242);
+  dc::Reassembler r;
+  r.set_transfer_timeout_us(500);
+  const uint16_t ids[] = {1003, 1030, 341, 999, 20200};
+  const uint8_t fd_lengths[] = {0, 1, 3, 8, 12, 13, 16, 48, 64};
+  int complete = 0, rejected = 0;
+  const int kFrames = 20000;
+  for (int i = 0; i < kFrames; ++i) {
+    CanFrame f;
+    f.fd = (rng() & 1) != 0;
+    f.len = f.fd ? fd_lengths[rng() % 9] : static_cast<uint8_t>(rng() % 10);
+    f.id = dc::make_message_id(static_cast<uint8_t>(rng() % 32), ids[rng() % 5],
+                               static_cast<uint8_t>(rng() % 4));
+    for (auto& b : f.data) b = static_cast<uint8_t>(rng());
+    if (f.len > 0 && (rng() % 4) != 0) {  // mostly plausible tails, so reassembly gets exercised
+      f.data[f.len - 1] = dc::make_tail(rng() % 3 == 0, rng() % 3 == 0, rng() & 1,
+                                        static_cast<uint8_t>(rng() % 2));
+    }
+    dc::Transfer t;
+    const auto res = r.accept(f, static_cast<uint64_t>(i) * 10, t);
+    if (res == dc::RxResult::kComplete) {
+      ++complete;
+      ASSERT_LE(t.payload.size(), dc::kMaxPayload);
+    }
+    if (res == dc::RxResult::kRejected) ++rejected;
+  }
+  EXPECT_EQ(r.stats().frames.value, static_cast<uint32_t>(kFrames));
+  EXPECT_EQ(r.stats().transfers.value, static_cast<uint32_t>(complete));
+  EXPECT_GE(r.stats().total_rejected(), static_cast<uint32_t>(rejected));
+  EXPECT_GT(r.stats().count(dc::RxError::kUnknownType), 0u);
+  EXPECT_GT(r.stats().count(dc::RxError::kWrongLength), 0u);
+  EXPECT_GT(complete, 0);
+  EXPECT_LE(r.busy_slots(), dc::kReassemblySlots);
+}
