@@ -1,4 +1,6 @@
 canopy_test(flight_core_test SOURCES flight_core_test.cpp DEPS canopy::flight canopy::board_host)
+# Same RTTI setting as the firmware modules (UBSan's vptr check needs it to match).
+target_compile_options(flight_core_test PRIVATE -fno-rtti)
 
 # canopy-fw as a process on a local bus (lockstep, flags, console, params file).
 canopy_test(sitl_fw_test SOURCES sitl_fw_test.cpp

@@ -295,7 +295,7 @@ TEST(SitlProcess, UnixConsoleAnswersAndParamsFileIsCreated) {
   Process p = Process::start({"--bus", "local:" + name, "--console", "unix:" + sock, "--params", params});
   ASSERT_GT(p.pid, 0);
   int fd = -1;
-  for (int i = 0; i < 200 && fd < 0; ++i) {
+  for (int i = 0; i < 1000 && fd < 0; ++i) {
     std::this_thread::sleep_for(std::chrono::milliseconds(10));
     const int s = ::socket(AF_UNIX, SOCK_STREAM, 0);
     sockaddr_un addr{};
@@ -307,11 +307,11 @@ TEST(SitlProcess, UnixConsoleAnswersAndParamsFileIsCreated) {
       ::close(s);
     }
   }
-  ASSERT_GE(fd, 0) << "console socket never accepted";
+  ASSERT_GE(fd, 0) << "console socket never accepted: " << p.stderr_text();
   const char cmd[] = "status\nset angle_max = 33\nsave\n";
   ASSERT_EQ(::write(fd, cmd, sizeof cmd - 1), static_cast<ssize_t>(sizeof cmd - 1));
   std::string reply;
-  for (int i = 0; i < 300 && reply.find("saved") == std::string::npos; ++i) {
+  for (int i = 0; i < 1000 && reply.find("saved") == std::string::npos; ++i) {
     std::this_thread::sleep_for(std::chrono::milliseconds(10));
     char buf[4096];
     const ssize_t n = ::recv(fd, buf, sizeof buf, MSG_DONTWAIT);
@@ -326,10 +326,14 @@ TEST(SitlProcess, UnixConsoleAnswersAndParamsFileIsCreated) {
   EXPECT_EQ(static_cast<std::size_t>(st.st_size), boards::sitl::FileStorage::kSize);
   // Restart: the saved value is loaded from the file.
   Process p2 = Process::start({"--bus", "local:" + name, "--console", "none", "--params", params});
-  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  std::string err;
+  for (int i = 0; i < 1000 && err.find("waiting for RawIMU") == std::string::npos; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    err += p2.stderr_text();
+  }
   ::kill(p2.pid, SIGTERM);
   EXPECT_EQ(p2.wait_exit(5000), 0);
-  const std::string err = p2.stderr_text();
+  err += p2.stderr_text();
   EXPECT_NE(err.find("params loaded"), std::string::npos) << err;
   ::unlink(params.c_str());
 }
