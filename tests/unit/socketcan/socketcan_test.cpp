@@ -9,9 +9,11 @@
 
 #include <chrono>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include "firmware/dronecan/dronecan.hpp"
 
@@ -301,4 +303,90 @@ TEST(SocketcanLoad, LocalBusRecordsBothDirections) {
   ASSERT_EQ(b->load().entries().size(), 1u);
   EXPECT_EQ(b->load().entries()[0].data_type_id, 341);
   EXPECT_EQ(b->load().entries()[0].frames, 10u);
+}
+
+// ---- kernel SocketCAN (run inside UML: ctest socketcan_kernel_uml) -------------------------
+namespace {
+sc::BusHandle open_vcan_or_skip() {
+  auto r = sc::open_bus("vcan0");
+  return r ? *r : nullptr;
+}
+constexpr const char* kNoVcan = "no vcan0 here (kernel CAN); this runs inside scripts/uml-vcan (ctest socketcan_kernel_uml)";
+}  // namespace
+
+TEST(SocketcanKernel, FdAndClassicFramesCrossBetweenSockets) {
+  auto a = open_vcan_or_skip();
+  if (!a) GTEST_SKIP() << kNoVcan;
+  auto b = open_vcan_or_skip();
+  ASSERT_TRUE(b);
+  EXPECT_TRUE(a->fd_enabled());
+  EXPECT_NE(std::string(a->describe()).find("vcan0 (kernel, CAN FD)"), std::string::npos);
+  const CanFrame fd = make_frame(canopy::dronecan::make_message_id(8, 1003, 10), 64, true, 9);
+  const CanFrame classic = make_frame(canopy::dronecan::make_message_id(8, 1034, 20), 8, false, 1);
+  ASSERT_EQ(a->send(fd), CanStatus::kOk);
+  ASSERT_EQ(a->send(classic), CanStatus::kOk);
+  ASSERT_TRUE(b->wait_readable(1'000'000));
+  CanFrame got;
+  ASSERT_EQ(b->receive(got), CanStatus::kOk);
+  EXPECT_EQ(got.id, fd.id);
+  EXPECT_TRUE(got.fd);
+  EXPECT_EQ(got.len, 64);
+  EXPECT_EQ(got.data, fd.data);
+  ASSERT_EQ(b->receive(got), CanStatus::kOk);
+  EXPECT_EQ(got.id, classic.id);
+  EXPECT_FALSE(got.fd);
+  EXPECT_EQ(got.len, 8);
+  EXPECT_EQ(b->receive(got), CanStatus::kNoData);
+  EXPECT_EQ(a->receive(got), CanStatus::kNoData);  // own frames are not echoed
+  ASSERT_EQ(b->load().entries().size(), 2u);
+}
+
+TEST(SocketcanKernel, SendManyKeepsOrderAndReceiveDrainsBursts) {
+  auto a = open_vcan_or_skip();
+  if (!a) GTEST_SKIP() << kNoVcan;
+  auto b = open_vcan_or_skip();
+  ASSERT_TRUE(b);
+  std::vector<CanFrame> frames;
+  for (uint32_t i = 0; i < 100; ++i) frames.push_back(make_frame(i, (i % 2) ? 8 : 12, (i % 2) == 0, static_cast<uint8_t>(i)));
+  EXPECT_EQ(a->send_many(frames), 100u);
+  uint32_t next = 0;
+  for (int guard = 0; guard < 100 && next < 100; ++guard) {
+    if (!b->wait_readable(1'000'000)) break;
+    CanFrame f;
+    while (b->receive(f) == CanStatus::kOk) {
+      ASSERT_EQ(f.id, next);
+      ASSERT_EQ(f.fd, next % 2 == 0);
+      ++next;
+    }
+  }
+  EXPECT_EQ(next, 100u);
+}
+
+TEST(SocketcanKernel, InvalidFramesAreRefusedAndIdleWaitTimesOut) {
+  auto a = open_vcan_or_skip();
+  if (!a) GTEST_SKIP() << kNoVcan;
+  EXPECT_EQ(a->send(make_frame(1, 9, false, 0)), CanStatus::kBadFrame);
+  EXPECT_EQ(a->send(make_frame(1, 13, true, 0)), CanStatus::kBadFrame);
+  const auto t0 = std::chrono::steady_clock::now();
+  EXPECT_FALSE(a->wait_readable(50'000));
+  EXPECT_GE(std::chrono::steady_clock::now() - t0, std::chrono::milliseconds(45));
+}
+
+TEST(SocketcanKernel, ClassicOnlyInterfaceIsRefusedWhenFdIsRequired) {
+  if (!open_vcan_or_skip()) GTEST_SKIP() << kNoVcan;
+  if (std::system("ip link add dev vcan9 type vcan 2>/dev/null && ip link set vcan9 mtu 16 && ip link set up vcan9") != 0) {
+    GTEST_SKIP() << "cannot create vcan9 (needs root and the vcan module)";
+  }
+  auto r = sc::open_bus("vcan9");  // MTU 16 (vcan defaults to 72): classic only
+  ASSERT_FALSE(r.has_value());
+  EXPECT_EQ(r.error().code, sc::BusErrorCode::kNoFd);
+  EXPECT_NE(std::string(r.error().what()).find("mtu 72"), std::string::npos);
+  sc::BusOptions o;
+  o.require_fd = false;
+  auto classic = sc::open_bus("vcan9", o);
+  ASSERT_TRUE(classic.has_value());
+  EXPECT_FALSE((*classic)->fd_enabled());
+  EXPECT_EQ((*classic)->send(make_frame(1, 12, true, 0)), CanStatus::kBadFrame);
+  EXPECT_EQ((*classic)->send(make_frame(1, 8, false, 0)), CanStatus::kOk);
+  (void)std::system("ip link del dev vcan9");
 }
