@@ -98,7 +98,7 @@ void BM_PaperConv2Optimised(benchmark::State& state) {
   std::vector<int32_t> bias(static_cast<std::size_t>(s.out_channels), 100);
   std::vector<int32_t> mult(bias.size(), 1 << 30);
   std::vector<int32_t> shift(bias.size(), -12);
-  std::vector<int16_t> col(static_cast<std::size_t>(s.conv_out.w * padded_depth(s.depth)));
+  std::vector<int16_t> col(static_cast<std::size_t>(s.conv_out.w * padded_depth(s.depth)) + kIm2colSlackBytes / 2);
   std::vector<int8_t> rows(static_cast<std::size_t>(2 * s.conv_out.w * s.out_channels));
   std::vector<int8_t> out(static_cast<std::size_t>(s.out.count()));
   const opt::Requant q{bias.data(), mult.data(), shift.data(), -128, -128, 127};

@@ -87,7 +87,8 @@ void Int8Engine::do_unit(uint64_t& macs) {
   if (s.kind == LayerKind::conv_relu_pool) {
     auto* col = reinterpret_cast<int16_t*>(scratch);
     const std::size_t col_bytes = align_arena(static_cast<std::size_t>(s.conv_out.w) *
-                                              static_cast<std::size_t>(padded_depth(s.depth)) * 2u);
+                                              static_cast<std::size_t>(padded_depth(s.depth)) * 2u +
+                                              kIm2colSlackBytes);
     auto* rows = reinterpret_cast<int8_t*>(scratch + col_bytes);
     macs += static_cast<uint64_t>(opt::conv_pool_row_optimised_int8(
         s.in, in, L.input_zp, s.out_channels, L.weight, q, unit_, col, rows, out));

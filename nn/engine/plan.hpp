@@ -87,9 +87,13 @@ constexpr ArenaPlan plan_unfused(const Preset& p, std::size_t elem_bytes, bool w
 inline constexpr int kDepthPad = 16;
 constexpr int padded_depth(int depth) { return (depth + kDepthPad - 1) / kDepthPad * kDepthPad; }
 
+// The AVX2 conv1 im2col reads up to 16 bytes from a 9-byte span and stores 16 int16 for it:
+// slack after the im2col row and after the input region keeps both inside their regions.
+inline constexpr std::size_t kIm2colSlackBytes = 32;
+
 constexpr std::size_t conv_scratch_bytes(const LayerSpec& s) {
   const std::size_t col = static_cast<std::size_t>(s.conv_out.w) *
-                          static_cast<std::size_t>(padded_depth(s.depth)) * 2u;
+                          static_cast<std::size_t>(padded_depth(s.depth)) * 2u + kIm2colSlackBytes;
   const std::size_t rows = 2u * static_cast<std::size_t>(s.conv_out.w) *
                            static_cast<std::size_t>(s.out_channels);
   return align_arena(col) + align_arena(rows);
@@ -116,7 +120,7 @@ constexpr ArenaPlan plan_fused_int8(const Preset& p) {
   }
   ArenaPlan plan{};
   std::size_t at = 0;
-  plan.input = {at, align_arena(static_cast<std::size_t>(input_shape(p).count()))};
+  plan.input = {at, align_arena(static_cast<std::size_t>(input_shape(p).count()) + kIm2colSlackBytes)};
   at += plan.input.bytes;
   plan.slot_a = {at, align_arena(a)};
   at += plan.slot_a.bytes;

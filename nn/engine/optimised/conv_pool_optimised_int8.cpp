@@ -10,16 +10,59 @@ namespace {
 
 constexpr int kPixelBlock = 4;
 constexpr int kChannelBlock = 2;
+// Stack copy of zero-padded weight rows for shallow layers (conv1: 16 x 32 bytes).
+constexpr int kMaxPaddedWeights = 2048;
+#if defined(__AVX2__)
+constexpr bool kPadShallowWeights = true;
+#else
+constexpr bool kPadShallowWeights = false;  // scalar loops gain nothing from padding
+#endif
+
+// conv1 (Cin = 3): constant spans of 9 so the compiler unrolls the widening.
+void im2col_row_rgb(Shape3 in_shape, const int8_t* in, int y, int pixels, int32_t zp,
+                    int depth_pad, int16_t* col) {
+  constexpr int kSpan = kKernelSize * kInputChannels;
+  constexpr int kDepth = kKernelSize * kSpan;
+#if defined(__AVX2__)
+  // 16-wide widening of each 9-value span, in ascending order so each store's spill-over is
+  // overwritten by the next span (or the next pixel). Entries [27, 32) hold leftovers: the
+  // AVX2 path pads conv1's weights with zeros there. Reads up to 7 bytes past a span and
+  // writes 2 int16 past the last pixel: the arena plan keeps kIm2colSlackBytes for both.
+  (void)kDepth;
+  const __m256i z = _mm256_set1_epi16(static_cast<int16_t>(zp));
+  for (int x = 0; x < pixels; ++x) {
+    int16_t* c = col + static_cast<int64_t>(x) * depth_pad;
+    for (int ky = 0; ky < kKernelSize; ++ky) {
+      const int8_t* src = in + (static_cast<int64_t>(y + ky) * in_shape.w + x) * kInputChannels;
+      const __m256i v = _mm256_cvtepi8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(src)));
+      _mm256_storeu_si256(reinterpret_cast<__m256i*>(c + ky * kSpan), _mm256_sub_epi16(v, z));
+    }
+  }
+#else
+  for (int x = 0; x < pixels; ++x) {
+    int16_t* c = col + static_cast<int64_t>(x) * depth_pad;
+    for (int ky = 0; ky < kKernelSize; ++ky) {
+      const int8_t* src = in + (static_cast<int64_t>(y + ky) * in_shape.w + x) * kInputChannels;
+      for (int j = 0; j < kSpan; ++j) c[ky * kSpan + j] = static_cast<int16_t>(int32_t{src[j]} - zp);
+    }
+    for (int k = kDepth; k < depth_pad; ++k) c[k] = 0;
+  }
+#endif
+}
 
 void im2col_row(Shape3 in_shape, const int8_t* in, int y, int pixels, int32_t zp, int depth_pad,
                 int16_t* col) {
+  if (in_shape.c == kInputChannels && padded_depth(kKernelSize * kKernelSize * kInputChannels) == depth_pad) {
+    im2col_row_rgb(in_shape, in, y, pixels, zp, depth_pad, col);
+    return;
+  }
   const int span = kKernelSize * in_shape.c;  // one kernel row: 3 pixels x Cin, contiguous
   const int depth = kKernelSize * span;
   for (int x = 0; x < pixels; ++x) {
     int16_t* c = col + static_cast<int64_t>(x) * depth_pad;
     for (int ky = 0; ky < kKernelSize; ++ky) {
       const int8_t* src = in + (static_cast<int64_t>(y + ky) * in_shape.w + x) * in_shape.c;
-      widen_sub_int8(src, span, zp, c + ky * span);
+      widen_sub(src, span, zp, c + ky * span);
     }
     for (int k = depth; k < depth_pad; ++k) c[k] = 0;
   }
@@ -41,14 +84,30 @@ void gemm_row(const int16_t* col, int pixels, int depth, int depth_pad, const in
     const int16_t* x3 = x2 + depth_pad;
     int c = 0;
     for (; c + kChannelBlock <= cout; c += kChannelBlock) {
-      int32_t acc[kPixelBlock * kChannelBlock];
       const int8_t* w0 = w + static_cast<int64_t>(c) * depth;
+#if defined(__AVX2__)
+      const __m256i sums = dot_4x2_sums(w0, w0 + depth, x0, x1, x2, x3, depth);
+      const __m256i v = requant8(sums, pair(q.bias + c), pair(q.multiplier + c), pair(q.shift + c),
+                                 q.output_zp, q.act_min, q.act_max);
+      // Values are already in [-128, 127]: pack to bytes, lane pairs = one pixel's 2 channels.
+      const __m256i b16 = _mm256_packs_epi32(v, v);
+      const __m256i b8 = _mm256_packs_epi16(b16, b16);
+      const auto lo = static_cast<uint32_t>(_mm_cvtsi128_si32(_mm256_castsi256_si128(b8)));
+      const auto hi = static_cast<uint32_t>(_mm_cvtsi128_si32(_mm256_extracti128_si256(b8, 1)));
+      const uint16_t pairs[4] = {static_cast<uint16_t>(lo), static_cast<uint16_t>(lo >> 16),
+                                 static_cast<uint16_t>(hi), static_cast<uint16_t>(hi >> 16)};
+      for (int i = 0; i < kPixelBlock; ++i) {
+        __builtin_memcpy(out + static_cast<int64_t>(p + i) * cout + c, &pairs[i], 2);
+      }
+#else
+      int32_t acc[kPixelBlock * kChannelBlock];
       dot_4x2(w0, w0 + depth, x0, x1, x2, x3, depth, acc);
       for (int i = 0; i < kPixelBlock; ++i) {
         int8_t* o = out + static_cast<int64_t>(p + i) * cout + c;
         o[0] = rq(acc[i * 2], q, c);
         o[1] = rq(acc[i * 2 + 1], q, c + 1);
       }
+#endif
     }
     for (; c < cout; ++c) {
       const int8_t* wc = w + static_cast<int64_t>(c) * depth;
@@ -77,9 +136,25 @@ int64_t conv_pool_row_optimised_int8(Shape3 in_shape, const int8_t* in, int32_t 
   const int pixels = pool_w * kPoolSize;  // columns the pool reads
   const int depth = kKernelSize * kKernelSize * in_shape.c;
   const int depth_pad = padded_depth(depth);
+  // Depth not a multiple of 16 (conv1: 27): run on zero-padded copies of the weight rows so
+  // every dot product is whole vector chunks; the im2col row is zero in [depth, depth_pad), so
+  // the extra products are 0 and the sums are unchanged.
+  const int8_t* w = weight;
+  int gemm_depth = depth;
+  int8_t padded[kMaxPaddedWeights];
+  if (kPadShallowWeights && depth != depth_pad &&
+      static_cast<int64_t>(cout) * depth_pad <= kMaxPaddedWeights) {
+    for (int c = 0; c < cout; ++c) {
+      for (int k = 0; k < depth_pad; ++k) {
+        padded[c * depth_pad + k] = k < depth ? weight[static_cast<int64_t>(c) * depth + k] : int8_t{0};
+      }
+    }
+    w = padded;
+    gemm_depth = depth_pad;
+  }
   for (int dy = 0; dy < kPoolSize; ++dy) {
     im2col_row(in_shape, in, kPoolSize * r + dy, pixels, input_zp, depth_pad, col);
-    gemm_row(col, pixels, depth, depth_pad, weight, cout, q, rows + static_cast<int64_t>(dy) * pixels * cout);
+    gemm_row(col, pixels, gemm_depth, depth_pad, w, cout, q, rows + static_cast<int64_t>(dy) * pixels * cout);
   }
   const int8_t* r0 = rows;
   const int8_t* r1 = rows + static_cast<int64_t>(pixels) * cout;
@@ -87,7 +162,17 @@ int64_t conv_pool_row_optimised_int8(Shape3 in_shape, const int8_t* in, int32_t 
   for (int px = 0; px < pool_w; ++px) {
     const int8_t* a = r0 + static_cast<int64_t>(2 * px) * cout;
     const int8_t* b = r1 + static_cast<int64_t>(2 * px) * cout;
-    for (int c = 0; c < cout; ++c) {
+    int c0 = 0;
+#if defined(__AVX2__)
+    constexpr int kBytes = 16;
+    for (; c0 + kBytes <= cout; c0 += kBytes) {
+      auto ld = [](const int8_t* ptr) { return _mm_loadu_si128(reinterpret_cast<const __m128i*>(ptr)); };
+      const __m128i m = _mm_max_epi8(_mm_max_epi8(ld(a + c0), ld(a + c0 + cout)),
+                                     _mm_max_epi8(ld(b + c0), ld(b + c0 + cout)));
+      _mm_storeu_si128(reinterpret_cast<__m128i*>(o + static_cast<int64_t>(px) * cout + c0), m);
+    }
+#endif
+    for (int c = c0; c < cout; ++c) {
       int8_t m = a[c];
       m = a[c + cout] > m ? a[c + cout] : m;
       m = b[c] > m ? b[c] : m;

@@ -12,6 +12,19 @@ namespace canopy::nn::opt {
 
 inline constexpr int kChunk = 16;  // int16 lanes per ymm
 
+// dst[i] = src[i] - zp as int16 (vector chunks of 16 on AVX2, scalar tail).
+inline void widen_sub(const int8_t* src, int n, int32_t zp, int16_t* dst) {
+  int i = 0;
+#if defined(__AVX2__)
+  const __m256i z = _mm256_set1_epi16(static_cast<int16_t>(zp));
+  for (; i + kChunk <= n; i += kChunk) {
+    const __m256i v = _mm256_cvtepi8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(src + i)));
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(dst + i), _mm256_sub_epi16(v, z));
+  }
+#endif
+  for (; i < n; ++i) dst[i] = static_cast<int16_t>(int32_t{src[i]} - zp);
+}
+
 inline int32_t dot_tail(const int8_t* w, const int16_t* x, int k0, int depth) {
   int32_t s = 0;
   for (int k = k0; k < depth; ++k) s += int32_t{w[k]} * int32_t{x[k]};
@@ -45,6 +58,78 @@ inline int32_t reduce1(__m256i a) {
   const __m128i s = _mm_add_epi32(_mm256_castsi256_si128(a), _mm256_extracti128_si256(a, 1));
   const __m128i t = _mm_hadd_epi32(s, s);
   return _mm_cvtsi128_si32(_mm_hadd_epi32(t, t));
+}
+
+// Lanes [v[0], v[1]] repeated four times (per-channel parameters of a channel pair).
+inline __m256i pair(const int32_t* v) {
+  int64_t two;
+  __builtin_memcpy(&two, v, sizeof two);
+  return _mm256_set1_epi64x(two);
+}
+
+// Eight lanes of fx::requantize (SRDHM + RDPOT double rounding, zero point, clamp), bit for bit.
+inline __m256i requant8(__m256i acc, __m256i bias, __m256i mult, __m256i shift, int32_t zp,
+                        int32_t lo, int32_t hi) {
+  const __m256i zero = _mm256_setzero_si256();
+  const __m256i one = _mm256_set1_epi32(1);
+  const __m256i left = _mm256_max_epi32(shift, zero);
+  const __m256i right = _mm256_max_epi32(_mm256_sub_epi32(zero, shift), zero);
+  const __m256i x = _mm256_sllv_epi32(_mm256_add_epi32(acc, bias), left);  // wraps like x << s
+  // SRDHM: 64-bit products of even and odd lanes, + 2^30, bits 31..62 (fit in int32).
+  const __m256i nudge = _mm256_set1_epi64x(int64_t{1} << 30);
+  const __m256i pe = _mm256_add_epi64(_mm256_mul_epi32(x, mult), nudge);
+  const __m256i po = _mm256_add_epi64(
+      _mm256_mul_epi32(_mm256_srli_epi64(x, 32), _mm256_srli_epi64(mult, 32)), nudge);
+  __m256i h = _mm256_blend_epi32(_mm256_srli_epi64(pe, 31), _mm256_slli_epi64(_mm256_srli_epi64(po, 31), 32), 0xAA);
+  const __m256i int_min = _mm256_set1_epi32(INT32_MIN);
+  const __m256i sat = _mm256_and_si256(_mm256_cmpeq_epi32(x, int_min), _mm256_cmpeq_epi32(mult, int_min));
+  h = _mm256_blendv_epi8(h, _mm256_set1_epi32(INT32_MAX), sat);
+  // RDPOT by `right`: (h >> e) + (remainder > (mask >> 1) + (h < 0)).
+  const __m256i mask = _mm256_sub_epi32(_mm256_sllv_epi32(one, right), one);
+  const __m256i rem = _mm256_and_si256(h, mask);
+  const __m256i thr = _mm256_add_epi32(_mm256_srli_epi32(mask, 1), _mm256_and_si256(_mm256_cmpgt_epi32(zero, h), one));
+  __m256i r = _mm256_sub_epi32(_mm256_srav_epi32(h, right), _mm256_cmpgt_epi32(rem, thr));
+  r = _mm256_add_epi32(r, _mm256_set1_epi32(zp));
+  r = _mm256_max_epi32(r, _mm256_set1_epi32(lo));
+  return _mm256_min_epi32(r, _mm256_set1_epi32(hi));
+}
+
+// 4 pixels x 2 channels: lane p * 2 + c = sum_k w_c[k] * x_p[k].
+inline __m256i dot_4x2_sums(const int8_t* w0, const int8_t* w1, const int16_t* x0,
+                            const int16_t* x1, const int16_t* x2, const int16_t* x3, int depth) {
+  __m256i a0 = _mm256_setzero_si256();
+  __m256i a1 = a0, a2 = a0, a3 = a0, a4 = a0, a5 = a0, a6 = a0, a7 = a0;
+  const int k16 = depth / kChunk * kChunk;
+  for (int k = 0; k < k16; k += kChunk) {
+    const __m256i wa = widen_w(w0 + k);
+    const __m256i wb = widen_w(w1 + k);
+    const __m256i v0 = load_x(x0 + k);
+    const __m256i v1 = load_x(x1 + k);
+    const __m256i v2 = load_x(x2 + k);
+    const __m256i v3 = load_x(x3 + k);
+    a0 = _mm256_add_epi32(a0, _mm256_madd_epi16(v0, wa));
+    a1 = _mm256_add_epi32(a1, _mm256_madd_epi16(v0, wb));
+    a2 = _mm256_add_epi32(a2, _mm256_madd_epi16(v1, wa));
+    a3 = _mm256_add_epi32(a3, _mm256_madd_epi16(v1, wb));
+    a4 = _mm256_add_epi32(a4, _mm256_madd_epi16(v2, wa));
+    a5 = _mm256_add_epi32(a5, _mm256_madd_epi16(v2, wb));
+    a6 = _mm256_add_epi32(a6, _mm256_madd_epi16(v3, wa));
+    a7 = _mm256_add_epi32(a7, _mm256_madd_epi16(v3, wb));
+  }
+  const __m256i g0 = _mm256_hadd_epi32(_mm256_hadd_epi32(a0, a1), _mm256_hadd_epi32(a2, a3));
+  const __m256i g1 = _mm256_hadd_epi32(_mm256_hadd_epi32(a4, a5), _mm256_hadd_epi32(a6, a7));
+  __m256i s = _mm256_add_epi32(_mm256_permute2x128_si256(g0, g1, 0x20),
+                               _mm256_permute2x128_si256(g0, g1, 0x31));
+  if (k16 < depth) {
+    alignas(32) int32_t t[8];
+    const int16_t* xs[4] = {x0, x1, x2, x3};
+    for (int p = 0; p < 4; ++p) {
+      t[p * 2] = dot_tail(w0, xs[p], k16, depth);
+      t[p * 2 + 1] = dot_tail(w1, xs[p], k16, depth);
+    }
+    s = _mm256_add_epi32(s, _mm256_load_si256(reinterpret_cast<const __m256i*>(t)));
+  }
+  return s;
 }
 
 // 4 pixels x 2 channels: out[p * 2 + c] = sum_k w_c[k] * x_p[k].
