@@ -7,8 +7,9 @@
 
 namespace canopy::flight {
 
-static_assert(sizeof(Internals) <= sizeof(std::array<std::byte, 65536>),
-              "FlightCore::storage_ too small for Internals");
+static_assert(sizeof(Internals) <= FlightCore::kInternalsBytes,
+              "FlightCore::kInternalsBytes too small for Internals");
+static_assert(alignof(Internals) <= alignof(std::max_align_t));
 
 // ---- helpers -------------------------------------------------------------------------------
 float shape_rate(float stick, float max_rate, float expo) {

@@ -155,6 +155,9 @@ bool resolve_handles(Internals& s);
 
 class FlightCore {
  public:
+  // Room for the algorithms (Internals, ~2.9 KB with float scalars); checked at compile time.
+  static constexpr std::size_t kInternalsBytes = 4096;
+
   explicit FlightCore(const Devices& devices, const Options& options = Options{});
   ~FlightCore();
   FlightCore(const FlightCore&) = delete;
@@ -204,7 +207,7 @@ class FlightCore {
   SensorCounters counters_{};
   params::LoadReport load_report_{};
   Internals* in_ = nullptr;   // points into storage_ (placement-constructed, never heap)
-  alignas(std::max_align_t) std::array<std::byte, 65536> storage_{};
+  alignas(std::max_align_t) std::array<std::byte, kInternalsBytes> storage_{};
 };
 
 }  // namespace canopy::flight
