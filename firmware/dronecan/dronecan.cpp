@@ -272,6 +272,17 @@ void BitWriter::put8(uint8_t value, unsigned bits) {
 
 void BitWriter::put_uint(uint64_t value, unsigned bits) {
   CANOPY_ASSERT(bits <= 64);
+  // Fast path: byte-aligned whole bytes are stored directly (little-endian byte order).
+  if ((bits_ % kBitsPerByte) == 0 && !overflow_ && bits >= kBitsPerByte &&
+      bits_ + bits <= buf_.size() * kBitsPerByte) {
+    const std::size_t byte = bits_ / kBitsPerByte;
+    const unsigned nbytes = bits / kBitsPerByte;
+    for (unsigned i = 0; i < nbytes; ++i) buf_[byte + i] = static_cast<uint8_t>(value >> (kBitsPerByte * i));
+    bits_ += nbytes * kBitsPerByte;
+    bits -= nbytes * kBitsPerByte;
+    if (bits == 0) return;
+    value >>= kBitsPerByte * nbytes;  // nbytes < 8 here, so the shift is < 64
+  }
   while (bits >= kBitsPerByte) {
     put8(static_cast<uint8_t>(value & 0xFFu), kBitsPerByte);
     value >>= kBitsPerByte;
@@ -300,6 +311,15 @@ uint64_t BitReader::get_uint(unsigned bits) {
   CANOPY_ASSERT(bits <= 64);
   uint64_t v = 0;
   unsigned i = 0;
+  // Fast path: byte-aligned whole bytes are read directly.
+  if ((bits_ % kBitsPerByte) == 0 && !underflow_ && bits >= kBitsPerByte &&
+      bits_ + bits <= buf_.size() * kBitsPerByte) {
+    const std::size_t byte = bits_ / kBitsPerByte;
+    const unsigned nbytes = bits / kBitsPerByte;
+    for (; i < nbytes; ++i) v |= uint64_t{buf_[byte + i]} << (kBitsPerByte * i);
+    bits_ += nbytes * kBitsPerByte;
+    bits -= nbytes * kBitsPerByte;
+  }
   while (bits >= kBitsPerByte) {
     v |= uint64_t{get8(kBitsPerByte)} << (kBitsPerByte * i);
     ++i;
