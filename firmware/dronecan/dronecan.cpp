@@ -628,6 +628,7 @@ const char* decode_error_name(DecodeErrorCode c) {
     case DecodeErrorCode::kTooLong: return "payload too long";
     case DecodeErrorCode::kArrayTooLong: return "array length beyond DSDL maximum";
     case DecodeErrorCode::kNonZeroPadding: return "non-zero CAN FD padding";
+    case DecodeErrorCode::kUnknownType: return "unknown data type";
   }
   return "?";
 }
@@ -844,6 +845,32 @@ Status<DecodeError> decode(std::span<const uint8_t> in, Wire wire, RcInput& m) {
   m.count = static_cast<uint8_t>(n);
   for (std::size_t i = 0; i < n; ++i) m.rcin[i] = static_cast<uint16_t>(r.get_uint(kRcChannelBits));
   return finish(r, in, wire, RcInput::kName);
+}
+
+namespace {
+template <typename M>
+Status<DecodeError> decode_as(const Transfer& t, AnyMessage& out) {
+  M m{};
+  const Status<DecodeError> st = decode(t.payload, t.wire(), m);
+  if (st) out = m;
+  return st;
+}
+}  // namespace
+
+Status<DecodeError> decode_any(const Transfer& t, AnyMessage& out) {
+  out = std::monostate{};
+  switch (t.data_type_id) {
+    case RawImu::kDataTypeId: return decode_as<RawImu>(t, out);
+    case MagneticFieldStrength2::kDataTypeId: return decode_as<MagneticFieldStrength2>(t, out);
+    case EscRawCommand::kDataTypeId: return decode_as<EscRawCommand>(t, out);
+    case EscStatus::kDataTypeId: return decode_as<EscStatus>(t, out);
+    case NodeStatus::kDataTypeId: return decode_as<NodeStatus>(t, out);
+    case RangeMeasurement::kDataTypeId: return decode_as<RangeMeasurement>(t, out);
+    case FlowMeasurement::kDataTypeId: return decode_as<FlowMeasurement>(t, out);
+    case RcInput::kDataTypeId: return decode_as<RcInput>(t, out);
+    default: break;
+  }
+  return unexpected(DecodeError{DecodeErrorCode::kUnknownType, "", t.payload.size()});
 }
 
 }  // namespace canopy::dronecan

@@ -23,6 +23,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <span>
+#include <variant>
 
 #include "firmware/base/base.hpp"
 #include "firmware/hal/hal.hpp"
@@ -291,6 +292,7 @@ enum class DecodeErrorCode : uint8_t {
   kTooLong,          // bytes left over (beyond FD padding)
   kArrayTooLong,     // dynamic array length prefix beyond its DSDL maximum
   kNonZeroPadding,   // FD padding bytes not zero
+  kUnknownType,      // decode_any: data type ID not in kKnownTypes
 };
 struct DecodeError {
   DecodeErrorCode code = DecodeErrorCode::kTooShort;
@@ -448,6 +450,13 @@ Expected<std::size_t, EncodeError> encode_message(const M& msg, uint8_t priority
   const TransferHeader h{priority, M::kDataTypeId, M::kSignature, source_node, transfer_id};
   return encode_transfer(h, std::span<const uint8_t>(buf.data(), n), wire, timestamp_us, out);
 }
+
+// Any known message, for code that handles whatever arrives (tools, the simulator's ESC node,
+// the firmware's sensor side). std::monostate only before a successful decode.
+using AnyMessage = std::variant<std::monostate, RawImu, MagneticFieldStrength2, EscRawCommand, EscStatus,
+                                NodeStatus, RangeMeasurement, FlowMeasurement, RcInput>;
+// Decodes a completed transfer by its data type ID; kUnknownType for others.
+Status<DecodeError> decode_any(const Transfer& t, AnyMessage& out);
 
 // Decode a completed transfer as M (the caller checked transfer.data_type_id == M::kDataTypeId).
 template <typename M>

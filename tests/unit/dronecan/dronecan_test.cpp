@@ -1046,3 +1046,27 @@ TEST(DronecanRx, RandomFramesAreAccountedForAndNeverCrash) {
   EXPECT_GT(complete, 0);
   EXPECT_LE(r.busy_slots(), dc::kReassemblySlots);
 }
+
+TEST(DronecanDecode, DecodeAnyPicksTheTypeByDataTypeId) {
+  dc::EscStatus st;
+  st.esc_index = 3;
+  st.rpm = 4200;
+  Rx rx;
+  rx.feed(frames_of(st, dc::Wire::kClassic, 23));
+  ASSERT_EQ(rx.completed, 1);
+  dc::AnyMessage any;
+  ASSERT_TRUE(dc::decode_any(rx.last, any).has_value());
+  ASSERT_TRUE(std::holds_alternative<dc::EscStatus>(any));
+  EXPECT_EQ(std::get<dc::EscStatus>(any).rpm, 4200);
+  EXPECT_EQ(std::get<dc::EscStatus>(any).esc_index, 3);
+  dc::Transfer odd = rx.last;
+  odd.data_type_id = 4242;
+  const auto bad = dc::decode_any(odd, any);
+  ASSERT_FALSE(bad.has_value());
+  EXPECT_EQ(bad.error().code, dc::DecodeErrorCode::kUnknownType);
+  EXPECT_TRUE(std::holds_alternative<std::monostate>(any));
+  odd.data_type_id = dc::NodeStatus::kDataTypeId;  // 14 bytes are not a NodeStatus
+  const auto wrong = dc::decode_any(odd, any);
+  ASSERT_FALSE(wrong.has_value());
+  EXPECT_STREQ(wrong.error().type_name, "uavcan.protocol.NodeStatus");
+}
