@@ -92,6 +92,12 @@ class Bus : public hal::CanBus {
  public:
   // Waits until receive() would return a frame, up to timeout_us. True if one is ready.
   virtual bool wait_readable(uint32_t timeout_us) = 0;
+  // Blocking receive: a frame if one arrives within timeout_us, else kNoData.
+  hal::CanStatus receive_wait(hal::CanFrame& out, uint32_t timeout_us) {
+    const hal::CanStatus st = receive(out);
+    if (st != hal::CanStatus::kNoData || !wait_readable(timeout_us)) return st;
+    return receive(out);
+  }
   // Sends frames in order; returns how many were sent (stops at the first that is not kOk).
   // SocketCAN batches them into sendmmsg() calls (one syscall per up to 32 frames).
   virtual std::size_t send_many(std::span<const hal::CanFrame> frames) {

@@ -390,3 +390,19 @@ TEST(SocketcanKernel, ClassicOnlyInterfaceIsRefusedWhenFdIsRequired) {
   EXPECT_EQ((*classic)->send(make_frame(1, 8, false, 0)), CanStatus::kOk);
   (void)std::system("ip link del dev vcan9");
 }
+
+TEST(SocketcanLocal, ReceiveWaitReturnsAFrameOrTimesOut) {
+  LocalName n("rxwait");
+  auto rx = open_or_die(n.spec());
+  auto tx = open_or_die(n.spec());
+  CanFrame f;
+  EXPECT_EQ(rx->receive_wait(f, 5'000), CanStatus::kNoData);
+  std::thread sender([&] {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    tx->send(make_frame(77, 3, false, 0));
+  });
+  EXPECT_EQ(rx->receive_wait(f, 5'000'000), CanStatus::kOk);
+  sender.join();
+  EXPECT_EQ(f.id, 77u);
+  EXPECT_EQ(f.len, 3);
+}
