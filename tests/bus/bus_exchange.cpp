@@ -72,13 +72,16 @@ bool send_all(sc::Bus& bus, const std::vector<CanFrame>& frames) {
   return true;
 }
 
+// Appends one transfer's frames to `step`; a whole lockstep step goes out in one send_many()
+// (one sendmmsg syscall on SocketCAN), RawIMU last.
 template <typename M>
-bool publish(sc::Bus& bus, const M& msg, uint8_t node, dc::TransferIdCounter& tid, dc::Wire wire, uint64_t t) {
-  std::vector<CanFrame> frames(dc::kMaxFramesPerTransfer);
+bool publish(std::vector<CanFrame>& step, const M& msg, uint8_t node, dc::TransferIdCounter& tid, dc::Wire wire,
+             uint64_t t) {
+  std::array<CanFrame, dc::kMaxFramesPerTransfer> frames{};
   auto n = dc::encode_message(msg, dc::kPriorityHigh, node, tid.next(), wire, t, frames);
   if (!n) return false;
-  frames.resize(*n);
-  return send_all(bus, frames);
+  step.insert(step.end(), frames.begin(), frames.begin() + static_cast<std::ptrdiff_t>(*n));
+  return true;
 }
 
 // ---- sim: the sensor and ESC nodes ---------------------------------------------------------
@@ -93,20 +96,23 @@ int run_sim(const std::string& spec, int steps) {
   dc::TransferIdCounter t_imu, t_mag, t_range, t_flow, t_rc, t_esc[kEscCount], t_ns[9];
   const uint8_t nodes[9] = {kImuNode, kMagNode, kRangeNode, kFlowNode, kRcNode, 20, 21, 22, 23};
   const dc::Wire fd = dc::Wire::kFd;
+  std::vector<CanFrame> step;
+  step.reserve(64);
   for (int k = 0; k < steps; ++k) {
     const uint64_t t = kStepUs * static_cast<uint64_t>(k + 1);
     bool ok = true;
+    step.clear();
     if (k % kStatusDivider == 0) {
       for (int i = 0; i < 9; ++i) {
         dc::NodeStatus ns;
         ns.uptime_sec = static_cast<uint32_t>(t / 1'000'000);
-        ok &= publish(bus, ns, nodes[i], t_ns[i], fd, t);
+        ok &= publish(step, ns, nodes[i], t_ns[i], fd, t);
       }
     }
     if (k % kMagDivider == 0) {
       dc::MagneticFieldStrength2 mag;
       mag.magnetic_field_ga = {0.2f, 0.01f, 0.45f};
-      ok &= publish(bus, mag, kMagNode, t_mag, fd, t);
+      ok &= publish(step, mag, kMagNode, t_mag, fd, t);
     }
     if (k % kSlowDivider == 0) {
       dc::RangeMeasurement r;
@@ -114,29 +120,30 @@ int run_sim(const std::string& spec, int steps) {
       r.sensor_type = dc::RangeMeasurement::kSensorLidar;
       r.reading_type = dc::RangeMeasurement::kReadingValid;
       r.range = 1.5f;
-      ok &= publish(bus, r, kRangeNode, t_range, fd, t);
+      ok &= publish(step, r, kRangeNode, t_range, fd, t);
       dc::FlowMeasurement fl;
       fl.integration_interval = 0.02f;
       fl.quality = 200;
-      ok &= publish(bus, fl, kFlowNode, t_flow, fd, t);
+      ok &= publish(step, fl, kFlowNode, t_flow, fd, t);
       dc::RcInput rc;
       rc.status = dc::RcInput::kStatusQualityValid;
       rc.count = 6;
       rc.rcin = {1500, 1500, 1000, 1500, 1000, 1250};
-      ok &= publish(bus, rc, kRcNode, t_rc, fd, t);
+      ok &= publish(step, rc, kRcNode, t_rc, fd, t);
       for (int e = 0; e < kEscCount; ++e) {  // classic CAN multi-frame: exercises toggles + CRC
         dc::EscStatus st;
         st.esc_index = static_cast<uint8_t>(e);
         st.voltage = 16.0f;
         st.rpm = 1000 * e;
-        ok &= publish(bus, st, static_cast<uint8_t>(kEscNode0 + e), t_esc[e], dc::Wire::kClassic, t);
+        ok &= publish(step, st, static_cast<uint8_t>(kEscNode0 + e), t_esc[e], dc::Wire::kClassic, t);
       }
     }
     dc::RawImu imu;  // last: its timestamp is t_k
     imu.timestamp_us = t;
     imu.integration_interval_s = 0.001f;
     imu.accelerometer_latest = {0.0f, 0.0f, -9.81f};
-    ok &= publish(bus, imu, kImuNode, t_imu, fd, t);
+    ok &= publish(step, imu, kImuNode, t_imu, fd, t);
+    ok = ok && send_all(bus, step);
     if (!ok) {
       std::fprintf(stderr, "sim: sending step %d failed\n", k);
       return 1;
@@ -169,6 +176,7 @@ int run_sim(const std::string& spec, int steps) {
 int run_fc(sc::Bus& bus, int steps) {
   dc::Reassembler rx;
   dc::TransferIdCounter t_cmd, t_ns;
+  std::vector<CanFrame> out;
   int imu_seen = 0;
   while (imu_seen < steps) {
     if (!bus.wait_readable(kFcIdleTimeoutUs)) {
@@ -188,12 +196,14 @@ int run_fc(sc::Bus& bus, int steps) {
       if (imu_seen % kStatusDivider == 0) {
         dc::NodeStatus ns;
         ns.uptime_sec = static_cast<uint32_t>(imu.timestamp_us / 1'000'000);
-        if (!publish(bus, ns, kFcNode, t_ns, dc::Wire::kFd, imu.timestamp_us)) return 1;
+        if (!publish(out, ns, kFcNode, t_ns, dc::Wire::kFd, imu.timestamp_us)) return 1;
       }
       dc::EscRawCommand cmd;
       cmd.count = kEscCount;
       for (int e = 0; e < kEscCount; ++e) cmd.cmd[e] = static_cast<int16_t>((imu_seen + 1000 * e) % 8192);
-      if (!publish(bus, cmd, kFcNode, t_cmd, dc::Wire::kFd, imu.timestamp_us)) return 1;
+      if (!publish(out, cmd, kFcNode, t_cmd, dc::Wire::kFd, imu.timestamp_us)) return 1;
+      if (!send_all(bus, out)) return 1;
+      out.clear();
       ++imu_seen;
     }
   }
