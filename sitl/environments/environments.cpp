@@ -233,7 +233,12 @@ bool intersect(const Primitive& p, const V3& o, const V3& d, float t_min, float 
       return found;
     }
     case Shape::kCapsule: {
-      const V3 ba = p.b - p.a, oa = o - p.a;
+      // Solve from the ray point nearest to the segment's start (shift s0): keeps the float
+      // products small for distant rays (otherwise they cancel and the blade looks dotted).
+      const float s0 = std::max(0.0f, (p.a - o).dot(d) - p.radius - (p.b - p.a).norm());
+      const V3 o_far = o;
+      const V3 o_near = o + s0 * d;
+      const V3 ba = p.b - p.a, oa = o_near - p.a;
       const float baba = ba.dot(ba), bard = ba.dot(d), baoa = ba.dot(oa), rdoa = d.dot(oa),
                   oaoa = oa.dot(oa);
       const float r2 = p.radius * p.radius;
@@ -246,7 +251,7 @@ bool intersect(const Primitive& p, const V3& o, const V3& d, float t_min, float 
         t = (-b - std::sqrt(h)) / a;
         const float y = baoa + t * bard;
         if (!(y > 0 && y < baba)) {
-          const V3 oc = (y <= 0) ? oa : V3(o - p.b);
+          const V3 oc = (y <= 0) ? oa : V3(o_near - p.b);
           b = d.dot(oc);
           c = oc.dot(oc) - r2;
           h = b * b - c;
@@ -255,17 +260,19 @@ bool intersect(const Primitive& p, const V3& o, const V3& d, float t_min, float 
       } else {
         // Ray parallel to the axis (or missing the infinite cylinder): end spheres only.
         for (const V3* end : {&p.a, &p.b}) {
-          const V3 oc = o - *end;
+          const V3 oc = o_near - *end;
           const float bb = d.dot(oc), hh = bb * bb - (oc.dot(oc) - r2);
           if (hh > 0) {
             const float tt = -bb - std::sqrt(hh);
-            if (tt > t_min && (t < 0 || tt < t)) t = tt;
+            if (tt + s0 > t_min && (t < 0 || tt < t)) t = tt;
           }
         }
       }
+      if (t == -1.0f) return false;   // sentinel: no root found
+      t += s0;
       if (t <= t_min || t > t_max) return false;
       t_out = t;
-      const V3 q = o + t * d;
+      const V3 q = o_far + t * d;
       const float s = std::clamp((q - p.a).dot(ba) / baba, 0.0f, 1.0f);
       normal = (q - (p.a + s * ba)).normalized();
       return true;
@@ -531,7 +538,7 @@ Environment Environment::generate(Kind kind, uint64_t seed) {
         const double lat = std::cos(ang) * kBladeM, up = std::sin(ang) * kBladeM;
         const V3 tip(hub.x() + static_cast<float>(-fe * lat), hub.y() + static_cast<float>(fn * lat),
                      hub.z() - static_cast<float>(up));
-        capsule(Role::kTurbine, Material::kMetal, hub, tip, 0.45);
+        capsule(Role::kTurbine, Material::kMetal, hub, tip, 0.7);
       }
     }
     // Poles along a straight line through the field.
@@ -590,6 +597,32 @@ void Environment::finish() {
     }
   }
   hf_lipschitz_ = std::hypot(lx, ly) / hf_step_;
+  blk_n_ = (hf_n_ - 1 + kBlock - 1) / kBlock;
+  blk_max_.assign(static_cast<std::size_t>(blk_n_) * static_cast<std::size_t>(blk_n_), -kBig);
+  blk_lip_.assign(blk_max_.size(), 0.0f);
+  for (int i = 0; i + 1 < hf_n_; ++i) {
+    for (int j = 0; j + 1 < hf_n_; ++j) {
+      // Cell (i, j): its bilinear patch's slope is bounded by its edge differences.
+      const float h00 = hf_[static_cast<std::size_t>(i * hf_n_ + j)], h01 = hf_[static_cast<std::size_t>(i * hf_n_ + j + 1)];
+      const float h10 = hf_[static_cast<std::size_t>((i + 1) * hf_n_ + j)], h11 = hf_[static_cast<std::size_t>((i + 1) * hf_n_ + j + 1)];
+      const float cx = std::max(std::fabs(h10 - h00), std::fabs(h11 - h01));
+      const float cy = std::max(std::fabs(h01 - h00), std::fabs(h11 - h10));
+      float& l = blk_lip_[static_cast<std::size_t>((i / kBlock) * blk_n_ + j / kBlock)];
+      l = std::max(l, std::hypot(cx, cy) / hf_step_);
+    }
+  }
+  for (int i = 0; i < hf_n_; ++i) {
+    for (int j = 0; j < hf_n_; ++j) {
+      const float h = hf_[static_cast<std::size_t>(i * hf_n_ + j)];
+      // A sample on a block border belongs to both neighbours.
+      for (int bi = std::max(0, (i - 1) / kBlock); bi <= std::min(blk_n_ - 1, i / kBlock); ++bi) {
+        for (int bj = std::max(0, (j - 1) / kBlock); bj <= std::min(blk_n_ - 1, j / kBlock); ++bj) {
+          float& m = blk_max_[static_cast<std::size_t>(bi * blk_n_ + bj)];
+          m = std::max(m, h);
+        }
+      }
+    }
+  }
 
   // Grid.
   const KindSetup& s = kSetup[static_cast<int>(kind_)];
@@ -612,13 +645,21 @@ void Environment::finish() {
   }
   cell_start_.assign(cells + 1, 0);
   for (std::size_t c = 0; c < cells; ++c) cell_start_[c + 1] = cell_start_[c] + counts[c];
-  cell_items_.assign(cell_start_[cells], 0);
+  cell_items_.assign(cell_start_[cells], CellItem{0, 0, 0});
   std::vector<uint32_t> fill(cell_start_.begin(), cell_start_.end() - 1);
   for (std::size_t k = 0; k < prims_.size(); ++k) {
     int i0, i1, j0, j1;
     cell_range(prims_[k], i0, i1, j0, j1);
     for (int i = i0; i <= i1; ++i)
-      for (int j = j0; j <= j1; ++j) cell_items_[fill[static_cast<std::size_t>(i * grid_n_ + j)]++] = static_cast<uint32_t>(k);
+      for (int j = j0; j <= j1; ++j) {
+        cell_items_[fill[static_cast<std::size_t>(i * grid_n_ + j)]++] =
+            CellItem{prims_[k].top_z, prims_[k].bottom_z, static_cast<uint32_t>(k)};
+      }
+  }
+  // Lowest-reaching first: a ray walk stops scanning a cell at the first item entirely above it.
+  for (std::size_t c = 0; c < cells; ++c) {
+    std::sort(cell_items_.begin() + cell_start_[c], cell_items_.begin() + cell_start_[c + 1],
+              [](const CellItem& x, const CellItem& y) { return x.bottom_z > y.bottom_z || (x.bottom_z == y.bottom_z && x.index < y.index); });
   }
 }
 
@@ -690,7 +731,7 @@ int Environment::nearest_obstacle(const Eigen::Vector3d& p_ned, double max_m) co
     for (int j = j0; j <= j1; ++j) {
       const std::size_t c = static_cast<std::size_t>(i * grid_n_ + j);
       for (uint32_t it = cell_start_[c]; it < cell_start_[c + 1]; ++it) {
-        const Primitive& p = prims_[cell_items_[it]];
+        const Primitive& p = prims_[cell_items_[it].index];
         // Cheap lower bounds first: horizontal bounding circle and depth range.
         const float h = std::hypot(q.x() - p.bound_n, q.y() - p.bound_e) - p.bound_r;
         const float v = std::max(p.top_z - q.z(), q.z() - p.bottom_z);
@@ -698,7 +739,7 @@ int Environment::nearest_obstacle(const Eigen::Vector3d& p_ned, double max_m) co
         const float d = distance(p, q);
         if (d < best) {
           best = d;
-          best_k = static_cast<int>(cell_items_[it]);
+          best_k = static_cast<int>(cell_items_[it].index);
         }
       }
     }
@@ -752,19 +793,27 @@ bool Environment::raycast_obstacles(const V3& o, const V3& d, float t_max, Hit& 
   int best_k = -1;
   V3 best_n(0, 0, -1);
   const int max_steps = 2 * grid_n_ + 2;
+  float t_enter = t0;
   for (int step = 0; step < max_steps; ++step) {
     const std::size_t c = static_cast<std::size_t>(ix * grid_n_ + iy);
+    const float exit = std::min(tmx, tmy);
+    // Depth range the ray covers inside this cell: primitives entirely above or below it are
+    // skipped without the shape test.
+    const float za = o.z() + d.z() * t_enter, zb = o.z() + d.z() * std::min(exit, best);
+    const float zlo = std::min(za, zb), zhi = std::max(za, zb);
     for (uint32_t it = cell_start_[c]; it < cell_start_[c + 1]; ++it) {
-      const Primitive& p = prims_[cell_items_[it]];
+      const CellItem& item = cell_items_[it];
+      if (item.bottom_z < zlo) break;      // this and every later item lie above the ray
+      if (item.top_z > zhi) continue;      // below the ray
       float t;
       V3 nrm;
-      if (intersect(p, o, d, kRayEps, best, t, nrm)) {
+      if (intersect(prims_[item.index], o, d, kRayEps, best, t, nrm)) {
         best = t;
-        best_k = static_cast<int>(cell_items_[it]);
+        best_k = static_cast<int>(item.index);
         best_n = nrm;
       }
     }
-    const float exit = std::min(tmx, tmy);
+    t_enter = exit;
     if (exit >= best) break;   // the hit (or the range end) lies inside this cell
     if (tmx < tmy) {
       ix += sx;
@@ -786,43 +835,85 @@ bool Environment::raycast_obstacles(const V3& o, const V3& d, float t_max, Hit& 
 
 bool Environment::raycast_ground(const V3& o, const V3& d, float t_max, Hit& hit) const {
   const float dh = std::hypot(d.x(), d.y());
-  const float den = hf_lipschitz_ * dh + d.z();   // fastest rate at which the height gap closes
+  const float den_global = hf_lipschitz_ * dh + d.z();   // fastest rate the height gap closes
   auto gap_at = [&](float t) {
     const V3 p = o + t * d;
     return -p.z() - height_at(p.x(), p.y());
   };
   float t = 0;
-  float gap = gap_at(0);
-  if (gap <= 0) return false;                       // below ground: nothing sensible to see
-  if (den <= 1e-7f) return false;                   // the gap can never close
+  if (gap_at(0) <= 0) return false;                 // below ground: nothing sensible to see
+  if (den_global <= 1e-7f) return false;            // the gap can never close
   // Skip straight down to the highest terrain level.
   if (-o.z() > hf_max_ && d.z() > 0) t = (-o.z() - hf_max_) / d.z();
-  float prev = t;
+  const float blk_size = hf_step_ * static_cast<float>(kBlock);
+  const float grid_end = hf_origin_ + static_cast<float>(hf_n_ - 1) * hf_step_;
+  // Fine march over [t, t_to]: Lipschitz-safe steps, floored so grazing rays do not crawl;
+  // an overshoot below the surface is bisected back.
+  int budget = 192;
+  float den = den_global;
+  float t_prev = t;   // last march position known to be above ground
+  auto march = [&](float t_to, float& t_hit) -> bool {
+    while (budget-- > 0) {
+      const float gap = gap_at(t);
+      if (gap < 0.004f + 0.001f * t) {
+        if (gap < 0) {
+          float lo = t_prev, hi = t;
+          for (int i = 0; i < 10; ++i) {
+            const float mid = 0.5f * (lo + hi);
+            if (gap_at(mid) > 0) lo = mid; else hi = mid;
+          }
+          t = hi;
+        }
+        t_hit = t;
+        return true;
+      }
+      if (t >= t_to) return false;
+      t_prev = t;
+      t = std::min(t + std::max(gap / den, 0.03f + 0.04f * t), t_to);
+    }
+    return false;
+  };
+  float t_hit = -1;
   bool found = false;
-  constexpr int kMaxSteps = 96;
-  for (int i = 0; i < kMaxSteps; ++i) {
-    gap = gap_at(t);
-    if (gap < 0.004f + 0.001f * t) {
+  for (int guard = 0; guard < 4 * blk_n_ + 8 && t <= t_max && budget > 0; ++guard) {
+    const V3 p = o + t * d;
+    const bool inside = p.x() >= hf_origin_ && p.x() < grid_end && p.y() >= hf_origin_ && p.y() < grid_end;
+    if (!inside) {   // beyond the height field (constant extension): plain march to the end
+      den = den_global;
+      found = march(t_max, t_hit);
+      break;
+    }
+    const int bi = std::min(static_cast<int>((p.x() - hf_origin_) / blk_size), blk_n_ - 1);
+    const int bj = std::min(static_cast<int>((p.y() - hf_origin_) / blk_size), blk_n_ - 1);
+    float t_exit = t_max;
+    for (int a = 0; a < 2; ++a) {
+      if (std::fabs(d[a]) < 1e-9f) continue;
+      const int b = a == 0 ? bi : bj;
+      const float lo = hf_origin_ + static_cast<float>(b) * blk_size, hi = lo + blk_size;
+      t_exit = std::min(t_exit, ((d[a] > 0 ? hi : lo) - o[a]) / d[a]);
+    }
+    t_exit = std::max(t_exit, t);
+    const float alt_lo = std::min(-(o.z() + d.z() * t), -(o.z() + d.z() * t_exit));
+    const std::size_t blk = static_cast<std::size_t>(bi * blk_n_ + bj);
+    if (alt_lo > blk_max_[blk] + 0.01f) {
+      t = t_exit + 1e-3f;   // the ray passes above everything in this block
+      t_prev = t;
+      continue;
+    }
+    den = blk_lip_[blk] * dh + d.z();
+    if (den <= 1e-7f) {   // the gap cannot close inside this block
+      t = t_exit + 1e-3f;
+      t_prev = t;
+      continue;
+    }
+    if (march(t_exit, t_hit)) {
       found = true;
       break;
     }
-    prev = t;
-    // Lipschitz-safe step, floored so grazing rays do not crawl (then bisection refines).
-    t += std::max(gap / den, 0.01f + 0.02f * t);
-    if (t > t_max) {
-      t = t_max;
-      if (gap_at(t) > 0) return false;
-    }
+    t = std::max(t, t_exit) + 1e-3f;
   }
   if (!found) return false;
-  if (gap < 0) {   // overshot by the floor step: bisect between prev (above) and t (below)
-    float lo = prev, hi = t;
-    for (int i = 0; i < 8; ++i) {
-      const float mid = 0.5f * (lo + hi);
-      if (gap_at(mid) > 0) lo = mid; else hi = mid;
-    }
-    t = hi;
-  }
+  t = t_hit;
   if (t > t_max || t <= 0) return false;
   hit.t = t;
   hit.point = o + t * d;
@@ -837,6 +928,13 @@ bool Environment::raycast_ground(const V3& o, const V3& d, float t_max, Hit& hit
 }
 
 bool Environment::raycast(const V3& o, const V3& d, float t_max, Hit& hit) const {
+  // Looking down the ground is usually the nearest thing and bounds the obstacle walk; looking
+  // level or up the obstacles usually are and bound the ground march.
+  if (d.z() > 0.05f) {
+    const bool ground = raycast_ground(o, d, t_max, hit);
+    if (raycast_obstacles(o, d, ground ? hit.t : t_max, hit)) return true;
+    return ground;
+  }
   const bool obstacle = raycast_obstacles(o, d, t_max, hit);
   if (raycast_ground(o, d, obstacle ? hit.t : t_max, hit)) return true;
   return obstacle;

@@ -142,10 +142,20 @@ class Environment {
   std::vector<float> hf_;
   int hf_n_ = 0;
   float hf_origin_ = 0, hf_step_ = 1, hf_lipschitz_ = 0, hf_max_ = 0;
+  // Max height per block of kBlock x kBlock height-field cells: rays passing above a block's
+  // maximum skip it in one step.
+  static constexpr int kBlock = 8;
+  std::vector<float> blk_max_;
+  std::vector<float> blk_lip_;   // Lipschitz bound (max slope) inside each block
+  int blk_n_ = 0;
 
   // Uniform 2-D grid over the horizontal plane: cell -> primitive indices (CSR).
   std::vector<uint32_t> cell_start_;
-  std::vector<uint32_t> cell_items_;
+  struct CellItem {
+    float top_z, bottom_z;   // the primitive's depth range, for culling rays passing over/under
+    uint32_t index;
+  };
+  std::vector<CellItem> cell_items_;
   int grid_n_ = 0;
   float grid_origin_ = 0, grid_cell_ = 2, min_top_z_ = 0;
 };

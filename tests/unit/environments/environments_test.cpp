@@ -151,6 +151,9 @@ TEST(Environments, RayHitsKnownShapesAtTheRightDistance) {
 
   ASSERT_TRUE(intersect(make(Shape::kCapsule, V3(5, -3, -1), V3(5, 3, -1), 0.5f), o, north, 0, 100, t, n));
   EXPECT_NEAR(t, 4.5f, 1e-4f);
+  // Far away (float cancellation would break a naive formula): still hit at the right place.
+  ASSERT_TRUE(intersect(make(Shape::kCapsule, V3(150, -17, -30), V3(150, 0, -30), 0.45f), V3(0, -8, -30), north, 0, 1000, t, n));
+  EXPECT_NEAR(t, 149.55f, 2e-3f);
   // Beyond t_max: no hit.
   EXPECT_FALSE(intersect(make(Shape::kCapsule, V3(5, -3, -1), V3(5, 3, -1), 0.5f), o, north, 0, 4.0f, t, n));
 }

@@ -1,0 +1,274 @@
+// Software ray-casting camera (see camera.hpp).
+#include "sitl/camera/camera.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <stdexcept>
+
+namespace canopy::sitl::camera {
+
+namespace {
+
+using V3 = Eigen::Vector3f;
+using env::Material;
+
+constexpr double kDegToRad = 3.14159265358979323846 / 180.0;
+constexpr int kMaxSide = 4096;
+
+// Per-environment look: sky, fog, light and the base colour (RGB 0..1) of every material.
+struct Look {
+  V3 zenith, horizon;        // sky gradient; fog blends towards the horizon colour
+  float fog_m;               // e-folding distance of the fog
+  float range_m;             // rays stop here (fog leaves < 2 % of the surface colour)
+  V3 sun;                    // unit vector towards the sun (NED)
+  float sun_gain, ambient;
+  V3 material[env::kMaterialCount];
+};
+
+V3 rgb(int r, int g, int b) { return V3(static_cast<float>(r), static_cast<float>(g), static_cast<float>(b)) / 255.0f; }
+
+Look make_look(env::Kind kind) {
+  Look l{};
+  // Defaults shared by every world.
+  l.material[static_cast<int>(Material::kBark)] = rgb(92, 62, 42);
+  l.material[static_cast<int>(Material::kFoliage)] = rgb(44, 92, 34);
+  l.material[static_cast<int>(Material::kPine)] = rgb(28, 66, 36);
+  l.material[static_cast<int>(Material::kBush)] = rgb(62, 110, 40);
+  l.material[static_cast<int>(Material::kRock)] = rgb(122, 118, 114);
+  l.material[static_cast<int>(Material::kMetal)] = rgb(228, 230, 234);
+  l.material[static_cast<int>(Material::kWood)] = rgb(110, 80, 52);
+  l.material[static_cast<int>(Material::kLitter)] = rgb(96, 78, 48);
+  l.material[static_cast<int>(Material::kGrass)] = rgb(78, 138, 50);
+  l.material[static_cast<int>(Material::kSnow)] = rgb(236, 240, 248);
+  l.material[static_cast<int>(Material::kStone)] = rgb(104, 98, 94);
+  switch (kind) {
+    case env::Kind::kForest:
+      l.zenith = rgb(150, 185, 215);
+      l.horizon = rgb(150, 168, 160);
+      l.fog_m = 24.0f;
+      l.sun = V3(0.35f, 0.25f, -0.90f).normalized();
+      l.sun_gain = 0.55f;
+      l.ambient = 0.45f;
+      break;
+    case env::Kind::kMountain:
+      l.zenith = rgb(70, 120, 205);
+      l.horizon = rgb(200, 214, 232);
+      l.fog_m = 110.0f;
+      l.sun = V3(0.45f, -0.35f, -0.55f).normalized();
+      l.sun_gain = 0.75f;
+      l.ambient = 0.40f;
+      break;
+    case env::Kind::kPlain:
+      l.zenith = rgb(64, 118, 215);
+      l.horizon = rgb(196, 214, 236);
+      l.fog_m = 260.0f;
+      l.sun = V3(-0.30f, 0.45f, -0.65f).normalized();
+      l.sun_gain = 0.70f;
+      l.ambient = 0.42f;
+      break;
+  }
+  l.range_m = 4.0f * l.fog_m;
+  return l;
+}
+
+const Look kLooks[3] = {make_look(env::Kind::kForest), make_look(env::Kind::kMountain), make_look(env::Kind::kPlain)};
+
+inline float hash2(int32_t x, int32_t y) {
+  uint32_t h = static_cast<uint32_t>(x) * 0x8DA6B343u ^ static_cast<uint32_t>(y) * 0xD8163841u;
+  h ^= h >> 13;
+  h *= 0x5BD1E995u;
+  h ^= h >> 15;
+  return static_cast<float>(h & 0xFFFFFFu) * (1.0f / 16777216.0f);
+}
+
+// Smooth value noise in [0, 1), lattice spacing 1.
+inline float vnoise(float x, float y) {
+  const float fx = std::floor(x), fy = std::floor(y);
+  const auto ix = static_cast<int32_t>(fx), iy = static_cast<int32_t>(fy);
+  const float tx = x - fx, ty = y - fy;
+  const float sx = tx * tx * (3 - 2 * tx), sy = ty * ty * (3 - 2 * ty);
+  const float a = hash2(ix, iy), b = hash2(ix + 1, iy), c = hash2(ix, iy + 1), d = hash2(ix + 1, iy + 1);
+  const float ab = a + (b - a) * sx, cd = c + (d - c) * sx;
+  return ab + (cd - ab) * sy;
+}
+
+inline float fbm2(float x, float y) { return 0.65f * vnoise(x, y) + 0.35f * vnoise(2.3f * x + 17.0f, 2.3f * y - 5.0f); }
+
+inline V3 mix(const V3& a, const V3& b, float t) { return a + (b - a) * t; }
+
+V3 sky(const Look& l, const V3& d) {
+  const float up = std::clamp(-d.z(), 0.0f, 1.0f);
+  V3 c = mix(l.horizon, l.zenith, std::sqrt(up));
+  const float s = std::max(0.0f, d.dot(l.sun));
+  const float s2 = s * s, s4 = s2 * s2, s16 = s4 * s4 * s4 * s4;
+  return c + V3(1.0f, 0.95f, 0.8f) * (0.45f * s16 * s16);
+}
+
+// Surface colour (albedo) with its procedural texture, before lighting.
+V3 albedo(const Look& l, env::Kind kind, const env::Hit& h, const env::Environment& w) {
+  const V3& p = h.point;
+  const V3& base = l.material[static_cast<int>(h.material)];
+  switch (h.material) {
+    case Material::kBark: {
+      const auto& prim = w.primitives()[static_cast<std::size_t>(h.primitive)];
+      const float ang = std::atan2(p.y() - prim.a.y(), p.x() - prim.a.x());
+      const float k = static_cast<float>(h.primitive & 63);
+      const float wobble = vnoise(p.z() * 0.9f, k * 3.7f);
+      const float stripes = 0.5f + 0.5f * std::sin(ang * 9.0f + 5.0f * wobble + k);
+      const float grain = vnoise(ang * 6.0f + k, p.z() * 4.0f);
+      return base * (0.62f + 0.30f * stripes + 0.22f * grain);
+    }
+    case Material::kFoliage: {
+      const float n = fbm2(1.4f * (p.x() + 0.6f * p.z()), 1.4f * (p.y() - 0.5f * p.z()));
+      return base * (0.55f + 0.8f * n);
+    }
+    case Material::kBush: {
+      const float n = fbm2(3.0f * (p.x() + p.z()), 3.0f * (p.y() - p.z()));
+      return base * (0.6f + 0.7f * n);
+    }
+    case Material::kPine: {
+      const float n = fbm2(2.5f * (p.x() + p.z()), 2.5f * (p.y() + 0.7f * p.z()));
+      V3 c = base * (0.6f + 0.7f * n);
+      if (kind == env::Kind::kMountain && h.normal.z() < -0.45f && n > 0.45f) c = mix(c, l.material[static_cast<int>(Material::kSnow)], 0.8f);
+      return c;
+    }
+    case Material::kRock: {
+      const float n = fbm2(1.8f * (p.x() + p.z()), 1.8f * (p.y() - p.z()));
+      V3 c = base * (0.7f + 0.5f * n);
+      if (kind == env::Kind::kMountain && h.normal.z() < -0.6f) c = mix(c, l.material[static_cast<int>(Material::kSnow)], 0.85f);
+      return c;
+    }
+    case Material::kMetal:
+      return base;
+    case Material::kWood: {
+      const float n = vnoise(4.0f * (p.x() + p.y()), 6.0f * p.z());
+      return base * (0.75f + 0.4f * n);
+    }
+    case Material::kLitter: {
+      const float coarse = vnoise(0.35f * p.x(), 0.35f * p.y());
+      const float fine = fbm2(2.2f * p.x(), 2.2f * p.y());
+      const V3 moss = rgb(70, 96, 40);
+      V3 c = mix(base, moss, std::clamp(2.0f * coarse - 0.6f, 0.0f, 1.0f)) * (0.6f + 0.6f * fine);
+      // Sun flecks through the canopy.
+      const float fleck = vnoise(0.6f * p.x() + 31.0f, 0.6f * p.y());
+      return c * (0.75f + 0.6f * fleck * fleck);
+    }
+    case Material::kGrass: {
+      const float coarse = vnoise(0.08f * p.x(), 0.08f * p.y());
+      const float fine = fbm2(1.7f * p.x(), 1.7f * p.y());
+      return mix(base, rgb(120, 150, 60), 0.6f * coarse) * (0.7f + 0.45f * fine);
+    }
+    case Material::kSnow: {
+      const float n = fbm2(0.45f * p.x() + 0.2f * p.y(), 1.1f * p.y());
+      return base * (0.86f + 0.14f * n);
+    }
+    case Material::kStone: {
+      const float n = fbm2(0.9f * p.x(), 0.9f * p.y() + 0.5f * p.z());
+      return base * (0.7f + 0.5f * n);
+    }
+  }
+  return base;
+}
+
+inline uint8_t to_byte(float v) {
+  return static_cast<uint8_t>(std::clamp(v * 255.0f + 0.5f, 0.0f, 255.0f));
+}
+
+}  // namespace
+
+std::optional<std::string> validate(const CameraConfig& c) {
+  char buf[128];
+  if (c.width < 1 || c.width > kMaxSide) {
+    std::snprintf(buf, sizeof buf, "camera width %d out of range 1..%d", c.width, kMaxSide);
+    return std::string(buf);
+  }
+  if (c.height < 1 || c.height > kMaxSide) {
+    std::snprintf(buf, sizeof buf, "camera height %d out of range 1..%d", c.height, kMaxSide);
+    return std::string(buf);
+  }
+  if (!(c.hfov_deg > 0.0 && c.hfov_deg <= 170.0)) {
+    std::snprintf(buf, sizeof buf, "camera hfov_deg %g out of range (0, 170]", c.hfov_deg);
+    return std::string(buf);
+  }
+  if (!(c.pitch_deg >= -90.0 && c.pitch_deg <= 90.0)) {
+    std::snprintf(buf, sizeof buf, "camera pitch_deg %g out of range [-90, 90]", c.pitch_deg);
+    return std::string(buf);
+  }
+  return std::nullopt;
+}
+
+Camera::Camera(const CameraConfig& config) : config_(config) {
+  if (auto err = validate(config)) throw std::invalid_argument(*err);
+  const double f = 0.5 * config.width / std::tan(0.5 * config.hfov_deg * kDegToRad);
+  const double pitch = config.pitch_deg * kDegToRad;
+  // Camera frame = body FRD pitched about +Y (positive pitch raises +X towards -Z).
+  const Eigen::Matrix3d tilt = Eigen::AngleAxisd(pitch, Eigen::Vector3d::UnitY()).toRotationMatrix();
+  rays_body_.resize(static_cast<std::size_t>(config.width) * static_cast<std::size_t>(config.height));
+  for (int v = 0; v < config.height; ++v) {
+    for (int u = 0; u < config.width; ++u) {
+      const Eigen::Vector3d cam(1.0, (u + 0.5 - 0.5 * config.width) / f, (v + 0.5 - 0.5 * config.height) / f);
+      rays_body_[static_cast<std::size_t>(v * config.width + u)] = (tilt * cam.normalized()).cast<float>();
+    }
+  }
+}
+
+bool Camera::render(const env::Environment& world, const Eigen::Vector3d& p_ned, const Eigen::Quaterniond& q,
+                    std::span<uint8_t> bgr) const {
+  if (bgr.size() < frame_bytes()) return false;
+  const Look& l = kLooks[static_cast<int>(world.kind())];
+  const env::Kind kind = world.kind();
+  const Eigen::Matrix3f r = q.normalized().toRotationMatrix().cast<float>();
+  const V3 o = p_ned.cast<float>();
+  const float inv_fog = 1.0f / l.fog_m;
+  uint8_t* out = bgr.data();
+  for (const V3& ray : rays_body_) {
+    const V3 d = r * ray;
+    env::Hit h;
+    V3 c;
+    if (world.raycast(o, d, l.range_m, h)) {
+      const V3 a = albedo(l, kind, h, world);
+      float lambert = std::max(0.0f, h.normal.dot(l.sun));
+      if (h.material == Material::kFoliage || h.material == Material::kBush || h.material == Material::kPine) {
+        lambert = 0.5f * lambert + 0.25f;   // light through leaves: softer terminator
+      }
+      // Under the canopy the ground and lower trunks get less sky light.
+      float shade = l.ambient + l.sun_gain * lambert;
+      if (kind == env::Kind::kForest && h.material != Material::kFoliage) shade *= 0.78f;
+      c = a * shade;
+      const float fog = std::exp(-h.t * inv_fog);
+      c = mix(l.horizon, c, fog);
+    } else {
+      c = sky(l, d);
+    }
+    out[0] = to_byte(c.z());
+    out[1] = to_byte(c.y());
+    out[2] = to_byte(c.x());
+    out += 3;
+  }
+  return true;
+}
+
+std::optional<std::string> write_ppm(const std::string& path, int width, int height, std::span<const uint8_t> bgr) {
+  const std::size_t n = static_cast<std::size_t>(width) * static_cast<std::size_t>(height) * 3u;
+  if (width < 1 || height < 1 || bgr.size() < n) return "write_ppm: buffer smaller than " + std::to_string(width) + "x" + std::to_string(height) + "x3";
+  std::FILE* f = std::fopen(path.c_str(), "wb");
+  if (!f) return "cannot open " + path + " for writing";
+  std::fprintf(f, "P6\n%d %d\n255\n", width, height);
+  std::vector<uint8_t> row(static_cast<std::size_t>(width) * 3u);
+  bool ok = true;
+  for (int y = 0; y < height && ok; ++y) {
+    const uint8_t* src = bgr.data() + static_cast<std::size_t>(y) * row.size();
+    for (std::size_t x = 0; x < row.size(); x += 3) {
+      row[x] = src[x + 2];
+      row[x + 1] = src[x + 1];
+      row[x + 2] = src[x];
+    }
+    ok = std::fwrite(row.data(), 1, row.size(), f) == row.size();
+  }
+  ok = (std::fclose(f) == 0) && ok;
+  if (!ok) return "write error on " + path;
+  return std::nullopt;
+}
+
+}  // namespace canopy::sitl::camera
