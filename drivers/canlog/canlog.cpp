@@ -197,7 +197,7 @@ Record make_record(const hal::CanFrame& frame, std::string_view iface) {
   Record r;
   r.frame = frame;
   r.extended = true;
-  r.fd_flags = frame.fd ? kFdFlagBrs : 0;
+  r.fd_flags = frame.fd ? static_cast<uint8_t>(kFdFlagBrs | kFdFlagFdf) : 0;
   const std::size_t n = std::min(iface.size(), kMaxIfaceName);
   std::memcpy(r.iface.data(), iface.data(), n);
   r.iface[n] = '\0';

@@ -1,7 +1,7 @@
 // canlog: reads and writes CAN logs in can-utils' `candump -L` line format, so captures made
 // with candump can be decoded by Canopy and Canopy's own logs replayed with canplayer:
 //   (1712345678.123456) vcan0 1F3E810A#0102030405060708        classic frame
-//   (1712345678.123456) vcan0 1F3E810A##1<hex data>            CAN FD frame, flags nibble
+//   (1712345678.123456) vcan0 1F3E810A##5<hex data>            CAN FD frame, flags nibble
 // Malformed lines are rejected with their line number and a reason, never skipped silently.
 // Host/Linux only (stdio); allocates nothing (fixed line buffer); no exceptions.
 #pragma once
@@ -22,6 +22,7 @@ inline constexpr std::size_t kMaxIfaceName = 15;   // IFNAMSIZ - 1
 inline constexpr std::size_t kMaxLineLength = 200; // longest valid line is ~170 characters
 inline constexpr uint8_t kFdFlagBrs = 0x1;         // CANFD_BRS (bit-rate switch)
 inline constexpr uint8_t kFdFlagEsi = 0x2;         // CANFD_ESI
+inline constexpr uint8_t kFdFlagFdf = 0x4;         // CANFD_FDF (Linux >= 5.14 sets it on FD frames)
 
 struct Record {
   hal::CanFrame frame{};                    // frame.timestamp_us = log time in microseconds
@@ -57,7 +58,8 @@ Status<ParseError> parse_line(std::string_view line, Record& out);
 // (0 if out is too small; kMaxLineLength is always enough). The FD flags nibble written is
 // record.fd_flags (use kFdFlagBrs for frames sent with bit-rate switch).
 std::size_t format_line(const Record& record, std::span<char> out);
-// Convenience: a record from a frame on `iface` (FD frames get the BRS flag).
+// Convenience: a record from a frame on `iface`. FD frames get BRS|FDF ("##5"), which is what
+// candump prints for them on current kernels.
 Record make_record(const hal::CanFrame& frame, std::string_view iface);
 
 // Reads a log line by line. Blank lines are skipped; any other malformed line stops with its

@@ -60,7 +60,7 @@ TEST(Canlog, FormatsExactlyAsCandump) {
   f.fd = true;
   f.len = 12;
   n = cl::format_line(cl::make_record(f, "vcan0"), buf);
-  EXPECT_EQ(std::string(buf, n), "(1712345678.000042) vcan0 1003EB0A##1DE0AC1000000000000000000\n");
+  EXPECT_EQ(std::string(buf, n), "(1712345678.000042) vcan0 1003EB0A##5DE0AC1000000000000000000\n");
   char tiny[10];
   EXPECT_EQ(cl::format_line(cl::make_record(f, "vcan0"), tiny), 0u);
 }
