@@ -1,6 +1,7 @@
 // candump -L reader/writer tests: exact line layout, round trips, and every rejection reason
 // with its line number.
 #include "drivers/canlog/canlog.hpp"
+#include "firmware/dronecan/dronecan.hpp"
 
 #include <gtest/gtest.h>
 
@@ -189,4 +190,37 @@ TEST(Canlog, WriterOutputReadsBack) {
   }
   EXPECT_EQ(n, 20u);
   std::fclose(f);
+}
+
+// Lines written by the real candump -L (can-utils 2020.11, Linux 6.1 in UML) while tests/bus ran:
+// step 1's ESC Status from node 20 (classic, 3 frames) and RawIMU from node 10 (one FD frame).
+TEST(Canlog, RealCandumpLinesDecodeWithTheDronecanCodec) {
+  const char* lines[] = {
+      "(1797039188.869895) vcan0 08040A14#8D4C000000000080",
+      "(1797039188.869897) vcan0 08040A14#4C00000000000020",
+      "(1797039188.869898) vcan0 08040A14#000040",
+      "(1797039188.869908) vcan0 0803EB0A##5E80300000000006F12833A000000000000000000000000000000000000"
+      "00000000E8C800000000000000000000000000000000000000000000000000000000C0",
+  };
+  canopy::dronecan::Reassembler rx;
+  std::vector<canopy::dronecan::AnyMessage> got;
+  for (const char* l : lines) {
+    cl::Record r;
+    ASSERT_TRUE(cl::parse_line(l, r).has_value()) << l;
+    canopy::dronecan::Transfer t;
+    if (rx.accept(r.frame, r.frame.timestamp_us, t) == canopy::dronecan::RxResult::kComplete) {
+      canopy::dronecan::AnyMessage m;
+      ASSERT_TRUE(canopy::dronecan::decode_any(t, m).has_value());
+      got.push_back(m);
+    }
+  }
+  EXPECT_EQ(rx.stats().total_rejected(), 0u);  // CRC 0x4C8D and toggles of the ESC Status check out
+  ASSERT_EQ(got.size(), 2u);
+  const auto& esc = std::get<canopy::dronecan::EscStatus>(got[0]);
+  EXPECT_EQ(esc.voltage, 16.0f);
+  EXPECT_EQ(esc.esc_index, 0);
+  const auto& imu = std::get<canopy::dronecan::RawImu>(got[1]);
+  EXPECT_EQ(imu.timestamp_us, 1000u);
+  EXPECT_EQ(imu.integration_interval_s, 0.001f);
+  EXPECT_NEAR(imu.accelerometer_latest[2], -9.81f, 0.005f);
 }
