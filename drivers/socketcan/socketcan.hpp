@@ -134,6 +134,10 @@ struct BusOptions {
 Expected<BusHandle, BusError> open_bus(std::string_view spec, const BusOptions& options = {});
 
 // Removes the shared-memory segment of `local:NAME` (for tests and scripts). True if removed.
+// Launchers should call it before starting a fresh session: a process killed inside
+// wait_readable() leaves the segment's sleeper count raised, after which every send() makes a
+// FUTEX_WAKE syscall (correct, only slower); a process killed in the ~50 ns between claiming a
+// slot and publishing it would stall readers at that slot. A new segment clears both.
 bool unlink_local_bus(std::string_view name);
 
 // Path of the segment backing local:NAME (e.g. "/dev/shm/canopy-bus-NAME").
