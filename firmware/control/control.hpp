@@ -7,10 +7,10 @@
 // Templates over the scalar T (float or math::Fixed): LowPass, RateController,
 // AttitudeController, Mixer. Outer loops (Velocity/Position/AltitudeController) are float.
 // Float vs Fixed (Q16.16) agreement, asserted in tests/unit/control/float_fixed_test.cpp on one
-// recorded synthetic 20 s flight (1 kHz, rates to 1 rad/s, noise, gyro bias): stage by stage,
+// recorded synthetic 10 s flight (1 kHz, rates to 1 rad/s, noise, gyro bias): stage by stage,
 // attitude estimate within 0.02 deg, attitude-controller rates within 5e-3 rad/s, rate-controller
 // torques within 5e-4, mixer outputs within 5e-4; whole chain fed only by the sensors, mixer
-// outputs within 5e-3 (normalised units). Measured: 0.0035 deg, 1.1e-3, 1.0e-4, 5.8e-5, 1.35e-3.
+// outputs within 5e-3 (normalised units). Measured: 0.0026 deg, 1.1e-3, 1.0e-4, 5.8e-5, 4.8e-4.
 //
 // Units: rates rad/s (body FRD), angles rad, torques and thrust normalised (the mixer maps them
 // to motor outputs in [0, 1]; "1" of roll torque moves a motor by a full output range).

@@ -58,7 +58,7 @@ struct AttitudeEstimatorStats {
 };
 
 // AttitudeEstimator<T>, T = float or math::Fixed. Fixed tracks float within 0.02 deg on the
-// recorded flight of tests/unit/control/float_fixed_test.cpp (measured 0.0035 deg): the
+// recorded flight of tests/unit/control/float_fixed_test.cpp (measured 0.0026 deg): the
 // quaternion and the bias integrals are kept in math::Integrator (32 fraction bits for Fixed).
 // Call order: set_config() (optional), then update() per IMU sample; set_mag() whenever a mag
 // sample arrives. The first accepted update with a gated-in accel initialises the attitude from

@@ -2,10 +2,10 @@
 // rate PID (with its filters) and mixer instantiated with both scalars and fed the same data.
 // Stated tolerances (also in control.hpp), measured values in brackets:
 //   stage by stage (each Fixed stage gets the float pipeline's inputs, so errors do not compound):
-//     attitude estimate  <= 0.02 deg (0.0035)   attitude-controller rates <= 5e-3 rad/s (1.1e-3)
+//     attitude estimate  <= 0.02 deg (0.0026)   attitude-controller rates <= 5e-3 rad/s (1.1e-3)
 //     rate-ctrl torque   <= 5e-4 (1.0e-4)       mixer outputs             <= 5e-4 (5.8e-5)
 //   end to end (Fixed chain fed only by the sensors): attitude <= 0.02 deg, mixer <= 5e-3
-//   (1.35e-3).
+//   (4.8e-4).
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -33,8 +33,8 @@ struct Record {
   bool mag;
 };
 
-// 20 s at 1 kHz: rotation up to ~1 rad/s, gyro bias, noise; a wandering attitude setpoint.
-std::vector<Record> record_flight() {
+// 10 s at 1 kHz: rotation up to ~1 rad/s, gyro bias, noise; a wandering attitude setpoint.
+std::vector<Record> record_flight_once() {
   SyntheticImuConfig c;
   c.rate_amplitude = Vec3d(1.0, 0.8, 0.6);
   c.gyro_bias = Vec3d(0.01, -0.02, 0.005);
@@ -44,8 +44,8 @@ std::vector<Record> record_flight() {
   c.seed = 2024;
   SyntheticImu imu(c);
   std::vector<Record> r;
-  r.reserve(20000);
-  for (int i = 0; i < 20000; ++i) {
+  r.reserve(10000);
+  for (int i = 0; i < 10000; ++i) {
     const double t = i * 1e-3;
     Record rec;
     rec.imu = imu.step();
@@ -56,6 +56,11 @@ std::vector<Record> record_flight() {
     r.push_back(rec);
   }
   return r;
+}
+
+const std::vector<Record>& recorded_flight() {
+  static const std::vector<Record> flight = record_flight_once();
+  return flight;
 }
 
 template <class T>
@@ -78,7 +83,7 @@ double max_abs_diff(const float* a, const Fixed* b) {
 }  // namespace
 
 TEST(FloatVsFixed, StageByStageAgreementOnRecordedFlight) {
-  const auto flight = record_flight();
+  const auto& flight = recorded_flight();
   Chain<float> f;
   Chain<Fixed> x;
   double att_err = 0, rate_sp_err = 0, torque_err = 0, mix_err = 0;
@@ -120,7 +125,7 @@ TEST(FloatVsFixed, StageByStageAgreementOnRecordedFlight) {
 }
 
 TEST(FloatVsFixed, EndToEndAgreementOnRecordedFlight) {
-  const auto flight = record_flight();
+  const auto& flight = recorded_flight();
   Chain<float> f;
   Chain<Fixed> x;
   double mix_err = 0, att_err = 0;

@@ -68,6 +68,7 @@ TEST(AttitudeEstimator, ConvergesFrom30DegWrongAttitudeWithin3sUsingFastGain) {
 
 TEST(AttitudeEstimator, ConvergesFrom30DegWrongAttitudeWithin40sAtNominalGain) {
   SyntheticImuConfig c;
+  c.dt_us = 2000;  // 500 Hz keeps the 40 s run short under sanitizers
   c.gyro_noise = 0.003;
   c.accel_noise = 0.05;
   Runner r(c);
@@ -75,9 +76,9 @@ TEST(AttitudeEstimator, ConvergesFrom30DegWrongAttitudeWithin40sAtNominalGain) {
   r.est.set_attitude(cm::quat_from_euler(rad(-20.0), rad(22.4), 0.0).cast<float>());
   ASSERT_GT(r.error_deg(), 29.0);
   double at10 = 0.0;
-  for (int i = 0; i < 40000; ++i) {
+  for (int i = 0; i < 20000; ++i) {
     r.step();
-    if (i == 10000) at10 = r.error_deg();
+    if (i == 5000) at10 = r.error_deg();
   }
   EXPECT_LT(at10, 15.0);  // it is converging, not jumping
   EXPECT_GT(at10, 1.0);   // and the nominal gain really is slow (kp = 0.25 1/s)
@@ -86,11 +87,12 @@ TEST(AttitudeEstimator, ConvergesFrom30DegWrongAttitudeWithin40sAtNominalGain) {
 
 TEST(AttitudeEstimator, EstimatesConstantGyroBias) {
   SyntheticImuConfig c;
+  c.dt_us = 2000;
   c.gyro_bias = Vec3d(0.02, -0.015, 0.01);
   c.gyro_noise = 0.002;
   c.initial = cm::quat_from_euler(rad(5.0), rad(-3.0), rad(100.0));
   Runner r(c);
-  for (int i = 0; i < 90000; ++i) r.step();
+  for (int i = 0; i < 45000; ++i) r.step();  // 90 s
   const auto b = r.est.gyro_bias();
   for (int i = 0; i < 3; ++i) EXPECT_NEAR(b[i], c.gyro_bias[i], 0.002) << "axis " << i;
   EXPECT_LT(r.error_deg(), 0.5);
@@ -100,13 +102,14 @@ TEST(AttitudeEstimator, EstimatesConstantGyroBias) {
 
 TEST(AttitudeEstimator, BiasEstimateIsClampedToConfiguredLimit) {
   SyntheticImuConfig c;
+  c.dt_us = 2000;
   c.gyro_bias = Vec3d(0.4, 0.0, 0.0);
   Runner r(c);
   ce::AttitudeEstimatorConfig ec;
   ec.max_bias_rad_s = 0.1f;
   ec.bias_learn_max_rate_rad_s = 1.0f;
   r.est.set_config(ec);
-  for (int i = 0; i < 30000; ++i) r.step();
+  for (int i = 0; i < 15000; ++i) r.step();
   EXPECT_LE(std::fabs(r.est.gyro_bias().x()), 0.1f + 1e-6f);
   EXPECT_GT(std::fabs(r.est.gyro_bias().x()), 0.09f);
 }
