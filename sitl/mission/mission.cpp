@@ -12,11 +12,14 @@ constexpr double kPi = 3.14159265358979323846;
 constexpr double kDeg = kPi / 180.0;
 constexpr double kCentre = 0.5;
 constexpr double kAltModeClimbStick = 0.35;    // stick above centre at most while climbing
-constexpr double kAltGainStickPerM = 0.5;
+constexpr double kAltGainStickPerM = 0.3;
+constexpr double kAltDeadbandEdge = 0.07;       // thr_deadband 0.1 on the -1..1 stick = 0.05
+constexpr double kAltToleranceM = 0.04;
 constexpr double kArrivedM = 0.3;
 constexpr double kModeSettleS = 0.1;
 constexpr double kYawStick = 0.6;
-constexpr double kYawLeadS = 0.12;              // centre the stick this long before the target
+constexpr double kRateMaxYawDegS = 200.0;       // firmware defaults (params rate_max_yaw, rate_expo)
+constexpr double kRateExpo = 0.3;
 constexpr double kSettleBand = 0.05;            // 5 % of the step
 constexpr double kMoveGainStickPerM = 0.35;
 constexpr double kMoveMaxStick = 0.6;
@@ -24,6 +27,8 @@ constexpr double kLandStickAlt = 0.2;
 constexpr double kLandTimeoutS = 30.0;
 constexpr double kDisarmTimeoutS = 10.0;
 constexpr double kLevelSettleS = 1.0;
+constexpr double kArmRetryPeriodS = 1.5;
+constexpr double kArmSwitchLowS = 0.3;
 
 double sec(uint64_t us) { return static_cast<double>(us) * 1e-6; }
 double wrap_pi(double a) {
@@ -170,6 +175,7 @@ void MissionRunner::begin(const RigidState& s) {
   last_outside_ = 0.0;
   touchdown_us_ = 0;
   released_ = false;
+  yaw_sp_turned_ = 0.0;
   started_ = true;
 }
 
@@ -197,7 +203,12 @@ bool MissionRunner::run_step(const RigidState& s, bool motors) {
   const double vz = s.velocity_ned.z();
   const Eigen::Vector3d e = euler_zyx(s.attitude);
   auto alt_hold_stick = [&](double target) {
-    if (alt_mode()) return kCentre + std::clamp(kAltGainStickPerM * (target - alt), -kAltModeClimbStick, kAltModeClimbStick);
+    if (alt_mode()) {
+      // Out of the firmware's throttle deadband whenever there is an error worth correcting.
+      const double err = target - alt;
+      if (std::abs(err) < kAltToleranceM) return kCentre;
+      return kCentre + std::copysign(std::min(kAltModeClimbStick, kAltDeadbandEdge + kAltGainStickPerM * std::abs(err)), err);
+    }
     // Manual modes: the script pilot closes the altitude loop on throttle.
     hover_throttle_ = std::clamp(hover_throttle_ + 0.0002 * (target - alt), 0.3, 0.8);
     return std::clamp(hover_throttle_ + 0.25 * (target - alt) + 0.15 * vz, 0.0, 1.0);
@@ -216,10 +227,14 @@ bool MissionRunner::run_step(const RigidState& s, bool motors) {
   };
   const double target_alt = cur_.step.arg[0];
   switch (st.op) {
-    case Op::kArm:
-      sticks_.arm = true;
+    case Op::kArm: {
+      // Firmware arms on the switch's rising edge; if a pre-arm check (gyro calibration,
+      // ...) refused it, put the switch down briefly and try again, as a pilot would.
+      const double phase = std::fmod(t, kArmRetryPeriodS);
+      sticks_.arm = motors || phase < kArmRetryPeriodS - kArmSwitchLowS;
       sticks_.throttle = 0.0;
       return done_if(motors && t >= kArmDelayS, 10.0);
+    }
     case Op::kDisarm:
       sticks_.arm = false;
       return done_if(!motors && t >= kArmDelayS, 5.0);
@@ -238,7 +253,7 @@ bool MissionRunner::run_step(const RigidState& s, bool motors) {
     case Op::kTakeoff: {
       centre_attitude();
       sticks_.throttle = alt_hold_stick(target_alt);
-      const bool there = std::abs(target_alt - alt) < 0.05 && std::abs(vz) < 0.1;
+      const bool there = std::abs(target_alt - alt) < 2 * kAltToleranceM && std::abs(vz) < 0.15;
       if (there && alt_mode()) sticks_.throttle = kCentre;
       return done_if(there, kStepTimeoutS);
     }
@@ -275,11 +290,15 @@ bool MissionRunner::run_step(const RigidState& s, bool motors) {
       const double step = st.arg[0] * kDeg;
       const double err = wrap_pi(start_angle_ + step - e.z());
       if (!alt_mode()) sticks_.throttle = alt_hold_stick(-start_pos_.z());
-      const double rate = s.angular_velocity_body.z();
-      if (!released_ && std::abs(err) > std::abs(rate) * kYawLeadS && err * step > 0) {
-        sticks_.yaw = step > 0 ? kYawStick : -kYawStick;
+      // The firmware integrates the yaw stick into its heading setpoint (rate_max_yaw 200 deg/s,
+      // rate_expo 0.3 by default): hold the stick until that setpoint has turned by the step,
+      // so the firmware is asked for exactly this heading.
+      if (!released_) {
+        const double stick = step > 0 ? kYawStick : -kYawStick;
+        sticks_.yaw = stick;
+        yaw_sp_turned_ += kRateMaxYawDegS * kDeg * (kRateExpo * stick * stick * stick + (1 - kRateExpo) * stick) * 1e-3;
+        if (std::abs(yaw_sp_turned_) >= std::abs(step)) released_ = true;
       } else {
-        released_ = true;
         sticks_.yaw = 0.0;
       }
       const double frac = 1.0 - err / step;

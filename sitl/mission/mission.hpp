@@ -14,8 +14,9 @@
 //   wait S                       keep the sticks as they are for S s
 //   roll DEG | pitch DEG         attitude step: stick = DEG / angle_max (30 deg), held 2 s,
 //                                then centred
-//   yaw DEG                      turn DEG (positive clockwise from above) with the yaw stick,
-//                                centre it before the target; then 2 s to settle
+//   yaw DEG                      turn DEG (positive clockwise from above): yaw stick 0.6 for as
+//                                long as the firmware's heading setpoint needs (defaults
+//                                rate_max_yaw 200 deg/s, expo 0.3), then centred; 3 s in all
 //   move N E                     fly N m north and E m east (poshold), done within 0.3 m
 //   land                         descend, wait for touchdown and the firmware's auto-disarm
 #pragma once
@@ -114,6 +115,7 @@ class MissionRunner {
   double last_outside_ = 0.0;
   uint64_t touchdown_us_ = 0;
   bool released_ = false;
+  double yaw_sp_turned_ = 0.0;     // yaw: the firmware's heading setpoint change so far (rad)
   double hover_throttle_ = 0.55;
 };
 

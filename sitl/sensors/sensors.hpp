@@ -38,8 +38,9 @@ struct SensorNoise {
   double flow_noise_rad_s = 0.005;          // on the flow rate, per sample
 };
 
-// Earth field at the sim's origin (NED, gauss): a mid-latitude field, inclination ~64 deg.
-inline const Eigen::Vector3d kEarthFieldNedGauss{0.20, 0.01, 0.42};
+// Earth field at the sim origin (NED, gauss): mid-latitude, inclination ~64 deg, declination 0
+// (magnetic north = true north, so the firmware heading and the true heading agree).
+inline const Eigen::Vector3d kEarthFieldNedGauss{0.20, 0.0, 0.42};  // no declination
 
 class SensorSuite {
  public:

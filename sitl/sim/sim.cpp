@@ -48,7 +48,7 @@ constexpr uint32_t kOutageReplyTimeoutUs = 200'000;
 constexpr uint32_t kStartRepublishUs = 100'000;
 constexpr uint32_t kStartDrainUs = 30'000;
 constexpr double kTelemetryPeriodS = 0.033;
-constexpr double kUniformMotorsFraction = 0.01;  // motors within 1 % of full: no attitude control
+constexpr double kUniformMotorsFraction = 2.5 / 8191.0;  // equal outputs (2 LSB): no attitude control
 constexpr int kSendRetries = 1000;
 constexpr uint64_t kCrossCheckEvery = 1000;        // lean physics vs Simbody's realize, steps
 

@@ -1,0 +1,131 @@
+// sitl/collect: the expert pilot and the dataset collector behind `canopy-collect`. The pilot
+// has privileged knowledge of a sitl/environments world and flies smooth, exploratory,
+// collision-free routes under the canopy (kinematic: position/velocity/acceleration, attitude
+// from the acceleration); the collector renders the body camera at a fixed frame rate and writes
+// frames + labels in the MTRL dataset format (docs/dataset.md). Host-only; deterministic for
+// equal options; time is simulated, never read from a clock (except for the progress bar).
+#pragma once
+
+#include <Eigen/Core>
+#include <Eigen/Geometry>
+
+#include <cstdint>
+#include <functional>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "sitl/camera/camera.hpp"
+#include "sitl/environments/environments.hpp"
+
+namespace canopy::sitl::collect {
+
+struct PilotConfig {
+  double speed_m_s = 1.0;          // cruise speed (the paper's default mode)
+  double agl_min_m = 1.2;          // altitude band above the local ground
+  double agl_max_m = 4.0;          //   (lowered to stay 1.5 m under the canopy base)
+  double max_yaw_rate_deg_s = 35.0;
+  double max_accel_m_s2 = 1.5;
+  double max_climb_m_s = 0.5;
+  double look_ahead_m = 6.0;       // how far ahead free space is judged
+  double margin_m = 0.45;          // wanted gap between the vehicle's disc and any obstacle
+  double vehicle_radius_m = 0.34;  // World::kVehicleRadiusM
+};
+
+// Empty when usable, else a message naming the bad field.
+std::optional<std::string> validate(const PilotConfig& config);
+
+struct Pose {
+  double t_s = 0;
+  Eigen::Vector3d p{0, 0, 0};     // NED, m
+  Eigen::Vector3d v{0, 0, 0};     // NED, m/s
+  Eigen::Vector3d a{0, 0, 0};     // NED, m/s^2 (kinematic acceleration)
+  double yaw = 0;                 // heading, rad
+  Eigen::Quaterniond q = Eigen::Quaterniond::Identity();   // body (FRD) to world (NED)
+};
+
+// Attitude of a multirotor that accelerates by `a` (NED) with heading `yaw`: the thrust axis
+// (body -Z) points along a - g, body +X is the heading projected onto the plane normal to it.
+Eigen::Quaterniond attitude_from_acceleration(const Eigen::Vector3d& a, double yaw);
+
+class ExpertPilot {
+ public:
+  // Starts at the world's spawn point, at the bottom of the altitude band, heading from `seed`.
+  ExpertPilot(const env::Environment& world, const PilotConfig& config, uint64_t seed);
+
+  // Advances the kinematic state by dt seconds (0 < dt <= 0.05) and returns the new pose.
+  const Pose& step(double dt);
+  const Pose& pose() const { return pose_; }
+  // Horizontal + vertical distance flown so far, m.
+  double distance_m() const { return distance_; }
+  // Steps on which the planned move was refused by the safety check (the pilot held instead).
+  int refused_moves() const { return refused_; }
+  // Clearance (vehicle disc to nearest obstacle surface) of the current pose, m.
+  double clearance_m() const;
+
+ private:
+  void plan();
+
+  const env::Environment& world_;
+  PilotConfig cfg_;
+  uint64_t rng_;
+  Pose pose_;
+  double yaw_rate_ = 0;
+  double yaw_target_ = 0;
+  double speed_target_ = 0;
+  double wander_yaw_ = 0;
+  double agl_target_ = 2.0;
+  double agl_max_ = 4.0;
+  double next_wander_s_ = 0, next_agl_s_ = 0, next_plan_s_ = 0;
+  double distance_ = 0;
+  int refused_ = 0;
+};
+
+enum class Layout : uint8_t { kPacked, kPpm };
+
+struct Options {
+  env::Kind kind = env::Kind::kForest;
+  uint64_t seed = 1;
+  double minutes = 1.0;      // total simulated flight time
+  int flights = 1;           // flights over world seeds seed, seed+1, ...; minutes split evenly
+  int width = 64, height = 64;
+  double fps = 20.0;
+  double speed_m_s = 1.0;
+  double hfov_deg = 90.0;
+  double pitch_deg = 0.0;
+  Layout layout = Layout::kPacked;
+  std::string out;
+  bool quiet = false;
+  std::string command_line;  // recorded as the manifest's "source"
+};
+
+// Parses canopy-collect's arguments (argv[0] excluded). On error returns the message naming
+// the bad flag or value; `help` is set for --help.
+struct ParseResult {
+  std::optional<Options> options;
+  std::string error;
+  bool help = false;
+};
+ParseResult parse_args(const std::vector<std::string>& args);
+const char* usage();
+
+struct Summary {
+  int frames = 0;           // images rendered
+  int labelled = 0;         // rows written (frames minus one per flight)
+  double distance_m = 0;
+  double min_clearance_m = 1e9;
+  int refused_moves = 0;
+  double render_s = 0;      // wall time spent rendering (CPU clock)
+  double wall_s = 0;
+};
+
+// Every pose of a flight at the frame times, for tests (optional output of collect()).
+using FlightLog = std::vector<std::vector<Pose>>;
+
+// Runs the flights and writes the dataset into options.out. Progress goes to `progress`
+// (fraction done, frames so far) when given. Returns an error message on I/O failure.
+std::optional<std::string> collect(const Options& options, Summary& summary,
+                                   const std::function<void(double, int)>& progress = {},
+                                   FlightLog* log = nullptr);
+
+}  // namespace canopy::sitl::collect

@@ -1,0 +1,14 @@
+# SITL integration tests: real canopy-sim + canopy-fw processes over the userspace bus (and
+# over real vcan inside User-Mode Linux), flown by `canopy run` at max speed.
+if(NOT TARGET canopy-fw OR NOT TARGET canopy OR NOT TARGET canopy-sim)
+  message(STATUS "tests/integration: canopy-fw, canopy or canopy-sim missing; SITL flights not built")
+  return()
+endif()
+find_package(nlohmann_json REQUIRED)
+canopy_test(sitl_flight_test SOURCES flight_test.cpp
+  DEPS nlohmann_json::nlohmann_json canopy::dronecan canopy::canlog LABELS integration)
+target_compile_definitions(sitl_flight_test PRIVATE
+  CANOPY_LAUNCHER="$<TARGET_FILE:canopy>"
+  CANOPY_FW_PATH="$<TARGET_FILE:canopy-fw>"
+  CANOPY_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+add_dependencies(sitl_flight_test canopy canopy-sim canopy-fw)
