@@ -9,6 +9,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
 
 #include "tests/unit/estimation/synthetic_flight.hpp"
 
@@ -94,6 +95,8 @@ TEST(AttitudeEstimator, EstimatesConstantGyroBias) {
   Runner r(c);
   for (int i = 0; i < 45000; ++i) r.step();  // 90 s
   const auto b = r.est.gyro_bias();
+  std::printf("bias estimate %.4f %.4f %.4f rad/s (true 0.02 -0.015 0.01), attitude error %.3f deg\n",
+              b.x(), b.y(), b.z(), r.error_deg());
   for (int i = 0; i < 3; ++i) EXPECT_NEAR(b[i], c.gyro_bias[i], 0.002) << "axis " << i;
   EXPECT_LT(r.error_deg(), 0.5);
   // rates() is bias corrected: at rest it reads ~0.
@@ -126,6 +129,7 @@ TEST(AttitudeEstimator, TracksRotationProfileWithin1Deg) {
     r.step();
     if (i > 5000) max_err = std::max(max_err, r.error_deg());
   }
+  std::printf("rotation profile: max attitude error %.3f deg after 5 s\n", max_err);
   EXPECT_LT(max_err, 1.0);
 }
 
