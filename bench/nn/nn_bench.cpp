@@ -176,7 +176,7 @@ class Capture : public benchmark::ConsoleReporter {
     for (const Run& r : runs) {
       if (r.iterations == 0) continue;
       const std::string name = r.benchmark_name();
-      seconds[name] = r.real_accumulated_time / static_cast<double>(r.iterations);
+      seconds[name] = r.cpu_accumulated_time / static_cast<double>(r.iterations);  // CPU: the host is shared
       auto it = r.counters.find("items_per_second");
       if (it != r.counters.end()) items_per_second[name] = it->second.value;
     }
@@ -207,7 +207,7 @@ int main(int argc, char** argv) {
   const double conv = get(rep.items_per_second, "BM_PaperConv2Optimised/min_time:1.000");
   const double peak = get(rep.items_per_second, "BM_PeakVpmaddwdLoop/min_time:0.500");
   constexpr double kAvx2CeilingMacPerCycle = 32.0;  // 2 x vpmaddwd (16 MACs) per cycle
-  std::printf("\n== summary (one process, one core) ==\n");
+  std::printf("\n== summary (one process, one core; CPU time per run) ==\n");
   if (f > 0 && q > 0) {
     std::printf("latency: float reference %.1f ms, int8 reference %.1f ms, int8 optimised %.2f ms\n",
                 f * 1e3, r * 1e3, q * 1e3);

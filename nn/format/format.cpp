@@ -77,6 +77,9 @@ Unexpected<Error> fail(ErrorCode code, const char* fmt, ...) {
   return unexpected(e);
 }
 
+// printf %u argument (uint32_t is unsigned long on arm-none-eabi).
+constexpr unsigned U(uint32_t v) { return static_cast<unsigned>(v); }
+
 constexpr uint32_t align_up(uint32_t v, uint32_t a) { return (v + a - 1) / a * a; }
 
 // Copies a NUL-padded fixed field into a terminated string; false if not terminated.
@@ -191,7 +194,7 @@ Expected<ModelView, Error> decode(std::span<const std::byte> file, const Preset&
   const std::size_t size = file.size();
   if (size < kHeaderBytes + kCrcBytes) {
     return fail(ErrorCode::truncated, "truncated: file has %zu bytes, a model needs at least %u",
-                size, kHeaderBytes + kCrcBytes);
+                size, U(kHeaderBytes + kCrcBytes));
   }
   if (std::memcmp(b + kOffMagic, kMagic.data(), kMagic.size()) != 0) {
     return fail(ErrorCode::bad_magic, "bad magic: expected \"CNPYMTRL\" at offset 0");
@@ -205,17 +208,17 @@ Expected<ModelView, Error> decode(std::span<const std::byte> file, const Preset&
   const uint16_t entry_bytes = rd<uint16_t>(b + kOffEntryBytes);
   if (header_bytes != kHeaderBytes || entry_bytes != kTensorEntryBytes) {
     return fail(ErrorCode::bad_header, "bad header: header_bytes %u (want %u), entry_bytes %u (want %u)",
-                static_cast<unsigned>(header_bytes), kHeaderBytes,
-                static_cast<unsigned>(entry_bytes), kTensorEntryBytes);
+                static_cast<unsigned>(header_bytes), U(kHeaderBytes),
+                static_cast<unsigned>(entry_bytes), U(kTensorEntryBytes));
   }
   const uint32_t file_bytes = rd<uint32_t>(b + kOffFileBytes);
   if (size < file_bytes) {
     return fail(ErrorCode::truncated, "truncated: header says %u bytes, file has %zu",
-                file_bytes, size);
+                U(file_bytes), size);
   }
   if (size > file_bytes) {
     return fail(ErrorCode::trailing_bytes, "trailing bytes: header says %u bytes, file has %zu",
-                file_bytes, size);
+                U(file_bytes), size);
   }
   const uint32_t tensor_count = rd<uint16_t>(b + kOffTensorCount);
   const uint32_t table = rd<uint32_t>(b + kOffTableOffset);
@@ -224,7 +227,7 @@ Expected<ModelView, Error> decode(std::span<const std::byte> file, const Preset&
       uint64_t{table} + uint64_t{tensor_count} * kTensorEntryBytes > body_end) {
     return fail(ErrorCode::bad_header,
                 "bad header: tensor table (offset %u, %u entries) outside the file (%u bytes)",
-                table, tensor_count, file_bytes);
+                U(table), U(tensor_count), U(file_bytes));
   }
   const uint32_t stored_crc = rd<uint32_t>(b + body_end);
   const uint32_t crc = crc32(file.first(body_end));
@@ -234,7 +237,7 @@ Expected<ModelView, Error> decode(std::span<const std::byte> file, const Preset&
   }
   if (reinterpret_cast<uintptr_t>(b) % kDataAlignment != 0) {
     return fail(ErrorCode::misaligned_buffer, "model buffer is not %u-byte aligned",
-                kDataAlignment);
+                U(kDataAlignment));
   }
 
   // Preset and topology.
@@ -295,7 +298,7 @@ Expected<ModelView, Error> decode(std::span<const std::byte> file, const Preset&
     const std::byte* ent = b + table + i * kTensorEntryBytes;
     std::array<char, kNameBytes + 1> name{};
     if (!fixed_string(ent + kEntName, kNameBytes, name)) {
-      return fail(ErrorCode::bad_tensor_table, "tensor entry %u: name is not NUL-terminated", i);
+      return fail(ErrorCode::bad_tensor_table, "tensor entry %u: name is not NUL-terminated", U(i));
     }
     const std::string_view nv(name.data());
     Expect* ex = nullptr;
@@ -385,14 +388,14 @@ Expected<ModelView, Error> decode(std::span<const std::byte> file, const Preset&
     const uint64_t need_bytes = count * dtype_bytes(want_dtype);
     if (data_bytes != need_bytes) {
       return fail(ErrorCode::bad_data_range, "tensor '%s': data_bytes %u, shape needs %llu",
-                  name.data(), data_bytes, static_cast<unsigned long long>(need_bytes));
+                  name.data(), U(data_bytes), static_cast<unsigned long long>(need_bytes));
     }
     if (want_dtype != DType::none) {
       if (data_offset % kDataAlignment != 0 || data_offset < table ||
           uint64_t{data_offset} + data_bytes > body_end) {
         return fail(ErrorCode::bad_data_range,
                     "tensor '%s': data [%u, +%u) outside the file body (%u bytes) or not %u-aligned",
-                    name.data(), data_offset, data_bytes, body_end, kDataAlignment);
+                    name.data(), U(data_offset), U(data_bytes), U(body_end), U(kDataAlignment));
       }
       tv.data = b + data_offset;
       tv.bytes = data_bytes;
@@ -407,13 +410,13 @@ Expected<ModelView, Error> decode(std::span<const std::byte> file, const Preset&
       return fail(ErrorCode::bad_quant,
                   "tensor '%s': quant kind %u axis %u count %u, expected kind %u axis 0 count %u",
                   name.data(), static_cast<unsigned>(quant_raw), static_cast<unsigned>(quant_axis),
-                  qcount, static_cast<unsigned>(want_quant), want_qcount);
+                  U(qcount), static_cast<unsigned>(want_quant), U(want_qcount));
     }
     if (qcount > 0) {
       if (qoff % kQuantAlignment != 0 || qoff < table ||
           uint64_t{qoff} + uint64_t{qcount} * 8u > body_end) {
         return fail(ErrorCode::bad_quant, "tensor '%s': quant record at %u (+%u) outside the file body",
-                    name.data(), qoff, qcount * 8u);
+                    name.data(), U(qoff), U(qcount * 8u));
       }
       tv.quant = want_quant;
       tv.quant_count = qcount;
@@ -424,12 +427,12 @@ Expected<ModelView, Error> decode(std::span<const std::byte> file, const Preset&
         const int32_t zp = tv.zero_points[q];
         if (!std::isfinite(s) || !(s > 0.0f)) {
           return fail(ErrorCode::bad_quant, "tensor '%s': scale[%u] = %g is not finite and > 0",
-                      name.data(), q, static_cast<double>(s));
+                      name.data(), U(q), static_cast<double>(s));
         }
         const bool weight = ex->role == Role::weight;
         if ((weight && zp != 0) || zp < kInt8Min || zp > kInt8Max) {
           return fail(ErrorCode::bad_quant, "tensor '%s': zero_point[%u] = %d (%s)", name.data(),
-                      q, static_cast<int>(zp), weight ? "weights are symmetric: 0" : "[-128, 127]");
+                      U(q), static_cast<int>(zp), weight ? "weights are symmetric: 0" : "[-128, 127]");
         }
       }
     }
@@ -475,7 +478,7 @@ Expected<const Preset*, Error> peek_preset(std::span<const std::byte> file) {
   const std::byte* b = file.data();
   if (file.size() < kHeaderBytes + kCrcBytes) {
     return fail(ErrorCode::truncated, "truncated: file has %zu bytes, a model needs at least %u",
-                file.size(), kHeaderBytes + kCrcBytes);
+                file.size(), U(kHeaderBytes + kCrcBytes));
   }
   if (std::memcmp(b + kOffMagic, kMagic.data(), kMagic.size()) != 0) {
     return fail(ErrorCode::bad_magic, "bad magic: expected \"CNPYMTRL\" at offset 0");
@@ -547,7 +550,7 @@ Status<Error> encode(const ModelDesc& d, std::span<std::byte> out) {
   const Layout l = layout(d);
   if (out.size() < l.total) {
     return fail(ErrorCode::buffer_too_small, "encode: buffer has %zu bytes, model needs %u",
-                out.size(), l.total);
+                out.size(), U(l.total));
   }
   if (d.preset == nullptr || d.tensors.size() > UINT16_MAX) {
     return fail(ErrorCode::bad_header, "encode: no preset or too many tensors");

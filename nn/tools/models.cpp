@@ -79,7 +79,6 @@ Int8Model random_int8_model(const Preset& p, uint32_t seed) {
   Int8Model m;
   m.preset = &p;
   std::mt19937 rng(seed);
-  std::uniform_int_distribution<int> wq(-kWeightMax, kWeightMax);
   std::uniform_real_distribution<float> u(0.5f, 1.5f);
   std::uniform_real_distribution<float> neg(0.0f, 0.3f);
   // Real-valued rms of the tensor entering each layer (He-like propagation, see docs/nn.md).
@@ -102,7 +101,12 @@ Int8Model random_int8_model(const Preset& p, uint32_t seed) {
       w.resize(static_cast<std::size_t>(s.weight_count()));
       b.resize(static_cast<std::size_t>(s.bias_count()));
       ws.resize(static_cast<std::size_t>(s.out_channels));
-      for (int8_t& v : w) v = static_cast<int8_t>(wq(rng));
+      // Weights: a plain 64-bit LCG (std distributions are slow in Debug for 43 M values).
+      uint64_t lcg = (static_cast<uint64_t>(rng()) << 32) | rng();
+      for (int8_t& v : w) {
+        lcg = lcg * 6364136223846793005ULL + 1442695040888963407ULL;
+        v = static_cast<int8_t>(static_cast<int>((lcg >> 33) % 255u) - kWeightMax);
+      }
       const float base = kHeGain / (127.0f * std::sqrt(static_cast<float>(s.depth)));
       for (std::size_t c = 0; c < ws.size(); ++c) {
         ws[c] = base * u(rng);

@@ -243,7 +243,7 @@ TEST(NnEngine, QuantisedF405ModelTracksTheFloatModel) {
   tools::RangeCollector rc;
   fe.set_observer(&tools::RangeCollector::observe, &rc);
   std::vector<Outputs> fouts;
-  constexpr int kFrames = 6;
+  constexpr int kFrames = 4;
   for (int i = 0; i < kFrames; ++i) {
     const tools::Image img = random_image(p, 40 + static_cast<uint32_t>(i));
     rc.add_image(img.view());

@@ -197,20 +197,50 @@ inline int32_t dot_1x1(const int8_t* w, const int16_t* x, int depth) {
   return reduce1(a) + dot_tail(w, x, k16, depth);
 }
 #else
+// Portable kernels: one pass over k with the block's operands loaded once per k (register
+// blocking, 6 loads per 8 MACs), the shape a Cortex-M4 compiler turns into MLA/SMLABB chains.
 inline void dot_4x2(const int8_t* w0, const int8_t* w1, const int16_t* x0, const int16_t* x1,
                     const int16_t* x2, const int16_t* x3, int depth, int32_t out[8]) {
-  const int16_t* xs[4] = {x0, x1, x2, x3};
-  for (int p = 0; p < 4; ++p) {
-    out[p * 2] = dot_tail(w0, xs[p], 0, depth);
-    out[p * 2 + 1] = dot_tail(w1, xs[p], 0, depth);
+  int32_t a0 = 0, a1 = 0, a2 = 0, a3 = 0, a4 = 0, a5 = 0, a6 = 0, a7 = 0;
+  for (int k = 0; k < depth; ++k) {
+    const int32_t wa = w0[k];
+    const int32_t wb = w1[k];
+    const int32_t v0 = x0[k];
+    const int32_t v1 = x1[k];
+    const int32_t v2 = x2[k];
+    const int32_t v3 = x3[k];
+    a0 += wa * v0;
+    a1 += wb * v0;
+    a2 += wa * v1;
+    a3 += wb * v1;
+    a4 += wa * v2;
+    a5 += wb * v2;
+    a6 += wa * v3;
+    a7 += wb * v3;
   }
+  out[0] = a0;
+  out[1] = a1;
+  out[2] = a2;
+  out[3] = a3;
+  out[4] = a4;
+  out[5] = a5;
+  out[6] = a6;
+  out[7] = a7;
 }
 inline void dot_1x4(const int8_t* w0, const int8_t* w1, const int8_t* w2, const int8_t* w3,
                     const int16_t* x, int depth, int32_t out[4]) {
-  out[0] = dot_tail(w0, x, 0, depth);
-  out[1] = dot_tail(w1, x, 0, depth);
-  out[2] = dot_tail(w2, x, 0, depth);
-  out[3] = dot_tail(w3, x, 0, depth);
+  int32_t a0 = 0, a1 = 0, a2 = 0, a3 = 0;
+  for (int k = 0; k < depth; ++k) {
+    const int32_t v = x[k];
+    a0 += int32_t{w0[k]} * v;
+    a1 += int32_t{w1[k]} * v;
+    a2 += int32_t{w2[k]} * v;
+    a3 += int32_t{w3[k]} * v;
+  }
+  out[0] = a0;
+  out[1] = a1;
+  out[2] = a2;
+  out[3] = a3;
 }
 inline int32_t dot_1x1(const int8_t* w, const int16_t* x, int depth) {
   return dot_tail(w, x, 0, depth);
