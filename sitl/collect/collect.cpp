@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <ctime>
 #include <filesystem>
 #include <memory>
 
@@ -320,8 +321,15 @@ struct FileCloser {
 };
 using File = std::unique_ptr<std::FILE, FileCloser>;
 
-double cpu_now_s() {
+double wall_now_s() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+// CPU time of this thread: render cost without the other processes sharing the machine.
+double cpu_now_s() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
 }
 
 }  // namespace
@@ -330,7 +338,8 @@ std::optional<std::string> collect(const Options& o, Summary& summary,
                                    const std::function<void(double, int)>& progress, FlightLog* log) {
   namespace fs = std::filesystem;
   summary = Summary{};
-  const double wall0 = cpu_now_s();
+  const double wall0 = wall_now_s();
+  const double cpu0 = cpu_now_s();
   camera::CameraConfig cam_cfg{o.width, o.height, o.hfov_deg, o.pitch_deg};
   if (auto err = camera::validate(cam_cfg)) return *err;
   PilotConfig pilot_cfg;
@@ -446,7 +455,8 @@ std::optional<std::string> collect(const Options& o, Summary& summary,
                static_cast<unsigned long long>(o.seed + static_cast<uint64_t>(o.flights) - 1), o.flights, o.speed_m_s,
                o.hfov_deg, o.pitch_deg, row, summary.distance_m, summary.min_clearance_m);
   if (std::fflush(m.get()) != 0 || std::ferror(m.get())) return "write error on " + manifest;
-  summary.wall_s = cpu_now_s() - wall0;
+  summary.wall_s = wall_now_s() - wall0;
+  summary.cpu_s = cpu_now_s() - cpu0;
   return std::nullopt;
 }
 

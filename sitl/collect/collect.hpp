@@ -115,7 +115,8 @@ struct Summary {
   double distance_m = 0;
   double min_clearance_m = 1e9;
   int refused_moves = 0;
-  double render_s = 0;      // wall time spent rendering (CPU clock)
+  double render_s = 0;      // CPU time spent rendering (this thread)
+  double cpu_s = 0;         // CPU time of the whole collection (this thread)
   double wall_s = 0;
 };
 

@@ -55,9 +55,9 @@ int main(int argc, char** argv) {
   if (tty && !o.quiet) std::fputc('\n', stderr);
   if (!o.quiet) {
     std::printf("canopy-collect: %d labelled frames (%d rendered), %.1f m flown, min clearance %.2f m, %d refused moves, "
-                "%.2f s wall (%.0f frames/s, render %.3f ms/frame)\n",
-                s.labelled, s.frames, s.distance_m, s.min_clearance_m, s.refused_moves, s.wall_s,
-                s.frames / (s.wall_s > 0 ? s.wall_s : 1), 1e3 * s.render_s / (s.frames > 0 ? s.frames : 1));
+                "%.2f s wall, %.2f s CPU (%.0f frames per CPU second, render %.3f ms CPU/frame)\n",
+                s.labelled, s.frames, s.distance_m, s.min_clearance_m, s.refused_moves, s.wall_s, s.cpu_s,
+                s.frames / (s.cpu_s > 0 ? s.cpu_s : 1), 1e3 * s.render_s / (s.frames > 0 ? s.frames : 1));
   }
   return 0;
 }
