@@ -23,3 +23,15 @@ add_test(NAME board_matekf405_size_within_budget
                  --script ${CMAKE_SOURCE_DIR}/boards/matekf405/size_report.cmake)
 set_tests_properties(board_matekf405_size_within_budget PROPERTIES
   LABELS "board" SKIP_RETURN_CODE 77 TIMEOUT 60)
+
+# The linux-aarch64 preset's unit tests (cross-built by scripts/test before the host presets)
+# run under qemu-aarch64-static through that build's own ctest. Plain host build only: the
+# sanitizer preset would just run the same aarch64 binaries again.
+set(CANOPY_AARCH64_BUILD ${CMAKE_SOURCE_DIR}/build/linux-aarch64
+    CACHE PATH "linux-aarch64 build whose unit tests run under qemu-aarch64-static")
+if(NOT CANOPY_SANITIZE)
+  add_test(NAME board_linux_aarch64_unit_tests_under_qemu
+           COMMAND ${_py} ${CMAKE_CURRENT_SOURCE_DIR}/aarch64_ctest.py --build ${CANOPY_AARCH64_BUILD})
+  set_tests_properties(board_linux_aarch64_unit_tests_under_qemu PROPERTIES
+    LABELS "board;aarch64" SKIP_RETURN_CODE 77 TIMEOUT 600)
+endif()

@@ -1,0 +1,69 @@
+// linux-aarch64 board pieces (a Raspberry Pi 4 class computer with a CAN HAT): the POSIX
+// hal devices the firmware process needs besides the DroneCAN node: a CLOCK_MONOTONIC clock,
+// the CLI on stdin/stdout, parameters in a file, and the real-time thread setup.
+// Linux only. FileStorage allocates nothing after construction; nothing here throws.
+#pragma once
+
+#include <array>
+#include <cstddef>
+#include <cstdint>
+#include <span>
+
+#include "firmware/hal/hal.hpp"
+
+namespace canopy::boards::linux_aarch64 {
+
+// CLOCK_MONOTONIC microseconds since the clock was constructed (board uptime).
+class MonotonicClock final : public hal::Clock {
+ public:
+  MonotonicClock();
+  uint64_t now_us() const override;
+
+ private:
+  uint64_t origin_us_ = 0;
+};
+
+// Non-blocking stdin (read) and stdout (write). eof() once stdin has closed.
+class StdioConsole final : public hal::Console {
+ public:
+  StdioConsole();
+  std::size_t read(std::span<char> out) override;
+  void write(std::span<const char> text) override;
+  bool eof() const { return eof_; }
+
+ private:
+  bool eof_ = false;
+};
+
+// Parameters in a file of kSize bytes (created erased, 0xFF, when missing). Reads come from a
+// copy in memory; every write goes to the file at once (pwrite + fdatasync), so a power cut
+// loses at most the write in progress. A missing directory or unwritable file is reported by
+// open() and by write() returning false.
+class FileStorage final : public hal::Storage {
+ public:
+  static constexpr std::size_t kSize = 4096;
+  enum class Error : uint8_t { kOpen, kRead, kShortFile };
+  // Opens (or creates) path. On kShortFile the content is kept and the rest reads erased.
+  bool open(const char* path, Error* error = nullptr);
+  ~FileStorage() override;
+
+  std::size_t size() const override { return kSize; }
+  bool read(std::size_t offset, std::span<std::byte> out) override;
+  bool write(std::size_t offset, std::span<const std::byte> data) override;
+  bool is_open() const { return fd_ >= 0; }
+
+ private:
+  int fd_ = -1;
+  std::array<std::byte, kSize> image_{};
+};
+
+// Real-time scheduling for the calling thread: SCHED_FIFO at `priority` and memory locked.
+// Returns a one-line description of what was obtained (or why not), never fails the process.
+struct RealtimeResult {
+  bool fifo = false;
+  bool locked = false;
+  std::array<char, 200> message{};
+};
+RealtimeResult make_realtime(int priority);
+
+}  // namespace canopy::boards::linux_aarch64

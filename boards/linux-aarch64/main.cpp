@@ -1,0 +1,160 @@
+// canopy-linux: the firmware as a process on an aarch64 Linux board (Raspberry Pi 4 + CAN
+// HAT). CAN IMU, sensors, RC and ESCs over SocketCAN through the same DroneCAN node as SITL;
+// parameters in a file; the CLI on stdin/stdout. The control chain runs on one real-time
+// thread (SCHED_FIFO when permitted, said when not).
+//
+//   canopy-linux [--bus can0|vcan0|local:NAME] [--params FILE] [--duration S] [--rt-priority N]
+#include <pthread.h>
+#include <signal.h>
+
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <string_view>
+
+#include "boards/linux-aarch64/linux_board.hpp"
+#include "drivers/dronecan_node/dronecan_node.hpp"
+#include "drivers/socketcan/socketcan.hpp"
+#include "firmware/flight/flight.hpp"
+
+namespace {
+
+using namespace canopy;
+namespace lb = boards::linux_aarch64;
+
+constexpr int kExitBadFlags = 2;
+constexpr int kExitNoBus = 3;
+constexpr int kDefaultRtPriority = 80;
+constexpr uint32_t kIdleWaitUs = 200;   // sleep on the bus when no task is due
+
+struct Flags {
+  const char* bus = "can0";
+  const char* params = "canopy-params.bin";
+  double duration_s = 0.0;   // 0: until stdin closes or SIGINT/SIGTERM
+  int rt_priority = kDefaultRtPriority;
+};
+
+volatile sig_atomic_t g_stop = 0;
+void on_signal(int) { g_stop = 1; }
+
+bool parse(int argc, char** argv, Flags& f) {
+  for (int i = 1; i < argc; ++i) {
+    const std::string_view a = argv[i];
+    const bool has_value = i + 1 < argc;
+    if (a == "--bus" && has_value) {
+      f.bus = argv[++i];
+    } else if (a == "--params" && has_value) {
+      f.params = argv[++i];
+    } else if (a == "--duration" && has_value) {
+      char* end = nullptr;
+      f.duration_s = std::strtod(argv[++i], &end);
+      if (end == argv[i] || *end != '\0' || !(f.duration_s >= 0.0)) {
+        std::fprintf(stderr, "canopy-linux: --duration wants seconds >= 0, got '%s'\n", argv[i]);
+        return false;
+      }
+    } else if (a == "--rt-priority" && has_value) {
+      char* end = nullptr;
+      const long p = std::strtol(argv[++i], &end, 10);
+      if (end == argv[i] || *end != '\0' || p < 1 || p > 99) {
+        std::fprintf(stderr, "canopy-linux: --rt-priority wants 1..99, got '%s'\n", argv[i]);
+        return false;
+      }
+      f.rt_priority = static_cast<int>(p);
+    } else {
+      std::fprintf(stderr,
+                   "canopy-linux: unknown or incomplete flag '%s'\n"
+                   "usage: canopy-linux [--bus can0|vcan0|local:NAME] [--params FILE] "
+                   "[--duration S] [--rt-priority 1..99]\n",
+                   argv[i]);
+      return false;
+    }
+  }
+  return true;
+}
+
+struct Context {
+  Flags flags;
+  socketcan::BusHandle bus;
+  int exit_code = 0;
+};
+
+void* control_thread(void* arg) {
+  auto& ctx = *static_cast<Context*>(arg);
+  const lb::RealtimeResult rt = lb::make_realtime(ctx.flags.rt_priority);
+  std::printf("%s\n", rt.message.data());
+
+  static lb::MonotonicClock clock;
+  static lb::StdioConsole console;
+  static lb::FileStorage storage;
+  lb::FileStorage::Error err{};
+  if (!storage.open(ctx.flags.params, &err)) {
+    std::printf("params: cannot open '%s' (%s); running on defaults, `save` will fail\n",
+                ctx.flags.params, std::strerror(errno));
+  } else {
+    std::printf("params: file %s%s\n", ctx.flags.params,
+                err == lb::FileStorage::Error::kShortFile ? " (short file: rest read as erased)" : "");
+  }
+
+  static dronecan_node::DroneCanNode node(*ctx.bus);
+  flight::Devices dev;
+  dev.clock = &clock;
+  dev.imu = &node.imu();
+  dev.mag = &node.magnetometer();
+  dev.range = &node.rangefinder();
+  dev.flow = &node.optical_flow();
+  dev.pilot = &node.pilot_input();
+  dev.esc = &node.esc_output();
+  dev.console = &console;
+  dev.storage = &storage;
+  flight::Options opt;
+  opt.board_name = "linux-aarch64";
+  static flight::FlightCore core(dev, opt);
+  if (const auto r = core.init(); !r) {
+    std::printf("flight core init failed: %s\n", flight::to_string(r.error()));
+    ctx.exit_code = 1;
+    return nullptr;
+  }
+  std::fflush(stdout);
+
+  const uint64_t start = clock.now_us();
+  const uint64_t stop_after = static_cast<uint64_t>(ctx.flags.duration_s * 1e6);
+  while (!g_stop) {
+    const uint64_t now = clock.now_us();
+    if (stop_after != 0 && now - start >= stop_after) break;
+    node.poll(now, false);
+    const bool ran = core.run_once();
+    node.publish_node_status_if_due(clock.now_us());
+    if (console.eof() && stop_after == 0) break;
+    if (!ran) ctx.bus->wait_readable(kIdleWaitUs);
+  }
+  return nullptr;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  Context ctx;
+  if (!parse(argc, argv, ctx.flags)) return kExitBadFlags;
+  std::setvbuf(stdout, nullptr, _IOLBF, 0);
+  std::printf("Canopy flight stack on linux-aarch64\n");
+
+  socketcan::BusOptions bo;
+  bo.require_fd = false;   // CAN HATs (MCP2515) are classic CAN; DroneCAN frames fit both
+  auto bus = socketcan::open_bus(ctx.flags.bus, bo);
+  if (!bus) {
+    std::fprintf(stderr, "canopy-linux: bus '%s': %s\n", ctx.flags.bus, bus.error().what());
+    return kExitNoBus;
+  }
+  ctx.bus = *bus;
+  std::printf("bus: %s\n", ctx.bus->describe());
+
+  signal(SIGINT, on_signal);
+  signal(SIGTERM, on_signal);
+  pthread_t t{};
+  if (pthread_create(&t, nullptr, control_thread, &ctx) != 0) {
+    std::fprintf(stderr, "canopy-linux: cannot start the control thread\n");
+    return 1;
+  }
+  pthread_join(t, nullptr);
+  return ctx.exit_code;
+}
