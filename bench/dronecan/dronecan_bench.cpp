@@ -9,10 +9,13 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
+#include <chrono>
 #include <cstring>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include "drivers/socketcan/socketcan.hpp"
 #include "firmware/dronecan/dronecan.hpp"
@@ -114,6 +117,24 @@ CanFrame fd_frame(uint32_t id) {
   return f;
 }
 
+// Per-iteration round-trip times: the mean hides the shape under load, so p50/p99 are
+// reported as counters (microseconds).
+class Percentiles {
+ public:
+  void start() { t0_ = std::chrono::steady_clock::now(); }
+  void stop() { us_.push_back(std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - t0_).count()); }
+  void report(benchmark::State& state) {
+    if (us_.empty()) return;
+    std::sort(us_.begin(), us_.end());
+    state.counters["p50_us"] = us_[us_.size() / 2];
+    state.counters["p99_us"] = us_[us_.size() * 99 / 100];
+  }
+
+ private:
+  std::chrono::steady_clock::time_point t0_;
+  std::vector<double> us_;
+};
+
 bool wait_receive(sc::Bus& bus, CanFrame& f) {
   for (int guard = 0; guard < 1000; ++guard) {
     if (bus.receive(f) == CanStatus::kOk) return true;
@@ -163,10 +184,14 @@ void BM_LocalBus_RoundTrip_Threads(benchmark::State& state) {
   });
   const CanFrame f = fd_frame(2);
   CanFrame g;
+  Percentiles pct;
   for (auto _ : state) {
+    pct.start();
     (*a)->send(f);
     if (!wait_receive(**a, g)) state.SkipWithError("no echo");
+    pct.stop();
   }
+  pct.report(state);
   stop = true;
   echo.join();
   state.SetItemsProcessed(static_cast<int64_t>(state.iterations()));
@@ -203,10 +228,14 @@ void BM_LocalBus_RoundTrip_Processes(benchmark::State& state) {
   if (::read(ready[0], &c, 1) != 1) state.SkipWithError("echo process did not start");
   const CanFrame f = fd_frame(3);
   CanFrame g;
+  Percentiles pct;
   for (auto _ : state) {
+    pct.start();
     (*a)->send(f);
     if (!wait_receive(**a, g)) state.SkipWithError("no echo");
+    pct.stop();
   }
+  pct.report(state);
   (*a)->send(fd_frame(0xDEAD));
   int st = 0;
   ::waitpid(pid, &st, 0);
@@ -237,10 +266,14 @@ void BM_UnixDatagram_RoundTrip_Processes(benchmark::State& state) {
   ::close(sv[1]);
   CanFrame f = fd_frame(4);
   CanFrame g;
+  Percentiles pct;
   for (auto _ : state) {
+    pct.start();
     if (::send(sv[0], &f, sizeof f, 0) != static_cast<ssize_t>(sizeof f)) state.SkipWithError("send");
     if (::recv(sv[0], &g, sizeof g, 0) != static_cast<ssize_t>(sizeof g)) state.SkipWithError("recv");
+    pct.stop();
   }
+  pct.report(state);
   f.id = 0xDEAD;
   (void)::send(sv[0], &f, sizeof f, 0);
   int st = 0;
@@ -283,7 +316,9 @@ void BM_KernelBus_RoundTrip_Processes(benchmark::State& state) {
   if (::read(ready[0], &c, 1) != 1) state.SkipWithError("echo process did not start");
   const CanFrame f = fd_frame(5);
   CanFrame g;
+  Percentiles pct;
   for (auto _ : state) {
+    pct.start();
     (*a)->send(f);
     bool got = false;
     for (int guard = 0; guard < 1000 && !got; ++guard) {
@@ -291,7 +326,9 @@ void BM_KernelBus_RoundTrip_Processes(benchmark::State& state) {
       while ((*a)->receive(g) == CanStatus::kOk) got |= g.id == 6;
     }
     if (!got) state.SkipWithError("no echo");
+    pct.stop();
   }
+  pct.report(state);
   (*a)->send(fd_frame(0xDEAD));
   int st = 0;
   ::waitpid(pid, &st, 0);
