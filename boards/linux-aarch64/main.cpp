@@ -114,6 +114,10 @@ void* control_thread(void* arg) {
     ctx.exit_code = 1;
     return nullptr;
   }
+  const params::LoadReport& lr = core.load_report();
+  std::printf("params: %s (%u applied, %u unknown, %u rejected)\n", params::to_string(lr.status),
+              static_cast<unsigned>(lr.applied), static_cast<unsigned>(lr.unknown),
+              static_cast<unsigned>(lr.rejected));
   std::fflush(stdout);
 
   const uint64_t start = clock.now_us();

@@ -221,11 +221,17 @@ extern "C" int canopy_board_main() {
   if (const auto r = core.init(); !r) {
     printf_line("flight core init failed: %s", flight::to_string(r.error()));
   }
+  const params::LoadReport& lr = core.load_report();
+  printf_line("\r\nparams: %s (%u applied, %u unknown, %u rejected)", params::to_string(lr.status),
+              static_cast<unsigned>(lr.applied), static_cast<unsigned>(lr.unknown),
+              static_cast<unsigned>(lr.rejected));
   (void)core.add_command("board", "clock source, reset cause, IMU, motors, CAN, flash", board_command, nullptr);
 
   // ---- main loop: the scheduler decides; sleep until the next interrupt when idle ----
-  uint64_t last_dirty_seen_us = 0;
-  bool was_dirty = false;
+  // Parameter flush: kFlushSettleUs after it first became dirty; after a failure, retry
+  // kFlushRetryUs later (the error was printed), never in a tight loop.
+  uint64_t flush_at_us = 0;
+  bool flush_pending = false;
   for (;;) {
     const bool ran = core.run_once();
     watchdog.kick();
@@ -235,21 +241,23 @@ extern "C" int canopy_board_main() {
                     : armed            ? stm32::LedPattern::kArmed
                                        : stm32::LedPattern::kDisarmed);
     led.update(now);
-    // Flash writes stall the CPU: only disarmed, after the writes have settled.
-    if (storage.dirty()) {
-      if (!was_dirty) last_dirty_seen_us = now;
-      was_dirty = true;
-      if (!armed && now - last_dirty_seen_us > kFlushSettleUs) {
-        watchdog.kick();
-        const auto r = storage.flush();
-        g_status.flash_error = r ? nullptr : stm32::to_string(r.error());
-        if (!r) printf_line("params: %s", g_status.flash_error);
-        was_dirty = storage.dirty();
-        // A failed flush is retried later, not in a tight loop (the error was printed).
-        last_dirty_seen_us = r ? now : now + kFlushRetryUs - kFlushSettleUs;
+    // Flash writes stall the CPU for up to ~0.5 s: only while disarmed.
+    if (storage.dirty() && !flush_pending) {
+      flush_pending = true;
+      flush_at_us = now + kFlushSettleUs;
+    }
+    if (flush_pending && !armed && now >= flush_at_us) {
+      watchdog.kick();
+      const auto r = storage.flush();
+      g_status.flash_error = r ? nullptr : stm32::to_string(r.error());
+      if (r) {
+        flush_pending = false;
+        print("params: saved to flash\r\n");
+      } else {
+        printf_line("params: %s (retrying in %u s)", g_status.flash_error,
+                    static_cast<unsigned>(kFlushRetryUs / 1'000'000));
+        flush_at_us = now + kFlushRetryUs;
       }
-    } else {
-      was_dirty = false;
     }
     if (!ran) __asm volatile("wfi");
   }

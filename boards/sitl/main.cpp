@@ -200,9 +200,8 @@ int main(int argc, char** argv) {
     return kExitRuntime;
   }
   const auto& lr = core.load_report();
-  std::fprintf(stderr, "canopy-fw: params %s%s (applied %u, unknown %u, rejected %u)\n",
-               params::to_string(lr.status), lr.used_defaults ? ", using defaults" : "",
-               lr.applied, lr.unknown, lr.rejected);
+  std::fprintf(stderr, "canopy-fw: params %s (applied %u, unknown %u, rejected %u)\n",
+               params::to_string(lr.status), lr.applied, lr.unknown, lr.rejected);
   if (opt.loop_rate_hz != 1000) {
     const auto st = core.params().set_int("loop_rate", static_cast<int32_t>(opt.loop_rate_hz));
     if (!st) std::fprintf(stderr, "canopy-fw: --loop-rate refused: %s\n", params::to_string(st.error()));
@@ -253,6 +252,9 @@ int main(int argc, char** argv) {
         step_time = r.latest_timestamp_us;
         step = true;
         ++board.range_clock_steps;
+        // The chain still ticks (it finds no IMU sample): the motors task must keep writing
+        // the failsafe's output, or the last flying command would stay latched.
+        core.on_gyro_sample(step_time);
       }
       if (!step) continue;
       clock.advance_to(step_time);
