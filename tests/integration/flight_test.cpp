@@ -228,53 +228,77 @@ TEST(SitlFlightVcan, ScriptedFlightOverRealVcanInUmlDecodesCleanly) {
   const std::string uml = std::string(CANOPY_SOURCE_DIR) + "/scripts/uml-vcan";
   std::string out;
   if (run_shell(uml + " --check", out) != 0) GTEST_SKIP() << "User-Mode Linux unavailable: " << out;
-  const std::string cap = tmp("vcan.candump"), j = tmp("vcan.json");
-  const std::string inner = std::string("candump -L vcan0 > ") + cap + " & CD=$!; sleep 0.3; CANOPY_FW=" + CANOPY_FW_PATH + " " +
-                            CANOPY_LAUNCHER + " run --quiet --bus vcan0 --speed max --script " + mission("short.mission") +
-                            " --json " + j + "; RC=$?; sleep 0.2; kill $CD; exit $RC";
-  const int st = run_shell(uml + " --mem 512M --timeout 240 -- sh -c '" + inner + "'", out);
+  const std::string cap = tmp("vcan.candump"), simlog = tmp("vcan-sim.candump"), j = tmp("vcan.json");
+  const std::string inner = std::string("candump -r 16777216 -L vcan0 > ") + cap + " & CD=$!; sleep 0.5; CANOPY_FW=" +
+                            CANOPY_FW_PATH + " " + CANOPY_LAUNCHER + " run --quiet --bus vcan0 --speed max --script " +
+                            mission("vcan.mission") + " --json " + j + " --log-candump " + simlog + " -- --lockstep-timeout 20000" +
+                            "; RC=$?; sleep 0.5; kill $CD; exit $RC";
+  const int st = run_shell(uml + " --mem 512M --timeout 200 -- sh -c '" + inner + "'", out);
   if (st == 77) GTEST_SKIP() << "User-Mode Linux cannot run here: " << out;
   ASSERT_EQ(st, 0) << out;
   const json s = json::parse(slurp(j), nullptr, false);
   ASSERT_FALSE(s.is_discarded()) << out;
   EXPECT_TRUE(s["ok"].get<bool>()) << s.dump(2);
   EXPECT_NE(s["bus"].get<std::string>().find("vcan0"), std::string::npos);
-
-  // Decode the capture with the project's DroneCAN decoder: types, rates, CRC and toggles.
-  std::FILE* fp = std::fopen(cap.c_str(), "r");
-  ASSERT_NE(fp, nullptr) << "no candump capture";
-  canopy::canlog::Reader reader(fp);
-  canopy::canlog::Record rec;
-  canopy::dronecan::Reassembler rx;
-  std::map<uint32_t, uint64_t> transfers;   // (node << 16) | type
-  uint64_t first = 0, last = 0, frames = 0;
-  for (;;) {
-    const auto r = reader.next(rec);
-    ASSERT_TRUE(r) << "capture line " << r.error().line;
-    if (!*r) break;
-    if (frames++ == 0) first = rec.frame.timestamp_us;
-    last = rec.frame.timestamp_us;
-    canopy::dronecan::Transfer t;
-    if (rx.accept(rec.frame, rec.frame.timestamp_us, t) == canopy::dronecan::RxResult::kComplete)
-      ++transfers[(static_cast<uint32_t>(t.source_node) << 16) | t.data_type_id];
-  }
-  std::fclose(fp);
-  ASSERT_GT(frames, 1000u);
-  EXPECT_EQ(rx.stats().total_rejected(), 0u) << "bad CRC / toggle / tail in the capture";
   const double sim_s = s["sim_time_s"].get<double>();
-  auto rate = [&](uint8_t node, uint16_t type) { return static_cast<double>(transfers[(uint32_t{node} << 16) | type]) / sim_s; };
+  ASSERT_GT(sim_s, 3.0);
+
   namespace dc = canopy::dronecan;
-  EXPECT_NEAR(rate(10, dc::RawImu::kDataTypeId), 1000.0, 30.0);
-  EXPECT_NEAR(rate(1, dc::EscRawCommand::kDataTypeId), 1000.0, 30.0);
-  EXPECT_NEAR(rate(11, dc::MagneticFieldStrength2::kDataTypeId), 100.0, 5.0);
-  EXPECT_NEAR(rate(12, dc::RangeMeasurement::kDataTypeId), 50.0, 3.0);
-  EXPECT_NEAR(rate(13, dc::FlowMeasurement::kDataTypeId), 50.0, 3.0);
-  EXPECT_NEAR(rate(14, dc::RcInput::kDataTypeId), 50.0, 3.0);
-  for (uint8_t esc = 20; esc < 24; ++esc) EXPECT_NEAR(rate(esc, dc::EscStatus::kDataTypeId), 50.0, 3.0);
-  EXPECT_GE(transfers[(uint32_t{10} << 16) | dc::NodeStatus::kDataTypeId], static_cast<uint64_t>(sim_s) - 1);
-  EXPECT_GE(transfers[(uint32_t{1} << 16) | dc::NodeStatus::kDataTypeId], 1u);
-  (void)first;
-  (void)last;
+  struct Decoded {
+    std::map<uint32_t, uint64_t> transfers;   // (node << 16) | type
+    uint64_t frames = 0;
+    uint64_t rejected = 0;
+    double rate(uint8_t node, uint16_t type, double seconds) const {
+      const auto it = transfers.find((uint32_t{node} << 16) | type);
+      return it == transfers.end() ? 0.0 : static_cast<double>(it->second) / seconds;
+    }
+  };
+  // Decodes a candump -L file with the project's DroneCAN decoder (CRC, toggles, tails).
+  auto decode = [](const std::string& path, Decoded& d) {
+    std::FILE* fp = std::fopen(path.c_str(), "r");
+    ASSERT_NE(fp, nullptr) << "no capture " << path;
+    canopy::canlog::Reader reader(fp);
+    canopy::canlog::Record rec;
+    dc::Reassembler rx;
+    for (;;) {
+      const auto r = reader.next(rec);
+      ASSERT_TRUE(r) << path << " line " << r.error().line;
+      if (!*r) break;
+      ++d.frames;
+      dc::Transfer t;
+      if (rx.accept(rec.frame, rec.frame.timestamp_us, t) == dc::RxResult::kComplete)
+        ++d.transfers[(static_cast<uint32_t>(t.source_node) << 16) | t.data_type_id];
+    }
+    d.rejected = rx.stats().total_rejected();
+    std::fclose(fp);
+  };
+  Decoded kernel, sim;
+  decode(cap, kernel);
+  decode(simlog, sim);
+  // What crossed the kernel bus, seen by candump: every type from every node, no bad frame.
+  ASSERT_GT(kernel.frames, 1000u);
+  EXPECT_EQ(kernel.rejected, 0u) << "bad CRC / toggle / tail in the candump capture";
+  EXPECT_GT(static_cast<double>(kernel.frames), 0.5 * static_cast<double>(sim.frames))
+      << "candump (starved inside UML) lost most frames";
+  const std::pair<uint8_t, uint16_t> expected[] = {
+      {10, dc::RawImu::kDataTypeId}, {1, dc::EscRawCommand::kDataTypeId}, {11, dc::MagneticFieldStrength2::kDataTypeId},
+      {12, dc::RangeMeasurement::kDataTypeId}, {13, dc::FlowMeasurement::kDataTypeId}, {14, dc::RcInput::kDataTypeId},
+      {20, dc::EscStatus::kDataTypeId}, {23, dc::EscStatus::kDataTypeId}, {10, dc::NodeStatus::kDataTypeId},
+      {1, dc::NodeStatus::kDataTypeId}};
+  for (const auto& [node, type] : expected)
+    EXPECT_GT(kernel.rate(node, type, sim_s), 0.0) << "type " << type << " from node " << int{node} << " not captured";
+  // Rates from the simulator's own log of the same bus (every frame it sent and received).
+  EXPECT_EQ(sim.rejected, 0u);
+  EXPECT_NEAR(sim.rate(10, dc::RawImu::kDataTypeId, sim_s), 1000.0, 20.0);
+  EXPECT_NEAR(sim.rate(1, dc::EscRawCommand::kDataTypeId, sim_s), 1000.0, 20.0);
+  EXPECT_NEAR(sim.rate(11, dc::MagneticFieldStrength2::kDataTypeId, sim_s), 100.0, 3.0);
+  EXPECT_NEAR(sim.rate(12, dc::RangeMeasurement::kDataTypeId, sim_s), 50.0, 2.0);
+  EXPECT_NEAR(sim.rate(13, dc::FlowMeasurement::kDataTypeId, sim_s), 50.0, 2.0);
+  EXPECT_NEAR(sim.rate(14, dc::RcInput::kDataTypeId, sim_s), 50.0, 2.0);
+  for (uint8_t esc = 20; esc < 24; ++esc) EXPECT_NEAR(sim.rate(esc, dc::EscStatus::kDataTypeId, sim_s), 50.0, 2.0);
+  std::printf("vcan in UML: %.2f s simulated at %.2fx real time; candump captured %llu of %llu frames\n", sim_s,
+              s["real_time_factor"].get<double>(), static_cast<unsigned long long>(kernel.frames),
+              static_cast<unsigned long long>(sim.frames));
 }
 
 }  // namespace

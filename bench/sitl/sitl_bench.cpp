@@ -1,0 +1,114 @@
+// SITL speed, three ways in one run:
+//   Physics_*   one simulator step without a bus (airframe + sensor models + DroneCAN encode
+//               of the frames due), lean path and Simbody realize path: us/step, RTF ceiling.
+//   Lockstep_LocalBus   `canopy run` of a hover mission: canopy-sim + canopy-fw processes in
+//               lockstep over the userspace shared-memory bus, 1 kHz physics + 1 kHz control.
+//   Lockstep_VcanUml    the same flight over real kernel vcan inside User-Mode Linux.
+// RTF = simulated seconds / wall seconds (counter "rtf").
+#include <benchmark/benchmark.h>
+#include <unistd.h>
+
+#include <nlohmann/json.hpp>
+
+#include <array>
+#include <cstdio>
+#include <fstream>
+#include <sstream>
+#include <string>
+
+#include "firmware/dronecan/dronecan.hpp"
+#include "sitl/airframe/airframe.hpp"
+#include "sitl/sensors/sensors.hpp"
+
+namespace {
+
+using namespace canopy;
+
+template <bool kLean>
+void Physics(benchmark::State& state) {
+  sitl::Airframe air(sitl::AirframeConfig{}, 1);
+  sitl::SensorSuite sensors(sitl::SensorNoise{}, 2);
+  const double h = 1.0 * 9.80665 / (4 * air.rotors().thrust_max);
+  air.set_motor_commands({h + 0.01, h + 0.01, h + 0.01, h + 0.01});
+  std::array<hal::CanFrame, 4> frames{};
+  dronecan::TransferIdCounter tid;
+  uint64_t k = 0;
+  for (auto _ : state) {
+    if constexpr (kLean) {
+      air.step();
+    } else {
+      air.step_simbody();
+    }
+    const sitl::RigidState& s = air.state();
+    sensors.accumulate(s, sitl::Airframe::kStepS);
+    if (++k % 10 == 0) benchmark::DoNotOptimize(dronecan::encode_message(sensors.mag(s), 16, 11, tid.next(), dronecan::Wire::kFd, s.time_us, frames));
+    const auto n = dronecan::encode_message(sensors.imu(s), 8, 10, tid.next(), dronecan::Wire::kFd, s.time_us, frames);
+    benchmark::DoNotOptimize(n);
+    if (k % 20000 == 0) air.reset(0, 0, 0);
+  }
+  state.counters["us_per_step"] = benchmark::Counter(static_cast<double>(state.iterations()) * 1e-6,
+                                                     benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
+  state.counters["rtf_ceiling"] = benchmark::Counter(static_cast<double>(state.iterations()) * 1e-3, benchmark::Counter::kIsRate);
+}
+BENCHMARK(Physics<true>)->Name("Physics_Lean");
+BENCHMARK(Physics<false>)->Name("Physics_SimbodyRealize");
+
+std::string slurp(const std::string& path) {
+  std::ifstream f(path);
+  std::stringstream ss;
+  ss << f.rdbuf();
+  return ss.str();
+}
+
+int shell(const std::string& cmd) {
+  const int st = std::system(cmd.c_str());
+  return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+}
+
+const std::string kMission = std::string(CANOPY_SOURCE_DIR) + "/tests/integration/missions/";
+
+void report(benchmark::State& state, const std::string& json_path) {
+  const nlohmann::json j = nlohmann::json::parse(slurp(json_path), nullptr, false);
+  if (j.is_discarded() || !j.value("ok", false)) {
+    state.SkipWithError(("flight failed; see " + json_path).c_str());
+    return;
+  }
+  state.counters["rtf"] = j["real_time_factor"].get<double>();
+  state.counters["sim_s"] = j["sim_time_s"].get<double>();
+  state.counters["us_per_step"] = 1e6 * j["wall_time_s"].get<double>() / static_cast<double>(j["steps"].get<uint64_t>());
+  state.counters["bus_load_pct"] = j["bus_load"]["total_pct"].get<double>();
+}
+
+void Lockstep_LocalBus(benchmark::State& state) {
+  const std::string json = "/tmp/canopy-sitl-bench-" + std::to_string(::getpid()) + "-local.json";
+  for (auto _ : state) {
+    const int rc = shell(std::string("CANOPY_FW=") + CANOPY_FW_PATH + " " + CANOPY_LAUNCHER + " run --quiet --speed max --script " +
+                         kMission + "hover.mission --json " + json);
+    if (rc != 0) state.SkipWithError("canopy run failed");
+  }
+  report(state, json);
+}
+BENCHMARK(Lockstep_LocalBus)->Iterations(1)->Unit(benchmark::kSecond)->UseRealTime();
+
+void Lockstep_VcanUml(benchmark::State& state) {
+  const std::string uml = std::string(CANOPY_SOURCE_DIR) + "/scripts/uml-vcan";
+  if (shell(uml + " --check >/dev/null 2>&1") != 0) {
+    state.SkipWithError("User-Mode Linux unavailable (scripts/uml-vcan --check)");
+    for (auto _ : state) {
+    }
+    return;
+  }
+  const std::string json = "/tmp/canopy-sitl-bench-" + std::to_string(::getpid()) + "-vcan.json";
+  for (auto _ : state) {
+    const int rc = shell(uml + " --mem 512M --timeout 300 -- sh -c 'CANOPY_FW=" + CANOPY_FW_PATH + " " + CANOPY_LAUNCHER +
+                         " run --quiet --bus vcan0 --speed max --script " + kMission + "vcan.mission --json " + json + " -- --lockstep-timeout 20000" +
+                         "' >/dev/null 2>&1");
+    if (rc != 0) state.SkipWithError("canopy run over vcan in UML failed");
+  }
+  report(state, json);
+}
+BENCHMARK(Lockstep_VcanUml)->Iterations(1)->Unit(benchmark::kSecond)->UseRealTime();
+
+}  // namespace
+
+BENCHMARK_MAIN();
