@@ -1,6 +1,6 @@
 // mtrl-quantize: float32 MTRL model + calibration frames -> int8 model (DESIGN §7).
 //   mtrl-quantize --model float.mtrl --calib DIR --frames N [--percentile P] --out int8.mtrl
-//                 [--ranges FILE.json] [--quiet]
+//                 [--ranges FILE.json] [--no-bias-correction] [--quiet]
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -20,10 +20,11 @@ int usage(const char* msg) {
   if (msg) std::fprintf(stderr, "mtrl-quantize: %s\n", msg);
   std::fprintf(stderr,
                "usage: mtrl-quantize --model float.mtrl --calib DIR --frames N [--percentile P]\n"
-               "                     --out int8.mtrl [--ranges ranges.json] [--quiet]\n"
+               "                     --out int8.mtrl [--ranges ranges.json] [--no-bias-correction] [--quiet]\n"
                "  DIR: a dataset (docs/dataset.md) or a folder of .ppm frames; N frames are\n"
                "  taken evenly spread over it. P in [50, 100): clip each activation range to\n"
-               "  the P-th percentile of its values (default: plain min/max).\n");
+               "  the P-th percentile of its values (default: plain min/max). Biases are corrected for\n"
+               "  the mean error of weight and input rounding unless --no-bias-correction.\n");
   return 2;
 }
 
@@ -40,6 +41,7 @@ int main(int argc, char** argv) {
   long frames = 0;
   double percentile = 0.0;
   bool quiet = false;
+  bool bias_correction = true;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto next = [&](const char* what) -> const char* {
@@ -71,6 +73,8 @@ int main(int argc, char** argv) {
       out_path = next("--out");
     } else if (a == "--ranges") {
       ranges_path = next("--ranges");
+    } else if (a == "--no-bias-correction") {
+      bias_correction = false;
     } else if (a == "--quiet") {
       quiet = true;
     } else if (a == "-h" || a == "--help") {
@@ -127,7 +131,11 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "mtrl-quantize: %s\n", err.c_str());
     return 1;
   }
-  const tools::Int8Model qm = tools::quantize_model(quantize::float_model_from_view(fm.view), cal.ranges);
+  tools::Int8Model qm;
+  if (!quantize::quantize_int8(quantize::float_model_from_view(fm.view), cal, bias_correction, qm, err)) {
+    std::fprintf(stderr, "mtrl-quantize: %s\n", err.c_str());
+    return 1;
+  }
   const std::vector<std::byte> bytes = tools::encode_int8_model(qm);
   // The int8 engine must accept what we write: decode and prepare it before saving.
   tools::AlignedBytes check = tools::to_aligned(bytes);
@@ -154,6 +162,7 @@ int main(int argc, char** argv) {
   nlohmann::json rj;
   rj["frames"] = cal.frames;
   rj["percentile"] = percentile;
+  rj["bias_correction"] = bias_correction;
   rj["input"] = {{"min", cal.ranges.input.min}, {"max", cal.ranges.input.max},
                  {"scale", qm.input_scale}, {"zero_point", qm.input_zp}};
   for (std::size_t t = 0; t < kTowerCount; ++t) {

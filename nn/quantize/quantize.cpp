@@ -2,6 +2,7 @@
 #include "nn/quantize/quantize.hpp"
 
 #include <algorithm>
+#include <cerrno>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -20,8 +21,6 @@ using json = nlohmann::json;
 constexpr const char* kDatasetFormat = "canopy-mtrl-dataset";
 constexpr int kDatasetVersion = 1;
 constexpr std::size_t kHistogramBins = 4096;
-constexpr std::size_t kPresetNameOffset = 16;   // docs/nn-format.md, header
-constexpr std::size_t kPresetNameBytes = 16;
 constexpr float kPixelMax = 255.0f;
 constexpr std::array<const char*, kOutputCount> kLabelColumns = {"x", "y", "z", "qw", "qx", "qy", "qz"};
 
@@ -81,6 +80,7 @@ struct Recorder {
   std::array<std::array<bool, kLayersPerTower - 1>, kTowerCount> seen{};
   std::array<std::array<std::vector<uint64_t>, kLayersPerTower - 1>, kTowerCount> hist;
   std::array<std::array<uint64_t, kLayersPerTower - 1>, kTowerCount> count{};
+  std::array<std::array<std::vector<double>, kLayersPerTower - 1>, kTowerCount> sum;
 
   static void observe(void* ctx, const LayerObservation& o) {
     auto* r = static_cast<Recorder*>(ctx);
@@ -101,6 +101,9 @@ struct Recorder {
       m.min = lo;
       m.max = hi;
       r->seen[t][l] = true;
+      auto& acc = r->sum[t][l];
+      if (acc.size() != n) acc.assign(n, 0.0);
+      for (std::size_t i = 0; i < n; ++i) acc[i] += static_cast<double>(v[i]);
     } else {
       const tools::Range& m = r->mm[t][l];
       auto& h = r->hist[t][l];
@@ -437,14 +440,12 @@ tools::FloatModel float_model_from_view(const format::ModelView& view) {
 bool load_model(const std::string& path, format::ModelKind kind, LoadedModel& out,
                 std::string& error) {
   if (!tools::read_file(path, out.bytes, error)) return false;
-  // Pick the preset the header names; an unknown name is left to decode() to report.
-  const Preset* preset = kPresets[0];
-  if (out.bytes.size() >= kPresetNameOffset + kPresetNameBytes) {
-    char name[kPresetNameBytes + 1] = {};
-    std::memcpy(name, out.bytes.data() + kPresetNameOffset, kPresetNameBytes);
-    if (const Preset* p = find_preset(std::string_view(name))) preset = p;
+  auto preset = format::peek_preset(out.bytes.span());
+  if (!preset) {
+    error = path + ": " + preset.error().what();
+    return false;
   }
-  auto r = format::decode(out.bytes.span(), *preset, kind);
+  auto r = format::decode(out.bytes.span(), **preset, kind);
   if (!r) {
     error = path + ": " + r.error().what();
     return false;
@@ -478,6 +479,7 @@ bool calibrate(const LoadedModel& float_model, const FrameSource& frames,
   const int passes = opt.percentile != 0.0 ? 2 : 1;
   tools::Image img;
   Outputs o{};
+  out.pixel_histogram = {};
   for (int pass = 0; pass < passes; ++pass) {
     rec.pass = pass;
     if (pass == 1) {
@@ -486,6 +488,9 @@ bool calibrate(const LoadedModel& float_model, const FrameSource& frames,
     }
     for (std::size_t i = 0; i < rows.size(); ++i) {
       if (!frames.load(rows[i], img, error)) return false;
+      if (pass == 0) {
+        for (std::size_t k = 0; k < img.bgr.size(); ++k) ++out.pixel_histogram[k % kInputChannels][img.bgr[k]];
+      }
       if (auto s = eng.run(img.view(), o); !s) {
         error = frames.name(rows[i]) + ": float engine: " + s.error().what();
         return false;
@@ -500,6 +505,12 @@ bool calibrate(const LoadedModel& float_model, const FrameSource& frames,
     }
   }
   out.frames = rows.size();
+  for (std::size_t t = 0; t < kTowerCount; ++t) {
+    for (std::size_t l = 0; l < kLayersPerTower - 1; ++l) {
+      out.out_mean[t][l] = rec.sum[t][l];
+      for (double& v : out.out_mean[t][l]) v /= static_cast<double>(rows.size());
+    }
+  }
   const float mean = float_model.view.input_mean;
   out.ranges.input = tools::Range{0.0f - mean, kPixelMax - mean};
   out.observed_min_max = out.ranges;
@@ -513,6 +524,87 @@ bool calibrate(const LoadedModel& float_model, const FrameSource& frames,
       out.observed_min_max.layer[t][l] = rec.mm[t][l];
       out.ranges.layer[t][l] = passes == 2 ? percentile_range(rec.hist[t][l], rec.count[t][l], rec.mm[t][l], opt.percentile)
                                            : rec.mm[t][l];
+    }
+  }
+  return true;
+}
+
+// ---- int8 model ----------------------------------------------------------------------------
+
+bool quantize_int8(const tools::FloatModel& fm, const CalibrationResult& cal,
+                   bool bias_correction, tools::Int8Model& out, std::string& error) {
+  out = tools::quantize_model(fm, cal.ranges);
+  const Preset& p = *fm.preset;
+  // Input: the mean pixel (minus the model mean) per channel, and the mean error the input's
+  // int8 rounding adds (with scale 1 and a fractional mean this is a constant offset).
+  std::array<double, kInputChannels> in_mean{}, in_err{};
+  for (std::size_t c = 0; c < kInputChannels; ++c) {
+    double n = 0, sx = 0, se = 0;
+    for (int v = 0; v < 256; ++v) {
+      const auto cnt = static_cast<double>(cal.pixel_histogram[c][static_cast<std::size_t>(v)]);
+      if (cnt == 0) continue;
+      const float real = static_cast<float>(v) - kInputMean;
+      const int8_t q = quantize_value(real, out.input_scale, out.input_zp);
+      const double deq = static_cast<double>(out.input_scale) * (static_cast<double>(q) - out.input_zp);
+      n += cnt;
+      sx += cnt * static_cast<double>(real);
+      se += cnt * (deq - static_cast<double>(real));
+    }
+    in_mean[c] = n > 0 ? sx / n : 0.0;
+    in_err[c] = n > 0 ? se / n : 0.0;
+  }
+  for (int t = 0; t < kTowerCount; ++t) {
+    const auto ts = static_cast<std::size_t>(t);
+    for (int l = 0; l < kLayersPerTower; ++l) {
+      const auto ls = static_cast<std::size_t>(l);
+      const LayerSpec s = layer_spec(p, t, l);
+      const auto depth = static_cast<std::size_t>(s.depth);
+      const double s_in = l == 0 ? out.input_scale : out.out_scale[ts][ls - 1];
+      // Expected value of each of the depth inputs of an output channel.
+      std::vector<double> e_in(depth, 0.0), e_err(depth, 0.0);
+      if (l == 0) {
+        for (std::size_t k = 0; k < depth; ++k) {
+          e_in[k] = in_mean[k % kInputChannels];
+          e_err[k] = in_err[k % kInputChannels];
+        }
+      } else {
+        const std::vector<double>& prev = cal.out_mean[ts][ls - 1];
+        if (s.kind == LayerKind::conv_relu_pool) {
+          const auto cin = static_cast<std::size_t>(s.in.c);
+          std::vector<double> ch(cin, 0.0);
+          for (std::size_t i = 0; i < prev.size(); ++i) ch[i % cin] += prev[i];
+          for (double& v : ch) v /= static_cast<double>(prev.size() / cin);
+          for (std::size_t k = 0; k < depth; ++k) e_in[k] = ch[k % cin];
+        } else {
+          if (prev.size() != depth) {
+            error = "internal: calibration mean of layer input has the wrong size";
+            return false;
+          }
+          e_in = prev;
+        }
+      }
+      const std::vector<float>& w = fm.weight[ts][ls];
+      const std::vector<float>& b = fm.bias[ts][ls];
+      for (std::size_t c = 0; c < static_cast<std::size_t>(s.out_channels); ++c) {
+        const double sw = out.weight_scale[ts][ls][c];
+        double shift = 0.0;
+        if (bias_correction) {
+          for (std::size_t k = 0; k < depth; ++k) {
+            const double wq = sw * out.weight[ts][ls][c * depth + k];
+            shift += (wq - static_cast<double>(w[c * depth + k])) * e_in[k] + wq * e_err[k];
+          }
+        }
+        const double bq = std::round((static_cast<double>(b[c]) - shift) / (s_in * sw));
+        if (!(std::fabs(bq) <= static_cast<double>(std::numeric_limits<int32_t>::max()))) {
+          char msg[160];
+          std::snprintf(msg, sizeof msg, "%s.%s channel %zu: bias %g at scale %g does not fit int32",
+                        std::string(kTowerPrefix[ts]).c_str(), std::string(kLayerNames[ls]).c_str(), c,
+                        static_cast<double>(b[c]), s_in * sw);
+          error = msg;
+          return false;
+        }
+        out.bias[ts][ls][c] = static_cast<int32_t>(bq);
+      }
     }
   }
   return true;
@@ -548,6 +640,7 @@ bool compare(const LoadedModel& float_model, const LoadedModel& int8_model,
   out = CompareResult{};
   out.labels = frames.has_labels();
   std::array<double, kOutputCount> sum_err{}, sum_lf{}, sum_lq{};
+  std::array<std::vector<double>, kOutputCount> errs;
   tools::Image img;
   for (std::size_t i = 0; i < rows.size(); ++i) {
     if (!frames.load(rows[i], img, error)) return false;
@@ -570,6 +663,7 @@ bool compare(const LoadedModel& float_model, const LoadedModel& int8_model,
       const double e = std::fabs(static_cast<double>(q[j]) - static_cast<double>(f[j]));
       st.max_abs_err = std::max(st.max_abs_err, e);
       sum_err[j] += e;
+      errs[j].push_back(e);
       if (out.labels) {
         const double lab = frames.label(rows[i])[j];
         sum_lf[j] += std::fabs(static_cast<double>(f[j]) - lab);
@@ -581,6 +675,8 @@ bool compare(const LoadedModel& float_model, const LoadedModel& int8_model,
   const double n = static_cast<double>(rows.size());
   for (std::size_t j = 0; j < kOutputCount; ++j) {
     out.out[j].mean_abs_err = sum_err[j] / n;
+    std::sort(errs[j].begin(), errs[j].end());
+    out.out[j].p99_abs_err = errs[j][std::min(errs[j].size() - 1, static_cast<std::size_t>(std::ceil(0.99 * n)) - 1)];
     out.out[j].label_mae_float = sum_lf[j] / n;
     out.out[j].label_mae_int8 = sum_lq[j] / n;
   }
@@ -598,7 +694,10 @@ std::string compare_json(const CompareResult& r) {
               {"float_max", s.float_max},
               {"max_abs_err", s.max_abs_err},
               {"mean_abs_err", s.mean_abs_err},
-              {"max_err_percent_of_range", s.max_err_percent_of_range()}};
+              {"p99_abs_err", s.p99_abs_err},
+              {"max_err_percent_of_range", s.max_err_percent_of_range()},
+              {"p99_err_percent_of_range", s.percent_of_range(s.p99_abs_err)},
+              {"mean_err_percent_of_range", s.percent_of_range(s.mean_abs_err)}};
     if (r.labels) {
       o["label_mae_float"] = s.label_mae_float;
       o["label_mae_int8"] = s.label_mae_int8;
@@ -612,17 +711,17 @@ std::string compare_json(const CompareResult& r) {
 std::string compare_table(const CompareResult& r) {
   std::ostringstream o;
   char line[256];
-  std::snprintf(line, sizeof line, "%zu frames\n%-3s %12s %12s %12s %12s %10s", r.frames, "out",
-                "float min", "float max", "max|q-f|", "mean|q-f|", "% range");
+  std::snprintf(line, sizeof line, "%zu frames; errors |int8 - float| as %% of the float output's range\n"
+                "%-3s %11s %11s %9s %9s %9s", r.frames, "out", "float min", "float max", "max %", "p99 %", "mean %");
   o << line;
   if (r.labels) o << "   MAE float    MAE int8";
   o << "\n";
   for (std::size_t k = 0; k < kOutputCount; ++k) {
     const OutputStats& s = r.out[k];
-    std::snprintf(line, sizeof line, "%-3s %12.6f %12.6f %12.3g %12.3g %9.3f%%",
+    std::snprintf(line, sizeof line, "%-3s %11.6f %11.6f %9.3f %9.3f %9.3f",
                   std::string(kOutputNames[k]).c_str(), static_cast<double>(s.float_min),
-                  static_cast<double>(s.float_max), s.max_abs_err, s.mean_abs_err,
-                  s.max_err_percent_of_range());
+                  static_cast<double>(s.float_max), s.max_err_percent_of_range(),
+                  s.percent_of_range(s.p99_abs_err), s.percent_of_range(s.mean_abs_err));
     o << line;
     if (r.labels) {
       std::snprintf(line, sizeof line, " %11.5f %11.5f", s.label_mae_float, s.label_mae_int8);

@@ -73,6 +73,11 @@ struct CalibrationOptions {
 struct CalibrationResult {
   tools::ActivationRanges ranges;  // widened to include 0 later by activation_quant
   tools::ActivationRanges observed_min_max;  // plain min/max, for the report
+  // Mean of every element of every layer output (float reference), per tower and layer
+  // (heads excluded), and how often each pixel value occurred per BGR channel: the expected
+  // inputs bias correction needs.
+  std::array<std::array<std::vector<double>, kLayersPerTower - 1>, kTowerCount> out_mean;
+  std::array<std::array<uint64_t, 256>, kInputChannels> pixel_histogram{};
   std::size_t frames = 0;
 };
 
@@ -83,18 +88,27 @@ bool calibrate(const LoadedModel& float_model, const FrameSource& frames,
                const std::vector<std::size_t>& rows, const CalibrationOptions& opt,
                CalibrationResult& out, std::string& error);
 
+// ---- int8 model ----------------------------------------------------------------------------
+// quantize_model (nn/tools, DESIGN §7) and then, with `bias_correction`, each int32 bias
+// recomputed so the layer's expected output over the calibration frames is unchanged by
+// weight rounding (and, for conv1, by the input's rounding): with E[x] the calibration mean
+// of the layer's input, b' = b - sum_k (s_w[c] q_w[c,k] - w[c,k]) E[x_k] (Nagel et al. 2019,
+// "bias correction"). Fails, naming the layer and channel, when a bias does not fit int32.
+bool quantize_int8(const tools::FloatModel& fm, const CalibrationResult& cal,
+                   bool bias_correction, tools::Int8Model& out, std::string& error);
+
 // ---- int8 vs float -------------------------------------------------------------------------
 struct OutputStats {
   float float_min = 0.0f;   // float model's output over the frames
   float float_max = 0.0f;
   double max_abs_err = 0.0; // |int8 - float|
   double mean_abs_err = 0.0;
+  double p99_abs_err = 0.0;       // 99th percentile of |int8 - float| over the frames
   double label_mae_float = 0.0;  // vs labels (when the frames have them)
   double label_mae_int8 = 0.0;
-  double max_err_percent_of_range() const {
-    const double r = static_cast<double>(float_max) - static_cast<double>(float_min);
-    return r > 0.0 ? 100.0 * max_abs_err / r : 0.0;
-  }
+  double range() const { return static_cast<double>(float_max) - static_cast<double>(float_min); }
+  double percent_of_range(double e) const { return range() > 0.0 ? 100.0 * e / range() : 0.0; }
+  double max_err_percent_of_range() const { return percent_of_range(max_abs_err); }
 };
 struct CompareResult {
   std::array<OutputStats, kOutputCount> out{};
