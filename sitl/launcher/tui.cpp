@@ -123,6 +123,9 @@ class CliPane {
   std::string partial_;
 };
 
+// ASCII borders: readable in any terminal and in tmux captures.
+void frame(WINDOW* w) { wborder(w, '|', '|', '-', '-', '+', '+', '+', '+'); }
+
 const char* heading_glyph(double yaw_deg) {
   static const char* g[] = {"^", "/", ">", "\\", "v", "/", "<", "\\"};
   int i = static_cast<int>(std::lround(yaw_deg / 45.0)) % 8;
@@ -134,7 +137,7 @@ void draw_map(WINDOW* w, const Telemetry& t, const std::deque<std::pair<double, 
   int h = 0, wd = 0;
   getmaxyx(w, h, wd);
   werase(w);
-  box(w, 0, 0);
+  frame(w);
   mvwprintw(w, 0, 2, " map (north up, %.1f m/col) ", kMapMetresPerColumn);
   if (!t.have) {
     wnoutrefresh(w);
@@ -172,10 +175,15 @@ void draw_map(WINDOW* w, const Telemetry& t, const std::deque<std::pair<double, 
 
 void draw_hud(WINDOW* w, const Telemetry& t, const Sticks& s, bool cli_focus, const std::string& bus) {
   werase(w);
-  box(w, 0, 0);
+  frame(w);
   mvwprintw(w, 0, 2, " canopy fly ");
   int row = 1;
-  auto line = [&](const char* fmt, auto... a) { mvwprintw(w, row++, 2, fmt, a...); };
+  const int width = getmaxx(w) - 3;
+  char text[256];
+  auto line = [&](const char* fmt, auto... a) {
+    std::snprintf(text, sizeof text, fmt, a...);
+    mvwaddnstr(w, row++, 2, text, width);
+  };
   if (!t.have) {
     line("waiting for canopy-sim telemetry ...");
   } else {
@@ -196,7 +204,7 @@ void draw_hud(WINDOW* w, const Telemetry& t, const Sticks& s, bool cli_focus, co
   }
   row++;
   line("sticks  roll %+.2f pitch %+.2f yaw %+.2f thr %.2f  arm %s", s.roll, s.pitch, s.yaw, s.throttle, s.arm ? "ON" : "off");
-  line("bus %s", bus.c_str());
+  line("%s", bus.c_str());
   row++;
   line("%s", cli_focus ? "[CLI] type a command, Enter sends, Tab/Esc back to flying"
                        : "w/s throttle  a/d yaw  arrows pitch/roll  space centre");
@@ -208,7 +216,7 @@ void draw_cli(WINDOW* w, const CliPane& cli, const std::string& input, bool focu
   int h = 0, wd = 0;
   getmaxyx(w, h, wd);
   werase(w);
-  box(w, 0, 0);
+  frame(w);
   mvwprintw(w, 0, 2, " firmware CLI %s", focus ? "(focused) " : "(Tab to type) ");
   const auto& lines = cli.lines();
   const int rows = h - 3;
