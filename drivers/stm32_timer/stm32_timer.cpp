@@ -85,8 +85,8 @@ Status<MotorError> MotorTimer::init(const MotorTimerConfig& c) {
   if (c.advanced_timer) mmio_.modify32(t + tim::kBdtr, 0, tim::kBdtrMoe);
   if (dshot) {
     // Burst: DBA = CCR(first) offset in words, DBL = channels - 1.
-    mmio_.write32(t + tim::kDcr, (((tim::kCcr1 / 4) + (first_channel_ - 1u)) << kDcrDbaShift) |
-                                     ((burst_channels_ - 1u) << kDcrDblShift));
+    const uint32_t dba = static_cast<uint32_t>(tim::kCcr1 / 4) + (first_channel_ - 1u);
+    mmio_.write32(t + tim::kDcr, (dba << kDcrDbaShift) | ((burst_channels_ - 1u) << kDcrDblShift));
     mmio_.modify32(t + tim::kDier, 0, tim::kDierUde);
     const uintptr_t s = dma_stream_base();
     mmio_.write32(s + dma::kSxCr, 0);

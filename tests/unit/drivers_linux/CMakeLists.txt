@@ -3,4 +3,7 @@
 if(CANOPY_HOST OR CANOPY_BOARD MATCHES "^linux")
   canopy_test(drivers_linux_board_test SOURCES linux_board_test.cpp
               ${CMAKE_SOURCE_DIR}/boards/linux-aarch64/linux_board.cpp DEPS canopy::hal)
+  if(CANOPY_SANITIZE)
+    target_compile_options(drivers_linux_board_test PRIVATE -fno-sanitize=vptr)
+  endif()
 endif()
