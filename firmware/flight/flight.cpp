@@ -147,6 +147,25 @@ void check_rest_attitude(Internals& s) {
 }
 }  // namespace
 
+// Horizontal acceleration from the (flow-aided) velocity estimate, low-passed and bounded.
+// Zero on the ground or without a valid horizontal estimate.
+static void update_acc_comp(Internals& s, const estimation::PositionEstimate& pe, float dt, bool flying) {
+  if (!s.acc_comp_enabled || !flying || !pe.xy_valid || dt <= 0.0f) {
+    s.acc_comp_ned = Vec3<float>::Zero();
+    s.have_prev_vel = false;
+    return;
+  }
+  const Vec3<float> v(pe.velocity_ned_m_s.x(), pe.velocity_ned_m_s.y(), 0.0f);
+  if (s.have_prev_vel) {
+    const Vec3<float> a = (v - s.prev_vel_ned) / dt;
+    s.acc_comp_ned += kAccCompFilter * (a - s.acc_comp_ned);
+    for (int i = 0; i < 2; ++i) s.acc_comp_ned[i] = math::constrain(s.acc_comp_ned[i], -kAccCompMaxMs2, kAccCompMaxMs2);
+    s.acc_comp_ned.z() = 0.0f;
+  }
+  s.prev_vel_ned = v;
+  s.have_prev_vel = true;
+}
+
 struct Tasks {
   // Chain 1: IMU read, gyro calibration, attitude fusion, position prediction.
   static void imu(void* ctx, const scheduler::TaskTick& t) {
@@ -185,7 +204,13 @@ struct Tasks {
                          sample.gyro_rad_s[2] - b[2]);
     s.accel = Vec3<float>(sample.accel_m_s2[0], sample.accel_m_s2[1], sample.accel_m_s2[2]);
     if (dt == 0) return;  // first sample: nothing to integrate yet
-    s.ahrs.update(s.gyro, s.accel, dt);
+    if (s.acc_comp_enabled && s.acc_comp_ned.squaredNorm() > 0.0f) {
+      // Specific force minus the vehicle's own horizontal acceleration (rotated into body).
+      const Vec3<float> a_body = s.ahrs.attitude().conjugate() * s.acc_comp_ned;
+      s.ahrs.update(s.gyro, s.accel - a_body, dt);
+    } else {
+      s.ahrs.update(s.gyro, s.accel, dt);
+    }
     if (!c.vehicle_.outputs().armed() && s.ahrs.initialised()) check_rest_attitude(s);
     s.pos_est.predict(ts, s.ahrs.attitude(), s.accel);
     s.imu_new = true;
@@ -419,6 +444,7 @@ struct Tasks {
 
     const vehicle::Outputs& v = c.vehicle_.outputs();
     const estimation::PositionEstimate& pe = s.pos_est.estimate();
+    update_acc_comp(s, pe, dt, v.state == vehicle::ArmState::kFlying);
     const bool landed = v.state != vehicle::ArmState::kFlying;
     s.alt_ctl.set_landed(landed);
     s.pos_ctl.set_landed(landed);
@@ -580,6 +606,7 @@ void apply_params(Internals& s) {
   ec.mag_kp = ec.kp;
   ec.ki = ps.get_float(h.ahrs_ki);
   s.ahrs.set_config(ec);
+  s.acc_comp_enabled = ps.get_int(h.ahrs_acc_comp) != 0;
 
   control::AltitudeControllerConfig alt;
   alt.kp_pos = ps.get_float(h.alt_p);
@@ -672,6 +699,7 @@ bool resolve_handles(Internals& s) {
   ok &= resolve(ps, "airmode", Type::kBool, h.airmode);
   ok &= resolve(ps, "ahrs_kp", Type::kFloat, h.ahrs_kp);
   ok &= resolve(ps, "ahrs_ki", Type::kFloat, h.ahrs_ki);
+  ok &= resolve(ps, "ahrs_acc_comp", Type::kBool, h.ahrs_acc_comp);
   ok &= resolve(ps, "alt_p", Type::kFloat, h.alt_p);
   ok &= resolve(ps, "alt_vel_p", Type::kFloat, h.alt_vel_p);
   ok &= resolve(ps, "alt_vel_i", Type::kFloat, h.alt_vel_i);

@@ -24,8 +24,10 @@ inline constexpr params::ParamDef kControlParams[] = {
     params::float_param("rate_pitch_p", 0.15f, 0.0f, 2.0f, "", "pitch rate P"),
     params::float_param("rate_pitch_i", 0.2f, 0.0f, 5.0f, "", "pitch rate I"),
     params::float_param("rate_pitch_d", 0.003f, 0.0f, 0.1f, "", "pitch rate D"),
-    params::float_param("rate_yaw_p", 0.2f, 0.0f, 2.0f, "", "yaw rate P"),
-    params::float_param("rate_yaw_i", 0.1f, 0.0f, 5.0f, "", "yaw rate I"),
+    // Yaw: reaction torque is small (k_Q / k_T ~ 0.013 m on the default airframe), so the yaw
+    // rate loop needs more gain than PX4's 0.2 to settle a 90 deg turn within 2 s.
+    params::float_param("rate_yaw_p", 0.6f, 0.0f, 2.0f, "", "yaw rate P"),
+    params::float_param("rate_yaw_i", 0.3f, 0.0f, 5.0f, "", "yaw rate I"),
     params::float_param("rate_i_limit", 0.3f, 0.0f, 1.0f, "", "rate integrator clamp (torque)"),
     params::float_param("gyro_lpf_hz", 80.0f, 0.0f, 400.0f, "Hz", "gyro low-pass (0 off)"),
     params::float_param("dterm_lpf_hz", 40.0f, 0.0f, 400.0f, "Hz", "D-term low-pass (0 off)"),
@@ -35,6 +37,8 @@ inline constexpr params::ParamDef kControlParams[] = {
     params::bool_param("airmode", true, "mixer keeps authority at zero throttle"),
     params::float_param("ahrs_kp", 0.25f, 0.0f, 10.0f, "1/s", "Mahony accel/mag gain"),
     params::float_param("ahrs_ki", 0.02f, 0.0f, 1.0f, "1/s^2", "Mahony gyro-bias gain"),
+    params::bool_param("ahrs_acc_comp", true,
+                       "remove flow-derived horizontal acceleration from the AHRS accel"),
     params::float_param("alt_p", 1.0f, 0.0f, 10.0f, "1/s", "altitude P (m/s per m)"),
     params::float_param("alt_vel_p", 4.0f, 0.0f, 20.0f, "1/s", "climb-rate P"),
     params::float_param("alt_vel_i", 2.0f, 0.0f, 20.0f, "1/s^2", "climb-rate I"),
@@ -60,6 +64,10 @@ inline constexpr float kHeightSetpointLeadMaxM = 1.0f;
 inline constexpr float kReinitTiltErrorCos = 0.9848f;   // cos(10 deg)
 inline constexpr uint32_t kReinitSamples = 100;
 inline constexpr float kRestAccelMinG = 0.9f, kRestAccelMaxG = 1.1f;
+// Horizontal acceleration (from the flow-aided velocity) removed from the accelerometer before
+// the AHRS sees it, so a held bank angle does not drag the tilt estimate towards level.
+inline constexpr float kAccCompFilter = 0.15f;          // low-pass weight per 100 Hz update
+inline constexpr float kAccCompMaxMs2 = 6.0f;
 inline constexpr float kRangeClimbFilter = 0.3f;        // low-pass weight of a new range rate
 inline constexpr uint64_t kRangeFreshUs = 250'000;
 
@@ -69,7 +77,8 @@ struct ParamHandles {
       thr_deadband, hover_thr, motor_idle, land_speed, fs_descend, imu_timeout_ms, rc_timeout_ms,
       arm_max_tilt, arm_thr_max, auto_disarm_ms, gyro_cal_ms, loop_rate;
   params::Handle rate_p[3], rate_i[3], rate_d[3], rate_i_limit, gyro_lpf_hz, dterm_lpf_hz,
-      att_p_rp, att_p_yaw, att_rate_max, airmode, ahrs_kp, ahrs_ki, alt_p, alt_vel_p, alt_vel_i,
+      att_p_rp, att_p_yaw, att_rate_max, airmode, ahrs_kp, ahrs_ki, ahrs_acc_comp, alt_p, alt_vel_p,
+      alt_vel_i,
       pos_p, vel_p, vel_i, tilt_max_auto;
 };
 
@@ -118,6 +127,10 @@ struct Internals {
   Vec3<float> gyro = Vec3<float>::Zero();        // calibrated
   Vec3<float> accel = Vec3<float>::Zero();
   uint32_t tilt_disagree = 0;
+  bool acc_comp_enabled = true;
+  Vec3<float> acc_comp_ned = Vec3<float>::Zero();   // horizontal only (z = 0)
+  Vec3<float> prev_vel_ned = Vec3<float>::Zero();
+  bool have_prev_vel = false;
   SaturatingCounter ahrs_restarts;
 
   // Pilot.

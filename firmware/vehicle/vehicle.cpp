@@ -279,14 +279,19 @@ void Vehicle::update_landing() {
     }
   }
 
+  if (out_.state == ArmState::kLanded && in_failsafe) {
+    // Safety-critical: a failsafe on the ground (or right after touching down in one) has
+    // nothing to fly: stop the motors now.
+    do_disarm(DisarmReason::kFailsafeLanded);
+    return;
+  }
+
   if (out_.state == ArmState::kLanded) {
     if (landed_since_us_ == kNever) landed_since_us_ = now;
     const uint64_t landed_ms = (now - landed_since_us_) / kUsPerMs;
     const uint32_t limit = has_flown_ ? config_.auto_disarm_ms : config_.preflight_disarm_ms;
-    const bool throttle_low = in_failsafe || in_.collective < config_.land_throttle_max;
-    if (in_failsafe && landed_ms >= config_.auto_disarm_ms) {
-      do_disarm(DisarmReason::kFailsafeLanded);
-    } else if (!in_failsafe && throttle_low && landed_ms >= limit) {
+    const bool throttle_low = in_.collective < config_.land_throttle_max;
+    if (throttle_low && landed_ms >= limit) {
       do_disarm(DisarmReason::kLanded);
     } else if (!throttle_low) {
       landed_since_us_ = now;  // pilot is spooling up: restart the idle timer

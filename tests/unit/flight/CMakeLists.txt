@@ -9,3 +9,8 @@ target_compile_definitions(sitl_fw_test PRIVATE CANOPY_FW_PATH="$<TARGET_FILE:ca
 add_dependencies(sitl_fw_test canopy-fw)
 # The bus handle comes from a -fno-rtti module: keep UBSan's vptr check meaningful by matching it.
 target_compile_options(sitl_fw_test PRIVATE -fno-rtti)
+
+# canopy-host as a process with a scripted CLI session.
+canopy_test(host_cli_test SOURCES host_cli_test.cpp)
+target_compile_definitions(host_cli_test PRIVATE CANOPY_HOST_PATH="$<TARGET_FILE:canopy-host>")
+add_dependencies(host_cli_test canopy-host)

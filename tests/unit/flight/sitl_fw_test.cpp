@@ -168,6 +168,10 @@ class SimSide {
     imu.integration_interval_s = 0.001f;
     imu.accelerometer_latest = {0.0f, 0.0f, -9.80665f};
     publish(imu, 10);
+    return wait_command(t_us, cmd, timeout_us);
+  }
+
+  bool wait_command(uint64_t t_us, dc::EscRawCommand& cmd, uint32_t timeout_us) {
     const auto deadline = std::chrono::steady_clock::now() + std::chrono::microseconds(timeout_us);
     while (std::chrono::steady_clock::now() < deadline) {
       if (!bus_->wait_readable(20'000)) continue;
@@ -184,6 +188,17 @@ class SimSide {
     return false;
   }
   uint32_t node_status_seen() const { return node_status_; }
+
+  // IMU outage step: only a range frame (timestamp t), then wait for the RawCommand.
+  bool range_step(uint64_t t_us, dc::EscRawCommand& cmd) {
+    dc::RangeMeasurement r;
+    r.timestamp_us = t_us;
+    r.reading_type = dc::RangeMeasurement::kReadingValid;
+    r.sensor_type = dc::RangeMeasurement::kSensorLidar;
+    r.range = 0.05f;
+    publish(r, 12);
+    return wait_command(t_us, cmd, 2'000'000);
+  }
 
   // Waits until node 1 announces itself (NodeStatus), as a simulator should before stepping.
   bool wait_for_firmware(uint32_t timeout_ms) {
@@ -282,6 +297,40 @@ TEST(SitlProcess, ArmsOverRcAndMalformedFramesAreCountedNotFatal) {
   EXPECT_GT(cmd.cmd[0], 0);
   EXPECT_LT(cmd.cmd[0], 2000) << "idle, not thrust, with the throttle down";
   ::kill(p.pid, SIGINT);
+  EXPECT_EQ(p.wait_exit(5000), 0);
+}
+
+TEST(SitlProcess, ImuOutageKeepsTimeFromRangeFramesAndStopsTheMotors) {
+  const std::string name = unique_name("outage");
+  SimSide sim(name);
+  ASSERT_TRUE(sim.ok());
+  Process p = Process::start({"--bus", "local:" + name, "--console", "none"});
+  ASSERT_GT(p.pid, 0);
+  ASSERT_TRUE(sim.wait_for_firmware(10000)) << "canopy-fw never announced node 1";
+  dc::EscRawCommand cmd;
+  uint32_t k = 1;
+  for (; k <= 3900; ++k) {
+    if (k % 20 == 0) sim.publish(rc(1000, k < 3600 ? 1000 : 2000, 1250), 14);
+    ASSERT_TRUE(sim.step(uint64_t{k} * 1000, cmd)) << "step " << k;
+  }
+  ASSERT_GT(cmd.cmd[0], 0) << "armed at idle before the outage";
+  // RawIMU stops; range frames (50 Hz) keep the clock. Within 100 ms the IMU failsafe must
+  // act; armed on the ground it stops the motors.
+  uint64_t t = uint64_t{k} * 1000;
+  bool stopped = false;
+  uint64_t stopped_after_us = 0;
+  for (int i = 0; i < 10; ++i) {
+    t += 20'000;
+    if (i % 5 == 0) sim.publish(rc(1000, 2000, 1250), 14);
+    ASSERT_TRUE(sim.range_step(t, cmd)) << "no RawCommand during the IMU outage";
+    if (!stopped && cmd.cmd[0] == 0 && cmd.cmd[3] == 0) {
+      stopped = true;
+      stopped_after_us = t - uint64_t{k - 1} * 1000;
+    }
+  }
+  EXPECT_TRUE(stopped);
+  EXPECT_LE(stopped_after_us, 100'000u);
+  ::kill(p.pid, SIGTERM);
   EXPECT_EQ(p.wait_exit(5000), 0);
 }
 

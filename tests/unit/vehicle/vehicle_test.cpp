@@ -360,6 +360,14 @@ TEST_F(VehicleTest, RcLossLandingDisarmsOnGround) {
   EXPECT_EQ(v.last_disarm_reason(), DisarmReason::kFailsafeLanded);
 }
 
+TEST_F(VehicleTest, FailsafeWhileArmedOnTheGroundDisarmsAtOnce) {
+  arm_by_switch();
+  ASSERT_EQ(v.outputs().state, ArmState::kLanded);
+  run_ms(kImuTimeoutMs + 2, false, true);
+  EXPECT_FALSE(v.outputs().armed());
+  EXPECT_EQ(v.last_disarm_reason(), DisarmReason::kFailsafeLanded);
+}
+
 TEST_F(VehicleTest, FailsafeWithoutAltitudeDisarmsAfterBoundedDescent) {
   arm_by_switch();
   take_off();
