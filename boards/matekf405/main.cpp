@@ -6,6 +6,7 @@
 
 #include "boards/matekf405/board.hpp"
 #include "drivers/bxcan/bxcan.hpp"
+#include "drivers/dronecan_node/dronecan_node.hpp"
 #include "drivers/imu/imu.hpp"
 #include "drivers/stm32/stm32.hpp"
 #include "drivers/stm32_flash/stm32_flash.hpp"
@@ -207,10 +208,18 @@ extern "C" int canopy_board_main() {
                                      kBoard.params.sector);
   storage.init();
 
+  // ---- DroneCAN on CAN1: RC input, magnetometer, rangefinder, flow from CAN nodes ----
+  // (motors stay on DShot; with the bus down the node's inputs read as faults)
+  static dronecan_node::DroneCanNode node(can);
+
   // ---- the portable core ----
   flight::Devices dev;
   dev.clock = &clock;
   dev.imu = &sensor;
+  dev.pilot = &node.pilot_input();
+  dev.mag = &node.magnetometer();
+  dev.range = &node.rangefinder();
+  dev.flow = &node.optical_flow();
   dev.esc = &motors;
   dev.console = &g_console;
   dev.storage = &storage;
@@ -233,9 +242,11 @@ extern "C" int canopy_board_main() {
   uint64_t flush_at_us = 0;
   bool flush_pending = false;
   for (;;) {
+    if (can.ready()) node.poll(clock.now_us(), false);
     const bool ran = core.run_once();
     watchdog.kick();
     const uint64_t now = clock.now_us();
+    if (can.ready()) node.publish_node_status_if_due(now);
     const bool armed = core.telemetry().vehicle.armed();
     led.set_pattern(g_status.imu_error ? stm32::LedPattern::kFault
                     : armed            ? stm32::LedPattern::kArmed
