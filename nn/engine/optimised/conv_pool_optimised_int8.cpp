@@ -1,5 +1,10 @@
 // Fused conv3x3 (valid, stride 1) + bias + ReLU (clamp) + maxpool 2x2 for one pooled row:
 // im2col into int16 (x - zp), GEMM in 4-pixel x 2-channel blocks, scalar requantisation.
+#if defined(__ARM_FEATURE_DSP)
+#include <arm_acle.h>
+#endif
+
+#include "firmware/base/base.hpp"
 #include "nn/engine/fixed_point.hpp"
 #include "nn/engine/optimised/dot_kernels.hpp"
 #include "nn/engine/optimised/optimised_ops.hpp"
@@ -73,6 +78,96 @@ inline int8_t rq(int32_t acc, const Requant& q, int c) {
                         q.act_max);
 }
 
+#if !defined(__AVX2__)
+// Portable GEMM (ARM and other non-AVX2 targets): a channel pair's weights are widened once per
+// row into int16 pairs, then every k step is two 16x16 dual multiply-accumulates per output
+// (SMLAD on Cortex-M4 with the DSP extension, plain C elsewhere; exact either way because
+// prepare() bounds every accumulator inside int32).
+constexpr int kMaxDepth = 9 * 64;  // 3x3 x Cin <= 64: every preset's conv layers
+
+inline uint32_t load_pair(const int16_t* p) {
+  uint32_t v;
+  __builtin_memcpy(&v, p, sizeof v);
+  return v;
+}
+inline int32_t dual_mac(uint32_t a, uint32_t b, int32_t acc) {
+#if defined(__ARM_FEATURE_DSP)
+  return __smlad(static_cast<int32_t>(a), static_cast<int32_t>(b), acc);
+#else
+  const auto lo = [](uint32_t v) { return int32_t{static_cast<int16_t>(v & 0xFFFFu)}; };
+  const auto hi = [](uint32_t v) { return int32_t{static_cast<int16_t>(v >> 16)}; };
+  return acc + lo(a) * lo(b) + hi(a) * hi(b);
+#endif
+}
+
+void widen_row(const int8_t* w, int depth, int depth2, int16_t* dst) {
+  for (int k = 0; k < depth; ++k) dst[k] = w[k];
+  for (int k = depth; k < depth2; ++k) dst[k] = 0;
+}
+
+void gemm_row_portable(const int16_t* col, int pixels, int depth, int depth_pad, const int8_t* w,
+                       int cout, const Requant& q, int8_t* out) {
+  CANOPY_ASSERT(depth <= kMaxDepth);
+  const int depth2 = (depth + 1) / 2 * 2;  // col is zero in [depth, depth_pad)
+  alignas(4) int16_t wa[kMaxDepth];
+  alignas(4) int16_t wb[kMaxDepth];
+  int c = 0;
+  for (; c + kChannelBlock <= cout; c += kChannelBlock) {
+    widen_row(w + static_cast<int64_t>(c) * depth, depth, depth2, wa);
+    widen_row(w + static_cast<int64_t>(c + 1) * depth, depth, depth2, wb);
+    int p = 0;
+    for (; p + kPixelBlock <= pixels; p += kPixelBlock) {
+      const int16_t* x0 = col + static_cast<int64_t>(p) * depth_pad;
+      const int16_t* x1 = x0 + depth_pad;
+      const int16_t* x2 = x1 + depth_pad;
+      const int16_t* x3 = x2 + depth_pad;
+      int32_t a0 = 0, a1 = 0, a2 = 0, a3 = 0, a4 = 0, a5 = 0, a6 = 0, a7 = 0;
+      for (int k = 0; k < depth2; k += 2) {
+        const uint32_t ua = load_pair(wa + k);
+        const uint32_t ub = load_pair(wb + k);
+        const uint32_t v0 = load_pair(x0 + k);
+        const uint32_t v1 = load_pair(x1 + k);
+        const uint32_t v2 = load_pair(x2 + k);
+        const uint32_t v3 = load_pair(x3 + k);
+        a0 = dual_mac(ua, v0, a0);
+        a1 = dual_mac(ub, v0, a1);
+        a2 = dual_mac(ua, v1, a2);
+        a3 = dual_mac(ub, v1, a3);
+        a4 = dual_mac(ua, v2, a4);
+        a5 = dual_mac(ub, v2, a5);
+        a6 = dual_mac(ua, v3, a6);
+        a7 = dual_mac(ub, v3, a7);
+      }
+      const int32_t acc[kPixelBlock * kChannelBlock] = {a0, a1, a2, a3, a4, a5, a6, a7};
+      for (int i = 0; i < kPixelBlock; ++i) {
+        int8_t* o = out + static_cast<int64_t>(p + i) * cout + c;
+        o[0] = rq(acc[i * 2], q, c);
+        o[1] = rq(acc[i * 2 + 1], q, c + 1);
+      }
+    }
+    for (; p < pixels; ++p) {
+      const int16_t* x = col + static_cast<int64_t>(p) * depth_pad;
+      int32_t s0 = 0;
+      int32_t s1 = 0;
+      for (int k = 0; k < depth2; k += 2) {
+        const uint32_t v = load_pair(x + k);
+        s0 = dual_mac(load_pair(wa + k), v, s0);
+        s1 = dual_mac(load_pair(wb + k), v, s1);
+      }
+      out[static_cast<int64_t>(p) * cout + c] = rq(s0, q, c);
+      out[static_cast<int64_t>(p) * cout + c + 1] = rq(s1, q, c + 1);
+    }
+  }
+  for (; c < cout; ++c) {
+    for (int p = 0; p < pixels; ++p) {
+      out[static_cast<int64_t>(p) * cout + c] =
+          rq(dot_1x1(w + static_cast<int64_t>(c) * depth, col + static_cast<int64_t>(p) * depth_pad, depth), q, c);
+    }
+  }
+}
+#endif
+
+#if defined(__AVX2__)
 // out[p][c] for p < pixels, c < cout.
 void gemm_row(const int16_t* col, int pixels, int depth, int depth_pad, const int8_t* w,
               int cout, const Requant& q, int8_t* out) {
@@ -126,6 +221,8 @@ void gemm_row(const int16_t* col, int pixels, int depth, int depth_pad, const in
   }
 }
 
+#endif  // __AVX2__
+
 }  // namespace
 
 int64_t conv_pool_row_optimised_int8(Shape3 in_shape, const int8_t* in, int32_t input_zp,
@@ -154,7 +251,12 @@ int64_t conv_pool_row_optimised_int8(Shape3 in_shape, const int8_t* in, int32_t 
   }
   for (int dy = 0; dy < kPoolSize; ++dy) {
     im2col_row(in_shape, in, kPoolSize * r + dy, pixels, input_zp, depth_pad, col);
-    gemm_row(col, pixels, gemm_depth, depth_pad, w, cout, q, rows + static_cast<int64_t>(dy) * pixels * cout);
+    int8_t* conv_row = rows + static_cast<int64_t>(dy) * pixels * cout;
+#if defined(__AVX2__)
+    gemm_row(col, pixels, gemm_depth, depth_pad, w, cout, q, conv_row);
+#else
+    gemm_row_portable(col, pixels, gemm_depth, depth_pad, w, cout, q, conv_row);
+#endif
   }
   const int8_t* r0 = rows;
   const int8_t* r1 = rows + static_cast<int64_t>(pixels) * cout;
