@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Tool-level checks: mtrl-random-model -> mtrl-infer (all engines, --json, --dump) -> the
-# independent numpy re-implementation (check_dump.py); bad PPM / model inputs give named errors.
+# independent numpy re-implementation (check_dump.py); bad PPM / model inputs give named errors;
+# the Python writer sketch of docs/nn-format.md writes a model the loader accepts.
 # Usage: tools_check.sh TOOL_DIR WORK_DIR   (exit 77 = skipped: no numpy)
 set -euo pipefail
 tools=$1
@@ -39,6 +40,11 @@ expect_error "bad magic" "$tools/mtrl-infer" --model "$work/frame.ppm" --image "
 head -c 5000 "$work/m8.mtrl" > "$work/cut.mtrl"
 expect_error "truncated: header says" "$tools/mtrl-infer" --model "$work/cut.mtrl" --image "$work/frame.ppm"
 expect_error "unknown argument" "$tools/mtrl-infer" --model "$work/m8.mtrl" --bogus
+# The Python writer sketch in docs/nn-format.md produces a file the C++ loader accepts.
+/usr/bin/python3 "$here/spec_writer.py" "$here/../.." f405 "$work/spec.mtrl" >/dev/null
+"$tools/mtrl-infer" --model "$work/spec.mtrl" --image "$work/frame.ppm" --json | grep -q '"kind": "float32"' \
+  || fail "model written from the docs/nn-format.md sketch was not accepted"
+echo "ok: docs/nn-format.md Python sketch writes a valid model"
 "$tools/mtrl-infer" --model "$work/m8.mtrl" --image "$work/frame.ppm" --dump "$work/dump" >/dev/null
 [ -f "$work/dump/manifest.json" ] || fail "no manifest"
 if ! /usr/bin/python3 -c "import numpy" 2>/dev/null; then echo "numpy missing: skipping dump check"; exit 77; fi
