@@ -217,7 +217,7 @@ struct Tasks {
   }
 
   // Chain 2: rate PID and mixer (or the open-loop IMU-loss descent).
-  static void rate(void* ctx, const scheduler::TaskTick&) {
+  static void rate(void* ctx, const scheduler::TaskTick& t) {
     Internals& s = *static_cast<Internals*>(ctx);
     const vehicle::Outputs& v = s.core.vehicle_.outputs();
     if (!v.armed()) {
@@ -228,8 +228,17 @@ struct Tasks {
       // Safety-critical: no attitude feedback. Equal motors (no torque) at the descent
       // collective, the vehicle sinks until the land detector disarms it.
       s.open_loop_descent = true;
-      const float u = math::constrain(s.hover_thr * s.fs_descend, 0.0f, 1.0f);
-      s.motor.fill(u);
+      const float base = s.hover_learned > 0.0f ? s.hover_learned : s.hover_thr;
+      float u = base * s.fs_descend;
+      if (s.have_range && t.now_us - s.range_last_us <= kRangeFreshUs) {
+        // The rangefinder still works: hold a descent rate on its rate of change, faster when
+        // high (less time flying without attitude feedback), land_speed near the ground.
+        const float descent = math::constrain(kFsDescentPerM * s.range_height_m, s.land_speed,
+                                              kFsDescentMax > s.land_speed ? kFsDescentMax : s.land_speed);
+        u = math::constrain(base + kFsClimbGain * (-descent - s.range_climb_m_s),
+                            kFsMinFraction * base, kFsMaxFraction * base);
+      }
+      s.motor.fill(math::constrain(u, 0.0f, 1.0f));
       return;
     }
     if (s.open_loop_descent) {
@@ -445,6 +454,12 @@ struct Tasks {
     const vehicle::Outputs& v = c.vehicle_.outputs();
     const estimation::PositionEstimate& pe = s.pos_est.estimate();
     update_acc_comp(s, pe, dt, v.state == vehicle::ArmState::kFlying);
+    if (v.state == vehicle::ArmState::kFlying && v.action == vehicle::FailsafeAction::kNone &&
+        pe.z_valid && std::fabs(pe.velocity_ned_m_s.z()) < kHoverLearnMaxClimb) {
+      const float hover_now = s.collective * math::constrain(cos_tilt_of(s.ahrs.attitude()), 0.5f, 1.0f);
+      s.hover_learned = s.hover_learned > 0.0f ? s.hover_learned + kHoverLearnRate * (hover_now - s.hover_learned)
+                                               : hover_now;
+    }
     const bool landed = v.state != vehicle::ArmState::kFlying;
     s.alt_ctl.set_landed(landed);
     s.pos_ctl.set_landed(landed);

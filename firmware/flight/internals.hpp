@@ -68,6 +68,14 @@ inline constexpr float kRestAccelMinG = 0.9f, kRestAccelMaxG = 1.1f;
 // the AHRS sees it, so a held bank angle does not drag the tilt estimate towards level.
 inline constexpr float kAccCompFilter = 0.15f;          // low-pass weight per 100 Hz update
 inline constexpr float kAccCompMaxMs2 = 6.0f;
+// IMU-loss descent: the collective that hovered (learned while flying) is the base; with a
+// fresh rangefinder the descent rate is held at land_speed by a P loop on the range rate.
+inline constexpr float kHoverLearnRate = 0.01f;          // per 100 Hz update (tau ~1 s)
+inline constexpr float kHoverLearnMaxClimb = 0.2f;       // m/s: only learn near a steady hover
+inline constexpr float kFsClimbGain = 0.08f;             // collective per m/s of rate error
+inline constexpr float kFsDescentPerM = 0.3f;            // m/s of descent per m of height
+inline constexpr float kFsDescentMax = 3.0f;             // m/s (never slower than land_speed)
+inline constexpr float kFsMinFraction = 0.6f, kFsMaxFraction = 1.1f;   // of the hover base
 inline constexpr float kRangeClimbFilter = 0.3f;        // low-pass weight of a new range rate
 inline constexpr uint64_t kRangeFreshUs = 250'000;
 
@@ -159,6 +167,7 @@ struct Internals {
   float range_climb_m_s = 0.0f;
   uint64_t range_last_us = 0;
   bool have_range = false;
+  float hover_learned = 0.0f;   // 0: not learned yet (hover_thr is used)
 
   // Timing of the slower tasks.
   uint64_t last_att_us = 0;
