@@ -59,6 +59,19 @@ constexpr double kLoadBudget = 0.60;
 
 uint64_t ceil_div(uint64_t a, uint64_t b) { return (a + b - 1) / b; }
 
+constexpr uint64_t kEscStatusClassicFrames = 3;   // 14-byte payload + CRC over classic frames
+constexpr uint64_t kNodes = 10;                    // 9 simulated nodes + the fc
+
+// Frames the exchange puts on the bus for `steps` steps (every other message is one FD frame).
+uint64_t expected_frames(int steps) {
+  const uint64_t n = static_cast<uint64_t>(steps);
+  return 2 * n                                                        // RawIMU + RawCommand
+         + ceil_div(n, kMagDivider)                                   // mag
+         + 3 * ceil_div(n, kSlowDivider)                              // range, flow, RC
+         + kEscCount * kEscStatusClassicFrames * ceil_div(n, kSlowDivider)
+         + kNodes * ceil_div(n, kStatusDivider);                      // NodeStatus
+}
+
 bool send_all(sc::Bus& bus, const std::vector<CanFrame>& frames) {
   std::size_t done = 0;
   for (int tries = 0; done < frames.size() && tries < 1000; ++tries) {
@@ -82,6 +95,25 @@ bool publish(std::vector<CanFrame>& step, const M& msg, uint8_t node, dc::Transf
   if (!n) return false;
   step.insert(step.end(), frames.begin(), frames.begin() + static_cast<std::ptrdiff_t>(*n));
   return true;
+}
+
+// Raw CAN sockets bound to `iface` (lines of /proc/net/can/rcvlist_all); -1 if unreadable.
+int count_can_receivers(const std::string& iface) {
+  std::FILE* f = std::fopen("/proc/net/can/rcvlist_all", "r");
+  if (f == nullptr) return -1;
+  int n = 0;
+  char line[256];
+  while (std::fgets(line, sizeof line, f) != nullptr) {
+    const char* p = line;
+    while (*p == ' ') ++p;
+    const std::size_t len = std::strlen(p);
+    if (std::strncmp(p, iface.c_str(), iface.size()) == 0 && p[iface.size()] == ' ' && len >= 4 &&
+        std::strstr(p, " raw") != nullptr) {
+      ++n;
+    }
+  }
+  std::fclose(f);
+  return n;
 }
 
 // ---- sim: the sensor and ESC nodes ---------------------------------------------------------
@@ -338,6 +370,11 @@ int verify(const std::string& path, int steps) {
     failures += fail_check("fewer multi-frame transfers than ESC Status messages");
   }
   if (fd_frames == 0 || classic_frames == 0) failures += fail_check("capture lacks CAN FD or classic frames");
+  if (frames != expected_frames(steps)) {
+    std::printf("CHECK FAILED: capture has %llu frames, the exchange sends %llu\n",
+                static_cast<unsigned long long>(frames), static_cast<unsigned long long>(expected_frames(steps)));
+    ++failures;
+  }
   if (imu_spacing_errors != 0) failures += fail_check("RawIMU timestamps not 1 ms apart");
   if (lockstep_errors != 0) failures += fail_check("not exactly one RawCommand after each RawIMU");
   // Bus load in simulated time (what a 1 kHz vehicle bus would carry).
@@ -450,17 +487,39 @@ int main(int argc, char** argv) {
     mon_bus = *m;
     mon = std::thread(monitor, std::ref(*mon_bus), capture, spec.substr(6), std::ref(stop), std::ref(mon_ok));
   } else {
+    const int before = count_can_receivers(spec);  // counted before candump exists
     candump = ::fork();
     if (candump == 0) {
       std::FILE* out = std::freopen(capture.c_str(), "w", stdout);
       if (out == nullptr) ::_exit(126);
       // -r: a 16 MiB socket buffer so a starved candump never drops frames (root uses
       // SO_RCVBUFFORCE; inside UML we are root).
-      ::execlp("candump", "candump", "-L", "-r", "16777216", spec.c_str(), static_cast<char*>(nullptr));
+      const std::string count = std::to_string(expected_frames(steps));
+      ::execlp("candump", "candump", "-L", "-r", "16777216", "-n", count.c_str(), spec.c_str(),
+               static_cast<char*>(nullptr));
       std::perror("bus_exchange: exec candump (apt-get install can-utils)");
       ::_exit(127);
     }
-    ::usleep(500'000);  // let candump bind before traffic starts
+    // Traffic starts only once candump's socket is bound (exec under a loaded UML can take
+    // seconds): watch the kernel's receiver list grow; without it, wait 2 s.
+    if (before < 0) {
+      ::usleep(2'000'000);
+    } else {
+      int waited_ms = 0;
+      while (count_can_receivers(spec) <= before && waited_ms < 60'000) {
+        int st = 0;
+        if (::waitpid(candump, &st, WNOHANG) == candump) {
+          std::printf("CHECK FAILED: candump exited before binding (status %d; is can-utils installed?)\n", st);
+          return 1;
+        }
+        ::usleep(20'000);
+        waited_ms += 20;
+      }
+      if (waited_ms >= 60'000) {
+        std::printf("CHECK FAILED: candump did not bind to %s within 60 s\n", spec.c_str());
+        return 1;
+      }
+    }
   }
 
   const auto t0 = std::chrono::steady_clock::now();
@@ -481,20 +540,23 @@ int main(int argc, char** argv) {
     stop = true;
     mon.join();
   } else if (candump > 0) {
-    // candump may still be working through its socket backlog (it is slow under UML): wait
-    // until the capture stops growing for 1 s (at most 60 s), then stop it; it flushes on exit.
-    long last_size = -1;
-    int stable_ms = 0;
-    for (int waited_ms = 0; waited_ms < 60'000 && stable_ms < 1000; waited_ms += 100) {
-      ::usleep(100'000);
-      struct stat st{};
-      const long size = ::stat(capture.c_str(), &st) == 0 ? static_cast<long>(st.st_size) : -1;
-      stable_ms = size == last_size ? stable_ms + 100 : 0;
-      last_size = size;
-    }
-    ::kill(candump, SIGTERM);
+    // candump was started with -n <expected frames>: it exits by itself (flushing the log)
+    // once it has logged all of them, however far behind it is (it is slow under UML). If it
+    // is still running after 120 s, frames went missing; stop it and let the check say so.
+    bool exited = false;
     int st = 0;
-    ::waitpid(candump, &st, 0);
+    for (int waited_ms = 0; waited_ms < 120'000; waited_ms += 50) {
+      if (::waitpid(candump, &st, WNOHANG) == candump) {
+        exited = true;
+        break;
+      }
+      ::usleep(50'000);
+    }
+    if (!exited) {
+      std::printf("candump still running after 120 s: stopping it (capture incomplete)\n");
+      ::kill(candump, SIGTERM);
+      ::waitpid(candump, &st, 0);
+    }
     if (WIFEXITED(st) && WEXITSTATUS(st) >= 126) {
       std::printf("CHECK FAILED: candump could not run (exit %d)\n", WEXITSTATUS(st));
       return 1;
