@@ -4,6 +4,7 @@
 #include <cmath>
 #include <cstring>
 #include <limits>
+#include <random>
 #include <string>
 
 #include "nn/format/format.hpp"
@@ -220,4 +221,28 @@ TEST(NnFormat, MisalignedBufferIsRejected) {
   auto r = format::decode(std::span<const std::byte>(a.data() + 1, f.size()), kPresetF405);
   ASSERT_FALSE(r.has_value());
   EXPECT_EQ(r.error().code, ErrorCode::misaligned_buffer);
+}
+
+TEST(NnFormat, RandomHeaderAndTableCorruptionsNeverCrash) {
+  // Under ASan this checks that no field value makes the reader touch memory outside the file.
+  const auto good = f405_int8();
+  std::mt19937 rng(1234);
+  const std::size_t meta = format::kHeaderBytes + 41 * format::kTensorEntryBytes;
+  std::uniform_int_distribution<std::size_t> pos(0, meta - 1);
+  std::uniform_int_distribution<int> byte(0, 255);
+  int rejected = 0;
+  constexpr int kRounds = 60;
+  for (int round = 0; round < kRounds; ++round) {
+    auto f = good;
+    const int edits = 1 + round % 4;
+    for (int e = 0; e < edits; ++e) f[pos(rng)] = static_cast<std::byte>(byte(rng));
+    fix_crc(f);
+    tools::AlignedBytes a = tools::to_aligned(f);
+    auto r = format::decode(a.span(), kPresetF405);
+    if (!r) {
+      ++rejected;
+      EXPECT_GT(std::strlen(r.error().what()), 10u);
+    }
+  }
+  EXPECT_GT(rejected, kRounds / 2);  // most random edits break something the reader checks
 }
