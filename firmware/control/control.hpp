@@ -58,8 +58,9 @@ inline const char* to_string(ConfigError e) {
 
 // ---------------------------------------------------------------------------------------------
 // LowPass<T>: first-order (PT1, Betaflight's gain k = w dt / (w dt + 1)) or second-order
-// Butterworth biquad (RBJ cookbook, direct form I; Fixed accumulates the five products in int64
-// and rounds once). cutoff_hz == 0 disables the filter (output = input).
+// Butterworth biquad (RBJ cookbook, direct form I; Fixed accumulates the five products in int64,
+// rounds once and carries the remainder into the next sample, so there is no dead band even at
+// 8 kHz with a 40 Hz cutoff; DC gain is exactly 1). cutoff_hz == 0 disables the filter.
 // configure() validates; update() is one sample. A non-finite input is ignored (the previous
 // output is returned and rejected() counts it).
 // ---------------------------------------------------------------------------------------------
@@ -91,10 +92,12 @@ class LowPass {
       const double cw = std::cos(w), alpha = std::sin(w) / (2.0 * kButterworthQ);
       const double a0 = 1.0 + alpha;
       b_[0] = T((1.0 - cw) * 0.5 / a0);
-      b_[1] = T((1.0 - cw) / a0);
       b_[2] = b_[0];
       a_[0] = T(-(-2.0 * cw) / a0);  // stored negated: y = b.x + a.y_prev
       a_[1] = T(-(1.0 - alpha) / a0);
+      // b1 chosen so that the DC gain is exactly 1 with the coefficients as quantised (for
+      // Fixed at a low cutoff/sample ratio, rounding b1 alone would cost a few % of DC gain).
+      b_[1] = T(1) - a_[0] - a_[1] - b_[0] - b_[2];
     }
     return {};
   }
@@ -104,6 +107,7 @@ class LowPass {
   void reset(T v = T(0)) {
     y_ = v;
     x1_ = x2_ = y1_ = y2_ = v;
+    residual_ = 0;
   }
 
   T update(T x) {
@@ -116,11 +120,13 @@ class LowPass {
       return y_;
     }
     if (cfg_.type == FilterType::kFirstOrder) {
-      y_ = y_ + k_ * (x - y_);
+      const T c[2] = {T(1), k_};
+      const T s[2] = {y_, x - y_};
+      y_ = math::dot_n_feedback(c, s, residual_);
     } else {
       const T c[5] = {b_[0], b_[1], b_[2], a_[0], a_[1]};
       const T s[5] = {x, x1_, x2_, y1_, y2_};
-      y_ = math::dot_n(c, s);
+      y_ = math::dot_n_feedback(c, s, residual_);
       x2_ = x1_;
       x1_ = x;
       y2_ = y1_;
@@ -138,6 +144,7 @@ class LowPass {
   T b_[3] = {T(1), T(0), T(0)};
   T a_[2] = {T(0), T(0)};
   T y_ = T(0), x1_ = T(0), x2_ = T(0), y1_ = T(0), y2_ = T(0);
+  int64_t residual_ = 0;  // Fixed rounding remainder carried between samples
   SaturatingCounter rejected_{};
 };
 

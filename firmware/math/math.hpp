@@ -332,6 +332,29 @@ T dot_n(const T (&a)[N], const T (&b)[N]) {
   }
 }
 
+// dot_n with error feedback (first-order noise shaping) for recursive filters: for Fixed the
+// rounding remainder of each call is carried into the next one (in `residual`, units 2^-32),
+// so a filter's output has no dead band around its true value; float ignores the residual.
+template <class T, int N>
+T dot_n_feedback(const T (&a)[N], const T (&b)[N], int64_t& residual) {
+  if constexpr (std::is_same_v<T, Fixed>) {
+    int64_t acc = residual;
+    for (int i = 0; i < N; ++i) acc += static_cast<int64_t>(a[i].raw()) * b[i].raw();
+    constexpr int64_t kHalf = int64_t{1} << (Fixed::kFracBits - 1);
+    int64_t r = acc >= 0 ? (acc + kHalf) >> Fixed::kFracBits : -((-acc + kHalf) >> Fixed::kFracBits);
+    constexpr int64_t kMax = Fixed::kRawMax;
+    r = r > kMax ? kMax : (r < -kMax ? -kMax : r);
+    residual = acc - (r << Fixed::kFracBits);
+    // A saturated output leaves a huge remainder: drop it rather than carry it.
+    constexpr int64_t kResidualLimit = int64_t{1} << Fixed::kFracBits;
+    if (residual > kResidualLimit || residual < -kResidualLimit) residual = 0;
+    return Fixed::from_raw(static_cast<int32_t>(r));
+  } else {
+    (void)residual;
+    return dot_n(a, b);
+  }
+}
+
 // Convert any supported scalar to float/double (for logs, tests and trig).
 template <class T>
 constexpr float to_float(T x) { return static_cast<float>(x); }

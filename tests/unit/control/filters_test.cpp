@@ -89,3 +89,37 @@ TEST(LowPass, NonFiniteSampleIsIgnoredAndCounted) {
   EXPECT_EQ(f.rejected().value, 2u);
   EXPECT_TRUE(std::isfinite(f.update(1.0f)));
 }
+
+TEST(LowPass, FixedBiquadHasNoDeadBandAt8kHz) {
+  // 40 Hz at 8 kHz: 1 - sum(a) ~ 1e-3, so plain rounding would let the output rest anywhere
+  // within ~+-500 LSB (7.6e-3) of the input. Error feedback + exact DC gain remove that.
+  for (auto type : {cc::FilterType::kBiquad, cc::FilterType::kFirstOrder}) {
+    cc::LowPass<cm::Fixed> f;
+    ASSERT_TRUE(f.configure({type, 40.0f, 8000.0f}));
+    f.reset();
+    cm::Fixed y;
+    double mean = 0.0;
+    for (int i = 0; i < 8000; ++i) {
+      y = f.update(cm::Fixed(0.123456));
+      if (i >= 7000) mean += static_cast<double>(y) / 1000.0;
+    }
+    EXPECT_NEAR(mean, static_cast<double>(cm::Fixed(0.123456)), 2e-5);
+    EXPECT_NEAR(static_cast<double>(y), 0.123456, 5e-5);
+  }
+}
+
+TEST(LowPass, FixedFirstOrderMatchesFloatAt8kHz) {
+  cc::LowPass<float> ff;
+  cc::LowPass<cm::Fixed> fx;
+  const cc::LowPassConfig c{cc::FilterType::kFirstOrder, 40.0f, 8000.0f};
+  ASSERT_TRUE(ff.configure(c));
+  ASSERT_TRUE(fx.configure(c));
+  double max_err = 0.0;
+  for (int i = 0; i < 16000; ++i) {
+    const double x = std::sin(0.003 * i) + 0.2 * std::sin(0.4 * i);
+    const float yf = ff.update(static_cast<float>(x));
+    const cm::Fixed yx = fx.update(cm::Fixed(x));
+    max_err = std::max(max_err, std::fabs(static_cast<double>(yx) - yf));
+  }
+  EXPECT_LT(max_err, 1e-3);
+}

@@ -158,3 +158,35 @@ TEST(RateController, ClosedLoopTracksRateStepOnRigidBody) {
   EXPECT_LT(w_max, 2.0f * 1.25f);    // overshoot below 25 %
   EXPECT_NEAR(w, 2.0f, 0.01f);       // integrator removes the disturbance (slow PI tail)
 }
+
+TEST(RateController, FixedIntegratorKeepsSubLsbStepsAt8kHz) {
+  // ki * e * dt = 0.2 * 0.05 * 125 us = 1.25e-6 per tick, 0.08 of a Q16.16 LSB: a plain Q16.16
+  // integrator would never move. After 1 s the integral must be 0.01.
+  using F = cm::Fixed;
+  cc::RateController<F> rc;
+  auto c = no_filters();
+  c.sample_rate_hz = 8000.0f;
+  ASSERT_TRUE(rc.configure(c));
+  const cm::Vec3<F> sp(F(0.05), F(0), F(0));
+  for (int i = 0; i < 8000; ++i) rc.update(sp, cm::Vec3<F>::Zero(), 125);
+  EXPECT_NEAR(static_cast<double>(rc.integrator().x()), 0.01, 1e-4);
+}
+
+TEST(RateController, FixedClosedLoopMatchesFloatClosedLoop) {
+  cc::RateController<float> rf;
+  cc::RateController<cm::Fixed> rx;
+  ASSERT_TRUE(rf.configure(cc::RateControllerConfig{}));
+  ASSERT_TRUE(rx.configure(cc::RateControllerConfig{}));
+  float wf = 0.0f, wx = 0.0f;
+  double max_diff = 0.0;
+  for (int i = 0; i < 2000; ++i) {
+    const float sp = (i / 500) % 2 == 0 ? 1.5f : -0.5f;
+    const V of = rf.update(V(sp, 0, 0), V(wf, 0, 0), kDt);
+    const auto ox = rx.update(cm::cast_vec<cm::Fixed>(V(sp, 0, 0)),
+                              cm::cast_vec<cm::Fixed>(V(wx, 0, 0)), kDt);
+    wf += of.x() * 200.0f * 1e-3f;
+    wx += static_cast<float>(ox.x()) * 200.0f * 1e-3f;
+    max_diff = std::max(max_diff, static_cast<double>(std::fabs(wf - wx)));
+  }
+  EXPECT_LT(max_diff, 5e-3);  // rad/s
+}

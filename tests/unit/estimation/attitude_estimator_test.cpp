@@ -160,6 +160,7 @@ TEST(AttitudeEstimator, AccelGatedUnderHighG) {
 
 TEST(AttitudeEstimator, MagnetometerOnlyChangesYaw) {
   SyntheticImuConfig c;
+  c.dt_us = 2000;
   c.initial = cm::quat_from_euler(rad(10.0), rad(-15.0), rad(0.0));
   c.mag_world = Vec3d(0.15, 0.0, 0.55);  // strong inclination
   Runner r(c);
@@ -169,7 +170,7 @@ TEST(AttitudeEstimator, MagnetometerOnlyChangesYaw) {
   r.est.set_config(ec);
   r.est.set_fast_convergence(false);
   r.est.set_attitude(cm::quat_from_euler(rad(10.0), rad(-15.0), rad(40.0)).cast<float>());
-  for (int i = 0; i < 20000; ++i) r.step();
+  for (int i = 0; i < 10000; ++i) r.step();  // 20 s
   const auto e = r.est.euler();
   EXPECT_NEAR(deg(e.roll), 10.0, 0.05);
   EXPECT_NEAR(deg(e.pitch), -15.0, 0.05);
@@ -213,4 +214,27 @@ TEST(AttitudeEstimator, RejectsZeroAndHugeTimeSteps) {
   EXPECT_FALSE(est.initialised());
   EXPECT_TRUE(est.update(cm::Vec3<float>::Zero(), g, 1000));
   EXPECT_TRUE(est.initialised());
+}
+
+TEST(AttitudeEstimator, FixedConvergesFrom30DegAndLearnsBias) {
+  using F = cm::Fixed;
+  SyntheticImuConfig c;
+  c.dt_us = 2000;
+  c.gyro_bias = Vec3d(0.02, -0.015, 0.01);
+  SyntheticImu imu(c);
+  ce::AttitudeEstimator<F> est;
+  est.reset();
+  est.set_attitude(cm::cast_quat<F>(cm::quat_from_euler(rad(30.0), 0.0, 0.0)));
+  for (int i = 0; i < 30000; ++i) {  // 60 s
+    const auto s = imu.step();
+    if (i % 5 == 0) est.set_mag(cm::cast_vec<F>(s.mag));
+    ASSERT_TRUE(est.update(cm::cast_vec<F>(s.gyro), cm::cast_vec<F>(s.accel), s.dt_us));
+    if (i == 1500) {  // 3 s: fast gain phase over; the unlearned bias still tilts it a little
+      EXPECT_LT(deg(cm::angle_between(est.attitude(), imu.truth())), 2.5);
+    }
+  }
+  EXPECT_LT(deg(cm::angle_between(est.attitude(), imu.truth())), 0.5);
+  for (int i = 0; i < 3; ++i) {
+    EXPECT_NEAR(static_cast<double>(est.gyro_bias()[i]), c.gyro_bias[i], 0.002) << "axis " << i;
+  }
 }
