@@ -46,8 +46,8 @@ void Physics(benchmark::State& state) {
     benchmark::DoNotOptimize(n);
     if (k % 20000 == 0) air.reset(0, 0, 0);
   }
-  state.counters["us_per_step"] = benchmark::Counter(static_cast<double>(state.iterations()) * 1e-6,
-                                                     benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
+  // Wall-clock ceiling: 1 ms simulated per iteration (divide 1e6 ns by the CPU column for the
+  // ceiling on an idle core).
   state.counters["rtf_ceiling"] = benchmark::Counter(static_cast<double>(state.iterations()) * 1e-3, benchmark::Counter::kIsRate);
 }
 BENCHMARK(Physics<true>)->Name("Physics_Lean");

@@ -227,9 +227,14 @@ class Sim {
   uint64_t armed_us_ = 0;
   bool quit_requested_ = false;
   double max_cross_check_ = 0.0;
+  // Start-up: the step-0 frames, resent unchanged until the firmware answers (regenerating
+  // them would consume noise draws and make the trajectory depend on the firmware's boot time).
+  bool record_startup_ = true;
+  std::vector<hal::CanFrame> startup_frames_;
 };
 
 bool Sim::send_frame(const hal::CanFrame& f) {
+  if (record_startup_) startup_frames_.push_back(f);
   for (int i = 0; i < kSendRetries; ++i) {
     const hal::CanStatus st = bus_->send(f);
     if (st == hal::CanStatus::kOk) {
@@ -692,6 +697,7 @@ int Sim::run() {
     if (drain(t)) ++extra_commands_;   // a command nobody asked for: counted, not applied twice
     bool imu_sent = false, range_sent = false;
     publish_step(t, imu_sent, range_sent);
+    record_startup_ = false;
     if (!error_.empty()) return finish(1);
     const bool outage = !imu_sent && range_sent && imu_ever_sent_ && t - last_imu_sent_us_ > kImuOutageClockUs &&
                         o_.faults.imu_stop_s >= 0.0;
@@ -702,8 +708,7 @@ int Sim::run() {
         // Start-up: the firmware may still be booting; republish this step until it answers.
         const double give_up = wall_now() + o_.start_timeout_s;
         while ((w = wait_command(kStartRepublishUs, t)) == Wait::kTimeout && wall_now() < give_up) {
-          bool a = false, b = false;
-          publish_step(t, a, b);
+          for (const hal::CanFrame& f : startup_frames_) send_frame(f);
         }
         if (w == Wait::kGot) {
           got_command_ = true;
