@@ -25,3 +25,11 @@ if(TARGET mtrl-describe)
   nn_train_test(topology_matches_describe test_topology_matches_describe.py
                 $<TARGET_FILE:mtrl-describe>)
 endif()
+if(TARGET mtrl-infer)
+  nn_train_test(float_engine_matches_pytorch test_float_engine_matches_pytorch.py
+                $<TARGET_FILE:mtrl-infer> $<TARGET_FILE:mtrl-describe>)
+endif()
+if(TARGET mtrl-quantize AND TARGET mtrl-compare AND TARGET mtrl-infer)
+  nn_train_test(int8_matches_float test_int8_matches_float.py $<TARGET_FILE:mtrl-quantize>
+                $<TARGET_FILE:mtrl-compare> $<TARGET_FILE:mtrl-infer> $<TARGET_FILE:mtrl-describe>)
+endif()
