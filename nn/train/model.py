@@ -2,10 +2,10 @@
 """The MTRL network in PyTorch, built from the project's single topology description.
 
 The topology lives in nn/model/model.hpp (presets + layer rules). This module never restates
-it: it reads the layer table printed by `mtrl-describe --json` (the C++ derivation), or, when
-no built tool is at hand, the preset table parsed out of nn/model/model.hpp itself, expanded
-with the same rules (conv3x3 valid + ReLU + maxpool2 floor, HWC flatten). Both routes give the
-same table; tests/nn_train checks that they agree.
+it: it reads the layer table the C++ code derives -- `mtrl-describe --json`, committed as
+nn/model/presets.json (kept up to date by tests/nn) -- or, as a last resort, the preset table
+parsed out of nn/model/model.hpp itself, expanded with the same rules (conv3x3 valid + ReLU +
+maxpool2 floor, HWC flatten). tests/nn_train checks that all routes agree.
 
 Tensor layouts match the model file (docs/nn-format.md): conv weights OHWI, dense {out, in},
 flatten in HWC order, input = BGR pixels (0..255) minus one scalar mean.
@@ -22,6 +22,7 @@ import torch.nn as nn
 
 REPO_ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 MODEL_HPP = os.path.join(REPO_ROOT, "nn", "model", "model.hpp")
+PRESETS_JSON = os.path.join(REPO_ROOT, "nn", "model", "presets.json")
 
 # Paper's loss (DESIGN §6): per output w*|error|, w = 0.1 except qx 0.05.
 LOSS_WEIGHT = 0.1
@@ -213,10 +214,15 @@ def topology_from_header(preset, path=MODEL_HPP):
 
 
 def load_topology(preset, describe=None):
-    """describe: path to mtrl-describe, a JSON file it wrote, or None (find tool, else header)."""
+    """describe: path to mtrl-describe, a JSON file it wrote, or None (nn/model/presets.json,
+    else a built mtrl-describe, else nn/model/model.hpp)."""
+    if describe is None and os.path.isfile(PRESETS_JSON):
+        describe = PRESETS_JSON
     if describe and describe.endswith(".json"):
         with open(describe, "r", encoding="utf-8") as f:
-            return topology_from_describe_json(json.load(f), preset)
+            t = topology_from_describe_json(json.load(f), preset)
+        t.source = os.path.relpath(describe, REPO_ROOT) if describe.startswith(REPO_ROOT) else describe
+        return t
     tool = describe or find_describe_tool()
     if tool:
         return topology_from_describe(tool, preset)

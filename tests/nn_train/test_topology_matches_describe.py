@@ -22,6 +22,8 @@ nntest.check({"paper", "f405"} <= set(names), "mtrl-describe lists the paper and
 for p in doc["presets"]:
     a = mdl.topology_from_describe_json(doc, p["name"])
     b = mdl.topology_from_header(p["name"])
+    c = mdl.load_topology(p["name"])   # default route: nn/model/presets.json
+    nntest.check(c.as_dict()["towers"] == a.as_dict()["towers"], "%s: default route (%s) gives the same table" % (p["name"], c.source))
     nntest.check(a.as_dict()["towers"] == b.as_dict()["towers"] and a.input_shape == b.input_shape
                  and abs(a.input_mean - b.input_mean) < 1e-6 and a.preset_id == b.preset_id,
                  "%s: describe JSON and model.hpp give the same layer table" % p["name"])
