@@ -9,7 +9,8 @@ namespace canopy::flight {
 
 static_assert(sizeof(Internals) <= FlightCore::kInternalsBytes,
               "FlightCore::kInternalsBytes too small for Internals");
-static_assert(alignof(Internals) <= alignof(std::max_align_t));
+static_assert(alignof(Internals) <= FlightCore::kInternalsAlign,
+              "FlightCore::kInternalsAlign below the alignment Internals needs (Eigen members)");
 
 // ---- helpers -------------------------------------------------------------------------------
 float shape_rate(float stick, float max_rate, float expo) {

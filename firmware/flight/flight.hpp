@@ -157,6 +157,7 @@ class FlightCore {
  public:
   // Room for the algorithms (Internals, ~2.9 KB with float scalars); checked at compile time.
   static constexpr std::size_t kInternalsBytes = 4096;
+  static constexpr std::size_t kInternalsAlign = 16;   // Eigen fixed-size members
 
   explicit FlightCore(const Devices& devices, const Options& options = Options{});
   ~FlightCore();
@@ -207,7 +208,7 @@ class FlightCore {
   SensorCounters counters_{};
   params::LoadReport load_report_{};
   Internals* in_ = nullptr;   // points into storage_ (placement-constructed, never heap)
-  alignas(std::max_align_t) std::array<std::byte, kInternalsBytes> storage_{};
+  alignas(kInternalsAlign) std::array<std::byte, kInternalsBytes> storage_{};
 };
 
 }  // namespace canopy::flight

@@ -1,5 +1,6 @@
 // FlightCore's CLI commands: status, arm, disarm, mode, sensors, calibrate, diff, failsafe,
 // rc. The engine (line editing, get/set/save/defaults/tasks/help/version) is firmware/console.
+#include <cinttypes>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -65,7 +66,7 @@ void cmd_status(void* ctx, Args, Output& out) {
   out.println("canopy %s  board %s  uptime %.3f s  cpu load %.1f %%", "0.1.0",
               c.options().board_name, static_cast<double>(now) * 1e-6,
               static_cast<double>(c.scheduler().total_load_permille()) * 0.1);
-  out.println("state %s  mode %s (switch %s)  arms %u  last disarm %s",
+  out.println("state %s  mode %s (switch %s)  arms %" PRIu32 "  last disarm %s",
               vehicle::to_string(o.state), vehicle::to_string(o.mode),
               vehicle::to_string(static_cast<vehicle::Mode>(s.sticks.mode)), v.arm_count(),
               vehicle::to_string(v.last_disarm_reason()));
@@ -173,25 +174,25 @@ void cmd_sensors(void* ctx, Args, Output& out) {
   Internals& s = *static_cast<Internals*>(ctx);
   const SensorCounters& k = s.core.sensor_counters();
   const Devices& d = s.core.devices();
-  out.println("imu    samples %u faults %u rejected %u  healthy %s", k.imu_samples.value,
+  out.println("imu    samples %" PRIu32 " faults %" PRIu32 " rejected %" PRIu32 "  healthy %s", k.imu_samples.value,
               k.imu_faults.value, k.imu_rejected.value, yes_no(s.imu_healthy));
-  out.println("mag    %s samples %u faults %u", d.mag ? "present" : "absent ", k.mag_samples.value,
+  out.println("mag    %s samples %" PRIu32 " faults %" PRIu32 "", d.mag ? "present" : "absent ", k.mag_samples.value,
               k.mag_faults.value);
-  out.println("range  %s samples %u faults %u rejected %u", d.range ? "present" : "absent ",
+  out.println("range  %s samples %" PRIu32 " faults %" PRIu32 " rejected %" PRIu32 "", d.range ? "present" : "absent ",
               k.range_samples.value, k.range_faults.value, k.range_rejected.value);
-  out.println("flow   %s samples %u faults %u rejected %u", d.flow ? "present" : "absent ",
+  out.println("flow   %s samples %" PRIu32 " faults %" PRIu32 " rejected %" PRIu32 "", d.flow ? "present" : "absent ",
               k.flow_samples.value, k.flow_faults.value, k.flow_rejected.value);
-  out.println("rc     %s samples %u faults %u", d.pilot ? "present" : "absent ", k.rc_samples.value,
+  out.println("rc     %s samples %" PRIu32 " faults %" PRIu32 "", d.pilot ? "present" : "absent ", k.rc_samples.value,
               k.rc_faults.value);
   const estimation::AttitudeEstimatorStats& a = s.ahrs.stats();
-  out.println("ahrs   updates %u accel_gated %u rejected_dt %u rejected_non_finite %u restarts %u",
+  out.println("ahrs   updates %" PRIu32 " accel_gated %" PRIu32 " rejected_dt %" PRIu32 " rejected_non_finite %" PRIu32 " restarts %" PRIu32 "",
               a.updates.value, a.accel_gated.value, a.rejected_dt.value, a.rejected_non_finite.value,
               s.ahrs_restarts.value);
   const estimation::PositionEstimatorStats& p = s.pos_est.stats();
-  out.println("posest rejected_range %u rejected_flow %u non_finite %u time_gaps %u",
+  out.println("posest rejected_range %" PRIu32 " rejected_flow %" PRIu32 " non_finite %" PRIu32 " time_gaps %" PRIu32 "",
               p.rejected_range.value, p.rejected_flow.value, p.rejected_non_finite.value,
               p.time_gaps.value);
-  out.println("motors writes %u  gyro cal %s (restarts %u)", k.motor_writes.value,
+  out.println("motors writes %" PRIu32 "  gyro cal %s (restarts %" PRIu32 ")", k.motor_writes.value,
               s.gyro_cal.done() ? "done" : "running", s.gyro_cal.restarts());
 }
 
@@ -224,7 +225,7 @@ void cmd_failsafe(void* ctx, Args, Output& out) {
   const vehicle::Vehicle& v = s.core.vehicle();
   for (std::size_t i = 0; i < vehicle::kFailsafeCount; ++i) {
     const vehicle::FailsafeRule& r = vehicle::kFailsafeTable[i];
-    out.println("%-16s %s stale > %u ms -> %s; ends: %s  [%s]", vehicle::to_string(r.id),
+    out.println("%-16s %s stale > %" PRIu32 " ms -> %s; ends: %s  [%s]", vehicle::to_string(r.id),
                 r.watched == vehicle::Watched::kImu ? "imu" : "rc ", v.config().trigger_ms[i],
                 vehicle::to_string(r.action), r.exit_condition,
                 v.outputs().failsafe(r.id) ? "ACTIVE" : "ok");
