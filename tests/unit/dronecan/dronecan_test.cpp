@@ -1070,3 +1070,34 @@ TEST(DronecanDecode, DecodeAnyPicksTheTypeByDataTypeId) {
   ASSERT_FALSE(wrong.has_value());
   EXPECT_STREQ(wrong.error().type_name, "uavcan.protocol.NodeStatus");
 }
+
+TEST(DronecanTransfer, FrameCountsAtTheBoundaries) {
+  // classic: <= 7 bytes single; else CRC (2) + payload in 7-byte chunks
+  EXPECT_EQ(dc::frames_needed(0, dc::Wire::kClassic), 1u);
+  EXPECT_EQ(dc::frames_needed(7, dc::Wire::kClassic), 1u);
+  EXPECT_EQ(dc::frames_needed(8, dc::Wire::kClassic), 2u);
+  EXPECT_EQ(dc::frames_needed(12, dc::Wire::kClassic), 2u);
+  EXPECT_EQ(dc::frames_needed(13, dc::Wire::kClassic), 3u);
+  // FD: <= 63 single; else CRC + payload in 63-byte chunks
+  EXPECT_EQ(dc::frames_needed(63, dc::Wire::kFd), 1u);
+  EXPECT_EQ(dc::frames_needed(64, dc::Wire::kFd), 2u);
+  EXPECT_EQ(dc::frames_needed(124, dc::Wire::kFd), 2u);
+  EXPECT_EQ(dc::frames_needed(125, dc::Wire::kFd), 3u);
+  EXPECT_EQ(dc::frames_needed(dc::kMaxPayload, dc::Wire::kClassic), dc::kMaxFramesPerTransfer);
+  // and the encoder produces exactly that many, each reassembling to the payload
+  for (std::size_t len : {std::size_t{7}, std::size_t{8}, std::size_t{13}, std::size_t{63}, std::size_t{64},
+                          std::size_t{124}, std::size_t{125}, dc::kMaxPayload}) {
+    std::vector<uint8_t> p(len, 0xA5);
+    for (dc::Wire w : kWires) {
+      const auto frames = frames_of_payload(p, w, dc::RawImu::kDataTypeId, dc::RawImu::kSignature, 10, 3);
+      EXPECT_EQ(frames.size(), dc::frames_needed(len, w)) << len;
+      for (const CanFrame& f : frames) {
+        EXPECT_TRUE(w == dc::Wire::kFd ? dc::is_valid_fd_length(f.len) : f.len <= 8) << len;
+      }
+      Rx rx;
+      rx.feed(frames);
+      ASSERT_EQ(rx.completed, 1) << len;
+      EXPECT_TRUE(std::equal(p.begin(), p.end(), rx.payload.begin())) << len;
+    }
+  }
+}
