@@ -93,7 +93,7 @@ inline constexpr BoardDef kBoard{
     .params = {0x08004000, 16 * 1024, 1},
     .status_led = {Port::kA, 14},
     .status_led_active_low = true,
-    .watchdog_ms = 500,
+    .watchdog_ms = 1000,   // > a worst-case 16 KB sector erase (0.5 s) even with a fast LSI
 };
 
 }  // namespace canopy::boards::matekf405

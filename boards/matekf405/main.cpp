@@ -1,12 +1,14 @@
 // MatekF405 composition root: clocks, time base, drivers from the board definition, the
 // portable FlightCore, and the main loop. The only file of the board that touches hardware
 // through DirectMmio; everything it wires is tested on the host against register fakes.
+#include <array>
 #include <cstdint>
 #include <cstdio>
 
 #include "boards/matekf405/board.hpp"
 #include "drivers/bxcan/bxcan.hpp"
 #include "drivers/dronecan_node/dronecan_node.hpp"
+#include "drivers/hil/hil.hpp"
 #include "drivers/imu/imu.hpp"
 #include "drivers/stm32/stm32.hpp"
 #include "drivers/stm32_flash/stm32_flash.hpp"
@@ -24,6 +26,55 @@ constexpr uint32_t kFaultMagic = 0xFA017EDu;
 constexpr std::size_t kFaultFileChars = 48;
 constexpr uint64_t kFlushSettleUs = 200'000;   // no parameter write for this long -> flush
 constexpr uint64_t kFlushRetryUs = 10'000'000;  // after a failed flush
+constexpr uint64_t kHilWindowUs = 300'000;      // boot window for the host's HIL request
+
+class NullConsole final : public hal::Console {
+ public:
+  std::size_t read(std::span<char>) override { return 0; }
+  void write(std::span<const char>) override {}
+};
+
+// True when the host sent hil::kRequest on the console within kHilWindowUs of boot.
+bool hil_requested(stm32::UsartConsole& console, const hal::Clock& clock) {
+  const std::size_t want = sizeof(hil::kRequest) - 1;
+  std::size_t matched = 0;
+  const uint64_t end = clock.now_us() + kHilWindowUs;
+  while (clock.now_us() < end) {
+    char c = 0;
+    if (console.read(std::span<char>(&c, 1)) == 0) {
+      __asm volatile("wfi");
+      continue;
+    }
+    matched = (c == hil::kRequest[matched]) ? matched + 1 : (c == hil::kRequest[0] ? 1 : 0);
+    if (matched == want) return true;
+  }
+  return false;
+}
+
+// Lockstep on host-supplied samples: one Motors frame back per Sample frame. Never returns.
+[[noreturn]] void run_hil(flight::FlightCore& core, hil::Devices& hd, stm32::UsartConsole& console,
+                          stm32::Watchdog& watchdog) {
+  hil::SampleParser parser;
+  std::array<char, 64> rx{};
+  std::array<uint8_t, hil::kMotorsBytes> tx{};
+  for (;;) {
+    watchdog.kick();
+    const std::size_t n = console.read(rx);
+    if (n == 0) {
+      __asm volatile("wfi");
+      continue;
+    }
+    for (std::size_t i = 0; i < n; ++i) {
+      if (!parser.push(static_cast<uint8_t>(rx[i]))) continue;
+      const hil::Sample& s = parser.sample();
+      hd.apply(s);
+      core.on_gyro_sample(s.t_us);
+      core.run_until(s.t_us);
+      hil::encode(hd.motors(), tx);
+      console.write(std::span<const char>(reinterpret_cast<const char*>(tx.data()), tx.size()));
+    }
+  }
+}
 
 // Survives a watchdog/software reset (not zeroed by the startup code).
 struct FaultRecord {
@@ -211,6 +262,29 @@ extern "C" int canopy_board_main() {
   // ---- DroneCAN on CAN1: RC input, magnetometer, rangefinder, flow from CAN nodes ----
   // (motors stay on DShot; with the bus down the node's inputs read as faults)
   static dronecan_node::DroneCanNode node(can);
+
+  // ---- hardware in the loop: the host feeds IMU + sticks, the board answers motors ----
+  if (hil_requested(g_console, clock)) {
+    print("HIL mode: lockstep on Sample frames, Motors frames back\r\n");
+    static hil::Devices hd(&motors);
+    static NullConsole quiet;
+    flight::Devices hdev;
+    hdev.clock = &hd.clock;
+    hdev.imu = &hd.imu;
+    hdev.pilot = &hd.pilot;
+    hdev.esc = &hd.esc;
+    hdev.console = &quiet;
+    flight::Options hopt;
+    hopt.board_name = kBoard.name;
+    hopt.chain_locked_to_imu = true;
+    hopt.cli_greet = false;
+    static flight::FlightCore hil_core(hdev, hopt);
+    if (const auto r = hil_core.init(); !r) {
+      printf_line("flight core init failed: %s", flight::to_string(r.error()));
+    }
+    hil_core.execute_line(hil::kSetup);
+    run_hil(hil_core, hd, g_console, watchdog);
+  }
 
   // ---- the portable core ----
   flight::Devices dev;

@@ -35,3 +35,14 @@ if(NOT CANOPY_SANITIZE)
   set_tests_properties(board_linux_aarch64_unit_tests_under_qemu PROPERTIES
     LABELS "board;aarch64" SKIP_RETURN_CODE 77 TIMEOUT 600)
 endif()
+
+# Hardware in the loop: the QEMU image in HIL mode against the host build of the same core.
+if(TARGET canopy::flight AND TARGET canopy::hil)
+  canopy_test(board_hil_test SOURCES hil_test.cpp DEPS canopy::flight canopy::hil
+              LABELS "board;qemu")
+  target_compile_definitions(board_hil_test PRIVATE
+    CANOPY_F405_ELF_PATH="${CANOPY_F405_ELF}" CANOPY_QEMU_ARM_PATH="${CANOPY_QEMU_ARM}")
+  if(CANOPY_SANITIZE)
+    target_compile_options(board_hil_test PRIVATE -fno-sanitize=vptr)
+  endif()
+endif()

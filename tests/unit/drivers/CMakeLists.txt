@@ -13,3 +13,4 @@ drivers_test(drivers_spi_test SOURCES spi_test.cpp DEPS canopy::stm32_spi canopy
 drivers_test(drivers_timer_test SOURCES timer_test.cpp DEPS canopy::stm32_timer)
 drivers_test(drivers_bxcan_test SOURCES bxcan_test.cpp DEPS canopy::bxcan)
 drivers_test(drivers_flash_test SOURCES flash_test.cpp DEPS canopy::stm32_flash)
+drivers_test(drivers_hil_test SOURCES hil_test.cpp DEPS canopy::hil)

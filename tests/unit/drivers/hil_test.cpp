@@ -1,0 +1,123 @@
+// HIL link frames and lockstep devices (the QEMU end-to-end check is tests/board/hil_test.cpp).
+#include <gtest/gtest.h>
+
+#include <array>
+
+#include "drivers/hil/hil.hpp"
+
+namespace canopy::hil {
+namespace {
+
+Sample example() {
+  Sample s;
+  s.t_us = 123'456'789'012ull;
+  s.gyro_rad_s = {0.1f, -0.2f, 0.3f};
+  s.accel_m_s2 = {0.0f, 0.5f, -9.8f};
+  s.sticks.roll = 0.25f;
+  s.sticks.throttle = 0.5f;
+  s.sticks.mode = hal::ModeSwitch::kAltitudeHold;
+  s.sticks.arm = true;
+  return s;
+}
+
+bool feed(SampleParser& p, std::span<const uint8_t> bytes) {
+  bool done = false;
+  for (uint8_t b : bytes) done = p.push(b) || done;
+  return done;
+}
+
+TEST(HilFrames, SampleRoundTripsThroughTheParserAfterLeadingNoise) {
+  std::array<uint8_t, kSampleBytes> f{};
+  encode(example(), f);
+  SampleParser p;
+  const std::array<uint8_t, 5> noise{'#', ' ', 'o', 'k', '\n'};
+  EXPECT_FALSE(feed(p, noise));
+  ASSERT_TRUE(feed(p, f));
+  const Sample& s = p.sample();
+  EXPECT_EQ(s.t_us, example().t_us);
+  EXPECT_EQ(s.gyro_rad_s, example().gyro_rad_s);
+  EXPECT_EQ(s.accel_m_s2[2], -9.8f);
+  EXPECT_EQ(s.sticks.mode, hal::ModeSwitch::kAltitudeHold);
+  EXPECT_TRUE(s.sticks.arm);
+  EXPECT_EQ(s.sticks.timestamp_us, s.t_us);
+}
+
+TEST(HilFrames, CorruptedSampleIsDroppedAndCountedThenTheNextOneParses) {
+  std::array<uint8_t, kSampleBytes> f{};
+  encode(example(), f);
+  std::array<uint8_t, kSampleBytes> bad = f;
+  bad[20] ^= 0x01;
+  SampleParser p;
+  EXPECT_FALSE(feed(p, bad));
+  EXPECT_EQ(p.bad_frames(), 1u);
+  EXPECT_TRUE(feed(p, f));
+}
+
+TEST(HilFrames, OutOfRangeModeByteIsRefused) {
+  Sample s = example();
+  std::array<uint8_t, kSampleBytes> f{};
+  encode(s, f);
+  f[50] = 9;   // no such mode; fix the checksum so only the mode is wrong
+  uint8_t sum = 0;
+  for (std::size_t i = 0; i + 1 < f.size(); ++i) sum = static_cast<uint8_t>(sum + f[i]);
+  f[kSampleBytes - 1] = static_cast<uint8_t>(~sum);
+  SampleParser p;
+  EXPECT_FALSE(feed(p, f));
+  EXPECT_EQ(p.bad_frames(), 1u);
+}
+
+TEST(HilFrames, MotorsRoundTripAndBadChecksumIsRejected) {
+  Motors m;
+  m.t_us = 42;
+  m.output = {0.1f, 0.2f, 0.3f, 1.0f};
+  m.armed = true;
+  std::array<uint8_t, kMotorsBytes> f{};
+  encode(m, f);
+  Motors back;
+  ASSERT_TRUE(decode(f, back));
+  EXPECT_EQ(back.output, m.output);
+  EXPECT_TRUE(back.armed);
+  f[12] ^= 0x80;
+  EXPECT_FALSE(decode(f, back));
+}
+
+TEST(HilDevices, EachSampleIsReadOnceAndTimeOnlyMovesForward) {
+  Devices d;
+  Sample s = example();
+  s.t_us = 1000;
+  d.apply(s);
+  hal::ImuSample imu;
+  ASSERT_EQ(d.imu.read(imu), hal::ReadStatus::kNew);
+  EXPECT_EQ(imu.timestamp_us, 1000u);
+  EXPECT_EQ(d.imu.read(imu), hal::ReadStatus::kNoData);
+  hal::PilotSticks sticks;
+  EXPECT_EQ(d.pilot.read(sticks), hal::ReadStatus::kNew);
+  EXPECT_EQ(d.pilot.read(sticks), hal::ReadStatus::kNoData);
+  s.t_us = 3000;
+  d.apply(s);
+  ASSERT_EQ(d.imu.read(imu), hal::ReadStatus::kNew);
+  EXPECT_FLOAT_EQ(imu.integration_interval_s, 0.002f);
+  s.t_us = 2000;   // a late frame cannot move the clock back
+  d.apply(s);
+  EXPECT_EQ(d.clock.now_us(), 3000u);
+}
+
+TEST(HilDevices, EscRecordsAndForwardsTheCommand) {
+  struct Sink final : hal::EscOutput {
+    void write(const hal::MotorCommand& c) override { got = c; ++writes; }
+    hal::MotorCommand got{};
+    int writes = 0;
+  } sink;
+  Devices d(&sink);
+  hal::MotorCommand c;
+  c.output[2] = 0.7f;
+  c.armed = true;
+  d.esc.write(c);
+  EXPECT_EQ(sink.writes, 1);
+  EXPECT_EQ(sink.got.output[2], 0.7f);
+  EXPECT_EQ(d.motors().output[2], 0.7f);
+  EXPECT_TRUE(d.motors().armed);
+}
+
+}  // namespace
+}  // namespace canopy::hil
