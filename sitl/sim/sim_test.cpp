@@ -155,6 +155,39 @@ TEST(Sim, SameSeedGivesBitIdenticalTrajectory) {
   EXPECT_NE(csv[0], csv[2]);
 }
 
+TEST(Sim, CandumpLogReplaysInLockstep) {
+  const std::string bus = unique_bus("replay");
+  socketcan::unlink_local_bus(bus);
+  SimOptions o = base(bus, "record");
+  o.duration_s = 0.5;
+  o.candump_file = ::testing::TempDir() + "record.candump";
+  {
+    auto keep = socketcan::open_bus(o.bus);
+    Peer peer(bus, 5000);
+    ASSERT_EQ(run_simulator(o), 0);
+  }
+  const std::string log = slurp(o.candump_file);
+  EXPECT_NE(log.find(" 0803EB0A##"), std::string::npos) << "RawIMU from node 10 as an FD frame";
+  SimOptions r = base(bus, "replay");
+  r.duration_s = 0;
+  r.replay_file = o.candump_file;
+  {
+    auto keep = socketcan::open_bus(r.bus);
+    Peer peer(bus, 5000);
+    ASSERT_EQ(run_simulator(r), 0);
+  }
+  const auto j = nlohmann::json::parse(slurp(r.json_file));
+  EXPECT_TRUE(j["ok"].get<bool>());
+  EXPECT_EQ(j["lockstep"]["commands"].get<int>(), 500) << "one answer per replayed RawIMU";
+  std::ofstream(::testing::TempDir() + "bad.candump") << "(0.000001) vcan0 123#zz\n";
+  SimOptions b = base(bus, "badreplay");
+  b.replay_file = ::testing::TempDir() + "bad.candump";
+  EXPECT_EQ(run_simulator(b), 2);
+  const auto jb = nlohmann::json::parse(slurp(b.json_file));
+  EXPECT_NE(jb["error"].get<std::string>().find("line 1"), std::string::npos) << jb.dump();
+  socketcan::unlink_local_bus(bus);
+}
+
 TEST(SimOptions, BadFlagsAreNamed) {
   const std::pair<std::vector<const char*>, const char*> cases[] = {
       {{"x", "--bus", "local:a", "--speed", "fast"}, "--speed 'fast'"},

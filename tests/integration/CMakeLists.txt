@@ -12,3 +12,8 @@ target_compile_definitions(sitl_flight_test PRIVATE
   CANOPY_FW_PATH="$<TARGET_FILE:canopy-fw>"
   CANOPY_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 add_dependencies(sitl_flight_test canopy canopy-sim canopy-fw)
+if(CANOPY_SANITIZE)
+  # Sanitized processes inside UML run far below 0.1x real time: the vcan flight runs in the
+  # plain sitl preset only (its test says so when skipped).
+  target_compile_definitions(sitl_flight_test PRIVATE CANOPY_SANITIZED=1)
+endif()

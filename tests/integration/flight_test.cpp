@@ -225,6 +225,9 @@ TEST(SitlFlight, StoppingTheLauncherLeavesNoProcessesBehind) {
 
 // ---- real kernel SocketCAN inside User-Mode Linux -------------------------------------------
 TEST(SitlFlightVcan, ScriptedFlightOverRealVcanInUmlDecodesCleanly) {
+#ifdef CANOPY_SANITIZED
+  GTEST_SKIP() << "the vcan flight in UML runs in the sitl preset (sanitized processes in UML are too slow)";
+#endif
   const std::string uml = std::string(CANOPY_SOURCE_DIR) + "/scripts/uml-vcan";
   std::string out;
   if (run_shell(uml + " --check", out) != 0) GTEST_SKIP() << "User-Mode Linux unavailable: " << out;
