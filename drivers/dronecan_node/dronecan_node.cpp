@@ -335,7 +335,8 @@ void DroneCanNode::send_raw_command(const hal::MotorCommand& cmd) {
 
 void DroneCanNode::publish_node_status_if_due(uint64_t now_us) {
   if (now_us > now_us_) now_us_ = now_us;
-  if (last_status_us_ != kNeverUs && now_us_ - last_status_us_ < kNodeStatusPeriodUs) return;
+  const bool changed = health_ != published_health_ || mode_ != published_mode_;
+  if (!changed && last_status_us_ != kNeverUs && now_us_ - last_status_us_ < kNodeStatusPeriodUs) return;
   last_status_us_ = now_us_;
   publish_node_status();
 }
@@ -345,6 +346,8 @@ void DroneCanNode::publish_node_status() {
   m.uptime_sec = static_cast<uint32_t>(now_us_ / kUsPerSecond);
   m.health = health_;
   m.mode = mode_;
+  published_health_ = health_;
+  published_mode_ = mode_;
   send(m, config_.priority_status, tid_node_status_);
   stats_.node_status_sent.bump();
 }

@@ -142,7 +142,8 @@ class DroneCanNode {
   // Offers one frame directly (what poll() does per frame). Returns true when it was a RawIMU.
   bool handle_frame(const hal::CanFrame& frame, uint64_t now_us);
 
-  // Publishes NodeStatus when a period has passed since the last one (1 Hz).
+  // Publishes NodeStatus when a period has passed since the last one (1 Hz), or at once when
+  // health or mode changed since the last one (so peers see a failsafe without a 1 s delay).
   void publish_node_status_if_due(uint64_t now_us);
   // Publishes NodeStatus now (e.g. at start-up, so peers can wait for this node to appear).
   void publish_node_status();
@@ -233,6 +234,8 @@ class DroneCanNode {
   uint64_t last_status_us_ = kNeverUs;
   uint64_t latest_msg_timestamp_us_ = 0;
   uint8_t health_ = dronecan::NodeStatus::kHealthOk;
+  uint8_t published_health_ = dronecan::NodeStatus::kHealthOk;
+  uint8_t published_mode_ = dronecan::NodeStatus::kModeOperational;
   uint8_t mode_ = dronecan::NodeStatus::kModeOperational;
   NodeStats stats_{};
 };

@@ -361,6 +361,17 @@ TEST_F(NodeTest, NodeStatusPublishedOncePerSecondWithUptime) {
   EXPECT_EQ(msgs[3].health, dc::NodeStatus::kHealthOk);
 }
 
+TEST_F(NodeTest, HealthChangeIsPublishedWithoutWaitingForThePeriod) {
+  node.publish_node_status_if_due(0);
+  node.publish_node_status_if_due(100'000);
+  node.set_health(dc::NodeStatus::kHealthWarning, dc::NodeStatus::kModeOperational);
+  node.publish_node_status_if_due(150'000);
+  node.publish_node_status_if_due(200'000);
+  const auto msgs = sent_messages<dc::NodeStatus>(bus);
+  ASSERT_EQ(msgs.size(), 2u);
+  EXPECT_EQ(msgs[1].health, dc::NodeStatus::kHealthWarning);
+}
+
 TEST_F(NodeTest, ImmediateNodeStatusAnnouncesTheNode) {
   node.publish_node_status();
   const auto msgs = sent_messages<dc::NodeStatus>(bus);
