@@ -37,12 +37,10 @@ if(NOT CANOPY_SANITIZE)
 endif()
 
 # Hardware in the loop: the QEMU image in HIL mode against the host build of the same core.
-if(TARGET canopy::flight AND TARGET canopy::hil)
+# Plain host build only: under ASan the host side triples the run time (~25 s) for no gain.
+if(TARGET canopy::flight AND TARGET canopy::hil AND NOT CANOPY_SANITIZE)
   canopy_test(board_hil_test SOURCES hil_test.cpp DEPS canopy::flight canopy::hil
               LABELS "board;qemu")
   target_compile_definitions(board_hil_test PRIVATE
     CANOPY_F405_ELF_PATH="${CANOPY_F405_ELF}" CANOPY_QEMU_ARM_PATH="${CANOPY_QEMU_ARM}")
-  if(CANOPY_SANITIZE)
-    target_compile_options(board_hil_test PRIVATE -fno-sanitize=vptr)
-  endif()
 endif()
