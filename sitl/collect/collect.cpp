@@ -189,6 +189,17 @@ const Pose& ExpertPilot::step(double dt) {
            world_.clearance(q, cfg_.vehicle_radius_m + 1.0) - cfg_.vehicle_radius_m > kSafetyMarginM;
   };
   if (!safe(p)) {
+    // Keep going level when only the climb/descent is blocked (an overhang, a rising slope).
+    const Eigen::Vector3d v_level(v.x(), v.y(), 0.0);
+    const Eigen::Vector3d p_level = s.p + v_level * dt;
+    if (safe(p_level)) {
+      v = v_level;
+      a.z() = 0.0;
+      p = p_level;
+      agl_target_ = -s.p.z() - ground;   // hold this height until the next altitude choice
+    }
+  }
+  if (!safe(p)) {
     ++refused_;
     a.setZero();
     v.setZero();

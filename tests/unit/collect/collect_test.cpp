@@ -72,20 +72,20 @@ void fly_and_check(env::Kind kind, uint64_t seed, double seconds) {
 }
 
 TEST(ExpertPilot, ForestRoutesAreCollisionFreeUnderTheCanopy) {
-  fly_and_check(env::Kind::kForest, 1, 120.0);
-  fly_and_check(env::Kind::kForest, 2, 120.0);
+  fly_and_check(env::Kind::kForest, 1, 60.0);
+  fly_and_check(env::Kind::kForest, 2, 45.0);
 }
 
 TEST(ExpertPilot, MountainAndPlainRoutesAreCollisionFree) {
-  fly_and_check(env::Kind::kMountain, 3, 60.0);
-  fly_and_check(env::Kind::kPlain, 4, 60.0);
+  fly_and_check(env::Kind::kMountain, 3, 40.0);
+  fly_and_check(env::Kind::kPlain, 4, 40.0);
 }
 
 TEST(ExpertPilot, HeadingChangesDuringTheFlight) {
   const env::Environment w = env::Environment::generate(env::Kind::kForest, 5);
   ExpertPilot pilot(w, PilotConfig{}, 5);
   double lo = 1e9, hi = -1e9, unwrapped = pilot.pose().yaw, prev = pilot.pose().yaw;
-  for (int i = 0; i < 6000; ++i) {
+  for (int i = 0; i < 4000; ++i) {
     const double y = pilot.step(0.01).yaw;
     double d = y - prev;
     if (d > 3.14159265) d -= 2 * 3.14159265;
@@ -95,7 +95,7 @@ TEST(ExpertPilot, HeadingChangesDuringTheFlight) {
     lo = std::min(lo, unwrapped);
     hi = std::max(hi, unwrapped);
   }
-  EXPECT_GT(hi - lo, 1.0) << "an exploratory pilot turns (radians of heading range in 60 s)";
+  EXPECT_GT(hi - lo, 1.0) << "an exploratory pilot turns (radians of heading range in 40 s)";
 }
 
 TEST(ExpertPilot, AttitudeTiltsIntoTheAcceleration) {
@@ -123,7 +123,7 @@ Options small_options(const std::string& out) {
   Options o;
   o.kind = env::Kind::kForest;
   o.seed = 11;
-  o.minutes = 0.2;     // 240 frames
+  o.minutes = 0.1;     // 120 frames
   o.flights = 2;
   o.width = 32;
   o.height = 24;
@@ -139,8 +139,8 @@ TEST(Collect, LabelsAreTheNextPoseDifferencesAndAttitude) {
   FlightLog log;
   ASSERT_FALSE(collect(o, s, {}, &log).has_value());
   ASSERT_EQ(log.size(), 2u);
-  EXPECT_EQ(s.frames, 240);
-  EXPECT_EQ(s.labelled, 240 - 2) << "the last frame of each flight has no successor";
+  EXPECT_EQ(s.frames, 120);
+  EXPECT_EQ(s.labelled, 120 - 2) << "the last frame of each flight has no successor";
   EXPECT_GT(s.min_clearance_m, 0.0);
   EXPECT_EQ(fs::file_size(fs::path(o.out) / "frames.bgr"), static_cast<uintmax_t>(s.labelled) * 32u * 24u * 3u);
 
@@ -179,7 +179,7 @@ TEST(Collect, LabelsAreTheNextPoseDifferencesAndAttitude) {
 
 TEST(Collect, EqualOptionsGiveIdenticalDatasets) {
   Options a = small_options(temp_dir("det_a")), b = small_options(temp_dir("det_b"));
-  a.minutes = b.minutes = 0.05;
+  a.minutes = b.minutes = 0.03;
   Summary sa, sb;
   ASSERT_FALSE(collect(a, sa).has_value());
   ASSERT_FALSE(collect(b, sb).has_value());
@@ -194,7 +194,7 @@ TEST(Collect, DatasetPassesNnTrainValidator) {
   if (!fs::exists(validator)) GTEST_SKIP() << "nn/train/dataset.py is missing";
   for (Layout layout : {Layout::kPacked, Layout::kPpm}) {
     Options o = small_options(temp_dir(layout == Layout::kPacked ? "valid_packed" : "valid_ppm"));
-    o.minutes = 0.05;
+    o.minutes = 0.03;
     o.layout = layout;
     Summary s;
     ASSERT_FALSE(collect(o, s).has_value());

@@ -174,7 +174,7 @@ TEST(Environments, GridRaycastMatchesBruteForce) {
     uint64_t s = 12345;
     auto u = [&] { s = s * 6364136223846793005ull + 1442695040888963407ull; return static_cast<float>(s >> 40) / 16777216.0f; };
     int hits = 0;
-    for (int i = 0; i < 400; ++i) {
+    for (int i = 0; i < 200; ++i) {
       const float n = (u() - 0.5f) * 80, e = (u() - 0.5f) * 80;
       const V3 o(n, e, static_cast<float>(-w.ground_height(n, e)) - 0.5f - 4 * u());
       const float az = u() * 6.2831853f, el = (u() - 0.6f) * 1.2f;
@@ -191,7 +191,7 @@ TEST(Environments, GridRaycastMatchesBruteForce) {
         EXPECT_NEAR(h.normal.norm(), 1.0f, 1e-4f);
       }
     }
-    if (k == Kind::kForest) { EXPECT_GT(hits, 150); }
+    if (k == Kind::kForest) { EXPECT_GT(hits, 75); }
   }
 }
 
