@@ -114,8 +114,7 @@ dronecan::FlowMeasurement SensorSuite::flow(const RigidState&) {
     m.rate_gyro_integral[i] = static_cast<float>(flow_gyro_int_[i]);
   }
   const int good = flow_steps_ - flow_bad_steps_;
-  m.quality = flow_steps_ == 0 ? 0
-                               : static_cast<uint8_t>(kFlowQualityGood * good / flow_steps_);
+  m.quality = static_cast<uint8_t>(flow_steps_ == 0 ? 0 : kFlowQualityGood * good / flow_steps_);
   flow_int_ = {};
   flow_gyro_int_ = {};
   flow_dt_ = 0.0;
