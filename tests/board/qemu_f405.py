@@ -131,6 +131,21 @@ def check_status(board):
     return 0
 
 
+def check_board(board):
+    """Every driver reports its state: QEMU has no bxCAN, so CAN must say why it is down."""
+    if not boot(board):
+        return fail(board, "CLI did not start")
+    if not board.command("board", r"params flash: [^\r\n]*\r?\n"):
+        return fail(board, "`board` gave no driver report")
+    text = board.text()
+    for want in ("HSI, fallback: HSE did not start", "motors: DShot600 on TIM8",
+                 "can: bxCAN did not acknowledge init mode", "imu: no IMU answered"):
+        if want not in text:
+            return fail(board, "`board` report lacks: " + want)
+    print("board report complete")
+    return 0
+
+
 def task_runs(text):
     """{task: runs} from the `tasks` table (rows: name then numbers)."""
     rows = {}
@@ -182,6 +197,7 @@ CHECKS = {
     "version": check_version,
     "status": check_status,
     "tasks": check_tasks,
+    "board": check_board,
 }
 
 
