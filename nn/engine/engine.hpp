@@ -147,6 +147,8 @@ class Int8Engine {
   static constexpr std::size_t arena_bytes(const Preset& p) { return int8_arena_bytes(p); }
   // "avx2" or "portable": the kernels this build selected.
   static const char* kernels();
+  // `model` (and the file it maps) and `arena` (>= arena_bytes, kArenaAlignment-aligned) must
+  // outlive the engine. Cost O(weights) once (accumulator bounds).
   Status<EngineError> prepare(const format::ModelView& model, std::span<std::byte> arena);
   // Quantises the frame into the arena (cost H*W*3 table lookups) and rewinds the job.
   Status<EngineError> start(const ImageView& image);
