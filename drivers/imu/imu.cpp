@@ -18,6 +18,11 @@ constexpr uint8_t kMpuReset = 0x80, kMpuClockPllZ = 0x03, kMpuI2cIfDis = 0x10,
 // ICM-42688-P configuration values: FS_SEL 0 (max range) in bits 7:5, ODR 1 kHz = 0b0110.
 constexpr uint8_t kIcmSoftReset = 0x01, kIcmGyroAccelLowNoise = 0x0F, kIcmFsMaxOdr1k = 0x06;
 constexpr uint8_t kDataReadyBitMpu = 0x01, kDataReadyBitIcm = 0x08;
+// Start-up times after a device reset (datasheets): MPU6000 100 ms, ICM-42688-P 1 ms.
+constexpr uint64_t kMpuResetUs = 100'000, kIcmResetUs = 1'000;
+// Bound on clock reads while waiting: a clock that does not advance (a stopped or simulated
+// clock) ends the wait instead of hanging; ~0.3 s of polling on a 168 MHz F405.
+constexpr uint32_t kMaxWaitPolls = 2'000'000;
 
 int16_t be16(const uint8_t* p) {
   return static_cast<int16_t>(static_cast<uint16_t>((p[0] << 8) | p[1]));
@@ -41,6 +46,12 @@ const char* to_string(Error e) {
     case Error::kConfigMismatch: return "IMU configuration register did not read back";
   }
   return "unknown";
+}
+
+void SpiImu::wait_us(uint64_t us) {
+  const uint64_t start = clock_.now_us();
+  for (uint32_t i = 0; i < kMaxWaitPolls && clock_.now_us() - start < us; ++i) {
+  }
 }
 
 bool SpiImu::write_checked(uint8_t r, uint8_t value) {
@@ -78,8 +89,7 @@ Expected<Chip, Error> SpiImu::init(uint32_t reg_clock_hz, uint32_t data_clock_hz
 
 Expected<Chip, Error> SpiImu::configure_mpu6000() {
   if (!spi::write_register(dev_, reg::kMpuPwrMgmt1, kMpuReset)) return unexpected(Error::kBusError);
-  // The reset bit self-clears; the datasheet asks for 100 ms, the chip model answers at once.
-  // Configuration below is verified by read-back, which is what catches a chip still resetting.
+  wait_us(kMpuResetUs);   // configuration below is also verified by read-back
   const struct { uint8_t reg, value; } steps[] = {
       {reg::kMpuPwrMgmt1, kMpuClockPllZ},   {reg::kMpuUserCtrl, kMpuI2cIfDis},
       {reg::kMpuSmplrtDiv, kMpuSampleDiv1k}, {reg::kMpuConfig, kMpuDlpf188Hz},
@@ -96,6 +106,7 @@ Expected<Chip, Error> SpiImu::configure_icm42688p() {
   if (!spi::write_register(dev_, reg::kIcmDeviceConfig, kIcmSoftReset)) {
     return unexpected(Error::kBusError);
   }
+  wait_us(kIcmResetUs);
   const struct { uint8_t reg, value; } steps[] = {{reg::kIcmBankSel, 0},
                                                   {reg::kIcmGyroConfig0, kIcmFsMaxOdr1k},
                                                   {reg::kIcmAccelConfig0, kIcmFsMaxOdr1k},

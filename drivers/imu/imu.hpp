@@ -73,6 +73,7 @@ class SpiImu final : public hal::Imu {
   Expected<Chip, Error> configure_mpu6000();
   Expected<Chip, Error> configure_icm42688p();
   bool write_checked(uint8_t reg, uint8_t value);
+  void wait_us(uint64_t us);   // bounded busy wait on the clock (init only)
 
   spi::Device& dev_;
   const hal::Clock& clock_;

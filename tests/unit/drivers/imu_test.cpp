@@ -18,7 +18,7 @@ class FixedClock final : public hal::Clock {
   uint64_t t = 1000;
 };
 
-constexpr uint32_t kRegHz = 1'000'000, kDataHz = 20'000'000;
+inline constexpr uint32_t kRegHz = 1'000'000, kDataHz = 20'000'000;
 constexpr float kG = 9.80665f;
 constexpr float kDeg = 3.14159265f / 180.0f;
 
@@ -153,6 +153,37 @@ TEST(SpiImu, IntegrationIntervalFollowsTheClock) {
   chip.set_sample({0, 0, 2048}, {0, 0, 0}, 0);
   ASSERT_EQ(imu.read(s), hal::ReadStatus::kNew);
   EXPECT_NEAR(s.integration_interval_s, 1e-3f, 1e-7f);
+}
+
+}  // namespace
+}  // namespace canopy::imu
+
+namespace canopy::imu {
+namespace {
+
+// A clock that moves 10 us every time it is read (the driver's busy wait reads it).
+class TickingClock final : public hal::Clock {
+ public:
+  uint64_t now_us() const override { return t += 10; }
+  mutable uint64_t t = 0;
+};
+
+TEST(SpiImu, Mpu6000InitWaitsTheDatasheetResetTime) {
+  ImuChipModel chip(Chip::kMpu6000);
+  TickingClock clk;
+  SpiImu imu(chip, clk, {});
+  ASSERT_TRUE(imu.init(kRegHz, kDataHz));
+  EXPECT_GE(clk.t, 100'000u);   // >= 100 ms between reset and configuration
+  EXPECT_LT(clk.t, 200'000u);
+}
+
+TEST(SpiImu, Icm42688pInitWaitsOneMillisecondAfterSoftReset) {
+  ImuChipModel chip(Chip::kIcm42688p);
+  TickingClock clk;
+  SpiImu imu(chip, clk, {});
+  ASSERT_TRUE(imu.init(kRegHz, kDataHz));
+  EXPECT_GE(clk.t, 1'000u);
+  EXPECT_LT(clk.t, 50'000u);
 }
 
 }  // namespace
