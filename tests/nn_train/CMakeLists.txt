@@ -33,3 +33,7 @@ if(TARGET mtrl-quantize AND TARGET mtrl-compare AND TARGET mtrl-infer)
   nn_train_test(int8_matches_float test_int8_matches_float.py $<TARGET_FILE:mtrl-quantize>
                 $<TARGET_FILE:mtrl-compare> $<TARGET_FILE:mtrl-infer> $<TARGET_FILE:mtrl-describe>)
 endif()
+if(TARGET mtrl-infer)
+  nn_train_test(shipped_model_beats_constant test_shipped_model_beats_constant.py
+                $<TARGET_FILE:mtrl-infer>)
+endif()
