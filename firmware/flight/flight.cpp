@@ -232,10 +232,9 @@ struct Tasks {
       const float base = s.hover_learned > 0.0f ? s.hover_learned : s.hover_thr;
       float u = base * s.fs_descend;
       if (s.have_range && t.now_us - s.range_last_us <= kRangeFreshUs) {
-        // The rangefinder still works: hold a descent rate on its rate of change, faster when
-        // high (less time flying without attitude feedback), land_speed near the ground.
-        const float descent = math::constrain(kFsDescentPerM * s.range_height_m, s.land_speed,
-                                              kFsDescentMax > s.land_speed ? kFsDescentMax : s.land_speed);
+        // The rangefinder still works: hold a descent rate on its rate of change (faster when
+        // high: less time flying without attitude feedback).
+        const float descent = math::constrain(kFsDescentPerM * s.range_height_m, kFsDescentMin, kFsDescentMax);
         u = math::constrain(base + kFsClimbGain * (-descent - s.range_climb_m_s),
                             kFsMinFraction * base, kFsMaxFraction * base);
       }

@@ -73,8 +73,11 @@ inline constexpr float kAccCompMaxMs2 = 6.0f;
 inline constexpr float kHoverLearnRate = 0.01f;          // per 100 Hz update (tau ~1 s)
 inline constexpr float kHoverLearnMaxClimb = 0.2f;       // m/s: only learn near a steady hover
 inline constexpr float kFsClimbGain = 0.08f;             // collective per m/s of rate error
-inline constexpr float kFsDescentPerM = 0.3f;            // m/s of descent per m of height
-inline constexpr float kFsDescentMax = 3.0f;             // m/s (never slower than land_speed)
+// Without attitude feedback the vehicle slowly tilts and drifts sideways, so the IMU-loss
+// descent is quicker than a normal landing: 0.5 m/s per m of height, within [1, 3] m/s.
+inline constexpr float kFsDescentPerM = 0.5f;
+inline constexpr float kFsDescentMin = 1.0f;             // m/s
+inline constexpr float kFsDescentMax = 3.0f;             // m/s
 inline constexpr float kFsMinFraction = 0.6f, kFsMaxFraction = 1.1f;   // of the hover base
 inline constexpr float kRangeClimbFilter = 0.3f;        // low-pass weight of a new range rate
 inline constexpr uint64_t kRangeFreshUs = 250'000;
