@@ -6,8 +6,9 @@
       [--export float.mtrl]
 
 RUNDIR receives checkpoint.pt (every --ckpt-every steps and at each epoch end, written
-atomically), history.json (per-epoch train/validation loss, time) and, with --export, the
-float model file. --resume continues from RUNDIR/checkpoint.pt exactly where it stopped (same
+atomically), best.pt (the epoch-end checkpoint with the lowest validation loss so far),
+history.json (per-epoch train/validation loss, time) and, with --export, the float model file
+(of the last epoch). --resume continues from RUNDIR/checkpoint.pt exactly where it stopped (same
 epoch, same batch order); a stopped run loses at most --ckpt-every steps.
 """
 
@@ -15,6 +16,7 @@ import argparse
 import json
 import math
 import os
+import shutil
 import sys
 import time
 
@@ -26,6 +28,7 @@ import dataset as dsmod  # noqa: E402
 import model as mdl      # noqa: E402
 
 CHECKPOINT = "checkpoint.pt"
+BEST = "best.pt"           # copy of the epoch-end checkpoint with the lowest validation loss
 HISTORY = "history.json"
 DEFAULT_VAL_FRACTION = 0.1
 PROGRESS_PERIOD_S = 10.0   # a progress line at most this often (plain text, one per line)
@@ -260,6 +263,10 @@ def main(argv=None):
         epoch += 1
         pos = 0
         checkpoint()
+        if vl < hist.get("best_val_loss", float("inf")):
+            hist["best_val_loss"], hist["best_epoch"] = vl, epoch
+            shutil.copyfile(ckpt_path, os.path.join(a.run, BEST))
+            write_history(a.run, hist)
 
     if a.export:
         import export as exp

@@ -29,6 +29,7 @@ hist = json.load(open(os.path.join(full, "history.json")))
 before, after = hist["initial_val_loss"], hist["epochs"][0]["val_loss"]
 nntest.check(len(hist["epochs"]) == 1 and after < before,
              "validation loss decreases over one epoch (%.5f -> %.5f)" % (before, after))
+nntest.check(hist["best_epoch"] == 1 and os.path.isfile(os.path.join(full, "best.pt")), "best.pt holds the best epoch")
 nntest.check(hist["train_frames"] == 288 and hist["val_frames"] == 32, "10% of the frames are held out for validation")
 
 part = os.path.join(work, "part")
