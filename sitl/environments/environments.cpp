@@ -968,13 +968,11 @@ std::vector<Cylinder> Environment::collision_cylinders() const {
       const int n = std::max(2, static_cast<int>(std::ceil(ab.norm() / p.radius)) + 1);
       for (int i = 0; i < n; ++i) {
         const V3 c = p.a + ab * (static_cast<float>(i) / static_cast<float>(n - 1));
-        const double g = ground_height(c.x(), c.y());
-        out.push_back({c.x(), c.y(), p.radius, -static_cast<double>(c.z()) + p.radius - g});
+        out.push_back({c.x(), c.y(), p.radius, -static_cast<double>(c.z()) + p.radius});
       }
       continue;
     }
-    const double g = ground_height(p.bound_n, p.bound_e);
-    out.push_back({p.bound_n, p.bound_e, p.bound_r, -static_cast<double>(p.top_z) - g});
+    out.push_back({p.bound_n, p.bound_e, p.bound_r, -static_cast<double>(p.top_z)});
   }
   return out;
 }

@@ -120,8 +120,10 @@ class Environment {
 
   // Collision geometry for sitl/world: every primitive that stands on the ground (trunks,
   // poles, turbine towers, pine trunks, rocks, bushes, logs) as a vertical Cylinder with its
-  // horizontal bounding radius and its top height above the ground; crowns and turbine blades
-  // (overhead) are left out because sitl::Cylinder always starts at the ground.
+  // horizontal bounding radius; height_m is the top's altitude above the datum D = 0, which is
+  // what World::check compares the vehicle's altitude (-D) with (World assumes flat ground at
+  // D = 0). Crowns and turbine blades (overhead) are left out because a sitl::Cylinder always
+  // reaches down to the ground.
   std::vector<Cylinder> collision_cylinders() const;
   World to_world() const { return World(collision_cylinders()); }
 

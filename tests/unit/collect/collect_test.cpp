@@ -46,6 +46,7 @@ void fly_and_check(env::Kind kind, uint64_t seed, double seconds) {
   PilotConfig cfg;
   ExpertPilot pilot(w, cfg, seed);
   constexpr double kDt = 0.01;
+  World collisions = w.to_world();   // what sitl/world would check in the simulator
   double min_clear = 1e9, max_tilt = 0, min_agl = 1e9, max_agl = -1e9;
   const int steps = static_cast<int>(seconds / kDt);
   for (int i = 0; i < steps; ++i) {
@@ -54,6 +55,14 @@ void fly_and_check(env::Kind kind, uint64_t seed, double seconds) {
     min_clear = std::min(min_clear, c);
     ASSERT_GT(c, 0.0) << env::kind_name(kind) << " seed " << seed << " collides at t=" << s.t_s;
     ASSERT_TRUE(w.inside_fence(s.p.x(), s.p.y())) << "left the geofence at t=" << s.t_s;
+    if (kind != env::Kind::kMountain) {   // sitl/world assumes flat ground near D = 0
+      RigidState rs;
+      rs.time_us = static_cast<uint64_t>(s.t_s * 1e6);
+      rs.position_ned = s.p;
+      rs.velocity_ned = s.v;
+      const auto ev = collisions.check(rs);
+      ASSERT_FALSE(ev.has_value()) << ev->describe();
+    }
     const double agl = -s.p.z() - w.ground_height(s.p.x(), s.p.y());
     min_agl = std::min(min_agl, agl);
     max_agl = std::max(max_agl, agl);

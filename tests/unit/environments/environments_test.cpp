@@ -276,10 +276,23 @@ TEST(Environments, CollisionCylindersCoverGroundObstaclesButNotCrowns) {
   EXPECT_GE(static_cast<int>(cyl.size()), c.trunks + c.bushes + c.logs * 2);
   for (const Cylinder& k : cyl) {
     EXPECT_GT(k.radius_m, 0.0);
-    EXPECT_GT(k.height_m, 0.0);
+    EXPECT_GT(k.height_m, -2.0);   // a bush in a hollow may top out below the datum
     EXPECT_LT(k.height_m, 30.0);
   }
-  const World world = w.to_world();
+  World world = w.to_world();
+  // World::check sees a vehicle that touches a trunk, and nothing at the spawn point.
+  RigidState s;
+  s.position_ned = w.spawn_ned() - Eigen::Vector3d(0, 0, 2);
+  EXPECT_FALSE(world.check(s).has_value());
+  for (const Primitive& p : w.primitives()) {
+    if (p.role != Role::kTrunk) continue;
+    s.time_us = 1000;
+    s.position_ned = Eigen::Vector3d(p.a.x() + p.radius + 0.2, p.a.y(), -(w.ground_height(p.a.x(), p.a.y()) + 2.0));
+    const auto ev = world.check(s);
+    ASSERT_TRUE(ev.has_value());
+    EXPECT_GE(ev->obstacle, 0);
+    break;
+  }
   EXPECT_GT(world.clearance(Eigen::Vector3d(0, 0, -2)), w.spawn_clear_radius_m() - World::kVehicleRadiusM - 0.05);
   // Every trunk is there with its radius.
   int trunks = 0;
