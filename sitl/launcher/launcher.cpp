@@ -74,7 +74,8 @@ std::string tail_lines(const std::string& text, int n) {
 }  // namespace
 
 std::string find_binary(const std::string& name, std::string& error) {
-  std::string env = "CANOPY_" + name;
+  // canopy-fw -> $CANOPY_FW, canopy-sim -> $CANOPY_SIM.
+  std::string env = "CANOPY_" + (name.rfind("canopy-", 0) == 0 ? name.substr(7) : name);
   std::transform(env.begin(), env.end(), env.begin(), [](char c) { return c == '-' ? '_' : static_cast<char>(std::toupper(static_cast<unsigned char>(c))); });
   if (const char* e = std::getenv(env.c_str()); e && *e) {
     if (is_executable(e)) return e;

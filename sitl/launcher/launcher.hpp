@@ -12,7 +12,7 @@
 
 namespace canopy::sitl::launcher {
 
-// Finds a sibling binary: $CANOPY_<NAME> (upper case, '-' -> '_'), the launcher's own
+// Finds a sibling binary: $CANOPY_FW / $CANOPY_SIM for canopy-fw / canopy-sim, the launcher's own
 // directory, then the build tree's usual places. Empty string with `error` set if absent.
 std::string find_binary(const std::string& name, std::string& error);
 
