@@ -1,0 +1,338 @@
+// autonomy: turns the MTRL network's seven outputs (next-waypoint offset x, y, z and attitude
+// quaternion qw..qz) into a position/velocity setpoint for the position controller, after
+// validating them. Pure logic: time and vehicle state are passed in; it never reads a clock,
+// never touches hardware, never allocates. Rejected or stale outputs give "hold position".
+//
+// Waypoint convention (docs/dataset.md): (x, y, z) is the position at frame k+1 minus the
+// position at frame k, in metres, world NED axes; the vehicle adds it to its own estimate.
+// WaypointFrame::kHeading instead reads (x, y) as forward/right of the heading at capture.
+#pragma once
+
+#include <array>
+#include <cmath>
+#include <cstddef>
+#include <cstdint>
+
+#include "firmware/base/base.hpp"
+#include "firmware/math/math.hpp"
+
+namespace canopy::autonomy {
+
+using math::Vec3;
+
+inline constexpr std::size_t kNetworkOutputs = 7;   // x, y, z, qw, qx, qy, qz
+using NetworkValues = std::array<float, kNetworkOutputs>;
+
+// Why an output was not used (or why the vehicle holds). Counted per kind.
+enum class Reason : uint8_t {
+  kNone = 0,
+  kNoOutput,        // nothing accepted yet (or reset)
+  kNotFinite,       // a NaN or Inf among the seven values
+  kWaypointRange,   // |(x, y, z)| beyond waypoint_max_m
+  kQuatNorm,        // | |q| - 1 | beyond quat_norm_tolerance
+  kStale,           // the last accepted output is older than max_age_us
+  kFromFuture,      // timestamp after "now": a clock mix-up, never trusted
+  kNoEstimate,      // the vehicle's own position/height estimate is not valid
+};
+inline constexpr std::size_t kReasonCount = 8;
+inline const char* to_string(Reason r) {
+  switch (r) {
+    case Reason::kNone: return "ok";
+    case Reason::kNoOutput: return "no network output yet";
+    case Reason::kNotFinite: return "output not finite (NaN/Inf)";
+    case Reason::kWaypointRange: return "waypoint beyond range limit";
+    case Reason::kQuatNorm: return "quaternion norm far from 1";
+    case Reason::kStale: return "output stale";
+    case Reason::kFromFuture: return "output timestamp in the future";
+    case Reason::kNoEstimate: return "no position estimate";
+  }
+  return "?";
+}
+
+// Where the altitude band changed the commanded height.
+enum class BandLimit : uint8_t { kNone, kFloor, kCeiling };
+inline const char* to_string(BandLimit b) {
+  switch (b) {
+    case BandLimit::kNone: return "none";
+    case BandLimit::kFloor: return "floor";
+    case BandLimit::kCeiling: return "ceiling";
+  }
+  return "?";
+}
+
+enum class WaypointFrame : uint8_t { kWorldNed, kHeading };
+enum class YawSource : uint8_t { kQuaternion, kBearing };
+
+// Defaults: the paper flies at about 1 m/s under the canopy; labels are one frame (20 fps) apart.
+inline constexpr float kDefaultSpeedMaxMS = 1.0f;
+inline constexpr float kDefaultWaypointMaxM = 3.0f;     // one frame step is centimetres
+inline constexpr float kDefaultQuatNormTolerance = 0.2f;
+inline constexpr uint64_t kDefaultMaxAgeUs = 300'000;   // 3 network periods at 10 Hz
+inline constexpr float kDefaultStepPeriodS = 0.05f;     // label step (k -> k+1) at 20 fps
+inline constexpr float kDefaultHeightMinM = 1.0f;       // above ground
+inline constexpr float kDefaultHeightMaxM = 3.0f;       // under the canopy
+inline constexpr float kMinBearingStepM = 0.01f;        // below this the bearing is noise
+inline constexpr float kMaxSpeedLimitMS = 10.0f;
+inline constexpr float kMaxWaypointLimitM = 100.0f;
+
+struct GuidanceConfig {
+  float speed_max_m_s = kDefaultSpeedMaxMS;       // |velocity setpoint| never exceeds this
+  float waypoint_max_m = kDefaultWaypointMaxM;    // reject |(x,y,z)| above this
+  float quat_norm_tolerance = kDefaultQuatNormTolerance;
+  uint64_t max_age_us = kDefaultMaxAgeUs;         // hold once the last output is older
+  float step_period_s = kDefaultStepPeriodS;      // offset / period = velocity before limiting
+  float height_min_m = kDefaultHeightMinM;        // altitude band, height above ground
+  float height_max_m = kDefaultHeightMaxM;
+  WaypointFrame frame = WaypointFrame::kWorldNed;
+  YawSource yaw_source = YawSource::kQuaternion;
+};
+
+enum class ConfigError : uint8_t {
+  kNone,
+  kNonFinite,
+  kSpeedLimit,      // speed_max_m_s outside (0, kMaxSpeedLimitMS]
+  kWaypointLimit,   // waypoint_max_m outside (0, kMaxWaypointLimitM]
+  kQuatTolerance,   // outside (0, 1)
+  kMaxAge,          // 0
+  kStepPeriod,      // <= 0
+  kHeightBand,      // min < 0 or max <= min
+};
+inline const char* to_string(ConfigError e) {
+  switch (e) {
+    case ConfigError::kNone: return "ok";
+    case ConfigError::kNonFinite: return "non-finite value";
+    case ConfigError::kSpeedLimit: return "speed limit outside (0, 10] m/s";
+    case ConfigError::kWaypointLimit: return "waypoint limit outside (0, 100] m";
+    case ConfigError::kQuatTolerance: return "quaternion norm tolerance outside (0, 1)";
+    case ConfigError::kMaxAge: return "max output age is zero";
+    case ConfigError::kStepPeriod: return "step period not positive";
+    case ConfigError::kHeightBand: return "height band empty or below ground";
+  }
+  return "?";
+}
+
+// The vehicle's own estimate (never simulator truth).
+struct VehicleState {
+  Vec3<float> position_ned_m = Vec3<float>::Zero();
+  float height_agl_m = 0.0f;
+  float yaw_rad = 0.0f;
+  bool valid = false;   // xy position and height both valid
+};
+
+struct Setpoint {
+  bool hold = true;                 // true: keep position_ned_m, zero velocity
+  Reason reason = Reason::kNoOutput;   // why holding (kNone when following)
+  Vec3<float> position_ned_m = Vec3<float>::Zero();
+  Vec3<float> velocity_ned_m_s = Vec3<float>::Zero();   // feed-forward, |v| <= speed_max
+  float yaw_rad = 0.0f;
+  float height_sp_m = 0.0f;         // commanded height above ground, inside the band
+  BandLimit band = BandLimit::kNone;   // the band changed the commanded height
+  bool speed_limited = false;       // the speed limit shortened the velocity
+};
+
+struct GuidanceCounters {
+  std::array<SaturatingCounter, kReasonCount> rejected{};   // indexed by Reason
+  SaturatingCounter accepted;
+  SaturatingCounter band_limited;   // updates whose height the band changed
+  uint32_t count(Reason r) const { return rejected[static_cast<std::size_t>(r)].value; }
+};
+
+class Guidance {
+ public:
+  Guidance() { (void)configure(GuidanceConfig{}); }
+
+  Status<ConfigError> configure(const GuidanceConfig& c) {
+    const float f[] = {c.speed_max_m_s, c.waypoint_max_m, c.quat_norm_tolerance, c.step_period_s,
+                       c.height_min_m, c.height_max_m};
+    for (float v : f) {
+      if (!std::isfinite(v)) return unexpected(ConfigError::kNonFinite);
+    }
+    if (!(c.speed_max_m_s > 0.0f) || c.speed_max_m_s > kMaxSpeedLimitMS)
+      return unexpected(ConfigError::kSpeedLimit);
+    if (!(c.waypoint_max_m > 0.0f) || c.waypoint_max_m > kMaxWaypointLimitM)
+      return unexpected(ConfigError::kWaypointLimit);
+    if (!(c.quat_norm_tolerance > 0.0f) || !(c.quat_norm_tolerance < 1.0f))
+      return unexpected(ConfigError::kQuatTolerance);
+    if (c.max_age_us == 0) return unexpected(ConfigError::kMaxAge);
+    if (!(c.step_period_s > 0.0f)) return unexpected(ConfigError::kStepPeriod);
+    if (c.height_min_m < 0.0f || !(c.height_max_m > c.height_min_m))
+      return unexpected(ConfigError::kHeightBand);
+    cfg_ = c;
+    return {};
+  }
+  const GuidanceConfig& config() const { return cfg_; }
+
+  // Forgets the last output (the next update holds with kNoOutput). Counters are kept.
+  void reset() {
+    have_output_ = false;
+    holding_ = false;
+    stale_counted_ = false;
+  }
+
+  // One network result: the values and the capture time of the frame they came from, with the
+  // vehicle's state at capture (the offset is relative to that pose). Returns kNone if accepted,
+  // otherwise the reason it was rejected (counted); a rejection drops the previous output too,
+  // so the vehicle holds instead of flying on an old waypoint.
+  Reason submit(const NetworkValues& v, uint64_t timestamp_us, const VehicleState& at_capture) {
+    const Reason r = validate(v, at_capture);
+    if (r != Reason::kNone) {
+      bump(r);
+      have_output_ = false;
+      last_reject_ = r;
+      return r;
+    }
+    float dx = v[0], dy = v[1];
+    if (cfg_.frame == WaypointFrame::kHeading) {
+      const float cy = std::cos(at_capture.yaw_rad), sy = std::sin(at_capture.yaw_rad);
+      dx = cy * v[0] - sy * v[1];
+      dy = sy * v[0] + cy * v[1];
+    }
+    step_ned_ = Vec3<float>(dx, dy, v[2]);
+    waypoint_ned_ = at_capture.position_ned_m + step_ned_;
+    // Height at the waypoint: NED z is down, so height falls by the z offset.
+    waypoint_height_m_ = at_capture.height_agl_m - v[2];
+    yaw_rad_ = cfg_.yaw_source == YawSource::kQuaternion ? yaw_of(v) : bearing_yaw(at_capture.yaw_rad);
+    stamp_us_ = timestamp_us;
+    have_output_ = true;
+    stale_counted_ = false;
+    counters_.accepted.bump();
+    return Reason::kNone;
+  }
+
+  // Setpoint for now_us from the vehicle's current estimate.
+  Setpoint update(uint64_t now_us, const VehicleState& now) {
+    Reason r = Reason::kNone;
+    if (!now.valid) {
+      r = Reason::kNoEstimate;
+    } else if (!have_output_) {
+      r = last_reject_;
+    } else if (stamp_us_ > now_us) {
+      r = Reason::kFromFuture;
+    } else if (now_us - stamp_us_ > cfg_.max_age_us) {
+      r = Reason::kStale;
+    }
+    if (r != Reason::kNone) {
+      if ((r == Reason::kStale || r == Reason::kFromFuture) && !stale_counted_) {
+        bump(r);   // once per output that went bad, not once per update
+        stale_counted_ = true;
+      }
+      if (r == Reason::kNoEstimate && !holding_) bump(r);
+      return hold(r, now);
+    }
+    holding_ = false;
+    Setpoint sp;
+    sp.hold = false;
+    sp.reason = Reason::kNone;
+    sp.yaw_rad = yaw_rad_;
+
+    // Velocity along the predicted step (offset per label period), limited to speed_max.
+    Vec3<float> vel = step_ned_ / cfg_.step_period_s;
+
+    // Altitude band (height above ground): the commanded height is the waypoint's, clamped.
+    float h = waypoint_height_m_;
+    sp.band = BandLimit::kNone;
+    if (h < cfg_.height_min_m) {
+      h = cfg_.height_min_m;
+      sp.band = BandLimit::kFloor;
+    } else if (h > cfg_.height_max_m) {
+      h = cfg_.height_max_m;
+      sp.band = BandLimit::kCeiling;
+    }
+    // The vehicle itself outside the band also counts as the band acting.
+    if (now.height_agl_m < cfg_.height_min_m) sp.band = BandLimit::kFloor;
+    if (now.height_agl_m > cfg_.height_max_m) sp.band = BandLimit::kCeiling;
+    if (sp.band != BandLimit::kNone) {
+      counters_.band_limited.bump();
+      // No vertical feed-forward that pushes further out of the band (down is +z).
+      if (sp.band == BandLimit::kFloor && vel.z() > 0.0f) vel.z() = 0.0f;
+      if (sp.band == BandLimit::kCeiling && vel.z() < 0.0f) vel.z() = 0.0f;
+    }
+    sp.height_sp_m = h;
+
+    const float speed = vel.norm();
+    if (speed > cfg_.speed_max_m_s) {
+      vel *= cfg_.speed_max_m_s / speed;
+      sp.speed_limited = true;
+    }
+    sp.velocity_ned_m_s = vel;
+    // Horizontal target moves with the vehicle (velocity-driven); vertical target is the
+    // clamped height expressed in NED z.
+    sp.position_ned_m = now.position_ned_m;
+    sp.position_ned_m.z() = now.position_ned_m.z() + (now.height_agl_m - h);
+    return sp;
+  }
+
+  const GuidanceCounters& counters() const { return counters_; }
+  bool has_output() const { return have_output_; }
+  const Vec3<float>& waypoint_ned() const { return waypoint_ned_; }
+
+  // Yaw (ZYX) of a quaternion given as qw, qx, qy, qz in v[3..6]; sign-invariant.
+  static float yaw_of(const NetworkValues& v) {
+    const float w = v[3], x = v[4], y = v[5], z = v[6];
+    // w^2 + x^2 - y^2 - z^2 == |q|^2 (1 - 2(y^2 + z^2)) for a unit q: scale-invariant form.
+    return std::atan2(2.0f * (w * z + x * y), w * w + x * x - y * y - z * z);
+  }
+
+ private:
+  Reason validate(const NetworkValues& v, const VehicleState& at) const {
+    for (float f : v) {
+      if (!std::isfinite(f)) return Reason::kNotFinite;
+    }
+    const float wn = std::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+    if (wn > cfg_.waypoint_max_m) return Reason::kWaypointRange;
+    const float qn = std::sqrt(v[3] * v[3] + v[4] * v[4] + v[5] * v[5] + v[6] * v[6]);
+    if (std::fabs(qn - 1.0f) > cfg_.quat_norm_tolerance) return Reason::kQuatNorm;
+    if (!at.valid) return Reason::kNoEstimate;
+    return Reason::kNone;
+  }
+
+  float bearing_yaw(float current_yaw) const {
+    if (step_ned_.head<2>().norm() < kMinBearingStepM) return current_yaw;
+    return std::atan2(step_ned_.y(), step_ned_.x());
+  }
+
+  Setpoint hold(Reason r, const VehicleState& now) {
+    if (!holding_) {
+      holding_ = true;
+      hold_pos_ = now.position_ned_m;
+      hold_yaw_ = now.yaw_rad;
+      hold_height_ = math::constrain(now.height_agl_m, cfg_.height_min_m, cfg_.height_max_m);
+      hold_band_ = now.height_agl_m < cfg_.height_min_m   ? BandLimit::kFloor
+                   : now.height_agl_m > cfg_.height_max_m ? BandLimit::kCeiling
+                                                          : BandLimit::kNone;
+      if (hold_band_ != BandLimit::kNone) {
+        hold_pos_.z() = now.position_ned_m.z() + (now.height_agl_m - hold_height_);
+        counters_.band_limited.bump();
+      }
+    }
+    Setpoint sp;
+    sp.hold = true;
+    sp.reason = r;
+    sp.position_ned_m = hold_pos_;
+    sp.velocity_ned_m_s = Vec3<float>::Zero();
+    sp.yaw_rad = hold_yaw_;
+    sp.height_sp_m = hold_height_;
+    sp.band = hold_band_;
+    return sp;
+  }
+
+  void bump(Reason r) { counters_.rejected[static_cast<std::size_t>(r)].bump(); }
+
+  GuidanceConfig cfg_{};
+  GuidanceCounters counters_{};
+  bool have_output_ = false;
+  Reason last_reject_ = Reason::kNoOutput;
+  bool stale_counted_ = false;
+  Vec3<float> step_ned_ = Vec3<float>::Zero();
+  Vec3<float> waypoint_ned_ = Vec3<float>::Zero();
+  float waypoint_height_m_ = 0.0f;
+  float yaw_rad_ = 0.0f;
+  uint64_t stamp_us_ = 0;
+  bool holding_ = false;
+  Vec3<float> hold_pos_ = Vec3<float>::Zero();
+  float hold_yaw_ = 0.0f;
+  float hold_height_ = 0.0f;
+  BandLimit hold_band_ = BandLimit::kNone;
+};
+
+}  // namespace canopy::autonomy

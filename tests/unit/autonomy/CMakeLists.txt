@@ -1,0 +1,1 @@
+canopy_test(autonomy_test SOURCES guidance_test.cpp DEPS canopy::autonomy)

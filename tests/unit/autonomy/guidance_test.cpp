@@ -1,0 +1,252 @@
+// Guidance: network outputs -> validated setpoint (hold on bad or stale input, limits reported).
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <limits>
+
+#include "firmware/autonomy/autonomy.hpp"
+
+namespace canopy::autonomy {
+namespace {
+
+constexpr float kPi = 3.14159265f;
+
+VehicleState at(float n, float e, float d, float height, float yaw = 0.0f) {
+  VehicleState s;
+  s.position_ned_m = Vec3<float>(n, e, d);
+  s.height_agl_m = height;
+  s.yaw_rad = yaw;
+  s.valid = true;
+  return s;
+}
+
+// Offset (x, y, z) and a level quaternion with heading yaw.
+NetworkValues out(float x, float y, float z, float yaw = 0.0f) {
+  return {x, y, z, std::cos(yaw / 2), 0.0f, 0.0f, std::sin(yaw / 2)};
+}
+
+TEST(Guidance, HoldsBeforeAnyOutput) {
+  Guidance g;
+  const Setpoint sp = g.update(1000, at(1, 2, -2, 2));
+  EXPECT_TRUE(sp.hold);
+  EXPECT_EQ(sp.reason, Reason::kNoOutput);
+  EXPECT_FLOAT_EQ(sp.velocity_ned_m_s.norm(), 0.0f);
+  EXPECT_FLOAT_EQ(sp.position_ned_m.x(), 1.0f);
+  EXPECT_FLOAT_EQ(sp.position_ned_m.y(), 2.0f);
+}
+
+TEST(Guidance, FollowsValidWaypointDirection) {
+  Guidance g;
+  const VehicleState s = at(0, 0, -2, 2);
+  // 3 cm north-east per 50 ms step: 0.6 m/s north, 0.2 m/s east (below the limit).
+  ASSERT_EQ(g.submit(out(0.03f, 0.01f, 0.0f), 1000, s), Reason::kNone);
+  const Setpoint sp = g.update(2000, s);
+  EXPECT_FALSE(sp.hold);
+  EXPECT_EQ(sp.reason, Reason::kNone);
+  EXPECT_NEAR(sp.velocity_ned_m_s.x(), 0.6f, 1e-4f);
+  EXPECT_NEAR(sp.velocity_ned_m_s.y(), 0.2f, 1e-4f);
+  EXPECT_FALSE(sp.speed_limited);
+  EXPECT_EQ(g.counters().accepted.value, 1u);
+}
+
+TEST(Guidance, RejectsNaNWaypointAndHolds) {
+  Guidance g;
+  const VehicleState s = at(5, -1, -2, 2, 0.3f);
+  ASSERT_EQ(g.submit(out(0.05f, 0, 0), 1000, s), Reason::kNone);
+  EXPECT_FALSE(g.update(1500, s).hold);
+  NetworkValues bad = out(0.05f, 0, 0);
+  bad[1] = std::numeric_limits<float>::quiet_NaN();
+  EXPECT_EQ(g.submit(bad, 2000, s), Reason::kNotFinite);
+  const Setpoint sp = g.update(2500, s);
+  EXPECT_TRUE(sp.hold);
+  EXPECT_EQ(sp.reason, Reason::kNotFinite);
+  EXPECT_FLOAT_EQ(sp.velocity_ned_m_s.norm(), 0.0f);
+  EXPECT_FLOAT_EQ(sp.position_ned_m.x(), 5.0f);
+  EXPECT_FLOAT_EQ(sp.yaw_rad, 0.3f);
+  EXPECT_EQ(g.counters().count(Reason::kNotFinite), 1u);
+}
+
+TEST(Guidance, RejectsInfiniteQuaternion) {
+  Guidance g;
+  NetworkValues bad = out(0.05f, 0, 0);
+  bad[6] = std::numeric_limits<float>::infinity();
+  EXPECT_EQ(g.submit(bad, 1000, at(0, 0, -2, 2)), Reason::kNotFinite);
+  EXPECT_TRUE(g.update(1100, at(0, 0, -2, 2)).hold);
+}
+
+TEST(Guidance, RejectsWaypointBeyondLimit) {
+  Guidance g;
+  const float lim = g.config().waypoint_max_m;
+  EXPECT_EQ(g.submit(out(lim * 0.9f, 0, 0), 1000, at(0, 0, -2, 2)), Reason::kNone);
+  EXPECT_EQ(g.submit(out(lim * 0.8f, lim * 0.8f, 0), 2000, at(0, 0, -2, 2)),
+            Reason::kWaypointRange);
+  const Setpoint sp = g.update(2100, at(0, 0, -2, 2));
+  EXPECT_TRUE(sp.hold);
+  EXPECT_EQ(sp.reason, Reason::kWaypointRange);
+  EXPECT_EQ(g.counters().count(Reason::kWaypointRange), 1u);
+}
+
+TEST(Guidance, RejectsQuaternionNormFarFromOne) {
+  Guidance g;
+  NetworkValues v = out(0.05f, 0, 0);
+  for (int i = 3; i < 7; ++i) v[static_cast<std::size_t>(i)] *= 1.5f;
+  EXPECT_EQ(g.submit(v, 1000, at(0, 0, -2, 2)), Reason::kQuatNorm);
+  NetworkValues zero = out(0.05f, 0, 0);
+  zero[3] = zero[4] = zero[5] = zero[6] = 0.0f;
+  EXPECT_EQ(g.submit(zero, 1100, at(0, 0, -2, 2)), Reason::kQuatNorm);
+  // Slightly off unit (int8 outputs are never exactly 1) is accepted.
+  NetworkValues near = out(0.05f, 0, 0);
+  for (int i = 3; i < 7; ++i) near[static_cast<std::size_t>(i)] *= 1.05f;
+  EXPECT_EQ(g.submit(near, 1200, at(0, 0, -2, 2)), Reason::kNone);
+  EXPECT_EQ(g.counters().count(Reason::kQuatNorm), 2u);
+}
+
+TEST(Guidance, StaleOutputHolds) {
+  Guidance g;
+  const VehicleState s = at(0, 0, -2, 2);
+  ASSERT_EQ(g.submit(out(0.05f, 0, 0), 1000, s), Reason::kNone);
+  const uint64_t age = g.config().max_age_us;
+  EXPECT_FALSE(g.update(1000 + age, s).hold);
+  for (int i = 1; i <= 5; ++i) {
+    const Setpoint sp = g.update(1000 + age + static_cast<uint64_t>(i), s);
+    EXPECT_TRUE(sp.hold);
+    EXPECT_EQ(sp.reason, Reason::kStale);
+  }
+  EXPECT_EQ(g.counters().count(Reason::kStale), 1u);   // once per output, not per update
+  // A fresh output resumes.
+  ASSERT_EQ(g.submit(out(0.05f, 0, 0), 1000 + age + 10, s), Reason::kNone);
+  EXPECT_FALSE(g.update(1000 + age + 20, s).hold);
+}
+
+TEST(Guidance, FutureTimestampHolds) {
+  Guidance g;
+  const VehicleState s = at(0, 0, -2, 2);
+  ASSERT_EQ(g.submit(out(0.05f, 0, 0), 50'000, s), Reason::kNone);
+  const Setpoint sp = g.update(10'000, s);
+  EXPECT_TRUE(sp.hold);
+  EXPECT_EQ(sp.reason, Reason::kFromFuture);
+}
+
+TEST(Guidance, InvalidEstimateHolds) {
+  Guidance g;
+  VehicleState s = at(0, 0, -2, 2);
+  ASSERT_EQ(g.submit(out(0.05f, 0, 0), 1000, s), Reason::kNone);
+  s.valid = false;
+  const Setpoint sp = g.update(1100, s);
+  EXPECT_TRUE(sp.hold);
+  EXPECT_EQ(sp.reason, Reason::kNoEstimate);
+}
+
+TEST(Guidance, HoldKeepsThePositionWhereHoldingBegan) {
+  Guidance g;
+  const Setpoint a = g.update(1000, at(1, 1, -2, 2));
+  const Setpoint b = g.update(2000, at(1.3f, 0.8f, -2, 2));   // drifted while holding
+  EXPECT_TRUE(b.hold);
+  EXPECT_FLOAT_EQ(b.position_ned_m.x(), a.position_ned_m.x());
+  EXPECT_FLOAT_EQ(b.position_ned_m.y(), a.position_ned_m.y());
+}
+
+TEST(Guidance, SpeedLimitedToParam) {
+  Guidance g;
+  const VehicleState s = at(0, 0, -2, 2);
+  // 0.5 m per step = 10 m/s requested.
+  ASSERT_EQ(g.submit(out(0.3f, 0.4f, 0.0f), 1000, s), Reason::kNone);
+  Setpoint sp = g.update(1100, s);
+  EXPECT_TRUE(sp.speed_limited);
+  EXPECT_NEAR(sp.velocity_ned_m_s.norm(), kDefaultSpeedMaxMS, 1e-5f);
+  EXPECT_NEAR(sp.velocity_ned_m_s.y() / sp.velocity_ned_m_s.x(), 0.4f / 0.3f, 1e-4f);
+
+  GuidanceConfig c = g.config();
+  c.speed_max_m_s = 0.4f;
+  ASSERT_TRUE(g.configure(c));
+  sp = g.update(1200, s);
+  EXPECT_NEAR(sp.velocity_ned_m_s.norm(), 0.4f, 1e-5f);
+}
+
+TEST(Guidance, AltitudeBandReportedAtCeiling) {
+  Guidance g;
+  const float top = g.config().height_max_m;
+  const VehicleState s = at(0, 0, -(top - 0.02f), top - 0.02f);
+  // Climb 5 cm (NED z up = negative): would leave the band.
+  ASSERT_EQ(g.submit(out(0.03f, 0, -0.05f), 1000, s), Reason::kNone);
+  const Setpoint sp = g.update(1100, s);
+  EXPECT_FALSE(sp.hold);
+  EXPECT_EQ(sp.band, BandLimit::kCeiling);
+  EXPECT_FLOAT_EQ(sp.height_sp_m, top);
+  EXPECT_NEAR(sp.position_ned_m.z(), -top, 1e-5f);
+  EXPECT_EQ(g.counters().band_limited.value, 1u);
+}
+
+TEST(Guidance, AltitudeBandReportedAtFloor) {
+  Guidance g;
+  const float bottom = g.config().height_min_m;
+  const VehicleState s = at(0, 0, -(bottom + 0.01f), bottom + 0.01f);
+  ASSERT_EQ(g.submit(out(0.03f, 0, 0.05f), 1000, s), Reason::kNone);   // descend 5 cm
+  const Setpoint sp = g.update(1100, s);
+  EXPECT_EQ(sp.band, BandLimit::kFloor);
+  EXPECT_FLOAT_EQ(sp.height_sp_m, bottom);
+  EXPECT_LE(sp.velocity_ned_m_s.z(), 0.0f);   // no feed-forward further down
+}
+
+TEST(Guidance, InsideBandNotReported) {
+  Guidance g;
+  const VehicleState s = at(0, 0, -2, 2);
+  ASSERT_EQ(g.submit(out(0.03f, 0, -0.02f), 1000, s), Reason::kNone);
+  const Setpoint sp = g.update(1100, s);
+  EXPECT_EQ(sp.band, BandLimit::kNone);
+  EXPECT_NEAR(sp.height_sp_m, 2.02f, 1e-5f);
+  EXPECT_EQ(g.counters().band_limited.value, 0u);
+}
+
+TEST(Guidance, YawFromQuaternionOrBearing) {
+  Guidance g;
+  const VehicleState s = at(0, 0, -2, 2);
+  ASSERT_EQ(g.submit(out(0.0f, 0.05f, 0.0f, 0.7f), 1000, s), Reason::kNone);
+  EXPECT_NEAR(g.update(1100, s).yaw_rad, 0.7f, 1e-5f);
+  // The negated quaternion is the same attitude.
+  NetworkValues neg = out(0.0f, 0.05f, 0.0f, 0.7f);
+  for (int i = 3; i < 7; ++i) neg[static_cast<std::size_t>(i)] = -neg[static_cast<std::size_t>(i)];
+  ASSERT_EQ(g.submit(neg, 1200, s), Reason::kNone);
+  EXPECT_NEAR(g.update(1300, s).yaw_rad, 0.7f, 1e-5f);
+
+  GuidanceConfig c = g.config();
+  c.yaw_source = YawSource::kBearing;
+  ASSERT_TRUE(g.configure(c));
+  ASSERT_EQ(g.submit(out(0.0f, 0.05f, 0.0f, 0.7f), 1400, s), Reason::kNone);
+  EXPECT_NEAR(g.update(1500, s).yaw_rad, kPi / 2, 1e-5f);   // due east
+}
+
+TEST(Guidance, HeadingFrameRotatesOffsetByYawAtCapture) {
+  Guidance g;
+  GuidanceConfig c;
+  c.frame = WaypointFrame::kHeading;
+  ASSERT_TRUE(g.configure(c));
+  const VehicleState s = at(0, 0, -2, 2, kPi / 2);   // facing east
+  ASSERT_EQ(g.submit(out(0.04f, 0.0f, 0.0f, kPi / 2), 1000, s), Reason::kNone);   // forward
+  const Setpoint sp = g.update(1100, s);
+  EXPECT_NEAR(sp.velocity_ned_m_s.x(), 0.0f, 1e-5f);
+  EXPECT_NEAR(sp.velocity_ned_m_s.y(), 0.8f, 1e-5f);
+}
+
+TEST(Guidance, BadConfigRefusedByName) {
+  Guidance g;
+  GuidanceConfig c;
+  c.speed_max_m_s = 0.0f;
+  auto r = g.configure(c);
+  ASSERT_FALSE(r);
+  EXPECT_EQ(r.error(), ConfigError::kSpeedLimit);
+  c = GuidanceConfig{};
+  c.height_max_m = c.height_min_m;
+  r = g.configure(c);
+  ASSERT_FALSE(r);
+  EXPECT_EQ(r.error(), ConfigError::kHeightBand);
+  c = GuidanceConfig{};
+  c.waypoint_max_m = std::numeric_limits<float>::quiet_NaN();
+  r = g.configure(c);
+  ASSERT_FALSE(r);
+  EXPECT_EQ(r.error(), ConfigError::kNonFinite);
+  EXPECT_FLOAT_EQ(g.config().speed_max_m_s, kDefaultSpeedMaxMS);   // unchanged
+}
+
+}  // namespace
+}  // namespace canopy::autonomy
