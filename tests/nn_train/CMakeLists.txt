@@ -7,11 +7,22 @@ if(NOT EXISTS ${CANOPY_PYTHON})
   set(CANOPY_PYTHON ${CANOPY_PYTHON_FOUND})
 endif()
 
+# Debug/ASan builds run the C++ engines much slower: the scripts then use fewer frames.
+if(CANOPY_SANITIZE OR CMAKE_BUILD_TYPE STREQUAL "Debug")
+  set(NN_TRAIN_QUICK 1)
+else()
+  set(NN_TRAIN_QUICK 0)
+endif()
+
 function(nn_train_test name script)
   add_test(NAME nn_train.${name}
            COMMAND ${CANOPY_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/${script} ${ARGN})
-  set_tests_properties(nn_train.${name} PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 180
-                       LABELS "nn;python" ENVIRONMENT "OMP_NUM_THREADS=1")
+  set(_timeout 180)
+  if(NN_TRAIN_QUICK)
+    set(_timeout 600)
+  endif()
+  set_tests_properties(nn_train.${name} PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT ${_timeout}
+                       LABELS "nn;python" ENVIRONMENT "OMP_NUM_THREADS=1;NN_TRAIN_QUICK=${NN_TRAIN_QUICK}")
 endfunction()
 
 nn_train_test(training_smoke_and_resume test_training_smoke_and_resume.py)

@@ -21,6 +21,11 @@ nntest.need_torch()
 import dataset as ds  # noqa: E402
 
 BUDGET_PERCENT = 1.0
+# Debug + ASan builds run the engines much slower: fewer frames for the percentile check there.
+# (Calibration and held-out counts stay: fewer calibration frames saturate more held-out
+# frames, and fewer held-out frames shrink the output range the budget is relative to.)
+QUICK = os.environ.get("NN_TRAIN_QUICK", "0") == "1"
+N_CALIB, N_HELD, N_PCT = (200, 300, 20) if QUICK else (200, 300, 100)
 quant, compare, infer = (sys.argv[1:4] + ["", "", ""])[:3]
 for path, name in ((quant, "mtrl-quantize"), (compare, "mtrl-compare"), (infer, "mtrl-infer")):
     nntest.need_tool(path, name)
@@ -28,7 +33,7 @@ describe = sys.argv[4] if len(sys.argv) > 4 else None
 
 work = nntest.workdir("int8")
 j = lambda *p: os.path.join(work, *p)  # noqa: E731
-for name, frames, seed in (("train", 800, 31), ("calib", 200, 32), ("held", 300, 33)):
+for name, frames, seed in (("train", 800, 31), ("calib", N_CALIB, 32), ("held", N_HELD, 33)):
     nntest.py("make_synthetic.py", "--frames", str(frames), "--size", "64", "--seed", str(seed), "--out", j(name), "--quiet")
 args = ["--data", j("train"), "--run", j("run"), "--preset", "f405", "--epochs", "1", "--threads", "2",
         "--export", j("float.mtrl")]
@@ -36,7 +41,7 @@ if describe:
     args += ["--describe", describe]
 nntest.py("train.py", *args, timeout=600)
 
-r = nntest.run([quant, "--model", j("float.mtrl"), "--calib", j("calib"), "--frames", "200", "--out", j("int8.mtrl"),
+r = nntest.run([quant, "--model", j("float.mtrl"), "--calib", j("calib"), "--frames", str(N_CALIB), "--out", j("int8.mtrl"),
                 "--ranges", j("ranges.json")])
 nntest.check("wrote " in r.stdout, "mtrl-quantize writes the int8 model")
 ranges = json.load(open(j("ranges.json")))
@@ -66,14 +71,14 @@ ds.write_ppm(j("f0.ppm"), held.image(0))
 out = json.loads(nntest.run([infer, "--model", j("int8.mtrl"), "--image", j("f0.ppm"), "--json"]).stdout)
 nntest.check(out["kind"] == "int8" and len(out["outputs"]) == 7, "mtrl-infer runs the quantised model")
 
-r = nntest.run([quant, "--model", j("float.mtrl"), "--calib", j("calib"), "--frames", "100", "--percentile", "99.99",
+r = nntest.run([quant, "--model", j("float.mtrl"), "--calib", j("calib"), "--frames", str(N_PCT), "--percentile", "99.99",
                 "--out", j("int8p.mtrl"), "--quiet"])
-r = nntest.run([compare, "--float", j("float.mtrl"), "--int8", j("int8p.mtrl"), "--data", j("held"), "--frames", "50", "--json"])
-nntest.check(json.loads(r.stdout)["frames"] == 50, "percentile calibration gives a model the int8 engine runs")
+r = nntest.run([compare, "--float", j("float.mtrl"), "--int8", j("int8p.mtrl"), "--data", j("held"), "--frames", str(N_PCT), "--json"])
+nntest.check(json.loads(r.stdout)["frames"] == N_PCT, "percentile calibration gives a model the int8 engine runs")
 
 # Bad input to the C++ tools: a clear message, a non-zero exit.
-r = nntest.run([quant, "--model", j("float.mtrl"), "--calib", j("calib"), "--frames", "201", "--out", j("x.mtrl")], expect_rc=1)
-nntest.check("--frames 201 but" in r.stderr and "200 frames" in r.stderr, "asking for more calibration frames than exist is an error")
+r = nntest.run([quant, "--model", j("float.mtrl"), "--calib", j("calib"), "--frames", str(N_CALIB + 1), "--out", j("x.mtrl")], expect_rc=1)
+nntest.check("--frames %d but" % (N_CALIB + 1) in r.stderr and "%d frames" % N_CALIB in r.stderr, "asking for more calibration frames than exist is an error")
 r = nntest.run([quant, "--model", j("int8.mtrl"), "--calib", j("calib"), "--frames", "10", "--out", j("x.mtrl")], expect_rc=1)
 nntest.check("int8.mtrl" in r.stderr, "an int8 model is refused as the float input: %s" % r.stderr.strip())
 bad = open(j("float.mtrl"), "rb").read()
