@@ -106,7 +106,7 @@ def main(argv=None):
     ap.add_argument("--val", help="validation dataset folder; default: the last 10%% of --data")
     ap.add_argument("--run", required=True, help="run folder: checkpoint.pt, history.json")
     ap.add_argument("--preset", default="f405")
-    ap.add_argument("--describe", help="mtrl-describe binary or its --json output (default: found in build/, else nn/model/model.hpp)")
+    ap.add_argument("--describe", help="mtrl-describe binary or its --json output (default: nn/model/presets.json)")
     ap.add_argument("--epochs", type=int, default=1)
     ap.add_argument("--max-frames", type=int, default=0, help="use at most N training frames (0: all)")
     ap.add_argument("--batch", type=int, default=16)
