@@ -208,7 +208,8 @@ class Sim {
   bool imu_ever_sent_ = false;
   std::string error_;
   // Frame accounting.
-  std::map<std::string, uint64_t> sent_by_type_;
+  std::map<uint16_t, uint64_t> sent_by_type_;   // data type ID -> transfers (no string per frame)
+  uint64_t replayed_frames_ = 0;
   uint64_t frames_sent_ = 0, frames_received_ = 0, frames_dropped_ = 0, send_failures_ = 0;
   std::map<std::string, uint64_t> malformed_;
   double malformed_credit_ = 0.0;
@@ -262,7 +263,7 @@ bool Sim::publish(const M& msg, uint8_t node, uint8_t priority, uint64_t t_us, b
     return false;
   }
   for (std::size_t i = 0; i < *n; ++i) send_frame(frames[i]);
-  ++sent_by_type_[M::kName];
+  ++sent_by_type_[M::kDataTypeId];
   return true;
 }
 
@@ -592,7 +593,11 @@ json Sim::summary() const {
                  {"send_failures", send_failures_}, {"rx_rejected_from_fc", rx_rejected_},
                  {"lost_by_reader", bus_ ? bus_->lost_frames() : 0}};
   json by_type = json::object();
-  for (const auto& [k, v] : sent_by_type_) by_type[k] = v;
+  for (const auto& [k, v] : sent_by_type_) {
+    const dc::TypeInfo* ti = dc::find_known_type(k);
+    by_type[ti ? ti->name : std::to_string(k)] = v;
+  }
+  if (replayed_frames_ > 0) by_type["replayed_frames"] = replayed_frames_;
   frames["transfers_sent_by_type"] = by_type;
   json mal = json::object();
   uint64_t mal_total = 0;
@@ -804,7 +809,7 @@ int Sim::run_replay() {
     }
   }
   std::fclose(f);
-  sent_by_type_["replayed_frames"] = replayed;
+  replayed_frames_ = replayed;
   return finish(rc);
 }
 
