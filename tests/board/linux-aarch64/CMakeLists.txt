@@ -29,7 +29,7 @@ endfunction()
 # not part of a board: tests/unit/flight (links the SITL board and the canopy-fw process).
 # A folder is skipped when absent.
 foreach(_m base math esc params scheduler console vehicle estimation control dronecan
-           dronecan_node socketcan drivers drivers_linux)
+           dronecan_node socketcan drivers drivers_linux v4l2)
   if(EXISTS ${CMAKE_SOURCE_DIR}/tests/unit/${_m}/CMakeLists.txt)
     add_subdirectory(${CMAKE_SOURCE_DIR}/tests/unit/${_m} ${CMAKE_BINARY_DIR}/tests/unit/${_m})
   endif()
