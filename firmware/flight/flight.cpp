@@ -4,6 +4,7 @@
 #include <new>
 
 #include "firmware/flight/internals.hpp"
+#include "nn/engine/engine.hpp"
 
 namespace canopy::flight {
 
@@ -346,6 +347,8 @@ struct Tasks {
       s.yaw_sp = yaw;
       s.outer_valid = false;
       s.last_mode = v.mode;
+      // Autonomy starts from nothing: no waypoint from an earlier session, a fresh hold point.
+      s.guidance.reset();
     }
     if (!v.armed()) {
       s.rate_sp = Vec3<float>::Zero();
@@ -496,16 +499,19 @@ struct Tasks {
       s.outer_valid = true;
       return;
     }
-    const bool hold = v.mode == vehicle::Mode::kPositionHold || v.mode == vehicle::Mode::kAutonomous;
+    if (v.mode == vehicle::Mode::kAutonomous && pe.xy_valid) {
+      autonomous(s, t.now_us, pe, yaw_of(q), dt_us);
+      return;
+    }
+    const bool hold = v.mode == vehicle::Mode::kPositionHold;
     if (hold && pe.xy_valid) {
       // Sticks: forward = -pitch (stick forward is nose down), right = roll; in the heading frame.
-      const bool autonomous = v.mode == vehicle::Mode::kAutonomous;  // placeholder: hold position
-      const float fwd = autonomous ? 0.0f : -apply_deadband(p.pitch, s.thr_deadband) * s.vel_max;
-      const float right = autonomous ? 0.0f : apply_deadband(p.roll, s.thr_deadband) * s.vel_max;
+      const float fwd = -apply_deadband(p.pitch, s.thr_deadband) * s.vel_max;
+      const float right = apply_deadband(p.roll, s.thr_deadband) * s.vel_max;
       const float yaw = yaw_of(q);
       const float cy = std::cos(yaw), sy = std::sin(yaw);
       const Vec3<float> vel_ff(cy * fwd - sy * right, sy * fwd + cy * right,
-                               autonomous ? 0.0f : -climb_cmd);
+                               -climb_cmd);
       const Vec3<float>& pos = pe.position_ned_m;
       for (int i = 0; i < 2; ++i) {
         // Moving: the target follows the vehicle; released: it stays where the vehicle was.
@@ -522,6 +528,41 @@ struct Tasks {
       return;
     }
     s.outer_valid = false;
+  }
+
+  static autonomy::VehicleState vehicle_state(const estimation::PositionEstimate& pe, float yaw) {
+    autonomy::VehicleState st;
+    st.position_ned_m = pe.position_ned_m;
+    st.height_agl_m = pe.height_agl_m;
+    st.yaw_rad = yaw;
+    st.valid = pe.xy_valid && pe.z_valid;
+    return st;
+  }
+
+  // Autonomous mode: the guidance setpoint (network waypoint, or hold with a reason) through the
+  // position controller. The yaw target is led like a stick yaw (kYawSetpointLeadMaxRad).
+  static void autonomous(Internals& s, uint64_t now_us, const estimation::PositionEstimate& pe,
+                         float yaw, uint32_t dt_us) {
+    const autonomy::Setpoint sp = s.guidance.update(now_us, vehicle_state(pe, yaw));
+    const float lead = math::constrain(math::wrap_pi(sp.yaw_rad - yaw), -kYawSetpointLeadMaxRad,
+                                       kYawSetpointLeadMaxRad);
+    s.yaw_sp = math::wrap_pi(yaw + lead);
+    s.pos_sp = sp.position_ned_m;
+    const control::AttitudeSetpoint a =
+        s.pos_ctl.update(s.pos_sp, pe.position_ned_m, pe.velocity_ned_m_s, s.yaw_sp, dt_us,
+                         sp.velocity_ned_m_s);
+    s.outer_att_sp = a.q;
+    s.outer_collective = a.thrust;
+    s.outer_valid = true;
+    NetworkStatus& ns = s.core.network_;
+    ns.holding = sp.hold;
+    ns.hold_reason = autonomy::to_string(sp.reason);
+    ns.band = autonomy::to_string(sp.band);
+    ns.speed_limited = sp.speed_limited;
+    ns.velocity_sp_ned_m_s = {sp.velocity_ned_m_s.x(), sp.velocity_ned_m_s.y(),
+                              sp.velocity_ned_m_s.z()};
+    ns.height_sp_m = sp.height_sp_m;
+    ns.yaw_sp_deg = sp.yaw_rad * kRadToDeg;
   }
 
   static void telemetry(void* ctx, const scheduler::TaskTick& t) {
@@ -557,10 +598,77 @@ struct Tasks {
     static_cast<Internals*>(ctx)->core.poll_cli();
   }
 
-  // Network slot: the MTRL network runs here in bounded slices once it exists. Until then a
-  // job is one empty slice (autonomous mode holds position).
-  static bool network(void* ctx, const scheduler::TaskTick&) {
-    ++static_cast<Internals*>(ctx)->network_jobs;
+  // Network slot (sliced): while autonomous mode is selected and a camera and engine are
+  // given, each job grabs a frame, runs the int8 network options.network_slice_macs per slice
+  // and hands the outputs, stamped with the frame's capture time and the estimate at capture,
+  // to the guidance. Otherwise a job is one empty slice.
+  static bool network(void* ctx, const scheduler::TaskTick& t) {
+    Internals& s = *static_cast<Internals*>(ctx);
+    FlightCore& c = s.core;
+    NetworkStatus& ns = c.network_;
+    hal::Camera* cam = c.devices_.camera;
+    nn::Int8Engine* engine = c.devices_.network;
+    const bool wanted = c.vehicle_.outputs().mode == vehicle::Mode::kAutonomous;
+    if (cam == nullptr || engine == nullptr || !wanted) {
+      if (s.net_active) ns.aborted.bump();
+      s.net_active = false;
+      ++s.network_jobs;
+      return true;
+    }
+    if (!s.net_active) {
+      hal::CameraFrame f;
+      const hal::ReadStatus st = cam->grab(f);
+      if (st != hal::ReadStatus::kNew) {
+        if (st == hal::ReadStatus::kFault) {
+          ns.camera_faults.bump();
+        } else {
+          ns.no_frame.bump();
+        }
+        ++s.network_jobs;
+        return true;
+      }
+      const nn::ImageView img{f.bgr, static_cast<int>(f.height), static_cast<int>(f.width)};
+      if (f.bgr == nullptr || !engine->start(img)) {
+        ns.engine_errors.bump();   // wrong frame size for the model's preset, or not prepared
+        ++s.network_jobs;
+        return true;
+      }
+      ns.frames.bump();
+      s.net_active = true;
+      s.net_slices = 0;
+      s.net_frame_us = f.timestamp_us != 0 ? f.timestamp_us : t.now_us;
+      s.net_capture = vehicle_state(s.pos_est.estimate(), yaw_of(s.ahrs.attitude()));
+    }
+    ++s.net_slices;
+    const auto r = engine->step(c.options_.network_slice_macs);
+    if (!r) {
+      ns.engine_errors.bump();
+      s.net_active = false;
+      ++s.network_jobs;
+      return true;
+    }
+    if (!r->done) return false;
+    s.net_active = false;
+    ++s.network_jobs;
+    ns.inferences.bump();
+    ns.last_job_slices = s.net_slices;
+    ns.last_frame_us = s.net_frame_us;
+    autonomy::NetworkValues values{};
+    const nn::Outputs& o = engine->outputs();
+    static_assert(std::tuple_size_v<nn::Outputs> == autonomy::kNetworkOutputs);
+    for (std::size_t i = 0; i < values.size(); ++i) values[i] = o[i];
+    ns.last_outputs = values;
+    const autonomy::Reason why = s.guidance.submit(values, s.net_frame_us, s.net_capture);
+    if (why == autonomy::Reason::kNone) {
+      ns.accepted.bump();
+    } else {
+      ns.rejected.bump();
+    }
+    const autonomy::GuidanceCounters& gc = s.guidance.counters();
+    static_assert(std::tuple_size_v<decltype(ns.rejected_by_reason)> == autonomy::kReasonCount);
+    for (std::size_t i = 0; i < autonomy::kReasonCount; ++i) {
+      ns.rejected_by_reason[i] = gc.rejected[i].value;
+    }
     return true;
   }
 };
@@ -661,6 +769,15 @@ void apply_params(Internals& s) {
   const uint32_t cal_samples =
       static_cast<uint32_t>(static_cast<uint64_t>(ps.get_int(h.gyro_cal_ms)) * loop / 1000u);
   if (!s.gyro_cal.done()) s.gyro_cal.set_config(cal_samples > 0 ? cal_samples : 1);
+  autonomy::GuidanceConfig gc = s.guidance.config();
+  gc.speed_max_m_s = ps.get_float(h.auto_speed);
+  gc.height_min_m = ps.get_float(h.auto_h_min);
+  gc.height_max_m = ps.get_float(h.auto_h_max);
+  gc.waypoint_max_m = ps.get_float(h.auto_wp_max);
+  gc.max_age_us = static_cast<uint64_t>(ps.get_int(h.auto_max_age_ms)) * 1000u;
+  // An empty band (floor at or above the ceiling) is refused: params invalid, pre-arm says so.
+  ok = ok && static_cast<bool>(s.guidance.configure(gc));
+
   s.params_valid = ok;
 }
 
@@ -722,6 +839,11 @@ bool resolve_handles(Internals& s) {
   ok &= resolve(ps, "vel_p", Type::kFloat, h.vel_p);
   ok &= resolve(ps, "vel_i", Type::kFloat, h.vel_i);
   ok &= resolve(ps, "tilt_max_auto", Type::kFloat, h.tilt_max_auto);
+  ok &= resolve(ps, "auto_speed", Type::kFloat, h.auto_speed);
+  ok &= resolve(ps, "auto_h_min", Type::kFloat, h.auto_h_min);
+  ok &= resolve(ps, "auto_h_max", Type::kFloat, h.auto_h_max);
+  ok &= resolve(ps, "auto_wp_max", Type::kFloat, h.auto_wp_max);
+  ok &= resolve(ps, "auto_max_age_ms", Type::kInt32, h.auto_max_age_ms);
   return ok;
 }
 
@@ -753,6 +875,7 @@ Status<InitError> FlightCore::init() {
   }
   if (!params_.add_group(kFlightParams)) return unexpected(InitError::kParams);
   if (!params_.add_group(kControlParams)) return unexpected(InitError::kParams);
+  if (!params_.add_group(kAutonomyParams)) return unexpected(InitError::kParams);
   if (devices_.storage != nullptr) {
     load_report_ = params_.load(*devices_.storage);
   } else {
@@ -761,6 +884,7 @@ Status<InitError> FlightCore::init() {
   if (!resolve_handles(*in_)) return unexpected(InitError::kParams);
 
   Internals& s = *in_;
+  network_.present = devices_.camera != nullptr && devices_.network != nullptr;
   const std::array<scheduler::TaskDef, 9> tasks{
       scheduler::chain_task("imu", kBudgetImuUs, &Tasks::imu, &s),
       scheduler::chain_task("rate", kBudgetRateUs, &Tasks::rate, &s),

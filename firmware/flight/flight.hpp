@@ -7,7 +7,9 @@
 // fusion) -> rate (rate PID, mixer) -> motors (ESC output). Slower tasks: rx (pilot input),
 // attitude 500 Hz (vehicle state machine, mode setpoints, attitude controller), position
 // 100 Hz (range/flow/mag, position estimator updates, altitude and position controllers),
-// telemetry, cli, and a sliced network slot (autonomy; placeholder until the network exists).
+// telemetry, cli, and a sliced network slot (10 Hz): with a camera and a prepared int8 engine
+// it grabs a frame, runs the network in bounded slices and hands the outputs to the autonomy
+// guidance, whose setpoint autonomous mode flies through the position controller.
 #pragma once
 
 #include <array>
@@ -22,6 +24,10 @@
 #include "firmware/params/params.hpp"
 #include "firmware/scheduler/scheduler.hpp"
 #include "firmware/vehicle/vehicle.hpp"
+
+namespace canopy::nn {
+class Int8Engine;
+}
 
 namespace canopy::flight {
 
@@ -94,7 +100,17 @@ struct Devices {
   // Clock used to measure task execution time (e.g. the host's steady clock under SITL
   // lockstep, where the schedule clock stands still during a step). Null: the schedule clock.
   const hal::Clock* measure_clock = nullptr;
+  // Autonomy (optional): a camera and an int8 engine the board has already prepare()d with
+  // its model and arena (both outlive the core). Either null: autonomous mode holds position.
+  hal::Camera* camera = nullptr;
+  nn::Int8Engine* network = nullptr;
 };
+
+// The network slot's rate: one frame grabbed and inferred per period.
+inline constexpr uint32_t kNetworkSlotHz = 10;
+// Multiply-accumulates the network runs per scheduler slice; the board sizes it so one slice
+// stays within the slot's time budget on its CPU (host default).
+inline constexpr uint64_t kDefaultNetworkSliceMacs = 250'000;
 
 struct Options {
   // SITL lockstep: the chain runs once per on_gyro_sample() instead of on its own clock.
@@ -102,6 +118,7 @@ struct Options {
   const char* board_name = "unknown";
   bool cli_echo = false;     // echo typed characters (a raw terminal); off for line-mode input
   bool cli_greet = true;     // print the banner and prompt at init
+  uint64_t network_slice_macs = kDefaultNetworkSliceMacs;
 };
 
 enum class InitError : uint8_t {
@@ -146,6 +163,28 @@ struct SensorCounters {
   SaturatingCounter motor_writes;
 };
 
+// The network slot and the autonomy guidance (the `network` command prints these).
+struct NetworkStatus {
+  bool present = false;                    // camera and engine both given
+  SaturatingCounter frames;                // frames grabbed (jobs started)
+  SaturatingCounter inferences;            // jobs finished, outputs handed to the guidance
+  SaturatingCounter accepted;              // outputs the guidance accepted
+  SaturatingCounter rejected;              // outputs the guidance rejected (any reason)
+  std::array<uint32_t, 8> rejected_by_reason{};   // indexed by autonomy::Reason
+  SaturatingCounter no_frame, camera_faults, engine_errors, aborted;
+  uint32_t last_job_slices = 0;
+  uint64_t last_frame_us = 0;
+  std::array<float, 7> last_outputs{};     // x, y, z, qw, qx, qy, qz
+  // Autonomous-mode setpoint state (refreshed by the position task in autonomous mode).
+  bool holding = true;
+  const char* hold_reason = "no network output yet";
+  const char* band = "none";               // "floor"/"ceiling" when the band limited height
+  bool speed_limited = false;
+  std::array<float, 3> velocity_sp_ned_m_s{};
+  float height_sp_m = 0.0f;
+  float yaw_sp_deg = 0.0f;
+};
+
 // Implementation detail: the controllers, estimator and CLI live behind this (defined in
 // flight.cpp) so the public header stays free of their templates.
 struct Internals;
@@ -187,6 +226,7 @@ class FlightCore {
 
   const Telemetry& telemetry() const { return telemetry_; }
   const SensorCounters& sensor_counters() const { return counters_; }
+  const NetworkStatus& network_status() const { return network_; }
   vehicle::Vehicle& vehicle() { return vehicle_; }
   const vehicle::Vehicle& vehicle() const { return vehicle_; }
   scheduler::Scheduler& scheduler() { return scheduler_; }
@@ -206,6 +246,7 @@ class FlightCore {
   vehicle::Vehicle vehicle_;
   Telemetry telemetry_{};
   SensorCounters counters_{};
+  NetworkStatus network_{};
   params::LoadReport load_report_{};
   Internals* in_ = nullptr;   // points into storage_ (placement-constructed, never heap)
   alignas(kInternalsAlign) std::array<std::byte, kInternalsBytes> storage_{};

@@ -5,6 +5,7 @@
 #include <array>
 #include <cstdint>
 
+#include "firmware/autonomy/autonomy.hpp"
 #include "firmware/control/control.hpp"
 #include "firmware/estimation/estimation.hpp"
 #include "firmware/flight/flight.hpp"
@@ -49,12 +50,22 @@ inline constexpr params::ParamDef kControlParams[] = {
 };
 static_assert(params::check_group(kControlParams) == params::DefError::kNone);
 
+// Autonomous mode: the guidance limits (firmware/autonomy) as parameters.
+inline constexpr params::ParamDef kAutonomyParams[] = {
+    params::float_param("auto_speed", 1.0f, 0.1f, 5.0f, "m/s", "autonomous speed limit"),
+    params::float_param("auto_h_min", 1.0f, 0.3f, 10.0f, "m", "autonomous height band: floor (AGL)"),
+    params::float_param("auto_h_max", 3.0f, 0.5f, 20.0f, "m", "autonomous height band: ceiling (AGL, under the canopy)"),
+    params::float_param("auto_wp_max", 3.0f, 0.1f, 20.0f, "m", "network waypoint offset above this is rejected"),
+    params::int_param("auto_max_age_ms", 300, 50, 2000, "ms", "network output older than this -> hold"),
+};
+static_assert(params::check_group(kAutonomyParams) == params::DefError::kNone);
+
 inline constexpr uint32_t kAttitudeRateHz = 500;
 inline constexpr uint32_t kPositionRateHz = 100;
 inline constexpr uint32_t kRxRateHz = 100;
 inline constexpr uint32_t kTelemetryRateHz = 50;
 inline constexpr uint32_t kCliRateHz = 50;
-inline constexpr uint32_t kNetworkRateHz = 10;
+inline constexpr uint32_t kNetworkRateHz = kNetworkSlotHz;
 inline constexpr float kDegToRad = 0.017453292f;
 inline constexpr float kRadToDeg = 57.29578f;
 inline constexpr float kYawSetpointLeadMaxRad = 0.5f;   // yaw setpoint kept this close to yaw
@@ -91,6 +102,7 @@ struct ParamHandles {
       att_p_rp, att_p_yaw, att_rate_max, airmode, ahrs_kp, ahrs_ki, ahrs_acc_comp, alt_p, alt_vel_p,
       alt_vel_i,
       pos_p, vel_p, vel_i, tilt_max_auto;
+  params::Handle auto_speed, auto_h_min, auto_h_max, auto_wp_max, auto_max_age_ms;
 };
 
 // Swallows CLI output when a board has no console.
@@ -176,6 +188,13 @@ struct Internals {
   uint64_t last_att_us = 0;
   uint64_t last_pos_us = 0;
   uint32_t network_jobs = 0;
+
+  // Autonomy: the guidance and the network job in progress.
+  autonomy::Guidance guidance;
+  bool net_active = false;             // a frame is being inferred
+  uint64_t net_frame_us = 0;           // its capture time
+  uint32_t net_slices = 0;
+  autonomy::VehicleState net_capture{};   // the estimate when the frame was captured
 };
 
 }  // namespace canopy::flight
