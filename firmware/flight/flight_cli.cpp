@@ -232,13 +232,43 @@ void cmd_failsafe(void* ctx, Args, Output& out) {
   }
 }
 
+void cmd_network(void* ctx, Args, Output& out) {
+  Internals& s = *static_cast<Internals*>(ctx);
+  const NetworkStatus& n = s.core.network_status();
+  if (!n.present) {
+    out.println("network absent (no camera or model): autonomous mode holds position");
+  } else {
+    out.println("network frames %" PRIu32 " inferences %" PRIu32 " accepted %" PRIu32 " rejected %" PRIu32
+                " slices/job %" PRIu32 "",
+                n.frames.value, n.inferences.value, n.accepted.value, n.rejected.value, n.last_job_slices);
+    out.println("faults  no_frame %" PRIu32 " camera %" PRIu32 " engine %" PRIu32 " aborted %" PRIu32 "",
+                n.no_frame.value, n.camera_faults.value, n.engine_errors.value, n.aborted.value);
+    const std::array<float, 7>& o = n.last_outputs;
+    out.println("last    x %.3f y %.3f z %.3f  q %.3f %.3f %.3f %.3f", static_cast<double>(o[0]),
+                static_cast<double>(o[1]), static_cast<double>(o[2]), static_cast<double>(o[3]),
+                static_cast<double>(o[4]), static_cast<double>(o[5]), static_cast<double>(o[6]));
+  }
+  out.print("rejects");
+  for (std::size_t i = 1; i < autonomy::kReasonCount; ++i) {
+    out.print(" %s=%" PRIu32, autonomy::to_string(static_cast<autonomy::Reason>(i)), n.rejected_by_reason[i]);
+  }
+  out.println("%s", "");
+  out.println("guidance %s (%s)  vel_sp %.2f %.2f %.2f m/s%s  height_sp %.2f m band %s  yaw_sp %.1f deg",
+              n.holding ? "HOLD" : "follow", n.hold_reason, static_cast<double>(n.velocity_sp_ned_m_s[0]),
+              static_cast<double>(n.velocity_sp_ned_m_s[1]), static_cast<double>(n.velocity_sp_ned_m_s[2]),
+              n.speed_limited ? " (speed-limited)" : "", static_cast<double>(n.height_sp_m), n.band,
+              static_cast<double>(n.yaw_sp_deg));
+}
+
 const char* guard_armed(void* ctx) {
   return static_cast<Internals*>(ctx)->core.vehicle().outputs().armed() ? "vehicle is armed" : nullptr;
 }
 
 constexpr console::Handler kHandlers[] = {cmd_status, cmd_arm,  cmd_disarm,  cmd_mode,
-                                          cmd_sensors, cmd_calibrate, cmd_diff, cmd_failsafe};
-constexpr const char* kNames[] = {"status", "arm", "disarm", "mode", "sensors", "calibrate", "diff", "failsafe"};
+                                          cmd_sensors, cmd_calibrate, cmd_diff, cmd_failsafe,
+                                          cmd_network};
+constexpr const char* kNames[] = {"status", "arm",  "disarm",   "mode",   "sensors",
+                                  "calibrate", "diff", "failsafe", "network"};
 constexpr const char* kHelp[] = {
     "vehicle state, mode, failsafes, attitude, position, rc, motors, pre-arm result",
     "arm the motors (every failing pre-arm check is named)",
@@ -248,6 +278,7 @@ constexpr const char* kHelp[] = {
     "restart gyro calibration (disarmed, keep still)",
     "parameters that differ from their defaults, as set commands",
     "the failsafe table with thresholds and which are active",
+    "network slot and autonomy guidance: inferences, rejections per reason, setpoint",
 };
 static_assert(std::size(kHandlers) == std::size(kNames) && std::size(kNames) == std::size(kHelp));
 

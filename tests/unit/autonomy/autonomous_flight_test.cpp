@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstring>
 #include <memory>
+#include <string>
 #include <vector>
 
 #include "firmware/autonomy/autonomy.hpp"
@@ -202,6 +203,8 @@ TEST(AutonomousFlight, NonFiniteOutputMakesTheVehicleHold) {
   EXPECT_LT(a.moved_m(), 0.3f);
   EXPECT_NEAR(a.rig.quad.altitude_m(), kTakeOffHeightM, 0.4f);
   a.expect_no_deadline_missed();
+  const std::string report = a.rig.cli("network");
+  EXPECT_NE(report.find("HOLD (output not finite"), std::string::npos) << report;
 }
 
 TEST(AutonomousFlight, CameraFaultMakesOutputStaleAndHolds) {
@@ -231,6 +234,7 @@ TEST(AutonomousFlight, WithoutCameraAutonomousModeHolds) {
   EXPECT_TRUE(ns.holding);
   EXPECT_EQ(ns.inferences.value, 0u);
   EXPECT_LT(a.moved_m(), 0.3f);
+  EXPECT_NE(a.rig.cli("network").find("network absent"), std::string::npos);
 }
 
 TEST(AutonomousFlight, EachSliceStaysWithinTheMacBudget) {
