@@ -21,11 +21,11 @@ nntest.need_torch()
 import dataset as ds  # noqa: E402
 
 BUDGET_PERCENT = 1.0
-# Debug + ASan builds run the engines much slower: fewer frames for the percentile check there.
-# (Calibration and held-out counts stay: fewer calibration frames saturate more held-out
-# frames, and fewer held-out frames shrink the output range the budget is relative to.)
+# Debug + ASan builds (NN_TRAIN_QUICK=1) run the engines ~10x slower: there the same steps run
+# on 20 frames for memory/UB checking only, and the error budget -- which needs 200 calibration
+# and 300 held-out frames to mean anything -- is asserted by the optimised build's run.
 QUICK = os.environ.get("NN_TRAIN_QUICK", "0") == "1"
-N_CALIB, N_HELD, N_PCT = (200, 300, 20) if QUICK else (200, 300, 100)
+N_CALIB, N_HELD, N_PCT = (20, 20, 10) if QUICK else (200, 300, 100)
 quant, compare, infer = (sys.argv[1:4] + ["", "", ""])[:3]
 for path, name in ((quant, "mtrl-quantize"), (compare, "mtrl-compare"), (infer, "mtrl-infer")):
     nntest.need_tool(path, name)
@@ -58,6 +58,10 @@ r = nntest.run([compare, "--float", j("float.mtrl"), "--int8", j("int8.mtrl"), "
 res = json.loads(r.stdout)
 print(nntest.run([compare, "--float", j("float.mtrl"), "--int8", j("int8.mtrl"), "--data", j("held")]).stdout)
 for name, o in res["outputs"].items():
+    if QUICK:
+        print("note: %s: mean error %.3f %% of range on %d frames (budget not asserted in quick mode)" % (
+            name, o["mean_err_percent_of_range"], N_HELD))
+        continue
     nntest.check(o["mean_err_percent_of_range"] <= BUDGET_PERCENT,
                  "%s: int8 mean error %.3f %% of range <= %g %% (p99 %.3f %%, max %.3f %%)" % (
                      name, o["mean_err_percent_of_range"], BUDGET_PERCENT, o["p99_err_percent_of_range"],
