@@ -3,6 +3,7 @@
 #include <cstdlib>
 #include <string>
 
+#include "sitl/environments/environments.hpp"
 #include "sitl/sim/sim.hpp"
 
 namespace canopy::sitl {
@@ -32,6 +33,8 @@ const char* sim_usage() {
          "  --lockstep-timeout MS      wait this long for the firmware's RawCommand (2000)\n"
          "  --start-timeout S          wait this long for the firmware to start (20)\n"
          "  --no-obstacles             empty world (ground only)\n"
+         "  --env forest|mountain|plain  fly in a procedural environment (sitl/environments)\n"
+         "  --env-seed N               its seed (default 1; needs --env)\n"
          "  --wind N,E  --gust SIGMA   steady wind (m/s, NED) and gust strength\n"
          "  --fault imu-stop@T | drop@P | malformed@R   (repeatable)\n"
          "  --physics lean|simbody     step path (default lean; simbody = realize(Acceleration))\n"
@@ -46,6 +49,7 @@ SimParse parse_sim_options(int argc, const char* const* argv) {
     r.error = e;
     return r;
   };
+  bool env_seed_given = false;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto value = [&](std::string& out) {
@@ -63,7 +67,8 @@ SimParse parse_sim_options(int argc, const char* const* argv) {
     } else if (a == "--bus" || a == "--speed" || a == "--seed" || a == "--airframe" || a == "--duration" ||
                a == "--log-candump" || a == "--replay" || a == "--csv" || a == "--csv-rate" || a == "--json" ||
                a == "--mission" || a == "--pilot" || a == "--lockstep-timeout" || a == "--start-timeout" ||
-               a == "--wind" || a == "--gust" || a == "--fault" || a == "--physics") {
+               a == "--wind" || a == "--gust" || a == "--fault" || a == "--physics" || a == "--env" ||
+               a == "--env-seed") {
       if (!value(v)) return fail(a + " needs a value");
       double d = 0;
       if (a == "--bus") {
@@ -85,6 +90,16 @@ SimParse parse_sim_options(int argc, const char* const* argv) {
         const unsigned long long s = std::strtoull(v.c_str(), &end, 10);
         if (v.empty() || *end != '\0' || v[0] == '-') return fail("--seed '" + v + "': expected a non-negative integer");
         o.seed = s;
+      } else if (a == "--env") {
+        if (!env::parse_kind(v)) return fail("--env '" + v + "': expected forest, mountain or plain");
+        o.env = v;
+      } else if (a == "--env-seed") {
+        char* end = nullptr;
+        const unsigned long long s = std::strtoull(v.c_str(), &end, 10);
+        if (v.empty() || *end != '\0' || v[0] == '-' || v[0] == '+')
+          return fail("--env-seed '" + v + "': expected a non-negative integer");
+        o.env_seed = s;
+        env_seed_given = true;
       } else if (a == "--airframe") {
         o.airframe_file = v;
       } else if (a == "--duration") {
@@ -150,6 +165,8 @@ SimParse parse_sim_options(int argc, const char* const* argv) {
     return r;
   }
   if (o.bus.empty()) return fail("--bus is required (vcan0 or local:NAME)");
+  if (env_seed_given && o.env.empty()) return fail("--env-seed needs --env forest|mountain|plain");
+  if (!o.env.empty() && !o.obstacles) return fail("--env and --no-obstacles exclude each other");
   if (!o.replay_file.empty() && !o.mission_file.empty()) return fail("--replay and --mission exclude each other");
   r.ok = true;
   return r;

@@ -20,6 +20,7 @@
 #include <optional>
 #include <random>
 #include <sstream>
+#include <stdexcept>
 
 #include "drivers/canlog/canlog.hpp"
 #include "drivers/socketcan/socketcan.hpp"
@@ -183,6 +184,7 @@ class Sim {
   std::unique_ptr<SensorSuite> sensors_;
   std::unique_ptr<EscModel> esc_;
   World world_;
+  SimWorld sim_world_;            // --env: the environment, its datum and spawn point
   std::unique_ptr<MissionRunner> mission_;
   std::unique_ptr<PilotLink> pilot_;
   Sticks sticks_;
@@ -269,6 +271,8 @@ bool Sim::publish(const M& msg, uint8_t node, uint8_t priority, uint64_t t_us, b
 
 void Sim::publish_step(uint64_t t, bool& imu_sent, bool& range_sent) {
   const RigidState& s = air_->state();
+  RigidState shifted;
+  const RigidState& down = sim_world_.environment ? (shifted = sim_world_.sensor_state(s), shifted) : s;
   imu_sent = range_sent = false;
   if (t % kRcPeriodUs == 0) {
     dc::RcInput rc;
@@ -280,8 +284,8 @@ void Sim::publish_step(uint64_t t, bool& imu_sent, bool& range_sent) {
     publish(rc, kNodeRc, dc::kPriorityMedium, t, true);
   }
   if (t % SensorSuite::kMagPeriodUs == 0) publish(sensors_->mag(s), kNodeMag, dc::kPriorityMedium, t, true);
-  if (t % SensorSuite::kFlowPeriodUs == 0) publish(sensors_->flow(s), kNodeFlow, dc::kPriorityMedium, t, true);
-  if (t % SensorSuite::kRangePeriodUs == 0) range_sent = publish(sensors_->range(s), kNodeRange, dc::kPriorityMedium, t, true);
+  if (t % SensorSuite::kFlowPeriodUs == 0) publish(sensors_->flow(down), kNodeFlow, dc::kPriorityMedium, t, true);
+  if (t % SensorSuite::kRangePeriodUs == 0) range_sent = publish(sensors_->range(down), kNodeRange, dc::kPriorityMedium, t, true);
   for (int i = 0; i < kRotorCount; ++i) {
     // Staggered by one step per ESC so the four Status frames do not burst together.
     if (t % kEscStatusPeriodUs == static_cast<uint64_t>(i + 1) * kStepUs)
@@ -424,7 +428,11 @@ void Sim::physics_step() {
   if (step_ % kCrossCheckEvery == 0) max_cross_check_ = std::max(max_cross_check_, air_->cross_check());
   const RigidState& s = air_->state();
   esc_->update(s, air_->rotors(), Airframe::kStepS);
-  sensors_->accumulate(s, Airframe::kStepS);
+  if (sim_world_.environment) {
+    sensors_->accumulate(sim_world_.sensor_state(s), Airframe::kStepS);
+  } else {
+    sensors_->accumulate(s, Airframe::kStepS);
+  }
 }
 
 void Sim::after_step() {
@@ -513,7 +521,14 @@ bool Sim::setup(std::string& err) {
   sensors_ = std::make_unique<SensorSuite>(SensorNoise{}, o_.seed * 7919u + 1u);
   esc_ = std::make_unique<EscModel>(EscConfig{});
   fault_rng_.seed(o_.seed * 104729u + 3u);
-  world_ = o_.obstacles ? World::default_forest() : World();
+  try {
+    sim_world_ = make_sim_world(o_);
+  } catch (const std::invalid_argument& e) {
+    err = e.what();
+    return false;
+  }
+  world_ = sim_world_.world;
+  if (sim_world_.environment) air_->reset(sim_world_.spawn_ned.x(), sim_world_.spawn_ned.y(), 0.0);
   last_pos_ = air_->state().position_ned;
   if (!o_.mission_file.empty()) {
     const std::string text = read_file(o_.mission_file, err);
@@ -580,6 +595,12 @@ json Sim::summary() const {
     j["final_on_ground"] = s.on_ground;
   }
   j["distance_m"] = distance_m_;
+  if (sim_world_.environment) {
+    const env::Environment& e = *sim_world_.environment;
+    j["environment"] = {{"kind", env::kind_name(e.kind())}, {"seed", e.seed()},
+                        {"datum_up_m", sim_world_.datum_up_m}, {"obstacles", world_.trunks().size()},
+                        {"spawn_ned_m", {sim_world_.spawn_ned.x(), sim_world_.spawn_ned.y(), sim_world_.spawn_ned.z()}}};
+  }
   j["physics"] = {{"step", o_.simbody_step ? "simbody" : "lean"},
                   {"max_udot_mismatch_vs_simbody", max_cross_check_},
                   {"cross_check_every_steps", kCrossCheckEvery}};
@@ -814,6 +835,34 @@ int Sim::run_replay() {
 }
 
 }  // namespace
+
+RigidState SimWorld::sensor_state(const RigidState& s) const {
+  RigidState out = s;
+  if (!environment) return out;
+  const double height_agl = datum_up_m - environment->ground_height(s.position_ned.x(), s.position_ned.y()) -
+                            s.position_ned.z();
+  out.position_ned.z() = -height_agl;
+  return out;
+}
+
+SimWorld make_sim_world(const SimOptions& o) {
+  SimWorld w;
+  if (o.env.empty()) {
+    w.world = o.obstacles ? World::default_forest() : World();
+    return w;
+  }
+  const std::optional<env::Kind> kind = env::parse_kind(o.env);
+  if (!kind) throw std::invalid_argument("--env '" + o.env + "': expected forest, mountain or plain");
+  auto e = std::make_shared<const env::Environment>(env::Environment::generate(*kind, o.env_seed));
+  const Eigen::Vector3d spawn_env = e->spawn_ned();
+  w.datum_up_m = -spawn_env.z();
+  w.spawn_ned = {spawn_env.x(), spawn_env.y(), 0.0};
+  std::vector<Cylinder> cylinders = e->to_world().trunks();
+  for (Cylinder& c : cylinders) c.height_m -= w.datum_up_m;   // top altitude above the sim's D = 0
+  w.world = World(std::move(cylinders));
+  w.environment = std::move(e);
+  return w;
+}
 
 int run_simulator(const SimOptions& options) {
   struct sigaction sa{};

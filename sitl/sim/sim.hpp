@@ -7,9 +7,16 @@
 // Writes a CSV trajectory, a JSON summary and optionally a candump -L log; replays such logs.
 #pragma once
 
+#include <Eigen/Core>
+
 #include <cstdint>
+#include <memory>
 #include <string>
 #include <vector>
+
+#include "sitl/airframe/airframe.hpp"
+#include "sitl/environments/environments.hpp"
+#include "sitl/world/world.hpp"
 
 namespace canopy::sitl {
 
@@ -38,6 +45,8 @@ struct SimOptions {
   uint32_t lockstep_timeout_ms = 2000;  // --lockstep-timeout MS
   double start_timeout_s = 20.0;    // --start-timeout S (firmware boot)
   bool obstacles = true;            // --no-obstacles
+  std::string env;                  // --env forest|mountain|plain (empty: World::default_forest())
+  uint64_t env_seed = 1;            // --env-seed S (needs --env)
   double wind_n = 0, wind_e = 0;    // --wind N,E (steady, m/s; overrides the airframe file)
   double gust = -1.0;               // --gust SIGMA (m/s)
   FaultPlan faults;                 // --fault KIND@VALUE (repeatable)
@@ -53,6 +62,28 @@ struct SimParse {
 };
 SimParse parse_sim_options(int argc, const char* const* argv);
 const char* sim_usage();
+
+// The world the simulator flies in. Physics (sitl/airframe ground contact) and sitl/world
+// assume flat ground at D = 0; with --env the sim frame is the environment's frame shifted
+// down by datum_up_m (the environment's ground height at its spawn point), so the vehicle
+// rests on D = 0 at the spawn point: D_sim = D_env + datum_up_m. Trunk heights are shifted
+// the same way; the rangefinder and optical flow measure height above env.ground_height(n, e).
+struct SimWorld {
+  World world;
+  std::shared_ptr<const env::Environment> environment;   // null without --env
+  double datum_up_m = 0.0;
+  Eigen::Vector3d spawn_ned{0, 0, 0};                     // sim frame (on the physics ground)
+  // The environment position of a sim-frame point.
+  Eigen::Vector3d to_env(const Eigen::Vector3d& p_sim) const {
+    return p_sim - Eigen::Vector3d(0, 0, datum_up_m);
+  }
+  // The state the downward sensors see: position D replaced by minus the height above the
+  // environment's ground under the vehicle (unchanged without --env).
+  RigidState sensor_state(const RigidState& s) const;
+};
+// Builds it from the options (--env / --env-seed, --no-obstacles, default: five trunks).
+// Precondition: options parsed by parse_sim_options (a valid --env name).
+SimWorld make_sim_world(const SimOptions& options);
 
 // Runs the simulator; returns the process exit status (0 ok; 1 runtime error such as a
 // lockstep timeout, message on stderr and in the JSON summary; 2 bad flags/files).

@@ -212,5 +212,72 @@ TEST(SimOptions, BadFlagsAreNamed) {
   EXPECT_DOUBLE_EQ(p.options.faults.drop_probability, 0.1);
 }
 
+TEST(SimEnv, PlainEnvironmentLoadsAndSpawnsClearOfObstacles) {
+  const char* argv[] = {"x", "--bus", "local:a", "--env", "plain", "--env-seed", "7"};
+  const SimParse p = parse_sim_options(7, argv);
+  ASSERT_TRUE(p.ok) << p.error;
+  EXPECT_EQ(p.options.env, "plain");
+  EXPECT_EQ(p.options.env_seed, 7u);
+  const SimWorld w = make_sim_world(p.options);
+  ASSERT_NE(w.environment, nullptr);
+  EXPECT_EQ(w.environment->kind(), env::Kind::kPlain);
+  EXPECT_EQ(w.environment->seed(), 7u);
+  // The world's cylinders are the environment's ground-standing obstacles.
+  EXPECT_EQ(w.world.trunks().size(), w.environment->collision_cylinders().size());
+  EXPECT_FALSE(w.world.trunks().empty());
+  // Spawn: on the physics ground, above the environment's spawn point, clear of every obstacle.
+  EXPECT_DOUBLE_EQ(w.spawn_ned.z(), 0.0);
+  const Eigen::Vector3d spawn_env = w.to_env(w.spawn_ned);
+  EXPECT_NEAR((spawn_env - w.environment->spawn_ned()).norm(), 0.0, 1e-9);
+  EXPECT_GT(w.world.clearance(w.spawn_ned), 0.0);
+  EXPECT_GT(w.environment->clearance(spawn_env + Eigen::Vector3d(0, 0, -0.2)), World::kVehicleRadiusM);
+  // Resting at the spawn point is no collision; the downward sensors see the local ground.
+  RigidState s;
+  s.position_ned = w.spawn_ned + Eigen::Vector3d(0, 0, -0.06);
+  s.on_ground = true;
+  World world = w.world;
+  EXPECT_FALSE(world.check(s).has_value());
+  s.position_ned = {10.0, -7.0, -3.0};
+  const double expected_agl =
+      3.0 + w.datum_up_m - w.environment->ground_height(10.0, -7.0);
+  EXPECT_NEAR(-w.sensor_state(s).position_ned.z(), expected_agl, 1e-9);
+}
+
+TEST(SimEnv, DefaultWorldIsUnchangedWithoutEnv) {
+  const char* argv[] = {"x", "--bus", "local:a"};
+  const SimParse p = parse_sim_options(3, argv);
+  ASSERT_TRUE(p.ok) << p.error;
+  const SimWorld w = make_sim_world(p.options);
+  EXPECT_EQ(w.environment, nullptr);
+  EXPECT_EQ(w.world.trunks().size(), World::default_forest().trunks().size());
+  RigidState s;
+  s.position_ned = {1.0, 2.0, -3.0};
+  EXPECT_EQ(w.sensor_state(s).position_ned, s.position_ned);
+}
+
+TEST(SimEnv, BadEnvFlagsAreNamed) {
+  const std::pair<std::vector<const char*>, const char*> cases[] = {
+      {{"x", "--bus", "local:a", "--env", "jungle"}, "--env 'jungle'"},
+      {{"x", "--bus", "local:a", "--env"}, "--env needs a value"},
+      {{"x", "--bus", "local:a", "--env", "plain", "--env-seed", "-3"}, "--env-seed '-3'"},
+      {{"x", "--bus", "local:a", "--env", "plain", "--env-seed", "x1"}, "--env-seed 'x1'"},
+      {{"x", "--bus", "local:a", "--env-seed", "4"}, "--env-seed needs --env"},
+      {{"x", "--bus", "local:a", "--env", "forest", "--no-obstacles"}, "exclude each other"},
+  };
+  for (const auto& [argv, want] : cases) {
+    const SimParse p = parse_sim_options(static_cast<int>(argv.size()), argv.data());
+    EXPECT_FALSE(p.ok);
+    EXPECT_NE(p.error.find(want), std::string::npos) << p.error;
+  }
+}
+
+TEST(SimEnv, BadEnvNameIsRejectedByRunWithExitTwo) {
+  SimOptions o;
+  o.bus = "local:" + unique_bus("badenv");
+  o.env = "jungle";   // bypasses the parser: run_simulator still refuses it
+  o.quiet = true;
+  EXPECT_EQ(run_simulator(o), 2);
+}
+
 }  // namespace
 }  // namespace canopy::sitl
