@@ -3,6 +3,8 @@
 #include <cstdlib>
 #include <string>
 
+#include "sitl/camera/camera.hpp"
+#include "sitl/camera_link/camera_link.hpp"
 #include "sitl/environments/environments.hpp"
 #include "sitl/sim/sim.hpp"
 
@@ -35,6 +37,9 @@ const char* sim_usage() {
          "  --no-obstacles             empty world (ground only)\n"
          "  --env forest|mountain|plain  fly in a procedural environment (sitl/environments)\n"
          "  --env-seed N               its seed (default 1; needs --env)\n"
+         "  --camera WxH@HZ            render the forward camera at HZ (sim time) into the\n"
+         "                             shared-memory slot /dev/shm/canopy-cam-NAME (needs --env)\n"
+         "  --camera-name NAME         slot name (default: the bus name, local:NAME -> NAME)\n"
          "  --wind N,E  --gust SIGMA   steady wind (m/s, NED) and gust strength\n"
          "  --fault imu-stop@T | drop@P | malformed@R   (repeatable)\n"
          "  --physics lean|simbody     step path (default lean; simbody = realize(Acceleration))\n"
@@ -68,7 +73,7 @@ SimParse parse_sim_options(int argc, const char* const* argv) {
                a == "--log-candump" || a == "--replay" || a == "--csv" || a == "--csv-rate" || a == "--json" ||
                a == "--mission" || a == "--pilot" || a == "--lockstep-timeout" || a == "--start-timeout" ||
                a == "--wind" || a == "--gust" || a == "--fault" || a == "--physics" || a == "--env" ||
-               a == "--env-seed") {
+               a == "--env-seed" || a == "--camera" || a == "--camera-name") {
       if (!value(v)) return fail(a + " needs a value");
       double d = 0;
       if (a == "--bus") {
@@ -100,6 +105,31 @@ SimParse parse_sim_options(int argc, const char* const* argv) {
           return fail("--env-seed '" + v + "': expected a non-negative integer");
         o.env_seed = s;
         env_seed_given = true;
+      } else if (a == "--camera") {
+        const auto x = v.find('x');
+        const auto at = v.find('@');
+        const std::string bad = "--camera '" + v + "': expected WxH@HZ, e.g. 64x64@30";
+        if (x == std::string::npos || at == std::string::npos || at < x) return fail(bad);
+        const std::string ws = v.substr(0, x), hs = v.substr(x + 1, at - x - 1);
+        char* e1 = nullptr;
+        char* e2 = nullptr;
+        const unsigned long w = std::strtoul(ws.c_str(), &e1, 10);
+        const unsigned long h = std::strtoul(hs.c_str(), &e2, 10);
+        if (ws.empty() || hs.empty() || *e1 != '\0' || *e2 != '\0' || ws[0] == '-' || hs[0] == '-' || w > 4096 || h > 4096)
+          return fail(bad);
+        if (!to_double(v.substr(at + 1), d) || d <= 0 || d > 1000) return fail("--camera '" + v + "': rate HZ must be in (0, 1000]");
+        camera::CameraConfig cc;
+        cc.width = static_cast<int>(w);
+        cc.height = static_cast<int>(h);
+        if (auto msg = camera::validate(cc)) return fail("--camera '" + v + "': " + *msg);
+        o.camera_width = static_cast<uint32_t>(w);
+        o.camera_height = static_cast<uint32_t>(h);
+        o.camera_hz = d;
+      } else if (a == "--camera-name") {
+        o.camera_name = v;
+        char path[camera_link::kMaxNameChars + 16];
+        if (!camera_link::slot_path(v.c_str(), path))
+          return fail("--camera-name '" + v + "': " + camera_link::link_error_name(camera_link::LinkError::kBadName));
       } else if (a == "--airframe") {
         o.airframe_file = v;
       } else if (a == "--duration") {
@@ -166,6 +196,14 @@ SimParse parse_sim_options(int argc, const char* const* argv) {
   }
   if (o.bus.empty()) return fail("--bus is required (vcan0 or local:NAME)");
   if (env_seed_given && o.env.empty()) return fail("--env-seed needs --env forest|mountain|plain");
+  if (o.camera_width > 0 && o.env.empty()) return fail("--camera needs --env forest|mountain|plain (the camera renders it)");
+  if (!o.camera_name.empty() && o.camera_width == 0) return fail("--camera-name needs --camera");
+  if (o.camera_width > 0 && o.camera_name.empty()) {
+    o.camera_name = o.bus.rfind("local:", 0) == 0 ? o.bus.substr(6) : o.bus;
+    char path[camera_link::kMaxNameChars + 16];
+    if (!camera_link::slot_path(o.camera_name.c_str(), path))
+      return fail("--camera: the bus name '" + o.camera_name + "' is no valid slot name; give --camera-name NAME");
+  }
   if (!o.env.empty() && !o.obstacles) return fail("--env and --no-obstacles exclude each other");
   if (!o.replay_file.empty() && !o.mission_file.empty()) return fail("--replay and --mission exclude each other");
   r.ok = true;

@@ -26,6 +26,8 @@
 #include "drivers/socketcan/socketcan.hpp"
 #include "firmware/dronecan/dronecan.hpp"
 #include "sitl/airframe/airframe.hpp"
+#include "sitl/camera/camera.hpp"
+#include "sitl/camera_link/camera_link.hpp"
 #include "sitl/mission/mission.hpp"
 #include "sitl/sensors/sensors.hpp"
 #include "sitl/world/world.hpp"
@@ -185,6 +187,14 @@ class Sim {
   std::unique_ptr<EscModel> esc_;
   World world_;
   SimWorld sim_world_;            // --env: the environment, its datum and spawn point
+  // --camera: renderer, shared-memory slot, frame buffer (allocated in setup), schedule.
+  std::unique_ptr<camera::Camera> camera_;
+  camera_link::FrameWriter camera_writer_;
+  std::vector<uint8_t> camera_buf_;
+  uint64_t camera_frames_ = 0;
+  uint64_t camera_next_us_ = 0;
+  uint64_t camera_write_errors_ = 0;
+  void render_camera();
   std::unique_ptr<MissionRunner> mission_;
   std::unique_ptr<PilotLink> pilot_;
   Sticks sticks_;
@@ -454,7 +464,17 @@ void Sim::after_step() {
   last_pos_ = s.position_ned;
   max_alt_m_ = std::max(max_alt_m_, -s.position_ned.z());
   if (motors_running_) armed_us_ += kStepUs;
+  if (camera_ && s.time_us >= camera_next_us_) render_camera();
   if (csv_ && step_ % csv_every_ == 0) write_csv_row();
+}
+
+void Sim::render_camera() {
+  const RigidState& s = air_->state();
+  camera_->render(*sim_world_.environment, sim_world_.to_env(s.position_ned), s.attitude, camera_buf_);
+  if (camera_writer_.write(s.time_us, o_.camera_width, o_.camera_height, camera_buf_) != camera_link::LinkError::kNone)
+    ++camera_write_errors_;
+  ++camera_frames_;
+  camera_next_us_ = static_cast<uint64_t>(std::llround(static_cast<double>(camera_frames_ + 1) * 1e6 / o_.camera_hz));
 }
 
 void Sim::write_csv_row() {
@@ -530,6 +550,27 @@ bool Sim::setup(std::string& err) {
   world_ = sim_world_.world;
   if (sim_world_.environment) air_->reset(sim_world_.spawn_ned.x(), sim_world_.spawn_ned.y(), 0.0);
   last_pos_ = air_->state().position_ned;
+  if (o_.camera_width > 0) {
+    if (!sim_world_.environment) {
+      err = "--camera needs --env";
+      return false;
+    }
+    camera::CameraConfig cc;
+    cc.width = static_cast<int>(o_.camera_width);
+    cc.height = static_cast<int>(o_.camera_height);
+    if (auto msg = camera::validate(cc)) {
+      err = "--camera: " + *msg;
+      return false;
+    }
+    camera_ = std::make_unique<camera::Camera>(cc);
+    camera_buf_.assign(camera_->frame_bytes(), 0);
+    camera_next_us_ = static_cast<uint64_t>(std::llround(1e6 / o_.camera_hz));   // first frame at 1/HZ
+    const camera_link::LinkError le = camera_writer_.open(o_.camera_name.c_str(), o_.camera_width, o_.camera_height);
+    if (le != camera_link::LinkError::kNone) {
+      err = "--camera slot '" + o_.camera_name + "': " + camera_link::link_error_name(le);
+      return false;
+    }
+  }
   if (!o_.mission_file.empty()) {
     const std::string text = read_file(o_.mission_file, err);
     if (!err.empty()) return false;
@@ -595,6 +636,11 @@ json Sim::summary() const {
     j["final_on_ground"] = s.on_ground;
   }
   j["distance_m"] = distance_m_;
+  if (camera_) {
+    j["camera"] = {{"width", o_.camera_width}, {"height", o_.camera_height}, {"rate_hz", o_.camera_hz},
+                   {"slot", "/dev/shm/canopy-cam-" + o_.camera_name}, {"frames", camera_frames_},
+                   {"write_errors", camera_write_errors_}};
+  }
   if (sim_world_.environment) {
     const env::Environment& e = *sim_world_.environment;
     j["environment"] = {{"kind", env::kind_name(e.kind())}, {"seed", e.seed()},
@@ -675,6 +721,7 @@ json Sim::summary() const {
 
 int Sim::finish(int rc) {
   wall_end_ = wall_now();
+  if (camera_) camera_writer_.unlink();
   if (csv_) std::fclose(csv_);
   csv_ = nullptr;
   if (candump_) std::fclose(candump_);

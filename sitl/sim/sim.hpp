@@ -47,6 +47,10 @@ struct SimOptions {
   bool obstacles = true;            // --no-obstacles
   std::string env;                  // --env forest|mountain|plain (empty: World::default_forest())
   uint64_t env_seed = 1;            // --env-seed S (needs --env)
+  uint32_t camera_width = 0;        // --camera WxH@HZ (0: no camera; needs --env)
+  uint32_t camera_height = 0;
+  double camera_hz = 0.0;           // simulated frame rate
+  std::string camera_name;          // --camera-name NAME (default: the bus name)
   double wind_n = 0, wind_e = 0;    // --wind N,E (steady, m/s; overrides the airframe file)
   double gust = -1.0;               // --gust SIGMA (m/s)
   FaultPlan faults;                 // --fault KIND@VALUE (repeatable)

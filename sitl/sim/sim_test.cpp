@@ -5,13 +5,16 @@
 
 #include <nlohmann/json.hpp>
 
+#include <algorithm>
 #include <atomic>
+#include <chrono>
 #include <fstream>
 #include <sstream>
 #include <thread>
 
 #include "drivers/socketcan/socketcan.hpp"
 #include "firmware/dronecan/dronecan.hpp"
+#include "sitl/camera_link/camera_link.hpp"
 #include "sitl/sim/sim.hpp"
 
 namespace canopy::sitl {
@@ -277,6 +280,78 @@ TEST(SimEnv, BadEnvNameIsRejectedByRunWithExitTwo) {
   o.env = "jungle";   // bypasses the parser: run_simulator still refuses it
   o.quiet = true;
   EXPECT_EQ(run_simulator(o), 2);
+}
+
+TEST(SimCamera, FramesReachTheSharedMemorySlotAtTheSimulatedRate) {
+  const std::string bus = unique_bus("cam");
+  socketcan::unlink_local_bus(bus);
+  SimOptions o = base(bus, "cam");
+  o.pacing = Pacing::kRealtime;   // slow enough for the reader thread to see frames while it runs
+  o.duration_s = 0.5;
+  o.env = "plain";
+  o.camera_width = 16;
+  o.camera_height = 12;
+  o.camera_hz = 20.0;
+  o.camera_name = "simtest-cam-" + std::to_string(::getpid());
+  std::atomic<bool> done{false};
+  std::atomic<int> seen{0}, bad{0};
+  std::thread reader([&] {
+    camera_link::FrameReader r;
+    hal::CameraFrame f;
+    for (int i = 0; i < 200000 && !done; ++i) {
+      if (r.last_sequence() == 0 && r.open(o.camera_name.c_str()) != camera_link::LinkError::kNone) {
+        std::this_thread::sleep_for(std::chrono::microseconds(200));
+        continue;
+      }
+      if (r.grab(f) != hal::ReadStatus::kNew) {
+        std::this_thread::sleep_for(std::chrono::microseconds(200));
+        continue;
+      }
+      ++seen;
+      if (f.width != 16 || f.height != 12 || f.timestamp_us % 50'000 != 0) ++bad;
+      // Sky above, ground below: the top and bottom rows differ.
+      if (std::equal(f.bgr, f.bgr + 16 * 3, f.bgr + 11 * 16 * 3)) ++bad;
+    }
+  });
+  {
+    auto keep = socketcan::open_bus(o.bus);
+    Peer peer(bus, 0);
+    EXPECT_EQ(run_simulator(o), 0);
+  }
+  done = true;
+  reader.join();
+  const auto j = nlohmann::json::parse(slurp(o.json_file));
+  EXPECT_EQ(j["camera"]["frames"].get<int>(), 10);   // 0.5 s at 20 Hz
+  EXPECT_EQ(j["camera"]["write_errors"].get<int>(), 0);
+  EXPECT_GT(seen.load(), 0);
+  EXPECT_EQ(bad.load(), 0);
+  camera_link::FrameReader after;
+  EXPECT_EQ(after.open(o.camera_name.c_str()), camera_link::LinkError::kOpen);   // slot removed at exit
+  socketcan::unlink_local_bus(bus);
+}
+
+TEST(SimCamera, BadCameraFlagsAreNamed) {
+  const std::pair<std::vector<const char*>, const char*> cases[] = {
+      {{"x", "--bus", "local:a", "--env", "plain", "--camera", "64x64"}, "--camera '64x64'"},
+      {{"x", "--bus", "local:a", "--env", "plain", "--camera", "64@30"}, "--camera '64@30'"},
+      {{"x", "--bus", "local:a", "--env", "plain", "--camera", "0x64@30"}, "--camera '0x64@30'"},
+      {{"x", "--bus", "local:a", "--env", "plain", "--camera", "64x64@0"}, "rate HZ"},
+      {{"x", "--bus", "local:a", "--camera", "64x64@30"}, "--camera needs --env"},
+      {{"x", "--bus", "local:a", "--env", "plain", "--camera", "8x8@5", "--camera-name", "a/b"}, "--camera-name 'a/b'"},
+      {{"x", "--bus", "local:a", "--camera-name", "c"}, "--camera-name needs --camera"},
+  };
+  for (const auto& [argv, want] : cases) {
+    const SimParse p = parse_sim_options(static_cast<int>(argv.size()), argv.data());
+    EXPECT_FALSE(p.ok);
+    EXPECT_NE(p.error.find(want), std::string::npos) << p.error;
+  }
+  const char* good[] = {"x", "--bus", "local:b1", "--env", "plain", "--camera", "64x48@30"};
+  const SimParse p = parse_sim_options(7, good);
+  ASSERT_TRUE(p.ok) << p.error;
+  EXPECT_EQ(p.options.camera_width, 64u);
+  EXPECT_EQ(p.options.camera_height, 48u);
+  EXPECT_DOUBLE_EQ(p.options.camera_hz, 30.0);
+  EXPECT_EQ(p.options.camera_name, "b1");
 }
 
 }  // namespace
