@@ -246,6 +246,13 @@ int main(int argc, char** argv) {
         have_imu = true;
         step = true;
         core.on_gyro_sample(step_time);
+      } else if (r.imu_rejected && r.rejected_imu_timestamp_us > clock.now_us()) {
+        // A RawIMU whose sample was rejected (e.g. beyond the 16 g range at a hard touchdown)
+        // still closes its step: the chain ticks without a fresh sample (the IMU timeout
+        // failsafe takes over if this persists) and the simulator gets its RawCommand.
+        step_time = r.rejected_imu_timestamp_us;
+        step = true;
+        core.on_gyro_sample(step_time);
       } else if (r.latest_timestamp_us > clock.now_us() &&
                  (!have_imu || r.latest_timestamp_us - last_imu_us > kImuMissingUs)) {
         // No RawIMU: time follows the other timestamped sensors so failsafes still run.

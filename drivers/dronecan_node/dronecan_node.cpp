@@ -130,9 +130,15 @@ PollResult DroneCanNode::poll(uint64_t now_us, bool stop_after_imu) {
     hal::CanFrame frame;
     if (bus_.receive(frame) != hal::CanStatus::kOk) break;
     ++result.frames;
+    rejected_imu_timestamp_us_ = 0;
     if (handle_frame(frame, now_us_)) {
       result.imu_received = true;
       result.imu_timestamp_us = imu_slot_.sample.timestamp_us;
+      if (stop_after_imu) break;
+    }
+    if (rejected_imu_timestamp_us_ != 0) {
+      result.imu_rejected = true;
+      result.rejected_imu_timestamp_us = rejected_imu_timestamp_us_;
       if (stop_after_imu) break;
     }
   }
@@ -164,6 +170,9 @@ bool DroneCanNode::on_raw_imu(const Transfer& t) {
     reject(Input::kImu, Reject::kBadFrame);
     return false;
   }
+  // From here on the frame is a well-formed RawIMU: even if its sample is rejected, its
+  // timestamp closes a lockstep step (the board must still answer with a RawCommand).
+  rejected_imu_timestamp_us_ = m.timestamp_us != 0 ? m.timestamp_us : now_us_;
   if (!finite3(m.rate_gyro_latest) || !finite3(m.accelerometer_latest) ||
       !std::isfinite(m.integration_interval_s)) {
     reject(Input::kImu, Reject::kNotFinite);
@@ -174,6 +183,7 @@ bool DroneCanNode::on_raw_imu(const Transfer& t) {
     reject(Input::kImu, Reject::kOutOfRange);
     return false;
   }
+  rejected_imu_timestamp_us_ = 0;
   hal::ImuSample& s = imu_slot_.sample;
   s.timestamp_us = m.timestamp_us != 0 ? m.timestamp_us : now_us_;
   s.gyro_rad_s = m.rate_gyro_latest;

@@ -119,6 +119,10 @@ struct PollResult {
   // Latest message timestamp seen in this poll (RawIMU or range Measurement; 0 if none): lets
   // a lockstep board keep time when RawIMU stops.
   uint64_t latest_timestamp_us = 0;
+  // A RawIMU arrived and decoded but its sample was rejected (not finite / out of range): it
+  // still closes the step under lockstep (poll stops after it), with this timestamp.
+  bool imu_rejected = false;
+  uint64_t rejected_imu_timestamp_us = 0;
 };
 
 struct NodeConfig {
@@ -233,6 +237,7 @@ class DroneCanNode {
   dronecan::EscRawCommand last_cmd_{};
   uint64_t last_status_us_ = kNeverUs;
   uint64_t latest_msg_timestamp_us_ = 0;
+  uint64_t rejected_imu_timestamp_us_ = 0;   // set by on_raw_imu when it rejects a sample
   uint8_t health_ = dronecan::NodeStatus::kHealthOk;
   uint8_t published_health_ = dronecan::NodeStatus::kHealthOk;
   uint8_t published_mode_ = dronecan::NodeStatus::kModeOperational;

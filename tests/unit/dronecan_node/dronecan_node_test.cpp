@@ -170,6 +170,23 @@ TEST_F(NodeTest, ImplausibleAccelIsDroppedAsOutOfRange) {
   EXPECT_NE(node.imu().read(s), hal::ReadStatus::kNew);
 }
 
+TEST_F(NodeTest, RejectedRawImuStillClosesTheLockstepStep) {
+  // A hard touchdown can read beyond 16 g: the sample is dropped, but the frame's timestamp
+  // must still reach the board so it answers the simulator with a RawCommand (no deadlock).
+  dc::RawImu m = level_imu(7000);
+  m.accelerometer_latest[2] = -400.0f;
+  bus.inject(m, kImuNodeId);
+  bus.inject(level_imu(8000), kImuNodeId);
+  const PollResult r = node.poll(7000);
+  EXPECT_FALSE(r.imu_received);
+  EXPECT_TRUE(r.imu_rejected);
+  EXPECT_EQ(r.rejected_imu_timestamp_us, 7000u);
+  EXPECT_FALSE(bus.rx.empty()) << "poll stops after the rejected RawIMU: next step stays queued";
+  const PollResult next = node.poll(8000);
+  EXPECT_TRUE(next.imu_received);
+  EXPECT_FALSE(next.imu_rejected);
+}
+
 TEST_F(NodeTest, TruncatedPayloadIsCountedAsBadFrame) {
   // A single-frame RawIMU with only a few payload bytes: reassembles, fails to decode.
   hal::CanFrame f;
