@@ -3,15 +3,21 @@
 // foliage / grass / litter / snow / rock textures), producing 8-bit BGR frames (HWC, top row
 // first). Host-only. The ray table is built once per configuration; render() allocates nothing
 // and writes into the caller's buffer; deterministic (no noise that changes between frames).
+// AsyncRenderer renders one frame at a time on its own thread (begin at the capture pose,
+// finish later) so the render overlaps the caller's work; it never changes what is drawn.
 #pragma once
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 
 #include <cstdint>
+#include <condition_variable>
+#include <memory>
+#include <mutex>
 #include <optional>
 #include <span>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "sitl/environments/environments.hpp"
@@ -48,6 +54,63 @@ class Camera {
  private:
   CameraConfig config_;
   std::vector<Eigen::Vector3f> rays_body_;   // unit directions in the body frame, row-major
+};
+
+// One frame rendered off the caller's thread. begin() copies the pose and its time and starts
+// rendering into a buffer of the renderer's own; finish() waits for that frame and returns it.
+// The pixels depend only on the world and the pose passed to begin(), never on thread timing,
+// so a caller that begins at simulated capture time t and calls finish() at t + latency
+// publishes the same bytes as Camera::render() at t would. Two buffers: the frame returned by
+// finish() stays valid (and is never written) until the next-but-one finish(). One frame in
+// flight at a time; one caller thread (begin/finish/busy are not meant to race each other).
+// The world must outlive the renderer and stay unchanged (Environment is const after
+// generation). The thread starts in the constructor and is joined in the destructor (after
+// the frame in flight, if any, completes).
+class AsyncRenderer {
+ public:
+  struct Frame {
+    uint64_t time_us = 0;              // the time passed to begin()
+    Eigen::Vector3d p_ned{0, 0, 0};    // the pose it was rendered at
+    Eigen::Quaterniond q{1, 0, 0, 0};
+    std::span<const uint8_t> bgr;      // frame_bytes() bytes, HWC BGR
+  };
+  enum class BeginError : uint8_t { kNone, kBusy };
+
+  // Precondition as Camera's (an invalid config throws std::invalid_argument).
+  AsyncRenderer(const CameraConfig& config, const env::Environment& world);
+  ~AsyncRenderer();
+  AsyncRenderer(const AsyncRenderer&) = delete;
+  AsyncRenderer& operator=(const AsyncRenderer&) = delete;
+
+  const Camera& camera() const { return camera_; }
+  std::size_t frame_bytes() const { return camera_.frame_bytes(); }
+  // Starts rendering the view at (p, q), captured at time_us. kBusy (nothing started) while the
+  // previous frame has not been collected with finish().
+  BeginError begin(const Eigen::Vector3d& p_ned, const Eigen::Quaterniond& q, uint64_t time_us);
+  // True between begin() and finish().
+  bool in_flight() const { return in_flight_; }
+  // Blocks until the frame begun last is rendered and returns it; nullopt when no frame is in
+  // flight.
+  std::optional<Frame> finish();
+  uint64_t frames() const { return frames_; }   // frames finished so far
+
+ private:
+  void run();
+
+  Camera camera_;
+  const env::Environment& world_;
+  std::vector<uint8_t> buf_[2];
+  int back_ = 0;                 // buffer the worker writes next (guarded by the protocol)
+  Frame job_;                    // pose of the frame in flight
+  bool in_flight_ = false;       // caller-side state
+  uint64_t frames_ = 0;
+
+  std::mutex mu_;
+  std::condition_variable cv_;
+  bool job_ready_ = false;       // guarded by mu_: a job waits for the worker
+  bool job_done_ = false;        // guarded by mu_: the worker finished the job
+  bool stop_ = false;            // guarded by mu_
+  std::thread worker_;           // last member: starts after everything above exists
 };
 
 // Writes a binary PPM (P6, RGB on disk) from a BGR buffer. Returns an error message on failure.
