@@ -624,6 +624,17 @@ void Environment::finish() {
     }
   }
 
+  // Highest corner of every height-field cell: rays passing above it skip the exact test.
+  const int cells_n = hf_n_ - 1;
+  cell_max_.assign(static_cast<std::size_t>(cells_n) * static_cast<std::size_t>(cells_n), -kBig);
+  for (int i = 0; i < cells_n; ++i) {
+    for (int j = 0; j < cells_n; ++j) {
+      const std::size_t k = static_cast<std::size_t>(i * hf_n_ + j);
+      const auto n = static_cast<std::size_t>(hf_n_);
+      cell_max_[static_cast<std::size_t>(i * cells_n + j)] = std::max({hf_[k], hf_[k + 1], hf_[k + n], hf_[k + n + 1]});
+    }
+  }
+
   // Grid.
   const KindSetup& s = kSetup[static_cast<int>(kind_)];
   grid_cell_ = static_cast<float>(s.grid_cell_m);
@@ -833,6 +844,53 @@ bool Environment::raycast_obstacles(const V3& o, const V3& d, float t_max, Hit& 
   return true;
 }
 
+// First t in [ta, tb] where the ray meets the bilinear patch of height-field cell (i, j), solved
+// exactly: along a straight line the patch height is quadratic in t, and so is the gap.
+bool Environment::cell_hit(int i, int j, const V3& o, const V3& d, float ta, float tb, float& t_hit) const {
+  const std::size_t k = static_cast<std::size_t>(i * hf_n_ + j);
+  const float h00 = hf_[k], h01 = hf_[k + 1], h10 = hf_[k + static_cast<std::size_t>(hf_n_)],
+              h11 = hf_[k + static_cast<std::size_t>(hf_n_) + 1];
+  const float inv = 1.0f / hf_step_;
+  // Local coordinates (0..1 across the cell) at ta, and their rates per metre of ray.
+  const float ua = (o.x() + d.x() * ta - (hf_origin_ + static_cast<float>(i) * hf_step_)) * inv;
+  const float va = (o.y() + d.y() * ta - (hf_origin_ + static_cast<float>(j) * hf_step_)) * inv;
+  const float du = d.x() * inv, dv = d.y() * inv;
+  const float hx = h10 - h00, hy = h01 - h00, hxy = h00 - h10 - h01 + h11;
+  // gap(s) = alt(ta + s) - h(ta + s) = c + b s + a s^2.
+  const float c = -(o.z() + d.z() * ta) - (h00 + hx * ua + hy * va + hxy * ua * va);
+  const float b = -d.z() - (hx * du + hy * dv + hxy * (ua * dv + va * du));
+  const float a = -hxy * du * dv;
+  const float len = tb - ta;
+  if (c <= 0) {   // already at or below the surface where the ray enters the cell
+    t_hit = ta;
+    return true;
+  }
+  const float g_end = c + len * (b + a * len);
+  float s;
+  if (g_end <= 0) {
+    // One sign change in (0, len]: the smaller root of the quadratic in the interval.
+    if (std::fabs(a) * len < 1e-6f * std::fabs(b)) {
+      s = -c / b;
+    } else {
+      const float disc = std::max(0.0f, b * b - 4 * a * c);
+      const float q = -0.5f * (b + std::copysign(std::sqrt(disc), b));
+      const float r1 = q / a, r2 = c / q;
+      const float lo = std::min(r1, r2), hi = std::max(r1, r2);
+      s = lo >= 0 ? lo : hi;
+    }
+    s = std::clamp(s, 0.0f, len);
+  } else {
+    // Both ends above: the ray can only touch the patch where a convex gap dips below zero.
+    if (a <= 0) return false;
+    const float sv = -b / (2 * a);
+    if (sv <= 0 || sv >= len || c + sv * (b + a * sv) > 0) return false;
+    const float disc = std::max(0.0f, b * b - 4 * a * c);
+    s = std::clamp((-b - std::sqrt(disc)) / (2 * a), 0.0f, sv);
+  }
+  t_hit = ta + s;
+  return true;
+}
+
 bool Environment::raycast_ground(const V3& o, const V3& d, float t_max, Hit& hit) const {
   const float dh = std::hypot(d.x(), d.y());
   const float den_global = hf_lipschitz_ * dh + d.z();   // fastest rate the height gap closes
@@ -843,16 +901,18 @@ bool Environment::raycast_ground(const V3& o, const V3& d, float t_max, Hit& hit
   float t = 0;
   if (gap_at(0) <= 0) return false;                 // below ground: nothing sensible to see
   if (den_global <= 1e-7f) return false;            // the gap can never close
-  // Skip straight down to the highest terrain level.
+  // Skip straight down to the highest terrain level; climbing rays end there.
   if (-o.z() > hf_max_ && d.z() > 0) t = (-o.z() - hf_max_) / d.z();
+  if (d.z() < 0) t_max = std::min(t_max, (o.z() + hf_max_) / d.z() * -1.0f + 1e-3f);
+  if (t > t_max) return false;
   const float blk_size = hf_step_ * static_cast<float>(kBlock);
   const float grid_end = hf_origin_ + static_cast<float>(hf_n_ - 1) * hf_step_;
-  // Fine march over [t, t_to]: Lipschitz-safe steps, floored so grazing rays do not crawl;
-  // an overshoot below the surface is bisected back.
+  const int cells = hf_n_ - 1;
+  // Beyond the height field (constant extension): Lipschitz-safe march, floored so grazing rays
+  // do not crawl; an overshoot below the surface is bisected back.
   int budget = 192;
-  float den = den_global;
-  float t_prev = t;   // last march position known to be above ground
   auto march = [&](float t_to, float& t_hit) -> bool {
+    float t_prev = t;
     while (budget-- > 0) {
       const float gap = gap_at(t);
       if (gap < 0.004f + 0.001f * t) {
@@ -869,17 +929,52 @@ bool Environment::raycast_ground(const V3& o, const V3& d, float t_max, Hit& hit
       }
       if (t >= t_to) return false;
       t_prev = t;
-      t = std::min(t + std::max(gap / den, 0.03f + 0.04f * t), t_to);
+      t = std::min(t + std::max(gap / den_global, 0.03f + 0.04f * t), t_to);
+    }
+    return false;
+  };
+  const int sx = d.x() > 0 ? 1 : -1, sy = d.y() > 0 ? 1 : -1;
+  const float inf = kBig;
+  const float dtx = std::fabs(d.x()) > 1e-9f ? hf_step_ / std::fabs(d.x()) : inf;
+  const float dty = std::fabs(d.y()) > 1e-9f ? hf_step_ / std::fabs(d.y()) : inf;
+  // Exact walk over the cells of one block, [t, t_to].
+  auto walk_cells = [&](int bi, int bj, float t_to, float& t_hit) -> bool {
+    const V3 p = o + t * d;
+    const int i0 = bi * kBlock, i1 = std::min(i0 + kBlock, cells) - 1;
+    const int j0 = bj * kBlock, j1 = std::min(j0 + kBlock, cells) - 1;
+    int ci = std::clamp(static_cast<int>((p.x() - hf_origin_) / hf_step_), i0, i1);
+    int cj = std::clamp(static_cast<int>((p.y() - hf_origin_) / hf_step_), j0, j1);
+    float tnx = dtx < inf ? (hf_origin_ + static_cast<float>(ci + (sx > 0 ? 1 : 0)) * hf_step_ - o.x()) / d.x() : inf;
+    float tny = dty < inf ? (hf_origin_ + static_cast<float>(cj + (sy > 0 ? 1 : 0)) * hf_step_ - o.y()) / d.y() : inf;
+    float ta = t;
+    for (int guard = 0; guard < 2 * kBlock + 2; ++guard) {
+      const float tb = std::min({tnx, tny, t_to});
+      if (tb >= ta) {
+        const float za = -(o.z() + d.z() * ta), zb = -(o.z() + d.z() * tb);
+        if (std::min(za, zb) <= cell_max_[static_cast<std::size_t>(ci * cells + cj)] &&
+            cell_hit(ci, cj, o, d, ta, tb, t_hit)) {
+          return true;
+        }
+        ta = tb;
+      }
+      if (tb >= t_to) return false;
+      if (tnx < tny) {
+        ci += sx;
+        tnx += dtx;
+      } else {
+        cj += sy;
+        tny += dty;
+      }
+      if (ci < i0 || ci > i1 || cj < j0 || cj > j1) return false;
     }
     return false;
   };
   float t_hit = -1;
   bool found = false;
-  for (int guard = 0; guard < 4 * blk_n_ + 8 && t <= t_max && budget > 0; ++guard) {
+  for (int guard = 0; guard < 4 * blk_n_ + 8 && t <= t_max; ++guard) {
     const V3 p = o + t * d;
     const bool inside = p.x() >= hf_origin_ && p.x() < grid_end && p.y() >= hf_origin_ && p.y() < grid_end;
-    if (!inside) {   // beyond the height field (constant extension): plain march to the end
-      den = den_global;
+    if (!inside) {   // beyond the height field: plain march to the end
       found = march(t_max, t_hit);
       break;
     }
@@ -895,22 +990,12 @@ bool Environment::raycast_ground(const V3& o, const V3& d, float t_max, Hit& hit
     t_exit = std::max(t_exit, t);
     const float alt_lo = std::min(-(o.z() + d.z() * t), -(o.z() + d.z() * t_exit));
     const std::size_t blk = static_cast<std::size_t>(bi * blk_n_ + bj);
-    if (alt_lo > blk_max_[blk] + 0.01f) {
-      t = t_exit + 1e-3f;   // the ray passes above everything in this block
-      t_prev = t;
-      continue;
-    }
-    den = blk_lip_[blk] * dh + d.z();
-    if (den <= 1e-7f) {   // the gap cannot close inside this block
-      t = t_exit + 1e-3f;
-      t_prev = t;
-      continue;
-    }
-    if (march(t_exit, t_hit)) {
+    // Skip blocks the ray passes above, and blocks where the gap cannot close.
+    if (alt_lo <= blk_max_[blk] + 0.01f && blk_lip_[blk] * dh + d.z() > 1e-7f && walk_cells(bi, bj, t_exit, t_hit)) {
       found = true;
       break;
     }
-    t = std::max(t, t_exit) + 1e-3f;
+    t = t_exit + 1e-4f * (1.0f + t_exit);
   }
   if (!found) return false;
   t = t_hit;

@@ -150,6 +150,9 @@ class Environment {
   std::vector<float> blk_max_;
   std::vector<float> blk_lip_;   // Lipschitz bound (max slope) inside each block
   int blk_n_ = 0;
+  std::vector<float> cell_max_;  // highest corner of each height-field cell, (hf_n_-1)^2
+  bool cell_hit(int i, int j, const Eigen::Vector3f& o, const Eigen::Vector3f& d, float ta, float tb,
+                float& t_hit) const;
 
   // Uniform 2-D grid over the horizontal plane: cell -> primitive indices (CSR).
   std::vector<uint32_t> cell_start_;
