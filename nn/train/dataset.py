@@ -24,6 +24,10 @@ MANIFEST = "dataset.json"
 LABEL_COLUMNS = ("x", "y", "z", "qw", "qx", "qy", "qz")
 FRAME_KINDS = ("ppm", "bgr", "packed")
 QUAT_NORM_TOLERANCE = 1e-3     # |q| must be 1 within this
+# Optional numeric columns the trainer may use (heading-frame labels need yaw_deg, the heading
+# at frame k in degrees, as canopy-collect writes it). Read when every row has them; a value
+# that is present but not a finite number is an error naming the row.
+OPTIONAL_COLUMNS = ("yaw_deg",)
 MAX_SIDE = 4096                # largest accepted frame width/height in pixels
 MAX_REPORTED_ERRORS = 20       # the error message lists at most this many problems
 
@@ -143,6 +147,7 @@ class Dataset:
         self.labels_path = os.path.join(root, man["labels"])
         self.frame_bytes = self.width * self.height * 3
 
+        self.columns = {}      # optional column name -> float64 array, one value per row
         ids, files, labels = self._read_labels(self.labels_path, problems)
         self.ids = ids
         self.files = files
@@ -230,6 +235,7 @@ class Dataset:
                     continue
                 rows.append((where, obj))
         ids, files, labels = [], [], []
+        optional = {c: [] for c in OPTIONAL_COLUMNS if rows and all(c in r for _, r in rows)}
         seen = {}
         for where, r in rows:
             ok = True
@@ -284,12 +290,31 @@ class Dataset:
                     problems.append("%s: quaternion (qw,qx,qy,qz) has norm %.6f, expected 1 +- %g"
                                     % (where, n, QUAT_NORM_TOLERANCE))
                     ok = False
+            opt_vals = {}
+            for c in optional:
+                raw = r.get(c)
+                try:
+                    if isinstance(raw, bool):
+                        raise ValueError
+                    v = float(raw)
+                except (TypeError, ValueError):
+                    problems.append("%s: %s is %r, not a number" % (where, c, raw))
+                    ok = False
+                    continue
+                if not math.isfinite(v):
+                    problems.append("%s: %s is %r, not finite" % (where, c, raw))
+                    ok = False
+                    continue
+                opt_vals[c] = v
             if ok:
                 ids.append(k)
                 files.append(fname if need_file else "")
                 labels.append(vals)
+                for c in optional:
+                    optional[c].append(opt_vals[c])
         if not rows and not problems:
             problems.append("%s: no label rows" % path)
+        self.columns = {c: np.asarray(v, dtype=np.float64) for c, v in optional.items()}
         return ids, files, labels
 
     # -- frames --------------------------------------------------------------------------------

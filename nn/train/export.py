@@ -130,14 +130,14 @@ def main():
         return 1
     ck = torch.load(a.checkpoint)
     topo = mdl.Topology.from_dict(ck["topology"])
-    net = mdl.MTRL(topo)
+    net = mdl.build(ck.get("arch", "mtrl"), topo)
     net.load_state_dict(ck["model"])
     try:
         size = export_model(net, a.out)
     except ValueError as e:
         print("error: %s" % e, file=sys.stderr)
         return 1
-    print("wrote %s: preset %s, %d bytes (epoch %d, step %d)" % (a.out, topo.preset, size, ck["epoch"], ck["step"]))
+    print("wrote %s: %s, preset %s, %d bytes (epoch %d, step %d)" % (a.out, ck.get("arch", "mtrl"), topo.preset, size, ck["epoch"], ck["step"]))
     return 0
 
 

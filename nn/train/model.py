@@ -309,6 +309,79 @@ class MTRL(nn.Module):
             i += n
 
 
+class PilotNet(nn.Module):
+    """Single-tower comparator in the spirit of PilotNet (Bojarski et al. 2016): one CNN trunk
+    regresses all seven outputs end to end, where MTRL gives position and rotation separate
+    towers. Built from MTRL's layer kinds so the int8 engine runs it: the trunk is the preset's
+    tower (conv3x3+ReLU+maxpool x3, dense+ReLU x3) with one 7-wide linear head, no dropout.
+
+    Export writes the trunk into BOTH towers of the two-tower file (the position tower's head
+    keeps rows x,y,z, the rotation tower's qw,qx,qy,qz): the same function as the single tower,
+    at twice its inference compute (the engine runs the trunk twice). Same input/output
+    interface as MTRL."""
+
+    ARCH = "pilotnet"
+
+    def __init__(self, topo):
+        super().__init__()
+        self.topo = topo
+        prefix, _, layers = topo.towers[0]
+        for _, _, other in topo.towers[1:]:
+            if [l.weight_shape for l in other[:-1]] != [l.weight_shape for l in layers[:-1]]:
+                raise TopologyError("preset %s: towers differ below the heads; one trunk cannot fill both" % topo.preset)
+        n_out = len(topo.output_names)
+        head = layers[-1]
+        fin = head.weight_shape[1]
+        trunk = list(layers[:-1]) + [Layer(head.name, head.kind, head.in_shape, (1, 1, n_out), (1, 1, n_out),
+                                           n_out, (n_out, fin))]
+        self.trunk = Tower(trunk, 0.0)
+
+    def forward(self, bgr_nhwc):
+        x = bgr_nhwc.float() - self.topo.input_mean
+        return self.trunk(x.permute(0, 3, 1, 2))
+
+    def named_tensors(self):
+        """The trunk's weights under both towers' names; the 7-row head split between them."""
+        out = []
+        row = 0
+        for prefix, names, layers in self.topo.towers:
+            ci = di = 0
+            for l in layers:
+                if l.kind == "conv_relu_pool":
+                    m = self.trunk.convs[ci]
+                    ci += 1
+                    w, b = m.weight.detach().permute(0, 2, 3, 1), m.bias.detach()
+                else:
+                    m = self.trunk.denses[di]
+                    di += 1
+                    w, b = m.weight.detach(), m.bias.detach()
+                    if l.kind == "head":
+                        w, b = w[row:row + len(names)], b[row:row + len(names)]
+                assert tuple(w.shape) == l.weight_shape, (l.name, tuple(w.shape), l.weight_shape)
+                out.append(("%s.%s.weight" % (prefix, l.name), w.contiguous().numpy().astype("float32")))
+                out.append(("%s.%s.bias" % (prefix, l.name), b.contiguous().numpy().astype("float32")))
+            row += len(names)
+        return out
+
+    def set_head_bias(self, values):
+        head = self.trunk.denses[-1]
+        with torch.no_grad():
+            head.bias.copy_(torch.as_tensor(values, dtype=head.bias.dtype))
+            head.weight.mul_(HEAD_INIT_SCALE)
+
+
+ARCHS = ("mtrl", "pilotnet")
+
+
+def build(arch, topo):
+    """The network named by --arch ("mtrl": the paper's two towers; "pilotnet": one trunk)."""
+    if arch == "mtrl":
+        return MTRL(topo)
+    if arch == "pilotnet":
+        return PilotNet(topo)
+    raise TopologyError("unknown --arch %r (known: %s)" % (arch, ", ".join(ARCHS)))
+
+
 def loss_weights(output_names):
     return torch.tensor([LOSS_WEIGHT_QX if n == "qx" else LOSS_WEIGHT for n in output_names])
 

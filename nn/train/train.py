@@ -3,7 +3,11 @@
 
   /usr/bin/python3 nn/train/train.py --data DIR --run RUNDIR [--val DIR] [--preset f405]
       [--epochs E] [--max-frames N] [--batch 16] [--threads 2] [--ckpt-every 200] [--resume]
-      [--export float.mtrl]
+      [--export float.mtrl] [--arch mtrl|pilotnet] [--labels auto|heading|world]
+
+--labels heading (the default, "auto", for data with a yaw_deg column such as canopy-collect's)
+trains on the motion in the vehicle's heading frame (nn/train/labels.py); world keeps the
+dataset's NED labels. --arch pilotnet trains the single-tower comparator (model.PilotNet).
 
 RUNDIR receives checkpoint.pt (every --ckpt-every steps and at each epoch end, written
 atomically), best.pt (the epoch-end checkpoint with the lowest validation loss so far),
@@ -25,6 +29,7 @@ import torch
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import dataset as dsmod  # noqa: E402
+import labels as lab     # noqa: E402
 import model as mdl      # noqa: E402
 
 CHECKPOINT = "checkpoint.pt"
@@ -104,8 +109,15 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description="Train the MTRL network (docs/nn.md, Training).")
     ap.add_argument("--data", required=True, help="training dataset folder (docs/dataset.md)")
     ap.add_argument("--val", help="validation dataset folder; default: the last 10%% of --data")
+    ap.add_argument("--test", action="append", default=[],
+                    help="extra held-out dataset evaluated after each epoch (repeatable; recorded in history.json, never used for best.pt)")
     ap.add_argument("--run", required=True, help="run folder: checkpoint.pt, history.json")
     ap.add_argument("--preset", default="f405")
+    ap.add_argument("--arch", default="mtrl", choices=mdl.ARCHS,
+                    help="mtrl: the paper's two towers (default); pilotnet: one shared trunk, 7 outputs")
+    ap.add_argument("--labels", default="auto", choices=("auto",) + lab.FRAMES,
+                    help="label frame: heading (x forward, y right, q without the heading at k), world "
+                         "(the dataset's NED labels) or auto (default: heading when the data has yaw_deg)")
     ap.add_argument("--describe", help="mtrl-describe binary or its --json output (default: nn/model/presets.json)")
     ap.add_argument("--epochs", type=int, default=1)
     ap.add_argument("--max-frames", type=int, default=0, help="use at most N training frames (0: all)")
@@ -133,9 +145,20 @@ def main(argv=None):
     try:
         train_ds = dsmod.Dataset(a.data)
         val_ds = dsmod.Dataset(a.val) if a.val else None
+        test_ds = [dsmod.Dataset(t) for t in a.test]
     except dsmod.DatasetError as e:
         print("error: %s" % e, file=sys.stderr)
         return 1
+    try:
+        label_frame = lab.apply(a.labels, train_ds)
+        if val_ds is not None:
+            lab.apply(label_frame, val_ds)   # validation in the training labels' frame
+        for t in test_ds:
+            lab.apply(label_frame, t)
+    except lab.LabelFrameError as e:
+        print("error: %s" % e, file=sys.stderr)
+        return 1
+    print("labels: %s frame" % label_frame, flush=True)
 
     ckpt = None
     if a.resume:
@@ -147,6 +170,11 @@ def main(argv=None):
         if topo.preset != a.preset:
             print("error: --resume: checkpoint is preset %r, --preset says %r" % (topo.preset, a.preset), file=sys.stderr)
             return 1
+        for key, now in (("arch", a.arch), ("label_frame", label_frame)):
+            was = ckpt.get(key, dict(arch="mtrl", label_frame="world")[key])
+            if was != now:
+                print("error: --resume: checkpoint has %s %r, this run %r" % (key, was, now), file=sys.stderr)
+                return 1
     else:
         try:
             topo = mdl.load_topology(a.preset, a.describe)
@@ -154,7 +182,7 @@ def main(argv=None):
             print("error: %s" % e, file=sys.stderr)
             return 1
     h, w, _ = topo.input_shape
-    for d in (train_ds, val_ds):
+    for d in [train_ds, val_ds] + test_ds:
         if d is not None and (d.height, d.width) != (h, w):
             print("error: %s has %dx%d frames; preset %s takes %dx%d" % (d.root, d.width, d.height, topo.preset, w, h), file=sys.stderr)
             return 1
@@ -174,7 +202,11 @@ def main(argv=None):
         train_rows = train_rows[:a.max_frames]
     n_train = len(train_rows)
 
-    net = mdl.MTRL(topo)
+    try:
+        net = mdl.build(a.arch, topo)
+    except mdl.TopologyError as e:
+        print("error: %s" % e, file=sys.stderr)
+        return 1
     opt = torch.optim.Adam(net.parameters(), lr=a.lr)
     weights = mdl.loss_weights(topo.output_names)
     if ckpt:
@@ -191,7 +223,7 @@ def main(argv=None):
         # heads start at the training labels' median: the L1 optimum of a constant predictor
         net.set_head_bias(np.median(train_ds.labels[train_rows], axis=0))
         epoch, pos, step = 0, 0, 0
-        hist = dict(preset=topo.preset, topology_source=topo.source, parameters=topo.parameters(),
+        hist = dict(preset=topo.preset, arch=a.arch, label_frame=label_frame, topology_source=topo.source, parameters=sum(p.numel() for p in net.parameters()),
                     data=os.path.abspath(a.data), val=os.path.abspath(a.val) if a.val else None,
                     train_frames=n_train, val_frames=len(val_rows), batch=a.batch, lr=a.lr,
                     threads=a.threads, epochs=[], train_seconds=0.0)
@@ -202,13 +234,13 @@ def main(argv=None):
         hist["median_predictor_val_loss"] = float(mdl.weighted_l1(med.expand_as(yv), yv, weights))
         print("validation loss before training %.5f; a constant (training median) predictor scores %.5f" % (
             l0, hist["median_predictor_val_loss"]), flush=True)
-    print("preset %s (%s), %d parameters; %d training frames, %d validation frames, batch %d, %d thread(s)" % (
-        topo.preset, topo.source, topo.parameters(), n_train, len(val_rows), a.batch, a.threads), flush=True)
+    print("%s, preset %s (%s), %d parameters; %d training frames, %d validation frames, batch %d, %d thread(s)" % (
+        a.arch, topo.preset, topo.source, sum(p.numel() for p in net.parameters()), n_train, len(val_rows), a.batch, a.threads), flush=True)
 
     def checkpoint():
         save_atomic(dict(model=net.state_dict(), optimizer=opt.state_dict(), torch_rng=torch.get_rng_state(),
                          epoch=epoch, pos=pos, step=step, history=hist, topology=topo.as_dict(),
-                         n_train=n_train, batch=a.batch), ckpt_path)
+                         n_train=n_train, batch=a.batch, arch=a.arch, label_frame=label_frame), ckpt_path)
         write_history(a.run, hist)
 
     steps_here = 0
@@ -254,12 +286,18 @@ def main(argv=None):
             return 0
         bar.update(n_train, "loss %.5f" % (run_loss / max(run_n, 1)), force=True)
         vl, mae = evaluate(net, val_data, val_rows, weights, 64)
+        tests = {}
+        for tds in test_ds:
+            tl, tm = evaluate(net, tds, np.arange(len(tds)), weights, 64)
+            tests[os.path.basename(os.path.normpath(tds.root))] = dict(loss=tl, mae=dict(zip(topo.output_names, tm)))
         hist["epochs"].append(dict(epoch=epoch + 1, step=step, train_loss_last_pass=run_loss / max(run_n, 1),
                                    val_loss=vl, val_mae=dict(zip(topo.output_names, mae)),
-                                   seconds_total=hist["train_seconds"]))
+                                   seconds_total=hist["train_seconds"], wall_time=time.time(), tests=tests))
         print("epoch %d: train loss %.5f (frames seen this pass: %d), validation loss %.5f; val MAE %s" % (
             epoch + 1, run_loss / max(run_n, 1), run_n, vl,
             " ".join("%s %.4f" % (k, v) for k, v in zip(topo.output_names, mae))), flush=True)
+        for name, t in tests.items():
+            print("  held-out %s: loss %.5f; MAE %s" % (name, t["loss"], " ".join("%s %.4f" % kv for kv in t["mae"].items())), flush=True)
         epoch += 1
         pos = 0
         checkpoint()

@@ -48,3 +48,7 @@ if(TARGET mtrl-infer)
   nn_train_test(shipped_model_beats_constant test_shipped_model_beats_constant.py
                 $<TARGET_FILE:mtrl-infer>)
 endif()
+nn_train_test(heading_labels test_heading_labels.py)
+if(TARGET mtrl-infer)
+  nn_train_test(pilotnet_export test_pilotnet_export.py $<TARGET_FILE:mtrl-infer>)
+endif()
