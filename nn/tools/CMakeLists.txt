@@ -7,7 +7,7 @@ endif()
 canopy_host_library(nn_tools SOURCES describe.cpp files.cpp models.cpp embed.cpp
   DEPS canopy::nn_format canopy::nn_model)
 
-foreach(_tool describe infer embed random-model)
+foreach(_tool describe infer embed random-model constant-model)
   string(REPLACE "-" "_" _src "${_tool}")
   add_executable(mtrl-${_tool} mtrl_${_src}.cpp)
   target_compile_options(mtrl-${_tool} PRIVATE ${CANOPY_WARNINGS})

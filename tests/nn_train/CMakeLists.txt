@@ -52,3 +52,7 @@ nn_train_test(heading_labels test_heading_labels.py)
 if(TARGET mtrl-infer)
   nn_train_test(pilotnet_export test_pilotnet_export.py $<TARGET_FILE:mtrl-infer>)
 endif()
+if(TARGET mtrl-constant-model AND TARGET mtrl-infer)
+  nn_train_test(constant_model test_constant_model.py $<TARGET_FILE:mtrl-constant-model>
+                $<TARGET_FILE:mtrl-infer>)
+endif()
