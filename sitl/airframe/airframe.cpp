@@ -3,6 +3,7 @@
 
 #include <Simbody.h>
 
+#include <algorithm>
 #include <cmath>
 
 
@@ -13,6 +14,7 @@ constexpr int kFootCount = 4;
 constexpr double kFootSpreadOfArm = 0.6;  // feet sit under the arms at 60 % of the arm length
 constexpr int kFreeQ = 7;                 // quaternion (w, x, y, z) then position, in Ground
 constexpr int kFreeU = 6;                 // angular velocity then linear velocity, in Ground
+constexpr double kSlopeStepM = 0.05;      // central-difference step for the terrain's slope
 
 Eigen::Vector3d to_eigen(const SimTK::Vec3& v) { return {v[0], v[1], v[2]}; }
 SimTK::Vec3 to_simtk(const Eigen::Vector3d& v) { return {v.x(), v.y(), v.z()}; }
@@ -52,6 +54,7 @@ struct ForceInputs {
   std::array<Eigen::Vector3d, kFootCount> foot_pos{};
   Eigen::Vector3d wind{0, 0, 0};
   const AirframeConfig* config = nullptr;
+  const GroundFunction* ground = nullptr;       // null: the plane D = 0
   // Outputs of the last force evaluation (for the state snapshot).
   mutable bool on_ground = false;
   mutable double contact_force = 0.0;
@@ -80,22 +83,50 @@ void compute_loads(const ForceInputs& in, const Eigen::Matrix3d& r, const Eigen:
   force -= (c.drag_linear_n_per_m_s + c.drag_quadratic_n_per_m2_s2 * v_air.norm()) * v_air;
   torque -= c.angular_drag_nm_per_rad_s * w;
 
-  // Compliant ground (z = 0, NED: below ground is z > 0): spring-damper feet with
-  // regularised Coulomb friction.
+  // Compliant ground (D = 0, or the terrain's D = h(n, e); below ground is z > h): spring-
+  // damper feet along the surface normal with regularised Coulomb friction in the tangent plane.
   bool contact = false;
   double normal_total = 0.0;
   for (int i = 0; i < kFootCount; ++i) {
     const Eigen::Vector3d arm = r * in.foot_pos[i];
     const Eigen::Vector3d pf = p + arm;
-    const double depth = pf.z();
-    if (depth <= 0.0) continue;
     const Eigen::Vector3d vf = v + w.cross(arm);
-    const double normal = c.contact_stiffness_n_per_m * depth + c.contact_damping_n_s_per_m * vf.z();
+    if (in.ground == nullptr) {
+      const double depth = pf.z();
+      if (depth <= 0.0) continue;
+      const double normal = c.contact_stiffness_n_per_m * depth + c.contact_damping_n_s_per_m * vf.z();
+      if (normal <= 0.0) continue;
+      contact = true;
+      normal_total += normal;
+      Eigen::Vector3d ff(0, 0, -normal);
+      const Eigen::Vector3d vt(vf.x(), vf.y(), 0.0);
+      Eigen::Vector3d ft = -c.friction_damping_n_s_per_m * vt;
+      const double limit = c.friction_coefficient * normal;
+      const double ftn = ft.norm();
+      if (ftn > limit) ft *= limit / ftn;
+      ff += ft;
+      force += ff;
+      torque += arm.cross(ff);
+      continue;
+    }
+    const GroundFunction& g = *in.ground;
+    const double h = g(pf.x(), pf.y());
+    const double below = pf.z() - h;
+    if (below <= 0.0) continue;
+    // Surface z = h(n, e): the unit normal pointing into the air is (h_n, h_e, -1) / |.|.
+    const double dn = (g(pf.x() + kSlopeStepM, pf.y()) - g(pf.x() - kSlopeStepM, pf.y())) / (2.0 * kSlopeStepM);
+    const double de = (g(pf.x(), pf.y() + kSlopeStepM) - g(pf.x(), pf.y() - kSlopeStepM)) / (2.0 * kSlopeStepM);
+    Eigen::Vector3d up(dn, de, -1.0);
+    const double len = up.norm();
+    up /= len;
+    const double depth = below / len;          // perpendicular penetration
+    const double v_in = -vf.dot(up);           // speed into the ground
+    const double normal = c.contact_stiffness_n_per_m * depth + c.contact_damping_n_s_per_m * v_in;
     if (normal <= 0.0) continue;
     contact = true;
     normal_total += normal;
-    Eigen::Vector3d ff(0, 0, -normal);
-    const Eigen::Vector3d vt(vf.x(), vf.y(), 0.0);
+    Eigen::Vector3d ff = normal * up;
+    const Eigen::Vector3d vt = vf + v_in * up;  // tangential part of the foot velocity
     Eigen::Vector3d ft = -c.friction_damping_n_s_per_m * vt;
     const double limit = c.friction_coefficient * normal;
     const double ftn = ft.norm();
@@ -187,7 +218,13 @@ void Airframe::reset(double north_m, double east_m, double yaw_rad) {
   m.state.setTime(0.0);
   const SimTK::Rotation rot(yaw_rad, SimTK::ZAxis);
   // Feet just touching: the settled compression is a millimetre, reached within a few steps.
-  m.body.setQToFitTransform(m.state, SimTK::Transform(rot, SimTK::Vec3(north_m, east_m, -config_.gear_height_m)));
+  // On terrain the highest ground under a foot sets the height, so no foot starts below it.
+  double ground = ground_d(north_m, east_m);
+  for (const Eigen::Vector3d& f : m.inputs.foot_pos) {
+    const double c = std::cos(yaw_rad), s = std::sin(yaw_rad);
+    ground = std::min(ground, ground_d(north_m + c * f.x() - s * f.y(), east_m + s * f.x() + c * f.y()));
+  }
+  m.body.setQToFitTransform(m.state, SimTK::Transform(rot, SimTK::Vec3(north_m, east_m, ground - config_.gear_height_m)));
   m.body.setUToFitVelocity(m.state, SimTK::SpatialVec(SimTK::Vec3(0), SimTK::Vec3(0)));
   command_.fill(0.0);
   state_ = RigidState{};
@@ -199,6 +236,30 @@ void Airframe::reset(double north_m, double east_m, double yaw_rad) {
   m.inputs.wind = config_.wind.steady_ned_m_s;
   m.system.realize(m.state, SimTK::Stage::Acceleration);
   for (int i = 0; i < kFreeU; ++i) m.udot[i] = m.state.getUDot()[i];
+  publish_state();
+}
+
+void Airframe::set_ground(GroundFunction ground) {
+  ground_ = std::move(ground);
+  impl_->inputs.ground = ground_ ? &ground_ : nullptr;
+}
+
+double Airframe::ground_d(double north_m, double east_m) const {
+  return ground_ ? ground_(north_m, east_m) : 0.0;
+}
+
+void Airframe::place(const Eigen::Vector3d& position_ned, const Eigen::Quaterniond& attitude) {
+  Impl& m = *impl_;
+  const Eigen::Quaterniond q = attitude.normalized();
+  SimTK::Vector& sq = m.state.updQ();
+  sq[0] = q.w();
+  sq[1] = q.x();
+  sq[2] = q.y();
+  sq[3] = q.z();
+  for (int i = 0; i < 3; ++i) sq[4 + i] = position_ned[i];
+  SimTK::Vector& u = m.state.updU();
+  for (int i = 0; i < kFreeU; ++i) u[i] = 0.0;
+  lean_udot(m.udot);
   publish_state();
 }
 

@@ -19,6 +19,7 @@
 
 #include <array>
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <random>
 #include <stdexcept>
@@ -100,6 +101,10 @@ struct RigidState {
   double contact_force_n = 0.0;                  // total normal ground force
 };
 
+// The ground under the vehicle: the D coordinate (m, NED, down positive) of the ground surface
+// at (north, east). Must be continuous and cheap; called a few times per foot in contact.
+using GroundFunction = std::function<double(double north_m, double east_m)>;
+
 class Airframe {
  public:
   static constexpr double kStepS = 0.001;
@@ -113,6 +118,16 @@ class Airframe {
 
   // Places the vehicle at rest with its feet on the ground at (north, east), heading yaw_rad.
   void reset(double north_m, double east_m, double yaw_rad);
+  // Terrain for the ground contact (default: the flat plane D = 0). The contact force acts
+  // along the local surface normal (from the function's slope by central differences) and
+  // friction in the tangent plane. Call before reset() so the vehicle is placed on it.
+  void set_ground(GroundFunction ground);
+  // D of the ground at (north, east) (0 without a ground function).
+  double ground_d(double north_m, double east_m) const;
+  // Moves the vehicle to position_ned with attitude q, at rest (zero linear and angular
+  // velocity); time, rotor speeds, motor commands and wind are kept. For the evaluation's
+  // interventions (a pilot carrying the vehicle back to a safe pose).
+  void place(const Eigen::Vector3d& position_ned, const Eigen::Quaterniond& attitude);
   // Motor demands in [0, 1] (callers validate; values outside are a programmer error).
   void set_motor_commands(const std::array<double, kRotorCount>& u);
   // Advances exactly kStepS on the lean path: the same force model and the free body's
@@ -145,6 +160,7 @@ class Airframe {
   std::normal_distribution<double> normal_{0.0, 1.0};
   Eigen::Vector3d gust_{0, 0, 0};
   uint64_t step_count_ = 0;
+  GroundFunction ground_;
 };
 
 }  // namespace canopy::sitl

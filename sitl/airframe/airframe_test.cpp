@@ -77,6 +77,89 @@ TEST(Airframe, FullThrottleClimbsAndCutLandsWithoutSinkingThroughGround) {
   EXPECT_LT(a.state().velocity_ned.norm(), 0.05);
 }
 
+// Terrain: a plane rising 0.25 m per metre to the north, 3 m above the datum at N 0.
+constexpr double kSlope = 0.25;
+double slope_ground_d(double north_m, double /*east_m*/) { return -3.0 - kSlope * north_m; }
+
+TEST(Airframe, LandsOnASlopeAndRestsOnItWithoutSinkingOrSliding) {
+  Airframe a(AirframeConfig{}, 1);
+  a.set_ground(slope_ground_d);
+  a.reset(0.0, 0.0, 0.0);
+  // Placed with its feet on the terrain (the uphill feet touching), not on D = 0.
+  EXPECT_NEAR(a.state().position_ned.z(), slope_ground_d(0.0965, 0.0) - a.config().gear_height_m, 1e-3);
+  run(a, 0.5);
+  EXPECT_TRUE(a.state().on_ground);
+  // Carried 1 m above the slope, level, then a slow powered descent onto it.
+  a.place({0.0, 0.0, slope_ground_d(0.0, 0.0) - 1.0}, Eigen::Quaterniond::Identity());
+  EXPECT_FALSE(a.state().on_ground);
+  const double h = hover_command(a);
+  a.set_motor_commands({0.93 * h, 0.93 * h, 0.93 * h, 0.93 * h});
+  double deepest = 0.0;
+  bool touched = false;
+  for (int i = 0; i < 20000 && !touched; ++i) {
+    a.step();
+    touched = a.state().on_ground;
+  }
+  ASSERT_TRUE(touched) << "never came down onto the slope";
+  const double touch_speed = a.state().velocity_ned.norm();
+  EXPECT_LT(touch_speed, 2.0);
+  a.set_motor_commands({0, 0, 0, 0});
+  for (int i = 0; i < 4000; ++i) {
+    a.step();
+    const RigidState& s = a.state();
+    deepest = std::max(deepest, s.position_ned.z() + a.config().gear_height_m -
+                                    slope_ground_d(s.position_ned.x(), s.position_ned.y()));
+  }
+  const RigidState& s = a.state();
+  EXPECT_TRUE(s.on_ground);
+  EXPECT_LT(s.velocity_ned.norm(), 0.02) << "slides down a slope flatter than the friction limit";
+  // Resting on the slope, not on D = 0 below it and not in the air: the centre sits about
+  // gear_height above the surface along its normal.
+  const double surface = slope_ground_d(s.position_ned.x(), s.position_ned.y());
+  const double expected = surface - a.config().gear_height_m * std::sqrt(1.0 + kSlope * kSlope);
+  EXPECT_NEAR(s.position_ned.z(), expected, 0.02);
+  EXPECT_LT(deepest, 0.08) << "feet went too far into the slope";
+  // Feet on the plane: the body pitches nose-up with the rising ground (atan 0.25 = 14 deg).
+  const Eigen::Vector3d fwd = s.attitude * Eigen::Vector3d(1, 0, 0);
+  const double pitch = std::atan2(-fwd.z(), std::hypot(fwd.x(), fwd.y()));
+  EXPECT_NEAR(pitch, std::atan(kSlope), 0.03);
+  // The contact carries the weight along the normal plus friction: total ground force ~ m g.
+  EXPECT_NEAR(s.specific_force_body.norm(), a.config().gravity_m_s2, 0.05);
+}
+
+TEST(Airframe, FlatGroundFunctionFliesTheDefaultTrajectory) {
+  Airframe flat(AirframeConfig{}, 3), plane(AirframeConfig{}, 3);
+  plane.set_ground([](double, double) { return 0.0; });
+  plane.reset(0.0, 0.0, 0.0);
+  for (Airframe* a : {&flat, &plane}) {
+    a->set_motor_commands({0.7, 0.7, 0.7, 0.7});
+    run(*a, 1.0);
+    a->set_motor_commands({0.4, 0.4, 0.4, 0.4});
+    run(*a, 3.0);
+  }
+  EXPECT_TRUE(flat.state().on_ground);
+  EXPECT_NEAR((flat.state().position_ned - plane.state().position_ned).norm(), 0.0, 1e-9);
+}
+
+TEST(Airframe, PlaceMovesToAPoseAtRestKeepingTimeAndRotors) {
+  Airframe a(AirframeConfig{}, 1);
+  a.set_motor_commands({1, 1, 1, 1});
+  run(a, 1.0);
+  const uint64_t t = a.state().time_us;
+  const auto omega = a.state().rotor_omega;
+  const Eigen::Quaterniond q(Eigen::AngleAxisd(0.5, Eigen::Vector3d::UnitZ()));
+  a.place({4.0, -2.0, -3.0}, q);
+  const RigidState& s = a.state();
+  EXPECT_EQ(s.time_us, t);
+  EXPECT_NEAR((s.position_ned - Eigen::Vector3d(4.0, -2.0, -3.0)).norm(), 0.0, 1e-12);
+  EXPECT_NEAR(s.velocity_ned.norm(), 0.0, 1e-12);
+  EXPECT_NEAR(s.angular_velocity_body.norm(), 0.0, 1e-12);
+  EXPECT_NEAR(s.attitude.angularDistance(q), 0.0, 1e-9);
+  EXPECT_EQ(s.rotor_omega, omega);
+  a.step();
+  EXPECT_LT(a.state().position_ned.z(), -2.99) << "continues from the new pose";
+}
+
 TEST(Airframe, HoverCommandHoldsAltitudeApproximately) {
   Airframe a(AirframeConfig{}, 1);
   const double h = hover_command(a);
