@@ -1,6 +1,6 @@
 # sitl/sim: the simulator process canopy-sim (host only).
 find_package(nlohmann_json REQUIRED)
-canopy_host_library(sitl_sim SOURCES sim.cpp options.cpp
+canopy_host_library(sitl_sim SOURCES sim.cpp options.cpp interventions.cpp
   DEPS canopy::sitl_airframe canopy::sitl_sensors canopy::sitl_world canopy::sitl_environments canopy::sitl_camera canopy::sitl_camera_link
        canopy::sitl_mission
        canopy::socketcan canopy::canlog canopy::dronecan nlohmann_json::nlohmann_json)

@@ -43,6 +43,10 @@ const char* sim_usage() {
          "  --wind N,E  --gust SIGMA   steady wind (m/s, NED) and gust strength\n"
          "  --fault imu-stop@T | drop@P | malformed@R   (repeatable)\n"
          "  --physics lean|simbody     step path (default lean; simbody = realize(Acceleration))\n"
+         "  --interventions            evaluation safety pilot (needs --env): on a collision, an\n"
+         "                             obstacle within 1 m ahead (depth box) or a geofence exit,\n"
+         "                             record it, put the vehicle back on a safe earlier track\n"
+         "                             point, turn it to the freest heading, continue (docs/sitl.md)\n"
          "  --quiet\n";
 }
 
@@ -69,6 +73,8 @@ SimParse parse_sim_options(int argc, const char* const* argv) {
       o.quiet = true;
     } else if (a == "--no-obstacles") {
       o.obstacles = false;
+    } else if (a == "--interventions") {
+      o.interventions = true;
     } else if (a == "--bus" || a == "--speed" || a == "--seed" || a == "--airframe" || a == "--duration" ||
                a == "--log-candump" || a == "--replay" || a == "--csv" || a == "--csv-rate" || a == "--json" ||
                a == "--mission" || a == "--pilot" || a == "--lockstep-timeout" || a == "--start-timeout" ||
@@ -204,6 +210,7 @@ SimParse parse_sim_options(int argc, const char* const* argv) {
     if (!camera_link::slot_path(o.camera_name.c_str(), path))
       return fail("--camera: the bus name '" + o.camera_name + "' is no valid slot name; give --camera-name NAME");
   }
+  if (o.interventions && o.env.empty()) return fail("--interventions needs --env forest|mountain|plain (the checks use its geometry)");
   if (!o.env.empty() && !o.obstacles) return fail("--env and --no-obstacles exclude each other");
   if (!o.replay_file.empty() && !o.mission_file.empty()) return fail("--replay and --mission exclude each other");
   r.ok = true;

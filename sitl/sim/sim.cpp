@@ -197,6 +197,10 @@ class Sim {
   void render_camera();
   std::unique_ptr<MissionRunner> mission_;
   std::unique_ptr<PilotLink> pilot_;
+  std::unique_ptr<InterventionPilot> interventions_;   // --interventions
+  double distance_flown_m_ = 0.0;                       // path length while airborne
+  uint64_t autonomous_us_ = 0;                          // mission in mode auto, motors running
+  uint64_t airborne_us_ = 0;
   Sticks sticks_;
   dc::Reassembler rx_;
   std::map<uint32_t, dc::TransferIdCounter> tids_;
@@ -447,7 +451,8 @@ void Sim::physics_step() {
 
 void Sim::after_step() {
   const RigidState& s = air_->state();
-  if (auto ev = world_.check(s); ev && !o_.quiet) std::fprintf(stderr, "canopy-sim: collision %s\n", ev->describe().c_str());
+  const std::optional<CollisionEvent> ev = world_.check(s);
+  if (ev && !o_.quiet) std::fprintf(stderr, "canopy-sim: collision %s\n", ev->describe().c_str());
   const Eigen::Vector3d e = euler_zyx(s.attitude);
   const double tilt = std::acos(std::clamp((s.attitude * Eigen::Vector3d(0, 0, 1)).z(), -1.0, 1.0)) * 180.0 / 3.14159265358979;
   max_tilt_deg_ = std::max(max_tilt_deg_, tilt);
@@ -460,8 +465,27 @@ void Sim::after_step() {
     }
   }
   (void)e;
-  distance_m_ += (s.position_ned - last_pos_).norm();
-  last_pos_ = s.position_ned;
+  const double step_m = (s.position_ned - last_pos_).norm();
+  distance_m_ += step_m;
+  if (!s.on_ground) {
+    distance_flown_m_ += step_m;
+    airborne_us_ += kStepUs;
+  }
+  const bool mission_auto = mission_ && mission_->sticks().mode == FlightMode::kAuto && motors_running_;
+  if (mission_auto) autonomous_us_ += kStepUs;
+  if (interventions_) {
+    const bool autonomous = mission_auto && !interventions_->active() && !s.on_ground;
+    if (auto place = interventions_->update(s, autonomous, ev)) {
+      const Intervention& iv = interventions_->events().back();
+      if (!o_.quiet)
+        std::fprintf(stderr, "canopy-sim: intervention %zu (%s) at t=%.3f s N %.2f E %.2f D %.2f: back to N %.2f E %.2f D %.2f, heading %.0f deg\n",
+                     interventions_->events().size(), intervention_kind_name(iv.kind), static_cast<double>(iv.time_us) * 1e-6,
+                     iv.position_ned.x(), iv.position_ned.y(), iv.position_ned.z(), iv.safe_ned.x(), iv.safe_ned.y(),
+                     iv.safe_ned.z(), iv.heading_rad * 180.0 / 3.14159265358979);
+      air_->place(place->position_ned, place->attitude);
+    }
+  }
+  last_pos_ = air_->state().position_ned;
   max_alt_m_ = std::max(max_alt_m_, -s.position_ned.z());
   if (motors_running_) armed_us_ += kStepUs;
   if (camera_ && s.time_us >= camera_next_us_) render_camera();
@@ -482,12 +506,14 @@ void Sim::write_csv_row() {
   const Eigen::Vector3d e = euler_zyx(s.attitude) * (180.0 / 3.14159265358979);
   std::fprintf(csv_,
                "%.3f,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.6g,%.6g,%.6g,%.6g,"
-               "%.4g,%.4g,%.4g,%.4g,%.4g,%d,%s,%d\n",
+               "%.4g,%.4g,%.4g,%.4g,%.4g,%d,%s,%d",
                static_cast<double>(s.time_us) * 1e-6, s.position_ned.x(), s.position_ned.y(), s.position_ned.z(),
                s.velocity_ned.x(), s.velocity_ned.y(), s.velocity_ned.z(), e.x(), e.y(), e.z(),
                s.angular_velocity_body.x(), s.angular_velocity_body.y(), s.angular_velocity_body.z(), demand_[0],
                demand_[1], demand_[2], demand_[3], sticks_.roll, sticks_.pitch, sticks_.yaw, sticks_.throttle,
                esc_->voltage(), sticks_.arm ? 1 : 0, mode_name(sticks_.mode), s.on_ground ? 1 : 0);
+  if (interventions_) std::fprintf(csv_, ",%d", interventions_->active() ? 1 : 0);
+  std::fputc('\n', csv_);
 }
 
 void Sim::send_telemetry(bool force) {
@@ -548,7 +574,12 @@ bool Sim::setup(std::string& err) {
     return false;
   }
   world_ = sim_world_.world;
-  if (sim_world_.environment) air_->reset(sim_world_.spawn_ned.x(), sim_world_.spawn_ned.y(), 0.0);
+  if (sim_world_.environment) {
+    // The terrain under the physics: D_sim of the environment's ground (0 at the spawn point).
+    air_->set_ground([w = &sim_world_](double n, double e) { return w->ground_d(n, e); });
+    air_->reset(sim_world_.spawn_ned.x(), sim_world_.spawn_ned.y(), 0.0);
+  }
+  if (o_.interventions) interventions_ = std::make_unique<InterventionPilot>(sim_world_, InterventionConfig{});
   last_pos_ = air_->state().position_ned;
   if (o_.camera_width > 0) {
     if (!sim_world_.environment) {
@@ -611,7 +642,8 @@ bool Sim::setup(std::string& err) {
       return false;
     }
     std::fprintf(csv_, "t_s,n_m,e_m,d_m,vn_m_s,ve_m_s,vd_m_s,roll_deg,pitch_deg,yaw_deg,p_rad_s,q_rad_s,r_rad_s,"
-                       "m0,m1,m2,m3,stick_roll,stick_pitch,stick_yaw,stick_throttle,battery_v,arm_switch,mode,on_ground\n");
+                       "m0,m1,m2,m3,stick_roll,stick_pitch,stick_yaw,stick_throttle,battery_v,arm_switch,mode,on_ground%s\n",
+                 o_.interventions ? ",intervening" : "");
     csv_every_ = std::max<uint64_t>(1, static_cast<uint64_t>(std::lround(1000.0 / o_.csv_rate_hz)));
   }
   return true;
@@ -636,6 +668,29 @@ json Sim::summary() const {
     j["final_on_ground"] = s.on_ground;
   }
   j["distance_m"] = distance_m_;
+  j["distance_flown_m"] = distance_flown_m_;
+  j["airborne_time_s"] = static_cast<double>(airborne_us_) * 1e-6;
+  j["autonomous_time_s"] = static_cast<double>(autonomous_us_) * 1e-6;
+  if (interventions_) {
+    const InterventionConfig& c = interventions_->config();
+    json evs = json::array();
+    json by_kind = {{"collision", 0}, {"depth_box", 0}, {"geofence", 0}};
+    for (const Intervention& iv : interventions_->events()) {
+      by_kind[intervention_kind_name(iv.kind)] = by_kind[intervention_kind_name(iv.kind)].get<int>() + 1;
+      const Eigen::Vector3d pe = sim_world_.to_env(iv.position_ned);
+      evs.push_back({{"time_s", static_cast<double>(iv.time_us) * 1e-6}, {"kind", intervention_kind_name(iv.kind)},
+                     {"position_ned_m", {iv.position_ned.x(), iv.position_ned.y(), iv.position_ned.z()}},
+                     {"position_env_ned_m", {pe.x(), pe.y(), pe.z()}},
+                     {"depth_box_m", iv.depth_m}, {"obstacle", iv.obstacle},
+                     {"safe_ned_m", {iv.safe_ned.x(), iv.safe_ned.y(), iv.safe_ned.z()}},
+                     {"heading_deg", iv.heading_rad * 180.0 / 3.14159265358979}, {"takeover_s", iv.turn_s}});
+    }
+    j["interventions"] = {{"count", interventions_->events().size()}, {"by_kind", by_kind},
+                          {"depth_box_threshold_m", c.depth_box_m},
+                          {"depth_box", {{"length_m", c.box.length_m}, {"half_width_m", c.box.half_width_m},
+                                         {"half_height_m", c.box.half_height_m}}},
+                          {"backoff_s", c.backoff_s}, {"events", evs}};
+  }
   if (camera_) {
     j["camera"] = {{"width", o_.camera_width}, {"height", o_.camera_height}, {"rate_hz", o_.camera_hz},
                    {"slot", "/dev/shm/canopy-cam-" + o_.camera_name}, {"frames", camera_frames_},
@@ -767,6 +822,7 @@ int Sim::run() {
       std::string cmd;
       pilot_->poll(sticks_, quit_requested_, cmd);
     }
+    if (interventions_) interventions_->override_sticks(s, sticks_);
     if (drain(t)) ++extra_commands_;   // a command nobody asked for: counted, not applied twice
     bool imu_sent = false, range_sent = false;
     publish_step(t, imu_sent, range_sent);

@@ -10,12 +10,15 @@
 #include <Eigen/Core>
 
 #include <cstdint>
+#include <deque>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "sitl/airframe/airframe.hpp"
 #include "sitl/environments/environments.hpp"
+#include "sitl/mission/mission.hpp"
 #include "sitl/world/world.hpp"
 
 namespace canopy::sitl {
@@ -55,6 +58,7 @@ struct SimOptions {
   double gust = -1.0;               // --gust SIGMA (m/s)
   FaultPlan faults;                 // --fault KIND@VALUE (repeatable)
   bool simbody_step = false;        // --physics simbody (default lean; see sitl/airframe)
+  bool interventions = false;       // --interventions (needs --env): the evaluation's safety pilot
   bool quiet = false;               // --quiet
   bool help = false;
 };
@@ -67,11 +71,11 @@ struct SimParse {
 SimParse parse_sim_options(int argc, const char* const* argv);
 const char* sim_usage();
 
-// The world the simulator flies in. Physics (sitl/airframe ground contact) and sitl/world
-// assume flat ground at D = 0; with --env the sim frame is the environment's frame shifted
-// down by datum_up_m (the environment's ground height at its spawn point), so the vehicle
-// rests on D = 0 at the spawn point: D_sim = D_env + datum_up_m. Trunk heights are shifted
-// the same way; the rangefinder and optical flow measure height above env.ground_height(n, e).
+// The world the simulator flies in. With --env the sim frame is the environment's frame
+// shifted down by datum_up_m (the environment's ground height at its spawn point), so the
+// vehicle rests on D = 0 at the spawn point: D_sim = D_env + datum_up_m. Trunk heights are
+// shifted the same way; the airframe's ground contact follows the terrain (ground_d), and the
+// rangefinder and optical flow measure height above env.ground_height(n, e).
 struct SimWorld {
   World world;
   std::shared_ptr<const env::Environment> environment;   // null without --env
@@ -81,6 +85,11 @@ struct SimWorld {
   Eigen::Vector3d to_env(const Eigen::Vector3d& p_sim) const {
     return p_sim - Eigen::Vector3d(0, 0, datum_up_m);
   }
+  // D (sim frame) of the ground at (n, e): the environment's terrain (0 at the spawn point),
+  // the plane D = 0 without --env. The airframe's ground contact uses it.
+  double ground_d(double north_m, double east_m) const {
+    return environment ? datum_up_m - environment->ground_height(north_m, east_m) : 0.0;
+  }
   // The state the downward sensors see: position D replaced by minus the height above the
   // environment's ground under the vehicle (unchanged without --env).
   RigidState sensor_state(const RigidState& s) const;
@@ -88,6 +97,93 @@ struct SimWorld {
 // Builds it from the options (--env / --env-seed, --no-obstacles, default: five trunks).
 // Precondition: options parsed by parse_sim_options (a valid --env name).
 SimWorld make_sim_world(const SimOptions& options);
+
+// ---- interventions (--interventions): the safety pilot of the paper's evaluation ------------
+// While the vehicle flies autonomously, a pilot takes over when (a) it collides (sitl/world
+// event: a trunk/obstacle contact or a hard ground impact), (b) the forward depth-box safety
+// check sees anything (obstacle or ground) closer than depth_box_m ahead along body +X, or (c)
+// it leaves the geofence. The pilot then carries the vehicle back to a safe pose: the track
+// point about backoff_s earlier (further back until it has safe_clearance_m to every obstacle,
+// lies fence_margin_m inside the fence and min_agl_m above the ground), at rest with the
+// attitude it has now (so the firmware's attitude estimate stays valid), switches to position
+// hold, yaws to the freest heading (the longest free depth box, towards the fence centre after
+// a geofence exit), holds settle_s and hands back to the mission's sticks (mode auto).
+struct InterventionConfig {
+  double depth_box_m = 1.0;          // nearest surface ahead (m from the centre) that trips it
+  env::DepthBox box{};               // the checked box (2 m long, 0.8 m wide, 0.5 m high)
+  uint64_t check_period_us = 20'000; // depth box and fence checked at 50 Hz
+  double backoff_s = 3.0;
+  double safe_clearance_m = 1.0;
+  double fence_margin_m = 2.0;
+  double min_agl_m = 0.5;
+  double heading_probe_m = 8.0;      // depth box length used to rank headings
+  int headings = 24;                 // candidate headings (every 15 deg)
+  double turn_tolerance_deg = 5.0;
+  double turn_timeout_s = 8.0;
+  double settle_s = 1.0;
+};
+
+enum class InterventionKind : uint8_t { kCollision, kDepthBox, kGeofence };
+const char* intervention_kind_name(InterventionKind k);
+
+struct Intervention {
+  uint64_t time_us = 0;
+  InterventionKind kind = InterventionKind::kDepthBox;
+  Eigen::Vector3d position_ned{0, 0, 0};   // sim frame, where it tripped
+  double depth_m = 0.0;                    // depth-box distance at the time (m)
+  int obstacle = -1;                       // collision: sitl/world obstacle index (-1 ground)
+  Eigen::Vector3d safe_ned{0, 0, 0};       // where the pilot put it (sim frame)
+  double heading_rad = 0.0;                // the heading the pilot turned it to
+  double turn_s = 0.0;                     // how long the turn and settle took (filled later)
+};
+
+class InterventionPilot {
+ public:
+  InterventionPilot(const SimWorld& world, const InterventionConfig& config);
+  const InterventionConfig& config() const { return config_; }
+
+  struct Placement {
+    Eigen::Vector3d position_ned;          // sim frame
+    Eigen::Quaterniond attitude;
+  };
+  // Once per physics step, after the world's collision check (collision: its event this step).
+  // autonomous: the vehicle flies in mode auto with the motors running. Returns the pose to
+  // put the vehicle at when an intervention begins.
+  std::optional<Placement> update(const RigidState& s, bool autonomous,
+                                  const std::optional<CollisionEvent>& collision);
+  // While an intervention is in progress, replaces the sticks (position hold, yaw towards the
+  // chosen heading) and returns true; false once it has handed back.
+  bool override_sticks(const RigidState& s, Sticks& sticks);
+  bool active() const { return phase_ != Phase::kIdle; }
+  const std::vector<Intervention>& events() const { return events_; }
+
+  // The safety checks alone (depth box, fence) for a state; nullopt when nothing trips.
+  std::optional<InterventionKind> check(const RigidState& s, double* depth_m = nullptr) const;
+  // The freest heading from a sim-frame point (rad, NED yaw); toward_centre restricts it to
+  // within 60 deg of the direction to the fence centre. Ties go to the smallest turn.
+  double freest_heading(const Eigen::Vector3d& p_sim, double current_yaw, bool toward_centre) const;
+  // Whether a sim-frame point is a safe place to put the vehicle.
+  bool safe(const Eigen::Vector3d& p_sim) const;
+
+ private:
+  enum class Phase : uint8_t { kIdle, kTurning, kSettling };
+  struct TrackPoint {
+    uint64_t time_us;
+    Eigen::Vector3d position_ned;
+  };
+  Eigen::Vector3d choose_safe_point(uint64_t now_us);
+
+  const SimWorld& world_;
+  InterventionConfig config_;
+  std::deque<TrackPoint> track_;
+  std::vector<Intervention> events_;
+  Phase phase_ = Phase::kIdle;
+  uint64_t phase_start_us_ = 0;
+  uint64_t within_since_us_ = 0;
+  bool within_ = false;
+  uint64_t next_check_us_ = 0;
+  uint64_t next_track_us_ = 0;
+};
 
 // Runs the simulator; returns the process exit status (0 ok; 1 runtime error such as a
 // lockstep timeout, message on stderr and in the JSON summary; 2 bad flags/files).

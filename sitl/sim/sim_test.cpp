@@ -8,6 +8,8 @@
 #include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <cmath>
+#include <optional>
 #include <fstream>
 #include <sstream>
 #include <thread>
@@ -352,6 +354,192 @@ TEST(SimCamera, BadCameraFlagsAreNamed) {
   EXPECT_EQ(p.options.camera_height, 48u);
   EXPECT_DOUBLE_EQ(p.options.camera_hz, 30.0);
   EXPECT_EQ(p.options.camera_name, "b1");
+}
+
+
+// ---- interventions ---------------------------------------------------------------------------
+
+SimWorld env_world(const char* kind, const char* seed) {
+  const char* argv[] = {"x", "--bus", "local:a", "--env", kind, "--env-seed", seed, "--interventions"};
+  const SimParse p = parse_sim_options(8, argv);
+  EXPECT_TRUE(p.ok) << p.error;
+  EXPECT_TRUE(p.options.interventions);
+  return make_sim_world(p.options);
+}
+
+Eigen::Quaterniond yaw_q(double yaw) { return Eigen::Quaterniond(Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ())); }
+
+// A state flying level at `agl` m above the terrain at (n, e), heading yaw, speed 1 m/s.
+RigidState flying(const SimWorld& w, uint64_t t_us, double n, double e, double agl, double yaw) {
+  RigidState s;
+  s.time_us = t_us;
+  s.position_ned = {n, e, w.ground_d(n, e) - agl};
+  s.attitude = yaw_q(yaw);
+  s.velocity_ned = {std::cos(yaw), std::sin(yaw), 0.0};
+  return s;
+}
+
+// A straight 1 m/s approach to a forest trunk along which nothing else is near.
+struct Approach {
+  Eigen::Vector2d start, dir;
+  double length = 0;   // to the trunk's bark
+  Eigen::Vector2d trunk;
+  double radius = 0;
+};
+std::optional<Approach> find_approach(const SimWorld& w) {
+  const env::Environment& e = *w.environment;
+  const auto& prims = e.primitives();
+  for (std::size_t i = 0; i < prims.size(); ++i) {
+    const env::Primitive& p = prims[i];
+    if (p.role != env::Role::kTrunk || std::abs(p.a.x()) > 35 || std::abs(p.a.y()) > 35) continue;
+    for (int k = 0; k < 8; ++k) {
+      const double yaw = k * 3.14159265358979 / 4;
+      const Eigen::Vector2d dir(std::cos(yaw), std::sin(yaw));
+      const Eigen::Vector2d trunk(p.a.x(), p.a.y());
+      const double len = 8.0;
+      const Eigen::Vector2d start = trunk - dir * (len + p.radius);
+      bool clear = true;
+      for (double d = 0; d <= len && clear; d += 0.1) {
+        const Eigen::Vector2d q = start + dir * d;
+        const Eigen::Vector3d pe(q.x(), q.y(), -e.ground_height(q.x(), q.y()) - 1.5);
+        const int near = e.nearest_obstacle(pe, 2.0);
+        if (near >= 0 && near != static_cast<int>(i)) clear = false;
+        // Nothing but this trunk in the forward box either (ground, crowns, bushes).
+        const double box = e.depth_box_distance(pe, yaw_q(yaw), env::DepthBox{});
+        if (box < 2.0 && len - d > 2.0) clear = false;
+      }
+      if (clear) return Approach{start, dir, len, trunk, p.radius};
+    }
+  }
+  return std::nullopt;
+}
+
+TEST(SimIntervention, ObstacleAheadTripsTheDepthBoxAndThePilotPutsItBackOnTheTrack) {
+  const SimWorld w = env_world("forest", "1");
+  const auto a = find_approach(w);
+  ASSERT_TRUE(a) << "no clear straight approach to a trunk in forest seed 1";
+  InterventionPilot pilot(w, InterventionConfig{});
+  const double yaw = std::atan2(a->dir.y(), a->dir.x());
+  std::optional<InterventionPilot::Placement> placed;
+  RigidState s;
+  double flown = 0.0;
+  for (uint64_t t = 0; t <= 9'000'000 && !placed; t += 1000) {
+    flown = static_cast<double>(t) * 1e-6;   // 1 m/s
+    const Eigen::Vector2d q = a->start + a->dir * flown;
+    s = flying(w, t, q.x(), q.y(), 1.5, yaw);
+    placed = pilot.update(s, true, std::nullopt);
+  }
+  ASSERT_TRUE(placed) << "flew into the trunk without an intervention";
+  ASSERT_EQ(pilot.events().size(), 1u);
+  const Intervention& iv = pilot.events()[0];
+  EXPECT_EQ(iv.kind, InterventionKind::kDepthBox);
+  const double to_bark = a->length - flown;
+  EXPECT_LT(to_bark, pilot.config().depth_box_m + 0.05);
+  EXPECT_GT(to_bark, pilot.config().depth_box_m - 0.1) << "tripped late (checks run at 50 Hz)";
+  // Back on the track about backoff_s (3 m at 1 m/s) earlier, clear of everything, at rest.
+  const Eigen::Vector2d back(placed->position_ned.x(), placed->position_ned.y());
+  const double along = (back - a->start).dot(a->dir);
+  EXPECT_NEAR((back - a->start - a->dir * along).norm(), 0.0, 1e-9);
+  EXPECT_NEAR(flown - along, pilot.config().backoff_s, 0.15);
+  EXPECT_TRUE(pilot.safe(placed->position_ned));
+  EXPECT_NEAR(placed->attitude.angularDistance(s.attitude), 0.0, 1e-12) << "attitude kept for the estimator";
+  // The new heading has a free depth box.
+  RigidState after = s;
+  after.position_ned = placed->position_ned;
+  after.attitude = yaw_q(iv.heading_rad);
+  EXPECT_FALSE(pilot.check(after).has_value());
+  EXPECT_TRUE(pilot.active());
+  // No second intervention while the pilot has the sticks.
+  EXPECT_FALSE(pilot.update(s, true, std::nullopt).has_value());
+}
+
+TEST(SimIntervention, LeavingTheGeofenceTripsAndTheNewHeadingPointsInside) {
+  const SimWorld w = env_world("plain", "1");
+  InterventionPilot pilot(w, InterventionConfig{});
+  const double fence = w.environment->fence_half_size_m();
+  std::optional<InterventionPilot::Placement> placed;
+  double n = fence - 8.0;
+  for (uint64_t t = 0; t < 20'000'000 && !placed; t += 1000) {
+    n = fence - 8.0 + static_cast<double>(t) * 1e-6;
+    placed = pilot.update(flying(w, t, n, 0.0, 2.0, 0.0), true, std::nullopt);
+  }
+  ASSERT_TRUE(placed);
+  EXPECT_EQ(pilot.events()[0].kind, InterventionKind::kGeofence);
+  EXPECT_GT(n, fence);
+  EXPECT_LT(n, fence + 0.1);
+  EXPECT_LT(placed->position_ned.x(), fence - pilot.config().fence_margin_m);
+  // North edge: the centre is to the south (yaw 180 deg), within 60 deg.
+  EXPECT_LT(std::abs(std::abs(pilot.events()[0].heading_rad) - 3.14159265358979), 60.0 * 3.14159265358979 / 180 + 1e-9);
+}
+
+TEST(SimIntervention, CollisionIsAnInterventionOnlyWhileAutonomous) {
+  const SimWorld w = env_world("plain", "1");
+  InterventionPilot pilot(w, InterventionConfig{});
+  CollisionEvent c;
+  c.obstacle = 3;
+  EXPECT_FALSE(pilot.update(flying(w, 1000, 1.0, 1.0, 2.0, 0.0), false, c).has_value()) << "manual flight";
+  ASSERT_TRUE(pilot.update(flying(w, 2000, 1.0, 1.0, 2.0, 0.0), true, c).has_value());
+  EXPECT_EQ(pilot.events()[0].kind, InterventionKind::kCollision);
+  EXPECT_EQ(pilot.events()[0].obstacle, 3);
+  // No track yet: the pilot falls back to the spawn point, above the ground.
+  EXPECT_LT(pilot.events()[0].safe_ned.z(), w.ground_d(0.0, 0.0) - 1.0);
+}
+
+TEST(SimIntervention, PilotHoldsPositionYawsToTheHeadingAndHandsBack) {
+  const SimWorld w = env_world("forest", "1");
+  const auto a = find_approach(w);
+  ASSERT_TRUE(a);
+  InterventionPilot pilot(w, InterventionConfig{});
+  CollisionEvent c;
+  RigidState s = flying(w, 5'000'000, a->start.x(), a->start.y(), 1.5, 0.3);
+  ASSERT_TRUE(pilot.update(s, true, c).has_value());
+  const double target = pilot.events()[0].heading_rad;
+  // A vehicle whose yaw rate follows the stick (1 rad/s per unit stick).
+  double yaw = 0.3;
+  Sticks st;
+  st.mode = FlightMode::kAuto;
+  bool handed_back = false;
+  double t_s = 0.0;
+  for (int i = 0; i < 20000 && !handed_back; ++i) {
+    s.time_us += 1000;
+    t_s += 1e-3;
+    s.attitude = yaw_q(yaw);
+    Sticks out = st;
+    handed_back = !pilot.override_sticks(s, out);
+    if (handed_back) break;
+    EXPECT_EQ(out.mode, FlightMode::kPosHold);
+    EXPECT_EQ(out.roll, 0.0);
+    EXPECT_EQ(out.pitch, 0.0);
+    EXPECT_EQ(out.throttle, 0.5);
+    s.angular_velocity_body.z() = out.yaw;
+    yaw += out.yaw * 1e-3;
+  }
+  ASSERT_TRUE(handed_back);
+  EXPECT_FALSE(pilot.active());
+  EXPECT_LT(std::abs(std::remainder(yaw - target, 2 * 3.14159265358979)), 5.0 * 3.14159265358979 / 180);
+  EXPECT_LT(t_s, pilot.config().turn_timeout_s + pilot.config().settle_s + 0.1);
+  EXPECT_NEAR(pilot.events()[0].turn_s, t_s, 0.01);
+}
+
+TEST(SimIntervention, InterventionsNeedAnEnvironment) {
+  const char* argv[] = {"x", "--bus", "local:a", "--interventions"};
+  const SimParse p = parse_sim_options(4, argv);
+  EXPECT_FALSE(p.ok);
+  EXPECT_NE(p.error.find("--interventions needs --env"), std::string::npos) << p.error;
+}
+
+TEST(SimEnv, PhysicsGroundFollowsTheMountainTerrain) {
+  const SimWorld w = env_world("mountain", "1");
+  EXPECT_NEAR(w.ground_d(0.0, 0.0), 0.0, 1e-9) << "spawn ground is the sim datum";
+  const env::Environment& e = *w.environment;
+  double lo = 1e9, hi = -1e9;
+  for (double n = -60; n <= 60; n += 10)
+    for (double east = -60; east <= 60; east += 10) {
+      EXPECT_NEAR(w.ground_d(n, east), w.datum_up_m - e.ground_height(n, east), 1e-12);
+      lo = std::min(lo, w.ground_d(n, east));
+      hi = std::max(hi, w.ground_d(n, east));
+    }
+  EXPECT_GT(hi - lo, 10.0) << "the mountain's relief reaches the physics";
 }
 
 }  // namespace

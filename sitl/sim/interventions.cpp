@@ -1,0 +1,172 @@
+// The evaluation's safety pilot: interventions and the return to a safe pose (see sim.hpp).
+#include <algorithm>
+#include <cmath>
+
+#include "sitl/sim/sim.hpp"
+
+namespace canopy::sitl {
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+constexpr double kDeg = kPi / 180.0;
+constexpr uint64_t kTrackPeriodUs = 100'000;     // track sampled at 10 Hz
+constexpr double kTrackKeepS = 60.0;             // how far back the pilot may look
+constexpr double kToCentreHalfAngleRad = 60.0 * kDeg;
+constexpr double kTurnGainPerRad = 1.0;          // yaw stick per radian of heading error
+constexpr double kTurnStickMax = 0.5;
+constexpr double kStillRateRadS = 10.0 * kDeg;   // turn complete: within tolerance and this slow
+constexpr uint64_t kWithinHoldUs = 500'000;
+constexpr double kHeadingTie = 0.05;             // m: free lengths this close rank equal
+constexpr double kFallbackAglM = 1.5;            // no safe track point: the spawn at this height
+
+double wrap_pi(double a) {
+  while (a > kPi) a -= 2.0 * kPi;
+  while (a < -kPi) a += 2.0 * kPi;
+  return a;
+}
+
+double yaw_of(const Eigen::Quaterniond& q) {
+  const Eigen::Vector3d f = q * Eigen::Vector3d(1, 0, 0);
+  return std::atan2(f.y(), f.x());
+}
+
+}  // namespace
+
+const char* intervention_kind_name(InterventionKind k) {
+  switch (k) {
+    case InterventionKind::kCollision: return "collision";
+    case InterventionKind::kDepthBox: return "depth_box";
+    case InterventionKind::kGeofence: return "geofence";
+  }
+  return "?";
+}
+
+InterventionPilot::InterventionPilot(const SimWorld& world, const InterventionConfig& config)
+    : world_(world), config_(config) {}
+
+bool InterventionPilot::safe(const Eigen::Vector3d& p_sim) const {
+  const env::Environment* e = world_.environment.get();
+  if (e == nullptr) return true;
+  const Eigen::Vector3d p = world_.to_env(p_sim);
+  const double lim = e->fence_half_size_m() - config_.fence_margin_m;
+  if (std::abs(p.x()) > lim || std::abs(p.y()) > lim) return false;
+  if (-p.z() - e->ground_height(p.x(), p.y()) < config_.min_agl_m) return false;
+  return e->clearance(p, config_.safe_clearance_m + 1.0) >= config_.safe_clearance_m;
+}
+
+std::optional<InterventionKind> InterventionPilot::check(const RigidState& s, double* depth_m) const {
+  const env::Environment* e = world_.environment.get();
+  if (e == nullptr) return std::nullopt;
+  const Eigen::Vector3d p = world_.to_env(s.position_ned);
+  const double d = e->depth_box_distance(p, s.attitude, config_.box);
+  if (depth_m != nullptr) *depth_m = d;
+  if (!e->inside_fence(p.x(), p.y())) return InterventionKind::kGeofence;
+  if (d < config_.depth_box_m) return InterventionKind::kDepthBox;
+  return std::nullopt;
+}
+
+double InterventionPilot::freest_heading(const Eigen::Vector3d& p_sim, double current_yaw, bool toward_centre) const {
+  const env::Environment* e = world_.environment.get();
+  if (e == nullptr) return current_yaw;
+  const Eigen::Vector3d p = world_.to_env(p_sim);
+  const double centre = std::atan2(-p.y(), -p.x());
+  env::DepthBox probe = config_.box;
+  probe.length_m = config_.heading_probe_m;
+  double best_yaw = current_yaw, best_free = -1.0, best_turn = 1e9;
+  for (int k = 0; k < config_.headings; ++k) {
+    const double yaw = wrap_pi(2.0 * kPi * k / config_.headings);
+    if (toward_centre && std::abs(wrap_pi(yaw - centre)) > kToCentreHalfAngleRad) continue;
+    const double free = e->depth_box_distance(p, Eigen::Quaterniond(Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ())), probe);
+    const double turn = std::abs(wrap_pi(yaw - current_yaw));
+    if (free > best_free + kHeadingTie || (free > best_free - kHeadingTie && turn < best_turn)) {
+      best_yaw = yaw;
+      best_free = std::max(best_free, free);
+      best_turn = turn;
+    }
+  }
+  return best_yaw;
+}
+
+Eigen::Vector3d InterventionPilot::choose_safe_point(uint64_t now_us) {
+  const uint64_t back_us = static_cast<uint64_t>(config_.backoff_s * 1e6);
+  // Newest first: the first point at least backoff_s old that is safe; the track after it is
+  // dropped (the pilot undid that part), so repeated trips walk further back.
+  for (std::size_t i = track_.size(); i-- > 0;) {
+    if (track_[i].time_us + back_us > now_us) continue;
+    if (!safe(track_[i].position_ned)) continue;
+    const Eigen::Vector3d p = track_[i].position_ned;
+    track_.resize(i + 1);
+    return p;
+  }
+  track_.clear();
+  const Eigen::Vector3d spawn = world_.spawn_ned;
+  return {spawn.x(), spawn.y(), spawn.z() - kFallbackAglM};
+}
+
+std::optional<InterventionPilot::Placement> InterventionPilot::update(const RigidState& s, bool autonomous,
+                                                                      const std::optional<CollisionEvent>& collision) {
+  if (phase_ != Phase::kIdle || !autonomous) return std::nullopt;
+  const uint64_t t = s.time_us;
+  std::optional<InterventionKind> kind;
+  double depth = config_.box.length_m;
+  if (collision) kind = InterventionKind::kCollision;
+  if (!kind && t >= next_check_us_) {
+    next_check_us_ = t + config_.check_period_us;
+    kind = check(s, &depth);
+  }
+  if (!kind) {
+    if (t >= next_track_us_) {
+      next_track_us_ = t + kTrackPeriodUs;
+      track_.push_back({t, s.position_ned});
+      while (!track_.empty() && static_cast<double>(t - track_.front().time_us) * 1e-6 > kTrackKeepS) track_.pop_front();
+    }
+    return std::nullopt;
+  }
+  Intervention ev;
+  ev.time_us = t;
+  ev.kind = *kind;
+  ev.position_ned = s.position_ned;
+  ev.depth_m = depth;
+  ev.obstacle = collision ? collision->obstacle : -1;
+  ev.safe_ned = choose_safe_point(t);
+  ev.heading_rad = freest_heading(ev.safe_ned, yaw_of(s.attitude), *kind == InterventionKind::kGeofence);
+  events_.push_back(ev);
+  phase_ = Phase::kTurning;
+  phase_start_us_ = t;
+  within_ = false;
+  next_track_us_ = t;
+  return Placement{ev.safe_ned, s.attitude};
+}
+
+bool InterventionPilot::override_sticks(const RigidState& s, Sticks& sticks) {
+  if (phase_ == Phase::kIdle) return false;
+  const uint64_t t = s.time_us;
+  Intervention& ev = events_.back();
+  sticks.mode = FlightMode::kPosHold;
+  sticks.roll = sticks.pitch = 0.0;
+  sticks.throttle = 0.5;   // centre: hold altitude
+  if (phase_ == Phase::kTurning) {
+    const double err = wrap_pi(ev.heading_rad - yaw_of(s.attitude));
+    sticks.yaw = std::clamp(kTurnGainPerRad * err, -kTurnStickMax, kTurnStickMax);
+    const bool in = std::abs(err) < config_.turn_tolerance_deg * kDeg && std::abs(s.angular_velocity_body.z()) < kStillRateRadS;
+    if (in && !within_) within_since_us_ = t;
+    within_ = in;
+    const bool timed_out = static_cast<double>(t - phase_start_us_) * 1e-6 > config_.turn_timeout_s;
+    if ((in && t - within_since_us_ >= kWithinHoldUs) || timed_out) {
+      phase_ = Phase::kSettling;
+      phase_start_us_ = t;
+    }
+    return true;
+  }
+  sticks.yaw = 0.0;
+  if (static_cast<double>(t - phase_start_us_) * 1e-6 >= config_.settle_s) {
+    phase_ = Phase::kIdle;
+    ev.turn_s = static_cast<double>(t - ev.time_us) * 1e-6;
+    next_check_us_ = t;
+    next_track_us_ = t;
+    return false;
+  }
+  return true;
+}
+
+}  // namespace canopy::sitl
