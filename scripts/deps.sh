@@ -10,6 +10,7 @@ CANOPY_PACKAGES=(
   g++-aarch64-linux-gnu qemu-system-arm qemu-user-static
   python3 python3-torch python3-numpy
   valgrind tmux
+  python3-matplotlib
 )
 
 canopy_install_deps() {
