@@ -56,3 +56,14 @@ if(TARGET mtrl-constant-model AND TARGET mtrl-infer)
   nn_train_test(constant_model test_constant_model.py $<TARGET_FILE:mtrl-constant-model>
                 $<TARGET_FILE:mtrl-infer>)
 endif()
+# CI-sized autonomy pipeline: collect 1 min, train 1 epoch, export, quantise, infer (+ fly 60 s
+# when the launcher is built).
+if(TARGET canopy-collect AND TARGET mtrl-quantize AND TARGET mtrl-infer)
+  if(TARGET canopy)
+    nn_train_test(pipeline_ci test_pipeline_ci.py $<TARGET_FILE:canopy-collect>
+                  $<TARGET_FILE:mtrl-quantize> $<TARGET_FILE:mtrl-infer> $<TARGET_FILE:canopy>)
+  else()
+    nn_train_test(pipeline_ci test_pipeline_ci.py $<TARGET_FILE:canopy-collect>
+                  $<TARGET_FILE:mtrl-quantize> $<TARGET_FILE:mtrl-infer>)
+  endif()
+endif()

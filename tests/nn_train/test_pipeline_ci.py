@@ -1,0 +1,91 @@
+#!/usr/bin/python3
+"""The autonomy data pipeline end to end, CI-sized: canopy-collect flies the expert pilot for one
+simulated minute in a forest, train.py trains one epoch (heading-frame labels, picked because
+the collected data has yaw_deg), export, mtrl-quantize (calibrating on the collected frames),
+mtrl-infer on a collected frame. With CANOPY (the launcher; canopy-sim and canopy-fw found by
+it) whose --help offers --autonomous, the int8 model then flies 60 s in autonomous mode
+(tests/integration/missions/auto_forest.mission) and the vehicle must have moved; without it
+that step is skipped with a message. Asserts the pipeline runs, not the metrics.
+usage: test_pipeline_ci.py CANOPY_COLLECT MTRL_QUANTIZE MTRL_INFER [CANOPY]
+"""
+
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+import time
+
+import nntest
+
+nntest.need_torch()
+import numpy as np  # noqa: E402
+import dataset as ds  # noqa: E402
+
+collect, quantize, infer = (sys.argv[i] if len(sys.argv) > i else "" for i in (1, 2, 3))
+canopy = sys.argv[4] if len(sys.argv) > 4 else ""
+nntest.need_tool(collect, "canopy-collect")
+nntest.need_tool(quantize, "mtrl-quantize")
+nntest.need_tool(infer, "mtrl-infer")
+MISSION = os.path.join(nntest.REPO, "tests", "integration", "missions", "auto_forest.mission")
+MOVED_M = 1.0   # the vehicle must get this far from where autonomous mode began
+
+t0 = time.time()
+work = nntest.workdir("pipeline")
+data = os.path.join(work, "forest1")
+nntest.run([collect, "--env", "forest", "--seed", "3", "--minutes", "1", "--size", "64x64", "--quiet", "--out", data],
+           timeout=120)
+d = ds.Dataset(data)
+nntest.check(len(d) >= 1000 and "yaw_deg" in d.columns, "collected %d labelled frames with yaw_deg" % len(d))
+
+run = os.path.join(work, "run")
+flt = os.path.join(work, "float.mtrl")
+r = nntest.py("train.py", "--data", data, "--run", run, "--epochs", "1", "--threads", "1", "--batch", "16",
+              "--export", flt, timeout=300)
+nntest.check("labels: heading frame" in r.stdout, "train.py trains on heading-frame labels")
+hist = json.load(open(os.path.join(run, "history.json")))
+ep = hist["epochs"][0]
+nntest.check(len(hist["epochs"]) == 1 and math.isfinite(ep["val_loss"]),
+             "one epoch: train loss %.5f, validation loss %.5f (before %.5f)" % (ep["train_loss_last_pass"], ep["val_loss"], hist["initial_val_loss"]))
+
+i8 = os.path.join(work, "int8.mtrl")
+nntest.run([quantize, "--model", flt, "--calib", data, "--frames", "200", "--out", i8, "--quiet"], timeout=300)
+nntest.check(os.path.getsize(i8) < os.path.getsize(flt), "quantised: %d bytes (float %d)" % (os.path.getsize(i8), os.path.getsize(flt)))
+ppm = os.path.join(work, "frame.ppm")
+ds.write_ppm(ppm, d.image(len(d) // 2))
+out = json.loads(nntest.run([infer, "--model", i8, "--image", ppm, "--json"]).stdout)["outputs"]
+vals = [out[k] for k in ("x", "y", "z", "qw", "qx", "qy", "qz")]
+qn = math.sqrt(sum(v * v for v in vals[3:]))
+nntest.check(all(math.isfinite(v) for v in vals) and abs(qn - 1) < 0.05 and abs(vals[0]) < 1.0,
+             "int8 inference on a collected frame: %s (|q| %.3f)" % (" ".join("%.4f" % v for v in vals), qn))
+print("pipeline without flight: %.1f s" % (time.time() - t0), flush=True)
+
+# ---- 60 s autonomous flight, when the launcher can do it ------------------------------------
+if not canopy or not os.access(canopy, os.X_OK):
+    print("flight step SKIPPED: canopy launcher not built (argument %r)" % canopy)
+else:
+    h = subprocess.run([canopy, "--help"], capture_output=True, text=True, timeout=30)
+    if "--autonomous" not in h.stdout + h.stderr:
+        print("flight step SKIPPED: %s --help offers no --autonomous" % canopy)
+    else:
+        summary = os.path.join(work, "flight.json")
+        csv_path = os.path.join(work, "flight.csv")
+        nntest.run([canopy, "run", "--autonomous", "--env", "forest", "--model", i8, "--script", MISSION,
+                    "--json", summary, "--csv", csv_path, "--quiet"], timeout=600)
+        s = json.load(open(summary))
+        steps = s.get("steps", [])
+        nntest.check(steps and all(st.get("completed") for st in steps), "every mission step completed")
+        rows = np.genfromtxt(csv_path, delimiter=",", names=True)
+        cols = rows.dtype.names
+        n_col = next(c for c in cols if c.lower() in ("n", "north", "pos_n", "pn"))
+        e_col = next(c for c in cols if c.lower() in ("e", "east", "pos_e", "pe"))
+        mode_col = next((c for c in cols if c.lower() == "mode"), None)
+        # from the last 60 s of the flight (the autonomous hold), how far from its start
+        t_col = cols[0]
+        tail = rows[rows[t_col] >= rows[t_col][-1] - 60.0]
+        moved = float(np.max(np.hypot(tail[n_col] - tail[n_col][0], tail[e_col] - tail[e_col][0])))
+        nntest.check(moved >= MOVED_M, "autonomous 60 s: the vehicle moved %.2f m from where auto began (>= %.1f)" % (moved, MOVED_M))
+shutil.rmtree(work)
+print("total %.1f s" % (time.time() - t0))
+print("PASS")
