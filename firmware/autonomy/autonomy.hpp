@@ -5,7 +5,10 @@
 //
 // Waypoint convention (docs/dataset.md): (x, y, z) is the position at frame k+1 minus the
 // position at frame k, in metres, world NED axes; the vehicle adds it to its own estimate.
-// WaypointFrame::kHeading instead reads (x, y) as forward/right of the heading at capture.
+// WaypointFrame::kHeading instead reads (x, y) as forward/right of the heading at capture
+// (z down) and the quaternion as the attitude at k+1 with the capture yaw removed: its yaw is
+// a heading change, added to the yaw at capture. YawSource::kBearing ignores the quaternion
+// and points the nose along the predicted step (in world axes after the frame rotation).
 #pragma once
 
 #include <array>
@@ -191,7 +194,14 @@ class Guidance {
     waypoint_ned_ = at_capture.position_ned_m + step_ned_;
     // Height at the waypoint: NED z is down, so height falls by the z offset.
     waypoint_height_m_ = at_capture.height_agl_m - v[2];
-    yaw_rad_ = cfg_.yaw_source == YawSource::kQuaternion ? yaw_of(v) : bearing_yaw(at_capture.yaw_rad);
+    if (cfg_.yaw_source == YawSource::kBearing) {
+      yaw_rad_ = bearing_yaw(at_capture.yaw_rad);
+    } else if (cfg_.frame == WaypointFrame::kHeading) {
+      // Relative attitude (capture yaw removed): its yaw is the turn since the capture.
+      yaw_rad_ = math::wrap_pi(at_capture.yaw_rad + yaw_of(v));
+    } else {
+      yaw_rad_ = yaw_of(v);
+    }
     stamp_us_ = timestamp_us;
     have_output_ = true;
     stale_counted_ = false;

@@ -659,6 +659,13 @@ struct Tasks {
     for (std::size_t i = 0; i < values.size(); ++i) values[i] = o[i];
     ns.last_outputs = values;
     const autonomy::Reason why = s.guidance.submit(values, s.net_frame_us, s.net_capture);
+    ns.last_result = static_cast<uint8_t>(why);
+    ns.last_result_text = autonomy::to_string(why);
+    ns.last_capture_ned_m = {s.net_capture.position_ned_m.x(), s.net_capture.position_ned_m.y(),
+                             s.net_capture.position_ned_m.z()};
+    ns.last_capture_height_m = s.net_capture.height_agl_m;
+    ns.last_capture_yaw_deg = s.net_capture.yaw_rad * kRadToDeg;
+    ns.last_capture_valid = s.net_capture.valid;
     if (why == autonomy::Reason::kNone) {
       ns.accepted.bump();
     } else {
@@ -775,6 +782,10 @@ void apply_params(Internals& s) {
   gc.height_max_m = ps.get_float(h.auto_h_max);
   gc.waypoint_max_m = ps.get_float(h.auto_wp_max);
   gc.max_age_us = static_cast<uint64_t>(ps.get_int(h.auto_max_age_ms)) * 1000u;
+  gc.frame = ps.get_int(h.auto_wp_frame) == 0 ? autonomy::WaypointFrame::kWorldNed
+                                               : autonomy::WaypointFrame::kHeading;
+  gc.yaw_source = ps.get_int(h.auto_yaw_src) == 0 ? autonomy::YawSource::kQuaternion
+                                                   : autonomy::YawSource::kBearing;
   // An empty band (floor at or above the ceiling) is refused: params invalid, pre-arm says so.
   ok = ok && static_cast<bool>(s.guidance.configure(gc));
 
@@ -844,6 +855,8 @@ bool resolve_handles(Internals& s) {
   ok &= resolve(ps, "auto_h_max", Type::kFloat, h.auto_h_max);
   ok &= resolve(ps, "auto_wp_max", Type::kFloat, h.auto_wp_max);
   ok &= resolve(ps, "auto_max_age_ms", Type::kInt32, h.auto_max_age_ms);
+  ok &= resolve(ps, "auto_wp_frame", Type::kEnum, h.auto_wp_frame);
+  ok &= resolve(ps, "auto_yaw_src", Type::kEnum, h.auto_yaw_src);
   return ok;
 }
 

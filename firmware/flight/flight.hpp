@@ -175,6 +175,13 @@ struct NetworkStatus {
   uint32_t last_job_slices = 0;
   uint64_t last_frame_us = 0;
   std::array<float, 7> last_outputs{};     // x, y, z, qw, qx, qy, qz
+  // The last job's verdict and the estimate it was captured with (boards log one row per job).
+  uint8_t last_result = 1;                 // autonomy::Reason (0 accepted, 1 none yet)
+  const char* last_result_text = "no network output yet";
+  std::array<float, 3> last_capture_ned_m{};
+  float last_capture_height_m = 0.0f;
+  float last_capture_yaw_deg = 0.0f;
+  bool last_capture_valid = false;
   // Autonomous-mode setpoint state (refreshed by the position task in autonomous mode).
   bool holding = true;
   const char* hold_reason = "no network output yet";

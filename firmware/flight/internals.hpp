@@ -51,12 +51,20 @@ inline constexpr params::ParamDef kControlParams[] = {
 static_assert(params::check_group(kControlParams) == params::DefError::kNone);
 
 // Autonomous mode: the guidance limits (firmware/autonomy) as parameters.
+// Index order matches autonomy::WaypointFrame / autonomy::YawSource.
+inline constexpr const char* kWaypointFrameNames[] = {"world", "heading"};
+inline constexpr const char* kYawSourceNames[] = {"quat", "bearing"};
 inline constexpr params::ParamDef kAutonomyParams[] = {
     params::float_param("auto_speed", 1.0f, 0.1f, 5.0f, "m/s", "autonomous speed limit"),
     params::float_param("auto_h_min", 1.0f, 0.3f, 10.0f, "m", "autonomous height band: floor (AGL)"),
     params::float_param("auto_h_max", 3.0f, 0.5f, 20.0f, "m", "autonomous height band: ceiling (AGL, under the canopy)"),
     params::float_param("auto_wp_max", 3.0f, 0.1f, 20.0f, "m", "network waypoint offset above this is rejected"),
     params::int_param("auto_max_age_ms", 300, 50, 2000, "ms", "network output older than this -> hold"),
+    // How the network's outputs are read (defaults: the shipped forest model's labels).
+    params::enum_param("auto_wp_frame", 1, kWaypointFrameNames,
+                       "waypoint axes: world (NED) or heading (forward/right/down at capture)"),
+    params::enum_param("auto_yaw_src", 1, kYawSourceNames,
+                       "yaw target: quat (network quaternion) or bearing (along the step)"),
 };
 static_assert(params::check_group(kAutonomyParams) == params::DefError::kNone);
 
@@ -103,6 +111,7 @@ struct ParamHandles {
       alt_vel_i,
       pos_p, vel_p, vel_i, tilt_max_auto;
   params::Handle auto_speed, auto_h_min, auto_h_max, auto_wp_max, auto_max_age_ms;
+  params::Handle auto_wp_frame, auto_yaw_src;
 };
 
 // Swallows CLI output when a board has no console.
