@@ -13,6 +13,7 @@
 #include "drivers/dronecan_node/dronecan_node.hpp"
 #include "drivers/socketcan/socketcan.hpp"
 #include "firmware/flight/flight.hpp"
+#include "nn/model/model.hpp"
 
 namespace {
 
@@ -26,6 +27,11 @@ constexpr uint32_t kIdleWaitUs = 20'000;           // CLI stays responsive while
 constexpr uint64_t kImuMissingUs = 20'000;
 constexpr uint32_t kIdleAnnouncePeriod = 50;        // idle waits (~1 s) between NodeStatus         // RawIMU absent this long: follow range time
 constexpr int kExitBadFlags = 2;
+constexpr uint64_t kCameraRetryUs = 100'000;       // wall time between slot open attempts
+constexpr uint64_t kCameraWarnUs = 5'000'000;      // say so once if the slot is still missing
+constexpr std::size_t kMaxFrameBytes = 224 * 224 * 3;   // largest preset input (paper)
+constexpr uint8_t kGreyLevel = 128;
+constexpr uint64_t kLateStepsReported = 20;         // deadline lines printed, then counted only
 constexpr int kExitRuntime = 1;
 
 // Host steady clock: measures task execution time while the lockstep clock stands still.
@@ -122,6 +128,39 @@ void cmd_esc(void* ctx, console::Args, console::Output& out) {
   }
 }
 
+// Machine-readable end-of-run lines (`canopy run` puts them into the JSON summary):
+//   canopy-fw: task NAME runs=.. jobs=.. overruns=.. late=.. missed=.. max_us=.. avg_us=..
+//   canopy-fw: deadline steps=.. late_steps=.. max_late_us=.. cpu_scale=..
+//   canopy-fw: network present=.. frames=.. inferences=.. accepted=.. rejected=.. no_frame=..
+//              camera_faults=.. engine_errors=.. aborted=.. last_slices=.. REASON=.. ...
+void print_summary(flight::FlightCore& core, const boards::sitl::DeadlineClock& clock) {
+  const scheduler::Scheduler& sch = core.scheduler();
+  for (std::size_t i = 0; i < sch.task_count(); ++i) {
+    const scheduler::TaskStats& st = sch.stats(i);
+    std::fprintf(stderr,
+                 "canopy-fw: task %s runs=%u jobs=%u overruns=%u late=%u missed=%u max_us=%u "
+                 "avg_us=%u\n",
+                 sch.task(i).name, st.runs.value, st.jobs.value, st.overruns.value, st.late.value,
+                 st.missed.value, st.max_exec_us, st.avg_exec_us());
+  }
+  std::fprintf(stderr, "canopy-fw: deadline steps=%llu late_steps=%llu max_late_us=%llu cpu_scale=%g\n",
+               static_cast<unsigned long long>(clock.steps()),
+               static_cast<unsigned long long>(clock.late_steps()),
+               static_cast<unsigned long long>(clock.max_lateness_us()), clock.scale());
+  const flight::NetworkStatus& ns = core.network_status();
+  std::fprintf(stderr,
+               "canopy-fw: network present=%d frames=%u inferences=%u accepted=%u rejected=%u "
+               "no_frame=%u camera_faults=%u engine_errors=%u aborted=%u last_slices=%u",
+               ns.present ? 1 : 0, ns.frames.value, ns.inferences.value, ns.accepted.value,
+               ns.rejected.value, ns.no_frame.value, ns.camera_faults.value,
+               ns.engine_errors.value, ns.aborted.value, ns.last_job_slices);
+  for (std::size_t i = 1; i < ns.rejected_by_reason.size(); ++i) {
+    std::fprintf(stderr, " %s=%u", boards::sitl::result_token(static_cast<uint8_t>(i)),
+                 ns.rejected_by_reason[i]);
+  }
+  std::fprintf(stderr, " hold_reason=\"%s\"\n", ns.hold_reason);
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -173,7 +212,72 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "canopy-fw: parameters in memory only (no --params FILE)\n");
   }
 
-  boards::sitl::LockstepClock clock;
+  // Autonomy: the model first (a bad file stops here, exit 2), then the camera slot.
+  boards::sitl::LoadedModel model;
+  const bool have_model = !opt.model_file.empty();
+  const uint64_t slice_macs =
+      opt.network_slice_macs != 0 ? opt.network_slice_macs : boards::sitl::kDefaultSliceMacs;
+  if (have_model) {
+    if (!model.load(opt.model_file, msg)) {
+      std::fprintf(stderr, "canopy-fw: error: %s\n", msg.c_str());
+      return kExitBadFlags;
+    }
+    const nn::Preset& p = model.preset();
+    const auto macs = static_cast<uint64_t>(nn::preset_macs(p));
+    // One inference on a grey frame: proves the engine runs and says what a slice costs here.
+    static std::array<uint8_t, kMaxFrameBytes> grey{};
+    const std::size_t frame_bytes = static_cast<std::size_t>(p.input_h * p.input_w * 3);
+    nn::Outputs probe{};
+    double infer_ms = 0.0;
+    if (frame_bytes <= grey.size()) {
+      grey.fill(kGreyLevel);
+      boards::sitl::ThreadCpuClock cpu;
+      const uint64_t c0 = cpu.now_us();
+      const auto ran = model.engine().run(nn::ImageView{grey.data(), p.input_h, p.input_w}, probe);
+      infer_ms = static_cast<double>(cpu.now_us() - c0) * 1e-3;
+      if (!ran) {
+        std::fprintf(stderr, "canopy-fw: error: --model %s: inference failed: %s\n",
+                     opt.model_file.c_str(), ran.error().what());
+        return kExitBadFlags;
+      }
+    }
+    const uint64_t slices = (macs + slice_macs - 1) / slice_macs;
+    std::fprintf(stderr,
+                 "canopy-fw: model %s (preset %.*s, input %dx%d BGR, int8, %zu bytes, %.1f M MACs, "
+                 "kernels %s): one inference %.2f ms CPU here; %llu MACs per slice -> %llu slices "
+                 "(~%.0f us each)\n",
+                 opt.model_file.c_str(), static_cast<int>(p.name.size()), p.name.data(), p.input_w,
+                 p.input_h, model.file_bytes(), static_cast<double>(macs) * 1e-6,
+                 nn::Int8Engine::kernels(), infer_ms, static_cast<unsigned long long>(slice_macs),
+                 static_cast<unsigned long long>(slices),
+                 infer_ms * 1e3 / static_cast<double>(slices));
+  } else {
+    std::fprintf(stderr, "canopy-fw: no --model: autonomous mode holds (no network)\n");
+  }
+  boards::sitl::SlotCamera camera;
+  const bool have_camera = !opt.camera_name.empty();
+  if (have_camera) {
+    camera.configure(opt.camera_name, have_model ? model.preset().input_w : 0,
+                     have_model ? model.preset().input_h : 0);
+    boards::sitl::camera_link::LinkError why{};
+    const bool open_now = camera.try_open(why);
+    std::fprintf(stderr, "canopy-fw: camera slot %s (/dev/shm/canopy-cam-%s): %s\n",
+                 opt.camera_name.c_str(), opt.camera_name.c_str(),
+                 open_now ? "open" : "not there yet, retrying (autonomous mode holds until frames come)");
+  } else {
+    std::fprintf(stderr, "canopy-fw: no --camera: autonomous mode holds (no frames)\n");
+  }
+  boards::sitl::NetworkLog netlog;
+  if (!opt.network_log.empty()) {
+    if (!netlog.open(opt.network_log, msg)) {
+      std::fprintf(stderr, "canopy-fw: error: %s\n", msg.c_str());
+      return kExitRuntime;
+    }
+    std::fprintf(stderr, "canopy-fw: network log %s\n", opt.network_log.c_str());
+  }
+
+  boards::sitl::ThreadCpuClock cpu_clock;
+  boards::sitl::DeadlineClock clock(cpu_clock, opt.cpu_scale);
   SteadyClock steady;
   dronecan_node::DroneCanNode node(*bus);
   LatchEsc esc;
@@ -189,9 +293,12 @@ int main(int argc, char** argv) {
   dev.console = opt.console == ConsoleKind::kNone ? nullptr : &console;
   dev.storage = storage;
   dev.measure_clock = &steady;
+  dev.camera = have_camera ? &camera : nullptr;
+  dev.network = have_model ? &model.engine() : nullptr;
   flight::Options fopt;
   fopt.chain_locked_to_imu = true;
   fopt.board_name = "sitl";
+  fopt.network_slice_macs = slice_macs;
   static flight::FlightCore core(dev, fopt);   // static: large, lives for the process
   const auto init = core.init();
   if (!init) {
@@ -221,7 +328,13 @@ int main(int argc, char** argv) {
   signal(SIGPIPE, SIG_IGN);
 
   uint64_t last_imu_us = 0;
+  uint64_t last_step_sample_us = 0;   // sample time of the last step (the clock may run later)
   bool have_imu = false;
+  uint64_t logged_inferences = 0;
+  uint64_t next_camera_try_us = 0;
+  const uint64_t camera_warn_us = steady.now_us() + kCameraWarnUs;
+  bool camera_warned = false;
+  int exit_code = 0;
   std::fprintf(stderr, "canopy-fw: node %u up, waiting for RawIMU (lockstep)\n",
                node.config().node_id);
   // Announce node 1 at once, then once a second of wall time until the first step, so the
@@ -229,6 +342,20 @@ int main(int argc, char** argv) {
   node.publish_node_status();
   uint32_t idle_waits = 0;
   while (g_stop == 0) {
+    if (have_camera && !camera.is_open() && steady.now_us() >= next_camera_try_us) {
+      next_camera_try_us = steady.now_us() + kCameraRetryUs;
+      boards::sitl::camera_link::LinkError why{};
+      if (camera.try_open(why)) {
+        std::fprintf(stderr, "canopy-fw: camera slot %s opened\n", opt.camera_name.c_str());
+      } else if (!camera_warned && steady.now_us() >= camera_warn_us) {
+        camera_warned = true;
+        std::fprintf(stderr,
+                     "canopy-fw: camera slot %s still missing (%s) after %.0f s: is canopy-sim "
+                     "running with --camera WxH@HZ --camera-name %s? Still retrying.\n",
+                     opt.camera_name.c_str(), boards::sitl::camera_link::link_error_name(why),
+                     static_cast<double>(kCameraWarnUs) * 1e-6, opt.camera_name.c_str());
+      }
+    }
     if (!bus->wait_readable(kIdleWaitUs)) {
       core.poll_cli();
       if (board.steps == 0 && ++idle_waits % kIdleAnnouncePeriod == 0) node.publish_node_status();
@@ -236,7 +363,7 @@ int main(int argc, char** argv) {
     }
     // Drain: stop after each RawIMU so every step gets its own control tick and RawCommand.
     for (int guard = 0; guard < 64 && g_stop == 0; ++guard) {
-      const dronecan_node::PollResult r = node.poll(clock.now_us());
+      const dronecan_node::PollResult r = node.poll(last_step_sample_us);
       if (r.frames == 0) break;
       uint64_t step_time = 0;
       bool step = false;
@@ -246,14 +373,14 @@ int main(int argc, char** argv) {
         have_imu = true;
         step = true;
         core.on_gyro_sample(step_time);
-      } else if (r.imu_rejected && r.rejected_imu_timestamp_us > clock.now_us()) {
+      } else if (r.imu_rejected && r.rejected_imu_timestamp_us > last_step_sample_us) {
         // A RawIMU whose sample was rejected (e.g. beyond the 16 g range at a hard touchdown)
         // still closes its step: the chain ticks without a fresh sample (the IMU timeout
         // failsafe takes over if this persists) and the simulator gets its RawCommand.
         step_time = r.rejected_imu_timestamp_us;
         step = true;
         core.on_gyro_sample(step_time);
-      } else if (r.latest_timestamp_us > clock.now_us() &&
+      } else if (r.latest_timestamp_us > last_step_sample_us &&
                  (!have_imu || r.latest_timestamp_us - last_imu_us > kImuMissingUs)) {
         // No RawIMU: time follows the other timestamped sensors so failsafes still run.
         step_time = r.latest_timestamp_us;
@@ -264,16 +391,45 @@ int main(int argc, char** argv) {
         core.on_gyro_sample(step_time);
       }
       if (!step) continue;
-      clock.advance_to(step_time);
+      last_step_sample_us = step_time;
+      clock.begin_step(step_time);
+      if (clock.last_lateness_us() > 0 && clock.late_steps() <= kLateStepsReported) {
+        std::fprintf(stderr,
+                     "canopy-fw: deadline: step t=%.3f s starts %llu us late (the work before it "
+                     "took %llu us of firmware time)%s\n",
+                     static_cast<double>(step_time) * 1e-6,
+                     static_cast<unsigned long long>(clock.last_lateness_us()),
+                     static_cast<unsigned long long>(clock.last_work_us()),
+                     clock.late_steps() == kLateStepsReported ? "; no more of these lines" : "");
+      }
       core.run_until(clock.now_us());
+      const flight::NetworkStatus& ns = core.network_status();
+      if (ns.inferences.value != logged_inferences) {
+        logged_inferences = ns.inferences.value;
+        netlog.row(clock.now_us(), ns.last_frame_us, ns.last_outputs,
+                   boards::sitl::result_token(ns.last_result), ns.last_capture_ned_m,
+                   ns.last_capture_height_m, ns.last_capture_yaw_deg, ns.last_capture_valid);
+      }
+      if (camera.size_mismatch()) {
+        std::fprintf(stderr,
+                     "canopy-fw: error: camera slot %s sends %ux%u frames, model %s (preset "
+                     "%.*s) needs %dx%d: use canopy-sim --camera %dx%d@HZ or a model of that "
+                     "size\n",
+                     opt.camera_name.c_str(), camera.bad_width(), camera.bad_height(),
+                     opt.model_file.c_str(), static_cast<int>(model.preset().name.size()),
+                     model.preset().name.data(), model.preset().input_w, model.preset().input_h,
+                     model.preset().input_w, model.preset().input_h);
+        exit_code = kExitBadFlags;
+        g_stop = 1;
+      }
       node.esc_output().write(esc.last());   // exactly one RawCommand per step
       node.set_health(core.telemetry().vehicle.failsafes != 0
                           ? dronecan::NodeStatus::kHealthWarning
                           : dronecan::NodeStatus::kHealthOk,
                       dronecan::NodeStatus::kModeOperational);
-      node.publish_node_status_if_due(clock.now_us());
+      node.publish_node_status_if_due(step_time);
       ++board.steps;
-      board.sim_elapsed_us = clock.now_us();
+      board.sim_elapsed_us = step_time;
     }
   }
 
@@ -284,5 +440,7 @@ int main(int argc, char** argv) {
                static_cast<unsigned long long>(board.steps),
                static_cast<double>(clock.now_us()) * 1e-6, s.raw_commands_sent.value,
                node.rx_stats().total_rejected(), s.accepted_count(dronecan_node::Input::kImu));
-  return 0;
+  netlog.flush();
+  print_summary(core, clock);
+  return exit_code;
 }

@@ -1,18 +1,27 @@
 // boards/sitl: the firmware as a SITL process (`canopy-fw`). The board is plumbing only: a
-// lockstep clock that follows RawIMU timestamps, a file-backed hal::Storage for --params, the
-// CLI transport on stdio or a Unix socket, and flag parsing. The flight logic is FlightCore.
-// Host/POSIX only. Nothing here allocates per frame.
+// lockstep clock that follows RawIMU timestamps and charges the firmware's own CPU time against
+// its deadlines, a file-backed hal::Storage for --params, the CLI transport on stdio or a Unix
+// socket, the camera (a sitl/camera_link slot), the int8 model loaded at init, the network
+// CSV log, and flag parsing. The flight logic is FlightCore.
+// Host/POSIX only. Nothing here allocates per frame (model, arena and frame copy: at init).
 #pragma once
 
 #include <array>
 #include <cstddef>
 #include <cstdint>
+#include <cstdio>
+#include <memory>
 #include <span>
 #include <string>
 
 #include "firmware/hal/hal.hpp"
+#include "nn/engine/engine.hpp"
+#include "nn/format/format.hpp"
+#include "sitl/camera_link/camera_link.hpp"
 
 namespace canopy::boards::sitl {
+
+namespace camera_link = ::canopy::sitl::camera_link;
 
 // ---- flags ---------------------------------------------------------------------------------
 enum class ConsoleKind : uint8_t { kStdio, kUnix, kNone };
@@ -23,6 +32,11 @@ struct Options {
   std::string console_path;        // --console unix:PATH
   std::string params_file;         // --params FILE (empty: parameters live in memory only)
   uint32_t loop_rate_hz = 1000;    // --loop-rate HZ (gyro loop; the RawIMU rate under lockstep)
+  std::string camera_name;         // --camera NAME (sitl/camera_link slot; empty: no camera)
+  std::string model_file;          // --model FILE (int8 .mtrl; empty: no network)
+  std::string network_log;         // --network-log FILE (CSV, one row per network output)
+  uint64_t network_slice_macs = 0; // --network-slice-macs N (0: kDefaultSliceMacs)
+  double cpu_scale = 1.0;          // --cpu-scale X (firmware time per host CPU time)
   bool help = false;
 };
 
@@ -36,18 +50,134 @@ struct ParseResult {
 ParseResult parse_options(int argc, const char* const* argv);
 const char* usage();
 
+// MACs per network slice in SITL: 16.8 M-MAC f405 inference in 68 slices (one per 1 ms step,
+// within the 100 ms slot), a few tens of microseconds per slice on a desktop core. Fixed (not
+// timed at start-up) so the same seed flies the same autonomous trajectory.
+inline constexpr uint64_t kDefaultSliceMacs = 250'000;
+inline constexpr uint64_t kMaxSliceMacs = 4'000'000'000ULL;
+inline constexpr double kMinCpuScale = 0.01;
+inline constexpr double kMaxCpuScale = 1000.0;
+
 // ---- clock ---------------------------------------------------------------------------------
-// Lockstep clock: the time of the latest RawIMU (set by the board loop). Never goes backwards.
-class LockstepClock final : public hal::Clock {
+// The CPU time this thread has used (CLOCK_THREAD_CPUTIME_ID), microseconds. Not wall time: a
+// host that preempts the process does not make the firmware look slow.
+class ThreadCpuClock final : public hal::Clock {
  public:
-  uint64_t now_us() const override { return now_us_; }
-  void advance_to(uint64_t t_us) {
-    if (t_us > now_us_) now_us_ = t_us;
-  }
+  uint64_t now_us() const override;
+};
+
+// Lockstep clock with honest deadlines. Step k starts when its RawIMU (time t_k) has arrived
+// AND the firmware has finished the work of the steps before it, as on a flight controller
+// whose loop is late when the previous pass ran long:
+//   b_k = max(t_k, b_{k-1} + scale * w_{k-1}),   w = firmware CPU time from step to step
+// (thread CPU time: a host that preempts the process does not make the firmware look slow).
+// now_us() reads b_k for the whole step: t_k exactly while the firmware keeps up (so runs stay
+// bit-reproducible), later than t_k once work spilled past the next sample; the scheduler then
+// sees the real-time chain start late (its `late` count and jitter) as on the target.
+// One CPU-clock read per step. Never goes backwards.
+class DeadlineClock final : public hal::Clock {
+ public:
+  // `cpu` (usually a ThreadCpuClock) must outlive this; scale within [kMinCpuScale, kMaxCpuScale].
+  explicit DeadlineClock(const hal::Clock& cpu, double scale = 1.0) : cpu_(&cpu), scale_(scale) {}
+  uint64_t now_us() const override { return step_us_; }
+  // A new step for a sample taken at sample_us.
+  void begin_step(uint64_t sample_us);
+  uint64_t steps() const { return steps_; }
+  uint64_t late_steps() const { return late_steps_; }       // steps with b_k > t_k
+  uint64_t last_lateness_us() const { return last_late_us_; } // b_k - t_k of the last step
+  uint64_t last_work_us() const { return last_work_us_; }     // scale * w_{k-1}
+  uint64_t max_lateness_us() const { return max_lateness_us_; }
+  double scale() const { return scale_; }
 
  private:
-  uint64_t now_us_ = 0;
+  const hal::Clock* cpu_;
+  double scale_;
+  uint64_t step_us_ = 0;
+  uint64_t cpu_mark_us_ = 0;
+  uint64_t steps_ = 0;
+  uint64_t late_steps_ = 0;
+  uint64_t last_late_us_ = 0;
+  uint64_t last_work_us_ = 0;
+  uint64_t max_lateness_us_ = 0;
 };
+
+// ---- camera ----------------------------------------------------------------------------------
+// hal::Camera over the sitl/camera_link slot NAME. canopy-fw usually starts before canopy-sim
+// creates the slot: until try_open() succeeds grab() says kNoData (the network slot counts
+// no_frame, autonomous mode holds). A frame whose size is not the model's input is refused
+// (kFault) and remembered in size_mismatch() so the board can stop with the reason.
+class SlotCamera final : public hal::Camera {
+ public:
+  void configure(const std::string& name, int expect_w, int expect_h) {
+    name_ = name;
+    expect_w_ = expect_w;
+    expect_h_ = expect_h;
+  }
+  // One attempt to map the slot (no wait). True once open.
+  bool try_open(camera_link::LinkError& why);
+  bool is_open() const { return open_; }
+  hal::ReadStatus grab(hal::CameraFrame& out) override;
+  bool size_mismatch() const { return mismatch_; }
+  uint32_t bad_width() const { return bad_w_; }
+  uint32_t bad_height() const { return bad_h_; }
+  const std::string& name() const { return name_; }
+
+ private:
+  camera_link::FrameReader reader_;
+  std::string name_;
+  int expect_w_ = 0, expect_h_ = 0;
+  bool open_ = false;
+  bool mismatch_ = false;
+  uint32_t bad_w_ = 0, bad_h_ = 0;
+};
+
+// ---- model -----------------------------------------------------------------------------------
+// An int8 .mtrl read from a file, validated (nn::format::decode), and an Int8Engine prepared
+// on an arena of its preset's size. Everything is allocated here, once, at init.
+class LoadedModel {
+ public:
+  // Returns false with a one-line reason naming the file (missing, unreadable, not an int8
+  // model, corrupt, unknown preset).
+  bool load(const std::string& path, std::string& error);
+  nn::Int8Engine& engine() { return engine_; }
+  const nn::Preset& preset() const { return *preset_; }
+  std::size_t file_bytes() const { return file_size_; }
+
+ private:
+  struct Free {
+    void operator()(std::byte* p) const;
+  };
+  std::unique_ptr<std::byte, Free> file_;
+  std::unique_ptr<std::byte, Free> arena_;
+  std::size_t file_size_ = 0;
+  nn::format::ModelView view_{};
+  const nn::Preset* preset_ = nullptr;
+  nn::Int8Engine engine_;
+};
+
+// ---- network log -----------------------------------------------------------------------------
+// CSV, one row per network output the firmware received: see kNetworkLogHeader.
+inline constexpr const char* kNetworkLogHeader =
+    "time_us,frame_us,x,y,z,qw,qx,qy,qz,result,est_n_m,est_e_m,est_d_m,est_height_m,est_yaw_deg,"
+    "est_valid";
+class NetworkLog {
+ public:
+  NetworkLog() = default;
+  ~NetworkLog();
+  NetworkLog(const NetworkLog&) = delete;
+  NetworkLog& operator=(const NetworkLog&) = delete;
+  bool open(const std::string& path, std::string& error);
+  bool is_open() const { return f_ != nullptr; }
+  // result: "accepted" or a short reject reason (see result_token()).
+  void row(uint64_t time_us, uint64_t frame_us, std::span<const float, 7> v, const char* result,
+           std::span<const float, 3> est_ned, float est_height, float est_yaw_deg, bool est_valid);
+  void flush();
+
+ private:
+  std::FILE* f_ = nullptr;
+};
+// autonomy::Reason index -> CSV token ("accepted", "not_finite", "waypoint_range", ...).
+const char* result_token(uint8_t reason);
 
 // ---- storage -------------------------------------------------------------------------------
 // Storage of kSize bytes mirrored in a file. A missing file reads as erased (0xFF); a file of

@@ -5,10 +5,14 @@
 #include <sys/un.h>
 #include <unistd.h>
 
+#include <time.h>
+
 #include <cerrno>
+#include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <new>
 
 #include "boards/sitl/sitl.hpp"
 
@@ -28,19 +32,48 @@ bool parse_u32(const std::string& s, uint32_t& out) {
   out = v;
   return true;
 }
+
+bool parse_u64(const std::string& s, uint64_t& out) {
+  if (s.empty() || s.size() > 19) return false;
+  uint64_t v = 0;
+  for (char c : s) {
+    if (c < '0' || c > '9') return false;
+    v = v * 10 + static_cast<uint64_t>(c - '0');
+  }
+  out = v;
+  return true;
+}
+
+bool parse_double(const std::string& s, double& out) {
+  if (s.empty()) return false;
+  char* end = nullptr;
+  errno = 0;
+  const double v = std::strtod(s.c_str(), &end);
+  if (errno != 0 || end == s.c_str() || *end != '\0' || !std::isfinite(v)) return false;
+  out = v;
+  return true;
+}
 }  // namespace
 
 const char* usage() {
   return "usage: canopy-fw --bus vcan0|local:NAME [--console stdio|unix:PATH|none]\n"
-         "                 [--params FILE] [--loop-rate HZ] [--help]\n"
+         "                 [--params FILE] [--loop-rate HZ] [--camera NAME] [--model FILE]\n"
+         "                 [--network-log FILE] [--network-slice-macs N] [--cpu-scale X] [--help]\n"
          "  --bus        CAN bus to join as DroneCAN node 1 (kernel SocketCAN interface or\n"
          "               the userspace shared-memory bus local:NAME); required, printed at start\n"
          "  --console    where the CLI lives: stdio (default), unix:PATH (a Unix stream\n"
          "               socket the TUI connects to), none\n"
          "  --params     file that persists parameters (`save` writes it); default: in memory\n"
          "  --loop-rate  gyro loop rate in Hz, 100..8000 (default 1000, the RawIMU rate)\n"
-         "Lockstep: the clock is the latest RawIMU timestamp; after each RawIMU the firmware\n"
-         "runs everything due and publishes one esc.RawCommand.\n";
+         "  --camera     camera = the sitl/camera_link slot NAME (/dev/shm/canopy-cam-NAME,\n"
+         "               canopy-sim --camera-name); retried until it appears (no_frame meanwhile)\n"
+         "  --model      int8 .mtrl model for autonomous mode, loaded and prepared at start\n"
+         "  --network-log  CSV with one row per network output (values, verdict, estimate)\n"
+         "  --network-slice-macs  multiply-accumulates per network slice (default 250000)\n"
+         "  --cpu-scale  firmware time charged per host CPU time for deadlines (default 1)\n"
+         "Lockstep: the clock is the latest RawIMU timestamp, pushed later when the firmware's\n"
+         "own CPU time overran the step; after each RawIMU the firmware runs everything due\n"
+         "and publishes one esc.RawCommand.\n";
 }
 
 ParseResult parse_options(int argc, const char* const* argv) {
@@ -63,7 +96,9 @@ ParseResult parse_options(int argc, const char* const* argv) {
       inline_value = true;
     }
     const bool known = name == "--bus" || name == "--console" || name == "--params" ||
-                       name == "--loop-rate";
+                       name == "--loop-rate" || name == "--camera" || name == "--model" ||
+                       name == "--network-log" || name == "--network-slice-macs" ||
+                       name == "--cpu-scale";
     if (!known) {
       r.error = "unknown flag '" + flag + "'";
       return r;
@@ -108,6 +143,33 @@ ParseResult parse_options(int argc, const char* const* argv) {
         return r;
       }
       r.options.loop_rate_hz = hz;
+    } else if (name == "--camera") {
+      char path[camera_link::kMaxNameChars + 16];
+      if (!camera_link::slot_path(value.c_str(), path)) {
+        r.error = "--camera '" + value + "': a slot name is 1.." +
+                  std::to_string(camera_link::kMaxNameChars) + " characters of [A-Za-z0-9_.-]";
+        return r;
+      }
+      r.options.camera_name = value;
+    } else if (name == "--model") {
+      r.options.model_file = value;
+    } else if (name == "--network-log") {
+      r.options.network_log = value;
+    } else if (name == "--network-slice-macs") {
+      uint64_t macs = 0;
+      if (!parse_u64(value, macs) || macs == 0 || macs > kMaxSliceMacs) {
+        r.error = "--network-slice-macs '" + value + "': expected an integer in [1, " +
+                  std::to_string(kMaxSliceMacs) + "]";
+        return r;
+      }
+      r.options.network_slice_macs = macs;
+    } else if (name == "--cpu-scale") {
+      double x = 0.0;
+      if (!parse_double(value, x) || x < kMinCpuScale || x > kMaxCpuScale) {
+        r.error = "--cpu-scale '" + value + "': expected a number in [0.01, 1000]";
+        return r;
+      }
+      r.options.cpu_scale = x;
     }
   }
   if (!have_bus) {
@@ -116,6 +178,157 @@ ParseResult parse_options(int argc, const char* const* argv) {
   }
   r.ok = true;
   return r;
+}
+
+// ---- clocks --------------------------------------------------------------------------------
+uint64_t ThreadCpuClock::now_us() const {
+  timespec ts{};
+  ::clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return static_cast<uint64_t>(ts.tv_sec) * 1'000'000u + static_cast<uint64_t>(ts.tv_nsec) / 1000u;
+}
+
+void DeadlineClock::begin_step(uint64_t sample_us) {
+  const uint64_t cpu = cpu_->now_us();
+  // Before the first step the CPU went to start-up (model, params): it delays nothing.
+  const uint64_t used = steps_ == 0 || cpu < cpu_mark_us_ ? 0 : cpu - cpu_mark_us_;
+  last_work_us_ = static_cast<uint64_t>(static_cast<double>(used) * scale_);
+  const uint64_t busy_until = steps_ == 0 ? 0 : step_us_ + last_work_us_;
+  uint64_t b = sample_us > busy_until ? sample_us : busy_until;
+  if (b < step_us_) b = step_us_;   // never backwards (a sample older than the last step)
+  last_late_us_ = b > sample_us ? b - sample_us : 0;
+  if (last_late_us_ > 0) {
+    ++late_steps_;
+    if (last_late_us_ > max_lateness_us_) max_lateness_us_ = last_late_us_;
+  }
+  step_us_ = b;
+  cpu_mark_us_ = cpu;
+  ++steps_;
+}
+
+// ---- camera ----------------------------------------------------------------------------------
+bool SlotCamera::try_open(camera_link::LinkError& why) {
+  if (open_) return true;
+  why = reader_.open(name_.c_str());
+  open_ = why == camera_link::LinkError::kNone;
+  return open_;
+}
+
+hal::ReadStatus SlotCamera::grab(hal::CameraFrame& out) {
+  if (!open_) return hal::ReadStatus::kNoData;
+  const hal::ReadStatus st = reader_.grab(out);
+  if (st != hal::ReadStatus::kNew) return st;
+  if (out.width != expect_w_ || out.height != expect_h_) {
+    if (!mismatch_) {
+      bad_w_ = out.width;
+      bad_h_ = out.height;
+    }
+    mismatch_ = true;
+    return hal::ReadStatus::kFault;
+  }
+  return st;
+}
+
+// ---- model -----------------------------------------------------------------------------------
+void LoadedModel::Free::operator()(std::byte* p) const { ::operator delete[](p, std::align_val_t{nn::kArenaAlignment}); }
+
+namespace {
+std::byte* aligned_bytes(std::size_t n) {
+  return static_cast<std::byte*>(::operator new[](n == 0 ? 1 : n, std::align_val_t{nn::kArenaAlignment}, std::nothrow));
+}
+}  // namespace
+
+bool LoadedModel::load(const std::string& path, std::string& error) {
+  std::FILE* f = std::fopen(path.c_str(), "rb");
+  if (f == nullptr) {
+    error = "--model " + path + ": cannot open: " + std::strerror(errno);
+    return false;
+  }
+  std::fseek(f, 0, SEEK_END);
+  const long size = std::ftell(f);
+  std::fseek(f, 0, SEEK_SET);
+  if (size <= 0) {
+    std::fclose(f);
+    error = "--model " + path + ": empty or unreadable file";
+    return false;
+  }
+  file_size_ = static_cast<std::size_t>(size);
+  file_.reset(aligned_bytes(file_size_));
+  if (!file_) {
+    std::fclose(f);
+    error = "--model " + path + ": out of memory for " + std::to_string(file_size_) + " bytes";
+    return false;
+  }
+  const std::size_t n = std::fread(file_.get(), 1, file_size_, f);
+  std::fclose(f);
+  if (n != file_size_) {
+    error = "--model " + path + ": short read";
+    return false;
+  }
+  const std::span<const std::byte> bytes(file_.get(), file_size_);
+  const auto pre = nn::format::peek_preset(bytes);
+  if (!pre) {
+    error = "--model " + path + ": not a model: " + pre.error().what();
+    return false;
+  }
+  preset_ = *pre;
+  const auto view = nn::format::decode(bytes, *preset_, nn::format::ModelKind::int8);
+  if (!view) {
+    error = "--model " + path + ": " + view.error().what();
+    return false;
+  }
+  view_ = *view;
+  const std::size_t arena_size = nn::Int8Engine::arena_bytes(*preset_);
+  arena_.reset(aligned_bytes(arena_size));
+  if (!arena_) {
+    error = "--model " + path + ": out of memory for the arena";
+    return false;
+  }
+  const auto prep = engine_.prepare(view_, std::span<std::byte>(arena_.get(), arena_size));
+  if (!prep) {
+    error = "--model " + path + ": engine refused it: " + prep.error().what();
+    return false;
+  }
+  return true;
+}
+
+// ---- network log -----------------------------------------------------------------------------
+const char* result_token(uint8_t reason) {
+  static constexpr const char* kTokens[] = {"accepted",      "no_output",  "not_finite",
+                                            "waypoint_range", "quat_norm", "stale",
+                                            "from_future",   "no_estimate"};
+  return reason < sizeof(kTokens) / sizeof(kTokens[0]) ? kTokens[reason] : "unknown";
+}
+
+NetworkLog::~NetworkLog() {
+  if (f_ != nullptr) std::fclose(f_);
+}
+
+bool NetworkLog::open(const std::string& path, std::string& error) {
+  f_ = std::fopen(path.c_str(), "w");
+  if (f_ == nullptr) {
+    error = "--network-log " + path + ": cannot create: " + std::strerror(errno);
+    return false;
+  }
+  std::fprintf(f_, "%s\n", kNetworkLogHeader);
+  std::fflush(f_);
+  return true;
+}
+
+void NetworkLog::row(uint64_t time_us, uint64_t frame_us, std::span<const float, 7> v,
+                     const char* result, std::span<const float, 3> est_ned, float est_height,
+                     float est_yaw_deg, bool est_valid) {
+  if (f_ == nullptr) return;
+  std::fprintf(f_, "%llu,%llu", static_cast<unsigned long long>(time_us),
+               static_cast<unsigned long long>(frame_us));
+  for (float x : v) std::fprintf(f_, ",%.6g", static_cast<double>(x));
+  std::fprintf(f_, ",%s,%.4f,%.4f,%.4f,%.4f,%.2f,%d\n", result, static_cast<double>(est_ned[0]),
+               static_cast<double>(est_ned[1]), static_cast<double>(est_ned[2]),
+               static_cast<double>(est_height), static_cast<double>(est_yaw_deg),
+               est_valid ? 1 : 0);
+}
+
+void NetworkLog::flush() {
+  if (f_ != nullptr) std::fflush(f_);
 }
 
 // ---- FileStorage ---------------------------------------------------------------------------
