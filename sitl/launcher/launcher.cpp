@@ -20,6 +20,7 @@
 #include <sstream>
 
 #include "drivers/socketcan/socketcan.hpp"
+#include "nn/format/format.hpp"
 #include "sitl/mission/mission.hpp"
 
 namespace canopy::sitl::launcher {
@@ -84,11 +85,168 @@ std::string find_binary(const std::string& name, std::string& error) {
   }
   const std::string dir = self_dir();
   const std::string candidates[] = {dir + "/" + name, dir + "/../boards/sitl/" + name, dir + "/../sitl/sim/" + name,
+                                    dir + "/../sitl/collect/" + name, dir + "/../sitl/evaluate/" + name,
                                     dir + "/../bin/" + name};
   for (const std::string& c : candidates)
     if (is_executable(c)) return c;
   error = "cannot find " + name + " next to the canopy binary (" + dir + ") or in the build tree; build it (cmake --build --preset sitl) or set $" + env;
   return {};
+}
+
+namespace {
+constexpr const char* kForestModel = "f405_forest_int8.mtrl";
+constexpr const char* kSyntheticModel = "f405_synthetic_int8.mtrl";
+constexpr int kModelSearchLevels = 5;   // bin/ -> build/<preset>/ -> build/ -> repo
+
+bool is_file(const std::string& p) {
+  struct stat st{};
+  return ::stat(p.c_str(), &st) == 0 && S_ISREG(st.st_mode);
+}
+
+std::vector<std::string> model_dirs() {
+  std::vector<std::string> dirs;
+  if (const char* e = std::getenv("CANOPY_MODEL_DIR"); e && *e) dirs.emplace_back(e);
+  std::string up = self_dir();
+  for (int i = 0; i < kModelSearchLevels; ++i) {
+    dirs.push_back(up + "/nn/models");
+    up += "/..";
+  }
+#ifdef CANOPY_SOURCE_DIR
+  dirs.push_back(std::string(CANOPY_SOURCE_DIR) + "/nn/models");
+#endif
+  return dirs;
+}
+
+// "--flag value" lines of canopy-fw's end-of-run summary: "key=value" pairs into an object.
+nlohmann::json parse_pairs(const std::string& line) {
+  nlohmann::json o = nlohmann::json::object();
+  std::istringstream in(line);
+  std::string tok;
+  while (in >> tok) {
+    const auto eq = tok.find('=');
+    if (eq == std::string::npos || eq == 0) continue;
+    const std::string k = tok.substr(0, eq), v = tok.substr(eq + 1);
+    char* end = nullptr;
+    const double d = std::strtod(v.c_str(), &end);
+    if (!v.empty() && end != nullptr && *end == '\0') {
+      o[k] = d;
+    } else {
+      o[k] = v;
+    }
+  }
+  return o;
+}
+
+// The firmware's end-of-run lines: tasks, deadline, network.
+void add_fw_summary(const std::string& fw_text, nlohmann::json& fwj) {
+  std::istringstream in(fw_text);
+  std::string line;
+  nlohmann::json tasks = nlohmann::json::object();
+  while (std::getline(in, line)) {
+    if (line.rfind("canopy-fw: task ", 0) == 0) {
+      std::istringstream ls(line.substr(16));
+      std::string name, rest;
+      ls >> name;
+      std::getline(ls, rest);
+      tasks[name] = parse_pairs(rest);
+    } else if (line.rfind("canopy-fw: deadline ", 0) == 0) {
+      fwj["deadline"] = parse_pairs(line.substr(20));
+    } else if (line.rfind("canopy-fw: network ", 0) == 0) {
+      std::string body = line.substr(19);
+      const auto hr = body.find(" hold_reason=\"");
+      if (hr != std::string::npos) {
+        const std::string reason = body.substr(hr + 14, body.size() - hr - 15);
+        body = body.substr(0, hr);
+        fwj["network"] = parse_pairs(body);
+        fwj["network"]["hold_reason"] = reason;
+      } else {
+        fwj["network"] = parse_pairs(body);
+      }
+    }
+  }
+  if (!tasks.empty()) fwj["tasks"] = tasks;
+  // Rate-loop deadline misses: the real-time chain's late starts, skipped samples, overruns.
+  if (!tasks.empty()) {
+    double late = 0, missed = 0, overruns = 0;
+    for (const char* n : {"imu", "rate", "motors"}) {
+      if (!tasks.contains(n)) continue;
+      late += tasks[n].value("late", 0.0);
+      missed += tasks[n].value("missed", 0.0);
+      overruns += tasks[n].value("overruns", 0.0);
+    }
+    fwj["rate_loop"] = {{"late", late}, {"missed", missed}, {"overruns", overruns}};
+  }
+}
+}  // namespace
+
+std::string find_default_model(std::string& error) {
+  const std::vector<std::string> dirs = model_dirs();
+  for (const char* name : {kForestModel, kSyntheticModel}) {
+    for (const std::string& d : dirs) {
+      if (is_file(d + "/" + name)) return d + "/" + name;
+    }
+  }
+  error = std::string("no default model: neither ") + kForestModel + " nor " + kSyntheticModel +
+          " found in nn/models above " + self_dir() + " (or $CANOPY_MODEL_DIR); pass --model FILE";
+  return {};
+}
+
+bool resolve_autonomy(const AutonomyOptions& a, const std::string& bus, const std::string& network_log,
+                      AutonomySetup& out, std::string& error) {
+  out = AutonomySetup{};
+  if (!a.enabled()) return true;
+  const std::string env = a.env.empty() ? "forest" : a.env;
+  if (env != "forest" && env != "mountain" && env != "plain") {
+    error = "--env '" + env + "': expected forest, mountain or plain";
+    return false;
+  }
+  std::string model = a.model;
+  if (model.empty()) {
+    model = find_default_model(error);
+    if (model.empty()) return false;
+  }
+  // The preset says the camera size; canopy-fw validates the whole file again.
+  std::ifstream f(model, std::ios::binary);
+  if (!f) {
+    error = "--model " + model + ": cannot open: " + std::strerror(errno);
+    return false;
+  }
+  std::vector<char> head(nn::format::kHeaderBytes + nn::format::kCrcBytes);
+  f.read(head.data(), static_cast<std::streamsize>(head.size()));
+  const auto pre = nn::format::peek_preset(std::span<const std::byte>(
+      reinterpret_cast<const std::byte*>(head.data()), static_cast<std::size_t>(f.gcount())));
+  if (!pre) {
+    error = "--model " + model + ": not a model file: " + pre.error().what();
+    return false;
+  }
+  const nn::Preset& p = **pre;
+  std::string name = bus.rfind("local:", 0) == 0 ? bus.substr(6) : bus;
+  std::replace_if(name.begin(), name.end(), [](char c) { return !(std::isalnum(static_cast<unsigned char>(c)) || c == '_' || c == '.' || c == '-'); }, '_');
+  const std::string cam = std::to_string(p.input_w) + "x" + std::to_string(p.input_h) + "@" + std::to_string(kCameraRateHz);
+  out.model = model;
+  out.sim_args = {"--env", env, "--camera", cam, "--camera-name", name};
+  if (!a.env_seed.empty()) out.sim_args.insert(out.sim_args.end(), {"--env-seed", a.env_seed});
+  out.fw_args = {"--camera", name, "--model", model};
+  if (!network_log.empty()) out.fw_args.insert(out.fw_args.end(), {"--network-log", network_log});
+  out.summary = "autonomy: env " + env + (a.env_seed.empty() ? "" : " (seed " + a.env_seed + ")") + ", camera " + cam +
+                " on slot " + name + ", model " + model + " (preset " + std::string(p.name) + ")";
+  return true;
+}
+
+int exec_tool(const std::string& name, const std::string& what, const std::vector<std::string>& args) {
+  std::string err;
+  const std::string bin = find_binary(name, err);
+  if (bin.empty()) {
+    std::fprintf(stderr, "canopy: error: %s is not built (%s): %s\n", name.c_str(), what.c_str(), err.c_str());
+    return 2;
+  }
+  std::vector<char*> argv;
+  argv.push_back(const_cast<char*>(bin.c_str()));
+  for (const std::string& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+  argv.push_back(nullptr);
+  ::execv(bin.c_str(), argv.data());
+  std::fprintf(stderr, "canopy: error: cannot run %s: %s\n", bin.c_str(), std::strerror(errno));
+  return 1;
 }
 
 ProcessGroup::~ProcessGroup() { terminate_all(); }
@@ -223,10 +381,21 @@ int run_command(const RunOptions& o) {
   }
   const std::string fw_log = o.json + ".fw.log";
   const std::string sim_log = o.json + ".sim.log";
+  const std::string net_log = o.json + ".network.csv";
   ::unlink(fw_log.c_str());
   ::unlink(sim_log.c_str());
+  AutonomySetup autonomy;
+  if (!resolve_autonomy(o.autonomy, bus, net_log, autonomy, err)) {
+    std::fprintf(stderr, "canopy: error: %s\n", err.c_str());
+    if (own_bus) socketcan::unlink_local_bus(local_name);
+    return 2;
+  }
+  if (!o.quiet && !autonomy.summary.empty()) std::fprintf(stderr, "canopy: %s\n", autonomy.summary.c_str());
   ProcessGroup group;
-  const pid_t fw_pid = group.spawn({fw, "--bus", bus, "--console", "none"}, fw_log, err);
+  std::vector<std::string> fw_argv = {fw, "--bus", bus, "--console", "none"};
+  fw_argv.insert(fw_argv.end(), autonomy.fw_args.begin(), autonomy.fw_args.end());
+  fw_argv.insert(fw_argv.end(), o.fw_args.begin(), o.fw_args.end());
+  const pid_t fw_pid = group.spawn(fw_argv, fw_log, err);
   if (fw_pid < 0) {
     std::fprintf(stderr, "canopy: error: %s\n", err.c_str());
     return 1;
@@ -235,6 +404,7 @@ int run_command(const RunOptions& o) {
   if (!o.csv.empty()) sim_argv.insert(sim_argv.end(), {"--csv", o.csv});
   if (!o.airframe.empty()) sim_argv.insert(sim_argv.end(), {"--airframe", o.airframe});
   if (!o.candump.empty()) sim_argv.insert(sim_argv.end(), {"--log-candump", o.candump});
+  sim_argv.insert(sim_argv.end(), autonomy.sim_args.begin(), autonomy.sim_args.end());
   sim_argv.insert(sim_argv.end(), o.sim_args.begin(), o.sim_args.end());
   const pid_t sim_pid = group.spawn(sim_argv, sim_log, err);
   if (sim_pid < 0) {
@@ -279,6 +449,11 @@ int run_command(const RunOptions& o) {
     fwj["rx_rejected"] = std::strtoull(fw_text.c_str() + pos + 12, nullptr, 10);
   if (const auto pos = fw_text.rfind("shutting down after "); pos != std::string::npos)
     fwj["steps"] = std::strtoull(fw_text.c_str() + pos + 20, nullptr, 10);
+  add_fw_summary(fw_text, fwj);
+  if (!autonomy.model.empty()) {
+    fwj["model"] = autonomy.model;
+    fwj["network_log"] = net_log;
+  }
   j["firmware"] = fwj;
   j["launcher"] = {{"script", o.script}, {"bus", bus}, {"sim_exit_status", sim_rc}, {"sim_log", sim_log}};
   if (fw_died && j.value("ok", false)) {

@@ -39,6 +39,36 @@ class ProcessGroup {
   std::vector<pid_t> alive_;
 };
 
+// Autonomous flight setup shared by `run` and `fly`: any of these turns it on. canopy-sim then
+// gets --env KIND [--env-seed S] --camera WxH@20 --camera-name NAME (WxH: the model preset's
+// input; NAME: the bus name without "local:") and canopy-fw --camera NAME --model FILE
+// --network-log FILE.
+struct AutonomyOptions {
+  bool autonomous = false;      // --autonomous
+  std::string env;              // --env forest|mountain|plain (default forest)
+  std::string env_seed;         // --env-seed S
+  std::string model;            // --model FILE (default: find_default_model())
+  bool enabled() const { return autonomous || !env.empty() || !model.empty() || !env_seed.empty(); }
+};
+
+struct AutonomySetup {
+  std::vector<std::string> sim_args;
+  std::vector<std::string> fw_args;
+  std::string model;            // resolved path
+  std::string summary;          // one line for the user
+};
+inline constexpr int kCameraRateHz = 20;
+
+// nn/models/f405_forest_int8.mtrl if present, else f405_synthetic_int8.mtrl: looked up under
+// $CANOPY_MODEL_DIR, then nn/models in the directories above the canopy binary, then the source
+// tree it was built from. Empty with `error` when neither exists.
+std::string find_default_model(std::string& error);
+// False with `error` (a bad env, a missing / unreadable / non-model file).
+bool resolve_autonomy(const AutonomyOptions& a, const std::string& bus, const std::string& network_log,
+                      AutonomySetup& out, std::string& error);
+// `canopy collect|evaluate ARGS`: exec the tool binary with ARGS; says clearly if it is not built.
+int exec_tool(const std::string& name, const std::string& what, const std::vector<std::string>& args);
+
 struct RunOptions {
   std::string script;
   std::string json;
@@ -50,6 +80,8 @@ struct RunOptions {
   std::string candump;
   std::vector<std::string> sim_args;   // after `--`: passed to canopy-sim verbatim
   bool quiet = false;
+  AutonomyOptions autonomy;
+  std::vector<std::string> fw_args;    // --fw-arg ARG (repeatable): passed to canopy-fw
 };
 
 struct FlyOptions {
@@ -58,11 +90,14 @@ struct FlyOptions {
   std::string seed = "1";
   std::string airframe;
   std::vector<std::string> sim_args;
+  AutonomyOptions autonomy;
+  std::vector<std::string> fw_args;
 };
 
 int run_command(const RunOptions& options);
 int fly_command(const FlyOptions& options);
+// network_log: canopy-fw's --network-log CSV (empty: no network); the HUD tails it.
 int tui_main(const std::string& pilot_socket, const std::string& console_socket, const std::string& bus,
-             ProcessGroup& group, pid_t sim, pid_t fw);
+             ProcessGroup& group, pid_t sim, pid_t fw, const std::string& network_log = "");
 
 }  // namespace canopy::sitl::launcher

@@ -2,6 +2,7 @@
 #include <cstdio>
 #include <cstring>
 #include <string>
+#include <vector>
 
 #include "sitl/launcher/launcher.hpp"
 
@@ -13,7 +14,14 @@ const char* kUsage =
     "             [--seed N] [--airframe FILE] [--log-candump FILE] [--quiet] [-- CANOPY-SIM FLAGS...]\n"
     "      fly a mission script headless (format: docs/sitl.md) and write a JSON summary + CSV\n"
     "  canopy fly [--bus vcan0|local:NAME] [--speed realtime|N] [--seed N] [--airframe FILE] [-- SIM FLAGS...]\n"
-    "      fly from the keyboard in this terminal (keys: docs/sitl.md)\n";
+    "      fly from the keyboard in this terminal (keys: docs/sitl.md)\n"
+    "  autonomy (run and fly): [--autonomous] [--env forest|mountain|plain] [--env-seed S] [--model FILE]\n"
+    "      any of them: canopy-sim renders the 20 Hz camera in that world (default forest) and\n"
+    "      canopy-fw runs the int8 model (default nn/models/f405_forest_int8.mtrl, else\n"
+    "      f405_synthetic_int8.mtrl) in autonomous mode (mission `mode auto`, TUI key 5)\n"
+    "  --fw-arg ARG (run and fly, repeatable): one more canopy-fw flag, e.g. --fw-arg --cpu-scale=20\n"
+    "  canopy collect ARGS...    runs canopy-collect (sitl/collect) with ARGS\n"
+    "  canopy evaluate ARGS...   runs canopy-evaluate (sitl/evaluate) with ARGS\n";
 
 int usage_error(const std::string& msg) {
   std::fprintf(stderr, "canopy: error: %s\n%s", msg.c_str(), kUsage);
@@ -29,7 +37,12 @@ int main(int argc, char** argv) {
     return argc < 2 ? 2 : 0;
   }
   const std::string cmd = argv[1];
-  if (cmd != "run" && cmd != "fly") return usage_error("unknown command '" + cmd + "' (run, fly)");
+  if (cmd == "collect" || cmd == "evaluate") {
+    const std::vector<std::string> args(argv + 2, argv + argc);
+    return exec_tool("canopy-" + cmd, cmd == "collect" ? "sitl/collect" : "sitl/evaluate", args);
+  }
+  if (cmd != "run" && cmd != "fly")
+    return usage_error("unknown command '" + cmd + "' (run, fly, collect, evaluate)");
   RunOptions r;
   FlyOptions f;
   for (int i = 2; i < argc; ++i) {
@@ -42,6 +55,10 @@ int main(int argc, char** argv) {
       r.quiet = true;
       continue;
     }
+    if (a == "--autonomous") {
+      r.autonomy.autonomous = f.autonomy.autonomous = true;
+      continue;
+    }
     if (i + 1 >= argc) return usage_error(a + " needs a value");
     const std::string v = argv[++i];
     if (a == "--bus") {
@@ -52,6 +69,15 @@ int main(int argc, char** argv) {
       r.seed = f.seed = v;
     } else if (a == "--airframe") {
       r.airframe = f.airframe = v;
+    } else if (a == "--fw-arg") {
+      r.fw_args.push_back(v);
+      f.fw_args.push_back(v);
+    } else if (a == "--env") {
+      r.autonomy.env = f.autonomy.env = v;
+    } else if (a == "--env-seed") {
+      r.autonomy.env_seed = f.autonomy.env_seed = v;
+    } else if (a == "--model") {
+      r.autonomy.model = f.autonomy.model = v;
     } else if (cmd == "run" && a == "--script") {
       r.script = v;
     } else if (cmd == "run" && a == "--json") {

@@ -123,6 +123,81 @@ class CliPane {
   std::string partial_;
 };
 
+// Tails canopy-fw's --network-log CSV: outputs per second of sim time, the last verdict.
+class NetworkTail {
+ public:
+  explicit NetworkTail(std::string path) : path_(std::move(path)) {}
+  ~NetworkTail() {
+    if (fd_ >= 0) ::close(fd_);
+  }
+  bool enabled() const { return !path_.empty(); }
+  void poll() {
+    if (path_.empty()) return;
+    if (fd_ < 0) fd_ = ::open(path_.c_str(), O_RDONLY | O_CLOEXEC | O_NONBLOCK);
+    if (fd_ < 0) return;
+    char buf[8192];
+    for (int guard = 0; guard < 16; ++guard) {
+      const ssize_t n = ::read(fd_, buf, sizeof buf);
+      if (n <= 0) break;
+      partial_.append(buf, static_cast<std::size_t>(n));
+    }
+    for (std::size_t nl = partial_.find('\n'); nl != std::string::npos; nl = partial_.find('\n')) {
+      line(partial_.substr(0, nl));
+      partial_.erase(0, nl + 1);
+    }
+  }
+  // One HUD line for sim time t_s.
+  std::string describe(double t_s, bool auto_mode) const {
+    char text[160];
+    if (rows_.empty()) {
+      std::snprintf(text, sizeof text, "network: no outputs yet%s", auto_mode ? " (waiting for camera frames)" : " (runs in mode 5 auto)");
+      return text;
+    }
+    int total = 0, ok = 0;
+    for (const auto& [t, accepted] : rows_) {
+      if (t >= t_s - 1.0) {
+        ++total;
+        ok += accepted ? 1 : 0;
+      }
+    }
+    const bool stale = t_s - last_t_ > kStaleS;
+    if (stale) {
+      std::snprintf(text, sizeof text, "network: HOLD no output for %.1f s%s", t_s - last_t_, auto_mode ? "" : " (not in auto)");
+    } else if (last_result_ != "accepted") {
+      std::snprintf(text, sizeof text, "network: HOLD %s   %d outputs/s", last_result_.c_str(), total);
+    } else {
+      std::snprintf(text, sizeof text, "network: flying  %d outputs/s (%d ok)  x %+.3f y %+.3f z %+.3f", total, ok, last_[0], last_[1], last_[2]);
+    }
+    return text;
+  }
+
+ private:
+  static constexpr double kStaleS = 0.3;   // canopy-fw auto_max_age_ms default
+  void line(const std::string& l) {
+    if (l.empty() || l[0] < '0' || l[0] > '9') return;   // header
+    std::vector<std::string> f;
+    std::size_t start = 0;
+    for (std::size_t c = l.find(','); ; c = l.find(',', start)) {
+      f.push_back(l.substr(start, c == std::string::npos ? std::string::npos : c - start));
+      if (c == std::string::npos) break;
+      start = c + 1;
+    }
+    if (f.size() < 10) return;
+    last_t_ = std::strtod(f[0].c_str(), nullptr) * 1e-6;
+    for (int i = 0; i < 3; ++i) last_[i] = std::strtod(f[static_cast<std::size_t>(2 + i)].c_str(), nullptr);
+    last_result_ = f[9];
+    rows_.emplace_back(last_t_, last_result_ == "accepted");
+    while (!rows_.empty() && rows_.front().first < last_t_ - 2.0) rows_.pop_front();
+  }
+  std::string path_;
+  int fd_ = -1;
+  std::string partial_;
+  std::deque<std::pair<double, bool>> rows_;
+  double last_t_ = 0.0;
+  double last_[3] = {0, 0, 0};
+  std::string last_result_;
+};
+
 // ASCII borders: readable in any terminal and in tmux captures.
 void frame(WINDOW* w) { wborder(w, '|', '|', '-', '-', '+', '+', '+', '+'); }
 
@@ -173,7 +248,8 @@ void draw_map(WINDOW* w, const Telemetry& t, const std::deque<std::pair<double, 
   wnoutrefresh(w);
 }
 
-void draw_hud(WINDOW* w, const Telemetry& t, const Sticks& s, bool cli_focus, const std::string& bus) {
+void draw_hud(WINDOW* w, const Telemetry& t, const Sticks& s, bool cli_focus, const std::string& bus,
+              const NetworkTail& net) {
   werase(w);
   frame(w);
   mvwprintw(w, 0, 2, " canopy fly ");
@@ -201,6 +277,7 @@ void draw_hud(WINDOW* w, const Telemetry& t, const Sticks& s, bool cli_focus, co
          j["motors"][2].get<double>(), j["motors"][3].get<double>(), j["voltage"].get<double>(), j["current"].get<double>());
     line("loop: %.0f RawCommand/s (sim time)   bus load %.1f %%", j["cmd_rate_hz"].get<double>(), 100.0 * j["bus_load"].get<double>());
     line("collisions %d %s", j["collisions"].get<int>(), j.contains("last_collision") ? j["last_collision"].get<std::string>().c_str() : "");
+    if (net.enabled()) line("%s", net.describe(j["t"].get<double>(), s.mode == FlightMode::kAuto).c_str());
   }
   row++;
   line("sticks  roll %+.2f pitch %+.2f yaw %+.2f thr %.2f  arm %s", s.roll, s.pitch, s.yaw, s.throttle, s.arm ? "ON" : "off");
@@ -235,7 +312,8 @@ void draw_cli(WINDOW* w, const CliPane& cli, const std::string& input, bool focu
 }  // namespace
 
 int tui_main(const std::string& pilot_socket, const std::string& console_socket, const std::string& bus,
-             ProcessGroup& group, pid_t sim, pid_t fw) {
+             ProcessGroup& group, pid_t sim, pid_t fw, const std::string& network_log) {
+  NetworkTail net(network_log);
   const std::string my_path = pilot_socket + ".tui";
   const int fd = ::socket(AF_UNIX, SOCK_DGRAM | SOCK_NONBLOCK | SOCK_CLOEXEC, 0);
   sockaddr_un me = unix_addr(my_path);
@@ -345,6 +423,7 @@ int tui_main(const std::string& pilot_socket, const std::string& console_socket,
       }
     }
     cli.poll();
+    net.poll();
     int st = 0;
     if (group.poll(sim, st)) {
       exit_reason = "canopy-sim exited (status " + std::to_string(st) + "); see its log";
@@ -354,7 +433,7 @@ int tui_main(const std::string& pilot_socket, const std::string& console_socket,
       exit_reason = "canopy-fw exited (status " + std::to_string(st) + "); see its log";
       break;
     }
-    draw_hud(hud, tel, sticks, cli_focus, bus);
+    draw_hud(hud, tel, sticks, cli_focus, bus, net);
     draw_map(map, tel, track);
     draw_cli(cliw, cli, input, cli_focus);
     doupdate();
@@ -404,17 +483,30 @@ int fly_command(const FlyOptions& o) {
   int rc = 1;
   {
     ProcessGroup group;
-    const pid_t fw_pid = group.spawn({fw, "--bus", bus, "--console", "unix:" + console}, dir + "/canopy-fw.log", err);
+    AutonomySetup autonomy;
+    const std::string net_log = dir + "/network.csv";
+    if (!resolve_autonomy(o.autonomy, bus, net_log, autonomy, err)) {
+      std::fprintf(stderr, "canopy: error: %s\n", err.c_str());
+      keep.reset();
+      if (own_bus) socketcan::unlink_local_bus(local_name);
+      return 2;
+    }
+    if (!autonomy.summary.empty()) std::fprintf(stderr, "canopy: %s\n", autonomy.summary.c_str());
+    std::vector<std::string> fargs = {fw, "--bus", bus, "--console", "unix:" + console};
+    fargs.insert(fargs.end(), autonomy.fw_args.begin(), autonomy.fw_args.end());
+    fargs.insert(fargs.end(), o.fw_args.begin(), o.fw_args.end());
+    const pid_t fw_pid = group.spawn(fargs, dir + "/canopy-fw.log", err);
     std::vector<std::string> sargs = {sim, "--bus", bus, "--pilot", "unix:" + pilot, "--speed", o.speed, "--seed", o.seed,
                                       "--csv", dir + "/track.csv", "--json", dir + "/summary.json"};
     if (!o.airframe.empty()) sargs.insert(sargs.end(), {"--airframe", o.airframe});
+    sargs.insert(sargs.end(), autonomy.sim_args.begin(), autonomy.sim_args.end());
     sargs.insert(sargs.end(), o.sim_args.begin(), o.sim_args.end());
     const pid_t sim_pid = fw_pid < 0 ? -1 : group.spawn(sargs, dir + "/canopy-sim.log", err);
     if (fw_pid < 0 || sim_pid < 0) {
       std::fprintf(stderr, "canopy: error: %s\n", err.c_str());
     } else {
       std::fprintf(stderr, "canopy: bus %s, logs and track in %s\n", keep->describe(), dir.c_str());
-      rc = tui_main(pilot, console, keep->describe(), group, sim_pid, fw_pid);
+      rc = tui_main(pilot, console, keep->describe(), group, sim_pid, fw_pid, autonomy.model.empty() ? "" : net_log);
     }
   }
   keep.reset();
