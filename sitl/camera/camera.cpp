@@ -15,6 +15,8 @@ using env::Material;
 
 constexpr double kDegToRad = 3.14159265358979323846 / 180.0;
 constexpr int kMaxSide = 4096;
+constexpr int kCoarseTile = 16;   // pixels per side of the coarse tiles
+constexpr int kFineTile = 8;      // and of the fine tiles (a divisor of kCoarseTile)
 
 // Per-environment look: sky, fog, light and the base colour (RGB 0..1) of every material.
 struct Look {
@@ -82,10 +84,16 @@ inline float hash2(int32_t x, int32_t y) {
   return static_cast<float>(h & 0xFFFFFFu) * (1.0f / 16777216.0f);
 }
 
+// floor() as an integer without the library call (equal to std::floor for |x| < 2^31).
+inline int32_t ifloor(float x) {
+  const auto i = static_cast<int32_t>(x);
+  return i - (x < static_cast<float>(i) ? 1 : 0);
+}
+
 // Smooth value noise in [0, 1), lattice spacing 1.
 inline float vnoise(float x, float y) {
-  const float fx = std::floor(x), fy = std::floor(y);
-  const auto ix = static_cast<int32_t>(fx), iy = static_cast<int32_t>(fy);
+  const int32_t ix = ifloor(x), iy = ifloor(y);
+  const float fx = static_cast<float>(ix), fy = static_cast<float>(iy);
   const float tx = x - fx, ty = y - fy;
   const float sx = tx * tx * (3 - 2 * tx), sy = ty * ty * (3 - 2 * ty);
   const float a = hash2(ix, iy), b = hash2(ix + 1, iy), c = hash2(ix, iy + 1), d = hash2(ix + 1, iy + 1);
@@ -211,7 +219,126 @@ Camera::Camera(const CameraConfig& config) : config_(config) {
       rays_body_[static_cast<std::size_t>(v * config.width + u)] = (tilt * cam.normalized()).cast<float>();
     }
   }
+  // Tile frusta: planes through the centre and the tile's pixel-edge corner rays.
+  auto corner = [&](int u, int v) {
+    const Eigen::Vector3d cam(1.0, (u - 0.5 * config.width) / f, (v - 0.5 * config.height) / f);
+    return Eigen::Vector3d(tilt * cam);
+  };
+  auto make_tile = [&](int u0, int u1, int v0, int v1) {
+    Tile t;
+    t.u0 = u0; t.u1 = u1; t.v0 = v0; t.v1 = v1;
+    const Eigen::Vector3d c00 = corner(u0, v0), c10 = corner(u1, v0), c01 = corner(u0, v1), c11 = corner(u1, v1);
+    const Eigen::Vector3d mid = (c00 + c10 + c01 + c11).normalized();
+    const Eigen::Vector3d pairs[4][2] = {{c00, c01}, {c10, c11}, {c00, c10}, {c01, c11}};
+    for (int k = 0; k < 4; ++k) {
+      Eigen::Vector3d n = pairs[k][0].cross(pairs[k][1]).normalized();
+      if (n.dot(mid) < 0) n = -n;
+      t.plane[k] = n.cast<float>();
+    }
+    return t;
+  };
+  whole_ = make_tile(0, config.width, 0, config.height);
+  for (int v = 0; v < config.height; v += kCoarseTile) {
+    for (int u = 0; u < config.width; u += kCoarseTile) {
+      coarse_.push_back(make_tile(u, std::min(u + kCoarseTile, config.width), v, std::min(v + kCoarseTile, config.height)));
+      const int parent = static_cast<int>(coarse_.size()) - 1;
+      for (int fv = v; fv < std::min(v + kCoarseTile, config.height); fv += kFineTile) {
+        for (int fu = u; fu < std::min(u + kCoarseTile, config.width); fu += kFineTile) {
+          fine_.push_back(make_tile(fu, std::min(fu + kFineTile, config.width), fv, std::min(fv + kFineTile, config.height)));
+          fine_.back().parent = parent;
+        }
+      }
+    }
+  }
 }
+
+namespace {
+
+// A primitive as the per-frame lists see it: a capsule (segment a-b, radius r, relative to the
+// camera centre) containing it, its distance from the camera, and its horizontal bounding circle
+// (relative too) for the per-ray pre-test.
+struct Cand {
+  V3 a, b;
+  float r;
+  float near_m;      // lower bound of the distance to any point of the primitive
+  float cn, ce, cr;  // bounding circle
+  uint32_t prim;
+};
+
+struct Scratch {
+  std::vector<Cand> cands;                // in range and in the frame, nearest first
+  std::vector<uint32_t> coarse_idx, coarse_start, fine_idx, fine_start;   // CSR lists
+};
+
+// Capsule containing primitive p (every shape lies within its radius of the segment).
+void bounding_capsule(const env::Primitive& p, V3& a, V3& b, float& r) {
+  switch (p.shape) {
+    case env::Shape::kCylinder:
+    case env::Shape::kCone:
+    case env::Shape::kCapsule:
+      a = p.a;
+      b = p.b;
+      r = p.radius;
+      return;
+    case env::Shape::kEllipsoid:
+      a = b = p.a;
+      r = p.radius * std::max(1.0f, p.squash);
+      return;
+  }
+  a = b = p.a;
+  r = p.radius;
+}
+
+float segment_distance(const V3& a, const V3& b) {   // from the origin
+  const V3 ab = b - a;
+  const float l2 = ab.squaredNorm();
+  const float s = l2 > 0 ? std::clamp(-a.dot(ab) / l2, 0.0f, 1.0f) : 0.0f;
+  return (a + s * ab).norm();
+}
+
+// False only when the capsule lies entirely outside one of the four planes (with a margin for
+// rounding).
+inline bool touches(const V3 (&n)[4], const Cand& c) {
+  const float margin = 1e-3f + 1e-5f * c.near_m;
+  for (int k = 0; k < 4; ++k) {
+    if (std::max(n[k].dot(c.a), n[k].dot(c.b)) + c.r < -margin) return false;
+  }
+  return true;
+}
+
+constexpr float kRayEps = 1e-4f;   // smallest t accepted for an obstacle hit (as the world's ray cast)
+
+// Nearest obstacle along o + t d, 0 < t <= t_max, among the tile's candidates (nearest first).
+bool cast_obstacles(const env::Environment& w, const Scratch& s, const uint32_t* begin, const uint32_t* end,
+                    const V3& o, const V3& d, float t_max, env::Hit& hit) {
+  const float dh2 = d.x() * d.x() + d.y() * d.y();
+  float best = t_max;
+  int best_k = -1;
+  V3 best_n(0, 0, -1);
+  const auto& prims = w.primitives();
+  for (const uint32_t* it = begin; it != end; ++it) {
+    const Cand& c = s.cands[*it];
+    if (c.near_m >= best) break;   // this and every later candidate lie beyond the best hit
+    const float cross = c.cn * d.y() - c.ce * d.x();
+    if (cross * cross > c.cr * c.cr * dh2) continue;   // the horizontal line misses the circle
+    float t;
+    V3 nrm;
+    if (env::intersect(prims[c.prim], o, d, kRayEps, best, t, nrm)) {
+      best = t;
+      best_k = static_cast<int>(c.prim);
+      best_n = nrm;
+    }
+  }
+  if (best_k < 0) return false;
+  hit.t = best;
+  hit.point = o + best * d;
+  hit.normal = best_n;
+  hit.primitive = best_k;
+  hit.material = prims[static_cast<std::size_t>(best_k)].material;
+  return true;
+}
+
+}  // namespace
 
 bool Camera::render(const env::Environment& world, const Eigen::Vector3d& p_ned, const Eigen::Quaterniond& q,
                     std::span<uint8_t> bgr) const {
@@ -221,30 +348,96 @@ bool Camera::render(const env::Environment& world, const Eigen::Vector3d& p_ned,
   const Eigen::Matrix3f r = q.normalized().toRotationMatrix().cast<float>();
   const V3 o = p_ned.cast<float>();
   const float inv_fog = 1.0f / l.fog_m;
-  uint8_t* out = bgr.data();
-  for (const V3& ray : rays_body_) {
-    const V3 d = r * ray;
-    env::Hit h;
-    V3 c;
-    if (world.raycast(o, d, l.range_m, h)) {
-      const V3 a = albedo(l, kind, h, world);
-      float lambert = std::max(0.0f, h.normal.dot(l.sun));
-      if (h.material == Material::kFoliage || h.material == Material::kBush || h.material == Material::kPine) {
-        lambert = 0.5f * lambert + 0.25f;   // light through leaves: softer terminator
-      }
-      // Under the canopy the ground and lower trunks get less sky light.
-      float shade = l.ambient + l.sun_gain * lambert;
-      if (kind == env::Kind::kForest && h.material != Material::kFoliage) shade *= 0.78f;
-      c = a * shade;
-      const float fog = std::exp(-h.t * inv_fog);
-      c = mix(l.horizon, c, fog);
-    } else {
-      c = sky(l, d);
+  const float range = l.range_m;
+
+  // Per-frame candidate lists: primitives within range and inside the frame, then per coarse
+  // and per fine tile, each list kept nearest first.
+  thread_local Scratch s;
+  s.cands.clear();
+  V3 whole[4];
+  for (int k = 0; k < 4; ++k) whole[k] = r * whole_.plane[k];
+  const auto& prims = world.primitives();
+  for (std::size_t k = 0; k < prims.size(); ++k) {
+    Cand c;
+    bounding_capsule(prims[k], c.a, c.b, c.r);
+    c.a -= o;
+    c.b -= o;
+    c.near_m = std::max(0.0f, segment_distance(c.a, c.b) - c.r);
+    if (c.near_m > range) continue;
+    if (!touches(whole, c)) continue;
+    c.cn = prims[k].bound_n - o.x();
+    c.ce = prims[k].bound_e - o.y();
+    c.cr = prims[k].bound_r * 1.001f + 1e-3f;
+    c.prim = static_cast<uint32_t>(k);
+    s.cands.push_back(c);
+  }
+  std::sort(s.cands.begin(), s.cands.end(),
+            [](const Cand& x, const Cand& y) { return x.near_m < y.near_m || (x.near_m == y.near_m && x.prim < y.prim); });
+  s.coarse_idx.clear();
+  s.coarse_start.assign(1, 0);
+  for (const Tile& t : coarse_) {
+    V3 n[4];
+    for (int k = 0; k < 4; ++k) n[k] = r * t.plane[k];
+    for (std::size_t i = 0; i < s.cands.size(); ++i) {
+      if (touches(n, s.cands[i])) s.coarse_idx.push_back(static_cast<uint32_t>(i));
     }
-    out[0] = to_byte(c.z());
-    out[1] = to_byte(c.y());
-    out[2] = to_byte(c.x());
-    out += 3;
+    s.coarse_start.push_back(static_cast<uint32_t>(s.coarse_idx.size()));
+  }
+  s.fine_idx.clear();
+  s.fine_start.assign(1, 0);
+  for (const Tile& t : fine_) {
+    V3 n[4];
+    for (int k = 0; k < 4; ++k) n[k] = r * t.plane[k];
+    const auto p = static_cast<std::size_t>(t.parent);
+    for (uint32_t i = s.coarse_start[p]; i < s.coarse_start[p + 1]; ++i) {
+      const uint32_t ci = s.coarse_idx[i];
+      if (touches(n, s.cands[ci])) s.fine_idx.push_back(ci);
+    }
+    s.fine_start.push_back(static_cast<uint32_t>(s.fine_idx.size()));
+  }
+
+  uint8_t* out = bgr.data();
+  for (std::size_t ti = 0; ti < fine_.size(); ++ti) {
+    const Tile& t = fine_[ti];
+    const uint32_t* lb = s.fine_idx.data() + s.fine_start[ti];
+    const uint32_t* le = s.fine_idx.data() + s.fine_start[ti + 1];
+    for (int v = t.v0; v < t.v1; ++v) {
+      for (int u = t.u0; u < t.u1; ++u) {
+        const std::size_t px = static_cast<std::size_t>(v) * static_cast<std::size_t>(config_.width) + static_cast<std::size_t>(u);
+        const V3 d = r * rays_body_[px];
+        env::Hit h;
+        bool got;
+        // Looking down the ground is usually nearest and bounds the obstacle search; looking
+        // level or up the obstacles usually are and bound the ground cast.
+        if (d.z() > 0.05f) {
+          const bool ground = world.raycast_ground(o, d, range, h);
+          got = cast_obstacles(world, s, lb, le, o, d, ground ? h.t : range, h) || ground;
+        } else {
+          const bool obstacle = cast_obstacles(world, s, lb, le, o, d, range, h);
+          got = world.raycast_ground(o, d, obstacle ? h.t : range, h) || obstacle;
+        }
+        V3 c;
+        if (got) {
+          const V3 a = albedo(l, kind, h, world);
+          float lambert = std::max(0.0f, h.normal.dot(l.sun));
+          if (h.material == Material::kFoliage || h.material == Material::kBush || h.material == Material::kPine) {
+            lambert = 0.5f * lambert + 0.25f;   // light through leaves: softer terminator
+          }
+          // Under the canopy the ground and lower trunks get less sky light.
+          float shade = l.ambient + l.sun_gain * lambert;
+          if (kind == env::Kind::kForest && h.material != Material::kFoliage) shade *= 0.78f;
+          c = a * shade;
+          const float fog = std::exp(-h.t * inv_fog);
+          c = mix(l.horizon, c, fog);
+        } else {
+          c = sky(l, d);
+        }
+        uint8_t* o3 = out + 3 * px;
+        o3[0] = to_byte(c.z());
+        o3[1] = to_byte(c.y());
+        o3[2] = to_byte(c.x());
+      }
+    }
   }
   return true;
 }

@@ -1,8 +1,9 @@
 // sitl/camera: software camera for SITL: casts one ray per pixel into a sitl/environments world
 // and shades it (Lambert + ambient, sky gradient with sun glow, distance fog, procedural bark /
 // foliage / grass / litter / snow / rock textures), producing 8-bit BGR frames (HWC, top row
-// first). Host-only. The ray table is built once per configuration; render() allocates nothing
-// and writes into the caller's buffer; deterministic (no noise that changes between frames).
+// first). Host-only. The ray table is built once per configuration; render() writes into the
+// caller's buffer and, after its first frames on a thread, allocates nothing (per-thread scratch
+// for the per-frame primitive lists); deterministic (no noise that changes between frames).
 // AsyncRenderer renders one frame at a time on its own thread (begin at the capture pose,
 // finish later) so the render overlaps the caller's work; it never changes what is drawn.
 #pragma once
@@ -54,6 +55,16 @@ class Camera {
  private:
   CameraConfig config_;
   std::vector<Eigen::Vector3f> rays_body_;   // unit directions in the body frame, row-major
+  // Image tiles and the four planes (through the camera centre, inward unit normals, body
+  // frame) bounding the rays of their pixels: per frame, each tile gets the list of primitives
+  // its rays can reach (coherent rays), coarse tiles first, fine tiles from their parent's list.
+  struct Tile {
+    int u0 = 0, u1 = 0, v0 = 0, v1 = 0;   // pixel columns [u0, u1), rows [v0, v1)
+    Eigen::Vector3f plane[4];
+    int parent = 0;                       // fine tiles: index of the coarse tile holding it
+  };
+  Tile whole_;
+  std::vector<Tile> coarse_, fine_;
 };
 
 // One frame rendered off the caller's thread. begin() copies the pose and its time and starts

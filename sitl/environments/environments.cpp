@@ -70,12 +70,13 @@ struct KindSetup {
   double hf_half_m;      // height-field half size
   double grid_cell_m;    // obstacle grid cell
   double spawn_clear_m;  // no obstacle within this horizontal radius of the spawn point
+  int obs_block_cells;   // obstacle grid cells per coarse block side (1: no coarse level)
 };
 
 constexpr KindSetup kSetup[] = {
-    {50.0, 65.0, 1.0, 110.0, 2.0, 3.0},      // forest
-    {70.0, 95.0, 2.0, 220.0, 4.0, 4.0},      // mountain
-    {100.0, 220.0, 4.0, 300.0, 8.0, 15.0},   // plain
+    {50.0, 65.0, 1.0, 110.0, 4.0, 3.0, 1},      // forest
+    {70.0, 95.0, 2.0, 220.0, 4.0, 4.0, 4},      // mountain
+    {100.0, 220.0, 4.0, 300.0, 8.0, 15.0, 4},   // plain
 };
 
 // Simple dart throwing with a hash grid of accepted discs (centre, radius).
@@ -113,6 +114,12 @@ class DiscSet {
 
 float sq(float x) { return x * x; }
 
+// floor() as an integer without the library call (equal to std::floor for |x| < 2^31).
+inline int ifloor(float x) {
+  const auto i = static_cast<int>(x);
+  return i - (x < static_cast<float>(i) ? 1 : 0);
+}
+
 }  // namespace
 
 std::optional<Kind> parse_kind(std::string_view name) {
@@ -134,8 +141,9 @@ const char* kind_name(Kind kind) {
 // ---------------------------------------------------------------------------------------------
 // Shapes
 
-bool intersect(const Primitive& p, const V3& o, const V3& d, float t_min, float t_max, float& t_out,
-               V3& normal) {
+// The shape tests, inlined into the grid walk (intersect() below is the public entry).
+[[gnu::always_inline]] static inline bool intersect_shape(const Primitive& p, const V3& o, const V3& d, float t_min,
+                                                         float t_max, float& t_out, V3& normal) {
   switch (p.shape) {
     case Shape::kCylinder: {
       const float ox = o.x() - p.a.x(), oy = o.y() - p.a.y();
@@ -279,6 +287,11 @@ bool intersect(const Primitive& p, const V3& o, const V3& d, float t_min, float 
     }
   }
   return false;
+}
+
+bool intersect(const Primitive& p, const V3& o, const V3& d, float t_min, float t_max, float& t_out,
+               V3& normal) {
+  return intersect_shape(p, o, d, t_min, t_max, t_out, normal);
 }
 
 float distance(const Primitive& p, const V3& q) {
@@ -656,7 +669,7 @@ void Environment::finish() {
   }
   cell_start_.assign(cells + 1, 0);
   for (std::size_t c = 0; c < cells; ++c) cell_start_[c + 1] = cell_start_[c] + counts[c];
-  cell_items_.assign(cell_start_[cells], CellItem{0, 0, 0});
+  cell_items_.assign(cell_start_[cells], CellItem{});
   std::vector<uint32_t> fill(cell_start_.begin(), cell_start_.end() - 1);
   for (std::size_t k = 0; k < prims_.size(); ++k) {
     int i0, i1, j0, j1;
@@ -664,13 +677,30 @@ void Environment::finish() {
     for (int i = i0; i <= i1; ++i)
       for (int j = j0; j <= j1; ++j) {
         cell_items_[fill[static_cast<std::size_t>(i * grid_n_ + j)]++] =
-            CellItem{prims_[k].top_z, prims_[k].bottom_z, static_cast<uint32_t>(k)};
+            CellItem{prims_[k].top_z, prims_[k].bottom_z, prims_[k].bound_n, prims_[k].bound_e, prims_[k].bound_r,
+                     static_cast<uint32_t>(k)};
       }
   }
   // Lowest-reaching first: a ray walk stops scanning a cell at the first item entirely above it.
   for (std::size_t c = 0; c < cells; ++c) {
     std::sort(cell_items_.begin() + cell_start_[c], cell_items_.begin() + cell_start_[c + 1],
               [](const CellItem& x, const CellItem& y) { return x.bottom_z > y.bottom_z || (x.bottom_z == y.bottom_z && x.index < y.index); });
+  }
+  // Blocks of obs_blk_cells_^2 cells: item count and the depth range they span.
+  obs_blk_cells_ = std::max(1, s.obs_block_cells);
+  const int nb = obs_blk_cells_;
+  obs_blk_n_ = (grid_n_ + nb - 1) / nb;
+  obs_blk_.assign(static_cast<std::size_t>(obs_blk_n_) * static_cast<std::size_t>(obs_blk_n_), ObsBlock{kBig, -kBig, 0});
+  for (int i = 0; i < grid_n_; ++i) {
+    for (int j = 0; j < grid_n_; ++j) {
+      const std::size_t c = static_cast<std::size_t>(i * grid_n_ + j);
+      ObsBlock& b = obs_blk_[static_cast<std::size_t>((i / nb) * obs_blk_n_ + j / nb)];
+      for (uint32_t it = cell_start_[c]; it < cell_start_[c + 1]; ++it) {
+        b.top_z = std::min(b.top_z, cell_items_[it].top_z);
+        b.bottom_z = std::max(b.bottom_z, cell_items_[it].bottom_z);
+        ++b.count;
+      }
+    }
   }
 }
 
@@ -787,53 +817,100 @@ bool Environment::raycast_obstacles(const V3& o, const V3& d, float t_max, Hit& 
     t0 = std::max(t0, (min_top_z_ - o.z()) / d.z());
   }
   if (t0 > t1) return false;
-  const V3 start = o + d * t0;
-  int ix = std::clamp(static_cast<int>(std::floor((start.x() - g0) / grid_cell_)), 0, grid_n_ - 1);
-  int iy = std::clamp(static_cast<int>(std::floor((start.y() - g0) / grid_cell_)), 0, grid_n_ - 1);
   const int sx = d.x() > 0 ? 1 : -1, sy = d.y() > 0 ? 1 : -1;
   const float inf = kBig;
-  const float dtx = std::fabs(d.x()) > 1e-9f ? grid_cell_ / std::fabs(d.x()) : inf;
-  const float dty = std::fabs(d.y()) > 1e-9f ? grid_cell_ / std::fabs(d.y()) : inf;
-  float tmx = std::fabs(d.x()) > 1e-9f
-                  ? (g0 + static_cast<float>(ix + (sx > 0 ? 1 : 0)) * grid_cell_ - o.x()) / d.x()
-                  : inf;
-  float tmy = std::fabs(d.y()) > 1e-9f
-                  ? (g0 + static_cast<float>(iy + (sy > 0 ? 1 : 0)) * grid_cell_ - o.y()) / d.y()
-                  : inf;
+  const bool mx = std::fabs(d.x()) > 1e-9f, my = std::fabs(d.y()) > 1e-9f;
+  const float idx = mx ? 1.0f / d.x() : 0.0f, idy = my ? 1.0f / d.y() : 0.0f;
+  // Horizontal line of the ray, for the bounding-circle pre-test: a primitive whose circle the
+  // line misses cannot be hit (margin against rounding).
+  const float dh2 = d.x() * d.x() + d.y() * d.y();
   float best = t1;
   int best_k = -1;
   V3 best_n(0, 0, -1);
-  const int max_steps = 2 * grid_n_ + 2;
+  // Cells of one block (rows i0..i1, columns j0..j1) along [t_from, t_to]; returns false when
+  // the walk ended because the hit (or the range end) lies behind the current cell.
+  auto walk_cells = [&](int i0, int i1, int j0, int j1, float t_from, float t_to) {
+    const float xs = o.x() + d.x() * t_from, ys = o.y() + d.y() * t_from;
+    int ix = std::clamp(ifloor((xs - g0) / grid_cell_), i0, i1);
+    int iy = std::clamp(ifloor((ys - g0) / grid_cell_), j0, j1);
+    float tmx = mx ? (g0 + static_cast<float>(ix + (sx > 0 ? 1 : 0)) * grid_cell_ - o.x()) * idx : inf;
+    float tmy = my ? (g0 + static_cast<float>(iy + (sy > 0 ? 1 : 0)) * grid_cell_ - o.y()) * idy : inf;
+    const float dtx = mx ? grid_cell_ * std::fabs(idx) : inf, dty = my ? grid_cell_ * std::fabs(idy) : inf;
+    float t_enter = t_from;
+    for (int step = 0; step < 2 * (i1 - i0 + j1 - j0 + 2); ++step) {
+      const std::size_t c = static_cast<std::size_t>(ix * grid_n_ + iy);
+      const float exit = std::min({tmx, tmy, t_to});
+      // Depth range the ray covers inside this cell: primitives entirely above or below it are
+      // skipped without the shape test.
+      const float za = o.z() + d.z() * t_enter, zb = o.z() + d.z() * std::min(exit, best);
+      const float zlo = std::min(za, zb), zhi = std::max(za, zb);
+      const uint32_t end = cell_start_[c + 1];
+      for (uint32_t it = cell_start_[c]; it < end; ++it) {
+        const CellItem& item = cell_items_[it];
+        if (item.bottom_z < zlo) break;      // this and every later item lie above the ray
+        if (item.top_z > zhi) continue;      // below the ray
+        const float cx = item.bound_n - o.x(), cy = item.bound_e - o.y();
+        const float cross = cx * d.y() - cy * d.x();
+        const float r = item.bound_r * 1.001f + 1e-3f;
+        if (cross * cross > r * r * dh2) continue;   // the horizontal line misses the circle
+        float t;
+        V3 nrm;
+        if (intersect_shape(prims_[item.index], o, d, kRayEps, best, t, nrm)) {
+          best = t;
+          best_k = static_cast<int>(item.index);
+          best_n = nrm;
+        }
+      }
+      t_enter = exit;
+      if (exit >= best) return false;   // the hit (or the range end) lies inside this cell
+      if (exit >= t_to) return true;
+      if (tmx < tmy) {
+        ix += sx;
+        tmx += dtx;
+      } else {
+        iy += sy;
+        tmy += dty;
+      }
+      if (ix < i0 || iy < j0 || ix > i1 || iy > j1) return true;
+    }
+    return true;
+  };
+  if (obs_blk_cells_ <= 1) {   // dense worlds: no coarse level
+    walk_cells(0, grid_n_ - 1, 0, grid_n_ - 1, t0, t1);
+  } else {
+  // Coarse walk over blocks of obs_blk_cells_^2 cells; a block is entered only when it
+  // holds primitives whose depth range meets the ray's inside the block.
+  const int nb = obs_blk_cells_;
+  const float bsz = grid_cell_ * static_cast<float>(nb);
+  const float xs = o.x() + d.x() * t0, ys = o.y() + d.y() * t0;
+  int bi = std::clamp(ifloor((xs - g0) / bsz), 0, obs_blk_n_ - 1);
+  int bj = std::clamp(ifloor((ys - g0) / bsz), 0, obs_blk_n_ - 1);
+  float tbx = mx ? (g0 + static_cast<float>(bi + (sx > 0 ? 1 : 0)) * bsz - o.x()) * idx : inf;
+  float tby = my ? (g0 + static_cast<float>(bj + (sy > 0 ? 1 : 0)) * bsz - o.y()) * idy : inf;
+  const float dbx = mx ? bsz * std::fabs(idx) : inf, dby = my ? bsz * std::fabs(idy) : inf;
   float t_enter = t0;
-  for (int step = 0; step < max_steps; ++step) {
-    const std::size_t c = static_cast<std::size_t>(ix * grid_n_ + iy);
-    const float exit = std::min(tmx, tmy);
-    // Depth range the ray covers inside this cell: primitives entirely above or below it are
-    // skipped without the shape test.
-    const float za = o.z() + d.z() * t_enter, zb = o.z() + d.z() * std::min(exit, best);
-    const float zlo = std::min(za, zb), zhi = std::max(za, zb);
-    for (uint32_t it = cell_start_[c]; it < cell_start_[c + 1]; ++it) {
-      const CellItem& item = cell_items_[it];
-      if (item.bottom_z < zlo) break;      // this and every later item lie above the ray
-      if (item.top_z > zhi) continue;      // below the ray
-      float t;
-      V3 nrm;
-      if (intersect(prims_[item.index], o, d, kRayEps, best, t, nrm)) {
-        best = t;
-        best_k = static_cast<int>(item.index);
-        best_n = nrm;
+  for (int step = 0; step < 2 * obs_blk_n_ + 2; ++step) {
+    const float exit = std::min({tbx, tby, best});
+    const ObsBlock& b = obs_blk_[static_cast<std::size_t>(bi * obs_blk_n_ + bj)];
+    const float za = o.z() + d.z() * t_enter, zb = o.z() + d.z() * exit;
+    if (b.count > 0 && std::max(za, zb) >= b.top_z && std::min(za, zb) <= b.bottom_z) {
+      const int i0 = bi * nb, j0 = bj * nb;
+      if (!walk_cells(i0, std::min(i0 + nb, grid_n_) - 1, j0, std::min(j0 + nb, grid_n_) - 1, t_enter,
+                      exit)) {
+        break;
       }
     }
+    if (exit >= best) break;
     t_enter = exit;
-    if (exit >= best) break;   // the hit (or the range end) lies inside this cell
-    if (tmx < tmy) {
-      ix += sx;
-      tmx += dtx;
+    if (tbx < tby) {
+      bi += sx;
+      tbx += dbx;
     } else {
-      iy += sy;
-      tmy += dty;
+      bj += sy;
+      tby += dby;
     }
-    if (ix < 0 || iy < 0 || ix >= grid_n_ || iy >= grid_n_) break;
+    if (bi < 0 || bj < 0 || bi >= obs_blk_n_ || bj >= obs_blk_n_) break;
+  }
   }
   if (best_k < 0) return false;
   hit.t = best;

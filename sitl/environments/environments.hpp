@@ -157,10 +157,20 @@ class Environment {
   // Uniform 2-D grid over the horizontal plane: cell -> primitive indices (CSR).
   std::vector<uint32_t> cell_start_;
   struct CellItem {
-    float top_z, bottom_z;   // the primitive's depth range, for culling rays passing over/under
-    uint32_t index;
+    float top_z = 0, bottom_z = 0;   // the primitive's depth range, for culling rays passing over/under
+    float bound_n = 0, bound_e = 0, bound_r = 0;   // its horizontal bounding circle
+    uint32_t index = 0;
   };
   std::vector<CellItem> cell_items_;
+  // Blocks of obs_blk_cells_^2 grid cells: rays skip blocks with no primitive reaching their
+  // depth range (sparse worlds; 1 = no coarse level).
+  int obs_blk_cells_ = 1;
+  struct ObsBlock {
+    float top_z, bottom_z;   // depth range spanned by the block's items
+    uint32_t count;
+  };
+  std::vector<ObsBlock> obs_blk_;
+  int obs_blk_n_ = 0;
   int grid_n_ = 0;
   float grid_origin_ = 0, grid_cell_ = 2, min_top_z_ = 0;
 };
