@@ -4,7 +4,12 @@ if(CANOPY_HOST)
   find_package(nlohmann_json 3 REQUIRED)
   canopy_host_library(nn_quantize SOURCES quantize.cpp
     DEPS canopy::nn_tools canopy::nn_engine canopy::nn_format canopy::nn_model
-         nlohmann_json::nlohmann_json)
+         nlohmann_json::nlohmann_json Eigen3::Eigen)
+  # The input statistics for GPTQ rounding are Eigen matrix products: let them use AVX2/FMA on
+  # x86 hosts (the int8 engine's optimised kernels already require AVX2 there).
+  if(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
+    target_compile_options(canopy_nn_quantize PRIVATE -mavx2 -mfma)
+  endif()
 
   add_executable(mtrl-quantize mtrl_quantize.cpp)
   target_compile_options(mtrl-quantize PRIVATE ${CANOPY_WARNINGS})

@@ -1,5 +1,6 @@
 // mtrl-compare: int8 model vs its float model on dataset frames (held-out frames, normally).
 //   mtrl-compare --float float.mtrl --int8 int8.mtrl --data DIR [--frames N] [--json]
+//                [--per-frame FILE.csv]
 // Prints, per output, the float output range, max and mean |int8 - float|, the max error as
 // a percentage of the float range and, when the frames are labelled, both models' MAE.
 #include <cstdio>
@@ -13,7 +14,9 @@ namespace {
 int usage(const char* msg) {
   if (msg) std::fprintf(stderr, "mtrl-compare: %s\n", msg);
   std::fprintf(stderr,
-               "usage: mtrl-compare --float float.mtrl --int8 int8.mtrl --data DIR [--frames N] [--json]\n");
+               "usage: mtrl-compare --float float.mtrl --int8 int8.mtrl --data DIR [--frames N] [--json]\n"
+               "                    [--per-frame FILE.csv]\n"
+               "  --per-frame: one CSV line per frame (both models' outputs, errors in %% of range)\n");
   return 2;
 }
 
@@ -21,7 +24,7 @@ int usage(const char* msg) {
 
 int main(int argc, char** argv) {
   using namespace canopy::nn;
-  std::string fpath, qpath, data;
+  std::string fpath, qpath, data, per_frame;
   long frames = 0;
   bool as_json = false;
   for (int i = 1; i < argc; ++i) {
@@ -47,6 +50,8 @@ int main(int argc, char** argv) {
         std::fprintf(stderr, "mtrl-compare: --frames '%s' is not a positive integer\n", v);
         return 2;
       }
+    } else if (a == "--per-frame") {
+      per_frame = next();
     } else if (a == "--json") {
       as_json = true;
     } else {
@@ -76,6 +81,13 @@ int main(int argc, char** argv) {
   if (!quantize::compare(fm, qm, src, rows, r, err)) {
     std::fprintf(stderr, "mtrl-compare: %s\n", err.c_str());
     return 1;
+  }
+  if (!per_frame.empty()) {
+    const std::string csv = quantize::compare_per_frame_csv(r, src);
+    if (!tools::write_file(per_frame, std::as_bytes(std::span(csv.data(), csv.size())), err)) {
+      std::fprintf(stderr, "mtrl-compare: %s\n", err.c_str());
+      return 1;
+    }
   }
   std::fputs(as_json ? quantize::compare_json(r).c_str() : quantize::compare_table(r).c_str(), stdout);
   return 0;

@@ -1,6 +1,7 @@
 // mtrl-quantize: float32 MTRL model + calibration frames -> int8 model (DESIGN §7).
 //   mtrl-quantize --model float.mtrl --calib DIR --frames N [--percentile P] --out int8.mtrl
-//                 [--ranges FILE.json] [--no-bias-correction] [--quiet]
+//                 [--ranges FILE.json] [--no-bias-correction] [--rounding nearest|gptq]
+//                 [--stats-frames K] [--stats-max-depth D] [--quiet]
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -15,16 +16,24 @@ namespace {
 using namespace canopy::nn;
 
 constexpr double kProgressPeriodS = 2.0;
+constexpr long kDefaultStatsFrames = 1000;
 
 int usage(const char* msg) {
   if (msg) std::fprintf(stderr, "mtrl-quantize: %s\n", msg);
   std::fprintf(stderr,
                "usage: mtrl-quantize --model float.mtrl --calib DIR --frames N [--percentile P]\n"
-               "                     --out int8.mtrl [--ranges ranges.json] [--no-bias-correction] [--quiet]\n"
+               "                     --out int8.mtrl [--ranges ranges.json] [--no-bias-correction]\n"
+               "                     [--rounding nearest|gptq] [--stats-frames K]\n"
+               "                     [--stats-max-depth D] [--quiet]\n"
                "  DIR: a dataset (docs/dataset.md) or a folder of .ppm frames; N frames are\n"
                "  taken evenly spread over it. P in [50, 100): clip each activation range to\n"
                "  the P-th percentile of its values (default: plain min/max). Biases are corrected for\n"
-               "  the mean error of weight and input rounding unless --no-bias-correction.\n");
+               "  the mean error of weight and input rounding unless --no-bias-correction.\n"
+               "  --rounding gptq (default): weight levels chosen to minimise each layer's output\n"
+               "  error over the input statistics of K of the calibration frames (default: all N,\n"
+               "  at most 1000); nearest: every weight rounded to its nearest level. Layers with\n"
+               "  more than D weights per output channel (--stats-max-depth D, default 4096) are\n"
+               "  rounded to nearest.\n");
   return 2;
 }
 
@@ -42,6 +51,9 @@ int main(int argc, char** argv) {
   double percentile = 0.0;
   bool quiet = false;
   bool bias_correction = true;
+  quantize::WeightRounding rounding = quantize::WeightRounding::gptq;
+  long stats_frames = 0;
+  long stats_max_depth = 0;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto next = [&](const char* what) -> const char* {
@@ -73,6 +85,28 @@ int main(int argc, char** argv) {
       out_path = next("--out");
     } else if (a == "--ranges") {
       ranges_path = next("--ranges");
+    } else if (a == "--rounding") {
+      const std::string v = next("--rounding");
+      if (v == "gptq") {
+        rounding = quantize::WeightRounding::gptq;
+      } else if (v == "nearest") {
+        rounding = quantize::WeightRounding::nearest;
+      } else {
+        std::fprintf(stderr, "mtrl-quantize: --rounding '%s' is not nearest or gptq\n", v.c_str());
+        return 2;
+      }
+    } else if (a == "--stats-frames") {
+      const char* v = next("--stats-frames");
+      if (!parse_positive(v, stats_frames)) {
+        std::fprintf(stderr, "mtrl-quantize: --stats-frames '%s' is not a positive integer\n", v);
+        return 2;
+      }
+    } else if (a == "--stats-max-depth") {
+      const char* v = next("--stats-max-depth");
+      if (!parse_positive(v, stats_max_depth)) {
+        std::fprintf(stderr, "mtrl-quantize: --stats-max-depth '%s' is not a positive integer\n", v);
+        return 2;
+      }
     } else if (a == "--no-bias-correction") {
       bias_correction = false;
     } else if (a == "--quiet") {
@@ -105,6 +139,14 @@ int main(int argc, char** argv) {
                  calib.c_str(), src.size());
     return 1;
   }
+  if (stats_frames > frames) {
+    std::fprintf(stderr, "mtrl-quantize: --stats-frames %ld is more than --frames %ld\n", stats_frames, frames);
+    return 1;
+  }
+  if (stats_frames > 0 && rounding != quantize::WeightRounding::gptq) {
+    std::fprintf(stderr, "mtrl-quantize: --stats-frames needs --rounding gptq\n");
+    return 2;
+  }
   const auto rows = quantize::spread_rows(src.size(), static_cast<std::size_t>(frames));
   if (!quiet)
     std::printf("mtrl-quantize: preset %.*s, %zu calibration frames from %s, %s\n",
@@ -113,6 +155,9 @@ int main(int argc, char** argv) {
 
   quantize::CalibrationOptions opt;
   opt.percentile = percentile;
+  if (stats_max_depth > 0) opt.max_stats_depth = static_cast<int>(stats_max_depth);
+  if (rounding == quantize::WeightRounding::gptq)
+    opt.input_stats_frames = static_cast<std::size_t>(stats_frames > 0 ? stats_frames : std::min(frames, kDefaultStatsFrames));
   const auto t0 = std::chrono::steady_clock::now();
   auto last = t0;
   if (!quiet) {
@@ -132,7 +177,10 @@ int main(int argc, char** argv) {
     return 1;
   }
   tools::Int8Model qm;
-  if (!quantize::quantize_int8(quantize::float_model_from_view(fm.view), cal, bias_correction, qm, err)) {
+  quantize::QuantizeOptions qopt;
+  qopt.bias_correction = bias_correction;
+  qopt.rounding = rounding;
+  if (!quantize::quantize_int8(quantize::float_model_from_view(fm.view), cal, qopt, qm, err)) {
     std::fprintf(stderr, "mtrl-quantize: %s\n", err.c_str());
     return 1;
   }
@@ -163,6 +211,8 @@ int main(int argc, char** argv) {
   rj["frames"] = cal.frames;
   rj["percentile"] = percentile;
   rj["bias_correction"] = bias_correction;
+  rj["rounding"] = rounding == quantize::WeightRounding::gptq ? "gptq" : "nearest";
+  rj["stats_frames"] = cal.input_stats_frame_count;
   rj["input"] = {{"min", cal.ranges.input.min}, {"max", cal.ranges.input.max},
                  {"scale", qm.input_scale}, {"zero_point", qm.input_zp}};
   for (std::size_t t = 0; t < kTowerCount; ++t) {

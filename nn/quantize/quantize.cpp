@@ -9,8 +9,12 @@
 #include <filesystem>
 #include <fstream>
 #include <limits>
+#include <memory>
 #include <nlohmann/json.hpp>
 #include <sstream>
+
+#include <Eigen/Cholesky>
+#include <Eigen/Core>
 
 namespace canopy::nn::quantize {
 namespace {
@@ -22,6 +26,7 @@ constexpr const char* kDatasetFormat = "canopy-mtrl-dataset";
 constexpr int kDatasetVersion = 1;
 constexpr std::size_t kHistogramBins = 4096;
 constexpr float kPixelMax = 255.0f;
+constexpr int kWeightMax = 127;  // DESIGN §7: int8 weights in [-127, 127]
 constexpr std::array<const char*, kOutputCount> kLabelColumns = {"x", "y", "z", "qw", "qx", "qy", "qz"};
 
 std::string trim(const std::string& s) {
@@ -73,8 +78,74 @@ bool safe_relative(const std::string& p) {
   return true;
 }
 
+// Sum of x and x x^T of one layer's input vectors; rows are buffered and folded in with one
+// matrix product per block.
+constexpr std::size_t kStatsBufferFloats = std::size_t{1} << 21;  // 8 MB of pending rows
+class StatsAcc {
+ public:
+  using RowMatrix = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+  void init(int depth) {
+    depth_ = depth;
+    const auto d = static_cast<Eigen::Index>(depth);
+    const auto rows = static_cast<Eigen::Index>(std::max<std::size_t>(256, kStatsBufferFloats / static_cast<std::size_t>(depth)));
+    buf_.resize(rows, d);
+    outer_ = Eigen::MatrixXd::Zero(d, d);
+    sum_ = Eigen::VectorXd::Zero(d);
+    pending_ = 0;
+    count_ = 0;
+  }
+  bool active() const { return depth_ > 0; }
+  float* next_row() {
+    if (pending_ == buf_.rows()) flush();
+    return buf_.data() + pending_++ * buf_.cols();
+  }
+  void flush() {
+    if (pending_ == 0) return;
+    const auto b = buf_.topRows(pending_);
+    outer_.noalias() += (b.transpose() * b).cast<double>();
+    sum_ += b.colwise().sum().transpose().cast<double>();
+    count_ += static_cast<uint64_t>(pending_);
+    pending_ = 0;
+  }
+  InputStats result() {
+    flush();
+    InputStats st;
+    st.depth = depth_;
+    st.count = count_;
+    st.sum.assign(sum_.data(), sum_.data() + sum_.size());
+    st.sum_outer.resize(static_cast<std::size_t>(outer_.size()));
+    Eigen::Map<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(
+        st.sum_outer.data(), outer_.rows(), outer_.cols()) = outer_;
+    return st;
+  }
+  // Every 3x3 patch of an HWC tensor (valid positions), in the OHWI weight order.
+  void add_patches(const float* x, Shape3 s) {
+    for (int y = 0; y + kKernelSize <= s.h; ++y) {
+      for (int xx = 0; xx + kKernelSize <= s.w; ++xx) {
+        float* row = next_row();
+        for (int ky = 0; ky < kKernelSize; ++ky) {
+          const float* src = x + (static_cast<int64_t>(y + ky) * s.w + xx) * s.c;
+          std::copy(src, src + kKernelSize * s.c, row + ky * kKernelSize * s.c);
+        }
+      }
+    }
+  }
+  void add_vector(const float* x) { std::copy(x, x + depth_, next_row()); }
+
+ private:
+  int depth_ = 0;
+  RowMatrix buf_;
+  Eigen::Index pending_ = 0;
+  Eigen::MatrixXd outer_;
+  Eigen::VectorXd sum_;
+  uint64_t count_ = 0;
+};
+
 // Observer context: accumulates min/max (pass 0) or histograms (pass 1) per layer output.
 struct Recorder {
+  bool stats_frame = false;  // this frame's layer inputs go into `stats`
+  const Preset* preset = nullptr;
+  std::array<std::array<StatsAcc, kLayersPerTower>, kTowerCount> stats;
   int pass = 0;
   std::array<std::array<tools::Range, kLayersPerTower - 1>, kTowerCount> mm{};
   std::array<std::array<bool, kLayersPerTower - 1>, kTowerCount> seen{};
@@ -90,6 +161,16 @@ struct Recorder {
     const auto l = static_cast<std::size_t>(o.layer);
     const float* v = static_cast<const float*>(o.data);
     const auto n = static_cast<std::size_t>(o.shape.count());
+    if (r->pass == 0 && r->stats_frame) {
+      StatsAcc& next = r->stats[t][l + 1];  // this output is layer l+1's input
+      if (next.active()) {
+        if (layer_spec(*r->preset, o.tower, o.layer + 1).kind == LayerKind::conv_relu_pool) {
+          next.add_patches(v, o.shape);
+        } else {
+          next.add_vector(v);
+        }
+      }
+    }
     if (r->pass == 0) {
       tools::Range& m = r->mm[t][l];
       float lo = r->seen[t][l] ? m.min : std::numeric_limits<float>::infinity();
@@ -474,12 +555,26 @@ bool calibrate(const LoadedModel& float_model, const FrameSource& frames,
     error = std::string("float engine: ") + s.error().what();
     return false;
   }
-  Recorder rec;
+  auto rec_ptr = std::make_unique<Recorder>();
+  Recorder& rec = *rec_ptr;
+  rec.preset = &p;
+  std::vector<bool> stats_row(rows.size(), false);
+  if (opt.input_stats_frames > 0) {
+    for (std::size_t i : spread_rows(rows.size(), opt.input_stats_frames)) stats_row[i] = true;
+    for (int t = 0; t < kTowerCount; ++t) {
+      for (int l = 0; l < kLayersPerTower; ++l) {
+        const int depth = layer_spec(p, t, l).depth;
+        if (depth <= opt.max_stats_depth) rec.stats[static_cast<std::size_t>(t)][static_cast<std::size_t>(l)].init(depth);
+      }
+    }
+  }
+  std::vector<float> in_real;
   eng.set_observer(&Recorder::observe, &rec);
   const int passes = opt.percentile != 0.0 ? 2 : 1;
   tools::Image img;
   Outputs o{};
   out.pixel_histogram = {};
+  out.input_stats_frame_count = 0;
   for (int pass = 0; pass < passes; ++pass) {
     rec.pass = pass;
     if (pass == 1) {
@@ -488,8 +583,18 @@ bool calibrate(const LoadedModel& float_model, const FrameSource& frames,
     }
     for (std::size_t i = 0; i < rows.size(); ++i) {
       if (!frames.load(rows[i], img, error)) return false;
+      rec.stats_frame = pass == 0 && stats_row[i];
       if (pass == 0) {
         for (std::size_t k = 0; k < img.bgr.size(); ++k) ++out.pixel_histogram[k % kInputChannels][img.bgr[k]];
+      }
+      if (rec.stats_frame) {
+        // conv1's input: the frame minus the model's mean, as the float engine sees it.
+        in_real.resize(img.bgr.size());
+        for (std::size_t k = 0; k < img.bgr.size(); ++k) in_real[k] = static_cast<float>(img.bgr[k]) - float_model.view.input_mean;
+        for (std::size_t t = 0; t < kTowerCount; ++t) {
+          if (rec.stats[t][0].active()) rec.stats[t][0].add_patches(in_real.data(), input_shape(p));
+        }
+        ++out.input_stats_frame_count;
       }
       if (auto s = eng.run(img.view(), o); !s) {
         error = frames.name(rows[i]) + ": float engine: " + s.error().what();
@@ -505,6 +610,11 @@ bool calibrate(const LoadedModel& float_model, const FrameSource& frames,
     }
   }
   out.frames = rows.size();
+  for (std::size_t t = 0; t < kTowerCount; ++t) {
+    for (std::size_t l = 0; l < kLayersPerTower; ++l) {
+      out.input_stats[t][l] = rec.stats[t][l].active() ? rec.stats[t][l].result() : InputStats{};
+    }
+  }
   for (std::size_t t = 0; t < kTowerCount; ++t) {
     for (std::size_t l = 0; l < kLayersPerTower - 1; ++l) {
       out.out_mean[t][l] = rec.sum[t][l];
@@ -531,10 +641,109 @@ bool calibrate(const LoadedModel& float_model, const FrameSource& frames,
 
 // ---- int8 model ----------------------------------------------------------------------------
 
+namespace {
+
+// GPTQ rounding of one layer (header: quantize_int8). w: float weights [cout][depth];
+// scale: per-channel weight scale; q: int8 levels written here.
+bool gptq_round(const std::vector<float>& w, const std::vector<float>& scale, int cout, int depth,
+                const InputStats& st, bool centred, double damping, std::vector<int8_t>& q,
+                std::string& error) {
+  using Eigen::Index;
+  const auto d = static_cast<Index>(depth);
+  const double n = static_cast<double>(st.count);
+  Eigen::MatrixXd h = Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(
+                          st.sum_outer.data(), d, d) / n;
+  if (centred) {
+    const Eigen::VectorXd mu = Eigen::Map<const Eigen::VectorXd>(st.sum.data(), d) / n;
+    h -= mu * mu.transpose();
+  }
+  // Inputs that never vary carry no output error: any level will do (nearest, below).
+  const double mean_diag = std::max(h.diagonal().mean(), std::numeric_limits<double>::min());
+  for (Index k = 0; k < d; ++k) {
+    if (!(h(k, k) > 1e-12 * mean_diag)) {
+      h.row(k).setZero();
+      h.col(k).setZero();
+      h(k, k) = 1.0;
+    }
+  }
+  h.diagonal().array() += damping * mean_diag;
+  // Largest input energy first.
+  std::vector<Index> order(static_cast<std::size_t>(d));
+  for (Index k = 0; k < d; ++k) order[static_cast<std::size_t>(k)] = k;
+  std::stable_sort(order.begin(), order.end(), [&](Index a, Index b) { return h(a, a) > h(b, b); });
+  Eigen::MatrixXd hp(d, d);
+  for (Index i = 0; i < d; ++i)
+    for (Index j = 0; j < d; ++j) hp(i, j) = h(order[static_cast<std::size_t>(i)], order[static_cast<std::size_t>(j)]);
+  // GPTQ needs the upper factor u of hp^-1 = u^T u. With J the order-reversing permutation and
+  // J hp J = l l^T (Cholesky), hp^-1 = (J l^-T J)(J l^-1 J), so u = J l^-1 J: one
+  // factorisation and one triangular inverse.
+  Eigen::MatrixXd rev(d, d);
+  for (Index i = 0; i < d; ++i)
+    for (Index j = 0; j < d; ++j) rev(i, j) = hp(d - 1 - i, d - 1 - j);
+  Eigen::LLT<Eigen::MatrixXd> llt(rev);
+  if (llt.info() != Eigen::Success) {
+    error = "input covariance is not positive definite";
+    return false;
+  }
+  const Eigen::MatrixXd linv = llt.matrixL().solve(Eigen::MatrixXd::Identity(d, d));
+  using RowMatrixD = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+  RowMatrixD u(d, d);
+  for (Index i = 0; i < d; ++i)
+    for (Index j = 0; j < d; ++j) u(i, j) = linv(d - 1 - i, d - 1 - j);
+  const auto co = static_cast<Index>(cout);
+  RowMatrixD wp(co, d);
+  for (Index c = 0; c < co; ++c)
+    for (Index k = 0; k < d; ++k) wp(c, k) = static_cast<double>(w[static_cast<std::size_t>(c * d + order[static_cast<std::size_t>(k)])]);
+  Eigen::MatrixXi qp(co, d);
+  for (Index k = 0; k < d; ++k) {
+    for (Index c = 0; c < co; ++c) {
+      const double sc = static_cast<double>(scale[static_cast<std::size_t>(c)]);
+      const double lv = std::clamp(std::round(wp(c, k) / sc), -static_cast<double>(kWeightMax), static_cast<double>(kWeightMax));
+      qp(c, k) = static_cast<int>(lv);
+      const double err = (wp(c, k) - lv * sc) / u(k, k);
+      if (k + 1 < d) wp.row(c).tail(d - k - 1) -= err * u.row(k).tail(d - k - 1);
+    }
+  }
+  for (Index c = 0; c < co; ++c)
+    for (Index k = 0; k < d; ++k)
+      q[static_cast<std::size_t>(c * d + order[static_cast<std::size_t>(k)])] = static_cast<int8_t>(qp(c, k));
+  return true;
+}
+
+}  // namespace
+
 bool quantize_int8(const tools::FloatModel& fm, const CalibrationResult& cal,
                    bool bias_correction, tools::Int8Model& out, std::string& error) {
+  QuantizeOptions opt;
+  opt.bias_correction = bias_correction;
+  return quantize_int8(fm, cal, opt, out, error);
+}
+
+bool quantize_int8(const tools::FloatModel& fm, const CalibrationResult& cal,
+                   const QuantizeOptions& opt, tools::Int8Model& out, std::string& error) {
+  const bool bias_correction = opt.bias_correction;
   out = tools::quantize_model(fm, cal.ranges);
   const Preset& p = *fm.preset;
+  if (opt.rounding == WeightRounding::gptq) {
+    for (int t = 0; t < kTowerCount; ++t) {
+      for (int l = 0; l < kLayersPerTower; ++l) {
+        const auto ts = static_cast<std::size_t>(t);
+        const auto ls = static_cast<std::size_t>(l);
+        const InputStats& st = cal.input_stats[ts][ls];
+        const LayerSpec s = layer_spec(p, t, l);
+        if (st.count == 0) continue;  // no statistics: nearest
+        if (st.depth != s.depth) {
+          error = "internal: input statistics of the wrong depth";
+          return false;
+        }
+        if (!gptq_round(fm.weight[ts][ls], out.weight_scale[ts][ls], s.out_channels, s.depth, st,
+                        bias_correction, opt.damping, out.weight[ts][ls], error)) {
+          error = std::string(kTowerPrefix[ts]) + "." + std::string(kLayerNames[ls]) + ": " + error;
+          return false;
+        }
+      }
+    }
+  }
   // Input: the mean pixel (minus the model mean) per channel, and the mean error the input's
   // int8 rounding adds (with scale 1 and a fractional mean this is a constant offset).
   std::array<double, kInputChannels> in_mean{}, in_err{};
@@ -653,6 +862,9 @@ bool compare(const LoadedModel& float_model, const LoadedModel& int8_model,
       error = frames.name(rows[i]) + ": int8 engine: " + s.error().what();
       return false;
     }
+    out.rows.push_back(rows[i]);
+    out.float_out.push_back(f);
+    out.int8_out.push_back(q);
     for (std::size_t j = 0; j < kOutputCount; ++j) {
       OutputStats& st = out.out[j];
       if (i == 0) {
@@ -726,6 +938,32 @@ std::string compare_table(const CompareResult& r) {
     if (r.labels) {
       std::snprintf(line, sizeof line, " %11.5f %11.5f", s.label_mae_float, s.label_mae_int8);
       o << line;
+    }
+    o << "\n";
+  }
+  return o.str();
+}
+
+std::string compare_per_frame_csv(const CompareResult& r, const FrameSource& frames) {
+  std::ostringstream o;
+  o << "row,name";
+  for (const char* pre : {"float_", "int8_", "err_pct_"}) {
+    for (std::size_t k = 0; k < kOutputCount; ++k) o << "," << pre << kOutputNames[k];
+  }
+  o << "\n";
+  char num[40];
+  for (std::size_t i = 0; i < r.rows.size(); ++i) {
+    o << r.rows[i] << "," << frames.name(r.rows[i]);
+    for (const Outputs* v : {&r.float_out[i], &r.int8_out[i]}) {
+      for (std::size_t k = 0; k < kOutputCount; ++k) {
+        std::snprintf(num, sizeof num, ",%.9g", static_cast<double>((*v)[k]));
+        o << num;
+      }
+    }
+    for (std::size_t k = 0; k < kOutputCount; ++k) {
+      const double e = std::fabs(static_cast<double>(r.int8_out[i][k]) - static_cast<double>(r.float_out[i][k]));
+      std::snprintf(num, sizeof num, ",%.5f", r.out[k].percent_of_range(e));
+      o << num;
     }
     o << "\n";
   }

@@ -67,7 +67,22 @@ struct CalibrationOptions {
   // 0: plain min/max. Otherwise P in [50, 100): each tensor's range is the (100-P)th..Pth
   // percentile of all its values over the calibration frames (two passes over the frames).
   double percentile = 0.0;
+  // Frames (spread evenly over the calibration rows) on which every layer's input second
+  // moments are collected for error-minimising weight rounding; 0: none.
+  std::size_t input_stats_frames = 0;
+  // Layers with more weights per output channel than this get no input statistics (their
+  // depth x depth matrix would not fit: the paper preset's fc1 has depth 43,264).
+  int max_stats_depth = 4096;
   std::function<void(std::size_t done, std::size_t total, int pass)> progress;  // optional
+};
+
+// Statistics of one layer's input vectors (conv: every 3x3xCin patch; dense: the input):
+// the sum of x and of x x^T (depth x depth, row-major) over `count` vectors.
+struct InputStats {
+  int depth = 0;
+  uint64_t count = 0;
+  std::vector<double> sum;
+  std::vector<double> sum_outer;
 };
 
 struct CalibrationResult {
@@ -78,6 +93,10 @@ struct CalibrationResult {
   // inputs bias correction needs.
   std::array<std::array<std::vector<double>, kLayersPerTower - 1>, kTowerCount> out_mean;
   std::array<std::array<uint64_t, 256>, kInputChannels> pixel_histogram{};
+  // Per tower and layer (heads included), when input_stats_frames > 0 and the layer's depth
+  // is at most max_stats_depth; count 0 otherwise.
+  std::array<std::array<InputStats, kLayersPerTower>, kTowerCount> input_stats{};
+  std::size_t input_stats_frame_count = 0;
   std::size_t frames = 0;
 };
 
@@ -94,6 +113,23 @@ bool calibrate(const LoadedModel& float_model, const FrameSource& frames,
 // weight rounding (and, for conv1, by the input's rounding): with E[x] the calibration mean
 // of the layer's input, b' = b - sum_k (s_w[c] q_w[c,k] - w[c,k]) E[x_k] (Nagel et al. 2019,
 // "bias correction"). Fails, naming the layer and channel, when a bias does not fit int32.
+//
+// Weight rounding: `nearest` rounds every weight to its nearest level (DESIGN §7). `gptq`
+// keeps the same per-channel scales (max|w|/127) and int8 range but chooses the levels so
+// that the layer's output error over the calibration inputs is small: weights are rounded one
+// input at a time (largest input energy first) and the error each rounding makes is pushed
+// onto the not yet rounded weights of the same output channel through the inverse of the
+// input covariance (Frantar et al. 2023, "GPTQ", after Hassibi & Stork's optimal brain
+// surgeon). The covariance is centred when bias correction is on (the mean error is then
+// removed by the bias), raw otherwise; layers without input statistics are rounded to nearest.
+enum class WeightRounding { nearest, gptq };
+struct QuantizeOptions {
+  bool bias_correction = true;
+  WeightRounding rounding = WeightRounding::nearest;
+  double damping = 0.01;  // added to the covariance diagonal, times its mean
+};
+bool quantize_int8(const tools::FloatModel& fm, const CalibrationResult& cal,
+                   const QuantizeOptions& opt, tools::Int8Model& out, std::string& error);
 bool quantize_int8(const tools::FloatModel& fm, const CalibrationResult& cal,
                    bool bias_correction, tools::Int8Model& out, std::string& error);
 
@@ -114,11 +150,18 @@ struct CompareResult {
   std::array<OutputStats, kOutputCount> out{};
   std::size_t frames = 0;
   bool labels = false;
+  // Per compared frame (in `rows` order): both models' outputs, for finding the worst frames.
+  std::vector<std::size_t> rows;
+  std::vector<Outputs> float_out;
+  std::vector<Outputs> int8_out;
 };
 bool compare(const LoadedModel& float_model, const LoadedModel& int8_model,
              const FrameSource& frames, const std::vector<std::size_t>& rows,
              CompareResult& out, std::string& error);
 std::string compare_json(const CompareResult& r);
 std::string compare_table(const CompareResult& r);
+// CSV, one line per frame: row, name, the seven float outputs, the seven int8 outputs and the
+// seven errors as % of each output's float range over all the frames.
+std::string compare_per_frame_csv(const CompareResult& r, const FrameSource& frames);
 
 }  // namespace canopy::nn::quantize
