@@ -1,0 +1,18 @@
+# sitl/evaluate: canopy-evaluate, the paper's Table 1 harness (host only).
+find_package(nlohmann_json REQUIRED)
+canopy_host_library(sitl_evaluate SOURCES evaluate.cpp
+  DEPS canopy::sitl_environments canopy::socketcan nlohmann_json::nlohmann_json)
+# Source tree fallback for nn/models and the plotting script.
+target_compile_definitions(canopy_sitl_evaluate PRIVATE CANOPY_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+add_executable(canopy-evaluate main.cpp)
+target_compile_options(canopy-evaluate PRIVATE ${CANOPY_WARNINGS})
+target_link_libraries(canopy-evaluate PRIVATE canopy::sitl_evaluate)
+# Next to canopy, canopy-sim in bin/, where the launcher looks.
+set_target_properties(canopy-evaluate PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+canopy_test(sitl_evaluate_test SOURCES evaluate_test.cpp DEPS canopy::sitl_evaluate nlohmann_json::nlohmann_json)
+target_compile_definitions(sitl_evaluate_test PRIVATE CANOPY_EVALUATE_BIN="$<TARGET_FILE:canopy-evaluate>"
+                           CANOPY_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+add_dependencies(sitl_evaluate_test canopy-evaluate canopy-sim)
+if(TARGET canopy-fw)
+  add_dependencies(sitl_evaluate_test canopy-fw)
+endif()

@@ -1,0 +1,83 @@
+// sitl/evaluate: the paper's evaluation (`canopy-evaluate`, `canopy evaluate`): flies methods x
+// environments x seeds, each flight a real canopy-sim + canopy-fw pair on its own local bus
+// with the camera, the method's model and the simulator's intervention pilot, then writes the
+// paper's Table 1 (Markdown + JSON), per-flight files and PNG plots. Host-only; never changes
+// the firmware or the simulator, only runs them.
+#pragma once
+
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <vector>
+
+namespace canopy::sitl::evaluate {
+
+// A method: a name and the model file the firmware flies with.
+struct Method {
+  std::string name;
+  std::string model;   // empty until resolved (default file name per known method)
+};
+
+struct EvalOptions {
+  std::vector<Method> methods;               // --methods a,b,c   (--model NAME=FILE overrides)
+  std::vector<std::string> envs;             // --envs forest,mountain,plain
+  std::vector<uint64_t> seeds;               // --seeds 1,2  (environment and noise seed)
+  double flight_s = 600.0;                   // --minutes M | --seconds S: autonomous time per flight
+  int jobs = 1;                              // --jobs N: flights in parallel
+  std::string out;                           // --out DIR (required)
+  double takeoff_m = 2.0;                    // --takeoff H
+  std::string camera = "64x64@20";           // --camera WxH@HZ (the model's input size)
+  bool plots = true;                         // --no-plots
+  bool help = false;
+};
+
+struct EvalParse {
+  bool ok = false;
+  EvalOptions options;
+  std::string error;   // names the flag and the bad value
+};
+EvalParse parse_eval_options(int argc, const char* const* argv);
+const char* eval_usage();
+
+// Default model file (in nn/models) of a known method, nullptr for an unknown name.
+const char* default_model_file(const std::string& method);
+
+// ---- the paper's metrics (DESIGN §8) ---------------------------------------------------------
+// Mean speed over the autonomous time at or above this is "flying", below it "hovering".
+inline constexpr double kFlyingMinSpeedMS = 0.2;
+// Reliability = 100 (1 - NI * 1 m / distance); nullopt when nothing was flown.
+std::optional<double> reliability_pct(int interventions, double distance_m);
+const char* behaviour(double distance_m, double duration_s);
+
+struct FlightResult {
+  std::string method, env;
+  uint64_t seed = 0;
+  std::string dir;            // relative to --out
+  bool ok = false;
+  std::string error;
+  int interventions = 0;
+  int collisions = 0, depth_box = 0, geofence = 0;
+  double distance_m = 0.0;    // flown (airborne path length), from the simulator
+  double duration_s = 0.0;    // autonomous time
+  double wall_s = 0.0;
+  uint64_t network_outputs = 0;
+};
+
+struct TableRow {
+  std::string method, env;
+  int flights = 0, failed = 0;
+  int interventions = 0;
+  double distance_m = 0.0, duration_s = 0.0;
+  std::optional<double> reliability;
+  std::string behaviour;
+};
+// One row per (method, env) in the order of the options; sums over seeds (failed flights are
+// counted, not summed).
+std::vector<TableRow> aggregate(const std::vector<FlightResult>& flights, const std::vector<Method>& methods,
+                                const std::vector<std::string>& envs);
+std::string table_markdown(const std::vector<TableRow>& rows, const EvalOptions& o);
+
+// Runs everything; returns the exit status (0 all flights ok, 1 a flight failed, 2 bad setup).
+int run_evaluation(const EvalOptions& options);
+
+}  // namespace canopy::sitl::evaluate

@@ -1,0 +1,190 @@
+// canopy-evaluate: flags, the paper's metrics and Table 1 aggregation, and one real short
+// evaluation (canopy-sim + canopy-fw) whose table files must agree with its flights.
+#include <gtest/gtest.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <nlohmann/json.hpp>
+
+#include <cmath>
+#include <cstdlib>
+#include <fstream>
+#include <sstream>
+#include <string>
+
+#include "sitl/evaluate/evaluate.hpp"
+
+namespace canopy::sitl::evaluate {
+namespace {
+
+using nlohmann::json;
+
+EvalParse parse(std::vector<const char*> args) {
+  args.insert(args.begin(), "canopy-evaluate");
+  return parse_eval_options(static_cast<int>(args.size()), args.data());
+}
+
+TEST(EvaluateOptions, DefaultsAreThePapersThreeMethodsAndEnvironments) {
+  const EvalParse p = parse({"--out", "x"});
+  ASSERT_TRUE(p.ok) << p.error;
+  ASSERT_EQ(p.options.methods.size(), 3u);
+  EXPECT_EQ(p.options.methods[0].name, "mtrl");
+  EXPECT_EQ(p.options.methods[1].name, "pilotnet");
+  EXPECT_EQ(p.options.methods[2].name, "forward");
+  EXPECT_EQ(p.options.envs, (std::vector<std::string>{"forest", "mountain", "plain"}));
+  EXPECT_EQ(p.options.seeds, (std::vector<uint64_t>{1, 2}));
+  EXPECT_DOUBLE_EQ(p.options.flight_s, 600.0);
+}
+
+TEST(EvaluateOptions, ListsDurationsJobsAndModelsParse) {
+  const EvalParse p = parse({"--methods", "mtrl,forward", "--envs", "plain", "--seeds", "3,5,8", "--minutes", "0.5",
+                             "--jobs", "4", "--out", "d", "--model", "mtrl=m.mtrl"});
+  ASSERT_TRUE(p.ok) << p.error;
+  ASSERT_EQ(p.options.methods.size(), 2u);
+  EXPECT_EQ(p.options.methods[0].model, "m.mtrl");
+  EXPECT_EQ(p.options.methods[1].model, "");
+  EXPECT_EQ(p.options.seeds, (std::vector<uint64_t>{3, 5, 8}));
+  EXPECT_DOUBLE_EQ(p.options.flight_s, 30.0);
+  EXPECT_EQ(p.options.jobs, 4);
+}
+
+TEST(EvaluateOptions, BadFlagsAreNamed) {
+  struct Case {
+    std::vector<const char*> args;
+    const char* expect;
+  } cases[] = {
+      {{"--envs", "forest,jungle", "--out", "d"}, "'jungle' is not forest, mountain or plain"},
+      {{"--seeds", "1,x", "--out", "d"}, "--seeds '1,x'"},
+      {{"--seeds", "1,1", "--out", "d"}, "twice"},
+      {{"--minutes", "0", "--out", "d"}, "--minutes '0'"},
+      {{"--minutes", "1", "--seconds", "5", "--out", "d"}, "once"},
+      {{"--jobs", "0", "--out", "d"}, "--jobs '0'"},
+      {{"--methods", "mtrl,dqn", "--out", "d"}, "'dqn' is not mtrl, pilotnet or forward"},
+      {{"--model", "pilotnet=p.mtrl", "--methods", "mtrl", "--out", "d"}, "'pilotnet' is not in --methods"},
+      {{"--model", "mtrl", "--out", "d"}, "expected NAME=FILE"},
+      {{"--seeds", "1"}, "--out DIR is required"},
+      {{"--out"}, "--out needs a value"},
+      {{"--speed", "max", "--out", "d"}, "unknown flag '--speed'"},
+      {{"--camera", "64x@20", "--out", "d"}, "--camera '64x@20'"},
+  };
+  for (const Case& c : cases) {
+    const EvalParse p = parse(c.args);
+    EXPECT_FALSE(p.ok) << c.expect;
+    EXPECT_NE(p.error.find(c.expect), std::string::npos) << "got: " << p.error;
+  }
+}
+
+TEST(EvaluateMetrics, ReliabilityIsThePapersFormula) {
+  // DESIGN §8, the paper's MTRL rows: forest 31 NI in 631.55 m -> 95.09 %.
+  EXPECT_NEAR(*reliability_pct(31, 631.55), 95.09, 0.005);
+  EXPECT_NEAR(*reliability_pct(27, 982.64), 97.25, 0.005);
+  EXPECT_NEAR(*reliability_pct(7, 867.45), 99.19, 0.005);
+  EXPECT_DOUBLE_EQ(*reliability_pct(0, 10.0), 100.0);
+  EXPECT_FALSE(reliability_pct(0, 0.0).has_value()) << "nothing flown: no reliability";
+}
+
+TEST(EvaluateMetrics, BehaviourIsFlyingAboveTheSpeedRule) {
+  EXPECT_STREQ(behaviour(600.0, 600.0), "flying");
+  EXPECT_STREQ(behaviour(kFlyingMinSpeedMS * 600.0 - 1.0, 600.0), "hovering");
+  EXPECT_STREQ(behaviour(0.0, 600.0), "hovering");
+  EXPECT_STREQ(behaviour(0.0, 0.0), "hovering");
+}
+
+TEST(EvaluateMetrics, TableSumsSeedsPerMethodAndEnvironmentAndSkipsFailedFlights) {
+  std::vector<FlightResult> f(4);
+  f[0] = {"mtrl", "forest", 1, "", true, "", 3, 1, 2, 0, 400.0, 600.0};
+  f[1] = {"mtrl", "forest", 2, "", true, "", 2, 0, 2, 0, 350.0, 600.0};
+  f[2] = {"mtrl", "forest", 3, "", false, "lockstep timeout", 9, 9, 0, 0, 5.0, 5.0};
+  f[3] = {"forward", "forest", 1, "", true, "", 40, 30, 10, 0, 90.0, 600.0};
+  const auto rows = aggregate(f, {{"mtrl", ""}, {"forward", ""}}, {"forest"});
+  ASSERT_EQ(rows.size(), 2u);
+  EXPECT_EQ(rows[0].interventions, 5);
+  EXPECT_DOUBLE_EQ(rows[0].distance_m, 750.0);
+  EXPECT_DOUBLE_EQ(rows[0].duration_s, 1200.0);
+  EXPECT_EQ(rows[0].flights, 3);
+  EXPECT_EQ(rows[0].failed, 1);
+  EXPECT_NEAR(*rows[0].reliability, 100.0 * (1.0 - 5.0 / 750.0), 1e-12);
+  EXPECT_EQ(rows[0].behaviour, "flying");
+  EXPECT_EQ(rows[1].behaviour, "hovering");   // 0.15 m/s
+  const std::string md = table_markdown(rows, EvalOptions{});
+  EXPECT_NE(md.find("| forest | mtrl | 5 | 99.33 % | 20.0 min | 750.00 m | flying | 2 (+1 failed) |"), std::string::npos) << md;
+}
+
+// ---- one real evaluation ---------------------------------------------------------------------
+std::string slurp(const std::string& p) {
+  std::ifstream f(p);
+  std::stringstream ss;
+  ss << f.rdbuf();
+  return ss.str();
+}
+
+bool exists(const std::string& p) {
+  struct stat st{};
+  return ::stat(p.c_str(), &st) == 0;
+}
+
+int run(const std::string& cmd) {
+  const int st = std::system(cmd.c_str());
+  return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+}
+
+TEST(EvaluateRun, BadFlagExitsTwoWithTheFlagNamed) {
+  const std::string log = ::testing::TempDir() + "eval_bad.log";
+  EXPECT_EQ(run(std::string(CANOPY_EVALUATE_BIN) + " --envs jungle --out x 2> " + log), 2);
+  EXPECT_NE(slurp(log).find("'jungle' is not forest, mountain or plain"), std::string::npos) << slurp(log);
+}
+
+TEST(EvaluateRun, ShortForwardFlightInThePlainWritesAConsistentTable) {
+  const std::string bin = CANOPY_EVALUATE_BIN;
+  const std::string dir = std::string(CANOPY_EVALUATE_BIN).substr(0, bin.rfind('/'));
+  const char* fw_env = std::getenv("CANOPY_FW");
+  const std::string fw = fw_env != nullptr ? fw_env : dir + "/../boards/sitl/canopy-fw";
+  if (!exists(fw)) GTEST_SKIP() << "canopy-fw is not built (boards/sitl)";
+  const std::string help = ::testing::TempDir() + "eval_fw_help.txt";
+  run(fw + " --help > " + help + " 2>&1");
+  if (slurp(help).find("--network-log") == std::string::npos)
+    GTEST_SKIP() << "this canopy-fw has no --camera/--model/--network-log (autonomy in SITL)";
+  const std::string model = std::string(CANOPY_SOURCE_DIR) + "/nn/models/f405_forward_int8.mtrl";
+  if (!exists(model)) GTEST_SKIP() << "nn/models/f405_forward_int8.mtrl is missing";
+  const std::string out = ::testing::TempDir() + "eval_run_" + std::to_string(::getpid());
+  const std::string log = out + ".log";
+  const bool plots = run("/usr/bin/python3 -c 'import matplotlib' 2>/dev/null") == 0;
+  const int rc = run(bin + " --methods forward --model forward=" + model + " --envs plain --seeds 1 --seconds 25 --out " +
+                     out + (plots ? "" : " --no-plots") + " 2> " + log);
+  ASSERT_EQ(rc, 0) << slurp(log);
+  const std::string err = slurp(log);
+  EXPECT_NE(err.find("[1/1] flights/forward-plain-s1"), std::string::npos) << "progress on stderr: " << err;
+  const json t = json::parse(slurp(out + "/table.json"), nullptr, false);
+  ASSERT_FALSE(t.is_discarded()) << "table.json is not JSON";
+  ASSERT_EQ(t["table"].size(), 1u);
+  const json& row = t["table"][0];
+  EXPECT_EQ(row["method"], "forward");
+  EXPECT_EQ(row["env"], "plain");
+  // The row is the flight's numbers; reliability follows from NI and distance.
+  ASSERT_EQ(t["flights"].size(), 1u);
+  const json& f = t["flights"][0];
+  ASSERT_TRUE(f["ok"].get<bool>()) << f["error"];
+  const json sim = json::parse(slurp(out + "/" + f["dir"].get<std::string>() + "/sim.json"), nullptr, false);
+  ASSERT_FALSE(sim.is_discarded());
+  EXPECT_EQ(row["ni"].get<int>(), sim["interventions"]["count"].get<int>());
+  EXPECT_DOUBLE_EQ(row["distance_m"].get<double>(), sim["distance_flown_m"].get<double>());
+  EXPECT_NEAR(row["duration_s"].get<double>(), 25.0, 0.2) << "the autonomous phase lasts --seconds";
+  const double dist = row["distance_m"].get<double>();
+  EXPECT_GT(dist, 5.0) << "the fly-forward model moves the vehicle";
+  ASSERT_FALSE(row["reliability_pct"].is_null());
+  EXPECT_NEAR(row["reliability_pct"].get<double>(), 100.0 * (1.0 - row["ni"].get<double>() / dist), 1e-9);
+  EXPECT_EQ(row["behaviour"], dist / row["duration_s"].get<double>() >= kFlyingMinSpeedMS ? "flying" : "hovering");
+  EXPECT_GT(f["network_outputs"].get<int>(), 100) << "the firmware logged its network outputs (20 Hz)";
+  const std::string md = slurp(out + "/table.md");
+  EXPECT_NE(md.find("| plain | forward | " + std::to_string(row["ni"].get<int>()) + " |"), std::string::npos) << md;
+  EXPECT_TRUE(exists(out + "/maps/plain-s1.json"));
+  EXPECT_TRUE(exists(out + "/flights/forward-plain-s1/track.csv"));
+  if (plots) {
+    EXPECT_TRUE(exists(out + "/routes_plain.png")) << slurp(out + "/plots.log");
+    EXPECT_TRUE(exists(out + "/predictions_forward.png")) << slurp(out + "/plots.log");
+  }
+}
+
+}  // namespace
+}  // namespace canopy::sitl::evaluate
