@@ -15,8 +15,7 @@ using env::Material;
 
 constexpr double kDegToRad = 3.14159265358979323846 / 180.0;
 constexpr int kMaxSide = 4096;
-constexpr int kCoarseTile = 16;   // pixels per side of the coarse tiles
-constexpr int kFineTile = 8;      // and of the fine tiles (a divisor of kCoarseTile)
+constexpr int kTile = 8;   // pixels per side of the coherent-ray tiles
 
 // Per-environment look: sky, fog, light and the base colour (RGB 0..1) of every material.
 struct Look {
@@ -91,7 +90,7 @@ inline int32_t ifloor(float x) {
 }
 
 // Smooth value noise in [0, 1), lattice spacing 1.
-inline float vnoise(float x, float y) {
+[[gnu::always_inline]] inline float vnoise(float x, float y) {
   const int32_t ix = ifloor(x), iy = ifloor(y);
   const float fx = static_cast<float>(ix), fy = static_cast<float>(iy);
   const float tx = x - fx, ty = y - fy;
@@ -219,36 +218,16 @@ Camera::Camera(const CameraConfig& config) : config_(config) {
       rays_body_[static_cast<std::size_t>(v * config.width + u)] = (tilt * cam.normalized()).cast<float>();
     }
   }
-  // Tile frusta: planes through the centre and the tile's pixel-edge corner rays.
-  auto corner = [&](int u, int v) {
-    const Eigen::Vector3d cam(1.0, (u - 0.5 * config.width) / f, (v - 0.5 * config.height) / f);
-    return Eigen::Vector3d(tilt * cam);
-  };
-  auto make_tile = [&](int u0, int u1, int v0, int v1) {
-    Tile t;
-    t.u0 = u0; t.u1 = u1; t.v0 = v0; t.v1 = v1;
-    const Eigen::Vector3d c00 = corner(u0, v0), c10 = corner(u1, v0), c01 = corner(u0, v1), c11 = corner(u1, v1);
-    const Eigen::Vector3d mid = (c00 + c10 + c01 + c11).normalized();
-    const Eigen::Vector3d pairs[4][2] = {{c00, c01}, {c10, c11}, {c00, c10}, {c01, c11}};
-    for (int k = 0; k < 4; ++k) {
-      Eigen::Vector3d n = pairs[k][0].cross(pairs[k][1]).normalized();
-      if (n.dot(mid) < 0) n = -n;
-      t.plane[k] = n.cast<float>();
-    }
-    return t;
-  };
-  whole_ = make_tile(0, config.width, 0, config.height);
-  for (int v = 0; v < config.height; v += kCoarseTile) {
-    for (int u = 0; u < config.width; u += kCoarseTile) {
-      coarse_.push_back(make_tile(u, std::min(u + kCoarseTile, config.width), v, std::min(v + kCoarseTile, config.height)));
-      const int parent = static_cast<int>(coarse_.size()) - 1;
-      for (int fv = v; fv < std::min(v + kCoarseTile, config.height); fv += kFineTile) {
-        for (int fu = u; fu < std::min(u + kCoarseTile, config.width); fu += kFineTile) {
-          fine_.push_back(make_tile(fu, std::min(fu + kFineTile, config.width), fv, std::min(fv + kFineTile, config.height)));
-          fine_.back().parent = parent;
-        }
-      }
-    }
+  // Strip planes: through the centre and a pixel-edge column (row) line.
+  tiles_u_ = (config.width + kTile - 1) / kTile;
+  tiles_v_ = (config.height + kTile - 1) / kTile;
+  for (int k = 0; k <= tiles_u_; ++k) {
+    const double y = (std::min(k * kTile, config.width) - 0.5 * config.width) / f;
+    col_planes_.push_back((tilt * Eigen::Vector3d(-y, 1.0, 0.0).normalized()).cast<float>());
+  }
+  for (int k = 0; k <= tiles_v_; ++k) {
+    const double z = (std::min(k * kTile, config.height) - 0.5 * config.height) / f;
+    row_planes_.push_back((tilt * Eigen::Vector3d(-z, 0.0, 1.0).normalized()).cast<float>());
   }
 }
 
@@ -266,8 +245,11 @@ struct Cand {
 };
 
 struct Scratch {
-  std::vector<Cand> cands;                // in range and in the frame, nearest first
-  std::vector<uint32_t> coarse_idx, coarse_start, fine_idx, fine_start;   // CSR lists
+  std::vector<Cand> cands;                      // in range, nearest first
+  std::vector<int> c0, c1, r0, r1;              // per candidate: tile columns/rows touched
+  std::vector<uint32_t> tile_idx, tile_start;   // per-tile lists (CSR), nearest first
+  std::vector<uint32_t> fill;
+  std::vector<V3> cols, rows;                   // strip planes in the world frame
 };
 
 // Capsule containing primitive p (every shape lies within its radius of the segment).
@@ -296,14 +278,31 @@ float segment_distance(const V3& a, const V3& b) {   // from the origin
   return (a + s * ab).norm();
 }
 
-// False only when the capsule lies entirely outside one of the four planes (with a margin for
-// rounding).
-inline bool touches(const V3 (&n)[4], const Cand& c) {
+// Which side of a plane through the camera centre (unit normal n) the capsule lies on:
+// -1 entirely negative, +1 entirely positive, 0 both (margins for rounding).
+inline int side(const V3& n, const Cand& c) {
   const float margin = 1e-3f + 1e-5f * c.near_m;
-  for (int k = 0; k < 4; ++k) {
-    if (std::max(n[k].dot(c.a), n[k].dot(c.b)) + c.r < -margin) return false;
+  const float da = n.dot(c.a), db = n.dot(c.b);
+  if (std::max(da, db) + c.r < -margin) return -1;
+  if (std::min(da, db) - c.r > margin) return 1;
+  return 0;
+}
+
+// Range [k0, k1] of strips between consecutive planes the capsule may touch (strip k lies on
+// the positive side of plane k and the negative side of plane k + 1); k0 > k1 when none.
+void strips(const std::vector<V3>& planes, const Cand& c, int& k0, int& k1) {
+  const int n = static_cast<int>(planes.size()) - 1;
+  k0 = n;
+  k1 = -1;
+  int prev = side(planes[0], c);
+  for (int k = 0; k < n; ++k) {
+    const int next = side(planes[static_cast<std::size_t>(k) + 1], c);
+    if (prev != -1 && next != 1) {
+      k0 = std::min(k0, k);
+      k1 = k;
+    }
+    prev = next;
   }
-  return true;
 }
 
 constexpr float kRayEps = 1e-4f;   // smallest t accepted for an obstacle hit (as the world's ray cast)
@@ -350,12 +349,14 @@ bool Camera::render(const env::Environment& world, const Eigen::Vector3d& p_ned,
   const float inv_fog = 1.0f / l.fog_m;
   const float range = l.range_m;
 
-  // Per-frame candidate lists: primitives within range and inside the frame, then per coarse
-  // and per fine tile, each list kept nearest first.
+  // Per-frame candidate lists: primitives within range, binned into the tiles whose column
+  // and row strips they touch; every list is nearest first.
   thread_local Scratch s;
+  s.cols.resize(col_planes_.size());
+  s.rows.resize(row_planes_.size());
+  for (std::size_t k = 0; k < col_planes_.size(); ++k) s.cols[k] = r * col_planes_[k];
+  for (std::size_t k = 0; k < row_planes_.size(); ++k) s.rows[k] = r * row_planes_[k];
   s.cands.clear();
-  V3 whole[4];
-  for (int k = 0; k < 4; ++k) whole[k] = r * whole_.plane[k];
   const auto& prims = world.primitives();
   for (std::size_t k = 0; k < prims.size(); ++k) {
     Cand c;
@@ -364,7 +365,9 @@ bool Camera::render(const env::Environment& world, const Eigen::Vector3d& p_ned,
     c.b -= o;
     c.near_m = std::max(0.0f, segment_distance(c.a, c.b) - c.r);
     if (c.near_m > range) continue;
-    if (!touches(whole, c)) continue;
+    // Outside the frame's first or last column plane, or its first or last row plane.
+    if (side(s.cols.front(), c) == -1 || side(s.cols.back(), c) == 1) continue;
+    if (side(s.rows.front(), c) == -1 || side(s.rows.back(), c) == 1) continue;
     c.cn = prims[k].bound_n - o.x();
     c.ce = prims[k].bound_e - o.y();
     c.cr = prims[k].bound_r * 1.001f + 1e-3f;
@@ -373,36 +376,35 @@ bool Camera::render(const env::Environment& world, const Eigen::Vector3d& p_ned,
   }
   std::sort(s.cands.begin(), s.cands.end(),
             [](const Cand& x, const Cand& y) { return x.near_m < y.near_m || (x.near_m == y.near_m && x.prim < y.prim); });
-  s.coarse_idx.clear();
-  s.coarse_start.assign(1, 0);
-  for (const Tile& t : coarse_) {
-    V3 n[4];
-    for (int k = 0; k < 4; ++k) n[k] = r * t.plane[k];
-    for (std::size_t i = 0; i < s.cands.size(); ++i) {
-      if (touches(n, s.cands[i])) s.coarse_idx.push_back(static_cast<uint32_t>(i));
-    }
-    s.coarse_start.push_back(static_cast<uint32_t>(s.coarse_idx.size()));
+  const std::size_t n_tiles = static_cast<std::size_t>(tiles_u_) * static_cast<std::size_t>(tiles_v_);
+  const std::size_t n_cands = s.cands.size();
+  s.c0.resize(n_cands); s.c1.resize(n_cands); s.r0.resize(n_cands); s.r1.resize(n_cands);
+  s.tile_start.assign(n_tiles + 1, 0);
+  for (std::size_t i = 0; i < n_cands; ++i) {
+    strips(s.cols, s.cands[i], s.c0[i], s.c1[i]);
+    if (s.c0[i] > s.c1[i]) continue;
+    strips(s.rows, s.cands[i], s.r0[i], s.r1[i]);
+    for (int tv = s.r0[i]; tv <= s.r1[i]; ++tv)
+      for (int tu = s.c0[i]; tu <= s.c1[i]; ++tu) ++s.tile_start[static_cast<std::size_t>(tv * tiles_u_ + tu) + 1];
   }
-  s.fine_idx.clear();
-  s.fine_start.assign(1, 0);
-  for (const Tile& t : fine_) {
-    V3 n[4];
-    for (int k = 0; k < 4; ++k) n[k] = r * t.plane[k];
-    const auto p = static_cast<std::size_t>(t.parent);
-    for (uint32_t i = s.coarse_start[p]; i < s.coarse_start[p + 1]; ++i) {
-      const uint32_t ci = s.coarse_idx[i];
-      if (touches(n, s.cands[ci])) s.fine_idx.push_back(ci);
-    }
-    s.fine_start.push_back(static_cast<uint32_t>(s.fine_idx.size()));
+  for (std::size_t t = 0; t < n_tiles; ++t) s.tile_start[t + 1] += s.tile_start[t];
+  s.tile_idx.resize(s.tile_start[n_tiles]);
+  s.fill.assign(s.tile_start.begin(), s.tile_start.end() - 1);
+  for (std::size_t i = 0; i < n_cands; ++i) {
+    if (s.c0[i] > s.c1[i]) continue;
+    for (int tv = s.r0[i]; tv <= s.r1[i]; ++tv)
+      for (int tu = s.c0[i]; tu <= s.c1[i]; ++tu) s.tile_idx[s.fill[static_cast<std::size_t>(tv * tiles_u_ + tu)]++] = static_cast<uint32_t>(i);
   }
 
   uint8_t* out = bgr.data();
-  for (std::size_t ti = 0; ti < fine_.size(); ++ti) {
-    const Tile& t = fine_[ti];
-    const uint32_t* lb = s.fine_idx.data() + s.fine_start[ti];
-    const uint32_t* le = s.fine_idx.data() + s.fine_start[ti + 1];
-    for (int v = t.v0; v < t.v1; ++v) {
-      for (int u = t.u0; u < t.u1; ++u) {
+  for (int tv = 0; tv < tiles_v_; ++tv) {
+  for (int tu = 0; tu < tiles_u_; ++tu) {
+    const std::size_t ti = static_cast<std::size_t>(tv * tiles_u_ + tu);
+    const uint32_t* lb = s.tile_idx.data() + s.tile_start[ti];
+    const uint32_t* le = s.tile_idx.data() + s.tile_start[ti + 1];
+    const int v_end = std::min((tv + 1) * kTile, config_.height), u_end = std::min((tu + 1) * kTile, config_.width);
+    for (int v = tv * kTile; v < v_end; ++v) {
+      for (int u = tu * kTile; u < u_end; ++u) {
         const std::size_t px = static_cast<std::size_t>(v) * static_cast<std::size_t>(config_.width) + static_cast<std::size_t>(u);
         const V3 d = r * rays_body_[px];
         env::Hit h;
@@ -438,6 +440,7 @@ bool Camera::render(const env::Environment& world, const Eigen::Vector3d& p_ned,
         o3[2] = to_byte(c.x());
       }
     }
+  }
   }
   return true;
 }

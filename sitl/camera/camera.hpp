@@ -55,16 +55,13 @@ class Camera {
  private:
   CameraConfig config_;
   std::vector<Eigen::Vector3f> rays_body_;   // unit directions in the body frame, row-major
-  // Image tiles and the four planes (through the camera centre, inward unit normals, body
-  // frame) bounding the rays of their pixels: per frame, each tile gets the list of primitives
-  // its rays can reach (coherent rays), coarse tiles first, fine tiles from their parent's list.
-  struct Tile {
-    int u0 = 0, u1 = 0, v0 = 0, v1 = 0;   // pixel columns [u0, u1), rows [v0, v1)
-    Eigen::Vector3f plane[4];
-    int parent = 0;                       // fine tiles: index of the coarse tile holding it
-  };
-  Tile whole_;
-  std::vector<Tile> coarse_, fine_;
+  // Coherent rays: the image is cut into tiles of kTile x kTile pixels; tile column k spans
+  // the rays between the planes through the camera centre and pixel-edge columns k*kTile and
+  // (k+1)*kTile (likewise rows). Unit normals in the body frame, pointing towards larger u / v.
+  // Per frame every primitive in range goes into the lists of the tiles whose column and row
+  // strips it touches.
+  int tiles_u_ = 0, tiles_v_ = 0;
+  std::vector<Eigen::Vector3f> col_planes_, row_planes_;   // tiles_u_ + 1, tiles_v_ + 1
 };
 
 // One frame rendered off the caller's thread. begin() copies the pose and its time and starts

@@ -1012,17 +1012,20 @@ bool Environment::raycast_ground(const V3& o, const V3& d, float t_max, Hit& hit
   };
   const int sx = d.x() > 0 ? 1 : -1, sy = d.y() > 0 ? 1 : -1;
   const float inf = kBig;
-  const float dtx = std::fabs(d.x()) > 1e-9f ? hf_step_ / std::fabs(d.x()) : inf;
-  const float dty = std::fabs(d.y()) > 1e-9f ? hf_step_ / std::fabs(d.y()) : inf;
+  const bool mx = std::fabs(d.x()) > 1e-9f, my = std::fabs(d.y()) > 1e-9f;
+  const float idx = mx ? 1.0f / d.x() : 0.0f, idy = my ? 1.0f / d.y() : 0.0f;
+  const float dtx = mx ? hf_step_ * std::fabs(idx) : inf;
+  const float dty = my ? hf_step_ * std::fabs(idy) : inf;
+  const float inv_step = 1.0f / hf_step_;
   // Exact walk over the cells of one block, [t, t_to].
   auto walk_cells = [&](int bi, int bj, float t_to, float& t_hit) -> bool {
     const V3 p = o + t * d;
     const int i0 = bi * kBlock, i1 = std::min(i0 + kBlock, cells) - 1;
     const int j0 = bj * kBlock, j1 = std::min(j0 + kBlock, cells) - 1;
-    int ci = std::clamp(static_cast<int>((p.x() - hf_origin_) / hf_step_), i0, i1);
-    int cj = std::clamp(static_cast<int>((p.y() - hf_origin_) / hf_step_), j0, j1);
-    float tnx = dtx < inf ? (hf_origin_ + static_cast<float>(ci + (sx > 0 ? 1 : 0)) * hf_step_ - o.x()) / d.x() : inf;
-    float tny = dty < inf ? (hf_origin_ + static_cast<float>(cj + (sy > 0 ? 1 : 0)) * hf_step_ - o.y()) / d.y() : inf;
+    int ci = std::clamp(static_cast<int>((p.x() - hf_origin_) * inv_step), i0, i1);
+    int cj = std::clamp(static_cast<int>((p.y() - hf_origin_) * inv_step), j0, j1);
+    float tnx = mx ? (hf_origin_ + static_cast<float>(ci + (sx > 0 ? 1 : 0)) * hf_step_ - o.x()) * idx : inf;
+    float tny = my ? (hf_origin_ + static_cast<float>(cj + (sy > 0 ? 1 : 0)) * hf_step_ - o.y()) * idy : inf;
     float ta = t;
     for (int guard = 0; guard < 2 * kBlock + 2; ++guard) {
       const float tb = std::min({tnx, tny, t_to});
@@ -1048,31 +1051,46 @@ bool Environment::raycast_ground(const V3& o, const V3& d, float t_max, Hit& hit
   };
   float t_hit = -1;
   bool found = false;
-  for (int guard = 0; guard < 4 * blk_n_ + 8 && t <= t_max; ++guard) {
-    const V3 p = o + t * d;
-    const bool inside = p.x() >= hf_origin_ && p.x() < grid_end && p.y() >= hf_origin_ && p.y() < grid_end;
-    if (!inside) {   // beyond the height field: plain march to the end
+  const V3 p0 = o + t * d;
+  const bool inside = p0.x() >= hf_origin_ && p0.x() < grid_end && p0.y() >= hf_origin_ && p0.y() < grid_end;
+  if (!inside) {   // starting beyond the height field: plain march to the end
+    found = march(t_max, t_hit);
+  } else {
+    // Where the ray leaves the height field; beyond it the constant extension is marched.
+    float t_field = t_max;
+    if (mx) t_field = std::min(t_field, ((d.x() > 0 ? grid_end : hf_origin_) - o.x()) * idx);
+    if (my) t_field = std::min(t_field, ((d.y() > 0 ? grid_end : hf_origin_) - o.y()) * idy);
+    // Block walk (kBlock x kBlock cells) over [t, t_field].
+    const float inv_blk = 1.0f / blk_size;
+    int bi = std::clamp(static_cast<int>((p0.x() - hf_origin_) * inv_blk), 0, blk_n_ - 1);
+    int bj = std::clamp(static_cast<int>((p0.y() - hf_origin_) * inv_blk), 0, blk_n_ - 1);
+    float tbx = mx ? (hf_origin_ + static_cast<float>(bi + (sx > 0 ? 1 : 0)) * blk_size - o.x()) * idx : inf;
+    float tby = my ? (hf_origin_ + static_cast<float>(bj + (sy > 0 ? 1 : 0)) * blk_size - o.y()) * idy : inf;
+    const float dbx = mx ? blk_size * std::fabs(idx) : inf, dby = my ? blk_size * std::fabs(idy) : inf;
+    for (int guard = 0; guard < 2 * blk_n_ + 2; ++guard) {
+      const float t_exit = std::max(t, std::min({tbx, tby, t_field}));
+      const float alt_lo = std::min(-(o.z() + d.z() * t), -(o.z() + d.z() * t_exit));
+      const std::size_t blk = static_cast<std::size_t>(bi * blk_n_ + bj);
+      // Skip blocks the ray passes above, and blocks where the gap cannot close.
+      if (alt_lo <= blk_max_[blk] + 0.01f && blk_lip_[blk] * dh + d.z() > 1e-7f && walk_cells(bi, bj, t_exit, t_hit)) {
+        found = true;
+        break;
+      }
+      t = t_exit;
+      if (t_exit >= t_field) break;
+      if (tbx < tby) {
+        bi += sx;
+        tbx += dbx;
+      } else {
+        bj += sy;
+        tby += dby;
+      }
+      if (bi < 0 || bj < 0 || bi >= blk_n_ || bj >= blk_n_) break;
+    }
+    if (!found && t_field < t_max) {
+      t = t_field;
       found = march(t_max, t_hit);
-      break;
     }
-    const int bi = std::min(static_cast<int>((p.x() - hf_origin_) / blk_size), blk_n_ - 1);
-    const int bj = std::min(static_cast<int>((p.y() - hf_origin_) / blk_size), blk_n_ - 1);
-    float t_exit = t_max;
-    for (int a = 0; a < 2; ++a) {
-      if (std::fabs(d[a]) < 1e-9f) continue;
-      const int b = a == 0 ? bi : bj;
-      const float lo = hf_origin_ + static_cast<float>(b) * blk_size, hi = lo + blk_size;
-      t_exit = std::min(t_exit, ((d[a] > 0 ? hi : lo) - o[a]) / d[a]);
-    }
-    t_exit = std::max(t_exit, t);
-    const float alt_lo = std::min(-(o.z() + d.z() * t), -(o.z() + d.z() * t_exit));
-    const std::size_t blk = static_cast<std::size_t>(bi * blk_n_ + bj);
-    // Skip blocks the ray passes above, and blocks where the gap cannot close.
-    if (alt_lo <= blk_max_[blk] + 0.01f && blk_lip_[blk] * dh + d.z() > 1e-7f && walk_cells(bi, bj, t_exit, t_hit)) {
-      found = true;
-      break;
-    }
-    t = t_exit + 1e-4f * (1.0f + t_exit);
   }
   if (!found) return false;
   t = t_hit;
