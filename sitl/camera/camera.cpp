@@ -396,6 +396,12 @@ bool Camera::render(const env::Environment& world, const Eigen::Vector3d& p_ned,
       for (int tu = s.c0[i]; tu <= s.c1[i]; ++tu) s.tile_idx[s.fill[static_cast<std::size_t>(tv * tiles_u_ + tu)]++] = static_cast<uint32_t>(i);
   }
 
+  // Highest terrain near the camera: rays ending within near_radius and staying above it
+  // cannot meet the ground.
+  constexpr float kNearRadiusM = 20.0f;
+  const float near_radius = kNearRadiusM;
+  const auto near_top = static_cast<float>(world.max_ground_height(p_ned.x(), p_ned.y(), kNearRadiusM));
+  const float cam_alt = -o.z();
   uint8_t* out = bgr.data();
   for (int tv = 0; tv < tiles_v_; ++tv) {
   for (int tu = 0; tu < tiles_u_; ++tu) {
@@ -408,15 +414,13 @@ bool Camera::render(const env::Environment& world, const Eigen::Vector3d& p_ned,
         const std::size_t px = static_cast<std::size_t>(v) * static_cast<std::size_t>(config_.width) + static_cast<std::size_t>(u);
         const V3 d = r * rays_body_[px];
         env::Hit h;
-        bool got;
-        // Looking down the ground is usually nearest and bounds the obstacle search; looking
-        // level or up the obstacles usually are and bound the ground cast.
-        if (d.z() > 0.05f) {
-          const bool ground = world.raycast_ground(o, d, range, h);
-          got = cast_obstacles(world, s, lb, le, o, d, ground ? h.t : range, h) || ground;
-        } else {
-          const bool obstacle = cast_obstacles(world, s, lb, le, o, d, range, h);
-          got = world.raycast_ground(o, d, obstacle ? h.t : range, h) || obstacle;
+        // Obstacles first (cheap with the tile lists); their hit bounds the ground cast, which is
+        // skipped when the ray stays above every terrain point within its reach.
+        const bool obstacle = cast_obstacles(world, s, lb, le, o, d, range, h);
+        const float t_g = obstacle ? h.t : range;
+        bool got = obstacle;
+        if (t_g > near_radius || std::min(cam_alt, cam_alt - d.z() * t_g) <= near_top) {
+          got = world.raycast_ground(o, d, t_g, h) || obstacle;
         }
         V3 c;
         if (got) {

@@ -747,6 +747,17 @@ double Environment::ground_height(double north_m, double east_m) const {
   return height_at(static_cast<float>(north_m), static_cast<float>(east_m));
 }
 
+double Environment::max_ground_height(double north_m, double east_m, double radius_m) const {
+  const double blk = static_cast<double>(hf_step_) * kBlock;
+  auto idx = [&](double x) { return std::clamp(static_cast<int>(std::floor((x - hf_origin_) / blk)), 0, blk_n_ - 1); };
+  const int i0 = idx(north_m - radius_m), i1 = idx(north_m + radius_m);
+  const int j0 = idx(east_m - radius_m), j1 = idx(east_m + radius_m);
+  float m = -kBig;
+  for (int i = i0; i <= i1; ++i)
+    for (int j = j0; j <= j1; ++j) m = std::max(m, blk_max_[static_cast<std::size_t>(i * blk_n_ + j)]);
+  return m;
+}
+
 Material Environment::ground_material(double north_m, double east_m) const {
   switch (kind_) {
     case Kind::kForest: return Material::kLitter;
@@ -969,7 +980,7 @@ bool Environment::cell_hit(int i, int j, const V3& o, const V3& d, float ta, flo
 }
 
 bool Environment::raycast_ground(const V3& o, const V3& d, float t_max, Hit& hit) const {
-  const float dh = std::hypot(d.x(), d.y());
+  const float dh = std::sqrt(d.x() * d.x() + d.y() * d.y());
   const float den_global = hf_lipschitz_ * dh + d.z();   // fastest rate the height gap closes
   auto gap_at = [&](float t) {
     const V3 p = o + t * d;

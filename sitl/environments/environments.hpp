@@ -95,6 +95,9 @@ class Environment {
   // Ground surface height above the datum at (n, e), metres up (the ground is at D = -h).
   double ground_height(double north_m, double east_m) const;
   Material ground_material(double north_m, double east_m) const;
+  // An upper bound of the ground height over the square of half size radius_m around (n, e)
+  // (the maximum of the height-field blocks it overlaps).
+  double max_ground_height(double north_m, double east_m, double radius_m) const;
   // Distance from p (NED) to the nearest obstacle surface (negative inside), searching at most
   // max_m around p; returns max_m when nothing is that close. The ground is not an obstacle here.
   double clearance(const Eigen::Vector3d& p_ned, double max_m = 10.0) const;
