@@ -15,6 +15,7 @@ import json
 import math
 import os
 import shutil
+import sys
 
 import nntest
 
@@ -131,6 +132,18 @@ nntest.check("labels: heading frame" in r.stdout, "train.py reports the heading 
 r = nntest.py("train.py", "--data", withyaw, "--run", os.path.join(work, "r3"), "--max-frames", "16", "--resume",
               "--labels", "world", expect_rc=1)
 nntest.check("label_frame" in r.stderr, "--resume in another label frame is refused: %s" % r.stderr.strip())
+
+# labels.py convert: a copy with the heading labels stored (label_frame heading, no yaw_deg)
+conv = os.path.join(work, "converted")
+nntest.run([sys.executable, os.path.join(nntest.TRAIN, "labels.py"), "convert", withyaw, conv])
+c = ds.Dataset(conv)
+nntest.check(c.manifest.get("label_frame") == "heading" and "yaw_deg" not in c.columns
+             and np.allclose(c.labels, lab.to_heading_frame(src.labels, yaw_col), atol=1e-6),
+             "convert stores the heading-frame labels")
+nntest.check(lab.apply("auto", ds.Dataset(conv)) == "heading" and np.allclose(ds.Dataset(conv).labels, c.labels),
+             "a converted dataset is not rotated a second time")
+r = nntest.py("train.py", "--data", conv, "--run", os.path.join(work, "r5"), "--labels", "world", expect_rc=1)
+nntest.check("already in the heading frame" in r.stderr, "--labels world on converted data refused: " + r.stderr.strip())
 
 # a bad yaw_deg value is an error naming the line
 with open(os.path.join(withyaw, "labels.csv")) as f:
