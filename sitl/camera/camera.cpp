@@ -104,6 +104,20 @@ inline float fbm2(float x, float y) { return 0.65f * vnoise(x, y) + 0.35f * vnoi
 
 inline V3 mix(const V3& a, const V3& b, float t) { return a + (b - a) * t; }
 
+// atan2 by octant reduction and a minimax polynomial (error below 1e-5 rad, a few hundredths
+// of a grey level in the bark stripes), about ten times cheaper than the library call.
+inline float fast_atan2(float y, float x) {
+  constexpr float kHalfPi = 1.57079632679f, kPi = 3.14159265359f;
+  const float ax = std::fabs(x), ay = std::fabs(y);
+  const float hi = std::max(ax, ay);
+  if (hi == 0.0f) return 0.0f;
+  const float a = std::min(ax, ay) / hi, s = a * a;
+  float r = ((((0.0208351f * s - 0.0851330f) * s + 0.1801410f) * s - 0.3302995f) * s + 0.9998660f) * a;
+  if (ay > ax) r = kHalfPi - r;
+  if (x < 0) r = kPi - r;
+  return y < 0 ? -r : r;
+}
+
 V3 sky(const Look& l, const V3& d) {
   const float up = std::clamp(-d.z(), 0.0f, 1.0f);
   V3 c = mix(l.horizon, l.zenith, std::sqrt(up));
@@ -119,7 +133,7 @@ V3 albedo(const Look& l, env::Kind kind, const env::Hit& h, const env::Environme
   switch (h.material) {
     case Material::kBark: {
       const auto& prim = w.primitives()[static_cast<std::size_t>(h.primitive)];
-      const float ang = std::atan2(p.y() - prim.a.y(), p.x() - prim.a.x());
+      const float ang = fast_atan2(p.y() - prim.a.y(), p.x() - prim.a.x());
       const float k = static_cast<float>(h.primitive & 63);
       const float wobble = vnoise(p.z() * 0.9f, k * 3.7f);
       const float stripes = 0.5f + 0.5f * std::sin(ang * 9.0f + 5.0f * wobble + k);
@@ -402,6 +416,7 @@ bool Camera::render(const env::Environment& world, const Eigen::Vector3d& p_ned,
   const float near_radius = kNearRadiusM;
   const auto near_top = static_cast<float>(world.max_ground_height(p_ned.x(), p_ned.y(), kNearRadiusM));
   const float cam_alt = -o.z();
+  const auto ground_min = static_cast<float>(world.min_ground_height());
   uint8_t* out = bgr.data();
   for (int tv = 0; tv < tiles_v_; ++tv) {
   for (int tu = 0; tu < tiles_u_; ++tu) {
@@ -416,8 +431,11 @@ bool Camera::render(const env::Environment& world, const Eigen::Vector3d& p_ned,
         env::Hit h;
         // Obstacles first (cheap with the tile lists); their hit bounds the ground cast, which is
         // skipped when the ray stays above every terrain point within its reach.
-        const bool obstacle = cast_obstacles(world, s, lb, le, o, d, range, h);
-        const float t_g = obstacle ? h.t : range;
+        // A descending ray is below the lowest terrain (so has met the ground) by t_low.
+        const float t_low = d.z() > 1e-6f ? (cam_alt - ground_min) / d.z() + 1e-3f : range;
+        const float t_lim = std::min(range, t_low);
+        const bool obstacle = cast_obstacles(world, s, lb, le, o, d, t_lim, h);
+        const float t_g = obstacle ? h.t : t_lim;
         bool got = obstacle;
         if (t_g > near_radius || std::min(cam_alt, cam_alt - d.z() * t_g) <= near_top) {
           got = world.raycast_ground(o, d, t_g, h) || obstacle;

@@ -601,10 +601,12 @@ void Environment::finish() {
   // Height-field Lipschitz bound (max slope of the bilinear surface) and maximum.
   float lx = 0, ly = 0;
   hf_max_ = -kBig;
+  hf_min_ = kBig;
   for (int i = 0; i < hf_n_; ++i) {
     for (int j = 0; j < hf_n_; ++j) {
       const float h = hf_[static_cast<std::size_t>(i * hf_n_ + j)];
       hf_max_ = std::max(hf_max_, h);
+      hf_min_ = std::min(hf_min_, h);
       if (i + 1 < hf_n_) lx = std::max(lx, std::fabs(hf_[static_cast<std::size_t>((i + 1) * hf_n_ + j)] - h));
       if (j + 1 < hf_n_) ly = std::max(ly, std::fabs(hf_[static_cast<std::size_t>(i * hf_n_ + j + 1)] - h));
     }

@@ -98,6 +98,8 @@ class Environment {
   // An upper bound of the ground height over the square of half size radius_m around (n, e)
   // (the maximum of the height-field blocks it overlaps).
   double max_ground_height(double north_m, double east_m, double radius_m) const;
+  // The lowest ground height anywhere (the height field's minimum).
+  double min_ground_height() const { return hf_min_; }
   // Distance from p (NED) to the nearest obstacle surface (negative inside), searching at most
   // max_m around p; returns max_m when nothing is that close. The ground is not an obstacle here.
   double clearance(const Eigen::Vector3d& p_ned, double max_m = 10.0) const;
@@ -146,7 +148,7 @@ class Environment {
   // Height field: samples every hf_step_ m over [hf_origin_, hf_origin_ + (hf_n_-1)*step]^2.
   std::vector<float> hf_;
   int hf_n_ = 0;
-  float hf_origin_ = 0, hf_step_ = 1, hf_lipschitz_ = 0, hf_max_ = 0;
+  float hf_origin_ = 0, hf_step_ = 1, hf_lipschitz_ = 0, hf_max_ = 0, hf_min_ = 0;
   // Max height per block of kBlock x kBlock height-field cells: rays passing above a block's
   // maximum skip it in one step.
   static constexpr int kBlock = 8;
