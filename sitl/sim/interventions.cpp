@@ -30,6 +30,24 @@ double yaw_of(const Eigen::Quaterniond& q) {
   return std::atan2(f.y(), f.x());
 }
 
+// Distance along the horizontal unit direction (dn, de) from (n, e) at altitude alt (m, up)
+// until the vehicle's disc touches one of the world's collision cylinders that reach above
+// alt; `limit` when none does within it.
+double cylinder_free_distance(const World& w, double n, double e, double alt, double dn, double de, double limit) {
+  double best = limit;
+  for (const Cylinder& c : w.trunks()) {
+    if (c.height_m < alt) continue;
+    const double r = c.radius_m + World::kVehicleRadiusM;
+    const double rn = c.north_m - n, re = c.east_m - e;
+    const double along = rn * dn + re * de;
+    if (along < -r || along - r > best) continue;
+    const double perp2 = rn * rn + re * re - along * along;
+    if (perp2 >= r * r) continue;
+    best = std::min(best, std::max(0.0, along - std::sqrt(r * r - perp2)));
+  }
+  return best;
+}
+
 }  // namespace
 
 const char* intervention_kind_name(InterventionKind k) {
@@ -51,6 +69,7 @@ bool InterventionPilot::safe(const Eigen::Vector3d& p_sim) const {
   const double lim = e->fence_half_size_m() - config_.fence_margin_m;
   if (std::abs(p.x()) > lim || std::abs(p.y()) > lim) return false;
   if (-p.z() - e->ground_height(p.x(), p.y()) < config_.min_agl_m) return false;
+  if (world_.world.clearance(p_sim) < config_.safe_clearance_m - World::kVehicleRadiusM) return false;
   return e->clearance(p, config_.safe_clearance_m + 1.0) >= config_.safe_clearance_m;
 }
 
@@ -76,7 +95,11 @@ double InterventionPilot::freest_heading(const Eigen::Vector3d& p_sim, double cu
   for (int k = 0; k < config_.headings; ++k) {
     const double yaw = wrap_pi(2.0 * kPi * k / config_.headings);
     if (toward_centre && std::abs(wrap_pi(yaw - centre)) > kToCentreHalfAngleRad) continue;
-    const double free = e->depth_box_distance(p, Eigen::Quaterniond(Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ())), probe);
+    // What the camera's depth box sees, and the simulator's collision geometry (bounding
+    // cylinders of bushes and rocks reach wider than their shapes).
+    const double seen = e->depth_box_distance(p, Eigen::Quaterniond(Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ())), probe);
+    const double free = cylinder_free_distance(world_.world, p_sim.x(), p_sim.y(), -p_sim.z(), std::cos(yaw),
+                                               std::sin(yaw), seen);
     const double turn = std::abs(wrap_pi(yaw - current_yaw));
     if (free > best_free + kHeadingTie || (free > best_free - kHeadingTie && turn < best_turn)) {
       best_yaw = yaw;
