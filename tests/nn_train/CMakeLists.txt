@@ -67,3 +67,7 @@ if(TARGET canopy-collect AND TARGET mtrl-quantize AND TARGET mtrl-infer)
                   $<TARGET_FILE:mtrl-quantize> $<TARGET_FILE:mtrl-infer>)
   endif()
 endif()
+if(TARGET canopy-collect AND TARGET mtrl-infer)
+  nn_train_test(forest_models_beat_forward test_forest_models_beat_forward.py
+                $<TARGET_FILE:canopy-collect> $<TARGET_FILE:mtrl-infer>)
+endif()
