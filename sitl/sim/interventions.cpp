@@ -91,6 +91,7 @@ double InterventionPilot::freest_heading(const Eigen::Vector3d& p_sim, double cu
   const double centre = std::atan2(-p.y(), -p.x());
   env::DepthBox probe = config_.box;
   probe.length_m = config_.heading_probe_m;
+  probe.half_width_m = config_.heading_probe_half_width_m;   // near misses count as blocked
   double best_yaw = current_yaw, best_free = -1.0, best_turn = 1e9;
   for (int k = 0; k < config_.headings; ++k) {
     const double yaw = wrap_pi(2.0 * kPi * k / config_.headings);
@@ -98,9 +99,12 @@ double InterventionPilot::freest_heading(const Eigen::Vector3d& p_sim, double cu
     // What the camera's depth box sees, and the simulator's collision geometry (bounding
     // cylinders of bushes and rocks reach wider than their shapes).
     const double seen = e->depth_box_distance(p, Eigen::Quaterniond(Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ())), probe);
-    const double free = cylinder_free_distance(world_.world, p_sim.x(), p_sim.y(), -p_sim.z(), std::cos(yaw),
+    double free = cylinder_free_distance(world_.world, p_sim.x(), p_sim.y(), -p_sim.z(), std::cos(yaw),
                                                std::sin(yaw), seen);
     const double turn = std::abs(wrap_pi(yaw - current_yaw));
+    // A pilot turns away from what made them take over: the old heading (within the avoid
+    // angle) ranks as barely free, so it is kept only when nothing else has more room.
+    if (!toward_centre && turn < config_.avoid_half_angle_deg * kDeg) free = std::min(free, config_.depth_box_m);
     if (free > best_free + kHeadingTie || (free > best_free - kHeadingTie && turn < best_turn)) {
       best_yaw = yaw;
       best_free = std::max(best_free, free);

@@ -106,8 +106,9 @@ SimWorld make_sim_world(const SimOptions& options);
 // point about backoff_s earlier (further back until it has safe_clearance_m to every obstacle,
 // lies fence_margin_m inside the fence and min_agl_m above the ground), at rest with the
 // attitude it has now (so the firmware's attitude estimate stays valid), switches to position
-// hold, yaws to the freest heading (the longest free depth box, towards the fence centre after
-// a geofence exit), holds settle_s and hands back to the mission's sticks (mode auto).
+// hold, yaws to the freest heading (the longest free, wider depth box and collision-cylinder
+// path, away from the heading that tripped, towards the fence centre after a geofence exit),
+// holds settle_s and hands back to the mission's sticks (mode auto).
 struct InterventionConfig {
   double depth_box_m = 1.0;          // nearest surface ahead (m from the centre) that trips it
   env::DepthBox box{};               // the checked box (2 m long, 0.8 m wide, 0.5 m high)
@@ -117,6 +118,8 @@ struct InterventionConfig {
   double fence_margin_m = 2.0;
   double min_agl_m = 0.5;
   double heading_probe_m = 8.0;      // depth box length used to rank headings
+  double heading_probe_half_width_m = 0.8;   // and its half width (wider than the check's)
+  double avoid_half_angle_deg = 30.0;        // the heading that tripped ranks last within this
   int headings = 24;                 // candidate headings (every 15 deg)
   double turn_tolerance_deg = 5.0;
   double turn_timeout_s = 8.0;
