@@ -412,7 +412,7 @@ bool Camera::render(const env::Environment& world, const Eigen::Vector3d& p_ned,
 
   // Highest terrain near the camera: rays ending within near_radius and staying above it
   // cannot meet the ground.
-  constexpr float kNearRadiusM = 20.0f;
+  constexpr float kNearRadiusM = 40.0f;
   const float near_radius = kNearRadiusM;
   const auto near_top = static_cast<float>(world.max_ground_height(p_ned.x(), p_ned.y(), kNearRadiusM));
   const float cam_alt = -o.z();

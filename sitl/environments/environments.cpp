@@ -867,7 +867,7 @@ bool Environment::raycast_obstacles(const V3& o, const V3& d, float t_max, Hit& 
         const float r = item.bound_r * 1.001f + 1e-3f;
         if (cross * cross > r * r * dh2) continue;   // the horizontal line misses the circle
         float t;
-        V3 nrm;
+        V3 nrm(0, 0, -1);
         if (intersect_shape(prims_[item.index], o, d, kRayEps, best, t, nrm)) {
           best = t;
           best_k = static_cast<int>(item.index);
