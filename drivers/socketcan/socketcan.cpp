@@ -310,14 +310,24 @@ static_assert(std::atomic<uint64_t>::is_always_lock_free && std::atomic<uint32_t
               "shared-memory ring needs lock-free atomics");
 static_assert(std::is_trivially_copyable_v<hal::CanFrame>);
 
+// One spin-wait hint to the CPU (x86 PAUSE, Arm YIELD): polls cost less power and leave the
+// sibling hyper-thread and the peer's cache line alone.
+inline void cpu_relax() {
+#if defined(__x86_64__) || defined(__i386__)
+  __builtin_ia32_pause();
+#elif defined(__aarch64__) || defined(__arm__)
+  asm volatile("yield" ::: "memory");
+#endif
+}
+
 long futex(std::atomic<uint32_t>* addr, int op, uint32_t val, const timespec* timeout) {
   return ::syscall(SYS_futex, reinterpret_cast<uint32_t*>(addr), op, val, timeout, nullptr, 0);
 }
 
 class LocalBus final : public Bus {
  public:
-  LocalBus(void* map, std::size_t map_size, std::string_view name, uint32_t spin_us)
-      : map_(map), map_size_(map_size), spin_us_(spin_us) {
+  LocalBus(void* map, std::size_t map_size, std::string_view name, uint32_t spin_us, uint32_t busy_spin_us)
+      : map_(map), map_size_(map_size), spin_us_(spin_us), busy_max_us_(busy_spin_us), busy_us_(busy_spin_us) {
     hdr_ = static_cast<ShmHeader*>(map);
     slots_ = reinterpret_cast<ShmSlot*>(static_cast<char*>(map) + sizeof(ShmHeader));
     mask_ = hdr_->capacity - 1;
@@ -380,14 +390,58 @@ class LocalBus final : public Bus {
   bool fd_enabled() const override { return true; }
 
   bool wait_readable(uint32_t timeout_us) override {
-    const uint64_t start = monotonic_us();
-    const uint64_t spin_end = start + std::min<uint64_t>(spin_us_, timeout_us);
-    const uint64_t deadline = start + timeout_us;
-    while (true) {   // spin phase: poll the ring, yielding the CPU so a peer on a busy
-      if (readable()) return true;   // (or small) machine can run and answer
-      if (monotonic_us() >= spin_end) break;
-      ::sched_yield();
+    ++stats_.waits;
+    if (readable()) {
+      ++stats_.ready;
+      return true;
     }
+    const uint64_t start = monotonic_us();
+    const bool ready = poll_then_sleep(start, timeout_us);
+    stats_.waited_us += monotonic_us() - start;
+    return ready;
+  }
+
+  WaitStats wait_stats() const override { return stats_; }
+
+  const char* describe() const override { return desc_.data(); }
+  uint64_t lost_frames() const override { return lost_; }
+  uint64_t ignored_frames() const override { return 0; }
+
+ private:
+  // Three phases, each bounded: busy poll (no syscall; adaptive budget), yielding poll, futex.
+  bool poll_then_sleep(uint64_t start, uint32_t timeout_us) {
+    const uint64_t deadline = start + timeout_us;
+    // 1. Busy poll: a peer running on another core is seen ~0.1 us after it publishes, with no
+    //    system call on either side (the sender skips FUTEX_WAKE while nobody sleeps).
+    const bool probe = ++waits_since_probe_ >= kBusyProbeEvery;
+    if (probe) waits_since_probe_ = 0;
+    const uint64_t busy = std::min<uint64_t>(probe ? busy_max_us_ : busy_us_, timeout_us);
+    if (busy > 0) {
+      const uint64_t busy_end = start + busy;
+      bool seen = false;
+      for (uint64_t now = start; !seen && now < busy_end; now = monotonic_us()) {   // bounded by busy_end
+        for (uint32_t i = 0; i < kPollsPerClockRead && !seen; ++i) {
+          seen = readable();
+          if (!seen) cpu_relax();
+        }
+      }
+      adapt_busy(seen, probe);
+      if (seen) {
+        ++stats_.busy_hits;
+        return true;
+      }
+    }
+    // 2. Yielding poll: lets a peer that shares this core (or waits for one) run and answer.
+    const uint64_t spin_end = std::min(monotonic_us() + spin_us_, deadline);
+    while (monotonic_us() < spin_end) {   // bounded by spin_end
+      ::sched_yield();
+      if (readable()) {
+        ++stats_.yield_hits;
+        return true;
+      }
+    }
+    // 3. Sleep on the futex word; a sender bumps it and calls FUTEX_WAKE only while `waiters` > 0.
+    ++stats_.sleeps;
     hdr_->waiters.fetch_add(1);
     bool ready = false;
     while (true) {   // bounded by the deadline
@@ -403,14 +457,22 @@ class LocalBus final : public Bus {
       futex(&hdr_->futex_word, FUTEX_WAIT, word, &ts);
     }
     hdr_->waiters.fetch_sub(1, std::memory_order_acq_rel);
+    if (!ready) ++stats_.timeouts;
     return ready;
   }
 
-  const char* describe() const override { return desc_.data(); }
-  uint64_t lost_frames() const override { return lost_; }
-  uint64_t ignored_frames() const override { return 0; }
+  // Busy-poll budget: back to the full budget after a busy poll saw the frame; halved after one
+  // that did not (the peer was descheduled or shares this core, so polling only delayed it).
+  // Every kBusyProbeEvery-th wait polls for the full budget, so a peer that got a core of its own
+  // again is noticed (cost while it has not: one full budget per kBusyProbeEvery waits).
+  void adapt_busy(bool seen, bool probe) {
+    if (seen) {
+      busy_us_ = busy_max_us_;
+    } else if (!probe || busy_us_ == busy_max_us_) {
+      busy_us_ /= 2;
+    }
+  }
 
- private:
   // True if the next receive() would return a frame (skipping our own frames).
   bool readable() {
     for (uint32_t guard = 0; guard <= mask_ + 1; ++guard) {
@@ -443,7 +505,13 @@ class LocalBus final : public Bus {
 
   void* map_;
   std::size_t map_size_;
+  static constexpr uint32_t kPollsPerClockRead = 8;   // ring polls (+ PAUSE) between clock reads
+  static constexpr uint32_t kBusyProbeEvery = 256;    // waits between full-budget busy polls
   uint32_t spin_us_;
+  uint32_t busy_max_us_;
+  uint32_t busy_us_;
+  uint32_t waits_since_probe_ = 0;
+  WaitStats stats_{};
   ShmHeader* hdr_ = nullptr;
   ShmSlot* slots_ = nullptr;
   uint64_t mask_ = 0;
@@ -553,7 +621,7 @@ Expected<BusHandle, BusError> open_local(std::string_view name, const BusOptions
   if (map == MAP_FAILED) {
     return fail(BusErrorCode::kSystem, "--bus local:%.*s: mmap failed: %s", n, name.data(), std::strerror(err));
   }
-  auto* bus = new (std::nothrow) LocalBus(map, map_bytes(cap), name, opt.spin_us);
+  auto* bus = new (std::nothrow) LocalBus(map, map_bytes(cap), name, opt.spin_us, opt.busy_spin_us);
   if (bus == nullptr) {
     ::munmap(map, map_bytes(cap));
     return fail(BusErrorCode::kSystem, "--bus local:%.*s: out of memory", n, name.data());

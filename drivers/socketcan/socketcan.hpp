@@ -84,6 +84,18 @@ class BusLoad {
   Entry other_{};
 };
 
+// How wait_readable() calls ended (local bus; the kernel bus reports zeros). A lockstep peer on
+// its own core is answered in the busy phase, with no system call on either side.
+struct WaitStats {
+  uint64_t waits = 0;         // wait_readable() calls
+  uint64_t ready = 0;         // a frame was already there
+  uint64_t busy_hits = 0;     // seen while busy-polling (no syscall)
+  uint64_t yield_hits = 0;    // seen while polling with sched_yield()
+  uint64_t sleeps = 0;        // went to sleep on the futex
+  uint64_t timeouts = 0;      // slept until the timeout, nothing came
+  uint64_t waited_us = 0;     // wall time spent in wait_readable() when no frame was there
+};
+
 // A hal::CanBus with blocking wait and accounting. Every frame sent or received is recorded in
 // load(). Received frames get timestamp_us = CLOCK_MONOTONIC microseconds at receive.
 // SocketCAN receive() drains the socket with recvmmsg() into a 32-frame buffer, so a burst
@@ -105,6 +117,8 @@ class Bus : public hal::CanBus {
     while (n < frames.size() && send(frames[n]) == hal::CanStatus::kOk) ++n;
     return n;
   }
+  // Counters of the waits so far (this handle).
+  virtual WaitStats wait_stats() const { return {}; }
   // "socketcan vcan0 (kernel, CAN FD)" / "local:sim (userspace shared-memory bus, CAN FD)".
   virtual const char* describe() const = 0;
   // Frames this reader missed because it fell behind (local bus) or the kernel dropped
@@ -125,7 +139,11 @@ struct BusOptions {
   Bitrate bitrate{};
   bool require_fd = true;            // kernel bus: fail with kNoFd on a classic-only interface
   uint32_t local_capacity = 4096;    // local bus ring slots (power of two, >= 16) when creating
-  uint32_t spin_us = 20;             // wait_readable: spin this long before sleeping on a futex
+  // Local bus wait_readable(), in three phases: busy-poll the ring (PAUSE, no syscall) for up to
+  // busy_spin_us (adaptive: shrinks while the peer does not answer within it, e.g. because it
+  // shares this core), then poll with sched_yield() for spin_us, then sleep on a futex.
+  uint32_t busy_spin_us = 50;
+  uint32_t spin_us = 20;
 };
 
 // Opens `vcan0` / `can0` (any interface name) or `local:NAME`. The error says what is wrong and

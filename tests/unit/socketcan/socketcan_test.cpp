@@ -8,6 +8,7 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <ctime>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
@@ -173,7 +174,8 @@ TEST(SocketcanLocal, WaitReadableTimesOutWhenIdle) {
 TEST(SocketcanLocal, WaitReadableWakesWhenAnotherThreadSends) {
   LocalName n("wake");
   sc::BusOptions o;
-  o.spin_us = 0;  // go straight to the futex
+  o.busy_spin_us = 0;  // go straight to the futex
+  o.spin_us = 0;
   auto rx = open_or_die(n.spec(), o);
   auto tx = open_or_die(n.spec(), o);
   std::thread sender([&] {
@@ -186,6 +188,10 @@ TEST(SocketcanLocal, WaitReadableWakesWhenAnotherThreadSends) {
   sender.join();
   ASSERT_TRUE(ready);
   EXPECT_LT(ms, 2000);
+  const sc::WaitStats st = rx->wait_stats();
+  EXPECT_EQ(st.waits, 1u);
+  EXPECT_EQ(st.busy_hits + st.yield_hits, 0u);   // both polling phases were switched off
+  EXPECT_EQ(st.sleeps + st.ready, 1u);           // slept (or the frame beat us to it)
   CanFrame f;
   ASSERT_EQ(rx->receive(f), CanStatus::kOk);
   EXPECT_EQ(f.id, 42u);
@@ -405,4 +411,45 @@ TEST(SocketcanLocal, ReceiveWaitReturnsAFrameOrTimesOut) {
   sender.join();
   EXPECT_EQ(f.id, 77u);
   EXPECT_EQ(f.len, 3);
+}
+
+TEST(SocketcanLocal, BusyPollSeesAFrameFromAnotherThreadWithoutSleeping) {
+  LocalName n("busy");
+  sc::BusOptions o;
+  o.busy_spin_us = 3'000'000;   // longer than the sender's delay even on a loaded machine
+  auto rx = open_or_die(n.spec(), o);
+  auto tx = open_or_die(n.spec(), o);
+  std::thread sender([&] {
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    tx->send(make_frame(43, 2, false, 0));
+  });
+  const bool ready = rx->wait_readable(10'000'000);
+  sender.join();
+  ASSERT_TRUE(ready);
+  const sc::WaitStats st = rx->wait_stats();
+  EXPECT_EQ(st.sleeps, 0u);
+  EXPECT_EQ(st.busy_hits + st.ready, 1u);
+  CanFrame f;
+  ASSERT_EQ(rx->receive(f), CanStatus::kOk);
+  EXPECT_EQ(f.id, 43u);
+}
+
+TEST(SocketcanLocal, IdleWaitsStopBusyPollingAfterMisses) {
+  LocalName n("adapt");
+  sc::BusOptions o;
+  o.busy_spin_us = 2'000;   // each miss halves the next wait's busy budget
+  o.spin_us = 0;
+  auto rx = open_or_die(n.spec(), o);
+  constexpr int kWaits = 20;
+  timespec c0{}, c1{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &c0);
+  for (int i = 0; i < kWaits; ++i) EXPECT_FALSE(rx->wait_readable(3'000));
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &c1);
+  const double cpu_us = static_cast<double>(c1.tv_sec - c0.tv_sec) * 1e6 + static_cast<double>(c1.tv_nsec - c0.tv_nsec) * 1e-3;
+  // Without adaptation 20 waits would busy-poll 40 ms; halving gives ~4 ms in all.
+  EXPECT_LT(cpu_us, 15'000.0);
+  const sc::WaitStats st = rx->wait_stats();
+  EXPECT_EQ(st.waits, static_cast<uint64_t>(kWaits));
+  EXPECT_EQ(st.timeouts, static_cast<uint64_t>(kWaits));
+  EXPECT_EQ(st.busy_hits, 0u);
 }
