@@ -3,6 +3,8 @@
 // point so that every view differs. Budget: ~1 ms per f405 frame (20 Hz camera + network must
 // keep headless SITL above 50x real time).
 //   build/<dir>/bench/camera/camera_bench --benchmark_min_time=0.5
+// Profile (one line): valgrind --tool=callgrind --toggle-collect='*Camera::render*'
+//   build/<dir>/bench/camera/camera_bench --benchmark_filter='BM_Render/0/64'
 #include <benchmark/benchmark.h>
 
 #include <cmath>
@@ -36,6 +38,29 @@ void BM_Render(benchmark::State& state) {
 BENCHMARK(BM_Render)
     ->ArgsProduct({{0, 1, 2}, {64, 224}})
     ->Unit(benchmark::kMillisecond);
+
+// camera::AsyncRenderer: the same 64x64 walk, begin() then finish() at once. The CPU column is
+// what the calling (simulator) thread pays per frame: only the hand-over, the render runs on the
+// renderer's own thread. The ProcessCPU variant counts both threads (should equal BM_Render).
+void BM_Async(benchmark::State& state) {
+  const auto kind = static_cast<env::Kind>(state.range(0));
+  const env::Environment w = env::Environment::generate(kind, 1);
+  camera::AsyncRenderer r(camera::CameraConfig{64, 64, 90.0, 0.0}, w);
+  int k = 0;
+  for (auto _ : state) {
+    const double a = 0.013 * k;
+    const double n = 12.0 * std::cos(a), e = 12.0 * std::sin(a);
+    const Eigen::Vector3d p(n, e, -(w.ground_height(n, e) + 2.0));
+    const Eigen::Quaterniond q(Eigen::AngleAxisd(a + 1.7 + 0.4 * std::sin(5 * a), Eigen::Vector3d::UnitZ()));
+    r.begin(p, q, static_cast<uint64_t>(k));
+    auto f = r.finish();
+    benchmark::DoNotOptimize(f->bgr.data());
+    ++k;
+  }
+  state.SetLabel(std::string(env::kind_name(kind)) + " 64x64 async");
+}
+BENCHMARK(BM_Async)->DenseRange(0, 2)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Async)->Name("BM_AsyncProcessCPU")->DenseRange(0, 2)->MeasureProcessCPUTime()->Unit(benchmark::kMillisecond);
 
 void BM_Generate(benchmark::State& state) {
   const auto kind = static_cast<env::Kind>(state.range(0));
