@@ -17,3 +17,16 @@ if(CANOPY_SANITIZE)
   # plain sitl preset only (its test says so when skipped).
   target_compile_definitions(sitl_flight_test PRIVATE CANOPY_SANITIZED=1)
 endif()
+
+# Autonomous flights (forest, camera, int8 model) + the SITL deadline clock and heading-frame
+# guidance (fwauto).
+canopy_test(sitl_autonomy_test SOURCES autonomy_test.cpp
+  DEPS nlohmann_json::nlohmann_json canopy::board_sitl canopy::autonomy canopy::nn_tools LABELS integration)
+target_compile_definitions(sitl_autonomy_test PRIVATE
+  CANOPY_LAUNCHER="$<TARGET_FILE:canopy>"
+  CANOPY_FW_PATH="$<TARGET_FILE:canopy-fw>"
+  CANOPY_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+add_dependencies(sitl_autonomy_test canopy canopy-sim canopy-fw)
+if(CANOPY_SANITIZE)
+  target_compile_definitions(sitl_autonomy_test PRIVATE CANOPY_SANITIZED=1)
+endif()
