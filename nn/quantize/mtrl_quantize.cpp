@@ -54,6 +54,7 @@ int main(int argc, char** argv) {
   quantize::WeightRounding rounding = quantize::WeightRounding::gptq;
   long stats_frames = 0;
   long stats_max_depth = 0;
+  double equalize_max = 0.0;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto next = [&](const char* what) -> const char* {
@@ -107,6 +108,14 @@ int main(int argc, char** argv) {
         std::fprintf(stderr, "mtrl-quantize: --stats-max-depth '%s' is not a positive integer\n", v);
         return 2;
       }
+    } else if (a == "--equalize") {
+      const char* v = next("--equalize");
+      char* end = nullptr;
+      equalize_max = std::strtod(v, &end);
+      if (end == v || *end != '\0' || !(equalize_max >= 1.0 && equalize_max <= 1e6)) {
+        std::fprintf(stderr, "mtrl-quantize: --equalize '%s' must be a number in [1, 1e6]\n", v);
+        return 2;
+      }
     } else if (a == "--no-bias-correction") {
       bias_correction = false;
     } else if (a == "--quiet") {
@@ -138,6 +147,10 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "mtrl-quantize: --frames %ld but %s holds %zu frames\n", frames,
                  calib.c_str(), src.size());
     return 1;
+  }
+  if (equalize_max > 0.0 && percentile != 0.0) {
+    std::fprintf(stderr, "mtrl-quantize: --equalize needs min/max ranges; it cannot be used with --percentile\n");
+    return 2;
   }
   if (stats_frames > frames) {
     std::fprintf(stderr, "mtrl-quantize: --stats-frames %ld is more than --frames %ld\n", stats_frames, frames);
@@ -180,6 +193,7 @@ int main(int argc, char** argv) {
   quantize::QuantizeOptions qopt;
   qopt.bias_correction = bias_correction;
   qopt.rounding = rounding;
+  qopt.equalize_max = equalize_max;
   if (!quantize::quantize_int8(quantize::float_model_from_view(fm.view), cal, qopt, qm, err)) {
     std::fprintf(stderr, "mtrl-quantize: %s\n", err.c_str());
     return 1;

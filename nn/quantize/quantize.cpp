@@ -152,6 +152,7 @@ struct Recorder {
   std::array<std::array<std::vector<uint64_t>, kLayersPerTower - 1>, kTowerCount> hist;
   std::array<std::array<uint64_t, kLayersPerTower - 1>, kTowerCount> count{};
   std::array<std::array<std::vector<double>, kLayersPerTower - 1>, kTowerCount> sum;
+  std::array<std::array<std::vector<float>, kLayersPerTower - 1>, kTowerCount> chmax;
 
   static void observe(void* ctx, const LayerObservation& o) {
     auto* r = static_cast<Recorder*>(ctx);
@@ -185,6 +186,10 @@ struct Recorder {
       auto& acc = r->sum[t][l];
       if (acc.size() != n) acc.assign(n, 0.0);
       for (std::size_t i = 0; i < n; ++i) acc[i] += static_cast<double>(v[i]);
+      auto& cm = r->chmax[t][l];
+      const auto nc = static_cast<std::size_t>(o.shape.c);
+      if (cm.size() != nc) cm.assign(nc, -std::numeric_limits<float>::infinity());
+      for (std::size_t i = 0; i < n; ++i) cm[i % nc] = std::max(cm[i % nc], v[i]);
     } else {
       const tools::Range& m = r->mm[t][l];
       auto& h = r->hist[t][l];
@@ -610,6 +615,7 @@ bool calibrate(const LoadedModel& float_model, const FrameSource& frames,
     }
   }
   out.frames = rows.size();
+  out.percentile = opt.percentile;
   for (std::size_t t = 0; t < kTowerCount; ++t) {
     for (std::size_t l = 0; l < kLayersPerTower; ++l) {
       out.input_stats[t][l] = rec.stats[t][l].active() ? rec.stats[t][l].result() : InputStats{};
@@ -617,6 +623,7 @@ bool calibrate(const LoadedModel& float_model, const FrameSource& frames,
   }
   for (std::size_t t = 0; t < kTowerCount; ++t) {
     for (std::size_t l = 0; l < kLayersPerTower - 1; ++l) {
+      out.channel_max[t][l] = rec.chmax[t][l];
       out.out_mean[t][l] = rec.sum[t][l];
       for (double& v : out.out_mean[t][l]) v /= static_cast<double>(rows.size());
     }
@@ -719,9 +726,87 @@ bool quantize_int8(const tools::FloatModel& fm, const CalibrationResult& cal,
   return quantize_int8(fm, cal, opt, out, error);
 }
 
-bool quantize_int8(const tools::FloatModel& fm, const CalibrationResult& cal,
+EqualizationScales equalization_scales(const CalibrationResult& cal, double equalize_max) {
+  EqualizationScales a;
+  for (std::size_t t = 0; t < kTowerCount; ++t) {
+    for (std::size_t l = 0; l + 1 < kLayersPerTower; ++l) {
+      const std::vector<float>& cm = cal.channel_max[t][l];
+      const double top = cal.ranges.layer[t][l].max;
+      a[t][l].assign(cm.size(), 1.0);
+      for (std::size_t c = 0; c < cm.size(); ++c) {
+        if (cm[c] > 0.0f && top > 0.0) a[t][l][c] = std::clamp(top / static_cast<double>(cm[c]), 1.0, equalize_max);
+      }
+    }
+  }
+  return a;
+}
+
+void apply_equalization(const EqualizationScales& a, tools::FloatModel& fm, CalibrationResult& cal) {
+  const Preset& p = *fm.preset;
+  for (int t = 0; t < kTowerCount; ++t) {
+    const auto ts = static_cast<std::size_t>(t);
+    for (int l = 0; l + 1 < kLayersPerTower; ++l) {
+      const auto ls = static_cast<std::size_t>(l);
+      const std::vector<double>& al = a[ts][ls];
+      const auto nc = al.size();
+      if (nc == 0) continue;
+      // Layer l: output channel c (weight row, bias) times a_c.
+      const LayerSpec s = layer_spec(p, t, l);
+      const auto depth = static_cast<std::size_t>(s.depth);
+      for (std::size_t c = 0; c < nc; ++c) {
+        for (std::size_t k = 0; k < depth; ++k) fm.weight[ts][ls][c * depth + k] = static_cast<float>(fm.weight[ts][ls][c * depth + k] * al[c]);
+        fm.bias[ts][ls][c] = static_cast<float>(fm.bias[ts][ls][c] * al[c]);
+      }
+      // Layer l+1: every weight reading channel c (conv patch element or HWC-flattened input
+      // k has channel k % nc) divided by a_c.
+      const LayerSpec sn = layer_spec(p, t, l + 1);
+      const auto dn = static_cast<std::size_t>(sn.depth);
+      std::vector<float>& wn = fm.weight[ts][ls + 1];
+      for (std::size_t o = 0; o < static_cast<std::size_t>(sn.out_channels); ++o) {
+        for (std::size_t k = 0; k < dn; ++k) wn[o * dn + k] = static_cast<float>(wn[o * dn + k] / al[k % nc]);
+      }
+      // Statistics: layer l's output, and layer l+1's input vectors.
+      for (std::size_t i = 0; i < cal.out_mean[ts][ls].size(); ++i) cal.out_mean[ts][ls][i] *= al[i % nc];
+      float top = 0.0f;
+      for (std::size_t c = 0; c < nc; ++c) {
+        cal.channel_max[ts][ls][c] = static_cast<float>(cal.channel_max[ts][ls][c] * al[c]);
+        top = std::max(top, cal.channel_max[ts][ls][c]);
+      }
+      cal.ranges.layer[ts][ls].max = std::max(cal.ranges.layer[ts][ls].max, top);
+      cal.observed_min_max.layer[ts][ls].max = std::max(cal.observed_min_max.layer[ts][ls].max, top);
+      InputStats& st = cal.input_stats[ts][ls + 1];
+      if (st.count > 0) {
+        const auto d = static_cast<std::size_t>(st.depth);
+        for (std::size_t i = 0; i < d; ++i) {
+          st.sum[i] *= al[i % nc];
+          for (std::size_t j = 0; j < d; ++j) st.sum_outer[i * d + j] *= al[i % nc] * al[j % nc];
+        }
+      }
+    }
+  }
+}
+
+bool quantize_int8(const tools::FloatModel& fm_in, const CalibrationResult& cal_in,
                    const QuantizeOptions& opt, tools::Int8Model& out, std::string& error) {
   const bool bias_correction = opt.bias_correction;
+  tools::FloatModel fm_eq;
+  CalibrationResult cal_eq;
+  const bool equalize = opt.equalize_max > 0.0;
+  if (equalize) {
+    if (cal_in.percentile != 0.0) {
+      error = "range equalisation needs min/max calibration ranges, not a percentile";
+      return false;
+    }
+    if (!(opt.equalize_max >= 1.0)) {
+      error = "equalisation limit must be >= 1";
+      return false;
+    }
+    fm_eq = fm_in;
+    cal_eq = cal_in;
+    apply_equalization(equalization_scales(cal_in, opt.equalize_max), fm_eq, cal_eq);
+  }
+  const tools::FloatModel& fm = equalize ? fm_eq : fm_in;
+  const CalibrationResult& cal = equalize ? cal_eq : cal_in;
   out = tools::quantize_model(fm, cal.ranges);
   const Preset& p = *fm.preset;
   if (opt.rounding == WeightRounding::gptq) {

@@ -92,12 +92,15 @@ struct CalibrationResult {
   // (heads excluded), and how often each pixel value occurred per BGR channel: the expected
   // inputs bias correction needs.
   std::array<std::array<std::vector<double>, kLayersPerTower - 1>, kTowerCount> out_mean;
+  // Largest value of each output channel of every layer (heads excluded), plain min/max.
+  std::array<std::array<std::vector<float>, kLayersPerTower - 1>, kTowerCount> channel_max;
   std::array<std::array<uint64_t, 256>, kInputChannels> pixel_histogram{};
   // Per tower and layer (heads included), when input_stats_frames > 0 and the layer's depth
   // is at most max_stats_depth; count 0 otherwise.
   std::array<std::array<InputStats, kLayersPerTower>, kTowerCount> input_stats{};
   std::size_t input_stats_frame_count = 0;
   std::size_t frames = 0;
+  double percentile = 0.0;  // the option the ranges were taken with
 };
 
 // Runs the float reference over `rows` of `frames` and records ranges. The input tensor's
@@ -122,12 +125,26 @@ bool calibrate(const LoadedModel& float_model, const FrameSource& frames,
 // input covariance (Frantar et al. 2023, "GPTQ", after Hassibi & Stork's optimal brain
 // surgeon). The covariance is centred when bias correction is on (the mean error is then
 // removed by the bias), raw otherwise; layers without input statistics are rounded to nearest.
+//
+// Range equalisation (equalize_max > 0): before quantising, every ReLU layer's output channel c
+// is scaled by a_c = min(R / r_c, equalize_max), with r_c the channel's calibrated max and R
+// the tensor's, and the next layer's weights on that channel by 1 / a_c. ReLU and max-pool
+// commute with a positive per-channel scale, so the float function is unchanged (Nagel et al.
+// 2019, "cross-layer equalisation"), but every channel now spans the tensor's int8 range and
+// its activation rounding costs a_c times less. The calibration statistics are rescaled with
+// the model; needs min/max ranges (not --percentile).
 enum class WeightRounding { nearest, gptq };
 struct QuantizeOptions {
   bool bias_correction = true;
   WeightRounding rounding = WeightRounding::nearest;
   double damping = 0.01;  // added to the covariance diagonal, times its mean
+  double equalize_max = 0.0;  // 0: off
 };
+// The per-channel factors a_c of range equalisation ([tower][layer][channel], layers 0..5).
+using EqualizationScales = std::array<std::array<std::vector<double>, kLayersPerTower - 1>, kTowerCount>;
+EqualizationScales equalization_scales(const CalibrationResult& cal, double equalize_max);
+// Applies the scales to a float model and to calibration statistics taken on the unscaled model.
+void apply_equalization(const EqualizationScales& a, tools::FloatModel& fm, CalibrationResult& cal);
 bool quantize_int8(const tools::FloatModel& fm, const CalibrationResult& cal,
                    const QuantizeOptions& opt, tools::Int8Model& out, std::string& error);
 bool quantize_int8(const tools::FloatModel& fm, const CalibrationResult& cal,

@@ -26,3 +26,8 @@ add_test(NAME NnTools.InferDumpMatchesNumpyAndBadInputsAreNamed
           ${CMAKE_CURRENT_BINARY_DIR}/tools_check)
 set_tests_properties(NnTools.InferDumpMatchesNumpyAndBadInputsAreNamed PROPERTIES
   LABELS unit SKIP_RETURN_CODE 77)
+
+# nn/quantize: range equalisation and GPTQ rounding (int8acc).
+if(TARGET canopy::nn_quantize)
+  canopy_test(nn_quantize_test SOURCES quantize_test.cpp DEPS canopy::nn_quantize)
+endif()
