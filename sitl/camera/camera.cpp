@@ -255,6 +255,7 @@ struct Cand {
   float r;
   float near_m;      // lower bound of the distance to any point of the primitive
   float cn, ce, cr;  // bounding circle
+  float tz, bz;      // depth range (top, bottom)
   uint32_t prim;
 };
 
@@ -295,7 +296,7 @@ float segment_distance(const V3& a, const V3& b) {   // from the origin
 // Which side of a plane through the camera centre (unit normal n) the capsule lies on:
 // -1 entirely negative, +1 entirely positive, 0 both (margins for rounding).
 inline int side(const V3& n, const Cand& c) {
-  const float margin = 1e-3f + 1e-5f * c.near_m;
+  constexpr float margin = 2e-3f;   // m; rounding in these dot products is ~1e-5 m at 400 m
   const float da = n.dot(c.a), db = n.dot(c.b);
   if (std::max(da, db) + c.r < -margin) return -1;
   if (std::min(da, db) - c.r > margin) return 1;
@@ -334,6 +335,9 @@ bool cast_obstacles(const env::Environment& w, const Scratch& s, const uint32_t*
     if (c.near_m >= best) break;   // this and every later candidate lie beyond the best hit
     const float cross = c.cn * d.y() - c.ce * d.x();
     if (cross * cross > c.cr * c.cr * dh2) continue;   // the horizontal line misses the circle
+    // Depth the ray spans between the candidate's distance and the best hit so far.
+    const float z0 = d.z() * c.near_m, z1 = d.z() * best;
+    if (c.bz < std::min(z0, z1) || c.tz > std::max(z0, z1)) continue;
     float t;
     V3 nrm;
     if (env::intersect(prims[c.prim], o, d, kRayEps, best, t, nrm)) {
@@ -377,14 +381,16 @@ bool Camera::render(const env::Environment& world, const Eigen::Vector3d& p_ned,
     bounding_capsule(prims[k], c.a, c.b, c.r);
     c.a -= o;
     c.b -= o;
-    c.near_m = std::max(0.0f, segment_distance(c.a, c.b) - c.r);
-    if (c.near_m > range) continue;
     // Outside the frame's first or last column plane, or its first or last row plane.
     if (side(s.cols.front(), c) == -1 || side(s.cols.back(), c) == 1) continue;
     if (side(s.rows.front(), c) == -1 || side(s.rows.back(), c) == 1) continue;
+    c.near_m = std::max(0.0f, segment_distance(c.a, c.b) - c.r);
+    if (c.near_m > range) continue;
     c.cn = prims[k].bound_n - o.x();
     c.ce = prims[k].bound_e - o.y();
     c.cr = prims[k].bound_r * 1.001f + 1e-3f;
+    c.tz = prims[k].top_z - o.z() - 1e-3f;
+    c.bz = prims[k].bottom_z - o.z() + 1e-3f;
     c.prim = static_cast<uint32_t>(k);
     s.cands.push_back(c);
   }
