@@ -339,8 +339,21 @@ Eigen::Quaterniond attitude(const View& v) {
                             Eigen::AngleAxisd(v.roll_deg * k, Eigen::Vector3d::UnitX()));
 }
 
-void expect_matches_reference(env::Kind kind, uint64_t seed, const CameraConfig& cfg, const std::vector<View>& views) {
+// The brute-force reference costs ~100x the renderer: unoptimised (Debug / sanitizer) builds
+// compare one view per call at half resolution, which keeps the test within seconds there.
+#ifdef NDEBUG
+constexpr bool kReduced = false;
+#else
+constexpr bool kReduced = true;
+#endif
+
+void expect_matches_reference(env::Kind kind, uint64_t seed, CameraConfig cfg, std::vector<View> views) {
   const env::Environment w = env::Environment::generate(kind, seed);
+  if (kReduced) {
+    cfg.width = std::max(8, cfg.width / 2);
+    cfg.height = std::max(8, cfg.height / 2);
+    views.resize(1);
+  }
   const Camera cam(cfg);
   for (const View& v : views) {
     const Eigen::Vector3d p(v.n, v.e, -(w.ground_height(v.n, v.e) + v.agl));
@@ -365,7 +378,7 @@ const std::vector<View> kViews = {
 
 TEST(CameraReference, ForestMatchesTheFrozenBruteForceRenderer) {
   expect_matches_reference(env::Kind::kForest, 1, CameraConfig{64, 64, 90, 0}, kViews);
-  expect_matches_reference(env::Kind::kForest, 5, CameraConfig{64, 48, 100, 8}, {kViews[0]});
+  expect_matches_reference(env::Kind::kForest, 5, CameraConfig{64, 48, 100, 8}, {kViews[1]});
 }
 
 TEST(CameraReference, MountainMatchesTheFrozenBruteForceRenderer) {
@@ -375,6 +388,7 @@ TEST(CameraReference, MountainMatchesTheFrozenBruteForceRenderer) {
 
 TEST(CameraReference, PlainMatchesTheFrozenBruteForceRenderer) {
   expect_matches_reference(env::Kind::kPlain, 1, CameraConfig{64, 64, 90, 0}, kViews);
+  expect_matches_reference(env::Kind::kPlain, 2, CameraConfig{64, 48, 100, 8}, {kViews[2]});
 }
 
 }  // namespace
