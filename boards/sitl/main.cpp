@@ -428,6 +428,7 @@ int main(int argc, char** argv) {
                           : dronecan::NodeStatus::kHealthOk,
                       dronecan::NodeStatus::kModeOperational);
       node.publish_node_status_if_due(step_time);
+      clock.end_step();
       ++board.steps;
       board.sim_elapsed_us = step_time;
     }

@@ -69,12 +69,13 @@ class ThreadCpuClock final : public hal::Clock {
 // Lockstep clock with honest deadlines. Step k starts when its RawIMU (time t_k) has arrived
 // AND the firmware has finished the work of the steps before it, as on a flight controller
 // whose loop is late when the previous pass ran long:
-//   b_k = max(t_k, b_{k-1} + scale * w_{k-1}),   w = firmware CPU time from step to step
-// (thread CPU time: a host that preempts the process does not make the firmware look slow).
+//   b_k = max(t_k, b_{k-1} + scale * w_{k-1}),   w = firmware CPU time of a step
+// (thread CPU time from begin_step() to end_step(): the scheduler pass and the RawCommand, not
+// the wait for the simulator; a host that preempts the process does not make it look slow).
 // now_us() reads b_k for the whole step: t_k exactly while the firmware keeps up (so runs stay
 // bit-reproducible), later than t_k once work spilled past the next sample; the scheduler then
 // sees the real-time chain start late (its `late` count and jitter) as on the target.
-// One CPU-clock read per step. Never goes backwards.
+// Two CPU-clock reads per step. Never goes backwards.
 class DeadlineClock final : public hal::Clock {
  public:
   // `cpu` (usually a ThreadCpuClock) must outlive this; scale within [kMinCpuScale, kMaxCpuScale].
@@ -82,6 +83,8 @@ class DeadlineClock final : public hal::Clock {
   uint64_t now_us() const override { return step_us_; }
   // A new step for a sample taken at sample_us.
   void begin_step(uint64_t sample_us);
+  // The step's work is done (after the RawCommand went out).
+  void end_step();
   uint64_t steps() const { return steps_; }
   uint64_t late_steps() const { return late_steps_; }       // steps with b_k > t_k
   uint64_t last_lateness_us() const { return last_late_us_; } // b_k - t_k of the last step
@@ -98,6 +101,8 @@ class DeadlineClock final : public hal::Clock {
   uint64_t late_steps_ = 0;
   uint64_t last_late_us_ = 0;
   uint64_t last_work_us_ = 0;
+  uint64_t work_us_ = 0;        // scaled CPU of the step that ended last
+  bool in_step_ = false;
   uint64_t max_lateness_us_ = 0;
 };
 

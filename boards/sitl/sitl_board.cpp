@@ -188,11 +188,10 @@ uint64_t ThreadCpuClock::now_us() const {
 }
 
 void DeadlineClock::begin_step(uint64_t sample_us) {
-  const uint64_t cpu = cpu_->now_us();
-  // Before the first step the CPU went to start-up (model, params): it delays nothing.
-  const uint64_t used = steps_ == 0 || cpu < cpu_mark_us_ ? 0 : cpu - cpu_mark_us_;
-  last_work_us_ = static_cast<uint64_t>(static_cast<double>(used) * scale_);
-  const uint64_t busy_until = steps_ == 0 ? 0 : step_us_ + last_work_us_;
+  if (in_step_) end_step();   // a step without end_step(): its work ran until now
+  // The first step is never late: before it the CPU went to start-up (model, params).
+  last_work_us_ = steps_ == 0 ? 0 : work_us_;
+  const uint64_t busy_until = step_us_ + last_work_us_;
   uint64_t b = sample_us > busy_until ? sample_us : busy_until;
   if (b < step_us_) b = step_us_;   // never backwards (a sample older than the last step)
   last_late_us_ = b > sample_us ? b - sample_us : 0;
@@ -201,8 +200,18 @@ void DeadlineClock::begin_step(uint64_t sample_us) {
     if (last_late_us_ > max_lateness_us_) max_lateness_us_ = last_late_us_;
   }
   step_us_ = b;
-  cpu_mark_us_ = cpu;
+  work_us_ = 0;
+  in_step_ = true;
+  cpu_mark_us_ = cpu_->now_us();
   ++steps_;
+}
+
+void DeadlineClock::end_step() {
+  if (!in_step_) return;
+  const uint64_t cpu = cpu_->now_us();
+  const uint64_t used = cpu > cpu_mark_us_ ? cpu - cpu_mark_us_ : 0;
+  work_us_ = static_cast<uint64_t>(static_cast<double>(used) * scale_);
+  in_step_ = false;
 }
 
 // ---- camera ----------------------------------------------------------------------------------

@@ -39,6 +39,8 @@ constexpr double kSendPeriodS = 0.02;      // 50 Hz stick packets
 constexpr std::size_t kTrackMax = 4000;
 constexpr std::size_t kCliLines = 200;
 constexpr double kMapMetresPerColumn = 0.5;
+constexpr std::size_t kTelemetryMaxBytes = 1 << 20;
+constexpr int kTelemetrySocketBytes = 4 << 20;
 
 double now_s() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
 
@@ -322,6 +324,8 @@ int tui_main(const std::string& pilot_socket, const std::string& console_socket,
     std::fprintf(stderr, "canopy: cannot create the TUI socket %s: %s\n", my_path.c_str(), std::strerror(errno));
     return 1;
   }
+  const int rcvbuf = kTelemetrySocketBytes;
+  ::setsockopt(fd, SOL_SOCKET, SO_RCVBUF, &rcvbuf, sizeof rcvbuf);
   const sockaddr_un sim_addr = unix_addr(pilot_socket);
   signal(SIGINT, on_quit);
   signal(SIGTERM, on_quit);
@@ -406,7 +410,8 @@ int tui_main(const std::string& pilot_socket, const std::string& console_socket,
       ::sendto(fd, s.data(), s.size(), MSG_DONTWAIT, reinterpret_cast<const sockaddr*>(&sim_addr), sizeof sim_addr);
       last_send = t;
     }
-    char buf[8192];
+    // Telemetry carries every obstacle (a forest has ~1900 trunks: ~100 KB a datagram).
+    static char buf[kTelemetryMaxBytes];
     for (int guard = 0; guard < 64; ++guard) {
       const ssize_t n = ::recv(fd, buf, sizeof buf - 1, 0);
       if (n <= 0) break;

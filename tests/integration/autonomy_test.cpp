@@ -320,16 +320,27 @@ class FakeCpu final : public hal::Clock {
   uint64_t t = 5000;
 };
 
+// One step: its work takes work_us of CPU, then the board waits wait_us (CPU not charged:
+// e.g. a busy-polling wait for the simulator).
+void step(boards::sitl::DeadlineClock& c, FakeCpu& cpu, uint64_t sample_us, uint64_t work_us,
+          uint64_t wait_us = 300) {
+  c.begin_step(sample_us);
+  cpu.t += work_us;
+  c.end_step();
+  cpu.t += wait_us;
+}
+
 TEST(SitlDeadlineClock, ReadsTheSampleTimeWhileTheWorkFitsItsPeriod) {
   FakeCpu cpu;
   boards::sitl::DeadlineClock c(cpu);
   cpu.t += 100'000;               // start-up work before the first step delays nothing
-  c.begin_step(1000);
-  EXPECT_EQ(c.now_us(), 1000u);
+  step(c, cpu, 1000, 900);
   for (uint64_t k = 2; k < 100; ++k) {
-    cpu.t += 900;                 // 0.9 ms of work per 1 ms step
-    c.begin_step(k * 1000);
+    c.begin_step(k * 1000);       // 0.9 ms of work per 1 ms step, waits not charged
     EXPECT_EQ(c.now_us(), k * 1000);
+    cpu.t += 900;
+    c.end_step();
+    cpu.t += 5000;
   }
   EXPECT_EQ(c.late_steps(), 0u);
 }
@@ -337,18 +348,20 @@ TEST(SitlDeadlineClock, ReadsTheSampleTimeWhileTheWorkFitsItsPeriod) {
 TEST(SitlDeadlineClock, WorkBeyondThePeriodMakesTheNextStepsLateUntilCaughtUp) {
   FakeCpu cpu;
   boards::sitl::DeadlineClock c(cpu);
-  c.begin_step(1000);
-  cpu.t += 3500;                  // one 3.5 ms job
+  step(c, cpu, 1000, 3500);       // one 3.5 ms job
   c.begin_step(2000);
   EXPECT_EQ(c.now_us(), 4500u);   // starts when the work ended
   EXPECT_EQ(c.last_lateness_us(), 2500u);
   cpu.t += 100;
+  c.end_step();
   c.begin_step(3000);
   EXPECT_EQ(c.now_us(), 4600u);   // still behind
   cpu.t += 100;
+  c.end_step();
   c.begin_step(4000);
   EXPECT_EQ(c.now_us(), 4700u);
   cpu.t += 100;
+  c.end_step();
   c.begin_step(5000);
   EXPECT_EQ(c.now_us(), 5000u);   // caught up
   EXPECT_EQ(c.late_steps(), 3u);
@@ -358,8 +371,7 @@ TEST(SitlDeadlineClock, WorkBeyondThePeriodMakesTheNextStepsLateUntilCaughtUp) {
 TEST(SitlDeadlineClock, ScaleChargesMoreFirmwareTimePerHostMicrosecond) {
   FakeCpu cpu;
   boards::sitl::DeadlineClock c(cpu, 10.0);
-  c.begin_step(1000);
-  cpu.t += 200;                   // 200 us here = 2 ms on a 10x slower CPU
+  step(c, cpu, 1000, 200);        // 200 us here = 2 ms on a 10x slower CPU
   c.begin_step(2000);
   EXPECT_EQ(c.now_us(), 3000u);
   EXPECT_EQ(c.last_work_us(), 2000u);
@@ -368,9 +380,9 @@ TEST(SitlDeadlineClock, ScaleChargesMoreFirmwareTimePerHostMicrosecond) {
 TEST(SitlDeadlineClock, NeverGoesBackwards) {
   FakeCpu cpu;
   boards::sitl::DeadlineClock c(cpu);
-  c.begin_step(5000);
+  step(c, cpu, 5000, 10);
   c.begin_step(3000);             // an older sample (a restarted simulator)
-  EXPECT_EQ(c.now_us(), 5000u);
+  EXPECT_EQ(c.now_us(), 5010u);   // where the last step's work ended, not 3000
 }
 
 // ---- heading-frame guidance (the forest model's labels) --------------------------------------
