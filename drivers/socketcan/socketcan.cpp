@@ -284,7 +284,7 @@ Expected<BusHandle, BusError> open_kernel(std::string_view ifname, const BusOpti
 // ring lapped the reader: the missed frames are counted as lost and the cursor jumps forward.
 constexpr uint64_t kMagic = 0x4E41432D59504E43ULL;   // "CNPY-CAN"
 constexpr uint64_t kMagicInitialising = 1;
-constexpr uint32_t kLayoutVersion = 1;
+constexpr uint32_t kLayoutVersion = 2;   // 2: sender_cpu
 constexpr uint64_t kWriting = 1ULL << 63;
 
 struct alignas(64) ShmHeader {
@@ -297,6 +297,7 @@ struct alignas(64) ShmHeader {
   alignas(64) std::atomic<uint64_t> write_seq;
   alignas(64) std::atomic<uint32_t> futex_word;
   std::atomic<uint32_t> waiters;
+  std::atomic<int32_t> sender_cpu;   // CPU of the latest send() (-1 unknown), for separate_from_peer
 };
 
 struct ShmSlot {
@@ -326,8 +327,9 @@ long futex(std::atomic<uint32_t>* addr, int op, uint32_t val, const timespec* ti
 
 class LocalBus final : public Bus {
  public:
-  LocalBus(void* map, std::size_t map_size, std::string_view name, uint32_t spin_us, uint32_t busy_spin_us)
-      : map_(map), map_size_(map_size), spin_us_(spin_us), busy_max_us_(busy_spin_us), busy_us_(busy_spin_us) {
+  LocalBus(void* map, std::size_t map_size, std::string_view name, const BusOptions& opt)
+      : map_(map), map_size_(map_size), spin_us_(opt.spin_us), busy_max_us_(opt.busy_spin_us),
+        busy_us_(opt.busy_spin_us), separate_(opt.separate_from_peer) {
     hdr_ = static_cast<ShmHeader*>(map);
     slots_ = reinterpret_cast<ShmSlot*>(static_cast<char*>(map) + sizeof(ShmHeader));
     mask_ = hdr_->capacity - 1;
@@ -349,6 +351,7 @@ class LocalBus final : public Bus {
     slot.sender = client_;
     std::memcpy(static_cast<void*>(&slot.frame), &f, sizeof f);
     slot.seq.store(s + 1, std::memory_order_release);
+    if (separate_) hdr_->sender_cpu.store(::sched_getcpu(), std::memory_order_relaxed);   // glibc: rseq read
     hdr_->futex_word.fetch_add(1);          // seq_cst: pairs with the waiter's
     if (hdr_->waiters.load() != 0) {          // waiters++ then futex_word load (Dekker)
       futex(&hdr_->futex_word, FUTEX_WAKE, INT32_MAX, nullptr);
@@ -437,6 +440,7 @@ class LocalBus final : public Bus {
       ::sched_yield();
       if (readable()) {
         ++stats_.yield_hits;
+        note_yield_hit();
         return true;
       }
     }
@@ -471,6 +475,27 @@ class LocalBus final : public Bus {
     } else if (!probe || busy_us_ == busy_max_us_) {
       busy_us_ /= 2;
     }
+  }
+
+  // separate_from_peer: a frame that only came once this thread yielded, sent from this very
+  // CPU, means the peer and this thread share a core and every hand-over is a context switch.
+  // After kSameCpuStreak such waits in a row this thread leaves that CPU (its affinity mask
+  // loses it; once per handle, only if another CPU remains), so both can busy-poll on cores of
+  // their own. The peer stays free; if the scheduler later puts it on our core it moves itself.
+  void note_yield_hit() {
+    if (!separate_ || separated_) return;
+    const int here = ::sched_getcpu();
+    if (here < 0 || hdr_->sender_cpu.load(std::memory_order_relaxed) != here) {
+      same_cpu_streak_ = 0;
+      return;
+    }
+    if (++same_cpu_streak_ < kSameCpuStreak) return;
+    separated_ = true;
+    cpu_set_t mask;
+    CPU_ZERO(&mask);
+    if (::sched_getaffinity(0, sizeof mask, &mask) != 0 || !CPU_ISSET(here, &mask) || CPU_COUNT(&mask) < 2) return;
+    CPU_CLR(here, &mask);
+    if (::sched_setaffinity(0, sizeof mask, &mask) == 0) stats_.left_cpu = here;
   }
 
   // True if the next receive() would return a frame (skipping our own frames).
@@ -510,7 +535,11 @@ class LocalBus final : public Bus {
   uint32_t spin_us_;
   uint32_t busy_max_us_;
   uint32_t busy_us_;
+  static constexpr uint32_t kSameCpuStreak = 64;      // yield hits from our own CPU before leaving it
   uint32_t waits_since_probe_ = 0;
+  bool separate_;
+  bool separated_ = false;
+  uint32_t same_cpu_streak_ = 0;
   WaitStats stats_{};
   ShmHeader* hdr_ = nullptr;
   ShmSlot* slots_ = nullptr;
@@ -592,6 +621,7 @@ Expected<BusHandle, BusError> open_local(std::string_view name, const BusOptions
     hdr->capacity = cap;
     hdr->slot_size = sizeof(ShmSlot);
     hdr->frame_size = sizeof(hal::CanFrame);
+    hdr->sender_cpu.store(-1, std::memory_order_relaxed);
     hdr->magic.store(kMagic, std::memory_order_release);
   } else {
     for (int i = 0; i < kInitWaitMs && hdr->magic.load(std::memory_order_acquire) == kMagicInitialising; ++i) {
@@ -621,7 +651,7 @@ Expected<BusHandle, BusError> open_local(std::string_view name, const BusOptions
   if (map == MAP_FAILED) {
     return fail(BusErrorCode::kSystem, "--bus local:%.*s: mmap failed: %s", n, name.data(), std::strerror(err));
   }
-  auto* bus = new (std::nothrow) LocalBus(map, map_bytes(cap), name, opt.spin_us, opt.busy_spin_us);
+  auto* bus = new (std::nothrow) LocalBus(map, map_bytes(cap), name, opt);
   if (bus == nullptr) {
     ::munmap(map, map_bytes(cap));
     return fail(BusErrorCode::kSystem, "--bus local:%.*s: out of memory", n, name.data());

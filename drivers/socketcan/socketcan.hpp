@@ -3,6 +3,8 @@
 // broadcast ring in /dev/shm for machines without AF_CAN. Also per-type bus-load accounting.
 // Host/Linux only (POSIX); no exceptions. Allocates only in open_bus(); send/receive never do.
 // One handle per thread: a handle is not safe to share between threads without a lock.
+// Local-bus waits busy-poll before they sleep, and may move the waiting thread off a CPU it
+// shares with its lockstep peer (BusOptions::separate_from_peer); nothing else about the process.
 //
 // Typical use (each process: simulator, firmware SITL board, tools):
 //   auto bus = socketcan::open_bus(flag_value);         // "vcan0" or "local:sim"
@@ -94,6 +96,7 @@ struct WaitStats {
   uint64_t sleeps = 0;        // went to sleep on the futex
   uint64_t timeouts = 0;      // slept until the timeout, nothing came
   uint64_t waited_us = 0;     // wall time spent in wait_readable() when no frame was there
+  int32_t left_cpu = -1;      // separate_from_peer moved this thread off this CPU (-1: never)
 };
 
 // A hal::CanBus with blocking wait and accounting. Every frame sent or received is recorded in
@@ -144,6 +147,10 @@ struct BusOptions {
   // shares this core), then poll with sched_yield() for spin_us, then sleep on a futex.
   uint32_t busy_spin_us = 50;
   uint32_t spin_us = 20;
+  // Local bus: when frames keep arriving only after this thread yields, from a sender on this
+  // same CPU (two lockstep processes sharing one core: a context switch per hand-over), the
+  // waiting thread removes that CPU from its own affinity mask, once, if another CPU remains.
+  bool separate_from_peer = true;
 };
 
 // Opens `vcan0` / `can0` (any interface name) or `local:NAME`. The error says what is wrong and

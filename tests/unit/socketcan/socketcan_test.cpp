@@ -4,6 +4,7 @@
 #include "drivers/socketcan/socketcan.hpp"
 
 #include <gtest/gtest.h>
+#include <sched.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -452,4 +453,79 @@ TEST(SocketcanLocal, IdleWaitsStopBusyPollingAfterMisses) {
   EXPECT_EQ(st.waits, static_cast<uint64_t>(kWaits));
   EXPECT_EQ(st.timeouts, static_cast<uint64_t>(kWaits));
   EXPECT_EQ(st.busy_hits, 0u);
+}
+
+// Ping-pong between this thread (rx side, allowed on two CPUs but started on the first) and a
+// sender thread pinned to that first CPU: hand-overs come after a yield from the same CPU.
+struct PingPongResult {
+  sc::WaitStats stats;
+  bool still_allowed_on_shared_cpu = true;
+  int shared_cpu = -1;
+};
+PingPongResult ping_pong_sharing_a_cpu(const std::string& spec, bool separate) {
+  PingPongResult r;
+  cpu_set_t all;
+  CPU_ZERO(&all);
+  if (::sched_getaffinity(0, sizeof all, &all) != 0) return r;
+  int cpus[2] = {-1, -1};
+  for (int c = 0, k = 0; c < CPU_SETSIZE && k < 2; ++c) {
+    if (CPU_ISSET(c, &all)) cpus[k++] = c;
+  }
+  if (cpus[1] < 0) return r;
+  r.shared_cpu = cpus[0];
+  cpu_set_t one, two;
+  CPU_ZERO(&one);
+  CPU_SET(cpus[0], &one);
+  two = one;
+  CPU_SET(cpus[1], &two);
+  sc::BusOptions o;
+  o.busy_spin_us = 0;   // every hand-over goes through the yield phase
+  o.spin_us = 100'000;
+  o.separate_from_peer = separate;
+  auto a = open_or_die(spec, o);
+  auto b = open_or_die(spec, o);
+  constexpr int kRounds = 400;
+  std::thread echo([&] {
+    ::sched_setaffinity(0, sizeof one, &one);
+    CanFrame f;
+    for (int i = 0; i < kRounds; ++i) {
+      if (b->receive_wait(f, 2'000'000) != CanStatus::kOk) return;
+      b->send(f);
+    }
+  });
+  ::sched_setaffinity(0, sizeof one, &one);   // start on the shared CPU ...
+  ::sched_setaffinity(0, sizeof two, &two);   // ... but free to go
+  CanFrame f;
+  for (int i = 0; i < kRounds; ++i) {
+    a->send(make_frame(static_cast<uint32_t>(i + 1), 8, true, 0));
+    if (a->receive_wait(f, 2'000'000) != CanStatus::kOk) break;
+  }
+  echo.join();
+  cpu_set_t now;
+  CPU_ZERO(&now);
+  ::sched_getaffinity(0, sizeof now, &now);
+  r.still_allowed_on_shared_cpu = CPU_ISSET(cpus[0], &now);
+  r.stats = a->wait_stats();
+  ::sched_setaffinity(0, sizeof all, &all);
+  return r;
+}
+
+TEST(SocketcanLocal, WaiterLeavesACpuItSharesWithItsPeerOnlyWhenAsked) {
+  LocalName n1("sep-off");
+  const PingPongResult off = ping_pong_sharing_a_cpu(n1.spec(), false);
+  if (off.shared_cpu < 0) GTEST_SKIP() << "needs two CPUs in this process's affinity mask";
+  EXPECT_EQ(off.stats.left_cpu, -1);
+  EXPECT_TRUE(off.still_allowed_on_shared_cpu);
+
+  LocalName n2("sep-on");
+  const PingPongResult on = ping_pong_sharing_a_cpu(n2.spec(), true);
+  // The scheduler may move us off the shared CPU by itself first (then there is nothing to do);
+  // if the bus moved us, it left exactly the CPU the peer sends from, and only that one.
+  if (on.stats.left_cpu != -1) {
+    EXPECT_EQ(on.stats.left_cpu, on.shared_cpu);
+    EXPECT_FALSE(on.still_allowed_on_shared_cpu);
+  } else {
+    EXPECT_TRUE(on.still_allowed_on_shared_cpu);
+  }
+  EXPECT_EQ(on.stats.sleeps, 0u);
 }
