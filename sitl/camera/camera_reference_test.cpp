@@ -365,8 +365,11 @@ void expect_matches_reference(env::Kind kind, uint64_t seed, CameraConfig cfg, s
                 ">%d levels %.2f %% of pixels, max %d\n",
                 env::kind_name(kind), static_cast<unsigned long long>(seed), cfg.width, cfg.height, v.n, v.e, v.agl,
                 v.yaw_deg, v.pitch_deg, v.roll_deg, d.mean, kBigLevels, 100.0 * d.frac_big, d.max);
-    EXPECT_LT(d.mean, 0.5) << env::kind_name(kind) << " mean difference above noise level";
-    EXPECT_LT(d.frac_big, 0.01) << env::kind_name(kind) << " too many pixels differ by more than " << kBigLevels;
+    // Bounds: the first renderer itself scored at most mean 0.14 and 0.29 % here (its ground
+    // march stopped a few mm short and could miss grazing ridges); a 3 % brightness change of
+    // the forest floor alone scores mean 0.3-0.7.
+    EXPECT_LT(d.mean, 0.15) << env::kind_name(kind) << " mean difference above noise level";
+    EXPECT_LT(d.frac_big, 0.005) << env::kind_name(kind) << " too many pixels differ by more than " << kBigLevels;
   }
 }
 
