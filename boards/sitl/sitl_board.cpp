@@ -334,6 +334,7 @@ void NetworkLog::row(uint64_t time_us, uint64_t frame_us, std::span<const float,
                static_cast<double>(est_ned[1]), static_cast<double>(est_ned[2]),
                static_cast<double>(est_height), static_cast<double>(est_yaw_deg),
                est_valid ? 1 : 0);
+  std::fflush(f_);   // readers tail it live (the TUI's HUD); at most one row per network job
 }
 
 void NetworkLog::flush() {

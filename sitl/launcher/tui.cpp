@@ -157,7 +157,7 @@ class NetworkTail {
     }
     int total = 0, ok = 0;
     for (const auto& [t, accepted] : rows_) {
-      if (t >= t_s - 1.0) {
+      if (t > t_s - 1.0) {
         ++total;
         ok += accepted ? 1 : 0;
       }
@@ -166,9 +166,9 @@ class NetworkTail {
     if (stale) {
       std::snprintf(text, sizeof text, "network: HOLD no output for %.1f s%s", t_s - last_t_, auto_mode ? "" : " (not in auto)");
     } else if (last_result_ != "accepted") {
-      std::snprintf(text, sizeof text, "network: HOLD %s   %d outputs/s", last_result_.c_str(), total);
+      std::snprintf(text, sizeof text, "network: HOLD %s (%d outputs/s)", last_result_.c_str(), total);
     } else {
-      std::snprintf(text, sizeof text, "network: flying  %d outputs/s (%d ok)  x %+.3f y %+.3f z %+.3f", total, ok, last_[0], last_[1], last_[2]);
+      std::snprintf(text, sizeof text, "network: flying %d/s (%d ok) x %+.3f y %+.3f z %+.3f", total, ok, last_[0], last_[1], last_[2]);
     }
     return text;
   }
