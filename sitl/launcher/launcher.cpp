@@ -237,7 +237,8 @@ int exec_tool(const std::string& name, const std::string& what, const std::vecto
   std::string err;
   const std::string bin = find_binary(name, err);
   if (bin.empty()) {
-    std::fprintf(stderr, "canopy: error: %s is not built (%s): %s\n", name.c_str(), what.c_str(), err.c_str());
+    std::fprintf(stderr, "canopy: error: %s is not built (%s; cmake --build BUILD_DIR --target %s): %s\n",
+                 name.c_str(), what.c_str(), name.c_str(), err.c_str());
     return 2;
   }
   std::vector<char*> argv;
