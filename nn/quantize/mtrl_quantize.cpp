@@ -1,7 +1,8 @@
 // mtrl-quantize: float32 MTRL model + calibration frames -> int8 model (DESIGN §7).
 //   mtrl-quantize --model float.mtrl --calib DIR --frames N [--percentile P] --out int8.mtrl
 //                 [--ranges FILE.json] [--no-bias-correction] [--rounding nearest|gptq]
-//                 [--stats-frames K] [--stats-max-depth D] [--quiet]
+//                 [--stats-frames K] [--stats-max-depth D] [--equalize A] [--headroom H]
+//                 [--write-float used.mtrl] [--quiet]
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -17,6 +18,10 @@ using namespace canopy::nn;
 
 constexpr double kProgressPeriodS = 2.0;
 constexpr long kDefaultStatsFrames = 1000;
+constexpr double kDefaultEqualize = 16.0;  // largest per-channel factor of range equalisation
+// Room above every calibrated activation max (docs/nn.md: held-out frames go past the
+// calibrated range of some equalised channels; 1.25 covered 2,000 of them).
+constexpr double kDefaultHeadroom = 1.25;
 
 int usage(const char* msg) {
   if (msg) std::fprintf(stderr, "mtrl-quantize: %s\n", msg);
@@ -24,7 +29,8 @@ int usage(const char* msg) {
                "usage: mtrl-quantize --model float.mtrl --calib DIR --frames N [--percentile P]\n"
                "                     --out int8.mtrl [--ranges ranges.json] [--no-bias-correction]\n"
                "                     [--rounding nearest|gptq] [--stats-frames K]\n"
-               "                     [--stats-max-depth D] [--quiet]\n"
+               "                     [--stats-max-depth D] [--equalize A]\n"
+               "                     [--headroom H] [--write-float used.mtrl] [--quiet]\n"
                "  DIR: a dataset (docs/dataset.md) or a folder of .ppm frames; N frames are\n"
                "  taken evenly spread over it. P in [50, 100): clip each activation range to\n"
                "  the P-th percentile of its values (default: plain min/max). Biases are corrected for\n"
@@ -33,7 +39,12 @@ int usage(const char* msg) {
                "  error over the input statistics of K of the calibration frames (default: all N,\n"
                "  at most 1000); nearest: every weight rounded to its nearest level. Layers with\n"
                "  more than D weights per output channel (--stats-max-depth D, default 4096) are\n"
-               "  rounded to nearest.\n");
+               "  rounded to nearest. --equalize A: scale every ReLU channel up to its tensor's\n"
+               "  range (at most A times) and fold 1/A into the next layer (same float function);\n"
+               "  default 16 with min/max ranges, 0 (off) with --percentile.\n"
+               "  --headroom H: every activation range's max times H (default 1.25 with min/max\n"
+               "  ranges, 1 with --percentile). --write-float: the float\n"
+               "  model actually quantised (equalised).\n");
   return 2;
 }
 
@@ -54,7 +65,9 @@ int main(int argc, char** argv) {
   quantize::WeightRounding rounding = quantize::WeightRounding::gptq;
   long stats_frames = 0;
   long stats_max_depth = 0;
-  double equalize_max = 0.0;
+  double equalize_max = -1.0;  // not given: kDefaultEqualize with min/max ranges, off with --percentile
+  double headroom = -1.0;  // not given: kDefaultHeadroom with min/max ranges, 1 with --percentile
+  std::string used_float_path;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto next = [&](const char* what) -> const char* {
@@ -112,10 +125,20 @@ int main(int argc, char** argv) {
       const char* v = next("--equalize");
       char* end = nullptr;
       equalize_max = std::strtod(v, &end);
-      if (end == v || *end != '\0' || !(equalize_max >= 1.0 && equalize_max <= 1e6)) {
-        std::fprintf(stderr, "mtrl-quantize: --equalize '%s' must be a number in [1, 1e6]\n", v);
+      if (end == v || *end != '\0' || !(equalize_max == 0.0 || (equalize_max >= 1.0 && equalize_max <= 1e6))) {
+        std::fprintf(stderr, "mtrl-quantize: --equalize '%s' must be 0 (off) or a number in [1, 1e6]\n", v);
         return 2;
       }
+    } else if (a == "--headroom") {
+      const char* v = next("--headroom");
+      char* end = nullptr;
+      headroom = std::strtod(v, &end);
+      if (end == v || *end != '\0' || !(headroom >= 1.0 && headroom <= 16.0)) {
+        std::fprintf(stderr, "mtrl-quantize: --headroom '%s' must be a number in [1, 16]\n", v);
+        return 2;
+      }
+    } else if (a == "--write-float") {
+      used_float_path = next("--write-float");
     } else if (a == "--no-bias-correction") {
       bias_correction = false;
     } else if (a == "--quiet") {
@@ -152,6 +175,8 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "mtrl-quantize: --equalize needs min/max ranges; it cannot be used with --percentile\n");
     return 2;
   }
+  if (equalize_max < 0.0) equalize_max = percentile != 0.0 ? 0.0 : kDefaultEqualize;
+  if (headroom < 0.0) headroom = percentile != 0.0 ? 1.0 : kDefaultHeadroom;
   if (stats_frames > frames) {
     std::fprintf(stderr, "mtrl-quantize: --stats-frames %ld is more than --frames %ld\n", stats_frames, frames);
     return 1;
@@ -194,7 +219,13 @@ int main(int argc, char** argv) {
   qopt.bias_correction = bias_correction;
   qopt.rounding = rounding;
   qopt.equalize_max = equalize_max;
-  if (!quantize::quantize_int8(quantize::float_model_from_view(fm.view), cal, qopt, qm, err)) {
+  qopt.headroom = headroom;
+  quantize::QuantizeUsed used;
+  if (!quantize::quantize_int8(quantize::float_model_from_view(fm.view), cal, qopt, qm, used, err)) {
+    std::fprintf(stderr, "mtrl-quantize: %s\n", err.c_str());
+    return 1;
+  }
+  if (!used_float_path.empty() && !tools::write_file(used_float_path, tools::encode_float_model(used.float_model), err)) {
     std::fprintf(stderr, "mtrl-quantize: %s\n", err.c_str());
     return 1;
   }
@@ -227,6 +258,8 @@ int main(int argc, char** argv) {
   rj["bias_correction"] = bias_correction;
   rj["rounding"] = rounding == quantize::WeightRounding::gptq ? "gptq" : "nearest";
   rj["stats_frames"] = cal.input_stats_frame_count;
+  rj["equalize"] = equalize_max;
+  rj["headroom"] = headroom;
   rj["input"] = {{"min", cal.ranges.input.min}, {"max", cal.ranges.input.max},
                  {"scale", qm.input_scale}, {"zero_point", qm.input_zp}};
   for (std::size_t t = 0; t < kTowerCount; ++t) {
@@ -234,8 +267,10 @@ int main(int argc, char** argv) {
       const std::string name = std::string(kTowerPrefix[t]) + "." + std::string(kLayerNames[l]) + ".out";
       rj["tensors"][name] = {{"observed_min", cal.observed_min_max.layer[t][l].min},
                              {"observed_max", cal.observed_min_max.layer[t][l].max},
-                             {"min", cal.ranges.layer[t][l].min},
-                             {"max", cal.ranges.layer[t][l].max},
+                             {"calibrated_min", cal.ranges.layer[t][l].min},
+                             {"calibrated_max", cal.ranges.layer[t][l].max},
+                             {"min", used.ranges.layer[t][l].min},
+                             {"max", used.ranges.layer[t][l].max},
                              {"scale", qm.out_scale[t][l]},
                              {"zero_point", qm.out_zp[t][l]}};
     }
@@ -255,7 +290,7 @@ int main(int argc, char** argv) {
       for (std::size_t l = 0; l + 1 < kLayersPerTower; ++l) {
         const std::string name = std::string(kTowerPrefix[t]) + "." + std::string(kLayerNames[l]) + ".out";
         std::printf("%-16s %12.5g %12.5g %12.5g %5d\n", name.c_str(),
-                    static_cast<double>(cal.ranges.layer[t][l].min), static_cast<double>(cal.ranges.layer[t][l].max),
+                    static_cast<double>(used.ranges.layer[t][l].min), static_cast<double>(used.ranges.layer[t][l].max),
                     static_cast<double>(qm.out_scale[t][l]), qm.out_zp[t][l]);
       }
     }

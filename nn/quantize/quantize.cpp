@@ -786,25 +786,40 @@ void apply_equalization(const EqualizationScales& a, tools::FloatModel& fm, Cali
   }
 }
 
-bool quantize_int8(const tools::FloatModel& fm_in, const CalibrationResult& cal_in,
+bool quantize_int8(const tools::FloatModel& fm, const CalibrationResult& cal,
                    const QuantizeOptions& opt, tools::Int8Model& out, std::string& error) {
+  QuantizeUsed used;
+  return quantize_int8(fm, cal, opt, out, used, error);
+}
+
+bool quantize_int8(const tools::FloatModel& fm_in, const CalibrationResult& cal_in,
+                   const QuantizeOptions& opt, tools::Int8Model& out, QuantizeUsed& used,
+                   std::string& error) {
   const bool bias_correction = opt.bias_correction;
+  if (!(opt.headroom >= 1.0)) {
+    error = "headroom must be >= 1";
+    return false;
+  }
   tools::FloatModel fm_eq;
   CalibrationResult cal_eq;
-  const bool equalize = opt.equalize_max > 0.0;
+  const bool equalize = opt.equalize_max > 0.0 || opt.headroom != 1.0;
   if (equalize) {
-    if (cal_in.percentile != 0.0) {
+    if (cal_in.percentile != 0.0 && opt.equalize_max > 0.0) {
       error = "range equalisation needs min/max calibration ranges, not a percentile";
       return false;
     }
-    if (!(opt.equalize_max >= 1.0)) {
+    if (opt.equalize_max > 0.0 && !(opt.equalize_max >= 1.0)) {
       error = "equalisation limit must be >= 1";
       return false;
     }
     fm_eq = fm_in;
     cal_eq = cal_in;
-    apply_equalization(equalization_scales(cal_in, opt.equalize_max), fm_eq, cal_eq);
+    if (opt.equalize_max > 0.0) apply_equalization(equalization_scales(cal_in, opt.equalize_max), fm_eq, cal_eq);
+    for (auto& tower : cal_eq.ranges.layer)
+      for (tools::Range& r : tower) r.max = static_cast<float>(r.max * opt.headroom);
   }
+  used.float_model = equalize ? fm_eq : fm_in;
+  used.ranges = equalize ? cal_eq.ranges : cal_in.ranges;
   const tools::FloatModel& fm = equalize ? fm_eq : fm_in;
   const CalibrationResult& cal = equalize ? cal_eq : cal_in;
   out = tools::quantize_model(fm, cal.ranges);

@@ -139,6 +139,10 @@ struct QuantizeOptions {
   WeightRounding rounding = WeightRounding::nearest;
   double damping = 0.01;  // added to the covariance diagonal, times its mean
   double equalize_max = 0.0;  // 0: off
+  // Every activation range's max is multiplied by this (after equalisation) before the scales
+  // are set: room above the calibrated max for frames that go past it, paid for with a
+  // coarser step. 1: the calibrated range.
+  double headroom = 1.0;
 };
 // The per-channel factors a_c of range equalisation ([tower][layer][channel], layers 0..5).
 using EqualizationScales = std::array<std::array<std::vector<double>, kLayersPerTower - 1>, kTowerCount>;
@@ -147,6 +151,16 @@ EqualizationScales equalization_scales(const CalibrationResult& cal, double equa
 void apply_equalization(const EqualizationScales& a, tools::FloatModel& fm, CalibrationResult& cal);
 bool quantize_int8(const tools::FloatModel& fm, const CalibrationResult& cal,
                    const QuantizeOptions& opt, tools::Int8Model& out, std::string& error);
+// As above, and what was used: the float model the int8 one was quantised from (equalised:
+// the same function with other weights, for layer-by-layer comparisons) and the activation
+// ranges the scales were set from (equalised, with headroom).
+struct QuantizeUsed {
+  tools::FloatModel float_model;
+  tools::ActivationRanges ranges;
+};
+bool quantize_int8(const tools::FloatModel& fm, const CalibrationResult& cal,
+                   const QuantizeOptions& opt, tools::Int8Model& out, QuantizeUsed& used,
+                   std::string& error);
 bool quantize_int8(const tools::FloatModel& fm, const CalibrationResult& cal,
                    bool bias_correction, tools::Int8Model& out, std::string& error);
 
