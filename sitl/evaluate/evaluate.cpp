@@ -327,7 +327,25 @@ json flight_json(const FlightResult& r) {
           {"ni_by_kind", {{"collision", r.collisions}, {"depth_box", r.depth_box}, {"geofence", r.geofence}}},
           {"distance_m", r.distance_m}, {"duration_s", r.duration_s},
           {"reliability_pct", rel ? json(*rel) : json(nullptr)}, {"behaviour", behaviour(r.distance_m, r.duration_s)},
-          {"network_outputs", r.network_outputs}, {"wall_s", r.wall_s}};
+          {"network_outputs", r.network_outputs}, {"wall_s", r.wall_s}, {"model", r.model}};
+}
+
+// --reuse: a finished flight in the output folder flown with the same mission and model.
+bool load_reusable(const std::string& abs_dir, const std::string& mission, const std::string& model, FlightResult& r) {
+  if (slurp(abs_dir + "/flight.mission") != mission) return false;
+  const json j = json::parse(slurp(abs_dir + "/flight.json"), nullptr, false);
+  if (j.is_discarded() || !j.is_object() || !j.value("ok", false)) return false;
+  if (j.contains("model") && !j["model"].get<std::string>().empty() && j["model"].get<std::string>() != model) return false;
+  r.ok = true;
+  r.interventions = j.value("ni", 0);
+  r.collisions = j["ni_by_kind"].value("collision", 0);
+  r.depth_box = j["ni_by_kind"].value("depth_box", 0);
+  r.geofence = j["ni_by_kind"].value("geofence", 0);
+  r.distance_m = j.value("distance_m", 0.0);
+  r.duration_s = j.value("duration_s", 0.0);
+  r.wall_s = j.value("wall_s", 0.0);
+  r.network_outputs = j.value("network_outputs", uint64_t{0});
+  return true;
 }
 
 // Obstacle map of one world for the route plots: fence, collision circles near the fence,
@@ -391,6 +409,7 @@ const char* eval_usage() {
          "  --takeoff H        take-off height before the network flies (m, default 2)\n"
          "  --camera WxH@HZ    camera (default 64x64@20: the f405 input at 20 Hz)\n"
          "  --no-plots         skip the PNG plots\n"
+         "  --reuse            keep flights already finished in DIR (same mission and model)\n"
          "Writes DIR/table.md, DIR/table.json, DIR/flights/METHOD-ENV-sSEED/ (sim.json, track.csv,\n"
          "network.csv, logs), DIR/maps/ and DIR/*.png. Exit 0: every flight ran; 1: a flight failed;\n"
          "2: bad flags or setup.\n";
@@ -424,6 +443,10 @@ EvalParse parse_eval_options(int argc, const char* const* argv) {
     }
     if (a == "--no-plots") {
       o.plots = false;
+      continue;
+    }
+    if (a == "--reuse") {
+      o.reuse = true;
       continue;
     }
     const bool takes = a == "--methods" || a == "--model" || a == "--envs" || a == "--seeds" || a == "--minutes" ||
@@ -628,6 +651,7 @@ int run_evaluation(const EvalOptions& o_in) {
         f.r.dir = "flights/" + m.name + "-" + e + "-s" + std::to_string(s);
         f.abs_dir = o.out + "/" + f.r.dir;
         f.model = m.model;
+        f.r.model = m.model;
         flights.push_back(std::move(f));
       }
   struct sigaction sa{};
@@ -647,6 +671,13 @@ int run_evaluation(const EvalOptions& o_in) {
   while ((next < flights.size() || !running.empty()) && !g_stop) {
     while (next < flights.size() && static_cast<int>(running.size()) < o.jobs) {
       Flight& f = flights[next];
+      if (o.reuse && load_reusable(f.abs_dir, mission_text(o), f.model, f.r)) {
+        ++done;
+        ++next;
+        std::fprintf(stderr, "canopy-evaluate: [%zu/%zu] %s: reused (%.1f m in %.0f s, NI %d)\n", done, flights.size(),
+                     f.r.dir.c_str(), f.r.distance_m, f.r.duration_s, f.r.interventions);
+        continue;
+      }
       if (!start_flight(f, o, sim_bin, fw_bin, static_cast<int>(next), err)) {
         f.r.ok = false;
         f.r.error = err;

@@ -28,6 +28,7 @@ struct EvalOptions {
   double takeoff_m = 2.0;                    // --takeoff H
   std::string camera = "64x64@20";           // --camera WxH@HZ (the model's input size)
   bool plots = true;                         // --no-plots
+  bool reuse = false;                        // --reuse: keep finished flights found in --out
   bool help = false;
 };
 
@@ -61,6 +62,7 @@ struct FlightResult {
   double duration_s = 0.0;    // autonomous time
   double wall_s = 0.0;
   uint64_t network_outputs = 0;
+  std::string model;          // the file flown
 };
 
 struct TableRow {

@@ -92,11 +92,19 @@ TEST(EvaluateMetrics, BehaviourIsFlyingAboveTheSpeedRule) {
 }
 
 TEST(EvaluateMetrics, TableSumsSeedsPerMethodAndEnvironmentAndSkipsFailedFlights) {
-  std::vector<FlightResult> f(4);
-  f[0] = {"mtrl", "forest", 1, "", true, "", 3, 1, 2, 0, 400.0, 600.0};
-  f[1] = {"mtrl", "forest", 2, "", true, "", 2, 0, 2, 0, 350.0, 600.0};
-  f[2] = {"mtrl", "forest", 3, "", false, "lockstep timeout", 9, 9, 0, 0, 5.0, 5.0};
-  f[3] = {"forward", "forest", 1, "", true, "", 40, 30, 10, 0, 90.0, 600.0};
+  auto flight = [](const char* method, uint64_t seed, bool ok, int ni, double dist, double dur) {
+    FlightResult r;
+    r.method = method;
+    r.env = "forest";
+    r.seed = seed;
+    r.ok = ok;
+    r.interventions = ni;
+    r.distance_m = dist;
+    r.duration_s = dur;
+    return r;
+  };
+  const std::vector<FlightResult> f = {flight("mtrl", 1, true, 3, 400.0, 600.0), flight("mtrl", 2, true, 2, 350.0, 600.0),
+                                       flight("mtrl", 3, false, 9, 5.0, 5.0), flight("forward", 1, true, 40, 90.0, 600.0)};
   const auto rows = aggregate(f, {{"mtrl", ""}, {"forward", ""}}, {"forest"});
   ASSERT_EQ(rows.size(), 2u);
   EXPECT_EQ(rows[0].interventions, 5);
@@ -180,6 +188,16 @@ TEST(EvaluateRun, ShortForwardFlightInThePlainWritesAConsistentTable) {
   EXPECT_NE(md.find("| plain | forward | " + std::to_string(row["ni"].get<int>()) + " |"), std::string::npos) << md;
   EXPECT_TRUE(exists(out + "/maps/plain-s1.json"));
   EXPECT_TRUE(exists(out + "/flights/forward-plain-s1/track.csv"));
+  // --reuse keeps the finished flight: same table, no new flight.
+  ASSERT_EQ(run(bin + " --methods forward --model forward=" + model + " --envs plain --seeds 1 --seconds 25 --no-plots --reuse --out " +
+                out + " 2> " + log),
+            0)
+      << slurp(log);
+  EXPECT_NE(slurp(log).find("[1/1] flights/forward-plain-s1: reused"), std::string::npos) << slurp(log);
+  const json t2 = json::parse(slurp(out + "/table.json"), nullptr, false);
+  ASSERT_FALSE(t2.is_discarded());
+  EXPECT_EQ(t2["table"][0]["ni"], row["ni"]);
+  EXPECT_EQ(t2["table"][0]["distance_m"], row["distance_m"]);
   if (plots) {
     EXPECT_TRUE(exists(out + "/routes_plain.png")) << slurp(out + "/plots.log");
     EXPECT_TRUE(exists(out + "/predictions_forward.png")) << slurp(out + "/plots.log");

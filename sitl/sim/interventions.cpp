@@ -17,7 +17,8 @@ constexpr double kTurnStickMax = 0.5;
 constexpr double kStillRateRadS = 10.0 * kDeg;   // turn complete: within tolerance and this slow
 constexpr uint64_t kWithinHoldUs = 500'000;
 constexpr double kHeadingTie = 0.05;             // m: free lengths this close rank equal
-constexpr double kFallbackAglM = 1.5;            // no safe track point: the spawn at this height
+constexpr double kFallbackAglM = 1.5;
+constexpr double kRepeatRadiusM = 3.0;           // a trip this close to the last one repeats it            // no safe track point: the spawn at this height
 
 double wrap_pi(double a) {
   while (a > kPi) a -= 2.0 * kPi;
@@ -115,7 +116,10 @@ double InterventionPilot::freest_heading(const Eigen::Vector3d& p_sim, double cu
 }
 
 Eigen::Vector3d InterventionPilot::choose_safe_point(uint64_t now_us) {
-  const uint64_t back_us = static_cast<uint64_t>(config_.backoff_s * 1e6);
+  // A trip near the previous one (the network flew back into the same spot): go further back
+  // each time, up to kTrackKeepS.
+  const double back_s = std::min(config_.backoff_s * static_cast<double>(1 + repeats_), kTrackKeepS);
+  const uint64_t back_us = static_cast<uint64_t>(back_s * 1e6);
   // Newest first: the first point at least backoff_s old that is safe; the track after it is
   // dropped (the pilot undid that part), so repeated trips walk further back.
   for (std::size_t i = track_.size(); i-- > 0;) {
@@ -148,6 +152,11 @@ std::optional<InterventionPilot::Placement> InterventionPilot::update(const Rigi
       while (!track_.empty() && static_cast<double>(t - track_.front().time_us) * 1e-6 > kTrackKeepS) track_.pop_front();
     }
     return std::nullopt;
+  }
+  if (!events_.empty() && (events_.back().position_ned - s.position_ned).norm() < kRepeatRadiusM) {
+    ++repeats_;
+  } else {
+    repeats_ = 0;
   }
   Intervention ev;
   ev.time_us = t;

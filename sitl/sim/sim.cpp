@@ -199,6 +199,8 @@ class Sim {
   std::unique_ptr<PilotLink> pilot_;
   std::unique_ptr<InterventionPilot> interventions_;   // --interventions
   double distance_flown_m_ = 0.0;                       // path length while airborne
+  bool env_touching_ = false;                           // --env: in contact with a shape
+  int env_touch_obstacle_ = -1;
   uint64_t autonomous_us_ = 0;                          // mission in mode auto, motors running
   uint64_t airborne_us_ = 0;
   Sticks sticks_;
@@ -451,7 +453,20 @@ void Sim::physics_step() {
 
 void Sim::after_step() {
   const RigidState& s = air_->state();
-  const std::optional<CollisionEvent> ev = world_.check(s);
+  std::optional<CollisionEvent> ev = world_.check(s);
+  if (sim_world_.environment && !ev) {
+    // Obstacle contact against the environment's exact shapes (what the camera renders and the
+    // depth box sees): the vehicle's disc radius from the nearest surface.
+    const Eigen::Vector3d pe = sim_world_.to_env(s.position_ned);
+    const int k = sim_world_.environment->nearest_obstacle(pe, World::kVehicleRadiusM);
+    const bool touching = k >= 0;
+    if (touching && (!env_touching_ || k != env_touch_obstacle_)) {
+      ev = CollisionEvent{s.time_us, s.position_ned, k, s.velocity_ned.norm()};
+      world_.record(*ev);
+    }
+    env_touching_ = touching;
+    env_touch_obstacle_ = k;
+  }
   if (ev && !o_.quiet) std::fprintf(stderr, "canopy-sim: collision %s\n", ev->describe().c_str());
   const Eigen::Vector3d e = euler_zyx(s.attitude);
   const double tilt = std::acos(std::clamp((s.attitude * Eigen::Vector3d(0, 0, 1)).z(), -1.0, 1.0)) * 180.0 / 3.14159265358979;
@@ -574,6 +589,9 @@ bool Sim::setup(std::string& err) {
     return false;
   }
   world_ = sim_world_.world;
+  // With --env obstacle contacts use the exact shapes (after_step); the cylinders stay for the
+  // map and the intervention pilot's heading choice.
+  if (sim_world_.environment) world_.set_cylinder_contacts(false);
   if (sim_world_.environment) {
     // The terrain under the physics: D_sim of the environment's ground (0 at the spawn point).
     air_->set_ground([w = &sim_world_](double n, double e) { return w->ground_d(n, e); });

@@ -105,7 +105,8 @@ SimWorld make_sim_world(const SimOptions& options);
 // it leaves the geofence. The pilot then carries the vehicle back to a safe pose: the track
 // point about backoff_s earlier (further back until it has safe_clearance_m to every obstacle,
 // lies fence_margin_m inside the fence and min_agl_m above the ground), at rest with the
-// attitude it has now (so the firmware's attitude estimate stays valid), switches to position
+// attitude it has now (so the firmware's attitude estimate stays valid; a trip within 3 m of the
+// previous one goes back (1 + repeats) x backoff_s), switches to position
 // hold, yaws to the freest heading (the longest free, wider depth box and collision-cylinder
 // path, away from the heading that tripped, towards the fence centre after a geofence exit),
 // holds settle_s and hands back to the mission's sticks (mode auto).
@@ -186,6 +187,7 @@ class InterventionPilot {
   bool within_ = false;
   uint64_t next_check_us_ = 0;
   uint64_t next_track_us_ = 0;
+  int repeats_ = 0;                  // trips in a row near the same place
 };
 
 // Runs the simulator; returns the process exit status (0 ok; 1 runtime error such as a

@@ -38,7 +38,7 @@ std::optional<CollisionEvent> World::check(const RigidState& s) {
   if (touching_.size() != trunks_.size()) touching_.assign(trunks_.size(), false);
   std::optional<CollisionEvent> out;
   const Eigen::Vector3d& p = s.position_ned;
-  for (std::size_t i = 0; i < trunks_.size(); ++i) {
+  for (std::size_t i = 0; cylinder_contacts_ && i < trunks_.size(); ++i) {
     const Cylinder& c = trunks_[i];
     const double horizontal = std::hypot(p.x() - c.north_m, p.y() - c.east_m);
     const bool inside = horizontal < c.radius_m + kVehicleRadiusM && -p.z() < c.height_m;

@@ -43,6 +43,11 @@ class World {
   // Checks the state of one step; returns an event when a contact begins (entering, not
   // staying). Keeps per-obstacle contact flags.
   std::optional<CollisionEvent> check(const RigidState& s);
+  // Off: check() reports only hard ground impacts; the caller tests obstacle contacts with a
+  // finer geometry (the simulator uses the environment's exact shapes) and record()s them.
+  void set_cylinder_contacts(bool on) { cylinder_contacts_ = on; }
+  // Adds an event found by the caller.
+  void record(const CollisionEvent& e) { events_.push_back(e); }
   // Horizontal clearance to the nearest trunk surface, minus the vehicle radius (m).
   double clearance(const Eigen::Vector3d& p) const;
   const std::vector<CollisionEvent>& events() const { return events_; }
@@ -51,6 +56,7 @@ class World {
   std::vector<Cylinder> trunks_;
   std::vector<bool> touching_;
   bool was_on_ground_ = true;
+  bool cylinder_contacts_ = true;
   std::vector<CollisionEvent> events_;
 };
 
