@@ -107,8 +107,8 @@ class Environment {
   int nearest_obstacle(const Eigen::Vector3d& p_ned, double max_m = 10.0) const;
 
   // Nearest intersection of the ray o + t*dir (dir unit length), 0 < t <= t_max, with the
-  // obstacles or the ground. Returns false when nothing is hit. Cost: grid walk + height-field
-  // march; no allocation.
+  // obstacles or the ground. Returns false when nothing is hit. Cost: grid walk + exact
+  // height-field cell walk (bilinear patches solved); no allocation.
   bool raycast(const Eigen::Vector3f& origin, const Eigen::Vector3f& dir, float t_max,
                Hit& hit) const;
   // Same against the obstacles only (no ground).
