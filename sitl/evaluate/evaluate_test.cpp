@@ -143,6 +143,14 @@ TEST(EvaluateRun, BadFlagExitsTwoWithTheFlagNamed) {
   EXPECT_NE(slurp(log).find("'jungle' is not forest, mountain or plain"), std::string::npos) << slurp(log);
 }
 
+// Sanitized (Debug + ASan) builds of canopy-sim and canopy-fw run many times slower: a shorter
+// autonomous phase keeps the test within its budget; the checks are the same.
+#if defined(__SANITIZE_ADDRESS__)
+constexpr int kFlightSeconds = 6;
+#else
+constexpr int kFlightSeconds = 25;
+#endif
+
 TEST(EvaluateRun, ShortForwardFlightInThePlainWritesAConsistentTable) {
   const std::string bin = CANOPY_EVALUATE_BIN;
   const std::string dir = std::string(CANOPY_EVALUATE_BIN).substr(0, bin.rfind('/'));
@@ -158,7 +166,7 @@ TEST(EvaluateRun, ShortForwardFlightInThePlainWritesAConsistentTable) {
   const std::string out = ::testing::TempDir() + "eval_run_" + std::to_string(::getpid());
   const std::string log = out + ".log";
   const bool plots = run("/usr/bin/python3 -c 'import matplotlib' 2>/dev/null") == 0;
-  const int rc = run(bin + " --methods forward --model forward=" + model + " --envs plain --seeds 1 --seconds 25 --out " +
+  const int rc = run(bin + " --methods forward --model forward=" + model + " --envs plain --seeds 1 --seconds " + std::to_string(kFlightSeconds) + " --out " +
                      out + (plots ? "" : " --no-plots") + " 2> " + log);
   ASSERT_EQ(rc, 0) << slurp(log);
   const std::string err = slurp(log);
@@ -177,19 +185,19 @@ TEST(EvaluateRun, ShortForwardFlightInThePlainWritesAConsistentTable) {
   ASSERT_FALSE(sim.is_discarded());
   EXPECT_EQ(row["ni"].get<int>(), sim["interventions"]["count"].get<int>());
   EXPECT_DOUBLE_EQ(row["distance_m"].get<double>(), sim["distance_flown_m"].get<double>());
-  EXPECT_NEAR(row["duration_s"].get<double>(), 25.0, 0.2) << "the autonomous phase lasts --seconds";
+  EXPECT_NEAR(row["duration_s"].get<double>(), kFlightSeconds, 0.2) << "the autonomous phase lasts --seconds";
   const double dist = row["distance_m"].get<double>();
-  EXPECT_GT(dist, 5.0) << "the fly-forward model moves the vehicle";
+  EXPECT_GT(dist, 0.2 * kFlightSeconds) << "the fly-forward model moves the vehicle";
   ASSERT_FALSE(row["reliability_pct"].is_null());
   EXPECT_NEAR(row["reliability_pct"].get<double>(), 100.0 * (1.0 - row["ni"].get<double>() / dist), 1e-9);
   EXPECT_EQ(row["behaviour"], dist / row["duration_s"].get<double>() >= kFlyingMinSpeedMS ? "flying" : "hovering");
-  EXPECT_GT(f["network_outputs"].get<int>(), 100) << "the firmware logged its network outputs (20 Hz)";
+  EXPECT_GT(f["network_outputs"].get<int>(), 4 * kFlightSeconds) << "the firmware logged its network outputs";
   const std::string md = slurp(out + "/table.md");
   EXPECT_NE(md.find("| plain | forward | " + std::to_string(row["ni"].get<int>()) + " |"), std::string::npos) << md;
   EXPECT_TRUE(exists(out + "/maps/plain-s1.json"));
   EXPECT_TRUE(exists(out + "/flights/forward-plain-s1/track.csv"));
   // --reuse keeps the finished flight: same table, no new flight.
-  ASSERT_EQ(run(bin + " --methods forward --model forward=" + model + " --envs plain --seeds 1 --seconds 25 --no-plots --reuse --out " +
+  ASSERT_EQ(run(bin + " --methods forward --model forward=" + model + " --envs plain --seeds 1 --seconds " + std::to_string(kFlightSeconds) + " --no-plots --reuse --out " +
                 out + " 2> " + log),
             0)
       << slurp(log);
