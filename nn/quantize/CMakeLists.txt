@@ -10,6 +10,9 @@ if(CANOPY_HOST)
   if(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
     target_compile_options(canopy_nn_quantize PRIVATE -mavx2 -mfma)
   endif()
+  # Unoptimised Eigen would make a Debug/ASan mtrl-quantize take minutes for fc1's 2304x2304
+  # factorisation (tests/nn_train runs it there): optimise this library in every build type.
+  target_compile_options(canopy_nn_quantize PRIVATE $<$<CONFIG:Debug>:-O2>)
 
   add_executable(mtrl-quantize mtrl_quantize.cpp)
   target_compile_options(mtrl-quantize PRIVATE ${CANOPY_WARNINGS})

@@ -31,3 +31,20 @@ set_tests_properties(NnTools.InferDumpMatchesNumpyAndBadInputsAreNamed PROPERTIE
 if(TARGET canopy::nn_quantize)
   canopy_test(nn_quantize_test SOURCES quantize_test.cpp DEPS canopy::nn_quantize)
 endif()
+
+# int8 vs float on held-out frames, worst frame included (trains a small model; python3-torch).
+if(TARGET mtrl-quantize AND TARGET mtrl-compare AND TARGET mtrl-describe)
+  if(CANOPY_SANITIZE OR CMAKE_BUILD_TYPE STREQUAL "Debug")
+    set(_nn_acc_quick 1)
+    set(_nn_acc_timeout 900)
+  else()
+    set(_nn_acc_quick 0)
+    set(_nn_acc_timeout 900)
+  endif()
+  add_test(NAME nn_int8_accuracy.worst_held_out_frame_within_budget
+    COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/int8_accuracy_check.py
+            $<TARGET_FILE:mtrl-quantize> $<TARGET_FILE:mtrl-compare> $<TARGET_FILE:mtrl-describe>)
+  set_tests_properties(nn_int8_accuracy.worst_held_out_frame_within_budget PROPERTIES
+    SKIP_RETURN_CODE 77 TIMEOUT ${_nn_acc_timeout} LABELS "nn;python"
+    ENVIRONMENT "OMP_NUM_THREADS=1;NN_TRAIN_QUICK=${_nn_acc_quick}")
+endif()
