@@ -222,7 +222,8 @@ bool resolve_autonomy(const AutonomyOptions& a, const std::string& bus, const st
   const nn::Preset& p = **pre;
   std::string name = bus.rfind("local:", 0) == 0 ? bus.substr(6) : bus;
   std::replace_if(name.begin(), name.end(), [](char c) { return !(std::isalnum(static_cast<unsigned char>(c)) || c == '_' || c == '.' || c == '-'); }, '_');
-  const std::string cam = std::to_string(p.input_w) + "x" + std::to_string(p.input_h) + "@" + std::to_string(kCameraRateHz);
+  const int rate = a.camera_rate_hz > 0 ? a.camera_rate_hz : kCameraRateHz;
+  const std::string cam = std::to_string(p.input_w) + "x" + std::to_string(p.input_h) + "@" + std::to_string(rate);
   out.model = model;
   out.sim_args = {"--env", env, "--camera", cam, "--camera-name", name};
   if (!a.env_seed.empty()) out.sim_args.insert(out.sim_args.end(), {"--env-seed", a.env_seed});

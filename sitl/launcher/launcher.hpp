@@ -41,13 +41,14 @@ class ProcessGroup {
 
 // Autonomous flight setup shared by `run` and `fly`: any of these turns it on. canopy-sim then
 // gets --env KIND [--env-seed S] --camera WxH@20 --camera-name NAME (WxH: the model preset's
-// input; NAME: the bus name without "local:") and canopy-fw --camera NAME --model FILE
+// input; rate --camera-rate, default 20; NAME: the bus name without "local:") and canopy-fw --camera NAME --model FILE
 // --network-log FILE.
 struct AutonomyOptions {
   bool autonomous = false;      // --autonomous
   std::string env;              // --env forest|mountain|plain (default forest)
   std::string env_seed;         // --env-seed S
   std::string model;            // --model FILE (default: find_default_model())
+  int camera_rate_hz = 0;       // --camera-rate HZ (0: kCameraRateHz)
   bool enabled() const { return autonomous || !env.empty() || !model.empty() || !env_seed.empty(); }
 };
 
@@ -58,6 +59,7 @@ struct AutonomySetup {
   std::string summary;          // one line for the user
 };
 inline constexpr int kCameraRateHz = 20;
+inline constexpr int kMaxCameraRateHz = 1000;
 
 // nn/models/f405_forest_int8.mtrl if present, else f405_synthetic_int8.mtrl: looked up under
 // $CANOPY_MODEL_DIR, then nn/models in the directories above the canopy binary, then the source

@@ -1,5 +1,6 @@
 // canopy: the SITL launcher (`canopy run`, `canopy fly`); see sitl/launcher/launcher.hpp.
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <string>
 #include <vector>
@@ -16,7 +17,9 @@ const char* kUsage =
     "  canopy fly [--bus vcan0|local:NAME] [--speed realtime|N] [--seed N] [--airframe FILE] [-- SIM FLAGS...]\n"
     "      fly from the keyboard in this terminal (keys: docs/sitl.md)\n"
     "  autonomy (run and fly): [--autonomous] [--env forest|mountain|plain] [--env-seed S] [--model FILE]\n"
-    "      any of them: canopy-sim renders the 20 Hz camera in that world (default forest) and\n"
+    "                          [--camera-rate HZ]\n"
+    "      any of them: canopy-sim renders the camera (20 Hz unless --camera-rate) in that world\n"
+    "      (default forest) and\n"
     "      canopy-fw runs the int8 model (default nn/models/f405_forest_int8.mtrl, else\n"
     "      f405_synthetic_int8.mtrl) in autonomous mode (mission `mode auto`, TUI key 5)\n"
     "  --fw-arg ARG (run and fly, repeatable): one more canopy-fw flag, e.g. --fw-arg --cpu-scale=20\n"
@@ -76,6 +79,12 @@ int main(int argc, char** argv) {
       r.autonomy.env = f.autonomy.env = v;
     } else if (a == "--env-seed") {
       r.autonomy.env_seed = f.autonomy.env_seed = v;
+    } else if (a == "--camera-rate") {
+      char* end = nullptr;
+      const long hz = std::strtol(v.c_str(), &end, 10);
+      if (v.empty() || *end != '\0' || hz < 1 || hz > kMaxCameraRateHz)
+        return usage_error("--camera-rate '" + v + "': expected an integer in [1, 1000] (frames per simulated second)");
+      r.autonomy.camera_rate_hz = f.autonomy.camera_rate_hz = static_cast<int>(hz);
     } else if (a == "--model") {
       r.autonomy.model = f.autonomy.model = v;
     } else if (cmd == "run" && a == "--script") {

@@ -42,6 +42,9 @@ constexpr double kMinOutputsHz = 9.5;                   // the 10 Hz slot, minus
 constexpr double kMaxOutputsHz = 20.5;                  // never faster than the 20 Hz camera
 constexpr double kHoldDriftM = 0.5;
 constexpr double kPi = 3.14159265358979;
+// Sanitized builds: the camera at 10 Hz (the network slot's rate, each job still gets a new
+// frame): canopy-sim's renderer under ASan dominates these tests' wall time.
+const std::string kCamera = kSanitized ? " --camera-rate 10" : "";
 // Isolated late starts the host alone can cause: in a VM, time the hypervisor takes from the
 // vCPU still counts as this thread's CPU time (measured here: rare single jumps of 1-4 ms).
 // A real overrun repeats with every network job (hundreds per minute, see the oversized test).
@@ -166,7 +169,7 @@ double json_number(const json& j, const char* a, const char* b) {
 
 TEST(SitlAutonomy, FliesTheForestOnItsOwnWithOutputsAtSlotRateAndNoMissedDeadline) {
   const Flight f = fly("forest", mission(kSanitized ? "auto_short.mission" : "auto_forest.mission"),
-                       "--autonomous --env forest");
+                       "--autonomous --env forest" + kCamera);
   ASSERT_FLOWN(f);
   for (const json& s : f.summary["mission"]["steps"]) EXPECT_TRUE(s["completed"].get<bool>()) << s.dump();
   const json& fw = f.summary["firmware"];
@@ -205,7 +208,7 @@ TEST(SitlAutonomy, OversizedNetworkSliceShowsUpAsRateLoopDeadlineMisses) {
   // sanitized build is slow enough at 1x): each network job overruns the 1 ms step.
   const std::string scale = kSanitized ? "1" : "10";
   const Flight f = fly("oversized", mission("auto_short.mission"),
-                       "--autonomous --env forest --fw-arg --network-slice-macs=1000000000 --fw-arg --cpu-scale=" + scale);
+                       "--autonomous --env forest --fw-arg --network-slice-macs=1000000000 --fw-arg --cpu-scale=" + scale + kCamera);
   ASSERT_FLOWN(f);
   const json& fw = f.summary["firmware"];
   const double jobs = json_number(fw, "network", "inferences");
@@ -217,6 +220,19 @@ TEST(SitlAutonomy, OversizedNetworkSliceShowsUpAsRateLoopDeadlineMisses) {
   // Every job spills into the next step: the chain starts late after (nearly) each one.
   EXPECT_GE(late, 0.9 * jobs);
   EXPECT_GT(json_number(fw, "deadline", "max_late_us"), 1000.0);
+}
+
+TEST(SitlAutonomy, SameSeedFliesTheSameAutonomousFlight) {
+  if (kSanitized) GTEST_SKIP() << "checked in the optimised build (two more sanitized flights are too slow)";
+  // Fixed slices + lockstep camera timestamps: the network sees the same frames at the same
+  // steps, so an evaluation run is reproducible.
+  const Flight a = fly("same-a", mission("auto_short.mission"), "--autonomous --env forest");
+  const Flight b = fly("same-b", mission("auto_short.mission"), "--autonomous --env forest");
+  ASSERT_FLOWN(a);
+  ASSERT_FLOWN(b);
+  ASSERT_GT(a.network.size(), 20u);
+  EXPECT_EQ(a.network, b.network) << "network log differs between two runs of one seed";
+  EXPECT_EQ(a.track, b.track) << "track differs between two runs of one seed";
 }
 
 // An f405 int8 model whose heads ignore their input and output `target` (the whole network
@@ -246,7 +262,7 @@ std::string constant_model_file(const nn::Outputs& target, const std::string& na
 TEST(SitlAutonomy, OutOfRangeNetworkOutputHoldsPositionWithTheReason) {
   // A 50 m waypoint (auto_wp_max is 3 m): every output is rejected, the vehicle holds.
   const std::string model = constant_model_file({50.0f, 0.0f, 0.0f, 1.0f, 0.0f, 0.0f, 0.0f}, "far.mtrl");
-  const Flight f = fly("far", mission("auto_short.mission"), "--env forest --model " + model);
+  const Flight f = fly("far", mission("auto_short.mission"), "--env forest --model " + model + kCamera);
   ASSERT_FLOWN(f);
   const json& fw = f.summary["firmware"];
   const double t0 = auto_start_s(f);
@@ -272,7 +288,7 @@ TEST(SitlAutonomy, NotFiniteNetworkOutputHoldsWithTheReason) {
   const std::string path = tmp("inf.mtrl");
   std::string err;
   ASSERT_TRUE(nn::tools::write_file(path, nn::tools::encode_int8_model(m), err)) << err;
-  const Flight f = fly("inf", mission("auto_short.mission"), "--env forest --model " + path);
+  const Flight f = fly("inf", mission("auto_short.mission"), "--env forest --model " + path + kCamera);
   if (f.output.find("engine refused") != std::string::npos || f.exit_status == 2) {
     GTEST_SKIP() << "the engine refuses this model at load (accumulator bounds): " << f.output;
   }
