@@ -21,6 +21,7 @@ from matplotlib.collections import PatchCollection  # noqa: E402
 from matplotlib.patches import Circle, Rectangle  # noqa: E402
 
 DPI = 72
+ROUTES_DPI = 56   # many panels: keep the PNGs small
 
 
 def read_track(path):
@@ -112,7 +113,7 @@ def main():
                 ax.tick_params(labelsize=7)
         fig.tight_layout()
         path = os.path.join(out, "routes_%s.png" % env)
-        fig.savefig(path, dpi=DPI)
+        fig.savefig(path, dpi=ROUTES_DPI)
         plt.close(fig)
         written.append(path)
     for method in methods:
