@@ -3,6 +3,8 @@
 //               of the frames due), lean path and Simbody realize path: us/step, RTF ceiling.
 //   Lockstep_LocalBus   `canopy run` of a hover mission: canopy-sim + canopy-fw processes in
 //               lockstep over the userspace shared-memory bus, 1 kHz physics + 1 kHz control.
+//   Lockstep_LocalBus_Forest / _Camera / _CameraNetwork   the same over the local bus in the
+//               forest world, + the 64x64 20 Hz camera, + the int8 network in canopy-fw (issue 6).
 //   Lockstep_VcanUml    the same flight over real kernel vcan inside User-Mode Linux.
 // RTF = simulated seconds / wall seconds (counter "rtf").
 #include <benchmark/benchmark.h>
@@ -77,18 +79,43 @@ void report(benchmark::State& state, const std::string& json_path) {
   state.counters["sim_s"] = j["sim_time_s"].get<double>();
   state.counters["us_per_step"] = 1e6 * j["wall_time_s"].get<double>() / static_cast<double>(j["steps"].get<uint64_t>());
   state.counters["bus_load_pct"] = j["bus_load"]["total_pct"].get<double>();
+  if (j.contains("camera")) state.counters["camera_frames"] = j["camera"].value("frames", 0.0);
+  if (j.contains("firmware") && j["firmware"].contains("network")) {
+    state.counters["inferences"] = j["firmware"]["network"].value("inferences", 0.0);
+  }
 }
 
-void Lockstep_LocalBus(benchmark::State& state) {
-  const std::string json = "/tmp/canopy-sitl-bench-" + std::to_string(::getpid()) + "-local.json";
+// `canopy run` of a mission over a fresh local bus; `extra` goes to the launcher (its own flags,
+// then `-- CANOPY-SIM FLAGS`).
+void lockstep_local(benchmark::State& state, const std::string& tag, const std::string& extra,
+                    const std::string& mission = "hover.mission") {
+  const std::string json = "/tmp/canopy-sitl-bench-" + std::to_string(::getpid()) + "-" + tag + ".json";
   for (auto _ : state) {
     const int rc = shell(std::string("CANOPY_FW=") + CANOPY_FW_PATH + " " + CANOPY_LAUNCHER + " run --quiet --speed max --script " +
-                         kMission + "hover.mission --json " + json);
+                         kMission + mission + " --json " + json + extra + " >/dev/null 2>&1");
     if (rc != 0) state.SkipWithError("canopy run failed");
   }
   report(state, json);
 }
+
+void Lockstep_LocalBus(benchmark::State& state) { lockstep_local(state, "local", ""); }
 BENCHMARK(Lockstep_LocalBus)->Iterations(1)->Unit(benchmark::kSecond)->UseRealTime();
+
+// Issue 6: the 20 Hz camera (and the network) must not pull headless SITL below 50x.
+// World only: the forest's obstacles (collision checks, height field), no camera.
+void Lockstep_LocalBus_Forest(benchmark::State& state) { lockstep_local(state, "forest", " -- --env forest"); }
+BENCHMARK(Lockstep_LocalBus_Forest)->Iterations(1)->Unit(benchmark::kSecond)->UseRealTime();
+// + canopy-sim renders the 64x64 camera at 20 Hz simulated (nobody reads it).
+void Lockstep_LocalBus_Camera(benchmark::State& state) {
+  lockstep_local(state, "camera", " -- --env forest --camera 64x64@20");
+}
+BENCHMARK(Lockstep_LocalBus_Camera)->Iterations(1)->Unit(benchmark::kSecond)->UseRealTime();
+// + canopy-fw reads the camera slot and runs the int8 network (launcher --env: default model),
+// flying auto_forest.mission (60 s in autonomous mode, where the network runs; 10 Hz).
+void Lockstep_LocalBus_CameraNetwork(benchmark::State& state) {
+  lockstep_local(state, "network", " --env forest", "auto_forest.mission");
+}
+BENCHMARK(Lockstep_LocalBus_CameraNetwork)->Iterations(1)->Unit(benchmark::kSecond)->UseRealTime();
 
 void Lockstep_VcanUml(benchmark::State& state) {
   const std::string uml = std::string(CANOPY_SOURCE_DIR) + "/scripts/uml-vcan";
