@@ -40,6 +40,7 @@ constexpr double kFwStopGraceS = 2.0;
 constexpr double kMapGridM = 4.0;              // height samples for the route plots
 constexpr double kMapMarginM = 10.0;           // obstacles shown beyond the fence
 constexpr double kCsvRateHz = 10.0;
+constexpr double kCellM = 2.0;                 // exploration grid
 
 volatile sig_atomic_t g_stop = 0;
 void on_signal(int) { g_stop = 1; }
@@ -132,6 +133,11 @@ std::string find_model(const std::string& file) {
     return ::realpath(p.c_str(), buf) != nullptr ? std::string(buf) : p;
   }
   return {};
+}
+
+std::string one_line(std::string s) {
+  std::replace_if(s.begin(), s.end(), [](char c) { return c == '\n' || c == '|'; }, ' ');
+  return s;
 }
 
 std::string fmt(const char* f, double v) {
@@ -284,6 +290,24 @@ bool start_flight(Flight& f, const EvalOptions& o, const std::string& sim_bin, c
   return true;
 }
 
+// Exploration from the track: cells visited and reach, in mode auto.
+void explore(const std::string& abs_dir, FlightResult& r) {
+  {
+    std::ifstream tr(abs_dir + "/track.csv");
+    std::string row;
+    std::set<std::pair<long, long>> cells;
+    std::getline(tr, row);   // header: t_s,n_m,e_m,...,mode (column 24),...
+    while (std::getline(tr, row)) {
+      const std::vector<std::string> c = split(row, ',');
+      double n = 0, e = 0;
+      if (c.size() < 24 || c[23] != "auto" || !to_double(c[1], n) || !to_double(c[2], e)) continue;
+      cells.insert({static_cast<long>(std::floor(n / kCellM)), static_cast<long>(std::floor(e / kCellM))});
+      r.reach_m = std::max(r.reach_m, std::hypot(n, e));
+    }
+    r.area_m2 = static_cast<double>(cells.size()) * kCellM * kCellM;
+  }
+}
+
 void read_results(Flight& f) {
   FlightResult& r = f.r;
   r.wall_s = wall_now() - f.start;
@@ -313,6 +337,7 @@ void read_results(Flight& f) {
     r.ok = false;
     r.error = "mission did not finish";
   }
+  explore(f.abs_dir, r);
   std::ifstream net(f.abs_dir + "/network.csv");
   std::string line;
   uint64_t rows = 0;
@@ -327,7 +352,8 @@ json flight_json(const FlightResult& r) {
           {"ni_by_kind", {{"collision", r.collisions}, {"depth_box", r.depth_box}, {"geofence", r.geofence}}},
           {"distance_m", r.distance_m}, {"duration_s", r.duration_s},
           {"reliability_pct", rel ? json(*rel) : json(nullptr)}, {"behaviour", behaviour(r.distance_m, r.duration_s)},
-          {"network_outputs", r.network_outputs}, {"wall_s", r.wall_s}, {"model", r.model}};
+          {"network_outputs", r.network_outputs}, {"wall_s", r.wall_s}, {"model", r.model},
+          {"area_m2", r.area_m2}, {"reach_m", r.reach_m}};
 }
 
 // --reuse: a finished flight in the output folder flown with the same mission and model.
@@ -345,6 +371,7 @@ bool load_reusable(const std::string& abs_dir, const std::string& mission, const
   r.duration_s = j.value("duration_s", 0.0);
   r.wall_s = j.value("wall_s", 0.0);
   r.network_outputs = j.value("network_outputs", uint64_t{0});
+  explore(abs_dir, r);
   return true;
 }
 
@@ -754,7 +781,18 @@ int run_evaluation(const EvalOptions& o_in) {
                                {"intervention", "collision, forward depth box < 1 m, or geofence exit (canopy-sim --interventions)"}}},
                     {"wall_s", wall_now() - t0}};
   std::ofstream(o.out + "/table.json") << out.dump(2) << "\n";
-  const std::string md = table_markdown(rows, o);
+  std::string md = table_markdown(rows, o);
+  md += "\nPer flight (area: 2 m cells visited in mode auto; reach: farthest point from the spawn):\n\n"
+        "| method | env | seed | NI | collision | depth box | geofence | distance | area | reach |\n"
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|\n";
+  for (const FlightResult& r : results) {
+    md += "| " + r.method + " | " + r.env + " | " + std::to_string(r.seed) + " | " +
+          (r.ok ? std::to_string(r.interventions) + " | " + std::to_string(r.collisions) + " | " + std::to_string(r.depth_box) +
+                      " | " + std::to_string(r.geofence) + " | " + fmt("%.1f m", r.distance_m) + " | " + fmt("%.0f m2", r.area_m2) +
+                      " | " + fmt("%.1f m", r.reach_m)
+                : "failed: " + one_line(r.error) + " | | | | | |") +
+          " |\n";
+  }
   std::ofstream(o.out + "/table.md") << md;
   std::fprintf(stderr, "canopy-evaluate: table %s/table.md (%.0f s wall)\n%s", o.out.c_str(), wall_now() - t0, md.c_str());
   if (o.plots) {

@@ -192,7 +192,12 @@ TEST(EvaluateRun, ShortForwardFlightInThePlainWritesAConsistentTable) {
   EXPECT_NEAR(row["reliability_pct"].get<double>(), 100.0 * (1.0 - row["ni"].get<double>() / dist), 1e-9);
   EXPECT_EQ(row["behaviour"], dist / row["duration_s"].get<double>() >= kFlyingMinSpeedMS ? "flying" : "hovering");
   EXPECT_GT(f["network_outputs"].get<int>(), 4 * kFlightSeconds) << "the firmware logged its network outputs";
+  // Exploration: the forward flight leaves the spawn.
+  EXPECT_GT(f["reach_m"].get<double>(), 0.15 * kFlightSeconds);
+  EXPECT_GE(f["area_m2"].get<double>(), 4.0 * 2);
   const std::string md = slurp(out + "/table.md");
+  EXPECT_NE(md.find("| forward | plain | 1 | " + std::to_string(row["ni"].get<int>()) + " |"), std::string::npos)
+      << "per-flight rows: " << md;
   EXPECT_NE(md.find("| plain | forward | " + std::to_string(row["ni"].get<int>()) + " |"), std::string::npos) << md;
   EXPECT_TRUE(exists(out + "/maps/plain-s1.json"));
   EXPECT_TRUE(exists(out + "/flights/forward-plain-s1/track.csv"));
