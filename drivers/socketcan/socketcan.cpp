@@ -284,7 +284,7 @@ Expected<BusHandle, BusError> open_kernel(std::string_view ifname, const BusOpti
 // ring lapped the reader: the missed frames are counted as lost and the cursor jumps forward.
 constexpr uint64_t kMagic = 0x4E41432D59504E43ULL;   // "CNPY-CAN"
 constexpr uint64_t kMagicInitialising = 1;
-constexpr uint32_t kLayoutVersion = 2;   // 2: sender_cpu
+constexpr uint32_t kLayoutVersion = 1;
 constexpr uint64_t kWriting = 1ULL << 63;
 
 struct alignas(64) ShmHeader {
@@ -297,7 +297,10 @@ struct alignas(64) ShmHeader {
   alignas(64) std::atomic<uint64_t> write_seq;
   alignas(64) std::atomic<uint32_t> futex_word;
   std::atomic<uint32_t> waiters;
-  std::atomic<int32_t> sender_cpu;   // CPU of the latest send() (-1 unknown), for separate_from_peer
+  // CPU of the latest send() (-1 unknown), for separate_from_peer. It sits in what was padding
+  // of layout 1 (sizeof unchanged), so builds with and without it share a segment; an older
+  // build leaves it 0 and never updates it, which can only mislead the one-time hint.
+  std::atomic<int32_t> sender_cpu;
 };
 
 struct ShmSlot {
@@ -307,6 +310,7 @@ struct ShmSlot {
   hal::CanFrame frame;
 };
 
+static_assert(sizeof(ShmHeader) == 192, "ShmHeader must keep layout 1's size");
 static_assert(std::atomic<uint64_t>::is_always_lock_free && std::atomic<uint32_t>::is_always_lock_free,
               "shared-memory ring needs lock-free atomics");
 static_assert(std::is_trivially_copyable_v<hal::CanFrame>);
