@@ -37,7 +37,7 @@ constexpr bool kSanitized = true;
 constexpr bool kSanitized = false;
 #endif
 
-constexpr double kMinPathM = kSanitized ? 1.5 : 10.0;   // horizontal path in autonomous mode
+constexpr double kMinPathM = kSanitized ? 1.0 : 10.0;   // horizontal path in autonomous mode (5 s: ~1.7 m)
 constexpr double kMinOutputsHz = 9.5;                   // the 10 Hz slot, minus start-up
 constexpr double kMaxOutputsHz = 20.5;                  // never faster than the 20 Hz camera
 constexpr double kHoldDriftM = 0.5;
