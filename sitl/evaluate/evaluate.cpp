@@ -427,7 +427,7 @@ std::string plot_script() {
 const char* eval_usage() {
   return "usage: canopy-evaluate --out DIR [options]\n"
          "  --methods LIST     comma-separated: mtrl, pilotnet, forward (default all three)\n"
-         "  --model NAME=FILE  model of a method (repeatable; also adds an unknown method name)\n"
+         "  --model NAME=FILE  model of a method (repeatable; needed for a name other than the three)\n"
          "  --envs LIST        forest, mountain, plain (default all three)\n"
          "  --seeds LIST       environment + noise seeds (default 1,2)\n"
          "  --minutes M        autonomous simulated minutes per flight (default 10)\n"
