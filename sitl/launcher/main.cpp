@@ -19,9 +19,9 @@ const char* kUsage =
     "  autonomy (run and fly): [--autonomous] [--env forest|mountain|plain] [--env-seed S] [--model FILE]\n"
     "                          [--camera-rate HZ]\n"
     "      any of them: canopy-sim renders the camera (20 Hz unless --camera-rate) in that world\n"
-    "      (default forest) and\n"
-    "      canopy-fw runs the int8 model (default nn/models/f405_forest_int8.mtrl, else\n"
-    "      f405_synthetic_int8.mtrl) in autonomous mode (mission `mode auto`, TUI key 5)\n"
+    "      (default forest) and canopy-fw runs the int8 model (default\n"
+    "      nn/models/f405_forest_int8.mtrl, else f405_synthetic_int8.mtrl) in autonomous mode\n"
+    "      (mission `mode auto`, TUI key 5)\n"
     "  --fw-arg ARG (run and fly, repeatable): one more canopy-fw flag, e.g. --fw-arg --cpu-scale=20\n"
     "  canopy collect ARGS...    runs canopy-collect (sitl/collect) with ARGS\n"
     "  canopy evaluate ARGS...   runs canopy-evaluate (sitl/evaluate) with ARGS\n";
