@@ -37,7 +37,8 @@ constexpr bool kSanitized = true;
 constexpr bool kSanitized = false;
 #endif
 
-constexpr double kMinPathM = kSanitized ? 1.0 : 10.0;   // horizontal path in autonomous mode (5 s: ~1.7 m)
+// Horizontal path in autonomous mode at the 1 m/s limit (measured: 4.4 m in 5 s from hover).
+constexpr double kMinPathM = kSanitized ? 2.0 : 30.0;
 constexpr double kMinOutputsHz = 9.5;                   // the 10 Hz slot, minus start-up
 constexpr double kMaxOutputsHz = 20.5;                  // never faster than the 20 Hz camera
 constexpr double kHoldDriftM = 0.5;
@@ -168,8 +169,13 @@ double json_number(const json& j, const char* a, const char* b) {
 // ---- the flights -----------------------------------------------------------------------------
 
 TEST(SitlAutonomy, FliesTheForestOnItsOwnWithOutputsAtSlotRateAndNoMissedDeadline) {
+  // The shipped fly-forward model (nn/models: constant 0.05 m per frame ahead, heading frame,
+  // computed by the full int8 network on every frame): a known answer, so this checks the
+  // firmware pipeline (camera -> slices -> guidance -> position controller), not a model's skill.
+  const std::string model = std::string(CANOPY_SOURCE_DIR) + "/nn/models/f405_forward_int8.mtrl";
+  if (!std::ifstream(model)) GTEST_SKIP() << "missing " << model;
   const Flight f = fly("forest", mission(kSanitized ? "auto_short.mission" : "auto_forest.mission"),
-                       "--autonomous --env forest" + kCamera);
+                       "--autonomous --env forest --model " + model + kCamera);
   ASSERT_FLOWN(f);
   for (const json& s : f.summary["mission"]["steps"]) EXPECT_TRUE(s["completed"].get<bool>()) << s.dump();
   const json& fw = f.summary["firmware"];
