@@ -51,6 +51,7 @@ constexpr uint32_t kOutageReplyTimeoutUs = 200'000;
 constexpr uint32_t kStartRepublishUs = 100'000;
 constexpr uint32_t kStartDrainUs = 30'000;
 constexpr double kTelemetryPeriodS = 0.033;
+constexpr uint64_t kCameraLatencyMaxUs = 20'000;   // capture to publication of a camera frame
 constexpr double kUniformMotorsFraction = 2.5 / 8191.0;  // equal outputs (2 LSB): no attitude control
 constexpr int kSendRetries = 1000;
 constexpr uint64_t kCrossCheckEvery = 1000;        // lean physics vs Simbody's realize, steps
@@ -187,14 +188,18 @@ class Sim {
   std::unique_ptr<EscModel> esc_;
   World world_;
   SimWorld sim_world_;            // --env: the environment, its datum and spawn point
-  // --camera: renderer, shared-memory slot, frame buffer (allocated in setup), schedule.
-  std::unique_ptr<camera::Camera> camera_;
+  // --camera: a renderer on its own thread, the shared-memory slot, the schedule. A frame is
+  // begun at its capture time and published camera_latency_us_ of simulated time later, so the
+  // render overlaps physics and firmware and the trajectory does not depend on thread timing.
+  std::unique_ptr<camera::AsyncRenderer> camera_;
   camera_link::FrameWriter camera_writer_;
-  std::vector<uint8_t> camera_buf_;
-  uint64_t camera_frames_ = 0;
-  uint64_t camera_next_us_ = 0;
+  uint64_t camera_frames_ = 0;       // published
+  uint64_t camera_begun_ = 0;
+  uint64_t camera_next_us_ = 0;      // capture time of the next frame
+  uint64_t camera_publish_us_ = 0;   // when the frame in flight is published
+  uint64_t camera_latency_us_ = 0;
   uint64_t camera_write_errors_ = 0;
-  void render_camera();
+  void camera_step();
   std::unique_ptr<MissionRunner> mission_;
   std::unique_ptr<PilotLink> pilot_;
   std::unique_ptr<InterventionPilot> interventions_;   // --interventions
@@ -503,17 +508,26 @@ void Sim::after_step() {
   last_pos_ = air_->state().position_ned;
   max_alt_m_ = std::max(max_alt_m_, -s.position_ned.z());
   if (motors_running_) armed_us_ += kStepUs;
-  if (camera_ && s.time_us >= camera_next_us_) render_camera();
+  if (camera_) camera_step();
   if (csv_ && step_ % csv_every_ == 0) write_csv_row();
 }
 
-void Sim::render_camera() {
+void Sim::camera_step() {
   const RigidState& s = air_->state();
-  camera_->render(*sim_world_.environment, sim_world_.to_env(s.position_ned), s.attitude, camera_buf_);
-  if (camera_writer_.write(s.time_us, o_.camera_width, o_.camera_height, camera_buf_) != camera_link::LinkError::kNone)
-    ++camera_write_errors_;
-  ++camera_frames_;
-  camera_next_us_ = static_cast<uint64_t>(std::llround(static_cast<double>(camera_frames_ + 1) * 1e6 / o_.camera_hz));
+  if (camera_->in_flight() && s.time_us >= camera_publish_us_) {
+    const std::optional<camera::AsyncRenderer::Frame> f = camera_->finish();
+    if (camera_writer_.write(f->time_us, o_.camera_width, o_.camera_height, f->bgr) != camera_link::LinkError::kNone)
+      ++camera_write_errors_;
+    ++camera_frames_;
+  }
+  if (!camera_->in_flight() && s.time_us >= camera_next_us_) {
+    // Never busy here: the frame begun last was published above (latency < period).
+    if (camera_->begin(sim_world_.to_env(s.position_ned), s.attitude, s.time_us) == camera::AsyncRenderer::BeginError::kNone) {
+      camera_publish_us_ = s.time_us + camera_latency_us_;
+      ++camera_begun_;
+    }
+    camera_next_us_ = static_cast<uint64_t>(std::llround(static_cast<double>(camera_begun_ + 1) * 1e6 / o_.camera_hz));
+  }
 }
 
 void Sim::write_csv_row() {
@@ -611,8 +625,10 @@ bool Sim::setup(std::string& err) {
       err = "--camera: " + *msg;
       return false;
     }
-    camera_ = std::make_unique<camera::Camera>(cc);
-    camera_buf_.assign(camera_->frame_bytes(), 0);
+    camera_ = std::make_unique<camera::AsyncRenderer>(cc, *sim_world_.environment);
+    // Half a frame period, at most kCameraLatencyMaxUs, and at least one physics step.
+    const auto period_us = static_cast<uint64_t>(std::llround(1e6 / o_.camera_hz));
+    camera_latency_us_ = std::max<uint64_t>(kStepUs, std::min<uint64_t>(kCameraLatencyMaxUs, period_us / 2));
     camera_next_us_ = static_cast<uint64_t>(std::llround(1e6 / o_.camera_hz));   // first frame at 1/HZ
     const camera_link::LinkError le = camera_writer_.open(o_.camera_name.c_str(), o_.camera_width, o_.camera_height);
     if (le != camera_link::LinkError::kNone) {
@@ -712,6 +728,7 @@ json Sim::summary() const {
   if (camera_) {
     j["camera"] = {{"width", o_.camera_width}, {"height", o_.camera_height}, {"rate_hz", o_.camera_hz},
                    {"slot", "/dev/shm/canopy-cam-" + o_.camera_name}, {"frames", camera_frames_},
+                   {"latency_ms", static_cast<double>(camera_latency_us_) * 1e-3},
                    {"write_errors", camera_write_errors_}};
   }
   if (sim_world_.environment) {
@@ -794,7 +811,10 @@ json Sim::summary() const {
 
 int Sim::finish(int rc) {
   wall_end_ = wall_now();
-  if (camera_) camera_writer_.unlink();
+  if (camera_) {
+    (void)camera_->finish();   // a frame still in flight is dropped, the thread joined
+    camera_writer_.unlink();
+  }
   if (csv_) std::fclose(csv_);
   csv_ = nullptr;
   if (candump_) std::fclose(candump_);

@@ -323,7 +323,10 @@ TEST(SimCamera, FramesReachTheSharedMemorySlotAtTheSimulatedRate) {
   done = true;
   reader.join();
   const auto j = nlohmann::json::parse(slurp(o.json_file));
-  EXPECT_EQ(j["camera"]["frames"].get<int>(), 10);   // 0.5 s at 20 Hz
+  // Captures every 50 ms from 0.05 s to 0.5 s; each is published 20 ms (the latency) later, so
+  // the one captured at 0.5 s is still in flight when the flight ends.
+  EXPECT_DOUBLE_EQ(j["camera"]["latency_ms"].get<double>(), 20.0);
+  EXPECT_EQ(j["camera"]["frames"].get<int>(), 9);
   EXPECT_EQ(j["camera"]["write_errors"].get<int>(), 0);
   EXPECT_GT(seen.load(), 0);
   EXPECT_EQ(bad.load(), 0);
