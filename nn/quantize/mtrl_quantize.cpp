@@ -41,7 +41,8 @@ int usage(const char* msg) {
                "  more than D weights per output channel (--stats-max-depth D, default 4096) are\n"
                "  rounded to nearest. --equalize A: scale every ReLU channel up to its tensor's\n"
                "  range (at most A times) and fold 1/A into the next layer (same float function);\n"
-               "  default 16 with min/max ranges, 0 (off) with --percentile.\n"
+               "  default 16 with min/max ranges, 0 (off) with --percentile; --no-equalize-last\n"
+               "  leaves fc3 (the heads' input) unscaled.\n"
                "  --headroom H: every activation range's max times H (default 1.25 with min/max\n"
                "  ranges, 1 with --percentile). --write-float: the float\n"
                "  model actually quantised (equalised).\n");
@@ -68,6 +69,7 @@ int main(int argc, char** argv) {
   double equalize_max = -1.0;  // not given: kDefaultEqualize with min/max ranges, off with --percentile
   double headroom = -1.0;  // not given: kDefaultHeadroom with min/max ranges, 1 with --percentile
   std::string used_float_path;
+  bool equalize_last = true;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto next = [&](const char* what) -> const char* {
@@ -139,6 +141,8 @@ int main(int argc, char** argv) {
       }
     } else if (a == "--write-float") {
       used_float_path = next("--write-float");
+    } else if (a == "--no-equalize-last") {
+      equalize_last = false;
     } else if (a == "--no-bias-correction") {
       bias_correction = false;
     } else if (a == "--quiet") {
@@ -220,6 +224,7 @@ int main(int argc, char** argv) {
   qopt.rounding = rounding;
   qopt.equalize_max = equalize_max;
   qopt.headroom = headroom;
+  qopt.equalize_last = equalize_last;
   quantize::QuantizeUsed used;
   if (!quantize::quantize_int8(quantize::float_model_from_view(fm.view), cal, qopt, qm, used, err)) {
     std::fprintf(stderr, "mtrl-quantize: %s\n", err.c_str());
@@ -260,6 +265,7 @@ int main(int argc, char** argv) {
   rj["stats_frames"] = cal.input_stats_frame_count;
   rj["equalize"] = equalize_max;
   rj["headroom"] = headroom;
+  rj["equalize_last"] = equalize_last;
   rj["input"] = {{"min", cal.ranges.input.min}, {"max", cal.ranges.input.max},
                  {"scale", qm.input_scale}, {"zero_point", qm.input_zp}};
   for (std::size_t t = 0; t < kTowerCount; ++t) {

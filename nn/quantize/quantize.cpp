@@ -814,7 +814,12 @@ bool quantize_int8(const tools::FloatModel& fm_in, const CalibrationResult& cal_
     }
     fm_eq = fm_in;
     cal_eq = cal_in;
-    if (opt.equalize_max > 0.0) apply_equalization(equalization_scales(cal_in, opt.equalize_max), fm_eq, cal_eq);
+    if (opt.equalize_max > 0.0) {
+      EqualizationScales a = equalization_scales(cal_in, opt.equalize_max);
+      if (!opt.equalize_last)
+        for (auto& tower : a) std::fill(tower[kLayersPerTower - 2].begin(), tower[kLayersPerTower - 2].end(), 1.0);
+      apply_equalization(a, fm_eq, cal_eq);
+    }
     for (auto& tower : cal_eq.ranges.layer)
       for (tools::Range& r : tower) r.max = static_cast<float>(r.max * opt.headroom);
   }

@@ -139,6 +139,7 @@ struct QuantizeOptions {
   WeightRounding rounding = WeightRounding::nearest;
   double damping = 0.01;  // added to the covariance diagonal, times its mean
   double equalize_max = 0.0;  // 0: off
+  bool equalize_last = true;  // false: fc3 (the heads' input) keeps its scale
   // Every activation range's max is multiplied by this (after equalisation) before the scales
   // are set: room above the calibrated max for frames that go past it, paid for with a
   // coarser step. 1: the calibrated range.
