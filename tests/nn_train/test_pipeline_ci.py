@@ -74,17 +74,16 @@ else:
         nntest.run([canopy, "run", "--autonomous", "--env", "forest", "--model", i8, "--script", MISSION,
                     "--json", summary, "--csv", csv_path, "--quiet"], timeout=600)
         s = json.load(open(summary))
-        steps = s.get("steps", [])
-        nntest.check(steps and all(st.get("completed") for st in steps), "every mission step completed")
+        mission = s.get("mission") or next((v["mission"] for v in s.values() if isinstance(v, dict) and "mission" in v), None)
+        nntest.check(mission is not None and mission.get("done") and all(st.get("completed") for st in mission.get("steps", [])),
+                     "the mission (take off, mode auto, hold 60) completed")
         rows = np.genfromtxt(csv_path, delimiter=",", names=True)
-        cols = rows.dtype.names
-        n_col = next(c for c in cols if c.lower() in ("n", "north", "pos_n", "pn"))
-        e_col = next(c for c in cols if c.lower() in ("e", "east", "pos_e", "pe"))
-        mode_col = next((c for c in cols if c.lower() == "mode"), None)
-        # from the last 60 s of the flight (the autonomous hold), how far from its start
-        t_col = cols[0]
-        tail = rows[rows[t_col] >= rows[t_col][-1] - 60.0]
-        moved = float(np.max(np.hypot(tail[n_col] - tail[n_col][0], tail[e_col] - tail[e_col][0])))
+        for c in ("t_s", "n_m", "e_m"):
+            if c not in rows.dtype.names:
+                nntest.fail("%s has no column %s (has %s)" % (csv_path, c, ",".join(rows.dtype.names)))
+        # the last 60 s of the flight are the autonomous hold: how far from where it began
+        tail = rows[rows["t_s"] >= rows["t_s"][-1] - 60.0]
+        moved = float(np.max(np.hypot(tail["n_m"] - tail["n_m"][0], tail["e_m"] - tail["e_m"][0])))
         nntest.check(moved >= MOVED_M, "autonomous 60 s: the vehicle moved %.2f m from where auto began (>= %.1f)" % (moved, MOVED_M))
 shutil.rmtree(work)
 print("total %.1f s" % (time.time() - t0))
