@@ -175,18 +175,6 @@ int main(int argc, char** argv) {
     return 0;
   }
 
-  auto bus_or = socketcan::open_bus(opt.bus);
-  if (!bus_or) {
-    const auto code = bus_or.error().code;
-    std::fprintf(stderr, "canopy-fw: error: --bus %s: %s\n", opt.bus.c_str(), bus_or.error().what());
-    const bool flag_problem = code == socketcan::BusErrorCode::kUnknownSpec ||
-                              code == socketcan::BusErrorCode::kBadName;
-    if (flag_problem) std::fputs(boards::sitl::usage(), stderr);
-    return flag_problem ? kExitBadFlags : kExitRuntime;
-  }
-  socketcan::BusHandle bus = *bus_or;
-  std::fprintf(stderr, "canopy-fw: bus %s\n", bus->describe());
-
   boards::sitl::PosixConsole console;
   std::string msg;
   bool console_ok = true;
@@ -212,7 +200,8 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "canopy-fw: parameters in memory only (no --params FILE)\n");
   }
 
-  // Autonomy: the model first (a bad file stops here, exit 2), then the camera slot.
+  // Autonomy: the model first (a bad file stops here, exit 2, before the bus is joined), then
+  // the camera slot.
   boards::sitl::LoadedModel model;
   const bool have_model = !opt.model_file.empty();
   const uint64_t slice_macs =
@@ -254,6 +243,19 @@ int main(int argc, char** argv) {
   } else {
     std::fprintf(stderr, "canopy-fw: no --model: autonomous mode holds (no network)\n");
   }
+  // The bus after the model: a bad model file leaves no bus segment behind.
+  auto bus_or = socketcan::open_bus(opt.bus);
+  if (!bus_or) {
+    const auto code = bus_or.error().code;
+    std::fprintf(stderr, "canopy-fw: error: --bus %s: %s\n", opt.bus.c_str(), bus_or.error().what());
+    const bool flag_problem = code == socketcan::BusErrorCode::kUnknownSpec ||
+                              code == socketcan::BusErrorCode::kBadName;
+    if (flag_problem) std::fputs(boards::sitl::usage(), stderr);
+    return flag_problem ? kExitBadFlags : kExitRuntime;
+  }
+  socketcan::BusHandle bus = *bus_or;
+  std::fprintf(stderr, "canopy-fw: bus %s\n", bus->describe());
+
   boards::sitl::SlotCamera camera;
   const bool have_camera = !opt.camera_name.empty();
   if (have_camera) {

@@ -58,6 +58,10 @@ int main(int argc, char** argv) {
       r.quiet = true;
       continue;
     }
+    if (a == "--help" || a == "-h") {
+      std::fputs(kUsage, stdout);
+      return 0;
+    }
     if (a == "--autonomous") {
       r.autonomy.autonomous = f.autonomy.autonomous = true;
       continue;

@@ -309,8 +309,8 @@ TEST(SitlAutonomy, NotFiniteNetworkOutputHoldsWithTheReason) {
 
 TEST(SitlAutonomy, BadModelFilesAreRefusedByNameWithExitTwo) {
   std::string out;
-  const std::string fw = std::string(CANOPY_FW_PATH) + " --bus local:canopy-auto-bad-" + std::to_string(::getpid()) +
-                         " --console none --model ";
+  const std::string bus = "canopy-auto-bad-" + std::to_string(::getpid());
+  const std::string fw = std::string(CANOPY_FW_PATH) + " --bus local:" + bus + " --console none --model ";
   const std::string missing = tmp("missing.mtrl");
   EXPECT_EQ(run_shell(fw + missing, out), 2) << out;
   EXPECT_NE(out.find(missing), std::string::npos) << out;
@@ -332,6 +332,8 @@ TEST(SitlAutonomy, BadModelFilesAreRefusedByNameWithExitTwo) {
   EXPECT_EQ(run_shell(fw + cut, out), 2) << out;
   EXPECT_NE(out.find(cut), std::string::npos) << out;
   EXPECT_NE(out.find("truncated"), std::string::npos) << out;
+  // Refused before joining the bus: no shared-memory segment is left behind.
+  EXPECT_FALSE(std::ifstream("/dev/shm/canopy-bus-" + bus).good());
 }
 
 // ---- the deadline clock (pure) ---------------------------------------------------------------
