@@ -63,7 +63,26 @@ class ExpertPilot {
   // Clearance (vehicle disc to nearest obstacle surface) of the current pose, m.
   double clearance_m() const;
 
+  // What the pilot would do next from a pose it did not fly itself (DAgger relabelling of the
+  // network's own flights): it plans from (p, yaw) as if cruising there, with the exploration
+  // goal straight on (towards the middle near the fence) and the height kept unless it is
+  // outside the altitude band, and returns its steady-state move over dt seconds. Does not
+  // change the pilot's own state.
+  struct Advice {
+    Eigen::Vector3d step_ned{0, 0, 0};   // position change over dt, NED, m
+    double yaw_next = 0;                 // heading after dt, rad
+    Eigen::Quaterniond q_next = Eigen::Quaterniond::Identity();   // level, at yaw_next
+    double speed_m_s = 0;                // planned forward speed (0: turning on the spot)
+  };
+  Advice advise(const Eigen::Vector3d& p, double yaw, double dt) const;
+
  private:
+  struct Choice {
+    double yaw_target = 0;
+    double speed_m_s = 0;
+  };
+  // The free-space plan from (p, yaw): the best heading and the speed it allows.
+  Choice choose(const Eigen::Vector3d& p, double yaw, double wander_yaw) const;
   void plan();
 
   const env::Environment& world_;
@@ -97,6 +116,10 @@ struct Options {
   std::string out;
   bool quiet = false;
   std::string command_line;  // recorded as the manifest's "source"
+  // --relabel DIR (repeatable): instead of flying the pilot, label the poses the network flew
+  // in canopy evaluate flights (a flight folder, or a run folder with flights/*) with the
+  // pilot's advice (ExpertPilot::advise), rendering the camera at each pose (DAgger).
+  std::vector<std::string> relabel;
 };
 
 // Parses canopy-collect's arguments (argv[0] excluded). On error returns the message naming
@@ -115,6 +138,7 @@ struct Summary {
   double distance_m = 0;
   double min_clearance_m = 1e9;
   int refused_moves = 0;
+  int turn_on_spot = 0;     // relabel: poses where the advice is to stop and turn
   double render_s = 0;      // CPU time spent rendering (this thread)
   double cpu_s = 0;         // CPU time of the whole collection (this thread)
   double wall_s = 0;
@@ -128,5 +152,10 @@ using FlightLog = std::vector<std::vector<Pose>>;
 std::optional<std::string> collect(const Options& options, Summary& summary,
                                    const std::function<void(double, int)>& progress = {},
                                    FlightLog* log = nullptr);
+// The --relabel half of collect() (collect() calls it when options.relabel is not empty): one
+// row per track pose flown in auto mode without the safety pilot (10 per second of flight),
+// labelled with the advice over one frame period (1 / fps) in world NED like collected rows.
+std::optional<std::string> relabel(const Options& options, Summary& summary,
+                                   const std::function<void(double, int)>& progress = {});
 
 }  // namespace canopy::sitl::collect

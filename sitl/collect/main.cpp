@@ -22,7 +22,11 @@ int main(int argc, char** argv) {
   }
   const collect::Options& o = *parsed.options;
   const long frames = static_cast<long>(o.minutes * 60.0 * o.fps / o.flights + 0.5) * o.flights;
-  if (!o.quiet) {
+  if (!o.quiet && !o.relabel.empty()) {
+    std::printf("canopy-collect: relabelling the poses of %zu folder(s) with the expert's advice, %dx%d (%s) into %s\n",
+                o.relabel.size(), o.width, o.height, o.layout == collect::Layout::kPacked ? "packed" : "ppm", o.out.c_str());
+    std::fflush(stdout);
+  } else if (!o.quiet) {
     std::printf("canopy-collect: %s, world seed%s %llu%s, %d flight(s), %.2f min at %g fps -> %ld frames %dx%d (%s) into %s\n",
                 env::kind_name(o.kind), o.flights > 1 ? "s" : "", static_cast<unsigned long long>(o.seed),
                 o.flights > 1 ? ("..+" + std::to_string(o.flights - 1)).c_str() : "", o.flights, o.minutes, o.fps,
@@ -42,8 +46,12 @@ int main(int argc, char** argv) {
     const int fill = static_cast<int>(frac * kWidth);
     std::string bar(static_cast<std::size_t>(fill), '#');
     bar.append(static_cast<std::size_t>(kWidth - fill), '-');
-    std::fprintf(stderr, "%scollect [%s] %3d%%  %d/%ld frames%s", tty ? "\r" : "", bar.c_str(), pct, done, frames,
-                 tty ? "" : "\n");
+    if (o.relabel.empty()) {
+      std::fprintf(stderr, "%scollect [%s] %3d%%  %d/%ld frames%s", tty ? "\r" : "", bar.c_str(), pct, done, frames,
+                   tty ? "" : "\n");
+    } else {
+      std::fprintf(stderr, "%srelabel [%s] %3d%%  %d frames%s", tty ? "\r" : "", bar.c_str(), pct, done, tty ? "" : "\n");
+    }
     std::fflush(stderr);
   };
   collect::Summary s;
@@ -53,7 +61,11 @@ int main(int argc, char** argv) {
     return 1;
   }
   if (tty && !o.quiet) std::fputc('\n', stderr);
-  if (!o.quiet) {
+  if (!o.quiet && !o.relabel.empty()) {
+    std::printf("canopy-collect: %d relabelled frames, %d advised to stop and turn, min clearance %.2f m, %.2f s wall, "
+                "render %.3f ms CPU/frame\n",
+                s.labelled, s.turn_on_spot, s.min_clearance_m, s.wall_s, 1e3 * s.render_s / (s.frames > 0 ? s.frames : 1));
+  } else if (!o.quiet) {
     std::printf("canopy-collect: %d labelled frames (%d rendered), %.1f m flown, min clearance %.2f m, %d refused moves, "
                 "%.2f s wall, %.2f s CPU (%.0f frames per CPU second, render %.3f ms CPU/frame)\n",
                 s.labelled, s.frames, s.distance_m, s.min_clearance_m, s.refused_moves, s.wall_s, s.cpu_s,

@@ -8,6 +8,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -272,6 +273,153 @@ TEST(Collect, CommandLineExitsWithTwoOnBadArguments) {
   // An --out that is a file is an I/O error (1), named.
   EXPECT_EQ(run(std::string(CANOPY_COLLECT_EXE) + " --minutes 0.02 --size 16x16 --out " + dir + "/labels.csv", out), 1);
   EXPECT_NE(out.find("not a directory"), std::string::npos) << out;
+}
+
+// ---- DAgger: the expert's advice at poses it did not fly, and --relabel ----------------------
+
+// A pose at `agl` m above the ground at (n, e).
+Eigen::Vector3d at_height(const env::Environment& w, double n, double e, double agl) {
+  return {n, e, -(w.ground_height(n, e) + agl)};
+}
+
+TEST(ExpertAdvice, CruisesAheadInTheOpenAndClimbsBackIntoTheBand) {
+  const env::Environment w = env::Environment::generate(env::Kind::kPlain, 3);
+  const ExpertPilot pilot(w, PilotConfig{}, 3);
+  const Eigen::Vector3d spawn = w.spawn_ned();
+  const double yaw = 0.3;
+  ASSERT_GT(w.clearance(at_height(w, spawn.x(), spawn.y(), 2.0), 10.0), 7.0) << "test needs open space at spawn";
+  const auto a = pilot.advise(at_height(w, spawn.x(), spawn.y(), 2.0), yaw, 0.05);
+  EXPECT_NEAR(a.speed_m_s, 1.0, 1e-9);
+  EXPECT_NEAR(std::hypot(a.step_ned.x(), a.step_ned.y()), 0.05, 1e-9);   // 1 m/s over 50 ms
+  EXPECT_NEAR(std::atan2(a.step_ned.y(), a.step_ned.x()), yaw, 0.02);
+  EXPECT_NEAR(a.step_ned.z(), 0.0, 1e-9) << "inside the band: height kept";
+  // Below the band (the network sank): it climbs (NED z falls), at most at the climb limit.
+  const auto low = pilot.advise(at_height(w, spawn.x(), spawn.y(), 0.9), yaw, 0.05);
+  EXPECT_LT(low.step_ned.z(), -0.01);
+  EXPECT_GE(low.step_ned.z(), -PilotConfig{}.max_climb_m_s * 0.05 - 1e-12);
+  // Advising does not move the pilot itself.
+  EXPECT_EQ(pilot.pose().p, ExpertPilot(w, PilotConfig{}, 3).pose().p);
+}
+
+TEST(ExpertAdvice, StopsAndTurnsInFrontOfATrunk) {
+  const env::Environment w = env::Environment::generate(env::Kind::kForest, 5);
+  const ExpertPilot pilot(w, PilotConfig{}, 5);
+  // Face a trunk 0.6 m from its surface, at 2 m above the ground.
+  int checked = 0;
+  const World obstacles = w.to_world();
+  for (const Cylinder& c : obstacles.trunks()) {
+    if (c.radius_m < 0.1 || checked >= 5) continue;
+    const double away = c.radius_m + 0.6 + 0.34;   // trunk radius + gap + vehicle radius
+    const Eigen::Vector3d p = at_height(w, c.north_m - away, c.east_m, 2.0);
+    if (w.clearance(p, 10.0) - 0.34 < 0.5) continue;   // another obstacle closer than this one
+    ++checked;
+    const auto a = pilot.advise(p, 0.0, 0.05);   // facing north, at the trunk
+    EXPECT_EQ(a.speed_m_s, 0.0) << "trunk at N " << c.north_m << " E " << c.east_m;
+    EXPECT_GT(std::fabs(a.yaw_next), 0.01) << "turns away on the spot";
+    EXPECT_NEAR(a.step_ned.head<2>().norm(), 0.0, 1e-12);
+  }
+  EXPECT_GE(checked, 3);
+}
+
+void write_file(const fs::path& p, const std::string& text) {
+  std::ofstream(p, std::ios::binary) << text;
+}
+
+TEST(Relabel, LabelsOnlyTheNetworksOwnPosesWithTheAdvice) {
+  const fs::path flight = temp_dir("relabel_flight");
+  fs::create_directories(flight);
+  write_file(flight / "flight.json", "{\n  \"env\": \"plain\",\n  \"method\": \"mtrl\",\n  \"seed\": 3\n}\n");
+  const env::Environment w = env::Environment::generate(env::Kind::kPlain, 3);
+  const double datum_up = -w.spawn_ned().z();   // canopy-sim's D = 0 is the spawn point's ground
+  const Eigen::Vector3d sp = w.spawn_ned();
+  std::ostringstream track;
+  track << "t_s,n_m,e_m,d_m,roll_deg,pitch_deg,yaw_deg,mode,on_ground,intervening\n";
+  track << "1.0," << sp.x() << "," << sp.y() << ",-2.0,0,0,10,poshold,0,0\n";   // take-off: not the network
+  track << "2.0," << sp.x() << "," << sp.y() << ",-2.0,1,-2,10,auto,0,0\n";
+  track << "2.1," << sp.x() << "," << sp.y() << ",-2.0,0,0,20,auto,0,1\n";      // the safety pilot flies
+  track << "2.2," << sp.x() + 0.1 << "," << sp.y() << ",-0.8,0,0,30,auto,0,0\n";
+  write_file(flight / "track.csv", track.str());
+  Options o;
+  o.relabel = {flight.string()};
+  o.out = temp_dir("relabel_out");
+  o.width = o.height = 16;
+  Summary s;
+  ASSERT_FALSE(collect(o, s).has_value());
+  EXPECT_EQ(s.labelled, 2);
+  const std::string labels = slurp(o.out + "/labels.csv");
+  std::istringstream in(labels);
+  std::string line;
+  std::getline(in, line);
+  std::vector<std::vector<double>> rows;
+  while (std::getline(in, line)) {
+    std::vector<double> v;
+    std::stringstream ls(line);
+    std::string f;
+    while (std::getline(ls, f, ',')) v.push_back(f.empty() ? NAN : std::atof(f.c_str()));
+    rows.push_back(v);
+  }
+  ASSERT_EQ(rows.size(), 2u);
+  const ExpertPilot pilot(w, PilotConfig{}, 3);
+  const double yaws[2] = {10, 30};
+  const double ts[2] = {2.0, 2.2};
+  const Eigen::Vector3d ps[2] = {{sp.x(), sp.y(), -2.0 - datum_up}, {sp.x() + 0.1, sp.y(), -0.8 - datum_up}};
+  for (int i = 0; i < 2; ++i) {
+    const auto a = pilot.advise(ps[i], yaws[i] * 3.14159265358979 / 180.0, 1.0 / o.fps);
+    EXPECT_NEAR(rows[i][2], a.step_ned.x(), 1e-7);   // x, y, z
+    EXPECT_NEAR(rows[i][3], a.step_ned.y(), 1e-7);
+    EXPECT_NEAR(rows[i][4], a.step_ned.z(), 1e-7);
+    EXPECT_NEAR(rows[i][10], ts[i], 1e-9);           // t
+    EXPECT_NEAR(rows[i][13], ps[i].z(), 1e-5);       // down, environment frame
+    EXPECT_NEAR(rows[i][14], yaws[i], 1e-3);         // yaw_deg
+  }
+  EXPECT_LT(rows[1][4], 0.0) << "the low pose is advised to climb";
+  // The frames are the camera's at those poses.
+  const camera::Camera cam(camera::CameraConfig{16, 16, 90.0, 0.0});
+  std::vector<uint8_t> expect(cam.frame_bytes());
+  const Eigen::Quaterniond q = Eigen::AngleAxisd(10 * 3.14159265358979 / 180, Eigen::Vector3d::UnitZ()) *
+                               Eigen::AngleAxisd(-2 * 3.14159265358979 / 180, Eigen::Vector3d::UnitY()) *
+                               Eigen::AngleAxisd(1 * 3.14159265358979 / 180, Eigen::Vector3d::UnitX());
+  cam.render(w, ps[0], q, expect);
+  const std::string frames = slurp(o.out + "/frames.bgr");
+  ASSERT_EQ(frames.size(), 2 * cam.frame_bytes());
+  EXPECT_EQ(0, std::memcmp(frames.data(), expect.data(), expect.size()));
+  // The dataset names where it came from and passes as a dataset (manifest members).
+  const std::string man = slurp(o.out + "/dataset.json");
+  EXPECT_NE(man.find("\"relabelled_from\""), std::string::npos) << man;
+  EXPECT_NE(man.find("\"plain:3\""), std::string::npos) << man;
+}
+
+TEST(Relabel, BadFlightFoldersAreNamed) {
+  const fs::path flight = temp_dir("relabel_bad");
+  fs::create_directories(flight);
+  Options o;
+  o.relabel = {flight.string()};
+  o.out = temp_dir("relabel_bad_out");
+  Summary s;
+  auto err = collect(o, s);
+  ASSERT_TRUE(err.has_value());
+  EXPECT_NE(err->find("neither a flight folder"), std::string::npos) << *err;
+  write_file(flight / "flight.json", "{\"env\": \"swamp\", \"seed\": 1}");
+  err = collect(o, s);
+  ASSERT_TRUE(err.has_value());
+  EXPECT_NE(err->find("\"env\""), std::string::npos) << *err;
+  write_file(flight / "flight.json", "{\"env\": \"forest\", \"seed\": 1}");
+  write_file(flight / "track.csv", "t_s,n_m,e_m,d_m,roll_deg,pitch_deg,yaw_deg,mode\n");
+  err = collect(o, s);
+  ASSERT_TRUE(err.has_value());
+  EXPECT_NE(err->find("no 'intervening' column"), std::string::npos) << *err;
+  write_file(flight / "track.csv", "t_s,n_m,e_m,d_m,roll_deg,pitch_deg,yaw_deg,mode,intervening\n1,2,3,x,0,0,0,auto,0\n");
+  err = collect(o, s);
+  ASSERT_TRUE(err.has_value());
+  EXPECT_NE(err->find("line 2: 'd_m' is not a number"), std::string::npos) << *err;
+  write_file(flight / "track.csv", "t_s,n_m,e_m,d_m,roll_deg,pitch_deg,yaw_deg,mode,intervening\n1,2,3,4,0,0,0,poshold,0\n");
+  err = collect(o, s);
+  ASSERT_TRUE(err.has_value());
+  EXPECT_NE(err->find("no autonomous, unassisted pose"), std::string::npos) << *err;
+  // --relabel takes the worlds from the flights: --env with it is refused by name.
+  const ParseResult r = parse_args({"--relabel", flight.string(), "--env", "forest", "--out", "d"});
+  ASSERT_FALSE(r.options.has_value());
+  EXPECT_NE(r.error.find("--env does not go with --relabel"), std::string::npos) << r.error;
 }
 
 }  // namespace
