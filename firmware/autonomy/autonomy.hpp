@@ -7,8 +7,9 @@
 // position at frame k, in metres, world NED axes; the vehicle adds it to its own estimate.
 // WaypointFrame::kHeading instead reads (x, y) as forward/right of the heading at capture
 // (z down) and the quaternion as the attitude at k+1 with the capture yaw removed: its yaw is
-// a heading change, added to the yaw at capture. YawSource::kBearing ignores the quaternion
-// and points the nose along the predicted step (in world axes after the frame rotation).
+// a heading change, added to the yaw at capture. YawSource::kBearing points the nose along the
+// predicted step (in world axes after the frame rotation); a step shorter than kMinBearingStepM
+// (the expert stopping to turn on the spot) has no bearing, and the quaternion's yaw is used.
 #pragma once
 
 #include <array>
@@ -194,14 +195,13 @@ class Guidance {
     waypoint_ned_ = at_capture.position_ned_m + step_ned_;
     // Height at the waypoint: NED z is down, so height falls by the z offset.
     waypoint_height_m_ = at_capture.height_agl_m - v[2];
-    if (cfg_.yaw_source == YawSource::kBearing) {
-      yaw_rad_ = bearing_yaw(at_capture.yaw_rad);
-    } else if (cfg_.frame == WaypointFrame::kHeading) {
-      // Relative attitude (capture yaw removed): its yaw is the turn since the capture.
-      yaw_rad_ = math::wrap_pi(at_capture.yaw_rad + yaw_of(v));
-    } else {
-      yaw_rad_ = yaw_of(v);
-    }
+    // Relative attitude (heading frame: capture yaw removed): its yaw is the turn since the
+    // capture.
+    const float quat_yaw = cfg_.frame == WaypointFrame::kHeading ? math::wrap_pi(at_capture.yaw_rad + yaw_of(v))
+                                                                  : yaw_of(v);
+    // A step too short to give a bearing (stopping, turning on the spot) turns by the quaternion.
+    const bool bearing = cfg_.yaw_source == YawSource::kBearing && step_ned_.head<2>().norm() >= kMinBearingStepM;
+    yaw_rad_ = bearing ? std::atan2(step_ned_.y(), step_ned_.x()) : quat_yaw;
     stamp_us_ = timestamp_us;
     have_output_ = true;
     stale_counted_ = false;
@@ -294,11 +294,6 @@ class Guidance {
     if (std::fabs(qn - 1.0f) > cfg_.quat_norm_tolerance) return Reason::kQuatNorm;
     if (!at.valid) return Reason::kNoEstimate;
     return Reason::kNone;
-  }
-
-  float bearing_yaw(float current_yaw) const {
-    if (step_ned_.head<2>().norm() < kMinBearingStepM) return current_yaw;
-    return std::atan2(step_ned_.y(), step_ned_.x());
   }
 
   Setpoint hold(Reason r, const VehicleState& now) {

@@ -216,6 +216,22 @@ TEST(Guidance, YawFromQuaternionOrBearing) {
   EXPECT_NEAR(g.update(1500, s).yaw_rad, kPi / 2, 1e-5f);   // due east
 }
 
+TEST(Guidance, BearingWithoutAStepTurnsByTheQuaternion) {
+  // The expert stops in front of a trunk and turns on the spot: the step is too short to have a
+  // bearing, so the yaw comes from the quaternion (the turn) instead of being held.
+  Guidance g;
+  GuidanceConfig c;
+  c.frame = WaypointFrame::kHeading;
+  c.yaw_source = YawSource::kBearing;
+  ASSERT_TRUE(g.configure(c));
+  const VehicleState s = at(0, 0, -2, 2, 0.5f);
+  ASSERT_EQ(g.submit(out(0.002f, 0.0f, 0.0f, 0.03f), 1000, s), Reason::kNone);   // 2 mm, turn 0.03 rad
+  EXPECT_NEAR(g.update(1100, s).yaw_rad, 0.53f, 1e-5f);
+  // A step long enough keeps the bearing, whatever the quaternion says.
+  ASSERT_EQ(g.submit(out(0.0f, 0.04f, 0.0f, 0.03f), 1200, s), Reason::kNone);    // 4 cm to the right
+  EXPECT_NEAR(g.update(1300, s).yaw_rad, 0.5f + kPi / 2, 1e-5f);
+}
+
 TEST(Guidance, HeadingFrameRotatesOffsetByYawAtCapture) {
   Guidance g;
   GuidanceConfig c;
