@@ -390,6 +390,57 @@ class Dataset:
         return out
 
 
+class Concat:
+    """The union of several validated datasets with the same frame size, read like one Dataset:
+    row i of the union is row i - offset[m] of member m (members in the order given). labels is
+    the members' labels concatenated when the Concat is made (apply a label frame to every
+    member first); images(rows) returns the frames in the order of rows, each read from its
+    member. columns holds the optional columns every member has."""
+
+    def __init__(self, members):
+        self.members = list(members)
+        if not self.members:
+            raise DatasetError(["no datasets to join"])
+        self.width, self.height = self.members[0].width, self.members[0].height
+        bad = ["%s: %dx%d frames, %s has %dx%d" % (m.root, m.width, m.height, self.members[0].root,
+                                                  self.width, self.height)
+               for m in self.members[1:] if (m.width, m.height) != (self.width, self.height)]
+        if bad:
+            raise DatasetError(bad)
+        self.root = " + ".join(m.root for m in self.members)
+        self.roots = [m.root for m in self.members]
+        self.offsets = np.cumsum([0] + [len(m) for m in self.members])   # member m: rows offsets[m]..offsets[m+1]-1
+        self.labels = np.concatenate([np.asarray(m.labels, dtype=np.float32).reshape(-1, 7)
+                                      for m in self.members], axis=0)
+        common = set(self.members[0].columns)
+        for m in self.members[1:]:
+            common &= set(m.columns)
+        self.columns = {c: np.concatenate([m.columns[c] for m in self.members]) for c in sorted(common)}
+
+    def __len__(self):
+        return int(self.offsets[-1])
+
+    def locate(self, rows):
+        """(member index, row within that member) arrays for union rows; IndexError if out of range."""
+        rows = np.asarray(rows, dtype=np.int64).reshape(-1)
+        if rows.size and (rows.min() < 0 or rows.max() >= len(self)):
+            raise IndexError("row out of range 0..%d" % (len(self) - 1))
+        member = np.searchsorted(self.offsets, rows, side="right") - 1
+        return member, rows - self.offsets[member]
+
+    def image(self, i):
+        m, r = self.locate([i])
+        return self.members[m[0]].image(int(r[0]))
+
+    def images(self, rows):
+        member, local = self.locate(rows)
+        out = np.empty((len(member), self.height, self.width, 3), dtype=np.uint8)
+        for m in np.unique(member):
+            at = np.nonzero(member == m)[0]          # positions in the output, in the given order
+            out[at] = self.members[m].images(local[at])
+        return out
+
+
 # --------------------------------------------------------------------------------------------
 # Writer (used by the synthetic generator; the SITL collector writes the same layout)
 

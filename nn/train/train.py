@@ -1,9 +1,16 @@
 #!/usr/bin/python3
 """Train the MTRL network (paper loss, Adam 1e-4) on a dataset in the docs/dataset.md format.
 
-  /usr/bin/python3 nn/train/train.py --data DIR --run RUNDIR [--val DIR] [--preset f405]
-      [--epochs E] [--max-frames N] [--batch 16] [--threads 2] [--ckpt-every 200] [--resume]
-      [--export float.mtrl] [--arch mtrl|pilotnet] [--labels auto|heading|world]
+  /usr/bin/python3 nn/train/train.py --data DIR [--data DIR2 ...] --run RUNDIR [--val DIR]
+      [--preset f405] [--epochs E] [--max-frames N] [--batch 16] [--threads 2] [--ckpt-every 200]
+      [--resume | --init CHECKPOINT] [--export float.mtrl] [--arch mtrl|pilotnet]
+      [--labels auto|heading|world]
+
+Several --data folders are trained as one set, their union in the order given (the default
+validation split is the last 10% of that union); each gets its label frame separately, and all
+must resolve to the same frame. --init starts from the weights of an earlier run's best.pt or
+checkpoint.pt (same preset, arch, label frame, topology) with a fresh optimiser at epoch 0, the
+heads left as loaded (fine-tuning, e.g. DAgger rounds).
 
 --labels heading (the default, "auto", for data with a yaw_deg column such as canopy-collect's)
 trains on the motion in the vehicle's heading frame (nn/train/labels.py); world keeps the
@@ -105,9 +112,63 @@ def write_history(run, hist):
     os.replace(tmp, os.path.join(run, HISTORY))
 
 
+def training_label_frame(frame, sets):
+    """Applies --labels to every training set (each resolved on its own) and returns the frame;
+    raises LabelFrameError naming the datasets when they resolve to different frames."""
+    used = []
+    for d in sets:
+        r = lab.resolve(frame, d)
+        used.append("heading" if r == "heading-stored" else r)
+    if len(set(used)) > 1:
+        why = {"heading": "has yaw_deg or stored heading labels", "world": "no yaw_deg column"}
+        raise lab.LabelFrameError(
+            "--data sets resolve to different label frames (--labels %s): %s; train them in one frame "
+            "(e.g. --labels world, or give every set a yaw_deg column)" % (
+                frame, "; ".join("%s -> %s (%s)" % (d.root, u, why[u]) for d, u in zip(sets, used))))
+    for d in sets:
+        lab.apply(frame, d)
+    return used[0]
+
+
+class InitError(Exception):
+    pass
+
+
+def load_init(path, topo, arch, label_frame):
+    """Reads an earlier run's checkpoint for --init; raises InitError unless its preset, arch,
+    label frame and topology are this run's."""
+    if not os.path.isfile(path):
+        raise InitError("no such file")
+    try:
+        ck = torch.load(path, map_location="cpu")
+    except Exception as e:  # torch.load raises many kinds (pickle, zip, EOF) on a file that is not a checkpoint
+        raise InitError("not a train.py checkpoint (%s: %s)" % (type(e).__name__, e))
+    if not isinstance(ck, dict) or "model" not in ck or "topology" not in ck:
+        raise InitError("not a train.py checkpoint (no model weights and topology)")
+    try:
+        was = mdl.Topology.from_dict(ck["topology"])
+    except (KeyError, TypeError, ValueError) as e:
+        raise InitError("checkpoint topology unreadable (%s)" % e)
+    if was.preset != topo.preset:
+        raise InitError("checkpoint is preset %r, this run %r" % (was.preset, topo.preset))
+    for key, now in (("arch", arch), ("label_frame", label_frame)):
+        had = ck.get(key, dict(arch="mtrl", label_frame="world")[key])
+        if had != now:
+            raise InitError("checkpoint has %s %r, this run %r" % (key, had, now))
+    a, b = was.as_dict(), topo.as_dict()
+    a.pop("source", None)
+    b.pop("source", None)
+    if a != b:
+        diff = [k for k in sorted(b) if a.get(k) != b.get(k)]
+        raise InitError("checkpoint topology (from %s) differs from this run's preset %s (from %s) in %s" % (
+            was.source, topo.preset, topo.source, ", ".join(diff)))
+    return ck
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description="Train the MTRL network (docs/nn.md, Training).")
-    ap.add_argument("--data", required=True, help="training dataset folder (docs/dataset.md)")
+    ap.add_argument("--data", required=True, action="append",
+                    help="training dataset folder (docs/dataset.md); repeatable: the union is trained")
     ap.add_argument("--val", help="validation dataset folder; default: the last 10%% of --data")
     ap.add_argument("--test", action="append", default=[],
                     help="extra held-out dataset evaluated after each epoch (repeatable; recorded in history.json, never used for best.pt)")
@@ -128,6 +189,8 @@ def main(argv=None):
     ap.add_argument("--max-steps", type=int, default=0, help="stop (after a checkpoint) once N steps were run in this invocation (0: no limit)")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--resume", action="store_true", help="continue from RUN/checkpoint.pt")
+    ap.add_argument("--init", metavar="CHECKPOINT",
+                    help="start from this earlier run's weights (best.pt/checkpoint.pt): fresh optimiser, epoch 0")
     ap.add_argument("--export", help="write the float model file here when training ends")
     ap.add_argument("--progress-period", type=float, default=PROGRESS_PERIOD_S)
     a = ap.parse_args(argv)
@@ -136,6 +199,9 @@ def main(argv=None):
             ap.error("--%s must be >= 1" % name.replace("_", "-"))
     if a.max_frames < 0 or a.max_steps < 0:
         ap.error("--max-frames and --max-steps must be >= 0")
+    if a.init and a.resume:
+        ap.error("--init and --resume exclude each other (--resume continues RUN/checkpoint.pt, "
+                 "--init starts a new run from another run's weights)")
 
     torch.set_num_threads(a.threads)
     torch.manual_seed(a.seed)
@@ -143,14 +209,14 @@ def main(argv=None):
     ckpt_path = os.path.join(a.run, CHECKPOINT)
 
     try:
-        train_ds = dsmod.Dataset(a.data)
+        train_sets = [dsmod.Dataset(d) for d in a.data]
         val_ds = dsmod.Dataset(a.val) if a.val else None
         test_ds = [dsmod.Dataset(t) for t in a.test]
     except dsmod.DatasetError as e:
         print("error: %s" % e, file=sys.stderr)
         return 1
     try:
-        label_frame = lab.apply(a.labels, train_ds)
+        label_frame = training_label_frame(a.labels, train_sets)
         if val_ds is not None:
             lab.apply(label_frame, val_ds)   # validation in the training labels' frame
         for t in test_ds:
@@ -182,16 +248,26 @@ def main(argv=None):
             print("error: %s" % e, file=sys.stderr)
             return 1
     h, w, _ = topo.input_shape
-    for d in [train_ds, val_ds] + test_ds:
+    for d in train_sets + [val_ds] + test_ds:
         if d is not None and (d.height, d.width) != (h, w):
             print("error: %s has %dx%d frames; preset %s takes %dx%d" % (d.root, d.width, d.height, topo.preset, w, h), file=sys.stderr)
+            return 1
+    train_ds = train_sets[0] if len(train_sets) == 1 else dsmod.Concat(train_sets)
+    data_paths = [os.path.abspath(d) for d in a.data]
+
+    init = None
+    if a.init:
+        try:
+            init = load_init(a.init, topo, a.arch, label_frame)
+        except InitError as e:
+            print("error: --init %s: %s" % (a.init, e), file=sys.stderr)
             return 1
 
     n_all = len(train_ds)
     if val_ds is None:
         n_val = max(1, int(round(n_all * DEFAULT_VAL_FRACTION)))
         if n_all - n_val < 1:
-            print("error: %s: %d frame(s) is too few to hold out a validation split; pass --val" % (a.data, n_all), file=sys.stderr)
+            print("error: %s: %d frame(s) is too few to hold out a validation split; pass --val" % (train_ds.root, n_all), file=sys.stderr)
             return 1
         train_rows = np.arange(n_all - n_val)
         val_data, val_rows = train_ds, np.arange(n_all - n_val, n_all)
@@ -220,11 +296,21 @@ def main(argv=None):
             return 1
         print("resuming %s: epoch %d, batch %d, step %d" % (ckpt_path, epoch + 1, pos, step), flush=True)
     else:
-        # heads start at the training labels' median: the L1 optimum of a constant predictor
-        net.set_head_bias(np.median(train_ds.labels[train_rows], axis=0))
+        if init is not None:
+            try:
+                net.load_state_dict(init["model"])
+            except (RuntimeError, KeyError) as e:
+                print("error: --init %s: weights do not fit this network (%s)" % (a.init, e), file=sys.stderr)
+                return 1
+            print("weights from %s (its epoch %d); fresh optimiser, epoch 0" % (a.init, init.get("epoch", 0)), flush=True)
+        else:
+            # heads start at the training labels' median: the L1 optimum of a constant predictor
+            net.set_head_bias(np.median(train_ds.labels[train_rows], axis=0))
         epoch, pos, step = 0, 0, 0
         hist = dict(preset=topo.preset, arch=a.arch, label_frame=label_frame, topology_source=topo.source, parameters=sum(p.numel() for p in net.parameters()),
-                    data=os.path.abspath(a.data), val=os.path.abspath(a.val) if a.val else None,
+                    data=data_paths[0] if len(data_paths) == 1 else data_paths,
+                    init=os.path.abspath(a.init) if a.init else None,
+                    val=os.path.abspath(a.val) if a.val else None,
                     train_frames=n_train, val_frames=len(val_rows), batch=a.batch, lr=a.lr,
                     threads=a.threads, epochs=[], train_seconds=0.0)
         l0, _ = evaluate(net, val_data, val_rows, weights, 64)
@@ -232,8 +318,8 @@ def main(argv=None):
         med = torch.from_numpy(np.median(train_ds.labels[train_rows], axis=0)).float()
         yv = torch.from_numpy(val_data.labels[val_rows])
         hist["median_predictor_val_loss"] = float(mdl.weighted_l1(med.expand_as(yv), yv, weights))
-        print("validation loss before training %.5f; a constant (training median) predictor scores %.5f" % (
-            l0, hist["median_predictor_val_loss"]), flush=True)
+        print("validation loss before training%s %.5f; a constant (training median) predictor scores %.5f" % (
+            " (the --init weights)" if init is not None else "", l0, hist["median_predictor_val_loss"]), flush=True)
     print("%s, preset %s (%s), %d parameters; %d training frames, %d validation frames, batch %d, %d thread(s)" % (
         a.arch, topo.preset, topo.source, sum(p.numel() for p in net.parameters()), n_train, len(val_rows), a.batch, a.threads), flush=True)
 

@@ -26,6 +26,7 @@ function(nn_train_test name script)
 endfunction()
 
 nn_train_test(training_smoke_and_resume test_training_smoke_and_resume.py)
+nn_train_test(train_multi_data test_train_multi_data.py)
 if(TARGET mtrl-quantize)
   nn_train_test(dataset_rejects_bad_input test_dataset_rejects_bad_input.py
                 $<TARGET_FILE:mtrl-quantize>)
