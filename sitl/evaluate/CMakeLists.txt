@@ -1,9 +1,7 @@
 # sitl/evaluate: canopy-evaluate, the paper's Table 1 harness (host only).
 find_package(nlohmann_json REQUIRED)
 canopy_host_library(sitl_evaluate SOURCES evaluate.cpp
-  DEPS canopy::sitl_environments canopy::socketcan nlohmann_json::nlohmann_json)
-# Source tree fallback for nn/models and the plotting script.
-target_compile_definitions(canopy_sitl_evaluate PRIVATE CANOPY_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+  DEPS canopy::sitl_environments canopy::sitl_launcher_lookup canopy::socketcan nlohmann_json::nlohmann_json)
 add_executable(canopy-evaluate main.cpp)
 target_compile_options(canopy-evaluate PRIVATE ${CANOPY_WARNINGS})
 target_link_libraries(canopy-evaluate PRIVATE canopy::sitl_evaluate)

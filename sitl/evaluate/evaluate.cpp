@@ -25,6 +25,7 @@
 
 #include "drivers/socketcan/socketcan.hpp"
 #include "sitl/environments/environments.hpp"
+#include "sitl/launcher/launcher.hpp"
 
 namespace canopy::sitl::evaluate {
 namespace {
@@ -33,7 +34,6 @@ using nlohmann::json;
 
 constexpr double kMaxFlightS = 3600.0;
 constexpr int kMaxJobs = 64;
-constexpr int kModelSearchLevels = 5;          // bin/ -> build/<dir>/ -> build/ -> repo
 constexpr double kProgressPeriodS = 15.0;
 constexpr int kPollMs = 50;
 constexpr double kFwStopGraceS = 2.0;
@@ -64,12 +64,6 @@ bool to_double(const std::string& s, double& out) {
   return !s.empty() && end != s.c_str() && *end == '\0' && std::isfinite(out);
 }
 
-bool is_file(const std::string& p) {
-  struct stat st{};
-  return ::stat(p.c_str(), &st) == 0 && S_ISREG(st.st_mode);
-}
-bool is_executable(const std::string& p) { return is_file(p) && ::access(p.c_str(), X_OK) == 0; }
-
 bool make_dirs(const std::string& path, std::string& err) {
   std::string cur;
   for (const std::string& part : split(path, '/')) {
@@ -83,56 +77,28 @@ bool make_dirs(const std::string& path, std::string& err) {
   return true;
 }
 
-std::string self_dir() {
-  char buf[4096];
-  const ssize_t n = ::readlink("/proc/self/exe", buf, sizeof buf - 1);
-  if (n <= 0) return ".";
-  buf[n] = '\0';
-  std::string p(buf);
-  const auto slash = p.rfind('/');
-  return slash == std::string::npos ? "." : p.substr(0, slash);
-}
+using launcher::is_file;
+using launcher::self_dir;
 
-// canopy-sim / canopy-fw / tools: $CANOPY_SIM etc., next to this binary, or in the build tree.
+// canopy-sim / canopy-fw / tools: $CANOPY_SIM etc., next to this binary, or in the build tree
+// (sub/), as the launcher finds them (launcher::lookup_binary).
 std::string find_binary(const std::string& name, const std::string& sub, std::string& err) {
-  std::string env = "CANOPY_" + (name.rfind("canopy-", 0) == 0 ? name.substr(7) : name);
-  std::transform(env.begin(), env.end(), env.begin(),
-                 [](char c) { return c == '-' ? '_' : static_cast<char>(std::toupper(static_cast<unsigned char>(c))); });
-  if (const char* e = std::getenv(env.c_str()); e && *e) {
-    if (is_executable(e)) return e;
-    err = "$" + env + "=" + e + " is not an executable";
-    return {};
+  const launcher::BinaryLookup b = launcher::lookup_binary(name, {sub});
+  if (!b.path.empty() || !b.error.empty()) {
+    err = b.error;
+    return b.path;
   }
-  const std::string dir = self_dir();
-  for (const std::string& c : {dir + "/" + name, dir + "/../" + sub + "/" + name, dir + "/../bin/" + name})
-    if (is_executable(c)) return c;
-  err = "cannot find " + name + " next to canopy-evaluate (" + dir + ") or in the build tree (" + sub +
-        "/); build it or set $" + env;
+  err = "cannot find " + name + " next to canopy-evaluate (" + self_dir() + ") or in the build tree (" + sub +
+        "/); build it or set $" + b.env;
   return {};
 }
 
-std::vector<std::string> model_dirs() {
-  std::vector<std::string> dirs;
-  if (const char* e = std::getenv("CANOPY_MODEL_DIR"); e && *e) dirs.emplace_back(e);
-  std::string up = self_dir();
-  for (int i = 0; i < kModelSearchLevels; ++i) {
-    dirs.push_back(up + "/nn/models");
-    up += "/..";
-  }
-#ifdef CANOPY_SOURCE_DIR
-  dirs.push_back(std::string(CANOPY_SOURCE_DIR) + "/nn/models");
-#endif
-  return dirs;
-}
-
+// launcher::find_model(), canonical (table.json names the real file).
 std::string find_model(const std::string& file) {
-  for (const std::string& d : model_dirs()) {
-    const std::string p = d + "/" + file;
-    if (!is_file(p)) continue;
-    char buf[PATH_MAX];
-    return ::realpath(p.c_str(), buf) != nullptr ? std::string(buf) : p;
-  }
-  return {};
+  const std::string p = launcher::find_model(file);
+  if (p.empty()) return p;
+  char buf[PATH_MAX];
+  return ::realpath(p.c_str(), buf) != nullptr ? std::string(buf) : p;
 }
 
 std::string one_line(std::string s) {
@@ -406,18 +372,8 @@ bool write_map(const std::string& env_name, uint64_t seed, const std::string& pa
 }
 
 std::string plot_script() {
-  const std::string dir = self_dir();
-  std::vector<std::string> c;
-  std::string up = dir;
-  for (int i = 0; i < kModelSearchLevels; ++i) {
-    c.push_back(up + "/sitl/evaluate/plot_evaluation.py");
-    up += "/..";
-  }
-#ifdef CANOPY_SOURCE_DIR
-  c.push_back(std::string(CANOPY_SOURCE_DIR) + "/sitl/evaluate/plot_evaluation.py");
-#endif
-  for (const std::string& p : c)
-    if (is_file(p)) return p;
+  for (const std::string& d : launcher::tree_dirs("sitl/evaluate"))
+    if (is_file(d + "/plot_evaluation.py")) return d + "/plot_evaluation.py";
   return {};
 }
 

@@ -2,10 +2,8 @@
 #include "sitl/launcher/launcher.hpp"
 
 #include <fcntl.h>
-#include <limits.h>
 #include <signal.h>
 #include <sys/prctl.h>
-#include <sys/stat.h>
 #include <sys/wait.h>
 #include <time.h>
 #include <unistd.h>
@@ -44,18 +42,6 @@ void sleep_ms(int ms) {
   nanosleep(&ts, nullptr);
 }
 
-bool is_executable(const std::string& p) { return !p.empty() && ::access(p.c_str(), X_OK) == 0; }
-
-std::string self_dir() {
-  char buf[PATH_MAX];
-  const ssize_t n = ::readlink("/proc/self/exe", buf, sizeof buf - 1);
-  if (n <= 0) return ".";
-  buf[n] = '\0';
-  std::string s(buf);
-  const auto slash = s.rfind('/');
-  return slash == std::string::npos ? "." : s.substr(0, slash);
-}
-
 std::string slurp(const std::string& path) {
   std::ifstream f(path);
   std::stringstream ss;
@@ -75,47 +61,19 @@ std::string tail_lines(const std::string& text, int n) {
 }  // namespace
 
 std::string find_binary(const std::string& name, std::string& error) {
-  // canopy-fw -> $CANOPY_FW, canopy-sim -> $CANOPY_SIM.
-  std::string env = "CANOPY_" + (name.rfind("canopy-", 0) == 0 ? name.substr(7) : name);
-  std::transform(env.begin(), env.end(), env.begin(), [](char c) { return c == '-' ? '_' : static_cast<char>(std::toupper(static_cast<unsigned char>(c))); });
-  if (const char* e = std::getenv(env.c_str()); e && *e) {
-    if (is_executable(e)) return e;
-    error = "$" + env + "=" + e + " is not an executable";
-    return {};
+  const BinaryLookup b = lookup_binary(name, {"boards/sitl", "sitl/sim", "sitl/collect", "sitl/evaluate"});
+  if (!b.path.empty() || !b.error.empty()) {
+    error = b.error;
+    return b.path;
   }
-  const std::string dir = self_dir();
-  const std::string candidates[] = {dir + "/" + name, dir + "/../boards/sitl/" + name, dir + "/../sitl/sim/" + name,
-                                    dir + "/../sitl/collect/" + name, dir + "/../sitl/evaluate/" + name,
-                                    dir + "/../bin/" + name};
-  for (const std::string& c : candidates)
-    if (is_executable(c)) return c;
-  error = "cannot find " + name + " next to the canopy binary (" + dir + ") or in the build tree; build it (cmake --build --preset sitl) or set $" + env;
+  error = "cannot find " + name + " next to the canopy binary (" + self_dir() +
+          ") or in the build tree; build it (cmake --build --preset sitl) or set $" + b.env;
   return {};
 }
 
 namespace {
 constexpr const char* kForestModel = "f405_forest_int8.mtrl";
 constexpr const char* kSyntheticModel = "f405_synthetic_int8.mtrl";
-constexpr int kModelSearchLevels = 5;   // bin/ -> build/<preset>/ -> build/ -> repo
-
-bool is_file(const std::string& p) {
-  struct stat st{};
-  return ::stat(p.c_str(), &st) == 0 && S_ISREG(st.st_mode);
-}
-
-std::vector<std::string> model_dirs() {
-  std::vector<std::string> dirs;
-  if (const char* e = std::getenv("CANOPY_MODEL_DIR"); e && *e) dirs.emplace_back(e);
-  std::string up = self_dir();
-  for (int i = 0; i < kModelSearchLevels; ++i) {
-    dirs.push_back(up + "/nn/models");
-    up += "/..";
-  }
-#ifdef CANOPY_SOURCE_DIR
-  dirs.push_back(std::string(CANOPY_SOURCE_DIR) + "/nn/models");
-#endif
-  return dirs;
-}
 
 // "--flag value" lines of canopy-fw's end-of-run summary: "key=value" pairs into an object.
 nlohmann::json parse_pairs(const std::string& line) {
@@ -180,11 +138,8 @@ void add_fw_summary(const std::string& fw_text, nlohmann::json& fwj) {
 }  // namespace
 
 std::string find_default_model(std::string& error) {
-  const std::vector<std::string> dirs = model_dirs();
   for (const char* name : {kForestModel, kSyntheticModel}) {
-    for (const std::string& d : dirs) {
-      if (is_file(d + "/" + name)) return d + "/" + name;
-    }
+    if (std::string p = find_model(name); !p.empty()) return p;
   }
   error = std::string("no default model: neither ") + kForestModel + " nor " + kSyntheticModel +
           " found in nn/models above " + self_dir() + " (or $CANOPY_MODEL_DIR); pass --model FILE";

@@ -1,7 +1,8 @@
 // sitl/launcher: the `canopy` command. `canopy run` flies a mission script headless (bus +
 // canopy-sim + canopy-fw, JSON summary + CSV); `canopy fly` does the same with the ncurses
 // TUI as the pilot. Owns its child processes: they run in one process group that is sent
-// SIGTERM, then SIGKILL, on every exit path, so quitting leaves nothing behind.
+// SIGTERM, then SIGKILL, on every exit path, so quitting leaves nothing behind. Also owns the
+// binary and model lookup that canopy-evaluate shares (library canopy::sitl_launcher_lookup).
 // Host-only (POSIX).
 #pragma once
 
@@ -12,8 +13,34 @@
 
 namespace canopy::sitl::launcher {
 
-// Finds a sibling binary: $CANOPY_FW / $CANOPY_SIM for canopy-fw / canopy-sim, the launcher's own
-// directory, then the build tree's usual places. Empty string with `error` set if absent.
+// ---- Lookup (lookup.cpp, library canopy::sitl_launcher_lookup: no processes, no curses) ------
+// A regular file / a regular file this process may execute.
+bool is_file(const std::string& path);
+bool is_executable(const std::string& path);
+// The running executable's directory (/proc/self/exe), "." when unknown.
+std::string self_dir();
+// `rel` (a repo-relative folder) under self_dir() and the four directories above it (bin/ ->
+// build/<preset>/ -> build/ -> repo), then under the source tree it was built from.
+std::vector<std::string> tree_dirs(const std::string& rel);
+// Model folders in search order: $CANOPY_MODEL_DIR (when set), then tree_dirs("nn/models").
+std::vector<std::string> model_dirs();
+// The first model_dirs() entry holding the regular file `file`, as that path; empty when none.
+std::string find_model(const std::string& file);
+// The variable that overrides a binary's lookup: canopy-fw -> CANOPY_FW,
+// mtrl-constant-model -> CANOPY_MTRL_CONSTANT_MODEL.
+std::string binary_env_var(const std::string& name);
+struct BinaryLookup {
+  std::string path;    // the executable found; empty when none
+  std::string env;     // binary_env_var(name)
+  std::string error;   // set (path empty) when $env names something that is not an executable
+};
+// $env when set (and then only it), else the first executable of self_dir()/name,
+// self_dir()/../SUB/name for each SUB of build_dirs in order, self_dir()/../bin/name. The caller
+// words the not-found error (it knows what it is called and how to build the binary).
+BinaryLookup lookup_binary(const std::string& name, const std::vector<std::string>& build_dirs);
+
+// Finds a sibling binary of canopy: lookup_binary() with boards/sitl, sitl/sim, sitl/collect,
+// sitl/evaluate. Empty string with `error` set if absent.
 std::string find_binary(const std::string& name, std::string& error);
 
 // The children of one launcher run, in one process group.
