@@ -13,6 +13,13 @@ if(CANOPY_SANITIZE OR CMAKE_BUILD_TYPE STREQUAL "Debug")
 else()
   set(NN_TRAIN_QUICK 0)
 endif()
+# Sanitized binaries (CANOPY_SANITIZE, as the sitl-asan preset sets): test_pipeline_ci.py flies a
+# shorter autonomous step, the renderer and firmware being several times slower.
+if(CANOPY_SANITIZE)
+  set(NN_TRAIN_SANITIZED 1)
+else()
+  set(NN_TRAIN_SANITIZED 0)
+endif()
 
 function(nn_train_test name script)
   add_test(NAME nn_train.${name}
@@ -22,7 +29,7 @@ function(nn_train_test name script)
     set(_timeout 600)
   endif()
   set_tests_properties(nn_train.${name} PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT ${_timeout}
-                       LABELS "nn;python" ENVIRONMENT "OMP_NUM_THREADS=1;NN_TRAIN_QUICK=${NN_TRAIN_QUICK}")
+                       LABELS "nn;python" ENVIRONMENT "OMP_NUM_THREADS=1;NN_TRAIN_QUICK=${NN_TRAIN_QUICK};NN_TRAIN_SANITIZED=${NN_TRAIN_SANITIZED}")
 endfunction()
 
 nn_train_test(training_smoke_and_resume test_training_smoke_and_resume.py)
@@ -57,8 +64,8 @@ if(TARGET mtrl-constant-model AND TARGET mtrl-infer)
   nn_train_test(constant_model test_constant_model.py $<TARGET_FILE:mtrl-constant-model>
                 $<TARGET_FILE:mtrl-infer>)
 endif()
-# CI-sized autonomy pipeline: collect 1 min, train 1 epoch, export, quantise, infer (+ fly 60 s
-# when the launcher is built).
+# CI-sized autonomy pipeline: collect 1 min, train 1 epoch, export, quantise, infer (+ fly 60 s,
+# 15 s when sanitized, when the launcher is built).
 if(TARGET canopy-collect AND TARGET mtrl-quantize AND TARGET mtrl-infer)
   if(TARGET canopy)
     nn_train_test(pipeline_ci test_pipeline_ci.py $<TARGET_FILE:canopy-collect>

@@ -5,7 +5,11 @@ the collected data has yaw_deg), export, mtrl-quantize (calibrating on the colle
 mtrl-infer on a collected frame. With CANOPY (the launcher; canopy-sim and canopy-fw found by
 it) whose --help offers --autonomous, the int8 model then flies 60 s in autonomous mode
 (tests/integration/missions/auto_forest.mission) and the vehicle must have moved; without it
-that step is skipped with a message. Asserts the pipeline runs, not the metrics.
+that step is skipped with a message. In sanitized builds (NN_TRAIN_SANITIZED=1, set by
+tests/nn_train/CMakeLists.txt when CANOPY_SANITIZE is on, as in the sitl-asan preset) the
+renderer and firmware run several times slower: the flight then holds auto for 15 s (the same
+mission with a shorter hold) and the distance it must cover scales with the time.
+Asserts the pipeline runs, not the metrics.
 usage: test_pipeline_ci.py CANOPY_COLLECT MTRL_QUANTIZE MTRL_INFER [CANOPY]
 """
 
@@ -29,7 +33,11 @@ nntest.need_tool(collect, "canopy-collect")
 nntest.need_tool(quantize, "mtrl-quantize")
 nntest.need_tool(infer, "mtrl-infer")
 MISSION = os.path.join(nntest.REPO, "tests", "integration", "missions", "auto_forest.mission")
-MOVED_M = 1.0   # the vehicle must get this far from where autonomous mode began
+SANITIZED = os.environ.get("NN_TRAIN_SANITIZED", "0") == "1"
+FULL_FLIGHT_S = 60        # the mission's hold in autonomous mode
+FLIGHT_S = 15 if SANITIZED else FULL_FLIGHT_S
+MOVED_PER_FULL_M = 1.0    # the vehicle must get this far from where autonomous mode began in 60 s
+MOVED_M = MOVED_PER_FULL_M * FLIGHT_S / FULL_FLIGHT_S
 
 t0 = time.time()
 work = nntest.workdir("pipeline")
@@ -61,7 +69,7 @@ nntest.check(all(math.isfinite(v) for v in vals) and abs(qn - 1) < 0.05 and abs(
              "int8 inference on a collected frame: %s (|q| %.3f)" % (" ".join("%.4f" % v for v in vals), qn))
 print("pipeline without flight: %.1f s" % (time.time() - t0), flush=True)
 
-# ---- 60 s autonomous flight, when the launcher can do it ------------------------------------
+# ---- 60 s autonomous flight (15 s sanitized), when the launcher can do it --------------------
 if not canopy or not os.access(canopy, os.X_OK):
     print("flight step SKIPPED: canopy launcher not built (argument %r)" % canopy)
 else:
@@ -69,22 +77,34 @@ else:
     if "--autonomous" not in h.stdout + h.stderr:
         print("flight step SKIPPED: %s --help offers no --autonomous" % canopy)
     else:
+        mission_file = MISSION
+        if FLIGHT_S != FULL_FLIGHT_S:
+            lines = open(MISSION).read().splitlines()
+            hold = "hold %d" % FULL_FLIGHT_S
+            if lines.count(hold) != 1:
+                nntest.fail("%s has no single line %r to shorten" % (MISSION, hold))
+            mission_file = os.path.join(work, "auto_forest_%ds.mission" % FLIGHT_S)
+            with open(mission_file, "w") as f:
+                f.write("\n".join("hold %d" % FLIGHT_S if ln == hold else ln for ln in lines) + "\n")
+        print("flight step: %d s in autonomous mode (%s), moved threshold %.2f m" %
+              (FLIGHT_S, "sanitized build: NN_TRAIN_SANITIZED=1, renderer and firmware are slow" if SANITIZED
+               else "plain build", MOVED_M), flush=True)
         summary = os.path.join(work, "flight.json")
         csv_path = os.path.join(work, "flight.csv")
-        nntest.run([canopy, "run", "--autonomous", "--env", "forest", "--model", i8, "--script", MISSION,
+        nntest.run([canopy, "run", "--autonomous", "--env", "forest", "--model", i8, "--script", mission_file,
                     "--json", summary, "--csv", csv_path, "--quiet"], timeout=600)
         s = json.load(open(summary))
         mission = s.get("mission") or next((v["mission"] for v in s.values() if isinstance(v, dict) and "mission" in v), None)
         nntest.check(mission is not None and mission.get("done") and all(st.get("completed") for st in mission.get("steps", [])),
-                     "the mission (take off, mode auto, hold 60) completed")
+                     "the mission (take off, mode auto, hold %d) completed" % FLIGHT_S)
         rows = np.genfromtxt(csv_path, delimiter=",", names=True)
         for c in ("t_s", "n_m", "e_m"):
             if c not in rows.dtype.names:
                 nntest.fail("%s has no column %s (has %s)" % (csv_path, c, ",".join(rows.dtype.names)))
-        # the last 60 s of the flight are the autonomous hold: how far from where it began
-        tail = rows[rows["t_s"] >= rows["t_s"][-1] - 60.0]
+        # the last FLIGHT_S of the flight are the autonomous hold: how far from where it began
+        tail = rows[rows["t_s"] >= rows["t_s"][-1] - FLIGHT_S]
         moved = float(np.max(np.hypot(tail["n_m"] - tail["n_m"][0], tail["e_m"] - tail["e_m"][0])))
-        nntest.check(moved >= MOVED_M, "autonomous 60 s: the vehicle moved %.2f m from where auto began (>= %.1f)" % (moved, MOVED_M))
+        nntest.check(moved >= MOVED_M, "autonomous %d s: the vehicle moved %.2f m from where auto began (>= %.2f)" % (FLIGHT_S, moved, MOVED_M))
 shutil.rmtree(work)
 print("total %.1f s" % (time.time() - t0))
 print("PASS")
