@@ -305,7 +305,7 @@ TEST(ExpertAdvice, StopsAndTurnsInFrontOfATrunk) {
   const env::Environment w = env::Environment::generate(env::Kind::kForest, 5);
   const ExpertPilot pilot(w, PilotConfig{}, 5);
   // Face a trunk 0.6 m from its surface, at 2 m above the ground.
-  int checked = 0;
+  int checked = 0, right = 0;
   const World obstacles = w.to_world();
   for (const Cylinder& c : obstacles.trunks()) {
     if (c.radius_m < 0.1 || checked >= 5) continue;
@@ -317,8 +317,11 @@ TEST(ExpertAdvice, StopsAndTurnsInFrontOfATrunk) {
     EXPECT_EQ(a.speed_m_s, 0.0) << "trunk at N " << c.north_m << " E " << c.east_m;
     EXPECT_GT(std::fabs(a.yaw_next), 0.01) << "turns away on the spot";
     EXPECT_NEAR(a.step_ned.head<2>().norm(), 0.0, 1e-12);
+    if (a.yaw_next > 0) ++right;
   }
   EXPECT_GE(checked, 3);
+  // Right unless the left is clearly freer: with a single trunk ahead, most turns are right.
+  EXPECT_GT(right, checked / 2) << right << " of " << checked << " turned right";
 }
 
 void write_file(const fs::path& p, const std::string& text) {
