@@ -30,7 +30,6 @@ constexpr double kFenceMarginM = 2.0;             // the pilot stays this far in
 constexpr double kFenceTurnM = 10.0;              // within this of the fence it heads inwards
 constexpr double kCanopyGapM = 1.5;               // stays this far under the canopy base
 constexpr double kAdviceBandInsetM = 0.4;         // advise(): climbs back this far inside the band
-constexpr double kAdviceLeftMargin = 0.2;         // advise(): turns left on the spot only when clearly freer
 constexpr int kMaxSide = 4096;
 
 double wrap_pi(double a) {
@@ -148,7 +147,6 @@ ExpertPilot::Choice ExpertPilot::choose(const Eigen::Vector3d& p, double yaw, do
     return cfg_.look_ahead_m;
   };
   constexpr int kCandidates = 9;                   // each side, 10 deg apart
-  Choice c;
   double best_score = -1e9, best_yaw = yaw, best_free = 0;
   for (int k = -kCandidates; k <= kCandidates; ++k) {
     const double psi = wrap_pi(yaw + k * 10.0 * kDegToRad);
@@ -160,17 +158,13 @@ ExpertPilot::Choice ExpertPilot::choose(const Eigen::Vector3d& p, double yaw, do
       best_yaw = psi;
       best_free = free;
     }
-    if (k < 0 && score > c.left_score) c.left_score = score, c.left_yaw = psi;
-    if (k > 0 && score > c.right_score) c.right_score = score, c.right_yaw = psi;
   }
   const double free_ahead = free_along(yaw);
   const double turn = std::fabs(wrap_pi(best_yaw - yaw));
   double v = cfg_.speed_m_s * std::clamp((std::min(free_ahead, best_free) - 1.0) / 2.5, 0.0, 1.0);
   v *= std::clamp(1.0 - turn / (0.5 * kPi), 0.25, 1.0);
   if (free_ahead < 1.2) v = 0.0;   // turn on the spot
-  c.yaw_target = best_yaw;
-  c.speed_m_s = v;
-  return c;
+  return Choice{best_yaw, v};
 }
 
 ExpertPilot::Advice ExpertPilot::advise(const Eigen::Vector3d& p, double yaw, double dt) const {
@@ -180,10 +174,7 @@ ExpertPilot::Advice ExpertPilot::advise(const Eigen::Vector3d& p, double yaw, do
   if (std::fabs(p.x()) > fence - kFenceTurnM || std::fabs(p.y()) > fence - kFenceTurnM) {
     wander = std::atan2(-p.y(), -p.x());
   }
-  Choice c = choose(p, yaw, wander);
-  if (c.speed_m_s <= 0.0) {
-    c.yaw_target = c.left_score > c.right_score + kAdviceLeftMargin ? c.left_yaw : c.right_yaw;
-  }
+  const Choice c = choose(p, yaw, wander);
   // Height: back inside the band (with kAdviceBandInsetM to spare) when outside it, else kept.
   const double ground = world_.ground_height(p.x(), p.y());
   const double agl = -p.z() - ground;
@@ -192,7 +183,9 @@ ExpertPilot::Advice ExpertPilot::advise(const Eigen::Vector3d& p, double yaw, do
   const double depth_target = -(ground + std::clamp(agl, lo, hi));
   const double climb = std::clamp(kClimbGain * (depth_target - p.z()), -cfg_.max_climb_m_s, cfg_.max_climb_m_s);
   const double max_rate = cfg_.max_yaw_rate_deg_s * kDegToRad;
-  const double rate = std::clamp(kYawGain * wrap_pi(c.yaw_target - yaw), -max_rate, max_rate);
+  // Stopped: turn clockwise at the full rate, whichever side the planner found freer (see
+  // collect.hpp); moving: towards the planner's heading.
+  const double rate = c.speed_m_s <= 0.0 ? max_rate : std::clamp(kYawGain * wrap_pi(c.yaw_target - yaw), -max_rate, max_rate);
   Advice a;
   a.yaw_next = wrap_pi(yaw + rate * dt);
   a.speed_m_s = c.speed_m_s;

@@ -67,10 +67,10 @@ class ExpertPilot {
   // network's own flights): it plans from (p, yaw) as if cruising there, with the exploration
   // goal straight on (towards the middle near the fence) and the height kept unless it is
   // outside the altitude band, and returns its steady-state move over dt seconds. Where it
-  // stops to turn on the spot it turns right unless the left is clearly freer (score margin
-  // kAdviceLeftMargin): one image often cannot show which side is freer (the best heading lies
-  // outside the field of view), and a tie broken by chance averages to "do not turn" in a
-  // regression. Does not change the pilot's own state.
+  // stops to turn on the spot it always turns clockwise at the full yaw rate: one image often
+  // cannot show which side is freer (the best heading lies outside the field of view), and
+  // labels that turn either way average to "do not turn" in a regression. Does not change the
+  // pilot's own state.
   struct Advice {
     Eigen::Vector3d step_ned{0, 0, 0};   // position change over dt, NED, m
     double yaw_next = 0;                 // heading after dt, rad
@@ -83,10 +83,6 @@ class ExpertPilot {
   struct Choice {
     double yaw_target = 0;
     double speed_m_s = 0;
-    // The best candidate on each side of the current heading (left: anticlockwise seen from
-    // above) and its score, for advise()'s turn-on-the-spot rule.
-    double left_yaw = 0, left_score = -1e9;
-    double right_yaw = 0, right_score = -1e9;
   };
   // The free-space plan from (p, yaw): the best heading and the speed it allows.
   Choice choose(const Eigen::Vector3d& p, double yaw, double wander_yaw) const;

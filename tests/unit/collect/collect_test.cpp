@@ -315,13 +315,13 @@ TEST(ExpertAdvice, StopsAndTurnsInFrontOfATrunk) {
     ++checked;
     const auto a = pilot.advise(p, 0.0, 0.05);   // facing north, at the trunk
     EXPECT_EQ(a.speed_m_s, 0.0) << "trunk at N " << c.north_m << " E " << c.east_m;
-    EXPECT_GT(std::fabs(a.yaw_next), 0.01) << "turns away on the spot";
+    EXPECT_NEAR(a.yaw_next, 35.0 * 3.14159265358979 / 180.0 * 0.05, 1e-9) << "turns clockwise on the spot";
     EXPECT_NEAR(a.step_ned.head<2>().norm(), 0.0, 1e-12);
     if (a.yaw_next > 0) ++right;
   }
   EXPECT_GE(checked, 3);
-  // Right unless the left is clearly freer: with a single trunk ahead, most turns are right.
-  EXPECT_GT(right, checked / 2) << right << " of " << checked << " turned right";
+  // Always clockwise, at the full rate (35 deg/s over 50 ms).
+  EXPECT_EQ(right, checked);
 }
 
 void write_file(const fs::path& p, const std::string& text) {
