@@ -492,6 +492,15 @@ class DatasetOut {
   int rows_ = 0;
 };
 
+// The camera and pilot configurations the options ask for, validated.
+std::optional<std::string> configs(const Options& o, camera::CameraConfig& cam, PilotConfig& pilot) {
+  cam = camera::CameraConfig{o.width, o.height, o.hfov_deg, o.pitch_deg};
+  if (auto err = camera::validate(cam)) return err;
+  pilot = PilotConfig{};
+  pilot.speed_m_s = o.speed_m_s;
+  return validate(pilot);
+}
+
 std::string json_escape(const std::string& s) {
   std::string out;
   for (char c : s) {
@@ -510,11 +519,9 @@ std::optional<std::string> collect(const Options& o, Summary& summary,
   summary = Summary{};
   const double wall0 = wall_now_s();
   const double cpu0 = cpu_now_s();
-  camera::CameraConfig cam_cfg{o.width, o.height, o.hfov_deg, o.pitch_deg};
-  if (auto err = camera::validate(cam_cfg)) return *err;
+  camera::CameraConfig cam_cfg;
   PilotConfig pilot_cfg;
-  pilot_cfg.speed_m_s = o.speed_m_s;
-  if (auto err = validate(pilot_cfg)) return *err;
+  if (auto err = configs(o, cam_cfg, pilot_cfg)) return err;
   DatasetOut out;
   if (auto err = out.open(o)) return err;
 
@@ -732,11 +739,9 @@ std::optional<std::string> relabel(const Options& o, Summary& summary, const std
   summary = Summary{};
   const double wall0 = wall_now_s();
   const double cpu0 = cpu_now_s();
-  camera::CameraConfig cam_cfg{o.width, o.height, o.hfov_deg, o.pitch_deg};
-  if (auto err = camera::validate(cam_cfg)) return *err;
+  camera::CameraConfig cam_cfg;
   PilotConfig pilot_cfg;
-  pilot_cfg.speed_m_s = o.speed_m_s;
-  if (auto err = validate(pilot_cfg)) return *err;
+  if (auto err = configs(o, cam_cfg, pilot_cfg)) return err;
   std::vector<std::string> dirs;
   if (auto err = expand_sources(o.relabel, dirs)) return err;
   std::vector<FlightSource> sources(dirs.size());
