@@ -8,7 +8,10 @@ it) whose --help offers --autonomous, the int8 model then flies 60 s in autonomo
 that step is skipped with a message. In sanitized builds (NN_TRAIN_SANITIZED=1, set by
 tests/nn_train/CMakeLists.txt when CANOPY_SANITIZE is on, as in the sitl-asan preset) the
 renderer and firmware run several times slower: the flight then holds auto for 15 s (the same
-mission with a shorter hold) and the distance it must cover scales with the time.
+mission with a shorter hold) and the distance it must cover scales with the time. Then one
+DAgger round (docs/training.md §3), when canopy-evaluate sits next to the launcher: an
+evaluation flight of the same length, `canopy-collect --relabel` of its poses, and one epoch
+of train.py on both sets from the first model (--init).
 Asserts the pipeline runs, not the metrics.
 usage: test_pipeline_ci.py CANOPY_COLLECT MTRL_QUANTIZE MTRL_INFER [CANOPY]
 """
@@ -105,6 +108,28 @@ else:
         tail = rows[rows["t_s"] >= rows["t_s"][-1] - FLIGHT_S]
         moved = float(np.max(np.hypot(tail["n_m"] - tail["n_m"][0], tail["e_m"] - tail["e_m"][0])))
         nntest.check(moved >= MOVED_M, "autonomous %d s: the vehicle moved %.2f m from where auto began (>= %.2f)" % (FLIGHT_S, moved, MOVED_M))
+
+        # ---- one DAgger round, CI-sized: evaluate flight -> relabel -> fine-tune (--init) ------
+        evaluate = os.path.join(os.path.dirname(canopy), "canopy-evaluate")
+        if not os.access(evaluate, os.X_OK):
+            print("DAgger step SKIPPED: %s not built" % evaluate)
+        else:
+            ev = os.path.join(work, "eval")
+            nntest.run([evaluate, "--methods", "mtrl", "--model", "mtrl=" + i8, "--envs", "forest", "--seeds", "3",
+                        "--seconds", str(FLIGHT_S), "--no-plots", "--out", ev], timeout=600)
+            dag = os.path.join(work, "dagger")
+            nntest.run([collect, "--relabel", ev, "--out", dag, "--quiet"], timeout=120)
+            dd = ds.Dataset(dag)
+            # track.csv has 10 rows per second; the safety pilot's rows are left out
+            nntest.check(FLIGHT_S * 10 // 2 <= len(dd) <= FLIGHT_S * 10 + 10 and "yaw_deg" in dd.columns,
+                         "relabelled %d poses of the %d s evaluation flight" % (len(dd), FLIGHT_S))
+            run2 = os.path.join(work, "run2")
+            r = nntest.py("train.py", "--data", data, "--data", dag, "--val", data, "--run", run2, "--epochs", "1",
+                          "--threads", "1", "--batch", "16", "--init", os.path.join(run, "checkpoint.pt"), timeout=300)
+            h2 = json.load(open(os.path.join(run2, "history.json")))
+            nntest.check(h2.get("init") and h2["train_frames"] == len(d) + len(dd) and math.isfinite(h2["epochs"][0]["val_loss"]),
+                         "fine-tuned from the first model on %d + %d frames: validation loss %.5f" % (
+                             len(d), len(dd), h2["epochs"][0]["val_loss"]))
 shutil.rmtree(work)
 print("total %.1f s" % (time.time() - t0))
 print("PASS")
