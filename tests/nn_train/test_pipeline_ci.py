@@ -41,19 +41,22 @@ FULL_FLIGHT_S = 60        # the mission's hold in autonomous mode
 FLIGHT_S = 15 if SANITIZED else FULL_FLIGHT_S
 MOVED_PER_FULL_M = 1.0    # the vehicle must get this far from where autonomous mode began in 60 s
 MOVED_M = MOVED_PER_FULL_M * FLIGHT_S / FULL_FLIGHT_S
+# Sanitized tools are several times slower, and ctest -j2 runs this beside other heavy tests: a
+# 1-minute collection took over 120 s in sitl-asan. Every step's timeout is scaled by this.
+SLOW = 5 if SANITIZED else 1
 
 t0 = time.time()
 work = nntest.workdir("pipeline")
 data = os.path.join(work, "forest1")
 nntest.run([collect, "--env", "forest", "--seed", "3", "--minutes", "1", "--size", "64x64", "--quiet", "--out", data],
-           timeout=120)
+           timeout=120 * SLOW)
 d = ds.Dataset(data)
 nntest.check(len(d) >= 1000 and "yaw_deg" in d.columns, "collected %d labelled frames with yaw_deg" % len(d))
 
 run = os.path.join(work, "run")
 flt = os.path.join(work, "float.mtrl")
 r = nntest.py("train.py", "--data", data, "--run", run, "--epochs", "1", "--threads", "1", "--batch", "16",
-              "--export", flt, timeout=300)
+              "--export", flt, timeout=300 * SLOW)
 nntest.check("labels: heading frame" in r.stdout, "train.py trains on heading-frame labels")
 hist = json.load(open(os.path.join(run, "history.json")))
 ep = hist["epochs"][0]
@@ -61,7 +64,7 @@ nntest.check(len(hist["epochs"]) == 1 and math.isfinite(ep["val_loss"]),
              "one epoch: train loss %.5f, validation loss %.5f (before %.5f)" % (ep["train_loss_last_pass"], ep["val_loss"], hist["initial_val_loss"]))
 
 i8 = os.path.join(work, "int8.mtrl")
-nntest.run([quantize, "--model", flt, "--calib", data, "--frames", "200", "--out", i8, "--quiet"], timeout=300)
+nntest.run([quantize, "--model", flt, "--calib", data, "--frames", "200", "--out", i8, "--quiet"], timeout=300 * SLOW)
 nntest.check(os.path.getsize(i8) < os.path.getsize(flt), "quantised: %d bytes (float %d)" % (os.path.getsize(i8), os.path.getsize(flt)))
 ppm = os.path.join(work, "frame.ppm")
 ds.write_ppm(ppm, d.image(len(d) // 2))
@@ -95,7 +98,7 @@ else:
         summary = os.path.join(work, "flight.json")
         csv_path = os.path.join(work, "flight.csv")
         nntest.run([canopy, "run", "--autonomous", "--env", "forest", "--model", i8, "--script", mission_file,
-                    "--json", summary, "--csv", csv_path, "--quiet"], timeout=600)
+                    "--json", summary, "--csv", csv_path, "--quiet"], timeout=600 * SLOW)
         s = json.load(open(summary))
         mission = s.get("mission") or next((v["mission"] for v in s.values() if isinstance(v, dict) and "mission" in v), None)
         nntest.check(mission is not None and mission.get("done") and all(st.get("completed") for st in mission.get("steps", [])),
@@ -116,16 +119,16 @@ else:
         else:
             ev = os.path.join(work, "eval")
             nntest.run([evaluate, "--methods", "mtrl", "--model", "mtrl=" + i8, "--envs", "forest", "--seeds", "3",
-                        "--seconds", str(FLIGHT_S), "--no-plots", "--out", ev], timeout=600)
+                        "--seconds", str(FLIGHT_S), "--no-plots", "--out", ev], timeout=600 * SLOW)
             dag = os.path.join(work, "dagger")
-            nntest.run([collect, "--relabel", ev, "--out", dag, "--quiet"], timeout=120)
+            nntest.run([collect, "--relabel", ev, "--out", dag, "--quiet"], timeout=120 * SLOW)
             dd = ds.Dataset(dag)
             # track.csv has 10 rows per second; the safety pilot's rows are left out
             nntest.check(FLIGHT_S * 10 // 2 <= len(dd) <= FLIGHT_S * 10 + 10 and "yaw_deg" in dd.columns,
                          "relabelled %d poses of the %d s evaluation flight" % (len(dd), FLIGHT_S))
             run2 = os.path.join(work, "run2")
             r = nntest.py("train.py", "--data", data, "--data", dag, "--val", data, "--run", run2, "--epochs", "1",
-                          "--threads", "1", "--batch", "16", "--init", os.path.join(run, "checkpoint.pt"), timeout=300)
+                          "--threads", "1", "--batch", "16", "--init", os.path.join(run, "checkpoint.pt"), timeout=300 * SLOW)
             h2 = json.load(open(os.path.join(run2, "history.json")))
             nntest.check(h2.get("init") and h2["train_frames"] == len(d) + len(dd) and math.isfinite(h2["epochs"][0]["val_loss"]),
                          "fine-tuned from the first model on %d + %d frames: validation loss %.5f" % (
