@@ -349,6 +349,14 @@ int main(int argc, char** argv) {
       boards::sitl::camera_link::LinkError why{};
       if (camera.try_open(why)) {
         std::fprintf(stderr, "canopy-fw: camera slot %s opened\n", opt.camera_name.c_str());
+      } else if (why == boards::sitl::camera_link::LinkError::kBadVersion && !camera_warned) {
+        camera_warned = true;
+        std::fprintf(stderr,
+                     "canopy-fw: camera slot %s has layout version %u, this canopy-fw reads "
+                     "version %u: %s. Still retrying (a canopy-sim of this build re-creates it).\n",
+                     opt.camera_name.c_str(), camera.reader().found_version(),
+                     boards::sitl::camera_link::kVersion,
+                     boards::sitl::camera_link::link_error_name(why));
       } else if (!camera_warned && steady.now_us() >= camera_warn_us) {
         camera_warned = true;
         std::fprintf(stderr,
@@ -395,6 +403,7 @@ int main(int argc, char** argv) {
       if (!step) continue;
       last_step_sample_us = step_time;
       clock.begin_step(step_time);
+      camera.begin_step(step_time);   // frames published after the sample time stay unseen
       if (clock.last_lateness_us() > 0 && clock.late_steps() <= kLateStepsReported) {
         std::fprintf(stderr,
                      "canopy-fw: deadline: step t=%.3f s starts %llu us late (the work before it "
@@ -445,5 +454,12 @@ int main(int argc, char** argv) {
                node.rx_stats().total_rejected(), s.accepted_count(dronecan_node::Input::kImu));
   netlog.flush();
   print_summary(core, clock);
+  if (have_camera) {
+    const auto& cr = camera.reader();
+    std::fprintf(stderr, "canopy-fw: camera slot %s: last frame %llu, torn_reads=%llu overrun_reads=%llu\n",
+                 opt.camera_name.c_str(), static_cast<unsigned long long>(cr.last_sequence()),
+                 static_cast<unsigned long long>(cr.torn_reads()),
+                 static_cast<unsigned long long>(cr.overrun_reads()));
+  }
   return exit_code;
 }

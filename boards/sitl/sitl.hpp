@@ -107,10 +107,15 @@ class DeadlineClock final : public hal::Clock {
 };
 
 // ---- camera ----------------------------------------------------------------------------------
-// hal::Camera over the sitl/camera_link slot NAME. canopy-fw usually starts before canopy-sim
-// creates the slot: until try_open() succeeds grab() says kNoData (the network slot counts
-// no_frame, autonomous mode holds). A frame whose size is not the model's input is refused
-// (kFault) and remembered in size_mismatch() so the board can stop with the reason.
+// hal::Camera over the sitl/camera_link slot NAME, in the lockstep: begin_step(t) with each
+// step's sample time (the RawIMU timestamp), and grab() returns the newest frame the simulator
+// published at or before t (never one it has already written for a later step), so the frame a
+// step gets is a function of the simulation, not of scheduling. The simulator creates the slot
+// before its first RawIMU; grab() opens it (one attempt) when it is not open yet, so the first
+// frame a step can see does not depend on the board's wall-clock retries either. Until then
+// grab() says kNoData (the network slot counts no_frame, autonomous mode holds). A frame whose
+// size is not the model's input is refused (kFault) and remembered in size_mismatch() so the
+// board can stop with the reason.
 class SlotCamera final : public hal::Camera {
  public:
   void configure(const std::string& name, int expect_w, int expect_h) {
@@ -121,16 +126,21 @@ class SlotCamera final : public hal::Camera {
   // One attempt to map the slot (no wait). True once open.
   bool try_open(camera_link::LinkError& why);
   bool is_open() const { return open_; }
+  // The lockstep time of the step about to run (the RawIMU sample time, not the deadline
+  // clock's possibly later start): frames published after it stay unseen in this step.
+  void begin_step(uint64_t sample_us) { step_us_ = sample_us; }
   hal::ReadStatus grab(hal::CameraFrame& out) override;
   bool size_mismatch() const { return mismatch_; }
   uint32_t bad_width() const { return bad_w_; }
   uint32_t bad_height() const { return bad_h_; }
   const std::string& name() const { return name_; }
+  const camera_link::FrameReader& reader() const { return reader_; }
 
  private:
   camera_link::FrameReader reader_;
   std::string name_;
   int expect_w_ = 0, expect_h_ = 0;
+  uint64_t step_us_ = 0;
   bool open_ = false;
   bool mismatch_ = false;
   uint32_t bad_w_ = 0, bad_h_ = 0;

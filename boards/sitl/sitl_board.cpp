@@ -223,8 +223,12 @@ bool SlotCamera::try_open(camera_link::LinkError& why) {
 }
 
 hal::ReadStatus SlotCamera::grab(hal::CameraFrame& out) {
+  if (!open_ && !name_.empty()) {
+    camera_link::LinkError why{};
+    (void)try_open(why);   // the board's retry loop reports why it stays closed
+  }
   if (!open_) return hal::ReadStatus::kNoData;
-  const hal::ReadStatus st = reader_.grab(out);
+  const hal::ReadStatus st = reader_.grab_at(step_us_, out);
   if (st != hal::ReadStatus::kNew) return st;
   if (out.width != expect_w_ || out.height != expect_h_) {
     if (!mismatch_) {

@@ -514,9 +514,13 @@ void Sim::after_step() {
 
 void Sim::camera_step() {
   const RigidState& s = air_->state();
+  // Called after the physics step to t_k and before the RawIMU of t_k goes out: a frame
+  // published at t_k is in the slot, stamped t_k, before the firmware's step t_k can look, and
+  // the firmware's SITL camera never shows it to an earlier step (camera_link's lockstep).
   if (camera_->in_flight() && s.time_us >= camera_publish_us_) {
     const std::optional<camera::AsyncRenderer::Frame> f = camera_->finish();
-    if (camera_writer_.write(f->time_us, o_.camera_width, o_.camera_height, f->bgr) != camera_link::LinkError::kNone)
+    if (camera_writer_.write(f->time_us, s.time_us, o_.camera_width, o_.camera_height, f->bgr) !=
+        camera_link::LinkError::kNone)
       ++camera_write_errors_;
     ++camera_frames_;
   }
