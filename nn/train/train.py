@@ -4,7 +4,7 @@
   /usr/bin/python3 nn/train/train.py --data DIR [--data DIR2 ...] --run RUNDIR [--val DIR]
       [--preset f405] [--epochs E] [--max-frames N] [--batch 16] [--threads 2] [--ckpt-every 200]
       [--resume | --init CHECKPOINT] [--export float.mtrl] [--arch mtrl|pilotnet]
-      [--labels auto|heading|world]
+      [--labels auto|heading|world] [--augment none|photometric]
 
 Several --data folders are trained as one set, their union in the order given (the default
 validation split is the last 10% of that union); each gets its label frame separately, and all
@@ -15,6 +15,8 @@ heads left as loaded (fine-tuning, e.g. DAgger rounds).
 --labels heading (the default, "auto", for data with a yaw_deg column such as canopy-collect's)
 trains on the motion in the vehicle's heading frame (nn/train/labels.py); world keeps the
 dataset's NED labels. --arch pilotnet trains the single-tower comparator (model.PilotNet).
+--augment photometric changes each training frame's exposure, white balance and contrast (and
+makes some grey) before the step; labels, validation and test frames are left as they are.
 
 RUNDIR receives checkpoint.pt (every --ckpt-every steps and at each epoch end, written
 atomically), best.pt (the epoch-end checkpoint with the lowest validation loss so far),
@@ -35,6 +37,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import augment as aug    # noqa: E402
 import dataset as dsmod  # noqa: E402
 import labels as lab     # noqa: E402
 import model as mdl      # noqa: E402
@@ -191,6 +194,8 @@ def main(argv=None):
     ap.add_argument("--resume", action="store_true", help="continue from RUN/checkpoint.pt")
     ap.add_argument("--init", metavar="CHECKPOINT",
                     help="start from this earlier run's weights (best.pt/checkpoint.pt): fresh optimiser, epoch 0")
+    ap.add_argument("--augment", default="none", choices=aug.MODES,
+                    help="photometric: random exposure, white balance, contrast and grey per training frame (augment.py)")
     ap.add_argument("--export", help="write the float model file here when training ends")
     ap.add_argument("--progress-period", type=float, default=PROGRESS_PERIOD_S)
     a = ap.parse_args(argv)
@@ -294,6 +299,9 @@ def main(argv=None):
             print("error: --resume: checkpoint trained on %d frames in batches of %d; now %d / %d" % (
                 ckpt["n_train"], ckpt["batch"], n_train, a.batch), file=sys.stderr)
             return 1
+        if hist.get("augment", "none") != a.augment:
+            print("error: --resume: checkpoint trained with --augment %s; now %s" % (hist.get("augment", "none"), a.augment), file=sys.stderr)
+            return 1
         print("resuming %s: epoch %d, batch %d, step %d" % (ckpt_path, epoch + 1, pos, step), flush=True)
     else:
         if init is not None:
@@ -312,7 +320,7 @@ def main(argv=None):
                     init=os.path.abspath(a.init) if a.init else None,
                     val=os.path.abspath(a.val) if a.val else None,
                     train_frames=n_train, val_frames=len(val_rows), batch=a.batch, lr=a.lr,
-                    threads=a.threads, epochs=[], train_seconds=0.0)
+                    threads=a.threads, augment=a.augment, epochs=[], train_seconds=0.0)
         l0, _ = evaluate(net, val_data, val_rows, weights, 64)
         hist["initial_val_loss"] = l0
         med = torch.from_numpy(np.median(train_ds.labels[train_rows], axis=0)).float()
@@ -340,7 +348,7 @@ def main(argv=None):
         t_epoch = time.time()
         while pos < len(bl):
             b = bl[pos]
-            x = to_tensor(train_ds.images(b))
+            x = to_tensor(aug.apply(a.augment, train_ds.images(b), aug.batch_rng(a.seed, epoch, pos)))
             y = torch.from_numpy(train_ds.labels[b])
             loss = mdl.weighted_l1(net(x), y, weights)
             opt.zero_grad()
