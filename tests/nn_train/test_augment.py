@@ -2,8 +2,9 @@
 """Photometric augmentation (nn/train/augment.py, train.py --augment photometric):
 - the result keeps shape and dtype, and stays within the pixel range, on frames at 0 and 255;
 - it changes frames (exposure both darker and brighter than the input occurs over a batch),
-  draws one gain per frame (a flat frame stays flat), and makes about GRAY_P of frames grey
-  (three equal channels) while colour frames keep unequal channels;
+  draws one gain per frame (a flat frame stays flat), permutes the colour channels of about
+  PERMUTE_P of frames, and makes about GRAY_P of frames grey (three equal channels) while
+  colour frames keep unequal channels;
 - the same (seed, epoch, position) gives the same batch, another position another batch;
 - "none" returns the frames untouched; wrong dtype/shape and unknown modes are refused;
 - train.py --augment photometric trains (history.json records it, the loss is finite and
@@ -31,7 +32,7 @@ frames = np.empty((N, 16, 16, 3), dtype=np.uint8)
 for k in range(N):
     frames[k, ..., 0] = (xx * 8 + k) % 200 + 20
     frames[k, ..., 1] = (yy * 6 + 3 * k) % 150 + 40
-    frames[k, ..., 2] = 90
+    frames[k, ..., 2] = 30      # the darkest channel by far, unless the channels are permuted
 out = aug.photometric(frames, aug.batch_rng(1, 0, 0))
 nntest.check(out.shape == frames.shape and out.dtype == np.uint8, "shape and dtype kept")
 nntest.check(not np.array_equal(out, frames), "frames are changed")
@@ -41,6 +42,10 @@ grey = (out[..., 0] == out[..., 1]).all(axis=(1, 2)) & (out[..., 1] == out[..., 
 frac = grey.mean()
 nntest.check(abs(frac - aug.GRAY_P) < 0.07, "about %.0f %% of frames grey (%.1f %%)" % (100 * aug.GRAY_P, 100 * frac))
 nntest.check((out[~grey][..., 0] != out[~grey][..., 2]).any(axis=(1, 2)).all(), "colour frames keep unequal channels")
+means = out[~grey].reshape(-1, 256, 3).astype(float).mean(axis=1)
+moved = (means[:, 2] > means[:, :2].min(axis=1)).mean()   # gains alone never lift channel 2 that far
+expect = aug.PERMUTE_P * 4 / 5                          # 4 of the 5 other orders move channel 2
+nntest.check(abs(moved - expect) < 0.1, "channels permuted in about %.0f %% of colour frames (%.1f %%)" % (100 * expect, 100 * moved))
 
 flat = np.full((64, 8, 8, 3), 100, dtype=np.uint8)
 f = aug.photometric(flat, aug.batch_rng(2, 0, 0))
