@@ -8,3 +8,4 @@ add_executable(canopy-fw main.cpp)
 target_compile_options(canopy-fw PRIVATE ${CANOPY_WARNINGS} -fno-exceptions -fno-rtti)
 target_link_libraries(canopy-fw PRIVATE canopy::board_sitl canopy::flight canopy::dronecan_node
                       canopy::socketcan)
+canopy_test(board_sitl_camera_test SOURCES slot_camera_test.cpp DEPS canopy::board_sitl)
