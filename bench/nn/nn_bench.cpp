@@ -88,6 +88,28 @@ void BM_PaperInt8Optimised(benchmark::State& state) {
   state.SetItemsProcessed(state.iterations() * preset_macs(kPresetPaper));
 }
 
+// f405 preset (what canopy-fw runs in SITL autonomous mode): one whole int8 inference, random
+// model of the preset (the shipped models have the same shapes, so the same cost).
+void BM_F405Int8Optimised(benchmark::State& state) {
+  static const std::vector<std::byte> bytes = tools::encode_int8_model(tools::random_int8_model(kPresetF405, kSeed));
+  static const tools::AlignedBytes file = tools::to_aligned(bytes);
+  const format::ModelView view = *format::decode(file.span(), kPresetF405);
+  tools::Image img;
+  img.h = kPresetF405.input_h;
+  img.w = kPresetF405.input_w;
+  img.bgr.resize(static_cast<std::size_t>(input_shape(kPresetF405).count()));
+  for (std::size_t i = 0; i < img.bgr.size(); ++i) img.bgr[i] = static_cast<uint8_t>((i * 7919u) >> 5);
+  tools::AlignedBytes arena(Int8Engine::arena_bytes(kPresetF405));
+  Int8Engine e;
+  if (!e.prepare(view, arena.span())) state.SkipWithError("prepare failed");
+  Outputs o{};
+  for (auto _ : state) {
+    (void)e.run(img.view(), o);
+    benchmark::DoNotOptimize(o);
+  }
+  state.SetItemsProcessed(state.iterations() * preset_macs(kPresetF405));
+}
+
 // The three conv layers of one tower only (compute-bound part): conv2 of the paper preset.
 void BM_PaperConv2Optimised(benchmark::State& state) {
   const LayerSpec s = layer_spec(kPresetPaper, 0, 1);
@@ -166,6 +188,7 @@ void BM_PeakVpmaddwdLoop(benchmark::State& state) {
 BENCHMARK(BM_PaperFloatReference)->Unit(benchmark::kMillisecond)->Iterations(3);
 BENCHMARK(BM_PaperInt8Reference)->Unit(benchmark::kMillisecond)->Iterations(3);
 BENCHMARK(BM_PaperInt8Optimised)->Unit(benchmark::kMillisecond)->MinTime(1.0);
+BENCHMARK(BM_F405Int8Optimised)->Unit(benchmark::kMicrosecond)->MinTime(1.0);
 BENCHMARK(BM_PaperConv2Optimised)->Unit(benchmark::kMillisecond)->MinTime(1.0);
 BENCHMARK(BM_PeakVpmaddwdLoop)->Unit(benchmark::kMillisecond)->MinTime(0.5);
 

@@ -166,6 +166,7 @@ class Int8Engine {
 
   const format::ModelView* model_ = nullptr;
   std::span<std::byte> arena_;
+  ArenaPlan plan_{};   // plan_fused_int8(preset), kept from prepare()
   Int8Prepared prep_{};
   Outputs outputs_{};
   // Job cursor: tower, layer, unit (pooled output row for conv, output block for dense).

@@ -41,6 +41,7 @@ Status<EngineError> Int8Engine::prepare(const format::ModelView& model, std::spa
   }
   model_ = &model;
   arena_ = arena;
+  plan_ = plan;
   return {};
 }
 
@@ -60,8 +61,7 @@ Status<EngineError> Int8Engine::start(const ImageView& image) {
   if (model_ == nullptr) return engine_fail(EngineErrorCode::not_prepared, "prepare() first");
   const Preset& p = *model_->preset;
   if (auto s = check_image(p, image); !s) return s;
-  const ArenaPlan plan = plan_fused_int8(p);
-  int8_t* input = region_ptr<int8_t>(arena_, plan.input);
+  int8_t* input = region_ptr<int8_t>(arena_, plan_.input);
   const int64_t n = input_shape(p).count();
   for (int64_t i = 0; i < n; ++i) input[i] = prep_.input_lut[image.bgr[i]];
   tower_ = 0;
@@ -73,7 +73,7 @@ Status<EngineError> Int8Engine::start(const ImageView& image) {
 
 void Int8Engine::do_unit(uint64_t& macs) {
   const Preset& p = *model_->preset;
-  const ArenaPlan plan = plan_fused_int8(p);
+  const ArenaPlan& plan = plan_;
   const LayerSpec s = layer_spec(p, tower_, layer_);
   const Int8Layer& L = prep_.layers[static_cast<std::size_t>(tower_)][static_cast<std::size_t>(layer_)];
   int8_t* slot_a = region_ptr<int8_t>(arena_, plan.slot_a);

@@ -168,6 +168,12 @@ void gemm_row_portable(const int16_t* col, int pixels, int depth, int depth_pad,
 #endif
 
 #if defined(__AVX2__)
+// Low two bytes of v to dst (one pixel's channel pair).
+inline void store_pair(int8_t* dst, uint64_t v) {
+  const auto two = static_cast<uint16_t>(v);
+  __builtin_memcpy(dst, &two, sizeof two);
+}
+
 // out[p][c] for p < pixels, c < cout.
 void gemm_row(const int16_t* col, int pixels, int depth, int depth_pad, const int8_t* w,
               int cout, const Requant& q, int8_t* out) {
@@ -184,16 +190,18 @@ void gemm_row(const int16_t* col, int pixels, int depth, int depth_pad, const in
       const __m256i sums = dot_4x2_sums(w0, w0 + depth, x0, x1, x2, x3, depth);
       const __m256i v = requant8(sums, pair(q.bias + c), pair(q.multiplier + c), pair(q.shift + c),
                                  q.output_zp, q.act_min, q.act_max);
-      // Values are already in [-128, 127]: pack to bytes, lane pairs = one pixel's 2 channels.
+      // Values are already in [-128, 127]: pack to bytes, lane pairs = one pixel's 2 channels;
+      // the 8 bytes in one register, then one 2-byte store per pixel.
       const __m256i b16 = _mm256_packs_epi32(v, v);
       const __m256i b8 = _mm256_packs_epi16(b16, b16);
       const auto lo = static_cast<uint32_t>(_mm_cvtsi128_si32(_mm256_castsi256_si128(b8)));
       const auto hi = static_cast<uint32_t>(_mm_cvtsi128_si32(_mm256_extracti128_si256(b8, 1)));
-      const uint16_t pairs[4] = {static_cast<uint16_t>(lo), static_cast<uint16_t>(lo >> 16),
-                                 static_cast<uint16_t>(hi), static_cast<uint16_t>(hi >> 16)};
-      for (int i = 0; i < kPixelBlock; ++i) {
-        __builtin_memcpy(out + static_cast<int64_t>(p + i) * cout + c, &pairs[i], 2);
-      }
+      const uint64_t bytes = uint64_t{lo} | (uint64_t{hi} << 32);
+      int8_t* o = out + static_cast<int64_t>(p) * cout + c;
+      store_pair(o, bytes);
+      store_pair(o + cout, bytes >> 16);
+      store_pair(o + 2 * static_cast<int64_t>(cout), bytes >> 32);
+      store_pair(o + 3 * static_cast<int64_t>(cout), bytes >> 48);
 #else
       int32_t acc[kPixelBlock * kChannelBlock];
       dot_4x2(w0, w0 + depth, x0, x1, x2, x3, depth, acc);
@@ -242,9 +250,9 @@ int64_t conv_pool_row_optimised_int8(Shape3 in_shape, const int8_t* in, int32_t 
   if (kPadShallowWeights && depth != depth_pad &&
       static_cast<int64_t>(cout) * depth_pad <= kMaxPaddedWeights) {
     for (int c = 0; c < cout; ++c) {
-      for (int k = 0; k < depth_pad; ++k) {
-        padded[c * depth_pad + k] = k < depth ? weight[static_cast<int64_t>(c) * depth + k] : int8_t{0};
-      }
+      int8_t* row = padded + c * depth_pad;
+      __builtin_memcpy(row, weight + static_cast<int64_t>(c) * depth, static_cast<std::size_t>(depth));
+      for (int k = depth; k < depth_pad; ++k) row[k] = 0;
     }
     w = padded;
     gemm_depth = depth_pad;

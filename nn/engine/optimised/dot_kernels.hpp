@@ -94,8 +94,9 @@ inline __m256i requant8(__m256i acc, __m256i bias, __m256i mult, __m256i shift, 
   return _mm256_min_epi32(r, _mm256_set1_epi32(hi));
 }
 
-// 4 pixels x 2 channels: lane p * 2 + c = sum_k w_c[k] * x_p[k].
-inline __m256i dot_4x2_sums(const int8_t* w0, const int8_t* w1, const int16_t* x0,
+// 4 pixels x 2 channels: lane p * 2 + c = sum_k w_c[k] * x_p[k]. Always inlined: the conv GEMM
+// calls it once per 8 outputs (a call per block cost ~5 % of an f405 inference).
+[[gnu::always_inline]] inline __m256i dot_4x2_sums(const int8_t* w0, const int8_t* w1, const int16_t* x0,
                             const int16_t* x1, const int16_t* x2, const int16_t* x3, int depth) {
   __m256i a0 = _mm256_setzero_si256();
   __m256i a1 = a0, a2 = a0, a3 = a0, a4 = a0, a5 = a0, a6 = a0, a7 = a0;
