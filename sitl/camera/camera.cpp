@@ -15,7 +15,19 @@ using env::Material;
 
 constexpr double kDegToRad = 3.14159265358979323846 / 180.0;
 constexpr int kMaxSide = 4096;
-constexpr int kTile = 8;   // pixels per side of the coherent-ray tiles
+// Coherent-ray tiles: pixel columns and rows per tile. Narrow tiles keep the per-tile primitive
+// lists short (most primitives are trunks seen edge-on in a few columns).
+#ifndef CANOPY_CAMERA_TILE_U
+#define CANOPY_CAMERA_TILE_U 8
+#endif
+#ifndef CANOPY_CAMERA_TILE_V
+#define CANOPY_CAMERA_TILE_V 8
+#endif
+constexpr int kTileU = CANOPY_CAMERA_TILE_U;
+constexpr int kTileV = CANOPY_CAMERA_TILE_V;
+// Rays ending within this distance and staying above the highest terrain around the camera
+// cannot meet the ground (the ground cast is skipped for them).
+constexpr float kNearRadiusM = 40.0f;
 
 // Per-environment look: sky, fog, light and the base colour (RGB 0..1) of every material.
 struct Look {
@@ -233,14 +245,14 @@ Camera::Camera(const CameraConfig& config) : config_(config) {
     }
   }
   // Strip planes: through the centre and a pixel-edge column (row) line.
-  tiles_u_ = (config.width + kTile - 1) / kTile;
-  tiles_v_ = (config.height + kTile - 1) / kTile;
+  tiles_u_ = (config.width + kTileU - 1) / kTileU;
+  tiles_v_ = (config.height + kTileV - 1) / kTileV;
   for (int k = 0; k <= tiles_u_; ++k) {
-    const double y = (std::min(k * kTile, config.width) - 0.5 * config.width) / f;
+    const double y = (std::min(k * kTileU, config.width) - 0.5 * config.width) / f;
     col_planes_.push_back((tilt * Eigen::Vector3d(-y, 1.0, 0.0).normalized()).cast<float>());
   }
   for (int k = 0; k <= tiles_v_; ++k) {
-    const double z = (std::min(k * kTile, config.height) - 0.5 * config.height) / f;
+    const double z = (std::min(k * kTileV, config.height) - 0.5 * config.height) / f;
     row_planes_.push_back((tilt * Eigen::Vector3d(-z, 0.0, 1.0).normalized()).cast<float>());
   }
 }
@@ -357,19 +369,31 @@ bool cast_obstacles(const env::Environment& w, const Scratch& s, const uint32_t*
 
 }  // namespace
 
-bool Camera::render(const env::Environment& world, const Eigen::Vector3d& p_ned, const Eigen::Quaterniond& q,
-                    std::span<uint8_t> bgr) const {
-  if (bgr.size() < frame_bytes()) return false;
+struct FramePlan::Impl {
+  const env::Environment* world = nullptr;
+  Eigen::Matrix3f r;
+  V3 o;
+  float near_top = 0, cam_alt = 0, ground_min = 0;
+  Scratch s;
+};
+
+FramePlan::FramePlan() : impl_(std::make_unique<Impl>()) {}
+FramePlan::~FramePlan() = default;
+
+void Camera::plan(const env::Environment& world, const Eigen::Vector3d& p_ned, const Eigen::Quaterniond& q,
+                  FramePlan& plan) const {
+  FramePlan::Impl& fp = *plan.impl_;
   const Look& l = kLooks[static_cast<int>(world.kind())];
-  const env::Kind kind = world.kind();
-  const Eigen::Matrix3f r = q.normalized().toRotationMatrix().cast<float>();
-  const V3 o = p_ned.cast<float>();
-  const float inv_fog = 1.0f / l.fog_m;
+  fp.world = &world;
+  fp.r = q.normalized().toRotationMatrix().cast<float>();
+  fp.o = p_ned.cast<float>();
+  const Eigen::Matrix3f& r = fp.r;
+  const V3& o = fp.o;
   const float range = l.range_m;
 
   // Per-frame candidate lists: primitives within range, binned into the tiles whose column
   // and row strips they touch; every list is nearest first.
-  thread_local Scratch s;
+  Scratch& s = fp.s;
   s.cols.resize(col_planes_.size());
   s.rows.resize(row_planes_.size());
   for (std::size_t k = 0; k < col_planes_.size(); ++k) s.cols[k] = r * col_planes_[k];
@@ -416,22 +440,36 @@ bool Camera::render(const env::Environment& world, const Eigen::Vector3d& p_ned,
       for (int tu = s.c0[i]; tu <= s.c1[i]; ++tu) s.tile_idx[s.fill[static_cast<std::size_t>(tv * tiles_u_ + tu)]++] = static_cast<uint32_t>(i);
   }
 
-  // Highest terrain near the camera: rays ending within near_radius and staying above it
+  // Highest terrain near the camera: rays ending within kNearRadiusM and staying above it
   // cannot meet the ground.
-  constexpr float kNearRadiusM = 40.0f;
+  fp.near_top = static_cast<float>(world.max_ground_height(p_ned.x(), p_ned.y(), kNearRadiusM));
+  fp.cam_alt = -o.z();
+  fp.ground_min = static_cast<float>(world.min_ground_height());
+}
+
+bool Camera::shade_tiles(const FramePlan& plan, int begin, int end, std::span<uint8_t> bgr) const {
+  if (bgr.size() < frame_bytes()) return false;
+  const FramePlan::Impl& fp = *plan.impl_;
+  const env::Environment& world = *fp.world;
+  const Look& l = kLooks[static_cast<int>(world.kind())];
+  const env::Kind kind = world.kind();
+  const Eigen::Matrix3f& r = fp.r;
+  const V3& o = fp.o;
+  const Scratch& s = fp.s;
+  const float inv_fog = 1.0f / l.fog_m;
+  const float range = l.range_m;
   const float near_radius = kNearRadiusM;
-  const auto near_top = static_cast<float>(world.max_ground_height(p_ned.x(), p_ned.y(), kNearRadiusM));
-  const float cam_alt = -o.z();
-  const auto ground_min = static_cast<float>(world.min_ground_height());
+  const float near_top = fp.near_top, cam_alt = fp.cam_alt, ground_min = fp.ground_min;
   uint8_t* out = bgr.data();
-  for (int tv = 0; tv < tiles_v_; ++tv) {
-  for (int tu = 0; tu < tiles_u_; ++tu) {
-    const std::size_t ti = static_cast<std::size_t>(tv * tiles_u_ + tu);
-    const uint32_t* lb = s.tile_idx.data() + s.tile_start[ti];
-    const uint32_t* le = s.tile_idx.data() + s.tile_start[ti + 1];
-    const int v_end = std::min((tv + 1) * kTile, config_.height), u_end = std::min((tu + 1) * kTile, config_.width);
-    for (int v = tv * kTile; v < v_end; ++v) {
-      for (int u = tu * kTile; u < u_end; ++u) {
+  begin = std::max(begin, 0);
+  end = std::min(end, tile_count());
+  for (int ti = begin; ti < end; ++ti) {
+    const int tv = ti / tiles_u_, tu = ti % tiles_u_;
+    const uint32_t* lb = s.tile_idx.data() + s.tile_start[static_cast<std::size_t>(ti)];
+    const uint32_t* le = s.tile_idx.data() + s.tile_start[static_cast<std::size_t>(ti) + 1];
+    const int v_end = std::min((tv + 1) * kTileV, config_.height), u_end = std::min((tu + 1) * kTileU, config_.width);
+    for (int v = tv * kTileV; v < v_end; ++v) {
+      for (int u = tu * kTileU; u < u_end; ++u) {
         const std::size_t px = static_cast<std::size_t>(v) * static_cast<std::size_t>(config_.width) + static_cast<std::size_t>(u);
         const V3 d = r * rays_body_[px];
         env::Hit h;
@@ -469,8 +507,15 @@ bool Camera::render(const env::Environment& world, const Eigen::Vector3d& p_ned,
       }
     }
   }
-  }
   return true;
+}
+
+bool Camera::render(const env::Environment& world, const Eigen::Vector3d& p_ned, const Eigen::Quaterniond& q,
+                    std::span<uint8_t> bgr) const {
+  if (bgr.size() < frame_bytes()) return false;
+  thread_local FramePlan fp;
+  plan(world, p_ned, q, fp);
+  return shade_tiles(fp, 0, tile_count(), bgr);
 }
 
 std::optional<std::string> write_ppm(const std::string& path, int width, int height, std::span<const uint8_t> bgr) {

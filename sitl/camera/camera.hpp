@@ -4,13 +4,15 @@
 // first). Host-only. The ray table is built once per configuration; render() writes into the
 // caller's buffer and, after its first frames on a thread, allocates nothing (per-thread scratch
 // for the per-frame primitive lists); deterministic (no noise that changes between frames).
-// AsyncRenderer renders one frame at a time on its own thread (begin at the capture pose,
-// finish later) so the render overlaps the caller's work; it never changes what is drawn.
+// AsyncRenderer renders one frame at a time off the caller's thread (begin at the capture pose,
+// finish later) so the render overlaps the caller's work; on a machine with more than one CPU it
+// shares each frame's tiles between two threads. It never changes what is drawn.
 #pragma once
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 
+#include <atomic>
 #include <cstdint>
 #include <condition_variable>
 #include <memory>
@@ -35,6 +37,24 @@ struct CameraConfig {
 // Empty when the configuration is usable, else a message naming the bad field.
 std::optional<std::string> validate(const CameraConfig& config);
 
+class Camera;
+
+// Per-frame state of a render split into a plan and tile shading (Camera::plan / shade_tiles):
+// the pose, and the primitives in view binned into per-tile lists. Its storage grows on the first
+// frames and is then reused (no allocation per frame once the lists reach their size).
+class FramePlan {
+ public:
+  FramePlan();
+  ~FramePlan();
+  FramePlan(const FramePlan&) = delete;
+  FramePlan& operator=(const FramePlan&) = delete;
+
+ private:
+  friend class Camera;
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
 class Camera {
  public:
   // Precondition: validate(config) is empty (checked: an invalid config throws
@@ -51,6 +71,17 @@ class Camera {
   // (returns false and writes nothing otherwise).
   bool render(const env::Environment& world, const Eigen::Vector3d& p_ned, const Eigen::Quaterniond& q,
               std::span<uint8_t> bgr) const;
+
+  // render() in two phases, for callers that share a frame between threads: plan() fills `plan`
+  // for the pose (cost: one pass over the world's primitives), then shade_tiles() renders tiles
+  // [begin, end) of the tile_count() tiles (row-major, kTile pixels a side) into `bgr`. Calls on
+  // disjoint tile ranges may run concurrently on one plan (it is only read); a pixel's bytes
+  // depend on nothing but the world and the pose, so any split gives render()'s frame. `world`
+  // must outlive the plan's use; `bgr` must hold frame_bytes() (false, nothing written otherwise).
+  void plan(const env::Environment& world, const Eigen::Vector3d& p_ned, const Eigen::Quaterniond& q,
+            FramePlan& plan) const;
+  bool shade_tiles(const FramePlan& plan, int begin, int end, std::span<uint8_t> bgr) const;
+  int tile_count() const { return tiles_u_ * tiles_v_; }
 
  private:
   CameraConfig config_;
@@ -73,7 +104,9 @@ class Camera {
 // flight at a time; one caller thread (begin/finish/busy are not meant to race each other).
 // The world must outlive the renderer and stay unchanged (Environment is const after
 // generation). The thread starts in the constructor and is joined in the destructor (after
-// the frame in flight, if any, completes).
+// the frame in flight, if any, completes). With more than one CPU a helper thread shades tiles of
+// the same frame (tiles handed out one at a time through an atomic counter, so a helper that is
+// slow to wake costs nothing but the tiles it does not take).
 class AsyncRenderer {
  public:
   struct Frame {
@@ -104,9 +137,17 @@ class AsyncRenderer {
 
  private:
   void run();
+  void help();
+  // Shades tiles of generation `gen` until none is left or `gen` is no longer current.
+  void take_tiles(uint32_t gen, std::span<uint8_t> target);
 
   Camera camera_;
   const env::Environment& world_;
+  FramePlan plan_;
+  // Tile hand-out of the frame being shaded: generation (frame count) in the high 32 bits, next
+  // tile in the low 32; tiles_done_ counts the tiles of that generation finished by anyone.
+  std::atomic<uint64_t> work_{0};
+  std::atomic<int> tiles_done_{0};
   std::vector<uint8_t> buf_[2];
   int back_ = 0;                 // buffer the worker writes next (guarded by the protocol)
   Frame job_;                    // pose of the frame in flight
@@ -118,6 +159,10 @@ class AsyncRenderer {
   bool job_ready_ = false;       // guarded by mu_: a job waits for the worker
   bool job_done_ = false;        // guarded by mu_: the worker finished the job
   bool stop_ = false;            // guarded by mu_
+  uint32_t help_gen_ = 0;        // guarded by mu_: generation the helper is asked to join
+  std::span<uint8_t> shade_target_;   // guarded by mu_: that generation's buffer
+  std::condition_variable help_cv_;
+  std::thread helper_;           // not started on a single-CPU machine
   std::thread worker_;           // last member: starts after everything above exists
 };
 
