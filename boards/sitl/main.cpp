@@ -265,7 +265,10 @@ int main(int argc, char** argv) {
     const bool open_now = camera.try_open(why);
     std::fprintf(stderr, "canopy-fw: camera slot %s (/dev/shm/canopy-cam-%s): %s\n",
                  opt.camera_name.c_str(), opt.camera_name.c_str(),
-                 open_now ? "open" : "not there yet, retrying (autonomous mode holds until frames come)");
+                 open_now ? "open"
+                 : why == boards::sitl::camera_link::LinkError::kOpen
+                     ? "not there yet, retrying (autonomous mode holds until frames come)"
+                     : boards::sitl::camera_link::link_error_name(why));
   } else {
     std::fprintf(stderr, "canopy-fw: no --camera: autonomous mode holds (no frames)\n");
   }
@@ -336,6 +339,7 @@ int main(int argc, char** argv) {
   uint64_t next_camera_try_us = 0;
   const uint64_t camera_warn_us = steady.now_us() + kCameraWarnUs;
   bool camera_warned = false;
+  bool camera_said_open = camera.is_open();   // the start-up line said "open" already
   int exit_code = 0;
   std::fprintf(stderr, "canopy-fw: node %u up, waiting for RawIMU (lockstep)\n",
                node.config().node_id);
@@ -348,7 +352,7 @@ int main(int argc, char** argv) {
       next_camera_try_us = steady.now_us() + kCameraRetryUs;
       boards::sitl::camera_link::LinkError why{};
       if (camera.try_open(why)) {
-        std::fprintf(stderr, "canopy-fw: camera slot %s opened\n", opt.camera_name.c_str());
+        // "opened" is said below (the first step asking for a frame may open it too)
       } else if (why == boards::sitl::camera_link::LinkError::kBadVersion && !camera_warned) {
         camera_warned = true;
         std::fprintf(stderr,
@@ -365,6 +369,10 @@ int main(int argc, char** argv) {
                      opt.camera_name.c_str(), boards::sitl::camera_link::link_error_name(why),
                      static_cast<double>(kCameraWarnUs) * 1e-6, opt.camera_name.c_str());
       }
+    }
+    if (have_camera && camera.is_open() && !camera_said_open) {
+      camera_said_open = true;   // opened here or by the first step that asked for a frame
+      std::fprintf(stderr, "canopy-fw: camera slot %s opened\n", opt.camera_name.c_str());
     }
     if (!bus->wait_readable(kIdleWaitUs)) {
       core.poll_cli();
