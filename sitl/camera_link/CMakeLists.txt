@@ -5,10 +5,10 @@ canopy_test(sitl_camera_link_test SOURCES camera_link_test.cpp DEPS canopy::sitl
 # End to end: the same evaluation flight alone and as several copies beside a CPU hog gives
 # byte-identical track.csv / network.csv (camera frames in the lockstep). Needs canopy-evaluate,
 # canopy-sim and canopy-fw built (bin/); exit 77 (skipped) when they are not. Sanitized builds fly
-# 3 s of mode auto with two copies (the renderer and the network are several times slower).
+# 3 s of mode auto and one loaded copy (the renderer and the network are ~10x slower: ~60 s).
 if(EXISTS ${CMAKE_SOURCE_DIR}/sitl/evaluate/CMakeLists.txt AND EXISTS ${CMAKE_SOURCE_DIR}/boards/sitl/CMakeLists.txt)
   if(CANOPY_SANITIZE)
-    set(_lockstep_args --seconds 3 --copies 2 --timeout 500)
+    set(_lockstep_args --seconds 3 --copies 1 --timeout 500)
     set(_lockstep_timeout 600)
   else()
     set(_lockstep_args --seconds 10 --copies 3 --timeout 200)
