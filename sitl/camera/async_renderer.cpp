@@ -2,6 +2,8 @@
 // AsyncRenderer).
 #include "sitl/camera/camera.hpp"
 
+#include <algorithm>
+#include <chrono>
 #include <thread>
 
 namespace canopy::sitl::camera {
@@ -9,14 +11,28 @@ namespace canopy::sitl::camera {
 namespace {
 constexpr uint64_t kTileMask = 0xFFFFFFFFu;   // low half of AsyncRenderer::work_: next tile
 constexpr int kGenShift = 32;                 // high half: generation
+// How long the worker waits for the helper's last tile before shading it itself: this many
+// times the worker's own mean time per tile in the same frame, and at least kMinGrace.
+constexpr double kGraceTiles = 2.0;
+constexpr std::chrono::microseconds kMinGrace{20};
+
+uint64_t closed_work(uint32_t gen, int tiles) {   // generation gen with every tile handed out
+  return (static_cast<uint64_t>(gen) << kGenShift) | static_cast<uint64_t>(tiles);
+}
 }  // namespace
 
 AsyncRenderer::AsyncRenderer(const CameraConfig& config, const env::Environment& world)
     : camera_(config), world_(world) {
   for (auto& b : buf_) b.assign(camera_.frame_bytes(), 0);
-  // Generation 0 is never shaded: a helper that looks before the first frame finds no tile.
-  work_.store(static_cast<uint64_t>(camera_.tile_count()), std::memory_order_relaxed);
-  if (std::thread::hardware_concurrency() > 1) helper_ = std::thread([this] { help(); });
+  const auto tiles = static_cast<std::size_t>(camera_.tile_count());
+  work_.store(closed_work(0, camera_.tile_count()), std::memory_order_relaxed);
+  mine_.assign(tiles, 0);
+  if (std::thread::hardware_concurrency() > 1) {
+    helper_buf_.assign(camera_.frame_bytes(), 0);
+    helper_done_ = std::make_unique<std::atomic<uint32_t>[]>(tiles);
+    for (std::size_t t = 0; t < tiles; ++t) helper_done_[t].store(0, std::memory_order_relaxed);
+    helper_ = std::thread([this] { help(); });
+  }
   worker_ = std::thread([this] { run(); });
 }
 
@@ -63,23 +79,69 @@ std::optional<AsyncRenderer::Frame> AsyncRenderer::finish() {
   return f;
 }
 
-void AsyncRenderer::take_tiles(uint32_t gen, std::span<uint8_t> target) {
-  const auto n = static_cast<uint64_t>(camera_.tile_count());
-  uint64_t w = work_.load(std::memory_order_acquire);
-  for (;;) {
-    // Claim the next tile of this generation, if any is left (a failed exchange reloads w).
-    if ((w >> kGenShift) != gen || (w & kTileMask) >= n) return;
-    if (!work_.compare_exchange_weak(w, w + 1, std::memory_order_acq_rel, std::memory_order_acquire)) continue;
-    const int tile = static_cast<int>(w & kTileMask);
-    camera_.shade_tiles(plan_, tile, tile + 1, target);
-    tiles_done_.fetch_add(1, std::memory_order_release);
-    w = work_.load(std::memory_order_acquire);
+// Worker side of one frame (called without mu_ held).
+void AsyncRenderer::render_job(const Frame& job, std::span<uint8_t> target) {
+  const int n = camera_.tile_count();
+  const uint32_t g = ++gen_;
+  FramePlan& plan = plan_[g % 2];
+  if (!helper_.joinable()) {
+    camera_.plan(world_, job.p_ned, job.q, plan);
+    camera_.shade_tiles(plan, 0, n, target);
+    return;
+  }
+  // plan_[g % 2] last served generation g - 2; the helper may still be inside one of its tiles
+  // only if it claimed it before g - 1 opened (seq_cst: a later claim of g - 2 fails).
+  if (g > 2) {
+    while (helper_active_.load() == g - 2) std::this_thread::yield();
+  }
+  camera_.plan(world_, job.p_ned, job.q, plan);
+  work_.store(static_cast<uint64_t>(g) << kGenShift);   // opens the tiles (plan written before)
+  {
+    const std::lock_guard<std::mutex> lock(mu_);
+    help_gen_ = g;
+  }
+  help_cv_.notify_one();
+
+  const auto t0 = std::chrono::steady_clock::now();
+  int own = 0;
+  uint64_t w = work_.load();
+  while ((w & kTileMask) < static_cast<uint64_t>(n)) {
+    if (!work_.compare_exchange_weak(w, w + 1)) continue;
+    const auto tile = static_cast<int>(w & kTileMask);
+    camera_.shade_tiles(plan, tile, tile + 1, target);
+    mine_[static_cast<std::size_t>(tile)] = 1;
+    ++own;
+    w = work_.load();
+  }
+  // Every tile is handed out. Collect the helper's (at most one still being shaded); one it
+  // has not finished within the grace period is shaded here instead.
+  const auto spent = std::chrono::steady_clock::now() - t0;
+  const auto grace = std::max<std::chrono::steady_clock::duration>(
+      kMinGrace, std::chrono::duration_cast<std::chrono::steady_clock::duration>(spent * kGraceTiles / std::max(own, 1)));
+  for (int t = 0; t < n; ++t) {
+    const auto ti = static_cast<std::size_t>(t);
+    if (mine_[ti]) {
+      mine_[ti] = 0;
+      continue;
+    }
+    const auto deadline = std::chrono::steady_clock::now() + grace;
+    bool done = helper_done_[ti].load(std::memory_order_acquire) == g;
+    while (!done && std::chrono::steady_clock::now() < deadline) {
+      std::this_thread::yield();
+      done = helper_done_[ti].load(std::memory_order_acquire) == g;
+    }
+    if (done) {
+      camera_.copy_tile(t, helper_buf_, target);
+      ++helper_tiles_;
+    } else {
+      camera_.shade_tiles(plan, t, t + 1, target);
+      ++reclaimed_tiles_;
+    }
   }
 }
 
 void AsyncRenderer::run() {
   std::unique_lock<std::mutex> lock(mu_);
-  uint32_t gen = 0;
   for (;;) {
     cv_.wait(lock, [this] { return stop_ || job_ready_; });
     if (job_ready_) {   // a frame begun before the stop request is still rendered
@@ -87,22 +149,7 @@ void AsyncRenderer::run() {
       const Frame job = job_;
       const int target = back_;
       lock.unlock();
-      camera_.plan(world_, job.p_ned, job.q, plan_);
-      // Open the frame's tiles to the helper: plan, target and counters first, then work_.
-      ++gen;
-      tiles_done_.store(0, std::memory_order_relaxed);
-      work_.store(static_cast<uint64_t>(gen) << kGenShift, std::memory_order_release);
-      if (helper_.joinable()) {
-        {
-          const std::lock_guard<std::mutex> hl(mu_);
-          help_gen_ = gen;
-          shade_target_ = buf_[target];
-        }
-        help_cv_.notify_one();
-      }
-      take_tiles(gen, buf_[target]);
-      // Every tile is claimed; wait for the helper's last one (at most one tile's work).
-      while (tiles_done_.load(std::memory_order_acquire) < camera_.tile_count()) std::this_thread::yield();
+      render_job(job, buf_[target]);
       lock.lock();
       job_done_ = true;
       cv_.notify_all();
@@ -113,15 +160,30 @@ void AsyncRenderer::run() {
 }
 
 void AsyncRenderer::help() {
+  const int n = camera_.tile_count();
   std::unique_lock<std::mutex> lock(mu_);
   uint32_t seen = 0;
   for (;;) {
     help_cv_.wait(lock, [&] { return stop_ || help_gen_ != seen; });
     if (stop_) return;
     seen = help_gen_;
-    const std::span<uint8_t> target = shade_target_;
     lock.unlock();
-    take_tiles(seen, target);
+    // Claim tiles of the current generation while any is left. helper_active_ is set before
+    // the claim (seq_cst), so the worker never re-plans a generation whose tile is being shaded.
+    for (;;) {
+      uint64_t w = work_.load();
+      const auto g = static_cast<uint32_t>(w >> kGenShift);
+      if ((w & kTileMask) >= static_cast<uint64_t>(n)) break;
+      helper_active_.store(g);
+      if (!work_.compare_exchange_strong(w, w + 1)) {
+        helper_active_.store(0);
+        continue;
+      }
+      const auto tile = static_cast<int>(w & kTileMask);
+      camera_.shade_tiles(plan_[g % 2], tile, tile + 1, helper_buf_);
+      helper_done_[static_cast<std::size_t>(tile)].store(g, std::memory_order_release);
+      helper_active_.store(0);
+    }
     lock.lock();
   }
 }

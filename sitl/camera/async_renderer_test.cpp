@@ -1,13 +1,17 @@
 // sitl/camera AsyncRenderer: frames equal the synchronous render of the pose given to begin(),
 // whatever the caller does meanwhile; one frame in flight; a returned frame is never written
-// while the next one renders; clean shutdown with a frame in flight.
+// while the next one renders; clean shutdown with a frame in flight; exact frames while busy
+// threads starve the worker and its helper.
 #include "sitl/camera/camera.hpp"
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <thread>
+#include <vector>
 
 namespace canopy::sitl::camera {
 namespace {
@@ -61,6 +65,38 @@ TEST(CameraAsync, FramesEqualTheSynchronousRenderOfTheBegunPoseWhateverTheTiming
     }
     EXPECT_EQ(r.frames(), 8u);
   }
+}
+
+// The helper thread's tiles are copied in or, when it is slow, shaded again by the worker: with
+// busy threads competing for every CPU (so either thread may be descheduled mid-tile) the frames
+// still equal the synchronous render.
+TEST(CameraAsync, FramesStayExactWhileBusyThreadsStarveTheRenderer) {
+  const Environment w = Environment::generate(Kind::kForest, 4);
+  const CameraConfig cfg{64, 48, 90, 0};
+  AsyncRenderer r(cfg, w);
+  const Camera ref(cfg);
+  std::atomic<bool> stop{false};
+  std::vector<std::thread> busy;
+  const unsigned n_busy = std::max(2u, std::thread::hardware_concurrency());
+  for (unsigned i = 0; i < n_busy; ++i) {
+    busy.emplace_back([&stop] {
+      volatile uint64_t x = 0;
+      while (!stop.load(std::memory_order_relaxed)) x = x + 1;
+    });
+  }
+  constexpr int kFrames = 10;
+  for (int k = 0; k < kFrames; ++k) {
+    const Pose pose = pose_at(w, 3 * k);
+    ASSERT_EQ(r.begin(pose.p, pose.q, static_cast<uint64_t>(k)), AsyncRenderer::BeginError::kNone);
+    const std::vector<uint8_t> expected = sync_render(ref, w, pose);
+    const auto f = r.finish();
+    ASSERT_TRUE(f.has_value());
+    EXPECT_TRUE(std::equal(f->bgr.begin(), f->bgr.end(), expected.begin())) << "frame " << k;
+  }
+  stop = true;
+  for (auto& t : busy) t.join();
+  // Tiles counted once each: the helper's copied in, or taken back by the worker.
+  EXPECT_LE(r.helper_tiles() + r.reclaimed_tiles(), static_cast<uint64_t>(kFrames * r.camera().tile_count()));
 }
 
 TEST(CameraAsync, OneFrameInFlightAndFinishWithoutBeginIsEmpty) {

@@ -15,16 +15,10 @@ using env::Material;
 
 constexpr double kDegToRad = 3.14159265358979323846 / 180.0;
 constexpr int kMaxSide = 4096;
-// Coherent-ray tiles: pixel columns and rows per tile. Narrow tiles keep the per-tile primitive
-// lists short (most primitives are trunks seen edge-on in a few columns).
-#ifndef CANOPY_CAMERA_TILE_U
-#define CANOPY_CAMERA_TILE_U 8
-#endif
-#ifndef CANOPY_CAMERA_TILE_V
-#define CANOPY_CAMERA_TILE_V 8
-#endif
-constexpr int kTileU = CANOPY_CAMERA_TILE_U;
-constexpr int kTileV = CANOPY_CAMERA_TILE_V;
+// Coherent-ray tiles: pixel columns and rows per tile (narrower tiles, 1-4 x 8-16, were tried:
+// no faster for the 64x64 forest view, the lists are short already).
+constexpr int kTileU = 8;
+constexpr int kTileV = 8;
 // Rays ending within this distance and staying above the highest terrain around the camera
 // cannot meet the ground (the ground cast is skipped for them).
 constexpr float kNearRadiusM = 40.0f;
@@ -508,6 +502,18 @@ bool Camera::shade_tiles(const FramePlan& plan, int begin, int end, std::span<ui
     }
   }
   return true;
+}
+
+void Camera::copy_tile(int tile, std::span<const uint8_t> from, std::span<uint8_t> to) const {
+  if (tile < 0 || tile >= tile_count() || from.size() < frame_bytes() || to.size() < frame_bytes()) return;
+  const int tv = tile / tiles_u_, tu = tile % tiles_u_;
+  const int u0 = tu * kTileU, u1 = std::min(u0 + kTileU, config_.width);
+  const int v0 = tv * kTileV, v1 = std::min(v0 + kTileV, config_.height);
+  const auto row_bytes = static_cast<std::size_t>(u1 - u0) * 3u;
+  for (int v = v0; v < v1; ++v) {
+    const std::size_t at = (static_cast<std::size_t>(v) * static_cast<std::size_t>(config_.width) + static_cast<std::size_t>(u0)) * 3u;
+    std::copy_n(from.data() + at, row_bytes, to.data() + at);
+  }
 }
 
 bool Camera::render(const env::Environment& world, const Eigen::Vector3d& p_ned, const Eigen::Quaterniond& q,

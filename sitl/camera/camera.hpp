@@ -82,6 +82,8 @@ class Camera {
             FramePlan& plan) const;
   bool shade_tiles(const FramePlan& plan, int begin, int end, std::span<uint8_t> bgr) const;
   int tile_count() const { return tiles_u_ * tiles_v_; }
+  // Copies tile `tile`'s pixels from one frame buffer to another (both frame_bytes()).
+  void copy_tile(int tile, std::span<const uint8_t> from, std::span<uint8_t> to) const;
 
  private:
   CameraConfig config_;
@@ -103,10 +105,13 @@ class Camera {
 // finish() stays valid (and is never written) until the next-but-one finish(). One frame in
 // flight at a time; one caller thread (begin/finish/busy are not meant to race each other).
 // The world must outlive the renderer and stay unchanged (Environment is const after
-// generation). The thread starts in the constructor and is joined in the destructor (after
-// the frame in flight, if any, completes). With more than one CPU a helper thread shades tiles of
-// the same frame (tiles handed out one at a time through an atomic counter, so a helper that is
-// slow to wake costs nothing but the tiles it does not take).
+// generation). The threads start in the constructor and are joined in the destructor (after
+// the frame in flight, if any, completes).
+// With more than one CPU a helper thread shades tiles of the same frame into a buffer of its own
+// (tiles handed out one at a time through an atomic counter); the worker copies the helper's
+// finished tiles into the frame and shades itself any tile the helper has not finished shortly
+// after the worker ran out of tiles (a descheduled helper delays a frame by about two tiles'
+// work, never by a scheduler time slice).
 class AsyncRenderer {
  public:
   struct Frame {
@@ -134,20 +139,31 @@ class AsyncRenderer {
   // flight.
   std::optional<Frame> finish();
   uint64_t frames() const { return frames_; }   // frames finished so far
+  // Tiles of finished frames shaded by the helper / taken back by the worker (tests, tuning;
+  // read them between finish() and the next begin()).
+  uint64_t helper_tiles() const { return helper_tiles_; }
+  uint64_t reclaimed_tiles() const { return reclaimed_tiles_; }
 
  private:
   void run();
   void help();
-  // Shades tiles of generation `gen` until none is left or `gen` is no longer current.
-  void take_tiles(uint32_t gen, std::span<uint8_t> target);
+  void render_job(const Frame& job, std::span<uint8_t> target);
 
   Camera camera_;
   const env::Environment& world_;
-  FramePlan plan_;
-  // Tile hand-out of the frame being shaded: generation (frame count) in the high 32 bits, next
-  // tile in the low 32; tiles_done_ counts the tiles of that generation finished by anyone.
+  // Frame generation g (1, 2, ...) is planned into plan_[g % 2]: a helper still shading a tile
+  // of g - 1 reads the other plan while the worker plans g.
+  FramePlan plan_[2];
+  // Tile hand-out: generation in the high 32 bits, next tile in the low 32 bits.
   std::atomic<uint64_t> work_{0};
-  std::atomic<int> tiles_done_{0};
+  // Generation of the tile the helper is shading (0: none); set before it claims a tile.
+  std::atomic<uint32_t> helper_active_{0};
+  // Per tile: the generation whose pixels the helper finished in helper_buf_.
+  std::unique_ptr<std::atomic<uint32_t>[]> helper_done_;
+  std::vector<uint8_t> helper_buf_;   // the helper's tiles (frame layout)
+  std::vector<uint8_t> mine_;         // worker: tiles it shaded itself this frame
+  uint64_t helper_tiles_ = 0, reclaimed_tiles_ = 0;   // worker-side counts
+
   std::vector<uint8_t> buf_[2];
   int back_ = 0;                 // buffer the worker writes next (guarded by the protocol)
   Frame job_;                    // pose of the frame in flight
@@ -159,9 +175,9 @@ class AsyncRenderer {
   bool job_ready_ = false;       // guarded by mu_: a job waits for the worker
   bool job_done_ = false;        // guarded by mu_: the worker finished the job
   bool stop_ = false;            // guarded by mu_
-  uint32_t help_gen_ = 0;        // guarded by mu_: generation the helper is asked to join
-  std::span<uint8_t> shade_target_;   // guarded by mu_: that generation's buffer
+  uint32_t help_gen_ = 0;        // guarded by mu_: latest generation opened to the helper
   std::condition_variable help_cv_;
+  uint32_t gen_ = 0;             // worker: generation of the frame being rendered
   std::thread helper_;           // not started on a single-CPU machine
   std::thread worker_;           // last member: starts after everything above exists
 };
