@@ -94,13 +94,14 @@ void AsyncRenderer::render_job(const Frame& job, std::span<uint8_t> target) {
   if (g > 2) {
     while (helper_active_.load() == g - 2) std::this_thread::yield();
   }
-  camera_.plan(world_, job.p_ned, job.q, plan);
-  work_.store(static_cast<uint64_t>(g) << kGenShift);   // opens the tiles (plan written before)
+  // Wake the helper first: its wake-up overlaps the plan (it waits for the tiles to open).
   {
     const std::lock_guard<std::mutex> lock(mu_);
     help_gen_ = g;
   }
   help_cv_.notify_one();
+  camera_.plan(world_, job.p_ned, job.q, plan);
+  work_.store(static_cast<uint64_t>(g) << kGenShift);   // opens the tiles (plan written before)
 
   const auto t0 = std::chrono::steady_clock::now();
   int own = 0;
@@ -168,6 +169,9 @@ void AsyncRenderer::help() {
     if (stop_) return;
     seen = help_gen_;
     lock.unlock();
+    // The worker opens generation `seen` once its plan is ready (it always does, also when
+    // stopping): until then the tiles on offer are an older, closed generation's.
+    while ((work_.load() >> kGenShift) < seen) std::this_thread::yield();
     // Claim tiles of the current generation while any is left. helper_active_ is set before
     // the claim (seq_cst), so the worker never re-plans a generation whose tile is being shaded.
     for (;;) {
