@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <stdexcept>
 
 namespace canopy::sitl::camera {
@@ -265,12 +266,34 @@ struct Cand {
   uint32_t prim;
 };
 
+// Strip planes of one direction as separate coordinate arrays, so that the per-candidate dot
+// products over all planes run as one vectorisable loop.
+struct PlaneSet {
+  std::vector<float> x, y, z;
+  static constexpr std::size_t kLanes = 4;   // arrays padded to a multiple (zero normals)
+  std::size_t count = 0;                      // real planes
+  void assign(const std::vector<V3>& planes) {
+    count = planes.size();
+    const std::size_t padded = (count + kLanes - 1) / kLanes * kLanes;
+    x.assign(padded, 0.0f);
+    y.assign(padded, 0.0f);
+    z.assign(padded, 0.0f);
+    for (std::size_t k = 0; k < count; ++k) {
+      x[k] = planes[k].x();
+      y[k] = planes[k].y();
+      z[k] = planes[k].z();
+    }
+  }
+};
 struct Scratch {
   std::vector<Cand> cands;                      // in range, nearest first
+  std::vector<Cand> sorted;                     // sort buffer
+  std::vector<uint64_t> keys;                   // sort keys (distance bits, index)
   std::vector<int> c0, c1, r0, r1;              // per candidate: tile columns/rows touched
   std::vector<uint32_t> tile_idx, tile_start;   // per-tile lists (CSR), nearest first
   std::vector<uint32_t> fill;
   std::vector<V3> cols, rows;                   // strip planes in the world frame
+  PlaneSet col_set, row_set;                    // the same, one array per coordinate
 };
 
 // Capsule containing primitive p (every shape lies within its radius of the segment).
@@ -309,20 +332,36 @@ inline int side(const V3& n, const Cand& c) {
   return 0;
 }
 
+constexpr int kMaxPlanes = kMaxSide + 4;   // a strip per pixel at most, padded to 4 lanes
+
 // Range [k0, k1] of strips between consecutive planes the capsule may touch (strip k lies on
 // the positive side of plane k and the negative side of plane k + 1); k0 > k1 when none.
-void strips(const std::vector<V3>& planes, const Cand& c, int& k0, int& k1) {
-  const int n = static_cast<int>(planes.size()) - 1;
+// Same decisions as side() plane by plane (the dot products are the same expressions).
+void strips(const PlaneSet& planes, const Cand& c, int& k0, int& k1) {
+  constexpr float margin = 2e-3f;   // as side()
+  const int n = static_cast<int>(planes.count) - 1;
+  float lo[kMaxPlanes], hi[kMaxPlanes];
+  const float* px = planes.x.data();
+  const float* py = planes.y.data();
+  const float* pz = planes.z.data();
+  const float ax = c.a.x(), ay = c.a.y(), az = c.a.z(), bx = c.b.x(), by = c.b.y(), bz = c.b.z();
+  constexpr std::size_t kL = PlaneSet::kLanes;
+  for (std::size_t k0l = 0; k0l < planes.x.size(); k0l += kL) {
+    for (std::size_t j = 0; j < kL; ++j) {   // fixed width: the compiler vectorises it
+      const std::size_t k = k0l + j;
+      const float da = px[k] * ax + py[k] * ay + pz[k] * az;
+      const float db = px[k] * bx + py[k] * by + pz[k] * bz;
+      lo[k] = std::min(da, db) - c.r;
+      hi[k] = std::max(da, db) + c.r;
+    }
+  }
   k0 = n;
   k1 = -1;
-  int prev = side(planes[0], c);
   for (int k = 0; k < n; ++k) {
-    const int next = side(planes[static_cast<std::size_t>(k) + 1], c);
-    if (prev != -1 && next != 1) {
-      k0 = std::min(k0, k);
-      k1 = k;
-    }
-    prev = next;
+    // side(plane k) != -1 and side(plane k + 1) != +1.
+    const bool touched = !(hi[k] < -margin) && !(lo[k + 1] > margin);
+    k0 = touched && k < k0 ? k : k0;
+    k1 = touched ? k : k1;
   }
 }
 
@@ -392,6 +431,8 @@ void Camera::plan(const env::Environment& world, const Eigen::Vector3d& p_ned, c
   s.rows.resize(row_planes_.size());
   for (std::size_t k = 0; k < col_planes_.size(); ++k) s.cols[k] = r * col_planes_[k];
   for (std::size_t k = 0; k < row_planes_.size(); ++k) s.rows[k] = r * row_planes_[k];
+  s.col_set.assign(s.cols);
+  s.row_set.assign(s.rows);
   s.cands.clear();
   const auto& prims = world.primitives();
   for (std::size_t k = 0; k < prims.size(); ++k) {
@@ -412,16 +453,26 @@ void Camera::plan(const env::Environment& world, const Eigen::Vector3d& p_ned, c
     c.prim = static_cast<uint32_t>(k);
     s.cands.push_back(c);
   }
-  std::sort(s.cands.begin(), s.cands.end(),
-            [](const Cand& x, const Cand& y) { return x.near_m < y.near_m || (x.near_m == y.near_m && x.prim < y.prim); });
+  // Nearest first, ties by primitive index: near_m >= +0, so its bits order like its value, and
+  // one 64-bit key (bits << 32 | index into cands, which are in primitive order) sorts by both.
+  s.keys.resize(s.cands.size());
+  for (std::size_t i = 0; i < s.cands.size(); ++i) {
+    uint32_t bits;
+    std::memcpy(&bits, &s.cands[i].near_m, sizeof bits);
+    s.keys[i] = (uint64_t{bits} << 32) | i;
+  }
+  std::sort(s.keys.begin(), s.keys.end());
+  s.sorted.resize(s.cands.size());
+  for (std::size_t i = 0; i < s.keys.size(); ++i) s.sorted[i] = s.cands[static_cast<uint32_t>(s.keys[i])];
+  std::swap(s.cands, s.sorted);
   const std::size_t n_tiles = static_cast<std::size_t>(tiles_u_) * static_cast<std::size_t>(tiles_v_);
   const std::size_t n_cands = s.cands.size();
   s.c0.resize(n_cands); s.c1.resize(n_cands); s.r0.resize(n_cands); s.r1.resize(n_cands);
   s.tile_start.assign(n_tiles + 1, 0);
   for (std::size_t i = 0; i < n_cands; ++i) {
-    strips(s.cols, s.cands[i], s.c0[i], s.c1[i]);
+    strips(s.col_set, s.cands[i], s.c0[i], s.c1[i]);
     if (s.c0[i] > s.c1[i]) continue;
-    strips(s.rows, s.cands[i], s.r0[i], s.r1[i]);
+    strips(s.row_set, s.cands[i], s.r0[i], s.r1[i]);
     for (int tv = s.r0[i]; tv <= s.r1[i]; ++tv)
       for (int tu = s.c0[i]; tu <= s.c1[i]; ++tu) ++s.tile_start[static_cast<std::size_t>(tv * tiles_u_ + tu) + 1];
   }
