@@ -40,6 +40,13 @@ constexpr double kFwStopGraceS = 2.0;
 constexpr double kMapGridM = 4.0;              // height samples for the route plots
 constexpr double kMapMarginM = 10.0;           // obstacles shown beyond the fence
 constexpr double kCsvRateHz = 10.0;
+// canopy-fw charges host CPU time against its 1 ms step (boards/sitl DeadlineClock). On a busy
+// virtual machine a step is now and then charged over 1 ms of time the host took, the next
+// step starts late and the flight goes another way (docs/evaluation.md). An evaluation measures
+// the pilot, not the host: at 1 % a step is late only after 100 ms of CPU, so two runs of a
+// flight are byte-identical however many run beside it. Deadlines are measured elsewhere
+// (sitl_bench, SitlAutonomy.* at --cpu-scale 1 and 10).
+constexpr const char* kFirmwareCpuScale = "0.01";
 constexpr double kCellM = 2.0;                 // exploration grid
 
 volatile sig_atomic_t g_stop = 0;
@@ -241,7 +248,7 @@ bool start_flight(Flight& f, const EvalOptions& o, const std::string& sim_bin, c
   f.bus = *b;
   const std::string seed = std::to_string(f.r.seed);
   f.fw = spawn({fw_bin, "--bus", bus, "--console", "none", "--camera", f.bus_name, "--model", f.model,
-                "--network-log", f.abs_dir + "/network.csv"},
+                "--network-log", f.abs_dir + "/network.csv", "--cpu-scale", kFirmwareCpuScale},
                f.abs_dir + "/fw.log", err);
   if (f.fw < 0) return false;
   f.sim = spawn({sim_bin, "--bus", bus, "--env", f.r.env, "--env-seed", seed, "--seed", seed, "--camera", o.camera,
