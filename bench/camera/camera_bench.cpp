@@ -7,6 +7,7 @@
 //   build/<dir>/bench/camera/camera_bench --benchmark_filter='BM_Render/0/64'
 #include <benchmark/benchmark.h>
 
+#include <algorithm>
 #include <cmath>
 #include <vector>
 
@@ -41,7 +42,8 @@ BENCHMARK(BM_Render)
 
 // camera::AsyncRenderer: the same 64x64 walk, begin() then finish() at once. The CPU column is
 // what the calling (simulator) thread pays per frame: only the hand-over, the render runs on the
-// renderer's own thread. The ProcessCPU variant counts both threads (should equal BM_Render).
+// renderer's own threads (worker + helper sharing the tiles on a multi-CPU machine, so the wall
+// time per frame can be below BM_Render's). The ProcessCPU variant counts every thread.
 void BM_Async(benchmark::State& state) {
   const auto kind = static_cast<env::Kind>(state.range(0));
   const env::Environment w = env::Environment::generate(kind, 1);
@@ -58,6 +60,10 @@ void BM_Async(benchmark::State& state) {
     ++k;
   }
   state.SetLabel(std::string(env::kind_name(kind)) + " 64x64 async");
+  // Tiles per frame the helper thread shaded, and those the worker took back from a slow helper.
+  const auto frames = static_cast<double>(std::max<uint64_t>(r.frames(), 1));
+  state.counters["helper_tiles"] = static_cast<double>(r.helper_tiles()) / frames;
+  state.counters["reclaimed"] = static_cast<double>(r.reclaimed_tiles()) / frames;
 }
 BENCHMARK(BM_Async)->DenseRange(0, 2)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_Async)->Name("BM_AsyncProcessCPU")->DenseRange(0, 2)->MeasureProcessCPUTime()->Unit(benchmark::kMillisecond);

@@ -3,6 +3,10 @@
 #include "sitl/camera/camera.hpp"
 
 #include <algorithm>
+#if defined(__linux__)
+#include <pthread.h>
+#include <sched.h>
+#endif
 #include <chrono>
 #include <thread>
 
@@ -94,6 +98,10 @@ void AsyncRenderer::render_job(const Frame& job, std::span<uint8_t> target) {
   if (g > 2) {
     while (helper_active_.load() == g - 2) std::this_thread::yield();
   }
+  // Keep the helper off the worker's CPU, so that it wakes where the other work is (on a
+  // machine where the simulator and firmware busy-poll a CPU each, the scheduler would otherwise
+  // often queue it behind the worker on the worker's own CPU).
+  place_helper();
   // Wake the helper first: its wake-up overlaps the plan (it waits for the tiles to open).
   {
     const std::lock_guard<std::mutex> lock(mu_);
@@ -139,6 +147,19 @@ void AsyncRenderer::render_job(const Frame& job, std::span<uint8_t> target) {
       ++reclaimed_tiles_;
     }
   }
+}
+
+void AsyncRenderer::place_helper() {
+#if defined(__linux__)
+  const int cpu = sched_getcpu();
+  if (cpu < 0 || cpu == helper_excluded_cpu_) return;
+  cpu_set_t allowed;
+  CPU_ZERO(&allowed);
+  if (sched_getaffinity(0, sizeof allowed, &allowed) != 0) return;
+  CPU_CLR(cpu, &allowed);
+  if (CPU_COUNT(&allowed) == 0) return;   // the worker may only run here: leave the helper free
+  if (pthread_setaffinity_np(helper_.native_handle(), sizeof allowed, &allowed) == 0) helper_excluded_cpu_ = cpu;
+#endif
 }
 
 void AsyncRenderer::run() {

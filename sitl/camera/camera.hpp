@@ -148,6 +148,8 @@ class AsyncRenderer {
   void run();
   void help();
   void render_job(const Frame& job, std::span<uint8_t> target);
+  void place_helper();           // worker: the helper's affinity excludes the worker's CPU
+  int helper_excluded_cpu_ = -1; // worker: the CPU excluded last
 
   Camera camera_;
   const env::Environment& world_;
