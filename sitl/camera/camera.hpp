@@ -111,7 +111,8 @@ class Camera {
 // (tiles handed out one at a time through an atomic counter); the worker copies the helper's
 // finished tiles into the frame and shades itself any tile the helper has not finished shortly
 // after the worker ran out of tiles (a descheduled helper delays a frame by about two tiles'
-// work, never by a scheduler time slice).
+// work, never by a scheduler time slice). On Linux the helper's CPU affinity excludes the CPU the
+// worker is on when a frame starts (checked every frame, changed only when that CPU changes).
 class AsyncRenderer {
  public:
   struct Frame {
