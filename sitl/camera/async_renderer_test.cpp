@@ -77,7 +77,9 @@ TEST(CameraAsync, FramesStayExactWhileBusyThreadsStarveTheRenderer) {
   const Camera ref(cfg);
   std::atomic<bool> stop{false};
   std::vector<std::thread> busy;
-  const unsigned n_busy = std::max(2u, std::thread::hardware_concurrency());
+  // As many busy threads as CPUs, at least 2 (both render threads starved), at most 4 (a big
+  // CI machine is shared).
+  const unsigned n_busy = std::clamp(std::thread::hardware_concurrency(), 2u, 4u);
   for (unsigned i = 0; i < n_busy; ++i) {
     busy.emplace_back([&stop] {
       volatile uint64_t x = 0;
