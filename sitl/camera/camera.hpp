@@ -74,7 +74,7 @@ class Camera {
 
   // render() in two phases, for callers that share a frame between threads: plan() fills `plan`
   // for the pose (cost: one pass over the world's primitives), then shade_tiles() renders tiles
-  // [begin, end) of the tile_count() tiles (row-major, kTile pixels a side) into `bgr`. Calls on
+  // [begin, end) of the tile_count() tiles (row-major, 8x8 pixels) into `bgr`. Calls on
   // disjoint tile ranges may run concurrently on one plan (it is only read); a pixel's bytes
   // depend on nothing but the world and the pose, so any split gives render()'s frame. `world`
   // must outlive the plan's use; `bgr` must hold frame_bytes() (false, nothing written otherwise).
