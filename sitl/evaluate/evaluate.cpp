@@ -18,6 +18,7 @@
 #include <cstdlib>
 #include <cstring>
 #include <fstream>
+#include <iterator>
 #include <map>
 #include <set>
 #include <sstream>
@@ -181,6 +182,24 @@ std::string slurp(const std::string& path) {
   return ss.str();
 }
 
+// FNV-1a (64-bit) of a file's bytes as 16 hex digits ("" when it cannot be read). Not CRC-32:
+// a model file ends with the CRC-32 of what precedes it, so every model file's CRC-32 is the
+// same constant.
+constexpr uint64_t kFnvOffsetBasis = 0xcbf29ce484222325ull;
+constexpr uint64_t kFnvPrime = 0x100000001b3ull;
+std::string file_fingerprint(const std::string& path) {
+  std::ifstream f(path, std::ios::binary);
+  if (!f) return "";
+  uint64_t h = kFnvOffsetBasis;
+  for (std::istreambuf_iterator<char> it(f), end; it != end; ++it) {
+    h ^= static_cast<uint8_t>(*it);
+    h *= kFnvPrime;
+  }
+  char hex[17];
+  std::snprintf(hex, sizeof hex, "%016llx", static_cast<unsigned long long>(h));
+  return hex;
+}
+
 std::string last_lines(const std::string& path, int n) {
   const std::string t = slurp(path);
   std::size_t pos = t.size();
@@ -325,16 +344,20 @@ json flight_json(const FlightResult& r) {
           {"ni_by_kind", {{"collision", r.collisions}, {"depth_box", r.depth_box}, {"geofence", r.geofence}}},
           {"distance_m", r.distance_m}, {"duration_s", r.duration_s},
           {"reliability_pct", rel ? json(*rel) : json(nullptr)}, {"behaviour", behaviour(r.distance_m, r.duration_s)},
-          {"network_outputs", r.network_outputs}, {"wall_s", r.wall_s}, {"model", r.model},
+          {"network_outputs", r.network_outputs}, {"wall_s", r.wall_s}, {"model", r.model}, {"model_fnv1a", r.model_fnv1a},
           {"area_m2", r.area_m2}, {"reach_m", r.reach_m}};
 }
 
 // --reuse: a finished flight in the output folder flown with the same mission and model.
-bool load_reusable(const std::string& abs_dir, const std::string& mission, const std::string& model, FlightResult& r) {
+bool load_reusable(const std::string& abs_dir, const std::string& mission, const std::string& model,
+                   const std::string& model_fnv1a, FlightResult& r) {
   if (slurp(abs_dir + "/flight.mission") != mission) return false;
   const json j = json::parse(slurp(abs_dir + "/flight.json"), nullptr, false);
   if (j.is_discarded() || !j.is_object() || !j.value("ok", false)) return false;
   if (j.contains("model") && !j["model"].get<std::string>().empty() && j["model"].get<std::string>() != model) return false;
+  // Same path is not same model: a retrained file copied over the old one must be flown again.
+  if (!j.contains("model_fnv1a") || !j["model_fnv1a"].is_string() || j["model_fnv1a"].get<std::string>() != model_fnv1a)
+    return false;
   r.ok = true;
   r.interventions = j.value("ni", 0);
   r.collisions = j["ni_by_kind"].value("collision", 0);
@@ -642,6 +665,7 @@ int run_evaluation(const EvalOptions& o_in) {
         f.abs_dir = o.out + "/" + f.r.dir;
         f.model = m.model;
         f.r.model = m.model;
+        f.r.model_fnv1a = file_fingerprint(m.model);
         flights.push_back(std::move(f));
       }
   struct sigaction sa{};
@@ -661,7 +685,7 @@ int run_evaluation(const EvalOptions& o_in) {
   while ((next < flights.size() || !running.empty()) && !g_stop) {
     while (next < flights.size() && static_cast<int>(running.size()) < o.jobs) {
       Flight& f = flights[next];
-      if (o.reuse && load_reusable(f.abs_dir, mission_text(o), f.model, f.r)) {
+      if (o.reuse && load_reusable(f.abs_dir, mission_text(o), f.model, f.r.model_fnv1a, f.r)) {
         ++done;
         ++next;
         std::fprintf(stderr, "canopy-evaluate: [%zu/%zu] %s: reused (%.1f m in %.0f s, NI %d)\n", done, flights.size(),

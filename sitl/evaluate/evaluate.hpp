@@ -63,6 +63,7 @@ struct FlightResult {
   double wall_s = 0.0;
   uint64_t network_outputs = 0;
   std::string model;          // the file flown
+  std::string model_fnv1a;    // its contents' FNV-1a 64 (hex): --reuse refuses another file at the same path
   // Exploration (not in the paper's table): 2 m x 2 m cells visited in mode auto, and the
   // farthest horizontal distance from the spawn, from track.csv.
   double area_m2 = 0.0;

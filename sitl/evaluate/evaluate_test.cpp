@@ -161,9 +161,11 @@ TEST(EvaluateRun, ShortForwardFlightInThePlainWritesAConsistentTable) {
   run(fw + " --help > " + help + " 2>&1");
   if (slurp(help).find("--network-log") == std::string::npos)
     GTEST_SKIP() << "this canopy-fw has no --camera/--model/--network-log (autonomy in SITL)";
-  const std::string model = std::string(CANOPY_SOURCE_DIR) + "/nn/models/f405_forward_int8.mtrl";
-  if (!exists(model)) GTEST_SKIP() << "nn/models/f405_forward_int8.mtrl is missing";
+  const std::string shipped = std::string(CANOPY_SOURCE_DIR) + "/nn/models/f405_forward_int8.mtrl";
+  if (!exists(shipped)) GTEST_SKIP() << "nn/models/f405_forward_int8.mtrl is missing";
   const std::string out = ::testing::TempDir() + "eval_run_" + std::to_string(::getpid());
+  const std::string model = out + "_model.mtrl";   // a copy: overwritten below to test --reuse
+  ASSERT_EQ(run("cp " + shipped + " " + model), 0);
   const std::string log = out + ".log";
   const bool plots = run("/usr/bin/python3 -c 'import matplotlib' 2>/dev/null") == 0;
   const int rc = run(bin + " --methods forward --model forward=" + model + " --envs plain --seeds 1 --seconds " + std::to_string(kFlightSeconds) + " --out " +
@@ -211,6 +213,19 @@ TEST(EvaluateRun, ShortForwardFlightInThePlainWritesAConsistentTable) {
   ASSERT_FALSE(t2.is_discarded());
   EXPECT_EQ(t2["table"][0]["ni"], row["ni"]);
   EXPECT_EQ(t2["table"][0]["distance_m"], row["distance_m"]);
+  // Another file at the same path is another model: --reuse flies the flight again.
+  const std::string other = std::string(CANOPY_SOURCE_DIR) + "/nn/models/f405_synthetic_int8.mtrl";
+  if (exists(other)) {
+    ASSERT_EQ(run("cp " + other + " " + model), 0);
+    ASSERT_EQ(run(bin + " --methods forward --model forward=" + model + " --envs plain --seeds 1 --seconds " + std::to_string(kFlightSeconds) + " --no-plots --reuse --out " +
+                  out + " 2> " + log),
+              0)
+        << slurp(log);
+    EXPECT_EQ(slurp(log).find("reused"), std::string::npos) << "a changed model file was reused: " << slurp(log);
+    const json t3 = json::parse(slurp(out + "/table.json"), nullptr, false);
+    ASSERT_FALSE(t3.is_discarded());
+    EXPECT_NE(t3["flights"][0]["model_fnv1a"], f["model_fnv1a"]) << "flight.json records the model's fingerprint";
+  }
   if (plots) {
     EXPECT_TRUE(exists(out + "/routes_plain.png")) << slurp(out + "/plots.log");
     EXPECT_TRUE(exists(out + "/predictions_forward.png")) << slurp(out + "/plots.log");
