@@ -60,3 +60,23 @@ def check(cond, msg):
     if not cond:
         fail(msg)
     print("ok: " + msg, flush=True)
+
+
+def train_here(*args, expect_rc=0):
+    """train.main(args) in this process (no second torch import: refusals run in milliseconds);
+    returns (stdout, stderr) and fails the test when the exit status is not expect_rc."""
+    import contextlib
+    import io
+    import train
+    print("$ train.py " + " ".join(args), flush=True)
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            rc = train.main(list(args))
+        except SystemExit as e:   # argparse errors
+            rc = e.code
+    if rc != expect_rc:
+        print(out.getvalue())
+        print(err.getvalue())
+        fail("exit status %r, expected %d" % (rc, expect_rc))
+    return out.getvalue(), err.getvalue()

@@ -11,8 +11,6 @@
   validation uses the recorded frames), and --resume with another --augment is refused.
 """
 
-import contextlib
-import io
 import json
 import os
 
@@ -21,7 +19,6 @@ import nntest
 nntest.need_torch()
 import numpy as np  # noqa: E402
 import augment as aug  # noqa: E402
-import train  # noqa: E402
 
 work = nntest.workdir("augment")
 
@@ -76,19 +73,7 @@ except ValueError as ex:
     nntest.check("photometric" in str(ex), "unknown mode refused naming the choices: %s" % ex)
 
 
-def train_here(*args, expect_rc=0):
-    print("$ train.py " + " ".join(args), flush=True)
-    o, r = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(o), contextlib.redirect_stderr(r):
-        try:
-            rc = train.main(list(args))
-        except SystemExit as ex:   # argparse errors
-            rc = ex.code
-    if rc != expect_rc:
-        print(o.getvalue())
-        print(r.getvalue())
-        nntest.fail("exit status %r, expected %d" % (rc, expect_rc))
-    return o.getvalue(), r.getvalue()
+train_here = nntest.train_here
 
 
 data = os.path.join(work, "synth")
@@ -104,4 +89,5 @@ nntest.check(len(h["epochs"]) == 1 and np.isfinite(h["epochs"][0]["val_loss"]), 
 _, err = train_here("--data", data, "--run", run, "--epochs", "2", "--resume", *common, expect_rc=1)
 nntest.check("--augment photometric; now none" in err, "--resume with another --augment refused: " + err.strip())
 _, err = train_here("--data", data, "--run", run, "--augment", "blur", *common, expect_rc=2)
+nntest.check("--augment" in err and "blur" in err, "an unknown --augment is refused naming it")
 print("OK")

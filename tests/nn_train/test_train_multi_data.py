@@ -14,8 +14,6 @@
   the preset's are refused naming the dataset.
 """
 
-import contextlib
-import io
 import json
 import os
 import shutil
@@ -61,20 +59,7 @@ def with_yaw(src, name):
     return out
 
 
-def train_here(*args, expect_rc=0):
-    """train.main in this process (no second torch import: the refusals run in milliseconds)."""
-    print("$ train.py " + " ".join(args), flush=True)
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            rc = train.main(list(args))
-        except SystemExit as e:   # argparse errors
-            rc = e.code
-    if rc != expect_rc:
-        print(out.getvalue())
-        print(err.getvalue())
-        nntest.fail("exit status %r, expected %d" % (rc, expect_rc))
-    return out.getvalue(), err.getvalue()
+train_here = nntest.train_here
 
 
 A = synthetic("A", 96, 5)   # 96 forest frames
