@@ -653,6 +653,8 @@ int run_evaluation(const EvalOptions& o_in) {
         return 2;
       }
 
+  std::map<std::string, std::string> fingerprints;   // model file -> FNV-1a, read once
+  for (const Method& m : o.methods) fingerprints.emplace(m.model, file_fingerprint(m.model));
   std::vector<Flight> flights;
   for (const std::string& e : o.envs)
     for (const Method& m : o.methods)
@@ -665,7 +667,7 @@ int run_evaluation(const EvalOptions& o_in) {
         f.abs_dir = o.out + "/" + f.r.dir;
         f.model = m.model;
         f.r.model = m.model;
-        f.r.model_fnv1a = file_fingerprint(m.model);
+        f.r.model_fnv1a = fingerprints.at(m.model);
         flights.push_back(std::move(f));
       }
   struct sigaction sa{};
