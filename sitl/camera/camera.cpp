@@ -31,6 +31,7 @@ struct Look {
   float range_m;             // rays stop here (fog leaves < 2 % of the surface colour)
   V3 sun;                    // unit vector towards the sun (NED)
   float sun_gain, ambient;
+  float canopy_shade;        // light left under a canopy (everything but the foliage); 1: none
   V3 material[env::kMaterialCount];
 };
 
@@ -39,6 +40,7 @@ V3 rgb(int r, int g, int b) { return V3(static_cast<float>(r), static_cast<float
 Look make_look(env::Kind kind) {
   Look l{};
   // Defaults shared by every world.
+  l.canopy_shade = 1.0f;
   l.material[static_cast<int>(Material::kBark)] = rgb(92, 62, 42);
   l.material[static_cast<int>(Material::kFoliage)] = rgb(44, 92, 34);
   l.material[static_cast<int>(Material::kPine)] = rgb(28, 66, 36);
@@ -52,12 +54,14 @@ Look make_look(env::Kind kind) {
   l.material[static_cast<int>(Material::kStone)] = rgb(104, 98, 94);
   switch (kind) {
     case env::Kind::kForest:
+    case env::Kind::kHillForest:   // the same forest on a hillside: the same look
       l.zenith = rgb(150, 185, 215);
       l.horizon = rgb(150, 168, 160);
       l.fog_m = 24.0f;
       l.sun = V3(0.35f, 0.25f, -0.90f).normalized();
       l.sun_gain = 0.55f;
       l.ambient = 0.45f;
+      l.canopy_shade = 0.78f;
       break;
     case env::Kind::kMountain:
       l.zenith = rgb(70, 120, 205);
@@ -80,7 +84,8 @@ Look make_look(env::Kind kind) {
   return l;
 }
 
-const Look kLooks[3] = {make_look(env::Kind::kForest), make_look(env::Kind::kMountain), make_look(env::Kind::kPlain)};
+const Look kLooks[env::kKindCount] = {make_look(env::Kind::kForest), make_look(env::Kind::kMountain),
+                                      make_look(env::Kind::kPlain), make_look(env::Kind::kHillForest)};
 
 inline float hash2(int32_t x, int32_t y) {
   uint32_t h = static_cast<uint32_t>(x) * 0x8DA6B343u ^ static_cast<uint32_t>(y) * 0xD8163841u;
@@ -538,7 +543,7 @@ bool Camera::shade_tiles(const FramePlan& plan, int begin, int end, std::span<ui
           }
           // Under the canopy the ground and lower trunks get less sky light.
           float shade = l.ambient + l.sun_gain * lambert;
-          if (kind == env::Kind::kForest && h.material != Material::kFoliage) shade *= 0.78f;
+          if (h.material != Material::kFoliage) shade *= l.canopy_shade;
           c = a * shade;
           const float fog = std::exp(-h.t * inv_fog);
           c = mix(l.horizon, c, fog);

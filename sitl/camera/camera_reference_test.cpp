@@ -32,6 +32,7 @@ struct Look {
   float range_m;             // rays stop here (fog leaves < 2 % of the surface colour)
   V3 sun;                    // unit vector towards the sun (NED)
   float sun_gain, ambient;
+  float canopy_shade;        // light left under a canopy (everything but the foliage); 1: none
   V3 material[env::kMaterialCount];
 };
 
@@ -40,6 +41,7 @@ V3 rgb(int r, int g, int b) { return V3(static_cast<float>(r), static_cast<float
 Look make_look(env::Kind kind) {
   Look l{};
   // Defaults shared by every world.
+  l.canopy_shade = 1.0f;
   l.material[static_cast<int>(Material::kBark)] = rgb(92, 62, 42);
   l.material[static_cast<int>(Material::kFoliage)] = rgb(44, 92, 34);
   l.material[static_cast<int>(Material::kPine)] = rgb(28, 66, 36);
@@ -53,12 +55,14 @@ Look make_look(env::Kind kind) {
   l.material[static_cast<int>(Material::kStone)] = rgb(104, 98, 94);
   switch (kind) {
     case env::Kind::kForest:
+    case env::Kind::kHillForest:   // the same forest on a hillside: the same look
       l.zenith = rgb(150, 185, 215);
       l.horizon = rgb(150, 168, 160);
       l.fog_m = 24.0f;
       l.sun = V3(0.35f, 0.25f, -0.90f).normalized();
       l.sun_gain = 0.55f;
       l.ambient = 0.45f;
+      l.canopy_shade = 0.78f;
       break;
     case env::Kind::kMountain:
       l.zenith = rgb(70, 120, 205);
@@ -81,7 +85,8 @@ Look make_look(env::Kind kind) {
   return l;
 }
 
-const Look kLooks[3] = {make_look(env::Kind::kForest), make_look(env::Kind::kMountain), make_look(env::Kind::kPlain)};
+const Look kLooks[env::kKindCount] = {make_look(env::Kind::kForest), make_look(env::Kind::kMountain),
+                                      make_look(env::Kind::kPlain), make_look(env::Kind::kHillForest)};
 
 inline float hash2(int32_t x, int32_t y) {
   uint32_t h = static_cast<uint32_t>(x) * 0x8DA6B343u ^ static_cast<uint32_t>(y) * 0xD8163841u;
@@ -185,8 +190,6 @@ inline uint8_t to_byte(float v) {
 }
 
 
-// Height-field spacing per world (sitl/environments kSetup), used for the ground normal.
-constexpr float kHfStep[3] = {1.0f, 2.0f, 4.0f};
 constexpr float kRayEps = 1e-4f;
 
 float gap_at(const env::Environment& w, const V3& o, const V3& d, float t) {
@@ -234,7 +237,7 @@ bool brute_raycast(const env::Environment& w, const std::vector<int>& cand, cons
     hit.t = tg;
     hit.point = o + tg * d;
     hit.primitive = -1;
-    const float e = 0.25f * kHfStep[static_cast<int>(w.kind())];
+    const float e = 0.25f * static_cast<float>(w.height_field_step_m());
     const float x = hit.point.x(), y = hit.point.y();
     const float gx = static_cast<float>(w.ground_height(x + e, y) - w.ground_height(x - e, y)) / (2 * e);
     const float gy = static_cast<float>(w.ground_height(x, y + e) - w.ground_height(x, y - e)) / (2 * e);
@@ -285,7 +288,7 @@ std::vector<uint8_t> render(const CameraConfig& cfg, const env::Environment& wor
           lambert = 0.5f * lambert + 0.25f;
         }
         float shade = l.ambient + l.sun_gain * lambert;
-        if (kind == env::Kind::kForest && h.material != Material::kFoliage) shade *= 0.78f;
+        if (h.material != Material::kFoliage) shade *= l.canopy_shade;
         c = a * shade;
         const float fog = std::exp(-h.t * inv_fog);
         c = mix(l.horizon, c, fog);
@@ -382,6 +385,11 @@ const std::vector<View> kViews = {
 TEST(CameraReference, ForestMatchesTheFrozenBruteForceRenderer) {
   expect_matches_reference(env::Kind::kForest, 1, CameraConfig{64, 64, 90, 0}, kViews);
   expect_matches_reference(env::Kind::kForest, 5, CameraConfig{64, 48, 100, 8}, {kViews[1]});
+}
+
+TEST(CameraReference, HillForestMatchesTheFrozenBruteForceRenderer) {
+  // Trunks standing on slopes: ground and obstacles both in most rays.
+  expect_matches_reference(env::Kind::kHillForest, 2, CameraConfig{64, 64, 90, 0}, kViews);
 }
 
 TEST(CameraReference, MountainMatchesTheFrozenBruteForceRenderer) {

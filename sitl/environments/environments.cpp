@@ -77,7 +77,9 @@ constexpr KindSetup kSetup[] = {
     {50.0, 65.0, 1.0, 110.0, 4.0, 3.0, 1},      // forest
     {70.0, 95.0, 2.0, 220.0, 4.0, 4.0, 4},      // mountain
     {100.0, 220.0, 4.0, 300.0, 8.0, 15.0, 4},   // plain
+    {50.0, 65.0, 1.0, 110.0, 4.0, 3.0, 1},      // hill forest (as the forest)
 };
+static_assert(std::size(kSetup) == kKindCount);
 
 // Simple dart throwing with a hash grid of accepted discs (centre, radius).
 class DiscSet {
@@ -126,6 +128,7 @@ std::optional<Kind> parse_kind(std::string_view name) {
   if (name == "forest") return Kind::kForest;
   if (name == "mountain") return Kind::kMountain;
   if (name == "plain") return Kind::kPlain;
+  if (name == "hill-forest") return Kind::kHillForest;
   return std::nullopt;
 }
 
@@ -134,6 +137,7 @@ const char* kind_name(Kind kind) {
     case Kind::kForest: return "forest";
     case Kind::kMountain: return "mountain";
     case Kind::kPlain: return "plain";
+    case Kind::kHillForest: return "hill-forest";
   }
   return "?";
 }
@@ -371,6 +375,18 @@ Environment Environment::generate(Kind kind, uint64_t seed) {
       }
       case Kind::kPlain:
         return 0.0;
+      case Kind::kHillForest: {
+        // A hillside: a plane rising at kHillGrade towards a seeded direction, rounded ridges,
+        // and banks: tanh of a noise field, so the ground steps kBankM up or down over a few
+        // metres (slopes to ~45 deg) between flatter terraces.
+        constexpr double kHillGrade = 0.12, kRidgeM = 6.0, kBankM = 2.5, kBankSharpness = 5.0;
+        const double dir = 2.0 * kPi * value_noise(terrain_seed + 11, 0.5, 0.5);
+        const double along = n * std::cos(dir) + e * std::sin(dir);
+        const double ridge = 1.0 - std::fabs(value_noise(terrain_seed, n / 45.0, e / 45.0));
+        const double bank = std::tanh(kBankSharpness * value_noise(terrain_seed + 3, n / 30.0, e / 30.0));
+        return kHillGrade * along + kRidgeM * ridge * ridge + kBankM * bank +
+               fractal(terrain_seed + 5, n, e, {{18.0, 0.8}, {7.0, 0.15}});
+      }
     }
     return 0.0;
   };
@@ -436,7 +452,7 @@ Environment Environment::generate(Kind kind, uint64_t seed) {
     w.add(p);
   };
 
-  if (kind == Kind::kForest) {
+  if (kind == Kind::kForest || kind == Kind::kHillForest) {
     // Trunks: dart throwing, gap >= 1.4 m between bark surfaces so a 0.68 m vehicle fits.
     constexpr double kTrunkDensity = 0.05;   // per m^2
     constexpr double kTrunkGapM = 1.4;
@@ -762,7 +778,8 @@ double Environment::max_ground_height(double north_m, double east_m, double radi
 
 Material Environment::ground_material(double north_m, double east_m) const {
   switch (kind_) {
-    case Kind::kForest: return Material::kLitter;
+    case Kind::kForest:
+    case Kind::kHillForest: return Material::kLitter;
     case Kind::kPlain: return Material::kGrass;
     case Kind::kMountain: {
       const double d = 0.5 * hf_step_;

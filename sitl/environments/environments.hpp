@@ -1,5 +1,5 @@
-// sitl/environments: procedural outdoor worlds generated from a seed (dense forest, snowy
-// mountain, plain field): obstacle primitives, a height-field ground, a square geofence, and the
+// sitl/environments: procedural outdoor worlds generated from a seed (dense forest, the same
+// forest on a hillside, snowy mountain, plain field): obstacle primitives, a height-field ground, a square geofence, and the
 // queries the camera, the expert pilot and the safety check need (ground height, clearance, ray
 // casts). Host-only. Deterministic for (kind, seed); const after generation (thread-safe reads);
 // queries never allocate.
@@ -18,9 +18,13 @@
 
 namespace canopy::sitl::env {
 
-enum class Kind : uint8_t { kForest, kMountain, kPlain };
+// kHillForest is the dense forest (same trees, undergrowth, logs, look) on a hillside with
+// ridges and steep banks: a second training-domain world whose ground rises into view, which
+// the flat forest never shows. Appended last so the other kinds keep their values.
+enum class Kind : uint8_t { kForest, kMountain, kPlain, kHillForest };
+inline constexpr int kKindCount = 4;
 
-// "forest" | "mountain" | "plain" -> Kind; anything else -> nullopt.
+// "forest" | "mountain" | "plain" | "hill-forest" -> Kind; anything else -> nullopt.
 std::optional<Kind> parse_kind(std::string_view name);
 const char* kind_name(Kind kind);
 
@@ -98,6 +102,8 @@ class Environment {
   // An upper bound of the ground height over the square of half size radius_m around (n, e)
   // (the maximum of the height-field blocks it overlaps).
   double max_ground_height(double north_m, double east_m, double radius_m) const;
+  // Spacing of the height-field samples (m); the ground is bilinear between them.
+  double height_field_step_m() const { return hf_step_; }
   // The lowest ground height anywhere (the height field's minimum).
   double min_ground_height() const { return hf_min_; }
   // Distance from p (NED) to the nearest obstacle surface (negative inside), searching at most

@@ -483,7 +483,7 @@ EvalParse parse_eval_options(int argc, const char* const* argv) {
       o.envs = split(v, ',');
       std::set<std::string> seen;
       for (const std::string& e : o.envs) {
-        if (!env::parse_kind(e)) return fail("--envs '" + v + "': '" + e + "' is not forest, mountain or plain");
+        if (!env::parse_kind(e)) return fail("--envs '" + v + "': '" + e + "' is not forest, hill-forest, mountain or plain");
         if (!seen.insert(e).second) return fail("--envs '" + v + "': '" + e + "' twice");
       }
     } else if (a == "--seeds") {

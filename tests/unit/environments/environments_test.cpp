@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 
 namespace canopy::sitl::env {
@@ -37,17 +38,20 @@ bool brute_raycast(const Environment& w, const V3& o, const V3& d, float t_max, 
   return found;
 }
 
-TEST(Environments, ParseKindAcceptsTheThreeNamesOnly) {
+TEST(Environments, ParseKindAcceptsTheFourNamesOnly) {
   EXPECT_EQ(parse_kind("forest"), Kind::kForest);
   EXPECT_EQ(parse_kind("mountain"), Kind::kMountain);
   EXPECT_EQ(parse_kind("plain"), Kind::kPlain);
+  EXPECT_EQ(parse_kind("hill-forest"), Kind::kHillForest);
+  EXPECT_STREQ(kind_name(Kind::kHillForest), "hill-forest");
+  EXPECT_FALSE(parse_kind("hill").has_value());
   EXPECT_FALSE(parse_kind("Forest").has_value());
   EXPECT_FALSE(parse_kind("").has_value());
   EXPECT_STREQ(kind_name(Kind::kMountain), "mountain");
 }
 
 TEST(Environments, SameSeedGivesSameWorldAndOtherSeedDiffers) {
-  for (Kind k : {Kind::kForest, Kind::kMountain, Kind::kPlain}) {
+  for (Kind k : {Kind::kForest, Kind::kMountain, Kind::kPlain, Kind::kHillForest}) {
     const Environment a = Environment::generate(k, 42), b = Environment::generate(k, 42);
     const Environment c = Environment::generate(k, 43);
     ASSERT_EQ(a.primitives().size(), b.primitives().size());
@@ -110,8 +114,45 @@ TEST(Environments, DensityMatchesEachKind) {
   EXPECT_EQ(plain.ground_height(37.0, -12.0), 0.0);
 }
 
+// Share of the fenced area (1 m grid) whose ground slope exceeds max_grade (rise over run).
+double steep_share(const Environment& w, double max_grade) {
+  const double f = w.fence_half_size_m(), d = 0.5;
+  int steep = 0, all = 0;
+  for (double n = -f; n <= f; n += 1.0) {
+    for (double e = -f; e <= f; e += 1.0) {
+      const double gn = (w.ground_height(n + d, e) - w.ground_height(n - d, e)) / (2 * d);
+      const double ge = (w.ground_height(n, e + d) - w.ground_height(n, e - d)) / (2 * d);
+      steep += std::hypot(gn, ge) > max_grade ? 1 : 0;
+      ++all;
+    }
+  }
+  return static_cast<double>(steep) / all;
+}
+
+TEST(Environments, HillForestIsTheForestOnSlopesTheFlatForestLacks) {
+  for (uint64_t seed = 1; seed <= 3; ++seed) {
+    const Environment flat = Environment::generate(Kind::kForest, seed);
+    const Environment hill = Environment::generate(Kind::kHillForest, seed);
+    // The same kind of wood: dense trunks under a canopy, undergrowth and logs.
+    const Census fc = flat.census(), hc = hill.census();
+    EXPECT_GT(hc.trunks, 0.8 * fc.trunks) << "seed " << seed;
+    EXPECT_GT(hc.bushes, 100);
+    EXPECT_GT(hc.logs, 5);
+    EXPECT_EQ(hc.pines + hc.rocks + hc.turbines, 0);
+    EXPECT_GE(hill.canopy_base_agl_m(), 6.5);
+    EXPECT_EQ(hill.ground_material(3, 4), Material::kLitter);
+    // Slopes of 30 deg (grade 0.58) and more: a few per cent of the hillside, none in the forest.
+    const double hill_steep = steep_share(hill, 0.58), flat_steep = steep_share(flat, 0.58);
+    EXPECT_GT(hill_steep, 0.02) << "seed " << seed;
+    EXPECT_LT(hill_steep, 0.5) << "seed " << seed;
+    EXPECT_EQ(flat_steep, 0.0) << "seed " << seed;
+    std::printf("seed %llu: ground steeper than 30 deg on %.1f %% of the hill forest, %.1f %% of the forest\n",
+                static_cast<unsigned long long>(seed), 100 * hill_steep, 100 * flat_steep);
+  }
+}
+
 TEST(Environments, SpawnPointIsClearForEveryKindAndSeed) {
-  for (Kind k : {Kind::kForest, Kind::kMountain, Kind::kPlain}) {
+  for (Kind k : {Kind::kForest, Kind::kMountain, Kind::kPlain, Kind::kHillForest}) {
     for (uint64_t seed = 1; seed <= 6; ++seed) {
       const Environment w = Environment::generate(k, seed);
       const Eigen::Vector3d s = w.spawn_ned();
@@ -169,7 +210,7 @@ TEST(Environments, DistanceToKnownShapes) {
 }
 
 TEST(Environments, GridRaycastMatchesBruteForce) {
-  for (Kind k : {Kind::kForest, Kind::kMountain, Kind::kPlain}) {
+  for (Kind k : {Kind::kForest, Kind::kMountain, Kind::kPlain, Kind::kHillForest}) {
     const Environment w = Environment::generate(k, 7);
     uint64_t s = 12345;
     auto u = [&] { s = s * 6364136223846793005ull + 1442695040888963407ull; return static_cast<float>(s >> 40) / 16777216.0f; };
@@ -230,7 +271,7 @@ TEST(Environments, ClearanceMatchesBruteForceDistance) {
 }
 
 TEST(Environments, GroundRaycastLandsOnTheHeightField) {
-  for (Kind k : {Kind::kForest, Kind::kMountain, Kind::kPlain}) {
+  for (Kind k : {Kind::kForest, Kind::kMountain, Kind::kPlain, Kind::kHillForest}) {
     const Environment w = Environment::generate(k, 9);
     for (int i = 0; i < 60; ++i) {
       const float n = -40.0f + 1.3f * static_cast<float>(i), e = 10.0f * std::sin(0.4f * static_cast<float>(i));
