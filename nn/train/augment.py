@@ -18,13 +18,16 @@ then the result is rounded and limited to the pixel range 0..255, as a camera's 
 Geometry is never changed (no flips or crops), so the labels stay exact. Only training batches
 are augmented; validation and test sets are scored on the frames as recorded.
 
+--augment hue keeps only the last two (channel order and grey): brightness and contrast, which
+in the forest say "trunk close ahead", stay as recorded; only the hue is made uninformative.
+
 The draws come from a numpy Generator seeded with (seed, epoch, batch position), so a run
 resumed with --resume sees the same augmented batches it would have seen.
 """
 
 import numpy as np
 
-MODES = ("none", "photometric")
+MODES = ("none", "photometric", "hue")
 
 GAIN_MIN, GAIN_MAX = 0.6, 1.6        # exposure: darker and brighter than any forest frame
 CHANNEL_SPREAD = 0.25                # white balance: each channel +-25 %
@@ -41,8 +44,10 @@ def batch_rng(seed, epoch, pos):
     return np.random.default_rng([seed, epoch, pos, 0xA06])
 
 
-def photometric(images, rng):
-    """images: uint8 (n, H, W, 3). Returns a new uint8 array of the same shape."""
+def photometric(images, rng, gains=True):
+    """images: uint8 (n, H, W, 3). Returns a new uint8 array of the same shape. gains=False
+    (--augment hue): no exposure, white balance or contrast change; the same draws are made, so
+    a frame's channel order and grey choice are those it gets in photometric mode."""
     if images.ndim != 4 or images.shape[-1] != 3 or images.dtype != np.uint8:
         raise ValueError("photometric(): expected uint8 (n, H, W, 3), got %s %s" % (images.dtype, images.shape))
     n = images.shape[0]
@@ -53,9 +58,10 @@ def photometric(images, rng):
     permute = rng.random(size=n) < PERMUTE_P
     which = rng.integers(0, len(_OTHER_ORDERS), size=n)
     gray = rng.random(size=n) < GRAY_P
-    x *= (gain * chan).astype(np.float32)
-    mean = x.mean(axis=(1, 2, 3), keepdims=True)
-    x = (x - mean) * contrast.astype(np.float32) + mean
+    if gains:
+        x *= (gain * chan).astype(np.float32)
+        mean = x.mean(axis=(1, 2, 3), keepdims=True)
+        x = (x - mean) * contrast.astype(np.float32) + mean
     for k in np.flatnonzero(permute):
         x[k] = x[k][..., _OTHER_ORDERS[which[k]]]
     if gray.any():
@@ -69,4 +75,6 @@ def apply(mode, images, rng):
         return images
     if mode == "photometric":
         return photometric(images, rng)
+    if mode == "hue":
+        return photometric(images, rng, gains=False)
     raise ValueError("--augment %r: expected one of %s" % (mode, ", ".join(MODES)))

@@ -4,7 +4,7 @@
   /usr/bin/python3 nn/train/train.py --data DIR [--data DIR2 ...] --run RUNDIR [--val DIR]
       [--preset f405] [--epochs E] [--max-frames N] [--batch 16] [--threads 2] [--ckpt-every 200]
       [--resume | --init CHECKPOINT] [--export float.mtrl] [--arch mtrl|pilotnet]
-      [--labels auto|heading|world] [--augment none|photometric]
+      [--labels auto|heading|world] [--augment none|photometric|hue]
 
 Several --data folders are trained as one set, their union in the order given (the default
 validation split is the last 10% of that union); each gets its label frame separately, and all
@@ -16,7 +16,8 @@ heads left as loaded (fine-tuning, e.g. DAgger rounds).
 trains on the motion in the vehicle's heading frame (nn/train/labels.py); world keeps the
 dataset's NED labels. --arch pilotnet trains the single-tower comparator (model.PilotNet).
 --augment photometric changes each training frame's exposure, white balance and contrast (and
-makes some grey) before the step; labels, validation and test frames are left as they are.
+permutes the channels of some, makes some grey) before the step; --augment hue only permutes
+and greys; labels, validation and test frames are left as they are.
 
 RUNDIR receives checkpoint.pt (every --ckpt-every steps and at each epoch end, written
 atomically), best.pt (the epoch-end checkpoint with the lowest validation loss so far),
@@ -195,7 +196,8 @@ def main(argv=None):
     ap.add_argument("--init", metavar="CHECKPOINT",
                     help="start from this earlier run's weights (best.pt/checkpoint.pt): fresh optimiser, epoch 0")
     ap.add_argument("--augment", default="none", choices=aug.MODES,
-                    help="photometric: random exposure, white balance, contrast and grey per training frame (augment.py)")
+                    help="photometric: random exposure, white balance, contrast, channel order and grey per training "
+                         "frame; hue: channel order and grey only (augment.py)")
     ap.add_argument("--export", help="write the float model file here when training ends")
     ap.add_argument("--progress-period", type=float, default=PROGRESS_PERIOD_S)
     a = ap.parse_args(argv)

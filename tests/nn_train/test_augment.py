@@ -6,6 +6,9 @@
   PERMUTE_P of frames, and makes about GRAY_P of frames grey (three equal channels) while
   colour frames keep unequal channels;
 - the same (seed, epoch, position) gives the same batch, another position another batch;
+- "hue" only permutes channels and greys: every pixel keeps its multiset of channel values (or
+  their rounded mean), so brightness is as recorded, and its channel order and grey choice per
+  frame are photometric mode's;
 - "none" returns the frames untouched; wrong dtype/shape and unknown modes are refused;
 - train.py --augment photometric trains (history.json records it, the loss is finite and
   validation uses the recorded frames), and --resume with another --augment is refused.
@@ -59,6 +62,16 @@ other = aug.photometric(frames, aug.batch_rng(1, 0, 1))
 nntest.check(np.array_equal(out, again), "same seed, epoch and position: same batch")
 nntest.check(not np.array_equal(out, other), "another position: another batch")
 nntest.check(aug.apply("none", frames, aug.batch_rng(1, 0, 0)) is frames, "none: untouched")
+
+h = aug.apply("hue", frames, aug.batch_rng(1, 0, 0))
+h_grey = (h[..., 0] == h[..., 1]).all(axis=(1, 2)) & (h[..., 1] == h[..., 2]).all(axis=(1, 2))
+nntest.check(np.array_equal(h_grey, grey), "hue: the same frames grey as in photometric mode")
+nntest.check(np.array_equal(np.sort(h[~h_grey], axis=-1), np.sort(frames[~h_grey], axis=-1)),
+             "hue: colour frames keep each pixel's channel values (only their order changes)")
+nntest.check(np.array_equal(h[h_grey][..., 0], np.rint(frames[h_grey].astype(np.float32).mean(axis=-1)).astype(np.uint8)),
+             "hue: grey frames are the rounded channel mean")
+h_moved = (h[~h_grey].reshape(-1, 256, 3).astype(float).mean(axis=1)[:, 2] > 30).mean()
+nntest.check(abs(h_moved - aug.PERMUTE_P * 4 / 5) < 0.1, "hue: channels permuted in about the same share (%.1f %%)" % (100 * h_moved))
 
 for bad, what in ((frames.astype(np.float32), "float frames"), (frames[..., :2], "two channels"), (frames[0], "no batch axis")):
     try:
