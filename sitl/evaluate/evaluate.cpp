@@ -414,7 +414,7 @@ const char* eval_usage() {
   return "usage: canopy-evaluate --out DIR [options]\n"
          "  --methods LIST     comma-separated: mtrl, pilotnet, forward (default all three)\n"
          "  --model NAME=FILE  model of a method (repeatable; needed for a name other than the three)\n"
-         "  --envs LIST        forest, mountain, plain (default all three)\n"
+         "  --envs LIST        forest, mountain, plain, hill-forest (default the first three)\n"
          "  --seeds LIST       environment + noise seeds (default 1,2)\n"
          "  --minutes M        autonomous simulated minutes per flight (default 10)\n"
          "  --seconds S        the same in seconds\n"
