@@ -158,7 +158,7 @@ void print_summary(flight::FlightCore& core, const boards::sitl::DeadlineClock& 
     std::fprintf(stderr, " %s=%u", boards::sitl::result_token(static_cast<uint8_t>(i)),
                  ns.rejected_by_reason[i]);
   }
-  std::fprintf(stderr, " hold_reason=\"%s\"\n", ns.hold_reason);
+  std::fprintf(stderr, " fence_turns=%u hold_reason=\"%s\"\n", ns.fence_turns, ns.hold_reason);
 }
 
 }  // namespace
@@ -314,6 +314,15 @@ int main(int argc, char** argv) {
   const auto& lr = core.load_report();
   std::fprintf(stderr, "canopy-fw: params %s (applied %u, unknown %u, rejected %u)\n",
                params::to_string(lr.status), lr.applied, lr.unknown, lr.rejected);
+  for (const auto& [name, value] : opt.sets) {
+    if (auto st = core.params().from_string(name, value); !st) {
+      char why[160];
+      core.params().explain(st.error(), name, value, why);
+      std::fprintf(stderr, "canopy-fw: error: --set %s=%s: %s\n", name.c_str(), value.c_str(), why);
+      return kExitBadFlags;
+    }
+    std::fprintf(stderr, "canopy-fw: --set %s=%s\n", name.c_str(), value.c_str());
+  }
   if (opt.loop_rate_hz != 1000) {
     const auto st = core.params().set_int("loop_rate", static_cast<int32_t>(opt.loop_rate_hz));
     if (!st) std::fprintf(stderr, "canopy-fw: --loop-rate refused: %s\n", params::to_string(st.error()));

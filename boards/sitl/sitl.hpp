@@ -13,6 +13,8 @@
 #include <memory>
 #include <span>
 #include <string>
+#include <utility>
+#include <vector>
 
 #include "firmware/hal/hal.hpp"
 #include "nn/engine/engine.hpp"
@@ -37,6 +39,7 @@ struct Options {
   std::string network_log;         // --network-log FILE (CSV, one row per network output)
   uint64_t network_slice_macs = 0; // --network-slice-macs N (0: kDefaultSliceMacs)
   double cpu_scale = 1.0;          // --cpu-scale X (firmware time per host CPU time)
+  std::vector<std::pair<std::string, std::string>> sets;   // --set NAME=VALUE, in order
   bool help = false;
 };
 

@@ -58,7 +58,8 @@ bool parse_double(const std::string& s, double& out) {
 const char* usage() {
   return "usage: canopy-fw --bus vcan0|local:NAME [--console stdio|unix:PATH|none]\n"
          "                 [--params FILE] [--loop-rate HZ] [--camera NAME] [--model FILE]\n"
-         "                 [--network-log FILE] [--network-slice-macs N] [--cpu-scale X] [--help]\n"
+         "                 [--network-log FILE] [--network-slice-macs N] [--cpu-scale X]\n"
+         "                 [--set NAME=VALUE]... [--help]\n"
          "  --bus        CAN bus to join as DroneCAN node 1 (kernel SocketCAN interface or\n"
          "               the userspace shared-memory bus local:NAME); required, printed at start\n"
          "  --console    where the CLI lives: stdio (default), unix:PATH (a Unix stream\n"
@@ -71,6 +72,8 @@ const char* usage() {
          "  --network-log  CSV with one row per network output (values, verdict, estimate)\n"
          "  --network-slice-macs  multiply-accumulates per network slice (default 250000)\n"
          "  --cpu-scale  firmware time charged per host CPU time for deadlines (default 1)\n"
+         "  --set        set a parameter at start, after --params is loaded (not saved);\n"
+         "               repeatable; a bad name or value is an error, e.g. --set auto_fence=40\n"
          "Lockstep: the clock is the latest RawIMU timestamp, pushed later when the firmware's\n"
          "own CPU time overran the step; after each RawIMU the firmware runs everything due\n"
          "and publishes one esc.RawCommand.\n";
@@ -98,7 +101,7 @@ ParseResult parse_options(int argc, const char* const* argv) {
     const bool known = name == "--bus" || name == "--console" || name == "--params" ||
                        name == "--loop-rate" || name == "--camera" || name == "--model" ||
                        name == "--network-log" || name == "--network-slice-macs" ||
-                       name == "--cpu-scale";
+                       name == "--cpu-scale" || name == "--set";
     if (!known) {
       r.error = "unknown flag '" + flag + "'";
       return r;
@@ -170,6 +173,13 @@ ParseResult parse_options(int argc, const char* const* argv) {
         return r;
       }
       r.options.cpu_scale = x;
+    } else if (name == "--set") {
+      const std::size_t at = value.find('=');
+      if (at == 0 || at == std::string::npos || at + 1 == value.size()) {
+        r.error = "--set '" + value + "': expected NAME=VALUE";
+        return r;
+      }
+      r.options.sets.emplace_back(value.substr(0, at), value.substr(at + 1));
     }
   }
   if (!have_bus) {

@@ -10,6 +10,14 @@
 // a heading change, added to the yaw at capture. YawSource::kBearing points the nose along the
 // predicted step (in world axes after the frame rotation); a step shorter than kMinBearingStepM
 // (the expert stopping to turn on the spot) has no bearing, and the quaternion's yaw is used.
+//
+// Geofence (fence_radius_m > 0; ArduPilot's FENCE_RADIUS, PX4's GF_MAX_HOR_DIST): a circle
+// around the home position (set_home(), the arming point) on the vehicle's own estimate. In the
+// last kFenceBandM inside it (half the radius, for a fence under 10 m) no setpoint moves the vehicle further out; a network step that
+// points out starts a turn back: the vehicle stops and yaws towards home until it faces within
+// kFenceTurnDoneRad of it, so the camera sees the inside and the network flies on from there.
+// Outside the circle (the estimate drifted, or a gust) the turn also flies inwards at the speed
+// limit.
 #pragma once
 
 #include <array>
@@ -64,6 +72,17 @@ inline const char* to_string(BandLimit b) {
   return "?";
 }
 
+// What the geofence did to the setpoint.
+enum class FenceAction : uint8_t { kNone, kLimited, kTurning };
+inline const char* to_string(FenceAction f) {
+  switch (f) {
+    case FenceAction::kNone: return "none";
+    case FenceAction::kLimited: return "limited";   // outward velocity removed
+    case FenceAction::kTurning: return "turning";   // stopped, yawing towards home
+  }
+  return "?";
+}
+
 enum class WaypointFrame : uint8_t { kWorldNed, kHeading };
 enum class YawSource : uint8_t { kQuaternion, kBearing };
 
@@ -78,6 +97,9 @@ inline constexpr float kDefaultHeightMaxM = 3.0f;       // under the canopy
 inline constexpr float kMinBearingStepM = 0.01f;        // below this the bearing is noise
 inline constexpr float kMaxSpeedLimitMS = 10.0f;
 inline constexpr float kMaxWaypointLimitM = 100.0f;
+inline constexpr float kFenceBandM = 5.0f;               // the band inside the fence that acts
+inline constexpr float kMaxFenceRadiusM = 10'000.0f;
+inline constexpr float kFenceTurnDoneRad = 30.0f * 3.14159265f / 180.0f;
 
 struct GuidanceConfig {
   float speed_max_m_s = kDefaultSpeedMaxMS;       // |velocity setpoint| never exceeds this
@@ -89,6 +111,7 @@ struct GuidanceConfig {
   float height_max_m = kDefaultHeightMaxM;
   WaypointFrame frame = WaypointFrame::kWorldNed;
   YawSource yaw_source = YawSource::kQuaternion;
+  float fence_radius_m = 0.0f;                    // 0: no geofence
 };
 
 enum class ConfigError : uint8_t {
@@ -100,6 +123,7 @@ enum class ConfigError : uint8_t {
   kMaxAge,          // 0
   kStepPeriod,      // <= 0
   kHeightBand,      // min < 0 or max <= min
+  kFenceRadius,     // outside [0, kMaxFenceRadiusM] (0: off)
 };
 inline const char* to_string(ConfigError e) {
   switch (e) {
@@ -111,6 +135,7 @@ inline const char* to_string(ConfigError e) {
     case ConfigError::kMaxAge: return "max output age is zero";
     case ConfigError::kStepPeriod: return "step period not positive";
     case ConfigError::kHeightBand: return "height band empty or below ground";
+    case ConfigError::kFenceRadius: return "fence radius outside [0, 10000] m (0: off)";
   }
   return "?";
 }
@@ -132,12 +157,15 @@ struct Setpoint {
   float height_sp_m = 0.0f;         // commanded height above ground, inside the band
   BandLimit band = BandLimit::kNone;   // the band changed the commanded height
   bool speed_limited = false;       // the speed limit shortened the velocity
+  FenceAction fence = FenceAction::kNone;
+  float home_distance_m = 0.0f;     // horizontal, from home, on the estimate
 };
 
 struct GuidanceCounters {
   std::array<SaturatingCounter, kReasonCount> rejected{};   // indexed by Reason
   SaturatingCounter accepted;
   SaturatingCounter band_limited;   // updates whose height the band changed
+  SaturatingCounter fence_turns;    // turns back from the geofence started
   uint32_t count(Reason r) const { return rejected[static_cast<std::size_t>(r)].value; }
 };
 
@@ -147,7 +175,7 @@ class Guidance {
 
   Status<ConfigError> configure(const GuidanceConfig& c) {
     const float f[] = {c.speed_max_m_s, c.waypoint_max_m, c.quat_norm_tolerance, c.step_period_s,
-                       c.height_min_m, c.height_max_m};
+                       c.height_min_m, c.height_max_m, c.fence_radius_m};
     for (float v : f) {
       if (!std::isfinite(v)) return unexpected(ConfigError::kNonFinite);
     }
@@ -161,6 +189,8 @@ class Guidance {
     if (!(c.step_period_s > 0.0f)) return unexpected(ConfigError::kStepPeriod);
     if (c.height_min_m < 0.0f || !(c.height_max_m > c.height_min_m))
       return unexpected(ConfigError::kHeightBand);
+    if (c.fence_radius_m < 0.0f || c.fence_radius_m > kMaxFenceRadiusM)
+      return unexpected(ConfigError::kFenceRadius);
     cfg_ = c;
     return {};
   }
@@ -171,7 +201,11 @@ class Guidance {
     have_output_ = false;
     holding_ = false;
     stale_counted_ = false;
+    fence_turning_ = false;
   }
+
+  // The geofence's centre (horizontal NED; the boards set it at arming). Default: the origin.
+  void set_home(float north_m, float east_m) { home_ = {north_m, east_m}; }
 
   // One network result: the values and the capture time of the frame they came from, with the
   // vehicle's state at capture (the offset is relative to that pose). Returns kNone if accepted,
@@ -227,7 +261,9 @@ class Guidance {
         stale_counted_ = true;
       }
       if (r == Reason::kNoEstimate && !holding_) bump(r);
-      return hold(r, now);
+      Setpoint held = hold(r, now);
+      held.home_distance_m = (now.position_ned_m.head<2>() - home_).norm();
+      return held;
     }
     holding_ = false;
     Setpoint sp;
@@ -264,6 +300,8 @@ class Guidance {
       vel *= cfg_.speed_max_m_s / speed;
       sp.speed_limited = true;
     }
+    sp.home_distance_m = (now.position_ned_m.head<2>() - home_).norm();
+    apply_fence(now, sp.home_distance_m, vel, sp);
     sp.velocity_ned_m_s = vel;
     // Horizontal target moves with the vehicle (velocity-driven); vertical target is the
     // clamped height expressed in NED z.
@@ -323,6 +361,41 @@ class Guidance {
 
   void bump(Reason r) { counters_.rejected[static_cast<std::size_t>(r)].bump(); }
 
+  // The geofence on a following setpoint: vel (horizontal part) and sp.yaw_rad, sp.fence.
+  void apply_fence(const VehicleState& now, float dist, Vec3<float>& vel, Setpoint& sp) {
+    const float r = cfg_.fence_radius_m;
+    const float band = std::fmin(kFenceBandM, 0.5f * r);
+    if (r == 0.0f || dist < r - band || !(dist > 0.0f)) {
+      fence_turning_ = false;
+      return;
+    }
+    const math::Vec2<float> out = (now.position_ned_m.head<2>() - home_) / dist;   // unit, outwards
+    const float outward = vel.head<2>().dot(out);
+    const float home_bearing = std::atan2(-out.y(), -out.x());
+    const bool facing_home = std::fabs(math::wrap_pi(now.yaw_rad - home_bearing)) < kFenceTurnDoneRad;
+    if (!fence_turning_ && outward > 0.0f && !facing_home) {
+      fence_turning_ = true;
+      counters_.fence_turns.bump();
+    }
+    if (fence_turning_) {
+      if (facing_home) {
+        fence_turning_ = false;   // facing inwards: the network flies on (outward part still cut)
+      } else {
+        sp.yaw_rad = home_bearing;
+        const math::Vec2<float> in = dist > r ? math::Vec2<float>(-out * cfg_.speed_max_m_s) : math::Vec2<float>::Zero();
+        vel.x() = in.x();
+        vel.y() = in.y();
+        sp.fence = FenceAction::kTurning;
+        return;
+      }
+    }
+    if (outward > 0.0f) {
+      vel.x() -= outward * out.x();
+      vel.y() -= outward * out.y();
+      sp.fence = FenceAction::kLimited;
+    }
+  }
+
   GuidanceConfig cfg_{};
   GuidanceCounters counters_{};
   bool have_output_ = false;
@@ -338,6 +411,8 @@ class Guidance {
   float hold_yaw_ = 0.0f;
   float hold_height_ = 0.0f;
   BandLimit hold_band_ = BandLimit::kNone;
+  math::Vec2<float> home_ = math::Vec2<float>::Zero();
+  bool fence_turning_ = false;
 };
 
 }  // namespace canopy::autonomy

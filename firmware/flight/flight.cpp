@@ -30,6 +30,8 @@ float apply_deadband(float stick, float deadband) {
 
 void GyroCalibrator::set_config(uint32_t samples, float max_deviation_rad_s) {
   CANOPY_ASSERT(samples > 0);
+  // The same settings again (any other parameter changed) keep a calibration under way.
+  if (samples == target_ && max_deviation_rad_s == max_dev_) return;
   target_ = samples;
   max_dev_ = max_deviation_rad_s;
   reset();
@@ -338,6 +340,7 @@ struct Tasks {
       s.height_sp = pe.height_agl_m;
       s.pos_sp = pe.position_ned_m;
       s.outer_valid = false;
+      s.guidance.set_home(pe.position_ned_m.x(), pe.position_ned_m.y());   // the geofence's centre
     }
     s.was_armed = v.armed();
     if (v.mode != s.last_mode) {
@@ -563,6 +566,9 @@ struct Tasks {
                               sp.velocity_ned_m_s.z()};
     ns.height_sp_m = sp.height_sp_m;
     ns.yaw_sp_deg = sp.yaw_rad * kRadToDeg;
+    ns.fence = autonomy::to_string(sp.fence);
+    ns.home_distance_m = sp.home_distance_m;
+    ns.fence_turns = s.guidance.counters().fence_turns.value;
   }
 
   static void telemetry(void* ctx, const scheduler::TaskTick& t) {
@@ -786,6 +792,7 @@ void apply_params(Internals& s) {
                                                : autonomy::WaypointFrame::kHeading;
   gc.yaw_source = ps.get_int(h.auto_yaw_src) == 0 ? autonomy::YawSource::kQuaternion
                                                    : autonomy::YawSource::kBearing;
+  gc.fence_radius_m = ps.get_float(h.auto_fence);
   // An empty band (floor at or above the ceiling) is refused: params invalid, pre-arm says so.
   ok = ok && static_cast<bool>(s.guidance.configure(gc));
 
@@ -857,6 +864,7 @@ bool resolve_handles(Internals& s) {
   ok &= resolve(ps, "auto_max_age_ms", Type::kInt32, h.auto_max_age_ms);
   ok &= resolve(ps, "auto_wp_frame", Type::kEnum, h.auto_wp_frame);
   ok &= resolve(ps, "auto_yaw_src", Type::kEnum, h.auto_yaw_src);
+  ok &= resolve(ps, "auto_fence", Type::kFloat, h.auto_fence);
   return ok;
 }
 

@@ -62,7 +62,7 @@ float shape_rate(float stick, float max_rate, float expo);
 float apply_deadband(float stick, float deadband);
 
 // Gyro calibration at rest: averages `samples` readings; restarts when the vehicle moves
-// (a reading further than max_deviation from the running mean).
+// (a reading further than max_deviation from the running mean) or its settings change.
 class GyroCalibrator {
  public:
   static constexpr float kDefaultMaxDeviationRadS = 0.05f;
@@ -190,6 +190,9 @@ struct NetworkStatus {
   std::array<float, 3> velocity_sp_ned_m_s{};
   float height_sp_m = 0.0f;
   float yaw_sp_deg = 0.0f;
+  const char* fence = "none";              // geofence: "limited" / "turning" (autonomy::FenceAction)
+  float home_distance_m = 0.0f;
+  uint32_t fence_turns = 0;                // turns back from the geofence started
 };
 
 // Implementation detail: the controllers, estimator and CLI live behind this (defined in

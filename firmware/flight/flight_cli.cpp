@@ -258,6 +258,8 @@ void cmd_network(void* ctx, Args, Output& out) {
               static_cast<double>(n.velocity_sp_ned_m_s[1]), static_cast<double>(n.velocity_sp_ned_m_s[2]),
               n.speed_limited ? " (speed-limited)" : "", static_cast<double>(n.height_sp_m), n.band,
               static_cast<double>(n.yaw_sp_deg));
+  out.println("fence   %s  home %.1f m  turns %" PRIu32, n.fence, static_cast<double>(n.home_distance_m),
+              n.fence_turns);
 }
 
 const char* guard_armed(void* ctx) {

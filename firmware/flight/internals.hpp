@@ -65,6 +65,8 @@ inline constexpr params::ParamDef kAutonomyParams[] = {
                        "waypoint axes: world (NED) or heading (forward/right/down at capture)"),
     params::enum_param("auto_yaw_src", 1, kYawSourceNames,
                        "yaw target: quat (network quaternion) or bearing (along the step)"),
+    params::float_param("auto_fence", 0.0f, 0.0f, autonomy::kMaxFenceRadiusM, "m",
+                        "autonomous geofence: radius around home (arming point), own estimate; 0 off"),
 };
 static_assert(params::check_group(kAutonomyParams) == params::DefError::kNone);
 
@@ -111,7 +113,7 @@ struct ParamHandles {
       alt_vel_i,
       pos_p, vel_p, vel_i, tilt_max_auto;
   params::Handle auto_speed, auto_h_min, auto_h_max, auto_wp_max, auto_max_age_ms;
-  params::Handle auto_wp_frame, auto_yaw_src;
+  params::Handle auto_wp_frame, auto_yaw_src, auto_fence;
 };
 
 // Swallows CLI output when a board has no console.

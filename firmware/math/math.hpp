@@ -19,6 +19,8 @@
 namespace canopy::math {
 
 template <class T>
+using Vec2 = Eigen::Matrix<T, 2, 1>;
+template <class T>
 using Vec3 = Eigen::Matrix<T, 3, 1>;
 template <class T>
 using Quat = Eigen::Quaternion<T>;

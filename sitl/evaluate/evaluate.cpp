@@ -40,6 +40,8 @@ constexpr int kPollMs = 50;
 constexpr double kFwStopGraceS = 2.0;
 constexpr double kMapGridM = 4.0;              // height samples for the route plots
 constexpr double kMapMarginM = 10.0;           // obstacles shown beyond the fence
+constexpr double kMaxFenceMarginM = 1000.0;    // --fw-fence: checked against each world's fence
+constexpr double kMinFwFenceM = 2.0;           // smallest firmware fence radius --fw-fence may leave
 constexpr double kCsvRateHz = 10.0;
 // canopy-fw charges host CPU time against its 1 ms step (boards/sitl DeadlineClock). On a busy
 // virtual machine a step is now and then charged over 1 ms of time the host took, the next
@@ -232,6 +234,7 @@ struct Flight {
   FlightResult r;
   std::string model, abs_dir, bus_name;
   socketcan::BusHandle bus;
+  double fw_fence_m = 0.0;   // the firmware's auto_fence (0: off)
   pid_t sim = -1, fw = -1;
   int sim_rc = -1, fw_rc = -1;
   bool fw_gone = false;
@@ -242,6 +245,8 @@ std::string mission_text(const EvalOptions& o) {
   std::ostringstream m;
   m << "# canopy-evaluate: take off in position hold, then the network flies for the duration.\n"
     << "mode poshold\narm\ntakeoff " << o.takeoff_m << "\nmode auto\nwait " << o.flight_s << "\n";
+  // Not a mission command: names the firmware's geofence so --reuse tells the settings apart.
+  if (o.fw_fence_margin_m >= 0) m << "# canopy-fw --set auto_fence=<world fence - " << o.fw_fence_margin_m << " m>\n";
   return m.str();
 }
 
@@ -266,9 +271,10 @@ bool start_flight(Flight& f, const EvalOptions& o, const std::string& sim_bin, c
   }
   f.bus = *b;
   const std::string seed = std::to_string(f.r.seed);
-  f.fw = spawn({fw_bin, "--bus", bus, "--console", "none", "--camera", f.bus_name, "--model", f.model,
-                "--network-log", f.abs_dir + "/network.csv", "--cpu-scale", kFirmwareCpuScale},
-               f.abs_dir + "/fw.log", err);
+  std::vector<std::string> fw_args = {fw_bin, "--bus", bus, "--console", "none", "--camera", f.bus_name, "--model", f.model,
+                                      "--network-log", f.abs_dir + "/network.csv", "--cpu-scale", kFirmwareCpuScale};
+  if (f.fw_fence_m > 0) fw_args.insert(fw_args.end(), {"--set", "auto_fence=" + fmt("%g", f.fw_fence_m)});
+  f.fw = spawn(fw_args, f.abs_dir + "/fw.log", err);
   if (f.fw < 0) return false;
   f.sim = spawn({sim_bin, "--bus", bus, "--env", f.r.env, "--env-seed", seed, "--seed", seed, "--camera", o.camera,
                  "--camera-name", f.bus_name, "--interventions", "--mission", mission, "--json", f.abs_dir + "/sim.json",
@@ -335,6 +341,13 @@ void read_results(Flight& f) {
   uint64_t rows = 0;
   while (std::getline(net, line)) ++rows;
   r.network_outputs = rows > 0 ? rows - 1 : 0;
+  // The firmware's end-of-run summary: "canopy-fw: network ... fence_turns=N ...".
+  std::ifstream fw(f.abs_dir + "/fw.log");
+  while (std::getline(fw, line)) {
+    const std::size_t at = line.find(" fence_turns=");
+    if (line.rfind("canopy-fw: network ", 0) == 0 && at != std::string::npos)
+      r.fence_turns = std::atoi(line.c_str() + at + std::strlen(" fence_turns="));
+  }
 }
 
 json flight_json(const FlightResult& r) {
@@ -344,7 +357,7 @@ json flight_json(const FlightResult& r) {
           {"ni_by_kind", {{"collision", r.collisions}, {"depth_box", r.depth_box}, {"geofence", r.geofence}}},
           {"distance_m", r.distance_m}, {"duration_s", r.duration_s},
           {"reliability_pct", rel ? json(*rel) : json(nullptr)}, {"behaviour", behaviour(r.distance_m, r.duration_s)},
-          {"network_outputs", r.network_outputs}, {"wall_s", r.wall_s}, {"model", r.model}, {"model_fnv1a", r.model_fnv1a},
+          {"network_outputs", r.network_outputs}, {"fence_turns", r.fence_turns}, {"wall_s", r.wall_s}, {"model", r.model}, {"model_fnv1a", r.model_fnv1a},
           {"area_m2", r.area_m2}, {"reach_m", r.reach_m}};
 }
 
@@ -367,6 +380,7 @@ bool load_reusable(const std::string& abs_dir, const std::string& mission, const
   r.duration_s = j.value("duration_s", 0.0);
   r.wall_s = j.value("wall_s", 0.0);
   r.network_outputs = j.value("network_outputs", uint64_t{0});
+  r.fence_turns = j.value("fence_turns", 0);
   explore(abs_dir, r);
   return true;
 }
@@ -423,6 +437,8 @@ const char* eval_usage() {
          "  --camera WxH@HZ    camera (default 64x64@20: the f405 input at 20 Hz)\n"
          "  --no-plots         skip the PNG plots\n"
          "  --reuse            keep flights already finished in DIR (same mission and model)\n"
+         "  --fw-fence M|off   the firmware's own geofence (auto_fence) at the world's fence less\n"
+         "                     M metres, on the vehicle's estimate (default off)\n"
          "Writes DIR/table.md, DIR/table.json, DIR/flights/METHOD-ENV-sSEED/ (sim.json, track.csv,\n"
          "network.csv, logs), DIR/maps/ and DIR/*.png. Exit 0: every flight ran; 1: a flight failed;\n"
          "2: bad flags or setup.\n";
@@ -463,7 +479,8 @@ EvalParse parse_eval_options(int argc, const char* const* argv) {
       continue;
     }
     const bool takes = a == "--methods" || a == "--model" || a == "--envs" || a == "--seeds" || a == "--minutes" ||
-                       a == "--seconds" || a == "--jobs" || a == "--out" || a == "--takeoff" || a == "--camera";
+                       a == "--seconds" || a == "--jobs" || a == "--out" || a == "--takeoff" || a == "--camera" ||
+                       a == "--fw-fence";
     if (!takes) return fail("unknown flag '" + a + "'");
     if (i + 1 >= argc) return fail(a + " needs a value");
     const std::string v = argv[++i];
@@ -509,6 +526,14 @@ EvalParse parse_eval_options(int argc, const char* const* argv) {
       o.jobs = static_cast<int>(n);
     } else if (a == "--out") {
       o.out = v;
+    } else if (a == "--fw-fence") {
+      if (v == "off") {
+        o.fw_fence_margin_m = -1.0;
+      } else if (!to_double(v, d) || d < 0 || d > kMaxFenceMarginM) {
+        return fail("--fw-fence '" + v + "': expected off or a margin in [0, " + fmt("%g", kMaxFenceMarginM) + "] m");
+      } else {
+        o.fw_fence_margin_m = d;
+      }
     } else if (a == "--takeoff") {
       if (!to_double(v, d) || d < 0.5 || d > 10) return fail("--takeoff '" + v + "': expected a height in [0.5, 10] m");
       o.takeoff_m = d;
@@ -652,6 +677,23 @@ int run_evaluation(const EvalOptions& o_in) {
         std::fprintf(stderr, "canopy-evaluate: error: %s\n", err.c_str());
         return 2;
       }
+  // The firmware's geofence per world: the harness's square fence (half size) less the margin,
+  // so the firmware turns back before the safety pilot's fence while its own estimate has
+  // drifted by less than the margin.
+  std::map<std::string, double> fw_fence;
+  for (const std::string& e : o.envs) {
+    if (o.fw_fence_margin_m < 0) {
+      fw_fence[e] = 0.0;
+      continue;
+    }
+    const double half = env::Environment::generate(*env::parse_kind(e), 0).fence_half_size_m();
+    fw_fence[e] = half - o.fw_fence_margin_m;
+    if (fw_fence[e] < kMinFwFenceM) {
+      std::fprintf(stderr, "canopy-evaluate: error: --fw-fence %g: the %s fence is %g m (half size), which leaves %g m (at least %g)\n",
+                   o.fw_fence_margin_m, e.c_str(), half, fw_fence[e], kMinFwFenceM);
+      return 2;
+    }
+  }
 
   std::map<std::string, std::string> fingerprints;   // model file -> FNV-1a, read once
   for (const Method& m : o.methods) fingerprints.emplace(m.model, file_fingerprint(m.model));
@@ -663,6 +705,7 @@ int run_evaluation(const EvalOptions& o_in) {
         f.r.method = m.name;
         f.r.env = e;
         f.r.seed = s;
+        f.fw_fence_m = fw_fence[e];
         f.r.dir = "flights/" + m.name + "-" + e + "-s" + std::to_string(s);
         f.abs_dir = o.out + "/" + f.r.dir;
         f.model = m.model;
@@ -771,15 +814,16 @@ int run_evaluation(const EvalOptions& o_in) {
                     {"wall_s", wall_now() - t0}};
   std::ofstream(o.out + "/table.json") << out.dump(2) << "\n";
   std::string md = table_markdown(rows, o);
-  md += "\nPer flight (area: 2 m cells visited in mode auto; reach: farthest point from the spawn):\n\n"
-        "| method | env | seed | NI | collision | depth box | geofence | distance | area | reach |\n"
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|\n";
+  md += "\nPer flight (area: 2 m cells visited in mode auto; reach: farthest point from the spawn;\n"
+        "fw fence: turns back by the firmware's own geofence, --fw-fence):\n\n"
+        "| method | env | seed | NI | collision | depth box | geofence | distance | area | reach | fw fence |\n"
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";
   for (const FlightResult& r : results) {
     md += "| " + r.method + " | " + r.env + " | " + std::to_string(r.seed) + " | " +
           (r.ok ? std::to_string(r.interventions) + " | " + std::to_string(r.collisions) + " | " + std::to_string(r.depth_box) +
                       " | " + std::to_string(r.geofence) + " | " + fmt("%.1f m", r.distance_m) + " | " + fmt("%.0f m2", r.area_m2) +
-                      " | " + fmt("%.1f m", r.reach_m)
-                : "failed: " + one_line(r.error) + " | | | | | |") +
+                      " | " + fmt("%.1f m", r.reach_m) + " | " + std::to_string(r.fence_turns)
+                : "failed: " + one_line(r.error) + " | | | | | | |") +
           " |\n";
   }
   std::ofstream(o.out + "/table.md") << md;

@@ -29,6 +29,7 @@ struct EvalOptions {
   std::string camera = "64x64@20";           // --camera WxH@HZ (the model's input size)
   bool plots = true;                         // --no-plots
   bool reuse = false;                        // --reuse: keep finished flights found in --out
+  double fw_fence_margin_m = -1.0;           // --fw-fence M: firmware auto_fence = world fence - M; < 0: off
   bool help = false;
 };
 
@@ -62,6 +63,7 @@ struct FlightResult {
   double duration_s = 0.0;    // autonomous time
   double wall_s = 0.0;
   uint64_t network_outputs = 0;
+  int fence_turns = 0;        // the firmware's own geofence turned the vehicle back (fw.log)
   std::string model;          // the file flown
   std::string model_fnv1a;    // its contents' FNV-1a 64 (hex): --reuse refuses another file at the same path
   // Exploration (not in the paper's table): 2 m x 2 m cells visited in mode auto, and the

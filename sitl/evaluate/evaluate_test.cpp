@@ -47,6 +47,9 @@ TEST(EvaluateOptions, ListsDurationsJobsAndModelsParse) {
   EXPECT_EQ(p.options.seeds, (std::vector<uint64_t>{3, 5, 8}));
   EXPECT_DOUBLE_EQ(p.options.flight_s, 30.0);
   EXPECT_EQ(p.options.jobs, 4);
+  EXPECT_LT(p.options.fw_fence_margin_m, 0.0) << "the firmware fence is off unless asked for";
+  EXPECT_DOUBLE_EQ(parse({"--out", "d", "--fw-fence", "10"}).options.fw_fence_margin_m, 10.0);
+  EXPECT_LT(parse({"--out", "d", "--fw-fence", "10", "--fw-fence", "off"}).options.fw_fence_margin_m, 0.0);
 }
 
 TEST(EvaluateOptions, BadFlagsAreNamed) {
@@ -67,6 +70,8 @@ TEST(EvaluateOptions, BadFlagsAreNamed) {
       {{"--out"}, "--out needs a value"},
       {{"--speed", "max", "--out", "d"}, "unknown flag '--speed'"},
       {{"--camera", "64x@20", "--out", "d"}, "--camera '64x@20'"},
+      {{"--fw-fence", "-1", "--out", "d"}, "--fw-fence '-1': expected off or a margin in [0, 1000] m"},
+      {{"--fw-fence", "on", "--out", "d"}, "--fw-fence 'on'"},
   };
   for (const Case& c : cases) {
     const EvalParse p = parse(c.args);
@@ -230,6 +235,36 @@ TEST(EvaluateRun, ShortForwardFlightInThePlainWritesAConsistentTable) {
     EXPECT_TRUE(exists(out + "/routes_plain.png")) << slurp(out + "/plots.log");
     EXPECT_TRUE(exists(out + "/predictions_forward.png")) << slurp(out + "/plots.log");
   }
+}
+
+// The firmware's own geofence on a model that only flies straight: the plain's fence is 100 m
+// (half size), so --fw-fence 97 gives the firmware a 3 m circle (its band: the outer 1.5 m).
+// The forward model would leave it within seconds; the firmware turns it back (fence_turns)
+// and it stays near the circle. A margin that leaves no circle is refused.
+TEST(EvaluateRun, FirmwareFenceTurnsTheForwardFlightBack) {
+  const std::string bin = CANOPY_EVALUATE_BIN;
+  const std::string dir = bin.substr(0, bin.rfind('/'));
+  const std::string fw = dir + "/../boards/sitl/canopy-fw";
+  if (!exists(fw)) GTEST_SKIP() << "canopy-fw is not built (boards/sitl)";
+  const std::string model = std::string(CANOPY_SOURCE_DIR) + "/nn/models/f405_forward_int8.mtrl";
+  if (!exists(model)) GTEST_SKIP() << "nn/models/f405_forward_int8.mtrl is missing";
+  const std::string out = ::testing::TempDir() + "eval_fence_" + std::to_string(::getpid());
+  const std::string log = out + ".log";
+  ASSERT_EQ(run(bin + " --methods forward --envs plain --seeds 1 --seconds " + std::to_string(kFlightSeconds) +
+                " --no-plots --fw-fence 97 --out " + out + " 2> " + log),
+            0)
+      << slurp(log);
+  const json t = json::parse(slurp(out + "/table.json"), nullptr, false);
+  ASSERT_FALSE(t.is_discarded());
+  const json& f = t["flights"][0];
+  ASSERT_TRUE(f["ok"].get<bool>()) << f["error"];
+  EXPECT_GE(f["fence_turns"].get<int>(), 1) << "the firmware turned back at its fence";
+  EXPECT_LT(f["reach_m"].get<double>(), 3.0 + 1.5) << "the vehicle stayed near the 3 m circle";
+  EXPECT_NE(slurp(out + "/" + f["dir"].get<std::string>() + "/fw.log").find("--set auto_fence=3"), std::string::npos);
+  EXPECT_EQ(run(bin + " --methods forward --envs plain,forest --seeds 1 --seconds 1 --no-plots --fw-fence 49 --out " +
+                out + "_small 2> " + log),
+            2);
+  EXPECT_NE(slurp(log).find("the forest fence is 50 m (half size), which leaves 1 m"), std::string::npos) << slurp(log);
 }
 
 }  // namespace

@@ -264,5 +264,112 @@ TEST(Guidance, BadConfigRefusedByName) {
   EXPECT_FLOAT_EQ(g.config().speed_max_m_s, kDefaultSpeedMaxMS);   // unchanged
 }
 
+TEST(Guidance, FenceRadiusOutOfRangeRefusedByName) {
+  Guidance g;
+  GuidanceConfig c;
+  c.fence_radius_m = -1.0f;
+  auto r = g.configure(c);
+  ASSERT_FALSE(r);
+  EXPECT_EQ(r.error(), ConfigError::kFenceRadius);
+  c.fence_radius_m = kMaxFenceRadiusM * 2.0f;
+  EXPECT_FALSE(g.configure(c));
+  c.fence_radius_m = 0.0f;
+  EXPECT_TRUE(g.configure(c));
+}
+
+Guidance fenced(float radius, float home_n = 0.0f, float home_e = 0.0f) {
+  Guidance g;
+  GuidanceConfig c;
+  c.fence_radius_m = radius;
+  EXPECT_TRUE(g.configure(c));
+  g.set_home(home_n, home_e);
+  return g;
+}
+
+TEST(Guidance, FenceOffLetsTheStepOut) {
+  Guidance g = fenced(0.0f);
+  const VehicleState s = at(500, 0, -2, 2);   // far from home
+  ASSERT_EQ(g.submit(out(0.05f, 0, 0), 1000, s), Reason::kNone);
+  const Setpoint sp = g.update(2000, s);
+  EXPECT_EQ(sp.fence, FenceAction::kNone);
+  EXPECT_NEAR(sp.velocity_ned_m_s.x(), 1.0f, 1e-4f);
+  EXPECT_NEAR(sp.home_distance_m, 500.0f, 1e-3f);
+}
+
+TEST(Guidance, InsideTheBandTheFenceDoesNothing) {
+  Guidance g = fenced(40.0f, 10.0f, 0.0f);
+  const VehicleState s = at(10 + 40 - kFenceBandM - 0.5f, 0, -2, 2);   // just short of the band
+  ASSERT_EQ(g.submit(out(0.05f, 0, 0), 1000, s), Reason::kNone);
+  const Setpoint sp = g.update(2000, s);
+  EXPECT_EQ(sp.fence, FenceAction::kNone);
+  EXPECT_NEAR(sp.velocity_ned_m_s.x(), 1.0f, 1e-4f);
+  EXPECT_EQ(g.counters().fence_turns.value, 0u);
+}
+
+TEST(Guidance, AStepOutOfTheFenceStopsAndTurnsTowardsHome) {
+  Guidance g = fenced(40.0f, 10.0f, -5.0f);
+  // 37 m east of home (in the band), facing east, the network stepping east.
+  VehicleState s = at(10, 32, -2, 2, kPi / 2);
+  ASSERT_EQ(g.submit(out(0, 0.05f, 0, 0.0f), 1000, s), Reason::kNone);   // world frame
+  Setpoint sp = g.update(2000, s);
+  EXPECT_FALSE(sp.hold);
+  EXPECT_EQ(sp.fence, FenceAction::kTurning);
+  EXPECT_NEAR(sp.velocity_ned_m_s.head<2>().norm(), 0.0f, 1e-6f);   // stopped
+  EXPECT_NEAR(sp.yaw_rad, -kPi / 2, 1e-4f);                          // home is west
+  EXPECT_EQ(g.counters().fence_turns.value, 1u);
+  // Half-way round (facing north, 90 deg off): still stopped, one turn counted.
+  s.yaw_rad = 0.0f;
+  sp = g.update(3000, s);
+  EXPECT_EQ(sp.fence, FenceAction::kTurning);
+  EXPECT_EQ(g.counters().fence_turns.value, 1u);
+  // Facing within 30 deg of home: the turn is over, the network's step is followed again.
+  s.yaw_rad = -kPi / 2 + 20.0f * kPi / 180.0f;
+  ASSERT_EQ(g.submit(out(0, -0.05f, 0, 0.0f), 4000, s), Reason::kNone);   // now stepping west
+  sp = g.update(4500, s);
+  EXPECT_EQ(sp.fence, FenceAction::kNone);
+  EXPECT_NEAR(sp.velocity_ned_m_s.y(), -1.0f, 1e-4f);
+  EXPECT_NEAR(sp.yaw_rad, 0.0f, 1e-4f);   // the network's yaw again
+}
+
+TEST(Guidance, FacingHomeAnOutwardStepLosesOnlyItsOutwardPart) {
+  Guidance g = fenced(40.0f);
+  // 38 m north, facing home (south), the network stepping north-east: the east part stays.
+  const VehicleState s = at(38, 0, -2, 2, kPi);
+  ASSERT_EQ(g.submit(out(0.02f, 0.03f, 0), 1000, s), Reason::kNone);
+  const Setpoint sp = g.update(2000, s);
+  EXPECT_EQ(sp.fence, FenceAction::kLimited);
+  EXPECT_NEAR(sp.velocity_ned_m_s.x(), 0.0f, 1e-5f);
+  EXPECT_GT(sp.velocity_ned_m_s.y(), 0.5f);
+  EXPECT_EQ(g.counters().fence_turns.value, 0u);   // already facing in: no turn
+}
+
+TEST(Guidance, OutsideTheFenceTheTurnFliesBackIn) {
+  Guidance g = fenced(40.0f);
+  const VehicleState s = at(0, -43, -2, 2, -kPi / 2);   // 3 m beyond, facing out (west)
+  ASSERT_EQ(g.submit(out(0, -0.05f, 0), 1000, s), Reason::kNone);
+  const Setpoint sp = g.update(2000, s);
+  EXPECT_EQ(sp.fence, FenceAction::kTurning);
+  EXPECT_NEAR(sp.velocity_ned_m_s.y(), kDefaultSpeedMaxMS, 1e-4f);   // east, towards home
+  EXPECT_NEAR(sp.velocity_ned_m_s.x(), 0.0f, 1e-5f);
+  EXPECT_NEAR(sp.yaw_rad, kPi / 2, 1e-4f);
+}
+
+TEST(Guidance, ASmallFenceActsOnItsOuterHalf) {
+  Guidance g = fenced(4.0f);   // the band is 2 m, not 5 m (home stays outside it)
+  ASSERT_EQ(g.submit(out(0.05f, 0, 0), 1000, at(1.5f, 0, -2, 2)), Reason::kNone);
+  EXPECT_EQ(g.update(2000, at(1.5f, 0, -2, 2)).fence, FenceAction::kNone);
+  EXPECT_EQ(g.update(2000, at(2.5f, 0, -2, 2)).fence, FenceAction::kTurning);   // facing out
+}
+
+TEST(Guidance, AnInwardStepInTheBandIsNotTouched) {
+  Guidance g = fenced(40.0f);
+  const VehicleState s = at(37, 0, -2, 2, 0.0f);   // in the band, facing out
+  ASSERT_EQ(g.submit(out(-0.03f, 0.02f, 0), 1000, s), Reason::kNone);   // stepping in
+  const Setpoint sp = g.update(2000, s);
+  EXPECT_EQ(sp.fence, FenceAction::kNone);
+  EXPECT_NEAR(sp.velocity_ned_m_s.x(), -0.6f, 1e-4f);
+  EXPECT_NEAR(sp.velocity_ned_m_s.y(), 0.4f, 1e-4f);
+}
+
 }  // namespace
 }  // namespace canopy::autonomy

@@ -334,4 +334,19 @@ TEST(GyroCalibratorTest, RestartsWhenVehicleMoves) {
   EXPECT_TRUE(c.update({0.0f, 0.0f, 0.0f}));
 }
 
+// apply_params calls set_config on every parameter change: the same settings must not throw
+// away the samples so far (a `set` of another parameter during calibration), new ones must.
+TEST(GyroCalibratorTest, OnlyChangedSettingsRestartIt) {
+  GyroCalibrator c;
+  c.set_config(100);
+  for (int i = 0; i < 60; ++i) c.update({0.01f, 0.0f, 0.0f});
+  c.set_config(100);
+  for (int i = 0; i < 39; ++i) EXPECT_FALSE(c.update({0.01f, 0.0f, 0.0f}));
+  EXPECT_TRUE(c.update({0.01f, 0.0f, 0.0f})) << "100 samples in all, across the repeated set_config";
+  c.set_config(50);
+  EXPECT_FALSE(c.done()) << "a new sample count starts over";
+  for (int i = 0; i < 49; ++i) EXPECT_FALSE(c.update({0.01f, 0.0f, 0.0f}));
+  EXPECT_TRUE(c.update({0.01f, 0.0f, 0.0f}));
+}
+
 }  // namespace

@@ -59,6 +59,20 @@ TEST(SitlFlags, BadFlagsNameTheProblem) {
   EXPECT_NE(parse({"--bus", "vcan0", "--loop-rate", "9k"}).error.find("--loop-rate"), std::string::npos);
   EXPECT_NE(parse({"--bus", "vcan0", "--loop-rate", "50"}).error.find("[100, 8000]"), std::string::npos);
   EXPECT_FALSE(parse({"--bus="}).ok);
+  EXPECT_NE(parse({"--bus", "vcan0", "--set", "auto_fence"}).error.find("expected NAME=VALUE"), std::string::npos);
+  EXPECT_NE(parse({"--bus", "vcan0", "--set", "=40"}).error.find("expected NAME=VALUE"), std::string::npos);
+  EXPECT_NE(parse({"--bus", "vcan0", "--set=auto_fence="}).error.find("expected NAME=VALUE"), std::string::npos);
+}
+
+TEST(SitlFlags, SetIsRepeatableAndKeepsItsOrder) {
+  const auto r = parse({"--bus", "vcan0", "--set", "auto_fence=40", "--set=auto_speed=0.5", "--set", "auto_fence=45"});
+  ASSERT_TRUE(r.ok) << r.error;
+  ASSERT_EQ(r.options.sets.size(), 3u);
+  EXPECT_EQ(r.options.sets[0].first, "auto_fence");
+  EXPECT_EQ(r.options.sets[0].second, "40");
+  EXPECT_EQ(r.options.sets[1].first, "auto_speed");
+  EXPECT_EQ(r.options.sets[1].second, "0.5");
+  EXPECT_EQ(r.options.sets[2].second, "45");
 }
 
 // ---- the process ---------------------------------------------------------------------------
@@ -243,6 +257,23 @@ dc::RcInput rc(uint16_t throttle, uint16_t arm, uint16_t mode) {
   return m;
 }
 
+TEST(SitlProcess, SetWithABadNameOrValueExitsTwoNamingIt) {
+  const std::string name = unique_name("set");
+  SimSide sim(name);
+  ASSERT_TRUE(sim.ok());
+  Process unknown = Process::start({"--bus", "local:" + name, "--console", "none", "--set", "auto_fense=40"});
+  ASSERT_GT(unknown.pid, 0);
+  EXPECT_EQ(unknown.wait_exit(5000), 2);
+  std::string err = unknown.stderr_text();
+  EXPECT_NE(err.find("--set auto_fense=40"), std::string::npos) << err;
+  EXPECT_NE(err.find("auto_fense"), err.rfind("auto_fense")) << "the reason names the parameter: " << err;
+  Process range = Process::start({"--bus", "local:" + name, "--console", "none", "--set", "auto_fence=-3"});
+  ASSERT_GT(range.pid, 0);
+  EXPECT_EQ(range.wait_exit(5000), 2);
+  err = range.stderr_text();
+  EXPECT_NE(err.find("out of range"), std::string::npos) << err;
+}
+
 TEST(SitlProcess, OneRawCommandPerRawImuAndCleanShutdown) {
   const std::string name = unique_name("lockstep");
   SimSide sim(name);
@@ -374,7 +405,8 @@ TEST(SitlProcess, UnixConsoleAnswersAndParamsFileIsCreated) {
   ASSERT_EQ(::stat(params.c_str(), &st), 0);
   EXPECT_EQ(static_cast<std::size_t>(st.st_size), boards::sitl::FileStorage::kSize);
   // Restart: the saved value is loaded from the file.
-  Process p2 = Process::start({"--bus", "local:" + name, "--console", "none", "--params", params});
+  Process p2 = Process::start({"--bus", "local:" + name, "--console", "none", "--params", params,
+                               "--set", "auto_fence=40"});
   std::string err;
   for (int i = 0; i < 1000 && err.find("waiting for RawIMU") == std::string::npos; ++i) {
     std::this_thread::sleep_for(std::chrono::milliseconds(10));
@@ -384,6 +416,9 @@ TEST(SitlProcess, UnixConsoleAnswersAndParamsFileIsCreated) {
   EXPECT_EQ(p2.wait_exit(5000), 0);
   err += p2.stderr_text();
   EXPECT_NE(err.find("params loaded"), std::string::npos) << err;
+  EXPECT_GT(err.find("--set auto_fence=40"), err.find("params loaded")) << "applied after the load: " << err;
+  EXPECT_NE(err.find("--set auto_fence=40"), std::string::npos) << err;
+  EXPECT_EQ(err.find("canopy-fw: error"), std::string::npos) << err;
   ::unlink(params.c_str());
 }
 
