@@ -1150,8 +1150,27 @@ bool Environment::raycast(const V3& o, const V3& d, float t_max, Hit& hit) const
   return obstacle;
 }
 
+const char* to_string(Role r) {
+  switch (r) {
+    case Role::kTrunk: return "trunk";
+    case Role::kCrown: return "crown";
+    case Role::kBush: return "bush";
+    case Role::kRock: return "rock";
+    case Role::kLog: return "log";
+    case Role::kPine: return "pine";
+    case Role::kPole: return "pole";
+    case Role::kTurbine: return "turbine";
+  }
+  return "?";
+}
+
+const char* Environment::hit_name(const Hit& h) const {
+  if (h.primitive < 0 || static_cast<std::size_t>(h.primitive) >= prims_.size()) return "ground";
+  return to_string(prims_[static_cast<std::size_t>(h.primitive)].role);
+}
+
 double Environment::depth_box_distance(const Eigen::Vector3d& p_ned, const Eigen::Quaterniond& q,
-                                       const DepthBox& box) const {
+                                       const DepthBox& box, Hit* nearest) const {
   const Eigen::Matrix3d r = q.normalized().toRotationMatrix();
   const V3 fwd = r.col(0).cast<float>().normalized();
   double best = box.length_m;
@@ -1159,8 +1178,9 @@ double Environment::depth_box_distance(const Eigen::Vector3d& p_ned, const Eigen
     for (int iz = -1; iz <= 1; ++iz) {
       const Eigen::Vector3d off = r * Eigen::Vector3d(0, iy * box.half_width_m, iz * box.half_height_m);
       Hit h;
-      if (raycast((p_ned + off).cast<float>(), fwd, static_cast<float>(box.length_m), h)) {
-        best = std::min(best, static_cast<double>(h.t));
+      if (raycast((p_ned + off).cast<float>(), fwd, static_cast<float>(box.length_m), h) && h.t < best) {
+        best = static_cast<double>(h.t);
+        if (nearest != nullptr) *nearest = h;
       }
     }
   }

@@ -42,6 +42,7 @@ enum class Material : uint8_t {
 inline constexpr int kMaterialCount = 11;
 
 enum class Role : uint8_t { kTrunk, kCrown, kBush, kRock, kLog, kPine, kPole, kTurbine };
+const char* to_string(Role r);   // "trunk", "crown", ...
 
 // One obstacle. Points are NED metres (z = down, so a top is a smaller z than a bottom).
 struct Primitive {
@@ -125,9 +126,12 @@ class Environment {
                       Hit& hit) const;
 
   // Shortest ray distance to anything (obstacle or ground) inside the forward depth box of a
-  // vehicle at p with attitude q (body to world); box.length_m when the box is free.
+  // vehicle at p with attitude q (body to world); box.length_m when the box is free. With
+  // `nearest`, the hit at that distance (primitive -1: the ground; untouched when free).
   double depth_box_distance(const Eigen::Vector3d& p_ned, const Eigen::Quaterniond& q,
-                            const DepthBox& box) const;
+                            const DepthBox& box, Hit* nearest = nullptr) const;
+  // What a hit is: "ground" or its primitive's role.
+  const char* hit_name(const Hit& h) const;
 
   // Collision geometry for sitl/world: every primitive that stands on the ground (trunks,
   // poles, turbine towers, pine trunks, rocks, bushes, logs) as a vertical Cylinder with its

@@ -74,12 +74,16 @@ bool InterventionPilot::safe(const Eigen::Vector3d& p_sim) const {
   return e->clearance(p, config_.safe_clearance_m + 1.0) >= config_.safe_clearance_m;
 }
 
-std::optional<InterventionKind> InterventionPilot::check(const RigidState& s, double* depth_m) const {
+std::optional<InterventionKind> InterventionPilot::check(const RigidState& s, double* depth_m,
+                                                         const char** seen) const {
   const env::Environment* e = world_.environment.get();
   if (e == nullptr) return std::nullopt;
   const Eigen::Vector3d p = world_.to_env(s.position_ned);
-  const double d = e->depth_box_distance(p, s.attitude, config_.box);
+  env::Hit nearest;
+  nearest.primitive = -2;   // stays so when the box is free
+  const double d = e->depth_box_distance(p, s.attitude, config_.box, &nearest);
   if (depth_m != nullptr) *depth_m = d;
+  if (seen != nullptr) *seen = nearest.primitive == -2 ? "none" : e->hit_name(nearest);
   if (!e->inside_fence(p.x(), p.y())) return InterventionKind::kGeofence;
   if (d < config_.depth_box_m) return InterventionKind::kDepthBox;
   return std::nullopt;
@@ -140,10 +144,11 @@ std::optional<InterventionPilot::Placement> InterventionPilot::update(const Rigi
   const uint64_t t = s.time_us;
   std::optional<InterventionKind> kind;
   double depth = config_.box.length_m;
+  const char* seen = "none";
   if (collision) kind = InterventionKind::kCollision;
   if (!kind && t >= next_check_us_) {
     next_check_us_ = t + config_.check_period_us;
-    kind = check(s, &depth);
+    kind = check(s, &depth, &seen);
   }
   if (!kind) {
     if (t >= next_track_us_) {
@@ -164,6 +169,7 @@ std::optional<InterventionPilot::Placement> InterventionPilot::update(const Rigi
   ev.position_ned = s.position_ned;
   ev.depth_m = depth;
   ev.obstacle = collision ? collision->obstacle : -1;
+  ev.seen = seen;
   ev.safe_ned = choose_safe_point(t);
   ev.heading_rad = freest_heading(ev.safe_ned, yaw_of(s.attitude), *kind == InterventionKind::kGeofence);
   events_.push_back(ev);

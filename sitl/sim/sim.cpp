@@ -719,7 +719,7 @@ json Sim::summary() const {
       evs.push_back({{"time_s", static_cast<double>(iv.time_us) * 1e-6}, {"kind", intervention_kind_name(iv.kind)},
                      {"position_ned_m", {iv.position_ned.x(), iv.position_ned.y(), iv.position_ned.z()}},
                      {"position_env_ned_m", {pe.x(), pe.y(), pe.z()}},
-                     {"depth_box_m", iv.depth_m}, {"obstacle", iv.obstacle},
+                     {"depth_box_m", iv.depth_m}, {"obstacle", iv.obstacle}, {"seen", iv.seen},
                      {"safe_ned_m", {iv.safe_ned.x(), iv.safe_ned.y(), iv.safe_ned.z()}},
                      {"heading_deg", iv.heading_rad * 180.0 / 3.14159265358979}, {"takeover_s", iv.turn_s}});
     }

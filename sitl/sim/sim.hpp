@@ -136,6 +136,7 @@ struct Intervention {
   Eigen::Vector3d position_ned{0, 0, 0};   // sim frame, where it tripped
   double depth_m = 0.0;                    // depth-box distance at the time (m)
   int obstacle = -1;                       // collision: sitl/world obstacle index (-1 ground)
+  const char* seen = "none";               // nearest thing in the depth box: "ground", "trunk", ...
   Eigen::Vector3d safe_ned{0, 0, 0};       // where the pilot put it (sim frame)
   double heading_rad = 0.0;                // the heading the pilot turned it to
   double turn_s = 0.0;                     // how long the turn and settle took (filled later)
@@ -162,7 +163,8 @@ class InterventionPilot {
   const std::vector<Intervention>& events() const { return events_; }
 
   // The safety checks alone (depth box, fence) for a state; nullopt when nothing trips.
-  std::optional<InterventionKind> check(const RigidState& s, double* depth_m = nullptr) const;
+  std::optional<InterventionKind> check(const RigidState& s, double* depth_m = nullptr,
+                                        const char** seen = nullptr) const;
   // The freest heading from a sim-frame point (rad, NED yaw); toward_centre restricts it to
   // within 60 deg of the direction to the fence centre. Ties go to the smallest turn.
   double freest_heading(const Eigen::Vector3d& p_sim, double current_yaw, bool toward_centre) const;

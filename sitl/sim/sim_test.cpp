@@ -436,6 +436,7 @@ TEST(SimIntervention, ObstacleAheadTripsTheDepthBoxAndThePilotPutsItBackOnTheTra
   ASSERT_EQ(pilot.events().size(), 1u);
   const Intervention& iv = pilot.events()[0];
   EXPECT_EQ(iv.kind, InterventionKind::kDepthBox);
+  EXPECT_STREQ(iv.seen, "trunk") << "the event names what the box saw";
   const double to_bark = a->length - flown;
   EXPECT_LT(to_bark, pilot.config().depth_box_m + 0.05);
   EXPECT_GT(to_bark, pilot.config().depth_box_m - 0.1) << "tripped late (checks run at 50 Hz)";
@@ -468,6 +469,7 @@ TEST(SimIntervention, LeavingTheGeofenceTripsAndTheNewHeadingPointsInside) {
   }
   ASSERT_TRUE(placed);
   EXPECT_EQ(pilot.events()[0].kind, InterventionKind::kGeofence);
+  EXPECT_STREQ(pilot.events()[0].seen, "none");
   EXPECT_GT(n, fence);
   EXPECT_LT(n, fence + 0.1);
   EXPECT_LT(placed->position_ned.x(), fence - pilot.config().fence_margin_m);

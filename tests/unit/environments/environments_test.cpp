@@ -302,7 +302,14 @@ TEST(Environments, DepthBoxSeesATrunkAheadAndNothingInTheOpen) {
   const double g = w.ground_height(trunk->a.x(), trunk->a.y());
   const Eigen::Vector3d p(trunk->a.x() - trunk->radius - 1.2, trunk->a.y(), -(g + 3.0));
   const Eigen::Quaterniond facing_north = Eigen::Quaterniond::Identity();
-  EXPECT_NEAR(w.depth_box_distance(p, facing_north, DepthBox{}), 1.2, 0.05);
+  Hit seen;
+  EXPECT_NEAR(w.depth_box_distance(p, facing_north, DepthBox{}, &seen), 1.2, 0.05);
+  EXPECT_STREQ(w.hit_name(seen), "trunk");
+  // Nose down 60 degrees, 1 m above the spawn's ground: the box sees the ground.
+  const Eigen::Vector3d low = w.spawn_ned() - Eigen::Vector3d(0, 0, 1.0);
+  const Eigen::Quaterniond nose_down(Eigen::AngleAxisd(-60.0 * 3.14159265358979 / 180.0, Eigen::Vector3d::UnitY()));
+  EXPECT_LT(w.depth_box_distance(low, nose_down, DepthBox{}, &seen), 2.0);
+  EXPECT_STREQ(w.hit_name(seen), "ground");
   const Eigen::Vector3d spawn = w.spawn_ned() - Eigen::Vector3d(0, 0, 2.0);
   for (double yaw = 0; yaw < 6.2; yaw += 0.5) {
     const Eigen::Quaterniond q(Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ()));
