@@ -438,7 +438,7 @@ const char* eval_usage() {
          "  --no-plots         skip the PNG plots\n"
          "  --reuse            keep flights already finished in DIR (same mission and model)\n"
          "  --fw-fence M|off   the firmware's own geofence (auto_fence) at the world's fence less\n"
-         "                     M metres, on the vehicle's estimate (default off)\n"
+         "                     M metres, on the vehicle's estimate (default 10; off: none)\n"
          "Writes DIR/table.md, DIR/table.json, DIR/flights/METHOD-ENV-sSEED/ (sim.json, track.csv,\n"
          "network.csv, logs), DIR/maps/ and DIR/*.png. Exit 0: every flight ran; 1: a flight failed;\n"
          "2: bad flags or setup.\n";

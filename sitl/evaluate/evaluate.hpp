@@ -29,7 +29,7 @@ struct EvalOptions {
   std::string camera = "64x64@20";           // --camera WxH@HZ (the model's input size)
   bool plots = true;                         // --no-plots
   bool reuse = false;                        // --reuse: keep finished flights found in --out
-  double fw_fence_margin_m = -1.0;           // --fw-fence M: firmware auto_fence = world fence - M; < 0: off
+  double fw_fence_margin_m = 10.0;           // --fw-fence M|off: firmware auto_fence = world fence - M; < 0: off
   bool help = false;
 };
 

@@ -47,9 +47,9 @@ TEST(EvaluateOptions, ListsDurationsJobsAndModelsParse) {
   EXPECT_EQ(p.options.seeds, (std::vector<uint64_t>{3, 5, 8}));
   EXPECT_DOUBLE_EQ(p.options.flight_s, 30.0);
   EXPECT_EQ(p.options.jobs, 4);
-  EXPECT_LT(p.options.fw_fence_margin_m, 0.0) << "the firmware fence is off unless asked for";
-  EXPECT_DOUBLE_EQ(parse({"--out", "d", "--fw-fence", "10"}).options.fw_fence_margin_m, 10.0);
-  EXPECT_LT(parse({"--out", "d", "--fw-fence", "10", "--fw-fence", "off"}).options.fw_fence_margin_m, 0.0);
+  EXPECT_DOUBLE_EQ(p.options.fw_fence_margin_m, 10.0) << "the firmware fence is 10 m inside the world's";
+  EXPECT_DOUBLE_EQ(parse({"--out", "d", "--fw-fence", "4.5"}).options.fw_fence_margin_m, 4.5);
+  EXPECT_LT(parse({"--out", "d", "--fw-fence", "4.5", "--fw-fence", "off"}).options.fw_fence_margin_m, 0.0);
 }
 
 TEST(EvaluateOptions, BadFlagsAreNamed) {
