@@ -13,11 +13,11 @@
 //
 // Geofence (fence_radius_m > 0; ArduPilot's FENCE_RADIUS, PX4's GF_MAX_HOR_DIST): a circle
 // around the home position (set_home(), the arming point) on the vehicle's own estimate. In the
-// last kFenceBandM inside it (half the radius, for a fence under 10 m) no setpoint moves the vehicle further out; a network step that
-// points out starts a turn back: the vehicle stops and yaws towards home until it faces within
-// kFenceTurnDoneRad of it, so the camera sees the inside and the network flies on from there.
-// Outside the circle (the estimate drifted, or a gust) the turn also flies inwards at the speed
-// limit.
+// last kFenceBandM inside it (half the radius, for a fence under 10 m) no setpoint moves the
+// vehicle further out; a network step that points out starts a turn back: the vehicle stops
+// and yaws towards home until it faces within kFenceTurnDoneRad of it, so the camera sees the
+// inside and the network flies on from there. Outside the circle (the estimate drifted, or a
+// gust) the turn also flies inwards at the speed limit.
 #pragma once
 
 #include <array>
@@ -99,7 +99,7 @@ inline constexpr float kMaxSpeedLimitMS = 10.0f;
 inline constexpr float kMaxWaypointLimitM = 100.0f;
 inline constexpr float kFenceBandM = 5.0f;               // the band inside the fence that acts
 inline constexpr float kMaxFenceRadiusM = 10'000.0f;
-inline constexpr float kFenceTurnDoneRad = 30.0f * 3.14159265f / 180.0f;
+inline constexpr float kFenceTurnDoneRad = static_cast<float>(30.0 * math::kPi / 180.0);
 
 struct GuidanceConfig {
   float speed_max_m_s = kDefaultSpeedMaxMS;       // |velocity setpoint| never exceeds this
@@ -382,7 +382,8 @@ class Guidance {
         fence_turning_ = false;   // facing inwards: the network flies on (outward part still cut)
       } else {
         sp.yaw_rad = home_bearing;
-        const math::Vec2<float> in = dist > r ? math::Vec2<float>(-out * cfg_.speed_max_m_s) : math::Vec2<float>::Zero();
+        const math::Vec2<float> in =
+            dist > r ? math::Vec2<float>(-out * cfg_.speed_max_m_s) : math::Vec2<float>::Zero();
         vel.x() = in.x();
         vel.y() = in.y();
         sp.fence = FenceAction::kTurning;

@@ -247,6 +247,7 @@ std::string mission_text(const EvalOptions& o) {
     << "mode poshold\narm\ntakeoff " << o.takeoff_m << "\nmode auto\nwait " << o.flight_s << "\n";
   // Not a mission command: names the firmware's geofence so --reuse tells the settings apart.
   if (o.fw_fence_margin_m >= 0) m << "# canopy-fw --set auto_fence=<world fence - " << o.fw_fence_margin_m << " m>\n";
+  for (const std::string& kv : o.fw_sets) m << "# canopy-fw --set " << kv << "\n";
   return m.str();
 }
 
@@ -274,6 +275,7 @@ bool start_flight(Flight& f, const EvalOptions& o, const std::string& sim_bin, c
   std::vector<std::string> fw_args = {fw_bin, "--bus", bus, "--console", "none", "--camera", f.bus_name, "--model", f.model,
                                       "--network-log", f.abs_dir + "/network.csv", "--cpu-scale", kFirmwareCpuScale};
   if (f.fw_fence_m > 0) fw_args.insert(fw_args.end(), {"--set", "auto_fence=" + fmt("%g", f.fw_fence_m)});
+  for (const std::string& kv : o.fw_sets) fw_args.insert(fw_args.end(), {"--set", kv});
   f.fw = spawn(fw_args, f.abs_dir + "/fw.log", err);
   if (f.fw < 0) return false;
   f.sim = spawn({sim_bin, "--bus", bus, "--env", f.r.env, "--env-seed", seed, "--seed", seed, "--camera", o.camera,
@@ -439,6 +441,8 @@ const char* eval_usage() {
          "  --reuse            keep flights already finished in DIR (same mission and model)\n"
          "  --fw-fence M|off   the firmware's own geofence (auto_fence) at the world's fence less\n"
          "                     M metres, on the vehicle's estimate (default 10; off: none)\n"
+         "  --fw-set NAME=VALUE  a firmware parameter for every flight (repeatable; canopy-fw --set,\n"
+         "                     which refuses a bad name or value: the flights then fail)\n"
          "Writes DIR/table.md, DIR/table.json, DIR/flights/METHOD-ENV-sSEED/ (sim.json, track.csv,\n"
          "network.csv, logs), DIR/maps/ and DIR/*.png. Exit 0: every flight ran; 1: a flight failed;\n"
          "2: bad flags or setup.\n";
@@ -480,7 +484,7 @@ EvalParse parse_eval_options(int argc, const char* const* argv) {
     }
     const bool takes = a == "--methods" || a == "--model" || a == "--envs" || a == "--seeds" || a == "--minutes" ||
                        a == "--seconds" || a == "--jobs" || a == "--out" || a == "--takeoff" || a == "--camera" ||
-                       a == "--fw-fence";
+                       a == "--fw-fence" || a == "--fw-set";
     if (!takes) return fail("unknown flag '" + a + "'");
     if (i + 1 >= argc) return fail(a + " needs a value");
     const std::string v = argv[++i];
@@ -526,6 +530,10 @@ EvalParse parse_eval_options(int argc, const char* const* argv) {
       o.jobs = static_cast<int>(n);
     } else if (a == "--out") {
       o.out = v;
+    } else if (a == "--fw-set") {
+      const auto eq = v.find('=');
+      if (eq == std::string::npos || eq == 0 || eq + 1 == v.size()) return fail("--fw-set '" + v + "': expected NAME=VALUE");
+      o.fw_sets.push_back(v);
     } else if (a == "--fw-fence") {
       if (v == "off") {
         o.fw_fence_margin_m = -1.0;

@@ -30,6 +30,7 @@ struct EvalOptions {
   bool plots = true;                         // --no-plots
   bool reuse = false;                        // --reuse: keep finished flights found in --out
   double fw_fence_margin_m = 10.0;           // --fw-fence M|off: firmware auto_fence = world fence - M; < 0: off
+  std::vector<std::string> fw_sets;          // --fw-set NAME=VALUE (repeatable): canopy-fw --set, after the fence
   bool help = false;
 };
 

@@ -50,6 +50,8 @@ TEST(EvaluateOptions, ListsDurationsJobsAndModelsParse) {
   EXPECT_DOUBLE_EQ(p.options.fw_fence_margin_m, 10.0) << "the firmware fence is 10 m inside the world's";
   EXPECT_DOUBLE_EQ(parse({"--out", "d", "--fw-fence", "4.5"}).options.fw_fence_margin_m, 4.5);
   EXPECT_LT(parse({"--out", "d", "--fw-fence", "4.5", "--fw-fence", "off"}).options.fw_fence_margin_m, 0.0);
+  EXPECT_EQ(parse({"--out", "d", "--fw-set", "auto_h_min=2", "--fw-set", "auto_speed=0.5"}).options.fw_sets,
+            (std::vector<std::string>{"auto_h_min=2", "auto_speed=0.5"}));
 }
 
 TEST(EvaluateOptions, BadFlagsAreNamed) {
@@ -72,6 +74,7 @@ TEST(EvaluateOptions, BadFlagsAreNamed) {
       {{"--camera", "64x@20", "--out", "d"}, "--camera '64x@20'"},
       {{"--fw-fence", "-1", "--out", "d"}, "--fw-fence '-1': expected off or a margin in [0, 1000] m"},
       {{"--fw-fence", "on", "--out", "d"}, "--fw-fence 'on'"},
+      {{"--fw-set", "auto_h_min", "--out", "d"}, "--fw-set 'auto_h_min': expected NAME=VALUE"},
   };
   for (const Case& c : cases) {
     const EvalParse p = parse(c.args);
@@ -251,7 +254,7 @@ TEST(EvaluateRun, FirmwareFenceTurnsTheForwardFlightBack) {
   const std::string out = ::testing::TempDir() + "eval_fence_" + std::to_string(::getpid());
   const std::string log = out + ".log";
   ASSERT_EQ(run(bin + " --methods forward --envs plain --seeds 1 --seconds " + std::to_string(kFlightSeconds) +
-                " --no-plots --fw-fence 97 --out " + out + " 2> " + log),
+                " --no-plots --fw-fence 97 --fw-set auto_wp_max=2.5 --out " + out + " 2> " + log),
             0)
       << slurp(log);
   const json t = json::parse(slurp(out + "/table.json"), nullptr, false);
@@ -260,7 +263,9 @@ TEST(EvaluateRun, FirmwareFenceTurnsTheForwardFlightBack) {
   ASSERT_TRUE(f["ok"].get<bool>()) << f["error"];
   EXPECT_GE(f["fence_turns"].get<int>(), 1) << "the firmware turned back at its fence";
   EXPECT_LT(f["reach_m"].get<double>(), 3.0 + 1.5) << "the vehicle stayed near the 3 m circle";
-  EXPECT_NE(slurp(out + "/" + f["dir"].get<std::string>() + "/fw.log").find("--set auto_fence=3"), std::string::npos);
+  const std::string fw_log = slurp(out + "/" + f["dir"].get<std::string>() + "/fw.log");
+  EXPECT_NE(fw_log.find("--set auto_fence=3"), std::string::npos) << fw_log;
+  EXPECT_NE(fw_log.find("--set auto_wp_max=2.5"), std::string::npos) << "--fw-set reaches canopy-fw: " << fw_log;
   EXPECT_EQ(run(bin + " --methods forward --envs plain,forest --seeds 1 --seconds 1 --no-plots --fw-fence 49 --out " +
                 out + "_small 2> " + log),
             2);

@@ -164,13 +164,22 @@ TEST(SitlFlight, MalformedFramesAreCountedAndIgnored) {
   EXPECT_TRUE(step(f, "land")["completed"].get<bool>());
 }
 
+// canopy-fw charges its host CPU time against each 1 ms step (boards/sitl DeadlineClock); on a
+// loaded machine, and in sanitized builds, a step is now and then charged over 1 ms and the
+// next one starts late, which changes the flight (docs/evaluation.md §1; seen here in
+// sitl-asan under ctest -j2: 8 and 9 late steps, trajectories apart). At --cpu-scale 0.01, as
+// canopy-evaluate flies, only a step over 100 ms of CPU is late: the same seed must then give
+// the same bytes.
 TEST(SitlFlight, TwoRunsWithTheSameSeedFlyTheSameTrajectory) {
-  const Flight a = fly("det-a", mission("short.mission"), "--gust 1.0", "--seed 42");
-  const Flight b = fly("det-b", mission("short.mission"), "--gust 1.0", "--seed 42");
+  const std::string scale = "--seed 42 --fw-arg --cpu-scale=0.01";
+  const Flight a = fly("det-a", mission("short.mission"), "--gust 1.0", scale);
+  const Flight b = fly("det-b", mission("short.mission"), "--gust 1.0", scale);
   ASSERT_FLOWN(a);
   ASSERT_FLOWN(b);
   ASSERT_GT(a.csv.size(), 10000u);
-  EXPECT_TRUE(a.csv == b.csv) << "trajectories differ";
+  EXPECT_TRUE(a.csv == b.csv) << "trajectories differ; deadline late steps "
+                              << a.summary["firmware"].value("deadline", json::object()).dump() << " / "
+                              << b.summary["firmware"].value("deadline", json::object()).dump();
   EXPECT_EQ(a.summary["steps"], b.summary["steps"]);
 }
 
