@@ -245,6 +245,7 @@ class Guidance {
 
   // Setpoint for now_us from the vehicle's current estimate.
   Setpoint update(uint64_t now_us, const VehicleState& now) {
+    const float home_distance = (now.position_ned_m.head<2>() - home_).norm();
     Reason r = Reason::kNone;
     if (!now.valid) {
       r = Reason::kNoEstimate;
@@ -262,7 +263,7 @@ class Guidance {
       }
       if (r == Reason::kNoEstimate && !holding_) bump(r);
       Setpoint held = hold(r, now);
-      held.home_distance_m = (now.position_ned_m.head<2>() - home_).norm();
+      held.home_distance_m = home_distance;
       return held;
     }
     holding_ = false;
@@ -300,8 +301,8 @@ class Guidance {
       vel *= cfg_.speed_max_m_s / speed;
       sp.speed_limited = true;
     }
-    sp.home_distance_m = (now.position_ned_m.head<2>() - home_).norm();
-    apply_fence(now, sp.home_distance_m, vel, sp);
+    sp.home_distance_m = home_distance;
+    apply_fence(now, home_distance, vel, sp);
     sp.velocity_ned_m_s = vel;
     // Horizontal target moves with the vehicle (velocity-driven); vertical target is the
     // clamped height expressed in NED z.
