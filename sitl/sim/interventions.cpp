@@ -17,8 +17,8 @@ constexpr double kTurnStickMax = 0.5;
 constexpr double kStillRateRadS = 10.0 * kDeg;   // turn complete: within tolerance and this slow
 constexpr uint64_t kWithinHoldUs = 500'000;
 constexpr double kHeadingTie = 0.05;             // m: free lengths this close rank equal
-constexpr double kFallbackAglM = 1.5;
-constexpr double kRepeatRadiusM = 3.0;           // a trip this close to the last one repeats it            // no safe track point: the spawn at this height
+constexpr double kFallbackAglM = 1.5;            // no safe track point: the spawn at this height
+constexpr double kRepeatRadiusM = 3.0;           // a trip this close to the last one repeats it
 
 double wrap_pi(double a) {
   while (a > kPi) a -= 2.0 * kPi;
@@ -120,20 +120,24 @@ double InterventionPilot::freest_heading(const Eigen::Vector3d& p_sim, double cu
 }
 
 Eigen::Vector3d InterventionPilot::choose_safe_point(uint64_t now_us) {
-  // A trip near the previous one (the network flew back into the same spot): go further back
-  // each time, up to kTrackKeepS.
-  const double back_s = std::min(config_.backoff_s * static_cast<double>(1 + repeats_), kTrackKeepS);
-  const uint64_t back_us = static_cast<uint64_t>(back_s * 1e6);
-  // Newest first: the first point at least backoff_s old that is safe; the track after it is
-  // dropped (the pilot undid that part), so repeated trips walk further back.
+  const auto backoff_us = static_cast<uint64_t>(config_.backoff_s * 1e6);
+  // Newest first: the first safe point at least backoff_s old; after a trip near the previous
+  // one (the network flew back into the same spot) at least backoff_s older than the previous
+  // safe point, so each repeat walks a further backoff_s back along the track. The track after
+  // the chosen point is dropped (the pilot undid that part).
+  const bool walk_on = repeats_ > 0 && last_safe_on_track_;
   for (std::size_t i = track_.size(); i-- > 0;) {
-    if (track_[i].time_us + back_us > now_us) continue;
+    const uint64_t t = track_[i].time_us;
+    if (t + backoff_us > (walk_on ? last_safe_time_us_ : now_us)) continue;
     if (!safe(track_[i].position_ned)) continue;
     const Eigen::Vector3d p = track_[i].position_ned;
     track_.resize(i + 1);
+    last_safe_time_us_ = t;
+    last_safe_on_track_ = true;
     return p;
   }
   track_.clear();
+  last_safe_on_track_ = false;
   const Eigen::Vector3d spawn = world_.spawn_ned;
   return {spawn.x(), spawn.y(), spawn.z() - kFallbackAglM};
 }

@@ -106,7 +106,8 @@ SimWorld make_sim_world(const SimOptions& options);
 // point about backoff_s earlier (further back until it has safe_clearance_m to every obstacle,
 // lies fence_margin_m inside the fence and min_agl_m above the ground), at rest with the
 // attitude it has now (so the firmware's attitude estimate stays valid; a trip within 3 m of the
-// previous one goes back (1 + repeats) x backoff_s), switches to position
+// previous one goes a further backoff_s back along the track from the previous safe point, so
+// a network that keeps flying into the same spot is walked back along its way in), switches to position
 // hold, yaws to the freest heading (the longest free, wider depth box and collision-cylinder
 // path, away from the heading that tripped, towards the fence centre after a geofence exit),
 // holds settle_s and hands back to the mission's sticks (mode auto).
@@ -190,6 +191,8 @@ class InterventionPilot {
   uint64_t next_check_us_ = 0;
   uint64_t next_track_us_ = 0;
   int repeats_ = 0;                  // trips in a row near the same place
+  uint64_t last_safe_time_us_ = 0;   // track time of the last safe point chosen
+  bool last_safe_on_track_ = false;  // false: it was the spawn fallback
 };
 
 // Runs the simulator; returns the process exit status (0 ok; 1 runtime error such as a

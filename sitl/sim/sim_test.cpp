@@ -457,6 +457,47 @@ TEST(SimIntervention, ObstacleAheadTripsTheDepthBoxAndThePilotPutsItBackOnTheTra
   EXPECT_FALSE(pilot.update(s, true, std::nullopt).has_value());
 }
 
+TEST(SimIntervention, ATripAtTheSameSpotWalksFurtherBackAlongTheTrack) {
+  const SimWorld w = env_world("forest", "1");
+  const auto a = find_approach(w);
+  ASSERT_TRUE(a) << "no clear straight approach to a trunk in forest seed 1";
+  InterventionPilot pilot(w, InterventionConfig{});
+  const double yaw = std::atan2(a->dir.y(), a->dir.x());
+  const double backoff = pilot.config().backoff_s;
+  // Flies the approach at 1 m/s from `along` (m from its start) until the pilot takes over.
+  uint64_t t = 0;
+  auto fly_in = [&](double along) {
+    for (const uint64_t end = t + 9'000'000; t <= end; t += 1000) {
+      const Eigen::Vector2d q = a->start + a->dir * along;
+      if (auto placed = pilot.update(flying(w, t, q.x(), q.y(), 1.5, yaw), true, std::nullopt)) return placed;
+      along += 1e-3;
+    }
+    return std::optional<InterventionPilot::Placement>{};
+  };
+  // Hands the sticks back at once: the vehicle is put on the pilot's heading at rest.
+  auto hand_back = [&](const InterventionPilot::Placement& p) {
+    RigidState s = flying(w, t, p.position_ned.x(), p.position_ned.y(), 1.5, pilot.events().back().heading_rad);
+    Sticks st;
+    for (int i = 0; i < 5000 && pilot.override_sticks(s, st); ++i) s.time_us = t += 1000;
+    EXPECT_FALSE(pilot.active());
+  };
+  auto along_of = [&](const InterventionPilot::Placement& p) {
+    return (Eigen::Vector2d(p.position_ned.x(), p.position_ned.y()) - a->start).dot(a->dir);
+  };
+  const auto first = fly_in(0.0);
+  ASSERT_TRUE(first);
+  const double first_along = along_of(*first);
+  hand_back(*first);
+  // The network flies the same line again from where it was put: the same trunk trips it.
+  const auto second = fly_in(first_along);
+  ASSERT_TRUE(second) << "the second approach did not trip";
+  ASSERT_EQ(pilot.events().size(), 2u);
+  EXPECT_LT((pilot.events()[1].position_ned - pilot.events()[0].position_ned).norm(), 0.2);
+  // Put down a further backoff_s (3 m at 1 m/s) back along the first approach, not at the same point.
+  EXPECT_NEAR(first_along - along_of(*second), backoff, 0.15);
+  EXPECT_TRUE(pilot.safe(second->position_ned));
+}
+
 TEST(SimIntervention, LeavingTheGeofenceTripsAndTheNewHeadingPointsInside) {
   const SimWorld w = env_world("plain", "1");
   InterventionPilot pilot(w, InterventionConfig{});
