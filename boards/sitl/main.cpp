@@ -24,8 +24,8 @@ volatile sig_atomic_t g_stop = 0;
 void on_signal(int) { g_stop = 1; }
 
 constexpr uint32_t kIdleWaitUs = 20'000;           // CLI stays responsive while the sim is idle
-constexpr uint64_t kImuMissingUs = 20'000;
-constexpr uint32_t kIdleAnnouncePeriod = 50;        // idle waits (~1 s) between NodeStatus         // RawIMU absent this long: follow range time
+constexpr uint64_t kImuMissingUs = 20'000;         // RawIMU absent this long: follow range time
+constexpr uint32_t kIdleAnnouncePeriod = 50;        // idle waits (~1 s) between NodeStatus
 constexpr int kExitBadFlags = 2;
 constexpr uint64_t kCameraRetryUs = 100'000;       // wall time between slot open attempts
 constexpr uint64_t kCameraWarnUs = 5'000'000;      // say so once if the slot is still missing

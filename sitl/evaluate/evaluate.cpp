@@ -50,6 +50,7 @@ constexpr double kCsvRateHz = 10.0;
 // flight are byte-identical however many run beside it. Deadlines are measured elsewhere
 // (sitl_bench, SitlAutonomy.* at --cpu-scale 1 and 10).
 constexpr const char* kFirmwareCpuScale = "0.01";
+constexpr int kFirmwareBadFlagsExit = 2;       // canopy-fw: a flag it refused (--set, camera size)
 constexpr double kCellM = 2.0;                 // exploration grid
 
 volatile sig_atomic_t g_stop = 0;
@@ -441,8 +442,8 @@ const char* eval_usage() {
          "  --reuse            keep flights already finished in DIR (same mission and model)\n"
          "  --fw-fence M|off   the firmware's own geofence (auto_fence) at the world's fence less\n"
          "                     M metres, on the vehicle's estimate (default 10; off: none)\n"
-         "  --fw-set NAME=VALUE  a firmware parameter for every flight (repeatable; canopy-fw --set,\n"
-         "                     which refuses a bad name or value: the flights then fail)\n"
+         "  --fw-set NAME=VALUE  a firmware parameter for every flight (repeatable; canopy-fw --set;\n"
+         "                     a bad name or value stops the evaluation at the first flight)\n"
          "Writes DIR/table.md, DIR/table.json, DIR/flights/METHOD-ENV-sSEED/ (sim.json, track.csv,\n"
          "network.csv, logs), DIR/maps/ and DIR/*.png. Exit 0: every flight ran; 1: a flight failed;\n"
          "2: bad flags or setup.\n";
@@ -735,7 +736,8 @@ int run_evaluation(const EvalOptions& o_in) {
   std::vector<std::size_t> running;
   double last_progress = wall_now();
   int rc_all = 0;
-  while ((next < flights.size() || !running.empty()) && !g_stop) {
+  std::string refused;   // canopy-fw refused its flags: every flight would, so stop
+  while ((next < flights.size() || !running.empty()) && !g_stop && refused.empty()) {
     while (next < flights.size() && static_cast<int>(running.size()) < o.jobs) {
       Flight& f = flights[next];
       if (o.reuse && load_reusable(f.abs_dir, mission_text(o), f.model, f.r.model_fnv1a, f.r)) {
@@ -758,7 +760,13 @@ int run_evaluation(const EvalOptions& o_in) {
     }
     for (std::size_t k = 0; k < running.size();) {
       Flight& f = flights[running[k]];
-      if (!f.fw_gone && reaped(f.fw, f.fw_rc)) f.fw_gone = true;   // the simulator then times out
+      if (!f.fw_gone && reaped(f.fw, f.fw_rc)) {
+        f.fw_gone = true;   // the simulator then times out
+        if (f.fw_rc == kFirmwareBadFlagsExit) {
+          refused = f.r.dir + ": " + last_lines(f.abs_dir + "/fw.log", 1);
+          break;
+        }
+      }
       if (!reaped(f.sim, f.sim_rc)) {
         ++k;
         continue;
@@ -791,14 +799,18 @@ int run_evaluation(const EvalOptions& o_in) {
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(kPollMs));
   }
-  if (g_stop) {
-    std::fprintf(stderr, "canopy-evaluate: interrupted, stopping the running flights\n");
+  if (g_stop || !refused.empty()) {
+    if (refused.empty()) {
+      std::fprintf(stderr, "canopy-evaluate: interrupted, stopping the running flights\n");
+    } else {
+      std::fprintf(stderr, "canopy-evaluate: error: canopy-fw refused its flags in %s\n", refused.c_str());
+    }
     for (std::size_t i : running) {
       stop_process(flights[i].sim);
-      stop_process(flights[i].fw);
+      if (!flights[i].fw_gone) stop_process(flights[i].fw);
       socketcan::unlink_local_bus(flights[i].bus_name);
     }
-    return 1;
+    return refused.empty() ? 1 : 2;
   }
 
   std::vector<FlightResult> results;

@@ -273,4 +273,27 @@ TEST(EvaluateRun, FirmwareFenceTurnsTheForwardFlightBack) {
 }
 
 }  // namespace
+// A firmware parameter canopy-fw refuses stops the evaluation at the first flight (exit 2,
+// canopy-fw's message), instead of failing every flight after the simulator's wait.
+TEST(EvaluateRun, AParameterTheFirmwareRefusesStopsTheEvaluation) {
+  const std::string bin = CANOPY_EVALUATE_BIN;
+  const std::string dir = bin.substr(0, bin.rfind('/'));
+  if (!exists(dir + "/../boards/sitl/canopy-fw")) GTEST_SKIP() << "canopy-fw is not built (boards/sitl)";
+  const std::string model = std::string(CANOPY_SOURCE_DIR) + "/nn/models/f405_forward_int8.mtrl";
+  if (!exists(model)) GTEST_SKIP() << "nn/models/f405_forward_int8.mtrl is missing";
+  const std::string out = ::testing::TempDir() + "eval_refused_" + std::to_string(::getpid());
+  const std::string log = out + ".log";
+  for (const char* bad : {"no_such_param=1", "auto_speed=9"}) {
+    EXPECT_EQ(run(bin + " --methods forward --envs plain --seeds 1,2,3 --seconds 5 --no-plots --fw-set " + bad +
+                  " --out " + out + " 2> " + log),
+              2)
+        << slurp(log);
+    const std::string text = slurp(log);
+    EXPECT_NE(text.find("canopy-fw refused its flags in flights/forward-plain-s1"), std::string::npos) << text;
+    EXPECT_NE(text.find(std::string("--set ") + bad), std::string::npos) << "names the parameter: " << text;
+    EXPECT_FALSE(exists(out + "/flights/forward-plain-s2/fw.log")) << "flew on after the refusal";
+    EXPECT_FALSE(exists(out + "/table.json"));
+  }
+}
+
 }  // namespace canopy::sitl::evaluate
