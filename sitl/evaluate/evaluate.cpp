@@ -203,11 +203,13 @@ std::string file_fingerprint(const std::string& path) {
   return hex;
 }
 
+// The last n lines of a file, without the final newline.
 std::string last_lines(const std::string& path, int n) {
-  const std::string t = slurp(path);
+  std::string t = slurp(path);
+  while (!t.empty() && t.back() == '\n') t.pop_back();
   std::size_t pos = t.size();
-  for (int i = 0; i <= n && pos > 0; ++i) {
-    pos = t.rfind('\n', pos - 1);
+  for (int i = 0; i < n; ++i) {
+    pos = pos == 0 ? std::string::npos : t.rfind('\n', pos - 1);
     if (pos == std::string::npos) return t;
   }
   return t.substr(pos + 1);
@@ -828,6 +830,7 @@ int run_evaluation(const EvalOptions& o_in) {
   for (const Method& m : o.methods) methods.push_back({{"name", m.name}, {"model", m.model}});
   const json out = {{"table", table}, {"flights", fl}, {"methods", methods}, {"envs", o.envs}, {"seeds", o.seeds},
                     {"flight_s", o.flight_s}, {"camera", o.camera}, {"takeoff_m", o.takeoff_m},
+                    {"fw_fence_m", fw_fence},
                     {"rules", {{"reliability", "100 * (1 - NI * 1 m / distance_m)"},
                                {"behaviour", "flying if distance_m / duration_s >= " + fmt("%.1f", kFlyingMinSpeedMS) + " m/s, else hovering"},
                                {"intervention", "collision, forward depth box < 1 m, or geofence exit (canopy-sim --interventions)"}}},

@@ -261,6 +261,7 @@ TEST(EvaluateRun, FirmwareFenceTurnsTheForwardFlightBack) {
   ASSERT_FALSE(t.is_discarded());
   const json& f = t["flights"][0];
   ASSERT_TRUE(f["ok"].get<bool>()) << f["error"];
+  EXPECT_DOUBLE_EQ(t["fw_fence_m"]["plain"].get<double>(), 3.0) << "the plots draw this circle";
   EXPECT_GE(f["fence_turns"].get<int>(), 1) << "the firmware turned back at its fence";
   EXPECT_LT(f["reach_m"].get<double>(), 3.0 + 1.5) << "the vehicle stayed near the 3 m circle";
   const std::string fw_log = slurp(out + "/" + f["dir"].get<std::string>() + "/fw.log");

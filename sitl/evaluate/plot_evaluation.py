@@ -2,7 +2,8 @@
 """Plots of a canopy-evaluate run (sitl/evaluate): called by canopy-evaluate with its --out DIR.
 
 DIR/routes_ENV.png: top-down routes (north up) over the obstacle map, one panel per method and
-seed; the fence, obstacles (collision circles), ground relief as shading, interventions as red
+seed; the fence, the firmware's own geofence (a dotted circle round the arming point, when
+--fw-fence set one), obstacles (collision circles), ground relief as shading, interventions as red
 crosses. DIR/predictions_METHOD.png: histograms of the network's predicted x (forward) and y
 (right) per environment, from the firmware's --network-log.
 Usage: plot_evaluation.py DIR
@@ -25,14 +26,18 @@ ROUTES_DPI = 56   # many panels: keep the PNGs small
 
 
 def read_track(path):
+    """North, east, intervening per row, and the (north, east) where the vehicle armed."""
     n, e, iv = [], [], []
+    armed_at = None
     with open(path) as f:
         r = csv.DictReader(f)
         for row in r:
             n.append(float(row["n_m"]))
             e.append(float(row["e_m"]))
             iv.append(row.get("intervening", "0") == "1")
-    return n, e, iv
+            if armed_at is None and row.get("arm_switch") == "1":
+                armed_at = (n[-1], e[-1])
+    return n, e, iv, armed_at
 
 
 def read_predictions(path):
@@ -96,8 +101,12 @@ def main():
                 title = "%s, %s seed %d" % (method, env, seed)
                 track = os.path.join(out, fl["dir"], "track.csv") if fl else None
                 if fl and os.path.exists(track):
-                    n, e, _ = read_track(track)
+                    n, e, _, armed_at = read_track(track)
                     ax.plot(e, n, color="#1f4fd1", linewidth=0.8)
+                    radius = t.get("fw_fence_m", {}).get(env, 0.0)
+                    if radius > 0 and armed_at is not None:   # the firmware's fence is round its home
+                        ax.add_patch(Circle((armed_at[1], armed_at[0]), radius, fill=False, edgecolor="#8a5a00",
+                                            linestyle=":", linewidth=0.8))
                     sim_path = os.path.join(out, fl["dir"], "sim.json")
                     if os.path.exists(sim_path):
                         with open(sim_path) as f:
