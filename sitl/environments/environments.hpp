@@ -24,6 +24,11 @@ namespace canopy::sitl::env {
 enum class Kind : uint8_t { kForest, kMountain, kPlain, kHillForest };
 inline constexpr int kKindCount = 4;
 
+// The firmware geofence (auto_fence) the SITL tools give an autonomous flight: a circle round
+// the arming point, this much inside the world's square fence (canopy fly/run --autonomous,
+// canopy-evaluate --fw-fence).
+inline constexpr double kFirmwareFenceMarginM = 10.0;
+
 // "forest" | "mountain" | "plain" | "hill-forest" -> Kind; anything else -> nullopt.
 std::optional<Kind> parse_kind(std::string_view name);
 const char* kind_name(Kind kind);

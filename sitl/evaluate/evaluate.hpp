@@ -10,6 +10,8 @@
 #include <string>
 #include <vector>
 
+#include "sitl/environments/environments.hpp"
+
 namespace canopy::sitl::evaluate {
 
 // A method: a name and the model file the firmware flies with.
@@ -29,7 +31,7 @@ struct EvalOptions {
   std::string camera = "64x64@20";           // --camera WxH@HZ (the model's input size)
   bool plots = true;                         // --no-plots
   bool reuse = false;                        // --reuse: keep finished flights found in --out
-  double fw_fence_margin_m = 10.0;           // --fw-fence M|off: firmware auto_fence = world fence - M; < 0: off
+  double fw_fence_margin_m = env::kFirmwareFenceMarginM;          // --fw-fence M|off: firmware auto_fence = world fence - M; < 0: off
   std::vector<std::string> fw_sets;          // --fw-set NAME=VALUE (repeatable): canopy-fw --set, after the fence
   bool help = false;
 };

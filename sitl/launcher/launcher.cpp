@@ -19,6 +19,7 @@
 
 #include "drivers/socketcan/socketcan.hpp"
 #include "nn/format/format.hpp"
+#include "sitl/environments/environments.hpp"
 #include "sitl/mission/mission.hpp"
 
 namespace canopy::sitl::launcher {
@@ -182,10 +183,16 @@ bool resolve_autonomy(const AutonomyOptions& a, const std::string& bus, const st
   out.model = model;
   out.sim_args = {"--env", env, "--camera", cam, "--camera-name", name};
   if (!a.env_seed.empty()) out.sim_args.insert(out.sim_args.end(), {"--env-seed", a.env_seed});
-  out.fw_args = {"--camera", name, "--model", model};
+  // The firmware's own geofence inside the world's (the size does not depend on the seed); a
+  // later --fw-arg --set=auto_fence=R overrides it (0: off).
+  const double fence_m = env::Environment::generate(*env::parse_kind(env), 0).fence_half_size_m() - env::kFirmwareFenceMarginM;
+  char fence[32];
+  std::snprintf(fence, sizeof fence, "%g", fence_m);
+  out.fw_args = {"--camera", name, "--model", model, "--set", std::string("auto_fence=") + fence};
   if (!network_log.empty()) out.fw_args.insert(out.fw_args.end(), {"--network-log", network_log});
   out.summary = "autonomy: env " + env + (a.env_seed.empty() ? "" : " (seed " + a.env_seed + ")") + ", camera " + cam +
-                " on slot " + name + ", model " + model + " (preset " + std::string(p.name) + ")";
+                " on slot " + name + ", model " + model + " (preset " + std::string(p.name) + "), firmware geofence " +
+                fence + " m round the arming point";
   return true;
 }
 

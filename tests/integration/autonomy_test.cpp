@@ -178,6 +178,8 @@ TEST(SitlAutonomy, FliesTheForestOnItsOwnWithOutputsAtSlotRateAndNoMissedDeadlin
                        "--autonomous --env forest --model " + model + kCamera);
   ASSERT_FLOWN(f);
   for (const json& s : f.summary["mission"]["steps"]) EXPECT_TRUE(s["completed"].get<bool>()) << s.dump();
+  EXPECT_NE(slurp(tmp("forest.json") + ".fw.log").find("--set auto_fence=40"), std::string::npos)
+      << "--autonomous gives the firmware a geofence 10 m inside the forest's 50 m";
   const json& fw = f.summary["firmware"];
   ASSERT_TRUE(fw.contains("network")) << "no firmware network summary:\n" << fw.dump(2);
   const double t0 = auto_start_s(f);
