@@ -327,7 +327,7 @@ void read_results(Flight& f) {
     r.ok = false;
     r.error = "canopy-fw exited early (status " + std::to_string(f.fw_rc) + "): " + last_lines(f.abs_dir + "/fw.log", 3);
   }
-  r.distance_m = j.value("distance_flown_m", 0.0);
+  r.distance_m = j.value("autonomous_distance_m", 0.0);
   r.duration_s = j.value("autonomous_time_s", 0.0);
   if (j.contains("interventions")) {
     const json& iv = j["interventions"];

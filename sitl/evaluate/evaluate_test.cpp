@@ -194,7 +194,9 @@ TEST(EvaluateRun, ShortForwardFlightInThePlainWritesAConsistentTable) {
   const json sim = json::parse(slurp(out + "/" + f["dir"].get<std::string>() + "/sim.json"), nullptr, false);
   ASSERT_FALSE(sim.is_discarded());
   EXPECT_EQ(row["ni"].get<int>(), sim["interventions"]["count"].get<int>());
-  EXPECT_DOUBLE_EQ(row["distance_m"].get<double>(), sim["distance_flown_m"].get<double>());
+  EXPECT_DOUBLE_EQ(row["distance_m"].get<double>(), sim["autonomous_distance_m"].get<double>());
+  EXPECT_LT(sim["autonomous_distance_m"].get<double>(), sim["distance_flown_m"].get<double>())
+      << "the take-off climb is not the network's";
   EXPECT_NEAR(row["duration_s"].get<double>(), kFlightSeconds, 0.2) << "the autonomous phase lasts --seconds";
   const double dist = row["distance_m"].get<double>();
   EXPECT_GT(dist, 0.2 * kFlightSeconds) << "the fly-forward model moves the vehicle";

@@ -10,7 +10,9 @@ namespace {
 constexpr double kPi = 3.14159265358979323846;
 constexpr double kDeg = kPi / 180.0;
 constexpr uint64_t kTrackPeriodUs = 100'000;     // track sampled at 10 Hz
-constexpr double kTrackKeepS = 60.0;             // how far back the pilot may look
+// How far back the pilot may look: 60 s of the network's flying (not wall-clock age, so a
+// streak of trips can walk back along the way in without it aging out under the pilot).
+constexpr std::size_t kTrackKeepPoints = 600;
 constexpr double kToCentreHalfAngleRad = 60.0 * kDeg;
 constexpr double kTurnGainPerRad = 1.0;          // yaw stick per radian of heading error
 constexpr double kTurnStickMax = 0.5;
@@ -119,17 +121,21 @@ double InterventionPilot::freest_heading(const Eigen::Vector3d& p_sim, double cu
   return best_yaw;
 }
 
-Eigen::Vector3d InterventionPilot::choose_safe_point(uint64_t now_us) {
+Eigen::Vector3d InterventionPilot::choose_safe_point(uint64_t now_us, const Eigen::Vector3d& from) {
   const auto backoff_us = static_cast<uint64_t>(config_.backoff_s * 1e6);
+  return_path_.clear();
+  return_next_ = 0;
   // Newest first: the first safe point at least backoff_s old; after a trip near the previous
   // one (the network flew back into the same spot) at least backoff_s older than the previous
   // safe point, so each repeat walks a further backoff_s back along the track. The track after
-  // the chosen point is dropped (the pilot undid that part).
+  // the chosen point is the way back, and is dropped (the pilot undid that part).
   const bool walk_on = repeats_ > 0 && last_safe_on_track_;
   for (std::size_t i = track_.size(); i-- > 0;) {
     const uint64_t t = track_[i].time_us;
     if (t + backoff_us > (walk_on ? last_safe_time_us_ : now_us)) continue;
     if (!safe(track_[i].position_ned)) continue;
+    return_path_.push_back(from);
+    for (std::size_t j = track_.size(); j-- > i;) return_path_.push_back(track_[j].position_ned);
     const Eigen::Vector3d p = track_[i].position_ned;
     track_.resize(i + 1);
     last_safe_time_us_ = t;
@@ -144,8 +150,18 @@ Eigen::Vector3d InterventionPilot::choose_safe_point(uint64_t now_us) {
 
 std::optional<InterventionPilot::Placement> InterventionPilot::update(const RigidState& s, bool autonomous,
                                                                       const std::optional<CollisionEvent>& collision) {
-  if (phase_ != Phase::kIdle || !autonomous) return std::nullopt;
   const uint64_t t = s.time_us;
+  if (phase_ == Phase::kReturning) {
+    Intervention& ev = events_.back();
+    const double limit = config_.return_timeout_base_s + config_.return_timeout_per_m_s * ev.return_m;
+    if (static_cast<double>(t - phase_start_us_) * 1e-6 <= limit) return std::nullopt;
+    ev.flown_back = false;   // stuck on the way: carried the rest
+    ev.return_s = static_cast<double>(t - phase_start_us_) * 1e-6;
+    phase_ = Phase::kTurning;
+    phase_start_us_ = t;
+    return Placement{ev.safe_ned, s.attitude};
+  }
+  if (phase_ != Phase::kIdle || !autonomous) return std::nullopt;
   std::optional<InterventionKind> kind;
   double depth = config_.box.length_m;
   const char* seen = "none";
@@ -158,7 +174,7 @@ std::optional<InterventionPilot::Placement> InterventionPilot::update(const Rigi
     if (t >= next_track_us_) {
       next_track_us_ = t + kTrackPeriodUs;
       track_.push_back({t, s.position_ned});
-      while (!track_.empty() && static_cast<double>(t - track_.front().time_us) * 1e-6 > kTrackKeepS) track_.pop_front();
+      while (track_.size() > kTrackKeepPoints) track_.pop_front();
     }
     return std::nullopt;
   }
@@ -174,14 +190,43 @@ std::optional<InterventionPilot::Placement> InterventionPilot::update(const Rigi
   ev.depth_m = depth;
   ev.obstacle = collision ? collision->obstacle : -1;
   ev.seen = seen;
-  ev.safe_ned = choose_safe_point(t);
+  ev.safe_ned = choose_safe_point(t, s.position_ned);
+  for (std::size_t i = 1; i < return_path_.size(); ++i) ev.return_m += (return_path_[i] - return_path_[i - 1]).norm();
   ev.heading_rad = freest_heading(ev.safe_ned, yaw_of(s.attitude), *kind == InterventionKind::kGeofence);
+  ev.flown_back = *kind != InterventionKind::kCollision && !return_path_.empty();
   events_.push_back(ev);
-  phase_ = Phase::kTurning;
   phase_start_us_ = t;
   within_ = false;
   next_track_us_ = t;
+  if (ev.flown_back) {
+    phase_ = Phase::kReturning;
+    return std::nullopt;
+  }
+  phase_ = Phase::kTurning;
   return Placement{ev.safe_ned, s.attitude};
+}
+
+void InterventionPilot::fly_back(const RigidState& s, Intervention& ev, Sticks& sticks) {
+  const auto xy = [](const Eigen::Vector3d& p) { return Eigen::Vector2d(p.x(), p.y()); };
+  const Eigen::Vector2d here = xy(s.position_ned);
+  const std::size_t last = return_path_.size() - 1;
+  while (return_next_ < last && (xy(return_path_[return_next_]) - here).norm() < config_.return_carrot_m) ++return_next_;
+  const Eigen::Vector2d err = xy(return_path_[return_next_]) - here;
+  // Sticks in the heading frame (stick forward = nose down = -pitch), as a pilot behind it.
+  const double yaw = yaw_of(s.attitude);
+  const double c = std::cos(yaw), sn = std::sin(yaw);
+  Eigen::Vector2d stick(c * err.x() + sn * err.y(), -sn * err.x() + c * err.y());
+  stick *= config_.return_stick_per_m;
+  if (stick.norm() > config_.return_stick_max) stick *= config_.return_stick_max / stick.norm();
+  sticks.pitch = -stick.x();
+  sticks.roll = stick.y();
+  sticks.yaw = 0.0;
+  const bool still = xy(s.velocity_ned).norm() < config_.return_still_m_s;
+  if (return_next_ == last && err.norm() < config_.return_arrived_m && still) {
+    ev.return_s = static_cast<double>(s.time_us - phase_start_us_) * 1e-6;
+    phase_ = Phase::kTurning;
+    phase_start_us_ = s.time_us;
+  }
 }
 
 bool InterventionPilot::override_sticks(const RigidState& s, Sticks& sticks) {
@@ -191,6 +236,10 @@ bool InterventionPilot::override_sticks(const RigidState& s, Sticks& sticks) {
   sticks.mode = FlightMode::kPosHold;
   sticks.roll = sticks.pitch = 0.0;
   sticks.throttle = 0.5;   // centre: hold altitude
+  if (phase_ == Phase::kReturning) {
+    fly_back(s, ev, sticks);
+    return true;
+  }
   if (phase_ == Phase::kTurning) {
     const double err = wrap_pi(ev.heading_rad - yaw_of(s.attitude));
     sticks.yaw = std::clamp(kTurnGainPerRad * err, -kTurnStickMax, kTurnStickMax);

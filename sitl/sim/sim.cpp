@@ -204,6 +204,7 @@ class Sim {
   std::unique_ptr<PilotLink> pilot_;
   std::unique_ptr<InterventionPilot> interventions_;   // --interventions
   double distance_flown_m_ = 0.0;                       // path length while airborne
+  double autonomous_distance_m_ = 0.0;                  // ... in mode auto, no pilot takeover
   bool env_touching_ = false;                           // --env: in contact with a shape
   int env_touch_obstacle_ = -1;
   uint64_t autonomous_us_ = 0;                          // mission in mode auto, motors running
@@ -493,15 +494,22 @@ void Sim::after_step() {
   }
   const bool mission_auto = mission_ && mission_->sticks().mode == FlightMode::kAuto && motors_running_;
   if (mission_auto) autonomous_us_ += kStepUs;
+  // The table's distance: the network flying (the safety pilot's flights back are not its).
+  if (mission_auto && !s.on_ground && !(interventions_ && interventions_->active())) autonomous_distance_m_ += step_m;
   if (interventions_) {
     const bool autonomous = mission_auto && !interventions_->active() && !s.on_ground;
-    if (auto place = interventions_->update(s, autonomous, ev)) {
-      const Intervention& iv = interventions_->events().back();
-      if (!o_.quiet)
-        std::fprintf(stderr, "canopy-sim: intervention %zu (%s) at t=%.3f s N %.2f E %.2f D %.2f: back to N %.2f E %.2f D %.2f, heading %.0f deg\n",
-                     interventions_->events().size(), intervention_kind_name(iv.kind), static_cast<double>(iv.time_us) * 1e-6,
-                     iv.position_ned.x(), iv.position_ned.y(), iv.position_ned.z(), iv.safe_ned.x(), iv.safe_ned.y(),
-                     iv.safe_ned.z(), iv.heading_rad * 180.0 / 3.14159265358979);
+    const std::size_t before = interventions_->events().size();
+    const auto place = interventions_->update(s, autonomous, ev);
+    const Intervention* iv = interventions_->events().empty() ? nullptr : &interventions_->events().back();
+    if (!o_.quiet && iv != nullptr && interventions_->events().size() > before)
+      std::fprintf(stderr, "canopy-sim: intervention %zu (%s) at t=%.3f s N %.2f E %.2f D %.2f: %s back to N %.2f E %.2f D %.2f (%.1f m of track), heading %.0f deg\n",
+                   interventions_->events().size(), intervention_kind_name(iv->kind), static_cast<double>(iv->time_us) * 1e-6,
+                   iv->position_ned.x(), iv->position_ned.y(), iv->position_ned.z(), iv->flown_back ? "flying" : "carried",
+                   iv->safe_ned.x(), iv->safe_ned.y(), iv->safe_ned.z(), iv->return_m, iv->heading_rad * 180.0 / 3.14159265358979);
+    if (place) {
+      if (!o_.quiet && interventions_->events().size() == before)
+        std::fprintf(stderr, "canopy-sim: intervention %zu: the flight back took %.1f s, carried the rest\n",
+                     interventions_->events().size(), iv->return_s);
       air_->place(place->position_ned, place->attitude);
     }
   }
@@ -707,6 +715,7 @@ json Sim::summary() const {
   }
   j["distance_m"] = distance_m_;
   j["distance_flown_m"] = distance_flown_m_;
+  j["autonomous_distance_m"] = autonomous_distance_m_;
   j["airborne_time_s"] = static_cast<double>(airborne_us_) * 1e-6;
   j["autonomous_time_s"] = static_cast<double>(autonomous_us_) * 1e-6;
   if (interventions_) {
@@ -721,7 +730,9 @@ json Sim::summary() const {
                      {"position_env_ned_m", {pe.x(), pe.y(), pe.z()}},
                      {"depth_box_m", iv.depth_m}, {"obstacle", iv.obstacle}, {"seen", iv.seen},
                      {"safe_ned_m", {iv.safe_ned.x(), iv.safe_ned.y(), iv.safe_ned.z()}},
-                     {"heading_deg", iv.heading_rad * 180.0 / 3.14159265358979}, {"takeover_s", iv.turn_s}});
+                     {"heading_deg", iv.heading_rad * 180.0 / 3.14159265358979},
+                     {"return", iv.flown_back ? "flown" : "carried"}, {"return_m", iv.return_m}, {"return_s", iv.return_s},
+                     {"takeover_s", iv.turn_s}});
     }
     j["interventions"] = {{"count", interventions_->events().size()}, {"by_kind", by_kind},
                           {"depth_box_threshold_m", c.depth_box_m},

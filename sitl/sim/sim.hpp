@@ -102,15 +102,18 @@ SimWorld make_sim_world(const SimOptions& options);
 // While the vehicle flies autonomously, a pilot takes over when (a) it collides (sitl/world
 // event: a trunk/obstacle contact or a hard ground impact), (b) the forward depth-box safety
 // check sees anything (obstacle or ground) closer than depth_box_m ahead along body +X, or (c)
-// it leaves the geofence. The pilot then carries the vehicle back to a safe pose: the track
+// it leaves the geofence. The pilot then brings the vehicle back to a safe point: the track
 // point about backoff_s earlier (further back until it has safe_clearance_m to every obstacle,
-// lies fence_margin_m inside the fence and min_agl_m above the ground), at rest with the
-// attitude it has now (so the firmware's attitude estimate stays valid; a trip within 3 m of the
+// lies fence_margin_m inside the fence and min_agl_m above the ground; a trip within 3 m of the
 // previous one goes a further backoff_s back along the track from the previous safe point, so
-// a network that keeps flying into the same spot is walked back along its way in), switches to position
-// hold, yaws to the freest heading (the longest free, wider depth box and collision-cylinder
-// path, away from the heading that tripped, towards the fence centre after a geofence exit),
-// holds settle_s and hands back to the mission's sticks (mode auto).
+// a network that keeps flying into the same spot is walked back along its way in). After a
+// depth-box or fence trip the pilot flies it there in position hold, back along the track with
+// the pitch and roll sticks, so the firmware's estimate follows the motion; after a collision,
+// when no track point is safe, or when the flight back takes longer than return_timeout_*, it
+// is carried: put at the point at rest with the attitude it has (the estimate does not see
+// that move). Then it yaws to the freest heading (the longest free, wider depth box and
+// collision-cylinder path, away from the heading that tripped, towards the fence centre after a
+// geofence exit), holds settle_s and hands back to the mission's sticks (mode auto).
 struct InterventionConfig {
   double depth_box_m = 1.0;          // nearest surface ahead (m from the centre) that trips it
   env::DepthBox box{};               // the checked box (2 m long, 0.8 m wide, 0.5 m high)
@@ -126,6 +129,13 @@ struct InterventionConfig {
   double turn_tolerance_deg = 5.0;
   double turn_timeout_s = 8.0;
   double settle_s = 1.0;
+  double return_carrot_m = 0.6;       // flying back: aims at the track point this far ahead
+  double return_stick_per_m = 0.8;    // pitch/roll stick per metre to that point
+  double return_stick_max = 0.5;      // 1 m/s at the firmware's default vel_max (2 m/s)
+  double return_arrived_m = 0.3;      // at the safe point: this close and
+  double return_still_m_s = 0.3;      // this slow
+  double return_timeout_base_s = 5.0; // then carried: after this plus
+  double return_timeout_per_m_s = 3.0;   // this per metre of the way back
 };
 
 enum class InterventionKind : uint8_t { kCollision, kDepthBox, kGeofence };
@@ -138,9 +148,12 @@ struct Intervention {
   double depth_m = 0.0;                    // depth-box distance at the time (m)
   int obstacle = -1;                       // collision: sitl/world obstacle index (-1 ground)
   const char* seen = "none";               // nearest thing in the depth box: "ground", "trunk", ...
-  Eigen::Vector3d safe_ned{0, 0, 0};       // where the pilot put it (sim frame)
+  Eigen::Vector3d safe_ned{0, 0, 0};       // the safe point it was brought to (sim frame)
   double heading_rad = 0.0;                // the heading the pilot turned it to
-  double turn_s = 0.0;                     // how long the turn and settle took (filled later)
+  bool flown_back = false;                 // flown there (false: carried)
+  double return_m = 0.0;                   // length of the way back along the track
+  double return_s = 0.0;                   // how long flying back took (filled later)
+  double turn_s = 0.0;                     // trip to hand-back: return, turn, settle (filled later)
 };
 
 class InterventionPilot {
@@ -154,7 +167,7 @@ class InterventionPilot {
   };
   // Once per physics step, after the world's collision check (collision: its event this step).
   // autonomous: the vehicle flies in mode auto with the motors running. Returns the pose to
-  // put the vehicle at when an intervention begins.
+  // put the vehicle at when it is carried (at the trip, or when flying back timed out).
   std::optional<Placement> update(const RigidState& s, bool autonomous,
                                   const std::optional<CollisionEvent>& collision);
   // While an intervention is in progress, replaces the sticks (position hold, yaw towards the
@@ -173,16 +186,20 @@ class InterventionPilot {
   bool safe(const Eigen::Vector3d& p_sim) const;
 
  private:
-  enum class Phase : uint8_t { kIdle, kTurning, kSettling };
+  enum class Phase : uint8_t { kIdle, kReturning, kTurning, kSettling };
   struct TrackPoint {
     uint64_t time_us;
     Eigen::Vector3d position_ned;
   };
-  Eigen::Vector3d choose_safe_point(uint64_t now_us);
+  // Also fills return_path_: the track from the trip back to the point (empty: the spawn).
+  Eigen::Vector3d choose_safe_point(uint64_t now_us, const Eigen::Vector3d& from);
+  void fly_back(const RigidState& s, Intervention& ev, Sticks& sticks);
 
   const SimWorld& world_;
   InterventionConfig config_;
   std::deque<TrackPoint> track_;
+  std::vector<Eigen::Vector3d> return_path_;   // newest first, ends at the safe point
+  std::size_t return_next_ = 0;               // the point flown to
   std::vector<Intervention> events_;
   Phase phase_ = Phase::kIdle;
   uint64_t phase_start_us_ = 0;

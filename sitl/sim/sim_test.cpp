@@ -417,22 +417,60 @@ std::optional<Approach> find_approach(const SimWorld& w) {
   return std::nullopt;
 }
 
-TEST(SimIntervention, ObstacleAheadTripsTheDepthBoxAndThePilotPutsItBackOnTheTrack) {
+// A vehicle in position hold that does what the sticks say: 2 m/s at full pitch/roll stick
+// (the firmware's vel_max) in the heading frame, 1 rad/s of yaw per unit of yaw stick. Steps it
+// at 1 kHz while the pilot has the sticks; `moves` false: it ignores them (stuck). Returns the
+// placement if the pilot carried it, and the largest distance from the straight segment a-b.
+struct Flown {
+  RigidState s;
+  std::optional<InterventionPilot::Placement> carried;
+  bool handed_back = false;
+};
+Flown let_the_pilot_fly(InterventionPilot& pilot, RigidState s, bool moves = true) {
+  constexpr double kVelMaxMS = 2.0;
+  Flown f;
+  for (int i = 0; i < 120'000; ++i) {
+    Sticks st;
+    st.mode = FlightMode::kAuto;
+    if (!pilot.override_sticks(s, st)) {
+      f.handed_back = true;
+      break;
+    }
+    EXPECT_EQ(st.mode, FlightMode::kPosHold);
+    EXPECT_EQ(st.throttle, 0.5) << "holds its altitude";
+    const double yaw = std::atan2((s.attitude * Eigen::Vector3d::UnitX()).y(), (s.attitude * Eigen::Vector3d::UnitX()).x());
+    const double fwd = moves ? -st.pitch * kVelMaxMS : 0.0, right = moves ? st.roll * kVelMaxMS : 0.0;
+    s.velocity_ned = {std::cos(yaw) * fwd - std::sin(yaw) * right, std::sin(yaw) * fwd + std::cos(yaw) * right, 0.0};
+    s.position_ned += s.velocity_ned * 1e-3;
+    s.angular_velocity_body.z() = st.yaw;
+    s.attitude = yaw_q(yaw + st.yaw * 1e-3);
+    s.time_us += 1000;
+    if (auto p = pilot.update(s, false, std::nullopt)) {
+      f.carried = p;
+      s.position_ned = p->position_ned;
+      s.attitude = p->attitude;
+      s.velocity_ned.setZero();
+    }
+  }
+  f.s = s;
+  return f;
+}
+
+TEST(SimIntervention, ObstacleAheadTripsTheDepthBoxAndThePilotFliesItBackAlongTheTrack) {
   const SimWorld w = env_world("forest", "1");
   const auto a = find_approach(w);
   ASSERT_TRUE(a) << "no clear straight approach to a trunk in forest seed 1";
   InterventionPilot pilot(w, InterventionConfig{});
   const double yaw = std::atan2(a->dir.y(), a->dir.x());
-  std::optional<InterventionPilot::Placement> placed;
   RigidState s;
   double flown = 0.0;
-  for (uint64_t t = 0; t <= 9'000'000 && !placed; t += 1000) {
+  for (uint64_t t = 0; t <= 9'000'000 && !pilot.active(); t += 1000) {
     flown = static_cast<double>(t) * 1e-6;   // 1 m/s
     const Eigen::Vector2d q = a->start + a->dir * flown;
     s = flying(w, t, q.x(), q.y(), 1.5, yaw);
-    placed = pilot.update(s, true, std::nullopt);
+    EXPECT_FALSE(pilot.update(s, true, std::nullopt).has_value()) << "a depth-box trip is flown back, not carried";
   }
-  ASSERT_TRUE(placed) << "flew into the trunk without an intervention";
+  ASSERT_TRUE(pilot.active()) << "flew into the trunk without an intervention";
   ASSERT_EQ(pilot.events().size(), 1u);
   const Intervention& iv = pilot.events()[0];
   EXPECT_EQ(iv.kind, InterventionKind::kDepthBox);
@@ -440,21 +478,50 @@ TEST(SimIntervention, ObstacleAheadTripsTheDepthBoxAndThePilotPutsItBackOnTheTra
   const double to_bark = a->length - flown;
   EXPECT_LT(to_bark, pilot.config().depth_box_m + 0.05);
   EXPECT_GT(to_bark, pilot.config().depth_box_m - 0.1) << "tripped late (checks run at 50 Hz)";
-  // Back on the track about backoff_s (3 m at 1 m/s) earlier, clear of everything, at rest.
-  const Eigen::Vector2d back(placed->position_ned.x(), placed->position_ned.y());
+  // The safe point: on the track about backoff_s (3 m at 1 m/s) earlier, clear of everything.
+  const Eigen::Vector2d back(iv.safe_ned.x(), iv.safe_ned.y());
   const double along = (back - a->start).dot(a->dir);
   EXPECT_NEAR((back - a->start - a->dir * along).norm(), 0.0, 1e-9);
   EXPECT_NEAR(flown - along, pilot.config().backoff_s, 0.15);
-  EXPECT_TRUE(pilot.safe(placed->position_ned));
-  EXPECT_NEAR(placed->attitude.angularDistance(s.attitude), 0.0, 1e-12) << "attitude kept for the estimator";
-  // The new heading has a free depth box.
-  RigidState after = s;
-  after.position_ned = placed->position_ned;
-  after.attitude = yaw_q(iv.heading_rad);
-  EXPECT_FALSE(pilot.check(after).has_value());
-  EXPECT_TRUE(pilot.active());
+  EXPECT_NEAR(iv.return_m, flown - along, 0.15) << "the way back is the track";
+  EXPECT_TRUE(pilot.safe(iv.safe_ned));
+  EXPECT_TRUE(iv.flown_back);
   // No second intervention while the pilot has the sticks.
   EXPECT_FALSE(pilot.update(s, true, std::nullopt).has_value());
+  // The pilot flies it back (stick back: it keeps facing the trunk), turns it and hands back.
+  const Flown f = let_the_pilot_fly(pilot, s);
+  ASSERT_TRUE(f.handed_back);
+  EXPECT_FALSE(f.carried.has_value()) << "flown, not carried";
+  EXPECT_LT((f.s.position_ned - iv.safe_ned).head<2>().norm(), pilot.config().return_arrived_m + 0.05);
+  EXPECT_GT(iv.return_s, (flown - along) / 1.0) << "no faster than 1 m/s";
+  EXPECT_LT(iv.return_s, pilot.config().return_timeout_base_s + pilot.config().return_timeout_per_m_s * iv.return_m);
+  EXPECT_GT(iv.turn_s, iv.return_s) << "then the turn and the settle";
+  // The new heading has a free depth box.
+  RigidState after = f.s;
+  after.attitude = yaw_q(iv.heading_rad);
+  EXPECT_FALSE(pilot.check(after).has_value());
+}
+
+TEST(SimIntervention, AVehicleThatDoesNotComeBackIsCarriedAfterTheTimeout) {
+  const SimWorld w = env_world("forest", "1");
+  const auto a = find_approach(w);
+  ASSERT_TRUE(a);
+  InterventionPilot pilot(w, InterventionConfig{});
+  const double yaw = std::atan2(a->dir.y(), a->dir.x());
+  RigidState s;
+  for (uint64_t t = 0; t <= 9'000'000 && !pilot.active(); t += 1000) {
+    const Eigen::Vector2d q = a->start + a->dir * (static_cast<double>(t) * 1e-6);
+    s = flying(w, t, q.x(), q.y(), 1.5, yaw);
+    pilot.update(s, true, std::nullopt);
+  }
+  ASSERT_TRUE(pilot.active());
+  const Flown f = let_the_pilot_fly(pilot, s, /*moves=*/false);
+  ASSERT_TRUE(f.carried.has_value()) << "a vehicle that does not move is carried";
+  const Intervention& iv = pilot.events()[0];
+  EXPECT_FALSE(iv.flown_back);
+  EXPECT_NEAR(iv.return_s, pilot.config().return_timeout_base_s + pilot.config().return_timeout_per_m_s * iv.return_m, 0.01);
+  EXPECT_EQ((f.carried->position_ned - iv.safe_ned).norm(), 0.0);
+  EXPECT_TRUE(f.handed_back) << "then it turns and hands back";
 }
 
 TEST(SimIntervention, ATripAtTheSameSpotWalksFurtherBackAlongTheTrack) {
@@ -467,55 +534,57 @@ TEST(SimIntervention, ATripAtTheSameSpotWalksFurtherBackAlongTheTrack) {
   // Flies the approach at 1 m/s from `along` (m from its start) until the pilot takes over.
   uint64_t t = 0;
   auto fly_in = [&](double along) {
-    for (const uint64_t end = t + 9'000'000; t <= end; t += 1000) {
+    RigidState s;
+    for (const uint64_t end = t + 9'000'000; t <= end && !pilot.active(); t += 1000) {
       const Eigen::Vector2d q = a->start + a->dir * along;
-      if (auto placed = pilot.update(flying(w, t, q.x(), q.y(), 1.5, yaw), true, std::nullopt)) return placed;
+      s = flying(w, t, q.x(), q.y(), 1.5, yaw);
+      pilot.update(s, true, std::nullopt);
       along += 1e-3;
     }
-    return std::optional<InterventionPilot::Placement>{};
+    return s;
   };
-  // Hands the sticks back at once: the vehicle is put on the pilot's heading at rest.
-  auto hand_back = [&](const InterventionPilot::Placement& p) {
-    RigidState s = flying(w, t, p.position_ned.x(), p.position_ned.y(), 1.5, pilot.events().back().heading_rad);
-    Sticks st;
-    for (int i = 0; i < 5000 && pilot.override_sticks(s, st); ++i) s.time_us = t += 1000;
-    EXPECT_FALSE(pilot.active());
-  };
-  auto along_of = [&](const InterventionPilot::Placement& p) {
-    return (Eigen::Vector2d(p.position_ned.x(), p.position_ned.y()) - a->start).dot(a->dir);
-  };
-  const auto first = fly_in(0.0);
-  ASSERT_TRUE(first);
-  const double first_along = along_of(*first);
-  hand_back(*first);
-  // The network flies the same line again from where it was put: the same trunk trips it.
-  const auto second = fly_in(first_along);
-  ASSERT_TRUE(second) << "the second approach did not trip";
-  ASSERT_EQ(pilot.events().size(), 2u);
+  auto along_of = [&](const Eigen::Vector3d& p) { return (Eigen::Vector2d(p.x(), p.y()) - a->start).dot(a->dir); };
+  Flown f = let_the_pilot_fly(pilot, fly_in(0.0));
+  ASSERT_TRUE(f.handed_back);
+  ASSERT_EQ(pilot.events().size(), 1u);
+  const double first_along = along_of(pilot.events()[0].safe_ned);
+  // The network flies the same line again from where it was left: the same trunk trips it.
+  t = f.s.time_us;
+  f = let_the_pilot_fly(pilot, fly_in(along_of(f.s.position_ned)));
+  ASSERT_EQ(pilot.events().size(), 2u) << "the second approach did not trip";
+  EXPECT_TRUE(f.handed_back);
   EXPECT_LT((pilot.events()[1].position_ned - pilot.events()[0].position_ned).norm(), 0.2);
-  // Put down a further backoff_s (3 m at 1 m/s) back along the first approach, not at the same point.
-  EXPECT_NEAR(first_along - along_of(*second), backoff, 0.15);
-  EXPECT_TRUE(pilot.safe(second->position_ned));
+  // A further backoff_s (3 m at 1 m/s) back along the first approach, not the same point.
+  EXPECT_NEAR(first_along - along_of(pilot.events()[1].safe_ned), backoff, 0.15);
+  EXPECT_NEAR(pilot.events()[1].return_m, along_of(pilot.events()[1].position_ned) - along_of(pilot.events()[1].safe_ned), 0.4)
+      << "the way back: the second approach, then on along the first";
+  EXPECT_TRUE(pilot.safe(pilot.events()[1].safe_ned));
 }
 
 TEST(SimIntervention, LeavingTheGeofenceTripsAndTheNewHeadingPointsInside) {
   const SimWorld w = env_world("plain", "1");
   InterventionPilot pilot(w, InterventionConfig{});
   const double fence = w.environment->fence_half_size_m();
-  std::optional<InterventionPilot::Placement> placed;
+  RigidState s;
   double n = fence - 8.0;
-  for (uint64_t t = 0; t < 20'000'000 && !placed; t += 1000) {
+  for (uint64_t t = 0; t < 20'000'000 && !pilot.active(); t += 1000) {
     n = fence - 8.0 + static_cast<double>(t) * 1e-6;
-    placed = pilot.update(flying(w, t, n, 0.0, 2.0, 0.0), true, std::nullopt);
+    s = flying(w, t, n, 0.0, 2.0, 0.0);
+    pilot.update(s, true, std::nullopt);
   }
-  ASSERT_TRUE(placed);
-  EXPECT_EQ(pilot.events()[0].kind, InterventionKind::kGeofence);
-  EXPECT_STREQ(pilot.events()[0].seen, "none");
+  ASSERT_TRUE(pilot.active());
+  const Intervention& iv = pilot.events()[0];
+  EXPECT_EQ(iv.kind, InterventionKind::kGeofence);
+  EXPECT_STREQ(iv.seen, "none");
   EXPECT_GT(n, fence);
   EXPECT_LT(n, fence + 0.1);
-  EXPECT_LT(placed->position_ned.x(), fence - pilot.config().fence_margin_m);
+  EXPECT_LT(iv.safe_ned.x(), fence - pilot.config().fence_margin_m);
   // North edge: the centre is to the south (yaw 180 deg), within 60 deg.
-  EXPECT_LT(std::abs(std::abs(pilot.events()[0].heading_rad) - 3.14159265358979), 60.0 * 3.14159265358979 / 180 + 1e-9);
+  EXPECT_LT(std::abs(std::abs(iv.heading_rad) - 3.14159265358979), 60.0 * 3.14159265358979 / 180 + 1e-9);
+  const Flown f = let_the_pilot_fly(pilot, s);
+  ASSERT_TRUE(f.handed_back);
+  EXPECT_FALSE(f.carried.has_value());
+  EXPECT_LT(f.s.position_ned.x(), fence - pilot.config().fence_margin_m + pilot.config().return_arrived_m) << "flown back inside";
 }
 
 TEST(SimIntervention, CollisionIsAnInterventionOnlyWhileAutonomous) {
@@ -529,6 +598,17 @@ TEST(SimIntervention, CollisionIsAnInterventionOnlyWhileAutonomous) {
   EXPECT_EQ(pilot.events()[0].obstacle, 3);
   // No track yet: the pilot falls back to the spawn point, above the ground.
   EXPECT_LT(pilot.events()[0].safe_ned.z(), w.ground_d(0.0, 0.0) - 1.0);
+  EXPECT_FALSE(pilot.events()[0].flown_back);
+  // With a track, a collision is carried back too (the vehicle may not fly well after it).
+  InterventionPilot second(w, InterventionConfig{});
+  std::optional<InterventionPilot::Placement> placed;
+  for (uint64_t t = 0; t <= 6'000'000 && !placed; t += 1000) {
+    const RigidState s = flying(w, t, 1.0 + static_cast<double>(t) * 1e-6, 1.0, 2.0, 0.0);
+    placed = second.update(s, true, t == 6'000'000 ? std::optional<CollisionEvent>(c) : std::nullopt);
+  }
+  ASSERT_TRUE(placed);
+  EXPECT_FALSE(second.events()[0].flown_back);
+  EXPECT_NEAR(placed->position_ned.x(), 1.0 + 6.0 - second.config().backoff_s, 0.15) << "on the track, backoff_s earlier";
 }
 
 TEST(SimIntervention, PilotHoldsPositionYawsToTheHeadingAndHandsBack) {
