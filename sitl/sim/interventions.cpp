@@ -21,6 +21,7 @@ constexpr uint64_t kWithinHoldUs = 500'000;
 constexpr double kHeadingTie = 0.05;             // m: free lengths this close rank equal
 constexpr double kFallbackAglM = 1.5;            // no safe track point: the spawn at this height
 constexpr double kRepeatRadiusM = 3.0;           // a trip this close to the last one repeats it
+constexpr double kTripBearingMinM = 0.5;         // a trip closer than this has no direction
 
 double wrap_pi(double a) {
   while (a > kPi) a -= 2.0 * kPi;
@@ -91,7 +92,8 @@ std::optional<InterventionKind> InterventionPilot::check(const RigidState& s, do
   return std::nullopt;
 }
 
-double InterventionPilot::freest_heading(const Eigen::Vector3d& p_sim, double current_yaw, bool toward_centre) const {
+double InterventionPilot::freest_heading(const Eigen::Vector3d& p_sim, double current_yaw, bool toward_centre,
+                                         const Eigen::Vector3d* trip_sim) const {
   const env::Environment* e = world_.environment.get();
   if (e == nullptr) return current_yaw;
   const Eigen::Vector3d p = world_.to_env(p_sim);
@@ -99,6 +101,9 @@ double InterventionPilot::freest_heading(const Eigen::Vector3d& p_sim, double cu
   env::DepthBox probe = config_.box;
   probe.length_m = config_.heading_probe_m;
   probe.half_width_m = config_.heading_probe_half_width_m;   // near misses count as blocked
+  // Where it tripped, seen from here: after a walk back it can lie well off the old heading.
+  const bool avoid_trip = trip_sim != nullptr && (*trip_sim - p_sim).head<2>().norm() > kTripBearingMinM;
+  const double trip_bearing = avoid_trip ? std::atan2(trip_sim->y() - p_sim.y(), trip_sim->x() - p_sim.x()) : 0.0;
   double best_yaw = current_yaw, best_free = -1.0, best_turn = 1e9;
   for (int k = 0; k < config_.headings; ++k) {
     const double yaw = wrap_pi(2.0 * kPi * k / config_.headings);
@@ -109,9 +114,12 @@ double InterventionPilot::freest_heading(const Eigen::Vector3d& p_sim, double cu
     double free = cylinder_free_distance(world_.world, p_sim.x(), p_sim.y(), -p_sim.z(), std::cos(yaw),
                                                std::sin(yaw), seen);
     const double turn = std::abs(wrap_pi(yaw - current_yaw));
-    // A pilot turns away from what made them take over: the old heading (within the avoid
-    // angle) ranks as barely free, so it is kept only when nothing else has more room.
-    if (!toward_centre && turn < config_.avoid_half_angle_deg * kDeg) free = std::min(free, config_.depth_box_m);
+    // A pilot turns away from what made them take over: the old heading and the direction to
+    // where it tripped (within the avoid angle) rank as barely free, so they are kept only when
+    // nothing else has more room.
+    const double avoid = config_.avoid_half_angle_deg * kDeg;
+    const bool towards_trip = avoid_trip && std::abs(wrap_pi(yaw - trip_bearing)) < avoid;
+    if (!toward_centre && (turn < avoid || towards_trip)) free = std::min(free, config_.depth_box_m);
     if (free > best_free + kHeadingTie || (free > best_free - kHeadingTie && turn < best_turn)) {
       best_yaw = yaw;
       best_free = std::max(best_free, free);
@@ -192,7 +200,7 @@ std::optional<InterventionPilot::Placement> InterventionPilot::update(const Rigi
   ev.seen = seen;
   ev.safe_ned = choose_safe_point(t, s.position_ned);
   for (std::size_t i = 1; i < return_path_.size(); ++i) ev.return_m += (return_path_[i] - return_path_[i - 1]).norm();
-  ev.heading_rad = freest_heading(ev.safe_ned, yaw_of(s.attitude), *kind == InterventionKind::kGeofence);
+  ev.heading_rad = freest_heading(ev.safe_ned, yaw_of(s.attitude), *kind == InterventionKind::kGeofence, &ev.position_ned);
   ev.flown_back = *kind != InterventionKind::kCollision && !return_path_.empty();
   events_.push_back(ev);
   phase_start_us_ = t;

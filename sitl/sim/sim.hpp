@@ -180,8 +180,11 @@ class InterventionPilot {
   std::optional<InterventionKind> check(const RigidState& s, double* depth_m = nullptr,
                                         const char** seen = nullptr) const;
   // The freest heading from a sim-frame point (rad, NED yaw); toward_centre restricts it to
-  // within 60 deg of the direction to the fence centre. Ties go to the smallest turn.
-  double freest_heading(const Eigen::Vector3d& p_sim, double current_yaw, bool toward_centre) const;
+  // within 60 deg of the direction to the fence centre, otherwise headings near current_yaw and
+  // near the direction to trip_sim (where it tripped, if given) rank as barely free. Ties go to
+  // the smallest turn.
+  double freest_heading(const Eigen::Vector3d& p_sim, double current_yaw, bool toward_centre,
+                        const Eigen::Vector3d* trip_sim = nullptr) const;
   // Whether a sim-frame point is a safe place to put the vehicle.
   bool safe(const Eigen::Vector3d& p_sim) const;
 

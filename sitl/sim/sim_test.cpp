@@ -587,6 +587,20 @@ TEST(SimIntervention, LeavingTheGeofenceTripsAndTheNewHeadingPointsInside) {
   EXPECT_LT(f.s.position_ned.x(), fence - pilot.config().fence_margin_m + pilot.config().return_arrived_m) << "flown back inside";
 }
 
+// After a walk back the place it tripped can lie far off the old heading: the pilot turns away
+// from it too. In the open plain (every heading free) from the spawn, old heading 5 deg: without
+// the trip the smallest turn past the avoided +-30 deg is to -30 deg; with the trip 10 m away
+// in that direction, the next smallest, +45 deg.
+TEST(SimIntervention, TheNewHeadingAvoidsTheDirectionOfTheTrip) {
+  const SimWorld w = env_world("plain", "1");
+  InterventionPilot pilot(w, InterventionConfig{});
+  const double deg = 3.14159265358979 / 180;
+  const RigidState s = flying(w, 0, 0.0, 0.0, 2.0, 5 * deg);
+  EXPECT_NEAR(pilot.freest_heading(s.position_ned, 5 * deg, false), -30 * deg, 1e-9) << "all headings free here";
+  const Eigen::Vector3d trip = s.position_ned + Eigen::Vector3d(10 * std::cos(-30 * deg), 10 * std::sin(-30 * deg), 0);
+  EXPECT_NEAR(pilot.freest_heading(s.position_ned, 5 * deg, false, &trip), 45 * deg, 1e-9);
+}
+
 TEST(SimIntervention, CollisionIsAnInterventionOnlyWhileAutonomous) {
   const SimWorld w = env_world("plain", "1");
   InterventionPilot pilot(w, InterventionConfig{});
