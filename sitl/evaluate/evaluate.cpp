@@ -622,8 +622,9 @@ std::string table_markdown(const std::vector<TableRow>& rows, const EvalOptions&
       << (r.flights - r.failed) << (r.failed > 0 ? " (+" + std::to_string(r.failed) + " failed)" : std::string()) << " |\n";
   }
   m << "\nNI: interventions (collision, forward depth box closer than 1 m, or geofence exit; the\n"
-       "simulator's safety pilot then puts the vehicle back on a safe earlier track point). "
-       "Reliability = 100 (1 - NI x 1 m / distance). Distance: true path length while airborne. "
+       "simulator's safety pilot then flies the vehicle back along its track to a safe earlier point, or\n"
+       "carries it there after a collision). Reliability = 100 (1 - NI x 1 m / distance). Distance: the\n"
+       "network's true path length (airborne in mode auto, not during the pilot's takeovers). "
        "Duration: autonomous time (mode auto), summed over the seeds ("
     << o.seeds.size() << " per row, " << fmt("%g", o.flight_s) << " s each). Behaviour: flying when distance / duration >= "
     << fmt("%.1f", kFlyingMinSpeedMS) << " m/s, else hovering.\n";
@@ -833,7 +834,8 @@ int run_evaluation(const EvalOptions& o_in) {
                     {"fw_fence_m", fw_fence},
                     {"rules", {{"reliability", "100 * (1 - NI * 1 m / distance_m)"},
                                {"behaviour", "flying if distance_m / duration_s >= " + fmt("%.1f", kFlyingMinSpeedMS) + " m/s, else hovering"},
-                               {"intervention", "collision, forward depth box < 1 m, or geofence exit (canopy-sim --interventions)"}}},
+                               {"intervention", "collision, forward depth box < 1 m, or geofence exit (canopy-sim --interventions)"},
+                               {"distance", "sim.json autonomous_distance_m: airborne in mode auto, outside the safety pilot's takeovers"}}},
                     {"wall_s", wall_now() - t0}};
   std::ofstream(o.out + "/table.json") << out.dump(2) << "\n";
   std::string md = table_markdown(rows, o);
