@@ -480,7 +480,9 @@ PingPongResult ping_pong_sharing_a_cpu(const std::string& spec, bool separate) {
   CPU_SET(cpus[1], &two);
   sc::BusOptions o;
   o.busy_spin_us = 0;   // every hand-over goes through the yield phase
-  o.spin_us = 100'000;
+  // ... and stays in it: a sleep means the peer did not answer for a whole second. (100 ms let
+  // one sleep through under qemu-user on a loaded 2-core machine, in CI's aarch64 board tests.)
+  o.spin_us = 1'000'000;
   o.separate_from_peer = separate;
   auto a = open_or_die(spec, o);
   auto b = open_or_die(spec, o);
