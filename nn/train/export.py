@@ -83,8 +83,9 @@ def export_model(net, path):
     return len(data)
 
 
-def read_model(path):
-    """Minimal reader: returns (header dict, {name: ndarray}); raises ValueError on any problem."""
+def read_model(path, with_quant=False):
+    """Minimal reader: returns (header dict, {name: ndarray}), and with_quant also
+    {name: (scales, zero points)} of every quantised tensor; raises ValueError on any problem."""
     with open(path, "rb") as f:
         buf = f.read()
     if len(buf) < HEADER_BYTES + 4:
@@ -103,19 +104,25 @@ def read_model(path):
     header = dict(preset=preset.rstrip(b"\0").decode(), preset_id=pid, kind=kind, input_shape=(ih, iw, ic),
                   conv_channels=(c1, c2, c3), dense_widths=(d1, d2, d3), input_mean=mean)
     tensors = {}
+    quant = {}
     np_types = {DTYPE_F32: "<f4", DTYPE_I8: "i1", DTYPE_I32: "<i4"}
     for i in range(n):
         e = struct.unpack_from(ENTRY_FMT, buf, toff + ENTRY_BYTES * i)
         name = e[0].rstrip(b"\0").decode()
         dtype, rank = e[1], e[2]
         shape = tuple(e[5:5 + rank])
-        off, nbytes = e[9], e[10]
+        off, nbytes, qoff, qcount = e[9], e[10], e[11], e[12]
+        if qcount:
+            if qoff + 8 * qcount > len(buf) - 4:
+                raise ValueError("%s: %s quant records outside the file" % (path, name))
+            quant[name] = (np.frombuffer(buf, dtype="<f4", count=qcount, offset=qoff),
+                           np.frombuffer(buf, dtype="<i4", count=qcount, offset=qoff + 4 * qcount))
         if dtype == DTYPE_NONE:
             tensors[name] = None
             continue
         tensors[name] = np.frombuffer(buf, dtype=np_types[dtype], count=nbytes // np.dtype(np_types[dtype]).itemsize,
                                       offset=off).reshape(shape)
-    return header, tensors
+    return (header, tensors, quant) if with_quant else (header, tensors)
 
 
 def main():

@@ -76,6 +76,10 @@ if(TARGET canopy-collect AND TARGET mtrl-quantize AND TARGET mtrl-infer)
                   $<TARGET_FILE:mtrl-quantize> $<TARGET_FILE:mtrl-infer>)
   endif()
 endif()
+if(TARGET canopy-collect AND TARGET mtrl-quantize AND TARGET mtrl-compare AND TARGET mtrl-infer)
+  nn_train_test(blend test_blend.py $<TARGET_FILE:mtrl-quantize> $<TARGET_FILE:mtrl-compare>
+                $<TARGET_FILE:mtrl-infer> $<TARGET_FILE:canopy-collect>)
+endif()
 if(TARGET canopy-collect AND TARGET mtrl-infer)
   nn_train_test(forest_models_beat_forward test_forest_models_beat_forward.py
                 $<TARGET_FILE:canopy-collect> $<TARGET_FILE:mtrl-infer>)
