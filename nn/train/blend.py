@@ -3,6 +3,7 @@
 
   /usr/bin/python3 nn/train/blend.py --a A_int8.mtrl --b B_int8.mtrl --alpha 0.5 --out float.mtrl
   /usr/bin/python3 nn/train/blend.py --a A_int8.mtrl --out float.mtrl      # dequantise A only
+  ... --checkpoint RUN.pt [--labels heading|world]   # also a train.py checkpoint, for --init
 
 Interpolating the weights of a model and of its fine-tuned descendant (Wortsman et al. 2022,
 "Robust fine-tuning of zero-shot models", WiSE-FT) keeps much of what each does well. Only the
@@ -19,6 +20,10 @@ int8 files of earlier rounds survive, so this works from them:
    function is unchanged and both files end in the same parametrisation.
 3. Interpolate: (1 - alpha) * A + alpha * B, tensor by tensor, then write a float32 model file
    for mtrl-quantize. Both files must be the same preset (the reader's checks) and int8.
+
+With --checkpoint the result is also written as a train.py checkpoint (weights, topology, arch
+mtrl, the label frame given by --labels, default heading as the forest models), so a new round
+can be trained from it with `train.py --init RUN.pt` (fresh optimiser, epoch 0).
 
 The two models must share their training lineage (B fine-tuned from A, as round 6 from round 5):
 two independently trained networks have permuted hidden units and do not interpolate.
@@ -103,6 +108,27 @@ def canonicalise(topo, t):
     return t
 
 
+def write_checkpoint(topo, t, path, label_frame):
+    """A train.py checkpoint of the float tensors t (file layout) for --init."""
+    import torch
+    net = mdl.build("mtrl", topo)
+    with torch.no_grad():
+        for (prefix, _, layers), tower in zip(topo.towers, net.towers):
+            convs, denses = iter(tower.convs), iter(tower.denses)
+            for l in layers:
+                w = t["%s.%s.weight" % (prefix, l.name)]
+                if l.kind == "conv_relu_pool":
+                    m, w = next(convs), w.transpose(0, 3, 1, 2)     # OHWI -> OIHW
+                else:
+                    m = next(denses)
+                m.weight.copy_(torch.as_tensor(np.ascontiguousarray(w), dtype=torch.float32))
+                m.bias.copy_(torch.as_tensor(t["%s.%s.bias" % (prefix, l.name)], dtype=torch.float32))
+    tmp = path + ".tmp"
+    torch.save(dict(model=net.state_dict(), topology=topo.as_dict(), arch="mtrl", label_frame=label_frame,
+                    epoch=0, step=0, source="blend.py"), tmp)
+    os.replace(tmp, path)
+
+
 def blend(a, b, alpha):
     return {k: (1.0 - alpha) * a[k] + alpha * b[k] for k in a}
 
@@ -113,6 +139,9 @@ def main(argv=None):
     ap.add_argument("--b", help="int8 model file (alpha 1); without it, A is dequantised alone")
     ap.add_argument("--alpha", type=float, default=0.5, help="weight of B, 0..1 (default 0.5)")
     ap.add_argument("--out", required=True, help="float32 model file to write")
+    ap.add_argument("--checkpoint", help="also write the result as a train.py checkpoint (for train.py --init)")
+    ap.add_argument("--labels", default="heading", choices=("heading", "world"),
+                    help="label frame recorded in --checkpoint (default heading: the forest models')")
     a = ap.parse_args(argv)
     if not (0.0 <= a.alpha <= 1.0):
         ap.error("--alpha %r is outside 0..1" % a.alpha)
@@ -135,6 +164,9 @@ def main(argv=None):
     os.replace(tmp, a.out)
     print("wrote %s: float32, preset %s, %d bytes (%s)" % (
         a.out, topo.preset, len(data), "alpha %g of %s" % (a.alpha, a.b) if a.b else "dequantised"))
+    if a.checkpoint:
+        write_checkpoint(topo, ta, a.checkpoint, a.labels)
+        print("wrote %s: train.py checkpoint (mtrl, %s labels) for --init" % (a.checkpoint, a.labels))
     return 0
 
 

@@ -9,6 +9,8 @@ function and removes the equaliser's per-channel scaling, and bad input is named
 - The same float model quantised twice, with equalisation off and at 16 (different per-channel
   scales in the two files): raw dequantised weights differ a lot, canonical ones barely; the
   blend of the two at 0.5 stays the same network (under 3 %).
+- --checkpoint writes a train.py checkpoint of the same network: PyTorch on it gives the C++
+  float engine's outputs on the float file, and `train.py --init` accepts it and trains.
 - A float file, a bad --alpha and a truncated file exit 2 with the reason.
 
 Frames: 6 s of an unseen forest world (canopy-collect, seed 151), the domain the model was
@@ -126,7 +128,37 @@ nntest.py("blend.py", "--a", q0, "--b", q16, "--alpha", "0.5", "--out", mid)
 errs = mean_errors(compare_json(mid, q16))
 nntest.check(max(errs.values()) < 3.0, "the blend of two equalisations is the same network (%s)" % errs)
 
-# 4. Bad input.
+# 4. A train.py checkpoint of the same network, accepted by --init.
+import torch  # noqa: E402
+import train  # noqa: E402
+fl, ck = os.path.join(work, "ck.mtrl"), os.path.join(work, "ck.pt")
+r = nntest.py("blend.py", "--a", shipped, "--out", fl, "--checkpoint", ck)
+nntest.check("train.py checkpoint" in r.stdout, "the checkpoint is announced: %r" % r.stdout.strip())
+init = train.load_init(ck, topo, "mtrl", "heading")
+net = mdl.build("mtrl", topo)
+net.load_state_dict(init["model"])
+net.eval()
+rows = list(range(0, len(data.files), max(1, len(data.files) // 8)))
+with torch.no_grad():
+    torch_out = net(torch.from_numpy(np.ascontiguousarray(data.images(rows)))).numpy().astype(np.float64)
+engine_out = []
+for i in rows:
+    r = nntest.run([infer, "--model", fl, "--image", os.path.join(data.frames_path, data.files[i]), "--json"])
+    o = json.loads(r.stdout)["outputs"]
+    engine_out.append([o[n] for n in topo.output_names])
+engine_out = np.array(engine_out)
+span = np.maximum(engine_out.max(axis=0) - engine_out.min(axis=0), 1e-6)
+worst = float((np.abs(torch_out - engine_out) / span).max())
+nntest.check(worst < 1e-2, "PyTorch on the checkpoint = float engine on the file (worst %.2e of range)" % worst)
+r = nntest.py("train.py", "--data", frames, "--run", os.path.join(work, "run"), "--init", ck, "--labels", "heading",
+              "--epochs", "1", "--max-steps", "2", "--threads", "1", "--batch", "8", "--ckpt-every", "1", timeout=300)
+nntest.check("weights from" in r.stdout, "train.py --init takes the checkpoint: %r" % r.stdout.strip()[-300:])
+r = nntest.py("train.py", "--data", frames, "--run", os.path.join(work, "run_w"), "--init", ck, "--labels", "world",
+              "--epochs", "1", "--max-steps", "1", "--threads", "1", expect_rc=None, timeout=300)
+nntest.check(r.returncode != 0 and "label_frame" in r.stderr,
+             "a run in another label frame refuses it: %r" % r.stderr.strip()[-200:])
+
+# 5. Bad input.
 r = nntest.py("blend.py", "--a", deq, "--out", os.path.join(work, "x.mtrl"), expect_rc=2)
 nntest.check("not int8" in r.stderr, "a float file is refused by name: %r" % r.stderr.strip())
 r = nntest.py("blend.py", "--a", shipped, "--b", q0, "--alpha", "1.5", "--out", os.path.join(work, "x.mtrl"),
