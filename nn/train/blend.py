@@ -129,6 +129,13 @@ def write_checkpoint(topo, t, path, label_frame):
     os.replace(tmp, path)
 
 
+def float_model_bytes(topo, t):
+    """The float32 model file (export.encode_float_model) of tensors t, in the file's order."""
+    names = ["%s.%s.%s" % (prefix, l.name, role) for prefix, _, layers in topo.towers for l in layers
+             for role in ("weight", "bias")]
+    return export.encode_float_model(topo, [(n, t[n].astype(np.float32)) for n in names])
+
+
 def blend(a, b, alpha):
     return {k: (1.0 - alpha) * a[k] + alpha * b[k] for k in a}
 
@@ -153,8 +160,7 @@ def main(argv=None):
             if topo_b.preset != topo.preset:
                 raise BlendError("%s is preset %s, %s is %s" % (a.a, topo.preset, a.b, topo_b.preset))
             ta = blend(ta, canonicalise(topo_b, tb), a.alpha)
-        names = [n for n, _ in mdl.build("mtrl", topo).named_tensors()]
-        data = export.encode_float_model(topo, [(n, ta[n].astype(np.float32)) for n in names])
+        data = float_model_bytes(topo, ta)
     except (BlendError, ValueError) as e:
         print("error: %s" % e, file=sys.stderr)
         return 2

@@ -31,7 +31,6 @@ import numpy as np  # noqa: E402
 
 import blend  # noqa: E402
 import dataset as ds  # noqa: E402
-import export  # noqa: E402
 import model as mdl  # noqa: E402
 
 quantize, compare, infer, collect = (sys.argv[1:5] + [""] * 4)[:4]
@@ -51,9 +50,8 @@ FRAMES = len(data.files)   # labelled frames: one fewer than rendered
 
 
 def write(path, topo, t):
-    names = [n for n, _ in mdl.build("mtrl", topo).named_tensors()]
     with open(path, "wb") as f:
-        f.write(export.encode_float_model(topo, [(n, t[n].astype(np.float32)) for n in names]))
+        f.write(blend.float_model_bytes(topo, t))
 
 
 def compare_json(float_path, int8_path):
