@@ -19,7 +19,7 @@ constexpr double kTurnStickMax = 0.5;
 constexpr double kStillRateRadS = 10.0 * kDeg;   // turn complete: within tolerance and this slow
 constexpr uint64_t kWithinHoldUs = 500'000;
 constexpr double kHeadingTie = 0.05;             // m: free lengths this close rank equal
-constexpr double kFallbackAglM = 1.5;            // no safe track point: the spawn at this height
+constexpr double kFallbackAglM = 1.5;            // no safe point kept: the spawn at this height
 constexpr double kRepeatRadiusM = 3.0;           // a trip this close to the last one repeats it
 constexpr double kTripBearingMinM = 0.5;         // a trip closer than this has no direction
 
@@ -129,29 +129,42 @@ double InterventionPilot::freest_heading(const Eigen::Vector3d& p_sim, double cu
   return best_yaw;
 }
 
-Eigen::Vector3d InterventionPilot::choose_safe_point(uint64_t now_us, const Eigen::Vector3d& from) {
+Eigen::Vector3d InterventionPilot::choose_safe_point(uint64_t now_us, const Eigen::Vector3d& from,
+                                                     const char** safe_from) {
   const auto backoff_us = static_cast<uint64_t>(config_.backoff_s * 1e6);
   return_path_.clear();
   return_next_ = 0;
-  // Newest first: the first safe point at least backoff_s old; after a trip near the previous
-  // one (the network flew back into the same spot) at least backoff_s older than the previous
-  // safe point, so each repeat walks a further backoff_s back along the track. The track after
-  // the chosen point is the way back, and is dropped (the pilot undid that part).
-  const bool walk_on = repeats_ > 0 && last_safe_on_track_;
-  for (std::size_t i = track_.size(); i-- > 0;) {
-    const uint64_t t = track_[i].time_us;
-    if (t + backoff_us > (walk_on ? last_safe_time_us_ : now_us)) continue;
-    if (!safe(track_[i].position_ned)) continue;
+  // Takes track point i: the track after it is the way back, and is dropped (the pilot undid
+  // that part).
+  auto take = [&](std::size_t i) {
     return_path_.push_back(from);
     for (std::size_t j = track_.size(); j-- > i;) return_path_.push_back(track_[j].position_ned);
     const Eigen::Vector3d p = track_[i].position_ned;
-    track_.resize(i + 1);
-    last_safe_time_us_ = t;
+    last_safe_time_us_ = track_[i].time_us;
     last_safe_on_track_ = true;
+    track_.resize(i + 1);
     return p;
+  };
+  // Newest first: the first safe point at least backoff_s old; after a trip near the previous
+  // one (the network flew back into the same spot) at least backoff_s older than the previous
+  // safe point, so each repeat walks a further backoff_s back along the track.
+  const bool walk_on = repeats_ > 0 && last_safe_on_track_;
+  for (std::size_t i = track_.size(); i-- > 0;) {
+    if (track_[i].time_us + backoff_us > (walk_on ? last_safe_time_us_ : now_us)) continue;
+    if (!safe(track_[i].position_ned)) continue;
+    *safe_from = "track";
+    return take(i);
+  }
+  // None that old (a trip in the first backoff_s, or a streak that has walked back past the
+  // track kept): the oldest safe point kept, the farthest back along the way in.
+  for (std::size_t i = 0; i < track_.size(); ++i) {
+    if (!safe(track_[i].position_ned)) continue;
+    *safe_from = "oldest";
+    return take(i);
   }
   track_.clear();
   last_safe_on_track_ = false;
+  *safe_from = "spawn";
   const Eigen::Vector3d spawn = world_.spawn_ned;
   return {spawn.x(), spawn.y(), spawn.z() - kFallbackAglM};
 }
@@ -198,7 +211,7 @@ std::optional<InterventionPilot::Placement> InterventionPilot::update(const Rigi
   ev.depth_m = depth;
   ev.obstacle = collision ? collision->obstacle : -1;
   ev.seen = seen;
-  ev.safe_ned = choose_safe_point(t, s.position_ned);
+  ev.safe_ned = choose_safe_point(t, s.position_ned, &ev.safe_from);
   for (std::size_t i = 1; i < return_path_.size(); ++i) ev.return_m += (return_path_[i] - return_path_[i - 1]).norm();
   ev.heading_rad = freest_heading(ev.safe_ned, yaw_of(s.attitude), *kind == InterventionKind::kGeofence, &ev.position_ned);
   ev.flown_back = *kind != InterventionKind::kCollision && !return_path_.empty();

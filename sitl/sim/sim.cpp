@@ -729,7 +729,7 @@ json Sim::summary() const {
                      {"position_ned_m", {iv.position_ned.x(), iv.position_ned.y(), iv.position_ned.z()}},
                      {"position_env_ned_m", {pe.x(), pe.y(), pe.z()}},
                      {"depth_box_m", iv.depth_m}, {"obstacle", iv.obstacle}, {"seen", iv.seen},
-                     {"safe_ned_m", {iv.safe_ned.x(), iv.safe_ned.y(), iv.safe_ned.z()}},
+                     {"safe_ned_m", {iv.safe_ned.x(), iv.safe_ned.y(), iv.safe_ned.z()}}, {"safe_from", iv.safe_from},
                      {"heading_deg", iv.heading_rad * 180.0 / 3.14159265358979},
                      {"return", iv.flown_back ? "flown" : "carried"}, {"return_m", iv.return_m}, {"return_s", iv.return_s},
                      {"takeover_s", iv.turn_s}});

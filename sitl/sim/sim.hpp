@@ -106,10 +106,11 @@ SimWorld make_sim_world(const SimOptions& options);
 // point about backoff_s earlier (further back until it has safe_clearance_m to every obstacle,
 // lies fence_margin_m inside the fence and min_agl_m above the ground; a trip within 3 m of the
 // previous one goes a further backoff_s back along the track from the previous safe point, so
-// a network that keeps flying into the same spot is walked back along its way in). After a
+// a network that keeps flying into the same spot is walked back along its way in; when no kept
+// point is that old, the oldest safe one kept, and only with none the spawn). After a
 // depth-box or fence trip the pilot flies it there in position hold, back along the track with
 // the pitch and roll sticks, so the firmware's estimate follows the motion; after a collision,
-// when no track point is safe, or when the flight back takes longer than return_timeout_*, it
+// when no kept track point is safe, or when the flight back takes longer than return_timeout_*, it
 // is carried: put at the point at rest with the attitude it has (the estimate does not see
 // that move). Then it yaws to the freest heading (the longest free, wider depth box and
 // collision-cylinder path, away from the heading that tripped, towards the fence centre after a
@@ -149,6 +150,8 @@ struct Intervention {
   int obstacle = -1;                       // collision: sitl/world obstacle index (-1 ground)
   const char* seen = "none";               // nearest thing in the depth box: "ground", "trunk", ...
   Eigen::Vector3d safe_ned{0, 0, 0};       // the safe point it was brought to (sim frame)
+  const char* safe_from = "track";         // "track" (backoff_s or more back), "oldest" (the
+                                           // oldest safe point kept: none that old), "spawn"
   double heading_rad = 0.0;                // the heading the pilot turned it to
   bool flown_back = false;                 // flown there (false: carried)
   double return_m = 0.0;                   // length of the way back along the track
@@ -194,8 +197,9 @@ class InterventionPilot {
     uint64_t time_us;
     Eigen::Vector3d position_ned;
   };
-  // Also fills return_path_: the track from the trip back to the point (empty: the spawn).
-  Eigen::Vector3d choose_safe_point(uint64_t now_us, const Eigen::Vector3d& from);
+  // Also fills return_path_: the track from the trip back to the point (empty: the spawn), and
+  // *safe_from (Intervention::safe_from).
+  Eigen::Vector3d choose_safe_point(uint64_t now_us, const Eigen::Vector3d& from, const char** safe_from);
   void fly_back(const RigidState& s, Intervention& ev, Sticks& sticks);
 
   const SimWorld& world_;

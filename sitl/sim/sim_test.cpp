@@ -485,6 +485,7 @@ TEST(SimIntervention, ObstacleAheadTripsTheDepthBoxAndThePilotFliesItBackAlongTh
   EXPECT_NEAR(flown - along, pilot.config().backoff_s, 0.15);
   EXPECT_NEAR(iv.return_m, flown - along, 0.15) << "the way back is the track";
   EXPECT_TRUE(pilot.safe(iv.safe_ned));
+  EXPECT_STREQ(iv.safe_from, "track");
   EXPECT_TRUE(iv.flown_back);
   // No second intervention while the pilot has the sticks.
   EXPECT_FALSE(pilot.update(s, true, std::nullopt).has_value());
@@ -561,6 +562,37 @@ TEST(SimIntervention, ATripAtTheSameSpotWalksFurtherBackAlongTheTrack) {
   EXPECT_TRUE(pilot.safe(pilot.events()[1].safe_ned));
 }
 
+// A trip before any kept point is backoff_s old (here 2 s into the network's flight) goes back
+// to the oldest safe point kept, where it started, and is flown there: not carried to the
+// spawn, a jump the vehicle's estimate would not see.
+TEST(SimIntervention, ATripBeforeBackoffGoesToTheOldestKeptPointNotTheSpawn) {
+  const SimWorld w = env_world("forest", "1");
+  const auto a = find_approach(w);
+  ASSERT_TRUE(a) << "no clear straight approach to a trunk in forest seed 1";
+  InterventionPilot pilot(w, InterventionConfig{});
+  const double yaw = std::atan2(a->dir.y(), a->dir.x());
+  constexpr double kStartAlongM = 5.0;   // the trip comes about 2 m (2 s) later
+  RigidState s;
+  for (uint64_t t = 0; t <= 9'000'000 && !pilot.active(); t += 1000) {
+    const Eigen::Vector2d q = a->start + a->dir * (kStartAlongM + static_cast<double>(t) * 1e-6);
+    s = flying(w, t, q.x(), q.y(), 1.5, yaw);
+    pilot.update(s, true, std::nullopt);
+  }
+  ASSERT_TRUE(pilot.active());
+  const Intervention& iv = pilot.events()[0];
+  ASSERT_LT(static_cast<double>(iv.time_us) * 1e-6, pilot.config().backoff_s) << "the trip came too late for this test";
+  EXPECT_STREQ(iv.safe_from, "oldest");
+  const Eigen::Vector2d back(iv.safe_ned.x(), iv.safe_ned.y());
+  EXPECT_NEAR((back - a->start).dot(a->dir), kStartAlongM, 0.01) << "the first point of the track";
+  EXPECT_GT((back - Eigen::Vector2d(w.spawn_ned.x(), w.spawn_ned.y())).norm(), 3.0) << "the test needs a start away from the spawn";
+  EXPECT_TRUE(pilot.safe(iv.safe_ned));
+  EXPECT_TRUE(iv.flown_back);
+  const Flown f = let_the_pilot_fly(pilot, s);
+  ASSERT_TRUE(f.handed_back);
+  EXPECT_FALSE(f.carried.has_value()) << "flown, not carried";
+  EXPECT_LT((f.s.position_ned - iv.safe_ned).head<2>().norm(), pilot.config().return_arrived_m + 0.05);
+}
+
 TEST(SimIntervention, LeavingTheGeofenceTripsAndTheNewHeadingPointsInside) {
   const SimWorld w = env_world("plain", "1");
   InterventionPilot pilot(w, InterventionConfig{});
@@ -612,6 +644,7 @@ TEST(SimIntervention, CollisionIsAnInterventionOnlyWhileAutonomous) {
   EXPECT_EQ(pilot.events()[0].obstacle, 3);
   // No track yet: the pilot falls back to the spawn point, above the ground.
   EXPECT_LT(pilot.events()[0].safe_ned.z(), w.ground_d(0.0, 0.0) - 1.0);
+  EXPECT_STREQ(pilot.events()[0].safe_from, "spawn");
   EXPECT_FALSE(pilot.events()[0].flown_back);
   // With a track, a collision is carried back too (the vehicle may not fly well after it).
   InterventionPilot second(w, InterventionConfig{});
