@@ -16,8 +16,12 @@
 // last kFenceBandM inside it (half the radius, for a fence under 10 m) no setpoint moves the
 // vehicle further out; a network step that points out starts a turn back: the vehicle stops
 // and yaws towards home until it faces within kFenceTurnDoneRad of it, so the camera sees the
-// inside and the network flies on from there. Outside the circle (the estimate drifted, or a
-// gust) the turn also flies inwards at the speed limit.
+// inside and the network flies on from there. A step shorter than kMinBearingStepM (the network
+// stopping to turn on the spot) has no direction and starts no turn; its outward part is still
+// cut, and the vehicle yaws as the network says. (Counting such steps let the fence and a
+// network turning on the spot lock each other at 30 degrees off home, a turn a second.)
+// Outside the circle (the estimate drifted, or a gust) any outward step starts the turn, and
+// the turn also flies inwards at the speed limit.
 #pragma once
 
 #include <array>
@@ -374,7 +378,9 @@ class Guidance {
     const float outward = vel.head<2>().dot(out);
     const float home_bearing = std::atan2(-out.y(), -out.x());
     const bool facing_home = std::fabs(math::wrap_pi(now.yaw_rad - home_bearing)) < kFenceTurnDoneRad;
-    if (!fence_turning_ && outward > 0.0f && !facing_home) {
+    const bool stepping = step_ned_.head<2>().norm() >= kMinBearingStepM;
+    const bool flies_out = outward > 0.0f && (stepping || dist > r);
+    if (!fence_turning_ && flies_out && !facing_home) {
       fence_turning_ = true;
       counters_.fence_turns.bump();
     }

@@ -361,6 +361,29 @@ TEST(Guidance, ASmallFenceActsOnItsOuterHalf) {
   EXPECT_EQ(g.update(2000, at(2.5f, 0, -2, 2)).fence, FenceAction::kTurning);   // facing out
 }
 
+TEST(Guidance, TurningOnTheSpotInTheBandStartsNoFenceTurn) {
+  Guidance g;
+  GuidanceConfig c;
+  c.fence_radius_m = 40.0f;
+  c.yaw_source = YawSource::kBearing;   // the firmware's default
+  ASSERT_TRUE(g.configure(c));
+  // 37 m north, 60 deg off home (south), the network stopped (a 2 mm step pointing out) and
+  // turning on the spot by its quaternion: its yaw is followed, no turn back is started.
+  const float yaw = kPi - 60.0f * kPi / 180.0f;
+  const VehicleState s = at(37, 0, -2, 2, yaw);
+  ASSERT_EQ(g.submit(out(0.002f, 0.0f, 0, yaw + 0.2f), 1000, s), Reason::kNone);
+  const Setpoint sp = g.update(2000, s);
+  EXPECT_EQ(sp.fence, FenceAction::kLimited);
+  EXPECT_NEAR(sp.velocity_ned_m_s.x(), 0.0f, 1e-6f);        // its outward part is still cut
+  EXPECT_NEAR(math::wrap_pi(sp.yaw_rad - (yaw + 0.2f)), 0.0f, 1e-4f);   // the network's turn
+  EXPECT_EQ(g.counters().fence_turns.value, 0u);
+  // The same step outside the circle does turn it back.
+  const VehicleState beyond = at(41, 0, -2, 2, yaw);
+  ASSERT_EQ(g.submit(out(0.002f, 0.0f, 0, yaw + 0.2f), 3000, beyond), Reason::kNone);
+  EXPECT_EQ(g.update(4000, beyond).fence, FenceAction::kTurning);
+  EXPECT_EQ(g.counters().fence_turns.value, 1u);
+}
+
 TEST(Guidance, AnInwardStepInTheBandIsNotTouched) {
   Guidance g = fenced(40.0f);
   const VehicleState s = at(37, 0, -2, 2, 0.0f);   // in the band, facing out
