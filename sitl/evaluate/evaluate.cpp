@@ -20,6 +20,7 @@
 #include <fstream>
 #include <iterator>
 #include <map>
+#include <random>
 #include <set>
 #include <sstream>
 #include <thread>
@@ -579,6 +580,112 @@ std::optional<double> reliability_pct(int interventions, double distance_m) {
   return 100.0 * (1.0 - static_cast<double>(interventions) * 1.0 / distance_m);
 }
 
+namespace {
+// Percentile interval of sorted values.
+Interval percentile_interval(const std::vector<double>& sorted) {
+  const double tail = 0.5 * (1.0 - kIntervalLevel);
+  const double last = static_cast<double>(sorted.size() - 1);
+  return Interval{sorted[static_cast<std::size_t>(std::floor(tail * last))],
+                  sorted[static_cast<std::size_t>(std::ceil((1.0 - tail) * last))]};
+}
+}  // namespace
+
+std::optional<Interval> reliability_interval(const std::vector<int>& interventions, const std::vector<double>& distance_m) {
+  const std::size_t n = std::min(interventions.size(), distance_m.size());
+  if (n < 2) return std::nullopt;
+  std::mt19937_64 rng(kBootstrapSeed);   // the standard fixes its sequence: same table everywhere
+  std::vector<double> values;
+  values.reserve(kBootstrapResamples);
+  for (int b = 0; b < kBootstrapResamples; ++b) {
+    int ni = 0;
+    double dist = 0.0;
+    for (std::size_t k = 0; k < n; ++k) {
+      const std::size_t i = static_cast<std::size_t>(rng() % n);
+      ni += interventions[i];
+      dist += distance_m[i];
+    }
+    if (const auto r = reliability_pct(ni, dist)) values.push_back(*r);
+  }
+  if (values.empty()) return std::nullopt;
+  std::sort(values.begin(), values.end());
+  return percentile_interval(values);
+}
+
+std::optional<PairedDifference> paired_difference(const std::vector<FlightResult>& flights, const std::string& first,
+                                                  const std::string& other, const std::string& env) {
+  std::map<uint64_t, const FlightResult*> a, b;
+  for (const FlightResult& f : flights) {
+    if (f.env != env || !f.ok) continue;
+    if (f.method == first) a[f.seed] = &f;
+    if (f.method == other) b[f.seed] = &f;
+  }
+  std::vector<std::pair<const FlightResult*, const FlightResult*>> pairs;
+  for (const auto& [seed, fa] : a) {
+    const auto it = b.find(seed);
+    if (it != b.end()) pairs.emplace_back(fa, it->second);
+  }
+  if (pairs.size() < 2) return std::nullopt;
+  auto diff_of = [&](const std::vector<std::size_t>& idx) -> std::optional<double> {
+    int na = 0, nb = 0;
+    double da = 0.0, db = 0.0;
+    for (std::size_t i : idx) {
+      na += pairs[i].first->interventions;
+      da += pairs[i].first->distance_m;
+      nb += pairs[i].second->interventions;
+      db += pairs[i].second->distance_m;
+    }
+    const auto ra = reliability_pct(na, da), rb = reliability_pct(nb, db);
+    if (!ra || !rb) return std::nullopt;
+    return *ra - *rb;
+  };
+  const std::size_t n = pairs.size();
+  std::vector<std::size_t> all(n);
+  for (std::size_t i = 0; i < n; ++i) all[i] = i;
+  const auto whole = diff_of(all);
+  if (!whole) return std::nullopt;
+  std::mt19937_64 rng(kBootstrapSeed);
+  std::vector<double> values;
+  values.reserve(kBootstrapResamples);
+  std::vector<std::size_t> idx(n);
+  int ahead = 0;
+  for (int r = 0; r < kBootstrapResamples; ++r) {
+    for (std::size_t k = 0; k < n; ++k) idx[k] = static_cast<std::size_t>(rng() % n);
+    if (const auto d = diff_of(idx)) {
+      values.push_back(*d);
+      if (*d > 0.0) ++ahead;
+    }
+  }
+  if (values.empty()) return std::nullopt;
+  std::sort(values.begin(), values.end());
+  PairedDifference p;
+  p.env = env;
+  p.first = first;
+  p.other = other;
+  p.seeds = static_cast<int>(n);
+  p.difference = *whole;
+  p.interval = percentile_interval(values);
+  p.first_ahead = static_cast<double>(ahead) / static_cast<double>(values.size());
+  return p;
+}
+
+std::string paired_markdown(const std::vector<FlightResult>& flights, const EvalOptions& o) {
+  if (o.methods.size() < 2) return {};
+  std::string md = "\nPaired by seed (" + o.methods.front().name +
+                   " against each other method, the same seeds resampled for both; percentage points of reliability):\n\n"
+                   "| Environment | Methods | Difference (95 % over seeds) | " + o.methods.front().name + " ahead in | Seeds |\n"
+                   "|---|---|---:|---:|---:|\n";
+  for (const std::string& e : o.envs) {
+    for (std::size_t k = 1; k < o.methods.size(); ++k) {
+      const auto p = paired_difference(flights, o.methods.front().name, o.methods[k].name, e);
+      md += "| " + e + " | " + o.methods.front().name + " - " + o.methods[k].name + " | ";
+      md += p ? fmt("%+.2f", p->difference) + " (" + fmt("%+.2f", p->interval.lo) + fmt(" to %+.2f)", p->interval.hi) +
+                    " | " + fmt("%.0f %%", 100.0 * p->first_ahead) + " of resamples | " + std::to_string(p->seeds) + " |\n"
+              : std::string("- | - | - |\n");
+    }
+  }
+  return md;
+}
+
 const char* behaviour(double distance_m, double duration_s) {
   if (!(duration_s > 0.0)) return "hovering";
   return distance_m / duration_s >= kFlyingMinSpeedMS ? "flying" : "hovering";
@@ -592,6 +699,8 @@ std::vector<TableRow> aggregate(const std::vector<FlightResult>& flights, const 
       TableRow row;
       row.method = m.name;
       row.env = e;
+      std::vector<int> ni;
+      std::vector<double> dist;
       for (const FlightResult& f : flights) {
         if (f.method != m.name || f.env != e) continue;
         ++row.flights;
@@ -602,8 +711,11 @@ std::vector<TableRow> aggregate(const std::vector<FlightResult>& flights, const 
         row.interventions += f.interventions;
         row.distance_m += f.distance_m;
         row.duration_s += f.duration_s;
+        ni.push_back(f.interventions);
+        dist.push_back(f.distance_m);
       }
       row.reliability = reliability_pct(row.interventions, row.distance_m);
+      row.reliability_interval = reliability_interval(ni, dist);
       row.behaviour = behaviour(row.distance_m, row.duration_s);
       rows.push_back(row);
     }
@@ -613,11 +725,14 @@ std::vector<TableRow> aggregate(const std::vector<FlightResult>& flights, const 
 
 std::string table_markdown(const std::vector<TableRow>& rows, const EvalOptions& o) {
   std::ostringstream m;
-  m << "| Environment | Method | NI | Reliability | Duration | Distance | Behaviour | Flights |\n"
-    << "|---|---|---:|---:|---:|---:|---|---:|\n";
+  m << "| Environment | Method | NI | Reliability | 95 % over seeds | Duration | Distance | Behaviour | Flights |\n"
+    << "|---|---|---:|---:|---:|---:|---:|---|---:|\n";
   for (const TableRow& r : rows) {
     m << "| " << r.env << " | " << r.method << " | " << r.interventions << " | "
       << (r.reliability ? fmt("%.2f %%", *r.reliability) : std::string("n/a (0 m)")) << " | "
+      << (r.reliability_interval ? fmt("%.2f", r.reliability_interval->lo) + fmt("-%.2f %%", r.reliability_interval->hi)
+                                 : std::string("-"))
+      << " | "
       << fmt("%.1f min", r.duration_s / 60.0) << " | " << fmt("%.2f m", r.distance_m) << " | " << r.behaviour << " | "
       << (r.flights - r.failed) << (r.failed > 0 ? " (+" + std::to_string(r.failed) + " failed)" : std::string()) << " |\n";
   }
@@ -627,7 +742,9 @@ std::string table_markdown(const std::vector<TableRow>& rows, const EvalOptions&
        "network's true path length (airborne in mode auto, not during the pilot's takeovers). "
        "Duration: autonomous time (mode auto), summed over the seeds ("
     << o.seeds.size() << " per row, " << fmt("%g", o.flight_s) << " s each). Behaviour: flying when distance / duration >= "
-    << fmt("%.1f", kFlyingMinSpeedMS) << " m/s, else hovering.\n";
+    << fmt("%.1f", kFlyingMinSpeedMS) << " m/s, else hovering. 95 % over seeds: the middle 95 % of the row's\n"
+       "reliability over " << kBootstrapResamples << " resamples of its flights with replacement (a percentile bootstrap;\n"
+       "'-' with fewer than two flights): how far another set of seeds could move it.\n";
   return m.str();
 }
 
@@ -823,6 +940,9 @@ int run_evaluation(const EvalOptions& o_in) {
   for (const TableRow& r : rows)
     table.push_back({{"method", r.method}, {"env", r.env}, {"ni", r.interventions},
                      {"reliability_pct", r.reliability ? json(*r.reliability) : json(nullptr)},
+                     {"reliability_95_pct", r.reliability_interval
+                                                ? json::array({r.reliability_interval->lo, r.reliability_interval->hi})
+                                                : json(nullptr)},
                      {"duration_s", r.duration_s}, {"distance_m", r.distance_m}, {"behaviour", r.behaviour},
                      {"flights", r.flights}, {"failed", r.failed}});
   json fl = json::array();
@@ -833,12 +953,14 @@ int run_evaluation(const EvalOptions& o_in) {
                     {"flight_s", o.flight_s}, {"camera", o.camera}, {"takeoff_m", o.takeoff_m},
                     {"fw_fence_m", fw_fence},
                     {"rules", {{"reliability", "100 * (1 - NI * 1 m / distance_m)"},
+                               {"reliability_95", "percentile bootstrap over the row's flights, " + std::to_string(kBootstrapResamples) +
+                                                      " resamples, generator seed " + std::to_string(kBootstrapSeed)},
                                {"behaviour", "flying if distance_m / duration_s >= " + fmt("%.1f", kFlyingMinSpeedMS) + " m/s, else hovering"},
                                {"intervention", "collision, forward depth box < 1 m, or geofence exit (canopy-sim --interventions)"},
                                {"distance", "sim.json autonomous_distance_m: airborne in mode auto, outside the safety pilot's takeovers"}}},
                     {"wall_s", wall_now() - t0}};
   std::ofstream(o.out + "/table.json") << out.dump(2) << "\n";
-  std::string md = table_markdown(rows, o);
+  std::string md = table_markdown(rows, o) + paired_markdown(results, o);
   md += "\nPer flight (area: 2 m cells visited in mode auto; reach: farthest point from the spawn;\n"
         "fw fence: turns back by the firmware's own geofence, --fw-fence):\n\n"
         "| method | env | seed | NI | collision | depth box | geofence | distance | area | reach | fw fence |\n"

@@ -75,12 +75,38 @@ struct FlightResult {
   double reach_m = 0.0;
 };
 
+// How far a row's reliability moves with the seeds: a percentile bootstrap over its flights
+// (resampled with replacement, NI and distance summed per resample, as the row is), with a
+// fixed generator seed so a table is reproducible. nullopt with fewer than two flights or when
+// no resample flew any distance.
+inline constexpr int kBootstrapResamples = 2000;
+inline constexpr uint64_t kBootstrapSeed = 20261218;
+inline constexpr double kIntervalLevel = 0.95;
+struct Interval {
+  double lo = 0.0, hi = 0.0;
+};
+std::optional<Interval> reliability_interval(const std::vector<int>& interventions, const std::vector<double>& distance_m);
+
+// The first method against another in one environment, paired by seed: the seeds (both
+// flights ok) are resampled with replacement, each method's reliability pooled over the same
+// resample, and the difference (first minus other, percentage points) summarised.
+struct PairedDifference {
+  std::string env, first, other;
+  int seeds = 0;               // seeds where both flights are ok
+  double difference = 0.0;     // over all those seeds
+  Interval interval;           // middle kIntervalLevel of the resamples
+  double first_ahead = 0.0;    // share of resamples in which the first method is ahead
+};
+std::optional<PairedDifference> paired_difference(const std::vector<FlightResult>& flights, const std::string& first,
+                                                  const std::string& other, const std::string& env);
+
 struct TableRow {
   std::string method, env;
   int flights = 0, failed = 0;
   int interventions = 0;
   double distance_m = 0.0, duration_s = 0.0;
   std::optional<double> reliability;
+  std::optional<Interval> reliability_interval;   // over the seeds (ok flights only)
   std::string behaviour;
 };
 // One row per (method, env) in the order of the options; sums over seeds (failed flights are
@@ -88,6 +114,8 @@ struct TableRow {
 std::vector<TableRow> aggregate(const std::vector<FlightResult>& flights, const std::vector<Method>& methods,
                                 const std::vector<std::string>& envs);
 std::string table_markdown(const std::vector<TableRow>& rows, const EvalOptions& o);
+// The first method against each other one, per environment (empty with a single method).
+std::string paired_markdown(const std::vector<FlightResult>& flights, const EvalOptions& o);
 
 // Runs everything; returns the exit status (0 all flights ok, 1 a flight failed, 2 bad setup).
 int run_evaluation(const EvalOptions& options);

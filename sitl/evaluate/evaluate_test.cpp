@@ -99,6 +99,12 @@ TEST(EvaluateMetrics, BehaviourIsFlyingAboveTheSpeedRule) {
   EXPECT_STREQ(behaviour(0.0, 0.0), "hovering");
 }
 
+std::string fmt_interval(const Interval& iv) {
+  char b[64];
+  std::snprintf(b, sizeof b, "%.2f-%.2f %%", iv.lo, iv.hi);
+  return b;
+}
+
 TEST(EvaluateMetrics, TableSumsSeedsPerMethodAndEnvironmentAndSkipsFailedFlights) {
   auto flight = [](const char* method, uint64_t seed, bool ok, int ni, double dist, double dur) {
     FlightResult r;
@@ -123,8 +129,110 @@ TEST(EvaluateMetrics, TableSumsSeedsPerMethodAndEnvironmentAndSkipsFailedFlights
   EXPECT_NEAR(*rows[0].reliability, 100.0 * (1.0 - 5.0 / 750.0), 1e-12);
   EXPECT_EQ(rows[0].behaviour, "flying");
   EXPECT_EQ(rows[1].behaviour, "hovering");   // 0.15 m/s
+  ASSERT_TRUE(rows[0].reliability_interval);   // over the two good flights, not the failed one
+  EXPECT_FALSE(rows[1].reliability_interval);  // one flight: no spread to show
   const std::string md = table_markdown(rows, EvalOptions{});
-  EXPECT_NE(md.find("| forest | mtrl | 5 | 99.33 % | 20.0 min | 750.00 m | flying | 2 (+1 failed) |"), std::string::npos) << md;
+  EXPECT_NE(md.find("| forest | mtrl | 5 | 99.33 % | " +
+                    std::string(fmt_interval(*rows[0].reliability_interval)) + " | 20.0 min | 750.00 m | flying | 2 (+1 failed) |"),
+            std::string::npos)
+      << md;
+  EXPECT_NE(md.find("| forest | forward | 40 | 55.56 % | - |"), std::string::npos) << md;
+}
+
+TEST(EvaluateMetrics, SeedIntervalBracketsTheRowAndStaysWithinItsFlights) {
+  // Ten flights, one with a streak: the row's reliability lies inside the interval, which
+  // lies within the worst and best single flights (a resample's pooled value is a
+  // distance-weighted mean of its flights'), and the same input gives the same interval.
+  const std::vector<int> ni = {0, 1, 0, 2, 0, 0, 15, 1, 0, 1};
+  const std::vector<double> dist = {400, 350, 420, 380, 300, 410, 280, 390, 450, 360};
+  int sum_ni = 0;
+  double sum_d = 0.0;
+  for (std::size_t i = 0; i < ni.size(); ++i) {
+    sum_ni += ni[i];
+    sum_d += dist[i];
+  }
+  const double row = *reliability_pct(sum_ni, sum_d);
+  const auto iv = reliability_interval(ni, dist);
+  ASSERT_TRUE(iv);
+  EXPECT_LT(iv->lo, row);
+  EXPECT_GT(iv->hi, row);
+  EXPECT_GE(iv->lo, *reliability_pct(15, 280));
+  EXPECT_LE(iv->hi, 100.0);
+  EXPECT_GT(iv->hi - iv->lo, 1.0) << "one streak of 15 should move a ten-seed row by more than a point";
+  const auto again = reliability_interval(ni, dist);
+  EXPECT_EQ(again->lo, iv->lo);
+  EXPECT_EQ(again->hi, iv->hi);
+  // Identical flights: nothing to move.
+  const auto same = reliability_interval({2, 2, 2}, {400, 400, 400});
+  ASSERT_TRUE(same);
+  EXPECT_DOUBLE_EQ(same->lo, *reliability_pct(2, 400));
+  EXPECT_DOUBLE_EQ(same->hi, *reliability_pct(2, 400));
+  // Fewer than two flights, or nothing flown in any resample: no interval.
+  EXPECT_FALSE(reliability_interval({3}, {100}));
+  EXPECT_FALSE(reliability_interval({}, {}));
+  EXPECT_FALSE(reliability_interval({0, 0}, {0.0, 0.0}));
+}
+
+FlightResult mountain_flight(const char* method, uint64_t seed, int ni, double dist, bool ok = true) {
+  FlightResult r;
+  r.method = method;
+  r.env = "mountain";
+  r.seed = seed;
+  r.ok = ok;
+  r.interventions = ni;
+  r.distance_m = dist;
+  r.duration_s = 600.0;
+  return r;
+}
+
+TEST(EvaluateMetrics, PairedDifferenceIsBySeedAndNamesWhoIsAhead) {
+  std::vector<FlightResult> f;
+  // a beats b on every seed by 2-4 interventions over similar distances.
+  const int a_ni[] = {1, 0, 2, 1, 0, 3};
+  const int b_ni[] = {4, 3, 5, 3, 4, 6};
+  for (uint64_t s = 0; s < 6; ++s) {
+    f.push_back(mountain_flight("a", s + 1, a_ni[s], 400.0 + 10.0 * static_cast<double>(s)));
+    f.push_back(mountain_flight("b", s + 1, b_ni[s], 420.0));
+  }
+  // A seed only one of them flew (the other failed) is left out of the pairing.
+  f.push_back(mountain_flight("a", 7, 30, 100.0));
+  f.push_back(mountain_flight("b", 7, 0, 0.0, false));
+  const auto p = paired_difference(f, "a", "b", "mountain");
+  ASSERT_TRUE(p);
+  EXPECT_EQ(p->seeds, 6);
+  double da = 0, db = 0;
+  for (uint64_t s = 0; s < 6; ++s) {
+    da += 400.0 + 10.0 * static_cast<double>(s);
+    db += 420.0;
+  }
+  EXPECT_NEAR(p->difference, *reliability_pct(7, da) - *reliability_pct(25, db), 1e-9);
+  EXPECT_GT(p->interval.lo, 0.0);
+  EXPECT_LE(p->interval.lo, p->difference);
+  EXPECT_GE(p->interval.hi, p->difference);
+  EXPECT_DOUBLE_EQ(p->first_ahead, 1.0);
+  // The other way round: the same interval, negated, and never ahead.
+  const auto q = paired_difference(f, "b", "a", "mountain");
+  ASSERT_TRUE(q);
+  EXPECT_NEAR(q->interval.hi, -p->interval.lo, 1e-9);
+  EXPECT_DOUBLE_EQ(q->first_ahead, 0.0);
+  // Against itself: no difference.
+  const auto z = paired_difference(f, "a", "a", "mountain");
+  ASSERT_TRUE(z);
+  EXPECT_DOUBLE_EQ(z->interval.lo, 0.0);
+  EXPECT_DOUBLE_EQ(z->interval.hi, 0.0);
+  // Another environment or an unknown method: nothing to pair.
+  EXPECT_FALSE(paired_difference(f, "a", "b", "forest"));
+  EXPECT_FALSE(paired_difference(f, "a", "c", "mountain"));
+  // The table's section: the first method against the other.
+  EvalOptions o;
+  o.methods = {{"a", ""}, {"b", ""}};
+  o.envs = {"mountain", "plain"};
+  const std::string md = paired_markdown(f, o);
+  EXPECT_NE(md.find("| mountain | a - b | "), std::string::npos) << md;
+  EXPECT_NE(md.find("| 100 % of resamples | 6 |"), std::string::npos) << md;
+  EXPECT_NE(md.find("| plain | a - b | - | - | - |"), std::string::npos) << md;
+  o.methods = {{"a", ""}};
+  EXPECT_EQ(paired_markdown(f, o), "");
 }
 
 // ---- one real evaluation ---------------------------------------------------------------------
