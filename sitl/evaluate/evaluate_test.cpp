@@ -105,17 +105,21 @@ std::string fmt_interval(const Interval& iv) {
   return b;
 }
 
+FlightResult flight_in(const char* env, const char* method, uint64_t seed, bool ok, int ni, double dist, double dur) {
+  FlightResult r;
+  r.method = method;
+  r.env = env;
+  r.seed = seed;
+  r.ok = ok;
+  r.interventions = ni;
+  r.distance_m = dist;
+  r.duration_s = dur;
+  return r;
+}
+
 TEST(EvaluateMetrics, TableSumsSeedsPerMethodAndEnvironmentAndSkipsFailedFlights) {
   auto flight = [](const char* method, uint64_t seed, bool ok, int ni, double dist, double dur) {
-    FlightResult r;
-    r.method = method;
-    r.env = "forest";
-    r.seed = seed;
-    r.ok = ok;
-    r.interventions = ni;
-    r.distance_m = dist;
-    r.duration_s = dur;
-    return r;
+    return flight_in("forest", method, seed, ok, ni, dist, dur);
   };
   const std::vector<FlightResult> f = {flight("mtrl", 1, true, 3, 400.0, 600.0), flight("mtrl", 2, true, 2, 350.0, 600.0),
                                        flight("mtrl", 3, false, 9, 5.0, 5.0), flight("forward", 1, true, 40, 90.0, 600.0)};
@@ -174,15 +178,7 @@ TEST(EvaluateMetrics, SeedIntervalBracketsTheRowAndStaysWithinItsFlights) {
 }
 
 FlightResult mountain_flight(const char* method, uint64_t seed, int ni, double dist, bool ok = true) {
-  FlightResult r;
-  r.method = method;
-  r.env = "mountain";
-  r.seed = seed;
-  r.ok = ok;
-  r.interventions = ni;
-  r.distance_m = dist;
-  r.duration_s = 600.0;
-  return r;
+  return flight_in("mountain", method, seed, ok, ni, dist, 600.0);
 }
 
 TEST(EvaluateMetrics, PairedDifferenceIsBySeedAndNamesWhoIsAhead) {
