@@ -592,7 +592,7 @@ Interval percentile_interval(const std::vector<double>& sorted) {
 
 std::optional<Interval> reliability_interval(const std::vector<int>& interventions, const std::vector<double>& distance_m) {
   const std::size_t n = std::min(interventions.size(), distance_m.size());
-  if (n < 2) return std::nullopt;
+  if (n < kMinBootstrapFlights) return std::nullopt;
   std::mt19937_64 rng(kBootstrapSeed);   // the standard fixes its sequence: same table everywhere
   std::vector<double> values;
   values.reserve(kBootstrapResamples);
@@ -624,7 +624,7 @@ std::optional<PairedDifference> paired_difference(const std::vector<FlightResult
     const auto it = b.find(seed);
     if (it != b.end()) pairs.emplace_back(fa, it->second);
   }
-  if (pairs.size() < 2) return std::nullopt;
+  if (pairs.size() < kMinBootstrapFlights) return std::nullopt;
   auto diff_of = [&](const std::vector<std::size_t>& idx) -> std::optional<double> {
     int na = 0, nb = 0;
     double da = 0.0, db = 0.0;
@@ -671,7 +671,8 @@ std::optional<PairedDifference> paired_difference(const std::vector<FlightResult
 std::string paired_markdown(const std::vector<FlightResult>& flights, const EvalOptions& o) {
   if (o.methods.size() < 2) return {};
   std::string md = "\nPaired by seed (" + o.methods.front().name +
-                   " against each other method, the same seeds resampled for both; percentage points of reliability):\n\n"
+                   " against each other method, the same seeds resampled for both; percentage points of reliability;\n"
+                   "'-' with fewer than " + std::to_string(kMinBootstrapFlights) + " seeds flown by both):\n\n"
                    "| Environment | Methods | Difference (95 % over seeds) | " + o.methods.front().name + " ahead in | Seeds |\n"
                    "|---|---|---:|---:|---:|\n";
   for (const std::string& e : o.envs) {
@@ -744,7 +745,7 @@ std::string table_markdown(const std::vector<TableRow>& rows, const EvalOptions&
     << o.seeds.size() << " per row, " << fmt("%g", o.flight_s) << " s each). Behaviour: flying when distance / duration >= "
     << fmt("%.1f", kFlyingMinSpeedMS) << " m/s, else hovering. 95 % over seeds: the middle 95 % of the row's\n"
        "reliability over " << kBootstrapResamples << " resamples of its flights with replacement (a percentile bootstrap;\n"
-       "'-' with fewer than two flights): how far another set of seeds could move it.\n";
+       "'-' with fewer than " << kMinBootstrapFlights << " flights): how far another set of seeds could move it.\n";
   return m.str();
 }
 

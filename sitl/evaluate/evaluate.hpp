@@ -5,6 +5,7 @@
 // the firmware or the simulator, only runs them.
 #pragma once
 
+#include <cstddef>
 #include <cstdint>
 #include <optional>
 #include <string>
@@ -77,9 +78,11 @@ struct FlightResult {
 
 // How far a row's reliability moves with the seeds: a percentile bootstrap over its flights
 // (resampled with replacement, NI and distance summed per resample, as the row is), with a
-// fixed generator seed so a table is reproducible. nullopt with fewer than two flights or when
-// no resample flew any distance.
+// fixed generator seed so a table is reproducible. nullopt with fewer than kMinBootstrapFlights
+// flights (a bootstrap of two or three flights has almost no resamples to draw and would look
+// precise) or when no resample flew any distance.
 inline constexpr int kBootstrapResamples = 2000;
+inline constexpr std::size_t kMinBootstrapFlights = 5;
 inline constexpr uint64_t kBootstrapSeed = 20261218;
 inline constexpr double kIntervalLevel = 0.95;
 struct Interval {
@@ -92,7 +95,7 @@ std::optional<Interval> reliability_interval(const std::vector<int>& interventio
 // resample, and the difference (first minus other, percentage points) summarised.
 struct PairedDifference {
   std::string env, first, other;
-  int seeds = 0;               // seeds where both flights are ok
+  int seeds = 0;               // seeds where both flights are ok (at least kMinBootstrapFlights)
   double difference = 0.0;     // over all those seeds
   Interval interval;           // middle kIntervalLevel of the resamples
   double first_ahead = 0.0;    // share of resamples in which the first method is ahead

@@ -133,14 +133,23 @@ TEST(EvaluateMetrics, TableSumsSeedsPerMethodAndEnvironmentAndSkipsFailedFlights
   EXPECT_NEAR(*rows[0].reliability, 100.0 * (1.0 - 5.0 / 750.0), 1e-12);
   EXPECT_EQ(rows[0].behaviour, "flying");
   EXPECT_EQ(rows[1].behaviour, "hovering");   // 0.15 m/s
-  ASSERT_TRUE(rows[0].reliability_interval);   // over the two good flights, not the failed one
-  EXPECT_FALSE(rows[1].reliability_interval);  // one flight: no spread to show
+  EXPECT_FALSE(rows[0].reliability_interval);   // two good flights: too few to show a spread
+  EXPECT_FALSE(rows[1].reliability_interval);
   const std::string md = table_markdown(rows, EvalOptions{});
-  EXPECT_NE(md.find("| forest | mtrl | 5 | 99.33 % | " +
-                    std::string(fmt_interval(*rows[0].reliability_interval)) + " | 20.0 min | 750.00 m | flying | 2 (+1 failed) |"),
-            std::string::npos)
+  EXPECT_NE(md.find("| forest | mtrl | 5 | 99.33 % | - | 20.0 min | 750.00 m | flying | 2 (+1 failed) |"), std::string::npos)
       << md;
   EXPECT_NE(md.find("| forest | forward | 40 | 55.56 % | - |"), std::string::npos) << md;
+  // Five good flights (the failed one still left out): an interval, in the table.
+  std::vector<FlightResult> more = f;
+  for (uint64_t s = 4; s <= 6; ++s) more.push_back(flight("mtrl", s, true, 1, 300.0, 600.0));
+  const auto rows5 = aggregate(more, {{"mtrl", ""}}, {"forest"});
+  ASSERT_TRUE(rows5[0].reliability_interval);
+  char rel[32];
+  std::snprintf(rel, sizeof rel, "%.2f %%", *rows5[0].reliability);
+  const std::string md5 = table_markdown(rows5, EvalOptions{});
+  EXPECT_NE(md5.find("| forest | mtrl | 8 | " + std::string(rel) + " | " + fmt_interval(*rows5[0].reliability_interval) + " | "),
+            std::string::npos)
+      << md5;
 }
 
 TEST(EvaluateMetrics, SeedIntervalBracketsTheRowAndStaysWithinItsFlights) {
@@ -167,14 +176,15 @@ TEST(EvaluateMetrics, SeedIntervalBracketsTheRowAndStaysWithinItsFlights) {
   EXPECT_EQ(again->lo, iv->lo);
   EXPECT_EQ(again->hi, iv->hi);
   // Identical flights: nothing to move.
-  const auto same = reliability_interval({2, 2, 2}, {400, 400, 400});
+  const auto same = reliability_interval({2, 2, 2, 2, 2}, {400, 400, 400, 400, 400});
   ASSERT_TRUE(same);
   EXPECT_DOUBLE_EQ(same->lo, *reliability_pct(2, 400));
   EXPECT_DOUBLE_EQ(same->hi, *reliability_pct(2, 400));
-  // Fewer than two flights, or nothing flown in any resample: no interval.
+  // Fewer than kMinBootstrapFlights flights, or nothing flown in any resample: no interval.
   EXPECT_FALSE(reliability_interval({3}, {100}));
+  EXPECT_FALSE(reliability_interval({0, 1, 0, 2}, {400, 350, 420, 380}));
   EXPECT_FALSE(reliability_interval({}, {}));
-  EXPECT_FALSE(reliability_interval({0, 0}, {0.0, 0.0}));
+  EXPECT_FALSE(reliability_interval({0, 0, 0, 0, 0}, {0.0, 0.0, 0.0, 0.0, 0.0}));
 }
 
 FlightResult mountain_flight(const char* method, uint64_t seed, int ni, double dist, bool ok = true) {
