@@ -581,7 +581,24 @@ std::optional<double> reliability_pct(int interventions, double distance_m) {
 }
 
 namespace {
-// Percentile interval of sorted values.
+// The statistic over kBootstrapResamples resamples (with replacement) of n items, sorted;
+// resamples where it is undefined are dropped. One fixed mt19937_64 seed: the standard fixes
+// its sequence, so a table is the same everywhere.
+template <typename Statistic>
+std::vector<double> bootstrap(std::size_t n, Statistic statistic) {
+  std::mt19937_64 rng(kBootstrapSeed);
+  std::vector<double> values;
+  values.reserve(kBootstrapResamples);
+  std::vector<std::size_t> idx(n);
+  for (int b = 0; b < kBootstrapResamples; ++b) {
+    for (std::size_t k = 0; k < n; ++k) idx[k] = static_cast<std::size_t>(rng() % n);
+    if (const std::optional<double> v = statistic(idx)) values.push_back(*v);
+  }
+  std::sort(values.begin(), values.end());
+  return values;
+}
+
+// Middle kIntervalLevel of sorted values (not empty).
 Interval percentile_interval(const std::vector<double>& sorted) {
   const double tail = 0.5 * (1.0 - kIntervalLevel);
   const double last = static_cast<double>(sorted.size() - 1);
@@ -593,21 +610,16 @@ Interval percentile_interval(const std::vector<double>& sorted) {
 std::optional<Interval> reliability_interval(const std::vector<int>& interventions, const std::vector<double>& distance_m) {
   const std::size_t n = std::min(interventions.size(), distance_m.size());
   if (n < kMinBootstrapFlights) return std::nullopt;
-  std::mt19937_64 rng(kBootstrapSeed);   // the standard fixes its sequence: same table everywhere
-  std::vector<double> values;
-  values.reserve(kBootstrapResamples);
-  for (int b = 0; b < kBootstrapResamples; ++b) {
+  const std::vector<double> values = bootstrap(n, [&](const std::vector<std::size_t>& idx) {
     int ni = 0;
     double dist = 0.0;
-    for (std::size_t k = 0; k < n; ++k) {
-      const std::size_t i = static_cast<std::size_t>(rng() % n);
+    for (std::size_t i : idx) {
       ni += interventions[i];
       dist += distance_m[i];
     }
-    if (const auto r = reliability_pct(ni, dist)) values.push_back(*r);
-  }
+    return reliability_pct(ni, dist);
+  });
   if (values.empty()) return std::nullopt;
-  std::sort(values.begin(), values.end());
   return percentile_interval(values);
 }
 
@@ -643,20 +655,9 @@ std::optional<PairedDifference> paired_difference(const std::vector<FlightResult
   for (std::size_t i = 0; i < n; ++i) all[i] = i;
   const auto whole = diff_of(all);
   if (!whole) return std::nullopt;
-  std::mt19937_64 rng(kBootstrapSeed);
-  std::vector<double> values;
-  values.reserve(kBootstrapResamples);
-  std::vector<std::size_t> idx(n);
-  int ahead = 0;
-  for (int r = 0; r < kBootstrapResamples; ++r) {
-    for (std::size_t k = 0; k < n; ++k) idx[k] = static_cast<std::size_t>(rng() % n);
-    if (const auto d = diff_of(idx)) {
-      values.push_back(*d);
-      if (*d > 0.0) ++ahead;
-    }
-  }
+  const std::vector<double> values = bootstrap(n, diff_of);
   if (values.empty()) return std::nullopt;
-  std::sort(values.begin(), values.end());
+  const auto ahead = std::count_if(values.begin(), values.end(), [](double d) { return d > 0.0; });
   PairedDifference p;
   p.env = env;
   p.first = first;
