@@ -55,6 +55,7 @@ Look make_look(env::Kind kind) {
   switch (kind) {
     case env::Kind::kForest:
     case env::Kind::kHillForest:   // the same forest on a hillside: the same look
+    case env::Kind::kUnderstorey:  // the same forest with young trees: the same look
       l.zenith = rgb(150, 185, 215);
       l.horizon = rgb(150, 168, 160);
       l.fog_m = 24.0f;
@@ -85,7 +86,8 @@ Look make_look(env::Kind kind) {
 }
 
 const Look kLooks[env::kKindCount] = {make_look(env::Kind::kForest), make_look(env::Kind::kMountain),
-                                      make_look(env::Kind::kPlain), make_look(env::Kind::kHillForest)};
+                                      make_look(env::Kind::kPlain), make_look(env::Kind::kHillForest),
+                                      make_look(env::Kind::kUnderstorey)};
 
 inline float hash2(int32_t x, int32_t y) {
   uint32_t h = static_cast<uint32_t>(x) * 0x8DA6B343u ^ static_cast<uint32_t>(y) * 0xD8163841u;

@@ -1,5 +1,5 @@
 // canopy-render: renders one camera frame of a procedural world to a PPM file (for inspection
-// and docs). Usage: canopy-render --env forest|hill-forest|mountain|plain [--seed S] [--size WxH]
+// and docs). Usage: canopy-render --env forest|hill-forest|understorey|mountain|plain [--seed S] [--size WxH]
 //   [--north N] [--east E] [--agl H] [--yaw DEG] [--pitch DEG] [--hfov DEG] --out FILE.ppm
 #include <cmath>
 #include <cstdio>
@@ -67,7 +67,7 @@ int main(int argc, char** argv) {
     }
   }
   const auto kind = env::parse_kind(env_name);
-  if (!kind) return fail("--env '" + env_name + "' is not forest, hill-forest, mountain or plain");
+  if (!kind) return fail("--env '" + env_name + "' is not forest, hill-forest, understorey, mountain or plain");
   if (out.empty()) return fail("--out FILE.ppm is required");
   if (auto err = camera::validate(cfg)) return fail(*err);
   if (seed < 0) return fail("--seed must be >= 0");

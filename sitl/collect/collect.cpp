@@ -255,7 +255,7 @@ const Pose& ExpertPilot::step(double dt) {
 // Command line
 
 const char* usage() {
-  return "usage: canopy-collect --out DIR [--env forest|hill-forest|mountain|plain] [--seed S] [--minutes M]\n"
+  return "usage: canopy-collect --out DIR [--env forest|hill-forest|understorey|mountain|plain] [--seed S] [--minutes M]\n"
          "                      [--flights N] [--size WxH] [--fps F] [--speed V]\n"
          "                      [--layout packed|ppm] [--hfov DEG] [--pitch DEG] [--quiet]\n"
          "  Flies the expert pilot through procedural worlds (seeds S..S+N-1), renders the body\n"
@@ -653,7 +653,7 @@ std::optional<std::string> load_flight(const std::string& dir, FlightSource& src
   const auto env_name = json_member(meta, "env");
   const auto seed = json_member(meta, "seed");
   const auto kind = env_name ? env::parse_kind(*env_name) : std::nullopt;
-  if (!kind) return "--relabel " + dir + "/flight.json: no \"env\" naming forest, hill-forest, mountain or plain";
+  if (!kind) return "--relabel " + dir + "/flight.json: no \"env\" naming forest, hill-forest, understorey, mountain or plain";
   double sv = 0;
   if (!seed || !to_number(*seed, sv) || sv < 0 || sv != std::floor(sv)) return "--relabel " + dir + "/flight.json: no integer \"seed\"";
   src.kind = *kind;

@@ -78,6 +78,7 @@ constexpr KindSetup kSetup[] = {
     {70.0, 95.0, 2.0, 220.0, 4.0, 4.0, 4},      // mountain
     {100.0, 220.0, 4.0, 300.0, 8.0, 15.0, 4},   // plain
     {50.0, 65.0, 1.0, 110.0, 4.0, 3.0, 1},      // hill forest (as the forest)
+    {50.0, 65.0, 1.0, 110.0, 4.0, 3.0, 1},      // understorey (as the forest)
 };
 static_assert(std::size(kSetup) == kKindCount);
 
@@ -129,6 +130,7 @@ std::optional<Kind> parse_kind(std::string_view name) {
   if (name == "mountain") return Kind::kMountain;
   if (name == "plain") return Kind::kPlain;
   if (name == "hill-forest") return Kind::kHillForest;
+  if (name == "understorey") return Kind::kUnderstorey;
   return std::nullopt;
 }
 
@@ -138,6 +140,7 @@ const char* kind_name(Kind kind) {
     case Kind::kMountain: return "mountain";
     case Kind::kPlain: return "plain";
     case Kind::kHillForest: return "hill-forest";
+    case Kind::kUnderstorey: return "understorey";
   }
   return "?";
 }
@@ -366,6 +369,7 @@ Environment Environment::generate(Kind kind, uint64_t seed) {
   auto terrain = [&](double n, double e) -> double {
     switch (kind) {
       case Kind::kForest:
+      case Kind::kUnderstorey:
         return fractal(terrain_seed, n, e, {{22.0, 0.55}, {7.0, 0.15}});
       case Kind::kMountain: {
         // A valley rising to the north-east into ridges, plus rolling bumps.
@@ -452,12 +456,15 @@ Environment Environment::generate(Kind kind, uint64_t seed) {
     w.add(p);
   };
 
-  if (kind == Kind::kForest || kind == Kind::kHillForest) {
+  if (kind == Kind::kForest || kind == Kind::kHillForest || kind == Kind::kUnderstorey) {
     // Trunks: dart throwing, gap >= 1.4 m between bark surfaces so a 0.68 m vehicle fits.
     constexpr double kTrunkDensity = 0.05;   // per m^2
     constexpr double kTrunkGapM = 1.4;
     constexpr double kCanopyBaseM = 7.0;     // no crown reaches lower than this above ground
-    const int target = static_cast<int>(kTrunkDensity * area);
+    // The understorey grows where old trees are fewer: a share of the forest's trunks.
+    constexpr double kUnderstoreyTrunkShare = 0.6;
+    const double trunk_density = kTrunkDensity * (kind == Kind::kUnderstorey ? kUnderstoreyTrunkShare : 1.0);
+    const int target = static_cast<int>(trunk_density * area);
     int placed = 0;
     for (int attempt = 0; attempt < target * 20 && placed < target; ++attempt) {
       double n, e;
@@ -509,6 +516,28 @@ Environment Environment::generate(Kind kind, uint64_t seed) {
       capsule(Role::kLog, Material::kWood,
               V3(static_cast<float>(n), static_cast<float>(e), static_cast<float>(-(ground(n, e) + r * 0.7))),
               V3(static_cast<float>(n2), static_cast<float>(e2), static_cast<float>(-(ground(n2, e2) + r * 0.7))), r);
+    }
+    if (kind == Kind::kUnderstorey) {
+      // Young broadleaf trees between the old ones: a thin stem and one crown of the canopy's
+      // foliage that fills flight height. Their crowns keep the trunks' gap from every other
+      // tree, so the vehicle still fits between any two.
+      constexpr double kSaplingDensity = 0.03;             // attempts per m^2
+      constexpr double kCrownMinM = 0.5, kCrownMaxM = 1.2;  // horizontal semi-axis
+      constexpr double kCrownBottomMinM = 0.5, kCrownBottomMaxM = 1.5;   // above the ground
+      constexpr double kStemMinM = 0.03, kStemMaxM = 0.06;  // stem radius
+      const int saplings = static_cast<int>(kSaplingDensity * area);
+      for (int k = 0; k < saplings; ++k) {
+        double n, e;
+        uniform_point(n, e);
+        const double cr = rng.range(kCrownMinM, kCrownMaxM);
+        if (!spawn_free(n, e, cr) || !discs.free(n, e, cr, kTrunkGapM, kCrownMaxM)) continue;
+        discs.add(n, e, cr);
+        const double g = ground(n, e);
+        const double squash = rng.range(0.7, 1.0);
+        const double centre = g + rng.range(kCrownBottomMinM, kCrownBottomMaxM) + cr * squash;
+        cylinder(Role::kSapling, Material::kBark, n, e, rng.range(kStemMinM, kStemMaxM), -centre, -(g - 0.5));
+        ellipsoid(Role::kSapling, Material::kFoliage, n, e, -centre, cr, squash);
+      }
     }
   } else if (kind == Kind::kMountain) {
     constexpr double kPineDensity = 0.006;
@@ -737,6 +766,7 @@ Census Environment::census() const {
       case Role::kPine: if (p.shape == Shape::kCylinder) ++c.pines; break;
       case Role::kPole: ++c.poles; break;
       case Role::kTurbine: if (p.shape == Shape::kCylinder) ++c.turbines; break;
+      case Role::kSapling: if (p.shape == Shape::kCylinder) ++c.saplings; break;
     }
   }
   return c;
@@ -779,7 +809,8 @@ double Environment::max_ground_height(double north_m, double east_m, double radi
 Material Environment::ground_material(double north_m, double east_m) const {
   switch (kind_) {
     case Kind::kForest:
-    case Kind::kHillForest: return Material::kLitter;
+    case Kind::kHillForest:
+    case Kind::kUnderstorey: return Material::kLitter;
     case Kind::kPlain: return Material::kGrass;
     case Kind::kMountain: {
       const double d = 0.5 * hf_step_;
@@ -1160,6 +1191,7 @@ const char* to_string(Role r) {
     case Role::kPine: return "pine";
     case Role::kPole: return "pole";
     case Role::kTurbine: return "turbine";
+    case Role::kSapling: return "sapling";
   }
   return "?";
 }

@@ -1,5 +1,5 @@
 // sitl/environments: procedural outdoor worlds generated from a seed (dense forest, the same
-// forest on a hillside, snowy mountain, plain field): obstacle primitives, a height-field ground, a square geofence, and the
+// forest on a hillside, the forest with an understorey, snowy mountain, plain field): obstacle primitives, a height-field ground, a square geofence, and the
 // queries the camera, the expert pilot and the safety check need (ground height, clearance, ray
 // casts). Host-only. Deterministic for (kind, seed); const after generation (thread-safe reads);
 // queries never allocate.
@@ -20,16 +20,19 @@ namespace canopy::sitl::env {
 
 // kHillForest is the dense forest (same trees, undergrowth, logs, look) on a hillside with
 // ridges and steep banks: a second training-domain world whose ground rises into view, which
-// the flat forest never shows. Appended last so the other kinds keep their values.
-enum class Kind : uint8_t { kForest, kMountain, kPlain, kHillForest };
-inline constexpr int kKindCount = 4;
+// the flat forest never shows. kUnderstorey is the flat forest with young broadleaf trees
+// whose crowns fill flight height (about 0.8-3.5 m up), where the forest itself has only bare
+// trunks: a third training-domain world, of leaves in the vehicle's path. No cones, no pine
+// material, no snow: the mountain stays unseen. Appended last so the other kinds keep their values.
+enum class Kind : uint8_t { kForest, kMountain, kPlain, kHillForest, kUnderstorey };
+inline constexpr int kKindCount = 5;
 
 // The firmware geofence (auto_fence) the SITL tools give an autonomous flight: a circle round
 // the arming point, this much inside the world's square fence (canopy fly/run --autonomous,
 // canopy-evaluate --fw-fence).
 inline constexpr double kFirmwareFenceMarginM = 10.0;
 
-// "forest" | "mountain" | "plain" | "hill-forest" -> Kind; anything else -> nullopt.
+// "forest" | "mountain" | "plain" | "hill-forest" | "understorey" -> Kind; anything else -> nullopt.
 std::optional<Kind> parse_kind(std::string_view name);
 const char* kind_name(Kind kind);
 
@@ -46,7 +49,7 @@ enum class Material : uint8_t {
 };
 inline constexpr int kMaterialCount = 11;
 
-enum class Role : uint8_t { kTrunk, kCrown, kBush, kRock, kLog, kPine, kPole, kTurbine };
+enum class Role : uint8_t { kTrunk, kCrown, kBush, kRock, kLog, kPine, kPole, kTurbine, kSapling };
 const char* to_string(Role r);   // "trunk", "crown", ...
 
 // One obstacle. Points are NED metres (z = down, so a top is a smaller z than a bottom).
@@ -73,6 +76,7 @@ struct Hit {
 // Counts by role, for tests and docs.
 struct Census {
   int trunks = 0, crowns = 0, bushes = 0, rocks = 0, logs = 0, pines = 0, poles = 0, turbines = 0;
+  int saplings = 0;   // young trees of the understorey (one per stem)
 };
 
 // Forward "depth box" for the safety check: a bundle of rays along body +X spanning a box of
@@ -139,8 +143,8 @@ class Environment {
   const char* hit_name(const Hit& h) const;
 
   // Collision geometry for sitl/world: every primitive that stands on the ground (trunks,
-  // poles, turbine towers, pine trunks, rocks, bushes, logs) as a vertical Cylinder with its
-  // horizontal bounding radius; height_m is the top's altitude above the datum D = 0, which is
+  // poles, turbine towers, pine trunks, rocks, bushes, logs, saplings' stems and crowns) as a
+  // vertical Cylinder with its horizontal bounding radius; height_m is the top's altitude above the datum D = 0, which is
   // what World::check compares the vehicle's altitude (-D) with (World assumes flat ground at
   // D = 0). Crowns and turbine blades (overhead) are left out because a sitl::Cylinder always
   // reaches down to the ground.

@@ -434,7 +434,7 @@ const char* eval_usage() {
   return "usage: canopy-evaluate --out DIR [options]\n"
          "  --methods LIST     comma-separated: mtrl, pilotnet, forward (default all three)\n"
          "  --model NAME=FILE  model of a method (repeatable; needed for a name other than the three)\n"
-         "  --envs LIST        forest, mountain, plain, hill-forest (default the first three)\n"
+         "  --envs LIST        forest, mountain, plain, hill-forest, understorey (default the first three)\n"
          "  --seeds LIST       environment + noise seeds (default 1,2)\n"
          "  --minutes M        autonomous simulated minutes per flight (default 10)\n"
          "  --seconds S        the same in seconds\n"
@@ -508,7 +508,7 @@ EvalParse parse_eval_options(int argc, const char* const* argv) {
       o.envs = split(v, ',');
       std::set<std::string> seen;
       for (const std::string& e : o.envs) {
-        if (!env::parse_kind(e)) return fail("--envs '" + v + "': '" + e + "' is not forest, hill-forest, mountain or plain");
+        if (!env::parse_kind(e)) return fail("--envs '" + v + "': '" + e + "' is not forest, hill-forest, understorey, mountain or plain");
         if (!seen.insert(e).second) return fail("--envs '" + v + "': '" + e + "' twice");
       }
     } else if (a == "--seeds") {

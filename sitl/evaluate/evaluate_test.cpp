@@ -59,7 +59,7 @@ TEST(EvaluateOptions, BadFlagsAreNamed) {
     std::vector<const char*> args;
     const char* expect;
   } cases[] = {
-      {{"--envs", "forest,jungle", "--out", "d"}, "'jungle' is not forest, hill-forest, mountain or plain"},
+      {{"--envs", "forest,jungle", "--out", "d"}, "'jungle' is not forest, hill-forest, understorey, mountain or plain"},
       {{"--seeds", "1,x", "--out", "d"}, "--seeds '1,x'"},
       {{"--seeds", "1,1", "--out", "d"}, "twice"},
       {{"--minutes", "0", "--out", "d"}, "--minutes '0'"},
@@ -262,7 +262,7 @@ int run(const std::string& cmd) {
 TEST(EvaluateRun, BadFlagExitsTwoWithTheFlagNamed) {
   const std::string log = ::testing::TempDir() + "eval_bad.log";
   EXPECT_EQ(run(std::string(CANOPY_EVALUATE_BIN) + " --envs jungle --out x 2> " + log), 2);
-  EXPECT_NE(slurp(log).find("'jungle' is not forest, hill-forest, mountain or plain"), std::string::npos) << slurp(log);
+  EXPECT_NE(slurp(log).find("'jungle' is not forest, hill-forest, understorey, mountain or plain"), std::string::npos) << slurp(log);
 }
 
 // Sanitized (Debug + ASan) builds of canopy-sim and canopy-fw run many times slower: a shorter

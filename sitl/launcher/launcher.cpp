@@ -152,8 +152,8 @@ bool resolve_autonomy(const AutonomyOptions& a, const std::string& bus, const st
   out = AutonomySetup{};
   if (!a.enabled()) return true;
   const std::string env = a.env.empty() ? "forest" : a.env;
-  if (env != "forest" && env != "hill-forest" && env != "mountain" && env != "plain") {
-    error = "--env '" + env + "': expected forest, hill-forest, mountain or plain";
+  if (!env::parse_kind(env)) {
+    error = "--env '" + env + "': expected forest, hill-forest, understorey, mountain or plain";
     return false;
   }
   std::string model = a.model;

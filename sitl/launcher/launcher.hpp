@@ -72,7 +72,7 @@ class ProcessGroup {
 // --network-log FILE.
 struct AutonomyOptions {
   bool autonomous = false;      // --autonomous
-  std::string env;              // --env forest|hill-forest|mountain|plain (default forest)
+  std::string env;              // --env forest|hill-forest|understorey|mountain|plain (default forest)
   std::string env_seed;         // --env-seed S
   std::string model;            // --model FILE (default: find_default_model())
   int camera_rate_hz = 0;       // --camera-rate HZ (0: kCameraRateHz)

@@ -16,7 +16,7 @@ const char* kUsage =
     "      fly a mission script headless (format: docs/sitl.md) and write a JSON summary + CSV\n"
     "  canopy fly [--bus vcan0|local:NAME] [--speed realtime|N] [--seed N] [--airframe FILE] [-- SIM FLAGS...]\n"
     "      fly from the keyboard in this terminal (keys: docs/sitl.md)\n"
-    "  autonomy (run and fly): [--autonomous] [--env forest|hill-forest|mountain|plain] [--env-seed S] [--model FILE]\n"
+    "  autonomy (run and fly): [--autonomous] [--env forest|hill-forest|understorey|mountain|plain] [--env-seed S] [--model FILE]\n"
     "                          [--camera-rate HZ]\n"
     "      any of them: canopy-sim renders the camera (20 Hz unless --camera-rate) in that world\n"
     "      (default forest) and canopy-fw runs the int8 model (default\n"

@@ -35,7 +35,7 @@ const char* sim_usage() {
          "  --lockstep-timeout MS      wait this long for the firmware's RawCommand (2000)\n"
          "  --start-timeout S          wait this long for the firmware to start (20)\n"
          "  --no-obstacles             empty world (ground only)\n"
-         "  --env forest|hill-forest|mountain|plain  fly in a procedural environment (sitl/environments)\n"
+         "  --env forest|hill-forest|understorey|mountain|plain  fly in a procedural environment (sitl/environments)\n"
          "  --env-seed N               its seed (default 1; needs --env)\n"
          "  --camera WxH@HZ            render the forward camera at HZ (sim time) into the\n"
          "                             shared-memory slot /dev/shm/canopy-cam-NAME (needs --env)\n"
@@ -102,7 +102,7 @@ SimParse parse_sim_options(int argc, const char* const* argv) {
         if (v.empty() || *end != '\0' || v[0] == '-') return fail("--seed '" + v + "': expected a non-negative integer");
         o.seed = s;
       } else if (a == "--env") {
-        if (!env::parse_kind(v)) return fail("--env '" + v + "': expected forest, hill-forest, mountain or plain");
+        if (!env::parse_kind(v)) return fail("--env '" + v + "': expected forest, hill-forest, understorey, mountain or plain");
         o.env = v;
       } else if (a == "--env-seed") {
         char* end = nullptr;
@@ -201,8 +201,8 @@ SimParse parse_sim_options(int argc, const char* const* argv) {
     return r;
   }
   if (o.bus.empty()) return fail("--bus is required (vcan0 or local:NAME)");
-  if (env_seed_given && o.env.empty()) return fail("--env-seed needs --env forest|hill-forest|mountain|plain");
-  if (o.camera_width > 0 && o.env.empty()) return fail("--camera needs --env forest|hill-forest|mountain|plain (the camera renders it)");
+  if (env_seed_given && o.env.empty()) return fail("--env-seed needs --env forest|hill-forest|understorey|mountain|plain");
+  if (o.camera_width > 0 && o.env.empty()) return fail("--camera needs --env forest|hill-forest|understorey|mountain|plain (the camera renders it)");
   if (!o.camera_name.empty() && o.camera_width == 0) return fail("--camera-name needs --camera");
   if (o.camera_width > 0 && o.camera_name.empty()) {
     o.camera_name = o.bus.rfind("local:", 0) == 0 ? o.bus.substr(6) : o.bus;
@@ -210,7 +210,7 @@ SimParse parse_sim_options(int argc, const char* const* argv) {
     if (!camera_link::slot_path(o.camera_name.c_str(), path))
       return fail("--camera: the bus name '" + o.camera_name + "' is no valid slot name; give --camera-name NAME");
   }
-  if (o.interventions && o.env.empty()) return fail("--interventions needs --env forest|hill-forest|mountain|plain (the checks use its geometry)");
+  if (o.interventions && o.env.empty()) return fail("--interventions needs --env forest|hill-forest|understorey|mountain|plain (the checks use its geometry)");
   if (!o.env.empty() && !o.obstacles) return fail("--env and --no-obstacles exclude each other");
   if (!o.replay_file.empty() && !o.mission_file.empty()) return fail("--replay and --mission exclude each other");
   r.ok = true;

@@ -48,7 +48,7 @@ struct SimOptions {
   uint32_t lockstep_timeout_ms = 2000;  // --lockstep-timeout MS
   double start_timeout_s = 20.0;    // --start-timeout S (firmware boot)
   bool obstacles = true;            // --no-obstacles
-  std::string env;                  // --env forest|hill-forest|mountain|plain (empty: World::default_forest())
+  std::string env;                  // --env forest|hill-forest|understorey|mountain|plain (empty: World::default_forest())
   uint64_t env_seed = 1;            // --env-seed S (needs --env)
   uint32_t camera_width = 0;        // --camera WxH@HZ (0: no camera; needs --env)
   uint32_t camera_height = 0;

@@ -38,12 +38,15 @@ bool brute_raycast(const Environment& w, const V3& o, const V3& d, float t_max, 
   return found;
 }
 
-TEST(Environments, ParseKindAcceptsTheFourNamesOnly) {
+TEST(Environments, ParseKindAcceptsTheFiveNamesOnly) {
   EXPECT_EQ(parse_kind("forest"), Kind::kForest);
   EXPECT_EQ(parse_kind("mountain"), Kind::kMountain);
   EXPECT_EQ(parse_kind("plain"), Kind::kPlain);
   EXPECT_EQ(parse_kind("hill-forest"), Kind::kHillForest);
   EXPECT_STREQ(kind_name(Kind::kHillForest), "hill-forest");
+  EXPECT_EQ(parse_kind("understorey"), Kind::kUnderstorey);
+  EXPECT_STREQ(kind_name(Kind::kUnderstorey), "understorey");
+  EXPECT_FALSE(parse_kind("understory").has_value());
   EXPECT_FALSE(parse_kind("hill").has_value());
   EXPECT_FALSE(parse_kind("Forest").has_value());
   EXPECT_FALSE(parse_kind("").has_value());
@@ -151,8 +154,69 @@ TEST(Environments, HillForestIsTheForestOnSlopesTheFlatForestLacks) {
   }
 }
 
+// Foliage (the canopy's material) whose vertical extent meets [lo, hi] m above its ground.
+int foliage_between(const Environment& w, double lo, double hi) {
+  int n = 0;
+  for (const Primitive& p : w.primitives()) {
+    if (p.material != Material::kFoliage) continue;
+    const double g = w.ground_height(p.a.x(), p.a.y());
+    if (-p.bottom_z - g < hi && -p.top_z - g > lo) ++n;
+  }
+  return n;
+}
+
+TEST(Environments, UnderstoreyPutsLeavesAtFlightHeightWhereTheForestHasNone) {
+  constexpr double kFlightLowM = 1.0, kFlightHighM = 3.0;   // the expert's usual band
+  constexpr double kGapM = 1.4;                             // between any two trees
+  for (uint64_t seed = 1; seed <= 3; ++seed) {
+    const Environment flat = Environment::generate(Kind::kForest, seed);
+    const Environment under = Environment::generate(Kind::kUnderstorey, seed);
+    const Census fc = flat.census(), uc = under.census();
+    // Fewer old trees, the same canopy height, young trees between them; nothing of the mountain.
+    EXPECT_GT(uc.trunks, 0.5 * fc.trunks) << "seed " << seed;
+    EXPECT_LT(uc.trunks, 0.7 * fc.trunks) << "seed " << seed;
+    EXPECT_GT(uc.saplings, 150) << "seed " << seed;
+    EXPECT_EQ(fc.saplings, 0);
+    EXPECT_EQ(uc.pines + uc.rocks + uc.turbines, 0);
+    EXPECT_GE(under.canopy_base_agl_m(), 6.5);
+    for (const Primitive& p : under.primitives()) {
+      EXPECT_NE(p.material, Material::kPine);
+      EXPECT_NE(p.shape, Shape::kCone);
+    }
+    EXPECT_EQ(foliage_between(flat, kFlightLowM, kFlightHighM), 0) << "seed " << seed;
+    EXPECT_GE(foliage_between(under, kFlightLowM, kFlightHighM), uc.saplings) << "seed " << seed;
+    // A vehicle still fits between any two trees: crowns and trunks keep the gap.
+    std::vector<const Primitive*> trees;
+    for (const Primitive& p : under.primitives()) {
+      if (p.role == Role::kTrunk || (p.role == Role::kSapling && p.shape == Shape::kEllipsoid)) trees.push_back(&p);
+    }
+    int closest_pairs = 0;
+    for (std::size_t i = 0; i < trees.size(); ++i) {
+      for (std::size_t j = i + 1; j < trees.size(); ++j) {
+        const Primitive &a = *trees[i], &b = *trees[j];
+        const double gap = std::hypot(a.bound_n - b.bound_n, a.bound_e - b.bound_e) - a.bound_r - b.bound_r;
+        if (gap < kGapM - 1e-3) ++closest_pairs;
+      }
+    }
+    EXPECT_EQ(closest_pairs, 0) << "seed " << seed;
+  }
+  // A vehicle inside a young tree's crown collides (the crown is collision geometry).
+  const Environment w = Environment::generate(Kind::kUnderstorey, 2);
+  World world = w.to_world();
+  for (const Primitive& p : w.primitives()) {
+    if (p.role != Role::kSapling || p.shape != Shape::kEllipsoid) continue;
+    RigidState s;
+    s.time_us = 1000;
+    s.position_ned = Eigen::Vector3d(p.a.x() + 0.5 * p.radius, p.a.y(), p.a.z());
+    const auto ev = world.check(s);
+    ASSERT_TRUE(ev.has_value());
+    EXPECT_GE(ev->obstacle, 0);
+    break;
+  }
+}
+
 TEST(Environments, SpawnPointIsClearForEveryKindAndSeed) {
-  for (Kind k : {Kind::kForest, Kind::kMountain, Kind::kPlain, Kind::kHillForest}) {
+  for (Kind k : {Kind::kForest, Kind::kMountain, Kind::kPlain, Kind::kHillForest, Kind::kUnderstorey}) {
     for (uint64_t seed = 1; seed <= 6; ++seed) {
       const Environment w = Environment::generate(k, seed);
       const Eigen::Vector3d s = w.spawn_ned();
