@@ -61,6 +61,20 @@ std::string tail_lines(const std::string& text, int n) {
 
 }  // namespace
 
+std::string last_error_line(const std::string& log_text) {
+  std::string last;
+  std::size_t begin = 0;
+  while (begin < log_text.size()) {
+    std::size_t nl = log_text.find('\n', begin);
+    if (nl == std::string::npos) nl = log_text.size();
+    std::string line = log_text.substr(begin, nl - begin);
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    if (line.find("error") != std::string::npos) last = std::move(line);
+    begin = nl + 1;
+  }
+  return last;
+}
+
 std::string find_binary(const std::string& name, std::string& error) {
   const BinaryLookup b = lookup_binary(name, {"boards/sitl", "sitl/sim", "sitl/collect", "sitl/evaluate"});
   if (!b.path.empty() || !b.error.empty()) {
@@ -382,7 +396,10 @@ int run_command(const RunOptions& o) {
   while (true) {
     if (group.poll(sim_pid, sim_rc)) break;
     if (!fw_died && group.poll(fw_pid, fw_rc)) {
-      fw_died = true;   // the simulator will report the lockstep timeout; let it finish
+      // Without the firmware the simulator can only time out waiting for it: stop it now
+      // and report why the firmware stopped.
+      fw_died = true;
+      ::kill(sim_pid, SIGTERM);
     }
     if (g_stop) {
       std::fprintf(stderr, "canopy: interrupted, stopping canopy-sim and canopy-fw\n");
@@ -420,9 +437,11 @@ int run_command(const RunOptions& o) {
   }
   j["firmware"] = fwj;
   j["launcher"] = {{"script", o.script}, {"bus", bus}, {"sim_exit_status", sim_rc}, {"sim_log", sim_log}};
-  if (fw_died && j.value("ok", false)) {
+  if (fw_died) {
+    const std::string why = last_error_line(fw_text);
     j["ok"] = false;
-    j["error"] = "canopy-fw exited early (status " + std::to_string(fw_rc) + "), see " + fw_log;
+    j["error"] = "canopy-fw exited early (status " + std::to_string(fw_rc) + ")" + (why.empty() ? "" : ": " + why) +
+                 "; see " + fw_log;
   }
   std::ofstream out(o.json);
   out << j.dump(2) << "\n";

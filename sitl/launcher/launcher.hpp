@@ -123,6 +123,10 @@ struct FlyOptions {
   std::vector<std::string> fw_args;
 };
 
+// The last line of a child's log that reports an error ("error" in it), without its newline;
+// empty when there is none. What the launcher quotes when canopy-fw or canopy-sim stops early.
+std::string last_error_line(const std::string& log_text);
+
 int run_command(const RunOptions& options);
 int fly_command(const FlyOptions& options);
 // network_log: canopy-fw's --network-log CSV (empty: no network); the HUD tails it.

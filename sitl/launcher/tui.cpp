@@ -17,6 +17,8 @@
 #include <cmath>
 #include <cstring>
 #include <deque>
+#include <fstream>
+#include <iterator>
 #include <string>
 #include <vector>
 
@@ -512,6 +514,12 @@ int fly_command(const FlyOptions& o) {
     } else {
       std::fprintf(stderr, "canopy: bus %s, logs and track in %s\n", keep->describe(), dir.c_str());
       rc = tui_main(pilot, console, keep->describe(), group, sim_pid, fw_pid, autonomy.model.empty() ? "" : net_log);
+      // After the screen is restored: what made a process stop, in its own words.
+      for (const char* log : {"/canopy-fw.log", "/canopy-sim.log"}) {
+        std::ifstream f(dir + log);
+        const std::string why = last_error_line(std::string(std::istreambuf_iterator<char>(f), {}));
+        if (rc != 0 && !why.empty()) std::fprintf(stderr, "canopy: %s\n", why.c_str());
+      }
     }
   }
   keep.reset();

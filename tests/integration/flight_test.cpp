@@ -192,6 +192,19 @@ TEST(SitlFlight, BadScriptLineIsRejectedBeforeAnythingStarts) {
   EXPECT_NE(out.find("line 2: 'takeof 2': unknown command 'takeof'"), std::string::npos) << out;
 }
 
+// A parameter the firmware refuses at start: the launcher stops the simulator at once (it
+// would otherwise wait for the firmware's first motor frame) and names the firmware's reason.
+TEST(SitlFlight, AParameterTheFirmwareRefusesIsNamedAndEndsTheRun) {
+  const Flight f = fly("refused", mission("short.mission"), "", "--fw-arg --set=auto_h_min=33");
+  EXPECT_EQ(f.exit_status, 1) << f.output;
+  EXPECT_NE(f.output.find("canopy-fw exited early (status 2)"), std::string::npos) << f.output;
+  EXPECT_NE(f.output.find("auto_h_min: 33 out of range [0.3, 10] m"), std::string::npos) << f.output;
+  EXPECT_EQ(f.output.find("no ESC RawCommand"), std::string::npos) << f.output;
+  ASSERT_FALSE(f.summary.is_discarded()) << f.output;
+  EXPECT_FALSE(f.summary["ok"].get<bool>());
+  EXPECT_TRUE(f.summary["firmware"]["died_early"].get<bool>());
+}
+
 // Every process whose command line names this bus.
 std::vector<int> processes_on(const std::string& bus) {
   std::vector<int> pids;
