@@ -67,7 +67,7 @@ int main(int argc, char** argv) {
     }
   }
   const auto kind = env::parse_kind(env_name);
-  if (!kind) return fail("--env '" + env_name + "' is not forest, hill-forest, understorey, mountain or plain");
+  if (!kind) return fail("--env '" + env_name + "' is not " + env::kKindNames);
   if (out.empty()) return fail("--out FILE.ppm is required");
   if (auto err = camera::validate(cfg)) return fail(*err);
   if (seed < 0) return fail("--seed must be >= 0");

@@ -653,7 +653,7 @@ std::optional<std::string> load_flight(const std::string& dir, FlightSource& src
   const auto env_name = json_member(meta, "env");
   const auto seed = json_member(meta, "seed");
   const auto kind = env_name ? env::parse_kind(*env_name) : std::nullopt;
-  if (!kind) return "--relabel " + dir + "/flight.json: no \"env\" naming forest, hill-forest, understorey, mountain or plain";
+  if (!kind) return "--relabel " + dir + "/flight.json: no \"env\" naming " + env::kKindNames;
   double sv = 0;
   if (!seed || !to_number(*seed, sv) || sv < 0 || sv != std::floor(sv)) return "--relabel " + dir + "/flight.json: no integer \"seed\"";
   src.kind = *kind;

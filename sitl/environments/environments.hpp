@@ -1,7 +1,7 @@
 // sitl/environments: procedural outdoor worlds generated from a seed (dense forest, the same
-// forest on a hillside, the forest with an understorey, snowy mountain, plain field): obstacle primitives, a height-field ground, a square geofence, and the
-// queries the camera, the expert pilot and the safety check need (ground height, clearance, ray
-// casts). Host-only. Deterministic for (kind, seed); const after generation (thread-safe reads);
+// forest on a hillside, the forest with an understorey, snowy mountain, plain field): obstacle
+// primitives, a height-field ground, a square geofence, and the queries the camera, the expert
+// pilot and the safety check need (ground height, clearance, ray casts). Host-only. Deterministic for (kind, seed); const after generation (thread-safe reads);
 // queries never allocate.
 #pragma once
 
@@ -35,6 +35,8 @@ inline constexpr double kFirmwareFenceMarginM = 10.0;
 // "forest" | "mountain" | "plain" | "hill-forest" | "understorey" -> Kind; anything else -> nullopt.
 std::optional<Kind> parse_kind(std::string_view name);
 const char* kind_name(Kind kind);
+// The names parse_kind takes, for error messages.
+inline constexpr const char* kKindNames = "forest, hill-forest, understorey, mountain or plain";
 
 enum class Shape : uint8_t {
   kCylinder,   // vertical: axis at (a.n, a.e), from depth a.z (top) to b.z (bottom), radius
@@ -144,9 +146,9 @@ class Environment {
 
   // Collision geometry for sitl/world: every primitive that stands on the ground (trunks,
   // poles, turbine towers, pine trunks, rocks, bushes, logs, saplings' stems and crowns) as a
-  // vertical Cylinder with its horizontal bounding radius; height_m is the top's altitude above the datum D = 0, which is
-  // what World::check compares the vehicle's altitude (-D) with (World assumes flat ground at
-  // D = 0). Crowns and turbine blades (overhead) are left out because a sitl::Cylinder always
+  // vertical Cylinder with its horizontal bounding radius; height_m is the top's altitude above
+  // the datum D = 0, which is what World::check compares the vehicle's altitude (-D) with (World
+  // assumes flat ground at D = 0). Crowns and turbine blades (overhead) are left out because a sitl::Cylinder always
   // reaches down to the ground.
   std::vector<Cylinder> collision_cylinders() const;
   World to_world() const { return World(collision_cylinders()); }

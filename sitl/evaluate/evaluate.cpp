@@ -508,7 +508,7 @@ EvalParse parse_eval_options(int argc, const char* const* argv) {
       o.envs = split(v, ',');
       std::set<std::string> seen;
       for (const std::string& e : o.envs) {
-        if (!env::parse_kind(e)) return fail("--envs '" + v + "': '" + e + "' is not forest, hill-forest, understorey, mountain or plain");
+        if (!env::parse_kind(e)) return fail("--envs '" + v + "': '" + e + "' is not " + env::kKindNames);
         if (!seen.insert(e).second) return fail("--envs '" + v + "': '" + e + "' twice");
       }
     } else if (a == "--seeds") {

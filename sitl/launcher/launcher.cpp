@@ -167,7 +167,7 @@ bool resolve_autonomy(const AutonomyOptions& a, const std::string& bus, const st
   if (!a.enabled()) return true;
   const std::string env = a.env.empty() ? "forest" : a.env;
   if (!env::parse_kind(env)) {
-    error = "--env '" + env + "': expected forest, hill-forest, understorey, mountain or plain";
+    error = "--env '" + env + "': expected " + env::kKindNames;
     return false;
   }
   std::string model = a.model;

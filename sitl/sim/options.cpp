@@ -102,7 +102,7 @@ SimParse parse_sim_options(int argc, const char* const* argv) {
         if (v.empty() || *end != '\0' || v[0] == '-') return fail("--seed '" + v + "': expected a non-negative integer");
         o.seed = s;
       } else if (a == "--env") {
-        if (!env::parse_kind(v)) return fail("--env '" + v + "': expected forest, hill-forest, understorey, mountain or plain");
+        if (!env::parse_kind(v)) return fail("--env '" + v + "': expected " + env::kKindNames);
         o.env = v;
       } else if (a == "--env-seed") {
         char* end = nullptr;

@@ -1008,7 +1008,7 @@ SimWorld make_sim_world(const SimOptions& o) {
     return w;
   }
   const std::optional<env::Kind> kind = env::parse_kind(o.env);
-  if (!kind) throw std::invalid_argument("--env '" + o.env + "': expected forest, hill-forest, understorey, mountain or plain");
+  if (!kind) throw std::invalid_argument("--env '" + o.env + "': expected " + env::kKindNames);
   auto e = std::make_shared<const env::Environment>(env::Environment::generate(*kind, o.env_seed));
   const Eigen::Vector3d spawn_env = e->spawn_ned();
   w.datum_up_m = -spawn_env.z();
