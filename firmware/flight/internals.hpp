@@ -56,8 +56,8 @@ inline constexpr const char* kWaypointFrameNames[] = {"world", "heading"};
 inline constexpr const char* kYawSourceNames[] = {"quat", "bearing"};
 inline constexpr params::ParamDef kAutonomyParams[] = {
     params::float_param("auto_speed", 1.0f, 0.1f, 5.0f, "m/s", "autonomous speed limit"),
-    params::float_param("auto_h_min", 1.5f, 0.3f, 10.0f, "m", "autonomous height band: floor (AGL)"),
-    params::float_param("auto_h_max", 3.5f, 0.5f, 20.0f, "m", "autonomous height band: ceiling (AGL, under the canopy)"),
+    params::float_param("auto_h_min", 3.0f, 0.3f, 10.0f, "m", "autonomous height band: floor (AGL)"),
+    params::float_param("auto_h_max", 5.0f, 0.5f, 20.0f, "m", "autonomous height band: ceiling (AGL, under the canopy)"),
     params::float_param("auto_wp_max", 3.0f, 0.1f, 20.0f, "m", "network waypoint offset above this is rejected"),
     params::int_param("auto_max_age_ms", 300, 50, 2000, "ms", "network output older than this -> hold"),
     // How the network's outputs are read (defaults: the shipped forest model's labels).

@@ -439,7 +439,7 @@ const char* eval_usage() {
          "  --minutes M        autonomous simulated minutes per flight (default 10)\n"
          "  --seconds S        the same in seconds\n"
          "  --jobs N           flights in parallel (default 1; each flight is two processes)\n"
-         "  --takeoff H        take-off height before the network flies (m, default 2)\n"
+         "  --takeoff H        take-off height before the network flies (m, default 4)\n"
          "  --camera WxH@HZ    camera (default 64x64@20: the f405 input at 20 Hz)\n"
          "  --no-plots         skip the PNG plots\n"
          "  --reuse            keep flights already finished in DIR (same mission and model)\n"

@@ -28,7 +28,7 @@ struct EvalOptions {
   double flight_s = 600.0;                   // --minutes M | --seconds S: autonomous time per flight
   int jobs = 1;                              // --jobs N: flights in parallel
   std::string out;                           // --out DIR (required)
-  double takeoff_m = 2.0;                    // --takeoff H
+  double takeoff_m = 4.0;                    // --takeoff H (the middle of the default band)
   std::string camera = "64x64@20";           // --camera WxH@HZ (the model's input size)
   bool plots = true;                         // --no-plots
   bool reuse = false;                        // --reuse: keep finished flights found in --out

@@ -20,7 +20,7 @@ namespace {
 
 const nn::Preset& kPreset = nn::kPresetF405;
 constexpr uint32_t kSeed = 405;
-constexpr float kTakeOffHeightM = 2.0f;
+constexpr float kTakeOffHeightM = 4.0f;   // inside the default height band (auto_h_min..auto_h_max)
 constexpr uint32_t kAutoMs = 3000;
 constexpr std::size_t kHeadLayer = nn::kLayersPerTower - 1;
 constexpr float kHeadResolution = 1e-5f;
