@@ -101,8 +101,8 @@ class AutonomousRig {
     rig.core = std::make_unique<FlightCore>(d, o);
   }
   // Takes off in altitude hold, then selects autonomous mode.
-  void fly_autonomous() {
-    rig.take_off_althold(kTakeOffHeightM);
+  void fly_autonomous(float take_off_height_m = kTakeOffHeightM) {
+    rig.take_off_althold(take_off_height_m);
     rig.core->scheduler().reset_stats();
     start_n = rig.quad.state().pos_ned_m[0];
     start_e = rig.quad.state().pos_ned_m[1];
@@ -205,6 +205,31 @@ TEST(AutonomousFlight, NonFiniteOutputMakesTheVehicleHold) {
   a.expect_no_deadline_missed();
   const std::string report = a.rig.cli("network");
   EXPECT_NE(report.find("HOLD (output not finite"), std::string::npos) << report;
+}
+
+// The firmware's own value of a float parameter, read through its CLI ("NAME = VALUE").
+float param(Rig& rig, const std::string& name) {
+  const std::string line = rig.cli("get " + name);
+  const std::size_t eq = line.find(" = ");
+  EXPECT_NE(eq, std::string::npos) << line;
+  return eq == std::string::npos ? 0.0f : std::stof(line.substr(eq + 3));
+}
+
+TEST(AutonomousFlight, HandedOverBelowTheBandHoldsAtItsFloor) {
+  constexpr float kBelowBandM = 2.0f;
+  constexpr uint32_t kClimbMs = 8000;
+  Network net(constant_model(kForward, 3.0e38f));   // every output rejected: the vehicle holds
+  ASSERT_TRUE(net.ok);
+  AutonomousRig a(&net);
+  ASSERT_TRUE(a.rig.init());
+  const float floor_m = param(a.rig, "auto_h_min");
+  ASSERT_GT(floor_m, kBelowBandM + 0.5f) << "the default band no longer starts above the test's take-off";
+  a.fly_autonomous(kBelowBandM);
+  a.rig.run_ms(kClimbMs);
+  EXPECT_TRUE(a.rig.core->network_status().holding);
+  EXPECT_NEAR(a.rig.quad.altitude_m(), floor_m, 0.25f);   // climbed into the band, not past its floor
+  EXPECT_LT(a.moved_m(), 0.3f);                           // and held its position meanwhile
+  a.expect_no_deadline_missed();
 }
 
 TEST(AutonomousFlight, CameraFaultMakesOutputStaleAndHolds) {
