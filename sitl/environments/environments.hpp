@@ -1,8 +1,9 @@
 // sitl/environments: procedural outdoor worlds generated from a seed (dense forest, the same
 // forest on a hillside, the forest with an understorey, snowy mountain, plain field): obstacle
 // primitives, a height-field ground, a square geofence, and the queries the camera, the expert
-// pilot and the safety check need (ground height, clearance, ray casts). Host-only. Deterministic for (kind, seed); const after generation (thread-safe reads);
-// queries never allocate.
+// pilot and the safety check need (ground height, clearance, ray casts). Host-only.
+// Deterministic for (kind, seed); const after generation (thread-safe reads); queries never
+// allocate.
 #pragma once
 
 #include <Eigen/Core>
@@ -148,8 +149,8 @@ class Environment {
   // poles, turbine towers, pine trunks, rocks, bushes, logs, saplings' stems and crowns) as a
   // vertical Cylinder with its horizontal bounding radius; height_m is the top's altitude above
   // the datum D = 0, which is what World::check compares the vehicle's altitude (-D) with (World
-  // assumes flat ground at D = 0). Crowns and turbine blades (overhead) are left out because a sitl::Cylinder always
-  // reaches down to the ground.
+  // assumes flat ground at D = 0). Crowns and turbine blades (overhead) are left out because a
+  // sitl::Cylinder always reaches down to the ground.
   std::vector<Cylinder> collision_cylinders() const;
   World to_world() const { return World(collision_cylinders()); }
 

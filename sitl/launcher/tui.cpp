@@ -516,9 +516,10 @@ int fly_command(const FlyOptions& o) {
       rc = tui_main(pilot, console, keep->describe(), group, sim_pid, fw_pid, autonomy.model.empty() ? "" : net_log);
       // After the screen is restored: what made a process stop, in its own words.
       for (const char* log : {"/canopy-fw.log", "/canopy-sim.log"}) {
+        if (rc == 0) break;
         std::ifstream f(dir + log);
         const std::string why = last_error_line(std::string(std::istreambuf_iterator<char>(f), {}));
-        if (rc != 0 && !why.empty()) std::fprintf(stderr, "canopy: %s\n", why.c_str());
+        if (!why.empty()) std::fprintf(stderr, "canopy: %s\n", why.c_str());
       }
     }
   }

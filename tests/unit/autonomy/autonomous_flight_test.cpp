@@ -207,14 +207,6 @@ TEST(AutonomousFlight, NonFiniteOutputMakesTheVehicleHold) {
   EXPECT_NE(report.find("HOLD (output not finite"), std::string::npos) << report;
 }
 
-// The firmware's own value of a float parameter, read through its CLI ("NAME = VALUE").
-float param(Rig& rig, const std::string& name) {
-  const std::string line = rig.cli("get " + name);
-  const std::size_t eq = line.find(" = ");
-  EXPECT_NE(eq, std::string::npos) << line;
-  return eq == std::string::npos ? 0.0f : std::stof(line.substr(eq + 3));
-}
-
 TEST(AutonomousFlight, HandedOverBelowTheBandHoldsAtItsFloor) {
   constexpr float kBelowBandM = 2.0f;
   constexpr uint32_t kClimbMs = 8000;
@@ -222,7 +214,9 @@ TEST(AutonomousFlight, HandedOverBelowTheBandHoldsAtItsFloor) {
   ASSERT_TRUE(net.ok);
   AutonomousRig a(&net);
   ASSERT_TRUE(a.rig.init());
-  const float floor_m = param(a.rig, "auto_h_min");
+  const auto floor = a.rig.core->params().get_float("auto_h_min");   // the firmware's own value
+  ASSERT_TRUE(floor.has_value());
+  const float floor_m = *floor;
   ASSERT_GT(floor_m, kBelowBandM + 0.5f) << "the default band no longer starts above the test's take-off";
   a.fly_autonomous(kBelowBandM);
   a.rig.run_ms(kClimbMs);
