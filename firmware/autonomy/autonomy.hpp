@@ -96,8 +96,10 @@ inline constexpr float kDefaultWaypointMaxM = 3.0f;     // one frame step is cen
 inline constexpr float kDefaultQuatNormTolerance = 0.2f;
 inline constexpr uint64_t kDefaultMaxAgeUs = 300'000;   // 3 network periods at 10 Hz
 inline constexpr float kDefaultStepPeriodS = 0.05f;     // label step (k -> k+1) at 20 fps
-inline constexpr float kDefaultHeightMinM = 1.0f;       // above ground
-inline constexpr float kDefaultHeightMaxM = 3.0f;       // under the canopy
+// Height band above ground: over the undergrowth and rocks, under the pines' lowest branches
+// (docs/evaluation.md section 6). The firmware's auto_h_min / auto_h_max default to these.
+inline constexpr float kDefaultHeightMinM = 3.0f;
+inline constexpr float kDefaultHeightMaxM = 5.0f;
 inline constexpr float kMinBearingStepM = 0.01f;        // below this the bearing is noise
 inline constexpr float kMaxSpeedLimitMS = 10.0f;
 inline constexpr float kMaxWaypointLimitM = 100.0f;

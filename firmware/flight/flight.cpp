@@ -784,6 +784,7 @@ void apply_params(Internals& s) {
   if (!s.gyro_cal.done()) s.gyro_cal.set_config(cal_samples > 0 ? cal_samples : 1);
   autonomy::GuidanceConfig gc = s.guidance.config();
   gc.speed_max_m_s = ps.get_float(h.auto_speed);
+  gc.step_period_s = autonomy::kDefaultStepPeriodS / ps.get_float(h.auto_pace);
   gc.height_min_m = ps.get_float(h.auto_h_min);
   gc.height_max_m = ps.get_float(h.auto_h_max);
   gc.waypoint_max_m = ps.get_float(h.auto_wp_max);
@@ -858,6 +859,7 @@ bool resolve_handles(Internals& s) {
   ok &= resolve(ps, "vel_i", Type::kFloat, h.vel_i);
   ok &= resolve(ps, "tilt_max_auto", Type::kFloat, h.tilt_max_auto);
   ok &= resolve(ps, "auto_speed", Type::kFloat, h.auto_speed);
+  ok &= resolve(ps, "auto_pace", Type::kFloat, h.auto_pace);
   ok &= resolve(ps, "auto_h_min", Type::kFloat, h.auto_h_min);
   ok &= resolve(ps, "auto_h_max", Type::kFloat, h.auto_h_max);
   ok &= resolve(ps, "auto_wp_max", Type::kFloat, h.auto_wp_max);

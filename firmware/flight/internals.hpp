@@ -55,11 +55,19 @@ static_assert(params::check_group(kControlParams) == params::DefError::kNone);
 inline constexpr const char* kWaypointFrameNames[] = {"world", "heading"};
 inline constexpr const char* kYawSourceNames[] = {"quat", "bearing"};
 inline constexpr params::ParamDef kAutonomyParams[] = {
-    params::float_param("auto_speed", 1.0f, 0.1f, 5.0f, "m/s", "autonomous speed limit"),
-    params::float_param("auto_h_min", 3.0f, 0.3f, 10.0f, "m", "autonomous height band: floor (AGL)"),
-    params::float_param("auto_h_max", 5.0f, 0.5f, 20.0f, "m", "autonomous height band: ceiling (AGL, under the canopy)"),
-    params::float_param("auto_wp_max", 3.0f, 0.1f, 20.0f, "m", "network waypoint offset above this is rejected"),
-    params::int_param("auto_max_age_ms", 300, 50, 2000, "ms", "network output older than this -> hold"),
+    params::float_param("auto_speed", autonomy::kDefaultSpeedMaxMS, 0.1f, 5.0f, "m/s",
+                        "autonomous speed limit"),
+    // The network's step is an offset per label period (20 fps): velocity = pace x step / period.
+    params::float_param("auto_pace", 1.0f, 0.25f, 5.0f, "x",
+                        "autonomous pace: network step scale (1: the labels' own speed)"),
+    params::float_param("auto_h_min", autonomy::kDefaultHeightMinM, 0.3f, 10.0f, "m",
+                        "autonomous height band: floor (AGL)"),
+    params::float_param("auto_h_max", autonomy::kDefaultHeightMaxM, 0.5f, 20.0f, "m",
+                        "autonomous height band: ceiling (AGL, under the canopy)"),
+    params::float_param("auto_wp_max", autonomy::kDefaultWaypointMaxM, 0.1f, 20.0f, "m",
+                        "network waypoint offset above this is rejected"),
+    params::int_param("auto_max_age_ms", static_cast<int32_t>(autonomy::kDefaultMaxAgeUs / 1000u), 50,
+                      2000, "ms", "network output older than this -> hold"),
     // How the network's outputs are read (defaults: the shipped forest model's labels).
     params::enum_param("auto_wp_frame", 1, kWaypointFrameNames,
                        "waypoint axes: world (NED) or heading (forward/right/down at capture)"),
@@ -112,7 +120,7 @@ struct ParamHandles {
       att_p_rp, att_p_yaw, att_rate_max, airmode, ahrs_kp, ahrs_ki, ahrs_acc_comp, alt_p, alt_vel_p,
       alt_vel_i,
       pos_p, vel_p, vel_i, tilt_max_auto;
-  params::Handle auto_speed, auto_h_min, auto_h_max, auto_wp_max, auto_max_age_ms;
+  params::Handle auto_speed, auto_pace, auto_h_min, auto_h_max, auto_wp_max, auto_max_age_ms;
   params::Handle auto_wp_frame, auto_yaw_src, auto_fence;
 };
 

@@ -419,8 +419,8 @@ autonomy::NetworkValues values(float x, float y, float z, float yaw) {
 
 autonomy::VehicleState facing(float yaw) {
   autonomy::VehicleState s;
-  s.position_ned_m = {1.0f, 2.0f, -2.0f};
-  s.height_agl_m = 2.0f;
+  s.position_ned_m = {1.0f, 2.0f, -4.0f};
+  s.height_agl_m = 4.0f;   // inside the default band
   s.yaw_rad = yaw;
   s.valid = true;
   return s;

@@ -184,6 +184,31 @@ TEST(AutonomousFlight, FliesTowardTheWaypointWithinTheSpeedLimit) {
   EXPECT_NEAR(ns.velocity_sp_ned_m_s[0], 1.0f, 1e-3f);
 }
 
+TEST(AutonomousFlight, PaceScalesTheNetworksStepAndTheSpeedLimitStillCaps) {
+  Network net(constant_model(kForward));   // 0.05 m per label period: 1 m/s at pace 1
+  ASSERT_TRUE(net.ok);
+  // Parameters are set on the ground (refused while armed); one flight per speed limit.
+  auto fly = [&](const char* speed_limit, float expected_m_s) {
+    AutonomousRig a(&net);
+    ASSERT_TRUE(a.rig.init());
+    const std::string set =
+        a.rig.cli("set auto_pace = 2") + a.rig.cli(std::string("set auto_speed = ") + speed_limit);
+    ASSERT_EQ(set.find("error"), std::string::npos) << set;
+    a.fly_autonomous();
+    a.rig.run_ms(kAutoMs);
+    const NetworkStatus& ns = a.rig.core->network_status();
+    EXPECT_FALSE(ns.holding) << ns.hold_reason;
+    EXPECT_NEAR(ns.velocity_sp_ned_m_s[0], expected_m_s, 1e-3f) << "auto_speed " << speed_limit;
+    EXPECT_GT(a.rig.quad.state().pos_ned_m[0] - a.start_n, 1.5f * expected_m_s);
+    a.expect_no_deadline_missed();
+  };
+  fly("3", 2.0f);     // twice the step, under the limit
+  fly("1.5", 1.5f);   // the limit caps the paced step
+  Rig ground;
+  ASSERT_TRUE(ground.init());
+  EXPECT_NE(ground.cli("set auto_pace = 0").find("error"), std::string::npos);   // below 0.25
+}
+
 TEST(AutonomousFlight, NonFiniteOutputMakesTheVehicleHold) {
   // x head scale 3e38: the x output overflows to +Inf.
   Network net(constant_model(kForward, 3.0e38f));

@@ -10,6 +10,8 @@ namespace canopy::autonomy {
 namespace {
 
 constexpr float kPi = 3.14159265f;
+// A height inside the default band (the vehicle at kH above ground, NED z = -kH).
+constexpr float kH = 0.5f * (kDefaultHeightMinM + kDefaultHeightMaxM);
 
 VehicleState at(float n, float e, float d, float height, float yaw = 0.0f) {
   VehicleState s;
@@ -27,7 +29,7 @@ NetworkValues out(float x, float y, float z, float yaw = 0.0f) {
 
 TEST(Guidance, HoldsBeforeAnyOutput) {
   Guidance g;
-  const Setpoint sp = g.update(1000, at(1, 2, -2, 2));
+  const Setpoint sp = g.update(1000, at(1, 2, -kH, kH));
   EXPECT_TRUE(sp.hold);
   EXPECT_EQ(sp.reason, Reason::kNoOutput);
   EXPECT_FLOAT_EQ(sp.velocity_ned_m_s.norm(), 0.0f);
@@ -37,7 +39,7 @@ TEST(Guidance, HoldsBeforeAnyOutput) {
 
 TEST(Guidance, FollowsValidWaypointDirection) {
   Guidance g;
-  const VehicleState s = at(0, 0, -2, 2);
+  const VehicleState s = at(0, 0, -kH, kH);
   // 3 cm north-east per 50 ms step: 0.6 m/s north, 0.2 m/s east (below the limit).
   ASSERT_EQ(g.submit(out(0.03f, 0.01f, 0.0f), 1000, s), Reason::kNone);
   const Setpoint sp = g.update(2000, s);
@@ -51,7 +53,7 @@ TEST(Guidance, FollowsValidWaypointDirection) {
 
 TEST(Guidance, RejectsNaNWaypointAndHolds) {
   Guidance g;
-  const VehicleState s = at(5, -1, -2, 2, 0.3f);
+  const VehicleState s = at(5, -1, -kH, kH, 0.3f);
   ASSERT_EQ(g.submit(out(0.05f, 0, 0), 1000, s), Reason::kNone);
   EXPECT_FALSE(g.update(1500, s).hold);
   NetworkValues bad = out(0.05f, 0, 0);
@@ -70,17 +72,17 @@ TEST(Guidance, RejectsInfiniteQuaternion) {
   Guidance g;
   NetworkValues bad = out(0.05f, 0, 0);
   bad[6] = std::numeric_limits<float>::infinity();
-  EXPECT_EQ(g.submit(bad, 1000, at(0, 0, -2, 2)), Reason::kNotFinite);
-  EXPECT_TRUE(g.update(1100, at(0, 0, -2, 2)).hold);
+  EXPECT_EQ(g.submit(bad, 1000, at(0, 0, -kH, kH)), Reason::kNotFinite);
+  EXPECT_TRUE(g.update(1100, at(0, 0, -kH, kH)).hold);
 }
 
 TEST(Guidance, RejectsWaypointBeyondLimit) {
   Guidance g;
   const float lim = g.config().waypoint_max_m;
-  EXPECT_EQ(g.submit(out(lim * 0.9f, 0, 0), 1000, at(0, 0, -2, 2)), Reason::kNone);
-  EXPECT_EQ(g.submit(out(lim * 0.8f, lim * 0.8f, 0), 2000, at(0, 0, -2, 2)),
+  EXPECT_EQ(g.submit(out(lim * 0.9f, 0, 0), 1000, at(0, 0, -kH, kH)), Reason::kNone);
+  EXPECT_EQ(g.submit(out(lim * 0.8f, lim * 0.8f, 0), 2000, at(0, 0, -kH, kH)),
             Reason::kWaypointRange);
-  const Setpoint sp = g.update(2100, at(0, 0, -2, 2));
+  const Setpoint sp = g.update(2100, at(0, 0, -kH, kH));
   EXPECT_TRUE(sp.hold);
   EXPECT_EQ(sp.reason, Reason::kWaypointRange);
   EXPECT_EQ(g.counters().count(Reason::kWaypointRange), 1u);
@@ -90,20 +92,20 @@ TEST(Guidance, RejectsQuaternionNormFarFromOne) {
   Guidance g;
   NetworkValues v = out(0.05f, 0, 0);
   for (int i = 3; i < 7; ++i) v[static_cast<std::size_t>(i)] *= 1.5f;
-  EXPECT_EQ(g.submit(v, 1000, at(0, 0, -2, 2)), Reason::kQuatNorm);
+  EXPECT_EQ(g.submit(v, 1000, at(0, 0, -kH, kH)), Reason::kQuatNorm);
   NetworkValues zero = out(0.05f, 0, 0);
   zero[3] = zero[4] = zero[5] = zero[6] = 0.0f;
-  EXPECT_EQ(g.submit(zero, 1100, at(0, 0, -2, 2)), Reason::kQuatNorm);
+  EXPECT_EQ(g.submit(zero, 1100, at(0, 0, -kH, kH)), Reason::kQuatNorm);
   // Slightly off unit (int8 outputs are never exactly 1) is accepted.
   NetworkValues near = out(0.05f, 0, 0);
   for (int i = 3; i < 7; ++i) near[static_cast<std::size_t>(i)] *= 1.05f;
-  EXPECT_EQ(g.submit(near, 1200, at(0, 0, -2, 2)), Reason::kNone);
+  EXPECT_EQ(g.submit(near, 1200, at(0, 0, -kH, kH)), Reason::kNone);
   EXPECT_EQ(g.counters().count(Reason::kQuatNorm), 2u);
 }
 
 TEST(Guidance, StaleOutputHolds) {
   Guidance g;
-  const VehicleState s = at(0, 0, -2, 2);
+  const VehicleState s = at(0, 0, -kH, kH);
   ASSERT_EQ(g.submit(out(0.05f, 0, 0), 1000, s), Reason::kNone);
   const uint64_t age = g.config().max_age_us;
   EXPECT_FALSE(g.update(1000 + age, s).hold);
@@ -120,7 +122,7 @@ TEST(Guidance, StaleOutputHolds) {
 
 TEST(Guidance, FutureTimestampHolds) {
   Guidance g;
-  const VehicleState s = at(0, 0, -2, 2);
+  const VehicleState s = at(0, 0, -kH, kH);
   ASSERT_EQ(g.submit(out(0.05f, 0, 0), 50'000, s), Reason::kNone);
   const Setpoint sp = g.update(10'000, s);
   EXPECT_TRUE(sp.hold);
@@ -129,7 +131,7 @@ TEST(Guidance, FutureTimestampHolds) {
 
 TEST(Guidance, InvalidEstimateHolds) {
   Guidance g;
-  VehicleState s = at(0, 0, -2, 2);
+  VehicleState s = at(0, 0, -kH, kH);
   ASSERT_EQ(g.submit(out(0.05f, 0, 0), 1000, s), Reason::kNone);
   s.valid = false;
   const Setpoint sp = g.update(1100, s);
@@ -139,8 +141,8 @@ TEST(Guidance, InvalidEstimateHolds) {
 
 TEST(Guidance, HoldKeepsThePositionWhereHoldingBegan) {
   Guidance g;
-  const Setpoint a = g.update(1000, at(1, 1, -2, 2));
-  const Setpoint b = g.update(2000, at(1.3f, 0.8f, -2, 2));   // drifted while holding
+  const Setpoint a = g.update(1000, at(1, 1, -kH, kH));
+  const Setpoint b = g.update(2000, at(1.3f, 0.8f, -kH, kH));   // drifted while holding
   EXPECT_TRUE(b.hold);
   EXPECT_FLOAT_EQ(b.position_ned_m.x(), a.position_ned_m.x());
   EXPECT_FLOAT_EQ(b.position_ned_m.y(), a.position_ned_m.y());
@@ -148,7 +150,7 @@ TEST(Guidance, HoldKeepsThePositionWhereHoldingBegan) {
 
 TEST(Guidance, SpeedLimitedToParam) {
   Guidance g;
-  const VehicleState s = at(0, 0, -2, 2);
+  const VehicleState s = at(0, 0, -kH, kH);
   // 0.5 m per step = 10 m/s requested.
   ASSERT_EQ(g.submit(out(0.3f, 0.4f, 0.0f), 1000, s), Reason::kNone);
   Setpoint sp = g.update(1100, s);
@@ -190,17 +192,17 @@ TEST(Guidance, AltitudeBandReportedAtFloor) {
 
 TEST(Guidance, InsideBandNotReported) {
   Guidance g;
-  const VehicleState s = at(0, 0, -2, 2);
+  const VehicleState s = at(0, 0, -kH, kH);
   ASSERT_EQ(g.submit(out(0.03f, 0, -0.02f), 1000, s), Reason::kNone);
   const Setpoint sp = g.update(1100, s);
   EXPECT_EQ(sp.band, BandLimit::kNone);
-  EXPECT_NEAR(sp.height_sp_m, 2.02f, 1e-5f);
+  EXPECT_NEAR(sp.height_sp_m, kH + 0.02f, 1e-5f);
   EXPECT_EQ(g.counters().band_limited.value, 0u);
 }
 
 TEST(Guidance, YawFromQuaternionOrBearing) {
   Guidance g;
-  const VehicleState s = at(0, 0, -2, 2);
+  const VehicleState s = at(0, 0, -kH, kH);
   ASSERT_EQ(g.submit(out(0.0f, 0.05f, 0.0f, 0.7f), 1000, s), Reason::kNone);
   EXPECT_NEAR(g.update(1100, s).yaw_rad, 0.7f, 1e-5f);
   // The negated quaternion is the same attitude.
@@ -224,7 +226,7 @@ TEST(Guidance, BearingWithoutAStepTurnsByTheQuaternion) {
   c.frame = WaypointFrame::kHeading;
   c.yaw_source = YawSource::kBearing;
   ASSERT_TRUE(g.configure(c));
-  const VehicleState s = at(0, 0, -2, 2, 0.5f);
+  const VehicleState s = at(0, 0, -kH, kH, 0.5f);
   ASSERT_EQ(g.submit(out(0.002f, 0.0f, 0.0f, 0.03f), 1000, s), Reason::kNone);   // 2 mm, turn 0.03 rad
   EXPECT_NEAR(g.update(1100, s).yaw_rad, 0.53f, 1e-5f);
   // A step long enough keeps the bearing, whatever the quaternion says.
@@ -237,7 +239,7 @@ TEST(Guidance, HeadingFrameRotatesOffsetByYawAtCapture) {
   GuidanceConfig c;
   c.frame = WaypointFrame::kHeading;
   ASSERT_TRUE(g.configure(c));
-  const VehicleState s = at(0, 0, -2, 2, kPi / 2);   // facing east
+  const VehicleState s = at(0, 0, -kH, kH, kPi / 2);   // facing east
   ASSERT_EQ(g.submit(out(0.04f, 0.0f, 0.0f, kPi / 2), 1000, s), Reason::kNone);   // forward
   const Setpoint sp = g.update(1100, s);
   EXPECT_NEAR(sp.velocity_ned_m_s.x(), 0.0f, 1e-5f);
@@ -288,7 +290,7 @@ Guidance fenced(float radius, float home_n = 0.0f, float home_e = 0.0f) {
 
 TEST(Guidance, FenceOffLetsTheStepOut) {
   Guidance g = fenced(0.0f);
-  const VehicleState s = at(500, 0, -2, 2);   // far from home
+  const VehicleState s = at(500, 0, -kH, kH);   // far from home
   ASSERT_EQ(g.submit(out(0.05f, 0, 0), 1000, s), Reason::kNone);
   const Setpoint sp = g.update(2000, s);
   EXPECT_EQ(sp.fence, FenceAction::kNone);
@@ -298,7 +300,7 @@ TEST(Guidance, FenceOffLetsTheStepOut) {
 
 TEST(Guidance, InsideTheBandTheFenceDoesNothing) {
   Guidance g = fenced(40.0f, 10.0f, 0.0f);
-  const VehicleState s = at(10 + 40 - kFenceBandM - 0.5f, 0, -2, 2);   // just short of the band
+  const VehicleState s = at(10 + 40 - kFenceBandM - 0.5f, 0, -kH, kH);   // just short of the band
   ASSERT_EQ(g.submit(out(0.05f, 0, 0), 1000, s), Reason::kNone);
   const Setpoint sp = g.update(2000, s);
   EXPECT_EQ(sp.fence, FenceAction::kNone);
@@ -309,7 +311,7 @@ TEST(Guidance, InsideTheBandTheFenceDoesNothing) {
 TEST(Guidance, AStepOutOfTheFenceStopsAndTurnsTowardsHome) {
   Guidance g = fenced(40.0f, 10.0f, -5.0f);
   // 37 m east of home (in the band), facing east, the network stepping east.
-  VehicleState s = at(10, 32, -2, 2, kPi / 2);
+  VehicleState s = at(10, 32, -kH, kH, kPi / 2);
   ASSERT_EQ(g.submit(out(0, 0.05f, 0, 0.0f), 1000, s), Reason::kNone);   // world frame
   Setpoint sp = g.update(2000, s);
   EXPECT_FALSE(sp.hold);
@@ -334,7 +336,7 @@ TEST(Guidance, AStepOutOfTheFenceStopsAndTurnsTowardsHome) {
 TEST(Guidance, FacingHomeAnOutwardStepLosesOnlyItsOutwardPart) {
   Guidance g = fenced(40.0f);
   // 38 m north, facing home (south), the network stepping north-east: the east part stays.
-  const VehicleState s = at(38, 0, -2, 2, kPi);
+  const VehicleState s = at(38, 0, -kH, kH, kPi);
   ASSERT_EQ(g.submit(out(0.02f, 0.03f, 0), 1000, s), Reason::kNone);
   const Setpoint sp = g.update(2000, s);
   EXPECT_EQ(sp.fence, FenceAction::kLimited);
@@ -345,7 +347,7 @@ TEST(Guidance, FacingHomeAnOutwardStepLosesOnlyItsOutwardPart) {
 
 TEST(Guidance, OutsideTheFenceTheTurnFliesBackIn) {
   Guidance g = fenced(40.0f);
-  const VehicleState s = at(0, -43, -2, 2, -kPi / 2);   // 3 m beyond, facing out (west)
+  const VehicleState s = at(0, -43, -kH, kH, -kPi / 2);   // 3 m beyond, facing out (west)
   ASSERT_EQ(g.submit(out(0, -0.05f, 0), 1000, s), Reason::kNone);
   const Setpoint sp = g.update(2000, s);
   EXPECT_EQ(sp.fence, FenceAction::kTurning);
@@ -356,9 +358,9 @@ TEST(Guidance, OutsideTheFenceTheTurnFliesBackIn) {
 
 TEST(Guidance, ASmallFenceActsOnItsOuterHalf) {
   Guidance g = fenced(4.0f);   // the band is 2 m, not 5 m (home stays outside it)
-  ASSERT_EQ(g.submit(out(0.05f, 0, 0), 1000, at(1.5f, 0, -2, 2)), Reason::kNone);
-  EXPECT_EQ(g.update(2000, at(1.5f, 0, -2, 2)).fence, FenceAction::kNone);
-  EXPECT_EQ(g.update(2000, at(2.5f, 0, -2, 2)).fence, FenceAction::kTurning);   // facing out
+  ASSERT_EQ(g.submit(out(0.05f, 0, 0), 1000, at(1.5f, 0, -kH, kH)), Reason::kNone);
+  EXPECT_EQ(g.update(2000, at(1.5f, 0, -kH, kH)).fence, FenceAction::kNone);
+  EXPECT_EQ(g.update(2000, at(2.5f, 0, -kH, kH)).fence, FenceAction::kTurning);   // facing out
 }
 
 TEST(Guidance, TurningOnTheSpotInTheBandStartsNoFenceTurn) {
@@ -370,7 +372,7 @@ TEST(Guidance, TurningOnTheSpotInTheBandStartsNoFenceTurn) {
   // 37 m north, 60 deg off home (south), the network stopped (a 2 mm step pointing out) and
   // turning on the spot by its quaternion: its yaw is followed, no turn back is started.
   const float yaw = kPi - 60.0f * kPi / 180.0f;
-  const VehicleState s = at(37, 0, -2, 2, yaw);
+  const VehicleState s = at(37, 0, -kH, kH, yaw);
   ASSERT_EQ(g.submit(out(0.002f, 0.0f, 0, yaw + 0.2f), 1000, s), Reason::kNone);
   const Setpoint sp = g.update(2000, s);
   EXPECT_EQ(sp.fence, FenceAction::kLimited);
@@ -378,7 +380,7 @@ TEST(Guidance, TurningOnTheSpotInTheBandStartsNoFenceTurn) {
   EXPECT_NEAR(math::wrap_pi(sp.yaw_rad - (yaw + 0.2f)), 0.0f, 1e-4f);   // the network's turn
   EXPECT_EQ(g.counters().fence_turns.value, 0u);
   // The same step outside the circle does turn it back.
-  const VehicleState beyond = at(41, 0, -2, 2, yaw);
+  const VehicleState beyond = at(41, 0, -kH, kH, yaw);
   ASSERT_EQ(g.submit(out(0.002f, 0.0f, 0, yaw + 0.2f), 3000, beyond), Reason::kNone);
   EXPECT_EQ(g.update(4000, beyond).fence, FenceAction::kTurning);
   EXPECT_EQ(g.counters().fence_turns.value, 1u);
@@ -386,7 +388,7 @@ TEST(Guidance, TurningOnTheSpotInTheBandStartsNoFenceTurn) {
 
 TEST(Guidance, AnInwardStepInTheBandIsNotTouched) {
   Guidance g = fenced(40.0f);
-  const VehicleState s = at(37, 0, -2, 2, 0.0f);   // in the band, facing out
+  const VehicleState s = at(37, 0, -kH, kH, 0.0f);   // in the band, facing out
   ASSERT_EQ(g.submit(out(-0.03f, 0.02f, 0), 1000, s), Reason::kNone);   // stepping in
   const Setpoint sp = g.update(2000, s);
   EXPECT_EQ(sp.fence, FenceAction::kNone);
