@@ -10,16 +10,25 @@
 // a heading change, added to the yaw at capture. YawSource::kBearing points the nose along the
 // predicted step (in world axes after the frame rotation); a step shorter than kMinBearingStepM
 // (the expert stopping to turn on the spot) has no bearing, and the quaternion's yaw is used.
+// The quaternion's turn, like the step, is read as a rate: the turn over one label period, so
+// the yaw target ramps from the yaw at capture at turn / period (with that rate as a
+// feed-forward) for as long as the output is fresh, and the vehicle turns as fast as the
+// expert did. (Aiming at the capture yaw plus one label's turn, 1.75 degrees, made a P-only yaw
+// loop turn at 3.5 deg/s where the expert turned at 35.)
 //
 // Geofence (fence_radius_m > 0; ArduPilot's FENCE_RADIUS, PX4's GF_MAX_HOR_DIST): a circle
 // around the home position (set_home(), the arming point) on the vehicle's own estimate. In the
 // last kFenceBandM inside it (half the radius, for a fence under 10 m) no setpoint moves the
-// vehicle further out; a network step that points out starts a turn back: the vehicle stops
-// and yaws towards home until it faces within kFenceTurnDoneRad of it, so the camera sees the
-// inside and the network flies on from there. A step shorter than kMinBearingStepM (the network
-// stopping to turn on the spot) has no direction and starts no turn; its outward part is still
-// cut, and the vehicle yaws as the network says. (Counting such steps let the fence and a
-// network turning on the spot lock each other at 30 degrees off home, a turn a second.)
+// vehicle further out; a network step that points out (within kFenceTurnConeRad of straight
+// out) starts a turn back: the vehicle stops and yaws towards home until it faces within
+// kFenceTurnDoneRad of it, so the camera sees the inside and the network flies on from there.
+// A step more along the fence than out of it only loses its outward part: the vehicle slides
+// along the fence. (Turning such steps back too let a network that wanted to go 80 degrees off
+// straight out lock with the fence for minutes, 68 turns in one forest flight: turned back, it
+// turned right again, stepped, and was turned back.) A step shorter than kMinBearingStepM (the
+// network stopping to turn on the spot) has no direction and starts no turn; its outward part
+// is still cut, and the vehicle yaws as the network says. (Counting such steps let the fence
+// and a network turning on the spot lock each other at 30 degrees off home, a turn a second.)
 // Outside the circle (the estimate drifted, or a gust) any outward step starts the turn, and
 // the turn also flies inwards at the speed limit.
 #pragma once
@@ -106,6 +115,7 @@ inline constexpr float kMaxWaypointLimitM = 100.0f;
 inline constexpr float kFenceBandM = 5.0f;               // the band inside the fence that acts
 inline constexpr float kMaxFenceRadiusM = 10'000.0f;
 inline constexpr float kFenceTurnDoneRad = static_cast<float>(30.0 * math::kPi / 180.0);
+inline constexpr float kFenceTurnConeRad = static_cast<float>(45.0 * math::kPi / 180.0);
 
 struct GuidanceConfig {
   float speed_max_m_s = kDefaultSpeedMaxMS;       // |velocity setpoint| never exceeds this
@@ -160,6 +170,7 @@ struct Setpoint {
   Vec3<float> position_ned_m = Vec3<float>::Zero();
   Vec3<float> velocity_ned_m_s = Vec3<float>::Zero();   // feed-forward, |v| <= speed_max
   float yaw_rad = 0.0f;
+  float yaw_rate_rad_s = 0.0f;      // feed-forward: the network's turn rate (0 when holding)
   float height_sp_m = 0.0f;         // commanded height above ground, inside the band
   BandLimit band = BandLimit::kNone;   // the band changed the commanded height
   bool speed_limited = false;       // the speed limit shortened the velocity
@@ -241,7 +252,10 @@ class Guidance {
                                                                   : yaw_of(v);
     // A step too short to give a bearing (stopping, turning on the spot) turns by the quaternion.
     const bool bearing = cfg_.yaw_source == YawSource::kBearing && step_ned_.head<2>().norm() >= kMinBearingStepM;
+    capture_yaw_rad_ = at_capture.yaw_rad;
     yaw_rad_ = bearing ? std::atan2(step_ned_.y(), step_ned_.x()) : quat_yaw;
+    // The quaternion's turn over one label period, as a rate (a bearing has none: it is a direction).
+    turn_rate_rad_s_ = bearing ? 0.0f : math::wrap_pi(quat_yaw - at_capture.yaw_rad) / cfg_.step_period_s;
     stamp_us_ = timestamp_us;
     have_output_ = true;
     stale_counted_ = false;
@@ -277,6 +291,12 @@ class Guidance {
     sp.hold = false;
     sp.reason = Reason::kNone;
     sp.yaw_rad = yaw_rad_;
+    if (turn_rate_rad_s_ != 0.0f) {
+      // Where the turn has got to by now (fresh: the age is at most max_age_us).
+      const float age_s = static_cast<float>(now_us - stamp_us_) * 1e-6f;
+      sp.yaw_rad = math::wrap_pi(capture_yaw_rad_ + turn_rate_rad_s_ * age_s);
+      sp.yaw_rate_rad_s = turn_rate_rad_s_;
+    }
 
     // Velocity along the predicted step (offset per label period), limited to speed_max.
     Vec3<float> vel = step_ned_ / cfg_.step_period_s;
@@ -381,7 +401,9 @@ class Guidance {
     const float home_bearing = std::atan2(-out.y(), -out.x());
     const bool facing_home = std::fabs(math::wrap_pi(now.yaw_rad - home_bearing)) < kFenceTurnDoneRad;
     const bool stepping = step_ned_.head<2>().norm() >= kMinBearingStepM;
-    const bool flies_out = outward > 0.0f && (stepping || dist > r);
+    // In the band only a step pointing out starts a turn; beyond the circle any outward one does.
+    const bool points_out = outward > std::cos(kFenceTurnConeRad) * vel.head<2>().norm();
+    const bool flies_out = outward > 0.0f && (dist > r || (stepping && points_out));
     if (!fence_turning_ && flies_out && !facing_home) {
       fence_turning_ = true;
       counters_.fence_turns.bump();
@@ -391,6 +413,7 @@ class Guidance {
         fence_turning_ = false;   // facing inwards: the network flies on (outward part still cut)
       } else {
         sp.yaw_rad = home_bearing;
+        sp.yaw_rate_rad_s = 0.0f;
         const math::Vec2<float> in =
             dist > r ? math::Vec2<float>(-out * cfg_.speed_max_m_s) : math::Vec2<float>::Zero();
         vel.x() = in.x();
@@ -415,6 +438,8 @@ class Guidance {
   Vec3<float> waypoint_ned_ = Vec3<float>::Zero();
   float waypoint_height_m_ = 0.0f;
   float yaw_rad_ = 0.0f;
+  float capture_yaw_rad_ = 0.0f;
+  float turn_rate_rad_s_ = 0.0f;
   uint64_t stamp_us_ = 0;
   bool holding_ = false;
   Vec3<float> hold_pos_ = Vec3<float>::Zero();

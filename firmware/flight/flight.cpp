@@ -389,7 +389,8 @@ struct Tasks {
       const float pitch_sp = pilot ? math::constrain(p.pitch, -1.0f, 1.0f) * s.angle_max * kDegToRad : 0.0f;
       s.att_sp = math::quat_from_euler(roll_sp, pitch_sp, s.yaw_sp);
     }
-    s.rate_sp = s.att_ctl.update(q, s.att_sp, yaw_rate);
+    const float outer_yaw_rate = outer_attitude && s.outer_valid ? s.outer_yaw_rate_ff : 0.0f;
+    s.rate_sp = s.att_ctl.update(q, s.att_sp, yaw_rate + outer_yaw_rate);
 
     if (pilot && v.mode == vehicle::Mode::kAngle) {
       s.collective = math::constrain(p.throttle, 0.0f, 1.0f);
@@ -468,6 +469,7 @@ struct Tasks {
     }
     const bool landed = v.state != vehicle::ArmState::kFlying;
     s.alt_ctl.set_landed(landed);
+    s.outer_yaw_rate_ff = 0.0f;   // only autonomous() turns with a feed-forward
     s.pos_ctl.set_landed(landed);
     if (!v.armed() || v.action == vehicle::FailsafeAction::kLevelDescend) {
       s.outer_valid = false;
@@ -550,6 +552,7 @@ struct Tasks {
     const float lead = math::constrain(math::wrap_pi(sp.yaw_rad - yaw), -kYawSetpointLeadMaxRad,
                                        kYawSetpointLeadMaxRad);
     s.yaw_sp = math::wrap_pi(yaw + lead);
+    s.outer_yaw_rate_ff = sp.yaw_rate_rad_s;
     s.pos_sp = sp.position_ned_m;
     const control::AttitudeSetpoint a =
         s.pos_ctl.update(s.pos_sp, pe.position_ned_m, pe.velocity_ned_m_s, s.yaw_sp, dt_us,

@@ -186,6 +186,7 @@ struct Internals {
   float collective = 0.0f;
   float outer_collective = 0.0f;         // from the altitude/position loop (100 Hz)
   Quat<float> outer_att_sp = Quat<float>::Identity();
+  float outer_yaw_rate_ff = 0.0f;        // rad/s, from the outer loop (the network's turns)
   bool outer_valid = false;
   float yaw_sp = 0.0f;
   float height_sp = 0.0f;

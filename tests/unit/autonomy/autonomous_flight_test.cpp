@@ -209,6 +209,31 @@ TEST(AutonomousFlight, PaceScalesTheNetworksStepAndTheSpeedLimitStillCaps) {
   EXPECT_NE(ground.cli("set auto_pace = 0").find("error"), std::string::npos);   // below 0.25
 }
 
+TEST(AutonomousFlight, TurnsOnTheSpotAtTheRateTheLabelsImply) {
+  // The expert's turn on the spot: no step, 1.75 deg per 50 ms label (35 deg/s), read in the
+  // firmware's default heading frame. The network runs at 10 Hz, half the label rate.
+  constexpr float kTurnDeg = 1.75f;
+  constexpr float kExpectedDegS = kTurnDeg / autonomy::kDefaultStepPeriodS;
+  const float half = 0.5f * kTurnDeg * static_cast<float>(math::kPi / 180.0);
+  Network net(constant_model({0.0f, 0.0f, 0.0f, std::cos(half), 0.0f, 0.0f, std::sin(half)}));
+  ASSERT_TRUE(net.ok);
+  AutonomousRig a(&net);
+  ASSERT_TRUE(a.rig.init());
+  a.fly_autonomous();
+  a.rig.run_ms(1000);   // settle into the turn
+  double rate_sum = 0.0;
+  constexpr uint32_t kMeasureMs = 2000;
+  for (uint32_t i = 0; i < kMeasureMs; ++i) {
+    a.rig.step();
+    rate_sum += a.rig.quad.state().rate_frd_rad_s[2];
+  }
+  const double rate_deg_s = rate_sum / kMeasureMs * 180.0 / math::kPi;
+  EXPECT_NEAR(rate_deg_s, kExpectedDegS, 0.15 * kExpectedDegS);   // clockwise, as the label says
+  EXPECT_LT(a.moved_m(), 0.3f);                                    // on the spot
+  EXPECT_FALSE(a.rig.core->network_status().holding);
+  a.expect_no_deadline_missed();
+}
+
 TEST(AutonomousFlight, NonFiniteOutputMakesTheVehicleHold) {
   // x head scale 3e38: the x output overflows to +Inf.
   Network net(constant_model(kForward, 3.0e38f));

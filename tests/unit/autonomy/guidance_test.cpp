@@ -12,6 +12,8 @@ namespace {
 constexpr float kPi = 3.14159265f;
 // A height inside the default band (the vehicle at kH above ground, NED z = -kH).
 constexpr float kH = 0.5f * (kDefaultHeightMinM + kDefaultHeightMaxM);
+// One label period after the capture: a quaternion's turn has ramped to exactly its label.
+constexpr uint64_t kOneStepUs = static_cast<uint64_t>(kDefaultStepPeriodS * 1e6f + 0.5f);
 
 VehicleState at(float n, float e, float d, float height, float yaw = 0.0f) {
   VehicleState s;
@@ -204,12 +206,12 @@ TEST(Guidance, YawFromQuaternionOrBearing) {
   Guidance g;
   const VehicleState s = at(0, 0, -kH, kH);
   ASSERT_EQ(g.submit(out(0.0f, 0.05f, 0.0f, 0.7f), 1000, s), Reason::kNone);
-  EXPECT_NEAR(g.update(1100, s).yaw_rad, 0.7f, 1e-5f);
+  EXPECT_NEAR(g.update(1000 + kOneStepUs, s).yaw_rad, 0.7f, 1e-5f);
   // The negated quaternion is the same attitude.
   NetworkValues neg = out(0.0f, 0.05f, 0.0f, 0.7f);
   for (int i = 3; i < 7; ++i) neg[static_cast<std::size_t>(i)] = -neg[static_cast<std::size_t>(i)];
   ASSERT_EQ(g.submit(neg, 1200, s), Reason::kNone);
-  EXPECT_NEAR(g.update(1300, s).yaw_rad, 0.7f, 1e-5f);
+  EXPECT_NEAR(g.update(1200 + kOneStepUs, s).yaw_rad, 0.7f, 1e-5f);
 
   GuidanceConfig c = g.config();
   c.yaw_source = YawSource::kBearing;
@@ -228,10 +230,44 @@ TEST(Guidance, BearingWithoutAStepTurnsByTheQuaternion) {
   ASSERT_TRUE(g.configure(c));
   const VehicleState s = at(0, 0, -kH, kH, 0.5f);
   ASSERT_EQ(g.submit(out(0.002f, 0.0f, 0.0f, 0.03f), 1000, s), Reason::kNone);   // 2 mm, turn 0.03 rad
-  EXPECT_NEAR(g.update(1100, s).yaw_rad, 0.53f, 1e-5f);
+  EXPECT_NEAR(g.update(1000 + kOneStepUs, s).yaw_rad, 0.53f, 1e-5f);
   // A step long enough keeps the bearing, whatever the quaternion says.
   ASSERT_EQ(g.submit(out(0.0f, 0.04f, 0.0f, 0.03f), 1200, s), Reason::kNone);    // 4 cm to the right
   EXPECT_NEAR(g.update(1300, s).yaw_rad, 0.5f + kPi / 2, 1e-5f);
+}
+
+TEST(Guidance, AQuaternionTurnIsARateFollowedWhileTheOutputIsFresh) {
+  // The expert turns on the spot at 35 deg/s: 1.75 deg per 50 ms label. The target ramps from
+  // the yaw at capture at that rate, with the rate as a feed-forward, so a vehicle whose network
+  // runs slower than the labels (10 Hz against 20) still turns at the expert's rate.
+  Guidance g;
+  GuidanceConfig c;
+  c.frame = WaypointFrame::kHeading;
+  c.yaw_source = YawSource::kBearing;
+  ASSERT_TRUE(g.configure(c));
+  const float turn = 1.75f * kPi / 180.0f;
+  const float rate = turn / kDefaultStepPeriodS;
+  const VehicleState s = at(0, 0, -kH, kH, 0.5f);
+  ASSERT_EQ(g.submit(out(0.0f, 0.0f, 0.0f, turn), 1000, s), Reason::kNone);   // stopped, turning
+  Setpoint sp = g.update(1000, s);
+  EXPECT_NEAR(sp.yaw_rad, 0.5f, 1e-5f);                  // at capture: the capture yaw
+  EXPECT_NEAR(sp.yaw_rate_rad_s, rate, 1e-4f);           // 35 deg/s
+  sp = g.update(1000 + 2 * kOneStepUs, s);
+  EXPECT_NEAR(sp.yaw_rad, 0.5f + 2.0f * turn, 1e-5f);   // two labels' turn 100 ms later
+  // Stale: hold, no turn.
+  sp = g.update(1000 + c.max_age_us + 1, s);
+  EXPECT_TRUE(sp.hold);
+  EXPECT_FLOAT_EQ(sp.yaw_rate_rad_s, 0.0f);
+  // A step long enough for a bearing is a direction, not a turn: no rate.
+  ASSERT_EQ(g.submit(out(0.04f, 0.0f, 0.0f, turn), 2000, s), Reason::kNone);
+  sp = g.update(2000 + 2 * kOneStepUs, s);
+  EXPECT_NEAR(sp.yaw_rad, 0.5f, 1e-5f);
+  EXPECT_FLOAT_EQ(sp.yaw_rate_rad_s, 0.0f);
+  // Half the label period (the firmware's auto_pace 2): twice the rate.
+  c.step_period_s = 0.5f * kDefaultStepPeriodS;
+  ASSERT_TRUE(g.configure(c));
+  ASSERT_EQ(g.submit(out(0.0f, 0.0f, 0.0f, turn), 3000, s), Reason::kNone);
+  EXPECT_NEAR(g.update(3000, s).yaw_rate_rad_s, 2.0f * rate, 1e-4f);
 }
 
 TEST(Guidance, HeadingFrameRotatesOffsetByYawAtCapture) {
@@ -327,7 +363,7 @@ TEST(Guidance, AStepOutOfTheFenceStopsAndTurnsTowardsHome) {
   // Facing within 30 deg of home: the turn is over, the network's step is followed again.
   s.yaw_rad = -kPi / 2 + 20.0f * kPi / 180.0f;
   ASSERT_EQ(g.submit(out(0, -0.05f, 0, 0.0f), 4000, s), Reason::kNone);   // now stepping west
-  sp = g.update(4500, s);
+  sp = g.update(4000 + kOneStepUs, s);
   EXPECT_EQ(sp.fence, FenceAction::kNone);
   EXPECT_NEAR(sp.velocity_ned_m_s.y(), -1.0f, 1e-4f);
   EXPECT_NEAR(sp.yaw_rad, 0.0f, 1e-4f);   // the network's yaw again
@@ -374,7 +410,7 @@ TEST(Guidance, TurningOnTheSpotInTheBandStartsNoFenceTurn) {
   const float yaw = kPi - 60.0f * kPi / 180.0f;
   const VehicleState s = at(37, 0, -kH, kH, yaw);
   ASSERT_EQ(g.submit(out(0.002f, 0.0f, 0, yaw + 0.2f), 1000, s), Reason::kNone);
-  const Setpoint sp = g.update(2000, s);
+  const Setpoint sp = g.update(1000 + kOneStepUs, s);
   EXPECT_EQ(sp.fence, FenceAction::kLimited);
   EXPECT_NEAR(sp.velocity_ned_m_s.x(), 0.0f, 1e-6f);        // its outward part is still cut
   EXPECT_NEAR(math::wrap_pi(sp.yaw_rad - (yaw + 0.2f)), 0.0f, 1e-4f);   // the network's turn
@@ -383,6 +419,26 @@ TEST(Guidance, TurningOnTheSpotInTheBandStartsNoFenceTurn) {
   const VehicleState beyond = at(41, 0, -kH, kH, yaw);
   ASSERT_EQ(g.submit(out(0.002f, 0.0f, 0, yaw + 0.2f), 3000, beyond), Reason::kNone);
   EXPECT_EQ(g.update(4000, beyond).fence, FenceAction::kTurning);
+  EXPECT_EQ(g.counters().fence_turns.value, 1u);
+}
+
+TEST(Guidance, AStepMoreAlongTheFenceThanOutSlidesAlongIt) {
+  Guidance g = fenced(40.0f);
+  // 37 m north (in the band), facing east, 90 deg off home; the network steps east and a little
+  // north (20 deg off the fence's tangent, 70 deg off straight out): no turn back, the north part
+  // is cut, and the vehicle slides east along the fence.
+  const VehicleState s = at(37, 0, -kH, kH, kPi / 2);
+  const float off = 20.0f * kPi / 180.0f;
+  ASSERT_EQ(g.submit(out(0.05f * std::sin(off), 0.05f * std::cos(off), 0), 1000, s), Reason::kNone);
+  const Setpoint sp = g.update(2000, s);
+  EXPECT_EQ(sp.fence, FenceAction::kLimited);
+  EXPECT_NEAR(sp.velocity_ned_m_s.x(), 0.0f, 1e-5f);
+  EXPECT_NEAR(sp.velocity_ned_m_s.y(), std::cos(off), 1e-4f);
+  EXPECT_EQ(g.counters().fence_turns.value, 0u);
+  // 30 deg off straight out (inside the 45 deg cone): that one turns back.
+  const float steep = 60.0f * kPi / 180.0f;   // 60 deg off the tangent
+  ASSERT_EQ(g.submit(out(0.05f * std::sin(steep), 0.05f * std::cos(steep), 0), 3000, s), Reason::kNone);
+  EXPECT_EQ(g.update(4000, s).fence, FenceAction::kTurning);
   EXPECT_EQ(g.counters().fence_turns.value, 1u);
 }
 
