@@ -23,7 +23,7 @@
 // out) starts a turn back: the vehicle stops and yaws towards home until it faces within
 // kFenceTurnDoneRad of it, so the camera sees the inside and the network flies on from there.
 // A step more along the fence than out of it only loses its outward part: the vehicle slides
-// along the fence. (Turning such steps back too let a network that wanted to go 80 degrees off
+// along the fence, its nose (and the camera) along the slide. (Turning such steps back too let a network that wanted to go 80 degrees off
 // straight out lock with the fence for minutes, 68 turns in one forest flight: turned back, it
 // turned right again, stepped, and was turned back.) A step shorter than kMinBearingStepM (the
 // network stopping to turn on the spot) has no direction and starts no turn; its outward part
@@ -426,6 +426,11 @@ class Guidance {
       vel.x() -= outward * out.x();
       vel.y() -= outward * out.y();
       sp.fence = FenceAction::kLimited;
+      // Sliding along the fence: the nose (and the camera) along the way it now goes.
+      if (stepping && vel.head<2>().norm() * cfg_.step_period_s >= kMinBearingStepM) {
+        sp.yaw_rad = std::atan2(vel.y(), vel.x());
+        sp.yaw_rate_rad_s = 0.0f;
+      }
     }
   }
 

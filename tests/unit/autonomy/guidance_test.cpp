@@ -434,6 +434,7 @@ TEST(Guidance, AStepMoreAlongTheFenceThanOutSlidesAlongIt) {
   EXPECT_EQ(sp.fence, FenceAction::kLimited);
   EXPECT_NEAR(sp.velocity_ned_m_s.x(), 0.0f, 1e-5f);
   EXPECT_NEAR(sp.velocity_ned_m_s.y(), std::cos(off), 1e-4f);
+  EXPECT_NEAR(sp.yaw_rad, kPi / 2, 1e-4f);   // the nose along the slide (east), not the step
   EXPECT_EQ(g.counters().fence_turns.value, 0u);
   // 30 deg off straight out (inside the 45 deg cone): that one turns back.
   const float steep = 60.0f * kPi / 180.0f;   // 60 deg off the tangent
