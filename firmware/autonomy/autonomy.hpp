@@ -16,21 +16,21 @@
 // expert did. (Aiming at the capture yaw plus one label's turn, 1.75 degrees, made a P-only yaw
 // loop turn at 3.5 deg/s where the expert turned at 35.)
 //
-// Geofence (fence_radius_m > 0; ArduPilot's FENCE_RADIUS, PX4's GF_MAX_HOR_DIST): a circle
-// around the home position (set_home(), the arming point) on the vehicle's own estimate. In the
-// last kFenceBandM inside it (half the radius, for a fence under 10 m) no setpoint moves the
-// vehicle further out; a network step that points out (within kFenceTurnConeRad of straight
-// out) starts a turn back: the vehicle stops and yaws towards home until it faces within
-// kFenceTurnDoneRad of it, so the camera sees the inside and the network flies on from there.
-// A step more along the fence than out of it only loses its outward part: the vehicle slides
-// along the fence, its nose (and the camera) along the slide. (Turning such steps back too let a network that wanted to go 80 degrees off
-// straight out lock with the fence for minutes, 68 turns in one forest flight: turned back, it
+// Geofence (fence_radius_m > 0; ArduPilot's FENCE_RADIUS, PX4's GF_MAX_HOR_DIST): a circle around
+// the home position (set_home(), the arming point) on the vehicle's own estimate. In the last
+// kFenceBandM inside it (half the radius, for a fence under 10 m) no setpoint moves the vehicle
+// further out; a network step that points out (within kFenceTurnConeRad of straight out) starts a
+// turn back: the vehicle stops and yaws towards home until it faces within kFenceTurnDoneRad of it,
+// so the camera sees the inside and the network flies on from there. A step more along the fence
+// than out of it only loses its outward part: the vehicle slides along the fence, its nose (and the
+// camera) along the slide. (Turning such steps back too let a network that wanted to go 80 degrees
+// off straight out lock with the fence for minutes, 68 turns in one forest flight: turned back, it
 // turned right again, stepped, and was turned back.) A step shorter than kMinBearingStepM (the
-// network stopping to turn on the spot) has no direction and starts no turn; its outward part
-// is still cut, and the vehicle yaws as the network says. (Counting such steps let the fence
-// and a network turning on the spot lock each other at 30 degrees off home, a turn a second.)
-// Outside the circle (the estimate drifted, or a gust) any outward step starts the turn, and
-// the turn also flies inwards at the speed limit.
+// network stopping to turn on the spot) has no direction and starts no turn; its outward part is
+// still cut, and the vehicle yaws as the network says. (Counting such steps let the fence and a
+// network turning on the spot lock each other at 30 degrees off home, a turn a second.) Outside the
+// circle (the estimate drifted, or a gust) any outward step starts the turn, and the turn also
+// flies inwards at the speed limit.
 #pragma once
 
 #include <array>

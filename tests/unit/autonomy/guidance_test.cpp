@@ -29,6 +29,16 @@ NetworkValues out(float x, float y, float z, float yaw = 0.0f) {
   return {x, y, z, std::cos(yaw / 2), 0.0f, 0.0f, std::sin(yaw / 2)};
 }
 
+// The firmware's defaults for the forest model: heading-frame waypoints, nose along the step.
+Guidance heading_bearing() {
+  Guidance g;
+  GuidanceConfig c;
+  c.frame = WaypointFrame::kHeading;
+  c.yaw_source = YawSource::kBearing;
+  EXPECT_TRUE(g.configure(c));
+  return g;
+}
+
 TEST(Guidance, HoldsBeforeAnyOutput) {
   Guidance g;
   const Setpoint sp = g.update(1000, at(1, 2, -kH, kH));
@@ -223,11 +233,7 @@ TEST(Guidance, YawFromQuaternionOrBearing) {
 TEST(Guidance, BearingWithoutAStepTurnsByTheQuaternion) {
   // The expert stops in front of a trunk and turns on the spot: the step is too short to have a
   // bearing, so the yaw comes from the quaternion (the turn) instead of being held.
-  Guidance g;
-  GuidanceConfig c;
-  c.frame = WaypointFrame::kHeading;
-  c.yaw_source = YawSource::kBearing;
-  ASSERT_TRUE(g.configure(c));
+  Guidance g = heading_bearing();
   const VehicleState s = at(0, 0, -kH, kH, 0.5f);
   ASSERT_EQ(g.submit(out(0.002f, 0.0f, 0.0f, 0.03f), 1000, s), Reason::kNone);   // 2 mm, turn 0.03 rad
   EXPECT_NEAR(g.update(1000 + kOneStepUs, s).yaw_rad, 0.53f, 1e-5f);
@@ -240,11 +246,7 @@ TEST(Guidance, AQuaternionTurnIsARateFollowedWhileTheOutputIsFresh) {
   // The expert turns on the spot at 35 deg/s: 1.75 deg per 50 ms label. The target ramps from
   // the yaw at capture at that rate, with the rate as a feed-forward, so a vehicle whose network
   // runs slower than the labels (10 Hz against 20) still turns at the expert's rate.
-  Guidance g;
-  GuidanceConfig c;
-  c.frame = WaypointFrame::kHeading;
-  c.yaw_source = YawSource::kBearing;
-  ASSERT_TRUE(g.configure(c));
+  Guidance g = heading_bearing();
   const float turn = 1.75f * kPi / 180.0f;
   const float rate = turn / kDefaultStepPeriodS;
   const VehicleState s = at(0, 0, -kH, kH, 0.5f);
@@ -255,6 +257,7 @@ TEST(Guidance, AQuaternionTurnIsARateFollowedWhileTheOutputIsFresh) {
   sp = g.update(1000 + 2 * kOneStepUs, s);
   EXPECT_NEAR(sp.yaw_rad, 0.5f + 2.0f * turn, 1e-5f);   // two labels' turn 100 ms later
   // Stale: hold, no turn.
+  GuidanceConfig c = g.config();
   sp = g.update(1000 + c.max_age_us + 1, s);
   EXPECT_TRUE(sp.hold);
   EXPECT_FLOAT_EQ(sp.yaw_rate_rad_s, 0.0f);
