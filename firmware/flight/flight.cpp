@@ -569,6 +569,7 @@ struct Tasks {
                               sp.velocity_ned_m_s.z()};
     ns.height_sp_m = sp.height_sp_m;
     ns.yaw_sp_deg = sp.yaw_rad * kRadToDeg;
+    ns.yaw_rate_sp_deg_s = sp.yaw_rate_rad_s * kRadToDeg;
     ns.fence = autonomy::to_string(sp.fence);
     ns.home_distance_m = sp.home_distance_m;
     ns.fence_turns = s.guidance.counters().fence_turns.value;

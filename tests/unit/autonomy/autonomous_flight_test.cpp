@@ -229,6 +229,8 @@ TEST(AutonomousFlight, TurnsOnTheSpotAtTheRateTheLabelsImply) {
   }
   const double rate_deg_s = rate_sum / kMeasureMs * 180.0 / math::kPi;
   EXPECT_NEAR(rate_deg_s, kExpectedDegS, 0.15 * kExpectedDegS);   // clockwise, as the label says
+  const std::string report = a.rig.cli("network");
+  EXPECT_NE(report.find("turn 35.0 deg/s"), std::string::npos) << report;
   EXPECT_LT(a.moved_m(), 0.3f);                                    // on the spot
   EXPECT_FALSE(a.rig.core->network_status().holding);
   a.expect_no_deadline_missed();
