@@ -14,7 +14,9 @@
 // the yaw target ramps from the yaw at capture at turn / period (with that rate as a
 // feed-forward) for as long as the output is fresh, and the vehicle turns as fast as the
 // expert did. (Aiming at the capture yaw plus one label's turn, 1.75 degrees, made a P-only yaw
-// loop turn at 3.5 deg/s where the expert turned at 35.)
+// loop turn at 3.5 deg/s where the expert turned at 35.) The rate is capped at yaw_rate_max_rad_s
+// (PX4's MPC_YAWRAUTO_MAX), as the step's velocity is capped at speed_max_m_s; the setpoint says
+// when it was (yaw_rate_limited), and the ramp follows the capped rate.
 //
 // Geofence (fence_radius_m > 0; ArduPilot's FENCE_RADIUS, PX4's GF_MAX_HOR_DIST): a circle around
 // the home position (set_home(), the arming point) on the vehicle's own estimate. In the last
@@ -111,6 +113,12 @@ inline constexpr float kDefaultHeightMinM = 3.0f;
 inline constexpr float kDefaultHeightMaxM = 5.0f;
 inline constexpr float kMinBearingStepM = 0.01f;        // below this the bearing is noise
 inline constexpr float kMaxSpeedLimitMS = 10.0f;
+// Turn-rate cap: PX4's auto-mode default (MPC_YAWRAUTO_MAX 45 deg/s), above the expert's 35 deg/s
+// turn on the spot, so at the labels' pace only the network's own overshoots are cut.
+inline constexpr float kDefaultYawRateMaxDegS = 45.0f;
+inline constexpr float kMaxYawRateLimitDegS = 360.0f;
+inline constexpr float kDefaultYawRateMaxRadS = static_cast<float>(kDefaultYawRateMaxDegS * math::kPi / 180.0);
+inline constexpr float kMaxYawRateLimitRadS = static_cast<float>(kMaxYawRateLimitDegS * math::kPi / 180.0);
 inline constexpr float kMaxWaypointLimitM = 100.0f;
 inline constexpr float kFenceBandM = 5.0f;               // the band inside the fence that acts
 inline constexpr float kMaxFenceRadiusM = 10'000.0f;
@@ -119,6 +127,7 @@ inline constexpr float kFenceTurnConeRad = static_cast<float>(45.0 * math::kPi /
 
 struct GuidanceConfig {
   float speed_max_m_s = kDefaultSpeedMaxMS;       // |velocity setpoint| never exceeds this
+  float yaw_rate_max_rad_s = kDefaultYawRateMaxRadS;   // |turn-rate feed-forward| never exceeds this
   float waypoint_max_m = kDefaultWaypointMaxM;    // reject |(x,y,z)| above this
   float quat_norm_tolerance = kDefaultQuatNormTolerance;
   uint64_t max_age_us = kDefaultMaxAgeUs;         // hold once the last output is older
@@ -134,6 +143,7 @@ enum class ConfigError : uint8_t {
   kNone,
   kNonFinite,
   kSpeedLimit,      // speed_max_m_s outside (0, kMaxSpeedLimitMS]
+  kYawRateLimit,    // yaw_rate_max_rad_s outside (0, kMaxYawRateLimitRadS]
   kWaypointLimit,   // waypoint_max_m outside (0, kMaxWaypointLimitM]
   kQuatTolerance,   // outside (0, 1)
   kMaxAge,          // 0
@@ -146,6 +156,7 @@ inline const char* to_string(ConfigError e) {
     case ConfigError::kNone: return "ok";
     case ConfigError::kNonFinite: return "non-finite value";
     case ConfigError::kSpeedLimit: return "speed limit outside (0, 10] m/s";
+    case ConfigError::kYawRateLimit: return "turn-rate limit outside (0, 360] deg/s";
     case ConfigError::kWaypointLimit: return "waypoint limit outside (0, 100] m";
     case ConfigError::kQuatTolerance: return "quaternion norm tolerance outside (0, 1)";
     case ConfigError::kMaxAge: return "max output age is zero";
@@ -174,6 +185,7 @@ struct Setpoint {
   float height_sp_m = 0.0f;         // commanded height above ground, inside the band
   BandLimit band = BandLimit::kNone;   // the band changed the commanded height
   bool speed_limited = false;       // the speed limit shortened the velocity
+  bool yaw_rate_limited = false;    // the turn-rate limit cut the network's turn
   FenceAction fence = FenceAction::kNone;
   float home_distance_m = 0.0f;     // horizontal, from home, on the estimate
 };
@@ -191,13 +203,15 @@ class Guidance {
   Guidance() { (void)configure(GuidanceConfig{}); }
 
   Status<ConfigError> configure(const GuidanceConfig& c) {
-    const float f[] = {c.speed_max_m_s, c.waypoint_max_m, c.quat_norm_tolerance, c.step_period_s,
+    const float f[] = {c.speed_max_m_s, c.yaw_rate_max_rad_s, c.waypoint_max_m, c.quat_norm_tolerance, c.step_period_s,
                        c.height_min_m, c.height_max_m, c.fence_radius_m};
     for (float v : f) {
       if (!std::isfinite(v)) return unexpected(ConfigError::kNonFinite);
     }
     if (!(c.speed_max_m_s > 0.0f) || c.speed_max_m_s > kMaxSpeedLimitMS)
       return unexpected(ConfigError::kSpeedLimit);
+    if (!(c.yaw_rate_max_rad_s > 0.0f) || c.yaw_rate_max_rad_s > kMaxYawRateLimitRadS)
+      return unexpected(ConfigError::kYawRateLimit);
     if (!(c.waypoint_max_m > 0.0f) || c.waypoint_max_m > kMaxWaypointLimitM)
       return unexpected(ConfigError::kWaypointLimit);
     if (!(c.quat_norm_tolerance > 0.0f) || !(c.quat_norm_tolerance < 1.0f))
@@ -255,7 +269,9 @@ class Guidance {
     capture_yaw_rad_ = at_capture.yaw_rad;
     yaw_rad_ = bearing ? std::atan2(step_ned_.y(), step_ned_.x()) : quat_yaw;
     // The quaternion's turn over one label period, as a rate (a bearing has none: it is a direction).
-    turn_rate_rad_s_ = bearing ? 0.0f : math::wrap_pi(quat_yaw - at_capture.yaw_rad) / cfg_.step_period_s;
+    const float rate = bearing ? 0.0f : math::wrap_pi(quat_yaw - at_capture.yaw_rad) / cfg_.step_period_s;
+    turn_limited_ = std::fabs(rate) > cfg_.yaw_rate_max_rad_s;
+    turn_rate_rad_s_ = turn_limited_ ? std::copysign(cfg_.yaw_rate_max_rad_s, rate) : rate;
     stamp_us_ = timestamp_us;
     have_output_ = true;
     stale_counted_ = false;
@@ -296,6 +312,7 @@ class Guidance {
       const float age_s = static_cast<float>(now_us - stamp_us_) * 1e-6f;
       sp.yaw_rad = math::wrap_pi(capture_yaw_rad_ + turn_rate_rad_s_ * age_s);
       sp.yaw_rate_rad_s = turn_rate_rad_s_;
+      sp.yaw_rate_limited = turn_limited_;
     }
 
     // Velocity along the predicted step (offset per label period), limited to speed_max.
@@ -414,6 +431,7 @@ class Guidance {
       } else {
         sp.yaw_rad = home_bearing;
         sp.yaw_rate_rad_s = 0.0f;
+        sp.yaw_rate_limited = false;
         const math::Vec2<float> in =
             dist > r ? math::Vec2<float>(-out * cfg_.speed_max_m_s) : math::Vec2<float>::Zero();
         vel.x() = in.x();
@@ -430,6 +448,7 @@ class Guidance {
       if (stepping && vel.head<2>().norm() * cfg_.step_period_s >= kMinBearingStepM) {
         sp.yaw_rad = std::atan2(vel.y(), vel.x());
         sp.yaw_rate_rad_s = 0.0f;
+        sp.yaw_rate_limited = false;
       }
     }
   }
@@ -445,6 +464,7 @@ class Guidance {
   float yaw_rad_ = 0.0f;
   float capture_yaw_rad_ = 0.0f;
   float turn_rate_rad_s_ = 0.0f;
+  bool turn_limited_ = false;
   uint64_t stamp_us_ = 0;
   bool holding_ = false;
   Vec3<float> hold_pos_ = Vec3<float>::Zero();

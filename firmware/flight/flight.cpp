@@ -565,6 +565,7 @@ struct Tasks {
     ns.hold_reason = autonomy::to_string(sp.reason);
     ns.band = autonomy::to_string(sp.band);
     ns.speed_limited = sp.speed_limited;
+    ns.yaw_rate_limited = sp.yaw_rate_limited;
     ns.velocity_sp_ned_m_s = {sp.velocity_ned_m_s.x(), sp.velocity_ned_m_s.y(),
                               sp.velocity_ned_m_s.z()};
     ns.height_sp_m = sp.height_sp_m;
@@ -788,6 +789,7 @@ void apply_params(Internals& s) {
   if (!s.gyro_cal.done()) s.gyro_cal.set_config(cal_samples > 0 ? cal_samples : 1);
   autonomy::GuidanceConfig gc = s.guidance.config();
   gc.speed_max_m_s = ps.get_float(h.auto_speed);
+  gc.yaw_rate_max_rad_s = ps.get_float(h.auto_yaw_rate) * kDegToRad;
   gc.step_period_s = autonomy::kDefaultStepPeriodS / ps.get_float(h.auto_pace);
   gc.height_min_m = ps.get_float(h.auto_h_min);
   gc.height_max_m = ps.get_float(h.auto_h_max);
@@ -863,6 +865,7 @@ bool resolve_handles(Internals& s) {
   ok &= resolve(ps, "vel_i", Type::kFloat, h.vel_i);
   ok &= resolve(ps, "tilt_max_auto", Type::kFloat, h.tilt_max_auto);
   ok &= resolve(ps, "auto_speed", Type::kFloat, h.auto_speed);
+  ok &= resolve(ps, "auto_yaw_rate", Type::kFloat, h.auto_yaw_rate);
   ok &= resolve(ps, "auto_pace", Type::kFloat, h.auto_pace);
   ok &= resolve(ps, "auto_h_min", Type::kFloat, h.auto_h_min);
   ok &= resolve(ps, "auto_h_max", Type::kFloat, h.auto_h_max);

@@ -191,6 +191,7 @@ struct NetworkStatus {
   float height_sp_m = 0.0f;
   float yaw_sp_deg = 0.0f;
   float yaw_rate_sp_deg_s = 0.0f;          // the network's turn rate (feed-forward)
+  bool yaw_rate_limited = false;           // auto_yaw_rate cut that turn
   const char* fence = "none";              // geofence: "limited" / "turning" (autonomy::FenceAction)
   float home_distance_m = 0.0f;
   uint32_t fence_turns = 0;                // turns back from the geofence started

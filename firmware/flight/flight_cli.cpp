@@ -254,11 +254,12 @@ void cmd_network(void* ctx, Args, Output& out) {
   }
   out.println("%s", "");
   out.println("guidance %s (%s)  vel_sp %.2f %.2f %.2f m/s%s  height_sp %.2f m band %s  yaw_sp %.1f deg"
-              " turn %.1f deg/s",
+              " turn %.1f deg/s%s",
               n.holding ? "HOLD" : "follow", n.hold_reason, static_cast<double>(n.velocity_sp_ned_m_s[0]),
               static_cast<double>(n.velocity_sp_ned_m_s[1]), static_cast<double>(n.velocity_sp_ned_m_s[2]),
               n.speed_limited ? " (speed-limited)" : "", static_cast<double>(n.height_sp_m), n.band,
-              static_cast<double>(n.yaw_sp_deg), static_cast<double>(n.yaw_rate_sp_deg_s));
+              static_cast<double>(n.yaw_sp_deg), static_cast<double>(n.yaw_rate_sp_deg_s),
+              n.yaw_rate_limited ? " (rate-limited)" : "");
   out.println("fence   %s  home %.1f m  turns %" PRIu32, n.fence, static_cast<double>(n.home_distance_m),
               n.fence_turns);
 }

@@ -60,6 +60,9 @@ inline constexpr params::ParamDef kAutonomyParams[] = {
     // The network's step is an offset per label period (20 fps): velocity = pace x step / period.
     params::float_param("auto_pace", 1.0f, 0.25f, 5.0f, "x",
                         "autonomous pace: network step scale (1: the labels' own speed)"),
+    params::float_param("auto_yaw_rate", autonomy::kDefaultYawRateMaxDegS, 5.0f,
+                        autonomy::kMaxYawRateLimitDegS,
+                        "deg/s", "autonomous turn-rate limit (the network's turn)"),
     params::float_param("auto_h_min", autonomy::kDefaultHeightMinM, 0.3f, 10.0f, "m",
                         "autonomous height band: floor (AGL)"),
     params::float_param("auto_h_max", autonomy::kDefaultHeightMaxM, 0.5f, 20.0f, "m",
@@ -120,7 +123,7 @@ struct ParamHandles {
       att_p_rp, att_p_yaw, att_rate_max, airmode, ahrs_kp, ahrs_ki, ahrs_acc_comp, alt_p, alt_vel_p,
       alt_vel_i,
       pos_p, vel_p, vel_i, tilt_max_auto;
-  params::Handle auto_speed, auto_pace, auto_h_min, auto_h_max, auto_wp_max, auto_max_age_ms;
+  params::Handle auto_speed, auto_yaw_rate, auto_pace, auto_h_min, auto_h_max, auto_wp_max, auto_max_age_ms;
   params::Handle auto_wp_frame, auto_yaw_src, auto_fence;
 };
 

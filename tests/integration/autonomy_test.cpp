@@ -433,11 +433,11 @@ TEST(SitlAutonomyGuidance, HeadingFrameQuaternionYawIsATurnFromTheCaptureHeading
   c.yaw_source = autonomy::YawSource::kQuaternion;
   ASSERT_TRUE(g.configure(c));
   const auto s = facing(static_cast<float>(kPi / 2));   // facing east
-  // Label: 0.1 rad turn to the right of the heading at capture.
-  ASSERT_EQ(g.submit(values(0.05f, 0.0f, 0.0f, 0.1f), 1000, s), autonomy::Reason::kNone);
+  // Label: 0.03 rad turn to the right of the heading at capture (34 deg/s, under the limit).
+  ASSERT_EQ(g.submit(values(0.05f, 0.0f, 0.0f, 0.03f), 1000, s), autonomy::Reason::kNone);
   // One label period (50 ms) after the capture the turn has ramped to the label's.
   const autonomy::Setpoint sp = g.update(1000 + 50'000, s);
-  EXPECT_NEAR(sp.yaw_rad, kPi / 2 + 0.1, 1e-4);
+  EXPECT_NEAR(sp.yaw_rad, kPi / 2 + 0.03, 1e-4);
   EXPECT_NEAR(sp.velocity_ned_m_s.y(), 1.0f, 1e-4f);   // forward = east
   EXPECT_NEAR(sp.velocity_ned_m_s.x(), 0.0f, 1e-4f);
 }

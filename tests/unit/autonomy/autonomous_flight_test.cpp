@@ -217,23 +217,35 @@ TEST(AutonomousFlight, TurnsOnTheSpotAtTheRateTheLabelsImply) {
   const float half = 0.5f * kTurnDeg * static_cast<float>(math::kPi / 180.0);
   Network net(constant_model({0.0f, 0.0f, 0.0f, std::cos(half), 0.0f, 0.0f, std::sin(half)}));
   ASSERT_TRUE(net.ok);
-  AutonomousRig a(&net);
-  ASSERT_TRUE(a.rig.init());
-  a.fly_autonomous();
-  a.rig.run_ms(1000);   // settle into the turn
-  double rate_sum = 0.0;
-  constexpr uint32_t kMeasureMs = 2000;
-  for (uint32_t i = 0; i < kMeasureMs; ++i) {
-    a.rig.step();
-    rate_sum += a.rig.quad.state().rate_frd_rad_s[2];
-  }
-  const double rate_deg_s = rate_sum / kMeasureMs * 180.0 / math::kPi;
-  EXPECT_NEAR(rate_deg_s, kExpectedDegS, 0.15 * kExpectedDegS);   // clockwise, as the label says
-  const std::string report = a.rig.cli("network");
-  EXPECT_NE(report.find("turn 35.0 deg/s"), std::string::npos) << report;
-  EXPECT_LT(a.moved_m(), 0.3f);                                    // on the spot
-  EXPECT_FALSE(a.rig.core->network_status().holding);
-  a.expect_no_deadline_missed();
+  // One flight per turn-rate limit (parameters are set on the ground); "" keeps the default.
+  auto fly = [&](const std::string& set, double expected_deg_s, const char* cli_turn) {
+    AutonomousRig a(&net);
+    ASSERT_TRUE(a.rig.init());
+    if (!set.empty()) {
+      ASSERT_EQ(a.rig.cli(set).find("error"), std::string::npos) << set;
+    }
+    a.fly_autonomous();
+    a.rig.run_ms(1000);   // settle into the turn
+    double rate_sum = 0.0;
+    constexpr uint32_t kMeasureMs = 2000;
+    for (uint32_t i = 0; i < kMeasureMs; ++i) {
+      a.rig.step();
+      rate_sum += a.rig.quad.state().rate_frd_rad_s[2];
+    }
+    const double rate_deg_s = rate_sum / kMeasureMs * 180.0 / math::kPi;
+    EXPECT_NEAR(rate_deg_s, expected_deg_s, 0.15 * expected_deg_s) << set;   // clockwise, as labelled
+    const std::string report = a.rig.cli("network");
+    EXPECT_NE(report.find(cli_turn), std::string::npos) << report;
+    EXPECT_LT(a.moved_m(), 0.3f);                                             // on the spot
+    EXPECT_FALSE(a.rig.core->network_status().holding);
+    a.expect_no_deadline_missed();
+  };
+  fly("", kExpectedDegS, "turn 35.0 deg/s\r\n");   // under the 45 deg/s default: not limited
+  // Under a 20 deg/s limit the turn is flown at the limit, and the report says the limit acted.
+  fly("set auto_yaw_rate = 20", 20.0, "turn 20.0 deg/s (rate-limited)\r\n");
+  AutonomousRig ground(&net);
+  ASSERT_TRUE(ground.rig.init());
+  EXPECT_NE(ground.rig.cli("set auto_yaw_rate = 0").find("error"), std::string::npos);   // below 5
 }
 
 TEST(AutonomousFlight, NonFiniteOutputMakesTheVehicleHold) {

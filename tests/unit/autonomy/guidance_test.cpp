@@ -214,14 +214,15 @@ TEST(Guidance, InsideBandNotReported) {
 
 TEST(Guidance, YawFromQuaternionOrBearing) {
   Guidance g;
+  // 0.03 rad in one 50 ms label: 34 deg/s, under the turn-rate limit.
   const VehicleState s = at(0, 0, -kH, kH);
-  ASSERT_EQ(g.submit(out(0.0f, 0.05f, 0.0f, 0.7f), 1000, s), Reason::kNone);
-  EXPECT_NEAR(g.update(1000 + kOneStepUs, s).yaw_rad, 0.7f, 1e-5f);
+  ASSERT_EQ(g.submit(out(0.0f, 0.05f, 0.0f, 0.03f), 1000, s), Reason::kNone);
+  EXPECT_NEAR(g.update(1000 + kOneStepUs, s).yaw_rad, 0.03f, 1e-5f);
   // The negated quaternion is the same attitude.
-  NetworkValues neg = out(0.0f, 0.05f, 0.0f, 0.7f);
+  NetworkValues neg = out(0.0f, 0.05f, 0.0f, 0.03f);
   for (int i = 3; i < 7; ++i) neg[static_cast<std::size_t>(i)] = -neg[static_cast<std::size_t>(i)];
   ASSERT_EQ(g.submit(neg, 1200, s), Reason::kNone);
-  EXPECT_NEAR(g.update(1200 + kOneStepUs, s).yaw_rad, 0.7f, 1e-5f);
+  EXPECT_NEAR(g.update(1200 + kOneStepUs, s).yaw_rad, 0.03f, 1e-5f);
 
   GuidanceConfig c = g.config();
   c.yaw_source = YawSource::kBearing;
@@ -266,11 +267,40 @@ TEST(Guidance, AQuaternionTurnIsARateFollowedWhileTheOutputIsFresh) {
   sp = g.update(2000 + 2 * kOneStepUs, s);
   EXPECT_NEAR(sp.yaw_rad, 0.5f, 1e-5f);
   EXPECT_FLOAT_EQ(sp.yaw_rate_rad_s, 0.0f);
-  // Half the label period (the firmware's auto_pace 2): twice the rate.
+  // Half the label period (the firmware's auto_pace 2): twice the rate, 70 deg/s, with the
+  // turn-rate limit raised to let it through (as auto_speed is raised with the pace).
   c.step_period_s = 0.5f * kDefaultStepPeriodS;
+  c.yaw_rate_max_rad_s = kMaxYawRateLimitRadS;
   ASSERT_TRUE(g.configure(c));
   ASSERT_EQ(g.submit(out(0.0f, 0.0f, 0.0f, turn), 3000, s), Reason::kNone);
   EXPECT_NEAR(g.update(3000, s).yaw_rate_rad_s, 2.0f * rate, 1e-4f);
+}
+
+TEST(Guidance, ATurnFasterThanTheRateLimitIsCutAndSaid) {
+  // 5 deg in one 50 ms label is 100 deg/s: above the 45 deg/s default the turn is flown at the
+  // limit, the ramp follows the limited rate, and the setpoint says so; either way round.
+  Guidance g = heading_bearing();
+  const float limit = g.config().yaw_rate_max_rad_s;
+  EXPECT_NEAR(limit, 45.0f * kPi / 180.0f, 1e-6f);
+  const VehicleState s = at(0, 0, -kH, kH, 0.5f);
+  for (const float sign : {1.0f, -1.0f}) {
+    ASSERT_EQ(g.submit(out(0.0f, 0.0f, 0.0f, sign * 5.0f * kPi / 180.0f), 1000, s), Reason::kNone);
+    const Setpoint sp = g.update(1000 + 2 * kOneStepUs, s);
+    EXPECT_NEAR(sp.yaw_rate_rad_s, sign * limit, 1e-5f);
+    EXPECT_TRUE(sp.yaw_rate_limited);
+    EXPECT_NEAR(sp.yaw_rad, 0.5f + sign * limit * 2.0f * kDefaultStepPeriodS, 1e-5f);
+  }
+  // Under the limit: the network's own rate, not flagged.
+  ASSERT_EQ(g.submit(out(0.0f, 0.0f, 0.0f, 1.75f * kPi / 180.0f), 2000, s), Reason::kNone);
+  const Setpoint under = g.update(2000, s);
+  EXPECT_NEAR(under.yaw_rate_rad_s, 35.0f * kPi / 180.0f, 1e-4f);
+  EXPECT_FALSE(under.yaw_rate_limited);
+  // A raised limit lets the same 100 deg/s through.
+  GuidanceConfig c = g.config();
+  c.yaw_rate_max_rad_s = 2.0f * kPi;
+  ASSERT_TRUE(g.configure(c));
+  ASSERT_EQ(g.submit(out(0.0f, 0.0f, 0.0f, 5.0f * kPi / 180.0f), 3000, s), Reason::kNone);
+  EXPECT_NEAR(g.update(3000, s).yaw_rate_rad_s, 100.0f * kPi / 180.0f, 1e-3f);
 }
 
 TEST(Guidance, HeadingFrameRotatesOffsetByYawAtCapture) {
@@ -292,6 +322,13 @@ TEST(Guidance, BadConfigRefusedByName) {
   auto r = g.configure(c);
   ASSERT_FALSE(r);
   EXPECT_EQ(r.error(), ConfigError::kSpeedLimit);
+  for (const float bad : {0.0f, -1.0f, 7.0f, std::nanf("")}) {   // 7 rad/s: over 360 deg/s
+    c = GuidanceConfig{};
+    c.yaw_rate_max_rad_s = bad;
+    r = g.configure(c);
+    ASSERT_FALSE(r) << bad;
+    EXPECT_EQ(r.error(), std::isnan(bad) ? ConfigError::kNonFinite : ConfigError::kYawRateLimit) << bad;
+  }
   c = GuidanceConfig{};
   c.height_max_m = c.height_min_m;
   r = g.configure(c);
@@ -369,7 +406,9 @@ TEST(Guidance, AStepOutOfTheFenceStopsAndTurnsTowardsHome) {
   sp = g.update(4000 + kOneStepUs, s);
   EXPECT_EQ(sp.fence, FenceAction::kNone);
   EXPECT_NEAR(sp.velocity_ned_m_s.y(), -1.0f, 1e-4f);
-  EXPECT_NEAR(sp.yaw_rad, 0.0f, 1e-4f);   // the network's yaw again
+  // The network's yaw (north) again, turned towards at the turn-rate limit.
+  EXPECT_NEAR(sp.yaw_rad, s.yaw_rad + g.config().yaw_rate_max_rad_s * kDefaultStepPeriodS, 1e-4f);
+  EXPECT_TRUE(sp.yaw_rate_limited);
 }
 
 TEST(Guidance, FacingHomeAnOutwardStepLosesOnlyItsOutwardPart) {
@@ -412,11 +451,11 @@ TEST(Guidance, TurningOnTheSpotInTheBandStartsNoFenceTurn) {
   // turning on the spot by its quaternion: its yaw is followed, no turn back is started.
   const float yaw = kPi - 60.0f * kPi / 180.0f;
   const VehicleState s = at(37, 0, -kH, kH, yaw);
-  ASSERT_EQ(g.submit(out(0.002f, 0.0f, 0, yaw + 0.2f), 1000, s), Reason::kNone);
+  ASSERT_EQ(g.submit(out(0.002f, 0.0f, 0, yaw + 0.03f), 1000, s), Reason::kNone);
   const Setpoint sp = g.update(1000 + kOneStepUs, s);
   EXPECT_EQ(sp.fence, FenceAction::kLimited);
   EXPECT_NEAR(sp.velocity_ned_m_s.x(), 0.0f, 1e-6f);        // its outward part is still cut
-  EXPECT_NEAR(math::wrap_pi(sp.yaw_rad - (yaw + 0.2f)), 0.0f, 1e-4f);   // the network's turn
+  EXPECT_NEAR(math::wrap_pi(sp.yaw_rad - (yaw + 0.03f)), 0.0f, 1e-4f);   // the network's turn
   EXPECT_EQ(g.counters().fence_turns.value, 0u);
   // The same step outside the circle does turn it back.
   const VehicleState beyond = at(41, 0, -kH, kH, yaw);
