@@ -117,7 +117,8 @@ inline constexpr float kMaxSpeedLimitMS = 10.0f;
 // turn on the spot, so at the labels' pace only the network's own overshoots are cut.
 inline constexpr float kDefaultYawRateMaxDegS = 45.0f;
 inline constexpr float kMaxYawRateLimitDegS = 360.0f;
-inline constexpr float kDefaultYawRateMaxRadS = static_cast<float>(kDefaultYawRateMaxDegS * math::kPi / 180.0);
+inline constexpr float kDefaultYawRateMaxRadS =
+    static_cast<float>(kDefaultYawRateMaxDegS * math::kPi / 180.0);
 inline constexpr float kMaxYawRateLimitRadS = static_cast<float>(kMaxYawRateLimitDegS * math::kPi / 180.0);
 inline constexpr float kMaxWaypointLimitM = 100.0f;
 inline constexpr float kFenceBandM = 5.0f;               // the band inside the fence that acts
@@ -203,8 +204,8 @@ class Guidance {
   Guidance() { (void)configure(GuidanceConfig{}); }
 
   Status<ConfigError> configure(const GuidanceConfig& c) {
-    const float f[] = {c.speed_max_m_s, c.yaw_rate_max_rad_s, c.waypoint_max_m, c.quat_norm_tolerance, c.step_period_s,
-                       c.height_min_m, c.height_max_m, c.fence_radius_m};
+    const float f[] = {c.speed_max_m_s, c.yaw_rate_max_rad_s, c.waypoint_max_m, c.quat_norm_tolerance,
+                       c.step_period_s, c.height_min_m, c.height_max_m, c.fence_radius_m};
     for (float v : f) {
       if (!std::isfinite(v)) return unexpected(ConfigError::kNonFinite);
     }

@@ -123,7 +123,8 @@ struct ParamHandles {
       att_p_rp, att_p_yaw, att_rate_max, airmode, ahrs_kp, ahrs_ki, ahrs_acc_comp, alt_p, alt_vel_p,
       alt_vel_i,
       pos_p, vel_p, vel_i, tilt_max_auto;
-  params::Handle auto_speed, auto_yaw_rate, auto_pace, auto_h_min, auto_h_max, auto_wp_max, auto_max_age_ms;
+  params::Handle auto_speed, auto_yaw_rate, auto_pace, auto_h_min, auto_h_max, auto_wp_max,
+      auto_max_age_ms;
   params::Handle auto_wp_frame, auto_yaw_src, auto_fence;
 };
 
