@@ -271,8 +271,8 @@ class Guidance {
     yaw_rad_ = bearing ? std::atan2(step_ned_.y(), step_ned_.x()) : quat_yaw;
     // The quaternion's turn over one label period, as a rate (a bearing has none: it is a direction).
     const float rate = bearing ? 0.0f : math::wrap_pi(quat_yaw - at_capture.yaw_rad) / cfg_.step_period_s;
-    turn_limited_ = std::fabs(rate) > cfg_.yaw_rate_max_rad_s;
-    turn_rate_rad_s_ = turn_limited_ ? std::copysign(cfg_.yaw_rate_max_rad_s, rate) : rate;
+    turn_rate_rad_s_ = math::constrain(rate, -cfg_.yaw_rate_max_rad_s, cfg_.yaw_rate_max_rad_s);
+    turn_limited_ = turn_rate_rad_s_ != rate;
     stamp_us_ = timestamp_us;
     have_output_ = true;
     stale_counted_ = false;
@@ -406,6 +406,12 @@ class Guidance {
 
   void bump(Reason r) { counters_.rejected[static_cast<std::size_t>(r)].bump(); }
 
+  // The fence chose the yaw: the network's turn (and its feed-forward) no longer applies.
+  static void no_turn(Setpoint& sp) {
+    sp.yaw_rate_rad_s = 0.0f;
+    sp.yaw_rate_limited = false;
+  }
+
   // The geofence on a following setpoint: vel (horizontal part) and sp.yaw_rad, sp.fence.
   void apply_fence(const VehicleState& now, float dist, Vec3<float>& vel, Setpoint& sp) {
     const float r = cfg_.fence_radius_m;
@@ -431,8 +437,7 @@ class Guidance {
         fence_turning_ = false;   // facing inwards: the network flies on (outward part still cut)
       } else {
         sp.yaw_rad = home_bearing;
-        sp.yaw_rate_rad_s = 0.0f;
-        sp.yaw_rate_limited = false;
+        no_turn(sp);
         const math::Vec2<float> in =
             dist > r ? math::Vec2<float>(-out * cfg_.speed_max_m_s) : math::Vec2<float>::Zero();
         vel.x() = in.x();
@@ -448,8 +453,7 @@ class Guidance {
       // Sliding along the fence: the nose (and the camera) along the way it now goes.
       if (stepping && vel.head<2>().norm() * cfg_.step_period_s >= kMinBearingStepM) {
         sp.yaw_rad = std::atan2(vel.y(), vel.x());
-        sp.yaw_rate_rad_s = 0.0f;
-        sp.yaw_rate_limited = false;
+        no_turn(sp);
       }
     }
   }
