@@ -1,5 +1,6 @@
 // base: the few vocabulary types every module shares: Expected<T, E> for runtime faults,
-// saturating fault counters, and the programmer-error assert.
+// saturating fault counters, the programmer-error assert, and FieldDesc (how a plain struct
+// such as a topic describes its fields to a logger or a link without hand-written strings).
 // Never allocates, never throws; safe from interrupts.
 #pragma once
 
@@ -64,6 +65,26 @@ class Status {
 struct SaturatingCounter {
   uint32_t value = 0;
   constexpr void bump() { if (value != UINT32_MAX) ++value; }
+};
+
+// One field of a plain struct, described for self-describing formats (ULog FORMAT messages,
+// CSV headers): the struct's own tables list them in declaration order, offsets from offsetof.
+enum class FieldType : std::uint8_t {
+  kUint8, kInt8, kUint16, kInt16, kUint32, kInt32, kUint64, kInt64, kFloat, kDouble, kBool, kChar
+};
+struct FieldDesc {
+  const char* name;          // e.g. "q" (ULog names: [a-z0-9_], no spaces)
+  FieldType type;
+  std::uint16_t array_len;   // 1 for a scalar
+  std::uint16_t offset;      // offsetof(Struct, field)
+};
+// A whole struct: its name (ULog message name, PX4's uORB name where one fits), its size and
+// its fields. Every such struct begins with `uint64_t timestamp` (board microseconds).
+struct StructDesc {
+  const char* name;
+  const FieldDesc* fields;
+  std::uint16_t field_count;
+  std::uint16_t size;        // sizeof(Struct)
 };
 
 }  // namespace canopy
