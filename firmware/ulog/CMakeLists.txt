@@ -1,0 +1,1 @@
+canopy_module(ulog SOURCES ulog.cpp DEPS canopy::base canopy::params)
