@@ -24,7 +24,8 @@ const char* kUsage =
     "      (mission `mode auto`, TUI key 5)\n"
     "  --fw-arg ARG (run and fly, repeatable): one more canopy-fw flag, e.g. --fw-arg --cpu-scale=20\n"
     "  canopy collect ARGS...    runs canopy-collect (sitl/collect) with ARGS\n"
-    "  canopy evaluate ARGS...   runs canopy-evaluate (sitl/evaluate) with ARGS\n";
+    "  canopy evaluate ARGS...   runs canopy-evaluate (sitl/evaluate) with ARGS\n"
+    "  canopy log info|csv|plot FILE ...   reads a .ulg flight log (canopy-log, sitl/log; docs/logging.md)\n";
 
 int usage_error(const std::string& msg) {
   std::fprintf(stderr, "canopy: error: %s\n%s", msg.c_str(), kUsage);
@@ -40,12 +41,12 @@ int main(int argc, char** argv) {
     return argc < 2 ? 2 : 0;
   }
   const std::string cmd = argv[1];
-  if (cmd == "collect" || cmd == "evaluate") {
+  if (cmd == "collect" || cmd == "evaluate" || cmd == "log") {
     const std::vector<std::string> args(argv + 2, argv + argc);
-    return exec_tool("canopy-" + cmd, cmd == "collect" ? "sitl/collect" : "sitl/evaluate", args);
+    return exec_tool("canopy-" + cmd, "sitl/" + cmd, args);
   }
   if (cmd != "run" && cmd != "fly")
-    return usage_error("unknown command '" + cmd + "' (run, fly, collect, evaluate)");
+    return usage_error("unknown command '" + cmd + "' (run, fly, collect, evaluate, log)");
   RunOptions r;
   FlyOptions f;
   for (int i = 2; i < argc; ++i) {
