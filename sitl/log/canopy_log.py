@@ -150,15 +150,18 @@ class ULog:
                 break
             size, mtype = struct.unpack_from('<HB', data, pos)
             body_at = pos + MSG_HEADER_BYTES
-            if body_at + size > end:
+            known = mtype in (DATA_TYPES if in_data else DEFINITION_TYPES | DATA_TYPES)
+            # Past the end: a cut-off file, unless the header is garbage (a SYNC follows it).
+            if body_at + size > end and known and data.find(SYNC_MAGIC, body_at) < 0:
                 self._warn("truncated at byte %d: '%s' message of %d bytes, %d present"
-                           % (pos, chr(mtype) if 32 < mtype < 127 else '?', size, end - body_at))
+                           % (pos, chr(mtype), size, end - body_at))
                 break
             body = data[body_at:body_at + size]
             try:
-                known = mtype in (DATA_TYPES if in_data else DEFINITION_TYPES | DATA_TYPES)
                 if not known:
                     raise ValueError("unknown message type 0x%02x" % mtype)
+                if body_at + size > end:
+                    raise ValueError("message of %d bytes runs past the end" % size)
                 if mtype in b'ARDLCSO':
                     in_data = True
                 self._message(mtype, body)

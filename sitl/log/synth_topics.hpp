@@ -120,12 +120,15 @@ struct SynthFlight {
 struct SynthTopic {
   const StructDesc* desc;
   const void* latest;
+  uint32_t native_hz;   // how often step() publishes it
 };
 inline constexpr std::size_t kSynthTopicCount = 10;
 inline std::array<SynthTopic, kSynthTopicCount> topics(const SynthFlight& f) {
-  return {{{&kAttDesc, &f.att}, {&kAttSpDesc, &f.att_sp}, {&kRateDesc, &f.rates}, {&kRateSpDesc, &f.rate_sp},
-           {&kMotorDesc, &f.motors}, {&kPosDesc, &f.pos}, {&kTruthDesc, &f.truth}, {&kStatusDesc, &f.status},
-           {&kBatteryDesc, &f.battery}, {&kNetDesc, &f.net}}};
+  constexpr uint32_t kPosHz = kTickHz / kPositionDivider, kStatusHz = kTickHz / kStatusDivider;
+  return {{{&kAttDesc, &f.att, kTickHz}, {&kAttSpDesc, &f.att_sp, kTickHz}, {&kRateDesc, &f.rates, kTickHz},
+           {&kRateSpDesc, &f.rate_sp, kTickHz}, {&kMotorDesc, &f.motors, kTickHz}, {&kPosDesc, &f.pos, kPosHz},
+           {&kTruthDesc, &f.truth, kPosHz}, {&kStatusDesc, &f.status, kStatusHz},
+           {&kBatteryDesc, &f.battery, kStatusHz}, {&kNetDesc, &f.net, kTickHz / kNetworkDivider}}};
 }
 
 }  // namespace canopy::sitl::log

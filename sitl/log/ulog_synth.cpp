@@ -24,11 +24,15 @@ using canopy::sitl::log::SynthFlight;
 namespace ulog = canopy::ulog;
 namespace params = canopy::params;
 
+constexpr uint64_t kProgressTicks = 100;   // --realtime prints the board time every 100 ms
+
 constexpr const char* kUsage =
     "usage: canopy-ulog-synth --out FILE [--seconds S] [--ring BYTES] [--drain-hz N] [--realtime]\n"
-    "                         [--fail-after BYTES]\n"
+    "                         [--fail-after BYTES] [--expect FILE]\n"
     "  logs a synthetic 1 kHz flight (attitude, rates, setpoints, motors, position, truth,\n"
-    "  status, battery, network output) at the default ULog profile into FILE\n";
+    "  status, battery, network output) at the default ULog profile into FILE;\n"
+    "  --realtime paces the ticks to the wall clock and prints 't_us T' every 100 ms;\n"
+    "  --expect writes what a reader should find (topics, fields, rates, parameters) as JSON\n";
 
 inline constexpr params::ParamDef kSynthParams[] = {
     params::float_param("rate_roll_p", 0.15f, 0.0f, 1.0f, "", "roll rate P gain"),
@@ -63,6 +67,37 @@ bool parse_u64(const char* s, uint64_t& out) {
   return true;
 }
 
+// What a reader of the log should find, from the struct tables, the profile and the parameter
+// store (not from the writer's bytes): {"seconds": S, "topics": {name: {"rate_hz": R, "fields":
+// [...]}}, "params": {name: value}}. Rates are the profile's, capped at the native rate.
+bool write_expectation(const std::string& path, const SynthFlight& flight, const params::ParamStore& store,
+                       uint64_t seconds) {
+  std::FILE* f = std::fopen(path.c_str(), "w");
+  if (f == nullptr) return false;
+  std::fprintf(f, "{\"seconds\": %llu, \"topics\": {", static_cast<unsigned long long>(seconds));
+  bool first = true;
+  for (const auto& t : canopy::sitl::log::topics(flight)) {
+    const uint16_t profile = *ulog::profile_rate(ulog::kDefaultProfile, t.desc->name);
+    const uint32_t rate = profile == ulog::kEveryNewSample || profile > t.native_hz ? t.native_hz : profile;
+    std::fprintf(f, "%s\n  \"%s\": {\"rate_hz\": %u, \"fields\": [", first ? "" : ",", t.desc->name, rate);
+    for (uint16_t i = 0; i < t.desc->field_count; ++i)
+      std::fprintf(f, "%s\"%s\"", i == 0 ? "" : ", ", t.desc->fields[i].name);
+    std::fprintf(f, "]}");
+    first = false;
+  }
+  std::fprintf(f, "},\n \"params\": {");
+  for (std::size_t i = 0; i < store.size(); ++i) {
+    const params::ParamDef& d = store.def(i);
+    const params::Handle h{static_cast<uint16_t>(i)};
+    if (d.type == params::Type::kFloat)
+      std::fprintf(f, "%s\"%s\": %.9g", i == 0 ? "" : ", ", d.name, static_cast<double>(store.get_float(h)));
+    else
+      std::fprintf(f, "%s\"%s\": %d", i == 0 ? "" : ", ", d.name, store.get_int(h));
+  }
+  std::fprintf(f, "}}\n");
+  return std::fclose(f) == 0;
+}
+
 int usage_error(const std::string& msg) {
   std::fprintf(stderr, "canopy-ulog-synth: error: %s\n%s", msg.c_str(), kUsage);
   return 2;
@@ -71,7 +106,7 @@ int usage_error(const std::string& msg) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  std::string out;
+  std::string out, expect;
   uint64_t seconds = 10, ring_bytes = 65536, drain_hz = 50, fail_after = 0;
   bool realtime = false;
   for (int i = 1; i < argc; ++i) {
@@ -90,6 +125,8 @@ int main(int argc, char** argv) {
                     : a == "--fail-after" ? &fail_after : nullptr;
     if (a == "--out") {
       out = v;
+    } else if (a == "--expect") {
+      expect = v;
     } else if (num == nullptr) {
       return usage_error("unknown flag " + a);
     } else if (!parse_u64(v, *num)) {
@@ -118,6 +155,10 @@ int main(int argc, char** argv) {
   (void)logger.add_info({"sys_name", "Canopy"});
   (void)logger.add_info({"ver_hw", "SITL_SYNTH"});
 
+  if (!expect.empty() && !write_expectation(expect, flight, store, seconds)) {
+    std::fprintf(stderr, "canopy-ulog-synth: error: cannot write %s: %s\n", expect.c_str(), std::strerror(errno));
+    return 1;
+  }
   canopy::ulog_file::FileSink file;
   if (const auto r = file.open(out.c_str()); !r) {
     std::fprintf(stderr, "canopy-ulog-synth: error: cannot write %s: %s\n", out.c_str(), std::strerror(file.errno_value()));
@@ -149,6 +190,10 @@ int main(int argc, char** argv) {
     if (k == ticks * 7 / 10) logger.text(ulog::LogLevel::kWarning, now, "failsafe: battery low, landing");
     logger.tick(now);
     if (k % drain_every == drain_every - 1) logger.drain(now);
+    if (realtime && k % kProgressTicks == 0) {   // how far the producer got, for the kill -9 test
+      std::printf("t_us %llu\n", static_cast<unsigned long long>(now));
+      std::fflush(stdout);
+    }
     ++ran;
   }
   logger.finish(start_us + ticks * tick_us);

@@ -1,3 +1,17 @@
 # firmware/ulog, drivers/ulog_file and `canopy log`, checked by our own walker and by a reader
 # no one here wrote (npm @foxglove/ulog).
 canopy_test(ulog_test SOURCES ulog_test.cpp DEPS canopy::ulog canopy::ulog_file canopy::params)
+
+# File-level checks (tests/ulog/file_tests.sh). ulog_npm_install fetches @foxglove/ulog 2.3.x
+# with npm into this build folder once; without npm or the registry the foxglove cases skip.
+set(_ulog_npm ${CMAKE_CURRENT_BINARY_DIR}/npm)
+set(_ulog_script ${CMAKE_CURRENT_SOURCE_DIR}/file_tests.sh)
+add_test(NAME ulog_npm_install COMMAND ${_ulog_script} npm_install ${CMAKE_BINARY_DIR}/bin ${_ulog_npm}
+         ${CMAKE_CURRENT_BINARY_DIR}/work/npm_install)
+set_tests_properties(ulog_npm_install PROPERTIES FIXTURES_SETUP ulog_npm LABELS ulog TIMEOUT 240)
+foreach(_case foxglove_full foxglove_truncated kill9 file_size_limit failing_sink cli)
+  add_test(NAME ulog_${_case} COMMAND ${_ulog_script} ${_case} ${CMAKE_BINARY_DIR}/bin ${_ulog_npm}
+           ${CMAKE_CURRENT_BINARY_DIR}/work/${_case})
+  set_tests_properties(ulog_${_case} PROPERTIES LABELS ulog SKIP_RETURN_CODE 77 TIMEOUT 60)
+endforeach()
+set_tests_properties(ulog_foxglove_full ulog_foxglove_truncated ulog_kill9 PROPERTIES FIXTURES_REQUIRED ulog_npm)
