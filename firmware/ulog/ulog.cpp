@@ -203,8 +203,9 @@ Status<Error> Logger::add_source(const Source& s) {
   if (state() != State::kIdle) return unexpected(Error::kNotIdle);
   if (s.desc == nullptr || s.latest == nullptr) return unexpected(Error::kBadStruct);
   if (const auto v = validate(*s.desc); !v) return unexpected(v.error());
-  char scratch[kMaxMessageBytes];
-  if (const auto f = format_text(*s.desc, scratch); !f) return unexpected(f.error());
+  // The FORMAT text must fit one message; msg_ is free until start().
+  if (const auto f = format_text(*s.desc, {reinterpret_cast<char*>(msg_), kMaxMessageBytes - kMsgHeaderBytes}); !f)
+    return unexpected(f.error());
   if (source_count_ >= kMaxSources) return unexpected(Error::kTooManySources);
   sources_[source_count_] = s;
   tracks_[source_count_] = Track{};
@@ -284,7 +285,7 @@ Status<Error> Logger::start(uint64_t now_us, Sink& sink) {
   }
   // INFO: uint8 key_len, key "char[N] name", value.
   for (std::size_t i = 0; w && i < info_count_; ++i) {
-    char key[kMaxMessageBytes];
+    char key[kMaxKeyBytes + 1];
     std::size_t klen = 0;
     const std::size_t vlen = bounded_strlen(infos_[i].value, kMaxTextBytes);
     const bool ok = append(key, &klen, "char[") && append_uint(key, &klen, static_cast<uint32_t>(vlen)) &&
