@@ -11,6 +11,7 @@ CANOPY_PACKAGES=(
   python3 python3-torch python3-numpy
   valgrind tmux
   python3-matplotlib
+  nodejs
 )
 
 canopy_install_deps() {
@@ -19,6 +20,8 @@ canopy_install_deps() {
   for p in "${CANOPY_PACKAGES[@]}"; do
     dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
   done
+  # Debian's npm is its own package; a nodejs from elsewhere may bundle npm and conflict with it.
+  command -v npm >/dev/null || missing+=(npm)
   if [ ${#missing[@]} -eq 0 ]; then
     return 0
   fi
