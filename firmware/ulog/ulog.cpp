@@ -170,6 +170,7 @@ bool Ring::push(std::span<const uint8_t> a, std::span<const uint8_t> b) {
   const uint32_t mask = capacity_ - 1;
   uint32_t at = head;
   for (const std::span<const uint8_t> part : {a, b}) {
+    if (part.empty()) continue;   // memcpy from an empty span's nullptr is undefined
     const uint32_t idx = at & mask;
     const std::size_t first = part.size() < capacity_ - idx ? part.size() : capacity_ - idx;
     std::memcpy(buf_ + idx, part.data(), first);
