@@ -403,6 +403,7 @@ void Logger::tick(uint64_t now_us) {
     Track& t = tracks_[i];
     uint64_t ts = 0;
     std::memcpy(&ts, s.latest, kTimestampBytes);
+    if (ts == 0) continue;                             // never published yet
     if (t.logged_once && ts <= t.last_ts) continue;   // no news (or a clock that went back)
     if (t.logged_once && ts < t.next_due) continue;   // news, but not due at this rate
     const std::size_t n = logged_size(*s.desc);

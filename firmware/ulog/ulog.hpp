@@ -147,8 +147,8 @@ Expected<uint16_t, Error> profile_rate(std::span<const ProfileEntry> profile, st
 // ---- logger ------------------------------------------------------------------------------
 // A logged struct: its description, where its latest value lives (read by tick(), so it must
 // be written in the producer's context or be otherwise stable while tick() runs) and a rate.
-// A sample is new when its timestamp (the struct's first field) is greater than the last
-// logged one; rate_hz caps how often a new sample is logged.
+// A sample is new when its timestamp (the struct's first field) is non-zero and greater than
+// the last logged one; rate_hz caps how often a new sample is logged.
 struct Source {
   const StructDesc* desc = nullptr;
   const void* latest = nullptr;
@@ -199,7 +199,8 @@ class Logger {
   // Samples every source that is due, logs parameter changes and a periodic SYNC. Bounded:
   // one pass over the sources (and over the parameters when they changed). No-op unless running.
   void tick(uint64_t now_us);
-  // A LOGGING message (mode change, failsafe, ...): truncated to kMaxTextBytes.
+  // A LOGGING message (mode change, failsafe, ...): truncated to kMaxTextBytes. Like tick(),
+  // a no-op unless running (nothing is kept from before start()).
   void text(LogLevel level, uint64_t now_us, std::string_view message);
 
   State state() const { return static_cast<State>(state_.load(std::memory_order_acquire)); }

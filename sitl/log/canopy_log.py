@@ -120,6 +120,7 @@ class ULog:
         self.param_changes = []      # (timestamp_us, name, value)
         self.formats = {}            # name -> [(type, count, name)]
         self.subs = {}               # msg_id -> Topic
+        self.skipped = {}            # msg_id -> name of a topic with nested types
         self.topics = {}             # name -> Topic (multi_id 0 only)
         self.logs = []               # (timestamp_us, level, text)
         self.dropouts = []           # (timestamp_us, duration_ms)
@@ -206,9 +207,11 @@ class ULog:
             if name not in self.formats:
                 raise ValueError("ADD_LOGGED_MSG for undefined format '%s'" % name)
             fields = self.formats[name]
-            for t, _, _ in fields:
-                if t not in TYPES:
-                    raise ValueError("topic '%s' uses nested type '%s' (not supported)" % (name, t))
+            nested = [t for t, _, _ in fields if t not in TYPES]
+            if nested:   # PX4 logs nest structs (esc_status); those topics are left out
+                self._warn("topic '%s' uses nested type '%s', not read" % (name, nested[0]))
+                self.skipped[msg_id] = name
+                return
             topic = Topic(name, fields)
             self.subs[msg_id] = topic
             if multi_id == 0:
@@ -217,6 +220,8 @@ class ULog:
             pass
         elif c == 'D':
             msg_id = struct.unpack_from('<H', body)[0]
+            if msg_id in self.skipped:
+                return
             topic = self.subs[msg_id] if msg_id in self.subs else None
             if topic is None:
                 raise ValueError("DATA for unknown msg_id %d" % msg_id)

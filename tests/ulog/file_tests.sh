@@ -129,6 +129,23 @@ cli)
   "$LOGTOOL" info bad.ulg > bad.info 2> e.err || fail "corrupt file: exited $?: $(cat e.err)"
   grep -q "corrupt at byte" e.err || fail "no corruption warning: $(cat e.err)"
   grep -q "vehicle_attitude" bad.info || fail "corrupt file: no topics"
+  # A log written by hand, PX4-style: a topic with a nested type is left out with a warning.
+  /usr/bin/python3 - <<'PY'
+import struct
+def msg(t, body): return struct.pack('<HB', len(body), ord(t)) + body
+out = bytes([0x55, 0x4C, 0x6F, 0x67, 0x01, 0x12, 0x35, 1]) + struct.pack('<Q', 0)
+out += msg('B', bytes(40))
+out += msg('F', b'inner:float a;') + msg('F', b'outer:uint64_t timestamp;inner[2] x;')
+out += msg('F', b'plain:uint64_t timestamp;float v;')
+out += msg('A', struct.pack('<BH', 0, 0) + b'outer') + msg('A', struct.pack('<BH', 0, 1) + b'plain')
+for i in range(5):
+    out += msg('D', struct.pack('<HQff', 0, 1000 * (i + 1), 1.0, 2.0))
+    out += msg('D', struct.pack('<HQf', 1, 1000 * (i + 1), 0.5 * i))
+open('nested.ulg', 'wb').write(out)
+PY
+  "$LOGTOOL" info nested.ulg > n.info 2> n.err || fail "nested: exited $?: $(cat n.err)"
+  grep -q "topic 'outer' uses nested type 'inner'" n.err || fail "nested: no warning: $(cat n.err)"
+  grep -qE "plain +5 " n.info || fail "nested: plain topic not read: $(cat n.info)"
   "$LOGTOOL" bogus c.ulg 2> /dev/null; [ $? -eq 2 ] || fail "bad usage did not exit 2"
   "$LOGTOOL" plot c.ulg --out plots > plots.out || fail "plot exited $?"
   for p in attitude rates motors position network; do

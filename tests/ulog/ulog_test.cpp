@@ -179,6 +179,18 @@ TEST(UlogLogger, LogsEachTopicAtItsProfileRate) {
   }
 }
 
+TEST(UlogLogger, ATopicNeverPublishedIsNotLogged) {
+  Rig rig;
+  VehicleAttitude silent{};   // timestamp 0: nobody published it
+  ASSERT_TRUE(rig.logger.add_source({&kAttDesc, &silent, 250}));
+  ASSERT_TRUE(rig.logger.start(1'000'000, rig.sink));
+  rig.fly(0, 100);
+  rig.logger.finish(1'100'000);
+  const auto counts = data_counts(walk(rig.sink.bytes));
+  EXPECT_EQ(counts.count(static_cast<uint16_t>(kSynthTopicCount)), 0u);
+  EXPECT_EQ(counts.at(0), 25);
+}
+
 TEST(UlogLogger, FullRingDropsWholeMessagesAndRecordsOneDropout) {
   Rig rig(ulog::kMinRingBytes);   // 2 KiB: about 60 messages
   ASSERT_TRUE(rig.logger.start(1'000'000, rig.sink));
