@@ -52,7 +52,17 @@ foxglove_truncated)
   echo "truncating $size bytes at byte $cut (ULOG_TRUNCATE_SEED=$seed)"
   head -c "$cut" t.ulg > cut.ulg
   "$LOGTOOL" info cut.ulg > cut.info 2> cut.err || fail "canopy log info exited $? on a truncated file: $(cat cut.err)"
-  grep -q "warning: .*truncated" cut.err || fail "canopy log gave no truncation warning: $(cat cut.err)"
+  # A cut between two messages leaves a whole (shorter) log: then no warning is right.
+  on_boundary=$(/usr/bin/python3 -c "
+import struct, sys
+d = open('t.ulg', 'rb').read(); pos = 16; cut = int(sys.argv[1])
+while pos < cut: pos += 3 + struct.unpack_from('<H', d, pos)[0]
+print(1 if pos == cut else 0)" "$cut")
+  if [ "$on_boundary" = 1 ]; then
+    grep -q "truncated" cut.err && fail "warned about a cut on a message boundary: $(cat cut.err)"
+  else
+    grep -q "warning: .*truncated" cut.err || fail "canopy log gave no truncation warning: $(cat cut.err)"
+  fi
   grep -q "vehicle_attitude" cut.info || fail "canopy log info lists no topics for the truncated file"
   foxglove cut.ulg t.json --partial || fail "@foxglove/ulog could not read the truncated file" ;;
 
