@@ -11,6 +11,7 @@
 #include <span>
 
 #include "firmware/base/base.hpp"
+#include "firmware/params/params.hpp"
 
 namespace canopy::sitl::log {
 
@@ -73,6 +74,14 @@ inline constexpr StructDesc kTruthDesc = describe<LocalPosition>("vehicle_local_
 inline constexpr StructDesc kStatusDesc = describe<VehicleStatus>("vehicle_status", kStatusFields);
 inline constexpr StructDesc kBatteryDesc = describe<BatteryStatus>("battery_status", kBatteryFields);
 inline constexpr StructDesc kNetDesc = describe<NetworkOutput>("network_output", kNetFields);
+
+// The synthetic flight's parameters (logged at start; rate_roll_p is changed mid-flight).
+inline constexpr params::ParamDef kSynthParams[] = {
+    params::float_param("rate_roll_p", 0.15f, 0.0f, 1.0f, "", "roll rate P gain"),
+    params::float_param("att_roll_p", 6.5f, 0.0f, 20.0f, "1/s", "roll attitude P gain"),
+    params::int_param("loop_rate", 1000, 100, 8000, "Hz", "gyro loop rate"),
+    params::bool_param("auto_fence", false, "keep inside the geofence"),
+};
 
 // Native publish rates of the synthetic flight (the logger's profile then thins them).
 inline constexpr uint32_t kTickHz = 1000;

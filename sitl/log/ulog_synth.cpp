@@ -34,13 +34,6 @@ constexpr const char* kUsage =
     "  --realtime paces the ticks to the wall clock and prints 't_us T' every 100 ms;\n"
     "  --expect writes what a reader should find (topics, fields, rates, parameters) as JSON\n";
 
-inline constexpr params::ParamDef kSynthParams[] = {
-    params::float_param("rate_roll_p", 0.15f, 0.0f, 1.0f, "", "roll rate P gain"),
-    params::float_param("att_roll_p", 6.5f, 0.0f, 20.0f, "1/s", "roll attitude P gain"),
-    params::int_param("loop_rate", 1000, 100, 8000, "Hz", "gyro loop rate"),
-    params::bool_param("auto_fence", false, "keep inside the geofence"),
-};
-
 // A sink that accepts `budget` bytes, then fails as a full disk would.
 class FailAfterSink final : public ulog::Sink {
  public:
@@ -138,7 +131,7 @@ int main(int argc, char** argv) {
   if (drain_hz == 0 || drain_hz > canopy::sitl::log::kTickHz) return usage_error("--drain-hz must be 1..1000");
 
   params::ParamStore store;
-  if (!store.add_group(kSynthParams)) return usage_error("internal: parameter table rejected");
+  if (!store.add_group(canopy::sitl::log::kSynthParams)) return usage_error("internal: parameter table rejected");
   std::vector<uint8_t> ring(ring_bytes);
   ulog::Logger logger;
   if (const auto r = logger.init(ring); !r)

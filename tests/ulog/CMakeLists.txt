@@ -15,3 +15,9 @@ foreach(_case foxglove_full foxglove_truncated kill9 file_size_limit failing_sin
   set_tests_properties(ulog_${_case} PROPERTIES LABELS ulog SKIP_RETURN_CODE 77 TIMEOUT 60)
 endforeach()
 set_tests_properties(ulog_foxglove_full ulog_foxglove_truncated ulog_kill9 PROPERTIES FIXTURES_REQUIRED ulog_npm)
+
+# The same writer built for the STM32F405 and run in QEMU; its streamed log read by @foxglove/ulog.
+add_test(NAME ulog_m4_qemu_foxglove COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/m4_qemu_log.sh ${CMAKE_BINARY_DIR}/bin
+         ${_ulog_npm} ${CMAKE_CURRENT_BINARY_DIR}/work/m4_qemu)
+set_tests_properties(ulog_m4_qemu_foxglove PROPERTIES LABELS ulog SKIP_RETURN_CODE 77 TIMEOUT 120
+                     FIXTURES_REQUIRED ulog_npm)
