@@ -225,6 +225,7 @@ Status<Error> Logger::add_from_profile(const StructDesc& desc, const void* lates
 Status<Error> Logger::add_info(const Info& info) {
   if (state() != State::kIdle) return unexpected(Error::kNotIdle);
   if (!name_ok(info.key) || info.value == nullptr) return unexpected(Error::kBadStruct);
+  if (bounded_strlen(info.value, kMaxTextBytes + 1) > kMaxTextBytes) return unexpected(Error::kTooLarge);
   if (info_count_ >= kMaxInfos) return unexpected(Error::kTooManySources);
   infos_[info_count_++] = info;
   return {};
@@ -445,6 +446,7 @@ void Logger::text(LogLevel level, uint64_t now_us, std::string_view message) {
   if (state() != State::kRunning) return;
   // LOGGING: uint8 log_level, uint64 timestamp, message.
   const std::size_t n = message.size() < kMaxTextBytes ? message.size() : kMaxTextBytes;
+  if (n < message.size()) stats_.truncated_texts++;
   uint8_t head[kMsgHeaderBytes + 1 + kTimestampBytes];
   put_header(head, MsgType::kLogging, 1 + kTimestampBytes + n);
   head[kMsgHeaderBytes] = static_cast<uint8_t>(level);

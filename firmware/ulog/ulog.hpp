@@ -168,6 +168,7 @@ struct Stats {
   uint64_t bytes_written = 0;      // bytes the sink accepted, header included
   uint32_t ring_peak = 0;          // highest ring fill seen, bytes
   uint32_t param_changes = 0;      // PARAMETER messages logged after the start
+  uint32_t truncated_texts = 0;    // text() messages cut to kMaxTextBytes
   Error stop_reason = Error::kNone;
 };
 
@@ -182,7 +183,7 @@ class Logger {
   // Every parameter is logged at start(); a change (store.generation() moving) is logged as a
   // PARAMETER message from tick(). The store must outlive the logger.
   void set_params(const params::ParamStore* store) { params_ = store; }
-  Status<Error> add_info(const Info& info);
+  Status<Error> add_info(const Info& info);   // value at most kMaxTextBytes, else kTooLarge
 
   // --- consumer ---
   // Writes the header and the definitions straight to `sink` (which must outlive the logging),
@@ -199,7 +200,7 @@ class Logger {
   // Samples every source that is due, logs parameter changes and a periodic SYNC. Bounded:
   // one pass over the sources (and over the parameters when they changed). No-op unless running.
   void tick(uint64_t now_us);
-  // A LOGGING message (mode change, failsafe, ...): truncated to kMaxTextBytes. Like tick(),
+  // A LOGGING message (mode change, failsafe, ...): cut to kMaxTextBytes (and counted). Like tick(),
   // a no-op unless running (nothing is kept from before start()).
   void text(LogLevel level, uint64_t now_us, std::string_view message);
 

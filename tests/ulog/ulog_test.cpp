@@ -257,6 +257,20 @@ TEST(UlogLogger, TextMessagesCarryLevelAndTimestamp) {
   FAIL() << "no LOGGING message";
 }
 
+TEST(UlogLogger, LongTextIsCutAndCountedAndLongInfoRefused) {
+  Rig rig;
+  const std::string long_value(ulog::kMaxTextBytes + 1, 'x');
+  EXPECT_EQ(rig.logger.add_info({"sys_name", long_value.c_str()}).error(), ulog::Error::kTooLarge);
+  ASSERT_TRUE(rig.logger.start(1'000'000, rig.sink));
+  rig.logger.text(ulog::LogLevel::kInfo, 1'000'001, long_value);
+  rig.logger.finish(1'100'000);
+  EXPECT_EQ(rig.logger.stats().truncated_texts, 1u);
+  for (const Msg& m : walk(rig.sink.bytes))
+    if (m.type == 'L') {
+      EXPECT_EQ(m.body.size(), 1 + 8 + ulog::kMaxTextBytes);
+    }
+}
+
 TEST(UlogLogger, SinkFailureStopsLoggingWithAReasonWhileTicksGoOn) {
   Rig rig;
   rig.sink.fail_after = 20'000;
