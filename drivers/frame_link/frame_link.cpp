@@ -141,7 +141,7 @@ void Receiver::poll(uint64_t now_us) {
 }
 
 void Receiver::feed(std::span<const uint8_t> bytes, uint64_t now_us) {
-  if (bytes.empty()) return;
+  if (bytes.empty() || expected_payload_ == 0) return;   // nothing, or not configured
   last_byte_us_ = now_us;
   std::size_t i = 0;
   while (i < bytes.size()) {   // every branch consumes at least one byte
@@ -174,7 +174,7 @@ void Receiver::feed(std::span<const uint8_t> bytes, uint64_t now_us) {
         const std::size_t n = std::min(expected_payload_ - payload_n_, bytes.size() - i);
         const std::span<const uint8_t> run = bytes.subspan(i, n);
         if (fill_ != kNone) {
-          std::copy(run.begin(), run.end(), slots_[fill_].bgr.begin() + static_cast<std::ptrdiff_t>(payload_n_));
+          std::copy(run.begin(), run.end(), slot(fill_).bgr.begin() + static_cast<std::ptrdiff_t>(payload_n_));
           crc_ = crc32_update(crc_, run);
         }
         payload_n_ += n;
@@ -211,7 +211,7 @@ void Receiver::header_complete() {
   payload_n_ = 0;
   // A free buffer: neither held by the reader nor holding the unread frame.
   fill_ = kNone;
-  for (uint8_t b = 0; b < kBuffers; ++b) {
+  for (uint8_t b = 1; b <= kBuffers; ++b) {
     if (b != held_ && b != ready_) {
       fill_ = b;
       break;
@@ -264,7 +264,7 @@ void Receiver::payload_complete(uint64_t now_us) {
   }
   have_sequence_ = true;
   last_sequence_ = pending_sequence_;
-  Slot& s = slots_[filled];
+  Slot& s = slot(filled);
   s.sequence = pending_sequence_;
   s.capture_us = pending_capture_us_;
   s.received_us = now_us;
@@ -278,7 +278,7 @@ void Receiver::payload_complete(uint64_t now_us) {
 bool Receiver::take(uint64_t now_us, Frame& out) {
   release();
   if (ready_ == kNone) return false;
-  const Slot& s = slots_[ready_];
+  const Slot& s = slot(ready_);
   if (now_us - s.received_us > config_.stale_after_us) {
     ready_ = kNone;
     counters_.stale_discards.bump();

@@ -123,6 +123,7 @@ class Receiver {
   Status<ConfigError> configure(const Config& config);
 
   // Bytes received by now_us, in order, in any split (one byte, a DMA burst, a whole frame).
+  // Ignored before a successful configure().
   void feed(std::span<const uint8_t> bytes, uint64_t now_us);
   // Call when time passes (e.g. a poll that found no bytes): drops a frame that got no byte
   // for more than byte_gap_us (kTruncated). feed() itself never times out: bytes that waited
@@ -149,9 +150,10 @@ class Receiver {
   const Config& config() const { return config_; }
 
  private:
-  enum class State : uint8_t { kHunt, kHeader, kPayload };
-  static constexpr uint8_t kNone = 0xFF;   // no buffer
-  static constexpr std::size_t kBuffers = 2;
+  // Every member starts at zero, so a static Receiver lives in .bss (not 24 KB of .data).
+  enum class State : uint8_t { kHunt = 0, kHeader, kPayload };
+  static constexpr uint8_t kNone = 0;   // no buffer; buffers are numbered 1..kBuffers
+  static constexpr uint8_t kBuffers = 2;
 
   void drop(Drop d);
   void header_complete();
@@ -159,14 +161,14 @@ class Receiver {
   void rescan_header();
   void restart_hunt();
 
-  Config config_{};
-  std::size_t expected_payload_ = kMaxPayloadBytes;
+  Config config_{0, 0, 0, 0};    // configure() first
+  std::size_t expected_payload_ = 0;
   State state_ = State::kHunt;
   std::size_t magic_matched_ = 0;
   std::array<uint8_t, kHeaderBytes> header_{};
   std::size_t header_n_ = 0;
   std::size_t payload_n_ = 0;
-  uint32_t crc_ = kCrcInit;
+  uint32_t crc_ = 0;
   uint32_t frame_crc_ = 0;
   uint8_t fill_ = kNone;                    // buffer being filled; kNone: skipping (overrun)
   uint64_t last_byte_us_ = 0;
@@ -178,6 +180,7 @@ class Receiver {
     uint64_t received_us;
   };
   std::array<Slot, kBuffers> slots_{};
+  Slot& slot(uint8_t b) { return slots_[b - 1u]; }
   uint8_t ready_ = kNone;                   // complete, not taken yet
   uint8_t held_ = kNone;                    // taken by the reader
 

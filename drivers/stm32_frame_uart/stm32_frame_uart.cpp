@@ -44,23 +44,23 @@ void FrameUart::push(uint8_t byte) {
 }
 
 void FrameUart::on_irq() {
+  // One byte per interrupt: the USART holds one, and a byte that arrives meanwhile keeps RXNE
+  // set, so the interrupt is taken again at once.
   constexpr uint32_t kAnyRx = usart::kSrRxne | usart::kSrOre | frame_uart::kSrFe | frame_uart::kSrNf;
-  for (uint32_t i = 0; i < kMaxRxPerIrq; ++i) {
-    const uint32_t sr = mmio_.read32(base_ + usart::kSr);
-    if (!(sr & kAnyRx)) return;
-    // Reading SR then DR clears ORE, FE and NF (RM0090 30.6.1).
-    const uint8_t byte = static_cast<uint8_t>(mmio_.read32(base_ + usart::kDr) & 0xFFu);
-    if (sr & (frame_uart::kSrFe | frame_uart::kSrNf)) {
-      line_errors_.bump();
-      pending_loss_ = true;
-    } else if (sr & usart::kSrRxne) {
-      push(byte);
-    }
-    // ORE: the byte in DR is good, the one after it was lost.
-    if (sr & usart::kSrOre) {
-      hw_overruns_.bump();
-      pending_loss_ = true;
-    }
+  const uint32_t sr = mmio_.read32(base_ + usart::kSr);
+  if (!(sr & kAnyRx)) return;
+  // Reading SR then DR clears ORE, FE and NF (RM0090 30.6.1).
+  const uint8_t byte = static_cast<uint8_t>(mmio_.read32(base_ + usart::kDr) & 0xFFu);
+  if (sr & (frame_uart::kSrFe | frame_uart::kSrNf)) {
+    line_errors_.bump();
+    pending_loss_ = true;
+  } else if (sr & usart::kSrRxne) {
+    push(byte);
+  }
+  // ORE: the byte in DR is good, the one after it was lost.
+  if (sr & usart::kSrOre) {
+    hw_overruns_.bump();
+    pending_loss_ = true;
   }
 }
 

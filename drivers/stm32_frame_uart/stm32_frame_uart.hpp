@@ -1,7 +1,7 @@
 // stm32_frame_uart: the camera co-processor link on an STM32 USART (MatekF405: USART3, RX PC11,
 // 2 Mbaud 8N1) as a hal::Camera. Owns the USART's receive registers, a fixed ring the receive
 // interrupt fills and the frame_link::Receiver the main loop feeds from it. Never allocates;
-// on_irq() reads at most kMaxRxPerIrq bytes, poll() moves at most kRingEntries. on_irq() is the
+// on_irq() takes one byte, poll() moves at most kRingEntries. on_irq() is the
 // only member safe to call from the USART interrupt; everything else runs in the main loop.
 // Bytes the hardware (ORE), the line (FE/NF) or a full ring lost are marked in the ring, so the
 // receiver drops exactly the frame they fell into (frame_link::Drop::kLostBytes).
@@ -37,7 +37,6 @@ class FrameUart final : public hal::Camera {
  public:
   // 5 ms of bytes at 2 Mbaud (200 bytes/ms): poll() must run at least every 5 ms.
   static constexpr std::size_t kRingEntries = 1024;
-  static constexpr uint32_t kMaxRxPerIrq = 16;
   static constexpr std::size_t kFeedChunk = 64;   // bytes handed to the receiver per call
 
   FrameUart(Mmio& mmio, uintptr_t base, const hal::Clock& clock)
@@ -49,7 +48,7 @@ class FrameUart final : public hal::Camera {
   Status<FrameUartError> init(uint32_t pclk_hz, uint32_t baud, const frame_link::Config& frames = {});
   uint32_t brr() const { return brr_; }
 
-  // USART interrupt: moves received bytes into the ring (also usable by polling).
+  // USART interrupt: moves the received byte into the ring and notes lost ones.
   void on_irq();
   // Main loop: feeds the ring's bytes to the receiver and lets it time out a stopped frame.
   void poll();

@@ -2,7 +2,9 @@
 // frame refused and counted by its reason.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cstdint>
+#include <new>
 #include <vector>
 
 #include "drivers/frame_link/frame_link.hpp"
@@ -324,6 +326,30 @@ TEST(FrameLinkReceiver, BadConfigurationIsRefusedAndChangesNothing) {
   EXPECT_EQ(r.configure(c).error(), ConfigError::kBadTime);
   EXPECT_EQ(r.config().width, 64);
   EXPECT_STREQ(to_string(Drop::kOverrun), "overrun");
+}
+
+TEST(FrameLinkReceiver, BeforeConfigureBytesAreIgnoredEvenAZeroSizedHeader) {
+  Receiver r;
+  std::vector<uint8_t> zero(kHeaderBytes, 0);
+  std::copy(kMagic.begin(), kMagic.end(), zero.begin());
+  zero[offset::kVersion] = kVersion;
+  zero[offset::kFormat] = kFormatBgr888;
+  reseal(zero);
+  r.feed(zero, kMs);   // width = height = payload = 0 must not be taken for a frame
+  r.feed(frame(1, 0, image(1)), kMs);
+  Frame out;
+  EXPECT_FALSE(r.take(kMs, out));
+  EXPECT_EQ(r.counters().accepted.value, 0u);
+}
+
+TEST(FrameLinkReceiver, ADefaultReceiverIsAllZeroBytesSoAStaticOneGoesToBss) {
+  // A non-zero member initialiser would put the whole object (24 KB) into .data: flash for
+  // its load image and a copy at boot.
+  alignas(Receiver) static unsigned char storage[sizeof(Receiver)];
+  std::fill(std::begin(storage), std::end(storage), 0xA5);
+  Receiver* r = new (storage) Receiver();   // value-initialised: padding zeroed, then members
+  EXPECT_TRUE(std::all_of(std::begin(storage), std::end(storage), [](unsigned char c) { return c == 0; }));
+  r->~Receiver();
 }
 
 TEST(FrameLinkReceiver, ASmallerConfiguredFrameSizeIsReceived) {
