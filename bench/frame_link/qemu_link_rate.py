@@ -1,0 +1,88 @@
+#!/usr/bin/python3
+"""Throughput of the camera link through QEMU's netduinoplus2 USART3 (what a HIL run, with the
+simulator playing the co-processor, can get): builds bench/frame_link/qemu_rx_main.cpp for the
+M4, boots it with USART3 on a loopback TCP socket, sends 4 encoded 64x64 frames as fast as the
+socket takes them and times until the board has accepted all 4.
+Needs arm-none-eabi-g++ and qemu-system-arm.
+  bench/frame_link/qemu_link_rate.py WORK_DIR [--icount N]"""
+import argparse, binascii, os, socket, struct, subprocess, sys, time
+
+FRAMES, W, H = 4, 64, 64
+
+
+def frame(seq, capture_us):
+    px = bytes((i * 31 + seq * 7) & 0xFF for i in range(W * H * 3))
+    head = b"CFRM" + struct.pack("<BBHHHIQI", 1, 1, W, H, 0, seq, capture_us, len(px))
+    return head + struct.pack("<I", binascii.crc32(head + px)) + px
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("work")
+    ap.add_argument("--icount", type=int, default=None, help="QEMU -icount shift (default: off)")
+    a = ap.parse_args()
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    os.makedirs(a.work, exist_ok=True)
+    elf = os.path.join(a.work, "frame_rx.elf")
+    subprocess.run(["arm-none-eabi-g++", "-std=c++20", "-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard",
+                    "-mfpu=fpv4-sp-d16", "-Os", "-fno-exceptions", "-fno-rtti", "-fno-threadsafe-statics",
+                    "-fno-use-cxa-atexit", "-DCANOPY_BOARD_PROVIDES_ASSERT",
+                    "-imacros", root + "/toolchains/arm-none-eabi-stdint.h", "-I" + root,
+                    "-T" + root + "/boards/matekf405/stm32f405.ld", "-nostartfiles", "--specs=nano.specs",
+                    root + "/boards/matekf405/startup.cpp", root + "/bench/frame_link/qemu_rx_main.cpp",
+                    root + "/drivers/frame_link/frame_link.cpp",
+                    root + "/drivers/stm32_frame_uart/stm32_frame_uart.cpp", "-o", elf],
+                   check=True, stderr=subprocess.DEVNULL)
+    lsock = socket.socket()
+    lsock.bind(("127.0.0.1", 0))
+    port = lsock.getsockname()[1]
+    lsock.close()
+    out = os.path.join(a.work, "uart1.txt")
+    cmd = ["qemu-system-arm", "-M", "netduinoplus2", "-nographic", "-monitor", "none",
+           "-serial", "file:" + out, "-serial", "null",
+           "-serial", "tcp:127.0.0.1:%d,server=on,wait=on" % port, "-kernel", elf]
+    if a.icount is not None:
+        cmd[1:1] = ["-icount", "shift=%d" % a.icount]
+    q = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        s = None
+        for _ in range(100):
+            try:
+                s = socket.create_connection(("127.0.0.1", port))
+                break
+            except OSError:
+                time.sleep(0.05)
+        if s is None:
+            sys.exit("QEMU did not open the USART3 socket")
+        deadline = time.time() + 10
+        while b"FRAMERX ready" not in open(out, "rb").read():
+            if time.time() > deadline:
+                sys.exit("the M4 program did not start")
+            time.sleep(0.01)
+        data = b"".join(frame(k + 1, 100000 * (k + 1)) for k in range(FRAMES))
+        t0 = time.time()
+        s.sendall(data)
+        deadline = t0 + 120
+        while True:
+            text = open(out, "rb").read().decode(errors="replace")
+            if "FRAMERX accepted" in text:
+                break
+            if time.time() > deadline:
+                sys.exit("not all frames accepted within 120 s: " + text)
+            time.sleep(0.005)
+        dt = time.time() - t0
+        line = text[text.index("FRAMERX accepted"):].split("\n")[0]
+        fields = line.split()
+        accepted, dropped = int(fields[2], 16), int(fields[4], 16)
+        print("QEMU %s: %d frames (%d bytes) through USART3 in %.2f s wall: %.0f bytes/s, %.1f frames/s; "
+              "accepted %d, dropped %d" % ("-icount shift=%d" % a.icount if a.icount is not None else "no icount",
+                                           FRAMES, len(data), dt, len(data) / dt, FRAMES / dt, accepted, dropped))
+        s.close()
+        return 0 if accepted == FRAMES and dropped == 0 else 1
+    finally:
+        q.kill()
+        q.wait()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
