@@ -1,9 +1,9 @@
-// libFuzzer target for frame_link::Receiver (not part of the CMake build; the fuzz preset picks
-// it up). The input is a script: each op byte chooses feeding the next bytes, letting time pass,
-// a take()/release(), a lost-bytes note, or a well-formed frame from the sender (so the fuzzer
-// reaches the payload and sequence paths that a CRC would otherwise guard). Traps when the
-// receiver breaks its contract: a frame of another size, a frame from the future, the same
-// frame twice, a sequence that does not rise within one fresh period, or counters that drift.
+// libFuzzer target for frame_link::Receiver (not part of the CMake build). The input is a
+// script: each op byte chooses feeding the next bytes, letting time pass, a take()/release(),
+// a lost-bytes note, or a well-formed frame from the sender (so the fuzzer reaches the payload
+// and sequence paths that the CRC would otherwise guard). Traps when the receiver breaks its
+// contract: a frame of another size, a stale frame handed over, a sequence that does not rise
+// within one fresh period, a wrong stale() answer, or more unread/discarded than accepted.
 //   clang++ -std=c++20 -g -O1 -fsanitize=fuzzer,address,undefined -I. \
 //     drivers/frame_link/frame_link_fuzz.cpp drivers/frame_link/frame_link.cpp \
 //     firmware/base/assert_host.cpp -o frame_link_fuzz && ./frame_link_fuzz -max_total_time=60
