@@ -3,9 +3,11 @@
 simulator playing the co-processor, can get): builds bench/frame_link/qemu_rx_main.cpp for the
 M4, boots it with USART3 on a loopback TCP socket, sends 4 encoded 64x64 frames as fast as the
 socket takes them and times until the board has accepted all 4.
-Needs arm-none-eabi-g++ and qemu-system-arm.
-  bench/frame_link/qemu_link_rate.py WORK_DIR [--icount N]"""
-import argparse, binascii, os, socket, struct, subprocess, sys, time
+--check (the ctest board_frame_link_qemu_usart3): 2 good frames with a corrupt one between
+them; passes when the board accepts the 2 and refuses the 1. Exit 77 (skip) when
+arm-none-eabi-g++ or qemu-system-arm is missing.
+  bench/frame_link/qemu_link_rate.py WORK_DIR [--icount N] [--check]"""
+import argparse, binascii, os, shutil, socket, struct, subprocess, sys, time
 
 FRAMES, W, H = 4, 64, 64
 
@@ -20,13 +22,19 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("work")
     ap.add_argument("--icount", type=int, default=None, help="QEMU -icount shift (default: off)")
+    ap.add_argument("--check", action="store_true", help="good, corrupt, good: 2 accepted, 1 refused")
     a = ap.parse_args()
+    for tool, pkg in (("arm-none-eabi-g++", "gcc-arm-none-eabi"), ("qemu-system-arm", "qemu-system-arm")):
+        if shutil.which(tool) is None:
+            print("SKIP: %s not found (Debian package %s)" % (tool, pkg))
+            return 77
+    good = 2 if a.check else FRAMES
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     os.makedirs(a.work, exist_ok=True)
     elf = os.path.join(a.work, "frame_rx.elf")
     subprocess.run(["arm-none-eabi-g++", "-std=c++20", "-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard",
                     "-mfpu=fpv4-sp-d16", "-Os", "-fno-exceptions", "-fno-rtti", "-fno-threadsafe-statics",
-                    "-fno-use-cxa-atexit", "-DCANOPY_BOARD_PROVIDES_ASSERT",
+                    "-fno-use-cxa-atexit", "-DCANOPY_BOARD_PROVIDES_ASSERT", "-DFRAMES=%d" % good,
                     "-imacros", root + "/toolchains/arm-none-eabi-stdint.h", "-I" + root,
                     "-T" + root + "/boards/matekf405/stm32f405.ld", "-nostartfiles", "--specs=nano.specs",
                     root + "/boards/matekf405/startup.cpp", root + "/bench/frame_link/qemu_rx_main.cpp",
@@ -59,16 +67,21 @@ def main():
             if time.time() > deadline:
                 sys.exit("the M4 program did not start")
             time.sleep(0.01)
-        data = b"".join(frame(k + 1, 100000 * (k + 1)) for k in range(FRAMES))
+        frames = [frame(k + 1, 100000 * (k + 1)) for k in range(good)]
+        if a.check:
+            bad = bytearray(frame(9, 0))
+            bad[5000] ^= 0x04   # one flipped payload bit
+            frames.insert(1, bytes(bad))
+        data = b"".join(frames)
         t0 = time.time()
         s.sendall(data)
-        deadline = t0 + 120
+        deadline = t0 + 90
         while True:
             text = open(out, "rb").read().decode(errors="replace")
-            if "FRAMERX accepted" in text:
+            if "FRAMERX accepted" in text and "\n" in text[text.index("FRAMERX accepted"):]:
                 break
             if time.time() > deadline:
-                sys.exit("not all frames accepted within 120 s: " + text)
+                sys.exit("not all frames accepted within 90 s: " + text)
             time.sleep(0.005)
         dt = time.time() - t0
         line = text[text.index("FRAMERX accepted"):].split("\n")[0]
@@ -76,9 +89,14 @@ def main():
         accepted, dropped = int(fields[2], 16), int(fields[4], 16)
         print("QEMU %s: %d frames (%d bytes) through USART3 in %.2f s wall: %.0f bytes/s, %.1f frames/s; "
               "accepted %d, dropped %d" % ("-icount shift=%d" % a.icount if a.icount is not None else "no icount",
-                                           FRAMES, len(data), dt, len(data) / dt, FRAMES / dt, accepted, dropped))
+                                           len(frames), len(data), dt, len(data) / dt, len(frames) / dt,
+                                           accepted, dropped))
         s.close()
-        return 0 if accepted == FRAMES and dropped == 0 else 1
+        want_dropped = 1 if a.check else 0
+        if accepted != good or dropped != want_dropped:
+            print("FAIL: expected %d accepted and %d refused" % (good, want_dropped))
+            return 1
+        return 0
     finally:
         q.kill()
         q.wait()

@@ -10,7 +10,10 @@
 namespace canopy { [[noreturn]] void assert_failed(const char*, int, const char*) { while (true) {} } }
 namespace {
 namespace fl = canopy::frame_link;
-constexpr uint32_t kFrames = 4;
+#ifndef FRAMES
+#define FRAMES 4
+#endif
+constexpr uint32_t kFrames = FRAMES;   // frames to accept before reporting
 constexpr uint32_t kLoopsPerPoll = 64;
 constexpr uintptr_t kUsart1 = 0x40011000;
 volatile uint32_t& reg(uintptr_t a) { return *reinterpret_cast<volatile uint32_t*>(a); }
