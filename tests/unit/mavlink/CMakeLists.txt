@@ -1,0 +1,1 @@
+canopy_test(mavlink_test SOURCES mavlink_test.cpp DEPS canopy::mavlink)
