@@ -11,7 +11,10 @@ CANOPY_PACKAGES=(
   python3 python3-torch python3-numpy
   valgrind tmux
   python3-matplotlib
+  nodejs dpkg-dev
 )
+# npm installs node-mavlink for the MAVLink interop test; some nodejs builds bundle it.
+command -v npm >/dev/null 2>&1 || CANOPY_PACKAGES+=(npm)
 
 canopy_install_deps() {
   local missing=()
