@@ -1,0 +1,5 @@
+# MAVLink link budget; results in docs/performance.md ("## MAVLink").
+add_executable(mavlink_budget mavlink_budget.cpp)
+target_include_directories(mavlink_budget PRIVATE ${CMAKE_SOURCE_DIR})
+target_compile_options(mavlink_budget PRIVATE ${CANOPY_WARNINGS})
+target_link_libraries(mavlink_budget PRIVATE canopy::mavlink)
