@@ -20,6 +20,10 @@ endif()
 
 include(cmake/Canopy.cmake)
 
+# canopy_version.hpp: the version and the --version/--help helper every tool's main includes.
+configure_file(cmake/canopy_version.hpp.in ${CMAKE_BINARY_DIR}/generated/canopy_version.hpp @ONLY)
+include_directories(${CMAKE_BINARY_DIR}/generated)
+
 if(CANOPY_HOST)
   enable_testing()
   find_package(Eigen3 3.4 REQUIRED NO_MODULE)
@@ -50,6 +54,8 @@ if(CANOPY_HOST)
   if(EXISTS ${CMAKE_SOURCE_DIR}/bench/CMakeLists.txt)
     add_subdirectory(bench)
   endif()
+  include(cmake/Install.cmake)
+  canopy_install_rules()
 else()
   add_subdirectory(boards/${CANOPY_BOARD})
   if(EXISTS ${CMAKE_SOURCE_DIR}/tests/board/${CANOPY_BOARD}/CMakeLists.txt)

@@ -9,6 +9,7 @@
 #include <cstring>
 #include <string>
 
+#include "canopy_version.hpp"
 #include "boards/sitl/sitl.hpp"
 #include "drivers/dronecan_node/dronecan_node.hpp"
 #include "drivers/socketcan/socketcan.hpp"
@@ -164,6 +165,7 @@ void print_summary(flight::FlightCore& core, const boards::sitl::DeadlineClock& 
 }  // namespace
 
 int main(int argc, char** argv) {
+  if (const int rc = canopy::tool_info_flags(argc, argv, "canopy-fw", nullptr); rc >= 0) return rc;
   const auto parsed = boards::sitl::parse_options(argc, argv);
   if (!parsed.ok) {
     std::fprintf(stderr, "canopy-fw: error: %s\n%s", parsed.error.c_str(), boards::sitl::usage());

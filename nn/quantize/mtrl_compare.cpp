@@ -7,22 +7,26 @@
 #include <cstdlib>
 #include <string>
 
+#include "canopy_version.hpp"
 #include "nn/quantize/quantize.hpp"
 
 namespace {
 
+constexpr const char* kUsage =
+    "usage: mtrl-compare --float float.mtrl --int8 int8.mtrl --data DIR [--frames N] [--json]\n"
+    "                    [--per-frame FILE.csv]\n"
+    "  --per-frame: one CSV line per frame (both models' outputs, errors in % of range)\n";
+
 int usage(const char* msg) {
   if (msg) std::fprintf(stderr, "mtrl-compare: %s\n", msg);
-  std::fprintf(stderr,
-               "usage: mtrl-compare --float float.mtrl --int8 int8.mtrl --data DIR [--frames N] [--json]\n"
-               "                    [--per-frame FILE.csv]\n"
-               "  --per-frame: one CSV line per frame (both models' outputs, errors in %% of range)\n");
+  std::fputs(kUsage, stderr);
   return 2;
 }
 
 }  // namespace
 
 int main(int argc, char** argv) {
+  if (const int rc = canopy::tool_info_flags(argc, argv, "mtrl-compare", kUsage); rc >= 0) return rc;
   using namespace canopy::nn;
   std::string fpath, qpath, data, per_frame;
   long frames = 0;

@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 #include <string>
 
+#include "canopy_version.hpp"
 #include "nn/quantize/quantize.hpp"
 
 namespace {
@@ -23,9 +24,7 @@ constexpr double kDefaultEqualize = 16.0;  // largest per-channel factor of rang
 // calibrated range of some equalised channels; 1.25 covered 2,000 of them).
 constexpr double kDefaultHeadroom = 1.25;
 
-int usage(const char* msg) {
-  if (msg) std::fprintf(stderr, "mtrl-quantize: %s\n", msg);
-  std::fprintf(stderr,
+constexpr const char* kUsage =
                "usage: mtrl-quantize --model float.mtrl --calib DIR --frames N [--percentile P]\n"
                "                     --out int8.mtrl [--ranges ranges.json] [--no-bias-correction]\n"
                "                     [--rounding nearest|gptq] [--stats-frames K]\n"
@@ -45,7 +44,11 @@ int usage(const char* msg) {
                "  leaves fc3 (the heads' input) unscaled.\n"
                "  --headroom H: every activation range's max times H (default 1.25 with min/max\n"
                "  ranges, 1 with --percentile). --write-float: the float\n"
-               "  model actually quantised (equalised).\n");
+               "  model actually quantised (equalised).\n";
+
+int usage(const char* msg) {
+  if (msg) std::fprintf(stderr, "mtrl-quantize: %s\n", msg);
+  std::fputs(kUsage, stderr);
   return 2;
 }
 
@@ -58,6 +61,7 @@ bool parse_positive(const char* s, long& v) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  if (const int rc = canopy::tool_info_flags(argc, argv, "mtrl-quantize", kUsage); rc >= 0) return rc;
   std::string model_path, calib, out_path, ranges_path;
   long frames = 0;
   double percentile = 0.0;

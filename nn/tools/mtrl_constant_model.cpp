@@ -9,6 +9,7 @@
 #include <string>
 #include <vector>
 
+#include "canopy_version.hpp"
 #include "nn/tools/tools.hpp"
 
 using namespace canopy::nn;
@@ -24,11 +25,10 @@ constexpr int32_t kReluZeroPoint = -128;               // real 0 at the bottom o
 constexpr double kQuatNormTolerance = 1e-3;            // as docs/dataset.md's labels
 constexpr std::array<float, kOutputCount> kForward = {0.05f, 0.0f, 0.0f, 1.0f, 0.0f, 0.0f, 0.0f};
 
+constexpr const char* kUsage =
+    "usage: mtrl-constant-model --preset paper|f405 --out FILE [--values x,y,z,qw,qx,qy,qz]   (default 0.05,0,0,1,0,0,0)\n";
 int usage(const std::string& msg) {
-  std::fprintf(stderr,
-               "mtrl-constant-model: %s\nusage: mtrl-constant-model --preset paper|f405 --out FILE "
-               "[--values x,y,z,qw,qx,qy,qz]   (default 0.05,0,0,1,0,0,0)\n",
-               msg.c_str());
+  std::fprintf(stderr, "mtrl-constant-model: %s\n%s", msg.c_str(), kUsage);
   return 2;
 }
 
@@ -105,6 +105,7 @@ tools::Int8Model constant_model(const Preset& p, const std::array<float, kOutput
 }  // namespace
 
 int main(int argc, char** argv) {
+  if (const int rc = canopy::tool_info_flags(argc, argv, "mtrl-constant-model", kUsage); rc >= 0) return rc;
   const Preset* preset = nullptr;
   std::string out;
   std::array<float, kOutputCount> values = kForward;

@@ -4,19 +4,21 @@
 #include <cstring>
 #include <string>
 
+#include "canopy_version.hpp"
 #include "nn/tools/tools.hpp"
 
 namespace {
+constexpr const char* kUsage =
+    "usage: mtrl-describe [--preset NAME] [--json | --markdown]\n"
+    "presets: paper, f405 (default: all; --markdown always lists all)\n";
 int usage(const char* msg) {
-  std::fprintf(stderr,
-               "mtrl-describe: %s\nusage: mtrl-describe [--preset NAME] [--json | --markdown]\n"
-               "presets: paper, f405 (default: all; --markdown always lists all)\n",
-               msg);
+  std::fprintf(stderr, "mtrl-describe: %s\n%s", msg, kUsage);
   return 2;
 }
 }  // namespace
 
 int main(int argc, char** argv) {
+  if (const int rc = canopy::tool_info_flags(argc, argv, "mtrl-describe", kUsage); rc >= 0) return rc;
   using namespace canopy::nn;
   const Preset* preset = nullptr;
   bool json = false;

@@ -3,14 +3,15 @@
 #include <cstdio>
 #include <string>
 
+#include "canopy_version.hpp"
 #include "nn/tools/tools.hpp"
 
 using namespace canopy::nn;
 
 namespace {
+constexpr const char* kUsage = "usage: mtrl-embed --model FILE --out HEADER.hpp [--name Name]\n";
 int usage(const std::string& msg) {
-  std::fprintf(stderr, "mtrl-embed: %s\nusage: mtrl-embed --model FILE --out HEADER.hpp [--name Name]\n",
-               msg.c_str());
+  std::fprintf(stderr, "mtrl-embed: %s\n%s", msg.c_str(), kUsage);
   return 2;
 }
 bool valid_identifier(const std::string& s) {
@@ -24,6 +25,7 @@ bool valid_identifier(const std::string& s) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  if (const int rc = canopy::tool_info_flags(argc, argv, "mtrl-embed", kUsage); rc >= 0) return rc;
   std::string model;
   std::string out;
   std::string name = "Model";

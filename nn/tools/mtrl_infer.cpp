@@ -12,17 +12,18 @@
 #include <string>
 #include <vector>
 
+#include "canopy_version.hpp"
 #include "nn/tools/tools.hpp"
 
 using namespace canopy::nn;
 
 namespace {
 
+constexpr const char* kUsage =
+    "usage: mtrl-infer --model FILE --image FRAME.ppm [--json] [--engine optimised|reference] [--dump DIR]\n";
+
 int usage(const std::string& msg) {
-  std::fprintf(stderr,
-               "mtrl-infer: %s\nusage: mtrl-infer --model FILE --image FRAME.ppm [--json] "
-               "[--engine optimised|reference] [--dump DIR]\n",
-               msg.c_str());
+  std::fprintf(stderr, "mtrl-infer: %s\n%s", msg.c_str(), kUsage);
   return 2;
 }
 
@@ -143,6 +144,7 @@ struct Dumper {
 }  // namespace
 
 int main(int argc, char** argv) {
+  if (const int rc = canopy::tool_info_flags(argc, argv, "mtrl-infer", kUsage); rc >= 0) return rc;
   std::string model_path;
   std::string image_path;
   std::string dump_dir;

@@ -5,21 +5,21 @@
 #include <cstdlib>
 #include <string>
 
+#include "canopy_version.hpp"
 #include "nn/tools/tools.hpp"
 
 using namespace canopy::nn;
 
 namespace {
+constexpr const char* kUsage = "usage: mtrl-random-model --preset paper|f405 --kind float|int8 [--seed N] --out FILE\n";
 int usage(const std::string& msg) {
-  std::fprintf(stderr,
-               "mtrl-random-model: %s\nusage: mtrl-random-model --preset paper|f405 --kind float|int8 "
-               "[--seed N] --out FILE\n",
-               msg.c_str());
+  std::fprintf(stderr, "mtrl-random-model: %s\n%s", msg.c_str(), kUsage);
   return 2;
 }
 }  // namespace
 
 int main(int argc, char** argv) {
+  if (const int rc = canopy::tool_info_flags(argc, argv, "mtrl-random-model", kUsage); rc >= 0) return rc;
   const Preset* preset = nullptr;
   std::string kind;
   std::string out;

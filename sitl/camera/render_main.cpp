@@ -7,9 +7,14 @@
 #include <string>
 #include <vector>
 
+#include "canopy_version.hpp"
 #include "sitl/camera/camera.hpp"
 
 namespace {
+
+constexpr const char* kUsage =
+    "usage: canopy-render --env forest|hill-forest|understorey|mountain|plain [--seed S] [--size WxH]\n"
+    "         [--north N] [--east E] [--agl H] [--yaw DEG] [--pitch DEG] [--hfov DEG] --out FILE.ppm\n";
 
 int fail(const std::string& msg) {
   std::fprintf(stderr, "canopy-render: %s\n", msg.c_str());
@@ -25,6 +30,7 @@ bool parse_double(const std::string& s, double& out) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  if (const int rc = canopy::tool_info_flags(argc, argv, "canopy-render", kUsage); rc >= 0) return rc;
   using namespace canopy::sitl;
   std::string env_name, out;
   double seed = 1, north = 0, east = 0, agl = 2.0, yaw = 0, pitch_body = 0;

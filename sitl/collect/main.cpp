@@ -6,9 +6,11 @@
 #include <string>
 #include <vector>
 
+#include "canopy_version.hpp"
 #include "sitl/collect/collect.hpp"
 
 int main(int argc, char** argv) {
+  if (const int rc = canopy::tool_info_flags(argc, argv, "canopy-collect", nullptr); rc >= 0) return rc;
   using namespace canopy::sitl;
   std::vector<std::string> args(argv + 1, argv + argc);
   const collect::ParseResult parsed = collect::parse_args(args);

@@ -19,8 +19,9 @@ bool is_file(const std::string& path);
 bool is_executable(const std::string& path);
 // The running executable's directory (/proc/self/exe), "." when unknown.
 std::string self_dir();
-// `rel` (a repo-relative folder) under self_dir() and the four directories above it (bin/ ->
-// build/<preset>/ -> build/ -> repo), then under the source tree it was built from.
+// `rel` (a repo-relative folder) under <self_dir()>/../share/canopy (an installed tree), under
+// self_dir() and the four directories above it (bin/ -> build/<preset>/ -> build/ -> repo), then
+// under the source tree it was built from.
 std::vector<std::string> tree_dirs(const std::string& rel);
 // Model folders in search order: $CANOPY_MODEL_DIR (when set), then tree_dirs("nn/models").
 std::vector<std::string> model_dirs();

@@ -32,7 +32,7 @@ std::string self_dir() {
 }
 
 std::vector<std::string> tree_dirs(const std::string& rel) {
-  std::vector<std::string> dirs;
+  std::vector<std::string> dirs{self_dir() + "/../share/canopy/" + rel};   // installed: <prefix>/bin
   std::string up = self_dir();
   for (int i = 0; i < kTreeSearchLevels; ++i) {
     dirs.push_back(up + "/" + rel);

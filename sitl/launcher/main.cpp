@@ -5,6 +5,7 @@
 #include <string>
 #include <vector>
 
+#include "canopy_version.hpp"
 #include "sitl/launcher/launcher.hpp"
 
 namespace {
@@ -34,6 +35,7 @@ int usage_error(const std::string& msg) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  if (const int rc = canopy::tool_info_flags(argc, argv, "canopy", nullptr); rc >= 0) return rc;
   using namespace canopy::sitl::launcher;
   if (argc < 2 || std::strcmp(argv[1], "--help") == 0 || std::strcmp(argv[1], "-h") == 0) {
     std::fputs(kUsage, argc < 2 ? stderr : stdout);
