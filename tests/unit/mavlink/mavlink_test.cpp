@@ -248,6 +248,28 @@ TEST(MavlinkParser, FindsAFrameThatStartsInsideARejectedCandidate) {
   }
 }
 
+TEST(MavlinkParser, RandomGarbageNeverHidesAValidFrame) {
+  // Garbage rich in STX bytes (a third of them 0xFD or 0xFE) before every frame: the parser must
+  // still deliver each frame, in order, whatever partial candidate the garbage left open.
+  std::mt19937 rng(2222);
+  mav::Parser p;
+  std::vector<uint8_t> seqs, want;
+  Bytes stream;
+  for (int i = 0; i < 300; ++i) {
+    const std::size_t n = rng() % 40;
+    for (std::size_t k = 0; k < n; ++k) {
+      const auto r = static_cast<uint32_t>(rng());
+      stream.push_back(r % 3 == 0 ? (r & 8 ? mav::kStxV2 : mav::kStxV1) : static_cast<uint8_t>(r >> 8));
+    }
+    const Bytes f = encode(sample_heartbeat(), {static_cast<uint8_t>(i), 1, 1});
+    stream.insert(stream.end(), f.begin(), f.end());
+    want.push_back(static_cast<uint8_t>(i));
+  }
+  for (const mav::Frame& f : parse(p, stream)) seqs.push_back(f.seq);
+  EXPECT_EQ(seqs, want);
+  EXPECT_EQ(p.stats().frames.value, 300u);
+}
+
 TEST(MavlinkParser, FramesSplitAcrossPushesAndBackToBack) {
   Bytes stream;
   for (int i = 0; i < 5; ++i) {
