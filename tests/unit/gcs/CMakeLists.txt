@@ -1,0 +1,1 @@
+canopy_test(gcs_test SOURCES gcs_test.cpp DEPS canopy::gcs)
