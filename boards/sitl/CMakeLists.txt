@@ -3,9 +3,9 @@ canopy_host_library(board_sitl SOURCES sitl_board.cpp
   DEPS canopy::hal canopy::sitl_camera_link canopy::nn_engine canopy::nn_format)
 target_compile_options(canopy_board_sitl PRIVATE -fno-rtti)
 
-add_executable(canopy-fw main.cpp)
+add_executable(canopy-fw main.cpp mavlink_port.cpp)
 # Same discipline as the firmware modules it links (their classes carry no RTTI).
 target_compile_options(canopy-fw PRIVATE ${CANOPY_WARNINGS} -fno-exceptions -fno-rtti)
 target_link_libraries(canopy-fw PRIVATE canopy::board_sitl canopy::flight canopy::dronecan_node
-                      canopy::socketcan)
+                      canopy::socketcan canopy::gcs canopy::udp)
 canopy_test(board_sitl_camera_test SOURCES slot_camera_test.cpp DEPS canopy::board_sitl)

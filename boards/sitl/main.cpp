@@ -10,6 +10,7 @@
 #include <string>
 
 #include "canopy_version.hpp"
+#include "boards/sitl/mavlink_port.hpp"
 #include "boards/sitl/sitl.hpp"
 #include "drivers/dronecan_node/dronecan_node.hpp"
 #include "drivers/socketcan/socketcan.hpp"
@@ -335,6 +336,22 @@ int main(int argc, char** argv) {
   board.node = &node;
   core.add_command("bus", "bus and DroneCAN counters per message and reason", cmd_bus, &board);
   core.add_command("esc", "last RawCommand and ESC status per motor", cmd_esc, &board);
+  static boards::sitl::MavlinkPort mavlink(core.params());
+  if (!opt.mavlink.empty()) {
+    if (!mavlink.open(opt.mavlink, msg)) {
+      std::fprintf(stderr, "canopy-fw: error: %s\n", msg.c_str());
+      return kExitBadFlags;
+    }
+    std::fprintf(stderr, "canopy-fw: %s\n", msg.c_str());
+    mavlink.link().set_write_guard(
+        [](void* c) { return static_cast<flight::FlightCore*>(c)->vehicle().outputs().armed() ? "vehicle is armed" : nullptr; },
+        &core);
+  }
+  auto pump_mavlink = [&] {
+    const vehicle::Outputs& o = core.vehicle().outputs();
+    mavlink.pump({o.armed(), static_cast<uint32_t>(o.mode), o.armed() ? mavlink::kMavStateActive : mavlink::kMavStateStandby},
+                 steady.now_us());
+  };
 
   struct sigaction sa{};
   sa.sa_handler = on_signal;
@@ -385,6 +402,7 @@ int main(int argc, char** argv) {
       camera_said_open = true;   // opened here or by the first step that asked for a frame
       std::fprintf(stderr, "canopy-fw: camera slot %s opened\n", opt.camera_name.c_str());
     }
+    pump_mavlink();
     if (!bus->wait_readable(kIdleWaitUs)) {
       core.poll_cli();
       if (board.steps == 0 && ++idle_waits % kIdleAnnouncePeriod == 0) node.publish_node_status();
@@ -473,6 +491,7 @@ int main(int argc, char** argv) {
                node.rx_stats().total_rejected(), s.accepted_count(dronecan_node::Input::kImu));
   netlog.flush();
   print_summary(core, clock);
+  mavlink.print_summary();
   if (have_camera) {
     const auto& cr = camera.reader();
     std::fprintf(stderr, "canopy-fw: camera slot %s: last frame %llu, torn_reads=%llu overrun_reads=%llu\n",

@@ -40,6 +40,7 @@ struct Options {
   uint64_t network_slice_macs = 0; // --network-slice-macs N (0: kDefaultSliceMacs)
   double cpu_scale = 1.0;          // --cpu-scale X (firmware time per host CPU time)
   std::vector<std::pair<std::string, std::string>> sets;   // --set NAME=VALUE, in order
+  std::string mavlink;             // --mavlink udp:... (empty or "off": no MAVLink port)
   bool help = false;
 };
 

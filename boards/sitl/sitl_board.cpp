@@ -59,7 +59,7 @@ const char* usage() {
   return "usage: canopy-fw --bus vcan0|local:NAME [--console stdio|unix:PATH|none]\n"
          "                 [--params FILE] [--loop-rate HZ] [--camera NAME] [--model FILE]\n"
          "                 [--network-log FILE] [--network-slice-macs N] [--cpu-scale X]\n"
-         "                 [--set NAME=VALUE]... [--help]\n"
+         "                 [--set NAME=VALUE]... [--mavlink udp:PORT[:HOST:PORT]|off] [--help]\n"
          "  --bus        CAN bus to join as DroneCAN node 1 (kernel SocketCAN interface or\n"
          "               the userspace shared-memory bus local:NAME); required, printed at start\n"
          "  --console    where the CLI lives: stdio (default), unix:PATH (a Unix stream\n"
@@ -74,6 +74,8 @@ const char* usage() {
          "  --cpu-scale  firmware time charged per host CPU time for deadlines (default 1)\n"
          "  --set        set a parameter at start, after --params is loaded (not saved);\n"
          "               repeatable; a bad name or value is an error, e.g. --set auto_fence=40\n"
+         "  --mavlink    MAVLink v2 over UDP: bind PORT, send to HOST:PORT (default 127.0.0.1:14550);\n"
+         "               heartbeat and parameter protocol (docs/mavlink.md); default off\n"
          "Lockstep: the clock is the latest RawIMU timestamp, pushed later when the firmware's\n"
          "own CPU time overran the step; after each RawIMU the firmware runs everything due\n"
          "and publishes one esc.RawCommand.\n";
@@ -101,7 +103,7 @@ ParseResult parse_options(int argc, const char* const* argv) {
     const bool known = name == "--bus" || name == "--console" || name == "--params" ||
                        name == "--loop-rate" || name == "--camera" || name == "--model" ||
                        name == "--network-log" || name == "--network-slice-macs" ||
-                       name == "--cpu-scale" || name == "--set";
+                       name == "--cpu-scale" || name == "--set" || name == "--mavlink";
     if (!known) {
       r.error = "unknown flag '" + flag + "'";
       return r;
@@ -156,6 +158,8 @@ ParseResult parse_options(int argc, const char* const* argv) {
       r.options.camera_name = value;
     } else if (name == "--model") {
       r.options.model_file = value;
+    } else if (name == "--mavlink") {
+      r.options.mavlink = value == "off" ? std::string() : value;
     } else if (name == "--network-log") {
       r.options.network_log = value;
     } else if (name == "--network-slice-macs") {

@@ -1,0 +1,1 @@
+canopy_test(udp_test SOURCES udp_test.cpp DEPS canopy::udp)
