@@ -246,6 +246,14 @@ int main(int argc, char** argv) {
   } else {
     std::fprintf(stderr, "canopy-fw: no --model: autonomous mode holds (no network)\n");
   }
+  static boards::sitl::MavlinkPort mavlink;   // before the bus too: a bad spec leaves nothing
+  if (!opt.mavlink.empty()) {
+    if (!mavlink.open(opt.mavlink, msg)) {
+      std::fprintf(stderr, "canopy-fw: error: %s\n", msg.c_str());
+      return kExitBadFlags;
+    }
+    std::fprintf(stderr, "canopy-fw: %s\n", msg.c_str());
+  }
   // The bus after the model: a bad model file leaves no bus segment behind.
   auto bus_or = socketcan::open_bus(opt.bus);
   if (!bus_or) {
@@ -336,14 +344,8 @@ int main(int argc, char** argv) {
   board.node = &node;
   core.add_command("bus", "bus and DroneCAN counters per message and reason", cmd_bus, &board);
   core.add_command("esc", "last RawCommand and ESC status per motor", cmd_esc, &board);
-  static boards::sitl::MavlinkPort mavlink(core.params());
-  if (!opt.mavlink.empty()) {
-    if (!mavlink.open(opt.mavlink, msg)) {
-      std::fprintf(stderr, "canopy-fw: error: %s\n", msg.c_str());
-      return kExitBadFlags;
-    }
-    std::fprintf(stderr, "canopy-fw: %s\n", msg.c_str());
-    mavlink.link().set_write_guard(
+  if (mavlink.is_open()) {
+    mavlink.attach(core.params()).set_write_guard(
         [](void* c) { return static_cast<flight::FlightCore*>(c)->vehicle().outputs().armed() ? "vehicle is armed" : nullptr; },
         &core);
   }

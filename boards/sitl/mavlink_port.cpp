@@ -22,24 +22,24 @@ bool MavlinkPort::open(const std::string& spec, std::string& msg) {
 }
 
 void MavlinkPort::pump(const gcs::VehicleState& v, uint64_t now_us) {
-  if (!ep_.is_open() || (pumped_ && now_us - last_pump_us_ < kPumpPeriodUs)) return;
+  if (!ep_.is_open() || !link_ || (pumped_ && now_us - last_pump_us_ < kPumpPeriodUs)) return;
   pumped_ = true;
   last_pump_us_ = now_us;
   std::array<uint8_t, udp::kMaxDatagram> buf{};
   for (int i = 0; i < kMaxDatagramsPerPump; ++i) {
     const std::size_t n = ep_.receive(buf);
     if (n == 0) break;
-    link_.receive(std::span<const uint8_t>(buf.data(), n), now_us);
-    link_.end_of_input();
+    link_->receive(std::span<const uint8_t>(buf.data(), n), now_us);
+    link_->end_of_input();
   }
-  link_.update(v, now_us);
-  for (auto f = link_.next_frame(); !f.empty(); f = link_.next_frame()) ep_.send(f);
+  link_->update(v, now_us);
+  for (auto f = link_->next_frame(); !f.empty(); f = link_->next_frame()) ep_.send(f);
 }
 
 void MavlinkPort::print_summary() const {
-  if (!ep_.is_open()) return;
-  const gcs::Stats& s = link_.stats();
-  const mavlink::ParserStats& p = link_.parser_stats();
+  if (!ep_.is_open() || !link_) return;
+  const gcs::Stats& s = link_->stats();
+  const mavlink::ParserStats& p = link_->parser_stats();
   std::fprintf(stderr,
                "canopy-fw: mavlink frames_in=%u heartbeats=%u param_values=%u sets_accepted=%u "
                "sets_refused=%u unknown_params=%u not_for_us=%u ignored=%u queue_full=%u "

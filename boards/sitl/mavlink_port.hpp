@@ -4,6 +4,7 @@
 #pragma once
 
 #include <cstdint>
+#include <optional>
 #include <string>
 
 #include "drivers/udp/udp.hpp"
@@ -16,11 +17,12 @@ class MavlinkPort {
   static constexpr uint64_t kPumpPeriodUs = 5'000;        // wall time between socket polls
   static constexpr int kMaxDatagramsPerPump = 32;
 
-  explicit MavlinkPort(params::ParamStore& store) : link_(store, {}) {}
-  // "udp:BIND_PORT[:REMOTE_HOST:REMOTE_PORT]"; `msg` says what was opened or why not.
+  // "udp:BIND_PORT[:REMOTE_HOST:REMOTE_PORT]"; `msg` says what was opened or why not. Called
+  // before the bus is joined, so a bad spec or a busy port leaves nothing behind.
   bool open(const std::string& spec, std::string& msg);
   bool is_open() const { return ep_.is_open(); }
-  gcs::Link& link() { return link_; }
+  // The parameter store the link serves (the flight core's, once it exists).
+  gcs::Link& attach(params::ParamStore& store) { return link_.emplace(store, gcs::Config{}); }
   // Receives what waits (bounded), updates the link and sends its frames; at most once per
   // kPumpPeriodUs of `now_us` (wall clock), so calling it every step costs nothing extra.
   void pump(const gcs::VehicleState& v, uint64_t now_us);
@@ -29,7 +31,7 @@ class MavlinkPort {
 
  private:
   udp::Endpoint ep_;
-  gcs::Link link_;
+  std::optional<gcs::Link> link_;
   bool pumped_ = false;
   uint64_t last_pump_us_ = 0;
   std::string describe_;

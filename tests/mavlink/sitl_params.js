@@ -131,6 +131,7 @@ function freePort() {
     check(Math.abs(kept.data.paramValue - 0.35) < 1e-6, `refused set answered ${kept.data.paramValue}, not the old 0.35`);
     const why = await waitFor((f) => f.name === 'STATUSTEXT', 5000, 'STATUSTEXT for the refusal');
     check(why.data.text.includes('rate_expo'), `refusal STATUSTEXT: ${why.data.text}`);
+    console.log(`refusal: ${why.data.text}`);
 
     set('no_such_param', 1, REAL32);
     const unknown = await waitFor((f) => f.name === 'STATUSTEXT', 5000, 'STATUSTEXT for an unknown name');
