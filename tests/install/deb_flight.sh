@@ -1,11 +1,14 @@
 #!/bin/bash
 # The Debian package as a user gets it: cpack -G DEB, unpack with dpkg-deb -x into a temp prefix,
 # then from there every tool answers --version and --help with exit 0, the hover mission flies,
-# and an autonomous flight finds its network under <prefix>/share/canopy (not in the source tree).
-#   deb_flight.sh BUILD_DIR WORK_DIR
+# an autonomous flight finds its network under <prefix>/share/canopy (not in the source tree),
+# and a MAVLink session (node-mavlink) talks to the packaged canopy-fw.
+#   deb_flight.sh SOURCE_DIR BUILD_DIR WORK_DIR NPM_DIR
 set -euo pipefail
-build=$1
-work=$2
+src=$1
+build=$2
+work=$3
+npm=$4
 for c in cpack dpkg-deb /usr/bin/python3; do
   if ! command -v "$c" >/dev/null 2>&1; then
     echo "skipped: $c is missing (cmake, dpkg and python3 packages)"
@@ -75,4 +78,14 @@ for p in problems: print("FAIL:", p)
 print(f"hover: {hover['sim_time_s']:.1f} s simulated, drift {steps['hold 30'].get('drift_m')} m; network: {model}")
 sys.exit(1 if problems else 0)
 PY
+# A MAVLink session with the packaged canopy-fw: node-mavlink as the ground station (the test
+# of tests/mavlink, sharing its npm folder; skipped with the reason when npm cannot provide it).
+mavlink_rc=0
+"$src/tests/mavlink/node_interop.sh" sitl_params.js "$npm" "$prefix/bin/canopy-fw" >"$work/mavlink.log" 2>&1 ||
+  mavlink_rc=$?
+case $mavlink_rc in
+  0) echo "mavlink session with the packaged canopy-fw: $(tail -n 1 "$work/mavlink.log")" ;;
+  77) echo "mavlink session skipped: $(head -n 1 "$work/mavlink.log")" ;;
+  *) tail -n 20 "$work/mavlink.log"; fail "mavlink session with the packaged canopy-fw" ;;
+esac
 echo "1 passed, 0 failed"
