@@ -51,14 +51,17 @@ TEST(UdpSpec, BadSpecsNameTheProblem) {
 
 TEST(UdpEndpoint, TwoEndpointsExchangeDatagramsOverLoopback) {
   udp::ErrorText why{};
-  // Ports from the test's pid keep parallel runs apart.
-  const auto base = static_cast<unsigned>(20000 + (::getpid() % 20000));
-  const auto a = udp::parse_spec("udp:" + std::to_string(base) + ":127.0.0.1:" + std::to_string(base + 1), why);
-  const auto b = udp::parse_spec("udp:" + std::to_string(base + 1) + ":127.0.0.1:" + std::to_string(base), why);
-  ASSERT_TRUE(a && b) << why.data();
+  // Ports from the test's pid keep parallel runs apart; a pair some other socket holds is skipped.
   udp::Endpoint ea, eb;
-  ASSERT_TRUE(ea.open(*a, why)) << why.data();
-  ASSERT_TRUE(eb.open(*b, why)) << why.data();
+  unsigned base = 0;
+  for (unsigned k = 0; k < 32 && !eb.is_open(); ++k) {
+    base = 20000 + static_cast<unsigned>((::getpid() * 7 + k * 2) % 20000);
+    const auto a = udp::parse_spec("udp:" + std::to_string(base) + ":127.0.0.1:" + std::to_string(base + 1), why);
+    const auto b = udp::parse_spec("udp:" + std::to_string(base + 1) + ":127.0.0.1:" + std::to_string(base), why);
+    ASSERT_TRUE(a && b) << why.data();
+    if (ea.open(*a, why) && !eb.open(*b, why)) ea.close();
+  }
+  ASSERT_TRUE(ea.is_open() && eb.is_open()) << why.data();
   std::array<uint8_t, 64> buf{};
   EXPECT_EQ(eb.receive(buf), 0u);   // nothing yet: does not block
   const uint8_t msg[] = {0xFD, 1, 2, 3};
@@ -69,7 +72,9 @@ TEST(UdpEndpoint, TwoEndpointsExchangeDatagramsOverLoopback) {
   EXPECT_EQ(buf[0], 0xFD);
   EXPECT_EQ(buf[3], 3);
   // The same port twice is refused with the address named.
+  const auto again_spec = udp::parse_spec("udp:" + std::to_string(base), why);
+  ASSERT_TRUE(again_spec) << why.data();
   udp::Endpoint again;
-  EXPECT_FALSE(again.open(*a, why));
+  EXPECT_FALSE(again.open(*again_spec, why));
   EXPECT_NE(std::string(why.data()).find(std::to_string(base)), std::string::npos) << why.data();
 }
