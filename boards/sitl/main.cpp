@@ -163,6 +163,11 @@ void print_summary(flight::FlightCore& core, const boards::sitl::DeadlineClock& 
   std::fprintf(stderr, " fence_turns=%u hold_reason=\"%s\"\n", ns.fence_turns, ns.hold_reason);
 }
 
+// MAVLink PARAM_SET is refused while armed, as the CLI's `set` is.
+const char* refuse_while_armed(void* core) {
+  return static_cast<flight::FlightCore*>(core)->vehicle().outputs().armed() ? "vehicle is armed" : nullptr;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -344,15 +349,11 @@ int main(int argc, char** argv) {
   board.node = &node;
   core.add_command("bus", "bus and DroneCAN counters per message and reason", cmd_bus, &board);
   core.add_command("esc", "last RawCommand and ESC status per motor", cmd_esc, &board);
-  if (mavlink.is_open()) {
-    mavlink.attach(core.params()).set_write_guard(
-        [](void* c) { return static_cast<flight::FlightCore*>(c)->vehicle().outputs().armed() ? "vehicle is armed" : nullptr; },
-        &core);
-  }
+  if (mavlink.is_open()) mavlink.attach(core.params()).set_write_guard(refuse_while_armed, &core);
   auto pump_mavlink = [&] {
     const vehicle::Outputs& o = core.vehicle().outputs();
-    mavlink.pump({o.armed(), static_cast<uint32_t>(o.mode), o.armed() ? mavlink::kMavStateActive : mavlink::kMavStateStandby},
-                 steady.now_us());
+    const uint8_t status = o.armed() ? mavlink::kMavStateActive : mavlink::kMavStateStandby;
+    mavlink.pump({o.armed(), static_cast<uint32_t>(o.mode), status}, steady.now_us());
   };
 
   struct sigaction sa{};
