@@ -11,7 +11,7 @@ CANOPY_PACKAGES=(
   python3 python3-torch python3-numpy
   valgrind tmux
   python3-matplotlib
-  nodejs
+  nodejs dpkg-dev
 )
 
 canopy_install_deps() {

@@ -9,6 +9,8 @@
 #include <cstring>
 #include <string>
 
+#include "canopy_version.hpp"
+#include "boards/sitl/mavlink_port.hpp"
 #include "boards/sitl/sitl.hpp"
 #include "drivers/dronecan_node/dronecan_node.hpp"
 #include "drivers/socketcan/socketcan.hpp"
@@ -161,9 +163,15 @@ void print_summary(flight::FlightCore& core, const boards::sitl::DeadlineClock& 
   std::fprintf(stderr, " fence_turns=%u hold_reason=\"%s\"\n", ns.fence_turns, ns.hold_reason);
 }
 
+// MAVLink PARAM_SET is refused while armed, as the CLI's `set` is.
+const char* refuse_while_armed(void* core) {
+  return static_cast<flight::FlightCore*>(core)->vehicle().outputs().armed() ? "vehicle is armed" : nullptr;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
+  if (const int rc = canopy::tool_info_flags(argc, argv, "canopy-fw", nullptr); rc >= 0) return rc;
   const auto parsed = boards::sitl::parse_options(argc, argv);
   if (!parsed.ok) {
     std::fprintf(stderr, "canopy-fw: error: %s\n%s", parsed.error.c_str(), boards::sitl::usage());
@@ -242,6 +250,14 @@ int main(int argc, char** argv) {
                  infer_ms * 1e3 / static_cast<double>(slices));
   } else {
     std::fprintf(stderr, "canopy-fw: no --model: autonomous mode holds (no network)\n");
+  }
+  static boards::sitl::MavlinkPort mavlink;   // before the bus too: a bad spec leaves nothing
+  if (!opt.mavlink.empty()) {
+    if (!mavlink.open(opt.mavlink, msg)) {
+      std::fprintf(stderr, "canopy-fw: error: %s\n", msg.c_str());
+      return kExitBadFlags;
+    }
+    std::fprintf(stderr, "canopy-fw: %s\n", msg.c_str());
   }
   // The bus after the model: a bad model file leaves no bus segment behind.
   auto bus_or = socketcan::open_bus(opt.bus);
@@ -333,6 +349,12 @@ int main(int argc, char** argv) {
   board.node = &node;
   core.add_command("bus", "bus and DroneCAN counters per message and reason", cmd_bus, &board);
   core.add_command("esc", "last RawCommand and ESC status per motor", cmd_esc, &board);
+  if (mavlink.is_open()) mavlink.attach(core.params()).set_write_guard(refuse_while_armed, &core);
+  auto pump_mavlink = [&] {
+    const vehicle::Outputs& o = core.vehicle().outputs();
+    const uint8_t status = o.armed() ? mavlink::kMavStateActive : mavlink::kMavStateStandby;
+    mavlink.pump({o.armed(), static_cast<uint32_t>(o.mode), status}, steady.now_us());
+  };
 
   struct sigaction sa{};
   sa.sa_handler = on_signal;
@@ -383,6 +405,7 @@ int main(int argc, char** argv) {
       camera_said_open = true;   // opened here or by the first step that asked for a frame
       std::fprintf(stderr, "canopy-fw: camera slot %s opened\n", opt.camera_name.c_str());
     }
+    pump_mavlink();
     if (!bus->wait_readable(kIdleWaitUs)) {
       core.poll_cli();
       if (board.steps == 0 && ++idle_waits % kIdleAnnouncePeriod == 0) node.publish_node_status();
@@ -471,6 +494,7 @@ int main(int argc, char** argv) {
                node.rx_stats().total_rejected(), s.accepted_count(dronecan_node::Input::kImu));
   netlog.flush();
   print_summary(core, clock);
+  mavlink.print_summary();
   if (have_camera) {
     const auto& cr = camera.reader();
     std::fprintf(stderr, "canopy-fw: camera slot %s: last frame %llu, torn_reads=%llu overrun_reads=%llu\n",
