@@ -160,6 +160,17 @@ class Int8Engine {
   // start() + step(unbounded).
   Status<EngineError> run(const ImageView& image, Outputs& out);
   uint64_t max_unit_macs() const;
+  // The unit the next step() starts with (tower, layer, unit within the layer); meaningful
+  // while a job is active (after start(), before step() reports done).
+  struct Position {
+    int tower;
+    int layer;
+    int unit;
+  };
+  Position position() const { return {tower_, layer_, unit_}; }
+  // Sees the quantised input (in start()) and each layer's output once the layer's last unit
+  // is done ("out" int8, heads "acc" int32), like the reference engine's observer.
+  void set_observer(LayerObserver fn, void* ctx) { observer_ = fn; observer_ctx_ = ctx; }
 
  private:
   void do_unit(uint64_t& macs);
@@ -174,6 +185,8 @@ class Int8Engine {
   int tower_ = 0;
   int layer_ = 0;
   int unit_ = 0;
+  LayerObserver observer_ = nullptr;
+  void* observer_ctx_ = nullptr;
 };
 
 }  // namespace canopy::nn

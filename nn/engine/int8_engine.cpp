@@ -64,6 +64,9 @@ Status<EngineError> Int8Engine::start(const ImageView& image) {
   int8_t* input = region_ptr<int8_t>(arena_, plan_.input);
   const int64_t n = input_shape(p).count();
   for (int64_t i = 0; i < n; ++i) input[i] = prep_.input_lut[image.bgr[i]];
+  if (observer_ != nullptr) {
+    observer_(observer_ctx_, {-1, -1, "out", input, 1, input_shape(p), prep_.input_scale, prep_.input_zp});
+  }
   tower_ = 0;
   layer_ = 0;
   unit_ = 0;
@@ -85,13 +88,8 @@ void Int8Engine::do_unit(uint64_t& macs) {
   const opt::Requant q{L.bias, L.multiplier, L.shift, L.output_zp, L.act_min, L.act_max};
 
   if (s.kind == LayerKind::conv_relu_pool) {
-    auto* col = reinterpret_cast<int16_t*>(scratch);
-    const std::size_t col_bytes = align_arena(static_cast<std::size_t>(s.conv_out.w) *
-                                              static_cast<std::size_t>(padded_depth(s.depth)) * 2u +
-                                              kIm2colSlackBytes);
-    auto* rows = reinterpret_cast<int8_t*>(scratch + col_bytes);
-    macs += static_cast<uint64_t>(opt::conv_pool_row_optimised_int8(
-        s.in, in, L.input_zp, s.out_channels, L.weight, q, unit_, col, rows, out));
+    macs += static_cast<uint64_t>(
+        opt::conv_pool_row_optimised_int8(s, in, L.input_zp, L.weight, q, unit_, scratch, out));
   } else {
     auto* x = reinterpret_cast<int16_t*>(scratch);
     if (unit_ == 0) opt::widen_sub_int8(in, s.depth, L.input_zp, x);  // kept for later units
@@ -100,6 +98,9 @@ void Int8Engine::do_unit(uint64_t& macs) {
       float o[kOutputCount];
       macs += static_cast<uint64_t>(opt::head_optimised_int8(x, s.depth, L.weight, L.bias,
                                                              s.out_channels, acc));
+      if (observer_ != nullptr) {
+        observer_(observer_ctx_, {tower_, layer_, "acc", acc, 2, s.out, 0.0f, 0});
+      }
       dequantize_heads(L, s.out_channels, acc, o);
       for (int h = 0; h < s.out_channels; ++h) {
         outputs_[static_cast<std::size_t>(kTowerFirstOutput[static_cast<std::size_t>(tower_)] + h)] = o[h];
@@ -112,6 +113,9 @@ void Int8Engine::do_unit(uint64_t& macs) {
   }
   // Advance the cursor.
   if (++unit_ >= units_of(s)) {
+    if (observer_ != nullptr && s.kind != LayerKind::head) {
+      observer_(observer_ctx_, {tower_, layer_, "out", out, 1, s.out, L.output_scale, L.output_zp});
+    }
     unit_ = 0;
     if (++layer_ >= kLayersPerTower) {
       layer_ = 0;

@@ -80,10 +80,15 @@ constexpr ArenaPlan plan_unfused(const Preset& p, std::size_t elem_bytes, bool w
   return plan;
 }
 
-// ---- Fused plan (optimised int8: conv + ReLU + pool in one pass, row pair at a time) ------
+// ---- Fused plan (optimised int8: conv + ReLU + pool in one pass, a pooled row at a time) --
 // conv1 (in->A), conv2 (A->B), conv3 (B->A), fc1 (A->B), fc2 (B->A), fc3 (A->B), head (B).
-// Scratch: im2col of one conv output row as int16 (x - zp), depth padded to 16, plus two
-// int8 conv output rows; dense layers widen their input to int16 there.
+// Scratch holds one conv layer's working set, the larger of the two kernel families' (one
+// plan for every build, so a board's static arena is the size the host tools report):
+// - row-wise (AVX2 / portable): im2col of one conv output row as int16 (x - zp), depth padded
+//   to 16, plus two int8 conv output rows;
+// - pool-window (Cortex-M4): im2col of one pooled row as 2x2 pool windows, int16 pairs
+//   [window][k pair][4 pixels], plus one output-channel pair's widened weights [k pair][2];
+// dense layers widen their input to int16 there.
 inline constexpr int kDepthPad = 16;
 constexpr int padded_depth(int depth) { return (depth + kDepthPad - 1) / kDepthPad * kDepthPad; }
 
@@ -91,12 +96,30 @@ constexpr int padded_depth(int depth) { return (depth + kDepthPad - 1) / kDepthP
 // slack after the im2col row and after the input region keeps both inside their regions.
 inline constexpr std::size_t kIm2colSlackBytes = 32;
 
-constexpr std::size_t conv_scratch_bytes(const LayerSpec& s) {
-  const std::size_t col = static_cast<std::size_t>(s.conv_out.w) *
-                          static_cast<std::size_t>(padded_depth(s.depth)) * 2u + kIm2colSlackBytes;
+constexpr std::size_t conv_rowwise_col_bytes(const LayerSpec& s) {
+  return align_arena(static_cast<std::size_t>(s.conv_out.w) *
+                     static_cast<std::size_t>(padded_depth(s.depth)) * 2u + kIm2colSlackBytes);
+}
+constexpr std::size_t conv_rowwise_scratch_bytes(const LayerSpec& s) {
   const std::size_t rows = 2u * static_cast<std::size_t>(s.conv_out.w) *
                            static_cast<std::size_t>(s.out_channels);
-  return align_arena(col) + align_arena(rows);
+  return conv_rowwise_col_bytes(s) + align_arena(rows);
+}
+
+// Pool-window layout: int16 pairs per pixel and kernel position, depth rounded up to a
+// multiple of 4 (conv1: 27 -> 14 pairs), so the pair count is even.
+inline constexpr int kPoolWindowPixels = kPoolSize * kPoolSize;
+constexpr int pool_window_pairs(const LayerSpec& s) { return (s.depth + 3) / 4 * 2; }
+constexpr std::size_t pool_window_col_bytes(const LayerSpec& s) {
+  return align_arena(static_cast<std::size_t>(s.out.w) * kPoolWindowPixels *
+                     static_cast<std::size_t>(pool_window_pairs(s)) * 4u);
+}
+constexpr std::size_t pool_window_scratch_bytes(const LayerSpec& s) {
+  return pool_window_col_bytes(s) + align_arena(static_cast<std::size_t>(pool_window_pairs(s)) * 8u);
+}
+
+constexpr std::size_t conv_scratch_bytes(const LayerSpec& s) {
+  return max_sz(conv_rowwise_scratch_bytes(s), pool_window_scratch_bytes(s));
 }
 constexpr std::size_t dense_scratch_bytes(const LayerSpec& s) {
   return align_arena(static_cast<std::size_t>(padded_depth(s.depth)) * 2u);

@@ -1,5 +1,6 @@
-# MTRL engine / format / topology tests (nn-engine). nn_engine_portable_test runs the same
-# engine tests against the portable (non-AVX2) kernels.
+# MTRL engine / format / topology tests (nn-engine). nn_engine_portable_test and
+# nn_engine_cortexm4_test run the same engine tests against the portable (non-AVX2) kernels and
+# the Cortex-M4 family's (with C versions of the DSP instructions).
 canopy_test(nn_model_test SOURCES model_test.cpp DEPS canopy::nn_tools canopy::nn_engine)
 target_compile_definitions(nn_model_test PRIVATE CANOPY_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 canopy_test(nn_fixed_point_test SOURCES fixed_point_test.cpp DEPS canopy::nn_engine)
@@ -7,6 +8,8 @@ canopy_test(nn_format_test SOURCES format_test.cpp DEPS canopy::nn_tools canopy:
 canopy_test(nn_engine_test SOURCES engine_test.cpp DEPS canopy::nn_tools canopy::nn_engine)
 canopy_test(nn_engine_portable_test SOURCES engine_test.cpp
   DEPS canopy::nn_tools canopy::nn_engine_portable)
+canopy_test(nn_engine_cortexm4_test SOURCES engine_test.cpp
+  DEPS canopy::nn_tools canopy::nn_engine_cortexm4)
 
 # mtrl-embed round trip: a random f405 int8 model embedded as a header at build time.
 set(_nn_embed_dir ${CMAKE_CURRENT_BINARY_DIR}/gen/tests/nn)

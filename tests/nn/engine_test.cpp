@@ -1,8 +1,11 @@
 // Engines: optimised int8 == int8 reference bit for bit (random models and frames, both
-// presets), sliced == one-shot, float reference behaviour, prepare/run errors. Built twice:
-// against the AVX2 kernels (nn_engine_test) and the portable ones (nn_engine_portable_test).
+// presets), every layer's tensor == the reference's, sliced == one-shot, float reference
+// behaviour, prepare/run errors. Built three times: against the AVX2 kernels (nn_engine_test),
+// the portable ones (nn_engine_portable_test) and the Cortex-M4 family's with C versions of
+// the DSP instructions (nn_engine_cortexm4_test).
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <random>
@@ -91,6 +94,57 @@ TEST(NnEngine, OptimisedInt8MatchesReferenceOnRandomF405Models) {
 
 TEST(NnEngine, OptimisedInt8MatchesReferenceOnPaperPreset) {
   expect_optimised_matches_reference(kPresetPaper, 11, 1);
+}
+
+// Every observed tensor (input, each layer's "out", the heads' "acc") as bytes, in order.
+struct Tensors {
+  std::vector<std::string> names;
+  std::vector<std::vector<uint8_t>> bytes;
+  static void observe(void* ctx, const LayerObservation& o) {
+    if (std::strcmp(o.stage, "conv") == 0) return;  // the reference's pre-pool tensor
+    auto* t = static_cast<Tensors*>(ctx);
+    const std::size_t n = static_cast<std::size_t>(o.shape.count()) * (o.dtype == 2 ? 4u : 1u);
+    const auto* d = static_cast<const uint8_t*>(o.data);
+    t->names.push_back(std::to_string(o.tower) + "." + std::to_string(o.layer) + "." + o.stage);
+    t->bytes.emplace_back(d, d + n);
+  }
+};
+
+// Both engines' layer tensors on one frame; expects the same sequence, byte for byte.
+void expect_every_layer_matches(const tools::Int8Model& im, uint32_t image_seed) {
+  const Preset& p = kPresetF405;
+  const Loaded m = load(tools::encode_int8_model(im), p);
+  tools::AlignedBytes ref_arena(Int8ReferenceEngine::arena_bytes(p));
+  tools::AlignedBytes opt_arena(Int8Engine::arena_bytes(p));
+  Int8ReferenceEngine ref;
+  Int8Engine opt;
+  ASSERT_TRUE(ref.prepare(m.view, ref_arena.span()).has_value());
+  ASSERT_TRUE(opt.prepare(m.view, opt_arena.span()).has_value());
+  Tensors a;
+  Tensors b;
+  ref.set_observer(&Tensors::observe, &a);
+  opt.set_observer(&Tensors::observe, &b);
+  const tools::Image img = random_image(p, image_seed);
+  Outputs oa{};
+  Outputs ob{};
+  ASSERT_TRUE(ref.run(img.view(), oa).has_value());
+  ASSERT_TRUE(opt.run(img.view(), ob).has_value());
+  // input + 2 towers x (6 layers + head)
+  ASSERT_EQ(a.names.size(), 1u + kTowerCount * kLayersPerTower);
+  ASSERT_EQ(a.names, b.names);
+  for (std::size_t i = 0; i < a.names.size(); ++i) {
+    EXPECT_TRUE(a.bytes[i] == b.bytes[i]) << a.names[i] << " differs (" << Int8Engine::kernels() << ")";
+    // Not a saturated or constant tensor: at least 8 distinct bytes in every conv output.
+    if (a.bytes[i].size() < 256) continue;
+    std::array<bool, 256> seen{};
+    for (uint8_t v : a.bytes[i]) seen[v] = true;
+    EXPECT_GE(std::count(seen.begin(), seen.end(), true), 8) << a.names[i];
+  }
+  EXPECT_TRUE(same_bits(oa, ob));
+}
+
+TEST(NnEngine, EveryLayerOutputMatchesReference) {
+  for (uint32_t seed = 1; seed <= 2; ++seed) expect_every_layer_matches(tools::random_int8_model(kPresetF405, seed), seed);
 }
 
 TEST(NnEngine, SlicedExecutionEqualsOneShot) {

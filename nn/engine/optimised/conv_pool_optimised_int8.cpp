@@ -233,9 +233,13 @@ void gemm_row(const int16_t* col, int pixels, int depth, int depth_pad, const in
 
 }  // namespace
 
-int64_t conv_pool_row_optimised_int8(Shape3 in_shape, const int8_t* in, int32_t input_zp,
-                                     int cout, const int8_t* weight, const Requant& q, int r,
-                                     int16_t* col, int8_t* rows, int8_t* out) {
+int64_t conv_pool_row_optimised_int8(const LayerSpec& s, const int8_t* in, int32_t input_zp,
+                                     const int8_t* weight, const Requant& q, int r,
+                                     std::byte* scratch, int8_t* out) {
+  const Shape3 in_shape = s.in;
+  const int cout = s.out_channels;
+  auto* col = reinterpret_cast<int16_t*>(scratch);
+  auto* rows = reinterpret_cast<int8_t*>(scratch + conv_rowwise_col_bytes(s));
   const int conv_w = in_shape.w - (kKernelSize - 1);
   const int pool_w = conv_w / kPoolSize;
   const int pixels = pool_w * kPoolSize;  // columns the pool reads

@@ -1,19 +1,24 @@
 // Optimised int8 kernels (internal to nn/engine): im2col + GEMM conv fused with ReLU and the
-// 2x2 max-pool, and GEMV dense layers. x86 builds with AVX2 use vpmovsxbw + vpmaddwd (exact
-// int16 x int16 -> int32, no saturation); other targets use the portable loops. Both give the
-// bytes of the reference kernels. No allocation: callers pass scratch from the arena.
+// 2x2 max-pool, and GEMV dense layers. Two families share these signatures, picked by the
+// build (nn/engine/CMakeLists.txt): `*_optimised_int8.cpp` (AVX2 on x86 with vpmovsxbw +
+// vpmaddwd, portable loops elsewhere) and `*_cortexm4_int8.cpp` (Armv7E-M DSP: SXTB16 + SMLAD,
+// 2x2 pool windows as register blocks). All give the bytes of the reference kernels. No
+// allocation: callers pass scratch from the arena (plan.hpp).
 #pragma once
 
+#include <cstddef>
 #include <cstdint>
 
+#include "nn/engine/plan.hpp"
 #include "nn/model/model.hpp"
 
 namespace canopy::nn::opt {
 
-// "avx2" or "portable".
+// "avx2", "portable" or "cortex-m4".
 const char* kernel_name();
 
-// dst[i] = src[i] - zp as int16, i < n.
+// The dense kernels' input: src[i] - zp as int16, i < n, in the family's order (natural for
+// `optimised`; `cortexm4` stores each group of 4 as lanes (0, 2), (1, 3)).
 void widen_sub_int8(const int8_t* src, int n, int32_t zp, int16_t* dst);
 
 // Requantisation of one layer (per-channel multipliers, fused ReLU clamp).
@@ -26,13 +31,12 @@ struct Requant {
   int32_t act_max;
 };
 
-// Pooled output row `r` of conv3x3 (valid) + ReLU + maxpool2x2: computes conv rows 2r, 2r+1
-// (only the 2*floor(W/2) columns the pool reads) into `rows` (2 * conv_w * cout int8) via an
-// int16 im2col row in `col` (conv_w * padded_depth int16) and writes out row r.
-// Returns the MACs done.
-int64_t conv_pool_row_optimised_int8(Shape3 in_shape, const int8_t* in, int32_t input_zp,
-                                     int cout, const int8_t* weight, const Requant& q, int r,
-                                     int16_t* col, int8_t* rows, int8_t* out);
+// Pooled output row `r` of conv3x3 (valid) + ReLU + maxpool2x2 for layer `s`: computes conv
+// rows 2r, 2r+1 (only the 2*floor(W/2) columns the pool reads) and writes out row r.
+// `scratch`: conv_scratch_bytes(s) bytes, kArenaAlignment-aligned. Returns the MACs done.
+int64_t conv_pool_row_optimised_int8(const LayerSpec& s, const int8_t* in, int32_t input_zp,
+                                     const int8_t* weight, const Requant& q, int r,
+                                     std::byte* scratch, int8_t* out);
 
 // Dense outputs [o_begin, o_end) of y = requant(W x + b) with x already widened (x - zp).
 int64_t fully_connected_optimised_int8(const int16_t* x, int depth, const int8_t* weight,

@@ -1,0 +1,252 @@
+// Fused conv3x3 (valid, stride 1) + bias + ReLU (clamp) + maxpool 2x2 for one pooled row, for
+// the Armv7E-M DSP extension (Cortex-M4). The register block is one 2x2 pool window x two
+// output channels: eight int32 accumulators, so the pool is a max over a channel's four
+// accumulators and each pooled output is requantised once (exact: requantisation is
+// monotonic, see pooled()). Per pooled row:
+//   1. im2col of every pool window into int16 pairs (x - zp), laid out [window][k pair][pixel],
+//      widened with SXTB16, which takes bytes (0, 2) and, rotated, (1, 3) of a word: each group
+//      of 4 activations becomes the pairs (k, k+2), (k+1, k+3);
+//   2. per output-channel pair, its weights widened the same way into [k pair][channel] (the
+//      pairing matches, so SMLAD sums the right products with no re-shuffle of activations);
+//   3. per window: the dot kernel, 11 instructions per 16 MACs on the DSP path (LDRD weight
+//      pair, 2 LDRD activation pairs, 8 SMLAD), then max, requantise, store.
+// Where the DSP extension is absent (host tests) the same steps run on dsp.hpp's C versions.
+#include <cstring>
+
+#include "firmware/base/base.hpp"
+#include "nn/engine/optimised/dsp.hpp"
+#include "nn/engine/optimised/optimised_ops.hpp"
+#include "nn/engine/optimised/requant_cortexm4.hpp"
+#include "nn/engine/plan.hpp"
+
+namespace canopy::nn::opt {
+namespace {
+
+constexpr int kAccs = kPoolWindowPixels * 2;  // 4 pixels x 2 output channels
+constexpr int kGroup = 4;                     // int8 values per word
+// conv1 (Cin = 3): a kernel row is 9 bytes; its first 8 are two words, the ninth of each of
+// the three rows is paired separately (pairs 12 and 13, the last padded with 0).
+constexpr int kRgbSpan = kKernelSize * kInputChannels;
+constexpr int kRgbPairs = 14;
+
+inline uint32_t load_word(const int8_t* p) {
+  uint32_t v;
+  std::memcpy(&v, p, sizeof v);  // LDR: Cortex-M4 reads unaligned words in hardware
+  return v;
+}
+
+// Pixel i of the window at conv column x0, conv row y0: (y0 + i / 2, x0 + i % 2).
+inline const int8_t* pixel_src(Shape3 in_shape, const int8_t* in, int y0, int x0, int i) {
+  const int y = y0 + i / kPoolSize;
+  const int x = x0 + i % kPoolSize;
+  return in + (static_cast<int64_t>(y) * in_shape.w + x) * in_shape.c;
+}
+
+// One window's im2col, Cin a multiple of 4: col[k pair][pixel].
+void im2col_window(Shape3 in_shape, const int8_t* in, int y0, int x0, uint32_t zz, uint32_t* col) {
+  const int span = kKernelSize * in_shape.c;  // bytes of one kernel row, contiguous
+  const int64_t row_stride = static_cast<int64_t>(in_shape.w) * in_shape.c;
+  for (int i = 0; i < kPoolWindowPixels; ++i) {
+    const int8_t* src = pixel_src(in_shape, in, y0, x0, i);
+    uint32_t* dst = col + i;
+    for (int ky = 0; ky < kKernelSize; ++ky, src += row_stride) {
+      for (int k = 0; k < span; k += kGroup) {
+        const uint32_t v = load_word(src + k);
+        dst[0] = dsp::ssub16(dsp::sxtb16(v), zz);
+        dst[kPoolWindowPixels] = dsp::ssub16(dsp::sxtb16_ror8(v), zz);
+        dst += 2 * kPoolWindowPixels;
+      }
+    }
+  }
+}
+
+// conv1's im2col (Cin = 3): pairs 0-11 from the first 8 bytes of each kernel row, then
+// (row0[8], row1[8]) and (row2[8], 0). widen_weights_rgb() uses the same order.
+void im2col_window_rgb(Shape3 in_shape, const int8_t* in, int y0, int x0, int32_t zp, uint32_t zz,
+                       uint32_t* col) {
+  const int64_t row_stride = static_cast<int64_t>(in_shape.w) * in_shape.c;
+  for (int i = 0; i < kPoolWindowPixels; ++i) {
+    const int8_t* src = pixel_src(in_shape, in, y0, x0, i);
+    uint32_t* dst = col + i;
+    int32_t last[kKernelSize];
+    for (int ky = 0; ky < kKernelSize; ++ky, src += row_stride) {
+      const uint32_t a = load_word(src);
+      const uint32_t b = load_word(src + kGroup);
+      dst[0 * kPoolWindowPixels] = dsp::ssub16(dsp::sxtb16(a), zz);
+      dst[1 * kPoolWindowPixels] = dsp::ssub16(dsp::sxtb16_ror8(a), zz);
+      dst[2 * kPoolWindowPixels] = dsp::ssub16(dsp::sxtb16(b), zz);
+      dst[3 * kPoolWindowPixels] = dsp::ssub16(dsp::sxtb16_ror8(b), zz);
+      dst += 4 * kPoolWindowPixels;
+      last[ky] = int32_t{src[kRgbSpan - 1]} - zp;
+    }
+    dst[0] = dsp::pack16(last[0], last[1]);
+    dst[kPoolWindowPixels] = dsp::pack16(last[2], 0);
+  }
+}
+
+// Weights of output channels c, c + 1 as [k pair][channel], Cin a multiple of 4.
+void widen_weights(const int8_t* w0, const int8_t* w1, int depth, uint32_t* dst) {
+  for (int k = 0; k < depth; k += kGroup, dst += 4) {
+    const uint32_t a = load_word(w0 + k);
+    const uint32_t b = load_word(w1 + k);
+    dst[0] = dsp::sxtb16(a);
+    dst[1] = dsp::sxtb16(b);
+    dst[2] = dsp::sxtb16_ror8(a);
+    dst[3] = dsp::sxtb16_ror8(b);
+  }
+}
+
+// conv1's weights in im2col_window_rgb()'s pair order (OHWI: k = ky * 9 + kx * 3 + c).
+void widen_weights_rgb(const int8_t* w0, const int8_t* w1, uint32_t* dst) {
+  const int8_t* w[2] = {w0, w1};
+  for (int ch = 0; ch < 2; ++ch) {
+    uint32_t* d = dst + ch;
+    for (int ky = 0; ky < kKernelSize; ++ky) {
+      const int8_t* r = w[ch] + ky * kRgbSpan;
+      d[0] = dsp::pack16(r[0], r[2]);
+      d[2] = dsp::pack16(r[1], r[3]);
+      d[4] = dsp::pack16(r[4], r[6]);
+      d[6] = dsp::pack16(r[5], r[7]);
+      d += 8;
+    }
+    d[0] = dsp::pack16(w[ch][kRgbSpan - 1], w[ch][2 * kRgbSpan - 1]);
+    d[2] = dsp::pack16(w[ch][3 * kRgbSpan - 1], 0);
+  }
+}
+
+// acc[p * 2 + c] = sum over k pairs of w[kp][c] . x[kp][p] (two products per SMLAD).
+// `pairs` is even and >= 2; w and x are 8-byte aligned.
+#if defined(__ARM_FEATURE_DSP) && defined(__thumb2__)
+// One k pair: weights of both channels (r2, r3), pixels 0-1 then 2-3 (r12, lr), r4-r11 the
+// accumulators in acc[] order.
+#define CANOPY_M4_PAIR                  \
+  "ldrd r2, r3, [r0], #8\n\t"           \
+  "ldrd r12, lr, [r1], #8\n\t"          \
+  "smlad r4, r2, r12, r4\n\t"           \
+  "smlad r5, r3, r12, r5\n\t"           \
+  "smlad r6, r2, lr, r6\n\t"            \
+  "smlad r7, r3, lr, r7\n\t"            \
+  "ldrd r12, lr, [r1], #8\n\t"          \
+  "smlad r8, r2, r12, r8\n\t"           \
+  "smlad r9, r3, r12, r9\n\t"           \
+  "smlad r10, r2, lr, r10\n\t"          \
+  "smlad r11, r3, lr, r11\n\t"
+
+// AAPCS: r0 = w, r1 = x, r2 = pairs, r3 = acc. Every register is in use inside the loop, so
+// the loop end and acc live on the stack. Two pairs first when pairs % 4 == 2, then four pairs
+// per iteration (44 MAC instructions + 3 of loop control).
+[[gnu::naked, gnu::noinline]] void dot_window_pair(const uint32_t* /*w*/, const uint32_t* /*x*/,
+                                                  int /*pairs*/, int32_t* /*acc*/) {
+  __asm__ volatile(
+      "push {r4-r11, lr}\n\t"
+      "sub sp, sp, #8\n\t"
+      "str r3, [sp, #4]\n\t"
+      "add r3, r1, r2, lsl #4\n\t"  // end of x: 16 bytes per pair
+      "str r3, [sp]\n\t"
+      "movs r4, #0\n\t"
+      "movs r5, #0\n\t"
+      "movs r6, #0\n\t"
+      "movs r7, #0\n\t"
+      "mov r8, #0\n\t"
+      "mov r9, #0\n\t"
+      "mov r10, #0\n\t"
+      "mov r11, #0\n\t"
+      "tst r2, #2\n\t"
+      "beq 1f\n\t"
+      CANOPY_M4_PAIR CANOPY_M4_PAIR
+      "1:\n\t"
+      "ldr r2, [sp]\n\t"
+      "cmp r1, r2\n\t"
+      "beq 3f\n\t"
+      "2:\n\t"
+      CANOPY_M4_PAIR CANOPY_M4_PAIR CANOPY_M4_PAIR CANOPY_M4_PAIR
+      "ldr r2, [sp]\n\t"
+      "cmp r1, r2\n\t"
+      "bne 2b\n\t"
+      "3:\n\t"
+      "ldr r3, [sp, #4]\n\t"
+      "stm r3, {r4-r11}\n\t"
+      "add sp, sp, #8\n\t"
+      "pop {r4-r11, pc}\n\t");
+}
+#undef CANOPY_M4_PAIR
+#else
+void dot_window_pair(const uint32_t* w, const uint32_t* x, int pairs, int32_t* acc) {
+  int32_t a[kAccs] = {};
+  for (int kp = 0; kp < pairs; ++kp, w += 2, x += kPoolWindowPixels) {
+    for (int p = 0; p < kPoolWindowPixels; ++p) {
+      a[p * 2] = dsp::smlad(w[0], x[p], a[p * 2]);
+      a[p * 2 + 1] = dsp::smlad(w[1], x[p], a[p * 2 + 1]);
+    }
+  }
+  for (int i = 0; i < kAccs; ++i) acc[i] = a[i];
+}
+#endif
+
+inline int32_t max2(int32_t a, int32_t b) { return a > b ? a : b; }
+
+// max over the window of requant(acc + bias). Requantisation is monotonic non-decreasing in
+// acc when no left shift is applied (SRDHM with a multiplier >= 0, RDPOT, +zp and the clamp
+// all are), so it equals requant(max acc + bias); with a left shift, whose wrap the reference
+// reproduces, each of the four is requantised.
+inline int8_t pooled(const int32_t* acc, const Requant& q, int c) {
+  const int32_t m = q.multiplier[c];
+  const int32_t sh = q.shift[c];
+  if (sh > 0) {
+    int8_t best = requant_m4(acc[0] + q.bias[c], m, sh, q);
+    for (int p = 1; p < kPoolWindowPixels; ++p) {
+      const int8_t v = requant_m4(acc[p * 2] + q.bias[c], m, sh, q);
+      best = v > best ? v : best;
+    }
+    return best;
+  }
+  const int32_t top = max2(max2(acc[0], acc[2]), max2(acc[4], acc[6]));
+  return requant_m4(top + q.bias[c], m, sh, q);
+}
+
+}  // namespace
+
+int64_t conv_pool_row_optimised_int8(const LayerSpec& s, const int8_t* in, int32_t input_zp,
+                                     const int8_t* weight, const Requant& q, int r,
+                                     std::byte* scratch, int8_t* out) {
+  const Shape3 in_shape = s.in;
+  const int cout = s.out_channels;
+  const int windows = s.out.w;
+  const int depth = s.depth;
+  const int pairs = pool_window_pairs(s);
+  const bool rgb = in_shape.c == kInputChannels;
+  CANOPY_ASSERT(rgb ? pairs == kRgbPairs : in_shape.c % kGroup == 0);
+  CANOPY_ASSERT(cout % 2 == 0);
+  auto* col = reinterpret_cast<uint32_t*>(scratch);
+  auto* wpair = reinterpret_cast<uint32_t*>(scratch + pool_window_col_bytes(s));
+  const int window_words = kPoolWindowPixels * pairs;
+  const uint32_t zz = dsp::pack16(input_zp, input_zp);
+
+  const int y0 = kPoolSize * r;
+  for (int b = 0; b < windows; ++b) {
+    uint32_t* c = col + static_cast<int64_t>(b) * window_words;
+    if (rgb) {
+      im2col_window_rgb(in_shape, in, y0, kPoolSize * b, input_zp, zz, c);
+    } else {
+      im2col_window(in_shape, in, y0, kPoolSize * b, zz, c);
+    }
+  }
+  int8_t* o = out + static_cast<int64_t>(r) * windows * cout;
+  for (int c = 0; c < cout; c += 2) {
+    const int8_t* w0 = weight + static_cast<int64_t>(c) * depth;
+    if (rgb) {
+      widen_weights_rgb(w0, w0 + depth, wpair);
+    } else {
+      widen_weights(w0, w0 + depth, depth, wpair);
+    }
+    for (int b = 0; b < windows; ++b) {
+      int32_t acc[kAccs];
+      dot_window_pair(wpair, col + static_cast<int64_t>(b) * window_words, pairs, acc);
+      o[static_cast<int64_t>(b) * cout + c] = pooled(acc, q, c);
+      o[static_cast<int64_t>(b) * cout + c + 1] = pooled(acc + 1, q, c + 1);
+    }
+  }
+  return int64_t{kPoolWindowPixels} * windows * cout * depth;
+}
+
+}  // namespace canopy::nn::opt
