@@ -11,6 +11,8 @@
 #include <random>
 
 #include "nn/engine/engine.hpp"
+#include "nn/engine/optimised/optimised_ops.hpp"
+#include "nn/engine/reference/reference_ops.hpp"
 #include "nn/tools/tools.hpp"
 
 using namespace canopy::nn;
@@ -145,6 +147,51 @@ void expect_every_layer_matches(const tools::Int8Model& im, uint32_t image_seed)
 
 TEST(NnEngine, EveryLayerOutputMatchesReference) {
   for (uint32_t seed = 1; seed <= 2; ++seed) expect_every_layer_matches(tools::random_int8_model(kPresetF405, seed), seed);
+}
+
+// One fused conv row of the build's kernels against reference conv + max-pool on a small
+// layer, with per-channel shifts from -1 to +30 (30: x << 30 wraps for |x| >= 2, which the
+// reference reproduces, so a kernel that pooled before requantising would differ there).
+void expect_conv_row_matches_reference(int cin, const std::array<int32_t, 4>& shifts) {
+  constexpr int kCout = 4;
+  const Shape3 in{7, 9, cin};
+  const Shape3 conv{in.h - 2, in.w - 2, kCout};
+  const Shape3 pooled{conv.h / 2, conv.w / 2, kCout};
+  const LayerSpec s{LayerKind::conv_relu_pool, in, conv, pooled, kCout, 9 * cin, {kCout, 3, 3, cin}, 4};
+  std::mt19937 rng(static_cast<uint32_t>(cin * 100 + shifts[0]));
+  const int32_t zp_in = -7;
+  std::vector<int8_t> x(static_cast<std::size_t>(in.count()));
+  for (int8_t& v : x) v = static_cast<int8_t>(zp_in + static_cast<int>(rng() % 7) - 3);
+  std::vector<int8_t> w(static_cast<std::size_t>(kCout * s.depth));
+  for (int8_t& v : w) v = static_cast<int8_t>(static_cast<int>(rng() % 5) - 2);
+  const std::array<int32_t, kCout> bias = {5, -9, 0, 13};
+  const std::array<int32_t, kCout> mult = {1 << 30, 1518500250, 1 << 30, 2000000000};
+  const int32_t zp_out = -20;
+  const ref::RequantParams rq{zp_in, zp_out, mult.data(), shifts.data(), zp_out, 127};
+  std::vector<int8_t> conv_ref(static_cast<std::size_t>(conv.count()));
+  std::vector<int8_t> want(static_cast<std::size_t>(pooled.count()));
+  ref::conv_reference_int8(rq, in, x.data(), kCout, w.data(), bias.data(), conv_ref.data());
+  ref::maxpool_reference_int8(conv, conv_ref.data(), want.data());
+  tools::AlignedBytes scratch(conv_scratch_bytes(s));
+  std::vector<int8_t> got(want.size(), 0);
+  const opt::Requant q{bias.data(), mult.data(), shifts.data(), zp_out, zp_out, 127};
+  for (int r = 0; r < pooled.h; ++r) {
+    opt::conv_pool_row_optimised_int8(s, x.data(), zp_in, w.data(), q, r,
+                                      scratch.span().data(), got.data());
+  }
+  EXPECT_EQ(got, want) << "cin " << cin << " shifts " << shifts[0] << " " << shifts[1] << " ("
+                       << Int8Engine::kernels() << ")";
+  std::array<bool, 256> seen{};
+  for (int8_t v : want) seen[static_cast<uint8_t>(v)] = true;
+  EXPECT_GE(std::count(seen.begin(), seen.end(), true), 4) << "degenerate layer";
+}
+
+TEST(NnEngine, ConvRowMatchesReferenceWithLeftAndRightShifts) {
+  for (int cin : {3, 16}) {
+    expect_conv_row_matches_reference(cin, {-1, 0, -3, -1});  // pool before requantising
+    expect_conv_row_matches_reference(cin, {2, 1, 0, -1});    // left shifts
+    expect_conv_row_matches_reference(cin, {30, 3, -2, 30});  // left shifts that wrap
+  }
 }
 
 TEST(NnEngine, SlicedExecutionEqualsOneShot) {

@@ -2,18 +2,20 @@
 // the Armv7E-M DSP extension (Cortex-M4). The register block is one 2x2 pool window x two
 // output channels: eight int32 accumulators, so the pool is a max over a channel's four
 // accumulators and each pooled output is requantised once (exact: requantisation is
-// monotonic, see pooled()). Per pooled row:
+// monotonic, see pair_max_then_requant()). Per pooled row:
 //   1. im2col of every pool window into int16 pairs (x - zp), laid out [window][k pair][pixel],
 //      widened with SXTB16, which takes bytes (0, 2) and, rotated, (1, 3) of a word: each group
 //      of 4 activations becomes the pairs (k, k+2), (k+1, k+3);
 //   2. per output-channel pair, its weights widened the same way into [k pair][channel] (the
 //      pairing matches, so SMLAD sums the right products with no re-shuffle of activations);
 //   3. per window: the dot kernel, 11 instructions per 16 MACs on the DSP path (LDRD weight
-//      pair, 2 LDRD activation pairs, 8 SMLAD), then max, requantise, store.
+//      pair, 2 LDRD activation pairs, 8 SMLAD) and the max in registers, then requantise
+//      with the channel's values loaded once per row, store.
 // Where the DSP extension is absent (host tests) the same steps run on dsp.hpp's C versions.
 #include <cstring>
 
 #include "firmware/base/base.hpp"
+#include "nn/engine/fixed_point.hpp"
 #include "nn/engine/optimised/dsp.hpp"
 #include "nn/engine/optimised/optimised_ops.hpp"
 #include "nn/engine/optimised/requant_cortexm4.hpp"
@@ -114,11 +116,26 @@ void widen_weights_rgb(const int8_t* w0, const int8_t* w1, uint32_t* dst) {
   }
 }
 
-// acc[p * 2 + c] = sum over k pairs of w[kp][c] . x[kp][p] (two products per SMLAD).
-// `pairs` is even and >= 2; w and x are 8-byte aligned.
+// acc[p * 2 + c] = sum over k pairs of w[kp][c] . x[kp][p] (two products per SMLAD): the
+// plain version, for targets without the DSP extension and for layers with left shifts.
+void dot_window_pair(const uint32_t* w, const uint32_t* x, int pairs, int32_t* acc) {
+  int32_t a[kAccs] = {};
+  for (int kp = 0; kp < pairs; ++kp, w += 2, x += kPoolWindowPixels) {
+    for (int p = 0; p < kPoolWindowPixels; ++p) {
+      a[p * 2] = dsp::smlad(w[0], x[p], a[p * 2]);
+      a[p * 2 + 1] = dsp::smlad(w[1], x[p], a[p * 2 + 1]);
+    }
+  }
+  for (int i = 0; i < kAccs; ++i) acc[i] = a[i];
+}
+
+inline int32_t max2(int32_t a, int32_t b) { return a > b ? a : b; }
+
+// top[0], top[1] = each channel's largest accumulator over the window. `pairs` is even and
+// >= 2; w and x are 8-byte aligned.
 #if defined(__ARM_FEATURE_DSP) && defined(__thumb2__)
 // One k pair: weights of both channels (r2, r3), pixels 0-1 then 2-3 (r12, lr), r4-r11 the
-// accumulators in acc[] order.
+// accumulators in dot_window_pair()'s order.
 #define CANOPY_M4_PAIR                  \
   "ldrd r2, r3, [r0], #8\n\t"           \
   "ldrd r12, lr, [r1], #8\n\t"          \
@@ -131,15 +148,36 @@ void widen_weights_rgb(const int8_t* w0, const int8_t* w1, uint32_t* dst) {
   "smlad r9, r3, r12, r9\n\t"           \
   "smlad r10, r2, lr, r10\n\t"          \
   "smlad r11, r3, lr, r11\n\t"
+// The first k pair of a window: SMUAD (no accumulate) in place of zeroing the accumulators.
+#define CANOPY_M4_FIRST_PAIR            \
+  "ldrd r2, r3, [r0], #8\n\t"           \
+  "ldrd r12, lr, [r1], #8\n\t"          \
+  "smuad r4, r2, r12\n\t"               \
+  "smuad r5, r3, r12\n\t"               \
+  "smuad r6, r2, lr\n\t"                \
+  "smuad r7, r3, lr\n\t"                \
+  "ldrd r12, lr, [r1], #8\n\t"          \
+  "smuad r8, r2, r12\n\t"               \
+  "smuad r9, r3, r12\n\t"               \
+  "smuad r10, r2, lr\n\t"               \
+  "smuad r11, r3, lr\n\t"
+#define CANOPY_M4_4_PAIRS CANOPY_M4_PAIR CANOPY_M4_PAIR CANOPY_M4_PAIR CANOPY_M4_PAIR
+// dst = max(dst, src), signed.
+#define CANOPY_M4_MAX(dst, src) "cmp " dst ", " src "\n\tit lt\n\tmovlt " dst ", " src "\n\t"
+// r4 = max(r4, r6, r8, r10) (channel 0), r5 = max(r5, r7, r9, r11) (channel 1).
+#define CANOPY_M4_WINDOW_MAX                                                          \
+  CANOPY_M4_MAX("r4", "r6") CANOPY_M4_MAX("r8", "r10") CANOPY_M4_MAX("r4", "r8")      \
+  CANOPY_M4_MAX("r5", "r7") CANOPY_M4_MAX("r9", "r11") CANOPY_M4_MAX("r5", "r9")
 
-// AAPCS: r0 = w, r1 = x, r2 = pairs, r3 = acc. Every register is in use inside the loop, so
-// the loop end and acc live on the stack. Two pairs first when pairs % 4 == 2, then four pairs
-// per iteration (44 MAC instructions + 3 of loop control).
-[[gnu::naked, gnu::noinline]] void dot_window_pair(const uint32_t* /*w*/, const uint32_t* /*x*/,
-                                                  int /*pairs*/, int32_t* /*acc*/) {
+// AAPCS: r0 = w, r1 = x, r2 = pairs, r3 = top. Every register is in use inside the loop, so
+// the loop ends and top live on the stack ([sp] end of x, [sp, #4] top, [sp, #8] end of the
+// leading pairs): the pairs % 8 leading ones two per iteration, then eight per iteration
+// (88 MAC instructions + 3 of loop control); the max over the window's pixels in registers.
+[[gnu::naked, gnu::noinline]] void max_window_pair(const uint32_t* /*w*/, const uint32_t* /*x*/,
+                                                  int /*pairs*/, int32_t* /*top*/) {
   __asm__ volatile(
       "push {r4-r11, lr}\n\t"
-      "sub sp, sp, #8\n\t"
+      "sub sp, sp, #16\n\t"
       "str r3, [sp, #4]\n\t"
       "add r3, r1, r2, lsl #4\n\t"  // end of x: 16 bytes per pair
       "str r3, [sp]\n\t"
@@ -151,57 +189,123 @@ void widen_weights_rgb(const int8_t* w0, const int8_t* w1, uint32_t* dst) {
       "mov r9, #0\n\t"
       "mov r10, #0\n\t"
       "mov r11, #0\n\t"
-      "tst r2, #2\n\t"
-      "beq 1f\n\t"
+      "and r3, r2, #6\n\t"
+      "cbz r3, 1f\n\t"
+      "add r3, r1, r3, lsl #4\n\t"
+      "str r3, [sp, #8]\n\t"
+      "0:\n\t"
       CANOPY_M4_PAIR CANOPY_M4_PAIR
+      "ldr r2, [sp, #8]\n\t"
+      "cmp r1, r2\n\t"
+      "bne 0b\n\t"
       "1:\n\t"
       "ldr r2, [sp]\n\t"
       "cmp r1, r2\n\t"
       "beq 3f\n\t"
       "2:\n\t"
-      CANOPY_M4_PAIR CANOPY_M4_PAIR CANOPY_M4_PAIR CANOPY_M4_PAIR
+      CANOPY_M4_4_PAIRS CANOPY_M4_4_PAIRS
       "ldr r2, [sp]\n\t"
       "cmp r1, r2\n\t"
       "bne 2b\n\t"
       "3:\n\t"
+      CANOPY_M4_WINDOW_MAX
       "ldr r3, [sp, #4]\n\t"
-      "stm r3, {r4-r11}\n\t"
-      "add sp, sp, #8\n\t"
+      "strd r4, r5, [r3]\n\t"
+      "add sp, sp, #16\n\t"
       "pop {r4-r11, pc}\n\t");
 }
+
+// conv1 (kRgbPairs = 14 pairs): unrolled, no loop control; r2 (top) saved at [sp].
+[[gnu::naked, gnu::noinline]] void max_window_pair_rgb(const uint32_t* /*w*/, const uint32_t* /*x*/,
+                                                      int32_t* /*top*/) {
+  __asm__ volatile(
+      "push {r2-r11, lr}\n\t"
+      CANOPY_M4_FIRST_PAIR CANOPY_M4_PAIR
+      CANOPY_M4_4_PAIRS CANOPY_M4_4_PAIRS CANOPY_M4_4_PAIRS
+      CANOPY_M4_WINDOW_MAX
+      "ldr r3, [sp]\n\t"
+      "strd r4, r5, [r3]\n\t"
+      "pop {r2-r11, pc}\n\t");
+}
+#undef CANOPY_M4_WINDOW_MAX
+#undef CANOPY_M4_4_PAIRS
+#undef CANOPY_M4_FIRST_PAIR
+#undef CANOPY_M4_MAX
 #undef CANOPY_M4_PAIR
 #else
-void dot_window_pair(const uint32_t* w, const uint32_t* x, int pairs, int32_t* acc) {
-  int32_t a[kAccs] = {};
-  for (int kp = 0; kp < pairs; ++kp, w += 2, x += kPoolWindowPixels) {
-    for (int p = 0; p < kPoolWindowPixels; ++p) {
-      a[p * 2] = dsp::smlad(w[0], x[p], a[p * 2]);
-      a[p * 2 + 1] = dsp::smlad(w[1], x[p], a[p * 2 + 1]);
-    }
-  }
-  for (int i = 0; i < kAccs; ++i) acc[i] = a[i];
+void max_window_pair(const uint32_t* w, const uint32_t* x, int pairs, int32_t* top) {
+  int32_t a[kAccs];
+  dot_window_pair(w, x, pairs, a);
+  top[0] = max2(max2(a[0], a[2]), max2(a[4], a[6]));
+  top[1] = max2(max2(a[1], a[3]), max2(a[5], a[7]));
+}
+void max_window_pair_rgb(const uint32_t* w, const uint32_t* x, int32_t* top) {
+  max_window_pair(w, x, kRgbPairs, top);
 }
 #endif
 
-inline int32_t max2(int32_t a, int32_t b) { return a > b ? a : b; }
+// One output channel's requantisation with no left shift (shift <= 0), its per-channel
+// values loaded once per row: requant_m4(acc + bias) bit for bit.
+struct ChannelRequant {
+  int32_t bias;
+  int32_t multiplier;
+  int32_t right;
+  uint32_t mask;  // 2^right - 1
+};
+inline ChannelRequant channel_requant(const Requant& q, int c) {
+  const int32_t right = -q.shift[c];
+  return {q.bias[c], q.multiplier[c], right, (1u << right) - 1u};
+}
+inline int8_t requant_right(int32_t acc, const ChannelRequant& r, int32_t zp, int32_t lo, int32_t hi) {
+  const int64_t ab = int64_t{acc + r.bias} * int64_t{r.multiplier};
+  const auto h = static_cast<int32_t>((ab + (int64_t{1} << 30)) >> 31);
+  const auto remainder = static_cast<int32_t>(static_cast<uint32_t>(h) & r.mask);
+  const auto threshold = static_cast<int32_t>((r.mask >> 1) + (static_cast<uint32_t>(h) >> 31));
+  int32_t v = (h >> r.right) + (remainder > threshold ? 1 : 0) + zp;
+  v = v < lo ? lo : v;
+  v = v > hi ? hi : v;
+  return static_cast<int8_t>(v);
+}
 
-// max over the window of requant(acc + bias). Requantisation is monotonic non-decreasing in
-// acc when no left shift is applied (SRDHM with a multiplier >= 0, RDPOT, +zp and the clamp
-// all are), so it equals requant(max acc + bias); with a left shift, whose wrap the reference
-// reproduces, each of the four is requantised.
-inline int8_t pooled(const int32_t* acc, const Requant& q, int c) {
-  const int32_t m = q.multiplier[c];
-  const int32_t sh = q.shift[c];
-  if (sh > 0) {
-    int8_t best = requant_m4(acc[0] + q.bias[c], m, sh, q);
-    for (int p = 1; p < kPoolWindowPixels; ++p) {
-      const int8_t v = requant_m4(acc[p * 2] + q.bias[c], m, sh, q);
-      best = v > best ? v : best;
+// The row's outputs of channels c, c + 1 when no channel of the layer shifts left. The max
+// over the window of requant(acc + bias) is requant(max acc + bias): with no left shift,
+// requantisation is monotonic non-decreasing in acc (SRDHM with a multiplier >= 0, RDPOT,
+// +zp and the clamp all are).
+void pair_max_then_requant(const uint32_t* wpair, const uint32_t* col, int pairs, int windows,
+                           const Requant& q, int c, int cout, int8_t* o) {
+  const ChannelRequant r0 = channel_requant(q, c);
+  const ChannelRequant r1 = channel_requant(q, c + 1);
+  const int window_words = kPoolWindowPixels * pairs;
+  for (int b = 0; b < windows; ++b, col += window_words, o += cout) {
+    int32_t top[2];
+    if (pairs == kRgbPairs) {
+      max_window_pair_rgb(wpair, col, top);
+    } else {
+      max_window_pair(wpair, col, pairs, top);
     }
-    return best;
+    o[0] = requant_right(top[0], r0, q.output_zp, q.act_min, q.act_max);
+    o[1] = requant_right(top[1], r1, q.output_zp, q.act_min, q.act_max);
   }
-  const int32_t top = max2(max2(acc[0], acc[2]), max2(acc[4], acc[6]));
-  return requant_m4(top + q.bias[c], m, sh, q);
+}
+
+// The same with left shifts, whose wrap the reference reproduces: requantise each of the
+// window's four pixels, then take the max.
+void pair_requant_then_max(const uint32_t* wpair, const uint32_t* col, int pairs, int windows,
+                           const Requant& q, int c, int cout, int8_t* o) {
+  const int window_words = kPoolWindowPixels * pairs;
+  for (int b = 0; b < windows; ++b, col += window_words, o += cout) {
+    int32_t acc[kAccs];
+    dot_window_pair(wpair, col, pairs, acc);
+    for (int ch = 0; ch < 2; ++ch) {
+      int8_t best = fx::kInt8Min;
+      for (int p = 0; p < kPoolWindowPixels; ++p) {
+        const int8_t v = requant_m4(acc[p * 2 + ch] + q.bias[c + ch], q.multiplier[c + ch],
+                                    q.shift[c + ch], q);
+        best = v > best ? v : best;
+      }
+      o[ch] = best;
+    }
+  }
 }
 
 }  // namespace
@@ -231,6 +335,8 @@ int64_t conv_pool_row_optimised_int8(const LayerSpec& s, const int8_t* in, int32
       im2col_window(in_shape, in, y0, kPoolSize * b, zz, c);
     }
   }
+  bool left_shift = false;
+  for (int c = 0; c < cout; ++c) left_shift = left_shift || q.shift[c] > 0;
   int8_t* o = out + static_cast<int64_t>(r) * windows * cout;
   for (int c = 0; c < cout; c += 2) {
     const int8_t* w0 = weight + static_cast<int64_t>(c) * depth;
@@ -239,11 +345,10 @@ int64_t conv_pool_row_optimised_int8(const LayerSpec& s, const int8_t* in, int32
     } else {
       widen_weights(w0, w0 + depth, depth, wpair);
     }
-    for (int b = 0; b < windows; ++b) {
-      int32_t acc[kAccs];
-      dot_window_pair(wpair, col + static_cast<int64_t>(b) * window_words, pairs, acc);
-      o[static_cast<int64_t>(b) * cout + c] = pooled(acc, q, c);
-      o[static_cast<int64_t>(b) * cout + c + 1] = pooled(acc + 1, q, c + 1);
+    if (left_shift) {
+      pair_requant_then_max(wpair, col, pairs, windows, q, c, cout, o + c);
+    } else {
+      pair_max_then_requant(wpair, col, pairs, windows, q, c, cout, o + c);
     }
   }
   return int64_t{kPoolWindowPixels} * windows * cout * depth;
