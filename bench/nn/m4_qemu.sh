@@ -9,17 +9,24 @@
 # then prints executed instructions per layer and per inference (SysTick ticks calibrated
 # against a 4,000,000-instruction loop in the same run). Exit 0 only if everything matches.
 # Needs arm-none-eabi-g++, qemu-system-arm and a host build with the nn tools.
-#   bench/nn/m4_qemu.sh BUILD_DIR     e.g. bench/nn/m4_qemu.sh build/sitl
+#   bench/nn/m4_qemu.sh BUILD_DIR [cortexm4|optimised]     e.g. bench/nn/m4_qemu.sh build/sitl
+# The second argument picks the kernel family (default cortexm4, what the board builds;
+# `optimised` = the portable loops the M4 ran before, for comparison).
 set -euo pipefail
 root=$(cd "$(dirname "$0")/../.." && pwd)
 build=$(cd "$1" && pwd)
-work=$build/m4_qemu
+family=${2:-cortexm4}
+case $family in
+  cortexm4|optimised) ;;
+  *) echo "m4_qemu.sh: unknown kernel family '$family' (cortexm4 or optimised)" >&2; exit 2 ;;
+esac
+work=$build/m4_qemu/$family
 tools=$build/nn/tools
 mkdir -p "$work/gen"
 "$tools/mtrl-random-model" --preset f405 --kind int8 --seed 9 --out "$work/f405.mtrl" >/dev/null
 "$tools/mtrl-embed" --model "$work/f405.mtrl" --out "$work/gen/embedded_f405.hpp" --name F405Test >/dev/null
 srcs=("$root/boards/matekf405/startup.cpp" "$root/bench/nn/m4_qemu_main.cpp" "$root/nn/format/format.cpp")
-for f in "$root"/nn/engine/*.cpp "$root"/nn/engine/reference/*.cpp "$root"/nn/engine/optimised/*_cortexm4_int8.cpp; do
+for f in "$root"/nn/engine/*.cpp "$root"/nn/engine/reference/*.cpp "$root"/nn/engine/optimised/*_"$family"_int8.cpp; do
   srcs+=("$f")
 done
 arm-none-eabi-g++ -std=c++20 -mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4-sp-d16 -O2 \
@@ -94,7 +101,7 @@ for _, t, l, n, tk in units:
     print("%-10s %10d %12.0f %8.3f" % (".".join(key), macs[key], ins, ins / macs[key]))
 print("input quantisation (start): %.0f instructions; sum of units + start: %.0f" % (start / per_insn, step_total))
 total_macs = sum(macs.values())
-print("instructions per f405 inference on Cortex-M4: %.0f (%.2f per MAC; SysTick %d ticks, %.3f ticks/instruction)"
+print("instructions per f405 inference on Cortex-M4: %.0f (%.3f per MAC; SysTick %d ticks, %.3f ticks/instruction)"
       % (run / per_insn, run / per_insn / total_macs, run, per_insn))
 print("every layer and the outputs: " + ("bit-identical" if ok else "MISMATCH"))
 sys.exit(0 if ok else 1)

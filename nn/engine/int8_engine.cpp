@@ -1,6 +1,8 @@
 // Optimised int8 engine as a resumable job: start() quantises the frame, step() runs units
 // (one pooled conv row, or a block of dense outputs) in order: tower 0 layers 0..6, then
 // tower 1. Fused plan (plan.hpp): layer l writes slot A when l is even, B when odd.
+#include <cstring>
+
 #include "nn/engine/engine.hpp"
 #include "nn/engine/engine_internal.hpp"
 #include "nn/engine/optimised/optimised_ops.hpp"
@@ -13,6 +15,21 @@ int units_of(const LayerSpec& s) {
   if (s.kind == LayerKind::conv_relu_pool) return s.out.h;
   if (s.kind == LayerKind::head) return 1;
   return (s.out_channels + kDenseBlock - 1) / kDenseBlock;
+}
+
+// input[i] = lut[bgr[i]], four pixels per word load and store.
+void quantize_input(const int8_t* lut, const uint8_t* bgr, int64_t n, int8_t* input) {
+  int64_t i = 0;
+  for (; i + 4 <= n; i += 4) {
+    uint32_t v;
+    std::memcpy(&v, bgr + i, sizeof v);
+    const auto q = [&](int byte) {
+      return uint32_t{static_cast<uint8_t>(lut[(v >> (8 * byte)) & 0xFFu])} << (8 * byte);
+    };
+    const uint32_t o = q(0) | q(1) | q(2) | q(3);
+    std::memcpy(input + i, &o, sizeof o);
+  }
+  for (; i < n; ++i) input[i] = lut[bgr[i]];
 }
 
 uint64_t unit_macs(const LayerSpec& s) {
@@ -63,7 +80,7 @@ Status<EngineError> Int8Engine::start(const ImageView& image) {
   if (auto s = check_image(p, image); !s) return s;
   int8_t* input = region_ptr<int8_t>(arena_, plan_.input);
   const int64_t n = input_shape(p).count();
-  for (int64_t i = 0; i < n; ++i) input[i] = prep_.input_lut[image.bgr[i]];
+  quantize_input(prep_.input_lut, image.bgr, n, input);
   if (observer_ != nullptr) {
     observer_(observer_ctx_, {-1, -1, "out", input, 1, input_shape(p), prep_.input_scale, prep_.input_zp});
   }

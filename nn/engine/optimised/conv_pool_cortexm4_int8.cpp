@@ -171,8 +171,9 @@ inline int32_t max2(int32_t a, int32_t b) { return a > b ? a : b; }
 
 // AAPCS: r0 = w, r1 = x, r2 = pairs, r3 = top. Every register is in use inside the loop, so
 // the loop ends and top live on the stack ([sp] end of x, [sp, #4] top, [sp, #8] end of the
-// leading pairs): the pairs % 8 leading ones two per iteration, then eight per iteration
-// (88 MAC instructions + 3 of loop control); the max over the window's pixels in registers.
+// leading pairs). pairs % 8 == 0: the first eight start with SMUAD (no zeroing); otherwise
+// the pairs % 8 leading ones two per iteration. Then eight per iteration (88 MAC instructions
+// + 3 of loop control); the max over the window's pixels in registers.
 [[gnu::naked, gnu::noinline]] void max_window_pair(const uint32_t* /*w*/, const uint32_t* /*x*/,
                                                   int /*pairs*/, int32_t* /*top*/) {
   __asm__ volatile(
@@ -181,6 +182,11 @@ inline int32_t max2(int32_t a, int32_t b) { return a > b ? a : b; }
       "str r3, [sp, #4]\n\t"
       "add r3, r1, r2, lsl #4\n\t"  // end of x: 16 bytes per pair
       "str r3, [sp]\n\t"
+      "tst r2, #7\n\t"
+      "bne 4f\n\t"
+      CANOPY_M4_FIRST_PAIR CANOPY_M4_PAIR CANOPY_M4_PAIR CANOPY_M4_PAIR CANOPY_M4_4_PAIRS
+      "b 1f\n\t"
+      "4:\n\t"
       "movs r4, #0\n\t"
       "movs r5, #0\n\t"
       "movs r6, #0\n\t"
