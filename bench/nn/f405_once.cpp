@@ -1,7 +1,8 @@
 // One f405 int8 inference for instruction counting under callgrind (collection is switched on
 // around Int8Engine::run only):
 //   valgrind --tool=callgrind --collect-atstart=no build/<dir>/bench/nn/nn_f405_once
-// Links the portable kernels (what a Cortex-M4 build compiles); nn_f405_once_avx2 the AVX2 ones.
+// Links the portable kernels (the non-AVX2 path linux-aarch64 builds); nn_f405_once_avx2 the AVX2
+// ones. The Cortex-M4 kernels are counted in QEMU by bench/nn/m4_qemu.sh.
 #include <valgrind/callgrind.h>
 
 #include <cstdio>

@@ -46,9 +46,11 @@ if(TARGET canopy::flight AND TARGET canopy::hil AND NOT CANOPY_SANITIZE)
 endif()
 
 # One f405-preset int8 inference on the emulated Cortex-M4 (QEMU netduinoplus2) against the
-# host engine, bit for bit (tests/board/nn_m4/, runs bench/nn/m4_qemu.sh; ~1 min, mostly the
-# cross-compile). Plain host build only: under ASan it would only re-check the same host tools.
-if(TARGET mtrl-infer AND TARGET mtrl-embed AND TARGET mtrl-random-model AND NOT CANOPY_SANITIZE)
+# host reference, every layer and the outputs bit for bit (tests/board/nn_m4/, runs
+# bench/nn/m4_qemu.sh; ~6 s, mostly the cross-compile). Plain host build only: under ASan it
+# would only re-check the same host tools.
+if(TARGET mtrl-infer AND TARGET mtrl-embed AND TARGET mtrl-random-model AND TARGET mtrl-describe
+   AND NOT CANOPY_SANITIZE)
   add_test(NAME board_nn_f405_qemu_matches_host
            COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/nn_m4/nn_m4_qemu_test.sh ${CMAKE_BINARY_DIR})
   set_tests_properties(board_nn_f405_qemu_matches_host PROPERTIES

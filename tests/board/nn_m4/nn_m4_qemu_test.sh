@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
-# ctest board_nn_f405_qemu_matches_host: one f405-preset int8 inference on a generated 64x64
-# frame, cross-built for the Cortex-M4 and run in QEMU netduinoplus2 (STM32F405), must give
-# bit-identical outputs to the host engine. Runs bench/nn/m4_qemu.sh unchanged (it builds the
-# M4 program, boots it and compares); this wrapper only checks the prerequisites and skips
-# with exit 77 and a message naming what is missing.
+# ctest board_nn_f405_qemu_matches_host: f405-preset int8 inference on a generated 64x64 frame,
+# cross-built for the Cortex-M4 (the engine's Cortex-M4 kernels and its int8 reference) and run
+# in QEMU netduinoplus2 (STM32F405): every layer's tensor and the outputs must equal the host
+# reference's bit for bit. Runs bench/nn/m4_qemu.sh unchanged (it builds the M4 program, boots
+# it and compares); this wrapper only checks the prerequisites and skips with exit 77 and a
+# message naming what is missing.
 #   tests/board/nn_m4/nn_m4_qemu_test.sh HOST_BUILD_DIR
 set -uo pipefail
 kSkip=77
@@ -15,7 +16,7 @@ for tool in arm-none-eabi-g++ arm-none-eabi-size qemu-system-arm; do
     exit $kSkip
   fi
 done
-for t in mtrl-random-model mtrl-embed mtrl-infer; do
+for t in mtrl-random-model mtrl-embed mtrl-infer mtrl-describe; do
   if [ ! -x "$build/nn/tools/$t" ]; then
     echo "SKIP: $build/nn/tools/$t not built (build the nn tools in this build directory first)"
     exit $kSkip
@@ -30,8 +31,8 @@ if [ $rc -ne 0 ]; then
 fi
 # The script's exit status already says bit-identical; check its verdict line as well, so a
 # change in the script's reporting cannot turn this test into a silent pass.
-if ! grep -q 'bit-identical' <<<"$out"; then
+if ! grep -q '^every layer and the outputs: bit-identical' <<<"$out"; then
   echo "FAIL: no 'bit-identical' verdict from the Cortex-M4 comparison"
   exit 1
 fi
-echo "PASS: Cortex-M4 (QEMU) f405 int8 outputs are bit-identical to the host engine"
+echo "PASS: Cortex-M4 (QEMU) f405 int8 layers and outputs are bit-identical to the host reference"
