@@ -92,15 +92,20 @@ for tw in preset["towers"]:
         macs[(tw["prefix"], ly["name"])] = ly["macs"]
 units = [l for l in lines if l and l[0] == "UNIT"]
 print("per layer (optimised engine, one step(0) per unit; instructions include step()'s own):")
-print("%-10s %10s %12s %8s" % ("layer", "MACs", "instructions", "per MAC"))
+print("%-10s %10s %12s %8s %6s %14s" % ("layer", "MACs", "instructions", "per MAC", "units", "longest unit"))
 step_total = start / per_insn
-for _, t, l, n, tk in units:
+for _, t, l, n, tk, longest in units:
     key = (towers[int(t)], layers[int(l)])
     ins = int(tk, 16) / per_insn
     step_total += ins
-    print("%-10s %10d %12.0f %8.3f" % (".".join(key), macs[key], ins, ins / macs[key]))
+    print("%-10s %10d %12.0f %8.3f %6s %14.0f" % (".".join(key), macs[key], ins, ins / macs[key], n,
+                                                int(longest, 16) / per_insn))
 print("input quantisation (start): %.0f instructions; sum of units + start: %.0f" % (start / per_insn, step_total))
 total_macs = sum(macs.values())
+_, budget, slices, longest, verdict = next(l for l in lines if l and l[0] == "SLICE")
+print("step(%s) (max_unit_macs): %s slices, longest %.0f instructions; stepped and sliced outputs %s"
+      " the one-shot run's" % (budget, slices, int(longest, 16) / per_insn, verdict))
+ok = ok and verdict == "same"
 print("instructions per f405 inference on Cortex-M4: %.0f (%.3f per MAC; SysTick %d ticks, %.3f ticks/instruction)"
       % (run / per_insn, run / per_insn / total_macs, run, per_insn))
 print("every layer and the outputs: " + ("bit-identical" if ok else "MISMATCH"))

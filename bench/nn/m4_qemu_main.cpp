@@ -3,7 +3,8 @@
 // On one frame it runs the int8 reference engine and the optimised engine (the Cortex-M4
 // kernels) and prints, over USART1:
 //   HASH <tower> <layer> <stage> <reference> <optimised>  FNV-1a of every observed tensor
-//   UNIT <tower> <layer> <units> <ticks>                  optimised, unit by unit (step(0))
+//   UNIT <tower> <layer> <units> <ticks> <longest unit ticks>   optimised, unit by unit (step(0))
+//   SLICE <budget MACs> <slices> <longest slice ticks> <same|DIFFERENT>  step(budget) slices
 //   ARMOUT <7 output float bits> spin4M <ticks> run <ticks> start <ticks>
 // Ticks are SysTick's (CPU clock, no interrupt). Under `-icount shift=0` QEMU runs one
 // instruction per virtual ns, so ticks / (spin ticks / 4e6) = instructions: `spin` executes
@@ -146,6 +147,7 @@ extern "C" int canopy_board_main() {
 
   // 2. Per layer: one unit per step(0); the cursor says which layer the unit belongs to.
   uint32_t layer_ticks[kTowerCount][kLayersPerTower] = {};
+  uint32_t layer_longest[kTowerCount][kLayersPerTower] = {};
   int layer_units[kTowerCount][kLayersPerTower] = {};
   uint32_t t0 = now();
   if (auto s = e.start(img); !s) fail("start", s.error().what());
@@ -157,6 +159,7 @@ extern "C" int canopy_board_main() {
     const uint32_t dt = ticks(t0, now());
     if (!r) fail("step", r.error().what());
     layer_ticks[at.tower][at.layer] += dt;
+    if (dt > layer_longest[at.tower][at.layer]) layer_longest[at.tower][at.layer] = dt;
     ++layer_units[at.tower][at.layer];
     if (r->done) break;
   }
@@ -170,11 +173,37 @@ extern "C" int canopy_board_main() {
       dec(layer_units[t][l]);
       putc_(' ');
       hex(layer_ticks[t][l]);
+      putc_(' ');
+      hex(layer_longest[t][l]);
       puts_("\n");
     }
   }
+  const bool stepped_same = std::memcmp(e.outputs().data(), o.data(), sizeof o) == 0;
 
-  // 3. Calibration, then the whole inference in one run() (no per-unit overhead).
+  // 3. Slices as a scheduler runs them: step(max_unit_macs()) until done.
+  const uint64_t budget = e.max_unit_macs();
+  int slices = 0;
+  uint32_t longest_slice = 0;
+  if (auto s = e.start(img); !s) fail("start", s.error().what());
+  for (int guard = 0; guard < 100000; ++guard) {
+    t0 = now();
+    auto r = e.step(budget);
+    const uint32_t dt = ticks(t0, now());
+    if (!r) fail("step", r.error().what());
+    ++slices;
+    longest_slice = dt > longest_slice ? dt : longest_slice;
+    if (r->done) break;
+  }
+  const bool sliced_same = std::memcmp(e.outputs().data(), o.data(), sizeof o) == 0;
+  puts_("SLICE ");
+  dec(static_cast<int>(budget));
+  putc_(' ');
+  dec(slices);
+  putc_(' ');
+  hex(longest_slice);
+  puts_(stepped_same && sliced_same ? " same\n" : " DIFFERENT\n");
+
+  // 4. Calibration, then the whole inference in one run() (no per-unit overhead).
   t0 = now();
   spin(kSpinIterations);
   const uint32_t spin_ticks = ticks(t0, now());

@@ -152,9 +152,12 @@ class Int8Engine {
   Status<EngineError> prepare(const format::ModelView& model, std::span<std::byte> arena);
   // Quantises the frame into the arena (cost H*W*3 table lookups) and rewinds the job.
   Status<EngineError> start(const ImageView& image);
-  // Does at least one unit of work (a conv output row pair, or a block of dense outputs) and
-  // keeps going while the MACs done stay under `budget_macs`. A unit costs at most
-  // max_unit_macs(). Results are identical for any sequence of budgets.
+  // Does at least one unit of work (a pooled conv row, or on the Cortex-M4 kernels a block of
+  // 4 output channels of one; or a block of 8 dense outputs) and keeps going while the MACs
+  // done stay under `budget_macs`. A unit costs at most max_unit_macs(). Results are
+  // identical for any sequence of budgets. The slice a real-time caller runs is
+  // step(budget) with budget >= max_unit_macs() sized from its CPU's cost per MAC; step(0)
+  // runs exactly one unit.
   Expected<StepResult, EngineError> step(uint64_t budget_macs);
   const Outputs& outputs() const { return outputs_; }
   // start() + step(unbounded).
@@ -175,9 +178,16 @@ class Int8Engine {
  private:
   void do_unit(uint64_t& macs);
 
+  // Per layer, kept from prepare() (the cursor reads them on every unit).
+  struct LayerJob {
+    LayerSpec spec;
+    int units;
+    uint64_t unit_macs;
+  };
   const format::ModelView* model_ = nullptr;
   std::span<std::byte> arena_;
   ArenaPlan plan_{};   // plan_fused_int8(preset), kept from prepare()
+  std::array<std::array<LayerJob, kLayersPerTower>, kTowerCount> jobs_{};
   Int8Prepared prep_{};
   Outputs outputs_{};
   // Job cursor: tower, layer, unit (pooled output row for conv, output block for dense).

@@ -1,6 +1,7 @@
 // Optimised int8 engine as a resumable job: start() quantises the frame, step() runs units
-// (one pooled conv row, or a block of dense outputs) in order: tower 0 layers 0..6, then
-// tower 1. Fused plan (plan.hpp): layer l writes slot A when l is even, B when odd.
+// (one part of a pooled conv row -- the kernel family decides how many parts a row has -- or
+// a block of dense outputs) in order: tower 0 layers 0..6, then tower 1. Fused plan
+// (plan.hpp): layer l writes slot A when l is even, B when odd.
 #include <cstring>
 
 #include "nn/engine/engine.hpp"
@@ -9,10 +10,12 @@
 
 namespace canopy::nn {
 namespace {
-constexpr int kDenseBlock = 16;  // dense outputs per unit
+// Dense outputs per unit: f405 fc1 then costs 18,432 MACs, under the largest Cortex-M4 conv
+// unit (conv2, 32,256).
+constexpr int kDenseBlock = 8;
 
 int units_of(const LayerSpec& s) {
-  if (s.kind == LayerKind::conv_relu_pool) return s.out.h;
+  if (s.kind == LayerKind::conv_relu_pool) return s.out.h * opt::conv_row_parts(s);
   if (s.kind == LayerKind::head) return 1;
   return (s.out_channels + kDenseBlock - 1) / kDenseBlock;
 }
@@ -33,10 +36,7 @@ void quantize_input(const int8_t* lut, const uint8_t* bgr, int64_t n, int8_t* in
 }
 
 uint64_t unit_macs(const LayerSpec& s) {
-  if (s.kind == LayerKind::conv_relu_pool) {
-    return static_cast<uint64_t>(kPoolSize) * static_cast<uint64_t>(s.out.w * kPoolSize) *
-           static_cast<uint64_t>(s.out_channels) * static_cast<uint64_t>(s.depth);
-  }
+  if (s.kind == LayerKind::conv_relu_pool) return static_cast<uint64_t>(opt::conv_part_macs(s));
   const int n = s.kind == LayerKind::head ? s.out_channels
                                           : (s.out_channels < kDenseBlock ? s.out_channels : kDenseBlock);
   return static_cast<uint64_t>(n) * static_cast<uint64_t>(s.depth);
@@ -56,6 +56,12 @@ Status<EngineError> Int8Engine::prepare(const format::ModelView& model, std::spa
   if (auto s = prepare_int8(model, arena.subspan(plan.quant.offset, plan.quant.bytes), prep_); !s) {
     return s;
   }
+  for (int t = 0; t < kTowerCount; ++t) {
+    for (int l = 0; l < kLayersPerTower; ++l) {
+      const LayerSpec s = layer_spec(*model.preset, t, l);
+      jobs_[static_cast<std::size_t>(t)][static_cast<std::size_t>(l)] = {s, units_of(s), unit_macs(s)};
+    }
+  }
   model_ = &model;
   arena_ = arena;
   plan_ = plan;
@@ -67,7 +73,7 @@ uint64_t Int8Engine::max_unit_macs() const {
   uint64_t m = 0;
   for (int t = 0; t < kTowerCount; ++t)
     for (int l = 0; l < kLayersPerTower; ++l) {
-      const uint64_t u = unit_macs(layer_spec(*model_->preset, t, l));
+      const uint64_t u = jobs_[static_cast<std::size_t>(t)][static_cast<std::size_t>(l)].unit_macs;
       m = u > m ? u : m;
     }
   return m;
@@ -92,9 +98,9 @@ Status<EngineError> Int8Engine::start(const ImageView& image) {
 }
 
 void Int8Engine::do_unit(uint64_t& macs) {
-  const Preset& p = *model_->preset;
   const ArenaPlan& plan = plan_;
-  const LayerSpec s = layer_spec(p, tower_, layer_);
+  const LayerJob& job = jobs_[static_cast<std::size_t>(tower_)][static_cast<std::size_t>(layer_)];
+  const LayerSpec& s = job.spec;
   const Int8Layer& L = prep_.layers[static_cast<std::size_t>(tower_)][static_cast<std::size_t>(layer_)];
   int8_t* slot_a = region_ptr<int8_t>(arena_, plan.slot_a);
   int8_t* slot_b = region_ptr<int8_t>(arena_, plan.slot_b);
@@ -105,8 +111,9 @@ void Int8Engine::do_unit(uint64_t& macs) {
   const opt::Requant q{L.bias, L.multiplier, L.shift, L.output_zp, L.act_min, L.act_max};
 
   if (s.kind == LayerKind::conv_relu_pool) {
-    macs += static_cast<uint64_t>(
-        opt::conv_pool_row_optimised_int8(s, in, L.input_zp, L.weight, q, unit_, scratch, out));
+    const int parts = opt::conv_row_parts(s);
+    macs += static_cast<uint64_t>(opt::conv_pool_row_optimised_int8(
+        s, in, L.input_zp, L.weight, q, unit_ / parts, unit_ % parts, scratch, out));
   } else {
     auto* x = reinterpret_cast<int16_t*>(scratch);
     if (unit_ == 0) opt::widen_sub_int8(in, s.depth, L.input_zp, x);  // kept for later units
@@ -129,7 +136,7 @@ void Int8Engine::do_unit(uint64_t& macs) {
     }
   }
   // Advance the cursor.
-  if (++unit_ >= units_of(s)) {
+  if (++unit_ >= job.units) {
     if (observer_ != nullptr && s.kind != LayerKind::head) {
       observer_(observer_ctx_, {tower_, layer_, "out", out, 1, s.out, L.output_scale, L.output_zp});
     }
@@ -148,7 +155,8 @@ Expected<StepResult, EngineError> Int8Engine::step(uint64_t budget_macs) {
   do {
     do_unit(macs);
     if (!active_) break;
-    const uint64_t next = unit_macs(layer_spec(*model_->preset, tower_, layer_));
+    const uint64_t next =
+        jobs_[static_cast<std::size_t>(tower_)][static_cast<std::size_t>(layer_)].unit_macs;
     if (macs + next > budget_macs) break;
   } while (true);
   return StepResult{!active_, macs};

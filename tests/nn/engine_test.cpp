@@ -176,8 +176,10 @@ void expect_conv_row_matches_reference(int cin, const std::array<int32_t, 4>& sh
   std::vector<int8_t> got(want.size(), 0);
   const opt::Requant q{bias.data(), mult.data(), shifts.data(), zp_out, zp_out, 127};
   for (int r = 0; r < pooled.h; ++r) {
-    opt::conv_pool_row_optimised_int8(s, x.data(), zp_in, w.data(), q, r,
-                                      scratch.span().data(), got.data());
+    for (int part = 0; part < opt::conv_row_parts(s); ++part) {
+      opt::conv_pool_row_optimised_int8(s, x.data(), zp_in, w.data(), q, r, part,
+                                        scratch.span().data(), got.data());
+    }
   }
   EXPECT_EQ(got, want) << "cin " << cin << " shifts " << shifts[0] << " " << shifts[1] << " ("
                        << Int8Engine::kernels() << ")";

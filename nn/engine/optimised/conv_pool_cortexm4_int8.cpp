@@ -67,22 +67,25 @@ void im2col_window(Shape3 in_shape, const int8_t* in, int y0, int x0, uint32_t z
 void im2col_window_rgb(Shape3 in_shape, const int8_t* in, int y0, int x0, int32_t zp, uint32_t zz,
                        uint32_t* col) {
   const int64_t row_stride = static_cast<int64_t>(in_shape.w) * in_shape.c;
+  // Pairs 4 * ky .. 4 * ky + 3 of one pixel from kernel row ky (stride: one pixel's word).
+  const auto row = [zz](const int8_t* src, uint32_t* dst) {
+    const uint32_t a = load_word(src);
+    const uint32_t b = load_word(src + kGroup);
+    dst[0 * kPoolWindowPixels] = dsp::ssub16(dsp::sxtb16(a), zz);
+    dst[1 * kPoolWindowPixels] = dsp::ssub16(dsp::sxtb16_ror8(a), zz);
+    dst[2 * kPoolWindowPixels] = dsp::ssub16(dsp::sxtb16(b), zz);
+    dst[3 * kPoolWindowPixels] = dsp::ssub16(dsp::sxtb16_ror8(b), zz);
+  };
   for (int i = 0; i < kPoolWindowPixels; ++i) {
-    const int8_t* src = pixel_src(in_shape, in, y0, x0, i);
+    const int8_t* r0 = pixel_src(in_shape, in, y0, x0, i);
+    const int8_t* r1 = r0 + row_stride;
+    const int8_t* r2 = r1 + row_stride;
     uint32_t* dst = col + i;
-    int32_t last[kKernelSize];
-    for (int ky = 0; ky < kKernelSize; ++ky, src += row_stride) {
-      const uint32_t a = load_word(src);
-      const uint32_t b = load_word(src + kGroup);
-      dst[0 * kPoolWindowPixels] = dsp::ssub16(dsp::sxtb16(a), zz);
-      dst[1 * kPoolWindowPixels] = dsp::ssub16(dsp::sxtb16_ror8(a), zz);
-      dst[2 * kPoolWindowPixels] = dsp::ssub16(dsp::sxtb16(b), zz);
-      dst[3 * kPoolWindowPixels] = dsp::ssub16(dsp::sxtb16_ror8(b), zz);
-      dst += 4 * kPoolWindowPixels;
-      last[ky] = int32_t{src[kRgbSpan - 1]} - zp;
-    }
-    dst[0] = dsp::pack16(last[0], last[1]);
-    dst[kPoolWindowPixels] = dsp::pack16(last[2], 0);
+    row(r0, dst);
+    row(r1, dst + 4 * kPoolWindowPixels);
+    row(r2, dst + 8 * kPoolWindowPixels);
+    dst[12 * kPoolWindowPixels] = dsp::pack16(int32_t{r0[kRgbSpan - 1]} - zp, int32_t{r1[kRgbSpan - 1]} - zp);
+    dst[13 * kPoolWindowPixels] = dsp::pack16(int32_t{r2[kRgbSpan - 1]} - zp, 0);
   }
 }
 
@@ -273,7 +276,7 @@ inline int8_t requant_right(int32_t acc, const ChannelRequant& r, int32_t zp, in
   return static_cast<int8_t>(v);
 }
 
-// The row's outputs of channels c, c + 1 when no channel of the layer shifts left. The max
+// The row's outputs of channels c, c + 1 when neither shifts left. The max
 // over the window of requant(acc + bias) is requant(max acc + bias): with no left shift,
 // requantisation is monotonic non-decreasing in acc (SRDHM with a multiplier >= 0, RDPOT,
 // +zp and the clamp all are).
@@ -316,8 +319,18 @@ void pair_requant_then_max(const uint32_t* wpair, const uint32_t* col, int pairs
 
 }  // namespace
 
+// Parts of kPartChannels output channels: one part of f405's largest row (conv2) is 32,256
+// MACs, about 30,000 instructions (plus the row's im2col in part 0).
+constexpr int kPartChannels = 4;
+
+int conv_row_parts(const LayerSpec& s) { return (s.out_channels + kPartChannels - 1) / kPartChannels; }
+int64_t conv_part_macs(const LayerSpec& s) {
+  const int ch = s.out_channels < kPartChannels ? s.out_channels : kPartChannels;
+  return int64_t{kPoolWindowPixels} * s.out.w * ch * s.depth;
+}
+
 int64_t conv_pool_row_optimised_int8(const LayerSpec& s, const int8_t* in, int32_t input_zp,
-                                     const int8_t* weight, const Requant& q, int r,
+                                     const int8_t* weight, const Requant& q, int r, int part,
                                      std::byte* scratch, int8_t* out) {
   const Shape3 in_shape = s.in;
   const int cout = s.out_channels;
@@ -333,7 +346,10 @@ int64_t conv_pool_row_optimised_int8(const LayerSpec& s, const int8_t* in, int32
   const uint32_t zz = dsp::pack16(input_zp, input_zp);
 
   const int y0 = kPoolSize * r;
-  for (int b = 0; b < windows; ++b) {
+  const int c_begin = part * kPartChannels;
+  const int c_end = c_begin + kPartChannels < cout ? c_begin + kPartChannels : cout;
+  CANOPY_ASSERT(c_begin < cout);
+  for (int b = 0; part == 0 && b < windows; ++b) {
     uint32_t* c = col + static_cast<int64_t>(b) * window_words;
     if (rgb) {
       im2col_window_rgb(in_shape, in, y0, kPoolSize * b, input_zp, zz, c);
@@ -341,23 +357,21 @@ int64_t conv_pool_row_optimised_int8(const LayerSpec& s, const int8_t* in, int32
       im2col_window(in_shape, in, y0, kPoolSize * b, zz, c);
     }
   }
-  bool left_shift = false;
-  for (int c = 0; c < cout; ++c) left_shift = left_shift || q.shift[c] > 0;
   int8_t* o = out + static_cast<int64_t>(r) * windows * cout;
-  for (int c = 0; c < cout; c += 2) {
+  for (int c = c_begin; c < c_end; c += 2) {
     const int8_t* w0 = weight + static_cast<int64_t>(c) * depth;
     if (rgb) {
       widen_weights_rgb(w0, w0 + depth, wpair);
     } else {
       widen_weights(w0, w0 + depth, depth, wpair);
     }
-    if (left_shift) {
+    if (q.shift[c] > 0 || q.shift[c + 1] > 0) {
       pair_requant_then_max(wpair, col, pairs, windows, q, c, cout, o + c);
     } else {
       pair_max_then_requant(wpair, col, pairs, windows, q, c, cout, o + c);
     }
   }
-  return int64_t{kPoolWindowPixels} * windows * cout * depth;
+  return int64_t{kPoolWindowPixels} * windows * (c_end - c_begin) * depth;
 }
 
 }  // namespace canopy::nn::opt

@@ -233,9 +233,16 @@ void gemm_row(const int16_t* col, int pixels, int depth, int depth_pad, const in
 
 }  // namespace
 
+// One part per row: the im2col buffer holds one conv row at a time, so a row is not split.
+int conv_row_parts(const LayerSpec&) { return 1; }
+int64_t conv_part_macs(const LayerSpec& s) {
+  return int64_t{kPoolSize} * (s.out.w * kPoolSize) * s.out_channels * s.depth;
+}
+
 int64_t conv_pool_row_optimised_int8(const LayerSpec& s, const int8_t* in, int32_t input_zp,
-                                     const int8_t* weight, const Requant& q, int r,
+                                     const int8_t* weight, const Requant& q, int r, int part,
                                      std::byte* scratch, int8_t* out) {
+  CANOPY_ASSERT(part == 0);
   const Shape3 in_shape = s.in;
   const int cout = s.out_channels;
   auto* col = reinterpret_cast<int16_t*>(scratch);

@@ -31,11 +31,18 @@ struct Requant {
   int32_t act_max;
 };
 
-// Pooled output row `r` of conv3x3 (valid) + ReLU + maxpool2x2 for layer `s`: computes conv
-// rows 2r, 2r+1 (only the 2*floor(W/2) columns the pool reads) and writes out row r.
-// `scratch`: conv_scratch_bytes(s) bytes, kArenaAlignment-aligned. Returns the MACs done.
+// Pooled output row `r` of conv3x3 (valid) + ReLU + maxpool2x2 for layer `s`, in
+// conv_row_parts(s) parts (blocks of output channels, so a sliced job can stop inside a row):
+// part `part` computes conv rows 2r, 2r+1 (only the 2*floor(W/2) columns the pool reads) for
+// its channels and writes them to out row r. Part 0 builds the row's im2col in `scratch`
+// (conv_scratch_bytes(s) bytes, kArenaAlignment-aligned), which the later parts of the row
+// read: call the parts of a row in order with nothing else writing scratch in between.
+// Returns the MACs done.
+int conv_row_parts(const LayerSpec& s);
+// MACs of the largest part of one of layer s's rows.
+int64_t conv_part_macs(const LayerSpec& s);
 int64_t conv_pool_row_optimised_int8(const LayerSpec& s, const int8_t* in, int32_t input_zp,
-                                     const int8_t* weight, const Requant& q, int r,
+                                     const int8_t* weight, const Requant& q, int r, int part,
                                      std::byte* scratch, int8_t* out);
 
 // Dense outputs [o_begin, o_end) of y = requant(W x + b) with x already widened (x - zp).
