@@ -6,6 +6,7 @@
 #include <cstdio>
 
 #include "boards/matekf405/board.hpp"
+#include "boards/matekf405/network.hpp"
 #include "drivers/bxcan/bxcan.hpp"
 #include "drivers/dronecan_node/dronecan_node.hpp"
 #include "drivers/hil/hil.hpp"
@@ -156,6 +157,14 @@ void board_command(void* ctx, console::Args args, console::Output& out) {
   out.println("motors: %s", s.motor_error ? s.motor_error : "DShot600 on TIM8 CH1-4 (DMA2 S1)");
   out.println("can: %s", s.can_error ? s.can_error : "CAN1 1 Mbit/s up");
   out.println("params flash: %s", s.flash_error ? s.flash_error : "sector 1 ok");
+  const boards::matekf405::NetworkBoot& net = boards::matekf405::boot_network();
+  if (net.engine != nullptr) {
+    out.println("network: f405 int8 model, %lu B in flash, arena %lu B, kernels %s",
+                static_cast<unsigned long>(net.model_bytes), static_cast<unsigned long>(net.arena_bytes),
+                nn::Int8Engine::kernels());
+  } else {
+    out.println("network: %s", net.refusal);
+  }
 }
 }  // namespace
 
@@ -258,6 +267,15 @@ extern "C" int canopy_board_main() {
   static stm32::FlashStorage storage(g_mmio, kBoard.params.address, kBoard.params.size,
                                      kBoard.params.sector);
   storage.init();
+
+  // ---- the network's model in flash: checked once at boot (a refusal is named, not fatal) ----
+  watchdog.kick();
+  if (const auto& net = boards::matekf405::boot_network(); net.engine != nullptr) {
+    printf_line("network: f405 int8 model ok (%lu B, CRC and topology checked), arena %lu B",
+                static_cast<unsigned long>(net.model_bytes), static_cast<unsigned long>(net.arena_bytes));
+  } else {
+    printf_line("network: %s", net.refusal);
+  }
 
   // ---- DroneCAN on CAN1: RC input, magnetometer, rangefinder, flow from CAN nodes ----
   // (motors stay on DShot; with the bus down the node's inputs read as faults)

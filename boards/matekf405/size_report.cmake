@@ -1,6 +1,7 @@
 # Size report for a Cortex-M image: bytes per section and per memory, against budgets.
 #   cmake -DELF=x.elf -DSIZE=arm-none-eabi-size -DFLASH_BUDGET=.. -DSRAM_BUDGET=..
-#         -DCCM_BUDGET=.. [-DREPORT=out.txt] [-DCHECK=ON] -P size_report.cmake
+#         -DCCM_BUDGET=.. [-DMODEL=model.mtrl] [-DREPORT=out.txt] [-DCHECK=ON] -P size_report.cmake
+# MODEL: the network model embedded in flash (part of .rodata), reported on its own line.
 # Flash use is the footprint from the start of flash to the end of the image (vector sector,
 # parameter sector and the .data load image included): that is what has to fit the device.
 # With CHECK=ON the script fails when any memory is over its budget.
@@ -66,6 +67,13 @@ math(EXPR _sram_pct "100 * ${_sram} / ${SRAM_BUDGET}")
 math(EXPR _ccm_pct "100 * ${_ccm} / ${CCM_BUDGET}")
 get_filename_component(_name "${ELF}" NAME)
 set(_report "size report for ${_name}\n${_lines}")
+if(MODEL)
+  file(SIZE "${MODEL}" _model_bytes)
+  get_filename_component(_model_name "${MODEL}" NAME)
+  string(APPEND _report "  of which the network model ${_model_name}: ${_model_bytes} B (flash, in .rodata)\n")
+elseif(DEFINED MODEL)
+  string(APPEND _report "  no network model embedded (CANOPY_F405_MODEL empty)\n")
+endif()
 string(APPEND _report "flash: ${_flash} of ${FLASH_BUDGET} B (${_flash_pct}%), footprint from 0x08000000 incl. vector + parameter sectors\n")
 string(APPEND _report "SRAM:  ${_sram} of ${SRAM_BUDGET} B (${_sram_pct}%), incl. reserved stack\n")
 string(APPEND _report "CCM:   ${_ccm} of ${CCM_BUDGET} B (${_ccm_pct}%)\n")

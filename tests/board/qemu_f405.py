@@ -11,8 +11,10 @@ import os
 import re
 import select
 import shutil
+import struct
 import subprocess
 import sys
+import tempfile
 import time
 
 SKIP = 77
@@ -22,6 +24,7 @@ REPLY_TIMEOUT_S = 10.0
 
 class Board:
     def __init__(self, qemu, elf):
+        self.qemu, self.elf = qemu, elf
         self.proc = subprocess.Popen(
             [qemu, "-M", "netduinoplus2", "-nographic", "-monitor", "none", "-kernel", elf],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
@@ -146,6 +149,70 @@ def check_board(board):
     return 0
 
 
+def check_network(board):
+    """The embedded model passes the boot check and `board` reports the prepared engine."""
+    m = board.read_until(r"network: ([^\r\n]*)\r?\n", BOOT_TIMEOUT_S)
+    if not m:
+        return fail(board, "no network line at boot")
+    if not m.group(1).startswith(b"f405 int8 model ok"):
+        return fail(board, "the embedded model was not accepted: " + m.group(1).decode())
+    if not boot(board):
+        return fail(board, "CLI did not start")
+    r = board.command("board", r"network: ([^\r\n]*)\r?\n")
+    if not r or b"kernels cortex-m4" not in r.group(1):
+        return fail(board, "`board` does not report the prepared engine with the Cortex-M4 kernels")
+    print("boot: " + m.group(1).decode() + "; board: " + r.group(1).decode())
+    return 0
+
+
+def elf_file_offset(elf, address):
+    """File offset of a virtual address in an ELF32 little-endian image (its PT_LOAD segment)."""
+    with open(elf, "rb") as f:
+        data = f.read()
+    phoff, = struct.unpack_from("<I", data, 28)
+    phentsize, phnum = struct.unpack_from("<HH", data, 42)
+    for i in range(phnum):
+        p_type, p_offset, p_vaddr, _, p_filesz = struct.unpack_from("<5I", data, phoff + i * phentsize)
+        if p_type == 1 and p_vaddr <= address < p_vaddr + p_filesz:
+            return p_offset + address - p_vaddr
+    return None
+
+
+def check_network_corrupt(board):
+    """One flipped byte in the embedded model: a named refusal at boot, the CLI still runs."""
+    board.close()
+    qemu, elf = board.qemu, board.elf
+    nm = shutil.which("arm-none-eabi-nm")
+    if nm is None:
+        print("SKIP: arm-none-eabi-nm not found (Debian package binutils-arm-none-eabi)")
+        return SKIP
+    syms = subprocess.run([nm, elf], capture_output=True, text=True).stdout
+    m = re.search(r"^([0-9a-f]+) \S canopy_f405_model_begin$", syms, re.M)
+    if not m:
+        print("FAIL: no canopy_f405_model_begin symbol in " + elf)
+        return 1
+    offset = elf_file_offset(elf, int(m.group(1), 16) + 4096)  # inside the tensor data
+    if offset is None:
+        print("FAIL: the model's address is in no loadable segment")
+        return 1
+    with tempfile.TemporaryDirectory() as tmp:
+        bad = os.path.join(tmp, "corrupt.elf")
+        data = bytearray(open(elf, "rb").read())
+        data[offset] ^= 0x5A
+        open(bad, "wb").write(bytes(data))
+        corrupt = Board(qemu, bad)
+        try:
+            r = corrupt.read_until(r"network: ([^\r\n]*)\r?\n", BOOT_TIMEOUT_S)
+            if not r or not r.group(1).startswith(b"model refused (crc_mismatch)"):
+                return fail(corrupt, "a corrupt model was not refused by name")
+            if not boot(corrupt):
+                return fail(corrupt, "CLI did not start after the refusal")
+            print("refused: " + r.group(1).decode())
+            return 0
+        finally:
+            corrupt.close()
+
+
 def task_runs(text):
     """{task: runs} from the `tasks` table (rows: name then numbers)."""
     rows = {}
@@ -198,6 +265,8 @@ CHECKS = {
     "status": check_status,
     "tasks": check_tasks,
     "board": check_board,
+    "network": check_network,
+    "network_corrupt": check_network_corrupt,
 }
 
 
