@@ -90,17 +90,18 @@ macs = {}
 for tw in preset["towers"]:
     for ly in tw["layers"]:
         macs[(tw["prefix"], ly["name"])] = ly["macs"]
-units = [l for l in lines if l and l[0] == "UNIT"]
-print("per layer (optimised engine, one step(0) per unit; instructions include step()'s own):")
-print("%-10s %10s %12s %8s %6s %14s" % ("layer", "MACs", "instructions", "per MAC", "units", "longest unit"))
-step_total = start / per_insn
-for _, t, l, n, tk, longest in units:
-    key = (towers[int(t)], layers[int(l)])
-    ins = int(tk, 16) / per_insn
-    step_total += ins
-    print("%-10s %10d %12.0f %8.3f %6s %14.0f" % (".".join(key), macs[key], ins, ins / macs[key], n,
-                                                int(longest, 16) / per_insn))
-print("input quantisation (start): %.0f instructions; sum of units + start: %.0f" % (start / per_insn, step_total))
+units = {(int(l[1]), int(l[2])): (l[3], int(l[5], 16) / per_insn) for l in lines if l and l[0] == "UNIT"}
+layer_ticks = {(int(l[1]), int(l[2])): int(l[3], 16) for l in lines if l and l[0] == "LAYER"}
+print("per layer (instructions inside one run(), between the observer's calls; units and the longest")
+print("unit from a job stepped one unit at a time, step(0)):")
+print("%-10s %10s %12s %8s %6s %13s" % ("layer", "MACs", "instructions", "per MAC", "units", "longest unit"))
+for t in range(2):
+    for l in range(7):
+        key = (towers[t], layers[l])
+        ins = layer_ticks[(t, l)] / per_insn
+        n, longest = units[(t, l)]
+        print("%-10s %10d %12.0f %8.3f %6s %13.0f" % (".".join(key), macs[key], ins, ins / macs[key], n, longest))
+print("input quantisation (start()): %.0f instructions" % (layer_ticks[(-1, -1)] / per_insn))
 total_macs = sum(macs.values())
 _, budget, slices, longest, verdict = next(l for l in lines if l and l[0] == "SLICE")
 print("step(%s) (max_unit_macs): %s slices, longest %.0f instructions; stepped and sliced outputs %s"

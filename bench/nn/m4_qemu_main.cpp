@@ -3,6 +3,8 @@
 // On one frame it runs the int8 reference engine and the optimised engine (the Cortex-M4
 // kernels) and prints, over USART1:
 //   HASH <tower> <layer> <stage> <reference> <optimised>  FNV-1a of every observed tensor
+//   LAYER <tower> <layer> <ticks>            optimised run(), between observer calls (the input
+//                                            quantisation, then each layer's end)
 //   UNIT <tower> <layer> <units> <ticks> <longest unit ticks>   optimised, unit by unit (step(0))
 //   SLICE <budget MACs> <slices> <longest slice ticks> <same|DIFFERENT>  step(budget) slices
 //   ARMOUT <7 output float bits> spin4M <ticks> run <ticks> start <ticks>
@@ -97,6 +99,17 @@ struct Hashes {
     self->h[self->n++] = h;
   }
 };
+// SysTick at every observer call of one run(): start() and each layer's end.
+struct Stamps {
+  uint32_t t[kTensors] = {};
+  int n = 0;
+  static void observe(void* ctx, const LayerObservation&);
+};
+uint32_t now();
+void Stamps::observe(void* ctx, const LayerObservation&) {
+  auto* self = static_cast<Stamps*>(ctx);
+  if (self->n < kTensors) self->t[self->n++] = now();
+}
 }  // namespace
 
 extern "C" int canopy_board_main() {
@@ -203,7 +216,29 @@ extern "C" int canopy_board_main() {
   hex(longest_slice);
   puts_(stepped_same && sliced_same ? " same\n" : " DIFFERENT\n");
 
-  // 4. Calibration, then the whole inference in one run() (no per-unit overhead).
+  // 4. Per layer inside one run(): SysTick at each observer call (a few instructions each).
+  {
+    Stamps st;
+    e.set_observer(&Stamps::observe, &st);
+    const uint32_t begin = now();
+    if (auto s = e.run(img, o); !s) fail("run", s.error().what());
+    e.set_observer(nullptr, nullptr);
+    if (st.n != kTensors) fail("stamps", "wrong observer count");
+    for (int i = 1; i < kTensors; ++i) {
+      puts_("LAYER ");
+      dec((i - 1) / kLayersPerTower);
+      putc_(' ');
+      dec((i - 1) % kLayersPerTower);
+      putc_(' ');
+      hex(ticks(st.t[i - 1], st.t[i]));
+      puts_("\n");
+    }
+    puts_("LAYER -1 -1 ");
+    hex(ticks(begin, st.t[0]));
+    puts_("\n");
+  }
+
+  // 5. Calibration, then the whole inference in one run() (no observer).
   t0 = now();
   spin(kSpinIterations);
   const uint32_t spin_ticks = ticks(t0, now());

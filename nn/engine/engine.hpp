@@ -152,12 +152,13 @@ class Int8Engine {
   Status<EngineError> prepare(const format::ModelView& model, std::span<std::byte> arena);
   // Quantises the frame into the arena (cost H*W*3 table lookups) and rewinds the job.
   Status<EngineError> start(const ImageView& image);
-  // Does at least one unit of work (a pooled conv row, or on the Cortex-M4 kernels a block of
-  // 4 output channels of one; or a block of 8 dense outputs) and keeps going while the MACs
-  // done stay under `budget_macs`. A unit costs at most max_unit_macs(). Results are
-  // identical for any sequence of budgets. The slice a real-time caller runs is
-  // step(budget) with budget >= max_unit_macs() sized from its CPU's cost per MAC; step(0)
-  // runs exactly one unit.
+  // Does at least one unit of work and keeps going while the units done, each counted at its
+  // layer's largest unit (in MACs), stay within `budget_macs`; step(0) runs exactly one. A
+  // unit is a pooled conv row (AVX2 / portable kernels) or, on the Cortex-M4 kernels, the
+  // im2col of a block of a row's windows or one output-channel pair of a row; or 4 dense
+  // outputs. No unit exceeds max_unit_macs(). Results are identical for any sequence of
+  // budgets. A real-time caller sizes `budget_macs` from its slot's time and its CPU's cost
+  // per MAC (at least max_unit_macs() to run more than one unit per call).
   Expected<StepResult, EngineError> step(uint64_t budget_macs);
   const Outputs& outputs() const { return outputs_; }
   // start() + step(unbounded).
@@ -176,12 +177,15 @@ class Int8Engine {
   void set_observer(LayerObserver fn, void* ctx) { observer_ = fn; observer_ctx_ = ctx; }
 
  private:
-  void do_unit(uint64_t& macs);
+  // Runs up to `count` (>= 1) of the current layer's next units (stopping at the layer's end,
+  // and for conv at the end of a row); returns how many it ran.
+  int do_units(int count, uint64_t& macs);
 
   // Per layer, kept from prepare() (the cursor reads them on every unit).
   struct LayerJob {
     LayerSpec spec;
     int units;
+    int row_parts;  // conv: units per pooled row
     uint64_t unit_macs;
   };
   const format::ModelView* model_ = nullptr;

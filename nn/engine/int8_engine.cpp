@@ -10,9 +10,10 @@
 
 namespace canopy::nn {
 namespace {
-// Dense outputs per unit: f405 fc1 then costs 18,432 MACs, under the largest Cortex-M4 conv
-// unit (conv2, 32,256).
-constexpr int kDenseBlock = 8;
+// Dense outputs per unit (the dense kernels' row block): f405 fc1 then costs 9,216 MACs,
+// about the Cortex-M4 conv parts' 8,192.
+constexpr int kDenseBlock = 4;
+constexpr uint64_t kMaxBatchUnits = 1u << 20;  // more than any layer has
 
 int units_of(const LayerSpec& s) {
   if (s.kind == LayerKind::conv_relu_pool) return s.out.h * opt::conv_row_parts(s);
@@ -59,7 +60,9 @@ Status<EngineError> Int8Engine::prepare(const format::ModelView& model, std::spa
   for (int t = 0; t < kTowerCount; ++t) {
     for (int l = 0; l < kLayersPerTower; ++l) {
       const LayerSpec s = layer_spec(*model.preset, t, l);
-      jobs_[static_cast<std::size_t>(t)][static_cast<std::size_t>(l)] = {s, units_of(s), unit_macs(s)};
+      const int row_parts = s.kind == LayerKind::conv_relu_pool ? opt::conv_row_parts(s) : 1;
+      jobs_[static_cast<std::size_t>(t)][static_cast<std::size_t>(l)] = {s, units_of(s), row_parts,
+                                                                        unit_macs(s)};
     }
   }
   model_ = &model;
@@ -97,7 +100,7 @@ Status<EngineError> Int8Engine::start(const ImageView& image) {
   return {};
 }
 
-void Int8Engine::do_unit(uint64_t& macs) {
+int Int8Engine::do_units(int count, uint64_t& macs) {
   const ArenaPlan& plan = plan_;
   const LayerJob& job = jobs_[static_cast<std::size_t>(tower_)][static_cast<std::size_t>(layer_)];
   const LayerSpec& s = job.spec;
@@ -110,10 +113,12 @@ void Int8Engine::do_unit(uint64_t& macs) {
   std::byte* scratch = arena_.data() + plan.scratch.offset;
   const opt::Requant q{L.bias, L.multiplier, L.shift, L.output_zp, L.act_min, L.act_max};
 
+  int done = 1;
   if (s.kind == LayerKind::conv_relu_pool) {
-    const int parts = opt::conv_row_parts(s);
+    const int part = unit_ % job.row_parts;
+    done = count < job.row_parts - part ? count : job.row_parts - part;  // within one row
     macs += static_cast<uint64_t>(opt::conv_pool_row_optimised_int8(
-        s, in, L.input_zp, L.weight, q, unit_ / parts, unit_ % parts, scratch, out));
+        s, in, L.input_zp, L.weight, q, unit_ / job.row_parts, part, done, scratch, out));
   } else {
     auto* x = reinterpret_cast<int16_t*>(scratch);
     if (unit_ == 0) opt::widen_sub_int8(in, s.depth, L.input_zp, x);  // kept for later units
@@ -130,13 +135,15 @@ void Int8Engine::do_unit(uint64_t& macs) {
         outputs_[static_cast<std::size_t>(kTowerFirstOutput[static_cast<std::size_t>(tower_)] + h)] = o[h];
       }
     } else {
+      done = count < job.units - unit_ ? count : job.units - unit_;
       const int b = unit_ * kDenseBlock;
-      const int e = b + kDenseBlock < s.out_channels ? b + kDenseBlock : s.out_channels;
+      const int e = b + done * kDenseBlock < s.out_channels ? b + done * kDenseBlock : s.out_channels;
       macs += static_cast<uint64_t>(opt::fully_connected_optimised_int8(x, s.depth, L.weight, q, b, e, out));
     }
   }
   // Advance the cursor.
-  if (++unit_ >= job.units) {
+  unit_ += done;
+  if (unit_ >= job.units) {
     if (observer_ != nullptr && s.kind != LayerKind::head) {
       observer_(observer_ctx_, {tower_, layer_, "out", out, 1, s.out, L.output_scale, L.output_zp});
     }
@@ -146,18 +153,27 @@ void Int8Engine::do_unit(uint64_t& macs) {
       if (++tower_ >= kTowerCount) active_ = false;
     }
   }
+  return done;
 }
 
 Expected<StepResult, EngineError> Int8Engine::step(uint64_t budget_macs) {
   if (model_ == nullptr) return engine_fail(EngineErrorCode::not_prepared, "prepare() first");
   if (!active_) return engine_fail(EngineErrorCode::not_started, "step() without start()");
+  // Units while the budget allows (at least one). The budget is spent at each layer's largest
+  // unit per unit (an im2col part, which does no MACs, costs a part too), and the kernels get
+  // the units that fit a batch at a time.
   uint64_t macs = 0;
+  uint64_t spent = 0;
   do {
-    do_unit(macs);
+    const uint64_t per =
+        jobs_[static_cast<std::size_t>(tower_)][static_cast<std::size_t>(layer_)].unit_macs;
+    const uint64_t room = budget_macs > spent ? (budget_macs - spent) / (per > 0 ? per : 1) : 0;
+    const int count = room < 1 ? 1 : (room > kMaxBatchUnits ? kMaxBatchUnits : static_cast<int>(room));
+    spent += static_cast<uint64_t>(do_units(count, macs)) * per;
     if (!active_) break;
     const uint64_t next =
         jobs_[static_cast<std::size_t>(tower_)][static_cast<std::size_t>(layer_)].unit_macs;
-    if (macs + next > budget_macs) break;
+    if (spent + next > budget_macs) break;
   } while (true);
   return StepResult{!active_, macs};
 }

@@ -177,7 +177,7 @@ void expect_conv_row_matches_reference(int cin, const std::array<int32_t, 4>& sh
   const opt::Requant q{bias.data(), mult.data(), shifts.data(), zp_out, zp_out, 127};
   for (int r = 0; r < pooled.h; ++r) {
     for (int part = 0; part < opt::conv_row_parts(s); ++part) {
-      opt::conv_pool_row_optimised_int8(s, x.data(), zp_in, w.data(), q, r, part,
+      opt::conv_pool_row_optimised_int8(s, x.data(), zp_in, w.data(), q, r, part, 1,
                                         scratch.span().data(), got.data());
     }
   }

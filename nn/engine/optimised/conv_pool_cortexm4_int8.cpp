@@ -317,48 +317,62 @@ void pair_requant_then_max(const uint32_t* wpair, const uint32_t* col, int pairs
   }
 }
 
+
+// A row runs in parts of about 10,000 instructions at most, so a sliced job can stop often:
+// first the im2col of the row's windows in `chunks` blocks of at most kIm2colValues values,
+// then one part per output-channel pair (widen its weights, then every window).
+constexpr int kIm2colValues = 4096;
+
+struct RowParts {
+  int window_block;  // windows per im2col part
+  int chunks;        // im2col parts
+  int parts;         // chunks + channel pairs
+};
+RowParts row_parts(const LayerSpec& s) {
+  const int window_values = kPoolWindowPixels * s.depth;
+  int block = kIm2colValues / window_values;
+  block = block < 1 ? 1 : (block > s.out.w ? s.out.w : block);
+  const int chunks = (s.out.w + block - 1) / block;
+  return {block, chunks, chunks + s.out_channels / 2};
+}
 }  // namespace
 
-// Parts of kPartChannels output channels: one part of f405's largest row (conv2) is 32,256
-// MACs, about 30,000 instructions (plus the row's im2col in part 0).
-constexpr int kPartChannels = 4;
-
-int conv_row_parts(const LayerSpec& s) { return (s.out_channels + kPartChannels - 1) / kPartChannels; }
-int64_t conv_part_macs(const LayerSpec& s) {
-  const int ch = s.out_channels < kPartChannels ? s.out_channels : kPartChannels;
-  return int64_t{kPoolWindowPixels} * s.out.w * ch * s.depth;
-}
+int conv_row_parts(const LayerSpec& s) { return row_parts(s).parts; }
+int64_t conv_part_macs(const LayerSpec& s) { return int64_t{kPoolWindowPixels} * s.out.w * 2 * s.depth; }
 
 int64_t conv_pool_row_optimised_int8(const LayerSpec& s, const int8_t* in, int32_t input_zp,
                                      const int8_t* weight, const Requant& q, int r, int part,
-                                     std::byte* scratch, int8_t* out) {
+                                     int count, std::byte* scratch, int8_t* out) {
   const Shape3 in_shape = s.in;
   const int cout = s.out_channels;
   const int windows = s.out.w;
   const int depth = s.depth;
   const int pairs = pool_window_pairs(s);
   const bool rgb = in_shape.c == kInputChannels;
+  const RowParts rp = row_parts(s);
   CANOPY_ASSERT(rgb ? pairs == kRgbPairs : in_shape.c % kGroup == 0);
-  CANOPY_ASSERT(cout % 2 == 0);
+  CANOPY_ASSERT(cout % 2 == 0 && part >= 0 && count >= 1 && part + count <= rp.parts);
   auto* col = reinterpret_cast<uint32_t*>(scratch);
   auto* wpair = reinterpret_cast<uint32_t*>(scratch + pool_window_col_bytes(s));
   const int window_words = kPoolWindowPixels * pairs;
   const uint32_t zz = dsp::pack16(input_zp, input_zp);
-
-  const int y0 = kPoolSize * r;
-  const int c_begin = part * kPartChannels;
-  const int c_end = c_begin + kPartChannels < cout ? c_begin + kPartChannels : cout;
-  CANOPY_ASSERT(c_begin < cout);
-  for (int b = 0; part == 0 && b < windows; ++b) {
-    uint32_t* c = col + static_cast<int64_t>(b) * window_words;
-    if (rgb) {
-      im2col_window_rgb(in_shape, in, y0, kPoolSize * b, input_zp, zz, c);
-    } else {
-      im2col_window(in_shape, in, y0, kPoolSize * b, zz, c);
+  int8_t* o_row = out + static_cast<int64_t>(r) * windows * cout;
+  int64_t macs = 0;
+  for (const int end = part + count; part < end; ++part) {
+    if (part < rp.chunks) {
+      const int b_begin = part * rp.window_block;
+      const int b_end = b_begin + rp.window_block < windows ? b_begin + rp.window_block : windows;
+      uint32_t* c = col + static_cast<int64_t>(b_begin) * window_words;
+      for (int b = b_begin; b < b_end; ++b, c += window_words) {
+        if (rgb) {
+          im2col_window_rgb(in_shape, in, kPoolSize * r, kPoolSize * b, input_zp, zz, c);
+        } else {
+          im2col_window(in_shape, in, kPoolSize * r, kPoolSize * b, zz, c);
+        }
+      }
+      continue;
     }
-  }
-  int8_t* o = out + static_cast<int64_t>(r) * windows * cout;
-  for (int c = c_begin; c < c_end; c += 2) {
+    const int c = (part - rp.chunks) * 2;
     const int8_t* w0 = weight + static_cast<int64_t>(c) * depth;
     if (rgb) {
       widen_weights_rgb(w0, w0 + depth, wpair);
@@ -366,12 +380,13 @@ int64_t conv_pool_row_optimised_int8(const LayerSpec& s, const int8_t* in, int32
       widen_weights(w0, w0 + depth, depth, wpair);
     }
     if (q.shift[c] > 0 || q.shift[c + 1] > 0) {
-      pair_requant_then_max(wpair, col, pairs, windows, q, c, cout, o + c);
+      pair_requant_then_max(wpair, col, pairs, windows, q, c, cout, o_row + c);
     } else {
-      pair_max_then_requant(wpair, col, pairs, windows, q, c, cout, o + c);
+      pair_max_then_requant(wpair, col, pairs, windows, q, c, cout, o_row + c);
     }
+    macs += int64_t{kPoolWindowPixels} * windows * 2 * depth;
   }
-  return int64_t{kPoolWindowPixels} * windows * (c_end - c_begin) * depth;
+  return macs;
 }
 
 }  // namespace canopy::nn::opt

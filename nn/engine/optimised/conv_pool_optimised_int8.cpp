@@ -241,8 +241,8 @@ int64_t conv_part_macs(const LayerSpec& s) {
 
 int64_t conv_pool_row_optimised_int8(const LayerSpec& s, const int8_t* in, int32_t input_zp,
                                      const int8_t* weight, const Requant& q, int r, int part,
-                                     std::byte* scratch, int8_t* out) {
-  CANOPY_ASSERT(part == 0);
+                                     int count, std::byte* scratch, int8_t* out) {
+  CANOPY_ASSERT(part == 0 && count == 1);
   const Shape3 in_shape = s.in;
   const int cout = s.out_channels;
   auto* col = reinterpret_cast<int16_t*>(scratch);

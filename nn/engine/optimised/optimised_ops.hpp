@@ -31,19 +31,19 @@ struct Requant {
   int32_t act_max;
 };
 
-// Pooled output row `r` of conv3x3 (valid) + ReLU + maxpool2x2 for layer `s`, in
-// conv_row_parts(s) parts (blocks of output channels, so a sliced job can stop inside a row):
-// part `part` computes conv rows 2r, 2r+1 (only the 2*floor(W/2) columns the pool reads) for
-// its channels and writes them to out row r. Part 0 builds the row's im2col in `scratch`
-// (conv_scratch_bytes(s) bytes, kArenaAlignment-aligned), which the later parts of the row
-// read: call the parts of a row in order with nothing else writing scratch in between.
-// Returns the MACs done.
+// Pooled output row `r` of conv3x3 (valid) + ReLU + maxpool2x2 for layer `s` (conv rows 2r,
+// 2r+1, only the 2*floor(W/2) columns the pool reads), in conv_row_parts(s) parts so a sliced
+// job can stop inside a row. Runs parts [part, part + count) of the row (count >= 1, all in
+// the row). The family decides what a part is (AVX2 / portable: the whole row; Cortex-M4:
+// im2col of a block of windows, or one output-channel pair); later parts read what earlier
+// ones left in `scratch` (conv_scratch_bytes(s) bytes, kArenaAlignment-aligned), so run a
+// row's parts in order with nothing else writing scratch in between. Returns the MACs done.
 int conv_row_parts(const LayerSpec& s);
 // MACs of the largest part of one of layer s's rows.
 int64_t conv_part_macs(const LayerSpec& s);
 int64_t conv_pool_row_optimised_int8(const LayerSpec& s, const int8_t* in, int32_t input_zp,
                                      const int8_t* weight, const Requant& q, int r, int part,
-                                     std::byte* scratch, int8_t* out);
+                                     int count, std::byte* scratch, int8_t* out);
 
 // Dense outputs [o_begin, o_end) of y = requant(W x + b) with x already widened (x - zp).
 int64_t fully_connected_optimised_int8(const int16_t* x, int depth, const int8_t* weight,
