@@ -1,7 +1,8 @@
 // nn/engine: runs an MTRL model on one BGR frame: a float32 reference, an integer-only int8
 // reference (TFLite Micro semantics, one op per file) and the optimised int8 engine (fused
-// conv+ReLU+pool, im2col + GEMM; AVX2 on x86 builds, portable C++ elsewhere) that gives the
-// same bytes and runs as a resumable job. Call order: prepare() once (validates, precomputes
+// conv+ReLU+pool, im2col + GEMM; AVX2 on x86 builds, SXTB16/SMLAD on bare-metal Cortex-M,
+// portable C++ elsewhere) that gives the same bytes and runs as a resumable job in bounded
+// units. Call order: prepare() once (validates, precomputes
 // multipliers, maps the caller's arena) -> run() / start()+step() many times. Never allocates,
 // never throws, never reads a clock; not reentrant (one inference at a time per engine).
 #pragma once
