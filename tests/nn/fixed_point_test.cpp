@@ -1,10 +1,14 @@
 // TFLite / gemmlowp fixed-point arithmetic against hand-worked cases (DESIGN §7).
 #include <gtest/gtest.h>
 
+#include <array>
 #include <cmath>
 #include <cstdint>
+#include <random>
 
 #include "nn/engine/engine.hpp"
+#include "nn/engine/fixed_point.hpp"
+#include "nn/engine/optimised/requant_cortexm4.hpp"
 
 using namespace canopy::nn;
 
@@ -98,4 +102,38 @@ TEST(NnFixedPoint, QuantizeValueRoundsAwayAndClamps) {
   EXPECT_EQ(quantize_value(1e6f, 1.0f, 0), 127);
   EXPECT_EQ(quantize_value(-1e6f, 1.0f, 0), -128);
   EXPECT_EQ(quantize_value(std::nanf(""), 1.0f, 0), -128);
+}
+
+// The Cortex-M4 kernels' 32-bit requantisation equals fx::requantize on every shift the
+// engine accepts, on ties (accumulators that land exactly on .5 after SRDHM and after RDPOT),
+// extremes and random values.
+TEST(NnFixedPoint, CortexM4RequantisationEqualsTheReference) {
+  std::mt19937 rng(7);
+  std::uniform_int_distribution<int32_t> any(INT32_MIN, INT32_MAX);
+  std::uniform_int_distribution<int32_t> mult(1 << 30, INT32_MAX);
+  const std::array<int32_t, 2> zps = {-128, 17};
+  int checked = 0;
+  for (int32_t shift = -31; shift <= 30; ++shift) {
+    for (int32_t zp : zps) {
+      const opt::Requant q{nullptr, nullptr, nullptr, zp, zp > -128 ? zp : -128, 127};
+      const auto check = [&](int32_t acc, int32_t m) {
+        const int8_t want = fx::requantize(acc, m, shift, q.output_zp, q.act_min, q.act_max);
+        ASSERT_EQ(opt::requant_m4(acc, m, shift, q), want)
+            << "acc " << acc << " multiplier " << m << " shift " << shift << " zp " << zp;
+        ++checked;
+      };
+      for (int32_t acc : {0, 1, -1, 2, -2, 3, -3, INT32_MAX, INT32_MIN, INT32_MIN + 1, 1 << 20, -(1 << 20)}) {
+        for (int32_t m : {0, 1 << 30, INT32_MAX, 1518500250}) check(acc, m);
+      }
+      // Ties: with M = 2^30 (0.5), SRDHM(x) = x / 2 rounded up; x = k * 2^(e+1) + 2^e lands on
+      // .5 after the right shift by e.
+      const int e = shift < 0 ? -shift : 0;
+      for (int k = -3; k <= 3; ++k) {
+        const int64_t x = (int64_t{k} << (e + 1)) + (int64_t{1} << e);
+        if (x >= INT32_MIN && x <= INT32_MAX) check(static_cast<int32_t>(x), 1 << 30);
+      }
+      for (int i = 0; i < 500; ++i) check(any(rng), mult(rng));
+    }
+  }
+  EXPECT_GT(checked, 60000);
 }
