@@ -16,6 +16,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import zlib
 
 SKIP = 77
 BOOT_TIMEOUT_S = 20.0
@@ -178,8 +179,9 @@ def elf_file_offset(elf, address):
     return None
 
 
-def check_network_corrupt(board):
-    """One flipped byte in the embedded model: a named refusal at boot, the CLI still runs."""
+def boot_patched_model(board, patch, want):
+    """Boots a copy of the image whose embedded model `patch(bytearray)` changed; the boot line
+    must start with `want` and the CLI must still start."""
     board.close()
     qemu, elf = board.qemu, board.elf
     nm = shutil.which("arm-none-eabi-nm")
@@ -191,26 +193,50 @@ def check_network_corrupt(board):
     if not m:
         print("FAIL: no canopy_f405_model_begin symbol in " + elf)
         return 1
-    offset = elf_file_offset(elf, int(m.group(1), 16) + 4096)  # inside the tensor data
-    if offset is None:
+    begin = elf_file_offset(elf, int(m.group(1), 16))
+    if begin is None:
         print("FAIL: the model's address is in no loadable segment")
         return 1
+    data = bytearray(open(elf, "rb").read())
+    size, = struct.unpack_from("<I", data, begin + 12)  # header: file_bytes
+    model = bytearray(data[begin:begin + size])
+    patch(model)
+    data[begin:begin + size] = model
     with tempfile.TemporaryDirectory() as tmp:
-        bad = os.path.join(tmp, "corrupt.elf")
-        data = bytearray(open(elf, "rb").read())
-        data[offset] ^= 0x5A
+        bad = os.path.join(tmp, "patched.elf")
         open(bad, "wb").write(bytes(data))
-        corrupt = Board(qemu, bad)
+        patched = Board(qemu, bad)
         try:
-            r = corrupt.read_until(r"network: ([^\r\n]*)\r?\n", BOOT_TIMEOUT_S)
-            if not r or not r.group(1).startswith(b"model refused (crc_mismatch)"):
-                return fail(corrupt, "a corrupt model was not refused by name")
-            if not boot(corrupt):
-                return fail(corrupt, "CLI did not start after the refusal")
+            r = patched.read_until(r"network: ([^\r\n]*)\r?\n", BOOT_TIMEOUT_S)
+            if not r or not r.group(1).startswith(want.encode()):
+                return fail(patched, "the patched model was not refused with '%s'" % want)
+            if not boot(patched):
+                return fail(patched, "CLI did not start after the refusal")
             print("refused: " + r.group(1).decode())
             return 0
         finally:
-            corrupt.close()
+            patched.close()
+
+
+def with_crc(model):
+    """Stores the CRC-32 of bytes [0, size - 4) in the last 4 (docs/nn-format.md)."""
+    struct.pack_into("<I", model, len(model) - 4, zlib.crc32(bytes(model[:-4])))
+
+
+def check_network_corrupt(board):
+    """One flipped byte in the embedded model's tensor data: refused by its CRC."""
+    def flip(model):
+        model[4096] ^= 0x5A
+    return boot_patched_model(board, flip, "model refused (crc_mismatch)")
+
+
+def check_network_wrong_preset(board):
+    """A valid file of another preset (name and id of `paper`, CRC redone): refused by name."""
+    def paper(model):
+        model[16:32] = b"paper".ljust(16, b"\0")
+        model[32] = 1
+        with_crc(model)
+    return boot_patched_model(board, paper, "model refused (wrong_preset)")
 
 
 def task_runs(text):
@@ -267,6 +293,7 @@ CHECKS = {
     "board": check_board,
     "network": check_network,
     "network_corrupt": check_network_corrupt,
+    "network_wrong_preset": check_network_wrong_preset,
 }
 
 
