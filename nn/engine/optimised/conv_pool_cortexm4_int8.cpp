@@ -10,8 +10,10 @@
 //      pairing matches, so SMLAD sums the right products with no re-shuffle of activations);
 //   3. per window: the dot kernel, 11 instructions per 16 MACs on the DSP path (LDRD weight
 //      pair, 2 LDRD activation pairs, 8 SMLAD) and the max in registers, then requantise
-//      with the channel's values loaded once per row, store.
-// Where the DSP extension is absent (host tests) the same steps run on dsp.hpp's C versions.
+//      with the channel pair's values loaded once, store.
+// A row is split into parts for sliced jobs (row_parts()): step 1 in blocks of windows, then
+// steps 2-3 per channel pair. Where the DSP extension is absent (host tests) the same steps
+// run on dsp.hpp's C versions.
 #include <cstring>
 
 #include "firmware/base/base.hpp"
