@@ -156,8 +156,8 @@ class Int8Engine {
   // Does at least one unit of work and keeps going while the units done, each counted at its
   // layer's largest unit (in MACs), stay within `budget_macs`; step(0) runs exactly one. A
   // unit is a pooled conv row (AVX2 / portable kernels) or, on the Cortex-M4 kernels, the
-  // im2col of a block of a row's windows or one output-channel pair of a row; or 4 dense
-  // outputs. No unit exceeds max_unit_macs(). Results are identical for any sequence of
+  // im2col of a block of a row's windows or a block of windows of one output-channel pair; a
+  // dense layer's input widening, or 4 of its outputs. No unit exceeds max_unit_macs(). Results are identical for any sequence of
   // budgets. A real-time caller sizes `budget_macs` from its slot's time and its CPU's cost
   // per MAC (at least max_unit_macs() to run more than one unit per call).
   Expected<StepResult, EngineError> step(uint64_t budget_macs);

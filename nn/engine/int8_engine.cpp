@@ -17,8 +17,9 @@ constexpr uint64_t kMaxBatchUnits = 1u << 20;  // more than any layer has
 
 int units_of(const LayerSpec& s) {
   if (s.kind == LayerKind::conv_relu_pool) return s.out.h * opt::conv_row_parts(s);
-  if (s.kind == LayerKind::head) return 1;
-  return (s.out_channels + kDenseBlock - 1) / kDenseBlock;
+  // Dense layers and heads: unit 0 widens the input, then the blocks of outputs.
+  if (s.kind == LayerKind::head) return 2;
+  return 1 + (s.out_channels + kDenseBlock - 1) / kDenseBlock;
 }
 
 // input[i] = lut[bgr[i]], four pixels per word load and store.
@@ -113,7 +114,7 @@ int Int8Engine::do_units(int count, uint64_t& macs) {
   std::byte* scratch = arena_.data() + plan.scratch.offset;
   const opt::Requant q{L.bias, L.multiplier, L.shift, L.output_zp, L.act_min, L.act_max};
 
-  int done = 1;
+  int done = 0;
   if (s.kind == LayerKind::conv_relu_pool) {
     const int part = unit_ % job.row_parts;
     done = count < job.row_parts - part ? count : job.row_parts - part;  // within one row
@@ -121,8 +122,15 @@ int Int8Engine::do_units(int count, uint64_t& macs) {
         s, in, L.input_zp, L.weight, q, unit_ / job.row_parts, part, done, scratch, out));
   } else {
     auto* x = reinterpret_cast<int16_t*>(scratch);
-    if (unit_ == 0) opt::widen_sub_int8(in, s.depth, L.input_zp, x);  // kept for later units
-    if (s.kind == LayerKind::head) {
+    done = 0;
+    if (unit_ == 0) {  // the widened input, kept in scratch for the layer's blocks
+      opt::widen_sub_int8(in, s.depth, L.input_zp, x);
+      done = 1;
+    }
+    const int rest = job.units - unit_ - done;
+    const int blocks = count - done < rest ? count - done : rest;
+    const int first = unit_ + done - 1;  // block index
+    if (blocks > 0 && s.kind == LayerKind::head) {
       int32_t acc[kOutputCount];
       float o[kOutputCount];
       macs += static_cast<uint64_t>(opt::head_optimised_int8(x, s.depth, L.weight, L.bias,
@@ -134,12 +142,12 @@ int Int8Engine::do_units(int count, uint64_t& macs) {
       for (int h = 0; h < s.out_channels; ++h) {
         outputs_[static_cast<std::size_t>(kTowerFirstOutput[static_cast<std::size_t>(tower_)] + h)] = o[h];
       }
-    } else {
-      done = count < job.units - unit_ ? count : job.units - unit_;
-      const int b = unit_ * kDenseBlock;
-      const int e = b + done * kDenseBlock < s.out_channels ? b + done * kDenseBlock : s.out_channels;
+    } else if (blocks > 0) {
+      const int b = first * kDenseBlock;
+      const int e = b + blocks * kDenseBlock < s.out_channels ? b + blocks * kDenseBlock : s.out_channels;
       macs += static_cast<uint64_t>(opt::fully_connected_optimised_int8(x, s.depth, L.weight, q, b, e, out));
     }
+    done += blocks > 0 ? blocks : 0;
   }
   // Advance the cursor.
   unit_ += done;

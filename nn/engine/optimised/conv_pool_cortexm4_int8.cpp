@@ -320,27 +320,38 @@ void pair_requant_then_max(const uint32_t* wpair, const uint32_t* col, int pairs
 }
 
 
-// A row runs in parts of about 10,000 instructions at most, so a sliced job can stop often:
-// first the im2col of the row's windows in `chunks` blocks of at most kIm2colValues values,
-// then one part per output-channel pair (widen its weights, then every window).
-constexpr int kIm2colValues = 4096;
+// A row runs in parts of at most about 8,000 instructions, so a sliced job can stop often:
+// first the im2col of the row's windows in blocks of at most kIm2colValues values, then per
+// output-channel pair its windows in blocks of at most kPartMacs MACs (the pair's first block
+// widens its weights into scratch, where its later blocks find them).
+constexpr int kIm2colValues = 2048;
+constexpr int kPartMacs = 8192;
 
+struct Blocks {
+  int per_block;  // windows
+  int count;
+};
+Blocks window_blocks(int windows, int per_window, int limit) {
+  const int most = per_window < limit ? limit / per_window : 1;
+  const int count = (windows + most - 1) / most;
+  return {(windows + count - 1) / count, count};  // evened out
+}
 struct RowParts {
-  int window_block;  // windows per im2col part
-  int chunks;        // im2col parts
-  int parts;         // chunks + channel pairs
+  Blocks im2col;
+  Blocks compute;
+  int parts;  // im2col.count + channel pairs * compute.count
 };
 RowParts row_parts(const LayerSpec& s) {
-  const int window_values = kPoolWindowPixels * s.depth;
-  int block = kIm2colValues / window_values;
-  block = block < 1 ? 1 : (block > s.out.w ? s.out.w : block);
-  const int chunks = (s.out.w + block - 1) / block;
-  return {block, chunks, chunks + s.out_channels / 2};
+  const Blocks im2col = window_blocks(s.out.w, kPoolWindowPixels * s.depth, kIm2colValues);
+  const Blocks compute = window_blocks(s.out.w, kPoolWindowPixels * 2 * s.depth, kPartMacs);
+  return {im2col, compute, im2col.count + s.out_channels / 2 * compute.count};
 }
 }  // namespace
 
 int conv_row_parts(const LayerSpec& s) { return row_parts(s).parts; }
-int64_t conv_part_macs(const LayerSpec& s) { return int64_t{kPoolWindowPixels} * s.out.w * 2 * s.depth; }
+int64_t conv_part_macs(const LayerSpec& s) {
+  return int64_t{kPoolWindowPixels} * row_parts(s).compute.per_block * 2 * s.depth;
+}
 
 int64_t conv_pool_row_optimised_int8(const LayerSpec& s, const int8_t* in, int32_t input_zp,
                                      const int8_t* weight, const Requant& q, int r, int part,
@@ -361,9 +372,9 @@ int64_t conv_pool_row_optimised_int8(const LayerSpec& s, const int8_t* in, int32
   int8_t* o_row = out + static_cast<int64_t>(r) * windows * cout;
   int64_t macs = 0;
   for (const int end = part + count; part < end; ++part) {
-    if (part < rp.chunks) {
-      const int b_begin = part * rp.window_block;
-      const int b_end = b_begin + rp.window_block < windows ? b_begin + rp.window_block : windows;
+    if (part < rp.im2col.count) {
+      const int b_begin = part * rp.im2col.per_block;
+      const int b_end = b_begin + rp.im2col.per_block < windows ? b_begin + rp.im2col.per_block : windows;
       uint32_t* c = col + static_cast<int64_t>(b_begin) * window_words;
       for (int b = b_begin; b < b_end; ++b, c += window_words) {
         if (rgb) {
@@ -374,19 +385,27 @@ int64_t conv_pool_row_optimised_int8(const LayerSpec& s, const int8_t* in, int32
       }
       continue;
     }
-    const int c = (part - rp.chunks) * 2;
-    const int8_t* w0 = weight + static_cast<int64_t>(c) * depth;
-    if (rgb) {
-      widen_weights_rgb(w0, w0 + depth, wpair);
-    } else {
-      widen_weights(w0, w0 + depth, depth, wpair);
+    const int k = part - rp.im2col.count;
+    const int c = k / rp.compute.count * 2;
+    const int block = k % rp.compute.count;
+    if (block == 0) {
+      const int8_t* w0 = weight + static_cast<int64_t>(c) * depth;
+      if (rgb) {
+        widen_weights_rgb(w0, w0 + depth, wpair);
+      } else {
+        widen_weights(w0, w0 + depth, depth, wpair);
+      }
     }
+    const int b_begin = block * rp.compute.per_block;
+    const int b_end = b_begin + rp.compute.per_block < windows ? b_begin + rp.compute.per_block : windows;
+    const uint32_t* c0 = col + static_cast<int64_t>(b_begin) * window_words;
+    int8_t* o = o_row + static_cast<int64_t>(b_begin) * cout + c;
     if (q.shift[c] > 0 || q.shift[c + 1] > 0) {
-      pair_requant_then_max(wpair, col, pairs, windows, q, c, cout, o_row + c);
+      pair_requant_then_max(wpair, c0, pairs, b_end - b_begin, q, c, cout, o);
     } else {
-      pair_max_then_requant(wpair, col, pairs, windows, q, c, cout, o_row + c);
+      pair_max_then_requant(wpair, c0, pairs, b_end - b_begin, q, c, cout, o);
     }
-    macs += int64_t{kPoolWindowPixels} * windows * 2 * depth;
+    macs += int64_t{kPoolWindowPixels} * (b_end - b_begin) * 2 * depth;
   }
   return macs;
 }

@@ -35,9 +35,10 @@ struct Requant {
 // 2r+1, only the 2*floor(W/2) columns the pool reads), in conv_row_parts(s) parts so a sliced
 // job can stop inside a row. Runs parts [part, part + count) of the row (count >= 1, all in
 // the row). The family decides what a part is (AVX2 / portable: the whole row; Cortex-M4:
-// im2col of a block of windows, or one output-channel pair); later parts read what earlier
-// ones left in `scratch` (conv_scratch_bytes(s) bytes, kArenaAlignment-aligned), so run a
-// row's parts in order with nothing else writing scratch in between. Returns the MACs done.
+// im2col of a block of windows, or a block of windows of one output-channel pair); later
+// parts read what earlier ones left in `scratch` (conv_scratch_bytes(s) bytes,
+// kArenaAlignment-aligned), so run a row's parts in order with nothing else writing scratch
+// in between. Returns the MACs done.
 int conv_row_parts(const LayerSpec& s);
 // MACs of the largest part of one of layer s's rows.
 int64_t conv_part_macs(const LayerSpec& s);
