@@ -256,7 +256,7 @@ void max_window_pair_rgb(const uint32_t* w, const uint32_t* x, int32_t* top) {
 #endif
 
 // One output channel's requantisation with no left shift (shift <= 0), its per-channel
-// values loaded once per row: requant_m4(acc + bias) bit for bit.
+// values loaded once per call: requant_m4(acc + bias) bit for bit.
 struct ChannelRequant {
   int32_t bias;
   int32_t multiplier;
