@@ -1,7 +1,8 @@
 // nn/engine: runs an MTRL model on one BGR frame: a float32 reference, an integer-only int8
 // reference (TFLite Micro semantics, one op per file) and the optimised int8 engine (fused
-// conv+ReLU+pool, im2col + GEMM; AVX2 on x86 builds, portable C++ elsewhere) that gives the
-// same bytes and runs as a resumable job. Call order: prepare() once (validates, precomputes
+// conv+ReLU+pool, im2col + GEMM; AVX2 on x86 builds, SXTB16/SMLAD on bare-metal Cortex-M,
+// portable C++ elsewhere) that gives the same bytes and runs as a resumable job in bounded
+// units. Call order: prepare() once (validates, precomputes
 // multipliers, maps the caller's arena) -> run() / start()+step() many times. Never allocates,
 // never throws, never reads a clock; not reentrant (one inference at a time per engine).
 #pragma once
@@ -152,21 +153,46 @@ class Int8Engine {
   Status<EngineError> prepare(const format::ModelView& model, std::span<std::byte> arena);
   // Quantises the frame into the arena (cost H*W*3 table lookups) and rewinds the job.
   Status<EngineError> start(const ImageView& image);
-  // Does at least one unit of work (a conv output row pair, or a block of dense outputs) and
-  // keeps going while the MACs done stay under `budget_macs`. A unit costs at most
-  // max_unit_macs(). Results are identical for any sequence of budgets.
+  // Does at least one unit of work and keeps going while the units done, each counted at its
+  // layer's largest unit (in MACs), stay within `budget_macs`; step(0) runs exactly one. A
+  // unit is a pooled conv row (AVX2 / portable kernels) or, on the Cortex-M4 kernels, the
+  // im2col of a block of a row's windows or a block of windows of one output-channel pair; a
+  // dense layer's input widening, or 4 of its outputs. No unit exceeds max_unit_macs(). Results are identical for any sequence of
+  // budgets. A real-time caller sizes `budget_macs` from its slot's time and its CPU's cost
+  // per MAC (at least max_unit_macs() to run more than one unit per call).
   Expected<StepResult, EngineError> step(uint64_t budget_macs);
   const Outputs& outputs() const { return outputs_; }
   // start() + step(unbounded).
   Status<EngineError> run(const ImageView& image, Outputs& out);
   uint64_t max_unit_macs() const;
+  // The unit the next step() starts with (tower, layer, unit within the layer); meaningful
+  // while a job is active (after start(), before step() reports done).
+  struct Position {
+    int tower;
+    int layer;
+    int unit;
+  };
+  Position position() const { return {tower_, layer_, unit_}; }
+  // Sees the quantised input (in start()) and each layer's output once the layer's last unit
+  // is done ("out" int8, heads "acc" int32), like the reference engine's observer.
+  void set_observer(LayerObserver fn, void* ctx) { observer_ = fn; observer_ctx_ = ctx; }
 
  private:
-  void do_unit(uint64_t& macs);
+  // Runs up to `count` (>= 1) of the current layer's next units (stopping at the layer's end,
+  // and for conv at the end of a row); returns how many it ran.
+  int do_units(int count, uint64_t& macs);
 
+  // Per layer, kept from prepare() (the cursor reads them on every unit).
+  struct LayerJob {
+    LayerSpec spec;
+    int units;
+    int row_parts;  // conv: units per pooled row
+    uint64_t unit_macs;
+  };
   const format::ModelView* model_ = nullptr;
   std::span<std::byte> arena_;
   ArenaPlan plan_{};   // plan_fused_int8(preset), kept from prepare()
+  std::array<std::array<LayerJob, kLayersPerTower>, kTowerCount> jobs_{};
   Int8Prepared prep_{};
   Outputs outputs_{};
   // Job cursor: tower, layer, unit (pooled output row for conv, output block for dense).
@@ -174,6 +200,8 @@ class Int8Engine {
   int tower_ = 0;
   int layer_ = 0;
   int unit_ = 0;
+  LayerObserver observer_ = nullptr;
+  void* observer_ctx_ = nullptr;
 };
 
 }  // namespace canopy::nn

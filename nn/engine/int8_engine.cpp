@@ -1,25 +1,44 @@
 // Optimised int8 engine as a resumable job: start() quantises the frame, step() runs units
-// (one pooled conv row, or a block of dense outputs) in order: tower 0 layers 0..6, then
-// tower 1. Fused plan (plan.hpp): layer l writes slot A when l is even, B when odd.
+// (one part of a pooled conv row -- the kernel family decides how many parts a row has -- or
+// a block of dense outputs) in order: tower 0 layers 0..6, then tower 1. Fused plan
+// (plan.hpp): layer l writes slot A when l is even, B when odd.
+#include <cstring>
+
 #include "nn/engine/engine.hpp"
 #include "nn/engine/engine_internal.hpp"
 #include "nn/engine/optimised/optimised_ops.hpp"
 
 namespace canopy::nn {
 namespace {
-constexpr int kDenseBlock = 16;  // dense outputs per unit
+// Dense outputs per unit (the dense kernels' row block): f405 fc1 then costs 9,216 MACs,
+// about the Cortex-M4 conv parts' 8,192.
+constexpr int kDenseBlock = 4;
+constexpr uint64_t kMaxBatchUnits = 1u << 20;  // more than any layer has
 
 int units_of(const LayerSpec& s) {
-  if (s.kind == LayerKind::conv_relu_pool) return s.out.h;
-  if (s.kind == LayerKind::head) return 1;
-  return (s.out_channels + kDenseBlock - 1) / kDenseBlock;
+  if (s.kind == LayerKind::conv_relu_pool) return s.out.h * opt::conv_row_parts(s);
+  // Dense layers and heads: unit 0 widens the input, then the blocks of outputs.
+  if (s.kind == LayerKind::head) return 2;
+  return 1 + (s.out_channels + kDenseBlock - 1) / kDenseBlock;
+}
+
+// input[i] = lut[bgr[i]], four pixels per word load and store.
+void quantize_input(const int8_t* lut, const uint8_t* bgr, int64_t n, int8_t* input) {
+  int64_t i = 0;
+  for (; i + 4 <= n; i += 4) {
+    uint32_t v;
+    std::memcpy(&v, bgr + i, sizeof v);
+    const auto q = [&](int byte) {
+      return uint32_t{static_cast<uint8_t>(lut[(v >> (8 * byte)) & 0xFFu])} << (8 * byte);
+    };
+    const uint32_t o = q(0) | q(1) | q(2) | q(3);
+    std::memcpy(input + i, &o, sizeof o);
+  }
+  for (; i < n; ++i) input[i] = lut[bgr[i]];
 }
 
 uint64_t unit_macs(const LayerSpec& s) {
-  if (s.kind == LayerKind::conv_relu_pool) {
-    return static_cast<uint64_t>(kPoolSize) * static_cast<uint64_t>(s.out.w * kPoolSize) *
-           static_cast<uint64_t>(s.out_channels) * static_cast<uint64_t>(s.depth);
-  }
+  if (s.kind == LayerKind::conv_relu_pool) return static_cast<uint64_t>(opt::conv_part_macs(s));
   const int n = s.kind == LayerKind::head ? s.out_channels
                                           : (s.out_channels < kDenseBlock ? s.out_channels : kDenseBlock);
   return static_cast<uint64_t>(n) * static_cast<uint64_t>(s.depth);
@@ -39,6 +58,14 @@ Status<EngineError> Int8Engine::prepare(const format::ModelView& model, std::spa
   if (auto s = prepare_int8(model, arena.subspan(plan.quant.offset, plan.quant.bytes), prep_); !s) {
     return s;
   }
+  for (int t = 0; t < kTowerCount; ++t) {
+    for (int l = 0; l < kLayersPerTower; ++l) {
+      const LayerSpec s = layer_spec(*model.preset, t, l);
+      const int row_parts = s.kind == LayerKind::conv_relu_pool ? opt::conv_row_parts(s) : 1;
+      jobs_[static_cast<std::size_t>(t)][static_cast<std::size_t>(l)] = {s, units_of(s), row_parts,
+                                                                        unit_macs(s)};
+    }
+  }
   model_ = &model;
   arena_ = arena;
   plan_ = plan;
@@ -50,7 +77,7 @@ uint64_t Int8Engine::max_unit_macs() const {
   uint64_t m = 0;
   for (int t = 0; t < kTowerCount; ++t)
     for (int l = 0; l < kLayersPerTower; ++l) {
-      const uint64_t u = unit_macs(layer_spec(*model_->preset, t, l));
+      const uint64_t u = jobs_[static_cast<std::size_t>(t)][static_cast<std::size_t>(l)].unit_macs;
       m = u > m ? u : m;
     }
   return m;
@@ -63,7 +90,10 @@ Status<EngineError> Int8Engine::start(const ImageView& image) {
   if (auto s = check_image(p, image); !s) return s;
   int8_t* input = region_ptr<int8_t>(arena_, plan_.input);
   const int64_t n = input_shape(p).count();
-  for (int64_t i = 0; i < n; ++i) input[i] = prep_.input_lut[image.bgr[i]];
+  quantize_input(prep_.input_lut, image.bgr, n, input);
+  if (observer_ != nullptr) {
+    observer_(observer_ctx_, {-1, -1, "out", input, 1, input_shape(p), prep_.input_scale, prep_.input_zp});
+  }
   tower_ = 0;
   layer_ = 0;
   unit_ = 0;
@@ -71,10 +101,10 @@ Status<EngineError> Int8Engine::start(const ImageView& image) {
   return {};
 }
 
-void Int8Engine::do_unit(uint64_t& macs) {
-  const Preset& p = *model_->preset;
+int Int8Engine::do_units(int count, uint64_t& macs) {
   const ArenaPlan& plan = plan_;
-  const LayerSpec s = layer_spec(p, tower_, layer_);
+  const LayerJob& job = jobs_[static_cast<std::size_t>(tower_)][static_cast<std::size_t>(layer_)];
+  const LayerSpec& s = job.spec;
   const Int8Layer& L = prep_.layers[static_cast<std::size_t>(tower_)][static_cast<std::size_t>(layer_)];
   int8_t* slot_a = region_ptr<int8_t>(arena_, plan.slot_a);
   int8_t* slot_b = region_ptr<int8_t>(arena_, plan.slot_b);
@@ -84,51 +114,74 @@ void Int8Engine::do_unit(uint64_t& macs) {
   std::byte* scratch = arena_.data() + plan.scratch.offset;
   const opt::Requant q{L.bias, L.multiplier, L.shift, L.output_zp, L.act_min, L.act_max};
 
+  int done = 0;
   if (s.kind == LayerKind::conv_relu_pool) {
-    auto* col = reinterpret_cast<int16_t*>(scratch);
-    const std::size_t col_bytes = align_arena(static_cast<std::size_t>(s.conv_out.w) *
-                                              static_cast<std::size_t>(padded_depth(s.depth)) * 2u +
-                                              kIm2colSlackBytes);
-    auto* rows = reinterpret_cast<int8_t*>(scratch + col_bytes);
+    const int part = unit_ % job.row_parts;
+    done = count < job.row_parts - part ? count : job.row_parts - part;  // within one row
     macs += static_cast<uint64_t>(opt::conv_pool_row_optimised_int8(
-        s.in, in, L.input_zp, s.out_channels, L.weight, q, unit_, col, rows, out));
+        s, in, L.input_zp, L.weight, q, unit_ / job.row_parts, part, done, scratch, out));
   } else {
     auto* x = reinterpret_cast<int16_t*>(scratch);
-    if (unit_ == 0) opt::widen_sub_int8(in, s.depth, L.input_zp, x);  // kept for later units
-    if (s.kind == LayerKind::head) {
+    done = 0;
+    if (unit_ == 0) {  // the widened input, kept in scratch for the layer's blocks
+      opt::widen_sub_int8(in, s.depth, L.input_zp, x);
+      done = 1;
+    }
+    const int rest = job.units - unit_ - done;
+    const int blocks = count - done < rest ? count - done : rest;
+    const int first = unit_ + done - 1;  // block index
+    if (blocks > 0 && s.kind == LayerKind::head) {
       int32_t acc[kOutputCount];
       float o[kOutputCount];
       macs += static_cast<uint64_t>(opt::head_optimised_int8(x, s.depth, L.weight, L.bias,
                                                              s.out_channels, acc));
+      if (observer_ != nullptr) {
+        observer_(observer_ctx_, {tower_, layer_, "acc", acc, 2, s.out, 0.0f, 0});
+      }
       dequantize_heads(L, s.out_channels, acc, o);
       for (int h = 0; h < s.out_channels; ++h) {
         outputs_[static_cast<std::size_t>(kTowerFirstOutput[static_cast<std::size_t>(tower_)] + h)] = o[h];
       }
-    } else {
-      const int b = unit_ * kDenseBlock;
-      const int e = b + kDenseBlock < s.out_channels ? b + kDenseBlock : s.out_channels;
+    } else if (blocks > 0) {
+      const int b = first * kDenseBlock;
+      const int e = b + blocks * kDenseBlock < s.out_channels ? b + blocks * kDenseBlock : s.out_channels;
       macs += static_cast<uint64_t>(opt::fully_connected_optimised_int8(x, s.depth, L.weight, q, b, e, out));
     }
+    done += blocks > 0 ? blocks : 0;
   }
   // Advance the cursor.
-  if (++unit_ >= units_of(s)) {
+  unit_ += done;
+  if (unit_ >= job.units) {
+    if (observer_ != nullptr && s.kind != LayerKind::head) {
+      observer_(observer_ctx_, {tower_, layer_, "out", out, 1, s.out, L.output_scale, L.output_zp});
+    }
     unit_ = 0;
     if (++layer_ >= kLayersPerTower) {
       layer_ = 0;
       if (++tower_ >= kTowerCount) active_ = false;
     }
   }
+  return done;
 }
 
 Expected<StepResult, EngineError> Int8Engine::step(uint64_t budget_macs) {
   if (model_ == nullptr) return engine_fail(EngineErrorCode::not_prepared, "prepare() first");
   if (!active_) return engine_fail(EngineErrorCode::not_started, "step() without start()");
+  // Units while the budget allows (at least one). The budget is spent at each layer's largest
+  // unit per unit (an im2col part, which does no MACs, costs a part too), and the kernels get
+  // the units that fit a batch at a time.
   uint64_t macs = 0;
+  uint64_t spent = 0;
   do {
-    do_unit(macs);
+    const uint64_t per =
+        jobs_[static_cast<std::size_t>(tower_)][static_cast<std::size_t>(layer_)].unit_macs;
+    const uint64_t room = budget_macs > spent ? (budget_macs - spent) / (per > 0 ? per : 1) : 0;
+    const int count = room < 1 ? 1 : (room > kMaxBatchUnits ? kMaxBatchUnits : static_cast<int>(room));
+    spent += static_cast<uint64_t>(do_units(count, macs)) * per;
     if (!active_) break;
-    const uint64_t next = unit_macs(layer_spec(*model_->preset, tower_, layer_));
-    if (macs + next > budget_macs) break;
+    const uint64_t next =
+        jobs_[static_cast<std::size_t>(tower_)][static_cast<std::size_t>(layer_)].unit_macs;
+    if (spent + next > budget_macs) break;
   } while (true);
   return StepResult{!active_, macs};
 }

@@ -11,9 +11,12 @@ import os
 import re
 import select
 import shutil
+import struct
 import subprocess
 import sys
+import tempfile
 import time
+import zlib
 
 SKIP = 77
 BOOT_TIMEOUT_S = 20.0
@@ -22,6 +25,7 @@ REPLY_TIMEOUT_S = 10.0
 
 class Board:
     def __init__(self, qemu, elf):
+        self.qemu, self.elf = qemu, elf
         self.proc = subprocess.Popen(
             [qemu, "-M", "netduinoplus2", "-nographic", "-monitor", "none", "-kernel", elf],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
@@ -146,6 +150,95 @@ def check_board(board):
     return 0
 
 
+def check_network(board):
+    """The embedded model passes the boot check and `board` reports the prepared engine."""
+    m = board.read_until(r"network: ([^\r\n]*)\r?\n", BOOT_TIMEOUT_S)
+    if not m:
+        return fail(board, "no network line at boot")
+    if not m.group(1).startswith(b"f405 int8 model ok"):
+        return fail(board, "the embedded model was not accepted: " + m.group(1).decode())
+    if not boot(board):
+        return fail(board, "CLI did not start")
+    r = board.command("board", r"network: ([^\r\n]*)\r?\n")
+    if not r or b"kernels cortex-m4" not in r.group(1):
+        return fail(board, "`board` does not report the prepared engine with the Cortex-M4 kernels")
+    print("boot: " + m.group(1).decode() + "; board: " + r.group(1).decode())
+    return 0
+
+
+def elf_file_offset(elf, address):
+    """File offset of a virtual address in an ELF32 little-endian image (its PT_LOAD segment)."""
+    with open(elf, "rb") as f:
+        data = f.read()
+    phoff, = struct.unpack_from("<I", data, 28)
+    phentsize, phnum = struct.unpack_from("<HH", data, 42)
+    for i in range(phnum):
+        p_type, p_offset, p_vaddr, _, p_filesz = struct.unpack_from("<5I", data, phoff + i * phentsize)
+        if p_type == 1 and p_vaddr <= address < p_vaddr + p_filesz:
+            return p_offset + address - p_vaddr
+    return None
+
+
+def boot_patched_model(board, patch, want):
+    """Boots a copy of the image whose embedded model `patch(bytearray)` changed; the boot line
+    must start with `want` and the CLI must still start."""
+    board.close()
+    qemu, elf = board.qemu, board.elf
+    nm = shutil.which("arm-none-eabi-nm")
+    if nm is None:
+        print("SKIP: arm-none-eabi-nm not found (Debian package binutils-arm-none-eabi)")
+        return SKIP
+    syms = subprocess.run([nm, elf], capture_output=True, text=True).stdout
+    m = re.search(r"^([0-9a-f]+) \S canopy_f405_model_begin$", syms, re.M)
+    if not m:
+        print("FAIL: no canopy_f405_model_begin symbol in " + elf)
+        return 1
+    begin = elf_file_offset(elf, int(m.group(1), 16))
+    if begin is None:
+        print("FAIL: the model's address is in no loadable segment")
+        return 1
+    data = bytearray(open(elf, "rb").read())
+    size, = struct.unpack_from("<I", data, begin + 12)  # header: file_bytes
+    model = bytearray(data[begin:begin + size])
+    patch(model)
+    data[begin:begin + size] = model
+    with tempfile.TemporaryDirectory() as tmp:
+        bad = os.path.join(tmp, "patched.elf")
+        open(bad, "wb").write(bytes(data))
+        patched = Board(qemu, bad)
+        try:
+            r = patched.read_until(r"network: ([^\r\n]*)\r?\n", BOOT_TIMEOUT_S)
+            if not r or not r.group(1).startswith(want.encode()):
+                return fail(patched, "the patched model was not refused with '%s'" % want)
+            if not boot(patched):
+                return fail(patched, "CLI did not start after the refusal")
+            print("refused: " + r.group(1).decode())
+            return 0
+        finally:
+            patched.close()
+
+
+def with_crc(model):
+    """Stores the CRC-32 of bytes [0, size - 4) in the last 4 (docs/nn-format.md)."""
+    struct.pack_into("<I", model, len(model) - 4, zlib.crc32(bytes(model[:-4])))
+
+
+def check_network_corrupt(board):
+    """One flipped byte in the embedded model's tensor data: refused by its CRC."""
+    def flip(model):
+        model[4096] ^= 0x5A
+    return boot_patched_model(board, flip, "model refused (crc_mismatch)")
+
+
+def check_network_wrong_preset(board):
+    """A valid file of another preset (name and id of `paper`, CRC redone): refused by name."""
+    def paper(model):
+        model[16:32] = b"paper".ljust(16, b"\0")
+        model[32] = 1
+        with_crc(model)
+    return boot_patched_model(board, paper, "model refused (wrong_preset)")
+
+
 def task_runs(text):
     """{task: runs} from the `tasks` table (rows: name then numbers)."""
     rows = {}
@@ -198,6 +291,9 @@ CHECKS = {
     "status": check_status,
     "tasks": check_tasks,
     "board": check_board,
+    "network": check_network,
+    "network_corrupt": check_network_corrupt,
+    "network_wrong_preset": check_network_wrong_preset,
 }
 
 

@@ -1,13 +1,18 @@
 // Engines: optimised int8 == int8 reference bit for bit (random models and frames, both
-// presets), sliced == one-shot, float reference behaviour, prepare/run errors. Built twice:
-// against the AVX2 kernels (nn_engine_test) and the portable ones (nn_engine_portable_test).
+// presets), every layer's tensor == the reference's, sliced == one-shot, float reference
+// behaviour, prepare/run errors. Built three times: against the AVX2 kernels (nn_engine_test),
+// the portable ones (nn_engine_portable_test) and the Cortex-M4 family's with C versions of
+// the DSP instructions (nn_engine_cortexm4_test).
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <random>
 
 #include "nn/engine/engine.hpp"
+#include "nn/engine/optimised/optimised_ops.hpp"
+#include "nn/engine/reference/reference_ops.hpp"
 #include "nn/tools/tools.hpp"
 
 using namespace canopy::nn;
@@ -91,6 +96,104 @@ TEST(NnEngine, OptimisedInt8MatchesReferenceOnRandomF405Models) {
 
 TEST(NnEngine, OptimisedInt8MatchesReferenceOnPaperPreset) {
   expect_optimised_matches_reference(kPresetPaper, 11, 1);
+}
+
+// Every observed tensor (input, each layer's "out", the heads' "acc") as bytes, in order.
+struct Tensors {
+  std::vector<std::string> names;
+  std::vector<std::vector<uint8_t>> bytes;
+  static void observe(void* ctx, const LayerObservation& o) {
+    if (std::strcmp(o.stage, "conv") == 0) return;  // the reference's pre-pool tensor
+    auto* t = static_cast<Tensors*>(ctx);
+    const std::size_t n = static_cast<std::size_t>(o.shape.count()) * (o.dtype == 2 ? 4u : 1u);
+    const auto* d = static_cast<const uint8_t*>(o.data);
+    t->names.push_back(std::to_string(o.tower) + "." + std::to_string(o.layer) + "." + o.stage);
+    t->bytes.emplace_back(d, d + n);
+  }
+};
+
+// Both engines' layer tensors on one frame; expects the same sequence, byte for byte.
+void expect_every_layer_matches(const tools::Int8Model& im, uint32_t image_seed) {
+  const Preset& p = kPresetF405;
+  const Loaded m = load(tools::encode_int8_model(im), p);
+  tools::AlignedBytes ref_arena(Int8ReferenceEngine::arena_bytes(p));
+  tools::AlignedBytes opt_arena(Int8Engine::arena_bytes(p));
+  Int8ReferenceEngine ref;
+  Int8Engine opt;
+  ASSERT_TRUE(ref.prepare(m.view, ref_arena.span()).has_value());
+  ASSERT_TRUE(opt.prepare(m.view, opt_arena.span()).has_value());
+  Tensors a;
+  Tensors b;
+  ref.set_observer(&Tensors::observe, &a);
+  opt.set_observer(&Tensors::observe, &b);
+  const tools::Image img = random_image(p, image_seed);
+  Outputs oa{};
+  Outputs ob{};
+  ASSERT_TRUE(ref.run(img.view(), oa).has_value());
+  ASSERT_TRUE(opt.run(img.view(), ob).has_value());
+  // input + 2 towers x (6 layers + head)
+  ASSERT_EQ(a.names.size(), 1u + kTowerCount * kLayersPerTower);
+  ASSERT_EQ(a.names, b.names);
+  for (std::size_t i = 0; i < a.names.size(); ++i) {
+    EXPECT_TRUE(a.bytes[i] == b.bytes[i]) << a.names[i] << " differs (" << Int8Engine::kernels() << ")";
+    // Not a saturated or constant tensor: at least 8 distinct bytes in every conv output.
+    if (a.bytes[i].size() < 256) continue;
+    std::array<bool, 256> seen{};
+    for (uint8_t v : a.bytes[i]) seen[v] = true;
+    EXPECT_GE(std::count(seen.begin(), seen.end(), true), 8) << a.names[i];
+  }
+  EXPECT_TRUE(same_bits(oa, ob));
+}
+
+TEST(NnEngine, EveryLayerOutputMatchesReference) {
+  for (uint32_t seed = 1; seed <= 2; ++seed) expect_every_layer_matches(tools::random_int8_model(kPresetF405, seed), seed);
+}
+
+// One fused conv row of the build's kernels against reference conv + max-pool on a small
+// layer, with per-channel shifts from -1 to +30 (30: x << 30 wraps for |x| >= 2, which the
+// reference reproduces, so a kernel that pooled before requantising would differ there).
+void expect_conv_row_matches_reference(int cin, const std::array<int32_t, 4>& shifts) {
+  constexpr int kCout = 4;
+  const Shape3 in{7, 9, cin};
+  const Shape3 conv{in.h - 2, in.w - 2, kCout};
+  const Shape3 pooled{conv.h / 2, conv.w / 2, kCout};
+  const LayerSpec s{LayerKind::conv_relu_pool, in, conv, pooled, kCout, 9 * cin, {kCout, 3, 3, cin}, 4};
+  std::mt19937 rng(static_cast<uint32_t>(cin * 100 + shifts[0]));
+  const int32_t zp_in = -7;
+  std::vector<int8_t> x(static_cast<std::size_t>(in.count()));
+  for (int8_t& v : x) v = static_cast<int8_t>(zp_in + static_cast<int>(rng() % 7) - 3);
+  std::vector<int8_t> w(static_cast<std::size_t>(kCout * s.depth));
+  for (int8_t& v : w) v = static_cast<int8_t>(static_cast<int>(rng() % 5) - 2);
+  const std::array<int32_t, kCout> bias = {5, -9, 0, 13};
+  const std::array<int32_t, kCout> mult = {1 << 30, 1518500250, 1 << 30, 2000000000};
+  const int32_t zp_out = -20;
+  const ref::RequantParams rq{zp_in, zp_out, mult.data(), shifts.data(), zp_out, 127};
+  std::vector<int8_t> conv_ref(static_cast<std::size_t>(conv.count()));
+  std::vector<int8_t> want(static_cast<std::size_t>(pooled.count()));
+  ref::conv_reference_int8(rq, in, x.data(), kCout, w.data(), bias.data(), conv_ref.data());
+  ref::maxpool_reference_int8(conv, conv_ref.data(), want.data());
+  tools::AlignedBytes scratch(conv_scratch_bytes(s));
+  std::vector<int8_t> got(want.size(), 0);
+  const opt::Requant q{bias.data(), mult.data(), shifts.data(), zp_out, zp_out, 127};
+  for (int r = 0; r < pooled.h; ++r) {
+    for (int part = 0; part < opt::conv_row_parts(s); ++part) {
+      opt::conv_pool_row_optimised_int8(s, x.data(), zp_in, w.data(), q, r, part, 1,
+                                        scratch.span().data(), got.data());
+    }
+  }
+  EXPECT_EQ(got, want) << "cin " << cin << " shifts " << shifts[0] << " " << shifts[1] << " ("
+                       << Int8Engine::kernels() << ")";
+  std::array<bool, 256> seen{};
+  for (int8_t v : want) seen[static_cast<uint8_t>(v)] = true;
+  EXPECT_GE(std::count(seen.begin(), seen.end(), true), 4) << "degenerate layer";
+}
+
+TEST(NnEngine, ConvRowMatchesReferenceWithLeftAndRightShifts) {
+  for (int cin : {3, 16}) {
+    expect_conv_row_matches_reference(cin, {-1, 0, -3, -1});  // pool before requantising
+    expect_conv_row_matches_reference(cin, {2, 1, 0, -1});    // left shifts
+    expect_conv_row_matches_reference(cin, {30, 3, -2, 30});  // left shifts that wrap
+  }
 }
 
 TEST(NnEngine, SlicedExecutionEqualsOneShot) {
