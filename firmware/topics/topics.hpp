@@ -1,0 +1,488 @@
+// topics: the flight core's typed publish/subscribe (in the spirit of PX4's uORB). Owns the
+// message structs (plain data, each beginning with `uint64_t timestamp`, board microseconds,
+// named after PX4's uORB messages), their canopy::StructDesc field tables, the per-topic
+// seqlock and generation counter, and the registry (Hub) a logger iterates.
+// Never allocates, never blocks, never reads a clock. One publisher per topic; any number of
+// subscribers. publish() and every read are safe from an interrupt (a seqlock, no critical
+// section; see SeqLock): no locks are needed on single-core boards.
+#pragma once
+
+#include <array>
+#include <atomic>
+#include <cstddef>
+#include <cstdint>
+#include <cstring>
+#include <span>
+#include <tuple>
+#include <type_traits>
+
+#include "firmware/base/base.hpp"
+
+namespace canopy::topics {
+
+// ---- messages ------------------------------------------------------------------------------
+// Units SI, frames NED (world) / FRD (body), quaternions Hamilton (w, x, y, z) body to world.
+// Fields are ordered so no struct has padding before its last field (checked below): a
+// logger may write the first packed_size(desc) bytes of a message as its ULog data.
+
+inline constexpr std::size_t kMaxMotors = 8;          // = hal::kMaxMotors (checked by flight)
+inline constexpr std::size_t kNetworkOutputs = 7;     // x, y, z, qw, qx, qy, qz
+
+// Calibrated IMU sample (the IMU stage's output, one per gyro loop tick with new data).
+struct SensorCombined {
+  uint64_t timestamp;                 // sample time
+  float gyro_rad[3];                  // body rates minus the calibrated bias, FRD
+  float accelerometer_m_s2[3];        // specific force, FRD
+  uint32_t gyro_integral_dt;          // us since the previous sample (0: first sample)
+};
+
+struct SensorMag {
+  uint64_t timestamp;
+  float x, y, z;                      // gauss, body FRD
+};
+
+struct DistanceSensor {
+  uint64_t timestamp;
+  float current_distance;             // m along body +Z
+  bool valid;                         // false: out of range / no return
+};
+
+struct SensorOpticalFlow {
+  uint64_t timestamp;
+  float integration_timespan_s;
+  float pixel_flow[2];                // integrated flow about body X, Y (rad)
+  float delta_angle[2];               // body rotation over the same interval (rad)
+  uint8_t quality;                    // 0 (bad) .. 255 (best)
+};
+
+struct VehicleAttitude {
+  uint64_t timestamp;
+  float q[4];                         // body to NED
+  bool initialised;                   // the estimator has an attitude
+  bool valid;                         // initialised and past its fast convergence
+};
+
+// Filtered body rates (what the rate controller acts on).
+struct VehicleAngularVelocity {
+  uint64_t timestamp;
+  float xyz[3];                       // rad/s, FRD
+};
+
+struct VehicleLocalPosition {
+  uint64_t timestamp;
+  float x, y, z;                      // m, NED from the arming/start point
+  float vx, vy, vz;                   // m/s, NED
+  float dist_bottom;                  // m above ground (the filter's height)
+  float heading;                      // rad, yaw of the attitude estimate
+  bool xy_valid;
+  bool z_valid;
+};
+
+struct VehicleRatesSetpoint {
+  uint64_t timestamp;
+  float roll, pitch, yaw;             // rad/s, FRD
+  float thrust;                       // collective 0..1
+};
+
+struct VehicleAttitudeSetpoint {
+  uint64_t timestamp;
+  float q_d[4];                       // desired attitude, body to NED
+  float yaw_sp_move_rate;             // rad/s feed-forward (the network's turns)
+  float thrust;                       // collective 0..1
+  bool valid;                         // false: the outer loop has no setpoint
+};
+
+struct ActuatorMotors {
+  uint64_t timestamp;
+  float control[kMaxMotors];          // 0..1 as written to the ESCs
+  uint8_t count;
+  bool armed;
+};
+
+struct ManualControlSetpoint {
+  uint64_t timestamp;
+  float roll, pitch, yaw;             // -1..1
+  float throttle;                     // 0..1
+  bool arm;                           // arm switch
+  uint8_t mode_slot;                  // hal::ModeSwitch
+};
+
+struct VehicleStatus {
+  uint64_t timestamp;
+  uint8_t arming_state;               // vehicle::ArmState
+  uint8_t nav_state;                  // vehicle::Mode (the active one)
+  bool failsafe;                      // any failsafe action running
+  bool params_valid;
+};
+
+struct FailsafeFlags {
+  uint64_t timestamp;
+  uint8_t active;                     // bit i: vehicle::Failsafe(i)
+  uint8_t action;                     // vehicle::FailsafeAction
+  bool imu_timeout;
+  bool manual_control_signal_lost;
+};
+
+// One finished inference of the network (timestamp: the frame's capture time).
+struct NetworkOutput {
+  uint64_t timestamp;
+  float outputs[kNetworkOutputs];     // x, y, z, qw, qx, qy, qz as the network gave them
+  uint32_t slices;                    // scheduler slices the job took
+  uint8_t result;                     // autonomy::Reason the guidance gave it (0 accepted)
+};
+
+// The autonomy guidance's setpoint in autonomous mode.
+struct GuidanceSetpoint {
+  uint64_t timestamp;
+  float vx, vy, vz;                   // m/s, NED
+  float height;                       // m above ground
+  float yaw;                          // rad
+  float yaw_rate;                     // rad/s feed-forward
+  bool holding;                       // no usable network output: position hold
+  bool speed_limited;
+  bool yaw_rate_limited;
+  uint8_t band;                       // autonomy::BandLimit
+  uint8_t fence;                      // autonomy::FenceAction
+};
+
+// ---- field tables --------------------------------------------------------------------------
+namespace detail {
+template <typename T>
+constexpr FieldType field_type() {
+  using U = std::remove_cv_t<T>;
+  if constexpr (std::is_same_v<U, bool>) return FieldType::kBool;
+  else if constexpr (std::is_same_v<U, char>) return FieldType::kChar;
+  else if constexpr (std::is_same_v<U, uint8_t>) return FieldType::kUint8;
+  else if constexpr (std::is_same_v<U, int8_t>) return FieldType::kInt8;
+  else if constexpr (std::is_same_v<U, uint16_t>) return FieldType::kUint16;
+  else if constexpr (std::is_same_v<U, int16_t>) return FieldType::kInt16;
+  else if constexpr (std::is_same_v<U, uint32_t>) return FieldType::kUint32;
+  else if constexpr (std::is_same_v<U, int32_t>) return FieldType::kInt32;
+  else if constexpr (std::is_same_v<U, uint64_t>) return FieldType::kUint64;
+  else if constexpr (std::is_same_v<U, int64_t>) return FieldType::kInt64;
+  else if constexpr (std::is_same_v<U, float>) return FieldType::kFloat;
+  else {
+    static_assert(std::is_same_v<U, double>, "topic field of a type ULog cannot describe");
+    return FieldType::kDouble;
+  }
+}
+template <typename M>
+constexpr FieldDesc make_field(const char* name, std::size_t offset) {
+  using E = std::remove_all_extents_t<M>;
+  static_assert(std::rank_v<M> <= 1, "topic fields are scalars or one-dimensional arrays");
+  constexpr std::size_t n = std::rank_v<M> == 1 ? std::extent_v<M> : 1;
+  return FieldDesc{name, field_type<E>(), static_cast<uint16_t>(n), static_cast<uint16_t>(offset)};
+}
+}  // namespace detail
+
+// One entry of a field table: the C++ member's own name is the field's name (no string to
+// misspell), its type and length are deduced.
+#define CANOPY_TOPIC_FIELD(Struct, member) \
+  ::canopy::topics::detail::make_field<decltype(Struct::member)>(#member, offsetof(Struct, member))
+
+constexpr std::size_t field_type_size(FieldType t) {
+  switch (t) {
+    case FieldType::kUint8: case FieldType::kInt8: case FieldType::kBool: case FieldType::kChar:
+      return 1;
+    case FieldType::kUint16: case FieldType::kInt16: return 2;
+    case FieldType::kUint32: case FieldType::kInt32: case FieldType::kFloat: return 4;
+    case FieldType::kUint64: case FieldType::kInt64: case FieldType::kDouble: return 8;
+  }
+  return 0;
+}
+
+constexpr bool same_name(const char* a, const char* b) {
+  std::size_t i = 0;
+  for (; a[i] != '\0' && b[i] != '\0'; ++i) {
+    if (a[i] != b[i]) return false;
+  }
+  return a[i] == b[i];
+}
+
+// The bytes a message's fields span (sizeof minus tail padding).
+constexpr std::size_t packed_size(const StructDesc& d) {
+  if (d.field_count == 0) return 0;
+  const FieldDesc& f = d.fields[d.field_count - 1];
+  return f.offset + field_type_size(f.type) * f.array_len;
+}
+
+// A topic's table is well formed: it starts with `uint64_t timestamp` at offset 0, each field
+// starts where the previous one ended (no padding, no member left out of the table) and the
+// fields end within sizeof. Checked at compile time for every topic in the registry.
+constexpr bool well_formed(const StructDesc& d) {
+  if (d.name == nullptr || d.fields == nullptr || d.field_count == 0) return false;
+  const FieldDesc& ts = d.fields[0];
+  if (ts.offset != 0 || ts.type != FieldType::kUint64 || ts.array_len != 1) return false;
+  if (!same_name(ts.name, "timestamp")) return false;
+  std::size_t end = 0;
+  for (std::size_t i = 0; i < d.field_count; ++i) {
+    if (d.fields[i].offset != end || d.fields[i].array_len == 0) return false;
+    end += field_type_size(d.fields[i].type) * d.fields[i].array_len;
+  }
+  return end <= d.size;
+}
+
+// kDesc<T>: the StructDesc of topic T (ULog message name = PX4's uORB name where one fits).
+template <typename T>
+inline constexpr StructDesc kDesc{};
+
+#define CANOPY_TOPIC_DESC(Struct, ulog_name, ...)                                           \
+  inline constexpr FieldDesc k##Struct##Fields[] = {__VA_ARGS__};                          \
+  template <>                                                                              \
+  inline constexpr StructDesc kDesc<Struct>{                                               \
+      ulog_name, k##Struct##Fields,                                                        \
+      static_cast<uint16_t>(sizeof(k##Struct##Fields) / sizeof(FieldDesc)),                \
+      static_cast<uint16_t>(sizeof(Struct))};                                              \
+  static_assert(well_formed(kDesc<Struct>), #Struct ": field table incomplete or padded")
+
+#define F_(S, m) CANOPY_TOPIC_FIELD(S, m)
+CANOPY_TOPIC_DESC(SensorCombined, "sensor_combined", F_(SensorCombined, timestamp),
+                  F_(SensorCombined, gyro_rad), F_(SensorCombined, accelerometer_m_s2),
+                  F_(SensorCombined, gyro_integral_dt));
+CANOPY_TOPIC_DESC(SensorMag, "sensor_mag", F_(SensorMag, timestamp), F_(SensorMag, x),
+                  F_(SensorMag, y), F_(SensorMag, z));
+CANOPY_TOPIC_DESC(DistanceSensor, "distance_sensor", F_(DistanceSensor, timestamp),
+                  F_(DistanceSensor, current_distance), F_(DistanceSensor, valid));
+CANOPY_TOPIC_DESC(SensorOpticalFlow, "sensor_optical_flow", F_(SensorOpticalFlow, timestamp),
+                  F_(SensorOpticalFlow, integration_timespan_s), F_(SensorOpticalFlow, pixel_flow),
+                  F_(SensorOpticalFlow, delta_angle), F_(SensorOpticalFlow, quality));
+CANOPY_TOPIC_DESC(VehicleAttitude, "vehicle_attitude", F_(VehicleAttitude, timestamp),
+                  F_(VehicleAttitude, q), F_(VehicleAttitude, initialised),
+                  F_(VehicleAttitude, valid));
+CANOPY_TOPIC_DESC(VehicleAngularVelocity, "vehicle_angular_velocity",
+                  F_(VehicleAngularVelocity, timestamp), F_(VehicleAngularVelocity, xyz));
+CANOPY_TOPIC_DESC(VehicleLocalPosition, "vehicle_local_position",
+                  F_(VehicleLocalPosition, timestamp), F_(VehicleLocalPosition, x),
+                  F_(VehicleLocalPosition, y), F_(VehicleLocalPosition, z),
+                  F_(VehicleLocalPosition, vx), F_(VehicleLocalPosition, vy),
+                  F_(VehicleLocalPosition, vz), F_(VehicleLocalPosition, dist_bottom),
+                  F_(VehicleLocalPosition, heading), F_(VehicleLocalPosition, xy_valid),
+                  F_(VehicleLocalPosition, z_valid));
+CANOPY_TOPIC_DESC(VehicleRatesSetpoint, "vehicle_rates_setpoint",
+                  F_(VehicleRatesSetpoint, timestamp), F_(VehicleRatesSetpoint, roll),
+                  F_(VehicleRatesSetpoint, pitch), F_(VehicleRatesSetpoint, yaw),
+                  F_(VehicleRatesSetpoint, thrust));
+CANOPY_TOPIC_DESC(VehicleAttitudeSetpoint, "vehicle_attitude_setpoint",
+                  F_(VehicleAttitudeSetpoint, timestamp), F_(VehicleAttitudeSetpoint, q_d),
+                  F_(VehicleAttitudeSetpoint, yaw_sp_move_rate),
+                  F_(VehicleAttitudeSetpoint, thrust), F_(VehicleAttitudeSetpoint, valid));
+CANOPY_TOPIC_DESC(ActuatorMotors, "actuator_motors", F_(ActuatorMotors, timestamp),
+                  F_(ActuatorMotors, control), F_(ActuatorMotors, count),
+                  F_(ActuatorMotors, armed));
+CANOPY_TOPIC_DESC(ManualControlSetpoint, "manual_control_setpoint",
+                  F_(ManualControlSetpoint, timestamp), F_(ManualControlSetpoint, roll),
+                  F_(ManualControlSetpoint, pitch), F_(ManualControlSetpoint, yaw),
+                  F_(ManualControlSetpoint, throttle), F_(ManualControlSetpoint, arm),
+                  F_(ManualControlSetpoint, mode_slot));
+CANOPY_TOPIC_DESC(VehicleStatus, "vehicle_status", F_(VehicleStatus, timestamp),
+                  F_(VehicleStatus, arming_state), F_(VehicleStatus, nav_state),
+                  F_(VehicleStatus, failsafe), F_(VehicleStatus, params_valid));
+CANOPY_TOPIC_DESC(FailsafeFlags, "failsafe_flags", F_(FailsafeFlags, timestamp),
+                  F_(FailsafeFlags, active), F_(FailsafeFlags, action),
+                  F_(FailsafeFlags, imu_timeout), F_(FailsafeFlags, manual_control_signal_lost));
+CANOPY_TOPIC_DESC(NetworkOutput, "network_output", F_(NetworkOutput, timestamp),
+                  F_(NetworkOutput, outputs), F_(NetworkOutput, slices),
+                  F_(NetworkOutput, result));
+CANOPY_TOPIC_DESC(GuidanceSetpoint, "guidance_setpoint", F_(GuidanceSetpoint, timestamp),
+                  F_(GuidanceSetpoint, vx), F_(GuidanceSetpoint, vy), F_(GuidanceSetpoint, vz),
+                  F_(GuidanceSetpoint, height), F_(GuidanceSetpoint, yaw),
+                  F_(GuidanceSetpoint, yaw_rate), F_(GuidanceSetpoint, holding),
+                  F_(GuidanceSetpoint, speed_limited), F_(GuidanceSetpoint, yaw_rate_limited),
+                  F_(GuidanceSetpoint, band), F_(GuidanceSetpoint, fence));
+#undef F_
+
+// ---- seqlock -------------------------------------------------------------------------------
+// A sequence counter: odd while a publish is under way, +2 per publish, so seq / 2 is the
+// topic's generation (publishes so far; 0 = never published). A reader copies, then checks
+// the counter did not move; if it did (a publish interrupted the copy, or ran on another core)
+// it copies again. Published bytes are stored through relaxed 32-bit atomics, so a racing copy
+// is well-defined C++ (and a plain load/store on a Cortex-M4) and the counter's acquire/release
+// fences order it. Interrupt rules on one core: a publish that interrupts a read makes the read
+// retry once; a read that interrupts a publish (the reader's ISR preempts the publisher) cannot
+// wait for it, so it gives up after kMaxReadTries and reports "nothing new", never a torn copy.
+class SeqLock {
+ public:
+  static constexpr uint32_t kMaxReadTries = 4;
+
+  // Writer side (one writer per topic).
+  void write_begin() {
+    const uint32_t s = seq_.load(std::memory_order_relaxed);
+    seq_.store(s + 1, std::memory_order_relaxed);
+    std::atomic_thread_fence(std::memory_order_release);
+  }
+  void write_end() {
+    seq_.store(seq_.load(std::memory_order_relaxed) + 1, std::memory_order_release);
+  }
+
+  // Reader side: begin, copy, then valid(begin's value) says whether the copy is whole.
+  uint32_t read_begin() const { return seq_.load(std::memory_order_acquire); }
+  bool read_valid(uint32_t begin) const {
+    std::atomic_thread_fence(std::memory_order_acquire);
+    return (begin & 1u) == 0 && seq_.load(std::memory_order_relaxed) == begin;
+  }
+
+  // Publishes so far (wraps after 2^31; subscribers compare for inequality only).
+  uint32_t generation() const { return seq_.load(std::memory_order_acquire) >> 1; }
+
+ private:
+  std::atomic<uint32_t> seq_{0};
+};
+
+namespace detail {
+// Copies `words` 32-bit words out of a seqlocked buffer. Returns the generation copied, or 0
+// when nothing was ever published or every try was torn (out is then unspecified).
+inline uint32_t seq_read(const SeqLock& lock, const uint32_t* src, std::size_t words, void* out) {
+  auto* dst = static_cast<unsigned char*>(out);
+  for (uint32_t attempt = 0; attempt < SeqLock::kMaxReadTries; ++attempt) {
+    const uint32_t begin = lock.read_begin();
+    if ((begin >> 1) == 0 && (begin & 1u) == 0) return 0;   // never published
+    for (std::size_t i = 0; i < words; ++i) {
+      // src is never const storage (Topic::words_); atomic_ref<const T> is C++26.
+      const uint32_t w = std::atomic_ref<uint32_t>(const_cast<uint32_t&>(src[i]))
+                             .load(std::memory_order_relaxed);
+      std::memcpy(dst + i * sizeof(uint32_t), &w, sizeof(w));
+    }
+    if (lock.read_valid(begin)) return begin >> 1;
+  }
+  return 0;
+}
+}  // namespace detail
+
+// A type-erased view of one topic: what a logger or link that iterates the registry needs.
+struct RawTopic {
+  const StructDesc* desc = nullptr;
+  const SeqLock* lock = nullptr;
+  const uint32_t* words = nullptr;
+
+  uint32_t generation() const { return lock->generation(); }
+  // Copies the latest message into out (out.size() >= desc->size). Returns its generation,
+  // 0 when never published or torn (see SeqLock). Cost: one copy of the message.
+  uint32_t read(std::span<std::byte> out) const {
+    CANOPY_ASSERT(out.size() >= desc->size);
+    return detail::seq_read(*lock, words, desc->size / sizeof(uint32_t), out.data());
+  }
+};
+
+// ---- one topic -----------------------------------------------------------------------------
+template <typename T>
+class Topic {
+  static_assert(std::is_trivially_copyable_v<T> && std::is_standard_layout_v<T>,
+                "a topic is a plain struct");
+  static_assert(alignof(T) == alignof(uint64_t) && sizeof(T) % sizeof(uint32_t) == 0,
+                "a topic begins with uint64_t timestamp");
+  static_assert(well_formed(kDesc<T>), "topic without a well-formed kDesc<T>");
+
+ public:
+  static constexpr std::size_t kWords = sizeof(T) / sizeof(uint32_t);
+
+  // Publishes a copy of msg. Safe from an interrupt; one publisher per topic. Cost: one copy.
+  void publish(const T& msg) {
+    uint32_t tmp[kWords];
+    std::memcpy(tmp, &msg, sizeof(T));
+    lock_.write_begin();
+    for (std::size_t i = 0; i < kWords; ++i) {
+      std::atomic_ref<uint32_t>(words_[i]).store(tmp[i], std::memory_order_relaxed);
+    }
+    lock_.write_end();
+  }
+
+  // Copies the latest message. Returns its generation, 0 (out untouched) when never
+  // published or torn after SeqLock::kMaxReadTries.
+  uint32_t read(T& out) const {
+    T tmp;
+    const uint32_t g = detail::seq_read(lock_, words_.data(), kWords, &tmp);
+    if (g != 0) out = tmp;
+    return g;
+  }
+
+  uint32_t generation() const { return lock_.generation(); }
+  RawTopic raw() const { return RawTopic{&kDesc<T>, &lock_, words_.data()}; }
+
+ private:
+  SeqLock lock_;
+  alignas(uint64_t) std::array<uint32_t, kWords> words_{};
+};
+
+// A subscriber's cursor on one topic: remembers the generation it last copied.
+template <typename T>
+class Subscription {
+ public:
+  explicit Subscription(const Topic<T>& topic) : topic_(&topic) {}
+
+  // True when a message was published since the last copy (does not copy).
+  bool updated() const {
+    const uint32_t g = topic_->generation();
+    return g != 0 && g != last_;
+  }
+  // Copies into *out only when there is news; true when it copied.
+  bool update(T* out) {
+    if (!updated()) return false;
+    return copy(out);
+  }
+  // Copies the latest message whatever was seen before; false (out untouched) when never
+  // published or the copy was torn (see SeqLock).
+  bool copy(T* out) {
+    const uint32_t g = topic_->read(*out);
+    if (g == 0) return false;
+    last_ = g;
+    return true;
+  }
+  uint32_t last_generation() const { return last_; }
+
+ private:
+  const Topic<T>* topic_;
+  uint32_t last_ = 0;
+};
+
+// ---- registry ------------------------------------------------------------------------------
+template <typename... Ts>
+class BasicHub {
+ public:
+  static constexpr std::size_t kCount = sizeof...(Ts);
+  // Every topic's description, in registry order (a logger's FORMAT messages).
+  static constexpr std::array<const StructDesc*, kCount> kDescs{&kDesc<Ts>...};
+
+  BasicHub() = default;
+  BasicHub(const BasicHub&) = delete;
+  BasicHub& operator=(const BasicHub&) = delete;
+
+  template <typename T>
+  Topic<T>& get() { return std::get<Topic<T>>(topics_); }
+  template <typename T>
+  const Topic<T>& get() const { return std::get<Topic<T>>(topics_); }
+  template <typename T>
+  void publish(const T& msg) { get<T>().publish(msg); }
+  template <typename T>
+  Subscription<T> subscribe() const { return Subscription<T>(get<T>()); }
+
+  // Topic i of the registry, type-erased (i < kCount).
+  RawTopic raw(std::size_t i) const {
+    CANOPY_ASSERT(i < kCount);
+    return raw_at(i, std::index_sequence_for<Ts...>{});
+  }
+  // Index of a topic by its ULog name; kCount when there is none.
+  static constexpr std::size_t index_of(const char* name) {
+    for (std::size_t i = 0; i < kCount; ++i) {
+      if (same_name(kDescs[i]->name, name)) return i;
+    }
+    return kCount;
+  }
+
+ private:
+  template <std::size_t... I>
+  RawTopic raw_at(std::size_t i, std::index_sequence<I...>) const {
+    RawTopic r{};
+    ((I == i ? (r = std::get<I>(topics_).raw(), 0) : 0), ...);
+    return r;
+  }
+  std::tuple<Topic<Ts>...> topics_;
+};
+
+// The flight core's topics. A logger iterates Hub::kDescs / Hub::raw(i).
+using Hub = BasicHub<SensorCombined, SensorMag, DistanceSensor, SensorOpticalFlow,
+                     VehicleAttitude, VehicleAngularVelocity, VehicleLocalPosition,
+                     VehicleRatesSetpoint, VehicleAttitudeSetpoint, ActuatorMotors,
+                     ManualControlSetpoint, VehicleStatus, FailsafeFlags, NetworkOutput,
+                     GuidanceSetpoint>;
+
+}  // namespace canopy::topics
