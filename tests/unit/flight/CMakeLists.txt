@@ -14,3 +14,5 @@ target_compile_options(sitl_fw_test PRIVATE -fno-rtti)
 canopy_test(host_cli_test SOURCES host_cli_test.cpp)
 target_compile_definitions(host_cli_test PRIVATE CANOPY_HOST_PATH="$<TARGET_FILE:canopy-host>")
 add_dependencies(host_cli_test canopy-host)
+target_compile_definitions(flight_core_test PRIVATE
+  CANOPY_FLIGHT_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data")

@@ -2,7 +2,13 @@
 // the host board's rigid-body plant (hover, angle step, failsafes).
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <fstream>
+#include <iterator>
+#include <sstream>
+#include <string>
+#include <vector>
 
 #include "tests/unit/flight/rig.hpp"
 
@@ -64,6 +70,43 @@ TEST(FlightCoreParams, SavedValueSurvivesARestart) {
   EXPECT_EQ(rig2.core->load_report().status, params::LoadStatus::kLoaded);
   EXPECT_FLOAT_EQ(*rig2.core->params().get_float("angle_max"), 42.0f);
   EXPECT_NE(rig2.cli("diff").find("angle_max"), std::string::npos);
+}
+
+// A parameter image saved by the firmware before parameters were declared beside their stages
+// (every one of them set away from its default): it must load unchanged, every value by name.
+std::vector<std::string> sorted_lines(const std::string& text) {
+  std::vector<std::string> lines;
+  std::istringstream in(text);
+  for (std::string l; std::getline(in, l);) {
+    if (!l.empty()) lines.push_back(l);
+  }
+  std::sort(lines.begin(), lines.end());
+  return lines;
+}
+
+TEST(FlightCoreParams, ImageSavedByEarlierFirmwareLoadsUnchanged) {
+  std::ifstream bin(CANOPY_FLIGHT_TEST_DATA "/params_v1.bin", std::ios::binary);
+  ASSERT_TRUE(bin) << "missing test data params_v1.bin";
+  MemoryStorage storage;
+  bin.read(reinterpret_cast<char*>(storage.bytes().data()),
+           static_cast<std::streamsize>(storage.bytes().size()));
+  ASSERT_EQ(bin.gcount(), static_cast<std::streamsize>(MemoryStorage::kSize));
+  std::ifstream txt(CANOPY_FLIGHT_TEST_DATA "/params_v1.get");
+  ASSERT_TRUE(txt) << "missing test data params_v1.get";
+  const std::string expected((std::istreambuf_iterator<char>(txt)), std::istreambuf_iterator<char>());
+  RigOptions o;
+  o.storage = &storage;
+  Rig rig(o);
+  ASSERT_TRUE(rig.init());
+  const params::LoadReport& lr = rig.core->load_report();
+  EXPECT_EQ(lr.status, params::LoadStatus::kLoaded);
+  EXPECT_EQ(lr.unknown, 0u);
+  EXPECT_EQ(lr.rejected, 0u);
+  const std::vector<std::string> want = sorted_lines(expected);
+  EXPECT_EQ(lr.applied, want.size());
+  EXPECT_EQ(sorted_lines(rig.cli("get")), want);
+  EXPECT_NE(rig.cli("diff").find(std::to_string(want.size()) + " of"), std::string::npos);
+  EXPECT_EQ(rig.cli("status").find("params_invalid"), std::string::npos);
 }
 
 TEST(FlightCoreParams, OutOfRangeValueRefusedByName) {
