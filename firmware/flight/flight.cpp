@@ -28,45 +28,6 @@ float apply_deadband(float stick, float deadband) {
   return s * (std::fabs(x) - deadband) / (1.0f - deadband);
 }
 
-void GyroCalibrator::set_config(uint32_t samples, float max_deviation_rad_s) {
-  CANOPY_ASSERT(samples > 0);
-  // The same settings again (any other parameter changed) keep a calibration under way.
-  if (samples == target_ && max_deviation_rad_s == max_dev_) return;
-  target_ = samples;
-  max_dev_ = max_deviation_rad_s;
-  reset();
-}
-
-void GyroCalibrator::reset() {
-  n_ = 0;
-  sum_ = {};
-  done_ = false;
-}
-
-bool GyroCalibrator::update(const std::array<float, 3>& g) {
-  if (done_) return true;
-  if (!std::isfinite(g[0]) || !std::isfinite(g[1]) || !std::isfinite(g[2])) return false;
-  constexpr uint32_t kSettleSamples = 16;  // the mean needs a few samples before it judges
-  if (n_ >= kSettleSamples) {
-    for (std::size_t i = 0; i < 3; ++i) {
-      const double mean = sum_[i] / n_;
-      if (std::fabs(static_cast<double>(g[i]) - mean) > static_cast<double>(max_dev_)) {
-        ++restarts_;
-        n_ = 0;
-        sum_ = {};
-        break;
-      }
-    }
-  }
-  for (std::size_t i = 0; i < 3; ++i) sum_[i] += static_cast<double>(g[i]);
-  ++n_;
-  if (n_ >= target_) {
-    for (std::size_t i = 0; i < 3; ++i) bias_[i] = static_cast<float>(sum_[i] / n_);
-    done_ = true;
-  }
-  return done_;
-}
-
 const char* to_string(InitError e) {
   switch (e) {
     case InitError::kMissingDevice: return "missing device (clock, imu and esc are required)";
@@ -176,37 +137,22 @@ struct Tasks {
     Internals& s = *static_cast<Internals*>(ctx);
     FlightCore& c = s.core;
     s.imu_new = false;
+    const bool armed = outputs_of(s.hub).armed();
     hal::ImuSample sample;
     const hal::ReadStatus st = c.devices_.imu->read(sample);
-    if (st == hal::ReadStatus::kFault) {
-      s.imu_healthy = false;
-      c.counters_.imu_faults.bump();
-      return;
-    }
-    if (st != hal::ReadStatus::kNew) return;
-    const bool finite = std::isfinite(sample.gyro_rad_s[0]) && std::isfinite(sample.gyro_rad_s[1]) &&
-                        std::isfinite(sample.gyro_rad_s[2]) && std::isfinite(sample.accel_m_s2[0]) &&
-                        std::isfinite(sample.accel_m_s2[1]) && std::isfinite(sample.accel_m_s2[2]);
-    if (!finite) {
-      c.counters_.imu_rejected.bump();
-      return;
-    }
+    topics::SensorCombined sc{};
+    const stages::ImuEvent ev = s.imu_filter.update(st, sample, t.now_us, armed, sc);
+    s.hub.publish(s.imu_filter.status(t.now_us));
+    if (ev == stages::ImuEvent::kFault) c.counters_.imu_faults.bump();
+    if (ev == stages::ImuEvent::kRejected) c.counters_.imu_rejected.bump();
+    if (ev != stages::ImuEvent::kNew) return;
     c.counters_.imu_samples.bump();
-    s.imu_healthy = true;
-    s.imu = sample;
-    s.imu_last_us = t.now_us;
-    const uint64_t ts = sample.timestamp_us != 0 ? sample.timestamp_us : t.now_us;
-    uint32_t dt = 0;
-    if (s.have_imu_time && ts > s.prev_imu_ts) dt = clamp_dt(ts - s.prev_imu_ts);
-    s.prev_imu_ts = ts;
-    s.have_imu_time = true;
+    s.hub.publish(sc);
+    const uint64_t ts = sc.timestamp;
+    const uint32_t dt = sc.gyro_integral_dt;
     s.imu_dt_us = dt;
-
-    if (!c.vehicle_.outputs().armed() && !s.gyro_cal.done()) s.gyro_cal.update(sample.gyro_rad_s);
-    const auto& b = s.gyro_cal.bias();
-    s.gyro = Vec3<float>(sample.gyro_rad_s[0] - b[0], sample.gyro_rad_s[1] - b[1],
-                         sample.gyro_rad_s[2] - b[2]);
-    s.accel = Vec3<float>(sample.accel_m_s2[0], sample.accel_m_s2[1], sample.accel_m_s2[2]);
+    s.gyro = Vec3<float>(sc.gyro_rad[0], sc.gyro_rad[1], sc.gyro_rad[2]);
+    s.accel = Vec3<float>(sc.accelerometer_m_s2[0], sc.accelerometer_m_s2[1], sc.accelerometer_m_s2[2]);
     if (dt == 0) return;  // first sample: nothing to integrate yet
     if (s.acc_comp_enabled && s.acc_comp_ned.squaredNorm() > 0.0f) {
       // Specific force minus the vehicle's own horizontal acceleration (rotated into body).
@@ -215,7 +161,7 @@ struct Tasks {
     } else {
       s.ahrs.update(s.gyro, s.accel, dt);
     }
-    if (!c.vehicle_.outputs().armed() && s.ahrs.initialised()) check_rest_attitude(s);
+    if (!armed && s.ahrs.initialised()) check_rest_attitude(s);
     s.pos_est.predict(ts, s.ahrs.attitude(), s.accel);
     s.imu_new = true;
   }
@@ -223,7 +169,7 @@ struct Tasks {
   // Chain 2: rate PID and mixer (or the open-loop IMU-loss descent).
   static void rate(void* ctx, const scheduler::TaskTick& t) {
     Internals& s = *static_cast<Internals*>(ctx);
-    const vehicle::Outputs& v = s.core.vehicle_.outputs();
+    const vehicle::Outputs v = outputs_of(s.hub);
     if (!v.armed()) {
       s.motor = {};
       return;
@@ -263,7 +209,7 @@ struct Tasks {
     hal::MotorCommand cmd;
     cmd.timestamp_us = t.now_us;
     cmd.count = control::kMotorCount;
-    cmd.armed = c.vehicle_.outputs().armed();
+    cmd.armed = outputs_of(s.hub).armed();
     for (std::size_t i = 0; i < control::kMotorCount; ++i) {
       const float m = s.motor[i];
       cmd.output[i] = cmd.armed ? (m > s.motor_idle ? m : s.motor_idle) : 0.0f;
@@ -288,9 +234,16 @@ struct Tasks {
                         std::isfinite(p.throttle);
     if (!finite) return;
     c.counters_.rc_samples.bump();
-    s.sticks = p;
-    s.have_pilot = true;
-    s.rc_last_us = t.now_us;
+    topics::ManualControlSetpoint m{};
+    m.timestamp = t.now_us;
+    m.timestamp_sample = p.timestamp_us;
+    m.roll = p.roll;
+    m.pitch = p.pitch;
+    m.yaw = p.yaw;
+    m.throttle = p.throttle;
+    m.arm = p.arm;
+    m.mode_slot = static_cast<uint8_t>(p.mode);
+    s.hub.publish(m);
   }
 
   // 500 Hz: vehicle state machine, mode setpoints, attitude controller.
@@ -304,23 +257,25 @@ struct Tasks {
     const Quat<float>& q = s.ahrs.attitude();
     const estimation::PositionEstimate& pe = s.pos_est.estimate();
     const float cos_tilt = cos_tilt_of(q);
+    const hal::PilotSticks sticks = sticks_of(s.hub);
+    const topics::SensorsStatusImu imu = imu_status(s.hub);
     vehicle::Inputs in;
     in.now_us = t.now_us;
-    in.imu_last_us = s.imu_last_us;
-    in.rc_last_us = s.rc_last_us;
-    in.imu_healthy = s.imu_healthy;
-    in.calibrated = s.gyro_cal.done();
+    in.imu_last_us = imu.last_sample_us;
+    in.rc_last_us = rc_last_us(s.hub);
+    in.imu_healthy = imu.healthy;
+    in.calibrated = imu.calibrated;
     in.params_valid = s.params_valid;
     in.attitude_valid = s.ahrs.initialised() && !s.ahrs.fast_convergence_active();
     in.altitude_valid = pe.z_valid;
     in.position_valid = pe.xy_valid;
     in.tilt_deg = std::acos(math::constrain(cos_tilt, -1.0f, 1.0f)) * kRadToDeg;
-    in.throttle_stick = s.sticks.throttle;
+    in.throttle_stick = sticks.throttle;
     in.collective = v_collective(s);
     in.climb_rate_m_s = -pe.velocity_ned_m_s.z();
     in.altitude_m = pe.height_agl_m;
-    in.arm_switch = s.sticks.arm;
-    in.mode_switch = to_vehicle_mode(s.sticks.mode);
+    in.arm_switch = sticks.arm;
+    in.mode_switch = to_vehicle_mode(sticks.mode);
     const bool imu_lost = c.vehicle_.outputs().action == vehicle::FailsafeAction::kLevelDescend;
     if (imu_lost) {
       // No IMU: the estimator is frozen, the land detector works from the raw rangefinder.
@@ -329,6 +284,7 @@ struct Tasks {
       in.climb_rate_m_s = s.range_climb_m_s;
     }
     const vehicle::Outputs v = c.vehicle_.update(in);
+    c.publish_vehicle_status(t.now_us);
 
     const float yaw = yaw_of(q);
     if (v.armed() && !s.was_armed) {
@@ -360,7 +316,7 @@ struct Tasks {
       return;
     }
 
-    const hal::PilotSticks& p = s.sticks;
+    const hal::PilotSticks& p = sticks;
     const bool failsafe_land = v.action == vehicle::FailsafeAction::kLand;
     const bool pilot = v.action == vehicle::FailsafeAction::kNone;
     const float yaw_rate = pilot ? shape_rate(p.yaw, s.rate_max_yaw, s.rate_expo) * kDegToRad : 0.0f;
@@ -458,7 +414,7 @@ struct Tasks {
       }
     }
 
-    const vehicle::Outputs& v = c.vehicle_.outputs();
+    const vehicle::Outputs v = outputs_of(s.hub);
     const estimation::PositionEstimate& pe = s.pos_est.estimate();
     update_acc_comp(s, pe, dt, v.state == vehicle::ArmState::kFlying);
     if (v.state == vehicle::ArmState::kFlying && v.action == vehicle::FailsafeAction::kNone &&
@@ -475,7 +431,7 @@ struct Tasks {
       s.outer_valid = false;
       return;
     }
-    const hal::PilotSticks& p = s.sticks;
+    const hal::PilotSticks p = sticks_of(s.hub);
     const bool pilot = v.action == vehicle::FailsafeAction::kNone;
     const Quat<float>& q = s.ahrs.attitude();
     const float climb_rate = -pe.velocity_ned_m_s.z();
@@ -597,12 +553,14 @@ struct Tasks {
     tm.attitude_valid = s.ahrs.initialised() && !s.ahrs.fast_convergence_active();
     tm.altitude_valid = pe.z_valid;
     tm.position_valid = pe.xy_valid;
-    tm.gyro_calibrated = s.gyro_cal.done();
+    const topics::SensorsStatusImu imu = imu_status(s.hub);
+    tm.gyro_calibrated = imu.calibrated;
     tm.mixer_saturated = s.mixer.saturated();
-    tm.vehicle = c.vehicle_.outputs();
-    tm.sticks = s.sticks;
-    tm.imu_age_us = s.imu_last_us == vehicle::kNever ? UINT64_MAX : t.now_us - s.imu_last_us;
-    tm.rc_age_us = s.rc_last_us == vehicle::kNever ? UINT64_MAX : t.now_us - s.rc_last_us;
+    tm.vehicle = outputs_of(s.hub);
+    tm.sticks = sticks_of(s.hub);
+    const uint64_t rc_us = rc_last_us(s.hub);
+    tm.imu_age_us = imu.last_sample_us == vehicle::kNever ? UINT64_MAX : t.now_us - imu.last_sample_us;
+    tm.rc_age_us = rc_us == vehicle::kNever ? UINT64_MAX : t.now_us - rc_us;
   }
 
   static void cli(void* ctx, const scheduler::TaskTick&) {
@@ -619,7 +577,7 @@ struct Tasks {
     NetworkStatus& ns = c.network_;
     hal::Camera* cam = c.devices_.camera;
     nn::Int8Engine* engine = c.devices_.network;
-    const bool wanted = c.vehicle_.outputs().mode == vehicle::Mode::kAutonomous;
+    const bool wanted = outputs_of(s.hub).mode == vehicle::Mode::kAutonomous;
     if (cam == nullptr || engine == nullptr || !wanted) {
       if (s.net_active) ns.aborted.bump();
       s.net_active = false;
@@ -786,7 +744,7 @@ void apply_params(Internals& s) {
 
   const uint32_t cal_samples =
       static_cast<uint32_t>(static_cast<uint64_t>(ps.get_int(h.gyro_cal_ms)) * loop / 1000u);
-  if (!s.gyro_cal.done()) s.gyro_cal.set_config(cal_samples > 0 ? cal_samples : 1);
+  s.imu_filter.configure(stages::ImuFilterConfig{cal_samples});
   autonomy::GuidanceConfig gc = s.guidance.config();
   gc.speed_max_m_s = ps.get_float(h.auto_speed);
   gc.yaw_rate_max_rad_s = ps.get_float(h.auto_yaw_rate) * kDegToRad;
@@ -935,12 +893,33 @@ Status<InitError> FlightCore::init() {
   scheduler_.set_measurement_clock(devices_.measure_clock);
   scheduler_.set_chain_locked_to_samples(options_.chain_locked_to_imu);
   apply_params(s);
+  publish_vehicle_status(devices_.clock->now_us());
   if (!register_cli(*this, s)) return unexpected(InitError::kConsole);
   if (options_.cli_greet && devices_.console != nullptr) s.cli.greet();
   return {};
 }
 
 const params::LoadReport& FlightCore::load_report() const { return load_report_; }
+
+const topics::Hub& FlightCore::topics() const { return in_->hub; }
+
+void FlightCore::publish_vehicle_status(uint64_t now_us) {
+  const vehicle::Outputs& o = vehicle_.outputs();
+  topics::VehicleStatus st{};
+  st.timestamp = now_us;
+  st.arming_state = static_cast<uint8_t>(o.state);
+  st.nav_state = static_cast<uint8_t>(o.mode);
+  st.failsafe_action = static_cast<uint8_t>(o.action);
+  st.failsafe_flags = o.failsafes;
+  st.failsafe = o.action != vehicle::FailsafeAction::kNone;
+  in_->hub.publish(st);
+  topics::FailsafeFlags f{};
+  f.timestamp = now_us;
+  f.imu_timeout = o.failsafe(vehicle::Failsafe::kSensorTimeout);
+  f.manual_control_signal_lost = o.failsafe(vehicle::Failsafe::kPilotLinkLoss);
+  f.params_invalid = !in_->params_valid;
+  in_->hub.publish(f);
+}
 
 std::size_t FlightCore::run_until(uint64_t now_us) { return scheduler_.run_until(now_us); }
 

@@ -23,6 +23,7 @@
 #include "firmware/hal/hal.hpp"
 #include "firmware/params/params.hpp"
 #include "firmware/scheduler/scheduler.hpp"
+#include "firmware/topics/topics.hpp"
 #include "firmware/vehicle/vehicle.hpp"
 
 namespace canopy::nn {
@@ -60,29 +61,6 @@ static_assert(params::check_group(kFlightParams) == params::DefError::kNone);
 float shape_rate(float stick, float max_rate, float expo);
 // Stick with a centre deadband, rescaled so the output still spans -1..1.
 float apply_deadband(float stick, float deadband);
-
-// Gyro calibration at rest: averages `samples` readings; restarts when the vehicle moves
-// (a reading further than max_deviation from the running mean) or its settings change.
-class GyroCalibrator {
- public:
-  static constexpr float kDefaultMaxDeviationRadS = 0.05f;
-  void set_config(uint32_t samples, float max_deviation_rad_s = kDefaultMaxDeviationRadS);
-  void reset();
-  // Feeds one reading; returns true once calibration is complete.
-  bool update(const std::array<float, 3>& gyro);
-  bool done() const { return done_; }
-  const std::array<float, 3>& bias() const { return bias_; }
-  uint32_t restarts() const { return restarts_; }
-
- private:
-  uint32_t target_ = 1000;
-  float max_dev_ = kDefaultMaxDeviationRadS;
-  uint32_t n_ = 0;
-  std::array<double, 3> sum_{};
-  std::array<float, 3> bias_{};
-  uint32_t restarts_ = 0;
-  bool done_ = false;
-};
 
 // ---- wiring --------------------------------------------------------------------------------
 // What a board hands the core. clock, imu and esc are required; the rest may be null (a
@@ -236,6 +214,8 @@ class FlightCore {
   // Executes one CLI line as if typed (tests, scripts); output goes to the device console.
   void execute_line(std::string_view line);
 
+  // Every topic the stages publish (a logger or link iterates topics::Hub::kDescs / raw(i)).
+  const topics::Hub& topics() const;
   const Telemetry& telemetry() const { return telemetry_; }
   const SensorCounters& sensor_counters() const { return counters_; }
   const NetworkStatus& network_status() const { return network_; }
@@ -251,6 +231,7 @@ class FlightCore {
   friend struct Tasks;
   friend void apply_params(Internals& s);
   friend bool resolve_handles(Internals& s);
+  void publish_vehicle_status(uint64_t now_us);
   Devices devices_;
   Options options_;
   params::ParamStore params_;

@@ -61,6 +61,9 @@ void cmd_status(void* ctx, Args, Output& out) {
   const vehicle::Outputs& o = v.outputs();
   const estimation::PositionEstimate& pe = s.pos_est.estimate();
   const math::Euler<float> e = s.ahrs.euler();
+  const hal::PilotSticks sticks = sticks_of(s.hub);
+  const topics::SensorsStatusImu imu = imu_status(s.hub);
+  const uint64_t rc_us = rc_last_us(s.hub);
   char buf[kReasonText];
 
   out.println("canopy %s  board %s  uptime %.3f s  cpu load %.1f %%", "0.1.0",
@@ -68,7 +71,7 @@ void cmd_status(void* ctx, Args, Output& out) {
               static_cast<double>(c.scheduler().total_load_permille()) * 0.1);
   out.println("state %s  mode %s (switch %s)  arms %" PRIu32 "  last disarm %s",
               vehicle::to_string(o.state), vehicle::to_string(o.mode),
-              vehicle::to_string(static_cast<vehicle::Mode>(s.sticks.mode)), v.arm_count(),
+              vehicle::to_string(static_cast<vehicle::Mode>(sticks.mode)), v.arm_count(),
               vehicle::to_string(v.last_disarm_reason()));
   format_failsafes(o.failsafes, buf);
   out.println("failsafe %s  action %s", buf, vehicle::to_string(o.action));
@@ -86,12 +89,12 @@ void cmd_status(void* ctx, Args, Output& out) {
               static_cast<double>(pe.position_ned_m.x()), static_cast<double>(pe.position_ned_m.y()),
               yes_no(pe.xy_valid), static_cast<double>(pe.velocity_ned_m_s.x()),
               static_cast<double>(pe.velocity_ned_m_s.y()), static_cast<double>(pe.velocity_ned_m_s.z()));
-  const uint64_t rc_age = s.rc_last_us == vehicle::kNever ? UINT64_MAX : now - s.rc_last_us;
-  const uint64_t imu_age = s.imu_last_us == vehicle::kNever ? UINT64_MAX : now - s.imu_last_us;
+  const uint64_t rc_age = rc_us == vehicle::kNever ? UINT64_MAX : now - rc_us;
+  const uint64_t imu_age = imu.last_sample_us == vehicle::kNever ? UINT64_MAX : now - imu.last_sample_us;
   out.println("rc thr %.2f roll %.2f pitch %.2f yaw %.2f arm %s  age %.1f ms   imu age %.1f ms  gyro calibrated %s",
-              static_cast<double>(s.sticks.throttle), static_cast<double>(s.sticks.roll),
-              static_cast<double>(s.sticks.pitch), static_cast<double>(s.sticks.yaw),
-              s.sticks.arm ? "on" : "off", age_ms(rc_age), age_ms(imu_age), yes_no(s.gyro_cal.done()));
+              static_cast<double>(sticks.throttle), static_cast<double>(sticks.roll),
+              static_cast<double>(sticks.pitch), static_cast<double>(sticks.yaw),
+              sticks.arm ? "on" : "off", age_ms(rc_age), age_ms(imu_age), yes_no(imu.calibrated));
   const Telemetry& t = c.telemetry();
   out.println("motors %.3f %.3f %.3f %.3f  collective %.3f  mixer saturated %s", static_cast<double>(t.motors[0]),
               static_cast<double>(t.motors[1]), static_cast<double>(t.motors[2]),
@@ -175,7 +178,7 @@ void cmd_sensors(void* ctx, Args, Output& out) {
   const SensorCounters& k = s.core.sensor_counters();
   const Devices& d = s.core.devices();
   out.println("imu    samples %" PRIu32 " faults %" PRIu32 " rejected %" PRIu32 "  healthy %s", k.imu_samples.value,
-              k.imu_faults.value, k.imu_rejected.value, yes_no(s.imu_healthy));
+              k.imu_faults.value, k.imu_rejected.value, yes_no(imu_status(s.hub).healthy));
   out.println("mag    %s samples %" PRIu32 " faults %" PRIu32 "", d.mag ? "present" : "absent ", k.mag_samples.value,
               k.mag_faults.value);
   out.println("range  %s samples %" PRIu32 " faults %" PRIu32 " rejected %" PRIu32 "", d.range ? "present" : "absent ",
@@ -193,7 +196,7 @@ void cmd_sensors(void* ctx, Args, Output& out) {
               p.rejected_range.value, p.rejected_flow.value, p.rejected_non_finite.value,
               p.time_gaps.value);
   out.println("motors writes %" PRIu32 "  gyro cal %s (restarts %" PRIu32 ")", k.motor_writes.value,
-              s.gyro_cal.done() ? "done" : "running", s.gyro_cal.restarts());
+              s.imu_filter.calibrator().done() ? "done" : "running", s.imu_filter.calibrator().restarts());
 }
 
 void cmd_calibrate(void* ctx, Args, Output& out) {
@@ -202,7 +205,7 @@ void cmd_calibrate(void* ctx, Args, Output& out) {
     out.error("calibrate refused: vehicle is armed");
     return;
   }
-  s.gyro_cal.reset();
+  s.imu_filter.restart_calibration();
   out.println("gyro calibration restarted: keep the vehicle still");
 }
 
@@ -304,10 +307,16 @@ Status<console::Error> FlightCore::add_command(const char* name, const char* hel
   return in_->cli.register_command({name, help, fn, ctx});
 }
 
-void FlightCore::execute_line(std::string_view line) { in_->cli.execute(line); }
+// A CLI command may arm, disarm or change the mode: every line is followed by vehicle_status.
+void FlightCore::execute_line(std::string_view line) {
+  in_->cli.execute(line);
+  publish_vehicle_status(devices_.clock->now_us());
+}
 
 void FlightCore::poll_cli() {
-  if (devices_.console != nullptr) in_->cli.poll();
+  if (devices_.console == nullptr) return;
+  in_->cli.poll();
+  publish_vehicle_status(devices_.clock->now_us());
 }
 
 }  // namespace canopy::flight

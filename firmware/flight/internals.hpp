@@ -10,6 +10,8 @@
 #include "firmware/estimation/estimation.hpp"
 #include "firmware/flight/flight.hpp"
 #include "firmware/math/math.hpp"
+#include "firmware/stages/imu_filter/imu_filter.hpp"
+#include "firmware/topics/topics.hpp"
 
 namespace canopy::flight {
 
@@ -128,6 +130,53 @@ struct ParamHandles {
   params::Handle auto_wp_frame, auto_yaw_src, auto_fence;
 };
 
+// The latest message of a topic, or `fallback` while none has been published.
+template <typename T>
+T latest(const topics::Hub& hub, const T& fallback = T{}) {
+  T m = fallback;
+  hub.get<T>().read(m);
+  return m;
+}
+
+// The pilot's sticks as the hal gave them (defaults before the first message).
+inline hal::PilotSticks sticks_of(const topics::Hub& hub) {
+  hal::PilotSticks p{};
+  topics::ManualControlSetpoint m{};
+  if (hub.get<topics::ManualControlSetpoint>().read(m) == 0) return p;
+  p.timestamp_us = m.timestamp_sample;
+  p.roll = m.roll;
+  p.pitch = m.pitch;
+  p.yaw = m.yaw;
+  p.throttle = m.throttle;
+  p.mode = static_cast<hal::ModeSwitch>(m.mode_slot);
+  p.arm = m.arm;
+  return p;
+}
+// Board time the pilot's last message arrived (vehicle::kNever before the first).
+inline uint64_t rc_last_us(const topics::Hub& hub) {
+  topics::ManualControlSetpoint m{};
+  return hub.get<topics::ManualControlSetpoint>().read(m) == 0 ? vehicle::kNever : m.timestamp;
+}
+
+// The vehicle state machine's outputs as vehicle_status carries them.
+inline vehicle::Outputs outputs_of(const topics::Hub& hub) {
+  vehicle::Outputs o{};
+  topics::VehicleStatus st{};
+  if (hub.get<topics::VehicleStatus>().read(st) == 0) return o;
+  o.state = static_cast<vehicle::ArmState>(st.arming_state);
+  o.mode = static_cast<vehicle::Mode>(st.nav_state);
+  o.action = static_cast<vehicle::FailsafeAction>(st.failsafe_action);
+  o.failsafes = st.failsafe_flags;
+  return o;
+}
+
+inline topics::SensorsStatusImu imu_status(const topics::Hub& hub) {
+  topics::SensorsStatusImu st{};
+  st.last_sample_us = vehicle::kNever;
+  hub.get<topics::SensorsStatusImu>().read(st);
+  return st;
+}
+
 // Swallows CLI output when a board has no console.
 class NullConsole final : public hal::Console {
  public:
@@ -147,7 +196,10 @@ struct Internals {
   bool params_valid = true;
   bool resolved = false;
 
-  // Algorithms.
+  topics::Hub hub;
+
+  // Stages.
+  stages::ImuFilter imu_filter;
   estimation::AttitudeEstimator<float> ahrs;
   estimation::PositionEstimator pos_est;
   control::RateController<float> rate_ctl;
@@ -155,7 +207,6 @@ struct Internals {
   control::Mixer<float> mixer;
   control::AltitudeController alt_ctl;
   control::PositionController pos_ctl;
-  GyroCalibrator gyro_cal;
 
   // Cached parameter values (re-read when the store's generation moves).
   float rate_max_rp = 0, rate_max_yaw = 0, rate_expo = 0, angle_max = 0, climb_max = 0,
@@ -163,13 +214,8 @@ struct Internals {
         fs_descend = 0;
 
   // IMU path (chain).
-  hal::ImuSample imu{};
   bool imu_new = false;
-  bool imu_healthy = false;
-  bool have_imu_time = false;
-  uint64_t prev_imu_ts = 0;
   uint32_t imu_dt_us = 0;
-  uint64_t imu_last_us = vehicle::kNever;
   Vec3<float> gyro = Vec3<float>::Zero();        // calibrated
   Vec3<float> accel = Vec3<float>::Zero();
   uint32_t tilt_disagree = 0;
@@ -178,11 +224,6 @@ struct Internals {
   Vec3<float> prev_vel_ned = Vec3<float>::Zero();
   bool have_prev_vel = false;
   SaturatingCounter ahrs_restarts;
-
-  // Pilot.
-  hal::PilotSticks sticks{};
-  uint64_t rc_last_us = vehicle::kNever;
-  bool have_pilot = false;
 
   // Setpoints (attitude/position tasks -> chain).
   Vec3<float> rate_sp = Vec3<float>::Zero();

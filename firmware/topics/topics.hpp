@@ -36,6 +36,14 @@ struct SensorCombined {
   uint32_t gyro_integral_dt;          // us since the previous sample (0: first sample)
 };
 
+// The IMU stage's health (published every gyro loop tick).
+struct SensorsStatusImu {
+  uint64_t timestamp;
+  uint64_t last_sample_us;            // board time the last sample was accepted (UINT64_MAX: never)
+  bool healthy;                       // false after a read fault, until a good sample
+  bool calibrated;                    // gyro calibration at rest has finished
+};
+
 struct SensorMag {
   uint64_t timestamp;
   float x, y, z;                      // gauss, body FRD
@@ -53,6 +61,14 @@ struct SensorOpticalFlow {
   float pixel_flow[2];                // integrated flow about body X, Y (rad)
   float delta_angle[2];               // body rotation over the same interval (rad)
   uint8_t quality;                    // 0 (bad) .. 255 (best)
+};
+
+// Height from the raw rangefinder (tilt-corrected) and its low-passed rate: what the IMU-loss
+// descent and the land detector use while the estimator cannot propagate.
+struct RangeHeight {
+  uint64_t timestamp;                 // board time of the last valid return
+  float height;                       // m
+  float climb_rate;                   // m/s, up positive
 };
 
 struct VehicleAttitude {
@@ -84,12 +100,58 @@ struct VehicleRatesSetpoint {
   float thrust;                       // collective 0..1
 };
 
+// The mode manager's attitude target (the attitude controller's input).
 struct VehicleAttitudeSetpoint {
   uint64_t timestamp;
   float q_d[4];                       // desired attitude, body to NED
-  float yaw_sp_move_rate;             // rad/s feed-forward (the network's turns)
+  float yaw_body;                     // rad, the yaw target the sticks integrate
+  float yaw_sp_move_rate;             // rad/s feed-forward (stick yaw rate + the network's turn)
   float thrust;                       // collective 0..1
-  bool valid;                         // false: the outer loop has no setpoint
+  bool rates_direct;                  // rate mode / disarmed: no attitude loop, rates given
+};
+
+// The outer loop's (altitude / position / autonomy) target for the mode manager.
+struct OuterLoopSetpoint {
+  uint64_t timestamp;
+  float q_d[4];                       // attitude from the position loop (body to NED)
+  float thrust;                       // collective 0..1
+  float yaw_rate_ff;                  // rad/s (the network's turns)
+  float yaw_override;                 // rad: the yaw target autonomy sets (when yaw_overridden)
+  uint32_t reset_count;               // the HoldCapture::reset_count this was computed after
+  bool valid;                         // false: no outer setpoint (the mode manager's own)
+  bool attitude_valid;                // q_d is meaningful (position-controlled modes)
+  bool yaw_overridden;
+};
+
+// What the mode manager captured when the vehicle armed or changed mode: the hold targets the
+// outer loop restarts from, and counters so every stage knows a restart happened.
+struct HoldCapture {
+  uint64_t timestamp;
+  uint32_t arm_count;                 // arming edges so far
+  uint32_t reset_count;               // arming edges + mode changes so far
+  float x, y, z;                      // m, NED: position estimate at the capture
+  float height;                       // m above ground at the capture
+};
+
+// Body torque and collective from the rate loop (the mixer's input).
+struct VehicleTorqueSetpoint {
+  uint64_t timestamp;
+  float xyz[3];                       // normalised torque, FRD
+  float thrust;                       // collective 0..1
+  uint8_t kind;                       // TorqueKind: mix, equal motors (open loop), stop
+};
+enum class TorqueKind : uint8_t { kMix, kEqualMotors, kStop };
+
+struct ControlAllocatorStatus {
+  uint64_t timestamp;
+  bool saturated;                     // the last mix could not give every demand
+};
+
+// The collective that hovers, learned in steady flight (0 before).
+struct HoverThrustEstimate {
+  uint64_t timestamp;
+  float hover_thrust;
+  bool valid;
 };
 
 struct ActuatorMotors {
@@ -100,27 +162,29 @@ struct ActuatorMotors {
 };
 
 struct ManualControlSetpoint {
-  uint64_t timestamp;
+  uint64_t timestamp;                 // board time it was received
+  uint64_t timestamp_sample;          // the link's own time stamp
   float roll, pitch, yaw;             // -1..1
   float throttle;                     // 0..1
   bool arm;                           // arm switch
   uint8_t mode_slot;                  // hal::ModeSwitch
 };
 
+// Published whenever the vehicle state machine may have changed (its tick, a CLI command).
 struct VehicleStatus {
   uint64_t timestamp;
   uint8_t arming_state;               // vehicle::ArmState
   uint8_t nav_state;                  // vehicle::Mode (the active one)
+  uint8_t failsafe_action;            // vehicle::FailsafeAction
+  uint8_t failsafe_flags;             // bit i: vehicle::Failsafe(i) active
   bool failsafe;                      // any failsafe action running
-  bool params_valid;
 };
 
 struct FailsafeFlags {
   uint64_t timestamp;
-  uint8_t active;                     // bit i: vehicle::Failsafe(i)
-  uint8_t action;                     // vehicle::FailsafeAction
-  bool imu_timeout;
-  bool manual_control_signal_lost;
+  bool imu_timeout;                   // vehicle::Failsafe::kSensorTimeout
+  bool manual_control_signal_lost;    // vehicle::Failsafe::kPilotLinkLoss
+  bool params_invalid;                // pre-arm: the parameters are not all applied
 };
 
 // One finished inference of the network (timestamp: the frame's capture time).
@@ -239,6 +303,11 @@ inline constexpr StructDesc kDesc{};
 CANOPY_TOPIC_DESC(SensorCombined, "sensor_combined", F_(SensorCombined, timestamp),
                   F_(SensorCombined, gyro_rad), F_(SensorCombined, accelerometer_m_s2),
                   F_(SensorCombined, gyro_integral_dt));
+CANOPY_TOPIC_DESC(SensorsStatusImu, "sensors_status_imu", F_(SensorsStatusImu, timestamp),
+                  F_(SensorsStatusImu, last_sample_us), F_(SensorsStatusImu, healthy),
+                  F_(SensorsStatusImu, calibrated));
+CANOPY_TOPIC_DESC(RangeHeight, "range_height", F_(RangeHeight, timestamp),
+                  F_(RangeHeight, height), F_(RangeHeight, climb_rate));
 CANOPY_TOPIC_DESC(SensorMag, "sensor_mag", F_(SensorMag, timestamp), F_(SensorMag, x),
                   F_(SensorMag, y), F_(SensorMag, z));
 CANOPY_TOPIC_DESC(DistanceSensor, "distance_sensor", F_(DistanceSensor, timestamp),
@@ -264,22 +333,41 @@ CANOPY_TOPIC_DESC(VehicleRatesSetpoint, "vehicle_rates_setpoint",
                   F_(VehicleRatesSetpoint, thrust));
 CANOPY_TOPIC_DESC(VehicleAttitudeSetpoint, "vehicle_attitude_setpoint",
                   F_(VehicleAttitudeSetpoint, timestamp), F_(VehicleAttitudeSetpoint, q_d),
+                  F_(VehicleAttitudeSetpoint, yaw_body),
                   F_(VehicleAttitudeSetpoint, yaw_sp_move_rate),
-                  F_(VehicleAttitudeSetpoint, thrust), F_(VehicleAttitudeSetpoint, valid));
+                  F_(VehicleAttitudeSetpoint, thrust), F_(VehicleAttitudeSetpoint, rates_direct));
+CANOPY_TOPIC_DESC(OuterLoopSetpoint, "outer_loop_setpoint", F_(OuterLoopSetpoint, timestamp),
+                  F_(OuterLoopSetpoint, q_d), F_(OuterLoopSetpoint, thrust),
+                  F_(OuterLoopSetpoint, yaw_rate_ff), F_(OuterLoopSetpoint, yaw_override),
+                  F_(OuterLoopSetpoint, reset_count), F_(OuterLoopSetpoint, valid),
+                  F_(OuterLoopSetpoint, attitude_valid), F_(OuterLoopSetpoint, yaw_overridden));
+CANOPY_TOPIC_DESC(HoldCapture, "hold_capture", F_(HoldCapture, timestamp),
+                  F_(HoldCapture, arm_count), F_(HoldCapture, reset_count), F_(HoldCapture, x),
+                  F_(HoldCapture, y), F_(HoldCapture, z), F_(HoldCapture, height));
+CANOPY_TOPIC_DESC(VehicleTorqueSetpoint, "vehicle_torque_setpoint",
+                  F_(VehicleTorqueSetpoint, timestamp), F_(VehicleTorqueSetpoint, xyz),
+                  F_(VehicleTorqueSetpoint, thrust), F_(VehicleTorqueSetpoint, kind));
+CANOPY_TOPIC_DESC(ControlAllocatorStatus, "control_allocator_status",
+                  F_(ControlAllocatorStatus, timestamp), F_(ControlAllocatorStatus, saturated));
+CANOPY_TOPIC_DESC(HoverThrustEstimate, "hover_thrust_estimate",
+                  F_(HoverThrustEstimate, timestamp), F_(HoverThrustEstimate, hover_thrust),
+                  F_(HoverThrustEstimate, valid));
 CANOPY_TOPIC_DESC(ActuatorMotors, "actuator_motors", F_(ActuatorMotors, timestamp),
                   F_(ActuatorMotors, control), F_(ActuatorMotors, count),
                   F_(ActuatorMotors, armed));
 CANOPY_TOPIC_DESC(ManualControlSetpoint, "manual_control_setpoint",
-                  F_(ManualControlSetpoint, timestamp), F_(ManualControlSetpoint, roll),
+                  F_(ManualControlSetpoint, timestamp),
+                  F_(ManualControlSetpoint, timestamp_sample), F_(ManualControlSetpoint, roll),
                   F_(ManualControlSetpoint, pitch), F_(ManualControlSetpoint, yaw),
                   F_(ManualControlSetpoint, throttle), F_(ManualControlSetpoint, arm),
                   F_(ManualControlSetpoint, mode_slot));
 CANOPY_TOPIC_DESC(VehicleStatus, "vehicle_status", F_(VehicleStatus, timestamp),
                   F_(VehicleStatus, arming_state), F_(VehicleStatus, nav_state),
-                  F_(VehicleStatus, failsafe), F_(VehicleStatus, params_valid));
+                  F_(VehicleStatus, failsafe_action), F_(VehicleStatus, failsafe_flags),
+                  F_(VehicleStatus, failsafe));
 CANOPY_TOPIC_DESC(FailsafeFlags, "failsafe_flags", F_(FailsafeFlags, timestamp),
-                  F_(FailsafeFlags, active), F_(FailsafeFlags, action),
-                  F_(FailsafeFlags, imu_timeout), F_(FailsafeFlags, manual_control_signal_lost));
+                  F_(FailsafeFlags, imu_timeout), F_(FailsafeFlags, manual_control_signal_lost),
+                  F_(FailsafeFlags, params_invalid));
 CANOPY_TOPIC_DESC(NetworkOutput, "network_output", F_(NetworkOutput, timestamp),
                   F_(NetworkOutput, outputs), F_(NetworkOutput, slices),
                   F_(NetworkOutput, result));
@@ -479,10 +567,11 @@ class BasicHub {
 };
 
 // The flight core's topics. A logger iterates Hub::kDescs / Hub::raw(i).
-using Hub = BasicHub<SensorCombined, SensorMag, DistanceSensor, SensorOpticalFlow,
-                     VehicleAttitude, VehicleAngularVelocity, VehicleLocalPosition,
-                     VehicleRatesSetpoint, VehicleAttitudeSetpoint, ActuatorMotors,
-                     ManualControlSetpoint, VehicleStatus, FailsafeFlags, NetworkOutput,
-                     GuidanceSetpoint>;
+using Hub = BasicHub<SensorCombined, SensorsStatusImu, SensorMag, DistanceSensor,
+                     SensorOpticalFlow, RangeHeight, VehicleAttitude, VehicleAngularVelocity,
+                     VehicleLocalPosition, ManualControlSetpoint, VehicleStatus, FailsafeFlags,
+                     HoldCapture, OuterLoopSetpoint, VehicleAttitudeSetpoint,
+                     VehicleRatesSetpoint, VehicleTorqueSetpoint, ControlAllocatorStatus,
+                     ActuatorMotors, HoverThrustEstimate, NetworkOutput, GuidanceSetpoint>;
 
 }  // namespace canopy::topics

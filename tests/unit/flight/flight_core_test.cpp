@@ -10,6 +10,7 @@
 #include <string>
 #include <vector>
 
+#include "firmware/stages/imu_filter/imu_filter.hpp"
 #include "tests/unit/flight/rig.hpp"
 
 namespace {
@@ -359,7 +360,7 @@ TEST(FlightHelpers, DeadbandZeroesCentreAndRescales) {
 }
 
 TEST(GyroCalibratorTest, AveragesBiasAtRest) {
-  GyroCalibrator c;
+  stages::GyroCalibrator c;
   c.set_config(200);
   for (int i = 0; i < 199; ++i) EXPECT_FALSE(c.update({0.01f, -0.02f, 0.005f}));
   EXPECT_TRUE(c.update({0.01f, -0.02f, 0.005f}));
@@ -368,7 +369,7 @@ TEST(GyroCalibratorTest, AveragesBiasAtRest) {
 }
 
 TEST(GyroCalibratorTest, RestartsWhenVehicleMoves) {
-  GyroCalibrator c;
+  stages::GyroCalibrator c;
   c.set_config(100);
   for (int i = 0; i < 50; ++i) c.update({0.0f, 0.0f, 0.0f});
   c.update({0.5f, 0.0f, 0.0f});  // bumped
@@ -380,7 +381,7 @@ TEST(GyroCalibratorTest, RestartsWhenVehicleMoves) {
 // apply_params calls set_config on every parameter change: the same settings must not throw
 // away the samples so far (a `set` of another parameter during calibration), new ones must.
 TEST(GyroCalibratorTest, OnlyChangedSettingsRestartIt) {
-  GyroCalibrator c;
+  stages::GyroCalibrator c;
   c.set_config(100);
   for (int i = 0; i < 60; ++i) c.update({0.01f, 0.0f, 0.0f});
   c.set_config(100);
