@@ -8,6 +8,9 @@
 
 namespace canopy::flight {
 
+using stages::cos_tilt_of;
+using stages::yaw_of;
+
 static_assert(sizeof(Internals) <= FlightCore::kInternalsBytes,
               "FlightCore::kInternalsBytes too small for Internals");
 static_assert(alignof(Internals) <= FlightCore::kInternalsAlign,
@@ -59,15 +62,6 @@ uint32_t clamp_dt(uint64_t dt) {
   return static_cast<uint32_t>(dt > control::kMaxDtUs ? control::kMaxDtUs : dt);
 }
 
-float yaw_of(const Quat<float>& q) {
-  return std::atan2(2.0f * (q.w() * q.z() + q.x() * q.y()),
-                    1.0f - 2.0f * (q.y() * q.y() + q.z() * q.z()));
-}
-
-float cos_tilt_of(const Quat<float>& q) {
-  return q.w() * q.w() - q.x() * q.x() - q.y() * q.y() + q.z() * q.z();
-}
-
 vehicle::Mode to_vehicle_mode(hal::ModeSwitch m) {
   switch (m) {
     case hal::ModeSwitch::kRate: return vehicle::Mode::kRate;
@@ -84,52 +78,6 @@ vehicle::Mode to_vehicle_mode(hal::ModeSwitch m) {
 // Applies parameter values to every algorithm; called at init and when the store changes.
 void apply_params(Internals& s);
 bool register_cli(FlightCore& core, Internals& s);
-
-namespace {
-// Disarmed only: if the accelerometer (at rest, |a| ~ g) keeps disagreeing with the estimated
-// tilt, restart the estimator so it re-initialises from the accelerometer.
-void check_rest_attitude(Internals& s) {
-  const float a2 = s.accel.squaredNorm();
-  const float g2 = kEarthG * kEarthG;
-  if (a2 < kRestAccelMinG * kRestAccelMinG * g2 || a2 > kRestAccelMaxG * kRestAccelMaxG * g2) {
-    s.tilt_disagree = 0;
-    return;
-  }
-  const Quat<float>& q = s.ahrs.attitude();
-  const Vec3<float> down_b(2.0f * (q.x() * q.z() - q.w() * q.y()), 2.0f * (q.y() * q.z() + q.w() * q.x()),
-                           q.w() * q.w() - q.x() * q.x() - q.y() * q.y() + q.z() * q.z());
-  const float c = (-s.accel).dot(down_b) / std::sqrt(a2);
-  if (c >= kReinitTiltErrorCos) {
-    s.tilt_disagree = 0;
-    return;
-  }
-  if (++s.tilt_disagree >= kReinitSamples) {
-    s.ahrs.reset();
-    s.pos_est.reset();
-    s.tilt_disagree = 0;
-    s.ahrs_restarts.bump();
-  }
-}
-}  // namespace
-
-// Horizontal acceleration from the (flow-aided) velocity estimate, low-passed and bounded.
-// Zero on the ground or without a valid horizontal estimate.
-static void update_acc_comp(Internals& s, const estimation::PositionEstimate& pe, float dt, bool flying) {
-  if (!s.acc_comp_enabled || !flying || !pe.xy_valid || dt <= 0.0f) {
-    s.acc_comp_ned = Vec3<float>::Zero();
-    s.have_prev_vel = false;
-    return;
-  }
-  const Vec3<float> v(pe.velocity_ned_m_s.x(), pe.velocity_ned_m_s.y(), 0.0f);
-  if (s.have_prev_vel) {
-    const Vec3<float> a = (v - s.prev_vel_ned) / dt;
-    s.acc_comp_ned += kAccCompFilter * (a - s.acc_comp_ned);
-    for (int i = 0; i < 2; ++i) s.acc_comp_ned[i] = math::constrain(s.acc_comp_ned[i], -kAccCompMaxMs2, kAccCompMaxMs2);
-    s.acc_comp_ned.z() = 0.0f;
-  }
-  s.prev_vel_ned = v;
-  s.have_prev_vel = true;
-}
 
 struct Tasks {
   // Chain 1: IMU read, gyro calibration, attitude fusion, position prediction.
@@ -148,22 +96,17 @@ struct Tasks {
     if (ev != stages::ImuEvent::kNew) return;
     c.counters_.imu_samples.bump();
     s.hub.publish(sc);
-    const uint64_t ts = sc.timestamp;
-    const uint32_t dt = sc.gyro_integral_dt;
-    s.imu_dt_us = dt;
+    s.imu_dt_us = sc.gyro_integral_dt;
     s.gyro = Vec3<float>(sc.gyro_rad[0], sc.gyro_rad[1], sc.gyro_rad[2]);
-    s.accel = Vec3<float>(sc.accelerometer_m_s2[0], sc.accelerometer_m_s2[1], sc.accelerometer_m_s2[2]);
-    if (dt == 0) return;  // first sample: nothing to integrate yet
-    if (s.acc_comp_enabled && s.acc_comp_ned.squaredNorm() > 0.0f) {
-      // Specific force minus the vehicle's own horizontal acceleration (rotated into body).
-      const Vec3<float> a_body = s.ahrs.attitude().conjugate() * s.acc_comp_ned;
-      s.ahrs.update(s.gyro, s.accel - a_body, dt);
-    } else {
-      s.ahrs.update(s.gyro, s.accel, dt);
-    }
-    if (!armed && s.ahrs.initialised()) check_rest_attitude(s);
-    s.pos_est.predict(ts, s.ahrs.attitude(), s.accel);
+    if (!s.estimator.update_imu(sc, armed)) return;
+    publish_estimate(s, t.now_us);
     s.imu_new = true;
+  }
+
+  static void publish_estimate(Internals& s, uint64_t now_us) {
+    s.hub.publish(s.estimator.attitude(now_us));
+    s.hub.publish(s.estimator.angular_velocity(now_us));
+    s.hub.publish(s.estimator.local_position(now_us));
   }
 
   // Chain 2: rate PID and mixer (or the open-loop IMU-loss descent).
@@ -180,11 +123,12 @@ struct Tasks {
       s.open_loop_descent = true;
       const float base = s.hover_learned > 0.0f ? s.hover_learned : s.hover_thr;
       float u = base * s.fs_descend;
-      if (s.have_range && t.now_us - s.range_last_us <= kRangeFreshUs) {
+      topics::RangeHeight rh{};
+      if (s.hub.get<topics::RangeHeight>().read(rh) != 0 && t.now_us - rh.timestamp <= kRangeFreshUs) {
         // The rangefinder still works: hold a descent rate on its rate of change (faster when
         // high: less time flying without attitude feedback).
-        const float descent = math::constrain(kFsDescentPerM * s.range_height_m, kFsDescentMin, kFsDescentMax);
-        u = math::constrain(base + kFsClimbGain * (-descent - s.range_climb_m_s),
+        const float descent = math::constrain(kFsDescentPerM * rh.height, kFsDescentMin, kFsDescentMax);
+        u = math::constrain(base + kFsClimbGain * (-descent - rh.climb_rate),
                             kFsMinFraction * base, kFsMaxFraction * base);
       }
       s.motor.fill(math::constrain(u, 0.0f, 1.0f));
@@ -254,8 +198,9 @@ struct Tasks {
                                         : static_cast<float>(clamp_dt(t.now_us - s.last_att_us)) * 1e-6f;
     s.last_att_us = t.now_us;
 
-    const Quat<float>& q = s.ahrs.attitude();
-    const estimation::PositionEstimate& pe = s.pos_est.estimate();
+    const topics::VehicleAttitude att = latest<topics::VehicleAttitude>(s.hub);
+    const Quat<float> q = stages::quat_of(att.q);
+    const stages::LocalPosition pe = stages::local_position_of(latest<topics::VehicleLocalPosition>(s.hub));
     const float cos_tilt = cos_tilt_of(q);
     const hal::PilotSticks sticks = sticks_of(s.hub);
     const topics::SensorsStatusImu imu = imu_status(s.hub);
@@ -266,7 +211,7 @@ struct Tasks {
     in.imu_healthy = imu.healthy;
     in.calibrated = imu.calibrated;
     in.params_valid = s.params_valid;
-    in.attitude_valid = s.ahrs.initialised() && !s.ahrs.fast_convergence_active();
+    in.attitude_valid = att.valid;
     in.altitude_valid = pe.z_valid;
     in.position_valid = pe.xy_valid;
     in.tilt_deg = std::acos(math::constrain(cos_tilt, -1.0f, 1.0f)) * kRadToDeg;
@@ -279,9 +224,11 @@ struct Tasks {
     const bool imu_lost = c.vehicle_.outputs().action == vehicle::FailsafeAction::kLevelDescend;
     if (imu_lost) {
       // No IMU: the estimator is frozen, the land detector works from the raw rangefinder.
-      in.altitude_valid = s.have_range && t.now_us - s.range_last_us <= kRangeFreshUs;
-      in.altitude_m = s.range_height_m;
-      in.climb_rate_m_s = s.range_climb_m_s;
+      topics::RangeHeight rh{};
+      const bool have_range = s.hub.get<topics::RangeHeight>().read(rh) != 0;
+      in.altitude_valid = have_range && t.now_us - rh.timestamp <= kRangeFreshUs;
+      in.altitude_m = rh.height;
+      in.climb_rate_m_s = rh.climb_rate;
     }
     const vehicle::Outputs v = c.vehicle_.update(in);
     c.publish_vehicle_status(t.now_us);
@@ -376,7 +323,9 @@ struct Tasks {
       const hal::ReadStatus st = c.devices_.mag->read(m);
       if (st == hal::ReadStatus::kNew) {
         c.counters_.mag_samples.bump();
-        s.ahrs.set_mag(Vec3<float>(m.field_gauss[0], m.field_gauss[1], m.field_gauss[2]));
+        s.estimator.update_mag(m);
+        s.hub.publish(topics::SensorMag{m.timestamp_us != 0 ? m.timestamp_us : t.now_us,
+                                        m.field_gauss[0], m.field_gauss[1], m.field_gauss[2]});
       } else if (st == hal::ReadStatus::kFault) {
         c.counters_.mag_faults.bump();
       }
@@ -387,17 +336,9 @@ struct Tasks {
       if (st == hal::ReadStatus::kNew) {
         c.counters_.range_samples.bump();
         if (r.timestamp_us == 0) r.timestamp_us = t.now_us;
-        if (!s.pos_est.update_range(r)) c.counters_.range_rejected.bump();
-        if (r.valid && std::isfinite(r.range_m)) {
-          const float h = r.range_m * math::constrain(cos_tilt_of(s.ahrs.attitude()), 0.0f, 1.0f);
-          if (s.have_range && t.now_us > s.range_last_us) {
-            const float rdt = static_cast<float>(t.now_us - s.range_last_us) * 1e-6f;
-            s.range_climb_m_s += kRangeClimbFilter * ((h - s.range_height_m) / rdt - s.range_climb_m_s);
-          }
-          s.range_height_m = h;
-          s.range_last_us = t.now_us;
-          s.have_range = true;
-        }
+        if (!s.estimator.update_range(r, t.now_us)) c.counters_.range_rejected.bump();
+        s.hub.publish(topics::DistanceSensor{r.timestamp_us, r.range_m, r.valid});
+        if (s.estimator.range_valid()) s.hub.publish(s.estimator.range_height());
       } else if (st == hal::ReadStatus::kFault) {
         c.counters_.range_faults.bump();
       }
@@ -408,18 +349,29 @@ struct Tasks {
       if (st == hal::ReadStatus::kNew) {
         c.counters_.flow_samples.bump();
         if (f.timestamp_us == 0) f.timestamp_us = t.now_us;
-        if (!s.pos_est.update_flow(f)) c.counters_.flow_rejected.bump();
+        if (!s.estimator.update_flow(f)) c.counters_.flow_rejected.bump();
+        topics::SensorOpticalFlow of{};
+        of.timestamp = f.timestamp_us;
+        of.integration_timespan_s = f.integration_interval_s;
+        for (std::size_t i = 0; i < 2; ++i) {
+          of.pixel_flow[i] = f.flow_integral_rad[i];
+          of.delta_angle[i] = f.gyro_integral_rad[i];
+        }
+        of.quality = f.quality;
+        s.hub.publish(of);
       } else if (st == hal::ReadStatus::kFault) {
         c.counters_.flow_faults.bump();
       }
     }
 
     const vehicle::Outputs v = outputs_of(s.hub);
-    const estimation::PositionEstimate& pe = s.pos_est.estimate();
-    update_acc_comp(s, pe, dt, v.state == vehicle::ArmState::kFlying);
+    s.estimator.update_slow(dt, v.state == vehicle::ArmState::kFlying);
+    publish_estimate(s, t.now_us);
+    const stages::LocalPosition pe = stages::local_position_of(latest<topics::VehicleLocalPosition>(s.hub));
+    const Quat<float> q = stages::quat_of(latest<topics::VehicleAttitude>(s.hub).q);
     if (v.state == vehicle::ArmState::kFlying && v.action == vehicle::FailsafeAction::kNone &&
         pe.z_valid && std::fabs(pe.velocity_ned_m_s.z()) < kHoverLearnMaxClimb) {
-      const float hover_now = s.collective * math::constrain(cos_tilt_of(s.ahrs.attitude()), 0.5f, 1.0f);
+      const float hover_now = s.collective * math::constrain(cos_tilt_of(q), 0.5f, 1.0f);
       s.hover_learned = s.hover_learned > 0.0f ? s.hover_learned + kHoverLearnRate * (hover_now - s.hover_learned)
                                                : hover_now;
     }
@@ -433,7 +385,6 @@ struct Tasks {
     }
     const hal::PilotSticks p = sticks_of(s.hub);
     const bool pilot = v.action == vehicle::FailsafeAction::kNone;
-    const Quat<float>& q = s.ahrs.attitude();
     const float climb_rate = -pe.velocity_ned_m_s.z();
 
     if (v.action == vehicle::FailsafeAction::kLand) {
@@ -491,7 +442,7 @@ struct Tasks {
     s.outer_valid = false;
   }
 
-  static autonomy::VehicleState vehicle_state(const estimation::PositionEstimate& pe, float yaw) {
+  static autonomy::VehicleState vehicle_state(const stages::LocalPosition& pe, float yaw) {
     autonomy::VehicleState st;
     st.position_ned_m = pe.position_ned_m;
     st.height_agl_m = pe.height_agl_m;
@@ -502,7 +453,7 @@ struct Tasks {
 
   // Autonomous mode: the guidance setpoint (network waypoint, or hold with a reason) through the
   // position controller. The yaw target is led like a stick yaw (kYawSetpointLeadMaxRad).
-  static void autonomous(Internals& s, uint64_t now_us, const estimation::PositionEstimate& pe,
+  static void autonomous(Internals& s, uint64_t now_us, const stages::LocalPosition& pe,
                          float yaw, uint32_t dt_us) {
     const autonomy::Setpoint sp = s.guidance.update(now_us, vehicle_state(pe, yaw));
     const float lead = math::constrain(math::wrap_pi(sp.yaw_rad - yaw), -kYawSetpointLeadMaxRad,
@@ -537,20 +488,21 @@ struct Tasks {
     FlightCore& c = s.core;
     Telemetry& tm = c.telemetry_;
     tm.time_us = t.now_us;
-    const math::Euler<float> e = s.ahrs.euler();
+    const topics::VehicleAttitude att = latest<topics::VehicleAttitude>(s.hub);
+    const math::Euler<float> e = math::euler_from_quat(stages::quat_of(att.q));
     tm.euler_deg = {e.roll * kRadToDeg, e.pitch * kRadToDeg, e.yaw * kRadToDeg};
-    const Vec3<float>& r = s.ahrs.rates();
-    tm.rates_dps = {r.x() * kRadToDeg, r.y() * kRadToDeg, r.z() * kRadToDeg};
+    const topics::VehicleAngularVelocity r = latest<topics::VehicleAngularVelocity>(s.hub);
+    tm.rates_dps = {r.xyz[0] * kRadToDeg, r.xyz[1] * kRadToDeg, r.xyz[2] * kRadToDeg};
     tm.rate_sp_dps = {s.rate_sp.x() * kRadToDeg, s.rate_sp.y() * kRadToDeg, s.rate_sp.z() * kRadToDeg};
     const math::Euler<float> esp = math::euler_from_quat(s.att_sp);
     tm.euler_sp_deg = {esp.roll * kRadToDeg, esp.pitch * kRadToDeg, esp.yaw * kRadToDeg};
-    const estimation::PositionEstimate& pe = s.pos_est.estimate();
+    const stages::LocalPosition pe = stages::local_position_of(latest<topics::VehicleLocalPosition>(s.hub));
     tm.position_ned_m = {pe.position_ned_m.x(), pe.position_ned_m.y(), pe.position_ned_m.z()};
     tm.velocity_ned_m_s = {pe.velocity_ned_m_s.x(), pe.velocity_ned_m_s.y(), pe.velocity_ned_m_s.z()};
     tm.altitude_m = pe.height_agl_m;
     tm.collective = s.collective;
     tm.motor_count = control::kMotorCount;
-    tm.attitude_valid = s.ahrs.initialised() && !s.ahrs.fast_convergence_active();
+    tm.attitude_valid = att.valid;
     tm.altitude_valid = pe.z_valid;
     tm.position_valid = pe.xy_valid;
     const topics::SensorsStatusImu imu = imu_status(s.hub);
@@ -606,7 +558,8 @@ struct Tasks {
       s.net_active = true;
       s.net_slices = 0;
       s.net_frame_us = f.timestamp_us != 0 ? f.timestamp_us : t.now_us;
-      s.net_capture = vehicle_state(s.pos_est.estimate(), yaw_of(s.ahrs.attitude()));
+      s.net_capture = vehicle_state(stages::local_position_of(latest<topics::VehicleLocalPosition>(s.hub)),
+                                    yaw_of(stages::quat_of(latest<topics::VehicleAttitude>(s.hub).q)));
     }
     ++s.net_slices;
     const auto r = engine->step(c.options_.network_slice_macs);
@@ -700,12 +653,11 @@ void apply_params(Internals& s) {
   mc.airmode = ps.get_int(h.airmode) != 0;
   s.mixer.configure(mc);
 
-  estimation::AttitudeEstimatorConfig ec = s.ahrs.config();
-  ec.kp = ps.get_float(h.ahrs_kp);
-  ec.mag_kp = ec.kp;
-  ec.ki = ps.get_float(h.ahrs_ki);
-  s.ahrs.set_config(ec);
-  s.acc_comp_enabled = ps.get_int(h.ahrs_acc_comp) != 0;
+  stages::EstimatorConfig ec;
+  ec.ahrs_kp = ps.get_float(h.ahrs_kp);
+  ec.ahrs_ki = ps.get_float(h.ahrs_ki);
+  ec.acc_comp = ps.get_int(h.ahrs_acc_comp) != 0;
+  s.estimator.configure(ec);
 
   control::AltitudeControllerConfig alt;
   alt.kp_pos = ps.get_float(h.alt_p);
@@ -894,6 +846,7 @@ Status<InitError> FlightCore::init() {
   scheduler_.set_chain_locked_to_samples(options_.chain_locked_to_imu);
   apply_params(s);
   publish_vehicle_status(devices_.clock->now_us());
+  Tasks::publish_estimate(s, devices_.clock->now_us());
   if (!register_cli(*this, s)) return unexpected(InitError::kConsole);
   if (options_.cli_greet && devices_.console != nullptr) s.cli.greet();
   return {};

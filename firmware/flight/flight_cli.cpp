@@ -59,8 +59,8 @@ void cmd_status(void* ctx, Args, Output& out) {
   const uint64_t now = c.devices().clock->now_us();
   const vehicle::Vehicle& v = c.vehicle();
   const vehicle::Outputs& o = v.outputs();
-  const estimation::PositionEstimate& pe = s.pos_est.estimate();
-  const math::Euler<float> e = s.ahrs.euler();
+  const estimation::PositionEstimate& pe = s.estimator.position().estimate();
+  const math::Euler<float> e = s.estimator.ahrs().euler();
   const hal::PilotSticks sticks = sticks_of(s.hub);
   const topics::SensorsStatusImu imu = imu_status(s.hub);
   const uint64_t rc_us = rc_last_us(s.hub);
@@ -81,9 +81,9 @@ void cmd_status(void* ctx, Args, Output& out) {
   out.println("attitude roll %.1f pitch %.1f yaw %.1f deg  valid %s  bias %.4f %.4f %.4f rad/s",
               static_cast<double>(e.roll * kRadToDeg), static_cast<double>(e.pitch * kRadToDeg),
               static_cast<double>(e.yaw * kRadToDeg),
-              yes_no(s.ahrs.initialised() && !s.ahrs.fast_convergence_active()),
-              static_cast<double>(s.ahrs.gyro_bias().x()), static_cast<double>(s.ahrs.gyro_bias().y()),
-              static_cast<double>(s.ahrs.gyro_bias().z()));
+              yes_no(s.estimator.ahrs().initialised() && !s.estimator.ahrs().fast_convergence_active()),
+              static_cast<double>(s.estimator.ahrs().gyro_bias().x()), static_cast<double>(s.estimator.ahrs().gyro_bias().y()),
+              static_cast<double>(s.estimator.ahrs().gyro_bias().z()));
   out.println("altitude %.2f m (valid %s)  pos N %.2f E %.2f m (valid %s)  vel N %.2f E %.2f D %.2f m/s",
               static_cast<double>(pe.height_agl_m), yes_no(pe.z_valid),
               static_cast<double>(pe.position_ned_m.x()), static_cast<double>(pe.position_ned_m.y()),
@@ -187,11 +187,11 @@ void cmd_sensors(void* ctx, Args, Output& out) {
               k.flow_samples.value, k.flow_faults.value, k.flow_rejected.value);
   out.println("rc     %s samples %" PRIu32 " faults %" PRIu32 "", d.pilot ? "present" : "absent ", k.rc_samples.value,
               k.rc_faults.value);
-  const estimation::AttitudeEstimatorStats& a = s.ahrs.stats();
+  const estimation::AttitudeEstimatorStats& a = s.estimator.ahrs().stats();
   out.println("ahrs   updates %" PRIu32 " accel_gated %" PRIu32 " rejected_dt %" PRIu32 " rejected_non_finite %" PRIu32 " restarts %" PRIu32 "",
               a.updates.value, a.accel_gated.value, a.rejected_dt.value, a.rejected_non_finite.value,
-              s.ahrs_restarts.value);
-  const estimation::PositionEstimatorStats& p = s.pos_est.stats();
+              s.estimator.restarts());
+  const estimation::PositionEstimatorStats& p = s.estimator.position().stats();
   out.println("posest rejected_range %" PRIu32 " rejected_flow %" PRIu32 " non_finite %" PRIu32 " time_gaps %" PRIu32 "",
               p.rejected_range.value, p.rejected_flow.value, p.rejected_non_finite.value,
               p.time_gaps.value);

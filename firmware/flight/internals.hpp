@@ -10,6 +10,8 @@
 #include "firmware/estimation/estimation.hpp"
 #include "firmware/flight/flight.hpp"
 #include "firmware/math/math.hpp"
+#include "firmware/stages/convert/convert.hpp"
+#include "firmware/stages/estimator/estimator.hpp"
 #include "firmware/stages/imu_filter/imu_filter.hpp"
 #include "firmware/topics/topics.hpp"
 
@@ -93,15 +95,6 @@ inline constexpr float kDegToRad = 0.017453292f;
 inline constexpr float kRadToDeg = 57.29578f;
 inline constexpr float kYawSetpointLeadMaxRad = 0.5f;   // yaw setpoint kept this close to yaw
 inline constexpr float kHeightSetpointLeadMaxM = 1.0f;
-// Disarmed, the accelerometer disagreeing with the estimate by more than this for this many
-// samples (the vehicle was picked up and put down): the estimator restarts from the accel.
-inline constexpr float kReinitTiltErrorCos = 0.9848f;   // cos(10 deg)
-inline constexpr uint32_t kReinitSamples = 100;
-inline constexpr float kRestAccelMinG = 0.9f, kRestAccelMaxG = 1.1f;
-// Horizontal acceleration (from the flow-aided velocity) removed from the accelerometer before
-// the AHRS sees it, so a held bank angle does not drag the tilt estimate towards level.
-inline constexpr float kAccCompFilter = 0.15f;          // low-pass weight per 100 Hz update
-inline constexpr float kAccCompMaxMs2 = 6.0f;
 // IMU-loss descent: the collective that hovered (learned while flying) is the base; with a
 // fresh rangefinder the descent rate is held at land_speed by a P loop on the range rate.
 inline constexpr float kHoverLearnRate = 0.01f;          // per 100 Hz update (tau ~1 s)
@@ -113,7 +106,6 @@ inline constexpr float kFsDescentPerM = 0.5f;
 inline constexpr float kFsDescentMin = 1.0f;             // m/s
 inline constexpr float kFsDescentMax = 3.0f;             // m/s
 inline constexpr float kFsMinFraction = 0.6f, kFsMaxFraction = 1.1f;   // of the hover base
-inline constexpr float kRangeClimbFilter = 0.3f;        // low-pass weight of a new range rate
 inline constexpr uint64_t kRangeFreshUs = 250'000;
 
 // Handles into the parameter store, resolved once at init.
@@ -200,8 +192,7 @@ struct Internals {
 
   // Stages.
   stages::ImuFilter imu_filter;
-  estimation::AttitudeEstimator<float> ahrs;
-  estimation::PositionEstimator pos_est;
+  stages::Estimator estimator;
   control::RateController<float> rate_ctl;
   control::AttitudeController<float> att_ctl;
   control::Mixer<float> mixer;
@@ -217,13 +208,6 @@ struct Internals {
   bool imu_new = false;
   uint32_t imu_dt_us = 0;
   Vec3<float> gyro = Vec3<float>::Zero();        // calibrated
-  Vec3<float> accel = Vec3<float>::Zero();
-  uint32_t tilt_disagree = 0;
-  bool acc_comp_enabled = true;
-  Vec3<float> acc_comp_ned = Vec3<float>::Zero();   // horizontal only (z = 0)
-  Vec3<float> prev_vel_ned = Vec3<float>::Zero();
-  bool have_prev_vel = false;
-  SaturatingCounter ahrs_restarts;
 
   // Setpoints (attitude/position tasks -> chain).
   Vec3<float> rate_sp = Vec3<float>::Zero();
@@ -241,12 +225,6 @@ struct Internals {
   std::array<float, control::kMotorCount> motor{};
   bool open_loop_descent = false;
 
-  // Raw rangefinder height and its rate: the land detector's input while the IMU is gone
-  // (the position estimator cannot propagate without it).
-  float range_height_m = 0.0f;
-  float range_climb_m_s = 0.0f;
-  uint64_t range_last_us = 0;
-  bool have_range = false;
   float hover_learned = 0.0f;   // 0: not learned yet (hover_thr is used)
 
   // Timing of the slower tasks.

@@ -1,0 +1,2 @@
+canopy_module(stage_estimator SOURCES estimator.cpp
+  DEPS canopy::stage_convert canopy::topics canopy::estimation canopy::hal canopy::math canopy::base)
