@@ -109,58 +109,44 @@ struct Tasks {
     s.hub.publish(s.estimator.local_position(now_us));
   }
 
-  // Chain 2: rate PID and mixer (or the open-loop IMU-loss descent).
+  // Chain 2: the rate stage (rate PID, or the open-loop IMU-loss descent).
   static void rate(void* ctx, const scheduler::TaskTick& t) {
     Internals& s = *static_cast<Internals*>(ctx);
     const vehicle::Outputs v = outputs_of(s.hub);
-    if (!v.armed()) {
-      s.motor = {};
-      return;
-    }
-    if (v.action == vehicle::FailsafeAction::kLevelDescend) {
-      // Safety-critical: no attitude feedback. Equal motors (no torque) at the descent
-      // collective, the vehicle sinks until the land detector disarms it.
-      s.open_loop_descent = true;
-      const float base = s.hover_learned > 0.0f ? s.hover_learned : s.hover_thr;
-      float u = base * s.fs_descend;
-      topics::RangeHeight rh{};
-      if (s.hub.get<topics::RangeHeight>().read(rh) != 0 && t.now_us - rh.timestamp <= kRangeFreshUs) {
-        // The rangefinder still works: hold a descent rate on its rate of change (faster when
-        // high: less time flying without attitude feedback).
-        const float descent = math::constrain(kFsDescentPerM * rh.height, kFsDescentMin, kFsDescentMax);
-        u = math::constrain(base + kFsClimbGain * (-descent - rh.climb_rate),
-                            kFsMinFraction * base, kFsMaxFraction * base);
-      }
-      s.motor.fill(math::constrain(u, 0.0f, 1.0f));
-      return;
-    }
-    if (s.open_loop_descent) {
-      s.open_loop_descent = false;
-      s.rate_ctl.reset();
-    }
-    if (!s.imu_new) return;
-    s.rate_ctl.set_saturated(s.mixer.saturated());
-    s.rate_ctl.set_landed(v.state != vehicle::ArmState::kFlying);
-    const Vec3<float>& torque = s.rate_ctl.update(s.rate_sp, s.gyro, s.imu_dt_us);
-    const float* out = s.mixer.mix(s.collective, torque);
-    for (int i = 0; i < control::kMotorCount; ++i) s.motor[static_cast<std::size_t>(i)] = out[i];
+    const topics::VehicleRatesSetpoint sp = latest<topics::VehicleRatesSetpoint>(s.hub);
+    const topics::HoverThrustEstimate hover = latest<topics::HoverThrustEstimate>(s.hub);
+    topics::RangeHeight rh{};
+    const bool have_range = s.hub.get<topics::RangeHeight>().read(rh) != 0;
+    stages::RateInput in;
+    in.now_us = t.now_us;
+    in.armed = v.armed();
+    in.flying = v.state == vehicle::ArmState::kFlying;
+    in.imu_lost = v.action == vehicle::FailsafeAction::kLevelDescend;
+    in.imu_new = s.imu_new;
+    in.gyro = s.gyro;
+    in.dt_us = s.imu_dt_us;
+    in.rate_sp = Vec3<float>(sp.roll, sp.pitch, sp.yaw);
+    in.collective = sp.thrust;
+    in.mixer_saturated = latest<topics::ControlAllocatorStatus>(s.hub).saturated;
+    in.hover_learned = hover.hover_thrust;
+    in.range_fresh = have_range && t.now_us - rh.timestamp <= kRangeFreshUs;
+    in.range_height_m = rh.height;
+    in.range_climb_m_s = rh.climb_rate;
+    topics::VehicleTorqueSetpoint out;
+    if (s.rate.update(in, out)) s.hub.publish(out);
   }
 
-  // Chain 3: ESC output.
+  // Chain 3: the mixer/ESC stage (a new torque setpoint is mixed; the ESC gets a command).
   static void motors(void* ctx, const scheduler::TaskTick& t) {
     Internals& s = *static_cast<Internals*>(ctx);
     FlightCore& c = s.core;
-    hal::MotorCommand cmd;
-    cmd.timestamp_us = t.now_us;
-    cmd.count = control::kMotorCount;
-    cmd.armed = outputs_of(s.hub).armed();
-    for (std::size_t i = 0; i < control::kMotorCount; ++i) {
-      const float m = s.motor[i];
-      cmd.output[i] = cmd.armed ? (m > s.motor_idle ? m : s.motor_idle) : 0.0f;
-    }
+    topics::VehicleTorqueSetpoint sp;
+    if (s.torque_sub.update(&sp)) s.hub.publish(s.mixer.mix(sp));
+    const hal::MotorCommand cmd = s.mixer.command(t.now_us, outputs_of(s.hub).armed());
     c.devices_.esc->write(cmd);
     c.counters_.motor_writes.bump();
     for (std::size_t i = 0; i < control::kMotorCount; ++i) c.telemetry_.motors[i] = cmd.output[i];
+    s.hub.publish(s.mixer.actuator_motors(cmd));
   }
 
   static void rx(void* ctx, const scheduler::TaskTick& t) {
@@ -193,6 +179,17 @@ struct Tasks {
   // 500 Hz: vehicle state machine, mode setpoints, attitude controller.
   static void attitude(void* ctx, const scheduler::TaskTick& t) {
     Internals& s = *static_cast<Internals*>(ctx);
+    attitude_step(s, t);
+    topics::VehicleRatesSetpoint sp{};
+    sp.timestamp = t.now_us;
+    sp.roll = s.rate_sp.x();
+    sp.pitch = s.rate_sp.y();
+    sp.yaw = s.rate_sp.z();
+    sp.thrust = s.collective;
+    s.hub.publish(sp);
+  }
+
+  static void attitude_step(Internals& s, const scheduler::TaskTick& t) {
     FlightCore& c = s.core;
     const float dt = s.last_att_us == 0 ? 1.0f / kAttitudeRateHz
                                         : static_cast<float>(clamp_dt(t.now_us - s.last_att_us)) * 1e-6f;
@@ -236,7 +233,7 @@ struct Tasks {
     const float yaw = yaw_of(q);
     if (v.armed() && !s.was_armed) {
       // Just armed: start every loop from the current state.
-      s.rate_ctl.reset();
+      s.rate.reset();
       s.alt_ctl.reset();
       s.pos_ctl.reset();
       s.yaw_sp = yaw;
@@ -374,6 +371,7 @@ struct Tasks {
       const float hover_now = s.collective * math::constrain(cos_tilt_of(q), 0.5f, 1.0f);
       s.hover_learned = s.hover_learned > 0.0f ? s.hover_learned + kHoverLearnRate * (hover_now - s.hover_learned)
                                                : hover_now;
+      s.hub.publish(topics::HoverThrustEstimate{t.now_us, s.hover_learned, s.hover_learned > 0.0f});
     }
     const bool landed = v.state != vehicle::ArmState::kFlying;
     s.alt_ctl.set_landed(landed);
@@ -493,21 +491,22 @@ struct Tasks {
     tm.euler_deg = {e.roll * kRadToDeg, e.pitch * kRadToDeg, e.yaw * kRadToDeg};
     const topics::VehicleAngularVelocity r = latest<topics::VehicleAngularVelocity>(s.hub);
     tm.rates_dps = {r.xyz[0] * kRadToDeg, r.xyz[1] * kRadToDeg, r.xyz[2] * kRadToDeg};
-    tm.rate_sp_dps = {s.rate_sp.x() * kRadToDeg, s.rate_sp.y() * kRadToDeg, s.rate_sp.z() * kRadToDeg};
+    const topics::VehicleRatesSetpoint rsp = latest<topics::VehicleRatesSetpoint>(s.hub);
+    tm.rate_sp_dps = {rsp.roll * kRadToDeg, rsp.pitch * kRadToDeg, rsp.yaw * kRadToDeg};
     const math::Euler<float> esp = math::euler_from_quat(s.att_sp);
     tm.euler_sp_deg = {esp.roll * kRadToDeg, esp.pitch * kRadToDeg, esp.yaw * kRadToDeg};
     const stages::LocalPosition pe = stages::local_position_of(latest<topics::VehicleLocalPosition>(s.hub));
     tm.position_ned_m = {pe.position_ned_m.x(), pe.position_ned_m.y(), pe.position_ned_m.z()};
     tm.velocity_ned_m_s = {pe.velocity_ned_m_s.x(), pe.velocity_ned_m_s.y(), pe.velocity_ned_m_s.z()};
     tm.altitude_m = pe.height_agl_m;
-    tm.collective = s.collective;
+    tm.collective = rsp.thrust;
     tm.motor_count = control::kMotorCount;
     tm.attitude_valid = att.valid;
     tm.altitude_valid = pe.z_valid;
     tm.position_valid = pe.xy_valid;
     const topics::SensorsStatusImu imu = imu_status(s.hub);
     tm.gyro_calibrated = imu.calibrated;
-    tm.mixer_saturated = s.mixer.saturated();
+    tm.mixer_saturated = latest<topics::ControlAllocatorStatus>(s.hub).saturated;
     tm.vehicle = outputs_of(s.hub);
     tm.sticks = sticks_of(s.hub);
     const uint64_t rc_us = rc_last_us(s.hub);
@@ -636,7 +635,8 @@ void apply_params(Internals& s) {
   rc.dterm_lpf_hz = ps.get_float(h.dterm_lpf_hz);
   // A cutoff at or above Nyquist of the loop rate is refused by the controller: the previous
   // configuration stays and params are reported invalid (pre-arm check "params_invalid").
-  ok = ok && static_cast<bool>(s.rate_ctl.configure(rc));
+  ok = ok && static_cast<bool>(s.rate.configure(rc));
+  s.rate.set_descent(s.hover_thr, s.fs_descend);
 
   control::AttitudeControllerConfig ac;
   const float rp = ps.get_float(h.att_p_rp);
@@ -649,8 +649,9 @@ void apply_params(Internals& s) {
   ac.rate_limit[2] = s.rate_max_yaw * kDegToRad;
   ok = ok && static_cast<bool>(s.att_ctl.configure(ac));
 
-  control::MixerConfig mc;
+  stages::MixerStageConfig mc;
   mc.airmode = ps.get_int(h.airmode) != 0;
+  mc.motor_idle = s.motor_idle;
   s.mixer.configure(mc);
 
   stages::EstimatorConfig ec;

@@ -98,7 +98,8 @@ void cmd_status(void* ctx, Args, Output& out) {
   const Telemetry& t = c.telemetry();
   out.println("motors %.3f %.3f %.3f %.3f  collective %.3f  mixer saturated %s", static_cast<double>(t.motors[0]),
               static_cast<double>(t.motors[1]), static_cast<double>(t.motors[2]),
-              static_cast<double>(t.motors[3]), static_cast<double>(s.collective), yes_no(s.mixer.saturated()));
+              static_cast<double>(t.motors[3]), static_cast<double>(latest<topics::VehicleRatesSetpoint>(s.hub).thrust),
+              yes_no(latest<topics::ControlAllocatorStatus>(s.hub).saturated));
   if (!o.armed()) {
     const vehicle::PreArmReport r = v.prearm_check();
     if (r.ok()) {

@@ -13,6 +13,8 @@
 #include "firmware/stages/convert/convert.hpp"
 #include "firmware/stages/estimator/estimator.hpp"
 #include "firmware/stages/imu_filter/imu_filter.hpp"
+#include "firmware/stages/mixer/mixer.hpp"
+#include "firmware/stages/rate/rate.hpp"
 #include "firmware/topics/topics.hpp"
 
 namespace canopy::flight {
@@ -99,13 +101,6 @@ inline constexpr float kHeightSetpointLeadMaxM = 1.0f;
 // fresh rangefinder the descent rate is held at land_speed by a P loop on the range rate.
 inline constexpr float kHoverLearnRate = 0.01f;          // per 100 Hz update (tau ~1 s)
 inline constexpr float kHoverLearnMaxClimb = 0.2f;       // m/s: only learn near a steady hover
-inline constexpr float kFsClimbGain = 0.08f;             // collective per m/s of rate error
-// Without attitude feedback the vehicle slowly tilts and drifts sideways, so the IMU-loss
-// descent is quicker than a normal landing: 0.5 m/s per m of height, within [1, 3] m/s.
-inline constexpr float kFsDescentPerM = 0.5f;
-inline constexpr float kFsDescentMin = 1.0f;             // m/s
-inline constexpr float kFsDescentMax = 3.0f;             // m/s
-inline constexpr float kFsMinFraction = 0.6f, kFsMaxFraction = 1.1f;   // of the hover base
 inline constexpr uint64_t kRangeFreshUs = 250'000;
 
 // Handles into the parameter store, resolved once at init.
@@ -193,9 +188,10 @@ struct Internals {
   // Stages.
   stages::ImuFilter imu_filter;
   stages::Estimator estimator;
-  control::RateController<float> rate_ctl;
+  stages::RateStage rate;
+  stages::MixerStage mixer;
+  topics::Subscription<topics::VehicleTorqueSetpoint> torque_sub{hub.get<topics::VehicleTorqueSetpoint>()};
   control::AttitudeController<float> att_ctl;
-  control::Mixer<float> mixer;
   control::AltitudeController alt_ctl;
   control::PositionController pos_ctl;
 
@@ -222,8 +218,6 @@ struct Internals {
   Vec3<float> pos_sp = Vec3<float>::Zero();
   bool was_armed = false;
   vehicle::Mode last_mode = vehicle::Mode::kAngle;
-  std::array<float, control::kMotorCount> motor{};
-  bool open_loop_descent = false;
 
   float hover_learned = 0.0f;   // 0: not learned yet (hover_thr is used)
 

@@ -1,0 +1,2 @@
+canopy_module(stage_mixer SOURCES mixer.cpp
+  DEPS canopy::stage_convert canopy::topics canopy::control canopy::hal canopy::math canopy::base)

@@ -1,0 +1,52 @@
+#include "firmware/stages/mixer/mixer.hpp"
+
+#include "firmware/stages/convert/convert.hpp"
+
+namespace canopy::stages {
+
+void MixerStage::configure(const MixerStageConfig& c) {
+  control::MixerConfig mc;
+  mc.airmode = c.airmode;
+  mixer_.configure(mc);
+  motor_idle_ = c.motor_idle;
+}
+
+topics::ControlAllocatorStatus MixerStage::mix(const topics::VehicleTorqueSetpoint& sp) {
+  switch (static_cast<topics::TorqueKind>(sp.kind)) {
+    case topics::TorqueKind::kStop:
+      motor_ = {};
+      break;
+    case topics::TorqueKind::kEqualMotors:
+      motor_.fill(sp.thrust);
+      break;
+    case topics::TorqueKind::kMix: {
+      const float* out = mixer_.mix(sp.thrust, vec3_of(sp.xyz));
+      for (std::size_t i = 0; i < control::kMotorCount; ++i) motor_[i] = out[i];
+      break;
+    }
+  }
+  return topics::ControlAllocatorStatus{sp.timestamp, mixer_.saturated()};
+}
+
+hal::MotorCommand MixerStage::command(uint64_t now_us, bool armed) const {
+  hal::MotorCommand cmd;
+  cmd.timestamp_us = now_us;
+  cmd.count = control::kMotorCount;
+  cmd.armed = armed;
+  for (std::size_t i = 0; i < control::kMotorCount; ++i) {
+    const float m = motor_[i];
+    cmd.output[i] = cmd.armed ? (m > motor_idle_ ? m : motor_idle_) : 0.0f;
+  }
+  return cmd;
+}
+
+topics::ActuatorMotors MixerStage::actuator_motors(const hal::MotorCommand& cmd) const {
+  topics::ActuatorMotors a{};
+  a.timestamp = cmd.timestamp_us;
+  for (std::size_t i = 0; i < hal::kMaxMotors; ++i) a.control[i] = cmd.output[i];
+  a.count = cmd.count;
+  a.armed = cmd.armed;
+  return a;
+}
+
+}  // namespace canopy::stages

@@ -1,0 +1,43 @@
+// mixer: the mixer/ESC stage. Turns the rate loop's torque and collective into four motor
+// demands (quad-X, airmode desaturation), or equal motors / stopped motors as the rate stage
+// says, and into the command the ESC driver gets (idle floor while armed, zero disarmed).
+//   in:  vehicle_torque_setpoint, vehicle_status (armed)
+//   out: the hal::MotorCommand for hal::EscOutput, actuator_motors, control_allocator_status
+// No I/O (the wiring writes the command), no heap, not for interrupts.
+#pragma once
+
+#include <array>
+#include <cstdint>
+
+#include "firmware/control/control.hpp"
+#include "firmware/hal/hal.hpp"
+#include "firmware/topics/topics.hpp"
+
+namespace canopy::stages {
+
+static_assert(topics::kMaxMotors == hal::kMaxMotors);
+
+struct MixerStageConfig {
+  bool airmode = true;          // keep authority at zero throttle
+  float motor_idle = 0.05f;     // output while armed at zero demand
+};
+
+class MixerStage {
+ public:
+  void configure(const MixerStageConfig& c);
+
+  // A new torque setpoint: mix it (or stop / equal motors). Returns the allocator status.
+  topics::ControlAllocatorStatus mix(const topics::VehicleTorqueSetpoint& sp);
+  // The ESC command from the latest demands.
+  hal::MotorCommand command(uint64_t now_us, bool armed) const;
+  topics::ActuatorMotors actuator_motors(const hal::MotorCommand& cmd) const;
+
+  bool saturated() const { return mixer_.saturated(); }
+
+ private:
+  control::Mixer<float> mixer_;
+  std::array<float, control::kMotorCount> motor_{};
+  float motor_idle_ = 0.05f;
+};
+
+}  // namespace canopy::stages

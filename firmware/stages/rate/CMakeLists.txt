@@ -1,0 +1,2 @@
+canopy_module(stage_rate SOURCES rate.cpp
+  DEPS canopy::stage_convert canopy::topics canopy::control canopy::math canopy::base)
