@@ -8,6 +8,7 @@
 
 namespace canopy::flight {
 
+using stages::apply_deadband;
 using stages::cos_tilt_of;
 using stages::yaw_of;
 
@@ -17,20 +18,6 @@ static_assert(alignof(Internals) <= FlightCore::kInternalsAlign,
               "FlightCore::kInternalsAlign below the alignment Internals needs (Eigen members)");
 
 // ---- helpers -------------------------------------------------------------------------------
-float shape_rate(float stick, float max_rate, float expo) {
-  if (!std::isfinite(stick)) return 0.0f;
-  const float x = math::constrain(stick, -1.0f, 1.0f);
-  return max_rate * (expo * x * x * x + (1.0f - expo) * x);
-}
-
-float apply_deadband(float stick, float deadband) {
-  if (!std::isfinite(stick)) return 0.0f;
-  const float x = math::constrain(stick, -1.0f, 1.0f);
-  if (std::fabs(x) <= deadband) return 0.0f;
-  const float s = x > 0.0f ? 1.0f : -1.0f;
-  return s * (std::fabs(x) - deadband) / (1.0f - deadband);
-}
-
 const char* to_string(InitError e) {
   switch (e) {
     case InitError::kMissingDevice: return "missing device (clock, imu and esc are required)";
@@ -119,6 +106,7 @@ struct Tasks {
     const bool have_range = s.hub.get<topics::RangeHeight>().read(rh) != 0;
     stages::RateInput in;
     in.now_us = t.now_us;
+    in.arm_count = latest<topics::HoldCapture>(s.hub).arm_count;
     in.armed = v.armed();
     in.flying = v.state == vehicle::ArmState::kFlying;
     in.imu_lost = v.action == vehicle::FailsafeAction::kLevelDescend;
@@ -176,20 +164,9 @@ struct Tasks {
     s.hub.publish(m);
   }
 
-  // 500 Hz: vehicle state machine, mode setpoints, attitude controller.
+  // 500 Hz: the vehicle state machine, the mode manager and the attitude stage.
   static void attitude(void* ctx, const scheduler::TaskTick& t) {
     Internals& s = *static_cast<Internals*>(ctx);
-    attitude_step(s, t);
-    topics::VehicleRatesSetpoint sp{};
-    sp.timestamp = t.now_us;
-    sp.roll = s.rate_sp.x();
-    sp.pitch = s.rate_sp.y();
-    sp.yaw = s.rate_sp.z();
-    sp.thrust = s.collective;
-    s.hub.publish(sp);
-  }
-
-  static void attitude_step(Internals& s, const scheduler::TaskTick& t) {
     FlightCore& c = s.core;
     const float dt = s.last_att_us == 0 ? 1.0f / kAttitudeRateHz
                                         : static_cast<float>(clamp_dt(t.now_us - s.last_att_us)) * 1e-6f;
@@ -213,7 +190,7 @@ struct Tasks {
     in.position_valid = pe.xy_valid;
     in.tilt_deg = std::acos(math::constrain(cos_tilt, -1.0f, 1.0f)) * kRadToDeg;
     in.throttle_stick = sticks.throttle;
-    in.collective = v_collective(s);
+    in.collective = s.mode.collective();
     in.climb_rate_m_s = -pe.velocity_ned_m_s.z();
     in.altitude_m = pe.height_agl_m;
     in.arm_switch = sticks.arm;
@@ -230,84 +207,73 @@ struct Tasks {
     const vehicle::Outputs v = c.vehicle_.update(in);
     c.publish_vehicle_status(t.now_us);
 
-    const float yaw = yaw_of(q);
-    if (v.armed() && !s.was_armed) {
-      // Just armed: start every loop from the current state.
-      s.rate.reset();
-      s.alt_ctl.reset();
-      s.pos_ctl.reset();
-      s.yaw_sp = yaw;
-      s.height_sp = pe.height_agl_m;
-      s.pos_sp = pe.position_ned_m;
-      s.outer_valid = false;
-      s.guidance.set_home(pe.position_ned_m.x(), pe.position_ned_m.y());   // the geofence's centre
-    }
-    s.was_armed = v.armed();
-    if (v.mode != s.last_mode) {
-      // Mode change: capture the current state as the hold targets.
-      s.height_sp = pe.height_agl_m;
-      s.pos_sp = pe.position_ned_m;
-      s.yaw_sp = yaw;
-      s.outer_valid = false;
-      s.last_mode = v.mode;
-      // Autonomy starts from nothing: no waypoint from an earlier session, a fresh hold point.
-      s.guidance.reset();
-    }
-    if (!v.armed()) {
-      s.rate_sp = Vec3<float>::Zero();
-      s.collective = 0.0f;
-      s.yaw_sp = yaw;
-      return;
-    }
-
-    const hal::PilotSticks& p = sticks;
-    const bool failsafe_land = v.action == vehicle::FailsafeAction::kLand;
-    const bool pilot = v.action == vehicle::FailsafeAction::kNone;
-    const float yaw_rate = pilot ? shape_rate(p.yaw, s.rate_max_yaw, s.rate_expo) * kDegToRad : 0.0f;
-
-    if (pilot && v.mode == vehicle::Mode::kRate) {
-      s.rate_sp = Vec3<float>(shape_rate(p.roll, s.rate_max_rp, s.rate_expo) * kDegToRad,
-                              shape_rate(p.pitch, s.rate_max_rp, s.rate_expo) * kDegToRad, yaw_rate);
-      s.collective = math::constrain(p.throttle, 0.0f, 1.0f);
-      s.yaw_sp = yaw;
-      s.att_sp = q;
-      return;
-    }
-
-    // Angle-based modes: yaw setpoint integrates the stick, kept close to the actual yaw.
-    s.yaw_sp = math::wrap_pi(s.yaw_sp + yaw_rate * dt);
-    const float lead = math::wrap_pi(s.yaw_sp - yaw);
-    if (std::fabs(lead) > kYawSetpointLeadMaxRad) {
-      s.yaw_sp = math::wrap_pi(yaw + (lead > 0.0f ? kYawSetpointLeadMaxRad : -kYawSetpointLeadMaxRad));
-    }
-    const bool outer_attitude = pilot && (v.mode == vehicle::Mode::kPositionHold ||
-                                          v.mode == vehicle::Mode::kAutonomous);
-    if (outer_attitude && s.outer_valid) {
-      s.att_sp = s.outer_att_sp;
-    } else {
-      const float roll_sp = pilot ? math::constrain(p.roll, -1.0f, 1.0f) * s.angle_max * kDegToRad : 0.0f;
-      const float pitch_sp = pilot ? math::constrain(p.pitch, -1.0f, 1.0f) * s.angle_max * kDegToRad : 0.0f;
-      s.att_sp = math::quat_from_euler(roll_sp, pitch_sp, s.yaw_sp);
-    }
-    const float outer_yaw_rate = outer_attitude && s.outer_valid ? s.outer_yaw_rate_ff : 0.0f;
-    s.rate_sp = s.att_ctl.update(q, s.att_sp, yaw_rate + outer_yaw_rate);
-
-    if (pilot && v.mode == vehicle::Mode::kAngle) {
-      s.collective = math::constrain(p.throttle, 0.0f, 1.0f);
-    } else if (s.outer_valid) {
-      s.collective = s.outer_collective;
-    } else if (failsafe_land) {
-      s.collective = s.hover_thr * s.fs_descend;
-    } else {
-      s.collective = math::constrain(p.throttle, 0.0f, 1.0f);
-    }
+    stages::ModeInput mi;
+    mi.now_us = t.now_us;
+    mi.dt_s = dt;
+    mi.vehicle = v;
+    mi.q = q;
+    mi.position = pe;
+    mi.sticks = sticks;
+    mi.outer_new = s.outer_sub.update(&mi.outer);
+    if (!mi.outer_new) mi.outer = latest<topics::OuterLoopSetpoint>(s.hub);
+    stages::ModeOutput mo;
+    s.mode.update(mi, mo);
+    if (mo.captured) s.hub.publish(mo.capture);
+    const topics::VehicleRatesSetpoint rates =
+        mo.attitude.rates_direct ? mo.rates : s.attitude.update(t.now_us, q, mo.attitude);
+    s.hub.publish(mo.attitude);
+    s.hub.publish(rates);
   }
 
-  static float v_collective(const Internals& s) { return s.collective; }
+  // What the mode manager captured at arming / a mode change: the outer loop restarts there.
+  static void sync_capture(Internals& s) {
+    topics::HoldCapture hc;
+    if (!s.capture_sub_outer.update(&hc)) return;
+    if (hc.arm_count != s.outer_arms_seen) {
+      s.outer_arms_seen = hc.arm_count;
+      s.alt_ctl.reset();
+      s.pos_ctl.reset();
+    }
+    s.height_sp = hc.height;
+    s.pos_sp = Vec3<float>(hc.x, hc.y, hc.z);
+    s.outer_valid = false;
+    s.outer_reset_count = s.capture_sub_outer.last_generation();
+  }
+
+  // The guidance restarts with every mode change; its geofence is centred where it armed.
+  static void sync_guidance(Internals& s) {
+    topics::HoldCapture hc;
+    if (!s.capture_sub_guidance.update(&hc)) return;
+    if (hc.arm_count != s.guidance_arms_seen) {
+      s.guidance_arms_seen = hc.arm_count;
+      s.guidance.set_home(hc.home_x, hc.home_y);
+    }
+    if (hc.mode_count != s.guidance_modes_seen) {
+      s.guidance_modes_seen = hc.mode_count;
+      s.guidance.reset();
+    }
+  }
 
   // 100 Hz: slow sensors, position estimator updates, altitude / position loops.
   static void position(void* ctx, const scheduler::TaskTick& t) {
     Internals& s = *static_cast<Internals*>(ctx);
+    sync_capture(s);
+    sync_guidance(s);
+    s.yaw_overridden = false;
+    position_step(s, t);
+    topics::OuterLoopSetpoint o{};
+    o.timestamp = t.now_us;
+    stages::store(s.outer_att_sp, o.q_d);
+    o.thrust = s.outer_collective;
+    o.yaw_rate_ff = s.outer_yaw_rate_ff;
+    o.yaw_override = s.yaw_override;
+    o.reset_count = s.outer_reset_count;
+    o.valid = s.outer_valid;
+    o.yaw_overridden = s.yaw_overridden;
+    s.hub.publish(o);
+  }
+
+  static void position_step(Internals& s, const scheduler::TaskTick& t) {
     FlightCore& c = s.core;
     if (c.params_.generation() != s.param_generation) apply_params(s);
     const uint32_t dt_us = s.last_pos_us == 0 ? kUsPerSec / kPositionRateHz
@@ -368,7 +334,7 @@ struct Tasks {
     const Quat<float> q = stages::quat_of(latest<topics::VehicleAttitude>(s.hub).q);
     if (v.state == vehicle::ArmState::kFlying && v.action == vehicle::FailsafeAction::kNone &&
         pe.z_valid && std::fabs(pe.velocity_ned_m_s.z()) < kHoverLearnMaxClimb) {
-      const float hover_now = s.collective * math::constrain(cos_tilt_of(q), 0.5f, 1.0f);
+      const float hover_now = latest<topics::VehicleRatesSetpoint>(s.hub).thrust * math::constrain(cos_tilt_of(q), 0.5f, 1.0f);
       s.hover_learned = s.hover_learned > 0.0f ? s.hover_learned + kHoverLearnRate * (hover_now - s.hover_learned)
                                                : hover_now;
       s.hub.publish(topics::HoverThrustEstimate{t.now_us, s.hover_learned, s.hover_learned > 0.0f});
@@ -430,7 +396,8 @@ struct Tasks {
       s.pos_sp.z() = math::constrain(s.pos_sp.z() + vel_ff.z() * dt, pos.z() - kHeightSetpointLeadMaxM,
                                      pos.z() + kHeightSetpointLeadMaxM);
       const control::AttitudeSetpoint sp =
-          s.pos_ctl.update(s.pos_sp, pos, pe.velocity_ned_m_s, s.yaw_sp, dt_us, vel_ff);
+          s.pos_ctl.update(s.pos_sp, pos, pe.velocity_ned_m_s,
+                           latest<topics::VehicleAttitudeSetpoint>(s.hub).yaw_body, dt_us, vel_ff);
       s.outer_att_sp = sp.q;
       s.outer_collective = sp.thrust;
       s.outer_valid = true;
@@ -456,11 +423,12 @@ struct Tasks {
     const autonomy::Setpoint sp = s.guidance.update(now_us, vehicle_state(pe, yaw));
     const float lead = math::constrain(math::wrap_pi(sp.yaw_rad - yaw), -kYawSetpointLeadMaxRad,
                                        kYawSetpointLeadMaxRad);
-    s.yaw_sp = math::wrap_pi(yaw + lead);
+    s.yaw_override = math::wrap_pi(yaw + lead);
+    s.yaw_overridden = true;
     s.outer_yaw_rate_ff = sp.yaw_rate_rad_s;
     s.pos_sp = sp.position_ned_m;
     const control::AttitudeSetpoint a =
-        s.pos_ctl.update(s.pos_sp, pe.position_ned_m, pe.velocity_ned_m_s, s.yaw_sp, dt_us,
+        s.pos_ctl.update(s.pos_sp, pe.position_ned_m, pe.velocity_ned_m_s, s.yaw_override, dt_us,
                          sp.velocity_ned_m_s);
     s.outer_att_sp = a.q;
     s.outer_collective = a.thrust;
@@ -493,7 +461,8 @@ struct Tasks {
     tm.rates_dps = {r.xyz[0] * kRadToDeg, r.xyz[1] * kRadToDeg, r.xyz[2] * kRadToDeg};
     const topics::VehicleRatesSetpoint rsp = latest<topics::VehicleRatesSetpoint>(s.hub);
     tm.rate_sp_dps = {rsp.roll * kRadToDeg, rsp.pitch * kRadToDeg, rsp.yaw * kRadToDeg};
-    const math::Euler<float> esp = math::euler_from_quat(s.att_sp);
+    const math::Euler<float> esp =
+        math::euler_from_quat(stages::quat_of(latest<topics::VehicleAttitudeSetpoint>(s.hub).q_d));
     tm.euler_sp_deg = {esp.roll * kRadToDeg, esp.pitch * kRadToDeg, esp.yaw * kRadToDeg};
     const stages::LocalPosition pe = stages::local_position_of(latest<topics::VehicleLocalPosition>(s.hub));
     tm.position_ned_m = {pe.position_ned_m.x(), pe.position_ned_m.y(), pe.position_ned_m.z()};
@@ -524,6 +493,7 @@ struct Tasks {
   // to the guidance. Otherwise a job is one empty slice.
   static bool network(void* ctx, const scheduler::TaskTick& t) {
     Internals& s = *static_cast<Internals*>(ctx);
+    sync_guidance(s);
     FlightCore& c = s.core;
     NetworkStatus& ns = c.network_;
     hal::Camera* cam = c.devices_.camera;
@@ -647,7 +617,15 @@ void apply_params(Internals& s) {
   ac.rate_limit[0] = lim;
   ac.rate_limit[1] = lim;
   ac.rate_limit[2] = s.rate_max_yaw * kDegToRad;
-  ok = ok && static_cast<bool>(s.att_ctl.configure(ac));
+  ok = ok && static_cast<bool>(s.attitude.configure(ac));
+  stages::ModeManagerConfig mmc;
+  mmc.rate_max_rp_dps = s.rate_max_rp;
+  mmc.rate_max_yaw_dps = s.rate_max_yaw;
+  mmc.rate_expo = s.rate_expo;
+  mmc.angle_max_deg = s.angle_max;
+  mmc.hover_thr = s.hover_thr;
+  mmc.fs_descend = s.fs_descend;
+  s.mode.configure(mmc);
 
   stages::MixerStageConfig mc;
   mc.airmode = ps.get_int(h.airmode) != 0;

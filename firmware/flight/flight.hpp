@@ -56,12 +56,6 @@ inline constexpr params::ParamDef kFlightParams[] = {
 };
 static_assert(params::check_group(kFlightParams) == params::DefError::kNone);
 
-// ---- pure helpers (exposed for tests) ------------------------------------------------------
-// Stick -1..1 -> rate with expo: max * (expo * x^3 + (1 - expo) * x).
-float shape_rate(float stick, float max_rate, float expo);
-// Stick with a centre deadband, rescaled so the output still spans -1..1.
-float apply_deadband(float stick, float deadband);
-
 // ---- wiring --------------------------------------------------------------------------------
 // What a board hands the core. clock, imu and esc are required; the rest may be null (a
 // missing sensor makes the modes that need it unavailable, with a reason).
@@ -184,8 +178,9 @@ bool resolve_handles(Internals& s);
 
 class FlightCore {
  public:
-  // Room for the algorithms (Internals, ~2.9 KB with float scalars); checked at compile time.
-  static constexpr std::size_t kInternalsBytes = 4096;
+  // Room for the stages and the topics (Internals, ~4.3 KB with float scalars); checked at
+  // compile time.
+  static constexpr std::size_t kInternalsBytes = 6144;
   static constexpr std::size_t kInternalsAlign = 16;   // Eigen fixed-size members
 
   explicit FlightCore(const Devices& devices, const Options& options = Options{});

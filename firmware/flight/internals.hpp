@@ -12,7 +12,9 @@
 #include "firmware/math/math.hpp"
 #include "firmware/stages/convert/convert.hpp"
 #include "firmware/stages/estimator/estimator.hpp"
+#include "firmware/stages/attitude/attitude.hpp"
 #include "firmware/stages/imu_filter/imu_filter.hpp"
+#include "firmware/stages/mode_manager/mode_manager.hpp"
 #include "firmware/stages/mixer/mixer.hpp"
 #include "firmware/stages/rate/rate.hpp"
 #include "firmware/topics/topics.hpp"
@@ -93,9 +95,9 @@ inline constexpr uint32_t kRxRateHz = 100;
 inline constexpr uint32_t kTelemetryRateHz = 50;
 inline constexpr uint32_t kCliRateHz = 50;
 inline constexpr uint32_t kNetworkRateHz = kNetworkSlotHz;
-inline constexpr float kDegToRad = 0.017453292f;
-inline constexpr float kRadToDeg = 57.29578f;
-inline constexpr float kYawSetpointLeadMaxRad = 0.5f;   // yaw setpoint kept this close to yaw
+using stages::kDegToRad;
+using stages::kRadToDeg;
+inline constexpr float kYawSetpointLeadMaxRad = stages::ModeManager::kYawSetpointLeadMaxRad;
 inline constexpr float kHeightSetpointLeadMaxM = 1.0f;
 // IMU-loss descent: the collective that hovered (learned while flying) is the base; with a
 // fresh rangefinder the descent rate is held at land_speed by a P loop on the range rate.
@@ -190,8 +192,12 @@ struct Internals {
   stages::Estimator estimator;
   stages::RateStage rate;
   stages::MixerStage mixer;
+  stages::ModeManager mode;
+  stages::AttitudeStage attitude;
   topics::Subscription<topics::VehicleTorqueSetpoint> torque_sub{hub.get<topics::VehicleTorqueSetpoint>()};
-  control::AttitudeController<float> att_ctl;
+  topics::Subscription<topics::OuterLoopSetpoint> outer_sub{hub.get<topics::OuterLoopSetpoint>()};
+  topics::Subscription<topics::HoldCapture> capture_sub_outer{hub.get<topics::HoldCapture>()};
+  topics::Subscription<topics::HoldCapture> capture_sub_guidance{hub.get<topics::HoldCapture>()};
   control::AltitudeController alt_ctl;
   control::PositionController pos_ctl;
 
@@ -205,19 +211,19 @@ struct Internals {
   uint32_t imu_dt_us = 0;
   Vec3<float> gyro = Vec3<float>::Zero();        // calibrated
 
-  // Setpoints (attitude/position tasks -> chain).
-  Vec3<float> rate_sp = Vec3<float>::Zero();
-  Quat<float> att_sp = Quat<float>::Identity();
-  float collective = 0.0f;
-  float outer_collective = 0.0f;         // from the altitude/position loop (100 Hz)
+  // The outer loop (position task): its setpoint for the mode manager and its hold targets.
+  float outer_collective = 0.0f;
   Quat<float> outer_att_sp = Quat<float>::Identity();
-  float outer_yaw_rate_ff = 0.0f;        // rad/s, from the outer loop (the network's turns)
+  float outer_yaw_rate_ff = 0.0f;        // rad/s (the network's turns)
   bool outer_valid = false;
-  float yaw_sp = 0.0f;
+  uint32_t outer_reset_count = 0;        // hold_capture messages applied
+  uint32_t outer_arms_seen = 0;
+  float yaw_override = 0.0f;             // autonomy's yaw target this run
+  bool yaw_overridden = false;
   float height_sp = 0.0f;
   Vec3<float> pos_sp = Vec3<float>::Zero();
-  bool was_armed = false;
-  vehicle::Mode last_mode = vehicle::Mode::kAngle;
+  uint32_t guidance_arms_seen = 0;
+  uint32_t guidance_modes_seen = 0;
 
   float hover_learned = 0.0f;   // 0: not learned yet (hover_thr is used)
 

@@ -117,9 +117,8 @@ struct OuterLoopSetpoint {
   float thrust;                       // collective 0..1
   float yaw_rate_ff;                  // rad/s (the network's turns)
   float yaw_override;                 // rad: the yaw target autonomy sets (when yaw_overridden)
-  uint32_t reset_count;               // the HoldCapture::reset_count this was computed after
+  uint32_t reset_count;               // hold_capture messages seen when this was computed
   bool valid;                         // false: no outer setpoint (the mode manager's own)
-  bool attitude_valid;                // q_d is meaningful (position-controlled modes)
   bool yaw_overridden;
 };
 
@@ -128,7 +127,8 @@ struct OuterLoopSetpoint {
 struct HoldCapture {
   uint64_t timestamp;
   uint32_t arm_count;                 // arming edges so far
-  uint32_t reset_count;               // arming edges + mode changes so far
+  uint32_t mode_count;                // mode changes so far
+  float home_x, home_y;               // m, NED: position estimate at the last arming
   float x, y, z;                      // m, NED: position estimate at the capture
   float height;                       // m above ground at the capture
 };
@@ -340,9 +340,10 @@ CANOPY_TOPIC_DESC(OuterLoopSetpoint, "outer_loop_setpoint", F_(OuterLoopSetpoint
                   F_(OuterLoopSetpoint, q_d), F_(OuterLoopSetpoint, thrust),
                   F_(OuterLoopSetpoint, yaw_rate_ff), F_(OuterLoopSetpoint, yaw_override),
                   F_(OuterLoopSetpoint, reset_count), F_(OuterLoopSetpoint, valid),
-                  F_(OuterLoopSetpoint, attitude_valid), F_(OuterLoopSetpoint, yaw_overridden));
+                  F_(OuterLoopSetpoint, yaw_overridden));
 CANOPY_TOPIC_DESC(HoldCapture, "hold_capture", F_(HoldCapture, timestamp),
-                  F_(HoldCapture, arm_count), F_(HoldCapture, reset_count), F_(HoldCapture, x),
+                  F_(HoldCapture, arm_count), F_(HoldCapture, mode_count),
+                  F_(HoldCapture, home_x), F_(HoldCapture, home_y), F_(HoldCapture, x),
                   F_(HoldCapture, y), F_(HoldCapture, z), F_(HoldCapture, height));
 CANOPY_TOPIC_DESC(VehicleTorqueSetpoint, "vehicle_torque_setpoint",
                   F_(VehicleTorqueSetpoint, timestamp), F_(VehicleTorqueSetpoint, xyz),

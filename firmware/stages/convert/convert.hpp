@@ -10,6 +10,9 @@
 
 namespace canopy::stages {
 
+inline constexpr float kDegToRad = 0.017453292f;
+inline constexpr float kRadToDeg = 57.29578f;
+
 inline math::Quat<float> quat_of(const float (&q)[4]) {
   return math::Quat<float>(q[0], q[1], q[2], q[3]);
 }

@@ -3,6 +3,10 @@
 namespace canopy::stages {
 
 bool RateStage::update(const RateInput& in, topics::VehicleTorqueSetpoint& out) {
+  if (in.arm_count != arm_count_) {
+    arm_count_ = in.arm_count;   // just armed: start from rest
+    ctl_.reset();
+  }
   out = topics::VehicleTorqueSetpoint{};
   out.timestamp = in.now_us;
   if (!in.armed) {

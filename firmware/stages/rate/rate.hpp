@@ -18,6 +18,7 @@ namespace canopy::stages {
 // One tick's inputs, read from the topics by the wiring.
 struct RateInput {
   uint64_t now_us = 0;
+  uint32_t arm_count = 0;            // hold_capture: a new arming restarts the PID
   bool armed = false;
   bool flying = false;               // vehicle::ArmState::kFlying
   bool imu_lost = false;             // vehicle::FailsafeAction::kLevelDescend
@@ -54,8 +55,6 @@ class RateStage {
     hover_thr_ = hover_thr;
     fs_descend_ = fs_descend;
   }
-  // Start from rest (the vehicle just armed).
-  void reset() { ctl_.reset(); }
 
   // Returns true when out holds a new torque setpoint (false: nothing new this tick).
   bool update(const RateInput& in, topics::VehicleTorqueSetpoint& out);
@@ -65,6 +64,7 @@ class RateStage {
   float hover_thr_ = 0.5f;
   float fs_descend_ = 0.0f;
   bool open_loop_descent_ = false;
+  uint32_t arm_count_ = 0;
 };
 
 }  // namespace canopy::stages

@@ -1,4 +1,4 @@
-canopy_test(flight_core_test SOURCES flight_core_test.cpp DEPS canopy::flight canopy::stage_imu_filter canopy::board_host)
+canopy_test(flight_core_test SOURCES flight_core_test.cpp DEPS canopy::flight canopy::stage_imu_filter canopy::stage_mode_manager canopy::board_host)
 # Same RTTI setting as the firmware modules (UBSan's vptr check needs it to match).
 target_compile_options(flight_core_test PRIVATE -fno-rtti)
 

@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "firmware/stages/imu_filter/imu_filter.hpp"
+#include "firmware/stages/mode_manager/mode_manager.hpp"
 #include "tests/unit/flight/rig.hpp"
 
 namespace {
@@ -345,18 +346,18 @@ TEST(FlightClosedLoop, LandsAndAutoDisarmsWhenPilotDescends) {
 }
 
 TEST(FlightHelpers, ShapeRateIsLinearAtZeroExpoAndKeepsFullScale) {
-  EXPECT_FLOAT_EQ(shape_rate(0.5f, 400.0f, 0.0f), 200.0f);
-  EXPECT_FLOAT_EQ(shape_rate(1.0f, 400.0f, 0.7f), 400.0f);
-  EXPECT_FLOAT_EQ(shape_rate(-1.0f, 400.0f, 0.7f), -400.0f);
-  EXPECT_LT(shape_rate(0.5f, 400.0f, 0.7f), 200.0f) << "expo softens the centre";
-  EXPECT_FLOAT_EQ(shape_rate(NAN, 400.0f, 0.3f), 0.0f);
+  EXPECT_FLOAT_EQ(stages::shape_rate(0.5f, 400.0f, 0.0f), 200.0f);
+  EXPECT_FLOAT_EQ(stages::shape_rate(1.0f, 400.0f, 0.7f), 400.0f);
+  EXPECT_FLOAT_EQ(stages::shape_rate(-1.0f, 400.0f, 0.7f), -400.0f);
+  EXPECT_LT(stages::shape_rate(0.5f, 400.0f, 0.7f), 200.0f) << "expo softens the centre";
+  EXPECT_FLOAT_EQ(stages::shape_rate(NAN, 400.0f, 0.3f), 0.0f);
 }
 
 TEST(FlightHelpers, DeadbandZeroesCentreAndRescales) {
-  EXPECT_FLOAT_EQ(apply_deadband(0.05f, 0.1f), 0.0f);
-  EXPECT_FLOAT_EQ(apply_deadband(1.0f, 0.1f), 1.0f);
-  EXPECT_NEAR(apply_deadband(0.55f, 0.1f), 0.5f, 1e-6f);
-  EXPECT_NEAR(apply_deadband(-0.55f, 0.1f), -0.5f, 1e-6f);
+  EXPECT_FLOAT_EQ(stages::apply_deadband(0.05f, 0.1f), 0.0f);
+  EXPECT_FLOAT_EQ(stages::apply_deadband(1.0f, 0.1f), 1.0f);
+  EXPECT_NEAR(stages::apply_deadband(0.55f, 0.1f), 0.5f, 1e-6f);
+  EXPECT_NEAR(stages::apply_deadband(-0.55f, 0.1f), -0.5f, 1e-6f);
 }
 
 TEST(GyroCalibratorTest, AveragesBiasAtRest) {
