@@ -71,7 +71,6 @@ struct Tasks {
   static void imu(void* ctx, const scheduler::TaskTick& t) {
     Internals& s = *static_cast<Internals*>(ctx);
     FlightCore& c = s.core;
-    s.imu_new = false;
     const bool armed = outputs_of(s.hub).armed();
     hal::ImuSample sample;
     const hal::ReadStatus st = c.devices_.imu->read(sample);
@@ -83,11 +82,8 @@ struct Tasks {
     if (ev != stages::ImuEvent::kNew) return;
     c.counters_.imu_samples.bump();
     s.hub.publish(sc);
-    s.imu_dt_us = sc.gyro_integral_dt;
-    s.gyro = Vec3<float>(sc.gyro_rad[0], sc.gyro_rad[1], sc.gyro_rad[2]);
     if (!s.estimator.update_imu(sc, armed)) return;
     publish_estimate(s, t.now_us);
-    s.imu_new = true;
   }
 
   static void publish_estimate(Internals& s, uint64_t now_us) {
@@ -110,9 +106,11 @@ struct Tasks {
     in.armed = v.armed();
     in.flying = v.state == vehicle::ArmState::kFlying;
     in.imu_lost = v.action == vehicle::FailsafeAction::kLevelDescend;
-    in.imu_new = s.imu_new;
-    in.gyro = s.gyro;
-    in.dt_us = s.imu_dt_us;
+    // A sample with a time step this tick (the estimator integrated it; the first has none).
+    topics::SensorCombined sc{};
+    in.imu_new = s.sensor_sub.update(&sc) && sc.gyro_integral_dt != 0;
+    in.gyro = stages::vec3_of(sc.gyro_rad);
+    in.dt_us = sc.gyro_integral_dt;
     in.rate_sp = Vec3<float>(sp.roll, sp.pitch, sp.yaw);
     in.collective = sp.thrust;
     in.mixer_saturated = latest<topics::ControlAllocatorStatus>(s.hub).saturated;
@@ -225,55 +223,10 @@ struct Tasks {
     s.hub.publish(rates);
   }
 
-  // What the mode manager captured at arming / a mode change: the outer loop restarts there.
-  static void sync_capture(Internals& s) {
-    topics::HoldCapture hc;
-    if (!s.capture_sub_outer.update(&hc)) return;
-    if (hc.arm_count != s.outer_arms_seen) {
-      s.outer_arms_seen = hc.arm_count;
-      s.alt_ctl.reset();
-      s.pos_ctl.reset();
-    }
-    s.height_sp = hc.height;
-    s.pos_sp = Vec3<float>(hc.x, hc.y, hc.z);
-    s.outer_valid = false;
-    s.outer_reset_count = s.capture_sub_outer.last_generation();
-  }
-
-  // The guidance restarts with every mode change; its geofence is centred where it armed.
-  static void sync_guidance(Internals& s) {
-    topics::HoldCapture hc;
-    if (!s.capture_sub_guidance.update(&hc)) return;
-    if (hc.arm_count != s.guidance_arms_seen) {
-      s.guidance_arms_seen = hc.arm_count;
-      s.guidance.set_home(hc.home_x, hc.home_y);
-    }
-    if (hc.mode_count != s.guidance_modes_seen) {
-      s.guidance_modes_seen = hc.mode_count;
-      s.guidance.reset();
-    }
-  }
-
-  // 100 Hz: slow sensors, position estimator updates, altitude / position loops.
+  // 100 Hz: slow sensors into the estimator, then the position stage (and, in autonomous mode,
+  // the guidance's setpoint from the network stage).
   static void position(void* ctx, const scheduler::TaskTick& t) {
     Internals& s = *static_cast<Internals*>(ctx);
-    sync_capture(s);
-    sync_guidance(s);
-    s.yaw_overridden = false;
-    position_step(s, t);
-    topics::OuterLoopSetpoint o{};
-    o.timestamp = t.now_us;
-    stages::store(s.outer_att_sp, o.q_d);
-    o.thrust = s.outer_collective;
-    o.yaw_rate_ff = s.outer_yaw_rate_ff;
-    o.yaw_override = s.yaw_override;
-    o.reset_count = s.outer_reset_count;
-    o.valid = s.outer_valid;
-    o.yaw_overridden = s.yaw_overridden;
-    s.hub.publish(o);
-  }
-
-  static void position_step(Internals& s, const scheduler::TaskTick& t) {
     FlightCore& c = s.core;
     if (c.params_.generation() != s.param_generation) apply_params(s);
     const uint32_t dt_us = s.last_pos_us == 0 ? kUsPerSec / kPositionRateHz
@@ -330,81 +283,33 @@ struct Tasks {
     const vehicle::Outputs v = outputs_of(s.hub);
     s.estimator.update_slow(dt, v.state == vehicle::ArmState::kFlying);
     publish_estimate(s, t.now_us);
-    const stages::LocalPosition pe = stages::local_position_of(latest<topics::VehicleLocalPosition>(s.hub));
-    const Quat<float> q = stages::quat_of(latest<topics::VehicleAttitude>(s.hub).q);
-    if (v.state == vehicle::ArmState::kFlying && v.action == vehicle::FailsafeAction::kNone &&
-        pe.z_valid && std::fabs(pe.velocity_ned_m_s.z()) < kHoverLearnMaxClimb) {
-      const float hover_now = latest<topics::VehicleRatesSetpoint>(s.hub).thrust * math::constrain(cos_tilt_of(q), 0.5f, 1.0f);
-      s.hover_learned = s.hover_learned > 0.0f ? s.hover_learned + kHoverLearnRate * (hover_now - s.hover_learned)
-                                               : hover_now;
-      s.hub.publish(topics::HoverThrustEstimate{t.now_us, s.hover_learned, s.hover_learned > 0.0f});
-    }
-    const bool landed = v.state != vehicle::ArmState::kFlying;
-    s.alt_ctl.set_landed(landed);
-    s.outer_yaw_rate_ff = 0.0f;   // only autonomous() turns with a feed-forward
-    s.pos_ctl.set_landed(landed);
-    if (!v.armed() || v.action == vehicle::FailsafeAction::kLevelDescend) {
-      s.outer_valid = false;
-      return;
-    }
-    const hal::PilotSticks p = sticks_of(s.hub);
-    const bool pilot = v.action == vehicle::FailsafeAction::kNone;
-    const float climb_rate = -pe.velocity_ned_m_s.z();
 
-    if (v.action == vehicle::FailsafeAction::kLand) {
-      if (!pe.z_valid) {
-        s.outer_valid = false;
-        return;
-      }
-      // Controlled descent at the landing speed.
-      s.height_sp = pe.height_agl_m;
-      s.outer_collective =
-          s.alt_ctl.update(s.height_sp, pe.height_agl_m, climb_rate, cos_tilt_of(q), dt_us, -s.land_speed);
-      s.outer_valid = true;
-      return;
+    stages::PositionInput in;
+    in.now_us = t.now_us;
+    in.dt_us = dt_us;
+    in.vehicle = v;
+    in.position = stages::local_position_of(latest<topics::VehicleLocalPosition>(s.hub));
+    in.q = stages::quat_of(latest<topics::VehicleAttitude>(s.hub).q);
+    in.sticks = sticks_of(s.hub);
+    in.yaw_sp = latest<topics::VehicleAttitudeSetpoint>(s.hub).yaw_body;
+    in.collective = latest<topics::VehicleRatesSetpoint>(s.hub).thrust;
+    in.capture_new = s.capture_sub_position.update(&in.capture);
+    in.capture_generation = s.capture_sub_position.last_generation();
+    autonomy::Setpoint guidance;
+    if (stages::PositionStage::wants_guidance(in)) {
+      sync_network(s);
+      topics::GuidanceSetpoint g;
+      guidance = s.network.setpoint(t.now_us, vehicle_state(in.position, yaw_of(in.q)), g);
+      s.hub.publish(g);
+      in.guidance = &guidance;
     }
-    if (!pilot) return;
+    s.hub.publish(s.position.update(in));
+    if (s.position.hover_updated()) s.hub.publish(s.position.hover(t.now_us));
+  }
 
-    const float climb_cmd = apply_deadband((p.throttle - 0.5f) * 2.0f, s.thr_deadband) * s.climb_max;
-    if (v.mode == vehicle::Mode::kAltitudeHold && pe.z_valid) {
-      s.height_sp = math::constrain(s.height_sp + climb_cmd * dt, pe.height_agl_m - kHeightSetpointLeadMaxM,
-                                    pe.height_agl_m + kHeightSetpointLeadMaxM);
-      if (s.height_sp < 0.0f) s.height_sp = 0.0f;
-      s.outer_collective =
-          s.alt_ctl.update(s.height_sp, pe.height_agl_m, climb_rate, cos_tilt_of(q), dt_us, climb_cmd);
-      s.outer_valid = true;
-      return;
-    }
-    if (v.mode == vehicle::Mode::kAutonomous && pe.xy_valid) {
-      autonomous(s, t.now_us, pe, yaw_of(q), dt_us);
-      return;
-    }
-    const bool hold = v.mode == vehicle::Mode::kPositionHold;
-    if (hold && pe.xy_valid) {
-      // Sticks: forward = -pitch (stick forward is nose down), right = roll; in the heading frame.
-      const float fwd = -apply_deadband(p.pitch, s.thr_deadband) * s.vel_max;
-      const float right = apply_deadband(p.roll, s.thr_deadband) * s.vel_max;
-      const float yaw = yaw_of(q);
-      const float cy = std::cos(yaw), sy = std::sin(yaw);
-      const Vec3<float> vel_ff(cy * fwd - sy * right, sy * fwd + cy * right,
-                               -climb_cmd);
-      const Vec3<float>& pos = pe.position_ned_m;
-      for (int i = 0; i < 2; ++i) {
-        // Moving: the target follows the vehicle; released: it stays where the vehicle was.
-        if (vel_ff[i] != 0.0f) s.pos_sp[i] = pos[i];
-      }
-      s.pos_sp.z() = math::constrain(s.pos_sp.z() + vel_ff.z() * dt, pos.z() - kHeightSetpointLeadMaxM,
-                                     pos.z() + kHeightSetpointLeadMaxM);
-      const control::AttitudeSetpoint sp =
-          s.pos_ctl.update(s.pos_sp, pos, pe.velocity_ned_m_s,
-                           latest<topics::VehicleAttitudeSetpoint>(s.hub).yaw_body, dt_us, vel_ff);
-      s.outer_att_sp = sp.q;
-      s.outer_collective = sp.thrust;
-      s.outer_valid = true;
-      (void)dt;
-      return;
-    }
-    s.outer_valid = false;
+  static void sync_network(Internals& s) {
+    topics::HoldCapture hc;
+    if (s.capture_sub_network.update(&hc)) s.network.sync(hc);
   }
 
   static autonomy::VehicleState vehicle_state(const stages::LocalPosition& pe, float yaw) {
@@ -414,39 +319,6 @@ struct Tasks {
     st.yaw_rad = yaw;
     st.valid = pe.xy_valid && pe.z_valid;
     return st;
-  }
-
-  // Autonomous mode: the guidance setpoint (network waypoint, or hold with a reason) through the
-  // position controller. The yaw target is led like a stick yaw (kYawSetpointLeadMaxRad).
-  static void autonomous(Internals& s, uint64_t now_us, const stages::LocalPosition& pe,
-                         float yaw, uint32_t dt_us) {
-    const autonomy::Setpoint sp = s.guidance.update(now_us, vehicle_state(pe, yaw));
-    const float lead = math::constrain(math::wrap_pi(sp.yaw_rad - yaw), -kYawSetpointLeadMaxRad,
-                                       kYawSetpointLeadMaxRad);
-    s.yaw_override = math::wrap_pi(yaw + lead);
-    s.yaw_overridden = true;
-    s.outer_yaw_rate_ff = sp.yaw_rate_rad_s;
-    s.pos_sp = sp.position_ned_m;
-    const control::AttitudeSetpoint a =
-        s.pos_ctl.update(s.pos_sp, pe.position_ned_m, pe.velocity_ned_m_s, s.yaw_override, dt_us,
-                         sp.velocity_ned_m_s);
-    s.outer_att_sp = a.q;
-    s.outer_collective = a.thrust;
-    s.outer_valid = true;
-    NetworkStatus& ns = s.core.network_;
-    ns.holding = sp.hold;
-    ns.hold_reason = autonomy::to_string(sp.reason);
-    ns.band = autonomy::to_string(sp.band);
-    ns.speed_limited = sp.speed_limited;
-    ns.yaw_rate_limited = sp.yaw_rate_limited;
-    ns.velocity_sp_ned_m_s = {sp.velocity_ned_m_s.x(), sp.velocity_ned_m_s.y(),
-                              sp.velocity_ned_m_s.z()};
-    ns.height_sp_m = sp.height_sp_m;
-    ns.yaw_sp_deg = sp.yaw_rad * kRadToDeg;
-    ns.yaw_rate_sp_deg_s = sp.yaw_rate_rad_s * kRadToDeg;
-    ns.fence = autonomy::to_string(sp.fence);
-    ns.home_distance_m = sp.home_distance_m;
-    ns.fence_turns = s.guidance.counters().fence_turns.value;
   }
 
   static void telemetry(void* ctx, const scheduler::TaskTick& t) {
@@ -493,81 +365,18 @@ struct Tasks {
   // to the guidance. Otherwise a job is one empty slice.
   static bool network(void* ctx, const scheduler::TaskTick& t) {
     Internals& s = *static_cast<Internals*>(ctx);
-    sync_guidance(s);
     FlightCore& c = s.core;
-    NetworkStatus& ns = c.network_;
-    hal::Camera* cam = c.devices_.camera;
-    nn::Int8Engine* engine = c.devices_.network;
+    sync_network(s);
+    const stages::NetworkDevices dev{c.devices_.camera, c.devices_.network, c.options_.network_slice_macs};
     const bool wanted = outputs_of(s.hub).mode == vehicle::Mode::kAutonomous;
-    if (cam == nullptr || engine == nullptr || !wanted) {
-      if (s.net_active) ns.aborted.bump();
-      s.net_active = false;
-      ++s.network_jobs;
-      return true;
-    }
-    if (!s.net_active) {
-      hal::CameraFrame f;
-      const hal::ReadStatus st = cam->grab(f);
-      if (st != hal::ReadStatus::kNew) {
-        if (st == hal::ReadStatus::kFault) {
-          ns.camera_faults.bump();
-        } else {
-          ns.no_frame.bump();
-        }
-        ++s.network_jobs;
-        return true;
-      }
-      const nn::ImageView img{f.bgr, static_cast<int>(f.height), static_cast<int>(f.width)};
-      if (f.bgr == nullptr || !engine->start(img)) {
-        ns.engine_errors.bump();   // wrong frame size for the model's preset, or not prepared
-        ++s.network_jobs;
-        return true;
-      }
-      ns.frames.bump();
-      s.net_active = true;
-      s.net_slices = 0;
-      s.net_frame_us = f.timestamp_us != 0 ? f.timestamp_us : t.now_us;
-      s.net_capture = vehicle_state(stages::local_position_of(latest<topics::VehicleLocalPosition>(s.hub)),
-                                    yaw_of(stages::quat_of(latest<topics::VehicleAttitude>(s.hub).q)));
-    }
-    ++s.net_slices;
-    const auto r = engine->step(c.options_.network_slice_macs);
-    if (!r) {
-      ns.engine_errors.bump();
-      s.net_active = false;
-      ++s.network_jobs;
-      return true;
-    }
-    if (!r->done) return false;
-    s.net_active = false;
-    ++s.network_jobs;
-    ns.inferences.bump();
-    ns.last_job_slices = s.net_slices;
-    ns.last_frame_us = s.net_frame_us;
-    autonomy::NetworkValues values{};
-    const nn::Outputs& o = engine->outputs();
-    static_assert(std::tuple_size_v<nn::Outputs> == autonomy::kNetworkOutputs);
-    for (std::size_t i = 0; i < values.size(); ++i) values[i] = o[i];
-    ns.last_outputs = values;
-    const autonomy::Reason why = s.guidance.submit(values, s.net_frame_us, s.net_capture);
-    ns.last_result = static_cast<uint8_t>(why);
-    ns.last_result_text = autonomy::to_string(why);
-    ns.last_capture_ned_m = {s.net_capture.position_ned_m.x(), s.net_capture.position_ned_m.y(),
-                             s.net_capture.position_ned_m.z()};
-    ns.last_capture_height_m = s.net_capture.height_agl_m;
-    ns.last_capture_yaw_deg = s.net_capture.yaw_rad * kRadToDeg;
-    ns.last_capture_valid = s.net_capture.valid;
-    if (why == autonomy::Reason::kNone) {
-      ns.accepted.bump();
-    } else {
-      ns.rejected.bump();
-    }
-    const autonomy::GuidanceCounters& gc = s.guidance.counters();
-    static_assert(std::tuple_size_v<decltype(ns.rejected_by_reason)> == autonomy::kReasonCount);
-    for (std::size_t i = 0; i < autonomy::kReasonCount; ++i) {
-      ns.rejected_by_reason[i] = gc.rejected[i].value;
-    }
-    return true;
+    const autonomy::VehicleState now_state =
+        vehicle_state(stages::local_position_of(latest<topics::VehicleLocalPosition>(s.hub)),
+                      yaw_of(stages::quat_of(latest<topics::VehicleAttitude>(s.hub).q)));
+    topics::NetworkOutput out;
+    bool inferred = false;
+    const bool done = s.network.slice(t.now_us, dev, wanted, now_state, out, &inferred);
+    if (inferred) s.hub.publish(out);
+    return done;
   }
 };
 
@@ -645,7 +454,7 @@ void apply_params(Internals& s) {
   alt.climb_rate_max = s.climb_max;
   alt.descent_rate_max = s.climb_max > s.land_speed ? s.climb_max : s.land_speed;
   alt.hover_thrust = s.hover_thr;
-  ok = ok && static_cast<bool>(s.alt_ctl.configure(alt));
+  ok = ok && static_cast<bool>(s.position.configure_altitude(alt));
 
   control::PositionControllerConfig pc;
   pc.kp_xy = ps.get_float(h.pos_p);
@@ -653,7 +462,7 @@ void apply_params(Internals& s) {
   pc.speed_max_xy = s.vel_max;
   pc.speed_max_up = s.climb_max;
   pc.speed_max_down = alt.descent_rate_max;
-  ok = ok && static_cast<bool>(s.pos_ctl.configure(pc));
+  ok = ok && static_cast<bool>(s.position.configure_position(pc));
   control::VelocityControllerConfig vc;
   vc.kp_xy = ps.get_float(h.vel_p);
   vc.ki_xy = ps.get_float(h.vel_i);
@@ -661,7 +470,8 @@ void apply_params(Internals& s) {
   vc.ki_z = alt.ki_vel;
   vc.hover_thrust = s.hover_thr;
   vc.tilt_max_rad = ps.get_float(h.tilt_max_auto) * kDegToRad;
-  ok = ok && static_cast<bool>(s.pos_ctl.configure_velocity(vc));
+  ok = ok && static_cast<bool>(s.position.configure_velocity(vc));
+  s.position.set_limits(stages::PositionLimits{s.thr_deadband, s.climb_max, s.vel_max, s.land_speed});
 
   vehicle::Config vcfg = s.core.vehicle_.config();
   vcfg.max_arm_tilt_deg = ps.get_float(h.arm_max_tilt);
@@ -676,7 +486,7 @@ void apply_params(Internals& s) {
   const uint32_t cal_samples =
       static_cast<uint32_t>(static_cast<uint64_t>(ps.get_int(h.gyro_cal_ms)) * loop / 1000u);
   s.imu_filter.configure(stages::ImuFilterConfig{cal_samples});
-  autonomy::GuidanceConfig gc = s.guidance.config();
+  autonomy::GuidanceConfig gc = s.network.config();
   gc.speed_max_m_s = ps.get_float(h.auto_speed);
   gc.yaw_rate_max_rad_s = ps.get_float(h.auto_yaw_rate) * kDegToRad;
   gc.step_period_s = autonomy::kDefaultStepPeriodS / ps.get_float(h.auto_pace);
@@ -690,7 +500,7 @@ void apply_params(Internals& s) {
                                                    : autonomy::YawSource::kBearing;
   gc.fence_radius_m = ps.get_float(h.auto_fence);
   // An empty band (floor at or above the ceiling) is refused: params invalid, pre-arm says so.
-  ok = ok && static_cast<bool>(s.guidance.configure(gc));
+  ok = ok && static_cast<bool>(s.network.configure(gc));
 
   s.params_valid = ok;
 }
@@ -803,7 +613,7 @@ Status<InitError> FlightCore::init() {
   if (!resolve_handles(*in_)) return unexpected(InitError::kParams);
 
   Internals& s = *in_;
-  network_.present = devices_.camera != nullptr && devices_.network != nullptr;
+  s.network.set_present(devices_.camera != nullptr && devices_.network != nullptr);
   const std::array<scheduler::TaskDef, 9> tasks{
       scheduler::chain_task("imu", kBudgetImuUs, &Tasks::imu, &s),
       scheduler::chain_task("rate", kBudgetRateUs, &Tasks::rate, &s),
@@ -834,6 +644,8 @@ Status<InitError> FlightCore::init() {
 const params::LoadReport& FlightCore::load_report() const { return load_report_; }
 
 const topics::Hub& FlightCore::topics() const { return in_->hub; }
+
+const NetworkStatus& FlightCore::network_status() const { return in_->network.status(); }
 
 void FlightCore::publish_vehicle_status(uint64_t now_us) {
   const vehicle::Outputs& o = vehicle_.outputs();

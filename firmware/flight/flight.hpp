@@ -23,6 +23,7 @@
 #include "firmware/hal/hal.hpp"
 #include "firmware/params/params.hpp"
 #include "firmware/scheduler/scheduler.hpp"
+#include "firmware/stages/network/network.hpp"
 #include "firmware/topics/topics.hpp"
 #include "firmware/vehicle/vehicle.hpp"
 
@@ -135,39 +136,7 @@ struct SensorCounters {
   SaturatingCounter motor_writes;
 };
 
-// The network slot and the autonomy guidance (the `network` command prints these).
-struct NetworkStatus {
-  bool present = false;                    // camera and engine both given
-  SaturatingCounter frames;                // frames grabbed (jobs started)
-  SaturatingCounter inferences;            // jobs finished, outputs handed to the guidance
-  SaturatingCounter accepted;              // outputs the guidance accepted
-  SaturatingCounter rejected;              // outputs the guidance rejected (any reason)
-  std::array<uint32_t, 8> rejected_by_reason{};   // indexed by autonomy::Reason
-  SaturatingCounter no_frame, camera_faults, engine_errors, aborted;
-  uint32_t last_job_slices = 0;
-  uint64_t last_frame_us = 0;
-  std::array<float, 7> last_outputs{};     // x, y, z, qw, qx, qy, qz
-  // The last job's verdict and the estimate it was captured with (boards log one row per job).
-  uint8_t last_result = 1;                 // autonomy::Reason (0 accepted, 1 none yet)
-  const char* last_result_text = "no network output yet";
-  std::array<float, 3> last_capture_ned_m{};
-  float last_capture_height_m = 0.0f;
-  float last_capture_yaw_deg = 0.0f;
-  bool last_capture_valid = false;
-  // Autonomous-mode setpoint state (refreshed by the position task in autonomous mode).
-  bool holding = true;
-  const char* hold_reason = "no network output yet";
-  const char* band = "none";               // "floor"/"ceiling" when the band limited height
-  bool speed_limited = false;
-  std::array<float, 3> velocity_sp_ned_m_s{};
-  float height_sp_m = 0.0f;
-  float yaw_sp_deg = 0.0f;
-  float yaw_rate_sp_deg_s = 0.0f;          // the network's turn rate (feed-forward)
-  bool yaw_rate_limited = false;           // auto_yaw_rate cut that turn
-  const char* fence = "none";              // geofence: "limited" / "turning" (autonomy::FenceAction)
-  float home_distance_m = 0.0f;
-  uint32_t fence_turns = 0;                // turns back from the geofence started
-};
+using stages::NetworkStatus;
 
 // Implementation detail: the controllers, estimator and CLI live behind this (defined in
 // flight.cpp) so the public header stays free of their templates.
@@ -213,7 +182,7 @@ class FlightCore {
   const topics::Hub& topics() const;
   const Telemetry& telemetry() const { return telemetry_; }
   const SensorCounters& sensor_counters() const { return counters_; }
-  const NetworkStatus& network_status() const { return network_; }
+  const NetworkStatus& network_status() const;
   vehicle::Vehicle& vehicle() { return vehicle_; }
   const vehicle::Vehicle& vehicle() const { return vehicle_; }
   scheduler::Scheduler& scheduler() { return scheduler_; }
@@ -234,7 +203,6 @@ class FlightCore {
   vehicle::Vehicle vehicle_;
   Telemetry telemetry_{};
   SensorCounters counters_{};
-  NetworkStatus network_{};
   params::LoadReport load_report_{};
   Internals* in_ = nullptr;   // points into storage_ (placement-constructed, never heap)
   alignas(kInternalsAlign) std::array<std::byte, kInternalsBytes> storage_{};

@@ -1,5 +1,5 @@
-// flight internals (private to firmware/flight): the algorithms FlightCore owns and the
-// per-tick state that flows between its tasks. Not a public header.
+// flight internals (private to firmware/flight): the stages FlightCore owns, the topics they
+// meet on, and the parameter plumbing. Not a public header.
 #pragma once
 
 #include <array>
@@ -15,6 +15,8 @@
 #include "firmware/stages/attitude/attitude.hpp"
 #include "firmware/stages/imu_filter/imu_filter.hpp"
 #include "firmware/stages/mode_manager/mode_manager.hpp"
+#include "firmware/stages/network/network.hpp"
+#include "firmware/stages/position/position.hpp"
 #include "firmware/stages/mixer/mixer.hpp"
 #include "firmware/stages/rate/rate.hpp"
 #include "firmware/topics/topics.hpp"
@@ -97,12 +99,7 @@ inline constexpr uint32_t kCliRateHz = 50;
 inline constexpr uint32_t kNetworkRateHz = kNetworkSlotHz;
 using stages::kDegToRad;
 using stages::kRadToDeg;
-inline constexpr float kYawSetpointLeadMaxRad = stages::ModeManager::kYawSetpointLeadMaxRad;
-inline constexpr float kHeightSetpointLeadMaxM = 1.0f;
-// IMU-loss descent: the collective that hovered (learned while flying) is the base; with a
-// fresh rangefinder the descent rate is held at land_speed by a P loop on the range rate.
-inline constexpr float kHoverLearnRate = 0.01f;          // per 100 Hz update (tau ~1 s)
-inline constexpr float kHoverLearnMaxClimb = 0.2f;       // m/s: only learn near a steady hover
+// A rangefinder return younger than this still drives the IMU-loss descent and land detector.
 inline constexpr uint64_t kRangeFreshUs = 250'000;
 
 // Handles into the parameter store, resolved once at init.
@@ -187,57 +184,31 @@ struct Internals {
 
   topics::Hub hub;
 
-  // Stages.
+  // Stages, in data-path order (each header states its topics in and out).
   stages::ImuFilter imu_filter;
   stages::Estimator estimator;
-  stages::RateStage rate;
-  stages::MixerStage mixer;
   stages::ModeManager mode;
   stages::AttitudeStage attitude;
+  stages::RateStage rate;
+  stages::MixerStage mixer;
+  stages::PositionStage position;
+  stages::NetworkStage network;
+
+  // Subscriptions that need news, not just the latest message.
+  topics::Subscription<topics::SensorCombined> sensor_sub{hub.get<topics::SensorCombined>()};
   topics::Subscription<topics::VehicleTorqueSetpoint> torque_sub{hub.get<topics::VehicleTorqueSetpoint>()};
   topics::Subscription<topics::OuterLoopSetpoint> outer_sub{hub.get<topics::OuterLoopSetpoint>()};
-  topics::Subscription<topics::HoldCapture> capture_sub_outer{hub.get<topics::HoldCapture>()};
-  topics::Subscription<topics::HoldCapture> capture_sub_guidance{hub.get<topics::HoldCapture>()};
-  control::AltitudeController alt_ctl;
-  control::PositionController pos_ctl;
+  topics::Subscription<topics::HoldCapture> capture_sub_position{hub.get<topics::HoldCapture>()};
+  topics::Subscription<topics::HoldCapture> capture_sub_network{hub.get<topics::HoldCapture>()};
 
   // Cached parameter values (re-read when the store's generation moves).
   float rate_max_rp = 0, rate_max_yaw = 0, rate_expo = 0, angle_max = 0, climb_max = 0,
         vel_max = 0, thr_deadband = 0, hover_thr = 0.5f, motor_idle = 0, land_speed = 0,
         fs_descend = 0;
 
-  // IMU path (chain).
-  bool imu_new = false;
-  uint32_t imu_dt_us = 0;
-  Vec3<float> gyro = Vec3<float>::Zero();        // calibrated
-
-  // The outer loop (position task): its setpoint for the mode manager and its hold targets.
-  float outer_collective = 0.0f;
-  Quat<float> outer_att_sp = Quat<float>::Identity();
-  float outer_yaw_rate_ff = 0.0f;        // rad/s (the network's turns)
-  bool outer_valid = false;
-  uint32_t outer_reset_count = 0;        // hold_capture messages applied
-  uint32_t outer_arms_seen = 0;
-  float yaw_override = 0.0f;             // autonomy's yaw target this run
-  bool yaw_overridden = false;
-  float height_sp = 0.0f;
-  Vec3<float> pos_sp = Vec3<float>::Zero();
-  uint32_t guidance_arms_seen = 0;
-  uint32_t guidance_modes_seen = 0;
-
-  float hover_learned = 0.0f;   // 0: not learned yet (hover_thr is used)
-
   // Timing of the slower tasks.
   uint64_t last_att_us = 0;
   uint64_t last_pos_us = 0;
-  uint32_t network_jobs = 0;
-
-  // Autonomy: the guidance and the network job in progress.
-  autonomy::Guidance guidance;
-  bool net_active = false;             // a frame is being inferred
-  uint64_t net_frame_us = 0;           // its capture time
-  uint32_t net_slices = 0;
-  autonomy::VehicleState net_capture{};   // the estimate when the frame was captured
 };
 
 }  // namespace canopy::flight

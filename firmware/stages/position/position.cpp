@@ -1,0 +1,138 @@
+#include "firmware/stages/position/position.hpp"
+
+#include <cmath>
+
+#include "firmware/stages/mode_manager/mode_manager.hpp"
+
+namespace canopy::stages {
+
+void PositionStage::apply_capture(const PositionInput& in) {
+  if (!in.capture_new) return;
+  const topics::HoldCapture& hc = in.capture;
+  if (hc.arm_count != arms_seen_) {
+    arms_seen_ = hc.arm_count;   // just armed: start from rest
+    alt_.reset();
+    pos_.reset();
+  }
+  height_sp_ = hc.height;
+  pos_sp_ = math::Vec3<float>(hc.x, hc.y, hc.z);
+  valid_ = false;
+  reset_count_ = in.capture_generation;
+}
+
+topics::OuterLoopSetpoint PositionStage::update(const PositionInput& in) {
+  apply_capture(in);
+  yaw_overridden_ = false;
+  hover_updated_ = false;
+  step(in);
+  topics::OuterLoopSetpoint o{};
+  o.timestamp = in.now_us;
+  store(att_sp_, o.q_d);
+  o.thrust = collective_;
+  o.yaw_rate_ff = yaw_rate_ff_;
+  o.yaw_override = yaw_override_;
+  o.reset_count = reset_count_;
+  o.valid = valid_;
+  o.yaw_overridden = yaw_overridden_;
+  return o;
+}
+
+void PositionStage::step(const PositionInput& in) {
+  const vehicle::Outputs& v = in.vehicle;
+  const LocalPosition& pe = in.position;
+  const math::Quat<float>& q = in.q;
+  const uint32_t dt_us = in.dt_us;
+  const float dt = static_cast<float>(dt_us) * 1e-6f;
+  if (v.state == vehicle::ArmState::kFlying && v.action == vehicle::FailsafeAction::kNone &&
+      pe.z_valid && std::fabs(pe.velocity_ned_m_s.z()) < kHoverLearnMaxClimb) {
+    const float hover_now = in.collective * math::constrain(cos_tilt_of(q), 0.5f, 1.0f);
+    hover_learned_ = hover_learned_ > 0.0f
+                         ? hover_learned_ + kHoverLearnRate * (hover_now - hover_learned_)
+                         : hover_now;
+    hover_updated_ = true;
+  }
+  const bool landed = v.state != vehicle::ArmState::kFlying;
+  alt_.set_landed(landed);
+  yaw_rate_ff_ = 0.0f;   // only autonomous() turns with a feed-forward
+  pos_.set_landed(landed);
+  if (!v.armed() || v.action == vehicle::FailsafeAction::kLevelDescend) {
+    valid_ = false;
+    return;
+  }
+  const hal::PilotSticks& p = in.sticks;
+  const bool pilot = v.action == vehicle::FailsafeAction::kNone;
+  const float climb_rate = -pe.velocity_ned_m_s.z();
+
+  if (v.action == vehicle::FailsafeAction::kLand) {
+    if (!pe.z_valid) {
+      valid_ = false;
+      return;
+    }
+    // Controlled descent at the landing speed.
+    height_sp_ = pe.height_agl_m;
+    collective_ = alt_.update(height_sp_, pe.height_agl_m, climb_rate, cos_tilt_of(q), dt_us,
+                              -lim_.land_speed);
+    valid_ = true;
+    return;
+  }
+  if (!pilot) return;
+
+  const float climb_cmd = apply_deadband((p.throttle - 0.5f) * 2.0f, lim_.thr_deadband) * lim_.climb_max;
+  if (v.mode == vehicle::Mode::kAltitudeHold && pe.z_valid) {
+    height_sp_ = math::constrain(height_sp_ + climb_cmd * dt, pe.height_agl_m - kHeightSetpointLeadMaxM,
+                                 pe.height_agl_m + kHeightSetpointLeadMaxM);
+    if (height_sp_ < 0.0f) height_sp_ = 0.0f;
+    collective_ = alt_.update(height_sp_, pe.height_agl_m, climb_rate, cos_tilt_of(q), dt_us, climb_cmd);
+    valid_ = true;
+    return;
+  }
+  if (v.mode == vehicle::Mode::kAutonomous && pe.xy_valid) {
+    CANOPY_ASSERT(in.guidance != nullptr);   // wants_guidance() held
+    autonomous(in, *in.guidance);
+    return;
+  }
+  const bool hold = v.mode == vehicle::Mode::kPositionHold;
+  if (hold && pe.xy_valid) {
+    // Sticks: forward = -pitch (stick forward is nose down), right = roll; in the heading frame.
+    const float fwd = -apply_deadband(p.pitch, lim_.thr_deadband) * lim_.vel_max;
+    const float right = apply_deadband(p.roll, lim_.thr_deadband) * lim_.vel_max;
+    const float yaw = yaw_of(q);
+    const float cy = std::cos(yaw), sy = std::sin(yaw);
+    const math::Vec3<float> vel_ff(cy * fwd - sy * right, sy * fwd + cy * right, -climb_cmd);
+    const math::Vec3<float>& pos = pe.position_ned_m;
+    for (int i = 0; i < 2; ++i) {
+      // Moving: the target follows the vehicle; released: it stays where the vehicle was.
+      if (vel_ff[i] != 0.0f) pos_sp_[i] = pos[i];
+    }
+    pos_sp_.z() = math::constrain(pos_sp_.z() + vel_ff.z() * dt, pos.z() - kHeightSetpointLeadMaxM,
+                                  pos.z() + kHeightSetpointLeadMaxM);
+    const control::AttitudeSetpoint sp =
+        pos_.update(pos_sp_, pos, pe.velocity_ned_m_s, in.yaw_sp, dt_us, vel_ff);
+    att_sp_ = sp.q;
+    collective_ = sp.thrust;
+    valid_ = true;
+    return;
+  }
+  valid_ = false;
+}
+
+// Autonomous mode: the guidance setpoint (network waypoint, or hold with a reason) through the
+// position controller. The yaw target is led like a stick yaw (kYawSetpointLeadMaxRad) and
+// handed to the mode manager, which integrates on from it.
+void PositionStage::autonomous(const PositionInput& in, const autonomy::Setpoint& sp) {
+  const LocalPosition& pe = in.position;
+  const float yaw = yaw_of(in.q);
+  const float lead = math::constrain(math::wrap_pi(sp.yaw_rad - yaw), -kYawSetpointLeadMaxRad,
+                                     kYawSetpointLeadMaxRad);
+  yaw_override_ = math::wrap_pi(yaw + lead);
+  yaw_overridden_ = true;
+  yaw_rate_ff_ = sp.yaw_rate_rad_s;
+  pos_sp_ = sp.position_ned_m;
+  const control::AttitudeSetpoint a = pos_.update(pos_sp_, pe.position_ned_m, pe.velocity_ned_m_s,
+                                                  yaw_override_, in.dt_us, sp.velocity_ned_m_s);
+  att_sp_ = a.q;
+  collective_ = a.thrust;
+  valid_ = true;
+}
+
+}  // namespace canopy::stages
