@@ -62,11 +62,65 @@ vehicle::Mode to_vehicle_mode(hal::ModeSwitch m) {
 
 }  // namespace
 
-// Applies parameter values to every algorithm; called at init and when the store changes.
-void apply_params(Internals& s);
 bool register_cli(FlightCore& core, Internals& s);
 
 struct Tasks {
+  // Reads every stage's parameters into its settings; at init and whenever the store changes.
+  // params_valid (pre-arm "params_invalid") is false when a stage refused its settings (a
+  // filter cutoff at or above Nyquist, an empty height band, a loop rate the scheduler cannot
+  // run); that stage keeps its previous configuration.
+  static void configure(Internals& s) {
+    FlightCore& c = s.core;
+    const params::ParamStore& ps = c.params_;
+    s.param_generation = ps.generation();
+    CoreParams core;
+    stages::ModeManagerParams mode;
+    stages::PositionParams position;
+    stages::MixerParams mixer;
+    stages::RateParams rate;
+    vehicle::VehicleParams veh;
+    stages::ImuFilterParams imu;
+    stages::AttitudeParams att;
+    stages::EstimatorParams est;
+    stages::NetworkParams net;
+    params::read(ps, kCoreParams, core);
+    params::read(ps, stages::kModeManagerParams, mode);
+    params::read(ps, stages::kPositionParams, position);
+    params::read(ps, stages::kMixerParams, mixer);
+    params::read(ps, stages::kRateParams, rate);
+    params::read(ps, vehicle::kVehicleParams, veh);
+    params::read(ps, stages::kImuFilterParams, imu);
+    params::read(ps, stages::kAttitudeParams, att);
+    params::read(ps, stages::kEstimatorParams, est);
+    params::read(ps, stages::kNetworkParams, net);
+
+    bool ok = true;
+    const auto loop = static_cast<uint32_t>(core.loop_rate);
+    if (c.scheduler_.task_count() > 0 && c.scheduler_.loop_rate_hz() != loop) {
+      ok = static_cast<bool>(c.scheduler_.set_loop_rate_hz(loop)) && ok;
+    }
+    s.imu_filter.configure(imu, loop);
+    s.estimator.configure(est);
+    s.mode.configure(mode, position.hover_thr, rate.fs_descend);
+    ok = static_cast<bool>(s.attitude.configure(att, mode.rate_max_yaw_dps)) && ok;
+    ok = static_cast<bool>(s.rate.configure(rate, loop, position.hover_thr)) && ok;
+    s.mixer.configure(mixer);
+    ok = static_cast<bool>(s.position.configure(position)) && ok;
+    ok = static_cast<bool>(s.network.configure(net)) && ok;
+    c.vehicle_.set_config(vehicle::with_params(c.vehicle_.config(), veh));
+    s.params_valid = ok;
+  }
+
+  // Registers every table (the order `get` lists them in).
+  static bool register_params(params::ParamStore& ps) {
+    return ps.add_group(kCoreParams.defs) && ps.add_group(stages::kModeManagerParams.defs) &&
+           ps.add_group(stages::kPositionParams.defs) && ps.add_group(stages::kMixerParams.defs) &&
+           ps.add_group(stages::kRateParams.defs) && ps.add_group(vehicle::kVehicleParams.defs) &&
+           ps.add_group(stages::kImuFilterParams.defs) &&
+           ps.add_group(stages::kAttitudeParams.defs) &&
+           ps.add_group(stages::kEstimatorParams.defs) && ps.add_group(stages::kNetworkParams.defs);
+  }
+
   // Chain 1: IMU read, gyro calibration, attitude fusion, position prediction.
   static void imu(void* ctx, const scheduler::TaskTick& t) {
     Internals& s = *static_cast<Internals*>(ctx);
@@ -228,7 +282,7 @@ struct Tasks {
   static void position(void* ctx, const scheduler::TaskTick& t) {
     Internals& s = *static_cast<Internals*>(ctx);
     FlightCore& c = s.core;
-    if (c.params_.generation() != s.param_generation) apply_params(s);
+    if (c.params_.generation() != s.param_generation) configure(s);
     const uint32_t dt_us = s.last_pos_us == 0 ? kUsPerSec / kPositionRateHz
                                               : clamp_dt(t.now_us - s.last_pos_us);
     s.last_pos_us = t.now_us;
@@ -380,202 +434,6 @@ struct Tasks {
   }
 };
 
-void apply_params(Internals& s) {
-  params::ParamStore& ps = s.core.params_;
-  const ParamHandles& h = s.h;
-  s.param_generation = ps.generation();
-  s.rate_max_rp = ps.get_float(h.rate_max_rp);
-  s.rate_max_yaw = ps.get_float(h.rate_max_yaw);
-  s.rate_expo = ps.get_float(h.rate_expo);
-  s.angle_max = ps.get_float(h.angle_max);
-  s.climb_max = ps.get_float(h.climb_max);
-  s.vel_max = ps.get_float(h.vel_max);
-  s.thr_deadband = ps.get_float(h.thr_deadband);
-  s.hover_thr = ps.get_float(h.hover_thr);
-  s.motor_idle = ps.get_float(h.motor_idle);
-  s.land_speed = ps.get_float(h.land_speed);
-  s.fs_descend = ps.get_float(h.fs_descend);
-
-  bool ok = true;
-  const uint32_t loop = static_cast<uint32_t>(ps.get_int(h.loop_rate));
-  if (s.core.scheduler_.task_count() > 0 && s.core.scheduler_.loop_rate_hz() != loop) {
-    ok = ok && static_cast<bool>(s.core.scheduler_.set_loop_rate_hz(loop));
-  }
-
-  control::RateControllerConfig rc;
-  for (std::size_t i = 0; i < 3; ++i) {
-    rc.kp[i] = ps.get_float(h.rate_p[i]);
-    rc.ki[i] = ps.get_float(h.rate_i[i]);
-    rc.kd[i] = i < 2 ? ps.get_float(h.rate_d[i]) : 0.0f;
-    rc.integrator_limit[i] = ps.get_float(h.rate_i_limit);
-  }
-  rc.sample_rate_hz = static_cast<float>(loop);
-  rc.gyro_lpf_hz = ps.get_float(h.gyro_lpf_hz);
-  rc.dterm_lpf_hz = ps.get_float(h.dterm_lpf_hz);
-  // A cutoff at or above Nyquist of the loop rate is refused by the controller: the previous
-  // configuration stays and params are reported invalid (pre-arm check "params_invalid").
-  ok = ok && static_cast<bool>(s.rate.configure(rc));
-  s.rate.set_descent(s.hover_thr, s.fs_descend);
-
-  control::AttitudeControllerConfig ac;
-  const float rp = ps.get_float(h.att_p_rp);
-  const float lim = ps.get_float(h.att_rate_max) * kDegToRad;
-  ac.kp[0] = rp;
-  ac.kp[1] = rp;
-  ac.kp[2] = ps.get_float(h.att_p_yaw);
-  ac.rate_limit[0] = lim;
-  ac.rate_limit[1] = lim;
-  ac.rate_limit[2] = s.rate_max_yaw * kDegToRad;
-  ok = ok && static_cast<bool>(s.attitude.configure(ac));
-  stages::ModeManagerConfig mmc;
-  mmc.rate_max_rp_dps = s.rate_max_rp;
-  mmc.rate_max_yaw_dps = s.rate_max_yaw;
-  mmc.rate_expo = s.rate_expo;
-  mmc.angle_max_deg = s.angle_max;
-  mmc.hover_thr = s.hover_thr;
-  mmc.fs_descend = s.fs_descend;
-  s.mode.configure(mmc);
-
-  stages::MixerStageConfig mc;
-  mc.airmode = ps.get_int(h.airmode) != 0;
-  mc.motor_idle = s.motor_idle;
-  s.mixer.configure(mc);
-
-  stages::EstimatorConfig ec;
-  ec.ahrs_kp = ps.get_float(h.ahrs_kp);
-  ec.ahrs_ki = ps.get_float(h.ahrs_ki);
-  ec.acc_comp = ps.get_int(h.ahrs_acc_comp) != 0;
-  s.estimator.configure(ec);
-
-  control::AltitudeControllerConfig alt;
-  alt.kp_pos = ps.get_float(h.alt_p);
-  alt.kp_vel = ps.get_float(h.alt_vel_p);
-  alt.ki_vel = ps.get_float(h.alt_vel_i);
-  alt.climb_rate_max = s.climb_max;
-  alt.descent_rate_max = s.climb_max > s.land_speed ? s.climb_max : s.land_speed;
-  alt.hover_thrust = s.hover_thr;
-  ok = ok && static_cast<bool>(s.position.configure_altitude(alt));
-
-  control::PositionControllerConfig pc;
-  pc.kp_xy = ps.get_float(h.pos_p);
-  pc.kp_z = alt.kp_pos;
-  pc.speed_max_xy = s.vel_max;
-  pc.speed_max_up = s.climb_max;
-  pc.speed_max_down = alt.descent_rate_max;
-  ok = ok && static_cast<bool>(s.position.configure_position(pc));
-  control::VelocityControllerConfig vc;
-  vc.kp_xy = ps.get_float(h.vel_p);
-  vc.ki_xy = ps.get_float(h.vel_i);
-  vc.kp_z = alt.kp_vel;
-  vc.ki_z = alt.ki_vel;
-  vc.hover_thrust = s.hover_thr;
-  vc.tilt_max_rad = ps.get_float(h.tilt_max_auto) * kDegToRad;
-  ok = ok && static_cast<bool>(s.position.configure_velocity(vc));
-  s.position.set_limits(stages::PositionLimits{s.thr_deadband, s.climb_max, s.vel_max, s.land_speed});
-
-  vehicle::Config vcfg = s.core.vehicle_.config();
-  vcfg.max_arm_tilt_deg = ps.get_float(h.arm_max_tilt);
-  vcfg.arm_throttle_max = ps.get_float(h.arm_thr_max);
-  vcfg.auto_disarm_ms = static_cast<uint32_t>(ps.get_int(h.auto_disarm_ms));
-  vcfg.trigger_ms[static_cast<std::size_t>(vehicle::Failsafe::kSensorTimeout)] =
-      static_cast<uint32_t>(ps.get_int(h.imu_timeout_ms));
-  vcfg.trigger_ms[static_cast<std::size_t>(vehicle::Failsafe::kPilotLinkLoss)] =
-      static_cast<uint32_t>(ps.get_int(h.rc_timeout_ms));
-  s.core.vehicle_.set_config(vcfg);
-
-  const uint32_t cal_samples =
-      static_cast<uint32_t>(static_cast<uint64_t>(ps.get_int(h.gyro_cal_ms)) * loop / 1000u);
-  s.imu_filter.configure(stages::ImuFilterConfig{cal_samples});
-  autonomy::GuidanceConfig gc = s.network.config();
-  gc.speed_max_m_s = ps.get_float(h.auto_speed);
-  gc.yaw_rate_max_rad_s = ps.get_float(h.auto_yaw_rate) * kDegToRad;
-  gc.step_period_s = autonomy::kDefaultStepPeriodS / ps.get_float(h.auto_pace);
-  gc.height_min_m = ps.get_float(h.auto_h_min);
-  gc.height_max_m = ps.get_float(h.auto_h_max);
-  gc.waypoint_max_m = ps.get_float(h.auto_wp_max);
-  gc.max_age_us = static_cast<uint64_t>(ps.get_int(h.auto_max_age_ms)) * 1000u;
-  gc.frame = ps.get_int(h.auto_wp_frame) == 0 ? autonomy::WaypointFrame::kWorldNed
-                                               : autonomy::WaypointFrame::kHeading;
-  gc.yaw_source = ps.get_int(h.auto_yaw_src) == 0 ? autonomy::YawSource::kQuaternion
-                                                   : autonomy::YawSource::kBearing;
-  gc.fence_radius_m = ps.get_float(h.auto_fence);
-  // An empty band (floor at or above the ceiling) is refused: params invalid, pre-arm says so.
-  ok = ok && static_cast<bool>(s.network.configure(gc));
-
-  s.params_valid = ok;
-}
-
-namespace {
-bool resolve(const params::ParamStore& ps, const char* name, params::Type type, params::Handle& out) {
-  const auto r = ps.handle(name, type);
-  if (!r) return false;
-  out = *r;
-  return true;
-}
-}  // namespace
-
-bool resolve_handles(Internals& s) {
-  using params::Type;
-  const params::ParamStore& ps = s.core.params_;
-  ParamHandles& h = s.h;
-  bool ok = true;
-  ok &= resolve(ps, "rate_max_rp", Type::kFloat, h.rate_max_rp);
-  ok &= resolve(ps, "rate_max_yaw", Type::kFloat, h.rate_max_yaw);
-  ok &= resolve(ps, "rate_expo", Type::kFloat, h.rate_expo);
-  ok &= resolve(ps, "angle_max", Type::kFloat, h.angle_max);
-  ok &= resolve(ps, "climb_max", Type::kFloat, h.climb_max);
-  ok &= resolve(ps, "vel_max", Type::kFloat, h.vel_max);
-  ok &= resolve(ps, "thr_deadband", Type::kFloat, h.thr_deadband);
-  ok &= resolve(ps, "hover_thr", Type::kFloat, h.hover_thr);
-  ok &= resolve(ps, "motor_idle", Type::kFloat, h.motor_idle);
-  ok &= resolve(ps, "land_speed", Type::kFloat, h.land_speed);
-  ok &= resolve(ps, "fs_descend", Type::kFloat, h.fs_descend);
-  ok &= resolve(ps, "imu_timeout_ms", Type::kInt32, h.imu_timeout_ms);
-  ok &= resolve(ps, "rc_timeout_ms", Type::kInt32, h.rc_timeout_ms);
-  ok &= resolve(ps, "arm_max_tilt", Type::kFloat, h.arm_max_tilt);
-  ok &= resolve(ps, "arm_thr_max", Type::kFloat, h.arm_thr_max);
-  ok &= resolve(ps, "auto_disarm_ms", Type::kInt32, h.auto_disarm_ms);
-  ok &= resolve(ps, "gyro_cal_ms", Type::kInt32, h.gyro_cal_ms);
-  ok &= resolve(ps, "loop_rate", Type::kInt32, h.loop_rate);
-  ok &= resolve(ps, "rate_roll_p", Type::kFloat, h.rate_p[0]);
-  ok &= resolve(ps, "rate_roll_i", Type::kFloat, h.rate_i[0]);
-  ok &= resolve(ps, "rate_roll_d", Type::kFloat, h.rate_d[0]);
-  ok &= resolve(ps, "rate_pitch_p", Type::kFloat, h.rate_p[1]);
-  ok &= resolve(ps, "rate_pitch_i", Type::kFloat, h.rate_i[1]);
-  ok &= resolve(ps, "rate_pitch_d", Type::kFloat, h.rate_d[1]);
-  ok &= resolve(ps, "rate_yaw_p", Type::kFloat, h.rate_p[2]);
-  ok &= resolve(ps, "rate_yaw_i", Type::kFloat, h.rate_i[2]);
-  h.rate_d[2] = h.rate_d[1];
-  ok &= resolve(ps, "rate_i_limit", Type::kFloat, h.rate_i_limit);
-  ok &= resolve(ps, "gyro_lpf_hz", Type::kFloat, h.gyro_lpf_hz);
-  ok &= resolve(ps, "dterm_lpf_hz", Type::kFloat, h.dterm_lpf_hz);
-  ok &= resolve(ps, "att_p_rp", Type::kFloat, h.att_p_rp);
-  ok &= resolve(ps, "att_p_yaw", Type::kFloat, h.att_p_yaw);
-  ok &= resolve(ps, "att_rate_max", Type::kFloat, h.att_rate_max);
-  ok &= resolve(ps, "airmode", Type::kBool, h.airmode);
-  ok &= resolve(ps, "ahrs_kp", Type::kFloat, h.ahrs_kp);
-  ok &= resolve(ps, "ahrs_ki", Type::kFloat, h.ahrs_ki);
-  ok &= resolve(ps, "ahrs_acc_comp", Type::kBool, h.ahrs_acc_comp);
-  ok &= resolve(ps, "alt_p", Type::kFloat, h.alt_p);
-  ok &= resolve(ps, "alt_vel_p", Type::kFloat, h.alt_vel_p);
-  ok &= resolve(ps, "alt_vel_i", Type::kFloat, h.alt_vel_i);
-  ok &= resolve(ps, "pos_p", Type::kFloat, h.pos_p);
-  ok &= resolve(ps, "vel_p", Type::kFloat, h.vel_p);
-  ok &= resolve(ps, "vel_i", Type::kFloat, h.vel_i);
-  ok &= resolve(ps, "tilt_max_auto", Type::kFloat, h.tilt_max_auto);
-  ok &= resolve(ps, "auto_speed", Type::kFloat, h.auto_speed);
-  ok &= resolve(ps, "auto_yaw_rate", Type::kFloat, h.auto_yaw_rate);
-  ok &= resolve(ps, "auto_pace", Type::kFloat, h.auto_pace);
-  ok &= resolve(ps, "auto_h_min", Type::kFloat, h.auto_h_min);
-  ok &= resolve(ps, "auto_h_max", Type::kFloat, h.auto_h_max);
-  ok &= resolve(ps, "auto_wp_max", Type::kFloat, h.auto_wp_max);
-  ok &= resolve(ps, "auto_max_age_ms", Type::kInt32, h.auto_max_age_ms);
-  ok &= resolve(ps, "auto_wp_frame", Type::kEnum, h.auto_wp_frame);
-  ok &= resolve(ps, "auto_yaw_src", Type::kEnum, h.auto_yaw_src);
-  ok &= resolve(ps, "auto_fence", Type::kFloat, h.auto_fence);
-  return ok;
-}
-
 // ---- FlightCore ----------------------------------------------------------------------------
 namespace {
 // Stands in when a board passes no clock; init() then refuses with kMissingDevice.
@@ -602,15 +460,12 @@ Status<InitError> FlightCore::init() {
   if (devices_.clock == nullptr || devices_.imu == nullptr || devices_.esc == nullptr) {
     return unexpected(InitError::kMissingDevice);
   }
-  if (!params_.add_group(kFlightParams)) return unexpected(InitError::kParams);
-  if (!params_.add_group(kControlParams)) return unexpected(InitError::kParams);
-  if (!params_.add_group(kAutonomyParams)) return unexpected(InitError::kParams);
+  if (!Tasks::register_params(params_)) return unexpected(InitError::kParams);
   if (devices_.storage != nullptr) {
     load_report_ = params_.load(*devices_.storage);
   } else {
     load_report_ = params::LoadReport{};
   }
-  if (!resolve_handles(*in_)) return unexpected(InitError::kParams);
 
   Internals& s = *in_;
   s.network.set_present(devices_.camera != nullptr && devices_.network != nullptr);
@@ -629,11 +484,13 @@ Status<InitError> FlightCore::init() {
       scheduler::sliced_task("network", kNetworkRateHz, kPrioNetwork, kBudgetNetworkSliceUs,
                              &Tasks::network, &s),
   };
-  uint32_t loop = static_cast<uint32_t>(params_.get_int(s.h.loop_rate));
+  CoreParams core;
+  params::read(params_, kCoreParams, core);
+  const auto loop = static_cast<uint32_t>(core.loop_rate);
   if (!scheduler_.init(tasks, loop)) return unexpected(InitError::kScheduler);
   scheduler_.set_measurement_clock(devices_.measure_clock);
   scheduler_.set_chain_locked_to_samples(options_.chain_locked_to_imu);
-  apply_params(s);
+  Tasks::configure(s);
   publish_vehicle_status(devices_.clock->now_us());
   Tasks::publish_estimate(s, devices_.clock->now_us());
   if (!register_cli(*this, s)) return unexpected(InitError::kConsole);

@@ -33,29 +33,15 @@ class Int8Engine;
 
 namespace canopy::flight {
 
-// ---- parameters owned by the flight core (controller gains live beside the controllers) ----
-inline constexpr params::ParamDef kFlightParams[] = {
-    params::float_param("rate_max_rp", 360.0f, 30.0f, 1800.0f, "deg/s",
-                        "roll/pitch rate at full stick (rate mode)"),
-    params::float_param("rate_max_yaw", 200.0f, 30.0f, 1800.0f, "deg/s", "yaw rate at full stick"),
-    params::float_param("rate_expo", 0.3f, 0.0f, 1.0f, "", "stick expo (0 linear, 1 cubic)"),
-    params::float_param("angle_max", 30.0f, 5.0f, 70.0f, "deg", "tilt at full stick (angle mode)"),
-    params::float_param("climb_max", 1.0f, 0.1f, 5.0f, "m/s", "climb rate at full stick (alt hold)"),
-    params::float_param("vel_max", 2.0f, 0.1f, 10.0f, "m/s", "speed at full stick (pos hold)"),
-    params::float_param("thr_deadband", 0.1f, 0.0f, 0.4f, "", "alt hold throttle centre deadband"),
-    params::float_param("hover_thr", 0.55f, 0.1f, 0.9f, "", "collective that hovers (start value)"),
-    params::float_param("motor_idle", 0.05f, 0.0f, 0.3f, "", "motor output while armed at zero stick"),
-    params::float_param("land_speed", 0.5f, 0.1f, 3.0f, "m/s", "failsafe landing descent rate"),
-    params::float_param("fs_descend", 0.85f, 0.3f, 1.0f, "", "IMU-loss descent collective / hover"),
-    params::int_param("imu_timeout_ms", 50, 5, 90, "ms", "IMU stale -> level-and-descend failsafe"),
-    params::int_param("rc_timeout_ms", 500, 100, 5000, "ms", "pilot link stale -> land failsafe"),
-    params::float_param("arm_max_tilt", 25.0f, 5.0f, 90.0f, "deg", "pre-arm: maximum tilt"),
-    params::float_param("arm_thr_max", 0.05f, 0.0f, 0.3f, "", "pre-arm: maximum throttle stick"),
-    params::int_param("auto_disarm_ms", 2000, 500, 60000, "ms", "landed this long -> disarm"),
-    params::int_param("gyro_cal_ms", 1000, 100, 10000, "ms", "gyro calibration time at rest"),
-    params::int_param("loop_rate", 1000, 100, 8000, "Hz", "gyro loop (real-time chain) rate"),
+// ---- the one parameter the composition owns (each stage declares its own beside it) ---------
+struct CoreParams {
+  int32_t loop_rate = 1000;
 };
-static_assert(params::check_group(kFlightParams) == params::DefError::kNone);
+inline constexpr auto kCoreParams = params::table<CoreParams>({
+    params::field(&CoreParams::loop_rate, "loop_rate", 1000, 100, 8000, "Hz",
+                  "gyro loop (real-time chain) rate"),
+});
+static_assert(params::check_table(kCoreParams));
 
 // ---- wiring --------------------------------------------------------------------------------
 // What a board hands the core. clock, imu and esc are required; the rest may be null (a
@@ -142,8 +128,6 @@ using stages::NetworkStatus;
 // flight.cpp) so the public header stays free of their templates.
 struct Internals;
 struct Tasks;
-void apply_params(Internals& s);
-bool resolve_handles(Internals& s);
 
 class FlightCore {
  public:
@@ -193,8 +177,6 @@ class FlightCore {
  private:
   friend struct Internals;
   friend struct Tasks;
-  friend void apply_params(Internals& s);
-  friend bool resolve_handles(Internals& s);
   void publish_vehicle_status(uint64_t now_us);
   Devices devices_;
   Options options_;

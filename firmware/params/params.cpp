@@ -185,6 +185,13 @@ uint32_t crc32(std::span<const std::byte> data) { return crc32_final(crc32_updat
 
 // ---- registration / lookup -----------------------------------------------------------------
 
+std::size_t ParamStore::index_of(const ParamDef* def) const {
+  for (std::size_t i = 0; i < count_; ++i) {
+    if (defs_[i] == def) return i;
+  }
+  return count_;
+}
+
 Status<Error> ParamStore::add_group(std::span<const ParamDef> group) {
   last_def_error_ = DefError::kNone;
   failed_name_ = {};

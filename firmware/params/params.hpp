@@ -13,6 +13,15 @@
 // Wiring (app init): store.add_group(rate_params()); ... store.load(storage);
 // Hot path: look a handle up once (handle("rate_roll_p", Type::kFloat)), then get_float(h).
 //
+// Declared once, bound to a settings struct (what the flight stages do): each entry names the
+// member it fills, so the name is written in one place and read(store, table, settings) copies
+// every value without a string lookup:
+//   struct RateParams { float roll_p; };
+//   inline constexpr auto kRateTable = canopy::params::table<RateParams>({
+//     canopy::params::field(&RateParams::roll_p, "rate_roll_p", 0.15f, 0.0f, 2.0f, "", "roll P"),
+//   });
+//   store.add_group(kRateTable.defs);  ...  RateParams p; canopy::params::read(store, kRateTable, p);
+//
 // Storage image (little-endian): 16-byte header {u32 magic 'CNPY', u16 layout version, u16 count,
 // u32 payload bytes, u32 CRC-32 (IEEE, over header bytes 0..11 then the payload)} followed by
 // `count` 24-byte records {char name[16] (NUL padded), u8 type, u8 reserved[3], u32 value}.
@@ -229,6 +238,10 @@ class ParamStore {
   Expected<std::size_t, Error> index_of(std::string_view name) const;
   const ParamDef& def(std::size_t index) const;
 
+  // Index of a registered definition (by identity: the ParamDef add_group was given), no string
+  // compares; size() when it was never registered.
+  std::size_t index_of(const ParamDef* def) const;
+
   // Typed access by name. get/set of the wrong type -> kWrongType; set never clamps.
   Expected<int32_t, Error> get_int(std::string_view name) const;
   Expected<float, Error> get_float(std::string_view name) const;
@@ -284,5 +297,92 @@ class ParamStore {
   DefError last_def_error_ = DefError::kNone;
   std::string_view failed_name_{};
 };
+
+// ---- declared once, bound to a settings struct -----------------------------------------------
+// A parameter and the member of S it fills (exactly one member pointer is set, of the type
+// that matches def.type: float, int32_t for int32 and enum (index), bool for bool).
+template <class S>
+struct Field {
+  ParamDef def;
+  float S::*f = nullptr;
+  int32_t S::*i = nullptr;
+  bool S::*b = nullptr;
+};
+
+template <class S>
+constexpr Field<S> field(float S::*m, const char* name, float def, float min, float max,
+                         const char* units, const char* description) {
+  return Field<S>{float_param(name, def, min, max, units, description), m, nullptr, nullptr};
+}
+template <class S>
+constexpr Field<S> field(int32_t S::*m, const char* name, int32_t def, int32_t min, int32_t max,
+                         const char* units, const char* description) {
+  return Field<S>{int_param(name, def, min, max, units, description), nullptr, m, nullptr};
+}
+template <class S>
+constexpr Field<S> field(bool S::*m, const char* name, bool def, const char* description) {
+  return Field<S>{bool_param(name, def, description), nullptr, nullptr, m};
+}
+// An enum parameter fills an int32_t member with the value's index into `names`.
+template <class S>
+constexpr Field<S> enum_field(int32_t S::*m, const char* name, int32_t def,
+                              std::span<const char* const> names, const char* description) {
+  return Field<S>{enum_param(name, def, names, description), nullptr, m, nullptr};
+}
+
+// A bound table: defs (what add_group registers; must be static storage) beside the members.
+template <class S, std::size_t N>
+struct Table {
+  std::array<ParamDef, N> defs{};
+  std::array<float S::*, N> f{};
+  std::array<int32_t S::*, N> i{};
+  std::array<bool S::*, N> b{};
+};
+
+template <class S, std::size_t N>
+constexpr Table<S, N> table(const Field<S> (&fields)[N]) {
+  Table<S, N> t;
+  for (std::size_t k = 0; k < N; ++k) {
+    t.defs[k] = fields[k].def;
+    t.f[k] = fields[k].f;
+    t.i[k] = fields[k].i;
+    t.b[k] = fields[k].b;
+  }
+  return t;
+}
+
+// Every entry fills exactly one member, of its parameter's type; the definitions are valid.
+template <class S, std::size_t N>
+constexpr bool check_table(const Table<S, N>& t) {
+  if (check_group(t.defs) != DefError::kNone) return false;
+  for (std::size_t k = 0; k < N; ++k) {
+    const int set = (t.f[k] != nullptr) + (t.i[k] != nullptr) + (t.b[k] != nullptr);
+    if (set != 1) return false;
+    switch (t.defs[k].type) {
+      case Type::kFloat: if (t.f[k] == nullptr) return false; break;
+      case Type::kInt32: case Type::kEnum: if (t.i[k] == nullptr) return false; break;
+      case Type::kBool: if (t.b[k] == nullptr) return false; break;
+    }
+  }
+  return true;
+}
+
+// Copies the table's current values into out. The table must have been registered with
+// add_group (asserted). Cost: one identity search per entry.
+template <class S, std::size_t N>
+void read(const ParamStore& store, const Table<S, N>& t, S& out) {
+  for (std::size_t k = 0; k < N; ++k) {
+    const std::size_t index = store.index_of(&t.defs[k]);
+    CANOPY_ASSERT(index < store.size());
+    const Handle h{static_cast<uint16_t>(index)};
+    if (t.f[k] != nullptr) {
+      out.*(t.f[k]) = store.get_float(h);
+    } else if (t.i[k] != nullptr) {
+      out.*(t.i[k]) = store.get_int(h);
+    } else {
+      out.*(t.b[k]) = store.get_int(h) != 0;
+    }
+  }
+}
 
 }  // namespace canopy::params

@@ -1,1 +1,1 @@
-canopy_module(vehicle SOURCES vehicle.cpp DEPS canopy::base)
+canopy_module(vehicle SOURCES vehicle.cpp DEPS canopy::params canopy::base)

@@ -9,6 +9,7 @@
 #include <cstdint>
 
 #include "firmware/base/base.hpp"
+#include "firmware/params/params.hpp"
 
 namespace canopy::vehicle {
 
@@ -127,6 +128,44 @@ struct Config {
   std::array<uint32_t, kFailsafeCount> trigger_ms{kImuTimeoutMs, kRcTimeoutMs};
   std::array<uint32_t, kFailsafeCount> recover_ms{kImuRecoverMs, kRcRecoverMs};
 };
+
+// The parameters of the state machine (the rest of Config keeps its named defaults).
+struct VehicleParams {
+  int32_t imu_timeout_ms = static_cast<int32_t>(kImuTimeoutMs);
+  int32_t rc_timeout_ms = static_cast<int32_t>(kRcTimeoutMs);
+  float arm_max_tilt_deg = kDefaultMaxArmTiltDeg;
+  float arm_thr_max = kDefaultArmThrottleMax;
+  int32_t auto_disarm_ms = static_cast<int32_t>(kDefaultAutoDisarmMs);
+};
+inline constexpr auto kVehicleParams = params::table<VehicleParams>({
+    params::field(&VehicleParams::imu_timeout_ms, "imu_timeout_ms",
+                  static_cast<int32_t>(kImuTimeoutMs), 5, 90, "ms",
+                  "IMU stale -> level-and-descend failsafe"),
+    params::field(&VehicleParams::rc_timeout_ms, "rc_timeout_ms",
+                  static_cast<int32_t>(kRcTimeoutMs), 100, 5000, "ms",
+                  "pilot link stale -> land failsafe"),
+    params::field(&VehicleParams::arm_max_tilt_deg, "arm_max_tilt", kDefaultMaxArmTiltDeg, 5.0f,
+                  90.0f, "deg",
+                  "pre-arm: maximum tilt"),
+    params::field(&VehicleParams::arm_thr_max, "arm_thr_max", kDefaultArmThrottleMax, 0.0f, 0.3f, "",
+                  "pre-arm: maximum throttle stick"),
+    params::field(&VehicleParams::auto_disarm_ms, "auto_disarm_ms",
+                  static_cast<int32_t>(kDefaultAutoDisarmMs), 500, 60000, "ms",
+                  "landed this long -> disarm"),
+});
+static_assert(params::check_table(kVehicleParams));
+
+// c with the parameters applied.
+constexpr Config with_params(Config c, const VehicleParams& p) {
+  c.max_arm_tilt_deg = p.arm_max_tilt_deg;
+  c.arm_throttle_max = p.arm_thr_max;
+  c.auto_disarm_ms = static_cast<uint32_t>(p.auto_disarm_ms);
+  c.trigger_ms[static_cast<std::size_t>(Failsafe::kSensorTimeout)] =
+      static_cast<uint32_t>(p.imu_timeout_ms);
+  c.trigger_ms[static_cast<std::size_t>(Failsafe::kPilotLinkLoss)] =
+      static_cast<uint32_t>(p.rc_timeout_ms);
+  return c;
+}
 
 // ---- what the caller tells the vehicle each tick ------------------------------------------
 inline constexpr uint64_t kNever = UINT64_MAX;   // "no sample yet" for *_last_us

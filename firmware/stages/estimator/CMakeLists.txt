@@ -1,2 +1,2 @@
 canopy_module(stage_estimator SOURCES estimator.cpp
-  DEPS canopy::stage_convert canopy::topics canopy::estimation canopy::hal canopy::math canopy::base)
+  DEPS canopy::stage_convert canopy::topics canopy::params canopy::estimation canopy::hal canopy::math canopy::base)

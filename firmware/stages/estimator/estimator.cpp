@@ -10,13 +10,13 @@ namespace {
 constexpr float kEarthG = 9.80665f;
 }
 
-void Estimator::configure(const EstimatorConfig& c) {
+void Estimator::configure(const EstimatorParams& p) {
   estimation::AttitudeEstimatorConfig ec = ahrs_.config();
-  ec.kp = c.ahrs_kp;
+  ec.kp = p.ahrs_kp;
   ec.mag_kp = ec.kp;
-  ec.ki = c.ahrs_ki;
+  ec.ki = p.ahrs_ki;
   ahrs_.set_config(ec);
-  acc_comp_enabled_ = c.acc_comp;
+  acc_comp_enabled_ = p.ahrs_acc_comp;
 }
 
 bool Estimator::update_imu(const topics::SensorCombined& s, bool armed) {

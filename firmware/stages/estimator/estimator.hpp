@@ -14,15 +14,25 @@
 #include "firmware/estimation/estimation.hpp"
 #include "firmware/hal/hal.hpp"
 #include "firmware/math/math.hpp"
+#include "firmware/params/params.hpp"
 #include "firmware/topics/topics.hpp"
 
 namespace canopy::stages {
 
-struct EstimatorConfig {
-  float ahrs_kp = 0.25f;        // 1/s, accel and mag
-  float ahrs_ki = 0.02f;        // 1/s^2
-  bool acc_comp = true;         // remove the flow-derived horizontal acceleration
+struct EstimatorParams {
+  float ahrs_kp = 0.25f;
+  float ahrs_ki = 0.02f;
+  bool ahrs_acc_comp = true;
 };
+inline constexpr auto kEstimatorParams = params::table<EstimatorParams>({
+    params::field(&EstimatorParams::ahrs_kp, "ahrs_kp", 0.25f, 0.0f, 10.0f, "1/s",
+                  "Mahony accel/mag gain"),
+    params::field(&EstimatorParams::ahrs_ki, "ahrs_ki", 0.02f, 0.0f, 1.0f, "1/s^2",
+                  "Mahony gyro-bias gain"),
+    params::field(&EstimatorParams::ahrs_acc_comp, "ahrs_acc_comp", true,
+                  "remove flow-derived horizontal acceleration from the AHRS accel"),
+});
+static_assert(params::check_table(kEstimatorParams));
 
 class Estimator {
  public:
@@ -36,7 +46,7 @@ class Estimator {
   static constexpr float kAccCompMaxMs2 = 6.0f;
   static constexpr float kRangeClimbFilter = 0.3f;        // low-pass weight of a new range rate
 
-  void configure(const EstimatorConfig& c);
+  void configure(const EstimatorParams& p);
 
   // Gyro loop: one accepted sample. Returns true when it was integrated (false for the first
   // sample, which has no time step).

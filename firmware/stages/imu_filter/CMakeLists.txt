@@ -1,2 +1,2 @@
 canopy_module(stage_imu_filter SOURCES imu_filter.cpp
-  DEPS canopy::topics canopy::control canopy::hal canopy::base)
+  DEPS canopy::topics canopy::params canopy::control canopy::hal canopy::base)

@@ -46,8 +46,10 @@ bool GyroCalibrator::update(const std::array<float, 3>& g) {
   return done_;
 }
 
-void ImuFilter::configure(const ImuFilterConfig& c) {
-  if (!cal_.done()) cal_.set_config(c.calibration_samples > 0 ? c.calibration_samples : 1);
+void ImuFilter::configure(const ImuFilterParams& p, uint32_t loop_rate_hz) {
+  const auto samples =
+      static_cast<uint32_t>(static_cast<uint64_t>(p.gyro_cal_ms) * loop_rate_hz / 1000u);
+  if (!cal_.done()) cal_.set_config(samples > 0 ? samples : 1);
 }
 
 ImuEvent ImuFilter::update(hal::ReadStatus status, const hal::ImuSample& sample, uint64_t now_us,

@@ -9,6 +9,7 @@
 #include <cstdint>
 
 #include "firmware/hal/hal.hpp"
+#include "firmware/params/params.hpp"
 #include "firmware/topics/topics.hpp"
 
 namespace canopy::stages {
@@ -44,14 +45,20 @@ enum class ImuEvent : uint8_t {
   kNew,        // accepted: sensor_combined filled
 };
 
-struct ImuFilterConfig {
-  uint32_t calibration_samples = 1000;   // > 0
+struct ImuFilterParams {
+  int32_t gyro_cal_ms = 1000;
 };
+inline constexpr auto kImuFilterParams = params::table<ImuFilterParams>({
+    params::field(&ImuFilterParams::gyro_cal_ms, "gyro_cal_ms", 1000, 100, 10000, "ms",
+                  "gyro calibration time at rest"),
+});
+static_assert(params::check_table(kImuFilterParams));
 
 class ImuFilter {
  public:
-  // Takes effect only while calibration has not finished (a finished one is kept).
-  void configure(const ImuFilterConfig& c);
+  // The calibration lasts gyro_cal_ms of samples at loop_rate_hz. Takes effect only while
+  // calibration has not finished (a finished one is kept).
+  void configure(const ImuFilterParams& p, uint32_t loop_rate_hz);
 
   // One read: its status and sample, the board time, whether the vehicle is armed.
   // On kNew, out holds the calibrated sample (gyro_integral_dt 0 for the first one).

@@ -4,11 +4,11 @@
 
 namespace canopy::stages {
 
-void MixerStage::configure(const MixerStageConfig& c) {
+void MixerStage::configure(const MixerParams& p) {
   control::MixerConfig mc;
-  mc.airmode = c.airmode;
+  mc.airmode = p.airmode;
   mixer_.configure(mc);
-  motor_idle_ = c.motor_idle;
+  motor_idle_ = p.motor_idle;
 }
 
 topics::ControlAllocatorStatus MixerStage::mix(const topics::VehicleTorqueSetpoint& sp) {

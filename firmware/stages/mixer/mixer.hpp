@@ -11,20 +11,27 @@
 
 #include "firmware/control/control.hpp"
 #include "firmware/hal/hal.hpp"
+#include "firmware/params/params.hpp"
 #include "firmware/topics/topics.hpp"
 
 namespace canopy::stages {
 
 static_assert(topics::kMaxMotors == hal::kMaxMotors);
 
-struct MixerStageConfig {
-  bool airmode = true;          // keep authority at zero throttle
-  float motor_idle = 0.05f;     // output while armed at zero demand
+struct MixerParams {
+  bool airmode = true;
+  float motor_idle = 0.05f;
 };
+inline constexpr auto kMixerParams = params::table<MixerParams>({
+    params::field(&MixerParams::airmode, "airmode", true, "mixer keeps authority at zero throttle"),
+    params::field(&MixerParams::motor_idle, "motor_idle", 0.05f, 0.0f, 0.3f, "",
+                  "motor output while armed at zero stick"),
+});
+static_assert(params::check_table(kMixerParams));
 
 class MixerStage {
  public:
-  void configure(const MixerStageConfig& c);
+  void configure(const MixerParams& p);
 
   // A new torque setpoint: mix it (or stop / equal motors). Returns the allocator status.
   topics::ControlAllocatorStatus mix(const topics::VehicleTorqueSetpoint& sp);

@@ -117,7 +117,7 @@ void ModeManager::update(const ModeInput& in, ModeOutput& out) {
   } else if (outer_valid) {
     collective_ = in.outer.thrust;
   } else if (failsafe_land) {
-    collective_ = cfg_.hover_thr * cfg_.fs_descend;
+    collective_ = land_collective_hover_ * land_collective_fraction_;
   } else {
     collective_ = math::constrain(p.throttle, 0.0f, 1.0f);
   }

@@ -13,6 +13,7 @@
 
 #include "firmware/hal/hal.hpp"
 #include "firmware/math/math.hpp"
+#include "firmware/params/params.hpp"
 #include "firmware/stages/convert/convert.hpp"
 #include "firmware/topics/topics.hpp"
 #include "firmware/vehicle/vehicle.hpp"
@@ -24,14 +25,23 @@ float shape_rate(float stick, float max_rate, float expo);
 // Stick with a centre deadband, rescaled so the output still spans -1..1.
 float apply_deadband(float stick, float deadband);
 
-struct ModeManagerConfig {
-  float rate_max_rp_dps = 360.0f;   // roll/pitch rate at full stick (rate mode)
-  float rate_max_yaw_dps = 200.0f;  // yaw rate at full stick
+struct ModeManagerParams {
+  float rate_max_rp_dps = 360.0f;
+  float rate_max_yaw_dps = 200.0f;
   float rate_expo = 0.3f;
-  float angle_max_deg = 30.0f;      // tilt at full stick (angle mode)
-  float hover_thr = 0.55f;          // failsafe landing without an outer loop: hover x fs_descend
-  float fs_descend = 0.85f;
+  float angle_max_deg = 30.0f;
 };
+inline constexpr auto kModeManagerParams = params::table<ModeManagerParams>({
+    params::field(&ModeManagerParams::rate_max_rp_dps, "rate_max_rp", 360.0f, 30.0f, 1800.0f,
+                  "deg/s", "roll/pitch rate at full stick (rate mode)"),
+    params::field(&ModeManagerParams::rate_max_yaw_dps, "rate_max_yaw", 200.0f, 30.0f, 1800.0f,
+                  "deg/s", "yaw rate at full stick"),
+    params::field(&ModeManagerParams::rate_expo, "rate_expo", 0.3f, 0.0f, 1.0f, "",
+                  "stick expo (0 linear, 1 cubic)"),
+    params::field(&ModeManagerParams::angle_max_deg, "angle_max", 30.0f, 5.0f, 70.0f, "deg",
+                  "tilt at full stick (angle mode)"),
+});
+static_assert(params::check_table(kModeManagerParams));
 
 struct ModeInput {
   uint64_t now_us = 0;
@@ -55,7 +65,13 @@ class ModeManager {
  public:
   static constexpr float kYawSetpointLeadMaxRad = 0.5f;   // yaw target kept this close to yaw
 
-  void configure(const ModeManagerConfig& c) { cfg_ = c; }
+  // hover_thr (the position stage's) x fs_descend (the rate stage's): the collective of a
+  // failsafe landing without an outer loop.
+  void configure(const ModeManagerParams& p, float hover_thr, float fs_descend) {
+    cfg_ = p;
+    land_collective_hover_ = hover_thr;
+    land_collective_fraction_ = fs_descend;
+  }
   void update(const ModeInput& in, ModeOutput& out);
   // The collective of the last tick (the land detector's input).
   float collective() const { return collective_; }
@@ -63,7 +79,9 @@ class ModeManager {
  private:
   void capture(const ModeInput& in, bool armed_edge, bool mode_edge, ModeOutput& out);
 
-  ModeManagerConfig cfg_{};
+  ModeManagerParams cfg_{};
+  float land_collective_hover_ = 0.55f;
+  float land_collective_fraction_ = 0.85f;
   float yaw_sp_ = 0.0f;
   float collective_ = 0.0f;
   math::Quat<float> att_sp_ = math::Quat<float>::Identity();

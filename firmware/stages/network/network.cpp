@@ -5,6 +5,21 @@
 
 namespace canopy::stages {
 
+Status<autonomy::ConfigError> NetworkStage::configure(const NetworkParams& p) {
+  autonomy::GuidanceConfig gc = guidance_.config();
+  gc.speed_max_m_s = p.speed;
+  gc.yaw_rate_max_rad_s = p.yaw_rate_dps * kDegToRad;
+  gc.step_period_s = autonomy::kDefaultStepPeriodS / p.pace;
+  gc.height_min_m = p.h_min;
+  gc.height_max_m = p.h_max;
+  gc.waypoint_max_m = p.wp_max;
+  gc.max_age_us = static_cast<uint64_t>(p.max_age_ms) * 1000u;
+  gc.frame = p.wp_frame == 0 ? autonomy::WaypointFrame::kWorldNed : autonomy::WaypointFrame::kHeading;
+  gc.yaw_source = p.yaw_src == 0 ? autonomy::YawSource::kQuaternion : autonomy::YawSource::kBearing;
+  gc.fence_radius_m = p.fence;
+  return guidance_.configure(gc);
+}
+
 void NetworkStage::sync(const topics::HoldCapture& hc) {
   if (hc.arm_count != arms_seen_) {
     arms_seen_ = hc.arm_count;

@@ -15,6 +15,7 @@
 #include "firmware/autonomy/autonomy.hpp"
 #include "firmware/base/base.hpp"
 #include "firmware/hal/hal.hpp"
+#include "firmware/params/params.hpp"
 #include "firmware/topics/topics.hpp"
 
 namespace canopy::nn {
@@ -57,6 +58,49 @@ struct NetworkStatus {
   uint32_t fence_turns = 0;                // turns back from the geofence started
 };
 
+// How the network's outputs are read and limited (defaults: the shipped forest model's labels).
+// Index order of the enums matches autonomy::WaypointFrame / autonomy::YawSource.
+inline constexpr const char* kWaypointFrameNames[] = {"world", "heading"};
+inline constexpr const char* kYawSourceNames[] = {"quat", "bearing"};
+struct NetworkParams {
+  float speed = autonomy::kDefaultSpeedMaxMS;
+  float pace = 1.0f;
+  float yaw_rate_dps = autonomy::kDefaultYawRateMaxDegS;
+  float h_min = autonomy::kDefaultHeightMinM;
+  float h_max = autonomy::kDefaultHeightMaxM;
+  float wp_max = autonomy::kDefaultWaypointMaxM;
+  int32_t max_age_ms = static_cast<int32_t>(autonomy::kDefaultMaxAgeUs / 1000u);
+  int32_t wp_frame = 1;
+  int32_t yaw_src = 1;
+  float fence = 0.0f;
+};
+inline constexpr auto kNetworkParams = params::table<NetworkParams>({
+    params::field(&NetworkParams::speed, "auto_speed", autonomy::kDefaultSpeedMaxMS, 0.1f, 5.0f,
+                  "m/s", "autonomous speed limit"),
+    // The network's step is an offset per label period (20 fps): velocity = pace x step / period.
+    params::field(&NetworkParams::pace, "auto_pace", 1.0f, 0.25f, 5.0f, "x",
+                  "autonomous pace: network step scale (1: the labels' own speed)"),
+    params::field(&NetworkParams::yaw_rate_dps, "auto_yaw_rate", autonomy::kDefaultYawRateMaxDegS,
+                  5.0f, autonomy::kMaxYawRateLimitDegS, "deg/s",
+                  "autonomous turn-rate limit (the network's turn)"),
+    params::field(&NetworkParams::h_min, "auto_h_min", autonomy::kDefaultHeightMinM, 0.3f, 10.0f,
+                  "m", "autonomous height band: floor (AGL)"),
+    params::field(&NetworkParams::h_max, "auto_h_max", autonomy::kDefaultHeightMaxM, 0.5f, 20.0f,
+                  "m", "autonomous height band: ceiling (AGL, under the canopy)"),
+    params::field(&NetworkParams::wp_max, "auto_wp_max", autonomy::kDefaultWaypointMaxM, 0.1f,
+                  20.0f, "m", "network waypoint offset above this is rejected"),
+    params::field(&NetworkParams::max_age_ms, "auto_max_age_ms",
+                  static_cast<int32_t>(autonomy::kDefaultMaxAgeUs / 1000u), 50, 2000, "ms",
+                  "network output older than this -> hold"),
+    params::enum_field(&NetworkParams::wp_frame, "auto_wp_frame", 1, kWaypointFrameNames,
+                       "waypoint axes: world (NED) or heading (forward/right/down at capture)"),
+    params::enum_field(&NetworkParams::yaw_src, "auto_yaw_src", 1, kYawSourceNames,
+                       "yaw target: quat (network quaternion) or bearing (along the step)"),
+    params::field(&NetworkParams::fence, "auto_fence", 0.0f, 0.0f, autonomy::kMaxFenceRadiusM, "m",
+                  "autonomous geofence: radius around home (arming point), own estimate; 0 off"),
+});
+static_assert(params::check_table(kNetworkParams));
+
 // What one network slice may need from the board (both null: no network).
 struct NetworkDevices {
   hal::Camera* camera = nullptr;
@@ -67,10 +111,9 @@ struct NetworkDevices {
 class NetworkStage {
  public:
   void set_present(bool p) { status_.present = p; }
-  Status<autonomy::ConfigError> configure(const autonomy::GuidanceConfig& c) {
-    return guidance_.configure(c);
-  }
-  const autonomy::GuidanceConfig& config() const { return guidance_.config(); }
+  // An empty band (floor at or above the ceiling) is refused (the guidance keeps its previous
+  // configuration).
+  Status<autonomy::ConfigError> configure(const NetworkParams& p);
 
   // Applies a new hold_capture (mode change: guidance restarts; arming: geofence centre).
   void sync(const topics::HoldCapture& capture);

@@ -6,6 +6,37 @@
 
 namespace canopy::stages {
 
+Status<control::ConfigError> PositionStage::configure(const PositionParams& p) {
+  lim_ = p;
+  control::AltitudeControllerConfig alt;
+  alt.kp_pos = p.alt_p;
+  alt.kp_vel = p.alt_vel_p;
+  alt.ki_vel = p.alt_vel_i;
+  alt.climb_rate_max = p.climb_max;
+  alt.descent_rate_max = p.climb_max > p.land_speed ? p.climb_max : p.land_speed;
+  alt.hover_thrust = p.hover_thr;
+  const auto alt_st = alt_.configure(alt);
+
+  control::PositionControllerConfig pc;
+  pc.kp_xy = p.pos_p;
+  pc.kp_z = alt.kp_pos;
+  pc.speed_max_xy = p.vel_max;
+  pc.speed_max_up = p.climb_max;
+  pc.speed_max_down = alt.descent_rate_max;
+  const auto pos_st = pos_.configure(pc);
+  control::VelocityControllerConfig vc;
+  vc.kp_xy = p.vel_p;
+  vc.ki_xy = p.vel_i;
+  vc.kp_z = alt.kp_vel;
+  vc.ki_z = alt.ki_vel;
+  vc.hover_thrust = p.hover_thr;
+  vc.tilt_max_rad = p.tilt_max_auto_deg * kDegToRad;
+  const auto vel_st = pos_.configure_velocity(vc);
+  if (!alt_st) return alt_st;
+  if (!pos_st) return pos_st;
+  return vel_st;
+}
+
 void PositionStage::apply_capture(const PositionInput& in) {
   if (!in.capture_new) return;
   const topics::HoldCapture& hc = in.capture;

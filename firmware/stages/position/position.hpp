@@ -15,18 +15,47 @@
 #include "firmware/control/control.hpp"
 #include "firmware/hal/hal.hpp"
 #include "firmware/math/math.hpp"
+#include "firmware/params/params.hpp"
 #include "firmware/stages/convert/convert.hpp"
 #include "firmware/topics/topics.hpp"
 #include "firmware/vehicle/vehicle.hpp"
 
 namespace canopy::stages {
 
-struct PositionLimits {
-  float thr_deadband = 0.1f;    // stick centre deadband (alt/pos hold)
-  float climb_max = 1.0f;       // m/s at full stick
-  float vel_max = 2.0f;         // m/s at full stick
-  float land_speed = 0.5f;      // m/s, failsafe descent
+struct PositionParams {
+  float climb_max = 1.0f;
+  float vel_max = 2.0f;
+  float thr_deadband = 0.1f;
+  float hover_thr = 0.55f;
+  float land_speed = 0.5f;
+  float alt_p = 1.0f, alt_vel_p = 4.0f, alt_vel_i = 2.0f;
+  float pos_p = 0.95f, vel_p = 1.8f, vel_i = 0.4f;
+  float tilt_max_auto_deg = 35.0f;
 };
+inline constexpr auto kPositionParams = params::table<PositionParams>({
+    params::field(&PositionParams::climb_max, "climb_max", 1.0f, 0.1f, 5.0f, "m/s",
+                  "climb rate at full stick (alt hold)"),
+    params::field(&PositionParams::vel_max, "vel_max", 2.0f, 0.1f, 10.0f, "m/s",
+                  "speed at full stick (pos hold)"),
+    params::field(&PositionParams::thr_deadband, "thr_deadband", 0.1f, 0.0f, 0.4f, "",
+                  "alt hold throttle centre deadband"),
+    params::field(&PositionParams::hover_thr, "hover_thr", 0.55f, 0.1f, 0.9f, "",
+                  "collective that hovers (start value)"),
+    params::field(&PositionParams::land_speed, "land_speed", 0.5f, 0.1f, 3.0f, "m/s",
+                  "failsafe landing descent rate"),
+    params::field(&PositionParams::alt_p, "alt_p", 1.0f, 0.0f, 10.0f, "1/s",
+                  "altitude P (m/s per m)"),
+    params::field(&PositionParams::alt_vel_p, "alt_vel_p", 4.0f, 0.0f, 20.0f, "1/s", "climb-rate P"),
+    params::field(&PositionParams::alt_vel_i, "alt_vel_i", 2.0f, 0.0f, 20.0f, "1/s^2",
+                  "climb-rate I"),
+    params::field(&PositionParams::pos_p, "pos_p", 0.95f, 0.0f, 10.0f, "1/s",
+                  "position P (m/s per m)"),
+    params::field(&PositionParams::vel_p, "vel_p", 1.8f, 0.0f, 20.0f, "1/s", "velocity P"),
+    params::field(&PositionParams::vel_i, "vel_i", 0.4f, 0.0f, 20.0f, "1/s^2", "velocity I"),
+    params::field(&PositionParams::tilt_max_auto_deg, "tilt_max_auto", 35.0f, 5.0f, 60.0f, "deg",
+                  "tilt limit of pos hold"),
+});
+static_assert(params::check_table(kPositionParams));
 
 struct PositionInput {
   uint64_t now_us = 0;
@@ -50,16 +79,9 @@ class PositionStage {
   static constexpr float kHoverLearnRate = 0.01f;          // per 100 Hz update (tau ~1 s)
   static constexpr float kHoverLearnMaxClimb = 0.2f;       // m/s: only learn near a steady hover
 
-  Status<control::ConfigError> configure_altitude(const control::AltitudeControllerConfig& c) {
-    return alt_.configure(c);
-  }
-  Status<control::ConfigError> configure_position(const control::PositionControllerConfig& c) {
-    return pos_.configure(c);
-  }
-  Status<control::ConfigError> configure_velocity(const control::VelocityControllerConfig& c) {
-    return pos_.configure_velocity(c);
-  }
-  void set_limits(const PositionLimits& l) { lim_ = l; }
+  // Configures the altitude, position and velocity controllers; the first refusal is returned
+  // (that controller keeps its previous configuration).
+  Status<control::ConfigError> configure(const PositionParams& p);
 
   // This run flies the guidance's setpoint: the wiring must then pass it in PositionInput.
   static bool wants_guidance(const PositionInput& in) {
@@ -82,7 +104,7 @@ class PositionStage {
 
   control::AltitudeController alt_;
   control::PositionController pos_;
-  PositionLimits lim_{};
+  PositionParams lim_{};
   float height_sp_ = 0.0f;
   math::Vec3<float> pos_sp_ = math::Vec3<float>::Zero();
   uint32_t arms_seen_ = 0;

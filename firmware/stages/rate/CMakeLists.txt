@@ -1,2 +1,2 @@
 canopy_module(stage_rate SOURCES rate.cpp
-  DEPS canopy::stage_convert canopy::topics canopy::control canopy::math canopy::base)
+  DEPS canopy::stage_convert canopy::topics canopy::params canopy::control canopy::math canopy::base)

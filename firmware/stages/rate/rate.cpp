@@ -2,6 +2,26 @@
 
 namespace canopy::stages {
 
+Status<control::ConfigError> RateStage::configure(const RateParams& p, uint32_t loop_rate_hz,
+                                                  float hover_thr) {
+  hover_thr_ = hover_thr;
+  fs_descend_ = p.fs_descend;
+  control::RateControllerConfig rc;
+  const float kp[3] = {p.roll_p, p.pitch_p, p.yaw_p};
+  const float ki[3] = {p.roll_i, p.pitch_i, p.yaw_i};
+  const float kd[3] = {p.roll_d, p.pitch_d, 0.0f};   // no D on yaw
+  for (std::size_t i = 0; i < 3; ++i) {
+    rc.kp[i] = kp[i];
+    rc.ki[i] = ki[i];
+    rc.kd[i] = kd[i];
+    rc.integrator_limit[i] = p.i_limit;
+  }
+  rc.sample_rate_hz = static_cast<float>(loop_rate_hz);
+  rc.gyro_lpf_hz = p.gyro_lpf_hz;
+  rc.dterm_lpf_hz = p.dterm_lpf_hz;
+  return ctl_.configure(rc);
+}
+
 bool RateStage::update(const RateInput& in, topics::VehicleTorqueSetpoint& out) {
   if (in.arm_count != arm_count_) {
     arm_count_ = in.arm_count;   // just armed: start from rest

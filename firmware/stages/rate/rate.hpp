@@ -11,9 +11,43 @@
 
 #include "firmware/control/control.hpp"
 #include "firmware/math/math.hpp"
+#include "firmware/params/params.hpp"
 #include "firmware/topics/topics.hpp"
 
 namespace canopy::stages {
+
+struct RateParams {
+  float roll_p = 0.15f, roll_i = 0.2f, roll_d = 0.003f;
+  float pitch_p = 0.15f, pitch_i = 0.2f, pitch_d = 0.003f;
+  float yaw_p = 0.6f, yaw_i = 0.3f;
+  float i_limit = 0.3f;
+  float gyro_lpf_hz = 80.0f;
+  float dterm_lpf_hz = 40.0f;
+  float fs_descend = 0.85f;
+};
+inline constexpr auto kRateParams = params::table<RateParams>({
+    params::field(&RateParams::roll_p, "rate_roll_p", 0.15f, 0.0f, 2.0f, "",
+                  "roll rate P (torque per rad/s)"),
+    params::field(&RateParams::roll_i, "rate_roll_i", 0.2f, 0.0f, 5.0f, "", "roll rate I"),
+    params::field(&RateParams::roll_d, "rate_roll_d", 0.003f, 0.0f, 0.1f, "",
+                  "roll rate D (on measurement)"),
+    params::field(&RateParams::pitch_p, "rate_pitch_p", 0.15f, 0.0f, 2.0f, "", "pitch rate P"),
+    params::field(&RateParams::pitch_i, "rate_pitch_i", 0.2f, 0.0f, 5.0f, "", "pitch rate I"),
+    params::field(&RateParams::pitch_d, "rate_pitch_d", 0.003f, 0.0f, 0.1f, "", "pitch rate D"),
+    // Yaw: reaction torque is small (k_Q / k_T ~ 0.013 m on the default airframe), so the yaw
+    // rate loop needs more gain than PX4's 0.2 to settle a 90 deg turn within 2 s.
+    params::field(&RateParams::yaw_p, "rate_yaw_p", 0.6f, 0.0f, 2.0f, "", "yaw rate P"),
+    params::field(&RateParams::yaw_i, "rate_yaw_i", 0.3f, 0.0f, 5.0f, "", "yaw rate I"),
+    params::field(&RateParams::i_limit, "rate_i_limit", 0.3f, 0.0f, 1.0f, "",
+                  "rate integrator clamp (torque)"),
+    params::field(&RateParams::gyro_lpf_hz, "gyro_lpf_hz", 80.0f, 0.0f, 400.0f, "Hz",
+                  "gyro low-pass (0 off)"),
+    params::field(&RateParams::dterm_lpf_hz, "dterm_lpf_hz", 40.0f, 0.0f, 400.0f, "Hz",
+                  "D-term low-pass (0 off)"),
+    params::field(&RateParams::fs_descend, "fs_descend", 0.85f, 0.3f, 1.0f, "",
+                  "IMU-loss descent collective / hover"),
+});
+static_assert(params::check_table(kRateParams));
 
 // One tick's inputs, read from the topics by the wiring.
 struct RateInput {
@@ -45,16 +79,11 @@ class RateStage {
   static constexpr float kFsDescentMax = 3.0f;             // m/s
   static constexpr float kFsMinFraction = 0.6f, kFsMaxFraction = 1.1f;   // of the hover base
 
-  // Refuses a filter cutoff at or above Nyquist (the previous configuration stays).
-  Status<control::ConfigError> configure(const control::RateControllerConfig& c) {
-    return ctl_.configure(c);
-  }
-  // The IMU-loss descent: collective that hovers before one is learned, and the descent's
-  // fraction of it.
-  void set_descent(float hover_thr, float fs_descend) {
-    hover_thr_ = hover_thr;
-    fs_descend_ = fs_descend;
-  }
+  // The PID runs at loop_rate_hz; hover_thr (the position stage's) is the IMU-loss descent's
+  // base before a hover is learned. Refuses a filter cutoff at or above Nyquist (the previous
+  // controller configuration stays).
+  Status<control::ConfigError> configure(const RateParams& p, uint32_t loop_rate_hz,
+                                         float hover_thr);
 
   // Returns true when out holds a new torque setpoint (false: nothing new this tick).
   bool update(const RateInput& in, topics::VehicleTorqueSetpoint& out);

@@ -379,7 +379,7 @@ TEST(GyroCalibratorTest, RestartsWhenVehicleMoves) {
   EXPECT_TRUE(c.update({0.0f, 0.0f, 0.0f}));
 }
 
-// apply_params calls set_config on every parameter change: the same settings must not throw
+// Tasks::configure calls set_config on every parameter change: the same settings must not throw
 // away the samples so far (a `set` of another parameter during calibration), new ones must.
 TEST(GyroCalibratorTest, OnlyChangedSettingsRestartIt) {
   stages::GyroCalibrator c;

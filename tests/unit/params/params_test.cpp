@@ -375,3 +375,64 @@ TEST(ParamStore, ResetToDefaultsRestoresEverything) {
 }
 
 }  // namespace
+
+// ---- declared once, bound to a settings struct ----
+namespace bound {
+struct Settings {
+  float gain = 0.0f;
+  int32_t rate = 0;
+  bool on = false;
+  int32_t frame = 0;
+};
+inline constexpr const char* kFrames[] = {"world", "heading"};
+inline constexpr auto kTable = canopy::params::table<Settings>({
+    canopy::params::field(&Settings::gain, "b_gain", 0.5f, 0.0f, 2.0f, "", "a gain"),
+    canopy::params::field(&Settings::rate, "b_rate", 100, 10, 1000, "Hz", "a rate"),
+    canopy::params::field(&Settings::on, "b_on", true, "a switch"),
+    canopy::params::enum_field(&Settings::frame, "b_frame", 1, kFrames, "a frame"),
+});
+static_assert(canopy::params::check_table(kTable));
+
+TEST(ParamTable, ReadFillsEveryBoundMemberFromTheStore) {
+  canopy::params::ParamStore ps;
+  ASSERT_TRUE(ps.add_group(kTable.defs));
+  Settings s;
+  canopy::params::read(ps, kTable, s);
+  EXPECT_FLOAT_EQ(s.gain, 0.5f);
+  EXPECT_EQ(s.rate, 100);
+  EXPECT_TRUE(s.on);
+  EXPECT_EQ(s.frame, 1);
+  ASSERT_TRUE(ps.set_float("b_gain", 1.25f));
+  ASSERT_TRUE(ps.set_int("b_rate", 400));
+  ASSERT_TRUE(ps.set_bool("b_on", false));
+  ASSERT_TRUE(ps.from_string("b_frame", "world"));
+  canopy::params::read(ps, kTable, s);
+  EXPECT_FLOAT_EQ(s.gain, 1.25f);
+  EXPECT_EQ(s.rate, 400);
+  EXPECT_FALSE(s.on);
+  EXPECT_EQ(s.frame, 0);
+}
+
+TEST(ParamTable, IndexOfFindsARegisteredDefinitionByIdentityOnly) {
+  canopy::params::ParamStore ps;
+  ASSERT_TRUE(ps.add_group(kTable.defs));
+  EXPECT_EQ(ps.index_of(&kTable.defs[2]), 2u);
+  const canopy::params::ParamDef copy = kTable.defs[2];   // same name, another object
+  EXPECT_EQ(ps.index_of(&copy), ps.size());
+}
+
+TEST(ParamTable, CheckTableRefusesAMemberOfTheWrongTypeOrABadDefinition) {
+  // A float parameter bound to an int member cannot be written with field(); built by hand:
+  canopy::params::Table<Settings, 1> wrong{};
+  wrong.defs[0] = canopy::params::float_param("w_gain", 0.5f, 0.0f, 1.0f, "", "");
+  wrong.i[0] = &Settings::rate;
+  EXPECT_FALSE(canopy::params::check_table(wrong));
+  canopy::params::Table<Settings, 1> bad_range{};
+  bad_range.defs[0] = canopy::params::float_param("w_gain", 5.0f, 0.0f, 1.0f, "", "");
+  bad_range.f[0] = &Settings::gain;
+  EXPECT_FALSE(canopy::params::check_table(bad_range));
+  canopy::params::Table<Settings, 1> none{};
+  none.defs[0] = canopy::params::float_param("w_gain", 0.5f, 0.0f, 1.0f, "", "");
+  EXPECT_FALSE(canopy::params::check_table(none));
+}
+}  // namespace bound
