@@ -2,6 +2,8 @@
 canopy_host_library(board_sitl SOURCES sitl_board.cpp
   DEPS canopy::hal canopy::sitl_camera_link canopy::nn_engine canopy::nn_format)
 target_compile_options(canopy_board_sitl PRIVATE -fno-rtti)
+find_package(nlohmann_json REQUIRED)
+target_link_libraries(canopy_board_sitl PRIVATE nlohmann_json::nlohmann_json)
 
 add_executable(canopy-fw main.cpp)
 # Same discipline as the firmware modules it links (their classes carry no RTTI).

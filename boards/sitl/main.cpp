@@ -161,6 +161,40 @@ void print_summary(flight::FlightCore& core, const boards::sitl::DeadlineClock& 
   std::fprintf(stderr, " fence_turns=%u hold_reason=\"%s\"\n", ns.fence_turns, ns.hold_reason);
 }
 
+// The end-of-run facts print_summary() prints, for --summary (main() adds the shutdown ones).
+boards::sitl::RunSummary collect_summary(const flight::FlightCore& core,
+                                         const boards::sitl::DeadlineClock& clock) {
+  boards::sitl::RunSummary r;
+  const scheduler::Scheduler& sch = core.scheduler();
+  for (std::size_t i = 0; i < sch.task_count(); ++i) {
+    const scheduler::TaskStats& st = sch.stats(i);
+    r.tasks.push_back({sch.task(i).name, st.runs.value, st.jobs.value, st.overruns.value,
+                       st.late.value, st.missed.value, st.max_exec_us, st.avg_exec_us()});
+  }
+  r.deadline_steps = clock.steps();
+  r.late_steps = clock.late_steps();
+  r.max_late_us = clock.max_lateness_us();
+  r.cpu_scale = clock.scale();
+  const flight::NetworkStatus& ns = core.network_status();
+  r.network_present = ns.present;
+  r.frames = ns.frames.value;
+  r.inferences = ns.inferences.value;
+  r.accepted = ns.accepted.value;
+  r.rejected = ns.rejected.value;
+  r.no_frame = ns.no_frame.value;
+  r.camera_faults = ns.camera_faults.value;
+  r.engine_errors = ns.engine_errors.value;
+  r.aborted = ns.aborted.value;
+  r.last_slices = ns.last_job_slices;
+  for (std::size_t i = 1; i < ns.rejected_by_reason.size(); ++i) {
+    r.rejected_by_reason.emplace_back(boards::sitl::result_token(static_cast<uint8_t>(i)),
+                                      ns.rejected_by_reason[i]);
+  }
+  r.fence_turns = ns.fence_turns;
+  r.hold_reason = ns.hold_reason;
+  return r;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -279,6 +313,10 @@ int main(int argc, char** argv) {
       return kExitRuntime;
     }
     std::fprintf(stderr, "canopy-fw: network log %s\n", opt.network_log.c_str());
+  }
+  if (!opt.summary_file.empty() && !boards::sitl::summary_open(opt.summary_file, msg)) {
+    std::fprintf(stderr, "canopy-fw: error: %s\n", msg.c_str());
+    return kExitRuntime;
   }
 
   boards::sitl::ThreadCpuClock cpu_clock;
@@ -477,6 +515,27 @@ int main(int argc, char** argv) {
                  opt.camera_name.c_str(), static_cast<unsigned long long>(cr.last_sequence()),
                  static_cast<unsigned long long>(cr.torn_reads()),
                  static_cast<unsigned long long>(cr.overrun_reads()));
+  }
+  if (!opt.summary_file.empty()) {
+    boards::sitl::RunSummary sum = collect_summary(core, clock);
+    sum.exit_code = exit_code;
+    sum.steps = board.steps;
+    sum.sim_time_s = static_cast<double>(clock.now_us()) * 1e-6;
+    sum.raw_commands = s.raw_commands_sent.value;
+    sum.rx_rejected = node.rx_stats().total_rejected();
+    sum.imu_ok = s.accepted_count(dronecan_node::Input::kImu);
+    if (have_camera) {
+      const auto& cr = camera.reader();
+      sum.camera = true;
+      sum.camera_slot = opt.camera_name;
+      sum.camera_last_frame = cr.last_sequence();
+      sum.camera_torn_reads = cr.torn_reads();
+      sum.camera_overrun_reads = cr.overrun_reads();
+    }
+    if (!boards::sitl::summary_write(opt.summary_file, boards::sitl::summary_json(sum), msg)) {
+      std::fprintf(stderr, "canopy-fw: error: %s\n", msg.c_str());
+      if (exit_code == 0) exit_code = kExitRuntime;
+    }
   }
   return exit_code;
 }

@@ -40,6 +40,7 @@ struct Options {
   uint64_t network_slice_macs = 0; // --network-slice-macs N (0: kDefaultSliceMacs)
   double cpu_scale = 1.0;          // --cpu-scale X (firmware time per host CPU time)
   std::vector<std::pair<std::string, std::string>> sets;   // --set NAME=VALUE, in order
+  std::string summary_file;        // --summary FILE (end-of-run summary as JSON; empty: none)
   bool help = false;
 };
 
@@ -196,6 +197,42 @@ class NetworkLog {
 };
 // autonomy::Reason index -> CSV token ("accepted", "not_finite", "waypoint_range", ...).
 const char* result_token(uint8_t reason);
+
+// ---- end-of-run summary (--summary FILE) ------------------------------------------------------
+// The same facts as the "canopy-fw: task/deadline/network" lines on stderr, as one JSON object
+// (summary_json() lists the keys); the counterpart of canopy-sim's --json.
+inline constexpr int kSummaryVersion = 1;
+struct TaskSummary {
+  std::string name;
+  uint32_t runs = 0, jobs = 0, overruns = 0, late = 0, missed = 0, max_us = 0, avg_us = 0;
+};
+struct RunSummary {
+  int exit_code = 0;
+  uint64_t steps = 0;                  // lockstep steps (RawIMU frames) flown
+  double sim_time_s = 0.0;
+  uint32_t raw_commands = 0, rx_rejected = 0, imu_ok = 0;
+  std::vector<TaskSummary> tasks;
+  uint64_t deadline_steps = 0, late_steps = 0, max_late_us = 0;
+  double cpu_scale = 1.0;
+  bool network_present = false;
+  uint32_t frames = 0, inferences = 0, accepted = 0, rejected = 0, no_frame = 0,
+           camera_faults = 0, engine_errors = 0, aborted = 0, last_slices = 0, fence_turns = 0;
+  std::vector<std::pair<std::string, uint32_t>> rejected_by_reason;   // result_token() names
+  std::string hold_reason;
+  bool camera = false;                 // a camera slot was given
+  std::string camera_slot;
+  uint64_t camera_last_frame = 0, camera_torn_reads = 0, camera_overrun_reads = 0;
+};
+// {"version", "exit_code", "shutdown": {steps, sim_time_s, raw_commands, rx_rejected, imu_ok},
+//  "tasks": {NAME: {runs, jobs, overruns, late, missed, max_us, avg_us}},
+//  "deadline": {steps, late_steps, max_late_us, cpu_scale},
+//  "network": {present, frames, inferences, accepted, rejected, no_frame, camera_faults,
+//              engine_errors, aborted, last_slices, REASON..., fence_turns, hold_reason},
+//  "camera": {slot, last_frame, torn_reads, overrun_reads} (only with --camera)}
+std::string summary_json(const RunSummary& s);
+// Creates (truncates) path now, so a path that cannot be written fails before the flight.
+bool summary_open(const std::string& path, std::string& error);
+bool summary_write(const std::string& path, const std::string& text, std::string& error);
 
 // ---- storage -------------------------------------------------------------------------------
 // Storage of kSize bytes mirrored in a file. A missing file reads as erased (0xFF); a file of

@@ -14,6 +14,8 @@
 #include <cstring>
 #include <new>
 
+#include <nlohmann/json.hpp>
+
 #include "boards/sitl/sitl.hpp"
 
 namespace canopy::boards::sitl {
@@ -59,7 +61,7 @@ const char* usage() {
   return "usage: canopy-fw --bus vcan0|local:NAME [--console stdio|unix:PATH|none]\n"
          "                 [--params FILE] [--loop-rate HZ] [--camera NAME] [--model FILE]\n"
          "                 [--network-log FILE] [--network-slice-macs N] [--cpu-scale X]\n"
-         "                 [--set NAME=VALUE]... [--help]\n"
+         "                 [--set NAME=VALUE]... [--summary FILE] [--help]\n"
          "  --bus        CAN bus to join as DroneCAN node 1 (kernel SocketCAN interface or\n"
          "               the userspace shared-memory bus local:NAME); required, printed at start\n"
          "  --console    where the CLI lives: stdio (default), unix:PATH (a Unix stream\n"
@@ -74,6 +76,8 @@ const char* usage() {
          "  --cpu-scale  firmware time charged per host CPU time for deadlines (default 1)\n"
          "  --set        set a parameter at start, after --params is loaded (not saved);\n"
          "               repeatable; a bad name or value is an error, e.g. --set auto_fence=40\n"
+         "  --summary    write the end-of-run summary (tasks, deadline, network) to FILE as\n"
+         "               JSON; the same lines still go to stderr\n"
          "Lockstep: the clock is the latest RawIMU timestamp, pushed later when the firmware's\n"
          "own CPU time overran the step; after each RawIMU the firmware runs everything due\n"
          "and publishes one esc.RawCommand.\n";
@@ -101,7 +105,7 @@ ParseResult parse_options(int argc, const char* const* argv) {
     const bool known = name == "--bus" || name == "--console" || name == "--params" ||
                        name == "--loop-rate" || name == "--camera" || name == "--model" ||
                        name == "--network-log" || name == "--network-slice-macs" ||
-                       name == "--cpu-scale" || name == "--set";
+                       name == "--cpu-scale" || name == "--set" || name == "--summary";
     if (!known) {
       r.error = "unknown flag '" + flag + "'";
       return r;
@@ -158,6 +162,8 @@ ParseResult parse_options(int argc, const char* const* argv) {
       r.options.model_file = value;
     } else if (name == "--network-log") {
       r.options.network_log = value;
+    } else if (name == "--summary") {
+      r.options.summary_file = value;
     } else if (name == "--network-slice-macs") {
       uint64_t macs = 0;
       if (!parse_u64(value, macs) || macs == 0 || macs > kMaxSliceMacs) {
@@ -324,6 +330,70 @@ const char* result_token(uint8_t reason) {
 
 NetworkLog::~NetworkLog() {
   if (f_ != nullptr) std::fclose(f_);
+}
+
+std::string summary_json(const RunSummary& s) {
+  using nlohmann::json;
+  json j = json::object();
+  j["version"] = kSummaryVersion;
+  j["exit_code"] = s.exit_code;
+  j["shutdown"] = {{"steps", s.steps},
+                   {"sim_time_s", s.sim_time_s},
+                   {"raw_commands", s.raw_commands},
+                   {"rx_rejected", s.rx_rejected},
+                   {"imu_ok", s.imu_ok}};
+  json tasks = json::object();
+  for (const TaskSummary& t : s.tasks) {
+    tasks[t.name] = {{"runs", t.runs},         {"jobs", t.jobs},     {"overruns", t.overruns},
+                     {"late", t.late},         {"missed", t.missed}, {"max_us", t.max_us},
+                     {"avg_us", t.avg_us}};
+  }
+  j["tasks"] = tasks;
+  j["deadline"] = {{"steps", s.deadline_steps},
+                   {"late_steps", s.late_steps},
+                   {"max_late_us", s.max_late_us},
+                   {"cpu_scale", s.cpu_scale}};
+  json n = {{"present", s.network_present}, {"frames", s.frames},
+            {"inferences", s.inferences},    {"accepted", s.accepted},
+            {"rejected", s.rejected},        {"no_frame", s.no_frame},
+            {"camera_faults", s.camera_faults}, {"engine_errors", s.engine_errors},
+            {"aborted", s.aborted},          {"last_slices", s.last_slices}};
+  for (const auto& [reason, count] : s.rejected_by_reason) n[reason] = count;
+  n["fence_turns"] = s.fence_turns;
+  n["hold_reason"] = s.hold_reason;
+  j["network"] = n;
+  if (s.camera) {
+    j["camera"] = {{"slot", s.camera_slot},
+                   {"last_frame", s.camera_last_frame},
+                   {"torn_reads", s.camera_torn_reads},
+                   {"overrun_reads", s.camera_overrun_reads}};
+  }
+  return j.dump(2) + "\n";
+}
+
+bool summary_open(const std::string& path, std::string& error) {
+  std::FILE* f = std::fopen(path.c_str(), "w");
+  if (f == nullptr) {
+    error = "--summary " + path + ": cannot create: " + std::strerror(errno);
+    return false;
+  }
+  std::fclose(f);
+  return true;
+}
+
+bool summary_write(const std::string& path, const std::string& text, std::string& error) {
+  std::FILE* f = std::fopen(path.c_str(), "w");
+  if (f == nullptr) {
+    error = "--summary " + path + ": cannot create: " + std::strerror(errno);
+    return false;
+  }
+  const bool wrote = std::fwrite(text.data(), 1, text.size(), f) == text.size();
+  const bool closed = std::fclose(f) == 0;
+  if (!wrote || !closed) {
+    error = "--summary " + path + ": write failed: " + std::strerror(errno);
+    return false;
+  }
+  return true;
 }
 
 bool NetworkLog::open(const std::string& path, std::string& error) {

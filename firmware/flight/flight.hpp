@@ -170,6 +170,7 @@ class FlightCore {
   vehicle::Vehicle& vehicle() { return vehicle_; }
   const vehicle::Vehicle& vehicle() const { return vehicle_; }
   scheduler::Scheduler& scheduler() { return scheduler_; }
+  const scheduler::Scheduler& scheduler() const { return scheduler_; }
   params::ParamStore& params() { return params_; }
   const Options& options() const { return options_; }
   const Devices& devices() const { return devices_; }

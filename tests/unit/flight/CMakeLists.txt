@@ -3,8 +3,9 @@ canopy_test(flight_core_test SOURCES flight_core_test.cpp DEPS canopy::flight ca
 target_compile_options(flight_core_test PRIVATE -fno-rtti)
 
 # canopy-fw as a process on a local bus (lockstep, flags, console, params file).
+find_package(nlohmann_json REQUIRED)
 canopy_test(sitl_fw_test SOURCES sitl_fw_test.cpp
-  DEPS canopy::board_sitl canopy::socketcan canopy::dronecan)
+  DEPS canopy::board_sitl canopy::socketcan canopy::dronecan nlohmann_json::nlohmann_json)
 target_compile_definitions(sitl_fw_test PRIVATE CANOPY_FW_PATH="$<TARGET_FILE:canopy-fw>")
 add_dependencies(sitl_fw_test canopy-fw)
 # The bus handle comes from a -fno-rtti module: keep UBSan's vptr check meaningful by matching it.

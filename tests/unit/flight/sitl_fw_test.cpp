@@ -11,9 +11,11 @@
 #include <unistd.h>
 
 #include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
 
 #include <chrono>
 #include <cstdio>
+#include <fstream>
 #include <string>
 #include <thread>
 #include <vector>
@@ -38,13 +40,14 @@ boards::sitl::ParseResult parse(std::vector<const char*> args) {
 
 TEST(SitlFlags, AcceptsTheDocumentedFlags) {
   const auto r = parse({"--bus", "local:x", "--console", "unix:/tmp/c.sock", "--params", "p.bin",
-                        "--loop-rate", "2000"});
+                        "--loop-rate", "2000", "--summary", "s.json"});
   ASSERT_TRUE(r.ok) << r.error;
   EXPECT_EQ(r.options.bus, "local:x");
   EXPECT_EQ(r.options.console, boards::sitl::ConsoleKind::kUnix);
   EXPECT_EQ(r.options.console_path, "/tmp/c.sock");
   EXPECT_EQ(r.options.params_file, "p.bin");
   EXPECT_EQ(r.options.loop_rate_hz, 2000u);
+  EXPECT_EQ(r.options.summary_file, "s.json");
   const auto eq = parse({"--bus=vcan0", "--console=none"});
   ASSERT_TRUE(eq.ok) << eq.error;
   EXPECT_EQ(eq.options.bus, "vcan0");
@@ -297,6 +300,59 @@ TEST(SitlProcess, OneRawCommandPerRawImuAndCleanShutdown) {
   const std::string err = p.stderr_text();
   EXPECT_NE(err.find("bus local:" + name), std::string::npos) << err;
   EXPECT_NE(err.find("shutting down"), std::string::npos) << err;
+}
+
+// --summary: the end-of-run summary as JSON, with the same numbers as the stderr lines.
+TEST(SitlProcess, SummaryFileHoldsTheEndOfRunSummaryAsJson) {
+  const std::string name = unique_name("summary");
+  const std::string path = "/tmp/" + name + ".json";
+  ::unlink(path.c_str());
+  SimSide sim(name);
+  ASSERT_TRUE(sim.ok());
+  Process p = Process::start({"--bus", "local:" + name, "--console", "none", "--summary", path});
+  ASSERT_GT(p.pid, 0);
+  ASSERT_TRUE(sim.wait_for_firmware(10000)) << "canopy-fw never announced node 1";
+  constexpr uint32_t kSteps = 500;
+  uint32_t got = 0;
+  for (uint32_t k = 1; k <= kSteps; ++k) {
+    dc::EscRawCommand cmd;
+    if (!sim.step(uint64_t{k} * 1000, cmd)) break;
+    ++got;
+  }
+  ASSERT_EQ(got, kSteps);
+  ::kill(p.pid, SIGTERM);
+  EXPECT_EQ(p.wait_exit(5000), 0);
+  const std::string err = p.stderr_text();
+  std::ifstream f(path);
+  ASSERT_TRUE(f) << "no summary file; stderr:\n" << err;
+  const nlohmann::json j = nlohmann::json::parse(f, nullptr, false);
+  ::unlink(path.c_str());
+  ASSERT_FALSE(j.is_discarded()) << "summary is not JSON";
+  EXPECT_EQ(j["version"], boards::sitl::kSummaryVersion);
+  EXPECT_EQ(j["exit_code"], 0);
+  EXPECT_EQ(j["shutdown"]["steps"], kSteps);
+  EXPECT_EQ(j["deadline"]["steps"], kSteps);
+  for (const char* task : {"imu", "rate", "motors", "attitude", "position", "network"}) {
+    ASSERT_TRUE(j["tasks"].contains(task)) << task;
+  }
+  EXPECT_EQ(j["tasks"]["imu"]["runs"], kSteps);
+  // The same value the text line gives.
+  const std::string line = "canopy-fw: task imu runs=" + std::to_string(kSteps) + " ";
+  EXPECT_NE(err.find(line), std::string::npos) << err;
+  EXPECT_EQ(j["network"]["present"], false);
+  EXPECT_EQ(j["network"]["hold_reason"], "no network output yet");
+  EXPECT_TRUE(j["network"].contains("not_finite"));
+  EXPECT_FALSE(j.contains("camera"));
+}
+
+TEST(SitlProcess, SummaryPathThatCannotBeWrittenFailsBeforeFlying) {
+  Process p = Process::start({"--bus", "local:" + unique_name("nosum"), "--console", "none",
+                              "--summary", "/nonexistent-dir/summary.json"});
+  ASSERT_GT(p.pid, 0);
+  EXPECT_EQ(p.wait_exit(5000), 1);
+  const std::string err = p.stderr_text();
+  EXPECT_NE(err.find("--summary /nonexistent-dir/summary.json: cannot create"), std::string::npos)
+      << err;
 }
 
 TEST(SitlProcess, ArmsOverRcAndMalformedFramesAreCountedNotFatal) {
