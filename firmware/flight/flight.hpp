@@ -1,15 +1,16 @@
-// flight: the composition root every board runs. FlightCore wires hal devices to the
-// estimator, controllers, mixer, vehicle state machine, parameter store, scheduler task table
-// and CLI. It owns no hardware and reads time only through the hal::Clock it is given; all
-// storage is fixed members (no heap), nothing blocks. One FlightCore per board, one thread.
+// flight: the composition root every board runs. FlightCore owns the stages
+// (firmware/stages/*), the topics they meet on (firmware/topics), the vehicle state machine,
+// the parameter store, the scheduler task table and the CLI, and wires each stage to a task:
+// a task reads its stage's topics, calls it and publishes what it returns (docs/flight-core.md).
+// It owns no hardware and reads time only through the hal::Clock it is given; all storage is
+// fixed members (no heap), nothing blocks. One FlightCore per board, one thread.
 //
-// Real-time chain (per IMU sample, at the loop rate): imu (read, gyro calibration, attitude
-// fusion) -> rate (rate PID, mixer) -> motors (ESC output). Slower tasks: rx (pilot input),
-// attitude 500 Hz (vehicle state machine, mode setpoints, attitude controller), position
-// 100 Hz (range/flow/mag, position estimator updates, altitude and position controllers),
-// telemetry, cli, and a sliced network slot (10 Hz): with a camera and a prepared int8 engine
-// it grabs a frame, runs the network in bounded slices and hands the outputs to the autonomy
-// guidance, whose setpoint autonomous mode flies through the position controller.
+// Tasks: the real-time chain per IMU sample at the loop rate: imu (imu_filter, estimator) ->
+// rate (rate stage) -> motors (mixer/ESC stage); rx 100 Hz (pilot input); attitude 500 Hz
+// (vehicle state machine, mode manager, attitude stage); position 100 Hz (slow sensors into the
+// estimator, position stage, and in autonomous mode the guidance's setpoint); telemetry; cli;
+// and the sliced network slot (10 Hz): with a camera and a prepared int8 engine the network
+// stage grabs a frame, runs the network in bounded slices and hands the outputs to the guidance.
 #pragma once
 
 #include <array>
