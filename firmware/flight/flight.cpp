@@ -125,7 +125,7 @@ struct Tasks {
   static void imu(void* ctx, const scheduler::TaskTick& t) {
     Internals& s = *static_cast<Internals*>(ctx);
     FlightCore& c = s.core;
-    const bool armed = outputs_of(s.hub).armed();
+    const bool armed = outputs_of(s.imu_in.status.get()).armed();
     hal::ImuSample sample;
     const hal::ReadStatus st = c.devices_.imu->read(sample);
     topics::SensorCombined sc{};
@@ -149,25 +149,26 @@ struct Tasks {
   // Chain 2: the rate stage (rate PID, or the open-loop IMU-loss descent).
   static void rate(void* ctx, const scheduler::TaskTick& t) {
     Internals& s = *static_cast<Internals*>(ctx);
-    const vehicle::Outputs v = outputs_of(s.hub);
-    const topics::VehicleRatesSetpoint sp = latest<topics::VehicleRatesSetpoint>(s.hub);
-    const topics::HoverThrustEstimate hover = latest<topics::HoverThrustEstimate>(s.hub);
-    topics::RangeHeight rh{};
-    const bool have_range = s.hub.get<topics::RangeHeight>().read(rh) != 0;
+    Internals::RateIn& rin = s.rate_in;
+    const vehicle::Outputs v = outputs_of(rin.status.get());
+    const topics::VehicleRatesSetpoint& sp = rin.rates.get();
+    const topics::HoverThrustEstimate& hover = rin.hover.get();
+    const topics::RangeHeight& rh = rin.range.get();
+    const bool have_range = rin.range.published();
     stages::RateInput in;
     in.now_us = t.now_us;
-    in.arm_count = latest<topics::HoldCapture>(s.hub).arm_count;
+    in.arm_count = rin.capture.get().arm_count;
     in.armed = v.armed();
     in.flying = v.state == vehicle::ArmState::kFlying;
     in.imu_lost = v.action == vehicle::FailsafeAction::kLevelDescend;
     // A sample with a time step this tick (the estimator integrated it; the first has none).
     topics::SensorCombined sc{};
-    in.imu_new = s.sensor_sub.update(&sc) && sc.gyro_integral_dt != 0;
+    in.imu_new = rin.sensor.update(&sc) && sc.gyro_integral_dt != 0;
     in.gyro = stages::vec3_of(sc.gyro_rad);
     in.dt_us = sc.gyro_integral_dt;
     in.rate_sp = Vec3<float>(sp.roll, sp.pitch, sp.yaw);
     in.collective = sp.thrust;
-    in.mixer_saturated = latest<topics::ControlAllocatorStatus>(s.hub).saturated;
+    in.mixer_saturated = rin.allocator.get().saturated;
     in.hover_learned = hover.hover_thrust;
     in.range_fresh = have_range && t.now_us - rh.timestamp <= kRangeFreshUs;
     in.range_height_m = rh.height;
@@ -181,8 +182,15 @@ struct Tasks {
     Internals& s = *static_cast<Internals*>(ctx);
     FlightCore& c = s.core;
     topics::VehicleTorqueSetpoint sp;
-    if (s.torque_sub.update(&sp)) s.hub.publish(s.mixer.mix(sp));
-    const hal::MotorCommand cmd = s.mixer.command(t.now_us, outputs_of(s.hub).armed());
+    if (s.motors_in.torque.update(&sp)) {
+      // Published when it changes (the flag is read every tick; a message only on news).
+      const topics::ControlAllocatorStatus st = s.mixer.mix(sp);
+      if (st.saturated != s.saturated_published) {
+        s.saturated_published = st.saturated;
+        s.hub.publish(st);
+      }
+    }
+    const hal::MotorCommand cmd = s.mixer.command(t.now_us, outputs_of(s.motors_in.status.get()).armed());
     c.devices_.esc->write(cmd);
     c.counters_.motor_writes.bump();
     for (std::size_t i = 0; i < control::kMotorCount; ++i) c.telemetry_.motors[i] = cmd.output[i];
@@ -224,16 +232,18 @@ struct Tasks {
                                         : static_cast<float>(clamp_dt(t.now_us - s.last_att_us)) * 1e-6f;
     s.last_att_us = t.now_us;
 
-    const topics::VehicleAttitude att = latest<topics::VehicleAttitude>(s.hub);
+    Internals::AttitudeIn& ain = s.attitude_in;
+    const topics::VehicleAttitude& att = ain.attitude.get();
     const Quat<float> q = stages::quat_of(att.q);
-    const stages::LocalPosition pe = stages::local_position_of(latest<topics::VehicleLocalPosition>(s.hub));
+    const stages::LocalPosition pe = stages::local_position_of(ain.position.get());
     const float cos_tilt = cos_tilt_of(q);
-    const hal::PilotSticks sticks = sticks_of(s.hub);
-    const topics::SensorsStatusImu imu = imu_status(s.hub);
+    const topics::ManualControlSetpoint& manual = ain.sticks.get();
+    const hal::PilotSticks sticks = sticks_of(manual);
+    const topics::SensorsStatusImu& imu = ain.imu.get();
     vehicle::Inputs in;
     in.now_us = t.now_us;
     in.imu_last_us = imu.last_sample_us;
-    in.rc_last_us = rc_last_us(s.hub);
+    in.rc_last_us = manual.timestamp;
     in.imu_healthy = imu.healthy;
     in.calibrated = imu.calibrated;
     in.params_valid = s.params_valid;
@@ -250,9 +260,8 @@ struct Tasks {
     const bool imu_lost = c.vehicle_.outputs().action == vehicle::FailsafeAction::kLevelDescend;
     if (imu_lost) {
       // No IMU: the estimator is frozen, the land detector works from the raw rangefinder.
-      topics::RangeHeight rh{};
-      const bool have_range = s.hub.get<topics::RangeHeight>().read(rh) != 0;
-      in.altitude_valid = have_range && t.now_us - rh.timestamp <= kRangeFreshUs;
+      const topics::RangeHeight& rh = ain.range.get();
+      in.altitude_valid = ain.range.published() && t.now_us - rh.timestamp <= kRangeFreshUs;
       in.altitude_m = rh.height;
       in.climb_rate_m_s = rh.climb_rate;
     }
@@ -266,8 +275,8 @@ struct Tasks {
     mi.q = q;
     mi.position = pe;
     mi.sticks = sticks;
-    mi.outer_new = s.outer_sub.update(&mi.outer);
-    if (!mi.outer_new) mi.outer = latest<topics::OuterLoopSetpoint>(s.hub);
+    mi.outer_new = ain.outer.update();
+    mi.outer = ain.outer.get();
     stages::ModeOutput mo;
     s.mode.update(mi, mo);
     if (mo.captured) s.hub.publish(mo.capture);
@@ -334,7 +343,8 @@ struct Tasks {
       }
     }
 
-    const vehicle::Outputs v = outputs_of(s.hub);
+    Internals::PositionIn& pin = s.position_in;
+    const vehicle::Outputs v = outputs_of(pin.status.get());
     s.estimator.update_slow(dt, v.state == vehicle::ArmState::kFlying);
     publish_estimate(s, t.now_us);
 
@@ -342,13 +352,13 @@ struct Tasks {
     in.now_us = t.now_us;
     in.dt_us = dt_us;
     in.vehicle = v;
-    in.position = stages::local_position_of(latest<topics::VehicleLocalPosition>(s.hub));
-    in.q = stages::quat_of(latest<topics::VehicleAttitude>(s.hub).q);
-    in.sticks = sticks_of(s.hub);
-    in.yaw_sp = latest<topics::VehicleAttitudeSetpoint>(s.hub).yaw_body;
-    in.collective = latest<topics::VehicleRatesSetpoint>(s.hub).thrust;
-    in.capture_new = s.capture_sub_position.update(&in.capture);
-    in.capture_generation = s.capture_sub_position.last_generation();
+    in.position = stages::local_position_of(pin.position.get());
+    in.q = stages::quat_of(pin.attitude.get().q);
+    in.sticks = sticks_of(pin.sticks.get());
+    in.yaw_sp = pin.attitude_sp.get().yaw_body;
+    in.collective = pin.rates.get().thrust;
+    in.capture_new = pin.capture.update(&in.capture);
+    in.capture_generation = pin.capture.last_generation();
     autonomy::Setpoint guidance;
     if (stages::PositionStage::wants_guidance(in)) {
       sync_network(s);
@@ -363,7 +373,7 @@ struct Tasks {
 
   static void sync_network(Internals& s) {
     topics::HoldCapture hc;
-    if (s.capture_sub_network.update(&hc)) s.network.sync(hc);
+    if (s.network_in.capture.update(&hc)) s.network.sync(hc);
   }
 
   static autonomy::VehicleState vehicle_state(const stages::LocalPosition& pe, float yaw) {
@@ -399,12 +409,13 @@ struct Tasks {
     tm.attitude_valid = att.valid;
     tm.altitude_valid = pe.z_valid;
     tm.position_valid = pe.xy_valid;
-    const topics::SensorsStatusImu imu = imu_status(s.hub);
+    const topics::SensorsStatusImu imu = latest(s.hub, no_imu_status());
     tm.gyro_calibrated = imu.calibrated;
     tm.mixer_saturated = latest<topics::ControlAllocatorStatus>(s.hub).saturated;
     tm.vehicle = outputs_of(s.hub);
-    tm.sticks = sticks_of(s.hub);
-    const uint64_t rc_us = rc_last_us(s.hub);
+    const topics::ManualControlSetpoint manual = latest(s.hub, no_sticks());
+    tm.sticks = sticks_of(manual);
+    const uint64_t rc_us = manual.timestamp;
     tm.imu_age_us = imu.last_sample_us == vehicle::kNever ? UINT64_MAX : t.now_us - imu.last_sample_us;
     tm.rc_age_us = rc_us == vehicle::kNever ? UINT64_MAX : t.now_us - rc_us;
   }
@@ -422,10 +433,16 @@ struct Tasks {
     FlightCore& c = s.core;
     sync_network(s);
     const stages::NetworkDevices dev{c.devices_.camera, c.devices_.network, c.options_.network_slice_macs};
-    const bool wanted = outputs_of(s.hub).mode == vehicle::Mode::kAutonomous;
+    Internals::NetworkIn& nin = s.network_in;
+    const bool wanted = outputs_of(nin.status.get()).mode == vehicle::Mode::kAutonomous;
+    if (!wanted || dev.camera == nullptr || dev.engine == nullptr) {
+      topics::NetworkOutput unused;
+      bool inferred = false;
+      return s.network.slice(t.now_us, dev, false, autonomy::VehicleState{}, unused, &inferred);
+    }
     const autonomy::VehicleState now_state =
-        vehicle_state(stages::local_position_of(latest<topics::VehicleLocalPosition>(s.hub)),
-                      yaw_of(stages::quat_of(latest<topics::VehicleAttitude>(s.hub).q)));
+        vehicle_state(stages::local_position_of(nin.position.get()),
+                      yaw_of(stages::quat_of(nin.attitude.get().q)));
     topics::NetworkOutput out;
     bool inferred = false;
     const bool done = s.network.slice(t.now_us, dev, wanted, now_state, out, &inferred);
@@ -504,16 +521,19 @@ const topics::Hub& FlightCore::topics() const { return in_->hub; }
 
 const NetworkStatus& FlightCore::network_status() const { return in_->network.status(); }
 
+// Published when something changed: readers keep the latest copy (topics::SubscriptionData).
 void FlightCore::publish_vehicle_status(uint64_t now_us) {
   const vehicle::Outputs& o = vehicle_.outputs();
-  topics::VehicleStatus st{};
-  st.timestamp = now_us;
-  st.arming_state = static_cast<uint8_t>(o.state);
-  st.nav_state = static_cast<uint8_t>(o.mode);
-  st.failsafe_action = static_cast<uint8_t>(o.action);
-  st.failsafe_flags = o.failsafes;
-  st.failsafe = o.action != vehicle::FailsafeAction::kNone;
-  in_->hub.publish(st);
+  Internals& s = *in_;
+  const bool changed = !s.status_published || o.state != s.last_status.state ||
+                       o.mode != s.last_status.mode || o.action != s.last_status.action ||
+                       o.failsafes != s.last_status.failsafes ||
+                       s.params_valid != s.last_params_valid;
+  if (!changed) return;
+  s.status_published = true;
+  s.last_status = o;
+  s.last_params_valid = s.params_valid;
+  in_->hub.publish(status_of(o, now_us));
   topics::FailsafeFlags f{};
   f.timestamp = now_us;
   f.imu_timeout = o.failsafe(vehicle::Failsafe::kSensorTimeout);

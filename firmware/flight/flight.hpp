@@ -132,9 +132,9 @@ struct Tasks;
 
 class FlightCore {
  public:
-  // Room for the stages and the topics (Internals, ~4.3 KB with float scalars); checked at
-  // compile time.
-  static constexpr std::size_t kInternalsBytes = 6144;
+  // Room for the stages, the topics and their subscriptions (Internals, 5296 bytes on x86-64);
+  // checked at compile time.
+  static constexpr std::size_t kInternalsBytes = 5632;
   static constexpr std::size_t kInternalsAlign = 16;   // Eigen fixed-size members
 
   explicit FlightCore(const Devices& devices, const Options& options = Options{});

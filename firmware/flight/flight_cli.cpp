@@ -61,9 +61,10 @@ void cmd_status(void* ctx, Args, Output& out) {
   const vehicle::Outputs& o = v.outputs();
   const estimation::PositionEstimate& pe = s.estimator.position().estimate();
   const math::Euler<float> e = s.estimator.ahrs().euler();
-  const hal::PilotSticks sticks = sticks_of(s.hub);
-  const topics::SensorsStatusImu imu = imu_status(s.hub);
-  const uint64_t rc_us = rc_last_us(s.hub);
+  const topics::ManualControlSetpoint manual = latest(s.hub, no_sticks());
+  const hal::PilotSticks sticks = sticks_of(manual);
+  const topics::SensorsStatusImu imu = latest(s.hub, no_imu_status());
+  const uint64_t rc_us = manual.timestamp;
   char buf[kReasonText];
 
   out.println("canopy %s  board %s  uptime %.3f s  cpu load %.1f %%", "0.1.0",
@@ -179,7 +180,7 @@ void cmd_sensors(void* ctx, Args, Output& out) {
   const SensorCounters& k = s.core.sensor_counters();
   const Devices& d = s.core.devices();
   out.println("imu    samples %" PRIu32 " faults %" PRIu32 " rejected %" PRIu32 "  healthy %s", k.imu_samples.value,
-              k.imu_faults.value, k.imu_rejected.value, yes_no(imu_status(s.hub).healthy));
+              k.imu_faults.value, k.imu_rejected.value, yes_no(latest(s.hub, no_imu_status()).healthy));
   out.println("mag    %s samples %" PRIu32 " faults %" PRIu32 "", d.mag ? "present" : "absent ", k.mag_samples.value,
               k.mag_faults.value);
   out.println("range  %s samples %" PRIu32 " faults %" PRIu32 " rejected %" PRIu32 "", d.range ? "present" : "absent ",

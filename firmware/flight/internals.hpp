@@ -40,16 +40,49 @@ inline constexpr uint64_t kRangeFreshUs = 250'000;
 // The latest message of a topic, or `fallback` while none has been published.
 template <typename T>
 T latest(const topics::Hub& hub, const T& fallback = T{}) {
-  T m = fallback;
-  hub.get<T>().read(m);
+  T m;
+  if (hub.get<T>().read(m) == 0) m = fallback;
   return m;
 }
 
-// The pilot's sticks as the hal gave them (defaults before the first message).
-inline hal::PilotSticks sticks_of(const topics::Hub& hub) {
-  hal::PilotSticks p{};
+// vehicle_status of the state machine's outputs, and back.
+inline topics::VehicleStatus status_of(const vehicle::Outputs& o, uint64_t now_us) {
+  topics::VehicleStatus st{};
+  st.timestamp = now_us;
+  st.arming_state = static_cast<uint8_t>(o.state);
+  st.nav_state = static_cast<uint8_t>(o.mode);
+  st.failsafe_action = static_cast<uint8_t>(o.action);
+  st.failsafe_flags = o.failsafes;
+  st.failsafe = o.action != vehicle::FailsafeAction::kNone;
+  return st;
+}
+inline vehicle::Outputs outputs_of(const topics::VehicleStatus& st) {
+  vehicle::Outputs o{};
+  o.state = static_cast<vehicle::ArmState>(st.arming_state);
+  o.mode = static_cast<vehicle::Mode>(st.nav_state);
+  o.action = static_cast<vehicle::FailsafeAction>(st.failsafe_action);
+  o.failsafes = st.failsafe_flags;
+  return o;
+}
+inline vehicle::Outputs outputs_of(const topics::Hub& hub) {
+  return outputs_of(latest(hub, status_of(vehicle::Outputs{}, 0)));
+}
+
+// The pilot's sticks as the hal gave them (hal defaults before the first message).
+inline topics::ManualControlSetpoint no_sticks() {
+  const hal::PilotSticks p{};
   topics::ManualControlSetpoint m{};
-  if (hub.get<topics::ManualControlSetpoint>().read(m) == 0) return p;
+  m.timestamp = vehicle::kNever;   // never received
+  m.roll = p.roll;
+  m.pitch = p.pitch;
+  m.yaw = p.yaw;
+  m.throttle = p.throttle;
+  m.arm = p.arm;
+  m.mode_slot = static_cast<uint8_t>(p.mode);
+  return m;
+}
+inline hal::PilotSticks sticks_of(const topics::ManualControlSetpoint& m) {
+  hal::PilotSticks p{};
   p.timestamp_us = m.timestamp_sample;
   p.roll = m.roll;
   p.pitch = m.pitch;
@@ -59,30 +92,13 @@ inline hal::PilotSticks sticks_of(const topics::Hub& hub) {
   p.arm = m.arm;
   return p;
 }
-// Board time the pilot's last message arrived (vehicle::kNever before the first).
-inline uint64_t rc_last_us(const topics::Hub& hub) {
-  topics::ManualControlSetpoint m{};
-  return hub.get<topics::ManualControlSetpoint>().read(m) == 0 ? vehicle::kNever : m.timestamp;
-}
-
-// The vehicle state machine's outputs as vehicle_status carries them.
-inline vehicle::Outputs outputs_of(const topics::Hub& hub) {
-  vehicle::Outputs o{};
-  topics::VehicleStatus st{};
-  if (hub.get<topics::VehicleStatus>().read(st) == 0) return o;
-  o.state = static_cast<vehicle::ArmState>(st.arming_state);
-  o.mode = static_cast<vehicle::Mode>(st.nav_state);
-  o.action = static_cast<vehicle::FailsafeAction>(st.failsafe_action);
-  o.failsafes = st.failsafe_flags;
-  return o;
-}
-
-inline topics::SensorsStatusImu imu_status(const topics::Hub& hub) {
+inline topics::SensorsStatusImu no_imu_status() {
   topics::SensorsStatusImu st{};
   st.last_sample_us = vehicle::kNever;
-  hub.get<topics::SensorsStatusImu>().read(st);
   return st;
 }
+
+inline const topics::VehicleStatus kNoStatus = status_of(vehicle::Outputs{}, 0);
 
 // Swallows CLI output when a board has no console.
 class NullConsole final : public hal::Console {
@@ -113,12 +129,76 @@ struct Internals {
   stages::PositionStage position;
   stages::NetworkStage network;
 
-  // Subscriptions that need news, not just the latest message.
-  topics::Subscription<topics::SensorCombined> sensor_sub{hub.get<topics::SensorCombined>()};
-  topics::Subscription<topics::VehicleTorqueSetpoint> torque_sub{hub.get<topics::VehicleTorqueSetpoint>()};
-  topics::Subscription<topics::OuterLoopSetpoint> outer_sub{hub.get<topics::OuterLoopSetpoint>()};
-  topics::Subscription<topics::HoldCapture> capture_sub_position{hub.get<topics::HoldCapture>()};
-  topics::Subscription<topics::HoldCapture> capture_sub_network{hub.get<topics::HoldCapture>()};
+  // Each task's subscriptions (a copy refreshed only on news; see topics::SubscriptionData).
+  template <typename T>
+  using Data = topics::SubscriptionData<T>;
+  struct ImuIn {
+    explicit ImuIn(const topics::Hub& h) : status(h.get<topics::VehicleStatus>(), kNoStatus) {}
+    Data<topics::VehicleStatus> status;
+  } imu_in{hub};
+  struct RateIn {
+    explicit RateIn(const topics::Hub& h)
+        : sensor(h.get<topics::SensorCombined>()), status(h.get<topics::VehicleStatus>(), kNoStatus),
+          rates(h.get<topics::VehicleRatesSetpoint>()), hover(h.get<topics::HoverThrustEstimate>()),
+          range(h.get<topics::RangeHeight>()), capture(h.get<topics::HoldCapture>()),
+          allocator(h.get<topics::ControlAllocatorStatus>()) {}
+    topics::Subscription<topics::SensorCombined> sensor;
+    Data<topics::VehicleStatus> status;
+    Data<topics::VehicleRatesSetpoint> rates;
+    Data<topics::HoverThrustEstimate> hover;
+    Data<topics::RangeHeight> range;
+    Data<topics::HoldCapture> capture;
+    Data<topics::ControlAllocatorStatus> allocator;
+  } rate_in{hub};
+  struct MotorsIn {
+    explicit MotorsIn(const topics::Hub& h)
+        : torque(h.get<topics::VehicleTorqueSetpoint>()), status(h.get<topics::VehicleStatus>(), kNoStatus) {}
+    topics::Subscription<topics::VehicleTorqueSetpoint> torque;
+    Data<topics::VehicleStatus> status;
+  } motors_in{hub};
+  struct AttitudeIn {
+    explicit AttitudeIn(const topics::Hub& h)
+        : attitude(h.get<topics::VehicleAttitude>()), position(h.get<topics::VehicleLocalPosition>()),
+          sticks(h.get<topics::ManualControlSetpoint>(), no_sticks()),
+          imu(h.get<topics::SensorsStatusImu>(), no_imu_status()), range(h.get<topics::RangeHeight>()),
+          outer(h.get<topics::OuterLoopSetpoint>()) {}
+    Data<topics::VehicleAttitude> attitude;
+    Data<topics::VehicleLocalPosition> position;
+    Data<topics::ManualControlSetpoint> sticks;
+    Data<topics::SensorsStatusImu> imu;
+    Data<topics::RangeHeight> range;
+    Data<topics::OuterLoopSetpoint> outer;
+  } attitude_in{hub};
+  struct PositionIn {
+    explicit PositionIn(const topics::Hub& h)
+        : status(h.get<topics::VehicleStatus>(), kNoStatus), position(h.get<topics::VehicleLocalPosition>()),
+          attitude(h.get<topics::VehicleAttitude>()),
+          sticks(h.get<topics::ManualControlSetpoint>(), no_sticks()),
+          attitude_sp(h.get<topics::VehicleAttitudeSetpoint>()), rates(h.get<topics::VehicleRatesSetpoint>()),
+          capture(h.get<topics::HoldCapture>()) {}
+    Data<topics::VehicleStatus> status;
+    Data<topics::VehicleLocalPosition> position;
+    Data<topics::VehicleAttitude> attitude;
+    Data<topics::ManualControlSetpoint> sticks;
+    Data<topics::VehicleAttitudeSetpoint> attitude_sp;
+    Data<topics::VehicleRatesSetpoint> rates;
+    topics::Subscription<topics::HoldCapture> capture;
+  } position_in{hub};
+  struct NetworkIn {
+    explicit NetworkIn(const topics::Hub& h)
+        : status(h.get<topics::VehicleStatus>(), kNoStatus), position(h.get<topics::VehicleLocalPosition>()),
+          attitude(h.get<topics::VehicleAttitude>()), capture(h.get<topics::HoldCapture>()) {}
+    Data<topics::VehicleStatus> status;
+    Data<topics::VehicleLocalPosition> position;
+    Data<topics::VehicleAttitude> attitude;
+    topics::Subscription<topics::HoldCapture> capture;   // the network stage's own
+  } network_in{hub};
+
+  // What was last published of the topics sent only on change.
+  bool saturated_published = false;
+  bool status_published = false;
+  vehicle::Outputs last_status{};
+  bool last_params_valid = true;
 
   // Timing of the slower tasks.
   uint64_t last_att_us = 0;

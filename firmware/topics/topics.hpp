@@ -89,7 +89,6 @@ struct VehicleLocalPosition {
   float x, y, z;                      // m, NED from the arming/start point
   float vx, vy, vz;                   // m/s, NED
   float dist_bottom;                  // m above ground (the filter's height)
-  float heading;                      // rad, yaw of the attitude estimate
   bool xy_valid;
   bool z_valid;
 };
@@ -170,7 +169,8 @@ struct ManualControlSetpoint {
   uint8_t mode_slot;                  // hal::ModeSwitch
 };
 
-// Published whenever the vehicle state machine may have changed (its tick, a CLI command).
+// Published when the vehicle state machine's outputs change (checked after its tick and every CLI
+// line).
 struct VehicleStatus {
   uint64_t timestamp;
   uint8_t arming_state;               // vehicle::ArmState
@@ -325,7 +325,7 @@ CANOPY_TOPIC_DESC(VehicleLocalPosition, "vehicle_local_position",
                   F_(VehicleLocalPosition, y), F_(VehicleLocalPosition, z),
                   F_(VehicleLocalPosition, vx), F_(VehicleLocalPosition, vy),
                   F_(VehicleLocalPosition, vz), F_(VehicleLocalPosition, dist_bottom),
-                  F_(VehicleLocalPosition, heading), F_(VehicleLocalPosition, xy_valid),
+                  F_(VehicleLocalPosition, xy_valid),
                   F_(VehicleLocalPosition, z_valid));
 CANOPY_TOPIC_DESC(VehicleRatesSetpoint, "vehicle_rates_setpoint",
                   F_(VehicleRatesSetpoint, timestamp), F_(VehicleRatesSetpoint, roll),
@@ -384,9 +384,9 @@ CANOPY_TOPIC_DESC(GuidanceSetpoint, "guidance_setpoint", F_(GuidanceSetpoint, ti
 // A sequence counter: odd while a publish is under way, +2 per publish, so seq / 2 is the
 // topic's generation (publishes so far; 0 = never published). A reader copies, then checks
 // the counter did not move; if it did (a publish interrupted the copy, or ran on another core)
-// it copies again. Published bytes are stored through relaxed 32-bit atomics, so a racing copy
-// is well-defined C++ (and a plain load/store on a Cortex-M4) and the counter's acquire/release
-// fences order it. Interrupt rules on one core: a publish that interrupts a read makes the read
+// it copies again. Published bytes are stored through relaxed word-sized atomics (Word), so a
+// racing copy is well-defined C++ (and a plain load/store on a Cortex-M4) and the counter's
+// acquire/release fences order it. Interrupt rules on one core: a publish that interrupts a read makes the read
 // retry once; a read that interrupts a publish (the reader's ISR preempts the publisher) cannot
 // wait for it, so it gives up after kMaxReadTries and reports "nothing new", never a torn copy.
 class SeqLock {
@@ -417,19 +417,23 @@ class SeqLock {
   std::atomic<uint32_t> seq_{0};
 };
 
+// The unit a message is stored and copied in: the widest word the target loads and stores
+// atomically without a lock (64 bits on x86-64 and aarch64, 32 on a Cortex-M4). Every message is
+// a multiple of 8 bytes (it begins with a uint64_t), so either divides it.
+using Word = std::conditional_t<std::atomic<uint64_t>::is_always_lock_free, uint64_t, uint32_t>;
+
 namespace detail {
-// Copies `words` 32-bit words out of a seqlocked buffer. Returns the generation copied, or 0
+// Copies `words` words out of a seqlocked buffer. Returns the generation copied, or 0
 // when nothing was ever published or every try was torn (out is then unspecified).
-inline uint32_t seq_read(const SeqLock& lock, const uint32_t* src, std::size_t words, void* out) {
+inline uint32_t seq_read(const SeqLock& lock, const Word* src, std::size_t words, void* out) {
   auto* dst = static_cast<unsigned char*>(out);
   for (uint32_t attempt = 0; attempt < SeqLock::kMaxReadTries; ++attempt) {
     const uint32_t begin = lock.read_begin();
     if ((begin >> 1) == 0 && (begin & 1u) == 0) return 0;   // never published
     for (std::size_t i = 0; i < words; ++i) {
       // src is never const storage (Topic::words_); atomic_ref<const T> is C++26.
-      const uint32_t w = std::atomic_ref<uint32_t>(const_cast<uint32_t&>(src[i]))
-                             .load(std::memory_order_relaxed);
-      std::memcpy(dst + i * sizeof(uint32_t), &w, sizeof(w));
+      const Word w = std::atomic_ref<Word>(const_cast<Word&>(src[i])).load(std::memory_order_relaxed);
+      std::memcpy(dst + i * sizeof(Word), &w, sizeof(w));
     }
     if (lock.read_valid(begin)) return begin >> 1;
   }
@@ -441,14 +445,14 @@ inline uint32_t seq_read(const SeqLock& lock, const uint32_t* src, std::size_t w
 struct RawTopic {
   const StructDesc* desc = nullptr;
   const SeqLock* lock = nullptr;
-  const uint32_t* words = nullptr;
+  const Word* words = nullptr;
 
   uint32_t generation() const { return lock->generation(); }
   // Copies the latest message into out (out.size() >= desc->size). Returns its generation,
   // 0 when never published or torn (see SeqLock). Cost: one copy of the message.
   uint32_t read(std::span<std::byte> out) const {
     CANOPY_ASSERT(out.size() >= desc->size);
-    return detail::seq_read(*lock, words, desc->size / sizeof(uint32_t), out.data());
+    return detail::seq_read(*lock, words, desc->size / sizeof(Word), out.data());
   }
 };
 
@@ -457,39 +461,36 @@ template <typename T>
 class Topic {
   static_assert(std::is_trivially_copyable_v<T> && std::is_standard_layout_v<T>,
                 "a topic is a plain struct");
-  static_assert(alignof(T) == alignof(uint64_t) && sizeof(T) % sizeof(uint32_t) == 0,
+  static_assert(alignof(T) == alignof(uint64_t) && sizeof(T) % sizeof(Word) == 0,
                 "a topic begins with uint64_t timestamp");
   static_assert(well_formed(kDesc<T>), "topic without a well-formed kDesc<T>");
 
  public:
-  static constexpr std::size_t kWords = sizeof(T) / sizeof(uint32_t);
+  static constexpr std::size_t kWords = sizeof(T) / sizeof(Word);
 
   // Publishes a copy of msg. Safe from an interrupt; one publisher per topic. Cost: one copy.
   void publish(const T& msg) {
-    uint32_t tmp[kWords];
-    std::memcpy(tmp, &msg, sizeof(T));
+    const auto* src = reinterpret_cast<const unsigned char*>(&msg);
     lock_.write_begin();
     for (std::size_t i = 0; i < kWords; ++i) {
-      std::atomic_ref<uint32_t>(words_[i]).store(tmp[i], std::memory_order_relaxed);
+      Word w;
+      std::memcpy(&w, src + i * sizeof(Word), sizeof(w));
+      std::atomic_ref<Word>(words_[i]).store(w, std::memory_order_relaxed);
     }
     lock_.write_end();
   }
 
-  // Copies the latest message. Returns its generation, 0 (out untouched) when never
-  // published or torn after SeqLock::kMaxReadTries.
-  uint32_t read(T& out) const {
-    T tmp;
-    const uint32_t g = detail::seq_read(lock_, words_.data(), kWords, &tmp);
-    if (g != 0) out = tmp;
-    return g;
-  }
+  // Copies the latest message into out. Returns its generation; 0 when never published (out
+  // untouched) or torn after SeqLock::kMaxReadTries (out then holds a torn copy: use it only
+  // when the result is non-zero).
+  uint32_t read(T& out) const { return detail::seq_read(lock_, words_.data(), kWords, &out); }
 
   uint32_t generation() const { return lock_.generation(); }
   RawTopic raw() const { return RawTopic{&kDesc<T>, &lock_, words_.data()}; }
 
  private:
   SeqLock lock_;
-  alignas(uint64_t) std::array<uint32_t, kWords> words_{};
+  alignas(uint64_t) std::array<Word, kWords> words_{};
 };
 
 // A subscriber's cursor on one topic: remembers the generation it last copied.
@@ -508,8 +509,8 @@ class Subscription {
     if (!updated()) return false;
     return copy(out);
   }
-  // Copies the latest message whatever was seen before; false (out untouched) when never
-  // published or the copy was torn (see SeqLock).
+  // Copies the latest message whatever was seen before; false when never published (out
+  // untouched) or the copy was torn (out unspecified; see SeqLock).
   bool copy(T* out) {
     const uint32_t g = topic_->read(*out);
     if (g == 0) return false;
@@ -521,6 +522,35 @@ class Subscription {
  private:
   const Topic<T>* topic_;
   uint32_t last_ = 0;
+};
+
+// A subscription that keeps a copy of the latest message (PX4's uORB::SubscriptionData): get()
+// copies only when something new was published, so a topic that rarely changes costs one
+// counter load per read. The copy starts as `fallback` until the first message arrives.
+template <typename T>
+class SubscriptionData {
+ public:
+  explicit SubscriptionData(const Topic<T>& topic, const T& fallback = T{})
+      : sub_(topic), data_(fallback) {}
+
+  // Refreshes the copy; true when it changed (a new message, copied whole).
+  bool update() {
+    if (!sub_.updated()) return false;
+    T tmp;
+    if (!sub_.copy(&tmp)) return false;   // torn: keep the previous copy, retry next time
+    data_ = tmp;
+    return true;
+  }
+  const T& get() {
+    update();
+    return data_;
+  }
+  // A message has been copied (false: get() is still the fallback).
+  bool published() const { return sub_.last_generation() != 0; }
+
+ private:
+  Subscription<T> sub_;
+  T data_;
 };
 
 // ---- registry ------------------------------------------------------------------------------

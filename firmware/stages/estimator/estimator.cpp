@@ -133,7 +133,6 @@ topics::VehicleLocalPosition Estimator::local_position(uint64_t now_us) const {
   p.vy = pe.velocity_ned_m_s.y();
   p.vz = pe.velocity_ned_m_s.z();
   p.dist_bottom = pe.height_agl_m;
-  p.heading = yaw_of(ahrs_.attitude());
   p.xy_valid = pe.xy_valid;
   p.z_valid = pe.z_valid;
   return p;

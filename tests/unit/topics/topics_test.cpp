@@ -75,6 +75,26 @@ TEST(Topic, PublishCopiesTheMessage) {
   EXPECT_EQ(again.control[3], 0.75f);
 }
 
+TEST(SubscriptionData, KeepsTheFallbackUntilTheFirstMessageThenTheLatest) {
+  Topic<VehicleStatus> t;
+  VehicleStatus fallback{};
+  fallback.nav_state = 1;
+  SubscriptionData<VehicleStatus> d(t, fallback);
+  EXPECT_FALSE(d.published());
+  EXPECT_EQ(d.get().nav_state, 1);
+  EXPECT_FALSE(d.update());
+  VehicleStatus m{};
+  m.nav_state = 4;
+  t.publish(m);
+  EXPECT_EQ(d.get().nav_state, 4);
+  EXPECT_TRUE(d.published());
+  EXPECT_FALSE(d.update()) << "no news since";
+  m.nav_state = 2;
+  t.publish(m);
+  EXPECT_TRUE(d.update());
+  EXPECT_EQ(d.get().nav_state, 2);
+}
+
 // A reader's copy interrupted by a publish (an ISR on one core, another thread on the host):
 // the reader sees the counter move and copies again; it never returns the torn copy.
 TEST(SeqLock, PublishDuringACopyMakesTheReaderRetry) {
@@ -103,7 +123,7 @@ TEST(SeqLock, PublishDuringACopyMakesTheReaderRetry) {
 // it reports nothing new after a bounded number of tries and leaves the output alone.
 TEST(SeqLock, ReadDuringAPublishGivesUpWithoutATornCopy) {
   SeqLock lock;
-  alignas(8) uint32_t words[sizeof(VehicleAttitude) / 4] = {};
+  alignas(8) Word words[sizeof(VehicleAttitude) / sizeof(Word)] = {};
   const RawTopic raw{&kDesc<VehicleAttitude>, &lock, words};
   lock.write_begin();
   lock.write_end();   // generation 1
@@ -176,12 +196,12 @@ TEST(Registry, FieldTableMatchesTheStruct) {
   const canopy::StructDesc& d = kDesc<VehicleLocalPosition>;
   EXPECT_STREQ(d.name, "vehicle_local_position");
   EXPECT_EQ(d.size, sizeof(VehicleLocalPosition));
-  ASSERT_EQ(d.field_count, 11u);
+  ASSERT_EQ(d.field_count, 10u);
   EXPECT_STREQ(d.fields[7].name, "dist_bottom");
   EXPECT_EQ(d.fields[7].offset, offsetof(VehicleLocalPosition, dist_bottom));
   EXPECT_EQ(d.fields[7].type, canopy::FieldType::kFloat);
-  EXPECT_EQ(d.fields[10].type, canopy::FieldType::kBool);
-  EXPECT_EQ(packed_size(d), 42u);
+  EXPECT_EQ(d.fields[9].type, canopy::FieldType::kBool);
+  EXPECT_EQ(packed_size(d), 38u);
   const canopy::StructDesc& a = kDesc<ActuatorMotors>;
   EXPECT_STREQ(a.fields[1].name, "control");
   EXPECT_EQ(a.fields[1].array_len, kMaxMotors);
