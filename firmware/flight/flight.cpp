@@ -8,7 +8,6 @@
 
 namespace canopy::flight {
 
-using stages::apply_deadband;
 using stages::cos_tilt_of;
 using stages::yaw_of;
 
@@ -43,7 +42,6 @@ constexpr uint32_t kBudgetNetworkSliceUs = 500;
 constexpr uint8_t kPrioRx = 8, kPrioAttitude = 7, kPrioPosition = 6, kPrioTelemetry = 3,
                   kPrioCli = 2, kPrioNetwork = 1;
 constexpr uint64_t kUsPerSec = 1'000'000;
-constexpr float kEarthG = 9.80665f;
 
 uint32_t clamp_dt(uint64_t dt) {
   return static_cast<uint32_t>(dt > control::kMaxDtUs ? control::kMaxDtUs : dt);

@@ -5,19 +5,16 @@
 #include <array>
 #include <cstdint>
 
-#include "firmware/autonomy/autonomy.hpp"
-#include "firmware/control/control.hpp"
-#include "firmware/estimation/estimation.hpp"
 #include "firmware/flight/flight.hpp"
 #include "firmware/math/math.hpp"
+#include "firmware/stages/attitude/attitude.hpp"
 #include "firmware/stages/convert/convert.hpp"
 #include "firmware/stages/estimator/estimator.hpp"
-#include "firmware/stages/attitude/attitude.hpp"
 #include "firmware/stages/imu_filter/imu_filter.hpp"
+#include "firmware/stages/mixer/mixer.hpp"
 #include "firmware/stages/mode_manager/mode_manager.hpp"
 #include "firmware/stages/network/network.hpp"
 #include "firmware/stages/position/position.hpp"
-#include "firmware/stages/mixer/mixer.hpp"
 #include "firmware/stages/rate/rate.hpp"
 #include "firmware/topics/topics.hpp"
 
@@ -32,7 +29,6 @@ inline constexpr uint32_t kRxRateHz = 100;
 inline constexpr uint32_t kTelemetryRateHz = 50;
 inline constexpr uint32_t kCliRateHz = 50;
 inline constexpr uint32_t kNetworkRateHz = kNetworkSlotHz;
-using stages::kDegToRad;
 using stages::kRadToDeg;
 // A rangefinder return younger than this still drives the IMU-loss descent and land detector.
 inline constexpr uint64_t kRangeFreshUs = 250'000;

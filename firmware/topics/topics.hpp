@@ -274,7 +274,10 @@ constexpr std::size_t packed_size(const StructDesc& d) {
 // starts where the previous one ended (no padding, no member left out of the table) and the
 // fields end within sizeof. Checked at compile time for every topic in the registry.
 constexpr bool well_formed(const StructDesc& d) {
-  if (d.name == nullptr || d.fields == nullptr || d.field_count == 0) return false;
+  if (d.field_count == 0) return false;
+  // (A null test on a table's address is not a constant expression under -fsanitize=undefined;
+  // the tables checked at compile time are never null.)
+  if (!std::is_constant_evaluated() && (d.name == nullptr || d.fields == nullptr)) return false;
   const FieldDesc& ts = d.fields[0];
   if (ts.offset != 0 || ts.type != FieldType::kUint64 || ts.array_len != 1) return false;
   if (!same_name(ts.name, "timestamp")) return false;
