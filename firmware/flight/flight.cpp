@@ -8,65 +8,15 @@
 
 namespace canopy::flight {
 
+using stages::cos_tilt_of;
+using stages::yaw_of;
+
 static_assert(sizeof(Internals) <= FlightCore::kInternalsBytes,
               "FlightCore::kInternalsBytes too small for Internals");
 static_assert(alignof(Internals) <= FlightCore::kInternalsAlign,
               "FlightCore::kInternalsAlign below the alignment Internals needs (Eigen members)");
 
 // ---- helpers -------------------------------------------------------------------------------
-float shape_rate(float stick, float max_rate, float expo) {
-  if (!std::isfinite(stick)) return 0.0f;
-  const float x = math::constrain(stick, -1.0f, 1.0f);
-  return max_rate * (expo * x * x * x + (1.0f - expo) * x);
-}
-
-float apply_deadband(float stick, float deadband) {
-  if (!std::isfinite(stick)) return 0.0f;
-  const float x = math::constrain(stick, -1.0f, 1.0f);
-  if (std::fabs(x) <= deadband) return 0.0f;
-  const float s = x > 0.0f ? 1.0f : -1.0f;
-  return s * (std::fabs(x) - deadband) / (1.0f - deadband);
-}
-
-void GyroCalibrator::set_config(uint32_t samples, float max_deviation_rad_s) {
-  CANOPY_ASSERT(samples > 0);
-  // The same settings again (any other parameter changed) keep a calibration under way.
-  if (samples == target_ && max_deviation_rad_s == max_dev_) return;
-  target_ = samples;
-  max_dev_ = max_deviation_rad_s;
-  reset();
-}
-
-void GyroCalibrator::reset() {
-  n_ = 0;
-  sum_ = {};
-  done_ = false;
-}
-
-bool GyroCalibrator::update(const std::array<float, 3>& g) {
-  if (done_) return true;
-  if (!std::isfinite(g[0]) || !std::isfinite(g[1]) || !std::isfinite(g[2])) return false;
-  constexpr uint32_t kSettleSamples = 16;  // the mean needs a few samples before it judges
-  if (n_ >= kSettleSamples) {
-    for (std::size_t i = 0; i < 3; ++i) {
-      const double mean = sum_[i] / n_;
-      if (std::fabs(static_cast<double>(g[i]) - mean) > static_cast<double>(max_dev_)) {
-        ++restarts_;
-        n_ = 0;
-        sum_ = {};
-        break;
-      }
-    }
-  }
-  for (std::size_t i = 0; i < 3; ++i) sum_[i] += static_cast<double>(g[i]);
-  ++n_;
-  if (n_ >= target_) {
-    for (std::size_t i = 0; i < 3; ++i) bias_[i] = static_cast<float>(sum_[i] / n_);
-    done_ = true;
-  }
-  return done_;
-}
-
 const char* to_string(InitError e) {
   switch (e) {
     case InitError::kMissingDevice: return "missing device (clock, imu and esc are required)";
@@ -92,19 +42,9 @@ constexpr uint32_t kBudgetNetworkSliceUs = 500;
 constexpr uint8_t kPrioRx = 8, kPrioAttitude = 7, kPrioPosition = 6, kPrioTelemetry = 3,
                   kPrioCli = 2, kPrioNetwork = 1;
 constexpr uint64_t kUsPerSec = 1'000'000;
-constexpr float kEarthG = 9.80665f;
 
 uint32_t clamp_dt(uint64_t dt) {
   return static_cast<uint32_t>(dt > control::kMaxDtUs ? control::kMaxDtUs : dt);
-}
-
-float yaw_of(const Quat<float>& q) {
-  return std::atan2(2.0f * (q.w() * q.z() + q.x() * q.y()),
-                    1.0f - 2.0f * (q.y() * q.y() + q.z() * q.z()));
-}
-
-float cos_tilt_of(const Quat<float>& q) {
-  return q.w() * q.w() - q.x() * q.x() - q.y() * q.y() + q.z() * q.z();
 }
 
 vehicle::Mode to_vehicle_mode(hal::ModeSwitch m) {
@@ -120,157 +60,139 @@ vehicle::Mode to_vehicle_mode(hal::ModeSwitch m) {
 
 }  // namespace
 
-// Applies parameter values to every algorithm; called at init and when the store changes.
-void apply_params(Internals& s);
 bool register_cli(FlightCore& core, Internals& s);
 
-namespace {
-// Disarmed only: if the accelerometer (at rest, |a| ~ g) keeps disagreeing with the estimated
-// tilt, restart the estimator so it re-initialises from the accelerometer.
-void check_rest_attitude(Internals& s) {
-  const float a2 = s.accel.squaredNorm();
-  const float g2 = kEarthG * kEarthG;
-  if (a2 < kRestAccelMinG * kRestAccelMinG * g2 || a2 > kRestAccelMaxG * kRestAccelMaxG * g2) {
-    s.tilt_disagree = 0;
-    return;
-  }
-  const Quat<float>& q = s.ahrs.attitude();
-  const Vec3<float> down_b(2.0f * (q.x() * q.z() - q.w() * q.y()), 2.0f * (q.y() * q.z() + q.w() * q.x()),
-                           q.w() * q.w() - q.x() * q.x() - q.y() * q.y() + q.z() * q.z());
-  const float c = (-s.accel).dot(down_b) / std::sqrt(a2);
-  if (c >= kReinitTiltErrorCos) {
-    s.tilt_disagree = 0;
-    return;
-  }
-  if (++s.tilt_disagree >= kReinitSamples) {
-    s.ahrs.reset();
-    s.pos_est.reset();
-    s.tilt_disagree = 0;
-    s.ahrs_restarts.bump();
-  }
-}
-}  // namespace
-
-// Horizontal acceleration from the (flow-aided) velocity estimate, low-passed and bounded.
-// Zero on the ground or without a valid horizontal estimate.
-static void update_acc_comp(Internals& s, const estimation::PositionEstimate& pe, float dt, bool flying) {
-  if (!s.acc_comp_enabled || !flying || !pe.xy_valid || dt <= 0.0f) {
-    s.acc_comp_ned = Vec3<float>::Zero();
-    s.have_prev_vel = false;
-    return;
-  }
-  const Vec3<float> v(pe.velocity_ned_m_s.x(), pe.velocity_ned_m_s.y(), 0.0f);
-  if (s.have_prev_vel) {
-    const Vec3<float> a = (v - s.prev_vel_ned) / dt;
-    s.acc_comp_ned += kAccCompFilter * (a - s.acc_comp_ned);
-    for (int i = 0; i < 2; ++i) s.acc_comp_ned[i] = math::constrain(s.acc_comp_ned[i], -kAccCompMaxMs2, kAccCompMaxMs2);
-    s.acc_comp_ned.z() = 0.0f;
-  }
-  s.prev_vel_ned = v;
-  s.have_prev_vel = true;
-}
-
 struct Tasks {
+  // Reads every stage's parameters into its settings; at init and whenever the store changes.
+  // params_valid (pre-arm "params_invalid") is false when a stage refused its settings (a
+  // filter cutoff at or above Nyquist, an empty height band, a loop rate the scheduler cannot
+  // run); that stage keeps its previous configuration.
+  static void configure(Internals& s) {
+    FlightCore& c = s.core;
+    const params::ParamStore& ps = c.params_;
+    s.param_generation = ps.generation();
+    CoreParams core;
+    stages::ModeManagerParams mode;
+    stages::PositionParams position;
+    stages::MixerParams mixer;
+    stages::RateParams rate;
+    vehicle::VehicleParams veh;
+    stages::ImuFilterParams imu;
+    stages::AttitudeParams att;
+    stages::EstimatorParams est;
+    stages::NetworkParams net;
+    params::read(ps, kCoreParams, core);
+    params::read(ps, stages::kModeManagerParams, mode);
+    params::read(ps, stages::kPositionParams, position);
+    params::read(ps, stages::kMixerParams, mixer);
+    params::read(ps, stages::kRateParams, rate);
+    params::read(ps, vehicle::kVehicleParams, veh);
+    params::read(ps, stages::kImuFilterParams, imu);
+    params::read(ps, stages::kAttitudeParams, att);
+    params::read(ps, stages::kEstimatorParams, est);
+    params::read(ps, stages::kNetworkParams, net);
+
+    bool ok = true;
+    const auto loop = static_cast<uint32_t>(core.loop_rate);
+    if (c.scheduler_.task_count() > 0 && c.scheduler_.loop_rate_hz() != loop) {
+      ok = static_cast<bool>(c.scheduler_.set_loop_rate_hz(loop)) && ok;
+    }
+    s.imu_filter.configure(imu, loop);
+    s.estimator.configure(est);
+    s.mode.configure(mode, position.hover_thr, rate.fs_descend);
+    ok = static_cast<bool>(s.attitude.configure(att, mode.rate_max_yaw_dps)) && ok;
+    ok = static_cast<bool>(s.rate.configure(rate, loop, position.hover_thr)) && ok;
+    s.mixer.configure(mixer);
+    ok = static_cast<bool>(s.position.configure(position)) && ok;
+    ok = static_cast<bool>(s.network.configure(net)) && ok;
+    c.vehicle_.set_config(vehicle::with_params(c.vehicle_.config(), veh));
+    s.params_valid = ok;
+  }
+
+  // Registers every table (the order `get` lists them in).
+  static bool register_params(params::ParamStore& ps) {
+    return ps.add_group(kCoreParams.defs) && ps.add_group(stages::kModeManagerParams.defs) &&
+           ps.add_group(stages::kPositionParams.defs) && ps.add_group(stages::kMixerParams.defs) &&
+           ps.add_group(stages::kRateParams.defs) && ps.add_group(vehicle::kVehicleParams.defs) &&
+           ps.add_group(stages::kImuFilterParams.defs) &&
+           ps.add_group(stages::kAttitudeParams.defs) &&
+           ps.add_group(stages::kEstimatorParams.defs) && ps.add_group(stages::kNetworkParams.defs);
+  }
+
   // Chain 1: IMU read, gyro calibration, attitude fusion, position prediction.
   static void imu(void* ctx, const scheduler::TaskTick& t) {
     Internals& s = *static_cast<Internals*>(ctx);
     FlightCore& c = s.core;
-    s.imu_new = false;
+    const bool armed = outputs_of(s.imu_in.status.get()).armed();
     hal::ImuSample sample;
     const hal::ReadStatus st = c.devices_.imu->read(sample);
-    if (st == hal::ReadStatus::kFault) {
-      s.imu_healthy = false;
-      c.counters_.imu_faults.bump();
-      return;
-    }
-    if (st != hal::ReadStatus::kNew) return;
-    const bool finite = std::isfinite(sample.gyro_rad_s[0]) && std::isfinite(sample.gyro_rad_s[1]) &&
-                        std::isfinite(sample.gyro_rad_s[2]) && std::isfinite(sample.accel_m_s2[0]) &&
-                        std::isfinite(sample.accel_m_s2[1]) && std::isfinite(sample.accel_m_s2[2]);
-    if (!finite) {
-      c.counters_.imu_rejected.bump();
-      return;
-    }
+    topics::SensorCombined sc{};
+    const stages::ImuEvent ev = s.imu_filter.update(st, sample, t.now_us, armed, sc);
+    s.hub.publish(s.imu_filter.status(t.now_us));
+    if (ev == stages::ImuEvent::kFault) c.counters_.imu_faults.bump();
+    if (ev == stages::ImuEvent::kRejected) c.counters_.imu_rejected.bump();
+    if (ev != stages::ImuEvent::kNew) return;
     c.counters_.imu_samples.bump();
-    s.imu_healthy = true;
-    s.imu = sample;
-    s.imu_last_us = t.now_us;
-    const uint64_t ts = sample.timestamp_us != 0 ? sample.timestamp_us : t.now_us;
-    uint32_t dt = 0;
-    if (s.have_imu_time && ts > s.prev_imu_ts) dt = clamp_dt(ts - s.prev_imu_ts);
-    s.prev_imu_ts = ts;
-    s.have_imu_time = true;
-    s.imu_dt_us = dt;
-
-    if (!c.vehicle_.outputs().armed() && !s.gyro_cal.done()) s.gyro_cal.update(sample.gyro_rad_s);
-    const auto& b = s.gyro_cal.bias();
-    s.gyro = Vec3<float>(sample.gyro_rad_s[0] - b[0], sample.gyro_rad_s[1] - b[1],
-                         sample.gyro_rad_s[2] - b[2]);
-    s.accel = Vec3<float>(sample.accel_m_s2[0], sample.accel_m_s2[1], sample.accel_m_s2[2]);
-    if (dt == 0) return;  // first sample: nothing to integrate yet
-    if (s.acc_comp_enabled && s.acc_comp_ned.squaredNorm() > 0.0f) {
-      // Specific force minus the vehicle's own horizontal acceleration (rotated into body).
-      const Vec3<float> a_body = s.ahrs.attitude().conjugate() * s.acc_comp_ned;
-      s.ahrs.update(s.gyro, s.accel - a_body, dt);
-    } else {
-      s.ahrs.update(s.gyro, s.accel, dt);
-    }
-    if (!c.vehicle_.outputs().armed() && s.ahrs.initialised()) check_rest_attitude(s);
-    s.pos_est.predict(ts, s.ahrs.attitude(), s.accel);
-    s.imu_new = true;
+    s.hub.publish(sc);
+    if (!s.estimator.update_imu(sc, armed)) return;
+    publish_estimate(s, t.now_us);
   }
 
-  // Chain 2: rate PID and mixer (or the open-loop IMU-loss descent).
+  static void publish_estimate(Internals& s, uint64_t now_us) {
+    s.hub.publish(s.estimator.attitude(now_us));
+    s.hub.publish(s.estimator.angular_velocity(now_us));
+    s.hub.publish(s.estimator.local_position(now_us));
+  }
+
+  // Chain 2: the rate stage (rate PID, or the open-loop IMU-loss descent).
   static void rate(void* ctx, const scheduler::TaskTick& t) {
     Internals& s = *static_cast<Internals*>(ctx);
-    const vehicle::Outputs& v = s.core.vehicle_.outputs();
-    if (!v.armed()) {
-      s.motor = {};
-      return;
-    }
-    if (v.action == vehicle::FailsafeAction::kLevelDescend) {
-      // Safety-critical: no attitude feedback. Equal motors (no torque) at the descent
-      // collective, the vehicle sinks until the land detector disarms it.
-      s.open_loop_descent = true;
-      const float base = s.hover_learned > 0.0f ? s.hover_learned : s.hover_thr;
-      float u = base * s.fs_descend;
-      if (s.have_range && t.now_us - s.range_last_us <= kRangeFreshUs) {
-        // The rangefinder still works: hold a descent rate on its rate of change (faster when
-        // high: less time flying without attitude feedback).
-        const float descent = math::constrain(kFsDescentPerM * s.range_height_m, kFsDescentMin, kFsDescentMax);
-        u = math::constrain(base + kFsClimbGain * (-descent - s.range_climb_m_s),
-                            kFsMinFraction * base, kFsMaxFraction * base);
-      }
-      s.motor.fill(math::constrain(u, 0.0f, 1.0f));
-      return;
-    }
-    if (s.open_loop_descent) {
-      s.open_loop_descent = false;
-      s.rate_ctl.reset();
-    }
-    if (!s.imu_new) return;
-    s.rate_ctl.set_saturated(s.mixer.saturated());
-    s.rate_ctl.set_landed(v.state != vehicle::ArmState::kFlying);
-    const Vec3<float>& torque = s.rate_ctl.update(s.rate_sp, s.gyro, s.imu_dt_us);
-    const float* out = s.mixer.mix(s.collective, torque);
-    for (int i = 0; i < control::kMotorCount; ++i) s.motor[static_cast<std::size_t>(i)] = out[i];
+    Internals::RateIn& rin = s.rate_in;
+    const vehicle::Outputs v = outputs_of(rin.status.get());
+    const topics::VehicleRatesSetpoint& sp = rin.rates.get();
+    const topics::HoverThrustEstimate& hover = rin.hover.get();
+    const topics::RangeHeight& rh = rin.range.get();
+    const bool have_range = rin.range.published();
+    stages::RateInput in;
+    in.now_us = t.now_us;
+    in.arm_count = rin.capture.get().arm_count;
+    in.armed = v.armed();
+    in.flying = v.state == vehicle::ArmState::kFlying;
+    in.imu_lost = v.action == vehicle::FailsafeAction::kLevelDescend;
+    // A sample with a time step this tick (the estimator integrated it; the first has none).
+    topics::SensorCombined sc{};
+    in.imu_new = rin.sensor.update(&sc) && sc.gyro_integral_dt != 0;
+    in.gyro = stages::vec3_of(sc.gyro_rad);
+    in.dt_us = sc.gyro_integral_dt;
+    in.rate_sp = Vec3<float>(sp.roll, sp.pitch, sp.yaw);
+    in.collective = sp.thrust;
+    in.mixer_saturated = rin.allocator.get().saturated;
+    in.hover_learned = hover.hover_thrust;
+    in.range_fresh = have_range && t.now_us - rh.timestamp <= kRangeFreshUs;
+    in.range_height_m = rh.height;
+    in.range_climb_m_s = rh.climb_rate;
+    topics::VehicleTorqueSetpoint out;
+    if (s.rate.update(in, out)) s.hub.publish(out);
   }
 
-  // Chain 3: ESC output.
+  // Chain 3: the mixer/ESC stage (a new torque setpoint is mixed; the ESC gets a command).
   static void motors(void* ctx, const scheduler::TaskTick& t) {
     Internals& s = *static_cast<Internals*>(ctx);
     FlightCore& c = s.core;
-    hal::MotorCommand cmd;
-    cmd.timestamp_us = t.now_us;
-    cmd.count = control::kMotorCount;
-    cmd.armed = c.vehicle_.outputs().armed();
-    for (std::size_t i = 0; i < control::kMotorCount; ++i) {
-      const float m = s.motor[i];
-      cmd.output[i] = cmd.armed ? (m > s.motor_idle ? m : s.motor_idle) : 0.0f;
+    topics::VehicleTorqueSetpoint sp;
+    if (s.motors_in.torque.update(&sp)) {
+      // Published when it changes (the flag is read every tick; a message only on news).
+      const topics::ControlAllocatorStatus st = s.mixer.mix(sp);
+      if (st.saturated != s.saturated_published) {
+        s.saturated_published = st.saturated;
+        s.hub.publish(st);
+      }
     }
+    const hal::MotorCommand cmd = s.mixer.command(t.now_us, outputs_of(s.motors_in.status.get()).armed());
     c.devices_.esc->write(cmd);
     c.counters_.motor_writes.bump();
     for (std::size_t i = 0; i < control::kMotorCount; ++i) c.telemetry_.motors[i] = cmd.output[i];
+    s.hub.publish(s.mixer.actuator_motors(cmd));
   }
 
   static void rx(void* ctx, const scheduler::TaskTick& t) {
@@ -288,12 +210,19 @@ struct Tasks {
                         std::isfinite(p.throttle);
     if (!finite) return;
     c.counters_.rc_samples.bump();
-    s.sticks = p;
-    s.have_pilot = true;
-    s.rc_last_us = t.now_us;
+    topics::ManualControlSetpoint m{};
+    m.timestamp = t.now_us;
+    m.timestamp_sample = p.timestamp_us;
+    m.roll = p.roll;
+    m.pitch = p.pitch;
+    m.yaw = p.yaw;
+    m.throttle = p.throttle;
+    m.arm = p.arm;
+    m.mode_slot = static_cast<uint8_t>(p.mode);
+    s.hub.publish(m);
   }
 
-  // 500 Hz: vehicle state machine, mode setpoints, attitude controller.
+  // 500 Hz: the vehicle state machine, the mode manager and the attitude stage.
   static void attitude(void* ctx, const scheduler::TaskTick& t) {
     Internals& s = *static_cast<Internals*>(ctx);
     FlightCore& c = s.core;
@@ -301,115 +230,66 @@ struct Tasks {
                                         : static_cast<float>(clamp_dt(t.now_us - s.last_att_us)) * 1e-6f;
     s.last_att_us = t.now_us;
 
-    const Quat<float>& q = s.ahrs.attitude();
-    const estimation::PositionEstimate& pe = s.pos_est.estimate();
+    Internals::AttitudeIn& ain = s.attitude_in;
+    const topics::VehicleAttitude& att = ain.attitude.get();
+    const Quat<float> q = stages::quat_of(att.q);
+    const stages::LocalPosition pe = stages::local_position_of(ain.position.get());
     const float cos_tilt = cos_tilt_of(q);
+    const topics::ManualControlSetpoint& manual = ain.sticks.get();
+    const hal::PilotSticks sticks = sticks_of(manual);
+    const topics::SensorsStatusImu& imu = ain.imu.get();
     vehicle::Inputs in;
     in.now_us = t.now_us;
-    in.imu_last_us = s.imu_last_us;
-    in.rc_last_us = s.rc_last_us;
-    in.imu_healthy = s.imu_healthy;
-    in.calibrated = s.gyro_cal.done();
+    in.imu_last_us = imu.last_sample_us;
+    in.rc_last_us = manual.timestamp;
+    in.imu_healthy = imu.healthy;
+    in.calibrated = imu.calibrated;
     in.params_valid = s.params_valid;
-    in.attitude_valid = s.ahrs.initialised() && !s.ahrs.fast_convergence_active();
+    in.attitude_valid = att.valid;
     in.altitude_valid = pe.z_valid;
     in.position_valid = pe.xy_valid;
     in.tilt_deg = std::acos(math::constrain(cos_tilt, -1.0f, 1.0f)) * kRadToDeg;
-    in.throttle_stick = s.sticks.throttle;
-    in.collective = v_collective(s);
+    in.throttle_stick = sticks.throttle;
+    in.collective = s.mode.collective();
     in.climb_rate_m_s = -pe.velocity_ned_m_s.z();
     in.altitude_m = pe.height_agl_m;
-    in.arm_switch = s.sticks.arm;
-    in.mode_switch = to_vehicle_mode(s.sticks.mode);
+    in.arm_switch = sticks.arm;
+    in.mode_switch = to_vehicle_mode(sticks.mode);
     const bool imu_lost = c.vehicle_.outputs().action == vehicle::FailsafeAction::kLevelDescend;
     if (imu_lost) {
       // No IMU: the estimator is frozen, the land detector works from the raw rangefinder.
-      in.altitude_valid = s.have_range && t.now_us - s.range_last_us <= kRangeFreshUs;
-      in.altitude_m = s.range_height_m;
-      in.climb_rate_m_s = s.range_climb_m_s;
+      const topics::RangeHeight& rh = ain.range.get();
+      in.altitude_valid = ain.range.published() && t.now_us - rh.timestamp <= kRangeFreshUs;
+      in.altitude_m = rh.height;
+      in.climb_rate_m_s = rh.climb_rate;
     }
     const vehicle::Outputs v = c.vehicle_.update(in);
+    c.publish_vehicle_status(t.now_us);
 
-    const float yaw = yaw_of(q);
-    if (v.armed() && !s.was_armed) {
-      // Just armed: start every loop from the current state.
-      s.rate_ctl.reset();
-      s.alt_ctl.reset();
-      s.pos_ctl.reset();
-      s.yaw_sp = yaw;
-      s.height_sp = pe.height_agl_m;
-      s.pos_sp = pe.position_ned_m;
-      s.outer_valid = false;
-      s.guidance.set_home(pe.position_ned_m.x(), pe.position_ned_m.y());   // the geofence's centre
-    }
-    s.was_armed = v.armed();
-    if (v.mode != s.last_mode) {
-      // Mode change: capture the current state as the hold targets.
-      s.height_sp = pe.height_agl_m;
-      s.pos_sp = pe.position_ned_m;
-      s.yaw_sp = yaw;
-      s.outer_valid = false;
-      s.last_mode = v.mode;
-      // Autonomy starts from nothing: no waypoint from an earlier session, a fresh hold point.
-      s.guidance.reset();
-    }
-    if (!v.armed()) {
-      s.rate_sp = Vec3<float>::Zero();
-      s.collective = 0.0f;
-      s.yaw_sp = yaw;
-      return;
-    }
-
-    const hal::PilotSticks& p = s.sticks;
-    const bool failsafe_land = v.action == vehicle::FailsafeAction::kLand;
-    const bool pilot = v.action == vehicle::FailsafeAction::kNone;
-    const float yaw_rate = pilot ? shape_rate(p.yaw, s.rate_max_yaw, s.rate_expo) * kDegToRad : 0.0f;
-
-    if (pilot && v.mode == vehicle::Mode::kRate) {
-      s.rate_sp = Vec3<float>(shape_rate(p.roll, s.rate_max_rp, s.rate_expo) * kDegToRad,
-                              shape_rate(p.pitch, s.rate_max_rp, s.rate_expo) * kDegToRad, yaw_rate);
-      s.collective = math::constrain(p.throttle, 0.0f, 1.0f);
-      s.yaw_sp = yaw;
-      s.att_sp = q;
-      return;
-    }
-
-    // Angle-based modes: yaw setpoint integrates the stick, kept close to the actual yaw.
-    s.yaw_sp = math::wrap_pi(s.yaw_sp + yaw_rate * dt);
-    const float lead = math::wrap_pi(s.yaw_sp - yaw);
-    if (std::fabs(lead) > kYawSetpointLeadMaxRad) {
-      s.yaw_sp = math::wrap_pi(yaw + (lead > 0.0f ? kYawSetpointLeadMaxRad : -kYawSetpointLeadMaxRad));
-    }
-    const bool outer_attitude = pilot && (v.mode == vehicle::Mode::kPositionHold ||
-                                          v.mode == vehicle::Mode::kAutonomous);
-    if (outer_attitude && s.outer_valid) {
-      s.att_sp = s.outer_att_sp;
-    } else {
-      const float roll_sp = pilot ? math::constrain(p.roll, -1.0f, 1.0f) * s.angle_max * kDegToRad : 0.0f;
-      const float pitch_sp = pilot ? math::constrain(p.pitch, -1.0f, 1.0f) * s.angle_max * kDegToRad : 0.0f;
-      s.att_sp = math::quat_from_euler(roll_sp, pitch_sp, s.yaw_sp);
-    }
-    const float outer_yaw_rate = outer_attitude && s.outer_valid ? s.outer_yaw_rate_ff : 0.0f;
-    s.rate_sp = s.att_ctl.update(q, s.att_sp, yaw_rate + outer_yaw_rate);
-
-    if (pilot && v.mode == vehicle::Mode::kAngle) {
-      s.collective = math::constrain(p.throttle, 0.0f, 1.0f);
-    } else if (s.outer_valid) {
-      s.collective = s.outer_collective;
-    } else if (failsafe_land) {
-      s.collective = s.hover_thr * s.fs_descend;
-    } else {
-      s.collective = math::constrain(p.throttle, 0.0f, 1.0f);
-    }
+    stages::ModeInput mi;
+    mi.now_us = t.now_us;
+    mi.dt_s = dt;
+    mi.vehicle = v;
+    mi.q = q;
+    mi.position = pe;
+    mi.sticks = sticks;
+    mi.outer_new = ain.outer.update();
+    mi.outer = ain.outer.get();
+    stages::ModeOutput mo;
+    s.mode.update(mi, mo);
+    if (mo.captured) s.hub.publish(mo.capture);
+    const topics::VehicleRatesSetpoint rates =
+        mo.attitude.rates_direct ? mo.rates : s.attitude.update(t.now_us, q, mo.attitude);
+    s.hub.publish(mo.attitude);
+    s.hub.publish(rates);
   }
 
-  static float v_collective(const Internals& s) { return s.collective; }
-
-  // 100 Hz: slow sensors, position estimator updates, altitude / position loops.
+  // 100 Hz: slow sensors into the estimator, then the position stage (and, in autonomous mode,
+  // the guidance's setpoint from the network stage).
   static void position(void* ctx, const scheduler::TaskTick& t) {
     Internals& s = *static_cast<Internals*>(ctx);
     FlightCore& c = s.core;
-    if (c.params_.generation() != s.param_generation) apply_params(s);
+    if (c.params_.generation() != s.param_generation) configure(s);
     const uint32_t dt_us = s.last_pos_us == 0 ? kUsPerSec / kPositionRateHz
                                               : clamp_dt(t.now_us - s.last_pos_us);
     s.last_pos_us = t.now_us;
@@ -420,7 +300,9 @@ struct Tasks {
       const hal::ReadStatus st = c.devices_.mag->read(m);
       if (st == hal::ReadStatus::kNew) {
         c.counters_.mag_samples.bump();
-        s.ahrs.set_mag(Vec3<float>(m.field_gauss[0], m.field_gauss[1], m.field_gauss[2]));
+        s.estimator.update_mag(m);
+        s.hub.publish(topics::SensorMag{m.timestamp_us != 0 ? m.timestamp_us : t.now_us,
+                                        m.field_gauss[0], m.field_gauss[1], m.field_gauss[2]});
       } else if (st == hal::ReadStatus::kFault) {
         c.counters_.mag_faults.bump();
       }
@@ -431,17 +313,9 @@ struct Tasks {
       if (st == hal::ReadStatus::kNew) {
         c.counters_.range_samples.bump();
         if (r.timestamp_us == 0) r.timestamp_us = t.now_us;
-        if (!s.pos_est.update_range(r)) c.counters_.range_rejected.bump();
-        if (r.valid && std::isfinite(r.range_m)) {
-          const float h = r.range_m * math::constrain(cos_tilt_of(s.ahrs.attitude()), 0.0f, 1.0f);
-          if (s.have_range && t.now_us > s.range_last_us) {
-            const float rdt = static_cast<float>(t.now_us - s.range_last_us) * 1e-6f;
-            s.range_climb_m_s += kRangeClimbFilter * ((h - s.range_height_m) / rdt - s.range_climb_m_s);
-          }
-          s.range_height_m = h;
-          s.range_last_us = t.now_us;
-          s.have_range = true;
-        }
+        if (!s.estimator.update_range(r, t.now_us)) c.counters_.range_rejected.bump();
+        s.hub.publish(topics::DistanceSensor{r.timestamp_us, r.range_m, r.valid});
+        if (s.estimator.range_valid()) s.hub.publish(s.estimator.range_height());
       } else if (st == hal::ReadStatus::kFault) {
         c.counters_.range_faults.bump();
       }
@@ -452,90 +326,55 @@ struct Tasks {
       if (st == hal::ReadStatus::kNew) {
         c.counters_.flow_samples.bump();
         if (f.timestamp_us == 0) f.timestamp_us = t.now_us;
-        if (!s.pos_est.update_flow(f)) c.counters_.flow_rejected.bump();
+        if (!s.estimator.update_flow(f)) c.counters_.flow_rejected.bump();
+        topics::SensorOpticalFlow of{};
+        of.timestamp = f.timestamp_us;
+        of.integration_timespan_s = f.integration_interval_s;
+        for (std::size_t i = 0; i < 2; ++i) {
+          of.pixel_flow[i] = f.flow_integral_rad[i];
+          of.delta_angle[i] = f.gyro_integral_rad[i];
+        }
+        of.quality = f.quality;
+        s.hub.publish(of);
       } else if (st == hal::ReadStatus::kFault) {
         c.counters_.flow_faults.bump();
       }
     }
 
-    const vehicle::Outputs& v = c.vehicle_.outputs();
-    const estimation::PositionEstimate& pe = s.pos_est.estimate();
-    update_acc_comp(s, pe, dt, v.state == vehicle::ArmState::kFlying);
-    if (v.state == vehicle::ArmState::kFlying && v.action == vehicle::FailsafeAction::kNone &&
-        pe.z_valid && std::fabs(pe.velocity_ned_m_s.z()) < kHoverLearnMaxClimb) {
-      const float hover_now = s.collective * math::constrain(cos_tilt_of(s.ahrs.attitude()), 0.5f, 1.0f);
-      s.hover_learned = s.hover_learned > 0.0f ? s.hover_learned + kHoverLearnRate * (hover_now - s.hover_learned)
-                                               : hover_now;
-    }
-    const bool landed = v.state != vehicle::ArmState::kFlying;
-    s.alt_ctl.set_landed(landed);
-    s.outer_yaw_rate_ff = 0.0f;   // only autonomous() turns with a feed-forward
-    s.pos_ctl.set_landed(landed);
-    if (!v.armed() || v.action == vehicle::FailsafeAction::kLevelDescend) {
-      s.outer_valid = false;
-      return;
-    }
-    const hal::PilotSticks& p = s.sticks;
-    const bool pilot = v.action == vehicle::FailsafeAction::kNone;
-    const Quat<float>& q = s.ahrs.attitude();
-    const float climb_rate = -pe.velocity_ned_m_s.z();
+    Internals::PositionIn& pin = s.position_in;
+    const vehicle::Outputs v = outputs_of(pin.status.get());
+    s.estimator.update_slow(dt, v.state == vehicle::ArmState::kFlying);
+    publish_estimate(s, t.now_us);
 
-    if (v.action == vehicle::FailsafeAction::kLand) {
-      if (!pe.z_valid) {
-        s.outer_valid = false;
-        return;
-      }
-      // Controlled descent at the landing speed.
-      s.height_sp = pe.height_agl_m;
-      s.outer_collective =
-          s.alt_ctl.update(s.height_sp, pe.height_agl_m, climb_rate, cos_tilt_of(q), dt_us, -s.land_speed);
-      s.outer_valid = true;
-      return;
+    stages::PositionInput in;
+    in.now_us = t.now_us;
+    in.dt_us = dt_us;
+    in.vehicle = v;
+    in.position = stages::local_position_of(pin.position.get());
+    in.q = stages::quat_of(pin.attitude.get().q);
+    in.sticks = sticks_of(pin.sticks.get());
+    in.yaw_sp = pin.attitude_sp.get().yaw_body;
+    in.collective = pin.rates.get().thrust;
+    in.capture_new = pin.capture.update(&in.capture);
+    in.capture_generation = pin.capture.last_generation();
+    autonomy::Setpoint guidance;
+    if (stages::PositionStage::wants_guidance(in)) {
+      sync_network(s);
+      topics::GuidanceSetpoint g;
+      guidance = s.network.setpoint(t.now_us, vehicle_state(in.position, yaw_of(in.q)), g);
+      s.hub.publish(g);
+      in.guidance = &guidance;
     }
-    if (!pilot) return;
-
-    const float climb_cmd = apply_deadband((p.throttle - 0.5f) * 2.0f, s.thr_deadband) * s.climb_max;
-    if (v.mode == vehicle::Mode::kAltitudeHold && pe.z_valid) {
-      s.height_sp = math::constrain(s.height_sp + climb_cmd * dt, pe.height_agl_m - kHeightSetpointLeadMaxM,
-                                    pe.height_agl_m + kHeightSetpointLeadMaxM);
-      if (s.height_sp < 0.0f) s.height_sp = 0.0f;
-      s.outer_collective =
-          s.alt_ctl.update(s.height_sp, pe.height_agl_m, climb_rate, cos_tilt_of(q), dt_us, climb_cmd);
-      s.outer_valid = true;
-      return;
-    }
-    if (v.mode == vehicle::Mode::kAutonomous && pe.xy_valid) {
-      autonomous(s, t.now_us, pe, yaw_of(q), dt_us);
-      return;
-    }
-    const bool hold = v.mode == vehicle::Mode::kPositionHold;
-    if (hold && pe.xy_valid) {
-      // Sticks: forward = -pitch (stick forward is nose down), right = roll; in the heading frame.
-      const float fwd = -apply_deadband(p.pitch, s.thr_deadband) * s.vel_max;
-      const float right = apply_deadband(p.roll, s.thr_deadband) * s.vel_max;
-      const float yaw = yaw_of(q);
-      const float cy = std::cos(yaw), sy = std::sin(yaw);
-      const Vec3<float> vel_ff(cy * fwd - sy * right, sy * fwd + cy * right,
-                               -climb_cmd);
-      const Vec3<float>& pos = pe.position_ned_m;
-      for (int i = 0; i < 2; ++i) {
-        // Moving: the target follows the vehicle; released: it stays where the vehicle was.
-        if (vel_ff[i] != 0.0f) s.pos_sp[i] = pos[i];
-      }
-      s.pos_sp.z() = math::constrain(s.pos_sp.z() + vel_ff.z() * dt, pos.z() - kHeightSetpointLeadMaxM,
-                                     pos.z() + kHeightSetpointLeadMaxM);
-      const control::AttitudeSetpoint sp =
-          s.pos_ctl.update(s.pos_sp, pos, pe.velocity_ned_m_s, s.yaw_sp, dt_us, vel_ff);
-      s.outer_att_sp = sp.q;
-      s.outer_collective = sp.thrust;
-      s.outer_valid = true;
-      (void)dt;
-      return;
-    }
-    s.outer_valid = false;
+    s.hub.publish(s.position.update(in));
+    if (s.position.hover_updated()) s.hub.publish(s.position.hover(t.now_us));
   }
 
-  static autonomy::VehicleState vehicle_state(const estimation::PositionEstimate& pe, float yaw) {
+  static void sync_network(Internals& s) {
+    topics::HoldCapture hc;
+    if (s.network_in.capture.update(&hc)) s.network.sync(hc);
+  }
+
+  static autonomy::VehicleState vehicle_state(const stages::LocalPosition& pe, float yaw) {
     autonomy::VehicleState st;
     st.position_ned_m = pe.position_ned_m;
     st.height_agl_m = pe.height_agl_m;
@@ -544,65 +383,39 @@ struct Tasks {
     return st;
   }
 
-  // Autonomous mode: the guidance setpoint (network waypoint, or hold with a reason) through the
-  // position controller. The yaw target is led like a stick yaw (kYawSetpointLeadMaxRad).
-  static void autonomous(Internals& s, uint64_t now_us, const estimation::PositionEstimate& pe,
-                         float yaw, uint32_t dt_us) {
-    const autonomy::Setpoint sp = s.guidance.update(now_us, vehicle_state(pe, yaw));
-    const float lead = math::constrain(math::wrap_pi(sp.yaw_rad - yaw), -kYawSetpointLeadMaxRad,
-                                       kYawSetpointLeadMaxRad);
-    s.yaw_sp = math::wrap_pi(yaw + lead);
-    s.outer_yaw_rate_ff = sp.yaw_rate_rad_s;
-    s.pos_sp = sp.position_ned_m;
-    const control::AttitudeSetpoint a =
-        s.pos_ctl.update(s.pos_sp, pe.position_ned_m, pe.velocity_ned_m_s, s.yaw_sp, dt_us,
-                         sp.velocity_ned_m_s);
-    s.outer_att_sp = a.q;
-    s.outer_collective = a.thrust;
-    s.outer_valid = true;
-    NetworkStatus& ns = s.core.network_;
-    ns.holding = sp.hold;
-    ns.hold_reason = autonomy::to_string(sp.reason);
-    ns.band = autonomy::to_string(sp.band);
-    ns.speed_limited = sp.speed_limited;
-    ns.yaw_rate_limited = sp.yaw_rate_limited;
-    ns.velocity_sp_ned_m_s = {sp.velocity_ned_m_s.x(), sp.velocity_ned_m_s.y(),
-                              sp.velocity_ned_m_s.z()};
-    ns.height_sp_m = sp.height_sp_m;
-    ns.yaw_sp_deg = sp.yaw_rad * kRadToDeg;
-    ns.yaw_rate_sp_deg_s = sp.yaw_rate_rad_s * kRadToDeg;
-    ns.fence = autonomy::to_string(sp.fence);
-    ns.home_distance_m = sp.home_distance_m;
-    ns.fence_turns = s.guidance.counters().fence_turns.value;
-  }
-
   static void telemetry(void* ctx, const scheduler::TaskTick& t) {
     Internals& s = *static_cast<Internals*>(ctx);
     FlightCore& c = s.core;
     Telemetry& tm = c.telemetry_;
     tm.time_us = t.now_us;
-    const math::Euler<float> e = s.ahrs.euler();
+    const topics::VehicleAttitude att = latest<topics::VehicleAttitude>(s.hub);
+    const math::Euler<float> e = math::euler_from_quat(stages::quat_of(att.q));
     tm.euler_deg = {e.roll * kRadToDeg, e.pitch * kRadToDeg, e.yaw * kRadToDeg};
-    const Vec3<float>& r = s.ahrs.rates();
-    tm.rates_dps = {r.x() * kRadToDeg, r.y() * kRadToDeg, r.z() * kRadToDeg};
-    tm.rate_sp_dps = {s.rate_sp.x() * kRadToDeg, s.rate_sp.y() * kRadToDeg, s.rate_sp.z() * kRadToDeg};
-    const math::Euler<float> esp = math::euler_from_quat(s.att_sp);
+    const topics::VehicleAngularVelocity r = latest<topics::VehicleAngularVelocity>(s.hub);
+    tm.rates_dps = {r.xyz[0] * kRadToDeg, r.xyz[1] * kRadToDeg, r.xyz[2] * kRadToDeg};
+    const topics::VehicleRatesSetpoint rsp = latest<topics::VehicleRatesSetpoint>(s.hub);
+    tm.rate_sp_dps = {rsp.roll * kRadToDeg, rsp.pitch * kRadToDeg, rsp.yaw * kRadToDeg};
+    const math::Euler<float> esp =
+        math::euler_from_quat(stages::quat_of(latest<topics::VehicleAttitudeSetpoint>(s.hub).q_d));
     tm.euler_sp_deg = {esp.roll * kRadToDeg, esp.pitch * kRadToDeg, esp.yaw * kRadToDeg};
-    const estimation::PositionEstimate& pe = s.pos_est.estimate();
+    const stages::LocalPosition pe = stages::local_position_of(latest<topics::VehicleLocalPosition>(s.hub));
     tm.position_ned_m = {pe.position_ned_m.x(), pe.position_ned_m.y(), pe.position_ned_m.z()};
     tm.velocity_ned_m_s = {pe.velocity_ned_m_s.x(), pe.velocity_ned_m_s.y(), pe.velocity_ned_m_s.z()};
     tm.altitude_m = pe.height_agl_m;
-    tm.collective = s.collective;
+    tm.collective = rsp.thrust;
     tm.motor_count = control::kMotorCount;
-    tm.attitude_valid = s.ahrs.initialised() && !s.ahrs.fast_convergence_active();
+    tm.attitude_valid = att.valid;
     tm.altitude_valid = pe.z_valid;
     tm.position_valid = pe.xy_valid;
-    tm.gyro_calibrated = s.gyro_cal.done();
-    tm.mixer_saturated = s.mixer.saturated();
-    tm.vehicle = c.vehicle_.outputs();
-    tm.sticks = s.sticks;
-    tm.imu_age_us = s.imu_last_us == vehicle::kNever ? UINT64_MAX : t.now_us - s.imu_last_us;
-    tm.rc_age_us = s.rc_last_us == vehicle::kNever ? UINT64_MAX : t.now_us - s.rc_last_us;
+    const topics::SensorsStatusImu imu = latest(s.hub, no_imu_status());
+    tm.gyro_calibrated = imu.calibrated;
+    tm.mixer_saturated = latest<topics::ControlAllocatorStatus>(s.hub).saturated;
+    tm.vehicle = outputs_of(s.hub);
+    const topics::ManualControlSetpoint manual = latest(s.hub, no_sticks());
+    tm.sticks = sticks_of(manual);
+    const uint64_t rc_us = manual.timestamp;
+    tm.imu_age_us = imu.last_sample_us == vehicle::kNever ? UINT64_MAX : t.now_us - imu.last_sample_us;
+    tm.rc_age_us = rc_us == vehicle::kNever ? UINT64_MAX : t.now_us - rc_us;
   }
 
   static void cli(void* ctx, const scheduler::TaskTick&) {
@@ -616,266 +429,25 @@ struct Tasks {
   static bool network(void* ctx, const scheduler::TaskTick& t) {
     Internals& s = *static_cast<Internals*>(ctx);
     FlightCore& c = s.core;
-    NetworkStatus& ns = c.network_;
-    hal::Camera* cam = c.devices_.camera;
-    nn::Int8Engine* engine = c.devices_.network;
-    const bool wanted = c.vehicle_.outputs().mode == vehicle::Mode::kAutonomous;
-    if (cam == nullptr || engine == nullptr || !wanted) {
-      if (s.net_active) ns.aborted.bump();
-      s.net_active = false;
-      ++s.network_jobs;
-      return true;
+    sync_network(s);
+    const stages::NetworkDevices dev{c.devices_.camera, c.devices_.network, c.options_.network_slice_macs};
+    Internals::NetworkIn& nin = s.network_in;
+    const bool wanted = outputs_of(nin.status.get()).mode == vehicle::Mode::kAutonomous;
+    if (!wanted || dev.camera == nullptr || dev.engine == nullptr) {
+      topics::NetworkOutput unused;
+      bool inferred = false;
+      return s.network.slice(t.now_us, dev, false, autonomy::VehicleState{}, unused, &inferred);
     }
-    if (!s.net_active) {
-      hal::CameraFrame f;
-      const hal::ReadStatus st = cam->grab(f);
-      if (st != hal::ReadStatus::kNew) {
-        if (st == hal::ReadStatus::kFault) {
-          ns.camera_faults.bump();
-        } else {
-          ns.no_frame.bump();
-        }
-        ++s.network_jobs;
-        return true;
-      }
-      const nn::ImageView img{f.bgr, static_cast<int>(f.height), static_cast<int>(f.width)};
-      if (f.bgr == nullptr || !engine->start(img)) {
-        ns.engine_errors.bump();   // wrong frame size for the model's preset, or not prepared
-        ++s.network_jobs;
-        return true;
-      }
-      ns.frames.bump();
-      s.net_active = true;
-      s.net_slices = 0;
-      s.net_frame_us = f.timestamp_us != 0 ? f.timestamp_us : t.now_us;
-      s.net_capture = vehicle_state(s.pos_est.estimate(), yaw_of(s.ahrs.attitude()));
-    }
-    ++s.net_slices;
-    const auto r = engine->step(c.options_.network_slice_macs);
-    if (!r) {
-      ns.engine_errors.bump();
-      s.net_active = false;
-      ++s.network_jobs;
-      return true;
-    }
-    if (!r->done) return false;
-    s.net_active = false;
-    ++s.network_jobs;
-    ns.inferences.bump();
-    ns.last_job_slices = s.net_slices;
-    ns.last_frame_us = s.net_frame_us;
-    autonomy::NetworkValues values{};
-    const nn::Outputs& o = engine->outputs();
-    static_assert(std::tuple_size_v<nn::Outputs> == autonomy::kNetworkOutputs);
-    for (std::size_t i = 0; i < values.size(); ++i) values[i] = o[i];
-    ns.last_outputs = values;
-    const autonomy::Reason why = s.guidance.submit(values, s.net_frame_us, s.net_capture);
-    ns.last_result = static_cast<uint8_t>(why);
-    ns.last_result_text = autonomy::to_string(why);
-    ns.last_capture_ned_m = {s.net_capture.position_ned_m.x(), s.net_capture.position_ned_m.y(),
-                             s.net_capture.position_ned_m.z()};
-    ns.last_capture_height_m = s.net_capture.height_agl_m;
-    ns.last_capture_yaw_deg = s.net_capture.yaw_rad * kRadToDeg;
-    ns.last_capture_valid = s.net_capture.valid;
-    if (why == autonomy::Reason::kNone) {
-      ns.accepted.bump();
-    } else {
-      ns.rejected.bump();
-    }
-    const autonomy::GuidanceCounters& gc = s.guidance.counters();
-    static_assert(std::tuple_size_v<decltype(ns.rejected_by_reason)> == autonomy::kReasonCount);
-    for (std::size_t i = 0; i < autonomy::kReasonCount; ++i) {
-      ns.rejected_by_reason[i] = gc.rejected[i].value;
-    }
-    return true;
+    const autonomy::VehicleState now_state =
+        vehicle_state(stages::local_position_of(nin.position.get()),
+                      yaw_of(stages::quat_of(nin.attitude.get().q)));
+    topics::NetworkOutput out;
+    bool inferred = false;
+    const bool done = s.network.slice(t.now_us, dev, wanted, now_state, out, &inferred);
+    if (inferred) s.hub.publish(out);
+    return done;
   }
 };
-
-void apply_params(Internals& s) {
-  params::ParamStore& ps = s.core.params_;
-  const ParamHandles& h = s.h;
-  s.param_generation = ps.generation();
-  s.rate_max_rp = ps.get_float(h.rate_max_rp);
-  s.rate_max_yaw = ps.get_float(h.rate_max_yaw);
-  s.rate_expo = ps.get_float(h.rate_expo);
-  s.angle_max = ps.get_float(h.angle_max);
-  s.climb_max = ps.get_float(h.climb_max);
-  s.vel_max = ps.get_float(h.vel_max);
-  s.thr_deadband = ps.get_float(h.thr_deadband);
-  s.hover_thr = ps.get_float(h.hover_thr);
-  s.motor_idle = ps.get_float(h.motor_idle);
-  s.land_speed = ps.get_float(h.land_speed);
-  s.fs_descend = ps.get_float(h.fs_descend);
-
-  bool ok = true;
-  const uint32_t loop = static_cast<uint32_t>(ps.get_int(h.loop_rate));
-  if (s.core.scheduler_.task_count() > 0 && s.core.scheduler_.loop_rate_hz() != loop) {
-    ok = ok && static_cast<bool>(s.core.scheduler_.set_loop_rate_hz(loop));
-  }
-
-  control::RateControllerConfig rc;
-  for (std::size_t i = 0; i < 3; ++i) {
-    rc.kp[i] = ps.get_float(h.rate_p[i]);
-    rc.ki[i] = ps.get_float(h.rate_i[i]);
-    rc.kd[i] = i < 2 ? ps.get_float(h.rate_d[i]) : 0.0f;
-    rc.integrator_limit[i] = ps.get_float(h.rate_i_limit);
-  }
-  rc.sample_rate_hz = static_cast<float>(loop);
-  rc.gyro_lpf_hz = ps.get_float(h.gyro_lpf_hz);
-  rc.dterm_lpf_hz = ps.get_float(h.dterm_lpf_hz);
-  // A cutoff at or above Nyquist of the loop rate is refused by the controller: the previous
-  // configuration stays and params are reported invalid (pre-arm check "params_invalid").
-  ok = ok && static_cast<bool>(s.rate_ctl.configure(rc));
-
-  control::AttitudeControllerConfig ac;
-  const float rp = ps.get_float(h.att_p_rp);
-  const float lim = ps.get_float(h.att_rate_max) * kDegToRad;
-  ac.kp[0] = rp;
-  ac.kp[1] = rp;
-  ac.kp[2] = ps.get_float(h.att_p_yaw);
-  ac.rate_limit[0] = lim;
-  ac.rate_limit[1] = lim;
-  ac.rate_limit[2] = s.rate_max_yaw * kDegToRad;
-  ok = ok && static_cast<bool>(s.att_ctl.configure(ac));
-
-  control::MixerConfig mc;
-  mc.airmode = ps.get_int(h.airmode) != 0;
-  s.mixer.configure(mc);
-
-  estimation::AttitudeEstimatorConfig ec = s.ahrs.config();
-  ec.kp = ps.get_float(h.ahrs_kp);
-  ec.mag_kp = ec.kp;
-  ec.ki = ps.get_float(h.ahrs_ki);
-  s.ahrs.set_config(ec);
-  s.acc_comp_enabled = ps.get_int(h.ahrs_acc_comp) != 0;
-
-  control::AltitudeControllerConfig alt;
-  alt.kp_pos = ps.get_float(h.alt_p);
-  alt.kp_vel = ps.get_float(h.alt_vel_p);
-  alt.ki_vel = ps.get_float(h.alt_vel_i);
-  alt.climb_rate_max = s.climb_max;
-  alt.descent_rate_max = s.climb_max > s.land_speed ? s.climb_max : s.land_speed;
-  alt.hover_thrust = s.hover_thr;
-  ok = ok && static_cast<bool>(s.alt_ctl.configure(alt));
-
-  control::PositionControllerConfig pc;
-  pc.kp_xy = ps.get_float(h.pos_p);
-  pc.kp_z = alt.kp_pos;
-  pc.speed_max_xy = s.vel_max;
-  pc.speed_max_up = s.climb_max;
-  pc.speed_max_down = alt.descent_rate_max;
-  ok = ok && static_cast<bool>(s.pos_ctl.configure(pc));
-  control::VelocityControllerConfig vc;
-  vc.kp_xy = ps.get_float(h.vel_p);
-  vc.ki_xy = ps.get_float(h.vel_i);
-  vc.kp_z = alt.kp_vel;
-  vc.ki_z = alt.ki_vel;
-  vc.hover_thrust = s.hover_thr;
-  vc.tilt_max_rad = ps.get_float(h.tilt_max_auto) * kDegToRad;
-  ok = ok && static_cast<bool>(s.pos_ctl.configure_velocity(vc));
-
-  vehicle::Config vcfg = s.core.vehicle_.config();
-  vcfg.max_arm_tilt_deg = ps.get_float(h.arm_max_tilt);
-  vcfg.arm_throttle_max = ps.get_float(h.arm_thr_max);
-  vcfg.auto_disarm_ms = static_cast<uint32_t>(ps.get_int(h.auto_disarm_ms));
-  vcfg.trigger_ms[static_cast<std::size_t>(vehicle::Failsafe::kSensorTimeout)] =
-      static_cast<uint32_t>(ps.get_int(h.imu_timeout_ms));
-  vcfg.trigger_ms[static_cast<std::size_t>(vehicle::Failsafe::kPilotLinkLoss)] =
-      static_cast<uint32_t>(ps.get_int(h.rc_timeout_ms));
-  s.core.vehicle_.set_config(vcfg);
-
-  const uint32_t cal_samples =
-      static_cast<uint32_t>(static_cast<uint64_t>(ps.get_int(h.gyro_cal_ms)) * loop / 1000u);
-  if (!s.gyro_cal.done()) s.gyro_cal.set_config(cal_samples > 0 ? cal_samples : 1);
-  autonomy::GuidanceConfig gc = s.guidance.config();
-  gc.speed_max_m_s = ps.get_float(h.auto_speed);
-  gc.yaw_rate_max_rad_s = ps.get_float(h.auto_yaw_rate) * kDegToRad;
-  gc.step_period_s = autonomy::kDefaultStepPeriodS / ps.get_float(h.auto_pace);
-  gc.height_min_m = ps.get_float(h.auto_h_min);
-  gc.height_max_m = ps.get_float(h.auto_h_max);
-  gc.waypoint_max_m = ps.get_float(h.auto_wp_max);
-  gc.max_age_us = static_cast<uint64_t>(ps.get_int(h.auto_max_age_ms)) * 1000u;
-  gc.frame = ps.get_int(h.auto_wp_frame) == 0 ? autonomy::WaypointFrame::kWorldNed
-                                               : autonomy::WaypointFrame::kHeading;
-  gc.yaw_source = ps.get_int(h.auto_yaw_src) == 0 ? autonomy::YawSource::kQuaternion
-                                                   : autonomy::YawSource::kBearing;
-  gc.fence_radius_m = ps.get_float(h.auto_fence);
-  // An empty band (floor at or above the ceiling) is refused: params invalid, pre-arm says so.
-  ok = ok && static_cast<bool>(s.guidance.configure(gc));
-
-  s.params_valid = ok;
-}
-
-namespace {
-bool resolve(const params::ParamStore& ps, const char* name, params::Type type, params::Handle& out) {
-  const auto r = ps.handle(name, type);
-  if (!r) return false;
-  out = *r;
-  return true;
-}
-}  // namespace
-
-bool resolve_handles(Internals& s) {
-  using params::Type;
-  const params::ParamStore& ps = s.core.params_;
-  ParamHandles& h = s.h;
-  bool ok = true;
-  ok &= resolve(ps, "rate_max_rp", Type::kFloat, h.rate_max_rp);
-  ok &= resolve(ps, "rate_max_yaw", Type::kFloat, h.rate_max_yaw);
-  ok &= resolve(ps, "rate_expo", Type::kFloat, h.rate_expo);
-  ok &= resolve(ps, "angle_max", Type::kFloat, h.angle_max);
-  ok &= resolve(ps, "climb_max", Type::kFloat, h.climb_max);
-  ok &= resolve(ps, "vel_max", Type::kFloat, h.vel_max);
-  ok &= resolve(ps, "thr_deadband", Type::kFloat, h.thr_deadband);
-  ok &= resolve(ps, "hover_thr", Type::kFloat, h.hover_thr);
-  ok &= resolve(ps, "motor_idle", Type::kFloat, h.motor_idle);
-  ok &= resolve(ps, "land_speed", Type::kFloat, h.land_speed);
-  ok &= resolve(ps, "fs_descend", Type::kFloat, h.fs_descend);
-  ok &= resolve(ps, "imu_timeout_ms", Type::kInt32, h.imu_timeout_ms);
-  ok &= resolve(ps, "rc_timeout_ms", Type::kInt32, h.rc_timeout_ms);
-  ok &= resolve(ps, "arm_max_tilt", Type::kFloat, h.arm_max_tilt);
-  ok &= resolve(ps, "arm_thr_max", Type::kFloat, h.arm_thr_max);
-  ok &= resolve(ps, "auto_disarm_ms", Type::kInt32, h.auto_disarm_ms);
-  ok &= resolve(ps, "gyro_cal_ms", Type::kInt32, h.gyro_cal_ms);
-  ok &= resolve(ps, "loop_rate", Type::kInt32, h.loop_rate);
-  ok &= resolve(ps, "rate_roll_p", Type::kFloat, h.rate_p[0]);
-  ok &= resolve(ps, "rate_roll_i", Type::kFloat, h.rate_i[0]);
-  ok &= resolve(ps, "rate_roll_d", Type::kFloat, h.rate_d[0]);
-  ok &= resolve(ps, "rate_pitch_p", Type::kFloat, h.rate_p[1]);
-  ok &= resolve(ps, "rate_pitch_i", Type::kFloat, h.rate_i[1]);
-  ok &= resolve(ps, "rate_pitch_d", Type::kFloat, h.rate_d[1]);
-  ok &= resolve(ps, "rate_yaw_p", Type::kFloat, h.rate_p[2]);
-  ok &= resolve(ps, "rate_yaw_i", Type::kFloat, h.rate_i[2]);
-  h.rate_d[2] = h.rate_d[1];
-  ok &= resolve(ps, "rate_i_limit", Type::kFloat, h.rate_i_limit);
-  ok &= resolve(ps, "gyro_lpf_hz", Type::kFloat, h.gyro_lpf_hz);
-  ok &= resolve(ps, "dterm_lpf_hz", Type::kFloat, h.dterm_lpf_hz);
-  ok &= resolve(ps, "att_p_rp", Type::kFloat, h.att_p_rp);
-  ok &= resolve(ps, "att_p_yaw", Type::kFloat, h.att_p_yaw);
-  ok &= resolve(ps, "att_rate_max", Type::kFloat, h.att_rate_max);
-  ok &= resolve(ps, "airmode", Type::kBool, h.airmode);
-  ok &= resolve(ps, "ahrs_kp", Type::kFloat, h.ahrs_kp);
-  ok &= resolve(ps, "ahrs_ki", Type::kFloat, h.ahrs_ki);
-  ok &= resolve(ps, "ahrs_acc_comp", Type::kBool, h.ahrs_acc_comp);
-  ok &= resolve(ps, "alt_p", Type::kFloat, h.alt_p);
-  ok &= resolve(ps, "alt_vel_p", Type::kFloat, h.alt_vel_p);
-  ok &= resolve(ps, "alt_vel_i", Type::kFloat, h.alt_vel_i);
-  ok &= resolve(ps, "pos_p", Type::kFloat, h.pos_p);
-  ok &= resolve(ps, "vel_p", Type::kFloat, h.vel_p);
-  ok &= resolve(ps, "vel_i", Type::kFloat, h.vel_i);
-  ok &= resolve(ps, "tilt_max_auto", Type::kFloat, h.tilt_max_auto);
-  ok &= resolve(ps, "auto_speed", Type::kFloat, h.auto_speed);
-  ok &= resolve(ps, "auto_yaw_rate", Type::kFloat, h.auto_yaw_rate);
-  ok &= resolve(ps, "auto_pace", Type::kFloat, h.auto_pace);
-  ok &= resolve(ps, "auto_h_min", Type::kFloat, h.auto_h_min);
-  ok &= resolve(ps, "auto_h_max", Type::kFloat, h.auto_h_max);
-  ok &= resolve(ps, "auto_wp_max", Type::kFloat, h.auto_wp_max);
-  ok &= resolve(ps, "auto_max_age_ms", Type::kInt32, h.auto_max_age_ms);
-  ok &= resolve(ps, "auto_wp_frame", Type::kEnum, h.auto_wp_frame);
-  ok &= resolve(ps, "auto_yaw_src", Type::kEnum, h.auto_yaw_src);
-  ok &= resolve(ps, "auto_fence", Type::kFloat, h.auto_fence);
-  return ok;
-}
 
 // ---- FlightCore ----------------------------------------------------------------------------
 namespace {
@@ -903,18 +475,15 @@ Status<InitError> FlightCore::init() {
   if (devices_.clock == nullptr || devices_.imu == nullptr || devices_.esc == nullptr) {
     return unexpected(InitError::kMissingDevice);
   }
-  if (!params_.add_group(kFlightParams)) return unexpected(InitError::kParams);
-  if (!params_.add_group(kControlParams)) return unexpected(InitError::kParams);
-  if (!params_.add_group(kAutonomyParams)) return unexpected(InitError::kParams);
+  if (!Tasks::register_params(params_)) return unexpected(InitError::kParams);
   if (devices_.storage != nullptr) {
     load_report_ = params_.load(*devices_.storage);
   } else {
     load_report_ = params::LoadReport{};
   }
-  if (!resolve_handles(*in_)) return unexpected(InitError::kParams);
 
   Internals& s = *in_;
-  network_.present = devices_.camera != nullptr && devices_.network != nullptr;
+  s.network.set_present(devices_.camera != nullptr && devices_.network != nullptr);
   const std::array<scheduler::TaskDef, 9> tasks{
       scheduler::chain_task("imu", kBudgetImuUs, &Tasks::imu, &s),
       scheduler::chain_task("rate", kBudgetRateUs, &Tasks::rate, &s),
@@ -930,17 +499,46 @@ Status<InitError> FlightCore::init() {
       scheduler::sliced_task("network", kNetworkRateHz, kPrioNetwork, kBudgetNetworkSliceUs,
                              &Tasks::network, &s),
   };
-  uint32_t loop = static_cast<uint32_t>(params_.get_int(s.h.loop_rate));
+  CoreParams core;
+  params::read(params_, kCoreParams, core);
+  const auto loop = static_cast<uint32_t>(core.loop_rate);
   if (!scheduler_.init(tasks, loop)) return unexpected(InitError::kScheduler);
   scheduler_.set_measurement_clock(devices_.measure_clock);
   scheduler_.set_chain_locked_to_samples(options_.chain_locked_to_imu);
-  apply_params(s);
+  Tasks::configure(s);
+  publish_vehicle_status(devices_.clock->now_us());
+  Tasks::publish_estimate(s, devices_.clock->now_us());
   if (!register_cli(*this, s)) return unexpected(InitError::kConsole);
   if (options_.cli_greet && devices_.console != nullptr) s.cli.greet();
   return {};
 }
 
 const params::LoadReport& FlightCore::load_report() const { return load_report_; }
+
+const topics::Hub& FlightCore::topics() const { return in_->hub; }
+
+const NetworkStatus& FlightCore::network_status() const { return in_->network.status(); }
+
+// Published when something changed: readers keep the latest copy (topics::SubscriptionData).
+void FlightCore::publish_vehicle_status(uint64_t now_us) {
+  const vehicle::Outputs& o = vehicle_.outputs();
+  Internals& s = *in_;
+  const bool changed = !s.status_published || o.state != s.last_status.state ||
+                       o.mode != s.last_status.mode || o.action != s.last_status.action ||
+                       o.failsafes != s.last_status.failsafes ||
+                       s.params_valid != s.last_params_valid;
+  if (!changed) return;
+  s.status_published = true;
+  s.last_status = o;
+  s.last_params_valid = s.params_valid;
+  in_->hub.publish(status_of(o, now_us));
+  topics::FailsafeFlags f{};
+  f.timestamp = now_us;
+  f.imu_timeout = o.failsafe(vehicle::Failsafe::kSensorTimeout);
+  f.manual_control_signal_lost = o.failsafe(vehicle::Failsafe::kPilotLinkLoss);
+  f.params_invalid = !in_->params_valid;
+  in_->hub.publish(f);
+}
 
 std::size_t FlightCore::run_until(uint64_t now_us) { return scheduler_.run_until(now_us); }
 

@@ -1,15 +1,16 @@
-// flight: the composition root every board runs. FlightCore wires hal devices to the
-// estimator, controllers, mixer, vehicle state machine, parameter store, scheduler task table
-// and CLI. It owns no hardware and reads time only through the hal::Clock it is given; all
-// storage is fixed members (no heap), nothing blocks. One FlightCore per board, one thread.
+// flight: the composition root every board runs. FlightCore owns the stages
+// (firmware/stages/*), the topics they meet on (firmware/topics), the vehicle state machine,
+// the parameter store, the scheduler task table and the CLI, and wires each stage to a task:
+// a task reads its stage's topics, calls it and publishes what it returns (docs/flight-core.md).
+// It owns no hardware and reads time only through the hal::Clock it is given; all storage is
+// fixed members (no heap), nothing blocks. One FlightCore per board, one thread.
 //
-// Real-time chain (per IMU sample, at the loop rate): imu (read, gyro calibration, attitude
-// fusion) -> rate (rate PID, mixer) -> motors (ESC output). Slower tasks: rx (pilot input),
-// attitude 500 Hz (vehicle state machine, mode setpoints, attitude controller), position
-// 100 Hz (range/flow/mag, position estimator updates, altitude and position controllers),
-// telemetry, cli, and a sliced network slot (10 Hz): with a camera and a prepared int8 engine
-// it grabs a frame, runs the network in bounded slices and hands the outputs to the autonomy
-// guidance, whose setpoint autonomous mode flies through the position controller.
+// Tasks: the real-time chain per IMU sample at the loop rate: imu (imu_filter, estimator) ->
+// rate (rate stage) -> motors (mixer/ESC stage); rx 100 Hz (pilot input); attitude 500 Hz
+// (vehicle state machine, mode manager, attitude stage); position 100 Hz (slow sensors into the
+// estimator, position stage, and in autonomous mode the guidance's setpoint); telemetry; cli;
+// and the sliced network slot (10 Hz): with a camera and a prepared int8 engine the network
+// stage grabs a frame, runs the network in bounded slices and hands the outputs to the guidance.
 #pragma once
 
 #include <array>
@@ -23,6 +24,8 @@
 #include "firmware/hal/hal.hpp"
 #include "firmware/params/params.hpp"
 #include "firmware/scheduler/scheduler.hpp"
+#include "firmware/stages/network/network.hpp"
+#include "firmware/topics/topics.hpp"
 #include "firmware/vehicle/vehicle.hpp"
 
 namespace canopy::nn {
@@ -31,58 +34,15 @@ class Int8Engine;
 
 namespace canopy::flight {
 
-// ---- parameters owned by the flight core (controller gains live beside the controllers) ----
-inline constexpr params::ParamDef kFlightParams[] = {
-    params::float_param("rate_max_rp", 360.0f, 30.0f, 1800.0f, "deg/s",
-                        "roll/pitch rate at full stick (rate mode)"),
-    params::float_param("rate_max_yaw", 200.0f, 30.0f, 1800.0f, "deg/s", "yaw rate at full stick"),
-    params::float_param("rate_expo", 0.3f, 0.0f, 1.0f, "", "stick expo (0 linear, 1 cubic)"),
-    params::float_param("angle_max", 30.0f, 5.0f, 70.0f, "deg", "tilt at full stick (angle mode)"),
-    params::float_param("climb_max", 1.0f, 0.1f, 5.0f, "m/s", "climb rate at full stick (alt hold)"),
-    params::float_param("vel_max", 2.0f, 0.1f, 10.0f, "m/s", "speed at full stick (pos hold)"),
-    params::float_param("thr_deadband", 0.1f, 0.0f, 0.4f, "", "alt hold throttle centre deadband"),
-    params::float_param("hover_thr", 0.55f, 0.1f, 0.9f, "", "collective that hovers (start value)"),
-    params::float_param("motor_idle", 0.05f, 0.0f, 0.3f, "", "motor output while armed at zero stick"),
-    params::float_param("land_speed", 0.5f, 0.1f, 3.0f, "m/s", "failsafe landing descent rate"),
-    params::float_param("fs_descend", 0.85f, 0.3f, 1.0f, "", "IMU-loss descent collective / hover"),
-    params::int_param("imu_timeout_ms", 50, 5, 90, "ms", "IMU stale -> level-and-descend failsafe"),
-    params::int_param("rc_timeout_ms", 500, 100, 5000, "ms", "pilot link stale -> land failsafe"),
-    params::float_param("arm_max_tilt", 25.0f, 5.0f, 90.0f, "deg", "pre-arm: maximum tilt"),
-    params::float_param("arm_thr_max", 0.05f, 0.0f, 0.3f, "", "pre-arm: maximum throttle stick"),
-    params::int_param("auto_disarm_ms", 2000, 500, 60000, "ms", "landed this long -> disarm"),
-    params::int_param("gyro_cal_ms", 1000, 100, 10000, "ms", "gyro calibration time at rest"),
-    params::int_param("loop_rate", 1000, 100, 8000, "Hz", "gyro loop (real-time chain) rate"),
+// ---- the one parameter the composition owns (each stage declares its own beside it) ---------
+struct CoreParams {
+  int32_t loop_rate = 1000;
 };
-static_assert(params::check_group(kFlightParams) == params::DefError::kNone);
-
-// ---- pure helpers (exposed for tests) ------------------------------------------------------
-// Stick -1..1 -> rate with expo: max * (expo * x^3 + (1 - expo) * x).
-float shape_rate(float stick, float max_rate, float expo);
-// Stick with a centre deadband, rescaled so the output still spans -1..1.
-float apply_deadband(float stick, float deadband);
-
-// Gyro calibration at rest: averages `samples` readings; restarts when the vehicle moves
-// (a reading further than max_deviation from the running mean) or its settings change.
-class GyroCalibrator {
- public:
-  static constexpr float kDefaultMaxDeviationRadS = 0.05f;
-  void set_config(uint32_t samples, float max_deviation_rad_s = kDefaultMaxDeviationRadS);
-  void reset();
-  // Feeds one reading; returns true once calibration is complete.
-  bool update(const std::array<float, 3>& gyro);
-  bool done() const { return done_; }
-  const std::array<float, 3>& bias() const { return bias_; }
-  uint32_t restarts() const { return restarts_; }
-
- private:
-  uint32_t target_ = 1000;
-  float max_dev_ = kDefaultMaxDeviationRadS;
-  uint32_t n_ = 0;
-  std::array<double, 3> sum_{};
-  std::array<float, 3> bias_{};
-  uint32_t restarts_ = 0;
-  bool done_ = false;
-};
+inline constexpr auto kCoreParams = params::table<CoreParams>({
+    params::field(&CoreParams::loop_rate, "loop_rate", 1000, 100, 8000, "Hz",
+                  "gyro loop (real-time chain) rate"),
+});
+static_assert(params::check_table(kCoreParams));
 
 // ---- wiring --------------------------------------------------------------------------------
 // What a board hands the core. clock, imu and esc are required; the rest may be null (a
@@ -163,51 +123,18 @@ struct SensorCounters {
   SaturatingCounter motor_writes;
 };
 
-// The network slot and the autonomy guidance (the `network` command prints these).
-struct NetworkStatus {
-  bool present = false;                    // camera and engine both given
-  SaturatingCounter frames;                // frames grabbed (jobs started)
-  SaturatingCounter inferences;            // jobs finished, outputs handed to the guidance
-  SaturatingCounter accepted;              // outputs the guidance accepted
-  SaturatingCounter rejected;              // outputs the guidance rejected (any reason)
-  std::array<uint32_t, 8> rejected_by_reason{};   // indexed by autonomy::Reason
-  SaturatingCounter no_frame, camera_faults, engine_errors, aborted;
-  uint32_t last_job_slices = 0;
-  uint64_t last_frame_us = 0;
-  std::array<float, 7> last_outputs{};     // x, y, z, qw, qx, qy, qz
-  // The last job's verdict and the estimate it was captured with (boards log one row per job).
-  uint8_t last_result = 1;                 // autonomy::Reason (0 accepted, 1 none yet)
-  const char* last_result_text = "no network output yet";
-  std::array<float, 3> last_capture_ned_m{};
-  float last_capture_height_m = 0.0f;
-  float last_capture_yaw_deg = 0.0f;
-  bool last_capture_valid = false;
-  // Autonomous-mode setpoint state (refreshed by the position task in autonomous mode).
-  bool holding = true;
-  const char* hold_reason = "no network output yet";
-  const char* band = "none";               // "floor"/"ceiling" when the band limited height
-  bool speed_limited = false;
-  std::array<float, 3> velocity_sp_ned_m_s{};
-  float height_sp_m = 0.0f;
-  float yaw_sp_deg = 0.0f;
-  float yaw_rate_sp_deg_s = 0.0f;          // the network's turn rate (feed-forward)
-  bool yaw_rate_limited = false;           // auto_yaw_rate cut that turn
-  const char* fence = "none";              // geofence: "limited" / "turning" (autonomy::FenceAction)
-  float home_distance_m = 0.0f;
-  uint32_t fence_turns = 0;                // turns back from the geofence started
-};
+using stages::NetworkStatus;
 
 // Implementation detail: the controllers, estimator and CLI live behind this (defined in
 // flight.cpp) so the public header stays free of their templates.
 struct Internals;
 struct Tasks;
-void apply_params(Internals& s);
-bool resolve_handles(Internals& s);
 
 class FlightCore {
  public:
-  // Room for the algorithms (Internals, ~2.9 KB with float scalars); checked at compile time.
-  static constexpr std::size_t kInternalsBytes = 4096;
+  // Room for the stages, the topics and their subscriptions (Internals, 5296 bytes on x86-64);
+  // checked at compile time.
+  static constexpr std::size_t kInternalsBytes = 5632;
   static constexpr std::size_t kInternalsAlign = 16;   // Eigen fixed-size members
 
   explicit FlightCore(const Devices& devices, const Options& options = Options{});
@@ -236,12 +163,15 @@ class FlightCore {
   // Executes one CLI line as if typed (tests, scripts); output goes to the device console.
   void execute_line(std::string_view line);
 
+  // Every topic the stages publish (a logger or link iterates topics::Hub::kDescs / raw(i)).
+  const topics::Hub& topics() const;
   const Telemetry& telemetry() const { return telemetry_; }
   const SensorCounters& sensor_counters() const { return counters_; }
-  const NetworkStatus& network_status() const { return network_; }
+  const NetworkStatus& network_status() const;
   vehicle::Vehicle& vehicle() { return vehicle_; }
   const vehicle::Vehicle& vehicle() const { return vehicle_; }
   scheduler::Scheduler& scheduler() { return scheduler_; }
+  const scheduler::Scheduler& scheduler() const { return scheduler_; }
   params::ParamStore& params() { return params_; }
   const Options& options() const { return options_; }
   const Devices& devices() const { return devices_; }
@@ -249,8 +179,7 @@ class FlightCore {
  private:
   friend struct Internals;
   friend struct Tasks;
-  friend void apply_params(Internals& s);
-  friend bool resolve_handles(Internals& s);
+  void publish_vehicle_status(uint64_t now_us);
   Devices devices_;
   Options options_;
   params::ParamStore params_;
@@ -258,7 +187,6 @@ class FlightCore {
   vehicle::Vehicle vehicle_;
   Telemetry telemetry_{};
   SensorCounters counters_{};
-  NetworkStatus network_{};
   params::LoadReport load_report_{};
   Internals* in_ = nullptr;   // points into storage_ (placement-constructed, never heap)
   alignas(kInternalsAlign) std::array<std::byte, kInternalsBytes> storage_{};

@@ -59,8 +59,12 @@ void cmd_status(void* ctx, Args, Output& out) {
   const uint64_t now = c.devices().clock->now_us();
   const vehicle::Vehicle& v = c.vehicle();
   const vehicle::Outputs& o = v.outputs();
-  const estimation::PositionEstimate& pe = s.pos_est.estimate();
-  const math::Euler<float> e = s.ahrs.euler();
+  const estimation::PositionEstimate& pe = s.estimator.position().estimate();
+  const math::Euler<float> e = s.estimator.ahrs().euler();
+  const topics::ManualControlSetpoint manual = latest(s.hub, no_sticks());
+  const hal::PilotSticks sticks = sticks_of(manual);
+  const topics::SensorsStatusImu imu = latest(s.hub, no_imu_status());
+  const uint64_t rc_us = manual.timestamp;
   char buf[kReasonText];
 
   out.println("canopy %s  board %s  uptime %.3f s  cpu load %.1f %%", "0.1.0",
@@ -68,7 +72,7 @@ void cmd_status(void* ctx, Args, Output& out) {
               static_cast<double>(c.scheduler().total_load_permille()) * 0.1);
   out.println("state %s  mode %s (switch %s)  arms %" PRIu32 "  last disarm %s",
               vehicle::to_string(o.state), vehicle::to_string(o.mode),
-              vehicle::to_string(static_cast<vehicle::Mode>(s.sticks.mode)), v.arm_count(),
+              vehicle::to_string(static_cast<vehicle::Mode>(sticks.mode)), v.arm_count(),
               vehicle::to_string(v.last_disarm_reason()));
   format_failsafes(o.failsafes, buf);
   out.println("failsafe %s  action %s", buf, vehicle::to_string(o.action));
@@ -78,24 +82,25 @@ void cmd_status(void* ctx, Args, Output& out) {
   out.println("attitude roll %.1f pitch %.1f yaw %.1f deg  valid %s  bias %.4f %.4f %.4f rad/s",
               static_cast<double>(e.roll * kRadToDeg), static_cast<double>(e.pitch * kRadToDeg),
               static_cast<double>(e.yaw * kRadToDeg),
-              yes_no(s.ahrs.initialised() && !s.ahrs.fast_convergence_active()),
-              static_cast<double>(s.ahrs.gyro_bias().x()), static_cast<double>(s.ahrs.gyro_bias().y()),
-              static_cast<double>(s.ahrs.gyro_bias().z()));
+              yes_no(s.estimator.ahrs().initialised() && !s.estimator.ahrs().fast_convergence_active()),
+              static_cast<double>(s.estimator.ahrs().gyro_bias().x()), static_cast<double>(s.estimator.ahrs().gyro_bias().y()),
+              static_cast<double>(s.estimator.ahrs().gyro_bias().z()));
   out.println("altitude %.2f m (valid %s)  pos N %.2f E %.2f m (valid %s)  vel N %.2f E %.2f D %.2f m/s",
               static_cast<double>(pe.height_agl_m), yes_no(pe.z_valid),
               static_cast<double>(pe.position_ned_m.x()), static_cast<double>(pe.position_ned_m.y()),
               yes_no(pe.xy_valid), static_cast<double>(pe.velocity_ned_m_s.x()),
               static_cast<double>(pe.velocity_ned_m_s.y()), static_cast<double>(pe.velocity_ned_m_s.z()));
-  const uint64_t rc_age = s.rc_last_us == vehicle::kNever ? UINT64_MAX : now - s.rc_last_us;
-  const uint64_t imu_age = s.imu_last_us == vehicle::kNever ? UINT64_MAX : now - s.imu_last_us;
+  const uint64_t rc_age = rc_us == vehicle::kNever ? UINT64_MAX : now - rc_us;
+  const uint64_t imu_age = imu.last_sample_us == vehicle::kNever ? UINT64_MAX : now - imu.last_sample_us;
   out.println("rc thr %.2f roll %.2f pitch %.2f yaw %.2f arm %s  age %.1f ms   imu age %.1f ms  gyro calibrated %s",
-              static_cast<double>(s.sticks.throttle), static_cast<double>(s.sticks.roll),
-              static_cast<double>(s.sticks.pitch), static_cast<double>(s.sticks.yaw),
-              s.sticks.arm ? "on" : "off", age_ms(rc_age), age_ms(imu_age), yes_no(s.gyro_cal.done()));
+              static_cast<double>(sticks.throttle), static_cast<double>(sticks.roll),
+              static_cast<double>(sticks.pitch), static_cast<double>(sticks.yaw),
+              sticks.arm ? "on" : "off", age_ms(rc_age), age_ms(imu_age), yes_no(imu.calibrated));
   const Telemetry& t = c.telemetry();
   out.println("motors %.3f %.3f %.3f %.3f  collective %.3f  mixer saturated %s", static_cast<double>(t.motors[0]),
               static_cast<double>(t.motors[1]), static_cast<double>(t.motors[2]),
-              static_cast<double>(t.motors[3]), static_cast<double>(s.collective), yes_no(s.mixer.saturated()));
+              static_cast<double>(t.motors[3]), static_cast<double>(latest<topics::VehicleRatesSetpoint>(s.hub).thrust),
+              yes_no(latest<topics::ControlAllocatorStatus>(s.hub).saturated));
   if (!o.armed()) {
     const vehicle::PreArmReport r = v.prearm_check();
     if (r.ok()) {
@@ -175,7 +180,7 @@ void cmd_sensors(void* ctx, Args, Output& out) {
   const SensorCounters& k = s.core.sensor_counters();
   const Devices& d = s.core.devices();
   out.println("imu    samples %" PRIu32 " faults %" PRIu32 " rejected %" PRIu32 "  healthy %s", k.imu_samples.value,
-              k.imu_faults.value, k.imu_rejected.value, yes_no(s.imu_healthy));
+              k.imu_faults.value, k.imu_rejected.value, yes_no(latest(s.hub, no_imu_status()).healthy));
   out.println("mag    %s samples %" PRIu32 " faults %" PRIu32 "", d.mag ? "present" : "absent ", k.mag_samples.value,
               k.mag_faults.value);
   out.println("range  %s samples %" PRIu32 " faults %" PRIu32 " rejected %" PRIu32 "", d.range ? "present" : "absent ",
@@ -184,16 +189,16 @@ void cmd_sensors(void* ctx, Args, Output& out) {
               k.flow_samples.value, k.flow_faults.value, k.flow_rejected.value);
   out.println("rc     %s samples %" PRIu32 " faults %" PRIu32 "", d.pilot ? "present" : "absent ", k.rc_samples.value,
               k.rc_faults.value);
-  const estimation::AttitudeEstimatorStats& a = s.ahrs.stats();
+  const estimation::AttitudeEstimatorStats& a = s.estimator.ahrs().stats();
   out.println("ahrs   updates %" PRIu32 " accel_gated %" PRIu32 " rejected_dt %" PRIu32 " rejected_non_finite %" PRIu32 " restarts %" PRIu32 "",
               a.updates.value, a.accel_gated.value, a.rejected_dt.value, a.rejected_non_finite.value,
-              s.ahrs_restarts.value);
-  const estimation::PositionEstimatorStats& p = s.pos_est.stats();
+              s.estimator.restarts());
+  const estimation::PositionEstimatorStats& p = s.estimator.position().stats();
   out.println("posest rejected_range %" PRIu32 " rejected_flow %" PRIu32 " non_finite %" PRIu32 " time_gaps %" PRIu32 "",
               p.rejected_range.value, p.rejected_flow.value, p.rejected_non_finite.value,
               p.time_gaps.value);
   out.println("motors writes %" PRIu32 "  gyro cal %s (restarts %" PRIu32 ")", k.motor_writes.value,
-              s.gyro_cal.done() ? "done" : "running", s.gyro_cal.restarts());
+              s.imu_filter.calibrator().done() ? "done" : "running", s.imu_filter.calibrator().restarts());
 }
 
 void cmd_calibrate(void* ctx, Args, Output& out) {
@@ -202,7 +207,7 @@ void cmd_calibrate(void* ctx, Args, Output& out) {
     out.error("calibrate refused: vehicle is armed");
     return;
   }
-  s.gyro_cal.reset();
+  s.imu_filter.restart_calibration();
   out.println("gyro calibration restarted: keep the vehicle still");
 }
 
@@ -304,10 +309,16 @@ Status<console::Error> FlightCore::add_command(const char* name, const char* hel
   return in_->cli.register_command({name, help, fn, ctx});
 }
 
-void FlightCore::execute_line(std::string_view line) { in_->cli.execute(line); }
+// A CLI command may arm, disarm or change the mode: every line is followed by vehicle_status.
+void FlightCore::execute_line(std::string_view line) {
+  in_->cli.execute(line);
+  publish_vehicle_status(devices_.clock->now_us());
+}
 
 void FlightCore::poll_cli() {
-  if (devices_.console != nullptr) in_->cli.poll();
+  if (devices_.console == nullptr) return;
+  in_->cli.poll();
+  publish_vehicle_status(devices_.clock->now_us());
 }
 
 }  // namespace canopy::flight

@@ -1,85 +1,27 @@
-// flight internals (private to firmware/flight): the algorithms FlightCore owns and the
-// per-tick state that flows between its tasks. Not a public header.
+// flight internals (private to firmware/flight): the stages FlightCore owns, the topics they
+// meet on, and the parameter plumbing. Not a public header.
 #pragma once
 
 #include <array>
 #include <cstdint>
 
-#include "firmware/autonomy/autonomy.hpp"
-#include "firmware/control/control.hpp"
-#include "firmware/estimation/estimation.hpp"
 #include "firmware/flight/flight.hpp"
 #include "firmware/math/math.hpp"
+#include "firmware/stages/attitude/attitude.hpp"
+#include "firmware/stages/convert/convert.hpp"
+#include "firmware/stages/estimator/estimator.hpp"
+#include "firmware/stages/imu_filter/imu_filter.hpp"
+#include "firmware/stages/mixer/mixer.hpp"
+#include "firmware/stages/mode_manager/mode_manager.hpp"
+#include "firmware/stages/network/network.hpp"
+#include "firmware/stages/position/position.hpp"
+#include "firmware/stages/rate/rate.hpp"
+#include "firmware/topics/topics.hpp"
 
 namespace canopy::flight {
 
 using math::Quat;
 using math::Vec3;
-
-// Controller gains and filter cutoffs: declared here, beside the wiring that applies them
-// (the control/estimation algorithms never read parameters themselves).
-inline constexpr params::ParamDef kControlParams[] = {
-    params::float_param("rate_roll_p", 0.15f, 0.0f, 2.0f, "", "roll rate P (torque per rad/s)"),
-    params::float_param("rate_roll_i", 0.2f, 0.0f, 5.0f, "", "roll rate I"),
-    params::float_param("rate_roll_d", 0.003f, 0.0f, 0.1f, "", "roll rate D (on measurement)"),
-    params::float_param("rate_pitch_p", 0.15f, 0.0f, 2.0f, "", "pitch rate P"),
-    params::float_param("rate_pitch_i", 0.2f, 0.0f, 5.0f, "", "pitch rate I"),
-    params::float_param("rate_pitch_d", 0.003f, 0.0f, 0.1f, "", "pitch rate D"),
-    // Yaw: reaction torque is small (k_Q / k_T ~ 0.013 m on the default airframe), so the yaw
-    // rate loop needs more gain than PX4's 0.2 to settle a 90 deg turn within 2 s.
-    params::float_param("rate_yaw_p", 0.6f, 0.0f, 2.0f, "", "yaw rate P"),
-    params::float_param("rate_yaw_i", 0.3f, 0.0f, 5.0f, "", "yaw rate I"),
-    params::float_param("rate_i_limit", 0.3f, 0.0f, 1.0f, "", "rate integrator clamp (torque)"),
-    params::float_param("gyro_lpf_hz", 80.0f, 0.0f, 400.0f, "Hz", "gyro low-pass (0 off)"),
-    params::float_param("dterm_lpf_hz", 40.0f, 0.0f, 400.0f, "Hz", "D-term low-pass (0 off)"),
-    params::float_param("att_p_rp", 6.5f, 0.0f, 20.0f, "1/s", "attitude P roll/pitch"),
-    params::float_param("att_p_yaw", 2.8f, 0.0f, 20.0f, "1/s", "attitude P yaw"),
-    params::float_param("att_rate_max", 220.0f, 30.0f, 1000.0f, "deg/s", "attitude loop rate limit"),
-    params::bool_param("airmode", true, "mixer keeps authority at zero throttle"),
-    params::float_param("ahrs_kp", 0.25f, 0.0f, 10.0f, "1/s", "Mahony accel/mag gain"),
-    params::float_param("ahrs_ki", 0.02f, 0.0f, 1.0f, "1/s^2", "Mahony gyro-bias gain"),
-    params::bool_param("ahrs_acc_comp", true,
-                       "remove flow-derived horizontal acceleration from the AHRS accel"),
-    params::float_param("alt_p", 1.0f, 0.0f, 10.0f, "1/s", "altitude P (m/s per m)"),
-    params::float_param("alt_vel_p", 4.0f, 0.0f, 20.0f, "1/s", "climb-rate P"),
-    params::float_param("alt_vel_i", 2.0f, 0.0f, 20.0f, "1/s^2", "climb-rate I"),
-    params::float_param("pos_p", 0.95f, 0.0f, 10.0f, "1/s", "position P (m/s per m)"),
-    params::float_param("vel_p", 1.8f, 0.0f, 20.0f, "1/s", "velocity P"),
-    params::float_param("vel_i", 0.4f, 0.0f, 20.0f, "1/s^2", "velocity I"),
-    params::float_param("tilt_max_auto", 35.0f, 5.0f, 60.0f, "deg", "tilt limit of pos hold"),
-};
-static_assert(params::check_group(kControlParams) == params::DefError::kNone);
-
-// Autonomous mode: the guidance limits (firmware/autonomy) as parameters.
-// Index order matches autonomy::WaypointFrame / autonomy::YawSource.
-inline constexpr const char* kWaypointFrameNames[] = {"world", "heading"};
-inline constexpr const char* kYawSourceNames[] = {"quat", "bearing"};
-inline constexpr params::ParamDef kAutonomyParams[] = {
-    params::float_param("auto_speed", autonomy::kDefaultSpeedMaxMS, 0.1f, 5.0f, "m/s",
-                        "autonomous speed limit"),
-    // The network's step is an offset per label period (20 fps): velocity = pace x step / period.
-    params::float_param("auto_pace", 1.0f, 0.25f, 5.0f, "x",
-                        "autonomous pace: network step scale (1: the labels' own speed)"),
-    params::float_param("auto_yaw_rate", autonomy::kDefaultYawRateMaxDegS, 5.0f,
-                        autonomy::kMaxYawRateLimitDegS,
-                        "deg/s", "autonomous turn-rate limit (the network's turn)"),
-    params::float_param("auto_h_min", autonomy::kDefaultHeightMinM, 0.3f, 10.0f, "m",
-                        "autonomous height band: floor (AGL)"),
-    params::float_param("auto_h_max", autonomy::kDefaultHeightMaxM, 0.5f, 20.0f, "m",
-                        "autonomous height band: ceiling (AGL, under the canopy)"),
-    params::float_param("auto_wp_max", autonomy::kDefaultWaypointMaxM, 0.1f, 20.0f, "m",
-                        "network waypoint offset above this is rejected"),
-    params::int_param("auto_max_age_ms", static_cast<int32_t>(autonomy::kDefaultMaxAgeUs / 1000u), 50,
-                      2000, "ms", "network output older than this -> hold"),
-    // How the network's outputs are read (defaults: the shipped forest model's labels).
-    params::enum_param("auto_wp_frame", 1, kWaypointFrameNames,
-                       "waypoint axes: world (NED) or heading (forward/right/down at capture)"),
-    params::enum_param("auto_yaw_src", 1, kYawSourceNames,
-                       "yaw target: quat (network quaternion) or bearing (along the step)"),
-    params::float_param("auto_fence", 0.0f, 0.0f, autonomy::kMaxFenceRadiusM, "m",
-                        "autonomous geofence: radius around home (arming point), own estimate; 0 off"),
-};
-static_assert(params::check_group(kAutonomyParams) == params::DefError::kNone);
 
 inline constexpr uint32_t kAttitudeRateHz = 500;
 inline constexpr uint32_t kPositionRateHz = 100;
@@ -87,46 +29,72 @@ inline constexpr uint32_t kRxRateHz = 100;
 inline constexpr uint32_t kTelemetryRateHz = 50;
 inline constexpr uint32_t kCliRateHz = 50;
 inline constexpr uint32_t kNetworkRateHz = kNetworkSlotHz;
-inline constexpr float kDegToRad = 0.017453292f;
-inline constexpr float kRadToDeg = 57.29578f;
-inline constexpr float kYawSetpointLeadMaxRad = 0.5f;   // yaw setpoint kept this close to yaw
-inline constexpr float kHeightSetpointLeadMaxM = 1.0f;
-// Disarmed, the accelerometer disagreeing with the estimate by more than this for this many
-// samples (the vehicle was picked up and put down): the estimator restarts from the accel.
-inline constexpr float kReinitTiltErrorCos = 0.9848f;   // cos(10 deg)
-inline constexpr uint32_t kReinitSamples = 100;
-inline constexpr float kRestAccelMinG = 0.9f, kRestAccelMaxG = 1.1f;
-// Horizontal acceleration (from the flow-aided velocity) removed from the accelerometer before
-// the AHRS sees it, so a held bank angle does not drag the tilt estimate towards level.
-inline constexpr float kAccCompFilter = 0.15f;          // low-pass weight per 100 Hz update
-inline constexpr float kAccCompMaxMs2 = 6.0f;
-// IMU-loss descent: the collective that hovered (learned while flying) is the base; with a
-// fresh rangefinder the descent rate is held at land_speed by a P loop on the range rate.
-inline constexpr float kHoverLearnRate = 0.01f;          // per 100 Hz update (tau ~1 s)
-inline constexpr float kHoverLearnMaxClimb = 0.2f;       // m/s: only learn near a steady hover
-inline constexpr float kFsClimbGain = 0.08f;             // collective per m/s of rate error
-// Without attitude feedback the vehicle slowly tilts and drifts sideways, so the IMU-loss
-// descent is quicker than a normal landing: 0.5 m/s per m of height, within [1, 3] m/s.
-inline constexpr float kFsDescentPerM = 0.5f;
-inline constexpr float kFsDescentMin = 1.0f;             // m/s
-inline constexpr float kFsDescentMax = 3.0f;             // m/s
-inline constexpr float kFsMinFraction = 0.6f, kFsMaxFraction = 1.1f;   // of the hover base
-inline constexpr float kRangeClimbFilter = 0.3f;        // low-pass weight of a new range rate
+using stages::kRadToDeg;
+// A rangefinder return younger than this still drives the IMU-loss descent and land detector.
 inline constexpr uint64_t kRangeFreshUs = 250'000;
 
-// Handles into the parameter store, resolved once at init.
-struct ParamHandles {
-  params::Handle rate_max_rp, rate_max_yaw, rate_expo, angle_max, climb_max, vel_max,
-      thr_deadband, hover_thr, motor_idle, land_speed, fs_descend, imu_timeout_ms, rc_timeout_ms,
-      arm_max_tilt, arm_thr_max, auto_disarm_ms, gyro_cal_ms, loop_rate;
-  params::Handle rate_p[3], rate_i[3], rate_d[3], rate_i_limit, gyro_lpf_hz, dterm_lpf_hz,
-      att_p_rp, att_p_yaw, att_rate_max, airmode, ahrs_kp, ahrs_ki, ahrs_acc_comp, alt_p, alt_vel_p,
-      alt_vel_i,
-      pos_p, vel_p, vel_i, tilt_max_auto;
-  params::Handle auto_speed, auto_yaw_rate, auto_pace, auto_h_min, auto_h_max, auto_wp_max,
-      auto_max_age_ms;
-  params::Handle auto_wp_frame, auto_yaw_src, auto_fence;
-};
+// The latest message of a topic, or `fallback` while none has been published.
+template <typename T>
+T latest(const topics::Hub& hub, const T& fallback = T{}) {
+  T m;
+  if (hub.get<T>().read(m) == 0) m = fallback;
+  return m;
+}
+
+// vehicle_status of the state machine's outputs, and back.
+inline topics::VehicleStatus status_of(const vehicle::Outputs& o, uint64_t now_us) {
+  topics::VehicleStatus st{};
+  st.timestamp = now_us;
+  st.arming_state = static_cast<uint8_t>(o.state);
+  st.nav_state = static_cast<uint8_t>(o.mode);
+  st.failsafe_action = static_cast<uint8_t>(o.action);
+  st.failsafe_flags = o.failsafes;
+  st.failsafe = o.action != vehicle::FailsafeAction::kNone;
+  return st;
+}
+inline vehicle::Outputs outputs_of(const topics::VehicleStatus& st) {
+  vehicle::Outputs o{};
+  o.state = static_cast<vehicle::ArmState>(st.arming_state);
+  o.mode = static_cast<vehicle::Mode>(st.nav_state);
+  o.action = static_cast<vehicle::FailsafeAction>(st.failsafe_action);
+  o.failsafes = st.failsafe_flags;
+  return o;
+}
+inline vehicle::Outputs outputs_of(const topics::Hub& hub) {
+  return outputs_of(latest(hub, status_of(vehicle::Outputs{}, 0)));
+}
+
+// The pilot's sticks as the hal gave them (hal defaults before the first message).
+inline topics::ManualControlSetpoint no_sticks() {
+  const hal::PilotSticks p{};
+  topics::ManualControlSetpoint m{};
+  m.timestamp = vehicle::kNever;   // never received
+  m.roll = p.roll;
+  m.pitch = p.pitch;
+  m.yaw = p.yaw;
+  m.throttle = p.throttle;
+  m.arm = p.arm;
+  m.mode_slot = static_cast<uint8_t>(p.mode);
+  return m;
+}
+inline hal::PilotSticks sticks_of(const topics::ManualControlSetpoint& m) {
+  hal::PilotSticks p{};
+  p.timestamp_us = m.timestamp_sample;
+  p.roll = m.roll;
+  p.pitch = m.pitch;
+  p.yaw = m.yaw;
+  p.throttle = m.throttle;
+  p.mode = static_cast<hal::ModeSwitch>(m.mode_slot);
+  p.arm = m.arm;
+  return p;
+}
+inline topics::SensorsStatusImu no_imu_status() {
+  topics::SensorsStatusImu st{};
+  st.last_sample_us = vehicle::kNever;
+  return st;
+}
+
+inline const topics::VehicleStatus kNoStatus = status_of(vehicle::Outputs{}, 0);
 
 // Swallows CLI output when a board has no console.
 class NullConsole final : public hal::Console {
@@ -142,83 +110,95 @@ struct Internals {
   FlightCore& core;
   NullConsole null_console;
   console::Cli cli;
-  ParamHandles h{};
   uint32_t param_generation = UINT32_MAX;
   bool params_valid = true;
-  bool resolved = false;
 
-  // Algorithms.
-  estimation::AttitudeEstimator<float> ahrs;
-  estimation::PositionEstimator pos_est;
-  control::RateController<float> rate_ctl;
-  control::AttitudeController<float> att_ctl;
-  control::Mixer<float> mixer;
-  control::AltitudeController alt_ctl;
-  control::PositionController pos_ctl;
-  GyroCalibrator gyro_cal;
+  topics::Hub hub;
 
-  // Cached parameter values (re-read when the store's generation moves).
-  float rate_max_rp = 0, rate_max_yaw = 0, rate_expo = 0, angle_max = 0, climb_max = 0,
-        vel_max = 0, thr_deadband = 0, hover_thr = 0.5f, motor_idle = 0, land_speed = 0,
-        fs_descend = 0;
+  // Stages, in data-path order (each header states its topics in and out).
+  stages::ImuFilter imu_filter;
+  stages::Estimator estimator;
+  stages::ModeManager mode;
+  stages::AttitudeStage attitude;
+  stages::RateStage rate;
+  stages::MixerStage mixer;
+  stages::PositionStage position;
+  stages::NetworkStage network;
 
-  // IMU path (chain).
-  hal::ImuSample imu{};
-  bool imu_new = false;
-  bool imu_healthy = false;
-  bool have_imu_time = false;
-  uint64_t prev_imu_ts = 0;
-  uint32_t imu_dt_us = 0;
-  uint64_t imu_last_us = vehicle::kNever;
-  Vec3<float> gyro = Vec3<float>::Zero();        // calibrated
-  Vec3<float> accel = Vec3<float>::Zero();
-  uint32_t tilt_disagree = 0;
-  bool acc_comp_enabled = true;
-  Vec3<float> acc_comp_ned = Vec3<float>::Zero();   // horizontal only (z = 0)
-  Vec3<float> prev_vel_ned = Vec3<float>::Zero();
-  bool have_prev_vel = false;
-  SaturatingCounter ahrs_restarts;
+  // Each task's subscriptions (a copy refreshed only on news; see topics::SubscriptionData).
+  template <typename T>
+  using Data = topics::SubscriptionData<T>;
+  struct ImuIn {
+    explicit ImuIn(const topics::Hub& h) : status(h.get<topics::VehicleStatus>(), kNoStatus) {}
+    Data<topics::VehicleStatus> status;
+  } imu_in{hub};
+  struct RateIn {
+    explicit RateIn(const topics::Hub& h)
+        : sensor(h.get<topics::SensorCombined>()), status(h.get<topics::VehicleStatus>(), kNoStatus),
+          rates(h.get<topics::VehicleRatesSetpoint>()), hover(h.get<topics::HoverThrustEstimate>()),
+          range(h.get<topics::RangeHeight>()), capture(h.get<topics::HoldCapture>()),
+          allocator(h.get<topics::ControlAllocatorStatus>()) {}
+    topics::Subscription<topics::SensorCombined> sensor;
+    Data<topics::VehicleStatus> status;
+    Data<topics::VehicleRatesSetpoint> rates;
+    Data<topics::HoverThrustEstimate> hover;
+    Data<topics::RangeHeight> range;
+    Data<topics::HoldCapture> capture;
+    Data<topics::ControlAllocatorStatus> allocator;
+  } rate_in{hub};
+  struct MotorsIn {
+    explicit MotorsIn(const topics::Hub& h)
+        : torque(h.get<topics::VehicleTorqueSetpoint>()), status(h.get<topics::VehicleStatus>(), kNoStatus) {}
+    topics::Subscription<topics::VehicleTorqueSetpoint> torque;
+    Data<topics::VehicleStatus> status;
+  } motors_in{hub};
+  struct AttitudeIn {
+    explicit AttitudeIn(const topics::Hub& h)
+        : attitude(h.get<topics::VehicleAttitude>()), position(h.get<topics::VehicleLocalPosition>()),
+          sticks(h.get<topics::ManualControlSetpoint>(), no_sticks()),
+          imu(h.get<topics::SensorsStatusImu>(), no_imu_status()), range(h.get<topics::RangeHeight>()),
+          outer(h.get<topics::OuterLoopSetpoint>()) {}
+    Data<topics::VehicleAttitude> attitude;
+    Data<topics::VehicleLocalPosition> position;
+    Data<topics::ManualControlSetpoint> sticks;
+    Data<topics::SensorsStatusImu> imu;
+    Data<topics::RangeHeight> range;
+    Data<topics::OuterLoopSetpoint> outer;
+  } attitude_in{hub};
+  struct PositionIn {
+    explicit PositionIn(const topics::Hub& h)
+        : status(h.get<topics::VehicleStatus>(), kNoStatus), position(h.get<topics::VehicleLocalPosition>()),
+          attitude(h.get<topics::VehicleAttitude>()),
+          sticks(h.get<topics::ManualControlSetpoint>(), no_sticks()),
+          attitude_sp(h.get<topics::VehicleAttitudeSetpoint>()), rates(h.get<topics::VehicleRatesSetpoint>()),
+          capture(h.get<topics::HoldCapture>()) {}
+    Data<topics::VehicleStatus> status;
+    Data<topics::VehicleLocalPosition> position;
+    Data<topics::VehicleAttitude> attitude;
+    Data<topics::ManualControlSetpoint> sticks;
+    Data<topics::VehicleAttitudeSetpoint> attitude_sp;
+    Data<topics::VehicleRatesSetpoint> rates;
+    topics::Subscription<topics::HoldCapture> capture;
+  } position_in{hub};
+  struct NetworkIn {
+    explicit NetworkIn(const topics::Hub& h)
+        : status(h.get<topics::VehicleStatus>(), kNoStatus), position(h.get<topics::VehicleLocalPosition>()),
+          attitude(h.get<topics::VehicleAttitude>()), capture(h.get<topics::HoldCapture>()) {}
+    Data<topics::VehicleStatus> status;
+    Data<topics::VehicleLocalPosition> position;
+    Data<topics::VehicleAttitude> attitude;
+    topics::Subscription<topics::HoldCapture> capture;   // the network stage's own
+  } network_in{hub};
 
-  // Pilot.
-  hal::PilotSticks sticks{};
-  uint64_t rc_last_us = vehicle::kNever;
-  bool have_pilot = false;
-
-  // Setpoints (attitude/position tasks -> chain).
-  Vec3<float> rate_sp = Vec3<float>::Zero();
-  Quat<float> att_sp = Quat<float>::Identity();
-  float collective = 0.0f;
-  float outer_collective = 0.0f;         // from the altitude/position loop (100 Hz)
-  Quat<float> outer_att_sp = Quat<float>::Identity();
-  float outer_yaw_rate_ff = 0.0f;        // rad/s, from the outer loop (the network's turns)
-  bool outer_valid = false;
-  float yaw_sp = 0.0f;
-  float height_sp = 0.0f;
-  Vec3<float> pos_sp = Vec3<float>::Zero();
-  bool was_armed = false;
-  vehicle::Mode last_mode = vehicle::Mode::kAngle;
-  std::array<float, control::kMotorCount> motor{};
-  bool open_loop_descent = false;
-
-  // Raw rangefinder height and its rate: the land detector's input while the IMU is gone
-  // (the position estimator cannot propagate without it).
-  float range_height_m = 0.0f;
-  float range_climb_m_s = 0.0f;
-  uint64_t range_last_us = 0;
-  bool have_range = false;
-  float hover_learned = 0.0f;   // 0: not learned yet (hover_thr is used)
+  // What was last published of the topics sent only on change.
+  bool saturated_published = false;
+  bool status_published = false;
+  vehicle::Outputs last_status{};
+  bool last_params_valid = true;
 
   // Timing of the slower tasks.
   uint64_t last_att_us = 0;
   uint64_t last_pos_us = 0;
-  uint32_t network_jobs = 0;
-
-  // Autonomy: the guidance and the network job in progress.
-  autonomy::Guidance guidance;
-  bool net_active = false;             // a frame is being inferred
-  uint64_t net_frame_us = 0;           // its capture time
-  uint32_t net_slices = 0;
-  autonomy::VehicleState net_capture{};   // the estimate when the frame was captured
 };
 
 }  // namespace canopy::flight

@@ -2,8 +2,16 @@
 // the host board's rigid-body plant (hover, angle step, failsafes).
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <fstream>
+#include <iterator>
+#include <sstream>
+#include <string>
+#include <vector>
 
+#include "firmware/stages/imu_filter/imu_filter.hpp"
+#include "firmware/stages/mode_manager/mode_manager.hpp"
 #include "tests/unit/flight/rig.hpp"
 
 namespace {
@@ -64,6 +72,43 @@ TEST(FlightCoreParams, SavedValueSurvivesARestart) {
   EXPECT_EQ(rig2.core->load_report().status, params::LoadStatus::kLoaded);
   EXPECT_FLOAT_EQ(*rig2.core->params().get_float("angle_max"), 42.0f);
   EXPECT_NE(rig2.cli("diff").find("angle_max"), std::string::npos);
+}
+
+// A parameter image saved by the firmware before parameters were declared beside their stages
+// (every one of them set away from its default): it must load unchanged, every value by name.
+std::vector<std::string> sorted_lines(const std::string& text) {
+  std::vector<std::string> lines;
+  std::istringstream in(text);
+  for (std::string l; std::getline(in, l);) {
+    if (!l.empty()) lines.push_back(l);
+  }
+  std::sort(lines.begin(), lines.end());
+  return lines;
+}
+
+TEST(FlightCoreParams, ImageSavedByEarlierFirmwareLoadsUnchanged) {
+  std::ifstream bin(CANOPY_FLIGHT_TEST_DATA "/params_v1.bin", std::ios::binary);
+  ASSERT_TRUE(bin) << "missing test data params_v1.bin";
+  MemoryStorage storage;
+  bin.read(reinterpret_cast<char*>(storage.bytes().data()),
+           static_cast<std::streamsize>(storage.bytes().size()));
+  ASSERT_EQ(bin.gcount(), static_cast<std::streamsize>(MemoryStorage::kSize));
+  std::ifstream txt(CANOPY_FLIGHT_TEST_DATA "/params_v1.get");
+  ASSERT_TRUE(txt) << "missing test data params_v1.get";
+  const std::string expected((std::istreambuf_iterator<char>(txt)), std::istreambuf_iterator<char>());
+  RigOptions o;
+  o.storage = &storage;
+  Rig rig(o);
+  ASSERT_TRUE(rig.init());
+  const params::LoadReport& lr = rig.core->load_report();
+  EXPECT_EQ(lr.status, params::LoadStatus::kLoaded);
+  EXPECT_EQ(lr.unknown, 0u);
+  EXPECT_EQ(lr.rejected, 0u);
+  const std::vector<std::string> want = sorted_lines(expected);
+  EXPECT_EQ(lr.applied, want.size());
+  EXPECT_EQ(sorted_lines(rig.cli("get")), want);
+  EXPECT_NE(rig.cli("diff").find(std::to_string(want.size()) + " of"), std::string::npos);
+  EXPECT_EQ(rig.cli("status").find("params_invalid"), std::string::npos);
 }
 
 TEST(FlightCoreParams, OutOfRangeValueRefusedByName) {
@@ -301,22 +346,22 @@ TEST(FlightClosedLoop, LandsAndAutoDisarmsWhenPilotDescends) {
 }
 
 TEST(FlightHelpers, ShapeRateIsLinearAtZeroExpoAndKeepsFullScale) {
-  EXPECT_FLOAT_EQ(shape_rate(0.5f, 400.0f, 0.0f), 200.0f);
-  EXPECT_FLOAT_EQ(shape_rate(1.0f, 400.0f, 0.7f), 400.0f);
-  EXPECT_FLOAT_EQ(shape_rate(-1.0f, 400.0f, 0.7f), -400.0f);
-  EXPECT_LT(shape_rate(0.5f, 400.0f, 0.7f), 200.0f) << "expo softens the centre";
-  EXPECT_FLOAT_EQ(shape_rate(NAN, 400.0f, 0.3f), 0.0f);
+  EXPECT_FLOAT_EQ(stages::shape_rate(0.5f, 400.0f, 0.0f), 200.0f);
+  EXPECT_FLOAT_EQ(stages::shape_rate(1.0f, 400.0f, 0.7f), 400.0f);
+  EXPECT_FLOAT_EQ(stages::shape_rate(-1.0f, 400.0f, 0.7f), -400.0f);
+  EXPECT_LT(stages::shape_rate(0.5f, 400.0f, 0.7f), 200.0f) << "expo softens the centre";
+  EXPECT_FLOAT_EQ(stages::shape_rate(NAN, 400.0f, 0.3f), 0.0f);
 }
 
 TEST(FlightHelpers, DeadbandZeroesCentreAndRescales) {
-  EXPECT_FLOAT_EQ(apply_deadband(0.05f, 0.1f), 0.0f);
-  EXPECT_FLOAT_EQ(apply_deadband(1.0f, 0.1f), 1.0f);
-  EXPECT_NEAR(apply_deadband(0.55f, 0.1f), 0.5f, 1e-6f);
-  EXPECT_NEAR(apply_deadband(-0.55f, 0.1f), -0.5f, 1e-6f);
+  EXPECT_FLOAT_EQ(stages::apply_deadband(0.05f, 0.1f), 0.0f);
+  EXPECT_FLOAT_EQ(stages::apply_deadband(1.0f, 0.1f), 1.0f);
+  EXPECT_NEAR(stages::apply_deadband(0.55f, 0.1f), 0.5f, 1e-6f);
+  EXPECT_NEAR(stages::apply_deadband(-0.55f, 0.1f), -0.5f, 1e-6f);
 }
 
 TEST(GyroCalibratorTest, AveragesBiasAtRest) {
-  GyroCalibrator c;
+  stages::GyroCalibrator c;
   c.set_config(200);
   for (int i = 0; i < 199; ++i) EXPECT_FALSE(c.update({0.01f, -0.02f, 0.005f}));
   EXPECT_TRUE(c.update({0.01f, -0.02f, 0.005f}));
@@ -325,7 +370,7 @@ TEST(GyroCalibratorTest, AveragesBiasAtRest) {
 }
 
 TEST(GyroCalibratorTest, RestartsWhenVehicleMoves) {
-  GyroCalibrator c;
+  stages::GyroCalibrator c;
   c.set_config(100);
   for (int i = 0; i < 50; ++i) c.update({0.0f, 0.0f, 0.0f});
   c.update({0.5f, 0.0f, 0.0f});  // bumped
@@ -334,10 +379,10 @@ TEST(GyroCalibratorTest, RestartsWhenVehicleMoves) {
   EXPECT_TRUE(c.update({0.0f, 0.0f, 0.0f}));
 }
 
-// apply_params calls set_config on every parameter change: the same settings must not throw
+// Tasks::configure calls set_config on every parameter change: the same settings must not throw
 // away the samples so far (a `set` of another parameter during calibration), new ones must.
 TEST(GyroCalibratorTest, OnlyChangedSettingsRestartIt) {
-  GyroCalibrator c;
+  stages::GyroCalibrator c;
   c.set_config(100);
   for (int i = 0; i < 60; ++i) c.update({0.01f, 0.0f, 0.0f});
   c.set_config(100);

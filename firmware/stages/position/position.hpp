@@ -1,0 +1,123 @@
+// position: the altitude / position stage (the outer loop, 100 Hz). Altitude hold on the
+// throttle stick, position hold on the sticks in the heading frame, the failsafe's controlled
+// descent, autonomous mode's guidance setpoint through the position controller, and the
+// hover collective learned in steady flight. Restarts from the mode manager's hold_capture.
+//   in:  vehicle_status, vehicle_local_position, vehicle_attitude, manual_control_setpoint,
+//        vehicle_attitude_setpoint (yaw target), vehicle_rates_setpoint (collective),
+//        hold_capture, guidance_setpoint (autonomous mode: wants_guidance())
+//   out: outer_loop_setpoint, hover_thrust_estimate
+// No I/O, no heap, not for interrupts.
+#pragma once
+
+#include <cstdint>
+
+#include "firmware/autonomy/autonomy.hpp"
+#include "firmware/control/control.hpp"
+#include "firmware/hal/hal.hpp"
+#include "firmware/math/math.hpp"
+#include "firmware/params/params.hpp"
+#include "firmware/stages/convert/convert.hpp"
+#include "firmware/topics/topics.hpp"
+#include "firmware/vehicle/vehicle.hpp"
+
+namespace canopy::stages {
+
+struct PositionParams {
+  float climb_max = 1.0f;
+  float vel_max = 2.0f;
+  float thr_deadband = 0.1f;
+  float hover_thr = 0.55f;
+  float land_speed = 0.5f;
+  float alt_p = 1.0f, alt_vel_p = 4.0f, alt_vel_i = 2.0f;
+  float pos_p = 0.95f, vel_p = 1.8f, vel_i = 0.4f;
+  float tilt_max_auto_deg = 35.0f;
+};
+inline constexpr auto kPositionParams = params::table<PositionParams>({
+    params::field(&PositionParams::climb_max, "climb_max", 1.0f, 0.1f, 5.0f, "m/s",
+                  "climb rate at full stick (alt hold)"),
+    params::field(&PositionParams::vel_max, "vel_max", 2.0f, 0.1f, 10.0f, "m/s",
+                  "speed at full stick (pos hold)"),
+    params::field(&PositionParams::thr_deadband, "thr_deadband", 0.1f, 0.0f, 0.4f, "",
+                  "alt hold throttle centre deadband"),
+    params::field(&PositionParams::hover_thr, "hover_thr", 0.55f, 0.1f, 0.9f, "",
+                  "collective that hovers (start value)"),
+    params::field(&PositionParams::land_speed, "land_speed", 0.5f, 0.1f, 3.0f, "m/s",
+                  "failsafe landing descent rate"),
+    params::field(&PositionParams::alt_p, "alt_p", 1.0f, 0.0f, 10.0f, "1/s",
+                  "altitude P (m/s per m)"),
+    params::field(&PositionParams::alt_vel_p, "alt_vel_p", 4.0f, 0.0f, 20.0f, "1/s", "climb-rate P"),
+    params::field(&PositionParams::alt_vel_i, "alt_vel_i", 2.0f, 0.0f, 20.0f, "1/s^2",
+                  "climb-rate I"),
+    params::field(&PositionParams::pos_p, "pos_p", 0.95f, 0.0f, 10.0f, "1/s",
+                  "position P (m/s per m)"),
+    params::field(&PositionParams::vel_p, "vel_p", 1.8f, 0.0f, 20.0f, "1/s", "velocity P"),
+    params::field(&PositionParams::vel_i, "vel_i", 0.4f, 0.0f, 20.0f, "1/s^2", "velocity I"),
+    params::field(&PositionParams::tilt_max_auto_deg, "tilt_max_auto", 35.0f, 5.0f, 60.0f, "deg",
+                  "tilt limit of pos hold"),
+});
+static_assert(params::check_table(kPositionParams));
+
+struct PositionInput {
+  uint64_t now_us = 0;
+  uint32_t dt_us = 0;                    // since the previous run, clamped
+  vehicle::Outputs vehicle{};
+  LocalPosition position{};
+  math::Quat<float> q = math::Quat<float>::Identity();
+  hal::PilotSticks sticks{};
+  float yaw_sp = 0.0f;                   // the mode manager's yaw target
+  float collective = 0.0f;               // the collective flown (hover learning)
+  bool capture_new = false;              // capture was published since the previous run
+  topics::HoldCapture capture{};
+  uint32_t capture_generation = 0;       // hold_capture messages so far
+  const autonomy::Setpoint* guidance = nullptr;   // set exactly when wants_guidance()
+};
+
+class PositionStage {
+ public:
+  static constexpr float kHeightSetpointLeadMaxM = 1.0f;   // hold targets kept this close
+  static constexpr float kYawSetpointLeadMaxRad = 0.5f;    // autonomy's yaw, led like a stick
+  static constexpr float kHoverLearnRate = 0.01f;          // per 100 Hz update (tau ~1 s)
+  static constexpr float kHoverLearnMaxClimb = 0.2f;       // m/s: only learn near a steady hover
+
+  // Configures the altitude, position and velocity controllers; the first refusal is returned
+  // (that controller keeps its previous configuration).
+  Status<control::ConfigError> configure(const PositionParams& p);
+
+  // This run flies the guidance's setpoint: the wiring must then pass it in PositionInput.
+  static bool wants_guidance(const PositionInput& in) {
+    return in.vehicle.armed() && in.vehicle.action == vehicle::FailsafeAction::kNone &&
+           in.vehicle.mode == vehicle::Mode::kAutonomous && in.position.xy_valid;
+  }
+
+  // One run. Returns the outer setpoint; hover() holds the hover estimate after it.
+  topics::OuterLoopSetpoint update(const PositionInput& in);
+  // True when the last update() changed the hover estimate.
+  bool hover_updated() const { return hover_updated_; }
+  topics::HoverThrustEstimate hover(uint64_t now_us) const {
+    return topics::HoverThrustEstimate{now_us, hover_learned_, hover_learned_ > 0.0f};
+  }
+
+ private:
+  void apply_capture(const PositionInput& in);
+  void step(const PositionInput& in);
+  void autonomous(const PositionInput& in, const autonomy::Setpoint& sp);
+
+  control::AltitudeController alt_;
+  control::PositionController pos_;
+  PositionParams lim_{};
+  float height_sp_ = 0.0f;
+  math::Vec3<float> pos_sp_ = math::Vec3<float>::Zero();
+  uint32_t arms_seen_ = 0;
+  // The setpoint for the mode manager.
+  float collective_ = 0.0f;
+  math::Quat<float> att_sp_ = math::Quat<float>::Identity();
+  float yaw_rate_ff_ = 0.0f;
+  bool valid_ = false;
+  uint32_t reset_count_ = 0;
+  float yaw_override_ = 0.0f;
+  bool yaw_overridden_ = false;
+  float hover_learned_ = 0.0f;   // 0: not learned yet
+  bool hover_updated_ = false;
+};
+
+}  // namespace canopy::stages
