@@ -1,8 +1,9 @@
 // sitl/evaluate: the paper's evaluation (`canopy-evaluate`, `canopy evaluate`): flies methods x
 // environments x seeds, each flight a real canopy-sim + canopy-fw pair on its own local bus
 // with the camera, the method's model and the simulator's intervention pilot, then writes the
-// paper's Table 1 (Markdown + JSON), per-flight files and PNG plots. Host-only; never changes
-// the firmware or the simulator, only runs them.
+// paper's Table 1 (Markdown + JSON), per-flight files and PNG plots. Flights run on this machine
+// (a pool of --jobs) or as a Slurm array job whose flights a merge turns into the same tables.
+// Host-only; never changes the firmware or the simulator, only runs them.
 #pragma once
 
 #include <cstddef>
@@ -34,6 +35,12 @@ struct EvalOptions {
   bool reuse = false;                        // --reuse: keep finished flights found in --out
   double fw_fence_margin_m = env::kFirmwareFenceMarginM;          // --fw-fence M|off: firmware auto_fence = world fence - M; < 0: off
   std::vector<std::string> fw_sets;          // --fw-set NAME=VALUE (repeatable): canopy-fw --set, after the fence
+  std::string backend = "local";             // --backend local|slurm
+  std::string partition;                     // --partition P (slurm; empty: the cluster's default)
+  int array_limit = 0;                       // --array-limit N (slurm; 0: no limit)
+  bool wait = false;                         // --wait (slurm): until the merge job ends
+  std::string merge;                         // --merge DIR: tables from a campaign's flights
+  std::string task_dir, task_index;          // --task DIR K: fly one flight of a campaign
   bool help = false;
 };
 
@@ -120,7 +127,8 @@ std::string table_markdown(const std::vector<TableRow>& rows, const EvalOptions&
 // The first method against each other one, per environment (empty with a single method).
 std::string paired_markdown(const std::vector<FlightResult>& flights, const EvalOptions& o);
 
-// Runs everything; returns the exit status (0 all flights ok, 1 a flight failed, 2 bad setup).
+// Runs what the options ask (fly here, submit to Slurm, fly one task, merge); returns the exit
+// status (0 all flights ok / submitted, 1 a flight failed or is missing, 2 bad setup).
 int run_evaluation(const EvalOptions& options);
 
 }  // namespace canopy::sitl::evaluate
