@@ -11,6 +11,7 @@ CANOPY_PACKAGES=(
   python3 python3-torch python3-numpy
   valgrind tmux
   python3-matplotlib
+  slurm-wlm munge
 )
 
 canopy_install_deps() {

@@ -251,6 +251,11 @@ bool load_flight(const std::string& abs_dir, const std::string& mission, const s
     why = "flight.json lacks ok, error, ni, ni_by_kind, distance_m or duration_s";
     return false;
   }
+  if (j.value("method", out.method) != out.method || j.value("env", out.env) != out.env ||
+      !j.contains("seed") || !j["seed"].is_number_unsigned() || j["seed"].get<uint64_t>() != out.seed) {
+    why = "flight.json is another flight's (" + j.value("method", std::string("?")) + " " + j.value("env", std::string("?")) + ")";
+    return false;
+  }
   if (j.contains("model") && j["model"].is_string() && !j["model"].get<std::string>().empty() && j["model"].get<std::string>() != model) {
     why = "flown with model " + j["model"].get<std::string>() + ", this campaign names " + model;
     return false;
