@@ -382,12 +382,19 @@ int run_slurm(const EvalOptions& o_in) {
          " names the failed flights, and this command again flies only them");
     return 0;
   }
-  if (m.status == 0) {
+  // sbatch --wait exits 0 for a merge job cancelled because a task failed: ask for its state.
+  const process::Captured state = process::capture({"scontrol", "-o", "show", "job", merge_id}, kClientLimitS);
+  const bool completed = state.status == 0 && state.out.find("JobState=COMPLETED") != std::string::npos &&
+                         state.out.find("ExitCode=0:0") != std::string::npos;
+  if (m.status == 0 && completed) {
     note("merged: " + o.out + "/table.md (merge log " + o.out + "/slurm/logs/merge.out)");
     std::fputs(process::read_file(o.out + "/table.md").c_str(), stderr);
     return 0;
   }
-  error("the merge job " + merge_id + " did not succeed (sbatch --wait: " + first_line(m.out) + "); merging here to name the flights");
+  const auto at = state.out.find("JobState=");
+  error("the merge job " + merge_id + " did not complete (" +
+        (at == std::string::npos ? first_line(m.out) : state.out.substr(at, state.out.find(' ', at) - at)) +
+        "); merging here to name the flights");
   return std::max(1, run_merge(o.out));
 }
 
