@@ -24,6 +24,22 @@ atomically), best.pt (the epoch-end checkpoint with the lowest validation loss s
 history.json (per-epoch train/validation loss, time) and, with --export, the float model file
 (of the last epoch). --resume continues from RUNDIR/checkpoint.pt exactly where it stopped (same
 epoch, same batch order); a stopped run loses at most --ckpt-every steps.
+
+Under torchrun (torch.distributed: WORLD_SIZE, RANK, LOCAL_RANK set) the same command trains on
+several processes, nodes too (docs/scale.md):
+
+  torchrun --nnodes 1 --nproc_per_node 2 --rdzv_backend c10d --rdzv_endpoint HOST:PORT \
+      nn/train/train.py --data DIR --run RUNDIR ...
+
+with DistributedDataParallel over gloo (CPU) or nccl (one GPU per process when CUDA is there).
+--batch stays the global batch: each optimiser step takes the same global batch a single process
+takes (the (seed, epoch) order), process r of W training on rows r, r+W, ... of it, as
+DistributedSampler splits a dataset, the loss weighted so the averaged gradient is the global
+batch's; the rotation tower's dropout draws its mask for the whole global batch from the same
+generator state on every process and keeps its own rows. So W processes train the single
+process's run up to float summation order, and a checkpoint (global batch index, one optimiser,
+one generator state) resumes with any number of processes. Only rank 0 writes checkpoints,
+history and logs.
 """
 
 import argparse
@@ -44,6 +60,7 @@ import labels as lab     # noqa: E402
 import model as mdl      # noqa: E402
 
 CHECKPOINT = "checkpoint.pt"
+RDZV_TIMEOUT_S = 1800      # a collective waits at most this long for the other processes
 BEST = "best.pt"           # copy of the epoch-end checkpoint with the lowest validation loss
 HISTORY = "history.json"
 DEFAULT_VAL_FRACTION = 0.1
@@ -68,7 +85,7 @@ class Progress:
         rate = (done - self.start) / max(now - self.t0, 1e-9)
         eta = (self.total - done) / rate if rate > 0 else float("inf")
         eta_s = "%dm%02ds" % divmod(int(eta), 60) if math.isfinite(eta) else "?"
-        print("%s [%-25s] %3d%% %d/%d %s %.0f/s eta %s" % (
+        log("%s [%-25s] %3d%% %d/%d %s %.0f/s eta %s" % (
             self.label, "#" * int(25 * frac), int(100 * frac), done, self.total, extra, rate, eta_s), flush=True)
 
 
@@ -83,6 +100,108 @@ def epoch_order(n, seed, epoch):
 
 def to_tensor(images):
     return torch.from_numpy(np.ascontiguousarray(images))
+
+
+class Dist:
+    """This process's place in a torchrun job (rank 0 of 1 without one) and the collectives the
+    training loop needs."""
+
+    def __init__(self):
+        self.world = int(os.environ.get("WORLD_SIZE", "1"))
+        self.on = "WORLD_SIZE" in os.environ   # under torchrun, even with one process
+        self.rank = int(os.environ.get("RANK", "0"))
+        self.local_rank = int(os.environ.get("LOCAL_RANK", "0"))
+        self.device = torch.device("cpu")
+        self.backend = None
+
+    def start(self):
+        if not self.on:
+            return
+        import datetime
+        import torch.distributed as dist
+        self.backend = "nccl" if torch.cuda.is_available() else "gloo"
+        if self.backend == "nccl":
+            torch.cuda.set_device(self.local_rank)
+            self.device = torch.device("cuda", self.local_rank)
+        dist.init_process_group(self.backend, timeout=datetime.timedelta(seconds=RDZV_TIMEOUT_S))
+
+    def stop(self):
+        if self.on:
+            import torch.distributed as dist
+            if dist.is_initialized():
+                dist.destroy_process_group()
+
+    def sum(self, values):
+        """Element-wise sum over the processes of a list of floats (the list itself without torchrun)."""
+        if not self.on:
+            return list(values)
+        import torch.distributed as dist
+        t = torch.tensor(list(values), dtype=torch.float64, device=self.device)
+        dist.all_reduce(t)
+        return t.cpu().tolist()
+
+    def mine(self, rows):
+        """This process's rows of a global batch (every world-th from its rank)."""
+        return rows[self.rank::self.world]
+
+
+DIST = Dist()
+
+
+def log(*args, **kwargs):
+    """print() on rank 0 only: one log, one progress bar, whatever the number of processes."""
+    if DIST.rank == 0:
+        print(*args, **kwargs)
+
+
+class GlobalBatchDropout(torch.nn.Module):
+    """nn.Dropout whose mask is drawn for the whole global batch (rows n) and cut to this process's
+    rows: every process draws from the same generator state, so the masks are the ones a single
+    process draws (x * bernoulli(1-p) / (1-p), bit for bit nn.Dropout's on the CPU)."""
+
+    def __init__(self, p):
+        super().__init__()
+        self.p = p
+        self.n = None
+        self.rows = None
+
+    def forward(self, x):
+        if not self.training or self.p == 0.0:
+            return x
+        n = self.n if self.n is not None else x.shape[0]
+        mask = torch.empty((n,) + tuple(x.shape[1:]), dtype=x.dtype, device=x.device).bernoulli_(1.0 - self.p).div_(1.0 - self.p)
+        return x * (mask if self.rows is None else mask[self.rows])
+
+
+def global_batch_dropouts(net):
+    """Replaces the network's nn.Dropout modules by GlobalBatchDropout; returns them."""
+    out = []
+    for mod in list(net.modules()):
+        for name, child in list(mod.named_children()):
+            if isinstance(child, torch.nn.Dropout):
+                d = GlobalBatchDropout(child.p)
+                setattr(mod, name, d)
+                out.append(d)
+    return out
+
+
+def evaluate_dist(net, data, rows, weights, batch):
+    """evaluate() over this process's share of rows, summed over the processes."""
+    net.eval()
+    total = 0.0
+    abs_err = torch.zeros(len(weights), dtype=torch.float64)
+    mine = DIST.mine(rows)
+    with torch.no_grad():
+        for b in batches(mine, batch):
+            x = to_tensor(data.images(b)).to(DIST.device)
+            y = torch.from_numpy(data.labels[b]).to(DIST.device)
+            p = net(x)
+            total += float(((p - y).abs() * weights).sum())
+            abs_err += (p - y).abs().sum(dim=0).double().cpu()
+    net.train()
+    sums = DIST.sum([total, float(len(mine))] + abs_err.tolist())
+    n = max(sums[1], 1.0)
+    return sums[0] / n, [v / n for v in sums[2:]]
 
 
 def evaluate(net, data, rows, weights, batch):
@@ -210,6 +329,17 @@ def main(argv=None):
         ap.error("--init and --resume exclude each other (--resume continues RUN/checkpoint.pt, "
                  "--init starts a new run from another run's weights)")
 
+    DIST.start()
+    try:
+        return train(a)
+    finally:
+        DIST.stop()
+
+
+def train(a):
+    if a.batch < DIST.world:
+        log("error: --batch %d is smaller than the %d processes (it is the global batch)" % (a.batch, DIST.world), file=sys.stderr)
+        return 1
     torch.set_num_threads(a.threads)
     torch.manual_seed(a.seed)
     os.makedirs(a.run, exist_ok=True)
@@ -220,7 +350,7 @@ def main(argv=None):
         val_ds = dsmod.Dataset(a.val) if a.val else None
         test_ds = [dsmod.Dataset(t) for t in a.test]
     except dsmod.DatasetError as e:
-        print("error: %s" % e, file=sys.stderr)
+        log("error: %s" % e, file=sys.stderr)
         return 1
     try:
         label_frame = training_label_frame(a.labels, train_sets)
@@ -229,35 +359,35 @@ def main(argv=None):
         for t in test_ds:
             lab.apply(label_frame, t)
     except lab.LabelFrameError as e:
-        print("error: %s" % e, file=sys.stderr)
+        log("error: %s" % e, file=sys.stderr)
         return 1
-    print("labels: %s frame" % label_frame, flush=True)
+    log("labels: %s frame" % label_frame, flush=True)
 
     ckpt = None
     if a.resume:
         if not os.path.isfile(ckpt_path):
-            print("error: --resume: no checkpoint at %s" % ckpt_path, file=sys.stderr)
+            log("error: --resume: no checkpoint at %s" % ckpt_path, file=sys.stderr)
             return 1
-        ckpt = torch.load(ckpt_path)
+        ckpt = torch.load(ckpt_path, map_location="cpu")
         topo = mdl.Topology.from_dict(ckpt["topology"])
         if topo.preset != a.preset:
-            print("error: --resume: checkpoint is preset %r, --preset says %r" % (topo.preset, a.preset), file=sys.stderr)
+            log("error: --resume: checkpoint is preset %r, --preset says %r" % (topo.preset, a.preset), file=sys.stderr)
             return 1
         for key, now in (("arch", a.arch), ("label_frame", label_frame)):
             was = ckpt.get(key, dict(arch="mtrl", label_frame="world")[key])
             if was != now:
-                print("error: --resume: checkpoint has %s %r, this run %r" % (key, was, now), file=sys.stderr)
+                log("error: --resume: checkpoint has %s %r, this run %r" % (key, was, now), file=sys.stderr)
                 return 1
     else:
         try:
             topo = mdl.load_topology(a.preset, a.describe)
         except (mdl.TopologyError, OSError) as e:
-            print("error: %s" % e, file=sys.stderr)
+            log("error: %s" % e, file=sys.stderr)
             return 1
     h, w, _ = topo.input_shape
     for d in train_sets + [val_ds] + test_ds:
         if d is not None and (d.height, d.width) != (h, w):
-            print("error: %s has %dx%d frames; preset %s takes %dx%d" % (d.root, d.width, d.height, topo.preset, w, h), file=sys.stderr)
+            log("error: %s has %dx%d frames; preset %s takes %dx%d" % (d.root, d.width, d.height, topo.preset, w, h), file=sys.stderr)
             return 1
     train_ds = train_sets[0] if len(train_sets) == 1 else dsmod.Concat(train_sets)
     data_paths = [os.path.abspath(d) for d in a.data]
@@ -267,14 +397,14 @@ def main(argv=None):
         try:
             init = load_init(a.init, topo, a.arch, label_frame)
         except InitError as e:
-            print("error: --init %s: %s" % (a.init, e), file=sys.stderr)
+            log("error: --init %s: %s" % (a.init, e), file=sys.stderr)
             return 1
 
     n_all = len(train_ds)
     if val_ds is None:
         n_val = max(1, int(round(n_all * DEFAULT_VAL_FRACTION)))
         if n_all - n_val < 1:
-            print("error: %s: %d frame(s) is too few to hold out a validation split; pass --val" % (train_ds.root, n_all), file=sys.stderr)
+            log("error: %s: %d frame(s) is too few to hold out a validation split; pass --val" % (train_ds.root, n_all), file=sys.stderr)
             return 1
         train_rows = np.arange(n_all - n_val)
         val_data, val_rows = train_ds, np.arange(n_all - n_val, n_all)
@@ -288,31 +418,37 @@ def main(argv=None):
     try:
         net = mdl.build(a.arch, topo)
     except mdl.TopologyError as e:
-        print("error: %s" % e, file=sys.stderr)
+        log("error: %s" % e, file=sys.stderr)
         return 1
+    dropouts = global_batch_dropouts(net)
+    net.to(DIST.device)
     opt = torch.optim.Adam(net.parameters(), lr=a.lr)
-    weights = mdl.loss_weights(topo.output_names)
+    weights = mdl.loss_weights(topo.output_names).to(DIST.device)
+    ev = evaluate_dist if DIST.on else evaluate
     if ckpt:
         net.load_state_dict(ckpt["model"])
         opt.load_state_dict(ckpt["optimizer"])
         torch.set_rng_state(ckpt["torch_rng"])
+        if DIST.device.type == "cuda" and "cuda_rng" in ckpt:
+            torch.cuda.set_rng_state(ckpt["cuda_rng"])
         epoch, pos, step, hist = ckpt["epoch"], ckpt["pos"], ckpt["step"], ckpt["history"]
         if ckpt["n_train"] != n_train or ckpt["batch"] != a.batch:
-            print("error: --resume: checkpoint trained on %d frames in batches of %d; now %d / %d" % (
+            log("error: --resume: checkpoint trained on %d frames in batches of %d; now %d / %d" % (
                 ckpt["n_train"], ckpt["batch"], n_train, a.batch), file=sys.stderr)
             return 1
         if hist.get("augment", "none") != a.augment:
-            print("error: --resume: checkpoint trained with --augment %s; now %s" % (hist.get("augment", "none"), a.augment), file=sys.stderr)
+            log("error: --resume: checkpoint trained with --augment %s; now %s" % (hist.get("augment", "none"), a.augment), file=sys.stderr)
             return 1
-        print("resuming %s: epoch %d, batch %d, step %d" % (ckpt_path, epoch + 1, pos, step), flush=True)
+        log("resuming %s: epoch %d, batch %d, step %d (written by %d process(es), now %d)" % (
+            ckpt_path, epoch + 1, pos, step, ckpt.get("world_size", 1), DIST.world), flush=True)
     else:
         if init is not None:
             try:
                 net.load_state_dict(init["model"])
             except (RuntimeError, KeyError) as e:
-                print("error: --init %s: weights do not fit this network (%s)" % (a.init, e), file=sys.stderr)
+                log("error: --init %s: weights do not fit this network (%s)" % (a.init, e), file=sys.stderr)
                 return 1
-            print("weights from %s (its epoch %d); fresh optimiser, epoch 0" % (a.init, init.get("epoch", 0)), flush=True)
+            log("weights from %s (its epoch %d); fresh optimiser, epoch 0" % (a.init, init.get("epoch", 0)), flush=True)
         else:
             # heads start at the training labels' median: the L1 optimum of a constant predictor
             net.set_head_bias(np.median(train_ds.labels[train_rows], axis=0))
@@ -322,21 +458,32 @@ def main(argv=None):
                     init=os.path.abspath(a.init) if a.init else None,
                     val=os.path.abspath(a.val) if a.val else None,
                     train_frames=n_train, val_frames=len(val_rows), batch=a.batch, lr=a.lr,
-                    threads=a.threads, augment=a.augment, epochs=[], train_seconds=0.0)
-        l0, _ = evaluate(net, val_data, val_rows, weights, 64)
+                    threads=a.threads, augment=a.augment, processes=DIST.world, epochs=[], train_seconds=0.0)
+        l0, _ = ev(net, val_data, val_rows, weights, 64)
         hist["initial_val_loss"] = l0
         med = torch.from_numpy(np.median(train_ds.labels[train_rows], axis=0)).float()
         yv = torch.from_numpy(val_data.labels[val_rows])
-        hist["median_predictor_val_loss"] = float(mdl.weighted_l1(med.expand_as(yv), yv, weights))
-        print("validation loss before training%s %.5f; a constant (training median) predictor scores %.5f" % (
+        hist["median_predictor_val_loss"] = float(mdl.weighted_l1(med.expand_as(yv), yv, weights.cpu()))
+        log("validation loss before training%s %.5f; a constant (training median) predictor scores %.5f" % (
             " (the --init weights)" if init is not None else "", l0, hist["median_predictor_val_loss"]), flush=True)
-    print("%s, preset %s (%s), %d parameters; %d training frames, %d validation frames, batch %d, %d thread(s)" % (
+    log("%s, preset %s (%s), %d parameters; %d training frames, %d validation frames, batch %d, %d thread(s)" % (
         a.arch, topo.preset, topo.source, sum(p.numel() for p in net.parameters()), n_train, len(val_rows), a.batch, a.threads), flush=True)
+    if DIST.on:
+        log("torch.distributed: %d process(es), backend %s, device %s; global batch %d" % (
+            DIST.world, DIST.backend, DIST.device.type, a.batch), flush=True)
+        model = torch.nn.parallel.DistributedDataParallel(
+            net, device_ids=[DIST.local_rank] if DIST.device.type == "cuda" else None)
+    else:
+        model = net
 
     def checkpoint():
+        if DIST.rank != 0:
+            return
+        extra = dict(cuda_rng=torch.cuda.get_rng_state()) if DIST.device.type == "cuda" else {}
         save_atomic(dict(model=net.state_dict(), optimizer=opt.state_dict(), torch_rng=torch.get_rng_state(),
                          epoch=epoch, pos=pos, step=step, history=hist, topology=topo.as_dict(),
-                         n_train=n_train, batch=a.batch, arch=a.arch, label_frame=label_frame), ckpt_path)
+                         n_train=n_train, batch=a.batch, arch=a.arch, label_frame=label_frame,
+                         world_size=DIST.world, **extra), ckpt_path)
         write_history(a.run, hist)
 
     steps_here = 0
@@ -350,15 +497,34 @@ def main(argv=None):
         t_epoch = time.time()
         while pos < len(bl):
             b = bl[pos]
-            x = to_tensor(aug.apply(a.augment, train_ds.images(b), aug.batch_rng(a.seed, epoch, pos)))
-            y = torch.from_numpy(train_ds.labels[b])
-            loss = mdl.weighted_l1(net(x), y, weights)
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            lv = float(loss)
+            if DIST.on:
+                # This process's rows of the global batch; the loss is scaled so that DDP's average
+                # of the processes' gradients is the gradient of the global batch's mean loss.
+                mine = np.arange(len(b))[DIST.rank::DIST.world]
+                if a.augment == "none":
+                    images = train_ds.images(b[mine])
+                else:   # the augmentation draws for the whole batch, as a single process does
+                    images = aug.apply(a.augment, train_ds.images(b), aug.batch_rng(a.seed, epoch, pos))[mine]
+                x = to_tensor(images).to(DIST.device)
+                y = torch.from_numpy(train_ds.labels[b[mine]]).to(DIST.device)
+                for d in dropouts:
+                    d.n, d.rows = len(b), torch.from_numpy(mine).to(DIST.device)
+                per = ((model(x) - y).abs() * weights).sum(dim=1)
+                loss = per.sum() * (DIST.world / len(b))
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+                lv = DIST.sum([float(per.detach().sum())])[0] / len(b)
+            else:
+                x = to_tensor(aug.apply(a.augment, train_ds.images(b), aug.batch_rng(a.seed, epoch, pos)))
+                y = torch.from_numpy(train_ds.labels[b])
+                loss = mdl.weighted_l1(net(x), y, weights)
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+                lv = float(loss)
             if not math.isfinite(lv):
-                print("error: training loss became %r at step %d; checkpoint left as it was" % (lv, step), file=sys.stderr)
+                log("error: training loss became %r at step %d; checkpoint left as it was" % (lv, step), file=sys.stderr)
                 return 1
             run_loss += lv * len(b)
             run_n += len(b)
@@ -377,35 +543,36 @@ def main(argv=None):
         hist["train_seconds"] += time.time() - t_epoch
         if stopped_early:
             checkpoint()
-            print("stopped after %d step(s) (--max-steps); checkpoint %s (epoch %d, batch %d)" % (
+            log("stopped after %d step(s) (--max-steps); checkpoint %s (epoch %d, batch %d)" % (
                 steps_here, ckpt_path, epoch + 1, pos), flush=True)
             return 0
         bar.update(n_train, "loss %.5f" % (run_loss / max(run_n, 1)), force=True)
-        vl, mae = evaluate(net, val_data, val_rows, weights, 64)
+        vl, mae = ev(net, val_data, val_rows, weights, 64)
         tests = {}
         for tds in test_ds:
-            tl, tm = evaluate(net, tds, np.arange(len(tds)), weights, 64)
+            tl, tm = ev(net, tds, np.arange(len(tds)), weights, 64)
             tests[os.path.basename(os.path.normpath(tds.root))] = dict(loss=tl, mae=dict(zip(topo.output_names, tm)))
         hist["epochs"].append(dict(epoch=epoch + 1, step=step, train_loss_last_pass=run_loss / max(run_n, 1),
                                    val_loss=vl, val_mae=dict(zip(topo.output_names, mae)),
                                    seconds_total=hist["train_seconds"], wall_time=time.time(), tests=tests))
-        print("epoch %d: train loss %.5f (frames seen this pass: %d), validation loss %.5f; val MAE %s" % (
+        log("epoch %d: train loss %.5f (frames seen this pass: %d), validation loss %.5f; val MAE %s" % (
             epoch + 1, run_loss / max(run_n, 1), run_n, vl,
             " ".join("%s %.4f" % (k, v) for k, v in zip(topo.output_names, mae))), flush=True)
         for name, t in tests.items():
-            print("  held-out %s: loss %.5f; MAE %s" % (name, t["loss"], " ".join("%s %.4f" % kv for kv in t["mae"].items())), flush=True)
+            log("  held-out %s: loss %.5f; MAE %s" % (name, t["loss"], " ".join("%s %.4f" % kv for kv in t["mae"].items())), flush=True)
         epoch += 1
         pos = 0
         checkpoint()
         if vl < hist.get("best_val_loss", float("inf")):
             hist["best_val_loss"], hist["best_epoch"] = vl, epoch
-            shutil.copyfile(ckpt_path, os.path.join(a.run, BEST))
-            write_history(a.run, hist)
+            if DIST.rank == 0:
+                shutil.copyfile(ckpt_path, os.path.join(a.run, BEST))
+                write_history(a.run, hist)
 
-    if a.export:
+    if a.export and DIST.rank == 0:
         import export as exp
-        exp.export_model(net, a.export)
-        print("wrote %s" % a.export, flush=True)
+        exp.export_model(net.cpu(), a.export)
+        log("wrote %s" % a.export, flush=True)
     return 0
 
 
