@@ -41,7 +41,7 @@ const char* eval_usage() {
          "                     flight) and a merge job after it, and return (docs/scale.md)\n"
          "  --partition P      slurm: the partition (default: the cluster's default)\n"
          "  --array-limit N    slurm: at most N array tasks at a time (default: as the cluster allows)\n"
-         "  --wait             slurm: block until the merge job has ended; its exit status\n"
+         "  --wait             slurm: block until the merge job has ended (exit 0: merged)\n"
          "  --merge DIR        Table 1 and plots from the flights of the campaign in DIR (the merge\n"
          "                     job runs this); names every missing or failed flight\n"
          "  --task DIR K       fly flight K of the campaign in DIR (what an array task runs)\n"

@@ -8,8 +8,10 @@
 #include <stdlib.h>
 #include <sys/stat.h>
 #include <time.h>
+#include <unistd.h>
 
 #include <algorithm>
+#include <cstring>
 #include <fstream>
 #include <set>
 
@@ -23,7 +25,8 @@ namespace {
 constexpr const char* kCampaignFile = "campaign.json";
 constexpr const char* kCampaignFormat = "canopy-evaluate campaign 1";
 constexpr double kClientLimitS = 30.0;          // sinfo / squeue / sbatch against a slow controller
-constexpr double kWaitLimitS = 7 * 24 * 3600.0;   // --wait: sbatch --wait on the merge job
+constexpr int kWaitPollMs = 1000;               // --wait: the merge job's state this often
+constexpr int kWaitLostPolls = 60;              // --wait: consecutive failed polls: the controller is gone
 constexpr int kLogLines = 3;                    // of a failed task's log in the report
 
 void error(const std::string& m) { std::fprintf(stderr, "canopy-evaluate: error: %s\n", m.c_str()); }
@@ -362,13 +365,11 @@ int run_slurm(const EvalOptions& o_in) {
   std::vector<std::string> merge = common;
   merge.insert(merge.end(), {"--job-name=canopy-merge-" + tag, "--dependency=afterok:" + array_id, "--kill-on-invalid-dep=yes",
                              "--output=" + o.out + "/slurm/logs/merge.out"});
-  if (o.wait) merge.push_back("--wait");
   merge.push_back(merge_sh);
   note("submitted " + std::to_string(todo.size()) + " of " + std::to_string(c.plan.size()) + " flights as array job " + array_id +
        " (tasks " + array_spec(todo) + (o.array_limit > 0 ? ", at most " + std::to_string(o.array_limit) + " at a time" : "") +
        "); logs in " + o.out + "/slurm/logs/");
-  if (o.wait) note("waiting for the merge job (sbatch --wait)");
-  const process::Captured m = process::capture(merge, o.wait ? kWaitLimitS : kClientLimitS);
+  const process::Captured m = process::capture(merge, kClientLimitS);
   const std::vector<std::string> lines = split(m.out, '\n');
   const std::string merge_id = lines.empty() ? "" : split(lines[0], ';').empty() ? "" : split(lines[0], ';')[0];
   if (merge_id.empty() || merge_id.find_first_not_of("0123456789") != std::string::npos) {
@@ -382,19 +383,36 @@ int run_slurm(const EvalOptions& o_in) {
          " names the failed flights, and this command again flies only them");
     return 0;
   }
-  // sbatch --wait exits 0 for a merge job cancelled because a task failed: ask for its state.
-  const process::Captured state = process::capture({"scontrol", "-o", "show", "job", merge_id}, kClientLimitS);
-  const bool completed = state.status == 0 && state.out.find("JobState=COMPLETED") != std::string::npos &&
-                         state.out.find("ExitCode=0:0") != std::string::npos;
-  if (m.status == 0 && completed) {
+  // Our own poll, not sbatch --wait: that one sleeps 2, 8, 32 s ... between looks, and exits 0
+  // for a merge job cancelled because a task failed.
+  note("waiting for merge job " + merge_id + " (scontrol show job, every " + std::to_string(kWaitPollMs) + " ms)");
+  std::string job_state;
+  for (int lost = 0; lost < kWaitLostPolls;) {
+    const process::Captured st = process::capture({"scontrol", "-o", "show", "job", merge_id}, kClientLimitS);
+    const auto at = st.out.find("JobState=");
+    if (st.status != 0 || at == std::string::npos) {
+      ++lost;
+    } else {
+      lost = 0;
+      job_state = st.out.substr(at + std::strlen("JobState="), st.out.find(' ', at) - at - std::strlen("JobState="));
+      if (job_state == "COMPLETED" && st.out.find("ExitCode=0:0") == std::string::npos) job_state = "COMPLETED with an exit code";
+      static const std::set<std::string> kRunning = {"PENDING", "RUNNING", "CONFIGURING", "COMPLETING", "SUSPENDED", "REQUEUED", "RESIZING"};
+      if (!kRunning.count(job_state)) break;
+    }
+    ::usleep(kWaitPollMs * 1000);
+  }
+  if (job_state.empty() || job_state == "PENDING" || job_state == "RUNNING") {
+    error("lost the Slurm controller while waiting for merge job " + merge_id + " (scontrol failed " + std::to_string(kWaitLostPolls) +
+          " times in a row); the jobs may still run: canopy evaluate --merge " + o.out + " once they are done");
+    return 2;
+  }
+  if (job_state == "COMPLETED") {
     note("merged: " + o.out + "/table.md (merge log " + o.out + "/slurm/logs/merge.out)");
     std::fputs(process::read_file(o.out + "/table.md").c_str(), stderr);
     return 0;
   }
-  const auto at = state.out.find("JobState=");
-  error("the merge job " + merge_id + " did not complete (" +
-        (at == std::string::npos ? first_line(m.out) : state.out.substr(at, state.out.find(' ', at) - at)) +
-        "); merging here to name the flights");
+  error("merge job " + merge_id + " ended " + job_state + " (a task failed, or the merge itself: " + o.out +
+        "/slurm/logs/merge.out); merging here to name the flights");
   return std::max(1, run_merge(o.out));
 }
 
