@@ -54,7 +54,7 @@ run() {   # run LABEL ARGS...
   t0=$(date +%s.%N)
   "$eval_bin" "${flights[@]}" "$@" --out "$out" 2> "$out.log" || { cat "$out.log" >&2; exit 1; }
   t1=$(date +%s.%N)
-  summary "$out" "$(echo "$t1 - $t0" | bc)" "$label"
+  summary "$out" "$(awk -v a="$t0" -v b="$t1" 'BEGIN { print b - a }')" "$label"
 }
 
 echo "| run | flights | simulated s | flights' wall s (sum) | campaign wall s | **sim s / wall s** | flight RTF (mean) | load |"

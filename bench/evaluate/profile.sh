@@ -29,7 +29,7 @@ perf record -q -e cpu-clock -F 2000 -g -o "$tmp/perf.data" -- "$build/bin/canopy
   --seeds 1 --seconds "$seconds" --no-plots --out "$tmp/out" 2> "$tmp/eval.log" || { cat "$tmp/eval.log" >&2; exit 1; }
 t1=$(date +%s.%N)
 perf script -i "$tmp/perf.data" 2>/dev/null > "$tmp/samples.txt"
-/usr/bin/python3 - "$tmp/samples.txt" "$tmp/out" "$(echo "$t1 - $t0" | bc)" "$(cut -d' ' -f1 /proc/loadavg)" <<'PY'
+/usr/bin/python3 - "$tmp/samples.txt" "$tmp/out" "$(awk -v a="$t0" -v b="$t1" 'BEGIN { print b - a }')" "$(cut -d' ' -f1 /proc/loadavg)" <<'PY'
 import collections, glob, json, os, re, sys
 samples, out, wall, load = sys.argv[1], sys.argv[2], float(sys.argv[3]), sys.argv[4]
 # First match wins, tried on every frame from the leaf up.
