@@ -9,9 +9,8 @@ CANOPY_PACKAGES=(
   gcc-arm-none-eabi libnewlib-arm-none-eabi libstdc++-arm-none-eabi-newlib binutils-arm-none-eabi
   g++-aarch64-linux-gnu qemu-system-arm qemu-user-static
   python3 python3-torch python3-numpy
-  valgrind tmux
+  valgrind tmux slurm-wlm munge
   python3-matplotlib
-  slurm-wlm munge
 )
 
 canopy_install_deps() {
