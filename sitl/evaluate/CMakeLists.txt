@@ -1,7 +1,7 @@
 # sitl/evaluate: canopy-evaluate, the paper's Table 1 harness (host only).
 find_package(nlohmann_json REQUIRED)
 canopy_host_library(sitl_evaluate SOURCES options.cpp statistics.cpp flight.cpp table.cpp evaluate.cpp slurm.cpp
-  DEPS canopy::sitl_environments canopy::sitl_launcher_lookup canopy::sitl_process canopy::socketcan nlohmann_json::nlohmann_json)
+  DEPS canopy::sitl_environments canopy::sitl_launcher_lookup canopy::sitl_process canopy::sitl_splits canopy::socketcan nlohmann_json::nlohmann_json)
 add_executable(canopy-evaluate main.cpp)
 target_compile_options(canopy-evaluate PRIVATE ${CANOPY_WARNINGS})
 target_link_libraries(canopy-evaluate PRIVATE canopy::sitl_evaluate)
@@ -11,6 +11,7 @@ canopy_test(sitl_evaluate_test SOURCES evaluate_test.cpp DEPS canopy::sitl_evalu
 target_compile_definitions(sitl_evaluate_test PRIVATE CANOPY_EVALUATE_BIN="$<TARGET_FILE:canopy-evaluate>"
                            CANOPY_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 add_dependencies(sitl_evaluate_test canopy-evaluate canopy-sim)
+canopy_test(sitl_evaluate_split_test SOURCES split_flag_test.cpp DEPS canopy::sitl_evaluate)
 if(TARGET canopy-fw)
   add_dependencies(sitl_evaluate_test canopy-fw)
 endif()

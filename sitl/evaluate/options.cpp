@@ -5,6 +5,7 @@
 
 #include "sitl/environments/environments.hpp"
 #include "sitl/evaluate/evaluate_internal.hpp"
+#include "sitl/splits/splits.hpp"
 
 namespace canopy::sitl::evaluate {
 
@@ -24,7 +25,8 @@ const char* eval_usage() {
          "  --methods LIST     comma-separated: mtrl, pilotnet, forward (default all three)\n"
          "  --model NAME=FILE  model of a method (repeatable; needed for a name other than the three)\n"
          "  --envs LIST        forest, mountain, plain, hill-forest, understorey (default the first three)\n"
-         "  --seeds LIST       environment + noise seeds (default 1,2)\n"
+         "  --seeds LIST       environment + noise seeds, all of one split (default 1,2; Table 1:\n"
+         "                     the test split, 1000 and up; sitl/splits/splits.json)\n"
          "  --minutes M        autonomous simulated minutes per flight (default 10)\n"
          "  --seconds S        the same in seconds\n"
          "  --jobs N           flights in parallel (default 1; each flight is two processes)\n"
@@ -191,6 +193,9 @@ EvalParse parse_eval_options(int argc, const char* const* argv) {
     return r;
   }
   if (o.out.empty()) return fail("--out DIR is required");
+  std::string mixed;
+  if (!splits::common_split(o.seeds, mixed))
+    return fail("--seeds: " + mixed + "; a table is flown on one split of worlds (sitl/splits/splits.json)");
   if (o.backend == "local" && (!o.partition.empty() || o.array_limit > 0 || o.wait))
     return fail("--partition, --array-limit and --wait are for --backend slurm");
   if (o.backend == "slurm" && o.jobs != 1)

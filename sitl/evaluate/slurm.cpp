@@ -18,6 +18,7 @@
 #include "sitl/evaluate/evaluate_internal.hpp"
 #include "sitl/launcher/launcher.hpp"
 #include "sitl/process/process.hpp"
+#include "sitl/splits/splits.hpp"
 
 namespace canopy::sitl::evaluate::detail {
 namespace {
@@ -143,6 +144,8 @@ bool load_campaign(const std::string& dir_in, Campaign& c, json& raw, bool binar
       c.plan.push_back(r);
     }
     if (raw.at("mission").get<std::string>() != mission_text(o)) throw std::runtime_error("its mission does not follow from its settings");
+    std::string mixed;
+    if (!splits::common_split(o.seeds, mixed)) throw std::runtime_error("its seeds span several splits: " + mixed);
   } catch (const std::exception& e) {
     error(path + ": damaged campaign file (" + e.what() + "); submit the campaign again");
     return false;

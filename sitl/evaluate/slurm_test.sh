@@ -44,6 +44,8 @@ grep -q "submitted 8 of 8 flights as array job" "$tmp/submit.log" || fail "no ar
 
 "$eval_bin" "${args[@]}" --jobs 2 --out "$tmp/local" 2> "$tmp/local.log" || { cat "$tmp/local.log"; fail "the local backend failed"; }
 cmp "$tmp/slurm/table.md" "$tmp/local/table.md" || { diff "$tmp/slurm/table.md" "$tmp/local/table.md"; fail "merged table.md differs from the local one"; }
+grep -q "^Worlds: seeds 1, 2, the train split (0-499; sitl/splits/splits.json), not the test split" "$tmp/slurm/table.md" \
+  || fail "table.md does not name the split of its worlds"
 /usr/bin/python3 - "$tmp/slurm/table.json" "$tmp/local/table.json" <<'PY' || fail "table.json differs beyond wall_s"
 import json, sys
 a, b = (json.load(open(p)) for p in sys.argv[1:3])
@@ -51,7 +53,7 @@ for t in (a, b):
     t.pop("wall_s")
     for f in t["flights"]:
         f.pop("wall_s")
-sys.exit(0 if a == b else 1)
+sys.exit(0 if a == b and a["split"] == "train" else 1)
 PY
 
 # A truncated result and a missing one: the merge names both, with their task logs, and merges nothing.

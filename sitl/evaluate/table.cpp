@@ -7,12 +7,33 @@
 
 #include "sitl/evaluate/evaluate_internal.hpp"
 #include "sitl/process/process.hpp"
+#include "sitl/splits/splits.hpp"
 
 namespace canopy::sitl::evaluate {
 
 using detail::fmt;
 
 namespace {
+const char* split_name(const EvalOptions& o) {
+  std::string err;
+  const auto s = splits::common_split(o.seeds, err);
+  return s ? splits::name(*s) : "mixed";   // parse_eval_options and the merge refuse mixed seeds
+}
+
+// Which worlds the table was flown on (sitl/splits).
+std::string worlds_markdown(const EvalOptions& o) {
+  std::string seeds;
+  for (uint64_t s : o.seeds) seeds += (seeds.empty() ? "" : ", ") + std::to_string(s);
+  std::string err;
+  const auto split = splits::common_split(o.seeds, err);
+  if (!split) return "\nWorlds: seeds " + seeds + " span several splits (" + err + ").\n";
+  std::string md = "\nWorlds: seeds " + seeds + ", the " + splits::name(*split) + " split (" + splits::range_text(*split) +
+                   "; sitl/splits/splits.json)";
+  if (*split != splits::Split::kTest)
+    md += std::string(", not the test split Table 1 is flown on (") + splits::range_text(splits::Split::kTest) + ")";
+  return md + ".\n";
+}
+
 std::string one_line(std::string s) {
   std::replace_if(s.begin(), s.end(), [](char c) { return c == '\n' || c == '|'; }, ' ');
   return s;
@@ -90,9 +111,9 @@ void write_outputs(const Campaign& c, const std::vector<FlightResult>& results, 
                                {"behaviour", "flying if distance_m / duration_s >= " + fmt("%.1f", kFlyingMinSpeedMS) + " m/s, else hovering"},
                                {"intervention", "collision, forward depth box < 1 m, or geofence exit (canopy-sim --interventions)"},
                                {"distance", "sim.json autonomous_distance_m: airborne in mode auto, outside the safety pilot's takeovers"}}},
-                    {"wall_s", wall_s}};
+                    {"split", split_name(o)}, {"wall_s", wall_s}};
   std::ofstream(o.out + "/table.json") << out.dump(2) << "\n";
-  std::string md = table_markdown(rows, o) + paired_markdown(results, o);
+  std::string md = table_markdown(rows, o) + worlds_markdown(o) + paired_markdown(results, o);
   md += "\nPer flight (area: 2 m cells visited in mode auto; reach: farthest point from the spawn;\n"
         "fw fence: turns back by the firmware's own geofence, --fw-fence):\n\n"
         "| method | env | seed | NI | collision | depth box | geofence | distance | area | reach | fw fence |\n"
