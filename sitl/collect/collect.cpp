@@ -1,6 +1,8 @@
 // Expert pilot and dataset collector (see collect.hpp).
 #include "sitl/collect/collect.hpp"
 
+#include "sitl/splits/splits.hpp"
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -361,6 +363,13 @@ ParseResult parse_args(const std::vector<std::string>& args) {
     r.options = o;
     return r;
   }
+  // Test worlds are for Table 1 only (sitl/splits): no data is collected in them.
+  const uint64_t last_seed = o.seed + static_cast<uint64_t>(o.flights) - 1;
+  if (last_seed < o.seed || splits::split_of(last_seed) == splits::Split::kTest)
+    return fail("--seed " + std::to_string(o.seed) + " --flights " + std::to_string(o.flights) + ": world " + std::to_string(last_seed) +
+                " is a test world (" + splits::range_text(splits::Split::kTest) +
+                ", sitl/splits/splits.json); collect on train (" + splits::range_text(splits::Split::kTrain) +
+                ") or validation (" + splits::range_text(splits::Split::kValidation) + ") worlds");
   const double frames = o.minutes * 60.0 * o.fps / o.flights;
   if (frames < 2) return fail("--minutes/--flights/--fps give fewer than 2 frames per flight");
   if (frames > 1e8) return fail("--minutes too large: more than 1e8 frames per flight");
@@ -658,6 +667,9 @@ std::optional<std::string> load_flight(const std::string& dir, FlightSource& src
   if (!seed || !to_number(*seed, sv) || sv < 0 || sv != std::floor(sv)) return "--relabel " + dir + "/flight.json: no integer \"seed\"";
   src.kind = *kind;
   src.seed = static_cast<uint64_t>(sv);
+  if (splits::split_of(src.seed) == splits::Split::kTest)
+    return "--relabel " + dir + ": flown in test world " + std::to_string(src.seed) + " (" + splits::range_text(splits::Split::kTest) +
+           ", sitl/splits/splits.json): test worlds are for Table 1 only, never for training data";
   std::string track;
   const std::string track_path = dir + "/track.csv";
   if (auto err = read_text(track_path, track)) return "--relabel " + dir + ": " + *err;
