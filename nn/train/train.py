@@ -58,6 +58,7 @@ import augment as aug    # noqa: E402
 import dataset as dsmod  # noqa: E402
 import labels as lab     # noqa: E402
 import model as mdl      # noqa: E402
+import splits as spl     # noqa: E402
 
 CHECKPOINT = "checkpoint.pt"
 RDZV_TIMEOUT_S = 1800      # a collective waits at most this long for the other processes
@@ -350,6 +351,17 @@ def train(a):
         val_ds = dsmod.Dataset(a.val) if a.val else None
         test_ds = [dsmod.Dataset(t) for t in a.test]
     except dsmod.DatasetError as e:
+        log("error: %s" % e, file=sys.stderr)
+        return 1
+    # World seed splits (sitl/splits): train on train worlds, validate on train or validation
+    # worlds, never look at test worlds (they are for Table 1 only).
+    try:
+        ranges = spl.load()
+        for d in train_sets:
+            spl.check(d.root, d.manifest, ("train",), "--data", ranges)
+        for d in ([val_ds] if val_ds is not None else []) + test_ds:
+            spl.check(d.root, d.manifest, ("train", "validation"), "--val/--test", ranges)
+    except spl.SplitError as e:
         log("error: %s" % e, file=sys.stderr)
         return 1
     try:

@@ -36,6 +36,7 @@ nn_train_test(training_smoke_and_resume test_training_smoke_and_resume.py)
 nn_train_test(train_multi_data test_train_multi_data.py)
 # torchrun with 2 gloo processes against one process (DistributedDataParallel, resume 2 -> 1).
 nn_train_test(train_distributed test_train_distributed.py)
+nn_train_test(train_seed_splits test_train_seed_splits.py)
 nn_train_test(augment test_augment.py)
 if(TARGET mtrl-quantize)
   nn_train_test(dataset_rejects_bad_input test_dataset_rejects_bad_input.py
