@@ -44,7 +44,7 @@ std::string shell_quote(const std::string& s) {
   return q + "'";
 }
 
-std::string first_line(const std::string& s) {
+std::string last_line(const std::string& s) {
   std::string t = s;
   while (!t.empty() && (t.back() == '\n' || t.back() == ' ')) t.pop_back();
   const auto nl = t.rfind('\n');
@@ -187,7 +187,7 @@ bool partitions(std::vector<std::string>& names, std::string& default_name) {
   }
   const process::Captured s = process::capture({"sinfo", "-h", "-o", "%P"}, kClientLimitS);
   if (s.status != 0) {
-    error("cannot reach the Slurm controller (sinfo: " + (s.timed_out ? s.error : first_line(s.out)) + "); start one with " +
+    error("cannot reach the Slurm controller (sinfo: " + (s.timed_out ? s.error : last_line(s.out)) + "); start one with " +
           "scripts/slurm-local up and run the export SLURM_CONF=... it prints, or check $SLURM_CONF (" +
           (conf != nullptr ? conf : "unset") + ")");
     return false;
@@ -301,7 +301,7 @@ int run_slurm(const EvalOptions& o_in) {
   const std::string tag = job_tag(o.out);
   const process::Captured queued =
       process::capture({"squeue", "-h", "-o", "%i", "--name=canopy-eval-" + tag + ",canopy-merge-" + tag}, kClientLimitS);
-  if (queued.status == 0 && !first_line(queued.out).empty()) {
+  if (queued.status == 0 && !last_line(queued.out).empty()) {
     std::string ids = queued.out;
     std::replace(ids.begin(), ids.end(), '\n', ' ');
     error(o.out + " still has jobs in the queue (" + ids + "): wait for them (squeue) or cancel them (scancel) before submitting again");
@@ -360,9 +360,9 @@ int run_slurm(const EvalOptions& o_in) {
                              "--array=" + array_spec(todo) + (o.array_limit > 0 ? "%" + std::to_string(o.array_limit) : ""),
                              flights_sh});
   const process::Captured a = process::capture(array, kClientLimitS);
-  const std::string array_id = split(first_line(a.out), ';').empty() ? "" : split(first_line(a.out), ';')[0];
+  const std::string array_id = split(last_line(a.out), ';').empty() ? "" : split(last_line(a.out), ';')[0];
   if (a.status != 0 || array_id.empty() || array_id.find_first_not_of("0123456789") != std::string::npos) {
-    error("sbatch refused the array job: " + (a.timed_out ? a.error : first_line(a.out)) + " (script " + flights_sh + ")");
+    error("sbatch refused the array job: " + (a.timed_out ? a.error : last_line(a.out)) + " (script " + flights_sh + ")");
     return 2;
   }
   std::vector<std::string> merge = common;
@@ -373,10 +373,9 @@ int run_slurm(const EvalOptions& o_in) {
        " (tasks " + array_spec(todo) + (o.array_limit > 0 ? ", at most " + std::to_string(o.array_limit) + " at a time" : "") +
        "); logs in " + o.out + "/slurm/logs/");
   const process::Captured m = process::capture(merge, kClientLimitS);
-  const std::vector<std::string> lines = split(m.out, '\n');
-  const std::string merge_id = lines.empty() ? "" : split(lines[0], ';').empty() ? "" : split(lines[0], ';')[0];
-  if (merge_id.empty() || merge_id.find_first_not_of("0123456789") != std::string::npos) {
-    error("sbatch refused the merge job: " + first_line(m.out) + "; the flights still run (job " + array_id +
+  const std::string merge_id = split(last_line(m.out), ';').empty() ? "" : split(last_line(m.out), ';')[0];
+  if (m.status != 0 || merge_id.empty() || merge_id.find_first_not_of("0123456789") != std::string::npos) {
+    error("sbatch refused the merge job: " + last_line(m.out) + "; the flights still run (job " + array_id +
           "): merge them afterwards with canopy evaluate --merge " + o.out);
     return 2;
   }
