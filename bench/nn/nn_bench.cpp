@@ -120,15 +120,15 @@ void BM_PaperConv2Optimised(benchmark::State& state) {
   std::vector<int32_t> bias(static_cast<std::size_t>(s.out_channels), 100);
   std::vector<int32_t> mult(bias.size(), 1 << 30);
   std::vector<int32_t> shift(bias.size(), -12);
-  std::vector<int16_t> col(static_cast<std::size_t>(s.conv_out.w * padded_depth(s.depth)) + kIm2colSlackBytes / 2);
-  std::vector<int8_t> rows(static_cast<std::size_t>(2 * s.conv_out.w * s.out_channels));
+  tools::AlignedBytes scratch(conv_scratch_bytes(s));
   std::vector<int8_t> out(static_cast<std::size_t>(s.out.count()));
   const opt::Requant q{bias.data(), mult.data(), shift.data(), -128, -128, 127};
+  const int parts = opt::conv_row_parts(s);
   int64_t macs = 0;
   for (auto _ : state) {
     for (int r = 0; r < s.out.h; ++r) {
-      macs += opt::conv_pool_row_optimised_int8(s.in, in.data(), -3, s.out_channels, w.data(), q, r,
-                                                col.data(), rows.data(), out.data());
+      macs += opt::conv_pool_row_optimised_int8(s, in.data(), -3, w.data(), q, r, 0, parts,
+                                                scratch.span().data(), out.data());
     }
     benchmark::DoNotOptimize(out.data());
   }

@@ -166,6 +166,8 @@ void print_summary(flight::FlightCore& core, const boards::sitl::DeadlineClock& 
 // MAVLink PARAM_SET is refused while armed, as the CLI's `set` is.
 const char* refuse_while_armed(void* core) {
   return static_cast<flight::FlightCore*>(core)->vehicle().outputs().armed() ? "vehicle is armed" : nullptr;
+}
+
 // The end-of-run facts print_summary() prints, for --summary (main() adds the shutdown ones).
 boards::sitl::RunSummary collect_summary(const flight::FlightCore& core,
                                          const boards::sitl::DeadlineClock& clock) {
