@@ -35,6 +35,11 @@ class ConfigError : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
+// Wind bounds (airframe file and canopy-sim --wind/--gust): a steady component beyond 30 m/s
+// (a storm) or gusts beyond 20 m/s sigma are refused, not flown.
+inline constexpr double kMaxWindMS = 30.0;
+inline constexpr double kMaxGustStdMS = 20.0;
+
 struct WindConfig {
   Eigen::Vector3d steady_ned_m_s{0.0, 0.0, 0.0};
   double gust_std_m_s = 0.0;     // standard deviation of each gust component
@@ -65,11 +70,14 @@ struct AirframeConfig {
   WindConfig wind;
 };
 
-// Parses an airframe JSON object. Every key is optional (defaults above); unknown keys and bad
-// values throw ConfigError naming the key, e.g. "airframe: 'mass_kg' must be > 0 (got -1)".
+// Parses an airframe JSON object. Every key is optional (defaults above); unknown keys, numbers
+// beyond a double (1e400) and values outside their physical range (validate()) throw
+// ConfigError naming the key, the value and the rule, e.g.
+// "airframe: 'mass_kg' 1e+09: must be within 0.05..20 kg".
 AirframeConfig parse_airframe_json(const std::string& text);
 AirframeConfig load_airframe_file(const std::string& path);
-// Range checks shared by the parser and programmatic users; throws ConfigError.
+// Range checks shared by the parser and programmatic users (the ranges are in config.cpp and
+// docs/sitl.md); throws ConfigError.
 void validate(const AirframeConfig& config);
 
 // Derived rotor constants (per rotor) in rad/s units.

@@ -325,6 +325,45 @@ TEST(AirframeConfig, BadValuesAreReportedByName) {
   EXPECT_THROW(parse_airframe_json("{not json"), ConfigError);
 }
 
+TEST(AirframeConfig, ValuesOutsideTheirPhysicalRangeAreRefusedWithTheRule) {
+  const std::pair<const char*, const char*> cases[] = {
+      {R"({"mass_kg": 1e9})", "airframe: 'mass_kg' 1e+09: must be within 0.05..20 kg"},
+      {R"({"mass_kg": 0.01})", "'mass_kg' 0.01: must be within 0.05..20 kg"},
+      {R"({"wind": {"steady_ned_m_s": [1e300, 0, 0]}})", "'wind.steady_ned_m_s[0]' 1e+300: must be within -30..30 m/s"},
+      {R"({"wind": {"gust_std_m_s": 50}})", "'wind.gust_std_m_s' 50: must be within 0..20 m/s"},
+      {R"({"max_rpm": 1e7})", "'max_rpm'"},
+      {R"({"arm_m": 5})", "'arm_m'"},
+      {R"({"gravity_m_s2": 1000})", "'gravity_m_s2'"},
+      {R"({"air_density_kg_m3": 100})", "'air_density_kg_m3'"},
+      {R"({"motor_time_constant_s": 10})", "'motor_time_constant_s'"},
+      {R"({"contact_stiffness_n_per_m": 1})", "'contact_stiffness_n_per_m'"},
+  };
+  for (const auto& [text, expected] : cases) {
+    try {
+      parse_airframe_json(text);
+      ADD_FAILURE() << "accepted " << text;
+    } catch (const ConfigError& e) {
+      EXPECT_NE(std::string(e.what()).find(expected), std::string::npos) << e.what();
+    }
+  }
+}
+
+TEST(AirframeConfig, ANumberBeyondADoubleIsRefusedNotThrownAsAnotherError) {
+  // nlohmann throws out_of_range (not parse_error) for 1e400: it must come out as ConfigError.
+  try {
+    parse_airframe_json(R"({"mass_kg": 1e400})");
+    FAIL() << "accepted 1e400";
+  } catch (const ConfigError& e) {
+    EXPECT_NE(std::string(e.what()).find("does not fit a double"), std::string::npos) << e.what();
+  }
+}
+
+TEST(AirframeConfig, TheDefaultsAndTheRangeEdgesAreAccepted) {
+  EXPECT_NO_THROW(validate(AirframeConfig{}));
+  EXPECT_NO_THROW(parse_airframe_json(R"({"mass_kg": 20, "wind": {"steady_ned_m_s": [-30, 30, 0], "gust_std_m_s": 20}})"));
+  EXPECT_NO_THROW(parse_airframe_json(R"({"mass_kg": 0.3, "motor_mass_kg": 0.01})"));
+}
+
 TEST(AirframeConfig, ValidFileOverridesDefaults) {
   const AirframeConfig c = parse_airframe_json(R"({"mass_kg": 1.5, "wind": {"steady_ned_m_s": [1, 2, 0]}})");
   EXPECT_DOUBLE_EQ(c.mass_kg, 1.5);

@@ -30,57 +30,56 @@ Eigen::Vector3d vec3(const json& v, const std::string& key) {
   return {number(v[0], key + "[0]"), number(v[1], key + "[1]"), number(v[2], key + "[2]")};
 }
 
-void positive(double v, const std::string& key) {
-  if (!(v > 0.0)) {
-    std::ostringstream s;
-    s << "must be > 0 (got " << v << ")";
-    fail(key, s.str());
-  }
-}
-void non_negative(double v, const std::string& key) {
-  if (!(v >= 0.0)) {
-    std::ostringstream s;
-    s << "must be >= 0 (got " << v << ")";
-    fail(key, s.str());
-  }
+// The physical range of one value: a refusal names the key, the value and the rule,
+// e.g. "airframe: 'mass_kg' 1e+09: must be within 0.05..20 kg".
+void within(double v, const std::string& key, double lo, double hi, const char* unit) {
+  if (v >= lo && v <= hi) return;   // false for NaN too
+  std::ostringstream s;
+  s << v << ": must be within " << lo << ".." << hi << " " << unit;
+  fail(key, s.str());
 }
 
 }  // namespace
 
+// Ranges: a multirotor from a 50 g micro to a 20 kg heavy lifter, on Earth-like planets; the
+// fixed 1 ms step bounds the motor lag and the ground stiffness from below and above.
 void validate(const AirframeConfig& c) {
-  positive(c.mass_kg, "mass_kg");
-  positive(c.arm_m, "arm_m");
-  for (int i = 0; i < 3; ++i) positive(c.body_box_m[i], "body_box_m[" + std::to_string(i) + "]");
-  non_negative(c.motor_mass_kg, "motor_mass_kg");
+  within(c.mass_kg, "mass_kg", 0.05, 20.0, "kg");
+  within(c.arm_m, "arm_m", 0.03, 2.0, "m");
+  for (int i = 0; i < 3; ++i) within(c.body_box_m[i], "body_box_m[" + std::to_string(i) + "]", 0.005, 2.0, "m");
+  within(c.motor_mass_kg, "motor_mass_kg", 0.0, 2.0, "kg");
   if (kRotorCount * c.motor_mass_kg >= c.mass_kg) fail("motor_mass_kg", "four motors must weigh less than mass_kg");
-  positive(c.prop_diameter_m, "prop_diameter_m");
-  positive(c.thrust_coefficient, "thrust_coefficient");
-  positive(c.power_coefficient, "power_coefficient");
-  positive(c.max_rpm, "max_rpm");
-  positive(c.air_density_kg_m3, "air_density_kg_m3");
-  // The fixed 1 ms step must resolve the motor lag.
-  if (!(c.motor_time_constant_s >= 0.002)) fail("motor_time_constant_s", "must be >= 0.002 s (the step is 1 ms)");
-  non_negative(c.drag_linear_n_per_m_s, "drag_linear_n_per_m_s");
-  non_negative(c.drag_quadratic_n_per_m2_s2, "drag_quadratic_n_per_m2_s2");
-  non_negative(c.angular_drag_nm_per_rad_s, "angular_drag_nm_per_rad_s");
-  positive(c.gear_height_m, "gear_height_m");
-  positive(c.contact_stiffness_n_per_m, "contact_stiffness_n_per_m");
+  within(c.prop_diameter_m, "prop_diameter_m", 0.02, 1.5, "m");
+  within(c.thrust_coefficient, "thrust_coefficient", 0.001, 1.0, "(C_T)");
+  within(c.power_coefficient, "power_coefficient", 0.001, 1.0, "(C_P)");
+  within(c.max_rpm, "max_rpm", 100.0, 100000.0, "rpm");
+  within(c.air_density_kg_m3, "air_density_kg_m3", 0.05, 2.0, "kg/m^3");
+  within(c.motor_time_constant_s, "motor_time_constant_s", 0.002, 1.0, "s (the step is 1 ms)");
+  within(c.drag_linear_n_per_m_s, "drag_linear_n_per_m_s", 0.0, 20.0, "N/(m/s)");
+  within(c.drag_quadratic_n_per_m2_s2, "drag_quadratic_n_per_m2_s2", 0.0, 20.0, "N/(m/s)^2");
+  within(c.angular_drag_nm_per_rad_s, "angular_drag_nm_per_rad_s", 0.0, 1.0, "N m/(rad/s)");
+  within(c.gear_height_m, "gear_height_m", 0.005, 1.0, "m");
+  within(c.contact_stiffness_n_per_m, "contact_stiffness_n_per_m", 10.0, 1.0e6, "N/m");
   // Explicit 1 ms steps stay stable for omega_n*dt well below 1 (per-foot mass ~ mass/4).
   if (std::sqrt(c.contact_stiffness_n_per_m / (c.mass_kg / 4.0)) * 0.001 > 0.5)
     fail("contact_stiffness_n_per_m", "too stiff for a 1 ms step with this mass");
-  non_negative(c.contact_damping_n_s_per_m, "contact_damping_n_s_per_m");
-  non_negative(c.friction_coefficient, "friction_coefficient");
-  non_negative(c.friction_damping_n_s_per_m, "friction_damping_n_s_per_m");
-  positive(c.gravity_m_s2, "gravity_m_s2");
-  non_negative(c.wind.gust_std_m_s, "wind.gust_std_m_s");
-  positive(c.wind.gust_tau_s, "wind.gust_tau_s");
+  within(c.contact_damping_n_s_per_m, "contact_damping_n_s_per_m", 0.0, 1.0e4, "N s/m");
+  within(c.friction_coefficient, "friction_coefficient", 0.0, 5.0, "");
+  within(c.friction_damping_n_s_per_m, "friction_damping_n_s_per_m", 0.0, 1.0e4, "N s/m");
+  within(c.gravity_m_s2, "gravity_m_s2", 1.0, 30.0, "m/s^2");
+  for (int i = 0; i < 3; ++i)
+    within(c.wind.steady_ned_m_s[i], "wind.steady_ned_m_s[" + std::to_string(i) + "]", -kMaxWindMS, kMaxWindMS, "m/s");
+  within(c.wind.gust_std_m_s, "wind.gust_std_m_s", 0.0, kMaxGustStdMS, "m/s");
+  within(c.wind.gust_tau_s, "wind.gust_tau_s", 0.01, 3600.0, "s");
 }
 
 AirframeConfig parse_airframe_json(const std::string& text) {
   json doc;
   try {
     doc = json::parse(text);
-  } catch (const json::parse_error& e) {
+  } catch (const json::out_of_range& e) {   // a number beyond a double, like 1e400
+    throw ConfigError(std::string("airframe: a number does not fit a double (") + e.what() + ")");
+  } catch (const json::exception& e) {
     throw ConfigError(std::string("airframe: not valid JSON: ") + e.what());
   }
   if (!doc.is_object()) throw ConfigError("airframe: the file must hold a JSON object");

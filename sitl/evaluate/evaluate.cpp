@@ -54,8 +54,8 @@ constexpr const char* kFirmwareCpuScale = "0.01";
 constexpr int kFirmwareBadFlagsExit = 2;       // canopy-fw: a flag it refused (--set, camera size)
 constexpr double kCellM = 2.0;                 // exploration grid
 
-volatile sig_atomic_t g_stop = 0;
-void on_signal(int) { g_stop = 1; }
+volatile sig_atomic_t g_stop = 0;   // the signal that stopped the run (0: none)
+void on_signal(int sig) { g_stop = sig; }
 
 double wall_now() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
@@ -923,7 +923,8 @@ int run_evaluation(const EvalOptions& o_in) {
   }
   if (g_stop || !refused.empty()) {
     if (refused.empty()) {
-      std::fprintf(stderr, "canopy-evaluate: interrupted, stopping the running flights\n");
+      std::fprintf(stderr, "canopy-evaluate: interrupted by signal %d (%s), stopping the running flights; no table written\n",
+                   static_cast<int>(g_stop), strsignal(g_stop));
     } else {
       std::fprintf(stderr, "canopy-evaluate: error: canopy-fw refused its flags in %s\n", refused.c_str());
     }
@@ -932,7 +933,7 @@ int run_evaluation(const EvalOptions& o_in) {
       if (!flights[i].fw_gone) stop_process(flights[i].fw);
       socketcan::unlink_local_bus(flights[i].bus_name);
     }
-    return refused.empty() ? 1 : 2;
+    return refused.empty() ? launcher::kExitSignalBase + static_cast<int>(g_stop) : 2;
   }
 
   std::vector<FlightResult> results;
@@ -991,6 +992,18 @@ int run_evaluation(const EvalOptions& o_in) {
       else
         std::fprintf(stderr, "canopy-evaluate: plots in %s (%s)\n", o.out.c_str(), last_lines(o.out + "/plots.log", 1).c_str());
     }
+  }
+  if (rc_all != 0) {
+    // The last line says what failed: a flight that did not start or died is not in the table.
+    std::size_t failed = 0;
+    const FlightResult* first = nullptr;
+    for (const Flight& f : flights) {
+      if (f.r.ok) continue;
+      ++failed;
+      if (first == nullptr) first = &f.r;
+    }
+    std::fprintf(stderr, "canopy-evaluate: %zu of %zu flights FAILED (first %s: %s); exit %d\n", failed, flights.size(),
+                 first ? first->dir.c_str() : "?", first ? first->error.c_str() : "?", rc_all);
   }
   return rc_all;
 }

@@ -120,7 +120,8 @@ std::string table_markdown(const std::vector<TableRow>& rows, const EvalOptions&
 // The first method against each other one, per environment (empty with a single method).
 std::string paired_markdown(const std::vector<FlightResult>& flights, const EvalOptions& o);
 
-// Runs everything; returns the exit status (0 all flights ok, 1 a flight failed, 2 bad setup).
+// Runs everything; returns the exit status (0 all flights ok, 1 a flight failed to start or died,
+// 2 bad setup, 128 + N stopped by signal N).
 int run_evaluation(const EvalOptions& options);
 
 }  // namespace canopy::sitl::evaluate

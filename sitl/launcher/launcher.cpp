@@ -3,6 +3,7 @@
 
 #include <fcntl.h>
 #include <signal.h>
+#include <sys/mman.h>
 #include <sys/prctl.h>
 #include <sys/wait.h>
 #include <time.h>
@@ -19,14 +20,15 @@
 
 #include "drivers/socketcan/socketcan.hpp"
 #include "nn/format/format.hpp"
+#include "sitl/camera_link/camera_link.hpp"
 #include "sitl/environments/environments.hpp"
 #include "sitl/mission/mission.hpp"
 
 namespace canopy::sitl::launcher {
 namespace {
 
-volatile sig_atomic_t g_stop = 0;
-void on_signal(int) { g_stop = 1; }
+volatile sig_atomic_t g_stop = 0;   // the signal that asked us to stop (0: none)
+void on_signal(int sig) { g_stop = sig; }
 
 void install_signals() {
   struct sigaction sa{};
@@ -73,6 +75,29 @@ std::string last_error_line(const std::string& log_text) {
     begin = nl + 1;
   }
   return last;
+}
+
+namespace {
+std::string signal_name(int sig) {
+  const char* abbrev = ::sigabbrev_np(sig);
+  return abbrev ? std::string("SIG") + abbrev : "signal " + std::to_string(sig);
+}
+bool killed(int status) { return status > kExitSignalBase && status < kExitSignalBase + NSIG; }
+}  // namespace
+
+std::string describe_exit(int status) {
+  if (killed(status)) return "was killed by " + signal_name(status - kExitSignalBase);
+  return "exited with status " + std::to_string(status);
+}
+
+ShmCleanup::ShmCleanup(const std::string& bus) {
+  if (bus.rfind("local:", 0) == 0) local_bus_ = bus.substr(6);
+}
+
+ShmCleanup::~ShmCleanup() {
+  if (!local_bus_.empty()) socketcan::unlink_local_bus(local_bus_);
+  char path[camera_link::kMaxNameChars + 16];
+  if (!camera_slot_.empty() && camera_link::slot_path(camera_slot_.c_str(), path)) ::shm_unlink(path);
 }
 
 std::string find_binary(const std::string& name, std::string& error) {
@@ -195,6 +220,7 @@ bool resolve_autonomy(const AutonomyOptions& a, const std::string& bus, const st
   const int rate = a.camera_rate_hz > 0 ? a.camera_rate_hz : kCameraRateHz;
   const std::string cam = std::to_string(p.input_w) + "x" + std::to_string(p.input_h) + "@" + std::to_string(rate);
   out.model = model;
+  out.camera_slot = name;
   out.sim_args = {"--env", env, "--camera", cam, "--camera-name", name};
   if (!a.env_seed.empty()) out.sim_args.insert(out.sim_args.end(), {"--env-seed", a.env_seed});
   // The firmware's own geofence inside the world's (the size does not depend on the seed); a
@@ -328,35 +354,46 @@ int run_command(const RunOptions& o) {
     std::ifstream f(o.script);
     if (!f) {
       std::fprintf(stderr, "canopy: error: cannot open --script %s\n", o.script.c_str());
-      return 2;
+      return kExitBadInput;
     }
     const MissionParse p = parse_mission(slurp(o.script));
     if (!p.ok()) {
       std::fprintf(stderr, "canopy: error: %s: %s\n", o.script.c_str(), p.error.c_str());
-      return 2;
+      return kExitBadInput;
     }
+  }
+  // The summary must be writable before anything is created (the logs sit beside it).
+  {
+    const int fd = ::open(o.json.c_str(), O_WRONLY | O_CREAT | O_CLOEXEC, 0644);
+    if (fd < 0) {
+      std::fprintf(stderr, "canopy: error: cannot write --json %s: %s\n", o.json.c_str(), std::strerror(errno));
+      return kExitBadInput;
+    }
+    ::close(fd);
+    ::unlink(o.json.c_str());   // a summary left from an earlier run must not be read as this one's
   }
   std::string err;
   const std::string sim = find_binary("canopy-sim", err);
   const std::string fw = sim.empty() ? std::string() : find_binary("canopy-fw", err);
   if (sim.empty() || fw.empty()) {
     std::fprintf(stderr, "canopy: error: %s\n", err.c_str());
-    return 2;
+    return kExitBadInput;
   }
-  // 2. The bus: a local ring is created here and removed at the end.
+  // 2. The bus: a local ring (ours, or the one --bus local:NAME names) is removed at the end,
+  // with the camera slot, on every path out of here.
   const bool own_bus = o.bus.empty();
-  const std::string local_name = "canopy-" + std::to_string(::getpid());
-  const std::string bus = own_bus ? "local:" + local_name : o.bus;
+  const std::string bus = own_bus ? "local:canopy-" + std::to_string(::getpid()) : o.bus;
   socketcan::BusHandle keep;
   {
     auto b = socketcan::open_bus(bus);
     if (!b) {
       std::fprintf(stderr, "canopy: error: %s\n", b.error().what());
-      return 2;
+      return kExitBadInput;
     }
     keep = *b;
     if (!o.quiet) std::fprintf(stderr, "canopy: bus %s\n", keep->describe());
   }
+  ShmCleanup cleanup(bus);
   const std::string fw_log = o.json + ".fw.log";
   const std::string sim_log = o.json + ".sim.log";
   const std::string net_log = o.json + ".network.csv";
@@ -365,9 +402,9 @@ int run_command(const RunOptions& o) {
   AutonomySetup autonomy;
   if (!resolve_autonomy(o.autonomy, bus, net_log, autonomy, err)) {
     std::fprintf(stderr, "canopy: error: %s\n", err.c_str());
-    if (own_bus) socketcan::unlink_local_bus(local_name);
-    return 2;
+    return kExitBadInput;
   }
+  if (!autonomy.camera_slot.empty()) cleanup.add_camera_slot(autonomy.camera_slot);
   if (!o.quiet && !autonomy.summary.empty()) std::fprintf(stderr, "canopy: %s\n", autonomy.summary.c_str());
   ProcessGroup group;
   std::vector<std::string> fw_argv = {fw, "--bus", bus, "--console", "none"};
@@ -376,7 +413,7 @@ int run_command(const RunOptions& o) {
   const pid_t fw_pid = group.spawn(fw_argv, fw_log, err);
   if (fw_pid < 0) {
     std::fprintf(stderr, "canopy: error: %s\n", err.c_str());
-    return 1;
+    return kExitRunError;
   }
   std::vector<std::string> sim_argv = {sim, "--bus", bus, "--mission", o.script, "--json", o.json, "--speed", o.speed, "--seed", o.seed};
   if (!o.csv.empty()) sim_argv.insert(sim_argv.end(), {"--csv", o.csv});
@@ -387,11 +424,12 @@ int run_command(const RunOptions& o) {
   const pid_t sim_pid = group.spawn(sim_argv, sim_log, err);
   if (sim_pid < 0) {
     std::fprintf(stderr, "canopy: error: %s\n", err.c_str());
-    return 1;
+    return kExitRunError;
   }
-  // 3. Until the simulator ends (mission done, error) or we are told to stop.
+  // 3. Until the simulator ends (mission done, error), the firmware dies, or a signal.
   int sim_rc = -1, fw_rc = -1;
   bool fw_died = false;
+  int stop_signal = 0;
   constexpr int kPollMs = 10;
   while (true) {
     if (group.poll(sim_pid, sim_rc)) break;
@@ -402,9 +440,10 @@ int run_command(const RunOptions& o) {
       ::kill(sim_pid, SIGTERM);
     }
     if (g_stop) {
-      std::fprintf(stderr, "canopy: interrupted, stopping canopy-sim and canopy-fw\n");
-      group.terminate_all();
-      sim_rc = 130;
+      stop_signal = g_stop;
+      std::fprintf(stderr, "canopy: interrupted by %s, stopping canopy-sim and canopy-fw\n", signal_name(stop_signal).c_str());
+      ::kill(sim_pid, SIGTERM);   // it writes its summary on the way out
+      for (int i = 0; i < 200 && !group.poll(sim_pid, sim_rc); ++i) sleep_ms(kPollMs);
       break;
     }
     sleep_ms(kPollMs);
@@ -415,14 +454,14 @@ int run_command(const RunOptions& o) {
   }
   group.terminate_all();
   keep.reset();
-  if (own_bus) socketcan::unlink_local_bus(local_name);
 
-  // 4. One summary: the simulator's, plus what the firmware said.
+  // 4. One summary: the simulator's, plus what the firmware said, and one verdict.
+  const std::string sim_text = slurp(sim_log);
   nlohmann::json j = nlohmann::json::parse(slurp(o.json), nullptr, false);
-  if (j.is_discarded() || !j.is_object()) {
+  const bool have_summary = j.is_object();
+  if (!have_summary) {
     j = nlohmann::json::object();
     j["ok"] = false;
-    j["error"] = "canopy-sim wrote no summary (exit " + std::to_string(sim_rc) + "); see " + sim_log;
   }
   const std::string fw_text = slurp(fw_log);
   nlohmann::json fwj = {{"exit_status", fw_rc}, {"died_early", fw_died}, {"log", fw_log}, {"log_tail", tail_lines(fw_text, 8)}};
@@ -437,21 +476,52 @@ int run_command(const RunOptions& o) {
   }
   j["firmware"] = fwj;
   j["launcher"] = {{"script", o.script}, {"bus", bus}, {"sim_exit_status", sim_rc}, {"sim_log", sim_log}};
-  if (fw_died) {
+  int rc = 0;
+  std::string verdict;
+  if (stop_signal != 0) {
+    rc = kExitSignalBase + stop_signal;
+    verdict = "interrupted by " + signal_name(stop_signal) + ": mission not completed";
+  } else if (fw_died) {
     const std::string why = last_error_line(fw_text);
+    rc = kExitRunError;
+    verdict = killed(fw_rc) ? "canopy-fw " + describe_exit(fw_rc) + " (status " + std::to_string(fw_rc) + ")"
+                            : "canopy-fw exited early (status " + std::to_string(fw_rc) + ")";
+    verdict += (why.empty() ? "" : ": " + why) + " (log " + fw_log + ")";
+  } else if (sim_rc != 0) {
+    rc = sim_rc == kExitBadInput ? kExitBadInput : kExitRunError;
+    // The simulator's own words: its summary's error, else the last error line of its log.
+    const std::string why = have_summary ? j.value("error", std::string()) : last_error_line(sim_text);
+    verdict = "canopy-sim " + describe_exit(sim_rc) + (have_summary ? "" : " without a summary") +
+              (why.empty() ? "" : ": " + why) + " (log " + sim_log + ")";
+  } else if (!have_summary) {
+    rc = kExitRunError;
+    verdict = "canopy-sim exited with status 0 but wrote no summary (log " + sim_log + ")";
+  } else if (!j.value("ok", false)) {
+    rc = kExitRunError;
+    verdict = j.value("error", std::string("canopy-sim reported a failed run"));
+  } else if (!j.contains("mission") || !j["mission"].value("ok", false)) {
+    rc = kExitMissionFailed;
+    verdict = "mission failed: " + (j.contains("mission") ? j["mission"].value("reason", std::string("no reason given"))
+                                                            : std::string("canopy-sim wrote no mission verdict"));
+  }
+  if (rc != 0) {
     j["ok"] = false;
-    j["error"] = "canopy-fw exited early (status " + std::to_string(fw_rc) + ")" + (why.empty() ? "" : ": " + why) +
-                 "; see " + fw_log;
+    j["error"] = verdict;
   }
-  std::ofstream out(o.json);
-  out << j.dump(2) << "\n";
-  const bool ok = j.value("ok", false);
-  if (!o.quiet || !ok) {
-    std::fprintf(stderr, "canopy: %s: %s (summary %s)\n", o.script.c_str(),
-                 ok ? "mission flown" : j.value("error", std::string("failed")).c_str(), o.json.c_str());
+  j["exit_status"] = rc;
+  {
+    std::ofstream out(o.json);
+    out << j.dump(2) << "\n";
+    if (!out) {
+      std::fprintf(stderr, "canopy: error: cannot write the summary %s\n", o.json.c_str());
+      if (rc == 0) rc = kExitRunError;
+    }
   }
-  if (sim_rc != 0) return sim_rc == 130 ? 130 : 1;
-  return ok ? 0 : 1;
+  if (!o.quiet || rc != 0) {
+    std::fprintf(stderr, "canopy: %s: %s (summary %s, exit %d)\n", o.script.c_str(), rc == 0 ? "mission flown" : verdict.c_str(),
+                 o.json.c_str(), rc);
+  }
+  return rc;
 }
 
 }  // namespace canopy::sitl::launcher

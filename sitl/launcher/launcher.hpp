@@ -83,6 +83,7 @@ struct AutonomySetup {
   std::vector<std::string> sim_args;
   std::vector<std::string> fw_args;
   std::string model;            // resolved path
+  std::string camera_slot;      // the camera slot name canopy-sim creates (removed at the end)
   std::string summary;          // one line for the user
 };
 inline constexpr int kCameraRateHz = 20;
@@ -126,6 +127,34 @@ struct FlyOptions {
 // The last line of a child's log that reports an error ("error" in it), without its newline;
 // empty when there is none. What the launcher quotes when canopy-fw or canopy-sim stops early.
 std::string last_error_line(const std::string& log_text);
+
+// `canopy run` exit status (docs/sitl.md): 0 every mission step completed with no collision and
+// no failsafe the faults did not ask for; 1 a run error (a child failed, died or was killed, a
+// summary could not be written); 2 bad flags or input files; 3 the mission failed (the
+// summary's mission.reason says why); 128 + N stopped by signal N (130 SIGINT, 143 SIGTERM).
+inline constexpr int kExitRunError = 1;
+inline constexpr int kExitBadInput = 2;
+inline constexpr int kExitMissionFailed = 3;
+inline constexpr int kExitSignalBase = 128;
+
+// How a child ended, from ProcessGroup's status (exit code, or 128 + signal when killed):
+// "exited with status 1" / "was killed by SIGKILL".
+std::string describe_exit(int status);
+
+// What one run leaves in /dev/shm: the local bus (local:NAME; nothing for a kernel bus) and the
+// camera slot. The destructor removes both names, on every return path of the run.
+class ShmCleanup {
+ public:
+  explicit ShmCleanup(const std::string& bus);
+  ~ShmCleanup();
+  ShmCleanup(const ShmCleanup&) = delete;
+  ShmCleanup& operator=(const ShmCleanup&) = delete;
+  void add_camera_slot(const std::string& name) { camera_slot_ = name; }
+
+ private:
+  std::string local_bus_;
+  std::string camera_slot_;
+};
 
 int run_command(const RunOptions& options);
 int fly_command(const FlyOptions& options);

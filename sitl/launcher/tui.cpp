@@ -475,9 +475,7 @@ int fly_command(const FlyOptions& o) {
   const std::string dir = std::string(std::getenv("TMPDIR") ? std::getenv("TMPDIR") : "/tmp") + "/canopy-fly-" + std::to_string(::getpid());
   ::mkdir(dir.c_str(), 0700);
   const std::string pilot = dir + "/pilot.sock", console = dir + "/fw-cli.sock";
-  const bool own_bus = o.bus.empty();
-  const std::string local_name = "canopy-fly-" + std::to_string(::getpid());
-  const std::string bus = own_bus ? "local:" + local_name : o.bus;
+  const std::string bus = o.bus.empty() ? "local:canopy-fly-" + std::to_string(::getpid()) : o.bus;
   socketcan::BusHandle keep;
   {
     auto b = socketcan::open_bus(bus);
@@ -487,6 +485,7 @@ int fly_command(const FlyOptions& o) {
     }
     keep = *b;
   }
+  ShmCleanup cleanup(bus);   // the local bus and the camera slot, on every path out
   int rc = 1;
   {
     ProcessGroup group;
@@ -494,10 +493,9 @@ int fly_command(const FlyOptions& o) {
     const std::string net_log = dir + "/network.csv";
     if (!resolve_autonomy(o.autonomy, bus, net_log, autonomy, err)) {
       std::fprintf(stderr, "canopy: error: %s\n", err.c_str());
-      keep.reset();
-      if (own_bus) socketcan::unlink_local_bus(local_name);
       return 2;
     }
+    if (!autonomy.camera_slot.empty()) cleanup.add_camera_slot(autonomy.camera_slot);
     if (!autonomy.summary.empty()) std::fprintf(stderr, "canopy: %s\n", autonomy.summary.c_str());
     std::vector<std::string> fargs = {fw, "--bus", bus, "--console", "unix:" + console};
     fargs.insert(fargs.end(), autonomy.fw_args.begin(), autonomy.fw_args.end());
@@ -524,7 +522,6 @@ int fly_command(const FlyOptions& o) {
     }
   }
   keep.reset();
-  if (own_bus) socketcan::unlink_local_bus(local_name);
   std::fprintf(stderr, "canopy: flight logs kept in %s\n", dir.c_str());
   return rc;
 }

@@ -92,6 +92,7 @@ class MissionRunner {
   // non-zero output. Returns the stick state to publish.
   const Sticks& update(const RigidState& s, bool motors_running);
   bool done() const { return index_ >= steps_.size(); }
+  std::size_t step_count() const { return steps_.size(); }
   const std::vector<StepReport>& reports() const { return reports_; }
   const Sticks& sticks() const { return sticks_; }
 

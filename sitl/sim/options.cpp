@@ -11,6 +11,8 @@
 namespace canopy::sitl {
 namespace {
 
+
+constexpr double kMaxFaultTimeS = 86400.0;   // a fault time beyond a day of simulated flight
 bool to_double(const std::string& s, double& out) {
   char* end = nullptr;
   out = std::strtod(s.c_str(), &end);
@@ -167,7 +169,7 @@ SimParse parse_sim_options(int argc, const char* const* argv) {
         const auto comma = v.find(',');
         double n = 0, e = 0;
         if (comma == std::string::npos || !to_double(v.substr(0, comma), n) || !to_double(v.substr(comma + 1), e) ||
-            std::abs(n) > 30 || std::abs(e) > 30)
+            std::abs(n) > kMaxWindMS || std::abs(e) > kMaxWindMS)
           return fail("--wind '" + v + "': expected N,E in m/s (each within +-30)");
         o.wind_n = n;
         o.wind_e = e;
@@ -175,21 +177,21 @@ SimParse parse_sim_options(int argc, const char* const* argv) {
         if (v != "lean" && v != "simbody") return fail("--physics '" + v + "': expected lean or simbody");
         o.simbody_step = v == "simbody";
       } else if (a == "--gust") {
-        if (!to_double(v, d) || d < 0 || d > 20) return fail("--gust '" + v + "': expected m/s in [0, 20]");
+        if (!to_double(v, d) || d < 0 || d > kMaxGustStdMS) return fail("--gust '" + v + "': expected m/s in [0, 20]");
         o.gust = d;
       } else if (a == "--fault") {
         const auto at = v.find('@');
         const std::string kind = v.substr(0, at);
         if (at == std::string::npos || !to_double(v.substr(at + 1), d))
           return fail("--fault '" + v + "': expected imu-stop@SECONDS, drop@PROBABILITY or malformed@PER_SECOND");
-        if (kind == "imu-stop" && d >= 0) {
+        if (kind == "imu-stop" && d >= 0 && d <= kMaxFaultTimeS) {
           o.faults.imu_stop_s = d;
         } else if (kind == "drop" && d >= 0 && d < 1) {
           o.faults.drop_probability = d;
         } else if (kind == "malformed" && d >= 0 && d <= 1000) {
           o.faults.malformed_per_s = d;
         } else {
-          return fail("--fault '" + v + "': unknown kind or value out of range (imu-stop@T>=0, drop@0..1, malformed@0..1000)");
+          return fail("--fault '" + v + "': unknown kind or value out of range (imu-stop@0..86400, drop@0..1, malformed@0..1000)");
         }
       }
     } else {

@@ -178,6 +178,9 @@ class Sim {
   void write_csv_row();
   void send_telemetry(bool force);
   json summary() const;
+  // The mission's verdict: every step completed, no collision (without --interventions, where
+  // collisions are the measured thing), no failsafe the faults did not ask for. Empty: ok.
+  std::string mission_failure() const;
   int finish(int rc);
   int run_replay();
 
@@ -604,7 +607,13 @@ bool Sim::setup(std::string& err) {
   }
   if (o_.wind_n != 0.0 || o_.wind_e != 0.0) ac.wind.steady_ned_m_s = {o_.wind_n, o_.wind_e, 0.0};
   if (o_.gust >= 0.0) ac.wind.gust_std_m_s = o_.gust;
-  air_ = std::make_unique<Airframe>(ac, o_.seed);
+  try {
+    validate(ac);   // again, with the --wind / --gust overrides
+    air_ = std::make_unique<Airframe>(ac, o_.seed);
+  } catch (const std::exception& e) {   // ConfigError, or Simbody refusing the body it was given
+    err = e.what();
+    return false;
+  }
   sensors_ = std::make_unique<SensorSuite>(SensorNoise{}, o_.seed * 7919u + 1u);
   esc_ = std::make_unique<EscModel>(EscConfig{});
   fault_rng_.seed(o_.seed * 104729u + 3u);
@@ -819,9 +828,39 @@ json Sim::summary() const {
                        {"rise_time_s", r.rise_time_s}, {"overshoot_pct", r.overshoot_pct},
                        {"settle_time_s", r.settle_time_s}, {"disarm_time_s", r.disarm_time_s}});
     }
-    j["mission"] = {{"file", o_.mission_file}, {"done", mission_->done()}, {"steps", steps}};
+    const std::string failure = mission_failure();
+    j["mission"] = {{"file", o_.mission_file}, {"done", mission_->done()}, {"ok", failure.empty()},
+                    {"reason", failure.empty() ? std::string("every step completed") : failure}, {"steps", steps}};
   }
   return j;
+}
+
+std::string Sim::mission_failure() const {
+  char b[320];
+  if (!error_.empty()) return error_;
+  for (const StepReport& r : mission_->reports()) {
+    if (r.completed) continue;
+    std::snprintf(b, sizeof b, "step '%s' (line %d) did not complete: gave up after %.1f s", r.step.text.c_str(),
+                  r.step.line, static_cast<double>(r.end_us - r.start_us) * 1e-6);
+    return b;
+  }
+  if (!mission_->done()) {
+    const std::size_t n = mission_->reports().size();
+    std::snprintf(b, sizeof b, "%s after %zu of %zu steps (%.3f s simulated)",
+                  g_stop ? "interrupted" : quit_requested_ ? "the pilot quit" : "--duration reached", n,
+                  mission_->step_count(), static_cast<double>(step_) * 1e-3);
+    return b;
+  }
+  if (!interventions_ && !world_.events().empty()) return "collision " + world_.events().front().describe();
+  for (const auto& [t, h] : fc_health_changes_) {
+    if (h == dc::NodeStatus::kHealthOk) continue;
+    const double t_s = static_cast<double>(t) * 1e-6;
+    // --fault imu-stop@T asks for the sensor-timeout failsafe from T on.
+    if (o_.faults.imu_stop_s >= 0.0 && t_s >= o_.faults.imu_stop_s) continue;
+    std::snprintf(b, sizeof b, "the firmware reported a failsafe (node health %d) at t=%.3f s that no fault asked for", h, t_s);
+    return b;
+  }
+  return {};
 }
 
 int Sim::finish(int rc) {
@@ -1027,8 +1066,14 @@ int run_simulator(const SimOptions& options) {
   sigaction(SIGINT, &sa, nullptr);
   sigaction(SIGTERM, &sa, nullptr);
   signal(SIGPIPE, SIG_IGN);
-  Sim sim(options);
-  return sim.run();
+  // Nothing that reaches here may abort the process: an exception is a run error with its text.
+  try {
+    Sim sim(options);
+    return sim.run();
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "canopy-sim: error: %s\n", e.what());
+    return 1;
+  }
 }
 
 }  // namespace canopy::sitl

@@ -202,6 +202,11 @@ TEST(SimOptions, BadFlagsAreNamed) {
       {{"x", "--bus", "local:a", "--wind", "3"}, "--wind '3'"},
       {{"x", "--bus", "local:a", "--bogus"}, "unknown flag '--bogus'"},
       {{"x", "--bus"}, "--bus needs a value"},
+      {{"x", "--bus", "local:a", "--wind", "1e300,0"}, "--wind '1e300,0'"},
+      {{"x", "--bus", "local:a", "--wind", "1e400,0"}, "--wind '1e400,0'"},
+      {{"x", "--bus", "local:a", "--gust", "1e400"}, "--gust '1e400'"},
+      {{"x", "--bus", "local:a", "--fault", "imu-stop@1e300"}, "out of range"},
+      {{"x", "--bus", "local:a", "--speed", "1e400"}, "--speed '1e400'"},
   };
   for (const auto& [argv, want] : cases) {
     const SimParse p = parse_sim_options(static_cast<int>(argv.size()), argv.data());

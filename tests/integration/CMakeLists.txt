@@ -18,6 +18,16 @@ if(CANOPY_SANITIZE)
   target_compile_definitions(sitl_flight_test PRIVATE CANOPY_SANITIZED=1)
 endif()
 
+# Failure reporting and process hygiene (issue 25): exit codes, bounded inputs, /dev/shm,
+# killed children, two vehicles on one bus.
+canopy_test(sitl_reliability_test SOURCES reliability_test.cpp DEPS nlohmann_json::nlohmann_json LABELS integration)
+target_compile_definitions(sitl_reliability_test PRIVATE
+  CANOPY_LAUNCHER="$<TARGET_FILE:canopy>"
+  CANOPY_FW_PATH="$<TARGET_FILE:canopy-fw>"
+  CANOPY_SIM_PATH="$<TARGET_FILE:canopy-sim>"
+  CANOPY_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+add_dependencies(sitl_reliability_test canopy canopy-sim canopy-fw)
+
 # Autonomous flights (forest, camera, int8 model) + the SITL deadline clock and heading-frame
 # guidance (fwauto).
 canopy_test(sitl_autonomy_test SOURCES autonomy_test.cpp
