@@ -33,6 +33,9 @@ constexpr std::size_t kMaxFrameBytes = 224 * 224 * 3;   // largest preset input 
 constexpr uint8_t kGreyLevel = 128;
 constexpr uint64_t kLateStepsReported = 20;         // deadline lines printed, then counted only
 constexpr int kExitRuntime = 1;
+// Once the simulator has stepped us, this long without a frame from it (wall time) means it
+// died or hangs: canopy-fw says so and exits instead of waiting forever.
+constexpr uint64_t kSimulatorSilentUs = 1'000'000;
 
 // Host steady clock: measures task execution time while the lockstep clock stands still.
 class SteadyClock final : public hal::Clock {
@@ -356,6 +359,7 @@ int main(int argc, char** argv) {
   // simulator can wait for the firmware to join before it starts stepping.
   node.publish_node_status();
   uint32_t idle_waits = 0;
+  uint64_t last_frame_wall_us = steady.now_us();
   while (g_stop == 0) {
     if (have_camera && !camera.is_open() && steady.now_us() >= next_camera_try_us) {
       next_camera_try_us = steady.now_us() + kCameraRetryUs;
@@ -383,11 +387,29 @@ int main(int argc, char** argv) {
       camera_said_open = true;   // opened here or by the first step that asked for a frame
       std::fprintf(stderr, "canopy-fw: camera slot %s opened\n", opt.camera_name.c_str());
     }
+    if (const uint8_t dup = bus->duplicate_node(); dup != 0) {
+      std::fprintf(stderr,
+                   "canopy-fw: error: node ID %u is already on the bus %s: a frame from it came "
+                   "from another process (two firmwares on one bus?); refusing to fly\n",
+                   static_cast<unsigned>(dup), opt.bus.c_str());
+      exit_code = kExitRuntime;
+      break;
+    }
     if (!bus->wait_readable(kIdleWaitUs)) {
+      if (board.steps > 0 && steady.now_us() - last_frame_wall_us > kSimulatorSilentUs) {
+        std::fprintf(stderr,
+                     "canopy-fw: error: the simulator has been silent for %.1f s on %s (no frame "
+                     "since sim time %.3f s): it died or hangs; exiting\n",
+                     static_cast<double>(steady.now_us() - last_frame_wall_us) * 1e-6,
+                     opt.bus.c_str(), static_cast<double>(last_step_sample_us) * 1e-6);
+        exit_code = kExitRuntime;
+        break;
+      }
       core.poll_cli();
       if (board.steps == 0 && ++idle_waits % kIdleAnnouncePeriod == 0) node.publish_node_status();
       continue;
     }
+    last_frame_wall_us = steady.now_us();
     // Drain: stop after each RawIMU so every step gets its own control tick and RawCommand.
     for (int guard = 0; guard < 64 && g_stop == 0; ++guard) {
       const dronecan_node::PollResult r = node.poll(last_step_sample_us);

@@ -111,7 +111,7 @@ class KernelBus final : public Bus {
     const std::size_t size = to_kernel(f, out);
     const ssize_t n = ::write(fd_, &out, size);
     if (n == static_cast<ssize_t>(size)) {
-      load_.record(f);
+      note_sent(f);
       return hal::CanStatus::kOk;
     }
     if (n < 0 && (errno == EAGAIN || errno == EWOULDBLOCK || errno == ENOBUFS)) return hal::CanStatus::kBusy;
@@ -136,7 +136,7 @@ class KernelBus final : public Bus {
       if (n == 0) break;
       const int sent = ::sendmmsg(fd_, msgs.data(), static_cast<unsigned>(n), 0);
       if (sent <= 0) break;
-      for (int i = 0; i < sent; ++i) load_.record(frames[done + static_cast<std::size_t>(i)]);
+      for (int i = 0; i < sent; ++i) note_sent(frames[done + static_cast<std::size_t>(i)]);
       done += static_cast<std::size_t>(sent);
       if (static_cast<std::size_t>(sent) < n) break;
     }
@@ -159,7 +159,7 @@ class KernelBus final : public Bus {
       out.fd = len == CANFD_MTU;
       out.len = std::min(in.len, static_cast<uint8_t>(out.fd ? hal::kCanFdMaxData : hal::kCanClassicMaxData));
       std::memcpy(out.data.data(), in.data, out.len);
-      load_.record(out);
+      note_received(out);
       return hal::CanStatus::kOk;
     }
     return hal::CanStatus::kNoData;
@@ -360,7 +360,7 @@ class LocalBus final : public Bus {
     if (hdr_->waiters.load() != 0) {          // waiters++ then futex_word load (Dekker)
       futex(&hdr_->futex_word, FUTEX_WAKE, INT32_MAX, nullptr);
     }
-    load_.record(f);
+    note_sent(f);
     return hal::CanStatus::kOk;
   }
 
@@ -388,7 +388,7 @@ class LocalBus final : public Bus {
       if (sender == client_) continue;                   // our own frame: not echoed back
       out = copy;
       out.timestamp_us = monotonic_us();
-      load_.record(out);
+      note_received(out);
       return hal::CanStatus::kOk;
     }
     return hal::CanStatus::kNoData;

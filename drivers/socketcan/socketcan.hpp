@@ -131,9 +131,34 @@ class Bus : public hal::CanBus {
   virtual uint64_t ignored_frames() const = 0;
   BusLoad& load() { return load_; }
   const BusLoad& load() const { return load_; }
+  // Duplicate node IDs: a frame received from another sender with a DroneCAN source node ID
+  // (ID bits 6..0, not 0 = anonymous) that this handle has sent from means a second process
+  // claims that node (two simulators, two firmwares on one bus). The first such node ID, 0
+  // while none was seen; frames_from_own_nodes counts them all. Neither bus echoes a handle's
+  // own frames, so a handle never trips it by itself.
+  uint8_t duplicate_node() const { return duplicate_node_; }
+  uint64_t frames_from_own_nodes() const { return frames_from_own_nodes_; }
 
  protected:
+  void note_sent(const hal::CanFrame& f) {
+    load_.record(f);
+    const uint32_t node = f.id & kNodeIdMask;
+    own_nodes_[node / 64] |= uint64_t{1} << (node % 64);
+  }
+  void note_received(const hal::CanFrame& f) {
+    load_.record(f);
+    const uint32_t node = f.id & kNodeIdMask;
+    if (node == 0 || (own_nodes_[node / 64] & (uint64_t{1} << (node % 64))) == 0) return;
+    ++frames_from_own_nodes_;
+    if (duplicate_node_ == 0) duplicate_node_ = static_cast<uint8_t>(node);
+  }
   BusLoad load_;
+
+ private:
+  static constexpr uint32_t kNodeIdMask = 0x7F;
+  std::array<uint64_t, 2> own_nodes_{};   // bit n: sent a frame from node n
+  uint8_t duplicate_node_ = 0;
+  uint64_t frames_from_own_nodes_ = 0;
 };
 
 using BusHandle = std::shared_ptr<Bus>;

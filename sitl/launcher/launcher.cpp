@@ -71,7 +71,7 @@ std::string last_error_line(const std::string& log_text) {
     if (nl == std::string::npos) nl = log_text.size();
     std::string line = log_text.substr(begin, nl - begin);
     if (!line.empty() && line.back() == '\r') line.pop_back();
-    if (line.find("error") != std::string::npos) last = std::move(line);
+    if (line.find("error:") != std::string::npos) last = std::move(line);   // not counters like engine_errors=0
     begin = nl + 1;
   }
   return last;

@@ -124,7 +124,7 @@ struct FlyOptions {
   std::vector<std::string> fw_args;
 };
 
-// The last line of a child's log that reports an error ("error" in it), without its newline;
+// The last line of a child's log that reports an error ("error:" in it), without its newline;
 // empty when there is none. What the launcher quotes when canopy-fw or canopy-sim stops early.
 std::string last_error_line(const std::string& log_text);
 

@@ -171,7 +171,7 @@ class Sim {
   void inject_malformed(uint64_t t_us);
   // Processes received frames; returns true if a RawCommand from node 1 arrived.
   bool drain(uint64_t t_us);
-  enum class Wait { kGot, kTimeout, kStopped };
+  enum class Wait { kGot, kTimeout, kStopped, kError };   // kError: error_ is set
   Wait wait_command(uint32_t timeout_us, uint64_t t_us);
   void physics_step();
   void after_step();
@@ -424,6 +424,12 @@ bool Sim::drain(uint64_t t) {
       }
     }
   }
+  if (const uint8_t dup = bus_->duplicate_node(); dup != 0 && error_.empty()) {
+    char b[240];
+    std::snprintf(b, sizeof b, "node ID %u is already on the bus %s: a frame from it came from another process (two "
+                  "simulators on one bus?); refusing to fly", static_cast<unsigned>(dup), o_.bus.c_str());
+    error_ = b;
+  }
   return got;
 }
 
@@ -432,6 +438,7 @@ Sim::Wait Sim::wait_command(uint32_t timeout_us, uint64_t t) {
   for (;;) {
     if (drain(t)) return Wait::kGot;
     if (g_stop) return Wait::kStopped;
+    if (!error_.empty()) return Wait::kError;
     const double left = deadline - wall_now();
     if (left <= 0) return Wait::kTimeout;
     bus_->wait_readable(static_cast<uint32_t>(std::min(left, 0.05) * 1e6) + 1);
@@ -939,6 +946,8 @@ int Sim::run() {
             bus_->wait_readable(1000);
           }
           wall_start_ = wall_now();
+        } else if (w == Wait::kError) {
+          return finish(1);
         } else if (w == Wait::kTimeout) {
           char b[200];
           std::snprintf(b, sizeof b, "no ESC RawCommand from the firmware (node 1) within %.1f s of start: is canopy-fw running on %s?",
@@ -950,6 +959,7 @@ int Sim::run() {
         w = wait_command(outage ? std::min(kOutageReplyTimeoutUs, o_.lockstep_timeout_ms * 1000u) : o_.lockstep_timeout_ms * 1000u, t);
       }
       if (w == Wait::kStopped) break;
+      if (w == Wait::kError) return finish(1);
       if (w == Wait::kGot) {
         ++commands_;
       } else if (outage) {
@@ -1020,6 +1030,7 @@ int Sim::run_replay() {
         rc = 1;
         break;
       } else {
+        if (w == Wait::kError) rc = 1;
         break;
       }
     }

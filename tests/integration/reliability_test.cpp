@@ -314,4 +314,100 @@ TEST(Reliability, AChildKilledAtARandomPointIsNamedAndNothingIsLeft) {
   }
 }
 
+// A process started by hand, output to a file.
+pid_t spawn_logged(const std::vector<std::string>& args, const std::string& log) {
+  const pid_t pid = ::fork();
+  if (pid == 0) {
+    const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    ::dup2(fd, 1);
+    ::dup2(fd, 2);
+    std::vector<std::string> all = args;
+    std::vector<char*> argv;
+    for (std::string& a : all) argv.push_back(a.data());
+    argv.push_back(nullptr);
+    ::execv(argv[0], argv.data());
+    ::_exit(127);
+  }
+  return pid;
+}
+
+int wait_pid_for(pid_t pid, double timeout_s) {
+  Background b;
+  b.pid = pid;
+  return b.wait_for(timeout_s);
+}
+
+double since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+// Two `canopy run` on one --bus local:X: each simulator sees frames from its own node IDs
+// that it did not send, each firmware frames from node 1: both runs stop within 1 s and say so.
+TEST(Reliability, TwoVehiclesOnOneBusAreRefusedByNodeIdWithinASecond) {
+  const std::string name = unique_name("dup");
+  Background a = start("dup-a", {"--speed", "realtime", "--bus", "local:" + name, "--script", mission("hover.mission")});
+  ASSERT_TRUE(wait_processes(a.json, 2, 5.0)) << "the first run did not start";
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  const auto t0 = std::chrono::steady_clock::now();
+  Background b = start("dup-b", {"--speed", "realtime", "--bus", "local:" + name, "--script", mission("hover.mission")});
+  const int sb = b.wait_for(5.0);
+  const double took_b = since(t0);
+  const int sa = a.wait_for(5.0);
+  const double took_a = since(t0);
+  const std::string out_a = slurp(a.out), out_b = slurp(b.out);
+  EXPECT_EQ(sb, kExitRunError) << out_b;
+  EXPECT_EQ(sa, kExitRunError) << out_a;
+  EXPECT_NE(out_b.find("is already on the bus local:" + name), std::string::npos) << out_b;
+  EXPECT_NE(out_a.find("is already on the bus local:" + name), std::string::npos) << out_a;
+  // Start-up of the second run (fork, exec, first frames) included.
+  EXPECT_LT(took_b, 1.5) << out_b;
+  EXPECT_LT(took_a, 1.5) << out_a;
+  EXPECT_TRUE(shm_with(name).empty()) << "left in /dev/shm: " << joined(shm_with(name));
+}
+
+// A firmware started by hand on the bus of a running flight: whichever of the two sees the
+// other's node-1 frame first says so and stops (the flight cannot go on with two answers to
+// each step); the other then stops too (the flight's launcher ends the run, or the hand-started
+// one finds its simulator silent). Both exit 1; the run's last line names node ID 1.
+TEST(Reliability, ASecondFirmwareOnTheBusIsRefusedByNodeId) {
+  const std::string name = unique_name("dupfw");
+  Background a = start("dupfw-a", {"--speed", "realtime", "--bus", "local:" + name, "--script", mission("hover.mission")});
+  ASSERT_TRUE(wait_processes("local:" + name, 3, 5.0)) << "the run did not start";
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  const std::string log = tmp("dupfw.log");
+  const pid_t fw = spawn_logged({CANOPY_FW_PATH, "--bus", "local:" + name, "--console", "none"}, log);
+  const int st_fw = wait_pid_for(fw, 2.5);
+  if (st_fw < 0) ::kill(fw, SIGKILL);
+  const int st_a = a.wait_for(2.0);
+  const std::string hand = slurp(log), run = slurp(a.out);
+  EXPECT_EQ(st_fw, 1) << hand;
+  EXPECT_EQ(st_a, kExitRunError) << run;
+  const std::string said = "node ID 1 is already on the bus local:" + name;
+  EXPECT_TRUE(hand.find(said) != std::string::npos || last_line(run).find(said) != std::string::npos) << hand << "\n" << run;
+  ::unlink(("/dev/shm/canopy-bus-" + name).c_str());
+}
+
+// A canopy-fw started by hand whose simulator is killed exits within 1 s of the silence.
+TEST(Reliability, AnOrphanedFirmwareExitsWhenItsSimulatorFallsSilent) {
+  const std::string name = unique_name("orphan");
+  const std::string fw_log = tmp("orphan-fw.log"), sim_log = tmp("orphan-sim.log");
+  const pid_t fw = spawn_logged({CANOPY_FW_PATH, "--bus", "local:" + name, "--console", "none"}, fw_log);
+  const pid_t sim = spawn_logged({CANOPY_SIM_PATH, "--bus", "local:" + name, "--speed", "realtime", "--mission",
+                                  mission("hover.mission")},
+                                 sim_log);
+  std::this_thread::sleep_for(std::chrono::milliseconds(800));
+  ASSERT_EQ(wait_pid_for(fw, 0.0), -1) << "canopy-fw stopped early: " << slurp(fw_log);
+  ::kill(sim, SIGKILL);
+  wait_pid_for(sim, 2.0);
+  const auto t0 = std::chrono::steady_clock::now();
+  const int st = wait_pid_for(fw, 3.0);
+  const double took = since(t0);
+  if (st < 0) ::kill(fw, SIGKILL);
+  EXPECT_EQ(st, 1) << slurp(fw_log);
+  EXPECT_NE(slurp(fw_log).find("the simulator has been silent for 1.0 s"), std::string::npos) << slurp(fw_log);
+  EXPECT_LT(took, 1.5);
+  // By hand, nobody removes the bus; the test does.
+  ::unlink(("/dev/shm/canopy-bus-" + name).c_str());
+}
+
 }  // namespace
