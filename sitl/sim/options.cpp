@@ -2,6 +2,7 @@
 #include <cmath>
 #include <cstdlib>
 #include <string>
+#include <vector>
 
 #include "sitl/camera/camera.hpp"
 #include "sitl/camera_link/camera_link.hpp"
@@ -43,7 +44,8 @@ const char* sim_usage() {
          "                             shared-memory slot /dev/shm/canopy-cam-NAME (needs --env)\n"
          "  --camera-name NAME         slot name (default: the bus name, local:NAME -> NAME)\n"
          "  --wind N,E  --gust SIGMA   steady wind (m/s, NED) and gust strength\n"
-         "  --fault imu-stop@T | drop@P | malformed@R   (repeatable)\n"
+         "  --fault imu-stop@T | drop@P | malformed@R | motor-out@T:N | motor-stuck@T:N:LEVEL   (repeatable;\n"
+         "                             motor N 1..4 = PWM1..4, LEVEL 0..1 from T s on)\n"
          "  --physics lean|simbody     step path (default lean; simbody = realize(Acceleration))\n"
          "  --interventions            evaluation safety pilot (needs --env): on a collision, an\n"
          "                             obstacle within 1 m ahead (depth box) or a geofence exit,\n"
@@ -179,6 +181,26 @@ SimParse parse_sim_options(int argc, const char* const* argv) {
       } else if (a == "--gust") {
         if (!to_double(v, d) || d < 0 || d > kMaxGustStdMS) return fail("--gust '" + v + "': expected m/s in [0, 20]");
         o.gust = d;
+      } else if (a == "--fault" && (v.rfind("motor-out@", 0) == 0 || v.rfind("motor-stuck@", 0) == 0)) {
+        const bool stuck = v.rfind("motor-stuck@", 0) == 0;
+        const std::string rule = stuck ? "motor-stuck@T:N:LEVEL (T seconds 0..86400, motor N 1..4, LEVEL 0..1)"
+                                       : "motor-out@T:N (T seconds 0..86400, motor N 1..4)";
+        std::vector<std::string> parts;   // T, N[, LEVEL]
+        const std::string args = v.substr(v.find('@') + 1);
+        for (std::size_t b = 0, e = 0; e != std::string::npos; b = e + 1) {
+          e = args.find(':', b);
+          parts.push_back(args.substr(b, e == std::string::npos ? std::string::npos : e - b));
+        }
+        MotorFault mf;
+        mf.stuck = stuck;
+        double n = 0;
+        if (parts.size() != (stuck ? 3u : 2u) || !to_double(parts[0], mf.time_s) || mf.time_s < 0 ||
+            mf.time_s > kMaxFaultTimeS || !to_double(parts[1], n) || n != std::floor(n) || n < 1 || n > kRotorCount ||
+            (stuck && (!to_double(parts[2], mf.level) || mf.level < 0 || mf.level > 1)))
+          return fail("--fault '" + v + "': expected " + rule);
+        mf.motor = static_cast<int>(n);
+        if (o.faults.motors.size() >= kMaxMotorFaults) return fail("--fault '" + v + "': at most 8 motor faults");
+        o.faults.motors.push_back(mf);
       } else if (a == "--fault") {
         const auto at = v.find('@');
         const std::string kind = v.substr(0, at);

@@ -55,6 +55,7 @@ constexpr uint64_t kCameraLatencyMaxUs = 20'000;   // capture to publication of 
 constexpr double kUniformMotorsFraction = 2.5 / 8191.0;  // equal outputs (2 LSB): no attitude control
 constexpr int kSendRetries = 1000;
 constexpr uint64_t kCrossCheckEvery = 1000;        // lean physics vs Simbody's realize, steps
+constexpr double kMotorFaultSettleS = 0.5;         // summary: rotor thrust this long after a motor fault
 
 const uint8_t kSimNodes[] = {kNodeImu, kNodeMag, kNodeRange, kNodeFlow, kNodeRc,
                              kNodeEscBase, kNodeEscBase + 1, kNodeEscBase + 2, kNodeEscBase + 3};
@@ -252,6 +253,8 @@ class Sim {
   Eigen::Vector3d last_pos_{0, 0, 0};
   double max_alt_m_ = 0.0;
   double failsafe_response_ms_ = -1.0;
+  std::array<double, kMaxMotorFaults> motor_thrust_before_{};   // N, per --fault motor-*
+  std::array<double, kMaxMotorFaults> motor_thrust_after_{};
   uint64_t armed_us_ = 0;
   bool quit_requested_ = false;
   double max_cross_check_ = 0.0;
@@ -450,7 +453,9 @@ void Sim::physics_step() {
     demand_ = esc_->apply(last_cmd_);
     motors_running_ = std::any_of(demand_.begin(), demand_.end(), [](double u) { return u > 0.0; });
   }
-  air_->set_motor_commands(demand_);
+  // The firmware's command (demand_, in the CSV) and what the motors get (--fault motor-*).
+  const double t_s = static_cast<double>(step_ * kStepUs) * 1e-6;
+  air_->set_motor_commands(o_.faults.motors.empty() ? demand_ : apply_motor_faults(o_.faults.motors, t_s, demand_));
   if (o_.simbody_step) {
     air_->step_simbody();
   } else {
@@ -484,6 +489,14 @@ void Sim::after_step() {
     env_touch_obstacle_ = k;
   }
   if (ev && !o_.quiet) std::fprintf(stderr, "canopy-sim: collision %s\n", ev->describe().c_str());
+  for (std::size_t i = 0; i < o_.faults.motors.size(); ++i) {
+    // Rotor thrust just before the fault and kMotorFaultSettleS after it (the lag settled).
+    const MotorFault& mf = o_.faults.motors[i];
+    const double since = static_cast<double>(s.time_us) * 1e-6 - mf.time_s;
+    const double thrust = s.rotor_thrust[static_cast<std::size_t>(mf.motor - 1)];
+    if (since < 0) motor_thrust_before_[i] = thrust;
+    if (since <= kMotorFaultSettleS) motor_thrust_after_[i] = thrust;
+  }
   const Eigen::Vector3d e = euler_zyx(s.attitude);
   const double tilt = std::acos(std::clamp((s.attitude * Eigen::Vector3d(0, 0, 1)).z(), -1.0, 1.0)) * 180.0 / 3.14159265358979;
   max_tilt_deg_ = std::max(max_tilt_deg_, tilt);
@@ -820,6 +833,17 @@ json Sim::summary() const {
   for (const auto& [t, h] : fc_health_changes_) hc.push_back({{"time_s", static_cast<double>(t) * 1e-6}, {"health", h}});
   fc["health_changes"] = hc;
   j["fc"] = fc;
+  if (!o_.faults.motors.empty()) {
+    json mf = json::array();
+    for (std::size_t i = 0; i < o_.faults.motors.size(); ++i) {
+      const MotorFault& f = o_.faults.motors[i];
+      mf.push_back({{"kind", f.stuck ? "motor-stuck" : "motor-out"}, {"time_s", f.time_s}, {"motor", f.motor},
+                    {"level", f.level}, {"thrust_before_n", motor_thrust_before_[i]},
+                    {"thrust_after_n", motor_thrust_after_[i]}, {"after_s", kMotorFaultSettleS},
+                    {"thrust_max_n", air_ ? air_->rotors().thrust_max : 0.0}});
+    }
+    j["motor_faults"] = mf;
+  }
   if (o_.faults.imu_stop_s >= 0.0 || o_.faults.drop_probability > 0.0 || o_.faults.malformed_per_s > 0.0) {
     j["faults"] = {{"imu_stop_s", o_.faults.imu_stop_s}, {"drop_probability", o_.faults.drop_probability},
                    {"malformed_per_s", o_.faults.malformed_per_s},
@@ -862,8 +886,11 @@ std::string Sim::mission_failure() const {
   for (const auto& [t, h] : fc_health_changes_) {
     if (h == dc::NodeStatus::kHealthOk) continue;
     const double t_s = static_cast<double>(t) * 1e-6;
-    // --fault imu-stop@T asks for the sensor-timeout failsafe from T on.
+    // --fault imu-stop@T asks for the sensor-timeout failsafe from T on, a motor fault for
+    // whatever failsafe the firmware enters once it has happened.
     if (o_.faults.imu_stop_s >= 0.0 && t_s >= o_.faults.imu_stop_s) continue;
+    if (std::any_of(o_.faults.motors.begin(), o_.faults.motors.end(), [&](const MotorFault& f) { return t_s >= f.time_s; }))
+      continue;
     std::snprintf(b, sizeof b, "the firmware reported a failsafe (node health %d) at t=%.3f s that no fault asked for", h, t_s);
     return b;
   }
@@ -1041,6 +1068,16 @@ int Sim::run_replay() {
 }
 
 }  // namespace
+
+std::array<double, kRotorCount> apply_motor_faults(const std::vector<MotorFault>& faults, double t_s,
+                                                   const std::array<double, kRotorCount>& commanded) {
+  std::array<double, kRotorCount> out = commanded;
+  for (const MotorFault& f : faults) {
+    if (t_s >= f.time_s && f.motor >= 1 && f.motor <= kRotorCount)
+      out[static_cast<std::size_t>(f.motor - 1)] = f.stuck ? f.level : 0.0;
+  }
+  return out;
+}
 
 RigidState SimWorld::sensor_state(const RigidState& s) const {
   RigidState out = s;

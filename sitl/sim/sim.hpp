@@ -25,11 +25,29 @@ namespace canopy::sitl {
 
 enum class Pacing : uint8_t { kRealtime, kFactor, kMax };
 
+// A motor fault from time_s on: motor `motor` (1..4 = PWM1..PWM4 = ESC 20..23, the rotor
+// layout in sitl/airframe) gets `level` (0..1) instead of what the firmware commands: 0 for
+// motor-out (a cut wire, a burnt ESC), the stuck level for motor-stuck. The rotor still follows
+// its first-order lag to the new level, and its ESC Status reports the rpm it really turns.
+struct MotorFault {
+  double time_s = 0.0;
+  int motor = 1;
+  double level = 0.0;
+  bool stuck = false;              // false: motor-out
+};
+inline constexpr std::size_t kMaxMotorFaults = 8;
+
 struct FaultPlan {
   double imu_stop_s = -1.0;        // --fault imu-stop@T: RawIMU stops at T (s)
   double drop_probability = 0.0;   // --fault drop@P: every sensor frame dropped with P
   double malformed_per_s = 0.0;    // --fault malformed@R: R malformed frames per second
+  std::vector<MotorFault> motors;  // --fault motor-out@T:N, motor-stuck@T:N:LEVEL (at most 8)
 };
+
+// The motor demands the airframe gets at time t_s: `commanded` with every motor fault whose
+// time has come applied in order (a later fault on the same motor wins).
+std::array<double, kRotorCount> apply_motor_faults(const std::vector<MotorFault>& faults, double t_s,
+                                                   const std::array<double, kRotorCount>& commanded);
 
 struct SimOptions {
   std::string bus;                  // --bus vcan0 | local:NAME (required)

@@ -193,6 +193,64 @@ TEST(Sim, CandumpLogReplaysInLockstep) {
   socketcan::unlink_local_bus(bus);
 }
 
+TEST(SimMotorFault, OutAndStuckReplaceTheCommandFromTheirTimeOn) {
+  const std::vector<MotorFault> faults = {{1.0, 2, 0.0, false}, {2.0, 4, 0.7, true}, {3.0, 4, 0.2, true}};
+  const std::array<double, kRotorCount> cmd = {0.5, 0.5, 0.5, 0.5};
+  EXPECT_EQ(apply_motor_faults(faults, 0.999, cmd), cmd);
+  EXPECT_EQ(apply_motor_faults(faults, 1.0, cmd), (std::array<double, kRotorCount>{0.5, 0.0, 0.5, 0.5}));
+  EXPECT_EQ(apply_motor_faults(faults, 2.5, cmd), (std::array<double, kRotorCount>{0.5, 0.0, 0.5, 0.7}));
+  EXPECT_EQ(apply_motor_faults(faults, 3.0, cmd), (std::array<double, kRotorCount>{0.5, 0.0, 0.5, 0.2})) << "the later fault wins";
+}
+
+// The airframe's rotor thrust follows the injected level: motor 1 cut, motor 3 stuck at 90 %,
+// the other two at the stand-in firmware's constant ~49 % command.
+TEST(SimMotorFault, TheRotorThrustChangesAsInjected) {
+  const std::string bus = unique_bus("motor");
+  socketcan::unlink_local_bus(bus);
+  SimOptions o = base(bus, "motor");
+  o.duration_s = 1.5;
+  o.faults.motors = {{0.6, 1, 0.0, false}, {0.6, 3, 0.9, true}};
+  {
+    auto keep = socketcan::open_bus(o.bus);
+    Peer peer(bus, 4000);
+    ASSERT_EQ(run_simulator(o), 0);
+  }
+  const auto j = nlohmann::json::parse(slurp(o.json_file));
+  ASSERT_EQ(j["motor_faults"].size(), 2u) << j.dump(2);
+  const auto& out = j["motor_faults"][0];
+  const auto& stuck = j["motor_faults"][1];
+  const double tmax = out["thrust_max_n"].get<double>();
+  const double commanded = 4000.0 / 8191.0 * tmax;
+  EXPECT_NEAR(out["thrust_before_n"].get<double>(), commanded, 0.05 * tmax) << "before the fault: the command";
+  EXPECT_LT(out["thrust_after_n"].get<double>(), 0.01 * tmax) << "motor-out: no thrust 0.5 s later";
+  EXPECT_NEAR(stuck["thrust_before_n"].get<double>(), commanded, 0.05 * tmax);
+  EXPECT_NEAR(stuck["thrust_after_n"].get<double>(), 0.9 * tmax, 0.02 * tmax) << "motor-stuck at 0.9";
+  EXPECT_EQ(out["motor"].get<int>(), 1);
+  EXPECT_EQ(stuck["kind"].get<std::string>(), "motor-stuck");
+  socketcan::unlink_local_bus(bus);
+}
+
+TEST(SimOptions, MotorFaultsParseAndBadOnesAreNamed) {
+  const char* good[] = {"x", "--bus", "local:a", "--fault", "motor-out@5:1", "--fault", "motor-stuck@7.5:4:0.5"};
+  const SimParse p = parse_sim_options(7, good);
+  ASSERT_TRUE(p.ok) << p.error;
+  ASSERT_EQ(p.options.faults.motors.size(), 2u);
+  EXPECT_DOUBLE_EQ(p.options.faults.motors[0].time_s, 5.0);
+  EXPECT_EQ(p.options.faults.motors[0].motor, 1);
+  EXPECT_FALSE(p.options.faults.motors[0].stuck);
+  EXPECT_EQ(p.options.faults.motors[1].motor, 4);
+  EXPECT_DOUBLE_EQ(p.options.faults.motors[1].level, 0.5);
+  EXPECT_TRUE(p.options.faults.motors[1].stuck);
+  for (const char* bad : {"motor-out@5", "motor-out@5:0", "motor-out@5:5", "motor-out@5:1.5", "motor-out@-1:1",
+                          "motor-out@5:1:0.5", "motor-stuck@5:1", "motor-stuck@5:1:1.5", "motor-stuck@1e400:1:0.5",
+                          "motor-stuck@5:2:nan"}) {
+    const char* argv[] = {"x", "--bus", "local:a", "--fault", bad};
+    const SimParse q = parse_sim_options(5, argv);
+    EXPECT_FALSE(q.ok) << bad;
+    EXPECT_NE(q.error.find(std::string("--fault '") + bad + "': expected motor-"), std::string::npos) << q.error;
+  }
+}
+
 TEST(SimOptions, BadFlagsAreNamed) {
   const std::pair<std::vector<const char*>, const char*> cases[] = {
       {{"x", "--bus", "local:a", "--speed", "fast"}, "--speed 'fast'"},

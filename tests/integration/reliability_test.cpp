@@ -410,4 +410,24 @@ TEST(Reliability, AnOrphanedFirmwareExitsWhenItsSimulatorFallsSilent) {
   ::unlink(("/dev/shm/canopy-bus-" + name).c_str());
 }
 
+// ---- 4. motor faults -------------------------------------------------------------------------
+
+// One motor cut in a 2 m hover: with no crash detection in the firmware yet (issue 25 item 4,
+// firmware work), the quad flips and hits the ground; `canopy run` says so instead of "flown".
+TEST(Reliability, AMotorCutInHoverEndsInAnImpactThatTheRunReports) {
+  const std::string j = tmp("motor-out.json");
+  std::string out;
+  const int st = run_shell(launcher("--speed max --script " + mission("failsafe.mission") + " --json " + j +
+                                    " -- --fault motor-out@14:1"),
+                           out);
+  const json s = json::parse(slurp(j), nullptr, false);
+  ASSERT_FALSE(s.is_discarded()) << out;
+  ASSERT_EQ(s["motor_faults"].size(), 1u);
+  EXPECT_LT(s["motor_faults"][0]["thrust_after_n"].get<double>(), 0.01);
+  EXPECT_GT(s["motor_faults"][0]["thrust_before_n"].get<double>(), 1.0) << "motor 1 was not lifting before the cut";
+  EXPECT_EQ(st, kExitMissionFailed) << out;
+  EXPECT_NE(last_line(out).find("mission failed: collision"), std::string::npos) << out;
+  EXPECT_GT(s["max_tilt_deg"].get<double>(), 90.0) << "it did not flip: the fault did not act";
+}
+
 }  // namespace
