@@ -1,4 +1,6 @@
 // Files, PPM frames and .npy arrays for the host tools.
+#include <sys/stat.h>
+
 #include <cerrno>
 #include <cstdio>
 #include <cstring>
@@ -15,14 +17,15 @@ bool read_file(const std::string& path, AlignedBytes& out, std::string& error) {
     error = "cannot open '" + path + "': " + std::strerror(errno);
     return false;
   }
-  std::fseek(f, 0, SEEK_END);
-  const long n = std::ftell(f);
-  std::fseek(f, 0, SEEK_SET);
-  if (n < 0) {
+  // fopen() succeeds on a directory, whose ftell() is meaningless (LONG_MAX on ext4): only a
+  // regular file has a size to read.
+  struct stat st{};
+  if (::fstat(::fileno(f), &st) != 0 || !S_ISREG(st.st_mode)) {
     std::fclose(f);
-    error = "cannot size '" + path + "'";
+    error = "cannot read '" + path + "': " + (S_ISDIR(st.st_mode) ? "it is a directory" : "not a regular file");
     return false;
   }
+  const off_t n = st.st_size;
   AlignedBytes buf(static_cast<std::size_t>(n));
   const std::size_t got = n > 0 ? std::fread(buf.data(), 1, static_cast<std::size_t>(n), f) : 0;
   std::fclose(f);

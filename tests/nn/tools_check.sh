@@ -37,6 +37,9 @@ expect_error "32x32, the model needs 64x64" "$tools/mtrl-infer" --model "$work/m
 expect_error "magic 'P3'" "$tools/mtrl-infer" --model "$work/m8.mtrl" --image "$work/ascii.ppm"
 expect_error "truncated PPM pixel data" "$tools/mtrl-infer" --model "$work/m8.mtrl" --image "$work/short.ppm"
 expect_error "bad magic" "$tools/mtrl-infer" --model "$work/frame.ppm" --image "$work/frame.ppm"
+# A directory opens like a file (fopen succeeds): named, not an abort on its size.
+expect_error "cannot read '$work': it is a directory" "$tools/mtrl-infer" --model "$work/m8.mtrl" --image "$work"
+expect_error "cannot read '$work': it is a directory" "$tools/mtrl-infer" --model "$work" --image "$work/frame.ppm"
 head -c 5000 "$work/m8.mtrl" > "$work/cut.mtrl"
 expect_error "truncated: header says" "$tools/mtrl-infer" --model "$work/cut.mtrl" --image "$work/frame.ppm"
 expect_error "unknown argument" "$tools/mtrl-infer" --model "$work/m8.mtrl" --bogus
