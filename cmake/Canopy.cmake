@@ -20,6 +20,14 @@ if(CANOPY_SANITIZE)
   add_link_options(-fsanitize=address,undefined)
 endif()
 
+# The fuzz preset: every translation unit gets libFuzzer's coverage instrumentation and the
+# sanitizers (UBSan with vptr: the host libraries have RTTI; firmware modules build without it,
+# where clang leaves vptr out); only fuzz/ executables link libFuzzer itself.
+if(CANOPY_FUZZ)
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
 function(canopy_add_module_dirs top)
   file(GLOB _dirs LIST_DIRECTORIES true CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/${top}/*)
   list(SORT _dirs)

@@ -11,6 +11,7 @@ CANOPY_PACKAGES=(
   python3 python3-torch python3-numpy
   valgrind tmux
   python3-matplotlib
+  clang libclang-rt-14-dev
 )
 
 canopy_install_deps() {
