@@ -128,10 +128,10 @@ struct FlyOptions {
 // empty when there is none. What the launcher quotes when canopy-fw or canopy-sim stops early.
 std::string last_error_line(const std::string& log_text);
 
-// `canopy run` exit status (docs/sitl.md): 0 every mission step completed with no collision and
-// no failsafe the faults did not ask for; 1 a run error (a child failed, died or was killed, a
-// summary could not be written); 2 bad flags or input files; 3 the mission failed (the
-// summary's mission.reason says why); 128 + N stopped by signal N (130 SIGINT, 143 SIGTERM).
+// `canopy run` exit status (docs/reliability.md): 0 every mission step completed with no
+// collision and no failsafe the faults did not ask for; 1 a run error (a child failed, died or
+// was killed, a summary could not be written); 2 bad flags or input files; 3 the mission failed
+// (the summary's mission.reason says why); 128 + N stopped by signal N (130 SIGINT, 143 SIGTERM).
 inline constexpr int kExitRunError = 1;
 inline constexpr int kExitBadInput = 2;
 inline constexpr int kExitMissionFailed = 3;
