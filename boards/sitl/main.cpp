@@ -388,6 +388,9 @@ int main(int argc, char** argv) {
       std::fprintf(stderr, "canopy-fw: camera slot %s opened\n", opt.camera_name.c_str());
     }
     if (const uint8_t dup = bus->duplicate_node(); dup != 0) {
+      // Said on the bus too, so the other firmware sees node 1 again and stops as well.
+      node.set_health(dronecan::NodeStatus::kHealthCritical, dronecan::NodeStatus::kModeOperational);
+      node.publish_node_status();
       std::fprintf(stderr,
                    "canopy-fw: error: node ID %u is already on the bus %s: a frame from it came "
                    "from another process (two firmwares on one bus?); refusing to fly\n",

@@ -428,6 +428,12 @@ bool Sim::drain(uint64_t t) {
     }
   }
   if (const uint8_t dup = bus_->duplicate_node(); dup != 0 && error_.empty()) {
+    // Said on the bus too (NodeStatus CRITICAL from that node), so the other process sees a
+    // frame from its own node ID even if it has sent nothing since we read its frame.
+    dc::NodeStatus ns;
+    ns.uptime_sec = static_cast<uint32_t>(t / 1'000'000);
+    ns.health = dc::NodeStatus::kHealthCritical;
+    publish(ns, dup, dc::kPriorityLow, t, false);
     char b[240];
     std::snprintf(b, sizeof b, "node ID %u is already on the bus %s: a frame from it came from another process (two "
                   "simulators on one bus?); refusing to fly", static_cast<unsigned>(dup), o_.bus.c_str());

@@ -27,6 +27,9 @@ target_compile_definitions(sitl_reliability_test PRIVATE
   CANOPY_SIM_PATH="$<TARGET_FILE:canopy-sim>"
   CANOPY_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 add_dependencies(sitl_reliability_test canopy canopy-sim canopy-fw)
+if(CANOPY_SANITIZE)
+  target_compile_definitions(sitl_reliability_test PRIVATE CANOPY_SANITIZED=1)
+endif()
 
 # Autonomous flights (forest, camera, int8 model) + the SITL deadline clock and heading-frame
 # guidance (fwauto).

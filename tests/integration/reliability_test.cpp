@@ -12,6 +12,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -30,6 +31,11 @@ using nlohmann::json;
 constexpr int kExitRunError = 1;
 constexpr int kExitBadInput = 2;
 constexpr int kExitMissionFailed = 3;
+#ifdef CANOPY_SANITIZED
+constexpr double kStartSlackS = 3.0;   // sanitized processes start (exec, init) several times slower
+#else
+constexpr double kStartSlackS = 0.0;
+#endif
 
 std::string slurp(const std::string& path) {
   std::ifstream f(path);
@@ -360,15 +366,15 @@ TEST(Reliability, TwoVehiclesOnOneBusAreRefusedByNodeIdWithinASecond) {
   EXPECT_NE(out_b.find("is already on the bus local:" + name), std::string::npos) << out_b;
   EXPECT_NE(out_a.find("is already on the bus local:" + name), std::string::npos) << out_a;
   // Start-up of the second run (fork, exec, first frames) included.
-  EXPECT_LT(took_b, 1.5) << out_b;
-  EXPECT_LT(took_a, 1.5) << out_a;
+  EXPECT_LT(took_b, 1.5 + kStartSlackS) << out_b;
+  EXPECT_LT(took_a, 1.5 + kStartSlackS) << out_a;
   EXPECT_TRUE(shm_with(name).empty()) << "left in /dev/shm: " << joined(shm_with(name));
 }
 
 // A firmware started by hand on the bus of a running flight: whichever of the two sees the
-// other's node-1 frame first says so and stops (the flight cannot go on with two answers to
-// each step); the other then stops too (the flight's launcher ends the run, or the hand-started
-// one finds its simulator silent). Both exit 1; the run's last line names node ID 1.
+// other's node-1 frame first says so on the bus (NodeStatus CRITICAL from node 1) and stops;
+// the other then sees node 1 too and stops as well (the flight cannot go on with two answers to
+// each step). Both exit 1 and both name node ID 1.
 TEST(Reliability, ASecondFirmwareOnTheBusIsRefusedByNodeId) {
   const std::string name = unique_name("dupfw");
   Background a = start("dupfw-a", {"--speed", "realtime", "--bus", "local:" + name, "--script", mission("hover.mission")});
@@ -383,7 +389,8 @@ TEST(Reliability, ASecondFirmwareOnTheBusIsRefusedByNodeId) {
   EXPECT_EQ(st_fw, 1) << hand;
   EXPECT_EQ(st_a, kExitRunError) << run;
   const std::string said = "node ID 1 is already on the bus local:" + name;
-  EXPECT_TRUE(hand.find(said) != std::string::npos || last_line(run).find(said) != std::string::npos) << hand << "\n" << run;
+  EXPECT_NE(hand.find(said), std::string::npos) << hand;
+  EXPECT_NE(last_line(run).find(said), std::string::npos) << run;
   ::unlink(("/dev/shm/canopy-bus-" + name).c_str());
 }
 
@@ -392,10 +399,17 @@ TEST(Reliability, AnOrphanedFirmwareExitsWhenItsSimulatorFallsSilent) {
   const std::string name = unique_name("orphan");
   const std::string fw_log = tmp("orphan-fw.log"), sim_log = tmp("orphan-sim.log");
   const pid_t fw = spawn_logged({CANOPY_FW_PATH, "--bus", "local:" + name, "--console", "none"}, fw_log);
+  const std::string csv = tmp("orphan.csv");
   const pid_t sim = spawn_logged({CANOPY_SIM_PATH, "--bus", "local:" + name, "--speed", "realtime", "--mission",
-                                  mission("hover.mission")},
+                                  mission("hover.mission"), "--csv", csv},
                                  sim_log);
-  std::this_thread::sleep_for(std::chrono::milliseconds(800));
+  // Until the simulator has stepped the firmware for a while (its CSV has rows).
+  auto rows = [&] {
+    const std::string text = slurp(csv);
+    return std::count(text.begin(), text.end(), '\n');
+  };
+  for (int i = 0; i < 500 && rows() < 20; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  ASSERT_GE(rows(), 20) << "canopy-sim did not step: " << slurp(sim_log);
   ASSERT_EQ(wait_pid_for(fw, 0.0), -1) << "canopy-fw stopped early: " << slurp(fw_log);
   ::kill(sim, SIGKILL);
   wait_pid_for(sim, 2.0);
