@@ -302,7 +302,8 @@ void Sim::publish_step(uint64_t t, bool& imu_sent, bool& range_sent) {
   RigidState shifted;
   const RigidState& down = sim_world_.environment ? (shifted = sim_world_.sensor_state(s), shifted) : s;
   imu_sent = range_sent = false;
-  if (t % kRcPeriodUs == 0) {
+  const bool rc_stopped = o_.faults.rc_stop_s >= 0.0 && static_cast<double>(t) * 1e-6 >= o_.faults.rc_stop_s;
+  if (t % kRcPeriodUs == 0 && !rc_stopped) {
     dc::RcInput rc;
     const auto ch = rc_channels(sticks_);
     rc.count = static_cast<uint8_t>(ch.size());
@@ -850,8 +851,10 @@ json Sim::summary() const {
     }
     j["motor_faults"] = mf;
   }
-  if (o_.faults.imu_stop_s >= 0.0 || o_.faults.drop_probability > 0.0 || o_.faults.malformed_per_s > 0.0) {
-    j["faults"] = {{"imu_stop_s", o_.faults.imu_stop_s}, {"drop_probability", o_.faults.drop_probability},
+  if (o_.faults.imu_stop_s >= 0.0 || o_.faults.drop_probability > 0.0 || o_.faults.malformed_per_s > 0.0 ||
+      o_.faults.rc_stop_s >= 0.0) {
+    j["faults"] = {{"imu_stop_s", o_.faults.imu_stop_s}, {"rc_stop_s", o_.faults.rc_stop_s},
+                   {"drop_probability", o_.faults.drop_probability},
                    {"malformed_per_s", o_.faults.malformed_per_s},
                    {"failsafe_response_ms", failsafe_response_ms_},
                    {"max_tilt_after_imu_stop_deg", max_tilt_after_fault_deg_}};
@@ -895,6 +898,7 @@ std::string Sim::mission_failure() const {
     // --fault imu-stop@T asks for the sensor-timeout failsafe from T on, a motor fault for
     // whatever failsafe the firmware enters once it has happened.
     if (o_.faults.imu_stop_s >= 0.0 && t_s >= o_.faults.imu_stop_s) continue;
+    if (o_.faults.rc_stop_s >= 0.0 && t_s >= o_.faults.rc_stop_s) continue;   // pilot-link-loss failsafe
     if (std::any_of(o_.faults.motors.begin(), o_.faults.motors.end(), [&](const MotorFault& f) { return t_s >= f.time_s; }))
       continue;
     std::snprintf(b, sizeof b, "the firmware reported a failsafe (node health %d) at t=%.3f s that no fault asked for", h, t_s);

@@ -41,6 +41,7 @@ struct FaultPlan {
   double imu_stop_s = -1.0;        // --fault imu-stop@T: RawIMU stops at T (s)
   double drop_probability = 0.0;   // --fault drop@P: every sensor frame dropped with P
   double malformed_per_s = 0.0;    // --fault malformed@R: R malformed frames per second
+  double rc_stop_s = -1.0;         // --fault rc-stop@T: RCInput stops at T (s): pilot link lost
   std::vector<MotorFault> motors;  // --fault motor-out@T:N, motor-stuck@T:N:LEVEL (at most 8)
 };
 

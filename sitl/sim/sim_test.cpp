@@ -231,9 +231,11 @@ TEST(SimMotorFault, TheRotorThrustChangesAsInjected) {
 }
 
 TEST(SimOptions, MotorFaultsParseAndBadOnesAreNamed) {
-  const char* good[] = {"x", "--bus", "local:a", "--fault", "motor-out@5:1", "--fault", "motor-stuck@7.5:4:0.5"};
-  const SimParse p = parse_sim_options(7, good);
+  const char* good[] = {"x", "--bus", "local:a", "--fault", "motor-out@5:1", "--fault", "motor-stuck@7.5:4:0.5",
+                        "--fault", "rc-stop@3"};
+  const SimParse p = parse_sim_options(9, good);
   ASSERT_TRUE(p.ok) << p.error;
+  EXPECT_DOUBLE_EQ(p.options.faults.rc_stop_s, 3.0);
   ASSERT_EQ(p.options.faults.motors.size(), 2u);
   EXPECT_DOUBLE_EQ(p.options.faults.motors[0].time_s, 5.0);
   EXPECT_EQ(p.options.faults.motors[0].motor, 1);

@@ -444,4 +444,26 @@ TEST(Reliability, AMotorCutInHoverEndsInAnImpactThatTheRunReports) {
   EXPECT_GT(s["max_tilt_deg"].get<double>(), 90.0) << "it did not flip: the fault did not act";
 }
 
+// RC (pilot link) lost in a 2 m hold: the firmware's pilot-link-loss failsafe (500 ms) lands and
+// disarms; the failsafe was asked for by the fault, so the mission is flown.
+TEST(Reliability, RcLossInHoverLandsAndDisarmsAndTheRunIsFlown) {
+  const std::string j = tmp("rc-stop.json");
+  std::string out;
+  const int st = run_shell(launcher("--speed max --script " + mission("failsafe.mission") + " --json " + j +
+                                    " -- --fault rc-stop@14"),
+                           out);
+  const json s = json::parse(slurp(j), nullptr, false);
+  ASSERT_FALSE(s.is_discarded()) << out;
+  EXPECT_EQ(st, 0) << out;
+  EXPECT_TRUE(s["mission"]["ok"].get<bool>()) << s["mission"].dump();
+  double failsafe_s = -1;
+  for (const json& h : s["fc"]["health_changes"])
+    if (h["health"].get<int>() != 0 && failsafe_s < 0) failsafe_s = h["time_s"].get<double>();
+  EXPECT_GE(failsafe_s, 14.5) << "failsafe before the 500 ms pilot-link timeout";
+  EXPECT_LT(failsafe_s, 14.6) << "no pilot-link-loss failsafe within 600 ms of the last RC frame";
+  EXPECT_TRUE(s["final_on_ground"].get<bool>()) << "it did not land";
+  EXPECT_FALSE(s["motors_running_at_end"].get<bool>()) << "it did not disarm";
+  EXPECT_TRUE(s["collisions"].empty()) << s["collisions"].dump();
+}
+
 }  // namespace
