@@ -25,6 +25,8 @@ constexpr double kMoveGainStickPerM = 0.35;
 constexpr double kMoveMaxStick = 0.6;
 constexpr double kLandStickAlt = 0.2;
 constexpr double kLandTimeoutS = 30.0;
+constexpr double kTakeoffBaseTimeoutS = 10.0;     // takeoff gives up after this plus
+constexpr double kTakeoffMinClimbMS = 0.25;       // the climb at this rate (at most kStepTimeoutS)
 constexpr double kDisarmTimeoutS = 10.0;
 constexpr double kLevelSettleS = 1.0;
 constexpr double kArmRetryPeriodS = 1.5;
@@ -255,7 +257,9 @@ bool MissionRunner::run_step(const RigidState& s, bool motors) {
       sticks_.throttle = alt_hold_stick(target_alt);
       const bool there = std::abs(target_alt - alt) < 2 * kAltToleranceM && std::abs(vz) < 0.15;
       if (there && alt_mode()) sticks_.throttle = kCentre;
-      return done_if(there, kStepTimeoutS);
+      // A vehicle that cannot climb (a brick) is given up on in proportion to the climb.
+      const double timeout = std::min(kStepTimeoutS, kTakeoffBaseTimeoutS + std::abs(target_alt + start_pos_.z()) / kTakeoffMinClimbMS);
+      return done_if(there, timeout);
     }
     case Op::kHold: {
       centre_attitude();

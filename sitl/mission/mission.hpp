@@ -9,7 +9,8 @@
 //   throttle T                   throttle stick 0..1 (kept until changed)
 //   sticks R P Y T               raw sticks: roll, pitch, yaw -1..1, throttle 0..1
 //   takeoff H                    climb to H m above ground (alt modes: throttle above centre;
-//                                manual modes: the script closes the loop on throttle)
+//                                manual modes: the script closes the loop on throttle); not
+//                                completed after 10 s + 4 s per metre of climb (at most 60 s)
 //   hold S                       centre roll/pitch/yaw (alt modes: throttle centre) for S s
 //   wait S                       keep the sticks as they are for S s
 //   roll DEG | pitch DEG         attitude step: stick = DEG / angle_max (30 deg), held 2 s,

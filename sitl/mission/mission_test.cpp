@@ -1,5 +1,8 @@
 #include <gtest/gtest.h>
 
+#include <string>
+#include <utility>
+
 #include "sitl/mission/mission.hpp"
 
 namespace canopy::sitl {
@@ -76,6 +79,24 @@ TEST(Mission, ArmWaitsForMotorsThenTakeoffRaisesThrottleInAltHold) {
   r.update(s, true);
   EXPECT_TRUE(r.done());
   EXPECT_DOUBLE_EQ(r.sticks().throttle, 0.5);
+}
+
+// A vehicle that never leaves the ground: takeoff H gives up after 10 s + 4 s per metre.
+TEST(Mission, TakeoffThatNeverClimbsGivesUpInProportionToTheClimb) {
+  for (const auto& [height, limit_s] : {std::pair{1.0, 14.0}, std::pair{3.0, 22.0}, std::pair{20.0, 60.0}}) {
+    auto p = parse_mission("mode althold\ntakeoff " + std::to_string(height) + "\n");
+    ASSERT_TRUE(p.ok());
+    MissionRunner r(p.steps);
+    RigidState s;
+    for (int i = 0; i < 70'000 && !r.done(); ++i) {
+      s.time_us += 1000;
+      r.update(s, true);
+    }
+    ASSERT_TRUE(r.done()) << height;
+    const StepReport& t = r.reports().back();
+    EXPECT_FALSE(t.completed);
+    EXPECT_NEAR(static_cast<double>(t.end_us - t.start_us) * 1e-6, limit_s, 0.01) << "takeoff " << height;
+  }
 }
 
 TEST(Mission, RollStepReportsRiseTimeAndOvershoot) {

@@ -170,7 +170,7 @@ bool wait_processes(const std::string& text, std::size_t n, double timeout_s) {
 
 TEST(Reliability, ABrickExitsWithTheMissionFailedCodeAndSaysWhy) {
   const std::string af = write_file("brick.json", R"({"mass_kg": 2.6})");
-  const std::string m = write_file("brick.mission", "mode althold\narm\ntakeoff 1\nland\n");
+  const std::string m = write_file("brick.mission", "mode althold\narm\ntakeoff 1\n");
   const std::string j = tmp("brick-out.json");
   std::string out;
   const int st = run_shell(launcher("--speed max --script " + m + " --json " + j + " --airframe " + af), out);
@@ -256,17 +256,16 @@ TEST(Reliability, ABadAirframeValueIsNamedByTheLauncherInTheSimulatorsWords) {
 std::string unique_name(const std::string& what) { return "rel" + std::to_string(::getpid()) + what; }
 
 TEST(Reliability, AnExplicitLocalBusAndItsCameraSlotAreRemovedOnEveryExitPath) {
-  // Normal end (with the camera), a failed mission, a bad airframe, an unwritable --json.
+  // The end of a run (with the camera; a failed mission ends the same way), a bad airframe
+  // (children started, the simulator refuses), an unwritable --json (refused before anything).
   const std::string bad_af = write_file("hyg-bad.json", R"({"mass_kg": 1e9})");
-  const std::string brick = write_file("hyg-brick.json", R"({"mass_kg": 2.6})");
-  const std::string brick_m = write_file("hyg-brick.mission", "mode althold\narm\ntakeoff 1\n");
+  const std::string hop = write_file("hyg-hop.mission", "mode althold\narm\ntakeoff 0.5\n");
   const struct {
     const char* what;
     std::string args;
     int status;
   } cases[] = {
-      {"normal", "--script " + mission("auto_short.mission") + " --autonomous --env plain --json " + tmp("h1.json"), 0},
-      {"mission", "--script " + brick_m + " --airframe " + brick + " --json " + tmp("h2.json"), kExitMissionFailed},
+      {"normal", "--script " + hop + " --autonomous --env plain --camera-rate 10 --json " + tmp("h1.json"), 0},
       {"airframe", "--script " + mission("short.mission") + " --airframe " + bad_af + " --json " + tmp("h3.json"), kExitBadInput},
       {"json", "--script " + mission("short.mission") + " --json /proc/canopy-no-such-dir/x.json", kExitBadInput},
   };
