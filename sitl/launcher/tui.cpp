@@ -433,11 +433,11 @@ int tui_main(const std::string& pilot_socket, const std::string& console_socket,
     net.poll();
     int st = 0;
     if (group.poll(sim, st)) {
-      exit_reason = "canopy-sim exited (status " + std::to_string(st) + "); see its log";
+      exit_reason = "canopy-sim " + describe_exit(st) + "; see its log";
       break;
     }
     if (group.poll(fw, st)) {
-      exit_reason = "canopy-fw exited (status " + std::to_string(st) + "); see its log";
+      exit_reason = "canopy-fw " + describe_exit(st) + "; see its log";
       break;
     }
     draw_hud(hud, tel, sticks, cli_focus, bus, net);
