@@ -878,6 +878,31 @@ json Sim::summary() const {
 std::string Sim::mission_failure() const {
   char b[320];
   if (!error_.empty()) return error_;
+  // Causes before symptoms: the earlier of the first collision and the first failsafe no fault
+  // asked for (a step that then timed out is their consequence), then a step that did not
+  // complete, then steps not run.
+  std::string cause;
+  uint64_t cause_us = UINT64_MAX;
+  if (!interventions_ && !world_.events().empty()) {
+    cause = "collision " + world_.events().front().describe();
+    cause_us = world_.events().front().time_us;
+  }
+  for (const auto& [t, h] : fc_health_changes_) {
+    if (h == dc::NodeStatus::kHealthOk) continue;
+    const double t_s = static_cast<double>(t) * 1e-6;
+    // --fault imu-stop@T and rc-stop@T ask for their failsafe from T on, a motor fault for
+    // whatever failsafe the firmware enters once it has happened.
+    if (o_.faults.imu_stop_s >= 0.0 && t_s >= o_.faults.imu_stop_s) continue;
+    if (o_.faults.rc_stop_s >= 0.0 && t_s >= o_.faults.rc_stop_s) continue;
+    if (std::any_of(o_.faults.motors.begin(), o_.faults.motors.end(), [&](const MotorFault& f) { return t_s >= f.time_s; }))
+      continue;
+    if (t < cause_us) {
+      std::snprintf(b, sizeof b, "the firmware reported a failsafe (node health %d) at t=%.3f s that no fault asked for", h, t_s);
+      cause = b;
+    }
+    break;
+  }
+  if (!cause.empty()) return cause;
   for (const StepReport& r : mission_->reports()) {
     if (r.completed) continue;
     std::snprintf(b, sizeof b, "step '%s' (line %d) did not complete: gave up after %.1f s", r.step.text.c_str(),
@@ -889,19 +914,6 @@ std::string Sim::mission_failure() const {
     std::snprintf(b, sizeof b, "%s after %zu of %zu steps (%.3f s simulated)",
                   g_stop ? "interrupted" : quit_requested_ ? "the pilot quit" : "--duration reached", n,
                   mission_->step_count(), static_cast<double>(step_) * 1e-3);
-    return b;
-  }
-  if (!interventions_ && !world_.events().empty()) return "collision " + world_.events().front().describe();
-  for (const auto& [t, h] : fc_health_changes_) {
-    if (h == dc::NodeStatus::kHealthOk) continue;
-    const double t_s = static_cast<double>(t) * 1e-6;
-    // --fault imu-stop@T asks for the sensor-timeout failsafe from T on, a motor fault for
-    // whatever failsafe the firmware enters once it has happened.
-    if (o_.faults.imu_stop_s >= 0.0 && t_s >= o_.faults.imu_stop_s) continue;
-    if (o_.faults.rc_stop_s >= 0.0 && t_s >= o_.faults.rc_stop_s) continue;   // pilot-link-loss failsafe
-    if (std::any_of(o_.faults.motors.begin(), o_.faults.motors.end(), [&](const MotorFault& f) { return t_s >= f.time_s; }))
-      continue;
-    std::snprintf(b, sizeof b, "the firmware reported a failsafe (node health %d) at t=%.3f s that no fault asked for", h, t_s);
     return b;
   }
   return {};

@@ -425,19 +425,29 @@ TEST(Reliability, AnOrphanedFirmwareExitsWhenItsSimulatorFallsSilent) {
 
 // ---- 4. motor faults -------------------------------------------------------------------------
 
-// One motor cut in a 2 m hover: with no crash detection in the firmware yet (issue 25 item 4,
+// A 2 m position hold from about 7.6 s (arming waits for the gyro calibration) to 17.6 s;
+// faults are injected at 10 s.
+std::string hover_then_fault() {
+  return write_file("hover-fault.mission", "mode althold\narm\ntakeoff 2\nmode poshold\nhold 10\n");
+}
+
+// One motor cut in a 2 m hold: with no crash detection in the firmware yet (issue 25 item 4,
 // firmware work), the quad flips and hits the ground; `canopy run` says so instead of "flown".
 TEST(Reliability, AMotorCutInHoverEndsInAnImpactThatTheRunReports) {
   const std::string j = tmp("motor-out.json");
   std::string out;
-  const int st = run_shell(launcher("--speed max --script " + mission("failsafe.mission") + " --json " + j +
-                                    " -- --fault motor-out@14:1"),
+  const int st = run_shell(launcher("--speed max --script " + hover_then_fault() + " --json " + j +
+                                    " -- --fault motor-out@10:1"),
                            out);
   const json s = json::parse(slurp(j), nullptr, false);
   ASSERT_FALSE(s.is_discarded()) << out;
   ASSERT_EQ(s["motor_faults"].size(), 1u);
   EXPECT_LT(s["motor_faults"][0]["thrust_after_n"].get<double>(), 0.01);
   EXPECT_GT(s["motor_faults"][0]["thrust_before_n"].get<double>(), 1.0) << "motor 1 was not lifting before the cut";
+  for (const json& step : s["mission"]["steps"]) {
+    if (step["op"] != "takeoff") continue;
+    EXPECT_TRUE(step["completed"].get<bool>()) << "the cut came before the hold";
+  }
   EXPECT_EQ(st, kExitMissionFailed) << out;
   EXPECT_NE(last_line(out).find("mission failed: collision"), std::string::npos) << out;
   EXPECT_GT(s["max_tilt_deg"].get<double>(), 90.0) << "it did not flip: the fault did not act";
@@ -448,8 +458,8 @@ TEST(Reliability, AMotorCutInHoverEndsInAnImpactThatTheRunReports) {
 TEST(Reliability, RcLossInHoverLandsAndDisarmsAndTheRunIsFlown) {
   const std::string j = tmp("rc-stop.json");
   std::string out;
-  const int st = run_shell(launcher("--speed max --script " + mission("failsafe.mission") + " --json " + j +
-                                    " -- --fault rc-stop@14"),
+  const int st = run_shell(launcher("--speed max --script " + hover_then_fault() + " --json " + j +
+                                    " -- --fault rc-stop@10"),
                            out);
   const json s = json::parse(slurp(j), nullptr, false);
   ASSERT_FALSE(s.is_discarded()) << out;
@@ -458,8 +468,8 @@ TEST(Reliability, RcLossInHoverLandsAndDisarmsAndTheRunIsFlown) {
   double failsafe_s = -1;
   for (const json& h : s["fc"]["health_changes"])
     if (h["health"].get<int>() != 0 && failsafe_s < 0) failsafe_s = h["time_s"].get<double>();
-  EXPECT_GE(failsafe_s, 14.5) << "failsafe before the 500 ms pilot-link timeout";
-  EXPECT_LT(failsafe_s, 14.6) << "no pilot-link-loss failsafe within 600 ms of the last RC frame";
+  EXPECT_GE(failsafe_s, 10.5) << "failsafe before the 500 ms pilot-link timeout";
+  EXPECT_LT(failsafe_s, 10.6) << "no pilot-link-loss failsafe within 600 ms of the last RC frame";
   EXPECT_TRUE(s["final_on_ground"].get<bool>()) << "it did not land";
   EXPECT_FALSE(s["motors_running_at_end"].get<bool>()) << "it did not disarm";
   EXPECT_TRUE(s["collisions"].empty()) << s["collisions"].dump();
