@@ -388,7 +388,8 @@ int main(int argc, char** argv) {
       std::fprintf(stderr, "canopy-fw: camera slot %s opened\n", opt.camera_name.c_str());
     }
     if (const uint8_t dup = bus->duplicate_node(); dup != 0) {
-      // Said on the bus too, so the other firmware sees node 1 again and stops as well.
+      // Said on the bus too: on a kernel bus, where both sides refuse, the other firmware then
+      // sees node 1 again and stops as well (on the local bus only the newcomer refuses).
       node.set_health(dronecan::NodeStatus::kHealthCritical, dronecan::NodeStatus::kModeOperational);
       node.publish_node_status();
       std::fprintf(stderr,

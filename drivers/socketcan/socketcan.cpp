@@ -388,7 +388,7 @@ class LocalBus final : public Bus {
       if (sender == client_) continue;                   // our own frame: not echoed back
       out = copy;
       out.timestamp_us = monotonic_us();
-      note_received(out);
+      note_received(out, sender < client_);   // clients are numbered in the order they joined
       return hal::CanStatus::kOk;
     }
     return hal::CanStatus::kNoData;

@@ -133,9 +133,11 @@ class Bus : public hal::CanBus {
   const BusLoad& load() const { return load_; }
   // Duplicate node IDs: a frame received from another sender with a DroneCAN source node ID
   // (ID bits 6..0, not 0 = anonymous) that this handle has sent from means a second process
-  // claims that node (two simulators, two firmwares on one bus). The first such node ID, 0
-  // while none was seen; frames_from_own_nodes counts them all. Neither bus echoes a handle's
-  // own frames, so a handle never trips it by itself.
+  // claims that node (two simulators, two firmwares on one bus); frames_from_own_nodes counts
+  // them. duplicate_node() is the first such node ID (0 while none) that this handle must give
+  // up: on the local bus only when the other sender joined the bus before this handle (the
+  // newcomer is refused, the first user flies on); on a kernel bus, where join order is unknown,
+  // always. Neither bus echoes a handle's own frames, so a handle never trips it by itself.
   uint8_t duplicate_node() const { return duplicate_node_; }
   uint64_t frames_from_own_nodes() const { return frames_from_own_nodes_; }
 
@@ -145,12 +147,13 @@ class Bus : public hal::CanBus {
     const uint32_t node = f.id & kNodeIdMask;
     own_nodes_[node / 64] |= uint64_t{1} << (node % 64);
   }
-  void note_received(const hal::CanFrame& f) {
+  // from_earlier_peer: the sender was on the bus before this handle (unknown: true).
+  void note_received(const hal::CanFrame& f, bool from_earlier_peer = true) {
     load_.record(f);
     const uint32_t node = f.id & kNodeIdMask;
     if (node == 0 || (own_nodes_[node / 64] & (uint64_t{1} << (node % 64))) == 0) return;
     ++frames_from_own_nodes_;
-    if (duplicate_node_ == 0) duplicate_node_ = static_cast<uint8_t>(node);
+    if (from_earlier_peer && duplicate_node_ == 0) duplicate_node_ = static_cast<uint8_t>(node);
   }
   BusLoad load_;
 

@@ -429,8 +429,8 @@ bool Sim::drain(uint64_t t) {
     }
   }
   if (const uint8_t dup = bus_->duplicate_node(); dup != 0 && error_.empty()) {
-    // Said on the bus too (NodeStatus CRITICAL from that node), so the other process sees a
-    // frame from its own node ID even if it has sent nothing since we read its frame.
+    // Said on the bus too (NodeStatus CRITICAL from that node): on a kernel bus, where both
+    // sides refuse, the other one then sees its node ID even if it has sent nothing since.
     dc::NodeStatus ns;
     ns.uptime_sec = static_cast<uint32_t>(t / 1'000'000);
     ns.health = dc::NodeStatus::kHealthCritical;

@@ -346,34 +346,31 @@ double since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
-// Two `canopy run` on one --bus local:X: each simulator sees frames from its own node IDs
-// that it did not send, each firmware frames from node 1: both runs stop within 1 s and say so.
-TEST(Reliability, TwoVehiclesOnOneBusAreRefusedByNodeIdWithinASecond) {
+// Two `canopy run` on one --bus local:X: the second run's simulator sees frames from its own
+// node IDs sent by a process that was on the bus first (its firmware too, from node 1): it is
+// refused by name within 1 s of starting, and the first run flies on.
+TEST(Reliability, ASecondVehicleOnTheBusIsRefusedByNodeIdAndTheFirstFliesOn) {
   const std::string name = unique_name("dup");
   Background a = start("dup-a", {"--speed", "realtime", "--bus", "local:" + name, "--script", mission("hover.mission")});
-  ASSERT_TRUE(wait_processes(a.json, 2, 5.0)) << "the first run did not start";
+  ASSERT_TRUE(wait_processes("local:" + name, 3, 5.0)) << "the first run did not start";
   std::this_thread::sleep_for(std::chrono::milliseconds(300));
   const auto t0 = std::chrono::steady_clock::now();
   Background b = start("dup-b", {"--speed", "realtime", "--bus", "local:" + name, "--script", mission("hover.mission")});
   const int sb = b.wait_for(5.0);
   const double took_b = since(t0);
-  const int sa = a.wait_for(5.0);
-  const double took_a = since(t0);
-  const std::string out_a = slurp(a.out), out_b = slurp(b.out);
+  const std::string out_b = slurp(b.out);
   EXPECT_EQ(sb, kExitRunError) << out_b;
-  EXPECT_EQ(sa, kExitRunError) << out_a;
-  EXPECT_NE(out_b.find("is already on the bus local:" + name), std::string::npos) << out_b;
-  EXPECT_NE(out_a.find("is already on the bus local:" + name), std::string::npos) << out_a;
-  // Start-up of the second run (fork, exec, first frames) included.
-  EXPECT_LT(took_b, 1.5 + kStartSlackS) << out_b;
-  EXPECT_LT(took_a, 1.5 + kStartSlackS) << out_a;
+  EXPECT_NE(last_line(out_b).find("is already on the bus local:" + name), std::string::npos) << out_b;
+  EXPECT_LT(took_b, 1.5 + kStartSlackS) << "start-up of the second run (fork, exec, first frames) included\n" << out_b;
+  std::this_thread::sleep_for(std::chrono::milliseconds(1000));
+  EXPECT_EQ(a.wait_for(0.0), -1) << "the first run stopped: " << slurp(a.out);
+  ::kill(a.pid, SIGTERM);
+  EXPECT_EQ(a.wait_for(5.0), 128 + SIGTERM) << slurp(a.out);
   EXPECT_TRUE(shm_with(name).empty()) << "left in /dev/shm: " << joined(shm_with(name));
 }
 
-// A firmware started by hand on the bus of a running flight: whichever of the two sees the
-// other's node-1 frame first says so on the bus (NodeStatus CRITICAL from node 1) and stops;
-// the other then sees node 1 too and stops as well (the flight cannot go on with two answers to
-// each step). Both exit 1 and both name node ID 1.
+// A firmware started by hand on the bus of a running flight is refused (node 1 is taken); the
+// flight goes on.
 TEST(Reliability, ASecondFirmwareOnTheBusIsRefusedByNodeId) {
   const std::string name = unique_name("dupfw");
   Background a = start("dupfw-a", {"--speed", "realtime", "--bus", "local:" + name, "--script", mission("hover.mission")});
@@ -381,16 +378,13 @@ TEST(Reliability, ASecondFirmwareOnTheBusIsRefusedByNodeId) {
   std::this_thread::sleep_for(std::chrono::milliseconds(300));
   const std::string log = tmp("dupfw.log");
   const pid_t fw = spawn_logged({CANOPY_FW_PATH, "--bus", "local:" + name, "--console", "none"}, log);
-  const int st_fw = wait_pid_for(fw, 2.5);
+  const int st_fw = wait_pid_for(fw, 1.0 + kStartSlackS);
   if (st_fw < 0) ::kill(fw, SIGKILL);
-  const int st_a = a.wait_for(2.0);
-  const std::string hand = slurp(log), run = slurp(a.out);
-  EXPECT_EQ(st_fw, 1) << hand;
-  EXPECT_EQ(st_a, kExitRunError) << run;
-  const std::string said = "node ID 1 is already on the bus local:" + name;
-  EXPECT_NE(hand.find(said), std::string::npos) << hand;
-  EXPECT_NE(last_line(run).find(said), std::string::npos) << run;
-  ::unlink(("/dev/shm/canopy-bus-" + name).c_str());
+  EXPECT_EQ(st_fw, 1) << slurp(log);
+  EXPECT_NE(slurp(log).find("node ID 1 is already on the bus local:" + name), std::string::npos) << slurp(log);
+  EXPECT_EQ(a.wait_for(0.5), -1) << "the flight stopped: " << slurp(a.out);
+  ::kill(a.pid, SIGTERM);
+  EXPECT_EQ(a.wait_for(5.0), 128 + SIGTERM) << slurp(a.out);
 }
 
 // A canopy-fw started by hand whose simulator is killed exits within 1 s of the silence.

@@ -115,28 +115,29 @@ TEST(SocketcanLocal, DeliversToOtherHandlesButNotBackToSender) {
   EXPECT_EQ(a->receive(got), CanStatus::kNoData);  // no echo of own frames
 }
 
-// Two processes claiming one DroneCAN node ID: a handle that has sent from node 10 and then
-// receives a frame from node 10 names it; frames from other nodes and its own never do.
-TEST(SocketcanLocal, AFrameFromANodeIdThisHandleSendsFromIsADuplicate) {
+// Two processes claiming one DroneCAN node ID: the handle that joined later and has sent from
+// node 10 names it when a frame from node 10 arrives; the earlier one only counts the
+// newcomer's frames (it is not the one to give up). Other nodes and anonymous frames never count.
+TEST(SocketcanLocal, ANewcomerSendingFromAnOwnedNodeIdIsTheDuplicate) {
   LocalName n("dup");
-  auto a = open_or_die(n.spec());
-  auto b = open_or_die(n.spec());
+  auto first = open_or_die(n.spec());
+  auto later = open_or_die(n.spec());
   namespace dc = canopy::dronecan;
-  ASSERT_EQ(a->send(make_frame(dc::make_message_id(8, 341, 10), 8, false, 0)), CanStatus::kOk);
-  ASSERT_EQ(b->send(make_frame(dc::make_message_id(8, 341, 11), 8, false, 0)), CanStatus::kOk);
-  ASSERT_EQ(b->send(make_frame(dc::make_message_id(8, 341, 0), 8, false, 0)), CanStatus::kOk);
+  ASSERT_EQ(first->send(make_frame(dc::make_message_id(8, 341, 10), 8, false, 0)), CanStatus::kOk);
+  ASSERT_EQ(later->send(make_frame(dc::make_message_id(8, 341, 11), 8, false, 0)), CanStatus::kOk);
+  ASSERT_EQ(later->send(make_frame(dc::make_message_id(8, 341, 0), 8, false, 0)), CanStatus::kOk);
   CanFrame f;
-  while (a->receive(f) == CanStatus::kOk) {
+  while (first->receive(f) == CanStatus::kOk) {
   }
-  EXPECT_EQ(a->duplicate_node(), 0) << "node 11 and an anonymous frame are not ours";
-  ASSERT_EQ(b->send(make_frame(dc::make_message_id(8, 1030, 10), 8, false, 0)), CanStatus::kOk);
-  while (b->receive(f) == CanStatus::kOk) {
+  EXPECT_EQ(first->frames_from_own_nodes(), 0u) << "node 11 and an anonymous frame are not ours";
+  ASSERT_EQ(later->send(make_frame(dc::make_message_id(8, 1030, 10), 8, false, 0)), CanStatus::kOk);
+  while (first->receive(f) == CanStatus::kOk) {
   }
-  EXPECT_EQ(b->duplicate_node(), 10) << "both claim node 10: each side names it";
-  while (a->receive(f) == CanStatus::kOk) {
+  EXPECT_EQ(first->frames_from_own_nodes(), 1u);
+  EXPECT_EQ(first->duplicate_node(), 0) << "the first user of node 10 flies on";
+  while (later->receive(f) == CanStatus::kOk) {
   }
-  EXPECT_EQ(a->duplicate_node(), 10);
-  EXPECT_EQ(a->frames_from_own_nodes(), 1u);
+  EXPECT_EQ(later->duplicate_node(), 10) << "the newcomer gives node 10 up";
 }
 
 TEST(SocketcanLocal, EveryReaderGetsEveryFrameInOrder) {
