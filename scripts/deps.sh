@@ -12,6 +12,7 @@ CANOPY_PACKAGES=(
   valgrind tmux slurm-wlm munge
   python3-matplotlib
   nodejs dpkg-dev
+  clang libclang-rt-14-dev
 )
 
 canopy_install_deps() {

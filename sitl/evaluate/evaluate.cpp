@@ -23,8 +23,8 @@ constexpr double kFwStopGraceS = 2.0;
 constexpr double kMinFwFenceM = 2.0;           // smallest firmware fence radius --fw-fence may leave
 constexpr int kFirmwareBadFlagsExit = 2;       // canopy-fw: a flag it refused (--set, camera size)
 
-volatile sig_atomic_t g_stop = 0;
-void on_signal(int) { g_stop = 1; }
+volatile sig_atomic_t g_stop = 0;   // the signal that stopped the run (0: none)
+void on_signal(int sig) { g_stop = sig; }
 
 void install_signals() {
   struct sigaction sa{};
@@ -229,7 +229,8 @@ int fly(const Campaign& c, const std::vector<std::size_t>& todo, int jobs, bool 
   }
   if (g_stop || !refused.empty()) {
     if (refused.empty()) {
-      std::fprintf(stderr, "canopy-evaluate: interrupted, stopping the running flights\n");
+      std::fprintf(stderr, "canopy-evaluate: interrupted by signal %d (%s), stopping the running flights; no table written\n",
+                   static_cast<int>(g_stop), strsignal(g_stop));
     } else {
       std::fprintf(stderr, "canopy-evaluate: error: canopy-fw refused its flags in %s\n", refused.c_str());
     }
@@ -238,9 +239,21 @@ int fly(const Campaign& c, const std::vector<std::size_t>& todo, int jobs, bool 
       if (!flights[i].fw_gone) process::stop(flights[i].fw, kFwStopGraceS);
       socketcan::unlink_local_bus(flights[i].bus_name);
     }
-    return refused.empty() ? 1 : 2;
+    return refused.empty() ? launcher::kExitSignalBase + static_cast<int>(g_stop) : 2;
   }
   for (std::size_t k = 0; k < todo.size(); ++k) results[todo[k]] = flights[k].r;
+  if (rc_all != 0) {
+    // The last line says what failed: a flight that did not start or died is not in the table.
+    std::size_t failed = 0;
+    const FlightResult* first = nullptr;
+    for (const Flight& f : flights) {
+      if (f.r.ok) continue;
+      ++failed;
+      if (first == nullptr) first = &f.r;
+    }
+    std::fprintf(stderr, "canopy-evaluate: %zu of %zu flights FAILED (first %s: %s); exit %d\n", failed, flights.size(),
+                 first ? first->dir.c_str() : "?", first ? first->error.c_str() : "?", rc_all);
+  }
   return rc_all;
 }
 

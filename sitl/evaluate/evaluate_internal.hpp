@@ -63,7 +63,7 @@ int prepare_campaign(const EvalOptions& o, Campaign& c);
 json settings_json(const Campaign& c);
 // Flies plan[i] for every i in `todo`, `jobs` at a time (--reuse: finished flights are kept),
 // writing each flight's flight.json; results[i] is set for every i in todo. Returns 0 (all ok),
-// 1 (a flight failed or the run was interrupted), 2 (canopy-fw refused its flags).
+// 1 (a flight failed), 2 (canopy-fw refused its flags), 128 + N (stopped by signal N).
 int fly(const Campaign& c, const std::vector<std::size_t>& todo, int jobs, bool reuse, std::vector<FlightResult>& results);
 
 // SIGINT or SIGTERM arrived during fly() (which then stopped its flights and wrote no results).
