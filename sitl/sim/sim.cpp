@@ -497,7 +497,7 @@ void Sim::after_step() {
   // The table's distance: the network flying (the safety pilot's flights back are not its).
   if (mission_auto && !s.on_ground && !(interventions_ && interventions_->active())) autonomous_distance_m_ += step_m;
   if (interventions_) {
-    const bool autonomous = mission_auto && !interventions_->active() && !s.on_ground;
+    const bool autonomous = interventions_->answerable(mission_auto, s.on_ground, ev.has_value());
     const std::size_t before = interventions_->events().size();
     const auto place = interventions_->update(s, autonomous, ev);
     const Intervention* iv = interventions_->events().empty() ? nullptr : &interventions_->events().back();

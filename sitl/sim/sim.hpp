@@ -177,6 +177,13 @@ class InterventionPilot {
   // chosen heading) and returns true; false once it has handed back.
   bool override_sticks(const RigidState& s, Sticks& sticks);
   bool active() const { return phase_ != Phase::kIdle; }
+  // Whether this step is the network's to answer for (update()'s `autonomous`): the mission in
+  // mode auto with the motors running, no intervention in progress, and airborne -- or touching
+  // something (an obstacle, or the ground faster than World::kHardLandingMS) whatever on_ground
+  // says: a crash into the ground in mode auto is an intervention.
+  bool answerable(bool mission_auto, bool on_ground, bool collision) const {
+    return mission_auto && !active() && (!on_ground || collision);
+  }
   const std::vector<Intervention>& events() const { return events_; }
 
   // The safety checks alone (depth box, fence) for a state; nullopt when nothing trips.

@@ -658,6 +658,58 @@ TEST(SimIntervention, CollisionIsAnInterventionOnlyWhileAutonomous) {
   EXPECT_NEAR(placed->position_ned.x(), 1.0 + 6.0 - second.config().backoff_s, 0.15) << "on the track, backoff_s earlier";
 }
 
+// A vehicle in mode auto flown into the ground: the airframe climbs at full throttle, its
+// motors stop and it falls. The world reports the hard ground impact in the step on_ground
+// turns true, and that step is still the network's to answer for: one collision intervention.
+// (The depth box and fence checks are off, so the contact is what trips.) A touchdown at less
+// than the landing speed is no intervention.
+TEST(SimIntervention, AGroundImpactInModeAutoIsACollisionIntervention) {
+  const SimWorld w = env_world("plain", "1");
+  InterventionConfig config;
+  config.check_period_us = 3'600'000'000ULL;   // one depth-box check at the start, then none
+  InterventionPilot pilot(w, config);
+  Airframe a(AirframeConfig{}, 1);
+  World world;
+  world.set_cylinder_contacts(false);
+  a.set_motor_commands({1, 1, 1, 1});
+  for (int i = 0; i < 1500; ++i) a.step();
+  ASSERT_FALSE(a.state().on_ground);
+  a.set_motor_commands({0, 0, 0, 0});
+  std::optional<CollisionEvent> impact;
+  bool impact_on_ground = false;
+  for (int i = 0; i < 5000 && !impact; ++i) {
+    a.step();
+    const RigidState& s = a.state();
+    const std::optional<CollisionEvent> ev = world.check(s);
+    pilot.update(s, pilot.answerable(true, s.on_ground, ev.has_value()), ev);
+    if (ev) {
+      impact = ev;
+      impact_on_ground = s.on_ground;
+    }
+  }
+  ASSERT_TRUE(impact) << "no ground impact seen";
+  EXPECT_TRUE(impact_on_ground);
+  EXPECT_EQ(impact->obstacle, -1) << "the ground";
+  EXPECT_GT(impact->speed_m_s, World::kHardLandingMS);
+  ASSERT_EQ(pilot.events().size(), 1u);
+  EXPECT_EQ(pilot.events()[0].kind, InterventionKind::kCollision);
+  EXPECT_EQ(pilot.events()[0].obstacle, -1);
+  EXPECT_FALSE(pilot.answerable(false, false, true)) << "not in mode auto: not the network's";
+
+  // A gentle touchdown (0.5 m/s) in mode auto: no event, no intervention.
+  InterventionPilot gentle(w, config);
+  World ground;
+  RigidState s = flying(w, 0, 0.0, 0.0, 0.5, 0.0);
+  s.velocity_ned = {0.0, 0.0, 0.5};
+  gentle.update(s, gentle.answerable(true, false, false), ground.check(s));
+  s.on_ground = true;
+  s.time_us = 1000;
+  const std::optional<CollisionEvent> touch = ground.check(s);
+  EXPECT_FALSE(touch);
+  gentle.update(s, gentle.answerable(true, true, touch.has_value()), touch);
+  EXPECT_TRUE(gentle.events().empty());
+}
+
 TEST(SimIntervention, PilotHoldsPositionYawsToTheHeadingAndHandsBack) {
   const SimWorld w = env_world("forest", "1");
   const auto a = find_approach(w);
