@@ -4,6 +4,8 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <cstdlib>
+#include <string>
 #include <limits>
 
 namespace canopy::sitl::env {
@@ -132,6 +134,28 @@ std::optional<Kind> parse_kind(std::string_view name) {
   if (name == "hill-forest") return Kind::kHillForest;
   if (name == "understorey") return Kind::kUnderstorey;
   return std::nullopt;
+}
+
+std::optional<Spec> parse_spec(std::string_view text, std::string* error) {
+  auto fail = [&](const std::string& e) -> std::optional<Spec> {
+    if (error != nullptr) *error = e;
+    return std::nullopt;
+  };
+  const std::size_t at = text.find('@');
+  const std::string_view name = text.substr(0, at);
+  const std::optional<Kind> kind = parse_kind(name);
+  if (!kind) return fail("'" + std::string(text) + "': expected " + kKindNames + " (optionally @DENSITY for a forest)");
+  Spec s{*kind, 1.0};
+  if (at == std::string_view::npos) return s;
+  if (*kind != Kind::kForest && *kind != Kind::kHillForest && *kind != Kind::kUnderstorey)
+    return fail("'" + std::string(text) + "': " + std::string(name) + " has no trunks to scale (@DENSITY is for the forests)");
+  const std::string v(text.substr(at + 1));
+  char* end = nullptr;
+  s.density = std::strtod(v.c_str(), &end);
+  if (v.empty() || *end != '\0' || !std::isfinite(s.density) || s.density < kMinDensityScale || s.density > kMaxDensityScale)
+    return fail("'" + std::string(text) + "': density scale '" + v + "' is not a number in [" + std::to_string(kMinDensityScale).substr(0, 3) +
+                ", " + std::to_string(kMaxDensityScale).substr(0, 3) + "]");
+  return s;
 }
 
 const char* kind_name(Kind kind) {
@@ -353,7 +377,7 @@ float distance(const Primitive& p, const V3& q) {
 
 void Environment::add(const Primitive& p) { prims_.push_back(p); }
 
-Environment Environment::generate(Kind kind, uint64_t seed) {
+Environment Environment::generate(Kind kind, uint64_t seed, double density) {
   Environment w;
   w.kind_ = kind;
   w.seed_ = seed;
@@ -463,7 +487,7 @@ Environment Environment::generate(Kind kind, uint64_t seed) {
     constexpr double kCanopyBaseM = 7.0;     // no crown reaches lower than this above ground
     // The understorey grows where old trees are fewer: a share of the forest's trunks.
     constexpr double kUnderstoreyTrunkShare = 0.6;
-    const double trunk_density = kTrunkDensity * (kind == Kind::kUnderstorey ? kUnderstoreyTrunkShare : 1.0);
+    const double trunk_density = kTrunkDensity * density * (kind == Kind::kUnderstorey ? kUnderstoreyTrunkShare : 1.0);
     const int target = static_cast<int>(trunk_density * area);
     int placed = 0;
     for (int attempt = 0; attempt < target * 20 && placed < target; ++attempt) {

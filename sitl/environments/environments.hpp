@@ -39,6 +39,19 @@ const char* kind_name(Kind kind);
 // The names parse_kind takes, for error messages.
 inline constexpr const char* kKindNames = "forest, hill-forest, understorey, mountain or plain";
 
+// A world to fly, written KIND or KIND@SCALE: for the forest kinds, SCALE multiplies the
+// training forest's stem density (trunks per m^2; "forest@2" has twice as many trunks, spaced
+// by the same gap while they fit). The evaluation's difficulty sweep.
+struct Spec {
+  Kind kind = Kind::kForest;
+  double density = 1.0;
+};
+inline constexpr double kMinDensityScale = 0.1;
+inline constexpr double kMaxDensityScale = 4.0;
+// nullopt with `error` naming the problem (an unknown kind, a scale on a kind without trunks,
+// a scale outside [kMinDensityScale, kMaxDensityScale]).
+std::optional<Spec> parse_spec(std::string_view text, std::string* error = nullptr);
+
 enum class Shape : uint8_t {
   kCylinder,   // vertical: axis at (a.n, a.e), from depth a.z (top) to b.z (bottom), radius
   kEllipsoid,  // centre a, horizontal semi-axes radius, vertical semi-axis radius * squash
@@ -93,7 +106,8 @@ struct DepthBox {
 class Environment {
  public:
   // Builds the world. Every random choice comes from `seed`; equal arguments give equal worlds.
-  static Environment generate(Kind kind, uint64_t seed);
+  static Environment generate(Kind kind, uint64_t seed, double density = 1.0);
+  static Environment generate(const Spec& spec, uint64_t seed) { return generate(spec.kind, seed, spec.density); }
 
   Kind kind() const { return kind_; }
   uint64_t seed() const { return seed_; }

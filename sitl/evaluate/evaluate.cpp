@@ -114,8 +114,8 @@ int prepare_campaign(const EvalOptions& o_in, Campaign& c) {
       return 2;
     }
   }
-  std::map<std::string, std::string> fingerprints;   // model file -> FNV-1a, read once
-  for (const Method& m : o.methods) fingerprints.emplace(m.model, file_fingerprint(m.model));
+  std::map<std::string, std::string> fingerprints;   // model file -> SHA-256, read once
+  for (const Method& m : o.methods) fingerprints.emplace(m.model, file_sha256(m.model));
   c.plan.clear();
   for (const std::string& e : o.envs)
     for (const Method& m : o.methods)
@@ -126,7 +126,7 @@ int prepare_campaign(const EvalOptions& o_in, Campaign& c) {
         r.seed = s;
         r.dir = "flights/" + m.name + "-" + e + "-s" + std::to_string(s);
         r.model = m.model;
-        r.model_fnv1a = fingerprints.at(m.model);
+        r.model_sha256 = fingerprints.at(m.model);
         c.plan.push_back(std::move(r));
       }
   return 0;
@@ -136,10 +136,10 @@ json settings_json(const Campaign& c) {
   const EvalOptions& o = c.o;
   json methods = json::array();
   for (const Method& m : o.methods) {
-    std::string fnv;
+    std::string sha;
     for (const FlightResult& r : c.plan)
-      if (r.method == m.name) fnv = r.model_fnv1a;
-    methods.push_back({{"name", m.name}, {"model", m.model}, {"model_fnv1a", fnv}});
+      if (r.method == m.name) sha = r.model_sha256;
+    methods.push_back({{"name", m.name}, {"model", m.model}, {"model_sha256", sha}});
   }
   return {{"methods", methods}, {"envs", o.envs}, {"seeds", o.seeds}, {"flight_s", o.flight_s},
           {"takeoff_m", o.takeoff_m}, {"camera", o.camera}, {"plots", o.plots},
@@ -167,7 +167,7 @@ int fly(const Campaign& c, const std::vector<std::size_t>& todo, int jobs, bool 
     while (next < flights.size() && static_cast<int>(running.size()) < jobs) {
       Flight& f = flights[next];
       std::string why;
-      if (reuse && load_flight(f.abs_dir, mission_text(o), f.r.model, f.r.model_fnv1a, f.r, why) && f.r.ok) {
+      if (reuse && load_flight(f.abs_dir, mission_text(o), f.r.model, f.r.model_sha256, f.r, why) && f.r.ok) {
         ++done;
         ++next;
         std::fprintf(stderr, "canopy-evaluate: [%zu/%zu] %s: reused (%.1f m in %.0f s, NI %d)\n", done, flights.size(),

@@ -76,7 +76,7 @@ struct FlightResult {
   uint64_t network_outputs = 0;
   int fence_turns = 0;        // the firmware's own geofence turned the vehicle back (fw.log)
   std::string model;          // the file flown
-  std::string model_fnv1a;    // its contents' FNV-1a 64 (hex): --reuse refuses another file at the same path
+  std::string model_sha256;    // its contents' SHA-256 (hex): --reuse, a campaign and a published table refuse another file
   // Exploration (not in the paper's table): 2 m x 2 m cells visited in mode auto, and the
   // farthest horizontal distance from the spawn, from track.csv.
   double area_m2 = 0.0;

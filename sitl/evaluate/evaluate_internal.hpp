@@ -46,14 +46,14 @@ inline std::string fmt(const char* f, double v) {
 double wall_now();
 // mkdir -p; false with `err` naming the folder.
 bool make_dirs(const std::string& path, std::string& err);
-// FNV-1a (64-bit) of a file's bytes as 16 hex digits ("" when it cannot be read).
-std::string file_fingerprint(const std::string& path);
+// SHA-256 of a file's bytes as 64 hex digits ("" when it cannot be read).
+std::string file_sha256(const std::string& path);
 
 // ---- a campaign: the resolved settings and the flights to fly (evaluate.cpp) ------------------
 struct Campaign {
   EvalOptions o;                          // methods' models resolved
   std::map<std::string, double> fw_fence;   // env -> the firmware's auto_fence (0: off)
-  std::vector<FlightResult> plan;         // method, env, seed, dir, model, model_fnv1a per flight
+  std::vector<FlightResult> plan;         // method, env, seed, dir, model, model_sha256 per flight
   std::string sim_bin, fw_bin;
 };
 // Finds the binaries, resolves the models (generating the forward one when missing), writes
@@ -75,7 +75,7 @@ json flight_json(const FlightResult& r);
 // A flight.json in abs_dir flown with this mission and model (fingerprint): true with r filled
 // (ok or failed as recorded). `why` says what is missing or different otherwise.
 bool load_flight(const std::string& abs_dir, const std::string& mission, const std::string& model,
-                 const std::string& model_fnv1a, FlightResult& r, std::string& why);
+                 const std::string& model_sha256, FlightResult& r, std::string& why);
 // canopy-sim / canopy-fw / tools as the launcher finds them; empty with `err`.
 std::string find_binary(const std::string& name, const std::string& sub, std::string& err);
 std::string find_model(const std::string& file);   // launcher::find_model(), canonical

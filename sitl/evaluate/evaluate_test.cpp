@@ -348,7 +348,7 @@ TEST(EvaluateRun, ShortForwardFlightInThePlainWritesAConsistentTable) {
     EXPECT_EQ(slurp(log).find("reused"), std::string::npos) << "a changed model file was reused: " << slurp(log);
     const json t3 = json::parse(slurp(out + "/table.json"), nullptr, false);
     ASSERT_FALSE(t3.is_discarded());
-    EXPECT_NE(t3["flights"][0]["model_fnv1a"], f["model_fnv1a"]) << "flight.json records the model's fingerprint";
+    EXPECT_NE(t3["flights"][0]["model_sha256"], f["model_sha256"]) << "flight.json records the model's fingerprint";
   }
   if (plots) {
     EXPECT_TRUE(exists(out + "/routes_plain.png")) << slurp(out + "/plots.log");

@@ -7,6 +7,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <array>
 #include <cerrno>
 #include <chrono>
 #include <cstring>
@@ -14,6 +15,7 @@
 #include <iterator>
 #include <set>
 
+#include "firmware/mavlink/mavlink.hpp"
 #include "sitl/environments/environments.hpp"
 #include "sitl/evaluate/evaluate_internal.hpp"
 #include "sitl/launcher/launcher.hpp"
@@ -34,10 +36,6 @@ constexpr double kFwStopGraceS = 2.0;
 // (sitl_bench, SitlAutonomy.* at --cpu-scale 1 and 10).
 constexpr const char* kFirmwareCpuScale = "0.01";
 constexpr double kCellM = 2.0;          // exploration grid
-// FNV-1a 64. Not CRC-32: a model file ends with the CRC-32 of what precedes it, so every model
-// file's CRC-32 is the same constant.
-constexpr uint64_t kFnvOffsetBasis = 0xcbf29ce484222325ull;
-constexpr uint64_t kFnvPrime = 0x100000001b3ull;
 
 using launcher::is_file;
 using launcher::self_dir;
@@ -77,16 +75,21 @@ bool make_dirs(const std::string& path, std::string& err) {
   return true;
 }
 
-std::string file_fingerprint(const std::string& path) {
+std::string file_sha256(const std::string& path) {
+  // Not the CRC-32 a model file ends with: that CRC covers what precedes it, so every model
+  // file's CRC-32 is the same constant.
   std::ifstream f(path, std::ios::binary);
   if (!f) return "";
-  uint64_t h = kFnvOffsetBasis;
-  for (std::istreambuf_iterator<char> it(f), end; it != end; ++it) {
-    h ^= static_cast<uint8_t>(*it);
-    h *= kFnvPrime;
+  mavlink::Sha256 h;
+  std::array<char, 65536> buf;
+  while (f.read(buf.data(), buf.size()) || f.gcount() > 0)
+    h.update({reinterpret_cast<const uint8_t*>(buf.data()), static_cast<std::size_t>(f.gcount())});
+  static constexpr char kHex[] = "0123456789abcdef";
+  std::string hex;
+  for (uint8_t b : h.finish()) {
+    hex += kHex[b >> 4];
+    hex += kHex[b & 0xf];
   }
-  char hex[17];
-  std::snprintf(hex, sizeof hex, "%016llx", static_cast<unsigned long long>(h));
   return hex;
 }
 
@@ -224,12 +227,12 @@ json flight_json(const FlightResult& r) {
           {"ni_by_kind", {{"collision", r.collisions}, {"depth_box", r.depth_box}, {"geofence", r.geofence}}},
           {"distance_m", r.distance_m}, {"duration_s", r.duration_s},
           {"reliability_pct", rel ? json(*rel) : json(nullptr)}, {"behaviour", behaviour(r.distance_m, r.duration_s)},
-          {"network_outputs", r.network_outputs}, {"fence_turns", r.fence_turns}, {"wall_s", r.wall_s}, {"model", r.model}, {"model_fnv1a", r.model_fnv1a},
+          {"network_outputs", r.network_outputs}, {"fence_turns", r.fence_turns}, {"wall_s", r.wall_s}, {"model", r.model}, {"model_sha256", r.model_sha256},
           {"area_m2", r.area_m2}, {"reach_m", r.reach_m}};
 }
 
 bool load_flight(const std::string& abs_dir, const std::string& mission, const std::string& model,
-                 const std::string& model_fnv1a, FlightResult& out, std::string& why) {
+                 const std::string& model_sha256, FlightResult& out, std::string& why) {
   const std::string path = abs_dir + "/flight.json";
   if (!is_file(path)) {
     why = "no flight.json";
@@ -261,8 +264,8 @@ bool load_flight(const std::string& abs_dir, const std::string& mission, const s
     return false;
   }
   // Same path is not same model: a retrained file copied over the old one must be flown again.
-  if (!j.contains("model_fnv1a") || !j["model_fnv1a"].is_string() || j["model_fnv1a"].get<std::string>() != model_fnv1a) {
-    why = "flown with another model file (FNV-1a differs from " + model + "'s)";
+  if (!j.contains("model_sha256") || !j["model_sha256"].is_string() || j["model_sha256"].get<std::string>() != model_sha256) {
+    why = "flown with another model file (SHA-256 differs from " + model + "'s)";
     return false;
   }
   FlightResult r = out;

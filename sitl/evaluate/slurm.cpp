@@ -94,7 +94,7 @@ json campaign_json(const Campaign& c) {
   for (std::size_t i = 0; i < c.plan.size(); ++i) {
     const FlightResult& r = c.plan[i];
     flights.push_back({{"index", i}, {"method", r.method}, {"env", r.env}, {"seed", r.seed}, {"dir", r.dir},
-                       {"model", r.model}, {"model_fnv1a", r.model_fnv1a}});
+                       {"model", r.model}, {"model_sha256", r.model_sha256}});
   }
   return {{"format", kCampaignFormat}, {"settings", settings_json(c)}, {"mission", mission_text(c.o)},
           {"flights", flights}, {"submitted_unix", static_cast<int64_t>(::time(nullptr))}};
@@ -139,7 +139,7 @@ bool load_campaign(const std::string& dir_in, Campaign& c, json& raw, bool binar
       r.seed = f.at("seed").get<uint64_t>();
       r.dir = f.at("dir").get<std::string>();
       r.model = f.at("model").get<std::string>();
-      r.model_fnv1a = f.at("model_fnv1a").get<std::string>();
+      r.model_sha256 = f.at("model_sha256").get<std::string>();
       if (!c.fw_fence.count(r.env)) throw std::runtime_error("flight " + r.dir + ": no fence for " + r.env);
       c.plan.push_back(r);
     }
@@ -170,7 +170,7 @@ void scan_flights(const Campaign& c, std::vector<FlightResult>& results, std::ve
   done.assign(c.plan.size(), false);
   why.assign(c.plan.size(), "");
   for (std::size_t i = 0; i < c.plan.size(); ++i)
-    done[i] = load_flight(c.o.out + "/" + c.plan[i].dir, mission, c.plan[i].model, c.plan[i].model_fnv1a, results[i], why[i]);
+    done[i] = load_flight(c.o.out + "/" + c.plan[i].dir, mission, c.plan[i].model, c.plan[i].model_sha256, results[i], why[i]);
 }
 
 // The cluster's partitions (sinfo), the default marked; false with the message printed.

@@ -35,7 +35,8 @@ const char* sim_usage() {
          "  --lockstep-timeout MS      wait this long for the firmware's RawCommand (2000)\n"
          "  --start-timeout S          wait this long for the firmware to start (20)\n"
          "  --no-obstacles             empty world (ground only)\n"
-         "  --env forest|hill-forest|understorey|mountain|plain  fly in a procedural environment (sitl/environments)\n"
+         "  --env forest|hill-forest|understorey|mountain|plain[@D]  fly in a procedural environment (sitl/environments;\n"
+         "                             @D: a forest at D x the training stem density)\n"
          "  --env-seed N               its seed (default 1; needs --env)\n"
          "  --camera WxH@HZ            render the forward camera at HZ (sim time) into the\n"
          "                             shared-memory slot /dev/shm/canopy-cam-NAME (needs --env)\n"
@@ -102,7 +103,8 @@ SimParse parse_sim_options(int argc, const char* const* argv) {
         if (v.empty() || *end != '\0' || v[0] == '-') return fail("--seed '" + v + "': expected a non-negative integer");
         o.seed = s;
       } else if (a == "--env") {
-        if (!env::parse_kind(v)) return fail("--env '" + v + "': expected " + env::kKindNames);
+        std::string why;
+        if (!env::parse_spec(v, &why)) return fail("--env " + why);
         o.env = v;
       } else if (a == "--env-seed") {
         char* end = nullptr;

@@ -1007,9 +1007,10 @@ SimWorld make_sim_world(const SimOptions& o) {
     w.world = o.obstacles ? World::default_forest() : World();
     return w;
   }
-  const std::optional<env::Kind> kind = env::parse_kind(o.env);
-  if (!kind) throw std::invalid_argument("--env '" + o.env + "': expected " + env::kKindNames);
-  auto e = std::make_shared<const env::Environment>(env::Environment::generate(*kind, o.env_seed));
+  std::string why;
+  const std::optional<env::Spec> spec = env::parse_spec(o.env, &why);
+  if (!spec) throw std::invalid_argument("--env " + why);
+  auto e = std::make_shared<const env::Environment>(env::Environment::generate(*spec, o.env_seed));
   const Eigen::Vector3d spawn_env = e->spawn_ned();
   w.datum_up_m = -spawn_env.z();
   w.spawn_ned = {spawn_env.x(), spawn_env.y(), 0.0};

@@ -268,12 +268,30 @@ TEST(SimEnv, BadEnvFlagsAreNamed) {
       {{"x", "--bus", "local:a", "--env", "plain", "--env-seed", "x1"}, "--env-seed 'x1'"},
       {{"x", "--bus", "local:a", "--env-seed", "4"}, "--env-seed needs --env"},
       {{"x", "--bus", "local:a", "--env", "forest", "--no-obstacles"}, "exclude each other"},
+      {{"x", "--bus", "local:a", "--env", "plain@2"}, "plain has no trunks to scale"},
+      {{"x", "--bus", "local:a", "--env", "forest@9"}, "density scale '9'"},
+      {{"x", "--bus", "local:a", "--env", "forest@"}, "density scale ''"},
+      {{"x", "--bus", "local:a", "--env", "forest@0.5x"}, "density scale '0.5x'"},
   };
   for (const auto& [argv, want] : cases) {
     const SimParse p = parse_sim_options(static_cast<int>(argv.size()), argv.data());
     EXPECT_FALSE(p.ok);
     EXPECT_NE(p.error.find(want), std::string::npos) << p.error;
   }
+}
+
+// The difficulty sweep's worlds: forest@D has D times the training forest's trunks (the same
+// seed, the same gap between them while they fit).
+TEST(SimEnv, ForestDensityScalesTheTrunks) {
+  const char* argv[] = {"x", "--bus", "local:a", "--env", "forest@0.5"};
+  ASSERT_TRUE(parse_sim_options(5, argv).ok);
+  const int half = env::Environment::generate(*env::parse_spec("forest@0.5"), 1).census().trunks;
+  const int one = env::Environment::generate(*env::parse_spec("forest"), 1).census().trunks;
+  const int two = env::Environment::generate(*env::parse_spec("forest@2"), 1).census().trunks;
+  EXPECT_EQ(one, env::Environment::generate(env::Kind::kForest, 1).census().trunks) << "forest is forest@1";
+  EXPECT_NEAR(static_cast<double>(half) / one, 0.5, 0.05);
+  EXPECT_NEAR(static_cast<double>(two) / one, 2.0, 0.1);
+  std::printf("forest trunks at 0.5x / 1x / 2x: %d / %d / %d\n", half, one, two);
 }
 
 TEST(SimEnv, BadEnvNameIsRejectedByRunWithExitTwo) {
