@@ -248,7 +248,7 @@ int fly(const Campaign& c, const std::vector<std::size_t>& todo, int jobs, bool 
 
 int run_evaluation(const EvalOptions& o) {
   using namespace detail;
-  if (!o.merge.empty()) return run_merge(o.merge);
+  if (!o.merge.empty()) return run_merge(o.merge, o.publish, o.table);
   if (!o.task_dir.empty()) return run_task(o.task_dir, o.task_index);
   if (o.backend == "slurm") return run_slurm(o);
   Campaign c;
@@ -261,7 +261,7 @@ int run_evaluation(const EvalOptions& o) {
   std::vector<FlightResult> results(c.plan.size());
   const int rc = fly(c, all, o.jobs, o.reuse, results);
   if (rc == 2 || interrupted()) return rc;
-  write_outputs(c, results, wall_now() - t0);
+  if (!write_outputs(c, results, wall_now() - t0)) return 2;
   return rc;
 }
 

@@ -12,6 +12,8 @@
 #include <string>
 #include <vector>
 
+#include <nlohmann/json.hpp>
+
 #include "sitl/environments/environments.hpp"
 
 namespace canopy::sitl::evaluate {
@@ -33,13 +35,15 @@ struct EvalOptions {
   std::string camera = "64x64@20";           // --camera WxH@HZ (the model's input size)
   bool plots = true;                         // --no-plots
   bool reuse = false;                        // --reuse: keep finished flights found in --out
-  double fw_fence_margin_m = env::kFirmwareFenceMarginM;          // --fw-fence M|off: firmware auto_fence = world fence - M; < 0: off
+  double fw_fence_margin_m = -1.0;           // --fw-fence M|off: firmware auto_fence = world fence - M; < 0: off (the paper's protocol)
   std::vector<std::string> fw_sets;          // --fw-set NAME=VALUE (repeatable): canopy-fw --set, after the fence
   std::string backend = "local";             // --backend local|slurm
   std::string partition;                     // --partition P (slurm; empty: the cluster's default)
   int array_limit = 0;                       // --array-limit N (slurm; 0: no limit)
   bool wait = false;                         // --wait (slurm): until the merge job ends
   std::string merge;                         // --merge DIR: tables from a campaign's flights
+  std::string publish;                       // --publish DIR: also DIR/<table>.md and .json
+  std::string table = "table1";              // --table NAME
   std::string task_dir, task_index;          // --task DIR K: fly one flight of a campaign
   bool help = false;
 };
@@ -81,6 +85,9 @@ struct FlightResult {
   // farthest horizontal distance from the spawn, from track.csv.
   double area_m2 = 0.0;
   double reach_m = 0.0;
+  // Repetition: the share of the track's path (in mode auto) flown in cells entered before
+  // (the vehicle left the cell and came back); path_m is the track's path length in mode auto.
+  double path_m = 0.0, repeated_m = 0.0;
 };
 
 // How far a row's reliability moves with the seeds: a percentile bootstrap over its flights
@@ -118,12 +125,36 @@ struct TableRow {
   std::optional<double> reliability;
   std::optional<Interval> reliability_interval;   // over the seeds (ok flights only)
   std::string behaviour;
+  std::string model_sha256;                        // of the method's model file
+  int fence_turns = 0;                             // the firmware fence's turn-backs, summed
+  double area_m2 = 0.0;                            // mean per ok flight
+  double reach_m = 0.0;                            // median per ok flight
+  std::optional<double> repetition_pct;            // repeated_m / path_m over the row's flights
 };
 // One row per (method, env) in the order of the options; sums over seeds (failed flights are
 // counted, not summed).
 std::vector<TableRow> aggregate(const std::vector<FlightResult>& flights, const std::vector<Method>& methods,
                                 const std::vector<std::string>& envs);
 std::string table_markdown(const std::vector<TableRow>& rows, const EvalOptions& o);
+
+// The rules a table is flown under, written into it: "paper" (no firmware fence: the safety
+// pilot's fence exits count as interventions, as every collision and depth-box trip does) or
+// "canopy" (the firmware's own geofence, whose turn-backs are a column), the autonomous speed
+// limit and height band (auto_speed, auto_h_min, auto_h_max: --fw-set or the firmware defaults).
+struct Protocol {
+  std::string name;               // "paper" | "canopy"
+  bool fw_fence = false;
+  double fw_fence_margin_m = -1;  // < 0 without
+  double speed_limit_m_s = 0, h_min_m = 0, h_max_m = 0;
+};
+Protocol protocol_of(const EvalOptions& o);
+
+// What --publish writes: the table's JSON (rows and the settings that make it one table).
+// merge_published() keeps the rows of `old` (an earlier DIR/<table>.json) that this table does
+// not fly, when split, seeds, minutes, protocol and the named models' SHA-256 agree; false
+// with `why` naming the first difference otherwise.
+nlohmann::json published_json(const std::vector<TableRow>& rows, const EvalOptions& o);
+bool merge_published(const nlohmann::json& old, nlohmann::json& table, std::string& why);
 // The first method against each other one, per environment (empty with a single method).
 std::string paired_markdown(const std::vector<FlightResult>& flights, const EvalOptions& o);
 

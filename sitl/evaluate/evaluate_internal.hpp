@@ -71,6 +71,10 @@ bool interrupted();
 
 // ---- one flight (flight.cpp) -------------------------------------------------------------------
 std::string mission_text(const EvalOptions& o);
+// Exploration from DIR/track.csv (samples in mode auto): 2 m cells visited (area), the farthest
+// horizontal distance from the spawn (reach), path length and the part of it in cells entered
+// before (repetition).
+void explore(const std::string& abs_dir, FlightResult& r);
 json flight_json(const FlightResult& r);
 // A flight.json in abs_dir flown with this mission and model (fingerprint): true with r filled
 // (ok or failed as recorded). `why` says what is missing or different otherwise.
@@ -101,11 +105,13 @@ double csv_time(const std::string& path);
 // ---- outputs (table.cpp) -------------------------------------------------------------------------
 // table.json, table.md (also printed) and, with o.plots, the PNG plots, from the flights in
 // plan order; wall_s goes into table.json.
-void write_outputs(const Campaign& c, const std::vector<FlightResult>& results, double wall_s);
+// With o.publish, also the published table (false: refused, the reason printed).
+bool write_outputs(const Campaign& c, const std::vector<FlightResult>& results, double wall_s);
 
 // ---- Slurm (slurm.cpp) ---------------------------------------------------------------------------
 int run_slurm(const EvalOptions& o);
 int run_task(const std::string& dir, const std::string& index);
-int run_merge(const std::string& dir);
+// publish, table: --publish DIR and --table NAME given with --merge (empty: none).
+int run_merge(const std::string& dir, const std::string& publish = {}, const std::string& table = "table1");
 
 }  // namespace canopy::sitl::evaluate::detail

@@ -14,6 +14,7 @@
 #include <string>
 
 #include "sitl/evaluate/evaluate.hpp"
+#include "sitl/evaluate/evaluate_internal.hpp"
 
 namespace canopy::sitl::evaluate {
 namespace {
@@ -47,7 +48,15 @@ TEST(EvaluateOptions, ListsDurationsJobsAndModelsParse) {
   EXPECT_EQ(p.options.seeds, (std::vector<uint64_t>{3, 5, 8}));
   EXPECT_DOUBLE_EQ(p.options.flight_s, 30.0);
   EXPECT_EQ(p.options.jobs, 4);
-  EXPECT_DOUBLE_EQ(p.options.fw_fence_margin_m, 10.0) << "the firmware fence is 10 m inside the world's";
+  EXPECT_LT(p.options.fw_fence_margin_m, 0.0) << "the paper's protocol: no firmware fence";
+  EXPECT_EQ(protocol_of(p.options).name, "paper");
+  EXPECT_DOUBLE_EQ(protocol_of(p.options).speed_limit_m_s, 1.0) << "the firmware's auto_speed";
+  const EvalParse fenced = parse({"--out", "d", "--fw-fence", "10", "--speed-limit", "2", "--envs", "forest@0.5,forest,forest@2"});
+  ASSERT_TRUE(fenced.ok) << fenced.error;
+  EXPECT_EQ(protocol_of(fenced.options).name, "canopy");
+  EXPECT_DOUBLE_EQ(protocol_of(fenced.options).speed_limit_m_s, 2.0);
+  EXPECT_EQ(fenced.options.fw_sets, (std::vector<std::string>{"auto_speed=2"})) << "--speed-limit is auto_speed";
+  EXPECT_EQ(fenced.options.envs.size(), 3u);
   EXPECT_DOUBLE_EQ(parse({"--out", "d", "--fw-fence", "4.5"}).options.fw_fence_margin_m, 4.5);
   EXPECT_LT(parse({"--out", "d", "--fw-fence", "4.5", "--fw-fence", "off"}).options.fw_fence_margin_m, 0.0);
   EXPECT_EQ(parse({"--out", "d", "--fw-set", "auto_h_min=2", "--fw-set", "auto_speed=0.5"}).options.fw_sets,
@@ -59,7 +68,7 @@ TEST(EvaluateOptions, BadFlagsAreNamed) {
     std::vector<const char*> args;
     const char* expect;
   } cases[] = {
-      {{"--envs", "forest,jungle", "--out", "d"}, "'jungle' is not forest, hill-forest, understorey, mountain or plain"},
+      {{"--envs", "forest,jungle", "--out", "d"}, "'jungle': expected forest, hill-forest, understorey, mountain or plain"},
       {{"--seeds", "1,x", "--out", "d"}, "--seeds '1,x'"},
       {{"--seeds", "1,1", "--out", "d"}, "twice"},
       {{"--minutes", "0", "--out", "d"}, "--minutes '0'"},
@@ -75,12 +84,106 @@ TEST(EvaluateOptions, BadFlagsAreNamed) {
       {{"--fw-fence", "-1", "--out", "d"}, "--fw-fence '-1': expected off or a margin in [0, 1000] m"},
       {{"--fw-fence", "on", "--out", "d"}, "--fw-fence 'on'"},
       {{"--fw-set", "auto_h_min", "--out", "d"}, "--fw-set 'auto_h_min': expected NAME=VALUE"},
+      {{"--envs", "plain@2", "--out", "d"}, "plain has no trunks to scale"},
+      {{"--envs", "forest@5", "--out", "d"}, "density scale '5'"},
+      {{"--speed-limit", "9", "--out", "d"}, "--speed-limit '9'"},
+      {{"--table", "t1", "--out", "d"}, "--table is for --publish"},
+      {{"--table", "../x", "--publish", "p", "--out", "d"}, "--table '../x'"},
+      {{"--backend", "slurm", "--publish", "p", "--out", "d"}, "publish after the merge"},
+      {{"--merge", "d", "--seeds", "1"}, "takes no other flags"},
   };
   for (const Case& c : cases) {
     const EvalParse p = parse(c.args);
     EXPECT_FALSE(p.ok) << c.expect;
     EXPECT_NE(p.error.find(c.expect), std::string::npos) << "got: " << p.error;
   }
+}
+
+// Area, reach and repetition from a track: out 6 m east and back along the same line, in mode
+// auto; the take-off rows (poshold) are not the network's path.
+TEST(EvaluateMetrics, ExplorationCountsCellsReachAndTheRepeatedPath) {
+  const std::string dir = ::testing::TempDir() + "eval_explore_" + std::to_string(::getpid());
+  ASSERT_EQ(::mkdir(dir.c_str(), 0755), 0);
+  std::ofstream t(dir + "/track.csv");
+  std::string header = "t_s,n_m,e_m";
+  for (int c = 3; c < 23; ++c) header += ",c" + std::to_string(c);
+  t << header << ",mode\n";
+  auto row = [&](double s, double n, double e, const char* mode) {
+    t << s << "," << n << "," << e;
+    for (int c = 3; c < 23; ++c) t << ",0";
+    t << "," << mode << "\n";
+  };
+  row(0.0, 30.0, 30.0, "poshold");   // far away, not in auto: no reach, no cell
+  for (int i = 0; i <= 60; ++i) row(1.0 + 0.1 * i, 1.0, 0.1 * i + 0.05, "auto");      // out: 0.05 .. 6.05 m east
+  for (int i = 59; i >= 0; --i) row(8.0 + 0.1 * (59 - i), 1.0, 0.1 * i + 0.05, "auto"); // and back
+  t.close();
+  FlightResult r;
+  detail::explore(dir, r);
+  EXPECT_DOUBLE_EQ(r.area_m2, 4 * 4.0) << "cells e 0-2, 2-4, 4-6, 6-8 at n 0-2";
+  EXPECT_NEAR(r.reach_m, std::hypot(1.0, 6.05), 1e-9);
+  EXPECT_NEAR(r.path_m, 12.0, 1e-6);
+  // Back from 6.05 m: the cell 6-8 is the same visit; every step landing at 5.95 m or nearer
+  // home lands in a cell entered before: 60 steps of 0.1 m.
+  EXPECT_NEAR(r.repeated_m, 6.0, 1e-6);
+  std::vector<FlightResult> flights(1, r);
+  flights[0].method = "m";
+  flights[0].env = "plain";
+  flights[0].ok = true;
+  const auto rows = aggregate(flights, {{"m", ""}}, {"plain"});
+  ASSERT_TRUE(rows[0].repetition_pct);
+  EXPECT_NEAR(*rows[0].repetition_pct, 50.0, 1e-6);
+  EXPECT_DOUBLE_EQ(rows[0].reach_m, r.reach_m);
+}
+
+// A published table takes rows of other worlds and methods flown under the same rules, and
+// refuses, by name, mixed splits, mixed protocols and another model under a method's name.
+TEST(EvaluatePublish, MergesOnlyTablesOfOneSplitProtocolAndModel) {
+  EvalOptions o = parse({"--out", "d", "--methods", "mtrl", "--envs", "forest", "--seeds", "500,501"}).options;
+  o.methods[0].model = "/some/where/f405_forest_int8.mtrl";
+  TableRow row;
+  row.method = "mtrl";
+  row.env = "forest";
+  row.flights = 2;
+  row.model_sha256 = std::string(64, 'a');
+  const json forest = published_json({row}, o);
+  ASSERT_EQ(forest["rows"].size(), 1u);
+  EXPECT_EQ(forest["rows"][0]["split"], "validation");
+  EXPECT_EQ(forest["rows"][0]["model"], "f405_forest_int8.mtrl") << "no machine paths in a published table";
+  EXPECT_EQ(forest["rows"][0]["protocol"]["fw_fence"], false);
+  for (const char* k : {"env", "method", "model_sha256", "split", "seeds", "flights", "minutes", "ni", "reliability_pct",
+                        "reliability_95_pct", "distance_m", "area_m2", "reach_m", "repetition_pct", "fence_turns", "protocol"})
+    EXPECT_TRUE(forest["rows"][0].contains(k)) << k;
+  EXPECT_NE(forest["commands"][0].get<std::string>().find("--seeds 500,501 --minutes 10"), std::string::npos) << forest["commands"];
+  // Another world, same rules: both rows.
+  EvalOptions o2 = o;
+  o2.envs = {"plain"};
+  row.env = "plain";
+  json plain = published_json({row}, o2);
+  std::string why;
+  ASSERT_TRUE(merge_published(forest, plain, why)) << why;
+  EXPECT_EQ(plain["rows"].size(), 2u);
+  // The same world again replaces its row.
+  json again = published_json({row}, o2);
+  ASSERT_TRUE(merge_published(plain, again, why)) << why;
+  EXPECT_EQ(again["rows"].size(), 2u);
+  // Test seeds into a validation table.
+  EvalOptions test = o2;
+  test.seeds = {1000, 1001};
+  json t = published_json({row}, test);
+  EXPECT_FALSE(merge_published(forest, t, why));
+  EXPECT_NE(why.find("mixed splits"), std::string::npos) << why;
+  // The firmware fence on.
+  EvalOptions fenced = o2;
+  fenced.fw_fence_margin_m = 10.0;
+  json f = published_json({row}, fenced);
+  EXPECT_FALSE(merge_published(forest, f, why));
+  EXPECT_NE(why.find("mixed protocols"), std::string::npos) << why;
+  // Another model file under the name mtrl.
+  row.model_sha256 = std::string(64, 'b');
+  json m = published_json({row}, o2);
+  EXPECT_FALSE(merge_published(forest, m, why));
+  EXPECT_NE(why.find("SHA-256 " + std::string(64, 'a')), std::string::npos) << why;
+  EXPECT_FALSE(merge_published(json::object(), m, why));
 }
 
 TEST(EvaluateMetrics, ReliabilityIsThePapersFormula) {
@@ -136,7 +239,7 @@ TEST(EvaluateMetrics, TableSumsSeedsPerMethodAndEnvironmentAndSkipsFailedFlights
   EXPECT_FALSE(rows[0].reliability_interval);   // two good flights: too few to show a spread
   EXPECT_FALSE(rows[1].reliability_interval);
   const std::string md = table_markdown(rows, EvalOptions{});
-  EXPECT_NE(md.find("| forest | mtrl | 5 | 99.33 % | - | 20.0 min | 750.00 m | flying | 2 (+1 failed) |"), std::string::npos)
+  EXPECT_NE(md.find("| forest | mtrl | 5 | 99.33 % | - | 20.0 min | 750.00 m | 0 m2 | 0.0 m | - | off | flying | 2 (+1 failed) |"), std::string::npos)
       << md;
   EXPECT_NE(md.find("| forest | forward | 40 | 55.56 % | - |"), std::string::npos) << md;
   // Five good flights (the failed one still left out): an interval, in the table.
@@ -290,8 +393,9 @@ TEST(EvaluateRun, ShortForwardFlightInThePlainWritesAConsistentTable) {
   ASSERT_EQ(run("cp " + shipped + " " + model), 0);
   const std::string log = out + ".log";
   const bool plots = run("/usr/bin/python3 -c 'import matplotlib' 2>/dev/null") == 0;
+  const std::string pub = out + "_published";
   const int rc = run(bin + " --methods forward --model forward=" + model + " --envs plain --seeds 1 --seconds " + std::to_string(kFlightSeconds) + " --out " +
-                     out + (plots ? "" : " --no-plots") + " 2> " + log);
+                     out + (plots ? "" : " --no-plots") + " --publish " + pub + " 2> " + log);
   ASSERT_EQ(rc, 0) << slurp(log);
   const std::string err = slurp(log);
   EXPECT_NE(err.find("[1/1] flights/forward-plain-s1"), std::string::npos) << "progress on stderr: " << err;
@@ -327,6 +431,17 @@ TEST(EvaluateRun, ShortForwardFlightInThePlainWritesAConsistentTable) {
   EXPECT_NE(md.find("| plain | forward | " + std::to_string(row["ni"].get<int>()) + " |"), std::string::npos) << md;
   EXPECT_TRUE(exists(out + "/maps/plain-s1.json"));
   EXPECT_TRUE(exists(out + "/flights/forward-plain-s1/track.csv"));
+  // The published table: the row, the model's SHA-256 (as sha256sum has it), the command on top.
+  const json p = json::parse(slurp(pub + "/table1.json"), nullptr, false);
+  ASSERT_FALSE(p.is_discarded()) << slurp(log);
+  ASSERT_EQ(p["rows"].size(), 1u);
+  EXPECT_EQ(p["rows"][0]["ni"], row["ni"]);
+  EXPECT_EQ(p["rows"][0]["distance_m"], row["distance_m"]);
+  ASSERT_EQ(run("sha256sum " + model + " | cut -c1-64 > " + out + "_sha"), 0);
+  EXPECT_EQ(p["rows"][0]["model_sha256"].get<std::string>() + "\n", slurp(out + "_sha"));
+  EXPECT_EQ(slurp(pub + "/table1.md").rfind("# table1", 0), 0u);
+  EXPECT_NE(slurp(pub + "/table1.md").find("    canopy evaluate --methods forward --envs plain --seeds 1 --seconds"), std::string::npos)
+      << slurp(pub + "/table1.md");
   // --reuse keeps the finished flight: same table, no new flight.
   ASSERT_EQ(run(bin + " --methods forward --model forward=" + model + " --envs plain --seeds 1 --seconds " + std::to_string(kFlightSeconds) + " --no-plots --reuse --out " +
                 out + " 2> " + log),
@@ -341,10 +456,11 @@ TEST(EvaluateRun, ShortForwardFlightInThePlainWritesAConsistentTable) {
   const std::string other = std::string(CANOPY_SOURCE_DIR) + "/nn/models/f405_synthetic_int8.mtrl";
   if (exists(other)) {
     ASSERT_EQ(run("cp " + other + " " + model), 0);
-    ASSERT_EQ(run(bin + " --methods forward --model forward=" + model + " --envs plain --seeds 1 --seconds " + std::to_string(kFlightSeconds) + " --no-plots --reuse --out " +
-                  out + " 2> " + log),
-              0)
-        << slurp(log);
+    EXPECT_EQ(run(bin + " --methods forward --model forward=" + model + " --envs plain --seeds 1 --seconds " + std::to_string(kFlightSeconds) + " --no-plots --reuse --out " +
+                  out + " --publish " + pub + " 2> " + log),
+              2)
+        << "the published table names the old model: " << slurp(log);
+    EXPECT_NE(slurp(log).find("refused to add to " + pub + "/table1.json"), std::string::npos) << slurp(log);
     EXPECT_EQ(slurp(log).find("reused"), std::string::npos) << "a changed model file was reused: " << slurp(log);
     const json t3 = json::parse(slurp(out + "/table.json"), nullptr, false);
     ASSERT_FALSE(t3.is_discarded());

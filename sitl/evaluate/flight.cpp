@@ -40,23 +40,42 @@ constexpr double kCellM = 2.0;          // exploration grid
 using launcher::is_file;
 using launcher::self_dir;
 
-// Exploration from the track: cells visited and reach, in mode auto.
+}  // namespace
+
 void explore(const std::string& abs_dir, FlightResult& r) {
   std::ifstream tr(abs_dir + "/track.csv");
   std::string row;
   std::set<std::pair<long, long>> cells;
+  std::pair<long, long> here{0, 0};
+  bool have = false, again = false;   // a previous auto sample; its cell was entered before
+  double last_n = 0, last_e = 0;
+  r.area_m2 = r.reach_m = r.path_m = r.repeated_m = 0.0;
   std::getline(tr, row);   // header: t_s,n_m,e_m,...,mode (column 24),...
   while (std::getline(tr, row)) {
     const std::vector<std::string> c = split(row, ',');
     double n = 0, e = 0;
-    if (c.size() < 24 || c[23] != "auto" || !to_double(c[1], n) || !to_double(c[2], e)) continue;
-    cells.insert({static_cast<long>(std::floor(n / kCellM)), static_cast<long>(std::floor(e / kCellM))});
+    if (c.size() < 24 || !to_double(c[1], n) || !to_double(c[2], e)) continue;
+    if (c[23] != "auto") {
+      have = false;   // the pilot's takeovers and the take-off are not the network's path
+      continue;
+    }
+    const std::pair<long, long> cell{static_cast<long>(std::floor(n / kCellM)), static_cast<long>(std::floor(e / kCellM))};
+    if (!have || cell != here) {
+      again = !cells.insert(cell).second;
+      here = cell;
+    }
+    if (have) {
+      const double step = std::hypot(n - last_n, e - last_e);
+      r.path_m += step;
+      if (again) r.repeated_m += step;
+    }
+    have = true;
+    last_n = n;
+    last_e = e;
     r.reach_m = std::max(r.reach_m, std::hypot(n, e));
   }
   r.area_m2 = static_cast<double>(cells.size()) * kCellM * kCellM;
 }
-
-}  // namespace
 
 double wall_now() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
@@ -228,7 +247,7 @@ json flight_json(const FlightResult& r) {
           {"distance_m", r.distance_m}, {"duration_s", r.duration_s},
           {"reliability_pct", rel ? json(*rel) : json(nullptr)}, {"behaviour", behaviour(r.distance_m, r.duration_s)},
           {"network_outputs", r.network_outputs}, {"fence_turns", r.fence_turns}, {"wall_s", r.wall_s}, {"model", r.model}, {"model_sha256", r.model_sha256},
-          {"area_m2", r.area_m2}, {"reach_m", r.reach_m}};
+          {"area_m2", r.area_m2}, {"reach_m", r.reach_m}, {"path_m", r.path_m}, {"repeated_m", r.repeated_m}};
 }
 
 bool load_flight(const std::string& abs_dir, const std::string& mission, const std::string& model,
@@ -280,7 +299,6 @@ bool load_flight(const std::string& abs_dir, const std::string& mission, const s
   r.wall_s = j.value("wall_s", 0.0);
   r.network_outputs = j.value("network_outputs", uint64_t{0});
   r.fence_turns = j.value("fence_turns", 0);
-  r.area_m2 = r.reach_m = 0.0;
   explore(abs_dir, r);
   out = r;
   return true;

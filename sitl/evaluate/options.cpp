@@ -18,13 +18,16 @@ constexpr double kMaxFlightS = 3600.0;
 constexpr int kMaxJobs = 64;
 constexpr double kMaxFenceMarginM = 1000.0;   // --fw-fence: checked against each world's fence
 constexpr int kMaxArrayLimit = 100000;
+constexpr double kMinSpeedLimitMS = 0.1;   // canopy-fw's auto_speed range
+constexpr double kMaxSpeedLimitMS = 5.0;
 }  // namespace
 
 const char* eval_usage() {
   return "usage: canopy-evaluate --out DIR [options]\n"
          "  --methods LIST     comma-separated: mtrl, pilotnet, forward (default all three)\n"
          "  --model NAME=FILE  model of a method (repeatable; needed for a name other than the three)\n"
-         "  --envs LIST        forest, mountain, plain, hill-forest, understorey (default the first three)\n"
+         "  --envs LIST        forest, mountain, plain, hill-forest, understorey (default the first three);\n"
+         "                     a forest at D x the training stem density: forest@D (the sweep: forest@0.5,forest,forest@2)\n"
          "  --seeds LIST       environment + noise seeds, all of one split (default 1,2; Table 1:\n"
          "                     the test split, 1000 and up; sitl/splits/splits.json)\n"
          "  --minutes M        autonomous simulated minutes per flight (default 10)\n"
@@ -35,7 +38,13 @@ const char* eval_usage() {
          "  --no-plots         skip the PNG plots\n"
          "  --reuse            keep flights already finished in DIR (same mission and model)\n"
          "  --fw-fence M|off   the firmware's own geofence (auto_fence) at the world's fence less\n"
-         "                     M metres, on the vehicle's estimate (default 10; off: none)\n"
+         "                     M metres, on the vehicle's estimate (default off: the paper's protocol;\n"
+         "                     10: the table with Canopy's safety features)\n"
+         "  --speed-limit V    the autonomous speed limit (m/s; --fw-set auto_speed=V; default the firmware's 1)\n"
+         "  --publish DIR      also write DIR/table1.md and DIR/table1.json (--table NAME: DIR/NAME.*);\n"
+         "                     rows of other worlds or methods already there are kept if split, seeds,\n"
+         "                     minutes, protocol and every named model's SHA-256 agree, else refused\n"
+         "  --table NAME       the published table's name (default table1)\n"
          "  --fw-set NAME=VALUE  a firmware parameter for every flight (repeatable; canopy-fw --set;\n"
          "                     a bad name or value stops the evaluation at the first flight)\n"
          "  --backend local|slurm  local (default): --jobs flights at a time on this machine; slurm:\n"
@@ -72,6 +81,7 @@ EvalParse parse_eval_options(int argc, const char* const* argv) {
   o.envs = {"forest", "mountain", "plain"};
   o.seeds = {1, 2};
   bool duration_given = false;
+  int publish_args = 0;   // --publish DIR, --table NAME: what a merge may be given
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--help" || a == "-h") {
@@ -99,7 +109,8 @@ EvalParse parse_eval_options(int argc, const char* const* argv) {
     const bool takes = a == "--methods" || a == "--model" || a == "--envs" || a == "--seeds" || a == "--minutes" ||
                        a == "--seconds" || a == "--jobs" || a == "--out" || a == "--takeoff" || a == "--camera" ||
                        a == "--fw-fence" || a == "--fw-set" || a == "--backend" || a == "--partition" ||
-                       a == "--array-limit" || a == "--merge";
+                       a == "--array-limit" || a == "--merge" || a == "--speed-limit" || a == "--publish" ||
+                       a == "--table";
     if (!takes) return fail("unknown flag '" + a + "'");
     if (i + 1 >= argc) return fail(a + " needs a value");
     const std::string v = argv[++i];
@@ -119,7 +130,8 @@ EvalParse parse_eval_options(int argc, const char* const* argv) {
       o.envs = split(v, ',');
       std::set<std::string> seen;
       for (const std::string& e : o.envs) {
-        if (!env::parse_kind(e)) return fail("--envs '" + v + "': '" + e + "' is not " + env::kKindNames);
+        std::string why;
+        if (!env::parse_spec(e, &why)) return fail("--envs '" + v + "': " + why);
         if (!seen.insert(e).second) return fail("--envs '" + v + "': '" + e + "' twice");
       }
     } else if (a == "--seeds") {
@@ -155,6 +167,18 @@ EvalParse parse_eval_options(int argc, const char* const* argv) {
       if (v.empty() || *end != '\0' || n < 1 || n > kMaxArrayLimit)
         return fail("--array-limit '" + v + "': expected an integer in [1, " + std::to_string(kMaxArrayLimit) + "]");
       o.array_limit = static_cast<int>(n);
+    } else if (a == "--speed-limit") {
+      if (!to_double(v, d) || d < kMinSpeedLimitMS || d > kMaxSpeedLimitMS)
+        return fail("--speed-limit '" + v + "': expected a speed in [" + fmt("%g", kMinSpeedLimitMS) + ", " + fmt("%g", kMaxSpeedLimitMS) + "] m/s");
+      o.fw_sets.push_back("auto_speed=" + fmt("%g", d));
+    } else if (a == "--publish") {
+      o.publish = v;
+      publish_args += 2;
+    } else if (a == "--table") {
+      if (v.empty() || v.find_first_not_of("abcdefghijklmnopqrstuvwxyz0123456789-_") != std::string::npos)
+        return fail("--table '" + v + "': expected a name of a-z, 0-9, '-' and '_'");
+      o.table = v;
+      publish_args += 2;
     } else if (a == "--merge") {
       o.merge = v;
     } else if (a == "--out") {
@@ -187,17 +211,22 @@ EvalParse parse_eval_options(int argc, const char* const* argv) {
   }
   if (!o.merge.empty() || !o.task_dir.empty()) {
     // The campaign folder holds every setting: nothing else may be given.
-    if (argc != 3 + (o.task_dir.empty() ? 0 : 1))
-      return fail(std::string(o.merge.empty() ? "--task DIR K" : "--merge DIR") + " takes no other flags (the campaign in DIR has the settings)");
+    // A merge may publish its table.
+    if (argc != 3 + (o.task_dir.empty() ? publish_args : 1))
+      return fail(std::string(o.merge.empty() ? "--task DIR K" : "--merge DIR") +
+                  " takes no other flags but --publish/--table after a merge (the campaign in DIR has the settings)");
     r.ok = true;
     return r;
   }
   if (o.out.empty()) return fail("--out DIR is required");
+  if (o.table != "table1" && o.publish.empty()) return fail("--table is for --publish");
   std::string mixed;
   if (!splits::common_split(o.seeds, mixed))
     return fail("--seeds: " + mixed + "; a table is flown on one split of worlds (sitl/splits/splits.json)");
   if (o.backend == "local" && (!o.partition.empty() || o.array_limit > 0 || o.wait))
     return fail("--partition, --array-limit and --wait are for --backend slurm");
+  if (o.backend == "slurm" && !o.publish.empty())
+    return fail("--publish with --backend slurm: publish after the merge (canopy evaluate --merge DIR --publish P)");
   if (o.backend == "slurm" && o.jobs != 1)
     return fail("--jobs is for --backend local; with slurm, --array-limit N caps the flights at a time");
   for (const auto& [name, file] : models)

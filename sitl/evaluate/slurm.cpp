@@ -244,14 +244,22 @@ int run_task(const std::string& dir, const std::string& index) {
     error("--task " + dir + " " + index + ": expected a flight index in [0, " + std::to_string(c.plan.size()) + ")");
     return 2;
   }
+  const FlightResult& f = c.plan[static_cast<std::size_t>(k)];
+  if (const std::string sha = file_sha256(f.model); sha != f.model_sha256) {
+    error("--task " + dir + " " + index + ": model " + f.model + " has SHA-256 " + (sha.empty() ? "(unreadable)" : sha) +
+          ", the campaign names " + f.model_sha256 + ": the file changed since the campaign was written; submit it again");
+    return 2;
+  }
   std::vector<FlightResult> results(c.plan.size());
   return fly(c, {static_cast<std::size_t>(k)}, 1, false, results);
 }
 
-int run_merge(const std::string& dir) {
+int run_merge(const std::string& dir, const std::string& publish, const std::string& table) {
   Campaign c;
   json raw;
   if (!load_campaign(dir, c, raw, false)) return 2;
+  c.o.publish = publish;
+  c.o.table = table;
   std::vector<FlightResult> results;
   std::vector<bool> done;
   std::vector<std::string> why;
@@ -270,7 +278,7 @@ int run_merge(const std::string& dir) {
       error(r.dir + " (array task " + std::to_string(i) + ") FAILED: " + r.error + "; log " + task_log(c.o.out, i));
     }
   const int64_t submitted = raw.value("submitted_unix", int64_t{0});
-  write_outputs(c, results, submitted > 0 ? static_cast<double>(::time(nullptr) - submitted) : 0.0);
+  if (!write_outputs(c, results, submitted > 0 ? static_cast<double>(::time(nullptr) - submitted) : 0.0)) return 2;
   if (rc != 0) note("failed flights are in the table as failed; submit again with the same flags to fly them again");
   return rc;
 }

@@ -118,9 +118,11 @@ std::vector<TableRow> aggregate(const std::vector<FlightResult>& flights, const 
       row.method = m.name;
       row.env = e;
       std::vector<int> ni;
-      std::vector<double> dist;
+      std::vector<double> dist, reach;
+      double path = 0.0, repeated = 0.0;
       for (const FlightResult& f : flights) {
         if (f.method != m.name || f.env != e) continue;
+        if (row.model_sha256.empty()) row.model_sha256 = f.model_sha256;
         ++row.flights;
         if (!f.ok) {
           ++row.failed;
@@ -131,7 +133,19 @@ std::vector<TableRow> aggregate(const std::vector<FlightResult>& flights, const 
         row.duration_s += f.duration_s;
         ni.push_back(f.interventions);
         dist.push_back(f.distance_m);
+        reach.push_back(f.reach_m);
+        row.fence_turns += f.fence_turns;
+        row.area_m2 += f.area_m2;
+        path += f.path_m;
+        repeated += f.repeated_m;
       }
+      if (!reach.empty()) {
+        row.area_m2 /= static_cast<double>(reach.size());
+        std::sort(reach.begin(), reach.end());
+        const std::size_t h = reach.size() / 2;
+        row.reach_m = reach.size() % 2 == 1 ? reach[h] : 0.5 * (reach[h - 1] + reach[h]);
+      }
+      if (path > 0.0) row.repetition_pct = 100.0 * repeated / path;
       row.reliability = reliability_pct(row.interventions, row.distance_m);
       row.reliability_interval = reliability_interval(ni, dist);
       row.behaviour = behaviour(row.distance_m, row.duration_s);
