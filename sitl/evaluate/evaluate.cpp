@@ -106,7 +106,7 @@ int prepare_campaign(const EvalOptions& o_in, Campaign& c) {
       c.fw_fence[e] = 0.0;
       continue;
     }
-    const double half = env::Environment::generate(*env::parse_kind(e), 0).fence_half_size_m();
+    const double half = env::Environment::generate(*env::parse_spec(e), 0).fence_half_size_m();
     c.fw_fence[e] = half - o.fw_fence_margin_m;
     if (c.fw_fence[e] < kMinFwFenceM) {
       std::fprintf(stderr, "canopy-evaluate: error: --fw-fence %g: the %s fence is %g m (half size), which leaves %g m (at least %g)\n",

@@ -365,7 +365,7 @@ int run(const std::string& cmd) {
 TEST(EvaluateRun, BadFlagExitsTwoWithTheFlagNamed) {
   const std::string log = ::testing::TempDir() + "eval_bad.log";
   EXPECT_EQ(run(std::string(CANOPY_EVALUATE_BIN) + " --envs jungle --out x 2> " + log), 2);
-  EXPECT_NE(slurp(log).find("'jungle' is not forest, hill-forest, understorey, mountain or plain"), std::string::npos) << slurp(log);
+  EXPECT_NE(slurp(log).find("'jungle': expected forest, hill-forest, understorey, mountain or plain"), std::string::npos) << slurp(log);
 }
 
 // Sanitized (Debug + ASan) builds of canopy-sim and canopy-fw run many times slower: a shorter

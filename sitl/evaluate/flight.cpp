@@ -307,8 +307,12 @@ bool load_flight(const std::string& abs_dir, const std::string& mission, const s
 // Obstacle map of one world for the route plots: fence, collision circles near the fence,
 // coarse terrain heights.
 bool write_map(const std::string& env_name, uint64_t seed, const std::string& path, std::string& err) {
-  const auto kind = env::parse_kind(env_name);
-  const env::Environment e = env::Environment::generate(*kind, seed);
+  const std::optional<env::Spec> spec = env::parse_spec(env_name);
+  if (!spec) {
+    err = "--envs: '" + env_name + "' is not a world";
+    return false;
+  }
+  const env::Environment e = env::Environment::generate(*spec, seed);
   const double fence = e.fence_half_size_m();
   const double lim = fence + kMapMarginM;
   json circles = json::array();

@@ -131,7 +131,7 @@ EvalParse parse_eval_options(int argc, const char* const* argv) {
       std::set<std::string> seen;
       for (const std::string& e : o.envs) {
         std::string why;
-        if (!env::parse_spec(e, &why)) return fail("--envs '" + v + "': " + why);
+        if (!env::parse_spec(e, &why)) return fail("--envs: " + why);
         if (!seen.insert(e).second) return fail("--envs '" + v + "': '" + e + "' twice");
       }
     } else if (a == "--seeds") {

@@ -5,7 +5,9 @@ DIR/routes_ENV.png: top-down routes (north up) over the obstacle map, one panel 
 seed; the fence, the firmware's own geofence (a dotted circle round the arming point, when
 --fw-fence set one), obstacles (collision circles), ground relief as shading, interventions as red
 crosses. DIR/predictions_METHOD.png: histograms of the network's predicted x (forward) and y
-(right) per environment, from the firmware's --network-log.
+(right) per environment, from the firmware's --network-log. DIR/density.png (when --envs has a
+forest at two or more stem densities, forest@D): reliability and area per flight against the
+density, one line per method.
 Usage: plot_evaluation.py DIR
 """
 import csv
@@ -75,6 +77,52 @@ def draw_map(ax, m):
     ax.set_aspect("equal")
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
+
+
+def density_of(env):
+    """(kind, density scale) of an --envs name: 'forest@2' -> ('forest', 2.0), 'plain' -> ('plain', 1.0)."""
+    kind, _, scale = env.partition("@")
+    return kind, float(scale) if scale else 1.0
+
+
+def density_sweep(t):
+    """{kind: {method: [(density, reliability or None, area per flight)]}} for the kinds flown at
+    two or more densities."""
+    by_kind = {}
+    for env in t["envs"]:
+        kind, d = density_of(env)
+        by_kind.setdefault(kind, []).append((d, env))
+    sweep = {}
+    for kind, points in by_kind.items():
+        if len(points) < 2:
+            continue
+        rows = {(r["method"], r["env"]): r for r in t["table"]}
+        for m in t["methods"]:
+            line = []
+            for d, env in sorted(points):
+                r = rows.get((m["name"], env))
+                if r:
+                    line.append((d, r["reliability_pct"], r.get("area_m2", 0.0)))
+            sweep.setdefault(kind, {})[m["name"]] = line
+    return sweep
+
+
+def plot_density(sweep, path):
+    fig, axes = plt.subplots(len(sweep), 2, figsize=(8, 3 * len(sweep)), squeeze=False)
+    for k, (kind, lines) in enumerate(sorted(sweep.items())):
+        for method, line in lines.items():
+            xs = [p[0] for p in line]
+            axes[k][0].plot(xs, [p[1] if p[1] is not None else float("nan") for p in line], "o-", label=method)
+            axes[k][1].plot(xs, [p[2] for p in line], "o-", label=method)
+        axes[k][0].set_ylabel("reliability (%)")
+        axes[k][1].set_ylabel("area per flight (m2)")
+        for ax in axes[k]:
+            ax.set_xlabel("%s stem density (x the training forest)" % kind)
+            ax.tick_params(labelsize=7)
+        axes[k][0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
 
 
 def main():
@@ -149,6 +197,11 @@ def main():
         path = os.path.join(out, "predictions_%s.png" % method)
         fig.savefig(path, dpi=DPI)
         plt.close(fig)
+        written.append(path)
+    sweep = density_sweep(t)
+    if sweep:
+        path = os.path.join(out, "density.png")
+        plot_density(sweep, path)
         written.append(path)
     print("wrote %d plots: %s" % (len(written), ", ".join(os.path.basename(p) for p in written)))
     return 0
