@@ -30,7 +30,7 @@ inline constexpr int kKindCount = 5;
 
 // The firmware geofence (auto_fence) the SITL tools give an autonomous flight: a circle round
 // the arming point, this much inside the world's square fence (canopy fly/run --autonomous,
-// canopy-evaluate --fw-fence).
+// canopy-evaluate --fw-fence 10, the table with Canopy's safety features).
 inline constexpr double kFirmwareFenceMarginM = 10.0;
 
 // "forest" | "mountain" | "plain" | "hill-forest" | "understorey" -> Kind; anything else -> nullopt.

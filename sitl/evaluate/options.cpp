@@ -54,6 +54,7 @@ const char* eval_usage() {
          "  --array-limit N    slurm: at most N array tasks at a time (default: as the cluster allows)\n"
          "  --wait             slurm: block until the merge job has ended (exit 0: merged)\n"
          "  --merge DIR        Table 1 and plots from the flights of the campaign in DIR (the merge\n"
+         "                     job runs this; --publish P [--table NAME] may follow)\n"
          "                     job runs this); names every missing or failed flight\n"
          "  --task DIR K       fly flight K of the campaign in DIR (what an array task runs)\n"
          "Writes DIR/table.md, DIR/table.json, DIR/flights/METHOD-ENV-sSEED/ (sim.json, track.csv,\n"
@@ -209,6 +210,7 @@ EvalParse parse_eval_options(int argc, const char* const* argv) {
     r.ok = true;
     return r;
   }
+  if (o.table != "table1" && o.publish.empty()) return fail("--table is for --publish");
   if (!o.merge.empty() || !o.task_dir.empty()) {
     // The campaign folder holds every setting: nothing else may be given.
     // A merge may publish its table.
@@ -219,7 +221,6 @@ EvalParse parse_eval_options(int argc, const char* const* argv) {
     return r;
   }
   if (o.out.empty()) return fail("--out DIR is required");
-  if (o.table != "table1" && o.publish.empty()) return fail("--table is for --publish");
   std::string mixed;
   if (!splits::common_split(o.seeds, mixed))
     return fail("--seeds: " + mixed + "; a table is flown on one split of worlds (sitl/splits/splits.json)");

@@ -211,7 +211,8 @@ std::string published_markdown(const json& t) {
   for (const json& c : t["commands"]) md += "    " + c.get<std::string>() + "\n";
   std::string seeds;
   for (const json& s : t["seeds"]) seeds += (seeds.empty() ? "" : ", ") + std::to_string(s.get<uint64_t>());
-  md += "\nSplit: **" + t.value("split", std::string("?")) + "** (seeds " + seeds + "), " + fmt("%g min", t.value("minutes", 0.0)) +
+  md += "\nSplit: **" + t.value("split", std::string("?")) + "** (seeds " + seeds + "), " + (std::fmod(t.value("minutes", 0.0), 1.0) == 0.0 ? fmt("%g min", t.value("minutes", 0.0))
+                                                            : fmt("%g s", 60.0 * t.value("minutes", 0.0))) +
         " per flight. Protocol: **" + p.value("name", std::string("?")) + "** (" +
         (p.value("fw_fence", false) ? "firmware fence at the world's fence less " + opt(p["fw_fence_margin_m"], "%g m")
                                     : std::string("no firmware fence; fence exits are interventions")) +
