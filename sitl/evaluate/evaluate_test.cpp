@@ -508,6 +508,41 @@ TEST(EvaluateRun, FirmwareFenceTurnsTheForwardFlightBack) {
 }  // namespace
 // A firmware parameter canopy-fw refuses stops the evaluation at the first flight (exit 2,
 // canopy-fw's message), instead of failing every flight after the simulator's wait.
+// An array task flies the model its campaign names: a file changed since (another SHA-256)
+// is refused by name before anything flies.
+TEST(EvaluateRun, ATaskRefusesAModelWhoseShaDiffersFromTheCampaigns) {
+  const std::string bin = CANOPY_EVALUATE_BIN;
+  const std::string dir = bin.substr(0, bin.rfind('/'));
+  if (!exists(dir + "/../boards/sitl/canopy-fw")) GTEST_SKIP() << "canopy-fw is not built (boards/sitl)";
+  const std::string out = ::testing::TempDir() + "eval_task_" + std::to_string(::getpid());
+  ASSERT_EQ(::mkdir(out.c_str(), 0755), 0);
+  const std::string model = out + "/m.mtrl";
+  { std::ofstream(model) << "the model the campaign was written for"; }
+  EvalOptions o;
+  o.methods = {{"forward", model}};
+  o.envs = {"plain"};
+  o.seeds = {500};
+  o.flight_s = 1;
+  o.out = out;
+  const json settings = {{"methods", json::array({{{"name", "forward"}, {"model", model}, {"model_sha256", detail::file_sha256(model)}}})},
+                         {"envs", o.envs}, {"seeds", o.seeds}, {"flight_s", o.flight_s}, {"takeoff_m", o.takeoff_m},
+                         {"camera", o.camera}, {"plots", false}, {"fw_fence_margin_m", o.fw_fence_margin_m},
+                         {"fw_sets", json::array()}, {"fw_fence_m", {{"plain", 0.0}}}};
+  const json flight = {{"index", 0}, {"method", "forward"}, {"env", "plain"}, {"seed", 500}, {"dir", "flights/forward-plain-s500"},
+                       {"model", model}, {"model_sha256", detail::file_sha256(model)}};
+  std::ofstream(out + "/campaign.json") << json{{"format", "canopy-evaluate campaign 2"}, {"settings", settings},
+                                                {"mission", detail::mission_text(o)}, {"flights", json::array({flight})},
+                                                {"submitted_unix", 0}}.dump(2);
+  { std::ofstream(model) << "retrained and copied over it"; }
+  const std::string log = out + ".log";
+  EXPECT_EQ(run(bin + " --task " + out + " 0 2> " + log), 2) << slurp(log);
+  EXPECT_NE(slurp(log).find("model " + model + " has SHA-256 " + detail::file_sha256(model) + ", the campaign names " +
+                            flight["model_sha256"].get<std::string>()),
+            std::string::npos)
+      << slurp(log);
+  EXPECT_FALSE(exists(out + "/flights/forward-plain-s500/sim.json")) << "nothing flew";
+}
+
 TEST(EvaluateRun, AParameterTheFirmwareRefusesStopsTheEvaluation) {
   const std::string bin = CANOPY_EVALUATE_BIN;
   const std::string dir = bin.substr(0, bin.rfind('/'));

@@ -24,7 +24,7 @@ namespace canopy::sitl::evaluate::detail {
 namespace {
 
 constexpr const char* kCampaignFile = "campaign.json";
-constexpr const char* kCampaignFormat = "canopy-evaluate campaign 1";
+constexpr const char* kCampaignFormat = "canopy-evaluate campaign 2";   // 2: models by SHA-256
 constexpr double kClientLimitS = 30.0;          // sinfo / squeue / sbatch against a slow controller
 constexpr int kWaitPollMs = 1000;               // --wait: the merge job's state this often
 constexpr int kWaitLostPolls = 60;              // --wait: consecutive failed polls: the controller is gone
