@@ -46,14 +46,14 @@ inline std::string fmt(const char* f, double v) {
 double wall_now();
 // mkdir -p; false with `err` naming the folder.
 bool make_dirs(const std::string& path, std::string& err);
-// FNV-1a (64-bit) of a file's bytes as 16 hex digits ("" when it cannot be read).
-std::string file_fingerprint(const std::string& path);
+// SHA-256 of a file's bytes as 64 hex digits ("" when it cannot be read).
+std::string file_sha256(const std::string& path);
 
 // ---- a campaign: the resolved settings and the flights to fly (evaluate.cpp) ------------------
 struct Campaign {
   EvalOptions o;                          // methods' models resolved
   std::map<std::string, double> fw_fence;   // env -> the firmware's auto_fence (0: off)
-  std::vector<FlightResult> plan;         // method, env, seed, dir, model, model_fnv1a per flight
+  std::vector<FlightResult> plan;         // method, env, seed, dir, model, model_sha256 per flight
   std::string sim_bin, fw_bin;
 };
 // Finds the binaries, resolves the models (generating the forward one when missing), writes
@@ -71,11 +71,15 @@ bool interrupted();
 
 // ---- one flight (flight.cpp) -------------------------------------------------------------------
 std::string mission_text(const EvalOptions& o);
+// Exploration from DIR/track.csv (samples in mode auto): 2 m cells visited (area), the farthest
+// horizontal distance from the spawn (reach), path length and the part of it in cells entered
+// before (repetition).
+void explore(const std::string& abs_dir, FlightResult& r);
 json flight_json(const FlightResult& r);
 // A flight.json in abs_dir flown with this mission and model (fingerprint): true with r filled
 // (ok or failed as recorded). `why` says what is missing or different otherwise.
 bool load_flight(const std::string& abs_dir, const std::string& mission, const std::string& model,
-                 const std::string& model_fnv1a, FlightResult& r, std::string& why);
+                 const std::string& model_sha256, FlightResult& r, std::string& why);
 // canopy-sim / canopy-fw / tools as the launcher finds them; empty with `err`.
 std::string find_binary(const std::string& name, const std::string& sub, std::string& err);
 std::string find_model(const std::string& file);   // launcher::find_model(), canonical
@@ -101,11 +105,13 @@ double csv_time(const std::string& path);
 // ---- outputs (table.cpp) -------------------------------------------------------------------------
 // table.json, table.md (also printed) and, with o.plots, the PNG plots, from the flights in
 // plan order; wall_s goes into table.json.
-void write_outputs(const Campaign& c, const std::vector<FlightResult>& results, double wall_s);
+// With o.publish, also the published table (false: refused, the reason printed).
+bool write_outputs(const Campaign& c, const std::vector<FlightResult>& results, double wall_s);
 
 // ---- Slurm (slurm.cpp) ---------------------------------------------------------------------------
 int run_slurm(const EvalOptions& o);
 int run_task(const std::string& dir, const std::string& index);
-int run_merge(const std::string& dir);
+// publish, table: --publish DIR and --table NAME given with --merge (empty: none).
+int run_merge(const std::string& dir, const std::string& publish = {}, const std::string& table = "table1");
 
 }  // namespace canopy::sitl::evaluate::detail

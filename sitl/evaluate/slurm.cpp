@@ -24,7 +24,7 @@ namespace canopy::sitl::evaluate::detail {
 namespace {
 
 constexpr const char* kCampaignFile = "campaign.json";
-constexpr const char* kCampaignFormat = "canopy-evaluate campaign 1";
+constexpr const char* kCampaignFormat = "canopy-evaluate campaign 2";   // 2: models by SHA-256
 constexpr double kClientLimitS = 30.0;          // sinfo / squeue / sbatch against a slow controller
 constexpr int kWaitPollMs = 1000;               // --wait: the merge job's state this often
 constexpr int kWaitLostPolls = 60;              // --wait: consecutive failed polls: the controller is gone
@@ -94,7 +94,7 @@ json campaign_json(const Campaign& c) {
   for (std::size_t i = 0; i < c.plan.size(); ++i) {
     const FlightResult& r = c.plan[i];
     flights.push_back({{"index", i}, {"method", r.method}, {"env", r.env}, {"seed", r.seed}, {"dir", r.dir},
-                       {"model", r.model}, {"model_fnv1a", r.model_fnv1a}});
+                       {"model", r.model}, {"model_sha256", r.model_sha256}});
   }
   return {{"format", kCampaignFormat}, {"settings", settings_json(c)}, {"mission", mission_text(c.o)},
           {"flights", flights}, {"submitted_unix", static_cast<int64_t>(::time(nullptr))}};
@@ -139,7 +139,7 @@ bool load_campaign(const std::string& dir_in, Campaign& c, json& raw, bool binar
       r.seed = f.at("seed").get<uint64_t>();
       r.dir = f.at("dir").get<std::string>();
       r.model = f.at("model").get<std::string>();
-      r.model_fnv1a = f.at("model_fnv1a").get<std::string>();
+      r.model_sha256 = f.at("model_sha256").get<std::string>();
       if (!c.fw_fence.count(r.env)) throw std::runtime_error("flight " + r.dir + ": no fence for " + r.env);
       c.plan.push_back(r);
     }
@@ -170,7 +170,7 @@ void scan_flights(const Campaign& c, std::vector<FlightResult>& results, std::ve
   done.assign(c.plan.size(), false);
   why.assign(c.plan.size(), "");
   for (std::size_t i = 0; i < c.plan.size(); ++i)
-    done[i] = load_flight(c.o.out + "/" + c.plan[i].dir, mission, c.plan[i].model, c.plan[i].model_fnv1a, results[i], why[i]);
+    done[i] = load_flight(c.o.out + "/" + c.plan[i].dir, mission, c.plan[i].model, c.plan[i].model_sha256, results[i], why[i]);
 }
 
 // The cluster's partitions (sinfo), the default marked; false with the message printed.
@@ -244,14 +244,22 @@ int run_task(const std::string& dir, const std::string& index) {
     error("--task " + dir + " " + index + ": expected a flight index in [0, " + std::to_string(c.plan.size()) + ")");
     return 2;
   }
+  const FlightResult& f = c.plan[static_cast<std::size_t>(k)];
+  if (const std::string sha = file_sha256(f.model); sha != f.model_sha256) {
+    error("--task " + dir + " " + index + ": model " + f.model + " has SHA-256 " + (sha.empty() ? "(unreadable)" : sha) +
+          ", the campaign names " + f.model_sha256 + ": the file changed since the campaign was written; submit it again");
+    return 2;
+  }
   std::vector<FlightResult> results(c.plan.size());
   return fly(c, {static_cast<std::size_t>(k)}, 1, false, results);
 }
 
-int run_merge(const std::string& dir) {
+int run_merge(const std::string& dir, const std::string& publish, const std::string& table) {
   Campaign c;
   json raw;
   if (!load_campaign(dir, c, raw, false)) return 2;
+  c.o.publish = publish;
+  c.o.table = table;
   std::vector<FlightResult> results;
   std::vector<bool> done;
   std::vector<std::string> why;
@@ -270,7 +278,7 @@ int run_merge(const std::string& dir) {
       error(r.dir + " (array task " + std::to_string(i) + ") FAILED: " + r.error + "; log " + task_log(c.o.out, i));
     }
   const int64_t submitted = raw.value("submitted_unix", int64_t{0});
-  write_outputs(c, results, submitted > 0 ? static_cast<double>(::time(nullptr) - submitted) : 0.0);
+  if (!write_outputs(c, results, submitted > 0 ? static_cast<double>(::time(nullptr) - submitted) : 0.0)) return 2;
   if (rc != 0) note("failed flights are in the table as failed; submit again with the same flags to fly them again");
   return rc;
 }

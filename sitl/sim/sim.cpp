@@ -527,7 +527,7 @@ void Sim::after_step() {
   // The table's distance: the network flying (the safety pilot's flights back are not its).
   if (mission_auto && !s.on_ground && !(interventions_ && interventions_->active())) autonomous_distance_m_ += step_m;
   if (interventions_) {
-    const bool autonomous = mission_auto && !interventions_->active() && !s.on_ground;
+    const bool autonomous = interventions_->answerable(mission_auto, s.on_ground, ev.has_value());
     const std::size_t before = interventions_->events().size();
     const auto place = interventions_->update(s, autonomous, ev);
     const Intervention* iv = interventions_->events().empty() ? nullptr : &interventions_->events().back();
@@ -1116,9 +1116,10 @@ SimWorld make_sim_world(const SimOptions& o) {
     w.world = o.obstacles ? World::default_forest() : World();
     return w;
   }
-  const std::optional<env::Kind> kind = env::parse_kind(o.env);
-  if (!kind) throw std::invalid_argument("--env '" + o.env + "': expected " + env::kKindNames);
-  auto e = std::make_shared<const env::Environment>(env::Environment::generate(*kind, o.env_seed));
+  std::string why;
+  const std::optional<env::Spec> spec = env::parse_spec(o.env, &why);
+  if (!spec) throw std::invalid_argument("--env " + why);
+  auto e = std::make_shared<const env::Environment>(env::Environment::generate(*spec, o.env_seed));
   const Eigen::Vector3d spawn_env = e->spawn_ned();
   w.datum_up_m = -spawn_env.z();
   w.spawn_ned = {spawn_env.x(), spawn_env.y(), 0.0};

@@ -333,12 +333,30 @@ TEST(SimEnv, BadEnvFlagsAreNamed) {
       {{"x", "--bus", "local:a", "--env", "plain", "--env-seed", "x1"}, "--env-seed 'x1'"},
       {{"x", "--bus", "local:a", "--env-seed", "4"}, "--env-seed needs --env"},
       {{"x", "--bus", "local:a", "--env", "forest", "--no-obstacles"}, "exclude each other"},
+      {{"x", "--bus", "local:a", "--env", "plain@2"}, "plain has no trunks to scale"},
+      {{"x", "--bus", "local:a", "--env", "forest@9"}, "density scale '9'"},
+      {{"x", "--bus", "local:a", "--env", "forest@"}, "density scale ''"},
+      {{"x", "--bus", "local:a", "--env", "forest@0.5x"}, "density scale '0.5x'"},
   };
   for (const auto& [argv, want] : cases) {
     const SimParse p = parse_sim_options(static_cast<int>(argv.size()), argv.data());
     EXPECT_FALSE(p.ok);
     EXPECT_NE(p.error.find(want), std::string::npos) << p.error;
   }
+}
+
+// The difficulty sweep's worlds: forest@D has D times the training forest's trunks (the same
+// seed, the same gap between them while they fit).
+TEST(SimEnv, ForestDensityScalesTheTrunks) {
+  const char* argv[] = {"x", "--bus", "local:a", "--env", "forest@0.5"};
+  ASSERT_TRUE(parse_sim_options(5, argv).ok);
+  const int half = env::Environment::generate(*env::parse_spec("forest@0.5"), 1).census().trunks;
+  const int one = env::Environment::generate(*env::parse_spec("forest"), 1).census().trunks;
+  const int two = env::Environment::generate(*env::parse_spec("forest@2"), 1).census().trunks;
+  EXPECT_EQ(one, env::Environment::generate(env::Kind::kForest, 1).census().trunks) << "forest is forest@1";
+  EXPECT_NEAR(static_cast<double>(half) / one, 0.5, 0.05);
+  EXPECT_NEAR(static_cast<double>(two) / one, 2.0, 0.1);
+  std::printf("forest trunks at 0.5x / 1x / 2x: %d / %d / %d\n", half, one, two);
 }
 
 TEST(SimEnv, BadEnvNameIsRejectedByRunWithExitTwo) {
@@ -721,6 +739,58 @@ TEST(SimIntervention, CollisionIsAnInterventionOnlyWhileAutonomous) {
   ASSERT_TRUE(placed);
   EXPECT_FALSE(second.events()[0].flown_back);
   EXPECT_NEAR(placed->position_ned.x(), 1.0 + 6.0 - second.config().backoff_s, 0.15) << "on the track, backoff_s earlier";
+}
+
+// A vehicle in mode auto flown into the ground: the airframe climbs at full throttle, its
+// motors stop and it falls. The world reports the hard ground impact in the step on_ground
+// turns true, and that step is still the network's to answer for: one collision intervention.
+// (The depth box and fence checks are off, so the contact is what trips.) A touchdown at less
+// than the landing speed is no intervention.
+TEST(SimIntervention, AGroundImpactInModeAutoIsACollisionIntervention) {
+  const SimWorld w = env_world("plain", "1");
+  InterventionConfig config;
+  config.check_period_us = 3'600'000'000ULL;   // one depth-box check at the start, then none
+  InterventionPilot pilot(w, config);
+  Airframe a(AirframeConfig{}, 1);
+  World world;
+  world.set_cylinder_contacts(false);
+  a.set_motor_commands({1, 1, 1, 1});
+  for (int i = 0; i < 1500; ++i) a.step();
+  ASSERT_FALSE(a.state().on_ground);
+  a.set_motor_commands({0, 0, 0, 0});
+  std::optional<CollisionEvent> impact;
+  bool impact_on_ground = false;
+  for (int i = 0; i < 5000 && !impact; ++i) {
+    a.step();
+    const RigidState& s = a.state();
+    const std::optional<CollisionEvent> ev = world.check(s);
+    pilot.update(s, pilot.answerable(true, s.on_ground, ev.has_value()), ev);
+    if (ev) {
+      impact = ev;
+      impact_on_ground = s.on_ground;
+    }
+  }
+  ASSERT_TRUE(impact) << "no ground impact seen";
+  EXPECT_TRUE(impact_on_ground);
+  EXPECT_EQ(impact->obstacle, -1) << "the ground";
+  EXPECT_GT(impact->speed_m_s, World::kHardLandingMS);
+  ASSERT_EQ(pilot.events().size(), 1u);
+  EXPECT_EQ(pilot.events()[0].kind, InterventionKind::kCollision);
+  EXPECT_EQ(pilot.events()[0].obstacle, -1);
+  EXPECT_FALSE(pilot.answerable(false, false, true)) << "not in mode auto: not the network's";
+
+  // A gentle touchdown (0.5 m/s) in mode auto: no event, no intervention.
+  InterventionPilot gentle(w, config);
+  World ground;
+  RigidState s = flying(w, 0, 0.0, 0.0, 0.5, 0.0);
+  s.velocity_ned = {0.0, 0.0, 0.5};
+  gentle.update(s, gentle.answerable(true, false, false), ground.check(s));
+  s.on_ground = true;
+  s.time_us = 1000;
+  const std::optional<CollisionEvent> touch = ground.check(s);
+  EXPECT_FALSE(touch);
+  gentle.update(s, gentle.answerable(true, true, touch.has_value()), touch);
+  EXPECT_TRUE(gentle.events().empty());
 }
 
 TEST(SimIntervention, PilotHoldsPositionYawsToTheHeadingAndHandsBack) {
