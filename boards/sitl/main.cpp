@@ -387,7 +387,11 @@ int main(int argc, char** argv) {
   board.node = &node;
   core.add_command("bus", "bus and DroneCAN counters per message and reason", cmd_bus, &board);
   core.add_command("esc", "last RawCommand and ESC status per motor", cmd_esc, &board);
-  if (mavlink.is_open()) mavlink.attach(core.params()).set_write_guard(refuse_while_armed, &core);
+  if (mavlink.is_open()) {
+    gcs::Link& link = mavlink.attach(core.params());
+    link.set_write_guard(refuse_while_armed, &core);
+    link.attach(core.topics(), core.vehicle());
+  }
   auto pump_mavlink = [&] {
     const vehicle::Outputs& o = core.vehicle().outputs();
     const uint8_t status = o.armed() ? mavlink::kMavStateActive : mavlink::kMavStateStandby;

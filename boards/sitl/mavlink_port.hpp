@@ -1,4 +1,4 @@
-// canopy-fw's MAVLink port: a gcs::Link (heartbeat, parameter protocol) over a udp::Endpoint,
+// canopy-fw's MAVLink port: a gcs::Link (heartbeat, parameters, streams, commands) over a udp::Endpoint,
 // pumped from the main loop on the host's wall clock (ground stations time links in wall time,
 // also while the simulator stands still). Off unless --mavlink udp:... is given.
 #pragma once
@@ -7,6 +7,7 @@
 #include <optional>
 #include <string>
 
+#include "canopy_version.hpp"
 #include "drivers/udp/udp.hpp"
 #include "firmware/gcs/gcs.hpp"
 
@@ -21,8 +22,14 @@ class MavlinkPort {
   // before the bus is joined, so a bad spec or a busy port leaves nothing behind.
   bool open(const std::string& spec, std::string& msg);
   bool is_open() const { return ep_.is_open(); }
-  // The parameter store the link serves (the flight core's, once it exists).
-  gcs::Link& attach(params::ParamStore& store) { return link_.emplace(store, gcs::Config{}); }
+  // The parameter store the link serves (the flight core's, once it exists). SITL cannot
+  // reboot the process it runs in: MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN answers UNSUPPORTED.
+  gcs::Link& attach(params::ParamStore& store) {
+    gcs::Config cfg{};
+    cfg.version = CANOPY_VERSION;
+    cfg.can_reboot = false;
+    return link_.emplace(store, cfg);
+  }
   // Receives what waits (bounded), updates the link and sends its frames; at most once per
   // kPumpPeriodUs of `now_us` (wall clock), so calling it every step costs nothing extra.
   void pump(const gcs::VehicleState& v, uint64_t now_us);

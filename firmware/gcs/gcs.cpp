@@ -31,16 +31,17 @@ uint8_t mav_param_type(params::Type t) {
   return mav::kParamTypeInt32;
 }
 
-Link::Link(params::ParamStore& store, const Config& cfg) : store_(store), cfg_(cfg) {}
+Link::Link(params::ParamStore& store, const Config& cfg) : store_(store), cfg_(cfg) {
+  for (std::size_t i = 0; i < kStreams.size(); ++i) interval_us_[i] = kStreams[i].default_interval_us;
+}
 
-template <typename M>
-void Link::send(const M& m) {
+void Link::send_frame(const mav::MessageInfo& info, const void* msg) {
   if (count_ == queue_.size()) {
     stats_.queue_full.bump();
     return;
   }
   Slot& slot = queue_[(head_ + count_) % queue_.size()];
-  const auto n = mav::encode(m, {seq_, cfg_.sysid, cfg_.compid}, slot.bytes);
+  const auto n = mav::encode_frame(info, msg, {seq_, cfg_.sysid, cfg_.compid}, slot.bytes);
   CANOPY_ASSERT(n.has_value());   // every slot holds kMaxFrameLen bytes
   slot.len = *n;
   ++seq_;
@@ -63,19 +64,45 @@ void Link::end_of_input() {
   parser_.flush([this](const mav::Frame& f) { handle(f); });
 }
 
+void Link::send_heartbeat(const VehicleState& v) {
+  mav::Heartbeat hb{};
+  hb.type = mav::kMavTypeQuadrotor;
+  hb.autopilot = mav::kMavAutopilotGeneric;
+  hb.base_mode = static_cast<uint8_t>(mav::kModeFlagCustomModeEnabled | (v.armed ? mav::kModeFlagSafetyArmed : 0));
+  hb.custom_mode = v.custom_mode;
+  hb.system_status = v.system_status;
+  hb.mavlink_version = mav::kMavlinkVersion;
+  send(hb);
+  stats_.heartbeats_sent.bump();
+}
+
+int64_t Link::interval_us(uint32_t msgid) const {
+  if (msgid == mav::Heartbeat::kId) return static_cast<int64_t>(kHeartbeatPeriodUs);
+  for (std::size_t i = 0; i < kStreams.size(); ++i) {
+    if (kStreams[i].msgid == msgid) return interval_us_[i];
+  }
+  return -1;
+}
+
 void Link::update(const VehicleState& v, uint64_t now_us) {
+  watch_status();
   if (!heartbeat_sent_ || now_us >= next_heartbeat_us_) {
-    mav::Heartbeat hb{};
-    hb.type = mav::kMavTypeQuadrotor;
-    hb.autopilot = mav::kMavAutopilotGeneric;
-    hb.base_mode = static_cast<uint8_t>(mav::kModeFlagCustomModeEnabled | (v.armed ? mav::kModeFlagSafetyArmed : 0));
-    hb.custom_mode = v.custom_mode;
-    hb.system_status = v.system_status;
-    hb.mavlink_version = mav::kMavlinkVersion;
-    send(hb);
-    stats_.heartbeats_sent.bump();
+    if (vehicle_ == nullptr || !send_stream(mav::Heartbeat::kId)) send_heartbeat(v);
     heartbeat_sent_ = true;
     next_heartbeat_us_ = now_us + kHeartbeatPeriodUs;
+  }
+  // Streams, round robin from where the last update stopped, at most kStreamsPerUpdate each time
+  // and never the last free queue slots (replies to the ground station go first).
+  std::size_t sent = 0;
+  for (std::size_t k = 0; k < kStreams.size() && feeds_ != nullptr && sent < kStreamsPerUpdate; ++k) {
+    const std::size_t i = (stream_next_ + k) % kStreams.size();
+    if (interval_us_[i] == 0 || now_us < next_due_us_[i] || count_ + kStreamsPerUpdate >= queue_.size()) continue;
+    if (send_stream(kStreams[i].msgid)) {
+      stats_.stream_frames.bump();
+      ++sent;
+    }
+    next_due_us_[i] = now_us + interval_us_[i];
+    stream_next_ = i + 1;
   }
   for (std::size_t k = 0; k < kParamsPerUpdate && listing_ && count_ < queue_.size(); ++k) {
     send_param(list_next_++);
@@ -154,6 +181,23 @@ void Link::handle(const mav::Frame& f) {
       (void)mav::decode(f, m);
       if (!for_us(m.target_system, m.target_component)) break;
       on_param_set(m);
+      return;
+    }
+    case mav::CommandLong::kId: {
+      mav::CommandLong m{};
+      (void)mav::decode(f, m);
+      if (!for_us(m.target_system, m.target_component)) break;
+      on_command({m.command, {m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7}, f.sysid,
+                  f.compid});
+      return;
+    }
+    case mav::CommandInt::kId: {   // x, y as the integers they are (local frames: m x 1e4)
+      mav::CommandInt m{};
+      (void)mav::decode(f, m);
+      if (!for_us(m.target_system, m.target_component)) break;
+      on_command({m.command,
+                  {m.param1, m.param2, m.param3, m.param4, static_cast<float>(m.x), static_cast<float>(m.y), m.z},
+                  f.sysid, f.compid});
       return;
     }
     default:

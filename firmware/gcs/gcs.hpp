@@ -1,14 +1,19 @@
-// gcs: the vehicle's end of a MAVLink link to a ground station: HEARTBEAT at 1 Hz and the
+// gcs: the vehicle's end of a MAVLink link to a ground station. Owns HEARTBEAT (1 Hz), the
 // parameter protocol (PARAM_REQUEST_LIST / PARAM_REQUEST_READ / PARAM_SET -> PARAM_VALUE) over
-// the same params::ParamStore the CLI edits, refusals answered with the old value and a
-// STATUSTEXT naming the reason. Bytes in, frames out: the board moves them to a transport
-// (UDP in SITL, a UART on a board). Never allocates (fixed frame queue), never blocks, never
-// reads a clock (now_us is an argument). Not interrupt safe.
+// the same params::ParamStore the CLI edits (refusals answered with the old value and a
+// STATUSTEXT naming the reason), and, once attach()ed to the flight core's topics and vehicle:
+// the telemetry streams read from the topics (rates set with MAV_CMD_SET_MESSAGE_INTERVAL),
+// STATUSTEXT on arming / mode / failsafe changes, and COMMAND_LONG / COMMAND_INT answered with
+// COMMAND_ACK (arm/disarm and set mode through the vehicle calls the CLI's `arm`, `disarm` and
+// `mode` make, refusals with the vehicle's named reasons). Bytes in, frames out: the board moves
+// them to a transport (UDP in SITL, a UART on a board). Never allocates (fixed frame queue),
+// never blocks, never reads a clock (now_us is an argument). Not interrupt safe.
 //
 //   gcs::Link link(core.params(), {});                  // system 1, component 1
 //   link.set_write_guard(refuse_while_armed, &core);     // same guard as the CLI's `set`
+//   link.attach(core.topics(), core.vehicle());          // streams and commands
 //   link.receive(datagram, now_us); link.end_of_input(); // per datagram
-//   link.update({armed, mode, status}, now_us);          // every loop: heartbeat, paced lists
+//   link.update({armed, mode, status}, now_us);          // every loop: heartbeat, streams, lists
 //   while (auto f = link.next_frame(); !f.empty()) udp.send(f);
 #pragma once
 
@@ -20,6 +25,8 @@
 #include "firmware/base/base.hpp"
 #include "firmware/mavlink/mavlink.hpp"
 #include "firmware/params/params.hpp"
+#include "firmware/topics/topics.hpp"
+#include "firmware/vehicle/vehicle.hpp"
 
 namespace canopy::gcs {
 
@@ -28,10 +35,32 @@ inline constexpr std::size_t kQueueFrames = 16;             // frames waiting fo
 inline constexpr std::size_t kParamsPerUpdate = 4;          // PARAM_VALUEs queued per update()
 inline constexpr uint8_t kCompIdAll = 0;                     // MAV_COMP_ID_ALL
 inline constexpr uint8_t kSysIdBroadcast = 0;
+inline constexpr std::size_t kStreamsPerUpdate = 4;         // stream messages queued per update()
+
+// The telemetry streams, with the interval each has until SET_MESSAGE_INTERVAL changes it
+// (0: off). The defaults fit a 57600-baud radio (bench/mavlink). BATTERY_STATUS is not among
+// them: Canopy has no battery topic (SYS_STATUS says "unknown").
+struct StreamDef {
+  uint32_t msgid;
+  uint32_t default_interval_us;
+};
+inline constexpr std::array<StreamDef, 8> kStreams{{
+    {mavlink::SysStatus::kId, 1'000'000},
+    {mavlink::ExtendedSysState::kId, 1'000'000},
+    {mavlink::Attitude::kId, 100'000},
+    {mavlink::AttitudeQuaternion::kId, 200'000},
+    {mavlink::LocalPositionNed::kId, 200'000},
+    {mavlink::HighresImu::kId, 500'000},
+    {mavlink::RcChannels::kId, 500'000},
+    {mavlink::ServoOutputRaw::kId, 500'000},
+}};
+inline constexpr uint32_t kMinIntervalUs = 10'000;          // 100 Hz: faster requests are refused
 
 struct Config {
   uint8_t sysid = 1;
   uint8_t compid = 1;          // MAV_COMP_ID_AUTOPILOT1
+  const char* version = "0.0.0";   // MAJOR.MINOR.PATCH for AUTOPILOT_VERSION
+  bool can_reboot = false;     // MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: UNSUPPORTED when false
 };
 
 // What the HEARTBEAT says, given by the board each update().
@@ -53,13 +82,25 @@ struct Stats {
   SaturatingCounter not_for_us;          // addressed to another system or component
   SaturatingCounter ignored;             // a known message this link does not handle
   SaturatingCounter queue_full;          // a frame dropped because the transport fell behind
+  SaturatingCounter stream_frames;       // telemetry stream messages queued
+  SaturatingCounter commands_accepted;   // COMMAND_ACK MAV_RESULT_ACCEPTED
+  SaturatingCounter commands_refused;    // COMMAND_ACK DENIED / TEMPORARILY_REJECTED / FAILED
+  SaturatingCounter commands_unsupported;  // COMMAND_ACK MAV_RESULT_UNSUPPORTED
 };
+
+// COMMAND_ACK results beyond mavlink.hpp's.
+inline constexpr uint8_t kResultTemporarilyRejected = 1;   // MAV_RESULT_TEMPORARILY_REJECTED
 
 class Link {
  public:
   Link(params::ParamStore& store, const Config& cfg);
+  Link(const Link&) = delete;              // feeds_ points into the object itself
+  Link& operator=(const Link&) = delete;
   void set_write_guard(WriteGuard guard, void* ctx) { guard_ = guard; guard_ctx_ = ctx; }
   void set_verifier(mavlink::Verifier* v) { parser_.set_verifier(v); }
+  // The flight core's topics (streams, heartbeat, STATUSTEXT on changes) and the vehicle the
+  // commands act on; both outlive the link. Without it: heartbeat and parameters only.
+  void attach(const topics::Hub& hub, vehicle::Vehicle& vehicle);
 
   // Bytes from the transport, in order. Frames are handled at once (replies queued).
   void receive(std::span<const uint8_t> bytes, uint64_t now_us);
@@ -77,6 +118,8 @@ class Link {
   const Stats& stats() const { return stats_; }
   const mavlink::ParserStats& parser_stats() const { return parser_.stats(); }
   std::size_t queued() const { return count_; }
+  // A stream's interval (0: off); -1 when msgid is not a stream.
+  int64_t interval_us(uint32_t msgid) const;
 
  private:
   void handle(const mavlink::Frame& f);
@@ -84,7 +127,19 @@ class Link {
   void send_param(std::size_t index);
   void on_param_set(const mavlink::ParamSet& m);
   template <typename M>
-  void send(const M& m);
+  void send(const M& m) { send_frame(mavlink::Traits<M>::info, &m); }
+  void send_frame(const mavlink::MessageInfo& info, const void* msg);
+  struct Command {       // COMMAND_LONG and COMMAND_INT, the parameters as floats
+    uint16_t command;
+    float param[7];
+    uint8_t sysid, compid;   // who asked (the ACK's target)
+  };
+  void on_command(const Command& c);
+  void ack(const Command& c, uint8_t result);
+  uint8_t command_result(const Command& c);
+  bool send_stream(uint32_t msgid);   // false: msgid is not a message this link can send
+  void send_heartbeat(const VehicleState& v);
+  void watch_status();
 
   params::ParamStore& store_;
   Config cfg_;
@@ -101,6 +156,13 @@ class Link {
     std::size_t len = 0;
   };
   std::array<Slot, kQueueFrames> queue_{};
+  struct Feeds;                          // the topic subscriptions (gcs_streams.cpp)
+  Feeds* feeds_ = nullptr;               // points into feeds_storage_ once attached
+  alignas(8) std::array<std::byte, 1024> feeds_storage_{};
+  vehicle::Vehicle* vehicle_ = nullptr;
+  std::array<uint32_t, kStreams.size()> interval_us_{};
+  std::array<uint64_t, kStreams.size()> next_due_us_{};
+  std::size_t stream_next_ = 0;          // round robin start
   std::size_t head_ = 0;                 // oldest
   std::size_t count_ = 0;
   Stats stats_{};
