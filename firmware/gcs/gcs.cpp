@@ -111,11 +111,18 @@ void Link::update(const VehicleState& v, uint64_t now_us) {
 }
 
 void Link::status_text(uint8_t severity, const char* text) {
-  mav::StatusText st{};
-  st.severity = severity;
-  std::size_t n = 0;
-  for (; n < mav::kStatusTextLen && text[n] != '\0'; ++n) st.text[n] = text[n];
-  send(st);
+  std::size_t len = 0;
+  while (len < kMaxTextLen && text[len] != '\0') ++len;
+  const bool chunked = len > mav::kStatusTextLen;
+  if (chunked && ++text_id_ == 0) text_id_ = 1;   // id 0 means "not chunked"
+  for (std::size_t at = 0, chunk = 0; chunk == 0 || at < len; at += mav::kStatusTextLen, ++chunk) {
+    mav::StatusText st{};
+    st.severity = severity;
+    st.id = chunked ? text_id_ : 0;
+    st.chunk_seq = static_cast<uint8_t>(chunk);
+    for (std::size_t n = 0; n < mav::kStatusTextLen && at + n < len; ++n) st.text[n] = text[at + n];
+    send(st);
+  }
 }
 
 bool Link::for_us(uint8_t target_system, uint8_t target_component) const {

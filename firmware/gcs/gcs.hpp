@@ -54,6 +54,8 @@ inline constexpr std::array<StreamDef, 8> kStreams{{
     {mavlink::RcChannels::kId, 500'000},
     {mavlink::ServoOutputRaw::kId, 500'000},
 }};
+inline constexpr std::size_t kMaxTextChunks = 4;
+inline constexpr std::size_t kMaxTextLen = kMaxTextChunks * mavlink::kStatusTextLen;
 inline constexpr uint32_t kMinIntervalUs = 10'000;          // 100 Hz: faster requests are refused
 
 struct Config {
@@ -112,7 +114,8 @@ class Link {
   // to any method of this Link.
   std::span<const uint8_t> next_frame();
 
-  // Queues a STATUSTEXT (text cut at 50 characters).
+  // Queues a STATUSTEXT. Longer than 50 characters: up to kMaxTextChunks chunks sharing one
+  // non-zero id (chunk_seq 0, 1, ...), as MAVLink 2 reassembles them; the rest is cut.
   void status_text(uint8_t severity, const char* text);
 
   const Stats& stats() const { return stats_; }
@@ -147,6 +150,7 @@ class Link {
   WriteGuard guard_ = nullptr;
   void* guard_ctx_ = nullptr;
   uint8_t seq_ = 0;
+  uint16_t text_id_ = 0;                 // last id of a chunked STATUSTEXT
   bool heartbeat_sent_ = false;
   uint64_t next_heartbeat_us_ = 0;
   std::size_t list_next_ = 0;            // next index of a running PARAM_REQUEST_LIST

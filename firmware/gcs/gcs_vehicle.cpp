@@ -68,15 +68,18 @@ uint32_t version_number(const char* v) {
   return (parts[0] & 0xFFu) << 24 | (parts[1] & 0xFFu) << 16 | (parts[2] & 0xFFu) << 8 | kFirmwareTypeOfficial;
 }
 
-// Failing pre-arm checks as "arm: sensors_unhealthy, not_calibrated" (cut at 50 characters).
-void prearm_text(const vehicle::PreArmReport& r, char (&out)[mav::kStatusTextLen + 1]) {
+// Failing pre-arm checks as "arm refused: sensors_unhealthy not_calibrated (no_attitude_estimate)".
+void prearm_text(const vehicle::PreArmReport& r, char (&out)[kMaxTextLen + 1]) {
   std::size_t used = static_cast<std::size_t>(std::snprintf(out, sizeof out, "arm refused:"));
-  for (std::size_t i = 0; i < vehicle::kPreArmCount && used < mav::kStatusTextLen; ++i) {
+  for (std::size_t i = 0; i < vehicle::kPreArmCount && used < kMaxTextLen; ++i) {
     const auto p = static_cast<vehicle::PreArm>(i);
     if (!r.has(p)) continue;
     const int n = std::snprintf(out + used, sizeof out - used, " %s", vehicle::to_string(p));
     if (n < 0) break;
     used += static_cast<std::size_t>(n);
+  }
+  if (r.mode_refusal != vehicle::ModeRefusal::kNone && used < kMaxTextLen) {
+    std::snprintf(out + used, sizeof out - used, " (%s)", vehicle::to_string(r.mode_refusal));
   }
 }
 
@@ -318,7 +321,7 @@ void Link::ack(const Command& c, uint8_t result) {
 void Link::on_command(const Command& c) { ack(c, command_result(c)); }
 
 uint8_t Link::command_result(const Command& c) {
-  char text[mav::kStatusTextLen + 1];
+  char text[kMaxTextLen + 1];
   auto refuse = [&](uint8_t result, const char* why) {
     status_text(mav::kSeverityWarning, why);
     return result;

@@ -240,3 +240,221 @@ TEST(GcsLink, GarbageBetweenRequestsIsCountedAndTheLinkGoesOn) {
   EXPECT_EQ(fx.store.get_int("loop_rate").value(), 400);
   EXPECT_GT(fx.link.parser_stats().drops(mav::Drop::kTruncated) + fx.link.parser_stats().garbage_bytes.value, 0u);
 }
+
+// ---- attached to topics and a vehicle: streams, commands, STATUSTEXT on changes --------------
+namespace {
+
+namespace topics = canopy::topics;
+namespace vehicle = canopy::vehicle;
+
+constexpr uint16_t kArmDisarm = 400, kSetMode = 176, kSetInterval = 511, kGetInterval = 510,
+                   kRequestMessage = 512, kReboot = 246, kTakeoff = 22;
+constexpr uint64_t kPumpUs = 5'000;   // the SITL board's pump period
+
+struct Attached : Fixture {
+  topics::Hub hub;
+  vehicle::Vehicle veh;
+  Attached() { link.attach(hub, veh); }
+  // Inputs under which every pre-arm check passes (angle mode, level, sticks low, link fresh).
+  void healthy(uint64_t now_us) {
+    vehicle::Inputs in{};
+    in.now_us = now_us;
+    in.imu_last_us = now_us;
+    in.rc_last_us = now_us;
+    in.imu_healthy = true;
+    in.calibrated = true;
+    in.attitude_valid = true;
+    veh.update(in);
+  }
+  mav::CommandAck command(uint16_t cmd, float p1 = 0, float p2 = 0, float p7 = 0) {
+    mav::CommandLong c{};
+    c.target_system = 1;
+    c.target_component = 1;
+    c.command = cmd;
+    c.param1 = p1;
+    c.param2 = p2;
+    c.param7 = p7;
+    send(c);
+    last = drain();
+    const auto acks = all<mav::CommandAck>(last);
+    EXPECT_EQ(acks.size(), 1u) << "command " << cmd;
+    return acks.empty() ? mav::CommandAck{} : acks[0];
+  }
+  // Every STATUSTEXT, one a line, chunks (same id, chunk_seq 1, 2, ...) joined.
+  std::string texts() {
+    std::string s;
+    for (const auto& t : all<mav::StatusText>(last)) {
+      if (t.id != 0 && t.chunk_seq > 0 && !s.empty()) s.pop_back();
+      s += text(t) + "\n";
+    }
+    return s;
+  }
+  std::vector<mav::Frame> last;
+};
+
+}  // namespace
+
+TEST(GcsStreams, MessagesCarryTheTopicsAtTheirDefaultRates) {
+  Attached fx;
+  topics::VehicleAttitude att{};
+  att.timestamp = 2'000'000;
+  const float roll = 0.3f;   // about x: q = (cos r/2, sin r/2, 0, 0)
+  att.q[0] = std::cos(roll / 2);
+  att.q[1] = std::sin(roll / 2);
+  att.valid = true;
+  fx.hub.get<topics::VehicleAttitude>().publish(att);
+  topics::VehicleLocalPosition pos{};
+  pos.x = 1.5f;
+  pos.z = -3.0f;
+  pos.vy = 0.25f;
+  fx.hub.get<topics::VehicleLocalPosition>().publish(pos);
+  std::vector<mav::Frame> frames;
+  for (uint64_t t = 0; t < 1'000'000; t += kPumpUs) {   // one second of pumps
+    fx.link.update({}, t);
+    for (const auto& f : fx.drain()) frames.push_back(f);
+  }
+  const auto atts = fx.all<mav::Attitude>(frames);
+  ASSERT_GE(atts.size(), 9u);   // 10 Hz
+  EXPECT_LE(atts.size(), 11u);
+  EXPECT_NEAR(atts[0].roll, roll, 1e-5);
+  EXPECT_NEAR(atts[0].pitch, 0.0f, 1e-6);
+  EXPECT_EQ(atts[0].time_boot_ms, 2000u);
+  const auto q = fx.all<mav::AttitudeQuaternion>(frames);
+  ASSERT_FALSE(q.empty());
+  EXPECT_NEAR(q[0].q2, std::sin(roll / 2), 1e-6);
+  const auto lp = fx.all<mav::LocalPositionNed>(frames);
+  ASSERT_GE(lp.size(), 4u);   // 5 Hz
+  EXPECT_EQ(lp[0].x, 1.5f);
+  EXPECT_EQ(lp[0].z, -3.0f);
+  EXPECT_EQ(lp[0].vy, 0.25f);
+  const auto ss = fx.all<mav::SysStatus>(frames);
+  ASSERT_EQ(ss.size(), 1u);   // 1 Hz
+  EXPECT_NE(ss[0].onboard_control_sensors_present & 1u, 0u);     // gyro present
+  EXPECT_EQ(ss[0].onboard_control_sensors_health & 1u, 0u);      // ... not healthy: no sample
+  EXPECT_EQ(ss[0].voltage_battery, UINT16_MAX);                  // no battery monitor
+  const auto ext = fx.all<mav::ExtendedSysState>(frames);
+  ASSERT_EQ(ext.size(), 1u);
+  EXPECT_EQ(ext[0].landed_state, mav::kLandedOnGround);
+  EXPECT_FALSE(fx.all<mav::HighresImu>(frames).empty());
+  EXPECT_FALSE(fx.all<mav::RcChannels>(frames).empty());
+  EXPECT_FALSE(fx.all<mav::ServoOutputRaw>(frames).empty());
+  EXPECT_EQ(fx.link.stats().queue_full.value, 0u);
+}
+
+TEST(GcsStreams, SetMessageIntervalChangesTheRateAndIsReadBack) {
+  Attached fx;
+  EXPECT_EQ(fx.command(kSetInterval, mav::Attitude::kId, 50'000).result, mav::kResultAccepted);
+  EXPECT_EQ(fx.link.interval_us(mav::Attitude::kId), 50'000);
+  fx.command(kGetInterval, mav::Attitude::kId);
+  auto mi = fx.all<mav::MessageInterval>(fx.last);
+  ASSERT_EQ(mi.size(), 1u);
+  EXPECT_EQ(mi[0].message_id, mav::Attitude::kId);
+  EXPECT_EQ(mi[0].interval_us, 50'000);
+  std::size_t n = 0;
+  for (uint64_t t = 0; t < 1'000'000; t += kPumpUs) {
+    fx.link.update({}, t);
+    n += fx.all<mav::Attitude>(fx.drain()).size();
+  }
+  EXPECT_GE(n, 19u);   // 20 Hz now
+  EXPECT_LE(n, 21u);
+  EXPECT_EQ(fx.command(kSetInterval, mav::Attitude::kId, -1).result, mav::kResultAccepted);   // off
+  fx.command(kGetInterval, mav::Attitude::kId);
+  mi = fx.all<mav::MessageInterval>(fx.last);
+  ASSERT_EQ(mi.size(), 1u);
+  EXPECT_EQ(mi[0].interval_us, -1);
+  for (uint64_t t = 1'000'000; t < 2'000'000; t += kPumpUs) {
+    fx.link.update({}, t);
+    EXPECT_TRUE(fx.all<mav::Attitude>(fx.drain()).empty());
+  }
+  EXPECT_EQ(fx.command(kSetInterval, mav::Attitude::kId, 0).result, mav::kResultAccepted);   // default
+  EXPECT_EQ(fx.link.interval_us(mav::Attitude::kId), 100'000);
+  // Refused: a message that is not a stream, faster than 100 Hz, a fraction of a microsecond.
+  EXPECT_EQ(fx.command(kSetInterval, 9999, 100'000).result, mav::kResultDenied);
+  EXPECT_NE(fx.texts().find("not a stream"), std::string::npos);
+  EXPECT_EQ(fx.command(kSetInterval, mav::Attitude::kId, 100).result, mav::kResultDenied);
+  EXPECT_EQ(fx.command(kSetInterval, mav::Attitude::kId, 20'000.5f).result, mav::kResultDenied);
+  EXPECT_EQ(fx.link.interval_us(mav::Attitude::kId), 100'000);
+}
+
+TEST(GcsCommands, ArmIsRefusedWithTheVehiclesReasonsThenAccepted) {
+  Attached fx;
+  const mav::CommandAck no = fx.command(kArmDisarm, 1);
+  EXPECT_EQ(no.result, mav::kResultDenied);
+  EXPECT_EQ(no.command, kArmDisarm);
+  EXPECT_EQ(no.target_system, kGcsSys);
+  EXPECT_EQ(no.target_component, kGcsComp);
+  const std::string why = fx.texts();
+  EXPECT_NE(why.find("arm refused: sensors_unhealthy"), std::string::npos) << why;
+  EXPECT_NE(why.find("not_calibrated"), std::string::npos) << why;
+  EXPECT_FALSE(fx.veh.outputs().armed());
+  EXPECT_EQ(fx.command(kArmDisarm, 1, 21196).result, mav::kResultDenied);   // no forced arming
+  EXPECT_FALSE(fx.veh.outputs().armed());
+
+  fx.healthy(1'000'000);
+  EXPECT_EQ(fx.command(kArmDisarm, 1).result, mav::kResultAccepted);
+  EXPECT_TRUE(fx.veh.outputs().armed());
+  fx.link.update({}, 2'000'000);
+  const auto hb = fx.all<mav::Heartbeat>(fx.drain());
+  ASSERT_EQ(hb.size(), 1u);
+  EXPECT_NE(hb[0].base_mode & mav::kModeFlagSafetyArmed, 0);   // from the vehicle, not the caller
+  EXPECT_EQ(hb[0].custom_mode, static_cast<uint32_t>(vehicle::Mode::kAngle));
+  EXPECT_EQ(fx.command(kArmDisarm, 0).result, mav::kResultAccepted);
+  EXPECT_FALSE(fx.veh.outputs().armed());
+  EXPECT_EQ(fx.command(kArmDisarm, 2).result, mav::kResultDenied);
+}
+
+TEST(GcsCommands, SetModeTakesCanopysModesAndRefusesOthersWithAReason) {
+  Attached fx;
+  fx.healthy(1'000'000);
+  EXPECT_EQ(fx.command(kSetMode, 1, static_cast<float>(vehicle::Mode::kRate)).result, mav::kResultAccepted);
+  EXPECT_EQ(fx.veh.outputs().mode, vehicle::Mode::kRate);
+  EXPECT_EQ(fx.command(kSetMode, 1, 7).result, mav::kResultDenied);   // no mode 7
+  EXPECT_NE(fx.texts().find("no mode 7"), std::string::npos) << fx.texts();
+  EXPECT_EQ(fx.command(kSetMode, 1, 1.5f).result, mav::kResultDenied);
+  EXPECT_EQ(fx.command(kSetMode, 0, 1).result, mav::kResultDenied);   // not a custom mode
+  EXPECT_EQ(fx.command(kSetMode, 1, static_cast<float>(vehicle::Mode::kPositionHold)).result,
+            canopy::gcs::kResultTemporarilyRejected);   // no position estimate
+  EXPECT_NE(fx.texts().find("mode poshold refused"), std::string::npos) << fx.texts();
+  EXPECT_EQ(fx.veh.outputs().mode, vehicle::Mode::kRate);
+}
+
+TEST(GcsCommands, RequestsRebootUnknownCommandsAndNaN) {
+  Attached fx;
+  EXPECT_EQ(fx.command(kRequestMessage, mav::AutopilotVersion::kId).result, mav::kResultAccepted);
+  const auto av = fx.all<mav::AutopilotVersion>(fx.last);
+  ASSERT_EQ(av.size(), 1u);
+  EXPECT_EQ(av[0].flight_sw_version, 0x000000FFu);   // Config's default "0.0.0", official
+  EXPECT_EQ(fx.command(kRequestMessage, mav::ExtendedSysState::kId).result, mav::kResultAccepted);
+  EXPECT_EQ(fx.all<mav::ExtendedSysState>(fx.last).size(), 1u);
+  EXPECT_EQ(fx.command(kRequestMessage, 9999).result, mav::kResultDenied);
+  EXPECT_EQ(fx.command(kReboot, 1).result, mav::kResultUnsupported);
+  EXPECT_EQ(fx.command(kTakeoff, 0, 0, 3).result, mav::kResultUnsupported);
+  EXPECT_EQ(fx.command(31337).result, mav::kResultUnsupported);
+  EXPECT_EQ(fx.command(kArmDisarm, std::nanf("")).result, mav::kResultDenied);
+  EXPECT_NE(fx.texts().find("NaN"), std::string::npos);
+  EXPECT_EQ(fx.link.stats().commands_unsupported.value, 3u);
+  EXPECT_EQ(fx.link.stats().commands_accepted.value, 2u);
+  EXPECT_EQ(fx.link.stats().commands_refused.value, 2u);
+}
+
+TEST(GcsStatusText, ArmingModeAndFailsafeChangesAreSaid) {
+  Attached fx;
+  topics::VehicleStatus s{};
+  s.nav_state = static_cast<uint8_t>(vehicle::Mode::kAngle);
+  fx.hub.get<topics::VehicleStatus>().publish(s);
+  fx.link.update({}, 0);
+  fx.last = fx.drain();
+  EXPECT_EQ(fx.texts(), "mode angle\n");
+  s.arming_state = static_cast<uint8_t>(vehicle::ArmState::kLanded);
+  s.failsafe_flags = 1u << static_cast<unsigned>(vehicle::Failsafe::kPilotLinkLoss);
+  s.failsafe_action = static_cast<uint8_t>(vehicle::FailsafeAction::kLand);
+  fx.hub.get<topics::VehicleStatus>().publish(s);
+  fx.link.update({}, kPumpUs);
+  fx.last = fx.drain();
+  const std::string t = fx.texts();
+  EXPECT_NE(t.find("armed (mode angle)"), std::string::npos) << t;
+  EXPECT_NE(t.find("failsafe pilot_link_loss: land"), std::string::npos) << t;
+  fx.link.update({}, 2 * kPumpUs);   // nothing new: nothing said
+  fx.last = fx.drain();
+  EXPECT_EQ(fx.texts(), "");
+}
