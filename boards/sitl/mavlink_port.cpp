@@ -31,6 +31,8 @@ void MavlinkPort::pump(const gcs::VehicleState& v, uint64_t now_us) {
     if (n == 0) break;
     link_->receive(std::span<const uint8_t>(buf.data(), n), now_us);
     link_->end_of_input();
+    // Each datagram's replies go out before the next is read: a burst never fills the queue.
+    for (auto f = link_->next_frame(); !f.empty(); f = link_->next_frame()) ep_.send(f);
   }
   link_->update(v, now_us);
   for (auto f = link_->next_frame(); !f.empty(); f = link_->next_frame()) ep_.send(f);

@@ -1,6 +1,7 @@
 # firmware/mavlink against node-mavlink (npm, installed once by the tests into NPM_DIR):
 # mavlink-codec-check exposes the codec on stdin/stdout (node_interop.js drives both directions);
-# sitl_params.js is the ground station for canopy-fw --mavlink (heartbeat, parameter protocol).
+# sitl_params.js is the ground station for canopy-fw --mavlink (heartbeat, parameter protocol),
+# sitl_commands.js for its streams and commands (and bad input).
 set(_npm ${CMAKE_CURRENT_BINARY_DIR}/npm)
 add_executable(mavlink-codec-check codec_check.cpp)
 target_include_directories(mavlink-codec-check PRIVATE ${CMAKE_SOURCE_DIR})
@@ -16,4 +17,7 @@ if(TARGET canopy-fw)
   add_test(NAME mavlink_sitl_params
            COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/node_interop.sh sitl_params.js ${_npm} $<TARGET_FILE:canopy-fw>)
   set_tests_properties(mavlink_sitl_params PROPERTIES LABELS "interop" TIMEOUT 180 SKIP_RETURN_CODE 77)
+  add_test(NAME mavlink_sitl_commands
+           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/node_interop.sh sitl_commands.js ${_npm} $<TARGET_FILE:canopy-fw>)
+  set_tests_properties(mavlink_sitl_commands PROPERTIES LABELS "interop" TIMEOUT 180 SKIP_RETURN_CODE 77)
 endif()

@@ -1,0 +1,182 @@
+// canopy-fw --mavlink: telemetry streams and commands, driven by node-mavlink as the ground station
+// over UDP on loopback (no simulator: the firmware idles on its bus, no IMU sample ever comes, so
+// arming must be refused with the vehicle's reasons):
+//   node sitl_commands.js <canopy-fw>          (node-mavlink on NODE_PATH)
+// Streams (SYS_STATUS, ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED, HIGHRES_IMU, RC_CHANNELS,
+// SERVO_OUTPUT_RAW, EXTENDED_SYS_STATE) arrive; SET_MESSAGE_INTERVAL changes a rate and
+// MESSAGE_INTERVAL reads it back; a refused arm (COMMAND_ACK DENIED + STATUSTEXT naming the
+// failing checks); DO_SET_MODE to a Canopy mode (seen in HEARTBEAT.custom_mode) and to one that
+// does not exist (DENIED); AUTOPILOT_VERSION carries the build's version; reboot, takeoff and an
+// unknown command UNSUPPORTED; NaN parameters DENIED; garbage, a bad CRC and an unknown id counted
+// by the firmware; a 10x flood of commands each answered.
+'use strict';
+const { spawn } = require('child_process');
+const dgram = require('dgram');
+const fs = require('fs');
+const mav = require('node-mavlink');
+
+const fw = process.argv[2];
+const REGISTRY = { ...mav.minimal.REGISTRY, ...mav.common.REGISTRY, ...mav.standard.REGISTRY };
+const bus = `mavcmd-${process.pid}`;
+const ACCEPTED = 0, TEMP_REJECTED = 1, DENIED = 2, UNSUPPORTED = 3;
+let passed = 0;
+let failed = 0;
+function check(ok, what) {
+  if (ok) passed++; else { failed++; console.error('FAIL: ' + what); }
+}
+
+function freePort() {
+  return new Promise((resolve) => {
+    const s = dgram.createSocket('udp4');
+    s.bind(0, '127.0.0.1', () => { const p = s.address().port; s.close(() => resolve(p)); });
+  });
+}
+
+(async () => {
+  const gcs = dgram.createSocket('udp4');
+  await new Promise((r) => gcs.bind(0, '127.0.0.1', r));
+  const gcsPort = gcs.address().port;
+  const vehPort = await freePort();
+
+  const got = [];
+  let wake = () => {};
+  const splitter = new mav.MavLinkPacketSplitter();
+  const parser = splitter.pipe(new mav.MavLinkPacketParser());
+  parser.on('data', (p) => {
+    const clazz = REGISTRY[p.header.msgid];
+    if (clazz) got.push({ name: clazz.MSG_NAME, t: Date.now(), data: p.protocol.data(p.payload, clazz) });
+    wake();
+  });
+  gcs.on('message', (m) => splitter.write(m));
+  let cursor = 0;
+  function waitFor(pred, ms, what) {
+    return new Promise((resolve, reject) => {
+      const timer = setTimeout(() => { wake = () => {}; reject(new Error(`timed out after ${ms} ms waiting for ${what}`)); }, ms);
+      const look = () => {
+        for (; cursor < got.length; cursor++) {
+          if (pred(got[cursor])) { clearTimeout(timer); wake = () => {}; resolve(got[cursor++]); return; }
+        }
+      };
+      wake = look;
+      look();
+    });
+  }
+  const proto = new mav.MavLinkProtocolV2(255, 190);
+  let seq = 0;
+  const send = (msg) => gcs.send(proto.serialize(msg, seq++ & 255), vehPort, '127.0.0.1');
+  const command = (cmd, params) => {
+    const c = new mav.common.CommandLong();
+    c.targetSystem = 1;
+    c.targetComponent = 1;
+    c.command = cmd;
+    params.forEach((v, i) => { c[`_param${i + 1}`] = v; });
+    send(c);
+  };
+  const ackOf = (cmd) => waitFor((f) => f.name === 'COMMAND_ACK' && f.data.command === cmd, 5000, `COMMAND_ACK ${cmd}`);
+  const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
+
+  const child = spawn(fw, ['--bus', `local:${bus}`, '--mavlink', `udp:${vehPort}:127.0.0.1:${gcsPort}`], { stdio: ['pipe', 'pipe', 'pipe'] });
+  let err = '';
+  child.stderr.on('data', (d) => { err += d; });
+
+  try {
+    await waitFor((f) => f.name === 'HEARTBEAT', 10000, 'HEARTBEAT');
+    // One second of streams.
+    const t0 = Date.now();
+    await sleep(1100);
+    const seen = (name) => got.filter((f) => f.name === name && f.t >= t0).length;
+    for (const name of ['SYS_STATUS', 'EXTENDED_SYS_STATE', 'ATTITUDE', 'ATTITUDE_QUATERNION', 'LOCAL_POSITION_NED',
+      'HIGHRES_IMU', 'RC_CHANNELS', 'SERVO_OUTPUT_RAW']) {
+      check(seen(name) >= 1, `${name}: ${seen(name)} in 1.1 s`);
+    }
+    check(seen('ATTITUDE') >= 8 && seen('ATTITUDE') <= 13, `ATTITUDE at 10 Hz: ${seen('ATTITUDE')} in 1.1 s`);
+    const ss = got.filter((f) => f.name === 'SYS_STATUS').pop();
+    check(ss && (ss.data.onboardControlSensorsPresent & 1) && !(ss.data.onboardControlSensorsHealth & 1),
+      'SYS_STATUS: gyro present, not healthy (no IMU sample)');
+    check(ss && ss.data.voltageBattery === 65535 && ss.data.batteryRemaining === -1, 'SYS_STATUS: no battery');
+    const ext = got.filter((f) => f.name === 'EXTENDED_SYS_STATE').pop();
+    check(ext && ext.data.landedState === 1, `EXTENDED_SYS_STATE landed_state ${ext && ext.data.landedState}`);
+
+    // Rates: set, read back, observe.
+    command(511, [30, 50000]);
+    check((await ackOf(511)).data.result === ACCEPTED, 'SET_MESSAGE_INTERVAL ATTITUDE 50 ms accepted');
+    command(510, [30]);
+    const mi = await waitFor((f) => f.name === 'MESSAGE_INTERVAL', 5000, 'MESSAGE_INTERVAL');
+    check(mi.data.messageId === 30 && mi.data.intervalUs === 50000, `MESSAGE_INTERVAL ${mi.data.messageId} ${mi.data.intervalUs}`);
+    const t1 = Date.now();
+    await sleep(1000);
+    const fast = got.filter((f) => f.name === 'ATTITUDE' && f.t >= t1).length;
+    check(fast >= 16 && fast <= 24, `ATTITUDE at 20 Hz: ${fast} in 1 s`);
+    command(511, [31337, 50000]);
+    check((await ackOf(511)).data.result === DENIED, 'SET_MESSAGE_INTERVAL of no stream denied');
+
+    // Arming refused with the vehicle's reasons (chunks of one STATUSTEXT id joined).
+    const mark = got.length;
+    command(400, [1]);
+    const arm = await ackOf(400);
+    check(arm.data.result === DENIED, `arm ack ${arm.data.result}`);
+    cursor = mark;   // the STATUSTEXT goes out just before its COMMAND_ACK
+    const first = await waitFor((f) => f.name === 'STATUSTEXT' && f.data.text.startsWith('arm refused'), 5000, 'arm STATUSTEXT');
+    let why = first.data.text;
+    if (first.data.id !== 0) {
+      for (const f of got.filter((g) => g.name === 'STATUSTEXT' && g.data.id === first.data.id && g.data.chunkSeq > 0)) why += f.data.text;
+    }
+    check(/sensors_unhealthy/.test(why) && /not_calibrated/.test(why), `arm refusal: ${why}`);
+    console.log(`arm refusal: ${why}`);
+
+    // Modes.
+    command(176, [1, 0]);   // rate
+    check((await ackOf(176)).data.result === ACCEPTED, 'DO_SET_MODE rate accepted');
+    const hb = await waitFor((f) => f.name === 'HEARTBEAT' && f.data.customMode === 0, 3000, 'HEARTBEAT in rate mode');
+    check((hb.data.baseMode & 1) === 1 && (hb.data.baseMode & 128) === 0, `heartbeat base_mode ${hb.data.baseMode}`);
+    command(176, [1, 9]);
+    check((await ackOf(176)).data.result === DENIED, 'DO_SET_MODE 9 denied');
+    command(176, [1, 3]);   // poshold: no position estimate here
+    check((await ackOf(176)).data.result === TEMP_REJECTED, 'DO_SET_MODE poshold temporarily rejected');
+
+    // Requests and what is not offered.
+    command(512, [148]);
+    const av = await waitFor((f) => f.name === 'AUTOPILOT_VERSION', 5000, 'AUTOPILOT_VERSION');
+    const version = (await new Promise((r) => { const v = spawn(fw, ['--version']); let o = ''; v.stdout.on('data', (d) => { o += d; }); v.on('exit', () => r(o)); })).match(/(\d+)\.(\d+)\.(\d+)/);
+    const want = ((+version[1]) << 24 | (+version[2]) << 16 | (+version[3]) << 8 | 255) >>> 0;
+    check(av.data.flightSwVersion === want, `AUTOPILOT_VERSION ${av.data.flightSwVersion.toString(16)}, --version ${version[0]}`);
+    command(246, [1]);
+    check((await ackOf(246)).data.result === UNSUPPORTED, 'reboot unsupported in SITL');
+    command(22, [0, 0, 0, 0, 0, 0, 3]);
+    check((await ackOf(22)).data.result === UNSUPPORTED, 'takeoff unsupported');
+    command(31000, []);
+    check((await ackOf(31000)).data.result === UNSUPPORTED, 'unknown command unsupported');
+    command(400, [NaN]);
+    check((await ackOf(400)).data.result === DENIED, 'NaN arm parameter denied');
+
+    // Bad bytes: garbage, a bad CRC, an unknown message id.
+    gcs.send(Buffer.from('00ff13deadbeef42', 'hex'), vehPort, '127.0.0.1');
+    const good = Buffer.from(proto.serialize(Object.assign(new mav.common.CommandLong(), { targetSystem: 1, targetComponent: 1, command: 520 }), 7));
+    const bad = Buffer.from(good);
+    bad[bad.length - 1] ^= 0xFF;
+    gcs.send(bad, vehPort, '127.0.0.1');
+    const unknown = Buffer.from(good);
+    unknown[7] = 0x34; unknown[8] = 0x12; unknown[9] = 0x00;   // msgid 0x1234: no such message
+    gcs.send(unknown, vehPort, '127.0.0.1');
+
+    // A 10x flood: 100 commands in one burst (ground stations send ~10/s), each answered.
+    const before = got.filter((f) => f.name === 'COMMAND_ACK' && f.data.command === 510).length;
+    for (let i = 0; i < 100; i++) command(510, [30]);
+    await sleep(1500);
+    const answered = got.filter((f) => f.name === 'COMMAND_ACK' && f.data.command === 510).length - before;
+    check(answered >= 100, `flood: ${answered} of 100 commands answered`);
+  } catch (e) {
+    check(false, e.message);
+  }
+  child.kill('SIGTERM');
+  await new Promise((r) => child.on('exit', r));
+  gcs.close();
+  try { fs.unlinkSync(`/dev/shm/canopy-bus-${bus}`); } catch (e) { /* already gone */ }
+  const summary = (err.match(/canopy-fw: mavlink frames_in=.*/) || [''])[0];
+  check(/bad_crc=1\b/.test(summary) && /unknown_id=1\b/.test(summary) && !/garbage_bytes=0\b/.test(summary),
+    `firmware's drop counters: ${summary}`);
+  check(/commands_unsupported=3\b/.test(summary) && /queue_full=0\b/.test(summary), `firmware's command counters: ${summary}`);
+  if (failed > 0) console.error(err.split('\n').slice(-15).join('\n'));
+  console.log(`${passed} passed, ${failed} failed`);
+  process.exit(failed === 0 ? 0 : 1);
+})();
