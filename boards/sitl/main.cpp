@@ -347,7 +347,8 @@ int main(int argc, char** argv) {
   dev.mag = &node.magnetometer();
   dev.range = &node.rangefinder();
   dev.flow = &node.optical_flow();
-  dev.pilot = &node.pilot_input();
+  boards::sitl::PilotMux pilot(node.pilot_input(), steady);   // MANUAL_CONTROL or the bus's RC
+  dev.pilot = mavlink.is_open() ? static_cast<hal::PilotInput*>(&pilot) : &node.pilot_input();
   dev.esc = &esc;
   dev.console = opt.console == ConsoleKind::kNone ? nullptr : &console;
   dev.storage = storage;
@@ -391,6 +392,7 @@ int main(int argc, char** argv) {
     gcs::Link& link = mavlink.attach(core.params());
     link.set_write_guard(refuse_while_armed, &core);
     link.attach(core.topics(), core.vehicle());
+    pilot.set_manual(&link.manual_input());
   }
   auto pump_mavlink = [&] {
     const vehicle::Outputs& o = core.vehicle().outputs();

@@ -13,6 +13,29 @@
 
 namespace canopy::boards::sitl {
 
+// The flight core's pilot input with MAVLink open: MANUAL_CONTROL sticks while they come (and
+// for kHoldUs of wall time after the last, so the bus pilot does not fight them), else the bus
+// pilot's (the simulator's RC). Silence on both is what the RC-loss failsafe sees.
+class PilotMux final : public hal::PilotInput {
+ public:
+  static constexpr uint64_t kHoldUs = 1'000'000;
+  PilotMux(hal::PilotInput& bus, const hal::Clock& wall) : bus_(bus), wall_(wall) {}
+  void set_manual(gcs::ManualControlInput* m) { manual_ = m; }
+  hal::ReadStatus read(hal::PilotSticks& out) override {
+    if (manual_ != nullptr) {
+      if (manual_->read(out) == hal::ReadStatus::kNew) return hal::ReadStatus::kNew;
+      const uint64_t last = manual_->last_us();
+      if (last != UINT64_MAX && wall_.now_us() - last < kHoldUs) return hal::ReadStatus::kNoData;
+    }
+    return bus_.read(out);
+  }
+
+ private:
+  hal::PilotInput& bus_;
+  const hal::Clock& wall_;
+  gcs::ManualControlInput* manual_ = nullptr;
+};
+
 class MavlinkPort {
  public:
   static constexpr uint64_t kPumpPeriodUs = 5'000;        // wall time between socket polls

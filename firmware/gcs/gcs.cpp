@@ -56,7 +56,8 @@ std::span<const uint8_t> Link::next_frame() {
   return {slot.bytes.data(), slot.len};
 }
 
-void Link::receive(std::span<const uint8_t> bytes, uint64_t /*now_us*/) {
+void Link::receive(std::span<const uint8_t> bytes, uint64_t now_us) {
+  now_us_ = now_us;
   parser_.feed(bytes, [this](const mav::Frame& f) { handle(f); });
 }
 
@@ -196,6 +197,13 @@ void Link::handle(const mav::Frame& f) {
       if (!for_us(m.target_system, m.target_component)) break;
       on_command({m.command, {m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7}, f.sysid,
                   f.compid});
+      return;
+    }
+    case mav::ManualControl::kId: {
+      mav::ManualControl m{};
+      (void)mav::decode(f, m);
+      if (m.target != cfg_.sysid) break;
+      on_manual_control(m, now_us_);
       return;
     }
     case mav::CommandInt::kId: {   // x, y as the integers they are (local frames: m x 1e4)

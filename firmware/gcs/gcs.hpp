@@ -23,6 +23,7 @@
 #include <span>
 
 #include "firmware/base/base.hpp"
+#include "firmware/hal/hal.hpp"
 #include "firmware/mavlink/mavlink.hpp"
 #include "firmware/params/params.hpp"
 #include "firmware/topics/topics.hpp"
@@ -72,6 +73,27 @@ struct VehicleState {
   uint8_t system_status = mavlink::kMavStateStandby;
 };
 
+// MANUAL_CONTROL as the pilot's sticks: x pitch (forward +), y roll (right +), z thrust
+// (0..1000), r yaw (clockwise +), each in [-1000, 1000]; INT16_MAX marks an axis the sender
+// lacks (read as centred; thrust must be given). The arm and mode switches follow the vehicle
+// (arming and modes go by command), so the sticks never arm, disarm or switch by themselves.
+// read() gives each accepted message once (kNew), then kNoData: when the messages stop, the
+// flight core's RC-loss failsafe applies as for any pilot link.
+class ManualControlInput final : public hal::PilotInput {
+ public:
+  hal::ReadStatus read(hal::PilotSticks& out) override;
+  // Board wall time of the last accepted message (UINT64_MAX: none yet).
+  uint64_t last_us() const { return last_us_; }
+
+ private:
+  friend class Link;
+  hal::PilotSticks sticks_{};
+  bool pending_ = false;
+  uint64_t last_us_ = UINT64_MAX;
+};
+inline constexpr int16_t kManualAxisMax = 1000;
+inline constexpr int16_t kManualAxisInvalid = INT16_MAX;
+
 // Returns why parameter writes are refused now (e.g. "vehicle is armed"), nullptr to allow.
 using WriteGuard = const char* (*)(void* ctx);
 
@@ -88,6 +110,8 @@ struct Stats {
   SaturatingCounter commands_accepted;   // COMMAND_ACK MAV_RESULT_ACCEPTED
   SaturatingCounter commands_refused;    // COMMAND_ACK DENIED / TEMPORARILY_REJECTED / FAILED
   SaturatingCounter commands_unsupported;  // COMMAND_ACK MAV_RESULT_UNSUPPORTED
+  SaturatingCounter manual_accepted;     // MANUAL_CONTROL taken as sticks
+  SaturatingCounter manual_refused;      // MANUAL_CONTROL with an axis out of range / no thrust
 };
 
 // COMMAND_ACK results beyond mavlink.hpp's.
@@ -121,6 +145,8 @@ class Link {
   const Stats& stats() const { return stats_; }
   const mavlink::ParserStats& parser_stats() const { return parser_.stats(); }
   std::size_t queued() const { return count_; }
+  // The pilot input MANUAL_CONTROL feeds (the board hands it to the flight core).
+  ManualControlInput& manual_input() { return manual_; }
   // A stream's interval (0: off); -1 when msgid is not a stream.
   int64_t interval_us(uint32_t msgid) const;
 
@@ -143,6 +169,7 @@ class Link {
   bool send_stream(uint32_t msgid);   // false: msgid is not a message this link can send
   void send_heartbeat(const VehicleState& v);
   void watch_status();
+  void on_manual_control(const mavlink::ManualControl& m, uint64_t now_us);
 
   params::ParamStore& store_;
   Config cfg_;
@@ -164,6 +191,9 @@ class Link {
   Feeds* feeds_ = nullptr;               // points into feeds_storage_ once attached
   alignas(8) std::array<std::byte, 1024> feeds_storage_{};
   vehicle::Vehicle* vehicle_ = nullptr;
+  ManualControlInput manual_;
+  bool manual_refusal_said_ = false;     // one STATUSTEXT per run of refused MANUAL_CONTROLs
+  uint64_t now_us_ = 0;                  // of the bytes being handled
   std::array<uint32_t, kStreams.size()> interval_us_{};
   std::array<uint64_t, kStreams.size()> next_due_us_{};
   std::size_t stream_next_ = 0;          // round robin start

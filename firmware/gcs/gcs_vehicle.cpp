@@ -306,6 +306,50 @@ bool Link::send_stream(uint32_t msgid) {
   }
 }
 
+hal::ReadStatus ManualControlInput::read(hal::PilotSticks& out) {
+  if (!pending_) return hal::ReadStatus::kNoData;
+  pending_ = false;
+  out = sticks_;
+  return hal::ReadStatus::kNew;
+}
+
+void Link::on_manual_control(const mav::ManualControl& m, uint64_t now_us) {
+  auto axis = [](int16_t v, float& out) {   // -1000..1000 -> -1..1; INT16_MAX: centred
+    if (v == kManualAxisInvalid) { out = 0.0f; return true; }
+    if (v < -kManualAxisMax || v > kManualAxisMax) return false;
+    out = static_cast<float>(v) / kManualAxisMax;
+    return true;
+  };
+  hal::PilotSticks s{};
+  float forward = 0.0f;
+  const bool ok = axis(m.x, forward) && axis(m.y, s.roll) && axis(m.r, s.yaw) && m.z != kManualAxisInvalid &&
+                  m.z >= 0 && m.z <= kManualAxisMax;
+  if (!ok) {
+    stats_.manual_refused.bump();
+    if (!manual_refusal_said_) {
+      char text[kMaxTextLen + 1];
+      std::snprintf(text, sizeof text, "manual control refused: x %d y %d z %d r %d (want -1000..1000, z 0..1000)",
+                    m.x, m.y, m.z, m.r);
+      status_text(mav::kSeverityWarning, text);
+      manual_refusal_said_ = true;
+    }
+    return;
+  }
+  manual_refusal_said_ = false;
+  s.pitch = -forward;   // stick forward is nose down; PilotSticks' pitch is nose-up positive
+  s.throttle = static_cast<float>(m.z) / kManualAxisMax;
+  s.timestamp_us = now_us;
+  if (vehicle_ != nullptr) {   // the switches follow the vehicle: no edges from this link
+    const vehicle::Outputs& o = vehicle_->outputs();
+    s.arm = o.armed();
+    s.mode = static_cast<hal::ModeSwitch>(o.mode);
+  }
+  manual_.sticks_ = s;
+  manual_.pending_ = true;
+  manual_.last_us_ = now_us;
+  stats_.manual_accepted.bump();
+}
+
 void Link::ack(const Command& c, uint8_t result) {
   mav::CommandAck m{};
   m.command = c.command;

@@ -458,3 +458,40 @@ TEST(GcsStatusText, ArmingModeAndFailsafeChangesAreSaid) {
   fx.last = fx.drain();
   EXPECT_EQ(fx.texts(), "");
 }
+
+TEST(GcsManualControl, SticksAreScaledOnceEachAndOutOfRangeIsRefused) {
+  Attached fx;
+  fx.healthy(1'000'000);
+  ASSERT_FALSE(fx.veh.arm(vehicle::Source::kCommand).failed);
+  canopy::hal::PilotSticks s{};
+  EXPECT_EQ(fx.link.manual_input().read(s), canopy::hal::ReadStatus::kNoData);   // nothing yet
+  mav::ManualControl m{};
+  m.target = 1;
+  m.x = 500;      // forward: nose down
+  m.y = -250;
+  m.z = 400;
+  m.r = canopy::gcs::kManualAxisInvalid;   // no yaw axis: centred
+  fx.send(m);
+  ASSERT_EQ(fx.link.manual_input().read(s), canopy::hal::ReadStatus::kNew);
+  EXPECT_FLOAT_EQ(s.pitch, -0.5f);
+  EXPECT_FLOAT_EQ(s.roll, -0.25f);
+  EXPECT_FLOAT_EQ(s.throttle, 0.4f);
+  EXPECT_FLOAT_EQ(s.yaw, 0.0f);
+  EXPECT_TRUE(s.arm);   // the switches follow the vehicle: no disarm edge
+  EXPECT_EQ(s.mode, canopy::hal::ModeSwitch::kAngle);
+  EXPECT_EQ(fx.link.manual_input().read(s), canopy::hal::ReadStatus::kNoData);   // once each
+  m.x = 1001;
+  fx.send(m);
+  m.x = 0;
+  m.z = canopy::gcs::kManualAxisInvalid;   // thrust must be given
+  fx.send(m);
+  EXPECT_EQ(fx.link.manual_input().read(s), canopy::hal::ReadStatus::kNoData);
+  EXPECT_EQ(fx.link.stats().manual_refused.value, 2u);
+  EXPECT_EQ(fx.link.stats().manual_accepted.value, 1u);
+  fx.last = fx.drain();
+  EXPECT_EQ(fx.all<mav::StatusText>(fx.last).size(), 2u);   // one refusal said (two chunks)
+  m.target = 7;   // another vehicle's
+  m.z = 100;
+  fx.send(m);
+  EXPECT_EQ(fx.link.manual_input().read(s), canopy::hal::ReadStatus::kNoData);
+}
