@@ -347,7 +347,7 @@ int main(int argc, char** argv) {
   dev.mag = &node.magnetometer();
   dev.range = &node.rangefinder();
   dev.flow = &node.optical_flow();
-  boards::sitl::PilotMux pilot(node.pilot_input(), steady);   // MANUAL_CONTROL or the bus's RC
+  boards::sitl::PilotMux pilot(node.pilot_input());   // MANUAL_CONTROL or the bus's RC
   dev.pilot = mavlink.is_open() ? static_cast<hal::PilotInput*>(&pilot) : &node.pilot_input();
   dev.esc = &esc;
   dev.console = opt.console == ConsoleKind::kNone ? nullptr : &console;

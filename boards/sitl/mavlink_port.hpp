@@ -13,26 +13,22 @@
 
 namespace canopy::boards::sitl {
 
-// The flight core's pilot input with MAVLink open: MANUAL_CONTROL sticks while they come (and
-// for kHoldUs of wall time after the last, so the bus pilot does not fight them), else the bus
-// pilot's (the simulator's RC). Silence on both is what the RC-loss failsafe sees.
+// The flight core's pilot input with MAVLink open: the bus pilot's (the simulator's RC) until
+// the first MANUAL_CONTROL arrives, then MANUAL_CONTROL only, for the rest of the run. When
+// those stop, the flight core sees a silent pilot link and its RC-loss failsafe lands; falling
+// back to the bus RC instead would hand the vehicle to sticks nobody holds (and an "off" arm
+// switch on a regained link disarms in the air).
 class PilotMux final : public hal::PilotInput {
  public:
-  static constexpr uint64_t kHoldUs = 1'000'000;
-  PilotMux(hal::PilotInput& bus, const hal::Clock& wall) : bus_(bus), wall_(wall) {}
+  explicit PilotMux(hal::PilotInput& bus) : bus_(bus) {}
   void set_manual(gcs::ManualControlInput* m) { manual_ = m; }
   hal::ReadStatus read(hal::PilotSticks& out) override {
-    if (manual_ != nullptr) {
-      if (manual_->read(out) == hal::ReadStatus::kNew) return hal::ReadStatus::kNew;
-      const uint64_t last = manual_->last_us();
-      if (last != UINT64_MAX && wall_.now_us() - last < kHoldUs) return hal::ReadStatus::kNoData;
-    }
+    if (manual_ != nullptr && manual_->last_us() != UINT64_MAX) return manual_->read(out);
     return bus_.read(out);
   }
 
  private:
   hal::PilotInput& bus_;
-  const hal::Clock& wall_;
   gcs::ManualControlInput* manual_ = nullptr;
 };
 

@@ -20,4 +20,10 @@ if(TARGET canopy-fw)
   add_test(NAME mavlink_sitl_commands
            COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/node_interop.sh sitl_commands.js ${_npm} $<TARGET_FILE:canopy-fw>)
   set_tests_properties(mavlink_sitl_commands PROPERTIES LABELS "interop" TIMEOUT 180 SKIP_RETURN_CODE 77)
+  if(TARGET canopy-sim)   # a flight from MANUAL_CONTROL: arm, althold climb, flood, RC-loss landing
+    add_test(NAME mavlink_sitl_flight
+             COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/node_interop.sh sitl_flight.js ${_npm} $<TARGET_FILE:canopy-sim>
+                     $<TARGET_FILE:canopy-fw>)
+    set_tests_properties(mavlink_sitl_flight PROPERTIES LABELS "interop" TIMEOUT 180 SKIP_RETURN_CODE 77)
+  endif()
 endif()

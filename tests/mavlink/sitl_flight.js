@@ -1,0 +1,159 @@
+// A flight flown from node-mavlink alone: canopy-sim (no mission, no pilot) and canopy-fw
+// --mavlink in lockstep, the ground station's MANUAL_CONTROL as the only sticks:
+//   node sitl_flight.js <canopy-sim> <canopy-fw>          (node-mavlink on NODE_PATH)
+// Arming refused with the throttle up (COMMAND_ACK DENIED + STATUSTEXT throttle_not_low), then
+// armed by command; DO_SET_MODE althold; climb past 3 m (LOCAL_POSITION_NED, EXTENDED_SYS_STATE
+// in air) and hold; a 10x flood of requests during the hover, each answered, while the rate loop
+// keeps its deadlines (canopy-fw's deadline line); then MANUAL_CONTROL stops: the RC-loss
+// failsafe is announced, the vehicle lands and disarms (EXTENDED_SYS_STATE on ground, HEARTBEAT).
+'use strict';
+const { spawn } = require('child_process');
+const dgram = require('dgram');
+const fs = require('fs');
+const mav = require('node-mavlink');
+
+const [sim, fw] = process.argv.slice(2);
+const REGISTRY = { ...mav.minimal.REGISTRY, ...mav.common.REGISTRY };
+const bus = `mavfly-${process.pid}`;
+const SPEED = '2';                    // simulated seconds per wall second
+const ACCEPTED = 0, DENIED = 2, ALTHOLD = 2, ON_GROUND = 1, IN_AIR = 2;
+let passed = 0;
+let failed = 0;
+function check(ok, what) {
+  if (ok) passed++; else { failed++; console.error('FAIL: ' + what); }
+}
+const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
+function freePort() {
+  return new Promise((resolve) => {
+    const s = dgram.createSocket('udp4');
+    s.bind(0, '127.0.0.1', () => { const p = s.address().port; s.close(() => resolve(p)); });
+  });
+}
+
+(async () => {
+  const gcs = dgram.createSocket('udp4');
+  await new Promise((r) => gcs.bind(0, '127.0.0.1', r));
+  const vehPort = await freePort();
+  const got = [];
+  let wake = () => {};
+  const splitter = new mav.MavLinkPacketSplitter();
+  splitter.pipe(new mav.MavLinkPacketParser()).on('data', (p) => {
+    const clazz = REGISTRY[p.header.msgid];
+    if (clazz) got.push({ name: clazz.MSG_NAME, data: p.protocol.data(p.payload, clazz) });
+    wake();
+  });
+  gcs.on('message', (m) => splitter.write(m));
+  let cursor = 0;
+  function waitFor(pred, ms, what) {
+    return new Promise((resolve, reject) => {
+      const timer = setTimeout(() => { wake = () => {}; reject(new Error(`timed out after ${ms} ms waiting for ${what}`)); }, ms);
+      const look = () => {
+        for (; cursor < got.length; cursor++) {
+          if (pred(got[cursor])) { clearTimeout(timer); wake = () => {}; resolve(got[cursor++]); return; }
+        }
+      };
+      wake = look;
+      look();
+    });
+  }
+  const latest = (name) => { for (let i = got.length - 1; i >= 0; i--) if (got[i].name === name) return got[i].data; return null; };
+  const proto = new mav.MavLinkProtocolV2(255, 190);
+  let seq = 0;
+  const send = (msg) => gcs.send(proto.serialize(msg, seq++ & 255), vehPort, '127.0.0.1');
+  const command = (cmd, params) => {
+    const c = new mav.common.CommandLong();
+    c.targetSystem = 1;
+    c.targetComponent = 1;
+    c.command = cmd;
+    params.forEach((v, i) => { c[`_param${i + 1}`] = v; });
+    send(c);
+  };
+  const ackOf = (cmd) => waitFor((f) => f.name === 'COMMAND_ACK' && f.data.command === cmd, 5000, `COMMAND_ACK ${cmd}`);
+
+  // The sticks, sent at 20 Hz of wall time while `sticksOn`.
+  let throttle = 0;
+  let sticksOn = true;
+  const stickTimer = setInterval(() => {
+    if (!sticksOn) return;
+    const m = new mav.common.ManualControl();
+    m.target = 1; m.x = 0; m.y = 0; m.r = 0; m.z = Math.round(throttle * 1000);
+    send(m);
+  }, 50);
+
+  const fwChild = spawn(fw, ['--bus', `local:${bus}`, '--console', 'none', '--mavlink', `udp:${vehPort}:127.0.0.1:${gcs.address().port}`]);
+  let fwErr = '';
+  fwChild.stderr.on('data', (d) => { fwErr += d; });
+  const simChild = spawn(sim, ['--bus', `local:${bus}`, '--speed', SPEED, '--duration', '120', '--quiet']);
+  let simErr = '';
+  simChild.stderr.on('data', (d) => { simErr += d; });
+
+  try {
+    await waitFor((f) => f.name === 'HEARTBEAT', 10000, 'HEARTBEAT');
+    // Calibrated and estimating: arming can only fail for the throttle now.
+    const t0 = Date.now();
+    while (Date.now() - t0 < 20000) {
+      const ss = latest('SYS_STATUS');
+      if (ss && (ss.onboardControlSensorsHealth & 0x200003) === 0x200003) break;   // gyro, accel, AHRS
+      await sleep(100);
+    }
+    throttle = 0.8;
+    await sleep(300);
+    let mark = got.length;
+    command(400, [1]);
+    check((await ackOf(400)).data.result === DENIED, 'arm with throttle up refused');
+    cursor = mark;
+    const why = await waitFor((f) => f.name === 'STATUSTEXT' && f.data.text.startsWith('arm refused'), 3000, 'arm refusal text');
+    check(/throttle_not_low/.test(why.data.text), `refusal: ${why.data.text}`);
+    throttle = 0;
+    command(176, [1, ALTHOLD]);
+    check((await ackOf(176)).data.result === ACCEPTED, 'DO_SET_MODE althold accepted');
+    await sleep(300);
+    let armed = false;
+    for (let i = 0; i < 20 && !armed; i++) {   // the vehicle may still be settling
+      command(400, [1]);
+      armed = (await ackOf(400)).data.result === ACCEPTED;
+      if (!armed) await sleep(250);
+    }
+    check(armed, 'arm accepted');
+    await waitFor((f) => f.name === 'HEARTBEAT' && (f.data.baseMode & 128) && f.data.customMode === ALTHOLD, 3000, 'armed althold HEARTBEAT');
+
+    throttle = 0.85;   // climb
+    const up = await waitFor((f) => f.name === 'LOCAL_POSITION_NED' && f.data.z < -3.0, 20000, 'climb past 3 m');
+    throttle = 0.5;    // hold
+    console.log(`climbed: z ${up.data.z.toFixed(2)} m`);
+    await waitFor((f) => f.name === 'EXTENDED_SYS_STATE' && f.data.landedState === IN_AIR, 5000, 'EXTENDED_SYS_STATE in air');
+
+    // A 10x flood while hovering: 200 requests in one second (ground stations send ~20).
+    const before = got.filter((f) => f.name === 'COMMAND_ACK' && f.data.command === 510).length;
+    for (let i = 0; i < 200; i++) { command(510, [30]); if (i % 20 === 19) await sleep(100); }
+    await sleep(1000);
+    const answered = got.filter((f) => f.name === 'COMMAND_ACK' && f.data.command === 510).length - before;
+    check(answered === 200, `flood: ${answered} of 200 answered`);
+    const hold = latest('LOCAL_POSITION_NED');
+    check(hold && hold.z < -2.0 && hold.z > -6.0, `holding altitude through the flood: z ${hold && hold.z.toFixed(2)}`);
+
+    // The ground station goes silent: RC-loss failsafe, landing, disarm.
+    mark = got.length;
+    sticksOn = false;
+    const fs1 = await waitFor((f) => f.name === 'STATUSTEXT' && /failsafe pilot_link_loss/.test(f.data.text), 10000, 'RC-loss STATUSTEXT');
+    console.log(`failsafe: ${fs1.data.text}`);
+    await waitFor((f) => f.name === 'EXTENDED_SYS_STATE' && f.data.landedState === ON_GROUND, 40000, 'landed');
+    await waitFor((f) => f.name === 'HEARTBEAT' && (f.data.baseMode & 128) === 0, 20000, 'disarmed HEARTBEAT');
+    const low = latest('LOCAL_POSITION_NED');
+    check(low && low.z > -0.5, `on the ground: z ${low && low.z.toFixed(2)}`);
+  } catch (e) {
+    check(false, e.message);
+  }
+  clearInterval(stickTimer);
+  simChild.kill('SIGTERM');
+  fwChild.kill('SIGTERM');
+  await Promise.all([new Promise((r) => simChild.on('exit', r)), new Promise((r) => fwChild.on('exit', r))]);
+  gcs.close();
+  try { fs.unlinkSync(`/dev/shm/canopy-bus-${bus}`); } catch (e) { /* already gone */ }
+  const dl = fwErr.match(/canopy-fw: deadline steps=(\d+) late_steps=(\d+)/);
+  console.log(dl ? dl[0] : 'no deadline line');
+  check(dl && +dl[1] > 1000 && +dl[2] * 100 <= +dl[1], `rate loop deadlines: ${dl && dl[0]}`);
+  if (failed > 0) console.error(fwErr.split('\n').slice(-12).join('\n') + '\n' + simErr.split('\n').slice(-5).join('\n'));
+  console.log(`${passed} passed, ${failed} failed`);
+  process.exit(failed === 0 ? 0 : 1);
+})();
