@@ -5,7 +5,7 @@ find_package(Curses REQUIRED)
 canopy_host_library(sitl_launcher_lookup SOURCES lookup.cpp)
 # Source tree fallback for nn/models (and any tree_dirs() folder).
 target_compile_definitions(canopy_sitl_launcher_lookup PRIVATE CANOPY_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
-canopy_host_library(sitl_launcher SOURCES launcher.cpp tui.cpp
+canopy_host_library(sitl_launcher SOURCES launcher.cpp tui.cpp gcs_link.cpp
   DEPS canopy::sitl_launcher_lookup canopy::sitl_mission canopy::sitl_environments canopy::socketcan canopy::nn_format
        nlohmann_json::nlohmann_json ${CURSES_LIBRARIES})
 target_include_directories(canopy_sitl_launcher SYSTEM PRIVATE ${CURSES_INCLUDE_DIRS})

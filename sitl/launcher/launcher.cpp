@@ -369,8 +369,16 @@ int run_command(const RunOptions& o) {
     return 2;
   }
   if (!o.quiet && !autonomy.summary.empty()) std::fprintf(stderr, "canopy: %s\n", autonomy.summary.c_str());
+  GcsPort gcs;
+  if (!gcs.resolve(o.mavlink, err)) {
+    std::fprintf(stderr, "canopy: error: %s\n", err.c_str());
+    if (own_bus) socketcan::unlink_local_bus(local_name);
+    return 2;
+  }
+  if (!o.quiet) std::fprintf(stderr, "canopy: %s\n", gcs.describe().c_str());
   ProcessGroup group;
   std::vector<std::string> fw_argv = {fw, "--bus", bus, "--console", "none"};
+  fw_argv.insert(fw_argv.end(), gcs.fw_args().begin(), gcs.fw_args().end());
   fw_argv.insert(fw_argv.end(), autonomy.fw_args.begin(), autonomy.fw_args.end());
   fw_argv.insert(fw_argv.end(), o.fw_args.begin(), o.fw_args.end());
   const pid_t fw_pid = group.spawn(fw_argv, fw_log, err);

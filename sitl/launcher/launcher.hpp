@@ -99,6 +99,29 @@ bool resolve_autonomy(const AutonomyOptions& a, const std::string& bus, const st
 // `canopy collect|evaluate ARGS`: exec the tool binary with ARGS; says clearly if it is not built.
 int exec_tool(const std::string& name, const std::string& what, const std::vector<std::string>& args);
 
+// The ground-station port canopy-fw opens: --mavlink off, udp:SPEC (the user's), or by default
+// bind 127.0.0.1:14580, send to 127.0.0.1:14550 (QGroundControl's port). The default is taken by
+// one launcher at a time (a lock file in $TMPDIR, held while this object lives); when it is taken
+// the run goes on without MAVLink and describe() says why.
+inline constexpr int kDefaultBindPort = 14580;
+inline constexpr int kDefaultGcsPort = 14550;
+class GcsPort {
+ public:
+  GcsPort() = default;
+  ~GcsPort();
+  GcsPort(const GcsPort&) = delete;
+  GcsPort& operator=(const GcsPort&) = delete;
+  // `flag`: the --mavlink value ("" when not given). False with `error` for a malformed one.
+  bool resolve(const std::string& flag, std::string& error);
+  const std::vector<std::string>& fw_args() const { return fw_args_; }
+  const std::string& describe() const { return describe_; }
+
+ private:
+  int lock_fd_ = -1;
+  std::vector<std::string> fw_args_;
+  std::string describe_;
+};
+
 struct RunOptions {
   std::string script;
   std::string json;
@@ -112,6 +135,7 @@ struct RunOptions {
   bool quiet = false;
   AutonomyOptions autonomy;
   std::vector<std::string> fw_args;    // --fw-arg ARG (repeatable): passed to canopy-fw
+  std::string mavlink;                 // --mavlink off|udp:... ("": the default port)
 };
 
 struct FlyOptions {
@@ -122,7 +146,23 @@ struct FlyOptions {
   std::vector<std::string> sim_args;
   AutonomyOptions autonomy;
   std::vector<std::string> fw_args;
+  std::string mavlink;
 };
+
+// `canopy sitl`: canopy-sim (no mission, no pilot) and canopy-fw with its CLI on a Unix socket
+// and the ground-station port open, until SIGINT/SIGTERM; prints the endpoints. 0 when stopped
+// by a signal, 1 when a child exits by itself, 2 for bad flags or missing binaries.
+inline constexpr int kSitlMaxSeconds = 86400;   // canopy-sim's longest --duration
+struct SitlOptions {
+  std::string bus;
+  std::string speed = "realtime";
+  std::string seed = "1";
+  std::string airframe;
+  std::string mavlink;
+  std::vector<std::string> sim_args;
+  std::vector<std::string> fw_args;
+};
+int sitl_command(const SitlOptions& o);
 
 // The last line of a child's log that reports an error ("error" in it), without its newline;
 // empty when there is none. What the launcher quotes when canopy-fw or canopy-sim stops early.

@@ -23,7 +23,11 @@ const char* kUsage =
     "      (default forest) and canopy-fw runs the int8 model (default\n"
     "      nn/models/f405_forest_int8.mtrl, else f405_synthetic_int8.mtrl) in autonomous mode\n"
     "      (mission `mode auto`, TUI key 5)\n"
-    "  --fw-arg ARG (run and fly, repeatable): one more canopy-fw flag, e.g. --fw-arg --cpu-scale=20\n"
+    "  --fw-arg ARG (run, fly, sitl; repeatable): one more canopy-fw flag, e.g. --fw-arg --cpu-scale=20\n"
+    "  --mavlink off|udp:BIND_PORT[:HOST:PORT] (run, fly, sitl): canopy-fw's ground-station port\n"
+    "      (default udp:14580:127.0.0.1:14550; skipped with a message when another vehicle has it)\n"
+    "  canopy sitl [--bus B] [--speed realtime|N] [--seed N] [--airframe FILE] [-- SIM FLAGS...]\n"
+    "      a headless vehicle for ground stations (docs/mavlink.md): no mission, no TUI, until Ctrl-C\n"
     "  canopy collect ARGS...    runs canopy-collect (sitl/collect) with ARGS\n"
     "  canopy evaluate ARGS...   runs canopy-evaluate (sitl/evaluate) with ARGS\n"
     "  canopy log info|csv|plot FILE ...   reads a .ulg flight log (canopy-log, sitl/log; docs/logging.md)\n";
@@ -47,14 +51,15 @@ int main(int argc, char** argv) {
     const std::vector<std::string> args(argv + 2, argv + argc);
     return exec_tool("canopy-" + cmd, "sitl/" + cmd, args);
   }
-  if (cmd != "run" && cmd != "fly")
-    return usage_error("unknown command '" + cmd + "' (run, fly, collect, evaluate, log)");
+  if (cmd != "run" && cmd != "fly" && cmd != "sitl")
+    return usage_error("unknown command '" + cmd + "' (run, fly, sitl, collect, evaluate, log)");
   RunOptions r;
   FlyOptions f;
+  SitlOptions h;
   for (int i = 2; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--") {
-      for (++i; i < argc; ++i) (cmd == "run" ? r.sim_args : f.sim_args).push_back(argv[i]);
+      for (++i; i < argc; ++i) (cmd == "run" ? r.sim_args : cmd == "fly" ? f.sim_args : h.sim_args).push_back(argv[i]);
       break;
     }
     if (a == "--quiet" && cmd == "run") {
@@ -65,23 +70,28 @@ int main(int argc, char** argv) {
       std::fputs(kUsage, stdout);
       return 0;
     }
-    if (a == "--autonomous") {
+    if (a == "--autonomous" && cmd != "sitl") {
       r.autonomy.autonomous = f.autonomy.autonomous = true;
       continue;
     }
     if (i + 1 >= argc) return usage_error(a + " needs a value");
     const std::string v = argv[++i];
     if (a == "--bus") {
-      r.bus = f.bus = v;
+      r.bus = f.bus = h.bus = v;
     } else if (a == "--speed") {
-      r.speed = f.speed = v;
+      r.speed = f.speed = h.speed = v;
     } else if (a == "--seed") {
-      r.seed = f.seed = v;
+      r.seed = f.seed = h.seed = v;
     } else if (a == "--airframe") {
-      r.airframe = f.airframe = v;
+      r.airframe = f.airframe = h.airframe = v;
     } else if (a == "--fw-arg") {
       r.fw_args.push_back(v);
       f.fw_args.push_back(v);
+      h.fw_args.push_back(v);
+    } else if (a == "--mavlink") {
+      r.mavlink = f.mavlink = h.mavlink = v;
+    } else if (cmd == "sitl") {
+      return usage_error("unknown flag '" + a + "' for canopy sitl");
     } else if (a == "--env") {
       r.autonomy.env = f.autonomy.env = v;
     } else if (a == "--env-seed") {
@@ -111,5 +121,6 @@ int main(int argc, char** argv) {
     if (r.json.empty()) return usage_error("canopy run needs --json OUT");
     return run_command(r);
   }
+  if (cmd == "sitl") return sitl_command(h);
   return fly_command(f);
 }

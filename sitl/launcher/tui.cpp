@@ -499,7 +499,16 @@ int fly_command(const FlyOptions& o) {
       return 2;
     }
     if (!autonomy.summary.empty()) std::fprintf(stderr, "canopy: %s\n", autonomy.summary.c_str());
+    GcsPort gcs;
+    if (!gcs.resolve(o.mavlink, err)) {
+      std::fprintf(stderr, "canopy: error: %s\n", err.c_str());
+      keep.reset();
+      if (own_bus) socketcan::unlink_local_bus(local_name);
+      return 2;
+    }
+    std::fprintf(stderr, "canopy: %s\n", gcs.describe().c_str());
     std::vector<std::string> fargs = {fw, "--bus", bus, "--console", "unix:" + console};
+    fargs.insert(fargs.end(), gcs.fw_args().begin(), gcs.fw_args().end());
     fargs.insert(fargs.end(), autonomy.fw_args.begin(), autonomy.fw_args.end());
     fargs.insert(fargs.end(), o.fw_args.begin(), o.fw_args.end());
     const pid_t fw_pid = group.spawn(fargs, dir + "/canopy-fw.log", err);

@@ -26,4 +26,8 @@ if(TARGET canopy-fw)
                      $<TARGET_FILE:canopy-fw>)
     set_tests_properties(mavlink_sitl_flight PROPERTIES LABELS "interop" TIMEOUT 180 SKIP_RETURN_CODE 77)
   endif()
+  if(TARGET canopy AND TARGET canopy-sim)   # the headless vehicle and its default port
+    add_test(NAME mavlink_canopy_sitl COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/canopy_sitl.sh $<TARGET_FILE:canopy>)
+    set_tests_properties(mavlink_canopy_sitl PROPERTIES LABELS "integration" TIMEOUT 60)
+  endif()
 endif()
