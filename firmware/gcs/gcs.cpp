@@ -206,6 +206,39 @@ void Link::handle(const mav::Frame& f) {
       on_manual_control(m, now_us_);
       return;
     }
+    case mav::MissionCount::kId: {   // no mission mode yet: the protocol's "unsupported"
+      mav::MissionCount m{};
+      (void)mav::decode(f, m);
+      if (!for_us(m.target_system, m.target_component)) break;
+      mav::MissionAck a{};
+      a.target_system = f.sysid;
+      a.target_component = f.compid;
+      a.type = kMissionUnsupported;
+      a.mission_type = m.mission_type;
+      send(a);
+      status_text(mav::kSeverityWarning, "mission upload: no mission mode yet");
+      stats_.unsupported.bump();
+      return;
+    }
+    case mav::SetPositionTargetLocalNed::kId: {   // no offboard mode yet (no answer exists)
+      mav::SetPositionTargetLocalNed m{};
+      (void)mav::decode(f, m);
+      if (!for_us(m.target_system, m.target_component)) break;
+      if (!offboard_said_) {
+        status_text(mav::kSeverityWarning, "offboard setpoints: no offboard mode yet");
+        offboard_said_ = true;
+      }
+      stats_.unsupported.bump();
+      return;
+    }
+    case mav::LogRequestList::kId: {   // no flight log on this link yet: "no logs" per the protocol
+      mav::LogRequestList m{};
+      (void)mav::decode(f, m);
+      if (!for_us(m.target_system, m.target_component)) break;
+      send(mav::LogEntry{});   // id 0, num_logs 0, last_log_num 0
+      stats_.unsupported.bump();
+      return;
+    }
     case mav::CommandInt::kId: {   // x, y as the integers they are (local frames: m x 1e4)
       mav::CommandInt m{};
       (void)mav::decode(f, m);

@@ -112,10 +112,12 @@ struct Stats {
   SaturatingCounter commands_unsupported;  // COMMAND_ACK MAV_RESULT_UNSUPPORTED
   SaturatingCounter manual_accepted;     // MANUAL_CONTROL taken as sticks
   SaturatingCounter manual_refused;      // MANUAL_CONTROL with an axis out of range / no thrust
+  SaturatingCounter unsupported;         // mission upload, offboard setpoint, log list: not offered yet
 };
 
 // COMMAND_ACK results beyond mavlink.hpp's.
 inline constexpr uint8_t kResultTemporarilyRejected = 1;   // MAV_RESULT_TEMPORARILY_REJECTED
+inline constexpr uint8_t kMissionUnsupported = 3;          // MAV_MISSION_UNSUPPORTED
 
 class Link {
  public:
@@ -192,6 +194,7 @@ class Link {
   alignas(8) std::array<std::byte, 1024> feeds_storage_{};
   vehicle::Vehicle* vehicle_ = nullptr;
   ManualControlInput manual_;
+  bool offboard_said_ = false;           // one STATUSTEXT for unsupported offboard setpoints
   bool manual_refusal_said_ = false;     // one STATUSTEXT per run of refused MANUAL_CONTROLs
   uint64_t now_us_ = 0;                  // of the bytes being handled
   std::array<uint32_t, kStreams.size()> interval_us_{};

@@ -495,3 +495,34 @@ TEST(GcsManualControl, SticksAreScaledOnceEachAndOutOfRangeIsRefused) {
   fx.send(m);
   EXPECT_EQ(fx.link.manual_input().read(s), canopy::hal::ReadStatus::kNoData);
 }
+
+TEST(GcsUnsupported, MissionUploadOffboardAndLogListAreAnsweredAsNotOffered) {
+  Attached fx;
+  mav::MissionCount mc{};
+  mc.target_system = 1;
+  mc.target_component = 1;
+  mc.count = 3;
+  fx.send(mc);
+  fx.last = fx.drain();
+  const auto acks = fx.all<mav::MissionAck>(fx.last);
+  ASSERT_EQ(acks.size(), 1u);
+  EXPECT_EQ(acks[0].type, canopy::gcs::kMissionUnsupported);
+  EXPECT_EQ(acks[0].target_system, kGcsSys);
+  EXPECT_NE(fx.texts().find("no mission mode"), std::string::npos);
+  mav::SetPositionTargetLocalNed sp{};
+  sp.target_system = 1;
+  sp.target_component = 1;
+  fx.send(sp);
+  fx.send(sp);
+  fx.last = fx.drain();
+  EXPECT_EQ(fx.texts(), "offboard setpoints: no offboard mode yet\n");   // said once
+  mav::LogRequestList ll{};
+  ll.target_system = 1;
+  ll.target_component = 1;
+  ll.end = 0xFFFF;
+  fx.send(ll);
+  const auto entries = fx.all<mav::LogEntry>(fx.drain());
+  ASSERT_EQ(entries.size(), 1u);
+  EXPECT_EQ(entries[0].num_logs, 0u);
+  EXPECT_EQ(fx.link.stats().unsupported.value, 4u);
+}
