@@ -5,8 +5,10 @@
 // Rates follow PX4's MAVLINK_MODE_NORMAL (its default for a telemetry radio) where PX4 has the
 // stream; LOCAL_POSITION_NED takes the 5 Hz PX4 gives GLOBAL_POSITION_INT (Canopy has no GPS, so
 // the local position is its position stream). Exit 1 when the set does not fit the radio.
+#include <cmath>
 #include <cstdio>
 
+#include "firmware/gcs/gcs.hpp"
 #include "firmware/mavlink/mavlink.hpp"
 
 namespace mav = canopy::mavlink;
@@ -23,6 +25,15 @@ struct Row {
   double rate_hz;
   std::size_t bytes;          // unsigned frame
 };
+
+// The rate firmware/gcs streams M at by default (its kStreams table).
+template <typename M>
+double hz(const M&) {
+  for (const auto& s : canopy::gcs::kStreams) {
+    if (s.msgid == M::kId) return s.default_interval_us == 0 ? 0.0 : std::round(1e8 / s.default_interval_us) / 100;
+  }
+  return 0.0;
+}
 
 template <typename M>
 Row row(double rate_hz, const M& m) {
@@ -81,8 +92,10 @@ int main() {
   std::snprintf(text.text, sizeof text.text, "%s", "arming refused: imu not healthy");
 
   const Row rows[] = {
-      row(1.0, hb), row(1.0, sys), row(15.0, att), row(0.0, attq), row(5.0, pos), row(1.0, imu),
-      row(5.0, rc), row(1.0, servo), row(0.5, bat), row(1.0, ext),
+      row(1.0, hb), row(hz(sys), sys), row(hz(att), att), row(hz(attq), attq), row(hz(pos), pos),
+      row(hz(imu), imu), row(hz(rc), rc), row(hz(servo), servo),
+      row(0.5, bat),   // not streamed: Canopy has no battery topic; budgeted for when it has
+      row(hz(ext), ext),
       row(1.0, text),   // event-driven; budgeted as one refusal a second
   };
   std::printf("| message | rate Hz | frame B (unsigned) | B/s | B/s signed (+13 B) |\n|---|---:|---:|---:|---:|\n");

@@ -39,8 +39,9 @@ inline constexpr uint8_t kSysIdBroadcast = 0;
 inline constexpr std::size_t kStreamsPerUpdate = 4;         // stream messages queued per update()
 
 // The telemetry streams, with the interval each has until SET_MESSAGE_INTERVAL changes it
-// (0: off). The defaults fit a 57600-baud radio (bench/mavlink). BATTERY_STATUS is not among
-// them: Canopy has no battery topic (SYS_STATUS says "unknown").
+// (0: off). The defaults are PX4's MAVLINK_MODE_NORMAL rates where PX4 has the stream and fit a
+// 57600-baud radio (bench/mavlink/mavlink_budget reads this table; docs/performance.md).
+// BATTERY_STATUS is not among them: Canopy has no battery topic (SYS_STATUS says "unknown").
 struct StreamDef {
   uint32_t msgid;
   uint32_t default_interval_us;
@@ -48,12 +49,12 @@ struct StreamDef {
 inline constexpr std::array<StreamDef, 8> kStreams{{
     {mavlink::SysStatus::kId, 1'000'000},
     {mavlink::ExtendedSysState::kId, 1'000'000},
-    {mavlink::Attitude::kId, 100'000},
-    {mavlink::AttitudeQuaternion::kId, 200'000},
+    {mavlink::Attitude::kId, 66'667},              // 15 Hz
+    {mavlink::AttitudeQuaternion::kId, 0},         // on request (REQUEST_MESSAGE / an interval)
     {mavlink::LocalPositionNed::kId, 200'000},
-    {mavlink::HighresImu::kId, 500'000},
-    {mavlink::RcChannels::kId, 500'000},
-    {mavlink::ServoOutputRaw::kId, 500'000},
+    {mavlink::HighresImu::kId, 1'000'000},
+    {mavlink::RcChannels::kId, 200'000},
+    {mavlink::ServoOutputRaw::kId, 1'000'000},
 }};
 inline constexpr std::size_t kMaxTextChunks = 4;
 inline constexpr std::size_t kMaxTextLen = kMaxTextChunks * mavlink::kStatusTextLen;

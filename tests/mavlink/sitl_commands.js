@@ -81,7 +81,9 @@ function freePort() {
 
   try {
     await waitFor((f) => f.name === 'HEARTBEAT', 10000, 'HEARTBEAT');
-    // One second of streams.
+    // One second of streams (ATTITUDE_QUATERNION is off by default: ask for it at 5 Hz).
+    command(511, [31, 200000]);
+    check((await ackOf(511)).data.result === ACCEPTED, 'SET_MESSAGE_INTERVAL ATTITUDE_QUATERNION accepted');
     const t0 = Date.now();
     await sleep(1100);
     const seen = (name) => got.filter((f) => f.name === name && f.t >= t0).length;
@@ -89,7 +91,7 @@ function freePort() {
       'HIGHRES_IMU', 'RC_CHANNELS', 'SERVO_OUTPUT_RAW']) {
       check(seen(name) >= 1, `${name}: ${seen(name)} in 1.1 s`);
     }
-    check(seen('ATTITUDE') >= 8 && seen('ATTITUDE') <= 13, `ATTITUDE at 10 Hz: ${seen('ATTITUDE')} in 1.1 s`);
+    check(seen('ATTITUDE') >= 13 && seen('ATTITUDE') <= 19, `ATTITUDE at 15 Hz: ${seen('ATTITUDE')} in 1.1 s`);
     const ss = got.filter((f) => f.name === 'SYS_STATUS').pop();
     check(ss && (ss.data.onboardControlSensorsPresent & 1) && !(ss.data.onboardControlSensorsHealth & 1),
       'SYS_STATUS: gyro present, not healthy (no IMU sample)');

@@ -308,14 +308,16 @@ TEST(GcsStreams, MessagesCarryTheTopicsAtTheirDefaultRates) {
   pos.z = -3.0f;
   pos.vy = 0.25f;
   fx.hub.get<topics::VehicleLocalPosition>().publish(pos);
+  EXPECT_EQ(fx.link.interval_us(mav::AttitudeQuaternion::kId), 0);   // off on a radio: ask for it
+  EXPECT_EQ(fx.command(kSetInterval, mav::AttitudeQuaternion::kId, 200'000).result, mav::kResultAccepted);
   std::vector<mav::Frame> frames;
   for (uint64_t t = 0; t < 1'000'000; t += kPumpUs) {   // one second of pumps
     fx.link.update({}, t);
     for (const auto& f : fx.drain()) frames.push_back(f);
   }
   const auto atts = fx.all<mav::Attitude>(frames);
-  ASSERT_GE(atts.size(), 9u);   // 10 Hz
-  EXPECT_LE(atts.size(), 11u);
+  ASSERT_GE(atts.size(), 14u);   // 15 Hz
+  EXPECT_LE(atts.size(), 16u);
   EXPECT_NEAR(atts[0].roll, roll, 1e-5);
   EXPECT_NEAR(atts[0].pitch, 0.0f, 1e-6);
   EXPECT_EQ(atts[0].time_boot_ms, 2000u);
@@ -367,13 +369,13 @@ TEST(GcsStreams, SetMessageIntervalChangesTheRateAndIsReadBack) {
     EXPECT_TRUE(fx.all<mav::Attitude>(fx.drain()).empty());
   }
   EXPECT_EQ(fx.command(kSetInterval, mav::Attitude::kId, 0).result, mav::kResultAccepted);   // default
-  EXPECT_EQ(fx.link.interval_us(mav::Attitude::kId), 100'000);
+  EXPECT_EQ(fx.link.interval_us(mav::Attitude::kId), 66'667);
   // Refused: a message that is not a stream, faster than 100 Hz, a fraction of a microsecond.
   EXPECT_EQ(fx.command(kSetInterval, 9999, 100'000).result, mav::kResultDenied);
   EXPECT_NE(fx.texts().find("not a stream"), std::string::npos);
   EXPECT_EQ(fx.command(kSetInterval, mav::Attitude::kId, 100).result, mav::kResultDenied);
   EXPECT_EQ(fx.command(kSetInterval, mav::Attitude::kId, 20'000.5f).result, mav::kResultDenied);
-  EXPECT_EQ(fx.link.interval_us(mav::Attitude::kId), 100'000);
+  EXPECT_EQ(fx.link.interval_us(mav::Attitude::kId), 66'667);
 }
 
 TEST(GcsCommands, ArmIsRefusedWithTheVehiclesReasonsThenAccepted) {
