@@ -214,7 +214,7 @@ bool Link::send_stream(uint32_t msgid) {
       uint32_t drops = 0;
       for (const auto& d : p.dropped) drops += d.value;
       const uint32_t seen = drops + p.frames.value;
-      m.drop_rate_comm = seen == 0 ? 0 : static_cast<uint16_t>(uint64_t{drops} * kDropRateScale / seen);
+      m.drop_rate_comm = static_cast<uint16_t>(seen == 0 ? 0 : uint64_t{drops} * kDropRateScale / seen);
       m.errors_comm = static_cast<uint16_t>(drops > UINT16_MAX ? UINT16_MAX : drops);
       (void)st;
       send(m);
