@@ -133,6 +133,17 @@ function freePort() {
     check((hb.data.baseMode & 1) === 1 && (hb.data.baseMode & 128) === 0, `heartbeat base_mode ${hb.data.baseMode}`);
     command(176, [1, 9]);
     check((await ackOf(176)).data.result === DENIED, 'DO_SET_MODE 9 denied');
+    // The same through COMMAND_INT: angle needs an attitude estimate this idle vehicle lacks.
+    const ci = new mav.common.CommandInt();
+    Object.assign(ci, { targetSystem: 1, targetComponent: 1, command: 176, _param1: 1, _param2: 1 });
+    const ciMark = got.length;
+    send(ci);
+    const ciAck = await ackOf(176);
+    check(ciAck.data.result === TEMP_REJECTED, `COMMAND_INT DO_SET_MODE angle: result ${ciAck.data.result}`);
+    cursor = ciMark;
+    const ciWhy = await waitFor((f) => f.name === 'STATUSTEXT' && /mode angle refused/.test(f.data.text), 3000, 'angle refusal');
+    check(/no_attitude_estimate/.test(ciWhy.data.text), `angle refusal: ${ciWhy.data.text}`);
+    await ackOf(176);   // past it again
     command(176, [1, 3]);   // poshold: no position estimate here
     check((await ackOf(176)).data.result === TEMP_REJECTED, 'DO_SET_MODE poshold temporarily rejected');
 
