@@ -187,7 +187,6 @@ bool Link::send_stream(uint32_t msgid) {
   switch (msgid) {
     case mav::SysStatus::kId: {
       const topics::SensorsStatusImu& imu = fd.imu_status.get();
-      const topics::VehicleStatus& st = fd.status.get();
       mav::SysStatus m{};
       uint32_t present = kSensorGyro | kSensorAccel | kSensorAhrs | kSensorRateControl | kSensorAttitudeControl |
                          kSensorMotors;
@@ -216,7 +215,6 @@ bool Link::send_stream(uint32_t msgid) {
       const uint32_t seen = drops + p.frames.value;
       m.drop_rate_comm = static_cast<uint16_t>(seen == 0 ? 0 : uint64_t{drops} * kDropRateScale / seen);
       m.errors_comm = static_cast<uint16_t>(drops > UINT16_MAX ? UINT16_MAX : drops);
-      (void)st;
       send(m);
       return true;
     }
