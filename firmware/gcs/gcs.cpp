@@ -102,7 +102,10 @@ void Link::update(const VehicleState& v, uint64_t now_us) {
       stats_.stream_frames.bump();
       ++sent;
     }
-    next_due_us_[i] = now_us + interval_us_[i];
+    // Keep the phase (a pump period coarser than the interval must not slow the stream); after a
+    // stall of more than one interval, start again from now rather than send a burst.
+    next_due_us_[i] += interval_us_[i];
+    if (next_due_us_[i] <= now_us) next_due_us_[i] = now_us + interval_us_[i];
     stream_next_ = i + 1;
   }
   for (std::size_t k = 0; k < kParamsPerUpdate && listing_ && count_ < queue_.size(); ++k) {

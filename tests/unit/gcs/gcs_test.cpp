@@ -528,3 +528,14 @@ TEST(GcsUnsupported, MissionUploadOffboardAndLogListAreAnsweredAsNotOffered) {
   EXPECT_EQ(entries[0].num_logs, 0u);
   EXPECT_EQ(fx.link.stats().unsupported.value, 4u);
 }
+
+TEST(GcsStreams, ACoarsePumpDoesNotSlowAStream) {
+  Attached fx;   // canopy-fw pumps every 5 ms, but every 20 ms while it waits for an idle bus
+  std::size_t n = 0;
+  for (uint64_t t = 0; t < 2'000'000; t += 4 * kPumpUs) {
+    fx.link.update({}, t);
+    n += fx.all<mav::Attitude>(fx.drain()).size();
+  }
+  EXPECT_GE(n, 29u);   // 15 Hz for 2 s, not the 12.5 Hz of "next = now + interval"
+  EXPECT_LE(n, 31u);
+}
