@@ -137,6 +137,12 @@ function freePort() {
     const unknown = await waitFor((f) => f.name === 'STATUSTEXT', 5000, 'STATUSTEXT for an unknown name');
     check(unknown.data.text.includes('no_such_param'), `unknown-name STATUSTEXT: ${unknown.data.text}`);
 
+    // 17 characters: the wire holds 16 (no NUL), so the vehicle sees the first 16, names no
+    // parameter and says so with the name it got.
+    set('abcdefghijklmnopq', 1, REAL32);
+    const long = await waitFor((f) => f.name === 'STATUSTEXT', 5000, 'STATUSTEXT for a 17-character name');
+    check(long.data.text.includes("'abcdefghijklmnop'"), `17-character name STATUSTEXT: ${long.data.text}`);
+
     gcs.send(Buffer.from('fd0500000001ff1300deadbeef', 'hex'), vehPort, '127.0.0.1');   // garbage datagram
     const read = new mav.common.ParamRequestRead();
     read.targetSystem = 1;
@@ -154,7 +160,7 @@ function freePort() {
   gcs.close();
   try { fs.unlinkSync(`/dev/shm/canopy-bus-${bus}`); } catch (e) { /* already gone */ }
   const summary = (err.match(/canopy-fw: mavlink frames_in=.*/) || [''])[0];
-  check(/sets_accepted=1 /.test(summary) && /sets_refused=1 /.test(summary) && /unknown_params=1 /.test(summary),
+  check(/sets_accepted=1 /.test(summary) && /sets_refused=1 /.test(summary) && /unknown_params=2 /.test(summary),
     `firmware's counters: ${summary}`);
   if (failed > 0) console.error(err.split('\n').slice(-15).join('\n'));
   console.log(`${passed} passed, ${failed} failed`);
