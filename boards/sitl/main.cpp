@@ -350,7 +350,8 @@ int main(int argc, char** argv) {
   dev.mag = &node.magnetometer();
   dev.range = &node.rangefinder();
   dev.flow = &node.optical_flow();
-  dev.pilot = &node.pilot_input();
+  boards::sitl::PilotMux pilot(node.pilot_input());   // MANUAL_CONTROL or the bus's RC
+  dev.pilot = mavlink.is_open() ? static_cast<hal::PilotInput*>(&pilot) : &node.pilot_input();
   dev.esc = &esc;
   dev.console = opt.console == ConsoleKind::kNone ? nullptr : &console;
   dev.storage = storage;
@@ -390,7 +391,12 @@ int main(int argc, char** argv) {
   board.node = &node;
   core.add_command("bus", "bus and DroneCAN counters per message and reason", cmd_bus, &board);
   core.add_command("esc", "last RawCommand and ESC status per motor", cmd_esc, &board);
-  if (mavlink.is_open()) mavlink.attach(core.params()).set_write_guard(refuse_while_armed, &core);
+  if (mavlink.is_open()) {
+    gcs::Link& link = mavlink.attach(core.params());
+    link.set_write_guard(refuse_while_armed, &core);
+    link.attach(core.topics(), core.vehicle());
+    pilot.set_manual(&link.manual_input());
+  }
   auto pump_mavlink = [&] {
     const vehicle::Outputs& o = core.vehicle().outputs();
     const uint8_t status = o.armed() ? mavlink::kMavStateActive : mavlink::kMavStateStandby;

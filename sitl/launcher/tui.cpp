@@ -497,7 +497,15 @@ int fly_command(const FlyOptions& o) {
     }
     if (!autonomy.camera_slot.empty()) cleanup.add_camera_slot(autonomy.camera_slot);
     if (!autonomy.summary.empty()) std::fprintf(stderr, "canopy: %s\n", autonomy.summary.c_str());
+    GcsPort gcs;
+    if (!gcs.resolve(o.mavlink, err)) {
+      std::fprintf(stderr, "canopy: error: %s\n", err.c_str());
+      keep.reset();
+      return 2;
+    }
+    std::fprintf(stderr, "canopy: %s\n", gcs.describe().c_str());
     std::vector<std::string> fargs = {fw, "--bus", bus, "--console", "unix:" + console};
+    fargs.insert(fargs.end(), gcs.fw_args().begin(), gcs.fw_args().end());
     fargs.insert(fargs.end(), autonomy.fw_args.begin(), autonomy.fw_args.end());
     fargs.insert(fargs.end(), o.fw_args.begin(), o.fw_args.end());
     const pid_t fw_pid = group.spawn(fargs, dir + "/canopy-fw.log", err);

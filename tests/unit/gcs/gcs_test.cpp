@@ -240,3 +240,302 @@ TEST(GcsLink, GarbageBetweenRequestsIsCountedAndTheLinkGoesOn) {
   EXPECT_EQ(fx.store.get_int("loop_rate").value(), 400);
   EXPECT_GT(fx.link.parser_stats().drops(mav::Drop::kTruncated) + fx.link.parser_stats().garbage_bytes.value, 0u);
 }
+
+// ---- attached to topics and a vehicle: streams, commands, STATUSTEXT on changes --------------
+namespace {
+
+namespace topics = canopy::topics;
+namespace vehicle = canopy::vehicle;
+
+constexpr uint16_t kArmDisarm = 400, kSetMode = 176, kSetInterval = 511, kGetInterval = 510,
+                   kRequestMessage = 512, kReboot = 246, kTakeoff = 22;
+constexpr uint64_t kPumpUs = 5'000;   // the SITL board's pump period
+
+struct Attached : Fixture {
+  topics::Hub hub;
+  vehicle::Vehicle veh;
+  Attached() { link.attach(hub, veh); }
+  // Inputs under which every pre-arm check passes (angle mode, level, sticks low, link fresh).
+  void healthy(uint64_t now_us) {
+    vehicle::Inputs in{};
+    in.now_us = now_us;
+    in.imu_last_us = now_us;
+    in.rc_last_us = now_us;
+    in.imu_healthy = true;
+    in.calibrated = true;
+    in.attitude_valid = true;
+    veh.update(in);
+  }
+  mav::CommandAck command(uint16_t cmd, float p1 = 0, float p2 = 0, float p7 = 0) {
+    mav::CommandLong c{};
+    c.target_system = 1;
+    c.target_component = 1;
+    c.command = cmd;
+    c.param1 = p1;
+    c.param2 = p2;
+    c.param7 = p7;
+    send(c);
+    last = drain();
+    const auto acks = all<mav::CommandAck>(last);
+    EXPECT_EQ(acks.size(), 1u) << "command " << cmd;
+    return acks.empty() ? mav::CommandAck{} : acks[0];
+  }
+  // Every STATUSTEXT, one a line, chunks (same id, chunk_seq 1, 2, ...) joined.
+  std::string texts() {
+    std::string s;
+    for (const auto& t : all<mav::StatusText>(last)) {
+      if (t.id != 0 && t.chunk_seq > 0 && !s.empty()) s.pop_back();
+      s += text(t) + "\n";
+    }
+    return s;
+  }
+  std::vector<mav::Frame> last;
+};
+
+}  // namespace
+
+TEST(GcsStreams, MessagesCarryTheTopicsAtTheirDefaultRates) {
+  Attached fx;
+  topics::VehicleAttitude att{};
+  att.timestamp = 2'000'000;
+  const float roll = 0.3f;   // about x: q = (cos r/2, sin r/2, 0, 0)
+  att.q[0] = std::cos(roll / 2);
+  att.q[1] = std::sin(roll / 2);
+  att.valid = true;
+  fx.hub.get<topics::VehicleAttitude>().publish(att);
+  topics::VehicleLocalPosition pos{};
+  pos.x = 1.5f;
+  pos.z = -3.0f;
+  pos.vy = 0.25f;
+  fx.hub.get<topics::VehicleLocalPosition>().publish(pos);
+  EXPECT_EQ(fx.link.interval_us(mav::AttitudeQuaternion::kId), 0);   // off on a radio: ask for it
+  EXPECT_EQ(fx.command(kSetInterval, mav::AttitudeQuaternion::kId, 200'000).result, mav::kResultAccepted);
+  std::vector<mav::Frame> frames;
+  for (uint64_t t = 0; t < 1'000'000; t += kPumpUs) {   // one second of pumps
+    fx.link.update({}, t);
+    for (const auto& f : fx.drain()) frames.push_back(f);
+  }
+  const auto atts = fx.all<mav::Attitude>(frames);
+  ASSERT_GE(atts.size(), 14u);   // 15 Hz
+  EXPECT_LE(atts.size(), 16u);
+  EXPECT_NEAR(atts[0].roll, roll, 1e-5);
+  EXPECT_NEAR(atts[0].pitch, 0.0f, 1e-6);
+  EXPECT_EQ(atts[0].time_boot_ms, 2000u);
+  const auto q = fx.all<mav::AttitudeQuaternion>(frames);
+  ASSERT_FALSE(q.empty());
+  EXPECT_NEAR(q[0].q2, std::sin(roll / 2), 1e-6);
+  const auto lp = fx.all<mav::LocalPositionNed>(frames);
+  ASSERT_GE(lp.size(), 4u);   // 5 Hz
+  EXPECT_EQ(lp[0].x, 1.5f);
+  EXPECT_EQ(lp[0].z, -3.0f);
+  EXPECT_EQ(lp[0].vy, 0.25f);
+  const auto ss = fx.all<mav::SysStatus>(frames);
+  ASSERT_EQ(ss.size(), 1u);   // 1 Hz
+  EXPECT_NE(ss[0].onboard_control_sensors_present & 1u, 0u);     // gyro present
+  EXPECT_EQ(ss[0].onboard_control_sensors_health & 1u, 0u);      // ... not healthy: no sample
+  EXPECT_EQ(ss[0].voltage_battery, UINT16_MAX);                  // no battery monitor
+  const auto ext = fx.all<mav::ExtendedSysState>(frames);
+  ASSERT_EQ(ext.size(), 1u);
+  EXPECT_EQ(ext[0].landed_state, mav::kLandedOnGround);
+  EXPECT_FALSE(fx.all<mav::HighresImu>(frames).empty());
+  EXPECT_FALSE(fx.all<mav::RcChannels>(frames).empty());
+  EXPECT_FALSE(fx.all<mav::ServoOutputRaw>(frames).empty());
+  EXPECT_EQ(fx.link.stats().queue_full.value, 0u);
+}
+
+TEST(GcsStreams, SetMessageIntervalChangesTheRateAndIsReadBack) {
+  Attached fx;
+  EXPECT_EQ(fx.command(kSetInterval, mav::Attitude::kId, 50'000).result, mav::kResultAccepted);
+  EXPECT_EQ(fx.link.interval_us(mav::Attitude::kId), 50'000);
+  fx.command(kGetInterval, mav::Attitude::kId);
+  auto mi = fx.all<mav::MessageInterval>(fx.last);
+  ASSERT_EQ(mi.size(), 1u);
+  EXPECT_EQ(mi[0].message_id, mav::Attitude::kId);
+  EXPECT_EQ(mi[0].interval_us, 50'000);
+  std::size_t n = 0;
+  for (uint64_t t = 0; t < 1'000'000; t += kPumpUs) {
+    fx.link.update({}, t);
+    n += fx.all<mav::Attitude>(fx.drain()).size();
+  }
+  EXPECT_GE(n, 19u);   // 20 Hz now
+  EXPECT_LE(n, 21u);
+  EXPECT_EQ(fx.command(kSetInterval, mav::Attitude::kId, -1).result, mav::kResultAccepted);   // off
+  fx.command(kGetInterval, mav::Attitude::kId);
+  mi = fx.all<mav::MessageInterval>(fx.last);
+  ASSERT_EQ(mi.size(), 1u);
+  EXPECT_EQ(mi[0].interval_us, -1);
+  for (uint64_t t = 1'000'000; t < 2'000'000; t += kPumpUs) {
+    fx.link.update({}, t);
+    EXPECT_TRUE(fx.all<mav::Attitude>(fx.drain()).empty());
+  }
+  EXPECT_EQ(fx.command(kSetInterval, mav::Attitude::kId, 0).result, mav::kResultAccepted);   // default
+  EXPECT_EQ(fx.link.interval_us(mav::Attitude::kId), 66'667);
+  // Refused: a message that is not a stream, faster than 100 Hz, a fraction of a microsecond.
+  EXPECT_EQ(fx.command(kSetInterval, 9999, 100'000).result, mav::kResultDenied);
+  EXPECT_NE(fx.texts().find("not a stream"), std::string::npos);
+  EXPECT_EQ(fx.command(kSetInterval, mav::Attitude::kId, 100).result, mav::kResultDenied);
+  EXPECT_EQ(fx.command(kSetInterval, mav::Attitude::kId, 20'000.5f).result, mav::kResultDenied);
+  EXPECT_EQ(fx.link.interval_us(mav::Attitude::kId), 66'667);
+}
+
+TEST(GcsCommands, ArmIsRefusedWithTheVehiclesReasonsThenAccepted) {
+  Attached fx;
+  const mav::CommandAck no = fx.command(kArmDisarm, 1);
+  EXPECT_EQ(no.result, mav::kResultDenied);
+  EXPECT_EQ(no.command, kArmDisarm);
+  EXPECT_EQ(no.target_system, kGcsSys);
+  EXPECT_EQ(no.target_component, kGcsComp);
+  const std::string why = fx.texts();
+  EXPECT_NE(why.find("arm refused: sensors_unhealthy"), std::string::npos) << why;
+  EXPECT_NE(why.find("not_calibrated"), std::string::npos) << why;
+  EXPECT_FALSE(fx.veh.outputs().armed());
+  EXPECT_EQ(fx.command(kArmDisarm, 1, 21196).result, mav::kResultDenied);   // no forced arming
+  EXPECT_FALSE(fx.veh.outputs().armed());
+
+  fx.healthy(1'000'000);
+  EXPECT_EQ(fx.command(kArmDisarm, 1).result, mav::kResultAccepted);
+  EXPECT_TRUE(fx.veh.outputs().armed());
+  fx.link.update({}, 2'000'000);
+  const auto hb = fx.all<mav::Heartbeat>(fx.drain());
+  ASSERT_EQ(hb.size(), 1u);
+  EXPECT_NE(hb[0].base_mode & mav::kModeFlagSafetyArmed, 0);   // from the vehicle, not the caller
+  EXPECT_EQ(hb[0].custom_mode, static_cast<uint32_t>(vehicle::Mode::kAngle));
+  EXPECT_EQ(fx.command(kArmDisarm, 0).result, mav::kResultAccepted);
+  EXPECT_FALSE(fx.veh.outputs().armed());
+  EXPECT_EQ(fx.command(kArmDisarm, 2).result, mav::kResultDenied);
+}
+
+TEST(GcsCommands, SetModeTakesCanopysModesAndRefusesOthersWithAReason) {
+  Attached fx;
+  fx.healthy(1'000'000);
+  EXPECT_EQ(fx.command(kSetMode, 1, static_cast<float>(vehicle::Mode::kRate)).result, mav::kResultAccepted);
+  EXPECT_EQ(fx.veh.outputs().mode, vehicle::Mode::kRate);
+  EXPECT_EQ(fx.command(kSetMode, 1, 7).result, mav::kResultDenied);   // no mode 7
+  EXPECT_NE(fx.texts().find("no mode 7"), std::string::npos) << fx.texts();
+  EXPECT_EQ(fx.command(kSetMode, 1, 1.5f).result, mav::kResultDenied);
+  EXPECT_EQ(fx.command(kSetMode, 0, 1).result, mav::kResultDenied);   // not a custom mode
+  EXPECT_EQ(fx.command(kSetMode, 1, static_cast<float>(vehicle::Mode::kPositionHold)).result,
+            canopy::gcs::kResultTemporarilyRejected);   // no position estimate
+  EXPECT_NE(fx.texts().find("mode poshold refused"), std::string::npos) << fx.texts();
+  EXPECT_EQ(fx.veh.outputs().mode, vehicle::Mode::kRate);
+}
+
+TEST(GcsCommands, RequestsRebootUnknownCommandsAndNaN) {
+  Attached fx;
+  EXPECT_EQ(fx.command(kRequestMessage, mav::AutopilotVersion::kId).result, mav::kResultAccepted);
+  const auto av = fx.all<mav::AutopilotVersion>(fx.last);
+  ASSERT_EQ(av.size(), 1u);
+  EXPECT_EQ(av[0].flight_sw_version, 0x000000FFu);   // Config's default "0.0.0", official
+  EXPECT_EQ(fx.command(kRequestMessage, mav::ExtendedSysState::kId).result, mav::kResultAccepted);
+  EXPECT_EQ(fx.all<mav::ExtendedSysState>(fx.last).size(), 1u);
+  EXPECT_EQ(fx.command(kRequestMessage, 9999).result, mav::kResultDenied);
+  EXPECT_EQ(fx.command(kReboot, 1).result, mav::kResultUnsupported);
+  EXPECT_EQ(fx.command(kTakeoff, 0, 0, 3).result, mav::kResultUnsupported);
+  EXPECT_EQ(fx.command(31337).result, mav::kResultUnsupported);
+  EXPECT_EQ(fx.command(kArmDisarm, std::nanf("")).result, mav::kResultDenied);
+  EXPECT_NE(fx.texts().find("NaN"), std::string::npos);
+  EXPECT_EQ(fx.link.stats().commands_unsupported.value, 3u);
+  EXPECT_EQ(fx.link.stats().commands_accepted.value, 2u);
+  EXPECT_EQ(fx.link.stats().commands_refused.value, 2u);
+}
+
+TEST(GcsStatusText, ArmingModeAndFailsafeChangesAreSaid) {
+  Attached fx;
+  topics::VehicleStatus s{};
+  s.nav_state = static_cast<uint8_t>(vehicle::Mode::kAngle);
+  fx.hub.get<topics::VehicleStatus>().publish(s);
+  fx.link.update({}, 0);
+  fx.last = fx.drain();
+  EXPECT_EQ(fx.texts(), "mode angle\n");
+  s.arming_state = static_cast<uint8_t>(vehicle::ArmState::kLanded);
+  s.failsafe_flags = 1u << static_cast<unsigned>(vehicle::Failsafe::kPilotLinkLoss);
+  s.failsafe_action = static_cast<uint8_t>(vehicle::FailsafeAction::kLand);
+  fx.hub.get<topics::VehicleStatus>().publish(s);
+  fx.link.update({}, kPumpUs);
+  fx.last = fx.drain();
+  const std::string t = fx.texts();
+  EXPECT_NE(t.find("armed (mode angle)"), std::string::npos) << t;
+  EXPECT_NE(t.find("failsafe pilot_link_loss: land"), std::string::npos) << t;
+  fx.link.update({}, 2 * kPumpUs);   // nothing new: nothing said
+  fx.last = fx.drain();
+  EXPECT_EQ(fx.texts(), "");
+}
+
+TEST(GcsManualControl, SticksAreScaledOnceEachAndOutOfRangeIsRefused) {
+  Attached fx;
+  fx.healthy(1'000'000);
+  ASSERT_FALSE(fx.veh.arm(vehicle::Source::kCommand).failed);
+  canopy::hal::PilotSticks s{};
+  EXPECT_EQ(fx.link.manual_input().read(s), canopy::hal::ReadStatus::kNoData);   // nothing yet
+  mav::ManualControl m{};
+  m.target = 1;
+  m.x = 500;      // forward: nose down
+  m.y = -250;
+  m.z = 400;
+  m.r = canopy::gcs::kManualAxisInvalid;   // no yaw axis: centred
+  fx.send(m);
+  ASSERT_EQ(fx.link.manual_input().read(s), canopy::hal::ReadStatus::kNew);
+  EXPECT_FLOAT_EQ(s.pitch, -0.5f);
+  EXPECT_FLOAT_EQ(s.roll, -0.25f);
+  EXPECT_FLOAT_EQ(s.throttle, 0.4f);
+  EXPECT_FLOAT_EQ(s.yaw, 0.0f);
+  EXPECT_TRUE(s.arm);   // the switches follow the vehicle: no disarm edge
+  EXPECT_EQ(s.mode, canopy::hal::ModeSwitch::kAngle);
+  EXPECT_EQ(fx.link.manual_input().read(s), canopy::hal::ReadStatus::kNoData);   // once each
+  m.x = 1001;
+  fx.send(m);
+  m.x = 0;
+  m.z = canopy::gcs::kManualAxisInvalid;   // thrust must be given
+  fx.send(m);
+  EXPECT_EQ(fx.link.manual_input().read(s), canopy::hal::ReadStatus::kNoData);
+  EXPECT_EQ(fx.link.stats().manual_refused.value, 2u);
+  EXPECT_EQ(fx.link.stats().manual_accepted.value, 1u);
+  fx.last = fx.drain();
+  EXPECT_EQ(fx.all<mav::StatusText>(fx.last).size(), 2u);   // one refusal said (two chunks)
+  m.target = 7;   // another vehicle's
+  m.z = 100;
+  fx.send(m);
+  EXPECT_EQ(fx.link.manual_input().read(s), canopy::hal::ReadStatus::kNoData);
+}
+
+TEST(GcsUnsupported, MissionUploadOffboardAndLogListAreAnsweredAsNotOffered) {
+  Attached fx;
+  mav::MissionCount mc{};
+  mc.target_system = 1;
+  mc.target_component = 1;
+  mc.count = 3;
+  fx.send(mc);
+  fx.last = fx.drain();
+  const auto acks = fx.all<mav::MissionAck>(fx.last);
+  ASSERT_EQ(acks.size(), 1u);
+  EXPECT_EQ(acks[0].type, canopy::gcs::kMissionUnsupported);
+  EXPECT_EQ(acks[0].target_system, kGcsSys);
+  EXPECT_NE(fx.texts().find("no mission mode"), std::string::npos);
+  mav::SetPositionTargetLocalNed sp{};
+  sp.target_system = 1;
+  sp.target_component = 1;
+  fx.send(sp);
+  fx.send(sp);
+  fx.last = fx.drain();
+  EXPECT_EQ(fx.texts(), "offboard setpoints: no offboard mode yet\n");   // said once
+  mav::LogRequestList ll{};
+  ll.target_system = 1;
+  ll.target_component = 1;
+  ll.end = 0xFFFF;
+  fx.send(ll);
+  const auto entries = fx.all<mav::LogEntry>(fx.drain());
+  ASSERT_EQ(entries.size(), 1u);
+  EXPECT_EQ(entries[0].num_logs, 0u);
+  EXPECT_EQ(fx.link.stats().unsupported.value, 4u);
+}
+
+TEST(GcsStreams, ACoarsePumpDoesNotSlowAStream) {
+  Attached fx;   // canopy-fw pumps every 5 ms, but every 20 ms while it waits for an idle bus
+  std::size_t n = 0;
+  for (uint64_t t = 0; t < 2'000'000; t += 4 * kPumpUs) {
+    fx.link.update({}, t);
+    n += fx.all<mav::Attitude>(fx.drain()).size();
+  }
+  EXPECT_GE(n, 29u);   // 15 Hz for 2 s, not the 12.5 Hz of "next = now + interval"
+  EXPECT_LE(n, 31u);
+}
