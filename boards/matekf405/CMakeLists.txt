@@ -22,7 +22,7 @@ target_compile_options(canopy_matekf405 PRIVATE ${CANOPY_WARNINGS})
 target_link_options(canopy_matekf405 PRIVATE -T${_ld} -nostartfiles -u _printf_float
   -Wl,-Map=${CMAKE_CURRENT_BINARY_DIR}/canopy_matekf405.map)
 target_link_libraries(canopy_matekf405 PRIVATE canopy::flight canopy::stm32 canopy::stm32_usart
-  canopy::stm32_spi canopy::stm32_timer canopy::stm32_flash canopy::bxcan canopy::dronecan_node canopy::hil canopy::imu canopy::base
+  canopy::stm32_spi canopy::stm32_timer canopy::stm32_flash canopy::stm32_frame_uart canopy::bxcan canopy::dronecan_node canopy::hil canopy::imu canopy::base
   canopy::nn_engine canopy::nn_format)
 
 # Budgets checked by the size test (bytes). Flash: the 992 KB code region after the vector and

@@ -1,7 +1,8 @@
 // MatekF405 board definition: pins, buses, timers, DMA streams and sensor orientation as
 // data (like a Betaflight target / ArduPilot hwdef). Facts from the MATEKF405 (STD) target:
 // 8 MHz HSE, MPU6000 on SPI1 (CS PC2, INT PC3) rotated 180 deg about Z, motors S1..S4 on
-// PC6..PC9. Only this file changes for a board with the same MCU and a different layout.
+// PC6..PC9; USART3 RX (PC11) takes the camera co-processor. Only this file changes for a board
+// with the same MCU and a different layout.
 #pragma once
 
 #include <array>
@@ -67,6 +68,7 @@ struct BoardDef {
   const char* name;
   stm32::ClockConfig clocks;
   UartDef console;
+  UartDef camera_link;      // camera co-processor frames (drivers/stm32_frame_uart), RX only
   SpiDef imu_spi;
   Orientation imu_orientation;
   MotorTimerDef motor_timer;
@@ -82,6 +84,9 @@ inline constexpr BoardDef kBoard{
     .clocks = {},   // HSE 8 MHz -> PLL 168 MHz, APB1 42 MHz, APB2 84 MHz (defaults)
     .console = {stm32::addr::kUsart1, stm32::rcc::kUsart1, {Port::kA, 9}, {Port::kA, 10}, 7, 37,
                 115'200},
+    // RX3 pad (PC11, AF7) at 2 Mbaud: BRR 21 from APB1's 42 MHz (docs/boards.md section 7).
+    .camera_link = {stm32::addr::kUsart3, stm32::rcc::kUsart3, {Port::kC, 10}, {Port::kC, 11}, 7,
+                    39, 2'000'000},
     .imu_spi = {stm32::addr::kSpi1, stm32::rcc::kSpi1, {Port::kA, 5}, {Port::kA, 6},
                 {Port::kA, 7}, {Port::kC, 2}, 5, 1'000'000, 20'000'000},
     .imu_orientation = {{0, 1, 2}, {-1, -1, 1}},   // CW180: x -> -x, y -> -y

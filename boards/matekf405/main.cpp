@@ -13,6 +13,7 @@
 #include "drivers/imu/imu.hpp"
 #include "drivers/stm32/stm32.hpp"
 #include "drivers/stm32_flash/stm32_flash.hpp"
+#include "drivers/stm32_frame_uart/stm32_frame_uart.hpp"
 #include "drivers/stm32_spi/stm32_spi.hpp"
 #include "drivers/stm32_timer/stm32_timer.hpp"
 #include "drivers/stm32_usart/stm32_usart.hpp"
@@ -28,6 +29,20 @@ constexpr std::size_t kFaultFileChars = 48;
 constexpr uint64_t kFlushSettleUs = 200'000;   // no parameter write for this long -> flush
 constexpr uint64_t kFlushRetryUs = 10'000'000;  // after a failed flush
 constexpr uint64_t kHilWindowUs = 300'000;      // boot window for the host's HIL request
+// QEMU's netduinoplus2 models no RCC: its registers read 0, where silicon always shows at least
+// HSION|HSIRDY in RCC_CR after the HSI fallback. The machine clocks SysTick from its fixed
+// 168 MHz core clock (under -icount, 2^shift ns of virtual time per instruction), so the board
+// takes that clock tree for its time base and dividers when RCC is absent.
+constexpr uint32_t kRccCr = 0x00;
+constexpr uint32_t kEmulatorSysclkHz = 168'000'000;
+constexpr uint32_t kEmulatorPclk1Hz = 42'000'000;
+constexpr uint32_t kEmulatorPclk2Hz = 84'000'000;
+// The network's slice: one Cortex-M4 unit (<= max_unit_macs(), at most ~13,400 instructions,
+// ~80 us at 168 MHz) so a slice that starts just before the 1 kHz chain is due delays it by
+// less than the scheduler's late mark (10 % of the period, 100 us). step() always runs one.
+constexpr uint64_t kNetworkSliceUnits = 1;
+// Priority of the camera link's receive interrupt: below SysTick, above the console (6).
+constexpr uint8_t kCameraIrqPriority = 5;
 
 class NullConsole final : public hal::Console {
  public:
@@ -53,13 +68,15 @@ bool hil_requested(stm32::UsartConsole& console, const hal::Clock& clock) {
 }
 
 // Lockstep on host-supplied samples: one Motors frame back per Sample frame. Never returns.
+// The camera link (null when it did not start) is polled on every turn, as in the main loop.
 [[noreturn]] void run_hil(flight::FlightCore& core, hil::Devices& hd, stm32::UsartConsole& console,
-                          stm32::Watchdog& watchdog) {
+                          stm32::Watchdog& watchdog, stm32::FrameUart* camera) {
   hil::SampleParser parser;
   std::array<char, 64> rx{};
   std::array<uint8_t, hil::kMotorsBytes> tx{};
   for (;;) {
     watchdog.kick();
+    if (camera != nullptr) camera->poll();
     const std::size_t n = console.read(rx);
     if (n == 0) {
       __asm volatile("wfi");
@@ -89,6 +106,7 @@ stm32::DirectMmio g_mmio;
 stm32::UsartConsole g_console(g_mmio, kBoard.console.base);
 bool g_console_ready = false;
 stm32::SysTickClock* g_clock = nullptr;
+stm32::FrameUart* g_camera = nullptr;
 
 void print(const char* s) {
   if (g_console_ready) g_console.write(s);
@@ -110,6 +128,8 @@ struct BoardStatus {
   const char* can_error = nullptr;
   const char* motor_error = nullptr;
   const char* flash_error = nullptr;
+  const char* camera_error = nullptr;
+  bool emulated = false;     // RCC absent: the emulator's fixed clock tree is in use
 } g_status;
 }  // namespace
 
@@ -117,6 +137,9 @@ extern "C" void SysTick_Handler() {
   if (g_clock != nullptr) g_clock->on_tick();
 }
 extern "C" void USART1_IRQHandler() { g_console.on_irq(); }
+extern "C" void USART3_IRQHandler() {
+  if (g_camera != nullptr) g_camera->on_irq();
+}
 extern "C" void HardFault_Handler() {
   g_fault.magic = kFaultMagic;
   g_fault.line = -1;
@@ -147,8 +170,9 @@ void board_command(void* ctx, console::Args args, console::Output& out) {
     return;
   }
   const auto& s = g_status;
-  out.println("board %s: sysclk %lu Hz (%s%s%s)", kBoard.name,
+  out.println("board %s: sysclk %lu Hz (%s%s%s%s)", kBoard.name,
               static_cast<unsigned long>(s.clocks.sysclk_hz),
+              s.emulated ? "emulator's fixed clock, RCC not modelled; " : "",
               s.clocks.source == stm32::ClockSource::kHsePll ? "HSE+PLL" : "HSI",
               s.clocks.fault == stm32::ClockFault::kNone ? "" : ", fallback: ",
               s.clocks.fault == stm32::ClockFault::kNone ? "" : stm32::to_string(s.clocks.fault));
@@ -156,6 +180,7 @@ void board_command(void* ctx, console::Args args, console::Output& out) {
   out.println("imu: %s", s.imu_error ? s.imu_error : imu::to_string(s.imu_chip));
   out.println("motors: %s", s.motor_error ? s.motor_error : "DShot600 on TIM8 CH1-4 (DMA2 S1)");
   out.println("can: %s", s.can_error ? s.can_error : "CAN1 1 Mbit/s up");
+  out.println("camera link: %s", s.camera_error ? s.camera_error : "USART3 RX 2 Mbaud (PC11)");
   out.println("params flash: %s", s.flash_error ? s.flash_error : "sector 1 ok");
   const boards::matekf405::NetworkBoot& net = boards::matekf405::boot_network();
   if (net.engine != nullptr) {
@@ -172,6 +197,16 @@ extern "C" int canopy_board_main() {
   // ---- clocks and time base ----
   g_status.reset = stm32::read_and_clear_reset_cause(g_mmio);
   g_status.clocks = stm32::configure_clocks(g_mmio, kBoard.clocks);
+  const stm32::ClockResult fallback = g_status.clocks;
+  g_status.emulated = g_mmio.read32(stm32::addr::kRcc + kRccCr) == 0;
+  if (g_status.emulated) {
+    stm32::ClockResult& e = g_status.clocks;
+    e.sysclk_hz = e.hclk_hz = kEmulatorSysclkHz;
+    e.pclk1_hz = kEmulatorPclk1Hz;
+    e.pclk2_hz = kEmulatorPclk2Hz;
+    e.tim_apb1_hz = 2 * kEmulatorPclk1Hz;
+    e.tim_apb2_hz = 2 * kEmulatorPclk2Hz;
+  }
   const stm32::ClockResult& clk = g_status.clocks;
   static stm32::SysTickClock clock(g_mmio, clk.hclk_hz);
   g_clock = &clock;
@@ -195,7 +230,11 @@ extern "C" int canopy_board_main() {
                 static_cast<unsigned long>(clk.sysclk_hz));
   } else {
     printf_line("clock: %s; falling back to HSI, sysclk %lu Hz", stm32::to_string(clk.fault),
-                static_cast<unsigned long>(clk.sysclk_hz));
+                static_cast<unsigned long>(fallback.sysclk_hz));
+  }
+  if (g_status.emulated) {
+    printf_line("clock: RCC reads 0 (not modelled: an emulator); time base and dividers from its fixed "
+                "%lu Hz core clock", static_cast<unsigned long>(clk.sysclk_hz));
   }
 
   // ---- status LED, watchdog ----
@@ -277,65 +316,86 @@ extern "C" int canopy_board_main() {
     printf_line("network: %s", net.refusal);
   }
 
+  // ---- camera co-processor frames on USART3 (RX only) ----
+  const auto& fd = kBoard.camera_link;
+  stm32::enable_clock(g_mmio, fd.clock);
+  stm32::configure_pin(g_mmio, fd.rx, stm32::PinMode::kAlternate, fd.af);
+  static stm32::FrameUart camera(g_mmio, fd.base, clock);
+  if (const auto r = camera.init(clk.pclk1_hz, fd.baud); !r) {
+    g_status.camera_error = stm32::to_string(r.error());
+    printf_line("camera link: %s; the network has no frames", g_status.camera_error);
+  } else {
+    g_camera = &camera;
+    stm32::enable_irq(g_mmio, fd.irq, kCameraIrqPriority);
+    printf_line("camera link: USART3 RX at %lu baud (BRR %lu)", static_cast<unsigned long>(fd.baud),
+                static_cast<unsigned long>(camera.brr()));
+  }
+  nn::Int8Engine* const network = boards::matekf405::boot_network().engine;
+  const uint64_t slice_macs = network != nullptr ? kNetworkSliceUnits * network->max_unit_macs() : 0;
+
   // ---- DroneCAN on CAN1: RC input, magnetometer, rangefinder, flow from CAN nodes ----
   // (motors stay on DShot; with the bus down the node's inputs read as faults)
   static dronecan_node::DroneCanNode node(can);
 
-  // ---- hardware in the loop: the host feeds IMU + sticks, the board answers motors ----
-  if (hil_requested(g_console, clock)) {
-    print("HIL mode: lockstep on Sample frames, Motors frames back\r\n");
-    static hil::Devices hd(&motors);
-    static NullConsole quiet;
-    flight::Devices hdev;
-    hdev.clock = &hd.clock;
-    hdev.imu = &hd.imu;
-    hdev.pilot = &hd.pilot;
-    hdev.esc = &hd.esc;
-    hdev.console = &quiet;
-    flight::Options hopt;
-    hopt.board_name = kBoard.name;
-    hopt.chain_locked_to_imu = true;
-    hopt.cli_greet = false;
-    static flight::FlightCore hil_core(hdev, hopt);
-    if (const auto r = hil_core.init(); !r) {
-      printf_line("flight core init failed: %s", flight::to_string(r.error()));
-    }
-    hil_core.execute_line(hil::kSetup);
-    run_hil(hil_core, hd, g_console, watchdog);
-  }
-
-  // ---- the portable core ----
+  // ---- the portable core: on the board's devices, or in hardware-in-the-loop lockstep where the
+  // host feeds IMU + sticks and the board answers motors (one core either way: its RAM is the
+  // largest block in .bss) ----
+  const bool hil_mode = hil_requested(g_console, clock);
+  static hil::Devices hd(&motors);
+  static NullConsole quiet;
   flight::Devices dev;
-  dev.clock = &clock;
-  dev.imu = &sensor;
-  dev.pilot = &node.pilot_input();
-  dev.mag = &node.magnetometer();
-  dev.range = &node.rangefinder();
-  dev.flow = &node.optical_flow();
-  dev.esc = &motors;
-  dev.console = &g_console;
-  dev.storage = &storage;
   flight::Options opt;
   opt.board_name = kBoard.name;
-  opt.cli_echo = true;
+  opt.network_slice_macs = slice_macs;
+  dev.camera = g_camera;    // null without a link: autonomous mode holds with its reason
+  dev.network = network;    // null after a refusal, likewise
+  if (hil_mode) {
+    dev.clock = &hd.clock;
+    dev.imu = &hd.imu;
+    dev.pilot = &hd.pilot;
+    dev.esc = &hd.esc;
+    dev.console = &quiet;
+    opt.chain_locked_to_imu = true;
+    opt.cli_greet = false;
+  } else {
+    dev.clock = &clock;
+    dev.imu = &sensor;
+    dev.pilot = &node.pilot_input();
+    dev.mag = &node.magnetometer();
+    dev.range = &node.rangefinder();
+    dev.flow = &node.optical_flow();
+    dev.esc = &motors;
+    dev.console = &g_console;
+    dev.storage = &storage;
+    opt.cli_echo = true;
+  }
   static flight::FlightCore core(dev, opt);
   if (const auto r = core.init(); !r) {
     printf_line("flight core init failed: %s", flight::to_string(r.error()));
+  }
+  if (hil_mode) {
+    print("HIL mode: lockstep on Sample frames, Motors frames back\r\n");
+    core.execute_line(hil::kSetup);
+    run_hil(core, hd, g_console, watchdog, g_camera);
   }
   const params::LoadReport& lr = core.load_report();
   printf_line("\r\nparams: %s (%u applied, %u unknown, %u rejected)", params::to_string(lr.status),
               static_cast<unsigned>(lr.applied), static_cast<unsigned>(lr.unknown),
               static_cast<unsigned>(lr.rejected));
-  (void)core.add_command("board", "clock source, reset cause, IMU, motors, CAN, flash", board_command, nullptr);
+  (void)core.add_command("board", "clock source, reset cause, IMU, motors, CAN, camera link, flash",
+                         board_command, nullptr);
 
-  // ---- main loop: the scheduler decides; sleep until the next interrupt when idle ----
+  // ---- main loop: the scheduler decides, polled without sleeping (as Betaflight's) ----
+  // A `wfi` when idle would wake only on the next 1 ms SysTick, while the chain is due at the
+  // scheduler's own phase within the tick: every chain start would then be up to a tick late.
   // Parameter flush: kFlushSettleUs after it first became dirty; after a failure, retry
   // kFlushRetryUs later (the error was printed), never in a tight loop.
   uint64_t flush_at_us = 0;
   bool flush_pending = false;
   for (;;) {
+    if (g_camera != nullptr) g_camera->poll();
     if (can.ready()) node.poll(clock.now_us(), false);
-    const bool ran = core.run_once();
+    (void)core.run_once();
     watchdog.kick();
     const uint64_t now = clock.now_us();
     if (can.ready()) node.publish_node_status_if_due(now);
@@ -362,6 +422,5 @@ extern "C" int canopy_board_main() {
         flush_at_us = now + kFlushRetryUs;
       }
     }
-    if (!ran) __asm volatile("wfi");
   }
 }

@@ -24,6 +24,7 @@ void SysTick_Handler() __attribute__((weak, alias("Default_Handler")));
 void CAN1_TX_IRQHandler() __attribute__((weak, alias("Default_Handler")));
 void CAN1_RX0_IRQHandler() __attribute__((weak, alias("Default_Handler")));
 void USART1_IRQHandler() __attribute__((weak, alias("Default_Handler")));
+void USART3_IRQHandler() __attribute__((weak, alias("Default_Handler")));
 void DMA2_Stream1_IRQHandler() __attribute__((weak, alias("Default_Handler")));
 }
 
@@ -31,7 +32,8 @@ namespace {
 using Handler = void (*)();
 constexpr std::size_t kSystemVectors = 16;
 constexpr std::size_t kIrqVectors = 82;   // STM32F405/407 (RM0090 table 61)
-constexpr std::size_t kCan1TxIrq = 19, kCan1Rx0Irq = 20, kUsart1Irq = 37, kDma2Stream1Irq = 57;
+constexpr std::size_t kCan1TxIrq = 19, kCan1Rx0Irq = 20, kUsart1Irq = 37, kUsart3Irq = 39,
+                      kDma2Stream1Irq = 57;
 
 struct VectorTable {
   const void* initial_sp;
@@ -56,6 +58,7 @@ constexpr VectorTable make_vectors() {
   t.handlers[kSystemVectors - 1 + kCan1TxIrq] = CAN1_TX_IRQHandler;
   t.handlers[kSystemVectors - 1 + kCan1Rx0Irq] = CAN1_RX0_IRQHandler;
   t.handlers[kSystemVectors - 1 + kUsart1Irq] = USART1_IRQHandler;
+  t.handlers[kSystemVectors - 1 + kUsart3Irq] = USART3_IRQHandler;
   t.handlers[kSystemVectors - 1 + kDma2Stream1Irq] = DMA2_Stream1_IRQHandler;
   return t;
 }
