@@ -180,7 +180,19 @@ void board_command(void* ctx, console::Args args, console::Output& out) {
   out.println("imu: %s", s.imu_error ? s.imu_error : imu::to_string(s.imu_chip));
   out.println("motors: %s", s.motor_error ? s.motor_error : "DShot600 on TIM8 CH1-4 (DMA2 S1)");
   out.println("can: %s", s.can_error ? s.can_error : "CAN1 1 Mbit/s up");
-  out.println("camera link: %s", s.camera_error ? s.camera_error : "USART3 RX 2 Mbaud (PC11)");
+  if (g_camera == nullptr) {
+    out.println("camera link: %s", s.camera_error);
+  } else {
+    const frame_link::Counters& c = g_camera->receiver().counters();
+    out.print("camera link: USART3 RX 2 Mbaud (PC11): accepted %lu missed %lu dropped",
+              static_cast<unsigned long>(c.accepted.value), static_cast<unsigned long>(c.missed.value));
+    for (std::size_t i = 0; i < frame_link::kDropCount; ++i) {
+      out.print(" %s=%lu", frame_link::to_string(static_cast<frame_link::Drop>(i)),
+                static_cast<unsigned long>(c.dropped[i].value));
+    }
+    out.println(" hw_overruns %lu line_errors %lu", static_cast<unsigned long>(g_camera->hw_overruns()),
+                static_cast<unsigned long>(g_camera->line_errors()));
+  }
   out.println("params flash: %s", s.flash_error ? s.flash_error : "sector 1 ok");
   const boards::matekf405::NetworkBoot& net = boards::matekf405::boot_network();
   if (net.engine != nullptr) {

@@ -12,7 +12,7 @@ set(_py /usr/bin/python3)
 set(_harness ${CMAKE_CURRENT_SOURCE_DIR}/qemu_f405.py)
 
 foreach(_check banner clock_fallback imu_absent version status tasks board network network_corrupt
-               network_wrong_preset)
+               network_wrong_preset camera_frames tasks_icount)
   add_test(NAME board_matekf405_qemu_${_check}
            COMMAND ${_py} ${_harness} --qemu ${CANOPY_QEMU_ARM} --elf ${CANOPY_F405_ELF} ${_check})
   set_tests_properties(board_matekf405_qemu_${_check} PROPERTIES

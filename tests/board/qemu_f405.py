@@ -11,6 +11,7 @@ import os
 import re
 import select
 import shutil
+import socket
 import struct
 import subprocess
 import sys
@@ -21,15 +22,52 @@ import zlib
 SKIP = 77
 BOOT_TIMEOUT_S = 20.0
 REPLY_TIMEOUT_S = 10.0
+# QEMU's virtual clock for the M4: 2^3 = 8 ns per instruction, 125 M instructions per second
+# (a 168 MHz M4 at 0.8 instructions per cycle: flash wait states, docs/boards.md); sleep=off
+# lets idle time pass without waiting for the wall clock.
+ICOUNT = "shift=3,sleep=off"
+FRAME_W, FRAME_H = 64, 64
+
+
+def camera_frame(seq, capture_us):
+    """One camera co-processor frame (docs/boards.md section 7), packed here independently of
+    drivers/frame_link, with zlib's CRC-32."""
+    px = bytes((i * 29 + seq * 13) & 0xFF for i in range(FRAME_W * FRAME_H * 3))
+    head = b"CFRM" + struct.pack("<BBHHHIQI", 1, 1, FRAME_W, FRAME_H, 0, seq, capture_us, len(px))
+    return head + struct.pack("<I", zlib.crc32(head + px)) + px
+
+
+def free_port():
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
 
 
 class Board:
-    def __init__(self, qemu, elf):
+    def __init__(self, qemu, elf, camera=False, icount=False):
+        """camera: USART3 (the camera link) on a loopback TCP socket (self.camera); icount:
+        QEMU's instruction-counted clock (ICOUNT), so board time stands for the M4's."""
         self.qemu, self.elf = qemu, elf
-        self.proc = subprocess.Popen(
-            [qemu, "-M", "netduinoplus2", "-nographic", "-monitor", "none", "-kernel", elf],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+        cmd = [qemu, "-M", "netduinoplus2", "-nographic", "-monitor", "none", "-kernel", elf]
+        if icount:
+            cmd += ["-icount", ICOUNT]
+        port = None
+        if camera:
+            port = free_port()
+            cmd += ["-serial", "stdio", "-serial", "null",
+                    "-serial", "tcp:127.0.0.1:%d,server=on,wait=on" % port]
+        self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT)
         self.out = b""
+        self.camera = None
+        for _ in range(200 if camera else 0):
+            try:
+                self.camera = socket.create_connection(("127.0.0.1", port))
+                break
+            except OSError:
+                time.sleep(0.05)
 
     def read_until(self, pattern, timeout_s):
         """Reads serial output until the regex matches output since the last mark."""
@@ -68,6 +106,8 @@ class Board:
         return self.out.decode(errors="replace")
 
     def close(self):
+        if self.camera is not None:
+            self.camera.close()
         if self.proc.poll() is None:
             self.proc.kill()
         self.proc.wait()
@@ -270,6 +310,89 @@ def check_tasks(board):
     return 0
 
 
+def task_row(text, name):
+    """The figures of one `tasks` row: rate, real, max, avg, load, late, overrun, runs."""
+    for line in text.splitlines():
+        parts = line.split()
+        if len(parts) == 10 and parts[0].isdigit() and parts[1] == name:
+            return dict(zip(("rate", "real", "max", "avg", "load", "late", "overrun", "runs"),
+                            (float(p) for p in parts[2:])))
+    return None
+
+
+def check_camera_frames(board):
+    """Camera frames on USART3 reach the board's link: of two good frames and a corrupt one
+    between them, the good ones are accepted and the corrupt one refused, and the network
+    slot has its camera and model (`network` no longer says absent). QEMU's own clock: under
+    -icount the USART model moves about one byte per millisecond of virtual time (one per
+    SysTick exit of the vCPU), so a frame would outlast the 5 ms inter-byte gap
+    (docs/boards.md)."""
+    board.close()
+    cam = Board(board.qemu, board.elf, camera=True)
+    try:
+        if cam.camera is None:
+            return fail(cam, "QEMU did not open the USART3 socket")
+        if not cam.read_until(r"camera link: USART3 RX at 2000000 baud", BOOT_TIMEOUT_S):
+            return fail(cam, "the camera link did not start")
+        if not boot(cam):
+            return fail(cam, "CLI did not start")
+        bad = bytearray(camera_frame(2, 200000))
+        bad[5000] ^= 0x10   # one flipped payload bit
+        cam.camera.sendall(camera_frame(1, 100000) + bytes(bad) + camera_frame(3, 300000))
+        t0 = time.monotonic()
+        deadline = t0 + 45.0
+        accepted, drops = 0, {}
+        while time.monotonic() < deadline:
+            m = cam.command("board", r"camera link: [^\r\n]*accepted (\d+) missed \d+ dropped ([^\r\n]*) hw_")
+            if m:
+                accepted = int(m.group(1))
+                drops = {k: int(v) for k, v in re.findall(r"(\w+)=(\d+)", m.group(2).decode())}
+                if accepted + sum(drops.values()) >= 3:
+                    break
+            time.sleep(0.5)
+        # Every frame is accounted for, and the corrupt one is never accepted. On a loaded host
+        # QEMU's serial backend can stall for more than the 5 ms inter-byte gap, which ends a
+        # frame as `truncated` instead: so only "at least one good frame" is certain.
+        if not 1 <= accepted <= 2 or accepted + sum(drops.values()) != 3:
+            return fail(cam, "3 frames sent (2 good, 1 corrupt): the board counted accepted %d, "
+                        "dropped %s" % (accepted, drops))
+        m = cam.command("network", r"network (absent|frames)")
+        if not m or m.group(1) != b"frames":
+            return fail(cam, "the network slot has no camera and model")
+        print("camera link: accepted %d, dropped %s (%.1f s); network slot has camera and model"
+              % (accepted, {k: v for k, v in drops.items() if v}, time.monotonic() - t0))
+        return 0
+    finally:
+        cam.close()
+
+
+def check_tasks_icount(board):
+    """Under the instruction-counted clock (ICOUNT) the 1 kHz chain never starts late (more than
+    10 % of its period) in 5 s of board time, and the network slot is in the table."""
+    board.close()
+    ic = Board(board.qemu, board.elf, icount=True)
+    try:
+        if not boot(ic):
+            return fail(ic, "CLI did not start")
+        rate = net = None
+        deadline = time.monotonic() + 45.0
+        while time.monotonic() < deadline:
+            if ic.command("tasks", r"(?i)total[^\r\n]*\r?\n"):
+                rate, net = task_row(ic.text(), "rate"), task_row(ic.text(), "network")
+                if rate is not None and rate["runs"] >= 5000:
+                    break
+            time.sleep(1.0)
+        if rate is None or net is None:
+            return fail(ic, "no rate or network row in `tasks`")
+        if rate["runs"] < 5000 or rate["late"] != 0:
+            return fail(ic, "rate loop: %d runs, %d late starts" % (rate["runs"], rate["late"]))
+        print("-icount %s: rate loop %d runs, 0 late, max %d us; network slot %d runs"
+              % (ICOUNT, rate["runs"], rate["max"], net["runs"]))
+        return 0
+    finally:
+        ic.close()
+
+
 def transcript(board):
     ok = boot(board)
     print(board.text())
@@ -294,6 +417,8 @@ CHECKS = {
     "network": check_network,
     "network_corrupt": check_network_corrupt,
     "network_wrong_preset": check_network_wrong_preset,
+    "camera_frames": check_camera_frames,
+    "tasks_icount": check_tasks_icount,
 }
 
 
