@@ -43,6 +43,10 @@ constexpr uint32_t kEmulatorPclk2Hz = 84'000'000;
 constexpr uint64_t kNetworkSliceUnits = 1;
 // Priority of the camera link's receive interrupt: below SysTick, above the console (6).
 constexpr uint8_t kCameraIrqPriority = 5;
+// QEMU's serial model moves one byte per turn of its main loop, which a busy host stalls for
+// milliseconds at a time: in the emulator a frame ends as truncated only after this much
+// silence (the co-processor on a real board streams a frame without pauses: 5 ms there).
+constexpr uint64_t kEmulatorFrameByteGapUs = 250'000;
 
 class NullConsole final : public hal::Console {
  public:
@@ -333,7 +337,9 @@ extern "C" int canopy_board_main() {
   stm32::enable_clock(g_mmio, fd.clock);
   stm32::configure_pin(g_mmio, fd.rx, stm32::PinMode::kAlternate, fd.af);
   static stm32::FrameUart camera(g_mmio, fd.base, clock);
-  if (const auto r = camera.init(clk.pclk1_hz, fd.baud); !r) {
+  frame_link::Config frames;
+  if (g_status.emulated) frames.byte_gap_us = kEmulatorFrameByteGapUs;
+  if (const auto r = camera.init(clk.pclk1_hz, fd.baud, frames); !r) {
     g_status.camera_error = stm32::to_string(r.error());
     printf_line("camera link: %s; the network has no frames", g_status.camera_error);
   } else {

@@ -321,8 +321,8 @@ def task_row(text, name):
 
 
 def check_camera_frames(board):
-    """Camera frames on USART3 reach the board's link: of two good frames and a corrupt one
-    between them, the good ones are accepted and the corrupt one refused, and the network
+    """Camera frames on USART3 reach the board's link: a corrupt frame is refused, the next good
+    one accepted, and the network
     slot has its camera and model (`network` no longer says absent). QEMU's own clock: under
     -icount the USART model moves about one byte per millisecond of virtual time (one per
     SysTick exit of the vCPU), so a frame would outlast the 5 ms inter-byte gap
@@ -336,31 +336,45 @@ def check_camera_frames(board):
             return fail(cam, "the camera link did not start")
         if not boot(cam):
             return fail(cam, "CLI did not start")
-        bad = bytearray(camera_frame(2, 200000))
-        bad[5000] ^= 0x10   # one flipped payload bit
-        cam.camera.sendall(camera_frame(1, 100000) + bytes(bad) + camera_frame(3, 300000))
-        t0 = time.monotonic()
-        deadline = t0 + 45.0
-        accepted, drops = 0, {}
-        while time.monotonic() < deadline:
+        def link_counts():
             m = cam.command("board", r"camera link: [^\r\n]*accepted (\d+) missed \d+ dropped ([^\r\n]*) hw_")
-            if m:
-                accepted = int(m.group(1))
-                drops = {k: int(v) for k, v in re.findall(r"(\w+)=(\d+)", m.group(2).decode())}
-                if accepted + sum(drops.values()) >= 3:
-                    break
-            time.sleep(0.5)
-        # Every frame is accounted for, and the corrupt one is never accepted. On a loaded host
-        # QEMU's serial backend can stall for more than the 5 ms inter-byte gap, which ends a
-        # frame as `truncated` instead: so only "at least one good frame" is certain.
-        if not 1 <= accepted <= 2 or accepted + sum(drops.values()) != 3:
-            return fail(cam, "3 frames sent (2 good, 1 corrupt): the board counted accepted %d, "
-                        "dropped %s" % (accepted, drops))
+            if not m:
+                return None, {}
+            return int(m.group(1)), {k: int(v) for k, v in re.findall(r"(\w+)=(\d+)", m.group(2).decode())}
+
+        def wait_accounted(total, deadline):
+            while time.monotonic() < deadline:
+                accepted, drops = link_counts()
+                if accepted is not None and accepted + sum(drops.values()) >= total:
+                    return accepted, drops
+                time.sleep(0.3)
+            return link_counts()
+
+        # QEMU's serial backend can stall on a loaded host (the image allows 250 ms of silence
+        # inside a frame in the emulator, board time runs with the wall clock here); should a
+        # good frame still end as `truncated`, the next one is sent, up to 7.
+        t0 = time.monotonic()
+        deadline = t0 + 60.0
+        bad = bytearray(camera_frame(1, 100000))
+        bad[5000] ^= 0x10   # one flipped payload bit
+        cam.camera.sendall(bytes(bad))
+        accepted, drops = wait_accounted(1, deadline)
+        if accepted != 0 or drops.get("bad_crc", 0) != 1:
+            return fail(cam, "a corrupt frame: accepted %s, dropped %s" % (accepted, drops))
+        sent = 1
+        while accepted == 0 and sent < 8 and time.monotonic() < deadline:
+            sent += 1
+            cam.camera.sendall(camera_frame(sent, sent * 100000))
+            accepted, drops = wait_accounted(sent, deadline)
+        if accepted != 1 or accepted + sum(drops.values()) != sent:
+            return fail(cam, "%d frames sent (the first corrupt): accepted %s, dropped %s"
+                        % (sent, accepted, drops))
         m = cam.command("network", r"network (absent|frames)")
         if not m or m.group(1) != b"frames":
             return fail(cam, "the network slot has no camera and model")
-        print("camera link: accepted %d, dropped %s (%.1f s); network slot has camera and model"
-              % (accepted, {k: v for k, v in drops.items() if v}, time.monotonic() - t0))
+        print("camera link: %d frames sent, accepted %d, dropped %s (%.1f s); network slot has "
+              "camera and model" % (sent, accepted, {k: v for k, v in drops.items() if v},
+                                    time.monotonic() - t0))
         return 0
     finally:
         cam.close()
