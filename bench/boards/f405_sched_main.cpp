@@ -9,6 +9,7 @@
 // After kRunUs of board time it prints over USART1:
 //   SCHED network <on|off> chain_runs <n> chain_late <n> chain_max_jitter_us <n>
 //         inferences <n> elapsed_us <n> slice_max_us <n> slices <n>
+//         step_max_us <n> at_tower <t> layer <l> unit <u>   (the longest step() and where)
 // NETWORK=0 at build time leaves the network task out (the baseline).
 #include <array>
 #include <cstdint>
@@ -73,6 +74,8 @@ struct Bench {
   bool active = false;
   uint32_t inferences = 0;
   uint64_t slice_macs = 0;
+  uint64_t longest_step_us = 0;        // step() alone, and where it started
+  nn::Int8Engine::Position longest_at{};
   std::array<uint8_t, 64 * 64 * 3> frame{};
 };
 alignas(nn::kArenaAlignment) std::array<std::byte, nn::Int8Engine::arena_bytes(nn::kPresetF405)> g_arena;
@@ -93,7 +96,14 @@ bool network(void* ctx, const scheduler::TaskTick&) {
     return false;
 #endif
   }
+  const nn::Int8Engine::Position at = b.engine.position();
+  const uint64_t t0 = g_clock->now_us();
   const auto r = b.engine.step(b.slice_macs);
+  const uint64_t took = g_clock->now_us() - t0;
+  if (took > b.longest_step_us) {
+    b.longest_step_us = took;
+    b.longest_at = at;
+  }
   if (!r || r->done) {
     b.active = false;
     if (r) ++b.inferences;
@@ -147,6 +157,10 @@ extern "C" int canopy_board_main() {
   puts_(" elapsed_us "), dec(sched.elapsed_us());
   puts_(" slice_max_us "), dec(NETWORK ? sched.stats(1).max_exec_us : 0);
   puts_(" slices "), dec(NETWORK ? sched.stats(1).runs.value : 0);
+  puts_(" step_max_us "), dec(g_bench.longest_step_us);
+  puts_(" at_tower "), dec(static_cast<uint64_t>(g_bench.longest_at.tower));
+  puts_(" layer "), dec(static_cast<uint64_t>(g_bench.longest_at.layer));
+  puts_(" unit "), dec(static_cast<uint64_t>(g_bench.longest_at.unit));
   puts_("\n");
   for (;;) {
   }
