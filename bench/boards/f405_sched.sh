@@ -5,7 +5,8 @@
 # and without the network task), the shipped model embedded, and prints one SCHED line each
 # plus the inference rate. Needs arm-none-eabi-g++, qemu-system-arm and a host build with
 # mtrl-embed.   bench/boards/f405_sched.sh BUILD_DIR [MODEL]     e.g. bench/boards/f405_sched.sh build/sitl
-# START_OWN_SLICE=1 in the environment gives the frame quantisation (start()) its own slice.
+# Environment: START_OWN_SLICE=1 gives the frame quantisation (start()) its own slice;
+# OPT=-O2 builds at -O2 instead of the image's -Os.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/../.." && pwd)
 build=$(cd "$1" && pwd)
@@ -21,7 +22,7 @@ for f in "$root"/nn/engine/*.cpp "$root"/nn/engine/reference/*.cpp "$root"/nn/en
   srcs+=("$f")
 done
 for net in 1 0; do
-  arm-none-eabi-g++ -std=c++20 -mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4-sp-d16 -Os \
+  arm-none-eabi-g++ -std=c++20 -mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4-sp-d16 "${OPT:--Os}" \
     -fno-exceptions -fno-rtti -fno-threadsafe-statics -fno-use-cxa-atexit -DCANOPY_BOARD_PROVIDES_ASSERT \
     -DNETWORK=$net -DSTART_OWN_SLICE=${START_OWN_SLICE:-0} -imacros "$root/toolchains/arm-none-eabi-stdint.h" -DEIGEN_MAX_STATIC_ALIGN_BYTES=0 \
     -I"$root" -I"$work/gen" -T"$root/boards/matekf405/stm32f405.ld" -nostartfiles --specs=nano.specs \
