@@ -37,9 +37,11 @@ constexpr uint32_t kRccCr = 0x00;
 constexpr uint32_t kEmulatorSysclkHz = 168'000'000;
 constexpr uint32_t kEmulatorPclk1Hz = 42'000'000;
 constexpr uint32_t kEmulatorPclk2Hz = 84'000'000;
-// The network's slice: one Cortex-M4 unit (<= max_unit_macs(), at most ~13,400 instructions,
-// ~80 us at 168 MHz) so a slice that starts just before the 1 kHz chain is due delays it by
-// less than the scheduler's late mark (10 % of the period, 100 us). step() always runs one.
+// The network's slice: one Cortex-M4 unit (<= max_unit_macs(), at most ~13,400 instructions:
+// ~80 us at 168 MHz and one instruction per cycle), the least step() runs, so a slice that
+// starts just before the 1 kHz chain is due delays it as little as the engine allows. (At
+// QEMU's -icount shift=3 the longest unit is 108 us, over the 100 us late mark, and the job's
+// first slice also quantises the frame: docs/boards.md measures both.)
 constexpr uint64_t kNetworkSliceUnits = 1;
 // Priority of the camera link's receive interrupt: below SysTick, above the console (6).
 constexpr uint8_t kCameraIrqPriority = 5;
