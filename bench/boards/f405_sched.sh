@@ -13,9 +13,7 @@ build=$(cd "$1" && pwd)
 model=${2:-$root/nn/models/f405_forest_int8.mtrl}
 work=$build/f405_sched
 mkdir -p "$work/gen"
-# (copied to a short name: mtrl-embed's header text breaks with longer file names)
-cp "$model" "$work/f405.mtrl"
-"$build/nn/tools/mtrl-embed" --model "$work/f405.mtrl" --out "$work/gen/embedded_f405.hpp" --name F405Test >/dev/null
+"$build/nn/tools/mtrl-embed" --model "$model" --out "$work/gen/embedded_f405.hpp" --name F405Test >/dev/null
 srcs=("$root/boards/matekf405/startup.cpp" "$root/bench/boards/f405_sched_main.cpp" "$root/nn/format/format.cpp"
       "$root/firmware/scheduler/scheduler.cpp" "$root/drivers/stm32/stm32.cpp")
 for f in "$root"/nn/engine/*.cpp "$root"/nn/engine/reference/*.cpp "$root"/nn/engine/optimised/*_cortexm4_int8.cpp; do

@@ -31,3 +31,15 @@ TEST(NnEmbed, HeaderTextDeclaresSizeAndAlignment) {
   EXPECT_NE(h.find("alignas(16) inline constexpr unsigned char kTiny[kTinyBytes]"), std::string::npos) << h;
   EXPECT_NE(h.find("0x01,0xab,0xff,"), std::string::npos) << h;
 }
+
+TEST(NnEmbed, LongFileAndSymbolNamesAreKeptWhole) {
+  const std::byte bytes[1] = {std::byte{7}};
+  const std::string source(300, 'm');
+  const std::string name(200, 'N');
+  const std::string h = tools::embed_header(bytes, name, source);
+  EXPECT_NE(h.find("from " + source + " (1 bytes"), std::string::npos);
+  EXPECT_NE(h.find("\nnamespace canopy::nn::embedded {\n\ninline constexpr std::size_t k" + name + "Bytes = 1;\n"),
+            std::string::npos);
+  EXPECT_NE(h.find("inline constexpr unsigned char k" + name + "[k" + name + "Bytes] = {\n  0x07,\n"),
+            std::string::npos);
+}
