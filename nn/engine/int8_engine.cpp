@@ -28,7 +28,9 @@ void quantize_input(const int8_t* lut, const uint8_t* bgr, int64_t n, int8_t* in
   for (; i + 4 <= n; i += 4) {
     uint32_t v;
     std::memcpy(&v, bgr + i, sizeof v);
-    const auto q = [&](int byte) {
+    // Inlined by hand-picked attribute: at -Os (the F405 image) GCC otherwise calls it four
+    // times per word, ~4x the instructions (docs/boards.md).
+    const auto q = [&](int byte) __attribute__((always_inline)) {
       return uint32_t{static_cast<uint8_t>(lut[(v >> (8 * byte)) & 0xFFu])} << (8 * byte);
     };
     const uint32_t o = q(0) | q(1) | q(2) | q(3);
