@@ -11,6 +11,7 @@ import os
 import re
 import select
 import shutil
+import socket
 import struct
 import subprocess
 import sys
@@ -21,15 +22,52 @@ import zlib
 SKIP = 77
 BOOT_TIMEOUT_S = 20.0
 REPLY_TIMEOUT_S = 10.0
+# QEMU's virtual clock for the M4: 2^3 = 8 ns per instruction, 125 M instructions per second
+# (a 168 MHz M4 at 0.8 instructions per cycle: flash wait states, docs/boards.md); sleep=off
+# lets idle time pass without waiting for the wall clock.
+ICOUNT = "shift=3,sleep=off"
+FRAME_W, FRAME_H = 64, 64
+
+
+def camera_frame(seq, capture_us):
+    """One camera co-processor frame (docs/boards.md section 7), packed here independently of
+    drivers/frame_link, with zlib's CRC-32."""
+    px = bytes((i * 29 + seq * 13) & 0xFF for i in range(FRAME_W * FRAME_H * 3))
+    head = b"CFRM" + struct.pack("<BBHHHIQI", 1, 1, FRAME_W, FRAME_H, 0, seq, capture_us, len(px))
+    return head + struct.pack("<I", zlib.crc32(head + px)) + px
+
+
+def free_port():
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
 
 
 class Board:
-    def __init__(self, qemu, elf):
+    def __init__(self, qemu, elf, camera=False, icount=False):
+        """camera: USART3 (the camera link) on a loopback TCP socket (self.camera); icount:
+        QEMU's instruction-counted clock (ICOUNT), so board time stands for the M4's."""
         self.qemu, self.elf = qemu, elf
-        self.proc = subprocess.Popen(
-            [qemu, "-M", "netduinoplus2", "-nographic", "-monitor", "none", "-kernel", elf],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+        cmd = [qemu, "-M", "netduinoplus2", "-nographic", "-monitor", "none", "-kernel", elf]
+        if icount:
+            cmd += ["-icount", ICOUNT]
+        port = None
+        if camera:
+            port = free_port()
+            cmd += ["-serial", "stdio", "-serial", "null",
+                    "-serial", "tcp:127.0.0.1:%d,server=on,wait=on" % port]
+        self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT)
         self.out = b""
+        self.camera = None
+        for _ in range(200 if camera else 0):
+            try:
+                self.camera = socket.create_connection(("127.0.0.1", port))
+                break
+            except OSError:
+                time.sleep(0.05)
 
     def read_until(self, pattern, timeout_s):
         """Reads serial output until the regex matches output since the last mark."""
@@ -68,6 +106,8 @@ class Board:
         return self.out.decode(errors="replace")
 
     def close(self):
+        if self.camera is not None:
+            self.camera.close()
         if self.proc.poll() is None:
             self.proc.kill()
         self.proc.wait()
@@ -270,6 +310,103 @@ def check_tasks(board):
     return 0
 
 
+def task_row(text, name):
+    """The figures of one `tasks` row: rate, real, max, avg, load, late, overrun, runs."""
+    for line in text.splitlines():
+        parts = line.split()
+        if len(parts) == 10 and parts[0].isdigit() and parts[1] == name:
+            return dict(zip(("rate", "real", "max", "avg", "load", "late", "overrun", "runs"),
+                            (float(p) for p in parts[2:])))
+    return None
+
+
+def check_camera_frames(board):
+    """Camera frames on USART3 reach the board's link: a corrupt frame is refused, the next good
+    one accepted, and the network
+    slot has its camera and model (`network` no longer says absent). QEMU's own clock: under
+    -icount the USART model moves about one byte per millisecond of virtual time (one per
+    SysTick exit of the vCPU), so a frame would outlast the 5 ms inter-byte gap
+    (docs/boards.md)."""
+    board.close()
+    cam = Board(board.qemu, board.elf, camera=True)
+    try:
+        if cam.camera is None:
+            return fail(cam, "QEMU did not open the USART3 socket")
+        if not cam.read_until(r"camera link: USART3 RX at 2000000 baud", BOOT_TIMEOUT_S):
+            return fail(cam, "the camera link did not start")
+        if not boot(cam):
+            return fail(cam, "CLI did not start")
+        def link_counts():
+            m = cam.command("board", r"camera link: [^\r\n]*accepted (\d+) missed \d+ dropped ([^\r\n]*) hw_")
+            if not m:
+                return None, {}
+            return int(m.group(1)), {k: int(v) for k, v in re.findall(r"(\w+)=(\d+)", m.group(2).decode())}
+
+        def wait_accounted(total, deadline):
+            while time.monotonic() < deadline:
+                accepted, drops = link_counts()
+                if accepted is not None and accepted + sum(drops.values()) >= total:
+                    return accepted, drops
+                time.sleep(0.3)
+            return link_counts()
+
+        # QEMU's serial backend can stall on a loaded host (the image allows 250 ms of silence
+        # inside a frame in the emulator, board time runs with the wall clock here); should a
+        # good frame still end as `truncated`, the next one is sent, up to 7.
+        t0 = time.monotonic()
+        deadline = t0 + 60.0
+        bad = bytearray(camera_frame(1, 100000))
+        bad[5000] ^= 0x10   # one flipped payload bit
+        cam.camera.sendall(bytes(bad))
+        accepted, drops = wait_accounted(1, deadline)
+        if accepted != 0 or drops.get("bad_crc", 0) != 1:
+            return fail(cam, "a corrupt frame: accepted %s, dropped %s" % (accepted, drops))
+        sent = 1
+        while accepted == 0 and sent < 8 and time.monotonic() < deadline:
+            sent += 1
+            cam.camera.sendall(camera_frame(sent, sent * 100000))
+            accepted, drops = wait_accounted(sent, deadline)
+        if accepted != 1 or accepted + sum(drops.values()) != sent:
+            return fail(cam, "%d frames sent (the first corrupt): accepted %s, dropped %s"
+                        % (sent, accepted, drops))
+        m = cam.command("network", r"network (absent|frames)")
+        if not m or m.group(1) != b"frames":
+            return fail(cam, "the network slot has no camera and model")
+        print("camera link: %d frames sent, accepted %d, dropped %s (%.1f s); network slot has "
+              "camera and model" % (sent, accepted, {k: v for k, v in drops.items() if v},
+                                    time.monotonic() - t0))
+        return 0
+    finally:
+        cam.close()
+
+
+def check_tasks_icount(board):
+    """Under the instruction-counted clock (ICOUNT) the 1 kHz chain never starts late (more than
+    10 % of its period) in 5 s of board time, and the network slot is in the table."""
+    board.close()
+    ic = Board(board.qemu, board.elf, icount=True)
+    try:
+        if not boot(ic):
+            return fail(ic, "CLI did not start")
+        rate = net = None
+        deadline = time.monotonic() + 45.0
+        while time.monotonic() < deadline:
+            if ic.command("tasks", r"(?i)total[^\r\n]*\r?\n"):
+                rate, net = task_row(ic.text(), "rate"), task_row(ic.text(), "network")
+                if rate is not None and rate["runs"] >= 5000:
+                    break
+            time.sleep(1.0)
+        if rate is None or net is None:
+            return fail(ic, "no rate or network row in `tasks`")
+        if rate["runs"] < 5000 or rate["late"] != 0:
+            return fail(ic, "rate loop: %d runs, %d late starts" % (rate["runs"], rate["late"]))
+        print("-icount %s: rate loop %d runs, 0 late, max %d us; network slot %d runs"
+              % (ICOUNT, rate["runs"], rate["max"], net["runs"]))
+        return 0
+    finally:
+        ic.close()
+
+
 def transcript(board):
     ok = boot(board)
     print(board.text())
@@ -294,6 +431,8 @@ CHECKS = {
     "network": check_network,
     "network_corrupt": check_network_corrupt,
     "network_wrong_preset": check_network_wrong_preset,
+    "camera_frames": check_camera_frames,
+    "tasks_icount": check_tasks_icount,
 }
 
 
