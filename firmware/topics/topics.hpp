@@ -15,6 +15,7 @@
 #include <span>
 #include <tuple>
 #include <type_traits>
+#include <utility>
 
 #include "firmware/base/base.hpp"
 
@@ -426,18 +427,44 @@ class SeqLock {
 using Word = std::conditional_t<std::atomic<uint64_t>::is_always_lock_free, uint64_t, uint32_t>;
 
 namespace detail {
-// Copies `words` words out of a seqlocked buffer. Returns the generation copied, or 0
-// when nothing was ever published or every try was torn (out is then unspecified).
-inline uint32_t seq_read(const SeqLock& lock, const Word* src, std::size_t words, void* out) {
+// One word of a seqlocked buffer, stored / loaded as a relaxed atomic (src is never const
+// storage: Topic::words_; atomic_ref<const T> is C++26).
+inline void store_word(Word& dst, const unsigned char* src) {
+  Word w;
+  std::memcpy(&w, src, sizeof(w));
+  std::atomic_ref<Word>(dst).store(w, std::memory_order_relaxed);
+}
+inline void load_word(const Word& src, unsigned char* dst) {
+  const Word w = std::atomic_ref<Word>(const_cast<Word&>(src)).load(std::memory_order_relaxed);
+  std::memcpy(dst, &w, sizeof(w));
+}
+
+// Copies `words` words out of a seqlocked buffer. `begin` is a sequence value the caller has
+// already loaded (read_begin), or kNoBegin. Returns the generation copied, or 0 when nothing
+// was ever published or every try was torn (out is then unspecified).
+inline constexpr uint32_t kNoBegin = 1;   // odd: "load it first"
+inline uint32_t seq_read(const SeqLock& lock, const Word* src, std::size_t words, void* out,
+                         uint32_t begin = kNoBegin) {
   auto* dst = static_cast<unsigned char*>(out);
   for (uint32_t attempt = 0; attempt < SeqLock::kMaxReadTries; ++attempt) {
-    const uint32_t begin = lock.read_begin();
-    if ((begin >> 1) == 0 && (begin & 1u) == 0) return 0;   // never published
-    for (std::size_t i = 0; i < words; ++i) {
-      // src is never const storage (Topic::words_); atomic_ref<const T> is C++26.
-      const Word w = std::atomic_ref<Word>(const_cast<Word&>(src[i])).load(std::memory_order_relaxed);
-      std::memcpy(dst + i * sizeof(Word), &w, sizeof(w));
-    }
+    if (attempt > 0 || begin == kNoBegin) begin = lock.read_begin();
+    if (begin == 0) return 0;   // never published
+    for (std::size_t i = 0; i < words; ++i) load_word(src[i], dst + i * sizeof(Word));
+    if (lock.read_valid(begin)) return begin >> 1;
+  }
+  return 0;
+}
+// The same for a size known at compile time: the word copies unrolled (a topic's read is a few
+// loads and stores, no loop).
+template <std::size_t kWords>
+inline uint32_t seq_read_n(const SeqLock& lock, const Word* src, void* out, uint32_t begin) {
+  auto* dst = static_cast<unsigned char*>(out);
+  for (uint32_t attempt = 0; attempt < SeqLock::kMaxReadTries; ++attempt) {
+    if (attempt > 0 || begin == kNoBegin) begin = lock.read_begin();
+    if (begin == 0) return 0;   // never published
+    [&]<std::size_t... I>(std::index_sequence<I...>) {
+      (load_word(src[I], dst + I * sizeof(Word)), ...);
+    }(std::make_index_sequence<kWords>{});
     if (lock.read_valid(begin)) return begin >> 1;
   }
   return 0;
@@ -475,18 +502,21 @@ class Topic {
   void publish(const T& msg) {
     const auto* src = reinterpret_cast<const unsigned char*>(&msg);
     lock_.write_begin();
-    for (std::size_t i = 0; i < kWords; ++i) {
-      Word w;
-      std::memcpy(&w, src + i * sizeof(Word), sizeof(w));
-      std::atomic_ref<Word>(words_[i]).store(w, std::memory_order_relaxed);
-    }
+    [&]<std::size_t... I>(std::index_sequence<I...>) {
+      (detail::store_word(words_[I], src + I * sizeof(Word)), ...);
+    }(std::make_index_sequence<kWords>{});
     lock_.write_end();
   }
 
   // Copies the latest message into out. Returns its generation; 0 when never published (out
   // untouched) or torn after SeqLock::kMaxReadTries (out then holds a torn copy: use it only
   // when the result is non-zero).
-  uint32_t read(T& out) const { return detail::seq_read(lock_, words_.data(), kWords, &out); }
+  uint32_t read(T& out) const { return read_from(detail::kNoBegin, out); }
+  // The same from a sequence value already loaded (SeqLock::read_begin, via sequence()).
+  uint32_t read_from(uint32_t begin, T& out) const {
+    return detail::seq_read_n<kWords>(lock_, words_.data(), &out, begin);
+  }
+  uint32_t sequence() const { return lock_.read_begin(); }
 
   uint32_t generation() const { return lock_.generation(); }
   RawTopic raw() const { return RawTopic{&kDesc<T>, &lock_, words_.data()}; }
@@ -507,10 +537,15 @@ class Subscription {
     const uint32_t g = topic_->generation();
     return g != 0 && g != last_;
   }
-  // Copies into *out only when there is news; true when it copied.
+  // Copies into *out only when there is news; true when it copied. One load of the sequence
+  // when there is none.
   bool update(T* out) {
-    if (!updated()) return false;
-    return copy(out);
+    const uint32_t begin = topic_->sequence();
+    if ((begin >> 1) == last_ || begin == 0) return false;
+    const uint32_t g = topic_->read_from(begin, *out);
+    if (g == 0) return false;
+    last_ = g;
+    return true;
   }
   // Copies the latest message whatever was seen before; false when never published (out
   // untouched) or the copy was torn (out unspecified; see SeqLock).
@@ -538,9 +573,8 @@ class SubscriptionData {
 
   // Refreshes the copy; true when it changed (a new message, copied whole).
   bool update() {
-    if (!sub_.updated()) return false;
     T tmp;
-    if (!sub_.copy(&tmp)) return false;   // torn: keep the previous copy, retry next time
+    if (!sub_.update(&tmp)) return false;   // nothing new, or torn: keep the previous copy
     data_ = tmp;
     return true;
   }
