@@ -6,7 +6,7 @@ canopy_add_module_dirs(firmware/stages)
 # stage calls inline into it as they did when the core was one library (bench/flight,
 # docs/performance.md).
 include(CheckIPOSupported)
-check_ipo_supported(RESULT CANOPY_FLIGHT_IPO OUTPUT _ipo_why LANGUAGES CXX)
+check_ipo_supported(RESULT CANOPY_FLIGHT_IPO LANGUAGES CXX)
 if(CANOPY_FLIGHT_IPO)
   foreach(_t flight stage_attitude stage_estimator stage_imu_filter stage_mixer stage_mode_manager
              stage_network stage_position stage_rate)
@@ -18,5 +18,6 @@ if(CANOPY_FLIGHT_IPO)
     endif()
   endforeach()
 else()
-  message(STATUS "flight core without link-time optimisation: ${_ipo_why}")
+  # (On the bare-metal boards CMake's test program cannot link: no C library syscalls.)
+  message(STATUS "flight core without link-time optimisation (the toolchain's IPO check failed)")
 endif()
