@@ -397,15 +397,15 @@ class SeqLock {
  public:
   static constexpr uint32_t kMaxReadTries = 4;
 
-  // Writer side (one writer per topic).
-  void write_begin() {
-    const uint32_t s = seq_.load(std::memory_order_relaxed);
-    seq_.store(s + 1, std::memory_order_relaxed);
+  // Writer side (one writer per topic): write_begin() returns the (odd) sequence value that
+  // write_end() is given back.
+  uint32_t write_begin() {
+    const uint32_t s = seq_.load(std::memory_order_relaxed) + 1;
+    seq_.store(s, std::memory_order_relaxed);
     std::atomic_thread_fence(std::memory_order_release);
+    return s;
   }
-  void write_end() {
-    seq_.store(seq_.load(std::memory_order_relaxed) + 1, std::memory_order_release);
-  }
+  void write_end(uint32_t begun) { seq_.store(begun + 1, std::memory_order_release); }
 
   // Reader side: begin, copy, then valid(begin's value) says whether the copy is whole.
   uint32_t read_begin() const { return seq_.load(std::memory_order_acquire); }
@@ -501,11 +501,11 @@ class Topic {
   // Publishes a copy of msg. Safe from an interrupt; one publisher per topic. Cost: one copy.
   void publish(const T& msg) {
     const auto* src = reinterpret_cast<const unsigned char*>(&msg);
-    lock_.write_begin();
+    const uint32_t begun = lock_.write_begin();
     [&]<std::size_t... I>(std::index_sequence<I...>) {
       (detail::store_word(words_[I], src + I * sizeof(Word)), ...);
     }(std::make_index_sequence<kWords>{});
-    lock_.write_end();
+    lock_.write_end(begun);
   }
 
   // Copies the latest message into out. Returns its generation; 0 when never published (out
@@ -526,7 +526,8 @@ class Topic {
   alignas(uint64_t) std::array<Word, kWords> words_{};
 };
 
-// A subscriber's cursor on one topic: remembers the generation it last copied.
+// A subscriber's cursor on one topic: remembers the sequence value (2 x generation) it last
+// copied, so "anything new?" is one load and one compare.
 template <typename T>
 class Subscription {
  public:
@@ -535,31 +536,28 @@ class Subscription {
   // True when a message was published since the last copy (does not copy).
   bool updated() const {
     const uint32_t g = topic_->generation();
-    return g != 0 && g != last_;
+    return g != 0 && g != last_generation();
   }
-  // Copies into *out only when there is news; true when it copied. One load of the sequence
-  // when there is none.
+  // Copies into *out only when there is news; true when it copied. (Never published: the
+  // sequence is 0, the value seen_ starts at.)
   bool update(T* out) {
     const uint32_t begin = topic_->sequence();
-    if ((begin >> 1) == last_ || begin == 0) return false;
-    const uint32_t g = topic_->read_from(begin, *out);
-    if (g == 0) return false;
-    last_ = g;
-    return true;
+    if (begin == seen_) return false;
+    return copied(topic_->read_from(begin, *out));
   }
   // Copies the latest message whatever was seen before; false when never published (out
   // untouched) or the copy was torn (out unspecified; see SeqLock).
-  bool copy(T* out) {
-    const uint32_t g = topic_->read(*out);
-    if (g == 0) return false;
-    last_ = g;
-    return true;
-  }
-  uint32_t last_generation() const { return last_; }
+  bool copy(T* out) { return copied(topic_->read(*out)); }
+  uint32_t last_generation() const { return seen_ >> 1; }
 
  private:
+  bool copied(uint32_t generation) {
+    if (generation == 0) return false;
+    seen_ = generation << 1;
+    return true;
+  }
   const Topic<T>* topic_;
-  uint32_t last_ = 0;
+  uint32_t seen_ = 0;
 };
 
 // A subscription that keeps a copy of the latest message (PX4's uORB::SubscriptionData): get()

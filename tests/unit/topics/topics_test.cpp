@@ -100,16 +100,15 @@ TEST(SubscriptionData, KeepsTheFallbackUntilTheFirstMessageThenTheLatest) {
 TEST(SeqLock, PublishDuringACopyMakesTheReaderRetry) {
   SeqLock lock;
   alignas(8) uint32_t words[4] = {1, 1, 1, 1};
-  lock.write_begin();
-  lock.write_end();
+  lock.write_end(lock.write_begin());
   const uint32_t begin = lock.read_begin();
   uint32_t copy[4];
   copy[0] = words[0];
   copy[1] = words[1];
   // "Interrupt": a whole publish between the reader's halves.
-  lock.write_begin();
+  const uint32_t begun = lock.write_begin();
   for (uint32_t& w : words) w = 2;
-  lock.write_end();
+  lock.write_end(begun);
   copy[2] = words[2];
   copy[3] = words[3];
   EXPECT_NE(copy[0], copy[3]);              // the copy is torn...
@@ -125,12 +124,11 @@ TEST(SeqLock, ReadDuringAPublishGivesUpWithoutATornCopy) {
   SeqLock lock;
   alignas(8) Word words[sizeof(VehicleAttitude) / sizeof(Word)] = {};
   const RawTopic raw{&kDesc<VehicleAttitude>, &lock, words};
-  lock.write_begin();
-  lock.write_end();   // generation 1
-  lock.write_begin();   // publish 2 under way
+  lock.write_end(lock.write_begin());   // generation 1
+  const uint32_t begun = lock.write_begin();   // publish 2 under way
   std::byte out[sizeof(VehicleAttitude)];
   EXPECT_EQ(raw.read(out), 0u);
-  lock.write_end();
+  lock.write_end(begun);
   EXPECT_EQ(raw.read(out), 2u);
 }
 
