@@ -5,9 +5,9 @@ target_compile_options(canopy_board_sitl PRIVATE -fno-rtti)
 find_package(nlohmann_json REQUIRED)
 target_link_libraries(canopy_board_sitl PRIVATE nlohmann_json::nlohmann_json)
 
-add_executable(canopy-fw main.cpp mavlink_port.cpp)
+add_executable(canopy-fw main.cpp mavlink_port.cpp flight_log.cpp)
 # Same discipline as the firmware modules it links (their classes carry no RTTI).
 target_compile_options(canopy-fw PRIVATE ${CANOPY_WARNINGS} -fno-exceptions -fno-rtti)
 target_link_libraries(canopy-fw PRIVATE canopy::board_sitl canopy::flight canopy::dronecan_node
-                      canopy::socketcan canopy::gcs canopy::udp)
+                      canopy::socketcan canopy::gcs canopy::udp canopy::ulog canopy::ulog_file)
 canopy_test(board_sitl_camera_test SOURCES slot_camera_test.cpp DEPS canopy::board_sitl)

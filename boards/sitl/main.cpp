@@ -10,6 +10,7 @@
 #include <string>
 
 #include "canopy_version.hpp"
+#include "boards/sitl/flight_log.hpp"
 #include "boards/sitl/mavlink_port.hpp"
 #include "boards/sitl/sitl.hpp"
 #include "drivers/dronecan_node/dronecan_node.hpp"
@@ -382,6 +383,16 @@ int main(int argc, char** argv) {
     if (!st) std::fprintf(stderr, "canopy-fw: --loop-rate refused: %s\n", params::to_string(st.error()));
   }
 
+  // The flight log last before flying: all parameters (--set included) are in its header.
+  static boards::sitl::FlightLog flight_log;   // static: the ring and buffers are large
+  if (!opt.ulog_file.empty()) {
+    if (!flight_log.open(opt.ulog_file, core, msg)) {
+      std::fprintf(stderr, "canopy-fw: error: %s\n", msg.c_str());
+      return kExitRuntime;
+    }
+    std::fprintf(stderr, "canopy-fw: ulog %s\n", opt.ulog_file.c_str());
+  }
+
   Board board;
   board.bus = bus.get();
   board.node = &node;
@@ -492,6 +503,7 @@ int main(int argc, char** argv) {
                      clock.late_steps() == kLateStepsReported ? "; no more of these lines" : "");
       }
       core.run_until(clock.now_us());
+      flight_log.tick(clock.now_us());   // the rate loop's context: after the gyro chain
       const flight::NetworkStatus& ns = core.network_status();
       if (ns.inferences.value != logged_inferences) {
         logged_inferences = ns.inferences.value;
@@ -518,6 +530,7 @@ int main(int argc, char** argv) {
                       dronecan::NodeStatus::kModeOperational);
       node.publish_node_status_if_due(step_time);
       clock.end_step();
+      flight_log.drain(step_time);   // the consumer between steps, off the step's deadline
       ++board.steps;
       board.sim_elapsed_us = step_time;
     }
@@ -531,6 +544,7 @@ int main(int argc, char** argv) {
                static_cast<double>(clock.now_us()) * 1e-6, s.raw_commands_sent.value,
                node.rx_stats().total_rejected(), s.accepted_count(dronecan_node::Input::kImu));
   netlog.flush();
+  flight_log.finish(clock.now_us());
   print_summary(core, clock);
   mavlink.print_summary();
   if (have_camera) {
@@ -556,6 +570,7 @@ int main(int argc, char** argv) {
       sum.camera_torn_reads = cr.torn_reads();
       sum.camera_overrun_reads = cr.overrun_reads();
     }
+    flight_log.fill_summary(sum);
     if (!boards::sitl::summary_write(opt.summary_file, boards::sitl::summary_json(sum), msg)) {
       std::fprintf(stderr, "canopy-fw: error: %s\n", msg.c_str());
       if (exit_code == 0) exit_code = kExitRuntime;

@@ -42,6 +42,7 @@ struct Options {
   std::vector<std::pair<std::string, std::string>> sets;   // --set NAME=VALUE, in order
   std::string mavlink;             // --mavlink udp:... (empty or "off": no MAVLink port)
   std::string summary_file;        // --summary FILE (end-of-run summary as JSON; empty: none)
+  std::string ulog_file;           // --ulog FILE (ULog flight log; empty: none)
   bool help = false;
 };
 
@@ -223,13 +224,20 @@ struct RunSummary {
   bool camera = false;                 // a camera slot was given
   std::string camera_slot;
   uint64_t camera_last_frame = 0, camera_torn_reads = 0, camera_overrun_reads = 0;
+  bool ulog = false;                   // --ulog was given
+  std::string ulog_file, ulog_state, ulog_stop_reason;
+  uint64_t ulog_bytes = 0;
+  uint32_t ulog_messages = 0, ulog_dropped = 0, ulog_dropouts = 0, ulog_sink_errors = 0,
+           ulog_param_changes = 0, ulog_ring_peak = 0;
 };
 // {"version", "exit_code", "shutdown": {steps, sim_time_s, raw_commands, rx_rejected, imu_ok},
 //  "tasks": {NAME: {runs, jobs, overruns, late, missed, max_us, avg_us}},
 //  "deadline": {steps, late_steps, max_late_us, cpu_scale},
 //  "network": {present, frames, inferences, accepted, rejected, no_frame, camera_faults,
 //              engine_errors, aborted, last_slices, REASON..., fence_turns, hold_reason},
-//  "camera": {slot, last_frame, torn_reads, overrun_reads} (only with --camera)}
+//  "camera": {slot, last_frame, torn_reads, overrun_reads} (only with --camera),
+//  "ulog": {file, state, stop_reason, bytes, messages, dropped_messages, dropouts,
+//           sink_errors, param_changes, ring_peak} (only with --ulog)}
 std::string summary_json(const RunSummary& s);
 // Creates (truncates) path now, so a path that cannot be written fails before the flight.
 bool summary_open(const std::string& path, std::string& error);

@@ -61,7 +61,7 @@ const char* usage() {
   return "usage: canopy-fw --bus vcan0|local:NAME [--console stdio|unix:PATH|none]\n"
          "                 [--params FILE] [--loop-rate HZ] [--camera NAME] [--model FILE]\n"
          "                 [--network-log FILE] [--network-slice-macs N] [--cpu-scale X]\n"
-         "                 [--set NAME=VALUE]... [--summary FILE]\n"
+         "                 [--set NAME=VALUE]... [--summary FILE] [--ulog FILE]\n"
          "                 [--mavlink udp:PORT[:HOST:PORT]|off] [--help]\n"
          "  --bus        CAN bus to join as DroneCAN node 1 (kernel SocketCAN interface or\n"
          "               the userspace shared-memory bus local:NAME); required, printed at start\n"
@@ -81,6 +81,8 @@ const char* usage() {
          "               heartbeat and parameter protocol (docs/mavlink.md); default off\n"
          "  --summary    write the end-of-run summary (tasks, deadline, network) to FILE as\n"
          "               JSON; the same lines still go to stderr\n"
+         "  --ulog       write a PX4 ULog flight log to FILE (docs/logging.md); a path that\n"
+         "               cannot be created is an error before the flight\n"
          "Lockstep: the clock is the latest RawIMU timestamp, pushed later when the firmware's\n"
          "own CPU time overran the step; after each RawIMU the firmware runs everything due\n"
          "and publishes one esc.RawCommand.\n";
@@ -109,7 +111,7 @@ ParseResult parse_options(int argc, const char* const* argv) {
                        name == "--loop-rate" || name == "--camera" || name == "--model" ||
                        name == "--network-log" || name == "--network-slice-macs" ||
                        name == "--cpu-scale" || name == "--set" || name == "--summary" ||
-                       name == "--mavlink";
+                       name == "--mavlink" || name == "--ulog";
     if (!known) {
       r.error = "unknown flag '" + flag + "'";
       return r;
@@ -170,6 +172,8 @@ ParseResult parse_options(int argc, const char* const* argv) {
       r.options.network_log = value;
     } else if (name == "--summary") {
       r.options.summary_file = value;
+    } else if (name == "--ulog") {
+      r.options.ulog_file = value;
     } else if (name == "--network-slice-macs") {
       uint64_t macs = 0;
       if (!parse_u64(value, macs) || macs == 0 || macs > kMaxSliceMacs) {
@@ -373,6 +377,18 @@ std::string summary_json(const RunSummary& s) {
                    {"last_frame", s.camera_last_frame},
                    {"torn_reads", s.camera_torn_reads},
                    {"overrun_reads", s.camera_overrun_reads}};
+  }
+  if (s.ulog) {
+    j["ulog"] = {{"file", s.ulog_file},
+                 {"state", s.ulog_state},
+                 {"stop_reason", s.ulog_stop_reason},
+                 {"bytes", s.ulog_bytes},
+                 {"messages", s.ulog_messages},
+                 {"dropped_messages", s.ulog_dropped},
+                 {"dropouts", s.ulog_dropouts},
+                 {"sink_errors", s.ulog_sink_errors},
+                 {"param_changes", s.ulog_param_changes},
+                 {"ring_peak", s.ulog_ring_peak}};
   }
   return j.dump(2) + "\n";
 }

@@ -126,20 +126,28 @@ struct ProfileEntry {
 };
 inline constexpr uint16_t kEveryNewSample = 0;
 inline constexpr ProfileEntry kDefaultProfile[] = {
-    {"vehicle_attitude", 250},          // attitude estimate
-    {"attitude_setpoint", 250},
-    {"vehicle_angular_velocity", 250},  // body rates (filtered gyro)
-    {"sensor_imu", 250},                // raw gyro/accel when no filtered-rate topic exists
-    {"rate_setpoint", 250},
+    // the flight core's topics (firmware/topics, topics::Hub)
+    {"vehicle_attitude", 250},                // attitude estimate
+    {"vehicle_attitude_setpoint", 250},
+    {"vehicle_angular_velocity", 250},        // body rates (filtered gyro)
+    {"sensor_combined", 250},                 // calibrated gyro/accel
+    {"vehicle_rates_setpoint", 250},
+    {"vehicle_torque_setpoint", 250},
     {"actuator_motors", 250},
     {"vehicle_local_position", 50},
+    {"outer_loop_setpoint", 50},
     {"guidance_setpoint", 50},
-    {"vehicle_local_position_groundtruth", 50},   // SITL only: the simulator's truth
+    {"range_height", 50},
     {"vehicle_status", 10},
-    {"battery_status", 10},
     {"failsafe_flags", 10},
-    {"rc_input", 10},
-    {"network_output", kEveryNewSample},         // one row per inference
+    {"manual_control_setpoint", 10},
+    {"hover_thrust_estimate", 10},
+    {"control_allocator_status", 10},
+    {"sensors_status_imu", 10},
+    {"network_output", kEveryNewSample},      // one row per inference
+    // published outside the Hub: the simulator's truth (SITL), a battery monitor
+    {"vehicle_local_position_groundtruth", 50},
+    {"battery_status", 10},
 };
 // The profile's rate for `topic`, or kNotInProfile.
 Expected<uint16_t, Error> profile_rate(std::span<const ProfileEntry> profile, std::string_view topic);

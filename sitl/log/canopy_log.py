@@ -413,10 +413,10 @@ def cmd_plot(log, out_dir):
         skipped.append('attitude (no vehicle_attitude.q)')
 
     # Body rates vs setpoint.
-    rates = _find(log, ['vehicle_angular_velocity', 'sensor_imu'], ['xyz', 'gyro', 'gyro_rad'])
+    rates = _find(log, ['vehicle_angular_velocity', 'sensor_combined', 'sensor_imu'], ['xyz', 'gyro', 'gyro_rad'])
     if rates is not None:
         fig, axes = figure('rates', 3, 'body rates (measured vs setpoint)')
-        rs = log.topics.get('rate_setpoint')
+        rs = log.topics.get('vehicle_rates_setpoint') or log.topics.get('rate_setpoint')
         for i, label in enumerate(('roll', 'pitch', 'yaw')):
             axes[i].plot(rates[0], np.degrees(rates[1][:, i]), label='measured', linewidth=1)
             if rs is not None and rs.payloads and label in {n for _, _, n in rs.fields}:

@@ -65,9 +65,9 @@ constexpr StructDesc describe(const char* name, const FieldDesc (&fields)[N]) {
 }
 
 inline constexpr StructDesc kAttDesc = describe<VehicleAttitude>("vehicle_attitude", kAttFields);
-inline constexpr StructDesc kAttSpDesc = describe<AttitudeSetpoint>("attitude_setpoint", kAttSpFields);
+inline constexpr StructDesc kAttSpDesc = describe<AttitudeSetpoint>("vehicle_attitude_setpoint", kAttSpFields);
 inline constexpr StructDesc kRateDesc = describe<AngularVelocity>("vehicle_angular_velocity", kRateFields);
-inline constexpr StructDesc kRateSpDesc = describe<RateSetpoint>("rate_setpoint", kRateSpFields);
+inline constexpr StructDesc kRateSpDesc = describe<RateSetpoint>("vehicle_rates_setpoint", kRateSpFields);
 inline constexpr StructDesc kMotorDesc = describe<ActuatorMotors>("actuator_motors", kMotorFields);
 inline constexpr StructDesc kPosDesc = describe<LocalPosition>("vehicle_local_position", kPosFields);
 inline constexpr StructDesc kTruthDesc = describe<LocalPosition>("vehicle_local_position_groundtruth", kPosFields);

@@ -115,7 +115,7 @@ TEST(UlogFormat, NamesTypesArraysAndPaddingHoles) {
             "uint8_t[1] _padding0;uint32_t failsafe_flags;");
   const auto a = ulog::format_text(kAttSpDesc, buf);
   ASSERT_TRUE(a);
-  EXPECT_EQ(std::string(buf, *a), "attitude_setpoint:uint64_t timestamp;float[4] q_d;float thrust;");
+  EXPECT_EQ(std::string(buf, *a), "vehicle_attitude_setpoint:uint64_t timestamp;float[4] q_d;float thrust;");
   // Trailing padding (sizeof 32, fields end at 28) is not logged.
   EXPECT_EQ(sizeof(AttitudeSetpoint), 32u);
   EXPECT_EQ(ulog::logged_size(kAttSpDesc), 28u);

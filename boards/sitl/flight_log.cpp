@@ -1,0 +1,161 @@
+// flight_log: see flight_log.hpp.
+#include "boards/sitl/flight_log.hpp"
+
+#include <cstdio>
+#include <cstring>
+
+#include "canopy_version.hpp"
+
+namespace canopy::boards::sitl {
+namespace {
+constexpr std::size_t kTextBytes = ulog::kMaxTextBytes;
+
+const char* state_name(ulog::State s) {
+  switch (s) {
+    case ulog::State::kIdle: return "idle";
+    case ulog::State::kRunning: return "running";
+    case ulog::State::kStopped: return "stopped";
+  }
+  return "?";
+}
+}  // namespace
+
+static uint8_t g_ring[FlightLog::kRingBytes];
+
+bool FlightLog::open(const std::string& path, flight::FlightCore& core, std::string& error) {
+  core_ = &core;
+  path_ = path;
+  if (const auto r = logger_.init(g_ring); !r) {
+    error = std::string("--ulog: ") + ulog::to_string(r.error());
+    return false;
+  }
+  const topics::Hub& hub = core.topics();
+  for (std::size_t i = 0; i < topics::Hub::kCount; ++i) {
+    const StructDesc& desc = *topics::Hub::kDescs[i];
+    if (!ulog::profile_rate(ulog::kDefaultProfile, desc.name)) continue;   // not logged
+    const std::size_t slot = logger_.source_count();
+    if (desc.size > kMaxTopicBytes || slot >= ulog::kMaxSources) {
+      error = std::string("--ulog: topic ") + desc.name + " does not fit the log's buffers";
+      return false;
+    }
+    if (const auto r = logger_.add_from_profile(desc, latest_[slot]); !r) {
+      error = std::string("--ulog: topic ") + desc.name + ": " + ulog::to_string(r.error());
+      return false;
+    }
+    hub_index_[slot] = i;
+    (void)hub;
+  }
+  logger_.set_params(&core.params());
+  (void)logger_.add_info({"sys_name", "Canopy"});
+  (void)logger_.add_info({"ver_hw", "SITL"});
+  (void)logger_.add_info({"ver_sw", CANOPY_VERSION});
+  if (const auto r = sink_.open(path.c_str()); !r) {
+    error = "--ulog " + path + ": cannot create: " + std::strerror(sink_.errno_value());
+    return false;
+  }
+  if (const auto r = logger_.start(0, sink_); !r) {
+    error = "--ulog " + path + ": cannot write the log's definitions: " + ulog::to_string(r.error()) +
+            (sink_.errno_value() != 0 ? std::string(" (") + std::strerror(sink_.errno_value()) + ")" : "");
+    return false;
+  }
+  open_ = true;
+  return true;
+}
+
+void FlightLog::tick(uint64_t now_us) {
+  if (!open_) return;
+  const topics::Hub& hub = core_->topics();
+  for (std::size_t s = 0; s < logger_.source_count(); ++s) {
+    const topics::RawTopic raw = hub.raw(hub_index_[s]);
+    if (raw.generation() == generation_[s]) continue;   // nothing new: keep the last copy
+    alignas(8) std::byte copy[kMaxTopicBytes];
+    const uint32_t g = raw.read(copy);
+    if (g == 0) continue;   // torn (cannot happen on one thread) or never published
+    std::memcpy(latest_[s], copy, raw.desc->size);
+    generation_[s] = g;
+  }
+  note_status(now_us);
+  logger_.tick(now_us);
+}
+
+// Logged strings for the vehicle state machine's transitions (STATUSTEXT-like).
+void FlightLog::note_status(uint64_t now_us) {
+  topics::VehicleStatus st{};
+  if (core_->topics().get<topics::VehicleStatus>().read(st) == 0) return;
+  const topics::VehicleStatus prev = last_status_;
+  const bool first = !have_status_;
+  have_status_ = true;
+  last_status_ = st;
+  char text[kTextBytes];
+  if (first || st.arming_state != prev.arming_state) {
+    std::snprintf(text, sizeof text, "arming: %s",
+                  vehicle::to_string(static_cast<vehicle::ArmState>(st.arming_state)));
+    logger_.text(ulog::LogLevel::kInfo, now_us, text);
+  }
+  if (first || st.nav_state != prev.nav_state) {
+    std::snprintf(text, sizeof text, "mode: %s", vehicle::to_string(static_cast<vehicle::Mode>(st.nav_state)));
+    logger_.text(ulog::LogLevel::kNotice, now_us, text);
+  }
+  if (!first && st.failsafe_flags != prev.failsafe_flags) {
+    for (uint8_t i = 0; i < 8; ++i) {
+      const uint8_t bit = static_cast<uint8_t>(1u << i);
+      if ((st.failsafe_flags & bit) == (prev.failsafe_flags & bit)) continue;
+      std::snprintf(text, sizeof text, "failsafe %s: %s", vehicle::to_string(static_cast<vehicle::Failsafe>(i)),
+                    (st.failsafe_flags & bit) != 0 ? "active" : "cleared");
+      logger_.text((st.failsafe_flags & bit) != 0 ? ulog::LogLevel::kWarning : ulog::LogLevel::kNotice, now_us,
+                   text);
+    }
+  }
+  if (!first && st.failsafe_action != prev.failsafe_action) {
+    std::snprintf(text, sizeof text, "failsafe action: %s",
+                  vehicle::to_string(static_cast<vehicle::FailsafeAction>(st.failsafe_action)));
+    logger_.text(ulog::LogLevel::kWarning, now_us, text);
+  }
+}
+
+void FlightLog::drain(uint64_t now_us) {
+  if (!open_ || now_us < next_drain_us_) return;
+  next_drain_us_ = now_us + kDrainPeriodUs;
+  logger_.drain(now_us);
+  report_stop();
+}
+
+void FlightLog::finish(uint64_t now_us) {
+  if (!open_) return;
+  logger_.finish(now_us);
+  sink_.close();
+  report_stop();
+  const ulog::Stats& st = logger_.stats();
+  std::fprintf(stderr, "canopy-fw: ulog %s: %llu bytes, %u messages, %u dropped (%u dropouts)%s%s\n", path_.c_str(),
+               static_cast<unsigned long long>(st.bytes_written), st.messages, st.dropped_messages, st.dropouts,
+               st.stop_reason != ulog::Error::kNone ? ", stopped: " : "",
+               st.stop_reason != ulog::Error::kNone ? ulog::to_string(st.stop_reason) : "");
+}
+
+void FlightLog::report_stop() {
+  if (stop_reported_ || logger_.state() != ulog::State::kStopped ||
+      logger_.stats().stop_reason == ulog::Error::kNone)
+    return;
+  stop_reported_ = true;
+  std::fprintf(stderr, "canopy-fw: ulog %s: logging stopped: %s (%s); the vehicle flies on\n", path_.c_str(),
+               ulog::to_string(logger_.stats().stop_reason),
+               sink_.errno_value() != 0 ? std::strerror(sink_.errno_value()) : "sink error");
+}
+
+void FlightLog::fill_summary(RunSummary& s) const {
+  if (!open_) return;
+  const ulog::Stats& st = logger_.stats();
+  s.ulog = true;
+  s.ulog_file = path_;
+  s.ulog_state = state_name(logger_.state());
+  s.ulog_stop_reason = st.stop_reason == ulog::Error::kNone ? "" : ulog::to_string(st.stop_reason);
+  s.ulog_bytes = st.bytes_written;
+  s.ulog_messages = st.messages;
+  s.ulog_dropped = st.dropped_messages;
+  s.ulog_dropouts = st.dropouts;
+  s.ulog_sink_errors = st.sink_errors;
+  s.ulog_param_changes = st.param_changes;
+  s.ulog_ring_peak = st.ring_peak;
+}
+
+}  // namespace canopy::boards::sitl

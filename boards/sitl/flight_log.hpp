@@ -1,0 +1,54 @@
+// flight_log: canopy-fw's ULog flight log (--ulog FILE). Owns the wiring of firmware/ulog to
+// the flight core on the SITL board: every Hub topic the default profile names is a logger
+// source (copied from the topic when it has news, right before Logger::tick()), the parameter
+// store is logged at start and on change, and vehicle_status transitions (arming, mode,
+// failsafe) become logged strings. Contract: open() before the first step (a path that cannot
+// be created fails there); tick() after each step's chain; drain() between steps; finish() at
+// exit. A sink failure stops logging only (said once on stderr, kept in stats()).
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <string>
+
+#include "boards/sitl/sitl.hpp"
+#include "drivers/ulog_file/ulog_file.hpp"
+#include "firmware/flight/flight.hpp"
+#include "firmware/ulog/ulog.hpp"
+
+namespace canopy::boards::sitl {
+
+class FlightLog {
+ public:
+  static constexpr std::size_t kRingBytes = 1u << 16;       // 1.5 s at the default profile
+  static constexpr std::size_t kMaxTopicBytes = 128;        // largest Hub message (checked)
+  static constexpr uint64_t kDrainPeriodUs = 20'000;        // 50 Hz consumer
+
+  // Adds the profile's topics, the parameters and the INFO keys, creates `path` and writes the
+  // definitions. false with `error` naming the path and the cause.
+  bool open(const std::string& path, flight::FlightCore& core, std::string& error);
+  bool is_open() const { return open_; }
+  void tick(uint64_t now_us);    // producer: after the gyro chain of a step
+  void drain(uint64_t now_us);   // consumer: every kDrainPeriodUs of board time
+  void finish(uint64_t now_us);
+  void fill_summary(RunSummary& s) const;
+
+ private:
+  void note_status(uint64_t now_us);
+  void report_stop();
+
+  flight::FlightCore* core_ = nullptr;
+  ulog::Logger logger_;
+  ulog_file::FileSink sink_;
+  std::string path_;
+  bool open_ = false;
+  bool stop_reported_ = false;
+  uint64_t next_drain_us_ = 0;
+  std::size_t hub_index_[ulog::kMaxSources]{};
+  alignas(8) std::byte latest_[ulog::kMaxSources][kMaxTopicBytes]{};
+  uint32_t generation_[ulog::kMaxSources]{};
+  bool have_status_ = false;
+  topics::VehicleStatus last_status_{};
+};
+
+}  // namespace canopy::boards::sitl
