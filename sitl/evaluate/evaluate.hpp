@@ -74,7 +74,7 @@ struct FlightResult {
   double duration_s = 0.0;    // autonomous time
   double wall_s = 0.0;
   uint64_t network_outputs = 0;
-  int fence_turns = 0;        // the firmware's own geofence turned the vehicle back (fw.log)
+  int fence_turns = 0;        // the firmware's own geofence turned the vehicle back (fw.json)
   std::string model;          // the file flown
   std::string model_fnv1a;    // its contents' FNV-1a 64 (hex): --reuse refuses another file at the same path
   // Exploration (not in the paper's table): 2 m x 2 m cells visited in mode auto, and the

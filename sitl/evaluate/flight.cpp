@@ -157,7 +157,8 @@ bool start_flight(Flight& f, const EvalOptions& o, const std::string& sim_bin, c
   f.bus = *b;
   const std::string seed = std::to_string(f.r.seed);
   std::vector<std::string> fw_args = {fw_bin, "--bus", bus, "--console", "none", "--camera", f.bus_name, "--model", f.r.model,
-                                      "--network-log", f.abs_dir + "/network.csv", "--cpu-scale", kFirmwareCpuScale};
+                                      "--network-log", f.abs_dir + "/network.csv", "--cpu-scale", kFirmwareCpuScale,
+                                      "--summary", f.abs_dir + "/fw.json"};
   if (f.fw_fence_m > 0) fw_args.insert(fw_args.end(), {"--set", "auto_fence=" + fmt("%g", f.fw_fence_m)});
   for (const std::string& kv : o.fw_sets) fw_args.insert(fw_args.end(), {"--set", kv});
   f.fw = process::spawn(fw_args, f.abs_dir + "/fw.log", err);
@@ -208,13 +209,11 @@ void read_results(Flight& f) {
   uint64_t rows = 0;
   while (std::getline(net, line)) ++rows;
   r.network_outputs = rows > 0 ? rows - 1 : 0;
-  // The firmware's end-of-run summary: "canopy-fw: network ... fence_turns=N ...".
-  std::ifstream fw(f.abs_dir + "/fw.log");
-  while (std::getline(fw, line)) {
-    const std::size_t at = line.find(" fence_turns=");
-    if (line.rfind("canopy-fw: network ", 0) == 0 && at != std::string::npos)
-      r.fence_turns = std::atoi(line.c_str() + at + std::strlen(" fence_turns="));
-  }
+  // The firmware's end-of-run summary (canopy-fw --summary).
+  std::ifstream fw(f.abs_dir + "/fw.json");
+  const json fj = json::parse(fw, nullptr, false);
+  if (!fj.is_discarded() && fj.is_object() && fj.contains("network"))
+    r.fence_turns = fj["network"].value("fence_turns", 0);
 }
 
 json flight_json(const FlightResult& r) {

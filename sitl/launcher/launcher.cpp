@@ -90,58 +90,25 @@ namespace {
 constexpr const char* kForestModel = "f405_forest_int8.mtrl";
 constexpr const char* kSyntheticModel = "f405_synthetic_int8.mtrl";
 
-// "--flag value" lines of canopy-fw's end-of-run summary: "key=value" pairs into an object.
-nlohmann::json parse_pairs(const std::string& line) {
-  nlohmann::json o = nlohmann::json::object();
-  std::istringstream in(line);
-  std::string tok;
-  while (in >> tok) {
-    const auto eq = tok.find('=');
-    if (eq == std::string::npos || eq == 0) continue;
-    const std::string k = tok.substr(0, eq), v = tok.substr(eq + 1);
-    char* end = nullptr;
-    const double d = std::strtod(v.c_str(), &end);
-    if (!v.empty() && end != nullptr && *end == '\0') {
-      o[k] = d;
-    } else {
-      o[k] = v;
-    }
-  }
-  return o;
-}
+}  // namespace
 
-// The firmware's end-of-run lines: tasks, deadline, network.
-void add_fw_summary(const std::string& fw_text, nlohmann::json& fwj) {
-  std::istringstream in(fw_text);
-  std::string line;
-  nlohmann::json tasks = nlohmann::json::object();
-  while (std::getline(in, line)) {
-    if (line.rfind("canopy-fw: task ", 0) == 0) {
-      std::istringstream ls(line.substr(16));
-      std::string name, rest;
-      ls >> name;
-      std::getline(ls, rest);
-      tasks[name] = parse_pairs(rest);
-    } else if (line.rfind("canopy-fw: deadline ", 0) == 0) {
-      fwj["deadline"] = parse_pairs(line.substr(20));
-    } else if (line.rfind("canopy-fw: network ", 0) == 0) {
-      std::string body = line.substr(19);
-      const auto hr = body.find(" hold_reason=\"");
-      if (hr != std::string::npos) {
-        const std::string reason = body.substr(hr + 14, body.size() - hr - 15);
-        body = body.substr(0, hr);
-        fwj["network"] = parse_pairs(body);
-        fwj["network"]["hold_reason"] = reason;
-      } else {
-        fwj["network"] = parse_pairs(body);
-      }
-    }
+// canopy-fw's --summary JSON (boards/sitl summary_json) into the launcher's "firmware" object:
+// shutdown counters, tasks, deadline, network, ulog (when logging), and the rate loop's misses.
+bool add_fw_summary(const std::string& summary_path, nlohmann::json& fwj) {
+  const nlohmann::json s = nlohmann::json::parse(slurp(summary_path), nullptr, false);
+  if (s.is_discarded() || !s.is_object()) return false;
+  fwj["summary"] = summary_path;
+  if (s.contains("shutdown")) {
+    fwj["steps"] = s["shutdown"].value("steps", uint64_t{0});
+    fwj["rx_rejected"] = s["shutdown"].value("rx_rejected", uint64_t{0});
   }
-  if (!tasks.empty()) fwj["tasks"] = tasks;
-  // Rate-loop deadline misses: the real-time chain's late starts, skipped samples, overruns.
-  if (!tasks.empty()) {
+  for (const char* key : {"shutdown", "tasks", "deadline", "network", "camera", "ulog"}) {
+    if (s.contains(key)) fwj[key] = s[key];
+  }
+  if (s.contains("tasks") && s["tasks"].is_object()) {
+    const nlohmann::json& tasks = s["tasks"];
     double late = 0, missed = 0, overruns = 0;
-    for (const char* n : {"imu", "rate", "motors"}) {
+    for (const char* n : {"imu", "rate", "motors"}) {   // the gyro-locked chain
       if (!tasks.contains(n)) continue;
       late += tasks[n].value("late", 0.0);
       missed += tasks[n].value("missed", 0.0);
@@ -149,7 +116,10 @@ void add_fw_summary(const std::string& fw_text, nlohmann::json& fwj) {
     }
     fwj["rate_loop"] = {{"late", late}, {"missed", missed}, {"overruns", overruns}};
   }
+  return true;
 }
+
+namespace {
 }  // namespace
 
 std::string find_default_model(std::string& error) {
@@ -336,6 +306,15 @@ int run_command(const RunOptions& o) {
       return 2;
     }
   }
+  // The flight log's path: one that cannot be created is an error before anything flies.
+  if (!o.ulog.empty()) {
+    std::FILE* f = std::fopen(o.ulog.c_str(), "w");
+    if (f == nullptr) {
+      std::fprintf(stderr, "canopy: error: --ulog %s: cannot create: %s\n", o.ulog.c_str(), std::strerror(errno));
+      return 2;
+    }
+    std::fclose(f);
+  }
   std::string err;
   const std::string sim = find_binary("canopy-sim", err);
   const std::string fw = sim.empty() ? std::string() : find_binary("canopy-fw", err);
@@ -360,7 +339,9 @@ int run_command(const RunOptions& o) {
   const std::string fw_log = o.json + ".fw.log";
   const std::string sim_log = o.json + ".sim.log";
   const std::string net_log = o.json + ".network.csv";
+  const std::string fw_summary = o.json + ".fw.json";
   ::unlink(fw_log.c_str());
+  ::unlink(fw_summary.c_str());
   ::unlink(sim_log.c_str());
   AutonomySetup autonomy;
   if (!resolve_autonomy(o.autonomy, bus, net_log, autonomy, err)) {
@@ -370,7 +351,8 @@ int run_command(const RunOptions& o) {
   }
   if (!o.quiet && !autonomy.summary.empty()) std::fprintf(stderr, "canopy: %s\n", autonomy.summary.c_str());
   ProcessGroup group;
-  std::vector<std::string> fw_argv = {fw, "--bus", bus, "--console", "none"};
+  std::vector<std::string> fw_argv = {fw, "--bus", bus, "--console", "none", "--summary", fw_summary};
+  if (!o.ulog.empty()) fw_argv.insert(fw_argv.end(), {"--ulog", o.ulog});
   fw_argv.insert(fw_argv.end(), autonomy.fw_args.begin(), autonomy.fw_args.end());
   fw_argv.insert(fw_argv.end(), o.fw_args.begin(), o.fw_args.end());
   const pid_t fw_pid = group.spawn(fw_argv, fw_log, err);
@@ -426,11 +408,7 @@ int run_command(const RunOptions& o) {
   }
   const std::string fw_text = slurp(fw_log);
   nlohmann::json fwj = {{"exit_status", fw_rc}, {"died_early", fw_died}, {"log", fw_log}, {"log_tail", tail_lines(fw_text, 8)}};
-  if (const auto pos = fw_text.rfind("rx rejected "); pos != std::string::npos)
-    fwj["rx_rejected"] = std::strtoull(fw_text.c_str() + pos + 12, nullptr, 10);
-  if (const auto pos = fw_text.rfind("shutting down after "); pos != std::string::npos)
-    fwj["steps"] = std::strtoull(fw_text.c_str() + pos + 20, nullptr, 10);
-  add_fw_summary(fw_text, fwj);
+  add_fw_summary(fw_summary, fwj);   // absent when canopy-fw died before writing it
   if (!autonomy.model.empty()) {
     fwj["model"] = autonomy.model;
     fwj["network_log"] = net_log;

@@ -11,6 +11,8 @@
 #include <string>
 #include <vector>
 
+#include <nlohmann/json_fwd.hpp>
+
 namespace canopy::sitl::launcher {
 
 // ---- Lookup (lookup.cpp, library canopy::sitl_launcher_lookup: no processes, no curses) ------
@@ -112,6 +114,7 @@ struct RunOptions {
   bool quiet = false;
   AutonomyOptions autonomy;
   std::vector<std::string> fw_args;    // --fw-arg ARG (repeatable): passed to canopy-fw
+  std::string ulog;                    // --ulog FILE: canopy-fw's flight log (empty: none)
 };
 
 struct FlyOptions {
@@ -122,11 +125,20 @@ struct FlyOptions {
   std::vector<std::string> sim_args;
   AutonomyOptions autonomy;
   std::vector<std::string> fw_args;
+  bool ulog = true;                    // --no-ulog: no flight log
 };
+
+// canopy fly's default flight log: logs/YYYY-MM-DD_HH-MM-SS.ulg (local time) under the current
+// directory; creates logs/. Empty with `error` when logs/ cannot be created.
+std::string default_ulog_path(std::string& error);
 
 // The last line of a child's log that reports an error ("error" in it), without its newline;
 // empty when there is none. What the launcher quotes when canopy-fw or canopy-sim stops early.
 std::string last_error_line(const std::string& log_text);
+
+// canopy-fw's --summary JSON file into `firmware` (steps, rx_rejected, shutdown, tasks,
+// deadline, network, camera, ulog, rate_loop). False when the file is missing or not JSON.
+bool add_fw_summary(const std::string& summary_path, nlohmann::json& firmware);
 
 int run_command(const RunOptions& options);
 int fly_command(const FlyOptions& options);

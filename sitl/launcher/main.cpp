@@ -13,10 +13,12 @@ namespace {
 const char* kUsage =
     "usage:\n"
     "  canopy run --script FILE --json OUT [--csv OUT] [--bus vcan0|local:NAME] [--speed max|realtime|N]\n"
-    "             [--seed N] [--airframe FILE] [--log-candump FILE] [--quiet] [-- CANOPY-SIM FLAGS...]\n"
-    "      fly a mission script headless (format: docs/sitl.md) and write a JSON summary + CSV\n"
-    "  canopy fly [--bus vcan0|local:NAME] [--speed realtime|N] [--seed N] [--airframe FILE] [-- SIM FLAGS...]\n"
-    "      fly from the keyboard in this terminal (keys: docs/sitl.md)\n"
+    "             [--seed N] [--airframe FILE] [--log-candump FILE] [--ulog FILE] [--quiet] [-- CANOPY-SIM FLAGS...]\n"
+    "      fly a mission script headless (format: docs/sitl.md) and write a JSON summary + CSV;\n"
+    "      --ulog FILE: canopy-fw's ULog flight log (docs/logging.md)\n"
+    "  canopy fly [--bus vcan0|local:NAME] [--speed realtime|N] [--seed N] [--airframe FILE] [--no-ulog] [-- SIM FLAGS...]\n"
+    "      fly from the keyboard in this terminal (keys: docs/sitl.md); the flight log goes to\n"
+    "      logs/YYYY-MM-DD_HH-MM-SS.ulg under the current directory unless --no-ulog\n"
     "  autonomy (run and fly): [--autonomous] [--env forest|hill-forest|understorey|mountain|plain] [--env-seed S] [--model FILE]\n"
     "                          [--camera-rate HZ]\n"
     "      any of them: canopy-sim renders the camera (20 Hz unless --camera-rate) in that world\n"
@@ -65,6 +67,10 @@ int main(int argc, char** argv) {
       std::fputs(kUsage, stdout);
       return 0;
     }
+    if (a == "--no-ulog" && cmd == "fly") {
+      f.ulog = false;
+      continue;
+    }
     if (a == "--autonomous") {
       r.autonomy.autonomous = f.autonomy.autonomous = true;
       continue;
@@ -98,6 +104,8 @@ int main(int argc, char** argv) {
       r.script = v;
     } else if (cmd == "run" && a == "--json") {
       r.json = v;
+    } else if (cmd == "run" && a == "--ulog") {
+      r.ulog = v;
     } else if (cmd == "run" && a == "--csv") {
       r.csv = v;
     } else if (cmd == "run" && a == "--log-candump") {

@@ -14,8 +14,11 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cerrno>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
+#include <ctime>
 #include <deque>
 #include <fstream>
 #include <iterator>
@@ -460,6 +463,46 @@ int tui_main(const std::string& pilot_socket, const std::string& console_socket,
   return exit_reason == "quit" ? 0 : 1;
 }
 
+std::string default_ulog_path(std::string& error) {
+  const char* kDir = "logs";
+  if (::mkdir(kDir, 0755) != 0 && errno != EEXIST) {
+    error = std::string("cannot create ") + kDir + "/ for the flight log: " + std::strerror(errno);
+    return {};
+  }
+  const std::time_t now = std::time(nullptr);
+  std::tm local{};
+  char name[64];
+  if (localtime_r(&now, &local) == nullptr || std::strftime(name, sizeof name, "%Y-%m-%d_%H-%M-%S.ulg", &local) == 0) {
+    error = "cannot format the local time for the flight log's name";
+    return {};
+  }
+  return std::string(kDir) + "/" + name;
+}
+
+namespace {
+// After the screen is restored: what canopy-fw's --summary JSON says about the flight.
+void report_fw_summary(const std::string& path) {
+  json fw = json::object();
+  if (!add_fw_summary(path, fw)) {
+    std::fprintf(stderr, "canopy: canopy-fw wrote no summary (%s)\n", path.c_str());
+    return;
+  }
+  if (fw.contains("deadline")) {
+    std::fprintf(stderr, "canopy: firmware: %llu steps, %llu late (max %llu us)\n",
+                 static_cast<unsigned long long>(fw["deadline"].value("steps", uint64_t{0})),
+                 static_cast<unsigned long long>(fw["deadline"].value("late_steps", uint64_t{0})),
+                 static_cast<unsigned long long>(fw["deadline"].value("max_late_us", uint64_t{0})));
+  }
+  if (fw.contains("ulog")) {
+    const json& u = fw["ulog"];
+    const std::string why = u.value("stop_reason", std::string());
+    std::fprintf(stderr, "canopy: flight log %s (%llu bytes, %u dropouts%s%s)\n", u.value("file", std::string()).c_str(),
+                 static_cast<unsigned long long>(u.value("bytes", uint64_t{0})), u.value("dropouts", 0u),
+                 why.empty() ? "" : "; stopped: ", why.c_str());
+  }
+}
+}  // namespace
+
 int fly_command(const FlyOptions& o) {
   std::string err;
   const std::string sim = find_binary("canopy-sim", err);
@@ -471,6 +514,14 @@ int fly_command(const FlyOptions& o) {
   if (!isatty(STDIN_FILENO) || !isatty(STDOUT_FILENO)) {
     std::fprintf(stderr, "canopy: error: `canopy fly` needs a terminal (use `canopy run --script` headless)\n");
     return 2;
+  }
+  std::string ulog_path;
+  if (o.ulog) {
+    ulog_path = default_ulog_path(err);
+    if (ulog_path.empty()) {
+      std::fprintf(stderr, "canopy: error: %s (--no-ulog flies without a log)\n", err.c_str());
+      return 2;
+    }
   }
   const std::string dir = std::string(std::getenv("TMPDIR") ? std::getenv("TMPDIR") : "/tmp") + "/canopy-fly-" + std::to_string(::getpid());
   ::mkdir(dir.c_str(), 0700);
@@ -499,7 +550,9 @@ int fly_command(const FlyOptions& o) {
       return 2;
     }
     if (!autonomy.summary.empty()) std::fprintf(stderr, "canopy: %s\n", autonomy.summary.c_str());
-    std::vector<std::string> fargs = {fw, "--bus", bus, "--console", "unix:" + console};
+    const std::string fw_summary = dir + "/fw-summary.json";
+    std::vector<std::string> fargs = {fw, "--bus", bus, "--console", "unix:" + console, "--summary", fw_summary};
+    if (!ulog_path.empty()) fargs.insert(fargs.end(), {"--ulog", ulog_path});
     fargs.insert(fargs.end(), autonomy.fw_args.begin(), autonomy.fw_args.end());
     fargs.insert(fargs.end(), o.fw_args.begin(), o.fw_args.end());
     const pid_t fw_pid = group.spawn(fargs, dir + "/canopy-fw.log", err);
@@ -521,6 +574,7 @@ int fly_command(const FlyOptions& o) {
         const std::string why = last_error_line(std::string(std::istreambuf_iterator<char>(f), {}));
         if (!why.empty()) std::fprintf(stderr, "canopy: %s\n", why.c_str());
       }
+      report_fw_summary(fw_summary);
     }
   }
   keep.reset();
