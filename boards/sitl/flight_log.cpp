@@ -156,6 +156,14 @@ void FlightLog::fill_summary(RunSummary& s) const {
   s.ulog_sink_errors = st.sink_errors;
   s.ulog_param_changes = st.param_changes;
   s.ulog_ring_peak = st.ring_peak;
+  for (std::size_t i = 0; i < logger_.source_count(); ++i) {
+    const ulog::Source& src = logger_.source(i);
+    RunSummary::UlogTopic t;
+    t.name = src.desc->name;
+    t.rate_hz = src.rate_hz;
+    for (uint16_t f = 0; f < src.desc->field_count; ++f) t.fields.emplace_back(src.desc->fields[f].name);
+    s.ulog_topics.push_back(std::move(t));
+  }
 }
 
 }  // namespace canopy::boards::sitl

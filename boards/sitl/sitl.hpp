@@ -224,7 +224,13 @@ struct RunSummary {
   bool camera = false;                 // a camera slot was given
   std::string camera_slot;
   uint64_t camera_last_frame = 0, camera_torn_reads = 0, camera_overrun_reads = 0;
+  struct UlogTopic {
+    std::string name;
+    uint16_t rate_hz = 0;              // ulog::kEveryNewSample (0): every new sample
+    std::vector<std::string> fields;   // the topic's StructDesc fields, in order
+  };
   bool ulog = false;                   // --ulog was given
+  std::vector<UlogTopic> ulog_topics;  // what the logger was configured to log
   std::string ulog_file, ulog_state, ulog_stop_reason;
   uint64_t ulog_bytes = 0;
   uint32_t ulog_messages = 0, ulog_dropped = 0, ulog_dropouts = 0, ulog_sink_errors = 0,
@@ -237,7 +243,8 @@ struct RunSummary {
 //              engine_errors, aborted, last_slices, REASON..., fence_turns, hold_reason},
 //  "camera": {slot, last_frame, torn_reads, overrun_reads} (only with --camera),
 //  "ulog": {file, state, stop_reason, bytes, messages, dropped_messages, dropouts,
-//           sink_errors, param_changes, ring_peak} (only with --ulog)}
+//           sink_errors, param_changes, ring_peak, topics: {NAME: {rate_hz, fields}}}
+//           (only with --ulog)}
 std::string summary_json(const RunSummary& s);
 // Creates (truncates) path now, so a path that cannot be written fails before the flight.
 bool summary_open(const std::string& path, std::string& error);

@@ -389,6 +389,9 @@ std::string summary_json(const RunSummary& s) {
                  {"sink_errors", s.ulog_sink_errors},
                  {"param_changes", s.ulog_param_changes},
                  {"ring_peak", s.ulog_ring_peak}};
+    json topics = json::object();
+    for (const RunSummary::UlogTopic& t : s.ulog_topics) topics[t.name] = {{"rate_hz", t.rate_hz}, {"fields", t.fields}};
+    j["ulog"]["topics"] = topics;
   }
   return j.dump(2) + "\n";
 }

@@ -5,6 +5,9 @@
 // message counts within 2 % of rate x duration (--partial: the file was cut short, so only
 // counts <= expected + 2 % and at least one message each); timestamps strictly increasing per
 // topic; start parameters equal the expected values. Prints one line per failed check.
+// A topic may say how its count is checked ("count"): "rate" (default: rate x seconds),
+// "span" (rate x the time between its own first and last sample: a topic that starts late) or
+// "at_most" (a topic published on change: no more than rate x seconds).
 "use strict";
 const path = require("path");
 const fs = require("fs");
@@ -30,6 +33,14 @@ async function main() {
   const byName = new Map();
   for (const [id, sub] of ulog.subscriptions) byName.set(sub.name, id);
   const counts = ulog.dataMessageCounts();
+  // First and last timestamp per msg_id, for "span" topics (read in file order below).
+  const span = new Map();
+  for await (const msg of ulog.readMessages()) {
+    if (msg.type !== MSG_DATA) continue;
+    const ts = Number(msg.value.timestamp);
+    const s = span.get(msg.msgId);
+    if (s === undefined) span.set(msg.msgId, [ts, ts]); else s[1] = ts;
+  }
   for (const [name, want] of Object.entries(expect.topics)) {
     const def = h.definitions.get(name);
     if (!def) { fail(`${name}: no FORMAT definition`); continue; }
@@ -37,12 +48,23 @@ async function main() {
     if (fields.join(",") !== want.fields.join(",")) fail(`${name}: fields ${fields} want ${want.fields}`);
     if (!byName.has(name)) { fail(`${name}: not subscribed (no ADD_LOGGED_MSG)`); continue; }
     const n = counts.get(byName.get(name)) || 0;
-    const expected = want.rate_hz * expect.seconds;
+    const mode = want.count || "rate";
+    if (mode === "at_most") {
+      if (n > want.rate_hz * expect.seconds * (1 + RATE_TOLERANCE)) fail(`${name}: ${n} messages, want at most ${want.rate_hz * expect.seconds}`);
+      continue;
+    }
+    let seconds = expect.seconds;
+    if (mode === "span") {
+      const s = span.get(byName.get(name));
+      if (!s) { fail(`${name}: no messages`); continue; }
+      seconds = (s[1] - s[0]) / 1e6;
+    }
+    const expected = mode === "span" ? want.rate_hz * seconds + 1 : want.rate_hz * seconds;
     const rel = Math.abs(n - expected) / expected;
     if (partial) {
       if (n < 1 || n > expected * (1 + RATE_TOLERANCE)) fail(`${name}: ${n} messages, want 1..${expected}`);
     } else if (rel > RATE_TOLERANCE) {
-      fail(`${name}: ${n} messages, want ${expected} (${want.rate_hz} Hz x ${expect.seconds} s) within 2 %`);
+      fail(`${name}: ${n} messages, want ${expected} (${want.rate_hz} Hz x ${seconds} s) within 2 %`);
     }
   }
   for (const [name, want] of Object.entries(expect.params)) {
