@@ -6,6 +6,7 @@
 #             (2 %), timestamps never backwards, parameters equal to the firmware's CLI `get`
 #   kill9:    kill -9 of canopy-fw mid-flight: the file parses and reaches the simulator's last
 #             step minus KILL_MARGIN_US
+#   full:     the file size limit reached mid-flight: logging stops, says why, the mission flies
 #   bad_path: a log path that cannot be created: a message naming it, non-zero exit, no flight
 # Exit 0 pass, 1 fail, 77 skipped (the message names what is missing).
 set -u
@@ -29,10 +30,17 @@ need_foxglove() {
 
 # The firmware's own parameter listing: CLI `get` (all), then `get NAME` for each enum to learn
 # its allowed names in index order (ULog logs an enum as its index, a bool as 0/1).
-cli() {
+cli() {   # canopy-fw reads the lines, answers, and is stopped with SIGTERM (EOF does not stop it)
   local bus="ulogcli$$"
-  { printf '%s\n' "$@"; sleep 0.5; } | timeout 10 "$FW" --bus "local:$bus" --console stdio 2>/dev/null
+  printf '%s\n' "$@" > cli.in
+  "$FW" --bus "local:$bus" --console stdio < cli.in 2>/dev/null &
+  local pid=$!
+  sleep 1
+  kill -TERM $pid
+  wait $pid
+  local rc=$?
   rm -f "/dev/shm/canopy-bus-$bus"
+  return $rc
 }
 param_listing() {   # -> params.json {name: number}
   cli get > get.txt || fail "canopy-fw get exited $?"
@@ -131,6 +139,25 @@ EOF
   node "$HERE/foxglove_check.cjs" "$NPM_DIR" k.ulg none.json > fox.out 2>&1
   grep -q "^foxglove: k.ulg" fox.out && ! grep -q "^FAIL" fox.out ||
     fail "@foxglove/ulog could not read the killed flight's log: $(cat fox.out)" ;;
+
+full)
+  # A file size limit (the disk filling up) 1 MiB into the flight: logging stops and says why,
+  # the mission is still flown.
+  ( ulimit -f 1024; "$CANOPY" run --script "$MISSION" --json f.json --ulog f.ulg --quiet ) ||
+    fail "canopy run exited $? when the log filled up: $(tail -3 f.json.fw.log)"
+  grep -q "ulog f.ulg: logging stopped: log storage full (File too large); the vehicle flies on" f.json.fw.log ||
+    fail "canopy-fw did not say why logging stopped: $(grep ulog f.json.fw.log)"
+  /usr/bin/python3 - <<'EOF' || fail "the summary does not say logging stopped, or the mission was not flown"
+import json, os
+j = json.load(open('f.json'))
+u = j['firmware']['ulog']
+print('%s: %s, %d sink errors, %d bytes logged' % (u['state'], u['stop_reason'], u['sink_errors'], u['bytes']))
+assert j['ok'] and j['mission']['done'], 'the mission was not flown'
+assert u['stop_reason'] == 'log storage full' and u['sink_errors'] >= 1 and u['state'] == 'stopped', u
+size = os.path.getsize('f.ulg')  # a write cut at the limit leaves part of its bytes
+assert u['bytes'] <= size <= 1024 * 1024, (size, u['bytes'])
+EOF
+  ;;
 
 bad_path)
   out=$("$CANOPY" run --script "$MISSION" --json b.json --ulog /nonexistent-dir/x.ulg --quiet 2>&1)
