@@ -131,7 +131,7 @@ void cmd_esc(void* ctx, console::Args, console::Output& out) {
   }
 }
 
-// Machine-readable end-of-run lines (`canopy run` puts them into the JSON summary):
+// End-of-run lines for people (programs read the same facts from --summary JSON):
 //   canopy-fw: task NAME runs=.. jobs=.. overruns=.. late=.. missed=.. max_us=.. avg_us=..
 //   canopy-fw: deadline steps=.. late_steps=.. max_late_us=.. cpu_scale=..
 //   canopy-fw: network present=.. frames=.. inferences=.. accepted=.. rejected=.. no_frame=..

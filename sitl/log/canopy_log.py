@@ -354,12 +354,33 @@ def _find(log, topics, fields):
     return None
 
 
-def _mark_events(ax, log):
+WARN_LEVELS = ('EMERG', 'ALERT', 'CRIT', 'ERROR', 'WARN')
+EVENT_MERGE_FRACTION = 0.02   # events closer than this share of the time axis share one label
+
+
+def _mark_events(ax, log, label):
+    """A dashed line per logged string; with label, the strings on the axis (once per group of
+    strings too close together to read apart)."""
+    if not log.logs:
+        return
+    lo, hi = ax.get_xlim()
+    merge_s = max(hi - lo, 1e-6) * EVENT_MERGE_FRACTION
+    groups = []   # [t_s, [texts], warn]
     for ts, level, text in log.logs:
-        color = 'tab:red' if level in ('EMERG', 'ALERT', 'CRIT', 'ERROR', 'WARN') else 'tab:gray'
-        ax.axvline(ts * 1e-6, color=color, linestyle='--', linewidth=0.8)
-        ax.text(ts * 1e-6, 1.0, ' ' + text, transform=ax.get_xaxis_transform(), rotation=90,
-                va='top', ha='left', fontsize=7, color=color)
+        t = ts * 1e-6
+        warn = level in WARN_LEVELS
+        ax.axvline(t, color='tab:red' if warn else 'tab:gray', linestyle='--', linewidth=0.8, alpha=0.7)
+        if groups and t - groups[-1][0] < merge_s:
+            groups[-1][1].append(text)
+            groups[-1][2] = groups[-1][2] or warn
+        else:
+            groups.append([t, [text], warn])
+    if not label:
+        return
+    for t, texts, warn in groups:
+        ax.text(t, 0.98, ' ' + '\n '.join(texts), transform=ax.get_xaxis_transform(), rotation=90,
+                va='top', ha='left', fontsize=7, color='tab:red' if warn else 'dimgray',
+                bbox=dict(facecolor='white', edgecolor='none', alpha=0.7, pad=1), zorder=6)   # above the legend
 
 
 def cmd_plot(log, out_dir):
@@ -385,11 +406,11 @@ def cmd_plot(log, out_dir):
         return fig, [a[0] for a in axes]
 
     def save(fig, axes, name):
-        for ax in axes:
-            _mark_events(ax, log)
+        for i, ax in enumerate(axes):
+            _mark_events(ax, log, label=(i == 0))
             ax.grid(True, alpha=0.3)
         axes[-1].set_xlabel('time [s]')
-        fig.tight_layout()
+        fig.tight_layout(rect=(0, 0, 1, 0.97))   # room for the suptitle
         path = os.path.join(out_dir, name)
         fig.savefig(path, dpi=90)
         plt.close(fig)
@@ -431,7 +452,11 @@ def cmd_plot(log, out_dir):
     motors = _find(log, ['actuator_motors'], ['control', 'output'])
     if motors is not None:
         fig, axes = figure('motors', 1, 'motor outputs')
-        for i in range(motors[1].shape[1]):
+        used = motors[1].shape[1]
+        mt = log.topics['actuator_motors']
+        if 'count' in {n for _, _, n in mt.fields}:   # control[] is sized for the largest frame
+            used = max(1, min(used, int(mt.array()['count'].max())))
+        for i in range(used):
             axes[0].plot(motors[0], motors[1][:, i], label='motor %d' % (i + 1), linewidth=1)
         axes[0].set_ylabel('command [0..1]')
         axes[0].legend(loc='upper right', fontsize=7)
