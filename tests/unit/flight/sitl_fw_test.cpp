@@ -40,8 +40,9 @@ boards::sitl::ParseResult parse(std::vector<const char*> args) {
 
 TEST(SitlFlags, AcceptsTheDocumentedFlags) {
   const auto r = parse({"--bus", "local:x", "--console", "unix:/tmp/c.sock", "--params", "p.bin",
-                        "--loop-rate", "2000", "--summary", "s.json"});
+                        "--loop-rate", "2000", "--summary", "s.json", "--ulog", "f.ulg"});
   ASSERT_TRUE(r.ok) << r.error;
+  EXPECT_EQ(r.options.ulog_file, "f.ulg");
   EXPECT_EQ(r.options.bus, "local:x");
   EXPECT_EQ(r.options.console, boards::sitl::ConsoleKind::kUnix);
   EXPECT_EQ(r.options.console_path, "/tmp/c.sock");
@@ -343,6 +344,56 @@ TEST(SitlProcess, SummaryFileHoldsTheEndOfRunSummaryAsJson) {
   EXPECT_EQ(j["network"]["hold_reason"], "no network output yet");
   EXPECT_TRUE(j["network"].contains("not_finite"));
   EXPECT_FALSE(j.contains("camera"));
+}
+
+// --ulog: the flight log of 500 lockstep steps; the summary's logger stats match the file.
+TEST(SitlProcess, UlogFileIsWrittenAndItsStatsAreInTheSummary) {
+  const std::string name = unique_name("ulog");
+  const std::string path = "/tmp/" + name + ".json", log = "/tmp/" + name + ".ulg";
+  SimSide sim(name);
+  ASSERT_TRUE(sim.ok());
+  Process p = Process::start({"--bus", "local:" + name, "--console", "none", "--summary", path, "--ulog", log});
+  ASSERT_GT(p.pid, 0);
+  ASSERT_TRUE(sim.wait_for_firmware(10000)) << "canopy-fw never announced node 1";
+  constexpr uint32_t kSteps = 500;
+  for (uint32_t k = 1; k <= kSteps; ++k) {
+    dc::EscRawCommand cmd;
+    ASSERT_TRUE(sim.step(uint64_t{k} * 1000, cmd)) << "step " << k;
+  }
+  ::kill(p.pid, SIGTERM);
+  EXPECT_EQ(p.wait_exit(5000), 0);
+  const std::string err = p.stderr_text();
+  std::ifstream f(path);
+  const nlohmann::json j = nlohmann::json::parse(f, nullptr, false);
+  std::ifstream lf(log, std::ios::binary);
+  const std::string bytes((std::istreambuf_iterator<char>(lf)), {});
+  ::unlink(path.c_str());
+  ::unlink(log.c_str());
+  ASSERT_FALSE(j.is_discarded()) << "summary is not JSON; stderr:\n" << err;
+  ASSERT_TRUE(j.contains("ulog")) << j.dump(2);
+  const nlohmann::json& u = j["ulog"];
+  EXPECT_EQ(u["file"], log);
+  EXPECT_EQ(u["stop_reason"], "");
+  EXPECT_EQ(u["dropped_messages"], 0);
+  EXPECT_EQ(u["bytes"].get<uint64_t>(), bytes.size());
+  ASSERT_GT(bytes.size(), 16u);
+  EXPECT_EQ(bytes.substr(0, 7), std::string("ULog\x01\x12\x35"));
+  // 500 steps of 1 ms: 250 Hz topics give 125 samples, so there are at least that many messages.
+  EXPECT_GT(u["messages"].get<uint32_t>(), 125u * 5);
+  ASSERT_TRUE(u["topics"].contains("vehicle_attitude"));
+  EXPECT_EQ(u["topics"]["vehicle_attitude"]["rate_hz"], 250);
+  EXPECT_EQ(u["topics"]["vehicle_attitude"]["fields"][1], "q");
+  EXPECT_NE(err.find("canopy-fw: ulog " + log + ": "), std::string::npos) << err;
+}
+
+TEST(SitlProcess, UlogPathThatCannotBeWrittenFailsBeforeFlying) {
+  Process p = Process::start({"--bus", "local:" + unique_name("noulog"), "--console", "none",
+                              "--ulog", "/nonexistent-dir/f.ulg"});
+  ASSERT_GT(p.pid, 0);
+  EXPECT_EQ(p.wait_exit(5000), 1);
+  const std::string err = p.stderr_text();
+  EXPECT_NE(err.find("--ulog /nonexistent-dir/f.ulg: cannot create: No such file or directory"), std::string::npos)
+      << err;
 }
 
 TEST(SitlProcess, SummaryPathThatCannotBeWrittenFailsBeforeFlying) {
