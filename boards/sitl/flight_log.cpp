@@ -29,21 +29,9 @@ bool FlightLog::open(const std::string& path, flight::FlightCore& core, std::str
     error = std::string("--ulog: ") + ulog::to_string(r.error());
     return false;
   }
-  const topics::Hub& hub = core.topics();
-  for (std::size_t i = 0; i < topics::Hub::kCount; ++i) {
-    const StructDesc& desc = *topics::Hub::kDescs[i];
-    if (!ulog::profile_rate(ulog::kDefaultProfile, desc.name)) continue;   // not logged
-    const std::size_t slot = logger_.source_count();
-    if (desc.size > kMaxTopicBytes || slot >= ulog::kMaxSources) {
-      error = std::string("--ulog: topic ") + desc.name + " does not fit the log's buffers";
-      return false;
-    }
-    if (const auto r = logger_.add_from_profile(desc, latest_[slot]); !r) {
-      error = std::string("--ulog: topic ") + desc.name + ": " + ulog::to_string(r.error());
-      return false;
-    }
-    hub_index_[slot] = i;
-    (void)hub;
+  if (const auto r = sources_.add(logger_); !r) {
+    error = std::string("--ulog: a topic does not fit the log: ") + ulog::to_string(r.error());
+    return false;
   }
   logger_.set_params(&core.params());
   (void)logger_.add_info({"sys_name", "Canopy"});
@@ -64,16 +52,7 @@ bool FlightLog::open(const std::string& path, flight::FlightCore& core, std::str
 
 void FlightLog::tick(uint64_t now_us) {
   if (!open_) return;
-  const topics::Hub& hub = core_->topics();
-  for (std::size_t s = 0; s < logger_.source_count(); ++s) {
-    const topics::RawTopic raw = hub.raw(hub_index_[s]);
-    if (raw.generation() == generation_[s]) continue;   // nothing new: keep the last copy
-    alignas(8) std::byte copy[kMaxTopicBytes];
-    const uint32_t g = raw.read(copy);
-    if (g == 0) continue;   // torn (cannot happen on one thread) or never published
-    std::memcpy(latest_[s], copy, raw.desc->size);
-    generation_[s] = g;
-  }
+  sources_.refresh(core_->topics());
   note_status(now_us);
   logger_.tick(now_us);
 }

@@ -44,9 +44,7 @@ class FlightLog {
   bool open_ = false;
   bool stop_reported_ = false;
   uint64_t next_drain_us_ = 0;
-  std::size_t hub_index_[ulog::kMaxSources]{};
-  alignas(8) std::byte latest_[ulog::kMaxSources][kMaxTopicBytes]{};
-  uint32_t generation_[ulog::kMaxSources]{};
+  ulog::HubSources<topics::Hub, kMaxTopicBytes> sources_;
   bool have_status_ = false;
   topics::VehicleStatus last_status_{};
 };

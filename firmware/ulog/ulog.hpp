@@ -19,6 +19,7 @@
 #include <bit>
 #include <cstddef>
 #include <cstdint>
+#include <cstring>
 #include <span>
 #include <string_view>
 
@@ -249,6 +250,44 @@ class Logger {
   uint64_t next_flush_us_ = 0;
   uint8_t msg_[kMaxMessageBytes]{};   // consumer staging (definitions)
   uint8_t data_[kMaxMessageBytes]{};  // producer staging (one message)
+};
+
+// ---- topic registry sources ---------------------------------------------------------------
+// Logs the topics of a registry (topics::BasicHub or anything with kCount, kDescs[i] and
+// raw(i) returning {desc, generation(), read(span)}): add() makes every topic the profile names
+// a Source backed by a copy here; refresh(), called right before Logger::tick() in the same
+// context, copies each topic that has news. Bounded: one pass over the logged topics.
+template <typename Hub, std::size_t kMaxTopicBytes = 128>
+class HubSources {
+ public:
+  Status<Error> add(Logger& logger, std::span<const ProfileEntry> profile = kDefaultProfile) {
+    for (std::size_t i = 0; i < Hub::kCount; ++i) {
+      const StructDesc& desc = *Hub::kDescs[i];
+      if (!profile_rate(profile, desc.name)) continue;   // not in the profile: not logged
+      if (desc.size > kMaxTopicBytes || count_ >= kMaxSources) return unexpected(Error::kTooLarge);
+      if (const auto r = logger.add_from_profile(desc, copies_[count_], profile); !r) return r;
+      hub_index_[count_++] = i;
+    }
+    return {};
+  }
+  void refresh(const Hub& hub) {
+    for (std::size_t s = 0; s < count_; ++s) {
+      const auto raw = hub.raw(hub_index_[s]);
+      if (raw.generation() == generation_[s]) continue;   // nothing new: the last copy stays
+      alignas(8) std::byte tmp[kMaxTopicBytes];
+      const uint32_t g = raw.read(std::span<std::byte>(tmp, kMaxTopicBytes));
+      if (g == 0) continue;   // torn by an interrupt's publish: next time
+      std::memcpy(copies_[s], tmp, raw.desc->size);
+      generation_[s] = g;
+    }
+  }
+  std::size_t count() const { return count_; }
+
+ private:
+  std::size_t count_ = 0;
+  std::size_t hub_index_[kMaxSources]{};
+  uint32_t generation_[kMaxSources]{};
+  alignas(8) std::byte copies_[kMaxSources][kMaxTopicBytes]{};
 };
 
 }  // namespace canopy::ulog
