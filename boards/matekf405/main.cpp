@@ -6,6 +6,7 @@
 #include <cstdio>
 
 #include "boards/matekf405/board.hpp"
+#include "boards/matekf405/flight_log.hpp"
 #include "boards/matekf405/network.hpp"
 #include "drivers/bxcan/bxcan.hpp"
 #include "drivers/dronecan_node/dronecan_node.hpp"
@@ -89,6 +90,10 @@ stm32::DirectMmio g_mmio;
 stm32::UsartConsole g_console(g_mmio, kBoard.console.base);
 bool g_console_ready = false;
 stm32::SysTickClock* g_clock = nullptr;
+stm32::Watchdog* g_watchdog = nullptr;
+void kick_watchdog() {
+  if (g_watchdog != nullptr) g_watchdog->kick();
+}
 
 void print(const char* s) {
   if (g_console_ready) g_console.write(s);
@@ -202,6 +207,7 @@ extern "C" int canopy_board_main() {
   static stm32::StatusLed led(g_mmio, kBoard.status_led, kBoard.status_led_active_low);
   led.init();
   static stm32::Watchdog watchdog(g_mmio);
+  g_watchdog = &watchdog;
   if (!watchdog.start(kBoard.watchdog_ms)) print("watchdog: bad timeout in board definition\r\n");
 
   // ---- IMU on SPI ----
@@ -327,6 +333,13 @@ extern "C" int canopy_board_main() {
               static_cast<unsigned>(lr.applied), static_cast<unsigned>(lr.unknown),
               static_cast<unsigned>(lr.rejected));
   (void)core.add_command("board", "clock source, reset cause, IMU, motors, CAN, flash", board_command, nullptr);
+  // ---- the flight log, in RAM (flight_log.hpp) ----
+  static boards::matekf405::FlightLog flight_log(core, kick_watchdog);
+  if (const auto r = flight_log.start(clock.now_us()); r) {
+    printf_line("log: ULog in RAM (%u B), `log stream` sends it", static_cast<unsigned>(boards::matekf405::FlightLog::kStoreBytes));
+  } else {
+    printf_line("log: not started: %s", ulog::to_string(r.error()));
+  }
 
   // ---- main loop: the scheduler decides; sleep until the next interrupt when idle ----
   // Parameter flush: kFlushSettleUs after it first became dirty; after a failure, retry
@@ -338,6 +351,8 @@ extern "C" int canopy_board_main() {
     const bool ran = core.run_once();
     watchdog.kick();
     const uint64_t now = clock.now_us();
+    flight_log.tick(now);    // after the pass that ran the gyro chain
+    flight_log.drain(now);
     if (can.ready()) node.publish_node_status_if_due(now);
     const bool armed = core.telemetry().vehicle.armed();
     led.set_pattern(g_status.imu_error ? stm32::LedPattern::kFault

@@ -369,6 +369,21 @@ void Logger::finish(uint64_t now_us) {
   stop(Error::kNone);
 }
 
+void Logger::rearm() {
+  if (state() == State::kRunning) return;
+  ring_.clear();
+  for (std::size_t i = 0; i < source_count_; ++i) {
+    const uint32_t period = tracks_[i].period_us;
+    tracks_[i] = Track{};
+    tracks_[i].period_us = period;
+  }
+  stats_ = Stats{};
+  in_dropout_ = false;
+  params_retry_ = false;
+  sink_ = nullptr;
+  state_.store(static_cast<uint8_t>(State::kIdle), std::memory_order_release);
+}
+
 // ---- logger: producer ----------------------------------------------------------------------
 bool Logger::push(std::span<const uint8_t> a, std::span<const uint8_t> b, uint64_t now_us) {
   if (in_dropout_) {

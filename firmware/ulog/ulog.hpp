@@ -109,6 +109,7 @@ class Ring {
   // Consumer: the readable bytes up to the end of storage (call twice to get across the wrap).
   std::span<const uint8_t> peek() const;
   void pop(std::size_t n);
+  void clear() { tail_.store(head_.load(std::memory_order_acquire), std::memory_order_release); }   // consumer
   std::size_t used() const { return head_.load(std::memory_order_acquire) - tail_.load(std::memory_order_acquire); }
   std::size_t capacity() const { return capacity_; }
 
@@ -204,6 +205,10 @@ class Logger {
   void drain(uint64_t now_us, std::size_t max_bytes = SIZE_MAX);
   // Drains what is left, flushes and stops (stop_reason stays kNone unless the sink fails).
   void finish(uint64_t now_us);
+  // After finish() or a sink failure: back to idle with the same sources, parameters and infos
+  // (stats, sample tracks and the ring cleared), so start() can begin a new log. Only while the
+  // producer is not ticking (one loop running both, or the producer stopped).
+  void rearm();
 
   // --- producer ---
   // Samples every source that is due, logs parameter changes and a periodic SYNC. Bounded:
