@@ -31,3 +31,13 @@ if(TARGET canopy-fw AND TARGET canopy AND TARGET canopy-sim)
   endforeach()
   set_tests_properties(ulog_sitl_hover ulog_sitl_kill9 PROPERTIES FIXTURES_REQUIRED ulog_npm)
 endif()
+
+# The MatekF405 image's own flight log (RAM store), streamed over USART1 in QEMU.
+if(TARGET canopy-fw AND DEFINED CANOPY_F405_ELF)
+  add_test(NAME ulog_f405_qemu_stream
+           COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/f405_log_stream.py --qemu ${CANOPY_QEMU_ARM}
+                   --elf ${CANOPY_F405_ELF} --fw $<TARGET_FILE:canopy-fw> --npm ${_ulog_npm}
+                   --work ${CMAKE_CURRENT_BINARY_DIR}/work/f405_stream)
+  set_tests_properties(ulog_f405_qemu_stream PROPERTIES LABELS "ulog;qemu" SKIP_RETURN_CODE 77 TIMEOUT 120
+                       FIXTURES_REQUIRED ulog_npm)
+endif()
