@@ -179,6 +179,29 @@ TEST(UlogLogger, LogsEachTopicAtItsProfileRate) {
   }
 }
 
+// rearm(): a second log with the same configuration, complete on its own, counted afresh.
+TEST(UlogLogger, RearmStartsASecondWholeLogAfterFinish) {
+  Rig rig;
+  ASSERT_TRUE(rig.logger.start(1'000'000, rig.sink));
+  rig.fly(0, 1000);
+  rig.logger.finish(2'000'000);
+  EXPECT_FALSE(rig.logger.start(2'000'000, rig.sink)) << "start() without rearm() must refuse";
+  rig.logger.rearm();
+  EXPECT_EQ(rig.logger.state(), ulog::State::kIdle);
+  EXPECT_EQ(rig.logger.stats().messages, 0u);
+  MemorySink second;
+  ASSERT_TRUE(rig.logger.start(2'000'000, second));
+  rig.fly(1000, 1000);
+  rig.logger.finish(3'000'000);
+  uint64_t ts = 0;
+  std::memcpy(&ts, &second.bytes[8], 8);
+  EXPECT_EQ(ts, 2'000'000u);
+  const auto counts = data_counts(walk(second.bytes));
+  const auto first = data_counts(walk(rig.sink.bytes));
+  EXPECT_EQ(counts, first) << "the same second of flight logs the same samples per topic";
+  EXPECT_EQ(rig.logger.stats().bytes_written, second.bytes.size());
+}
+
 TEST(UlogLogger, ATopicNeverPublishedIsNotLogged) {
   Rig rig;
   VehicleAttitude silent{};   // timestamp 0: nobody published it
