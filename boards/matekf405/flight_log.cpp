@@ -55,8 +55,15 @@ Status<ulog::Error> FlightLog::restart(uint64_t now_us) {
   return logger_.start(now_us, sink_);
 }
 
+void FlightLog::on_status_text(void* ctx, bool warning, const char* text) {
+  auto* self = static_cast<FlightLog*>(ctx);
+  self->logger_.text(warning ? ulog::LogLevel::kWarning : ulog::LogLevel::kNotice, self->text_time_us_, text);
+}
+
 void FlightLog::tick(uint64_t now_us) {
   sources_.refresh(core_.topics());
+  text_time_us_ = now_us;
+  status_texts_.update(core_.topics(), on_status_text, this);
   logger_.tick(now_us);
 }
 

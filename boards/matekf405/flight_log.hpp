@@ -1,7 +1,8 @@
 // flight_log (MatekF405): the flight core's ULog log in the image. Owns a RAM log store (one
 // flight's bytes in a fixed SRAM buffer: QEMU's netduinoplus2 models no flash chip, and the
 // W25Q128 sink of drivers/spi_nor is not wired on this board yet), the logger fed from the
-// core's topics (ulog::HubSources, default profile), and the CLI verbs
+// core's topics (ulog::HubSources, default profile) with the vehicle's state changes as logged
+// strings (flight::StatusTexts), and the CLI verbs
 //   log list     the log in RAM: bytes, state, stop reason, dropouts
 //   log erase    forget it and start a new log
 //   log stream   the raw .ulg bytes, framed for a host tool:
@@ -58,6 +59,7 @@ class FlightLog {
   static void command(void* ctx, console::Args args, console::Output& out);
   Status<ulog::Error> restart(uint64_t now_us);
   void stream(console::Output& out);
+  static void on_status_text(void* ctx, bool warning, const char* text);
 
   flight::FlightCore& core_;
   void (*kick_)();
@@ -67,6 +69,8 @@ class FlightLog {
   ulog::HubSources<topics::Hub, 64> sources_;
   RamLogSink sink_;
   uint64_t next_drain_us_ = 0;
+  flight::StatusTexts status_texts_;
+  uint64_t text_time_us_ = 0;
 };
 
 }  // namespace canopy::boards::matekf405

@@ -8,7 +8,6 @@
 
 namespace canopy::boards::sitl {
 namespace {
-constexpr std::size_t kTextBytes = ulog::kMaxTextBytes;
 
 const char* state_name(ulog::State s) {
   switch (s) {
@@ -53,43 +52,15 @@ bool FlightLog::open(const std::string& path, flight::FlightCore& core, std::str
 void FlightLog::tick(uint64_t now_us) {
   if (!open_) return;
   sources_.refresh(core_->topics());
-  note_status(now_us);
+  text_time_us_ = now_us;
+  status_texts_.update(core_->topics(), on_status_text, this);
   logger_.tick(now_us);
 }
 
-// Logged strings for the vehicle state machine's transitions (STATUSTEXT-like).
-void FlightLog::note_status(uint64_t now_us) {
-  topics::VehicleStatus st{};
-  if (core_->topics().get<topics::VehicleStatus>().read(st) == 0) return;
-  const topics::VehicleStatus prev = last_status_;
-  const bool first = !have_status_;
-  have_status_ = true;
-  last_status_ = st;
-  char text[kTextBytes];
-  if (first || st.arming_state != prev.arming_state) {
-    std::snprintf(text, sizeof text, "arming: %s",
-                  vehicle::to_string(static_cast<vehicle::ArmState>(st.arming_state)));
-    logger_.text(ulog::LogLevel::kInfo, now_us, text);
-  }
-  if (first || st.nav_state != prev.nav_state) {
-    std::snprintf(text, sizeof text, "mode: %s", vehicle::to_string(static_cast<vehicle::Mode>(st.nav_state)));
-    logger_.text(ulog::LogLevel::kNotice, now_us, text);
-  }
-  if (!first && st.failsafe_flags != prev.failsafe_flags) {
-    for (uint8_t i = 0; i < 8; ++i) {
-      const uint8_t bit = static_cast<uint8_t>(1u << i);
-      if ((st.failsafe_flags & bit) == (prev.failsafe_flags & bit)) continue;
-      std::snprintf(text, sizeof text, "failsafe %s: %s", vehicle::to_string(static_cast<vehicle::Failsafe>(i)),
-                    (st.failsafe_flags & bit) != 0 ? "active" : "cleared");
-      logger_.text((st.failsafe_flags & bit) != 0 ? ulog::LogLevel::kWarning : ulog::LogLevel::kNotice, now_us,
-                   text);
-    }
-  }
-  if (!first && st.failsafe_action != prev.failsafe_action) {
-    std::snprintf(text, sizeof text, "failsafe action: %s",
-                  vehicle::to_string(static_cast<vehicle::FailsafeAction>(st.failsafe_action)));
-    logger_.text(ulog::LogLevel::kWarning, now_us, text);
-  }
+// A logged string per vehicle state change (flight::StatusTexts), from the producer context.
+void FlightLog::on_status_text(void* ctx, bool warning, const char* text) {
+  auto* self = static_cast<FlightLog*>(ctx);
+  self->logger_.text(warning ? ulog::LogLevel::kWarning : ulog::LogLevel::kNotice, self->text_time_us_, text);
 }
 
 void FlightLog::drain(uint64_t now_us) {

@@ -34,7 +34,7 @@ class FlightLog {
   void fill_summary(RunSummary& s) const;
 
  private:
-  void note_status(uint64_t now_us);
+  static void on_status_text(void* ctx, bool warning, const char* text);
   void report_stop();
 
   flight::FlightCore* core_ = nullptr;
@@ -45,8 +45,8 @@ class FlightLog {
   bool stop_reported_ = false;
   uint64_t next_drain_us_ = 0;
   ulog::HubSources<topics::Hub, kMaxTopicBytes> sources_;
-  bool have_status_ = false;
-  topics::VehicleStatus last_status_{};
+  flight::StatusTexts status_texts_;
+  uint64_t text_time_us_ = 0;
 };
 
 }  // namespace canopy::boards::sitl

@@ -130,6 +130,24 @@ using stages::NetworkStatus;
 struct Internals;
 struct Tasks;
 
+// Logged strings (a flight log's STATUSTEXT-like messages) for what changed from `prev` to `now`
+// in vehicle_status: arming state, mode, each failsafe raised or cleared, the failsafe action.
+// prev null: the first message (arming state and mode as they are). Calls fn once per change;
+// text is at most kStatusTextChars and only valid during the call. (flight_status_text.cpp)
+inline constexpr std::size_t kStatusTextChars = 64;
+using StatusTextFn = void (*)(void* ctx, bool warning, const char* text);
+void status_texts(const topics::VehicleStatus* prev, const topics::VehicleStatus& now, StatusTextFn fn, void* ctx);
+// The same, following the Hub's vehicle_status: update() calls fn for each change published
+// since the last call (one copy when there is news, a counter load otherwise).
+class StatusTexts {
+ public:
+  void update(const topics::Hub& hub, StatusTextFn fn, void* ctx);
+
+ private:
+  topics::VehicleStatus last_{};
+  uint32_t generation_ = 0;
+};
+
 class FlightCore {
  public:
   // Room for the stages, the topics and their subscriptions (Internals, 5296 bytes on x86-64);
