@@ -24,7 +24,7 @@ set_tests_properties(ulog_m4_qemu_foxglove PROPERTIES LABELS ulog SKIP_RETURN_CO
 
 # canopy-fw --ulog on a real SITL flight (canopy run, hover mission; tests/ulog/sitl_flight.sh).
 if(TARGET canopy-fw AND TARGET canopy AND TARGET canopy-sim)
-  foreach(_case hover kill9 full bad_path)
+  foreach(_case hover kill9 failsafe full bad_path)
     add_test(NAME ulog_sitl_${_case} COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/sitl_flight.sh ${_case} ${CMAKE_BINARY_DIR}/bin
              ${_ulog_npm} ${CMAKE_CURRENT_BINARY_DIR}/work/sitl_${_case} ${CMAKE_SOURCE_DIR})
     set_tests_properties(ulog_sitl_${_case} PROPERTIES LABELS ulog SKIP_RETURN_CODE 77 TIMEOUT 60)

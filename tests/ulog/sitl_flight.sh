@@ -6,6 +6,7 @@
 #             (2 %), timestamps never backwards, parameters equal to the firmware's CLI `get`
 #   kill9:    kill -9 of canopy-fw mid-flight: the file parses and reaches the simulator's last
 #             step minus KILL_MARGIN_US
+#   failsafe: the IMU stops mid-flight: the failsafe and its action are logged warnings
 #   full:     the file size limit reached mid-flight: logging stops, says why, the mission flies
 #   bad_path: a log path that cannot be created: a message naming it, non-zero exit, no flight
 # Exit 0 pass, 1 fail, 77 skipped (the message names what is missing).
@@ -139,6 +140,16 @@ EOF
   node "$HERE/foxglove_check.cjs" "$NPM_DIR" k.ulg none.json > fox.out 2>&1
   grep -q "^foxglove: k.ulg" fox.out && ! grep -q "^FAIL" fox.out ||
     fail "@foxglove/ulog could not read the killed flight's log: $(cat fox.out)" ;;
+
+failsafe)
+  # The IMU stops at 14 s: the failsafe and its action are logged as warnings, in order.
+  "$CANOPY" run --script "$SRC/tests/integration/missions/failsafe.mission" --json s.json --ulog s.ulg --quiet \
+    -- --fault imu-stop@14 || fail "canopy run exited $?"
+  "$BIN/canopy-log" info s.ulg > info.txt || fail "canopy log info exited $?"
+  sed -n '/log messages/,$p' info.txt
+  grep -A20 'log messages' info.txt | grep -E 'WARN +failsafe' | head -2 | tr -s ' ' > warn.txt
+  grep -q "WARN failsafe sensor_timeout: active" warn.txt && grep -q "WARN failsafe action: level_descend" warn.txt ||
+    fail "no failsafe warnings in the log" ;;
 
 full)
   # A file size limit (the disk filling up) 1 MiB into the flight: logging stops and says why,
