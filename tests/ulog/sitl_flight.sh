@@ -17,6 +17,8 @@ FW=$BIN/../boards/sitl/canopy-fw
 HERE=$(cd "$(dirname "$0")" && pwd)
 MISSION=$SRC/tests/integration/missions/hover.mission
 KILL_MARGIN_US=200000      # the issue's bound: the file reaches the last 200 ms before the kill
+KILL_AFTER_BYTES=270000    # ~4 s of the default profile (67.7 kB/s)
+KILL_WAIT_S=30
 mkdir -p "$WORK"
 cd "$WORK" || exit 1
 rm -f ./*.ulg ./*.json ./*.log ./*.csv
@@ -113,7 +115,12 @@ kill9)
   need_foxglove
   "$CANOPY" run --script "$MISSION" --json k.json --csv k.csv --ulog k.ulg --speed realtime --quiet > run.out 2>&1 &
   run=$!
-  sleep 5   # realtime: armed and climbing by now (the mission arms at 3 s)
+  # Until the log holds ~4 s of flight (armed and climbing: the mission arms at 3 s), whatever
+  # the host's speed; at most KILL_WAIT_S.
+  for _ in $(seq $((KILL_WAIT_S * 10))); do
+    [ "$(stat -c %s k.ulg 2>/dev/null || echo 0)" -ge $KILL_AFTER_BYTES ] && break
+    sleep 0.1
+  done
   fw=$(pgrep -P $run -x canopy-fw)
   [ -n "$fw" ] || { kill $run; fail "no canopy-fw child of canopy run"; }
   kill -9 "$fw"
@@ -133,7 +140,7 @@ while pos + 3 <= len(d):
     if kind == ord('D'): last = max(last, struct.unpack_from('<Q', d, pos + 5)[0])
     pos += 3 + size
 print('simulator stopped at %.3f s; the log reaches %.3f s (%d of %d bytes whole)' % (sim_end_us * 1e-6, last * 1e-6, pos, len(d)))
-assert sim_end_us > 4e6, 'the flight was killed too early to test: %d us' % sim_end_us
+assert sim_end_us > 3.5e6, 'the flight was killed before take-off: %d us' % sim_end_us
 assert last >= sim_end_us - margin, 'log ends %d us before the kill' % (sim_end_us - last)
 EOF
   echo '{"seconds": 1, "topics": {}, "params": {}}' > none.json
