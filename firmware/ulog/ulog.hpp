@@ -19,6 +19,7 @@
 #include <bit>
 #include <cstddef>
 #include <cstdint>
+#include <cstring>
 #include <span>
 #include <string_view>
 
@@ -108,6 +109,7 @@ class Ring {
   // Consumer: the readable bytes up to the end of storage (call twice to get across the wrap).
   std::span<const uint8_t> peek() const;
   void pop(std::size_t n);
+  void clear() { tail_.store(head_.load(std::memory_order_acquire), std::memory_order_release); }   // consumer
   std::size_t used() const { return head_.load(std::memory_order_acquire) - tail_.load(std::memory_order_acquire); }
   std::size_t capacity() const { return capacity_; }
 
@@ -126,20 +128,28 @@ struct ProfileEntry {
 };
 inline constexpr uint16_t kEveryNewSample = 0;
 inline constexpr ProfileEntry kDefaultProfile[] = {
-    {"vehicle_attitude", 250},          // attitude estimate
-    {"attitude_setpoint", 250},
-    {"vehicle_angular_velocity", 250},  // body rates (filtered gyro)
-    {"sensor_imu", 250},                // raw gyro/accel when no filtered-rate topic exists
-    {"rate_setpoint", 250},
+    // the flight core's topics (firmware/topics, topics::Hub)
+    {"vehicle_attitude", 250},                // attitude estimate
+    {"vehicle_attitude_setpoint", 250},
+    {"vehicle_angular_velocity", 250},        // body rates (filtered gyro)
+    {"sensor_combined", 250},                 // calibrated gyro/accel
+    {"vehicle_rates_setpoint", 250},
+    {"vehicle_torque_setpoint", 250},
     {"actuator_motors", 250},
     {"vehicle_local_position", 50},
+    {"outer_loop_setpoint", 50},
     {"guidance_setpoint", 50},
-    {"vehicle_local_position_groundtruth", 50},   // SITL only: the simulator's truth
+    {"range_height", 50},
     {"vehicle_status", 10},
-    {"battery_status", 10},
     {"failsafe_flags", 10},
-    {"rc_input", 10},
-    {"network_output", kEveryNewSample},         // one row per inference
+    {"manual_control_setpoint", 10},
+    {"hover_thrust_estimate", 10},
+    {"control_allocator_status", 10},
+    {"sensors_status_imu", 10},
+    {"network_output", kEveryNewSample},      // one row per inference
+    // published outside the Hub: the simulator's truth (SITL), a battery monitor
+    {"vehicle_local_position_groundtruth", 50},
+    {"battery_status", 10},
 };
 // The profile's rate for `topic`, or kNotInProfile.
 Expected<uint16_t, Error> profile_rate(std::span<const ProfileEntry> profile, std::string_view topic);
@@ -195,6 +205,10 @@ class Logger {
   void drain(uint64_t now_us, std::size_t max_bytes = SIZE_MAX);
   // Drains what is left, flushes and stops (stop_reason stays kNone unless the sink fails).
   void finish(uint64_t now_us);
+  // After finish() or a sink failure: back to idle with the same sources, parameters and infos
+  // (stats, sample tracks and the ring cleared), so start() can begin a new log. Only while the
+  // producer is not ticking (one loop running both, or the producer stopped).
+  void rearm();
 
   // --- producer ---
   // Samples every source that is due, logs parameter changes and a periodic SYNC. Bounded:
@@ -241,6 +255,44 @@ class Logger {
   uint64_t next_flush_us_ = 0;
   uint8_t msg_[kMaxMessageBytes]{};   // consumer staging (definitions)
   uint8_t data_[kMaxMessageBytes]{};  // producer staging (one message)
+};
+
+// ---- topic registry sources ---------------------------------------------------------------
+// Logs the topics of a registry (topics::BasicHub or anything with kCount, kDescs[i] and
+// raw(i) returning {desc, generation(), read(span)}): add() makes every topic the profile names
+// a Source backed by a copy here; refresh(), called right before Logger::tick() in the same
+// context, copies each topic that has news. Bounded: one pass over the logged topics.
+template <typename Hub, std::size_t kMaxTopicBytes = 128>
+class HubSources {
+ public:
+  Status<Error> add(Logger& logger, std::span<const ProfileEntry> profile = kDefaultProfile) {
+    for (std::size_t i = 0; i < Hub::kCount; ++i) {
+      const StructDesc& desc = *Hub::kDescs[i];
+      if (!profile_rate(profile, desc.name)) continue;   // not in the profile: not logged
+      if (desc.size > kMaxTopicBytes || count_ >= kMaxSources) return unexpected(Error::kTooLarge);
+      if (const auto r = logger.add_from_profile(desc, copies_[count_], profile); !r) return r;
+      hub_index_[count_++] = i;
+    }
+    return {};
+  }
+  void refresh(const Hub& hub) {
+    for (std::size_t s = 0; s < count_; ++s) {
+      const auto raw = hub.raw(hub_index_[s]);
+      if (raw.generation() == generation_[s]) continue;   // nothing new: the last copy stays
+      alignas(8) std::byte tmp[kMaxTopicBytes];
+      const uint32_t g = raw.read(std::span<std::byte>(tmp, kMaxTopicBytes));
+      if (g == 0) continue;   // torn by an interrupt's publish: next time
+      std::memcpy(copies_[s], tmp, raw.desc->size);
+      generation_[s] = g;
+    }
+  }
+  std::size_t count() const { return count_; }
+
+ private:
+  std::size_t count_ = 0;
+  std::size_t hub_index_[kMaxSources]{};
+  uint32_t generation_[kMaxSources]{};
+  alignas(8) std::byte copies_[kMaxSources][kMaxTopicBytes]{};
 };
 
 }  // namespace canopy::ulog

@@ -11,6 +11,8 @@
 #include <string>
 #include <vector>
 
+#include <nlohmann/json_fwd.hpp>
+
 namespace canopy::sitl::launcher {
 
 // ---- Lookup (lookup.cpp, library canopy::sitl_launcher_lookup: no processes, no curses) ------
@@ -137,6 +139,7 @@ struct RunOptions {
   AutonomyOptions autonomy;
   std::vector<std::string> fw_args;    // --fw-arg ARG (repeatable): passed to canopy-fw
   std::string mavlink;                 // --mavlink off|udp:... ("": the default port)
+  std::string ulog;                    // --ulog FILE: canopy-fw's flight log (empty: none)
 };
 
 struct FlyOptions {
@@ -148,7 +151,12 @@ struct FlyOptions {
   AutonomyOptions autonomy;
   std::vector<std::string> fw_args;
   std::string mavlink;
+  bool ulog = true;                    // --no-ulog: no flight log
 };
+
+// canopy fly's default flight log: logs/YYYY-MM-DD_HH-MM-SS.ulg (local time) under the current
+// directory; creates logs/. Empty with `error` when logs/ cannot be created.
+std::string default_ulog_path(std::string& error);
 
 // `canopy sitl`: canopy-sim (no mission, no pilot) and canopy-fw with its CLI on a Unix socket
 // and the ground-station port open, until SIGINT/SIGTERM; prints the endpoints. 0 when stopped
@@ -196,6 +204,10 @@ class ShmCleanup {
   std::string local_bus_;
   std::string camera_slot_;
 };
+
+// canopy-fw's --summary JSON file into `firmware` (steps, rx_rejected, shutdown, tasks,
+// deadline, network, camera, ulog, rate_loop). False when the file is missing or not JSON.
+bool add_fw_summary(const std::string& summary_path, nlohmann::json& firmware);
 
 int run_command(const RunOptions& options);
 int fly_command(const FlyOptions& options);

@@ -115,7 +115,7 @@ TEST(UlogFormat, NamesTypesArraysAndPaddingHoles) {
             "uint8_t[1] _padding0;uint32_t failsafe_flags;");
   const auto a = ulog::format_text(kAttSpDesc, buf);
   ASSERT_TRUE(a);
-  EXPECT_EQ(std::string(buf, *a), "attitude_setpoint:uint64_t timestamp;float[4] q_d;float thrust;");
+  EXPECT_EQ(std::string(buf, *a), "vehicle_attitude_setpoint:uint64_t timestamp;float[4] q_d;float thrust;");
   // Trailing padding (sizeof 32, fields end at 28) is not logged.
   EXPECT_EQ(sizeof(AttitudeSetpoint), 32u);
   EXPECT_EQ(ulog::logged_size(kAttSpDesc), 28u);
@@ -177,6 +177,29 @@ TEST(UlogLogger, LogsEachTopicAtItsProfileRate) {
     const int expected = 2 * (s.rate_hz == 0 || s.rate_hz > native ? native : s.rate_hz);
     EXPECT_EQ(counts.at(static_cast<uint16_t>(i)), expected) << s.desc->name;
   }
+}
+
+// rearm(): a second log with the same configuration, complete on its own, counted afresh.
+TEST(UlogLogger, RearmStartsASecondWholeLogAfterFinish) {
+  Rig rig;
+  ASSERT_TRUE(rig.logger.start(1'000'000, rig.sink));
+  rig.fly(0, 1000);
+  rig.logger.finish(2'000'000);
+  EXPECT_FALSE(rig.logger.start(2'000'000, rig.sink)) << "start() without rearm() must refuse";
+  rig.logger.rearm();
+  EXPECT_EQ(rig.logger.state(), ulog::State::kIdle);
+  EXPECT_EQ(rig.logger.stats().messages, 0u);
+  MemorySink second;
+  ASSERT_TRUE(rig.logger.start(2'000'000, second));
+  rig.fly(1000, 1000);
+  rig.logger.finish(3'000'000);
+  uint64_t ts = 0;
+  std::memcpy(&ts, &second.bytes[8], 8);
+  EXPECT_EQ(ts, 2'000'000u);
+  const auto counts = data_counts(walk(second.bytes));
+  const auto first = data_counts(walk(rig.sink.bytes));
+  EXPECT_EQ(counts, first) << "the same second of flight logs the same samples per topic";
+  EXPECT_EQ(rig.logger.stats().bytes_written, second.bytes.size());
 }
 
 TEST(UlogLogger, ATopicNeverPublishedIsNotLogged) {
