@@ -128,7 +128,8 @@ std::string table_markdown(const std::vector<TableRow>& rows, const EvalOptions&
 std::string paired_markdown(const std::vector<FlightResult>& flights, const EvalOptions& o);
 
 // Runs what the options ask (fly here, submit to Slurm, fly one task, merge); returns the exit
-// status (0 all flights ok / submitted, 1 a flight failed or is missing, 2 bad setup).
+// status (0 all flights ok / submitted, 1 a flight failed to start, died or is missing, 2 bad
+// setup, 128 + N stopped by signal N).
 int run_evaluation(const EvalOptions& options);
 
 }  // namespace canopy::sitl::evaluate

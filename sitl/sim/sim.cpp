@@ -55,6 +55,7 @@ constexpr uint64_t kCameraLatencyMaxUs = 20'000;   // capture to publication of 
 constexpr double kUniformMotorsFraction = 2.5 / 8191.0;  // equal outputs (2 LSB): no attitude control
 constexpr int kSendRetries = 1000;
 constexpr uint64_t kCrossCheckEvery = 1000;        // lean physics vs Simbody's realize, steps
+constexpr double kMotorFaultSettleS = 0.5;         // summary: rotor thrust this long after a motor fault
 
 const uint8_t kSimNodes[] = {kNodeImu, kNodeMag, kNodeRange, kNodeFlow, kNodeRc,
                              kNodeEscBase, kNodeEscBase + 1, kNodeEscBase + 2, kNodeEscBase + 3};
@@ -171,13 +172,16 @@ class Sim {
   void inject_malformed(uint64_t t_us);
   // Processes received frames; returns true if a RawCommand from node 1 arrived.
   bool drain(uint64_t t_us);
-  enum class Wait { kGot, kTimeout, kStopped };
+  enum class Wait { kGot, kTimeout, kStopped, kError };   // kError: error_ is set
   Wait wait_command(uint32_t timeout_us, uint64_t t_us);
   void physics_step();
   void after_step();
   void write_csv_row();
   void send_telemetry(bool force);
   json summary() const;
+  // The mission's verdict: every step completed, no collision (without --interventions, where
+  // collisions are the measured thing), no failsafe the faults did not ask for. Empty: ok.
+  std::string mission_failure() const;
   int finish(int rc);
   int run_replay();
 
@@ -249,6 +253,8 @@ class Sim {
   Eigen::Vector3d last_pos_{0, 0, 0};
   double max_alt_m_ = 0.0;
   double failsafe_response_ms_ = -1.0;
+  std::array<double, kMaxMotorFaults> motor_thrust_before_{};   // N, per --fault motor-*
+  std::array<double, kMaxMotorFaults> motor_thrust_after_{};
   uint64_t armed_us_ = 0;
   bool quit_requested_ = false;
   double max_cross_check_ = 0.0;
@@ -296,7 +302,8 @@ void Sim::publish_step(uint64_t t, bool& imu_sent, bool& range_sent) {
   RigidState shifted;
   const RigidState& down = sim_world_.environment ? (shifted = sim_world_.sensor_state(s), shifted) : s;
   imu_sent = range_sent = false;
-  if (t % kRcPeriodUs == 0) {
+  const bool rc_stopped = o_.faults.rc_stop_s >= 0.0 && static_cast<double>(t) * 1e-6 >= o_.faults.rc_stop_s;
+  if (t % kRcPeriodUs == 0 && !rc_stopped) {
     dc::RcInput rc;
     const auto ch = rc_channels(sticks_);
     rc.count = static_cast<uint8_t>(ch.size());
@@ -421,6 +428,18 @@ bool Sim::drain(uint64_t t) {
       }
     }
   }
+  if (const uint8_t dup = bus_->duplicate_node(); dup != 0 && error_.empty()) {
+    // Said on the bus too (NodeStatus CRITICAL from that node), so the other process sees a
+    // frame from its own node ID even if it has sent nothing since we read its frame.
+    dc::NodeStatus ns;
+    ns.uptime_sec = static_cast<uint32_t>(t / 1'000'000);
+    ns.health = dc::NodeStatus::kHealthCritical;
+    publish(ns, dup, dc::kPriorityLow, t, false);
+    char b[240];
+    std::snprintf(b, sizeof b, "node ID %u is already on the bus %s: a frame from it came from another process (two "
+                  "simulators on one bus?); refusing to fly", static_cast<unsigned>(dup), o_.bus.c_str());
+    error_ = b;
+  }
   return got;
 }
 
@@ -429,6 +448,7 @@ Sim::Wait Sim::wait_command(uint32_t timeout_us, uint64_t t) {
   for (;;) {
     if (drain(t)) return Wait::kGot;
     if (g_stop) return Wait::kStopped;
+    if (!error_.empty()) return Wait::kError;
     const double left = deadline - wall_now();
     if (left <= 0) return Wait::kTimeout;
     bus_->wait_readable(static_cast<uint32_t>(std::min(left, 0.05) * 1e6) + 1);
@@ -440,7 +460,9 @@ void Sim::physics_step() {
     demand_ = esc_->apply(last_cmd_);
     motors_running_ = std::any_of(demand_.begin(), demand_.end(), [](double u) { return u > 0.0; });
   }
-  air_->set_motor_commands(demand_);
+  // The firmware's command (demand_, in the CSV) and what the motors get (--fault motor-*).
+  const double t_s = static_cast<double>(step_ * kStepUs) * 1e-6;
+  air_->set_motor_commands(o_.faults.motors.empty() ? demand_ : apply_motor_faults(o_.faults.motors, t_s, demand_));
   if (o_.simbody_step) {
     air_->step_simbody();
   } else {
@@ -474,6 +496,14 @@ void Sim::after_step() {
     env_touch_obstacle_ = k;
   }
   if (ev && !o_.quiet) std::fprintf(stderr, "canopy-sim: collision %s\n", ev->describe().c_str());
+  for (std::size_t i = 0; i < o_.faults.motors.size(); ++i) {
+    // Rotor thrust just before the fault and kMotorFaultSettleS after it (the lag settled).
+    const MotorFault& mf = o_.faults.motors[i];
+    const double since = static_cast<double>(s.time_us) * 1e-6 - mf.time_s;
+    const double thrust = s.rotor_thrust[static_cast<std::size_t>(mf.motor - 1)];
+    if (since < 0) motor_thrust_before_[i] = thrust;
+    if (since <= kMotorFaultSettleS) motor_thrust_after_[i] = thrust;
+  }
   const Eigen::Vector3d e = euler_zyx(s.attitude);
   const double tilt = std::acos(std::clamp((s.attitude * Eigen::Vector3d(0, 0, 1)).z(), -1.0, 1.0)) * 180.0 / 3.14159265358979;
   max_tilt_deg_ = std::max(max_tilt_deg_, tilt);
@@ -604,7 +634,13 @@ bool Sim::setup(std::string& err) {
   }
   if (o_.wind_n != 0.0 || o_.wind_e != 0.0) ac.wind.steady_ned_m_s = {o_.wind_n, o_.wind_e, 0.0};
   if (o_.gust >= 0.0) ac.wind.gust_std_m_s = o_.gust;
-  air_ = std::make_unique<Airframe>(ac, o_.seed);
+  try {
+    validate(ac);   // again, with the --wind / --gust overrides
+    air_ = std::make_unique<Airframe>(ac, o_.seed);
+  } catch (const std::exception& e) {   // ConfigError, or Simbody refusing the body it was given
+    err = e.what();
+    return false;
+  }
   sensors_ = std::make_unique<SensorSuite>(SensorNoise{}, o_.seed * 7919u + 1u);
   esc_ = std::make_unique<EscModel>(EscConfig{});
   fault_rng_.seed(o_.seed * 104729u + 3u);
@@ -804,8 +840,21 @@ json Sim::summary() const {
   for (const auto& [t, h] : fc_health_changes_) hc.push_back({{"time_s", static_cast<double>(t) * 1e-6}, {"health", h}});
   fc["health_changes"] = hc;
   j["fc"] = fc;
-  if (o_.faults.imu_stop_s >= 0.0 || o_.faults.drop_probability > 0.0 || o_.faults.malformed_per_s > 0.0) {
-    j["faults"] = {{"imu_stop_s", o_.faults.imu_stop_s}, {"drop_probability", o_.faults.drop_probability},
+  if (!o_.faults.motors.empty()) {
+    json mf = json::array();
+    for (std::size_t i = 0; i < o_.faults.motors.size(); ++i) {
+      const MotorFault& f = o_.faults.motors[i];
+      mf.push_back({{"kind", f.stuck ? "motor-stuck" : "motor-out"}, {"time_s", f.time_s}, {"motor", f.motor},
+                    {"level", f.level}, {"thrust_before_n", motor_thrust_before_[i]},
+                    {"thrust_after_n", motor_thrust_after_[i]}, {"after_s", kMotorFaultSettleS},
+                    {"thrust_max_n", air_ ? air_->rotors().thrust_max : 0.0}});
+    }
+    j["motor_faults"] = mf;
+  }
+  if (o_.faults.imu_stop_s >= 0.0 || o_.faults.drop_probability > 0.0 || o_.faults.malformed_per_s > 0.0 ||
+      o_.faults.rc_stop_s >= 0.0) {
+    j["faults"] = {{"imu_stop_s", o_.faults.imu_stop_s}, {"rc_stop_s", o_.faults.rc_stop_s},
+                   {"drop_probability", o_.faults.drop_probability},
                    {"malformed_per_s", o_.faults.malformed_per_s},
                    {"failsafe_response_ms", failsafe_response_ms_},
                    {"max_tilt_after_imu_stop_deg", max_tilt_after_fault_deg_}};
@@ -819,9 +868,43 @@ json Sim::summary() const {
                        {"rise_time_s", r.rise_time_s}, {"overshoot_pct", r.overshoot_pct},
                        {"settle_time_s", r.settle_time_s}, {"disarm_time_s", r.disarm_time_s}});
     }
-    j["mission"] = {{"file", o_.mission_file}, {"done", mission_->done()}, {"steps", steps}};
+    const std::string failure = mission_failure();
+    j["mission"] = {{"file", o_.mission_file}, {"done", mission_->done()}, {"ok", failure.empty()},
+                    {"reason", failure.empty() ? std::string("every step completed") : failure}, {"steps", steps}};
   }
   return j;
+}
+
+std::string Sim::mission_failure() const {
+  char b[320];
+  if (!error_.empty()) return error_;
+  for (const StepReport& r : mission_->reports()) {
+    if (r.completed) continue;
+    std::snprintf(b, sizeof b, "step '%s' (line %d) did not complete: gave up after %.1f s", r.step.text.c_str(),
+                  r.step.line, static_cast<double>(r.end_us - r.start_us) * 1e-6);
+    return b;
+  }
+  if (!mission_->done()) {
+    const std::size_t n = mission_->reports().size();
+    std::snprintf(b, sizeof b, "%s after %zu of %zu steps (%.3f s simulated)",
+                  g_stop ? "interrupted" : quit_requested_ ? "the pilot quit" : "--duration reached", n,
+                  mission_->step_count(), static_cast<double>(step_) * 1e-3);
+    return b;
+  }
+  if (!interventions_ && !world_.events().empty()) return "collision " + world_.events().front().describe();
+  for (const auto& [t, h] : fc_health_changes_) {
+    if (h == dc::NodeStatus::kHealthOk) continue;
+    const double t_s = static_cast<double>(t) * 1e-6;
+    // --fault imu-stop@T asks for the sensor-timeout failsafe from T on, a motor fault for
+    // whatever failsafe the firmware enters once it has happened.
+    if (o_.faults.imu_stop_s >= 0.0 && t_s >= o_.faults.imu_stop_s) continue;
+    if (o_.faults.rc_stop_s >= 0.0 && t_s >= o_.faults.rc_stop_s) continue;   // pilot-link-loss failsafe
+    if (std::any_of(o_.faults.motors.begin(), o_.faults.motors.end(), [&](const MotorFault& f) { return t_s >= f.time_s; }))
+      continue;
+    std::snprintf(b, sizeof b, "the firmware reported a failsafe (node health %d) at t=%.3f s that no fault asked for", h, t_s);
+    return b;
+  }
+  return {};
 }
 
 int Sim::finish(int rc) {
@@ -900,6 +983,8 @@ int Sim::run() {
             bus_->wait_readable(1000);
           }
           wall_start_ = wall_now();
+        } else if (w == Wait::kError) {
+          return finish(1);
         } else if (w == Wait::kTimeout) {
           char b[200];
           std::snprintf(b, sizeof b, "no ESC RawCommand from the firmware (node 1) within %.1f s of start: is canopy-fw running on %s?",
@@ -911,6 +996,7 @@ int Sim::run() {
         w = wait_command(outage ? std::min(kOutageReplyTimeoutUs, o_.lockstep_timeout_ms * 1000u) : o_.lockstep_timeout_ms * 1000u, t);
       }
       if (w == Wait::kStopped) break;
+      if (w == Wait::kError) return finish(1);
       if (w == Wait::kGot) {
         ++commands_;
       } else if (outage) {
@@ -981,6 +1067,7 @@ int Sim::run_replay() {
         rc = 1;
         break;
       } else {
+        if (w == Wait::kError) rc = 1;
         break;
       }
     }
@@ -991,6 +1078,16 @@ int Sim::run_replay() {
 }
 
 }  // namespace
+
+std::array<double, kRotorCount> apply_motor_faults(const std::vector<MotorFault>& faults, double t_s,
+                                                   const std::array<double, kRotorCount>& commanded) {
+  std::array<double, kRotorCount> out = commanded;
+  for (const MotorFault& f : faults) {
+    if (t_s >= f.time_s && f.motor >= 1 && f.motor <= kRotorCount)
+      out[static_cast<std::size_t>(f.motor - 1)] = f.stuck ? f.level : 0.0;
+  }
+  return out;
+}
 
 RigidState SimWorld::sensor_state(const RigidState& s) const {
   RigidState out = s;
@@ -1027,8 +1124,14 @@ int run_simulator(const SimOptions& options) {
   sigaction(SIGINT, &sa, nullptr);
   sigaction(SIGTERM, &sa, nullptr);
   signal(SIGPIPE, SIG_IGN);
-  Sim sim(options);
-  return sim.run();
+  // Nothing that reaches here may abort the process: an exception is a run error with its text.
+  try {
+    Sim sim(options);
+    return sim.run();
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "canopy-sim: error: %s\n", e.what());
+    return 1;
+  }
 }
 
 }  // namespace canopy::sitl
