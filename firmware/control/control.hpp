@@ -548,6 +548,17 @@ inline Quat<float> attitude_from_body_z(const Vec3<float>& body_z_world, float y
   return Quat<float>(r).normalized();
 }
 
+// The vertical integrator may reach whatever collective up to thrust_max the airframe needs,
+// however far the hover estimate is off: its limit is at least g (thrust_max / hover - 1).
+inline float vertical_integrator_limit(float limit, float thrust_max, float hover, float g) {
+  return std::max(limit, g * (thrust_max / hover - 1.0f));
+}
+// The upward integrator (m/s^2) that keeps (g + I) * hover, the collective it feeds, unchanged
+// when the hover estimate moves from h0 to h1.
+inline float rescale_integrator(float integ_up, float h0, float h1, float g) {
+  return (g + integ_up) * h0 / h1 - g;
+}
+
 struct VelocityControllerConfig {
   float kp_xy = 1.8f;        // m/s^2 per m/s   (PX4 MPC_XY_VEL_P_ACC)
   float ki_xy = 0.4f;        // m/s^2 per m     (MPC_XY_VEL_I_ACC)
@@ -579,12 +590,23 @@ class VelocityController {
     return {};
   }
   const VelocityControllerConfig& config() const { return cfg_; }
+  // A new hover-thrust estimate (0 < h <= 1; anything else is refused and returns false). The
+  // vertical integrator is rescaled so the collective of this instant does not jump.
+  bool set_hover_thrust(float h) {
+    if (!std::isfinite(h) || h <= 0.0f || h > 1.0f) return false;
+    const float g = static_cast<float>(kGravity_m_s2);
+    integ_.z() = -rescale_integrator(-integ_.z(), cfg_.hover_thrust, h, g);
+    cfg_.hover_thrust = h;
+    return true;
+  }
   void reset() {
     integ_ = Vec3<float>::Zero();
     prev_vel_ = Vec3<float>::Zero();
     have_prev_ = false;
   }
   void set_landed(bool l) { landed_ = l; }
+  // Landed and asked to climb: the vertical integrator ramps the collective up until lift-off.
+  void set_takeoff_ramp(bool r) { takeoff_ramp_ = r; }
 
   // vel_sp, vel: NED m/s; accel_ff: NED m/s^2; yaw_sp: rad. Returns attitude + thrust.
   AttitudeSetpoint update(const Vec3<float>& vel_sp, const Vec3<float>& vel, float yaw_sp,
@@ -626,11 +648,20 @@ class VelocityController {
       sat = true;
     }
     f = Vec3<float>(h.x(), h.y(), -up);
-    // Anti-windup: integrate only when not saturated and not landed.
+    // Anti-windup: integrate only when not saturated and not landed (takeoff ramp: landed, the
+    // vertical integrator may grow, up only).
+    if (!sat && landed_ && takeoff_ramp_ && ki.z() * e.z() < 0.0f) {
+      integ_.z() += ki.z() * e.z() * dt;
+      const float lz = vertical_integrator_limit(cfg_.integrator_limit_m_s2, cfg_.thrust_max,
+                                                 cfg_.hover_thrust, g);
+      integ_.z() = std::max(integ_.z(), -lz);
+    }
     if (!sat && !landed_) {
       integ_ += ki.cwiseProduct(e) * dt;
       const float l = cfg_.integrator_limit_m_s2;
-      for (int i = 0; i < 3; ++i) integ_[i] = math::constrain(integ_[i], -l, l);
+      for (int i = 0; i < 2; ++i) integ_[i] = math::constrain(integ_[i], -l, l);
+      const float lz = vertical_integrator_limit(l, cfg_.thrust_max, cfg_.hover_thrust, g);
+      integ_.z() = math::constrain(integ_.z(), -lz, lz);
     }
     AttitudeSetpoint out;
     out.q = attitude_from_body_z(-f, yaw_sp);
@@ -648,6 +679,7 @@ class VelocityController {
   Vec3<float> prev_vel_ = Vec3<float>::Zero();
   bool have_prev_ = false;
   bool landed_ = false;
+  bool takeoff_ramp_ = false;
   AttitudeSetpoint last_{};
   SaturatingCounter rejected_{};
 };
@@ -700,6 +732,8 @@ class PositionController {
     }
     return vel_.update(velocity_setpoint(pos_sp, pos, vel_ff), vel, yaw_sp, dt_us);
   }
+  bool set_hover_thrust(float h) { return vel_.set_hover_thrust(h); }
+  void set_takeoff_ramp(bool r) { vel_.set_takeoff_ramp(r); }
   const VelocityController& velocity_controller() const { return vel_; }
   const SaturatingCounter& rejected() const { return rejected_; }
 
@@ -743,8 +777,17 @@ class AltitudeController {
     return {};
   }
   const AltitudeControllerConfig& config() const { return cfg_; }
+  // As VelocityController::set_hover_thrust.
+  bool set_hover_thrust(float h) {
+    if (!std::isfinite(h) || h <= 0.0f || h > 1.0f) return false;
+    integ_ = rescale_integrator(integ_, cfg_.hover_thrust, h, static_cast<float>(kGravity_m_s2));
+    cfg_.hover_thrust = h;
+    return true;
+  }
   void reset() { integ_ = 0.0f; }
   void set_landed(bool l) { landed_ = l; }
+  // As VelocityController::set_takeoff_ramp.
+  void set_takeoff_ramp(bool r) { takeoff_ramp_ = r; }
 
   // height_sp, height: m above ground (up positive); climb_rate: m/s up positive (estimate);
   // climb_ff: pilot climb-rate demand added to the position loop's (m/s);
@@ -767,9 +810,11 @@ class AltitudeController {
     const float raw = (g + a_up) / g * cfg_.hover_thrust / c;
     const float t = math::constrain(raw, cfg_.thrust_min, cfg_.thrust_max);
     saturated_ = t != raw;
-    if (!landed_ && (!saturated_ || (raw > t) != (e > 0.0f))) {
-      integ_ = math::constrain(integ_ + cfg_.ki_vel * e * dt, -cfg_.integrator_limit_m_s2,
-                               cfg_.integrator_limit_m_s2);
+    const bool ramp = landed_ && takeoff_ramp_ && e > 0.0f;
+    if ((!landed_ || ramp) && (!saturated_ || (raw > t) != (e > 0.0f))) {
+      const float l = vertical_integrator_limit(cfg_.integrator_limit_m_s2, cfg_.thrust_max,
+                                                cfg_.hover_thrust, g);
+      integ_ = math::constrain(integ_ + cfg_.ki_vel * e * dt, -l, l);
     }
     last_ = t;
     return t;
@@ -784,6 +829,7 @@ class AltitudeController {
   float last_ = 0.0f;
   bool saturated_ = false;
   bool landed_ = false;
+  bool takeoff_ramp_ = false;
   SaturatingCounter rejected_{};
 };
 

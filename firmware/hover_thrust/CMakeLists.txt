@@ -1,2 +1,2 @@
-# hover_thrust: the hover-thrust Kalman filter (not wired into firmware/flight yet).
+# hover_thrust: the hover-thrust Kalman filter (run by firmware/stages/position).
 canopy_module(hover_thrust SOURCES hover_thrust.cpp)

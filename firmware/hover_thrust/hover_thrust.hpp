@@ -5,8 +5,8 @@
 // linearised at the estimate each update, a random-walk process noise so h follows a draining
 // battery or a picked-up payload, an innovation gate against bumps, and a measurement noise that
 // adapts to what the innovations show. The estimate stays within [h_min, h_max]; reset() (call
-// it on arming) starts again from the configured guess. Not wired into a flight task yet: the
-// altitude loop would take hover_thrust() as its feed-forward once valid() says so.
+// it on arming) starts again from the configured guess. firmware/stages/position runs it and
+// flies hover_thrust() as its feed-forward from the first fused update after lift-off.
 // Owns no I/O, reads no clock (dt comes in), never allocates or throws; not for interrupts
 // (a few float divisions per update, O(1)).
 #pragma once

@@ -32,6 +32,9 @@ Status<control::ConfigError> PositionStage::configure(const PositionParams& p) {
   vc.hover_thrust = p.hover_thr;
   vc.tilt_max_rad = p.tilt_max_auto_deg * kDegToRad;
   const auto vel_st = pos_.configure_velocity(vc);
+  hover_thrust::Config hc = hover_.config();
+  hc.initial = p.hover_thr;   // within the estimator's bounds by the parameter's range
+  (void)hover_.set_config(hc);
   if (!alt_st) return alt_st;
   if (!pos_st) return pos_st;
   return vel_st;
@@ -41,9 +44,14 @@ void PositionStage::apply_capture(const PositionInput& in) {
   if (!in.capture_new) return;
   const topics::HoldCapture& hc = in.capture;
   if (hc.arm_count != arms_seen_) {
-    arms_seen_ = hc.arm_count;   // just armed: start from rest
+    arms_seen_ = hc.arm_count;   // just armed: start from rest, hover from hover_thr again
     alt_.reset();
     pos_.reset();
+    hover_.reset();
+    (void)alt_.set_hover_thrust(hover_.hover_thrust());
+    (void)pos_.set_hover_thrust(hover_.hover_thrust());
+    airborne_ = false;
+    have_vz_ = false;
   }
   height_sp_ = hc.height;
   pos_sp_ = math::Vec3<float>(hc.x, hc.y, hc.z);
@@ -74,18 +82,16 @@ void PositionStage::step(const PositionInput& in) {
   const math::Quat<float>& q = in.q;
   const uint32_t dt_us = in.dt_us;
   const float dt = static_cast<float>(dt_us) * 1e-6f;
-  if (v.state == vehicle::ArmState::kFlying && v.action == vehicle::FailsafeAction::kNone &&
-      pe.z_valid && std::fabs(pe.velocity_ned_m_s.z()) < kHoverLearnMaxClimb) {
-    const float hover_now = in.collective * math::constrain(cos_tilt_of(q), 0.5f, 1.0f);
-    hover_learned_ = hover_learned_ > 0.0f
-                         ? hover_learned_ + kHoverLearnRate * (hover_now - hover_learned_)
-                         : hover_now;
-    hover_updated_ = true;
-  }
+  learn_hover(in);
   const bool landed = v.state != vehicle::ArmState::kFlying;
   alt_.set_landed(landed);
   yaw_rate_ff_ = 0.0f;   // only autonomous() turns with a feed-forward
   pos_.set_landed(landed);
+  // On the ground with the pilot (or the mission) asking to climb: the takeoff ramp.
+  const bool ramp = landed && v.action == vehicle::FailsafeAction::kNone &&
+                    in.sticks.throttle > 0.5f + 0.5f * lim_.thr_deadband;
+  alt_.set_takeoff_ramp(ramp);
+  pos_.set_takeoff_ramp(ramp);
   if (!v.armed() || v.action == vehicle::FailsafeAction::kLevelDescend) {
     valid_ = false;
     return;
@@ -145,6 +151,44 @@ void PositionStage::step(const PositionInput& in) {
     return;
   }
   valid_ = false;
+}
+
+// Lift-off detection and the hover-thrust estimator; a new estimate becomes the loops'
+// feed-forward (their integrators rescaled so the collective does not jump).
+void PositionStage::learn_hover(const PositionInput& in) {
+  const vehicle::Outputs& v = in.vehicle;
+  const LocalPosition& pe = in.position;
+  const float dt = static_cast<float>(in.dt_us) * 1e-6f;
+  if (v.state != vehicle::ArmState::kFlying || !pe.z_valid) {
+    airborne_ = false;
+    have_vz_ = false;
+    return;
+  }
+  const float climb = -pe.velocity_ned_m_s.z();
+  if (!airborne_ && (pe.height_agl_m > kLiftoffHeightM || climb > kLiftoffClimbMS)) airborne_ = true;
+  const float collective_up = in.collective * cos_tilt_of(in.q);
+  if (!have_vz_ || !(dt > 0.0f)) {
+    have_vz_ = true;
+    prev_vz_ = pe.velocity_ned_m_s.z();
+    accel_up_lp_ = 0.0f;
+    collective_up_lp_ = collective_up;
+    return;
+  }
+  const float accel_up = -(pe.velocity_ned_m_s.z() - prev_vz_) / dt;
+  prev_vz_ = pe.velocity_ned_m_s.z();
+  const float alpha = dt / (kHoverInputTauS + dt);
+  accel_up_lp_ += alpha * (accel_up - accel_up_lp_);
+  collective_up_lp_ += alpha * (collective_up - collective_up_lp_);
+  if (!airborne_ || v.action != vehicle::FailsafeAction::kNone) return;
+  hover_thrust::Input hi;
+  hi.dt_s = dt;
+  hi.collective = collective_up_lp_;
+  hi.accel_up_m_s2 = accel_up_lp_;
+  hi.in_air = true;
+  if (!hover_.update(hi)) return;
+  hover_updated_ = true;
+  (void)alt_.set_hover_thrust(hover_.hover_thrust());
+  (void)pos_.set_hover_thrust(hover_.hover_thrust());
 }
 
 // Autonomous mode: the guidance setpoint (network waypoint, or hold with a reason) through the

@@ -1,7 +1,12 @@
 // position: the altitude / position stage (the outer loop, 100 Hz). Altitude hold on the
 // throttle stick, position hold on the sticks in the heading frame, the failsafe's controlled
 // descent, autonomous mode's guidance setpoint through the position controller, and the
-// hover collective learned in steady flight. Restarts from the mode manager's hold_capture.
+// hover thrust learned in flight (firmware/hover_thrust, reset on arming, from the vertical
+// acceleration, the derivative of vehicle_local_position's vz, against the vertical collective)
+// as the feed-forward of the altitude and velocity loops. Takeoff: the vertical integrator
+// ramps the collective (ki x the climb error, no limit below thrust_max) until lift-off is seen
+// (height or climb rate), and only then does the estimator learn. Restarts from the mode
+// manager's hold_capture.
 //   in:  vehicle_status, vehicle_local_position, vehicle_attitude, manual_control_setpoint,
 //        vehicle_attitude_setpoint (yaw target), vehicle_rates_setpoint (collective),
 //        hold_capture, guidance_setpoint (autonomous mode: wants_guidance())
@@ -14,6 +19,7 @@
 #include "firmware/autonomy/autonomy.hpp"
 #include "firmware/control/control.hpp"
 #include "firmware/hal/hal.hpp"
+#include "firmware/hover_thrust/hover_thrust.hpp"
 #include "firmware/math/math.hpp"
 #include "firmware/params/params.hpp"
 #include "firmware/stages/convert/convert.hpp"
@@ -76,8 +82,9 @@ class PositionStage {
  public:
   static constexpr float kHeightSetpointLeadMaxM = 1.0f;   // hold targets kept this close
   static constexpr float kYawSetpointLeadMaxRad = 0.5f;    // autonomy's yaw, led like a stick
-  static constexpr float kHoverLearnRate = 0.01f;          // per 100 Hz update (tau ~1 s)
-  static constexpr float kHoverLearnMaxClimb = 0.2f;       // m/s: only learn near a steady hover
+  static constexpr float kLiftoffHeightM = 0.3f;     // above ground: off the ground
+  static constexpr float kLiftoffClimbMS = 0.3f;     // or climbing at least this fast
+  static constexpr float kHoverInputTauS = 0.05f;    // low-pass of accel and collective alike
 
   // Configures the altitude, position and velocity controllers; the first refusal is returned
   // (that controller keeps its previous configuration).
@@ -94,12 +101,15 @@ class PositionStage {
   // True when the last update() changed the hover estimate.
   bool hover_updated() const { return hover_updated_; }
   topics::HoverThrustEstimate hover(uint64_t now_us) const {
-    return topics::HoverThrustEstimate{now_us, hover_learned_, hover_learned_ > 0.0f};
+    return topics::HoverThrustEstimate{now_us, hover_.hover_thrust(), hover_.valid()};
   }
+  const hover_thrust::Status& hover_status() const { return hover_.status(); }
+  bool airborne() const { return airborne_; }
 
  private:
   void apply_capture(const PositionInput& in);
   void step(const PositionInput& in);
+  void learn_hover(const PositionInput& in);
   void autonomous(const PositionInput& in, const autonomy::Setpoint& sp);
 
   control::AltitudeController alt_;
@@ -116,8 +126,13 @@ class PositionStage {
   uint32_t reset_count_ = 0;
   float yaw_override_ = 0.0f;
   bool yaw_overridden_ = false;
-  float hover_learned_ = 0.0f;   // 0: not learned yet
+  hover_thrust::Estimator hover_;
   bool hover_updated_ = false;
+  bool airborne_ = false;          // lift-off seen since the last landing
+  bool have_vz_ = false;
+  float prev_vz_ = 0.0f;           // NED m/s, previous run
+  float accel_up_lp_ = 0.0f;       // m/s^2, up +
+  float collective_up_lp_ = 0.0f;  // vertical collective flown, same low-pass
 };
 
 }  // namespace canopy::stages

@@ -113,3 +113,61 @@ TEST(AltitudeController, RejectsNonFiniteAndBadConfig) {
   c.thrust_min = 0.95f;
   EXPECT_EQ(alt.configure(c).error(), cc::ConfigError::kBadRange);
 }
+
+// A plant that needs collective 0.86 (thrust/weight 1.17) against a configured hover of 0.6:
+// the vertical integrator is not clamped below what it takes, so the height is reached and
+// held, by the altitude and by the velocity controller alike.
+TEST(AltitudeController, ReachesTheCollectiveAHeavyAirframeNeeds) {
+  cc::AltitudeController alt;
+  alt.reset();
+  float h = 1.0f, vz = 0.0f;
+  for (int i = 0; i < 3000; ++i) {
+    const float t = alt.update(2.0f, h, vz, 1.0f, kDt);
+    vz += (t / 0.86f * kG - kG) * 0.01f;
+    h += vz * 0.01f;
+  }
+  EXPECT_NEAR(h, 2.0f, 0.02f);
+  EXPECT_GT(alt.integrator(), 3.0f);   // beyond the 3 m/s^2 it used to stop at
+}
+
+TEST(VelocityController, ReachesTheCollectiveAHeavyAirframeNeeds) {
+  cc::VelocityController vc;
+  vc.reset();
+  float vz = 0.0f;   // NED
+  for (int i = 0; i < 3000; ++i) {
+    const auto sp = vc.update(V::Zero(), V(0, 0, vz), 0.0f, kDt);
+    vz += accel_of(sp, 0.86f).z() * 0.01f;
+  }
+  EXPECT_NEAR(vz, 0.0f, 0.01f);
+}
+
+TEST(AltitudeController, ANewHoverEstimateKeepsTheCollective) {
+  cc::AltitudeController alt;
+  alt.reset();
+  for (int i = 0; i < 100; ++i) (void)alt.update(2.0f, 1.0f, 0.0f, 1.0f, kDt);   // builds an integrator
+  const float before = alt.update(2.0f, 2.0f, 0.0f, 1.0f, kDt);
+  ASSERT_TRUE(alt.set_hover_thrust(0.8f));
+  // The same instant with the new estimate: no jump (the integrator took up the difference).
+  EXPECT_NEAR(alt.update(2.0f, 2.0f, 0.0f, 1.0f, kDt), before, 1e-3f);
+  EXPECT_FALSE(alt.set_hover_thrust(0.0f));
+  EXPECT_FALSE(alt.set_hover_thrust(NAN));
+  EXPECT_FALSE(alt.set_hover_thrust(1.5f));
+}
+
+TEST(VelocityController, TakeoffRampRaisesTheCollectiveOnTheGroundOnlyWhenAskedToClimb) {
+  cc::VelocityController vc;
+  vc.reset();
+  vc.set_landed(true);
+  const V climb(0, 0, -1.0f);
+  const float start = vc.update(climb, V::Zero(), 0.0f, kDt).thrust;
+  for (int i = 0; i < 100; ++i) (void)vc.update(climb, V::Zero(), 0.0f, kDt);
+  EXPECT_NEAR(vc.update(climb, V::Zero(), 0.0f, kDt).thrust, start, 1e-5f);   // no ramp asked
+  vc.set_takeoff_ramp(true);
+  for (int i = 0; i < 100; ++i) (void)vc.update(climb, V::Zero(), 0.0f, kDt);   // 1 s
+  const float ramped = vc.update(climb, V::Zero(), 0.0f, kDt).thrust;
+  EXPECT_GT(ramped, start + 0.05f);
+  EXPECT_FLOAT_EQ(vc.integrator().x(), 0.0f);   // the vertical axis only
+  // Asked to descend on the ground: the ramp does not wind down below rest.
+  for (int i = 0; i < 100; ++i) (void)vc.update(V(0, 0, 1.0f), V::Zero(), 0.0f, kDt);
+  EXPECT_NEAR(vc.update(climb, V::Zero(), 0.0f, kDt).thrust, ramped, 0.02f);
+}

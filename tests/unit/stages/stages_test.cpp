@@ -323,16 +323,62 @@ TEST(PositionStage, AltitudeHoldBelowTheCapturedHeightClimbs) {
   EXPECT_FALSE(o.yaw_overridden);
 }
 
-TEST(PositionStage, LearnsTheHoverOnlyInSteadyFlight) {
+TEST(PositionStage, LearnsTheHoverOnlyOffTheGround) {
   PositionStage p;
+  ASSERT_TRUE(p.configure(PositionParams{}));
   PositionInput in = hovering_althold();
-  p.update(in);
-  ASSERT_TRUE(p.hover_updated());
-  EXPECT_FLOAT_EQ(p.hover(0).hover_thrust, 0.5f);
-  EXPECT_TRUE(p.hover(0).valid);
-  in.position.velocity_ned_m_s.z() = -1.0f;   // climbing fast
-  p.update(in);
+  in.position.height_agl_m = 0.05f;   // flying (by the state machine) but still on the ground
+  for (int i = 0; i < 50; ++i) p.update(in);
+  EXPECT_FALSE(p.airborne());
   EXPECT_FALSE(p.hover_updated());
+  EXPECT_FLOAT_EQ(p.hover(0).hover_thrust, PositionParams{}.hover_thr);
+}
+
+TEST(PositionStage, LearnsAHeavyAirframesHoverAndFliesItAsTheFeedForward) {
+  // Steady hover at collective 0.84 (a 1.4 kg quad on the default motors): the estimate leaves
+  // hover_thr (0.55) for the truth within a few seconds; the altitude loop's collective does
+  // not jump as the estimate moves (its integrator is rescaled to the new feed-forward).
+  PositionStage p;
+  ASSERT_TRUE(p.configure(PositionParams{}));
+  PositionInput in = hovering_althold();
+  in.collective = 0.84f;
+  in.capture_new = true;
+  in.capture.arm_count = 1;
+  in.capture.height = 2.0f;
+  in.capture_generation = 1;
+  float prev = p.update(in).thrust, max_jump = 0.0f;
+  in.capture_new = false;
+  for (int i = 0; i < 500; ++i) {   // 5 s at 100 Hz
+    in.now_us += in.dt_us;
+    const float t = p.update(in).thrust;
+    max_jump = std::max(max_jump, std::fabs(t - prev));
+    prev = t;
+  }
+  EXPECT_TRUE(p.airborne());
+  EXPECT_NEAR(p.hover(0).hover_thrust, 0.84f, 0.02f);
+  EXPECT_TRUE(p.hover(0).valid);
+  EXPECT_LT(max_jump, 0.01f);
+  // Climbing but not accelerating: the estimate holds.
+  const float before = p.hover(0).hover_thrust;
+  in.position.velocity_ned_m_s.z() = -1.0f;
+  for (int i = 0; i < 100; ++i) p.update(in);
+  EXPECT_NEAR(p.hover(0).hover_thrust, before, 0.01f);
+}
+
+TEST(PositionStage, RearmingStartsTheHoverFromTheParameterAgain) {
+  PositionStage p;
+  ASSERT_TRUE(p.configure(PositionParams{}));
+  PositionInput in = hovering_althold();
+  in.collective = 0.8f;
+  for (int i = 0; i < 300; ++i) p.update(in);
+  ASSERT_GT(p.hover(0).hover_thrust, 0.7f);
+  in.capture_new = true;
+  in.capture.arm_count = 2;
+  in.capture_generation = 2;
+  in.vehicle.state = vehicle::ArmState::kLanded;
+  p.update(in);
+  EXPECT_FLOAT_EQ(p.hover(0).hover_thrust, PositionParams{}.hover_thr);
+  EXPECT_FALSE(p.airborne());
 }
 
 TEST(PositionStage, WantsTheGuidanceOnlyInAutonomousModeWithAPosition) {
