@@ -408,7 +408,10 @@ class AttitudeController {
 // Desaturation (airmode style), in this order:
 //   1. roll+pitch spread > 1: roll/pitch scaled down to fit;
 //   2. yaw reduced (only as much as needed, to zero if need be) so the spread fits in [0, 1];
-//   3. collective shifted so every output is in [0, 1] (airmode: up and down; without airmode
+//   3. yaw reduced again (to zero if need be) where it alone would push an output above 1 at
+//      the demanded collective: thrust comes before yaw (PX4 does the same), so a heavy
+//      airframe hovering near full collective turns slower instead of sinking;
+//   4. collective shifted so every output is in [0, 1] (airmode: up and down; without airmode
 //      only down, then outputs are clipped at 0).
 // saturated() is true when any of these changed the demand; the rate controller uses it to
 // stop its integrators. Non-finite input: outputs keep their previous values (counted).
@@ -476,6 +479,18 @@ class Mixer {
       }
       yaw_scale = math::constrain(yaw_scale, zero, one);
     }
+    T t = math::constrain(thrust, zero, one);
+    if (t != thrust) sat = true;
+    // 3. yaw gives way to the collective at the top.
+    for (int i = 0; i < kMotorCount; ++i) {
+      if (yw[i] <= zero) continue;
+      T room = one - t - rp[i];
+      room = room < zero ? zero : room;
+      if (room < yw[i] * yaw_scale) {
+        yaw_scale = room / yw[i];
+        sat = true;
+      }
+    }
     T m[kMotorCount];
     T mn = zero, mx = zero;
     for (int i = 0; i < kMotorCount; ++i) {
@@ -483,9 +498,7 @@ class Mixer {
       if (i == 0 || m[i] < mn) mn = m[i];
       if (i == 0 || m[i] > mx) mx = m[i];
     }
-    // 3. collective shift.
-    T t = math::constrain(thrust, zero, one);
-    if (t != thrust) sat = true;
+    // 4. collective shift.
     const T t_hi = one - mx;  // highest collective that keeps every output <= 1
     const T t_lo = -mn;       // lowest collective that keeps every output >= 0
     T t_new = t;
@@ -571,6 +584,7 @@ struct VelocityControllerConfig {
   float thrust_max = 0.9f;
   float tilt_max_rad = 0.7854f;  // 45 deg (MPC_TILTMAX_AIR)
   float integrator_limit_m_s2 = 3.0f;  // |I| per axis
+  float thrust_xy_margin = 0.3f;       // collective kept for horizontal control (MPC_THR_XY_MARG)
 };
 
 class VelocityController {
@@ -578,12 +592,14 @@ class VelocityController {
   VelocityController() { (void)configure(VelocityControllerConfig{}); }
   Status<ConfigError> configure(const VelocityControllerConfig& c) {
     const float v[] = {c.kp_xy, c.ki_xy, c.kd_xy, c.kp_z, c.ki_z, c.kd_z, c.hover_thrust,
-                       c.thrust_min, c.thrust_max, c.tilt_max_rad, c.integrator_limit_m_s2};
+                       c.thrust_min, c.thrust_max, c.tilt_max_rad, c.integrator_limit_m_s2,
+                       c.thrust_xy_margin};
     for (float f : v) {
       if (!std::isfinite(f)) return unexpected(ConfigError::kNonFinite);
       if (f < 0.0f) return unexpected(ConfigError::kNegativeGain);
     }
-    if (c.thrust_min > c.thrust_max || c.hover_thrust <= 0.0f || c.hover_thrust > 1.0f) {
+    if (c.thrust_min > c.thrust_max || c.hover_thrust <= 0.0f || c.hover_thrust > 1.0f ||
+        c.thrust_xy_margin >= c.thrust_max) {
       return unexpected(ConfigError::kBadRange);
     }
     cfg_ = c;
@@ -635,8 +651,13 @@ class VelocityController {
     const float fz_max = cfg_.thrust_max / cfg_.hover_thrust * g;
     bool sat = false;
     float up = -f.z();
+    // Vertical first, but a horizontal margin is kept (PX4): the vertical part may use only
+    // what leaves min(horizontal demand, thrust_xy_margin) for the horizontal one, so a climb
+    // at full collective in wind still holds position.
+    const float margin = std::min(std::hypot(f.x(), f.y()), cfg_.thrust_xy_margin / cfg_.hover_thrust * g);
+    const float up_max = std::sqrt(std::max(0.0f, fz_max * fz_max - margin * margin));
     if (up < fz_min) { up = fz_min; sat = true; }
-    if (up > fz_max) { up = fz_max; sat = true; }
+    if (up > up_max) { up = std::max(up_max, fz_min); sat = true; }
     // Tilt limit, then what is left of the thrust budget for the horizontal part.
     Vec3<float> h(f.x(), f.y(), 0.0f);
     float h_max = up * std::tan(cfg_.tilt_max_rad);

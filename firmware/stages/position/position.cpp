@@ -15,6 +15,7 @@ Status<control::ConfigError> PositionStage::configure(const PositionParams& p) {
   alt.climb_rate_max = p.climb_max;
   alt.descent_rate_max = p.climb_max > p.land_speed ? p.climb_max : p.land_speed;
   alt.hover_thrust = p.hover_thr;
+  alt.thrust_max = kThrustMax;
   const auto alt_st = alt_.configure(alt);
 
   control::PositionControllerConfig pc;
@@ -30,6 +31,7 @@ Status<control::ConfigError> PositionStage::configure(const PositionParams& p) {
   vc.kp_z = alt.kp_vel;
   vc.ki_z = alt.ki_vel;
   vc.hover_thrust = p.hover_thr;
+  vc.thrust_max = kThrustMax;
   vc.tilt_max_rad = p.tilt_max_auto_deg * kDegToRad;
   const auto vel_st = pos_.configure_velocity(vc);
   hover_thrust::Config hc = hover_.config();

@@ -82,6 +82,9 @@ class PositionStage {
  public:
   static constexpr float kHeightSetpointLeadMaxM = 1.0f;   // hold targets kept this close
   static constexpr float kYawSetpointLeadMaxRad = 0.5f;    // autonomy's yaw, led like a stick
+  // Collective limit of the outer loops: all of it (the mixer's airmode keeps attitude
+  // authority by shifting the collective down), so thrust/weight 1.17 still climbs and holds.
+  static constexpr float kThrustMax = 1.0f;
   static constexpr float kLiftoffHeightM = 0.3f;     // above ground: off the ground
   static constexpr float kLiftoffClimbMS = 0.3f;     // or climbing at least this fast
   static constexpr float kHoverInputTauS = 0.05f;    // low-pass of accel and collective alike
