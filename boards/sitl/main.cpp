@@ -164,6 +164,10 @@ void print_summary(flight::FlightCore& core, const boards::sitl::DeadlineClock& 
                  ns.rejected_by_reason[i]);
   }
   std::fprintf(stderr, " fence_turns=%u hold_reason=\"%s\"\n", ns.fence_turns, ns.hold_reason);
+  const hover_thrust::Status& hs = core.hover_status();
+  std::fprintf(stderr, "canopy-fw: vehicle disarm_reason=%s hover_thrust=%.4f hover_std=%.4f hover_fused=%u\n",
+               vehicle::to_string(core.vehicle().last_disarm_reason()),
+               static_cast<double>(hs.hover_thrust), static_cast<double>(hs.std), hs.fused);
 }
 
 // MAVLink PARAM_SET is refused while armed, as the CLI's `set` is.
@@ -406,6 +410,7 @@ int main(int argc, char** argv) {
 
   uint64_t last_imu_us = 0;
   uint64_t last_step_sample_us = 0;   // sample time of the last step (the clock may run later)
+  bool crash_said = false;            // the crash line is printed once per crash
   bool have_imu = false;
   uint64_t logged_inferences = 0;
   uint64_t next_camera_try_us = 0;
@@ -537,7 +542,15 @@ int main(int argc, char** argv) {
         g_stop = 1;
       }
       node.esc_output().write(esc.last());   // exactly one RawCommand per step
-      node.set_health(core.telemetry().vehicle.failsafes != 0
+      const vehicle::DisarmReason disarm = core.vehicle().last_disarm_reason();
+      const bool crashed = vehicle::is_crash(disarm) && !core.vehicle().outputs().armed();
+      if (crashed && !crash_said) {
+        std::fprintf(stderr, "canopy-fw: CRASH detected (%s) at t=%.3f s: motors disarmed\n",
+                     vehicle::to_string(disarm), static_cast<double>(step_time) * 1e-6);
+      }
+      crash_said = crashed;
+      node.set_health(crashed ? dronecan::NodeStatus::kHealthCritical
+                      : core.telemetry().vehicle.failsafes != 0
                           ? dronecan::NodeStatus::kHealthWarning
                           : dronecan::NodeStatus::kHealthOk,
                       dronecan::NodeStatus::kModeOperational);

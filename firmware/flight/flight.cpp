@@ -263,7 +263,9 @@ struct Tasks {
       in.altitude_m = rh.height;
       in.climb_rate_m_s = rh.climb_rate;
     }
-    const vehicle::Outputs v = c.vehicle_.update(in);
+    (void)c.vehicle_.update(in);
+    detect_crash(s, t.now_us, in.tilt_deg, pe);
+    const vehicle::Outputs v = c.vehicle_.outputs();
     c.publish_vehicle_status(t.now_us);
 
     stages::ModeInput mi;
@@ -282,6 +284,27 @@ struct Tasks {
         mo.attitude.rates_direct ? mo.rates : s.attitude.update(t.now_us, q, mo.attitude);
     s.hub.publish(mo.attitude);
     s.hub.publish(rates);
+  }
+
+  // A crash disarms at once, named (vehicle::DisarmReason::kCrash*).
+  static void detect_crash(Internals& s, uint64_t now_us, float tilt_deg, const stages::LocalPosition& pe) {
+    const vehicle::Outputs& v = s.core.vehicle_.outputs();
+    const topics::SensorCombined& sc = s.attitude_in.sensor.get();
+    stages::CrashInput ci;
+    ci.now_us = now_us;
+    ci.armed = v.armed();
+    ci.in_air = v.state == vehicle::ArmState::kFlying;
+    ci.tilt_deg = tilt_deg;
+    ci.accel_m_s2 = stages::vec3_of(sc.accelerometer_m_s2);
+    ci.gyro_rad_s = stages::vec3_of(sc.gyro_rad);
+    ci.speed_m_s = pe.z_valid || pe.xy_valid ? pe.velocity_ned_m_s.norm() : 0.0f;
+    ci.collective = s.mode.collective();
+    switch (s.crash.update(ci)) {
+      case stages::Crash::kNone: return;
+      case stages::Crash::kFlip: s.core.vehicle_.crash(vehicle::DisarmReason::kCrashFlip); return;
+      case stages::Crash::kFreeFall: s.core.vehicle_.crash(vehicle::DisarmReason::kCrashFreeFall); return;
+      case stages::Crash::kImpact: s.core.vehicle_.crash(vehicle::DisarmReason::kCrashImpact); return;
+    }
   }
 
   // 100 Hz: slow sensors into the estimator, then the position stage (and, in autonomous mode,
@@ -518,6 +541,7 @@ const params::LoadReport& FlightCore::load_report() const { return load_report_;
 const topics::Hub& FlightCore::topics() const { return in_->hub; }
 
 const NetworkStatus& FlightCore::network_status() const { return in_->network.status(); }
+const hover_thrust::Status& FlightCore::hover_status() const { return in_->position.hover_status(); }
 
 // Published when something changed: readers keep the latest copy (topics::SubscriptionData).
 void FlightCore::publish_vehicle_status(uint64_t now_us) {

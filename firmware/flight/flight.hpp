@@ -26,6 +26,7 @@
 #include "firmware/scheduler/scheduler.hpp"
 #include "firmware/stages/network/network.hpp"
 #include "firmware/topics/topics.hpp"
+#include "firmware/hover_thrust/hover_thrust.hpp"
 #include "firmware/vehicle/vehicle.hpp"
 
 namespace canopy::nn {
@@ -168,6 +169,7 @@ class FlightCore {
   const Telemetry& telemetry() const { return telemetry_; }
   const SensorCounters& sensor_counters() const { return counters_; }
   const NetworkStatus& network_status() const;
+  const hover_thrust::Status& hover_status() const;   // the position stage's estimator
   vehicle::Vehicle& vehicle() { return vehicle_; }
   const vehicle::Vehicle& vehicle() const { return vehicle_; }
   scheduler::Scheduler& scheduler() { return scheduler_; }

@@ -9,6 +9,7 @@
 #include "firmware/math/math.hpp"
 #include "firmware/stages/attitude/attitude.hpp"
 #include "firmware/stages/convert/convert.hpp"
+#include "firmware/stages/crash_detect/crash_detect.hpp"
 #include "firmware/stages/estimator/estimator.hpp"
 #include "firmware/stages/imu_filter/imu_filter.hpp"
 #include "firmware/stages/mixer/mixer.hpp"
@@ -124,6 +125,7 @@ struct Internals {
   stages::MixerStage mixer;
   stages::PositionStage position;
   stages::NetworkStage network;
+  stages::CrashDetector crash;
 
   // Each task's subscriptions (a copy refreshed only on news; see topics::SubscriptionData).
   template <typename T>
@@ -157,13 +159,14 @@ struct Internals {
         : attitude(h.get<topics::VehicleAttitude>()), position(h.get<topics::VehicleLocalPosition>()),
           sticks(h.get<topics::ManualControlSetpoint>(), no_sticks()),
           imu(h.get<topics::SensorsStatusImu>(), no_imu_status()), range(h.get<topics::RangeHeight>()),
-          outer(h.get<topics::OuterLoopSetpoint>()) {}
+          outer(h.get<topics::OuterLoopSetpoint>()), sensor(h.get<topics::SensorCombined>()) {}
     Data<topics::VehicleAttitude> attitude;
     Data<topics::VehicleLocalPosition> position;
     Data<topics::ManualControlSetpoint> sticks;
     Data<topics::SensorsStatusImu> imu;
     Data<topics::RangeHeight> range;
     Data<topics::OuterLoopSetpoint> outer;
+    Data<topics::SensorCombined> sensor;   // crash detection
   } attitude_in{hub};
   struct PositionIn {
     explicit PositionIn(const topics::Hub& h)

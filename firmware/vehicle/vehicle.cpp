@@ -111,6 +111,9 @@ const char* to_string(DisarmReason r) {
     case DisarmReason::kCommand: return "command";
     case DisarmReason::kLanded: return "landed";
     case DisarmReason::kFailsafeLanded: return "failsafe_landed";
+    case DisarmReason::kCrashFlip: return "crash_flip";
+    case DisarmReason::kCrashFreeFall: return "crash_free_fall";
+    case DisarmReason::kCrashImpact: return "crash_impact";
   }
   return "?";
 }
@@ -344,6 +347,12 @@ PreArmReport Vehicle::arm(Source source) {
 void Vehicle::disarm(Source source) {
   if (!out_.armed()) return;
   do_disarm(source == Source::kRcSwitch ? DisarmReason::kPilotSwitch : DisarmReason::kCommand);
+}
+
+void Vehicle::crash(DisarmReason why) {
+  CANOPY_ASSERT(is_crash(why));
+  if (!out_.armed()) return;
+  do_disarm(why);
 }
 
 void Vehicle::do_disarm(DisarmReason why) {

@@ -50,8 +50,15 @@ enum class FailsafeAction : uint8_t {
   kLevelDescend,    // no attitude feedback: equal motors at the descent throttle, then disarm
 };
 
-// Why the vehicle disarmed last (shown by `status`).
-enum class DisarmReason : uint8_t { kNone, kPilotSwitch, kCommand, kLanded, kFailsafeLanded };
+// Why the vehicle disarmed last (shown by `status`). The crash reasons come from
+// firmware/stages/crash_detect through Vehicle::crash().
+enum class DisarmReason : uint8_t {
+  kNone, kPilotSwitch, kCommand, kLanded, kFailsafeLanded, kCrashFlip, kCrashFreeFall, kCrashImpact,
+};
+constexpr bool is_crash(DisarmReason r) {
+  return r == DisarmReason::kCrashFlip || r == DisarmReason::kCrashFreeFall ||
+         r == DisarmReason::kCrashImpact;
+}
 
 // Who asked to arm/disarm.
 enum class Source : uint8_t { kRcSwitch, kCommand };
@@ -221,6 +228,9 @@ class Vehicle {
   PreArmReport arm(Source source);
   // Disarms unconditionally (the pilot is always allowed to stop the motors).
   void disarm(Source source);
+  // A crash was detected (why: one of the crash reasons): disarms now, whatever the state or
+  // failsafe; the reason stays for `status` until the next arming.
+  void crash(DisarmReason why);
 
   // Requests a flight mode from the CLI (the RC switch requests through Inputs). Refused modes
   // leave the active mode unchanged and name why. While the RC link is fresh, the switch

@@ -86,6 +86,19 @@ TEST_F(VehicleTest, ArmSwitchOffDisarms) {
   EXPECT_EQ(v.last_disarm_reason(), DisarmReason::kPilotSwitch);
 }
 
+TEST_F(VehicleTest, ACrashDisarmsAtOnceNamedAndTheSwitchMustCycleToArmAgain) {
+  arm_by_switch();
+  v.crash(DisarmReason::kCrashFlip);
+  EXPECT_FALSE(v.outputs().armed());
+  EXPECT_EQ(v.last_disarm_reason(), DisarmReason::kCrashFlip);
+  EXPECT_STREQ(canopy::vehicle::to_string(DisarmReason::kCrashFlip), "crash_flip");
+  EXPECT_TRUE(canopy::vehicle::is_crash(DisarmReason::kCrashImpact));
+  EXPECT_FALSE(canopy::vehicle::is_crash(DisarmReason::kLanded));
+  step();   // the arm switch is still on: no re-arming without a new rising edge
+  EXPECT_FALSE(v.outputs().armed());
+  EXPECT_EQ(v.last_disarm_reason(), DisarmReason::kCrashFlip);
+}
+
 TEST_F(VehicleTest, CommandArmAndDisarm) {
   EXPECT_TRUE(v.arm(Source::kCommand).ok());
   EXPECT_TRUE(v.outputs().armed());
