@@ -150,6 +150,15 @@ void PositionStage::step(const PositionInput& in) {
     att_sp_ = sp.q;
     collective_ = sp.thrust;
     valid_ = true;
+    if (climb_cmd < 0.0f && pe.z_valid && pe.height_agl_m < vehicle::kDefaultLandAltitudeMax &&
+        std::fabs(climb_rate) < vehicle::kDefaultLandClimbRateMax) {
+      // Ground contact on the way down (PX4 does the same): no horizontal thrust, level, the
+      // least collective, so wind on a tilted airframe cannot tip it over on its feet or keep
+      // the land detector from seeing it down.
+      pos_.reset();
+      att_sp_ = math::quat_from_euler(0.0f, 0.0f, in.yaw_sp);
+      collective_ = pos_.velocity_controller().config().thrust_min;
+    }
     return;
   }
   valid_ = false;
@@ -181,7 +190,8 @@ void PositionStage::learn_hover(const PositionInput& in) {
   const float alpha = dt / (kHoverInputTauS + dt);
   accel_up_lp_ += alpha * (accel_up - accel_up_lp_);
   collective_up_lp_ += alpha * (collective_up - collective_up_lp_);
-  if (!airborne_ || v.action != vehicle::FailsafeAction::kNone) return;
+  // Off the ground and out of its reaction (touchdown, ground effect) only.
+  if (!airborne_ || pe.height_agl_m < kLiftoffHeightM || v.action != vehicle::FailsafeAction::kNone) return;
   hover_thrust::Input hi;
   hi.dt_s = dt;
   hi.collective = collective_up_lp_;
