@@ -43,3 +43,11 @@ add_dependencies(sitl_autonomy_test canopy canopy-sim canopy-fw)
 if(CANOPY_SANITIZE)
   target_compile_definitions(sitl_autonomy_test PRIVATE CANOPY_SANITIZED=1)
 endif()
+
+# The airframe envelope default parameters must fly (issue 25): 8 corners, ~15 s.
+canopy_test(sitl_airframes_test SOURCES airframes_test.cpp DEPS nlohmann_json::nlohmann_json LABELS airframes)
+target_compile_definitions(sitl_airframes_test PRIVATE
+  CANOPY_LAUNCHER="$<TARGET_FILE:canopy>"
+  CANOPY_FW_PATH="$<TARGET_FILE:canopy-fw>"
+  CANOPY_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+add_dependencies(sitl_airframes_test canopy canopy-sim canopy-fw)

@@ -45,7 +45,7 @@ class CrashDetector {
   static constexpr uint64_t kFreeFallHoldUs = 300'000;
   static constexpr float kFreeFallMinCollective = 0.3f;
   static constexpr float kImpactAccel = 40.0f;       // m/s^2, ~4 g
-  static constexpr float kImpactSpeed = 2.0f;        // m/s: a landing touches down at 0.5
+  static constexpr float kImpactSpeed = 3.0f;        // m/s: a landing in gusts stays below 2.5
   static constexpr uint64_t kImpactSpeedWindowUs = 500'000;
   static constexpr float kStillRate = 0.5f;          // rad/s
   static constexpr float kStillAccelTol = 2.0f;      // m/s^2 around g

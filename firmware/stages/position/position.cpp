@@ -152,11 +152,9 @@ void PositionStage::step(const PositionInput& in) {
     valid_ = true;
     if (climb_cmd < 0.0f && pe.z_valid && pe.height_agl_m < vehicle::kDefaultLandAltitudeMax &&
         std::fabs(climb_rate) < vehicle::kDefaultLandClimbRateMax) {
-      // Ground contact on the way down (PX4 does the same): no horizontal thrust, level, the
-      // least collective, so wind on a tilted airframe cannot tip it over on its feet or keep
-      // the land detector from seeing it down.
-      pos_.reset();
-      att_sp_ = math::quat_from_euler(0.0f, 0.0f, in.yaw_sp);
+      // Ground contact on the way down: the least collective (the attitude stays the loop's,
+      // into the wind), so the horizontal thrust a heavy airframe holds against wind cannot
+      // keep the collective above what the land detector calls down.
       collective_ = pos_.velocity_controller().config().thrust_min;
     }
     return;
