@@ -51,3 +51,12 @@ target_compile_definitions(sitl_airframes_test PRIVATE
   CANOPY_FW_PATH="$<TARGET_FILE:canopy-fw>"
   CANOPY_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 add_dependencies(sitl_airframes_test canopy canopy-sim canopy-fw)
+
+# Crash detection (issue 25): a motor cut at 5 m ends disarmed within 0.5 s of the flip, named;
+# aggressive flight never trips it. ~5 s.
+canopy_test(sitl_crash_test SOURCES crash_test.cpp DEPS nlohmann_json::nlohmann_json LABELS integration)
+target_compile_definitions(sitl_crash_test PRIVATE
+  CANOPY_LAUNCHER="$<TARGET_FILE:canopy>"
+  CANOPY_FW_PATH="$<TARGET_FILE:canopy-fw>"
+  CANOPY_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+add_dependencies(sitl_crash_test canopy canopy-sim canopy-fw)
