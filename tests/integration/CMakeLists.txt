@@ -43,3 +43,20 @@ add_dependencies(sitl_autonomy_test canopy canopy-sim canopy-fw)
 if(CANOPY_SANITIZE)
   target_compile_definitions(sitl_autonomy_test PRIVATE CANOPY_SANITIZED=1)
 endif()
+
+# The airframe envelope default parameters must fly (issue 25): 8 corners, ~15 s.
+canopy_test(sitl_airframes_test SOURCES airframes_test.cpp DEPS nlohmann_json::nlohmann_json LABELS airframes)
+target_compile_definitions(sitl_airframes_test PRIVATE
+  CANOPY_LAUNCHER="$<TARGET_FILE:canopy>"
+  CANOPY_FW_PATH="$<TARGET_FILE:canopy-fw>"
+  CANOPY_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+add_dependencies(sitl_airframes_test canopy canopy-sim canopy-fw)
+
+# Crash detection (issue 25): a motor cut at 5 m ends disarmed within 0.5 s of the flip, named;
+# aggressive flight never trips it. ~5 s.
+canopy_test(sitl_crash_test SOURCES crash_test.cpp DEPS nlohmann_json::nlohmann_json LABELS integration)
+target_compile_definitions(sitl_crash_test PRIVATE
+  CANOPY_LAUNCHER="$<TARGET_FILE:canopy>"
+  CANOPY_FW_PATH="$<TARGET_FILE:canopy-fw>"
+  CANOPY_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+add_dependencies(sitl_crash_test canopy canopy-sim canopy-fw)
