@@ -50,7 +50,7 @@ inline topics::VehicleStatus status_of(const vehicle::Outputs& o, uint64_t now_u
   st.nav_state = static_cast<uint8_t>(o.mode);
   st.failsafe_action = static_cast<uint8_t>(o.action);
   st.failsafe_flags = o.failsafes;
-  st.failsafe = o.action != vehicle::FailsafeAction::kNone;
+  st.failsafe = o.failsafes != 0 && o.action != vehicle::FailsafeAction::kNone;   // not a commanded land
   return st;
 }
 inline vehicle::Outputs outputs_of(const topics::VehicleStatus& st) {

@@ -5,7 +5,7 @@
 // the telemetry streams read from the topics (rates set with MAV_CMD_SET_MESSAGE_INTERVAL),
 // STATUSTEXT on arming / mode / failsafe changes, and COMMAND_LONG / COMMAND_INT answered with
 // COMMAND_ACK (arm/disarm and set mode through the vehicle calls the CLI's `arm`, `disarm` and
-// `mode` make, refusals with the vehicle's named reasons). Bytes in, frames out: the board moves
+// `mode` make, NAV_LAND through Vehicle::land(), refusals with the vehicle's named reasons). Bytes in, frames out: the board moves
 // them to a transport (UDP in SITL, a UART on a board). Never allocates (fixed frame queue),
 // never blocks, never reads a clock (now_us is an argument). Not interrupt safe.
 //

@@ -176,7 +176,9 @@ bool Link::send_stream(uint32_t msgid) {
   if (msgid == mav::Heartbeat::kId) {
     if (vehicle_ == nullptr) return false;
     const vehicle::Outputs& o = vehicle_->outputs();
-    const uint8_t state = o.action != vehicle::FailsafeAction::kNone ? kMavStateCritical
+    // A commanded landing flies the land action too; only a failsafe makes the state critical.
+    const bool failsafe = o.action != vehicle::FailsafeAction::kNone && o.failsafes != 0;
+    const uint8_t state = failsafe                                   ? kMavStateCritical
                           : o.armed()                                ? mav::kMavStateActive
                                                                      : mav::kMavStateStandby;
     send_heartbeat({o.armed(), static_cast<uint32_t>(o.mode), state});
@@ -456,12 +458,18 @@ uint8_t Link::command_result(const Command& c) {
     case kCmdPreflightReboot:
       if (!cfg_.can_reboot) return refuse(mav::kResultUnsupported, "reboot: not on this board");
       break;
+    case kCmdNavLand: {   // the land action the failsafes fly: descent at land_speed, disarm
+      if (vehicle_ == nullptr) break;
+      if (!vehicle_->outputs().armed()) return refuse(mav::kResultDenied, "land: not armed");
+      if (!vehicle_->land(vehicle::Source::kCommand)) {
+        return refuse(mav::kResultDenied, "land: no altitude estimate");
+      }
+      return mav::kResultAccepted;
+    }
     case kCmdNavTakeoff:
-    case kCmdNavLand:
-      // Canopy has no takeoff or land verb yet (the pilot climbs in althold; landing is the
-      // land failsafe's descent): refused rather than approximated.
-      return refuse(mav::kResultUnsupported, c.command == kCmdNavTakeoff ? "takeoff: no takeoff mode yet"
-                                                                         : "land: no land mode yet");
+      // No takeoff-to-altitude verb yet (the pilot climbs in althold / poshold): refused rather
+      // than approximated.
+      return refuse(mav::kResultUnsupported, "takeoff: no takeoff mode yet");
     default: break;
   }
   std::snprintf(text, sizeof text, "command %u not supported", unsigned{c.command});

@@ -222,6 +222,7 @@ void Vehicle::update_failsafes() {
   if (active != 0 && out_.failsafes == 0) failsafe_since_us_ = in_.now_us;
   if (active == 0) failsafe_since_us_ = kNever;
   out_.failsafes = active;
+  if (land_requested_ && action < FailsafeAction::kLand) action = FailsafeAction::kLand;
   // Failsafe actions only steer an armed vehicle; disarmed they just block arming.
   out_.action = out_.armed() ? action : FailsafeAction::kNone;
 }
@@ -285,7 +286,7 @@ void Vehicle::update_landing() {
   if (out_.state == ArmState::kLanded && in_failsafe) {
     // Safety-critical: a failsafe on the ground (or right after touching down in one) has
     // nothing to fly: stop the motors now.
-    do_disarm(DisarmReason::kFailsafeLanded);
+    do_disarm(out_.failsafes == 0 && land_requested_ ? DisarmReason::kLanded : DisarmReason::kFailsafeLanded);
     return;
   }
 
@@ -360,9 +361,18 @@ void Vehicle::do_disarm(DisarmReason why) {
   out_.state = ArmState::kDisarmed;
   out_.action = FailsafeAction::kNone;
   disarm_reason_ = why;
+  land_requested_ = false;
   land_candidate_since_us_ = kNever;
   landed_since_us_ = kNever;
   has_flown_ = false;
+}
+
+bool Vehicle::land(Source source) {
+  (void)source;
+  if (!out_.armed() || !in_.altitude_valid) return false;
+  land_requested_ = true;
+  if (out_.action < FailsafeAction::kLand) out_.action = FailsafeAction::kLand;   // this tick already
+  return true;
 }
 
 ModeRefusal Vehicle::request_mode(Mode m) {

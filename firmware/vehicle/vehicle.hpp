@@ -237,6 +237,13 @@ class Vehicle {
   // position wins again on its next change.
   ModeRefusal request_mode(Mode m);
 
+  // Lands now (MAVLink's NAV_LAND): the land action (level, descent at the landing rate) until
+  // touchdown, then disarm (reason landed). False, and nothing changes, while disarmed or without an
+  // altitude estimate (touchdown could not be seen). Cleared
+  // by any disarm; a failsafe's stronger action still wins while it holds.
+  bool land(Source source);
+  bool landing_requested() const { return land_requested_; }
+
   const Outputs& outputs() const { return out_; }
   ModeRefusal last_mode_refusal() const { return mode_refusal_; }
   DisarmReason last_disarm_reason() const { return disarm_reason_; }
@@ -268,6 +275,7 @@ class Vehicle {
   uint64_t landed_since_us_ = kNever;
   uint64_t failsafe_since_us_ = kNever;
   bool has_flown_ = false;
+  bool land_requested_ = false;
   uint64_t armed_since_us_ = 0;
   uint32_t arm_count_ = 0;
 };

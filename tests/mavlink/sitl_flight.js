@@ -4,8 +4,10 @@
 // Arming refused with the throttle up (COMMAND_ACK DENIED + STATUSTEXT throttle_not_low), then
 // armed by command; DO_SET_MODE althold; climb past 3 m (LOCAL_POSITION_NED, EXTENDED_SYS_STATE
 // in air) and hold; a 10x flood of requests during the hover, each answered, while the rate loop
-// keeps its deadlines (canopy-fw's deadline line); then MANUAL_CONTROL stops: the RC-loss
-// failsafe is announced, the vehicle lands and disarms (EXTENDED_SYS_STATE on ground, HEARTBEAT).
+// keeps its deadlines (canopy-fw's deadline line); NAV_LAND: the vehicle descends, lands and
+// disarms with no failsafe said (EXTENDED_SYS_STATE on ground, HEARTBEAT); armed again and
+// climbing, MANUAL_CONTROL stops: the RC-loss failsafe is announced, the vehicle lands and
+// disarms.
 'use strict';
 const { spawn } = require('child_process');
 const dgram = require('dgram');
@@ -132,7 +134,34 @@ function freePort() {
     const hold = latest('LOCAL_POSITION_NED');
     check(hold && hold.z < -2.0 && hold.z > -6.0, `holding altitude through the flood: z ${hold && hold.z.toFixed(2)}`);
 
-    // The ground station goes silent: RC-loss failsafe, landing, disarm.
+    // NAV_LAND (param7 NaN: here): the land action to touchdown, then disarm; no failsafe.
+    mark = got.length;
+    command(21, [0, 0, 0, NaN, NaN, NaN, NaN]);
+    check((await ackOf(21)).data.result === ACCEPTED, 'NAV_LAND accepted');
+    cursor = mark;
+    await waitFor((f) => f.name === 'EXTENDED_SYS_STATE' && f.data.landedState === ON_GROUND, 30000, 'landed by NAV_LAND');
+    await waitFor((f) => f.name === 'HEARTBEAT' && (f.data.baseMode & 128) === 0, 10000, 'disarmed after NAV_LAND');
+    const touched = latest('LOCAL_POSITION_NED');
+    check(touched && touched.z > -0.5, `NAV_LAND on the ground: z ${touched && touched.z.toFixed(2)}`);
+    const said = got.slice(mark).filter((f) => f.name === 'STATUSTEXT').map((f) => f.data.text);
+    check(!said.some((t) => /failsafe/.test(t)), `NAV_LAND without a failsafe: ${said.join(' | ')}`);
+    mark = got.length;
+    command(21, [0, 0, 0, NaN, NaN, NaN, NaN]);
+    check((await ackOf(21)).data.result === DENIED, 'NAV_LAND disarmed refused');
+
+    // Armed again and climbing, the ground station goes silent: RC-loss failsafe, landing, disarm.
+    throttle = 0;
+    await sleep(300);
+    armed = false;
+    for (let i = 0; i < 20 && !armed; i++) {
+      command(400, [1]);
+      armed = (await ackOf(400)).data.result === ACCEPTED;
+      if (!armed) await sleep(250);
+    }
+    check(armed, 'armed again');
+    throttle = 0.85;
+    await waitFor((f) => f.name === 'LOCAL_POSITION_NED' && f.data.z < -1.5, 20000, 'climb past 1.5 m');
+    throttle = 0.5;
     mark = got.length;
     sticksOn = false;
     const fs1 = await waitFor((f) => f.name === 'STATUSTEXT' && /failsafe pilot_link_loss/.test(f.data.text), 10000, 'RC-loss STATUSTEXT');

@@ -248,7 +248,7 @@ namespace topics = canopy::topics;
 namespace vehicle = canopy::vehicle;
 
 constexpr uint16_t kArmDisarm = 400, kSetMode = 176, kSetInterval = 511, kGetInterval = 510,
-                   kRequestMessage = 512, kReboot = 246, kTakeoff = 22;
+                   kRequestMessage = 512, kReboot = 246, kTakeoff = 22, kLand = 21;
 constexpr uint64_t kPumpUs = 5'000;   // the SITL board's pump period
 
 struct Attached : Fixture {
@@ -418,6 +418,26 @@ TEST(GcsCommands, SetModeTakesCanopysModesAndRefusesOthersWithAReason) {
             canopy::gcs::kResultTemporarilyRejected);   // no position estimate
   EXPECT_NE(fx.texts().find("mode poshold refused"), std::string::npos) << fx.texts();
   EXPECT_EQ(fx.veh.outputs().mode, vehicle::Mode::kRate);
+}
+
+TEST(GcsCommands, LandFliesTheLandActionAndRefusesWithAReason) {
+  Attached fx;
+  fx.healthy(1'000'000);
+  EXPECT_EQ(fx.command(kLand).result, mav::kResultDenied);
+  EXPECT_NE(fx.texts().find("land: not armed"), std::string::npos) << fx.texts();
+  ASSERT_EQ(fx.command(kArmDisarm, 1).result, mav::kResultAccepted);
+  EXPECT_EQ(fx.command(kLand).result, mav::kResultDenied);   // healthy() gives no altitude
+  EXPECT_NE(fx.texts().find("land: no altitude estimate"), std::string::npos) << fx.texts();
+  EXPECT_EQ(fx.veh.outputs().action, vehicle::FailsafeAction::kNone);
+  vehicle::Inputs in{};
+  in.now_us = 1'010'000;
+  in.imu_last_us = in.rc_last_us = in.now_us;
+  in.imu_healthy = in.calibrated = in.attitude_valid = in.altitude_valid = true;
+  in.altitude_m = 2.0f;
+  fx.veh.update(in);
+  EXPECT_EQ(fx.command(kLand, 0, 0, std::nanf("")).result, mav::kResultAccepted);   // NaN: "here"
+  EXPECT_EQ(fx.veh.outputs().action, vehicle::FailsafeAction::kLand);
+  EXPECT_EQ(fx.veh.outputs().failsafes, 0u);
 }
 
 TEST(GcsCommands, RequestsRebootUnknownCommandsAndNaN) {

@@ -420,3 +420,33 @@ TEST(VehicleTable, FailsafeTableMatchesContract) {
 }
 
 }  // namespace
+
+namespace {
+TEST_F(VehicleTest, CommandedLandDescendsThenDisarmsAsLanded) {
+  EXPECT_FALSE(v.land(Source::kCommand));   // disarmed: nothing to land
+  EXPECT_FALSE(v.landing_requested());
+  ASSERT_TRUE(v.arm(Source::kCommand).ok());
+  take_off();
+  ASSERT_TRUE(v.land(Source::kCommand));
+  EXPECT_EQ(v.outputs().action, FailsafeAction::kLand);
+  EXPECT_EQ(step().action, FailsafeAction::kLand);   // holds over ticks, no failsafe bit
+  EXPECT_EQ(v.outputs().failsafes, 0u);
+  in.altitude_m = 0.05f;                              // touchdown
+  in.climb_rate_m_s = 0.0f;
+  run_ms(kDefaultLandDetectMs + 20);
+  EXPECT_FALSE(v.outputs().armed());
+  EXPECT_EQ(v.last_disarm_reason(), DisarmReason::kLanded);
+  EXPECT_FALSE(v.landing_requested());
+  ASSERT_TRUE(v.arm(Source::kCommand).ok());          // a new flight starts without it
+  EXPECT_EQ(step().action, FailsafeAction::kNone);
+}
+
+TEST_F(VehicleTest, CommandedLandNeedsAnAltitudeEstimate) {
+  ASSERT_TRUE(v.arm(Source::kCommand).ok());
+  take_off();
+  in.altitude_valid = false;
+  step();
+  EXPECT_FALSE(v.land(Source::kCommand));
+  EXPECT_EQ(v.outputs().action, FailsafeAction::kNone);
+}
+}  // namespace
