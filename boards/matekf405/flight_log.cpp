@@ -39,6 +39,7 @@ uint32_t crc32(std::span<const uint8_t> bytes, uint32_t crc) {
 
 Status<ulog::Error> FlightLog::start(uint64_t now_us) {
   if (const auto r = logger_.init(ring_); !r) return r;
+  started_ = true;   // the writer's slot may drain from now on
   if (const auto r = sources_.add(logger_); !r) return r;
   logger_.set_params(&core_.params());
   (void)logger_.add_info({"sys_name", "Canopy"});
@@ -67,10 +68,13 @@ void FlightLog::tick(uint64_t now_us) {
   logger_.tick(now_us);
 }
 
-void FlightLog::drain(uint64_t now_us) {
-  if (now_us < next_drain_us_) return;
-  next_drain_us_ = now_us + kDrainPeriodUs;
-  logger_.drain(now_us);
+scheduler::TaskDef FlightLog::task() {
+  return scheduler::periodic_task("log", kDrainHz, flight::kPrioBoardLow, kDrainBudgetUs,
+                                  &scheduler::member<FlightLog, &FlightLog::drain>, this);
+}
+
+void FlightLog::drain(const scheduler::TaskTick& tick) {
+  if (started_) logger_.drain(tick.now_us);
 }
 
 void FlightLog::stream(console::Output& out) {

@@ -8,9 +8,9 @@
 //   log stream   the raw .ulg bytes, framed for a host tool:
 //                "ULOGSTREAM <bytes, hex> <crc32, hex>" then "ULOGHEX <up to 32 bytes as hex>"
 //                lines, then "ULOGEND"; CRC-32 is IEEE 802.3 (zlib's crc32) over the bytes
-// Contract: start() once after FlightCore::init(); tick() after each run_once() (the main
-// loop's context, like the scheduler's tasks); drain() from the same loop (it rate-limits
-// itself to kDrainPeriodUs). A full store stops logging ("log storage full"); flying goes on.
+// Contract: add task() to the core before FlightCore::init() (the writer: a `log` slot at
+// kDrainHz, low priority, idle until started); start() once after init(); tick() after each
+// run_once() (the main loop's context, like the scheduler's tasks). A full store stops logging ("log storage full"); flying goes on.
 // No heap, bounded loops, fixed buffers.
 #pragma once
 
@@ -43,7 +43,8 @@ class FlightLog {
  public:
   static constexpr std::size_t kRingBytes = 4096;     // ~0.1 s at the default profile
   static constexpr std::size_t kStoreBytes = 8192;    // the RAM log store (SRAM is 92 % full with it)
-  static constexpr uint64_t kDrainPeriodUs = 20'000;  // 50 Hz consumer
+  static constexpr uint32_t kDrainHz = 50;            // the writer's slot rate
+  static constexpr uint32_t kDrainBudgetUs = 500;     // one slot's copy to the store
   static constexpr std::size_t kStreamLineBytes = 32;
 
   // `kick` (may be null) is called once per streamed line: streaming takes seconds at 115200
@@ -52,7 +53,8 @@ class FlightLog {
   // Configures the logger, starts the first log and registers the `log` command.
   Status<ulog::Error> start(uint64_t now_us);
   void tick(uint64_t now_us);
-  void drain(uint64_t now_us);
+  // The writer's scheduler slot ("log"): ring -> store, off the gyro chain.
+  scheduler::TaskDef task();
   const ulog::Logger& logger() const { return logger_; }
 
  private:
@@ -60,6 +62,7 @@ class FlightLog {
   Status<ulog::Error> restart(uint64_t now_us);
   void stream(console::Output& out);
   static void on_status_text(void* ctx, bool warning, const char* text);
+  void drain(const scheduler::TaskTick& tick);
 
   flight::FlightCore& core_;
   void (*kick_)();
@@ -68,7 +71,7 @@ class FlightLog {
   ulog::Logger logger_;
   ulog::HubSources<topics::Hub, 64> sources_;
   RamLogSink sink_;
-  uint64_t next_drain_us_ = 0;
+  bool started_ = false;
   flight::StatusTexts status_texts_;
   uint64_t text_time_us_ = 0;
 };

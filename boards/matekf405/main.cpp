@@ -396,6 +396,12 @@ extern "C" int canopy_board_main() {
     opt.cli_echo = true;
   }
   static flight::FlightCore core(dev, opt);
+  // The flight log (flight_log.hpp): its writer is a low-priority scheduler slot, added before
+  // init(); the log itself starts below, once the parameters are loaded.
+  static boards::matekf405::FlightLog flight_log(core, kick_watchdog);
+  if (const auto r = core.add_task(flight_log.task()); !r) {
+    printf_line("log: no writer slot: %s", flight::to_string(r.error()));
+  }
   if (const auto r = core.init(); !r) {
     printf_line("flight core init failed: %s", flight::to_string(r.error()));
   }
@@ -411,7 +417,6 @@ extern "C" int canopy_board_main() {
   (void)core.add_command("board", "clock source, reset cause, IMU, motors, CAN, camera link, flash",
                          board_command, nullptr);
   // ---- the flight log, in RAM (flight_log.hpp) ----
-  static boards::matekf405::FlightLog flight_log(core, kick_watchdog);
   if (const auto r = flight_log.start(clock.now_us()); r) {
     printf_line("log: ULog in RAM (%u B), `log stream` sends it", static_cast<unsigned>(boards::matekf405::FlightLog::kStoreBytes));
   } else {
@@ -432,7 +437,6 @@ extern "C" int canopy_board_main() {
     watchdog.kick();
     const uint64_t now = clock.now_us();
     flight_log.tick(now);    // after the pass that ran the gyro chain
-    flight_log.drain(now);
     if (can.ready()) node.publish_node_status_if_due(now);
     const bool armed = core.telemetry().vehicle.armed();
     led.set_pattern(g_status.imu_error ? stm32::LedPattern::kFault

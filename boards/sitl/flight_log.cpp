@@ -63,10 +63,14 @@ void FlightLog::on_status_text(void* ctx, bool warning, const char* text) {
   self->logger_.text(warning ? ulog::LogLevel::kWarning : ulog::LogLevel::kNotice, self->text_time_us_, text);
 }
 
-void FlightLog::drain(uint64_t now_us) {
-  if (!open_ || now_us < next_drain_us_) return;
-  next_drain_us_ = now_us + kDrainPeriodUs;
-  logger_.drain(now_us);
+scheduler::TaskDef FlightLog::task() {
+  return scheduler::periodic_task("log", kDrainHz, flight::kPrioBoardLow, kDrainBudgetUs,
+                                  &scheduler::member<FlightLog, &FlightLog::drain>, this);
+}
+
+void FlightLog::drain(const scheduler::TaskTick& tick) {
+  if (!open_) return;
+  logger_.drain(tick.now_us);
   report_stop();
 }
 

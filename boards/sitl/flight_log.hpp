@@ -2,9 +2,10 @@
 // the flight core on the SITL board: every Hub topic the default profile names is a logger
 // source (copied from the topic when it has news, right before Logger::tick()), the parameter
 // store is logged at start and on change, and vehicle_status transitions (arming, mode,
-// failsafe) become logged strings. Contract: open() before the first step (a path that cannot
-// be created fails there); tick() after each step's chain; drain() between steps; finish() at
-// exit. A sink failure stops logging only (said once on stderr, kept in stats()).
+// failsafe) become logged strings. Contract: add task() to the core before FlightCore::init()
+// (the writer: a `log` slot at kDrainHz, low priority, that does nothing until the log is open);
+// open() before the first step (a path that cannot be created fails there); tick() after each
+// step's chain; finish() at exit. A sink failure stops logging only (said once on stderr, kept in stats()).
 #pragma once
 
 #include <cstddef>
@@ -22,19 +23,22 @@ class FlightLog {
  public:
   static constexpr std::size_t kRingBytes = 1u << 16;       // 1.5 s at the default profile
   static constexpr std::size_t kMaxTopicBytes = 128;        // largest Hub message (checked)
-  static constexpr uint64_t kDrainPeriodUs = 20'000;        // 50 Hz consumer
+  static constexpr uint32_t kDrainHz = 50;                  // the writer's slot rate
+  static constexpr uint32_t kDrainBudgetUs = 2000;          // a file write per slot (overrun above)
 
   // Adds the profile's topics, the parameters and the INFO keys, creates `path` and writes the
   // definitions. false with `error` naming the path and the cause.
   bool open(const std::string& path, flight::FlightCore& core, std::string& error);
   bool is_open() const { return open_; }
   void tick(uint64_t now_us);    // producer: after the gyro chain of a step
-  void drain(uint64_t now_us);   // consumer: every kDrainPeriodUs of board time
+  // The writer's scheduler slot ("log"): ring -> file, off the gyro chain.
+  scheduler::TaskDef task();
   void finish(uint64_t now_us);
   void fill_summary(RunSummary& s) const;
 
  private:
   static void on_status_text(void* ctx, bool warning, const char* text);
+  void drain(const scheduler::TaskTick& tick);
   void report_stop();
 
   flight::FlightCore* core_ = nullptr;
@@ -43,7 +47,6 @@ class FlightLog {
   std::string path_;
   bool open_ = false;
   bool stop_reported_ = false;
-  uint64_t next_drain_us_ = 0;
   ulog::HubSources<topics::Hub, kMaxTopicBytes> sources_;
   flight::StatusTexts status_texts_;
   uint64_t text_time_us_ = 0;

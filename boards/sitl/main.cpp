@@ -368,6 +368,12 @@ int main(int argc, char** argv) {
   fopt.board_name = "sitl";
   fopt.network_slice_macs = slice_macs;
   static flight::FlightCore core(dev, fopt);   // static: large, lives for the process
+  // The flight log's writer is a low-priority scheduler slot; it idles until the log opens.
+  static boards::sitl::FlightLog flight_log;   // static: the ring and buffers are large
+  if (const auto t = core.add_task(flight_log.task()); !t) {
+    std::fprintf(stderr, "canopy-fw: error: log task: %s\n", flight::to_string(t.error()));
+    return kExitRuntime;
+  }
   const auto init = core.init();
   if (!init) {
     std::fprintf(stderr, "canopy-fw: error: flight core init failed: %s\n",
@@ -392,7 +398,6 @@ int main(int argc, char** argv) {
   }
 
   // The flight log last before flying: all parameters (--set included) are in its header.
-  static boards::sitl::FlightLog flight_log;   // static: the ring and buffers are large
   if (!opt.ulog_file.empty()) {
     if (!flight_log.open(opt.ulog_file, core, msg)) {
       std::fprintf(stderr, "canopy-fw: error: %s\n", msg.c_str());
@@ -575,7 +580,6 @@ int main(int argc, char** argv) {
                       dronecan::NodeStatus::kModeOperational);
       node.publish_node_status_if_due(step_time);
       clock.end_step();
-      flight_log.drain(step_time);   // the consumer between steps, off the step's deadline
       ++board.steps;
       board.sim_elapsed_us = step_time;
     }

@@ -507,7 +507,8 @@ Status<InitError> FlightCore::init() {
 
   Internals& s = *in_;
   s.network.set_present(devices_.camera != nullptr && devices_.network != nullptr);
-  const std::array<scheduler::TaskDef, 9> tasks{
+  constexpr std::size_t kCoreTasks = 9;
+  std::array<scheduler::TaskDef, kCoreTasks + kMaxBoardTasks> tasks{
       scheduler::chain_task("imu", kBudgetImuUs, &Tasks::imu, &s),
       scheduler::chain_task("rate", kBudgetRateUs, &Tasks::rate, &s),
       scheduler::chain_task("motors", kBudgetMotorsUs, &Tasks::motors, &s),
@@ -522,10 +523,14 @@ Status<InitError> FlightCore::init() {
       scheduler::sliced_task("network", kNetworkRateHz, kPrioNetwork, kBudgetNetworkSliceUs,
                              &Tasks::network, &s),
   };
+  for (std::size_t i = 0; i < board_task_count_; ++i) tasks[kCoreTasks + i] = board_tasks_[i];
   CoreParams core;
   params::read(params_, kCoreParams, core);
   const auto loop = static_cast<uint32_t>(core.loop_rate);
-  if (!scheduler_.init(tasks, loop)) return unexpected(InitError::kScheduler);
+  if (!scheduler_.init(std::span(tasks).first(kCoreTasks + board_task_count_), loop)) {
+    return unexpected(InitError::kScheduler);
+  }
+  initialised_ = true;
   scheduler_.set_measurement_clock(devices_.measure_clock);
   scheduler_.set_chain_locked_to_samples(options_.chain_locked_to_imu);
   Tasks::configure(s);
@@ -534,6 +539,21 @@ Status<InitError> FlightCore::init() {
   if (!register_cli(*this, s)) return unexpected(InitError::kConsole);
   if (options_.cli_greet && devices_.console != nullptr) s.cli.greet();
   return {};
+}
+
+Status<TaskError> FlightCore::add_task(const scheduler::TaskDef& task) {
+  if (initialised_) return unexpected(TaskError::kTooLate);
+  if (board_task_count_ == kMaxBoardTasks) return unexpected(TaskError::kFull);
+  board_tasks_[board_task_count_++] = task;
+  return {};
+}
+
+const char* to_string(TaskError e) {
+  switch (e) {
+    case TaskError::kTooLate: return "board task added after init";
+    case TaskError::kFull: return "no room for another board task";
+  }
+  return "unknown task error";
 }
 
 const params::LoadReport& FlightCore::load_report() const { return load_report_; }

@@ -88,6 +88,17 @@ enum class InitError : uint8_t {
   kScheduler,         // the task table was refused
   kConsole,           // a CLI command failed to register
 };
+enum class TaskError : uint8_t {
+  kTooLate,           // add_task() after init()
+  kFull,              // kMaxBoardTasks already added
+};
+const char* to_string(TaskError e);
+
+// Board tasks (a flight log's writer): at most this many, added before init().
+inline constexpr std::size_t kMaxBoardTasks = 2;
+// Priority for a board's low-priority slot: below every flight task (rx, attitude, position,
+// telemetry), level with the CLI, above the sliced network so a long inference cannot starve it.
+inline constexpr uint8_t kPrioBoardLow = 2;
 const char* to_string(InitError e);
 
 // What the core knows, refreshed every attitude tick (read by the CLI, boards and tests).
@@ -175,6 +186,11 @@ class FlightCore {
   // Services the CLI outside the scheduler (a SITL board waiting for the simulator).
   void poll_cli();
 
+  // A board task (periodic, not in the real-time chain; scheduler::periodic_task()) appended to
+  // the core's table at init(), after the core's own. Before init() only; the table is fixed
+  // (kMaxBoardTasks, no heap). init() fails with kScheduler when the scheduler refuses it.
+  Status<TaskError> add_task(const scheduler::TaskDef& task);
+
   // Board-level CLI command (e.g. `bus` on SITL). Strings must outlive the core.
   Status<console::Error> add_command(const char* name, const char* help, console::Handler fn,
                                      void* ctx);
@@ -208,6 +224,9 @@ class FlightCore {
   Telemetry telemetry_{};
   SensorCounters counters_{};
   params::LoadReport load_report_{};
+  std::array<scheduler::TaskDef, kMaxBoardTasks> board_tasks_{};
+  std::size_t board_task_count_ = 0;
+  bool initialised_ = false;
   Internals* in_ = nullptr;   // points into storage_ (placement-constructed, never heap)
   alignas(kInternalsAlign) std::array<std::byte, kInternalsBytes> storage_{};
 };

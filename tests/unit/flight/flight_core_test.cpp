@@ -44,6 +44,38 @@ TEST(FlightCoreInit, RegistersTaskTableAndParameters) {
   EXPECT_TRUE(rig.core->load_report().used_defaults);
 }
 
+// A board task (a flight log's writer) runs at its own rate in a low-priority slot, is listed by
+// `tasks`, and cannot be added after init() or beyond the fixed table.
+TEST(FlightCoreInit, BoardTaskRunsInItsSlotAndIsRefusedAfterInit) {
+  Rig rig;
+  struct Count {
+    uint32_t runs = 0;
+    uint64_t last_us = 0;
+  } count;
+  const auto fn = [](void* ctx, const scheduler::TaskTick& t) {
+    auto* c = static_cast<Count*>(ctx);
+    ++c->runs;
+    c->last_us = t.now_us;
+  };
+  ASSERT_TRUE(rig.core->add_task(scheduler::periodic_task("log", 50, kPrioBoardLow, 500, fn, &count)));
+  ASSERT_TRUE(rig.core->add_task(scheduler::periodic_task("extra", 10, kPrioBoardLow, 500, fn, &count)));
+  const auto full = rig.core->add_task(scheduler::periodic_task("more", 10, 1, 500, fn, &count));
+  ASSERT_FALSE(full);
+  EXPECT_EQ(full.error(), TaskError::kFull);
+  ASSERT_TRUE(rig.init());
+  const auto late = rig.core->add_task(scheduler::periodic_task("late", 10, 1, 500, fn, &count));
+  ASSERT_FALSE(late);
+  EXPECT_EQ(late.error(), TaskError::kTooLate);
+  scheduler::Scheduler& s = rig.core->scheduler();
+  EXPECT_EQ(s.task_count(), 11u);
+  ASSERT_LT(s.find("log"), s.task_count());
+  rig.run_ms(1000);
+  EXPECT_NEAR(static_cast<double>(s.stats(s.find("log")).runs.value), 50.0, 1.0);
+  EXPECT_NEAR(static_cast<double>(s.stats(s.find("extra")).runs.value), 10.0, 1.0);
+  EXPECT_EQ(count.runs, s.stats(s.find("log")).runs.value + s.stats(s.find("extra")).runs.value);
+  EXPECT_NE(rig.cli("tasks").find("log"), std::string::npos);
+}
+
 TEST(FlightCoreInit, CorruptStorageFallsBackToDefaultsAndSaysSo) {
   MemoryStorage storage;
   for (std::size_t i = 0; i < 64; ++i) storage.bytes()[i] = std::byte{0x5A};
