@@ -30,6 +30,10 @@ if(TARGET canopy-fw AND TARGET canopy AND TARGET canopy-sim)
     set_tests_properties(ulog_sitl_${_case} PROPERTIES LABELS ulog SKIP_RETURN_CODE 77 TIMEOUT 60)
   endforeach()
   set_tests_properties(ulog_sitl_hover ulog_sitl_kill9 PROPERTIES FIXTURES_REQUIRED ulog_npm)
+  # `canopy fly`'s default logs/*.ulg, the TUI driven by keys in a private tmux server.
+  add_test(NAME ulog_fly_tui COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/fly_tui.sh ${CMAKE_BINARY_DIR}/bin
+           ${CMAKE_CURRENT_BINARY_DIR}/work/fly_tui)
+  set_tests_properties(ulog_fly_tui PROPERTIES LABELS ulog SKIP_RETURN_CODE 77 TIMEOUT 60)
 endif()
 
 # The MatekF405 image's own flight log (RAM store), streamed over USART1 in QEMU.
