@@ -73,7 +73,16 @@ TEST(FlightCoreInit, BoardTaskRunsInItsSlotAndIsRefusedAfterInit) {
   EXPECT_NEAR(static_cast<double>(s.stats(s.find("log")).runs.value), 50.0, 1.0);
   EXPECT_NEAR(static_cast<double>(s.stats(s.find("extra")).runs.value), 10.0, 1.0);
   EXPECT_EQ(count.runs, s.stats(s.find("log")).runs.value + s.stats(s.find("extra")).runs.value);
-  EXPECT_NE(rig.cli("tasks").find("log"), std::string::npos);
+  // `tasks` lists it at 50 Hz: a row "<id> log 50 ...".
+  std::istringstream rows(rig.cli("tasks"));
+  bool listed = false;
+  for (std::string row; std::getline(rows, row);) {
+    std::istringstream words(row);
+    std::string id, name, rate;
+    words >> id >> name >> rate;
+    listed = listed || (name == "log" && rate == "50");
+  }
+  EXPECT_TRUE(listed) << rig.cli("tasks");
 }
 
 TEST(FlightCoreInit, CorruptStorageFallsBackToDefaultsAndSaysSo) {
