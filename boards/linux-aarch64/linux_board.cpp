@@ -10,6 +10,8 @@
 
 #include <cstdio>
 #include <cstring>
+#include <new>
+#include <string_view>
 
 namespace canopy::boards::linux_aarch64 {
 
@@ -107,6 +109,76 @@ RealtimeResult make_realtime(int priority) {
                   std::strerror(e));
   }
   return r;
+}
+
+// ---- the network's model ----------------------------------------------------------------
+namespace {
+std::byte* aligned_bytes(std::size_t n) {
+  return static_cast<std::byte*>(
+      ::operator new[](n == 0 ? 1 : n, std::align_val_t{nn::kArenaAlignment}, std::nothrow));
+}
+void free_aligned(std::byte* p) {
+  if (p != nullptr) ::operator delete[](p, std::align_val_t{nn::kArenaAlignment});
+}
+}  // namespace
+
+ModelFile::~ModelFile() {
+  free_aligned(file_);
+  free_aligned(arena_);
+}
+
+bool ModelFile::load(const char* path, std::span<char> why) {
+  auto fail = [&](const char* what, const char* detail) {
+    std::snprintf(why.data(), why.size(), "--model %s: %s%s%s", path, what,
+                  detail[0] != '\0' ? ": " : "", detail);
+    return false;
+  };
+  if (file_ != nullptr) return fail("a model is already loaded", "");
+  std::FILE* f = std::fopen(path, "rb");
+  if (f == nullptr) return fail("cannot open", std::strerror(errno));
+  const bool sized = std::fseek(f, 0, SEEK_END) == 0;
+  const long size = sized ? std::ftell(f) : -1;
+  if (size <= 0 || std::fseek(f, 0, SEEK_SET) != 0) {
+    std::fclose(f);
+    return fail("empty or unreadable file", "");
+  }
+  file_size_ = static_cast<std::size_t>(size);
+  file_ = aligned_bytes(file_size_);
+  if (file_ == nullptr) {
+    std::fclose(f);
+    return fail("out of memory for the file", "");
+  }
+  const std::size_t n = std::fread(file_, 1, file_size_, f);
+  std::fclose(f);
+  if (n != file_size_) return fail("short read", "");
+  const std::span<const std::byte> bytes(file_, file_size_);
+  const auto pre = nn::format::peek_preset(bytes);
+  if (!pre) return fail("not a model", pre.error().what());
+  preset_ = *pre;
+  const auto view = nn::format::decode(bytes, *preset_, nn::format::ModelKind::int8);
+  if (!view) return fail("refused", view.error().what());
+  view_ = *view;
+  arena_size_ = nn::Int8Engine::arena_bytes(*preset_);
+  arena_ = aligned_bytes(arena_size_);
+  if (arena_ == nullptr) return fail("out of memory for the arena", "");
+  const auto prep = engine_.prepare(view_, std::span<std::byte>(arena_, arena_size_));
+  if (!prep) return fail("engine refused it", prep.error().what());
+  return true;
+}
+
+bool parse_camera(const char* spec, CameraSpec& out) {
+  constexpr std::string_view kV4l2 = "v4l2:";
+  constexpr std::string_view kSlot = "slot:";
+  const std::string_view s = spec;
+  if (s.size() > kV4l2.size() && s.substr(0, kV4l2.size()) == kV4l2) {
+    out = {CameraKind::kV4l2, spec + kV4l2.size()};
+    return true;
+  }
+  if (s.size() > kSlot.size() && s.substr(0, kSlot.size()) == kSlot) {
+    out = {CameraKind::kSlot, spec + kSlot.size()};
+    return true;
+  }
+  return false;
 }
 
 }  // namespace canopy::boards::linux_aarch64

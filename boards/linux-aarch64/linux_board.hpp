@@ -1,13 +1,17 @@
 // linux-aarch64 board pieces (a Raspberry Pi 4 class computer with a CAN HAT): the POSIX
 // hal devices the firmware process needs besides the DroneCAN node: a CLOCK_MONOTONIC clock,
-// the CLI on stdin/stdout, parameters in a file, and the real-time thread setup.
-// Linux only. FileStorage allocates nothing after construction; nothing here throws.
+// the CLI on stdin/stdout, parameters in a file, the real-time thread setup, and the network's
+// int8 model read from a file (ModelFile) with the camera spec parser (v4l2:PATH | slot:NAME).
+// Linux only. FileStorage and ModelFile allocate only in open()/load() (init); nothing throws.
 #pragma once
 
 #include <array>
 #include <cstddef>
 #include <cstdint>
 #include <span>
+
+#include "nn/engine/engine.hpp"
+#include "nn/format/format.hpp"
 
 #include "firmware/hal/hal.hpp"
 
@@ -65,5 +69,41 @@ struct RealtimeResult {
   std::array<char, 200> message{};
 };
 RealtimeResult make_realtime(int priority);
+
+// An int8 .mtrl model read whole from a file, validated (nn::format::decode: CRC, topology,
+// preset) and an Int8Engine prepared on an arena of its preset's size. Both buffers are
+// allocated once in load() and freed by the destructor.
+class ModelFile {
+ public:
+  ModelFile() = default;
+  ~ModelFile();
+  ModelFile(const ModelFile&) = delete;
+  ModelFile& operator=(const ModelFile&) = delete;
+  // False with a one-line reason naming the file (missing, empty, not a model, corrupt, refused).
+  bool load(const char* path, std::span<char> why);
+  nn::Int8Engine& engine() { return engine_; }
+  const nn::Preset& preset() const { return *preset_; }
+  std::size_t file_bytes() const { return file_size_; }
+  std::size_t arena_bytes() const { return arena_size_; }
+
+ private:
+  std::byte* file_ = nullptr;
+  std::byte* arena_ = nullptr;
+  std::size_t file_size_ = 0;
+  std::size_t arena_size_ = 0;
+  const nn::Preset* preset_ = nullptr;
+  nn::format::ModelView view_{};
+  nn::Int8Engine engine_;
+};
+
+// --camera SPEC: "v4l2:/dev/videoN" (a capture device) or "slot:NAME" (the SITL camera slot
+// /dev/shm/canopy-cam-NAME that canopy-sim --camera writes). parse_camera() returns false for
+// anything else or an empty path/name.
+enum class CameraKind : uint8_t { kNone, kV4l2, kSlot };
+struct CameraSpec {
+  CameraKind kind = CameraKind::kNone;
+  const char* target = nullptr;   // the device path or slot name (points into the flag)
+};
+bool parse_camera(const char* spec, CameraSpec& out);
 
 }  // namespace canopy::boards::linux_aarch64

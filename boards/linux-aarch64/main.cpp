@@ -1,9 +1,11 @@
 // canopy-linux: the firmware as a process on an aarch64 Linux board (Raspberry Pi 4 + CAN
 // HAT). CAN IMU, sensors, RC and ESCs over SocketCAN through the same DroneCAN node as SITL;
 // parameters in a file; the CLI on stdin/stdout. The control chain runs on one real-time
-// thread (SCHED_FIFO when permitted, said when not).
+// thread (SCHED_FIFO when permitted, said when not). With --model and --camera the network
+// runs in its scheduler slot as in canopy-fw (one frame per period, inferred in slices).
 //
 //   canopy-linux [--bus can0|vcan0|local:NAME] [--params FILE] [--duration S] [--rt-priority N]
+//                [--model FILE.mtrl] [--camera v4l2:/dev/videoN | slot:NAME]
 #include <pthread.h>
 #include <signal.h>
 
@@ -15,7 +17,9 @@
 #include "boards/linux-aarch64/linux_board.hpp"
 #include "drivers/dronecan_node/dronecan_node.hpp"
 #include "drivers/socketcan/socketcan.hpp"
+#include "drivers/v4l2/v4l2.hpp"
 #include "firmware/flight/flight.hpp"
+#include "sitl/camera_link/camera_link.hpp"
 
 namespace {
 
@@ -26,12 +30,16 @@ constexpr int kExitBadFlags = 2;
 constexpr int kExitNoBus = 3;
 constexpr int kDefaultRtPriority = 80;
 constexpr uint32_t kIdleWaitUs = 200;   // sleep on the bus when no task is due
+constexpr int kExitNoCamera = 4;
+constexpr uint64_t kSlotRetryUs = 100'000;   // between attempts to map a missing camera slot
 
 struct Flags {
   const char* bus = "can0";
   const char* params = "canopy-params.bin";
   double duration_s = 0.0;   // 0: until stdin closes or SIGINT/SIGTERM
   int rt_priority = kDefaultRtPriority;
+  const char* model = nullptr;    // --model FILE (int8 .mtrl; none: no network)
+  lb::CameraSpec camera{};        // --camera v4l2:PATH | slot:NAME (none: no frames)
 };
 
 volatile sig_atomic_t g_stop = 0;
@@ -60,11 +68,21 @@ bool parse(int argc, char** argv, Flags& f) {
         return false;
       }
       f.rt_priority = static_cast<int>(p);
+    } else if (a == "--model" && has_value) {   // the network: flags as in canopy-fw
+      f.model = argv[++i];
+    } else if (a == "--camera" && has_value) {
+      if (!lb::parse_camera(argv[++i], f.camera)) {
+        std::fprintf(stderr,
+                     "canopy-linux: --camera wants v4l2:/dev/videoN or slot:NAME, got '%s'\n",
+                     argv[i]);
+        return false;
+      }
     } else {
       std::fprintf(stderr,
                    "canopy-linux: unknown or incomplete flag '%s'\n"
                    "usage: canopy-linux [--bus can0|vcan0|local:NAME] [--params FILE] "
-                   "[--duration S] [--rt-priority 1..99]\n",
+                   "[--duration S] [--rt-priority 1..99] [--model FILE.mtrl] "
+                   "[--camera v4l2:/dev/videoN|slot:NAME]\n",
                    argv[i]);
       return false;
     }
@@ -75,8 +93,19 @@ bool parse(int argc, char** argv, Flags& f) {
 struct Context {
   Flags flags;
   socketcan::BusHandle bus;
+  lb::ModelFile* model = nullptr;          // loaded, or nullptr
+  hal::Camera* camera = nullptr;           // started, or nullptr
+  sitl::camera_link::FrameReader* slot = nullptr;   // the slot camera (may still be unmapped)
   int exit_code = 0;
 };
+
+void print_network(const flight::NetworkStatus& ns) {
+  std::printf("network: present=%d frames=%u inferences=%u accepted=%u rejected=%u no_frame=%u "
+              "camera_faults=%u engine_errors=%u aborted=%u last_slices=%u last=%s\n",
+              ns.present ? 1 : 0, ns.frames.value, ns.inferences.value, ns.accepted.value,
+              ns.rejected.value, ns.no_frame.value, ns.camera_faults.value,
+              ns.engine_errors.value, ns.aborted.value, ns.last_job_slices, ns.last_result_text);
+}
 
 void* control_thread(void* arg) {
   auto& ctx = *static_cast<Context*>(arg);
@@ -106,6 +135,8 @@ void* control_thread(void* arg) {
   dev.esc = &node.esc_output();
   dev.console = &console;
   dev.storage = &storage;
+  dev.camera = ctx.camera;
+  dev.network = ctx.model != nullptr ? &ctx.model->engine() : nullptr;
   flight::Options opt;
   opt.board_name = "linux-aarch64";
   static flight::FlightCore core(dev, opt);
@@ -121,16 +152,24 @@ void* control_thread(void* arg) {
   std::fflush(stdout);
 
   const uint64_t start = clock.now_us();
+  uint64_t next_slot_try_us = start;
   const uint64_t stop_after = static_cast<uint64_t>(ctx.flags.duration_s * 1e6);
   while (!g_stop) {
     const uint64_t now = clock.now_us();
     if (stop_after != 0 && now - start >= stop_after) break;
+    if (ctx.slot != nullptr && !ctx.slot->is_open() && now >= next_slot_try_us) {
+      next_slot_try_us = now + kSlotRetryUs;
+      if (ctx.slot->open(ctx.flags.camera.target) == sitl::camera_link::LinkError::kNone) {
+        std::printf("camera: slot %s opened\n", ctx.flags.camera.target);
+      }
+    }
     node.poll(now, false);
     const bool ran = core.run_once();
     node.publish_node_status_if_due(clock.now_us());
     if (console.eof() && stop_after == 0) break;
     if (!ran) ctx.bus->wait_readable(kIdleWaitUs);
   }
+  print_network(core.network_status());
   return nullptr;
 }
 
@@ -141,6 +180,58 @@ int main(int argc, char** argv) {
   if (!parse(argc, argv, ctx.flags)) return kExitBadFlags;
   std::setvbuf(stdout, nullptr, _IOLBF, 0);
   std::printf("Canopy flight stack on linux-aarch64\n");
+
+  // The network: the model first (a bad file stops here, exit 2), then the camera.
+  static lb::ModelFile model;
+  if (ctx.flags.model != nullptr) {
+    std::array<char, 320> why{};
+    if (!model.load(ctx.flags.model, why)) {
+      std::fprintf(stderr, "canopy-linux: %s\n", why.data());
+      return kExitBadFlags;
+    }
+    const nn::Preset& p = model.preset();
+    std::printf("network: model %s (preset %.*s, input %dx%d BGR, int8, %zu B, arena %zu B, "
+                "kernels %s)\n",
+                ctx.flags.model, static_cast<int>(p.name.size()), p.name.data(), p.input_w,
+                p.input_h, model.file_bytes(), model.arena_bytes(), nn::Int8Engine::kernels());
+    ctx.model = &model;
+  } else {
+    std::printf("network: no --model: autonomous mode holds\n");
+  }
+  static v4l2::LinuxDevice v4l2_device;
+  static v4l2::Camera v4l2_camera(v4l2_device);
+  static sitl::camera_link::FrameReader slot_camera;
+  if (ctx.flags.camera.kind == lb::CameraKind::kV4l2) {
+    v4l2::Config cc;
+    cc.path = ctx.flags.camera.target;
+    if (ctx.model != nullptr) {
+      cc.output_width = static_cast<uint16_t>(model.preset().input_w);
+      cc.output_height = static_cast<uint16_t>(model.preset().input_h);
+    }
+    if (const auto st = v4l2_camera.init(cc); !st) {
+      std::fprintf(stderr, "canopy-linux: --camera v4l2:%s: %s (%s)\n", cc.path,
+                   v4l2::to_string(st.error()), std::strerror(v4l2_camera.last_errno()));
+      return kExitNoCamera;
+    }
+    const v4l2::Negotiated& n = v4l2_camera.negotiated();
+    std::printf("camera: v4l2 %s %ux%u YUYV, %u buffers -> %ux%u BGR\n", cc.path, n.width,
+                n.height, n.buffers, cc.output_width, cc.output_height);
+    ctx.camera = &v4l2_camera;
+  } else if (ctx.flags.camera.kind == lb::CameraKind::kSlot) {
+    const auto e = slot_camera.open(ctx.flags.camera.target);
+    std::printf("camera: slot %s: %s\n", ctx.flags.camera.target,
+                e == sitl::camera_link::LinkError::kNone ? "open"
+                : e == sitl::camera_link::LinkError::kOpen
+                    ? "not there yet, retrying"
+                    : sitl::camera_link::link_error_name(e));
+    if (e != sitl::camera_link::LinkError::kNone && e != sitl::camera_link::LinkError::kOpen) {
+      return kExitNoCamera;
+    }
+    ctx.camera = &slot_camera;
+    ctx.slot = &slot_camera;
+  } else {
+    std::printf("camera: no --camera: autonomous mode holds\n");
+  }
 
   socketcan::BusOptions bo;
   bo.require_fd = false;   // CAN HATs (MCP2515) are classic CAN; DroneCAN frames fit both
