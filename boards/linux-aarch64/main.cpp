@@ -5,7 +5,8 @@
 // runs in its scheduler slot as in canopy-fw (one frame per period, inferred in slices).
 //
 //   canopy-linux [--bus can0|vcan0|local:NAME] [--params FILE] [--duration S] [--rt-priority N]
-//                [--model FILE.mtrl] [--camera v4l2:/dev/videoN | slot:NAME]
+//                [--model FILE.mtrl] [--camera v4l2:/dev/videoN | slot:NAME] [--console none]
+//                [--set NAME=VALUE]...
 #include <pthread.h>
 #include <signal.h>
 
@@ -31,6 +32,7 @@ constexpr int kExitNoBus = 3;
 constexpr int kDefaultRtPriority = 80;
 constexpr uint32_t kIdleWaitUs = 200;   // sleep on the bus when no task is due
 constexpr int kExitNoCamera = 4;
+constexpr std::size_t kMaxSets = 16;   // --set flags kept
 constexpr uint64_t kSlotRetryUs = 100'000;   // between attempts to map a missing camera slot
 
 struct Flags {
@@ -40,6 +42,9 @@ struct Flags {
   int rt_priority = kDefaultRtPriority;
   const char* model = nullptr;    // --model FILE (int8 .mtrl; none: no network)
   lb::CameraSpec camera{};        // --camera v4l2:PATH | slot:NAME (none: no frames)
+  bool console = true;            // --console none: no CLI, run until a signal (launchers)
+  std::array<const char*, kMaxSets> sets{};   // --set NAME=VALUE, applied in order after init
+  std::size_t set_count = 0;
 };
 
 volatile sig_atomic_t g_stop = 0;
@@ -77,12 +82,26 @@ bool parse(int argc, char** argv, Flags& f) {
                      argv[i]);
         return false;
       }
+    } else if (a == "--console" && has_value) {
+      if (std::string_view(argv[++i]) != "none") {
+        std::fprintf(stderr, "canopy-linux: --console takes only 'none' (the CLI is on stdio)\n");
+        return false;
+      }
+      f.console = false;
+    } else if (a == "--set" && has_value) {
+      if (f.set_count == kMaxSets || std::strchr(argv[i + 1], '=') == nullptr) {
+        std::fprintf(stderr, "canopy-linux: --set wants NAME=VALUE (at most %zu), got '%s'\n",
+                     kMaxSets, argv[i + 1]);
+        return false;
+      }
+      f.sets[f.set_count++] = argv[++i];
     } else {
       std::fprintf(stderr,
                    "canopy-linux: unknown or incomplete flag '%s'\n"
                    "usage: canopy-linux [--bus can0|vcan0|local:NAME] [--params FILE] "
                    "[--duration S] [--rt-priority 1..99] [--model FILE.mtrl] "
-                   "[--camera v4l2:/dev/videoN|slot:NAME]\n",
+                   "[--camera v4l2:/dev/videoN|slot:NAME]\n"
+                   "       [--console none] [--set NAME=VALUE]...\n",
                    argv[i]);
       return false;
     }
@@ -133,7 +152,7 @@ void* control_thread(void* arg) {
   dev.flow = &node.optical_flow();
   dev.pilot = &node.pilot_input();
   dev.esc = &node.esc_output();
-  dev.console = &console;
+  dev.console = ctx.flags.console ? &console : nullptr;
   dev.storage = &storage;
   dev.camera = ctx.camera;
   dev.network = ctx.model != nullptr ? &ctx.model->engine() : nullptr;
@@ -149,6 +168,20 @@ void* control_thread(void* arg) {
   std::printf("params: %s (%u applied, %u unknown, %u rejected)\n", params::to_string(lr.status),
               static_cast<unsigned>(lr.applied), static_cast<unsigned>(lr.unknown),
               static_cast<unsigned>(lr.rejected));
+  for (std::size_t i = 0; i < ctx.flags.set_count; ++i) {
+    const std::string_view kv = ctx.flags.sets[i];
+    const std::size_t eq = kv.find('=');   // present: checked by parse()
+    const std::string_view name = kv.substr(0, eq);
+    const std::string_view value = kv.substr(eq + 1);
+    if (auto st = core.params().from_string(name, value); !st) {
+      char why[160];
+      core.params().explain(st.error(), name, value, why);
+      std::printf("--set %s: %s\n", ctx.flags.sets[i], why);
+      ctx.exit_code = kExitBadFlags;
+      return nullptr;
+    }
+    std::printf("--set %s\n", ctx.flags.sets[i]);
+  }
   std::fflush(stdout);
 
   const uint64_t start = clock.now_us();
@@ -166,7 +199,7 @@ void* control_thread(void* arg) {
     node.poll(now, false);
     const bool ran = core.run_once();
     node.publish_node_status_if_due(clock.now_us());
-    if (console.eof() && stop_after == 0) break;
+    if (ctx.flags.console && console.eof() && stop_after == 0) break;
     if (!ran) ctx.bus->wait_readable(kIdleWaitUs);
   }
   print_network(core.network_status());
