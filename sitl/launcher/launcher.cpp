@@ -5,6 +5,7 @@
 #include <signal.h>
 #include <sys/mman.h>
 #include <sys/prctl.h>
+#include <sys/stat.h>
 #include <sys/wait.h>
 #include <time.h>
 #include <unistd.h>
@@ -13,6 +14,7 @@
 
 #include <algorithm>
 #include <cerrno>
+#include <cstdlib>
 #include <cstdio>
 #include <cstring>
 #include <fstream>
@@ -109,6 +111,82 @@ std::string find_binary(const std::string& name, std::string& error) {
   error = "cannot find " + name + " next to the canopy binary (" + self_dir() +
           ") or in the build tree; build it (cmake --build --preset sitl) or set $" + b.env;
   return {};
+}
+
+namespace {
+constexpr const char* kAarch64Board = "linux-aarch64";
+constexpr const char* kQemuAarch64 = "qemu-aarch64-static";
+constexpr const char* kAarch64Sysroot = "/usr/aarch64-linux-gnu";
+constexpr const char* kAarch64Image = "canopy-linux";
+
+std::string find_in_path(const std::string& name) {
+  const char* path = std::getenv("PATH");
+  std::string dirs = path != nullptr ? path : "/usr/bin:/bin";
+  std::size_t start = 0;
+  while (start <= dirs.size()) {
+    const std::size_t colon = std::min(dirs.find(':', start), dirs.size());
+    const std::string dir = dirs.substr(start, colon - start);
+    const std::string candidate = (dir.empty() ? std::string(".") : dir) + "/" + name;
+    if (is_executable(candidate)) return candidate;
+    start = colon + 1;
+  }
+  return {};
+}
+}  // namespace
+
+bool board_firmware_argv(const std::string& board, const std::string& bus, const std::string& params_file,
+                         const std::vector<std::string>& fw_args, std::vector<std::string>& argv,
+                         std::string& error) {
+  if (board != kAarch64Board) {
+    error = "--board '" + board + "': expected linux-aarch64 (the default is canopy-fw, the SITL board)";
+    return false;
+  }
+  const std::string qemu = find_in_path(kQemuAarch64);
+  if (qemu.empty()) {
+    error = std::string("--board linux-aarch64 needs ") + kQemuAarch64 +
+            " on $PATH (Debian package qemu-user-static: scripts/deps.sh installs it)";
+    return false;
+  }
+  struct stat st{};
+  if (::stat(kAarch64Sysroot, &st) != 0 || !S_ISDIR(st.st_mode)) {
+    error = std::string("--board linux-aarch64 needs the aarch64 C/C++ runtime in ") + kAarch64Sysroot +
+            " (Debian packages libc6-arm64-cross libstdc++6-arm64-cross, with g++-aarch64-linux-gnu)";
+    return false;
+  }
+  const BinaryLookup env = lookup_binary(kAarch64Image, {});
+  std::string image;
+  if (const char* e = std::getenv(env.env.c_str()); e != nullptr && *e != '\0') {
+    if (!env.error.empty()) {
+      error = env.error;
+      return false;
+    }
+    image = env.path;
+  } else {
+    for (const std::string& d : tree_dirs("build/linux-aarch64/boards/linux-aarch64")) {
+      if (is_executable(d + "/" + kAarch64Image)) {
+        image = d + "/" + kAarch64Image;
+        break;
+      }
+    }
+  }
+  if (image.empty()) {
+    error = std::string("--board linux-aarch64: the aarch64 image ") + kAarch64Image +
+            " is not built (cmake --preset linux-aarch64 && cmake --build --preset linux-aarch64 "
+            "--target canopy-linux) or set $" + env.env;
+    return false;
+  }
+  argv = {qemu, "-L", kAarch64Sysroot, image, "--bus", bus, "--console", "none", "--params", params_file};
+  for (std::size_t i = 0; i < fw_args.size(); ++i) {
+    const bool has_value = i + 1 < fw_args.size();
+    if (fw_args[i] == "--camera" && has_value) {
+      argv.insert(argv.end(), {"--camera", "slot:" + fw_args[++i]});
+    } else if (fw_args[i] == "--network-log" && has_value) {
+      ++i;   // canopy-fw's CSV; canopy-linux prints its network counters instead
+    } else {
+      argv.push_back(fw_args[i]);
+    }
+  }
+  return true;
 }
 
 namespace {
@@ -353,7 +431,8 @@ int run_command(const RunOptions& o) {
   }
   std::string err;
   const std::string sim = find_binary("canopy-sim", err);
-  const std::string fw = sim.empty() ? std::string() : find_binary("canopy-fw", err);
+  // --board: the board's image replaces canopy-fw (board_firmware_argv() below finds it).
+  const std::string fw = sim.empty() ? std::string() : o.board.empty() ? find_binary("canopy-fw", err) : o.board;
   if (sim.empty() || fw.empty()) {
     std::fprintf(stderr, "canopy: error: %s\n", err.c_str());
     return kExitBadInput;
@@ -399,6 +478,27 @@ int run_command(const RunOptions& o) {
   if (!o.ulog.empty()) fw_argv.insert(fw_argv.end(), {"--ulog", o.ulog});
   fw_argv.insert(fw_argv.end(), autonomy.fw_args.begin(), autonomy.fw_args.end());
   fw_argv.insert(fw_argv.end(), o.fw_args.begin(), o.fw_args.end());
+  const std::string board_params = o.json + ".params.bin";   // --board: a fresh parameter file
+  struct RemoveFile {
+    std::string path;
+    ~RemoveFile() {
+      if (!path.empty()) ::unlink(path.c_str());
+    }
+  } remove_params{o.board.empty() ? std::string() : board_params};
+  if (!o.board.empty()) {
+    if (!o.ulog.empty()) {
+      std::fprintf(stderr, "canopy: error: --ulog is canopy-fw's flight log; --board %s writes none\n", o.board.c_str());
+      return kExitBadInput;
+    }
+    std::vector<std::string> args = autonomy.fw_args;
+    args.insert(args.end(), o.fw_args.begin(), o.fw_args.end());
+    ::unlink(board_params.c_str());
+    if (!board_firmware_argv(o.board, bus, board_params, args, fw_argv, err)) {
+      std::fprintf(stderr, "canopy: error: %s\n", err.c_str());
+      return kExitBadInput;
+    }
+    if (!o.quiet) std::fprintf(stderr, "canopy: firmware %s under %s\n", fw_argv[3].c_str(), fw_argv[0].c_str());
+  }
   const pid_t fw_pid = group.spawn(fw_argv, fw_log, err);
   if (fw_pid < 0) {
     std::fprintf(stderr, "canopy: error: %s\n", err.c_str());

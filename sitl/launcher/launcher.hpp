@@ -140,7 +140,18 @@ struct RunOptions {
   std::vector<std::string> fw_args;    // --fw-arg ARG (repeatable): passed to canopy-fw
   std::string mavlink;                 // --mavlink off|udp:... ("": the default port)
   std::string ulog;                    // --ulog FILE: canopy-fw's flight log (empty: none)
+  std::string board;                   // --board linux-aarch64 (empty: canopy-fw, the SITL board)
 };
+
+// --board linux-aarch64: the firmware is the aarch64 image canopy-linux ($CANOPY_LINUX, else
+// build/linux-aarch64/boards/linux-aarch64/canopy-linux in the trees above canopy) run under
+// qemu-aarch64-static (from $PATH) with the cross sysroot /usr/aarch64-linux-gnu, on the same
+// local bus and camera slot. `fw_args` are canopy-fw's autonomy flags, translated (--camera NAME
+// -> --camera slot:NAME; canopy-linux keeps no network CSV). Returns false with `error` naming
+// what is missing and how to get it (the caller exits 2); argv is the command line to spawn.
+bool board_firmware_argv(const std::string& board, const std::string& bus, const std::string& params_file,
+                         const std::vector<std::string>& fw_args, std::vector<std::string>& argv,
+                         std::string& error);
 
 struct FlyOptions {
   std::string bus;

@@ -16,6 +16,8 @@ const char* kUsage =
     "             [--seed N] [--airframe FILE] [--log-candump FILE] [--ulog FILE] [--quiet] [-- CANOPY-SIM FLAGS...]\n"
     "      fly a mission script headless (format: docs/sitl.md) and write a JSON summary + CSV;\n"
     "      --ulog FILE: canopy-fw's ULog flight log (docs/logging.md)\n"
+    "      --board linux-aarch64: fly the aarch64 image (canopy-linux) under qemu-aarch64-static\n"
+    "      in place of canopy-fw (docs/boards.md)\n"
     "  canopy fly [--bus vcan0|local:NAME] [--speed realtime|N] [--seed N] [--airframe FILE] [--no-ulog] [-- SIM FLAGS...]\n"
     "      fly from the keyboard in this terminal (keys: docs/sitl.md); the flight log goes to\n"
     "      logs/YYYY-MM-DD_HH-MM-SS.ulg under the current directory unless --no-ulog\n"
@@ -116,6 +118,8 @@ int main(int argc, char** argv) {
       r.json = v;
     } else if (cmd == "run" && a == "--ulog") {
       r.ulog = v;
+    } else if (cmd == "run" && a == "--board") {
+      r.board = v;
     } else if (cmd == "run" && a == "--csv") {
       r.csv = v;
     } else if (cmd == "run" && a == "--log-candump") {
