@@ -37,6 +37,21 @@ if(NOT CANOPY_SANITIZE)
     LABELS "board;aarch64" SKIP_RETURN_CODE 77 TIMEOUT 600)
 endif()
 
+# canopy run --board linux-aarch64: the aarch64 image (that build's canopy-linux) flies the short
+# board hover mission against canopy-sim under qemu-aarch64-static (~20 s, real time), and the
+# launcher's refusals when qemu or the image is missing (~1 s).
+set(CANOPY_AARCH64_IMAGE ${CANOPY_AARCH64_BUILD}/boards/linux-aarch64/canopy-linux)
+if(TARGET canopy AND TARGET canopy-sim AND NOT CANOPY_SANITIZE)
+  foreach(_check hover missing)
+    add_test(NAME board_linux_aarch64_flight_${_check}
+             COMMAND ${_py} ${CMAKE_CURRENT_SOURCE_DIR}/aarch64_flight.py --canopy $<TARGET_FILE:canopy>
+                     --image ${CANOPY_AARCH64_IMAGE}
+                     --mission ${CMAKE_SOURCE_DIR}/tests/integration/missions/board_hover.mission ${_check})
+    set_tests_properties(board_linux_aarch64_flight_${_check} PROPERTIES
+      LABELS "board;aarch64" SKIP_RETURN_CODE 77 TIMEOUT 120 RUN_SERIAL TRUE)
+  endforeach()
+endif()
+
 # Hardware in the loop: the QEMU image in HIL mode against the host build of the same core.
 # Plain host build only: under ASan the host side triples the run time (~25 s) for no gain.
 if(TARGET canopy::flight AND TARGET canopy::hil AND NOT CANOPY_SANITIZE)
