@@ -6,10 +6,17 @@
 //
 //   canopy-linux [--bus can0|vcan0|local:NAME] [--params FILE] [--duration S] [--rt-priority N]
 //                [--model FILE.mtrl] [--camera v4l2:/dev/videoN | slot:NAME] [--console none]
-//                [--set NAME=VALUE]...
+//                [--set NAME=VALUE]... [--network-log FILE.csv] [--frames-dir DIR]
+// --network-log: one CSV row per network output (frame time, the seven outputs to 9 digits,
+// which round-trip a float exactly, the guidance's verdict). --frames-dir: every frame the
+// network was handed, as DIR/<frame_us>.ppm (diagnostics: a file write per frame, 10 Hz), so
+// another engine (mtrl-infer on x86) can be checked against this one frame by frame.
 #include <pthread.h>
 #include <signal.h>
+#include <sys/stat.h>
 
+#include <array>
+#include <cerrno>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
@@ -45,6 +52,48 @@ struct Flags {
   bool console = true;            // --console none: no CLI, run until a signal (launchers)
   std::array<const char*, kMaxSets> sets{};   // --set NAME=VALUE, applied in order after init
   std::size_t set_count = 0;
+  const char* network_log = nullptr;   // --network-log FILE
+  const char* frames_dir = nullptr;    // --frames-dir DIR
+};
+
+// A camera that also writes each new frame as DIR/<timestamp_us>.ppm (RGB, P6).
+class RecordingCamera final : public hal::Camera {
+ public:
+  RecordingCamera(hal::Camera& inner, const char* dir) : inner_(inner), dir_(dir) {}
+  hal::ReadStatus grab(hal::CameraFrame& out) override {
+    const hal::ReadStatus st = inner_.grab(out);
+    if (st == hal::ReadStatus::kNew) write(out);
+    return st;
+  }
+  uint32_t write_failures() const { return failures_; }
+
+ private:
+  static constexpr std::size_t kRowPixelsMax = 4096;
+  void write(const hal::CameraFrame& f) {
+    char path[512];
+    std::snprintf(path, sizeof path, "%s/%llu.ppm", dir_, static_cast<unsigned long long>(f.timestamp_us));
+    std::FILE* file = std::fopen(path, "wb");
+    if (file == nullptr || f.width > kRowPixelsMax) {
+      if (file != nullptr) std::fclose(file);
+      ++failures_;
+      return;
+    }
+    std::fprintf(file, "P6\n%u %u\n255\n", f.width, f.height);
+    for (uint32_t y = 0; y < f.height; ++y) {
+      const uint8_t* row = f.bgr + static_cast<std::size_t>(y) * f.width * 3;
+      for (uint32_t x = 0; x < f.width; ++x) {   // BGR -> RGB
+        rgb_[x * 3] = row[x * 3 + 2];
+        rgb_[x * 3 + 1] = row[x * 3 + 1];
+        rgb_[x * 3 + 2] = row[x * 3];
+      }
+      std::fwrite(rgb_.data(), 1, static_cast<std::size_t>(f.width) * 3, file);
+    }
+    if (std::fclose(file) != 0) ++failures_;
+  }
+  hal::Camera& inner_;
+  const char* dir_;
+  uint32_t failures_ = 0;
+  std::array<uint8_t, kRowPixelsMax * 3> rgb_{};
 };
 
 volatile sig_atomic_t g_stop = 0;
@@ -82,6 +131,10 @@ bool parse(int argc, char** argv, Flags& f) {
                      argv[i]);
         return false;
       }
+    } else if (a == "--network-log" && has_value) {
+      f.network_log = argv[++i];
+    } else if (a == "--frames-dir" && has_value) {
+      f.frames_dir = argv[++i];
     } else if (a == "--console" && has_value) {
       if (std::string_view(argv[++i]) != "none") {
         std::fprintf(stderr, "canopy-linux: --console takes only 'none' (the CLI is on stdio)\n");
@@ -101,7 +154,8 @@ bool parse(int argc, char** argv, Flags& f) {
                    "usage: canopy-linux [--bus can0|vcan0|local:NAME] [--params FILE] "
                    "[--duration S] [--rt-priority 1..99] [--model FILE.mtrl] "
                    "[--camera v4l2:/dev/videoN|slot:NAME]\n"
-                   "       [--console none] [--set NAME=VALUE]...\n",
+                   "       [--console none] [--set NAME=VALUE]... [--network-log FILE.csv] "
+                   "[--frames-dir DIR]\n",
                    argv[i]);
       return false;
     }
@@ -115,6 +169,7 @@ struct Context {
   lb::ModelFile* model = nullptr;          // loaded, or nullptr
   hal::Camera* camera = nullptr;           // started, or nullptr
   sitl::camera_link::FrameReader* slot = nullptr;   // the slot camera (may still be unmapped)
+  std::FILE* network_log = nullptr;        // --network-log, open
   int exit_code = 0;
 };
 
@@ -186,6 +241,7 @@ void* control_thread(void* arg) {
 
   const uint64_t start = clock.now_us();
   uint64_t next_slot_try_us = start;
+  uint32_t logged_inferences = 0;
   const uint64_t stop_after = static_cast<uint64_t>(ctx.flags.duration_s * 1e6);
   while (!g_stop) {
     const uint64_t now = clock.now_us();
@@ -198,11 +254,19 @@ void* control_thread(void* arg) {
     }
     node.poll(now, false);
     const bool ran = core.run_once();
+    const flight::NetworkStatus& ns = core.network_status();
+    if (ctx.network_log != nullptr && ns.inferences.value != logged_inferences) {
+      logged_inferences = ns.inferences.value;
+      std::fprintf(ctx.network_log, "%llu", static_cast<unsigned long long>(ns.last_frame_us));
+      for (const float v : ns.last_outputs) std::fprintf(ctx.network_log, ",%.9g", static_cast<double>(v));
+      std::fprintf(ctx.network_log, ",%s\n", ns.last_result_text);
+    }
     node.publish_node_status_if_due(clock.now_us());
     if (ctx.flags.console && console.eof() && stop_after == 0) break;
     if (!ran) ctx.bus->wait_readable(kIdleWaitUs);
   }
   print_network(core.network_status());
+  if (ctx.network_log != nullptr) std::fclose(ctx.network_log);
   return nullptr;
 }
 
@@ -264,6 +328,26 @@ int main(int argc, char** argv) {
     ctx.slot = &slot_camera;
   } else {
     std::printf("camera: no --camera: autonomous mode holds\n");
+  }
+  static std::FILE* network_log = nullptr;
+  if (ctx.flags.network_log != nullptr) {
+    network_log = std::fopen(ctx.flags.network_log, "w");
+    if (network_log == nullptr) {
+      std::fprintf(stderr, "canopy-linux: --network-log %s: %s\n", ctx.flags.network_log, std::strerror(errno));
+      return kExitBadFlags;
+    }
+    std::fprintf(network_log, "frame_us,x,y,z,qw,qx,qy,qz,result\n");
+    ctx.network_log = network_log;
+  }
+  if (ctx.flags.frames_dir != nullptr) {
+    struct stat st{};
+    if (ctx.camera == nullptr || ::stat(ctx.flags.frames_dir, &st) != 0 || !S_ISDIR(st.st_mode)) {
+      std::fprintf(stderr, "canopy-linux: --frames-dir %s: %s\n", ctx.flags.frames_dir,
+                   ctx.camera == nullptr ? "needs --camera" : "not a directory");
+      return kExitBadFlags;
+    }
+    static RecordingCamera recorder(*ctx.camera, ctx.flags.frames_dir);
+    ctx.camera = &recorder;
   }
 
   socketcan::BusOptions bo;

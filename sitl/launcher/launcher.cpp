@@ -180,8 +180,6 @@ bool board_firmware_argv(const std::string& board, const std::string& bus, const
     const bool has_value = i + 1 < fw_args.size();
     if (fw_args[i] == "--camera" && has_value) {
       argv.insert(argv.end(), {"--camera", "slot:" + fw_args[++i]});
-    } else if (fw_args[i] == "--network-log" && has_value) {
-      ++i;   // canopy-fw's CSV; canopy-linux prints its network counters instead
     } else {
       argv.push_back(fw_args[i]);
     }

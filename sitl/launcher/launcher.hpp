@@ -147,7 +147,7 @@ struct RunOptions {
 // build/linux-aarch64/boards/linux-aarch64/canopy-linux in the trees above canopy) run under
 // qemu-aarch64-static (from $PATH) with the cross sysroot /usr/aarch64-linux-gnu, on the same
 // local bus and camera slot. `fw_args` are canopy-fw's autonomy flags, translated (--camera NAME
-// -> --camera slot:NAME; canopy-linux keeps no network CSV). Returns false with `error` naming
+// -> --camera slot:NAME; its --network-log CSV has canopy-linux's columns). Returns false with `error` naming
 // what is missing and how to get it (the caller exits 2); argv is the command line to spawn.
 bool board_firmware_argv(const std::string& board, const std::string& bus, const std::string& params_file,
                          const std::vector<std::string>& fw_args, std::vector<std::string>& argv,

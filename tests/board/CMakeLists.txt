@@ -51,6 +51,17 @@ if(TARGET canopy AND TARGET canopy-sim AND NOT CANOPY_SANITIZE)
       LABELS "board;aarch64" SKIP_RETURN_CODE 77 TIMEOUT 120 RUN_SERIAL TRUE)
   endforeach()
 endif()
+# The network on the aarch64 image vs x86 (mtrl-infer) on every frame of a short autonomous
+# forest flight: outputs bit-identical (~20 s, real time).
+if(TARGET canopy AND TARGET canopy-sim AND TARGET mtrl-infer AND NOT CANOPY_SANITIZE)
+  add_test(NAME board_linux_aarch64_network_matches_x86
+           COMMAND ${_py} ${CMAKE_CURRENT_SOURCE_DIR}/aarch64_network_match.py --canopy $<TARGET_FILE:canopy>
+                   --image ${CANOPY_AARCH64_IMAGE} --infer $<TARGET_FILE:mtrl-infer>
+                   --model ${CMAKE_SOURCE_DIR}/nn/models/f405_forest_int8.mtrl
+                   --mission ${CMAKE_SOURCE_DIR}/tests/integration/missions/auto_short.mission)
+  set_tests_properties(board_linux_aarch64_network_matches_x86 PROPERTIES
+    LABELS "board;aarch64;nn" SKIP_RETURN_CODE 77 TIMEOUT 120 RUN_SERIAL TRUE)
+endif()
 
 # Hardware in the loop: the QEMU image in HIL mode against the host build of the same core.
 # Plain host build only: under ASan the host side triples the run time (~25 s) for no gain.
