@@ -27,6 +27,21 @@ MonotonicClock::MonotonicClock() : origin_us_(monotonic_us()) {}
 
 uint64_t MonotonicClock::now_us() const { return monotonic_us() - origin_us_; }
 
+void ImuDisciplinedClock::on_imu(uint64_t timestamp_us) {
+  if (synced_ && timestamp_us <= imu_us_) return;   // old or repeated sample: no new time
+  synced_ = true;
+  imu_us_ = timestamp_us;
+  imu_mono_us_ = mono_.now_us();
+}
+
+uint64_t ImuDisciplinedClock::now_us() const {
+  if (!synced_) return last_us_;
+  const uint64_t since = mono_.now_us() - imu_mono_us_;
+  const uint64_t t = imu_us_ + (since < kMaxLeadUs ? since : kMaxLeadUs);
+  if (t > last_us_) last_us_ = t;
+  return last_us_;
+}
+
 StdioConsole::StdioConsole() {
   const int flags = fcntl(STDIN_FILENO, F_GETFL);
   if (flags >= 0) fcntl(STDIN_FILENO, F_SETFL, flags | O_NONBLOCK);

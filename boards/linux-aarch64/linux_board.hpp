@@ -27,6 +27,27 @@ class MonotonicClock final : public hal::Clock {
   uint64_t origin_us_ = 0;
 };
 
+// The board clock disciplined by the CAN IMU: DroneCAN samples carry their node's timestamps
+// (canopy-sim's simulated time, a CAN IMU's uptime). now_us() = the newest RawIMU timestamp plus
+// the monotonic time since it came, at most kMaxLeadUs ahead of it, and never backwards: sample
+// times are never in the board's future, and a slow sender (a simulator under load) slows the
+// board down with it instead of leaving every sample stale. Before the first RawIMU: 0.
+class ImuDisciplinedClock final : public hal::Clock {
+ public:
+  static constexpr uint64_t kMaxLeadUs = 2000;   // two 1 kHz IMU periods
+  explicit ImuDisciplinedClock(const MonotonicClock& mono) : mono_(mono) {}
+  void on_imu(uint64_t timestamp_us);
+  uint64_t now_us() const override;
+  bool synced() const { return synced_; }
+
+ private:
+  const MonotonicClock& mono_;
+  bool synced_ = false;
+  uint64_t imu_us_ = 0;        // the newest RawIMU timestamp
+  uint64_t imu_mono_us_ = 0;   // monotonic time it came
+  mutable uint64_t last_us_ = 0;
+};
+
 // Non-blocking stdin (read) and stdout (write). eof() once stdin has closed.
 class StdioConsole final : public hal::Console {
  public:

@@ -199,8 +199,11 @@ void* control_thread(void* arg) {
   }
 
   static dronecan_node::DroneCanNode node(*ctx.bus);
+  // The sensors' time base: the clock follows the CAN IMU's timestamps (ImuDisciplinedClock).
+  static lb::ImuDisciplinedClock board_clock(clock);
+  std::printf("clock: follows the CAN IMU's timestamps (0 until the first RawIMU)\n");
   flight::Devices dev;
-  dev.clock = &clock;
+  dev.clock = &board_clock;
   dev.imu = &node.imu();
   dev.mag = &node.magnetometer();
   dev.range = &node.rangefinder();
@@ -252,7 +255,8 @@ void* control_thread(void* arg) {
         std::printf("camera: slot %s opened\n", ctx.flags.camera.target);
       }
     }
-    node.poll(now, false);
+    const dronecan_node::PollResult polled = node.poll(board_clock.now_us(), false);
+    if (polled.imu_received) board_clock.on_imu(polled.imu_timestamp_us);
     const bool ran = core.run_once();
     const flight::NetworkStatus& ns = core.network_status();
     if (ctx.network_log != nullptr && ns.inferences.value != logged_inferences) {
@@ -261,7 +265,7 @@ void* control_thread(void* arg) {
       for (const float v : ns.last_outputs) std::fprintf(ctx.network_log, ",%.9g", static_cast<double>(v));
       std::fprintf(ctx.network_log, ",%s\n", ns.last_result_text);
     }
-    node.publish_node_status_if_due(clock.now_us());
+    node.publish_node_status_if_due(board_clock.now_us());
     if (ctx.flags.console && console.eof() && stop_after == 0) break;
     if (!ran) ctx.bus->wait_readable(kIdleWaitUs);
   }
