@@ -21,6 +21,7 @@
 #include <atomic>
 #include <cstdarg>
 #include <cstdio>
+#include <cstddef>
 #include <cstring>
 #include <new>
 #include <type_traits>
@@ -314,6 +315,13 @@ static_assert(sizeof(ShmHeader) == 192, "ShmHeader must keep layout 1's size");
 static_assert(std::atomic<uint64_t>::is_always_lock_free && std::atomic<uint32_t>::is_always_lock_free,
               "shared-memory ring needs lock-free atomics");
 static_assert(std::is_trivially_copyable_v<hal::CanFrame>);
+// x86-64 and aarch64 processes share one ring (canopy-sim with canopy-linux under
+// qemu-aarch64-static): the same sizes, alignment and offsets on both (LP64, little-endian).
+static_assert(sizeof(hal::CanFrame) == 80 && alignof(hal::CanFrame) == 8 &&
+                  offsetof(hal::CanFrame, id) == 8 && offsetof(hal::CanFrame, data) == 14,
+              "hal::CanFrame's layout is part of the shared-memory bus");
+static_assert(sizeof(ShmSlot) == 96 && alignof(ShmSlot) == 8 && alignof(ShmHeader) == 64,
+              "ShmSlot's layout is part of the shared-memory bus");
 
 // One spin-wait hint to the CPU (x86 PAUSE, Arm YIELD): polls cost less power and leave the
 // sibling hyper-thread and the peer's cache line alone.
