@@ -37,8 +37,10 @@ uint32_t crc32(std::span<const uint8_t> bytes, uint32_t crc) {
   return ~crc;
 }
 
-Status<ulog::Error> FlightLog::start(uint64_t now_us) {
-  if (const auto r = logger_.init(ring_); !r) return r;
+Status<ulog::Error> FlightLog::start(uint64_t now_us, std::span<uint8_t> memory) {
+  if (memory.size() < kMemoryBytes) return unexpected(ulog::Error::kBadRing);
+  sink_ = RamLogSink(memory.subspan(kRingBytes, kStoreBytes));
+  if (const auto r = logger_.init(memory.first(kRingBytes)); !r) return r;
   started_ = true;   // the writer's slot may drain from now on
   if (const auto r = sources_.add(logger_); !r) return r;
   logger_.set_params(&core_.params());

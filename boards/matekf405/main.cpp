@@ -417,8 +417,14 @@ extern "C" int canopy_board_main() {
   (void)core.add_command("board", "clock source, reset cause, IMU, motors, CAN, camera link, flash",
                          board_command, nullptr);
   // ---- the flight log, in RAM (flight_log.hpp) ----
-  if (const auto r = flight_log.start(clock.now_us()); r) {
-    printf_line("log: ULog in RAM (%u B), `log stream` sends it", static_cast<unsigned>(boards::matekf405::FlightLog::kStoreBytes));
+  using boards::matekf405::FlightLog;
+  if (!g_status.emulated) {
+    printf_line("log: not started: no log storage on this board yet (the W25Q128 sink is not wired)");
+  } else if (const auto r = flight_log.start(
+                 clock.now_us(), {reinterpret_cast<uint8_t*>(FlightLog::kEmulatorMemoryBase), FlightLog::kMemoryBytes});
+             r) {
+    printf_line("log: ULog in the emulator's RAM above the chip's SRAM (%u B), `log stream` sends it",
+                static_cast<unsigned>(FlightLog::kStoreBytes));
   } else {
     printf_line("log: not started: %s", ulog::to_string(r.error()));
   }
