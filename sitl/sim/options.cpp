@@ -45,7 +45,8 @@ const char* sim_usage() {
          "                             shared-memory slot /dev/shm/canopy-cam-NAME (needs --env)\n"
          "  --camera-name NAME         slot name (default: the bus name, local:NAME -> NAME)\n"
          "  --wind N,E  --gust SIGMA   steady wind (m/s, NED) and gust strength\n"
-         "  --fault imu-stop@T | rc-stop@T | drop@P | malformed@R | motor-out@T:N | motor-stuck@T:N:LEVEL\n"
+         "  --fault imu-stop@T | rc-stop@T | mag-stop@T | flow-stop@T | range-stop@T | esc-stop@T\n"
+         "        | drop@P | malformed@R | motor-out@T:N | motor-stuck@T:N:LEVEL\n"
          "                             (repeatable;"
          "                             motor N 1..4 = PWM1..4, LEVEL 0..1 from T s on)\n"
          "  --physics lean|simbody     step path (default lean; simbody = realize(Acceleration))\n"
@@ -208,18 +209,26 @@ SimParse parse_sim_options(int argc, const char* const* argv) {
         const auto at = v.find('@');
         const std::string kind = v.substr(0, at);
         if (at == std::string::npos || !to_double(v.substr(at + 1), d))
-          return fail("--fault '" + v + "': expected imu-stop@SECONDS, rc-stop@SECONDS, drop@PROBABILITY, malformed@PER_SECOND, "
+          return fail("--fault '" + v + "': expected imu-stop@SECONDS, rc-stop@, mag-stop@, flow-stop@, range-stop@, esc-stop@SECONDS, drop@PROBABILITY, malformed@PER_SECOND, "
                       "motor-out@T:N or motor-stuck@T:N:LEVEL");
         if (kind == "imu-stop" && d >= 0 && d <= kMaxFaultTimeS) {
           o.faults.imu_stop_s = d;
         } else if (kind == "rc-stop" && d >= 0 && d <= kMaxFaultTimeS) {
           o.faults.rc_stop_s = d;
+        } else if (kind == "mag-stop" && d >= 0 && d <= kMaxFaultTimeS) {
+          o.faults.mag_stop_s = d;
+        } else if (kind == "flow-stop" && d >= 0 && d <= kMaxFaultTimeS) {
+          o.faults.flow_stop_s = d;
+        } else if (kind == "range-stop" && d >= 0 && d <= kMaxFaultTimeS) {
+          o.faults.range_stop_s = d;
+        } else if (kind == "esc-stop" && d >= 0 && d <= kMaxFaultTimeS) {
+          o.faults.esc_stop_s = d;
         } else if (kind == "drop" && d >= 0 && d < 1) {
           o.faults.drop_probability = d;
         } else if (kind == "malformed" && d >= 0 && d <= 1000) {
           o.faults.malformed_per_s = d;
         } else {
-          return fail("--fault '" + v + "': unknown kind or value out of range (imu-stop@0..86400, rc-stop@0..86400, drop@0..1, malformed@0..1000)");
+          return fail("--fault '" + v + "': unknown kind or value out of range (imu-, rc-, mag-, flow-, range-, esc-stop@0..86400, drop@0..1, malformed@0..1000)");
         }
       }
     } else {

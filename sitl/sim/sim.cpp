@@ -312,12 +312,16 @@ void Sim::publish_step(uint64_t t, bool& imu_sent, bool& range_sent) {
     rc.quality = 255;
     publish(rc, kNodeRc, dc::kPriorityMedium, t, true);
   }
-  if (t % SensorSuite::kMagPeriodUs == 0) publish(sensors_->mag(s), kNodeMag, dc::kPriorityMedium, t, true);
-  if (t % SensorSuite::kFlowPeriodUs == 0) publish(sensors_->flow(down), kNodeFlow, dc::kPriorityMedium, t, true);
-  if (t % SensorSuite::kRangePeriodUs == 0) range_sent = publish(sensors_->range(down), kNodeRange, dc::kPriorityMedium, t, true);
+  const auto stopped = [&](double at_s) { return at_s >= 0.0 && static_cast<double>(t) * 1e-6 >= at_s; };
+  if (t % SensorSuite::kMagPeriodUs == 0 && !stopped(o_.faults.mag_stop_s))
+    publish(sensors_->mag(s), kNodeMag, dc::kPriorityMedium, t, true);
+  if (t % SensorSuite::kFlowPeriodUs == 0 && !stopped(o_.faults.flow_stop_s))
+    publish(sensors_->flow(down), kNodeFlow, dc::kPriorityMedium, t, true);
+  if (t % SensorSuite::kRangePeriodUs == 0 && !stopped(o_.faults.range_stop_s))
+    range_sent = publish(sensors_->range(down), kNodeRange, dc::kPriorityMedium, t, true);
   for (int i = 0; i < kRotorCount; ++i) {
     // Staggered by one step per ESC so the four Status frames do not burst together.
-    if (t % kEscStatusPeriodUs == static_cast<uint64_t>(i + 1) * kStepUs)
+    if (t % kEscStatusPeriodUs == static_cast<uint64_t>(i + 1) * kStepUs && !stopped(o_.faults.esc_stop_s))
       publish(esc_->status(i, s), static_cast<uint8_t>(kNodeEscBase + i), dc::kPriorityLow, t, true);
   }
   for (std::size_t i = 0; i < std::size(kSimNodes); ++i) {
@@ -851,9 +855,10 @@ json Sim::summary() const {
     }
     j["motor_faults"] = mf;
   }
-  if (o_.faults.imu_stop_s >= 0.0 || o_.faults.drop_probability > 0.0 || o_.faults.malformed_per_s > 0.0 ||
-      o_.faults.rc_stop_s >= 0.0) {
+  if (o_.faults.sensor_stopped_by(1e300) || o_.faults.drop_probability > 0.0 || o_.faults.malformed_per_s > 0.0) {
     j["faults"] = {{"imu_stop_s", o_.faults.imu_stop_s}, {"rc_stop_s", o_.faults.rc_stop_s},
+                   {"mag_stop_s", o_.faults.mag_stop_s}, {"flow_stop_s", o_.faults.flow_stop_s},
+                   {"range_stop_s", o_.faults.range_stop_s}, {"esc_stop_s", o_.faults.esc_stop_s},
                    {"drop_probability", o_.faults.drop_probability},
                    {"malformed_per_s", o_.faults.malformed_per_s},
                    {"failsafe_response_ms", failsafe_response_ms_},
@@ -890,10 +895,10 @@ std::string Sim::mission_failure() const {
   for (const auto& [t, h] : fc_health_changes_) {
     if (h == dc::NodeStatus::kHealthOk) continue;
     const double t_s = static_cast<double>(t) * 1e-6;
-    // --fault imu-stop@T and rc-stop@T ask for their failsafe from T on, a motor fault for
+    // A sensor stop (--fault imu-stop@T, rc-stop@T, mag-, flow-, range-, esc-stop) asks for a
+    // failsafe from T on, a motor fault for
     // whatever failsafe the firmware enters once it has happened.
-    if (o_.faults.imu_stop_s >= 0.0 && t_s >= o_.faults.imu_stop_s) continue;
-    if (o_.faults.rc_stop_s >= 0.0 && t_s >= o_.faults.rc_stop_s) continue;
+    if (o_.faults.sensor_stopped_by(t_s)) continue;
     if (std::any_of(o_.faults.motors.begin(), o_.faults.motors.end(), [&](const MotorFault& f) { return t_s >= f.time_s; }))
       continue;
     if (t < cause_us) {

@@ -42,7 +42,19 @@ struct FaultPlan {
   double drop_probability = 0.0;   // --fault drop@P: every sensor frame dropped with P
   double malformed_per_s = 0.0;    // --fault malformed@R: R malformed frames per second
   double rc_stop_s = -1.0;         // --fault rc-stop@T: RCInput stops at T (s): pilot link lost
+  double mag_stop_s = -1.0;        // --fault mag-stop@T: the magnetometer's frames stop at T (s)
+  double flow_stop_s = -1.0;       // --fault flow-stop@T: the optical-flow frames stop at T (s)
+  double range_stop_s = -1.0;      // --fault range-stop@T: the rangefinder's frames stop at T (s)
+  double esc_stop_s = -1.0;        // --fault esc-stop@T: ESC Status telemetry stops at T (s)
   std::vector<MotorFault> motors;  // --fault motor-out@T:N, motor-stuck@T:N:LEVEL (at most 8)
+
+  // True when a sensor-stop fault (imu, rc, mag, flow, range, esc) has begun by t_s: from then
+  // on a firmware failsafe is the fault's asked-for answer, not a mission failure.
+  bool sensor_stopped_by(double t_s) const {
+    for (double at : {imu_stop_s, rc_stop_s, mag_stop_s, flow_stop_s, range_stop_s, esc_stop_s})
+      if (at >= 0.0 && t_s >= at) return true;
+    return false;
+  }
 };
 
 // The motor demands the airframe gets at time t_s: `commanded` with every motor fault whose

@@ -1,0 +1,207 @@
+// The fault campaign (issue 25 item 3, docs/reliability.md "Fault campaign"): faults x flight
+// phases flown in SITL through `canopy run`, each with its defined outcome asserted. The CI
+// subset (ctest label `faults`) flies every fault in hover and the faults that differ by phase in
+// fast forward and autonomous flight; CANOPY_FAULTS_ALL=1 flies every fault in every phase.
+// Faults already proven by their own tests are not flown again here (the table in the doc
+// names those tests). An outcome marked `gap` is the vehicle's present behaviour for a fault
+// the firmware does not detect yet: asserted so a fix shows up here, and listed in the doc.
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <vector>
+
+namespace {
+using json = nlohmann::json;
+
+constexpr int kExitMissionFailed = 3;
+
+enum class Phase { kHover, kForward, kAuto };
+enum class Outcome {
+  kHolds,       // mission flown, no failsafe, no contact, still flying at the end
+  kFailsafe,    // a failsafe (node health not OK) within kFailsafeWithinS of the fault, no contact
+  kLands,       // lands by itself without contact (no failsafe needed)
+  kLost,        // a collision or hard ground impact: the mission fails (exit 3)
+  kCrashStop,   // lost, and crash detection stopped the motors (health CRITICAL, disarmed)
+  kNoTakeoff,   // the takeoff never completes (exit 3), no contact
+};
+
+constexpr double kFaultHoverS = 10.0;     // inside the hover mission's 10 s hold
+constexpr double kFaultForwardS = 12.0;   // inside the 6 s of full-stick forward flight
+constexpr double kFaultAutoS = 10.0;      // 2.3 s into the autonomous hold
+constexpr double kFailsafeWithinS = 0.6;  // the slowest detector (pilot link) is 0.5 s
+constexpr int kHealthCritical = 3;
+
+struct Case {
+  Phase phase;
+  const char* fault;   // canopy-sim --fault, the time written as T
+  Outcome outcome;
+  double drift_max_m;  // largest drift over the last hold step (kHolds, kFailsafe); 0: not checked
+  bool ci;             // in the CI subset
+  const char* gap;     // non-empty: an undetected fault, the behaviour asserted is today's
+};
+
+const Case kCases[] = {
+    {Phase::kHover, "mag-stop@T", Outcome::kHolds, 0.5, true, ""},
+    {Phase::kHover, "flow-stop@T", Outcome::kHolds, 2.5, true, "flow loss undetected: drifts ~1 m in 10 s"},
+    {Phase::kHover, "range-stop@T", Outcome::kLands, 0.0, true, "rangefinder loss undetected: descends to the ground"},
+    {Phase::kHover, "esc-stop@T", Outcome::kHolds, 0.5, true, ""},
+    {Phase::kHover, "drop@0.3", Outcome::kHolds, 0.5, true, ""},
+    {Phase::kHover, "drop@0.6", Outcome::kNoTakeoff, 0.0, true, ""},
+    {Phase::kHover, "malformed@200", Outcome::kHolds, 0.5, true, ""},
+    {Phase::kHover, "motor-stuck@T:1:0.5", Outcome::kHolds, 1.5, true, ""},
+    {Phase::kForward, "imu-stop@T", Outcome::kFailsafe, 0.0, false, ""},
+    {Phase::kForward, "rc-stop@T", Outcome::kFailsafe, 0.0, true, ""},
+    {Phase::kForward, "motor-out@T:1", Outcome::kCrashStop, 0.0, true, ""},
+    {Phase::kForward, "motor-stuck@T:1:0.5", Outcome::kHolds, 1.5, false, ""},
+    {Phase::kForward, "mag-stop@T", Outcome::kHolds, 1.5, false, ""},
+    {Phase::kForward, "flow-stop@T", Outcome::kLost, 0.0, true, "flow loss undetected: keeps accelerating"},
+    {Phase::kForward, "range-stop@T", Outcome::kLost, 0.0, false, "rangefinder loss undetected: flies into the ground"},
+    {Phase::kAuto, "imu-stop@T", Outcome::kFailsafe, 0.0, true, ""},
+    {Phase::kAuto, "rc-stop@T", Outcome::kFailsafe, 0.0, false, ""},
+    {Phase::kAuto, "motor-out@T:1", Outcome::kCrashStop, 0.0, false, ""},
+    {Phase::kAuto, "esc-stop@T", Outcome::kHolds, 0.0, false, ""},
+    {Phase::kAuto, "range-stop@T", Outcome::kLost, 0.0, true, "rangefinder loss undetected: descends into the ground"},
+};
+
+const char* phase_name(Phase p) { return p == Phase::kHover ? "hover" : p == Phase::kForward ? "forward" : "auto"; }
+
+std::string slurp(const std::string& path) {
+  std::ifstream in(path);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+std::string tmp(const std::string& name) {
+  return ::testing::TempDir() + "canopy-faults-" + std::to_string(::getpid()) + "-" + name;
+}
+
+std::string write_file(const std::string& name, const std::string& text) {
+  const std::string path = tmp(name);
+  std::ofstream(path) << text;
+  return path;
+}
+
+int run_shell(const std::string& cmd, std::string& output) {
+  output.clear();
+  std::FILE* p = ::popen((cmd + " 2>&1").c_str(), "r");
+  if (!p) return -1;
+  char buf[4096];
+  while (std::fgets(buf, sizeof buf, p)) output += buf;
+  const int st = ::pclose(p);
+  return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
+}
+
+std::string phase_flags(Phase p, double& fault_s) {
+  switch (p) {
+    case Phase::kHover:
+      fault_s = kFaultHoverS;
+      return "--script " + write_file("hover.mission", "mode althold\narm\ntakeoff 2\nmode poshold\nhold 10\n");
+    case Phase::kForward:
+      fault_s = kFaultForwardS;
+      return "--script " + write_file("forward.mission",
+                                      "mode althold\narm\ntakeoff 3\nmode poshold\nsticks 0 -1 0 0.5\nwait 6\n"
+                                      "sticks 0 0 0 0.5\nhold 5\n");
+    case Phase::kAuto:
+      fault_s = kFaultAutoS;
+      return std::string("--script ") + CANOPY_SOURCE_DIR + "/tests/integration/missions/auto_short.mission" +
+             " --autonomous --env forest --model " + CANOPY_SOURCE_DIR + "/nn/models/f405_forward_int8.mtrl";
+  }
+  return "";
+}
+
+std::string with_time(std::string fault, double t) {
+  const auto at = fault.find('T');
+  if (at != std::string::npos) {
+    char b[16];
+    std::snprintf(b, sizeof b, "%g", t);
+    fault.replace(at, 1, b);
+  }
+  return fault;
+}
+
+void fly(const Case& c) {
+  double fault_s = 0;
+  const std::string flags = phase_flags(c.phase, fault_s);
+  const std::string fault = with_time(c.fault, fault_s);
+  const std::string j = tmp("run.json");
+  std::remove(j.c_str());
+  std::string out;
+  const int st = run_shell(std::string("CANOPY_FW=") + CANOPY_FW_PATH + " " + CANOPY_LAUNCHER +
+                               " run --quiet --speed max " + flags + " --json " + j + " -- --fault " + fault,
+                           out);
+  SCOPED_TRACE(std::string(phase_name(c.phase)) + " + " + fault + (*c.gap ? std::string(" (gap: ") + c.gap + ")" : ""));
+  const json s = json::parse(slurp(j), nullptr, false);
+  ASSERT_FALSE(s.is_discarded()) << out;
+  double failsafe_s = -1;
+  int worst = 0;
+  for (const json& h : s["fc"]["health_changes"]) {
+    const int health = h["health"].get<int>();
+    if (health != 0 && failsafe_s < 0) failsafe_s = h["time_s"].get<double>();
+    worst = std::max(worst, health);
+  }
+  const bool contact = !s["collisions"].empty();
+  double drift = 0;
+  for (const json& step : s["mission"]["steps"])
+    if (step["op"] == "hold") drift = step["drift_m"].get<double>();
+  const std::string why = s["mission"].value("reason", std::string()) + "\n" + out;
+  switch (c.outcome) {
+    case Outcome::kHolds:
+      EXPECT_EQ(st, 0) << why;
+      EXPECT_LT(failsafe_s, 0) << "an unexpected failsafe at " << failsafe_s << " s";
+      EXPECT_FALSE(contact) << s["collisions"].dump();
+      EXPECT_TRUE(s["motors_running_at_end"].get<bool>()) << "it stopped flying";
+      break;
+    case Outcome::kFailsafe:
+      EXPECT_GE(failsafe_s, fault_s) << "no failsafe after the fault";
+      EXPECT_LT(failsafe_s, fault_s + kFailsafeWithinS) << "the failsafe came late or never";
+      if (c.phase != Phase::kForward) {   // a descent at 2 m/s among trunks may meet one
+        EXPECT_EQ(st, 0) << why;
+        EXPECT_FALSE(contact) << s["collisions"].dump();
+      }
+      break;
+    case Outcome::kLands:
+      EXPECT_EQ(st, 0) << why;
+      EXPECT_FALSE(contact) << s["collisions"].dump();
+      EXPECT_TRUE(s["final_on_ground"].get<bool>()) << "it did not come down";
+      break;
+    case Outcome::kLost:
+      EXPECT_EQ(st, kExitMissionFailed) << why;
+      EXPECT_TRUE(contact) << "expected a collision";
+      break;
+    case Outcome::kCrashStop:
+      EXPECT_EQ(st, kExitMissionFailed) << why;
+      EXPECT_TRUE(contact) << "expected a collision";
+      EXPECT_EQ(worst, kHealthCritical) << "crash detection did not fire";
+      EXPECT_FALSE(s["motors_running_at_end"].get<bool>()) << "motors still running after the crash";
+      break;
+    case Outcome::kNoTakeoff:
+      EXPECT_EQ(st, kExitMissionFailed) << why;
+      EXPECT_NE(s["mission"].value("reason", std::string()).find("takeoff"), std::string::npos) << why;
+      EXPECT_FALSE(contact) << s["collisions"].dump();
+      break;
+  }
+  if (c.drift_max_m > 0) {
+    EXPECT_LT(drift, c.drift_max_m) << "drift over the last hold";
+  }
+}
+
+TEST(SitlFaults, EachFaultInEachPhaseEndsAsDefined) {
+  const bool all = std::getenv("CANOPY_FAULTS_ALL") != nullptr;
+  int flown = 0;
+  for (const Case& c : kCases) {
+    if (!c.ci && !all) continue;
+    fly(c);
+    ++flown;
+  }
+  EXPECT_GT(flown, 0);
+}
+
+}  // namespace
