@@ -170,6 +170,9 @@ class Sim {
   bool publish(const M& msg, uint8_t node, uint8_t priority, uint64_t t_us, bool droppable);
   void publish_step(uint64_t t_us, bool& imu_sent, bool& range_sent);
   void inject_malformed(uint64_t t_us);
+  // --fault gyro-stuck@T and gyro-noise@SIGMA applied to one RawIMU sample.
+  dc::RawImu gyro_faults(dc::RawImu m, uint64_t t);
+  std::optional<std::array<float, 3>> gyro_stuck_;   // the rate the gyro stuck at
   // Processes received frames; returns true if a RawCommand from node 1 arrived.
   bool drain(uint64_t t_us);
   enum class Wait { kGot, kTimeout, kStopped, kError };   // kError: error_ is set
@@ -334,7 +337,7 @@ void Sim::publish_step(uint64_t t, bool& imu_sent, bool& range_sent) {
   if (o_.faults.malformed_per_s > 0.0) inject_malformed(t);
   const bool imu_stopped = o_.faults.imu_stop_s >= 0.0 && static_cast<double>(t) * 1e-6 >= o_.faults.imu_stop_s;
   if (!imu_stopped) {
-    imu_sent = publish(sensors_->imu(s), kNodeImu, dc::kPriorityHigh, t, true);   // RawIMU last
+    imu_sent = publish(gyro_faults(sensors_->imu(s), t), kNodeImu, dc::kPriorityHigh, t, true);   // RawIMU last
     if (imu_sent) {
       last_imu_sent_us_ = t;
       imu_ever_sent_ = true;
@@ -342,6 +345,24 @@ void Sim::publish_step(uint64_t t, bool& imu_sent, bool& range_sent) {
   } else {
     sensors_->imu(s);   // keep integrals bounded
   }
+}
+
+dc::RawImu Sim::gyro_faults(dc::RawImu m, uint64_t t) {
+  const double t_s = static_cast<double>(t) * 1e-6;
+  if (o_.faults.gyro_stuck_s >= 0.0 && t_s >= o_.faults.gyro_stuck_s) {
+    if (!gyro_stuck_) gyro_stuck_ = m.rate_gyro_latest;
+    m.rate_gyro_latest = *gyro_stuck_;
+    for (std::size_t i = 0; i < 3; ++i) m.rate_gyro_integral[i] = (*gyro_stuck_)[i] * m.integration_interval_s;
+  }
+  if (o_.faults.gyro_noise_rad_s > 0.0) {
+    std::normal_distribution<double> noise(0.0, o_.faults.gyro_noise_rad_s);
+    for (std::size_t i = 0; i < 3; ++i) {
+      const auto n = static_cast<float>(noise(fault_rng_));
+      m.rate_gyro_latest[i] += n;
+      m.rate_gyro_integral[i] += n * m.integration_interval_s;
+    }
+  }
+  return m;
 }
 
 void Sim::inject_malformed(uint64_t t) {
@@ -550,7 +571,8 @@ void Sim::after_step() {
   last_pos_ = air_->state().position_ned;
   max_alt_m_ = std::max(max_alt_m_, -s.position_ned.z());
   if (motors_running_) armed_us_ += kStepUs;
-  if (camera_) camera_step();
+  if (camera_ && !(o_.faults.camera_stop_s >= 0.0 && static_cast<double>(s.time_us) * 1e-6 >= o_.faults.camera_stop_s))
+    camera_step();
   if (csv_ && step_ % csv_every_ == 0) write_csv_row();
 }
 
@@ -855,10 +877,13 @@ json Sim::summary() const {
     }
     j["motor_faults"] = mf;
   }
-  if (o_.faults.sensor_stopped_by(1e300) || o_.faults.drop_probability > 0.0 || o_.faults.malformed_per_s > 0.0) {
+  if (o_.faults.sensor_stopped_by(1e300) || o_.faults.drop_probability > 0.0 || o_.faults.malformed_per_s > 0.0 ||
+      o_.faults.gyro_noise_rad_s > 0.0) {
     j["faults"] = {{"imu_stop_s", o_.faults.imu_stop_s}, {"rc_stop_s", o_.faults.rc_stop_s},
                    {"mag_stop_s", o_.faults.mag_stop_s}, {"flow_stop_s", o_.faults.flow_stop_s},
                    {"range_stop_s", o_.faults.range_stop_s}, {"esc_stop_s", o_.faults.esc_stop_s},
+                   {"camera_stop_s", o_.faults.camera_stop_s}, {"gyro_stuck_s", o_.faults.gyro_stuck_s},
+                   {"gyro_noise_rad_s", o_.faults.gyro_noise_rad_s},
                    {"drop_probability", o_.faults.drop_probability},
                    {"malformed_per_s", o_.faults.malformed_per_s},
                    {"failsafe_response_ms", failsafe_response_ms_},

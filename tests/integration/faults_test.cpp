@@ -1,7 +1,7 @@
 // The fault campaign (issue 25 item 3, docs/reliability.md "Fault campaign"): faults x flight
 // phases flown in SITL through `canopy run`, each with its defined outcome asserted. The CI
-// subset (ctest label `faults`) flies every fault in hover and the faults that differ by phase in
-// fast forward and autonomous flight; CANOPY_FAULTS_ALL=1 flies every fault in every phase.
+// campaign (ctest label `faults`) flies every fault in hover and the faults whose outcome can
+// differ by phase in fast forward and autonomous flight.
 // Faults already proven by their own tests are not flown again here (the table in the doc
 // names those tests). An outcome marked `gap` is the vehicle's present behaviour for a fault
 // the firmware does not detect yet: asserted so a fix shows up here, and listed in the doc.
@@ -10,9 +10,12 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <cctype>
 #include <cstdio>
+#include <cstring>
 #include <cstdlib>
 #include <fstream>
+#include <ostream>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -30,6 +33,8 @@ enum class Outcome {
   kLost,        // a collision or hard ground impact: the mission fails (exit 3)
   kCrashStop,   // lost, and crash detection stopped the motors (health CRITICAL, disarmed)
   kNoTakeoff,   // the takeoff never completes (exit 3), no contact
+  kNoArm,       // arming is refused (the arm step gives up, exit 3), the motors never start
+  kNetHold,     // autonomous: the network's output is refused as stale, position held, no contact
 };
 
 constexpr double kFaultHoverS = 10.0;     // inside the hover mission's 10 s hold
@@ -43,34 +48,44 @@ struct Case {
   const char* fault;   // canopy-sim --fault, the time written as T
   Outcome outcome;
   double drift_max_m;  // largest drift over the last hold step (kHolds, kFailsafe); 0: not checked
-  bool ci;             // in the CI subset
   const char* gap;     // non-empty: an undetected fault, the behaviour asserted is today's
 };
 
 const Case kCases[] = {
-    {Phase::kHover, "mag-stop@T", Outcome::kHolds, 0.5, true, ""},
-    {Phase::kHover, "flow-stop@T", Outcome::kHolds, 2.5, true, "flow loss undetected: drifts ~1 m in 10 s"},
-    {Phase::kHover, "range-stop@T", Outcome::kLands, 0.0, true, "rangefinder loss undetected: descends to the ground"},
-    {Phase::kHover, "esc-stop@T", Outcome::kHolds, 0.5, true, ""},
-    {Phase::kHover, "drop@0.3", Outcome::kHolds, 0.5, true, ""},
-    {Phase::kHover, "drop@0.6", Outcome::kNoTakeoff, 0.0, true, ""},
-    {Phase::kHover, "malformed@200", Outcome::kHolds, 0.5, true, ""},
-    {Phase::kHover, "motor-stuck@T:1:0.5", Outcome::kHolds, 1.5, true, ""},
-    {Phase::kForward, "imu-stop@T", Outcome::kFailsafe, 0.0, false, ""},
-    {Phase::kForward, "rc-stop@T", Outcome::kFailsafe, 0.0, true, ""},
-    {Phase::kForward, "motor-out@T:1", Outcome::kCrashStop, 0.0, true, ""},
-    {Phase::kForward, "motor-stuck@T:1:0.5", Outcome::kHolds, 1.5, false, ""},
-    {Phase::kForward, "mag-stop@T", Outcome::kHolds, 1.5, false, ""},
-    {Phase::kForward, "flow-stop@T", Outcome::kLost, 0.0, true, "flow loss undetected: keeps accelerating"},
-    {Phase::kForward, "range-stop@T", Outcome::kLost, 0.0, false, "rangefinder loss undetected: flies into the ground"},
-    {Phase::kAuto, "imu-stop@T", Outcome::kFailsafe, 0.0, true, ""},
-    {Phase::kAuto, "rc-stop@T", Outcome::kFailsafe, 0.0, false, ""},
-    {Phase::kAuto, "motor-out@T:1", Outcome::kCrashStop, 0.0, false, ""},
-    {Phase::kAuto, "esc-stop@T", Outcome::kHolds, 0.0, false, ""},
-    {Phase::kAuto, "range-stop@T", Outcome::kLost, 0.0, true, "rangefinder loss undetected: descends into the ground"},
+    {Phase::kHover, "mag-stop@T", Outcome::kHolds, 0.5, ""},
+    {Phase::kHover, "flow-stop@T", Outcome::kHolds, 2.5, "flow loss undetected: drifts ~1 m in 10 s"},
+    {Phase::kHover, "range-stop@T", Outcome::kLands, 0.0, "rangefinder loss undetected: descends to the ground"},
+    {Phase::kHover, "esc-stop@T", Outcome::kHolds, 0.5, ""},
+    {Phase::kHover, "drop@0.3", Outcome::kHolds, 0.5, ""},
+    {Phase::kHover, "drop@0.6", Outcome::kNoTakeoff, 0.0, ""},
+    {Phase::kHover, "malformed@200", Outcome::kHolds, 0.5, ""},
+    {Phase::kHover, "motor-stuck@T:1:0.5", Outcome::kHolds, 1.5, ""},
+    {Phase::kHover, "gyro-noise@0.01", Outcome::kHolds, 0.5, ""},
+    {Phase::kHover, "gyro-noise@0.05", Outcome::kNoArm, 0.0, ""},
+    {Phase::kHover, "gyro-stuck@T", Outcome::kCrashStop, 0.0, "a stuck gyro is undetected: flips, crash detection stops the motors"},
+    {Phase::kForward, "imu-stop@T", Outcome::kFailsafe, 0.0, ""},
+    {Phase::kForward, "drop@0.3", Outcome::kHolds, 1.5, ""},
+    {Phase::kForward, "gyro-stuck@T", Outcome::kCrashStop, 0.0, "a stuck gyro is undetected"},
+    {Phase::kForward, "rc-stop@T", Outcome::kFailsafe, 0.0, ""},
+    {Phase::kForward, "motor-out@T:1", Outcome::kCrashStop, 0.0, ""},
+    {Phase::kForward, "motor-stuck@T:1:0.5", Outcome::kHolds, 1.5, ""},
+    {Phase::kForward, "mag-stop@T", Outcome::kHolds, 1.5, ""},
+    {Phase::kForward, "flow-stop@T", Outcome::kLost, 0.0, "flow loss undetected: keeps accelerating"},
+    {Phase::kForward, "range-stop@T", Outcome::kLost, 0.0, "rangefinder loss undetected: flies into the ground"},
+    {Phase::kAuto, "imu-stop@T", Outcome::kFailsafe, 0.0, ""},
+    {Phase::kAuto, "rc-stop@T", Outcome::kFailsafe, 0.0, ""},
+    {Phase::kAuto, "motor-out@T:1", Outcome::kCrashStop, 0.0, ""},
+    {Phase::kAuto, "esc-stop@T", Outcome::kHolds, 0.0, ""},
+    {Phase::kAuto, "camera-stop@T", Outcome::kNetHold, 0.0, ""},
+    {Phase::kAuto, "flow-stop@T", Outcome::kHolds, 0.0, "flow loss undetected (5 s: no contact yet)"},
+    {Phase::kAuto, "drop@0.1", Outcome::kHolds, 0.0, ""},
+    {Phase::kAuto, "malformed@200", Outcome::kHolds, 0.0, ""},
+    {Phase::kAuto, "range-stop@T", Outcome::kLost, 0.0, "rangefinder loss undetected: descends into the ground"},
 };
 
 const char* phase_name(Phase p) { return p == Phase::kHover ? "hover" : p == Phase::kForward ? "forward" : "auto"; }
+
+void PrintTo(const Case& c, std::ostream* os) { *os << phase_name(c.phase) << " + " << c.fault; }
 
 std::string slurp(const std::string& path) {
   std::ifstream in(path);
@@ -182,6 +197,19 @@ void fly(const Case& c) {
       EXPECT_EQ(worst, kHealthCritical) << "crash detection did not fire";
       EXPECT_FALSE(s["motors_running_at_end"].get<bool>()) << "motors still running after the crash";
       break;
+    case Outcome::kNoArm:
+      EXPECT_EQ(st, kExitMissionFailed) << why;
+      EXPECT_NE(s["mission"].value("reason", std::string()).find("'arm'"), std::string::npos) << why;
+      EXPECT_LT(s["max_altitude_m"].get<double>(), 0.1) << "it left the ground";
+      break;
+    case Outcome::kNetHold: {
+      EXPECT_EQ(st, 0) << why;
+      EXPECT_FALSE(contact) << s["collisions"].dump();
+      const json& n = s["firmware"]["network"];
+      EXPECT_EQ(n.value("hold_reason", std::string()), "output stale") << n.dump();
+      EXPECT_GT(n.value("no_frame", 0), 10) << n.dump();
+      break;
+    }
     case Outcome::kNoTakeoff:
       EXPECT_EQ(st, kExitMissionFailed) << why;
       EXPECT_NE(s["mission"].value("reason", std::string()).find("takeoff"), std::string::npos) << why;
@@ -193,15 +221,18 @@ void fly(const Case& c) {
   }
 }
 
-TEST(SitlFaults, EachFaultInEachPhaseEndsAsDefined) {
-  const bool all = std::getenv("CANOPY_FAULTS_ALL") != nullptr;
-  int flown = 0;
-  for (const Case& c : kCases) {
-    if (!c.ci && !all) continue;
-    fly(c);
-    ++flown;
-  }
-  EXPECT_GT(flown, 0);
+class Campaign : public ::testing::TestWithParam<Case> {};
+
+TEST_P(Campaign, Flies) { fly(GetParam()); }
+
+std::string case_name(const ::testing::TestParamInfo<Case>& info) {
+  std::string n = std::string(phase_name(info.param.phase)) + "_";
+  for (const char* p = info.param.fault; *p && *p != '@'; ++p) n += (*p == '-') ? '_' : *p;
+  for (const char* p = std::strchr(info.param.fault, '@') + 1; *p; ++p)
+    if (std::isalnum(static_cast<unsigned char>(*p)) && *p != 'T') n += *p;
+  return n;
 }
+
+INSTANTIATE_TEST_SUITE_P(SitlFaults, Campaign, ::testing::ValuesIn(kCases), case_name);
 
 }  // namespace
