@@ -62,10 +62,13 @@ target_compile_definitions(sitl_crash_test PRIVATE
 add_dependencies(sitl_crash_test canopy canopy-sim canopy-fw)
 
 # The fault campaign (issue 25, docs/reliability.md): faults x hover / forward / autonomous
-# flight with defined outcomes; label `faults`, the CI subset ~15 s; CANOPY_FAULTS_ALL=1 for all.
+# flight with defined outcomes; label `faults`, 29 flights of 0.5-2.5 s (hover only when sanitized).
 canopy_test(sitl_faults_test SOURCES faults_test.cpp DEPS nlohmann_json::nlohmann_json LABELS faults)
 target_compile_definitions(sitl_faults_test PRIVATE
   CANOPY_LAUNCHER="$<TARGET_FILE:canopy>"
   CANOPY_FW_PATH="$<TARGET_FILE:canopy-fw>"
   CANOPY_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 add_dependencies(sitl_faults_test canopy canopy-sim canopy-fw)
+if(CANOPY_SANITIZE)
+  target_compile_definitions(sitl_faults_test PRIVATE CANOPY_SANITIZED=1)
+endif()

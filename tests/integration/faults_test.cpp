@@ -24,6 +24,11 @@ namespace {
 using json = nlohmann::json;
 
 constexpr int kExitMissionFailed = 3;
+#ifdef CANOPY_SANITIZED
+constexpr bool kSanitized = true;
+#else
+constexpr bool kSanitized = false;
+#endif
 
 enum class Phase { kHover, kForward, kAuto };
 enum class Outcome {
@@ -143,6 +148,9 @@ std::string with_time(std::string fault, double t) {
 }
 
 void fly(const Case& c) {
+  if (kSanitized && c.phase != Phase::kHover)
+    GTEST_SKIP() << "the forward and autonomous phases fly in the sitl preset (sanitized flights are slow; the hover "
+                    "phase runs every fault path under the sanitizers)";
   double fault_s = 0;
   const std::string flags = phase_flags(c.phase, fault_s);
   const std::string fault = with_time(c.fault, fault_s);
