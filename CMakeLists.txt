@@ -10,6 +10,7 @@ set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 
 set(CANOPY_BOARD "sitl" CACHE STRING "Target board: sitl (host), matekf405, linux-aarch64")
 set(CANOPY_SANITIZE OFF CACHE BOOL "Build with AddressSanitizer + UndefinedBehaviorSanitizer")
+set(CANOPY_TSAN OFF CACHE BOOL "Build with ThreadSanitizer (the tsan preset: the threaded tests only)")
 set(CANOPY_FUZZ OFF CACHE BOOL "Build the libFuzzer targets in fuzz/ (clang; the fuzz preset)")
 option(CANOPY_WERROR "Treat warnings as errors" ON)
 

@@ -20,6 +20,14 @@ if(CANOPY_SANITIZE)
   add_link_options(-fsanitize=address,undefined)
 endif()
 
+# The tsan preset: ThreadSanitizer, for the tests that run threads (scripts/test builds only those).
+# gcc warns that TSan does not model std::atomic_thread_fence (the local bus's seqlock uses
+# fences): kept as a warning, not an error; a race TSan reports across a fence may be false.
+if(CANOPY_TSAN)
+  add_compile_options(-fsanitize=thread -Wno-error=tsan)
+  add_link_options(-fsanitize=thread)
+endif()
+
 # The fuzz preset: every translation unit gets libFuzzer's coverage instrumentation and the
 # sanitizers (UBSan with vptr: the host libraries have RTTI; firmware modules build without it,
 # where clang leaves vptr out); only fuzz/ executables link libFuzzer itself.

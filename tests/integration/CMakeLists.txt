@@ -62,7 +62,7 @@ target_compile_definitions(sitl_crash_test PRIVATE
 add_dependencies(sitl_crash_test canopy canopy-sim canopy-fw)
 
 # The fault campaign (issue 25, docs/reliability.md): faults x hover / forward / autonomous
-# flight with defined outcomes; label `faults`, 29 flights of 0.5-2.5 s (hover only when sanitized).
+# flight with defined outcomes; label `faults`, 29 flights of 0.5-2.5 s (one when sanitized).
 canopy_test(sitl_faults_test SOURCES faults_test.cpp DEPS nlohmann_json::nlohmann_json LABELS faults)
 target_compile_definitions(sitl_faults_test PRIVATE
   CANOPY_LAUNCHER="$<TARGET_FILE:canopy>"

@@ -29,6 +29,7 @@ constexpr bool kSanitized = true;
 #else
 constexpr bool kSanitized = false;
 #endif
+constexpr const char* kSanitizedCase = "gyro-noise@0.01";
 
 enum class Phase { kHover, kForward, kAuto };
 enum class Outcome {
@@ -148,9 +149,10 @@ std::string with_time(std::string fault, double t) {
 }
 
 void fly(const Case& c) {
-  if (kSanitized && c.phase != Phase::kHover)
-    GTEST_SKIP() << "the forward and autonomous phases fly in the sitl preset (sanitized flights are slow; the hover "
-                    "phase runs every fault path under the sanitizers)";
+  // A sanitized flight takes ~30 s of CPU: the campaign flies in the sitl preset, and one case
+  // (a fault injected into every gyro sample) runs the fault path under the sanitizers.
+  if (kSanitized && std::string(c.fault) != kSanitizedCase)
+    GTEST_SKIP() << "flown in the sitl preset (a sanitized flight takes ~30 s; here only " << kSanitizedCase << ")";
   double fault_s = 0;
   const std::string flags = phase_flags(c.phase, fault_s);
   const std::string fault = with_time(c.fault, fault_s);
