@@ -16,7 +16,7 @@ foreach(_check banner clock_fallback imu_absent version status tasks board netwo
   add_test(NAME board_matekf405_qemu_${_check}
            COMMAND ${_py} ${_harness} --qemu ${CANOPY_QEMU_ARM} --elf ${CANOPY_F405_ELF} ${_check})
   set_tests_properties(board_matekf405_qemu_${_check} PROPERTIES
-    LABELS "board;qemu" SKIP_RETURN_CODE 77 TIMEOUT 60)
+    LABELS "board;qemu" SKIP_RETURN_CODE 77 TIMEOUT 120)
 endforeach()
 
 add_test(NAME board_matekf405_size_within_budget

@@ -380,6 +380,9 @@ def check_camera_frames(board):
         cam.close()
 
 
+ICOUNT_SETTLE_S = 7.0   # wall seconds before the listing: >= 5000 rate-loop runs at QEMU's pace here
+
+
 def check_tasks_icount(board):
     """Under the instruction-counted clock (ICOUNT) the 1 kHz chain never starts late (more than
     10 % of its period) in 5 s of board time, and the network slot is in the table."""
@@ -388,14 +391,20 @@ def check_tasks_icount(board):
     try:
         if not boot(ic):
             return fail(ic, "CLI did not start")
+        # One `tasks` listing after the board has run: the listing itself is one CLI job of
+        # ~1 ms (the table's formatting), which delays the rate loop's next start, so polling it
+        # would count its own cost (docs/boards.md). Each retry waits for a fresh 5000 runs.
         rate = net = None
-        deadline = time.monotonic() + 45.0
+        deadline = time.monotonic() + 60.0
+        earlier = 0
         while time.monotonic() < deadline:
+            time.sleep(ICOUNT_SETTLE_S)
             if ic.command("tasks", r"(?i)total[^\r\n]*\r?\n"):
                 rate, net = task_row(ic.text(), "rate"), task_row(ic.text(), "network")
-                if rate is not None and rate["runs"] >= 5000:
+                if rate is not None and rate["runs"] - earlier >= 5000:
                     break
-            time.sleep(1.0)
+                if rate is not None:
+                    earlier = rate["runs"]
         if rate is None or net is None:
             return fail(ic, "no rate or network row in `tasks`")
         if rate["runs"] < 5000 or rate["late"] != 0:

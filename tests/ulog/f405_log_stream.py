@@ -98,7 +98,7 @@ def main():
     try:
         if not qemu_f405.boot(board):
             return fail(board, "the image did not boot to its CLI")
-        if not board.read_until(r"log: ULog in RAM", qemu_f405.BOOT_TIMEOUT_S):
+        if not board.read_until(r"log: ULog in the emulator.s RAM", qemu_f405.BOOT_TIMEOUT_S):
             return fail(board, "the image did not start its flight log")
         time.sleep(LOG_SECONDS)
         if not board.command("log list", r"log 0: [^\r]*\r\n"):
