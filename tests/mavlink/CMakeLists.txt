@@ -24,7 +24,7 @@ if(TARGET canopy-fw)
     add_test(NAME mavlink_sitl_flight
              COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/node_interop.sh sitl_flight.js ${_npm} $<TARGET_FILE:canopy-sim>
                      $<TARGET_FILE:canopy-fw>)
-    set_tests_properties(mavlink_sitl_flight PROPERTIES LABELS "interop" TIMEOUT 180 SKIP_RETURN_CODE 77)
+    set_tests_properties(mavlink_sitl_flight PROPERTIES LABELS "interop" TIMEOUT 240 SKIP_RETURN_CODE 77 RUN_SERIAL TRUE)
   endif()
   if(TARGET canopy AND TARGET canopy-sim)   # the headless vehicle and its default port
     add_test(NAME mavlink_canopy_sitl COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/canopy_sitl.sh $<TARGET_FILE:canopy>)

@@ -17,7 +17,7 @@ const mav = require('node-mavlink');
 const [sim, fw] = process.argv.slice(2);
 const REGISTRY = { ...mav.minimal.REGISTRY, ...mav.common.REGISTRY };
 const bus = `mavfly-${process.pid}`;
-const SPEED = '2';                    // simulated seconds per wall second
+const SPEED = '1';                    // simulated seconds per wall second (real time: the sticks' 500 ms RC-loss timeout is then 500 ms of wall time for node's event loop)
 const ACCEPTED = 0, DENIED = 2, ALTHOLD = 2, ON_GROUND = 1, IN_AIR = 2;
 let passed = 0;
 let failed = 0;
@@ -120,7 +120,7 @@ function freePort() {
     await waitFor((f) => f.name === 'HEARTBEAT' && (f.data.baseMode & 128) && f.data.customMode === ALTHOLD, 3000, 'armed althold HEARTBEAT');
 
     throttle = 0.85;   // climb
-    const up = await waitFor((f) => f.name === 'LOCAL_POSITION_NED' && f.data.z < -3.0, 20000, 'climb past 3 m');
+    const up = await waitFor((f) => f.name === 'LOCAL_POSITION_NED' && f.data.z < -3.0, 45000, 'climb past 3 m');   // wall ms: the sim may run below SPEED on a loaded machine
     throttle = 0.5;    // hold
     console.log(`climbed: z ${up.data.z.toFixed(2)} m`);
     await waitFor((f) => f.name === 'EXTENDED_SYS_STATE' && f.data.landedState === IN_AIR, 5000, 'EXTENDED_SYS_STATE in air');

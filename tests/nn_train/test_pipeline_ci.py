@@ -97,10 +97,20 @@ else:
                else "plain build", MOVED_M), flush=True)
         summary = os.path.join(work, "flight.json")
         csv_path = os.path.join(work, "flight.csv")
-        nntest.run([canopy, "run", "--autonomous", "--env", "forest", "--model", i8, "--script", mission_file,
-                    "--json", summary, "--csv", csv_path, "--quiet"], timeout=600 * SLOW)
+        # A one-epoch model may hit a trunk: canopy run then exits 3 with the collision as its
+        # reason (docs/reliability.md). That is a verdict on the model, not on the pipeline, so
+        # exit 3 is accepted when the reason is a collision; any other failure is not.
+        r = nntest.run([canopy, "run", "--autonomous", "--env", "forest", "--model", i8, "--script", mission_file,
+                        "--json", summary, "--csv", csv_path, "--quiet"], expect_rc=None, timeout=600 * SLOW)
         s = json.load(open(summary))
         mission = s.get("mission") or next((v["mission"] for v in s.values() if isinstance(v, dict) and "mission" in v), None)
+        reason = str((mission or {}).get("reason", ""))
+        if r.returncode != 0 and not (r.returncode == 3 and reason.startswith("collision")):
+            print(r.stdout)
+            print(r.stderr)
+            nntest.fail("canopy run exited %d (%s)" % (r.returncode, reason))
+        if r.returncode == 3:
+            print("note: the one-epoch model collided (%s); the pipeline check goes on" % reason)
         nntest.check(mission is not None and mission.get("done") and all(st.get("completed") for st in mission.get("steps", [])),
                      "the mission (take off, mode auto, hold %d) completed" % FLIGHT_S)
         rows = np.genfromtxt(csv_path, delimiter=",", names=True)
