@@ -37,7 +37,10 @@ inline int32_t mbqm(int32_t x, int32_t multiplier, int32_t shift) {
 // acc -> int8 with output zero point and activation clamp (fused ReLU: lo = max(-128, zp)).
 inline int8_t requantize(int32_t acc, int32_t multiplier, int32_t shift, int32_t zp_out,
                          int32_t lo, int32_t hi) {
-  int32_t v = mbqm(acc, multiplier, shift) + zp_out;
+  // Added modulo 2^32 (as the hardware add, and the M4 kernels, do): a saturated mbqm plus a
+  // negative zero point must wrap the same way everywhere, not be undefined behaviour.
+  int32_t v = static_cast<int32_t>(static_cast<uint32_t>(mbqm(acc, multiplier, shift)) +
+                                   static_cast<uint32_t>(zp_out));
   v = v < lo ? lo : v;
   v = v > hi ? hi : v;
   return static_cast<int8_t>(v);
