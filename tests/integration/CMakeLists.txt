@@ -51,6 +51,9 @@ target_compile_definitions(sitl_airframes_test PRIVATE
   CANOPY_FW_PATH="$<TARGET_FILE:canopy-fw>"
   CANOPY_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 add_dependencies(sitl_airframes_test canopy canopy-sim canopy-fw)
+if(CANOPY_SANITIZE)
+  target_compile_definitions(sitl_airframes_test PRIVATE CANOPY_SANITIZED=1)
+endif()
 
 # Crash detection (issue 25): a motor cut at 5 m ends disarmed within 0.5 s of the flip, named;
 # aggressive flight never trips it. ~5 s.

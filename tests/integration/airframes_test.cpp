@@ -92,6 +92,11 @@ std::vector<Corner> corners() {
           if (!all && w != ((m + a + t) & 1)) continue;
           out.push_back({m ? 1.45 : 0.6, a ? 0.35 : 0.15, t ? 0.05 : 0.01, w == 1});
         }
+#ifdef CANOPY_SANITIZED
+  // A sanitized flight takes ~30 s of CPU: the matrix flies in the sitl preset; here one corner
+  // (the last: heavy, long arms, slow motors) runs the same path under the sanitizers.
+  if (!all) out.erase(out.begin(), out.end() - 1);
+#endif
   return out;
 }
 
