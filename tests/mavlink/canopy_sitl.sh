@@ -6,6 +6,7 @@
 set -u
 canopy=$1
 tmp=$(mktemp -d)
+a= b=
 trap 'kill $a $b 2>/dev/null; rm -rf "$tmp"' EXIT
 fail() { echo "FAIL: $*"; cat "$tmp"/a.out "$tmp"/a.err "$tmp"/b.out 2>/dev/null; exit 1; }
 wait_for() {   # FILE PATTERN: up to 10 s
