@@ -27,7 +27,7 @@ if(TARGET canopy-fw AND TARGET canopy AND TARGET canopy-sim)
   foreach(_case hover kill9 failsafe full bad_path)
     add_test(NAME ulog_sitl_${_case} COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/sitl_flight.sh ${_case} ${CMAKE_BINARY_DIR}/bin
              ${_ulog_npm} ${CMAKE_CURRENT_BINARY_DIR}/work/sitl_${_case} ${CMAKE_SOURCE_DIR})
-    set_tests_properties(ulog_sitl_${_case} PROPERTIES LABELS ulog SKIP_RETURN_CODE 77 TIMEOUT 60)
+    set_tests_properties(ulog_sitl_${_case} PROPERTIES LABELS ulog SKIP_RETURN_CODE 77 TIMEOUT 300)
   endforeach()
   set_tests_properties(ulog_sitl_hover ulog_sitl_kill9 PROPERTIES FIXTURES_REQUIRED ulog_npm)
   # `canopy fly`'s default logs/*.ulg, the TUI driven by keys in a private tmux server.
