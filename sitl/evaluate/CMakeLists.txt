@@ -16,6 +16,10 @@ if(TARGET canopy-fw)
   add_dependencies(sitl_evaluate_test canopy-fw)
 endif()
 # The Slurm backend on a real single-node cluster (skips without slurm-wlm, munge or root).
-add_test(NAME sitl_evaluate_slurm COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/slurm_test.sh $<TARGET_FILE:canopy-evaluate>
-         ${CMAKE_SOURCE_DIR}/scripts/slurm-local)
-set_tests_properties(sitl_evaluate_slurm PROPERTIES LABELS slurm SKIP_RETURN_CODE 77 TIMEOUT 300 RUN_SERIAL TRUE)
+# Unsanitized builds only: it flies 18 campaign flights (~60 s in the sitl preset, past 300 s
+# sanitized on 2 cores); the sanitizers see the same harness code in sitl_evaluate_test.
+if(NOT CANOPY_SANITIZE)
+  add_test(NAME sitl_evaluate_slurm COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/slurm_test.sh $<TARGET_FILE:canopy-evaluate>
+           ${CMAKE_SOURCE_DIR}/scripts/slurm-local)
+  set_tests_properties(sitl_evaluate_slurm PROPERTIES LABELS slurm SKIP_RETURN_CODE 77 TIMEOUT 300 RUN_SERIAL TRUE)
+endif()

@@ -20,7 +20,11 @@ inline int8_t requant_m4(int32_t acc, int32_t multiplier, int32_t shift, const R
   const uint32_t mask = (1u << right) - 1u;
   const auto remainder = static_cast<int32_t>(static_cast<uint32_t>(h) & mask);
   const auto threshold = static_cast<int32_t>((mask >> 1) + (static_cast<uint32_t>(h) >> 31));
-  int32_t v = (h >> right) + (remainder > threshold ? 1 : 0) + q.output_zp;
+  // The zero point is added modulo 2^32, as fx::requantize adds it (a saturated product plus a
+  // negative zero point wraps on the core's ADD; in C++ it must not be signed overflow).
+  int32_t v = static_cast<int32_t>(
+      static_cast<uint32_t>((h >> right) + (remainder > threshold ? 1 : 0)) +
+      static_cast<uint32_t>(q.output_zp));
   v = v < q.act_min ? q.act_min : v;
   v = v > q.act_max ? q.act_max : v;
   return static_cast<int8_t>(v);
