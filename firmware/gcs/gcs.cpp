@@ -108,6 +108,7 @@ void Link::update(const VehicleState& v, uint64_t now_us) {
     if (next_due_us_[i] <= now_us) next_due_us_[i] = now_us + interval_us_[i];
     stream_next_ = i + 1;
   }
+  pump_logs();
   for (std::size_t k = 0; k < kParamsPerUpdate && listing_ && count_ < queue_.size(); ++k) {
     send_param(list_next_++);
     if (list_next_ >= store_.size()) listing_ = false;
@@ -234,14 +235,12 @@ void Link::handle(const mav::Frame& f) {
       stats_.unsupported.bump();
       return;
     }
-    case mav::LogRequestList::kId: {   // no flight log on this link yet: "no logs" per the protocol
-      mav::LogRequestList m{};
-      (void)mav::decode(f, m);
-      if (!for_us(m.target_system, m.target_component)) break;
-      send(mav::LogEntry{});   // id 0, num_logs 0, last_log_num 0
-      stats_.unsupported.bump();
-      return;
-    }
+    case mav::LogRequestList::kId:   // log download: gcs_logs.cpp
+    case mav::LogRequestData::kId:
+    case mav::LogErase::kId:
+    case mav::LogRequestEnd::kId:
+      if (handle_log(f)) return;
+      break;
     case mav::CommandInt::kId: {   // x, y as the integers they are (local frames: m x 1e4)
       mav::CommandInt m{};
       (void)mav::decode(f, m);

@@ -5,7 +5,9 @@
 // the telemetry streams read from the topics (rates set with MAV_CMD_SET_MESSAGE_INTERVAL),
 // STATUSTEXT on arming / mode / failsafe changes, and COMMAND_LONG / COMMAND_INT answered with
 // COMMAND_ACK (arm/disarm and set mode through the vehicle calls the CLI's `arm`, `disarm` and
-// `mode` make, NAV_LAND through Vehicle::land(), refusals with the vehicle's named reasons). Bytes in, frames out: the board moves
+// `mode` make, NAV_LAND through Vehicle::land(), refusals with the vehicle's named reasons), and,
+// with set_log_store(), log download (LOG_REQUEST_LIST / LOG_REQUEST_DATA / LOG_REQUEST_END /
+// LOG_ERASE over a board's LogStore, gcs_logs.cpp). Bytes in, frames out: the board moves
 // them to a transport (UDP in SITL, a UART on a board). Never allocates (fixed frame queue),
 // never blocks, never reads a clock (now_us is an argument). Not interrupt safe.
 //
@@ -95,6 +97,33 @@ class ManualControlInput final : public hal::PilotInput {
 inline constexpr int16_t kManualAxisMax = 1000;
 inline constexpr int16_t kManualAxisInvalid = INT16_MAX;
 
+// The logs a link serves (LOG_REQUEST_LIST / LOG_REQUEST_DATA / LOG_ERASE), ids 0..count()-1
+// in the store's order (PX4 numbers from 0). The board implements it over its log storage and
+// never lists a log still being written. Called only from Link::receive() and Link::update().
+class LogStore {
+ public:
+  struct Entry {
+    uint32_t size = 0;       // bytes
+    uint32_t time_utc = 0;   // s since 1970 (0: unknown)
+  };
+  // A fresh listing (on each LOG_REQUEST_LIST); ids index it until the next refresh().
+  virtual uint16_t refresh() = 0;
+  virtual uint16_t count() const = 0;
+  virtual bool entry(uint16_t id, Entry& out) const = 0;   // false: no such id
+  // Up to out.size() bytes of log `id` from `ofs`: the count (0 at or after the end), -1 when
+  // the read failed. Bounded: one read of at most out.size() bytes.
+  virtual int32_t read(uint16_t id, uint32_t ofs, std::span<uint8_t> out) = 0;
+  // Deletes every listed log: nullptr when done, else why not (the listing is refreshed).
+  virtual const char* erase_all() = 0;
+  virtual void end() {}      // LOG_REQUEST_END: the transfer is over (close what read() opened)
+
+ protected:
+  ~LogStore() = default;
+};
+inline constexpr std::size_t kLogEntriesPerUpdate = 4;   // LOG_ENTRYs queued per update()
+inline constexpr std::size_t kLogDataPerUpdate = 8;      // LOG_DATAs queued per update()
+inline constexpr uint32_t kLogDataToEnd = UINT32_MAX;    // LOG_REQUEST_DATA.count: to the end
+
 // Returns why parameter writes are refused now (e.g. "vehicle is armed"), nullptr to allow.
 using WriteGuard = const char* (*)(void* ctx);
 
@@ -114,6 +143,9 @@ struct Stats {
   SaturatingCounter manual_accepted;     // MANUAL_CONTROL taken as sticks
   SaturatingCounter manual_refused;      // MANUAL_CONTROL with an axis out of range / no thrust
   SaturatingCounter unsupported;         // mission upload, offboard setpoint, log list: not offered yet
+  SaturatingCounter log_entries_sent;    // LOG_ENTRY
+  SaturatingCounter log_data_sent;       // LOG_DATA with bytes
+  SaturatingCounter log_refused;         // bad id, offset past a log, failed read, refused erase
 };
 
 // COMMAND_ACK results beyond mavlink.hpp's.
@@ -127,6 +159,9 @@ class Link {
   Link& operator=(const Link&) = delete;
   void set_write_guard(WriteGuard guard, void* ctx) { guard_ = guard; guard_ctx_ = ctx; }
   void set_verifier(mavlink::Verifier* v) { parser_.set_verifier(v); }
+  // The logs LOG_REQUEST_* serve (outlives the link; nullptr: "no logs"). LOG_ERASE is refused
+  // while the write guard refuses parameter writes (armed), with its reason.
+  void set_log_store(LogStore* logs) { logs_ = logs; }
   // The flight core's topics (streams, heartbeat, STATUSTEXT on changes) and the vehicle the
   // commands act on; both outlive the link. Without it: heartbeat and parameters only.
   void attach(const topics::Hub& hub, vehicle::Vehicle& vehicle);
@@ -173,6 +208,10 @@ class Link {
   void send_heartbeat(const VehicleState& v);
   void watch_status();
   void on_manual_control(const mavlink::ManualControl& m, uint64_t now_us);
+  bool handle_log(const mavlink::Frame& f);   // gcs_logs.cpp; false: not for us
+  void on_log_data_request(const mavlink::LogRequestData& m);
+  void on_log_erase();
+  void pump_logs();
 
   params::ParamStore& store_;
   Config cfg_;
@@ -198,6 +237,15 @@ class Link {
   bool offboard_said_ = false;           // one STATUSTEXT for unsupported offboard setpoints
   bool manual_refusal_said_ = false;     // one STATUSTEXT per run of refused MANUAL_CONTROLs
   uint64_t now_us_ = 0;                  // of the bytes being handled
+  LogStore* logs_ = nullptr;
+  struct LogTransfer {                   // the running list and data transfer (one of each)
+    bool listing = false;
+    uint16_t list_next = 0, list_last = 0;
+    bool sending = false;
+    uint16_t id = 0;
+    uint32_t ofs = 0, end = 0;           // bytes [ofs, end) still to send
+  };
+  LogTransfer log_{};
   std::array<uint32_t, kStreams.size()> interval_us_{};
   std::array<uint64_t, kStreams.size()> next_due_us_{};
   std::size_t stream_next_ = 0;          // round robin start

@@ -23,7 +23,7 @@ constexpr const MessageInfo* kMessages[] = {
     &Traits<PositionTargetLocalNed>::info, &Traits<HighresImu>::info,
     &Traits<LogRequestList>::info,     &Traits<LogEntry>::info,
     &Traits<LogRequestData>::info,     &Traits<LogData>::info,
-    &Traits<LogRequestEnd>::info,      &Traits<BatteryStatus>::info,
+    &Traits<LogErase>::info,           &Traits<LogRequestEnd>::info,      &Traits<BatteryStatus>::info,
     &Traits<AutopilotVersion>::info,   &Traits<MessageInterval>::info,
     &Traits<ExtendedSysState>::info,   &Traits<StatusText>::info,
 };

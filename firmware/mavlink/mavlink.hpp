@@ -649,6 +649,13 @@ struct LogData {
 CANOPY_MAVLINK_MESSAGE(LogData, "LOG_DATA", F_(id), F_(ofs), F_(count), F_(data));
 #undef F_
 
+struct LogErase {
+  static constexpr uint32_t kId = 121;
+  uint8_t target_system, target_component;
+};
+CANOPY_MAVLINK_MESSAGE(LogErase, "LOG_ERASE", CANOPY_MAVLINK_FIELD(LogErase, target_system),
+                       CANOPY_MAVLINK_FIELD(LogErase, target_component));
+
 struct LogRequestEnd {
   static constexpr uint32_t kId = 122;
   uint8_t target_system, target_component;

@@ -91,6 +91,7 @@ constexpr Published kPublished[] = {
     {"LOG_ENTRY", 118, 56, 14, 14},
     {"LOG_REQUEST_DATA", 119, 116, 12, 12},
     {"LOG_DATA", 120, 134, 97, 97},
+    {"LOG_ERASE", 121, 237, 2, 2},
     {"LOG_REQUEST_END", 122, 203, 2, 2},
     {"MESSAGE_INTERVAL", 244, 95, 6, 6},
 };
