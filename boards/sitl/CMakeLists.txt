@@ -5,7 +5,7 @@ target_compile_options(canopy_board_sitl PRIVATE -fno-rtti)
 find_package(nlohmann_json REQUIRED)
 target_link_libraries(canopy_board_sitl PRIVATE nlohmann_json::nlohmann_json)
 
-add_executable(canopy-fw main.cpp mavlink_port.cpp flight_log.cpp)
+add_executable(canopy-fw main.cpp mavlink_port.cpp flight_log.cpp log_dir.cpp)
 # Same discipline as the firmware modules it links (their classes carry no RTTI).
 target_compile_options(canopy-fw PRIVATE ${CANOPY_WARNINGS} -fno-exceptions -fno-rtti)
 target_link_libraries(canopy-fw PRIVATE canopy::board_sitl canopy::flight canopy::dronecan_node

@@ -11,6 +11,7 @@
 
 #include "canopy_version.hpp"
 #include "boards/sitl/flight_log.hpp"
+#include "boards/sitl/log_dir.hpp"
 #include "boards/sitl/mavlink_port.hpp"
 #include "boards/sitl/sitl.hpp"
 #include "drivers/dronecan_node/dronecan_node.hpp"
@@ -301,6 +302,23 @@ int main(int argc, char** argv) {
     }
     std::fprintf(stderr, "canopy-fw: %s\n", msg.c_str());
   }
+  // MAVLink log download: --log-dir, else the folder of --ulog (never the file being written).
+  static boards::sitl::LogDirectory log_dir;
+  if (mavlink.is_open() && (!opt.log_dir.empty() || !opt.ulog_file.empty())) {
+    std::string dir = opt.log_dir;
+    if (dir.empty()) {
+      const std::size_t slash = opt.ulog_file.rfind('/');
+      dir = slash == std::string::npos ? "." : (slash == 0 ? "/" : opt.ulog_file.substr(0, slash));
+    }
+    if (!log_dir.open(dir, opt.ulog_file, msg)) {
+      std::fprintf(stderr, "canopy-fw: error: %s\n", msg.c_str());
+      return kExitBadFlags;
+    }
+    std::fprintf(stderr, "canopy-fw: mavlink log download serves %s/*.ulg%s\n", dir.c_str(),
+                 opt.ulog_file.empty() ? "" : " (not the log being written)");
+  } else if (!opt.log_dir.empty()) {
+    std::fprintf(stderr, "canopy-fw: --log-dir %s: no MAVLink port open, nothing serves it\n", opt.log_dir.c_str());
+  }
   // The bus after the model: a bad model file leaves no bus segment behind.
   auto bus_or = socketcan::open_bus(opt.bus);
   if (!bus_or) {
@@ -415,6 +433,7 @@ int main(int argc, char** argv) {
     gcs::Link& link = mavlink.attach(core.params());
     link.set_write_guard(refuse_while_armed, &core);
     link.attach(core.topics(), core.vehicle());
+    if (log_dir.is_open()) link.set_log_store(&log_dir);
     pilot.set_manual(&link.manual_input());
   }
   auto pump_mavlink = [&] {

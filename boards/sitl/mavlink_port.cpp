@@ -34,8 +34,11 @@ void MavlinkPort::pump(const gcs::VehicleState& v, uint64_t now_us) {
     // Each datagram's replies go out before the next is read: a burst never fills the queue.
     for (auto f = link_->next_frame(); !f.empty(); f = link_->next_frame()) ep_.send(f);
   }
-  link_->update(v, now_us);
-  for (auto f = link_->next_frame(); !f.empty(); f = link_->next_frame()) ep_.send(f);
+  const int updates = v.armed ? 1 : kLogUpdatesPerPumpDisarmed;
+  for (int i = 0; i < updates && (i == 0 || link_->log_transfer_active()); ++i) {
+    link_->update(v, now_us);
+    for (auto f = link_->next_frame(); !f.empty(); f = link_->next_frame()) ep_.send(f);
+  }
 }
 
 void MavlinkPort::print_summary() const {
@@ -46,12 +49,13 @@ void MavlinkPort::print_summary() const {
                "canopy-fw: mavlink frames_in=%u heartbeats=%u param_values=%u sets_accepted=%u "
                "sets_refused=%u unknown_params=%u not_for_us=%u ignored=%u queue_full=%u "
                "stream_frames=%u commands_accepted=%u commands_refused=%u commands_unsupported=%u "
-               "manual_accepted=%u manual_refused=%u unsupported=%u "
+               "manual_accepted=%u manual_refused=%u unsupported=%u log_entries=%u log_data=%u log_refused=%u "
                "send_errors=%u garbage_bytes=%u",
                p.frames.value, s.heartbeats_sent.value, s.param_values_sent.value, s.param_sets_accepted.value,
                s.param_sets_refused.value, s.unknown_params.value, s.not_for_us.value, s.ignored.value,
                s.queue_full.value, s.stream_frames.value, s.commands_accepted.value, s.commands_refused.value,
-               s.commands_unsupported.value, s.manual_accepted.value, s.manual_refused.value, s.unsupported.value, ep_.send_errors(), p.garbage_bytes.value);
+               s.commands_unsupported.value, s.manual_accepted.value, s.manual_refused.value, s.unsupported.value, s.log_entries_sent.value, s.log_data_sent.value,
+               s.log_refused.value, ep_.send_errors(), p.garbage_bytes.value);
   for (std::size_t i = 0; i < static_cast<std::size_t>(mavlink::Drop::kCount); ++i) {
     std::fprintf(stderr, " %s=%u", mavlink::drop_name(static_cast<mavlink::Drop>(i)), p.dropped[i].value);
   }

@@ -36,6 +36,9 @@ class MavlinkPort {
  public:
   static constexpr uint64_t kPumpPeriodUs = 5'000;        // wall time between socket polls
   static constexpr int kMaxDatagramsPerPump = 32;
+  // While disarmed, a log download gets this many link updates per pump (each queues up to
+  // gcs::kLogDataPerUpdate LOG_DATAs); armed, one, so the flight loop pays no more for it.
+  static constexpr int kLogUpdatesPerPumpDisarmed = 8;
 
   // "udp:BIND_PORT[:REMOTE_HOST:REMOTE_PORT]"; `msg` says what was opened or why not. Called
   // before the bus is joined, so a bad spec or a busy port leaves nothing behind.

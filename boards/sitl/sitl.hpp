@@ -43,6 +43,7 @@ struct Options {
   std::string mavlink;             // --mavlink udp:... (empty or "off": no MAVLink port)
   std::string summary_file;        // --summary FILE (end-of-run summary as JSON; empty: none)
   std::string ulog_file;           // --ulog FILE (ULog flight log; empty: none)
+  std::string log_dir;             // --log-dir DIR (logs MAVLink serves; empty: --ulog's folder)
   bool help = false;
 };
 

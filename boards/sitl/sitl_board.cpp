@@ -61,7 +61,7 @@ const char* usage() {
   return "usage: canopy-fw --bus vcan0|local:NAME [--console stdio|unix:PATH|none]\n"
          "                 [--params FILE] [--loop-rate HZ] [--camera NAME] [--model FILE]\n"
          "                 [--network-log FILE] [--network-slice-macs N] [--cpu-scale X]\n"
-         "                 [--set NAME=VALUE]... [--summary FILE] [--ulog FILE]\n"
+         "                 [--set NAME=VALUE]... [--summary FILE] [--ulog FILE] [--log-dir DIR]\n"
          "                 [--mavlink udp:PORT[:HOST:PORT]|off] [--help]\n"
          "  --bus        CAN bus to join as DroneCAN node 1 (kernel SocketCAN interface or\n"
          "               the userspace shared-memory bus local:NAME); required, printed at start\n"
@@ -83,6 +83,8 @@ const char* usage() {
          "               JSON; the same lines still go to stderr\n"
          "  --ulog       write a PX4 ULog flight log to FILE (docs/logging.md); a path that\n"
          "               cannot be created is an error before the flight\n"
+         "  --log-dir    the folder whose *.ulg logs MAVLink log download serves (default: the\n"
+         "               folder of --ulog FILE; the file being written is never served)\n"
          "Lockstep: the clock is the latest RawIMU timestamp, pushed later when the firmware's\n"
          "own CPU time overran the step; after each RawIMU the firmware runs everything due\n"
          "and publishes one esc.RawCommand.\n";
@@ -111,7 +113,7 @@ ParseResult parse_options(int argc, const char* const* argv) {
                        name == "--loop-rate" || name == "--camera" || name == "--model" ||
                        name == "--network-log" || name == "--network-slice-macs" ||
                        name == "--cpu-scale" || name == "--set" || name == "--summary" ||
-                       name == "--mavlink" || name == "--ulog";
+                       name == "--mavlink" || name == "--ulog" || name == "--log-dir";
     if (!known) {
       r.error = "unknown flag '" + flag + "'";
       return r;
@@ -174,6 +176,8 @@ ParseResult parse_options(int argc, const char* const* argv) {
       r.options.summary_file = value;
     } else if (name == "--ulog") {
       r.options.ulog_file = value;
+    } else if (name == "--log-dir") {
+      r.options.log_dir = value;
     } else if (name == "--network-slice-macs") {
       uint64_t macs = 0;
       if (!parse_u64(value, macs) || macs == 0 || macs > kMaxSliceMacs) {

@@ -162,6 +162,8 @@ class Link {
   // The logs LOG_REQUEST_* serve (outlives the link; nullptr: "no logs"). LOG_ERASE is refused
   // while the write guard refuses parameter writes (armed), with its reason.
   void set_log_store(LogStore* logs) { logs_ = logs; }
+  // A LOG_REQUEST_LIST or LOG_REQUEST_DATA is still being answered (more update()s send more).
+  bool log_transfer_active() const { return log_.listing || log_.sending; }
   // The flight core's topics (streams, heartbeat, STATUSTEXT on changes) and the vehicle the
   // commands act on; both outlive the link. Without it: heartbeat and parameters only.
   void attach(const topics::Hub& hub, vehicle::Vehicle& vehicle);
