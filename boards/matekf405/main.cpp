@@ -7,6 +7,7 @@
 
 #include "boards/matekf405/board.hpp"
 #include "boards/matekf405/flight_log.hpp"
+#include "boards/matekf405/mavlink_link.hpp"
 #include "boards/matekf405/network.hpp"
 #include "drivers/bxcan/bxcan.hpp"
 #include "drivers/dronecan_node/dronecan_node.hpp"
@@ -119,8 +120,25 @@ void kick_watchdog() {
   if (g_watchdog != nullptr) g_watchdog->kick();
 }
 
+// What the CLI and the board's messages use: the USART until MAVLink starts, then the serial
+// mux that shares the USART with the link (mavlink_link.hpp).
+class PortConsole final : public hal::Console {
+ public:
+  std::size_t read(std::span<char> out) override { return mux != nullptr ? mux->read(out) : g_console.read(out); }
+  void write(std::span<const char> text) override {
+    if (mux != nullptr) {
+      mux->write(text);
+    } else {
+      g_console.write(text);
+    }
+  }
+  serial_mux::SerialMux* mux = nullptr;
+} g_port;
+
 void print(const char* s) {
-  if (g_console_ready) g_console.write(s);
+  std::size_t n = 0;
+  while (s[n] != '\0') ++n;
+  if (g_console_ready) g_port.write(std::span<const char>(s, n));
 }
 template <typename... A>
 void printf_line(const char* fmt, A... args) {
@@ -166,9 +184,9 @@ namespace canopy {
   std::size_t i = 0;
   for (; i + 1 < kFaultFileChars && file[i] != '\0'; ++i) g_fault.file[i] = file[i];
   g_fault.file[i] = '\0';
-  print("\r\nassertion failed: ");
-  print(expr);
-  print("\r\n");
+  g_console.write("\r\nassertion failed: ");   // straight to the USART: a reset follows
+  g_console.write(expr);
+  g_console.write("\r\n");
   stm32::system_reset(g_mmio);
 }
 }  // namespace canopy
@@ -391,7 +409,7 @@ extern "C" int canopy_board_main() {
     dev.range = &node.rangefinder();
     dev.flow = &node.optical_flow();
     dev.esc = &motors;
-    dev.console = &g_console;
+    dev.console = &g_port;
     dev.storage = &storage;
     opt.cli_echo = true;
   }
@@ -401,6 +419,9 @@ extern "C" int canopy_board_main() {
   static boards::matekf405::FlightLog flight_log(core, kick_watchdog);
   if (const auto r = core.add_task(flight_log.task()); !r) {
     printf_line("log: no writer slot: %s", flight::to_string(r.error()));
+  }
+  if (const auto r = boards::matekf405::add_serial_params(core.params()); !r) {
+    printf_line("params: ser_baud not registered: %s", params::to_string(r.error()));
   }
   if (const auto r = core.init(); !r) {
     printf_line("flight core init failed: %s", flight::to_string(r.error()));
@@ -414,6 +435,23 @@ extern "C" int canopy_board_main() {
   printf_line("\r\nparams: %s (%u applied, %u unknown, %u rejected)", params::to_string(lr.status),
               static_cast<unsigned>(lr.applied), static_cast<unsigned>(lr.unknown),
               static_cast<unsigned>(lr.rejected));
+  // ---- MAVLink on the console USART, shared with the CLI (mavlink_link.hpp) ----
+  const uint32_t baud = boards::matekf405::console_baud(core.params());
+  uint32_t line_baud = kBoard.console.baud;
+  if (baud != line_baud) {
+    printf_line("console: %lu baud (ser_baud); reconnect at that rate", static_cast<unsigned long>(baud));
+    if (const auto r = g_console.init(clk.pclk2_hz, baud); r) {
+      line_baud = baud;
+    } else {
+      printf_line("console: %lu baud does not fit the USART's divider; staying at %lu",
+                  static_cast<unsigned long>(baud), static_cast<unsigned long>(line_baud));
+    }
+  }
+  serial_mux::SerialMux& mux = boards::matekf405::start_mavlink(core, g_console, line_baud, g_status.emulated);
+  g_port.mux = &mux;
+  printf_line("mavlink: on USART1 with the CLI at %lu baud (a MAVLink frame takes the port, %lu s of "
+              "silence gives it back)", static_cast<unsigned long>(line_baud),
+              static_cast<unsigned long>(serial_mux::kIdleToCliUs / 1'000'000));
   (void)core.add_command("board", "clock source, reset cause, IMU, motors, CAN, camera link, flash",
                          board_command, nullptr);
   // ---- the flight log, in RAM (flight_log.hpp) ----
@@ -438,6 +476,11 @@ extern "C" int canopy_board_main() {
   bool flush_pending = false;
   for (;;) {
     if (g_camera != nullptr) g_camera->poll();
+    {
+      const vehicle::Outputs& o = core.vehicle().outputs();
+      mux.poll({o.armed(), static_cast<uint32_t>(o.mode), o.armed() ? mavlink::kMavStateActive : mavlink::kMavStateStandby},
+               clock.now_us());
+    }
     if (can.ready()) node.poll(clock.now_us(), false);
     (void)core.run_once();
     watchdog.kick();

@@ -8,6 +8,8 @@
  *   SRAM          0x20000000 128 KB  .data, .bss (includes DMA buffers: DShot, SPI), stack
  *                                    (kStackSize at the top, grows down towards .bss)
  *   CCM           0x10000000  64 KB  .ccm_bss: large CPU-only buffers (never DMA targets);
+ *                                    .ccm_noinit: CPU-only objects the board constructs at
+ *                                    boot (placement new), never zeroed by the boot code;
  *                                    QEMU 7.2's netduinoplus2 does not model CCM, so the
  *                                    image keeps it empty unless a feature needs it.
  * The boot code zeroes .bss and .ccm_bss and copies .data; .noinit (last fault record)
@@ -112,6 +114,13 @@ SECTIONS
     *(.ccm_bss .ccm_bss.*)
     . = ALIGN(4);
     _eccm_bss = .;
+  } > CCM
+
+  .ccm_noinit (NOLOAD) :
+  {
+    . = ALIGN(8);
+    *(.ccm_noinit .ccm_noinit.*)
+    . = ALIGN(8);
   } > CCM
 
   .ARM.attributes 0 : { *(.ARM.attributes) }

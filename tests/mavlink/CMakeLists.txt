@@ -1,7 +1,8 @@
 # firmware/mavlink against node-mavlink (npm, installed once by the tests into NPM_DIR):
 # mavlink-codec-check exposes the codec on stdin/stdout (node_interop.js drives both directions);
 # sitl_params.js is the ground station for canopy-fw --mavlink (heartbeat, parameter protocol),
-# sitl_commands.js for its streams and commands (and bad input), sitl_logs.js for log download.
+# sitl_commands.js for its streams and commands (and bad input), sitl_logs.js for log download,
+# f405_qemu.js for the MatekF405 image's serial link in QEMU.
 set(_npm ${CMAKE_CURRENT_BINARY_DIR}/npm)
 add_executable(mavlink-codec-check codec_check.cpp)
 target_include_directories(mavlink-codec-check PRIVATE ${CMAKE_SOURCE_DIR})
@@ -37,4 +38,13 @@ if(TARGET canopy-fw)
     add_test(NAME mavlink_canopy_sitl COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/canopy_sitl.sh $<TARGET_FILE:canopy>)
     set_tests_properties(mavlink_canopy_sitl PROPERTIES LABELS "integration" TIMEOUT 60)
   endif()
+endif()
+
+# The MatekF405 image in QEMU, its console USART on a loopback socket shared by the CLI and
+# MAVLink (boards/matekf405/mavlink_link.hpp): heartbeat, parameter list against `get`, a refused
+# arm. CANOPY_F405_ELF and CANOPY_QEMU_ARM come from tests/board.
+if(DEFINED CANOPY_F405_ELF)
+  add_test(NAME mavlink_f405_qemu
+           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/node_interop.sh f405_qemu.js ${_npm} ${CANOPY_QEMU_ARM} ${CANOPY_F405_ELF})
+  set_tests_properties(mavlink_f405_qemu PROPERTIES LABELS "interop;qemu" TIMEOUT 120 SKIP_RETURN_CODE 77)
 endif()
