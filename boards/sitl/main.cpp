@@ -302,21 +302,20 @@ int main(int argc, char** argv) {
     }
     std::fprintf(stderr, "canopy-fw: %s\n", msg.c_str());
   }
-  // MAVLink log download: --log-dir, else the folder of --ulog (never the file being written).
+  // MAVLink log download: --log-dir (checked here, before the bus), else the folder of --ulog
+  // (opened once the flight log has created its file there); never the file being written.
   static boards::sitl::LogDirectory log_dir;
-  if (mavlink.is_open() && (!opt.log_dir.empty() || !opt.ulog_file.empty())) {
-    std::string dir = opt.log_dir;
-    if (dir.empty()) {
-      const std::size_t slash = opt.ulog_file.rfind('/');
-      dir = slash == std::string::npos ? "." : (slash == 0 ? "/" : opt.ulog_file.substr(0, slash));
-    }
-    if (!log_dir.open(dir, opt.ulog_file, msg)) {
-      std::fprintf(stderr, "canopy-fw: error: %s\n", msg.c_str());
-      return kExitBadFlags;
-    }
+  auto open_log_dir = [&](const std::string& dir) {
+    if (!log_dir.open(dir, opt.ulog_file, msg)) return false;
     std::fprintf(stderr, "canopy-fw: mavlink log download serves %s/*.ulg%s\n", dir.c_str(),
                  opt.ulog_file.empty() ? "" : " (not the log being written)");
-  } else if (!opt.log_dir.empty()) {
+    return true;
+  };
+  if (mavlink.is_open() && !opt.log_dir.empty() && !open_log_dir(opt.log_dir)) {
+    std::fprintf(stderr, "canopy-fw: error: %s\n", msg.c_str());
+    return kExitBadFlags;
+  }
+  if (!mavlink.is_open() && !opt.log_dir.empty()) {
     std::fprintf(stderr, "canopy-fw: --log-dir %s: no MAVLink port open, nothing serves it\n", opt.log_dir.c_str());
   }
   // The bus after the model: a bad model file leaves no bus segment behind.
@@ -422,6 +421,12 @@ int main(int argc, char** argv) {
       return kExitRuntime;
     }
     std::fprintf(stderr, "canopy-fw: ulog %s\n", opt.ulog_file.c_str());
+    const std::size_t slash = opt.ulog_file.rfind('/');
+    const std::string folder =
+        slash == std::string::npos ? "." : (slash == 0 ? "/" : opt.ulog_file.substr(0, slash));
+    if (mavlink.is_open() && opt.log_dir.empty() && !open_log_dir(folder)) {
+      std::fprintf(stderr, "canopy-fw: mavlink log download off: %s\n", msg.c_str());
+    }
   }
 
   Board board;

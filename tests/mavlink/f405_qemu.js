@@ -102,7 +102,7 @@ const freePort = () => new Promise((resolve) => {
 
   try {
     await waitText(/Canopy CLI .*type 'help'/, BOOT_MS, 'the boot prompt');
-    check(/mavlink: on USART1 with the CLI at 115200 baud/.test(text), 'no "mavlink: on USART1" boot line');
+    await waitText(/mavlink: on USART1 with the CLI at 115200 baud/, 5000, 'the "mavlink: on USART1" boot line');
     check(got.length === 0, `${got.length} MAVLink frames before any ground station spoke`);
 
     // The CLI's listing (text), before MAVLink takes the port.

@@ -55,7 +55,8 @@ def sitl_topics(fw, work):
 
 
 def parameters(board):
-    """The image's `get` listing as numbers (ON/OFF as 1/0, an enum as its allowed index)."""
+    """The image's `get` listing as numbers (ON/OFF as 1/0, an enum as its allowed index: `get
+    NAME` says which integers are enum names)."""
     if not board.command("get", r"auto_fence = \S+\r\n"):
         return None
     values = dict(re.findall(r"^(?:# )?([a-z0-9_]+) = (\S+)\r$", board.text(), re.M))
@@ -64,14 +65,18 @@ def parameters(board):
         if v in ("ON", "OFF"):
             out[name] = 1 if v == "ON" else 0
             continue
-        try:
+        try:   # a fraction is a float parameter; an integer may also be an enum's name (ser_baud)
             out[name] = float(v)
-            continue
+            if not re.fullmatch(r"-?[0-9]+", v):
+                continue
         except ValueError:
             pass
         if not board.command("get " + name, r"allowed ([^\r]*)\r\n"):
             return None
-        allowed = [a.strip() for a in re.search(r"allowed ([^\r]*)\r\n", board.text()).group(1).split(",")]
+        detail = board.text()
+        if not re.search(r"^  enum,", detail, re.M):
+            continue
+        allowed = [a.strip() for a in re.search(r"allowed ([^\r]*)\r\n", detail).group(1).split(",")]
         out[name] = allowed.index(v)
     return out
 
