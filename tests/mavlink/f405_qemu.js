@@ -1,18 +1,23 @@
 // node-mavlink talks to the MatekF405 image in QEMU (netduinoplus2) over its console USART,
 // which QEMU serves on a loopback TCP socket; the CLI and MAVLink share that port:
-//   node f405_qemu.js <qemu-system-arm> <canopy_matekf405.elf>
+//   node f405_qemu.js <qemu-system-arm> <canopy_matekf405.elf> [--icount]
 // The CLI's `get` first (text); then a ground-station HEARTBEAT hands the port to MAVLink: the
 // vehicle's HEARTBEAT and SYS_STATUS, the full parameter list checked against `get` (count,
 // names, order, values), ARM refused (QEMU has no IMU) with COMMAND_ACK DENIED and the
 // refusal's STATUSTEXT; 3 s of silence gives the port back to the CLI, which answers `get NAME`
 // for the enums. Exit 0 pass, 1 fail, 77 skipped (the image or QEMU missing).
+// --icount (a measurement, docs/mavlink.md): QEMU's instruction-counted clock (qemu_f405.py's
+// ICOUNT), no CLI listing before the session (a listing is itself a ~1 ms CLI job), and the
+// CLI's `tasks` table after the hand-back: the rate loop's late starts across the session.
 'use strict';
 const { spawn } = require('child_process');
 const fs = require('fs');
 const net = require('net');
 const mav = require('node-mavlink');
 
-const [qemu, elf] = process.argv.slice(2);
+const [qemu, elf, flag] = process.argv.slice(2);
+const icount = flag === '--icount';
+const ICOUNT = 'shift=3,sleep=off';   // tests/board/qemu_f405.py
 const BOOT_MS = 30000;
 const BYTE_GAP_MS = 1;          // the USART model holds one received byte at a time
 const STREAM_GAP_MS = 1500;     // no frame this long: the streams (1 Hz and faster) have stopped
@@ -39,7 +44,7 @@ const freePort = () => new Promise((resolve) => {
 (async () => {
   const port = await freePort();
   const vm = spawn(qemu, ['-M', 'netduinoplus2', '-nographic', '-monitor', 'none', '-kernel', elf,
-    '-serial', `tcp:127.0.0.1:${port},server=on,wait=on`, '-serial', 'null', '-serial', 'null'], { stdio: ['ignore', 'pipe', 'pipe'] });
+    ...(icount ? ['-icount', ICOUNT] : []), '-serial', `tcp:127.0.0.1:${port},server=on,wait=on`, '-serial', 'null', '-serial', 'null'], { stdio: ['ignore', 'pipe', 'pipe'] });
   let sock = null;
   for (let i = 0; i < 200 && !sock; i++) {
     sock = await new Promise((resolve) => {
@@ -106,9 +111,9 @@ const freePort = () => new Promise((resolve) => {
     check(got.length === 0, `${got.length} MAVLink frames before any ground station spoke`);
 
     // The CLI's listing (text), before MAVLink takes the port.
-    const listing = await cli('get', /ser_baud = \S+\r\n/, 'the CLI get listing');
+    const listing = icount ? '' : await cli('get', /ser_baud = \S+\r\n/, 'the CLI get listing');
     const lines = [...listing.matchAll(/^(?:# )?([a-z0-9_]+) = (\S+)\r$/mg)].map((m) => ({ name: m[1], value: m[2] }));
-    check(lines.length > 50, `CLI get listed ${lines.length} parameters`);
+    check(icount || lines.length > 50, `CLI get listed ${lines.length} parameters`);
 
     // A ground station's heartbeat: the port is MAVLink's.
     await gcsHeartbeat();
@@ -131,9 +136,9 @@ const freePort = () => new Promise((resolve) => {
       count = f.data.paramCount;
       values.set(f.data.paramIndex, f.data);
     }
-    check(count === lines.length, `PARAM_VALUE count ${count}, CLI get ${lines.length}`);
+    check(icount || count === lines.length, `PARAM_VALUE count ${count}, CLI get ${lines.length}`);
     const enums = [];
-    for (let i = 0; i < Math.min(count, lines.length); i++) {
+    for (let i = 0; i < (icount ? 0 : Math.min(count, lines.length)); i++) {
       const p = values.get(i);
       const l = lines[i];
       check(p && p.paramId === l.name, `index ${i}: PARAM_VALUE ${p && p.paramId}, CLI ${l.name}`);
@@ -170,13 +175,18 @@ const freePort = () => new Promise((resolve) => {
       await sleep(STREAM_GAP_MS);
     }
     console.log(`the streams stopped ${Date.now() - quietSince} ms after the last ground-station frame`);
+    if (icount) {
+      const t = await cli('tasks', /total[^\r\n]*\r?\n/i, 'the tasks table');
+      console.log(`-icount ${ICOUNT}: tasks after the session (${count} PARAM_VALUEs, streams, a refused ARM):`);
+      console.log(t.split('\n').filter((l) => /^id |^0[01] |total/i.test(l)).join('\n'));
+    }
     for (const { p, l } of enums) {
       const detail = await cli(`get ${l.name}`, new RegExp(`allowed [^\\r\\n]*\\r\\n`), `get ${l.name}`);
       const allowed = (detail.match(/allowed ([^\r\n]*)/) || ['', ''])[1].split(/[,|\s]+/).filter((s) => s);
       check(p.paramValue === allowed.indexOf(l.value), `${l.name}: PARAM_VALUE ${p.paramValue}, CLI ${l.value} of ${allowed}`);
     }
-    check(enums.some(({ l }) => l.name === 'ser_baud'), 'ser_baud is not among the enum parameters');
-    console.log(`${count} parameters match the CLI (${enums.length} enums by name); the CLI answered again after the hand-back`);
+    check(icount || enums.some(({ l }) => l.name === 'ser_baud'), 'ser_baud is not among the enum parameters');
+    if (!icount) console.log(`${count} parameters match the CLI (${enums.length} enums by name); the CLI answered again after the hand-back`);
   } catch (x) {
     check(false, x.message);
   }
