@@ -25,8 +25,8 @@ namespace canopy::serial_mux {
 
 inline constexpr uint64_t kIdleToCliUs = 3'000'000;     // 3 ground-station heartbeats missed
 inline constexpr std::size_t kCliRxBytes = 64;          // CLI bytes waiting for the CLI task
-inline constexpr std::size_t kReadChunk = 32;           // port bytes read per read() call
-inline constexpr std::size_t kMaxReadsPerPoll = 4;      // bounded work per poll()
+inline constexpr std::size_t kReadChunk = 16;           // port bytes read per read() call
+inline constexpr std::size_t kMaxReadsPerPoll = 1;      // bounded work per poll(): about one frame
 inline constexpr uint32_t kBitsPerByte = 10;            // 8N1: start + 8 data + stop
 inline constexpr uint32_t kTxSlackBytes = 2;            // the UART's data + shift registers
 

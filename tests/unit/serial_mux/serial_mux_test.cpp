@@ -160,9 +160,9 @@ TEST(SerialMux, ASlowCliLosesNoBytes) {
   std::string line(200, 'x');
   fx.port.feed(line.c_str());
   std::string got;
-  for (int i = 0; i < 20; ++i) {
+  for (int i = 0; i < 60; ++i) {
     fx.mux.poll({}, static_cast<uint64_t>(i) * 1000);
-    std::array<char, 16> b{};   // the CLI reads 16 bytes per turn
+    std::array<char, 4> b{};   // the CLI reads 4 bytes per turn, the port brings more
     got.append(b.data(), fx.mux.read(b));
   }
   EXPECT_EQ(got, line);
