@@ -2,9 +2,11 @@
 // status register (BUSY for a set number of status reads after program/erase, WEL cleared by
 // each program/erase), write-enable latch required, page program that only clears bits and
 // wraps inside its 256-byte page, 4 KiB (W25Q only) / 64 KiB / chip erase, commands other
-// than status ignored while busy. Faults: a dead bus, a chip that never leaves BUSY.
+// than status ignored while busy. Faults: a dead bus, a chip that never leaves BUSY, a power
+// cut part way through a page program.
 #pragma once
 
+#include <algorithm>
 #include <cstdint>
 #include <span>
 #include <vector>
@@ -53,7 +55,12 @@ class NorChipModel final : public spi::Device {
       case spi_nor::cmd::kPageProgram: {
         if (!wel_) { ++refused_without_wel; break; }
         const uint32_t base = addr & ~uint32_t{0xFF};
-        for (std::size_t i = 4; i < tx.size(); ++i) {
+        std::size_t last = tx.size();
+        if (cut_after_programs >= 0 && programs == cut_after_programs) {   // power cut mid-page
+          last = std::min(last, std::size_t{4} + cut_bytes);
+          bus_dead = true;
+        }
+        for (std::size_t i = 4; i < last; ++i) {
           uint8_t& cell = mem[(base + ((addr + i - 4) & 0xFF)) % mem.size()];
           if ((cell & tx[i]) != tx[i]) ++programmed_over_zero;   // would need an erase first
           cell &= tx[i];
@@ -84,10 +91,19 @@ class NorChipModel final : public spi::Device {
     return true;
   }
   uint32_t set_clock_hz(uint32_t hz) override { return clock_hz = hz; }
+  // Power off and on: the memory stays, the chip is idle, the latch clear, the bus alive.
+  void power_cycle() {
+    bus_dead = false;
+    cut_after_programs = -1;
+    busy_left_ = 0;
+    wel_ = false;
+  }
 
   std::vector<uint8_t> mem;
   bool bus_dead = false;
   bool stuck_busy = false;
+  int cut_after_programs = -1;   // >= 0: that program (0-based) stores cut_bytes, then the bus dies
+  std::size_t cut_bytes = 0;
   uint32_t clock_hz = 0;
   int transfers = 0, status_reads = 0, programs = 0, erases = 0;
   int refused_without_wel = 0, ignored_while_busy = 0, programmed_over_zero = 0, unknown_commands = 0;
