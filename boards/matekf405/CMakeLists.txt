@@ -6,7 +6,7 @@ set(CANOPY_F405_MODEL ${CMAKE_SOURCE_DIR}/nn/models/f405_forest_int8.mtrl
 if(CANOPY_F405_MODEL AND NOT EXISTS "${CANOPY_F405_MODEL}")
   message(FATAL_ERROR "CANOPY_F405_MODEL: ${CANOPY_F405_MODEL} does not exist")
 endif()
-add_executable(canopy_matekf405 startup.cpp main.cpp network.cpp model_blob.cpp flight_log.cpp)
+add_executable(canopy_matekf405 startup.cpp main.cpp network.cpp model_blob.cpp flight_log.cpp ccm.cpp)
 if(CANOPY_F405_MODEL)
   set_source_files_properties(model_blob.cpp PROPERTIES
     COMPILE_DEFINITIONS "CANOPY_F405_MODEL_PATH=\"${CANOPY_F405_MODEL}\";CANOPY_F405_HAS_MODEL=1"
@@ -23,7 +23,7 @@ target_link_options(canopy_matekf405 PRIVATE -T${_ld} -nostartfiles -u _printf_f
   -Wl,-Map=${CMAKE_CURRENT_BINARY_DIR}/canopy_matekf405.map)
 target_link_libraries(canopy_matekf405 PRIVATE canopy::flight canopy::stm32 canopy::stm32_usart
   canopy::stm32_spi canopy::stm32_timer canopy::stm32_flash canopy::stm32_frame_uart canopy::bxcan canopy::dronecan_node canopy::hil canopy::imu canopy::base
-  canopy::nn_engine canopy::nn_format canopy::ulog)
+  canopy::nn_engine canopy::nn_format canopy::ulog canopy::spi_nor)
 
 # Budgets checked by the size test (bytes). Flash: the 992 KB code region after the vector and
 # parameter sectors; SRAM: everything in SRAM including the reserved stack; CCM: 64 KB.

@@ -70,6 +70,7 @@ struct BoardDef {
   UartDef console;
   UartDef camera_link;      // camera co-processor frames (drivers/stm32_frame_uart), RX only
   SpiDef imu_spi;
+  SpiDef log_flash;         // SPI NOR flash for flight logs (drivers/spi_nor)
   Orientation imu_orientation;
   MotorTimerDef motor_timer;
   CanDef can;
@@ -89,6 +90,14 @@ inline constexpr BoardDef kBoard{
                     39, 2'000'000},
     .imu_spi = {stm32::addr::kSpi1, stm32::rcc::kSpi1, {Port::kA, 5}, {Port::kA, 6},
                 {Port::kA, 7}, {Port::kC, 2}, 5, 1'000'000, 20'000'000},
+    // Flight-log flash: SPI3 SCK PB3, MISO PB4, MOSI PB5 (AF6), CS PC0 (Betaflight,
+    // src/main/target/MATEKF405/target.h: FLASH_SPI_INSTANCE SPI3, FLASH_CS_PIN PC0). The
+    // MATEKF405 STD modelled above has an SD card on that bus (CS PC1) instead; the
+    // MATEKF405-CTR and -AIO variants of the same target carry a 16 MiB W25Q128 at PC0, the
+    // chip modelled here (the boot probe finds no chip on an STD board and logs to RAM).
+    // SPI3 sits on APB1 (42 MHz): 21 MHz, the fastest divider, for reads and programs.
+    .log_flash = {stm32::addr::kSpi3, stm32::rcc::kSpi3, {Port::kB, 3}, {Port::kB, 4},
+                  {Port::kB, 5}, {Port::kC, 0}, 6, 21'000'000, 21'000'000},
     .imu_orientation = {{0, 1, 2}, {-1, -1, 1}},   // CW180: x -> -x, y -> -y
     .motor_timer = {stm32::addr::kTim8, stm32::rcc::kTim8, true, stm32::addr::kDma2,
                     stm32::rcc::kDma2, 1, 7,

@@ -6,12 +6,14 @@
 #include <cstdio>
 
 #include "boards/matekf405/board.hpp"
+#include "boards/matekf405/ccm.hpp"
 #include "boards/matekf405/flight_log.hpp"
 #include "boards/matekf405/network.hpp"
 #include "drivers/bxcan/bxcan.hpp"
 #include "drivers/dronecan_node/dronecan_node.hpp"
 #include "drivers/hil/hil.hpp"
 #include "drivers/imu/imu.hpp"
+#include "drivers/spi_nor/spi_nor.hpp"
 #include "drivers/stm32/stm32.hpp"
 #include "drivers/stm32_flash/stm32_flash.hpp"
 #include "drivers/stm32_frame_uart/stm32_frame_uart.hpp"
@@ -30,6 +32,8 @@ constexpr std::size_t kFaultFileChars = 48;
 constexpr uint64_t kFlushSettleUs = 200'000;   // no parameter write for this long -> flush
 constexpr uint64_t kFlushRetryUs = 10'000'000;  // after a failed flush
 constexpr uint64_t kHilWindowUs = 300'000;      // boot window for the host's HIL request
+constexpr std::size_t kLineChars = 256;       // one console line at boot
+constexpr std::size_t kNoFlashChars = 112;      // why the flight log has no flash chip
 // QEMU's netduinoplus2 models no RCC: its registers read 0, where silicon always shows at least
 // HSION|HSIRDY in RCC_CR after the HSI fallback. The machine clocks SysTick from its fixed
 // 168 MHz core clock (under -icount, 2^shift ns of virtual time per instruction), so the board
@@ -124,7 +128,7 @@ void print(const char* s) {
 }
 template <typename... A>
 void printf_line(const char* fmt, A... args) {
-  char line[160];
+  char line[kLineChars];
   std::snprintf(line, sizeof line, fmt, args...);
   print(line);
   print("\r\n");
@@ -230,6 +234,7 @@ extern "C" int canopy_board_main() {
     e.tim_apb1_hz = 2 * kEmulatorPclk1Hz;
     e.tim_apb2_hz = 2 * kEmulatorPclk2Hz;
   }
+  boards::matekf405::init_ccm(g_status.emulated);   // CPU-only buffers (ccm.hpp)
   const stm32::ClockResult& clk = g_status.clocks;
   static stm32::SysTickClock clock(g_mmio, clk.hclk_hz);
   g_clock = &clock;
@@ -331,6 +336,30 @@ extern "C" int canopy_board_main() {
                                      kBoard.params.sector);
   storage.init();
 
+  // ---- flight-log flash on SPI3: probed once; without a chip the log stays in RAM ----
+  const auto& ld = kBoard.log_flash;
+  stm32::enable_clock(g_mmio, ld.clock);
+  stm32::configure_pin(g_mmio, ld.sck, stm32::PinMode::kAlternate, ld.af);
+  stm32::configure_pin(g_mmio, ld.miso, stm32::PinMode::kAlternate, ld.af);
+  stm32::configure_pin(g_mmio, ld.mosi, stm32::PinMode::kAlternate, ld.af);
+  static stm32::SpiMaster log_spi(g_mmio, ld.base, ld.cs);
+  log_spi.init(clk.pclk1_hz);
+  static spi_nor::SpiNor log_chip(log_spi);
+  static spi_nor::LogStore log_store(log_chip);
+  spi_nor::LogStore* log_flash = nullptr;
+  static char no_flash[kNoFlashChars];
+  watchdog.kick();
+  if (const auto p = log_chip.probe(); !p) {
+    std::snprintf(no_flash, sizeof no_flash, "no flash chip on SPI3: %s, JEDEC ID %06lx",
+                  spi_nor::to_string(p.error()), static_cast<unsigned long>(log_chip.jedec_id()));
+  } else if (const auto m = log_store.mount(kick_watchdog); !m) {
+    std::snprintf(no_flash, sizeof no_flash, "%s on SPI3: %s (log erase clears it)", log_chip.chip()->name,
+                  spi_nor::to_string(m.error()));
+  } else {
+    log_flash = &log_store;
+  }
+  printf_line("log flash: %s", log_flash != nullptr ? log_chip.chip()->name : no_flash);
+
   // ---- the network's model in flash: checked once at boot (a refusal is named, not fatal) ----
   watchdog.kick();
   if (const auto& net = boards::matekf405::boot_network(); net.engine != nullptr) {
@@ -398,7 +427,7 @@ extern "C" int canopy_board_main() {
   static flight::FlightCore core(dev, opt);
   // The flight log (flight_log.hpp): its writer is a low-priority scheduler slot, added before
   // init(); the log itself starts below, once the parameters are loaded.
-  static boards::matekf405::FlightLog flight_log(core, kick_watchdog);
+  static boards::matekf405::FlightLog flight_log(core, kick_watchdog, log_flash, no_flash);
   if (const auto r = core.add_task(flight_log.task()); !r) {
     printf_line("log: no writer slot: %s", flight::to_string(r.error()));
   }
@@ -416,17 +445,15 @@ extern "C" int canopy_board_main() {
               static_cast<unsigned>(lr.rejected));
   (void)core.add_command("board", "clock source, reset cause, IMU, motors, CAN, camera link, flash",
                          board_command, nullptr);
-  // ---- the flight log, in RAM (flight_log.hpp) ----
-  using boards::matekf405::FlightLog;
-  if (!g_status.emulated) {
-    printf_line("log: not started: no log storage on this board yet (the W25Q128 sink is not wired)");
-  } else if (const auto r = flight_log.start(
-                 clock.now_us(), {reinterpret_cast<uint8_t*>(FlightLog::kEmulatorMemoryBase), FlightLog::kMemoryBytes});
-             r) {
-    printf_line("log: ULog in the emulator's RAM above the chip's SRAM (%u B), `log stream` sends it",
-                static_cast<unsigned>(FlightLog::kStoreBytes));
-  } else {
+  // ---- the flight log, on the flash chip or in RAM (flight_log.hpp), its memory in CCM ----
+  if (const auto r = flight_log.start(clock.now_us(), boards::matekf405::ccm_buffers().flight_log); !r) {
     printf_line("log: not started: %s", ulog::to_string(r.error()));
+  } else if (flight_log.on_flash()) {
+    printf_line("log: ULog on the %s flash chip, %lu logs before this one", log_chip.chip()->name,
+                static_cast<unsigned long>(log_store.log_total() - 1));
+  } else {
+    printf_line("log: ULog in %sRAM (%u B; %s), `log stream` sends it", g_status.emulated ? "the emulator's " : "",
+                static_cast<unsigned>(boards::matekf405::FlightLog::kRamStoreBytes), no_flash);
   }
 
   // ---- main loop: the scheduler decides, polled without sleeping (as Betaflight's) ----

@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <span>
 
+#include "boards/matekf405/ccm.hpp"
 #include "nn/format/format.hpp"
 
 // model_blob.cpp: the model file's bytes in flash (kDataAlignment-aligned), empty when the
@@ -16,7 +17,6 @@ extern "C" const unsigned char canopy_f405_model_end[];
 namespace canopy::boards::matekf405 {
 namespace {
 constexpr std::size_t kRefusalChars = 200;
-alignas(nn::kArenaAlignment) std::byte g_arena[nn::Int8Engine::arena_bytes(nn::kPresetF405)];
 nn::Int8Engine g_engine;
 nn::format::ModelView g_view;
 std::array<char, kRefusalChars> g_refusal{};
@@ -29,7 +29,8 @@ const NetworkBoot& boot_network() {
   g_booted = true;
   const auto bytes = static_cast<std::size_t>(canopy_f405_model_end - canopy_f405_model_begin);
   g_boot.model_bytes = bytes;
-  g_boot.arena_bytes = sizeof g_arena;
+  std::span<std::byte> arena(ccm_buffers().network_arena);   // CPU only: CCM (ccm.hpp)
+  g_boot.arena_bytes = arena.size();
   if (bytes == 0) {
     g_boot.refusal = "no model in this image (CANOPY_F405_MODEL is empty)";
     return g_boot;
@@ -43,7 +44,7 @@ const NetworkBoot& boot_network() {
     return g_boot;
   }
   g_view = *view;
-  if (auto s = g_engine.prepare(g_view, g_arena); !s) {
+  if (auto s = g_engine.prepare(g_view, arena); !s) {
     std::snprintf(g_refusal.data(), g_refusal.size(), "model refused by the engine (%s): %s",
                   nn::engine_error_name(s.error().code), s.error().what());
     g_boot.refusal = g_refusal.data();

@@ -1,8 +1,8 @@
 // The MTRL network in the MatekF405 image: the int8 model embedded in flash at build time
 // (CMake cache option CANOPY_F405_MODEL, linked by model_blob.cpp), checked at boot and
-// prepared into a static arena. Owns the engine, the model view and the 55 KB arena (SRAM:
-// QEMU's netduinoplus2 does not model the CCM); allocates nothing, touches no hardware.
-// Call boot_network() once from the board's init, before the scheduler starts.
+// prepared into its arena. Owns the engine and the model view; the 55 KB arena is CPU-only and
+// lives in CCM (ccm.hpp). Allocates nothing, touches no hardware.
+// Call boot_network() once from the board's init, after init_ccm(), before the scheduler starts.
 #pragma once
 
 #include <cstddef>

@@ -1,11 +1,11 @@
-// STM32F405 startup: vector table, reset handler (FPU on, .data copy, .bss/.ccm_bss zero,
+// STM32F405 startup: vector table, reset handler (FPU on, .data copy, .bss zero (CCM: ccm.hpp),
 // C++ constructors, main) and the default fault handler. No heap exists on this board:
 // operator new/delete and the few newlib hooks the C++ runtime references are stubs that fail.
 #include <cstddef>
 #include <cstdint>
 
 extern "C" {
-extern uint32_t _sidata, _sdata, _edata, _sbss, _ebss, _sccm_bss, _eccm_bss, _estack;
+extern uint32_t _sidata, _sdata, _edata, _sbss, _ebss, _estack;
 extern void (*__init_array_start[])();
 extern void (*__init_array_end[])();
 int canopy_board_main();
@@ -78,7 +78,6 @@ void Reset_Handler() {
   const uint32_t* src = &_sidata;
   for (uint32_t* dst = &_sdata; dst < &_edata;) *dst++ = *src++;
   for (uint32_t* dst = &_sbss; dst < &_ebss;) *dst++ = 0;
-  for (uint32_t* dst = &_sccm_bss; dst < &_eccm_bss;) *dst++ = 0;
   for (auto** ctor = __init_array_start; ctor < __init_array_end; ++ctor) (**ctor)();
 
   canopy_board_main();

@@ -7,11 +7,12 @@
  *   sectors 2-11  0x08008000 992 KB  code, constants, .data load image
  *   SRAM          0x20000000 128 KB  .data, .bss (includes DMA buffers: DShot, SPI), stack
  *                                    (kStackSize at the top, grows down towards .bss)
- *   CCM           0x10000000  64 KB  .ccm_bss: large CPU-only buffers (never DMA targets);
- *                                    QEMU 7.2's netduinoplus2 does not model CCM, so the
- *                                    image keeps it empty unless a feature needs it.
- * The boot code zeroes .bss and .ccm_bss and copies .data; .noinit (last fault record)
- * is left alone so it survives a watchdog or software reset.
+ *   CCM           0x10000000  64 KB  .ccm: the board's CcmBuffers (boards/matekf405/ccm.hpp),
+ *                                    CPU-only buffers (never DMA targets). QEMU 7.2's
+ *                                    netduinoplus2 does not model CCM: the board puts the
+ *                                    same struct at 0x20020000 there, and zeroes it itself.
+ * The boot code zeroes .bss and copies .data; .noinit (last fault record) is left alone so
+ * it survives a watchdog or software reset; .ccm is not touched (see above).
  */
 ENTRY(Reset_Handler)
 
@@ -105,13 +106,11 @@ SECTIONS
   } > SRAM
   ASSERT(_sstack + _stack_size <= _estack, "stack does not fit in SRAM")
 
-  .ccm_bss (NOLOAD) :
+  .ccm (NOLOAD) :
   {
+    . = ALIGN(8);
+    *(.ccm .ccm.*)
     . = ALIGN(4);
-    _sccm_bss = .;
-    *(.ccm_bss .ccm_bss.*)
-    . = ALIGN(4);
-    _eccm_bss = .;
   } > CCM
 
   .ARM.attributes 0 : { *(.ARM.attributes) }
