@@ -246,18 +246,18 @@ void FlightLog::command(void* ctx, console::Args args, console::Output& out) {
         return;
       }
     }
-    const bool was_open = self->flash_->is_open();
-    self->stop(now);
-    const std::span<const spi_nor::LogInfo> logs = self->flash_->logs();
+    // The log to send (default: the newest), found before the open one is closed for it.
     const spi_nor::LogInfo* log = nullptr;
-    for (const spi_nor::LogInfo& l : logs) {
-      if (stream_n ? l.index == want : true) log = &l;   // default: the newest listed
+    for (const spi_nor::LogInfo& l : self->flash_->logs()) {
+      if (!stream_n || l.index == want) log = &l;
     }
     if (log == nullptr) {
       out.error("log stream: no log %lu on the flash (see log list)", static_cast<unsigned long>(want));
-    } else {
-      self->stream_flash(out, *log);
+      return;
     }
+    const bool was_open = self->flash_->is_open();
+    self->stop(now);   // the open log's length is final (it is in place in logs())
+    self->stream_flash(out, *log);
     if (was_open) {
       if (const auto r = self->restart(now); !r) out.error("log: the new log did not start: %s", ulog::to_string(r.error()));
     }

@@ -1,7 +1,7 @@
 #!/usr/bin/python3
 """The MatekF405 image's own flight log, streamed over its console in QEMU and read by a reader
 no one here wrote (npm @foxglove/ulog). Boots the image (tests/board/qemu_f405.py's Board),
-lets it log, sends `log list` and `log stream`, rebuilds the .ulg from the ULOGHEX lines and
+lets it log, sends `log list` (which must name the RAM backend: QEMU models no flash chip) and `log stream`, rebuilds the .ulg from the ULOGHEX lines and
 checks the frame (size, CRC-32), then foxglove_check.cjs against: the topics and fields the
 SITL build of the same core logs (canopy-fw --summary, `ulog.topics`: same profile, same Hub),
 each at most at its rate (QEMU has no IMU, so most topics never publish), and the parameters
@@ -104,6 +104,9 @@ def main():
         if not board.command("log list", r"log 0: [^\r]*\r\n"):
             return fail(board, "no answer to `log list`")
         print(re.search(r"log 0: [^\r]*", board.text()).group(0))
+        # QEMU models no flash chip on SPI3: the list names the RAM backend and why.
+        if not re.search(r"log backend: RAM, one log until the next boot \(no flash chip on SPI3: ", board.text()):
+            return fail(board, "`log list` does not name the RAM backend and the missing flash chip")
         params = parameters(board)
         if params is None:
             return fail(board, "no parameter listing from `get`")

@@ -8,6 +8,7 @@
 
 #include <algorithm>
 #include <cstdint>
+#include <functional>
 #include <span>
 #include <vector>
 
@@ -29,13 +30,14 @@ class NorChipModel final : public spi::Device {
     const uint8_t op = tx[0];
     if (op == spi_nor::cmd::kReadStatus) {
       ++status_reads;
-      const bool busy = stuck_busy || busy_left_ > 0;
+      ++polled_us_;   // a status read takes ~1 us: a blocking wait passes time even on a stopped clock
+      const bool busy = stuck_busy || busy_left_ > 0 || (now && chip_now() < busy_until_us_);
       if (busy_left_ > 0) --busy_left_;
       for (std::size_t i = 1; i < rx.size(); ++i)
         rx[i] = static_cast<uint8_t>((busy ? spi_nor::kStatusBusy : 0) | (wel_ ? spi_nor::kStatusWriteEnabled : 0));
       return true;
     }
-    if (stuck_busy || busy_left_ > 0) {
+    if (stuck_busy || busy_left_ > 0 || (now && chip_now() < busy_until_us_)) {
       ++ignored_while_busy;
       return true;
     }
@@ -66,7 +68,7 @@ class NorChipModel final : public spi::Device {
           cell &= tx[i];
         }
         ++programs;
-        finish_write();
+        finish_write(program_us);
         break;
       }
       case spi_nor::cmd::kSectorErase4k:
@@ -77,7 +79,7 @@ class NorChipModel final : public spi::Device {
         const uint32_t base = (addr % chip_.capacity_bytes) & ~(unit - 1);
         std::fill(mem.begin() + base, mem.begin() + base + unit, spi_nor::kErased);
         ++erases;
-        finish_write();
+        finish_write(erase_us);
         break;
       }
       case spi_nor::cmd::kChipErase:
@@ -96,12 +98,17 @@ class NorChipModel final : public spi::Device {
     bus_dead = false;
     cut_after_programs = -1;
     busy_left_ = 0;
+    busy_until_us_ = 0;
     wel_ = false;
   }
 
   std::vector<uint8_t> mem;
   bool bus_dead = false;
   bool stuck_busy = false;
+  // Set: BUSY lasts program_us / erase_us of this clock (the datasheet's times) instead of
+  // busy_polls status reads.
+  std::function<uint64_t()> now;
+  uint32_t program_us = 700, erase_us = 45'000;   // W25Q128FV typical: page program, 4 KiB erase
   int cut_after_programs = -1;   // >= 0: that program (0-based) stores cut_bytes, then the bus dies
   std::size_t cut_bytes = 0;
   uint32_t clock_hz = 0;
@@ -109,13 +116,20 @@ class NorChipModel final : public spi::Device {
   int refused_without_wel = 0, ignored_while_busy = 0, programmed_over_zero = 0, unknown_commands = 0;
 
  private:
-  void finish_write() {
+  void finish_write(uint32_t busy_us = 0) {
     wel_ = false;
-    busy_left_ = busy_polls_;
+    if (now) {
+      busy_until_us_ = chip_now() + busy_us;
+    } else {
+      busy_left_ = busy_polls_;
+    }
   }
   const spi_nor::ChipInfo& chip_;
   uint32_t busy_polls_;
   uint32_t busy_left_ = 0;
+  uint64_t busy_until_us_ = 0;
+  uint64_t polled_us_ = 0;
+  uint64_t chip_now() const { return now() + polled_us_; }
   bool wel_ = false;
 };
 
