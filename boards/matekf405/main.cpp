@@ -350,8 +350,12 @@ extern "C" int canopy_board_main() {
   static char no_flash[kNoFlashChars];
   watchdog.kick();
   if (const auto p = log_chip.probe(); !p) {
-    std::snprintf(no_flash, sizeof no_flash, "no flash chip on SPI3: %s, JEDEC ID %06lx",
-                  spi_nor::to_string(p.error()), static_cast<unsigned long>(log_chip.jedec_id()));
+    if (p.error() == spi_nor::Error::kUnknownChip) {
+      std::snprintf(no_flash, sizeof no_flash, "no flash chip on SPI3: JEDEC ID %06lx is none the driver knows",
+                    static_cast<unsigned long>(log_chip.jedec_id()));
+    } else {
+      std::snprintf(no_flash, sizeof no_flash, "no flash chip on SPI3: %s", spi_nor::to_string(p.error()));
+    }
   } else if (const auto m = log_store.mount(kick_watchdog); !m) {
     std::snprintf(no_flash, sizeof no_flash, "%s on SPI3: %s (log erase clears it)", log_chip.chip()->name,
                   spi_nor::to_string(m.error()));
