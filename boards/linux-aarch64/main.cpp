@@ -6,7 +6,10 @@
 //
 //   canopy-linux [--bus can0|vcan0|local:NAME] [--params FILE] [--duration S] [--rt-priority N]
 //                [--model FILE.mtrl] [--camera v4l2:/dev/videoN | slot:NAME] [--console none]
-//                [--set NAME=VALUE]... [--network-log FILE.csv] [--frames-dir DIR]
+//                [--set NAME=VALUE]... [--network-log FILE.csv] [--frames-dir DIR] [--ulog FILE]
+// --ulog: the ULog flight log, written as canopy-fw writes it (boards/sitl/flight_log: the
+// default profile, every parameter, state changes as logged strings; ver_hw linux-aarch64);
+// a path that cannot be created is an error (exit 1) before flying.
 // --network-log: one CSV row per network output (frame time, the seven outputs to 9 digits,
 // which round-trip a float exactly, the guidance's verdict). --frames-dir: every frame the
 // network was handed, as DIR/<frame_us>.ppm (diagnostics: a file write per frame, 10 Hz), so
@@ -20,9 +23,11 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <string>
 #include <string_view>
 
 #include "boards/linux-aarch64/linux_board.hpp"
+#include "boards/sitl/flight_log.hpp"
 #include "drivers/dronecan_node/dronecan_node.hpp"
 #include "drivers/socketcan/socketcan.hpp"
 #include "drivers/v4l2/v4l2.hpp"
@@ -34,6 +39,7 @@ namespace {
 using namespace canopy;
 namespace lb = boards::linux_aarch64;
 
+constexpr int kExitRuntime = 1;
 constexpr int kExitBadFlags = 2;
 constexpr int kExitNoBus = 3;
 constexpr int kDefaultRtPriority = 80;
@@ -54,6 +60,7 @@ struct Flags {
   std::size_t set_count = 0;
   const char* network_log = nullptr;   // --network-log FILE
   const char* frames_dir = nullptr;    // --frames-dir DIR
+  const char* ulog = nullptr;          // --ulog FILE
 };
 
 // A camera that also writes each new frame as DIR/<timestamp_us>.ppm (RGB, P6).
@@ -135,6 +142,8 @@ bool parse(int argc, char** argv, Flags& f) {
       f.network_log = argv[++i];
     } else if (a == "--frames-dir" && has_value) {
       f.frames_dir = argv[++i];
+    } else if (a == "--ulog" && has_value) {
+      f.ulog = argv[++i];
     } else if (a == "--console" && has_value) {
       if (std::string_view(argv[++i]) != "none") {
         std::fprintf(stderr, "canopy-linux: --console takes only 'none' (the CLI is on stdio)\n");
@@ -155,7 +164,7 @@ bool parse(int argc, char** argv, Flags& f) {
                    "[--duration S] [--rt-priority 1..99] [--model FILE.mtrl] "
                    "[--camera v4l2:/dev/videoN|slot:NAME]\n"
                    "       [--console none] [--set NAME=VALUE]... [--network-log FILE.csv] "
-                   "[--frames-dir DIR]\n",
+                   "[--frames-dir DIR] [--ulog FILE]\n",
                    argv[i]);
       return false;
     }
@@ -217,6 +226,15 @@ void* control_thread(void* arg) {
   flight::Options opt;
   opt.board_name = "linux-aarch64";
   static flight::FlightCore core(dev, opt);
+  // The flight log's writer slot, only with --ulog (a run without it schedules what it did before).
+  static boards::sitl::FlightLog flight_log;   // static: the ring and buffers are large
+  if (ctx.flags.ulog != nullptr) {
+    if (const auto t = core.add_task(flight_log.task()); !t) {
+      std::printf("--ulog: no writer slot: %s\n", flight::to_string(t.error()));
+      ctx.exit_code = kExitRuntime;
+      return nullptr;
+    }
+  }
   if (const auto r = core.init(); !r) {
     std::printf("flight core init failed: %s\n", flight::to_string(r.error()));
     ctx.exit_code = 1;
@@ -240,6 +258,16 @@ void* control_thread(void* arg) {
     }
     std::printf("--set %s\n", ctx.flags.sets[i]);
   }
+  // The flight log last before flying: all parameters (--set included) are in its header.
+  if (ctx.flags.ulog != nullptr) {
+    std::string why;
+    if (!flight_log.open(ctx.flags.ulog, core, why, "canopy-linux", "linux-aarch64")) {
+      std::fprintf(stderr, "canopy-linux: error: %s\n", why.c_str());
+      ctx.exit_code = kExitRuntime;
+      return nullptr;
+    }
+    std::fprintf(stderr, "canopy-linux: ulog %s\n", ctx.flags.ulog);
+  }
   std::fflush(stdout);
 
   const uint64_t start = clock.now_us();
@@ -258,6 +286,7 @@ void* control_thread(void* arg) {
     const dronecan_node::PollResult polled = node.poll(board_clock.now_us(), false);
     if (polled.imu_received) board_clock.on_imu(polled.imu_timestamp_us);
     const bool ran = core.run_once();
+    if (ran) flight_log.tick(board_clock.now_us());   // the rate loop's context, after the pass
     const flight::NetworkStatus& ns = core.network_status();
     if (ctx.network_log != nullptr && ns.inferences.value != logged_inferences) {
       logged_inferences = ns.inferences.value;
@@ -270,6 +299,7 @@ void* control_thread(void* arg) {
     if (!ran) ctx.bus->wait_readable(kIdleWaitUs);
   }
   print_network(core.network_status());
+  flight_log.finish(board_clock.now_us());
   if (ctx.network_log != nullptr) std::fclose(ctx.network_log);
   return nullptr;
 }

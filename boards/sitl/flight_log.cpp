@@ -21,8 +21,10 @@ const char* state_name(ulog::State s) {
 
 static uint8_t g_ring[FlightLog::kRingBytes];
 
-bool FlightLog::open(const std::string& path, flight::FlightCore& core, std::string& error) {
+bool FlightLog::open(const std::string& path, flight::FlightCore& core, std::string& error, const char* program,
+                     const char* hardware) {
   core_ = &core;
+  program_ = program;
   path_ = path;
   if (const auto r = logger_.init(g_ring); !r) {
     error = std::string("--ulog: ") + ulog::to_string(r.error());
@@ -34,7 +36,7 @@ bool FlightLog::open(const std::string& path, flight::FlightCore& core, std::str
   }
   logger_.set_params(&core.params());
   (void)logger_.add_info({"sys_name", "Canopy"});
-  (void)logger_.add_info({"ver_hw", "SITL"});
+  (void)logger_.add_info({"ver_hw", hardware});
   (void)logger_.add_info({"ver_sw", CANOPY_VERSION});
   if (const auto r = sink_.open(path.c_str()); !r) {
     error = "--ulog " + path + ": cannot create: " + std::strerror(sink_.errno_value());
@@ -80,7 +82,7 @@ void FlightLog::finish(uint64_t now_us) {
   sink_.close();
   report_stop();
   const ulog::Stats& st = logger_.stats();
-  std::fprintf(stderr, "canopy-fw: ulog %s: %llu bytes, %u messages, %u dropped (%u dropouts)%s%s\n", path_.c_str(),
+  std::fprintf(stderr, "%s: ulog %s: %llu bytes, %u messages, %u dropped (%u dropouts)%s%s\n", program_, path_.c_str(),
                static_cast<unsigned long long>(st.bytes_written), st.messages, st.dropped_messages, st.dropouts,
                st.stop_reason != ulog::Error::kNone ? ", stopped: " : "",
                st.stop_reason != ulog::Error::kNone ? ulog::to_string(st.stop_reason) : "");
@@ -91,7 +93,7 @@ void FlightLog::report_stop() {
       logger_.stats().stop_reason == ulog::Error::kNone)
     return;
   stop_reported_ = true;
-  std::fprintf(stderr, "canopy-fw: ulog %s: logging stopped: %s (%s); the vehicle flies on\n", path_.c_str(),
+  std::fprintf(stderr, "%s: ulog %s: logging stopped: %s (%s); the vehicle flies on\n", program_, path_.c_str(),
                ulog::to_string(logger_.stats().stop_reason),
                sink_.errno_value() != 0 ? std::strerror(sink_.errno_value()) : "sink error");
 }

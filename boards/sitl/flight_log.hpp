@@ -1,5 +1,6 @@
-// flight_log: canopy-fw's ULog flight log (--ulog FILE). Owns the wiring of firmware/ulog to
-// the flight core on the SITL board: every Hub topic the default profile names is a logger
+// flight_log: canopy-fw's ULog flight log (--ulog FILE), also canopy-linux's (linux-aarch64
+// compiles this file in: `program` and `hardware` name the binary in messages and the log's
+// ver_hw). Owns the wiring of firmware/ulog to the flight core on a host board: every Hub topic the default profile names is a logger
 // source (copied from the topic when it has news, right before Logger::tick()), the parameter
 // store is logged at start and on change, and vehicle_status transitions (arming, mode,
 // failsafe) become logged strings. Contract: add task() to the core before FlightCore::init()
@@ -28,7 +29,8 @@ class FlightLog {
 
   // Adds the profile's topics, the parameters and the INFO keys, creates `path` and writes the
   // definitions. false with `error` naming the path and the cause.
-  bool open(const std::string& path, flight::FlightCore& core, std::string& error);
+  bool open(const std::string& path, flight::FlightCore& core, std::string& error,
+            const char* program = "canopy-fw", const char* hardware = "SITL");
   bool is_open() const { return open_; }
   void tick(uint64_t now_us);    // producer: after the gyro chain of a step
   // The writer's scheduler slot ("log"): ring -> file, off the gyro chain.
@@ -45,6 +47,7 @@ class FlightLog {
   ulog::Logger logger_;
   ulog_file::FileSink sink_;
   std::string path_;
+  const char* program_ = "canopy-fw";
   bool open_ = false;
   bool stop_reported_ = false;
   ulog::HubSources<topics::Hub, kMaxTopicBytes> sources_;

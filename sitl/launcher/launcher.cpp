@@ -484,11 +484,12 @@ int run_command(const RunOptions& o) {
     }
   } remove_params{o.board.empty() ? std::string() : board_params};
   if (!o.board.empty()) {
-    if (!o.ulog.empty()) {
-      std::fprintf(stderr, "canopy: error: --ulog is canopy-fw's flight log; --board %s writes none\n", o.board.c_str());
+    if (!o.ulog.empty() && o.board != "linux-aarch64") {
+      std::fprintf(stderr, "canopy: error: --ulog: --board %s writes no flight log\n", o.board.c_str());
       return kExitBadInput;
     }
     std::vector<std::string> args = autonomy.fw_args;
+    if (!o.ulog.empty()) args.insert(args.end(), {"--ulog", o.ulog});   // canopy-linux writes it as canopy-fw does
     args.insert(args.end(), o.fw_args.begin(), o.fw_args.end());
     ::unlink(board_params.c_str());
     if (!board_firmware_argv(o.board, bus, board_params, args, fw_argv, err)) {

@@ -2,12 +2,15 @@
 """canopy run --board linux-aarch64: the aarch64 image (canopy-linux) flown against canopy-sim
 under qemu-aarch64-static on the local bus.
 
-  hover    the short board hover mission must be flown (took off, held, landed). Exit 77 (skip)
-           naming what is missing when qemu-aarch64-static or the aarch64 image is absent.
+  hover    the short board hover mission must be flown (took off, held, landed), with --ulog:
+           canopy-linux's flight log must read (canopy-log info) as the aarch64 board's, with
+           attitude, rates and motors logged at their profile rates over the flight. Exit 77
+           (skip) naming what is missing when qemu-aarch64-static or the aarch64 image is absent.
   missing  with no qemu-aarch64-static on $PATH, and with $CANOPY_LINUX naming no executable,
            canopy run --board refuses with exit 2 and names what is missing."""
 import argparse
 import json
+import re
 import os
 import shutil
 import subprocess
@@ -15,6 +18,10 @@ import sys
 import tempfile
 
 MIN_HOVER_ALTITUDE_M = 1.0   # the mission takes off to 1.5 m
+# Topics the default profile logs at 250 Hz (firmware/ulog kDefaultProfile), within 2 % (rates
+# in the log's own time: the firmware follows the simulator's IMU timestamps).
+LOGGED_250HZ = ("vehicle_attitude", "vehicle_angular_velocity", "vehicle_rates_setpoint", "actuator_motors")
+MIN_RATE_HZ = 250.0 * 0.98
 
 ap = argparse.ArgumentParser(description=__doc__)
 ap.add_argument("--canopy", required=True)
@@ -24,10 +31,30 @@ ap.add_argument("check", choices=["hover", "missing"])
 a = ap.parse_args()
 
 
-def run(env, json_path):
+def run(env, json_path, ulog=None):
+    extra = ["--ulog", ulog] if ulog else []
     return subprocess.run([a.canopy, "run", "--board", "linux-aarch64", "--script", a.mission,
-                           "--json", json_path, "--speed", "realtime", "--mavlink", "off", "--quiet"],
+                           "--json", json_path, "--speed", "realtime", "--mavlink", "off", "--quiet"] + extra,
                           env=env, capture_output=True, text=True, timeout=120)
+
+
+def check_ulog(path):
+    """canopy-log info on canopy-linux's log: the board's INFO, the 250 Hz topics at their rate."""
+    tool = os.path.join(os.path.dirname(a.canopy), "canopy-log")
+    r = subprocess.run([tool, "info", path], capture_output=True, text=True, timeout=60)
+    if r.returncode != 0:
+        print("canopy-log info %s failed: %s" % (path, r.stderr))
+        return False
+    if "ver_hw=linux-aarch64" not in r.stdout:
+        print("the log does not name the board (ver_hw=linux-aarch64):\n" + r.stdout[:1500])
+        return False
+    for topic in LOGGED_250HZ:
+        m = re.search(r"^  %s\s+(\d+)\s+([0-9.]+)" % topic, r.stdout, re.M)
+        if not m or float(m.group(2)) < MIN_RATE_HZ:
+            print("topic %s: %s (want >= %.0f Hz)" % (topic, m.group(0) if m else "missing", MIN_RATE_HZ))
+            return False
+    print(r.stdout.split("parameters:")[0][-1200:])
+    return True
 
 
 with tempfile.TemporaryDirectory() as tmp:
@@ -53,7 +80,8 @@ with tempfile.TemporaryDirectory() as tmp:
         print("SKIP: %s not built (cmake --preset linux-aarch64 && cmake --build --preset linux-aarch64 "
               "--target canopy-linux)" % a.image)
         sys.exit(77)
-    r = run(dict(os.environ, CANOPY_LINUX=a.image), out)
+    ulg = os.path.join(tmp, "aarch64.ulg")
+    r = run(dict(os.environ, CANOPY_LINUX=a.image), out, ulg)
     print(r.stderr[-2000:])
     if r.returncode != 0:
         print("canopy run --board linux-aarch64 exited %d" % r.returncode)
@@ -63,4 +91,6 @@ with tempfile.TemporaryDirectory() as tmp:
           and j["final_on_ground"] and not j["collisions"])
     print("max altitude %.2f m, airborne %.1f s, real-time factor %.2f, on ground at end: %s"
           % (j["max_altitude_m"], j["airborne_time_s"], j["real_time_factor"], j["final_on_ground"]))
+    if ok and not check_ulog(ulg):
+        sys.exit(1)
     sys.exit(0 if ok else 1)
