@@ -59,7 +59,8 @@ Status<ulog::Error> FlightLog::restart(uint64_t now_us) {
     ram_.clear();
     return logger_.start(now_us, ram_);
   }
-  if (const auto r = flash_->begin(); !r) return unexpected(ulog::Error::kSinkIo);
+  if (const auto r = flash_->begin(); !r)
+    return unexpected(r.error() == spi_nor::Error::kOutOfRange ? ulog::Error::kSinkFull : ulog::Error::kSinkIo);
   const auto r = logger_.start(now_us, *flash_);   // the definitions, programmed synchronously
   flash_->set_streaming(true);
   return r;

@@ -43,20 +43,25 @@ Streamed parse_stream(const std::string& text) {
   return s;
 }
 
-// ULog's framing from the header to the last byte: every message whole, of a known kind.
-bool ulog_frames_to_the_end(const std::vector<uint8_t>& b, int* data_messages) {
+// ULog's framing from the header on: every message of a known kind. Returns where the last
+// whole message ends (b.size() for a complete file), 0 when the bytes are not ULog.
+std::size_t ulog_whole_messages(const std::vector<uint8_t>& b, int* data_messages) {
   if (b.size() < ulog::kFileHeaderBytes || !std::equal(ulog::kFileMagic.begin(), ulog::kFileMagic.end(), b.begin()))
-    return false;
+    return 0;
   std::size_t at = ulog::kFileHeaderBytes;
   *data_messages = 0;
   while (at + ulog::kMsgHeaderBytes <= b.size()) {
     const std::size_t n = b[at] | (b[at + 1] << 8);
     const char type = static_cast<char>(b[at + 2]);
-    if (std::string("BFIPADLSO").find(type) == std::string::npos) return false;
+    if (std::string("BFIPADLSO").find(type) == std::string::npos) return 0;
+    if (at + ulog::kMsgHeaderBytes + n > b.size()) break;   // cut short
     if (type == 'D') ++*data_messages;
     at += ulog::kMsgHeaderBytes + n;
   }
-  return at == b.size();
+  return at;
+}
+bool ulog_frames_to_the_end(const std::vector<uint8_t>& b, int* data_messages) {
+  return ulog_whole_messages(b, data_messages) == b.size();
 }
 
 struct F405Log {
@@ -149,6 +154,39 @@ TEST(F405FlightLog, ASlowChipDropsWholeMessagesAndNeverStallsTheLoop) {
   const Streamed s = parse_stream(f.rig.cli("log stream"));
   int data = 0;
   EXPECT_TRUE(ulog_frames_to_the_end(s.bytes, &data));   // drops are whole messages
+}
+
+// A power cut mid-flight, part way through a page program: the next boot lists the log as
+// recovered, and `log stream 0` sends it as ULog whole up to its last complete page.
+TEST(F405FlightLog, APowerCutMidPageIsRecoveredAtTheNextBoot) {
+  F405Log a;
+  a.boot();
+  a.run_ms(500);
+  a.chip.cut_after_programs = a.chip.programs + 40;
+  a.chip.cut_bytes = 77;
+  for (int i = 0; i < 2000 && !a.chip.bus_dead; ++i) a.run_ms(1);
+  ASSERT_TRUE(a.chip.bus_dead);
+  const std::vector<uint8_t> before_cut(a.chip.mem.begin(), a.chip.mem.begin() + 0x40000);
+
+  F405Log b;   // a new boot on the same chip
+  std::copy(before_cut.begin(), before_cut.end(), b.chip.mem.begin());
+  b.boot();
+  const std::string list = b.rig.cli("log list");
+  EXPECT_NE(list.find("log 0: "), std::string::npos) << list;
+  EXPECT_NE(list.find("recovered after a power cut"), std::string::npos) << list;
+  EXPECT_NE(list.find("log 1: "), std::string::npos) << list;   // this boot's log
+  b.run_ms(100);
+  const Streamed s = parse_stream(b.rig.cli("log stream 0"));
+  ASSERT_TRUE(s.ended);
+  ASSERT_EQ(s.bytes.size(), s.declared);
+  EXPECT_EQ(s.bytes.size() % spi_nor::kPageBytes, 0u);
+  EXPECT_GT(s.bytes.size(), 20'000u);   // the definitions and ~0.5 s of flight
+  int data = 0;
+  const std::size_t whole = ulog_whole_messages(s.bytes, &data);
+  EXPECT_GT(whole, 0u);
+  EXPECT_LT(s.bytes.size() - whole, ulog::kMaxMessageBytes);   // only the last message is cut
+  EXPECT_GT(data, 500);
+  EXPECT_TRUE(std::equal(s.bytes.begin(), s.bytes.end(), before_cut.begin() + spi_nor::kPageBytes));
 }
 
 TEST(F405FlightLog, ArmedRefusesEraseAndStream) {
