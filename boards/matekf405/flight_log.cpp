@@ -1,6 +1,7 @@
 // flight_log (MatekF405): see flight_log.hpp.
 #include "boards/matekf405/flight_log.hpp"
 
+#include <algorithm>
 #include <charconv>
 #include <cstring>
 
@@ -11,6 +12,19 @@ constexpr int kBitsPerByte = 8;
 constexpr char kHexDigits[] = "0123456789abcdef";
 constexpr uint8_t kNibbleBits = 4;
 constexpr uint8_t kNibbleMask = 0x0F;
+
+// One "ULOGHEX <hex>" line of at most FlightLog::kStreamLineBytes bytes.
+void print_hex_line(console::Output& out, std::span<const uint8_t> bytes) {
+  char line[sizeof("ULOGHEX ") + 2 * FlightLog::kStreamLineBytes + 1];
+  std::size_t pos = 0;
+  for (const char c : std::string_view("ULOGHEX ")) line[pos++] = c;
+  for (const uint8_t b : bytes.first(std::min(bytes.size(), FlightLog::kStreamLineBytes))) {
+    line[pos++] = kHexDigits[b >> kNibbleBits];
+    line[pos++] = kHexDigits[b & kNibbleMask];
+  }
+  line[pos] = '\0';
+  out.println("%s", line);
+}
 
 const char* state_name(ulog::State s) {
   switch (s) {
@@ -105,17 +119,8 @@ void FlightLog::drain(const scheduler::TaskTick& tick) {
 void FlightLog::stream(console::Output& out, std::span<const uint8_t> bytes) {
   out.println("ULOGSTREAM %lx %08lx", static_cast<unsigned long>(bytes.size()),
               static_cast<unsigned long>(crc32(bytes)));
-  char line[sizeof("ULOGHEX ") + 2 * kStreamLineBytes + 1];
   for (std::size_t at = 0; at < bytes.size(); at += kStreamLineBytes) {
-    const std::size_t n = bytes.size() - at < kStreamLineBytes ? bytes.size() - at : kStreamLineBytes;
-    std::size_t pos = 0;
-    for (const char c : std::string_view("ULOGHEX ")) line[pos++] = c;
-    for (std::size_t i = 0; i < n; ++i) {
-      line[pos++] = kHexDigits[bytes[at + i] >> kNibbleBits];
-      line[pos++] = kHexDigits[bytes[at + i] & kNibbleMask];
-    }
-    line[pos] = '\0';
-    out.println("%s", line);
+    print_hex_line(out, bytes.subspan(at));
     if (kick_ != nullptr) kick_();
   }
   out.println("ULOGEND");
@@ -143,15 +148,7 @@ void FlightLog::stream_flash(console::Output& out, const spi_nor::LogInfo& log) 
       out.println("ULOGFAIL %s", spi_nor::to_string(r.error()));
       return;
     }
-    char line[sizeof("ULOGHEX ") + 2 * kStreamLineBytes + 1];
-    std::size_t pos = 0;
-    for (const char c : std::string_view("ULOGHEX ")) line[pos++] = c;
-    for (std::size_t i = 0; i < n; ++i) {
-      line[pos++] = kHexDigits[chunk[i] >> kNibbleBits];
-      line[pos++] = kHexDigits[chunk[i] & kNibbleMask];
-    }
-    line[pos] = '\0';
-    out.println("%s", line);
+    print_hex_line(out, {chunk, n});
     if (kick_ != nullptr) kick_();
   }
   out.println("ULOGEND");
