@@ -3,7 +3,6 @@
 
 #include <new>
 
-#include "boards/matekf405/flight_log.hpp"
 #include "canopy_version.hpp"
 
 namespace canopy::boards::matekf405 {
@@ -14,16 +13,8 @@ struct MavlinkStorage {
   alignas(serial_mux::SerialMux) std::byte mux[sizeof(serial_mux::SerialMux)];
 };
 
-// The emulator's extra SRAM: the flight log's block first, then this (QEMU maps 0x20000000 to
-// 0x2002FFFF).
-constexpr uintptr_t kEmulatorBase = 0x20024000;
-constexpr uintptr_t kEmulatorEnd = 0x20030000;
-static_assert(FlightLog::kEmulatorMemoryBase + FlightLog::kMemoryBytes <= kEmulatorBase,
-              "the link would overlap the flight log in the emulator's memory");
-static_assert(kEmulatorBase + sizeof(MavlinkStorage) <= kEmulatorEnd, "the link does not fit the emulator's memory");
-static_assert(kEmulatorBase % alignof(MavlinkStorage) == 0);
-
-__attribute__((section(".ccm_noinit"))) MavlinkStorage g_ccm_storage;
+// In SRAM (.bss), constructed at boot: the same place on the chip and in the emulator.
+MavlinkStorage g_storage;
 gcs::Link* g_link = nullptr;
 
 // PARAM_SET and LOG_ERASE are refused while armed, as the CLI's `set` is.
@@ -41,9 +32,9 @@ uint32_t console_baud(const params::ParamStore& store) {
   return kBaudRates[idx];
 }
 
-serial_mux::SerialMux& start_mavlink(flight::FlightCore& core, hal::Console& port, uint32_t baud, bool emulated) {
+serial_mux::SerialMux& start_mavlink(flight::FlightCore& core, hal::Console& port, uint32_t baud) {
   CANOPY_ASSERT(g_link == nullptr);
-  MavlinkStorage* s = emulated ? reinterpret_cast<MavlinkStorage*>(kEmulatorBase) : &g_ccm_storage;
+  MavlinkStorage* s = &g_storage;
   gcs::Config cfg{};
   cfg.version = CANOPY_VERSION;
   cfg.can_reboot = false;   // MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: UNSUPPORTED (not offered yet)

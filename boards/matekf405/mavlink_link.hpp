@@ -3,10 +3,8 @@
 // to the link, 3 s without a frame gives it back). Owns the board's gcs::Link (heartbeat,
 // streams, parameter protocol over the core's store, commands with the vehicle's refusals) and
 // the `ser_baud` parameter (the console's baud rate, CLI and MAVLink alike, applied at boot).
-// The link and the mux (~7 KB) live outside the image's linked SRAM, which is ~97 % full: in
-// CCM on the chip (section .ccm_noinit: CPU-only, never a DMA target, constructed here at boot
-// rather than zeroed), and in QEMU, which maps no CCM, in the emulator's SRAM above the chip's
-// 128 KB, after the flight log (flight_log.hpp). No heap (placement new into that storage).
+// The link and the mux (~7 KB) are static storage in SRAM, constructed here at boot (placement
+// new; no heap).
 #pragma once
 
 #include <cstdint>
@@ -29,10 +27,9 @@ Status<params::Error> add_serial_params(params::ParamStore& store);
 // ser_baud's rate (the default when unset or unreadable).
 uint32_t console_baud(const params::ParamStore& store);
 
-// Builds the link over `core` and the mux over `port` at `baud`, in CCM or (emulated) the
-// emulator's memory. Once, after FlightCore::init(). The mux is what the CLI reads and writes.
-serial_mux::SerialMux& start_mavlink(flight::FlightCore& core, hal::Console& port, uint32_t baud,
-                                     bool emulated);
+// Builds the link over `core` and the mux over `port` at `baud`. Once, after
+// FlightCore::init(). The mux is what the CLI reads and writes.
+serial_mux::SerialMux& start_mavlink(flight::FlightCore& core, hal::Console& port, uint32_t baud);
 gcs::Link& mavlink_link();   // after start_mavlink()
 
 }  // namespace canopy::boards::matekf405
