@@ -367,6 +367,7 @@ int main(int argc, char** argv) {
   fopt.chain_locked_to_imu = true;
   fopt.board_name = "sitl";
   fopt.network_slice_macs = slice_macs;
+  fopt.board_params = gcs::kLinkParams.defs;   // listed with or without --mavlink
   static flight::FlightCore core(dev, fopt);   // static: large, lives for the process
   // The flight log's writer is a low-priority scheduler slot; it idles until the log opens.
   static boards::sitl::FlightLog flight_log;   // static: the ring and buffers are large
@@ -414,7 +415,7 @@ int main(int argc, char** argv) {
   if (mavlink.is_open()) {
     gcs::Link& link = mavlink.attach(core.params());
     link.set_write_guard(refuse_while_armed, &core);
-    link.attach(core.topics(), core.vehicle());
+    link.attach(core.topics(), core.vehicle(), &core.trajectory_input());
     pilot.set_manual(&link.manual_input());
   }
   auto pump_mavlink = [&] {

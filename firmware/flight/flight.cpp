@@ -387,9 +387,31 @@ struct Tasks {
       guidance = s.network.setpoint(t.now_us, vehicle_state(in.position, yaw_of(in.q)), g);
       s.hub.publish(g);
       in.guidance = &guidance;
+    } else if (stages::PositionStage::wants_trajectory(in)) {
+      const topics::TrajectorySetpoint& ts = pin.trajectory.get();
+      if (pin.trajectory.published()) {
+        guidance = trajectory_target(ts, in.position, yaw_of(in.q));
+        in.guidance = &guidance;
+      }
     }
     s.hub.publish(s.position.update(in));
     if (s.position.hover_updated()) s.hub.publish(s.position.hover(t.now_us));
+  }
+
+  // A ground station's target as the position controller's setpoint: an axis without a
+  // position (NaN) follows its velocity from where the vehicle is; NaN yaw keeps the heading.
+  static autonomy::Setpoint trajectory_target(const topics::TrajectorySetpoint& ts,
+                                              const stages::LocalPosition& pe, float yaw) {
+    autonomy::Setpoint sp;
+    sp.hold = false;
+    sp.reason = autonomy::Reason::kNone;
+    for (int i = 0; i < 3; ++i) {
+      sp.position_ned_m[i] = std::isfinite(ts.position[i]) ? ts.position[i] : pe.position_ned_m[i];
+      sp.velocity_ned_m_s[i] = std::isfinite(ts.velocity[i]) ? ts.velocity[i] : 0.0f;
+    }
+    sp.yaw_rad = std::isfinite(ts.yaw) ? ts.yaw : yaw;
+    sp.yaw_rate_rad_s = std::isfinite(ts.yaw_rate) ? ts.yaw_rate : 0.0f;
+    return sp;
   }
 
   static void sync_network(Internals& s) {
@@ -499,6 +521,9 @@ Status<InitError> FlightCore::init() {
     return unexpected(InitError::kMissingDevice);
   }
   if (!Tasks::register_params(params_)) return unexpected(InitError::kParams);
+  if (!options_.board_params.empty() && !params_.add_group(options_.board_params)) {
+    return unexpected(InitError::kParams);
+  }
   if (devices_.storage != nullptr) {
     load_report_ = params_.load(*devices_.storage);
   } else {
@@ -559,6 +584,9 @@ const char* to_string(TaskError e) {
 const params::LoadReport& FlightCore::load_report() const { return load_report_; }
 
 const topics::Hub& FlightCore::topics() const { return in_->hub; }
+topics::Topic<topics::TrajectorySetpoint>& FlightCore::trajectory_input() {
+  return in_->hub.get<topics::TrajectorySetpoint>();
+}
 
 const NetworkStatus& FlightCore::network_status() const { return in_->network.status(); }
 const hover_thrust::Status& FlightCore::hover_status() const { return in_->position.hover_status(); }

@@ -80,6 +80,9 @@ struct Options {
   bool cli_echo = false;     // echo typed characters (a raw terminal); off for line-mode input
   bool cli_greet = true;     // print the banner and prompt at init
   uint64_t network_slice_macs = kDefaultNetworkSliceMacs;
+  // A board's parameter table (e.g. gcs::kLinkParams.defs), registered after the core's and
+  // loaded with them; static storage.
+  std::span<const params::ParamDef> board_params{};
 };
 
 enum class InitError : uint8_t {
@@ -200,6 +203,9 @@ class FlightCore {
 
   // Every topic the stages publish (a logger or link iterates topics::Hub::kDescs / raw(i)).
   const topics::Hub& topics() const;
+  // The one topic published from outside the core: a ground station's position target
+  // (offboard, mission, takeoff modes; firmware/gcs is its only publisher).
+  topics::Topic<topics::TrajectorySetpoint>& trajectory_input();
   const Telemetry& telemetry() const { return telemetry_; }
   const SensorCounters& sensor_counters() const { return counters_; }
   const NetworkStatus& network_status() const;

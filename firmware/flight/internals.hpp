@@ -174,7 +174,7 @@ struct Internals {
           attitude(h.get<topics::VehicleAttitude>()),
           sticks(h.get<topics::ManualControlSetpoint>(), no_sticks()),
           attitude_sp(h.get<topics::VehicleAttitudeSetpoint>()), rates(h.get<topics::VehicleRatesSetpoint>()),
-          capture(h.get<topics::HoldCapture>()) {}
+          capture(h.get<topics::HoldCapture>()), trajectory(h.get<topics::TrajectorySetpoint>()) {}
     Data<topics::VehicleStatus> status;
     Data<topics::VehicleLocalPosition> position;
     Data<topics::VehicleAttitude> attitude;
@@ -182,6 +182,7 @@ struct Internals {
     Data<topics::VehicleAttitudeSetpoint> attitude_sp;
     Data<topics::VehicleRatesSetpoint> rates;
     topics::Subscription<topics::HoldCapture> capture;
+    Data<topics::TrajectorySetpoint> trajectory;   // a ground station's target (firmware/gcs)
   } position_in{hub};
   struct NetworkIn {
     explicit NetworkIn(const topics::Hub& h)

@@ -87,6 +87,8 @@ int64_t Link::interval_us(uint32_t msgid) const {
 
 void Link::update(const VehicleState& v, uint64_t now_us) {
   watch_status();
+  update_offboard(now_us);
+  update_mission(now_us);
   if (!heartbeat_sent_ || now_us >= next_heartbeat_us_) {
     if (vehicle_ == nullptr || !send_stream(mav::Heartbeat::kId)) send_heartbeat(v);
     heartbeat_sent_ = true;
@@ -153,6 +155,7 @@ void Link::send_param(std::size_t index) {
 }
 
 void Link::handle(const mav::Frame& f) {
+  if (handle_offboard(f) || handle_mission(f)) return;
   switch (f.msgid) {
     case mav::Heartbeat::kId: return;   // the ground station's presence; nothing to answer
     case mav::ParamRequestList::kId: {
@@ -207,31 +210,6 @@ void Link::handle(const mav::Frame& f) {
       (void)mav::decode(f, m);
       if (m.target != cfg_.sysid) break;
       on_manual_control(m, now_us_);
-      return;
-    }
-    case mav::MissionCount::kId: {   // no mission mode yet: the protocol's "unsupported"
-      mav::MissionCount m{};
-      (void)mav::decode(f, m);
-      if (!for_us(m.target_system, m.target_component)) break;
-      mav::MissionAck a{};
-      a.target_system = f.sysid;
-      a.target_component = f.compid;
-      a.type = kMissionUnsupported;
-      a.mission_type = m.mission_type;
-      send(a);
-      status_text(mav::kSeverityWarning, "mission upload: no mission mode yet");
-      stats_.unsupported.bump();
-      return;
-    }
-    case mav::SetPositionTargetLocalNed::kId: {   // no offboard mode yet (no answer exists)
-      mav::SetPositionTargetLocalNed m{};
-      (void)mav::decode(f, m);
-      if (!for_us(m.target_system, m.target_component)) break;
-      if (!offboard_said_) {
-        status_text(mav::kSeverityWarning, "offboard setpoints: no offboard mode yet");
-        offboard_said_ = true;
-      }
-      stats_.unsupported.bump();
       return;
     }
     case mav::LogRequestList::kId: {   // no flight log on this link yet: "no logs" per the protocol

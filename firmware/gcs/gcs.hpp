@@ -60,6 +60,40 @@ inline constexpr std::size_t kMaxTextChunks = 4;
 inline constexpr std::size_t kMaxTextLen = kMaxTextChunks * mavlink::kStatusTextLen;
 inline constexpr uint32_t kMinIntervalUs = 10'000;          // 100 Hz: faster requests are refused
 
+// The link's parameters (a board registers the table with the flight core's store; absent
+// ones read as their defaults). Offboard loss follows PX4's COM_OF_LOSS_T: no setpoint for
+// of_loss_t -> hold where the vehicle is; still none of_land_t later -> land.
+struct LinkParams {
+  float of_loss_t = 1.0f;
+  float of_land_t = 5.0f;
+  float mis_acc_rad = 0.5f;
+};
+inline constexpr auto kLinkParams = params::table<LinkParams>({
+    params::field(&LinkParams::of_loss_t, "of_loss_t", 1.0f, 0.1f, 10.0f, "s",
+                  "offboard: no setpoint this long -> hold"),
+    params::field(&LinkParams::of_land_t, "of_land_t", 5.0f, 0.0f, 60.0f, "s",
+                  "offboard: holding this long -> land"),
+    params::field(&LinkParams::mis_acc_rad, "mis_acc_rad", 0.5f, 0.1f, 10.0f, "m",
+                  "mission: waypoint acceptance radius"),
+});
+static_assert(params::check_table(kLinkParams));
+
+inline constexpr std::size_t kMissionMaxItems = 32;     // the fixed item store
+inline constexpr float kLocalRangeMaxM = 1000.0f;       // |x|, |y|, |z| of a local target
+inline constexpr float kTakeoffAltMaxM = 50.0f;          // NAV_TAKEOFF's param7
+inline constexpr uint64_t kMissionRetryUs = 500'000;     // re-request an item not received
+inline constexpr uint32_t kMissionRetries = 5;           // then the upload is cancelled
+inline constexpr uint64_t kMissionCurrentPeriodUs = 1'000'000;   // MISSION_CURRENT at 1 Hz
+
+// One stored mission item (MAV_FRAME_LOCAL_NED; MISSION_ITEM_INT's x, y are metres x 1e4).
+struct MissionItem {
+  uint16_t command = 0;        // MAV_CMD_NAV_WAYPOINT / NAV_TAKEOFF / NAV_LAND
+  float x = 0.0f, y = 0.0f, z = 0.0f;   // m, NED
+  float hold_s = 0.0f;         // WAYPOINT param1
+  float radius_m = 0.0f;       // WAYPOINT param2 (0: mis_acc_rad)
+  float yaw = 0.0f;            // param4, rad (NaN: keep the heading)
+};
+
 struct Config {
   uint8_t sysid = 1;
   uint8_t compid = 1;          // MAV_COMP_ID_AUTOPILOT1
@@ -113,12 +147,32 @@ struct Stats {
   SaturatingCounter commands_unsupported;  // COMMAND_ACK MAV_RESULT_UNSUPPORTED
   SaturatingCounter manual_accepted;     // MANUAL_CONTROL taken as sticks
   SaturatingCounter manual_refused;      // MANUAL_CONTROL with an axis out of range / no thrust
-  SaturatingCounter unsupported;         // mission upload, offboard setpoint, log list: not offered yet
+  SaturatingCounter unsupported;         // log list: not offered yet
+  SaturatingCounter offboard_accepted;   // SET_POSITION_TARGET_LOCAL_NED taken
+  SaturatingCounter offboard_refused;    // frame, mask, NaN or range refused
+  SaturatingCounter offboard_losses;     // offboard setpoints stopped: hold (then land)
+  SaturatingCounter mission_items_in;    // MISSION_ITEM_INT stored
+  SaturatingCounter mission_refused;     // MISSION_ACK other than ACCEPTED sent
+  SaturatingCounter mission_items_reached;
 };
 
 // COMMAND_ACK results beyond mavlink.hpp's.
 inline constexpr uint8_t kResultTemporarilyRejected = 1;   // MAV_RESULT_TEMPORARILY_REJECTED
-inline constexpr uint8_t kMissionUnsupported = 3;          // MAV_MISSION_UNSUPPORTED
+// MAV_MISSION_RESULT.
+inline constexpr uint8_t kMissionAccepted = 0;
+inline constexpr uint8_t kMissionError = 1;
+inline constexpr uint8_t kMissionUnsupportedFrame = 2;
+inline constexpr uint8_t kMissionUnsupported = 3;
+inline constexpr uint8_t kMissionNoSpace = 4;
+inline constexpr uint8_t kMissionInvalidParam1 = 6;
+inline constexpr uint8_t kMissionInvalidParam2 = 7;
+inline constexpr uint8_t kMissionInvalidParam4 = 9;
+inline constexpr uint8_t kMissionInvalidX = 10;
+inline constexpr uint8_t kMissionInvalidY = 11;
+inline constexpr uint8_t kMissionInvalidZ = 12;           // MAV_MISSION_INVALID_PARAM7
+inline constexpr uint8_t kMissionInvalidSequence = 13;
+inline constexpr uint8_t kMissionDenied = 14;
+inline constexpr uint8_t kMissionCancelled = 15;          // MAV_MISSION_OPERATION_CANCELLED
 
 class Link {
  public:
@@ -129,7 +183,10 @@ class Link {
   void set_verifier(mavlink::Verifier* v) { parser_.set_verifier(v); }
   // The flight core's topics (streams, heartbeat, STATUSTEXT on changes) and the vehicle the
   // commands act on; both outlive the link. Without it: heartbeat and parameters only.
-  void attach(const topics::Hub& hub, vehicle::Vehicle& vehicle);
+  // trajectory: where offboard setpoints, the mission and takeoff targets are published (the
+  // core's trajectory_input()); without it those are refused.
+  void attach(const topics::Hub& hub, vehicle::Vehicle& vehicle,
+              topics::Topic<topics::TrajectorySetpoint>* trajectory = nullptr);
 
   // Bytes from the transport, in order. Frames are handled at once (replies queued).
   void receive(std::span<const uint8_t> bytes, uint64_t now_us);
@@ -152,6 +209,9 @@ class Link {
   ManualControlInput& manual_input() { return manual_; }
   // A stream's interval (0: off); -1 when msgid is not a stream.
   int64_t interval_us(uint32_t msgid) const;
+  // The stored mission (MISSION_COUNT / MISSION_ITEM_INT upload) and the item being flown.
+  std::span<const MissionItem> mission() const { return {mission_.items.data(), mission_.count}; }
+  uint16_t mission_current() const { return mission_.current; }
 
  private:
   void handle(const mavlink::Frame& f);
@@ -173,6 +233,20 @@ class Link {
   void send_heartbeat(const VehicleState& v);
   void watch_status();
   void on_manual_control(const mavlink::ManualControl& m, uint64_t now_us);
+  // Offboard setpoints and takeoff (gcs_offboard.cpp), missions (gcs_mission.cpp).
+  float link_param(const char* name, float fallback) const;
+  bool handle_offboard(const mavlink::Frame& f);   // false: not its message
+  bool handle_mission(const mavlink::Frame& f);
+  uint8_t takeoff_command(const Command& c);
+  const char* mode_entry_refusal(vehicle::Mode m);   // nullptr: the mode may be entered
+  void update_offboard(uint64_t now_us);
+  void update_mission(uint64_t now_us);
+  void publish_target(const float (&pos)[3], const float (&vel)[3], float yaw);
+  bool position_now(float (&pos)[3], float& yaw, float& height) const;   // false: no estimate
+  void mission_ack(uint8_t sysid, uint8_t compid, uint8_t type);
+  void mission_request(uint16_t seq);
+  void mission_current_send();
+  void start_item();
 
   params::ParamStore& store_;
   Config cfg_;
@@ -195,7 +269,45 @@ class Link {
   alignas(8) std::array<std::byte, 1024> feeds_storage_{};
   vehicle::Vehicle* vehicle_ = nullptr;
   ManualControlInput manual_;
-  bool offboard_said_ = false;           // one STATUSTEXT for unsupported offboard setpoints
+  topics::Topic<topics::TrajectorySetpoint>* trajectory_ = nullptr;
+  struct Offboard {
+    float pos[3]{}, vel[3]{};            // NaN position axis: velocity only
+    float yaw = 0.0f, yaw_rate = 0.0f;
+    uint64_t last_us = UINT64_MAX;       // the last accepted setpoint (UINT64_MAX: none)
+    bool active = false;                 // offboard mode was flying at the last update
+    bool holding = false;                // setpoints lost: holding at hold_pos
+    bool landing = false;                // held of_land_t: landing asked
+    float hold_pos[3]{};
+    float hold_yaw = 0.0f;
+    bool refusal_said = false;           // one STATUSTEXT per run of refusals
+  } offboard_;
+  struct Takeoff {
+    float pos[3]{};
+    float yaw = 0.0f;
+  } takeoff_;
+  struct Mission {
+    std::array<MissionItem, kMissionMaxItems> items{};
+    std::array<MissionItem, kMissionMaxItems> staged{};   // the upload in progress
+    uint16_t count = 0;
+    uint16_t current = 0;
+    // Upload state.
+    bool uploading = false;
+    uint16_t upload_count = 0;
+    uint16_t expected = 0;
+    uint8_t peer_sys = 0, peer_comp = 0;
+    uint64_t requested_us = 0;
+    uint32_t retries = 0;
+    // Flight state.
+    bool flying = false;                 // mission mode was flying at the last update
+    bool item_started = false;
+    bool at_target = false;
+    uint64_t at_target_us = 0;           // reached the item's target (its hold starts)
+    float start_pos[3]{};                // where the item began (takeoff: its x, y)
+    float start_yaw = 0.0f;
+    bool land_asked = false;
+    bool done = false;                   // past the last item: holding there
+    uint64_t next_current_us = 0;
+  } mission_;
   bool manual_refusal_said_ = false;     // one STATUSTEXT per run of refused MANUAL_CONTROLs
   uint64_t now_us_ = 0;                  // of the bytes being handled
   std::array<uint32_t, kStreams.size()> interval_us_{};

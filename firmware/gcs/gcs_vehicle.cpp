@@ -115,13 +115,15 @@ struct Link::Feeds {
   bool said_any = false;
 };
 
-void Link::attach(const topics::Hub& hub, vehicle::Vehicle& vehicle) {
+void Link::attach(const topics::Hub& hub, vehicle::Vehicle& vehicle,
+                  topics::Topic<topics::TrajectorySetpoint>* trajectory) {
   static_assert(sizeof(Feeds) <= sizeof(feeds_storage_), "raise feeds_storage_");
   static_assert(alignof(Feeds) <= 8, "feeds_storage_ alignment");
   static_assert(std::is_trivially_destructible_v<Feeds>, "feeds_storage_ is never destroyed explicitly");
   CANOPY_ASSERT(feeds_ == nullptr);   // once
   feeds_ = new (feeds_storage_.data()) Feeds(hub);   // placement: no heap
   vehicle_ = &vehicle;
+  trajectory_ = trajectory;
 }
 
 // STATUSTEXT for every arming, mode and failsafe change the vehicle_status topic shows.
@@ -306,6 +308,20 @@ bool Link::send_stream(uint32_t msgid) {
   }
 }
 
+bool Link::position_now(float (&pos)[3], float& yaw, float& height) const {
+  if (feeds_ == nullptr) return false;
+  const topics::VehicleLocalPosition& p = feeds_->position.get();
+  if (!p.xy_valid || !p.z_valid) return false;
+  pos[0] = p.x;
+  pos[1] = p.y;
+  pos[2] = p.z;
+  height = p.dist_bottom;
+  const float* q = feeds_->attitude.get().q;
+  yaw = static_cast<float>(std::atan2(2.0 * (double{q[0]} * q[3] + double{q[1]} * q[2]),
+                                      1.0 - 2.0 * (double{q[2]} * q[2] + double{q[3]} * q[3])));
+  return true;
+}
+
 hal::ReadStatus ManualControlInput::read(hal::PilotSticks& out) {
   if (!pending_) return hal::ReadStatus::kNoData;
   pending_ = false;
@@ -399,11 +415,16 @@ uint8_t Link::command_result(const Command& c) {
       }
       const float mf = c.param[1];
       if (mf < 0.0f || mf >= static_cast<float>(vehicle::kModeCount) || mf != std::trunc(mf)) {
-        std::snprintf(text, sizeof text, "set mode: no mode %g (0 rate .. %u auto)", static_cast<double>(mf),
-                      static_cast<unsigned>(vehicle::kModeCount - 1));
+        std::snprintf(text, sizeof text, "set mode: no mode %g (0 rate .. %u %s)", static_cast<double>(mf),
+                      static_cast<unsigned>(vehicle::kModeCount - 1),
+                      vehicle::to_string(static_cast<vehicle::Mode>(vehicle::kModeCount - 1)));
         return refuse(mav::kResultDenied, text);
       }
       const auto m = static_cast<vehicle::Mode>(static_cast<uint8_t>(mf));
+      if (const char* no = mode_entry_refusal(m); no != nullptr) {
+        std::snprintf(text, sizeof text, "mode %s refused: %s", vehicle::to_string(m), no);
+        return refuse(kResultTemporarilyRejected, text);
+      }
       const vehicle::ModeRefusal why = vehicle_->request_mode(m);   // the CLI's `mode`
       if (why == vehicle::ModeRefusal::kNone) return mav::kResultAccepted;
       std::snprintf(text, sizeof text, "mode %s refused: %s", vehicle::to_string(m), vehicle::to_string(why));
@@ -467,9 +488,8 @@ uint8_t Link::command_result(const Command& c) {
       return mav::kResultAccepted;
     }
     case kCmdNavTakeoff:
-      // No takeoff-to-altitude verb yet (the pilot climbs in althold / poshold): refused rather
-      // than approximated.
-      return refuse(mav::kResultUnsupported, "takeoff: no takeoff mode yet");
+      if (vehicle_ == nullptr) break;
+      return takeoff_command(c);
     default: break;
   }
   std::snprintf(text, sizeof text, "command %u not supported", unsigned{c.command});

@@ -535,6 +535,34 @@ CANOPY_MAVLINK_MESSAGE(PositionTargetLocalNed, "POSITION_TARGET_LOCAL_NED", F_(t
                        F_(afy), F_(afz), F_(yaw), F_(yaw_rate));
 #undef F_
 
+struct MissionSetCurrent {
+  static constexpr uint32_t kId = 41;
+  uint8_t target_system, target_component;
+  uint16_t seq;
+};
+CANOPY_MAVLINK_MESSAGE(MissionSetCurrent, "MISSION_SET_CURRENT", CANOPY_MAVLINK_FIELD(MissionSetCurrent, target_system),
+                       CANOPY_MAVLINK_FIELD(MissionSetCurrent, target_component),
+                       CANOPY_MAVLINK_FIELD(MissionSetCurrent, seq));
+
+struct MissionRequestList {
+  static constexpr uint32_t kId = 43;
+  uint8_t target_system, target_component;
+  uint8_t mission_type;
+};
+CANOPY_MAVLINK_MESSAGE(MissionRequestList, "MISSION_REQUEST_LIST",
+                       CANOPY_MAVLINK_FIELD(MissionRequestList, target_system),
+                       CANOPY_MAVLINK_FIELD(MissionRequestList, target_component),
+                       CANOPY_MAVLINK_EXT(MissionRequestList, mission_type));
+
+struct MissionClearAll {
+  static constexpr uint32_t kId = 45;
+  uint8_t target_system, target_component;
+  uint8_t mission_type;
+};
+CANOPY_MAVLINK_MESSAGE(MissionClearAll, "MISSION_CLEAR_ALL", CANOPY_MAVLINK_FIELD(MissionClearAll, target_system),
+                       CANOPY_MAVLINK_FIELD(MissionClearAll, target_component),
+                       CANOPY_MAVLINK_EXT(MissionClearAll, mission_type));
+
 struct MissionCount {
   static constexpr uint32_t kId = 44;
   uint8_t target_system, target_component;

@@ -210,6 +210,18 @@ struct GuidanceSetpoint {
   uint8_t fence;                      // autonomy::FenceAction
 };
 
+// A ground station's position target (firmware/gcs: offboard setpoints, the mission item or the
+// takeoff target being flown), read by the position stage in the modes that fly it
+// (vehicle::flies_trajectory). NaN in a position axis: that axis follows velocity only; NaN yaw:
+// keep the heading. The publisher decides freshness (its own clock): the stage flies the latest.
+struct TrajectorySetpoint {
+  uint64_t timestamp;                 // publisher's time
+  float position[3];                  // m, NED (local frame)
+  float velocity[3];                  // m/s, NED feed-forward (0 when not given)
+  float yaw;                          // rad
+  float yaw_rate;                     // rad/s feed-forward
+};
+
 // ---- field tables --------------------------------------------------------------------------
 namespace detail {
 template <typename T>
@@ -382,6 +394,9 @@ CANOPY_TOPIC_DESC(GuidanceSetpoint, "guidance_setpoint", F_(GuidanceSetpoint, ti
                   F_(GuidanceSetpoint, yaw_rate), F_(GuidanceSetpoint, holding),
                   F_(GuidanceSetpoint, speed_limited), F_(GuidanceSetpoint, yaw_rate_limited),
                   F_(GuidanceSetpoint, band), F_(GuidanceSetpoint, fence));
+CANOPY_TOPIC_DESC(TrajectorySetpoint, "trajectory_setpoint", F_(TrajectorySetpoint, timestamp),
+                  F_(TrajectorySetpoint, position), F_(TrajectorySetpoint, velocity),
+                  F_(TrajectorySetpoint, yaw), F_(TrajectorySetpoint, yaw_rate));
 #undef F_
 
 // ---- seqlock -------------------------------------------------------------------------------
@@ -638,6 +653,7 @@ using Hub = BasicHub<SensorCombined, SensorsStatusImu, SensorMag, DistanceSensor
                      VehicleLocalPosition, ManualControlSetpoint, VehicleStatus, FailsafeFlags,
                      HoldCapture, OuterLoopSetpoint, VehicleAttitudeSetpoint,
                      VehicleRatesSetpoint, VehicleTorqueSetpoint, ControlAllocatorStatus,
-                     ActuatorMotors, HoverThrustEstimate, NetworkOutput, GuidanceSetpoint>;
+                     ActuatorMotors, HoverThrustEstimate, NetworkOutput, GuidanceSetpoint,
+                     TrajectorySetpoint>;
 
 }  // namespace canopy::topics

@@ -22,17 +22,21 @@ constexpr std::array<ModeNeeds, kModeCount> kModeNeeds{{
     {true, true, false},    // altitude hold
     {true, true, true},     // position hold
     {true, true, true},     // autonomous (holds position until the network exists)
+    {true, true, true},     // offboard
+    {true, true, true},     // mission
+    {true, true, true},     // takeoff
 }};
 
 // Mode each mode degrades to when what it needs is lost.
 constexpr std::array<Mode, kModeCount> kFallback{
-    Mode::kRate, Mode::kRate, Mode::kAngle, Mode::kAltitudeHold, Mode::kPositionHold};
+    Mode::kRate, Mode::kRate, Mode::kAngle, Mode::kAltitudeHold, Mode::kPositionHold,
+    Mode::kPositionHold, Mode::kPositionHold, Mode::kPositionHold};
 
 struct ModeName {
   const char* name;
   Mode mode;
 };
-constexpr std::array<ModeName, 7> kModeNames{{
+constexpr std::array<ModeName, 10> kModeNames{{
     {"rate", Mode::kRate},
     {"acro", Mode::kRate},
     {"angle", Mode::kAngle},
@@ -40,6 +44,9 @@ constexpr std::array<ModeName, 7> kModeNames{{
     {"poshold", Mode::kPositionHold},
     {"auto", Mode::kAutonomous},
     {"autonomous", Mode::kAutonomous},
+    {"offboard", Mode::kOffboard},
+    {"mission", Mode::kMission},
+    {"takeoff", Mode::kTakeoff},
 }};
 
 }  // namespace
@@ -60,6 +67,9 @@ const char* to_string(Mode m) {
     case Mode::kAltitudeHold: return "althold";
     case Mode::kPositionHold: return "poshold";
     case Mode::kAutonomous: return "auto";
+    case Mode::kOffboard: return "offboard";
+    case Mode::kMission: return "mission";
+    case Mode::kTakeoff: return "takeoff";
   }
   return "?";
 }

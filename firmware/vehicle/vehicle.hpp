@@ -17,8 +17,14 @@ namespace canopy::vehicle {
 // disarmed -> armed (landed <-> flying) -> disarmed.
 enum class ArmState : uint8_t { kDisarmed, kLanded, kFlying };
 
-enum class Mode : uint8_t { kRate, kAngle, kAltitudeHold, kPositionHold, kAutonomous };
-inline constexpr std::size_t kModeCount = 5;
+// kOffboard, kMission and kTakeoff fly a ground station's setpoints (topics::TrajectorySetpoint,
+// published by firmware/gcs) through the position controller; they have no RC switch position.
+enum class Mode : uint8_t { kRate, kAngle, kAltitudeHold, kPositionHold, kAutonomous, kOffboard, kMission, kTakeoff };
+inline constexpr std::size_t kModeCount = 8;
+// The modes whose position target comes from topics::TrajectorySetpoint.
+constexpr bool flies_trajectory(Mode m) {
+  return m == Mode::kOffboard || m == Mode::kMission || m == Mode::kTakeoff;
+}
 
 // Every check that can stop arming. The report carries all that fail, not just the first.
 enum class PreArm : uint8_t {

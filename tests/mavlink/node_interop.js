@@ -166,7 +166,7 @@ function tamperedSignatureIsRefused(expects) {
 (async () => {
   const plain = runTool(['encode', '--seed', '7']);
   const expects = plain.map((l) => JSON.parse(l.slice(l.indexOf(' ') + 1)));
-  check(expects.length === 34, `the tool packs ${expects.length} messages, expected 34`);
+  check(expects.length === 37, `the tool packs ${expects.length} messages, expected 37`);
   for (const e of expects) check(REGISTRY[e.id] !== undefined, `node-mavlink has no message ${e.id} (${e.name})`);
   await ourFramesInNode(plain, false);
   await ourFramesInNode(runTool(['encode', '--seed', '8', '--key', KEY.toString('hex')]), true);

@@ -99,7 +99,8 @@ void ModeManager::update(const ModeInput& in, ModeOutput& out) {
     yaw_sp_ = math::wrap_pi(yaw + (lead > 0.0f ? kYawSetpointLeadMaxRad : -kYawSetpointLeadMaxRad));
   }
   const bool outer_attitude =
-      pilot && (v.mode == vehicle::Mode::kPositionHold || v.mode == vehicle::Mode::kAutonomous);
+      pilot && (v.mode == vehicle::Mode::kPositionHold || v.mode == vehicle::Mode::kAutonomous ||
+                vehicle::flies_trajectory(v.mode));
   if (outer_attitude && outer_valid) {
     att_sp_ = quat_of(in.outer.q_d);
   } else {

@@ -90,8 +90,11 @@ void PositionStage::step(const PositionInput& in) {
   yaw_rate_ff_ = 0.0f;   // only autonomous() turns with a feed-forward
   pos_.set_landed(landed);
   // On the ground with the pilot (or the mission) asking to climb: the takeoff ramp.
+  // A ground station's target above the vehicle asks to climb as the stick does.
+  const bool target_above = vehicle::flies_trajectory(v.mode) && in.guidance != nullptr &&
+                            in.guidance->position_ned_m.z() < pe.position_ned_m.z() - kTakeoffTargetAboveM;
   const bool ramp = landed && v.action == vehicle::FailsafeAction::kNone &&
-                    in.sticks.throttle > 0.5f + 0.5f * lim_.thr_deadband;
+                    (in.sticks.throttle > 0.5f + 0.5f * lim_.thr_deadband || target_above);
   alt_.set_takeoff_ramp(ramp);
   pos_.set_takeoff_ramp(ramp);
   if (!v.armed() || v.action == vehicle::FailsafeAction::kLevelDescend) {
@@ -128,6 +131,17 @@ void PositionStage::step(const PositionInput& in) {
   if (v.mode == vehicle::Mode::kAutonomous && pe.xy_valid) {
     CANOPY_ASSERT(in.guidance != nullptr);   // wants_guidance() held
     autonomous(in, *in.guidance);
+    return;
+  }
+  if (vehicle::flies_trajectory(v.mode) && pe.xy_valid) {
+    if (in.guidance != nullptr) {
+      autonomous(in, *in.guidance);
+    } else {   // no target yet: hold where the mode began (the capture)
+      autonomy::Setpoint here;
+      here.position_ned_m = pos_sp_;
+      here.yaw_rad = in.yaw_sp;
+      autonomous(in, here);
+    }
     return;
   }
   const bool hold = v.mode == vehicle::Mode::kPositionHold;

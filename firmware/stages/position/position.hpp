@@ -9,7 +9,8 @@
 // manager's hold_capture.
 //   in:  vehicle_status, vehicle_local_position, vehicle_attitude, manual_control_setpoint,
 //        vehicle_attitude_setpoint (yaw target), vehicle_rates_setpoint (collective),
-//        hold_capture, guidance_setpoint (autonomous mode: wants_guidance())
+//        hold_capture, guidance_setpoint (autonomous mode: wants_guidance()),
+//        trajectory_setpoint (offboard / mission / takeoff: wants_trajectory())
 //   out: outer_loop_setpoint, hover_thrust_estimate
 // No I/O, no heap, not for interrupts.
 #pragma once
@@ -98,6 +99,15 @@ class PositionStage {
     return in.vehicle.armed() && in.vehicle.action == vehicle::FailsafeAction::kNone &&
            in.vehicle.mode == vehicle::Mode::kAutonomous && in.position.xy_valid;
   }
+
+  // This run flies a ground station's target (offboard, mission, takeoff): the wiring passes
+  // topics::TrajectorySetpoint as `guidance` once one was published (none: hold where the mode
+  // began).
+  static bool wants_trajectory(const PositionInput& in) {
+    return in.vehicle.armed() && in.vehicle.action == vehicle::FailsafeAction::kNone &&
+           vehicle::flies_trajectory(in.vehicle.mode) && in.position.xy_valid;
+  }
+  static constexpr float kTakeoffTargetAboveM = 0.2f;   // a target this far above: the takeoff ramp
 
   // One run. Returns the outer setpoint; hover() holds the hover estimate after it.
   topics::OuterLoopSetpoint update(const PositionInput& in);

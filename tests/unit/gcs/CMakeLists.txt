@@ -1,1 +1,2 @@
 canopy_test(gcs_test SOURCES gcs_test.cpp DEPS canopy::gcs)
+canopy_test(gcs_guided_test SOURCES gcs_guided_test.cpp DEPS canopy::gcs)

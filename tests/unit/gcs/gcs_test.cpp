@@ -410,8 +410,8 @@ TEST(GcsCommands, SetModeTakesCanopysModesAndRefusesOthersWithAReason) {
   fx.healthy(1'000'000);
   EXPECT_EQ(fx.command(kSetMode, 1, static_cast<float>(vehicle::Mode::kRate)).result, mav::kResultAccepted);
   EXPECT_EQ(fx.veh.outputs().mode, vehicle::Mode::kRate);
-  EXPECT_EQ(fx.command(kSetMode, 1, 7).result, mav::kResultDenied);   // no mode 7
-  EXPECT_NE(fx.texts().find("no mode 7"), std::string::npos) << fx.texts();
+  EXPECT_EQ(fx.command(kSetMode, 1, 9).result, mav::kResultDenied);   // no mode 9
+  EXPECT_NE(fx.texts().find("no mode 9"), std::string::npos) << fx.texts();
   EXPECT_EQ(fx.command(kSetMode, 1, 1.5f).result, mav::kResultDenied);
   EXPECT_EQ(fx.command(kSetMode, 0, 1).result, mav::kResultDenied);   // not a custom mode
   EXPECT_EQ(fx.command(kSetMode, 1, static_cast<float>(vehicle::Mode::kPositionHold)).result,
@@ -518,8 +518,8 @@ TEST(GcsManualControl, SticksAreScaledOnceEachAndOutOfRangeIsRefused) {
   EXPECT_EQ(fx.link.manual_input().read(s), canopy::hal::ReadStatus::kNoData);
 }
 
-TEST(GcsUnsupported, MissionUploadOffboardAndLogListAreAnsweredAsNotOffered) {
-  Attached fx;
+TEST(GcsUnsupported, WithoutATrajectoryInputMissionsAndOffboardAreRefusedAndLogListIsEmpty) {
+  Attached fx;   // attached without the core's trajectory topic
   mav::MissionCount mc{};
   mc.target_system = 1;
   mc.target_component = 1;
@@ -530,14 +530,15 @@ TEST(GcsUnsupported, MissionUploadOffboardAndLogListAreAnsweredAsNotOffered) {
   ASSERT_EQ(acks.size(), 1u);
   EXPECT_EQ(acks[0].type, canopy::gcs::kMissionUnsupported);
   EXPECT_EQ(acks[0].target_system, kGcsSys);
-  EXPECT_NE(fx.texts().find("no mission mode"), std::string::npos);
+  EXPECT_NE(fx.texts().find("no trajectory input"), std::string::npos) << fx.texts();
   mav::SetPositionTargetLocalNed sp{};
   sp.target_system = 1;
   sp.target_component = 1;
   fx.send(sp);
   fx.send(sp);
   fx.last = fx.drain();
-  EXPECT_EQ(fx.texts(), "offboard setpoints: no offboard mode yet\n");   // said once
+  EXPECT_EQ(fx.texts(), "offboard: no trajectory input on this board\n");   // said once
+  EXPECT_EQ(fx.link.stats().offboard_refused.value, 2u);
   mav::LogRequestList ll{};
   ll.target_system = 1;
   ll.target_component = 1;
@@ -546,7 +547,8 @@ TEST(GcsUnsupported, MissionUploadOffboardAndLogListAreAnsweredAsNotOffered) {
   const auto entries = fx.all<mav::LogEntry>(fx.drain());
   ASSERT_EQ(entries.size(), 1u);
   EXPECT_EQ(entries[0].num_logs, 0u);
-  EXPECT_EQ(fx.link.stats().unsupported.value, 4u);
+  EXPECT_EQ(fx.link.stats().unsupported.value, 1u);
+  EXPECT_EQ(fx.link.stats().mission_refused.value, 1u);
 }
 
 TEST(GcsStreams, ACoarsePumpDoesNotSlowAStream) {
