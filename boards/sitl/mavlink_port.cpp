@@ -56,6 +56,11 @@ void MavlinkPort::print_summary() const {
     std::fprintf(stderr, " %s=%u", mavlink::drop_name(static_cast<mavlink::Drop>(i)), p.dropped[i].value);
   }
   std::fprintf(stderr, "\n");
+  std::fprintf(stderr,
+               "canopy-fw: mavlink offboard_accepted=%u offboard_refused=%u offboard_losses=%u "
+               "mission_items_in=%u mission_refused=%u mission_items_reached=%u\n",
+               s.offboard_accepted.value, s.offboard_refused.value, s.offboard_losses.value, s.mission_items_in.value,
+               s.mission_refused.value, s.mission_items_reached.value);
 }
 
 }  // namespace canopy::boards::sitl

@@ -380,6 +380,8 @@ struct Tasks {
     in.collective = pin.rates.get().thrust;
     in.capture_new = pin.capture.update(&in.capture);
     in.capture_generation = pin.capture.last_generation();
+    const topics::Topic<topics::TrajectorySetpoint>& trajectory = s.hub.get<topics::TrajectorySetpoint>();
+    if (in.capture_new) s.trajectory_generation_at_capture = trajectory.generation();
     autonomy::Setpoint guidance;
     if (stages::PositionStage::wants_guidance(in)) {
       sync_network(s);
@@ -389,7 +391,7 @@ struct Tasks {
       in.guidance = &guidance;
     } else if (stages::PositionStage::wants_trajectory(in)) {
       const topics::TrajectorySetpoint& ts = pin.trajectory.get();
-      if (pin.trajectory.published()) {
+      if (trajectory.generation() > s.trajectory_generation_at_capture) {
         guidance = trajectory_target(ts, in.position, yaw_of(in.q));
         in.guidance = &guidance;
       }

@@ -203,6 +203,9 @@ struct Internals {
   // Timing of the slower tasks.
   uint64_t last_att_us = 0;
   uint64_t last_pos_us = 0;
+  // trajectory_setpoint's generation at the last hold_capture (arming, mode change): only a
+  // target published after it is flown, never one left from an earlier mode or flight.
+  uint32_t trajectory_generation_at_capture = 0;
 };
 
 }  // namespace canopy::flight

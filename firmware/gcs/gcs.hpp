@@ -284,6 +284,7 @@ class Link {
   struct Takeoff {
     float pos[3]{};
     float yaw = 0.0f;
+    uint32_t arm_count = 0;              // the arming it was commanded in (later ones: no target)
   } takeoff_;
   struct Mission {
     std::array<MissionItem, kMissionMaxItems> items{};

@@ -123,11 +123,12 @@ void Link::update_offboard(uint64_t now_us) {
   if (vehicle_ == nullptr || trajectory_ == nullptr) return;
   now_us_ = now_us;
   const vehicle::Outputs& o = vehicle_->outputs();
-  if (o.armed() && o.mode == vehicle::Mode::kTakeoff) {
+  if (o.armed() && o.mode == vehicle::Mode::kTakeoff && vehicle_->arm_count() == takeoff_.arm_count) {
     const float still[3] = {0.0f, 0.0f, 0.0f};
     publish_target(takeoff_.pos, still, takeoff_.yaw);
   }
-  if (!o.armed() || o.mode != vehicle::Mode::kOffboard) {
+  // A land or failsafe action flies now: setpoints stopping is expected, nothing to add.
+  if (!o.armed() || o.mode != vehicle::Mode::kOffboard || o.action != vehicle::FailsafeAction::kNone) {
     offboard_.active = false;
     offboard_.holding = false;
     offboard_.landing = false;
@@ -208,6 +209,7 @@ uint8_t Link::takeoff_command(const Command& c) {
   takeoff_.pos[1] = pos[1];
   takeoff_.pos[2] = pos[2] - (alt - height);
   takeoff_.yaw = yaw;
+  takeoff_.arm_count = vehicle_->arm_count();
   const float still[3] = {0.0f, 0.0f, 0.0f};
   publish_target(takeoff_.pos, still, takeoff_.yaw);
   std::snprintf(text, sizeof text, "takeoff to %.1f m", static_cast<double>(alt));

@@ -358,7 +358,8 @@ void Link::on_manual_control(const mav::ManualControl& m, uint64_t now_us) {
   if (vehicle_ != nullptr) {   // the switches follow the vehicle: no edges from this link
     const vehicle::Outputs& o = vehicle_->outputs();
     s.arm = o.armed();
-    s.mode = static_cast<hal::ModeSwitch>(o.mode);
+    // Modes with no switch position (offboard, mission, takeoff) keep the last one: no edge.
+    s.mode = vehicle::flies_trajectory(o.mode) ? manual_.sticks_.mode : static_cast<hal::ModeSwitch>(o.mode);
   }
   manual_.sticks_ = s;
   manual_.pending_ = true;

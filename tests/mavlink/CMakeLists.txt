@@ -1,7 +1,8 @@
 # firmware/mavlink against node-mavlink (npm, installed once by the tests into NPM_DIR):
 # mavlink-codec-check exposes the codec on stdin/stdout (node_interop.js drives both directions);
 # sitl_params.js is the ground station for canopy-fw --mavlink (heartbeat, parameter protocol),
-# sitl_commands.js for its streams and commands (and bad input).
+# sitl_commands.js for its streams and commands (and bad input), sitl_mission.js flies docs/mavlink.md's
+# offboard square and a mission against `canopy sitl`.
 set(_npm ${CMAKE_CURRENT_BINARY_DIR}/npm)
 add_executable(mavlink-codec-check codec_check.cpp)
 target_include_directories(mavlink-codec-check PRIVATE ${CMAKE_SOURCE_DIR})
@@ -25,6 +26,12 @@ if(TARGET canopy-fw)
              COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/node_interop.sh sitl_flight.js ${_npm} $<TARGET_FILE:canopy-sim>
                      $<TARGET_FILE:canopy-fw>)
     set_tests_properties(mavlink_sitl_flight PROPERTIES LABELS "interop" TIMEOUT 240 SKIP_RETURN_CODE 77 RUN_SERIAL TRUE)
+  endif()
+  if(TARGET canopy AND TARGET canopy-sim)   # docs/mavlink.md's offboard square, then a mission
+    add_test(NAME mavlink_sitl_mission
+             COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/node_interop.sh sitl_mission.js ${_npm} $<TARGET_FILE:canopy>
+                     ${CMAKE_SOURCE_DIR}/docs/mavlink.md ${CMAKE_CURRENT_BINARY_DIR}/sitl_mission)
+    set_tests_properties(mavlink_sitl_mission PROPERTIES LABELS "interop" TIMEOUT 240 SKIP_RETURN_CODE 77 RUN_SERIAL TRUE)
   endif()
   if(TARGET canopy AND TARGET canopy-sim)   # the headless vehicle and its default port
     add_test(NAME mavlink_canopy_sitl COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/canopy_sitl.sh $<TARGET_FILE:canopy>)

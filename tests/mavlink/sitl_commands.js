@@ -6,8 +6,8 @@
 // SERVO_OUTPUT_RAW, EXTENDED_SYS_STATE) arrive; SET_MESSAGE_INTERVAL changes a rate and
 // MESSAGE_INTERVAL reads it back; a refused arm (COMMAND_ACK DENIED + STATUSTEXT naming the
 // failing checks); DO_SET_MODE to a Canopy mode (seen in HEARTBEAT.custom_mode) and to one that
-// does not exist (DENIED); AUTOPILOT_VERSION carries the build's version; reboot, takeoff and an
-// unknown command UNSUPPORTED; NaN parameters DENIED; garbage, a bad CRC and an unknown id counted
+// does not exist (DENIED); AUTOPILOT_VERSION carries the build's version; reboot and an
+// unknown command UNSUPPORTED, takeoff disarmed DENIED, offboard with no setpoint TEMPORARILY_REJECTED; NaN parameters DENIED; garbage, a bad CRC and an unknown id counted
 // by the firmware; a 10x flood of commands each answered.
 'use strict';
 const { spawn } = require('child_process');
@@ -156,7 +156,9 @@ function freePort() {
     command(246, [1]);
     check((await ackOf(246)).data.result === UNSUPPORTED, 'reboot unsupported in SITL');
     command(22, [0, 0, 0, 0, 0, 0, 3]);
-    check((await ackOf(22)).data.result === UNSUPPORTED, 'takeoff unsupported');
+    check((await ackOf(22)).data.result === DENIED, 'takeoff denied while disarmed');
+    command(176, [1, 5]);
+    check((await ackOf(176)).data.result === TEMP_REJECTED, 'offboard mode rejected without a setpoint');
     command(31000, []);
     check((await ackOf(31000)).data.result === UNSUPPORTED, 'unknown command unsupported');
     command(400, [NaN]);
@@ -188,7 +190,7 @@ function freePort() {
   const summary = (err.match(/canopy-fw: mavlink frames_in=.*/) || [''])[0];
   check(/bad_crc=1\b/.test(summary) && /unknown_id=1\b/.test(summary) && !/garbage_bytes=0\b/.test(summary),
     `firmware's drop counters: ${summary}`);
-  check(/commands_unsupported=3\b/.test(summary) && /queue_full=0\b/.test(summary), `firmware's command counters: ${summary}`);
+  check(/commands_unsupported=2\b/.test(summary) && /queue_full=0\b/.test(summary), `firmware's command counters: ${summary}`);
   if (failed > 0) console.error(err.split('\n').slice(-15).join('\n'));
   console.log(`${passed} passed, ${failed} failed`);
   process.exit(failed === 0 ? 0 : 1);

@@ -1,0 +1,177 @@
+// Offboard and a mission against `canopy sitl`, node-mavlink the only ground station and pilot:
+//   node sitl_mission.js <canopy> <docs/mavlink.md> <work dir>          (node-mavlink on NODE_PATH)
+// 1. docs/mavlink.md's square.js, run as the newcomer runs it (extracted from the doc, so the doc
+//    cannot rot): arm, NAV_TAKEOFF to 3 m, a 4 m square on SET_POSITION_TARGET_LOCAL_NED in
+//    offboard mode (each corner reached in LOCAL_POSITION_NED), NAV_LAND, disarm; exit 0.
+// 2. Then here: arm, upload a mission (takeoff, three waypoints, land) with MISSION_COUNT /
+//    MISSION_REQUEST_INT / MISSION_ITEM_INT / MISSION_ACK, read it back (MISSION_REQUEST_LIST),
+//    fly it in mission mode: MISSION_ITEM_REACHED for every item in order, each waypoint reached
+//    in LOCAL_POSITION_NED, MISSION_CURRENT streamed, then landed (EXTENDED_SYS_STATE on ground)
+//    and disarmed (HEARTBEAT).
+'use strict';
+const { spawn } = require('child_process');
+const dgram = require('dgram');
+const fs = require('fs');
+const path = require('path');
+const mav = require('node-mavlink');
+
+const [canopy, doc, work] = process.argv.slice(2);
+const REGISTRY = { ...mav.minimal.REGISTRY, ...mav.common.REGISTRY };
+const ACCEPTED = 0, MISSION = 6, ON_GROUND = 1, LOCAL_NED = 1;
+const WAYPOINT = 16, LAND = 21, TAKEOFF = 22;
+const WAYPOINTS = [[4, 0, -3], [4, 4, -3], [0, 4, -3]];
+let passed = 0;
+let failed = 0;
+function check(ok, what) {
+  if (ok) passed++; else { failed++; console.error('FAIL: ' + what); }
+}
+function freePort() {
+  return new Promise((resolve) => {
+    const s = dgram.createSocket('udp4');
+    s.bind(0, '127.0.0.1', () => { const p = s.address().port; s.close(() => resolve(p)); });
+  });
+}
+function extractSquare() {   // the ```js block after the square.js marker
+  const text = fs.readFileSync(doc, 'utf8');
+  const at = text.indexOf('<!-- square.js');
+  if (at < 0) throw new Error(`${doc} has no "<!-- square.js" marker`);
+  const m = /```js\n([\s\S]*?)```/.exec(text.slice(at));
+  if (!m) throw new Error(`${doc}: no js block after the square.js marker`);
+  const file = path.join(work, 'square.js');
+  fs.writeFileSync(file, m[1]);
+  return file;
+}
+
+(async () => {
+  fs.mkdirSync(work, { recursive: true });
+  const vehPort = await freePort();
+  const gcsPort = await freePort();
+  const sitl = spawn(canopy, ['sitl', '--mavlink', `udp:${vehPort}:127.0.0.1:${gcsPort}`],
+                     { env: { ...process.env, TMPDIR: work }, stdio: ['ignore', 'pipe', 'pipe'] });
+  let sitlOut = '';
+  sitl.stdout.on('data', (d) => { sitlOut += d; });
+  sitl.stderr.on('data', (d) => { sitlOut += d; });
+  let sitlExit = null;
+  sitl.on('exit', (code) => { sitlExit = code; });
+  const stop = () => { if (sitlExit === null) sitl.kill('SIGTERM'); };
+  const got = [];   // every frame of the mission part
+  process.on('exit', stop);
+  try {
+    // ---- 1. the doc's script --------------------------------------------------------------
+    const square = extractSquare();
+    const t0 = Date.now();
+    const child = spawn(process.execPath, [square],
+                        { env: { ...process.env, VEHICLE_PORT: String(vehPort), GCS_PORT: String(gcsPort) } });
+    let out = '';
+    child.stdout.on('data', (d) => { out += d; });
+    child.stderr.on('data', (d) => { out += d; });
+    const code = await new Promise((r) => {
+      const t = setTimeout(() => child.kill('SIGKILL'), 60000);
+      child.on('exit', (c) => { clearTimeout(t); r(c); });
+    });
+    process.stdout.write(out.split('\n').map((l) => `  square.js: ${l}`).join('\n') + '\n');
+    check(code === 0, `docs/mavlink.md's square.js exited ${code}`);
+    for (let i = 0; i < 4; i++) check(out.includes(`corner ${i}:`), `square.js reached corner ${i}`);
+    check(out.includes('landed and disarmed'), 'square.js: landed and disarmed');
+    console.log(`square: ${((Date.now() - t0) / 1000).toFixed(1)} s`);
+
+    // ---- 2. a mission ---------------------------------------------------------------------
+    const gcs = dgram.createSocket('udp4');
+    await new Promise((r) => gcs.bind(gcsPort, '127.0.0.1', r));
+    let wake = () => {};
+    const splitter = new mav.MavLinkPacketSplitter();
+    splitter.pipe(new mav.MavLinkPacketParser()).on('data', (p) => {
+      const clazz = REGISTRY[p.header.msgid];
+      if (!clazz) return;
+      const data = p.protocol.data(p.payload, clazz);
+      got.push({ name: clazz.MSG_NAME, data });
+      if (clazz === mav.common.StatusText) console.log(`  vehicle: ${data.text}`);
+      wake();
+    });
+    gcs.on('message', (m) => splitter.write(m));
+    let cursor = 0;
+    const waitFor = (pred, ms, what) => new Promise((resolve, reject) => {
+      const timer = setTimeout(() => { wake = () => {}; reject(new Error(`timed out after ${ms} ms waiting for ${what}`)); }, ms);
+      const look = () => {
+        for (; cursor < got.length; cursor++) {
+          if (pred(got[cursor])) { clearTimeout(timer); wake = () => {}; resolve(got[cursor++]); return; }
+        }
+      };
+      wake = look;
+      look();
+    });
+    const latest = (name) => { for (let i = got.length - 1; i >= 0; i--) if (got[i].name === name) return got[i].data; return null; };
+    const proto = new mav.MavLinkProtocolV2(255, 190);
+    let seq = 0;
+    const send = (clazz, fields) => gcs.send(proto.serialize(Object.assign(new clazz(), fields), seq++ & 255),
+                                             vehPort, '127.0.0.1');
+    const target = { targetSystem: 1, targetComponent: 1 };
+    const command = (cmd, p1 = 0, p2 = 0, p7 = 0) =>
+      send(mav.common.CommandLong, { ...target, command: cmd, _param1: p1, _param2: p2, _param7: p7 });
+    const sticks = setInterval(() => send(mav.common.ManualControl, { target: 1, x: 0, y: 0, z: 0, r: 0 }), 50);
+    const t1 = Date.now();
+
+    const items = [[TAKEOFF, 0, 0, -3], ...WAYPOINTS.map((w) => [WAYPOINT, ...w]), [LAND, 0, 0, 0]];
+    send(mav.common.MissionCount, { ...target, count: items.length, missionType: 0 });
+    for (;;) {
+      const f = await waitFor((x) => x.name === 'MISSION_REQUEST_INT' || x.name === 'MISSION_ACK', 5000, 'the upload');
+      if (f.name === 'MISSION_ACK') {
+        check(f.data.type === ACCEPTED, `MISSION_ACK ${f.data.type}, wanted MAV_MISSION_ACCEPTED`);
+        break;
+      }
+      const [cmd, x, y, z] = items[f.data.seq];
+      send(mav.common.MissionItemInt, { ...target, seq: f.data.seq, frame: LOCAL_NED, command: cmd, current: 0,
+                                        autocontinue: 1, param1: 0, param2: 0, param3: 0, param4: NaN,
+                                        x: Math.round(x * 1e4), y: Math.round(y * 1e4), z, missionType: 0 });
+    }
+    send(mav.common.MissionRequestList, { ...target, missionType: 0 });
+    const count = await waitFor((x) => x.name === 'MISSION_COUNT', 5000, 'MISSION_COUNT');
+    check(count.data.count === items.length, `downloaded count ${count.data.count}`);
+    send(mav.common.MissionRequestInt, { ...target, seq: 2, missionType: 0 });
+    const back = await waitFor((x) => x.name === 'MISSION_ITEM_INT', 5000, 'MISSION_ITEM_INT');
+    check(back.data.x === 40000 && back.data.y === 40000 && back.data.z === -3 && back.data.command === WAYPOINT,
+          `item 2 read back: ${JSON.stringify(back.data)}`);
+    send(mav.common.MissionAck, { ...target, type: ACCEPTED, missionType: 0 });
+
+    command(176, 1, MISSION);   // mission mode, then arm: the mission starts
+    const modeAck = await waitFor((x) => x.name === 'COMMAND_ACK' && x.data.command === 176, 5000, 'mode ACK');
+    check(modeAck.data.result === ACCEPTED, `DO_SET_MODE mission: result ${modeAck.data.result}`);
+    for (let tries = 0; ; tries++) {   // arm (the pilot link needs a moment to be fresh)
+      command(400, 1);
+      const ack = await waitFor((x) => x.name === 'COMMAND_ACK' && x.data.command === 400, 5000, 'arm ACK');
+      if (ack.data.result === ACCEPTED) break;
+      if (tries > 10) throw new Error('arming refused 10 times');
+      await new Promise((r) => setTimeout(r, 1000));
+    }
+    for (let i = 0; i < items.length; i++) {
+      const r = await waitFor((x) => x.name === 'MISSION_ITEM_REACHED', 25000, `MISSION_ITEM_REACHED ${i}`);
+      check(r.data.seq === i, `MISSION_ITEM_REACHED ${r.data.seq}, wanted ${i}`);
+      const p = latest('LOCAL_POSITION_NED');
+      console.log(`item ${r.data.seq} reached: x ${p.x.toFixed(2)} y ${p.y.toFixed(2)} z ${p.z.toFixed(2)}`);
+      const [cmd, x, y, z] = items[i];
+      if (cmd === WAYPOINT) check(Math.hypot(p.x - x, p.y - y, p.z - z) < 1.0, `waypoint ${i} position`);
+      if (cmd === TAKEOFF) check(Math.abs(p.z - z) < 1.0, `takeoff height ${p.z}`);
+    }
+    const cur = got.filter((x) => x.name === 'MISSION_CURRENT');
+    check(cur.length > 0 && cur.some((c) => c.data.total === items.length), 'MISSION_CURRENT streamed with the total');
+    await waitFor((x) => x.name === 'EXTENDED_SYS_STATE' && x.data.landedState === ON_GROUND, 5000, 'on ground');
+    await waitFor((x) => x.name === 'HEARTBEAT' && (x.data.baseMode & 128) === 0, 5000, 'disarmed');
+    passed++;
+    console.log(`mission: ${((Date.now() - t1) / 1000).toFixed(1)} s`);
+    clearInterval(sticks);
+    gcs.close();
+  } catch (e) {
+    failed++;
+    console.error('FAIL: ' + e.message);
+    for (const n of ['HEARTBEAT', 'LOCAL_POSITION_NED', 'EXTENDED_SYS_STATE', 'MISSION_CURRENT']) {
+      const last = [...got].reverse().find((x) => x.name === n);
+      if (last) console.error(`  last ${n}: ${JSON.stringify(last.data)}`);
+    }
+  }
+  stop();
+  await new Promise((r) => (sitlExit !== null ? r() : sitl.on('exit', r)));
+  if (failed > 0) console.error(sitlOut.split('\n').slice(-20).join('\n'));
+  check(sitlExit === 0, `canopy sitl exited ${sitlExit} on SIGTERM`);
+  console.log(`${passed} passed, ${failed} failed`);
+  process.exit(failed === 0 ? 0 : 1);
+})();
