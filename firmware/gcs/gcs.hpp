@@ -5,13 +5,17 @@
 // the telemetry streams read from the topics (rates set with MAV_CMD_SET_MESSAGE_INTERVAL),
 // STATUSTEXT on arming / mode / failsafe changes, and COMMAND_LONG / COMMAND_INT answered with
 // COMMAND_ACK (arm/disarm and set mode through the vehicle calls the CLI's `arm`, `disarm` and
-// `mode` make, NAV_LAND through Vehicle::land(), refusals with the vehicle's named reasons). Bytes in, frames out: the board moves
+// `mode` make, NAV_LAND through Vehicle::land(), refusals with the vehicle's named reasons).
+// Given the core's trajectory_input(): NAV_TAKEOFF, offboard setpoints (SET_POSITION_TARGET_LOCAL_NED,
+// the loss failsafe: hold after of_loss_t, land of_land_t later) and local missions (upload /
+// download over a fixed store, MISSION_ACK results, mission mode flying them with
+// MISSION_ITEM_REACHED), all published as topics::TrajectorySetpoint. Bytes in, frames out: the board moves
 // them to a transport (UDP in SITL, a UART on a board). Never allocates (fixed frame queue),
 // never blocks, never reads a clock (now_us is an argument). Not interrupt safe.
 //
 //   gcs::Link link(core.params(), {});                  // system 1, component 1
 //   link.set_write_guard(refuse_while_armed, &core);     // same guard as the CLI's `set`
-//   link.attach(core.topics(), core.vehicle());          // streams and commands
+//   link.attach(core.topics(), core.vehicle(), &core.trajectory_input());   // + takeoff, offboard, missions
 //   link.receive(datagram, now_us); link.end_of_input(); // per datagram
 //   link.update({armed, mode, status}, now_us);          // every loop: heartbeat, streams, lists
 //   while (auto f = link.next_frame(); !f.empty()) udp.send(f);

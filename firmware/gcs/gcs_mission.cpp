@@ -23,6 +23,7 @@ constexpr float kRadiusMaxM = 100.0f;              // WAYPOINT param2
 constexpr float kYawMaxDeg = 360.0f;               // param4
 constexpr float kDegToRad = 3.14159265f / 180.0f;
 constexpr float kUsPerS = 1e6f;
+constexpr std::size_t kWhyLen = 128;               // an item's refusal, inside "mission item N: ..."
 // MISSION_STATE (MISSION_CURRENT).
 constexpr uint8_t kStateNoMission = 1, kStateNotStarted = 2, kStateActive = 3, kStatePaused = 4,
                   kStateComplete = 5;
@@ -37,7 +38,7 @@ const char* command_name(uint16_t c) {
 }
 
 // The MAV_MISSION_RESULT an item is refused with (kMissionAccepted: stored as out).
-uint8_t check_item(const mav::MissionItemInt& m, MissionItem& out, char (&why)[kMaxTextLen + 1]) {
+uint8_t check_item(const mav::MissionItemInt& m, MissionItem& out, char (&why)[kWhyLen]) {
   why[0] = '\0';
   if (m.frame != kFrameLocalNed) {
     std::snprintf(why, sizeof why, "frame %u (MAV_FRAME_LOCAL_NED 1 only)", unsigned{m.frame});
@@ -124,7 +125,7 @@ void Link::mission_current_send() {
 
 bool Link::handle_mission(const mav::Frame& f) {
   char text[kMaxTextLen + 1];
-  char why[kMaxTextLen + 1];
+  char why[kWhyLen];
   const bool flying_it = vehicle_ != nullptr && vehicle_->outputs().armed() &&
                          vehicle_->outputs().mode == vehicle::Mode::kMission;
   // Refused with a MAV_MISSION_RESULT and a STATUSTEXT saying why.

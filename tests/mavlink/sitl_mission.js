@@ -3,11 +3,12 @@
 // 1. docs/mavlink.md's square.js, run as the newcomer runs it (extracted from the doc, so the doc
 //    cannot rot): arm, NAV_TAKEOFF to 3 m, a 4 m square on SET_POSITION_TARGET_LOCAL_NED in
 //    offboard mode (each corner reached in LOCAL_POSITION_NED), NAV_LAND, disarm; exit 0.
-// 2. Then here: arm, upload a mission (takeoff, three waypoints, land) with MISSION_COUNT /
+// 2. Then here: a NaN and a body-frame setpoint refused (STATUSTEXT), a global-frame mission item
+//    refused (MAV_MISSION_UNSUPPORTED_FRAME); upload a mission (takeoff, three waypoints, land) with MISSION_COUNT /
 //    MISSION_REQUEST_INT / MISSION_ITEM_INT / MISSION_ACK, read it back (MISSION_REQUEST_LIST),
 //    fly it in mission mode: MISSION_ITEM_REACHED for every item in order, each waypoint reached
 //    in LOCAL_POSITION_NED, MISSION_CURRENT streamed, then landed (EXTENDED_SYS_STATE on ground)
-//    and disarmed (HEARTBEAT).
+//    and disarmed (HEARTBEAT); canopy-fw's counters at exit agree.
 'use strict';
 const { spawn } = require('child_process');
 const dgram = require('dgram');
@@ -111,6 +112,20 @@ function extractSquare() {   // the ```js block after the square.js marker
     const sticks = setInterval(() => send(mav.common.ManualControl, { target: 1, x: 0, y: 0, z: 0, r: 0 }), 50);
     const t1 = Date.now();
 
+    // Bad offboard setpoints: refused and said (once per run), the vehicle untouched.
+    const bad = { ...target, coordinateFrame: LOCAL_NED, typeMask: 0xDF8, x: NaN, y: 0, z: -3 };
+    send(mav.common.SetPositionTargetLocalNed, bad);
+    send(mav.common.SetPositionTargetLocalNed, { ...bad, x: 0, coordinateFrame: 8 });   // BODY_NED
+    await waitFor((x) => x.name === 'STATUSTEXT' && x.data.text.startsWith('offboard: x nan refused'), 5000,
+                  'the NaN setpoint refusal');
+    // A mission item in a global frame: MAV_MISSION_UNSUPPORTED_FRAME, nothing stored.
+    send(mav.common.MissionCount, { ...target, count: 1, missionType: 0 });
+    await waitFor((x) => x.name === 'MISSION_REQUEST_INT' && x.data.seq === 0, 5000, 'MISSION_REQUEST_INT 0');
+    send(mav.common.MissionItemInt, { ...target, seq: 0, frame: 0, command: WAYPOINT, current: 0, autocontinue: 1,
+                                      param1: 0, param2: 0, param3: 0, param4: 0, x: 0, y: 0, z: 3, missionType: 0 });
+    const refused = await waitFor((x) => x.name === 'MISSION_ACK', 5000, 'the refusal MISSION_ACK');
+    check(refused.data.type === 2, `global-frame item: MISSION_ACK ${refused.data.type}, wanted UNSUPPORTED_FRAME (2)`);
+
     const items = [[TAKEOFF, 0, 0, -3], ...WAYPOINTS.map((w) => [WAYPOINT, ...w]), [LAND, 0, 0, 0]];
     send(mav.common.MissionCount, { ...target, count: items.length, missionType: 0 });
     for (;;) {
@@ -172,6 +187,11 @@ function extractSquare() {   // the ```js block after the square.js marker
   await new Promise((r) => (sitlExit !== null ? r() : sitl.on('exit', r)));
   if (failed > 0) console.error(sitlOut.split('\n').slice(-20).join('\n'));
   check(sitlExit === 0, `canopy sitl exited ${sitlExit} on SIGTERM`);
+  const fwLog = (sitlOut.match(/logs in (\S+)\)/) || [])[1];
+  const summary = fwLog && fs.existsSync(`${fwLog}/canopy-fw.log`)
+    ? (fs.readFileSync(`${fwLog}/canopy-fw.log`, 'utf8').match(/canopy-fw: mavlink offboard_accepted=.*/) || [''])[0] : '';
+  check(/offboard_refused=2\b/.test(summary) && /mission_items_reached=5\b/.test(summary) && /mission_refused=1\b/.test(summary),
+        `firmware's offboard / mission counters: ${summary || '(no canopy-fw.log)'}`);
   console.log(`${passed} passed, ${failed} failed`);
   process.exit(failed === 0 ? 0 : 1);
 })();
