@@ -27,7 +27,10 @@ if(TARGET canopy-fw)
                      $<TARGET_FILE:canopy-fw>)
     set_tests_properties(mavlink_sitl_flight PROPERTIES LABELS "interop" TIMEOUT 240 SKIP_RETURN_CODE 77 RUN_SERIAL TRUE)
   endif()
-  if(TARGET canopy AND TARGET canopy-sim)   # docs/mavlink.md's offboard square, then a mission
+  # docs/mavlink.md's offboard square, then a mission: a real-time flight, so unsanitized builds
+  # only (sanitized, the simulator falls behind real time: 106 s, and past the phase timeouts in
+  # one of two runs); gcs_guided_test covers the same logic under the sanitizers.
+  if(TARGET canopy AND TARGET canopy-sim AND NOT CANOPY_SANITIZE)
     add_test(NAME mavlink_sitl_mission
              COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/node_interop.sh sitl_mission.js ${_npm} $<TARGET_FILE:canopy>
                      ${CMAKE_SOURCE_DIR}/docs/mavlink.md ${CMAKE_CURRENT_BINARY_DIR}/sitl_mission)
