@@ -5,15 +5,19 @@
 // the telemetry streams read from the topics (rates set with MAV_CMD_SET_MESSAGE_INTERVAL),
 // STATUSTEXT on arming / mode / failsafe changes, and COMMAND_LONG / COMMAND_INT answered with
 // COMMAND_ACK (arm/disarm and set mode through the vehicle calls the CLI's `arm`, `disarm` and
-// `mode` make, NAV_LAND through Vehicle::land(), refusals with the vehicle's named reasons), and,
-// with set_log_store(), log download (LOG_REQUEST_LIST / LOG_REQUEST_DATA / LOG_REQUEST_END /
-// LOG_ERASE over a board's LogStore, gcs_logs.cpp). Bytes in, frames out: the board moves
+// `mode` make, NAV_LAND through Vehicle::land(), refusals with the vehicle's named reasons).
+// Given the core's trajectory_input(): NAV_TAKEOFF, offboard setpoints (SET_POSITION_TARGET_LOCAL_NED,
+// the loss failsafe: hold after of_loss_t, land of_land_t later) and local missions (upload /
+// download over a fixed store, MISSION_ACK results, mission mode flying them with
+// MISSION_ITEM_REACHED), all published as topics::TrajectorySetpoint. With set_log_store(), log
+// download (LOG_REQUEST_LIST / LOG_REQUEST_DATA / LOG_REQUEST_END / LOG_ERASE over a board's
+// LogStore, gcs_logs.cpp). Bytes in, frames out: the board moves
 // them to a transport (UDP in SITL, a UART on a board). Never allocates (fixed frame queue),
 // never blocks, never reads a clock (now_us is an argument). Not interrupt safe.
 //
 //   gcs::Link link(core.params(), {});                  // system 1, component 1
 //   link.set_write_guard(refuse_while_armed, &core);     // same guard as the CLI's `set`
-//   link.attach(core.topics(), core.vehicle());          // streams and commands
+//   link.attach(core.topics(), core.vehicle(), &core.trajectory_input());   // + takeoff, offboard, missions
 //   link.receive(datagram, now_us); link.end_of_input(); // per datagram
 //   link.update({armed, mode, status}, now_us);          // every loop: heartbeat, streams, lists
 //   while (auto f = link.next_frame(); !f.empty()) udp.send(f);
@@ -61,6 +65,40 @@ inline constexpr std::array<StreamDef, 8> kStreams{{
 inline constexpr std::size_t kMaxTextChunks = 4;
 inline constexpr std::size_t kMaxTextLen = kMaxTextChunks * mavlink::kStatusTextLen;
 inline constexpr uint32_t kMinIntervalUs = 10'000;          // 100 Hz: faster requests are refused
+
+// The link's parameters (a board registers the table with the flight core's store; absent
+// ones read as their defaults). Offboard loss follows PX4's COM_OF_LOSS_T: no setpoint for
+// of_loss_t -> hold where the vehicle is; still none of_land_t later -> land.
+struct LinkParams {
+  float of_loss_t = 1.0f;
+  float of_land_t = 5.0f;
+  float mis_acc_rad = 0.5f;
+};
+inline constexpr auto kLinkParams = params::table<LinkParams>({
+    params::field(&LinkParams::of_loss_t, "of_loss_t", 1.0f, 0.1f, 10.0f, "s",
+                  "offboard: no setpoint this long -> hold"),
+    params::field(&LinkParams::of_land_t, "of_land_t", 5.0f, 0.0f, 60.0f, "s",
+                  "offboard: holding this long -> land"),
+    params::field(&LinkParams::mis_acc_rad, "mis_acc_rad", 0.5f, 0.1f, 10.0f, "m",
+                  "mission: waypoint acceptance radius"),
+});
+static_assert(params::check_table(kLinkParams));
+
+inline constexpr std::size_t kMissionMaxItems = 32;     // the fixed item store
+inline constexpr float kLocalRangeMaxM = 1000.0f;       // |x|, |y|, |z| of a local target
+inline constexpr float kTakeoffAltMaxM = 50.0f;          // NAV_TAKEOFF's param7
+inline constexpr uint64_t kMissionRetryUs = 500'000;     // re-request an item not received
+inline constexpr uint32_t kMissionRetries = 5;           // then the upload is cancelled
+inline constexpr uint64_t kMissionCurrentPeriodUs = 1'000'000;   // MISSION_CURRENT at 1 Hz
+
+// One stored mission item (MAV_FRAME_LOCAL_NED; MISSION_ITEM_INT's x, y are metres x 1e4).
+struct MissionItem {
+  uint16_t command = 0;        // MAV_CMD_NAV_WAYPOINT / NAV_TAKEOFF / NAV_LAND
+  float x = 0.0f, y = 0.0f, z = 0.0f;   // m, NED
+  float hold_s = 0.0f;         // WAYPOINT param1
+  float radius_m = 0.0f;       // WAYPOINT param2 (0: mis_acc_rad)
+  float yaw = 0.0f;            // param4, rad (NaN: keep the heading)
+};
 
 struct Config {
   uint8_t sysid = 1;
@@ -142,15 +180,35 @@ struct Stats {
   SaturatingCounter commands_unsupported;  // COMMAND_ACK MAV_RESULT_UNSUPPORTED
   SaturatingCounter manual_accepted;     // MANUAL_CONTROL taken as sticks
   SaturatingCounter manual_refused;      // MANUAL_CONTROL with an axis out of range / no thrust
-  SaturatingCounter unsupported;         // mission upload, offboard setpoint, log list: not offered yet
+  SaturatingCounter unsupported;         // requests this link does not offer
   SaturatingCounter log_entries_sent;    // LOG_ENTRY
   SaturatingCounter log_data_sent;       // LOG_DATA with bytes
   SaturatingCounter log_refused;         // bad id, offset past a log, failed read, refused erase
+  SaturatingCounter offboard_accepted;   // SET_POSITION_TARGET_LOCAL_NED taken
+  SaturatingCounter offboard_refused;    // frame, mask, NaN or range refused
+  SaturatingCounter offboard_losses;     // offboard setpoints stopped: hold (then land)
+  SaturatingCounter mission_items_in;    // MISSION_ITEM_INT stored
+  SaturatingCounter mission_refused;     // MISSION_ACK other than ACCEPTED sent
+  SaturatingCounter mission_items_reached;
 };
 
 // COMMAND_ACK results beyond mavlink.hpp's.
 inline constexpr uint8_t kResultTemporarilyRejected = 1;   // MAV_RESULT_TEMPORARILY_REJECTED
-inline constexpr uint8_t kMissionUnsupported = 3;          // MAV_MISSION_UNSUPPORTED
+// MAV_MISSION_RESULT.
+inline constexpr uint8_t kMissionAccepted = 0;
+inline constexpr uint8_t kMissionError = 1;
+inline constexpr uint8_t kMissionUnsupportedFrame = 2;
+inline constexpr uint8_t kMissionUnsupported = 3;
+inline constexpr uint8_t kMissionNoSpace = 4;
+inline constexpr uint8_t kMissionInvalidParam1 = 6;
+inline constexpr uint8_t kMissionInvalidParam2 = 7;
+inline constexpr uint8_t kMissionInvalidParam4 = 9;
+inline constexpr uint8_t kMissionInvalidX = 10;
+inline constexpr uint8_t kMissionInvalidY = 11;
+inline constexpr uint8_t kMissionInvalidZ = 12;           // MAV_MISSION_INVALID_PARAM7
+inline constexpr uint8_t kMissionInvalidSequence = 13;
+inline constexpr uint8_t kMissionDenied = 14;
+inline constexpr uint8_t kMissionCancelled = 15;          // MAV_MISSION_OPERATION_CANCELLED
 
 class Link {
  public:
@@ -166,7 +224,10 @@ class Link {
   bool log_transfer_active() const { return log_.listing || log_.sending; }
   // The flight core's topics (streams, heartbeat, STATUSTEXT on changes) and the vehicle the
   // commands act on; both outlive the link. Without it: heartbeat and parameters only.
-  void attach(const topics::Hub& hub, vehicle::Vehicle& vehicle);
+  // trajectory: where offboard setpoints, the mission and takeoff targets are published (the
+  // core's trajectory_input()); without it those are refused.
+  void attach(const topics::Hub& hub, vehicle::Vehicle& vehicle,
+              topics::Topic<topics::TrajectorySetpoint>* trajectory = nullptr);
 
   // Bytes from the transport, in order. Frames are handled at once (replies queued).
   void receive(std::span<const uint8_t> bytes, uint64_t now_us);
@@ -189,6 +250,9 @@ class Link {
   ManualControlInput& manual_input() { return manual_; }
   // A stream's interval (0: off); -1 when msgid is not a stream.
   int64_t interval_us(uint32_t msgid) const;
+  // The stored mission (MISSION_COUNT / MISSION_ITEM_INT upload) and the item being flown.
+  std::span<const MissionItem> mission() const { return {mission_.items.data(), mission_.count}; }
+  uint16_t mission_current() const { return mission_.current; }
 
  private:
   void handle(const mavlink::Frame& f);
@@ -214,6 +278,20 @@ class Link {
   void on_log_data_request(const mavlink::LogRequestData& m);
   void on_log_erase();
   void pump_logs();
+  // Offboard setpoints and takeoff (gcs_offboard.cpp), missions (gcs_mission.cpp).
+  float link_param(const char* name, float fallback) const;
+  bool handle_offboard(const mavlink::Frame& f);   // false: not its message
+  bool handle_mission(const mavlink::Frame& f);
+  uint8_t takeoff_command(const Command& c);
+  const char* mode_entry_refusal(vehicle::Mode m);   // nullptr: the mode may be entered
+  void update_offboard(uint64_t now_us);
+  void update_mission(uint64_t now_us);
+  void publish_target(const float (&pos)[3], const float (&vel)[3], float yaw);
+  bool position_now(float (&pos)[3], float& yaw, float& height) const;   // false: no estimate
+  void mission_ack(uint8_t sysid, uint8_t compid, uint8_t type);
+  void mission_request(uint16_t seq);
+  void mission_current_send();
+  void start_item();
 
   params::ParamStore& store_;
   Config cfg_;
@@ -236,7 +314,46 @@ class Link {
   alignas(8) std::array<std::byte, 1024> feeds_storage_{};
   vehicle::Vehicle* vehicle_ = nullptr;
   ManualControlInput manual_;
-  bool offboard_said_ = false;           // one STATUSTEXT for unsupported offboard setpoints
+  topics::Topic<topics::TrajectorySetpoint>* trajectory_ = nullptr;
+  struct Offboard {
+    float pos[3]{}, vel[3]{};            // NaN position axis: velocity only
+    float yaw = 0.0f, yaw_rate = 0.0f;
+    uint64_t last_us = UINT64_MAX;       // the last accepted setpoint (UINT64_MAX: none)
+    bool active = false;                 // offboard mode was flying at the last update
+    bool holding = false;                // setpoints lost: holding at hold_pos
+    bool landing = false;                // held of_land_t: landing asked
+    float hold_pos[3]{};
+    float hold_yaw = 0.0f;
+    bool refusal_said = false;           // one STATUSTEXT per run of refusals
+  } offboard_;
+  struct Takeoff {
+    float pos[3]{};
+    float yaw = 0.0f;
+    uint32_t arm_count = 0;              // the arming it was commanded in (later ones: no target)
+  } takeoff_;
+  struct Mission {
+    std::array<MissionItem, kMissionMaxItems> items{};
+    std::array<MissionItem, kMissionMaxItems> staged{};   // the upload in progress
+    uint16_t count = 0;
+    uint16_t current = 0;
+    // Upload state.
+    bool uploading = false;
+    uint16_t upload_count = 0;
+    uint16_t expected = 0;
+    uint8_t peer_sys = 0, peer_comp = 0;
+    uint64_t requested_us = 0;
+    uint32_t retries = 0;
+    // Flight state.
+    bool flying = false;                 // mission mode was flying at the last update
+    bool item_started = false;
+    bool at_target = false;
+    uint64_t at_target_us = 0;           // reached the item's target (its hold starts)
+    float start_pos[3]{};                // where the item began (takeoff: its x, y)
+    float start_yaw = 0.0f;
+    bool land_asked = false;
+    bool done = false;                   // past the last item: holding there
+    uint64_t next_current_us = 0;
+  } mission_;
   bool manual_refusal_said_ = false;     // one STATUSTEXT per run of refused MANUAL_CONTROLs
   uint64_t now_us_ = 0;                  // of the bytes being handled
   LogStore* logs_ = nullptr;

@@ -2,6 +2,7 @@
 # mavlink-codec-check exposes the codec on stdin/stdout (node_interop.js drives both directions);
 # sitl_params.js is the ground station for canopy-fw --mavlink (heartbeat, parameter protocol),
 # sitl_commands.js for its streams and commands (and bad input), sitl_logs.js for log download,
+# sitl_mission.js flies docs/mavlink.md's offboard square and a mission against `canopy sitl`,
 # f405_qemu.js for the MatekF405 image's serial link in QEMU.
 set(_npm ${CMAKE_CURRENT_BINARY_DIR}/npm)
 add_executable(mavlink-codec-check codec_check.cpp)
@@ -33,6 +34,15 @@ if(TARGET canopy-fw)
                      $<TARGET_FILE:canopy-fw> ${CMAKE_CURRENT_SOURCE_DIR}/short_hover.mission
                      ${CMAKE_CURRENT_BINARY_DIR}/work/logs ${CMAKE_BINARY_DIR}/tests/ulog/npm)
     set_tests_properties(mavlink_sitl_logs PROPERTIES LABELS "interop" TIMEOUT 240 SKIP_RETURN_CODE 77)
+  endif()
+  # docs/mavlink.md's offboard square, then a mission: a real-time flight, so unsanitized builds
+  # only (sanitized, the simulator falls behind real time: 106 s, and past the phase timeouts in
+  # one of two runs); gcs_guided_test covers the same logic under the sanitizers.
+  if(TARGET canopy AND TARGET canopy-sim AND NOT CANOPY_SANITIZE)
+    add_test(NAME mavlink_sitl_mission
+             COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/node_interop.sh sitl_mission.js ${_npm} $<TARGET_FILE:canopy>
+                     ${CMAKE_SOURCE_DIR}/docs/mavlink.md ${CMAKE_CURRENT_BINARY_DIR}/sitl_mission)
+    set_tests_properties(mavlink_sitl_mission PROPERTIES LABELS "interop" TIMEOUT 240 SKIP_RETURN_CODE 77 RUN_SERIAL TRUE)
   endif()
   if(TARGET canopy AND TARGET canopy-sim)   # the headless vehicle and its default port
     add_test(NAME mavlink_canopy_sitl COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/canopy_sitl.sh $<TARGET_FILE:canopy>)
