@@ -28,6 +28,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, std::size_t size) {
   decode_raw<dc::RangeMeasurement>(all);
   decode_raw<dc::FlowMeasurement>(all);
   decode_raw<dc::RcInput>(all);
+  decode_raw<dc::BatteryInfo>(all);
 
   static dc::Reassembler rx;   // state carried across inputs too, like a long-lived node
   rx.reset();

@@ -455,7 +455,7 @@ std::size_t format_stats(const RxStats& s, std::span<char> out) {
   return pos;
 }
 
-const std::array<TypeInfo, 8> kKnownTypes = {{
+const std::array<TypeInfo, 9> kKnownTypes = {{
     {RawImu::kDataTypeId, RawImu::kSignature, RawImu::kName},
     {MagneticFieldStrength2::kDataTypeId, MagneticFieldStrength2::kSignature,
      MagneticFieldStrength2::kName},
@@ -465,6 +465,7 @@ const std::array<TypeInfo, 8> kKnownTypes = {{
     {RangeMeasurement::kDataTypeId, RangeMeasurement::kSignature, RangeMeasurement::kName},
     {FlowMeasurement::kDataTypeId, FlowMeasurement::kSignature, FlowMeasurement::kName},
     {RcInput::kDataTypeId, RcInput::kSignature, RcInput::kName},
+    {BatteryInfo::kDataTypeId, BatteryInfo::kSignature, BatteryInfo::kName},
 }};
 
 const TypeInfo* find_known_type(uint16_t data_type_id) {
@@ -848,6 +849,57 @@ Status<DecodeError> decode(std::span<const uint8_t> in, Wire wire, RcInput& m) {
 }
 
 namespace {
+constexpr unsigned kBatteryFlagBits = 11;
+constexpr unsigned kBatteryPctBits = 7;
+constexpr unsigned kModelNameCharBits = 8;
+}  // namespace
+
+std::size_t encode(const BatteryInfo& m, std::span<uint8_t> out, Wire wire) {
+  CANOPY_ASSERT(out.size() >= BatteryInfo::kMaxBytes);
+  CANOPY_ASSERT(m.model_name_len <= BatteryInfo::kMaxModelName);
+  BitWriter w(out);
+  for (float v : {m.temperature, m.voltage, m.current, m.average_power_10sec, m.remaining_capacity_wh,
+                  m.full_charge_capacity_wh, m.hours_to_full_charge}) {
+    w.put_f16(v);
+  }
+  w.put_uint(sat_u(m.status_flags, kBatteryFlagBits), kBatteryFlagBits);
+  w.put_uint(sat_u(m.state_of_health_pct, kBatteryPctBits), kBatteryPctBits);
+  w.put_uint(sat_u(m.state_of_charge_pct, kBatteryPctBits), kBatteryPctBits);
+  w.put_uint(sat_u(m.state_of_charge_pct_stdev, kBatteryPctBits), kBatteryPctBits);
+  w.put_uint(m.battery_id, 8);
+  w.put_uint(m.model_instance_id, 32);
+  put_array_len(w, wire, m.model_name_len, BatteryInfo::kMaxModelName);
+  for (std::size_t i = 0; i < m.model_name_len; ++i) w.put_uint(m.model_name[i], kModelNameCharBits);
+  return checked(w);
+}
+
+Status<DecodeError> decode(std::span<const uint8_t> in, Wire wire, BatteryInfo& m) {
+  BitReader r(in);
+  m.temperature = r.get_f16();
+  m.voltage = r.get_f16();
+  m.current = r.get_f16();
+  m.average_power_10sec = r.get_f16();
+  m.remaining_capacity_wh = r.get_f16();
+  m.full_charge_capacity_wh = r.get_f16();
+  m.hours_to_full_charge = r.get_f16();
+  m.status_flags = static_cast<uint16_t>(r.get_uint(kBatteryFlagBits));
+  m.state_of_health_pct = static_cast<uint8_t>(r.get_uint(kBatteryPctBits));
+  m.state_of_charge_pct = static_cast<uint8_t>(r.get_uint(kBatteryPctBits));
+  m.state_of_charge_pct_stdev = static_cast<uint8_t>(r.get_uint(kBatteryPctBits));
+  m.battery_id = static_cast<uint8_t>(r.get_uint(8));
+  m.model_instance_id = static_cast<uint32_t>(r.get_uint(32));
+  std::size_t n = 0;
+  DecodeError err;
+  // The name is a trailing byte array (TAO on classic; FD keeps the 5-bit prefix).
+  if (!read_array_len(r, in, wire, BatteryInfo::kMaxModelName, kModelNameCharBits, BatteryInfo::kName, n, err)) {
+    return unexpected(err);
+  }
+  m.model_name_len = static_cast<uint8_t>(n);
+  for (std::size_t i = 0; i < n; ++i) m.model_name[i] = static_cast<uint8_t>(r.get_uint(kModelNameCharBits));
+  return finish(r, in, wire, BatteryInfo::kName);
+}
+
+namespace {
 template <typename M>
 Status<DecodeError> decode_as(const Transfer& t, AnyMessage& out) {
   M m{};
@@ -868,6 +920,7 @@ Status<DecodeError> decode_any(const Transfer& t, AnyMessage& out) {
     case RangeMeasurement::kDataTypeId: return decode_as<RangeMeasurement>(t, out);
     case FlowMeasurement::kDataTypeId: return decode_as<FlowMeasurement>(t, out);
     case RcInput::kDataTypeId: return decode_as<RcInput>(t, out);
+    case BatteryInfo::kDataTypeId: return decode_as<BatteryInfo>(t, out);
     default: break;
   }
   return unexpected(DecodeError{DecodeErrorCode::kUnknownType, "", t.payload.size()});

@@ -282,7 +282,8 @@ class Reassembler {
 // uavcan/equipment/ahrs/1003.RawIMU.uavcan, .../1002.MagneticFieldStrength2.uavcan,
 // uavcan/equipment/esc/1030.RawCommand.uavcan, .../1034.Status.uavcan,
 // uavcan/protocol/341.NodeStatus.uavcan, uavcan/equipment/range_sensor/1050.Measurement.uavcan,
-// com/hex/equipment/flow/20200.Measurement.uavcan, dronecan/sensors/rc/1140.RCInput.uavcan.
+// com/hex/equipment/flow/20200.Measurement.uavcan, dronecan/sensors/rc/1140.RCInput.uavcan,
+// uavcan/equipment/power/1092.BatteryInfo.uavcan.
 // Signatures are the UAVCAN v0 data type signatures (CRC-64-WE of the normalised definition,
 // extended with nested types); tests/unit/dronecan recomputes every one from those DSDL files.
 // RCInput's 0x771555E596AAB4CF also appears in libcanard-generated dronecan headers.
@@ -415,8 +416,37 @@ struct RcInput {
   std::array<uint16_t, kMaxChannels> rcin{};   // uint12, PWM microseconds
 };
 
+// A battery monitor's report (the DSDL suggests 0.2-1 Hz; the SITL pack publishes at 10 Hz).
+// NaN is allowed in the float16 fields the sender does not know.
+struct BatteryInfo {
+  static constexpr uint16_t kDataTypeId = 1092;
+  static constexpr uint64_t kSignature = 0x249C26548A711966ULL;
+  static constexpr const char* kName = "uavcan.equipment.power.BatteryInfo";
+  static constexpr std::size_t kMaxModelName = 31;   // uint8[<32]
+  static constexpr std::size_t kMaxBytes = 55;       // 23 fixed + 5-bit FD prefix + 31 name bytes
+  static constexpr uint16_t kFlagInUse = 1, kFlagCharging = 2, kFlagCharged = 4, kFlagTempHot = 8,
+                            kFlagTempCold = 16, kFlagOverload = 32, kFlagBadBattery = 64,
+                            kFlagNeedService = 128, kFlagBmsError = 256;
+  static constexpr uint8_t kStateOfHealthUnknown = 127;
+  float temperature = 0.0f;               // K
+  float voltage = 0.0f;                   // V
+  float current = 0.0f;                   // A
+  float average_power_10sec = 0.0f;       // W
+  float remaining_capacity_wh = 0.0f;     // Wh
+  float full_charge_capacity_wh = 0.0f;   // Wh
+  float hours_to_full_charge = 0.0f;      // h
+  uint16_t status_flags = 0;              // uint11
+  uint8_t state_of_health_pct = kStateOfHealthUnknown;   // uint7
+  uint8_t state_of_charge_pct = 0;        // uint7, 0..100
+  uint8_t state_of_charge_pct_stdev = 0;  // uint7
+  uint8_t battery_id = 0;
+  uint32_t model_instance_id = 0;
+  uint8_t model_name_len = 0;
+  std::array<uint8_t, kMaxModelName> model_name{};
+};
+
 // Every type above, for the Reassembler's table and tools.
-extern const std::array<TypeInfo, 8> kKnownTypes;
+extern const std::array<TypeInfo, 9> kKnownTypes;
 const TypeInfo* find_known_type(uint16_t data_type_id);
 
 // encode(msg, out, wire) -> bytes written (out must hold M::kMaxBytes; asserted).
@@ -429,6 +459,7 @@ std::size_t encode(const NodeStatus& m, std::span<uint8_t> out, Wire wire);
 std::size_t encode(const RangeMeasurement& m, std::span<uint8_t> out, Wire wire);
 std::size_t encode(const FlowMeasurement& m, std::span<uint8_t> out, Wire wire);
 std::size_t encode(const RcInput& m, std::span<uint8_t> out, Wire wire);
+std::size_t encode(const BatteryInfo& m, std::span<uint8_t> out, Wire wire);
 
 Status<DecodeError> decode(std::span<const uint8_t> in, Wire wire, RawImu& m);
 Status<DecodeError> decode(std::span<const uint8_t> in, Wire wire, MagneticFieldStrength2& m);
@@ -438,6 +469,7 @@ Status<DecodeError> decode(std::span<const uint8_t> in, Wire wire, NodeStatus& m
 Status<DecodeError> decode(std::span<const uint8_t> in, Wire wire, RangeMeasurement& m);
 Status<DecodeError> decode(std::span<const uint8_t> in, Wire wire, FlowMeasurement& m);
 Status<DecodeError> decode(std::span<const uint8_t> in, Wire wire, RcInput& m);
+Status<DecodeError> decode(std::span<const uint8_t> in, Wire wire, BatteryInfo& m);
 
 // Serialise a message and split it into frames in one call.
 template <typename M>
@@ -454,7 +486,7 @@ Expected<std::size_t, EncodeError> encode_message(const M& msg, uint8_t priority
 // Any known message, for code that handles whatever arrives (tools, the simulator's ESC node,
 // the firmware's sensor side). std::monostate only before a successful decode.
 using AnyMessage = std::variant<std::monostate, RawImu, MagneticFieldStrength2, EscRawCommand, EscStatus,
-                                NodeStatus, RangeMeasurement, FlowMeasurement, RcInput>;
+                                NodeStatus, RangeMeasurement, FlowMeasurement, RcInput, BatteryInfo>;
 // Decodes a completed transfer by its data type ID; kUnknownType for others.
 Status<DecodeError> decode_any(const Transfer& t, AnyMessage& out);
 

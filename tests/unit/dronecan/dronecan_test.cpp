@@ -555,6 +555,71 @@ TEST(DronecanMessages, RcInputCarriesSixChannelsOnBothWires) {
   EXPECT_EQ(payload_of(m, dc::Wire::kFd).size(), 14u);
 }
 
+TEST(DronecanMessages, BatteryInfoRoundTripsOnBothWires) {
+  dc::BatteryInfo m;
+  m.temperature = 298.0f;
+  m.voltage = 15.5f;
+  m.current = 7.25f;
+  m.average_power_10sec = 112.0f;
+  m.remaining_capacity_wh = 60.0f;
+  m.full_charge_capacity_wh = 74.0f;
+  m.hours_to_full_charge = 0.0f;
+  m.status_flags = dc::BatteryInfo::kFlagInUse | dc::BatteryInfo::kFlagBmsError;
+  m.state_of_health_pct = dc::BatteryInfo::kStateOfHealthUnknown;
+  m.state_of_charge_pct = 81;
+  m.state_of_charge_pct_stdev = 5;
+  m.battery_id = 0;
+  m.model_instance_id = 0xDEADBEEF;
+  m.model_name_len = 4;
+  m.model_name = {'S', 'I', 'T', 'L'};
+  for (dc::Wire w : kWires) {
+    const auto o = round_trip(m, w);
+    EXPECT_EQ(o.temperature, 298.0f);
+    EXPECT_EQ(o.voltage, 15.5f);
+    EXPECT_EQ(o.current, 7.25f);
+    EXPECT_EQ(o.average_power_10sec, 112.0f);
+    EXPECT_EQ(o.remaining_capacity_wh, 60.0f);
+    EXPECT_EQ(o.full_charge_capacity_wh, 74.0f);
+    EXPECT_EQ(o.status_flags, m.status_flags);
+    EXPECT_EQ(o.state_of_health_pct, 127);
+    EXPECT_EQ(o.state_of_charge_pct, 81);
+    EXPECT_EQ(o.state_of_charge_pct_stdev, 5);
+    EXPECT_EQ(o.model_instance_id, 0xDEADBEEFu);
+    ASSERT_EQ(o.model_name_len, 4);
+    EXPECT_EQ(o.model_name[3], 'L');
+  }
+  // 7 x 16 + 11 + 3 x 7 + 8 + 32 = 184 bits = 23 bytes, + 4 name bytes (TAO); FD adds a 5-bit
+  // length prefix: 184 + 5 + 32 = 221 bits = 28 bytes, padded to the FD length 32 by the
+  // transfer, not by the payload.
+  EXPECT_EQ(payload_of(m, dc::Wire::kClassic).size(), 27u);
+  EXPECT_EQ(payload_of(m, dc::Wire::kFd).size(), 28u);
+  // The flags' 11 bits and the 7-bit percentages saturate.
+  m.status_flags = 0xFFFF;
+  m.state_of_charge_pct = 200;
+  const auto o = round_trip(m, dc::Wire::kClassic);
+  EXPECT_EQ(o.status_flags, 0x7FF);
+  EXPECT_EQ(o.state_of_charge_pct, 127);
+}
+
+TEST(DronecanDecode, BatteryInfoRefusesShortAndOverlongNames) {
+  dc::BatteryInfo m;
+  auto p = payload_of(m, dc::Wire::kClassic);   // 23 bytes, no name
+  ASSERT_EQ(p.size(), 23u);
+  p.pop_back();
+  auto st = dc::decode(p, dc::Wire::kClassic, m);
+  ASSERT_FALSE(st.has_value());
+  EXPECT_EQ(st.error().code, dc::DecodeErrorCode::kTooShort);
+  EXPECT_STREQ(st.error().type_name, "uavcan.equipment.power.BatteryInfo");
+  p = payload_of(m, dc::Wire::kClassic);
+  p.resize(23 + 32, 'x');   // 32 name bytes: the array holds at most 31
+  st = dc::decode(p, dc::Wire::kClassic, m);
+  ASSERT_FALSE(st.has_value());
+  EXPECT_EQ(st.error().code, dc::DecodeErrorCode::kTooLong);
+  p.resize(23 + 31);
+  EXPECT_TRUE(dc::decode(p, dc::Wire::kClassic, m).has_value());
+  EXPECT_EQ(m.model_name_len, 31);
+}
+
 TEST(DronecanMessages, TimestampIsTruncatedTo56Bits) {
   dc::RawImu m;
   m.timestamp_us = 0xFF00000000000001ULL;
@@ -951,6 +1016,17 @@ TEST(DronecanSignatures, MatchTheDsdlDefinitions) {
                       {{"saturated uint16 status"}, {"saturated uint8 quality"},
                        {"saturated uint4 id"}, {"saturated uint12[<=32] rcin"}}),
             dc::RcInput::kSignature);
+  EXPECT_EQ(signature("uavcan.equipment.power.BatteryInfo",
+                      {{"saturated float16 temperature"}, {"saturated float16 voltage"},
+                       {"saturated float16 current"}, {"saturated float16 average_power_10sec"},
+                       {"saturated float16 remaining_capacity_wh"},
+                       {"saturated float16 full_charge_capacity_wh"},
+                       {"saturated float16 hours_to_full_charge"}, {"saturated uint11 status_flags"},
+                       {"saturated uint7 state_of_health_pct"}, {"saturated uint7 state_of_charge_pct"},
+                       {"saturated uint7 state_of_charge_pct_stdev"}, {"saturated uint8 battery_id"},
+                       // DSDL writes uint8[<32]; the normalised form is [<=31]
+                       {"saturated uint32 model_instance_id"}, {"saturated uint8[<=31] model_name"}}),
+            dc::BatteryInfo::kSignature);
 }
 
 TEST(DronecanSignatures, KnownTypesTableIsConsistent) {
