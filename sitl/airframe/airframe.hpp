@@ -46,6 +46,17 @@ struct WindConfig {
   double gust_tau_s = 2.0;       // correlation time of the gust process (Ornstein-Uhlenbeck)
 };
 
+// The flight pack (sitl/sensors' battery model): its voltage falls with the charge used (open
+// circuit linear from cells x 4.2 V full to cells x 3.3 V empty) and with the current drawn
+// (internal resistance x current, the current from the rotors' shaft power). Thrust does not
+// depend on it. The defaults (4S 5 Ah) leave the default airframe near 4.0 V per cell after a
+// 10-minute hover, far above the firmware's low threshold (3.5 V).
+struct BatteryConfig {
+  double cells = 4;                       // in series, a whole number
+  double capacity_mah = 5000.0;
+  double internal_resistance_ohm = 0.02;  // the pack's
+};
+
 // Defaults: AirSim's generic quad (DESIGN §4).
 struct AirframeConfig {
   double mass_kg = 1.0;                         // total, including motors
@@ -68,6 +79,7 @@ struct AirframeConfig {
   double friction_damping_n_s_per_m = 30.0;     // regularised (viscous) friction below the limit
   double gravity_m_s2 = 9.80665;
   WindConfig wind;
+  BatteryConfig battery;
 };
 
 // Parses an airframe JSON object. Every key is optional (defaults above); unknown keys, numbers

@@ -337,6 +337,12 @@ TEST(AirframeConfig, ValuesOutsideTheirPhysicalRangeAreRefusedWithTheRule) {
       {R"({"air_density_kg_m3": 100})", "'air_density_kg_m3'"},
       {R"({"motor_time_constant_s": 10})", "'motor_time_constant_s'"},
       {R"({"contact_stiffness_n_per_m": 1})", "'contact_stiffness_n_per_m'"},
+      {R"({"battery": {"cells": 20}})", "'battery.cells' 20: must be within 1..14"},
+      {R"({"battery": {"cells": 3.5}})", "'battery.cells'"},
+      {R"({"battery": {"capacity_mah": 1e7}})", "'battery.capacity_mah' 1e+07: must be within 50..100000 mAh"},
+      {R"({"battery": {"internal_resistance_ohm": -0.1}})", "'battery.internal_resistance_ohm'"},
+      {R"({"battery": {"volts": 12}})", "'battery.volts'"},
+      {R"({"battery": 4})", "'battery'"},
   };
   for (const auto& [text, expected] : cases) {
     try {
@@ -369,6 +375,10 @@ TEST(AirframeConfig, ValidFileOverridesDefaults) {
   EXPECT_DOUBLE_EQ(c.mass_kg, 1.5);
   EXPECT_DOUBLE_EQ(c.wind.steady_ned_m_s.y(), 2.0);
   EXPECT_DOUBLE_EQ(c.arm_m, 0.2275);
+  const AirframeConfig b = parse_airframe_json(R"({"battery": {"cells": 3, "capacity_mah": 2200, "internal_resistance_ohm": 0.05}})");
+  EXPECT_DOUBLE_EQ(b.battery.cells, 3);
+  EXPECT_DOUBLE_EQ(b.battery.capacity_mah, 2200);
+  EXPECT_DOUBLE_EQ(b.battery.internal_resistance_ohm, 0.05);
 }
 
 }  // namespace

@@ -71,6 +71,10 @@ void validate(const AirframeConfig& c) {
     within(c.wind.steady_ned_m_s[i], "wind.steady_ned_m_s[" + std::to_string(i) + "]", -kMaxWindMS, kMaxWindMS, "m/s");
   within(c.wind.gust_std_m_s, "wind.gust_std_m_s", 0.0, kMaxGustStdMS, "m/s");
   within(c.wind.gust_tau_s, "wind.gust_tau_s", 0.01, 3600.0, "s");
+  within(c.battery.cells, "battery.cells", 1, 14, "cells in series (1S..14S)");
+  if (c.battery.cells != std::floor(c.battery.cells)) fail("battery.cells", "must be a whole number of cells");
+  within(c.battery.capacity_mah, "battery.capacity_mah", 50.0, 100000.0, "mAh");
+  within(c.battery.internal_resistance_ohm, "battery.internal_resistance_ohm", 0.0, 1.0, "ohm");
 }
 
 AirframeConfig parse_airframe_json(const std::string& text) {
@@ -113,7 +117,21 @@ AirframeConfig parse_airframe_json(const std::string& text) {
       {"gust_std_m_s", num(c.wind.gust_std_m_s)},
       {"gust_tau_s", num(c.wind.gust_tau_s)},
   };
+  const std::map<std::string, Setter> battery = {
+      {"cells", num(c.battery.cells)},
+      {"capacity_mah", num(c.battery.capacity_mah)},
+      {"internal_resistance_ohm", num(c.battery.internal_resistance_ohm)},
+  };
   for (const auto& [key, value] : doc.items()) {
+    if (key == "battery") {
+      if (!value.is_object()) fail("battery", "must be an object");
+      for (const auto& [bk, bv] : value.items()) {
+        const auto it = battery.find(bk);
+        if (it == battery.end()) fail("battery." + bk, "is not a known key");
+        it->second(bv, "battery." + bk);
+      }
+      continue;
+    }
     if (key == "wind") {
       if (!value.is_object()) fail("wind", "must be an object");
       for (const auto& [wk, wv] : value.items()) {

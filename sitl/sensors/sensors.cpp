@@ -123,7 +123,25 @@ dronecan::FlowMeasurement SensorSuite::flow(const RigidState&) {
   return m;
 }
 
+EscConfig esc_config(const BatteryConfig& b) {
+  EscConfig c;
+  c.cells = b.cells;
+  c.capacity_ah = b.capacity_mah * 1e-3;
+  c.internal_resistance_ohm = b.internal_resistance_ohm;
+  return c;
+}
+
+std::array<double, kRotorCount> EscModel::command_timeout() {
+  if (!timed_out_) ++timeouts_;
+  timed_out_ = true;
+  demand_.fill(0.0);
+  return demand_;
+}
+
+double EscModel::state_of_charge() const { return std::clamp(1.0 - used_ah_ / cfg_.capacity_ah, 0.0, 1.0); }
+
 std::array<double, kRotorCount> EscModel::apply(const dronecan::EscRawCommand& cmd) {
+  timed_out_ = false;
   for (int i = 0; i < kRotorCount; ++i) {
     if (i >= cmd.count) {  // a command that does not address this ESC: stop, count it
       ++errors_[i];
@@ -144,8 +162,8 @@ std::array<double, kRotorCount> EscModel::apply(const dronecan::EscRawCommand& c
 void EscModel::update(const RigidState& s, const RotorConstants& r, double dt) {
   const double full = cfg_.cells * cfg_.cell_full_v;
   const double empty = cfg_.cells * cfg_.cell_empty_v;
-  const double soc = std::clamp(1.0 - used_ah_ / cfg_.capacity_ah, 0.0, 1.0);
-  const double open_circuit = empty + (full - empty) * soc;
+  const double soc = state_of_charge();
+  const double open_circuit = sag_v_per_cell_ >= 0.0 ? cfg_.cells * sag_v_per_cell_ : empty + (full - empty) * soc;
   double total = cfg_.avionics_current_a;
   const double v_est = std::max(1.0, voltage_);
   for (int i = 0; i < kRotorCount; ++i) {
@@ -157,6 +175,27 @@ void EscModel::update(const RigidState& s, const RotorConstants& r, double dt) {
   total_current_ = total;
   voltage_ = open_circuit - cfg_.internal_resistance_ohm * total;
   used_ah_ += total * dt / 3600.0;
+  average_power_w_ += (voltage_ * total - average_power_w_) * dt / kAveragePowerTauS;
+}
+
+dronecan::BatteryInfo EscModel::battery_info() const {
+  dronecan::BatteryInfo m;
+  const double full_wh = cfg_.capacity_ah * cfg_.cells * kNominalCellV;
+  m.temperature = static_cast<float>(kAmbientK);
+  m.voltage = static_cast<float>(voltage_);
+  m.current = static_cast<float>(total_current_);
+  m.average_power_10sec = static_cast<float>(average_power_w_);
+  m.remaining_capacity_wh = static_cast<float>(full_wh * state_of_charge());
+  m.full_charge_capacity_wh = static_cast<float>(full_wh);
+  m.hours_to_full_charge = 0.0f;
+  m.status_flags = dronecan::BatteryInfo::kFlagInUse;
+  m.state_of_health_pct = dronecan::BatteryInfo::kStateOfHealthUnknown;
+  m.state_of_charge_pct = static_cast<uint8_t>(std::lround(state_of_charge() * 100.0));
+  m.state_of_charge_pct_stdev = 1;
+  constexpr char kModel[] = "canopy-sitl";
+  m.model_name_len = sizeof kModel - 1;
+  for (std::size_t i = 0; i < m.model_name_len; ++i) m.model_name[i] = static_cast<uint8_t>(kModel[i]);
+  return m;
 }
 
 dronecan::EscStatus EscModel::status(int i, const RigidState& s) const {

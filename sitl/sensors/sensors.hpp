@@ -90,6 +90,9 @@ class SensorSuite {
 
 // Battery + four ESCs. Command 0..8191 maps to motor demand u = cmd / 8191; negative commands
 // (reverse) are not supported by this airframe: they count as an ESC error and mean stop.
+// Like real DroneCAN ESCs, each stops its motor when no RawCommand has arrived for
+// kCommandTimeoutUs (a lost bus must not leave the motors at the last command forever), and
+// starts again with the next command.
 struct EscConfig {
   double cells = 4;
   double cell_full_v = 4.2;
@@ -99,19 +102,36 @@ struct EscConfig {
   double efficiency = 0.75;              // shaft power / electrical power
   double avionics_current_a = 0.5;
 };
+// The pack of an airframe file (sitl/airframe BatteryConfig).
+EscConfig esc_config(const BatteryConfig& battery);
+
+inline constexpr uint8_t kNodeBattery = 16;            // the pack's monitor (BatteryInfo)
+inline constexpr uint64_t kBatteryInfoPeriodUs = 100'000;   // 10 Hz
 
 class EscModel {
  public:
+  static constexpr uint64_t kCommandTimeoutUs = 200'000;
+  static constexpr double kNominalCellV = 3.7;          // Wh figures of BatteryInfo
+  static constexpr double kAveragePowerTauS = 10.0;     // average_power_10sec
+
   explicit EscModel(const EscConfig& cfg) : cfg_(cfg) {}
   // Applies a received RawCommand; returns the motor demands in [0, 1].
   std::array<double, kRotorCount> apply(const dronecan::EscRawCommand& cmd);
+  // The command timeout expired: every motor stops (counted per ESC as a timeout).
+  std::array<double, kRotorCount> command_timeout();
   // Integrates the battery over dt with the rotors' shaft power.
   void update(const RigidState& s, const RotorConstants& r, double dt_s);
+  // --fault battery-sag: from now on every cell's open-circuit voltage is v_per_cell (a failing
+  // cell group); the charge counter (state of charge) goes on as before.
+  void sag_to(double v_per_cell) { sag_v_per_cell_ = v_per_cell; }
   dronecan::EscStatus status(int esc_index, const RigidState& s) const;
+  dronecan::BatteryInfo battery_info() const;
   double voltage() const { return voltage_; }
   double total_current() const { return total_current_; }
   uint32_t error_count(int esc) const { return errors_[esc]; }
+  uint64_t timeouts() const { return timeouts_; }
   double used_ah() const { return used_ah_; }
+  double state_of_charge() const;
 
  private:
   EscConfig cfg_;
@@ -121,6 +141,10 @@ class EscModel {
   double voltage_ = 16.8;
   double total_current_ = 0.0;
   double used_ah_ = 0.0;
+  double average_power_w_ = 0.0;
+  double sag_v_per_cell_ = -1.0;   // < 0: no sag
+  bool timed_out_ = false;
+  uint64_t timeouts_ = 0;
 };
 
 }  // namespace canopy::sitl

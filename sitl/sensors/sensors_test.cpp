@@ -142,5 +142,70 @@ TEST(Esc, SpinningRotorsDrawCurrentAndSagVoltage) {
   EXPECT_GT(st.current, 1.0f);
 }
 
+TEST(Battery, DefaultPackEndsATenMinuteHoverFarAboveTheLowThreshold) {
+  // The default airframe hovers near 0.58 of full thrust (omega ~ 0.77 omega_max).
+  const AirframeConfig af;
+  EscModel esc(esc_config(af.battery));
+  const RotorConstants r = rotor_constants(af);
+  RigidState s;
+  s.rotor_omega.fill(r.omega_max * 0.77);
+  for (int i = 0; i < 600'000; ++i) esc.update(s, r, 0.001);   // 10 minutes
+  const double per_cell = esc.voltage() / af.battery.cells;
+  EXPECT_GT(per_cell, 3.8) << "a nominal 10-minute flight must end far above 3.5 V per cell";
+  EXPECT_LT(per_cell, 4.1) << "the charge used shows";
+  EXPECT_GT(esc.used_ah(), 0.5);
+  EXPECT_LT(esc.used_ah(), 2.0);
+  const dronecan::BatteryInfo b = esc.battery_info();
+  EXPECT_NEAR(b.voltage, esc.voltage(), 1e-3);
+  EXPECT_NEAR(b.current, esc.total_current(), 1e-3);
+  EXPECT_NEAR(b.state_of_charge_pct, 100.0 * (1.0 - esc.used_ah() / 5.0), 0.6);
+  EXPECT_NEAR(b.full_charge_capacity_wh, 5.0 * 4 * 3.7, 1e-3);
+  EXPECT_GT(b.average_power_10sec, 50.0f);
+}
+
+TEST(Battery, VoltageFallsWithChargeUsedAndWithCurrent) {
+  BatteryConfig bc;
+  bc.cells = 3;
+  bc.capacity_mah = 1000;
+  bc.internal_resistance_ohm = 0.1;
+  EscModel esc(esc_config(bc));
+  const RotorConstants r = rotor_constants(AirframeConfig{});
+  RigidState s;
+  esc.update(s, r, 0.001);
+  EXPECT_NEAR(esc.voltage(), 3 * 4.2 - 0.1 * 0.5, 1e-3) << "full, avionics current only";
+  s.rotor_omega.fill(r.omega_max);
+  esc.update(s, r, 0.001);
+  const double loaded = esc.voltage();
+  EXPECT_LT(loaded, 3 * 4.2 - 0.1 * 10.0) << "full throttle draws more than 10 A and sags";
+  for (int i = 0; i < 60'000; ++i) esc.update(s, r, 0.001);
+  EXPECT_LT(esc.voltage(), loaded - 0.3) << "a minute at full throttle uses charge";
+  s.rotor_omega.fill(0.0);
+  esc.update(s, r, 0.001);
+  EXPECT_GT(esc.voltage(), loaded - 0.3) << "the sag recovers when the load goes";
+}
+
+TEST(Battery, SagFaultSetsTheCellVoltage) {
+  EscModel esc(EscConfig{});
+  const RotorConstants r = rotor_constants(AirframeConfig{});
+  RigidState s;
+  esc.sag_to(3.2);
+  esc.update(s, r, 0.001);
+  EXPECT_NEAR(esc.voltage(), 4 * 3.2 - 0.02 * 0.5, 1e-3);
+  EXPECT_EQ(esc.battery_info().state_of_charge_pct, 100) << "the charge counter does not see a sagging cell";
+}
+
+TEST(Esc, CommandTimeoutStopsEveryMotorUntilTheNextCommand) {
+  EscModel esc(EscConfig{});
+  dronecan::EscRawCommand c;
+  c.count = 4;
+  c.cmd = {4096, 4096, 4096, 4096};
+  esc.apply(c);
+  const auto u = esc.command_timeout();
+  for (double d : u) EXPECT_EQ(d, 0.0);
+  esc.command_timeout();
+  EXPECT_EQ(esc.timeouts(), 1u) << "one timeout, however many steps it lasts";
+  EXPECT_NEAR(esc.apply(c)[0], 0.5, 1e-3) << "starts again with the next command";
+}
+
 }  // namespace
 }  // namespace canopy::sitl

@@ -48,6 +48,7 @@ const char* sim_usage() {
          "  --wind N,E  --gust SIGMA   steady wind (m/s, NED) and gust strength\n"
          "  --fault imu-stop@T | rc-stop@T | mag-stop@T | flow-stop@T | range-stop@T | esc-stop@T\n"
          "        | camera-stop@T | gyro-stuck@T | gyro-noise@SIGMA | drop@P | malformed@R | motor-out@T:N | motor-stuck@T:N:LEVEL\n"
+         "        | battery-sag@T:V_PER_CELL | battery-stop@T | burst@T:MS | busoff@T:MS\n"
          "                             (repeatable;"
          "                             motor N 1..4 = PWM1..4, LEVEL 0..1 from T s on)\n"
          "  --physics lean|simbody     step path (default lean; simbody = realize(Acceleration))\n"
@@ -206,12 +207,34 @@ SimParse parse_sim_options(int argc, const char* const* argv) {
         mf.motor = static_cast<int>(n);
         if (o.faults.motors.size() >= kMaxMotorFaults) return fail("--fault '" + v + "': at most 8 motor faults");
         o.faults.motors.push_back(mf);
+      } else if (a == "--fault" && (v.rfind("battery-sag@", 0) == 0 || v.rfind("burst@", 0) == 0 ||
+                                    v.rfind("busoff@", 0) == 0)) {
+        const std::string kind = v.substr(0, v.find('@'));
+        const std::string args = v.substr(v.find('@') + 1);
+        const auto colon = args.find(':');
+        double t = 0, x = 0;
+        const bool sag = kind == "battery-sag";
+        const std::string rule = sag ? "battery-sag@T:V (T seconds 0..86400, V volts per cell 0..5)"
+                                     : kind + "@T:MS (T seconds 0..86400, MS milliseconds 1..60000)";
+        if (colon == std::string::npos || !to_double(args.substr(0, colon), t) || t < 0 || t > kMaxFaultTimeS ||
+            !to_double(args.substr(colon + 1), x) || (sag ? (x < 0 || x > 5) : (x < 1 || x > 60000)))
+          return fail("--fault '" + v + "': expected " + rule);
+        if (sag) {
+          o.faults.battery_sag_s = t;
+          o.faults.battery_sag_v_per_cell = x;
+        } else if (kind == "burst") {
+          o.faults.burst_s = t;
+          o.faults.burst_ms = x;
+        } else {
+          o.faults.busoff_s = t;
+          o.faults.busoff_ms = x;
+        }
       } else if (a == "--fault") {
         const auto at = v.find('@');
         const std::string kind = v.substr(0, at);
         if (at == std::string::npos || !to_double(v.substr(at + 1), d))
           return fail("--fault '" + v + "': expected imu-stop@SECONDS, rc-stop@, mag-stop@, flow-stop@, range-stop@, esc-stop@, camera-stop@, gyro-stuck@SECONDS, gyro-noise@RAD_S, drop@PROBABILITY, malformed@PER_SECOND, "
-                      "motor-out@T:N or motor-stuck@T:N:LEVEL");
+                      "motor-out@T:N, motor-stuck@T:N:LEVEL, battery-sag@T:V, battery-stop@T, burst@T:MS or busoff@T:MS");
         if (kind == "imu-stop" && d >= 0 && d <= kMaxFaultTimeS) {
           o.faults.imu_stop_s = d;
         } else if (kind == "rc-stop" && d >= 0 && d <= kMaxFaultTimeS) {
@@ -224,6 +247,8 @@ SimParse parse_sim_options(int argc, const char* const* argv) {
           o.faults.range_stop_s = d;
         } else if (kind == "esc-stop" && d >= 0 && d <= kMaxFaultTimeS) {
           o.faults.esc_stop_s = d;
+        } else if (kind == "battery-stop" && d >= 0 && d <= kMaxFaultTimeS) {
+          o.faults.battery_stop_s = d;
         } else if (kind == "camera-stop" && d >= 0 && d <= kMaxFaultTimeS) {
           o.faults.camera_stop_s = d;
         } else if (kind == "gyro-stuck" && d >= 0 && d <= kMaxFaultTimeS) {
@@ -235,7 +260,7 @@ SimParse parse_sim_options(int argc, const char* const* argv) {
         } else if (kind == "malformed" && d >= 0 && d <= 1000) {
           o.faults.malformed_per_s = d;
         } else {
-          return fail("--fault '" + v + "': unknown kind or value out of range (imu-, rc-, mag-, flow-, range-, esc-, camera-stop@0..86400, gyro-stuck@0..86400, gyro-noise@0..10, drop@0..1, malformed@0..1000)");
+          return fail("--fault '" + v + "': unknown kind or value out of range (imu-, rc-, mag-, flow-, range-, esc-, camera-, battery-stop@0..86400, gyro-stuck@0..86400, gyro-noise@0..10, drop@0..1, malformed@0..1000)");
         }
       }
     } else {

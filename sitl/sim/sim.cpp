@@ -15,6 +15,7 @@
 #include <cstdio>
 #include <cstring>
 #include <fstream>
+#include <limits>
 #include <map>
 #include <memory>
 #include <optional>
@@ -58,7 +59,8 @@ constexpr uint64_t kCrossCheckEvery = 1000;        // lean physics vs Simbody's 
 constexpr double kMotorFaultSettleS = 0.5;         // summary: rotor thrust this long after a motor fault
 
 const uint8_t kSimNodes[] = {kNodeImu, kNodeMag, kNodeRange, kNodeFlow, kNodeRc,
-                             kNodeEscBase, kNodeEscBase + 1, kNodeEscBase + 2, kNodeEscBase + 3};
+                             kNodeEscBase, kNodeEscBase + 1, kNodeEscBase + 2, kNodeEscBase + 3, kNodeBattery};
+constexpr uint64_t kBatteryInfoOffsetUs = 7 * kStepUs;   // staggered from the other 10 ms/20 ms publishers
 
 double wall_now() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
@@ -237,6 +239,11 @@ class Sim {
   uint64_t commands_ = 0, extra_commands_ = 0, timeouts_outage_ = 0, steps_waited_ = 0;
   uint64_t last_imu_sent_us_ = 0;
   bool imu_ever_sent_ = false;
+  uint64_t last_cmd_us_ = 0;           // when the ESCs last got a RawCommand (command timeout)
+  uint64_t fc_frames_lost_ = 0;        // --fault burst / busoff: the FC's frames that never arrived
+  uint64_t commands_lost_ = 0;         // of which RawCommands
+  uint64_t frames_lost_burst_ = 0;     // --fault burst: the simulated nodes' frames lost
+  double min_battery_v_ = 1e9;
   std::string error_;
   // Frame accounting.
   std::map<uint16_t, uint64_t> sent_by_type_;   // data type ID -> transfers (no string per frame)
@@ -305,6 +312,20 @@ void Sim::publish_step(uint64_t t, bool& imu_sent, bool& range_sent) {
   RigidState shifted;
   const RigidState& down = sim_world_.environment ? (shifted = sim_world_.sensor_state(s), shifted) : s;
   imu_sent = range_sent = false;
+  const double t_s = static_cast<double>(t) * 1e-6;
+  if (o_.faults.in_burst(t_s)) {
+    // Every frame lost; the lockstep clock goes on as a RawIMU of NaN samples (FaultPlan).
+    dc::RawImu carrier = sensors_->imu(s);
+    const float nan = std::numeric_limits<float>::quiet_NaN();
+    carrier.rate_gyro_latest.fill(nan);
+    carrier.accelerometer_latest.fill(nan);
+    carrier.rate_gyro_integral.fill(nan);
+    carrier.accelerometer_integral.fill(nan);
+    carrier.integration_interval_s = nan;
+    imu_sent = publish(carrier, kNodeImu, dc::kPriorityHigh, t, false);
+    ++frames_lost_burst_;
+    return;
+  }
   const bool rc_stopped = o_.faults.rc_stop_s >= 0.0 && static_cast<double>(t) * 1e-6 >= o_.faults.rc_stop_s;
   if (t % kRcPeriodUs == 0 && !rc_stopped) {
     dc::RcInput rc;
@@ -327,6 +348,8 @@ void Sim::publish_step(uint64_t t, bool& imu_sent, bool& range_sent) {
     if (t % kEscStatusPeriodUs == static_cast<uint64_t>(i + 1) * kStepUs && !stopped(o_.faults.esc_stop_s))
       publish(esc_->status(i, s), static_cast<uint8_t>(kNodeEscBase + i), dc::kPriorityLow, t, true);
   }
+  if (t % kBatteryInfoPeriodUs == kBatteryInfoOffsetUs && !stopped(o_.faults.battery_stop_s))
+    publish(esc_->battery_info(), kNodeBattery, dc::kPriorityLow, t, true);
   for (std::size_t i = 0; i < std::size(kSimNodes); ++i) {
     if (t % kNodeStatusPeriodUs == (i + 2) * kStepUs) {
       dc::NodeStatus ns;
@@ -434,17 +457,26 @@ bool Sim::drain(uint64_t t) {
       continue;
     }
     if (r != dc::RxResult::kComplete) continue;
+    const double t_s = static_cast<double>(t) * 1e-6;
+    const bool lost = o_.faults.in_burst(t_s) || o_.faults.in_busoff(t_s);   // never reached the bus's nodes
+    if (lost) ++fc_frames_lost_;
     if (tr.data_type_id == dc::EscRawCommand::kDataTypeId) {
       dc::EscRawCommand c;
       if (!dc::decode_transfer(tr, c)) {
         ++rx_rejected_;
         continue;
       }
+      if (lost) {   // the firmware answered this step (lockstep), the ESCs never heard it
+        ++commands_lost_;
+        got = true;
+        continue;
+      }
       if (got) ++extra_commands_;
       last_cmd_ = c;
+      last_cmd_us_ = t;
       have_cmd_ = true;
       got = true;
-    } else if (tr.data_type_id == dc::NodeStatus::kDataTypeId) {
+    } else if (tr.data_type_id == dc::NodeStatus::kDataTypeId && !lost) {
       dc::NodeStatus ns;
       if (dc::decode_transfer(tr, ns)) {
         ++fc_node_status_count_;
@@ -481,8 +513,12 @@ Sim::Wait Sim::wait_command(uint32_t timeout_us, uint64_t t) {
 }
 
 void Sim::physics_step() {
+  const uint64_t now_us = step_ * kStepUs;
+  if (o_.faults.battery_sag_s >= 0.0 && static_cast<double>(now_us) * 1e-6 >= o_.faults.battery_sag_s)
+    esc_->sag_to(o_.faults.battery_sag_v_per_cell);
   if (have_cmd_) {
-    demand_ = esc_->apply(last_cmd_);
+    // The ESCs' command timeout: no RawCommand for kCommandTimeoutUs stops the motors.
+    demand_ = now_us - last_cmd_us_ > EscModel::kCommandTimeoutUs ? esc_->command_timeout() : esc_->apply(last_cmd_);
     motors_running_ = std::any_of(demand_.begin(), demand_.end(), [](double u) { return u > 0.0; });
   }
   // The firmware's command (demand_, in the CSV) and what the motors get (--fault motor-*).
@@ -497,6 +533,7 @@ void Sim::physics_step() {
   if (step_ % kCrossCheckEvery == 0) max_cross_check_ = std::max(max_cross_check_, air_->cross_check());
   const RigidState& s = air_->state();
   esc_->update(s, air_->rotors(), Airframe::kStepS);
+  min_battery_v_ = std::min(min_battery_v_, esc_->voltage());
   if (sim_world_.environment) {
     sensors_->accumulate(sim_world_.sensor_state(s), Airframe::kStepS);
   } else {
@@ -668,7 +705,7 @@ bool Sim::setup(std::string& err) {
     return false;
   }
   sensors_ = std::make_unique<SensorSuite>(SensorNoise{}, o_.seed * 7919u + 1u);
-  esc_ = std::make_unique<EscModel>(EscConfig{});
+  esc_ = std::make_unique<EscModel>(esc_config(ac.battery));
   fault_rng_.seed(o_.seed * 104729u + 3u);
   try {
     sim_world_ = make_sim_world(o_);
@@ -887,8 +924,18 @@ json Sim::summary() const {
                    {"drop_probability", o_.faults.drop_probability},
                    {"malformed_per_s", o_.faults.malformed_per_s},
                    {"failsafe_response_ms", failsafe_response_ms_},
-                   {"max_tilt_after_imu_stop_deg", max_tilt_after_fault_deg_}};
+                   {"max_tilt_after_imu_stop_deg", max_tilt_after_fault_deg_},
+                   {"battery_sag_s", o_.faults.battery_sag_s},
+                   {"battery_sag_v_per_cell", o_.faults.battery_sag_v_per_cell},
+                   {"battery_stop_s", o_.faults.battery_stop_s},
+                   {"burst_s", o_.faults.burst_s}, {"burst_ms", o_.faults.burst_ms},
+                   {"busoff_s", o_.faults.busoff_s}, {"busoff_ms", o_.faults.busoff_ms},
+                   {"fc_frames_lost", fc_frames_lost_}, {"raw_commands_lost", commands_lost_},
+                   {"sim_steps_in_burst", frames_lost_burst_}};
   }
+  j["battery"] = {{"voltage_end_v", esc_->voltage()}, {"voltage_min_v", min_battery_v_},
+                  {"used_mah", esc_->used_ah() * 1e3}, {"state_of_charge_end", esc_->state_of_charge()},
+                  {"esc_command_timeouts", esc_->timeouts()}};
   if (mission_) {
     json steps = json::array();
     for (const StepReport& r : mission_->reports()) {

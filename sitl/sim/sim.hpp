@@ -37,6 +37,9 @@ struct MotorFault {
 };
 inline constexpr std::size_t kMaxMotorFaults = 8;
 
+// Bus-off recovery: 128 occurrences of 11 recessive bits at 1 Mbit/s (ISO 11898-1).
+inline constexpr double kBusOffRecoveryS = 128.0 * 11.0 / 1e6;
+
 struct FaultPlan {
   double imu_stop_s = -1.0;        // --fault imu-stop@T: RawIMU stops at T (s)
   double drop_probability = 0.0;   // --fault drop@P: every sensor frame dropped with P
@@ -50,11 +53,34 @@ struct FaultPlan {
   double gyro_stuck_s = -1.0;      // --fault gyro-stuck@T: the gyro reads its rate at T from then on
   double gyro_noise_rad_s = 0.0;   // --fault gyro-noise@SIGMA: white noise (rad/s) on every gyro sample
   std::vector<MotorFault> motors;  // --fault motor-out@T:N, motor-stuck@T:N:LEVEL (at most 8)
+  double battery_sag_s = -1.0;     // --fault battery-sag@T:V: every cell's open-circuit voltage is V from T
+  double battery_sag_v_per_cell = 0.0;
+  double battery_stop_s = -1.0;    // --fault battery-stop@T: no BatteryInfo from T (s)
+  // --fault burst@T:MS: every frame on the bus is lost, both directions, for MS milliseconds
+  // from T. Under lockstep the firmware's clock still has to run: each step the simulator sends
+  // a RawIMU with NaN samples instead of its frames, which the firmware rejects like a lost one
+  // (it counts it as not finite); nothing else reaches it, and none of its frames reach the
+  // simulated nodes (the ESCs keep their last command until their command timeout).
+  double burst_s = -1.0;
+  double burst_ms = 0.0;
+  // --fault busoff@T:MS: the flight controller's node is bus-off: none of its frames (RawCommand,
+  // NodeStatus) reach the bus for MS milliseconds from T plus the recovery of 128 x 11
+  // recessive bits (kBusOffRecoveryUs at 1 Mbit/s); it still receives.
+  double busoff_s = -1.0;
+  double busoff_ms = 0.0;
 
-  // True when a sensor-stop fault (imu, rc, mag, flow, range, esc, camera, gyro-stuck) has begun by t_s: from then
+  // Within the burst (both directions lost) or the bus-off (the FC's frames lost) at t_s.
+  bool in_burst(double t_s) const { return burst_s >= 0.0 && t_s >= burst_s && t_s < burst_s + burst_ms * 1e-3; }
+  bool in_busoff(double t_s) const {
+    return busoff_s >= 0.0 && t_s >= busoff_s && t_s < busoff_s + busoff_ms * 1e-3 + kBusOffRecoveryS;
+  }
+
+  // True when a sensor-stop fault (imu, rc, mag, flow, range, esc, camera, gyro-stuck, battery,
+  // burst, bus-off) has begun by t_s: from then
   // on a firmware failsafe is the fault's asked-for answer, not a mission failure.
   bool sensor_stopped_by(double t_s) const {
-    for (double at : {imu_stop_s, rc_stop_s, mag_stop_s, flow_stop_s, range_stop_s, esc_stop_s, camera_stop_s, gyro_stuck_s})
+    for (double at : {imu_stop_s, rc_stop_s, mag_stop_s, flow_stop_s, range_stop_s, esc_stop_s, camera_stop_s, gyro_stuck_s,
+                      battery_sag_s, battery_stop_s, burst_s, busoff_s})
       if (at >= 0.0 && t_s >= at) return true;
     return false;
   }
