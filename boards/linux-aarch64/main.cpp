@@ -208,6 +208,7 @@ void* control_thread(void* arg) {
   dev.mag = &node.magnetometer();
   dev.range = &node.rangefinder();
   dev.flow = &node.optical_flow();
+  dev.battery = &node.battery();
   dev.pilot = &node.pilot_input();
   dev.esc = &node.esc_output();
   dev.console = ctx.flags.console ? &console : nullptr;

@@ -390,6 +390,7 @@ extern "C" int canopy_board_main() {
     dev.mag = &node.magnetometer();
     dev.range = &node.rangefinder();
     dev.flow = &node.optical_flow();
+    dev.battery = &node.battery();
     dev.esc = &motors;
     dev.console = &g_console;
     dev.storage = &storage;

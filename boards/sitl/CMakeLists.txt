@@ -1,6 +1,6 @@
 # SITL board: canopy-fw, the firmware as a process on the DroneCAN bus (see README.md).
 canopy_host_library(board_sitl SOURCES sitl_board.cpp
-  DEPS canopy::hal canopy::sitl_camera_link canopy::nn_engine canopy::nn_format)
+  DEPS canopy::hal canopy::vehicle canopy::sitl_camera_link canopy::nn_engine canopy::nn_format)
 target_compile_options(canopy_board_sitl PRIVATE -fno-rtti)
 find_package(nlohmann_json REQUIRED)
 target_link_libraries(canopy_board_sitl PRIVATE nlohmann_json::nlohmann_json)

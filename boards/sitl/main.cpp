@@ -15,6 +15,7 @@
 #include "boards/sitl/sitl.hpp"
 #include "drivers/dronecan_node/dronecan_node.hpp"
 #include "drivers/socketcan/socketcan.hpp"
+#include "firmware/battery/battery.hpp"
 #include "firmware/flight/flight.hpp"
 #include "nn/model/model.hpp"
 
@@ -190,6 +191,18 @@ boards::sitl::RunSummary collect_summary(const flight::FlightCore& core,
   r.late_steps = clock.late_steps();
   r.max_late_us = clock.max_lateness_us();
   r.cpu_scale = clock.scale();
+  topics::BatteryStatus bs{};
+  if (core.topics().get<topics::BatteryStatus>().read(bs) != 0) {
+    r.battery = true;
+    r.battery_voltage_v = bs.voltage_v;
+    r.battery_voltage_cell_v = bs.voltage_cell_v;
+    r.battery_cells = bs.cell_count;
+    r.battery_remaining = bs.remaining;
+    r.battery_warning = battery::to_string(static_cast<battery::Warning>(bs.warning));
+    r.battery_connected = bs.connected;
+  }
+  r.battery_samples = core.sensor_counters().battery_samples.value;
+  r.battery_rejected = core.sensor_counters().battery_rejected.value;
   const flight::NetworkStatus& ns = core.network_status();
   r.network_present = ns.present;
   r.frames = ns.frames.value;
@@ -355,6 +368,7 @@ int main(int argc, char** argv) {
   dev.mag = &node.magnetometer();
   dev.range = &node.rangefinder();
   dev.flow = &node.optical_flow();
+  dev.battery = &node.battery();
   boards::sitl::PilotMux pilot(node.pilot_input());   // MANUAL_CONTROL or the bus's RC
   dev.pilot = mavlink.is_open() ? static_cast<hal::PilotInput*>(&pilot) : &node.pilot_input();
   dev.esc = &esc;
@@ -434,6 +448,7 @@ int main(int argc, char** argv) {
   uint64_t last_step_sample_us = 0;   // sample time of the last step (the clock may run later)
   bool crash_said = false;            // the crash line is printed once per crash
   bool have_imu = false;
+  uint32_t failsafes_raised = 0;      // every vehicle::Failsafe seen active (the summary's list)
   uint64_t logged_inferences = 0;
   uint64_t next_camera_try_us = 0;
   const uint64_t camera_warn_us = steady.now_us() + kCameraWarnUs;
@@ -573,6 +588,7 @@ int main(int argc, char** argv) {
                      vehicle::to_string(disarm), static_cast<double>(step_time) * 1e-6);
       }
       crash_said = crashed;
+      failsafes_raised |= core.vehicle().outputs().failsafes;
       node.set_health(crashed ? dronecan::NodeStatus::kHealthCritical
                       : core.telemetry().vehicle.failsafes != 0
                           ? dronecan::NodeStatus::kHealthWarning
@@ -605,6 +621,7 @@ int main(int argc, char** argv) {
   }
   if (!opt.summary_file.empty()) {
     boards::sitl::RunSummary sum = collect_summary(core, clock);
+    sum.failsafes_raised = failsafes_raised;
     sum.exit_code = exit_code;
     sum.steps = board.steps;
     sum.sim_time_s = static_cast<double>(clock.now_us()) * 1e-6;

@@ -229,6 +229,13 @@ struct RunSummary {
     uint16_t rate_hz = 0;              // ulog::kEveryNewSample (0): every new sample
     std::vector<std::string> fields;   // the topic's StructDesc fields, in order
   };
+  uint32_t failsafes_raised = 0;       // bit i: vehicle::Failsafe(i) was active at some step
+  bool battery = false;                // a battery_status was published
+  float battery_voltage_v = 0.0f, battery_voltage_cell_v = 0.0f, battery_remaining = -1.0f;
+  uint8_t battery_cells = 0;
+  std::string battery_warning;         // battery::Warning name
+  bool battery_connected = false;
+  uint32_t battery_samples = 0, battery_rejected = 0;
   bool ulog = false;                   // --ulog was given
   std::vector<UlogTopic> ulog_topics;  // what the logger was configured to log
   std::string ulog_file, ulog_state, ulog_stop_reason;
@@ -242,6 +249,9 @@ struct RunSummary {
 //  "network": {present, frames, inferences, accepted, rejected, no_frame, camera_faults,
 //              engine_errors, aborted, last_slices, REASON..., fence_turns, hold_reason},
 //  "camera": {slot, last_frame, torn_reads, overrun_reads} (only with --camera),
+//  "failsafes_raised": [NAME...] (vehicle::Failsafe names active at any step),
+//  "battery": {voltage_v, voltage_cell_v, cell_count, remaining, warning, connected, samples,
+//              rejected} (only once a battery_status was published),
 //  "ulog": {file, state, stop_reason, bytes, messages, dropped_messages, dropouts,
 //           sink_errors, param_changes, ring_peak, topics: {NAME: {rate_hz, fields}}}
 //           (only with --ulog)}

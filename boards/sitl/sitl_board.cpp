@@ -17,6 +17,7 @@
 #include <nlohmann/json.hpp>
 
 #include "boards/sitl/sitl.hpp"
+#include "firmware/vehicle/vehicle.hpp"
 
 namespace canopy::boards::sitl {
 
@@ -377,6 +378,17 @@ std::string summary_json(const RunSummary& s) {
                    {"last_frame", s.camera_last_frame},
                    {"torn_reads", s.camera_torn_reads},
                    {"overrun_reads", s.camera_overrun_reads}};
+  }
+  json raised = json::array();
+  for (std::size_t i = 0; i < vehicle::kFailsafeCount; ++i) {
+    if ((s.failsafes_raised & (1u << i)) != 0) raised.push_back(vehicle::to_string(static_cast<vehicle::Failsafe>(i)));
+  }
+  j["failsafes_raised"] = raised;
+  if (s.battery) {
+    j["battery"] = {{"voltage_v", s.battery_voltage_v},   {"voltage_cell_v", s.battery_voltage_cell_v},
+                    {"cell_count", s.battery_cells},      {"remaining", s.battery_remaining},
+                    {"warning", s.battery_warning},       {"connected", s.battery_connected},
+                    {"samples", s.battery_samples},       {"rejected", s.battery_rejected}};
   }
   if (s.ulog) {
     j["ulog"] = {{"file", s.ulog_file},

@@ -26,6 +26,7 @@ const char* to_string(Input i) {
     case Input::kFlow: return "flow";
     case Input::kRc: return "rc";
     case Input::kEscStatus: return "esc_status";
+    case Input::kBattery: return "battery";
   }
   return "?";
 }
@@ -88,6 +89,7 @@ uint64_t DroneCanNode::age_us(Input i) const {
     case Input::kRange: t = range_slot_.received_us; break;
     case Input::kFlow: t = flow_slot_.received_us; break;
     case Input::kRc: t = rc_slot_.received_us; break;
+    case Input::kBattery: t = battery_slot_.received_us; break;
     case Input::kEscStatus:
       for (std::size_t k = 0; k < config_.esc_count; ++k) {
         const uint64_t r = esc_telemetry_[k].received_us;
@@ -158,6 +160,7 @@ bool DroneCanNode::handle_frame(const hal::CanFrame& frame, uint64_t now_us) {
     case dronecan::FlowMeasurement::kDataTypeId: on_flow(t); break;
     case dronecan::RcInput::kDataTypeId: on_rc(t); break;
     case dronecan::EscStatus::kDataTypeId: on_esc_status(t); break;
+    case dronecan::BatteryInfo::kDataTypeId: on_battery_info(t); break;
     case dronecan::NodeStatus::kDataTypeId: on_node_status(t); break;
     default: stats_.ignored.bump(); break;
   }
@@ -294,6 +297,26 @@ void DroneCanNode::on_esc_status(const Transfer& t) {
   e.rpm = m.rpm;
   e.power_rating_pct = m.power_rating_pct;
   accept(Input::kEscStatus);
+}
+
+void DroneCanNode::on_battery_info(const Transfer& t) {
+  dronecan::BatteryInfo m;
+  if (!dronecan::decode_transfer(t, m)) return reject(Input::kBattery, Reject::kBadFrame);
+  // Voltage and state of charge are required (DSDL); current and temperature may be NaN.
+  if (!std::isfinite(m.voltage)) return reject(Input::kBattery, Reject::kNotFinite);
+  if (m.voltage < 0.0f || m.voltage > kMaxBatteryV || m.state_of_charge_pct > kMaxStateOfChargePct) {
+    return reject(Input::kBattery, Reject::kOutOfRange);
+  }
+  hal::BatterySample& s = battery_slot_.sample;
+  s.timestamp_us = now_us_;
+  s.voltage_v = m.voltage;
+  s.current_a = std::isfinite(m.current) && m.current >= 0.0f ? m.current : -1.0f;
+  s.remaining = static_cast<float>(m.state_of_charge_pct) / static_cast<float>(kMaxStateOfChargePct);
+  s.temperature_k = std::isfinite(m.temperature) && m.temperature > 0.0f ? m.temperature : -1.0f;
+  s.id = m.battery_id;
+  battery_slot_.fresh = true;
+  battery_slot_.received_us = now_us_;
+  accept(Input::kBattery);
 }
 
 void DroneCanNode::on_node_status(const Transfer& t) {

@@ -1,5 +1,5 @@
 // dronecan_node: the flight controller's DroneCAN node on one hal::CanBus. Receives RawIMU,
-// MagneticFieldStrength2, range, flow, RCInput and ESC Status and exposes them as the hal sensor
+// MagneticFieldStrength2, range, flow, RCInput, ESC Status and BatteryInfo and exposes them as the hal sensor
 // interfaces (with staleness and per-reason rejection counters); sends esc.RawCommand as the
 // hal::EscOutput, and NodeStatus. Owns no thread, never blocks, never allocates: the board
 // calls poll() (from one thread) with its clock's time.
@@ -55,6 +55,9 @@ inline constexpr uint64_t kRangeStaleUs = 200'000;
 inline constexpr uint64_t kFlowStaleUs = 200'000;
 inline constexpr uint64_t kRcStaleUs = 200'000;
 inline constexpr uint64_t kEscStatusStaleUs = 200'000;
+inline constexpr uint64_t kBatteryStaleUs = 5'000'000;   // the DSDL's slowest rate is 0.2 Hz
+inline constexpr float kMaxBatteryV = 100.0f;             // 14S full is 61 V
+inline constexpr uint8_t kMaxStateOfChargePct = 100;
 
 inline constexpr uint64_t kNodeStatusPeriodUs = 1'000'000;   // 1 Hz
 inline constexpr std::size_t kMaxFramesPerPoll = 64;
@@ -62,8 +65,8 @@ inline constexpr int16_t kRawCommandFull = 8191;             // int14 command fo
 inline constexpr uint64_t kNeverUs = UINT64_MAX;
 
 // Inputs the node decodes.
-enum class Input : uint8_t { kImu, kMag, kRange, kFlow, kRc, kEscStatus };
-inline constexpr std::size_t kInputCount = 6;
+enum class Input : uint8_t { kImu, kMag, kRange, kFlow, kRc, kEscStatus, kBattery };
+inline constexpr std::size_t kInputCount = 7;
 
 // Why a decoded sample was dropped.
 enum class Reject : uint8_t {
@@ -160,6 +163,7 @@ class DroneCanNode {
   hal::RangeFinder& rangefinder() { return range_; }
   hal::OpticalFlow& optical_flow() { return flow_; }
   hal::PilotInput& pilot_input() { return rc_; }
+  hal::BatteryMonitor& battery() { return battery_; }
   hal::EscOutput& esc_output() { return esc_; }
 
   const NodeStats& stats() const { return stats_; }
@@ -206,6 +210,7 @@ class DroneCanNode {
   void on_flow(const dronecan::Transfer& t);
   void on_rc(const dronecan::Transfer& t);
   void on_esc_status(const dronecan::Transfer& t);
+  void on_battery_info(const dronecan::Transfer& t);
   void on_node_status(const dronecan::Transfer& t);
   void send_raw_command(const hal::MotorCommand& cmd);
   template <typename M>
@@ -222,6 +227,7 @@ class DroneCanNode {
   Latest<hal::RangeSample> range_slot_;
   Latest<hal::FlowSample> flow_slot_;
   Latest<hal::PilotSticks> rc_slot_;
+  Latest<hal::BatterySample> battery_slot_;
   std::array<EscTelemetry, kMaxEsc> esc_telemetry_{};
   std::array<RemoteNode, dronecan::kMaxNodeId + 1> remotes_{};
 
@@ -230,6 +236,7 @@ class DroneCanNode {
   Reader<hal::RangeSample, hal::RangeFinder, kRangeStaleUs> range_{*this, range_slot_};
   Reader<hal::FlowSample, hal::OpticalFlow, kFlowStaleUs> flow_{*this, flow_slot_};
   Reader<hal::PilotSticks, hal::PilotInput, kRcStaleUs> rc_{*this, rc_slot_};
+  Reader<hal::BatterySample, hal::BatteryMonitor, kBatteryStaleUs> battery_{*this, battery_slot_};
   Esc esc_{*this};
 
   dronecan::TransferIdCounter tid_raw_command_;

@@ -81,7 +81,9 @@ struct Tasks {
     stages::AttitudeParams att;
     stages::EstimatorParams est;
     stages::NetworkParams net;
+    battery::BatteryParams bat;
     params::read(ps, kCoreParams, core);
+    params::read(ps, battery::kBatteryParams, bat);
     params::read(ps, stages::kModeManagerParams, mode);
     params::read(ps, stages::kPositionParams, position);
     params::read(ps, stages::kMixerParams, mixer);
@@ -105,7 +107,11 @@ struct Tasks {
     s.mixer.configure(mixer);
     ok = static_cast<bool>(s.position.configure(position)) && ok;
     ok = static_cast<bool>(s.network.configure(net)) && ok;
-    c.vehicle_.set_config(vehicle::with_params(c.vehicle_.config(), veh));
+    vehicle::Config vc = vehicle::with_params(c.vehicle_.config(), veh);
+    vc.trigger_ms[static_cast<std::size_t>(vehicle::Failsafe::kBatteryTelemetryLoss)] =
+        static_cast<uint32_t>(bat.timeout_ms);
+    c.vehicle_.set_config(vc);
+    s.battery.configure(bat);
     s.params_valid = ok;
   }
 
@@ -116,7 +122,8 @@ struct Tasks {
            ps.add_group(stages::kRateParams.defs) && ps.add_group(vehicle::kVehicleParams.defs) &&
            ps.add_group(stages::kImuFilterParams.defs) &&
            ps.add_group(stages::kAttitudeParams.defs) &&
-           ps.add_group(stages::kEstimatorParams.defs) && ps.add_group(stages::kNetworkParams.defs);
+           ps.add_group(stages::kEstimatorParams.defs) && ps.add_group(stages::kNetworkParams.defs) &&
+           ps.add_group(battery::kBatteryParams.defs);
   }
 
   // Chain 1: IMU read, gyro calibration, attitude fusion, position prediction.
@@ -242,6 +249,8 @@ struct Tasks {
     in.now_us = t.now_us;
     in.imu_last_us = imu.last_sample_us;
     in.rc_last_us = manual.timestamp;
+    in.battery_last_us = s.battery.last_sample_us();
+    in.battery_warning = static_cast<uint8_t>(s.battery.warning());
     in.imu_healthy = imu.healthy;
     in.calibrated = imu.calibrated;
     in.params_valid = s.params_valid;
@@ -318,6 +327,22 @@ struct Tasks {
     s.last_pos_us = t.now_us;
     const float dt = static_cast<float>(dt_us) * 1e-6f;
 
+    if (c.devices_.battery != nullptr) {
+      hal::BatterySample b;
+      const hal::ReadStatus st = c.devices_.battery->read(b);
+      bool publish = false;
+      if (st == hal::ReadStatus::kNew) {
+        if (s.battery.update(b, t.now_us)) {
+          c.counters_.battery_samples.bump();
+          publish = true;
+        } else {
+          c.counters_.battery_rejected.bump();
+        }
+      }
+      const bool connected = s.battery.connected(t.now_us);
+      if (publish || connected != s.battery_connected) s.hub.publish(s.battery.status(t.now_us));
+      s.battery_connected = connected;
+    }
     if (c.devices_.mag != nullptr) {
       hal::MagSample m;
       const hal::ReadStatus st = c.devices_.mag->read(m);
@@ -581,6 +606,8 @@ void FlightCore::publish_vehicle_status(uint64_t now_us) {
   f.imu_timeout = o.failsafe(vehicle::Failsafe::kSensorTimeout);
   f.manual_control_signal_lost = o.failsafe(vehicle::Failsafe::kPilotLinkLoss);
   f.params_invalid = !in_->params_valid;
+  f.battery_warning = static_cast<uint8_t>(in_->battery.warning());
+  f.battery_unhealthy = o.failsafe(vehicle::Failsafe::kBatteryTelemetryLoss);
   in_->hub.publish(f);
 }
 

@@ -55,6 +55,7 @@ struct Devices {
   hal::RangeFinder* range = nullptr;
   hal::OpticalFlow* flow = nullptr;
   hal::PilotInput* pilot = nullptr;
+  hal::BatteryMonitor* battery = nullptr;   // null: no battery monitor (no battery failsafes)
   hal::EscOutput* esc = nullptr;
   hal::Console* console = nullptr;
   hal::Storage* storage = nullptr;
@@ -132,6 +133,7 @@ struct SensorCounters {
   SaturatingCounter range_samples, range_faults, range_rejected;
   SaturatingCounter flow_samples, flow_faults, flow_rejected;
   SaturatingCounter rc_samples, rc_faults;
+  SaturatingCounter battery_samples, battery_rejected;
   SaturatingCounter motor_writes;
 };
 

@@ -5,6 +5,7 @@
 #include <array>
 #include <cstdint>
 
+#include "firmware/battery/battery.hpp"
 #include "firmware/flight/flight.hpp"
 #include "firmware/math/math.hpp"
 #include "firmware/stages/attitude/attitude.hpp"
@@ -126,6 +127,8 @@ struct Internals {
   stages::PositionStage position;
   stages::NetworkStage network;
   stages::CrashDetector crash;
+  battery::Monitor battery;
+  bool battery_connected = false;   // as last published
 
   // Each task's subscriptions (a copy refreshed only on news; see topics::SubscriptionData).
   template <typename T>

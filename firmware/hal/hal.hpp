@@ -81,6 +81,22 @@ class OpticalFlow {
   virtual ReadStatus read(FlowSample& out) = 0;
 };
 
+// The flight pack as its monitor (a smart battery, a power module) reports it.
+struct BatterySample {
+  uint64_t timestamp_us = 0;
+  float voltage_v = 0.0f;                // pack terminal voltage
+  float current_a = -1.0f;               // discharge current; < 0: unknown
+  float remaining = -1.0f;               // state of charge 0..1; < 0: unknown
+  float temperature_k = -1.0f;           // < 0: unknown
+  uint8_t id = 0;
+};
+
+class BatteryMonitor {
+ public:
+  virtual ~BatteryMonitor() = default;
+  virtual ReadStatus read(BatterySample& out) = 0;
+};
+
 // ---- actuators -----------------------------------------------------------------------------
 inline constexpr std::size_t kMaxMotors = 8;
 

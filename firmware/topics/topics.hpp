@@ -186,6 +186,23 @@ struct FailsafeFlags {
   bool imu_timeout;                   // vehicle::Failsafe::kSensorTimeout
   bool manual_control_signal_lost;    // vehicle::Failsafe::kPilotLinkLoss
   bool params_invalid;                // pre-arm: the parameters are not all applied
+  uint8_t battery_warning;            // battery::Warning (vehicle::Failsafe::kBatteryLow/Critical)
+  bool battery_unhealthy;             // vehicle::Failsafe::kBatteryTelemetryLoss
+};
+
+// The flight pack (firmware/battery), PX4's battery_status names where they fit. Published on
+// every monitor sample and when the telemetry times out.
+struct BatteryStatus {
+  uint64_t timestamp;
+  float voltage_v;                    // pack, as reported
+  float voltage_cell_v;               // voltage_v / cell_count
+  float current_a;                    // < 0: unknown
+  float remaining;                    // 0..1; < 0: unknown
+  float temperature;                  // deg C; NaN: unknown
+  uint8_t cell_count;                 // set (bat_n_cells) or detected from the first sample
+  uint8_t warning;                    // battery::Warning: 0 none, 1 low, 2 critical (latched)
+  bool connected;                     // a sample within bat_timeout_ms
+  uint8_t id;
 };
 
 // One finished inference of the network (timestamp: the frame's capture time).
@@ -372,7 +389,13 @@ CANOPY_TOPIC_DESC(VehicleStatus, "vehicle_status", F_(VehicleStatus, timestamp),
                   F_(VehicleStatus, failsafe));
 CANOPY_TOPIC_DESC(FailsafeFlags, "failsafe_flags", F_(FailsafeFlags, timestamp),
                   F_(FailsafeFlags, imu_timeout), F_(FailsafeFlags, manual_control_signal_lost),
-                  F_(FailsafeFlags, params_invalid));
+                  F_(FailsafeFlags, params_invalid), F_(FailsafeFlags, battery_warning),
+                  F_(FailsafeFlags, battery_unhealthy));
+CANOPY_TOPIC_DESC(BatteryStatus, "battery_status", F_(BatteryStatus, timestamp),
+                  F_(BatteryStatus, voltage_v), F_(BatteryStatus, voltage_cell_v),
+                  F_(BatteryStatus, current_a), F_(BatteryStatus, remaining),
+                  F_(BatteryStatus, temperature), F_(BatteryStatus, cell_count),
+                  F_(BatteryStatus, warning), F_(BatteryStatus, connected), F_(BatteryStatus, id));
 CANOPY_TOPIC_DESC(NetworkOutput, "network_output", F_(NetworkOutput, timestamp),
                   F_(NetworkOutput, outputs), F_(NetworkOutput, slices),
                   F_(NetworkOutput, result));
@@ -638,6 +661,7 @@ using Hub = BasicHub<SensorCombined, SensorsStatusImu, SensorMag, DistanceSensor
                      VehicleLocalPosition, ManualControlSetpoint, VehicleStatus, FailsafeFlags,
                      HoldCapture, OuterLoopSetpoint, VehicleAttitudeSetpoint,
                      VehicleRatesSetpoint, VehicleTorqueSetpoint, ControlAllocatorStatus,
-                     ActuatorMotors, HoverThrustEstimate, NetworkOutput, GuidanceSetpoint>;
+                     ActuatorMotors, HoverThrustEstimate, NetworkOutput, GuidanceSetpoint,
+                     BatteryStatus>;
 
 }  // namespace canopy::topics

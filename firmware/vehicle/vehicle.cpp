@@ -6,6 +6,8 @@ namespace canopy::vehicle {
 namespace {
 
 constexpr uint64_t kUsPerMs = 1000;
+constexpr uint8_t kBatteryWarningLow = 1;        // battery::Warning::kLow
+constexpr uint8_t kBatteryWarningCritical = 2;   // battery::Warning::kCritical
 
 constexpr unsigned bit(PreArm p) { return 1u << static_cast<unsigned>(p); }
 constexpr unsigned bit(Failsafe f) { return 1u << static_cast<unsigned>(f); }
@@ -91,6 +93,9 @@ const char* to_string(Failsafe f) {
   switch (f) {
     case Failsafe::kSensorTimeout: return "sensor_timeout";
     case Failsafe::kPilotLinkLoss: return "pilot_link_loss";
+    case Failsafe::kBatteryLow: return "battery_low";
+    case Failsafe::kBatteryCritical: return "battery_critical";
+    case Failsafe::kBatteryTelemetryLoss: return "battery_telemetry_loss";
   }
   return "?";
 }
@@ -202,8 +207,16 @@ void Vehicle::update_failsafes() {
   FailsafeAction action = FailsafeAction::kNone;
   for (std::size_t i = 0; i < kFailsafeCount; ++i) {
     const FailsafeRule& rule = kFailsafeTable[i];
-    const uint64_t last = rule.watched == Watched::kImu ? in_.imu_last_us : in_.rc_last_us;
-    const bool stale = age_ms(in_.now_us, last) > config_.trigger_ms[i];
+    bool stale = false;
+    switch (rule.watched) {
+      case Watched::kImu: stale = age_ms(in_.now_us, in_.imu_last_us) > config_.trigger_ms[i]; break;
+      case Watched::kPilotLink: stale = age_ms(in_.now_us, in_.rc_last_us) > config_.trigger_ms[i]; break;
+      case Watched::kBatteryLow: stale = in_.battery_warning >= kBatteryWarningLow; break;
+      case Watched::kBatteryCritical: stale = in_.battery_warning >= kBatteryWarningCritical; break;
+      case Watched::kBatteryTelemetry:
+        stale = in_.battery_last_us != kNever && age_ms(in_.now_us, in_.battery_last_us) > config_.trigger_ms[i];
+        break;
+    }
     const unsigned mask = bit(rule.id);
     if (stale) {
       fresh_since_us_[i] = kNever;

@@ -40,8 +40,10 @@ enum class ModeRefusal : uint8_t {
   kNoPositionEstimate,
 };
 
-enum class Failsafe : uint8_t { kSensorTimeout, kPilotLinkLoss };
-inline constexpr std::size_t kFailsafeCount = 2;
+enum class Failsafe : uint8_t {
+  kSensorTimeout, kPilotLinkLoss, kBatteryLow, kBatteryCritical, kBatteryTelemetryLoss,
+};
+inline constexpr std::size_t kFailsafeCount = 5;
 
 // What the flight core does while a failsafe holds (higher value wins when several hold).
 enum class FailsafeAction : uint8_t {
@@ -86,7 +88,9 @@ struct PreArmReport {
 
 // ---- the failsafe table --------------------------------------------------------------------
 // One row per failsafe: what it watches, when it triggers, what it does and when it ends.
-enum class Watched : uint8_t { kImu, kPilotLink };
+// kImu, kPilotLink, kBatteryTelemetry: an input's age (trigger_ms); kBatteryLow/Critical: the
+// battery monitor's level (firmware/battery debounces and latches it; trigger and recover 0).
+enum class Watched : uint8_t { kImu, kPilotLink, kBatteryLow, kBatteryCritical, kBatteryTelemetry };
 
 struct FailsafeRule {
   Failsafe id;
@@ -101,12 +105,20 @@ inline constexpr uint32_t kImuTimeoutMs = 50;       // IMU stale -> level and de
 inline constexpr uint32_t kImuRecoverMs = 200;
 inline constexpr uint32_t kRcTimeoutMs = 500;       // pilot link stale -> land
 inline constexpr uint32_t kRcRecoverMs = 1000;
+inline constexpr uint32_t kBatteryTimeoutMs = 2000;   // battery telemetry stale -> warning
+inline constexpr uint32_t kBatteryRecoverMs = 1000;
 
 inline constexpr std::array<FailsafeRule, kFailsafeCount> kFailsafeTable{{
     {Failsafe::kSensorTimeout, Watched::kImu, kImuTimeoutMs, kImuRecoverMs,
      FailsafeAction::kLevelDescend, "IMU samples fresh again for recover_ms, or disarm on ground"},
     {Failsafe::kPilotLinkLoss, Watched::kPilotLink, kRcTimeoutMs, kRcRecoverMs,
      FailsafeAction::kLand, "pilot link fresh again for recover_ms, or disarm on ground"},
+    {Failsafe::kBatteryLow, Watched::kBatteryLow, 0, 0, FailsafeAction::kNone,
+     "a warning: the monitor's level is latched until it is reset"},
+    {Failsafe::kBatteryCritical, Watched::kBatteryCritical, 0, 0, FailsafeAction::kLand,
+     "latched: lands, then disarms on the ground; arming is refused while it holds"},
+    {Failsafe::kBatteryTelemetryLoss, Watched::kBatteryTelemetry, kBatteryTimeoutMs, kBatteryRecoverMs,
+     FailsafeAction::kNone, "a warning: battery samples fresh again for recover_ms (only once a monitor was seen)"},
 }};
 
 // ---- configuration -------------------------------------------------------------------------
@@ -132,8 +144,8 @@ struct Config {
   uint32_t auto_disarm_ms = kDefaultAutoDisarmMs;
   uint32_t preflight_disarm_ms = kDefaultPreflightDisarmMs;
   uint32_t failsafe_disarm_ms = kDefaultFailsafeDisarmMs;
-  std::array<uint32_t, kFailsafeCount> trigger_ms{kImuTimeoutMs, kRcTimeoutMs};
-  std::array<uint32_t, kFailsafeCount> recover_ms{kImuRecoverMs, kRcRecoverMs};
+  std::array<uint32_t, kFailsafeCount> trigger_ms{kImuTimeoutMs, kRcTimeoutMs, 0, 0, kBatteryTimeoutMs};
+  std::array<uint32_t, kFailsafeCount> recover_ms{kImuRecoverMs, kRcRecoverMs, 0, 0, kBatteryRecoverMs};
 };
 
 // The parameters of the state machine (the rest of Config keeps its named defaults).
@@ -181,6 +193,8 @@ struct Inputs {
   uint64_t now_us = 0;
   uint64_t imu_last_us = kNever;      // time of the latest good IMU sample
   uint64_t rc_last_us = kNever;       // time of the latest good pilot-input sample
+  uint64_t battery_last_us = kNever;  // latest battery sample (kNever: no monitor, no telemetry failsafe)
+  uint8_t battery_warning = 0;        // battery::Warning: 0 none, 1 low, 2 critical
   bool imu_healthy = false;           // driver reports no fault
   bool calibrated = false;            // gyro calibration done
   bool params_valid = true;
@@ -267,7 +281,7 @@ class Vehicle {
   Mode requested_mode_ = Mode::kAngle;
   ModeRefusal mode_refusal_ = ModeRefusal::kNone;
   DisarmReason disarm_reason_ = DisarmReason::kNone;
-  std::array<uint64_t, kFailsafeCount> fresh_since_us_{kNever, kNever};
+  std::array<uint64_t, kFailsafeCount> fresh_since_us_{kNever, kNever, kNever, kNever, kNever};
   bool have_rc_edge_ref_ = false;
   bool prev_arm_switch_ = false;
   Mode prev_mode_switch_ = Mode::kAngle;

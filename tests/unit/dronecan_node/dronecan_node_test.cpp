@@ -422,6 +422,48 @@ TEST_F(NodeTest, EscStatusStoredPerIndexAndBadIndexRejected) {
   EXPECT_EQ(node.stats().rejected_count(Input::kEscStatus, Reject::kOutOfRange), 1u);
 }
 
+TEST_F(NodeTest, BatteryInfoBecomesABatterySampleAndBadOnesAreRejected) {
+  constexpr uint8_t kBatteryNode = 16;
+  dc::BatteryInfo b;
+  b.voltage = 15.25f;   // exact in float16
+  b.current = 6.5f;
+  b.temperature = 300.0f;
+  b.state_of_charge_pct = 64;
+  bus.inject(b, kBatteryNode);
+  node.poll(5000);
+  hal::BatterySample got;
+  ASSERT_EQ(node.battery().read(got), hal::ReadStatus::kNew);
+  EXPECT_FLOAT_EQ(got.voltage_v, 15.25f);
+  EXPECT_FLOAT_EQ(got.current_a, 6.5f);
+  EXPECT_NEAR(got.remaining, 0.64f, 1e-6f);
+  EXPECT_FLOAT_EQ(got.temperature_k, 300.0f);
+  EXPECT_EQ(node.battery().read(got), hal::ReadStatus::kNoData);
+  // Unknown current and temperature (NaN) are allowed and read as unknown.
+  b.current = std::nanf("");
+  b.temperature = std::nanf("");
+  bus.inject(b, kBatteryNode);
+  node.poll(6000);
+  ASSERT_EQ(node.battery().read(got), hal::ReadStatus::kNew);
+  EXPECT_LT(got.current_a, 0.0f);
+  EXPECT_LT(got.temperature_k, 0.0f);
+  // A NaN voltage, a voltage beyond any pack and a charge above 100 % are refused by reason.
+  b.voltage = std::nanf("");
+  bus.inject(b, kBatteryNode);
+  b.voltage = 500.0f;
+  bus.inject(b, kBatteryNode);
+  b.voltage = 15.0f;
+  b.state_of_charge_pct = 120;
+  bus.inject(b, kBatteryNode);
+  node.poll(7000);
+  EXPECT_EQ(node.battery().read(got), hal::ReadStatus::kNoData);
+  EXPECT_EQ(node.stats().rejected_count(Input::kBattery, Reject::kNotFinite), 1u);
+  EXPECT_EQ(node.stats().rejected_count(Input::kBattery, Reject::kOutOfRange), 2u);
+  EXPECT_EQ(node.stats().accepted_count(Input::kBattery), 2u);
+  // Stale after kBatteryStaleUs.
+  node.poll(6000 + kBatteryStaleUs + 1);
+  EXPECT_EQ(node.battery().read(got), hal::ReadStatus::kFault);
+}
+
 TEST_F(NodeTest, RemoteNodeStatusIsTracked) {
   dc::NodeStatus s;
   s.uptime_sec = 77;

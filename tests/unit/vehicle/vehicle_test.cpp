@@ -393,6 +393,60 @@ TEST_F(VehicleTest, FailsafeWithoutAltitudeDisarmsAfterBoundedDescent) {
   EXPECT_FALSE(v.outputs().armed());
 }
 
+TEST_F(VehicleTest, BatteryLowWarnsWithoutAnAction) {
+  arm_by_switch();
+  take_off();
+  in.battery_last_us = in.now_us;
+  in.battery_warning = 1;
+  step();
+  EXPECT_TRUE(v.outputs().failsafe(Failsafe::kBatteryLow));
+  EXPECT_FALSE(v.outputs().failsafe(Failsafe::kBatteryCritical));
+  EXPECT_EQ(v.outputs().action, FailsafeAction::kNone) << "low is a warning, the pilot flies on";
+  EXPECT_TRUE(v.outputs().armed());
+}
+
+TEST_F(VehicleTest, BatteryCriticalLandsAndRefusesArming) {
+  arm_by_switch();
+  take_off();
+  in.battery_last_us = in.now_us;
+  in.battery_warning = 2;
+  step();
+  EXPECT_TRUE(v.outputs().failsafe(Failsafe::kBatteryLow));
+  EXPECT_TRUE(v.outputs().failsafe(Failsafe::kBatteryCritical));
+  EXPECT_EQ(v.outputs().action, FailsafeAction::kLand);
+  // Touchdown: disarmed by the failsafe, and arming is refused while the pack is critical.
+  in.collective = 0.1f;
+  in.altitude_m = 0.05f;
+  in.battery_last_us = in.now_us + 3'000'000;   // keep the telemetry fresh through the landing
+  run_ms(kDefaultLandDetectMs + 100);
+  EXPECT_FALSE(v.outputs().armed());
+  EXPECT_EQ(v.last_disarm_reason(), DisarmReason::kFailsafeLanded);
+  in.arm_switch = false;
+  step();
+  arm_by_switch();
+  EXPECT_FALSE(v.outputs().armed());
+  EXPECT_TRUE(v.prearm_check().has(PreArm::kFailsafeActive));
+}
+
+TEST_F(VehicleTest, BatteryTelemetryLossWarnsOnlyOnceAMonitorWasSeen) {
+  arm_by_switch();
+  take_off();
+  run_ms(kBatteryTimeoutMs + 100);
+  EXPECT_EQ(v.outputs().failsafes, 0) << "no battery monitor: no telemetry failsafe";
+  in.battery_last_us = in.now_us;
+  run_ms(kBatteryTimeoutMs - 10);
+  EXPECT_FALSE(v.outputs().failsafe(Failsafe::kBatteryTelemetryLoss));
+  run_ms(20);
+  EXPECT_TRUE(v.outputs().failsafe(Failsafe::kBatteryTelemetryLoss));
+  EXPECT_EQ(v.outputs().action, FailsafeAction::kNone);
+  // Fresh again for recover_ms: cleared.
+  for (uint32_t t = 0; t < kBatteryRecoverMs + 20; t += 2) {
+    in.battery_last_us = in.now_us;
+    step();
+  }
+  EXPECT_FALSE(v.outputs().failsafe(Failsafe::kBatteryTelemetryLoss));
+}
+
 TEST(VehicleNames, EveryEnumHasADistinctName) {
   for (std::size_t i = 0; i < kPreArmCount; ++i) {
     for (std::size_t j = i + 1; j < kPreArmCount; ++j) {
@@ -417,6 +471,15 @@ TEST(VehicleTable, FailsafeTableMatchesContract) {
   EXPECT_LT(kFailsafeTable[0].trigger_ms, 100u) << "IMU failsafe must trigger within 100 ms";
   EXPECT_EQ(kFailsafeTable[1].id, Failsafe::kPilotLinkLoss);
   EXPECT_EQ(kFailsafeTable[1].action, FailsafeAction::kLand);
+  for (std::size_t i = 0; i < kFailsafeCount; ++i) {
+    EXPECT_EQ(static_cast<std::size_t>(kFailsafeTable[i].id), i) << "row i is Failsafe(i)";
+    for (std::size_t j = i + 1; j < kFailsafeCount; ++j)
+      EXPECT_STRNE(to_string(kFailsafeTable[i].id), to_string(kFailsafeTable[j].id));
+  }
+  EXPECT_EQ(kFailsafeTable[3].id, Failsafe::kBatteryCritical);
+  EXPECT_EQ(kFailsafeTable[3].action, FailsafeAction::kLand);
+  EXPECT_EQ(kFailsafeTable[2].action, FailsafeAction::kNone);
+  EXPECT_EQ(kFailsafeTable[4].action, FailsafeAction::kNone);
 }
 
 }  // namespace

@@ -1,0 +1,1 @@
+canopy_test(battery_test SOURCES battery_test.cpp DEPS canopy::battery)
