@@ -1,6 +1,7 @@
 // gcs: the vehicle side of the link: telemetry streams read from the flight core's topics,
 // STATUSTEXT on arming / mode / failsafe changes, and commands (COMMAND_LONG / COMMAND_INT ->
 // COMMAND_ACK). See gcs.hpp.
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -28,11 +29,33 @@ constexpr uint16_t kCmdRequestAutopilotCapabilities = 520;
 constexpr uint32_t kSensorGyro = 1u << 0, kSensorAccel = 1u << 1, kSensorMag = 1u << 2,
                    kSensorFlow = 1u << 6, kSensorLaser = 1u << 8, kSensorRateControl = 1u << 10,
                    kSensorAttitudeControl = 1u << 11, kSensorMotors = 1u << 15, kSensorRc = 1u << 16,
-                   kSensorAhrs = 1u << 21;
+                   kSensorAhrs = 1u << 21, kSensorBattery = 1u << 25;
 constexpr uint8_t kMavStateCritical = 5;                // MAV_STATE_CRITICAL: a failsafe runs
 constexpr uint16_t kVoltageUnknown = UINT16_MAX;        // SYS_STATUS: no battery monitor
 constexpr int16_t kCurrentUnknown = -1;
 constexpr int8_t kRemainingUnknown = -1;
+constexpr uint16_t kCellAbsent = UINT16_MAX;            // BATTERY_STATUS voltages[i]
+constexpr uint16_t kVoltageMaxMv = UINT16_MAX - 1;
+constexpr int16_t kTemperatureUnknown = INT16_MAX;
+constexpr int32_t kConsumedUnknown = -1;
+constexpr uint8_t kBatteryFunctionAll = 1;              // MAV_BATTERY_FUNCTION_ALL
+constexpr uint8_t kBatteryTypeLipo = 1;                 // MAV_BATTERY_TYPE_LIPO
+constexpr uint8_t kChargeStateOk = 1, kChargeStateLow = 2, kChargeStateCritical = 3;   // MAV_BATTERY_CHARGE_STATE
+constexpr float kMilli = 1000.0f, kCenti = 100.0f, kPercent = 100.0f;
+
+uint16_t millivolts(float v) {
+  const float mv = std::round(v * kMilli);
+  return mv <= 0.0f ? 0 : mv >= static_cast<float>(kVoltageMaxMv) ? kVoltageMaxMv : static_cast<uint16_t>(mv);
+}
+int16_t centiamps(float a) {   // < 0: unknown (-1)
+  if (!(a >= 0.0f)) return kCurrentUnknown;
+  const float ca = std::round(a * kCenti);
+  return ca >= static_cast<float>(INT16_MAX) ? INT16_MAX : static_cast<int16_t>(ca);
+}
+int8_t percent(float remaining) {   // < 0: unknown (-1)
+  if (!(remaining >= 0.0f)) return kRemainingUnknown;
+  return static_cast<int8_t>(std::lround(std::min(remaining, 1.0f) * kPercent));
+}
 constexpr uint16_t kDropRateScale = 10000;              // drop_rate_comm in c%
 constexpr uint16_t kHighresImuAccelGyro = 0x3F;         // HIGHRES_IMU_UPDATED_FLAGS x/y/z acc, gyro
 constexpr uint16_t kPwmMin = 1000, kPwmSpan = 1000;     // RC_CHANNELS / SERVO_OUTPUT_RAW in us
@@ -98,7 +121,8 @@ struct Link::Feeds {
         position(h.get<topics::VehicleLocalPosition>()),
         manual(h.get<topics::ManualControlSetpoint>()),
         failsafe(h.get<topics::FailsafeFlags>()),
-        motors(h.get<topics::ActuatorMotors>()) {}
+        motors(h.get<topics::ActuatorMotors>()),
+        battery(h.get<topics::BatteryStatus>()) {}
   topics::SubscriptionData<topics::VehicleStatus> status;
   topics::SubscriptionData<topics::SensorsStatusImu> imu_status;
   topics::SubscriptionData<topics::SensorCombined> imu;
@@ -111,6 +135,7 @@ struct Link::Feeds {
   topics::SubscriptionData<topics::ManualControlSetpoint> manual;
   topics::SubscriptionData<topics::FailsafeFlags> failsafe;
   topics::SubscriptionData<topics::ActuatorMotors> motors;
+  topics::SubscriptionData<topics::BatteryStatus> battery;
   topics::VehicleStatus said{};     // the status the last STATUSTEXTs described
   bool said_any = false;
 };
@@ -208,9 +233,18 @@ bool Link::send_stream(uint32_t msgid) {
       m.onboard_control_sensors_present = present;
       m.onboard_control_sensors_enabled = present;
       m.onboard_control_sensors_health = health & present;
-      m.voltage_battery = kVoltageUnknown;   // Canopy has no battery monitor
+      m.voltage_battery = kVoltageUnknown;   // until a battery monitor reports
       m.current_battery = kCurrentUnknown;
       m.battery_remaining = kRemainingUnknown;
+      const topics::BatteryStatus& b = fd.battery.get();
+      if (fd.battery.published()) {
+        m.onboard_control_sensors_present |= kSensorBattery;
+        m.onboard_control_sensors_enabled |= kSensorBattery;
+        if (b.connected && b.warning == 0) m.onboard_control_sensors_health |= kSensorBattery;
+        m.voltage_battery = millivolts(b.voltage_v);
+        m.current_battery = centiamps(b.current_a);
+        m.battery_remaining = percent(b.remaining);
+      }
       const mav::ParserStats& p = parser_.stats();
       uint32_t drops = 0;
       for (const auto& d : p.dropped) drops += d.value;
@@ -299,6 +333,25 @@ bool Link::send_stream(uint32_t msgid) {
       uint16_t* out[] = {&m.servo1_raw, &m.servo2_raw, &m.servo3_raw, &m.servo4_raw,
                          &m.servo5_raw, &m.servo6_raw, &m.servo7_raw, &m.servo8_raw};
       for (std::size_t i = 0; i < topics::kMaxMotors && i < a.count; ++i) *out[i] = a.armed ? pwm(a.control[i]) : kPwmMin;
+      send(m);
+      return true;
+    }
+    case mav::BatteryStatus::kId: {
+      const topics::BatteryStatus& b = fd.battery.get();
+      if (!fd.battery.published()) return false;   // no battery monitor: not offered
+      mav::BatteryStatus m{};
+      m.id = b.id;
+      m.battery_function = kBatteryFunctionAll;
+      m.type = kBatteryTypeLipo;
+      m.temperature = std::isfinite(b.temperature) ? static_cast<int16_t>(std::lround(b.temperature * kCenti))
+                                                   : kTemperatureUnknown;
+      for (uint16_t& v : m.voltages) v = kCellAbsent;
+      m.voltages[0] = millivolts(b.voltage_v);     // no per-cell readings: the pack in cell 0
+      m.current_battery = centiamps(b.current_a);
+      m.current_consumed = kConsumedUnknown;
+      m.energy_consumed = kConsumedUnknown;
+      m.battery_remaining = percent(b.remaining);
+      m.charge_state = b.warning >= 2 ? kChargeStateCritical : b.warning == 1 ? kChargeStateLow : kChargeStateOk;
       send(m);
       return true;
     }

@@ -343,6 +343,47 @@ TEST(GcsStreams, MessagesCarryTheTopicsAtTheirDefaultRates) {
   EXPECT_EQ(fx.link.stats().queue_full.value, 0u);
 }
 
+TEST(GcsStreams, BatteryStatusFeedsSysStatusAndBatteryStatus) {
+  Attached fx;
+  std::vector<mav::Frame> frames;
+  for (uint64_t t = 0; t < 1'000'000; t += kPumpUs) {
+    fx.link.update({}, t);
+    for (const auto& f : fx.drain()) frames.push_back(f);
+  }
+  EXPECT_TRUE(fx.all<mav::BatteryStatus>(frames).empty()) << "no battery monitor: BATTERY_STATUS not offered";
+  topics::BatteryStatus b{};
+  b.timestamp = 1'500'000;
+  b.voltage_v = 13.6f;
+  b.voltage_cell_v = 3.4f;
+  b.current_a = 7.25f;
+  b.remaining = 0.42f;
+  b.temperature = 31.5f;
+  b.cell_count = 4;
+  b.warning = 1;   // low
+  b.connected = true;
+  fx.hub.get<topics::BatteryStatus>().publish(b);
+  frames.clear();
+  for (uint64_t t = 1'000'000; t < 2'000'000; t += kPumpUs) {
+    fx.link.update({}, t);
+    for (const auto& f : fx.drain()) frames.push_back(f);
+  }
+  const auto ss = fx.all<mav::SysStatus>(frames);
+  ASSERT_EQ(ss.size(), 1u);
+  EXPECT_EQ(ss[0].voltage_battery, 13600);
+  EXPECT_EQ(ss[0].current_battery, 725);
+  EXPECT_EQ(ss[0].battery_remaining, 42);
+  EXPECT_NE(ss[0].onboard_control_sensors_present & (1u << 25), 0u) << "MAV_SYS_STATUS_SENSOR_BATTERY";
+  EXPECT_EQ(ss[0].onboard_control_sensors_health & (1u << 25), 0u) << "a low battery is not healthy";
+  const auto bs = fx.all<mav::BatteryStatus>(frames);
+  ASSERT_EQ(bs.size(), 1u);   // 1 Hz
+  EXPECT_EQ(bs[0].voltages[0], 13600);
+  EXPECT_EQ(bs[0].voltages[1], UINT16_MAX);
+  EXPECT_EQ(bs[0].current_battery, 725);
+  EXPECT_EQ(bs[0].battery_remaining, 42);
+  EXPECT_EQ(bs[0].temperature, 3150);
+  EXPECT_EQ(bs[0].charge_state, 2) << "MAV_BATTERY_CHARGE_STATE_LOW";
+}
+
 TEST(GcsStreams, SetMessageIntervalChangesTheRateAndIsReadBack) {
   Attached fx;
   EXPECT_EQ(fx.command(kSetInterval, mav::Attitude::kId, 50'000).result, mav::kResultAccepted);
