@@ -41,6 +41,9 @@ enum class Outcome {
   kNoTakeoff,   // the takeoff never completes (exit 3), no contact
   kNoArm,       // arming is refused (the arm step gives up, exit 3), the motors never start
   kNetHold,     // autonomous: the network's output is refused as stale, position held, no contact
+  kWarns,       // a warning failsafe (health WARNING, never worse) within kWarnWithinS, flies on, no contact
+  kFailsafeLands,  // a failsafe within kWarnWithinS, then lands and stops the motors, no contact
+  kRidesThrough,   // the mission is flown, no contact, still flying (a firmware failsafe may come and go)
 };
 
 constexpr double kFaultHoverS = 10.0;     // inside the hover mission's 10 s hold
@@ -48,6 +51,12 @@ constexpr double kFaultForwardS = 12.0;   // inside the 6 s of full-stick forwar
 constexpr double kFaultAutoS = 10.0;      // 2.3 s into the autonomous hold
 constexpr double kFailsafeWithinS = 0.6;  // the slowest detector (pilot link) is 0.5 s
 constexpr int kHealthCritical = 3;
+constexpr int kHealthWarning = 1;
+// The battery detectors: a level held 0.5 s (firmware/battery kBelowForUs) at 10 Hz samples; the
+// telemetry timeout 2 s (bat_timeout_ms) after the last sample.
+constexpr double kWarnWithinS = 2.3;
+constexpr double kEscCommandTimeoutS = 0.2;    // the simulated ESCs' (sitl/sensors EscModel)
+constexpr double kBusOffRecoveryS = 128.0 * 11.0 / 1e6;
 
 struct Case {
   Phase phase;
@@ -55,6 +64,7 @@ struct Case {
   Outcome outcome;
   double drift_max_m;  // largest drift over the last hold step (kHolds, kFailsafe); 0: not checked
   const char* gap;     // non-empty: an undetected fault, the behaviour asserted is today's
+  const char* raised = "";   // a vehicle::Failsafe canopy-fw's summary must list (failsafes_raised)
 };
 
 const Case kCases[] = {
@@ -87,6 +97,20 @@ const Case kCases[] = {
     {Phase::kAuto, "drop@0.1", Outcome::kHolds, 0.0, ""},
     {Phase::kAuto, "malformed@200", Outcome::kHolds, 0.0, ""},
     {Phase::kAuto, "range-stop@T", Outcome::kLost, 0.0, "rangefinder loss undetected: descends into the ground"},
+    // The flight pack (sitl/sensors) and the firmware's battery failsafes (firmware/battery).
+    {Phase::kHover, "battery-sag@T:3.4", Outcome::kWarns, 0.5, "", "battery_low"},
+    {Phase::kHover, "battery-sag@T:3.2", Outcome::kFailsafeLands, 0.0, "", "battery_critical"},
+    {Phase::kHover, "battery-stop@T", Outcome::kWarns, 0.5, "", "battery_telemetry_loss"},
+    {Phase::kForward, "battery-sag@T:3.2", Outcome::kFailsafeLands, 0.0, "", "battery_critical"},
+    {Phase::kAuto, "battery-sag@T:3.2", Outcome::kFailsafe, 0.0, "", "battery_critical"},
+    // Bus faults: a loss shorter than the ESCs' 200 ms command timeout rides through; a longer
+    // one stops the motors and the vehicle falls.
+    {Phase::kHover, "burst@T:100", Outcome::kRidesThrough, 0.5, "", "sensor_timeout"},
+    {Phase::kHover, "burst@T:1000", Outcome::kLost, 0.0, ""},
+    {Phase::kForward, "burst@T:100", Outcome::kRidesThrough, 1.5, "", "sensor_timeout"},
+    {Phase::kHover, "busoff@T:100", Outcome::kRidesThrough, 0.5, "FC bus-off is not seen by the firmware (no transmit-error feedback on the SITL bus)"},
+    {Phase::kHover, "busoff@T:1000", Outcome::kCrashStop, 0.0, "FC bus-off unseen: the ESCs time out, it falls; crash detection stops the motors"},
+    {Phase::kAuto, "busoff@T:100", Outcome::kRidesThrough, 0.0, ""},
 };
 
 const char* phase_name(Phase p) { return p == Phase::kHover ? "hover" : p == Phase::kForward ? "forward" : "auto"; }
@@ -220,6 +244,27 @@ void fly(const Case& c) {
       EXPECT_GT(n.value("no_frame", 0), 10) << n.dump();
       break;
     }
+    case Outcome::kWarns:
+      EXPECT_EQ(st, 0) << why;
+      EXPECT_GE(failsafe_s, fault_s) << "no warning after the fault";
+      EXPECT_LT(failsafe_s, fault_s + kWarnWithinS) << "the warning came late or never";
+      EXPECT_EQ(worst, kHealthWarning) << "a warning, not more";
+      EXPECT_FALSE(contact) << s["collisions"].dump();
+      EXPECT_TRUE(s["motors_running_at_end"].get<bool>()) << "a warning must not stop the flight";
+      break;
+    case Outcome::kFailsafeLands:
+      EXPECT_EQ(st, 0) << why;
+      EXPECT_GE(failsafe_s, fault_s) << "no failsafe after the fault";
+      EXPECT_LT(failsafe_s, fault_s + kWarnWithinS) << "the failsafe came late or never";
+      EXPECT_FALSE(contact) << s["collisions"].dump();
+      EXPECT_TRUE(s["final_on_ground"].get<bool>()) << "it did not land";
+      EXPECT_FALSE(s["motors_running_at_end"].get<bool>()) << "not disarmed after landing";
+      break;
+    case Outcome::kRidesThrough:
+      EXPECT_EQ(st, 0) << why;
+      EXPECT_FALSE(contact) << s["collisions"].dump();
+      EXPECT_TRUE(s["motors_running_at_end"].get<bool>()) << "it stopped flying";
+      break;
     case Outcome::kNoTakeoff:
       EXPECT_EQ(st, kExitMissionFailed) << why;
       EXPECT_NE(s["mission"].value("reason", std::string()).find("takeoff"), std::string::npos) << why;
@@ -228,6 +273,26 @@ void fly(const Case& c) {
   }
   if (c.drift_max_m > 0) {
     EXPECT_LT(drift, c.drift_max_m) << "drift over the last hold";
+  }
+  if (*c.raised) {
+    // canopy-fw's own account (its --summary): the failsafe it names for this fault.
+    const json fw = json::parse(slurp(s["firmware"].value("summary", std::string())), nullptr, false);
+    ASSERT_FALSE(fw.is_discarded()) << "no canopy-fw summary";
+    bool named = false;
+    for (const json& n : fw["failsafes_raised"]) named = named || n == c.raised;
+    EXPECT_TRUE(named) << "canopy-fw did not name " << c.raised << ": " << fw["failsafes_raised"].dump();
+  }
+  // A bus loss (burst@T:MS, busoff@T:MS): the ESCs' command timeout fires exactly when the loss
+  // outlasts it.
+  const std::string f = c.fault;
+  if (f.rfind("burst@", 0) == 0 || f.rfind("busoff@", 0) == 0) {
+    const double loss_s = std::stod(f.substr(f.find(':') + 1)) * 1e-3 + (f.rfind("busoff@", 0) == 0 ? kBusOffRecoveryS : 0.0);
+    const int timeouts = s["battery"]["esc_command_timeouts"].get<int>();
+    if (loss_s < kEscCommandTimeoutS) {
+      EXPECT_EQ(timeouts, 0) << "a " << loss_s << " s loss must not time the ESCs out";
+    } else {
+      EXPECT_GE(timeouts, 1) << "a " << loss_s << " s loss must time the ESCs out";
+    }
   }
 }
 
