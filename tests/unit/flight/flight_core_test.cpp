@@ -147,7 +147,15 @@ TEST(FlightCoreParams, ImageSavedByEarlierFirmwareLoadsUnchanged) {
   EXPECT_EQ(lr.rejected, 0u);
   const std::vector<std::string> want = sorted_lines(expected);
   EXPECT_EQ(lr.applied, want.size());
-  EXPECT_EQ(sorted_lines(rig.cli("get")), want);
+  // Parameters added since v1 are not in the image: they read their defaults.
+  const std::vector<std::string> added_since_v1 = {"bat_n_cells = 0\r", "bat_timeout_ms = 2000\r",
+                                                   "bat_v_crit = 3.3\r", "bat_v_low = 3.5\r"};
+  std::vector<std::string> got;
+  for (const std::string& l : sorted_lines(rig.cli("get"))) {
+    if (std::find(added_since_v1.begin(), added_since_v1.end(), l) == added_since_v1.end()) got.push_back(l);
+  }
+  EXPECT_EQ(got.size() + added_since_v1.size(), sorted_lines(rig.cli("get")).size()) << "a new parameter is not at its default";
+  EXPECT_EQ(got, want);
   EXPECT_NE(rig.cli("diff").find(std::to_string(want.size()) + " of"), std::string::npos);
   EXPECT_EQ(rig.cli("status").find("params_invalid"), std::string::npos);
 }
