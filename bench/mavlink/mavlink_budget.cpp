@@ -94,7 +94,7 @@ int main() {
   const Row rows[] = {
       row(1.0, hb), row(hz(sys), sys), row(hz(att), att), row(hz(attq), attq), row(hz(pos), pos),
       row(hz(imu), imu), row(hz(rc), rc), row(hz(servo), servo),
-      row(0.5, bat),   // not streamed: Canopy has no battery topic; budgeted for when it has
+      row(0.5, bat),   // streamed once a battery monitor reports (firmware/gcs kStreams)
       row(hz(ext), ext),
       row(1.0, text),   // event-driven; budgeted as one refusal a second
   };

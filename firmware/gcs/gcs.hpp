@@ -41,8 +41,8 @@ inline constexpr std::size_t kStreamsPerUpdate = 4;         // stream messages q
 // The telemetry streams, with the interval each has until SET_MESSAGE_INTERVAL changes it
 // (0: off). The defaults are PX4's MAVLINK_MODE_NORMAL rates where PX4 has the stream and fit a
 // 57600-baud radio (bench/mavlink/mavlink_budget reads this table; docs/performance.md).
-// BATTERY_STATUS (PX4 sends it at 0.5 Hz in NORMAL mode; 1 Hz here) only once a battery_status
-// was published; until then SYS_STATUS says "unknown".
+// BATTERY_STATUS (PX4's 0.5 Hz) only once a battery_status was published; until then
+// SYS_STATUS says "unknown".
 struct StreamDef {
   uint32_t msgid;
   uint32_t default_interval_us;
@@ -56,7 +56,7 @@ inline constexpr std::array<StreamDef, 9> kStreams{{
     {mavlink::HighresImu::kId, 1'000'000},
     {mavlink::RcChannels::kId, 200'000},
     {mavlink::ServoOutputRaw::kId, 1'000'000},
-    {mavlink::BatteryStatus::kId, 1'000'000},
+    {mavlink::BatteryStatus::kId, 2'000'000},
 }};
 inline constexpr std::size_t kMaxTextChunks = 4;
 inline constexpr std::size_t kMaxTextLen = kMaxTextChunks * mavlink::kStatusTextLen;

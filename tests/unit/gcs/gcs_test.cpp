@@ -363,19 +363,20 @@ TEST(GcsStreams, BatteryStatusFeedsSysStatusAndBatteryStatus) {
   b.connected = true;
   fx.hub.get<topics::BatteryStatus>().publish(b);
   frames.clear();
-  for (uint64_t t = 1'000'000; t < 2'000'000; t += kPumpUs) {
+  for (uint64_t t = 1'000'000; t < 3'000'000; t += kPumpUs) {
     fx.link.update({}, t);
     for (const auto& f : fx.drain()) frames.push_back(f);
   }
-  const auto ss = fx.all<mav::SysStatus>(frames);
-  ASSERT_EQ(ss.size(), 1u);
+  auto ss = fx.all<mav::SysStatus>(frames);
+  ASSERT_EQ(ss.size(), 2u);   // 1 Hz
+  ss.erase(ss.begin());
   EXPECT_EQ(ss[0].voltage_battery, 13600);
   EXPECT_EQ(ss[0].current_battery, 725);
   EXPECT_EQ(ss[0].battery_remaining, 42);
   EXPECT_NE(ss[0].onboard_control_sensors_present & (1u << 25), 0u) << "MAV_SYS_STATUS_SENSOR_BATTERY";
   EXPECT_EQ(ss[0].onboard_control_sensors_health & (1u << 25), 0u) << "a low battery is not healthy";
   const auto bs = fx.all<mav::BatteryStatus>(frames);
-  ASSERT_EQ(bs.size(), 1u);   // 1 Hz
+  ASSERT_EQ(bs.size(), 1u);   // 0.5 Hz
   EXPECT_EQ(bs[0].voltages[0], 13600);
   EXPECT_EQ(bs[0].voltages[1], UINT16_MAX);
   EXPECT_EQ(bs[0].current_battery, 725);
