@@ -365,6 +365,69 @@ TEST(FlightClosedLoop, RcLossLandsAndDisarms) {
   EXPECT_EQ(rig.core->vehicle().last_disarm_reason(), vehicle::DisarmReason::kFailsafeLanded);
 }
 
+TEST(FlightClosedLoop, BatteryLowWarnsThenCriticalLandsAndDisarms) {
+  RigOptions o;
+  o.with_battery = true;
+  Rig rig(o);
+  ASSERT_TRUE(rig.init());
+  rig.take_off_althold(1.5f);
+  topics::BatteryStatus b{};
+  ASSERT_NE(rig.core->topics().get<topics::BatteryStatus>().read(b), 0u);
+  EXPECT_EQ(b.cell_count, 4) << "detected from the first sample";
+  EXPECT_EQ(b.warning, 0);
+  EXPECT_TRUE(b.connected);
+  EXPECT_EQ(rig.core->vehicle().outputs().failsafes, 0);
+  // 3.4 V a cell: low after 0.5 s, a warning only.
+  rig.battery.voltage_v = 13.6f;
+  const uint32_t low_ms = rig.run_until(2000, [&] {
+    return rig.core->vehicle().outputs().failsafe(vehicle::Failsafe::kBatteryLow);
+  });
+  EXPECT_GE(low_ms, 500u);
+  EXPECT_LE(low_ms, 620u);
+  rig.run_ms(500);
+  EXPECT_EQ(rig.core->vehicle().outputs().action, vehicle::FailsafeAction::kNone);
+  EXPECT_NE(rig.cli("status").find("battery_low"), std::string::npos) << rig.cli("status");
+  // 3.2 V a cell: critical, land, disarm on the ground.
+  rig.battery.voltage_v = 12.8f;
+  const uint32_t crit_ms = rig.run_until(2000, [&] {
+    return rig.core->vehicle().outputs().action == vehicle::FailsafeAction::kLand;
+  });
+  EXPECT_LE(crit_ms, 620u);
+  const uint32_t t = rig.run_until(15000, [&] { return !rig.core->vehicle().outputs().armed(); });
+  EXPECT_LT(t, 15000u);
+  EXPECT_TRUE(rig.quad.state().on_ground);
+  EXPECT_EQ(rig.core->vehicle().last_disarm_reason(), vehicle::DisarmReason::kFailsafeLanded);
+  rig.core->topics().get<topics::BatteryStatus>().read(b);
+  EXPECT_EQ(b.warning, 2);
+  EXPECT_FLOAT_EQ(b.voltage_cell_v, 3.2f);
+  topics::FailsafeFlags f{};
+  rig.core->topics().get<topics::FailsafeFlags>().read(f);
+  EXPECT_EQ(f.battery_warning, 2);
+}
+
+TEST(FlightClosedLoop, BatteryTelemetryLossWarns) {
+  RigOptions o;
+  o.with_battery = true;
+  Rig rig(o);
+  ASSERT_TRUE(rig.init());
+  rig.take_off_althold(1.5f);
+  rig.battery.silent = true;
+  const uint32_t ms = rig.run_until(4000, [&] {
+    return rig.core->vehicle().outputs().failsafe(vehicle::Failsafe::kBatteryTelemetryLoss);
+  });
+  EXPECT_GE(ms, 1900u);
+  EXPECT_LE(ms, 2120u);
+  EXPECT_EQ(rig.core->vehicle().outputs().action, vehicle::FailsafeAction::kNone);
+  rig.run_ms(20);   // the position task (100 Hz) publishes the timeout
+  topics::BatteryStatus b{};
+  rig.core->topics().get<topics::BatteryStatus>().read(b);
+  EXPECT_FALSE(b.connected);
+  topics::FailsafeFlags f{};
+  rig.core->topics().get<topics::FailsafeFlags>().read(f);
+  EXPECT_TRUE(f.battery_unhealthy);
+  EXPECT_TRUE(rig.core->vehicle().outputs().armed());
+}
+
 TEST(FlightClosedLoop, PositionHoldKeepsPlaceFromFlow) {
   Rig rig;
   ASSERT_TRUE(rig.init());

@@ -26,7 +26,30 @@ inline constexpr float kFlowIntervalS = 0.02f;
 // AHRS fast convergence (3 s) plus gyro calibration: the vehicle can arm after this.
 inline constexpr uint32_t kSettleMs = 3300;
 
+// A battery monitor at 10 Hz whose voltage the test sets (silent: no samples).
+class FakeBattery final : public hal::BatteryMonitor {
+ public:
+  explicit FakeBattery(const FakeClock& clock) : clock_(clock) {}
+  hal::ReadStatus read(hal::BatterySample& out) override {
+    if (silent || clock_.now_us() < next_us_) return hal::ReadStatus::kNoData;
+    next_us_ = clock_.now_us() + kPeriodUs;
+    out.timestamp_us = clock_.now_us();
+    out.voltage_v = voltage_v;
+    out.current_a = 6.0f;
+    out.remaining = 0.8f;
+    return hal::ReadStatus::kNew;
+  }
+  float voltage_v = 16.4f;   // 4S at 4.1 V a cell
+  bool silent = false;
+
+ private:
+  static constexpr uint64_t kPeriodUs = 100'000;
+  const FakeClock& clock_;
+  uint64_t next_us_ = 0;
+};
+
 struct RigOptions {
+  bool with_battery = false;
   bool with_flow = true;
   bool with_range = true;
   bool with_pilot = true;
@@ -53,6 +76,7 @@ class Rig {
     d.range = o.with_range ? &range : nullptr;
     d.flow = o.with_flow ? &flow : nullptr;
     d.pilot = o.with_pilot ? &pilot : nullptr;
+    d.battery = o.with_battery ? &battery : nullptr;
     d.esc = &esc;
     d.console = &console;
     d.storage = o.storage != nullptr ? o.storage : &own_storage;
@@ -114,6 +138,7 @@ class Rig {
   ScriptedRange range{clock, 50};
   ScriptedFlow flow{clock, 50};
   ScriptedPilot pilot{clock, 50};
+  FakeBattery battery{clock};
   RecordingEsc esc;
   MemoryStorage own_storage;
   BufferConsole console;
