@@ -46,8 +46,9 @@ bool Monitor::update(const hal::BatterySample& s, uint64_t now_us) {
   if (params_.n_cells > 0) {
     cells_ = static_cast<uint8_t>(params_.n_cells);
   } else if (cells_ == 0 && s.voltage_v >= kMinPlausibleV) {
-    const auto n = static_cast<uint32_t>(s.voltage_v / kDetectMaxCellV) + 1u;
-    cells_ = static_cast<uint8_t>(n > kMaxCells ? kMaxCells : n);
+    const float full_cells = s.voltage_v / kDetectMaxCellV;   // finite, >= 0
+    cells_ = full_cells >= static_cast<float>(kMaxCells) ? kMaxCells
+                                                         : static_cast<uint8_t>(static_cast<uint32_t>(full_cells) + 1u);
   }
   if (cells_ == 0) return true;
   const float per_cell = s.voltage_v / static_cast<float>(cells_);

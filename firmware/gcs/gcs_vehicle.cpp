@@ -343,8 +343,13 @@ bool Link::send_stream(uint32_t msgid) {
       m.id = b.id;
       m.battery_function = kBatteryFunctionAll;
       m.type = kBatteryTypeLipo;
-      m.temperature = std::isfinite(b.temperature) ? static_cast<int16_t>(std::lround(b.temperature * kCenti))
-                                                   : kTemperatureUnknown;
+      m.temperature = kTemperatureUnknown;
+      if (std::isfinite(b.temperature)) {
+        const float cdeg = std::round(b.temperature * kCenti);
+        m.temperature = cdeg >= static_cast<float>(INT16_MAX - 1)   ? static_cast<int16_t>(INT16_MAX - 1)
+                        : cdeg <= static_cast<float>(INT16_MIN) ? INT16_MIN
+                                                                    : static_cast<int16_t>(cdeg);
+      }
       for (uint16_t& v : m.voltages) v = kCellAbsent;
       m.voltages[0] = millivolts(b.voltage_v);     // no per-cell readings: the pack in cell 0
       m.current_battery = centiamps(b.current_a);

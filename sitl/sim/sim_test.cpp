@@ -278,6 +278,37 @@ TEST(SimOptions, SensorFaultsParseAndBadOnesAreNamed) {
   }
 }
 
+TEST(SimOptions, BatteryAndBusFaultsParseAndBadOnesAreNamed) {
+  const char* good[] = {"x", "--bus", "local:a", "--fault", "battery-sag@10:3.2", "--fault", "battery-stop@12",
+                        "--fault", "burst@5:100", "--fault", "busoff@6:1000"};
+  const SimParse p = parse_sim_options(11, good);
+  ASSERT_TRUE(p.ok) << p.error;
+  const FaultPlan& f = p.options.faults;
+  EXPECT_DOUBLE_EQ(f.battery_sag_s, 10.0);
+  EXPECT_DOUBLE_EQ(f.battery_sag_v_per_cell, 3.2);
+  EXPECT_DOUBLE_EQ(f.battery_stop_s, 12.0);
+  EXPECT_DOUBLE_EQ(f.burst_s, 5.0);
+  EXPECT_DOUBLE_EQ(f.burst_ms, 100.0);
+  EXPECT_DOUBLE_EQ(f.busoff_s, 6.0);
+  EXPECT_DOUBLE_EQ(f.busoff_ms, 1000.0);
+  EXPECT_FALSE(f.in_burst(4.999));
+  EXPECT_TRUE(f.in_burst(5.0));
+  EXPECT_TRUE(f.in_burst(5.099));
+  EXPECT_FALSE(f.in_burst(5.1));
+  EXPECT_TRUE(f.in_busoff(7.0 + 0.001)) << "bus-off lasts MS plus the 1.408 ms recovery";
+  EXPECT_FALSE(f.in_busoff(7.0 + 0.0015));
+  EXPECT_FALSE(f.sensor_stopped_by(4.9));
+  EXPECT_TRUE(f.sensor_stopped_by(5.0)) << "a burst asks for a failsafe from its start";
+  for (const char* bad : {"battery-sag@10", "battery-sag@10:6", "battery-sag@10:-1", "battery-sag@-1:3",
+                          "battery-sag@10:nan", "battery-stop@-2", "burst@5", "burst@5:0", "burst@5:70000",
+                          "busoff@1e400:10", "busoff@5:x"}) {
+    const char* argv[] = {"x", "--bus", "local:a", "--fault", bad};
+    const SimParse q = parse_sim_options(5, argv);
+    EXPECT_FALSE(q.ok) << bad;
+    EXPECT_NE(q.error.find(std::string("--fault '") + bad + "'"), std::string::npos) << q.error;
+  }
+}
+
 TEST(SimOptions, BadFlagsAreNamed) {
   const std::pair<std::vector<const char*>, const char*> cases[] = {
       {{"x", "--bus", "local:a", "--speed", "fast"}, "--speed 'fast'"},
