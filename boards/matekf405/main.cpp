@@ -441,6 +441,7 @@ extern "C" int canopy_board_main() {
     dev.mag = &node.magnetometer();
     dev.range = &node.rangefinder();
     dev.flow = &node.optical_flow();
+    dev.battery = &node.battery();
     dev.esc = &motors;
     dev.console = &g_port;
     dev.storage = &storage;
