@@ -167,9 +167,9 @@ class StatusTexts {
 
 class FlightCore {
  public:
-  // Room for the stages, the topics and their subscriptions (Internals, 5296 bytes on x86-64);
-  // checked at compile time.
-  static constexpr std::size_t kInternalsBytes = 5632;
+  // Room for the stages, the topics and their subscriptions (Internals); checked at compile
+  // time on every target.
+  static constexpr std::size_t kInternalsBytes = 6144;
   static constexpr std::size_t kInternalsAlign = 16;   // Eigen fixed-size members
 
   explicit FlightCore(const Devices& devices, const Options& options = Options{});
