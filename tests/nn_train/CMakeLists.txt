@@ -32,12 +32,21 @@ function(nn_train_test name script)
                        LABELS "nn;python" ENVIRONMENT "OMP_NUM_THREADS=1;NN_TRAIN_QUICK=${NN_TRAIN_QUICK};NN_TRAIN_SANITIZED=${NN_TRAIN_SANITIZED}")
 endfunction()
 
-nn_train_test(training_smoke_and_resume test_training_smoke_and_resume.py)
-nn_train_test(train_multi_data test_train_multi_data.py)
+# Tests that run Python only (no binary of this project): a sanitized build has nothing of its
+# own in them, so they are registered in unsanitized builds only (the sitl preset runs them; CI
+# time on 2 cores).
+function(nn_train_python_test name script)
+  if(NOT CANOPY_SANITIZE)
+    nn_train_test(${name} ${script} ${ARGN})
+  endif()
+endfunction()
+
+nn_train_python_test(training_smoke_and_resume test_training_smoke_and_resume.py)
+nn_train_python_test(train_multi_data test_train_multi_data.py)
 # torchrun with 2 gloo processes against one process (DistributedDataParallel, resume 2 -> 1).
-nn_train_test(train_distributed test_train_distributed.py)
-nn_train_test(train_seed_splits test_train_seed_splits.py)
-nn_train_test(augment test_augment.py)
+nn_train_python_test(train_distributed test_train_distributed.py)
+nn_train_python_test(train_seed_splits test_train_seed_splits.py)
+nn_train_python_test(augment test_augment.py)
 if(TARGET mtrl-quantize)
   nn_train_test(dataset_rejects_bad_input test_dataset_rejects_bad_input.py
                 $<TARGET_FILE:mtrl-quantize>)
@@ -60,7 +69,7 @@ if(TARGET mtrl-infer)
   nn_train_test(shipped_model_beats_constant test_shipped_model_beats_constant.py
                 $<TARGET_FILE:mtrl-infer>)
 endif()
-nn_train_test(heading_labels test_heading_labels.py)
+nn_train_python_test(heading_labels test_heading_labels.py)
 if(TARGET mtrl-infer)
   nn_train_test(pilotnet_export test_pilotnet_export.py $<TARGET_FILE:mtrl-infer>)
 endif()
