@@ -74,13 +74,49 @@ bool hil_requested(stm32::UsartConsole& console, const hal::Clock& clock) {
   return false;
 }
 
-// Lockstep on host-supplied samples: one Motors frame back per Sample frame. Never returns.
+// The answer to a HIL Query frame: hil::kSummaryPrefix and one JSON object on one line, with
+// the keys of canopy-fw's --summary that the launcher reads (shutdown, tasks, network).
+void print_hil_summary(const flight::FlightCore& core, stm32::UsartConsole& console, uint64_t steps,
+                       uint64_t t_us) {
+  char buf[192];
+  auto put = [&](const char* fmt, auto... args) {
+    std::snprintf(buf, sizeof buf, fmt, args...);
+    console.write(buf);
+  };
+  console.write(hil::kSummaryPrefix);
+  put("{\"version\":1,\"board\":\"%s\",\"shutdown\":{\"steps\":%lu,\"sim_time_us\":%lu},\"tasks\":{", kBoard.name,
+      static_cast<unsigned long>(steps), static_cast<unsigned long>(t_us));
+  const scheduler::Scheduler& sch = core.scheduler();
+  for (std::size_t i = 0; i < sch.task_count(); ++i) {
+    const scheduler::TaskStats& st = sch.stats(i);
+    put("%s\"%s\":{\"runs\":%lu,\"jobs\":%lu,\"overruns\":%lu,\"late\":%lu,\"missed\":%lu,\"max_us\":%lu,"
+        "\"avg_us\":%lu}",
+        i == 0 ? "" : ",", sch.task(i).name, static_cast<unsigned long>(st.runs.value),
+        static_cast<unsigned long>(st.jobs.value), static_cast<unsigned long>(st.overruns.value),
+        static_cast<unsigned long>(st.late.value), static_cast<unsigned long>(st.missed.value),
+        static_cast<unsigned long>(st.max_exec_us), static_cast<unsigned long>(st.avg_exec_us()));
+  }
+  const flight::NetworkStatus& ns = core.network_status();
+  put("},\"network\":{\"present\":%s,\"frames\":%lu,\"inferences\":%lu,\"accepted\":%lu,\"rejected\":%lu,",
+      ns.present ? "true" : "false", static_cast<unsigned long>(ns.frames.value),
+      static_cast<unsigned long>(ns.inferences.value), static_cast<unsigned long>(ns.accepted.value),
+      static_cast<unsigned long>(ns.rejected.value));
+  put("\"no_frame\":%lu,\"camera_faults\":%lu,\"engine_errors\":%lu,\"aborted\":%lu,\"last_slices\":%lu}}\r\n",
+      static_cast<unsigned long>(ns.no_frame.value), static_cast<unsigned long>(ns.camera_faults.value),
+      static_cast<unsigned long>(ns.engine_errors.value), static_cast<unsigned long>(ns.aborted.value),
+      static_cast<unsigned long>(ns.last_job_slices));
+}
+
+// Lockstep on host-supplied samples: one Motors frame back per Sample frame (Aux frames feed
+// the slower sensors first; a Query frame gets the summary line). Never returns.
 // The camera link (null when it did not start) is polled on every turn, as in the main loop.
 [[noreturn]] void run_hil(flight::FlightCore& core, hil::Devices& hd, stm32::UsartConsole& console,
                           stm32::Watchdog& watchdog, stm32::FrameUart* camera) {
   hil::SampleParser parser;
   std::array<char, 64> rx{};
   std::array<uint8_t, hil::kMotorsBytes> tx{};
+  hil::Aux aux;
+  uint64_t steps = 0;
   for (;;) {
     watchdog.kick();
     if (camera != nullptr) camera->poll();
@@ -90,11 +126,15 @@ bool hil_requested(stm32::UsartConsole& console, const hal::Clock& clock) {
       continue;
     }
     for (std::size_t i = 0; i < n; ++i) {
-      if (!parser.push(static_cast<uint8_t>(rx[i]))) continue;
+      const bool sample = parser.push(static_cast<uint8_t>(rx[i]));
+      if (parser.take_aux(aux)) hd.apply(aux);
+      if (parser.take_query()) print_hil_summary(core, console, steps, hd.clock.now_us());
+      if (!sample) continue;
       const hil::Sample& s = parser.sample();
       hd.apply(s);
       core.on_gyro_sample(s.t_us);
       core.run_until(s.t_us);
+      ++steps;
       hil::encode(hd.motors(), tx);
       console.write(std::span<const char>(reinterpret_cast<const char*>(tx.data()), tx.size()));
     }
@@ -379,6 +419,9 @@ extern "C" int canopy_board_main() {
     dev.clock = &hd.clock;
     dev.imu = &hd.imu;
     dev.pilot = &hd.pilot;
+    dev.mag = &hd.mag;
+    dev.range = &hd.range;
+    dev.flow = &hd.flow;
     dev.esc = &hd.esc;
     dev.console = &quiet;
     opt.chain_locked_to_imu = true;

@@ -5,6 +5,10 @@
 namespace canopy::hil {
 namespace {
 constexpr uint8_t kModeCount = 5;
+constexpr uint8_t kAuxMag = 1u << 0;
+constexpr uint8_t kAuxRange = 1u << 1;
+constexpr uint8_t kAuxFlow = 1u << 2;
+constexpr uint8_t kAuxAll = kAuxMag | kAuxRange | kAuxFlow;
 
 uint8_t checksum(std::span<const uint8_t> bytes) {
   uint8_t sum = 0;
@@ -70,18 +74,82 @@ bool decode(std::span<const uint8_t, kMotorsBytes> in, Motors& out) {
   return true;
 }
 
+void encode(const Aux& a, std::span<uint8_t, kAuxBytes> out) {
+  uint8_t* p = out.data();
+  p[0] = kSync;
+  p[1] = kAuxTag;
+  p[2] = static_cast<uint8_t>((a.has_mag ? kAuxMag : 0) | (a.has_range ? kAuxRange : 0) |
+                              (a.has_flow ? kAuxFlow : 0));
+  put_u64(p + 3, a.mag.timestamp_us);
+  for (int i = 0; i < 3; ++i) put_f32(p + 11 + 4 * i, a.mag.field_gauss[i]);
+  put_u64(p + 23, a.range.timestamp_us);
+  put_f32(p + 31, a.range.range_m);
+  p[35] = a.range.valid ? 1 : 0;
+  put_u64(p + 36, a.flow.timestamp_us);
+  put_f32(p + 44, a.flow.integration_interval_s);
+  for (int i = 0; i < 2; ++i) put_f32(p + 48 + 4 * i, a.flow.flow_integral_rad[i]);
+  for (int i = 0; i < 2; ++i) put_f32(p + 56 + 4 * i, a.flow.gyro_integral_rad[i]);
+  p[64] = a.flow.quality;
+  p[65] = checksum(out.first(kAuxBytes - 1));
+}
+
+void encode_query(std::span<uint8_t, kQueryBytes> out) {
+  out[0] = kSync;
+  out[1] = kQueryTag;
+  out[2] = checksum(out.first(kQueryBytes - 1));
+}
+
+std::size_t SampleParser::expected() const {
+  switch (buf_[1]) {
+    case kSampleTag: return kSampleBytes;
+    case kAuxTag: return kAuxBytes;
+    case kQueryTag: return kQueryBytes;
+    default: return 0;
+  }
+}
+
 bool SampleParser::push(uint8_t b) {
   if (n_ == 0 && b != kSync) return false;
   buf_[n_++] = b;
-  if (n_ == 2 && b != kSampleTag) {
+  if (n_ == 2 && expected() == 0) {
     ++bad_;
     n_ = (b == kSync) ? 1 : 0;
     return false;
   }
-  if (n_ < kSampleBytes) return false;
+  if (n_ < 2 || n_ < expected()) return false;
+  const std::size_t len = n_;
   n_ = 0;
   const uint8_t* p = buf_.data();
-  if (p[52] != checksum(std::span<const uint8_t>(buf_).first(kSampleBytes - 1)) || p[50] >= kModeCount) {
+  if (p[len - 1] != checksum(std::span<const uint8_t>(buf_).first(len - 1))) {
+    ++bad_;
+    return false;
+  }
+  if (p[1] == kQueryTag) {
+    query_ready_ = true;
+    return false;
+  }
+  if (p[1] == kAuxTag) {
+    if ((p[2] & ~kAuxAll) != 0) {
+      ++bad_;
+      return false;
+    }
+    aux_.has_mag = (p[2] & kAuxMag) != 0;
+    aux_.has_range = (p[2] & kAuxRange) != 0;
+    aux_.has_flow = (p[2] & kAuxFlow) != 0;
+    aux_.mag.timestamp_us = get_u64(p + 3);
+    for (int i = 0; i < 3; ++i) aux_.mag.field_gauss[i] = get_f32(p + 11 + 4 * i);
+    aux_.range.timestamp_us = get_u64(p + 23);
+    aux_.range.range_m = get_f32(p + 31);
+    aux_.range.valid = p[35] != 0;
+    aux_.flow.timestamp_us = get_u64(p + 36);
+    aux_.flow.integration_interval_s = get_f32(p + 44);
+    for (int i = 0; i < 2; ++i) aux_.flow.flow_integral_rad[i] = get_f32(p + 48 + 4 * i);
+    for (int i = 0; i < 2; ++i) aux_.flow.gyro_integral_rad[i] = get_f32(p + 56 + 4 * i);
+    aux_.flow.quality = p[64];
+    aux_ready_ = true;
+    return false;
+  }
+  if (p[50] >= kModeCount) {
     ++bad_;
     return false;
   }
@@ -98,12 +166,38 @@ bool SampleParser::push(uint8_t b) {
   return true;
 }
 
+bool SampleParser::take_aux(Aux& out) {
+  if (!aux_ready_) return false;
+  aux_ready_ = false;
+  out = aux_;
+  return true;
+}
+
+bool SampleParser::take_query() {
+  const bool q = query_ready_;
+  query_ready_ = false;
+  return q;
+}
+
 hal::ReadStatus Devices::Imu::read(hal::ImuSample& out) {
   if (!fresh) return hal::ReadStatus::kNoData;
   fresh = false;
   out = sample;
   return hal::ReadStatus::kNew;
 }
+
+namespace {
+template <typename T>
+hal::ReadStatus take(const T& sample, bool& fresh, T& out) {
+  if (!fresh) return hal::ReadStatus::kNoData;
+  fresh = false;
+  out = sample;
+  return hal::ReadStatus::kNew;
+}
+}  // namespace
+hal::ReadStatus Devices::Mag::read(hal::MagSample& out) { return take(sample, fresh, out); }
+hal::ReadStatus Devices::Range::read(hal::RangeSample& out) { return take(sample, fresh, out); }
+hal::ReadStatus Devices::Flow::read(hal::FlowSample& out) { return take(sample, fresh, out); }
 
 hal::ReadStatus Devices::Pilot::read(hal::PilotSticks& out) {
   if (!fresh) return hal::ReadStatus::kNoData;
@@ -128,6 +222,21 @@ void Devices::apply(const Sample& s) {
   imu.fresh = true;
   pilot.sticks = s.sticks;
   pilot.fresh = true;
+}
+
+void Devices::apply(const Aux& a) {
+  if (a.has_mag) {
+    mag.sample = a.mag;
+    mag.fresh = true;
+  }
+  if (a.has_range) {
+    range.sample = a.range;
+    range.fresh = true;
+  }
+  if (a.has_flow) {
+    flow.sample = a.flow;
+    flow.fresh = true;
+  }
 }
 
 Motors Devices::motors() const {

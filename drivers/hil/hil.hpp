@@ -1,6 +1,8 @@
 // hil: hardware-in-the-loop over a serial link. The host sends one Sample frame per control
-// step (time, IMU, sticks); the board runs the flight core in lockstep on it and answers one
-// Motors frame. The same devices (clock set from the frame, IMU and pilot fed from it, an ESC
+// step (time, IMU, sticks), preceded by an Aux frame when the magnetometer, rangefinder or
+// optical flow has a new sample; the board runs the flight core in lockstep on it and answers
+// one Motors frame. A Query frame asks the board for its end-of-run summary: one line
+// kSummaryPrefix + JSON (the board's scheduler and network counters), then lockstep goes on. The same devices (clock set from the frame, IMU and pilot fed from it, an ESC
 // that records) run the host-side reference, so both sides see identical inputs.
 // Never allocates or blocks; the parser takes bytes as they come. Not for interrupts.
 #pragma once
@@ -17,11 +19,20 @@ namespace canopy::hil {
 inline constexpr uint8_t kSync = 0xA5;
 inline constexpr uint8_t kSampleTag = 'S';
 inline constexpr uint8_t kMotorsTag = 'M';
+inline constexpr uint8_t kAuxTag = 'X';
+inline constexpr uint8_t kQueryTag = 'Q';
 // sync, tag, t u64, gyro 3 f32, accel 3 f32, roll pitch yaw throttle f32, mode u8, arm u8, sum
 inline constexpr std::size_t kSampleBytes = 2 + 8 + 12 + 12 + 16 + 2 + 1;
 // sync, tag, t u64, motors 4 f32, armed u8, sum
 inline constexpr std::size_t kMotorsBytes = 2 + 8 + 16 + 1 + 1;
+// sync, tag, flags u8 (bit 0 mag, 1 range, 2 flow), mag t u64 + field 3 f32, range t u64 +
+// f32 + valid u8, flow t u64 + interval f32 + flow 2 f32 + gyro 2 f32 + quality u8, sum
+inline constexpr std::size_t kAuxBytes = 2 + 1 + (8 + 12) + (8 + 4 + 1) + (8 + 4 + 8 + 8 + 1) + 1;
+// sync, tag, sum
+inline constexpr std::size_t kQueryBytes = 3;
 inline constexpr std::size_t kHilMotors = 4;
+// The board's answer to a Query frame: this prefix, one JSON object, "\r\n".
+inline constexpr char kSummaryPrefix[] = "HIL-SUMMARY ";
 // Sent by the host at boot (before the board starts its core) to select HIL mode.
 inline constexpr char kRequest[] = "HIL\r";
 // CLI line both sides apply after init: a short gyro calibration keeps the HIL run (and the
@@ -34,6 +45,13 @@ struct Sample {
   std::array<float, 3> accel_m_s2{};
   hal::PilotSticks sticks{};
 };
+// The slower sensors, each present only when it has a new sample since the last Aux frame.
+struct Aux {
+  bool has_mag = false, has_range = false, has_flow = false;
+  hal::MagSample mag{};
+  hal::RangeSample range{};
+  hal::FlowSample flow{};
+};
 struct Motors {
   uint64_t t_us = 0;
   std::array<float, kHilMotors> output{};
@@ -42,21 +60,32 @@ struct Motors {
 
 void encode(const Sample& s, std::span<uint8_t, kSampleBytes> out);
 void encode(const Motors& m, std::span<uint8_t, kMotorsBytes> out);
+void encode(const Aux& a, std::span<uint8_t, kAuxBytes> out);
+void encode_query(std::span<uint8_t, kQueryBytes> out);
 bool decode(std::span<const uint8_t, kMotorsBytes> in, Motors& out);
 
-// Byte-wise parser of Sample frames: resynchronises on kSync, drops frames whose checksum,
-// tag or mode byte is wrong (counted).
+// Byte-wise parser of the host's frames (Sample, Aux, Query): resynchronises on kSync, drops
+// frames whose checksum, tag, mode or flags byte is wrong (counted).
 class SampleParser {
  public:
-  // Returns true when b completed a valid frame (then sample() holds it).
+  // Returns true when b completed a valid Sample frame (then sample() holds it). A completed
+  // Aux or Query frame returns false and is taken with take_aux() / take_query().
   bool push(uint8_t b);
   const Sample& sample() const { return sample_; }
+  // True once per valid Aux frame (out = its contents).
+  bool take_aux(Aux& out);
+  // True once per valid Query frame.
+  bool take_query();
   uint32_t bad_frames() const { return bad_; }
 
  private:
-  std::array<uint8_t, kSampleBytes> buf_{};
+  std::size_t expected() const;
+  std::array<uint8_t, kAuxBytes> buf_{};
   std::size_t n_ = 0;
   Sample sample_{};
+  Aux aux_{};
+  bool aux_ready_ = false;
+  bool query_ready_ = false;
   uint32_t bad_ = 0;
 };
 
@@ -77,6 +106,24 @@ class Devices {
     bool fresh = false;
     uint64_t last_t_ = 0;
   };
+  class Mag final : public hal::Magnetometer {
+   public:
+    hal::ReadStatus read(hal::MagSample& out) override;
+    hal::MagSample sample{};
+    bool fresh = false;
+  };
+  class Range final : public hal::RangeFinder {
+   public:
+    hal::ReadStatus read(hal::RangeSample& out) override;
+    hal::RangeSample sample{};
+    bool fresh = false;
+  };
+  class Flow final : public hal::OpticalFlow {
+   public:
+    hal::ReadStatus read(hal::FlowSample& out) override;
+    hal::FlowSample sample{};
+    bool fresh = false;
+  };
   class Pilot final : public hal::PilotInput {
    public:
     hal::ReadStatus read(hal::PilotSticks& out) override;
@@ -95,10 +142,14 @@ class Devices {
 
   explicit Devices(hal::EscOutput* forward = nullptr) : esc(forward) {}
   void apply(const Sample& s);
+  void apply(const Aux& a);
   Motors motors() const;
 
   Clock clock;
   Imu imu;
+  Mag mag;
+  Range range;
+  Flow flow;
   Pilot pilot;
   Esc esc;
 };

@@ -118,6 +118,11 @@ constexpr const char* kAarch64Board = "linux-aarch64";
 constexpr const char* kQemuAarch64 = "qemu-aarch64-static";
 constexpr const char* kAarch64Sysroot = "/usr/aarch64-linux-gnu";
 constexpr const char* kAarch64Image = "canopy-linux";
+constexpr const char* kF405Board = "matekf405";
+constexpr const char* kQemuArm = "qemu-system-arm";
+constexpr const char* kF405Image = "canopy_matekf405.elf";
+constexpr const char* kF405ImageEnv = "CANOPY_F405_IMAGE";
+constexpr const char* kHilBridge = "canopy-hil";
 
 std::string find_in_path(const std::string& name) {
   const char* path = std::getenv("PATH");
@@ -134,11 +139,60 @@ std::string find_in_path(const std::string& name) {
 }
 }  // namespace
 
+namespace {
+// --board matekf405: canopy-hil (the bridge) with qemu-system-arm and the F405 image.
+bool f405_argv(const std::string& bus, const std::string& summary_file, const std::vector<std::string>& fw_args,
+               std::vector<std::string>& argv, std::string& error) {
+  if (!fw_args.empty()) {
+    error = "--board matekf405 flies the image's own parameters and sensors: no canopy-fw flags (" + fw_args[0] +
+            "); autonomous flight on it is not wired yet (docs/boards.md, section 8)";
+    return false;
+  }
+  const std::string qemu = find_in_path(kQemuArm);
+  if (qemu.empty()) {
+    error = std::string("--board matekf405 needs ") + kQemuArm +
+            " on $PATH (Debian package qemu-system-arm: scripts/deps.sh installs it)";
+    return false;
+  }
+  std::string image;
+  if (const char* e = std::getenv(kF405ImageEnv); e != nullptr && *e != '\0') {
+    if (!is_file(e)) {
+      error = std::string("$") + kF405ImageEnv + "=" + e + " is not a file";
+      return false;
+    }
+    image = e;
+  } else {
+    for (const std::string& d : tree_dirs("build/matekf405/boards/matekf405")) {
+      if (is_file(d + "/" + kF405Image)) {
+        image = d + "/" + kF405Image;
+        break;
+      }
+    }
+  }
+  if (image.empty()) {
+    error = std::string("--board matekf405: the F405 image ") + kF405Image +
+            " is not built (cmake --preset matekf405 && cmake --build --preset matekf405 --target "
+            "canopy_matekf405) or set $" + kF405ImageEnv;
+    return false;
+  }
+  std::string err;
+  const std::string bridge = find_binary(kHilBridge, err);
+  if (bridge.empty()) {
+    error = "--board matekf405: " + err;
+    return false;
+  }
+  argv = {bridge, "--bus", bus, "--qemu", qemu, "--image", image};
+  if (!summary_file.empty()) argv.insert(argv.end(), {"--summary", summary_file});
+  return true;
+}
+}  // namespace
+
 bool board_firmware_argv(const std::string& board, const std::string& bus, const std::string& params_file,
                          const std::vector<std::string>& fw_args, std::vector<std::string>& argv,
-                         std::string& error) {
+                         std::string& error, const std::string& summary_file) {
+  if (board == kF405Board) return f405_argv(bus, summary_file, fw_args, argv, error);
   if (board != kAarch64Board) {
-    error = "--board '" + board + "': expected linux-aarch64 (the default is canopy-fw, the SITL board)";
+    error = "--board '" + board + "': expected linux-aarch64 or matekf405 (the default is canopy-fw, the SITL board)";
     return false;
   }
   const std::string qemu = find_in_path(kQemuAarch64);
@@ -491,11 +545,12 @@ int run_command(const RunOptions& o) {
     std::vector<std::string> args = autonomy.fw_args;
     args.insert(args.end(), o.fw_args.begin(), o.fw_args.end());
     ::unlink(board_params.c_str());
-    if (!board_firmware_argv(o.board, bus, board_params, args, fw_argv, err)) {
+    if (!board_firmware_argv(o.board, bus, board_params, args, fw_argv, err, fw_summary)) {
       std::fprintf(stderr, "canopy: error: %s\n", err.c_str());
       return kExitBadInput;
     }
-    if (!o.quiet) std::fprintf(stderr, "canopy: firmware %s under %s\n", fw_argv[3].c_str(), fw_argv[0].c_str());
+    if (!o.quiet) std::fprintf(stderr, "canopy: firmware %s under %s\n", fw_argv[o.board == kF405Board ? 6 : 3].c_str(),
+                               fw_argv[o.board == kF405Board ? 4 : 0].c_str());
   }
   const pid_t fw_pid = group.spawn(fw_argv, fw_log, err);
   if (fw_pid < 0) {

@@ -140,7 +140,7 @@ struct RunOptions {
   std::vector<std::string> fw_args;    // --fw-arg ARG (repeatable): passed to canopy-fw
   std::string mavlink;                 // --mavlink off|udp:... ("": the default port)
   std::string ulog;                    // --ulog FILE: canopy-fw's flight log (empty: none)
-  std::string board;                   // --board linux-aarch64 (empty: canopy-fw, the SITL board)
+  std::string board;                   // --board linux-aarch64|matekf405 (empty: canopy-fw, the SITL board)
 };
 
 // --board linux-aarch64: the firmware is the aarch64 image canopy-linux ($CANOPY_LINUX, else
@@ -149,9 +149,13 @@ struct RunOptions {
 // local bus and camera slot. `fw_args` are canopy-fw's autonomy flags, translated (--camera NAME
 // -> --camera slot:NAME; its --network-log CSV has canopy-linux's columns). Returns false with `error` naming
 // what is missing and how to get it (the caller exits 2); argv is the command line to spawn.
+// --board matekf405: the F405 image ($CANOPY_F405_IMAGE, else
+// build/matekf405/boards/matekf405/canopy_matekf405.elf in the trees above canopy) in
+// qemu-system-arm (from $PATH) behind canopy-hil (sitl/hil_bridge), which writes the board's
+// summary to `summary_file`; no canopy-fw flags (and so no autonomy) are accepted yet.
 bool board_firmware_argv(const std::string& board, const std::string& bus, const std::string& params_file,
                          const std::vector<std::string>& fw_args, std::vector<std::string>& argv,
-                         std::string& error);
+                         std::string& error, const std::string& summary_file = "");
 
 struct FlyOptions {
   std::string bus;

@@ -81,6 +81,66 @@ TEST(HilFrames, MotorsRoundTripAndBadChecksumIsRejected) {
   EXPECT_FALSE(decode(f, back));
 }
 
+TEST(HilFrames, AuxRoundTripsAndOnlyTheFlaggedSensorsAreFresh) {
+  Aux a;
+  a.has_range = true;
+  a.has_flow = true;
+  a.range = {2'000'000, 1.25f, true};
+  a.flow.timestamp_us = 2'000'100;
+  a.flow.integration_interval_s = 0.02f;
+  a.flow.flow_integral_rad = {0.01f, -0.02f};
+  a.flow.gyro_integral_rad = {0.003f, 0.004f};
+  a.flow.quality = 200;
+  std::array<uint8_t, kAuxBytes> f{};
+  encode(a, f);
+  SampleParser p;
+  EXPECT_FALSE(feed(p, f));   // not a Sample
+  Aux back;
+  ASSERT_TRUE(p.take_aux(back));
+  EXPECT_FALSE(p.take_aux(back));   // once
+  EXPECT_FALSE(back.has_mag);
+  EXPECT_EQ(back.range.range_m, 1.25f);
+  EXPECT_EQ(back.flow.flow_integral_rad, a.flow.flow_integral_rad);
+  EXPECT_EQ(back.flow.quality, 200);
+  Devices d;
+  d.apply(back);
+  hal::MagSample m;
+  hal::RangeSample r;
+  hal::FlowSample fl;
+  EXPECT_EQ(d.mag.read(m), hal::ReadStatus::kNoData);
+  ASSERT_EQ(d.range.read(r), hal::ReadStatus::kNew);
+  EXPECT_EQ(r.timestamp_us, 2'000'000u);
+  EXPECT_EQ(d.range.read(r), hal::ReadStatus::kNoData);
+  EXPECT_EQ(d.flow.read(fl), hal::ReadStatus::kNew);
+  // A flipped bit is refused and counted; a Sample right after still parses.
+  f[40] ^= 0x04;
+  EXPECT_FALSE(feed(p, f));
+  EXPECT_FALSE(p.take_aux(back));
+  EXPECT_EQ(p.bad_frames(), 1u);
+  std::array<uint8_t, kSampleBytes> s{};
+  encode(example(), s);
+  EXPECT_TRUE(feed(p, s));
+}
+
+TEST(HilFrames, QueryIsTakenOnceAndUnknownFlagsAreRefused) {
+  std::array<uint8_t, kQueryBytes> q{};
+  encode_query(q);
+  SampleParser p;
+  EXPECT_FALSE(feed(p, q));
+  EXPECT_TRUE(p.take_query());
+  EXPECT_FALSE(p.take_query());
+  Aux a;
+  std::array<uint8_t, kAuxBytes> f{};
+  encode(a, f);
+  f[2] = 0x80;   // no such sensor; checksum fixed so only the flags are wrong
+  uint8_t sum = 0;
+  for (std::size_t i = 0; i + 1 < f.size(); ++i) sum = static_cast<uint8_t>(sum + f[i]);
+  f[kAuxBytes - 1] = static_cast<uint8_t>(~sum);
+  EXPECT_FALSE(feed(p, f));
+  EXPECT_FALSE(p.take_aux(a));
+  EXPECT_EQ(p.bad_frames(), 1u);
+}
+
 TEST(HilDevices, EachSampleIsReadOnceAndTimeOnlyMovesForward) {
   Devices d;
   Sample s = example();

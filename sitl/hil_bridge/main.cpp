@@ -1,0 +1,345 @@
+// canopy-hil: see hil_bridge.hpp.
+#include <fcntl.h>
+#include <poll.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <array>
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <fstream>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "drivers/dronecan_node/dronecan_node.hpp"
+#include "drivers/hil/hil.hpp"
+#include "drivers/socketcan/socketcan.hpp"
+#include "sitl/hil_bridge/hil_bridge.hpp"
+
+namespace {
+using namespace canopy;
+using namespace canopy::sitl::hil_bridge;
+
+constexpr int kBusWaitUs = 100'000;
+constexpr double kSimulatorSilentS = 1.0;     // after the first step: the simulator ended
+constexpr double kAnnouncePeriodS = 0.5;      // NodeStatus until the simulator starts stepping
+constexpr std::size_t kMaxBannerChars = 1 << 16;
+constexpr char kBanner[] = "Canopy flight stack";
+constexpr char kHilModeLine[] = "HIL mode:";
+
+volatile sig_atomic_t g_stop = 0;
+void on_signal(int) { g_stop = 1; }
+
+const char* kUsage =
+    "usage: canopy-hil --bus local:NAME|vcan0 --qemu PATH --image ELF [--summary FILE] [--icount N]\n"
+    "  runs the MatekF405 image in qemu-system-arm -M netduinoplus2 in HIL mode as the firmware\n"
+    "  on the bus (docs/boards.md); --icount N: QEMU's -icount shift=N,sleep=off\n";
+
+double wall_s() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+class Qemu {
+ public:
+  ~Qemu() { stop(); }
+  bool start(const std::vector<std::string>& argv) {
+    int in[2], out[2];
+    if (::pipe2(in, O_CLOEXEC) != 0 || ::pipe2(out, O_CLOEXEC) != 0) return false;
+    pid_ = ::fork();
+    if (pid_ == 0) {
+      ::dup2(in[0], 0);
+      ::dup2(out[1], 1);
+      std::vector<char*> args;
+      for (const std::string& a : argv) args.push_back(const_cast<char*>(a.c_str()));
+      args.push_back(nullptr);
+      ::execv(args[0], args.data());
+      std::fprintf(stderr, "canopy-hil: error: cannot run %s: %s\n", args[0], std::strerror(errno));
+      ::_exit(127);
+    }
+    ::close(in[0]);
+    ::close(out[1]);
+    to_ = in[1];
+    from_ = out[0];
+    return pid_ > 0;
+  }
+  void stop() {
+    if (pid_ > 0) {
+      ::kill(pid_, SIGKILL);
+      ::waitpid(pid_, nullptr, 0);
+      pid_ = -1;
+    }
+    if (to_ >= 0) ::close(to_);
+    if (from_ >= 0) ::close(from_);
+    to_ = from_ = -1;
+  }
+  bool send(const uint8_t* p, std::size_t n) {
+    while (n > 0) {
+      const ssize_t w = ::write(to_, p, n);
+      if (w < 0 && errno == EINTR) continue;
+      if (w <= 0) return false;
+      p += w;
+      n -= static_cast<std::size_t>(w);
+    }
+    return true;
+  }
+  // One byte within timeout_ms (false: timeout, or QEMU closed its output).
+  bool get(uint8_t& b, int timeout_ms) {
+    if (have_ < fill_) {
+      b = buf_[have_++];
+      return true;
+    }
+    pollfd pfd{from_, POLLIN, 0};
+    const int r = ::poll(&pfd, 1, timeout_ms);
+    if (r <= 0) return false;
+    const ssize_t n = ::read(from_, buf_.data(), buf_.size());
+    if (n <= 0) return false;
+    fill_ = static_cast<std::size_t>(n);
+    have_ = 1;
+    b = buf_[0];
+    return true;
+  }
+  // Text until `marker` (echoed to stderr line by line); false after timeout_ms.
+  bool wait_for(const char* marker, int timeout_ms, std::string& seen) {
+    const double end = wall_s() + timeout_ms * 1e-3;
+    while (wall_s() < end && seen.size() < kMaxBannerChars) {
+      uint8_t b = 0;
+      if (!get(b, 100)) continue;
+      seen.push_back(static_cast<char>(b));
+      if (seen.find(marker) != std::string::npos) return true;
+    }
+    return false;
+  }
+  bool read_motors(hil::Motors& m, int timeout_ms) {
+    std::array<uint8_t, hil::kMotorsBytes> f{};
+    std::size_t n = 0;
+    for (int guard = 0; guard < 4096; ++guard) {   // bytes before a sync are skipped
+      uint8_t b = 0;
+      if (!get(b, timeout_ms)) return false;
+      if (n == 0 && b != hil::kSync) continue;
+      f[n++] = b;
+      if (n == f.size()) return hil::decode(f, m);
+    }
+    return false;
+  }
+  bool exited() {
+    int st = 0;
+    return pid_ > 0 && ::waitpid(pid_, &st, WNOHANG) == pid_ ? (pid_ = -1, true) : false;
+  }
+
+ private:
+  pid_t pid_ = -1;
+  int to_ = -1, from_ = -1;
+  std::array<uint8_t, 4096> buf_{};
+  std::size_t have_ = 0, fill_ = 0;
+};
+
+void print_board_text(const std::string& text) {
+  for (char c : text) {
+    if (c != '\r') std::fputc(c, stderr);
+  }
+  if (!text.empty() && text.back() != '\n') std::fputc('\n', stderr);
+}
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::string bus_name, qemu_path, image, summary_path;
+  int icount = -1;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--help" || a == "-h") {
+      std::fputs(kUsage, stdout);
+      return kExitOk;
+    }
+    if (i + 1 >= argc) {
+      std::fprintf(stderr, "canopy-hil: error: %s needs a value\n%s", a.c_str(), kUsage);
+      return kExitBadFlags;
+    }
+    const std::string v = argv[++i];
+    if (a == "--bus") {
+      bus_name = v;
+    } else if (a == "--qemu") {
+      qemu_path = v;
+    } else if (a == "--image") {
+      image = v;
+    } else if (a == "--summary") {
+      summary_path = v;
+    } else if (a == "--icount") {
+      char* end = nullptr;
+      const long n = std::strtol(v.c_str(), &end, 10);
+      if (end == v.c_str() || *end != '\0' || n < 0 || n > 10) {
+        std::fprintf(stderr, "canopy-hil: error: --icount '%s': expected a shift 0..10\n", v.c_str());
+        return kExitBadFlags;
+      }
+      icount = static_cast<int>(n);
+    } else {
+      std::fprintf(stderr, "canopy-hil: error: unknown flag %s\n%s", a.c_str(), kUsage);
+      return kExitBadFlags;
+    }
+  }
+  if (bus_name.empty() || qemu_path.empty() || image.empty()) {
+    std::fprintf(stderr, "canopy-hil: error: --bus, --qemu and --image are required\n%s", kUsage);
+    return kExitBadFlags;
+  }
+  if (::access(image.c_str(), R_OK) != 0) {
+    std::fprintf(stderr, "canopy-hil: error: --image %s: %s\n", image.c_str(), std::strerror(errno));
+    return kExitBadFlags;
+  }
+  auto bus = socketcan::open_bus(bus_name);
+  if (!bus) {
+    std::fprintf(stderr, "canopy-hil: error: %s\n", bus.error().what());
+    return kExitBadFlags;
+  }
+  struct sigaction sa{};
+  sa.sa_handler = on_signal;
+  sigemptyset(&sa.sa_mask);
+  sigaction(SIGINT, &sa, nullptr);
+  sigaction(SIGTERM, &sa, nullptr);
+  signal(SIGPIPE, SIG_IGN);
+
+  std::vector<std::string> qargv = {qemu_path, "-M", "netduinoplus2", "-nographic", "-monitor", "none"};
+  if (icount >= 0) qargv.insert(qargv.end(), {"-icount", "shift=" + std::to_string(icount) + ",sleep=off"});
+  qargv.insert(qargv.end(), {"-kernel", image});
+  std::string cmdline;
+  for (const std::string& a : qargv) cmdline += (cmdline.empty() ? "" : " ") + a;
+  std::fprintf(stderr, "canopy-hil: %s\n", cmdline.c_str());
+  Qemu q;
+  if (!q.start(qargv)) {
+    std::fprintf(stderr, "canopy-hil: error: cannot start %s: %s\n", qemu_path.c_str(), std::strerror(errno));
+    return kExitRuntime;
+  }
+  std::string boot;
+  if (!q.wait_for(kBanner, kBootTimeoutMs, boot)) {
+    print_board_text(boot);
+    std::fprintf(stderr, "canopy-hil: error: the image printed no banner within %d s\n", kBootTimeoutMs / 1000);
+    return kExitRuntime;
+  }
+  const std::string request = hil::kRequest;
+  q.send(reinterpret_cast<const uint8_t*>(request.data()), request.size());
+  if (!q.wait_for(kHilModeLine, kBootTimeoutMs, boot) || !q.wait_for("\n", kBootTimeoutMs, boot)) {
+    print_board_text(boot);
+    std::fprintf(stderr, "canopy-hil: error: the image did not enter HIL mode within %d s\n", kBootTimeoutMs / 1000);
+    return kExitRuntime;
+  }
+  print_board_text(boot);
+
+  dronecan_node::DroneCanNode node(**bus);
+  node.publish_node_status();
+  std::fprintf(stderr, "canopy-hil: node %u up on %s, waiting for RawIMU (lockstep)\n", node.config().node_id,
+               bus_name.c_str());
+  hil::Sample sample;
+  hil::Aux aux;
+  std::array<uint8_t, hil::kSampleBytes> sbuf{};
+  std::array<uint8_t, hil::kAuxBytes> abuf{};
+  uint64_t steps = 0, aux_frames = 0, last_t = 0, first_t = 0;
+  double last_frame_wall = wall_s(), last_announce = 0.0, first_step_wall = 0.0;
+  int exit_code = kExitOk;
+  std::string failure;
+  while (g_stop == 0) {
+    if (q.exited()) {
+      failure = "QEMU exited";
+      exit_code = kExitRuntime;
+      break;
+    }
+    if (!(*bus)->wait_readable(kBusWaitUs)) {
+      if (steps > 0 && wall_s() - last_frame_wall > kSimulatorSilentS) break;   // the simulator ended
+      if (steps == 0 && wall_s() - last_announce > kAnnouncePeriodS) {
+        node.publish_node_status();
+        last_announce = wall_s();
+      }
+      continue;
+    }
+    last_frame_wall = wall_s();
+    for (int guard = 0; guard < 64 && g_stop == 0; ++guard) {
+      const dronecan_node::PollResult r = node.poll(last_t);
+      if (r.frames == 0) break;
+      hal::PilotSticks sticks;
+      if (node.pilot_input().read(sticks) == hal::ReadStatus::kNew) sample.sticks = sticks;
+      aux.has_mag = node.magnetometer().read(aux.mag) == hal::ReadStatus::kNew || aux.has_mag;
+      aux.has_range = node.rangefinder().read(aux.range) == hal::ReadStatus::kNew || aux.has_range;
+      aux.has_flow = node.optical_flow().read(aux.flow) == hal::ReadStatus::kNew || aux.has_flow;
+      if (!r.imu_received) continue;
+      hal::ImuSample imu;
+      if (node.imu().read(imu) != hal::ReadStatus::kNew) continue;
+      if (aux.has_mag || aux.has_range || aux.has_flow) {
+        hil::encode(aux, abuf);
+        q.send(abuf.data(), abuf.size());
+        aux = hil::Aux{};
+        ++aux_frames;
+      }
+      sample.t_us = r.imu_timestamp_us;
+      sample.gyro_rad_s = imu.gyro_rad_s;
+      sample.accel_m_s2 = imu.accel_m_s2;
+      hil::encode(sample, sbuf);
+      if (!q.send(sbuf.data(), sbuf.size())) {
+        failure = "QEMU closed its input";
+        exit_code = kExitRuntime;
+        break;
+      }
+      hil::Motors m;
+      if (!q.read_motors(m, kReplyTimeoutMs)) {
+        failure = "no Motors frame from the board within " + std::to_string(kReplyTimeoutMs / 1000) + " s";
+        exit_code = kExitRuntime;
+        break;
+      }
+      hal::MotorCommand cmd;
+      cmd.timestamp_us = r.imu_timestamp_us;
+      cmd.count = static_cast<uint8_t>(hil::kHilMotors);
+      for (std::size_t i = 0; i < hil::kHilMotors; ++i) cmd.output[i] = m.output[i];
+      cmd.armed = m.armed;
+      node.esc_output().write(cmd);
+      node.publish_node_status_if_due(r.imu_timestamp_us);
+      if (steps == 0) {
+        first_t = r.imu_timestamp_us;
+        first_step_wall = wall_s();
+      }
+      last_t = r.imu_timestamp_us;
+      ++steps;
+    }
+    if (exit_code != kExitOk) break;
+  }
+  const double run_wall = steps > 0 ? wall_s() - first_step_wall : 0.0;
+  const double sim_s = static_cast<double>(last_t - first_t) * 1e-6;
+  std::fprintf(stderr, "canopy-hil: %llu steps (sim %.3f s, wall %.1f s, real-time factor %.3f), %llu aux frames\n",
+               static_cast<unsigned long long>(steps), sim_s, run_wall, run_wall > 0 ? sim_s / run_wall : 0.0,
+               static_cast<unsigned long long>(aux_frames));
+  if (exit_code != kExitOk) std::fprintf(stderr, "canopy-hil: error: %s\n", failure.c_str());
+
+  // The board's own summary (its scheduler's counters), when it still answers.
+  nlohmann::json j = nlohmann::json::object();
+  std::array<uint8_t, hil::kQueryBytes> query{};
+  hil::encode_query(query);
+  std::string text;
+  if (q.send(query.data(), query.size()) && q.wait_for(hil::kSummaryPrefix, kReplyTimeoutMs, text) &&
+      q.wait_for("\n", kReplyTimeoutMs, text)) {
+    const std::size_t at = text.rfind(hil::kSummaryPrefix) + std::strlen(hil::kSummaryPrefix);
+    j = nlohmann::json::parse(text.substr(at), nullptr, false);
+    if (j.is_discarded() || !j.is_object()) {
+      std::fprintf(stderr, "canopy-hil: error: the board's summary is not JSON: %s\n", text.substr(at).c_str());
+      j = nlohmann::json::object();
+      if (exit_code == kExitOk) exit_code = kExitRuntime;
+    } else {
+      std::fprintf(stderr, "canopy-hil: board summary: %s", text.substr(at).c_str());
+    }
+  } else {
+    std::fprintf(stderr, "canopy-hil: error: the board sent no summary\n");
+    if (exit_code == kExitOk) exit_code = kExitRuntime;
+  }
+  q.stop();
+  j["exit_code"] = exit_code;
+  j["hil"] = {{"qemu", cmdline}, {"steps", steps}, {"aux_frames", aux_frames}, {"sim_s", sim_s},
+              {"wall_s", run_wall}, {"real_time_factor", run_wall > 0 ? sim_s / run_wall : 0.0}};
+  if (!summary_path.empty()) {
+    std::ofstream out(summary_path);
+    out << j.dump(2) << "\n";
+    if (!out) {
+      std::fprintf(stderr, "canopy-hil: error: cannot write --summary %s\n", summary_path.c_str());
+      if (exit_code == kExitOk) exit_code = kExitRuntime;
+    }
+  }
+  return exit_code;
+}
