@@ -57,10 +57,15 @@ class NullConsole final : public hal::Console {
   void write(std::span<const char>) override {}
 };
 
-// True when the host sent hil::kRequest on the console within kHilWindowUs of boot.
-bool hil_requested(stm32::UsartConsole& console, const hal::Clock& clock) {
-  const std::size_t want = sizeof(hil::kRequest) - 1;
+enum class HilRequest : uint8_t { kNone, kLockstep, kDeadline };
+
+// Which of hil::kRequest / hil::kRequestDeadline the host sent on the console within
+// kHilWindowUs of boot (they share the prefix "HIL").
+HilRequest hil_requested(stm32::UsartConsole& console, const hal::Clock& clock) {
+  constexpr std::size_t kPrefix = sizeof(hil::kRequest) - 2;   // "HIL"
+  static_assert(sizeof(hil::kRequestDeadline) == sizeof(hil::kRequest) + 1);
   std::size_t matched = 0;
+  bool deadline = false;
   const uint64_t end = clock.now_us() + kHilWindowUs;
   while (clock.now_us() < end) {
     char c = 0;
@@ -68,24 +73,36 @@ bool hil_requested(stm32::UsartConsole& console, const hal::Clock& clock) {
       __asm volatile("wfi");
       continue;
     }
-    matched = (c == hil::kRequest[matched]) ? matched + 1 : (c == hil::kRequest[0] ? 1 : 0);
-    if (matched == want) return true;
+    if (matched < kPrefix) {
+      matched = (c == hil::kRequest[matched]) ? matched + 1 : (c == hil::kRequest[0] ? 1 : 0);
+      deadline = false;
+    } else if (c == '\r') {
+      return deadline ? HilRequest::kDeadline : HilRequest::kLockstep;
+    } else if (!deadline && c == hil::kRequestDeadline[kPrefix]) {
+      deadline = true;
+    } else {
+      matched = (c == hil::kRequest[0]) ? 1 : 0;
+      deadline = false;
+    }
   }
-  return false;
+  return HilRequest::kNone;
 }
 
 // The answer to a HIL Query frame: hil::kSummaryPrefix and one JSON object on one line, with
 // the keys of canopy-fw's --summary that the launcher reads (shutdown, tasks, network).
 void print_hil_summary(const flight::FlightCore& core, stm32::UsartConsole& console, uint64_t steps,
-                       uint64_t t_us) {
+                       uint64_t t_us, uint64_t late_steps, uint64_t max_late_us) {
   char buf[192];
   auto put = [&](const char* fmt, auto... args) {
     std::snprintf(buf, sizeof buf, fmt, args...);
     console.write(buf);
   };
   console.write(hil::kSummaryPrefix);
-  put("{\"version\":1,\"board\":\"%s\",\"shutdown\":{\"steps\":%lu,\"sim_time_us\":%lu},\"tasks\":{", kBoard.name,
+  put("{\"version\":1,\"board\":\"%s\",\"shutdown\":{\"steps\":%lu,\"sim_time_us\":%lu},", kBoard.name,
       static_cast<unsigned long>(steps), static_cast<unsigned long>(t_us));
+  put("\"deadline\":{\"steps\":%lu,\"late_steps\":%lu,\"max_late_us\":%lu},\"tasks\":{",
+      static_cast<unsigned long>(steps), static_cast<unsigned long>(late_steps),
+      static_cast<unsigned long>(max_late_us));
   const scheduler::Scheduler& sch = core.scheduler();
   for (std::size_t i = 0; i < sch.task_count(); ++i) {
     const scheduler::TaskStats& st = sch.stats(i);
@@ -110,8 +127,10 @@ void print_hil_summary(const flight::FlightCore& core, stm32::UsartConsole& cons
 // Lockstep on host-supplied samples: one Motors frame back per Sample frame (Aux frames feed
 // the slower sensors first; a Query frame gets the summary line). Never returns.
 // The camera link (null when it did not start) is polled on every turn, as in the main loop.
+// With `cpu` (deadline mode) each step's own time on the board's SysTick clock delays the next
+// step's start (hil::Devices::Clock).
 [[noreturn]] void run_hil(flight::FlightCore& core, hil::Devices& hd, stm32::UsartConsole& console,
-                          stm32::Watchdog& watchdog, stm32::FrameUart* camera) {
+                          stm32::Watchdog& watchdog, stm32::FrameUart* camera, const hal::Clock* cpu) {
   hil::SampleParser parser;
   std::array<char, 64> rx{};
   std::array<uint8_t, hil::kMotorsBytes> tx{};
@@ -128,15 +147,18 @@ void print_hil_summary(const flight::FlightCore& core, stm32::UsartConsole& cons
     for (std::size_t i = 0; i < n; ++i) {
       const bool sample = parser.push(static_cast<uint8_t>(rx[i]));
       if (parser.take_aux(aux)) hd.apply(aux);
-      if (parser.take_query()) print_hil_summary(core, console, steps, hd.clock.now_us());
+      if (parser.take_query()) print_hil_summary(core, console, steps, hd.clock.now_us(), hd.clock.late_steps(),
+                                                  hd.clock.max_lateness_us());
       if (!sample) continue;
       const hil::Sample& s = parser.sample();
+      const uint64_t work_start = cpu != nullptr ? cpu->now_us() : 0;
       hd.apply(s);
       core.on_gyro_sample(s.t_us);
-      core.run_until(s.t_us);
+      core.run_until(hd.clock.now_us());
       ++steps;
       hil::encode(hd.motors(), tx);
       console.write(std::span<const char>(reinterpret_cast<const char*>(tx.data()), tx.size()));
+      if (cpu != nullptr) hd.clock.end_step(cpu->now_us() - work_start);
     }
   }
 }
@@ -406,7 +428,8 @@ extern "C" int canopy_board_main() {
   // ---- the portable core: on the board's devices, or in hardware-in-the-loop lockstep where the
   // host feeds IMU + sticks and the board answers motors (one core either way: its RAM is the
   // largest block in .bss) ----
-  const bool hil_mode = hil_requested(g_console, clock);
+  const HilRequest hil_request = hil_requested(g_console, clock);
+  const bool hil_mode = hil_request != HilRequest::kNone;
   static hil::Devices hd(&motors);
   static NullConsole quiet;
   flight::Devices dev;
@@ -424,6 +447,7 @@ extern "C" int canopy_board_main() {
     dev.flow = &hd.flow;
     dev.esc = &hd.esc;
     dev.console = &quiet;
+    dev.measure_clock = &clock;   // task times in the board's own (SysTick) time
     opt.chain_locked_to_imu = true;
     opt.cli_greet = false;
   } else {
@@ -449,9 +473,11 @@ extern "C" int canopy_board_main() {
     printf_line("flight core init failed: %s", flight::to_string(r.error()));
   }
   if (hil_mode) {
-    print("HIL mode: lockstep on Sample frames, Motors frames back\r\n");
+    const bool deadline = hil_request == HilRequest::kDeadline;
+    print(deadline ? "HIL mode: lockstep on Sample frames, Motors frames back, deadlines in board time\r\n"
+                   : "HIL mode: lockstep on Sample frames, Motors frames back\r\n");
     core.execute_line(hil::kSetup);
-    run_hil(core, hd, g_console, watchdog, g_camera);
+    run_hil(core, hd, g_console, watchdog, g_camera, deadline ? &clock : nullptr);
   }
   const params::LoadReport& lr = core.load_report();
   printf_line("\r\nparams: %s (%u applied, %u unknown, %u rejected)", params::to_string(lr.status),

@@ -211,6 +211,15 @@ void Devices::Esc::write(const hal::MotorCommand& cmd) {
   if (forward_ != nullptr) forward_->write(cmd);
 }
 
+void Devices::Clock::set(uint64_t t) {
+  if (busy_until_ > t) {
+    ++late_steps_;
+    if (busy_until_ - t > max_late_us_) max_late_us_ = busy_until_ - t;
+    t = busy_until_;
+  }
+  if (t > t_) t_ = t;
+}
+
 void Devices::apply(const Sample& s) {
   clock.set(s.t_us);
   imu.sample.timestamp_us = s.t_us;

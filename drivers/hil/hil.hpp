@@ -35,6 +35,9 @@ inline constexpr std::size_t kHilMotors = 4;
 inline constexpr char kSummaryPrefix[] = "HIL-SUMMARY ";
 // Sent by the host at boot (before the board starts its core) to select HIL mode.
 inline constexpr char kRequest[] = "HIL\r";
+// The same with honest deadlines (Devices::Clock::end_step): for an emulator whose virtual
+// clock stands for the chip's (QEMU -icount), where the board's own time per step means something.
+inline constexpr char kRequestDeadline[] = "HILD\r";
 // CLI line both sides apply after init: a short gyro calibration keeps the HIL run (and the
 // test) short; QEMU's serial model moves ~5 kB/s.
 inline constexpr char kSetup[] = "set gyro_cal_ms = 100";
@@ -92,12 +95,22 @@ class SampleParser {
 // The devices a HIL step feeds. apply() sets the clock and queues the IMU sample and sticks.
 class Devices {
  public:
+  // Lockstep time: each Sample's time, never backwards. With end_step() (deadline mode, as
+  // canopy-fw's DeadlineClock) step k starts at b_k = max(t_k, b_{k-1} + w_{k-1}), w the board's
+  // own time for the step before; a step that starts after its sample time counts as late, and
+  // the scheduler then sees its chain start late as on the chip.
   class Clock final : public hal::Clock {
    public:
     uint64_t now_us() const override { return t_; }
-    void set(uint64_t t) { if (t > t_) t_ = t; }
+    void set(uint64_t t);
+    void end_step(uint64_t work_us) { busy_until_ = t_ + work_us; }
+    uint64_t late_steps() const { return late_steps_; }
+    uint64_t max_lateness_us() const { return max_late_us_; }
    private:
     uint64_t t_ = 0;
+    uint64_t busy_until_ = 0;
+    uint64_t late_steps_ = 0;
+    uint64_t max_late_us_ = 0;
   };
   class Imu final : public hal::Imu {
    public:

@@ -7,6 +7,9 @@
 // At the end (SIGTERM, or the simulator silent) it asks the board for its summary (a Query
 // frame) and writes it as --summary FILE with canopy-fw's keys (shutdown, tasks, network) plus
 // "hil" (frames, wall time, real-time factor).
+// With --icount N QEMU runs -icount shift=N,sleep=off and the board is asked for deadline mode
+// (hil::kRequestDeadline): its own time per step, counted in emulated instructions, delays the
+// next step's start, so its `tasks` late counts are the chip's.
 // Exit: 0 stopped by SIGTERM/SIGINT or the simulator ending; 1 QEMU failed (did not boot, no
 // answer within the timeout, exited); 2 bad flags.
 // Host-only (POSIX).

@@ -218,7 +218,8 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "canopy-hil: error: the image printed no banner within %d s\n", kBootTimeoutMs / 1000);
     return kExitRuntime;
   }
-  const std::string request = hil::kRequest;
+  // Under -icount the board's SysTick is the emulated M4's time: deadlines then mean something.
+  const std::string request = icount >= 0 ? hil::kRequestDeadline : hil::kRequest;
   q.send(reinterpret_cast<const uint8_t*>(request.data()), request.size());
   if (!q.wait_for(kHilModeLine, kBootTimeoutMs, boot) || !q.wait_for("\n", kBootTimeoutMs, boot)) {
     print_board_text(boot);

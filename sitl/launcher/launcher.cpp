@@ -123,6 +123,9 @@ constexpr const char* kQemuArm = "qemu-system-arm";
 constexpr const char* kF405Image = "canopy_matekf405.elf";
 constexpr const char* kF405ImageEnv = "CANOPY_F405_IMAGE";
 constexpr const char* kHilBridge = "canopy-hil";
+// QEMU's -icount shift: 2^3 = 8 ns of virtual time per instruction, the nearest power of two
+// not faster than a 168 MHz Cortex-M4 at 0.75-1 instruction per cycle (docs/boards.md).
+constexpr int kF405IcountShift = 3;
 
 std::string find_in_path(const std::string& name) {
   const char* path = std::getenv("PATH");
@@ -181,7 +184,7 @@ bool f405_argv(const std::string& bus, const std::string& summary_file, const st
     error = "--board matekf405: " + err;
     return false;
   }
-  argv = {bridge, "--bus", bus, "--qemu", qemu, "--image", image};
+  argv = {bridge, "--bus", bus, "--qemu", qemu, "--image", image, "--icount", std::to_string(kF405IcountShift)};
   if (!summary_file.empty()) argv.insert(argv.end(), {"--summary", summary_file});
   return true;
 }

@@ -51,6 +51,19 @@ if(TARGET canopy AND TARGET canopy-sim AND NOT CANOPY_SANITIZE)
       LABELS "board;aarch64" SKIP_RETURN_CODE 77 TIMEOUT 120 RUN_SERIAL TRUE)
   endforeach()
 endif()
+# canopy run --board matekf405: the F405 image in qemu-system-arm (-icount shift=3) in lockstep
+# with canopy-sim through canopy-hil flies tests/integration/missions/f405_hover.mission
+# (~9 s simulated, ~70 s wall at HIL's ~0.12x), and the refusals when qemu or the image is missing (~1 s).
+if(TARGET canopy AND TARGET canopy-sim AND TARGET canopy-hil AND NOT CANOPY_SANITIZE)
+  foreach(_check hover missing)
+    add_test(NAME board_matekf405_flight_${_check}
+             COMMAND ${_py} ${CMAKE_CURRENT_SOURCE_DIR}/f405_flight.py --canopy $<TARGET_FILE:canopy>
+                     --image ${CANOPY_F405_ELF}
+                     --mission ${CMAKE_SOURCE_DIR}/tests/integration/missions/f405_hover.mission ${_check})
+    set_tests_properties(board_matekf405_flight_${_check} PROPERTIES
+      LABELS "board;qemu" SKIP_RETURN_CODE 77 TIMEOUT 300 RUN_SERIAL TRUE)
+  endforeach()
+endif()
 # The network on the aarch64 image vs x86 (mtrl-infer) on every frame of a short autonomous
 # forest flight: outputs bit-identical (~20 s, real time).
 if(TARGET canopy AND TARGET canopy-sim AND TARGET mtrl-infer AND NOT CANOPY_SANITIZE)

@@ -162,6 +162,29 @@ TEST(HilDevices, EachSampleIsReadOnceAndTimeOnlyMovesForward) {
   EXPECT_EQ(d.clock.now_us(), 3000u);
 }
 
+TEST(HilDevices, DeadlineClockStartsAStepLateWhenTheWorkBeforeItRanPastItsSample) {
+  Devices d;
+  Sample s = example();
+  s.t_us = 1000;
+  d.apply(s);
+  d.clock.end_step(300);   // within the 1 ms step: the next one starts on time
+  s.t_us = 2000;
+  d.apply(s);
+  EXPECT_EQ(d.clock.now_us(), 2000u);
+  EXPECT_EQ(d.clock.late_steps(), 0u);
+  d.clock.end_step(1500);  // ran 0.5 ms into the next step
+  s.t_us = 3000;
+  d.apply(s);
+  EXPECT_EQ(d.clock.now_us(), 3500u);
+  EXPECT_EQ(d.clock.late_steps(), 1u);
+  EXPECT_EQ(d.clock.max_lateness_us(), 500u);
+  d.clock.end_step(10);
+  s.t_us = 4000;
+  d.apply(s);
+  EXPECT_EQ(d.clock.now_us(), 4000u);
+  EXPECT_EQ(d.clock.late_steps(), 1u);
+}
+
 TEST(HilDevices, EscRecordsAndForwardsTheCommand) {
   struct Sink final : hal::EscOutput {
     void write(const hal::MotorCommand& c) override { got = c; ++writes; }
