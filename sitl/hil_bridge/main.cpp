@@ -2,6 +2,7 @@
 #include <fcntl.h>
 #include <poll.h>
 #include <signal.h>
+#include <sys/prctl.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -50,8 +51,14 @@ class Qemu {
   bool start(const std::vector<std::string>& argv) {
     int in[2], out[2];
     if (::pipe2(in, O_CLOEXEC) != 0 || ::pipe2(out, O_CLOEXEC) != 0) return false;
+    const pid_t parent = ::getpid();
     pid_ = ::fork();
     if (pid_ == 0) {
+      // Its own process group, so the launcher's SIGTERM to its group reaches only canopy-hil,
+      // which still asks the board for its summary; and it dies with canopy-hil, however that ends.
+      ::setpgid(0, 0);
+      ::prctl(PR_SET_PDEATHSIG, SIGKILL);
+      if (::getppid() != parent) ::_exit(127);
       ::dup2(in[0], 0);
       ::dup2(out[1], 1);
       std::vector<char*> args;

@@ -21,7 +21,8 @@ const char* kUsage =
     "      qemu-system-arm -M netduinoplus2, in lockstep through the HIL link (canopy-hil)\n"
     "  canopy fly [--bus vcan0|local:NAME] [--speed realtime|N] [--seed N] [--airframe FILE] [--no-ulog] [-- SIM FLAGS...]\n"
     "      fly from the keyboard in this terminal (keys: docs/sitl.md); the flight log goes to\n"
-    "      logs/YYYY-MM-DD_HH-MM-SS.ulg under the current directory unless --no-ulog\n"
+    "      logs/YYYY-MM-DD_HH-MM-SS.ulg under the current directory unless --no-ulog;\n"
+    "      --board linux-aarch64|matekf405 as for canopy run (no flight log, no CLI pane)\n"
     "  autonomy (run and fly): [--autonomous] [--env forest|hill-forest|understorey|mountain|plain] [--env-seed S] [--model FILE]\n"
     "                          [--camera-rate HZ]\n"
     "      any of them: canopy-sim renders the camera (20 Hz unless --camera-rate) in that world\n"
@@ -119,8 +120,8 @@ int main(int argc, char** argv) {
       r.json = v;
     } else if (cmd == "run" && a == "--ulog") {
       r.ulog = v;
-    } else if (cmd == "run" && a == "--board") {
-      r.board = v;
+    } else if (a == "--board") {
+      r.board = f.board = v;
     } else if (cmd == "run" && a == "--csv") {
       r.csv = v;
     } else if (cmd == "run" && a == "--log-candump") {

@@ -506,7 +506,8 @@ void report_fw_summary(const std::string& path) {
 int fly_command(const FlyOptions& o) {
   std::string err;
   const std::string sim = find_binary("canopy-sim", err);
-  const std::string fw = sim.empty() ? std::string() : find_binary("canopy-fw", err);
+  // --board: the board's image replaces canopy-fw (board_firmware_argv() below, as canopy run).
+  const std::string fw = sim.empty() ? std::string() : o.board.empty() ? find_binary("canopy-fw", err) : o.board;
   if (sim.empty() || fw.empty()) {
     std::fprintf(stderr, "canopy: error: %s\n", err.c_str());
     return 2;
@@ -516,7 +517,9 @@ int fly_command(const FlyOptions& o) {
     return 2;
   }
   std::string ulog_path;
-  if (o.ulog) {
+  if (o.ulog && !o.board.empty()) {
+    std::fprintf(stderr, "canopy: --board %s writes no ULog flight log; flying without one\n", o.board.c_str());
+  } else if (o.ulog) {
     ulog_path = default_ulog_path(err);
     if (ulog_path.empty()) {
       std::fprintf(stderr, "canopy: error: %s (--no-ulog flies without a log)\n", err.c_str());
@@ -561,6 +564,17 @@ int fly_command(const FlyOptions& o) {
     if (!ulog_path.empty()) fargs.insert(fargs.end(), {"--ulog", ulog_path});
     fargs.insert(fargs.end(), autonomy.fw_args.begin(), autonomy.fw_args.end());
     fargs.insert(fargs.end(), o.fw_args.begin(), o.fw_args.end());
+    if (!o.board.empty()) {
+      std::vector<std::string> args = autonomy.fw_args;
+      args.insert(args.end(), o.fw_args.begin(), o.fw_args.end());
+      if (!board_firmware_argv(o.board, bus, dir + "/params.bin", args, fargs, err, fw_summary)) {
+        std::fprintf(stderr, "canopy: error: %s\n", err.c_str());
+        keep.reset();
+        return 2;
+      }
+      std::fprintf(stderr, "canopy: --board %s: %s (the board's CLI is not on the console pane)\n", o.board.c_str(),
+                   fargs[0].c_str());
+    }
     const pid_t fw_pid = group.spawn(fargs, dir + "/canopy-fw.log", err);
     std::vector<std::string> sargs = {sim, "--bus", bus, "--pilot", "unix:" + pilot, "--speed", o.speed, "--seed", o.seed,
                                       "--csv", dir + "/track.csv", "--json", dir + "/summary.json"};
