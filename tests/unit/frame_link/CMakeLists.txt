@@ -17,4 +17,10 @@ if(NOT CANOPY_SANITIZE)
            COMMAND /usr/bin/python3 ${CMAKE_SOURCE_DIR}/bench/frame_link/qemu_link_rate.py
                    ${CMAKE_CURRENT_BINARY_DIR}/qemu_usart3 --check)
   set_tests_properties(board_frame_link_qemu_usart3 PROPERTIES LABELS qemu SKIP_RETURN_CODE 77 TIMEOUT 120)
+  # The same receiver fed by ARM semihosting (SYS_READ of a host file) under -icount shift=3,
+  # the emulation-only frame channel for HIL (~3 s, mostly the cross-compile).
+  add_test(NAME board_frame_link_qemu_semihost
+           COMMAND /usr/bin/python3 ${CMAKE_SOURCE_DIR}/bench/frame_link/qemu_semihost_rate.py
+                   ${CMAKE_CURRENT_BINARY_DIR}/qemu_semihost --check)
+  set_tests_properties(board_frame_link_qemu_semihost PROPERTIES LABELS qemu SKIP_RETURN_CODE 77 TIMEOUT 120)
 endif()
