@@ -57,15 +57,19 @@ class NullConsole final : public hal::Console {
   void write(std::span<const char>) override {}
 };
 
-enum class HilRequest : uint8_t { kNone, kLockstep, kDeadline };
-
-// Which of hil::kRequest / hil::kRequestDeadline the host sent on the console within
-// kHilWindowUs of boot (they share the prefix "HIL").
+// What the host asked for at boot: hil::kRequest ("HIL\r"), or the prefix "HIL" with flags
+// before the '\r': 'D' deadlines (hil::kRequestDeadline), 'F' frames by semihosting
+// (hil::kRequestFrames).
+struct HilRequest {
+  bool hil = false;
+  bool deadline = false;
+  bool frames = false;
+};
 HilRequest hil_requested(stm32::UsartConsole& console, const hal::Clock& clock) {
   constexpr std::size_t kPrefix = sizeof(hil::kRequest) - 2;   // "HIL"
-  static_assert(sizeof(hil::kRequestDeadline) == sizeof(hil::kRequest) + 1);
-  std::size_t matched = 0;
-  bool deadline = false;
+  constexpr std::size_t kMaxFlags = 2;
+  std::size_t matched = 0, flags = 0;
+  HilRequest r;
   const uint64_t end = clock.now_us() + kHilWindowUs;
   while (clock.now_us() < end) {
     char c = 0;
@@ -75,18 +79,110 @@ HilRequest hil_requested(stm32::UsartConsole& console, const hal::Clock& clock) 
     }
     if (matched < kPrefix) {
       matched = (c == hil::kRequest[matched]) ? matched + 1 : (c == hil::kRequest[0] ? 1 : 0);
-      deadline = false;
+      r = HilRequest{};
+      flags = 0;
     } else if (c == '\r') {
-      return deadline ? HilRequest::kDeadline : HilRequest::kLockstep;
-    } else if (!deadline && c == hil::kRequestDeadline[kPrefix]) {
-      deadline = true;
+      r.hil = true;
+      return r;
+    } else if (flags < kMaxFlags && (c == 'D' || c == 'F')) {
+      (c == 'D' ? r.deadline : r.frames) = true;
+      ++flags;
     } else {
       matched = (c == hil::kRequest[0]) ? 1 : 0;
-      deadline = false;
+      r = HilRequest{};
+      flags = 0;
     }
   }
-  return HilRequest::kNone;
+  return HilRequest{};
 }
+
+// ARM semihosting (emulator only: the host asked for it with hil::kRequestFrames; on silicon
+// without a debugger the bkpt faults). One call: operation in r0, parameter block in r1.
+constexpr int kSysOpen = 0x01;
+constexpr int kSysRead = 0x06;
+constexpr int kSysGetCmdline = 0x15;
+constexpr int kSemihostReadBinary = 1;   // fopen "rb"
+constexpr std::size_t kCmdlineChars = 200;
+constexpr std::size_t kFrameChunk = 512;
+int semihost(int op, void* block) {
+  register int r0 __asm("r0") = op;
+  register void* r1 __asm("r1") = block;
+  __asm volatile("bkpt 0xAB" : "+r"(r0) : "r"(r1) : "memory");
+  return r0;
+}
+// Opens the file named after the first space of QEMU's -append line (the kernel name comes
+// first). -1 when there is none or it cannot be opened.
+int open_frame_channel() {
+  static char cmdline[kCmdlineChars];
+  uint32_t block[2] = {reinterpret_cast<uint32_t>(cmdline), kCmdlineChars - 1};
+  if (semihost(kSysGetCmdline, block) != 0) return -1;
+  const std::size_t n = block[1] < kCmdlineChars ? block[1] : kCmdlineChars - 1;
+  cmdline[n] = '\0';
+  std::size_t at = 0;
+  while (at < n && cmdline[at] != ' ') ++at;
+  if (at + 1 >= n) return -1;
+  const char* path = cmdline + at + 1;
+  std::size_t len = 0;
+  while (path[len] != '\0') ++len;
+  uint32_t open_block[3] = {reinterpret_cast<uint32_t>(path), kSemihostReadBinary, static_cast<uint32_t>(len)};
+  return semihost(kSysOpen, open_block);
+}
+// Reads `bytes` from the frame channel into the camera link's receiver; false on a short read.
+bool read_frame_channel(int fd, uint32_t bytes, stm32::FrameUart& camera) {
+  static uint8_t chunk[kFrameChunk];
+  while (bytes > 0) {
+    const uint32_t want = bytes < kFrameChunk ? bytes : kFrameChunk;
+    uint32_t block[3] = {static_cast<uint32_t>(fd), reinterpret_cast<uint32_t>(chunk), want};
+    const int not_read = semihost(kSysRead, block);
+    if (not_read != 0) return false;
+    camera.feed(std::span<const uint8_t>(chunk, want));
+    bytes -= want;
+  }
+  return true;
+}
+
+// Before lockstep the host may send CLI lines ("set NAME = VALUE\r", as canopy-fw's --set),
+// ended by an empty line; each waits at most kHilSetupLineUs of board time. The board echoes
+// each as "HIL setup: LINE". At most kMaxHilSetupLines lines of kHilSetupChars.
+constexpr uint64_t kHilSetupLineUs = 2'000'000;
+constexpr std::size_t kMaxHilSetupLines = 16;
+constexpr std::size_t kHilSetupChars = 96;
+void run_hil_setup(flight::FlightCore& core, stm32::UsartConsole& console, const hal::Clock& clock) {
+  char line[kHilSetupChars];
+  for (std::size_t k = 0; k < kMaxHilSetupLines; ++k) {
+    std::size_t n = 0;
+    const uint64_t end = clock.now_us() + kHilSetupLineUs;
+    bool done = false;
+    while (!done && clock.now_us() < end) {
+      char c = 0;
+      if (console.read(std::span<char>(&c, 1)) == 0) {
+        __asm volatile("wfi");
+        continue;
+      }
+      if (c == '\r') {
+        done = true;
+      } else if (c != '\n' && n + 1 < sizeof line) {
+        line[n++] = c;
+      }
+    }
+    if (!done || n == 0) return;   // silence or the empty line: setup is over
+    line[n] = '\0';
+    core.execute_line(std::string_view(line, n));
+    console.write("HIL setup: ");
+    console.write(line);
+    console.write("\r\n");
+  }
+}
+
+// A clock the camera link reads through: the board's SysTick, or in HIL the lockstep clock
+// (frames carry the simulator's capture times).
+class LinkClock final : public hal::Clock {
+ public:
+  uint64_t now_us() const override { return clock_->now_us(); }
+  void use(const hal::Clock& c) { clock_ = &c; }
+ private:
+  const hal::Clock* clock_ = nullptr;
+};
 
 // The answer to a HIL Query frame: hil::kSummaryPrefix and one JSON object on one line, with
 // the keys of canopy-fw's --summary that the launcher reads (shutdown, tasks, network).
@@ -129,13 +225,24 @@ void print_hil_summary(const flight::FlightCore& core, stm32::UsartConsole& cons
 // The camera link (null when it did not start) is polled on every turn, as in the main loop.
 // With `cpu` (deadline mode) each step's own time on the board's SysTick clock delays the next
 // step's start (hil::Devices::Clock).
+// Background slices in a HIL step stop this long (board time) before the next sample is due:
+// the longest network unit at -icount shift=3 is ~108 us (docs/boards.md).
+constexpr uint64_t kHilSliceReserveUs = 120;
+constexpr std::size_t kMaxHilBackgroundSlices = 256;
+// frame_fd >= 0: Frame frames announce camera-link bytes on the semihosting channel, and each
+// network output goes back as a Network frame before the step's Motors frame.
 [[noreturn]] void run_hil(flight::FlightCore& core, hil::Devices& hd, stm32::UsartConsole& console,
-                          stm32::Watchdog& watchdog, stm32::FrameUart* camera, const hal::Clock* cpu) {
+                          stm32::Watchdog& watchdog, stm32::FrameUart* camera, const hal::Clock* cpu,
+                          int frame_fd) {
   hil::SampleParser parser;
   std::array<char, 64> rx{};
   std::array<uint8_t, hil::kMotorsBytes> tx{};
+  std::array<uint8_t, hil::kNetworkBytes> ntx{};
   hil::Aux aux;
   uint64_t steps = 0;
+  uint32_t frame_bytes = 0;
+  uint32_t sent_inferences = 0;
+  uint64_t last_sample_us = 0;
   for (;;) {
     watchdog.kick();
     if (camera != nullptr) camera->poll();
@@ -147,6 +254,10 @@ void print_hil_summary(const flight::FlightCore& core, stm32::UsartConsole& cons
     for (std::size_t i = 0; i < n; ++i) {
       const bool sample = parser.push(static_cast<uint8_t>(rx[i]));
       if (parser.take_aux(aux)) hd.apply(aux);
+      // A short read leaves a frame incomplete: the receiver drops it by its own checks.
+      if (parser.take_frame(frame_bytes) && frame_fd >= 0 && camera != nullptr) {
+        (void)read_frame_channel(frame_fd, frame_bytes, *camera);
+      }
       if (parser.take_query()) print_hil_summary(core, console, steps, hd.clock.now_us(), hd.clock.late_steps(),
                                                   hd.clock.max_lateness_us());
       if (!sample) continue;
@@ -156,8 +267,28 @@ void print_hil_summary(const flight::FlightCore& core, stm32::UsartConsole& cons
       core.on_gyro_sample(s.t_us);
       core.run_until(hd.clock.now_us());
       ++steps;
+      const flight::NetworkStatus& ns = core.network_status();
+      if (frame_fd >= 0 && ns.inferences.value != sent_inferences) {
+        sent_inferences = ns.inferences.value;
+        hil::NetworkOutput no;
+        no.frame_us = ns.last_frame_us;
+        for (std::size_t k = 0; k < hil::kNetworkOutputs; ++k) no.v[k] = ns.last_outputs[k];
+        no.result = ns.last_result;
+        hil::encode(no, ntx);
+        console.write(std::span<const char>(reinterpret_cast<const char*>(ntx.data()), ntx.size()));
+      }
       hil::encode(hd.motors(), tx);
       console.write(std::span<const char>(reinterpret_cast<const char*>(tx.data()), tx.size()));
+      // The rest of the step's period goes to background slices (the network's job), as the
+      // main loop's idle passes do on the board, up to one longest slice before the next sample.
+      const uint64_t period = s.t_us > last_sample_us ? s.t_us - last_sample_us : 0;
+      last_sample_us = s.t_us;
+      if (cpu != nullptr && period > kHilSliceReserveUs) {
+        for (std::size_t k = 0; k < kMaxHilBackgroundSlices && cpu->now_us() - work_start < period - kHilSliceReserveUs;
+             ++k) {
+          if (!core.run_once()) break;
+        }
+      }
       if (cpu != nullptr) hd.clock.end_step(cpu->now_us() - work_start);
     }
   }
@@ -406,7 +537,9 @@ extern "C" int canopy_board_main() {
   const auto& fd = kBoard.camera_link;
   stm32::enable_clock(g_mmio, fd.clock);
   stm32::configure_pin(g_mmio, fd.rx, stm32::PinMode::kAlternate, fd.af);
-  static stm32::FrameUart camera(g_mmio, fd.base, clock);
+  static LinkClock link_clock;
+  link_clock.use(clock);
+  static stm32::FrameUart camera(g_mmio, fd.base, link_clock);
   frame_link::Config frames;
   if (g_status.emulated) frames.byte_gap_us = kEmulatorFrameByteGapUs;
   if (const auto r = camera.init(clk.pclk1_hz, fd.baud, frames); !r) {
@@ -429,7 +562,7 @@ extern "C" int canopy_board_main() {
   // host feeds IMU + sticks and the board answers motors (one core either way: its RAM is the
   // largest block in .bss) ----
   const HilRequest hil_request = hil_requested(g_console, clock);
-  const bool hil_mode = hil_request != HilRequest::kNone;
+  const bool hil_mode = hil_request.hil;
   static hil::Devices hd(&motors);
   static NullConsole quiet;
   flight::Devices dev;
@@ -473,11 +606,21 @@ extern "C" int canopy_board_main() {
     printf_line("flight core init failed: %s", flight::to_string(r.error()));
   }
   if (hil_mode) {
-    const bool deadline = hil_request == HilRequest::kDeadline;
-    print(deadline ? "HIL mode: lockstep on Sample frames, Motors frames back, deadlines in board time\r\n"
-                   : "HIL mode: lockstep on Sample frames, Motors frames back\r\n");
+    const bool deadline = hil_request.deadline;
+    int frame_fd = -1;
+    if (hil_request.frames && g_status.emulated) {
+      frame_fd = open_frame_channel();
+      link_clock.use(hd.clock);
+    }
+    printf_line("HIL mode: lockstep on Sample frames, Motors frames back%s%s",
+                deadline ? ", deadlines in board time" : "",
+                !hil_request.frames ? "" : frame_fd >= 0 ? ", frames by semihosting" : ", frame channel refused (no -append path)");
     core.execute_line(hil::kSetup);
-    run_hil(core, hd, g_console, watchdog, g_camera, deadline ? &clock : nullptr);
+    if (deadline || hil_request.frames) {   // canopy-hil's requests: setup lines first
+      run_hil_setup(core, g_console, clock);
+      print("HIL lockstep\r\n");
+    }
+    run_hil(core, hd, g_console, watchdog, g_camera, deadline ? &clock : nullptr, frame_fd);
   }
   const params::LoadReport& lr = core.load_report();
   printf_line("\r\nparams: %s (%u applied, %u unknown, %u rejected)", params::to_string(lr.status),

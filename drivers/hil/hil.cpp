@@ -99,11 +99,38 @@ void encode_query(std::span<uint8_t, kQueryBytes> out) {
   out[2] = checksum(out.first(kQueryBytes - 1));
 }
 
+void encode_frame(uint32_t bytes, std::span<uint8_t, kFrameBytes> out) {
+  out[0] = kSync;
+  out[1] = kFrameTag;
+  for (int i = 0; i < 4; ++i) out[2 + i] = static_cast<uint8_t>(bytes >> (8 * i));
+  out[6] = checksum(out.first(kFrameBytes - 1));
+}
+
+void encode(const NetworkOutput& n, std::span<uint8_t, kNetworkBytes> out) {
+  uint8_t* p = out.data();
+  p[0] = kSync;
+  p[1] = kNetworkTag;
+  put_u64(p + 2, n.frame_us);
+  for (std::size_t i = 0; i < kNetworkOutputs; ++i) put_f32(p + 10 + 4 * i, n.v[i]);
+  p[38] = n.result;
+  p[39] = checksum(out.first(kNetworkBytes - 1));
+}
+
+bool decode(std::span<const uint8_t, kNetworkBytes> in, NetworkOutput& out) {
+  const uint8_t* p = in.data();
+  if (p[0] != kSync || p[1] != kNetworkTag || p[39] != checksum(in.first(kNetworkBytes - 1))) return false;
+  out.frame_us = get_u64(p + 2);
+  for (std::size_t i = 0; i < kNetworkOutputs; ++i) out.v[i] = get_f32(p + 10 + 4 * i);
+  out.result = p[38];
+  return true;
+}
+
 std::size_t SampleParser::expected() const {
   switch (buf_[1]) {
     case kSampleTag: return kSampleBytes;
     case kAuxTag: return kAuxBytes;
     case kQueryTag: return kQueryBytes;
+    case kFrameTag: return kFrameBytes;
     default: return 0;
   }
 }
@@ -126,6 +153,11 @@ bool SampleParser::push(uint8_t b) {
   }
   if (p[1] == kQueryTag) {
     query_ready_ = true;
+    return false;
+  }
+  if (p[1] == kFrameTag) {
+    frame_bytes_ = uint32_t{p[2]} | uint32_t{p[3]} << 8 | uint32_t{p[4]} << 16 | uint32_t{p[5]} << 24;
+    frame_ready_ = true;
     return false;
   }
   if (p[1] == kAuxTag) {
@@ -170,6 +202,13 @@ bool SampleParser::take_aux(Aux& out) {
   if (!aux_ready_) return false;
   aux_ready_ = false;
   out = aux_;
+  return true;
+}
+
+bool SampleParser::take_frame(uint32_t& bytes) {
+  if (!frame_ready_) return false;
+  frame_ready_ = false;
+  bytes = frame_bytes_;
   return true;
 }
 

@@ -21,6 +21,8 @@ inline constexpr uint8_t kSampleTag = 'S';
 inline constexpr uint8_t kMotorsTag = 'M';
 inline constexpr uint8_t kAuxTag = 'X';
 inline constexpr uint8_t kQueryTag = 'Q';
+inline constexpr uint8_t kFrameTag = 'F';
+inline constexpr uint8_t kNetworkTag = 'N';
 // sync, tag, t u64, gyro 3 f32, accel 3 f32, roll pitch yaw throttle f32, mode u8, arm u8, sum
 inline constexpr std::size_t kSampleBytes = 2 + 8 + 12 + 12 + 16 + 2 + 1;
 // sync, tag, t u64, motors 4 f32, armed u8, sum
@@ -30,6 +32,12 @@ inline constexpr std::size_t kMotorsBytes = 2 + 8 + 16 + 1 + 1;
 inline constexpr std::size_t kAuxBytes = 2 + 1 + (8 + 12) + (8 + 4 + 1) + (8 + 4 + 8 + 8 + 1) + 1;
 // sync, tag, sum
 inline constexpr std::size_t kQueryBytes = 3;
+// sync, tag, bytes u32 (camera-link bytes the host has just written to the frame channel), sum
+inline constexpr std::size_t kFrameBytes = 2 + 4 + 1;
+// board -> host, before a step's Motors frame when the network produced an output in that step:
+// sync, tag, frame capture time u64, 7 outputs f32, result u8, sum
+inline constexpr std::size_t kNetworkOutputs = 7;
+inline constexpr std::size_t kNetworkBytes = 2 + 8 + 4 * kNetworkOutputs + 1 + 1;
 inline constexpr std::size_t kHilMotors = 4;
 // The board's answer to a Query frame: this prefix, one JSON object, "\r\n".
 inline constexpr char kSummaryPrefix[] = "HIL-SUMMARY ";
@@ -38,6 +46,10 @@ inline constexpr char kRequest[] = "HIL\r";
 // The same with honest deadlines (Devices::Clock::end_step): for an emulator whose virtual
 // clock stands for the chip's (QEMU -icount), where the board's own time per step means something.
 inline constexpr char kRequestDeadline[] = "HILD\r";
+// Deadlines, and camera frames over the emulator's frame channel (ARM semihosting: the board
+// reads the host file named after the first space of QEMU's -append line; Frame frames say how
+// many bytes the host has written there). Emulator only: a semihosting call faults on silicon.
+inline constexpr char kRequestFrames[] = "HILDF\r";
 // CLI line both sides apply after init: a short gyro calibration keeps the HIL run (and the
 // test) short; QEMU's serial model moves ~5 kB/s.
 inline constexpr char kSetup[] = "set gyro_cal_ms = 100";
@@ -55,6 +67,11 @@ struct Aux {
   hal::RangeSample range{};
   hal::FlowSample flow{};
 };
+struct NetworkOutput {
+  uint64_t frame_us = 0;
+  std::array<float, kNetworkOutputs> v{};
+  uint8_t result = 0;
+};
 struct Motors {
   uint64_t t_us = 0;
   std::array<float, kHilMotors> output{};
@@ -65,6 +82,9 @@ void encode(const Sample& s, std::span<uint8_t, kSampleBytes> out);
 void encode(const Motors& m, std::span<uint8_t, kMotorsBytes> out);
 void encode(const Aux& a, std::span<uint8_t, kAuxBytes> out);
 void encode_query(std::span<uint8_t, kQueryBytes> out);
+void encode_frame(uint32_t bytes, std::span<uint8_t, kFrameBytes> out);
+void encode(const NetworkOutput& n, std::span<uint8_t, kNetworkBytes> out);
+bool decode(std::span<const uint8_t, kNetworkBytes> in, NetworkOutput& out);
 bool decode(std::span<const uint8_t, kMotorsBytes> in, Motors& out);
 
 // Byte-wise parser of the host's frames (Sample, Aux, Query): resynchronises on kSync, drops
@@ -79,6 +99,8 @@ class SampleParser {
   bool take_aux(Aux& out);
   // True once per valid Query frame.
   bool take_query();
+  // True once per valid Frame frame (bytes = its count).
+  bool take_frame(uint32_t& bytes);
   uint32_t bad_frames() const { return bad_; }
 
  private:
@@ -89,6 +111,8 @@ class SampleParser {
   Aux aux_{};
   bool aux_ready_ = false;
   bool query_ready_ = false;
+  bool frame_ready_ = false;
+  uint32_t frame_bytes_ = 0;
   uint32_t bad_ = 0;
 };
 

@@ -59,6 +59,9 @@ class FrameUart final : public hal::Camera {
   hal::ReadStatus grab(hal::CameraFrame& out) override;
 
   const frame_link::Receiver& receiver() const { return receiver_; }
+  // Bytes that came by another transport (an emulator's frame channel in HIL) into the same
+  // receiver, at the link clock's time. Not for interrupts.
+  void feed(std::span<const uint8_t> bytes) { receiver_.feed(bytes, clock_.now_us()); }
   uint32_t hw_overruns() const { return hw_overruns_.value; }       // ORE: a byte was lost
   uint32_t line_errors() const { return line_errors_.value; }       // FE/NF: byte discarded
   uint32_t ring_overflows() const { return ring_overflows_.value; } // poll() fell behind

@@ -17,9 +17,13 @@
 
 #include <nlohmann/json.hpp>
 
+#include <sys/stat.h>
+
 #include "drivers/dronecan_node/dronecan_node.hpp"
+#include "drivers/frame_link/frame_link.hpp"
 #include "drivers/hil/hil.hpp"
 #include "drivers/socketcan/socketcan.hpp"
+#include "sitl/camera_link/camera_link.hpp"
 #include "sitl/hil_bridge/hil_bridge.hpp"
 
 namespace {
@@ -32,14 +36,18 @@ constexpr double kAnnouncePeriodS = 0.5;      // NodeStatus until the simulator 
 constexpr std::size_t kMaxBannerChars = 1 << 16;
 constexpr char kBanner[] = "Canopy flight stack";
 constexpr char kHilModeLine[] = "HIL mode:";
+constexpr std::size_t kMaxSetChars = 80;   // the board's setup line holds 95
 
 volatile sig_atomic_t g_stop = 0;
 void on_signal(int) { g_stop = 1; }
 
 const char* kUsage =
     "usage: canopy-hil --bus local:NAME|vcan0 --qemu PATH --image ELF [--summary FILE] [--icount N]\n"
+    "                  [--camera NAME --network-log FILE.csv [--frames-dir DIR]]\n"
     "  runs the MatekF405 image in qemu-system-arm -M netduinoplus2 in HIL mode as the firmware\n"
-    "  on the bus (docs/boards.md); --icount N: QEMU's -icount shift=N,sleep=off\n";
+    "  on the bus (docs/boards.md); --icount N: QEMU's -icount shift=N,sleep=off; --camera: the\n"
+    "  simulator's camera slot NAME, sent to the board as camera-link frames by semihosting\n"
+    "  (needs --icount); the board's network outputs go to the CSV, its frames to DIR/<us>.ppm\n";
 
 double wall_s() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
@@ -121,15 +129,28 @@ class Qemu {
     }
     return false;
   }
-  bool read_motors(hil::Motors& m, int timeout_ms) {
-    std::array<uint8_t, hil::kMotorsBytes> f{};
-    std::size_t n = 0;
+  // The step's Motors frame; a Network frame before it goes to `net` (net_new set).
+  bool read_motors(hil::Motors& m, int timeout_ms, hil::NetworkOutput& net, bool& net_new) {
+    std::array<uint8_t, hil::kNetworkBytes> f{};
+    static_assert(hil::kNetworkBytes >= hil::kMotorsBytes);
+    std::size_t n = 0, want = 0;
     for (int guard = 0; guard < 4096; ++guard) {   // bytes before a sync are skipped
       uint8_t b = 0;
       if (!get(b, timeout_ms)) return false;
       if (n == 0 && b != hil::kSync) continue;
       f[n++] = b;
-      if (n == f.size()) return hil::decode(f, m);
+      if (n == 2) {
+        want = b == hil::kMotorsTag ? hil::kMotorsBytes : b == hil::kNetworkTag ? hil::kNetworkBytes : 0;
+        if (want == 0) n = 0;
+        continue;
+      }
+      if (n < 2 || n < want) continue;
+      n = 0;
+      if (want == hil::kNetworkBytes) {
+        if (hil::decode(f, net)) net_new = true;
+        continue;
+      }
+      return hil::decode(std::span<const uint8_t, hil::kMotorsBytes>(f.data(), hil::kMotorsBytes), m);
     }
     return false;
   }
@@ -154,7 +175,8 @@ void print_board_text(const std::string& text) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  std::string bus_name, qemu_path, image, summary_path;
+  std::string bus_name, qemu_path, image, summary_path, camera_name, network_log, frames_dir;
+  std::vector<std::string> sets;
   int icount = -1;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -175,6 +197,20 @@ int main(int argc, char** argv) {
       image = v;
     } else if (a == "--summary") {
       summary_path = v;
+    } else if (a == "--camera") {
+      camera_name = v;
+    } else if (a == "--network-log") {
+      network_log = v;
+    } else if (a == "--frames-dir") {
+      frames_dir = v;
+    } else if (a == "--set") {
+      const std::size_t eq = v.find('=');
+      if (eq == std::string::npos || eq == 0 || v.size() > kMaxSetChars || v.find_first_of("\r\n") != std::string::npos) {
+        std::fprintf(stderr, "canopy-hil: error: --set '%s': expected NAME=VALUE (at most %zu characters)\n", v.c_str(),
+                     kMaxSetChars);
+        return kExitBadFlags;
+      }
+      sets.push_back("set " + v.substr(0, eq) + " = " + v.substr(eq + 1));
     } else if (a == "--icount") {
       char* end = nullptr;
       const long n = std::strtol(v.c_str(), &end, 10);
@@ -190,6 +226,10 @@ int main(int argc, char** argv) {
   }
   if (bus_name.empty() || qemu_path.empty() || image.empty()) {
     std::fprintf(stderr, "canopy-hil: error: --bus, --qemu and --image are required\n%s", kUsage);
+    return kExitBadFlags;
+  }
+  if (!camera_name.empty() && (icount < 0 || network_log.empty())) {
+    std::fprintf(stderr, "canopy-hil: error: --camera needs --icount and --network-log\n");
     return kExitBadFlags;
   }
   if (::access(image.c_str(), R_OK) != 0) {
@@ -208,8 +248,35 @@ int main(int argc, char** argv) {
   sigaction(SIGTERM, &sa, nullptr);
   signal(SIGPIPE, SIG_IGN);
 
+  // The frame channel: a FIFO the board reads by semihosting, held open read-write here so
+  // neither side's open blocks; removed at the end.
+  const bool camera = !camera_name.empty();
+  const std::string fifo = camera ? network_log + ".frames.fifo" : std::string();
+  int fifo_fd = -1;
+  std::FILE* netlog = nullptr;
+  if (camera) {
+    ::unlink(fifo.c_str());
+    if (::mkfifo(fifo.c_str(), 0600) != 0 || (fifo_fd = ::open(fifo.c_str(), O_RDWR | O_CLOEXEC)) < 0) {
+      std::fprintf(stderr, "canopy-hil: error: frame channel %s: %s\n", fifo.c_str(), std::strerror(errno));
+      return kExitRuntime;
+    }
+    netlog = std::fopen(network_log.c_str(), "w");
+    if (netlog == nullptr) {
+      std::fprintf(stderr, "canopy-hil: error: --network-log %s: %s\n", network_log.c_str(), std::strerror(errno));
+      ::unlink(fifo.c_str());
+      return kExitBadFlags;
+    }
+    std::fprintf(netlog, "frame_us,x,y,z,qw,qx,qy,qz,result\n");
+  }
+  struct Cleanup {
+    std::string path;
+    ~Cleanup() {
+      if (!path.empty()) ::unlink(path.c_str());
+    }
+  } remove_fifo{fifo};
   std::vector<std::string> qargv = {qemu_path, "-M", "netduinoplus2", "-nographic", "-monitor", "none"};
   if (icount >= 0) qargv.insert(qargv.end(), {"-icount", "shift=" + std::to_string(icount) + ",sleep=off"});
+  if (camera) qargv.insert(qargv.end(), {"-semihosting-config", "enable=on,target=native", "-append", fifo});
   qargv.insert(qargv.end(), {"-kernel", image});
   std::string cmdline;
   for (const std::string& a : qargv) cmdline += (cmdline.empty() ? "" : " ") + a;
@@ -226,11 +293,22 @@ int main(int argc, char** argv) {
     return kExitRuntime;
   }
   // Under -icount the board's SysTick is the emulated M4's time: deadlines then mean something.
-  const std::string request = icount >= 0 ? hil::kRequestDeadline : hil::kRequest;
+  const std::string request = camera ? hil::kRequestFrames : icount >= 0 ? hil::kRequestDeadline : hil::kRequest;
   q.send(reinterpret_cast<const uint8_t*>(request.data()), request.size());
   if (!q.wait_for(kHilModeLine, kBootTimeoutMs, boot) || !q.wait_for("\n", kBootTimeoutMs, boot)) {
     print_board_text(boot);
     std::fprintf(stderr, "canopy-hil: error: the image did not enter HIL mode within %d s\n", kBootTimeoutMs / 1000);
+    return kExitRuntime;
+  }
+  // Parameters (--set) as CLI lines, then the empty line; the board echoes each.
+  for (const std::string& line : sets) {
+    const std::string l = line + "\r";
+    q.send(reinterpret_cast<const uint8_t*>(l.data()), l.size());
+  }
+  q.send(reinterpret_cast<const uint8_t*>("\r"), 1);
+  if (!q.wait_for("HIL lockstep", kBootTimeoutMs, boot)) {
+    print_board_text(boot);
+    std::fprintf(stderr, "canopy-hil: error: the image did not start lockstep within %d s\n", kBootTimeoutMs / 1000);
     return kExitRuntime;
   }
   print_board_text(boot);
@@ -244,6 +322,11 @@ int main(int argc, char** argv) {
   std::array<uint8_t, hil::kSampleBytes> sbuf{};
   std::array<uint8_t, hil::kAuxBytes> abuf{};
   uint64_t steps = 0, aux_frames = 0, last_t = 0, first_t = 0;
+  sitl::camera_link::FrameReader slot;
+  std::vector<uint8_t> encoded(frame_link::frame_bytes(frame_link::kMaxWidth, frame_link::kMaxHeight));
+  std::array<uint8_t, hil::kFrameBytes> fbuf{};
+  uint32_t frame_seq = 0, frames_sent = 0, outputs = 0;
+  std::vector<uint8_t> rgb;
   double last_frame_wall = wall_s(), last_announce = 0.0, first_step_wall = 0.0;
   int exit_code = kExitOk;
   std::string failure;
@@ -279,6 +362,44 @@ int main(int argc, char** argv) {
         aux = hil::Aux{};
         ++aux_frames;
       }
+      if (camera && !slot.is_open()) (void)slot.open(camera_name.c_str());   // retried each step until it exists
+      hal::CameraFrame cf;
+      if (camera && slot.is_open() && slot.grab_at(r.imu_timestamp_us, cf) == hal::ReadStatus::kNew) {
+        frame_link::FrameInfo info;
+        info.sequence = ++frame_seq;
+        info.capture_us = cf.timestamp_us;
+        info.width = cf.width;
+        info.height = cf.height;
+        const auto n = frame_link::encode(
+            info, std::span<const uint8_t>(cf.bgr, static_cast<std::size_t>(cf.width) * cf.height * 3), encoded);
+        if (!n) {
+          failure = std::string("camera frame not encodable: ") + frame_link::to_string(n.error());
+          exit_code = kExitRuntime;
+          break;
+        }
+        if (::write(fifo_fd, encoded.data(), *n) != static_cast<ssize_t>(*n)) {
+          failure = std::string("frame channel write: ") + std::strerror(errno);
+          exit_code = kExitRuntime;
+          break;
+        }
+        hil::encode_frame(static_cast<uint32_t>(*n), fbuf);
+        q.send(fbuf.data(), fbuf.size());
+        ++frames_sent;
+        if (!frames_dir.empty()) {   // the frame as the board got it, for the host comparison
+          const std::string path = frames_dir + "/" + std::to_string(cf.timestamp_us) + ".ppm";
+          if (std::FILE* pf = std::fopen(path.c_str(), "wb"); pf != nullptr) {
+            std::fprintf(pf, "P6\n%u %u\n255\n", cf.width, cf.height);
+            rgb.resize(static_cast<std::size_t>(cf.width) * cf.height * 3);
+            for (std::size_t k = 0; k < rgb.size(); k += 3) {
+              rgb[k] = cf.bgr[k + 2];
+              rgb[k + 1] = cf.bgr[k + 1];
+              rgb[k + 2] = cf.bgr[k];
+            }
+            std::fwrite(rgb.data(), 1, rgb.size(), pf);
+            std::fclose(pf);
+          }
+        }
+      }
       sample.t_us = r.imu_timestamp_us;
       sample.gyro_rad_s = imu.gyro_rad_s;
       sample.accel_m_s2 = imu.accel_m_s2;
@@ -289,7 +410,16 @@ int main(int argc, char** argv) {
         break;
       }
       hil::Motors m;
-      if (!q.read_motors(m, kReplyTimeoutMs)) {
+      hil::NetworkOutput net;
+      bool net_new = false;
+      const bool got = q.read_motors(m, kReplyTimeoutMs, net, net_new);
+      if (net_new && netlog != nullptr) {
+        ++outputs;
+        std::fprintf(netlog, "%llu", static_cast<unsigned long long>(net.frame_us));
+        for (float v : net.v) std::fprintf(netlog, ",%.9g", static_cast<double>(v));
+        std::fprintf(netlog, ",%u\n", static_cast<unsigned>(net.result));
+      }
+      if (!got) {
         failure = "no Motors frame from the board within " + std::to_string(kReplyTimeoutMs / 1000) + " s";
         exit_code = kExitRuntime;
         break;
@@ -315,6 +445,12 @@ int main(int argc, char** argv) {
   std::fprintf(stderr, "canopy-hil: %llu steps (sim %.3f s, wall %.1f s, real-time factor %.3f), %llu aux frames\n",
                static_cast<unsigned long long>(steps), sim_s, run_wall, run_wall > 0 ? sim_s / run_wall : 0.0,
                static_cast<unsigned long long>(aux_frames));
+  if (camera) {
+    std::fprintf(stderr, "canopy-hil: camera %s: %u frames sent by semihosting, %u network outputs logged to %s\n",
+                 camera_name.c_str(), frames_sent, outputs, network_log.c_str());
+    std::fclose(netlog);
+    ::close(fifo_fd);
+  }
   if (exit_code != kExitOk) std::fprintf(stderr, "canopy-hil: error: %s\n", failure.c_str());
 
   // The board's own summary (its scheduler's counters), when it still answers.
@@ -339,7 +475,8 @@ int main(int argc, char** argv) {
   }
   q.stop();
   j["exit_code"] = exit_code;
-  j["hil"] = {{"qemu", cmdline}, {"steps", steps}, {"aux_frames", aux_frames}, {"sim_s", sim_s},
+  j["hil"] = {{"qemu", cmdline}, {"steps", steps}, {"aux_frames", aux_frames}, {"frames_sent", frames_sent},
+              {"network_outputs", outputs}, {"sim_s", sim_s},
               {"wall_s", run_wall}, {"real_time_factor", run_wall > 0 ? sim_s / run_wall : 0.0}};
   if (!summary_path.empty()) {
     std::ofstream out(summary_path);

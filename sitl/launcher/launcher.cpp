@@ -146,10 +146,24 @@ namespace {
 // --board matekf405: canopy-hil (the bridge) with qemu-system-arm and the F405 image.
 bool f405_argv(const std::string& bus, const std::string& summary_file, const std::vector<std::string>& fw_args,
                std::vector<std::string>& argv, std::string& error) {
-  if (!fw_args.empty()) {
-    error = "--board matekf405 flies the image's own parameters and sensors: no canopy-fw flags (" + fw_args[0] +
-            "); autonomous flight on it is not wired yet (docs/boards.md, section 8)";
-    return false;
+  // The autonomy flags become canopy-hil's: the camera slot and the network CSV (the image
+  // flies the model embedded in it at build time, so --model only picks the camera size).
+  std::vector<std::string> hil_args;
+  for (std::size_t i = 0; i < fw_args.size(); ++i) {
+    const bool has_value = i + 1 < fw_args.size();
+    if ((fw_args[i] == "--camera" || fw_args[i] == "--network-log" || fw_args[i] == "--frames-dir") && has_value) {
+      hil_args.insert(hil_args.end(), {fw_args[i], fw_args[i + 1]});
+      ++i;
+    } else if (fw_args[i] == "--model" && has_value) {
+      ++i;
+    } else if (fw_args[i] == "--set" && has_value) {   // sent to the board's CLI before lockstep
+      hil_args.insert(hil_args.end(), {"--set", fw_args[++i]});
+    } else if (fw_args[i].rfind("--set=", 0) == 0) {
+      hil_args.insert(hil_args.end(), {"--set", fw_args[i].substr(6)});
+    } else {
+      error = "--board matekf405 flies the image's own parameters: canopy-fw flag " + fw_args[i] + " does not apply";
+      return false;
+    }
   }
   const std::string qemu = find_in_path(kQemuArm);
   if (qemu.empty()) {
@@ -186,6 +200,7 @@ bool f405_argv(const std::string& bus, const std::string& summary_file, const st
   }
   argv = {bridge, "--bus", bus, "--qemu", qemu, "--image", image, "--icount", std::to_string(kF405IcountShift)};
   if (!summary_file.empty()) argv.insert(argv.end(), {"--summary", summary_file});
+  argv.insert(argv.end(), hil_args.begin(), hil_args.end());
   return true;
 }
 }  // namespace

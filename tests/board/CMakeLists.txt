@@ -64,6 +64,18 @@ if(TARGET canopy AND TARGET canopy-sim AND TARGET canopy-hil AND NOT CANOPY_SANI
       LABELS "board;qemu" SKIP_RETURN_CODE 77 TIMEOUT 300 RUN_SERIAL TRUE)
   endforeach()
 endif()
+# The network on the emulated F405 (frames from canopy-sim by semihosting) vs the host's int8
+# engine (mtrl-infer) on every frame of a short autonomous forest flight (auto_short.mission,
+# ~12 s simulated; ~3-4 min wall at HIL's ~0.06-0.1x with the network).
+if(TARGET canopy AND TARGET canopy-sim AND TARGET canopy-hil AND TARGET mtrl-infer AND NOT CANOPY_SANITIZE)
+  add_test(NAME board_matekf405_network_matches_host
+           COMMAND ${_py} ${CMAKE_CURRENT_SOURCE_DIR}/f405_network_match.py --canopy $<TARGET_FILE:canopy>
+                   --image ${CANOPY_F405_ELF} --infer $<TARGET_FILE:mtrl-infer>
+                   --model ${CMAKE_SOURCE_DIR}/nn/models/f405_forest_int8.mtrl
+                   --mission ${CMAKE_SOURCE_DIR}/tests/integration/missions/auto_short.mission)
+  set_tests_properties(board_matekf405_network_matches_host PROPERTIES
+    LABELS "board;qemu;nn" SKIP_RETURN_CODE 77 TIMEOUT 900 RUN_SERIAL TRUE)
+endif()
 # The network on the aarch64 image vs x86 (mtrl-infer) on every frame of a short autonomous
 # forest flight: outputs bit-identical (~20 s, real time).
 if(TARGET canopy AND TARGET canopy-sim AND TARGET mtrl-infer AND NOT CANOPY_SANITIZE)

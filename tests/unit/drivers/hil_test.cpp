@@ -141,6 +141,30 @@ TEST(HilFrames, QueryIsTakenOnceAndUnknownFlagsAreRefused) {
   EXPECT_EQ(p.bad_frames(), 1u);
 }
 
+TEST(HilFrames, FrameAnnouncementAndNetworkOutputRoundTrip) {
+  std::array<uint8_t, kFrameBytes> f{};
+  encode_frame(12'320, f);
+  SampleParser p;
+  EXPECT_FALSE(feed(p, f));
+  uint32_t bytes = 0;
+  ASSERT_TRUE(p.take_frame(bytes));
+  EXPECT_EQ(bytes, 12'320u);
+  EXPECT_FALSE(p.take_frame(bytes));
+  NetworkOutput n;
+  n.frame_us = 987'654'321;
+  n.v = {1.5f, -2.0f, 0.25f, 1.0f, 0.0f, -0.0f, 3e-8f};
+  n.result = 4;
+  std::array<uint8_t, kNetworkBytes> nb{};
+  encode(n, nb);
+  NetworkOutput back;
+  ASSERT_TRUE(decode(nb, back));
+  EXPECT_EQ(back.frame_us, n.frame_us);
+  EXPECT_EQ(back.v, n.v);
+  EXPECT_EQ(back.result, 4);
+  nb[20] ^= 0x10;
+  EXPECT_FALSE(decode(nb, back));
+}
+
 TEST(HilDevices, EachSampleIsReadOnceAndTimeOnlyMovesForward) {
   Devices d;
   Sample s = example();
