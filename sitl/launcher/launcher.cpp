@@ -275,7 +275,7 @@ bool add_fw_summary(const std::string& summary_path, nlohmann::json& fwj) {
     fwj["steps"] = s["shutdown"].value("steps", uint64_t{0});
     fwj["rx_rejected"] = s["shutdown"].value("rx_rejected", uint64_t{0});
   }
-  for (const char* key : {"shutdown", "tasks", "deadline", "network", "camera", "ulog"}) {
+  for (const char* key : {"shutdown", "tasks", "deadline", "network", "camera", "ulog", "hil"}) {
     if (s.contains(key)) fwj[key] = s[key];
   }
   if (s.contains("tasks") && s["tasks"].is_object()) {
