@@ -306,7 +306,7 @@ int main(int argc, char** argv) {
     q.send(reinterpret_cast<const uint8_t*>(l.data()), l.size());
   }
   q.send(reinterpret_cast<const uint8_t*>("\r"), 1);
-  if (!q.wait_for("HIL lockstep", kBootTimeoutMs, boot)) {
+  if (!q.wait_for("HIL lockstep\r\n", kBootTimeoutMs, boot)) {
     print_board_text(boot);
     std::fprintf(stderr, "canopy-hil: error: the image did not start lockstep within %d s\n", kBootTimeoutMs / 1000);
     return kExitRuntime;
@@ -458,8 +458,10 @@ int main(int argc, char** argv) {
   std::array<uint8_t, hil::kQueryBytes> query{};
   hil::encode_query(query);
   std::string text;
+  std::string line;
   if (q.send(query.data(), query.size()) && q.wait_for(hil::kSummaryPrefix, kReplyTimeoutMs, text) &&
-      q.wait_for("\n", kReplyTimeoutMs, text)) {
+      q.wait_for("\n", kReplyTimeoutMs, line)) {   // the rest of the summary's line
+    text += line;
     const std::size_t at = text.rfind(hil::kSummaryPrefix) + std::strlen(hil::kSummaryPrefix);
     j = nlohmann::json::parse(text.substr(at), nullptr, false);
     if (j.is_discarded() || !j.is_object()) {

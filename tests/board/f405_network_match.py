@@ -49,7 +49,7 @@ with tempfile.TemporaryDirectory() as tmp:
                        timeout=RUN_TIMEOUT_S)
     if a.keep:
         shutil.rmtree(a.keep, ignore_errors=True)
-        shutil.copytree(tmp, a.keep)
+        shutil.copytree(tmp, a.keep, ignore=shutil.ignore_patterns("*.fifo"))
     if r.returncode != 0:
         print("canopy run --board matekf405 --autonomous exited %d: %s" % (r.returncode, r.stderr[-2000:]))
         sys.exit(1)
