@@ -7,6 +7,12 @@
 // At the end (SIGTERM, or the simulator silent) it asks the board for its summary (a Query
 // frame) and writes it as --summary FILE with canopy-fw's keys (shutdown, tasks, network) plus
 // "hil" (frames, wall time, real-time factor).
+// With --camera NAME (autonomy) it plays the camera co-processor: each new frame of the
+// simulator's camera slot is packed by frame_link::encode, written to a FIFO the board reads by
+// ARM semihosting (QEMU -semihosting-config, -append FIFO) and announced by a Frame frame; the
+// board's Network frames (its network outputs) go to --network-log (canopy-fw's first ten CSV
+// columns) and, with --frames-dir, each frame sent to DIR/<capture_us>.ppm. --set NAME=VALUE
+// lines go to the board's CLI before lockstep.
 // With --icount N QEMU runs -icount shift=N,sleep=off and the board is asked for deadline mode
 // (hil::kRequestDeadline): its own time per step, counted in emulated instructions, delays the
 // next step's start, so its `tasks` late counts are the chip's.

@@ -23,6 +23,7 @@
 #include "drivers/frame_link/frame_link.hpp"
 #include "drivers/hil/hil.hpp"
 #include "drivers/socketcan/socketcan.hpp"
+#include "boards/sitl/sitl.hpp"
 #include "sitl/camera_link/camera_link.hpp"
 #include "sitl/hil_bridge/hil_bridge.hpp"
 
@@ -266,7 +267,7 @@ int main(int argc, char** argv) {
       ::unlink(fifo.c_str());
       return kExitBadFlags;
     }
-    std::fprintf(netlog, "frame_us,x,y,z,qw,qx,qy,qz,result\n");
+    std::fprintf(netlog, "time_us,frame_us,x,y,z,qw,qx,qy,qz,result\n");   // canopy-fw's first columns
   }
   struct Cleanup {
     std::string path;
@@ -415,9 +416,11 @@ int main(int argc, char** argv) {
       const bool got = q.read_motors(m, kReplyTimeoutMs, net, net_new);
       if (net_new && netlog != nullptr) {
         ++outputs;
-        std::fprintf(netlog, "%llu", static_cast<unsigned long long>(net.frame_us));
+        std::fprintf(netlog, "%llu,%llu", static_cast<unsigned long long>(r.imu_timestamp_us),
+                     static_cast<unsigned long long>(net.frame_us));
         for (float v : net.v) std::fprintf(netlog, ",%.9g", static_cast<double>(v));
-        std::fprintf(netlog, ",%u\n", static_cast<unsigned>(net.result));
+        std::fprintf(netlog, ",%s\n", boards::sitl::result_token(net.result));
+        std::fflush(netlog);   // the TUI's HUD tails it
       }
       if (!got) {
         failure = "no Motors frame from the board within " + std::to_string(kReplyTimeoutMs / 1000) + " s";
