@@ -53,7 +53,7 @@ if(TARGET canopy AND TARGET canopy-sim AND NOT CANOPY_SANITIZE)
 endif()
 # canopy run --board matekf405: the F405 image in qemu-system-arm (-icount shift=3) in lockstep
 # with canopy-sim through canopy-hil flies tests/integration/missions/f405_hover.mission
-# (~9 s simulated, ~70 s wall at HIL's ~0.12x), and the refusals when qemu or the image is missing (~1 s).
+# (~9 s simulated, 53-140 s wall at HIL's 0.08-0.2x), and the refusals when qemu or the image is missing (~1 s).
 if(TARGET canopy AND TARGET canopy-sim AND TARGET canopy-hil AND NOT CANOPY_SANITIZE)
   foreach(_check hover missing)
     add_test(NAME board_matekf405_flight_${_check}
