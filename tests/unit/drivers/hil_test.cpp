@@ -81,6 +81,90 @@ TEST(HilFrames, MotorsRoundTripAndBadChecksumIsRejected) {
   EXPECT_FALSE(decode(f, back));
 }
 
+TEST(HilFrames, AuxRoundTripsAndOnlyTheFlaggedSensorsAreFresh) {
+  Aux a;
+  a.has_range = true;
+  a.has_flow = true;
+  a.range = {2'000'000, 1.25f, true};
+  a.flow.timestamp_us = 2'000'100;
+  a.flow.integration_interval_s = 0.02f;
+  a.flow.flow_integral_rad = {0.01f, -0.02f};
+  a.flow.gyro_integral_rad = {0.003f, 0.004f};
+  a.flow.quality = 200;
+  std::array<uint8_t, kAuxBytes> f{};
+  encode(a, f);
+  SampleParser p;
+  EXPECT_FALSE(feed(p, f));   // not a Sample
+  Aux back;
+  ASSERT_TRUE(p.take_aux(back));
+  EXPECT_FALSE(p.take_aux(back));   // once
+  EXPECT_FALSE(back.has_mag);
+  EXPECT_EQ(back.range.range_m, 1.25f);
+  EXPECT_EQ(back.flow.flow_integral_rad, a.flow.flow_integral_rad);
+  EXPECT_EQ(back.flow.quality, 200);
+  Devices d;
+  d.apply(back);
+  hal::MagSample m;
+  hal::RangeSample r;
+  hal::FlowSample fl;
+  EXPECT_EQ(d.mag.read(m), hal::ReadStatus::kNoData);
+  ASSERT_EQ(d.range.read(r), hal::ReadStatus::kNew);
+  EXPECT_EQ(r.timestamp_us, 2'000'000u);
+  EXPECT_EQ(d.range.read(r), hal::ReadStatus::kNoData);
+  EXPECT_EQ(d.flow.read(fl), hal::ReadStatus::kNew);
+  // A flipped bit is refused and counted; a Sample right after still parses.
+  f[40] ^= 0x04;
+  EXPECT_FALSE(feed(p, f));
+  EXPECT_FALSE(p.take_aux(back));
+  EXPECT_EQ(p.bad_frames(), 1u);
+  std::array<uint8_t, kSampleBytes> s{};
+  encode(example(), s);
+  EXPECT_TRUE(feed(p, s));
+}
+
+TEST(HilFrames, QueryIsTakenOnceAndUnknownFlagsAreRefused) {
+  std::array<uint8_t, kQueryBytes> q{};
+  encode_query(q);
+  SampleParser p;
+  EXPECT_FALSE(feed(p, q));
+  EXPECT_TRUE(p.take_query());
+  EXPECT_FALSE(p.take_query());
+  Aux a;
+  std::array<uint8_t, kAuxBytes> f{};
+  encode(a, f);
+  f[2] = 0x80;   // no such sensor; checksum fixed so only the flags are wrong
+  uint8_t sum = 0;
+  for (std::size_t i = 0; i + 1 < f.size(); ++i) sum = static_cast<uint8_t>(sum + f[i]);
+  f[kAuxBytes - 1] = static_cast<uint8_t>(~sum);
+  EXPECT_FALSE(feed(p, f));
+  EXPECT_FALSE(p.take_aux(a));
+  EXPECT_EQ(p.bad_frames(), 1u);
+}
+
+TEST(HilFrames, FrameAnnouncementAndNetworkOutputRoundTrip) {
+  std::array<uint8_t, kFrameBytes> f{};
+  encode_frame(12'320, f);
+  SampleParser p;
+  EXPECT_FALSE(feed(p, f));
+  uint32_t bytes = 0;
+  ASSERT_TRUE(p.take_frame(bytes));
+  EXPECT_EQ(bytes, 12'320u);
+  EXPECT_FALSE(p.take_frame(bytes));
+  NetworkOutput n;
+  n.frame_us = 987'654'321;
+  n.v = {1.5f, -2.0f, 0.25f, 1.0f, 0.0f, -0.0f, 3e-8f};
+  n.result = 4;
+  std::array<uint8_t, kNetworkBytes> nb{};
+  encode(n, nb);
+  NetworkOutput back;
+  ASSERT_TRUE(decode(nb, back));
+  EXPECT_EQ(back.frame_us, n.frame_us);
+  EXPECT_EQ(back.v, n.v);
+  EXPECT_EQ(back.result, 4);
+  nb[20] ^= 0x10;
+  EXPECT_FALSE(decode(nb, back));
+}
+
 TEST(HilDevices, EachSampleIsReadOnceAndTimeOnlyMovesForward) {
   Devices d;
   Sample s = example();
@@ -100,6 +184,29 @@ TEST(HilDevices, EachSampleIsReadOnceAndTimeOnlyMovesForward) {
   s.t_us = 2000;   // a late frame cannot move the clock back
   d.apply(s);
   EXPECT_EQ(d.clock.now_us(), 3000u);
+}
+
+TEST(HilDevices, DeadlineClockStartsAStepLateWhenTheWorkBeforeItRanPastItsSample) {
+  Devices d;
+  Sample s = example();
+  s.t_us = 1000;
+  d.apply(s);
+  d.clock.end_step(300);   // within the 1 ms step: the next one starts on time
+  s.t_us = 2000;
+  d.apply(s);
+  EXPECT_EQ(d.clock.now_us(), 2000u);
+  EXPECT_EQ(d.clock.late_steps(), 0u);
+  d.clock.end_step(1500);  // ran 0.5 ms into the next step
+  s.t_us = 3000;
+  d.apply(s);
+  EXPECT_EQ(d.clock.now_us(), 3500u);
+  EXPECT_EQ(d.clock.late_steps(), 1u);
+  EXPECT_EQ(d.clock.max_lateness_us(), 500u);
+  d.clock.end_step(10);
+  s.t_us = 4000;
+  d.apply(s);
+  EXPECT_EQ(d.clock.now_us(), 4000u);
+  EXPECT_EQ(d.clock.late_steps(), 1u);
 }
 
 TEST(HilDevices, EscRecordsAndForwardsTheCommand) {
