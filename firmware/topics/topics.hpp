@@ -3,8 +3,9 @@
 // named after PX4's uORB messages), their canopy::StructDesc field tables, the per-topic
 // seqlock and generation counter, and the registry (Hub) a logger iterates.
 // Never allocates, never blocks, never reads a clock. One publisher per topic; any number of
-// subscribers. publish() and every read are safe from an interrupt (a seqlock, no critical
-// section; see SeqLock): no locks are needed on single-core boards.
+// subscribers. A topic's publisher and readers share one context (the scheduler's tasks) and
+// copy plainly; a topic that a driver publishes from an interrupt is Context::kIsr, published
+// and read through a seqlock (no critical section; see SeqLock and Context). No locks either way.
 #pragma once
 
 #include <array>
@@ -406,6 +407,10 @@ class SeqLock {
     return s;
   }
   void write_end(uint32_t begun) { seq_.store(begun + 1, std::memory_order_release); }
+  // A publish no reader can interrupt (Context::kTask): the sequence moves by 2 at once.
+  void write_whole() {
+    seq_.store(seq_.load(std::memory_order_relaxed) + 2, std::memory_order_relaxed);
+  }
 
   // Reader side: begin, copy, then valid(begin's value) says whether the copy is whole.
   uint32_t read_begin() const { return seq_.load(std::memory_order_acquire); }
@@ -416,6 +421,8 @@ class SeqLock {
 
   // Publishes so far (wraps after 2^31; subscribers compare for inequality only).
   uint32_t generation() const { return seq_.load(std::memory_order_acquire) >> 1; }
+  // The sequence without ordering, for a reader in the publisher's context (Context::kTask).
+  uint32_t sequence_relaxed() const { return seq_.load(std::memory_order_relaxed); }
 
  private:
   std::atomic<uint32_t> seq_{0};
@@ -487,7 +494,19 @@ struct RawTopic {
 };
 
 // ---- one topic -----------------------------------------------------------------------------
+// Who may publish and read a topic at the same time (kPublisher<T>):
+// - Context::kTask (every topic of the flight core today): the publisher and every reader run
+//   in one context, the scheduler's tasks, which never preempt one another (see
+//   firmware/scheduler: not for ISRs). A copy cannot be interrupted by a publish, so publish
+//   and read are plain copies and the sequence only counts publishes: no retry, no fence.
+// - Context::kIsr: a driver publishes from an interrupt (or another core or thread reads): the
+//   seqlock above, every word an atomic, readers retry (at most SeqLock::kMaxReadTries).
+// Specialise kPublisher for a topic that a driver publishes from an interrupt.
+enum class Context : uint8_t { kTask, kIsr };
 template <typename T>
+inline constexpr Context kPublisher = Context::kTask;
+
+template <typename T, Context C = kPublisher<T>>
 class Topic {
   static_assert(std::is_trivially_copyable_v<T> && std::is_standard_layout_v<T>,
                 "a topic is a plain struct");
@@ -497,28 +516,44 @@ class Topic {
 
  public:
   static constexpr std::size_t kWords = sizeof(T) / sizeof(Word);
+  static constexpr Context kContext = C;
 
-  // Publishes a copy of msg. Safe from an interrupt; one publisher per topic. Cost: one copy.
+  // Publishes a copy of msg (one publisher per topic). Cost: one copy.
   void publish(const T& msg) {
-    const auto* src = reinterpret_cast<const unsigned char*>(&msg);
-    const uint32_t begun = lock_.write_begin();
-    [&]<std::size_t... I>(std::index_sequence<I...>) {
-      (detail::store_word(words_[I], src + I * sizeof(Word)), ...);
-    }(std::make_index_sequence<kWords>{});
-    lock_.write_end(begun);
+    if constexpr (C == Context::kTask) {
+      std::memcpy(words_.data(), &msg, sizeof(T));
+      lock_.write_whole();
+    } else {
+      const auto* src = reinterpret_cast<const unsigned char*>(&msg);
+      const uint32_t begun = lock_.write_begin();
+      [&]<std::size_t... I>(std::index_sequence<I...>) {
+        (detail::store_word(words_[I], src + I * sizeof(Word)), ...);
+      }(std::make_index_sequence<kWords>{});
+      lock_.write_end(begun);
+    }
   }
 
   // Copies the latest message into out. Returns its generation; 0 when never published (out
-  // untouched) or torn after SeqLock::kMaxReadTries (out then holds a torn copy: use it only
-  // when the result is non-zero).
+  // untouched) or, for Context::kIsr only, torn after SeqLock::kMaxReadTries (out then holds a
+  // torn copy: use it only when the result is non-zero).
   uint32_t read(T& out) const { return read_from(detail::kNoBegin, out); }
-  // The same from a sequence value already loaded (SeqLock::read_begin, via sequence()).
+  // The same from a sequence value already loaded (sequence()).
   uint32_t read_from(uint32_t begin, T& out) const {
-    return detail::seq_read_n<kWords>(lock_, words_.data(), &out, begin);
+    if constexpr (C == Context::kTask) {
+      if (begin == detail::kNoBegin) begin = lock_.sequence_relaxed();
+      if (begin == 0) return 0;   // never published
+      std::memcpy(&out, words_.data(), sizeof(T));
+      return begin >> 1;
+    } else {
+      return detail::seq_read_n<kWords>(lock_, words_.data(), &out, begin);
+    }
   }
-  uint32_t sequence() const { return lock_.read_begin(); }
+  uint32_t sequence() const {
+    if constexpr (C == Context::kTask) return lock_.sequence_relaxed();
+    else return lock_.read_begin();
+  }
 
-  uint32_t generation() const { return lock_.generation(); }
+  uint32_t generation() const { return sequence() >> 1; }
   RawTopic raw() const { return RawTopic{&kDesc<T>, &lock_, words_.data()}; }
 
  private:
@@ -528,10 +563,10 @@ class Topic {
 
 // A subscriber's cursor on one topic: remembers the sequence value (2 x generation) it last
 // copied, so "anything new?" is one load and one compare.
-template <typename T>
+template <typename T, Context C = kPublisher<T>>
 class Subscription {
  public:
-  explicit Subscription(const Topic<T>& topic) : topic_(&topic) {}
+  explicit Subscription(const Topic<T, C>& topic) : topic_(&topic) {}
 
   // True when a message was published since the last copy (does not copy).
   bool updated() const {
@@ -543,38 +578,49 @@ class Subscription {
   bool update(T* out) {
     const uint32_t begin = topic_->sequence();
     if (begin == seen_) return false;
-    return copied(topic_->read_from(begin, *out));
+    if constexpr (C == Context::kTask) {
+      std::memcpy(out, topic_words(), sizeof(T));   // cannot be torn (see Context)
+      seen_ = begin;
+      return true;
+    } else {
+      return copied(topic_->read_from(begin, *out));
+    }
   }
   // Copies the latest message whatever was seen before; false when never published (out
-  // untouched) or the copy was torn (out unspecified; see SeqLock).
+  // untouched) or the copy was torn (Context::kIsr only; out unspecified; see SeqLock).
   bool copy(T* out) { return copied(topic_->read(*out)); }
   uint32_t last_generation() const { return seen_ >> 1; }
 
  private:
+  const void* topic_words() const { return topic_->raw().words; }
   bool copied(uint32_t generation) {
     if (generation == 0) return false;
     seen_ = generation << 1;
     return true;
   }
-  const Topic<T>* topic_;
+  const Topic<T, C>* topic_;
   uint32_t seen_ = 0;
 };
 
 // A subscription that keeps a copy of the latest message (PX4's uORB::SubscriptionData): get()
 // copies only when something new was published, so a topic that rarely changes costs one
 // counter load per read. The copy starts as `fallback` until the first message arrives.
-template <typename T>
+template <typename T, Context C = kPublisher<T>>
 class SubscriptionData {
  public:
-  explicit SubscriptionData(const Topic<T>& topic, const T& fallback = T{})
+  explicit SubscriptionData(const Topic<T, C>& topic, const T& fallback = T{})
       : sub_(topic), data_(fallback) {}
 
   // Refreshes the copy; true when it changed (a new message, copied whole).
   bool update() {
-    T tmp;
-    if (!sub_.update(&tmp)) return false;   // nothing new, or torn: keep the previous copy
-    data_ = tmp;
-    return true;
+    if constexpr (C == Context::kTask) {
+      return sub_.update(&data_);   // straight into the kept copy: never torn
+    } else {
+      T tmp;
+      if (!sub_.update(&tmp)) return false;   // nothing new, or torn: keep the previous copy
+      data_ = tmp;
+      return true;
+    }
   }
   const T& get() {
     update();
@@ -584,7 +630,7 @@ class SubscriptionData {
   bool published() const { return sub_.last_generation() != 0; }
 
  private:
-  Subscription<T> sub_;
+  Subscription<T, C> sub_;
   T data_;
 };
 

@@ -11,9 +11,20 @@
 namespace {
 using namespace canopy::topics;
 
-TEST(Topic, SubscriberSeesNothingBeforeTheFirstPublish) {
-  Topic<VehicleAttitude> t;
-  Subscription<VehicleAttitude> sub(t);
+// The same behaviour whichever context a topic is published from (plain copies for
+// Context::kTask, the seqlock for Context::kIsr).
+template <Context C>
+struct In {
+  static constexpr Context kContext = C;
+};
+template <typename P>
+class TopicIn : public ::testing::Test {};
+using Contexts = ::testing::Types<In<Context::kTask>, In<Context::kIsr>>;
+TYPED_TEST_SUITE(TopicIn, Contexts);
+
+TYPED_TEST(TopicIn, SubscriberSeesNothingBeforeTheFirstPublish) {
+  Topic<VehicleAttitude, TypeParam::kContext> t;
+  Subscription<VehicleAttitude, TypeParam::kContext> sub(t);
   VehicleAttitude out{};
   out.timestamp = 42;
   EXPECT_EQ(t.generation(), 0u);
@@ -23,9 +34,9 @@ TEST(Topic, SubscriberSeesNothingBeforeTheFirstPublish) {
   EXPECT_EQ(out.timestamp, 42u);   // untouched
 }
 
-TEST(Topic, UpdateReturnsTrueOncePerPublish) {
-  Topic<VehicleRatesSetpoint> t;
-  Subscription<VehicleRatesSetpoint> sub(t);
+TYPED_TEST(TopicIn, UpdateReturnsTrueOncePerPublish) {
+  Topic<VehicleRatesSetpoint, TypeParam::kContext> t;
+  Subscription<VehicleRatesSetpoint, TypeParam::kContext> sub(t);
   VehicleRatesSetpoint msg{};
   msg.timestamp = 1000;
   msg.roll = 0.5f;
@@ -46,9 +57,9 @@ TEST(Topic, UpdateReturnsTrueOncePerPublish) {
   EXPECT_FALSE(sub.update(&out));
 }
 
-TEST(Topic, SubscribersAreIndependent) {
-  Topic<SensorMag> t;
-  Subscription<SensorMag> a(t), b(t);
+TYPED_TEST(TopicIn, SubscribersAreIndependent) {
+  Topic<SensorMag, TypeParam::kContext> t;
+  Subscription<SensorMag, TypeParam::kContext> a(t), b(t);
   t.publish(SensorMag{1, 0.1f, 0.2f, 0.3f});
   SensorMag out{};
   EXPECT_TRUE(a.update(&out));
@@ -57,8 +68,8 @@ TEST(Topic, SubscribersAreIndependent) {
   EXPECT_TRUE(b.update(&out));
 }
 
-TEST(Topic, PublishCopiesTheMessage) {
-  Topic<ActuatorMotors> t;
+TYPED_TEST(TopicIn, PublishCopiesTheMessage) {
+  Topic<ActuatorMotors, TypeParam::kContext> t;
   ActuatorMotors msg{};
   msg.timestamp = 5;
   msg.control[3] = 0.75f;
@@ -75,11 +86,11 @@ TEST(Topic, PublishCopiesTheMessage) {
   EXPECT_EQ(again.control[3], 0.75f);
 }
 
-TEST(SubscriptionData, KeepsTheFallbackUntilTheFirstMessageThenTheLatest) {
-  Topic<VehicleStatus> t;
+TYPED_TEST(TopicIn, SubscriptionDataKeepsTheFallbackUntilTheFirstMessageThenTheLatest) {
+  Topic<VehicleStatus, TypeParam::kContext> t;
   VehicleStatus fallback{};
   fallback.nav_state = 1;
-  SubscriptionData<VehicleStatus> d(t, fallback);
+  SubscriptionData<VehicleStatus, TypeParam::kContext> d(t, fallback);
   EXPECT_FALSE(d.published());
   EXPECT_EQ(d.get().nav_state, 1);
   EXPECT_FALSE(d.update());
@@ -93,6 +104,30 @@ TEST(SubscriptionData, KeepsTheFallbackUntilTheFirstMessageThenTheLatest) {
   t.publish(m);
   EXPECT_TRUE(d.update());
   EXPECT_EQ(d.get().nav_state, 2);
+}
+
+// Every flight-core topic is published from the scheduler's tasks (no driver publishes one
+// from an interrupt yet), and both kinds store the same bytes, which a RawTopic reads alike.
+TEST(Topic, TaskAndIsrTopicsStoreTheSameBytes) {
+  static_assert(Topic<SensorCombined>::kContext == Context::kTask);
+  Topic<ActuatorMotors, Context::kTask> task;
+  Topic<ActuatorMotors, Context::kIsr> isr;
+  ActuatorMotors msg{};
+  msg.timestamp = 77;
+  msg.control[0] = 0.25f;
+  msg.control[7] = -1.5f;
+  msg.count = 8;
+  msg.armed = true;
+  for (int i = 0; i < 3; ++i) {
+    task.publish(msg);
+    isr.publish(msg);
+  }
+  std::byte a[sizeof(ActuatorMotors)], b[sizeof(ActuatorMotors)];
+  EXPECT_EQ(task.raw().read(a), 3u);
+  EXPECT_EQ(isr.raw().read(b), 3u);
+  EXPECT_EQ(std::memcmp(a, b, sizeof(a)), 0);
+  EXPECT_EQ(std::memcmp(a, &msg, sizeof(a)), 0);
+  EXPECT_EQ(task.generation(), isr.generation());
 }
 
 // A reader's copy interrupted by a publish (an ISR on one core, another thread on the host):
@@ -134,7 +169,7 @@ TEST(SeqLock, ReadDuringAPublishGivesUpWithoutATornCopy) {
 
 // Real concurrency on the host: every copy a reader gets is one whole message.
 TEST(Topic, ConcurrentReaderNeverSeesATornMessage) {
-  Topic<SensorMag> t;
+  Topic<SensorMag, Context::kIsr> t;
   constexpr uint32_t kWholeCopiesWanted = 20'000;
   constexpr uint32_t kMaxPublishes = 20'000'000;   // bound if the reader is starved
   std::atomic<bool> reader_ready{false}, done{false};
@@ -149,7 +184,7 @@ TEST(Topic, ConcurrentReaderNeverSeesATornMessage) {
     }
     done = true;
   });
-  Subscription<SensorMag> sub(t);
+  Subscription<SensorMag, Context::kIsr> sub(t);
   uint64_t torn = 0, last = 0, mixed = 0, backwards = 0;
   SensorMag m{};
   reader_ready = true;
