@@ -482,13 +482,20 @@ inline uint32_t seq_read_n(const SeqLock& lock, const Word* src, void* out, uint
 struct RawTopic {
   const StructDesc* desc = nullptr;
   const SeqLock* lock = nullptr;
-  const Word* words = nullptr;
+  const Word* words = nullptr;      // Context::kIsr: the seqlocked words
+  const void* message = nullptr;    // Context::kTask: the message itself (then words is null)
 
   uint32_t generation() const { return lock->generation(); }
   // Copies the latest message into out (out.size() >= desc->size). Returns its generation,
   // 0 when never published or torn (see SeqLock). Cost: one copy of the message.
   uint32_t read(std::span<std::byte> out) const {
     CANOPY_ASSERT(out.size() >= desc->size);
+    if (message != nullptr) {
+      const uint32_t seq = lock->sequence_relaxed();
+      if (seq == 0) return 0;
+      std::memcpy(out.data(), message, desc->size);
+      return seq >> 1;
+    }
     return detail::seq_read(*lock, words, desc->size / sizeof(Word), out.data());
   }
 };
@@ -521,13 +528,13 @@ class Topic {
   // Publishes a copy of msg (one publisher per topic). Cost: one copy.
   void publish(const T& msg) {
     if constexpr (C == Context::kTask) {
-      std::memcpy(words_.data(), &msg, sizeof(T));
+      store_ = msg;
       lock_.write_whole();
     } else {
       const auto* src = reinterpret_cast<const unsigned char*>(&msg);
       const uint32_t begun = lock_.write_begin();
       [&]<std::size_t... I>(std::index_sequence<I...>) {
-        (detail::store_word(words_[I], src + I * sizeof(Word)), ...);
+        (detail::store_word(store_[I], src + I * sizeof(Word)), ...);
       }(std::make_index_sequence<kWords>{});
       lock_.write_end(begun);
     }
@@ -542,10 +549,10 @@ class Topic {
     if constexpr (C == Context::kTask) {
       if (begin == detail::kNoBegin) begin = lock_.sequence_relaxed();
       if (begin == 0) return 0;   // never published
-      std::memcpy(&out, words_.data(), sizeof(T));
+      out = store_;
       return begin >> 1;
     } else {
-      return detail::seq_read_n<kWords>(lock_, words_.data(), &out, begin);
+      return detail::seq_read_n<kWords>(lock_, store_.data(), &out, begin);
     }
   }
   uint32_t sequence() const {
@@ -554,11 +561,18 @@ class Topic {
   }
 
   uint32_t generation() const { return sequence() >> 1; }
-  RawTopic raw() const { return RawTopic{&kDesc<T>, &lock_, words_.data()}; }
+  RawTopic raw() const {
+    if constexpr (C == Context::kTask) return RawTopic{&kDesc<T>, &lock_, nullptr, &store_};
+    else return RawTopic{&kDesc<T>, &lock_, store_.data(), nullptr};
+  }
 
  private:
+  template <typename, Context>
+  friend class Subscription;
+  // kTask: the message; kIsr: its words, each stored and loaded as a relaxed atomic.
+  using Storage = std::conditional_t<C == Context::kTask, T, std::array<Word, kWords>>;
   SeqLock lock_;
-  alignas(uint64_t) std::array<Word, kWords> words_{};
+  alignas(uint64_t) Storage store_{};
 };
 
 // A subscriber's cursor on one topic: remembers the sequence value (2 x generation) it last
@@ -579,7 +593,7 @@ class Subscription {
     const uint32_t begin = topic_->sequence();
     if (begin == seen_) return false;
     if constexpr (C == Context::kTask) {
-      std::memcpy(out, topic_words(), sizeof(T));   // cannot be torn (see Context)
+      *out = topic_->store_;   // cannot be torn (see Context)
       seen_ = begin;
       return true;
     } else {
@@ -592,7 +606,6 @@ class Subscription {
   uint32_t last_generation() const { return seen_ >> 1; }
 
  private:
-  const void* topic_words() const { return topic_->raw().words; }
   bool copied(uint32_t generation) {
     if (generation == 0) return false;
     seen_ = generation << 1;
