@@ -2,25 +2,15 @@
 # Camera link cost on a Cortex-M4 (QEMU netduinoplus2 = STM32F405): instructions per 64x64
 # frame for frame_link::Receiver::feed (64-byte chunks) and for stm32::FrameUart (one byte per
 # interrupt + poll every 1 ms), QEMU -icount shift=0 with SysTick calibrated in the same run.
-# Needs arm-none-eabi-g++ and qemu-system-arm.   bench/frame_link/m4_qemu.sh WORK_DIR
+# Needs arm-none-eabi-g++ and qemu-system-arm (bench/m4/qemu_run.sh builds and boots it).
+#   bench/frame_link/m4_qemu.sh WORK_DIR
 set -euo pipefail
 root=$(cd "$(dirname "$0")/../.." && pwd)
 mkdir -p "$1"
 work=$(cd "$1" && pwd)
-arm-none-eabi-g++ -std=c++20 -mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4-sp-d16 -Os \
-  -fno-exceptions -fno-rtti -fno-threadsafe-statics -fno-use-cxa-atexit -DCANOPY_BOARD_PROVIDES_ASSERT \
-  -imacros "$root/toolchains/arm-none-eabi-stdint.h" -I"$root" \
-  -T"$root/boards/matekf405/stm32f405.ld" -nostartfiles --specs=nano.specs \
-  "$root/boards/matekf405/startup.cpp" "$root/bench/frame_link/m4_qemu_main.cpp" \
-  "$root/drivers/frame_link/frame_link.cpp" "$root/drivers/stm32_frame_uart/stm32_frame_uart.cpp" \
-  -o "$work/frame_link_m4.elf" 2> >(grep -v 'is not implemented and will always fail' >&2)
-arm-none-eabi-size "$work/frame_link_m4.elf"
-timeout 120 qemu-system-arm -M netduinoplus2 -nographic -monitor none -icount shift=0 \
-  -kernel "$work/frame_link_m4.elf" > "$work/qemu.txt" 2>&1 &
-qpid=$!
-for _ in $(seq 1 120); do grep -q 'FRAMEM4' "$work/qemu.txt" && break; sleep 1; done
-kill "$qpid" 2>/dev/null || true
-line=$(grep -a 'FRAMEM4' "$work/qemu.txt") || { echo "no result from QEMU:"; cat "$work/qemu.txt"; exit 1; }
+line=$("$root/bench/m4/qemu_run.sh" "$work" frame_link_m4 FRAMEM4 -- -Os -I"$root" \
+  "$root/bench/frame_link/m4_qemu_main.cpp" "$root/drivers/frame_link/frame_link.cpp" \
+  "$root/drivers/stm32_frame_uart/stm32_frame_uart.cpp")
 read -r _ _ cal _ feed _ isr _ poll _ acc _ uacc <<< "$line"
 /usr/bin/python3 - "$cal" "$feed" "$isr" "$poll" "$acc" "$uacc" <<'PY'
 import sys
