@@ -82,8 +82,9 @@ if publish:
          f"| the plant alone (QuadModel::step) | {op:.0f} | {np_:.0f} | |",
          f"| Cortex-M4 instructions without the plant | {o - op:.0f} | {n - np_:.0f} | "
          f"**{(n - np_) / (o - op):.3f}** |", "",
-         f"Height after the 1000 steps: {oa / 1000:.2f} m old, {na / 1000:.2f} m new (the two "
-         "builds contract multiply-adds differently, so M4 flights are close, not identical).", ""]
+         f"Height after the 1000 steps: {oa / 1000:.2f} m old, {na / 1000:.2f} m new, as on the "
+         "host (flight_steps): the core has changed its flying since 0773a23 (hover-thrust "
+         "learning, the take-off ramp), not only its shape.", ""]
     with open(publish, "w") as f:
         f.write("\n".join(L))
     print(f"wrote {publish}")
