@@ -153,24 +153,27 @@ struct Tasks {
     const topics::HoverThrustEstimate& hover = rin.hover.get();
     const topics::RangeHeight& rh = rin.range.get();
     const bool have_range = rin.range.published();
-    stages::RateInput in;
-    in.now_us = t.now_us;
-    in.arm_count = rin.capture.get().arm_count;
-    in.armed = v.armed();
-    in.flying = v.state == vehicle::ArmState::kFlying;
-    in.imu_lost = v.action == vehicle::FailsafeAction::kLevelDescend;
     // A sample with a time step this tick (the estimator integrated it; the first has none).
     topics::SensorCombined sc{};
-    in.imu_new = rin.sensor.update(&sc) && sc.gyro_integral_dt != 0;
-    in.gyro = stages::vec3_of(sc.gyro_rad);
-    in.dt_us = sc.gyro_integral_dt;
-    in.rate_sp = Vec3<float>(sp.roll, sp.pitch, sp.yaw);
-    in.collective = sp.thrust;
-    in.mixer_saturated = rin.allocator.get().saturated;
-    in.hover_learned = hover.hover_thrust;
-    in.range_fresh = have_range && t.now_us - rh.timestamp <= kRangeFreshUs;
-    in.range_height_m = rh.height;
-    in.range_climb_m_s = rh.climb_rate;
+    const bool imu_new = rin.sensor.update(&sc) && sc.gyro_integral_dt != 0;
+    // Built in one initialiser: every member written once.
+    const stages::RateInput in{
+        .now_us = t.now_us,
+        .arm_count = rin.capture.get().arm_count,
+        .armed = v.armed(),
+        .flying = v.state == vehicle::ArmState::kFlying,
+        .imu_lost = v.action == vehicle::FailsafeAction::kLevelDescend,
+        .imu_new = imu_new,
+        .gyro = stages::vec3_of(sc.gyro_rad),
+        .dt_us = sc.gyro_integral_dt,
+        .rate_sp = Vec3<float>(sp.roll, sp.pitch, sp.yaw),
+        .collective = sp.thrust,
+        .mixer_saturated = rin.allocator.get().saturated,
+        .hover_learned = hover.hover_thrust,
+        .range_fresh = have_range && t.now_us - rh.timestamp <= kRangeFreshUs,
+        .range_height_m = rh.height,
+        .range_climb_m_s = rh.climb_rate,
+    };
     topics::VehicleTorqueSetpoint out;
     if (s.rate.update(in, out)) s.hub.publish(out);
   }
@@ -192,7 +195,8 @@ struct Tasks {
     c.devices_.esc->write(cmd);
     c.counters_.motor_writes.bump();
     for (std::size_t i = 0; i < control::kMotorCount; ++i) c.telemetry_.motors[i] = cmd.output[i];
-    s.hub.publish(s.mixer.actuator_motors(cmd));
+    s.hub.get<topics::ActuatorMotors>().publish_in_place(
+        [&](topics::ActuatorMotors& m) { s.mixer.actuator_motors(cmd, m); });
   }
 
   static void rx(void* ctx, const scheduler::TaskTick& t) {
@@ -238,23 +242,24 @@ struct Tasks {
     const topics::ManualControlSetpoint& manual = ain.sticks.get();
     const hal::PilotSticks sticks = sticks_of(manual);
     const topics::SensorsStatusImu& imu = ain.imu.get();
-    vehicle::Inputs in;
-    in.now_us = t.now_us;
-    in.imu_last_us = imu.last_sample_us;
-    in.rc_last_us = manual.timestamp;
-    in.imu_healthy = imu.healthy;
-    in.calibrated = imu.calibrated;
-    in.params_valid = s.params_valid;
-    in.attitude_valid = att.valid;
-    in.altitude_valid = pe.z_valid;
-    in.position_valid = pe.xy_valid;
-    in.tilt_deg = std::acos(math::constrain(cos_tilt, -1.0f, 1.0f)) * kRadToDeg;
-    in.throttle_stick = sticks.throttle;
-    in.collective = s.mode.collective();
-    in.climb_rate_m_s = -pe.velocity_ned_m_s.z();
-    in.altitude_m = pe.height_agl_m;
-    in.arm_switch = sticks.arm;
-    in.mode_switch = to_vehicle_mode(sticks.mode);
+    vehicle::Inputs in{
+        .now_us = t.now_us,
+        .imu_last_us = imu.last_sample_us,
+        .rc_last_us = manual.timestamp,
+        .imu_healthy = imu.healthy,
+        .calibrated = imu.calibrated,
+        .params_valid = s.params_valid,
+        .attitude_valid = att.valid,
+        .altitude_valid = pe.z_valid,
+        .position_valid = pe.xy_valid,
+        .tilt_deg = std::acos(math::constrain(cos_tilt, -1.0f, 1.0f)) * kRadToDeg,
+        .throttle_stick = sticks.throttle,
+        .collective = s.mode.collective(),
+        .climb_rate_m_s = -pe.velocity_ned_m_s.z(),
+        .altitude_m = pe.height_agl_m,
+        .arm_switch = sticks.arm,
+        .mode_switch = to_vehicle_mode(sticks.mode),
+    };
     const bool imu_lost = c.vehicle_.outputs().action == vehicle::FailsafeAction::kLevelDescend;
     if (imu_lost) {
       // No IMU: the estimator is frozen, the land detector works from the raw rangefinder.
@@ -268,15 +273,17 @@ struct Tasks {
     const vehicle::Outputs v = c.vehicle_.outputs();
     c.publish_vehicle_status(t.now_us);
 
-    stages::ModeInput mi;
-    mi.now_us = t.now_us;
-    mi.dt_s = dt;
-    mi.vehicle = v;
-    mi.q = q;
-    mi.position = pe;
-    mi.sticks = sticks;
-    mi.outer_new = ain.outer.update();
-    mi.outer = ain.outer.get();
+    const bool outer_new = ain.outer.update();
+    const stages::ModeInput mi{
+        .now_us = t.now_us,
+        .dt_s = dt,
+        .vehicle = v,
+        .q = q,
+        .position = pe,
+        .sticks = sticks,
+        .outer = ain.outer.get(),
+        .outer_new = outer_new,
+    };
     stages::ModeOutput mo;
     s.mode.update(mi, mo);
     if (mo.captured) s.hub.publish(mo.capture);

@@ -407,10 +407,6 @@ class SeqLock {
     return s;
   }
   void write_end(uint32_t begun) { seq_.store(begun + 1, std::memory_order_release); }
-  // A publish no reader can interrupt (Context::kTask): the sequence moves by 2 at once.
-  void write_whole() {
-    seq_.store(seq_.load(std::memory_order_relaxed) + 2, std::memory_order_relaxed);
-  }
 
   // Reader side: begin, copy, then valid(begin's value) says whether the copy is whole.
   uint32_t read_begin() const { return seq_.load(std::memory_order_acquire); }
@@ -421,8 +417,6 @@ class SeqLock {
 
   // Publishes so far (wraps after 2^31; subscribers compare for inequality only).
   uint32_t generation() const { return seq_.load(std::memory_order_acquire) >> 1; }
-  // The sequence without ordering, for a reader in the publisher's context (Context::kTask).
-  uint32_t sequence_relaxed() const { return seq_.load(std::memory_order_relaxed); }
 
  private:
   std::atomic<uint32_t> seq_{0};
@@ -479,22 +473,24 @@ inline uint32_t seq_read_n(const SeqLock& lock, const Word* src, void* out, uint
 }  // namespace detail
 
 // A type-erased view of one topic: what a logger or link that iterates the registry needs.
+// Context::kIsr: lock and words (the seqlocked copy); Context::kTask: sequence and message (the
+// publish count x 2 and the message itself; lock and words are null).
 struct RawTopic {
   const StructDesc* desc = nullptr;
   const SeqLock* lock = nullptr;
-  const Word* words = nullptr;      // Context::kIsr: the seqlocked words
-  const void* message = nullptr;    // Context::kTask: the message itself (then words is null)
+  const Word* words = nullptr;
+  const uint32_t* sequence = nullptr;
+  const void* message = nullptr;
 
-  uint32_t generation() const { return lock->generation(); }
+  uint32_t generation() const { return lock != nullptr ? lock->generation() : *sequence >> 1; }
   // Copies the latest message into out (out.size() >= desc->size). Returns its generation,
   // 0 when never published or torn (see SeqLock). Cost: one copy of the message.
   uint32_t read(std::span<std::byte> out) const {
     CANOPY_ASSERT(out.size() >= desc->size);
-    if (message != nullptr) {
-      const uint32_t seq = lock->sequence_relaxed();
-      if (seq == 0) return 0;
+    if (lock == nullptr) {
+      if (*sequence == 0) return 0;
       std::memcpy(out.data(), message, desc->size);
-      return seq >> 1;
+      return *sequence >> 1;
     }
     return detail::seq_read(*lock, words, desc->size / sizeof(Word), out.data());
   }
@@ -529,15 +525,25 @@ class Topic {
   void publish(const T& msg) {
     if constexpr (C == Context::kTask) {
       store_ = msg;
-      lock_.write_whole();
+      seq_ += 2;   // no reader can be part-way through a copy (see Context)
     } else {
       const auto* src = reinterpret_cast<const unsigned char*>(&msg);
-      const uint32_t begun = lock_.write_begin();
+      const uint32_t begun = seq_.write_begin();
       [&]<std::size_t... I>(std::index_sequence<I...>) {
         (detail::store_word(store_[I], src + I * sizeof(Word)), ...);
       }(std::make_index_sequence<kWords>{});
-      lock_.write_end(begun);
+      seq_.write_end(begun);
     }
+  }
+
+  // Context::kTask only: fill(T&) writes the whole next message into the topic's own copy
+  // (no copy through the publisher's stack), then the publish is counted. fill must not read
+  // the topic: until it returns, the copy is part old, part new.
+  template <typename Fill>
+  void publish_in_place(Fill&& fill) {
+    static_assert(C == Context::kTask, "a Context::kIsr topic is published whole (publish)");
+    fill(store_);
+    seq_ += 2;
   }
 
   // Copies the latest message into out. Returns its generation; 0 when never published (out
@@ -547,31 +553,33 @@ class Topic {
   // The same from a sequence value already loaded (sequence()).
   uint32_t read_from(uint32_t begin, T& out) const {
     if constexpr (C == Context::kTask) {
-      if (begin == detail::kNoBegin) begin = lock_.sequence_relaxed();
+      if (begin == detail::kNoBegin) begin = seq_;
       if (begin == 0) return 0;   // never published
       out = store_;
       return begin >> 1;
     } else {
-      return detail::seq_read_n<kWords>(lock_, store_.data(), &out, begin);
+      return detail::seq_read_n<kWords>(seq_, store_.data(), &out, begin);
     }
   }
   uint32_t sequence() const {
-    if constexpr (C == Context::kTask) return lock_.sequence_relaxed();
-    else return lock_.read_begin();
+    if constexpr (C == Context::kTask) return seq_;
+    else return seq_.read_begin();
   }
 
   uint32_t generation() const { return sequence() >> 1; }
   RawTopic raw() const {
-    if constexpr (C == Context::kTask) return RawTopic{&kDesc<T>, &lock_, nullptr, &store_};
-    else return RawTopic{&kDesc<T>, &lock_, store_.data(), nullptr};
+    if constexpr (C == Context::kTask) return RawTopic{&kDesc<T>, nullptr, nullptr, &seq_, &store_};
+    else return RawTopic{&kDesc<T>, &seq_, store_.data(), nullptr, nullptr};
   }
 
  private:
   template <typename, Context>
   friend class Subscription;
-  // kTask: the message; kIsr: its words, each stored and loaded as a relaxed atomic.
+  // kTask: publishes x 2 and the message; kIsr: the seqlock and the message's words, each
+  // stored and loaded as a relaxed atomic.
+  using Sequence = std::conditional_t<C == Context::kTask, uint32_t, SeqLock>;
   using Storage = std::conditional_t<C == Context::kTask, T, std::array<Word, kWords>>;
-  SeqLock lock_;
+  Sequence seq_{};
   alignas(uint64_t) Storage store_{};
 };
 

@@ -40,13 +40,11 @@ hal::MotorCommand MixerStage::command(uint64_t now_us, bool armed) const {
   return cmd;
 }
 
-topics::ActuatorMotors MixerStage::actuator_motors(const hal::MotorCommand& cmd) const {
-  topics::ActuatorMotors a{};
-  a.timestamp = cmd.timestamp_us;
-  for (std::size_t i = 0; i < hal::kMaxMotors; ++i) a.control[i] = cmd.output[i];
-  a.count = cmd.count;
-  a.armed = cmd.armed;
-  return a;
+void MixerStage::actuator_motors(const hal::MotorCommand& cmd, topics::ActuatorMotors& out) const {
+  out.timestamp = cmd.timestamp_us;
+  for (std::size_t i = 0; i < hal::kMaxMotors; ++i) out.control[i] = cmd.output[i];
+  out.count = cmd.count;
+  out.armed = cmd.armed;
 }
 
 }  // namespace canopy::stages

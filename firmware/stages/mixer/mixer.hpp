@@ -37,7 +37,9 @@ class MixerStage {
   topics::ControlAllocatorStatus mix(const topics::VehicleTorqueSetpoint& sp);
   // The ESC command from the latest demands.
   hal::MotorCommand command(uint64_t now_us, bool armed) const;
-  topics::ActuatorMotors actuator_motors(const hal::MotorCommand& cmd) const;
+  // actuator_motors of cmd, every field written (out may be the topic's own copy:
+  // topics::Topic::publish_in_place).
+  void actuator_motors(const hal::MotorCommand& cmd, topics::ActuatorMotors& out) const;
 
   bool saturated() const { return mixer_.saturated(); }
 

@@ -203,9 +203,15 @@ TEST(MixerStage, RollTorqueSpeedsUpTheLeftMotors) {
   // Quad-X (design note): PWM1 and PWM4 get +roll, PWM2 and PWM3 -roll.
   EXPECT_GT(c.output[0], c.output[1]);
   EXPECT_GT(c.output[3], c.output[2]);
-  const topics::ActuatorMotors a = m.actuator_motors(c);
+  topics::ActuatorMotors a{};
+  a.count = 99;   // every field is written
+  a.control[7] = 9.0f;
+  m.actuator_motors(c, a);
   EXPECT_EQ(a.count, 4);
   EXPECT_FLOAT_EQ(a.control[0], c.output[0]);
+  EXPECT_EQ(a.control[7], 0.0f);
+  EXPECT_EQ(a.timestamp, 5u);
+  EXPECT_TRUE(a.armed);
 }
 
 // ---- mode manager + attitude ----

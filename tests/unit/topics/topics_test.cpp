@@ -130,6 +130,27 @@ TEST(Topic, TaskAndIsrTopicsStoreTheSameBytes) {
   EXPECT_EQ(task.generation(), isr.generation());
 }
 
+TEST(Topic, PublishInPlaceCountsAsOnePublish) {
+  Topic<ActuatorMotors> t;
+  Subscription<ActuatorMotors> sub(t);
+  t.publish_in_place([](ActuatorMotors& m) {
+    m.timestamp = 9;
+    m.control[1] = 0.5f;
+    m.count = 4;
+  });
+  EXPECT_EQ(t.generation(), 1u);
+  ActuatorMotors out{};
+  ASSERT_TRUE(sub.update(&out));
+  EXPECT_EQ(out.timestamp, 9u);
+  EXPECT_EQ(out.control[1], 0.5f);
+  EXPECT_EQ(out.control[0], 0.0f);   // never written: the topic starts zeroed
+  EXPECT_FALSE(sub.update(&out));
+  t.publish_in_place([](ActuatorMotors& m) { m.timestamp = 10; });
+  ASSERT_TRUE(sub.update(&out));
+  EXPECT_EQ(out.timestamp, 10u);
+  EXPECT_EQ(out.control[1], 0.5f);   // fill writes what it writes; the rest is the last message's
+}
+
 // A reader's copy interrupted by a publish (an ISR on one core, another thread on the host):
 // the reader sees the counter move and copies again; it never returns the torn copy.
 TEST(SeqLock, PublishDuringACopyMakesTheReaderRetry) {
