@@ -139,9 +139,14 @@ struct Tasks {
   }
 
   static void publish_estimate(Internals& s, uint64_t now_us) {
-    s.hub.publish(s.estimator.attitude(now_us));
-    s.hub.publish(s.estimator.angular_velocity(now_us));
-    s.hub.publish(s.estimator.local_position(now_us));
+    // Written straight into the topics (every field; see Topic::publish_in_place).
+    const stages::Estimator& e = s.estimator;
+    s.hub.get<topics::VehicleAttitude>().publish_in_place(
+        [&](topics::VehicleAttitude& m) { e.attitude(now_us, m); });
+    s.hub.get<topics::VehicleAngularVelocity>().publish_in_place(
+        [&](topics::VehicleAngularVelocity& m) { e.angular_velocity(now_us, m); });
+    s.hub.get<topics::VehicleLocalPosition>().publish_in_place(
+        [&](topics::VehicleLocalPosition& m) { e.local_position(now_us, m); });
   }
 
   // Chain 2: the rate stage (rate PID, or the open-loop IMU-loss descent).

@@ -105,37 +105,31 @@ void Estimator::update_slow(float dt, bool flying) {
   have_prev_vel_ = true;
 }
 
-topics::VehicleAttitude Estimator::attitude(uint64_t now_us) const {
-  topics::VehicleAttitude a{};
-  a.timestamp = now_us;
-  store(ahrs_.attitude(), a.q);
-  a.initialised = ahrs_.initialised();
-  a.valid = ahrs_.initialised() && !ahrs_.fast_convergence_active();
-  return a;
+void Estimator::attitude(uint64_t now_us, topics::VehicleAttitude& out) const {
+  out.timestamp = now_us;
+  store(ahrs_.attitude(), out.q);
+  out.initialised = ahrs_.initialised();
+  out.valid = ahrs_.initialised() && !ahrs_.fast_convergence_active();
 }
 
-topics::VehicleAngularVelocity Estimator::angular_velocity(uint64_t now_us) const {
-  topics::VehicleAngularVelocity w{};
-  w.timestamp = now_us;
+void Estimator::angular_velocity(uint64_t now_us, topics::VehicleAngularVelocity& out) const {
+  out.timestamp = now_us;
   const math::Vec3<float>& r = ahrs_.rates();
-  for (int i = 0; i < 3; ++i) w.xyz[i] = r[i];
-  return w;
+  for (int i = 0; i < 3; ++i) out.xyz[i] = r[i];
 }
 
-topics::VehicleLocalPosition Estimator::local_position(uint64_t now_us) const {
+void Estimator::local_position(uint64_t now_us, topics::VehicleLocalPosition& out) const {
   const estimation::PositionEstimate& pe = pos_.estimate();
-  topics::VehicleLocalPosition p{};
-  p.timestamp = pe.timestamp_us != 0 ? pe.timestamp_us : now_us;
-  p.x = pe.position_ned_m.x();
-  p.y = pe.position_ned_m.y();
-  p.z = pe.position_ned_m.z();
-  p.vx = pe.velocity_ned_m_s.x();
-  p.vy = pe.velocity_ned_m_s.y();
-  p.vz = pe.velocity_ned_m_s.z();
-  p.dist_bottom = pe.height_agl_m;
-  p.xy_valid = pe.xy_valid;
-  p.z_valid = pe.z_valid;
-  return p;
+  out.timestamp = pe.timestamp_us != 0 ? pe.timestamp_us : now_us;
+  out.x = pe.position_ned_m.x();
+  out.y = pe.position_ned_m.y();
+  out.z = pe.position_ned_m.z();
+  out.vx = pe.velocity_ned_m_s.x();
+  out.vy = pe.velocity_ned_m_s.y();
+  out.vz = pe.velocity_ned_m_s.z();
+  out.dist_bottom = pe.height_agl_m;
+  out.xy_valid = pe.xy_valid;
+  out.z_valid = pe.z_valid;
 }
 
 topics::RangeHeight Estimator::range_height() const {

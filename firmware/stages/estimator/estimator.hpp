@@ -57,9 +57,9 @@ class Estimator {
   bool update_flow(const hal::FlowSample& f);                      // false: rejected
   void update_slow(float dt_s, bool flying);
 
-  topics::VehicleAttitude attitude(uint64_t now_us) const;
-  topics::VehicleAngularVelocity angular_velocity(uint64_t now_us) const;
-  topics::VehicleLocalPosition local_position(uint64_t now_us) const;
+  void attitude(uint64_t now_us, topics::VehicleAttitude& out) const;
+  void angular_velocity(uint64_t now_us, topics::VehicleAngularVelocity& out) const;
+  void local_position(uint64_t now_us, topics::VehicleLocalPosition& out) const;
   // Only meaningful once range_valid() (a valid return was seen).
   topics::RangeHeight range_height() const;
   bool range_valid() const { return have_range_; }

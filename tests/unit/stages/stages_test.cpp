@@ -87,12 +87,24 @@ TEST(EstimatorStage, IntegratesFromTheSecondSampleAndPublishesAValidAttitude) {
     sc.timestamp = k * 1000;
     sc.gyro_integral_dt = 1000;
     ASSERT_TRUE(e.update_imu(sc, false));
-    valid = e.attitude(sc.timestamp).valid;
+    topics::VehicleAttitude att{};
+    e.attitude(sc.timestamp, att);
+    valid = att.valid;
   }
   EXPECT_TRUE(valid) << "level and still: valid after the fast convergence";
-  const topics::VehicleAttitude a = e.attitude(0);
+  topics::VehicleAttitude a{};
+  e.attitude(7, a);
+  EXPECT_EQ(a.timestamp, 7u);
   EXPECT_NEAR(std::fabs(a.q[0]), 1.0f, 1e-3f);
-  EXPECT_FALSE(e.local_position(0).xy_valid);
+  topics::VehicleLocalPosition p{};
+  p.xy_valid = true;   // every field is written
+  e.local_position(0, p);
+  EXPECT_FALSE(p.xy_valid);
+  topics::VehicleAngularVelocity w{};
+  w.xyz[2] = 9.0f;
+  e.angular_velocity(8, w);
+  EXPECT_EQ(w.timestamp, 8u);
+  EXPECT_LT(std::fabs(w.xyz[2]), 0.1f);   // level and still
 }
 
 TEST(EstimatorStage, RangeHeightIsTiltCorrectedAndItsRateFiltered) {
