@@ -87,12 +87,24 @@ TEST(EstimatorStage, IntegratesFromTheSecondSampleAndPublishesAValidAttitude) {
     sc.timestamp = k * 1000;
     sc.gyro_integral_dt = 1000;
     ASSERT_TRUE(e.update_imu(sc, false));
-    valid = e.attitude(sc.timestamp).valid;
+    topics::VehicleAttitude att{};
+    e.attitude(sc.timestamp, att);
+    valid = att.valid;
   }
   EXPECT_TRUE(valid) << "level and still: valid after the fast convergence";
-  const topics::VehicleAttitude a = e.attitude(0);
+  topics::VehicleAttitude a{};
+  e.attitude(7, a);
+  EXPECT_EQ(a.timestamp, 7u);
   EXPECT_NEAR(std::fabs(a.q[0]), 1.0f, 1e-3f);
-  EXPECT_FALSE(e.local_position(0).xy_valid);
+  topics::VehicleLocalPosition p{};
+  p.xy_valid = true;   // every field is written
+  e.local_position(0, p);
+  EXPECT_FALSE(p.xy_valid);
+  topics::VehicleAngularVelocity w{};
+  w.xyz[2] = 9.0f;
+  e.angular_velocity(8, w);
+  EXPECT_EQ(w.timestamp, 8u);
+  EXPECT_LT(std::fabs(w.xyz[2]), 0.1f);   // level and still
 }
 
 TEST(EstimatorStage, RangeHeightIsTiltCorrectedAndItsRateFiltered) {
@@ -203,9 +215,15 @@ TEST(MixerStage, RollTorqueSpeedsUpTheLeftMotors) {
   // Quad-X (design note): PWM1 and PWM4 get +roll, PWM2 and PWM3 -roll.
   EXPECT_GT(c.output[0], c.output[1]);
   EXPECT_GT(c.output[3], c.output[2]);
-  const topics::ActuatorMotors a = m.actuator_motors(c);
+  topics::ActuatorMotors a{};
+  a.count = 99;   // every field is written
+  a.control[7] = 9.0f;
+  m.actuator_motors(c, a);
   EXPECT_EQ(a.count, 4);
   EXPECT_FLOAT_EQ(a.control[0], c.output[0]);
+  EXPECT_EQ(a.control[7], 0.0f);
+  EXPECT_EQ(a.timestamp, 5u);
+  EXPECT_TRUE(a.armed);
 }
 
 // ---- mode manager + attitude ----
