@@ -212,6 +212,23 @@ class RateController {
   }
   const RateControllerConfig& config() const { return cfg_; }
 
+  // The sample rate the gyro really arrives at (samples lost upstream), so the filters keep
+  // their cutoffs in Hz; integrators and filter state are kept. Refused as configure() would
+  // (a cutoff at or above the new Nyquist): the filters stay as they were.
+  Status<ConfigError> set_sample_rate(float hz) {
+    const LowPassConfig gc{FilterType::kBiquad, cfg_.gyro_lpf_hz, hz};
+    const LowPassConfig dc{FilterType::kBiquad, cfg_.dterm_lpf_hz, hz};
+    LowPass<T> g, d;
+    if (auto s = g.configure(gc); !s) return s;
+    if (auto s = d.configure(dc); !s) return s;
+    cfg_.sample_rate_hz = hz;
+    for (int i = 0; i < 3; ++i) {
+      (void)gyro_lpf_[i].configure(gc);
+      (void)dterm_lpf_[i].configure(dc);
+    }
+    return {};
+  }
+
   // Clears integrators, filters and the derivative history (call on arming).
   void reset() {
     for (int i = 0; i < 3; ++i) {

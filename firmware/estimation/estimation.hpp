@@ -291,8 +291,8 @@ struct PositionEstimatorConfig {
   float max_tilt_rad = 0.7f;          // range/flow ignored beyond this tilt (~40 deg)
   uint8_t flow_min_quality = 25;      // 0..255
   float flow_max_rate_rad_s = 10.0f;  // compensated flow rate beyond this is rejected
-  uint32_t range_timeout_us = 250000;
-  uint32_t flow_timeout_us = 250000;
+  uint32_t range_timeout_us = 500000;  // = vehicle::kRangeTimeoutMs: the estimate stays valid
+  uint32_t flow_timeout_us = 500000;   // on dead reckoning until the failsafe takes over
   float max_accel_bias_m_s2 = 1.0f;   // clamp of the vertical accel-bias state
 };
 

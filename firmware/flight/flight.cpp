@@ -134,8 +134,16 @@ struct Tasks {
     if (ev != stages::ImuEvent::kNew) return;
     c.counters_.imu_samples.bump();
     s.hub.publish(sc);
+    s.sensor_check.gyro(sample.gyro_rad_s, sc.timestamp);
+    // A stuck gyro (vehicle::Failsafe::kGyroStuck) would turn the attitude estimate at the rate
+    // it stuck at: the estimate freezes instead, as it does when the IMU is lost.
+    if (s.sensor_check.gyro_frozen_us() > gyro_stuck_us(c)) return;
     if (!s.estimator.update_imu(sc, armed)) return;
     publish_estimate(s, t.now_us);
+  }
+
+  static uint64_t gyro_stuck_us(const FlightCore& c) {
+    return uint64_t{c.vehicle_.config().trigger_ms[static_cast<std::size_t>(vehicle::Failsafe::kGyroStuck)]} * 1000u;
   }
 
   static void publish_estimate(Internals& s, uint64_t now_us) {
@@ -242,6 +250,14 @@ struct Tasks {
     in.now_us = t.now_us;
     in.imu_last_us = imu.last_sample_us;
     in.rc_last_us = manual.timestamp;
+    in.range_last_us = s.sensor_check.range_live_us();
+    in.flow_last_us = s.flow_last_us;
+    // The gyro's frozen time is counted in sample time, so an IMU that stops is an IMU timeout,
+    // not a stuck gyro.
+    const uint64_t frozen = s.sensor_check.gyro_frozen_us();
+    in.gyro_moved_us = imu.last_sample_us == vehicle::kNever ? vehicle::kNever
+                       : t.now_us > frozen                  ? t.now_us - frozen
+                                                            : 0;
     in.imu_healthy = imu.healthy;
     in.calibrated = imu.calibrated;
     in.params_valid = s.params_valid;
@@ -336,7 +352,12 @@ struct Tasks {
       if (st == hal::ReadStatus::kNew) {
         c.counters_.range_samples.bump();
         if (r.timestamp_us == 0) r.timestamp_us = t.now_us;
-        if (!s.estimator.update_range(r, t.now_us)) c.counters_.range_rejected.bump();
+        const bool flying = outputs_of(s.position_in.status.get()).state == vehicle::ArmState::kFlying;
+        // A frozen reading (vehicle::Failsafe::kRangeLoss) is not fused: the height estimate
+        // goes on by dead reckoning.
+        if (!s.sensor_check.range(r, t.now_us, flying) || !s.estimator.update_range(r, t.now_us)) {
+          c.counters_.range_rejected.bump();
+        }
         s.hub.publish(topics::DistanceSensor{r.timestamp_us, r.range_m, r.valid});
         if (s.estimator.range_valid()) s.hub.publish(s.estimator.range_height());
       } else if (st == hal::ReadStatus::kFault) {
@@ -348,6 +369,7 @@ struct Tasks {
       const hal::ReadStatus st = c.devices_.flow->read(f);
       if (st == hal::ReadStatus::kNew) {
         c.counters_.flow_samples.bump();
+        s.flow_last_us = t.now_us;
         if (f.timestamp_us == 0) f.timestamp_us = t.now_us;
         if (!s.estimator.update_flow(f)) c.counters_.flow_rejected.bump();
         topics::SensorOpticalFlow of{};

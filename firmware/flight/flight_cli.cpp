@@ -225,13 +225,24 @@ void cmd_diff(void* ctx, Args, Output& out) {
   out.println("# %zu of %zu parameters differ from defaults", changed, ps.size());
 }
 
+const char* watched_name(vehicle::Watched w) {
+  switch (w) {
+    case vehicle::Watched::kImu: return "imu  ";
+    case vehicle::Watched::kPilotLink: return "rc   ";
+    case vehicle::Watched::kRange: return "range";
+    case vehicle::Watched::kFlow: return "flow ";
+    case vehicle::Watched::kGyro: return "gyro ";
+  }
+  return "?    ";
+}
+
 void cmd_failsafe(void* ctx, Args, Output& out) {
   Internals& s = *static_cast<Internals*>(ctx);
   const vehicle::Vehicle& v = s.core.vehicle();
   for (std::size_t i = 0; i < vehicle::kFailsafeCount; ++i) {
     const vehicle::FailsafeRule& r = vehicle::kFailsafeTable[i];
     out.println("%-16s %s stale > %" PRIu32 " ms -> %s; ends: %s  [%s]", vehicle::to_string(r.id),
-                r.watched == vehicle::Watched::kImu ? "imu" : "rc ", v.config().trigger_ms[i],
+                watched_name(r.watched), v.config().trigger_ms[i],
                 vehicle::to_string(r.action), r.exit_condition,
                 v.outputs().failsafe(r.id) ? "ACTIVE" : "ok");
   }

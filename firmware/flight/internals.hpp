@@ -17,6 +17,7 @@
 #include "firmware/stages/network/network.hpp"
 #include "firmware/stages/position/position.hpp"
 #include "firmware/stages/rate/rate.hpp"
+#include "firmware/stages/sensor_check/sensor_check.hpp"
 #include "firmware/topics/topics.hpp"
 
 namespace canopy::flight {
@@ -126,6 +127,8 @@ struct Internals {
   stages::PositionStage position;
   stages::NetworkStage network;
   stages::CrashDetector crash;
+  stages::SensorCheck sensor_check;
+  uint64_t flow_last_us = vehicle::kNever;   // the latest optical-flow sample (board time)
 
   // Each task's subscriptions (a copy refreshed only on news; see topics::SubscriptionData).
   template <typename T>

@@ -91,6 +91,9 @@ const char* to_string(Failsafe f) {
   switch (f) {
     case Failsafe::kSensorTimeout: return "sensor_timeout";
     case Failsafe::kPilotLinkLoss: return "pilot_link_loss";
+    case Failsafe::kRangeLoss: return "range_loss";
+    case Failsafe::kFlowLoss: return "flow_loss";
+    case Failsafe::kGyroStuck: return "gyro_stuck";
   }
   return "?";
 }
@@ -197,13 +200,24 @@ const Outputs& Vehicle::update(const Inputs& in) {
   return out_;
 }
 
+uint64_t Vehicle::watched_time(Watched w) const {
+  switch (w) {
+    case Watched::kImu: return in_.imu_last_us;
+    case Watched::kPilotLink: return in_.rc_last_us;
+    case Watched::kRange: return in_.range_last_us;
+    case Watched::kFlow: return in_.flow_last_us;
+    case Watched::kGyro: return in_.gyro_moved_us;
+  }
+  return kNever;
+}
+
 void Vehicle::update_failsafes() {
   uint8_t active = out_.failsafes;
   FailsafeAction action = FailsafeAction::kNone;
   for (std::size_t i = 0; i < kFailsafeCount; ++i) {
     const FailsafeRule& rule = kFailsafeTable[i];
-    const uint64_t last = rule.watched == Watched::kImu ? in_.imu_last_us : in_.rc_last_us;
-    const bool stale = age_ms(in_.now_us, last) > config_.trigger_ms[i];
+    const uint64_t last = watched_time(rule.watched);
+    const bool stale = !(rule.optional && last == kNever) && age_ms(in_.now_us, last) > config_.trigger_ms[i];
     const unsigned mask = bit(rule.id);
     if (stale) {
       fresh_since_us_[i] = kNever;
@@ -268,6 +282,12 @@ void Vehicle::update_landing() {
     bool candidate;
     if (in_.altitude_valid) {
       candidate = throttle_low && in_.altitude_m < config_.land_altitude_max &&
+                  in_.climb_rate_m_s < config_.land_climb_rate_max &&
+                  in_.climb_rate_m_s > -config_.land_climb_rate_max;
+    } else if (out_.action == FailsafeAction::kLand) {
+      // A land failsafe without altitude (rangefinder lost): touchdown is the descent stopped
+      // on the dead-reckoned vertical speed while the loop has wound the collective down.
+      candidate = in_.collective < config_.land_throttle_max &&
                   in_.climb_rate_m_s < config_.land_climb_rate_max &&
                   in_.climb_rate_m_s > -config_.land_climb_rate_max;
     } else {

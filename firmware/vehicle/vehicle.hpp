@@ -40,8 +40,11 @@ enum class ModeRefusal : uint8_t {
   kNoPositionEstimate,
 };
 
-enum class Failsafe : uint8_t { kSensorTimeout, kPilotLinkLoss };
-inline constexpr std::size_t kFailsafeCount = 2;
+// kRangeLoss: no rangefinder sample for range_timeout_ms, or its valid readings frozen
+// (bit-identical) for range_stuck_ms in flight; kFlowLoss: no optical-flow sample for
+// flow_timeout_ms; kGyroStuck: every gyro axis bit-identical for gyro_stuck_ms.
+enum class Failsafe : uint8_t { kSensorTimeout, kPilotLinkLoss, kRangeLoss, kFlowLoss, kGyroStuck };
+inline constexpr std::size_t kFailsafeCount = 5;
 
 // What the flight core does while a failsafe holds (higher value wins when several hold).
 enum class FailsafeAction : uint8_t {
@@ -86,11 +89,14 @@ struct PreArmReport {
 
 // ---- the failsafe table --------------------------------------------------------------------
 // One row per failsafe: what it watches, when it triggers, what it does and when it ends.
-enum class Watched : uint8_t { kImu, kPilotLink };
+// kRange / kFlow: the latest live sample (a frozen rangefinder reading is not live); kGyro: the
+// latest gyro sample that differed from the one before it.
+enum class Watched : uint8_t { kImu, kPilotLink, kRange, kFlow, kGyro };
 
 struct FailsafeRule {
   Failsafe id;
   Watched watched;
+  bool optional;           // never seen (kNever) is no fault: a board without that sensor
   uint32_t trigger_ms;     // input older than this -> failsafe (named default, settable)
   uint32_t recover_ms;     // input fresh again for this long -> failsafe ends
   FailsafeAction action;
@@ -101,12 +107,28 @@ inline constexpr uint32_t kImuTimeoutMs = 50;       // IMU stale -> level and de
 inline constexpr uint32_t kImuRecoverMs = 200;
 inline constexpr uint32_t kRcTimeoutMs = 500;       // pilot link stale -> land
 inline constexpr uint32_t kRcRecoverMs = 1000;
+// Rangefinder / flow silent this long -> land (PX4 "no position": level, controlled descent).
+// 0.5 s: 25 samples at 50 Hz, so 60 % random frame loss (0.6^25 ~ 3e-6 per sample) never
+// trips it; the position estimate stays valid on dead reckoning as long.
+inline constexpr uint32_t kRangeTimeoutMs = 500;
+inline constexpr uint32_t kFlowTimeoutMs = 500;
+inline constexpr uint32_t kSensorRecoverMs = 1000;
+// A gyro with noise never repeats all three axes bit for bit for this long (50 samples at
+// 1 kHz); a stuck one leaves the rate loop blind -> level descend, as for IMU loss.
+inline constexpr uint32_t kGyroStuckMs = 50;
+inline constexpr uint32_t kGyroRecoverMs = 200;
 
 inline constexpr std::array<FailsafeRule, kFailsafeCount> kFailsafeTable{{
-    {Failsafe::kSensorTimeout, Watched::kImu, kImuTimeoutMs, kImuRecoverMs,
+    {Failsafe::kSensorTimeout, Watched::kImu, false, kImuTimeoutMs, kImuRecoverMs,
      FailsafeAction::kLevelDescend, "IMU samples fresh again for recover_ms, or disarm on ground"},
-    {Failsafe::kPilotLinkLoss, Watched::kPilotLink, kRcTimeoutMs, kRcRecoverMs,
+    {Failsafe::kPilotLinkLoss, Watched::kPilotLink, false, kRcTimeoutMs, kRcRecoverMs,
      FailsafeAction::kLand, "pilot link fresh again for recover_ms, or disarm on ground"},
+    {Failsafe::kRangeLoss, Watched::kRange, true, kRangeTimeoutMs, kSensorRecoverMs,
+     FailsafeAction::kLand, "live range samples for recover_ms, or disarm on touchdown"},
+    {Failsafe::kFlowLoss, Watched::kFlow, true, kFlowTimeoutMs, kSensorRecoverMs,
+     FailsafeAction::kLand, "flow samples for recover_ms, or disarm on touchdown"},
+    {Failsafe::kGyroStuck, Watched::kGyro, true, kGyroStuckMs, kGyroRecoverMs,
+     FailsafeAction::kLevelDescend, "gyro moving again for recover_ms, or disarm on ground"},
 }};
 
 // ---- configuration -------------------------------------------------------------------------
@@ -132,8 +154,10 @@ struct Config {
   uint32_t auto_disarm_ms = kDefaultAutoDisarmMs;
   uint32_t preflight_disarm_ms = kDefaultPreflightDisarmMs;
   uint32_t failsafe_disarm_ms = kDefaultFailsafeDisarmMs;
-  std::array<uint32_t, kFailsafeCount> trigger_ms{kImuTimeoutMs, kRcTimeoutMs};
-  std::array<uint32_t, kFailsafeCount> recover_ms{kImuRecoverMs, kRcRecoverMs};
+  std::array<uint32_t, kFailsafeCount> trigger_ms{kImuTimeoutMs, kRcTimeoutMs, kRangeTimeoutMs,
+                                                  kFlowTimeoutMs, kGyroStuckMs};
+  std::array<uint32_t, kFailsafeCount> recover_ms{kImuRecoverMs, kRcRecoverMs, kSensorRecoverMs,
+                                                  kSensorRecoverMs, kGyroRecoverMs};
 };
 
 // The parameters of the state machine (the rest of Config keeps its named defaults).
@@ -143,6 +167,9 @@ struct VehicleParams {
   float arm_max_tilt_deg = kDefaultMaxArmTiltDeg;
   float arm_thr_max = kDefaultArmThrottleMax;
   int32_t auto_disarm_ms = static_cast<int32_t>(kDefaultAutoDisarmMs);
+  int32_t range_timeout_ms = static_cast<int32_t>(kRangeTimeoutMs);
+  int32_t flow_timeout_ms = static_cast<int32_t>(kFlowTimeoutMs);
+  int32_t gyro_stuck_ms = static_cast<int32_t>(kGyroStuckMs);
 };
 inline constexpr auto kVehicleParams = params::table<VehicleParams>({
     params::field(&VehicleParams::imu_timeout_ms, "imu_timeout_ms",
@@ -159,6 +186,15 @@ inline constexpr auto kVehicleParams = params::table<VehicleParams>({
     params::field(&VehicleParams::auto_disarm_ms, "auto_disarm_ms",
                   static_cast<int32_t>(kDefaultAutoDisarmMs), 500, 60000, "ms",
                   "landed this long -> disarm"),
+    params::field(&VehicleParams::range_timeout_ms, "range_timeout_ms",
+                  static_cast<int32_t>(kRangeTimeoutMs), 100, 5000, "ms",
+                  "rangefinder silent or frozen -> land failsafe"),
+    params::field(&VehicleParams::flow_timeout_ms, "flow_timeout_ms",
+                  static_cast<int32_t>(kFlowTimeoutMs), 100, 5000, "ms",
+                  "optical flow silent -> land failsafe"),
+    params::field(&VehicleParams::gyro_stuck_ms, "gyro_stuck_ms",
+                  static_cast<int32_t>(kGyroStuckMs), 10, 1000, "ms",
+                  "gyro bit-identical -> level-and-descend failsafe"),
 });
 static_assert(params::check_table(kVehicleParams));
 
@@ -171,6 +207,9 @@ constexpr Config with_params(Config c, const VehicleParams& p) {
       static_cast<uint32_t>(p.imu_timeout_ms);
   c.trigger_ms[static_cast<std::size_t>(Failsafe::kPilotLinkLoss)] =
       static_cast<uint32_t>(p.rc_timeout_ms);
+  c.trigger_ms[static_cast<std::size_t>(Failsafe::kRangeLoss)] = static_cast<uint32_t>(p.range_timeout_ms);
+  c.trigger_ms[static_cast<std::size_t>(Failsafe::kFlowLoss)] = static_cast<uint32_t>(p.flow_timeout_ms);
+  c.trigger_ms[static_cast<std::size_t>(Failsafe::kGyroStuck)] = static_cast<uint32_t>(p.gyro_stuck_ms);
   return c;
 }
 
@@ -181,6 +220,9 @@ struct Inputs {
   uint64_t now_us = 0;
   uint64_t imu_last_us = kNever;      // time of the latest good IMU sample
   uint64_t rc_last_us = kNever;       // time of the latest good pilot-input sample
+  uint64_t range_last_us = kNever;    // the latest live rangefinder sample (kNever: none yet)
+  uint64_t flow_last_us = kNever;     // the latest optical-flow sample (kNever: none yet)
+  uint64_t gyro_moved_us = kNever;    // the latest gyro sample unlike the one before it
   bool imu_healthy = false;           // driver reports no fault
   bool calibrated = false;            // gyro calibration done
   bool params_valid = true;
@@ -190,7 +232,8 @@ struct Inputs {
   float tilt_deg = 0.0f;              // angle between body down and world down
   float throttle_stick = 0.0f;        // 0..1
   float collective = 0.0f;            // thrust demand sent to the mixer, 0..1
-  float climb_rate_m_s = 0.0f;        // up positive (only used when altitude_valid)
+  float climb_rate_m_s = 0.0f;        // up positive (altitude_valid, or a land failsafe without
+                                      // altitude: the dead-reckoned vertical speed)
   float altitude_m = 0.0f;            // above ground (only used when altitude_valid)
   bool arm_switch = false;            // RC arm switch (only read while the link is fresh)
   Mode mode_switch = Mode::kAngle;    // RC mode switch (only read while the link is fresh)
@@ -255,6 +298,7 @@ class Vehicle {
 
  private:
   static uint64_t age_ms(uint64_t now_us, uint64_t last_us);
+  uint64_t watched_time(Watched w) const;
   ModeRefusal mode_available(Mode m) const;
   void update_failsafes();
   void update_mode();
@@ -267,7 +311,7 @@ class Vehicle {
   Mode requested_mode_ = Mode::kAngle;
   ModeRefusal mode_refusal_ = ModeRefusal::kNone;
   DisarmReason disarm_reason_ = DisarmReason::kNone;
-  std::array<uint64_t, kFailsafeCount> fresh_since_us_{kNever, kNever};
+  std::array<uint64_t, kFailsafeCount> fresh_since_us_{kNever, kNever, kNever, kNever, kNever};
   bool have_rc_edge_ref_ = false;
   bool prev_arm_switch_ = false;
   Mode prev_mode_switch_ = Mode::kAngle;

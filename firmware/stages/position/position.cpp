@@ -103,7 +103,10 @@ void PositionStage::step(const PositionInput& in) {
   const float climb_rate = -pe.velocity_ned_m_s.z();
 
   if (v.action == vehicle::FailsafeAction::kLand) {
-    if (!pe.z_valid) {
+    // Without the rangefinder (range_loss) the height estimate goes on by dead reckoning (the
+    // accelerometer with the bias learned while it was valid): the descent holds the landing
+    // speed on that vertical speed, as PX4 lands on the height estimate it still has.
+    if (!pe.z_valid && !v.failsafe(vehicle::Failsafe::kRangeLoss)) {
       valid_ = false;
       return;
     }

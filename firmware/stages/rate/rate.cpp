@@ -19,7 +19,31 @@ Status<control::ConfigError> RateStage::configure(const RateParams& p, uint32_t 
   rc.sample_rate_hz = static_cast<float>(loop_rate_hz);
   rc.gyro_lpf_hz = p.gyro_lpf_hz;
   rc.dterm_lpf_hz = p.dterm_lpf_hz;
-  return ctl_.configure(rc);
+  const auto st = ctl_.configure(rc);
+  if (st) {
+    loop_rate_hz_ = rc.sample_rate_hz;
+    filter_rate_hz_ = rc.sample_rate_hz;
+    window_samples_ = 0;
+    window_us_ = 0;
+  }
+  return st;
+}
+
+void RateStage::track_sample_rate(uint32_t dt_us) {
+  window_us_ += dt_us;
+  if (++window_samples_ < kRateWindowSamples) return;
+  const float measured = static_cast<float>(window_samples_) * 1e6f / static_cast<float>(window_us_);
+  window_samples_ = 0;
+  window_us_ = 0;
+  const bool off = measured < loop_rate_hz_ * (1.0f - kRateTolerance) ||
+                   measured > loop_rate_hz_ * (1.0f + kRateTolerance);
+  const float want = off ? measured : loop_rate_hz_;
+  // Retuned only when the rate moved past the tolerance again (no retuning on every window).
+  const bool moved = want == loop_rate_hz_ ? filter_rate_hz_ != loop_rate_hz_
+                                           : filter_rate_hz_ == loop_rate_hz_ ||
+                                                 want < filter_rate_hz_ * (1.0f - kRateTolerance) ||
+                                                 want > filter_rate_hz_ * (1.0f + kRateTolerance);
+  if (moved && ctl_.set_sample_rate(want)) filter_rate_hz_ = want;
 }
 
 bool RateStage::update(const RateInput& in, topics::VehicleTorqueSetpoint& out) {
@@ -56,6 +80,7 @@ bool RateStage::update(const RateInput& in, topics::VehicleTorqueSetpoint& out) 
     ctl_.reset();
   }
   if (!in.imu_new) return false;
+  track_sample_rate(in.dt_us);
   ctl_.set_saturated(in.mixer_saturated);
   ctl_.set_landed(!in.flying);
   const math::Vec3<float>& torque = ctl_.update(in.rate_sp, in.gyro, in.dt_us);

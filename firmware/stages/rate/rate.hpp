@@ -78,6 +78,12 @@ class RateStage {
   static constexpr float kFsDescentMin = 1.0f;             // m/s
   static constexpr float kFsDescentMax = 3.0f;             // m/s
   static constexpr float kFsMinFraction = 0.6f, kFsMaxFraction = 1.1f;   // of the hover base
+  // The filters follow the rate gyro samples really arrive at (PX4's vehicle_angular_velocity
+  // does the same): measured over each window of samples, retuned when it is off the loop
+  // rate by more than the tolerance. Under 60 % frame loss a CAN IMU gives ~400 Hz, and
+  // filters tuned for 1 kHz would low-pass at 0.4 x their cutoff: the roll loop oscillates.
+  static constexpr uint32_t kRateWindowSamples = 250;
+  static constexpr float kRateTolerance = 0.2f;
 
   // The PID runs at loop_rate_hz; hover_thr (the position stage's) is the IMU-loss descent's
   // base before a hover is learned. Refuses a filter cutoff at or above Nyquist (the previous
@@ -87,6 +93,7 @@ class RateStage {
 
   // Returns true when out holds a new torque setpoint (false: nothing new this tick).
   bool update(const RateInput& in, topics::VehicleTorqueSetpoint& out);
+  float filter_rate_hz() const { return filter_rate_hz_; }
 
  private:
   control::RateController<float> ctl_;
@@ -94,6 +101,11 @@ class RateStage {
   float fs_descend_ = 0.0f;
   bool open_loop_descent_ = false;
   uint32_t arm_count_ = 0;
+  float loop_rate_hz_ = 1000.0f;
+  float filter_rate_hz_ = 1000.0f;   // the rate the filters are tuned for
+  uint32_t window_samples_ = 0;
+  uint64_t window_us_ = 0;
+  void track_sample_rate(uint32_t dt_us);
 };
 
 }  // namespace canopy::stages
