@@ -8,6 +8,7 @@
 #include <cstdio>
 #include <cstring>
 #include <string>
+#include <vector>
 
 #include "canopy_version.hpp"
 #include "boards/sitl/flight_log.hpp"
@@ -169,6 +170,38 @@ void print_summary(flight::FlightCore& core, const boards::sitl::DeadlineClock& 
   std::fprintf(stderr, "canopy-fw: vehicle disarm_reason=%s hover_thrust=%.4f hover_std=%.4f hover_fused=%u\n",
                vehicle::to_string(core.vehicle().last_disarm_reason()),
                static_cast<double>(hs.hover_thrust), static_cast<double>(hs.std), hs.fused);
+}
+
+// What tripped a failsafe, in words (the summary's failsafes[].detail).
+const char* failsafe_detail(const flight::FlightCore& core, vehicle::Failsafe f) {
+  switch (f) {
+    case vehicle::Failsafe::kSensorTimeout: return "no IMU sample";
+    case vehicle::Failsafe::kPilotLinkLoss: return "no pilot input";
+    case vehicle::Failsafe::kRangeLoss:
+      return core.sensor_check().range_frozen() ? "rangefinder reading frozen" : "no rangefinder sample";
+    case vehicle::Failsafe::kFlowLoss: return "no optical-flow sample";
+    case vehicle::Failsafe::kGyroStuck: return "gyro bit-identical on every axis";
+  }
+  return "";
+}
+
+// Each failsafe raised is named once on stderr and kept for the summary.
+void report_failsafes(const flight::FlightCore& core, uint64_t step_us, uint8_t& said,
+                      std::vector<boards::sitl::RunSummary::FailsafeEvent>& events) {
+  const vehicle::Outputs& o = core.vehicle().outputs();
+  for (std::size_t i = 0; i < vehicle::kFailsafeCount; ++i) {
+    const auto bit = static_cast<uint8_t>(1u << i);
+    const bool on = (o.failsafes & bit) != 0;
+    if (on && (said & bit) == 0) {
+      const auto f = static_cast<vehicle::Failsafe>(i);
+      const double t_s = static_cast<double>(step_us) * 1e-6;
+      std::fprintf(stderr, "canopy-fw: FAILSAFE %s (%s) at t=%.3f s: %s\n", vehicle::to_string(f),
+                   failsafe_detail(core, f), t_s, vehicle::to_string(vehicle::kFailsafeTable[i].action));
+      if (events.size() < boards::sitl::RunSummary::kMaxFailsafeEvents)
+        events.push_back({vehicle::to_string(f), t_s, failsafe_detail(core, f)});
+    }
+    said = static_cast<uint8_t>(on ? (said | bit) : (said & ~bit));
+  }
 }
 
 // MAVLink PARAM_SET is refused while armed, as the CLI's `set` is.
@@ -433,6 +466,8 @@ int main(int argc, char** argv) {
   uint64_t last_imu_us = 0;
   uint64_t last_step_sample_us = 0;   // sample time of the last step (the clock may run later)
   bool crash_said = false;            // the crash line is printed once per crash
+  uint8_t failsafes_said = 0;         // the failsafes whose line was printed (raised)
+  std::vector<boards::sitl::RunSummary::FailsafeEvent> failsafe_events;
   bool have_imu = false;
   uint64_t logged_inferences = 0;
   uint64_t next_camera_try_us = 0;
@@ -573,6 +608,7 @@ int main(int argc, char** argv) {
                      vehicle::to_string(disarm), static_cast<double>(step_time) * 1e-6);
       }
       crash_said = crashed;
+      report_failsafes(core, step_time, failsafes_said, failsafe_events);
       node.set_health(crashed ? dronecan::NodeStatus::kHealthCritical
                       : core.telemetry().vehicle.failsafes != 0
                           ? dronecan::NodeStatus::kHealthWarning
@@ -619,6 +655,7 @@ int main(int argc, char** argv) {
       sum.camera_torn_reads = cr.torn_reads();
       sum.camera_overrun_reads = cr.overrun_reads();
     }
+    sum.failsafes = failsafe_events;
     flight_log.fill_summary(sum);
     if (!boards::sitl::summary_write(opt.summary_file, boards::sitl::summary_json(sum), msg)) {
       std::fprintf(stderr, "canopy-fw: error: %s\n", msg.c_str());

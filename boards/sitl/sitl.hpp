@@ -221,6 +221,13 @@ struct RunSummary {
            camera_faults = 0, engine_errors = 0, aborted = 0, last_slices = 0, fence_turns = 0;
   std::vector<std::pair<std::string, uint32_t>> rejected_by_reason;   // result_token() names
   std::string hold_reason;
+  struct FailsafeEvent {
+    std::string name;                  // vehicle::to_string(Failsafe)
+    double time_s = 0.0;               // when it was raised
+    std::string detail;                // what tripped it (a frozen reading, a silent sensor)
+  };
+  std::vector<FailsafeEvent> failsafes;   // every failsafe raised, in order (at most kMaxFailsafeEvents)
+  static constexpr std::size_t kMaxFailsafeEvents = 32;
   bool camera = false;                 // a camera slot was given
   std::string camera_slot;
   uint64_t camera_last_frame = 0, camera_torn_reads = 0, camera_overrun_reads = 0;
@@ -241,6 +248,7 @@ struct RunSummary {
 //  "deadline": {steps, late_steps, max_late_us, cpu_scale},
 //  "network": {present, frames, inferences, accepted, rejected, no_frame, camera_faults,
 //              engine_errors, aborted, last_slices, REASON..., fence_turns, hold_reason},
+//  "failsafes": [{name, time_s, detail}] (every failsafe raised, in order),
 //  "camera": {slot, last_frame, torn_reads, overrun_reads} (only with --camera),
 //  "ulog": {file, state, stop_reason, bytes, messages, dropped_messages, dropouts,
 //           sink_errors, param_changes, ring_peak, topics: {NAME: {rate_hz, fields}}}

@@ -372,6 +372,9 @@ std::string summary_json(const RunSummary& s) {
   n["fence_turns"] = s.fence_turns;
   n["hold_reason"] = s.hold_reason;
   j["network"] = n;
+  json fs = json::array();
+  for (const RunSummary::FailsafeEvent& e : s.failsafes) fs.push_back({{"name", e.name}, {"time_s", e.time_s}, {"detail", e.detail}});
+  j["failsafes"] = fs;
   if (s.camera) {
     j["camera"] = {{"slot", s.camera_slot},
                    {"last_frame", s.camera_last_frame},

@@ -584,6 +584,7 @@ const topics::Hub& FlightCore::topics() const { return in_->hub; }
 
 const NetworkStatus& FlightCore::network_status() const { return in_->network.status(); }
 const hover_thrust::Status& FlightCore::hover_status() const { return in_->position.hover_status(); }
+const stages::SensorCheck& FlightCore::sensor_check() const { return in_->sensor_check; }
 
 // Published when something changed: readers keep the latest copy (topics::SubscriptionData).
 void FlightCore::publish_vehicle_status(uint64_t now_us) {

@@ -25,6 +25,7 @@
 #include "firmware/params/params.hpp"
 #include "firmware/scheduler/scheduler.hpp"
 #include "firmware/stages/network/network.hpp"
+#include "firmware/stages/sensor_check/sensor_check.hpp"
 #include "firmware/topics/topics.hpp"
 #include "firmware/hover_thrust/hover_thrust.hpp"
 #include "firmware/vehicle/vehicle.hpp"
@@ -204,6 +205,7 @@ class FlightCore {
   const SensorCounters& sensor_counters() const { return counters_; }
   const NetworkStatus& network_status() const;
   const hover_thrust::Status& hover_status() const;   // the position stage's estimator
+  const stages::SensorCheck& sensor_check() const;      // gyro / rangefinder plausibility
   vehicle::Vehicle& vehicle() { return vehicle_; }
   const vehicle::Vehicle& vehicle() const { return vehicle_; }
   scheduler::Scheduler& scheduler() { return scheduler_; }

@@ -194,7 +194,7 @@ constexpr const char* kSyntheticModel = "f405_synthetic_int8.mtrl";
 }  // namespace
 
 // canopy-fw's --summary JSON (boards/sitl summary_json) into the launcher's "firmware" object:
-// shutdown counters, tasks, deadline, network, ulog (when logging), and the rate loop's misses.
+// shutdown counters, tasks, deadline, network, failsafes, ulog (when logging), and the rate loop's misses.
 bool add_fw_summary(const std::string& summary_path, nlohmann::json& fwj) {
   const nlohmann::json s = nlohmann::json::parse(slurp(summary_path), nullptr, false);
   if (s.is_discarded() || !s.is_object()) return false;
@@ -203,7 +203,7 @@ bool add_fw_summary(const std::string& summary_path, nlohmann::json& fwj) {
     fwj["steps"] = s["shutdown"].value("steps", uint64_t{0});
     fwj["rx_rejected"] = s["shutdown"].value("rx_rejected", uint64_t{0});
   }
-  for (const char* key : {"shutdown", "tasks", "deadline", "network", "camera", "ulog"}) {
+  for (const char* key : {"shutdown", "tasks", "deadline", "network", "failsafes", "camera", "ulog"}) {
     if (s.contains(key)) fwj[key] = s[key];
   }
   if (s.contains("tasks") && s["tasks"].is_object()) {

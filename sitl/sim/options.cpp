@@ -47,7 +47,7 @@ const char* sim_usage() {
          "  --camera-name NAME         slot name (default: the bus name, local:NAME -> NAME)\n"
          "  --wind N,E  --gust SIGMA   steady wind (m/s, NED) and gust strength\n"
          "  --fault imu-stop@T | rc-stop@T | mag-stop@T | flow-stop@T | range-stop@T | esc-stop@T\n"
-         "        | camera-stop@T | gyro-stuck@T | gyro-noise@SIGMA | drop@P | malformed@R | motor-out@T:N | motor-stuck@T:N:LEVEL\n"
+         "        | camera-stop@T | gyro-stuck@T | range-stuck@T | gyro-noise@SIGMA | drop@P | malformed@R | motor-out@T:N | motor-stuck@T:N:LEVEL\n"
          "                             (repeatable;"
          "                             motor N 1..4 = PWM1..4, LEVEL 0..1 from T s on)\n"
          "  --physics lean|simbody     step path (default lean; simbody = realize(Acceleration))\n"
@@ -210,7 +210,7 @@ SimParse parse_sim_options(int argc, const char* const* argv) {
         const auto at = v.find('@');
         const std::string kind = v.substr(0, at);
         if (at == std::string::npos || !to_double(v.substr(at + 1), d))
-          return fail("--fault '" + v + "': expected imu-stop@SECONDS, rc-stop@, mag-stop@, flow-stop@, range-stop@, esc-stop@, camera-stop@, gyro-stuck@SECONDS, gyro-noise@RAD_S, drop@PROBABILITY, malformed@PER_SECOND, "
+          return fail("--fault '" + v + "': expected imu-stop@SECONDS, rc-stop@, mag-stop@, flow-stop@, range-stop@, esc-stop@, camera-stop@, gyro-stuck@SECONDS, range-stuck@SECONDS, gyro-noise@RAD_S, drop@PROBABILITY, malformed@PER_SECOND, "
                       "motor-out@T:N or motor-stuck@T:N:LEVEL");
         if (kind == "imu-stop" && d >= 0 && d <= kMaxFaultTimeS) {
           o.faults.imu_stop_s = d;
@@ -228,6 +228,8 @@ SimParse parse_sim_options(int argc, const char* const* argv) {
           o.faults.camera_stop_s = d;
         } else if (kind == "gyro-stuck" && d >= 0 && d <= kMaxFaultTimeS) {
           o.faults.gyro_stuck_s = d;
+        } else if (kind == "range-stuck" && d >= 0 && d <= kMaxFaultTimeS) {
+          o.faults.range_stuck_s = d;
         } else if (kind == "gyro-noise" && d >= 0 && d <= kMaxGyroNoiseRadS) {
           o.faults.gyro_noise_rad_s = d;
         } else if (kind == "drop" && d >= 0 && d < 1) {
@@ -235,7 +237,7 @@ SimParse parse_sim_options(int argc, const char* const* argv) {
         } else if (kind == "malformed" && d >= 0 && d <= 1000) {
           o.faults.malformed_per_s = d;
         } else {
-          return fail("--fault '" + v + "': unknown kind or value out of range (imu-, rc-, mag-, flow-, range-, esc-, camera-stop@0..86400, gyro-stuck@0..86400, gyro-noise@0..10, drop@0..1, malformed@0..1000)");
+          return fail("--fault '" + v + "': unknown kind or value out of range (imu-, rc-, mag-, flow-, range-, esc-, camera-stop@0..86400, gyro-stuck@0..86400, range-stuck@0..86400, gyro-noise@0..10, drop@0..1, malformed@0..1000)");
         }
       }
     } else {

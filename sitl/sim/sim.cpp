@@ -173,6 +173,9 @@ class Sim {
   // --fault gyro-stuck@T and gyro-noise@SIGMA applied to one RawIMU sample.
   dc::RawImu gyro_faults(dc::RawImu m, uint64_t t);
   std::optional<std::array<float, 3>> gyro_stuck_;   // the rate the gyro stuck at
+  // --fault range-stuck@T: the reading at T, repeated (its time stamp still advances).
+  dc::RangeMeasurement range_faults(dc::RangeMeasurement m, uint64_t t);
+  std::optional<dc::RangeMeasurement> range_stuck_;
   // Processes received frames; returns true if a RawCommand from node 1 arrived.
   bool drain(uint64_t t_us);
   enum class Wait { kGot, kTimeout, kStopped, kError };   // kError: error_ is set
@@ -321,7 +324,7 @@ void Sim::publish_step(uint64_t t, bool& imu_sent, bool& range_sent) {
   if (t % SensorSuite::kFlowPeriodUs == 0 && !stopped(o_.faults.flow_stop_s))
     publish(sensors_->flow(down), kNodeFlow, dc::kPriorityMedium, t, true);
   if (t % SensorSuite::kRangePeriodUs == 0 && !stopped(o_.faults.range_stop_s))
-    range_sent = publish(sensors_->range(down), kNodeRange, dc::kPriorityMedium, t, true);
+    range_sent = publish(range_faults(sensors_->range(down), t), kNodeRange, dc::kPriorityMedium, t, true);
   for (int i = 0; i < kRotorCount; ++i) {
     // Staggered by one step per ESC so the four Status frames do not burst together.
     if (t % kEscStatusPeriodUs == static_cast<uint64_t>(i + 1) * kStepUs && !stopped(o_.faults.esc_stop_s))
@@ -345,6 +348,14 @@ void Sim::publish_step(uint64_t t, bool& imu_sent, bool& range_sent) {
   } else {
     sensors_->imu(s);   // keep integrals bounded
   }
+}
+
+dc::RangeMeasurement Sim::range_faults(dc::RangeMeasurement m, uint64_t t) {
+  if (o_.faults.range_stuck_s < 0.0 || static_cast<double>(t) * 1e-6 < o_.faults.range_stuck_s) return m;
+  if (!range_stuck_) range_stuck_ = m;
+  dc::RangeMeasurement stuck = *range_stuck_;
+  stuck.timestamp_us = m.timestamp_us;
+  return stuck;
 }
 
 dc::RawImu Sim::gyro_faults(dc::RawImu m, uint64_t t) {
@@ -883,6 +894,7 @@ json Sim::summary() const {
                    {"mag_stop_s", o_.faults.mag_stop_s}, {"flow_stop_s", o_.faults.flow_stop_s},
                    {"range_stop_s", o_.faults.range_stop_s}, {"esc_stop_s", o_.faults.esc_stop_s},
                    {"camera_stop_s", o_.faults.camera_stop_s}, {"gyro_stuck_s", o_.faults.gyro_stuck_s},
+                   {"range_stuck_s", o_.faults.range_stuck_s},
                    {"gyro_noise_rad_s", o_.faults.gyro_noise_rad_s},
                    {"drop_probability", o_.faults.drop_probability},
                    {"malformed_per_s", o_.faults.malformed_per_s},

@@ -48,13 +48,15 @@ struct FaultPlan {
   double esc_stop_s = -1.0;        // --fault esc-stop@T: ESC Status telemetry stops at T (s)
   double camera_stop_s = -1.0;     // --fault camera-stop@T: no camera frame is published from T (s)
   double gyro_stuck_s = -1.0;      // --fault gyro-stuck@T: the gyro reads its rate at T from then on
+  double range_stuck_s = -1.0;     // --fault range-stuck@T: the rangefinder repeats its reading at T from then on
   double gyro_noise_rad_s = 0.0;   // --fault gyro-noise@SIGMA: white noise (rad/s) on every gyro sample
   std::vector<MotorFault> motors;  // --fault motor-out@T:N, motor-stuck@T:N:LEVEL (at most 8)
 
-  // True when a sensor-stop fault (imu, rc, mag, flow, range, esc, camera, gyro-stuck) has begun by t_s: from then
+  // True when a sensor-stop fault (imu, rc, mag, flow, range, esc, camera, gyro-stuck, range-stuck) has begun by t_s: from then
   // on a firmware failsafe is the fault's asked-for answer, not a mission failure.
   bool sensor_stopped_by(double t_s) const {
-    for (double at : {imu_stop_s, rc_stop_s, mag_stop_s, flow_stop_s, range_stop_s, esc_stop_s, camera_stop_s, gyro_stuck_s})
+    for (double at : {imu_stop_s, rc_stop_s, mag_stop_s, flow_stop_s, range_stop_s, esc_stop_s, camera_stop_s, gyro_stuck_s,
+                      range_stuck_s})
       if (at >= 0.0 && t_s >= at) return true;
     return false;
   }

@@ -256,8 +256,8 @@ TEST(SimOptions, MotorFaultsParseAndBadOnesAreNamed) {
 TEST(SimOptions, SensorFaultsParseAndBadOnesAreNamed) {
   const char* good[] = {"x", "--bus", "local:a", "--fault", "mag-stop@1", "--fault", "flow-stop@2", "--fault",
                         "range-stop@3", "--fault", "esc-stop@4", "--fault", "camera-stop@5", "--fault",
-                        "gyro-stuck@6", "--fault", "gyro-noise@0.2"};
-  const SimParse p = parse_sim_options(17, good);
+                        "gyro-stuck@6", "--fault", "gyro-noise@0.2", "--fault", "range-stuck@7"};
+  const SimParse p = parse_sim_options(19, good);
   ASSERT_TRUE(p.ok) << p.error;
   const FaultPlan& f = p.options.faults;
   EXPECT_DOUBLE_EQ(f.mag_stop_s, 1.0);
@@ -267,10 +267,11 @@ TEST(SimOptions, SensorFaultsParseAndBadOnesAreNamed) {
   EXPECT_DOUBLE_EQ(f.camera_stop_s, 5.0);
   EXPECT_DOUBLE_EQ(f.gyro_stuck_s, 6.0);
   EXPECT_DOUBLE_EQ(f.gyro_noise_rad_s, 0.2);
+  EXPECT_DOUBLE_EQ(f.range_stuck_s, 7.0);
   EXPECT_FALSE(f.sensor_stopped_by(0.5));
   EXPECT_TRUE(f.sensor_stopped_by(1.0)) << "mag-stop@1 asks for a failsafe from 1 s on";
   for (const char* bad : {"mag-stop@-1", "flow-stop@1e300", "range-stop@x", "esc-stop@", "camera-stop@nan",
-                          "gyro-stuck@-0.1", "gyro-noise@11", "gyro-noise@-1"}) {
+                          "gyro-stuck@-0.1", "gyro-noise@11", "gyro-noise@-1", "range-stuck@-1"}) {
     const char* argv[] = {"x", "--bus", "local:a", "--fault", bad};
     const SimParse q = parse_sim_options(5, argv);
     EXPECT_FALSE(q.ok) << bad;

@@ -115,8 +115,11 @@ void PositionStage::step(const PositionInput& in) {
     collective_ = alt_.update(height_sp_, pe.height_agl_m, climb_rate, cos_tilt_of(q), dt_us,
                               -lim_.land_speed);
     valid_ = true;
+    if (!pe.z_valid) dead_reckoned_touchdown(in.now_us, climb_rate);
     return;
   }
+  dr_descending_ = dr_touchdown_ = false;
+  dr_still_since_us_ = 0;
   if (!pilot) return;
 
   const float climb_cmd = apply_deadband((p.throttle - 0.5f) * 2.0f, lim_.thr_deadband) * lim_.climb_max;
@@ -163,6 +166,17 @@ void PositionStage::step(const PositionInput& in) {
     return;
   }
   valid_ = false;
+}
+
+void PositionStage::dead_reckoned_touchdown(uint64_t now_us, float climb_rate) {
+  if (climb_rate < -kTouchdownDescendingFraction * lim_.land_speed) dr_descending_ = true;
+  if (dr_descending_ && std::fabs(climb_rate) < kTouchdownStillMS) {
+    if (dr_still_since_us_ == 0) dr_still_since_us_ = now_us;
+    if (now_us - dr_still_since_us_ >= kTouchdownUs) dr_touchdown_ = true;
+  } else {
+    dr_still_since_us_ = 0;
+  }
+  if (dr_touchdown_) collective_ = pos_.velocity_controller().config().thrust_min;
 }
 
 // Lift-off detection and the hover-thrust estimator; a new estimate becomes the loops'

@@ -88,6 +88,13 @@ class PositionStage {
   static constexpr float kLiftoffHeightM = 0.3f;     // above ground: off the ground
   static constexpr float kLiftoffClimbMS = 0.3f;     // or climbing at least this fast
   static constexpr float kHoverInputTauS = 0.05f;    // low-pass of accel and collective alike
+  // A land failsafe without height (range_loss) sees touchdown on the dead-reckoned vertical
+  // speed: the descent reached this fraction of land_speed, then stayed within kTouchdownStillMS
+  // of zero for kTouchdownUs (the ground stopped it); the collective then drops to the least,
+  // so the land detector disarms.
+  static constexpr float kTouchdownDescendingFraction = 0.5f;
+  static constexpr float kTouchdownStillMS = 0.2f;
+  static constexpr uint64_t kTouchdownUs = 300'000;
 
   // Configures the altitude, position and velocity controllers; the first refusal is returned
   // (that controller keeps its previous configuration).
@@ -114,6 +121,7 @@ class PositionStage {
   void step(const PositionInput& in);
   void learn_hover(const PositionInput& in);
   void autonomous(const PositionInput& in, const autonomy::Setpoint& sp);
+  void dead_reckoned_touchdown(uint64_t now_us, float climb_rate);
 
   control::AltitudeController alt_;
   control::PositionController pos_;
@@ -136,6 +144,9 @@ class PositionStage {
   float prev_vz_ = 0.0f;           // NED m/s, previous run
   float accel_up_lp_ = 0.0f;       // m/s^2, up +
   float collective_up_lp_ = 0.0f;  // vertical collective flown, same low-pass
+  bool dr_descending_ = false;     // dead-reckoned land: the landing speed was reached
+  uint64_t dr_still_since_us_ = 0; // ... and the descent has stopped since (0: moving)
+  bool dr_touchdown_ = false;
 };
 
 }  // namespace canopy::stages

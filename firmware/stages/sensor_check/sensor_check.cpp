@@ -33,7 +33,9 @@ bool SensorCheck::range(const hal::RangeSample& r, uint64_t t_us, bool flying) {
     range_bits_ = b;
     have_range_ = r.valid;
   }
-  range_frozen_ = same && flying && t_us - range_same_since_us_ >= kRangeStuckUs;
+  // Once frozen it stays so until the reading changes (landed too: the frozen height must not
+  // come back as the truth on the ground).
+  range_frozen_ = same && (range_frozen_ || (flying && t_us - range_same_since_us_ >= kRangeStuckUs));
   if (range_frozen_) {
     range_stuck_seen_ = true;
     return false;

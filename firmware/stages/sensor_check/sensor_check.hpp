@@ -30,8 +30,9 @@ class SensorCheck {
 
   // One rangefinder sample; returns false when it is a frozen reading (not to be fused).
   bool range(const hal::RangeSample& r, uint64_t t_us, bool flying);
-  // Time of the latest live rangefinder sample (UINT64_MAX: none yet).
-  uint64_t range_live_us() const { return range_live_us_; }
+  // Time of the latest live rangefinder sample (UINT64_MAX: none yet); while frozen, the first
+  // sample of the frozen run (so the timeout counts from when the reading stopped moving).
+  uint64_t range_live_us() const { return range_frozen_ ? range_same_since_us_ : range_live_us_; }
   bool range_frozen() const { return range_frozen_; }
   bool range_stuck_seen() const { return range_stuck_seen_; }
 

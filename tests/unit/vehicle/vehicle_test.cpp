@@ -417,6 +417,13 @@ TEST(VehicleTable, FailsafeTableMatchesContract) {
   EXPECT_LT(kFailsafeTable[0].trigger_ms, 100u) << "IMU failsafe must trigger within 100 ms";
   EXPECT_EQ(kFailsafeTable[1].id, Failsafe::kPilotLinkLoss);
   EXPECT_EQ(kFailsafeTable[1].action, FailsafeAction::kLand);
+  for (std::size_t i = 0; i < kFailsafeCount; ++i) EXPECT_EQ(static_cast<std::size_t>(kFailsafeTable[i].id), i);
+  EXPECT_EQ(kFailsafeTable[2].action, FailsafeAction::kLand) << "range loss: land on the estimate left";
+  EXPECT_EQ(kFailsafeTable[3].action, FailsafeAction::kLand) << "flow loss: level, land, drift";
+  EXPECT_EQ(kFailsafeTable[4].action, FailsafeAction::kLevelDescend) << "stuck gyro: no rate feedback";
+  EXPECT_TRUE(kFailsafeTable[2].optional && kFailsafeTable[3].optional && kFailsafeTable[4].optional);
+  EXPECT_LE(kFailsafeTable[2].trigger_ms, 500u);
+  EXPECT_LE(kFailsafeTable[4].trigger_ms, 50u) << "a stuck gyro flips the vehicle in well under a second";
 }
 
 }  // namespace
@@ -448,5 +455,76 @@ TEST_F(VehicleTest, CommandedLandNeedsAnAltitudeEstimate) {
   step();
   EXPECT_FALSE(v.land(Source::kCommand));
   EXPECT_EQ(v.outputs().action, FailsafeAction::kNone);
+}
+}  // namespace
+
+namespace {
+// The optional sensors' failsafes (range_loss, flow_loss, gyro_stuck): none before the sensor
+// was ever seen, each named with its action once it goes stale, and a land without altitude
+// ends on the dead-reckoned vertical speed.
+TEST_F(VehicleTest, AnOptionalSensorNeverSeenIsNoFailsafe) {
+  run_ms(2000);
+  EXPECT_EQ(v.outputs().failsafes, 0) << "range, flow and gyro-moved times are kNever";
+  arm_by_switch();
+  EXPECT_TRUE(v.outputs().armed());
+}
+
+TEST_F(VehicleTest, RangeFlowAndGyroStuckTriggerTheirFailsafesByName) {
+  struct Row {
+    Failsafe id;
+    uint64_t Inputs::*last;
+    uint32_t ms;
+    FailsafeAction action;
+    const char* name;
+  };
+  const Row rows[] = {
+      {Failsafe::kRangeLoss, &Inputs::range_last_us, kRangeTimeoutMs, FailsafeAction::kLand, "range_loss"},
+      {Failsafe::kFlowLoss, &Inputs::flow_last_us, kFlowTimeoutMs, FailsafeAction::kLand, "flow_loss"},
+      {Failsafe::kGyroStuck, &Inputs::gyro_moved_us, kGyroStuckMs, FailsafeAction::kLevelDescend, "gyro_stuck"},
+  };
+  for (const Row& r : rows) {
+    SCOPED_TRACE(r.name);
+    v = Vehicle{};
+    in = Inputs{};
+    SetUp();
+    in.range_last_us = in.flow_last_us = in.gyro_moved_us = in.now_us;
+    arm_by_switch();
+    take_off();
+    const uint64_t since = in.now_us;
+    in.*(r.last) = since;
+    for (const Row& o : rows) if (o.last != r.last) in.*(o.last) = since;
+    while (in.now_us - since < uint64_t{r.ms} * 1000) {
+      for (const Row& o : rows) if (o.last != r.last) in.*(o.last) = in.now_us + kTickUs;
+      step();
+    }
+    EXPECT_FALSE(v.outputs().failsafe(r.id));
+    for (const Row& o : rows) if (o.last != r.last) in.*(o.last) = in.now_us + 2 * kTickUs;
+    step();
+    step();
+    EXPECT_TRUE(v.outputs().failsafe(r.id));
+    EXPECT_EQ(v.outputs().action, r.action);
+    EXPECT_STREQ(to_string(r.id), r.name);
+  }
+}
+
+TEST_F(VehicleTest, ALandWithoutAltitudeDisarmsWhenTheDescentHasStopped) {
+  in.range_last_us = in.now_us;
+  arm_by_switch();
+  take_off();
+  // The rangefinder goes silent: no altitude, the land failsafe descends.
+  in.altitude_valid = false;
+  in.climb_rate_m_s = -0.5f;
+  in.collective = 0.55f;
+  run_ms(kRangeTimeoutMs + 20);
+  ASSERT_TRUE(v.outputs().failsafe(Failsafe::kRangeLoss));
+  ASSERT_EQ(v.outputs().action, FailsafeAction::kLand);
+  run_ms(3000);
+  EXPECT_TRUE(v.outputs().armed()) << "still descending";
+  // Touchdown: stopped, and the loop has dropped the collective.
+  in.climb_rate_m_s = 0.02f;
+  in.collective = 0.1f;
+  run_ms(kDefaultLandDetectMs + 50);
+  EXPECT_FALSE(v.outputs().armed());
+  EXPECT_EQ(v.last_disarm_reason(), DisarmReason::kFailsafeLanded);
 }
 }  // namespace
