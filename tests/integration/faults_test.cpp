@@ -35,12 +35,12 @@ enum class Phase { kHover, kForward, kAuto };
 enum class Outcome {
   kHolds,       // mission flown, no failsafe, no contact, still flying at the end
   kFailsafe,    // a failsafe (node health not OK) within kFailsafeWithinS of the fault, no contact
-  kLands,       // lands by itself without contact (no failsafe needed)
   kLost,        // a collision or hard ground impact: the mission fails (exit 3)
   kCrashStop,   // lost, and crash detection stopped the motors (health CRITICAL, disarmed)
   kNoTakeoff,   // the takeoff never completes (exit 3), no contact
   kNoArm,       // arming is refused (the arm step gives up, exit 3), the motors never start
   kNetHold,     // autonomous: the network's output is refused as stale, position held, no contact
+  kFailsafeLands,   // a failsafe within kFailsafeWithinS, then down without contact, motors stopped
 };
 
 constexpr double kFaultHoverS = 10.0;     // inside the hover mission's 10 s hold
@@ -55,38 +55,44 @@ struct Case {
   Outcome outcome;
   double drift_max_m;  // largest drift over the last hold step (kHolds, kFailsafe); 0: not checked
   const char* gap;     // non-empty: an undetected fault, the behaviour asserted is today's
+  const char* failsafe = "";   // non-empty: the first failsafe canopy-fw names (firmware.failsafes)
 };
 
 const Case kCases[] = {
     {Phase::kHover, "mag-stop@T", Outcome::kHolds, 0.5, ""},
-    {Phase::kHover, "flow-stop@T", Outcome::kHolds, 2.5, "flow loss undetected: drifts ~1 m in 10 s"},
-    {Phase::kHover, "range-stop@T", Outcome::kLands, 0.0, "rangefinder loss undetected: descends to the ground"},
+    {Phase::kHover, "flow-stop@T", Outcome::kFailsafeLands, 0.0, "", "flow_loss"},
+    {Phase::kHover, "range-stop@T", Outcome::kFailsafeLands, 0.0, "", "range_loss"},
+    {Phase::kHover, "range-stuck@T", Outcome::kFailsafeLands, 0.0, "", "range_loss"},
     {Phase::kHover, "esc-stop@T", Outcome::kHolds, 0.5, ""},
     {Phase::kHover, "drop@0.3", Outcome::kHolds, 0.5, ""},
-    {Phase::kHover, "drop@0.6", Outcome::kNoTakeoff, 0.0, ""},
+    {Phase::kHover, "drop@0.6", Outcome::kHolds, 0.5, ""},
     {Phase::kHover, "malformed@200", Outcome::kHolds, 0.5, ""},
     {Phase::kHover, "motor-stuck@T:1:0.5", Outcome::kHolds, 1.5, ""},
     {Phase::kHover, "gyro-noise@0.01", Outcome::kHolds, 0.5, ""},
     {Phase::kHover, "gyro-noise@0.05", Outcome::kNoArm, 0.0, ""},
-    {Phase::kHover, "gyro-stuck@T", Outcome::kCrashStop, 0.0, "a stuck gyro is undetected: flips, crash detection stops the motors"},
+    {Phase::kHover, "gyro-stuck@T", Outcome::kFailsafeLands, 0.0, "", "gyro_stuck"},
     {Phase::kForward, "imu-stop@T", Outcome::kFailsafe, 0.0, ""},
     {Phase::kForward, "drop@0.3", Outcome::kHolds, 1.5, ""},
-    {Phase::kForward, "gyro-stuck@T", Outcome::kCrashStop, 0.0, "a stuck gyro is undetected"},
+    // No rate feedback: the open-loop descent keeps the 2 m/s it had and meets the ground.
+    {Phase::kForward, "gyro-stuck@T", Outcome::kCrashStop, 0.0, "", "gyro_stuck"},
     {Phase::kForward, "rc-stop@T", Outcome::kFailsafe, 0.0, ""},
     {Phase::kForward, "motor-out@T:1", Outcome::kCrashStop, 0.0, ""},
     {Phase::kForward, "motor-stuck@T:1:0.5", Outcome::kHolds, 1.5, ""},
     {Phase::kForward, "mag-stop@T", Outcome::kHolds, 1.5, ""},
-    {Phase::kForward, "flow-stop@T", Outcome::kLost, 0.0, "flow loss undetected: keeps accelerating"},
-    {Phase::kForward, "range-stop@T", Outcome::kLost, 0.0, "rangefinder loss undetected: flies into the ground"},
+    {Phase::kForward, "flow-stop@T", Outcome::kFailsafeLands, 0.0, "", "flow_loss"},
+    {Phase::kForward, "range-stop@T", Outcome::kFailsafeLands, 0.0, "", "range_loss"},
+    {Phase::kForward, "range-stuck@T", Outcome::kFailsafeLands, 0.0, "", "range_loss"},
     {Phase::kAuto, "imu-stop@T", Outcome::kFailsafe, 0.0, ""},
     {Phase::kAuto, "rc-stop@T", Outcome::kFailsafe, 0.0, ""},
     {Phase::kAuto, "motor-out@T:1", Outcome::kCrashStop, 0.0, ""},
     {Phase::kAuto, "esc-stop@T", Outcome::kHolds, 0.0, ""},
     {Phase::kAuto, "camera-stop@T", Outcome::kNetHold, 0.0, ""},
-    {Phase::kAuto, "flow-stop@T", Outcome::kHolds, 0.0, "flow loss undetected (5 s: no contact yet)"},
+    {Phase::kAuto, "flow-stop@T", Outcome::kFailsafe, 0.0, "", "flow_loss"},
     {Phase::kAuto, "drop@0.1", Outcome::kHolds, 0.0, ""},
     {Phase::kAuto, "malformed@200", Outcome::kHolds, 0.0, ""},
-    {Phase::kAuto, "range-stop@T", Outcome::kLost, 0.0, "rangefinder loss undetected: descends into the ground"},
+    {Phase::kAuto, "range-stop@T", Outcome::kFailsafe, 0.0, "", "range_loss"},
+    {Phase::kAuto, "range-stuck@T", Outcome::kFailsafe, 0.0, "", "range_loss"},
+    {Phase::kAuto, "gyro-stuck@T", Outcome::kFailsafe, 0.0, "", "gyro_stuck"},
 };
 
 const char* phase_name(Phase p) { return p == Phase::kHover ? "hover" : p == Phase::kForward ? "forward" : "auto"; }
@@ -192,10 +198,13 @@ void fly(const Case& c) {
         EXPECT_FALSE(contact) << s["collisions"].dump();
       }
       break;
-    case Outcome::kLands:
+    case Outcome::kFailsafeLands:
+      EXPECT_GE(failsafe_s, fault_s) << "no failsafe after the fault";
+      EXPECT_LT(failsafe_s, fault_s + kFailsafeWithinS) << "the failsafe came late or never";
       EXPECT_EQ(st, 0) << why;
       EXPECT_FALSE(contact) << s["collisions"].dump();
       EXPECT_TRUE(s["final_on_ground"].get<bool>()) << "it did not come down";
+      EXPECT_FALSE(s["motors_running_at_end"].get<bool>()) << "landed but not disarmed";
       break;
     case Outcome::kLost:
       EXPECT_EQ(st, kExitMissionFailed) << why;
@@ -225,6 +234,12 @@ void fly(const Case& c) {
       EXPECT_NE(s["mission"].value("reason", std::string()).find("takeoff"), std::string::npos) << why;
       EXPECT_FALSE(contact) << s["collisions"].dump();
       break;
+  }
+  if (*c.failsafe) {
+    const json& fs = s["firmware"].value("failsafes", json::array());
+    ASSERT_FALSE(fs.empty()) << "canopy-fw named no failsafe";
+    EXPECT_EQ(fs[0].value("name", std::string()), c.failsafe) << fs.dump();
+    EXPECT_GE(fs[0].value("time_s", 0.0), fault_s) << fs.dump();
   }
   if (c.drift_max_m > 0) {
     EXPECT_LT(drift, c.drift_max_m) << "drift over the last hold";
