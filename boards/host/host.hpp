@@ -208,7 +208,12 @@ class QuadModel {
   QuadState& mutable_state() { return s_; }
   const QuadParams& params() const { return p_; }
 
-  // Sensor views of the state (noise-free).
+  // Sensor views of the state, with a small white noise (uniform, kGyroNoiseRadS etc.): a
+  // real sensor never repeats itself bit for bit, and the firmware's stuck-sensor checks
+  // (firmware/stages/sensor_check) rely on that. Each read draws from the model's generator.
+  static constexpr float kGyroNoiseRadS = 2e-4f;
+  static constexpr float kAccelNoiseMS2 = 5e-3f;
+  static constexpr float kRangeNoiseM = 1e-3f;
   void imu(hal::ImuSample& out) const;
   void range(hal::RangeSample& out) const;      // downward, body +Z
   void flow(float interval_s, hal::FlowSample& out) const;
@@ -224,6 +229,8 @@ class QuadModel {
   QuadParams p_;
   QuadState s_{};
   std::array<float, 3> last_accel_body_{0.0f, 0.0f, -9.80665f};
+  mutable uint32_t noise_state_ = 0x2545F491u;
+  float noise(float half_width) const;   // uniform in [-half_width, half_width)
 };
 
 }  // namespace canopy::boards::host

@@ -134,9 +134,22 @@ void QuadModel::step(const hal::MotorCommand& cmd, float dt_s) {
   }
 }
 
+float QuadModel::noise(float half_width) const {
+  // xorshift32: deterministic, cheap, good enough to make every sample differ.
+  noise_state_ ^= noise_state_ << 13;
+  noise_state_ ^= noise_state_ >> 17;
+  noise_state_ ^= noise_state_ << 5;
+  constexpr float kInv2Pow32 = 1.0f / 4294967296.0f;
+  return half_width * (2.0f * static_cast<float>(noise_state_) * kInv2Pow32 - 1.0f);
+}
+
 void QuadModel::imu(hal::ImuSample& out) const {
   out.gyro_rad_s = s_.rate_frd_rad_s;
   out.accel_m_s2 = last_accel_body_;
+  for (std::size_t i = 0; i < 3; ++i) {
+    out.gyro_rad_s[i] += noise(kGyroNoiseRadS);
+    out.accel_m_s2[i] += noise(kAccelNoiseMS2);
+  }
   out.integration_interval_s = 0.0f;
 }
 
@@ -149,7 +162,7 @@ void QuadModel::range(hal::RangeSample& out) const {
     out.valid = false;
     return;
   }
-  out.range_m = h / cos_tilt;
+  out.range_m = h / cos_tilt + noise(kRangeNoiseM);
   out.valid = out.range_m <= kRangeMaxM;
 }
 

@@ -126,7 +126,10 @@ TEST(PositionEstimator, HeightInvalidAfterRangeTimeout) {
   for (int i = 0; i < 2000; ++i) s.step();
   EXPECT_TRUE(s.est.estimate().z_valid);
   s.send_range = false;
-  for (int i = 0; i < 300; ++i) s.step();  // 300 ms > 250 ms timeout
+  const uint32_t timeout_ms = ce::PositionEstimatorConfig{}.range_timeout_us / 1000;
+  for (uint32_t i = 0; i + 20 < timeout_ms; ++i) s.step();
+  EXPECT_TRUE(s.est.estimate().z_valid) << "dead reckoning within the timeout";
+  for (int i = 0; i < 50; ++i) s.step();   // past the timeout
   EXPECT_FALSE(s.est.estimate().z_valid);
   EXPECT_FALSE(s.est.estimate().xy_valid);  // flow needs a height
   EXPECT_GT(s.est.stats().rejected_flow.value, 0u);
@@ -141,7 +144,8 @@ TEST(PositionEstimator, HorizontalInvalidAfterFlowTimeout) {
   for (int i = 0; i < 2000; ++i) s.step();
   EXPECT_TRUE(s.est.estimate().xy_valid);
   s.send_flow = false;
-  for (int i = 0; i < 300; ++i) s.step();
+  const uint32_t timeout_ms = ce::PositionEstimatorConfig{}.flow_timeout_us / 1000;
+  for (uint32_t i = 0; i < timeout_ms + 50; ++i) s.step();
   EXPECT_TRUE(s.est.estimate().z_valid);
   EXPECT_FALSE(s.est.estimate().xy_valid);
 }

@@ -147,7 +147,9 @@ TEST(FlightCoreParams, ImageSavedByEarlierFirmwareLoadsUnchanged) {
   EXPECT_EQ(lr.rejected, 0u);
   const std::vector<std::string> want = sorted_lines(expected);
   EXPECT_EQ(lr.applied, want.size());
-  EXPECT_EQ(sorted_lines(rig.cli("get")), want);
+  // Every value the image held loads back; parameters added since keep their defaults.
+  const std::vector<std::string> got = sorted_lines(rig.cli("get"));
+  for (const std::string& w : want) EXPECT_TRUE(std::binary_search(got.begin(), got.end(), w)) << w;
   EXPECT_NE(rig.cli("diff").find(std::to_string(want.size()) + " of"), std::string::npos);
   EXPECT_EQ(rig.cli("status").find("params_invalid"), std::string::npos);
 }

@@ -179,11 +179,14 @@ class SimSide {
   }
   void send_raw(const hal::CanFrame& f) { bus_->send(f); }
 
-  // One lockstep step: RawIMU at t (level, at rest), then wait for the RawCommand.
+  // One lockstep step: RawIMU at t (level, at rest, a milliradian of dither as a real gyro's
+  // noise: a gyro repeating itself bit for bit is stuck), then wait for the RawCommand.
   bool step(uint64_t t_us, dc::EscRawCommand& cmd, uint32_t timeout_us = 2'000'000) {
     dc::RawImu imu;
     imu.timestamp_us = t_us;
     imu.integration_interval_s = 0.001f;
+    const float dither = 1e-3f * static_cast<float>(static_cast<int>((t_us / 1000) % 5) - 2);
+    imu.rate_gyro_latest = {dither, -dither, dither};
     imu.accelerometer_latest = {0.0f, 0.0f, -9.80665f};
     publish(imu, 10);
     return wait_command(t_us, cmd, timeout_us);
