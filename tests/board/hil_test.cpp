@@ -116,6 +116,10 @@ hil::Sample scenario(int k) {
   // The attitude estimate counts as valid after its 3 s fast-convergence phase.
   s.sticks.arm = t_ms >= 3500;
   s.sticks.throttle = t_ms >= 3800 ? 0.45f : 0.0f;
+  // At rest: a milliradian of dither, as a real gyro's noise (one repeating itself bit for bit
+  // is stuck, vehicle::Failsafe::kGyroStuck).
+  const float dither = 1e-3f * static_cast<float>(static_cast<int>(k % 5) - 2);
+  s.gyro_rad_s = {dither, -dither, dither};
   if (t_ms >= 4000) {
     s.gyro_rad_s = {0.4f * std::sin(static_cast<float>(t_ms) * 0.02f), -0.1f, 0.05f};
     s.sticks.roll = 0.2f;
