@@ -1,7 +1,7 @@
 # sitl/evaluate: canopy-evaluate, the paper's Table 1 harness (host only).
 find_package(nlohmann_json REQUIRED)
 canopy_host_library(sitl_evaluate SOURCES options.cpp statistics.cpp flight.cpp table.cpp evaluate.cpp slurm.cpp
-  DEPS canopy::mavlink canopy::sitl_environments canopy::sitl_launcher_lookup canopy::sitl_process canopy::sitl_splits canopy::socketcan nlohmann_json::nlohmann_json)
+  DEPS canopy::mavlink canopy::sitl_camera_link canopy::sitl_environments canopy::sitl_launcher_lookup canopy::sitl_process canopy::sitl_splits canopy::socketcan nlohmann_json::nlohmann_json)
 add_executable(canopy-evaluate main.cpp)
 target_compile_options(canopy-evaluate PRIVATE ${CANOPY_WARNINGS})
 target_link_libraries(canopy-evaluate PRIVATE canopy::sitl_evaluate)

@@ -202,7 +202,7 @@ int fly(const Campaign& c, const std::vector<std::size_t>& todo, int jobs, bool 
       if (!f.fw_gone) process::stop(f.fw, kFwStopGraceS);
       read_results(f);
       f.bus.reset();
-      socketcan::unlink_local_bus(f.bus_name);
+      remove_flight_shm(f.bus_name);
       ++done;
       const FlightResult& r = f.r;
       if (r.ok) {
@@ -237,7 +237,7 @@ int fly(const Campaign& c, const std::vector<std::size_t>& todo, int jobs, bool 
     for (std::size_t i : running) {
       process::stop(flights[i].sim, kFwStopGraceS);
       if (!flights[i].fw_gone) process::stop(flights[i].fw, kFwStopGraceS);
-      socketcan::unlink_local_bus(flights[i].bus_name);
+      remove_flight_shm(flights[i].bus_name);
     }
     return refused.empty() ? launcher::kExitSignalBase + static_cast<int>(g_stop) : 2;
   }

@@ -99,6 +99,9 @@ struct Flight {
 bool start_flight(Flight& f, const EvalOptions& o, const std::string& sim_bin, const std::string& fw_bin, int index,
                   std::string& err);
 void read_results(Flight& f);
+// Removes the flight's local bus and camera slot (both named after Flight::bus_name), whatever
+// its processes left: call after they have stopped.
+void remove_flight_shm(const std::string& name);
 // Simulated time of the last CSV row (progress), -1 if none.
 double csv_time(const std::string& path);
 

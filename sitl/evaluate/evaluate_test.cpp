@@ -1,6 +1,8 @@
 // canopy-evaluate: flags, the paper's metrics and Table 1 aggregation, and one real short
 // evaluation (canopy-sim + canopy-fw) whose table files must agree with its flights.
 #include <gtest/gtest.h>
+#include <dirent.h>
+#include <signal.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -10,6 +12,7 @@
 #include <cmath>
 #include <cstdlib>
 #include <fstream>
+#include <iterator>
 #include <sstream>
 #include <string>
 
@@ -564,4 +567,82 @@ TEST(EvaluateRun, AParameterTheFirmwareRefusesStopsTheEvaluation) {
   }
 }
 
+}  // namespace canopy::sitl::evaluate
+
+namespace canopy::sitl::evaluate {
+namespace {
+
+// ---- shared memory after a killed simulator ---------------------------------------------------
+// canopy-sim removes its camera slot at its end; one killed with SIGKILL cannot, so the harness
+// removes the flight's bus and slot after the flight's processes (issue 25, process hygiene).
+TEST(EvaluateShm, TheFlightsBusAndCameraSlotAreRemoved) {
+  const std::string name = "canopy-eval-test-" + std::to_string(::getpid());
+  for (const std::string& f : {"/dev/shm/canopy-cam-" + name, "/dev/shm/canopy-bus-" + name}) {
+    std::ofstream(f) << "x";
+    ASSERT_TRUE(exists(f)) << f;
+  }
+  detail::remove_flight_shm(name);
+  EXPECT_FALSE(exists("/dev/shm/canopy-cam-" + name));
+  EXPECT_FALSE(exists("/dev/shm/canopy-bus-" + name));
+}
+
+// The pid of this evaluation's canopy-sim for flight 0 (its --camera-name is the flight's
+// bus name, canopy-eval-EVALPID-0), or -1.
+pid_t find_flight_sim(pid_t eval_pid) {
+  const std::string want = "canopy-eval-" + std::to_string(eval_pid) + "-0";
+  DIR* proc = ::opendir("/proc");
+  if (proc == nullptr) return -1;
+  pid_t found = -1;
+  while (const dirent* e = ::readdir(proc)) {
+    const pid_t pid = static_cast<pid_t>(std::atoi(e->d_name));
+    if (pid <= 0) continue;
+    std::ifstream f(std::string("/proc/") + e->d_name + "/cmdline", std::ios::binary);
+    const std::string cmd((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+    if (cmd.find("canopy-sim") != std::string::npos &&
+        cmd.find(std::string("--camera-name") + '\0' + want) != std::string::npos) {
+      found = pid;
+      break;
+    }
+  }
+  ::closedir(proc);
+  return found;
+}
+
+TEST(EvaluateShm, ACanopySimKilledMidFlightLeavesNoCameraSlot) {
+  const std::string bin = CANOPY_EVALUATE_BIN;
+  const std::string dir = bin.substr(0, bin.rfind('/'));
+  if (!exists(dir + "/../boards/sitl/canopy-fw")) GTEST_SKIP() << "canopy-fw is not built (boards/sitl)";
+  const std::string model = std::string(CANOPY_SOURCE_DIR) + "/nn/models/f405_forward_int8.mtrl";
+  if (!exists(model)) GTEST_SKIP() << "nn/models/f405_forward_int8.mtrl is missing";
+  const std::string out = ::testing::TempDir() + "eval_kill_" + std::to_string(::getpid());
+  const std::string log = out + ".log";
+  const pid_t eval = ::fork();
+  ASSERT_GE(eval, 0);
+  if (eval == 0) {
+    const std::string cmd = bin + " --methods forward --model forward=" + model +
+                            " --envs plain --seeds 1 --seconds 600 --no-plots --out " + out + " 2> " + log;
+    ::execl("/bin/sh", "sh", "-c", ("exec " + cmd).c_str(), static_cast<char*>(nullptr));
+    ::_exit(127);
+  }
+  const std::string slot = "/dev/shm/canopy-cam-canopy-eval-" + std::to_string(eval) + "-0";
+  pid_t sim = -1;
+  for (int i = 0; i < 600 && sim < 0; ++i) {   // up to 60 s for the flight to start its camera
+    ::usleep(100'000);
+    if (exists(slot)) sim = find_flight_sim(eval);
+  }
+  if (sim < 0) {
+    ::kill(eval, SIGTERM);
+    ::waitpid(eval, nullptr, 0);
+    FAIL() << "the flight's canopy-sim and camera slot " << slot << " never appeared: " << slurp(log);
+  }
+  ASSERT_EQ(::kill(sim, SIGKILL), 0);
+  int st = 0;
+  ASSERT_EQ(::waitpid(eval, &st, 0), eval);
+  EXPECT_TRUE(WIFEXITED(st) && WEXITSTATUS(st) == 1) << "a flight that died: exit 1; " << slurp(log);
+  EXPECT_NE(slurp(log).find("FAILED"), std::string::npos) << slurp(log);
+  EXPECT_FALSE(exists(slot)) << "the killed simulator's camera slot was left";
+  EXPECT_FALSE(exists("/dev/shm/canopy-bus-canopy-eval-" + std::to_string(eval) + "-0"));
+}
+
+}  // namespace
 }  // namespace canopy::sitl::evaluate

@@ -3,6 +3,7 @@
 #include <limits.h>
 #include <signal.h>
 #include <stdlib.h>
+#include <sys/mman.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -17,6 +18,7 @@
 
 #include "firmware/mavlink/mavlink.hpp"
 #include "sitl/environments/environments.hpp"
+#include "sitl/camera_link/camera_link.hpp"
 #include "sitl/evaluate/evaluate_internal.hpp"
 #include "sitl/launcher/launcher.hpp"
 #include "sitl/process/process.hpp"
@@ -155,6 +157,14 @@ std::string mission_text(const EvalOptions& o) {
   if (o.fw_fence_margin_m >= 0) m << "# canopy-fw --set auto_fence=<world fence - " << o.fw_fence_margin_m << " m>\n";
   for (const std::string& kv : o.fw_sets) m << "# canopy-fw --set " << kv << "\n";
   return m.str();
+}
+
+// The flight's bus and its camera slot (named after the bus): canopy-sim removes the slot at
+// its end, but a killed one cannot, so the harness removes both after the flight's processes.
+void remove_flight_shm(const std::string& name) {
+  socketcan::unlink_local_bus(name);
+  char path[camera_link::kMaxNameChars + 16];
+  if (camera_link::slot_path(name.c_str(), path)) ::shm_unlink(path);
 }
 
 bool start_flight(Flight& f, const EvalOptions& o, const std::string& sim_bin, const std::string& fw_bin, int index,
