@@ -21,7 +21,6 @@ void SensorCheck::gyro(const std::array<float, 3>& rad_s, uint64_t t_us) {
     return;
   }
   gyro_frozen_us_ = t_us - gyro_same_since_us_;
-  if (gyro_frozen_us_ > gyro_stuck_us_) gyro_stuck_seen_ = true;
 }
 
 bool SensorCheck::range(const hal::RangeSample& r, uint64_t t_us, bool flying) {
@@ -36,10 +35,7 @@ bool SensorCheck::range(const hal::RangeSample& r, uint64_t t_us, bool flying) {
   // Once frozen it stays so until the reading changes (landed too: the frozen height must not
   // come back as the truth on the ground).
   range_frozen_ = same && (range_frozen_ || (flying && t_us - range_same_since_us_ >= kRangeStuckUs));
-  if (range_frozen_) {
-    range_stuck_seen_ = true;
-    return false;
-  }
+  if (range_frozen_) return false;
   range_live_us_ = t_us;
   return true;
 }

@@ -26,7 +26,6 @@ class SensorCheck {
   void gyro(const std::array<float, 3>& rad_s, uint64_t t_us);
   // How long the gyro has repeated one reading on all three axes (0: it moved last sample).
   uint64_t gyro_frozen_us() const { return gyro_frozen_us_; }
-  bool gyro_stuck_seen() const { return gyro_stuck_seen_; }
 
   // One rangefinder sample; returns false when it is a frozen reading (not to be fused).
   bool range(const hal::RangeSample& r, uint64_t t_us, bool flying);
@@ -34,25 +33,18 @@ class SensorCheck {
   // sample of the frozen run (so the timeout counts from when the reading stopped moving).
   uint64_t range_live_us() const { return range_frozen_ ? range_same_since_us_ : range_live_us_; }
   bool range_frozen() const { return range_frozen_; }
-  bool range_stuck_seen() const { return range_stuck_seen_; }
-
-  // The gyro threshold the wiring uses to remember "stuck was seen" (gyro_stuck_ms).
-  void set_gyro_stuck_us(uint64_t us) { gyro_stuck_us_ = us; }
 
  private:
   std::array<uint32_t, 3> gyro_bits_{};
   bool have_gyro_ = false;
   uint64_t gyro_same_since_us_ = 0;
   uint64_t gyro_frozen_us_ = 0;
-  uint64_t gyro_stuck_us_ = 50'000;
-  bool gyro_stuck_seen_ = false;
 
   uint32_t range_bits_ = 0;
   bool have_range_ = false;
   uint64_t range_same_since_us_ = 0;
   uint64_t range_live_us_ = UINT64_MAX;
   bool range_frozen_ = false;
-  bool range_stuck_seen_ = false;
 };
 
 }  // namespace canopy::stages

@@ -27,18 +27,15 @@ TEST(SensorCheck, ANoisyGyroAtRestIsNeverFrozenForLong) {
     worst = std::max(worst, c.gyro_frozen_us());
   }
   EXPECT_LT(worst, 10'000u) << "a noisy gyro repeated all three axes for " << worst << " us";
-  EXPECT_FALSE(c.gyro_stuck_seen());
 }
 
 TEST(SensorCheck, AStuckGyroIsFrozenAfterItsTimeAndMovingAgainClearsIt) {
   SensorCheck c;
-  c.set_gyro_stuck_us(50'000);
   const std::array<float, 3> stuck{0.0123f, -0.4f, 0.002f};
   for (uint64_t i = 0; i <= 50; ++i) c.gyro(stuck, i * kGyroPeriodUs);
   EXPECT_EQ(c.gyro_frozen_us(), 50'000u);
-  EXPECT_FALSE(c.gyro_stuck_seen());
   c.gyro(stuck, 51 * kGyroPeriodUs);
-  EXPECT_TRUE(c.gyro_stuck_seen());
+  EXPECT_EQ(c.gyro_frozen_us(), 51'000u);
   c.gyro({0.0123f, -0.4f, 0.0021f}, 52 * kGyroPeriodUs);   // one axis moves
   EXPECT_EQ(c.gyro_frozen_us(), 0u);
   // The same sample resent with its own time stamp (no time passes) is not frozen time.
@@ -59,7 +56,6 @@ TEST(SensorCheck, ANoisyRangefinderInFlightIsAlwaysLive) {
     ASSERT_TRUE(c.range(r, t, true)) << "frozen at " << t;
     EXPECT_EQ(c.range_live_us(), t);
   }
-  EXPECT_FALSE(c.range_stuck_seen());
 }
 
 TEST(SensorCheck, AFrozenRangeReadingInFlightIsRefusedAndStaysSoOnTheGround) {
@@ -77,7 +73,6 @@ TEST(SensorCheck, AFrozenRangeReadingInFlightIsRefusedAndStaysSoOnTheGround) {
   r.range_m = 0.06f;
   EXPECT_TRUE(c.range(r, t + 2 * kRangePeriodUs, false));
   EXPECT_FALSE(c.range_frozen());
-  EXPECT_TRUE(c.range_stuck_seen());
 }
 
 TEST(SensorCheck, RepeatedReadingsOnTheGroundOrOutOfRangeAreLive) {
@@ -89,7 +84,6 @@ TEST(SensorCheck, RepeatedReadingsOnTheGroundOrOutOfRangeAreLive) {
   r.valid = false;   // too far: the sensor says so with one fixed value
   r.range_m = 12.0f;
   for (uint64_t i = 200; i < 400; ++i) EXPECT_TRUE(c.range(r, i * kRangePeriodUs, true)) << "out of range";
-  EXPECT_FALSE(c.range_stuck_seen());
 }
 
 }  // namespace
