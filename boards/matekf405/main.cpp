@@ -6,12 +6,15 @@
 #include <cstdio>
 
 #include "boards/matekf405/board.hpp"
+#include "boards/matekf405/ccm.hpp"
 #include "boards/matekf405/flight_log.hpp"
+#include "boards/matekf405/mavlink_link.hpp"
 #include "boards/matekf405/network.hpp"
 #include "drivers/bxcan/bxcan.hpp"
 #include "drivers/dronecan_node/dronecan_node.hpp"
 #include "drivers/hil/hil.hpp"
 #include "drivers/imu/imu.hpp"
+#include "drivers/spi_nor/spi_nor.hpp"
 #include "drivers/stm32/stm32.hpp"
 #include "drivers/stm32_flash/stm32_flash.hpp"
 #include "drivers/stm32_frame_uart/stm32_frame_uart.hpp"
@@ -30,6 +33,8 @@ constexpr std::size_t kFaultFileChars = 48;
 constexpr uint64_t kFlushSettleUs = 200'000;   // no parameter write for this long -> flush
 constexpr uint64_t kFlushRetryUs = 10'000'000;  // after a failed flush
 constexpr uint64_t kHilWindowUs = 300'000;      // boot window for the host's HIL request
+constexpr std::size_t kLineChars = 256;       // one console line at boot
+constexpr std::size_t kNoFlashChars = 112;      // why the flight log has no flash chip
 // QEMU's netduinoplus2 models no RCC: its registers read 0, where silicon always shows at least
 // HSION|HSIRDY in RCC_CR after the HSI fallback. The machine clocks SysTick from its fixed
 // 168 MHz core clock (under -icount, 2^shift ns of virtual time per instruction), so the board
@@ -119,12 +124,29 @@ void kick_watchdog() {
   if (g_watchdog != nullptr) g_watchdog->kick();
 }
 
+// What the CLI and the board's messages use: the USART until MAVLink starts, then the serial
+// mux that shares the USART with the link (mavlink_link.hpp).
+class PortConsole final : public hal::Console {
+ public:
+  std::size_t read(std::span<char> out) override { return mux != nullptr ? mux->read(out) : g_console.read(out); }
+  void write(std::span<const char> text) override {
+    if (mux != nullptr) {
+      mux->write(text);
+    } else {
+      g_console.write(text);
+    }
+  }
+  serial_mux::SerialMux* mux = nullptr;
+} g_port;
+
 void print(const char* s) {
-  if (g_console_ready) g_console.write(s);
+  std::size_t n = 0;
+  while (s[n] != '\0') ++n;
+  if (g_console_ready) g_port.write(std::span<const char>(s, n));
 }
 template <typename... A>
 void printf_line(const char* fmt, A... args) {
-  char line[160];
+  char line[kLineChars];
   std::snprintf(line, sizeof line, fmt, args...);
   print(line);
   print("\r\n");
@@ -166,9 +188,9 @@ namespace canopy {
   std::size_t i = 0;
   for (; i + 1 < kFaultFileChars && file[i] != '\0'; ++i) g_fault.file[i] = file[i];
   g_fault.file[i] = '\0';
-  print("\r\nassertion failed: ");
-  print(expr);
-  print("\r\n");
+  g_console.write("\r\nassertion failed: ");   // straight to the USART: a reset follows
+  g_console.write(expr);
+  g_console.write("\r\n");
   stm32::system_reset(g_mmio);
 }
 }  // namespace canopy
@@ -230,6 +252,7 @@ extern "C" int canopy_board_main() {
     e.tim_apb1_hz = 2 * kEmulatorPclk1Hz;
     e.tim_apb2_hz = 2 * kEmulatorPclk2Hz;
   }
+  boards::matekf405::init_ccm(g_status.emulated);   // CPU-only buffers (ccm.hpp)
   const stm32::ClockResult& clk = g_status.clocks;
   static stm32::SysTickClock clock(g_mmio, clk.hclk_hz);
   g_clock = &clock;
@@ -331,6 +354,34 @@ extern "C" int canopy_board_main() {
                                      kBoard.params.sector);
   storage.init();
 
+  // ---- flight-log flash on SPI3: probed once; without a chip the log stays in RAM ----
+  const auto& ld = kBoard.log_flash;
+  stm32::enable_clock(g_mmio, ld.clock);
+  stm32::configure_pin(g_mmio, ld.sck, stm32::PinMode::kAlternate, ld.af);
+  stm32::configure_pin(g_mmio, ld.miso, stm32::PinMode::kAlternate, ld.af);
+  stm32::configure_pin(g_mmio, ld.mosi, stm32::PinMode::kAlternate, ld.af);
+  static stm32::SpiMaster log_spi(g_mmio, ld.base, ld.cs);
+  log_spi.init(clk.pclk1_hz);
+  static spi_nor::SpiNor log_chip(log_spi);
+  static spi_nor::LogStore log_store(log_chip);
+  spi_nor::LogStore* log_flash = nullptr;
+  static char no_flash[kNoFlashChars];
+  watchdog.kick();
+  if (const auto p = log_chip.probe(); !p) {
+    if (p.error() == spi_nor::Error::kUnknownChip) {
+      std::snprintf(no_flash, sizeof no_flash, "no flash chip on SPI3: JEDEC ID %06lx is none the driver knows",
+                    static_cast<unsigned long>(log_chip.jedec_id()));
+    } else {
+      std::snprintf(no_flash, sizeof no_flash, "no flash chip on SPI3: %s", spi_nor::to_string(p.error()));
+    }
+  } else if (const auto m = log_store.mount(kick_watchdog); !m) {
+    std::snprintf(no_flash, sizeof no_flash, "%s on SPI3: %s (log erase clears it)", log_chip.chip()->name,
+                  spi_nor::to_string(m.error()));
+  } else {
+    log_flash = &log_store;
+  }
+  printf_line("log flash: %s", log_flash != nullptr ? log_chip.chip()->name : no_flash);
+
   // ---- the network's model in flash: checked once at boot (a refusal is named, not fatal) ----
   watchdog.kick();
   if (const auto& net = boards::matekf405::boot_network(); net.engine != nullptr) {
@@ -390,17 +441,21 @@ extern "C" int canopy_board_main() {
     dev.mag = &node.magnetometer();
     dev.range = &node.rangefinder();
     dev.flow = &node.optical_flow();
+    dev.battery = &node.battery();
     dev.esc = &motors;
-    dev.console = &g_console;
+    dev.console = &g_port;
     dev.storage = &storage;
     opt.cli_echo = true;
   }
   static flight::FlightCore core(dev, opt);
   // The flight log (flight_log.hpp): its writer is a low-priority scheduler slot, added before
   // init(); the log itself starts below, once the parameters are loaded.
-  static boards::matekf405::FlightLog flight_log(core, kick_watchdog);
+  static boards::matekf405::FlightLog flight_log(core, kick_watchdog, log_flash, no_flash);
   if (const auto r = core.add_task(flight_log.task()); !r) {
     printf_line("log: no writer slot: %s", flight::to_string(r.error()));
+  }
+  if (const auto r = boards::matekf405::add_serial_params(core.params()); !r) {
+    printf_line("params: ser_baud not registered: %s", params::to_string(r.error()));
   }
   if (const auto r = core.init(); !r) {
     printf_line("flight core init failed: %s", flight::to_string(r.error()));
@@ -414,19 +469,34 @@ extern "C" int canopy_board_main() {
   printf_line("\r\nparams: %s (%u applied, %u unknown, %u rejected)", params::to_string(lr.status),
               static_cast<unsigned>(lr.applied), static_cast<unsigned>(lr.unknown),
               static_cast<unsigned>(lr.rejected));
+  // ---- MAVLink on the console USART, shared with the CLI (mavlink_link.hpp) ----
+  const uint32_t baud = boards::matekf405::console_baud(core.params());
+  uint32_t line_baud = kBoard.console.baud;
+  if (baud != line_baud) {
+    printf_line("console: %lu baud (ser_baud); reconnect at that rate", static_cast<unsigned long>(baud));
+    if (const auto r = g_console.init(clk.pclk2_hz, baud); r) {
+      line_baud = baud;
+    } else {
+      printf_line("console: %lu baud does not fit the USART's divider; staying at %lu",
+                  static_cast<unsigned long>(baud), static_cast<unsigned long>(line_baud));
+    }
+  }
+  serial_mux::SerialMux& mux = boards::matekf405::start_mavlink(core, g_console, line_baud);
+  g_port.mux = &mux;
+  printf_line("mavlink: on USART1 with the CLI at %lu baud (a MAVLink frame takes the port, %lu s of "
+              "silence gives it back)", static_cast<unsigned long>(line_baud),
+              static_cast<unsigned long>(serial_mux::kIdleToCliUs / 1'000'000));
   (void)core.add_command("board", "clock source, reset cause, IMU, motors, CAN, camera link, flash",
                          board_command, nullptr);
-  // ---- the flight log, in RAM (flight_log.hpp) ----
-  using boards::matekf405::FlightLog;
-  if (!g_status.emulated) {
-    printf_line("log: not started: no log storage on this board yet (the W25Q128 sink is not wired)");
-  } else if (const auto r = flight_log.start(
-                 clock.now_us(), {reinterpret_cast<uint8_t*>(FlightLog::kEmulatorMemoryBase), FlightLog::kMemoryBytes});
-             r) {
-    printf_line("log: ULog in the emulator's RAM above the chip's SRAM (%u B), `log stream` sends it",
-                static_cast<unsigned>(FlightLog::kStoreBytes));
-  } else {
+  // ---- the flight log, on the flash chip or in RAM (flight_log.hpp), its memory in CCM ----
+  if (const auto r = flight_log.start(clock.now_us(), boards::matekf405::ccm_buffers().flight_log); !r) {
     printf_line("log: not started: %s", ulog::to_string(r.error()));
+  } else if (flight_log.on_flash()) {
+    printf_line("log: ULog on the %s flash chip, %lu logs before this one", log_chip.chip()->name,
+                static_cast<unsigned long>(log_store.log_total() - 1));
+  } else {
+    printf_line("log: ULog in %sRAM (%u B; %s), `log stream` sends it", g_status.emulated ? "the emulator's " : "",
+                static_cast<unsigned>(boards::matekf405::FlightLog::kRamStoreBytes), no_flash);
   }
 
   // ---- main loop: the scheduler decides, polled without sleeping (as Betaflight's) ----
@@ -438,6 +508,11 @@ extern "C" int canopy_board_main() {
   bool flush_pending = false;
   for (;;) {
     if (g_camera != nullptr) g_camera->poll();
+    {
+      const vehicle::Outputs& o = core.vehicle().outputs();
+      mux.poll({o.armed(), static_cast<uint32_t>(o.mode), o.armed() ? mavlink::kMavStateActive : mavlink::kMavStateStandby},
+               clock.now_us());
+    }
     if (can.ready()) node.poll(clock.now_us(), false);
     (void)core.run_once();
     watchdog.kick();

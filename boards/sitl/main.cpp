@@ -12,10 +12,12 @@
 
 #include "canopy_version.hpp"
 #include "boards/sitl/flight_log.hpp"
+#include "boards/sitl/log_dir.hpp"
 #include "boards/sitl/mavlink_port.hpp"
 #include "boards/sitl/sitl.hpp"
 #include "drivers/dronecan_node/dronecan_node.hpp"
 #include "drivers/socketcan/socketcan.hpp"
+#include "firmware/battery/battery.hpp"
 #include "firmware/flight/flight.hpp"
 #include "nn/model/model.hpp"
 
@@ -177,6 +179,9 @@ const char* failsafe_detail(const flight::FlightCore& core, vehicle::Failsafe f)
   switch (f) {
     case vehicle::Failsafe::kSensorTimeout: return "no IMU sample";
     case vehicle::Failsafe::kPilotLinkLoss: return "no pilot input";
+    case vehicle::Failsafe::kBatteryLow: return "battery low";
+    case vehicle::Failsafe::kBatteryCritical: return "battery critical";
+    case vehicle::Failsafe::kBatteryTelemetryLoss: return "no battery sample";
     case vehicle::Failsafe::kRangeLoss:
       return core.sensor_check().range_frozen() ? "rangefinder reading frozen" : "no rangefinder sample";
     case vehicle::Failsafe::kFlowLoss: return "no optical-flow sample";
@@ -223,6 +228,18 @@ boards::sitl::RunSummary collect_summary(const flight::FlightCore& core,
   r.late_steps = clock.late_steps();
   r.max_late_us = clock.max_lateness_us();
   r.cpu_scale = clock.scale();
+  topics::BatteryStatus bs{};
+  if (core.topics().get<topics::BatteryStatus>().read(bs) != 0) {
+    r.battery = true;
+    r.battery_voltage_v = bs.voltage_v;
+    r.battery_voltage_cell_v = bs.voltage_cell_v;
+    r.battery_cells = bs.cell_count;
+    r.battery_remaining = bs.remaining;
+    r.battery_warning = battery::to_string(static_cast<battery::Warning>(bs.warning));
+    r.battery_connected = bs.connected;
+  }
+  r.battery_samples = core.sensor_counters().battery_samples.value;
+  r.battery_rejected = core.sensor_counters().battery_rejected.value;
   const flight::NetworkStatus& ns = core.network_status();
   r.network_present = ns.present;
   r.frames = ns.frames.value;
@@ -334,6 +351,22 @@ int main(int argc, char** argv) {
     }
     std::fprintf(stderr, "canopy-fw: %s\n", msg.c_str());
   }
+  // MAVLink log download: --log-dir (checked here, before the bus), else the folder of --ulog
+  // (opened once the flight log has created its file there); never the file being written.
+  static boards::sitl::LogDirectory log_dir;
+  auto open_log_dir = [&](const std::string& dir) {
+    if (!log_dir.open(dir, opt.ulog_file, msg)) return false;
+    std::fprintf(stderr, "canopy-fw: mavlink log download serves %s/*.ulg%s\n", dir.c_str(),
+                 opt.ulog_file.empty() ? "" : " (not the log being written)");
+    return true;
+  };
+  if (mavlink.is_open() && !opt.log_dir.empty() && !open_log_dir(opt.log_dir)) {
+    std::fprintf(stderr, "canopy-fw: error: %s\n", msg.c_str());
+    return kExitBadFlags;
+  }
+  if (!mavlink.is_open() && !opt.log_dir.empty()) {
+    std::fprintf(stderr, "canopy-fw: --log-dir %s: no MAVLink port open, nothing serves it\n", opt.log_dir.c_str());
+  }
   // The bus after the model: a bad model file leaves no bus segment behind.
   auto bus_or = socketcan::open_bus(opt.bus);
   if (!bus_or) {
@@ -388,6 +421,7 @@ int main(int argc, char** argv) {
   dev.mag = &node.magnetometer();
   dev.range = &node.rangefinder();
   dev.flow = &node.optical_flow();
+  dev.battery = &node.battery();
   boards::sitl::PilotMux pilot(node.pilot_input());   // MANUAL_CONTROL or the bus's RC
   dev.pilot = mavlink.is_open() ? static_cast<hal::PilotInput*>(&pilot) : &node.pilot_input();
   dev.esc = &esc;
@@ -400,6 +434,7 @@ int main(int argc, char** argv) {
   fopt.chain_locked_to_imu = true;
   fopt.board_name = "sitl";
   fopt.network_slice_macs = slice_macs;
+  fopt.board_params = gcs::kLinkParams.defs;   // listed with or without --mavlink
   static flight::FlightCore core(dev, fopt);   // static: large, lives for the process
   // The flight log's writer is a low-priority scheduler slot; it idles until the log opens.
   static boards::sitl::FlightLog flight_log;   // static: the ring and buffers are large
@@ -437,6 +472,12 @@ int main(int argc, char** argv) {
       return kExitRuntime;
     }
     std::fprintf(stderr, "canopy-fw: ulog %s\n", opt.ulog_file.c_str());
+    const std::size_t slash = opt.ulog_file.rfind('/');
+    const std::string folder =
+        slash == std::string::npos ? "." : (slash == 0 ? "/" : opt.ulog_file.substr(0, slash));
+    if (mavlink.is_open() && opt.log_dir.empty() && !open_log_dir(folder)) {
+      std::fprintf(stderr, "canopy-fw: mavlink log download off: %s\n", msg.c_str());
+    }
   }
 
   Board board;
@@ -447,7 +488,8 @@ int main(int argc, char** argv) {
   if (mavlink.is_open()) {
     gcs::Link& link = mavlink.attach(core.params());
     link.set_write_guard(refuse_while_armed, &core);
-    link.attach(core.topics(), core.vehicle());
+    link.attach(core.topics(), core.vehicle(), &core.trajectory_input());
+    if (log_dir.is_open()) link.set_log_store(&log_dir);
     pilot.set_manual(&link.manual_input());
   }
   auto pump_mavlink = [&] {
@@ -469,6 +511,7 @@ int main(int argc, char** argv) {
   uint8_t failsafes_said = 0;         // the failsafes whose line was printed (raised)
   std::vector<boards::sitl::RunSummary::FailsafeEvent> failsafe_events;
   bool have_imu = false;
+  uint32_t failsafes_raised = 0;      // every vehicle::Failsafe seen active (the summary's list)
   uint64_t logged_inferences = 0;
   uint64_t next_camera_try_us = 0;
   const uint64_t camera_warn_us = steady.now_us() + kCameraWarnUs;
@@ -609,6 +652,7 @@ int main(int argc, char** argv) {
       }
       crash_said = crashed;
       report_failsafes(core, step_time, failsafes_said, failsafe_events);
+      failsafes_raised |= core.vehicle().outputs().failsafes;
       node.set_health(crashed ? dronecan::NodeStatus::kHealthCritical
                       : core.telemetry().vehicle.failsafes != 0
                           ? dronecan::NodeStatus::kHealthWarning
@@ -641,6 +685,7 @@ int main(int argc, char** argv) {
   }
   if (!opt.summary_file.empty()) {
     boards::sitl::RunSummary sum = collect_summary(core, clock);
+    sum.failsafes_raised = failsafes_raised;
     sum.exit_code = exit_code;
     sum.steps = board.steps;
     sum.sim_time_s = static_cast<double>(clock.now_us()) * 1e-6;

@@ -81,7 +81,9 @@ struct Tasks {
     stages::AttitudeParams att;
     stages::EstimatorParams est;
     stages::NetworkParams net;
+    battery::BatteryParams bat;
     params::read(ps, kCoreParams, core);
+    params::read(ps, battery::kBatteryParams, bat);
     params::read(ps, stages::kModeManagerParams, mode);
     params::read(ps, stages::kPositionParams, position);
     params::read(ps, stages::kMixerParams, mixer);
@@ -105,7 +107,11 @@ struct Tasks {
     s.mixer.configure(mixer);
     ok = static_cast<bool>(s.position.configure(position)) && ok;
     ok = static_cast<bool>(s.network.configure(net)) && ok;
-    c.vehicle_.set_config(vehicle::with_params(c.vehicle_.config(), veh));
+    vehicle::Config vc = vehicle::with_params(c.vehicle_.config(), veh);
+    vc.trigger_ms[static_cast<std::size_t>(vehicle::Failsafe::kBatteryTelemetryLoss)] =
+        static_cast<uint32_t>(bat.timeout_ms);
+    c.vehicle_.set_config(vc);
+    s.battery.configure(bat);
     s.params_valid = ok;
   }
 
@@ -116,7 +122,8 @@ struct Tasks {
            ps.add_group(stages::kRateParams.defs) && ps.add_group(vehicle::kVehicleParams.defs) &&
            ps.add_group(stages::kImuFilterParams.defs) &&
            ps.add_group(stages::kAttitudeParams.defs) &&
-           ps.add_group(stages::kEstimatorParams.defs) && ps.add_group(stages::kNetworkParams.defs);
+           ps.add_group(stages::kEstimatorParams.defs) && ps.add_group(stages::kNetworkParams.defs) &&
+           ps.add_group(battery::kBatteryParams.defs);
   }
 
   // Chain 1: IMU read, gyro calibration, attitude fusion, position prediction.
@@ -258,6 +265,8 @@ struct Tasks {
     in.gyro_moved_us = imu.last_sample_us == vehicle::kNever ? vehicle::kNever
                        : t.now_us > frozen                  ? t.now_us - frozen
                                                             : 0;
+    in.battery_last_us = s.battery.last_sample_us();
+    in.battery_warning = static_cast<uint8_t>(s.battery.warning());
     in.imu_healthy = imu.healthy;
     in.calibrated = imu.calibrated;
     in.params_valid = s.params_valid;
@@ -334,6 +343,22 @@ struct Tasks {
     s.last_pos_us = t.now_us;
     const float dt = static_cast<float>(dt_us) * 1e-6f;
 
+    if (c.devices_.battery != nullptr) {
+      hal::BatterySample b;
+      const hal::ReadStatus st = c.devices_.battery->read(b);
+      bool publish = false;
+      if (st == hal::ReadStatus::kNew) {
+        if (s.battery.update(b, t.now_us)) {
+          c.counters_.battery_samples.bump();
+          publish = true;
+        } else {
+          c.counters_.battery_rejected.bump();
+        }
+      }
+      const bool connected = s.battery.connected(t.now_us);
+      if (publish || connected != s.battery_connected) s.hub.publish(s.battery.status(t.now_us));
+      s.battery_connected = connected;
+    }
     if (c.devices_.mag != nullptr) {
       hal::MagSample m;
       const hal::ReadStatus st = c.devices_.mag->read(m);
@@ -402,6 +427,8 @@ struct Tasks {
     in.collective = pin.rates.get().thrust;
     in.capture_new = pin.capture.update(&in.capture);
     in.capture_generation = pin.capture.last_generation();
+    const topics::Topic<topics::TrajectorySetpoint>& trajectory = s.hub.get<topics::TrajectorySetpoint>();
+    if (in.capture_new) s.trajectory_generation_at_capture = trajectory.generation();
     autonomy::Setpoint guidance;
     if (stages::PositionStage::wants_guidance(in)) {
       sync_network(s);
@@ -409,9 +436,31 @@ struct Tasks {
       guidance = s.network.setpoint(t.now_us, vehicle_state(in.position, yaw_of(in.q)), g);
       s.hub.publish(g);
       in.guidance = &guidance;
+    } else if (stages::PositionStage::wants_trajectory(in)) {
+      const topics::TrajectorySetpoint& ts = pin.trajectory.get();
+      if (trajectory.generation() > s.trajectory_generation_at_capture) {
+        guidance = trajectory_target(ts, in.position, yaw_of(in.q));
+        in.guidance = &guidance;
+      }
     }
     s.hub.publish(s.position.update(in));
     if (s.position.hover_updated()) s.hub.publish(s.position.hover(t.now_us));
+  }
+
+  // A ground station's target as the position controller's setpoint: an axis without a
+  // position (NaN) follows its velocity from where the vehicle is; NaN yaw keeps the heading.
+  static autonomy::Setpoint trajectory_target(const topics::TrajectorySetpoint& ts,
+                                              const stages::LocalPosition& pe, float yaw) {
+    autonomy::Setpoint sp;
+    sp.hold = false;
+    sp.reason = autonomy::Reason::kNone;
+    for (int i = 0; i < 3; ++i) {
+      sp.position_ned_m[i] = std::isfinite(ts.position[i]) ? ts.position[i] : pe.position_ned_m[i];
+      sp.velocity_ned_m_s[i] = std::isfinite(ts.velocity[i]) ? ts.velocity[i] : 0.0f;
+    }
+    sp.yaw_rad = std::isfinite(ts.yaw) ? ts.yaw : yaw;
+    sp.yaw_rate_rad_s = std::isfinite(ts.yaw_rate) ? ts.yaw_rate : 0.0f;
+    return sp;
   }
 
   static void sync_network(Internals& s) {
@@ -521,6 +570,9 @@ Status<InitError> FlightCore::init() {
     return unexpected(InitError::kMissingDevice);
   }
   if (!Tasks::register_params(params_)) return unexpected(InitError::kParams);
+  if (!options_.board_params.empty() && !params_.add_group(options_.board_params)) {
+    return unexpected(InitError::kParams);
+  }
   if (devices_.storage != nullptr) {
     load_report_ = params_.load(*devices_.storage);
   } else {
@@ -581,6 +633,9 @@ const char* to_string(TaskError e) {
 const params::LoadReport& FlightCore::load_report() const { return load_report_; }
 
 const topics::Hub& FlightCore::topics() const { return in_->hub; }
+topics::Topic<topics::TrajectorySetpoint>& FlightCore::trajectory_input() {
+  return in_->hub.get<topics::TrajectorySetpoint>();
+}
 
 const NetworkStatus& FlightCore::network_status() const { return in_->network.status(); }
 const hover_thrust::Status& FlightCore::hover_status() const { return in_->position.hover_status(); }
@@ -604,6 +659,8 @@ void FlightCore::publish_vehicle_status(uint64_t now_us) {
   f.imu_timeout = o.failsafe(vehicle::Failsafe::kSensorTimeout);
   f.manual_control_signal_lost = o.failsafe(vehicle::Failsafe::kPilotLinkLoss);
   f.params_invalid = !in_->params_valid;
+  f.battery_warning = static_cast<uint8_t>(in_->battery.warning());
+  f.battery_unhealthy = o.failsafe(vehicle::Failsafe::kBatteryTelemetryLoss);
   in_->hub.publish(f);
 }
 

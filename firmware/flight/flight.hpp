@@ -56,6 +56,7 @@ struct Devices {
   hal::RangeFinder* range = nullptr;
   hal::OpticalFlow* flow = nullptr;
   hal::PilotInput* pilot = nullptr;
+  hal::BatteryMonitor* battery = nullptr;   // null: no battery monitor (no battery failsafes)
   hal::EscOutput* esc = nullptr;
   hal::Console* console = nullptr;
   hal::Storage* storage = nullptr;
@@ -81,6 +82,9 @@ struct Options {
   bool cli_echo = false;     // echo typed characters (a raw terminal); off for line-mode input
   bool cli_greet = true;     // print the banner and prompt at init
   uint64_t network_slice_macs = kDefaultNetworkSliceMacs;
+  // A board's parameter table (e.g. gcs::kLinkParams.defs), registered after the core's and
+  // loaded with them; static storage.
+  std::span<const params::ParamDef> board_params{};
 };
 
 enum class InitError : uint8_t {
@@ -133,6 +137,7 @@ struct SensorCounters {
   SaturatingCounter range_samples, range_faults, range_rejected;
   SaturatingCounter flow_samples, flow_faults, flow_rejected;
   SaturatingCounter rc_samples, rc_faults;
+  SaturatingCounter battery_samples, battery_rejected;
   SaturatingCounter motor_writes;
 };
 
@@ -163,9 +168,9 @@ class StatusTexts {
 
 class FlightCore {
  public:
-  // Room for the stages, the topics and their subscriptions (Internals, 5296 bytes on x86-64);
-  // checked at compile time.
-  static constexpr std::size_t kInternalsBytes = 5632;
+  // Room for the stages, the topics and their subscriptions (Internals); checked at compile
+  // time on every target.
+  static constexpr std::size_t kInternalsBytes = 6144;
   static constexpr std::size_t kInternalsAlign = 16;   // Eigen fixed-size members
 
   explicit FlightCore(const Devices& devices, const Options& options = Options{});
@@ -201,6 +206,9 @@ class FlightCore {
 
   // Every topic the stages publish (a logger or link iterates topics::Hub::kDescs / raw(i)).
   const topics::Hub& topics() const;
+  // The one topic published from outside the core: a ground station's position target
+  // (offboard, mission, takeoff modes; firmware/gcs is its only publisher).
+  topics::Topic<topics::TrajectorySetpoint>& trajectory_input();
   const Telemetry& telemetry() const { return telemetry_; }
   const SensorCounters& sensor_counters() const { return counters_; }
   const NetworkStatus& network_status() const;

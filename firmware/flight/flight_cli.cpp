@@ -229,6 +229,9 @@ const char* watched_name(vehicle::Watched w) {
   switch (w) {
     case vehicle::Watched::kImu: return "imu  ";
     case vehicle::Watched::kPilotLink: return "rc   ";
+    case vehicle::Watched::kBatteryLow:
+    case vehicle::Watched::kBatteryCritical:
+    case vehicle::Watched::kBatteryTelemetry: return "batt ";
     case vehicle::Watched::kRange: return "range";
     case vehicle::Watched::kFlow: return "flow ";
     case vehicle::Watched::kGyro: return "gyro ";

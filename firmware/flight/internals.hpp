@@ -5,6 +5,7 @@
 #include <array>
 #include <cstdint>
 
+#include "firmware/battery/battery.hpp"
 #include "firmware/flight/flight.hpp"
 #include "firmware/math/math.hpp"
 #include "firmware/stages/attitude/attitude.hpp"
@@ -129,6 +130,8 @@ struct Internals {
   stages::CrashDetector crash;
   stages::SensorCheck sensor_check;
   uint64_t flow_last_us = vehicle::kNever;   // the latest optical-flow sample (board time)
+  battery::Monitor battery;
+  bool battery_connected = false;   // as last published
 
   // Each task's subscriptions (a copy refreshed only on news; see topics::SubscriptionData).
   template <typename T>
@@ -177,7 +180,7 @@ struct Internals {
           attitude(h.get<topics::VehicleAttitude>()),
           sticks(h.get<topics::ManualControlSetpoint>(), no_sticks()),
           attitude_sp(h.get<topics::VehicleAttitudeSetpoint>()), rates(h.get<topics::VehicleRatesSetpoint>()),
-          capture(h.get<topics::HoldCapture>()) {}
+          capture(h.get<topics::HoldCapture>()), trajectory(h.get<topics::TrajectorySetpoint>()) {}
     Data<topics::VehicleStatus> status;
     Data<topics::VehicleLocalPosition> position;
     Data<topics::VehicleAttitude> attitude;
@@ -185,6 +188,7 @@ struct Internals {
     Data<topics::VehicleAttitudeSetpoint> attitude_sp;
     Data<topics::VehicleRatesSetpoint> rates;
     topics::Subscription<topics::HoldCapture> capture;
+    Data<topics::TrajectorySetpoint> trajectory;   // a ground station's target (firmware/gcs)
   } position_in{hub};
   struct NetworkIn {
     explicit NetworkIn(const topics::Hub& h)
@@ -205,6 +209,9 @@ struct Internals {
   // Timing of the slower tasks.
   uint64_t last_att_us = 0;
   uint64_t last_pos_us = 0;
+  // trajectory_setpoint's generation at the last hold_capture (arming, mode change): only a
+  // target published after it is flown, never one left from an earlier mode or flight.
+  uint32_t trajectory_generation_at_capture = 0;
 };
 
 }  // namespace canopy::flight

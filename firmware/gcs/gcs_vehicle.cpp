@@ -1,6 +1,7 @@
 // gcs: the vehicle side of the link: telemetry streams read from the flight core's topics,
 // STATUSTEXT on arming / mode / failsafe changes, and commands (COMMAND_LONG / COMMAND_INT ->
 // COMMAND_ACK). See gcs.hpp.
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -28,11 +29,33 @@ constexpr uint16_t kCmdRequestAutopilotCapabilities = 520;
 constexpr uint32_t kSensorGyro = 1u << 0, kSensorAccel = 1u << 1, kSensorMag = 1u << 2,
                    kSensorFlow = 1u << 6, kSensorLaser = 1u << 8, kSensorRateControl = 1u << 10,
                    kSensorAttitudeControl = 1u << 11, kSensorMotors = 1u << 15, kSensorRc = 1u << 16,
-                   kSensorAhrs = 1u << 21;
+                   kSensorAhrs = 1u << 21, kSensorBattery = 1u << 25;
 constexpr uint8_t kMavStateCritical = 5;                // MAV_STATE_CRITICAL: a failsafe runs
 constexpr uint16_t kVoltageUnknown = UINT16_MAX;        // SYS_STATUS: no battery monitor
 constexpr int16_t kCurrentUnknown = -1;
 constexpr int8_t kRemainingUnknown = -1;
+constexpr uint16_t kCellAbsent = UINT16_MAX;            // BATTERY_STATUS voltages[i]
+constexpr uint16_t kVoltageMaxMv = UINT16_MAX - 1;
+constexpr int16_t kTemperatureUnknown = INT16_MAX;
+constexpr int32_t kConsumedUnknown = -1;
+constexpr uint8_t kBatteryFunctionAll = 1;              // MAV_BATTERY_FUNCTION_ALL
+constexpr uint8_t kBatteryTypeLipo = 1;                 // MAV_BATTERY_TYPE_LIPO
+constexpr uint8_t kChargeStateOk = 1, kChargeStateLow = 2, kChargeStateCritical = 3;   // MAV_BATTERY_CHARGE_STATE
+constexpr float kMilli = 1000.0f, kCenti = 100.0f, kPercent = 100.0f;
+
+uint16_t millivolts(float v) {
+  const float mv = std::round(v * kMilli);
+  return mv <= 0.0f ? 0 : mv >= static_cast<float>(kVoltageMaxMv) ? kVoltageMaxMv : static_cast<uint16_t>(mv);
+}
+int16_t centiamps(float a) {   // < 0: unknown (-1)
+  if (!(a >= 0.0f)) return kCurrentUnknown;
+  const float ca = std::round(a * kCenti);
+  return ca >= static_cast<float>(INT16_MAX) ? INT16_MAX : static_cast<int16_t>(ca);
+}
+int8_t percent(float remaining) {   // < 0: unknown (-1)
+  if (!(remaining >= 0.0f)) return kRemainingUnknown;
+  return static_cast<int8_t>(std::lround(std::min(remaining, 1.0f) * kPercent));
+}
 constexpr uint16_t kDropRateScale = 10000;              // drop_rate_comm in c%
 constexpr uint16_t kHighresImuAccelGyro = 0x3F;         // HIGHRES_IMU_UPDATED_FLAGS x/y/z acc, gyro
 constexpr uint16_t kPwmMin = 1000, kPwmSpan = 1000;     // RC_CHANNELS / SERVO_OUTPUT_RAW in us
@@ -98,7 +121,8 @@ struct Link::Feeds {
         position(h.get<topics::VehicleLocalPosition>()),
         manual(h.get<topics::ManualControlSetpoint>()),
         failsafe(h.get<topics::FailsafeFlags>()),
-        motors(h.get<topics::ActuatorMotors>()) {}
+        motors(h.get<topics::ActuatorMotors>()),
+        battery(h.get<topics::BatteryStatus>()) {}
   topics::SubscriptionData<topics::VehicleStatus> status;
   topics::SubscriptionData<topics::SensorsStatusImu> imu_status;
   topics::SubscriptionData<topics::SensorCombined> imu;
@@ -111,17 +135,20 @@ struct Link::Feeds {
   topics::SubscriptionData<topics::ManualControlSetpoint> manual;
   topics::SubscriptionData<topics::FailsafeFlags> failsafe;
   topics::SubscriptionData<topics::ActuatorMotors> motors;
+  topics::SubscriptionData<topics::BatteryStatus> battery;
   topics::VehicleStatus said{};     // the status the last STATUSTEXTs described
   bool said_any = false;
 };
 
-void Link::attach(const topics::Hub& hub, vehicle::Vehicle& vehicle) {
+void Link::attach(const topics::Hub& hub, vehicle::Vehicle& vehicle,
+                  topics::Topic<topics::TrajectorySetpoint>* trajectory) {
   static_assert(sizeof(Feeds) <= sizeof(feeds_storage_), "raise feeds_storage_");
   static_assert(alignof(Feeds) <= 8, "feeds_storage_ alignment");
   static_assert(std::is_trivially_destructible_v<Feeds>, "feeds_storage_ is never destroyed explicitly");
   CANOPY_ASSERT(feeds_ == nullptr);   // once
   feeds_ = new (feeds_storage_.data()) Feeds(hub);   // placement: no heap
   vehicle_ = &vehicle;
+  trajectory_ = trajectory;
 }
 
 // STATUSTEXT for every arming, mode and failsafe change the vehicle_status topic shows.
@@ -208,9 +235,18 @@ bool Link::send_stream(uint32_t msgid) {
       m.onboard_control_sensors_present = present;
       m.onboard_control_sensors_enabled = present;
       m.onboard_control_sensors_health = health & present;
-      m.voltage_battery = kVoltageUnknown;   // Canopy has no battery monitor
+      m.voltage_battery = kVoltageUnknown;   // until a battery monitor reports
       m.current_battery = kCurrentUnknown;
       m.battery_remaining = kRemainingUnknown;
+      const topics::BatteryStatus& b = fd.battery.get();
+      if (fd.battery.published()) {
+        m.onboard_control_sensors_present |= kSensorBattery;
+        m.onboard_control_sensors_enabled |= kSensorBattery;
+        if (b.connected && b.warning == 0) m.onboard_control_sensors_health |= kSensorBattery;
+        m.voltage_battery = millivolts(b.voltage_v);
+        m.current_battery = centiamps(b.current_a);
+        m.battery_remaining = percent(b.remaining);
+      }
       const mav::ParserStats& p = parser_.stats();
       uint32_t drops = 0;
       for (const auto& d : p.dropped) drops += d.value;
@@ -302,8 +338,46 @@ bool Link::send_stream(uint32_t msgid) {
       send(m);
       return true;
     }
+    case mav::BatteryStatus::kId: {
+      const topics::BatteryStatus& b = fd.battery.get();
+      if (!fd.battery.published()) return false;   // no battery monitor: not offered
+      mav::BatteryStatus m{};
+      m.id = b.id;
+      m.battery_function = kBatteryFunctionAll;
+      m.type = kBatteryTypeLipo;
+      m.temperature = kTemperatureUnknown;
+      if (std::isfinite(b.temperature)) {
+        const float cdeg = std::round(b.temperature * kCenti);
+        m.temperature = cdeg >= static_cast<float>(INT16_MAX - 1)   ? static_cast<int16_t>(INT16_MAX - 1)
+                        : cdeg <= static_cast<float>(INT16_MIN) ? INT16_MIN
+                                                                    : static_cast<int16_t>(cdeg);
+      }
+      for (uint16_t& v : m.voltages) v = kCellAbsent;
+      m.voltages[0] = millivolts(b.voltage_v);     // no per-cell readings: the pack in cell 0
+      m.current_battery = centiamps(b.current_a);
+      m.current_consumed = kConsumedUnknown;
+      m.energy_consumed = kConsumedUnknown;
+      m.battery_remaining = percent(b.remaining);
+      m.charge_state = b.warning >= 2 ? kChargeStateCritical : b.warning == 1 ? kChargeStateLow : kChargeStateOk;
+      send(m);
+      return true;
+    }
     default: return false;
   }
+}
+
+bool Link::position_now(float (&pos)[3], float& yaw, float& height) const {
+  if (feeds_ == nullptr) return false;
+  const topics::VehicleLocalPosition& p = feeds_->position.get();
+  if (!p.xy_valid || !p.z_valid) return false;
+  pos[0] = p.x;
+  pos[1] = p.y;
+  pos[2] = p.z;
+  height = p.dist_bottom;
+  const float* q = feeds_->attitude.get().q;
+  yaw = static_cast<float>(std::atan2(2.0 * (double{q[0]} * q[3] + double{q[1]} * q[2]),
+                                      1.0 - 2.0 * (double{q[2]} * q[2] + double{q[3]} * q[3])));
+  return true;
 }
 
 hal::ReadStatus ManualControlInput::read(hal::PilotSticks& out) {
@@ -342,7 +416,8 @@ void Link::on_manual_control(const mav::ManualControl& m, uint64_t now_us) {
   if (vehicle_ != nullptr) {   // the switches follow the vehicle: no edges from this link
     const vehicle::Outputs& o = vehicle_->outputs();
     s.arm = o.armed();
-    s.mode = static_cast<hal::ModeSwitch>(o.mode);
+    // Modes with no switch position (offboard, mission, takeoff) keep the last one: no edge.
+    s.mode = vehicle::flies_trajectory(o.mode) ? manual_.sticks_.mode : static_cast<hal::ModeSwitch>(o.mode);
   }
   manual_.sticks_ = s;
   manual_.pending_ = true;
@@ -399,11 +474,16 @@ uint8_t Link::command_result(const Command& c) {
       }
       const float mf = c.param[1];
       if (mf < 0.0f || mf >= static_cast<float>(vehicle::kModeCount) || mf != std::trunc(mf)) {
-        std::snprintf(text, sizeof text, "set mode: no mode %g (0 rate .. %u auto)", static_cast<double>(mf),
-                      static_cast<unsigned>(vehicle::kModeCount - 1));
+        std::snprintf(text, sizeof text, "set mode: no mode %g (0 rate .. %u %s)", static_cast<double>(mf),
+                      static_cast<unsigned>(vehicle::kModeCount - 1),
+                      vehicle::to_string(static_cast<vehicle::Mode>(vehicle::kModeCount - 1)));
         return refuse(mav::kResultDenied, text);
       }
       const auto m = static_cast<vehicle::Mode>(static_cast<uint8_t>(mf));
+      if (const char* no = mode_entry_refusal(m); no != nullptr) {
+        std::snprintf(text, sizeof text, "mode %s refused: %s", vehicle::to_string(m), no);
+        return refuse(kResultTemporarilyRejected, text);
+      }
       const vehicle::ModeRefusal why = vehicle_->request_mode(m);   // the CLI's `mode`
       if (why == vehicle::ModeRefusal::kNone) return mav::kResultAccepted;
       std::snprintf(text, sizeof text, "mode %s refused: %s", vehicle::to_string(m), vehicle::to_string(why));
@@ -467,9 +547,8 @@ uint8_t Link::command_result(const Command& c) {
       return mav::kResultAccepted;
     }
     case kCmdNavTakeoff:
-      // No takeoff-to-altitude verb yet (the pilot climbs in althold / poshold): refused rather
-      // than approximated.
-      return refuse(mav::kResultUnsupported, "takeoff: no takeoff mode yet");
+      if (vehicle_ == nullptr) break;
+      return takeoff_command(c);
     default: break;
   }
   std::snprintf(text, sizeof text, "command %u not supported", unsigned{c.command});

@@ -186,6 +186,23 @@ struct FailsafeFlags {
   bool imu_timeout;                   // vehicle::Failsafe::kSensorTimeout
   bool manual_control_signal_lost;    // vehicle::Failsafe::kPilotLinkLoss
   bool params_invalid;                // pre-arm: the parameters are not all applied
+  uint8_t battery_warning;            // battery::Warning (vehicle::Failsafe::kBatteryLow/Critical)
+  bool battery_unhealthy;             // vehicle::Failsafe::kBatteryTelemetryLoss
+};
+
+// The flight pack (firmware/battery), PX4's battery_status names where they fit. Published on
+// every monitor sample and when the telemetry times out.
+struct BatteryStatus {
+  uint64_t timestamp;
+  float voltage_v;                    // pack, as reported
+  float voltage_cell_v;               // voltage_v / cell_count
+  float current_a;                    // < 0: unknown
+  float remaining;                    // 0..1; < 0: unknown
+  float temperature;                  // deg C; NaN: unknown
+  uint8_t cell_count;                 // set (bat_n_cells) or detected from the first sample
+  uint8_t warning;                    // battery::Warning: 0 none, 1 low, 2 critical (latched)
+  bool connected;                     // a sample within bat_timeout_ms
+  uint8_t id;
 };
 
 // One finished inference of the network (timestamp: the frame's capture time).
@@ -208,6 +225,18 @@ struct GuidanceSetpoint {
   bool yaw_rate_limited;
   uint8_t band;                       // autonomy::BandLimit
   uint8_t fence;                      // autonomy::FenceAction
+};
+
+// A ground station's position target (firmware/gcs: offboard setpoints, the mission item or the
+// takeoff target being flown), read by the position stage in the modes that fly it
+// (vehicle::flies_trajectory). NaN in a position axis: that axis follows velocity only; NaN yaw:
+// keep the heading. The publisher decides freshness (its own clock): the stage flies the latest.
+struct TrajectorySetpoint {
+  uint64_t timestamp;                 // publisher's time
+  float position[3];                  // m, NED (local frame)
+  float velocity[3];                  // m/s, NED feed-forward (0 when not given)
+  float yaw;                          // rad
+  float yaw_rate;                     // rad/s feed-forward
 };
 
 // ---- field tables --------------------------------------------------------------------------
@@ -372,7 +401,13 @@ CANOPY_TOPIC_DESC(VehicleStatus, "vehicle_status", F_(VehicleStatus, timestamp),
                   F_(VehicleStatus, failsafe));
 CANOPY_TOPIC_DESC(FailsafeFlags, "failsafe_flags", F_(FailsafeFlags, timestamp),
                   F_(FailsafeFlags, imu_timeout), F_(FailsafeFlags, manual_control_signal_lost),
-                  F_(FailsafeFlags, params_invalid));
+                  F_(FailsafeFlags, params_invalid), F_(FailsafeFlags, battery_warning),
+                  F_(FailsafeFlags, battery_unhealthy));
+CANOPY_TOPIC_DESC(BatteryStatus, "battery_status", F_(BatteryStatus, timestamp),
+                  F_(BatteryStatus, voltage_v), F_(BatteryStatus, voltage_cell_v),
+                  F_(BatteryStatus, current_a), F_(BatteryStatus, remaining),
+                  F_(BatteryStatus, temperature), F_(BatteryStatus, cell_count),
+                  F_(BatteryStatus, warning), F_(BatteryStatus, connected), F_(BatteryStatus, id));
 CANOPY_TOPIC_DESC(NetworkOutput, "network_output", F_(NetworkOutput, timestamp),
                   F_(NetworkOutput, outputs), F_(NetworkOutput, slices),
                   F_(NetworkOutput, result));
@@ -382,6 +417,9 @@ CANOPY_TOPIC_DESC(GuidanceSetpoint, "guidance_setpoint", F_(GuidanceSetpoint, ti
                   F_(GuidanceSetpoint, yaw_rate), F_(GuidanceSetpoint, holding),
                   F_(GuidanceSetpoint, speed_limited), F_(GuidanceSetpoint, yaw_rate_limited),
                   F_(GuidanceSetpoint, band), F_(GuidanceSetpoint, fence));
+CANOPY_TOPIC_DESC(TrajectorySetpoint, "trajectory_setpoint", F_(TrajectorySetpoint, timestamp),
+                  F_(TrajectorySetpoint, position), F_(TrajectorySetpoint, velocity),
+                  F_(TrajectorySetpoint, yaw), F_(TrajectorySetpoint, yaw_rate));
 #undef F_
 
 // ---- seqlock -------------------------------------------------------------------------------
@@ -638,6 +676,7 @@ using Hub = BasicHub<SensorCombined, SensorsStatusImu, SensorMag, DistanceSensor
                      VehicleLocalPosition, ManualControlSetpoint, VehicleStatus, FailsafeFlags,
                      HoldCapture, OuterLoopSetpoint, VehicleAttitudeSetpoint,
                      VehicleRatesSetpoint, VehicleTorqueSetpoint, ControlAllocatorStatus,
-                     ActuatorMotors, HoverThrustEstimate, NetworkOutput, GuidanceSetpoint>;
+                     ActuatorMotors, HoverThrustEstimate, NetworkOutput, GuidanceSetpoint,
+                     TrajectorySetpoint, BatteryStatus>;
 
 }  // namespace canopy::topics

@@ -6,6 +6,8 @@ namespace canopy::vehicle {
 namespace {
 
 constexpr uint64_t kUsPerMs = 1000;
+constexpr uint8_t kBatteryWarningLow = 1;        // battery::Warning::kLow
+constexpr uint8_t kBatteryWarningCritical = 2;   // battery::Warning::kCritical
 
 constexpr unsigned bit(PreArm p) { return 1u << static_cast<unsigned>(p); }
 constexpr unsigned bit(Failsafe f) { return 1u << static_cast<unsigned>(f); }
@@ -22,17 +24,21 @@ constexpr std::array<ModeNeeds, kModeCount> kModeNeeds{{
     {true, true, false},    // altitude hold
     {true, true, true},     // position hold
     {true, true, true},     // autonomous (holds position until the network exists)
+    {true, true, true},     // offboard
+    {true, true, true},     // mission
+    {true, true, true},     // takeoff
 }};
 
 // Mode each mode degrades to when what it needs is lost.
 constexpr std::array<Mode, kModeCount> kFallback{
-    Mode::kRate, Mode::kRate, Mode::kAngle, Mode::kAltitudeHold, Mode::kPositionHold};
+    Mode::kRate, Mode::kRate, Mode::kAngle, Mode::kAltitudeHold, Mode::kPositionHold,
+    Mode::kPositionHold, Mode::kPositionHold, Mode::kPositionHold};
 
 struct ModeName {
   const char* name;
   Mode mode;
 };
-constexpr std::array<ModeName, 7> kModeNames{{
+constexpr std::array<ModeName, 10> kModeNames{{
     {"rate", Mode::kRate},
     {"acro", Mode::kRate},
     {"angle", Mode::kAngle},
@@ -40,6 +46,9 @@ constexpr std::array<ModeName, 7> kModeNames{{
     {"poshold", Mode::kPositionHold},
     {"auto", Mode::kAutonomous},
     {"autonomous", Mode::kAutonomous},
+    {"offboard", Mode::kOffboard},
+    {"mission", Mode::kMission},
+    {"takeoff", Mode::kTakeoff},
 }};
 
 }  // namespace
@@ -60,6 +69,9 @@ const char* to_string(Mode m) {
     case Mode::kAltitudeHold: return "althold";
     case Mode::kPositionHold: return "poshold";
     case Mode::kAutonomous: return "auto";
+    case Mode::kOffboard: return "offboard";
+    case Mode::kMission: return "mission";
+    case Mode::kTakeoff: return "takeoff";
   }
   return "?";
 }
@@ -91,6 +103,9 @@ const char* to_string(Failsafe f) {
   switch (f) {
     case Failsafe::kSensorTimeout: return "sensor_timeout";
     case Failsafe::kPilotLinkLoss: return "pilot_link_loss";
+    case Failsafe::kBatteryLow: return "battery_low";
+    case Failsafe::kBatteryCritical: return "battery_critical";
+    case Failsafe::kBatteryTelemetryLoss: return "battery_telemetry_loss";
     case Failsafe::kRangeLoss: return "range_loss";
     case Failsafe::kFlowLoss: return "flow_loss";
     case Failsafe::kGyroStuck: return "gyro_stuck";
@@ -200,24 +215,31 @@ const Outputs& Vehicle::update(const Inputs& in) {
   return out_;
 }
 
-uint64_t Vehicle::watched_time(Watched w) const {
-  switch (w) {
-    case Watched::kImu: return in_.imu_last_us;
-    case Watched::kPilotLink: return in_.rc_last_us;
-    case Watched::kRange: return in_.range_last_us;
-    case Watched::kFlow: return in_.flow_last_us;
-    case Watched::kGyro: return in_.gyro_moved_us;
-  }
-  return kNever;
-}
-
 void Vehicle::update_failsafes() {
   uint8_t active = out_.failsafes;
   FailsafeAction action = FailsafeAction::kNone;
   for (std::size_t i = 0; i < kFailsafeCount; ++i) {
     const FailsafeRule& rule = kFailsafeTable[i];
-    const uint64_t last = watched_time(rule.watched);
-    const bool stale = !(rule.optional && last == kNever) && age_ms(in_.now_us, last) > config_.trigger_ms[i];
+    bool stale = false;
+    switch (rule.watched) {
+      case Watched::kImu: stale = age_ms(in_.now_us, in_.imu_last_us) > config_.trigger_ms[i]; break;
+      case Watched::kPilotLink: stale = age_ms(in_.now_us, in_.rc_last_us) > config_.trigger_ms[i]; break;
+      case Watched::kBatteryLow: stale = in_.battery_warning >= kBatteryWarningLow; break;
+      case Watched::kBatteryCritical: stale = in_.battery_warning >= kBatteryWarningCritical; break;
+      case Watched::kBatteryTelemetry:
+        stale = in_.battery_last_us != kNever && age_ms(in_.now_us, in_.battery_last_us) > config_.trigger_ms[i];
+        break;
+      // Not before the first sample (kNever): a board without that sensor is no fault.
+      case Watched::kRange:
+        stale = in_.range_last_us != kNever && age_ms(in_.now_us, in_.range_last_us) > config_.trigger_ms[i];
+        break;
+      case Watched::kFlow:
+        stale = in_.flow_last_us != kNever && age_ms(in_.now_us, in_.flow_last_us) > config_.trigger_ms[i];
+        break;
+      case Watched::kGyro:
+        stale = in_.gyro_moved_us != kNever && age_ms(in_.now_us, in_.gyro_moved_us) > config_.trigger_ms[i];
+        break;
+    }
     const unsigned mask = bit(rule.id);
     if (stale) {
       fresh_since_us_[i] = kNever;

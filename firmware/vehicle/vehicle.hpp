@@ -17,8 +17,14 @@ namespace canopy::vehicle {
 // disarmed -> armed (landed <-> flying) -> disarmed.
 enum class ArmState : uint8_t { kDisarmed, kLanded, kFlying };
 
-enum class Mode : uint8_t { kRate, kAngle, kAltitudeHold, kPositionHold, kAutonomous };
-inline constexpr std::size_t kModeCount = 5;
+// kOffboard, kMission and kTakeoff fly a ground station's setpoints (topics::TrajectorySetpoint,
+// published by firmware/gcs) through the position controller; they have no RC switch position.
+enum class Mode : uint8_t { kRate, kAngle, kAltitudeHold, kPositionHold, kAutonomous, kOffboard, kMission, kTakeoff };
+inline constexpr std::size_t kModeCount = 8;
+// The modes whose position target comes from topics::TrajectorySetpoint.
+constexpr bool flies_trajectory(Mode m) {
+  return m == Mode::kOffboard || m == Mode::kMission || m == Mode::kTakeoff;
+}
 
 // Every check that can stop arming. The report carries all that fail, not just the first.
 enum class PreArm : uint8_t {
@@ -41,10 +47,13 @@ enum class ModeRefusal : uint8_t {
 };
 
 // kRangeLoss: no rangefinder sample for range_timeout_ms, or its valid readings frozen
-// (bit-identical) for range_stuck_ms in flight; kFlowLoss: no optical-flow sample for
-// flow_timeout_ms; kGyroStuck: every gyro axis bit-identical for gyro_stuck_ms.
-enum class Failsafe : uint8_t { kSensorTimeout, kPilotLinkLoss, kRangeLoss, kFlowLoss, kGyroStuck };
-inline constexpr std::size_t kFailsafeCount = 5;
+// (bit-identical) in flight (firmware/stages/sensor_check); kFlowLoss: no optical-flow sample
+// for flow_timeout_ms; kGyroStuck: every gyro axis bit-identical for gyro_stuck_ms.
+enum class Failsafe : uint8_t {
+  kSensorTimeout, kPilotLinkLoss, kBatteryLow, kBatteryCritical, kBatteryTelemetryLoss,
+  kRangeLoss, kFlowLoss, kGyroStuck,
+};
+inline constexpr std::size_t kFailsafeCount = 8;
 
 // What the flight core does while a failsafe holds (higher value wins when several hold).
 enum class FailsafeAction : uint8_t {
@@ -89,14 +98,18 @@ struct PreArmReport {
 
 // ---- the failsafe table --------------------------------------------------------------------
 // One row per failsafe: what it watches, when it triggers, what it does and when it ends.
+// kImu, kPilotLink, kBatteryTelemetry: an input's age (trigger_ms); kBatteryLow/Critical: the
+// battery monitor's level (firmware/battery debounces and latches it; trigger and recover 0).
 // kRange / kFlow: the latest live sample (a frozen rangefinder reading is not live); kGyro: the
-// latest gyro sample that differed from the one before it.
-enum class Watched : uint8_t { kImu, kPilotLink, kRange, kFlow, kGyro };
+// latest gyro sample that differed from the one before it. Battery telemetry, range, flow and
+// gyro are not watched before their first sample (a board without that sensor).
+enum class Watched : uint8_t {
+  kImu, kPilotLink, kBatteryLow, kBatteryCritical, kBatteryTelemetry, kRange, kFlow, kGyro,
+};
 
 struct FailsafeRule {
   Failsafe id;
   Watched watched;
-  bool optional;           // never seen (kNever) is no fault: a board without that sensor
   uint32_t trigger_ms;     // input older than this -> failsafe (named default, settable)
   uint32_t recover_ms;     // input fresh again for this long -> failsafe ends
   FailsafeAction action;
@@ -107,6 +120,8 @@ inline constexpr uint32_t kImuTimeoutMs = 50;       // IMU stale -> level and de
 inline constexpr uint32_t kImuRecoverMs = 200;
 inline constexpr uint32_t kRcTimeoutMs = 500;       // pilot link stale -> land
 inline constexpr uint32_t kRcRecoverMs = 1000;
+inline constexpr uint32_t kBatteryTimeoutMs = 2000;   // battery telemetry stale -> warning
+inline constexpr uint32_t kBatteryRecoverMs = 1000;
 // Rangefinder / flow silent this long -> land (PX4 "no position": level, controlled descent).
 // 0.5 s: 25 samples at 50 Hz, so 60 % random frame loss (0.6^25 ~ 3e-6 per sample) never
 // trips it; the position estimate stays valid on dead reckoning as long.
@@ -119,15 +134,21 @@ inline constexpr uint32_t kGyroStuckMs = 50;
 inline constexpr uint32_t kGyroRecoverMs = 200;
 
 inline constexpr std::array<FailsafeRule, kFailsafeCount> kFailsafeTable{{
-    {Failsafe::kSensorTimeout, Watched::kImu, false, kImuTimeoutMs, kImuRecoverMs,
+    {Failsafe::kSensorTimeout, Watched::kImu, kImuTimeoutMs, kImuRecoverMs,
      FailsafeAction::kLevelDescend, "IMU samples fresh again for recover_ms, or disarm on ground"},
-    {Failsafe::kPilotLinkLoss, Watched::kPilotLink, false, kRcTimeoutMs, kRcRecoverMs,
+    {Failsafe::kPilotLinkLoss, Watched::kPilotLink, kRcTimeoutMs, kRcRecoverMs,
      FailsafeAction::kLand, "pilot link fresh again for recover_ms, or disarm on ground"},
-    {Failsafe::kRangeLoss, Watched::kRange, true, kRangeTimeoutMs, kSensorRecoverMs,
+    {Failsafe::kBatteryLow, Watched::kBatteryLow, 0, 0, FailsafeAction::kNone,
+     "a warning: the monitor's level is latched until it is reset"},
+    {Failsafe::kBatteryCritical, Watched::kBatteryCritical, 0, 0, FailsafeAction::kLand,
+     "latched: lands, then disarms on the ground; arming is refused while it holds"},
+    {Failsafe::kBatteryTelemetryLoss, Watched::kBatteryTelemetry, kBatteryTimeoutMs, kBatteryRecoverMs,
+     FailsafeAction::kNone, "a warning: battery samples fresh again for recover_ms (only once a monitor was seen)"},
+    {Failsafe::kRangeLoss, Watched::kRange, kRangeTimeoutMs, kSensorRecoverMs,
      FailsafeAction::kLand, "live range samples for recover_ms, or disarm on touchdown"},
-    {Failsafe::kFlowLoss, Watched::kFlow, true, kFlowTimeoutMs, kSensorRecoverMs,
+    {Failsafe::kFlowLoss, Watched::kFlow, kFlowTimeoutMs, kSensorRecoverMs,
      FailsafeAction::kLand, "flow samples for recover_ms, or disarm on touchdown"},
-    {Failsafe::kGyroStuck, Watched::kGyro, true, kGyroStuckMs, kGyroRecoverMs,
+    {Failsafe::kGyroStuck, Watched::kGyro, kGyroStuckMs, kGyroRecoverMs,
      FailsafeAction::kLevelDescend, "gyro moving again for recover_ms, or disarm on ground"},
 }};
 
@@ -154,10 +175,12 @@ struct Config {
   uint32_t auto_disarm_ms = kDefaultAutoDisarmMs;
   uint32_t preflight_disarm_ms = kDefaultPreflightDisarmMs;
   uint32_t failsafe_disarm_ms = kDefaultFailsafeDisarmMs;
-  std::array<uint32_t, kFailsafeCount> trigger_ms{kImuTimeoutMs, kRcTimeoutMs, kRangeTimeoutMs,
-                                                  kFlowTimeoutMs, kGyroStuckMs};
-  std::array<uint32_t, kFailsafeCount> recover_ms{kImuRecoverMs, kRcRecoverMs, kSensorRecoverMs,
-                                                  kSensorRecoverMs, kGyroRecoverMs};
+  std::array<uint32_t, kFailsafeCount> trigger_ms{kImuTimeoutMs,     kRcTimeoutMs,    0,
+                                                  0,                 kBatteryTimeoutMs, kRangeTimeoutMs,
+                                                  kFlowTimeoutMs,    kGyroStuckMs};
+  std::array<uint32_t, kFailsafeCount> recover_ms{kImuRecoverMs,     kRcRecoverMs,     0,
+                                                  0,                 kBatteryRecoverMs, kSensorRecoverMs,
+                                                  kSensorRecoverMs,  kGyroRecoverMs};
 };
 
 // The parameters of the state machine (the rest of Config keeps its named defaults).
@@ -220,6 +243,8 @@ struct Inputs {
   uint64_t now_us = 0;
   uint64_t imu_last_us = kNever;      // time of the latest good IMU sample
   uint64_t rc_last_us = kNever;       // time of the latest good pilot-input sample
+  uint64_t battery_last_us = kNever;  // latest battery sample (kNever: no monitor, no telemetry failsafe)
+  uint8_t battery_warning = 0;        // battery::Warning: 0 none, 1 low, 2 critical
   uint64_t range_last_us = kNever;    // the latest live rangefinder sample (kNever: none yet)
   uint64_t flow_last_us = kNever;     // the latest optical-flow sample (kNever: none yet)
   uint64_t gyro_moved_us = kNever;    // the latest gyro sample unlike the one before it
@@ -240,6 +265,7 @@ struct Inputs {
 };
 
 // What the flight core must do after an update.
+static_assert(kFailsafeCount <= 8, "Outputs::failsafes (and topics' failsafe_flags) hold one bit per failsafe");
 struct Outputs {
   ArmState state = ArmState::kDisarmed;
   Mode mode = Mode::kAngle;               // active mode (may differ from the switch)
@@ -298,7 +324,6 @@ class Vehicle {
 
  private:
   static uint64_t age_ms(uint64_t now_us, uint64_t last_us);
-  uint64_t watched_time(Watched w) const;
   ModeRefusal mode_available(Mode m) const;
   void update_failsafes();
   void update_mode();
@@ -311,7 +336,8 @@ class Vehicle {
   Mode requested_mode_ = Mode::kAngle;
   ModeRefusal mode_refusal_ = ModeRefusal::kNone;
   DisarmReason disarm_reason_ = DisarmReason::kNone;
-  std::array<uint64_t, kFailsafeCount> fresh_since_us_{kNever, kNever, kNever, kNever, kNever};
+  std::array<uint64_t, kFailsafeCount> fresh_since_us_{kNever, kNever, kNever, kNever,
+                                                      kNever, kNever, kNever, kNever};
   bool have_rc_edge_ref_ = false;
   bool prev_arm_switch_ = false;
   Mode prev_mode_switch_ = Mode::kAngle;

@@ -1,7 +1,7 @@
 #!/usr/bin/python3
 """The MatekF405 image's own flight log, streamed over its console in QEMU and read by a reader
 no one here wrote (npm @foxglove/ulog). Boots the image (tests/board/qemu_f405.py's Board),
-lets it log, sends `log list` and `log stream`, rebuilds the .ulg from the ULOGHEX lines and
+lets it log, sends `log list` (which must name the RAM backend: QEMU models no flash chip) and `log stream`, rebuilds the .ulg from the ULOGHEX lines and
 checks the frame (size, CRC-32), then foxglove_check.cjs against: the topics and fields the
 SITL build of the same core logs (canopy-fw --summary, `ulog.topics`: same profile, same Hub),
 each at most at its rate (QEMU has no IMU, so most topics never publish), and the parameters
@@ -55,7 +55,8 @@ def sitl_topics(fw, work):
 
 
 def parameters(board):
-    """The image's `get` listing as numbers (ON/OFF as 1/0, an enum as its allowed index)."""
+    """The image's `get` listing as numbers (ON/OFF as 1/0, an enum as its allowed index: `get
+    NAME` says which integers are enum names)."""
     if not board.command("get", r"auto_fence = \S+\r\n"):
         return None
     values = dict(re.findall(r"^(?:# )?([a-z0-9_]+) = (\S+)\r$", board.text(), re.M))
@@ -64,14 +65,18 @@ def parameters(board):
         if v in ("ON", "OFF"):
             out[name] = 1 if v == "ON" else 0
             continue
-        try:
+        try:   # a fraction is a float parameter; an integer may also be an enum's name (ser_baud)
             out[name] = float(v)
-            continue
+            if not re.fullmatch(r"-?[0-9]+", v):
+                continue
         except ValueError:
             pass
         if not board.command("get " + name, r"allowed ([^\r]*)\r\n"):
             return None
-        allowed = [a.strip() for a in re.search(r"allowed ([^\r]*)\r\n", board.text()).group(1).split(",")]
+        detail = board.text()
+        if not re.search(r"^  enum,", detail, re.M):
+            continue
+        allowed = [a.strip() for a in re.search(r"allowed ([^\r]*)\r\n", detail).group(1).split(",")]
         out[name] = allowed.index(v)
     return out
 
@@ -104,6 +109,9 @@ def main():
         if not board.command("log list", r"log 0: [^\r]*\r\n"):
             return fail(board, "no answer to `log list`")
         print(re.search(r"log 0: [^\r]*", board.text()).group(0))
+        # QEMU models no flash chip on SPI3: the list names the RAM backend and why.
+        if not re.search(r"log backend: RAM, one log until the next boot \(no flash chip on SPI3: ", board.text()):
+            return fail(board, "`log list` does not name the RAM backend and the missing flash chip")
         params = parameters(board)
         if params is None:
             return fail(board, "no parameter listing from `get`")

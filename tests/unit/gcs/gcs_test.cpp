@@ -343,6 +343,48 @@ TEST(GcsStreams, MessagesCarryTheTopicsAtTheirDefaultRates) {
   EXPECT_EQ(fx.link.stats().queue_full.value, 0u);
 }
 
+TEST(GcsStreams, BatteryStatusFeedsSysStatusAndBatteryStatus) {
+  Attached fx;
+  std::vector<mav::Frame> frames;
+  for (uint64_t t = 0; t < 1'000'000; t += kPumpUs) {
+    fx.link.update({}, t);
+    for (const auto& f : fx.drain()) frames.push_back(f);
+  }
+  EXPECT_TRUE(fx.all<mav::BatteryStatus>(frames).empty()) << "no battery monitor: BATTERY_STATUS not offered";
+  topics::BatteryStatus b{};
+  b.timestamp = 1'500'000;
+  b.voltage_v = 13.6f;
+  b.voltage_cell_v = 3.4f;
+  b.current_a = 7.25f;
+  b.remaining = 0.42f;
+  b.temperature = 31.5f;
+  b.cell_count = 4;
+  b.warning = 1;   // low
+  b.connected = true;
+  fx.hub.get<topics::BatteryStatus>().publish(b);
+  frames.clear();
+  for (uint64_t t = 1'000'000; t < 3'000'000; t += kPumpUs) {
+    fx.link.update({}, t);
+    for (const auto& f : fx.drain()) frames.push_back(f);
+  }
+  auto ss = fx.all<mav::SysStatus>(frames);
+  ASSERT_EQ(ss.size(), 2u);   // 1 Hz
+  ss.erase(ss.begin());
+  EXPECT_EQ(ss[0].voltage_battery, 13600);
+  EXPECT_EQ(ss[0].current_battery, 725);
+  EXPECT_EQ(ss[0].battery_remaining, 42);
+  EXPECT_NE(ss[0].onboard_control_sensors_present & (1u << 25), 0u) << "MAV_SYS_STATUS_SENSOR_BATTERY";
+  EXPECT_EQ(ss[0].onboard_control_sensors_health & (1u << 25), 0u) << "a low battery is not healthy";
+  const auto bs = fx.all<mav::BatteryStatus>(frames);
+  ASSERT_EQ(bs.size(), 1u);   // 0.5 Hz
+  EXPECT_EQ(bs[0].voltages[0], 13600);
+  EXPECT_EQ(bs[0].voltages[1], UINT16_MAX);
+  EXPECT_EQ(bs[0].current_battery, 725);
+  EXPECT_EQ(bs[0].battery_remaining, 42);
+  EXPECT_EQ(bs[0].temperature, 3150);
+  EXPECT_EQ(bs[0].charge_state, 2) << "MAV_BATTERY_CHARGE_STATE_LOW";
+}
+
 TEST(GcsStreams, SetMessageIntervalChangesTheRateAndIsReadBack) {
   Attached fx;
   EXPECT_EQ(fx.command(kSetInterval, mav::Attitude::kId, 50'000).result, mav::kResultAccepted);
@@ -410,8 +452,8 @@ TEST(GcsCommands, SetModeTakesCanopysModesAndRefusesOthersWithAReason) {
   fx.healthy(1'000'000);
   EXPECT_EQ(fx.command(kSetMode, 1, static_cast<float>(vehicle::Mode::kRate)).result, mav::kResultAccepted);
   EXPECT_EQ(fx.veh.outputs().mode, vehicle::Mode::kRate);
-  EXPECT_EQ(fx.command(kSetMode, 1, 7).result, mav::kResultDenied);   // no mode 7
-  EXPECT_NE(fx.texts().find("no mode 7"), std::string::npos) << fx.texts();
+  EXPECT_EQ(fx.command(kSetMode, 1, 9).result, mav::kResultDenied);   // no mode 9
+  EXPECT_NE(fx.texts().find("no mode 9"), std::string::npos) << fx.texts();
   EXPECT_EQ(fx.command(kSetMode, 1, 1.5f).result, mav::kResultDenied);
   EXPECT_EQ(fx.command(kSetMode, 0, 1).result, mav::kResultDenied);   // not a custom mode
   EXPECT_EQ(fx.command(kSetMode, 1, static_cast<float>(vehicle::Mode::kPositionHold)).result,
@@ -518,8 +560,8 @@ TEST(GcsManualControl, SticksAreScaledOnceEachAndOutOfRangeIsRefused) {
   EXPECT_EQ(fx.link.manual_input().read(s), canopy::hal::ReadStatus::kNoData);
 }
 
-TEST(GcsUnsupported, MissionUploadOffboardAndLogListAreAnsweredAsNotOffered) {
-  Attached fx;
+TEST(GcsUnsupported, WithoutATrajectoryInputMissionsAndOffboardAreRefusedAndLogListIsEmpty) {
+  Attached fx;   // attached without the core's trajectory topic
   mav::MissionCount mc{};
   mc.target_system = 1;
   mc.target_component = 1;
@@ -530,14 +572,15 @@ TEST(GcsUnsupported, MissionUploadOffboardAndLogListAreAnsweredAsNotOffered) {
   ASSERT_EQ(acks.size(), 1u);
   EXPECT_EQ(acks[0].type, canopy::gcs::kMissionUnsupported);
   EXPECT_EQ(acks[0].target_system, kGcsSys);
-  EXPECT_NE(fx.texts().find("no mission mode"), std::string::npos);
+  EXPECT_NE(fx.texts().find("no trajectory input"), std::string::npos) << fx.texts();
   mav::SetPositionTargetLocalNed sp{};
   sp.target_system = 1;
   sp.target_component = 1;
   fx.send(sp);
   fx.send(sp);
   fx.last = fx.drain();
-  EXPECT_EQ(fx.texts(), "offboard setpoints: no offboard mode yet\n");   // said once
+  EXPECT_EQ(fx.texts(), "offboard: no trajectory input on this board\n");   // said once
+  EXPECT_EQ(fx.link.stats().offboard_refused.value, 2u);
   mav::LogRequestList ll{};
   ll.target_system = 1;
   ll.target_component = 1;
@@ -546,7 +589,8 @@ TEST(GcsUnsupported, MissionUploadOffboardAndLogListAreAnsweredAsNotOffered) {
   const auto entries = fx.all<mav::LogEntry>(fx.drain());
   ASSERT_EQ(entries.size(), 1u);
   EXPECT_EQ(entries[0].num_logs, 0u);
-  EXPECT_EQ(fx.link.stats().unsupported.value, 4u);
+  EXPECT_EQ(fx.link.stats().unsupported.value, 1u);
+  EXPECT_EQ(fx.link.stats().mission_refused.value, 1u);
 }
 
 TEST(GcsStreams, ACoarsePumpDoesNotSlowAStream) {

@@ -81,7 +81,10 @@ constexpr Published kPublished[] = {
     {"MANUAL_CONTROL", 69, 243, 30, 11},
     {"SET_POSITION_TARGET_LOCAL_NED", 84, 143, 53, 53},
     {"POSITION_TARGET_LOCAL_NED", 85, 140, 51, 51},
+    {"MISSION_SET_CURRENT", 41, 28, 4, 4},
+    {"MISSION_REQUEST_LIST", 43, 132, 3, 2},
     {"MISSION_COUNT", 44, 221, 9, 4},
+    {"MISSION_CLEAR_ALL", 45, 232, 3, 2},
     {"MISSION_REQUEST_INT", 51, 196, 5, 4},
     {"MISSION_ITEM_INT", 73, 38, 38, 37},
     {"MISSION_ACK", 47, 153, 8, 3},
@@ -91,6 +94,7 @@ constexpr Published kPublished[] = {
     {"LOG_ENTRY", 118, 56, 14, 14},
     {"LOG_REQUEST_DATA", 119, 116, 12, 12},
     {"LOG_DATA", 120, 134, 97, 97},
+    {"LOG_ERASE", 121, 237, 2, 2},
     {"LOG_REQUEST_END", 122, 203, 2, 2},
     {"MESSAGE_INTERVAL", 244, 95, 6, 6},
 };
