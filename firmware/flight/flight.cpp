@@ -141,8 +141,16 @@ struct Tasks {
     if (ev != stages::ImuEvent::kNew) return;
     c.counters_.imu_samples.bump();
     s.hub.publish(sc);
+    s.sensor_check.gyro(sample.gyro_rad_s, sc.timestamp);
+    // A stuck gyro (vehicle::Failsafe::kGyroStuck) would turn the attitude estimate at the rate
+    // it stuck at: the estimate freezes instead, as it does when the IMU is lost.
+    if (s.sensor_check.gyro_frozen_us() > gyro_stuck_us(c)) return;
     if (!s.estimator.update_imu(sc, armed)) return;
     publish_estimate(s, t.now_us);
+  }
+
+  static uint64_t gyro_stuck_us(const FlightCore& c) {
+    return uint64_t{c.vehicle_.config().trigger_ms[static_cast<std::size_t>(vehicle::Failsafe::kGyroStuck)]} * 1000u;
   }
 
   static void publish_estimate(Internals& s, uint64_t now_us) {
@@ -254,26 +262,33 @@ struct Tasks {
     const topics::ManualControlSetpoint& manual = ain.sticks.get();
     const hal::PilotSticks sticks = sticks_of(manual);
     const topics::SensorsStatusImu& imu = ain.imu.get();
-    vehicle::Inputs in{
-        .now_us = t.now_us,
-        .imu_last_us = imu.last_sample_us,
-        .rc_last_us = manual.timestamp,
-        .battery_last_us = s.battery.last_sample_us(),
-        .battery_warning = static_cast<uint8_t>(s.battery.warning()),
-        .imu_healthy = imu.healthy,
-        .calibrated = imu.calibrated,
-        .params_valid = s.params_valid,
-        .attitude_valid = att.valid,
-        .altitude_valid = pe.z_valid,
-        .position_valid = pe.xy_valid,
-        .tilt_deg = std::acos(math::constrain(cos_tilt, -1.0f, 1.0f)) * kRadToDeg,
-        .throttle_stick = sticks.throttle,
-        .collective = s.mode.collective(),
-        .climb_rate_m_s = -pe.velocity_ned_m_s.z(),
-        .altitude_m = pe.height_agl_m,
-        .arm_switch = sticks.arm,
-        .mode_switch = to_vehicle_mode(sticks.mode),
-    };
+    vehicle::Inputs in;
+    in.now_us = t.now_us;
+    in.imu_last_us = imu.last_sample_us;
+    in.rc_last_us = manual.timestamp;
+    in.range_last_us = s.sensor_check.range_live_us();
+    in.flow_last_us = s.flow_last_us;
+    // The gyro's frozen time is counted in sample time, so an IMU that stops is an IMU timeout,
+    // not a stuck gyro.
+    const uint64_t frozen = s.sensor_check.gyro_frozen_us();
+    in.gyro_moved_us = imu.last_sample_us == vehicle::kNever ? vehicle::kNever
+                       : t.now_us > frozen                  ? t.now_us - frozen
+                                                            : 0;
+    in.battery_last_us = s.battery.last_sample_us();
+    in.battery_warning = static_cast<uint8_t>(s.battery.warning());
+    in.imu_healthy = imu.healthy;
+    in.calibrated = imu.calibrated;
+    in.params_valid = s.params_valid;
+    in.attitude_valid = att.valid;
+    in.altitude_valid = pe.z_valid;
+    in.position_valid = pe.xy_valid;
+    in.tilt_deg = std::acos(math::constrain(cos_tilt, -1.0f, 1.0f)) * kRadToDeg;
+    in.throttle_stick = sticks.throttle;
+    in.collective = s.mode.collective();
+    in.climb_rate_m_s = -pe.velocity_ned_m_s.z();
+    in.altitude_m = pe.height_agl_m;
+    in.arm_switch = sticks.arm;
+    in.mode_switch = to_vehicle_mode(sticks.mode);
     const bool imu_lost = c.vehicle_.outputs().action == vehicle::FailsafeAction::kLevelDescend;
     if (imu_lost) {
       // No IMU: the estimator is frozen, the land detector works from the raw rangefinder.
@@ -373,7 +388,12 @@ struct Tasks {
       if (st == hal::ReadStatus::kNew) {
         c.counters_.range_samples.bump();
         if (r.timestamp_us == 0) r.timestamp_us = t.now_us;
-        if (!s.estimator.update_range(r, t.now_us)) c.counters_.range_rejected.bump();
+        const bool flying = outputs_of(s.position_in.status.get()).state == vehicle::ArmState::kFlying;
+        // A frozen reading (vehicle::Failsafe::kRangeLoss) is not fused: the height estimate
+        // goes on by dead reckoning.
+        if (!s.sensor_check.range(r, t.now_us, flying) || !s.estimator.update_range(r, t.now_us)) {
+          c.counters_.range_rejected.bump();
+        }
         s.hub.publish(topics::DistanceSensor{r.timestamp_us, r.range_m, r.valid});
         if (s.estimator.range_valid()) s.hub.publish(s.estimator.range_height());
       } else if (st == hal::ReadStatus::kFault) {
@@ -385,6 +405,7 @@ struct Tasks {
       const hal::ReadStatus st = c.devices_.flow->read(f);
       if (st == hal::ReadStatus::kNew) {
         c.counters_.flow_samples.bump();
+        s.flow_last_us = t.now_us;
         if (f.timestamp_us == 0) f.timestamp_us = t.now_us;
         if (!s.estimator.update_flow(f)) c.counters_.flow_rejected.bump();
         topics::SensorOpticalFlow of{};
@@ -629,6 +650,7 @@ topics::Topic<topics::TrajectorySetpoint>& FlightCore::trajectory_input() {
 
 const NetworkStatus& FlightCore::network_status() const { return in_->network.status(); }
 const hover_thrust::Status& FlightCore::hover_status() const { return in_->position.hover_status(); }
+const stages::SensorCheck& FlightCore::sensor_check() const { return in_->sensor_check; }
 
 // Published when something changed: readers keep the latest copy (topics::SubscriptionData).
 void FlightCore::publish_vehicle_status(uint64_t now_us) {

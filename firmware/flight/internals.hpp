@@ -18,6 +18,7 @@
 #include "firmware/stages/network/network.hpp"
 #include "firmware/stages/position/position.hpp"
 #include "firmware/stages/rate/rate.hpp"
+#include "firmware/stages/sensor_check/sensor_check.hpp"
 #include "firmware/topics/topics.hpp"
 
 namespace canopy::flight {
@@ -127,6 +128,8 @@ struct Internals {
   stages::PositionStage position;
   stages::NetworkStage network;
   stages::CrashDetector crash;
+  stages::SensorCheck sensor_check;
+  uint64_t flow_last_us = vehicle::kNever;   // the latest optical-flow sample (board time)
   battery::Monitor battery;
   bool battery_connected = false;   // as last published
 

@@ -106,6 +106,9 @@ const char* to_string(Failsafe f) {
     case Failsafe::kBatteryLow: return "battery_low";
     case Failsafe::kBatteryCritical: return "battery_critical";
     case Failsafe::kBatteryTelemetryLoss: return "battery_telemetry_loss";
+    case Failsafe::kRangeLoss: return "range_loss";
+    case Failsafe::kFlowLoss: return "flow_loss";
+    case Failsafe::kGyroStuck: return "gyro_stuck";
   }
   return "?";
 }
@@ -226,6 +229,16 @@ void Vehicle::update_failsafes() {
       case Watched::kBatteryTelemetry:
         stale = in_.battery_last_us != kNever && age_ms(in_.now_us, in_.battery_last_us) > config_.trigger_ms[i];
         break;
+      // Not before the first sample (kNever): a board without that sensor is no fault.
+      case Watched::kRange:
+        stale = in_.range_last_us != kNever && age_ms(in_.now_us, in_.range_last_us) > config_.trigger_ms[i];
+        break;
+      case Watched::kFlow:
+        stale = in_.flow_last_us != kNever && age_ms(in_.now_us, in_.flow_last_us) > config_.trigger_ms[i];
+        break;
+      case Watched::kGyro:
+        stale = in_.gyro_moved_us != kNever && age_ms(in_.now_us, in_.gyro_moved_us) > config_.trigger_ms[i];
+        break;
     }
     const unsigned mask = bit(rule.id);
     if (stale) {
@@ -291,6 +304,12 @@ void Vehicle::update_landing() {
     bool candidate;
     if (in_.altitude_valid) {
       candidate = throttle_low && in_.altitude_m < config_.land_altitude_max &&
+                  in_.climb_rate_m_s < config_.land_climb_rate_max &&
+                  in_.climb_rate_m_s > -config_.land_climb_rate_max;
+    } else if (out_.action == FailsafeAction::kLand) {
+      // A land failsafe without altitude (rangefinder lost): touchdown is the descent stopped
+      // on the dead-reckoned vertical speed while the loop has wound the collective down.
+      candidate = in_.collective < config_.land_throttle_max &&
                   in_.climb_rate_m_s < config_.land_climb_rate_max &&
                   in_.climb_rate_m_s > -config_.land_climb_rate_max;
     } else {

@@ -148,8 +148,10 @@ TEST(FlightCoreParams, ImageSavedByEarlierFirmwareLoadsUnchanged) {
   const std::vector<std::string> want = sorted_lines(expected);
   EXPECT_EQ(lr.applied, want.size());
   // Parameters added since v1 are not in the image: they read their defaults.
-  const std::vector<std::string> added_since_v1 = {"bat_n_cells = 0\r", "bat_timeout_ms = 2000\r",
-                                                   "bat_v_crit = 3.3\r", "bat_v_low = 3.5\r"};
+  const std::vector<std::string> added_since_v1 = {"bat_n_cells = 0\r",       "bat_timeout_ms = 2000\r",
+                                                   "bat_v_crit = 3.3\r",      "bat_v_low = 3.5\r",
+                                                   "flow_timeout_ms = 500\r", "gyro_stuck_ms = 50\r",
+                                                   "range_timeout_ms = 500\r"};
   std::vector<std::string> got;
   for (const std::string& l : sorted_lines(rig.cli("get"))) {
     if (std::find(added_since_v1.begin(), added_since_v1.end(), l) == added_since_v1.end()) got.push_back(l);
