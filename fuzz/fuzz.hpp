@@ -1,7 +1,7 @@
 // fuzz: libFuzzer targets for every parser that takes bytes from outside (issue 25 item 7):
 // DroneCAN frames (reassembler + every decoder), MTRL model files, mission scripts, airframe
 // JSON, CLI lines with `set` values, the parameter storage image, HIL sample frames, PPM
-// images. Each target is one file `<parser>_fuzz.cpp` defining LLVMFuzzerTestOneInput; built
+// images, MAVLink bytes (parser, unpacking, pack/parse round trip). Each target is one file `<parser>_fuzz.cpp` defining LLVMFuzzerTestOneInput; built
 // only by the `fuzz` preset (clang, -fsanitize=fuzzer,address,undefined), seeds in
 // fuzz/corpus/<target>/, run for a bounded time by scripts/fuzz (docs/reliability.md).
 // A crash found here becomes a regression test in the normal suite (tests/unit, tests/nn).
