@@ -250,6 +250,13 @@ std::string unique_name(const char* tag) {
   return std::string("fwtest_") + tag + "_" + std::to_string(::getpid());
 }
 
+// A canopy-fw started by hand leaves the bus file it created (it cannot know who else uses it):
+// tests that start one without a SimSide remove it themselves.
+struct BusFileRemover {
+  std::string name;
+  ~BusFileRemover() { socketcan::unlink_local_bus(name); }
+};
+
 dc::RcInput rc(uint16_t throttle, uint16_t arm, uint16_t mode) {
   dc::RcInput m;
   m.status = dc::RcInput::kStatusQualityValid;
@@ -390,7 +397,9 @@ TEST(SitlProcess, UlogFileIsWrittenAndItsStatsAreInTheSummary) {
 }
 
 TEST(SitlProcess, UlogPathThatCannotBeWrittenFailsBeforeFlying) {
-  Process p = Process::start({"--bus", "local:" + unique_name("noulog"), "--console", "none",
+  const std::string name = unique_name("noulog");
+  const BusFileRemover remover{name};   // canopy-fw opened the bus before it refused
+  Process p = Process::start({"--bus", "local:" + name, "--console", "none",
                               "--ulog", "/nonexistent-dir/f.ulg"});
   ASSERT_GT(p.pid, 0);
   EXPECT_EQ(p.wait_exit(5000), 1);
@@ -400,7 +409,9 @@ TEST(SitlProcess, UlogPathThatCannotBeWrittenFailsBeforeFlying) {
 }
 
 TEST(SitlProcess, SummaryPathThatCannotBeWrittenFailsBeforeFlying) {
-  Process p = Process::start({"--bus", "local:" + unique_name("nosum"), "--console", "none",
+  const std::string name = unique_name("nosum");
+  const BusFileRemover remover{name};   // canopy-fw opened the bus before it refused
+  Process p = Process::start({"--bus", "local:" + name, "--console", "none",
                               "--summary", "/nonexistent-dir/summary.json"});
   ASSERT_GT(p.pid, 0);
   EXPECT_EQ(p.wait_exit(5000), 1);
