@@ -3,7 +3,8 @@
 # sitl_params.js is the ground station for canopy-fw --mavlink (heartbeat, parameter protocol),
 # sitl_commands.js for its streams and commands (and bad input), sitl_logs.js for log download,
 # sitl_mission.js flies docs/mavlink.md's offboard square and a mission against `canopy sitl`,
-# f405_qemu.js for the MatekF405 image's serial link in QEMU.
+# f405_qemu.js for the MatekF405 image's serial link in QEMU. gcs_link.js is the ground station
+# they share (frames in, waits, sends, the tally; canopy-fw on a bus of its own).
 set(_npm ${CMAKE_CURRENT_BINARY_DIR}/npm)
 add_executable(mavlink-codec-check codec_check.cpp)
 target_include_directories(mavlink-codec-check PRIVATE ${CMAKE_SOURCE_DIR})

@@ -11,73 +11,14 @@
 // by the firmware; a 10x flood of commands each answered.
 'use strict';
 const { spawn } = require('child_process');
-const dgram = require('dgram');
-const fs = require('fs');
-const mav = require('node-mavlink');
+const { mav, VEHICLE, check, finish, failures, sleep, freePort, udp, fw } = require('./gcs_link');
 
-const fw = process.argv[2];
-const REGISTRY = { ...mav.minimal.REGISTRY, ...mav.common.REGISTRY, ...mav.standard.REGISTRY };
-const bus = `mavcmd-${process.pid}`;
 const ACCEPTED = 0, TEMP_REJECTED = 1, DENIED = 2, UNSUPPORTED = 3;
-let passed = 0;
-let failed = 0;
-function check(ok, what) {
-  if (ok) passed++; else { failed++; console.error('FAIL: ' + what); }
-}
-
-function freePort() {
-  return new Promise((resolve) => {
-    const s = dgram.createSocket('udp4');
-    s.bind(0, '127.0.0.1', () => { const p = s.address().port; s.close(() => resolve(p)); });
-  });
-}
 
 (async () => {
-  const gcs = dgram.createSocket('udp4');
-  await new Promise((r) => gcs.bind(0, '127.0.0.1', r));
-  const gcsPort = gcs.address().port;
-  const vehPort = await freePort();
-
-  const got = [];
-  let wake = () => {};
-  const splitter = new mav.MavLinkPacketSplitter();
-  const parser = splitter.pipe(new mav.MavLinkPacketParser());
-  parser.on('data', (p) => {
-    const clazz = REGISTRY[p.header.msgid];
-    if (clazz) got.push({ name: clazz.MSG_NAME, t: Date.now(), data: p.protocol.data(p.payload, clazz) });
-    wake();
-  });
-  gcs.on('message', (m) => splitter.write(m));
-  let cursor = 0;
-  function waitFor(pred, ms, what) {
-    return new Promise((resolve, reject) => {
-      const timer = setTimeout(() => { wake = () => {}; reject(new Error(`timed out after ${ms} ms waiting for ${what}`)); }, ms);
-      const look = () => {
-        for (; cursor < got.length; cursor++) {
-          if (pred(got[cursor])) { clearTimeout(timer); wake = () => {}; resolve(got[cursor++]); return; }
-        }
-      };
-      wake = look;
-      look();
-    });
-  }
-  const proto = new mav.MavLinkProtocolV2(255, 190);
-  let seq = 0;
-  const send = (msg) => gcs.send(proto.serialize(msg, seq++ & 255), vehPort, '127.0.0.1');
-  const command = (cmd, params) => {
-    const c = new mav.common.CommandLong();
-    c.targetSystem = 1;
-    c.targetComponent = 1;
-    c.command = cmd;
-    params.forEach((v, i) => { c[`_param${i + 1}`] = v; });
-    send(c);
-  };
-  const ackOf = (cmd) => waitFor((f) => f.name === 'COMMAND_ACK' && f.data.command === cmd, 5000, `COMMAND_ACK ${cmd}`);
-  const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
-
-  const child = spawn(fw, ['--bus', `local:${bus}`, '--mavlink', `udp:${vehPort}:127.0.0.1:${gcsPort}`], { stdio: ['pipe', 'pipe', 'pipe'] });
-  let err = '';
-  child.stderr.on('data', (d) => { err += d; });
+  const link = await udp(await freePort());
+  const { got, waitFor, send, command, ackOf } = link;
+  const child = fw(process.argv[2], link);
 
   try {
     await waitFor((f) => f.name === 'HEARTBEAT', 10000, 'HEARTBEAT');
@@ -117,7 +58,7 @@ function freePort() {
     command(400, [1]);
     const arm = await ackOf(400);
     check(arm.data.result === DENIED, `arm ack ${arm.data.result}`);
-    cursor = mark;   // the STATUSTEXT goes out just before its COMMAND_ACK
+    link.cursor = mark;   // the STATUSTEXT goes out just before its COMMAND_ACK
     const first = await waitFor((f) => f.name === 'STATUSTEXT' && f.data.text.startsWith('arm refused'), 5000, 'arm STATUSTEXT');
     let why = first.data.text;
     if (first.data.id !== 0) {
@@ -135,12 +76,12 @@ function freePort() {
     check((await ackOf(176)).data.result === DENIED, 'DO_SET_MODE 9 denied');
     // The same through COMMAND_INT: angle needs an attitude estimate this idle vehicle lacks.
     const ci = new mav.common.CommandInt();
-    Object.assign(ci, { targetSystem: 1, targetComponent: 1, command: 176, _param1: 1, _param2: 1 });
+    Object.assign(ci, { ...VEHICLE, command: 176, _param1: 1, _param2: 1 });
     const ciMark = got.length;
     send(ci);
     const ciAck = await ackOf(176);
     check(ciAck.data.result === TEMP_REJECTED, `COMMAND_INT DO_SET_MODE angle: result ${ciAck.data.result}`);
-    cursor = ciMark;
+    link.cursor = ciMark;
     const ciWhy = await waitFor((f) => f.name === 'STATUSTEXT' && /mode angle refused/.test(f.data.text), 3000, 'angle refusal');
     check(/no_attitude_estimate/.test(ciWhy.data.text), `angle refusal: ${ciWhy.data.text}`);
     await ackOf(176);   // past it again
@@ -150,7 +91,7 @@ function freePort() {
     // Requests and what is not offered.
     command(512, [148]);
     const av = await waitFor((f) => f.name === 'AUTOPILOT_VERSION', 5000, 'AUTOPILOT_VERSION');
-    const version = (await new Promise((r) => { const v = spawn(fw, ['--version']); let o = ''; v.stdout.on('data', (d) => { o += d; }); v.on('exit', () => r(o)); })).match(/(\d+)\.(\d+)\.(\d+)/);
+    const version = (await new Promise((r) => { const v = spawn(process.argv[2], ['--version']); let o = ''; v.stdout.on('data', (d) => { o += d; }); v.on('exit', () => r(o)); })).match(/(\d+)\.(\d+)\.(\d+)/);
     const want = ((+version[1]) << 24 | (+version[2]) << 16 | (+version[3]) << 8 | 255) >>> 0;
     check(av.data.flightSwVersion === want, `AUTOPILOT_VERSION ${av.data.flightSwVersion.toString(16)}, --version ${version[0]}`);
     command(246, [1]);
@@ -165,14 +106,14 @@ function freePort() {
     check((await ackOf(400)).data.result === DENIED, 'NaN arm parameter denied');
 
     // Bad bytes: garbage, a bad CRC, an unknown message id.
-    gcs.send(Buffer.from('00ff13deadbeef42', 'hex'), vehPort, '127.0.0.1');
-    const good = Buffer.from(proto.serialize(Object.assign(new mav.common.CommandLong(), { targetSystem: 1, targetComponent: 1, command: 520 }), 7));
+    link.raw(Buffer.from('00ff13deadbeef42', 'hex'));
+    const good = Buffer.from(link.proto.serialize(Object.assign(new mav.common.CommandLong(), { ...VEHICLE, command: 520 }), 7));
     const bad = Buffer.from(good);
     bad[bad.length - 1] ^= 0xFF;
-    gcs.send(bad, vehPort, '127.0.0.1');
+    link.raw(bad);
     const unknown = Buffer.from(good);
     unknown[7] = 0x34; unknown[8] = 0x12; unknown[9] = 0x00;   // msgid 0x1234: no such message
-    gcs.send(unknown, vehPort, '127.0.0.1');
+    link.raw(unknown);
 
     // A 10x flood: 100 commands in one burst (ground stations send ~10/s), each answered.
     const before = got.filter((f) => f.name === 'COMMAND_ACK' && f.data.command === 510).length;
@@ -183,15 +124,12 @@ function freePort() {
   } catch (e) {
     check(false, e.message);
   }
-  child.kill('SIGTERM');
-  await new Promise((r) => child.on('exit', r));
-  gcs.close();
-  try { fs.unlinkSync(`/dev/shm/canopy-bus-${bus}`); } catch (e) { /* already gone */ }
-  const summary = (err.match(/canopy-fw: mavlink frames_in=.*/) || [''])[0];
+  await child.stop();
+  link.close();
+  const summary = child.summary();
   check(/bad_crc=1\b/.test(summary) && /unknown_id=1\b/.test(summary) && !/garbage_bytes=0\b/.test(summary),
     `firmware's drop counters: ${summary}`);
   check(/commands_unsupported=2\b/.test(summary) && /queue_full=0\b/.test(summary), `firmware's command counters: ${summary}`);
-  if (failed > 0) console.error(err.split('\n').slice(-15).join('\n'));
-  console.log(`${passed} passed, ${failed} failed`);
-  process.exit(failed === 0 ? 0 : 1);
+  if (failures() > 0) console.error(child.err.split('\n').slice(-15).join('\n'));
+  finish();
 })();

@@ -10,67 +10,15 @@
 // disarms.
 'use strict';
 const { spawn } = require('child_process');
-const dgram = require('dgram');
-const fs = require('fs');
-const mav = require('node-mavlink');
+const { mav, check, finish, failures, sleep, freePort, udp, fw } = require('./gcs_link');
 
-const [sim, fw] = process.argv.slice(2);
-const REGISTRY = { ...mav.minimal.REGISTRY, ...mav.common.REGISTRY };
-const bus = `mavfly-${process.pid}`;
+const [sim, fwPath] = process.argv.slice(2);
 const SPEED = '1';                    // simulated seconds per wall second (real time: the sticks' 500 ms RC-loss timeout is then 500 ms of wall time for node's event loop)
 const ACCEPTED = 0, DENIED = 2, ALTHOLD = 2, ON_GROUND = 1, IN_AIR = 2;
-let passed = 0;
-let failed = 0;
-function check(ok, what) {
-  if (ok) passed++; else { failed++; console.error('FAIL: ' + what); }
-}
-const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
-function freePort() {
-  return new Promise((resolve) => {
-    const s = dgram.createSocket('udp4');
-    s.bind(0, '127.0.0.1', () => { const p = s.address().port; s.close(() => resolve(p)); });
-  });
-}
 
 (async () => {
-  const gcs = dgram.createSocket('udp4');
-  await new Promise((r) => gcs.bind(0, '127.0.0.1', r));
-  const vehPort = await freePort();
-  const got = [];
-  let wake = () => {};
-  const splitter = new mav.MavLinkPacketSplitter();
-  splitter.pipe(new mav.MavLinkPacketParser()).on('data', (p) => {
-    const clazz = REGISTRY[p.header.msgid];
-    if (clazz) got.push({ name: clazz.MSG_NAME, data: p.protocol.data(p.payload, clazz) });
-    wake();
-  });
-  gcs.on('message', (m) => splitter.write(m));
-  let cursor = 0;
-  function waitFor(pred, ms, what) {
-    return new Promise((resolve, reject) => {
-      const timer = setTimeout(() => { wake = () => {}; reject(new Error(`timed out after ${ms} ms waiting for ${what}`)); }, ms);
-      const look = () => {
-        for (; cursor < got.length; cursor++) {
-          if (pred(got[cursor])) { clearTimeout(timer); wake = () => {}; resolve(got[cursor++]); return; }
-        }
-      };
-      wake = look;
-      look();
-    });
-  }
-  const latest = (name) => { for (let i = got.length - 1; i >= 0; i--) if (got[i].name === name) return got[i].data; return null; };
-  const proto = new mav.MavLinkProtocolV2(255, 190);
-  let seq = 0;
-  const send = (msg) => gcs.send(proto.serialize(msg, seq++ & 255), vehPort, '127.0.0.1');
-  const command = (cmd, params) => {
-    const c = new mav.common.CommandLong();
-    c.targetSystem = 1;
-    c.targetComponent = 1;
-    c.command = cmd;
-    params.forEach((v, i) => { c[`_param${i + 1}`] = v; });
-    send(c);
-  };
-  const ackOf = (cmd) => waitFor((f) => f.name === 'COMMAND_ACK' && f.data.command === cmd, 5000, `COMMAND_ACK ${cmd}`);
+  const link = await udp(await freePort());
+  const { got, waitFor, latest, send, command, ackOf } = link;
 
   // The sticks, sent at 20 Hz of wall time while `sticksOn`.
   let throttle = 0;
@@ -82,10 +30,8 @@ function freePort() {
     send(m);
   }, 50);
 
-  const fwChild = spawn(fw, ['--bus', `local:${bus}`, '--console', 'none', '--mavlink', `udp:${vehPort}:127.0.0.1:${gcs.address().port}`]);
-  let fwErr = '';
-  fwChild.stderr.on('data', (d) => { fwErr += d; });
-  const simChild = spawn(sim, ['--bus', `local:${bus}`, '--speed', SPEED, '--duration', '120', '--quiet']);
+  const fwChild = fw(fwPath, link, ['--console', 'none']);
+  const simChild = spawn(sim, ['--bus', `local:${fwChild.bus}`, '--speed', SPEED, '--duration', '120', '--quiet']);
   let simErr = '';
   simChild.stderr.on('data', (d) => { simErr += d; });
 
@@ -103,7 +49,7 @@ function freePort() {
     let mark = got.length;
     command(400, [1]);
     check((await ackOf(400)).data.result === DENIED, 'arm with throttle up refused');
-    cursor = mark;
+    link.cursor = mark;
     const why = await waitFor((f) => f.name === 'STATUSTEXT' && f.data.text.startsWith('arm refused'), 3000, 'arm refusal text');
     check(/throttle_not_low/.test(why.data.text), `refusal: ${why.data.text}`);
     throttle = 0;
@@ -138,7 +84,7 @@ function freePort() {
     mark = got.length;
     command(21, [0, 0, 0, NaN, NaN, NaN, NaN]);
     check((await ackOf(21)).data.result === ACCEPTED, 'NAV_LAND accepted');
-    cursor = mark;
+    link.cursor = mark;
     await waitFor((f) => f.name === 'EXTENDED_SYS_STATE' && f.data.landedState === ON_GROUND, 30000, 'landed by NAV_LAND');
     await waitFor((f) => f.name === 'HEARTBEAT' && (f.data.baseMode & 128) === 0, 10000, 'disarmed after NAV_LAND');
     const touched = latest('LOCAL_POSITION_NED');
@@ -175,14 +121,11 @@ function freePort() {
   }
   clearInterval(stickTimer);
   simChild.kill('SIGTERM');
-  fwChild.kill('SIGTERM');
-  await Promise.all([new Promise((r) => simChild.on('exit', r)), new Promise((r) => fwChild.on('exit', r))]);
-  gcs.close();
-  try { fs.unlinkSync(`/dev/shm/canopy-bus-${bus}`); } catch (e) { /* already gone */ }
-  const dl = fwErr.match(/canopy-fw: deadline steps=(\d+) late_steps=(\d+)/);
+  await Promise.all([new Promise((r) => simChild.on('exit', r)), fwChild.stop()]);
+  link.close();
+  const dl = fwChild.err.match(/canopy-fw: deadline steps=(\d+) late_steps=(\d+)/);
   console.log(dl ? dl[0] : 'no deadline line');
   check(dl && +dl[1] > 1000 && +dl[2] * 100 <= +dl[1], `rate loop deadlines: ${dl && dl[0]}`);
-  if (failed > 0) console.error(fwErr.split('\n').slice(-12).join('\n') + '\n' + simErr.split('\n').slice(-5).join('\n'));
-  console.log(`${passed} passed, ${failed} failed`);
-  process.exit(failed === 0 ? 0 : 1);
+  if (failures() > 0) console.error(fwChild.err.split('\n').slice(-12).join('\n') + '\n' + simErr.split('\n').slice(-5).join('\n'));
+  finish();
 })();

@@ -7,26 +7,14 @@
 // an offset past the end get LOG_DATA count 0 (the bad id a STATUSTEXT too), @foxglove/ulog
 // parses the download (when tests/ulog installed it), LOG_ERASE leaves only the log being written.
 'use strict';
-const { spawn, spawnSync } = require('child_process');
-const dgram = require('dgram');
+const { spawnSync } = require('child_process');
 const fs = require('fs');
 const path = require('path');
-const mav = require('node-mavlink');
+const { mav, VEHICLE, check, finish, failures, freePort, udp, fw } = require('./gcs_link');
 
-const [canopy, fw, mission, work, ulogNpm] = process.argv.slice(2);
-const REGISTRY = { ...mav.minimal.REGISTRY, ...mav.common.REGISTRY };
+const [canopy, fwPath, mission, work, ulogNpm] = process.argv.slice(2);
 const TO_END = 0xFFFFFFFF;
 const CHUNK = 90;
-const bus = `mavlogs-${process.pid}`;
-let passed = 0;
-let failed = 0;
-function check(ok, what) {
-  if (ok) passed++; else { failed++; console.error('FAIL: ' + what); }
-}
-const freePort = () => new Promise((resolve) => {
-  const s = dgram.createSocket('udp4');
-  s.bind(0, '127.0.0.1', () => { const p = s.address().port; s.close(() => resolve(p)); });
-});
 
 (async () => {
   const logs = path.join(work, 'logs');
@@ -45,46 +33,14 @@ const freePort = () => new Promise((resolve) => {
     `the flight: ok ${summary.ok}, max altitude ${summary.max_altitude_m} m, on ground ${summary.final_on_ground}`);
   console.log(`flew ${mission} (${summary.airborne_time_s} s airborne, landed): ${onDisk.length} B of ULog`);
 
-  const gcs = dgram.createSocket('udp4');
-  await new Promise((r) => gcs.bind(0, '127.0.0.1', r));
-  const vehPort = await freePort();
-  const got = [];
-  let wake = () => {};
-  const splitter = new mav.MavLinkPacketSplitter();
-  const parser = splitter.pipe(new mav.MavLinkPacketParser());
-  parser.on('data', (p) => {
-    const clazz = REGISTRY[p.header.msgid];
-    if (clazz) got.push({ name: clazz.MSG_NAME, data: p.protocol.data(p.payload, clazz) });
-    wake();
-  });
-  gcs.on('message', (m) => splitter.write(m));
-  let cursor = 0;
-  const waitFor = (pred, ms, what) => new Promise((resolve, reject) => {
-    const timer = setTimeout(() => { wake = () => {}; reject(new Error(`timed out after ${ms} ms waiting for ${what}`)); }, ms);
-    const look = () => {
-      for (; cursor < got.length; cursor++) {
-        if (pred(got[cursor])) { clearTimeout(timer); wake = () => {}; resolve(got[cursor++]); return; }
-      }
-    };
-    wake = look;
-    look();
-  });
-  const proto = new mav.MavLinkProtocolV2(255, 190);
-  let seq = 0;
-  const send = (msg) => {
-    msg.targetSystem = 1;
-    msg.targetComponent = 1;
-    gcs.send(proto.serialize(msg, seq++ & 255), vehPort, '127.0.0.1');
-  };
+  const link = await udp(await freePort());
+  const { waitFor } = link;
+  const send = (clazz, fields) => link.send(clazz, { ...VEHICLE, ...fields });
   const requestData = (id, ofs, count) => {
-    const r = new mav.common.LogRequestData();
-    r.id = id; r.ofs = ofs; r.count = count;
-    send(r);
+    send(mav.common.LogRequestData, { id, ofs, count });
   };
   const listLogs = async () => {
-    const l = new mav.common.LogRequestList();
-    l.start = 0; l.end = 0xFFFF;
-    send(l);
+    send(mav.common.LogRequestList, { start: 0, end: 0xFFFF });
     const entries = [];
     for (;;) {
       const e = await waitFor((f) => f.name === 'LOG_ENTRY', 5000, 'LOG_ENTRY');
@@ -95,10 +51,7 @@ const freePort = () => new Promise((resolve) => {
   };
 
   const current = path.join(logs, 'current.ulg');
-  const child = spawn(fw, ['--bus', `local:${bus}`, '--console', 'none', '--mavlink', `udp:${vehPort}:127.0.0.1:${gcs.address().port}`,
-    '--ulog', current], { stdio: ['ignore', 'pipe', 'pipe'] });
-  let err = '';
-  child.stderr.on('data', (d) => { err += d; });
+  const child = fw(fwPath, link, ['--console', 'none', '--ulog', current]);
   try {
     await waitFor((f) => f.name === 'HEARTBEAT', 10000, 'HEARTBEAT');
     check(fs.existsSync(current), 'canopy-fw did not create its own log');
@@ -138,18 +91,17 @@ const freePort = () => new Promise((resolve) => {
     console.log(`downloaded ${e.size} B in ${secs.toFixed(1)} s (${(e.size / 1024 / secs).toFixed(0)} KiB/s), ${requests} gap requests`);
     check(missing === 0, `${missing} chunks never came`);
     check(buf.equals(onDisk), 'the downloaded log differs from the file on disk');
-    const end = new mav.common.LogRequestEnd();
-    send(end);
+    send(mav.common.LogRequestEnd);
 
     // Past the end and a bad id: LOG_DATA count 0; the bad id is said.
     requestData(e.id, e.size + 1000, CHUNK);
     const past = await waitFor((f) => f.name === 'LOG_DATA' && f.data.ofs === e.size + 1000, 5000, 'LOG_DATA past the end');
     check(past.data.count === 0, `past the end: count ${past.data.count}`);
-    const from = cursor;
+    const from = link.cursor;
     requestData(42, 0, CHUNK);
     const bad = await waitFor((f) => f.name === 'LOG_DATA' && f.data.id === 42, 5000, 'LOG_DATA for id 42');
     check(bad.data.count === 0, `bad id: count ${bad.data.count}`);
-    cursor = from;   // the STATUSTEXT comes first
+    link.cursor = from;   // the STATUSTEXT comes first
     const why = await waitFor((f) => f.name === 'STATUSTEXT' && /no log id 42/.test(f.data.text), 5000, 'STATUSTEXT for id 42');
     console.log(`bad id: ${why.data.text}`);
 
@@ -173,7 +125,7 @@ const freePort = () => new Promise((resolve) => {
     }
 
     // LOG_ERASE (disarmed): the flight's log goes, the one being written stays.
-    send(new mav.common.LogErase());
+    send(mav.common.LogErase);
     await waitFor((f) => f.name === 'STATUSTEXT' && /log erase/.test(f.data.text), 5000, 'STATUSTEXT for LOG_ERASE');
     check(!fs.existsSync(flightLog), 'flight.ulg still there after LOG_ERASE');
     check(fs.existsSync(current), 'LOG_ERASE removed the log being written');
@@ -181,13 +133,10 @@ const freePort = () => new Promise((resolve) => {
   } catch (x) {
     check(false, x.message);
   }
-  child.kill('SIGTERM');
-  await new Promise((r) => child.on('exit', r));
-  gcs.close();
-  try { fs.unlinkSync(`/dev/shm/canopy-bus-${bus}`); } catch (x) { /* already gone */ }
-  const line = (err.match(/canopy-fw: mavlink frames_in=.*/) || [''])[0];
+  await child.stop();
+  link.close();
+  const line = child.summary();
   check(/log_data=[1-9]/.test(line) && / log_refused=2 /.test(line), `firmware's counters: ${line}`);
-  if (failed > 0) console.error(err.split('\n').slice(-15).join('\n'));
-  console.log(`${passed} passed, ${failed} failed`);
-  process.exit(failed === 0 ? 0 : 1);
+  if (failures() > 0) console.error(child.err.split('\n').slice(-15).join('\n'));
+  finish();
 })();

@@ -11,27 +11,14 @@
 //    and disarmed (HEARTBEAT); canopy-fw's counters at exit agree.
 'use strict';
 const { spawn } = require('child_process');
-const dgram = require('dgram');
 const fs = require('fs');
 const path = require('path');
-const mav = require('node-mavlink');
+const { mav, VEHICLE, check, finish, failures, sleep, freePort, udp } = require('./gcs_link');
 
 const [canopy, doc, work] = process.argv.slice(2);
-const REGISTRY = { ...mav.minimal.REGISTRY, ...mav.common.REGISTRY };
 const ACCEPTED = 0, MISSION = 6, ON_GROUND = 1, LOCAL_NED = 1;
 const WAYPOINT = 16, LAND = 21, TAKEOFF = 22;
 const WAYPOINTS = [[4, 0, -3], [4, 4, -3], [0, 4, -3]];
-let passed = 0;
-let failed = 0;
-function check(ok, what) {
-  if (ok) passed++; else { failed++; console.error('FAIL: ' + what); }
-}
-function freePort() {
-  return new Promise((resolve) => {
-    const s = dgram.createSocket('udp4');
-    s.bind(0, '127.0.0.1', () => { const p = s.address().port; s.close(() => resolve(p)); });
-  });
-}
 function extractSquare() {   // the ```js block after the square.js marker
   const text = fs.readFileSync(doc, 'utf8');
   const at = text.indexOf('<!-- square.js');
@@ -55,7 +42,7 @@ function extractSquare() {   // the ```js block after the square.js marker
   let sitlExit = null;
   sitl.on('exit', (code) => { sitlExit = code; });
   const stop = () => { if (sitlExit === null) sitl.kill('SIGTERM'); };
-  const got = [];   // every frame of the mission part
+  let link = null;   // the mission part's ground station
   process.on('exit', stop);
   try {
     // ---- 1. the doc's script --------------------------------------------------------------
@@ -77,38 +64,10 @@ function extractSquare() {   // the ```js block after the square.js marker
     console.log(`square: ${((Date.now() - t0) / 1000).toFixed(1)} s`);
 
     // ---- 2. a mission ---------------------------------------------------------------------
-    const gcs = dgram.createSocket('udp4');
-    await new Promise((r) => gcs.bind(gcsPort, '127.0.0.1', r));
-    let wake = () => {};
-    const splitter = new mav.MavLinkPacketSplitter();
-    splitter.pipe(new mav.MavLinkPacketParser()).on('data', (p) => {
-      const clazz = REGISTRY[p.header.msgid];
-      if (!clazz) return;
-      const data = p.protocol.data(p.payload, clazz);
-      got.push({ name: clazz.MSG_NAME, data });
-      if (clazz === mav.common.StatusText) console.log(`  vehicle: ${data.text}`);
-      wake();
-    });
-    gcs.on('message', (m) => splitter.write(m));
-    let cursor = 0;
-    const waitFor = (pred, ms, what) => new Promise((resolve, reject) => {
-      const timer = setTimeout(() => { wake = () => {}; reject(new Error(`timed out after ${ms} ms waiting for ${what}`)); }, ms);
-      const look = () => {
-        for (; cursor < got.length; cursor++) {
-          if (pred(got[cursor])) { clearTimeout(timer); wake = () => {}; resolve(got[cursor++]); return; }
-        }
-      };
-      wake = look;
-      look();
-    });
-    const latest = (name) => { for (let i = got.length - 1; i >= 0; i--) if (got[i].name === name) return got[i].data; return null; };
-    const proto = new mav.MavLinkProtocolV2(255, 190);
-    let seq = 0;
-    const send = (clazz, fields) => gcs.send(proto.serialize(Object.assign(new clazz(), fields), seq++ & 255),
-                                             vehPort, '127.0.0.1');
-    const target = { targetSystem: 1, targetComponent: 1 };
-    const command = (cmd, p1 = 0, p2 = 0, p7 = 0) =>
-      send(mav.common.CommandLong, { ...target, command: cmd, _param1: p1, _param2: p2, _param7: p7 });
+    link = await udp(vehPort, gcsPort);
+    const { got, waitFor, latest, send, command, ackOf } = link;
+    link.onFrame = (f) => { if (f.name === 'STATUSTEXT') console.log(`  vehicle: ${f.data.text}`); };
+    const target = VEHICLE;
     const sticks = setInterval(() => send(mav.common.ManualControl, { target: 1, x: 0, y: 0, z: 0, r: 0 }), 50);
     const t1 = Date.now();
 
@@ -148,15 +107,15 @@ function extractSquare() {   // the ```js block after the square.js marker
           `item 2 read back: ${JSON.stringify(back.data)}`);
     send(mav.common.MissionAck, { ...target, type: ACCEPTED, missionType: 0 });
 
-    command(176, 1, MISSION);   // mission mode, then arm: the mission starts
-    const modeAck = await waitFor((x) => x.name === 'COMMAND_ACK' && x.data.command === 176, 5000, 'mode ACK');
+    command(176, [1, MISSION]);   // mission mode, then arm: the mission starts
+    const modeAck = await ackOf(176);
     check(modeAck.data.result === ACCEPTED, `DO_SET_MODE mission: result ${modeAck.data.result}`);
     for (let tries = 0; ; tries++) {   // arm (the pilot link needs a moment to be fresh)
-      command(400, 1);
-      const ack = await waitFor((x) => x.name === 'COMMAND_ACK' && x.data.command === 400, 5000, 'arm ACK');
+      command(400, [1]);
+      const ack = await ackOf(400);
       if (ack.data.result === ACCEPTED) break;
       if (tries > 10) throw new Error('arming refused 10 times');
-      await new Promise((r) => setTimeout(r, 1000));
+      await sleep(1000);
     }
     for (let i = 0; i < items.length; i++) {
       const r = await waitFor((x) => x.name === 'MISSION_ITEM_REACHED', 25000, `MISSION_ITEM_REACHED ${i}`);
@@ -171,27 +130,25 @@ function extractSquare() {   // the ```js block after the square.js marker
     check(cur.length > 0 && cur.some((c) => c.data.total === items.length), 'MISSION_CURRENT streamed with the total');
     await waitFor((x) => x.name === 'EXTENDED_SYS_STATE' && x.data.landedState === ON_GROUND, 5000, 'on ground');
     await waitFor((x) => x.name === 'HEARTBEAT' && (x.data.baseMode & 128) === 0, 5000, 'disarmed');
-    passed++;
+    check(true, 'landed and disarmed');
     console.log(`mission: ${((Date.now() - t1) / 1000).toFixed(1)} s`);
     clearInterval(sticks);
-    gcs.close();
+    link.close();
   } catch (e) {
-    failed++;
-    console.error('FAIL: ' + e.message);
+    check(false, e.message);
     for (const n of ['HEARTBEAT', 'LOCAL_POSITION_NED', 'EXTENDED_SYS_STATE', 'MISSION_CURRENT']) {
-      const last = [...got].reverse().find((x) => x.name === n);
-      if (last) console.error(`  last ${n}: ${JSON.stringify(last.data)}`);
+      const last = link && link.latest(n);
+      if (last) console.error(`  last ${n}: ${JSON.stringify(last)}`);
     }
   }
   stop();
   await new Promise((r) => (sitlExit !== null ? r() : sitl.on('exit', r)));
-  if (failed > 0) console.error(sitlOut.split('\n').slice(-20).join('\n'));
+  if (failures() > 0) console.error(sitlOut.split('\n').slice(-20).join('\n'));
   check(sitlExit === 0, `canopy sitl exited ${sitlExit} on SIGTERM`);
   const fwLog = (sitlOut.match(/logs in (\S+)\)/) || [])[1];
   const summary = fwLog && fs.existsSync(`${fwLog}/canopy-fw.log`)
     ? (fs.readFileSync(`${fwLog}/canopy-fw.log`, 'utf8').match(/canopy-fw: mavlink offboard_accepted=.*/) || [''])[0] : '';
   check(/offboard_refused=2\b/.test(summary) && /mission_items_reached=5\b/.test(summary) && /mission_refused=1\b/.test(summary),
         `firmware's offboard / mission counters: ${summary || '(no canopy-fw.log)'}`);
-  console.log(`${passed} passed, ${failed} failed`);
-  process.exit(failed === 0 ? 0 : 1);
+  finish();
 })();

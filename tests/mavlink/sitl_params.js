@@ -5,71 +5,19 @@
 // `get` (count, names, order, values); PARAM_SET accepted and seen by the CLI; refusals (out of
 // range, unknown name) answered with the old value / a STATUSTEXT; garbage ignored.
 'use strict';
-const { spawn } = require('child_process');
-const dgram = require('dgram');
-const fs = require('fs');
-const mav = require('node-mavlink');
-
-const fw = process.argv[2];
-const REGISTRY = { ...mav.minimal.REGISTRY, ...mav.common.REGISTRY };
-const bus = `mavsitl-${process.pid}`;
-let passed = 0;
-let failed = 0;
-function check(ok, what) {
-  if (ok) passed++; else { failed++; console.error('FAIL: ' + what); }
-}
-
-function freePort() {
-  return new Promise((resolve) => {
-    const s = dgram.createSocket('udp4');
-    s.bind(0, '127.0.0.1', () => { const p = s.address().port; s.close(() => resolve(p)); });
-  });
-}
+const { mav, VEHICLE, check, finish, failures, sleep, freePort, udp, fw } = require('./gcs_link');
 
 (async () => {
-  const gcs = dgram.createSocket('udp4');
-  await new Promise((r) => gcs.bind(0, '127.0.0.1', r));
-  const gcsPort = gcs.address().port;
-  const vehPort = await freePort();
-
-  // Every frame from the vehicle, decoded, in arrival order; waiters look from a cursor on.
-  const got = [];
-  let wake = () => {};
-  const splitter = new mav.MavLinkPacketSplitter();
-  const parser = splitter.pipe(new mav.MavLinkPacketParser());
-  parser.on('data', (p) => {
-    const clazz = REGISTRY[p.header.msgid];
-    if (clazz) got.push({ name: clazz.MSG_NAME, sysid: p.header.sysid, compid: p.header.compid, data: p.protocol.data(p.payload, clazz) });
-    wake();
-  });
-  gcs.on('message', (m) => splitter.write(m));
-  let cursor = 0;
-  function waitFor(pred, ms, what) {
-    return new Promise((resolve, reject) => {
-      const timer = setTimeout(() => { wake = () => {}; reject(new Error(`timed out after ${ms} ms waiting for ${what}`)); }, ms);
-      const look = () => {
-        for (; cursor < got.length; cursor++) {
-          if (pred(got[cursor])) { clearTimeout(timer); wake = () => {}; resolve(got[cursor++]); return; }
-        }
-      };
-      wake = look;
-      look();
-    });
-  }
-  const proto = new mav.MavLinkProtocolV2(255, 190);
-  let seq = 0;
-  const send = (msg) => gcs.send(proto.serialize(msg, seq++ & 255), vehPort, '127.0.0.1');
-
-  const child = spawn(fw, ['--bus', `local:${bus}`, '--mavlink', `udp:${vehPort}:127.0.0.1:${gcsPort}`], { stdio: ['pipe', 'pipe', 'pipe'] });
+  const link = await udp(await freePort());
+  const { waitFor, send } = link;
+  const child = fw(process.argv[2], link, [], ['pipe', 'pipe', 'pipe']);
   let out = '';
-  let err = '';
   child.stdout.on('data', (d) => { out += d; });
-  child.stderr.on('data', (d) => { err += d; });
   const cli = async (line, until) => {
     out = '';
     child.stdin.write(line + '\n');
     const t0 = Date.now();
-    while (!until(out) && Date.now() - t0 < 5000) await new Promise((r) => setTimeout(r, 20));
+    while (!until(out) && Date.now() - t0 < 5000) await sleep(20);
     return out;
   };
 
@@ -80,10 +28,7 @@ function freePort() {
     check((hb.data.baseMode & 128) === 0, 'heartbeat says armed');
 
     // The whole list, against the CLI.
-    const list = new mav.common.ParamRequestList();
-    list.targetSystem = 1;
-    list.targetComponent = 1;
-    send(list);
+    send(mav.common.ParamRequestList, VEHICLE);
     const values = new Map();
     let count = -1;
     while (count < 0 || values.size < count) {
@@ -110,15 +55,8 @@ function freePort() {
     }
 
     // Set, read back, and the CLI sees it.
-    const set = (name, value, type) => {
-      const m = new mav.common.ParamSet();
-      m.targetSystem = 1;
-      m.targetComponent = 1;
-      m.paramId = name;
-      m.paramValue = value;
-      m.paramType = type;
-      send(m);
-    };
+    const set = (name, value, type) =>
+      send(mav.common.ParamSet, { ...VEHICLE, paramId: name, paramValue: value, paramType: type });
     const REAL32 = 9;
     set('rate_expo', 0.35, REAL32);
     const echo = await waitFor((f) => f.name === 'PARAM_VALUE' && f.data.paramId === 'rate_expo', 5000, 'rate_expo echo');
@@ -143,26 +81,18 @@ function freePort() {
     const long = await waitFor((f) => f.name === 'STATUSTEXT', 5000, 'STATUSTEXT for a 17-character name');
     check(long.data.text.includes("'abcdefghijklmnop'"), `17-character name STATUSTEXT: ${long.data.text}`);
 
-    gcs.send(Buffer.from('fd0500000001ff1300deadbeef', 'hex'), vehPort, '127.0.0.1');   // garbage datagram
-    const read = new mav.common.ParamRequestRead();
-    read.targetSystem = 1;
-    read.targetComponent = 1;
-    read.paramId = 'loop_rate';
-    read.paramIndex = -1;
-    send(read);
+    link.raw(Buffer.from('fd0500000001ff1300deadbeef', 'hex'));   // garbage datagram
+    send(mav.common.ParamRequestRead, { ...VEHICLE, paramId: 'loop_rate', paramIndex: -1 });
     const lr = await waitFor((f) => f.name === 'PARAM_VALUE' && f.data.paramId === 'loop_rate', 5000, 'loop_rate after garbage');
     check(lr.data.paramValue === 1000, `loop_rate read ${lr.data.paramValue}`);
   } catch (e) {
     check(false, e.message);
   }
-  child.kill('SIGTERM');
-  await new Promise((r) => child.on('exit', r));
-  gcs.close();
-  try { fs.unlinkSync(`/dev/shm/canopy-bus-${bus}`); } catch (e) { /* already gone */ }
-  const summary = (err.match(/canopy-fw: mavlink frames_in=.*/) || [''])[0];
+  await child.stop();
+  link.close();
+  const summary = child.summary();
   check(/sets_accepted=1 /.test(summary) && /sets_refused=1 /.test(summary) && /unknown_params=2 /.test(summary),
     `firmware's counters: ${summary}`);
-  if (failed > 0) console.error(err.split('\n').slice(-15).join('\n'));
-  console.log(`${passed} passed, ${failed} failed`);
-  process.exit(failed === 0 ? 0 : 1);
+  if (failures() > 0) console.error(child.err.split('\n').slice(-15).join('\n'));
+  finish();
 })();
