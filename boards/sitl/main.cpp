@@ -275,8 +275,18 @@ int main(int argc, char** argv) {
     return 0;
   }
 
-  boards::sitl::PosixConsole console;
   std::string msg;
+  // The output files first: a path that cannot be written refuses the start before anything
+  // (console socket, params file, bus segment) is created.
+  for (const auto& [flag, path] : {std::pair{"--ulog", &opt.ulog_file}, std::pair{"--summary", &opt.summary_file},
+                                   std::pair{"--network-log", &opt.network_log}}) {
+    if (!path->empty() && !boards::sitl::output_path_ok(flag, *path, msg)) {
+      std::fprintf(stderr, "canopy-fw: error: %s\n", msg.c_str());
+      return kExitBadFlags;
+    }
+  }
+
+  boards::sitl::PosixConsole console;
   bool console_ok = true;
   if (opt.console == ConsoleKind::kStdio) console_ok = console.open_stdio(msg);
   if (opt.console == ConsoleKind::kUnix) console_ok = console.open_unix(opt.console_path, msg);

@@ -267,6 +267,11 @@ struct RunSummary {
 std::string summary_json(const RunSummary& s);
 // Creates (truncates) path now, so a path that cannot be written fails before the flight.
 bool summary_open(const std::string& path, std::string& error);
+// Whether an output file (--ulog, --summary, --network-log) could be created at path, asked
+// without creating anything: its folder exists and is writable, and path, if there, is a
+// writable file. main() asks before it opens the bus, so a refused start leaves no file behind.
+// error: "FLAG PATH: cannot create: <cause>".
+bool output_path_ok(const char* flag, const std::string& path, std::string& error);
 bool summary_write(const std::string& path, const std::string& text, std::string& error);
 
 // ---- storage -------------------------------------------------------------------------------

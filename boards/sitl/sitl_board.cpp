@@ -425,6 +425,28 @@ bool summary_open(const std::string& path, std::string& error) {
   return true;
 }
 
+bool output_path_ok(const char* flag, const std::string& path, std::string& error) {
+  const std::size_t slash = path.rfind('/');
+  const std::string dir = slash == std::string::npos ? "." : (slash == 0 ? "/" : path.substr(0, slash));
+  struct stat st{};
+  int cause = 0;
+  if (::stat(path.c_str(), &st) == 0) {
+    if (S_ISDIR(st.st_mode)) cause = EISDIR;
+    else if (::access(path.c_str(), W_OK) != 0) cause = errno;
+  } else if (errno != ENOENT) {
+    cause = errno;
+  } else if (::stat(dir.c_str(), &st) != 0) {
+    cause = errno;
+  } else if (!S_ISDIR(st.st_mode)) {
+    cause = ENOTDIR;
+  } else if (::access(dir.c_str(), W_OK | X_OK) != 0) {
+    cause = errno;
+  }
+  if (cause == 0) return true;
+  error = std::string(flag) + " " + path + ": cannot create: " + std::strerror(cause);
+  return false;
+}
+
 bool summary_write(const std::string& path, const std::string& text, std::string& error) {
   std::FILE* f = std::fopen(path.c_str(), "w");
   if (f == nullptr) {

@@ -13,6 +13,7 @@
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
+#include <array>
 #include <chrono>
 #include <cstdio>
 #include <fstream>
@@ -257,6 +258,14 @@ struct BusFileRemover {
   ~BusFileRemover() { socketcan::unlink_local_bus(name); }
 };
 
+// Whether the segment backing local:NAME is in /dev/shm.
+bool bus_file_exists(const std::string& name) {
+  std::array<char, 128> path{};
+  if (socketcan::local_bus_path(name, path) == 0) return false;
+  struct stat st{};
+  return ::stat(path.data(), &st) == 0;
+}
+
 dc::RcInput rc(uint16_t throttle, uint16_t arm, uint16_t mode) {
   dc::RcInput m;
   m.status = dc::RcInput::kStatusQualityValid;
@@ -396,28 +405,43 @@ TEST(SitlProcess, UlogFileIsWrittenAndItsStatsAreInTheSummary) {
   EXPECT_NE(err.find("canopy-fw: ulog " + log + ": "), std::string::npos) << err;
 }
 
-TEST(SitlProcess, UlogPathThatCannotBeWrittenFailsBeforeFlying) {
-  const std::string name = unique_name("noulog");
-  const BusFileRemover remover{name};   // canopy-fw opened the bus before it refused
-  Process p = Process::start({"--bus", "local:" + name, "--console", "none",
-                              "--ulog", "/nonexistent-dir/f.ulg"});
+// An output path that cannot be written: exit 2 naming it, before anything is created (no bus
+// segment in /dev/shm, no params file).
+void expect_refused_before_the_bus(const std::string& tag, const std::vector<std::string>& flags,
+                                   const std::string& message) {
+  const std::string name = unique_name(tag.c_str());
+  const BusFileRemover remover{name};   // only if the refusal came too late
+  const std::string params = "/tmp/" + name + ".params";
+  std::vector<std::string> args = {"--bus", "local:" + name, "--console", "none", "--params", params};
+  args.insert(args.end(), flags.begin(), flags.end());
+  Process p = Process::start(args);
   ASSERT_GT(p.pid, 0);
-  EXPECT_EQ(p.wait_exit(5000), 1);
+  EXPECT_EQ(p.wait_exit(5000), 2);
   const std::string err = p.stderr_text();
-  EXPECT_NE(err.find("--ulog /nonexistent-dir/f.ulg: cannot create: No such file or directory"), std::string::npos)
-      << err;
+  EXPECT_NE(err.find("canopy-fw: error: " + message), std::string::npos) << err;
+  EXPECT_FALSE(bus_file_exists(name)) << "a refused start left its bus file; stderr:\n" << err;
+  struct stat st{};
+  EXPECT_NE(::stat(params.c_str(), &st), 0) << "a refused start created " << params;
+  ::unlink(params.c_str());
+}
+
+TEST(SitlProcess, UlogPathThatCannotBeWrittenFailsBeforeFlying) {
+  expect_refused_before_the_bus("noulog", {"--ulog", "/nonexistent-dir/f.ulg"},
+                                "--ulog /nonexistent-dir/f.ulg: cannot create: No such file or directory");
+  expect_refused_before_the_bus("dirulog", {"--ulog", "/tmp"}, "--ulog /tmp: cannot create: Is a directory");
 }
 
 TEST(SitlProcess, SummaryPathThatCannotBeWrittenFailsBeforeFlying) {
-  const std::string name = unique_name("nosum");
-  const BusFileRemover remover{name};   // canopy-fw opened the bus before it refused
-  Process p = Process::start({"--bus", "local:" + name, "--console", "none",
-                              "--summary", "/nonexistent-dir/summary.json"});
-  ASSERT_GT(p.pid, 0);
-  EXPECT_EQ(p.wait_exit(5000), 1);
-  const std::string err = p.stderr_text();
-  EXPECT_NE(err.find("--summary /nonexistent-dir/summary.json: cannot create"), std::string::npos)
-      << err;
+  expect_refused_before_the_bus("nosum", {"--summary", "/nonexistent-dir/summary.json"},
+                                "--summary /nonexistent-dir/summary.json: cannot create: No such file or directory");
+  // A file where the folder should be.
+  expect_refused_before_the_bus("notdirsum", {"--summary", "/dev/null/summary.json"},
+                                "--summary /dev/null/summary.json: cannot create: Not a directory");
+}
+
+TEST(SitlProcess, NetworkLogPathThatCannotBeWrittenFailsBeforeFlying) {
+  expect_refused_before_the_bus("nonet", {"--network-log", "/nonexistent-dir/n.csv"},
+                                "--network-log /nonexistent-dir/n.csv: cannot create: No such file or directory");
 }
 
 TEST(SitlProcess, ArmsOverRcAndMalformedFramesAreCountedNotFatal) {
