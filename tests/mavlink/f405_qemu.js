@@ -13,7 +13,7 @@
 const { spawn } = require('child_process');
 const fs = require('fs');
 const net = require('net');
-const mav = require('node-mavlink');
+const { mav, VEHICLE, check, finish, failures, sleep, frames } = require('./gcs_link');
 
 const [qemu, elf, flag] = process.argv.slice(2);
 const icount = flag === '--icount';
@@ -25,17 +25,10 @@ const HANDBACK_MAX_MS = 20000;  // serial_mux::kIdleToCliUs (3 s of board time) 
 const MAV_RESULT_ACCEPTED = 0;
 const MAV_PARAM_TYPE_UINT8 = 1;
 const CMD_ARM_DISARM = 400;
-const REGISTRY = { ...mav.minimal.REGISTRY, ...mav.common.REGISTRY };
 if (!fs.existsSync(elf)) { console.log(`skipped: no MatekF405 image at ${elf} (build the matekf405 preset)`); process.exit(77); }
 const which = require('child_process').spawnSync('sh', ['-c', `command -v ${qemu}`]);
 if (which.status !== 0) { console.log(`skipped: ${qemu} is missing (Debian package qemu-system-arm)`); process.exit(77); }
 
-let passed = 0;
-let failed = 0;
-function check(ok, what) {
-  if (ok) passed++; else { failed++; console.error('FAIL: ' + what); }
-}
-const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 const freePort = () => new Promise((resolve) => {
   const s = net.createServer();
   s.listen(0, '127.0.0.1', () => { const p = s.address().port; s.close(() => resolve(p)); });
@@ -56,27 +49,11 @@ const freePort = () => new Promise((resolve) => {
   if (!sock) { console.error('FAIL: QEMU never opened its serial socket'); vm.kill(); process.exit(1); }
 
   // Every byte goes to the text log and to the MAVLink splitter (which skips text).
+  const writeSlow = async (buf) => { for (const b of buf) { sock.write(Buffer.from([b])); await sleep(BYTE_GAP_MS); } };
   let text = '';
-  const got = [];
-  let wake = () => {};
-  const splitter = new mav.MavLinkPacketSplitter();
-  splitter.pipe(new mav.MavLinkPacketParser()).on('data', (p) => {
-    const clazz = REGISTRY[p.header.msgid];
-    if (clazz) got.push({ name: clazz.MSG_NAME, sysid: p.header.sysid, data: p.protocol.data(p.payload, clazz) });
-    wake();
-  });
-  sock.on('data', (d) => { text += d.toString('latin1'); splitter.write(d); wake(); });
-  let cursor = 0;
-  const waitFor = (pred, ms, what) => new Promise((resolve, reject) => {
-    const timer = setTimeout(() => { wake = () => {}; reject(new Error(`timed out after ${ms} ms waiting for ${what}`)); }, ms);
-    const look = () => {
-      for (; cursor < got.length; cursor++) {
-        if (pred(got[cursor])) { clearTimeout(timer); wake = () => {}; resolve(got[cursor++]); return; }
-      }
-    };
-    wake = look;
-    look();
-  });
+  const link = frames(writeSlow);
+  const { got, waitFor, send } = link;
+  sock.on('data', (d) => { text += d.toString('latin1'); link.feed(d); });
   const waitText = async (re, ms, what) => {
     const t0 = Date.now();
     while (!re.test(text)) {
@@ -85,7 +62,6 @@ const freePort = () => new Promise((resolve) => {
     }
     return text.match(re);
   };
-  const writeSlow = async (buf) => { for (const b of buf) { sock.write(Buffer.from([b])); await sleep(BYTE_GAP_MS); } };
   const cli = async (line, until, what) => {
     text = '';
     await writeSlow(Buffer.from(line + '\r'));
@@ -94,9 +70,6 @@ const freePort = () => new Promise((resolve) => {
     await quiet();
     return text;
   };
-  const proto = new mav.MavLinkProtocolV2(255, 190);
-  let seq = 0;
-  const send = (msg) => writeSlow(proto.serialize(msg, seq++ & 255));
   const gcsHeartbeat = () => {
     const hb = new mav.minimal.Heartbeat();
     hb.type = 6;           // MAV_TYPE_GCS
@@ -123,10 +96,7 @@ const freePort = () => new Promise((resolve) => {
     const ss = await waitFor((f) => f.name === 'SYS_STATUS', 5000, 'SYS_STATUS');
     check((ss.data.onboardControlSensorsHealth & 3) !== 3, `SYS_STATUS says gyro and accel healthy in QEMU: ${ss.data.onboardControlSensorsHealth}`);
 
-    const list = new mav.common.ParamRequestList();
-    list.targetSystem = 1;
-    list.targetComponent = 1;
-    await send(list);
+    await send(mav.common.ParamRequestList, VEHICLE);
     const values = new Map();
     let count = -1;
     let keepAlive = Date.now();
@@ -149,17 +119,11 @@ const freePort = () => new Promise((resolve) => {
     }
 
     // ARM: refused (no IMU in QEMU), with the reason.
-    const from = cursor;
-    const arm = new mav.common.CommandLong();
-    arm.targetSystem = 1;
-    arm.targetComponent = 1;
-    arm.command = CMD_ARM_DISARM;
-    arm._param1 = 1;
-    arm.param1 = 1;
-    await send(arm);
-    const ack = await waitFor((f) => f.name === 'COMMAND_ACK' && f.data.command === CMD_ARM_DISARM, 5000, 'COMMAND_ACK for ARM');
+    const from = link.cursor;
+    await send(mav.common.CommandLong, { ...VEHICLE, command: CMD_ARM_DISARM, _param1: 1 });
+    const ack = await link.ackOf(CMD_ARM_DISARM);
     check(ack.data.result !== MAV_RESULT_ACCEPTED, `ARM accepted in QEMU (result ${ack.data.result})`);
-    cursor = from;
+    link.cursor = from;
     const why = await waitFor((f) => f.name === 'STATUSTEXT' && /arm refused/.test(f.data.text), 5000, 'the refusal STATUSTEXT');
     check(/sensors_unhealthy/.test(why.data.text), `refusal names no sensor: ${why.data.text}`);
     console.log(`ARM: COMMAND_ACK result ${ack.data.result}, STATUSTEXT "${why.data.text}"`);
@@ -192,7 +156,6 @@ const freePort = () => new Promise((resolve) => {
   }
   sock.destroy();
   vm.kill('SIGKILL');
-  if (failed > 0) console.error('---- serial text (tail) ----\n' + text.slice(-1500));
-  console.log(`${passed} passed, ${failed} failed`);
-  process.exit(failed === 0 ? 0 : 1);
+  if (failures() > 0) console.error('---- serial text (tail) ----\n' + text.slice(-1500));
+  finish();
 })();
