@@ -1,4 +1,5 @@
 // mtrl-embed's header writer.
+#include <algorithm>
 #include <cstdio>
 #include <string>
 
@@ -6,12 +7,16 @@
 
 namespace canopy::nn::tools {
 
+uint32_t model_crc(std::span<const std::byte> model) {
+  return format::crc32(model.first(model.size() - std::min<std::size_t>(model.size(), format::kCrcBytes)));
+}
+
 std::string embed_header(std::span<const std::byte> model, const std::string& name,
                          const std::string& source) {
   constexpr std::size_t kPerLine = 16;
   std::string s;
   s.reserve(model.size() * 5 + 512);
-  const uint32_t crc = format::crc32(model);
+  const uint32_t crc = model_crc(model);
   char line[256];
   // The file name and the symbol name have any length: concatenated, never through `line`.
   std::snprintf(line, sizeof line, " (%zu bytes, CRC-32 0x%08x). Do not edit.\n", model.size(),

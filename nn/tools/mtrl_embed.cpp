@@ -71,7 +71,8 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "mtrl-embed: %s\n", err.c_str());
     return 1;
   }
-  std::printf("mtrl-embed: %s (%s, %zu bytes) -> %s as canopy::nn::embedded::k%s\n", model.c_str(),
-              std::string((*preset)->name).c_str(), bytes.size(), out.c_str(), name.c_str());
+  std::printf("mtrl-embed: %s (%s, %zu bytes, CRC-32 0x%08x) -> %s as canopy::nn::embedded::k%s\n",
+              model.c_str(), std::string((*preset)->name).c_str(), bytes.size(),
+              static_cast<unsigned>(tools::model_crc(bytes.span())), out.c_str(), name.c_str());
   return 0;
 }

@@ -124,8 +124,13 @@ AlignedBytes to_aligned(std::span<const std::byte> bytes);
 // C++ header with the model as `alignas(16) inline constexpr unsigned char k<Name>[]` in
 // namespace canopy::nn::embedded (read in place from flash on boards) plus k<Name>Bytes.
 // `source` is only quoted in the header comment. The caller validates the model first.
+// The header's first line quotes the size and model_crc().
 std::string embed_header(std::span<const std::byte> model, const std::string& name,
                          const std::string& source);
+// The CRC-32 a model file carries: of every byte before its 4-byte trailer (what the trailer
+// holds, and zlib.crc32(file[:-4])). The CRC of the whole file, trailer included, is the same
+// constant (0x2144df1c) for every valid file. Fewer than 4 bytes: the CRC of no bytes, 0.
+uint32_t model_crc(std::span<const std::byte> model);
 
 // ---- .npy (version 1.0, little-endian, C order) -------------------------------------------
 // dtype: "|i1", "<i4", "<f4".

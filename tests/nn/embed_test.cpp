@@ -2,6 +2,7 @@
 // decodes in place to the model it was made from.
 #include <gtest/gtest.h>
 
+#include <cstdio>
 #include <cstring>
 
 #include "nn/tools/tools.hpp"
@@ -30,6 +31,30 @@ TEST(NnEmbed, HeaderTextDeclaresSizeAndAlignment) {
   EXPECT_NE(h.find("inline constexpr std::size_t kTinyBytes = 3;"), std::string::npos) << h;
   EXPECT_NE(h.find("alignas(16) inline constexpr unsigned char kTiny[kTinyBytes]"), std::string::npos) << h;
   EXPECT_NE(h.find("0x01,0xab,0xff,"), std::string::npos) << h;
+}
+
+// The header quotes the model's own CRC (its trailer), which differs between models; the CRC
+// over the whole file, trailer included, is one constant for every file and says nothing.
+TEST(NnEmbed, HeaderQuotesEachModelsOwnCrc) {
+  uint32_t quoted[2] = {};
+  for (int i = 0; i < 2; ++i) {
+    const std::vector<std::byte> m = tools::encode_int8_model(tools::random_int8_model(kPresetF405, 9 + i));
+    ASSERT_GT(m.size(), format::kCrcBytes);
+    uint32_t trailer = 0;
+    for (std::size_t b = 0; b < format::kCrcBytes; ++b) {
+      trailer |= static_cast<uint32_t>(m[m.size() - format::kCrcBytes + b]) << (8 * b);   // little-endian
+    }
+    EXPECT_EQ(tools::model_crc(m), trailer);
+    const std::string h = tools::embed_header(m, "M", "m.mtrl");
+    char want[64];
+    std::snprintf(want, sizeof want, "bytes, CRC-32 0x%08x). Do not edit.", static_cast<unsigned>(trailer));
+    EXPECT_NE(h.substr(0, h.find('\n')).find(want), std::string::npos) << h.substr(0, h.find('\n'));
+    EXPECT_EQ(format::crc32(m), 0x2144df1cu);   // the residue: why the whole file's CRC is no check
+    quoted[i] = trailer;
+  }
+  EXPECT_NE(quoted[0], quoted[1]);
+  const std::byte tiny[3] = {std::byte{1}, std::byte{2}, std::byte{3}};
+  EXPECT_EQ(tools::model_crc(tiny), 0u);
 }
 
 TEST(NnEmbed, LongFileAndSymbolNamesAreKeptWhole) {
