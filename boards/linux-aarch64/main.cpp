@@ -7,6 +7,7 @@
 //   canopy-linux [--bus can0|vcan0|local:NAME] [--params FILE] [--duration S] [--rt-priority N]
 //                [--model FILE.mtrl] [--camera v4l2:/dev/videoN | slot:NAME] [--console none]
 //                [--set NAME=VALUE]... [--network-log FILE.csv] [--frames-dir DIR] [--ulog FILE]
+//   canopy-linux --version | --help          (as every Canopy tool: exit 0)
 // --ulog: the ULog flight log, written as canopy-fw writes it (boards/sitl/flight_log: the
 // default profile, every parameter, state changes as logged strings; ver_hw linux-aarch64);
 // a path that cannot be created is an error (exit 1) before flying.
@@ -28,6 +29,7 @@
 
 #include "boards/linux-aarch64/linux_board.hpp"
 #include "boards/sitl/flight_log.hpp"
+#include "canopy_version.hpp"
 #include "drivers/dronecan_node/dronecan_node.hpp"
 #include "drivers/socketcan/socketcan.hpp"
 #include "drivers/v4l2/v4l2.hpp"
@@ -47,6 +49,13 @@ constexpr uint32_t kIdleWaitUs = 200;   // sleep on the bus when no task is due
 constexpr int kExitNoCamera = 4;
 constexpr std::size_t kMaxSets = 16;   // --set flags kept
 constexpr uint64_t kSlotRetryUs = 100'000;   // between attempts to map a missing camera slot
+
+constexpr const char* kUsage =
+    "usage: canopy-linux [--bus can0|vcan0|local:NAME] [--params FILE] [--duration S] "
+    "[--rt-priority 1..99] [--model FILE.mtrl] [--camera v4l2:/dev/videoN|slot:NAME]\n"
+    "       [--console none] [--set NAME=VALUE]... [--network-log FILE.csv] [--frames-dir DIR] "
+    "[--ulog FILE]\n"
+    "       canopy-linux --version | --help\n";
 
 struct Flags {
   const char* bus = "can0";
@@ -158,14 +167,7 @@ bool parse(int argc, char** argv, Flags& f) {
       }
       f.sets[f.set_count++] = argv[++i];
     } else {
-      std::fprintf(stderr,
-                   "canopy-linux: unknown or incomplete flag '%s'\n"
-                   "usage: canopy-linux [--bus can0|vcan0|local:NAME] [--params FILE] "
-                   "[--duration S] [--rt-priority 1..99] [--model FILE.mtrl] "
-                   "[--camera v4l2:/dev/videoN|slot:NAME]\n"
-                   "       [--console none] [--set NAME=VALUE]... [--network-log FILE.csv] "
-                   "[--frames-dir DIR] [--ulog FILE]\n",
-                   argv[i]);
+      std::fprintf(stderr, "canopy-linux: unknown or incomplete flag '%s'\n%s", argv[i], kUsage);
       return false;
     }
   }
@@ -308,6 +310,7 @@ void* control_thread(void* arg) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  if (const int rc = canopy::tool_info_flags(argc, argv, "canopy-linux", kUsage); rc >= 0) return rc;
   Context ctx;
   if (!parse(argc, argv, ctx.flags)) return kExitBadFlags;
   std::setvbuf(stdout, nullptr, _IOLBF, 0);

@@ -9,6 +9,7 @@
 #include <net/if.h>
 #include <poll.h>
 #include <sched.h>
+#include <sys/file.h>
 #include <sys/ioctl.h>
 #include <sys/mman.h>
 #include <sys/socket.h>
@@ -339,9 +340,11 @@ long futex(std::atomic<uint32_t>* addr, int op, uint32_t val, const timespec* ti
 
 class LocalBus final : public Bus {
  public:
-  LocalBus(void* map, std::size_t map_size, std::string_view name, const BusOptions& opt)
-      : map_(map), map_size_(map_size), spin_us_(opt.spin_us), busy_max_us_(opt.busy_spin_us),
+  // fd: the segment's descriptor, holding a shared flock() for as long as this handle lives.
+  LocalBus(void* map, std::size_t map_size, int fd, const char* shm_path, std::string_view name, const BusOptions& opt)
+      : map_(map), map_size_(map_size), fd_(fd), spin_us_(opt.spin_us), busy_max_us_(opt.busy_spin_us),
         busy_us_(opt.busy_spin_us), separate_(opt.separate_from_peer) {
+    std::snprintf(shm_path_.data(), shm_path_.size(), "%s", shm_path);
     hdr_ = static_cast<ShmHeader*>(map);
     slots_ = reinterpret_cast<ShmSlot*>(static_cast<char*>(map) + sizeof(ShmHeader));
     mask_ = hdr_->capacity - 1;
@@ -350,7 +353,14 @@ class LocalBus final : public Bus {
     std::snprintf(desc_.data(), desc_.size(), "local:%.*s (userspace shared-memory bus, CAN FD)",
                   static_cast<int>(name.size()), name.data());
   }
-  ~LocalBus() override { ::munmap(map_, map_size_); }
+  // The last handle out removes the segment: no other handle (in any process) holds its shared
+  // lock, so the exclusive one is granted. A failed try has dropped the shared lock (flock
+  // converts by unlocking first), so of two handles closing at once the later one removes it.
+  ~LocalBus() override {
+    ::munmap(map_, map_size_);
+    if (::flock(fd_, LOCK_EX | LOCK_NB) == 0) ::shm_unlink(shm_path_.data());
+    ::close(fd_);
+  }
   LocalBus(const LocalBus&) = delete;
   LocalBus& operator=(const LocalBus&) = delete;
 
@@ -542,6 +552,8 @@ class LocalBus final : public Bus {
 
   void* map_;
   std::size_t map_size_;
+  int fd_;
+  std::array<char, 96> shm_path_{};
   static constexpr uint32_t kPollsPerClockRead = 8;   // ring polls (+ PAUSE) between clock reads
   static constexpr uint32_t kBusyProbeEvery = 256;    // waits between full-budget busy polls
   uint32_t spin_us_;
@@ -602,6 +614,12 @@ Expected<BusHandle, BusError> open_local(std::string_view name, const BusOptions
     return fail(BusErrorCode::kSystem, "--bus local:%.*s: shm_open(%s) failed: %s", n, name.data(), path,
                 std::strerror(errno));
   }
+  // A shared lock for the handle's lifetime: the last handle to close removes the segment.
+  if (::flock(fd, LOCK_SH) != 0) {
+    const int err = errno;
+    ::close(fd);
+    return fail(BusErrorCode::kSystem, "--bus local:%.*s: flock failed: %s", n, name.data(), std::strerror(err));
+  }
   struct stat st{};
   if (::fstat(fd, &st) != 0) {
     const int err = errno;
@@ -658,14 +676,15 @@ Expected<BusHandle, BusError> open_local(std::string_view name, const BusOptions
                 name.data(), path);
   }
   void* map = ::mmap(nullptr, map_bytes(cap), PROT_READ | PROT_WRITE, MAP_SHARED, fd, 0);
-  const int err = errno;
-  ::close(fd);
   if (map == MAP_FAILED) {
+    const int err = errno;
+    ::close(fd);
     return fail(BusErrorCode::kSystem, "--bus local:%.*s: mmap failed: %s", n, name.data(), std::strerror(err));
   }
-  auto* bus = new (std::nothrow) LocalBus(map, map_bytes(cap), name, opt);
+  auto* bus = new (std::nothrow) LocalBus(map, map_bytes(cap), fd, path, name, opt);
   if (bus == nullptr) {
     ::munmap(map, map_bytes(cap));
+    ::close(fd);
     return fail(BusErrorCode::kSystem, "--bus local:%.*s: out of memory", n, name.data());
   }
   bus->load().set_bitrate(opt.bitrate);

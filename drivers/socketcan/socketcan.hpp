@@ -183,7 +183,9 @@ struct BusOptions {
 
 // Opens `vcan0` / `can0` (any interface name) or `local:NAME`. The error says what is wrong and
 // how to fix it, e.g. "kernel has no CAN support; use --bus local:NAME or run inside UML
-// (scripts/uml-vcan)".
+// (scripts/uml-vcan)". `local:NAME` creates /dev/shm/canopy-bus-NAME when no one has it, and
+// the last handle to close (in whichever process) removes it again (a shared flock() per
+// handle); a process killed with its handle open leaves it.
 Expected<BusHandle, BusError> open_bus(std::string_view spec, const BusOptions& options = {});
 
 // Removes the shared-memory segment of `local:NAME` (for tests and scripts). True if removed.

@@ -39,10 +39,11 @@ endif()
 
 # canopy run --board linux-aarch64: the aarch64 image (that build's canopy-linux) flies the short
 # board hover mission against canopy-sim under qemu-aarch64-static (~20 s, real time), and the
-# launcher's refusals when qemu or the image is missing (~1 s).
+# launcher's refusals when qemu or the image is missing (~1 s); `process`: canopy-linux's
+# --version and a local-bus run that ends with its bus file removed (~2 s).
 set(CANOPY_AARCH64_IMAGE ${CANOPY_AARCH64_BUILD}/boards/linux-aarch64/canopy-linux)
 if(TARGET canopy AND TARGET canopy-sim AND NOT CANOPY_SANITIZE)
-  foreach(_check hover missing)
+  foreach(_check hover missing process)
     add_test(NAME board_linux_aarch64_flight_${_check}
              COMMAND ${_py} ${CMAKE_CURRENT_SOURCE_DIR}/aarch64_flight.py --canopy $<TARGET_FILE:canopy>
                      --image ${CANOPY_AARCH64_IMAGE}

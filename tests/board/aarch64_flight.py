@@ -7,7 +7,10 @@ under qemu-aarch64-static on the local bus.
            attitude, rates and motors logged at their profile rates over the flight. Exit 77
            (skip) naming what is missing when qemu-aarch64-static or the aarch64 image is absent.
   missing  with no qemu-aarch64-static on $PATH, and with $CANOPY_LINUX naming no executable,
-           canopy run --board refuses with exit 2 and names what is missing."""
+           canopy run --board refuses with exit 2 and names what is missing.
+  process  canopy-linux itself: --version answers as every Canopy tool does (exit 0, the same
+           version as canopy's), and a run on --bus local:NAME that ends (--duration) leaves no
+           /dev/shm file behind."""
 import argparse
 import json
 import re
@@ -22,12 +25,14 @@ MIN_HOVER_ALTITUDE_M = 1.0   # the mission takes off to 1.5 m
 # in the log's own time: the firmware follows the simulator's IMU timestamps).
 LOGGED_250HZ = ("vehicle_attitude", "vehicle_angular_velocity", "vehicle_rates_setpoint", "actuator_motors")
 MIN_RATE_HZ = 250.0 * 0.98
+SYSROOT = "/usr/aarch64-linux-gnu"   # sitl/launcher's kAarch64Sysroot
+RUN_S = "0.5"                        # --duration of the process check
 
 ap = argparse.ArgumentParser(description=__doc__)
 ap.add_argument("--canopy", required=True)
 ap.add_argument("--image", required=True)
 ap.add_argument("--mission", required=True)
-ap.add_argument("check", choices=["hover", "missing"])
+ap.add_argument("check", choices=["hover", "missing", "process"])
 a = ap.parse_args()
 
 
@@ -57,6 +62,30 @@ def check_ulog(path):
     return True
 
 
+def check_process(tmp):
+    """--version like the other tools; a local bus run that ends removes its bus file."""
+    qemu = ["qemu-aarch64-static", "-L", SYSROOT, a.image]
+    v = subprocess.run(qemu + ["--version"], capture_output=True, text=True, timeout=60)
+    host = subprocess.run([a.canopy, "--version"], capture_output=True, text=True, timeout=60)
+    want = "canopy-linux (Canopy) " + host.stdout.split()[-1]
+    if v.returncode != 0 or v.stdout.strip() != want:
+        print("--version: exit %d, %r (want exit 0, %r)" % (v.returncode, v.stdout + v.stderr, want))
+        return False
+    name = "aarch64proc%d" % os.getpid()
+    shm = "/dev/shm/canopy-bus-" + name
+    r = subprocess.run(qemu + ["--bus", "local:" + name, "--params", os.path.join(tmp, "params.bin"),
+                               "--duration", RUN_S, "--console", "none"], capture_output=True, text=True, timeout=60)
+    left = os.path.exists(shm)
+    if left:
+        os.unlink(shm)
+    if r.returncode != 0 or left:
+        print("--bus local:%s --duration %s: exit %d, bus file %s: %s"
+              % (name, RUN_S, r.returncode, "left behind" if left else "removed", r.stdout[-800:] + r.stderr[-800:]))
+        return False
+    print("%s; a %s s run on local:%s exited 0 and removed its bus file" % (v.stdout.strip(), RUN_S, name))
+    return True
+
+
 with tempfile.TemporaryDirectory() as tmp:
     out = os.path.join(tmp, "run.json")
     if a.check == "missing":
@@ -80,6 +109,8 @@ with tempfile.TemporaryDirectory() as tmp:
         print("SKIP: %s not built (cmake --preset linux-aarch64 && cmake --build --preset linux-aarch64 "
               "--target canopy-linux)" % a.image)
         sys.exit(77)
+    if a.check == "process":
+        sys.exit(0 if check_process(tmp) else 1)
     ulg = os.path.join(tmp, "aarch64.ulg")
     r = run(dict(os.environ, CANOPY_LINUX=a.image), out, ulg)
     print(r.stderr[-2000:])

@@ -251,8 +251,8 @@ std::string unique_name(const char* tag) {
   return std::string("fwtest_") + tag + "_" + std::to_string(::getpid());
 }
 
-// A canopy-fw started by hand leaves the bus file it created (it cannot know who else uses it):
-// tests that start one without a SimSide remove it themselves.
+// The last handle to close removes a bus file; one that canopy-fw left because it was killed or
+// refused too late is removed here (tests that start one without a SimSide).
 struct BusFileRemover {
   std::string name;
   ~BusFileRemover() { socketcan::unlink_local_bus(name); }

@@ -5,6 +5,7 @@
 
 #include <gtest/gtest.h>
 #include <sched.h>
+#include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -252,6 +253,51 @@ TEST(SocketcanLocal, WorksAcrossProcesses) {
   EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0);
   EXPECT_EQ(next, 500u);
   EXPECT_EQ(rx->lost_frames(), 0u);
+}
+
+namespace {
+bool segment_exists(const std::string& name) {
+  char path[128];
+  sc::local_bus_path(name, path);
+  struct stat st{};
+  return ::stat(path, &st) == 0;
+}
+}  // namespace
+
+TEST(SocketcanLocal, TheLastHandleToCloseRemovesTheSegment) {
+  LocalName n("last");
+  auto a = open_or_die(n.spec());
+  auto b = open_or_die(n.spec());
+  ASSERT_TRUE(segment_exists(n.name()));
+  a.reset();
+  EXPECT_TRUE(segment_exists(n.name())) << "removed while another handle was open";
+  EXPECT_EQ(b->send(make_frame(1, 8, false, 0)), CanStatus::kOk);
+  b.reset();
+  EXPECT_FALSE(segment_exists(n.name())) << "the last handle left the segment in /dev/shm";
+}
+
+TEST(SocketcanLocal, AProcessThatLeavesFirstKeepsTheSegmentForItsPeer) {
+  LocalName n("peer");
+  auto mine = open_or_die(n.spec());
+  const pid_t pid = ::fork();
+  ASSERT_GE(pid, 0);
+  if (pid == 0) {
+    {
+      auto r = sc::open_bus(n.spec());
+      if (!r || (*r)->send(make_frame(7, 8, false, 1)) != CanStatus::kOk) ::_exit(2);
+    }   // the child's handle closes here, the parent's is still open
+    ::_exit(segment_exists(n.name()) ? 0 : 3);
+  }
+  int status = 0;
+  ::waitpid(pid, &status, 0);
+  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << "child status " << status;
+  EXPECT_TRUE(segment_exists(n.name()));
+  CanFrame f;
+  ASSERT_TRUE(mine->wait_readable(1'000'000));
+  EXPECT_EQ(mine->receive(f), CanStatus::kOk);
+  EXPECT_EQ(f.id, 7u);
+  mine.reset();
+  EXPECT_FALSE(segment_exists(n.name()));
 }
 
 TEST(SocketcanLocal, ForeignSegmentIsRefused) {
