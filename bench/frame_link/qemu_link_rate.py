@@ -7,15 +7,11 @@ socket takes them and times until the board has accepted all 4.
 them; passes when the board accepts the 2 and refuses the 1. Exit 77 (skip) when
 arm-none-eabi-g++ or qemu-system-arm is missing.
   bench/frame_link/qemu_link_rate.py WORK_DIR [--icount N] [--check]"""
-import argparse, binascii, os, shutil, socket, struct, subprocess, sys, time
+import argparse, os, socket, subprocess, sys, time
 
-FRAMES, W, H = 4, 64, 64
+from m4_bench import build, frame, missing_tool
 
-
-def frame(seq, capture_us):
-    px = bytes((i * 31 + seq * 7) & 0xFF for i in range(W * H * 3))
-    head = b"CFRM" + struct.pack("<BBHHHIQI", 1, 1, W, H, 0, seq, capture_us, len(px))
-    return head + struct.pack("<I", binascii.crc32(head + px)) + px
+FRAMES = 4
 
 
 def main():
@@ -24,23 +20,14 @@ def main():
     ap.add_argument("--icount", type=int, default=None, help="QEMU -icount shift (default: off)")
     ap.add_argument("--check", action="store_true", help="good, corrupt, good: 2 accepted, 1 refused")
     a = ap.parse_args()
-    for tool, pkg in (("arm-none-eabi-g++", "gcc-arm-none-eabi"), ("qemu-system-arm", "qemu-system-arm")):
-        if shutil.which(tool) is None:
-            print("SKIP: %s not found (Debian package %s)" % (tool, pkg))
-            return 77
+    skip = missing_tool()
+    if skip:
+        print(skip)
+        return 77
     good = 2 if a.check else FRAMES
-    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     os.makedirs(a.work, exist_ok=True)
     elf = os.path.join(a.work, "frame_rx.elf")
-    subprocess.run(["arm-none-eabi-g++", "-std=c++20", "-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard",
-                    "-mfpu=fpv4-sp-d16", "-Os", "-fno-exceptions", "-fno-rtti", "-fno-threadsafe-statics",
-                    "-fno-use-cxa-atexit", "-DCANOPY_BOARD_PROVIDES_ASSERT", "-DFRAMES=%d" % good,
-                    "-imacros", root + "/toolchains/arm-none-eabi-stdint.h", "-I" + root,
-                    "-T" + root + "/boards/matekf405/stm32f405.ld", "-nostartfiles", "--specs=nano.specs",
-                    root + "/boards/matekf405/startup.cpp", root + "/bench/frame_link/qemu_rx_main.cpp",
-                    root + "/drivers/frame_link/frame_link.cpp",
-                    root + "/drivers/stm32_frame_uart/stm32_frame_uart.cpp", "-o", elf],
-                   check=True, stderr=subprocess.DEVNULL)
+    build(elf, "qemu_rx_main.cpp", ["drivers/stm32_frame_uart/stm32_frame_uart.cpp"], ["-DFRAMES=%d" % good])
     lsock = socket.socket()
     lsock.bind(("127.0.0.1", 0))
     port = lsock.getsockname()[1]

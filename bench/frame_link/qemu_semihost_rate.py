@@ -7,15 +7,9 @@ semihosting on and reports the bytes per second of the board's (virtual) time an
 accepts the 2 and refuses the 1. Exit 77 (skip) when arm-none-eabi-g++ or qemu-system-arm is
 missing.
   bench/frame_link/qemu_semihost_rate.py WORK_DIR [--icount N] [--frames N] [--check]"""
-import argparse, binascii, os, shutil, struct, subprocess, sys, time
+import argparse, os, subprocess, sys, time
 
-W, H = 64, 64
-
-
-def frame(seq, capture_us):
-    px = bytes((i * 31 + seq * 7) & 0xFF for i in range(W * H * 3))
-    head = b"CFRM" + struct.pack("<BBHHHIQI", 1, 1, W, H, 0, seq, capture_us, len(px))
-    return head + struct.pack("<I", binascii.crc32(head + px)) + px
+from m4_bench import build, frame, missing_tool
 
 
 def main():
@@ -25,11 +19,10 @@ def main():
     ap.add_argument("--frames", type=int, default=50)
     ap.add_argument("--check", action="store_true", help="good, corrupt, good: 2 accepted, 1 refused")
     a = ap.parse_args()
-    for tool, pkg in (("arm-none-eabi-g++", "gcc-arm-none-eabi"), ("qemu-system-arm", "qemu-system-arm")):
-        if shutil.which(tool) is None:
-            print("SKIP: %s not found (Debian package %s)" % (tool, pkg))
-            return 77
-    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    skip = missing_tool()
+    if skip:
+        print(skip)
+        return 77
     os.makedirs(a.work, exist_ok=True)
     work = os.path.abspath(a.work)
     data_path = os.path.join(work, "frames.bin")
@@ -45,14 +38,7 @@ def main():
     with open(data_path, "wb") as f:
         f.write(data)
     elf = os.path.join(work, "semihost_rx.elf")
-    subprocess.run(["arm-none-eabi-g++", "-std=c++20", "-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard",
-                    "-mfpu=fpv4-sp-d16", "-Os", "-fno-exceptions", "-fno-rtti", "-fno-threadsafe-statics",
-                    "-fno-use-cxa-atexit", "-DCANOPY_BOARD_PROVIDES_ASSERT", '-DFRAME_FILE="%s"' % data_path,
-                    "-imacros", root + "/toolchains/arm-none-eabi-stdint.h", "-I" + root,
-                    "-T" + root + "/boards/matekf405/stm32f405.ld", "-nostartfiles", "--specs=nano.specs",
-                    root + "/boards/matekf405/startup.cpp", root + "/bench/frame_link/semihost_rx_main.cpp",
-                    root + "/drivers/frame_link/frame_link.cpp", root + "/drivers/stm32/stm32.cpp", "-o", elf],
-                   check=True, stderr=subprocess.DEVNULL)
+    build(elf, "semihost_rx_main.cpp", ["drivers/stm32/stm32.cpp"], ['-DFRAME_FILE="%s"' % data_path])
     out = os.path.join(work, "uart1.txt")
     if os.path.exists(out):
         os.unlink(out)
