@@ -6,9 +6,12 @@ import os
 import shutil
 import struct
 import subprocess
+import sys
+import time
 
 W, H = 64, 64
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+POLL_S = 0.005   # between looks at the board's UART file
 TOOLS = (("arm-none-eabi-g++", "gcc-arm-none-eabi"), ("qemu-system-arm", "qemu-system-arm"))
 
 
@@ -38,3 +41,17 @@ def build(elf, main_cpp, sources, defines):
                     ROOT + "/boards/matekf405/startup.cpp", ROOT + "/bench/frame_link/" + main_cpp,
                     ROOT + "/drivers/frame_link/frame_link.cpp"] + [ROOT + "/" + s for s in sources] + ["-o", elf],
                    check=True, stderr=subprocess.DEVNULL)
+
+
+def wait_line(path, marker, timeout_s, what, proc=None):
+    """The line of PATH (the board's UART1 file) that starts at MARKER, once it is whole; exits
+    saying WHAT did not come when TIMEOUT_S pass first or PROC (QEMU) ends."""
+    deadline = time.time() + timeout_s
+    while True:
+        text = open(path, "rb").read().decode(errors="replace") if os.path.exists(path) else ""
+        at = text.find(marker)
+        if at >= 0 and "\n" in text[at:]:
+            return text[at:].split("\n")[0]
+        if time.time() > deadline or (proc is not None and proc.poll() is not None):
+            sys.exit("%s within %d s: %s" % (what, timeout_s, text))
+        time.sleep(POLL_S)

@@ -9,9 +9,10 @@ arm-none-eabi-g++ or qemu-system-arm is missing.
   bench/frame_link/qemu_link_rate.py WORK_DIR [--icount N] [--check]"""
 import argparse, os, socket, subprocess, sys, time
 
-from m4_bench import build, frame, missing_tool
+from m4_bench import build, frame, missing_tool, wait_line
 
 FRAMES = 4
+ACCEPT_TIMEOUT_S = 90
 
 
 def main():
@@ -62,16 +63,8 @@ def main():
         data = b"".join(frames)
         t0 = time.time()
         s.sendall(data)
-        deadline = t0 + 90
-        while True:
-            text = open(out, "rb").read().decode(errors="replace")
-            if "FRAMERX accepted" in text and "\n" in text[text.index("FRAMERX accepted"):]:
-                break
-            if time.time() > deadline:
-                sys.exit("not all frames accepted within 90 s: " + text)
-            time.sleep(0.005)
+        line = wait_line(out, "FRAMERX accepted", ACCEPT_TIMEOUT_S, "not all frames accepted")
         dt = time.time() - t0
-        line = text[text.index("FRAMERX accepted"):].split("\n")[0]
         fields = line.split()
         accepted, dropped = int(fields[2], 16), int(fields[4], 16)
         print("QEMU %s: %d frames (%d bytes) through USART3 in %.2f s wall: %.0f bytes/s, %.1f frames/s; "

@@ -9,7 +9,9 @@ missing.
   bench/frame_link/qemu_semihost_rate.py WORK_DIR [--icount N] [--frames N] [--check]"""
 import argparse, os, subprocess, sys, time
 
-from m4_bench import build, frame, missing_tool
+from m4_bench import build, frame, missing_tool, wait_line
+
+RESULT_TIMEOUT_S = 60
 
 
 def main():
@@ -49,17 +51,8 @@ def main():
     t0 = time.time()
     q = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        deadline = t0 + 60
-        text = ""
-        while True:
-            text = open(out, "rb").read().decode(errors="replace") if os.path.exists(out) else ""
-            if "SEMIRX" in text and "\n" in text[text.index("SEMIRX"):]:
-                break
-            if time.time() > deadline or q.poll() is not None:
-                sys.exit("no result from the M4 program within 60 s: " + text)
-            time.sleep(0.005)
+        line = wait_line(out, "SEMIRX", RESULT_TIMEOUT_S, "no result from the M4 program", q)
         wall = time.time() - t0
-        line = text[text.index("SEMIRX"):].split("\n")[0]
         f = line.split()
         if f[1] != "accepted":
             sys.exit("the M4 program failed: " + line)
