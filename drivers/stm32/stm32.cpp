@@ -168,12 +168,14 @@ void SysTickClock::start() {
 uint64_t SysTickClock::now_us() const {
   // Read the count, the down-counter, and the count again: if a tick landed in between,
   // use the second pair (bounded: at most one retry is ever needed at 1 kHz).
+  // The fraction of the tick is 32-bit arithmetic (one UDIV on the M4, no 64-bit division
+  // call): elapsed * kUsPerTick <= reload_ * kUsPerTick < core_hz_, which fits 32 bits.
   for (int attempt = 0; attempt < 2; ++attempt) {
     const uint64_t ms = ms_;
     const uint32_t val = mmio_.read32(kStCvr);
     if (ms == ms_) {
       const uint32_t elapsed = reload_ - (val > reload_ ? reload_ : val);
-      return ms * kUsPerTick + uint64_t{elapsed} * kUsPerTick / (reload_ + 1);
+      return ms * kUsPerTick + elapsed * kUsPerTick / (reload_ + 1);
     }
   }
   return ms_ * kUsPerTick;

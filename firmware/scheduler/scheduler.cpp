@@ -10,6 +10,8 @@ constexpr uint32_t kPercent = 100;
 constexpr uint32_t kPermille = 1000;
 constexpr uint64_t kUsPerMs = 1000;
 constexpr std::size_t kNone = kMaxTasks;
+// run_background_until(): a task that did not fit this many windows runs at the next one's start.
+constexpr uint32_t kMaxDeferrals = 16;
 
 std::size_t bounded_strlen(const char* s, std::size_t limit) {
   std::size_t n = 0;
@@ -80,8 +82,10 @@ Status<Error> Scheduler::init(std::span<const TaskDef> tasks, uint32_t loop_rate
     slots_[i] = Slot{};
     slots_[i].def = tasks[i];
     slots_[i].rate_hz = tasks[i].realtime_chain ? loop_rate_hz : tasks[i].rate_hz;
+    set_due(slots_[i]);
   }
   started_ = false;
+  window_start_ = false;
   sample_seq_ = 0;
   sample_us_ = 0;
   return {};
@@ -98,6 +102,7 @@ Status<Error> Scheduler::set_loop_rate_hz(uint32_t hz) {
       s.n = 0;
     }
     s.rate_hz = hz;
+    set_due(s);
   }
   return {};
 }
@@ -111,6 +116,7 @@ Status<Error> Scheduler::set_rate_hz(std::size_t index, uint32_t hz) {
     s.n = 0;
   }
   s.rate_hz = hz;
+  set_due(s);
   return {};
 }
 
@@ -145,7 +151,41 @@ void Scheduler::notify_gyro_sample(uint64_t sample_us) {
 
 uint64_t Scheduler::due_us(const Slot& s) const {
   if (s.def.realtime_chain && chain_locked_) return sample_us_;
-  return s.base_us + s.n * kUsPerSecond / s.rate_hz;
+  return s.next_due_us;
+}
+
+void Scheduler::set_due(Slot& s) {
+  s.next_due_us = s.base_us + s.n * kUsPerSecond / s.rate_hz;
+  s.period_us = kUsPerSecond / s.rate_hz;
+}
+
+void Scheduler::note_call(Slot& s, uint32_t exec_us) {
+  if (exec_us > s.expect_max[0]) s.expect_max[0] = exec_us;
+  if (++s.expect_runs >= kExpectRuns) {
+    s.expect_max[1] = s.expect_max[0];
+    s.expect_max[0] = 0;
+    s.expect_runs = 0;
+  }
+}
+
+bool Scheduler::deadline_paced() const { return !chain_locked_ && measure_ == clock_; }
+
+uint64_t Scheduler::chain_due_us() const {
+  uint64_t due = UINT64_MAX;
+  for (std::size_t i = 0; i < count_; ++i) {
+    const Slot& s = slots_[i];
+    if (s.def.realtime_chain && s.enabled && s.next_due_us < due) due = s.next_due_us;
+  }
+  return due;
+}
+
+bool Scheduler::may_start(const Slot& s, uint64_t now_us, uint64_t deadline_us, bool forced) const {
+  return forced || now_us + expected(s) <= deadline_us;
+}
+
+uint32_t Scheduler::expected_us(std::size_t index) const {
+  CANOPY_ASSERT(index < count_);
+  return expected(slots_[index]);
 }
 
 bool Scheduler::is_due(const Slot& s, uint64_t now_us) const {
@@ -163,6 +203,7 @@ void Scheduler::start_if_needed(uint64_t now_us) {
   for (std::size_t i = 0; i < count_; ++i) {
     slots_[i].base_us = now_us;
     slots_[i].n = 0;
+    set_due(slots_[i]);
   }
 }
 
@@ -189,7 +230,7 @@ std::size_t Scheduler::pick(uint64_t now_us, bool chain_only) const {
   return best;
 }
 
-void Scheduler::execute(Slot& s, uint64_t now_us) {
+std::size_t Scheduler::execute(Slot& s, uint64_t now_us, const uint64_t* deadline_us) {
   const uint64_t start = clock_->now_us();
   TaskTick tick;
   tick.now_us = start;
@@ -203,28 +244,33 @@ void Scheduler::execute(Slot& s, uint64_t now_us) {
     st.starts.bump();
     st.total_jitter_us += jitter;
     if (jitter > st.max_jitter_us) st.max_jitter_us = clamp_u32(jitter);
-    const uint64_t period_us = kUsPerSecond / s.rate_hz;
-    if (jitter * kPercent > period_us * kLatePercentOfPeriod) st.late.bump();
+    if (jitter * kPercent > s.period_us * kLatePercentOfPeriod) st.late.bump();
     if (s.def.realtime_chain && chain_locked_ && sample_seq_ - s.sample_seq_seen > 1) {
       for (uint32_t k = 1; k < sample_seq_ - s.sample_seq_seen; ++k) st.missed.bump();
     }
   }
 
   bool finished = true;
-  const uint64_t m0 = measure_->now_us();
-  if (s.def.kind == TaskKind::kSliced) {
-    finished = s.def.slice(s.def.ctx, tick);
-  } else {
-    s.def.periodic(s.def.ctx, tick);
-  }
-  const uint64_t m1 = measure_->now_us();
-  const uint32_t exec = clamp_u32(m1 > m0 ? m1 - m0 : 0);
-
-  st.runs.bump();
-  st.total_exec_us += exec;
-  st.last_exec_us = exec;
-  if (exec > st.max_exec_us) st.max_exec_us = exec;
-  if (exec > s.def.budget_us) st.overruns.bump();
+  std::size_t calls = 0;
+  uint64_t m0 = measure_->now_us();
+  do {  // one call, or (sliced, with a deadline) calls while the next is expected to fit
+    if (s.def.kind == TaskKind::kSliced) {
+      finished = s.def.slice(s.def.ctx, tick);
+    } else {
+      s.def.periodic(s.def.ctx, tick);
+    }
+    const uint64_t m1 = measure_->now_us();
+    const uint32_t exec = clamp_u32(m1 > m0 ? m1 - m0 : 0);
+    ++calls;
+    st.runs.bump();
+    st.total_exec_us += exec;
+    st.last_exec_us = exec;
+    if (exec > st.max_exec_us) st.max_exec_us = exec;
+    if (exec > s.def.budget_us) st.overruns.bump();
+    note_call(s, exec);
+    m0 = m1;
+  } while (!finished && deadline_us != nullptr && calls < kMaxCallsPerSlice &&
+           may_start(s, m0, *deadline_us, false));
 
   s.last_start_us = start;
   s.has_run = true;
@@ -236,6 +282,7 @@ void Scheduler::execute(Slot& s, uint64_t now_us) {
   } else {
     s.in_progress = true;
   }
+  return calls;
 }
 
 void Scheduler::advance(Slot& s, uint64_t now_us) {
@@ -244,6 +291,7 @@ void Scheduler::advance(Slot& s, uint64_t now_us) {
     return;
   }
   ++s.n;
+  set_due(s);
   if (due_us(s) > now_us) return;
   // Fell behind by more than a period: skip to the first slot after now (never catch up).
   // Smallest k with floor(k * 1e6 / rate) > now - base  is  ceil((now - base + 1) * rate / 1e6).
@@ -251,6 +299,7 @@ void Scheduler::advance(Slot& s, uint64_t now_us) {
   const uint64_t k = ((elapsed + 1) * s.rate_hz + kUsPerSecond - 1) / kUsPerSecond;
   for (uint64_t m = s.n; m < k; ++m) s.stats.missed.bump();
   s.n = k;
+  set_due(s);
 }
 
 void Scheduler::begin_pass(uint64_t now_us) {
@@ -263,6 +312,7 @@ void Scheduler::begin_pass(uint64_t now_us) {
       s.rebase = false;
       s.base_us = now_us;
       s.n = 0;
+      set_due(s);
     }
   }
 }
@@ -284,15 +334,49 @@ bool Scheduler::run_once() {
   begin_pass(now_us);
   const std::size_t first = pick(now_us, false);
   if (first == kNone) return false;
-  execute(slots_[first], now_us);
-  if (slots_[first].def.realtime_chain) {
+  Slot& s = slots_[first];
+  if (s.def.realtime_chain) {
+    execute(s, now_us);
     for (std::size_t iter = 0; iter < count_; ++iter) {  // the rest of the chain, in order
       const std::size_t idx = pick(now_us, true);
       if (idx == kNone) break;
       execute(slots_[idx], now_us);
     }
+    window_start_ = true;
+    chain_end_us_ = clock_->now_us();
+    return true;
   }
+  if (!deadline_paced()) {  // no chain due time on the measuring clock: one call, as it comes
+    execute(s, now_us);
+    return true;
+  }
+  const uint64_t deadline = chain_due_us();
+  // The first choice after the chain runs even if it does not fit: it never would.
+  const bool never_fits = window_start_ && chain_end_us_ + expected(s) > deadline;
+  if (!may_start(s, now_us, deadline, never_fits)) return false;
+  window_start_ = false;
+  execute(s, now_us, &deadline);
   return true;
+}
+
+std::size_t Scheduler::run_background_until(uint64_t deadline_us) {
+  const uint64_t now_us = clock_->now_us();
+  begin_pass(now_us);
+  std::size_t calls = 0;
+  for (std::size_t iter = 0; iter < count_; ++iter) {  // each task at most once
+    const std::size_t idx = pick(now_us, false);
+    if (idx == kNone || slots_[idx].def.realtime_chain) break;
+    Slot& s = slots_[idx];
+    // The window's first choice runs after kMaxDeferrals windows that it did not fit.
+    const bool forced = iter == 0 && s.deferrals >= kMaxDeferrals;
+    if (!may_start(s, measure_->now_us(), deadline_us, forced)) {
+      if (iter == 0) ++s.deferrals;
+      break;
+    }
+    s.deferrals = 0;
+    calls += execute(s, now_us, &deadline_us);
+  }
+  return calls;
 }
 
 void Scheduler::reset_stats() {

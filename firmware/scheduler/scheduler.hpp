@@ -11,8 +11,11 @@
 // - Other tasks run at their own rate_hz; when several are due the highest priority runs
 //   first (ties: earliest due, then table order).
 // - A "sliced" task (the network) is called with a time budget and returns true when its job
-//   is finished; while it returns false it is resumed on every later call (one slice per call),
-//   and its next job is scheduled from the finished job's due time.
+//   is finished; while it returns false it is resumed on every later pass, and its next job is
+//   scheduled from the finished job's due time. run_until() calls it once per pass; a
+//   background slice (run_once(), run_background_until()) calls it again and again while the
+//   next call is expected to fit the window, so one selection and one clock read per call are
+//   all the scheduler spends between calls.
 // - Due times are exact: job n of a task is due at base + n * 1e6 / rate_hz (integer us), so
 //   rates are honoured over any interval. A task that falls more than a period behind skips
 //   the missed slots (counted as `missed`); it never runs twice to catch up.
@@ -21,7 +24,19 @@
 // - run_until(now_us): lockstep use (SITL calls it once per IMU sample with the sample time).
 //   Runs every task due at or before now_us, each at most once. Bounded: <= task_count() calls.
 // - run_once(): board main loop. Reads the clock, runs the due chain (all of it, in order) or
-//   else the single most urgent due task. Returns whether anything ran.
+//   else the single most urgent due task, deadline-aware when the chain is paced by the
+//   schedule clock and that clock also measures: the task runs only if its expected duration
+//   fits before the chain is next due (a sliced task: as many calls as fit). Returns whether
+//   anything ran.
+// - run_background_until(deadline): lockstep boards' idle time (HIL): tasks outside the chain,
+//   most urgent first, while each next call is expected to end by `deadline` on the
+//   measurement clock.
+// - Expected duration: per task, the longest callback time of its last 2 x kExpectRuns calls
+//   on the measurement clock (0 before the first). run_once()'s first background choice after
+//   the chain runs even when it does not fit if it would not fit the whole window either. In run_background_until() (whose window may start short) a task runs
+//   at a call's start after 16 calls it did not fit. Either way it is delayed, never starved.
+//   Only run_once() and run_background_until() consult it: run_until() (SITL) never does, so
+//   lockstep schedules do not depend on the host's timing.
 // - Start time (for jitter) is read from the schedule clock just before each callback; execution
 //   time is measured around the callback with the measurement clock (the schedule clock unless
 //   set_measurement_clock() names another, e.g. a host monotonic clock under SITL lockstep).
@@ -45,6 +60,11 @@ inline constexpr uint32_t kMaxLoopRateHz = 8000;
 inline constexpr uint64_t kUsPerSecond = 1'000'000;
 // A start counts as "late" when it is more than this share of the task's period after its due time.
 inline constexpr uint32_t kLatePercentOfPeriod = 10;
+// A task's expected duration is its longest call in the last 2 x kExpectRuns calls.
+inline constexpr uint32_t kExpectRuns = 64;
+// Calls of a sliced task in one background slice, at most (bounds the loop; a window of 1 ms
+// holds fewer calls of any real job).
+inline constexpr uint32_t kMaxCallsPerSlice = 1024;
 // Room for one formatted row of the task table (including NUL).
 inline constexpr std::size_t kRowBufferSize = 112;
 
@@ -183,8 +203,14 @@ class Scheduler {
 
   // Lockstep: run everything due at or before now_us (each task at most once). Returns calls made.
   std::size_t run_until(uint64_t now_us);
-  // Main loop: run the due chain, or else the most urgent due task. Returns whether one ran.
+  // Main loop: run the due chain, or else the most urgent due task if it fits before the
+  // chain is next due (see Time above). Returns whether one ran.
   bool run_once();
+  // Lockstep idle time: background tasks while their next call is expected to end by
+  // deadline_us (measurement clock). Returns callback calls made.
+  std::size_t run_background_until(uint64_t deadline_us);
+  // Expected duration of the task's next call (measurement clock, us; 0 before its first).
+  uint32_t expected_us(std::size_t index) const;
 
   void reset_stats();
 
@@ -227,6 +253,11 @@ class Scheduler {
     bool ran_this_pass = false;
     bool rebase = false;      // re-anchor base_us at the next call (after enable)
     uint32_t sample_seq_seen = 0;  // chain, locked mode: last gyro sample consumed
+    uint64_t next_due_us = 0;  // base_us + n * 1e6 / rate_hz, kept by set_due()
+    uint64_t period_us = 0;    // 1e6 / rate_hz
+    uint32_t expect_max[2] = {0, 0};  // longest call: this bucket of kExpectRuns, the last
+    uint32_t expect_runs = 0;         // calls in this bucket
+    uint32_t deferrals = 0;           // run_background_until() windows it did not fit
   };
 
   uint64_t due_us(const Slot& s) const;
@@ -234,8 +265,19 @@ class Scheduler {
   void start_if_needed(uint64_t now_us);
   void begin_pass(uint64_t now_us);
   std::size_t pick(uint64_t now_us, bool chain_only) const;
-  void execute(Slot& s, uint64_t now_us);
+  // Runs the task: one call, or for a sliced task (when deadline_us is given) calls while the
+  // next one is expected to end by it (measurement clock). Returns calls made.
+  std::size_t execute(Slot& s, uint64_t now_us, const uint64_t* deadline_us = nullptr);
   void advance(Slot& s, uint64_t now_us);
+  void set_due(Slot& s);  // after base_us, n or rate_hz changed
+  static uint32_t expected(const Slot& s) {
+    return s.expect_max[0] > s.expect_max[1] ? s.expect_max[0] : s.expect_max[1];
+  }
+  static void note_call(Slot& s, uint32_t exec_us);
+  // A background task may start: it is expected to end by deadline_us, or it is forced.
+  bool may_start(const Slot& s, uint64_t now_us, uint64_t deadline_us, bool forced) const;
+  bool deadline_paced() const;
+  uint64_t chain_due_us() const;
 
   const hal::Clock* clock_;
   const hal::Clock* measure_;
@@ -250,5 +292,7 @@ class Scheduler {
   bool chain_locked_ = false;
   uint32_t sample_seq_ = 0;
   uint64_t sample_us_ = 0;
+  bool window_start_ = false;  // the chain ran and no background task since
+  uint64_t chain_end_us_ = 0;  // when the chain last finished (run_once)
 };
 }  // namespace canopy::scheduler

@@ -163,6 +163,49 @@ TEST(Stm32SysTick, TimeNeverGoesBackwardsAcrossTicks) {
   }
 }
 
+// now_us() takes the fraction of the tick in 32-bit arithmetic: it must equal the exact 64-bit
+// interpolation for every counter value, at the board's clock and the HSI fallback.
+TEST(Stm32SysTick, FractionEqualsExactInterpolationForEveryCounterValue) {
+  for (const uint32_t hz : {168'000'000u, 16'000'000u}) {
+    FakeMmio m;
+    SysTickClock clk(m, hz);
+    clk.start();
+    for (int i = 0; i < 7; ++i) clk.on_tick();
+    const uint64_t ticks_per_ms = uint64_t{clk.reload()} + 1;
+    for (uint32_t val = 0; val <= clk.reload(); ++val) {
+      m.poke(addr::kSysTick + 8, val);
+      const uint64_t elapsed = clk.reload() - val;
+      ASSERT_EQ(clk.now_us(), 7'000u + elapsed * 1000u / ticks_per_ms) << hz << " Hz, VAL " << val;
+    }
+  }
+}
+
+// Past 2^32 microseconds (71.6 minutes of flight) the time keeps counting in 64 bits and never
+// goes backwards across a tick; a counter value above the reload (not possible on silicon)
+// reads as the tick's start.
+TEST(Stm32SysTick, TimeKeepsCountingPast32BitMicrosecondsAndStaysMonotonic) {
+  FakeMmio m;
+  SysTickClock clk(m, 168'000'000);
+  clk.start();
+  const uint64_t start_ms = (uint64_t{1} << 32) / 1000u - 2;   // 2^32 us falls in this run
+  for (uint64_t i = 0; i < start_ms; ++i) clk.on_tick();
+  ASSERT_EQ(clk.ticks(), start_ms);
+  uint64_t last = 0;
+  for (int ms = 0; ms < 6; ++ms) {
+    for (int64_t val = clk.reload(); val >= 0; val -= 997) {
+      m.poke(addr::kSysTick + 8, static_cast<uint32_t>(val));
+      const uint64_t now = clk.now_us();
+      ASSERT_GE(now, last);
+      ASSERT_GE(now, (start_ms + static_cast<uint64_t>(ms)) * 1000u);
+      ASSERT_LT(now, (start_ms + static_cast<uint64_t>(ms) + 1) * 1000u);
+      last = now;
+    }
+    clk.on_tick();
+  }
+  m.poke(addr::kSysTick + 8, clk.reload() + 5);
+  EXPECT_EQ(clk.now_us(), clk.ticks() * 1000u);
+}
+
 TEST(Stm32Watchdog, FiveHundredMsPicksSmallestPrescalerAndUnlocksFirst) {
   FakeMmio m;
   Watchdog w(m);

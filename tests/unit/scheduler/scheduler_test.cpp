@@ -438,3 +438,133 @@ TEST(Scheduler, TaskTableFormatsLikeBetaflight) {
 }
 
 }  // namespace
+
+// ---- deadline-aware background work (run_once on the board's clock, run_background_until) ----
+
+// A sliced job of `units` calls, each burning `burn_us` of the fake clock.
+struct SliceProbe {
+  FakeClock* clock = nullptr;
+  uint32_t burn_us = 0;
+  uint32_t units = 0;
+  uint32_t done = 0;
+  uint32_t calls = 0;
+  uint32_t jobs = 0;
+  bool step(const TaskTick&) {
+    ++calls;
+    clock->t += burn_us;
+    if (++done < units) return false;
+    done = 0;
+    ++jobs;
+    return true;
+  }
+};
+
+TEST(SchedulerDeadline, SlicedTaskRunsCallsWhileTheNextFitsBeforeTheChain) {
+  FakeClock clock;
+  Probe chain{&clock, 0, 50};
+  SliceProbe net{&clock, 100, 1000};
+  const std::array tasks{chain_task("gyro", 100, probe_fn, &chain),
+                         sliced_task("net", 10, 1, 200, &member_slice<SliceProbe, &SliceProbe::step>, &net)};
+  Scheduler s(clock);
+  ASSERT_TRUE(s.init(tasks));          // 1 kHz chain: due at 0, 1000, 2000, ...
+  ASSERT_TRUE(s.run_once());           // chain 0..50
+  ASSERT_TRUE(s.run_once());           // net from 50: the first call's duration is unknown
+  // After each call (100 us) the next is expected to take 100 us: calls start at 50, 150, ...,
+  // 850; one at 950 would end at 1050, past the chain's due time.
+  EXPECT_EQ(net.calls, 9u);
+  EXPECT_EQ(clock.t, 950u);
+  EXPECT_EQ(s.expected_us(1), 100u);
+  EXPECT_FALSE(s.run_once());          // 950 + 100 > 1000: nothing fits, nothing runs
+  EXPECT_EQ(net.calls, 9u);
+  clock.t = 1000;
+  ASSERT_TRUE(s.run_once());           // the chain, on time
+  EXPECT_EQ(s.stats(0).late.value, 0u);
+  EXPECT_EQ(s.stats(0).max_jitter_us, 0u);
+  ASSERT_TRUE(s.run_once());           // 1050..1950: 9 more calls
+  EXPECT_EQ(net.calls, 18u);
+  EXPECT_EQ(s.stats(1).runs.value, 18u);   // a run is one call of the task
+  EXPECT_EQ(s.stats(1).max_exec_us, 100u);
+  EXPECT_EQ(s.stats(1).overruns.value, 0u);
+}
+
+TEST(SchedulerDeadline, TaskThatNeverFitsRunsAtTheWindowsStart) {
+  FakeClock clock;
+  Probe chain{&clock, 0, 100};
+  Probe big{&clock, 0, 1200};      // longer than the whole 1 ms period
+  Probe small{&clock, 0, 10};
+  const std::array tasks{chain_task("gyro", 200, probe_fn, &chain),
+                         periodic_task("big", 50, 5, 2000, probe_fn, &big),
+                         periodic_task("small", 500, 1, 100, probe_fn, &small)};
+  Scheduler s(clock);
+  ASSERT_TRUE(s.init(tasks));
+  for (uint64_t i = 0; i < 200'000 && clock.t < 100'000; ++i) {
+    (void)s.run_once();
+    clock.t += 1;   // the main loop's own cost
+  }
+  // big runs every 20 ms (it never fits, so only at a window's start) and small still runs
+  // at its rate in the windows big leaves.
+  EXPECT_GE(big.calls, 4u);
+  EXPECT_GE(small.calls, 40u);
+  EXPECT_EQ(s.stats(1).missed.value, 0u);
+  EXPECT_EQ(s.expected_us(1), 1200u);
+}
+
+TEST(SchedulerDeadline, PeriodicTaskWaitsWhenItWouldDelayTheChain) {
+  FakeClock clock;
+  Probe chain{&clock, 0, 20};
+  Probe telem{&clock, 0, 300};
+  const std::array tasks{chain_task("gyro", 100, probe_fn, &chain),
+                         periodic_task("telem", 50, 1, 400, probe_fn, &telem)};
+  Scheduler s(clock);
+  ASSERT_TRUE(s.init(tasks));
+  ASSERT_TRUE(s.run_once());          // chain 0..20
+  ASSERT_TRUE(s.run_once());          // telem 20..320: learns 300 us
+  clock.t = 20'000;
+  ASSERT_TRUE(s.run_once());          // chain at 20 ms .. 20,020 (late: the clock jumped)
+  const uint32_t late0 = s.stats(0).late.value;
+  clock.t = 20'800;                   // telem due since 20 ms: 800 + 300 > 1000
+  EXPECT_FALSE(s.run_once());
+  EXPECT_EQ(telem.calls, 1u);
+  clock.t = 21'000;
+  ASSERT_TRUE(s.run_once());          // chain on time
+  ASSERT_TRUE(s.run_once());          // telem at the window's start
+  EXPECT_EQ(telem.calls, 2u);
+  EXPECT_EQ(s.stats(0).late.value, late0);   // the 21 ms start was on time
+}
+
+TEST(SchedulerDeadline, BackgroundUntilStopsBeforeTheDeadlineAndIsForcedAfterDeferrals) {
+  FakeClock sched, board;
+  SliceProbe net{&board, 100, 100'000};
+  const std::array tasks{chain_task("gyro", 100, probe_fn, nullptr),
+                         sliced_task("net", 10, 1, 200, &member_slice<SliceProbe, &SliceProbe::step>, &net)};
+  Probe chain{&board, 0, 0};
+  std::array<TaskDef, 2> t = tasks;
+  t[0].ctx = &chain;
+  Scheduler s(sched);
+  ASSERT_TRUE(s.init(t));
+  s.set_measurement_clock(&board);
+  s.set_chain_locked_to_samples(true);
+  s.notify_gyro_sample(0);
+  ASSERT_EQ(s.run_until(0), 2u);      // chain, then the net's first call (lockstep: one)
+  ASSERT_EQ(net.calls, 1u);
+  EXPECT_EQ(s.run_background_until(board.t + 450), 4u);   // 100 us each, the 5th would end past
+  EXPECT_EQ(net.calls, 5u);
+  // A window too short for a call: skipped 16 times, then the call runs at a window's start.
+  const uint64_t t0 = board.t;
+  for (int k = 0; k < 16; ++k) EXPECT_EQ(s.run_background_until(board.t + 50), 0u);
+  EXPECT_EQ(board.t, t0);
+  EXPECT_EQ(s.run_background_until(board.t + 50), 1u);
+  EXPECT_EQ(net.calls, 6u);
+}
+
+TEST(SchedulerDeadline, LockstepRunUntilCallsASlicedTaskOncePerPass) {
+  FakeClock clock, wall;
+  SliceProbe net{&wall, 10, 40};
+  const std::array tasks{sliced_task("net", 20, 1, 200, &member_slice<SliceProbe, &SliceProbe::step>, &net)};
+  Scheduler s(clock);
+  ASSERT_TRUE(s.init(tasks));
+  s.set_measurement_clock(&wall);
+  lockstep(clock, s, 0, 100'000, 1000);
+  EXPECT_EQ(net.calls, 80u);   // one call per 1 ms pass (jobs at 0 and 50 ms), whatever the host's timing
+  EXPECT_EQ(net.jobs, 2u);
+}
