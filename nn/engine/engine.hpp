@@ -151,28 +151,34 @@ class Int8Engine {
   // `model` (and the file it maps) and `arena` (>= arena_bytes, kArenaAlignment-aligned) must
   // outlive the engine. Cost O(weights) once (accumulator bounds).
   Status<EngineError> prepare(const format::ModelView& model, std::span<std::byte> arena);
-  // Quantises the frame into the arena (cost H*W*3 table lookups) and rewinds the job.
+  // Checks the frame and rewinds the job. The frame's quantisation (H*W*3 table lookups) is
+  // done here or, with the Cortex-M4 kernels, as the job's first step() units (8 rows each):
+  // the frame must stay valid and unchanged until step() reports done.
   Status<EngineError> start(const ImageView& image);
   // Does at least one unit of work and keeps going while the units done, each counted at its
   // layer's largest unit (in MACs), stay within `budget_macs`; step(0) runs exactly one. A
   // unit is a pooled conv row (AVX2 / portable kernels) or, on the Cortex-M4 kernels, the
   // im2col of a block of a row's windows or a block of windows of one output-channel pair; a
   // dense layer's input widening, or 4 of its outputs. No unit exceeds max_unit_macs(). Results are identical for any sequence of
-  // budgets. A real-time caller sizes `budget_macs` from its slot's time and its CPU's cost
+  // budgets. A unit of the frame's quantisation counts as max_unit_macs(). A real-time caller
+  // sizes `budget_macs` from its slot's time and its CPU's cost
   // per MAC (at least max_unit_macs() to run more than one unit per call).
   Expected<StepResult, EngineError> step(uint64_t budget_macs);
   const Outputs& outputs() const { return outputs_; }
   // start() + step(unbounded).
   Status<EngineError> run(const ImageView& image, Outputs& out);
   uint64_t max_unit_macs() const;
-  // The unit the next step() starts with (tower, layer, unit within the layer); meaningful
-  // while a job is active (after start(), before step() reports done).
+  // The unit the next step() starts with (tower, layer, unit within the layer; layer -1: the
+  // frame's quantisation); meaningful while a job is active (after start(), before step()
+  // reports done).
   struct Position {
     int tower;
     int layer;
     int unit;
   };
-  Position position() const { return {tower_, layer_, unit_}; }
+  Position position() const {
+    return input_unit_ < input_units_ ? Position{0, -1, input_unit_} : Position{tower_, layer_, unit_};
+  }
   // Sees the quantised input (in start()) and each layer's output once the layer's last unit
   // is done ("out" int8, heads "acc" int32), like the reference engine's observer.
   void set_observer(LayerObserver fn, void* ctx) { observer_ = fn; observer_ctx_ = ctx; }
@@ -181,12 +187,16 @@ class Int8Engine {
   // Runs up to `count` (>= 1) of the current layer's next units (stopping at the layer's end,
   // and for conv at the end of a row); returns how many it ran.
   int do_units(int count, uint64_t& macs);
+  // Quantises the frame's next `units` units of rows (all of it when input_units_ is 0).
+  void quantize_rows(int units);
+  uint64_t next_unit_macs() const;
 
   // Per layer, kept from prepare() (the cursor reads them on every unit).
   struct LayerJob {
     LayerSpec spec;
     int units;
     int row_parts;  // conv: units per pooled row
+    int widen_parts;  // dense: units widening the input, before the output blocks
     uint64_t unit_macs;
   };
   const format::ModelView* model_ = nullptr;
@@ -195,6 +205,11 @@ class Int8Engine {
   std::array<std::array<LayerJob, kLayersPerTower>, kTowerCount> jobs_{};
   Int8Prepared prep_{};
   Outputs outputs_{};
+  // The frame's quantisation as units (0: in start()); the frame is read until the last.
+  int input_units_ = 0;
+  int input_unit_ = 0;
+  uint64_t input_unit_macs_ = 0;
+  const uint8_t* image_ = nullptr;
   // Job cursor: tower, layer, unit (pooled output row for conv, output block for dense).
   bool active_ = false;
   int tower_ = 0;

@@ -1,7 +1,10 @@
-// Optimised int8 engine as a resumable job: start() quantises the frame, step() runs units
-// (one part of a pooled conv row -- the kernel family decides how many parts a row has -- or
-// a block of dense outputs) in order: tower 0 layers 0..6, then tower 1. Fused plan
+// Optimised int8 engine as a resumable job: start() checks the frame and rewinds, step() runs
+// units in order: the frame's quantisation (in start() itself when the kernel family's
+// input_rows_per_unit() is 0, else that many rows per unit), then tower 0 layers 0..6, then
+// tower 1 (one part of a pooled conv row -- the family decides how many parts a row has --, a
+// part of a dense layer's input widening, or a block of dense outputs). Fused plan
 // (plan.hpp): layer l writes slot A when l is even, B when odd.
+#include <cstddef>
 #include <cstring>
 
 #include "nn/engine/engine.hpp"
@@ -15,11 +18,17 @@ namespace {
 constexpr int kDenseBlock = 4;
 constexpr uint64_t kMaxBatchUnits = 1u << 20;  // more than any layer has
 
+// Units widening a dense layer's input (the family's part size; 0: one).
+int widen_parts(const LayerSpec& s) {
+  const int pe = opt::widen_part_elements();
+  return pe > 0 ? (s.depth + pe - 1) / pe : 1;
+}
+
 int units_of(const LayerSpec& s) {
   if (s.kind == LayerKind::conv_relu_pool) return s.out.h * opt::conv_row_parts(s);
-  // Dense layers and heads: unit 0 widens the input, then the blocks of outputs.
-  if (s.kind == LayerKind::head) return 2;
-  return 1 + (s.out_channels + kDenseBlock - 1) / kDenseBlock;
+  // Dense layers and heads: the input widening's parts, then the blocks of outputs.
+  if (s.kind == LayerKind::head) return widen_parts(s) + 1;
+  return widen_parts(s) + (s.out_channels + kDenseBlock - 1) / kDenseBlock;
 }
 
 // input[i] = lut[bgr[i]], four pixels per word load and store.
@@ -64,13 +73,19 @@ Status<EngineError> Int8Engine::prepare(const format::ModelView& model, std::spa
     for (int l = 0; l < kLayersPerTower; ++l) {
       const LayerSpec s = layer_spec(*model.preset, t, l);
       const int row_parts = s.kind == LayerKind::conv_relu_pool ? opt::conv_row_parts(s) : 1;
+      const int wparts = s.kind == LayerKind::conv_relu_pool ? 0 : widen_parts(s);
       jobs_[static_cast<std::size_t>(t)][static_cast<std::size_t>(l)] = {s, units_of(s), row_parts,
-                                                                        unit_macs(s)};
+                                                                        wparts, unit_macs(s)};
     }
   }
+  const int rows = opt::input_rows_per_unit();
+  const int h = input_shape(*model.preset).h;
+  input_units_ = rows > 0 ? (h + rows - 1) / rows : 0;
+  input_unit_ = input_units_;
   model_ = &model;
   arena_ = arena;
   plan_ = plan;
+  input_unit_macs_ = max_unit_macs();   // a quantisation unit is charged as the largest
   return {};
 }
 
@@ -90,12 +105,9 @@ Status<EngineError> Int8Engine::start(const ImageView& image) {
   if (model_ == nullptr) return engine_fail(EngineErrorCode::not_prepared, "prepare() first");
   const Preset& p = *model_->preset;
   if (auto s = check_image(p, image); !s) return s;
-  int8_t* input = region_ptr<int8_t>(arena_, plan_.input);
-  const int64_t n = input_shape(p).count();
-  quantize_input(prep_.input_lut, image.bgr, n, input);
-  if (observer_ != nullptr) {
-    observer_(observer_ctx_, {-1, -1, "out", input, 1, input_shape(p), prep_.input_scale, prep_.input_zp});
-  }
+  image_ = image.bgr;
+  input_unit_ = 0;
+  if (input_units_ == 0) quantize_rows(1);   // the whole frame, here
   tower_ = 0;
   layer_ = 0;
   unit_ = 0;
@@ -103,7 +115,32 @@ Status<EngineError> Int8Engine::start(const ImageView& image) {
   return {};
 }
 
+void Int8Engine::quantize_rows(int units) {
+  const Shape3 in = input_shape(*model_->preset);
+  const int rows = input_units_ > 0 ? opt::input_rows_per_unit() : in.h;
+  const int row_bytes = in.w * in.c;
+  const int first = input_unit_ * rows;
+  const int end = first + units * rows < in.h ? first + units * rows : in.h;
+  int8_t* input = region_ptr<int8_t>(arena_, plan_.input);
+  quantize_input(prep_.input_lut, image_ + static_cast<std::ptrdiff_t>(first) * row_bytes,
+                 static_cast<int64_t>(end - first) * row_bytes, input + static_cast<std::ptrdiff_t>(first) * row_bytes);
+  input_unit_ += input_units_ > 0 ? units : 0;
+  if (end == in.h && observer_ != nullptr) {
+    observer_(observer_ctx_, {-1, -1, "out", input, 1, in, prep_.input_scale, prep_.input_zp});
+  }
+}
+
+uint64_t Int8Engine::next_unit_macs() const {
+  if (input_unit_ < input_units_) return input_unit_macs_;
+  return jobs_[static_cast<std::size_t>(tower_)][static_cast<std::size_t>(layer_)].unit_macs;
+}
+
 int Int8Engine::do_units(int count, uint64_t& macs) {
+  if (input_unit_ < input_units_) {  // the frame's quantisation, before the first layer
+    const int n = count < input_units_ - input_unit_ ? count : input_units_ - input_unit_;
+    quantize_rows(n);
+    return n;
+  }
   const ArenaPlan& plan = plan_;
   const LayerJob& job = jobs_[static_cast<std::size_t>(tower_)][static_cast<std::size_t>(layer_)];
   const LayerSpec& s = job.spec;
@@ -125,13 +162,16 @@ int Int8Engine::do_units(int count, uint64_t& macs) {
   } else {
     auto* x = reinterpret_cast<int16_t*>(scratch);
     done = 0;
-    if (unit_ == 0) {  // the widened input, kept in scratch for the layer's blocks
-      opt::widen_sub_int8(in, s.depth, L.input_zp, x);
-      done = 1;
+    // The widened input, kept in scratch for the layer's blocks, in job.widen_parts parts.
+    const int pe = opt::widen_part_elements();
+    for (; unit_ + done < job.widen_parts && done < count; ++done) {
+      const int b = pe > 0 ? (unit_ + done) * pe : 0;
+      const int e = pe > 0 && b + pe < s.depth ? b + pe : s.depth;
+      opt::widen_sub_int8(in + b, e - b, L.input_zp, x + b);
     }
     const int rest = job.units - unit_ - done;
     const int blocks = count - done < rest ? count - done : rest;
-    const int first = unit_ + done - 1;  // block index
+    const int first = unit_ + done - job.widen_parts;  // block index
     if (blocks > 0 && s.kind == LayerKind::head) {
       int32_t acc[kOutputCount];
       float o[kOutputCount];
@@ -175,15 +215,12 @@ Expected<StepResult, EngineError> Int8Engine::step(uint64_t budget_macs) {
   uint64_t macs = 0;
   uint64_t spent = 0;
   do {
-    const uint64_t per =
-        jobs_[static_cast<std::size_t>(tower_)][static_cast<std::size_t>(layer_)].unit_macs;
+    const uint64_t per = next_unit_macs();
     const uint64_t room = budget_macs > spent ? (budget_macs - spent) / (per > 0 ? per : 1) : 0;
     const int count = room < 1 ? 1 : (room > kMaxBatchUnits ? kMaxBatchUnits : static_cast<int>(room));
     spent += static_cast<uint64_t>(do_units(count, macs)) * per;
     if (!active_) break;
-    const uint64_t next =
-        jobs_[static_cast<std::size_t>(tower_)][static_cast<std::size_t>(layer_)].unit_macs;
-    if (spent + next > budget_macs) break;
+    if (spent + next_unit_macs() > budget_macs) break;
   } while (true);
   return StepResult{!active_, macs};
 }

@@ -9,6 +9,7 @@
 #include <cmath>
 #include <cstring>
 #include <random>
+#include <string_view>
 
 #include "nn/engine/engine.hpp"
 #include "nn/engine/optimised/optimised_ops.hpp"
@@ -223,6 +224,50 @@ TEST(NnEngine, SlicedExecutionEqualsOneShot) {
     EXPECT_LE(total, static_cast<uint64_t>(preset_macs(p)));
     EXPECT_TRUE(same_bits(one, eng.outputs())) << "budget " << budget;
   }
+}
+
+// With the Cortex-M4 kernels the frame is quantised by step() units of 8 rows (position layer
+// -1) and a dense input is widened in parts, each its own unit; with the host kernels start()
+// quantises it all and widening is one unit. One unit per step(0) either way, and the result
+// is the one-shot result. The frame is read until the quantisation's last unit: a caller must
+// keep it unchanged until step() reports done (here, scribbling on it after the job's
+// quantisation units changes nothing).
+TEST(NnEngine, QuantisationAndWideningUnitsFollowTheKernelFamily) {
+  const Preset& p = kPresetF405;
+  const Loaded m = load(tools::encode_int8_model(tools::random_int8_model(p, 7)), p);
+  tools::AlignedBytes arena(Int8Engine::arena_bytes(p));
+  Int8Engine eng;
+  ASSERT_TRUE(eng.prepare(m.view, arena.span()).has_value());
+  const tools::Image img = random_image(p, 3);
+  Outputs one{};
+  ASSERT_TRUE(eng.run(img.view(), one).has_value());
+  const bool m4 = std::string_view(Int8Engine::kernels()) == "cortex-m4";
+  tools::Image copy = img;
+  ASSERT_TRUE(eng.start(copy.view()).has_value());
+  int input_units = 0;
+  int fc1_units = 0;
+  while (eng.position().layer == -1) {
+    EXPECT_EQ(eng.position().unit, input_units);
+    auto r = eng.step(0);
+    ASSERT_TRUE(r.has_value());
+    EXPECT_EQ(r->macs, 0u);
+    ++input_units;
+    ASSERT_LT(input_units, 100);
+  }
+  EXPECT_EQ(input_units, m4 ? (p.input_h + 7) / 8 : 0);
+  std::fill(copy.bgr.begin(), copy.bgr.end(), uint8_t{0x5A});   // read no more
+  while (true) {
+    const Int8Engine::Position at = eng.position();
+    auto r = eng.step(0);
+    ASSERT_TRUE(r.has_value());
+    if (at.tower == 0 && at.layer == 3) ++fc1_units;
+    if (r->done) break;
+  }
+  const LayerSpec fc1 = layer_spec(p, 0, 3);
+  ASSERT_EQ(fc1.kind, LayerKind::dense_relu);
+  const int blocks = (fc1.out_channels + 3) / 4;
+  EXPECT_EQ(fc1_units, blocks + (m4 ? (fc1.depth + 767) / 768 : 1));
+  EXPECT_TRUE(same_bits(one, eng.outputs()));
 }
 
 TEST(NnEngine, InterleavedFramesDoNotLeakState) {

@@ -20,6 +20,12 @@ const char* kernel_name();
 // The dense kernels' input: src[i] - zp as int16, i < n, in the family's order (natural for
 // `optimised`; `cortexm4` stores each group of 4 as lanes (0, 2), (1, 3)).
 void widen_sub_int8(const int8_t* src, int n, int32_t zp, int16_t* dst);
+// How a sliced job splits the family's non-MAC work (AVX2 / portable: not at all; Cortex-M4:
+// so no unit is longer than a conv part). widen_part_elements(): elements of a dense input
+// widened per unit (a multiple of 4; 0: the whole input in one unit).
+// input_rows_per_unit(): frame rows quantised per step() unit (0: start() quantises it all).
+int widen_part_elements();
+int input_rows_per_unit();
 
 // Requantisation of one layer (per-channel multipliers, fused ReLU clamp).
 struct Requant {

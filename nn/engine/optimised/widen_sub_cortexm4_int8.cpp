@@ -9,6 +9,11 @@
 namespace canopy::nn::opt {
 namespace {
 constexpr int kGroup = 4;
+// f405's fc1 input (2,304 elements) in 3 units.
+constexpr int kWidenPartElements = 768;
+static_assert(kWidenPartElements % kGroup == 0, "parts must keep the groups of 4");
+// 8 rows of a 64-wide BGR frame: 1,536 lookups, an eighth of the frame's (docs/nn.md).
+constexpr int kInputRowsPerUnit = 8;
 inline uint32_t load_word(const int8_t* p) {
   uint32_t v;
   std::memcpy(&v, p, sizeof v);
@@ -17,6 +22,8 @@ inline uint32_t load_word(const int8_t* p) {
 }  // namespace
 
 const char* kernel_name() { return "cortex-m4"; }
+int widen_part_elements() { return kWidenPartElements; }
+int input_rows_per_unit() { return kInputRowsPerUnit; }
 
 void widen_sub_int8(const int8_t* src, int n, int32_t zp, int16_t* dst) {
   const uint32_t zz = dsp::pack16(zp, zp);
