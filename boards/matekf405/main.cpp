@@ -43,11 +43,10 @@ constexpr uint32_t kRccCr = 0x00;
 constexpr uint32_t kEmulatorSysclkHz = 168'000'000;
 constexpr uint32_t kEmulatorPclk1Hz = 42'000'000;
 constexpr uint32_t kEmulatorPclk2Hz = 84'000'000;
-// The network's slice: one Cortex-M4 unit (<= max_unit_macs(), at most ~13,400 instructions:
-// ~80 us at 168 MHz and one instruction per cycle), the least step() runs, so a slice that
-// starts just before the 1 kHz chain is due delays it as little as the engine allows. (At
-// QEMU's -icount shift=3 the longest unit is 108 us, over the 100 us late mark, and the job's
-// first slice also quantises the frame: docs/boards.md measures both.)
+// One call of the network task: one Cortex-M4 unit (<= max_unit_macs(); the frame's
+// quantisation is units too), the least step() runs. The scheduler makes as many calls per
+// background slice as it expects to fit before the 1 kHz chain is next due (scheduler.hpp),
+// so the unit is the grain of that fit (docs/boards.md measures it).
 constexpr uint64_t kNetworkSliceUnits = 1;
 // Priority of the camera link's receive interrupt: below SysTick, above the console (6).
 constexpr uint8_t kCameraIrqPriority = 5;
@@ -230,10 +229,10 @@ void print_hil_summary(const flight::FlightCore& core, stm32::UsartConsole& cons
 // The camera link (null when it did not start) is polled on every turn, as in the main loop.
 // With `cpu` (deadline mode) each step's own time on the board's SysTick clock delays the next
 // step's start (hil::Devices::Clock).
-// Background slices in a HIL step stop this long (board time) before the next sample is due:
-// the longest network unit at -icount shift=3 is ~108 us (docs/boards.md).
-constexpr uint64_t kHilSliceReserveUs = 120;
-constexpr std::size_t kMaxHilBackgroundSlices = 256;
+// Background work in a HIL step ends this long (board time) before the next sample is due:
+// what the step still does after it (its end, a clock read). The scheduler starts a call only
+// when it expects it to end by then (scheduler.hpp, run_background_until).
+constexpr uint64_t kHilStepTailUs = 10;
 // frame_fd >= 0: Frame frames announce camera-link bytes on the semihosting channel, and each
 // network output goes back as a Network frame before the step's Motors frame.
 [[noreturn]] void run_hil(flight::FlightCore& core, hil::Devices& hd, stm32::UsartConsole& console,
@@ -284,15 +283,15 @@ constexpr std::size_t kMaxHilBackgroundSlices = 256;
       }
       hil::encode(hd.motors(), tx);
       console.write(std::span<const char>(reinterpret_cast<const char*>(tx.data()), tx.size()));
-      // The rest of the step's period goes to background slices (the network's job), as the
-      // main loop's idle passes do on the board, up to one longest slice before the next sample.
+      // The rest of the step's period goes to background work (the network's job), as the
+      // main loop's idle passes do on the board: what is expected to end before the next
+      // sample (at t + period; this step started at the lockstep clock's now, t or later).
       const uint64_t period = s.t_us > last_sample_us ? s.t_us - last_sample_us : 0;
       last_sample_us = s.t_us;
-      if (cpu != nullptr && period > kHilSliceReserveUs) {
-        for (std::size_t k = 0; k < kMaxHilBackgroundSlices && cpu->now_us() - work_start < period - kHilSliceReserveUs;
-             ++k) {
-          if (!core.run_once()) break;
-        }
+      const uint64_t next_sample_us = s.t_us + period;
+      const uint64_t started_us = hd.clock.now_us();
+      if (cpu != nullptr && period > 0 && next_sample_us > started_us + kHilStepTailUs) {
+        (void)core.scheduler().run_background_until(work_start + (next_sample_us - started_us - kHilStepTailUs));
       }
       if (cpu != nullptr) hd.clock.end_step(cpu->now_us() - work_start);
     }
