@@ -101,7 +101,10 @@ for t in range(2):
         ins = layer_ticks[(t, l)] / per_insn
         n, longest = units[(t, l)]
         print("%-10s %10d %12.0f %8.3f %6s %13.0f" % (".".join(key), macs[key], ins, ins / macs[key], n, longest))
-print("input quantisation (start()): %.0f instructions" % (layer_ticks[(-1, -1)] / per_insn))
+inp = next(l for l in lines if l and l[0] == "INPUT")
+print("input quantisation: %.0f instructions in one run(); %s step() units (0: in start(), %.0f"
+      " instructions), longest %.0f" % (layer_ticks[(-1, -1)] / per_insn, inp[1], start / per_insn,
+                                        int(inp[3], 16) / per_insn))
 total_macs = sum(macs.values())
 _, budget, slices, longest, verdict = next(l for l in lines if l and l[0] == "SLICE")
 print("step(%s) (max_unit_macs): %s slices, longest %.0f instructions; stepped and sliced outputs %s"

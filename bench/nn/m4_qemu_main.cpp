@@ -6,6 +6,8 @@
 //   LAYER <tower> <layer> <ticks>            optimised run(), between observer calls (the input
 //                                            quantisation, then each layer's end)
 //   UNIT <tower> <layer> <units> <ticks> <longest unit ticks>   optimised, unit by unit (step(0))
+//   INPUT <units> <ticks> <longest unit ticks>   the same for the frame's quantisation units
+//                                                (0 units: start() quantises the frame)
 //   SLICE <budget MACs> <slices> <longest slice ticks> <same|DIFFERENT>  step(budget) slices
 //   ARMOUT <7 output float bits> spin4M <ticks> run <ticks> start <ticks>
 // Ticks are SysTick's (CPU clock, no interrupt). Under `-icount shift=0` QEMU runs one
@@ -162,6 +164,8 @@ extern "C" int canopy_board_main() {
   uint32_t layer_ticks[kTowerCount][kLayersPerTower] = {};
   uint32_t layer_longest[kTowerCount][kLayersPerTower] = {};
   int layer_units[kTowerCount][kLayersPerTower] = {};
+  uint32_t input_ticks = 0, input_longest = 0;   // the frame's quantisation units (layer -1)
+  int input_units = 0;
   uint32_t t0 = now();
   if (auto s = e.start(img); !s) fail("start", s.error().what());
   const uint32_t start_ticks = ticks(t0, now());
@@ -171,6 +175,12 @@ extern "C" int canopy_board_main() {
     auto r = e.step(0);
     const uint32_t dt = ticks(t0, now());
     if (!r) fail("step", r.error().what());
+    if (at.layer < 0) {
+      input_ticks += dt;
+      input_longest = dt > input_longest ? dt : input_longest;
+      ++input_units;
+      continue;
+    }
     layer_ticks[at.tower][at.layer] += dt;
     if (dt > layer_longest[at.tower][at.layer]) layer_longest[at.tower][at.layer] = dt;
     ++layer_units[at.tower][at.layer];
@@ -191,6 +201,13 @@ extern "C" int canopy_board_main() {
       puts_("\n");
     }
   }
+  puts_("INPUT ");
+  dec(input_units);
+  putc_(' ');
+  hex(input_ticks);
+  putc_(' ');
+  hex(input_longest);
+  puts_("\n");
   const bool stepped_same = std::memcmp(e.outputs().data(), o.data(), sizeof o) == 0;
 
   // 3. Slices as a scheduler runs them: step(max_unit_macs()) until done.
