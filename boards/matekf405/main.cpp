@@ -188,10 +188,37 @@ class LinkClock final : public hal::Clock {
   const hal::Clock* clock_ = nullptr;
 };
 
+// Where a HIL step's board time goes (deadline mode): the longest step's lockstep part (the
+// chain and the tasks due at the sample, the frames back) and its background part, and the
+// first kLateRecords late steps with the step before them (what made them late).
+constexpr std::size_t kLateRecords = 8;
+struct HilWork {
+  struct Late {
+    uint64_t t_us, late_us;
+    uint32_t prev_lockstep_us, prev_background_us;
+  };
+  uint32_t max_step_us = 0, max_lockstep_us = 0, max_background_us = 0;
+  uint32_t last_lockstep_us = 0, last_background_us = 0;
+  std::array<Late, kLateRecords> late{};
+  std::size_t late_count = 0;
+  void note_start(uint64_t t_us, uint64_t started_us) {
+    if (started_us > t_us && late_count < kLateRecords) {
+      late[late_count++] = {t_us, started_us - t_us, last_lockstep_us, last_background_us};
+    }
+  }
+  void note_end(uint64_t lockstep_us, uint64_t background_us) {
+    last_lockstep_us = static_cast<uint32_t>(lockstep_us);
+    last_background_us = static_cast<uint32_t>(background_us);
+    if (last_lockstep_us > max_lockstep_us) max_lockstep_us = last_lockstep_us;
+    if (last_background_us > max_background_us) max_background_us = last_background_us;
+    if (last_lockstep_us + last_background_us > max_step_us) max_step_us = last_lockstep_us + last_background_us;
+  }
+};
+
 // The answer to a HIL Query frame: hil::kSummaryPrefix and one JSON object on one line, with
 // the keys of canopy-fw's --summary that the launcher reads (shutdown, tasks, network).
 void print_hil_summary(const flight::FlightCore& core, stm32::UsartConsole& console, uint64_t steps,
-                       uint64_t t_us, uint64_t late_steps, uint64_t max_late_us) {
+                       uint64_t t_us, uint64_t late_steps, uint64_t max_late_us, const HilWork& work) {
   char buf[192];
   auto put = [&](const char* fmt, auto... args) {
     std::snprintf(buf, sizeof buf, fmt, args...);
@@ -200,9 +227,18 @@ void print_hil_summary(const flight::FlightCore& core, stm32::UsartConsole& cons
   console.write(hil::kSummaryPrefix);
   put("{\"version\":1,\"board\":\"%s\",\"shutdown\":{\"steps\":%lu,\"sim_time_us\":%lu},", kBoard.name,
       static_cast<unsigned long>(steps), static_cast<unsigned long>(t_us));
-  put("\"deadline\":{\"steps\":%lu,\"late_steps\":%lu,\"max_late_us\":%lu},\"tasks\":{",
-      static_cast<unsigned long>(steps), static_cast<unsigned long>(late_steps),
-      static_cast<unsigned long>(max_late_us));
+  put("\"deadline\":{\"steps\":%lu,\"late_steps\":%lu,\"max_late_us\":%lu,", static_cast<unsigned long>(steps),
+      static_cast<unsigned long>(late_steps), static_cast<unsigned long>(max_late_us));
+  put("\"max_step_us\":%lu,\"max_lockstep_us\":%lu,\"max_background_us\":%lu,\"late\":[",
+      static_cast<unsigned long>(work.max_step_us), static_cast<unsigned long>(work.max_lockstep_us),
+      static_cast<unsigned long>(work.max_background_us));
+  for (std::size_t i = 0; i < work.late_count; ++i) {  // [t_us, late_us, step before: lockstep_us, background_us]
+    const HilWork::Late& l = work.late[i];
+    put("%s[%lu,%lu,%lu,%lu]", i == 0 ? "" : ",", static_cast<unsigned long>(l.t_us),
+        static_cast<unsigned long>(l.late_us), static_cast<unsigned long>(l.prev_lockstep_us),
+        static_cast<unsigned long>(l.prev_background_us));
+  }
+  put("]},\"tasks\":{");
   const scheduler::Scheduler& sch = core.scheduler();
   for (std::size_t i = 0; i < sch.task_count(); ++i) {
     const scheduler::TaskStats& st = sch.stats(i);
@@ -233,6 +269,8 @@ void print_hil_summary(const flight::FlightCore& core, stm32::UsartConsole& cons
 // what the step still does after it (its end, a clock read). The scheduler starts a call only
 // when it expects it to end by then (scheduler.hpp, run_background_until).
 constexpr uint64_t kHilStepTailUs = 10;
+// A gap between samples longer than the slowest loop's period is no period (the first sample).
+constexpr uint64_t kMaxHilPeriodUs = scheduler::kUsPerSecond / scheduler::kMinLoopRateHz;
 // frame_fd >= 0: Frame frames announce camera-link bytes on the semihosting channel, and each
 // network output goes back as a Network frame before the step's Motors frame.
 [[noreturn]] void run_hil(flight::FlightCore& core, hil::Devices& hd, stm32::UsartConsole& console,
@@ -247,6 +285,11 @@ constexpr uint64_t kHilStepTailUs = 10;
   uint32_t frame_bytes = 0;
   uint32_t sent_inferences = 0;
   uint64_t last_sample_us = 0;
+  HilWork work;
+  // The tasks' first pass before the first sample: the stages apply the parameters the HIL
+  // setup changed (the estimator's and filters' configuration, ~500 us of board time) now,
+  // not inside the first step (the chain waits for its first sample).
+  core.run_until(hd.clock.now_us());
   for (;;) {
     watchdog.kick();
     if (camera != nullptr) camera->poll();
@@ -263,11 +306,12 @@ constexpr uint64_t kHilStepTailUs = 10;
         (void)read_frame_channel(frame_fd, frame_bytes, *camera);
       }
       if (parser.take_query()) print_hil_summary(core, console, steps, hd.clock.now_us(), hd.clock.late_steps(),
-                                                  hd.clock.max_lateness_us());
+                                                  hd.clock.max_lateness_us(), work);
       if (!sample) continue;
       const hil::Sample& s = parser.sample();
       const uint64_t work_start = cpu != nullptr ? cpu->now_us() : 0;
       hd.apply(s);
+      if (cpu != nullptr) work.note_start(s.t_us, hd.clock.now_us());
       core.on_gyro_sample(s.t_us);
       core.run_until(hd.clock.now_us());
       ++steps;
@@ -290,10 +334,15 @@ constexpr uint64_t kHilStepTailUs = 10;
       last_sample_us = s.t_us;
       const uint64_t next_sample_us = s.t_us + period;
       const uint64_t started_us = hd.clock.now_us();
-      if (cpu != nullptr && period > 0 && next_sample_us > started_us + kHilStepTailUs) {
+      const uint64_t lockstep_end = cpu != nullptr ? cpu->now_us() : 0;
+      if (cpu != nullptr && period > 0 && period <= kMaxHilPeriodUs && next_sample_us > started_us + kHilStepTailUs) {
         (void)core.scheduler().run_background_until(work_start + (next_sample_us - started_us - kHilStepTailUs));
       }
-      if (cpu != nullptr) hd.clock.end_step(cpu->now_us() - work_start);
+      if (cpu != nullptr) {
+        const uint64_t end = cpu->now_us();
+        work.note_end(lockstep_end - work_start, end - lockstep_end);
+        hd.clock.end_step(end - work_start);
+      }
     }
   }
 }
@@ -659,6 +708,9 @@ extern "C" int canopy_board_main() {
   if (const auto r = core.init(); !r) {
     printf_line("flight core init failed: %s", flight::to_string(r.error()));
   }
+  // An inference (~134 ms at 8 ns per instruction) outlasts the 10 Hz slot: the next job starts
+  // when one ends, not at every other slot (docs/boards.md).
+  (void)core.scheduler().set_back_to_back(core.scheduler().find("network"), true);
   if (hil_mode) {
     const bool deadline = hil_request.deadline;
     int frame_fd = -1;

@@ -132,6 +132,12 @@ Status<Error> Scheduler::set_enabled(std::size_t index, bool on) {
   return {};
 }
 
+Status<Error> Scheduler::set_back_to_back(std::size_t index, bool on) {
+  if (index >= count_ || slots_[index].def.kind != TaskKind::kSliced) return unexpected(Error::kBadIndex);
+  slots_[index].back_to_back = on;
+  return {};
+}
+
 void Scheduler::set_chain_locked_to_samples(bool locked) {
   if (chain_locked_ && !locked) {
     for (std::size_t i = 0; i < count_; ++i) {
@@ -298,7 +304,12 @@ void Scheduler::advance(Slot& s, uint64_t now_us) {
   const uint64_t elapsed = now_us - s.base_us;
   const uint64_t k = ((elapsed + 1) * s.rate_hz + kUsPerSecond - 1) / kUsPerSecond;
   for (uint64_t m = s.n; m < k; ++m) s.stats.missed.bump();
-  s.n = k;
+  if (s.back_to_back) {  // the next job now, its slots from here
+    s.base_us = now_us;
+    s.n = 0;
+  } else {
+    s.n = k;
+  }
   set_due(s);
 }
 

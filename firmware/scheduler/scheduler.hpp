@@ -18,7 +18,9 @@
 //   all the scheduler spends between calls.
 // - Due times are exact: job n of a task is due at base + n * 1e6 / rate_hz (integer us), so
 //   rates are honoured over any interval. A task that falls more than a period behind skips
-//   the missed slots (counted as `missed`); it never runs twice to catch up.
+//   the missed slots (counted as `missed`); it never runs twice to catch up. A sliced task set
+//   back-to-back (set_back_to_back()) whose job ends past its next slot starts the next job at
+//   once instead (due at that end; its slots re-anchor there).
 //
 // Time
 // - run_until(now_us): lockstep use (SITL calls it once per IMU sample with the sample time).
@@ -191,6 +193,10 @@ class Scheduler {
   Status<Error> set_rate_hz(std::size_t index, uint32_t hz);
   // A disabled task is never due; enabling it schedules it at the next call.
   Status<Error> set_enabled(std::size_t index, bool enabled);
+  // Sliced tasks only: a job that ends past the next slot is followed at once by the next
+  // (a network whose inference outlasts its period then runs back to back, not every other
+  // slot). Off by default.
+  Status<Error> set_back_to_back(std::size_t index, bool on);
 
   // Gyro-locked chain: when on, the chain is due once per notify_gyro_sample() (its jitter is
   // measured from the sample time) instead of on its own loop-rate clock. Use it when the IMU
@@ -252,6 +258,7 @@ class Scheduler {
     bool in_progress = false; // sliced job started but not finished
     bool ran_this_pass = false;
     bool rebase = false;      // re-anchor base_us at the next call (after enable)
+    bool back_to_back = false;  // sliced: a late-ending job is followed at once
     uint32_t sample_seq_seen = 0;  // chain, locked mode: last gyro sample consumed
     uint64_t next_due_us = 0;  // base_us + n * 1e6 / rate_hz, kept by set_due()
     uint64_t period_us = 0;    // 1e6 / rate_hz

@@ -568,3 +568,27 @@ TEST(SchedulerDeadline, LockstepRunUntilCallsASlicedTaskOncePerPass) {
   EXPECT_EQ(net.calls, 80u);   // one call per 1 ms pass (jobs at 0 and 50 ms), whatever the host's timing
   EXPECT_EQ(net.jobs, 2u);
 }
+
+TEST(SchedulerDeadline, BackToBackSlicedJobStartsAtOnceWhenItOutlastsItsPeriod) {
+  // A 10 Hz job of 150 one-millisecond slices: slot-bound it runs every other slot (5 Hz);
+  // back to back, one job right after the other (1000 / 150 ms = 6.67 Hz).
+  for (const bool b2b : {false, true}) {
+    FakeClock clock;
+    SliceProbe net{&clock, 0, 150};
+    const std::array tasks{sliced_task("net", 10, 1, 200, &member_slice<SliceProbe, &SliceProbe::step>, &net)};
+    Scheduler s(clock);
+    ASSERT_TRUE(s.init(tasks));
+    ASSERT_TRUE(s.set_back_to_back(0, b2b));
+    lockstep(clock, s, 0, 1'500'000, 1000);
+    // Slot-bound: jobs start at 0, 200, ..., 1400 ms (the last unfinished); back to back at
+    // 0, 150, 300, ..., 1350 ms.
+    EXPECT_EQ(net.jobs, b2b ? 10u : 7u) << b2b;
+    EXPECT_EQ(net.calls, b2b ? 1500u : 1150u) << b2b;
+  }
+  FakeClock clock;
+  Probe p;
+  const std::array periodic{periodic_task("p", 10, 1, 100, probe_fn, &p)};
+  Scheduler s(clock);
+  ASSERT_TRUE(s.init(periodic));
+  EXPECT_EQ(s.set_back_to_back(0, true).error(), Error::kBadIndex);   // sliced tasks only
+}
