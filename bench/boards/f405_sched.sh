@@ -5,8 +5,7 @@
 # and without the network task), the shipped model embedded, and prints one SCHED line each
 # plus the inference rate. Needs arm-none-eabi-g++, qemu-system-arm and a host build with
 # mtrl-embed.   bench/boards/f405_sched.sh BUILD_DIR [MODEL]     e.g. bench/boards/f405_sched.sh build/sitl
-# Environment: START_OWN_SLICE=1 gives the frame quantisation (start()) its own slice;
-# OPT=-O2 builds at -O2 instead of the image's -Os.
+# Environment: OPT=-O2 builds at -O2 instead of the image's -Os.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/../.." && pwd)
 build=$(cd "$1" && pwd)
@@ -22,7 +21,7 @@ done
 for net in 1 0; do
   arm-none-eabi-g++ -std=c++20 -mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4-sp-d16 "${OPT:--Os}" \
     -fno-exceptions -fno-rtti -fno-threadsafe-statics -fno-use-cxa-atexit -DCANOPY_BOARD_PROVIDES_ASSERT \
-    -DNETWORK=$net -DSTART_OWN_SLICE=${START_OWN_SLICE:-0} -imacros "$root/toolchains/arm-none-eabi-stdint.h" -DEIGEN_MAX_STATIC_ALIGN_BYTES=0 \
+    -DNETWORK=$net -imacros "$root/toolchains/arm-none-eabi-stdint.h" -DEIGEN_MAX_STATIC_ALIGN_BYTES=0 \
     -I"$root" -I"$work/gen" -T"$root/boards/matekf405/stm32f405.ld" -nostartfiles --specs=nano.specs \
     "${srcs[@]}" -o "$work/sched_$net.elf" 2> >(grep -v 'is not implemented and will always fail' >&2)
   timeout 300 qemu-system-arm -M netduinoplus2 -nographic -monitor none -icount shift=3,sleep=off \
@@ -37,7 +36,7 @@ for net in 1 0; do
   case $line in *FAIL*) exit 1 ;; esac
   if [ "$net" = 1 ]; then
     echo "$line" | awk '{for (i = 1; i < NF; ++i) v[$i] = $(i + 1);
-      printf "inference rate %.2f Hz of board time (%d in %.1f s), one unit per slice, longest slice %d us\n",
+      printf "inference rate %.2f Hz of board time (%d in %.1f s), one unit per call, longest call %d us\n",
              v["inferences"] * 1e6 / v["elapsed_us"], v["inferences"], v["elapsed_us"] / 1e6, v["slice_max_us"]}'
   fi
 done

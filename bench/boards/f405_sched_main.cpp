@@ -3,12 +3,14 @@
 // and boots it in QEMU netduinoplus2 under `-icount shift=3` (8 ns per instruction: the clock
 // the HIL runs use, docs/boards.md). The real scheduler (firmware/scheduler) runs a 1 kHz
 // chain and the sliced 10 Hz network task exactly as the board configures it (one Cortex-M4
-// unit per slice), polled without sleeping like the board's main loop, on a SysTickClock at
-// QEMU's fixed 168 MHz core clock. The chain stands in for imu/rate/motors by spinning
+// unit per call, as many calls per slice as fit before the chain is next due, jobs back to
+// back), polled without sleeping like the board's main loop, on a SysTickClock at QEMU's fixed
+// 168 MHz core clock. The chain stands in for imu/rate/motors by spinning
 // kChainSpin iterations (2 instructions each: ~24 us, what the image's chain measures).
 // After kRunUs of board time it prints over USART1:
 //   SCHED network <on|off> chain_runs <n> chain_late <n> chain_max_jitter_us <n>
-//         inferences <n> elapsed_us <n> slice_max_us <n> slices <n>
+//         inferences <n> elapsed_us <n> slice_max_us <n> slices <n>   (a "slice" here is one
+//         call of the network task: the scheduler's runs)
 //         step_max_us <n> at_tower <t> layer <l> unit <u>   (the longest step() and where)
 // NETWORK=0 at build time leaves the network task out (the baseline).
 #include <array>
@@ -22,11 +24,6 @@
 
 #ifndef NETWORK
 #define NETWORK 1
-#endif
-// 1: the frame's quantisation (start()) is a slice of its own; 0: it shares the job's first
-// slice with one step(), as firmware/stages/network does.
-#ifndef START_OWN_SLICE
-#define START_OWN_SLICE 0
 #endif
 
 using namespace canopy;
@@ -92,9 +89,6 @@ bool network(void* ctx, const scheduler::TaskTick&) {
     const nn::ImageView img{b.frame.data(), 64, 64};
     if (!b.engine.start(img)) return true;
     b.active = true;
-#if START_OWN_SLICE
-    return false;
-#endif
   }
   const nn::Int8Engine::Position at = b.engine.position();
   const uint64_t t0 = g_clock->now_us();
@@ -145,6 +139,7 @@ extern "C" int canopy_board_main() {
     }
   }
   sched.set_measurement_clock(&clock);
+  if (NETWORK) (void)sched.set_back_to_back(1, true);   // as boards/matekf405/main.cpp
   const uint64_t end = clock.now_us() + kRunUs;
   while (clock.now_us() < end) (void)sched.run_once();
   const scheduler::TaskStats& c = sched.stats(0);
