@@ -286,10 +286,11 @@ constexpr uint64_t kMaxHilPeriodUs = scheduler::kUsPerSecond / scheduler::kMinLo
   uint32_t sent_inferences = 0;
   uint64_t last_sample_us = 0;
   HilWork work;
-  // The tasks' first pass before the first sample: the stages apply the parameters the HIL
-  // setup changed (the estimator's and filters' configuration, ~500 us of board time) now,
-  // not inside the first step (the chain waits for its first sample).
-  core.run_until(hd.clock.now_us());
+  // Deadline mode: the tasks' first pass before the first sample, so that the stages apply
+  // the parameters the HIL setup changed (the estimator's and filters' configuration, ~500 us
+  // of board time) before the first step, not inside it (the chain waits for its sample).
+  // Plain HIL keeps the host build's schedule step for step (BoardHil test).
+  if (cpu != nullptr) core.run_until(hd.clock.now_us());
   for (;;) {
     watchdog.kick();
     if (camera != nullptr) camera->poll();
