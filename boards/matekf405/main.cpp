@@ -269,6 +269,13 @@ void print_hil_summary(const flight::FlightCore& core, stm32::UsartConsole& cons
 // what the step still does after it (its end, a clock read). The scheduler starts a call only
 // when it expects it to end by then (scheduler.hpp, run_background_until).
 constexpr uint64_t kHilStepTailUs = 10;
+// The network on this board answers ~200-260 ms after a frame's capture (an inference is
+// ~184 ms of board time at -icount shift=3, plus the frame's wait and the camera's latency),
+// one output every ~184 ms: under the guidance's default age limit (300 ms, three 10 Hz
+// periods) every output would go stale before the next and the vehicle would hold for part
+// of each interval. With frames (autonomous HIL) the board raises the limit to latency plus
+// one interval, rounded up; canopy-hil's --set lines come after it (docs/boards.md).
+constexpr char kHilNetworkAgeSetup[] = "set auto_max_age_ms = 500";
 // A gap between samples longer than the slowest loop's period is no period (the first sample).
 constexpr uint64_t kMaxHilPeriodUs = scheduler::kUsPerSecond / scheduler::kMinLoopRateHz;
 // frame_fd >= 0: Frame frames announce camera-link bytes on the semihosting channel, and each
@@ -723,6 +730,7 @@ extern "C" int canopy_board_main() {
                 deadline ? ", deadlines in board time" : "",
                 !hil_request.frames ? "" : frame_fd >= 0 ? ", frames by semihosting" : ", frame channel refused (no -append path)");
     core.execute_line(hil::kSetup);
+    if (hil_request.frames) core.execute_line(kHilNetworkAgeSetup);
     if (deadline || hil_request.frames) {   // canopy-hil's requests: setup lines first
       run_hil_setup(core, g_console, clock);
       print("HIL lockstep\r\n");
