@@ -269,12 +269,12 @@ void print_hil_summary(const flight::FlightCore& core, stm32::UsartConsole& cons
 // what the step still does after it (its end, a clock read). The scheduler starts a call only
 // when it expects it to end by then (scheduler.hpp, run_background_until).
 constexpr uint64_t kHilStepTailUs = 10;
-// The network on this board answers ~200-260 ms after a frame's capture (an inference is
-// ~184 ms of board time at -icount shift=3, plus the frame's wait and the camera's latency),
-// one output every ~184 ms: under the guidance's default age limit (300 ms, three 10 Hz
-// periods) every output would go stale before the next and the vehicle would hold for part
-// of each interval. With frames (autonomous HIL) the board raises the limit to latency plus
-// one interval, rounded up; canopy-hil's --set lines come after it (docs/boards.md).
+// The network on this board gives one output every ~184 ms of board time (-icount shift=3),
+// 233-387 ms after its frame's capture (mean 361: the frame a job takes waited in the camera
+// link during the job before): under the guidance's default age limit (300 ms, three 10 Hz
+// periods) every output is stale on arrival and the vehicle holds. With frames (autonomous
+// HIL) the board raises the limit to 500 ms; canopy-hil's --set lines come after it
+// (docs/boards.md measures the flight).
 constexpr char kHilNetworkAgeSetup[] = "set auto_max_age_ms = 500";
 // A gap between samples longer than the slowest loop's period is no period (the first sample).
 constexpr uint64_t kMaxHilPeriodUs = scheduler::kUsPerSecond / scheduler::kMinLoopRateHz;
