@@ -35,8 +35,9 @@
 //   measurement clock.
 // - Expected duration: per task, the longest callback time of its last 2 x kExpectRuns calls
 //   on the measurement clock (0 before the first). run_once()'s first background choice after
-//   the chain runs even when it does not fit if it would not fit the whole window either. In run_background_until() (whose window may start short) a task runs
-//   at a call's start after 16 calls it did not fit. Either way it is delayed, never starved.
+//   the chain runs even when it does not fit if it would not fit the whole window either. In
+//   run_background_until() (whose window may start short) a task runs at a call's start after
+//   16 calls it did not fit. Either way it is delayed, never starved.
 //   Only run_once() and run_background_until() consult it: run_until() (SITL) never does, so
 //   lockstep schedules do not depend on the host's timing.
 // - Start time (for jitter) is read from the schedule clock just before each callback; execution

@@ -159,10 +159,11 @@ class Int8Engine {
   // layer's largest unit (in MACs), stay within `budget_macs`; step(0) runs exactly one. A
   // unit is a pooled conv row (AVX2 / portable kernels) or, on the Cortex-M4 kernels, the
   // im2col of a block of a row's windows or a block of windows of one output-channel pair; a
-  // dense layer's input widening, or 4 of its outputs. No unit exceeds max_unit_macs(). Results are identical for any sequence of
-  // budgets. A unit of the frame's quantisation counts as max_unit_macs(). A real-time caller
-  // sizes `budget_macs` from its slot's time and its CPU's cost
-  // per MAC (at least max_unit_macs() to run more than one unit per call).
+  // dense layer's input widening (Cortex-M4: a part of it), or 4 of its outputs; on the
+  // Cortex-M4 kernels also 8 rows of the frame's quantisation, counted as max_unit_macs(). No
+  // unit exceeds max_unit_macs(). Results are identical for any sequence of budgets. A
+  // real-time caller sizes `budget_macs` from its slot's time and its CPU's cost per MAC (at
+  // least max_unit_macs() to run more than one unit per call).
   Expected<StepResult, EngineError> step(uint64_t budget_macs);
   const Outputs& outputs() const { return outputs_; }
   // start() + step(unbounded).

@@ -122,8 +122,8 @@ void Int8Engine::quantize_rows(int units) {
   const int first = input_unit_ * rows;
   const int end = first + units * rows < in.h ? first + units * rows : in.h;
   int8_t* input = region_ptr<int8_t>(arena_, plan_.input);
-  quantize_input(prep_.input_lut, image_ + static_cast<std::ptrdiff_t>(first) * row_bytes,
-                 static_cast<int64_t>(end - first) * row_bytes, input + static_cast<std::ptrdiff_t>(first) * row_bytes);
+  const std::ptrdiff_t at = static_cast<std::ptrdiff_t>(first) * row_bytes;
+  quantize_input(prep_.input_lut, image_ + at, static_cast<int64_t>(end - first) * row_bytes, input + at);
   input_unit_ += input_units_ > 0 ? units : 0;
   if (end == in.h && observer_ != nullptr) {
     observer_(observer_ctx_, {-1, -1, "out", input, 1, in, prep_.input_scale, prep_.input_zp});
