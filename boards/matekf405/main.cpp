@@ -43,11 +43,10 @@ constexpr uint32_t kRccCr = 0x00;
 constexpr uint32_t kEmulatorSysclkHz = 168'000'000;
 constexpr uint32_t kEmulatorPclk1Hz = 42'000'000;
 constexpr uint32_t kEmulatorPclk2Hz = 84'000'000;
-// The network's slice: one Cortex-M4 unit (<= max_unit_macs(), at most ~13,400 instructions:
-// ~80 us at 168 MHz and one instruction per cycle), the least step() runs, so a slice that
-// starts just before the 1 kHz chain is due delays it as little as the engine allows. (At
-// QEMU's -icount shift=3 the longest unit is 108 us, over the 100 us late mark, and the job's
-// first slice also quantises the frame: docs/boards.md measures both.)
+// One call of the network task: one Cortex-M4 unit (<= max_unit_macs(); the frame's
+// quantisation is units too), the least step() runs. The scheduler makes as many calls per
+// background slice as it expects to fit before the 1 kHz chain is next due (scheduler.hpp),
+// so the unit is the grain of that fit (docs/boards.md measures it).
 constexpr uint64_t kNetworkSliceUnits = 1;
 // Priority of the camera link's receive interrupt: below SysTick, above the console (6).
 constexpr uint8_t kCameraIrqPriority = 5;
@@ -189,10 +188,37 @@ class LinkClock final : public hal::Clock {
   const hal::Clock* clock_ = nullptr;
 };
 
+// Where a HIL step's board time goes (deadline mode): the longest step's lockstep part (the
+// chain and the tasks due at the sample, the frames back) and its background part, and the
+// first kLateRecords late steps with the step before them (what made them late).
+constexpr std::size_t kLateRecords = 8;
+struct HilWork {
+  struct Late {
+    uint64_t t_us, late_us;
+    uint32_t prev_lockstep_us, prev_background_us;
+  };
+  uint32_t max_step_us = 0, max_lockstep_us = 0, max_background_us = 0;
+  uint32_t last_lockstep_us = 0, last_background_us = 0;
+  std::array<Late, kLateRecords> late{};
+  std::size_t late_count = 0;
+  void note_start(uint64_t t_us, uint64_t started_us) {
+    if (started_us > t_us && late_count < kLateRecords) {
+      late[late_count++] = {t_us, started_us - t_us, last_lockstep_us, last_background_us};
+    }
+  }
+  void note_end(uint64_t lockstep_us, uint64_t background_us) {
+    last_lockstep_us = static_cast<uint32_t>(lockstep_us);
+    last_background_us = static_cast<uint32_t>(background_us);
+    if (last_lockstep_us > max_lockstep_us) max_lockstep_us = last_lockstep_us;
+    if (last_background_us > max_background_us) max_background_us = last_background_us;
+    if (last_lockstep_us + last_background_us > max_step_us) max_step_us = last_lockstep_us + last_background_us;
+  }
+};
+
 // The answer to a HIL Query frame: hil::kSummaryPrefix and one JSON object on one line, with
 // the keys of canopy-fw's --summary that the launcher reads (shutdown, tasks, network).
 void print_hil_summary(const flight::FlightCore& core, stm32::UsartConsole& console, uint64_t steps,
-                       uint64_t t_us, uint64_t late_steps, uint64_t max_late_us) {
+                       uint64_t t_us, uint64_t late_steps, uint64_t max_late_us, const HilWork& work) {
   char buf[192];
   auto put = [&](const char* fmt, auto... args) {
     std::snprintf(buf, sizeof buf, fmt, args...);
@@ -201,9 +227,18 @@ void print_hil_summary(const flight::FlightCore& core, stm32::UsartConsole& cons
   console.write(hil::kSummaryPrefix);
   put("{\"version\":1,\"board\":\"%s\",\"shutdown\":{\"steps\":%lu,\"sim_time_us\":%lu},", kBoard.name,
       static_cast<unsigned long>(steps), static_cast<unsigned long>(t_us));
-  put("\"deadline\":{\"steps\":%lu,\"late_steps\":%lu,\"max_late_us\":%lu},\"tasks\":{",
-      static_cast<unsigned long>(steps), static_cast<unsigned long>(late_steps),
-      static_cast<unsigned long>(max_late_us));
+  put("\"deadline\":{\"steps\":%lu,\"late_steps\":%lu,\"max_late_us\":%lu,", static_cast<unsigned long>(steps),
+      static_cast<unsigned long>(late_steps), static_cast<unsigned long>(max_late_us));
+  put("\"max_step_us\":%lu,\"max_lockstep_us\":%lu,\"max_background_us\":%lu,\"late\":[",
+      static_cast<unsigned long>(work.max_step_us), static_cast<unsigned long>(work.max_lockstep_us),
+      static_cast<unsigned long>(work.max_background_us));
+  for (std::size_t i = 0; i < work.late_count; ++i) {  // [t_us, late_us, step before: lockstep_us, background_us]
+    const HilWork::Late& l = work.late[i];
+    put("%s[%lu,%lu,%lu,%lu]", i == 0 ? "" : ",", static_cast<unsigned long>(l.t_us),
+        static_cast<unsigned long>(l.late_us), static_cast<unsigned long>(l.prev_lockstep_us),
+        static_cast<unsigned long>(l.prev_background_us));
+  }
+  put("]},\"tasks\":{");
   const scheduler::Scheduler& sch = core.scheduler();
   for (std::size_t i = 0; i < sch.task_count(); ++i) {
     const scheduler::TaskStats& st = sch.stats(i);
@@ -230,10 +265,19 @@ void print_hil_summary(const flight::FlightCore& core, stm32::UsartConsole& cons
 // The camera link (null when it did not start) is polled on every turn, as in the main loop.
 // With `cpu` (deadline mode) each step's own time on the board's SysTick clock delays the next
 // step's start (hil::Devices::Clock).
-// Background slices in a HIL step stop this long (board time) before the next sample is due:
-// the longest network unit at -icount shift=3 is ~108 us (docs/boards.md).
-constexpr uint64_t kHilSliceReserveUs = 120;
-constexpr std::size_t kMaxHilBackgroundSlices = 256;
+// Background work in a HIL step ends this long (board time) before the next sample is due:
+// what the step still does after it (its end, a clock read). The scheduler starts a call only
+// when it expects it to end by then (scheduler.hpp, run_background_until).
+constexpr uint64_t kHilStepTailUs = 10;
+// The network on this board gives one output every ~184 ms of board time (-icount shift=3),
+// 233-387 ms after its frame's capture (mean 361: the frame a job takes waited in the camera
+// link during the job before): under the guidance's default age limit (300 ms, three 10 Hz
+// periods) every output is stale on arrival and the vehicle holds. With frames (autonomous
+// HIL) the board raises the limit to 500 ms; canopy-hil's --set lines come after it
+// (docs/boards.md measures the flight).
+constexpr char kHilNetworkAgeSetup[] = "set auto_max_age_ms = 500";
+// A gap between samples longer than the slowest loop's period is no period (the first sample).
+constexpr uint64_t kMaxHilPeriodUs = scheduler::kUsPerSecond / scheduler::kMinLoopRateHz;
 // frame_fd >= 0: Frame frames announce camera-link bytes on the semihosting channel, and each
 // network output goes back as a Network frame before the step's Motors frame.
 [[noreturn]] void run_hil(flight::FlightCore& core, hil::Devices& hd, stm32::UsartConsole& console,
@@ -248,6 +292,12 @@ constexpr std::size_t kMaxHilBackgroundSlices = 256;
   uint32_t frame_bytes = 0;
   uint32_t sent_inferences = 0;
   uint64_t last_sample_us = 0;
+  HilWork work;
+  // Deadline mode: the tasks' first pass before the first sample, so that the stages apply
+  // the parameters the HIL setup changed (the estimator's and filters' configuration, ~500 us
+  // of board time) before the first step, not inside it (the chain waits for its sample).
+  // Plain HIL keeps the host build's schedule step for step (BoardHil test).
+  if (cpu != nullptr) core.run_until(hd.clock.now_us());
   for (;;) {
     watchdog.kick();
     if (camera != nullptr) camera->poll();
@@ -264,11 +314,12 @@ constexpr std::size_t kMaxHilBackgroundSlices = 256;
         (void)read_frame_channel(frame_fd, frame_bytes, *camera);
       }
       if (parser.take_query()) print_hil_summary(core, console, steps, hd.clock.now_us(), hd.clock.late_steps(),
-                                                  hd.clock.max_lateness_us());
+                                                  hd.clock.max_lateness_us(), work);
       if (!sample) continue;
       const hil::Sample& s = parser.sample();
       const uint64_t work_start = cpu != nullptr ? cpu->now_us() : 0;
       hd.apply(s);
+      if (cpu != nullptr) work.note_start(s.t_us, hd.clock.now_us());
       core.on_gyro_sample(s.t_us);
       core.run_until(hd.clock.now_us());
       ++steps;
@@ -284,17 +335,22 @@ constexpr std::size_t kMaxHilBackgroundSlices = 256;
       }
       hil::encode(hd.motors(), tx);
       console.write(std::span<const char>(reinterpret_cast<const char*>(tx.data()), tx.size()));
-      // The rest of the step's period goes to background slices (the network's job), as the
-      // main loop's idle passes do on the board, up to one longest slice before the next sample.
+      // The rest of the step's period goes to background work (the network's job), as the
+      // main loop's idle passes do on the board: what is expected to end before the next
+      // sample (at t + period; this step started at the lockstep clock's now, t or later).
       const uint64_t period = s.t_us > last_sample_us ? s.t_us - last_sample_us : 0;
       last_sample_us = s.t_us;
-      if (cpu != nullptr && period > kHilSliceReserveUs) {
-        for (std::size_t k = 0; k < kMaxHilBackgroundSlices && cpu->now_us() - work_start < period - kHilSliceReserveUs;
-             ++k) {
-          if (!core.run_once()) break;
-        }
+      const uint64_t next_sample_us = s.t_us + period;
+      const uint64_t started_us = hd.clock.now_us();
+      const uint64_t lockstep_end = cpu != nullptr ? cpu->now_us() : 0;
+      if (cpu != nullptr && period > 0 && period <= kMaxHilPeriodUs && next_sample_us > started_us + kHilStepTailUs) {
+        (void)core.scheduler().run_background_until(work_start + (next_sample_us - started_us - kHilStepTailUs));
       }
-      if (cpu != nullptr) hd.clock.end_step(cpu->now_us() - work_start);
+      if (cpu != nullptr) {
+        const uint64_t end = cpu->now_us();
+        work.note_end(lockstep_end - work_start, end - lockstep_end);
+        hd.clock.end_step(end - work_start);
+      }
     }
   }
 }
@@ -660,6 +716,9 @@ extern "C" int canopy_board_main() {
   if (const auto r = core.init(); !r) {
     printf_line("flight core init failed: %s", flight::to_string(r.error()));
   }
+  // An inference (~134 ms at 8 ns per instruction) outlasts the 10 Hz slot: the next job starts
+  // when one ends, not at every other slot (docs/boards.md).
+  (void)core.scheduler().set_back_to_back(core.scheduler().find("network"), true);
   if (hil_mode) {
     const bool deadline = hil_request.deadline;
     int frame_fd = -1;
@@ -671,6 +730,7 @@ extern "C" int canopy_board_main() {
                 deadline ? ", deadlines in board time" : "",
                 !hil_request.frames ? "" : frame_fd >= 0 ? ", frames by semihosting" : ", frame channel refused (no -append path)");
     core.execute_line(hil::kSetup);
+    if (hil_request.frames) core.execute_line(kHilNetworkAgeSetup);
     if (deadline || hil_request.frames) {   // canopy-hil's requests: setup lines first
       run_hil_setup(core, g_console, clock);
       print("HIL lockstep\r\n");
