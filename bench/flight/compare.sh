@@ -3,7 +3,8 @@
 # struct, commit 0773a23), measured in one run: CPU time (Google Benchmark, the two binaries
 # alternately, RUNS times each) and instructions (callgrind, difference of 7000 and 2000 steps),
 # total and per task. The old core is exported from git into WORK_DIR/old with this
-# bench/flight copied in and built there (sitl flags, only the two bench targets).
+# bench/flight and this tree's plant copied in (bench/flight/same_plant.sh) and built there
+# (sitl flags, only the two bench targets).
 # With --publish FILE it also writes the results as markdown to FILE (docs/results/flight_step.md
 # is that file: the docs link to it and copy no number from it).
 # Needs git, valgrind, python3 and a configured build/sitl.
@@ -42,15 +43,16 @@ work=$(cd "$1" && pwd)
 # This tree.
 cmake --build "$root/build/sitl" -j2 --target flight_step_bench flight_steps > "$work/new_build.log"
 new_dir="$root/build/sitl/bench/flight"
-# The old core.
-if [[ ! -x "$work/old/build/bench/flight/flight_steps" ]]; then
+# The old core, on this tree's plant (bench/flight/same_plant.sh).
+if [[ ! -f "$work/old/build/build.ninja" ]]; then
   rm -rf "$work/old" && mkdir -p "$work/old/src"
   git -C "$root" archive "$old_commit" | tar -x -C "$work/old/src"
-  cp -r "$root/bench/flight" "$work/old/src/bench/"
+  "$root/bench/flight/same_plant.sh" "$root" "$work/old/src"
   cmake -S "$work/old/src" -B "$work/old/build" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
     -DCANOPY_BOARD=sitl > "$work/old_build.log"
-  cmake --build "$work/old/build" -j2 --target flight_step_bench flight_steps >> "$work/old_build.log"
 fi
+"$root/bench/flight/same_plant.sh" "$root" "$work/old/src"
+cmake --build "$work/old/build" -j2 --target flight_step_bench flight_steps >> "$work/old_build.log"
 old_dir="$work/old/build/bench/flight"
 
 load_before=$(cut -d' ' -f1-3 /proc/loadavg)

@@ -4,7 +4,8 @@
 # flight_steps, no heap) linked against each tree's matekf405 libraries (the image's flags,
 # -Os), booted by bench/m4/qemu_run.sh under -icount shift=0. Prints instructions per 1 ms
 # step, plant included, and the plant alone. The old tree is exported into WORK_DIR/old/src
-# (as compare.sh does) and its libraries built in WORK_DIR/old/build-m4 (once).
+# with this tree's plant (as compare.sh does; bench/flight/same_plant.sh) and its libraries
+# built in WORK_DIR/old/build-m4.
 # Needs git, arm-none-eabi-g++, qemu-system-arm and this tree's build/matekf405
 # (cmake --preset matekf405 && cmake --build --preset matekf405).
 # With --publish FILE the result is also written to FILE as markdown
@@ -31,10 +32,12 @@ if [[ ! -f $work/old/build-m4/build.ninja ]]; then
     mkdir -p "$work/old/src"
     git -C "$root" archive "$old_commit" | tar -x -C "$work/old/src"
   fi
+  "$root/bench/flight/same_plant.sh" "$root" "$work/old/src"
   cmake -S "$work/old/src" -B "$work/old/build-m4" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
     -DCMAKE_TOOLCHAIN_FILE="$work/old/src/toolchains/arm-none-eabi-cortex-m4f.cmake" \
     -DCANOPY_BOARD=matekf405 > "$work/m4_old_build.log"
 fi
+"$root/bench/flight/same_plant.sh" "$root" "$work/old/src"
 cmake --build "$work/old/build-m4" -j2 >> "$work/m4_old_build.log"
 
 # The static libraries the board image links, in its order (ninja knows the link line).
