@@ -482,8 +482,12 @@ class Mixer {
       // 2. largest yaw scale k in [0, 1] with (rp_i - rp_j) + k (y_i - y_j) <= 1 for all i, j
       //    (after step 1 yaw still goes through where it does not widen the spread, so the
       //    result is continuous across the step-1 boundary).
+      //    The yaw terms are +-yaw: only a motor i with a positive term against a motor j of
+      //    the other yaw sign has dy > 0 (the pairs skipped have dy <= 0 and were no-ops).
       for (int i = 0; i < kMotorCount; ++i) {
+        if (!(yw[i] > zero)) continue;
         for (int j = 0; j < kMotorCount; ++j) {
+          if (kMixerSigns[j][2] == kMixerSigns[i][2]) continue;   // dy == 0
           const T dy = yw[i] - yw[j];
           if (dy <= zero) continue;
           T room = one - (rp[i] - rp[j]);
