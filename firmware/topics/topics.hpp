@@ -613,6 +613,8 @@ class Topic {
  private:
   template <typename, Context>
   friend class Subscription;
+  template <typename, Context>
+  friend class SubscriptionData;
   // kTask: publishes x 2 and the message; kIsr: the seqlock and the message's words, each
   // stored and loaded as a relaxed atomic.
   using Sequence = std::conditional_t<C == Context::kTask, uint32_t, SeqLock>;
@@ -661,36 +663,47 @@ class Subscription {
   uint32_t seen_ = 0;
 };
 
-// A subscription that keeps a copy of the latest message (PX4's uORB::SubscriptionData): get()
-// copies only when something new was published, so a topic that rarely changes costs one
-// counter load per read. The copy starts as `fallback` until the first message arrives.
+// A subscription that keeps the latest message (PX4's uORB::SubscriptionData): get() is the
+// fallback until the first message arrives, then the latest message. Context::kTask: get() is
+// the topic's own copy, by reference (no copy at all: publisher and readers share one context,
+// so the message cannot change under a reader; a reader must not hold the reference across a
+// publish of the same topic in its own task). Context::kIsr: a copy, refreshed only on news.
 template <typename T, Context C = kPublisher<T>>
 class SubscriptionData {
  public:
   explicit SubscriptionData(const Topic<T, C>& topic, const T& fallback = T{})
-      : sub_(topic), data_(fallback) {}
+      : topic_(&topic), data_(fallback) {}
 
-  // Refreshes the copy; true when it changed (a new message, copied whole).
+  // Takes the news, if any; true when there was a new message since the last update.
   bool update() {
+    const uint32_t seq = topic_->sequence();
+    if (seq == seen_) return false;
     if constexpr (C == Context::kTask) {
-      return sub_.update(&data_);   // straight into the kept copy: never torn
+      seen_ = seq;
     } else {
       T tmp;
-      if (!sub_.update(&tmp)) return false;   // nothing new, or torn: keep the previous copy
+      const uint32_t generation = topic_->read_from(seq, tmp);
+      if (generation == 0) return false;   // torn: keep the previous copy
+      seen_ = generation << 1;
       data_ = tmp;
-      return true;
     }
+    return true;
   }
   const T& get() {
     update();
-    return data_;
+    if constexpr (C == Context::kTask) {
+      return seen_ != 0 ? topic_->store_ : data_;
+    } else {
+      return data_;
+    }
   }
-  // A message has been copied (false: get() is still the fallback).
-  bool published() const { return sub_.last_generation() != 0; }
+  // A message has been seen (false: get() is still the fallback).
+  bool published() const { return seen_ != 0; }
 
  private:
-  Subscription<T, C> sub_;
-  T data_;
+  const Topic<T, C>* topic_;
+  uint32_t seen_ = 0;   // the sequence value (2 x generation) last taken, as Subscription's
+  T data_;              // the fallback (Context::kIsr: the latest whole copy)
 };
 
 // ---- registry ------------------------------------------------------------------------------
