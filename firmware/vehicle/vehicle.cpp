@@ -172,6 +172,14 @@ uint64_t Vehicle::age_ms(uint64_t now_us, uint64_t last_us) {
   return (now_us - last_us) / kUsPerMs;
 }
 
+// age_ms(now_us, last_us) > ms without the 64-bit division (a library call on 32-bit boards):
+// floor(d / 1000) > ms exactly when d > ms * 1000 + 999.
+bool Vehicle::older_than_ms(uint64_t now_us, uint64_t last_us, uint32_t ms) {
+  if (last_us == kNever) return true;
+  if (last_us >= now_us) return false;
+  return now_us - last_us > uint64_t{ms} * kUsPerMs + (kUsPerMs - 1);
+}
+
 ModeRefusal Vehicle::mode_available(Mode m) const {
   const ModeNeeds& need = kModeNeeds[static_cast<std::size_t>(m)];
   if (need.attitude && !in_.attitude_valid) return ModeRefusal::kNoAttitudeEstimate;
@@ -188,8 +196,8 @@ const Outputs& Vehicle::update(const Inputs& in) {
   // RC switches, only while the pilot link is fresh. Arming happens on a rising edge only, so a
   // switch that is already on when the link appears (or comes back) never arms by itself.
   // A disarm from the switch is honoured at once, even while the link failsafe is recovering.
-  const bool link_ok = age_ms(in_.now_us, in_.rc_last_us) <=
-                           config_.trigger_ms[static_cast<std::size_t>(Failsafe::kPilotLinkLoss)];
+  const bool link_ok = !older_than_ms(in_.now_us, in_.rc_last_us,
+                                      config_.trigger_ms[static_cast<std::size_t>(Failsafe::kPilotLinkLoss)]);
   if (link_ok) {
     if (!have_rc_edge_ref_) {
       have_rc_edge_ref_ = true;
@@ -222,22 +230,22 @@ void Vehicle::update_failsafes() {
     const FailsafeRule& rule = kFailsafeTable[i];
     bool stale = false;
     switch (rule.watched) {
-      case Watched::kImu: stale = age_ms(in_.now_us, in_.imu_last_us) > config_.trigger_ms[i]; break;
-      case Watched::kPilotLink: stale = age_ms(in_.now_us, in_.rc_last_us) > config_.trigger_ms[i]; break;
+      case Watched::kImu: stale = older_than_ms(in_.now_us, in_.imu_last_us, config_.trigger_ms[i]); break;
+      case Watched::kPilotLink: stale = older_than_ms(in_.now_us, in_.rc_last_us, config_.trigger_ms[i]); break;
       case Watched::kBatteryLow: stale = in_.battery_warning >= kBatteryWarningLow; break;
       case Watched::kBatteryCritical: stale = in_.battery_warning >= kBatteryWarningCritical; break;
       case Watched::kBatteryTelemetry:
-        stale = in_.battery_last_us != kNever && age_ms(in_.now_us, in_.battery_last_us) > config_.trigger_ms[i];
+        stale = in_.battery_last_us != kNever && older_than_ms(in_.now_us, in_.battery_last_us, config_.trigger_ms[i]);
         break;
       // Not before the first sample (kNever): a board without that sensor is no fault.
       case Watched::kRange:
-        stale = in_.range_last_us != kNever && age_ms(in_.now_us, in_.range_last_us) > config_.trigger_ms[i];
+        stale = in_.range_last_us != kNever && older_than_ms(in_.now_us, in_.range_last_us, config_.trigger_ms[i]);
         break;
       case Watched::kFlow:
-        stale = in_.flow_last_us != kNever && age_ms(in_.now_us, in_.flow_last_us) > config_.trigger_ms[i];
+        stale = in_.flow_last_us != kNever && older_than_ms(in_.now_us, in_.flow_last_us, config_.trigger_ms[i]);
         break;
       case Watched::kGyro:
-        stale = in_.gyro_moved_us != kNever && age_ms(in_.now_us, in_.gyro_moved_us) > config_.trigger_ms[i];
+        stale = in_.gyro_moved_us != kNever && older_than_ms(in_.now_us, in_.gyro_moved_us, config_.trigger_ms[i]);
         break;
     }
     const unsigned mask = bit(rule.id);

@@ -324,6 +324,7 @@ class Vehicle {
 
  private:
   static uint64_t age_ms(uint64_t now_us, uint64_t last_us);
+  static bool older_than_ms(uint64_t now_us, uint64_t last_us, uint32_t ms);
   ModeRefusal mode_available(Mode m) const;
   void update_failsafes();
   void update_mode();
