@@ -226,6 +226,9 @@ const Outputs& Vehicle::update(const Inputs& in) {
 void Vehicle::update_failsafes() {
   uint8_t active = out_.failsafes;
   FailsafeAction action = FailsafeAction::kNone;
+  // Unrolled: each rule's `watched` is then a constant and the switch folds away (no jump
+  // table walked kFailsafeCount times per tick).
+#pragma GCC unroll 16
   for (std::size_t i = 0; i < kFailsafeCount; ++i) {
     const FailsafeRule& rule = kFailsafeTable[i];
     bool stale = false;
