@@ -108,7 +108,12 @@ class NullConsole final : public hal::Console {
 
 struct Internals {
   Internals(FlightCore& c, hal::Console* console, const console::Cli::Config& cli_config)
-      : core(c), cli(console != nullptr ? *console : null_console, cli_config) {}
+      : core(c), cli(console != nullptr ? *console : null_console, cli_config) {
+    // What a task reads of these before their first message (topics::Topic::seed).
+    hub.get<topics::VehicleStatus>().seed(kNoStatus);
+    hub.get<topics::ManualControlSetpoint>().seed(no_sticks());
+    hub.get<topics::SensorsStatusImu>().seed(no_imu_status());
+  }
 
   FlightCore& core;
   NullConsole null_console;
@@ -137,12 +142,12 @@ struct Internals {
   template <typename T>
   using Data = topics::SubscriptionData<T>;
   struct ImuIn {
-    explicit ImuIn(const topics::Hub& h) : status(h.get<topics::VehicleStatus>(), kNoStatus) {}
+    explicit ImuIn(const topics::Hub& h) : status(h.get<topics::VehicleStatus>()) {}
     Data<topics::VehicleStatus> status;
   } imu_in{hub};
   struct RateIn {
     explicit RateIn(const topics::Hub& h)
-        : sensor(h.get<topics::SensorCombined>()), status(h.get<topics::VehicleStatus>(), kNoStatus),
+        : sensor(h.get<topics::SensorCombined>()), status(h.get<topics::VehicleStatus>()),
           rates(h.get<topics::VehicleRatesSetpoint>()), hover(h.get<topics::HoverThrustEstimate>()),
           range(h.get<topics::RangeHeight>()), capture(h.get<topics::HoldCapture>()),
           allocator(h.get<topics::ControlAllocatorStatus>()) {}
@@ -156,15 +161,15 @@ struct Internals {
   } rate_in{hub};
   struct MotorsIn {
     explicit MotorsIn(const topics::Hub& h)
-        : torque(h.get<topics::VehicleTorqueSetpoint>()), status(h.get<topics::VehicleStatus>(), kNoStatus) {}
+        : torque(h.get<topics::VehicleTorqueSetpoint>()), status(h.get<topics::VehicleStatus>()) {}
     topics::Subscription<topics::VehicleTorqueSetpoint> torque;
     Data<topics::VehicleStatus> status;
   } motors_in{hub};
   struct AttitudeIn {
     explicit AttitudeIn(const topics::Hub& h)
         : attitude(h.get<topics::VehicleAttitude>()), position(h.get<topics::VehicleLocalPosition>()),
-          sticks(h.get<topics::ManualControlSetpoint>(), no_sticks()),
-          imu(h.get<topics::SensorsStatusImu>(), no_imu_status()), range(h.get<topics::RangeHeight>()),
+          sticks(h.get<topics::ManualControlSetpoint>()),
+          imu(h.get<topics::SensorsStatusImu>()), range(h.get<topics::RangeHeight>()),
           outer(h.get<topics::OuterLoopSetpoint>()), sensor(h.get<topics::SensorCombined>()) {}
     Data<topics::VehicleAttitude> attitude;
     Data<topics::VehicleLocalPosition> position;
@@ -176,9 +181,9 @@ struct Internals {
   } attitude_in{hub};
   struct PositionIn {
     explicit PositionIn(const topics::Hub& h)
-        : status(h.get<topics::VehicleStatus>(), kNoStatus), position(h.get<topics::VehicleLocalPosition>()),
+        : status(h.get<topics::VehicleStatus>()), position(h.get<topics::VehicleLocalPosition>()),
           attitude(h.get<topics::VehicleAttitude>()),
-          sticks(h.get<topics::ManualControlSetpoint>(), no_sticks()),
+          sticks(h.get<topics::ManualControlSetpoint>()),
           attitude_sp(h.get<topics::VehicleAttitudeSetpoint>()), rates(h.get<topics::VehicleRatesSetpoint>()),
           capture(h.get<topics::HoldCapture>()), trajectory(h.get<topics::TrajectorySetpoint>()) {}
     Data<topics::VehicleStatus> status;
@@ -192,7 +197,7 @@ struct Internals {
   } position_in{hub};
   struct NetworkIn {
     explicit NetworkIn(const topics::Hub& h)
-        : status(h.get<topics::VehicleStatus>(), kNoStatus), position(h.get<topics::VehicleLocalPosition>()),
+        : status(h.get<topics::VehicleStatus>()), position(h.get<topics::VehicleLocalPosition>()),
           attitude(h.get<topics::VehicleAttitude>()), capture(h.get<topics::HoldCapture>()) {}
     Data<topics::VehicleStatus> status;
     Data<topics::VehicleLocalPosition> position;

@@ -574,6 +574,18 @@ class Topic {
     }
   }
 
+  // The message a SubscriptionData reader sees before the first publish (T{} unless seeded;
+  // read() still reports "never published"). Only before the first publish.
+  void seed(const T& msg) {
+    CANOPY_ASSERT(generation() == 0);
+    if constexpr (C == Context::kTask) {
+      store_ = msg;
+    } else {
+      const auto* src = reinterpret_cast<const unsigned char*>(&msg);
+      for (std::size_t i = 0; i < kWords; ++i) detail::store_word(store_[i], src + i * sizeof(Word));
+    }
+  }
+
   // Context::kTask only: fill(T&) writes the whole next message into the topic's own copy
   // (no copy through the publisher's stack), then the publish is counted. fill must not read
   // the topic: until it returns, the copy is part old, part new.
@@ -663,47 +675,61 @@ class Subscription {
   uint32_t seen_ = 0;
 };
 
-// A subscription that keeps the latest message (PX4's uORB::SubscriptionData): get() is the
-// fallback until the first message arrives, then the latest message. Context::kTask: get() is
-// the topic's own copy, by reference (no copy at all: publisher and readers share one context,
-// so the message cannot change under a reader; a reader must not hold the reference across a
-// publish of the same topic in its own task). Context::kIsr: a copy, refreshed only on news.
+// A subscription to the latest message (PX4's uORB::SubscriptionData): get() is the latest
+// message, or the topic's seed (Topic::seed) before the first publish; update() says whether
+// something was published since the last update() (get() does not take the news).
+// Context::kTask: get() is the topic's own copy, by reference (no copy, no check: publisher and
+// readers share one context, so the message cannot change under a reader; a reader must not
+// hold the reference across a publish of the same topic in its own task). Context::kIsr: a
+// whole copy, taken when there is news (a torn copy keeps the previous one).
 template <typename T, Context C = kPublisher<T>>
 class SubscriptionData {
  public:
-  explicit SubscriptionData(const Topic<T, C>& topic, const T& fallback = T{})
-      : topic_(&topic), data_(fallback) {}
+  // Constructed before the first publish (a Context::kIsr reader copies the seed).
+  explicit SubscriptionData(const Topic<T, C>& topic) : topic_(&topic) {
+    if constexpr (C == Context::kIsr) {
+      auto* dst = reinterpret_cast<unsigned char*>(&copy_.data);
+      for (std::size_t i = 0; i < Topic<T, C>::kWords; ++i) {
+        detail::load_word(topic.store_[i], dst + i * sizeof(Word));
+      }
+    }
+  }
 
-  // Takes the news, if any; true when there was a new message since the last update.
+  // True when a message was published since the last update().
   bool update() {
     const uint32_t seq = topic_->sequence();
     if (seq == seen_) return false;
-    if constexpr (C == Context::kTask) {
-      seen_ = seq;
-    } else {
-      T tmp;
-      const uint32_t generation = topic_->read_from(seq, tmp);
-      if (generation == 0) return false;   // torn: keep the previous copy
-      seen_ = generation << 1;
-      data_ = tmp;
-    }
+    seen_ = seq;
     return true;
   }
   const T& get() {
-    update();
     if constexpr (C == Context::kTask) {
-      return seen_ != 0 ? topic_->store_ : data_;
+      return topic_->store_;
     } else {
-      return data_;
+      const uint32_t seq = topic_->sequence();
+      if (seq != copy_.seq) {
+        T tmp;
+        const uint32_t generation = topic_->read_from(seq, tmp);
+        if (generation != 0) {   // torn: keep the previous copy
+          copy_.seq = generation << 1;
+          copy_.data = tmp;
+        }
+      }
+      return copy_.data;
     }
   }
-  // A message has been seen (false: get() is still the fallback).
-  bool published() const { return seen_ != 0; }
+  // A message has been published (false: get() is still the seed).
+  bool published() const { return topic_->generation() != 0; }
 
  private:
+  struct None {};
+  struct Copy {
+    uint32_t seq = 0;   // the sequence value data was copied at
+    T data{};
+  };
   const Topic<T, C>* topic_;
-  uint32_t seen_ = 0;   // the sequence value (2 x generation) last taken, as Subscription's
-  T data_;              // the fallback (Context::kIsr: the latest whole copy)
+  uint32_t seen_ = 0;   // the sequence value (2 x generation) update() last saw
+  [[no_unique_address]] std::conditional_t<C == Context::kIsr, Copy, None> copy_{};
 };
 
 // ---- registry ------------------------------------------------------------------------------

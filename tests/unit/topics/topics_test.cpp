@@ -86,11 +86,17 @@ TYPED_TEST(TopicIn, PublishCopiesTheMessage) {
   EXPECT_EQ(again.control[3], 0.75f);
 }
 
-TYPED_TEST(TopicIn, SubscriptionDataKeepsTheFallbackUntilTheFirstMessageThenTheLatest) {
+TYPED_TEST(TopicIn, SubscriptionDataKeepsTheSeedUntilTheFirstMessageThenTheLatest) {
   Topic<VehicleStatus, TypeParam::kContext> t;
-  VehicleStatus fallback{};
-  fallback.nav_state = 1;
-  SubscriptionData<VehicleStatus, TypeParam::kContext> d(t, fallback);
+  VehicleStatus seed{};
+  seed.nav_state = 1;
+  t.seed(seed);
+  EXPECT_EQ(t.generation(), 0u) << "a seed is no publish";
+  VehicleStatus out{};
+  out.nav_state = 9;
+  EXPECT_EQ(t.read(out), 0u);
+  EXPECT_EQ(out.nav_state, 9) << "read() still says never published";
+  SubscriptionData<VehicleStatus, TypeParam::kContext> d(t);
   EXPECT_FALSE(d.published());
   EXPECT_EQ(d.get().nav_state, 1);
   EXPECT_FALSE(d.update());
@@ -99,9 +105,12 @@ TYPED_TEST(TopicIn, SubscriptionDataKeepsTheFallbackUntilTheFirstMessageThenTheL
   t.publish(m);
   EXPECT_EQ(d.get().nav_state, 4);
   EXPECT_TRUE(d.published());
+  EXPECT_TRUE(d.update()) << "get() does not take the news";
   EXPECT_FALSE(d.update()) << "no news since";
+  EXPECT_EQ(d.get().nav_state, 4);
   m.nav_state = 2;
   t.publish(m);
+  EXPECT_EQ(d.get().nav_state, 2);
   EXPECT_TRUE(d.update());
   EXPECT_EQ(d.get().nav_state, 2);
 }
