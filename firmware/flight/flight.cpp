@@ -133,14 +133,20 @@ struct Tasks {
     const bool armed = outputs_of(s.imu_in.status.get()).armed();
     hal::ImuSample sample;
     const hal::ReadStatus st = c.devices_.imu->read(sample);
-    topics::SensorCombined sc{};
-    const stages::ImuEvent ev = s.imu_filter.update(st, sample, t.now_us, armed, sc);
-    s.hub.publish(s.imu_filter.status(t.now_us));
+    // Both written straight into the topics (sensor_combined only on a new sample).
+    topics::Topic<topics::SensorCombined>& sensor = s.hub.get<topics::SensorCombined>();
+    stages::ImuEvent ev = stages::ImuEvent::kNone;
+    sensor.publish_in_place_if([&](topics::SensorCombined& m) {
+      ev = s.imu_filter.update(st, sample, t.now_us, armed, m);
+      return ev == stages::ImuEvent::kNew;
+    });
+    s.hub.get<topics::SensorsStatusImu>().publish_in_place(
+        [&](topics::SensorsStatusImu& m) { s.imu_filter.status(t.now_us, m); });
     if (ev == stages::ImuEvent::kFault) c.counters_.imu_faults.bump();
     if (ev == stages::ImuEvent::kRejected) c.counters_.imu_rejected.bump();
     if (ev != stages::ImuEvent::kNew) return;
     c.counters_.imu_samples.bump();
-    s.hub.publish(sc);
+    const topics::SensorCombined& sc = sensor.latest();
     s.sensor_check.gyro(sample.gyro_rad_s, sc.timestamp);
     // A stuck gyro (vehicle::Failsafe::kGyroStuck) would turn the attitude estimate at the rate
     // it stuck at: the estimate freezes instead, as it does when the IMU is lost.
@@ -194,8 +200,8 @@ struct Tasks {
         .range_height_m = rh.height,
         .range_climb_m_s = rh.climb_rate,
     };
-    topics::VehicleTorqueSetpoint out;
-    if (s.rate.update(in, out)) s.hub.publish(out);
+    s.hub.get<topics::VehicleTorqueSetpoint>().publish_in_place_if(
+        [&](topics::VehicleTorqueSetpoint& m) { return s.rate.update(in, m); });
   }
 
   // Chain 3: the mixer/ESC stage (a new torque setpoint is mixed; the ESC gets a command).

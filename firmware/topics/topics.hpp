@@ -596,6 +596,21 @@ class Topic {
     seq_ += 2;
   }
 
+  // Context::kTask only: the same when fill(T&) returns true; fill returns false without
+  // having written anything when it has no message this time (no publish is counted).
+  template <typename Fill>
+  bool publish_in_place_if(Fill&& fill) {
+    static_assert(C == Context::kTask, "a Context::kIsr topic is published whole (publish)");
+    if (!fill(store_)) return false;
+    seq_ += 2;
+    return true;
+  }
+  // Context::kTask only: the topic's own copy (the latest message, or the seed).
+  const T& latest() const {
+    static_assert(C == Context::kTask, "a Context::kIsr topic is read by copy (read)");
+    return store_;
+  }
+
   // Copies the latest message into out. Returns its generation; 0 when never published (out
   // untouched) or, for Context::kIsr only, torn after SeqLock::kMaxReadTries (out then holds a
   // torn copy: use it only when the result is non-zero).

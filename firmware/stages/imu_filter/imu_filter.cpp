@@ -85,13 +85,11 @@ ImuEvent ImuFilter::update(hal::ReadStatus status, const hal::ImuSample& sample,
   return ImuEvent::kNew;
 }
 
-topics::SensorsStatusImu ImuFilter::status(uint64_t now_us) const {
-  topics::SensorsStatusImu s{};
-  s.timestamp = now_us;
-  s.last_sample_us = last_us_;
-  s.healthy = healthy_;
-  s.calibrated = cal_.done();
-  return s;
+void ImuFilter::status(uint64_t now_us, topics::SensorsStatusImu& out) const {
+  out.timestamp = now_us;
+  out.last_sample_us = last_us_;
+  out.healthy = healthy_;
+  out.calibrated = cal_.done();
 }
 
 }  // namespace canopy::stages

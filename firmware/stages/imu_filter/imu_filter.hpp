@@ -61,11 +61,14 @@ class ImuFilter {
   void configure(const ImuFilterParams& p, uint32_t loop_rate_hz);
 
   // One read: its status and sample, the board time, whether the vehicle is armed.
-  // On kNew, out holds the calibrated sample (gyro_integral_dt 0 for the first one).
+  // On kNew, out holds the calibrated sample (gyro_integral_dt 0 for the first one); out is
+  // written only then, every field, so it may be the topic's own copy
+  // (topics::Topic::publish_in_place_if).
   ImuEvent update(hal::ReadStatus status, const hal::ImuSample& sample, uint64_t now_us,
                   bool armed, topics::SensorCombined& out);
 
-  topics::SensorsStatusImu status(uint64_t now_us) const;
+  // sensors_status_imu at now_us, every field written (out may be the topic's own copy).
+  void status(uint64_t now_us, topics::SensorsStatusImu& out) const;
   void restart_calibration() { cal_.reset(); }
   const GyroCalibrator& calibrator() const { return cal_; }
 

@@ -51,10 +51,14 @@ bool RateStage::update(const RateInput& in, topics::VehicleTorqueSetpoint& out) 
     arm_count_ = in.arm_count;   // just armed: start from rest
     ctl_.reset();
   }
-  out = topics::VehicleTorqueSetpoint{};
-  out.timestamp = in.now_us;
+  // out is written only when there is a setpoint (it may be the topic's own copy).
+  const auto begin = [&](topics::TorqueKind kind) {
+    out = topics::VehicleTorqueSetpoint{};
+    out.timestamp = in.now_us;
+    out.kind = static_cast<uint8_t>(kind);
+  };
   if (!in.armed) {
-    out.kind = static_cast<uint8_t>(topics::TorqueKind::kStop);
+    begin(topics::TorqueKind::kStop);
     return true;
   }
   if (in.imu_lost) {
@@ -71,7 +75,7 @@ bool RateStage::update(const RateInput& in, topics::VehicleTorqueSetpoint& out) 
       u = math::constrain(base + kFsClimbGain * (-descent - in.range_climb_m_s),
                           kFsMinFraction * base, kFsMaxFraction * base);
     }
-    out.kind = static_cast<uint8_t>(topics::TorqueKind::kEqualMotors);
+    begin(topics::TorqueKind::kEqualMotors);
     out.thrust = math::constrain(u, 0.0f, 1.0f);
     return true;
   }
@@ -84,7 +88,7 @@ bool RateStage::update(const RateInput& in, topics::VehicleTorqueSetpoint& out) 
   ctl_.set_saturated(in.mixer_saturated);
   ctl_.set_landed(!in.flying);
   const math::Vec3<float>& torque = ctl_.update(in.rate_sp, in.gyro, in.dt_us);
-  out.kind = static_cast<uint8_t>(topics::TorqueKind::kMix);
+  begin(topics::TorqueKind::kMix);
   for (int i = 0; i < 3; ++i) out.xyz[i] = torque[i];
   out.thrust = in.collective;
   return true;

@@ -91,7 +91,8 @@ class RateStage {
   Status<control::ConfigError> configure(const RateParams& p, uint32_t loop_rate_hz,
                                          float hover_thr);
 
-  // Returns true when out holds a new torque setpoint (false: nothing new this tick).
+  // Returns true when out holds a new torque setpoint, every field written (false: nothing new
+  // this tick, out untouched; so out may be the topic's own copy, publish_in_place_if).
   bool update(const RateInput& in, topics::VehicleTorqueSetpoint& out);
   float filter_rate_hz() const { return filter_rate_hz_; }
 

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstring>
 
 #include "firmware/stages/attitude/attitude.hpp"
 #include "firmware/stages/estimator/estimator.hpp"
@@ -28,6 +29,24 @@ hal::ImuSample level_sample(uint64_t t_us, float gyro_x = 0.0f) {
 }
 
 // ---- imu_filter ----
+topics::SensorsStatusImu status_of(const ImuFilter& f, uint64_t now_us) {
+  topics::SensorsStatusImu st{};
+  f.status(now_us, st);
+  return st;
+}
+
+TEST(ImuFilterStage, WritesTheSampleOnlyWhenItIsNew) {
+  // The flight core passes the topic's own copy: anything but kNew must leave it as it was.
+  ImuFilter f;
+  topics::SensorCombined sc{};
+  ASSERT_EQ(f.update(hal::ReadStatus::kNew, level_sample(1000), 1000, false, sc), ImuEvent::kNew);
+  const topics::SensorCombined before = sc;
+  EXPECT_EQ(f.update(hal::ReadStatus::kNoData, level_sample(2000, 0.3f), 2000, false, sc), ImuEvent::kNone);
+  EXPECT_EQ(f.update(hal::ReadStatus::kFault, level_sample(3000, 0.3f), 3000, false, sc), ImuEvent::kFault);
+  EXPECT_EQ(f.update(hal::ReadStatus::kNew, level_sample(4000, NAN), 4000, false, sc), ImuEvent::kRejected);
+  EXPECT_EQ(std::memcmp(&before, &sc, sizeof sc), 0);
+}
+
 TEST(ImuFilterStage, FirstSampleHasNoTimeStepThenTheSampleInterval) {
   ImuFilter f;
   topics::SensorCombined sc{};
@@ -43,12 +62,12 @@ TEST(ImuFilterStage, FaultMakesItUnhealthyAndNonFiniteIsRejected) {
   ImuFilter f;
   topics::SensorCombined sc{};
   EXPECT_EQ(f.update(hal::ReadStatus::kNoData, level_sample(1000), 1000, false, sc), ImuEvent::kNone);
-  EXPECT_EQ(f.status(1000).last_sample_us, UINT64_MAX);
+  EXPECT_EQ(status_of(f, 1000).last_sample_us, UINT64_MAX);
   ASSERT_EQ(f.update(hal::ReadStatus::kNew, level_sample(1000), 1000, false, sc), ImuEvent::kNew);
-  EXPECT_TRUE(f.status(1000).healthy);
+  EXPECT_TRUE(status_of(f, 1000).healthy);
   EXPECT_EQ(f.update(hal::ReadStatus::kFault, level_sample(2000), 2000, false, sc), ImuEvent::kFault);
-  EXPECT_FALSE(f.status(2000).healthy);
-  EXPECT_EQ(f.status(2000).last_sample_us, 1000u);
+  EXPECT_FALSE(status_of(f, 2000).healthy);
+  EXPECT_EQ(status_of(f, 2000).last_sample_us, 1000u);
   EXPECT_EQ(f.update(hal::ReadStatus::kNew, level_sample(3000, NAN), 3000, false, sc),
             ImuEvent::kRejected);
 }
@@ -60,7 +79,7 @@ TEST(ImuFilterStage, CalibratesTheBiasWhileDisarmedAndRemovesIt) {
   for (uint64_t k = 1; k <= 100; ++k) {
     f.update(hal::ReadStatus::kNew, level_sample(k * 1000, 0.02f), k * 1000, false, sc);
   }
-  ASSERT_TRUE(f.status(0).calibrated);
+  ASSERT_TRUE(status_of(f, 0).calibrated);
   f.update(hal::ReadStatus::kNew, level_sample(101'000, 0.52f), 101'000, true, sc);
   EXPECT_NEAR(sc.gyro_rad[0], 0.5f, 1e-6f);
 }
@@ -72,7 +91,7 @@ TEST(ImuFilterStage, DoesNotCalibrateWhileArmed) {
   for (uint64_t k = 1; k <= 200; ++k) {
     f.update(hal::ReadStatus::kNew, level_sample(k * 1000, 0.02f), k * 1000, true, sc);
   }
-  EXPECT_FALSE(f.status(0).calibrated);
+  EXPECT_FALSE(status_of(f, 0).calibrated);
 }
 
 // ---- estimator ----
@@ -150,7 +169,11 @@ TEST(RateStage, NoNewSampleNoNewSetpoint) {
   RateInput in = armed_flying();
   in.imu_new = false;
   topics::VehicleTorqueSetpoint out{};
+  out.thrust = 0.25f;   // the topic's last setpoint, which must stay as it was
+  out.kind = static_cast<uint8_t>(topics::TorqueKind::kEqualMotors);
+  const topics::VehicleTorqueSetpoint before = out;
   EXPECT_FALSE(r.update(in, out));
+  EXPECT_EQ(std::memcmp(&before, &out, sizeof out), 0);
 }
 
 TEST(RateStage, RateErrorGivesTorqueOfTheRightSign) {
