@@ -211,13 +211,13 @@ struct Tasks {
     topics::VehicleTorqueSetpoint sp;
     if (s.motors_in.torque.update(&sp)) {
       // Published when it changes (the flag is read every tick; a message only on news).
-      const topics::ControlAllocatorStatus st = s.mixer.mix(sp);
-      if (st.saturated != s.saturated_published) {
-        s.saturated_published = st.saturated;
-        s.hub.publish(st);
+      const bool saturated = s.mixer.mix(sp);
+      if (saturated != s.saturated_published) {
+        s.saturated_published = saturated;
+        s.hub.publish(s.mixer.allocator_status(sp.timestamp));
       }
     }
-    const hal::MotorCommand cmd = s.mixer.command(t.now_us, outputs_of(s.motors_in.status.get()).armed());
+    const hal::MotorCommand& cmd = s.mixer.command(t.now_us, outputs_of(s.motors_in.status.get()).armed());
     c.devices_.esc->write(cmd);
     c.counters_.motor_writes.bump();
     for (std::size_t i = 0; i < control::kMotorCount; ++i) c.telemetry_.motors[i] = cmd.output[i];

@@ -11,7 +11,7 @@ void MixerStage::configure(const MixerParams& p) {
   motor_idle_ = p.motor_idle;
 }
 
-topics::ControlAllocatorStatus MixerStage::mix(const topics::VehicleTorqueSetpoint& sp) {
+bool MixerStage::mix(const topics::VehicleTorqueSetpoint& sp) {
   switch (static_cast<topics::TorqueKind>(sp.kind)) {
     case topics::TorqueKind::kStop:
       motor_ = {};
@@ -25,19 +25,18 @@ topics::ControlAllocatorStatus MixerStage::mix(const topics::VehicleTorqueSetpoi
       break;
     }
   }
-  return topics::ControlAllocatorStatus{sp.timestamp, mixer_.saturated()};
+  return mixer_.saturated();
 }
 
-hal::MotorCommand MixerStage::command(uint64_t now_us, bool armed) const {
-  hal::MotorCommand cmd;
-  cmd.timestamp_us = now_us;
-  cmd.count = control::kMotorCount;
-  cmd.armed = armed;
+const hal::MotorCommand& MixerStage::command(uint64_t now_us, bool armed) {
+  cmd_.timestamp_us = now_us;
+  cmd_.count = control::kMotorCount;
+  cmd_.armed = armed;
   for (std::size_t i = 0; i < control::kMotorCount; ++i) {
     const float m = motor_[i];
-    cmd.output[i] = cmd.armed ? (m > motor_idle_ ? m : motor_idle_) : 0.0f;
+    cmd_.output[i] = armed ? (m > motor_idle_ ? m : motor_idle_) : 0.0f;
   }
-  return cmd;
+  return cmd_;
 }
 
 void MixerStage::actuator_motors(const hal::MotorCommand& cmd, topics::ActuatorMotors& out) const {

@@ -33,10 +33,14 @@ class MixerStage {
  public:
   void configure(const MixerParams& p);
 
-  // A new torque setpoint: mix it (or stop / equal motors). Returns the allocator status.
-  topics::ControlAllocatorStatus mix(const topics::VehicleTorqueSetpoint& sp);
-  // The ESC command from the latest demands.
-  hal::MotorCommand command(uint64_t now_us, bool armed) const;
+  // A new torque setpoint: mix it (or stop / equal motors). Returns whether the mixer
+  // saturated (control_allocator_status: allocator_status).
+  bool mix(const topics::VehicleTorqueSetpoint& sp);
+  topics::ControlAllocatorStatus allocator_status(uint64_t timestamp) const {
+    return topics::ControlAllocatorStatus{timestamp, mixer_.saturated()};
+  }
+  // The ESC command from the latest demands (the stage's own, rewritten in place each call).
+  const hal::MotorCommand& command(uint64_t now_us, bool armed);
   // actuator_motors of cmd, every field written (out may be the topic's own copy:
   // topics::Topic::publish_in_place).
   void actuator_motors(const hal::MotorCommand& cmd, topics::ActuatorMotors& out) const;
@@ -47,6 +51,7 @@ class MixerStage {
   control::Mixer<float> mixer_;
   std::array<float, control::kMotorCount> motor_{};
   float motor_idle_ = 0.05f;
+  hal::MotorCommand cmd_{};   // outputs past kMotorCount stay 0
 };
 
 }  // namespace canopy::stages

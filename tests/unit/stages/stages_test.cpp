@@ -232,8 +232,9 @@ TEST(MixerStage, RollTorqueSpeedsUpTheLeftMotors) {
   sp.kind = static_cast<uint8_t>(topics::TorqueKind::kMix);
   sp.thrust = 0.5f;
   sp.xyz[0] = 0.1f;
-  const topics::ControlAllocatorStatus st = m.mix(sp);
-  EXPECT_FALSE(st.saturated);
+  EXPECT_FALSE(m.mix(sp));
+  EXPECT_FALSE(m.allocator_status(7).saturated);
+  EXPECT_EQ(m.allocator_status(7).timestamp, 7u);
   const hal::MotorCommand c = m.command(5, true);
   // Quad-X (design note): PWM1 and PWM4 get +roll, PWM2 and PWM3 -roll.
   EXPECT_GT(c.output[0], c.output[1]);
