@@ -319,7 +319,7 @@ struct Tasks {
         .outer = ain.outer.get(),
         .outer_new = outer_new,
     };
-    stages::ModeOutput mo;
+    stages::ModeOutput& mo = s.mode_out;   // every field rewritten (capture when captured)
     s.mode.update(mi, mo);
     if (mo.captured) s.hub.publish(mo.capture);
     const topics::VehicleRatesSetpoint rates =

@@ -127,6 +127,7 @@ struct Internals {
   stages::ImuFilter imu_filter;
   stages::Estimator estimator;
   stages::ModeManager mode;
+  stages::ModeOutput mode_out;   // the mode manager's output, kept (not zeroed per tick)
   stages::AttitudeStage attitude;
   stages::RateStage rate;
   stages::MixerStage mixer;

@@ -72,6 +72,7 @@ class ModeManager {
     land_collective_hover_ = hover_thr;
     land_collective_fraction_ = fs_descend;
   }
+  // Rewrites every field of out (capture only when captured), so out may be kept across ticks.
   void update(const ModeInput& in, ModeOutput& out);
   // The collective of the last tick (the land detector's input).
   float collective() const { return collective_; }
