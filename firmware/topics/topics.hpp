@@ -4,7 +4,7 @@
 // seqlock and generation counter, and the registry (Hub) a logger iterates.
 // Never allocates, never blocks, never reads a clock. One publisher per topic; any number of
 // subscribers. A topic's publisher and readers share one context (the scheduler's tasks) and
-// copy plainly; a topic that a driver publishes from an interrupt is Context::kIsr, published
+// copy plainly (or read the topic's copy in place: SubscriptionData); a topic that a driver publishes from an interrupt is Context::kIsr, published
 // and read through a seqlock (no critical section; see SeqLock and Context). No locks either way.
 #pragma once
 
