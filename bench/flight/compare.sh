@@ -162,6 +162,7 @@ if publish:
              "[../performance.md](../performance.md#flightcore-step-shared-struct-vs-stages-on-topics)).")
     L.append("")
     L.append(f"Old: commit {old_commit} (tasks sharing one struct). New: commit {commit}. "
+             "Both on this tree's plant (bench/flight/same_plant.sh). "
              f"One run on {cores} cores ({arch}), load average {load_before} before and "
              f"{load_after} after (1, 5, 15 min); sitl flags (RelWithDebInfo, -O2).")
     L.append("")
