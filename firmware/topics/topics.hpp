@@ -4,7 +4,7 @@
 // seqlock and generation counter, and the registry (Hub) a logger iterates.
 // Never allocates, never blocks, never reads a clock. One publisher per topic; any number of
 // subscribers. A topic's publisher and readers share one context (the scheduler's tasks) and
-// copy plainly; a topic that a driver publishes from an interrupt is Context::kIsr, published
+// copy plainly (or read the topic's copy in place: SubscriptionData); a topic that a driver publishes from an interrupt is Context::kIsr, published
 // and read through a seqlock (no critical section; see SeqLock and Context). No locks either way.
 #pragma once
 
@@ -574,6 +574,18 @@ class Topic {
     }
   }
 
+  // The message a SubscriptionData reader sees before the first publish (T{} unless seeded;
+  // read() still reports "never published"). Only before the first publish.
+  void seed(const T& msg) {
+    CANOPY_ASSERT(generation() == 0);
+    if constexpr (C == Context::kTask) {
+      store_ = msg;
+    } else {
+      const auto* src = reinterpret_cast<const unsigned char*>(&msg);
+      for (std::size_t i = 0; i < kWords; ++i) detail::store_word(store_[i], src + i * sizeof(Word));
+    }
+  }
+
   // Context::kTask only: fill(T&) writes the whole next message into the topic's own copy
   // (no copy through the publisher's stack), then the publish is counted. fill must not read
   // the topic: until it returns, the copy is part old, part new.
@@ -582,6 +594,21 @@ class Topic {
     static_assert(C == Context::kTask, "a Context::kIsr topic is published whole (publish)");
     fill(store_);
     seq_ += 2;
+  }
+
+  // Context::kTask only: the same when fill(T&) returns true; fill returns false without
+  // having written anything when it has no message this time (no publish is counted).
+  template <typename Fill>
+  bool publish_in_place_if(Fill&& fill) {
+    static_assert(C == Context::kTask, "a Context::kIsr topic is published whole (publish)");
+    if (!fill(store_)) return false;
+    seq_ += 2;
+    return true;
+  }
+  // Context::kTask only: the topic's own copy (the latest message, or the seed).
+  const T& latest() const {
+    static_assert(C == Context::kTask, "a Context::kIsr topic is read by copy (read)");
+    return store_;
   }
 
   // Copies the latest message into out. Returns its generation; 0 when never published (out
@@ -613,6 +640,8 @@ class Topic {
  private:
   template <typename, Context>
   friend class Subscription;
+  template <typename, Context>
+  friend class SubscriptionData;
   // kTask: publishes x 2 and the message; kIsr: the seqlock and the message's words, each
   // stored and loaded as a relaxed atomic.
   using Sequence = std::conditional_t<C == Context::kTask, uint32_t, SeqLock>;
@@ -661,36 +690,61 @@ class Subscription {
   uint32_t seen_ = 0;
 };
 
-// A subscription that keeps a copy of the latest message (PX4's uORB::SubscriptionData): get()
-// copies only when something new was published, so a topic that rarely changes costs one
-// counter load per read. The copy starts as `fallback` until the first message arrives.
+// A subscription to the latest message (PX4's uORB::SubscriptionData): get() is the latest
+// message, or the topic's seed (Topic::seed) before the first publish; update() says whether
+// something was published since the last update() (get() does not take the news).
+// Context::kTask: get() is the topic's own copy, by reference (no copy, no check: publisher and
+// readers share one context, so the message cannot change under a reader; a reader must not
+// hold the reference across a publish of the same topic in its own task). Context::kIsr: a
+// whole copy, taken when there is news (a torn copy keeps the previous one).
 template <typename T, Context C = kPublisher<T>>
 class SubscriptionData {
  public:
-  explicit SubscriptionData(const Topic<T, C>& topic, const T& fallback = T{})
-      : sub_(topic), data_(fallback) {}
-
-  // Refreshes the copy; true when it changed (a new message, copied whole).
-  bool update() {
-    if constexpr (C == Context::kTask) {
-      return sub_.update(&data_);   // straight into the kept copy: never torn
-    } else {
-      T tmp;
-      if (!sub_.update(&tmp)) return false;   // nothing new, or torn: keep the previous copy
-      data_ = tmp;
-      return true;
+  // Constructed before the first publish (a Context::kIsr reader copies the seed).
+  explicit SubscriptionData(const Topic<T, C>& topic) : topic_(&topic) {
+    if constexpr (C == Context::kIsr) {
+      auto* dst = reinterpret_cast<unsigned char*>(&copy_.data);
+      for (std::size_t i = 0; i < Topic<T, C>::kWords; ++i) {
+        detail::load_word(topic.store_[i], dst + i * sizeof(Word));
+      }
     }
   }
-  const T& get() {
-    update();
-    return data_;
+
+  // True when a message was published since the last update().
+  bool update() {
+    const uint32_t seq = topic_->sequence();
+    if (seq == seen_) return false;
+    seen_ = seq;
+    return true;
   }
-  // A message has been copied (false: get() is still the fallback).
-  bool published() const { return sub_.last_generation() != 0; }
+  const T& get() {
+    if constexpr (C == Context::kTask) {
+      return topic_->store_;
+    } else {
+      const uint32_t seq = topic_->sequence();
+      if (seq != copy_.seq) {
+        T tmp;
+        const uint32_t generation = topic_->read_from(seq, tmp);
+        if (generation != 0) {   // torn: keep the previous copy
+          copy_.seq = generation << 1;
+          copy_.data = tmp;
+        }
+      }
+      return copy_.data;
+    }
+  }
+  // A message has been published (false: get() is still the seed).
+  bool published() const { return topic_->generation() != 0; }
 
  private:
-  Subscription<T, C> sub_;
-  T data_;
+  struct None {};
+  struct Copy {
+    uint32_t seq = 0;   // the sequence value data was copied at
+    T data{};
+  };
+  const Topic<T, C>* topic_;
+  uint32_t seen_ = 0;   // the sequence value (2 x generation) update() last saw
+  [[no_unique_address]] std::conditional_t<C == Context::kIsr, Copy, None> copy_{};
 };
 
 // ---- registry ------------------------------------------------------------------------------
