@@ -10,6 +10,7 @@
 #include "boards/matekf405/flight_log.hpp"
 #include "boards/matekf405/mavlink_link.hpp"
 #include "boards/matekf405/network.hpp"
+#include "boards/matekf405/stack.hpp"
 #include "drivers/bxcan/bxcan.hpp"
 #include "drivers/dronecan_node/dronecan_node.hpp"
 #include "drivers/hil/hil.hpp"
@@ -55,12 +56,6 @@ constexpr uint8_t kCameraIrqPriority = 5;
 // milliseconds at a time: in the emulator a frame ends as truncated only after this much
 // silence (the co-processor on a real board streams a frame without pauses: 5 ms there).
 constexpr uint64_t kEmulatorFrameByteGapUs = 250'000;
-
-class NullConsole final : public hal::Console {
- public:
-  std::size_t read(std::span<char>) override { return 0; }
-  void write(std::span<const char>) override {}
-};
 
 // What the host asked for at boot: hil::kRequest ("HIL\r"), or the prefix "HIL" with flags
 // before the '\r': 'D' deadlines (hil::kRequestDeadline), 'F' frames by semihosting
@@ -201,6 +196,8 @@ void print_hil_summary(const flight::FlightCore& core, stm32::UsartConsole& cons
   console.write(hil::kSummaryPrefix);
   put("{\"version\":1,\"board\":\"%s\",\"shutdown\":{\"steps\":%lu,\"sim_time_us\":%lu},", kBoard.name,
       static_cast<unsigned long>(steps), static_cast<unsigned long>(t_us));
+  put("\"stack\":{\"used_bytes\":%u,\"reserved_bytes\":%u},", static_cast<unsigned>(boards::matekf405::stack_used_bytes()),
+      static_cast<unsigned>(boards::matekf405::stack_reserved_bytes()));
   put("\"deadline\":{\"steps\":%lu,\"late_steps\":%lu,\"max_late_us\":%lu},\"tasks\":{",
       static_cast<unsigned long>(steps), static_cast<unsigned long>(late_steps),
       static_cast<unsigned long>(max_late_us));
@@ -236,13 +233,16 @@ constexpr uint64_t kHilSliceReserveUs = 120;
 constexpr std::size_t kMaxHilBackgroundSlices = 256;
 // frame_fd >= 0: Frame frames announce camera-link bytes on the semihosting channel, and each
 // network output goes back as a Network frame before the step's Motors frame.
+// `cli` is the core's console: Cli frames feed it, its output leaves in Text frames (hil.hpp).
 [[noreturn]] void run_hil(flight::FlightCore& core, hil::Devices& hd, stm32::UsartConsole& console,
-                          stm32::Watchdog& watchdog, stm32::FrameUart* camera, const hal::Clock* cpu,
-                          int frame_fd) {
+                          hil::CliConsole& cli, stm32::Watchdog& watchdog, stm32::FrameUart* camera,
+                          const hal::Clock* cpu, int frame_fd) {
   hil::SampleParser parser;
   std::array<char, 64> rx{};
   std::array<uint8_t, hil::kMotorsBytes> tx{};
   std::array<uint8_t, hil::kNetworkBytes> ntx{};
+  std::array<uint8_t, hil::kTextMaxBytes> ttx{};
+  std::string_view cli_line;
   hil::Aux aux;
   uint64_t steps = 0;
   uint32_t frame_bytes = 0;
@@ -259,6 +259,7 @@ constexpr std::size_t kMaxHilBackgroundSlices = 256;
     for (std::size_t i = 0; i < n; ++i) {
       const bool sample = parser.push(static_cast<uint8_t>(rx[i]));
       if (parser.take_aux(aux)) hd.apply(aux);
+      if (parser.take_cli(cli_line) && !cli.push_line(cli_line)) cli.write("error: CLI input full, line dropped\r\n");
       // A short read leaves a frame incomplete: the receiver drops it by its own checks.
       if (parser.take_frame(frame_bytes) && frame_fd >= 0 && camera != nullptr) {
         (void)read_frame_channel(frame_fd, frame_bytes, *camera);
@@ -281,6 +282,9 @@ constexpr std::size_t kMaxHilBackgroundSlices = 256;
         no.result = ns.last_result;
         hil::encode(no, ntx);
         console.write(std::span<const char>(reinterpret_cast<const char*>(ntx.data()), ntx.size()));
+      }
+      if (const std::size_t tn = cli.take_text(ttx); tn > 0) {   // the CLI's output, a chunk a step
+        console.write(std::span<const char>(reinterpret_cast<const char*>(ttx.data()), tn));
       }
       hil::encode(hd.motors(), tx);
       console.write(std::span<const char>(reinterpret_cast<const char*>(tx.data()), tx.size()));
@@ -420,6 +424,8 @@ void board_command(void* ctx, console::Args args, console::Output& out) {
                 static_cast<unsigned long>(g_camera->line_errors()));
   }
   out.println("params flash: %s", s.flash_error ? s.flash_error : "sector 1 ok");
+  out.println("stack: %u B deepest since reset, %u B reserved", static_cast<unsigned>(boards::matekf405::stack_used_bytes()),
+              static_cast<unsigned>(boards::matekf405::stack_reserved_bytes()));
   const boards::matekf405::NetworkBoot& net = boards::matekf405::boot_network();
   if (net.engine != nullptr) {
     out.println("network: f405 int8 model, %lu B in flash, arena %lu B, kernels %s",
@@ -615,7 +621,7 @@ extern "C" int canopy_board_main() {
   const HilRequest hil_request = hil_requested(g_console, clock);
   const bool hil_mode = hil_request.hil;
   static hil::Devices hd(&motors);
-  static NullConsole quiet;
+  static hil::CliConsole hil_cli;
   flight::Devices dev;
   flight::Options opt;
   opt.board_name = kBoard.name;
@@ -630,7 +636,7 @@ extern "C" int canopy_board_main() {
     dev.range = &hd.range;
     dev.flow = &hd.flow;
     dev.esc = &hd.esc;
-    dev.console = &quiet;
+    dev.console = &hil_cli;   // the CLI over Cli/Text frames
     dev.measure_clock = &clock;   // task times in the board's own (SysTick) time
     opt.chain_locked_to_imu = true;
     opt.cli_greet = false;
@@ -675,7 +681,8 @@ extern "C" int canopy_board_main() {
       run_hil_setup(core, g_console, clock);
       print("HIL lockstep\r\n");
     }
-    run_hil(core, hd, g_console, watchdog, g_camera, deadline ? &clock : nullptr, frame_fd);
+    hil_cli.discard_output();   // the setup lines' answers (echoed above), not for the host's console
+    run_hil(core, hd, g_console, hil_cli, watchdog, g_camera, deadline ? &clock : nullptr, frame_fd);
   }
   const params::LoadReport& lr = core.load_report();
   printf_line("\r\nparams: %s (%u applied, %u unknown, %u rejected)", params::to_string(lr.status),

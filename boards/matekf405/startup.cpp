@@ -4,8 +4,11 @@
 #include <cstddef>
 #include <cstdint>
 
+#include "boards/matekf405/stack.hpp"
+
 extern "C" {
-extern uint32_t _sidata, _sdata, _edata, _sbss, _ebss, _estack;
+extern uint32_t _sidata, _sdata, _edata, _sbss, _ebss, _sstack, _estack;
+extern uint32_t _stack_size;   // a linker symbol: its address is the value
 extern void (*__init_array_start[])();
 extern void (*__init_array_end[])();
 int canopy_board_main();
@@ -66,6 +69,20 @@ constexpr VectorTable make_vectors() {
 
 __attribute__((section(".isr_vector"), used)) constinit const VectorTable g_vectors = make_vectors();
 
+namespace {
+constexpr uint32_t kStackPaint = 0x57AC57ACu;
+constexpr std::ptrdiff_t kPaintGuardWords = 16;
+}  // namespace
+
+std::size_t canopy::boards::matekf405::stack_used_bytes() {
+  const uint32_t* p = &_sstack;
+  while (p < &_estack && *p == kStackPaint) ++p;
+  return static_cast<std::size_t>(reinterpret_cast<uintptr_t>(&_estack) - reinterpret_cast<uintptr_t>(p));
+}
+std::size_t canopy::boards::matekf405::stack_reserved_bytes() {
+  return static_cast<std::size_t>(reinterpret_cast<uintptr_t>(&_stack_size));
+}
+
 extern "C" {
 
 void Reset_Handler() {
@@ -78,6 +95,10 @@ void Reset_Handler() {
   const uint32_t* src = &_sidata;
   for (uint32_t* dst = &_sdata; dst < &_edata;) *dst++ = *src++;
   for (uint32_t* dst = &_sbss; dst < &_ebss;) *dst++ = 0;
+  // Paint the stack below this frame (stack.hpp); kPaintGuardWords spare the live frame.
+  uint32_t* sp = nullptr;
+  __asm volatile("mov %0, sp" : "=r"(sp));
+  for (uint32_t* dst = &_sstack; dst < sp - kPaintGuardWords;) *dst++ = kStackPaint;
   for (auto** ctor = __init_array_start; ctor < __init_array_end; ++ctor) (**ctor)();
 
   canopy_board_main();

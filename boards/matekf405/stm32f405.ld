@@ -25,7 +25,10 @@ MEMORY
   CCM           (rw) : ORIGIN = 0x10000000, LENGTH = 64K
 }
 
-_stack_size = 8K;
+/* The deepest the main stack goes (the `board` command's "stack:" line, stack.hpp) is 14.2 KB,
+ * at boot: the model check (nn::format::decode's 9 KB frame under boot_network()). Below the
+ * reserve lies the end of .bss (newlib's malloc state among it): a stack past it corrupts those. */
+_stack_size = 16K;
 _estack = ORIGIN(SRAM) + LENGTH(SRAM);
 _params_start = ORIGIN(FLASH_PARAMS);
 _params_size = LENGTH(FLASH_PARAMS);

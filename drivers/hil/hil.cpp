@@ -125,12 +125,46 @@ bool decode(std::span<const uint8_t, kNetworkBytes> in, NetworkOutput& out) {
   return true;
 }
 
+std::size_t cli_frame_bytes(uint8_t len) { return len >= 1 && len <= kCliMaxChars ? 3u + len + 1u : 0; }
+std::size_t text_frame_bytes(uint8_t len) { return len >= 1 && len <= kTextMaxChars ? 3u + len + 1u : 0; }
+
+namespace {
+std::size_t encode_chars(uint8_t tag, std::string_view text, std::span<uint8_t> out) {
+  uint8_t* p = out.data();
+  p[0] = kSync;
+  p[1] = tag;
+  p[2] = static_cast<uint8_t>(text.size());
+  for (std::size_t i = 0; i < text.size(); ++i) p[3 + i] = static_cast<uint8_t>(text[i]);
+  const std::size_t n = 3 + text.size();
+  p[n] = checksum(out.first(n));
+  return n + 1;
+}
+}  // namespace
+
+std::size_t encode_cli(std::string_view line, std::span<uint8_t, kCliMaxBytes> out) {
+  if (line.empty() || line.size() > kCliMaxChars) return 0;
+  return encode_chars(kCliTag, line, out);
+}
+
+std::size_t encode_text(std::string_view text, std::span<uint8_t, kTextMaxBytes> out) {
+  if (text.empty() || text.size() > kTextMaxChars) return 0;
+  return encode_chars(kTextTag, text, out);
+}
+
+bool decode_text(std::span<const uint8_t> in, std::string_view& text) {
+  if (in.size() < 4 || in[0] != kSync || in[1] != kTextTag || text_frame_bytes(in[2]) != in.size()) return false;
+  if (in[in.size() - 1] != checksum(in.first(in.size() - 1))) return false;
+  text = std::string_view(reinterpret_cast<const char*>(in.data() + 3), in[2]);
+  return true;
+}
+
 std::size_t SampleParser::expected() const {
   switch (buf_[1]) {
     case kSampleTag: return kSampleBytes;
     case kAuxTag: return kAuxBytes;
     case kQueryTag: return kQueryBytes;
     case kFrameTag: return kFrameBytes;
+    case kCliTag: return n_ < 3 ? 3 : cli_frame_bytes(buf_[2]);
     default: return 0;
   }
 }
@@ -138,7 +172,7 @@ std::size_t SampleParser::expected() const {
 bool SampleParser::push(uint8_t b) {
   if (n_ == 0 && b != kSync) return false;
   buf_[n_++] = b;
-  if (n_ == 2 && expected() == 0) {
+  if ((n_ == 2 || (n_ == 3 && buf_[1] == kCliTag)) && expected() == 0) {   // unknown tag, bad length
     ++bad_;
     n_ = (b == kSync) ? 1 : 0;
     return false;
@@ -153,6 +187,12 @@ bool SampleParser::push(uint8_t b) {
   }
   if (p[1] == kQueryTag) {
     query_ready_ = true;
+    return false;
+  }
+  if (p[1] == kCliTag) {
+    cli_len_ = p[2];
+    for (std::size_t i = 0; i < cli_len_; ++i) cli_[i] = static_cast<char>(p[3 + i]);
+    cli_ready_ = true;
     return false;
   }
   if (p[1] == kFrameTag) {
@@ -210,6 +250,46 @@ bool SampleParser::take_frame(uint32_t& bytes) {
   frame_ready_ = false;
   bytes = frame_bytes_;
   return true;
+}
+
+bool SampleParser::take_cli(std::string_view& line) {
+  if (!cli_ready_) return false;
+  cli_ready_ = false;
+  line = std::string_view(cli_.data(), cli_len_);
+  return true;
+}
+
+bool CliConsole::push_line(std::string_view line) {
+  if (line.size() + 1 > kRxCapacity - (rx_head_ - rx_tail_)) {
+    ++rx_dropped_;
+    return false;
+  }
+  for (char c : line) rx_[rx_head_++ % kRxCapacity] = c;
+  rx_[rx_head_++ % kRxCapacity] = '\r';
+  return true;
+}
+
+std::size_t CliConsole::read(std::span<char> out) {
+  std::size_t n = 0;
+  while (n < out.size() && rx_tail_ != rx_head_) out[n++] = rx_[rx_tail_++ % kRxCapacity];
+  return n;
+}
+
+void CliConsole::write(std::span<const char> text) {
+  for (char c : text) {
+    if (tx_head_ - tx_tail_ == kTxCapacity) {
+      ++tx_dropped_;
+      continue;
+    }
+    tx_[tx_head_++ % kTxCapacity] = c;
+  }
+}
+
+std::size_t CliConsole::take_text(std::span<uint8_t, kTextMaxBytes> out) {
+  char chunk[kTextMaxChars];
+  std::size_t n = 0;
+  while (n < kTextMaxChars && tx_tail_ != tx_head_) chunk[n++] = tx_[tx_tail_++ % kTxCapacity];
+  return n == 0 ? 0 : encode_text(std::string_view(chunk, n), out);
 }
 
 bool SampleParser::take_query() {

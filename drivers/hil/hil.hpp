@@ -2,8 +2,12 @@
 // step (time, IMU, sticks), preceded by an Aux frame when the magnetometer, rangefinder or
 // optical flow has a new sample; the board runs the flight core in lockstep on it and answers
 // one Motors frame. A Query frame asks the board for its end-of-run summary: one line
-// kSummaryPrefix + JSON (the board's scheduler and network counters), then lockstep goes on. The same devices (clock set from the frame, IMU and pilot fed from it, an ESC
-// that records) run the host-side reference, so both sides see identical inputs.
+// kSummaryPrefix + JSON (the board's scheduler and network counters), then lockstep goes on.
+// A Cli frame carries one line for the board's CLI; the CLI's answer comes back in Text frames
+// (at most one per step, before the step's Motors frame), so the console and the lockstep
+// share the one serial link without either corrupting the other (CliConsole). The same devices
+// (clock set from the frame, IMU and pilot fed from it, an ESC that records) run the host-side
+// reference, so both sides see identical inputs.
 // Never allocates or blocks; the parser takes bytes as they come. Not for interrupts.
 #pragma once
 
@@ -11,6 +15,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <span>
+#include <string_view>
 
 #include "firmware/hal/hal.hpp"
 
@@ -23,6 +28,8 @@ inline constexpr uint8_t kAuxTag = 'X';
 inline constexpr uint8_t kQueryTag = 'Q';
 inline constexpr uint8_t kFrameTag = 'F';
 inline constexpr uint8_t kNetworkTag = 'N';
+inline constexpr uint8_t kCliTag = 'C';
+inline constexpr uint8_t kTextTag = 'T';
 // sync, tag, t u64, gyro 3 f32, accel 3 f32, roll pitch yaw throttle f32, mode u8, arm u8, sum
 inline constexpr std::size_t kSampleBytes = 2 + 8 + 12 + 12 + 16 + 2 + 1;
 // sync, tag, t u64, motors 4 f32, armed u8, sum
@@ -39,6 +46,18 @@ inline constexpr std::size_t kFrameBytes = 2 + 4 + 1;
 inline constexpr std::size_t kNetworkOutputs = 7;
 inline constexpr std::size_t kNetworkBytes = 2 + 8 + 4 * kNetworkOutputs + 1 + 1;
 inline constexpr std::size_t kHilMotors = 4;
+// host -> board, at any point of lockstep: one CLI line without its end of line:
+// sync, tag, length u8 (1..kCliMaxChars), the characters, sum
+inline constexpr std::size_t kCliMaxChars = 128;   // console::kLineCapacity
+inline constexpr std::size_t kCliMaxBytes = 3 + kCliMaxChars + 1;
+// board -> host, before a step's Motors frame while the CLI has output pending: sync, tag,
+// length u8 (1..kTextMaxChars), the characters, sum. 64 characters a step keep the serial
+// traffic of a step with text within 2x that of a plain step (~81 bytes).
+inline constexpr std::size_t kTextMaxChars = 64;
+inline constexpr std::size_t kTextMaxBytes = 3 + kTextMaxChars + 1;
+// Bytes of a Cli or Text frame whose length byte is `len` (0: a length out of range).
+std::size_t cli_frame_bytes(uint8_t len);
+std::size_t text_frame_bytes(uint8_t len);
 // The board's answer to a Query frame: this prefix, one JSON object, "\r\n".
 inline constexpr char kSummaryPrefix[] = "HIL-SUMMARY ";
 // Sent by the host at boot (before the board starts its core) to select HIL mode.
@@ -86,9 +105,16 @@ void encode_frame(uint32_t bytes, std::span<uint8_t, kFrameBytes> out);
 void encode(const NetworkOutput& n, std::span<uint8_t, kNetworkBytes> out);
 bool decode(std::span<const uint8_t, kNetworkBytes> in, NetworkOutput& out);
 bool decode(std::span<const uint8_t, kMotorsBytes> in, Motors& out);
+// Returns the frame's size, 0 when the line is empty or longer than kCliMaxChars.
+std::size_t encode_cli(std::string_view line, std::span<uint8_t, kCliMaxBytes> out);
+// Returns the frame's size, 0 when text is empty or longer than kTextMaxChars.
+std::size_t encode_text(std::string_view text, std::span<uint8_t, kTextMaxBytes> out);
+// A whole Text frame (its size from text_frame_bytes()); text views into `in`. False on a bad
+// sync, tag, length or checksum.
+bool decode_text(std::span<const uint8_t> in, std::string_view& text);
 
-// Byte-wise parser of the host's frames (Sample, Aux, Query): resynchronises on kSync, drops
-// frames whose checksum, tag, mode or flags byte is wrong (counted).
+// Byte-wise parser of the host's frames (Sample, Aux, Query, Frame, Cli): resynchronises on
+// kSync, drops frames whose checksum, tag, length, mode or flags byte is wrong (counted).
 class SampleParser {
  public:
   // Returns true when b completed a valid Sample frame (then sample() holds it). A completed
@@ -101,11 +127,17 @@ class SampleParser {
   bool take_query();
   // True once per valid Frame frame (bytes = its count).
   bool take_frame(uint32_t& bytes);
+  // True once per valid Cli frame (line views into the parser: valid until the next push()).
+  bool take_cli(std::string_view& line);
   uint32_t bad_frames() const { return bad_; }
 
  private:
   std::size_t expected() const;
-  std::array<uint8_t, kAuxBytes> buf_{};
+  static constexpr std::size_t kLongestFrame = kAuxBytes > kCliMaxBytes ? kAuxBytes : kCliMaxBytes;
+  std::array<uint8_t, kLongestFrame> buf_{};
+  std::array<char, kCliMaxChars> cli_{};
+  std::size_t cli_len_ = 0;
+  bool cli_ready_ = false;
   std::size_t n_ = 0;
   Sample sample_{};
   Aux aux_{};
@@ -114,6 +146,41 @@ class SampleParser {
   bool frame_ready_ = false;
   uint32_t frame_bytes_ = 0;
   uint32_t bad_ = 0;
+};
+
+// The board's console in HIL mode, between the CLI and the link: lines from Cli frames are read
+// by the CLI's own scheduler job (as typed characters, each line ended by '\r'); what the CLI
+// writes waits in a ring and leaves kTextMaxChars at a time in Text frames (take_text(), once
+// per step). Never blocks: input past kRxCapacity or output past kTxCapacity is dropped and
+// counted (rx_dropped(), tx_dropped()), never overwritten.
+class CliConsole final : public hal::Console {
+ public:
+  static constexpr std::size_t kRxCapacity = 256;   // one longest line and its '\r', and more
+  static_assert(kRxCapacity > kCliMaxChars);
+  // The longest burst one CLI job writes (console::Cli's chunked output: a row, its prompt) is
+  // well under this; a step drains kTextMaxChars, a CLI job runs every 20 steps.
+  static constexpr std::size_t kTxCapacity = 2048;
+  // Powers of two: the free-running indices stay consistent modulo the capacity when they wrap.
+  static_assert((kRxCapacity & (kRxCapacity - 1)) == 0 && (kTxCapacity & (kTxCapacity - 1)) == 0);
+
+  // Queues a line (and its '\r') for the CLI; false (counted) when it does not fit.
+  bool push_line(std::string_view line);
+  std::size_t read(std::span<char> out) override;
+  void write(std::span<const char> text) override;
+  // Encodes the next pending output (up to kTextMaxChars) as a Text frame; 0 when none.
+  std::size_t take_text(std::span<uint8_t, kTextMaxBytes> out);
+  // Forgets pending output (what the CLI wrote before the host could read it).
+  void discard_output() { tx_head_ = tx_tail_ = 0; }
+  std::size_t pending_output() const { return tx_head_ - tx_tail_; }
+  uint32_t rx_dropped() const { return rx_dropped_; }
+  uint32_t tx_dropped() const { return tx_dropped_; }
+
+ private:
+  std::array<char, kRxCapacity> rx_{};
+  std::array<char, kTxCapacity> tx_{};
+  std::size_t rx_head_ = 0, rx_tail_ = 0;   // free-running; index modulo capacity
+  std::size_t tx_head_ = 0, tx_tail_ = 0;
+  uint32_t rx_dropped_ = 0, tx_dropped_ = 0;
 };
 
 // The devices a HIL step feeds. apply() sets the clock and queues the IMU sample and sticks.

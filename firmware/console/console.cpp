@@ -1,5 +1,6 @@
 #include "firmware/console/console.hpp"
 
+#include <cstdint>
 #include <cstdio>
 
 namespace canopy::console {
@@ -158,10 +159,18 @@ void Cli::echo(std::string_view s) {
 }
 
 std::size_t Cli::poll() {
-  char buf[kMaxBytesPerPoll];
-  const std::size_t n = console_->read(std::span<char>(buf, sizeof buf));
+  if (busy()) {
+    continue_listing(kRowsPerPoll);
+    return 0;
+  }
+  // One byte at a time, so the bytes after a line that starts a listing stay in the console
+  // until the listing is done.
   const uint32_t before = lines_.value;
-  for (std::size_t i = 0; i < n && i < sizeof buf; ++i) feed(buf[i]);
+  for (std::size_t i = 0; i < kMaxBytesPerPoll && !busy(); ++i) {
+    char c = 0;
+    if (console_->read(std::span<char>(&c, 1)) == 0) break;
+    feed(c);
+  }
   return lines_.value - before;
 }
 
@@ -231,17 +240,99 @@ void Cli::end_of_line() {
     out_.error("non-printable byte 0x%02X at column %u, line ignored", static_cast<unsigned>(bad_byte_),
                static_cast<unsigned>(bad_column_));
   } else {
-    execute(std::string_view(line_, len_));
+    if (busy()) continue_listing(SIZE_MAX);   // a line fed (feed()) before the last listing ended
+    dispatch(std::string_view(line_, len_));
   }
   len_ = 0;
   overflow_ = false;
   have_bad_byte_ = false;
-  prompt();
+  if (busy()) {
+    prompt_owed_ = true;   // after the listing's last row (continue_listing())
+  } else {
+    prompt();
+  }
+}
+
+// ---- listings -------------------------------------------------------------------------------
+
+namespace {
+constexpr std::size_t kBuiltinCount = sizeof kBuiltins / sizeof kBuiltins[0];
+}  // namespace
+
+void Cli::start_listing(Listing l) {
+  listing_ = l;
+  next_row_ = 0;
+  if (l == Listing::kParamsMatching) {
+    skip_to_match();
+    if (next_row_ >= listing_rows()) {
+      listing_ = Listing::kNone;
+      out_.error("unknown parameter '%.*s'", clip(std::string_view(match_, match_len_), kShownTokenLength), match_);
+    }
+  }
+}
+
+std::size_t Cli::listing_rows() const {
+  switch (listing_) {
+    case Listing::kNone: return 0;
+    case Listing::kHelp: return kBuiltinCount + count_;
+    case Listing::kParams:
+    case Listing::kParamsMatching: return params_ != nullptr ? params_->size() : 0;
+    case Listing::kTasks: return scheduler_ != nullptr ? scheduler_->table_rows() : 0;
+  }
+  return 0;
+}
+
+// Names only, no formatting: bounded by the store's size.
+void Cli::skip_to_match() {
+  const std::string_view part(match_, match_len_);
+  while (next_row_ < listing_rows() && !contains(params_->def(next_row_).name, part)) ++next_row_;
+}
+
+void Cli::listing_row() {
+  const std::size_t r = next_row_++;
+  switch (listing_) {
+    case Listing::kNone: return;
+    case Listing::kHelp: {
+      const bool builtin = r < kBuiltinCount;
+      out_.println("%-10s %s", builtin ? kBuiltins[r].name : commands_[r - kBuiltinCount].name,
+                   builtin ? kBuiltins[r].help : commands_[r - kBuiltinCount].help);
+      return;
+    }
+    case Listing::kParams: return print_param(r, false);
+    case Listing::kParamsMatching:
+      print_param(r, false);
+      return skip_to_match();
+    case Listing::kTasks: {
+      char row[scheduler::kRowBufferSize];
+      const std::size_t n = scheduler_->format_row(r, row);
+      out_.write(std::string_view(row, n));
+      out_.write(kEol);
+      return;
+    }
+  }
+}
+
+void Cli::continue_listing(std::size_t rows) {
+  for (std::size_t k = 0; k < rows && next_row_ < listing_rows(); ++k) listing_row();
+  if (next_row_ < listing_rows()) return;
+  listing_ = Listing::kNone;
+  if (prompt_owed_) {
+    prompt_owed_ = false;
+    prompt();
+  }
 }
 
 // ---- dispatch -------------------------------------------------------------------------------
 
 void Cli::execute(std::string_view line) {
+  if (busy()) {   // a listing from poll() still running: finish it first, as a terminal would see
+    continue_listing(SIZE_MAX);
+  }
+  dispatch(line);
+  if (busy()) continue_listing(SIZE_MAX);   // bounded by the listing's rows
+}
+
+void Cli::dispatch(std::string_view line) {
   if (line.size() > kLineCapacity) {
     out_.error("line too long (more than %u characters), ignored", static_cast<unsigned>(kLineCapacity));
     return;
@@ -303,10 +394,7 @@ bool Cli::writes_allowed(const char* what) {
 
 // ---- built-ins ------------------------------------------------------------------------------
 
-void Cli::cmd_help(Args) {
-  for (const Builtin& b : kBuiltins) out_.println("%-10s %s", b.name, b.help);
-  for (std::size_t i = 0; i < count_; ++i) out_.println("%-10s %s", commands_[i].name, commands_[i].help);
-}
+void Cli::cmd_help(Args) { start_listing(Listing::kHelp); }
 
 void Cli::cmd_version(Args) { out_.println("# Canopy %s", config_.version); }
 
@@ -327,20 +415,13 @@ void Cli::print_param(std::size_t index, bool detail) {
 void Cli::cmd_get(Args args) {
   if (params_ == nullptr) return out_.error("get: no parameter store attached");
   if (args.size() > 1) return out_.error("usage: get [name]");
-  if (args.empty()) {
-    for (std::size_t i = 0; i < params_->size(); ++i) print_param(i, false);
-    return;
-  }
+  if (args.empty()) return start_listing(Listing::kParams);
   const std::string_view name = args[0];
   if (auto idx = params_->index_of(name)) return print_param(*idx, true);
-  std::size_t matches = 0;
-  for (std::size_t i = 0; i < params_->size(); ++i) {
-    if (contains(params_->def(i).name, name)) {
-      print_param(i, false);
-      ++matches;
-    }
-  }
-  if (matches == 0) out_.error("unknown parameter '%.*s'", clip(name, kShownTokenLength), name.data());
+  // A token is at most a line long: it fits match_.
+  match_len_ = name.size() < sizeof match_ ? name.size() : sizeof match_ - 1;
+  for (std::size_t i = 0; i < match_len_; ++i) match_[i] = name[i];
+  start_listing(Listing::kParamsMatching);
 }
 
 void Cli::cmd_set(Args args) {
@@ -408,12 +489,7 @@ void Cli::cmd_tasks(Args args) {
     out_.println("task statistics reset");
     return;
   }
-  char row[scheduler::kRowBufferSize];
-  for (std::size_t r = 0; r < scheduler_->table_rows(); ++r) {
-    const std::size_t n = scheduler_->format_row(r, row);
-    out_.write(std::string_view(row, n));
-    out_.write(kEol);
-  }
+  start_listing(Listing::kTasks);
 }
 
 }  // namespace canopy::console

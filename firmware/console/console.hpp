@@ -6,6 +6,11 @@
 // Built-ins: help, version, get [name], set name = value | set name value, save,
 // defaults [nosave], tasks [reset]. Everything else is registered by the application.
 //
+// Long listings (help, get, get PART, tasks) are written kRowsPerPoll rows per poll(), i.e. per
+// CLI job, so no job formats a whole table (the `tasks` table at once is ~1 ms of an M4); the
+// next line is read only once the listing is done (busy()), and the prompt follows it.
+// execute() writes a listing whole (setup lines, tests).
+//
 // Registering a command (the vehicle/app owner does this for status, arm, disarm):
 //   void arm_cmd(void* ctx, canopy::console::Args args, canopy::console::Output& out) {
 //     auto* vehicle = static_cast<Vehicle*>(ctx);
@@ -42,6 +47,9 @@ inline constexpr std::size_t kMaxCommandName = 16;
 inline constexpr std::size_t kOutputBufferSize = 256;  // longest single print()
 inline constexpr std::size_t kMaxBytesPerPoll = 256;   // bounds the time one poll() takes
 inline constexpr std::size_t kMaxEscapeLength = 8;     // terminal escape sequences are skipped
+// Rows of a listing per poll(): one `tasks` row is ~7,000 M4 instructions of formatting (~60 us
+// at 8 ns each under QEMU -icount shift=3), under the ~100 us a background job may take.
+inline constexpr std::size_t kRowsPerPoll = 1;
 
 // Formatting helper: printf-style into a fixed buffer, then to the console. Output longer than
 // kOutputBufferSize - 1 is cut and marked with "..." (and counted), never overruns.
@@ -103,9 +111,12 @@ class Cli {
 
   // Prints a one-line banner and the prompt.
   void greet();
-  // Reads up to kMaxBytesPerPoll pending bytes from the console and handles them. Returns the
-  // number of complete lines handled.
+  // Writes the next kRowsPerPoll rows of a listing in progress; otherwise reads up to
+  // kMaxBytesPerPoll pending bytes from the console and handles them, stopping after a line
+  // that starts a listing. Returns the number of complete lines handled.
   std::size_t poll();
+  // True while a listing is being written (its rows still to come, input waits).
+  bool busy() const { return listing_ != Listing::kNone; }
   // Handles one received byte (line editing; runs the line on CR or LF).
   void feed(char c);
   // Tokenises and runs one line (no echo, no prompt). Over-long or bad lines give an error.
@@ -120,7 +131,15 @@ class Cli {
 
  private:
   enum class Esc : uint8_t { kNone, kEsc, kCsi };
+  enum class Listing : uint8_t { kNone, kHelp, kParams, kParamsMatching, kTasks };
   void end_of_line();
+  void dispatch(std::string_view line);
+  void start_listing(Listing l);
+  // Writes up to `rows` rows of the listing; ends it (and prints the prompt if one is owed).
+  void continue_listing(std::size_t rows);
+  void listing_row();               // the row next_row_, then moves on
+  std::size_t listing_rows() const;  // rows of the listing in progress
+  void skip_to_match();             // kParamsMatching: next_row_ to the next name containing match_
   void prompt();
   void echo(std::string_view s);
   bool writes_allowed(const char* what);
@@ -156,6 +175,12 @@ class Cli {
   Esc esc_ = Esc::kNone;
   std::size_t esc_len_ = 0;
   SaturatingCounter lines_;
+
+  Listing listing_ = Listing::kNone;
+  std::size_t next_row_ = 0;
+  char match_[kLineCapacity]{};          // kParamsMatching: the name part, copied from the line
+  std::size_t match_len_ = 0;
+  bool prompt_owed_ = false;             // the line came from poll(): prompt after the listing
 };
 
 }  // namespace canopy::console

@@ -17,7 +17,9 @@
 
 #include <nlohmann/json.hpp>
 
+#include <sys/socket.h>
 #include <sys/stat.h>
+#include <sys/un.h>
 
 #include "drivers/dronecan_node/dronecan_node.hpp"
 #include "drivers/frame_link/frame_link.hpp"
@@ -44,11 +46,13 @@ void on_signal(int) { g_stop = 1; }
 
 const char* kUsage =
     "usage: canopy-hil --bus local:NAME|vcan0 --qemu PATH --image ELF [--summary FILE] [--icount N]\n"
-    "                  [--camera NAME --network-log FILE.csv [--frames-dir DIR]]\n"
+    "                  [--camera NAME --network-log FILE.csv [--frames-dir DIR]] [--set NAME=VALUE]...\n"
+    "                  [--console unix:PATH]\n"
     "  runs the MatekF405 image in qemu-system-arm -M netduinoplus2 in HIL mode as the firmware\n"
     "  on the bus (docs/boards.md); --icount N: QEMU's -icount shift=N,sleep=off; --camera: the\n"
     "  simulator's camera slot NAME, sent to the board as camera-link frames by semihosting\n"
-    "  (needs --icount); the board's network outputs go to the CSV, its frames to DIR/<us>.ppm\n";
+    "  (needs --icount); the board's network outputs go to the CSV, its frames to DIR/<us>.ppm;\n"
+    "  --console: the board's CLI on a Unix stream socket (one client), over HIL Cli/Text frames\n";
 
 double wall_s() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
@@ -130,10 +134,11 @@ class Qemu {
     }
     return false;
   }
-  // The step's Motors frame; a Network frame before it goes to `net` (net_new set).
-  bool read_motors(hil::Motors& m, int timeout_ms, hil::NetworkOutput& net, bool& net_new) {
-    std::array<uint8_t, hil::kNetworkBytes> f{};
-    static_assert(hil::kNetworkBytes >= hil::kMotorsBytes);
+  // The step's Motors frame; a Network frame before it goes to `net` (net_new set), Text frames
+  // (the board's CLI output) are appended to `text`.
+  bool read_motors(hil::Motors& m, int timeout_ms, hil::NetworkOutput& net, bool& net_new, std::string& text) {
+    std::array<uint8_t, hil::kTextMaxBytes> f{};
+    static_assert(hil::kTextMaxBytes >= hil::kNetworkBytes && hil::kNetworkBytes >= hil::kMotorsBytes);
     std::size_t n = 0, want = 0;
     for (int guard = 0; guard < 4096; ++guard) {   // bytes before a sync are skipped
       uint8_t b = 0;
@@ -141,14 +146,25 @@ class Qemu {
       if (n == 0 && b != hil::kSync) continue;
       f[n++] = b;
       if (n == 2) {
-        want = b == hil::kMotorsTag ? hil::kMotorsBytes : b == hil::kNetworkTag ? hil::kNetworkBytes : 0;
+        want = b == hil::kMotorsTag ? hil::kMotorsBytes : b == hil::kNetworkTag ? hil::kNetworkBytes
+             : b == hil::kTextTag ? 3 : 0;
         if (want == 0) n = 0;
+        continue;
+      }
+      if (n == 3 && f[1] == hil::kTextTag) {
+        want = hil::text_frame_bytes(b);
+        if (want == 0) n = 0;   // a length out of range: resynchronise
         continue;
       }
       if (n < 2 || n < want) continue;
       n = 0;
+      if (f[1] == hil::kTextTag) {
+        std::string_view t;
+        if (hil::decode_text(std::span<const uint8_t>(f.data(), want), t)) text.append(t);
+        continue;
+      }
       if (want == hil::kNetworkBytes) {
-        if (hil::decode(f, net)) net_new = true;
+        if (hil::decode(std::span<const uint8_t, hil::kNetworkBytes>(f.data(), hil::kNetworkBytes), net)) net_new = true;
         continue;
       }
       return hil::decode(std::span<const uint8_t, hil::kMotorsBytes>(f.data(), hil::kMotorsBytes), m);
@@ -167,6 +183,87 @@ class Qemu {
   std::size_t have_ = 0, fill_ = 0;
 };
 
+// The board's CLI for one client on a Unix stream socket (the TUI's pane, a test): each line
+// the client sends goes to the board as a Cli frame; the board's Text frames come back here.
+// Non-blocking; a client that leaves is replaced by the next one.
+class CliSocket {
+ public:
+  ~CliSocket() {
+    drop();
+    if (listen_ >= 0) {
+      ::close(listen_);
+      ::unlink(path_.c_str());
+    }
+  }
+  bool open(const std::string& path, std::string& error) {
+    sockaddr_un a{};
+    if (path.empty() || path.size() >= sizeof a.sun_path) {
+      error = "--console unix:" + path + ": path empty or longer than " + std::to_string(sizeof a.sun_path - 1);
+      return false;
+    }
+    a.sun_family = AF_UNIX;
+    std::memcpy(a.sun_path, path.c_str(), path.size() + 1);
+    struct stat st{};
+    if (::stat(path.c_str(), &st) == 0 && S_ISSOCK(st.st_mode)) ::unlink(path.c_str());
+    listen_ = ::socket(AF_UNIX, SOCK_STREAM | SOCK_NONBLOCK | SOCK_CLOEXEC, 0);
+    if (listen_ < 0 || ::bind(listen_, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0 || ::listen(listen_, 1) != 0) {
+      error = "--console unix:" + path + ": " + std::strerror(errno);
+      if (listen_ >= 0) ::close(listen_);
+      listen_ = -1;
+      return false;
+    }
+    path_ = path;
+    return true;
+  }
+  bool is_open() const { return listen_ >= 0; }
+  // The next complete line the client sent (without its end of line); false when none.
+  bool next_line(std::string& line) {
+    if (client_ < 0) accept_client();
+    if (client_ < 0) return false;
+    char buf[512];
+    const ssize_t n = ::recv(client_, buf, sizeof buf, MSG_DONTWAIT);
+    if (n == 0 || (n < 0 && errno != EAGAIN && errno != EWOULDBLOCK && errno != EINTR)) {
+      drop();
+      return false;
+    }
+    if (n > 0) pending_.append(buf, static_cast<std::size_t>(n));
+    const std::size_t eol = pending_.find_first_of("\r\n");
+    if (eol == std::string::npos) {
+      if (pending_.size() > kMaxPendingChars) {   // no end of line in sight: refuse, start over
+        write("error: CLI line longer than " + std::to_string(hil::kCliMaxChars) + " characters, dropped\r\n# ");
+        pending_.clear();
+      }
+      return false;
+    }
+    line = pending_.substr(0, eol);
+    std::size_t next = eol + 1;
+    if (pending_[eol] == '\r' && next < pending_.size() && pending_[next] == '\n') ++next;
+    pending_.erase(0, next);
+    return true;
+  }
+  void write(const std::string& text) {
+    if (client_ < 0) return;
+    if (::send(client_, text.data(), text.size(), MSG_NOSIGNAL | MSG_DONTWAIT) < 0 && errno != EAGAIN) drop();
+  }
+
+ private:
+  static constexpr std::size_t kMaxPendingChars = 4096;
+  void accept_client() {
+    if (listen_ < 0) return;
+    client_ = ::accept4(listen_, nullptr, nullptr, SOCK_NONBLOCK | SOCK_CLOEXEC);
+    if (client_ >= 0) write("canopy-hil: the board's CLI (MatekF405 in QEMU, over HIL Cli frames; type help)\r\n# ");
+  }
+  void drop() {
+    if (client_ >= 0) ::close(client_);
+    client_ = -1;
+    pending_.clear();
+  }
+  int listen_ = -1;
+  int client_ = -1;
+  std::string path_;
+  std::string pending_;
+};
+
 void print_board_text(const std::string& text) {
   for (char c : text) {
     if (c != '\r') std::fputc(c, stderr);
@@ -176,7 +273,7 @@ void print_board_text(const std::string& text) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  std::string bus_name, qemu_path, image, summary_path, camera_name, network_log, frames_dir;
+  std::string bus_name, qemu_path, image, summary_path, camera_name, network_log, frames_dir, console_path;
   std::vector<std::string> sets;
   int icount = -1;
   for (int i = 1; i < argc; ++i) {
@@ -212,6 +309,12 @@ int main(int argc, char** argv) {
         return kExitBadFlags;
       }
       sets.push_back("set " + v.substr(0, eq) + " = " + v.substr(eq + 1));
+    } else if (a == "--console") {
+      if (v.rfind("unix:", 0) != 0) {
+        std::fprintf(stderr, "canopy-hil: error: --console '%s': expected unix:PATH\n", v.c_str());
+        return kExitBadFlags;
+      }
+      console_path = v.substr(5);
     } else if (a == "--icount") {
       char* end = nullptr;
       const long n = std::strtol(v.c_str(), &end, 10);
@@ -236,6 +339,14 @@ int main(int argc, char** argv) {
   if (::access(image.c_str(), R_OK) != 0) {
     std::fprintf(stderr, "canopy-hil: error: --image %s: %s\n", image.c_str(), std::strerror(errno));
     return kExitBadFlags;
+  }
+  CliSocket cli;
+  if (!console_path.empty()) {
+    std::string err;
+    if (!cli.open(console_path, err)) {
+      std::fprintf(stderr, "canopy-hil: error: %s\n", err.c_str());
+      return kExitBadFlags;
+    }
   }
   auto bus = socketcan::open_bus(bus_name);
   if (!bus) {
@@ -326,7 +437,8 @@ int main(int argc, char** argv) {
   sitl::camera_link::FrameReader slot;
   std::vector<uint8_t> encoded(frame_link::frame_bytes(frame_link::kMaxWidth, frame_link::kMaxHeight));
   std::array<uint8_t, hil::kFrameBytes> fbuf{};
-  uint32_t frame_seq = 0, frames_sent = 0, outputs = 0;
+  uint32_t frame_seq = 0, frames_sent = 0, outputs = 0, cli_lines = 0;
+  uint64_t cli_text_bytes = 0;
   std::vector<uint8_t> rgb;
   double last_frame_wall = wall_s(), last_announce = 0.0, first_step_wall = 0.0;
   int exit_code = kExitOk;
@@ -401,6 +513,19 @@ int main(int argc, char** argv) {
           }
         }
       }
+      // The client's lines for the board's CLI, one Cli frame each (its job reads them).
+      for (std::string line; cli.is_open() && cli.next_line(line);) {
+        std::array<uint8_t, hil::kCliMaxBytes> cbuf{};
+        const std::size_t cn = hil::encode_cli(line, cbuf);
+        if (cn > 0) {
+          q.send(cbuf.data(), cn);
+          ++cli_lines;
+        } else if (line.empty()) {
+          cli.write("# ");
+        } else {
+          cli.write("error: CLI line longer than " + std::to_string(hil::kCliMaxChars) + " characters, dropped\r\n# ");
+        }
+      }
       sample.t_us = r.imu_timestamp_us;
       sample.gyro_rad_s = imu.gyro_rad_s;
       sample.accel_m_s2 = imu.accel_m_s2;
@@ -413,7 +538,12 @@ int main(int argc, char** argv) {
       hil::Motors m;
       hil::NetworkOutput net;
       bool net_new = false;
-      const bool got = q.read_motors(m, kReplyTimeoutMs, net, net_new);
+      std::string text;
+      const bool got = q.read_motors(m, kReplyTimeoutMs, net, net_new, text);
+      if (!text.empty()) {
+        cli_text_bytes += text.size();
+        cli.write(text);
+      }
       if (net_new && netlog != nullptr) {
         ++outputs;
         std::fprintf(netlog, "%llu,%llu", static_cast<unsigned long long>(r.imu_timestamp_us),
@@ -481,7 +611,7 @@ int main(int argc, char** argv) {
   q.stop();
   j["exit_code"] = exit_code;
   j["hil"] = {{"qemu", cmdline}, {"steps", steps}, {"aux_frames", aux_frames}, {"frames_sent", frames_sent},
-              {"network_outputs", outputs}, {"sim_s", sim_s},
+              {"network_outputs", outputs}, {"cli_lines", cli_lines}, {"cli_text_bytes", cli_text_bytes}, {"sim_s", sim_s},
               {"wall_s", run_wall}, {"real_time_factor", run_wall > 0 ? sim_s / run_wall : 0.0}};
   if (!summary_path.empty()) {
     std::ofstream out(summary_path);

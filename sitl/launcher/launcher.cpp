@@ -156,8 +156,8 @@ bool f405_argv(const std::string& bus, const std::string& summary_file, const st
       ++i;
     } else if (fw_args[i] == "--model" && has_value) {
       ++i;
-    } else if (fw_args[i] == "--set" && has_value && fw_args[i + 1].rfind("auto_fence=", 0) == 0) {
-      ++i;   // the launcher's geofence: a float `set` on the image in HIL faults (docs/boards.md, section 8)
+    } else if (fw_args[i] == "--console" && has_value && fw_args[i + 1].rfind("unix:", 0) == 0) {
+      hil_args.insert(hil_args.end(), {"--console", fw_args[++i]});   // the board's CLI (over HIL frames)
     } else if (fw_args[i] == "--set" && has_value) {   // sent to the board's CLI before lockstep
       hil_args.insert(hil_args.end(), {"--set", fw_args[++i]});
     } else if (fw_args[i].rfind("--set=", 0) == 0) {

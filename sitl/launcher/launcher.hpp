@@ -167,7 +167,7 @@ struct FlyOptions {
   std::vector<std::string> fw_args;
   std::string mavlink;
   bool ulog = true;                    // --no-ulog: no flight log
-  std::string board;                   // --board linux-aarch64|matekf405, as canopy run's (no ULog, no CLI pane)
+  std::string board;                   // --board linux-aarch64|matekf405, as canopy run's (no ULog; CLI pane: matekf405 only)
 };
 
 // canopy fly's default flight log: logs/YYYY-MM-DD_HH-MM-SS.ulg (local time) under the current

@@ -565,15 +565,16 @@ int fly_command(const FlyOptions& o) {
     fargs.insert(fargs.end(), autonomy.fw_args.begin(), autonomy.fw_args.end());
     fargs.insert(fargs.end(), o.fw_args.begin(), o.fw_args.end());
     if (!o.board.empty()) {
-      std::vector<std::string> args = autonomy.fw_args;
+      std::vector<std::string> args;
+      if (o.board == "matekf405") args = {"--console", "unix:" + console};   // the board's CLI in the pane
+      args.insert(args.end(), autonomy.fw_args.begin(), autonomy.fw_args.end());
       args.insert(args.end(), o.fw_args.begin(), o.fw_args.end());
       if (!board_firmware_argv(o.board, bus, dir + "/params.bin", args, fargs, err, fw_summary)) {
         std::fprintf(stderr, "canopy: error: %s\n", err.c_str());
         keep.reset();
         return 2;
       }
-      std::fprintf(stderr, "canopy: --board %s: %s (the board's CLI is not on the console pane)\n", o.board.c_str(),
-                   fargs[0].c_str());
+      std::fprintf(stderr, "canopy: --board %s: %s\n", o.board.c_str(), fargs[0].c_str());
     }
     const pid_t fw_pid = group.spawn(fargs, dir + "/canopy-fw.log", err);
     std::vector<std::string> sargs = {sim, "--bus", bus, "--pilot", "unix:" + pilot, "--speed", o.speed, "--seed", o.seed,
