@@ -163,14 +163,15 @@ std::size_t Cli::poll() {
     continue_listing(kRowsPerPoll);
     return 0;
   }
-  // One byte at a time, so the bytes after a line that starts a listing stay in the console
-  // until the listing is done.
+  // One byte at a time and one line per poll, so a job runs at most one command, and the bytes
+  // after it stay in the console for the next job (after the listing it started, if any).
   const uint32_t before = lines_.value;
-  for (std::size_t i = 0; i < kMaxBytesPerPoll && !busy(); ++i) {
+  for (std::size_t i = 0; i < kMaxBytesPerPoll && lines_.value == before; ++i) {
     char c = 0;
     if (console_->read(std::span<char>(&c, 1)) == 0) break;
     feed(c);
   }
+  if (busy()) continue_listing(kRowsPerPoll);   // a line just started one: its first row now
   return lines_.value - before;
 }
 

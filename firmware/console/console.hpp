@@ -6,9 +6,10 @@
 // Built-ins: help, version, get [name], set name = value | set name value, save,
 // defaults [nosave], tasks [reset]. Everything else is registered by the application.
 //
-// Long listings (help, get, get PART, tasks) are written kRowsPerPoll rows per poll(), i.e. per
-// CLI job, so no job formats a whole table (the `tasks` table at once is ~1 ms of an M4); the
-// next line is read only once the listing is done (busy()), and the prompt follows it.
+// One poll() (one CLI job) runs at most one line, and long listings (help, get, get PART, tasks)
+// are written kRowsPerPoll rows per poll, so no job formats a whole table (the `tasks` table at
+// once is ~1 ms of an M4); the next line is read only once the listing is done (busy()), and the
+// prompt follows it. An application command's handler still runs whole in its job.
 // execute() writes a listing whole (setup lines, tests).
 //
 // Registering a command (the vehicle/app owner does this for status, arm, disarm):
@@ -112,8 +113,8 @@ class Cli {
   // Prints a one-line banner and the prompt.
   void greet();
   // Writes the next kRowsPerPoll rows of a listing in progress; otherwise reads up to
-  // kMaxBytesPerPoll pending bytes from the console and handles them, stopping after a line
-  // that starts a listing. Returns the number of complete lines handled.
+  // kMaxBytesPerPoll pending bytes from the console and handles them, up to and including one
+  // line end (one command per poll). Returns the number of complete lines handled (0 or 1).
   std::size_t poll();
   // True while a listing is being written (its rows still to come, input waits).
   bool busy() const { return listing_ != Listing::kNone; }

@@ -64,6 +64,18 @@ if(TARGET canopy AND TARGET canopy-sim AND TARGET canopy-hil AND NOT CANOPY_SANI
       LABELS "board;qemu" SKIP_RETURN_CODE 77 TIMEOUT 300 RUN_SERIAL TRUE)
   endforeach()
 endif()
+# The board's own CLI during a HIL flight (f405_hover.mission, the CLI on canopy-hil's socket as
+# canopy fly's pane has it): `tasks` mid-flight shows the rate loop's late count and the network
+# slot, two floats set before lockstep stick (`get`), no CLI job of the built-ins over 150 us of
+# board time, the board's deepest stack within its reserve (~30-50 s wall).
+if(TARGET canopy AND TARGET canopy-sim AND TARGET canopy-hil AND NOT CANOPY_SANITIZE)
+  add_test(NAME board_matekf405_hil_cli
+           COMMAND ${_py} ${CMAKE_CURRENT_SOURCE_DIR}/f405_cli.py --canopy $<TARGET_FILE:canopy>
+                   --image ${CANOPY_F405_ELF}
+                   --mission ${CMAKE_SOURCE_DIR}/tests/integration/missions/f405_hover.mission)
+  set_tests_properties(board_matekf405_hil_cli PROPERTIES
+    LABELS "board;qemu" SKIP_RETURN_CODE 77 TIMEOUT 300 RUN_SERIAL TRUE)
+endif()
 # The network on the emulated F405 (frames from canopy-sim by semihosting) vs the host's int8
 # engine (mtrl-infer) on every frame of a short autonomous forest flight (auto_short.mission,
 # ~12 s simulated; ~3-4 min wall at HIL's ~0.06-0.1x with the network).

@@ -74,7 +74,7 @@ struct Fixture : ::testing::Test {
   std::string type(std::string_view bytes) {
     term.take();
     term.type(bytes);
-    while (!term.input.empty()) cli.poll();
+    while (!term.input.empty() || cli.busy()) cli.poll();
     return term.take();
   }
 };
@@ -252,6 +252,69 @@ TEST_F(ConsoleCli, TasksPrintsSchedulerTableAndCanReset) {
   EXPECT_NE(run("tasks reset").find("reset"), std::string::npos);
   EXPECT_EQ(sched.stats(0).runs.value, 0u);
   EXPECT_NE(run("tasks now").find("error: usage"), std::string::npos);
+}
+
+std::size_t count(const std::string& s, std::string_view what) {
+  std::size_t n = 0;
+  for (std::size_t at = s.find(what); at != std::string::npos; at = s.find(what, at + what.size())) ++n;
+  return n;
+}
+
+TEST_F(ConsoleCli, ListingsComeOneRowPerPollAndTheNextLineWaitsForTheirEnd) {
+  SimClock clock;
+  scheduler::Scheduler sched(clock);
+  const std::array tasks{scheduler::periodic_task("cli", 100, 1, 500, &Cli::scheduler_task, &cli),
+                         scheduler::periodic_task("other", 50, 1, 500, &Cli::scheduler_task, &cli)};
+  ASSERT_TRUE(sched.init(tasks));
+  cli.attach_scheduler(&sched);
+  term.take();
+  term.type("tasks\rversion\r");
+  std::vector<std::string> polls;
+  for (int i = 0; i < 10; ++i) {
+    cli.poll();
+    polls.push_back(term.take());
+  }
+  // header, two task rows, the total: one a poll; then the prompt; then the waiting line.
+  ASSERT_EQ(sched.table_rows(), 4u);
+  EXPECT_NE(polls[0].find("rate/hz"), std::string::npos) << polls[0];
+  EXPECT_NE(polls[1].find("00 cli"), std::string::npos) << polls[1];
+  EXPECT_NE(polls[2].find("01 other"), std::string::npos) << polls[2];
+  EXPECT_NE(polls[3].find("Total CPU load"), std::string::npos) << polls[3];
+  for (int i = 0; i < 4; ++i) {
+    EXPECT_EQ(count(polls[i], "\r\n"), 1u) << "poll " << i << ": " << polls[i];
+    EXPECT_EQ(polls[i].find("Canopy"), std::string::npos) << "the next line ran during the listing";
+  }
+  EXPECT_EQ(polls[3].substr(polls[3].size() - 2), "# ");   // the prompt after the last row
+  EXPECT_NE(polls[4].find("# Canopy 0.1.0-test"), std::string::npos) << polls[4];
+  for (int i = 5; i < 10; ++i) EXPECT_TRUE(polls[i].empty()) << polls[i];
+  EXPECT_FALSE(cli.busy());
+  EXPECT_EQ(cli.lines(), 2u);
+}
+
+TEST_F(ConsoleCli, GetListsAllOrMatchingParametersARowAPoll) {
+  term.take();
+  term.type("get\r");
+  std::size_t polls = 0;
+  std::string all;
+  for (; polls < 20 && (polls == 0 || cli.busy()); ++polls) {
+    cli.poll();
+    const std::string out = term.take();
+    EXPECT_LE(count(out, "\r\n"), 1u) << out;
+    all += out;
+  }
+  EXPECT_EQ(polls, store.size());
+  for (std::size_t i = 0; i < store.size(); ++i) EXPECT_EQ(count(all, std::string(store.def(i).name) + " = "), 1u) << all;
+  const std::string part = type("get _p\r");
+  EXPECT_EQ(count(part, " = "), 2u) << part;   // rate_roll_p, rate_pitch_p
+  EXPECT_NE(part.find("rate_pitch_p = 0.15"), std::string::npos) << part;
+  EXPECT_NE(type("get nosuch\r").find("error: unknown parameter 'nosuch'"), std::string::npos);
+  EXPECT_FALSE(cli.busy());
+}
+
+TEST_F(ConsoleCli, ExecuteWritesAListingWhole) {
+  const std::string out = run("help");
+  EXPECT_FALSE(cli.busy());
+  EXPECT_GE(count(out, "\r\n"), 7u) << out;
 }
 
 TEST_F(ConsoleCli, SchedulerTaskAdapterPollsInput) {

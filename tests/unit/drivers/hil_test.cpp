@@ -2,6 +2,7 @@
 #include <gtest/gtest.h>
 
 #include <array>
+#include <string>
 
 #include "drivers/hil/hil.hpp"
 
@@ -163,6 +164,87 @@ TEST(HilFrames, FrameAnnouncementAndNetworkOutputRoundTrip) {
   EXPECT_EQ(back.result, 4);
   nb[20] ^= 0x10;
   EXPECT_FALSE(decode(nb, back));
+}
+
+TEST(HilFrames, CliLineRoundTripsAndBadLengthsAreRefused) {
+  std::array<uint8_t, kCliMaxBytes> f{};
+  const std::size_t n = encode_cli("tasks", f);
+  ASSERT_EQ(n, 3u + 5u + 1u);
+  EXPECT_EQ(encode_cli("", f), 0u);
+  EXPECT_EQ(encode_cli(std::string(kCliMaxChars + 1, 'x'), f), 0u);
+  SampleParser p;
+  EXPECT_FALSE(feed(p, std::span<const uint8_t>(f.data(), n)));
+  std::string_view line;
+  ASSERT_TRUE(p.take_cli(line));
+  EXPECT_EQ(line, "tasks");
+  EXPECT_FALSE(p.take_cli(line));
+  // A longest line, then a length byte of 0 and one past the limit: refused, counted, and the
+  // parser resynchronises on the Sample that follows.
+  const std::string longest(kCliMaxChars, 'g');
+  const std::size_t nl = encode_cli(longest, f);
+  EXPECT_FALSE(feed(p, std::span<const uint8_t>(f.data(), nl)));
+  ASSERT_TRUE(p.take_cli(line));
+  EXPECT_EQ(line, longest);
+  for (uint8_t bad : {uint8_t{0}, static_cast<uint8_t>(kCliMaxChars + 1)}) {
+    const std::array<uint8_t, 3> head{kSync, kCliTag, bad};
+    const uint32_t before = p.bad_frames();
+    EXPECT_FALSE(feed(p, head));
+    EXPECT_EQ(p.bad_frames(), before + 1);
+  }
+  f[4] ^= 0x01;   // a flipped bit in the line: the checksum refuses it
+  EXPECT_FALSE(feed(p, std::span<const uint8_t>(f.data(), nl)));
+  EXPECT_FALSE(p.take_cli(line));
+  std::array<uint8_t, kSampleBytes> sf{};
+  encode(example(), sf);
+  EXPECT_TRUE(feed(p, sf));
+}
+
+TEST(HilFrames, TextRoundTripsAndACorruptOneIsRefused) {
+  std::array<uint8_t, kTextMaxBytes> f{};
+  const std::size_t n = encode_text("00 imu 1000\r\n", f);
+  ASSERT_EQ(n, text_frame_bytes(f[2]));
+  std::string_view t;
+  ASSERT_TRUE(decode_text(std::span<const uint8_t>(f.data(), n), t));
+  EXPECT_EQ(t, "00 imu 1000\r\n");
+  EXPECT_EQ(encode_text(std::string(kTextMaxChars + 1, 'x'), f), 0u);
+  EXPECT_EQ(text_frame_bytes(0), 0u);
+  EXPECT_EQ(text_frame_bytes(kTextMaxChars + 1), 0u);
+  f[5] ^= 0x40;
+  EXPECT_FALSE(decode_text(std::span<const uint8_t>(f.data(), n), t));
+  EXPECT_FALSE(decode_text(std::span<const uint8_t>(f.data(), n - 1), t));
+}
+
+TEST(HilCliConsole, LinesReachTheReaderAndOutputLeavesInBoundedTextFrames) {
+  CliConsole c;
+  ASSERT_TRUE(c.push_line("tasks"));
+  std::array<char, 16> in{};
+  EXPECT_EQ(std::string_view(in.data(), c.read(in)), "tasks\r");
+  EXPECT_EQ(c.read(in), 0u);
+  const std::string out(150, 'r');
+  c.write(std::span<const char>(out.data(), out.size()));
+  std::array<uint8_t, kTextMaxBytes> f{};
+  std::string got;
+  for (int k = 0; k < 5; ++k) {
+    const std::size_t n = c.take_text(f);
+    if (n == 0) break;
+    std::string_view t;
+    ASSERT_TRUE(decode_text(std::span<const uint8_t>(f.data(), n), t));
+    EXPECT_LE(t.size(), kTextMaxChars);
+    got.append(t);
+  }
+  EXPECT_EQ(got, out);
+  EXPECT_EQ(c.take_text(f), 0u);
+  // Full rings drop (counted), never overwrite what waits.
+  const std::string big(CliConsole::kTxCapacity + 10, 'b');
+  c.write(std::span<const char>(big.data(), big.size()));
+  EXPECT_EQ(c.tx_dropped(), 10u);
+  EXPECT_EQ(c.pending_output(), CliConsole::kTxCapacity);
+  c.discard_output();
+  EXPECT_EQ(c.take_text(f), 0u);
+  const std::string line(kCliMaxChars, 'l');
+  EXPECT_TRUE(c.push_line(line));
+  EXPECT_FALSE(c.push_line(line));   // 2 x 129 > 256
+  EXPECT_EQ(c.rx_dropped(), 1u);
 }
 
 TEST(HilDevices, EachSampleIsReadOnceAndTimeOnlyMovesForward) {
