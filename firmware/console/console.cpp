@@ -278,6 +278,10 @@ std::size_t Cli::listing_rows() const {
     case Listing::kHelp: return kBuiltinCount + count_;
     case Listing::kParams:
     case Listing::kParamsMatching: return params_ != nullptr ? params_->size() : 0;
+    case Listing::kParamDetail: {
+      const char* d = params_ != nullptr ? params_->def(detail_index_).description : nullptr;
+      return d != nullptr && d[0] != '\0' ? 3 : 2;
+    }
     case Listing::kTasks: return scheduler_ != nullptr ? scheduler_->table_rows() : 0;
   }
   return 0;
@@ -299,9 +303,10 @@ void Cli::listing_row() {
                    builtin ? kBuiltins[r].help : commands_[r - kBuiltinCount].help);
       return;
     }
-    case Listing::kParams: return print_param(r, false);
+    case Listing::kParams: return print_param_line(r, 0);
+    case Listing::kParamDetail: return print_param_line(detail_index_, r);
     case Listing::kParamsMatching:
-      print_param(r, false);
+      print_param_line(r, 0);
       return skip_to_match();
     case Listing::kTasks: {
       char row[scheduler::kRowBufferSize];
@@ -399,18 +404,21 @@ void Cli::cmd_help(Args) { start_listing(Listing::kHelp); }
 
 void Cli::cmd_version(Args) { out_.println("# Canopy %s", config_.version); }
 
-void Cli::print_param(std::size_t index, bool detail) {
+void Cli::print_param_line(std::size_t index, std::size_t line) {
   const params::ParamDef& d = params_->def(index);
-  char value[params::kValueTextSize];
-  params_->to_string(index, value);
-  out_.println("%s = %s", d.name, value);
-  if (!detail) return;
-  char def[params::kValueTextSize];
-  char range[kParamTextSize];
-  params_->default_to_string(index, def);
-  params_->range_to_string(index, range);
-  out_.println("  %s, default %s, allowed %s", params::to_string(d.type), def, range);
-  if (d.description != nullptr && d.description[0] != '\0') out_.println("  %s", d.description);
+  if (line == 0) {
+    char value[params::kValueTextSize];
+    params_->to_string(index, value);
+    out_.println("%s = %s", d.name, value);
+  } else if (line == 1) {
+    char def[params::kValueTextSize];
+    char range[kParamTextSize];
+    params_->default_to_string(index, def);
+    params_->range_to_string(index, range);
+    out_.println("  %s, default %s, allowed %s", params::to_string(d.type), def, range);
+  } else if (d.description != nullptr && d.description[0] != '\0') {
+    out_.println("  %s", d.description);
+  }
 }
 
 void Cli::cmd_get(Args args) {
@@ -418,7 +426,10 @@ void Cli::cmd_get(Args args) {
   if (args.size() > 1) return out_.error("usage: get [name]");
   if (args.empty()) return start_listing(Listing::kParams);
   const std::string_view name = args[0];
-  if (auto idx = params_->index_of(name)) return print_param(*idx, true);
+  if (auto idx = params_->index_of(name)) {   // value; type, default, range; description
+    detail_index_ = *idx;
+    return start_listing(Listing::kParamDetail);
+  }
   // A token is at most a line long: it fits match_.
   match_len_ = name.size() < sizeof match_ ? name.size() : sizeof match_ - 1;
   for (std::size_t i = 0; i < match_len_; ++i) match_[i] = name[i];
@@ -449,7 +460,7 @@ void Cli::cmd_set(Args args) {
     return out_.error("%s", msg);
   }
   const auto idx = params_->index_of(name);
-  print_param(*idx, false);
+  print_param_line(*idx, 0);
 }
 
 void Cli::cmd_save(Args args) {

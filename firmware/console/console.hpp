@@ -132,7 +132,7 @@ class Cli {
 
  private:
   enum class Esc : uint8_t { kNone, kEsc, kCsi };
-  enum class Listing : uint8_t { kNone, kHelp, kParams, kParamsMatching, kTasks };
+  enum class Listing : uint8_t { kNone, kHelp, kParams, kParamsMatching, kParamDetail, kTasks };
   void end_of_line();
   void dispatch(std::string_view line);
   void start_listing(Listing l);
@@ -153,7 +153,7 @@ class Cli {
   void cmd_save(Args args);
   void cmd_defaults(Args args);
   void cmd_tasks(Args args);
-  void print_param(std::size_t index, bool detail);
+  void print_param_line(std::size_t index, std::size_t line);   // 0 value, 1 type/default/range, 2 description
 
   hal::Console* console_;
   Config config_;
@@ -180,6 +180,7 @@ class Cli {
   Listing listing_ = Listing::kNone;
   std::size_t next_row_ = 0;
   char match_[kLineCapacity]{};          // kParamsMatching: the name part, copied from the line
+  std::size_t detail_index_ = 0;         // kParamDetail: the parameter
   std::size_t match_len_ = 0;
   bool prompt_owed_ = false;             // the line came from poll(): prompt after the listing
 };
