@@ -381,19 +381,21 @@ def check_camera_frames(board):
 
 
 ICOUNT_SETTLE_S = 7.0   # wall seconds before the listing: >= 5000 rate-loop runs at QEMU's pace here
+TASKS_AGAIN_S = 1.0     # between the listings after it
 
 
 def check_tasks_icount(board):
     """Under the instruction-counted clock (ICOUNT) the 1 kHz chain never starts late (more than
-    10 % of its period) in 5 s of board time, and the network slot is in the table."""
+    10 % of its period) in 5 s of board time, nor while `tasks` is listed three times, and the
+    network slot is in the table."""
     board.close()
     ic = Board(board.qemu, board.elf, icount=True)
     try:
         if not boot(ic):
             return fail(ic, "CLI did not start")
-        # One `tasks` listing after the board has run: the listing itself is one CLI job of
-        # ~1 ms (the table's formatting), which delays the rate loop's next start, so polling it
-        # would count its own cost (docs/boards.md). Each retry waits for a fresh 5000 runs.
+        # A `tasks` listing once the board has run 5000 rate-loop starts (each retry waits for
+        # a fresh 5000), then two more: the console writes the table a row per CLI job (~85 us
+        # at shift=3, docs/boards.md), so listing it costs the rate loop no start.
         rate = net = None
         deadline = time.monotonic() + 60.0
         earlier = 0
@@ -405,6 +407,12 @@ def check_tasks_icount(board):
                     break
                 if rate is not None:
                     earlier = rate["runs"]
+        for _ in range(2 if rate is not None else 0):
+            time.sleep(TASKS_AGAIN_S)
+            if not ic.command("tasks", r"(?i)total[^\r\n]*\r?\n"):
+                return fail(ic, "no answer to a second `tasks`")
+            last = ic.text()[ic.text().rfind("id task"):]
+            rate, net = task_row(last, "rate"), task_row(last, "network")
         if rate is None or net is None:
             return fail(ic, "no rate or network row in `tasks`")
         if rate["runs"] < 5000 or rate["late"] != 0:
