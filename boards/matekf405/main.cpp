@@ -393,6 +393,7 @@ namespace canopy {
 }  // namespace canopy
 
 namespace {
+constexpr char kBoardHelp[] = "clock source, reset cause, IMU, motors, CAN, camera link, flash, stack";
 void board_command(void* ctx, console::Args args, console::Output& out) {
   (void)ctx;
   if (!args.empty()) {
@@ -681,8 +682,7 @@ extern "C" int canopy_board_main() {
       run_hil_setup(core, g_console, clock);
       print("HIL lockstep\r\n");
     }
-    (void)core.add_command("board", "clock source, reset cause, IMU, motors, CAN, camera link, flash, stack",
-                           board_command, nullptr);
+    (void)core.add_command("board", kBoardHelp, board_command, nullptr);
     hil_cli.discard_output();   // the setup lines' answers (echoed above), not for the host's console
     run_hil(core, hd, g_console, hil_cli, watchdog, g_camera, deadline ? &clock : nullptr, frame_fd);
   }
@@ -707,8 +707,7 @@ extern "C" int canopy_board_main() {
   printf_line("mavlink: on USART1 with the CLI at %lu baud (a MAVLink frame takes the port, %lu s of "
               "silence gives it back)", static_cast<unsigned long>(line_baud),
               static_cast<unsigned long>(serial_mux::kIdleToCliUs / 1'000'000));
-  (void)core.add_command("board", "clock source, reset cause, IMU, motors, CAN, camera link, flash, stack",
-                         board_command, nullptr);
+  (void)core.add_command("board", kBoardHelp, board_command, nullptr);
   // ---- the flight log, on the flash chip or in RAM (flight_log.hpp), its memory in CCM ----
   if (const auto r = flight_log.start(clock.now_us(), boards::matekf405::ccm_buffers().flight_log); !r) {
     printf_line("log: not started: %s", ulog::to_string(r.error()));

@@ -12,7 +12,9 @@
 // ARM semihosting (QEMU -semihosting-config, -append FIFO) and announced by a Frame frame; the
 // board's Network frames (its network outputs) go to --network-log (canopy-fw's first ten CSV
 // columns) and, with --frames-dir, each frame sent to DIR/<capture_us>.ppm. --set NAME=VALUE
-// lines go to the board's CLI before lockstep.
+// lines go to the board's CLI before lockstep. With --console unix:PATH the board's CLI is on a
+// Unix stream socket (one client: the TUI's pane, a test): each line becomes a Cli frame, the
+// board's Text frames (its CLI's output, one per step) go back to the client.
 // With --icount N QEMU runs -icount shift=N,sleep=off and the board is asked for deadline mode
 // (hil::kRequestDeadline): its own time per step, counted in emulated instructions, delays the
 // next step's start, so its `tasks` late counts are the chip's.
