@@ -158,6 +158,10 @@ bool f405_argv(const std::string& bus, const std::string& summary_file, const st
       ++i;
     } else if (fw_args[i] == "--console" && has_value && fw_args[i + 1].rfind("unix:", 0) == 0) {
       hil_args.insert(hil_args.end(), {"--console", fw_args[++i]});   // the board's CLI (over HIL frames)
+    } else if (fw_args[i] == "--console") {
+      error = "--board matekf405: --console takes unix:PATH (the board's CLI on a socket), not " +
+              (has_value ? "'" + fw_args[i + 1] + "'" : std::string("nothing"));
+      return false;
     } else if (fw_args[i] == "--set" && has_value) {   // sent to the board's CLI before lockstep
       hil_args.insert(hil_args.end(), {"--set", fw_args[++i]});
     } else if (fw_args[i].rfind("--set=", 0) == 0) {
