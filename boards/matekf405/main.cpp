@@ -143,11 +143,14 @@ bool read_frame_channel(int fd, uint32_t bytes, stm32::FrameUart& camera) {
 
 // Before lockstep the host may send CLI lines ("set NAME = VALUE\r", as canopy-fw's --set),
 // ended by an empty line; each waits at most kHilSetupLineUs of board time. The board echoes
-// each as "HIL setup: LINE". At most kMaxHilSetupLines lines of kHilSetupChars.
+// each with the CLI's answer (`answers`, the core's console) on one line:
+// "HIL setup: LINE -> ANSWER" (an "error: ..." answer names a refused line). At most
+// kMaxHilSetupLines lines of kHilSetupChars.
 constexpr uint64_t kHilSetupLineUs = 2'000'000;
 constexpr std::size_t kMaxHilSetupLines = 16;
 constexpr std::size_t kHilSetupChars = 96;
-void run_hil_setup(flight::FlightCore& core, stm32::UsartConsole& console, const hal::Clock& clock) {
+void run_hil_setup(flight::FlightCore& core, stm32::UsartConsole& console, hil::CliConsole& answers,
+                   const hal::Clock& clock) {
   char line[kHilSetupChars];
   for (std::size_t k = 0; k < kMaxHilSetupLines; ++k) {
     std::size_t n = 0;
@@ -167,9 +170,24 @@ void run_hil_setup(flight::FlightCore& core, stm32::UsartConsole& console, const
     }
     if (!done || n == 0) return;   // silence or the empty line: setup is over
     line[n] = '\0';
+    answers.discard_output();
     core.execute_line(std::string_view(line, n));
     console.write("HIL setup: ");
     console.write(line);
+    console.write(" -> ");
+    char chunk[hil::kTextMaxChars];
+    bool line_ended = false;   // the answer's lines are joined by "; "
+    for (std::size_t c = answers.take_output(chunk); c > 0; c = answers.take_output(chunk)) {   // <= 2 KB
+      for (std::size_t i = 0; i < c; ++i) {
+        if (chunk[i] == '\r' || chunk[i] == '\n') {
+          line_ended = true;
+          continue;
+        }
+        if (line_ended) console.write("; ");
+        line_ended = false;
+        console.write(std::span<const char>(&chunk[i], 1));
+      }
+    }
     console.write("\r\n");
   }
 }
@@ -679,7 +697,7 @@ extern "C" int canopy_board_main() {
                 !hil_request.frames ? "" : frame_fd >= 0 ? ", frames by semihosting" : ", frame channel refused (no -append path)");
     core.execute_line(hil::kSetup);
     if (deadline || hil_request.frames) {   // canopy-hil's requests: setup lines first
-      run_hil_setup(core, g_console, clock);
+      run_hil_setup(core, g_console, hil_cli, clock);
       print("HIL lockstep\r\n");
     }
     (void)core.add_command("board", kBoardHelp, board_command, nullptr);

@@ -285,10 +285,15 @@ void CliConsole::write(std::span<const char> text) {
   }
 }
 
+std::size_t CliConsole::take_output(std::span<char> out) {
+  std::size_t n = 0;
+  while (n < out.size() && tx_tail_ != tx_head_) out[n++] = tx_[tx_tail_++ % kTxCapacity];
+  return n;
+}
+
 std::size_t CliConsole::take_text(std::span<uint8_t, kTextMaxBytes> out) {
   char chunk[kTextMaxChars];
-  std::size_t n = 0;
-  while (n < kTextMaxChars && tx_tail_ != tx_head_) chunk[n++] = tx_[tx_tail_++ % kTxCapacity];
+  const std::size_t n = take_output(chunk);
   return n == 0 ? 0 : encode_text(std::string_view(chunk, n), out);
 }
 

@@ -169,6 +169,8 @@ class CliConsole final : public hal::Console {
   void write(std::span<const char> text) override;
   // Encodes the next pending output (up to kTextMaxChars) as a Text frame; 0 when none.
   std::size_t take_text(std::span<uint8_t, kTextMaxBytes> out);
+  // The next pending output as plain characters (up to out.size()); 0 when none.
+  std::size_t take_output(std::span<char> out);
   // Forgets pending output (what the CLI wrote before the host could read it).
   void discard_output() { tx_head_ = tx_tail_ = 0; }
   std::size_t pending_output() const { return tx_head_ - tx_tail_; }

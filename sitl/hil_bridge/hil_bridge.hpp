@@ -19,7 +19,7 @@
 // (hil::kRequestDeadline): its own time per step, counted in emulated instructions, delays the
 // next step's start, so its `tasks` late counts are the chip's.
 // Exit: 0 stopped by SIGTERM/SIGINT or the simulator ending; 1 QEMU failed (did not boot, no
-// answer within the timeout, exited); 2 bad flags.
+// answer within the timeout, exited); 2 bad flags, or a --set the board refused.
 // Host-only (POSIX).
 #pragma once
 

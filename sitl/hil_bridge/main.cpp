@@ -424,6 +424,14 @@ int main(int argc, char** argv) {
     return kExitRuntime;
   }
   print_board_text(boot);
+  // A --set the board's CLI refused ("HIL setup: LINE -> error: ..."): bad input, as canopy-fw's.
+  for (std::size_t at = boot.find("HIL setup: "); at != std::string::npos; at = boot.find("HIL setup: ", at + 1)) {
+    const std::string line = boot.substr(at, boot.find('\r', at) - at);
+    if (line.find(" -> error: ") != std::string::npos) {
+      std::fprintf(stderr, "canopy-hil: error: --set refused by the board: %s\n", line.c_str() + 11);
+      return kExitBadFlags;
+    }
+  }
 
   dronecan_node::DroneCanNode node(**bus);
   node.publish_node_status();

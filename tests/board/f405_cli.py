@@ -12,7 +12,8 @@ the socket:
   board            the board's stack line: its deepest stack fits the linker's reserve (sent
                    first, then `tasks reset`: the limit above is for the built-in listings)
 
-Also checked: the mission is flown, and canopy-hil counted the lines it forwarded. Exit 0 pass,
+Also checked: the mission is flown, canopy-hil counted the lines it forwarded, and first a run
+whose `--set` the board refuses (out of range) stops before lockstep naming it. Exit 0 pass,
 1 fail, 77 skip naming what is missing (qemu-system-arm, the image)."""
 import argparse
 import json
@@ -59,6 +60,13 @@ if not os.path.isfile(a.image):
     sys.exit(77)
 
 with tempfile.TemporaryDirectory() as tmp:
+    bad = subprocess.run([a.canopy, "run", "--board", "matekf405", "--script", a.mission, "--json",
+                          os.path.join(tmp, "bad.json"), "--mavlink", "off", "--quiet",
+                          "--fw-arg", "--set", "--fw-arg", "rate_roll_p=9"],
+                         env=dict(os.environ, CANOPY_F405_IMAGE=a.image), capture_output=True, text=True,
+                         timeout=RUN_TIMEOUT_S)
+    if bad.returncode == 0 or "refused by the board" not in bad.stderr or "out of range" not in bad.stderr:
+        fail("a --set out of range was not refused by name (exit %d): %s" % (bad.returncode, bad.stderr[-1000:]))
     sock_path = os.path.join(tmp, "cli.sock")
     out = os.path.join(tmp, "run.json")
     cmd = [a.canopy, "run", "--board", "matekf405", "--script", a.mission, "--json", out,

@@ -241,6 +241,11 @@ TEST(HilCliConsole, LinesReachTheReaderAndOutputLeavesInBoundedTextFrames) {
   EXPECT_EQ(c.pending_output(), CliConsole::kTxCapacity);
   c.discard_output();
   EXPECT_EQ(c.take_text(f), 0u);
+  c.write(std::span<const char>("set ok\r\n", 8));   // the setup lines' answers, as plain text
+  std::array<char, 5> raw{};
+  EXPECT_EQ(std::string_view(raw.data(), c.take_output(raw)), "set o");
+  EXPECT_EQ(std::string_view(raw.data(), c.take_output(raw)), "k\r\n");
+  EXPECT_EQ(c.take_output(raw), 0u);
   const std::string line(kCliMaxChars, 'l');
   EXPECT_TRUE(c.push_line(line));
   EXPECT_FALSE(c.push_line(line));   // 2 x 129 > 256
