@@ -411,48 +411,92 @@ namespace canopy {
 }  // namespace canopy
 
 namespace {
-constexpr char kBoardHelp[] = "clock source, reset cause, IMU, motors, CAN, camera link, flash, stack";
-void board_command(void* ctx, console::Args args, console::Output& out) {
+constexpr char kBoardHelp[] = "clock source, reset cause, IMU, motors, CAN, camera link, flash, network";
+// `stack`: the deepest the stack has been (stack.hpp). Its scan of the painted words below the
+// stack (~40 KB) is ~0.6 ms at -icount shift=3: one CLI job over the ~100 us the others keep to,
+// so it is a command of its own, not a row of `board`.
+constexpr char kStackHelp[] = "deepest stack since reset (scans the painted stack: ~0.6 ms)";
+void stack_command(void* ctx, console::Args args, console::Output& out) {
   (void)ctx;
-  if (!args.empty()) {
-    out.error("board takes no arguments");
-    return;
-  }
-  const auto& s = g_status;
-  out.println("board %s: sysclk %lu Hz (%s%s%s%s)", kBoard.name,
-              static_cast<unsigned long>(s.clocks.sysclk_hz),
-              s.emulated ? "emulator's fixed clock, RCC not modelled; " : "",
-              s.clocks.source == stm32::ClockSource::kHsePll ? "HSE+PLL" : "HSI",
-              s.clocks.fault == stm32::ClockFault::kNone ? "" : ", fallback: ",
-              s.clocks.fault == stm32::ClockFault::kNone ? "" : stm32::to_string(s.clocks.fault));
-  out.println("reset cause: %s", stm32::to_string(s.reset));
-  out.println("imu: %s", s.imu_error ? s.imu_error : imu::to_string(s.imu_chip));
-  out.println("motors: %s", s.motor_error ? s.motor_error : "DShot600 on TIM8 CH1-4 (DMA2 S1)");
-  out.println("can: %s", s.can_error ? s.can_error : "CAN1 1 Mbit/s up");
-  if (g_camera == nullptr) {
-    out.println("camera link: %s", s.camera_error);
-  } else {
-    const frame_link::Counters& c = g_camera->receiver().counters();
-    out.print("camera link: USART3 RX 2 Mbaud (PC11): accepted %lu missed %lu dropped",
-              static_cast<unsigned long>(c.accepted.value), static_cast<unsigned long>(c.missed.value));
-    for (std::size_t i = 0; i < frame_link::kDropCount; ++i) {
-      out.print(" %s=%lu", frame_link::to_string(static_cast<frame_link::Drop>(i)),
-                static_cast<unsigned long>(c.dropped[i].value));
-    }
-    out.println(" hw_overruns %lu line_errors %lu", static_cast<unsigned long>(g_camera->hw_overruns()),
-                static_cast<unsigned long>(g_camera->line_errors()));
-  }
-  out.println("params flash: %s", s.flash_error ? s.flash_error : "sector 1 ok");
-  out.println("stack: %u B deepest since reset, %u B reserved", static_cast<unsigned>(boards::matekf405::stack_used_bytes()),
+  if (!args.empty()) return out.error("stack takes no arguments");
+  out.println("stack: %u B deepest since reset, %u B reserved",
+              static_cast<unsigned>(boards::matekf405::stack_used_bytes()),
               static_cast<unsigned>(boards::matekf405::stack_reserved_bytes()));
-  const boards::matekf405::NetworkBoot& net = boards::matekf405::boot_network();
-  if (net.engine != nullptr) {
-    out.println("network: f405 int8 model, %lu B in flash, arena %lu B, kernels %s",
-                static_cast<unsigned long>(net.model_bytes), static_cast<unsigned long>(net.arena_bytes),
-                nn::Int8Engine::kernels());
-  } else {
-    out.println("network: %s", net.refusal);
+}
+
+// A console line from text and unsigned numbers without printf; cut at kLineChars.
+class LineBuilder {
+ public:
+  LineBuilder& text(const char* t) {
+    for (; *t != '\0' && n_ < sizeof buf_; ++t) buf_[n_++] = *t;
+    return *this;
   }
+  LineBuilder& number(uint32_t v) {
+    char digits[10];
+    std::size_t k = 0;
+    do {
+      digits[k++] = static_cast<char>('0' + v % 10);
+      v /= 10;
+    } while (v != 0 && k < sizeof digits);
+    while (k > 0 && n_ < sizeof buf_) buf_[n_++] = digits[--k];
+    return *this;
+  }
+  std::string_view view() const { return std::string_view(buf_, n_); }
+ private:
+  char buf_[kLineChars];
+  std::size_t n_ = 0;
+};
+
+// `board`, a row (one line) per CLI job (console::RowHandler): returns whether a row follows.
+bool board_row(void* ctx, std::size_t row, console::Output& out) {
+  (void)ctx;
+  constexpr std::size_t kRows = 8;   // the cases below
+  const auto& s = g_status;
+  switch (row) {
+    case 0:
+      out.println("board %s: sysclk %lu Hz (%s%s%s%s)", kBoard.name, static_cast<unsigned long>(s.clocks.sysclk_hz),
+                  s.emulated ? "emulator's fixed clock, RCC not modelled; " : "",
+                  s.clocks.source == stm32::ClockSource::kHsePll ? "HSE+PLL" : "HSI",
+                  s.clocks.fault == stm32::ClockFault::kNone ? "" : ", fallback: ",
+                  s.clocks.fault == stm32::ClockFault::kNone ? "" : stm32::to_string(s.clocks.fault));
+      break;
+    case 1: out.println("reset cause: %s", stm32::to_string(s.reset)); break;
+    case 2: out.println("imu: %s", s.imu_error ? s.imu_error : imu::to_string(s.imu_chip)); break;
+    case 3: out.println("motors: %s", s.motor_error ? s.motor_error : "DShot600 on TIM8 CH1-4 (DMA2 S1)"); break;
+    case 4: out.println("can: %s", s.can_error ? s.can_error : "CAN1 1 Mbit/s up"); break;
+    case 5:
+      if (g_camera == nullptr) {
+        out.println("camera link: %s", s.camera_error);
+      } else {
+        // Fourteen counters: appended by hand, not by printf (~50 us each at shift=3), so the
+        // row stays one CLI job's worth.
+        const frame_link::Counters& c = g_camera->receiver().counters();
+        LineBuilder line;
+        line.text("camera link: USART3 RX 2 Mbaud (PC11): accepted ").number(c.accepted.value);
+        line.text(" missed ").number(c.missed.value).text(" dropped");
+        for (std::size_t i = 0; i < frame_link::kDropCount; ++i) {
+          line.text(" ").text(frame_link::to_string(static_cast<frame_link::Drop>(i))).text("=").number(c.dropped[i].value);
+        }
+        line.text(" hw_overruns ").number(g_camera->hw_overruns()).text(" line_errors ").number(g_camera->line_errors());
+        out.write(line.view());
+        out.write("\r\n");
+      }
+      break;
+    case 6: out.println("params flash: %s", s.flash_error ? s.flash_error : "sector 1 ok"); break;
+    case 7: {
+      const boards::matekf405::NetworkBoot& net = boards::matekf405::boot_network();
+      if (net.engine != nullptr) {
+        out.println("network: f405 int8 model, %lu B in flash, arena %lu B, kernels %s",
+                    static_cast<unsigned long>(net.model_bytes), static_cast<unsigned long>(net.arena_bytes),
+                    nn::Int8Engine::kernels());
+      } else {
+        out.println("network: %s", net.refusal);
+      }
+      break;
+    }
+    default: break;
+  }
+  return row + 1 < kRows;
 }
 }  // namespace
 
@@ -700,7 +744,8 @@ extern "C" int canopy_board_main() {
       run_hil_setup(core, g_console, hil_cli, clock);
       print("HIL lockstep\r\n");
     }
-    (void)core.add_command("board", kBoardHelp, board_command, nullptr);
+    (void)core.add_listing_command("board", kBoardHelp, board_row, nullptr);
+    (void)core.add_command("stack", kStackHelp, stack_command, nullptr);
     hil_cli.discard_output();   // the setup lines' answers (echoed above), not for the host's console
     run_hil(core, hd, g_console, hil_cli, watchdog, g_camera, deadline ? &clock : nullptr, frame_fd);
   }
@@ -725,7 +770,8 @@ extern "C" int canopy_board_main() {
   printf_line("mavlink: on USART1 with the CLI at %lu baud (a MAVLink frame takes the port, %lu s of "
               "silence gives it back)", static_cast<unsigned long>(line_baud),
               static_cast<unsigned long>(serial_mux::kIdleToCliUs / 1'000'000));
-  (void)core.add_command("board", kBoardHelp, board_command, nullptr);
+  (void)core.add_listing_command("board", kBoardHelp, board_row, nullptr);
+  (void)core.add_command("stack", kStackHelp, stack_command, nullptr);
   // ---- the flight log, on the flash chip or in RAM (flight_log.hpp), its memory in CCM ----
   if (const auto r = flight_log.start(clock.now_us(), boards::matekf405::ccm_buffers().flight_log); !r) {
     printf_line("log: not started: %s", ulog::to_string(r.error()));

@@ -64,7 +64,7 @@ const char* to_string(Error e) {
     case Error::kTableFull: return "command table full";
     case Error::kBadName: return "command name empty, too long or not [a-z0-9_-]";
     case Error::kDuplicateName: return "command name already used";
-    case Error::kNoHandler: return "command handler missing";
+    case Error::kNoHandler: return "command needs a handler or a row handler (one of them)";
   }
   return "?";
 }
@@ -120,7 +120,7 @@ Cli::Cli(hal::Console& console, const Config& config)
     : console_(&console), config_(config), out_(console) {}
 
 Status<Error> Cli::register_command(const Command& c) {
-  if (c.handler == nullptr) return unexpected(Error::kNoHandler);
+  if ((c.handler == nullptr) == (c.rows == nullptr)) return unexpected(Error::kNoHandler);
   if (c.name == nullptr) return unexpected(Error::kBadName);
   std::size_t n = 0;
   while (n <= kMaxCommandName && c.name[n] != '\0') {
@@ -283,6 +283,8 @@ std::size_t Cli::listing_rows() const {
       return d != nullptr && d[0] != '\0' ? 3 : 2;
     }
     case Listing::kTasks: return scheduler_ != nullptr ? scheduler_->table_rows() : 0;
+    case Listing::kCommand:   // known a row ahead
+      return command_more_ && next_row_ < kMaxCommandRows ? next_row_ + 1 : next_row_;
   }
   return 0;
 }
@@ -308,6 +310,9 @@ void Cli::listing_row() {
     case Listing::kParamsMatching:
       print_param_line(r, 0);
       return skip_to_match();
+    case Listing::kCommand:
+      command_more_ = listing_command_->rows(listing_command_->ctx, r, out_);
+      return;
     case Listing::kTasks: {
       char row[scheduler::kRowBufferSize];
       const std::size_t n = scheduler_->format_row(r, row);
@@ -384,8 +389,11 @@ void Cli::dispatch(std::string_view line) {
   if (iequals(name, "defaults")) return cmd_defaults(args);
   if (iequals(name, "tasks")) return cmd_tasks(args);
   if (const Command* c = find(name)) {
-    c->handler(c->ctx, args, out_);
-    return;
+    if (c->rows == nullptr) return c->handler(c->ctx, args, out_);
+    if (!args.empty()) return out_.error("%s takes no arguments", c->name);
+    listing_command_ = c;
+    command_more_ = true;
+    return start_listing(Listing::kCommand);
   }
   out_.error("unknown command '%.*s', type 'help'", clip(name, kShownTokenLength), name.data());
 }
@@ -430,8 +438,11 @@ void Cli::cmd_get(Args args) {
     detail_index_ = *idx;
     return start_listing(Listing::kParamDetail);
   }
-  // A token is at most a line long: it fits match_.
-  match_len_ = name.size() < sizeof match_ ? name.size() : sizeof match_ - 1;
+  // A part longer than any parameter's name matches none.
+  if (name.size() > params::kMaxNameLength) {
+    return out_.error("unknown parameter '%.*s'", clip(name, kShownTokenLength), name.data());
+  }
+  match_len_ = name.size();
   for (std::size_t i = 0; i < match_len_; ++i) match_[i] = name[i];
   start_listing(Listing::kParamsMatching);
 }

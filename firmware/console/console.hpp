@@ -9,7 +9,7 @@
 // One poll() (one CLI job) runs at most one line, and long listings (help, get, get PART, tasks)
 // are written kRowsPerPoll rows per poll, so no job formats a whole table (the `tasks` table at
 // once is ~1 ms of an M4); the next line is read only once the listing is done (busy()), and the
-// prompt follows it. An application command's handler still runs whole in its job.
+// prompt follows it. An application command's plain Handler runs whole in its job.
 // execute() writes a listing whole (setup lines, tests).
 //
 // Registering a command (the vehicle/app owner does this for status, arm, disarm):
@@ -51,6 +51,7 @@ inline constexpr std::size_t kMaxEscapeLength = 8;     // terminal escape sequen
 // Rows of a listing per poll(): one `tasks` row is ~7,000 M4 instructions of formatting (~60 us
 // at 8 ns each under QEMU -icount shift=3), under the ~100 us a background job may take.
 inline constexpr std::size_t kRowsPerPoll = 1;
+inline constexpr std::size_t kMaxCommandRows = 256;   // a RowHandler's listing ends here (bounds execute())
 
 // Formatting helper: printf-style into a fixed buffer, then to the console. Output longer than
 // kOutputBufferSize - 1 is cut and marked with "..." (and counted), never overruns.
@@ -73,12 +74,17 @@ class Output {
 
 using Args = std::span<const std::string_view>;
 using Handler = void (*)(void* ctx, Args args, Output& out);
+// A command whose output is a listing (takes no arguments): writes its row `row` (from 0) and
+// returns whether another row follows. The CLI calls it once per poll, so each CLI job formats
+// one row, as for the built-in listings.
+using RowHandler = bool (*)(void* ctx, std::size_t row, Output& out);
 
 struct Command {
   const char* name = nullptr;
   const char* help = "";
   Handler handler = nullptr;
   void* ctx = nullptr;
+  RowHandler rows = nullptr;   // instead of handler: a listing command
 };
 
 enum class Error : uint8_t { kTableFull, kBadName, kDuplicateName, kNoHandler };
@@ -132,7 +138,7 @@ class Cli {
 
  private:
   enum class Esc : uint8_t { kNone, kEsc, kCsi };
-  enum class Listing : uint8_t { kNone, kHelp, kParams, kParamsMatching, kParamDetail, kTasks };
+  enum class Listing : uint8_t { kNone, kHelp, kParams, kParamsMatching, kParamDetail, kTasks, kCommand };
   void end_of_line();
   void dispatch(std::string_view line);
   void start_listing(Listing l);
@@ -179,8 +185,10 @@ class Cli {
 
   Listing listing_ = Listing::kNone;
   std::size_t next_row_ = 0;
-  char match_[kLineCapacity]{};          // kParamsMatching: the name part, copied from the line
+  char match_[params::kMaxNameLength + 1]{};   // kParamsMatching: the name part, copied from the line
   std::size_t detail_index_ = 0;         // kParamDetail: the parameter
+  const Command* listing_command_ = nullptr;   // kCommand: its rows
+  bool command_more_ = false;            // kCommand: the last row said another follows
   std::size_t match_len_ = 0;
   bool prompt_owed_ = false;             // the line came from poll(): prompt after the listing
 };

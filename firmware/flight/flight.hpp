@@ -200,6 +200,9 @@ class FlightCore {
   // Board-level CLI command (e.g. `bus` on SITL). Strings must outlive the core.
   Status<console::Error> add_command(const char* name, const char* help, console::Handler fn,
                                      void* ctx);
+  // The same for a listing command: one row per CLI job (console::RowHandler).
+  Status<console::Error> add_listing_command(const char* name, const char* help, console::RowHandler rows,
+                                             void* ctx);
 
   // Executes one CLI line as if typed (tests, scripts); output goes to the device console.
   void execute_line(std::string_view line);

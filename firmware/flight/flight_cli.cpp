@@ -323,6 +323,11 @@ Status<console::Error> FlightCore::add_command(const char* name, const char* hel
   return in_->cli.register_command({name, help, fn, ctx});
 }
 
+Status<console::Error> FlightCore::add_listing_command(const char* name, const char* help, console::RowHandler rows,
+                                                       void* ctx) {
+  return in_->cli.register_command({name, help, nullptr, ctx, rows});
+}
+
 // A CLI command may arm, disarm or change the mode: every line is followed by vehicle_status.
 void FlightCore::execute_line(std::string_view line) {
   in_->cli.execute(line);

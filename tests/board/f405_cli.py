@@ -5,12 +5,13 @@ short F405 hover with the board's CLI on a Unix socket (--fw-arg --console unix:
 (`--set`, the path that once hard-faulted the image), and, mid-flight, these lines typed into
 the socket:
 
+  stack            the board's deepest stack fits the linker's reserve (a scan of ~0.6 ms:
+                   sent before `tasks reset`, which starts the statistics afresh)
+  board            the board's report, a row per CLI job (its camera-link counters included)
   tasks            the board's scheduler table comes back: the rate loop's row with its late
-                   count, the network slot, the total line; the CLI job never took more than
-                   MAX_CLI_JOB_US of board time (the table is written a row per job)
+                   count, the network slot, the total line; since the reset no CLI job took
+                   more than MAX_CLI_JOB_US of board time (listings are written a row per job)
   get auto_fence   the float set before lockstep stuck (37.5), likewise rate_roll_p
-  board            the board's stack line: its deepest stack fits the linker's reserve (sent
-                   first, then `tasks reset`: the limit above is for the built-in listings)
 
 Also checked: the mission is flown, canopy-hil counted the lines it forwarded, and first a run
 whose `--set` the board refuses (out of range) stops before lockstep naming it. Exit 0 pass,
@@ -31,13 +32,10 @@ RUN_TIMEOUT_S = 280
 CONNECT_TIMEOUT_S = 60
 SEND_AFTER_S = 4.0          # wall time after the board's CLI answers its hello: airborne by then
 ANSWER_TIMEOUT_S = 120
-# A CLI job's longest run on the board's clock (-icount shift=3): one `tasks` row is ~60 us
+# A CLI job's longest run on the board's clock (-icount shift=3): one `tasks` row is ~85 us
 # (docs/boards.md); the whole table in one job was ~950 us.
 MAX_CLI_JOB_US = 150
-# `board` (an application command, ~10 lines from one handler: ~1.2 ms in one job) goes first;
-# `tasks reset` then starts the scheduler's statistics afresh, so the CLI job's max_us in the
-# board's summary is that of the built-in listings and gets that follow.
-LINES = ["board", "tasks reset", "tasks", "get auto_fence", "get rate_roll_p"]
+LINES = ["stack", "tasks reset", "board", "tasks", "get auto_fence", "get rate_roll_p"]
 
 ap = argparse.ArgumentParser(description=__doc__)
 ap.add_argument("--canopy", required=True)
@@ -118,7 +116,9 @@ with tempfile.TemporaryDirectory() as tmp:
     if not (j["ok"] and j["mission"]["ok"] and j["final_on_ground"]):
         fail("the hover was not flown")
     if not re.search(r"stack: \d+ B deepest since reset, \d+ B reserved", answer):
-        fail("the board command's stack line is missing")
+        fail("the stack command's line is missing")
+    if not re.search(r"camera link: USART3 RX [^\r\n]*accepted \d+ [^\r\n]* line_errors \d+", answer):
+        fail("the board command's camera-link row is missing or cut")
     # Each answer follows the prompt ("# ") on its line: the CLI does not echo line-mode input.
     rate = re.search(r"^\d\d rate +\d+ +\d+ +\d+ +\d+ +[\d.]+ +(\d+) +\d+ +(\d+)", answer, re.M)
     network = re.search(r"^\d\d network +10 ", answer, re.M)

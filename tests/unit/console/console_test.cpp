@@ -311,6 +311,39 @@ TEST_F(ConsoleCli, GetListsAllOrMatchingParametersARowAPoll) {
   EXPECT_FALSE(cli.busy());
 }
 
+bool three_rows(void* ctx, std::size_t row, Output& out) {
+  ++*static_cast<int*>(ctx);
+  out.println("row %u", static_cast<unsigned>(row));
+  return row + 1 < 3;
+}
+bool endless_rows(void*, std::size_t row, Output& out) {
+  out.println("row %u", static_cast<unsigned>(row));
+  return true;
+}
+
+TEST_F(ConsoleCli, ARowCommandWritesARowAPollAndAnEndlessOneIsCut) {
+  int calls = 0;
+  ASSERT_TRUE(cli.register_command({"rows", "three rows", nullptr, &calls, three_rows}));
+  ASSERT_TRUE(cli.register_command({"endless", "never says it is done", nullptr, nullptr, endless_rows}));
+  EXPECT_EQ(cli.register_command({"both", "", record_cmd, nullptr, three_rows}).error(), console::Error::kNoHandler);
+  term.take();
+  term.type("rows\r");
+  std::vector<std::string> polls;
+  for (int i = 0; i < 4; ++i) {
+    cli.poll();
+    polls.push_back(term.take());
+  }
+  EXPECT_EQ(polls[0], "row 0\r\n");
+  EXPECT_EQ(polls[1], "row 1\r\n");
+  EXPECT_EQ(polls[2], "row 2\r\n# ");
+  EXPECT_TRUE(polls[3].empty());
+  EXPECT_EQ(calls, 3);
+  EXPECT_NE(type("rows now\r").find("error: rows takes no arguments"), std::string::npos);
+  const std::string out = run("endless");   // execute() writes it whole: bounded by kMaxCommandRows
+  EXPECT_EQ(count(out, "\r\n"), console::kMaxCommandRows);
+  EXPECT_FALSE(cli.busy());
+}
+
 TEST_F(ConsoleCli, ExecuteWritesAListingWhole) {
   const std::string out = run("help");
   EXPECT_FALSE(cli.busy());
