@@ -48,8 +48,9 @@ inline constexpr std::size_t kMaxCommandName = 16;
 inline constexpr std::size_t kOutputBufferSize = 256;  // longest single print()
 inline constexpr std::size_t kMaxBytesPerPoll = 256;   // bounds the time one poll() takes
 inline constexpr std::size_t kMaxEscapeLength = 8;     // terminal escape sequences are skipped
-// Rows of a listing per poll(): one `tasks` row is ~7,000 M4 instructions of formatting (~60 us
-// at 8 ns each under QEMU -icount shift=3), under the ~100 us a background job may take.
+// Rows of a listing per poll(): a `tasks` row or a float parameter's line is at most ~11,000 M4
+// instructions (88 us at 8 ns each under QEMU -icount shift=3, docs/boards.md), under the
+// ~100 us a background job may take.
 inline constexpr std::size_t kRowsPerPoll = 1;
 inline constexpr std::size_t kMaxCommandRows = 256;   // a RowHandler's listing ends here (bounds execute())
 
