@@ -10,6 +10,7 @@
 #include "boards/matekf405/flight_log.hpp"
 #include "boards/matekf405/mavlink_link.hpp"
 #include "boards/matekf405/network.hpp"
+#include "boards/matekf405/stack.hpp"
 #include "drivers/bxcan/bxcan.hpp"
 #include "drivers/dronecan_node/dronecan_node.hpp"
 #include "drivers/hil/hil.hpp"
@@ -54,12 +55,6 @@ constexpr uint8_t kCameraIrqPriority = 5;
 // milliseconds at a time: in the emulator a frame ends as truncated only after this much
 // silence (the co-processor on a real board streams a frame without pauses: 5 ms there).
 constexpr uint64_t kEmulatorFrameByteGapUs = 250'000;
-
-class NullConsole final : public hal::Console {
- public:
-  std::size_t read(std::span<char>) override { return 0; }
-  void write(std::span<const char>) override {}
-};
 
 // What the host asked for at boot: hil::kRequest ("HIL\r"), or the prefix "HIL" with flags
 // before the '\r': 'D' deadlines (hil::kRequestDeadline), 'F' frames by semihosting
@@ -147,11 +142,14 @@ bool read_frame_channel(int fd, uint32_t bytes, stm32::FrameUart& camera) {
 
 // Before lockstep the host may send CLI lines ("set NAME = VALUE\r", as canopy-fw's --set),
 // ended by an empty line; each waits at most kHilSetupLineUs of board time. The board echoes
-// each as "HIL setup: LINE". At most kMaxHilSetupLines lines of kHilSetupChars.
+// each with the CLI's answer (`answers`, the core's console) on one line:
+// "HIL setup: LINE -> ANSWER" (an "error: ..." answer names a refused line). At most
+// kMaxHilSetupLines lines of kHilSetupChars.
 constexpr uint64_t kHilSetupLineUs = 2'000'000;
 constexpr std::size_t kMaxHilSetupLines = 16;
 constexpr std::size_t kHilSetupChars = 96;
-void run_hil_setup(flight::FlightCore& core, stm32::UsartConsole& console, const hal::Clock& clock) {
+void run_hil_setup(flight::FlightCore& core, stm32::UsartConsole& console, hil::CliConsole& answers,
+                   const hal::Clock& clock) {
   char line[kHilSetupChars];
   for (std::size_t k = 0; k < kMaxHilSetupLines; ++k) {
     std::size_t n = 0;
@@ -171,9 +169,24 @@ void run_hil_setup(flight::FlightCore& core, stm32::UsartConsole& console, const
     }
     if (!done || n == 0) return;   // silence or the empty line: setup is over
     line[n] = '\0';
+    answers.discard_output();
     core.execute_line(std::string_view(line, n));
     console.write("HIL setup: ");
     console.write(line);
+    console.write(" -> ");
+    char chunk[hil::kTextMaxChars];
+    bool line_ended = false;   // the answer's lines are joined by "; "
+    for (std::size_t c = answers.take_output(chunk); c > 0; c = answers.take_output(chunk)) {   // <= 2 KB
+      for (std::size_t i = 0; i < c; ++i) {
+        if (chunk[i] == '\r' || chunk[i] == '\n') {
+          line_ended = true;
+          continue;
+        }
+        if (line_ended) console.write("; ");
+        line_ended = false;
+        console.write(std::span<const char>(&chunk[i], 1));
+      }
+    }
     console.write("\r\n");
   }
 }
@@ -227,6 +240,8 @@ void print_hil_summary(const flight::FlightCore& core, stm32::UsartConsole& cons
   console.write(hil::kSummaryPrefix);
   put("{\"version\":1,\"board\":\"%s\",\"shutdown\":{\"steps\":%lu,\"sim_time_us\":%lu},", kBoard.name,
       static_cast<unsigned long>(steps), static_cast<unsigned long>(t_us));
+  put("\"stack\":{\"used_bytes\":%u,\"reserved_bytes\":%u},", static_cast<unsigned>(boards::matekf405::stack_used_bytes()),
+      static_cast<unsigned>(boards::matekf405::stack_reserved_bytes()));
   put("\"deadline\":{\"steps\":%lu,\"late_steps\":%lu,\"max_late_us\":%lu,", static_cast<unsigned long>(steps),
       static_cast<unsigned long>(late_steps), static_cast<unsigned long>(max_late_us));
   put("\"max_step_us\":%lu,\"max_lockstep_us\":%lu,\"max_background_us\":%lu,\"late\":[",
@@ -280,13 +295,16 @@ constexpr char kHilNetworkAgeSetup[] = "set auto_max_age_ms = 500";
 constexpr uint64_t kMaxHilPeriodUs = scheduler::kUsPerSecond / scheduler::kMinLoopRateHz;
 // frame_fd >= 0: Frame frames announce camera-link bytes on the semihosting channel, and each
 // network output goes back as a Network frame before the step's Motors frame.
+// `cli` is the core's console: Cli frames feed it, its output leaves in Text frames (hil.hpp).
 [[noreturn]] void run_hil(flight::FlightCore& core, hil::Devices& hd, stm32::UsartConsole& console,
-                          stm32::Watchdog& watchdog, stm32::FrameUart* camera, const hal::Clock* cpu,
-                          int frame_fd) {
+                          hil::CliConsole& cli, stm32::Watchdog& watchdog, stm32::FrameUart* camera,
+                          const hal::Clock* cpu, int frame_fd) {
   hil::SampleParser parser;
   std::array<char, 64> rx{};
   std::array<uint8_t, hil::kMotorsBytes> tx{};
   std::array<uint8_t, hil::kNetworkBytes> ntx{};
+  std::array<uint8_t, hil::kTextMaxBytes> ttx{};
+  std::string_view cli_line;
   hil::Aux aux;
   uint64_t steps = 0;
   uint32_t frame_bytes = 0;
@@ -309,6 +327,7 @@ constexpr uint64_t kMaxHilPeriodUs = scheduler::kUsPerSecond / scheduler::kMinLo
     for (std::size_t i = 0; i < n; ++i) {
       const bool sample = parser.push(static_cast<uint8_t>(rx[i]));
       if (parser.take_aux(aux)) hd.apply(aux);
+      if (parser.take_cli(cli_line) && !cli.push_line(cli_line)) cli.write("error: CLI input full, line dropped\r\n");
       // A short read leaves a frame incomplete: the receiver drops it by its own checks.
       if (parser.take_frame(frame_bytes) && frame_fd >= 0 && camera != nullptr) {
         (void)read_frame_channel(frame_fd, frame_bytes, *camera);
@@ -332,6 +351,9 @@ constexpr uint64_t kMaxHilPeriodUs = scheduler::kUsPerSecond / scheduler::kMinLo
         no.result = ns.last_result;
         hil::encode(no, ntx);
         console.write(std::span<const char>(reinterpret_cast<const char*>(ntx.data()), ntx.size()));
+      }
+      if (const std::size_t tn = cli.take_text(ttx); tn > 0) {   // the CLI's output, a chunk a step
+        console.write(std::span<const char>(reinterpret_cast<const char*>(ttx.data()), tn));
       }
       hil::encode(hd.motors(), tx);
       console.write(std::span<const char>(reinterpret_cast<const char*>(tx.data()), tx.size()));
@@ -445,45 +467,92 @@ namespace canopy {
 }  // namespace canopy
 
 namespace {
-void board_command(void* ctx, console::Args args, console::Output& out) {
+constexpr char kBoardHelp[] = "clock source, reset cause, IMU, motors, CAN, camera link, flash, network";
+// `stack`: the deepest the stack has been (stack.hpp). Its scan of the painted words below the
+// stack (~40 KB) is ~0.6 ms at -icount shift=3: one CLI job over the ~100 us the others keep to,
+// so it is a command of its own, not a row of `board`.
+constexpr char kStackHelp[] = "deepest stack since reset (scans the painted stack: ~0.6 ms)";
+void stack_command(void* ctx, console::Args args, console::Output& out) {
   (void)ctx;
-  if (!args.empty()) {
-    out.error("board takes no arguments");
-    return;
+  if (!args.empty()) return out.error("stack takes no arguments");
+  out.println("stack: %u B deepest since reset, %u B reserved",
+              static_cast<unsigned>(boards::matekf405::stack_used_bytes()),
+              static_cast<unsigned>(boards::matekf405::stack_reserved_bytes()));
+}
+
+// A console line from text and unsigned numbers without printf; cut at kLineChars.
+class LineBuilder {
+ public:
+  LineBuilder& text(const char* t) {
+    for (; *t != '\0' && n_ < sizeof buf_; ++t) buf_[n_++] = *t;
+    return *this;
   }
+  LineBuilder& number(uint32_t v) {
+    char digits[10];
+    std::size_t k = 0;
+    do {
+      digits[k++] = static_cast<char>('0' + v % 10);
+      v /= 10;
+    } while (v != 0 && k < sizeof digits);
+    while (k > 0 && n_ < sizeof buf_) buf_[n_++] = digits[--k];
+    return *this;
+  }
+  std::string_view view() const { return std::string_view(buf_, n_); }
+ private:
+  char buf_[kLineChars];
+  std::size_t n_ = 0;
+};
+
+// `board`, a row (one line) per CLI job (console::RowHandler): returns whether a row follows.
+bool board_row(void* ctx, std::size_t row, console::Output& out) {
+  (void)ctx;
+  constexpr std::size_t kRows = 8;   // the cases below
   const auto& s = g_status;
-  out.println("board %s: sysclk %lu Hz (%s%s%s%s)", kBoard.name,
-              static_cast<unsigned long>(s.clocks.sysclk_hz),
-              s.emulated ? "emulator's fixed clock, RCC not modelled; " : "",
-              s.clocks.source == stm32::ClockSource::kHsePll ? "HSE+PLL" : "HSI",
-              s.clocks.fault == stm32::ClockFault::kNone ? "" : ", fallback: ",
-              s.clocks.fault == stm32::ClockFault::kNone ? "" : stm32::to_string(s.clocks.fault));
-  out.println("reset cause: %s", stm32::to_string(s.reset));
-  out.println("imu: %s", s.imu_error ? s.imu_error : imu::to_string(s.imu_chip));
-  out.println("motors: %s", s.motor_error ? s.motor_error : "DShot600 on TIM8 CH1-4 (DMA2 S1)");
-  out.println("can: %s", s.can_error ? s.can_error : "CAN1 1 Mbit/s up");
-  if (g_camera == nullptr) {
-    out.println("camera link: %s", s.camera_error);
-  } else {
-    const frame_link::Counters& c = g_camera->receiver().counters();
-    out.print("camera link: USART3 RX 2 Mbaud (PC11): accepted %lu missed %lu dropped",
-              static_cast<unsigned long>(c.accepted.value), static_cast<unsigned long>(c.missed.value));
-    for (std::size_t i = 0; i < frame_link::kDropCount; ++i) {
-      out.print(" %s=%lu", frame_link::to_string(static_cast<frame_link::Drop>(i)),
-                static_cast<unsigned long>(c.dropped[i].value));
+  switch (row) {
+    case 0:
+      out.println("board %s: sysclk %lu Hz (%s%s%s%s)", kBoard.name, static_cast<unsigned long>(s.clocks.sysclk_hz),
+                  s.emulated ? "emulator's fixed clock, RCC not modelled; " : "",
+                  s.clocks.source == stm32::ClockSource::kHsePll ? "HSE+PLL" : "HSI",
+                  s.clocks.fault == stm32::ClockFault::kNone ? "" : ", fallback: ",
+                  s.clocks.fault == stm32::ClockFault::kNone ? "" : stm32::to_string(s.clocks.fault));
+      break;
+    case 1: out.println("reset cause: %s", stm32::to_string(s.reset)); break;
+    case 2: out.println("imu: %s", s.imu_error ? s.imu_error : imu::to_string(s.imu_chip)); break;
+    case 3: out.println("motors: %s", s.motor_error ? s.motor_error : "DShot600 on TIM8 CH1-4 (DMA2 S1)"); break;
+    case 4: out.println("can: %s", s.can_error ? s.can_error : "CAN1 1 Mbit/s up"); break;
+    case 5:
+      if (g_camera == nullptr) {
+        out.println("camera link: %s", s.camera_error);
+      } else {
+        // Fourteen counters: appended by hand, not by printf (~50 us each at shift=3), so the
+        // row stays one CLI job's worth.
+        const frame_link::Counters& c = g_camera->receiver().counters();
+        LineBuilder line;
+        line.text("camera link: USART3 RX 2 Mbaud (PC11): accepted ").number(c.accepted.value);
+        line.text(" missed ").number(c.missed.value).text(" dropped");
+        for (std::size_t i = 0; i < frame_link::kDropCount; ++i) {
+          line.text(" ").text(frame_link::to_string(static_cast<frame_link::Drop>(i))).text("=").number(c.dropped[i].value);
+        }
+        line.text(" hw_overruns ").number(g_camera->hw_overruns()).text(" line_errors ").number(g_camera->line_errors());
+        out.write(line.view());
+        out.write("\r\n");
+      }
+      break;
+    case 6: out.println("params flash: %s", s.flash_error ? s.flash_error : "sector 1 ok"); break;
+    case 7: {
+      const boards::matekf405::NetworkBoot& net = boards::matekf405::boot_network();
+      if (net.engine != nullptr) {
+        out.println("network: f405 int8 model, %lu B in flash, arena %lu B, kernels %s",
+                    static_cast<unsigned long>(net.model_bytes), static_cast<unsigned long>(net.arena_bytes),
+                    nn::Int8Engine::kernels());
+      } else {
+        out.println("network: %s", net.refusal);
+      }
+      break;
     }
-    out.println(" hw_overruns %lu line_errors %lu", static_cast<unsigned long>(g_camera->hw_overruns()),
-                static_cast<unsigned long>(g_camera->line_errors()));
+    default: break;
   }
-  out.println("params flash: %s", s.flash_error ? s.flash_error : "sector 1 ok");
-  const boards::matekf405::NetworkBoot& net = boards::matekf405::boot_network();
-  if (net.engine != nullptr) {
-    out.println("network: f405 int8 model, %lu B in flash, arena %lu B, kernels %s",
-                static_cast<unsigned long>(net.model_bytes), static_cast<unsigned long>(net.arena_bytes),
-                nn::Int8Engine::kernels());
-  } else {
-    out.println("network: %s", net.refusal);
-  }
+  return row + 1 < kRows;
 }
 }  // namespace
 
@@ -671,7 +740,7 @@ extern "C" int canopy_board_main() {
   const HilRequest hil_request = hil_requested(g_console, clock);
   const bool hil_mode = hil_request.hil;
   static hil::Devices hd(&motors);
-  static NullConsole quiet;
+  static hil::CliConsole hil_cli;
   flight::Devices dev;
   flight::Options opt;
   opt.board_name = kBoard.name;
@@ -686,7 +755,7 @@ extern "C" int canopy_board_main() {
     dev.range = &hd.range;
     dev.flow = &hd.flow;
     dev.esc = &hd.esc;
-    dev.console = &quiet;
+    dev.console = &hil_cli;   // the CLI over Cli/Text frames
     dev.measure_clock = &clock;   // task times in the board's own (SysTick) time
     opt.chain_locked_to_imu = true;
     opt.cli_greet = false;
@@ -732,10 +801,13 @@ extern "C" int canopy_board_main() {
     core.execute_line(hil::kSetup);
     if (hil_request.frames) core.execute_line(kHilNetworkAgeSetup);
     if (deadline || hil_request.frames) {   // canopy-hil's requests: setup lines first
-      run_hil_setup(core, g_console, clock);
+      run_hil_setup(core, g_console, hil_cli, clock);
       print("HIL lockstep\r\n");
     }
-    run_hil(core, hd, g_console, watchdog, g_camera, deadline ? &clock : nullptr, frame_fd);
+    (void)core.add_listing_command("board", kBoardHelp, board_row, nullptr);
+    (void)core.add_command("stack", kStackHelp, stack_command, nullptr);
+    hil_cli.discard_output();   // the setup lines' answers (echoed above), not for the host's console
+    run_hil(core, hd, g_console, hil_cli, watchdog, g_camera, deadline ? &clock : nullptr, frame_fd);
   }
   const params::LoadReport& lr = core.load_report();
   printf_line("\r\nparams: %s (%u applied, %u unknown, %u rejected)", params::to_string(lr.status),
@@ -758,8 +830,8 @@ extern "C" int canopy_board_main() {
   printf_line("mavlink: on USART1 with the CLI at %lu baud (a MAVLink frame takes the port, %lu s of "
               "silence gives it back)", static_cast<unsigned long>(line_baud),
               static_cast<unsigned long>(serial_mux::kIdleToCliUs / 1'000'000));
-  (void)core.add_command("board", "clock source, reset cause, IMU, motors, CAN, camera link, flash",
-                         board_command, nullptr);
+  (void)core.add_listing_command("board", kBoardHelp, board_row, nullptr);
+  (void)core.add_command("stack", kStackHelp, stack_command, nullptr);
   // ---- the flight log, on the flash chip or in RAM (flight_log.hpp), its memory in CCM ----
   if (const auto r = flight_log.start(clock.now_us(), boards::matekf405::ccm_buffers().flight_log); !r) {
     printf_line("log: not started: %s", ulog::to_string(r.error()));

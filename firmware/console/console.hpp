@@ -6,6 +6,12 @@
 // Built-ins: help, version, get [name], set name = value | set name value, save,
 // defaults [nosave], tasks [reset]. Everything else is registered by the application.
 //
+// One poll() (one CLI job) runs at most one line, and long listings (help, get, get PART, tasks)
+// are written kRowsPerPoll rows per poll, so no job formats a whole table (the `tasks` table at
+// once is ~1 ms of an M4); the next line is read only once the listing is done (busy()), and the
+// prompt follows it. An application command's plain Handler runs whole in its job.
+// execute() writes a listing whole (setup lines, tests).
+//
 // Registering a command (the vehicle/app owner does this for status, arm, disarm):
 //   void arm_cmd(void* ctx, canopy::console::Args args, canopy::console::Output& out) {
 //     auto* vehicle = static_cast<Vehicle*>(ctx);
@@ -42,6 +48,11 @@ inline constexpr std::size_t kMaxCommandName = 16;
 inline constexpr std::size_t kOutputBufferSize = 256;  // longest single print()
 inline constexpr std::size_t kMaxBytesPerPoll = 256;   // bounds the time one poll() takes
 inline constexpr std::size_t kMaxEscapeLength = 8;     // terminal escape sequences are skipped
+// Rows of a listing per poll(): a `tasks` row or a float parameter's line is at most ~11,000 M4
+// instructions (88 us at 8 ns each under QEMU -icount shift=3, docs/boards.md), under the
+// ~100 us a background job may take.
+inline constexpr std::size_t kRowsPerPoll = 1;
+inline constexpr std::size_t kMaxCommandRows = 256;   // a RowHandler's listing ends here (bounds execute())
 
 // Formatting helper: printf-style into a fixed buffer, then to the console. Output longer than
 // kOutputBufferSize - 1 is cut and marked with "..." (and counted), never overruns.
@@ -64,12 +75,17 @@ class Output {
 
 using Args = std::span<const std::string_view>;
 using Handler = void (*)(void* ctx, Args args, Output& out);
+// A command whose output is a listing (takes no arguments): writes its row `row` (from 0) and
+// returns whether another row follows. The CLI calls it once per poll, so each CLI job formats
+// one row, as for the built-in listings.
+using RowHandler = bool (*)(void* ctx, std::size_t row, Output& out);
 
 struct Command {
   const char* name = nullptr;
   const char* help = "";
   Handler handler = nullptr;
   void* ctx = nullptr;
+  RowHandler rows = nullptr;   // instead of handler: a listing command
 };
 
 enum class Error : uint8_t { kTableFull, kBadName, kDuplicateName, kNoHandler };
@@ -103,9 +119,12 @@ class Cli {
 
   // Prints a one-line banner and the prompt.
   void greet();
-  // Reads up to kMaxBytesPerPoll pending bytes from the console and handles them. Returns the
-  // number of complete lines handled.
+  // Writes the next kRowsPerPoll rows of a listing in progress; otherwise reads up to
+  // kMaxBytesPerPoll pending bytes from the console and handles them, up to and including one
+  // line end (one command per poll). Returns the number of complete lines handled (0 or 1).
   std::size_t poll();
+  // True while a listing is being written (its rows still to come, input waits).
+  bool busy() const { return listing_ != Listing::kNone; }
   // Handles one received byte (line editing; runs the line on CR or LF).
   void feed(char c);
   // Tokenises and runs one line (no echo, no prompt). Over-long or bad lines give an error.
@@ -120,7 +139,15 @@ class Cli {
 
  private:
   enum class Esc : uint8_t { kNone, kEsc, kCsi };
+  enum class Listing : uint8_t { kNone, kHelp, kParams, kParamsMatching, kParamDetail, kTasks, kCommand };
   void end_of_line();
+  void dispatch(std::string_view line);
+  void start_listing(Listing l);
+  // Writes up to `rows` rows of the listing; ends it (and prints the prompt if one is owed).
+  void continue_listing(std::size_t rows);
+  void listing_row();               // the row next_row_, then moves on
+  std::size_t listing_rows() const;  // rows of the listing in progress
+  void skip_to_match();             // kParamsMatching: next_row_ to the next name containing match_
   void prompt();
   void echo(std::string_view s);
   bool writes_allowed(const char* what);
@@ -133,7 +160,7 @@ class Cli {
   void cmd_save(Args args);
   void cmd_defaults(Args args);
   void cmd_tasks(Args args);
-  void print_param(std::size_t index, bool detail);
+  void print_param_line(std::size_t index, std::size_t line);   // 0 value, 1 type/default/range, 2 description
 
   hal::Console* console_;
   Config config_;
@@ -156,6 +183,15 @@ class Cli {
   Esc esc_ = Esc::kNone;
   std::size_t esc_len_ = 0;
   SaturatingCounter lines_;
+
+  Listing listing_ = Listing::kNone;
+  std::size_t next_row_ = 0;
+  char match_[params::kMaxNameLength + 1]{};   // kParamsMatching: the name part, copied from the line
+  std::size_t detail_index_ = 0;         // kParamDetail: the parameter
+  const Command* listing_command_ = nullptr;   // kCommand: its rows
+  bool command_more_ = false;            // kCommand: the last row said another follows
+  std::size_t match_len_ = 0;
+  bool prompt_owed_ = false;             // the line came from poll(): prompt after the listing
 };
 
 }  // namespace canopy::console
