@@ -3,7 +3,8 @@
 # (= STM32F405: the F405 image's CPU flags, boards/matekf405's startup and linker script, newlib
 # nano), boots it under `-icount shift=0` (one instruction per virtual ns, so SysTick ticks
 # count instructions once calibrated) and prints the first output line that contains TAG.
-# The caller gives the optimisation level, include paths and sources (and libraries):
+# The caller gives the optimisation level, include paths and sources (and libraries); this
+# tree is searched after them (-idirafter) for what startup.cpp includes that an older tree lacks:
 #   bench/m4/qemu_run.sh WORK_DIR NAME TAG -- G++ARGS...
 # writes WORK_DIR/NAME.elf and WORK_DIR/NAME.qemu.txt; exit 1 when QEMU prints no TAG line
 # within 120 s (the output is shown). Needs arm-none-eabi-g++ and qemu-system-arm.
@@ -22,7 +23,7 @@ arm-none-eabi-g++ -std=c++20 -mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4
   -fno-exceptions -fno-rtti -fno-threadsafe-statics -fno-use-cxa-atexit -DCANOPY_BOARD_PROVIDES_ASSERT \
   -imacros "$root/toolchains/arm-none-eabi-stdint.h" \
   -T"$root/boards/matekf405/stm32f405.ld" -nostartfiles --specs=nano.specs \
-  "$root/boards/matekf405/startup.cpp" "$@" \
+  "$root/boards/matekf405/startup.cpp" "$@" -idirafter "$root" \
   -o "$elf" 2> >(grep -v 'is not implemented and will always fail' >&2)
 arm-none-eabi-size "$elf" >&2
 timeout 120 qemu-system-arm -M netduinoplus2 -nographic -monitor none -icount shift=0 \
