@@ -205,7 +205,6 @@ void Scheduler::start_if_needed(uint64_t now_us) {
   started_ = true;
   start_us_ = now_us;
   last_now_us_ = now_us;
-  measure_start_us_ = measure_->now_us();
   for (std::size_t i = 0; i < count_; ++i) {
     slots_[i].base_us = now_us;
     slots_[i].n = 0;
@@ -392,10 +391,7 @@ std::size_t Scheduler::run_background_until(uint64_t deadline_us) {
 
 void Scheduler::reset_stats() {
   for (std::size_t i = 0; i < count_; ++i) slots_[i].stats = TaskStats{};
-  if (started_) {
-    start_us_ = last_now_us_;
-    measure_start_us_ = measure_->now_us();
-  }
+  if (started_) start_us_ = last_now_us_;
 }
 
 const TaskDef& Scheduler::task(std::size_t index) const {
@@ -427,21 +423,15 @@ std::size_t Scheduler::find(std::string_view name) const {
 
 uint64_t Scheduler::elapsed_us() const { return started_ ? last_now_us_ - start_us_ : 0; }
 
-uint64_t Scheduler::measured_elapsed_us() const {
-  if (!started_) return 0;
-  const uint64_t now = measure_->now_us();
-  return now > measure_start_us_ ? now - measure_start_us_ : 0;
-}
-
 uint32_t Scheduler::task_load_permille(std::size_t index) const {
   CANOPY_ASSERT(index < count_);
-  const uint64_t elapsed = measured_elapsed_us();
+  const uint64_t elapsed = elapsed_us();
   if (elapsed == 0) return 0;
   return clamp_u32(slots_[index].stats.total_exec_us * kPermille / elapsed);
 }
 
 uint32_t Scheduler::total_load_permille() const {
-  const uint64_t elapsed = measured_elapsed_us();
+  const uint64_t elapsed = elapsed_us();
   if (elapsed == 0) return 0;
   uint64_t total = 0;
   for (std::size_t i = 0; i < count_; ++i) total += slots_[i].stats.total_exec_us;
@@ -481,7 +471,7 @@ std::size_t Scheduler::format_row(std::size_t row, std::span<char> out) const {
     const uint32_t load = total_load_permille();
     return format_into(out, "Total CPU load %lu.%1lu%% over %lu ms, loop %lu Hz%s",
                        static_cast<unsigned long>(load / 10), static_cast<unsigned long>(load % 10),
-                       static_cast<unsigned long>(measured_elapsed_us() / kUsPerMs),
+                       static_cast<unsigned long>(elapsed_us() / kUsPerMs),
                        static_cast<unsigned long>(loop_rate_hz_),
                        chain_locked_ ? " (gyro-locked)" : "");
   }

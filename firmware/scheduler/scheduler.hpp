@@ -230,13 +230,15 @@ class Scheduler {
   // Index of the task with this name, or task_count() when absent.
   std::size_t find(std::string_view name) const;
 
-  // Share of measured time spent in callbacks, in 0.1 % units (1000 = 100 %).
+  // Callback time (measurement clock) per schedule time since the first run, in 0.1 % units
+  // (1000 = 100 %). Under lockstep (SITL, HIL) the schedule clock is the simulation's, so this
+  // is the share of a real-time core the tasks need, whatever the host or the emulator spends
+  // waiting between steps.
   uint32_t task_load_permille(std::size_t index) const;
   uint32_t total_load_permille() const;
   // Measured job rate (finished jobs per second of schedule time since the first run).
   uint32_t measured_rate_hz(std::size_t index) const;
   uint64_t elapsed_us() const;        // schedule time since the first run
-  uint64_t measured_elapsed_us() const;
 
   // Task table text: row 0 is the header, rows 1..task_count() the tasks, the last row the
   // total. Each row is one line without line ending; writes a NUL-terminated string and returns
@@ -296,7 +298,6 @@ class Scheduler {
   bool started_ = false;
   uint64_t start_us_ = 0;
   uint64_t last_now_us_ = 0;
-  uint64_t measure_start_us_ = 0;
   bool chain_locked_ = false;
   uint32_t sample_seq_ = 0;
   uint64_t sample_us_ = 0;

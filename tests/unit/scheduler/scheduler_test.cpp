@@ -267,6 +267,26 @@ TEST(Scheduler, SeparateMeasurementClockTimesCallbacks) {
   EXPECT_EQ(s.stats(0).max_jitter_us, 0u);  // starts measured on the schedule clock
 }
 
+TEST(Scheduler, LoadIsCallbackTimePerScheduleTimeWhenTheMeasurementClockRunsOnBetweenSteps) {
+  // HIL/SITL lockstep: the measurement clock (the board's SysTick, the host's CPU clock) also
+  // runs while the board waits for the next step; the load must not count that wait.
+  FakeClock sim, board;
+  Probe chain{&board, 0, 100};  // 100 us a callback on the board's clock
+  const std::array tasks{chain_task("gyro", 1000, probe_fn, &chain)};
+  Scheduler s(sim);
+  ASSERT_TRUE(s.init(tasks));
+  s.set_measurement_clock(&board);
+  for (uint64_t t = 0; t <= 1'000'000; t += 1000) {
+    sim.t = t;
+    s.run_until(t);
+    board.t += 5000;  // the board idles 5 ms of its own time waiting for the next sample
+  }
+  EXPECT_NEAR(s.total_load_permille(), 100u, 1u);  // 100 us per 1 ms of schedule time
+  char row[kRowBufferSize];
+  s.format_row(s.table_rows() - 1, row);
+  EXPECT_NE(std::string(row).find("Total CPU load 10.0% over 1000 ms"), std::string::npos) << row;
+}
+
 TEST(Scheduler, RunOnceRunsWholeChainThenOneTaskPerCall) {
   FakeClock clock;
   std::vector<std::string> log;
